@@ -1,0 +1,49 @@
+# uavloc: two-command quick start (`make demo`, `make test`). Every target
+# bootstraps the virtual environment it needs; nothing is installed by hand.
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.uavloc-installed
+export PYOPENGL_PLATFORM ?= egl
+
+.PHONY: demo test test-slow bench sensitivity system venv clean
+
+# Debian packages that provide EGL + Mesa's software rasteriser for pyrender.
+SYSTEM_PKGS := libegl1 libegl-mesa0 libgl1-mesa-dri libgl1 libglu1-mesa
+
+system:
+	@if ldconfig -p | grep -q 'libEGL.so.1' && ls /usr/lib/*/dri/swrast_dri.so >/dev/null 2>&1; then :; \
+	elif [ "$$(id -u)" = "0" ] && command -v apt-get >/dev/null; then \
+	  echo "uavloc: EGL/Mesa missing; installing Debian packages: $(SYSTEM_PKGS)"; \
+	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $(SYSTEM_PKGS); \
+	else \
+	  echo "uavloc: EGL/Mesa software rendering is missing. Install it with:"; \
+	  echo "  sudo apt-get install $(SYSTEM_PKGS)"; exit 1; \
+	fi
+
+$(STAMP): pyproject.toml
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[test]'
+	@touch $(STAMP)
+
+venv: system $(STAMP)
+
+# The main job: the thesis flight, closed loop, headless, writing a recording.
+demo: venv
+	$(VENV)/bin/uavloc run scenarios/thesis_orbit.yaml --out runs/demo
+
+test: venv
+	$(PY) -m pytest -q -n 2
+
+test-slow: venv
+	$(PY) -m pytest -q -m slow
+
+bench: venv
+	$(PY) -m benchmarks
+
+sensitivity: venv
+	$(VENV)/bin/uavloc sensitivity
+
+clean:
+	rm -rf runs .pytest_cache
