@@ -264,20 +264,34 @@ def geolocate(
         np.isfinite(pix).all(1) & np.isfinite(pos).all(1) & np.isfinite(att).all(1) & np.isfinite(gim).all(1)
     )
     finite = np.broadcast_to(finite, (n,))
-    R_ci = R_cam_from_ned(att, gim)
-    # C^{-1} [x y 1]: the camera-frame point at unit depth (z_c = 1).
     k = intrinsics
-    ray_c = np.stack(
-        [
-            -(pix[:, 1] - k.oy_px) / k.fy_px,
-            (pix[:, 0] - k.ox_px) / k.fx_px,
-            np.ones(pix.shape[0]),
-        ],
-        axis=-1,
-    )
-    ray_ned = np.einsum("nji,nj->ni", np.broadcast_to(R_ci, (n, 3, 3)), np.broadcast_to(ray_c, (n, 3)))
+    # C^{-1} [x y 1] is the camera-frame point at unit depth, [-(y-Oy)/fy, (x-Ox)/fx, 1];
+    # R_c^g = (R_g^c)^T turns it into (1, u, v) in gimbal axes.
+    u = (pix[:, 0] - k.ox_px) / k.fx_px
+    v = (pix[:, 1] - k.oy_px) / k.fy_px
+    ray_ned = _gimbal_ray_to_ned(u, v, att, gim)
     p_cc = np.broadcast_to(camera_center_ned(pos, att, gim, mount), (n, 3))
     return _finish(p_cc, p_cc + ray_ned, ground_down_m, finite)
+
+
+def _gimbal_ray_to_ned(u: np.ndarray, v: np.ndarray, att: np.ndarray, gim: np.ndarray) -> np.ndarray:
+    """(R_v^b)^T (R_b^g)^T [1, u, v]: the gimbal-frame ray (1, u, v) in NED, (N, 3).
+
+    Equal to R_cam_from_ned(att, gim).T @ ray_c, but applied as five planar
+    rotations on (N,) arrays so that no (N, 3, 3) matrix is built (the
+    geolocation rate is dominated by that otherwise).
+    """
+    ce, se = np.cos(gim[:, 1]), np.sin(gim[:, 1])
+    ca, sa = np.cos(gim[:, 0]), np.sin(gim[:, 0])
+    cf, sf = np.cos(att[:, 0]), np.sin(att[:, 0])
+    ct, st = np.cos(att[:, 1]), np.sin(att[:, 1])
+    cp, sp = np.cos(att[:, 2]), np.sin(att[:, 2])
+    x1, z1 = ce - se * v, se + ce * v  # R_y(el)^T as printed in 3.2.3 (x = 1, y = u, z = v)
+    x2, y2 = ca * x1 - sa * u, sa * x1 + ca * u  # R_z(az)^T
+    y3, z3 = cf * y2 - sf * z1, sf * y2 + cf * z1  # R_x(roll)^T
+    x4, z4 = ct * x2 + st * z3, ct * z3 - st * x2  # R_y(pitch)^T
+    x5, y5 = cp * x4 - sp * y3, sp * x4 + cp * y3  # R_z(yaw)^T
+    return np.stack(np.broadcast_arrays(x5, y5, z4), axis=-1)
 
 
 # --- the literal thesis chain, with 4x4 homogeneous transforms ---------------------------
