@@ -1,0 +1,8 @@
+# A strong steady crosswind with GPS course reported as heading: the crab
+# angle becomes heading error (thesis ch. 5). Compare with
+# `--set mission.reject_crosswind_deg=30`, the thesis's correction.
+base: thesis_orbit.yaml
+name: crosswind
+description: 5 m/s wind from the west, GPS course as heading
+wind:
+  steady: {speed_mps: 5.0, from_deg: 270.0}

@@ -1,0 +1,388 @@
+"""Scenario files: one YAML document describes a whole closed-loop run.
+
+Loading order: the file's ``base:`` chain (paths relative to the file that
+names them, or bare names from ``scenarios/``), deep-merged child over
+parent, then ``--set key.path=value`` overrides, then pydantic validation.
+Every error names the file and the dotted key path, and says how to fix it.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+from pathlib import Path
+from typing import Any, Literal, Optional
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from sim.errors import UavlocInputError
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+SCENARIO_DIR = REPO_ROOT / "scenarios"
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+# --- world -------------------------------------------------------------------------
+
+
+class Home(_Strict):
+    """Geodetic origin of the local NED frame (BYU's flying field by default)."""
+
+    lat_deg: float = Field(40.2466, ge=-90, le=90)
+    lon_deg: float = Field(-111.6480, ge=-180, le=180)
+    alt_m: float = Field(1387.0, ge=-500, le=9000)
+
+
+class Aircraft(_Strict):
+    model: Literal["zagi"] = "zagi"
+    fdm_rate_hz: float = Field(120.0, gt=0, le=2000)
+    autopilot_rate_hz: float = Field(40.0, gt=0, le=2000)
+
+    @model_validator(mode="after")
+    def _rates_divide(self):
+        ratio = self.fdm_rate_hz / self.autopilot_rate_hz
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise ValueError(
+                f"autopilot_rate_hz ({self.autopilot_rate_hz}) must divide fdm_rate_hz ({self.fdm_rate_hz})"
+            )
+        return self
+
+
+class Initial(_Strict):
+    north_m: float = 0.0
+    east_m: float = 0.0
+    altitude_m: float = Field(60.0, gt=0, description="above home, m")
+    heading_deg: float = Field(0.0, ge=-360, le=360)
+    airspeed_mps: float = Field(13.0, gt=5, le=40)
+
+
+class SteadyWind(_Strict):
+    speed_mps: float = Field(0.0, ge=0, le=30)
+    from_deg: float = Field(270.0, ge=-360, le=360, description="direction the wind blows FROM, deg true")
+
+
+class Turbulence(_Strict):
+    type: Literal["none", "milspec", "tustin"] = "none"
+    severity: Literal["light", "moderate", "severe"] = "light"
+    windspeed_20ft_mps: float = Field(7.5, ge=0, le=40)
+
+
+class Gust(_Strict):
+    start_s: float = Field(ge=0)
+    duration_s: float = Field(gt=0)
+    amplitude_ned_mps: tuple[float, float, float]
+
+
+class Wind(_Strict):
+    steady: SteadyWind = SteadyWind()
+    turbulence: Turbulence = Turbulence()
+    gusts: list[Gust] = []
+
+
+# --- what the ground station receives ------------------------------------------------
+
+
+class ErrorSource(_Strict):
+    """A telemetry error: white noise (1 sigma) plus a per-run constant bias drawn once (1 sigma)."""
+
+    noise_sigma: float = Field(0.0, ge=0)
+    bias_sigma: float = Field(0.0, ge=0)
+
+
+class Gps(_Strict):
+    rate_hz: float = Field(1.0, ge=0.2, le=20)
+    horizontal_m: ErrorSource = ErrorSource()
+    predict: bool = Field(True, description="first-order prediction between fixes (thesis 1.3.1)")
+
+
+class Attitude(_Strict):
+    """Roll/pitch/yaw errors in degrees; dynamic values apply in turns or accelerations."""
+
+    static_deg: ErrorSource = ErrorSource()
+    dynamic_deg: ErrorSource = ErrorSource()
+    dynamic_roll_rate_dps: float = Field(15.0, gt=0, description="|p| above this counts as dynamic")
+    dynamic_accel_g: float = Field(0.25, gt=0, description="|specific force - 1 g| above this is dynamic")
+
+
+class Telemetry(_Strict):
+    rate_hz: float = Field(10.0, gt=0, le=200)
+    gps: Gps = Gps()
+    baro_altitude_m: ErrorSource = ErrorSource()
+    attitude: Attitude = Attitude()
+    heading_source: Literal["true", "ahrs", "gps_course"] = "ahrs"
+    latency_s: float = Field(0.0, ge=0, le=5, description="image data lags telemetry by this much")
+
+    @field_validator("heading_source", mode="before")
+    @classmethod
+    def _yaml_true(cls, v):
+        return "true" if v is True else v  # bare `true` in YAML is a boolean
+
+
+# --- sensors and actuators -------------------------------------------------------------
+
+
+class ImageEffects(_Strict):
+    noise_sigma: float = Field(0.0, ge=0, description="additive Gaussian, 0-255 scale")
+    gain: float = Field(1.0, gt=0)
+    blur_px: float = Field(0.0, ge=0)
+
+
+class Camera(_Strict):
+    width_px: int = Field(640, gt=0, le=4096)
+    height_px: int = Field(480, gt=0, le=4096)
+    fx_px: float = Field(500.0, gt=0)
+    fy_px: float = Field(500.0, gt=0)
+    ox_px: Optional[float] = None
+    oy_px: Optional[float] = None
+    rate_hz: float = Field(5.0, gt=0, le=60)
+    pixel_noise_px: float = Field(2.5, ge=0, description="1 sigma, used only with --no-render")
+    gimbal_offset_b_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    camera_offset_g_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    effects: ImageEffects = ImageEffects()
+
+
+class Gimbal(_Strict):
+    rate_limit_dps: float = Field(200.0, gt=0, description="thesis servos: about 5 ms per degree")
+    time_constant_s: float = Field(0.05, ge=0)
+    az_limits_deg: tuple[float, float] = (-180.0, 180.0)
+    el_limits_deg: tuple[float, float] = (-10.0, 100.0)
+    bias_deg: ErrorSource = ErrorSource(noise_sigma=0.0, bias_sigma=0.0)
+
+
+class Detector(_Strict):
+    min_area_px: float = Field(4.0, ge=0)
+    max_area_px: float = Field(60000.0, gt=0)
+
+
+class Tracker(_Strict):
+    gain: float = Field(0.7, gt=0, le=1, description="fraction of the pixel error corrected per image")
+    lost_timeout_s: float = Field(10.0, gt=0)
+    search_az_deg: float = 0.0
+    search_el_deg: float = 60.0
+
+
+# --- the scene -----------------------------------------------------------------------
+
+
+class Target(_Strict):
+    north_m: float = 0.0
+    east_m: float = 0.0
+    size_m: float = Field(2.0, gt=0, le=50)
+    yaw_deg: float = 0.0
+
+
+class SceneRef(_Strict):
+    file: str = "flat_field"
+    target: Target = Target()
+
+
+# --- mission -------------------------------------------------------------------------
+
+
+class Orbit(_Strict):
+    radius_m: float = Field(50.0, gt=5, le=2000)
+    direction: Literal["cw", "ccw"] = "cw"
+    initial_guess_error_m: tuple[float, float] = Field(
+        (0.0, 0.0), description="operator's first guess minus truth, north/east m (start_mode orbit)"
+    )
+    settle_s: float = Field(30.0, ge=0, description="orbit metrics ignore this long after each entry")
+
+
+class Search(_Strict):
+    center_ne_m: tuple[float, float] = (0.0, 0.0)
+    width_m: float = Field(200.0, gt=0)
+    height_m: float = Field(200.0, gt=0)
+    line_spacing_m: float = Field(60.0, gt=0)
+    heading_deg: float = 0.0
+
+
+class Mission(_Strict):
+    start_mode: Literal["search", "orbit"] = "orbit"
+    altitude_m: float = Field(60.0, gt=5, le=2000)
+    airspeed_mps: float = Field(13.0, gt=5, le=40)
+    orbit: Orbit = Orbit()
+    search: Search = Search()
+    center_filter: Literal["true_average", "moving_average", "rls", "kalman", "none"] = "kalman"
+    center_update_period_s: float = Field(1.0, gt=0)
+    min_samples_to_move: int = Field(5, ge=1)
+    reject_crosswind_deg: Optional[float] = Field(
+        None, ge=0, le=90, description="drop samples flown within this angle of perpendicular to the wind"
+    )
+    max_orbits: Optional[float] = Field(None, gt=0)
+
+
+class KalmanParams(_Strict):
+    x0_m: tuple[float, float] = (0.0, 0.0)
+    p0_m2: float = Field(1200.0, gt=0)
+    q_m2: float = Field(0.01, ge=0)
+    r_m2: float = Field(100.0, gt=0)
+
+
+class Filters(_Strict):
+    enabled: list[Literal["true_average", "moving_average", "rls", "kalman"]] = [
+        "true_average",
+        "moving_average",
+        "rls",
+        "kalman",
+    ]
+    moving_average_window: Literal["orbit"] | int = "orbit"
+    kalman: KalmanParams = KalmanParams()
+
+
+class Logging(_Strict):
+    recording: bool = True
+    image_every_n: int = Field(5, ge=1, description="log every n-th camera image to the recording")
+    jpeg_quality: int = Field(75, ge=10, le=100)
+
+
+class Scenario(_Strict):
+    name: str = "unnamed"
+    description: str = ""
+    seed: int = Field(0, ge=0)
+    duration_s: float = Field(300.0, gt=0, le=36000)
+    home: Home = Home()
+    aircraft: Aircraft = Aircraft()
+    initial: Initial = Initial()
+    wind: Wind = Wind()
+    telemetry: Telemetry = Telemetry()
+    camera: Camera = Camera()
+    gimbal: Gimbal = Gimbal()
+    detector: Detector = Detector()
+    tracker: Tracker = Tracker()
+    scene: SceneRef = SceneRef()
+    mission: Mission = Mission()
+    filters: Filters = Filters()
+    logging: Logging = Logging()
+
+    @field_validator("name")
+    @classmethod
+    def _name(cls, v: str) -> str:
+        if not v.strip():
+            raise ValueError("name must not be empty")
+        return v
+
+    @property
+    def orbit_period_s(self) -> float:
+        return 2.0 * math.pi * self.mission.orbit.radius_m / self.mission.airspeed_mps
+
+
+# --- loading -------------------------------------------------------------------------
+
+
+def resolve_scenario_path(name: str | Path, relative_to: Path | None = None) -> Path:
+    """A path as given, else relative to the naming file, else ``scenarios/NAME(.yaml)``."""
+    p = Path(name)
+    candidates = [p]
+    if relative_to is not None and not p.is_absolute():
+        candidates.append(relative_to.parent / p)
+    candidates += [SCENARIO_DIR / p, SCENARIO_DIR / f"{p}.yaml"]
+    for c in candidates:
+        if c.is_file():
+            return c.resolve()
+    shipped = ", ".join(sorted(f.stem for f in SCENARIO_DIR.glob("*.yaml")))
+    raise FileNotFoundError(f"scenario file {str(name)!r} not found (shipped scenarios: {shipped})")
+
+
+def _deep_merge(base: dict, over: dict) -> dict:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _deep_merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def _read_yaml(path: Path) -> dict:
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise UavlocInputError(f"{path}: not valid YAML: {exc}") from exc
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise UavlocInputError(f"{path}: the top level must be a mapping of keys, got {type(data).__name__}")
+    return data
+
+
+def load_raw(path: Path, _chain: tuple[Path, ...] = ()) -> dict:
+    """The merged mapping of ``path`` and its ``base:`` chain (child keys win)."""
+    if path in _chain:
+        raise UavlocInputError(f"{path}: 'base' chain loops: {' -> '.join(map(str, _chain + (path,)))}")
+    data = _read_yaml(path)
+    base = data.pop("base", None)
+    if base is None:
+        return data
+    try:
+        base_path = resolve_scenario_path(base, relative_to=path)
+    except FileNotFoundError as exc:
+        raise UavlocInputError(f"{path}: key 'base': {exc}") from exc
+    return _deep_merge(load_raw(base_path, _chain + (path,)), data)
+
+
+def apply_override(data: dict, assignment: str) -> dict:
+    """Apply one ``key.path=value`` (value parsed as YAML) to a nested mapping."""
+    if "=" not in assignment:
+        raise UavlocInputError(f"--set {assignment!r}: expected key.path=value, e.g. wind.steady.speed_mps=3")
+    key, _, raw = assignment.partition("=")
+    parts = [p for p in key.strip().split(".") if p]
+    if not parts:
+        raise UavlocInputError(f"--set {assignment!r}: empty key")
+    value = yaml.safe_load(raw) if raw.strip() else ""
+    out = _deep_merge(data, {})
+    node = out
+    for p in parts[:-1]:
+        child = node.get(p)
+        node[p] = dict(child) if isinstance(child, dict) else {}
+        node = node[p]
+    node[parts[-1]] = value
+    return out
+
+
+def _valid_keys(loc: tuple) -> list[str]:
+    """Field names of the model that holds the key at ``loc`` (for typo hints)."""
+    model: Any = Scenario
+    for part in loc[:-1]:
+        field = getattr(model, "model_fields", {}).get(part)
+        if field is None:
+            return []
+        ann = field.annotation
+        model = ann if isinstance(ann, type) and issubclass(ann, BaseModel) else None
+        if model is None:
+            return []
+    return list(getattr(model, "model_fields", {}))
+
+
+def _format_validation(source: str, exc: ValidationError) -> str:
+    lines = [f"{source}: {exc.error_count()} problem(s) in the scenario:"]
+    for err in exc.errors():
+        where = ".".join(str(p) for p in err["loc"]) or "(top level)"
+        if err["type"] == "extra_forbidden":
+            valid = _valid_keys(tuple(err["loc"]))
+            close = difflib.get_close_matches(str(err["loc"][-1]), valid, n=1)
+            hint = f"did you mean '{close[0]}'?" if close else f"valid keys here: {', '.join(valid)}"
+            lines.append(f"  - key '{where}': unknown key; {hint}")
+        else:
+            got = err.get("input")
+            got_s = "" if isinstance(got, dict) else f" (got {got!r})"
+            lines.append(f"  - key '{where}': {err['msg']}{got_s}")
+    return "\n".join(lines)
+
+
+def load_scenario(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Scenario:
+    """Read, merge (``base:``), override (``key.path=value``) and validate a scenario."""
+    resolved = resolve_scenario_path(path)
+    data = load_raw(resolved)
+    for assignment in overrides:
+        data = apply_override(data, assignment)
+    data.setdefault("name", resolved.stem)
+    try:
+        return Scenario.model_validate(data)
+    except ValidationError as exc:
+        source = str(resolved) + (f" (with --set {', '.join(overrides)})" if overrides else "")
+        raise UavlocInputError(_format_validation(source, exc)) from None
+
+
+def scenario_to_dict(s: Scenario) -> dict[str, Any]:
+    return s.model_dump(mode="json")

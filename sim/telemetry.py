@@ -1,0 +1,116 @@
+"""What the ground station receives: telemetry with the errors of thesis Table 4.1.
+
+Each source is white noise plus a per-run constant bias, both drawn from the
+run's ``numpy.random.Generator``. GPS fixes arrive at their own rate; in
+between, position (and GPS-course heading) are predicted to first order
+(thesis 1.3.1). Gimbal angles are reported as commanded: the servos have no
+feedback (thesis 4.1).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from sim.scenario import Telemetry as TelemetryConfig
+
+G_MPS2 = 9.80665
+
+
+@dataclass(frozen=True)
+class TelemetryRecord:
+    """One telemetry sample as the ground station sees it (angles in rad, NED in m)."""
+
+    t_s: float
+    pos_ned_m: np.ndarray  # (3,) GPS north/east (+prediction), down = -baro altitude
+    att_rad: np.ndarray  # (3,) roll, pitch, heading from the configured heading source
+    gimbal_rad: np.ndarray  # (2,) commanded azimuth, elevation
+    course_rad: float  # GPS ground course (predicted between fixes)
+    dynamic: bool  # attitude error drawn from the dynamic (turn/acceleration) model
+
+    @property
+    def altitude_m(self) -> float:
+        return -float(self.pos_ned_m[2])
+
+
+def _wrap_pi(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+class TelemetryModel:
+    """Turns true aircraft states into telemetry records. Call ``sample`` at the telemetry rate.
+
+    ``state`` needs ``t_s``, ``pos_ned_m``, ``vel_ned_mps``, ``euler_rad``,
+    ``omega_body_rps`` and optionally ``accel_body_mps2`` (specific force).
+    """
+
+    def __init__(self, cfg: TelemetryConfig, rng: np.random.Generator):
+        self.cfg = cfg
+        self.rng = rng
+        deg = math.pi / 180.0
+        a = cfg.attitude
+        # Per-run constant biases, drawn once.
+        self.gps_bias_m = rng.normal(0.0, cfg.gps.horizontal_m.bias_sigma, 2)
+        self.baro_bias_m = float(rng.normal(0.0, cfg.baro_altitude_m.bias_sigma))
+        self.att_bias_static_rad = rng.normal(0.0, a.static_deg.bias_sigma, 3) * deg
+        self.att_bias_dynamic_rad = rng.normal(0.0, a.dynamic_deg.bias_sigma, 3) * deg
+        self._fix_t_s: float | None = None
+        self._fix_ne_m = np.zeros(2)
+        self._fix_vel_ne_mps = np.zeros(2)
+        self._fix_course_rad = 0.0
+
+    def _gps_fix(self, state) -> None:
+        g = self.cfg.gps
+        self._fix_t_s = float(state.t_s)
+        self._fix_ne_m = (
+            np.asarray(state.pos_ned_m[:2], float) + self.gps_bias_m + self.rng.normal(0.0, g.horizontal_m.noise_sigma, 2)
+        )
+        self._fix_vel_ne_mps = np.asarray(state.vel_ned_mps[:2], float).copy()
+        self._fix_course_rad = math.atan2(self._fix_vel_ne_mps[1], self._fix_vel_ne_mps[0])
+
+    def is_dynamic(self, state) -> bool:
+        a = self.cfg.attitude
+        p_dps = abs(float(state.omega_body_rps[0])) * 180.0 / math.pi
+        accel = getattr(state, "accel_body_mps2", None)
+        load_dev_g = 0.0 if accel is None else abs(float(np.linalg.norm(accel)) / G_MPS2 - 1.0)
+        return p_dps > a.dynamic_roll_rate_dps or load_dev_g > a.dynamic_accel_g
+
+    def sample(self, state, gimbal_cmd_rad) -> TelemetryRecord:
+        """Telemetry at ``state.t_s``; takes a GPS fix when one is due."""
+        t = float(state.t_s)
+        if self._fix_t_s is None or t - self._fix_t_s >= 1.0 / self.cfg.gps.rate_hz - 1e-9:
+            self._gps_fix(state)
+        dt = t - self._fix_t_s
+        if self.cfg.gps.predict:
+            ne = self._fix_ne_m + self._fix_vel_ne_mps * dt
+            # First-order course prediction from the yaw-rate gyro: psi_dot = (q sin(phi) + r cos(phi)) / cos(theta).
+            phi, theta = float(state.euler_rad[0]), float(state.euler_rad[1])
+            q, r = float(state.omega_body_rps[1]), float(state.omega_body_rps[2])
+            psi_dot = (q * math.sin(phi) + r * math.cos(phi)) / max(math.cos(theta), 1e-3)
+            course = _wrap_pi(self._fix_course_rad + psi_dot * dt)
+        else:
+            ne, course = self._fix_ne_m.copy(), self._fix_course_rad
+        baro = self.cfg.baro_altitude_m
+        altitude = -float(state.pos_ned_m[2]) + self.baro_bias_m + float(self.rng.normal(0.0, baro.noise_sigma))
+
+        dynamic = self.is_dynamic(state)
+        a = self.cfg.attitude
+        src, bias = (a.dynamic_deg, self.att_bias_dynamic_rad) if dynamic else (a.static_deg, self.att_bias_static_rad)
+        att_err = bias + self.rng.normal(0.0, src.noise_sigma, 3) * (math.pi / 180.0)
+        true_att = np.asarray(state.euler_rad, float)
+        roll, pitch = true_att[0] + att_err[0], true_att[1] + att_err[1]
+        heading = {
+            "true": lambda: true_att[2],
+            "ahrs": lambda: true_att[2] + att_err[2],
+            "gps_course": lambda: course,
+        }[self.cfg.heading_source]()
+        return TelemetryRecord(
+            t_s=t,
+            pos_ned_m=np.array([ne[0], ne[1], -altitude]),
+            att_rad=np.array([roll, pitch, _wrap_pi(float(heading))]),
+            gimbal_rad=np.asarray(gimbal_cmd_rad, float).copy(),
+            course_rad=course,
+            dynamic=dynamic,
+        )

@@ -1,0 +1,91 @@
+"""Gimbal servo tracker: keep the target centred, point at the estimate when lost.
+
+States: ``searching`` (fixed search pointing, nothing seen yet or lost for
+longer than the timeout), ``tracking`` (a detection in the latest image),
+``lost`` (no detection, pointing at the current estimate until the timeout).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from localization.geometry import (
+    R_CAM_FROM_GIMBAL,
+    CameraIntrinsics,
+    MountGeometry,
+    R_gimbal_from_body,
+    look_at_gimbal,
+)
+from sim.scenario import Tracker as TrackerConfig
+
+
+@dataclass(frozen=True)
+class TrackerEvent:
+    t_s: float
+    from_state: str
+    to_state: str
+
+
+def pixel_to_gimbal_angles(pixel_xy, gimbal_rad, intrinsics: CameraIntrinsics) -> np.ndarray:
+    """(az, el) in rad that put the body-frame ray through ``pixel_xy`` on the optical axis.
+
+    Needs no attitude: the ray is rotated camera -> gimbal -> body with the
+    (commanded) gimbal angles alone.
+    """
+    k = intrinsics
+    x, y = float(pixel_xy[0]), float(pixel_xy[1])
+    ray_c = np.array([-(y - k.oy_px) / k.fy_px, (x - k.ox_px) / k.fx_px, 1.0])  # C^{-1} [x y 1]
+    R_gb = R_gimbal_from_body(gimbal_rad[0], gimbal_rad[1])[0]
+    ray_b = R_gb.T @ (R_CAM_FROM_GIMBAL.T @ ray_c)
+    return np.array([math.atan2(ray_b[1], ray_b[0]), math.atan2(ray_b[2], math.hypot(ray_b[0], ray_b[1]))])
+
+
+def _wrap_pi(a):
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+class GimbalTracker:
+    """Turns detections (or their absence) into gimbal commands (rad)."""
+
+    def __init__(self, cfg: TrackerConfig, intrinsics: CameraIntrinsics, mount: MountGeometry = MountGeometry()):
+        self.cfg = cfg
+        self.intrinsics = intrinsics
+        self.mount = mount
+        self.state = "searching"
+        self.last_seen_t_s: float | None = None
+        self.command_rad = np.radians([cfg.search_az_deg, cfg.search_el_deg])
+        self.events: list[TrackerEvent] = []
+
+    def _set_state(self, t_s: float, new: str) -> None:
+        if new != self.state:
+            self.events.append(TrackerEvent(t_s, self.state, new))
+            self.state = new
+
+    def on_detection(self, t_s: float, pixel_xy) -> np.ndarray:
+        """Servo towards the detected pixel: command += gain * (angles to pixel - command)."""
+        target = pixel_to_gimbal_angles(pixel_xy, self.command_rad, self.intrinsics)
+        delta = _wrap_pi(target - self.command_rad)
+        self.command_rad = self.command_rad + self.cfg.gain * delta
+        self.command_rad[0] = float(_wrap_pi(self.command_rad[0]))
+        self.last_seen_t_s = t_s
+        self._set_state(t_s, "tracking")
+        return self.command_rad.copy()
+
+    def on_miss(self, t_s: float, telemetry=None, estimate_ned_m=None) -> np.ndarray:
+        """No detection: point at the estimate (from telemetry) until the timeout, then search."""
+        recent = self.last_seen_t_s is not None and t_s - self.last_seen_t_s <= self.cfg.lost_timeout_s
+        if recent and estimate_ned_m is not None and telemetry is not None:
+            self.command_rad = look_at_gimbal(estimate_ned_m, telemetry.pos_ned_m, telemetry.att_rad, self.mount)[0]
+            self._set_state(t_s, "lost")
+        elif not recent:
+            self.command_rad = np.radians([self.cfg.search_az_deg, self.cfg.search_el_deg])
+            self._set_state(t_s, "searching")
+        return self.command_rad.copy()
+
+    def point_at(self, estimate_ned_m, telemetry) -> np.ndarray:
+        """Open-loop pointing at an estimate (used when a new orbit starts)."""
+        self.command_rad = look_at_gimbal(estimate_ned_m, telemetry.pos_ned_m, telemetry.att_rad, self.mount)[0]
+        return self.command_rad.copy()
