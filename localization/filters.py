@@ -1,0 +1,352 @@
+"""Filters that fuse per-image target estimates into one location (thesis 3.5).
+
+Every filter takes one horizontal estimate ``z`` per image, a (2,) array of
+north/east metres (the first two components of eq. 3.12, i.e. eq. 3.18 /
+3.34), and returns its current estimate. ``z = None`` is a missed
+measurement: nothing changes and the current estimate is returned.
+
+Implementations: :class:`TrueAverage` (eq. 3.15), :class:`MovingAverage`
+(eq. 3.16, by sample count or by time, e.g. the last full orbit),
+:class:`RecursiveLeastSquares` (the pseudo-code 3.17-3.29, literally) and
+:class:`KalmanFilter` (the pseudo-code 3.30-3.40 on
+``filterpy.kalman.KalmanFilter``). :func:`make_filter` builds one by name.
+"""
+
+from __future__ import annotations
+
+import inspect
+from collections import deque
+from typing import Callable, Protocol, runtime_checkable
+
+import numpy as np
+from filterpy.kalman import KalmanFilter as _FilterpyKalman
+
+
+@runtime_checkable
+class PointFilter(Protocol):
+    """A filter of a stationary 2-D point (north, east in m)."""
+
+    name: str
+
+    def update(self, z: np.ndarray | None, t_s: float | None = None) -> np.ndarray | None:
+        """Add estimate ``z`` (2,) taken at time ``t_s`` (s; only time windows need it).
+
+        Returns the current estimate (2,), or None while there is none.
+        """
+        ...
+
+    @property
+    def estimate(self) -> np.ndarray | None:
+        """(2,) current estimate (m) or None before the first sample."""
+        ...
+
+    @property
+    def covariance(self) -> np.ndarray | None:
+        """(2, 2) covariance of the estimate (m^2) or None where not defined."""
+        ...
+
+    def reset(self) -> None:
+        """Forget every sample (back to the state after construction)."""
+        ...
+
+
+def _as_point(z) -> np.ndarray | None:
+    """z as a finite (2,) float array; None stays None (a missed measurement)."""
+    if z is None:
+        return None
+    arr = np.asarray(z, dtype=float).reshape(-1)
+    if arr.shape != (2,):
+        raise ValueError(f"a point estimate must have shape (2,) (north, east in m), got {np.shape(z)}")
+    if not np.isfinite(arr).all():
+        raise ValueError(f"a point estimate must be finite, got {arr}; pass None for a missed measurement")
+    return arr
+
+
+def _as_matrix(value, name: str) -> np.ndarray:
+    """A scalar s -> s I (2x2); a (2,) -> diag; a (2, 2) as is."""
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        arr = float(arr) * np.eye(2)
+    elif arr.shape == (2,):
+        arr = np.diag(arr)
+    if arr.shape != (2, 2) or not np.isfinite(arr).all():
+        raise ValueError(f"{name} must be a finite scalar, (2,) diagonal or (2, 2) matrix, got {value!r}")
+    return arr
+
+
+def _copy(a: np.ndarray | None) -> np.ndarray | None:
+    return None if a is None else a.copy()
+
+
+class TrueAverage:
+    """Mean of every sample so far (eq. 3.15), O(1) memory (Welford's running sums).
+
+    ``covariance`` is the covariance of the mean, S / N with S the unbiased
+    sample covariance (defined from N = 2 on).
+    """
+
+    name = "true_average"
+
+    def __init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        self.n = 0
+        self._mean = np.zeros(2)
+        self._m2 = np.zeros((2, 2))  # sum of outer products of deviations
+
+    def update(self, z, t_s: float | None = None) -> np.ndarray | None:
+        z = _as_point(z)
+        if z is not None:
+            self.n += 1
+            delta = z - self._mean
+            self._mean = self._mean + delta / self.n  # running form of (3.15)
+            self._m2 = self._m2 + np.outer(delta, z - self._mean)
+        return self.estimate
+
+    @property
+    def estimate(self) -> np.ndarray | None:
+        return self._mean.copy() if self.n else None
+
+    @property
+    def covariance(self) -> np.ndarray | None:
+        if self.n < 2:
+            return None
+        return self._m2 / (self.n - 1) / self.n
+
+
+class MovingAverage:
+    """Mean of the most recent samples (eq. 3.16): the last ``window`` samples,
+    or those taken less than ``window_s`` seconds before the newest one.
+
+    The time form is the "last full orbit" average: pass the orbit period as
+    ``window_s`` (see :meth:`over_orbit`) and give every update its ``t_s``.
+    ``covariance`` is the windowed sample covariance / n (from n = 2 on).
+    """
+
+    name = "moving_average"
+
+    def __init__(self, window: int | None = None, window_s: float | None = None) -> None:
+        if (window is None) == (window_s is None):
+            raise ValueError("MovingAverage needs exactly one of window (samples) or window_s (seconds)")
+        if window is not None and (int(window) != window or window < 1):
+            raise ValueError(f"window must be a positive whole number of samples, got {window!r}")
+        if window_s is not None and not (np.isfinite(window_s) and window_s > 0):
+            raise ValueError(f"window_s must be a positive number of seconds, got {window_s!r}")
+        self.window = None if window is None else int(window)
+        self.window_s = None if window_s is None else float(window_s)
+        self.reset()
+
+    @classmethod
+    def over_orbit(cls, orbit_period_s: float) -> "MovingAverage":
+        """Average over the last full orbit of period ``orbit_period_s`` (s)."""
+        return cls(window_s=orbit_period_s)
+
+    def reset(self) -> None:
+        self._z: deque[np.ndarray] = deque(maxlen=self.window)
+        self._t: deque[float] = deque()
+        self._mean: np.ndarray | None = None
+
+    def update(self, z, t_s: float | None = None) -> np.ndarray | None:
+        z = _as_point(z)
+        if z is None:
+            return self.estimate
+        if self.window_s is not None:
+            if t_s is None or not np.isfinite(t_s):
+                raise ValueError("a time-window MovingAverage needs the sample time t_s (s) on every update")
+            if self._t and t_s < self._t[-1]:
+                raise ValueError(f"sample times must not decrease: {t_s} after {self._t[-1]}")
+            self._t.append(float(t_s))
+            self._z.append(z)
+            while self._t[0] <= t_s - self.window_s:  # keep t_s - window_s < t_i <= t_s
+                self._t.popleft()
+                self._z.popleft()
+        else:
+            self._z.append(z)  # the deque's maxlen drops the oldest: (3.16) over the last n
+        self._mean = np.mean(self._z, axis=0)  # (3.16)
+        return self.estimate
+
+    @property
+    def n(self) -> int:
+        """Number of samples in the window now."""
+        return len(self._z)
+
+    @property
+    def estimate(self) -> np.ndarray | None:
+        return _copy(self._mean)
+
+    @property
+    def covariance(self) -> np.ndarray | None:
+        if len(self._z) < 2:
+            return None
+        return np.cov(np.asarray(self._z), rowvar=False) / len(self._z)
+
+
+class _RlsAxis:
+    """The thesis's RLS pseudo-code for one axis (3.17-3.29), kept literal.
+
+    ``A_N`` (N, 1) and ``b_N`` (N,) grow by one row per sample as in
+    (3.24)-(3.25), stored in a doubling buffer; (3.26) is O(N) per update.
+    """
+
+    def __init__(self) -> None:
+        self.P_N: np.ndarray | None = None  # (1, 1)
+        self._A = np.empty((0, 1))
+        self._b = np.empty(0)
+        self.N = 0
+        self.X: float | None = None
+
+    @property
+    def A_N(self) -> np.ndarray:
+        return self._A[: self.N]
+
+    @property
+    def b_N(self) -> np.ndarray:
+        return self._b[: self.N]
+
+    def _append(self, a: np.ndarray, b: float) -> None:
+        if self.N == self._b.shape[0]:
+            cap = max(16, 2 * self.N)
+            self._A = np.concatenate([self._A, np.empty((cap - self.N, 1))])
+            self._b = np.concatenate([self._b, np.empty(cap - self.N)])
+        self._A[self.N] = a
+        self._b[self.N] = b
+        self.N += 1
+
+    def update(self, b_N1: float) -> float:
+        a_N1 = np.eye(1)  # (3.17) a_N1 = I_1x1; b_N1 (3.18) is the caller's x_cc + lambda (xbar - x_cc)
+        if self.N == 0:  # isempty(A_N)
+            self._append(a_N1[0], b_N1)  # (3.19) A_N = [a_N1], (3.20) b_N = [b_N1]
+            A_N = self.A_N
+            P_N1 = np.linalg.inv(A_N.T @ A_N)  # (3.21) P_N = (A_N^T A_N)^-1
+            X_N1 = P_N1 @ A_N.T @ self.b_N  # (3.22) X_N1 = P_N A_N^T b_N
+        else:
+            P_N = self.P_N
+            P_N1 = P_N - (P_N @ a_N1.T @ a_N1 @ P_N) / (1.0 + a_N1 @ P_N @ a_N1.T)  # (3.23)
+            self._append(a_N1[0], b_N1)  # (3.24) A_N1 = [A_N a_N1]^T, (3.25) b_N1 = [b_N b_N1]^T
+            X_N1 = P_N1 @ self.A_N.T @ self.b_N  # (3.26) X_N1 = P_N1 A_N1^T b_N1
+        self.P_N = P_N1  # (3.27) P_N = P_N1; (3.28)-(3.29) A_N, b_N already hold the new rows
+        self.X = float(X_N1[0])
+        return self.X
+
+
+class RecursiveLeastSquares:
+    """The thesis's RLS filter (3.17-3.29), run separately for north and east.
+
+    Fits the constant model b_i = X * 1 by least squares, so its result is the
+    true average (3.15). ``covariance`` is the least-squares parameter
+    covariance diag(s_x^2, s_y^2) P_N, with s^2 the residual variance
+    b_N - A_N X over N - 1 degrees of freedom (defined from N = 2 on).
+    """
+
+    name = "rls"
+
+    def __init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        self.axes = (_RlsAxis(), _RlsAxis())  # X (north) and Y (east): "the same equations apply for Y"
+
+    def update(self, z, t_s: float | None = None) -> np.ndarray | None:
+        z = _as_point(z)
+        if z is not None:
+            for axis, b in zip(self.axes, z):
+                axis.update(float(b))
+        return self.estimate
+
+    @property
+    def n(self) -> int:
+        return self.axes[0].N
+
+    @property
+    def estimate(self) -> np.ndarray | None:
+        if self.n == 0:
+            return None
+        return np.array([axis.X for axis in self.axes])
+
+    @property
+    def covariance(self) -> np.ndarray | None:
+        if self.n < 2:
+            return None
+        var = [float(np.sum((ax.b_N - ax.A_N[:, 0] * ax.X) ** 2)) / (ax.N - 1) * float(ax.P_N[0, 0]) for ax in self.axes]
+        return np.diag(var)
+
+
+class KalmanFilter:
+    """The thesis's Kalman filter of a stationary target (3.30-3.40) on filterpy.
+
+    State x = [north, east] (m), F = H = I. Defaults are the thesis's:
+    ``x0 = [0, 0]``, ``p0 = 1200 I``, ``q = 0.01 I``, ``r = 100 I`` (scalars
+    mean multiples of I; (2,) diagonals and (2, 2) matrices are accepted).
+    Each measurement is one predict (3.35) then one update (3.36)-(3.38), in
+    the thesis's order. filterpy's update uses the Joseph form of (3.38),
+    which equals (I - K) P for this optimal gain up to rounding.
+    A missed measurement (None) changes nothing, as the thesis's routine
+    only runs when there is an image; ``estimate``/``covariance`` are None
+    before the first measurement (x0, P0 are a prior, not an estimate).
+    """
+
+    name = "kalman"
+
+    def __init__(self, x0=(0.0, 0.0), p0=1200.0, q=0.01, r=100.0) -> None:
+        self.x0 = np.asarray(x0, dtype=float).reshape(-1)
+        if self.x0.shape != (2,) or not np.isfinite(self.x0).all():
+            raise ValueError(f"x0 must be a finite (2,) north/east point, got {x0!r}")
+        self.P0 = _as_matrix(p0, "p0")
+        self.Q = _as_matrix(q, "q")
+        self.R = _as_matrix(r, "r")
+        self.reset()
+
+    def reset(self) -> None:
+        kf = _FilterpyKalman(dim_x=2, dim_z=2)
+        kf.x = self.x0.copy()  # (3.30) x_old = [0, 0]^T
+        kf.P = self.P0.copy()  # (3.31) P_old = 1200 I
+        kf.Q = self.Q.copy()  # (3.32) Q = 0.01 I
+        kf.R = self.R.copy()  # (3.33) R = 100 I
+        kf.F = np.eye(2)  # stationary target: zero dynamics
+        kf.H = np.eye(2)  # the measurement Y (3.34) is the position itself
+        self.kf = kf
+        self.n = 0
+
+    def update(self, z, t_s: float | None = None) -> np.ndarray | None:
+        z = _as_point(z)  # Y of (3.34): x_cc + lambda (xbar_obj - x_cc), same for y
+        if z is not None:
+            self.kf.predict()  # (3.35) P = P_old + Q  (x = F x_old = x_old)
+            self.kf.update(z)  # (3.36) K = P (P + R)^-1; (3.37) x = x_old + K (Y - x_old); (3.38) P = (I - K) P
+            self.n += 1  # (3.39)-(3.40) x_old = x, P_old = P: filterpy keeps them as kf.x, kf.P
+        return self.estimate
+
+    @property
+    def estimate(self) -> np.ndarray | None:
+        return np.array(self.kf.x, dtype=float).reshape(2) if self.n else None
+
+    @property
+    def covariance(self) -> np.ndarray | None:
+        return np.array(self.kf.P, dtype=float) if self.n else None
+
+
+# Registry: filter name -> constructor. Add a filter by adding an entry.
+FILTERS: dict[str, Callable[..., PointFilter]] = {
+    TrueAverage.name: TrueAverage,
+    MovingAverage.name: MovingAverage,
+    RecursiveLeastSquares.name: RecursiveLeastSquares,
+    KalmanFilter.name: KalmanFilter,
+}
+
+
+def make_filter(name: str, **params) -> PointFilter:
+    """Build the filter registered as ``name`` with constructor ``params``.
+
+    Raises ValueError naming the valid filters, or the valid parameters.
+    """
+    try:
+        cls = FILTERS[name]
+    except KeyError:
+        raise ValueError(f"unknown filter {name!r}; valid filters: {', '.join(sorted(FILTERS))}") from None
+    sig = inspect.signature(cls)
+    try:
+        sig.bind(**params)
+    except TypeError:
+        valid = ", ".join(sig.parameters) or "(none)"
+        raise ValueError(f"filter {name!r} got parameters {sorted(params)}; it takes: {valid}") from None
+    return cls(**params)
