@@ -5,4 +5,4 @@ name: hilly
 description: Thesis flight over hills; the flat-ground assumption is broken
 scene:
   file: hilly
-  target: {north_m: 0.0, east_m: 0.0}
+  target: {north_m: 80.0, east_m: 60.0}

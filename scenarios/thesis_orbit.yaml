@@ -8,7 +8,7 @@ description: Thesis flight, 60 m / 50 m orbit / 13 m/s, 5 mph wind, Table 4.1 er
 seed: 1
 duration_s: 240
 
-initial: {north_m: -50.0, east_m: 0.0, altitude_m: 60.0, heading_deg: 90.0, airspeed_mps: 13.0}
+initial: {north_m: 30.0, east_m: 60.0, altitude_m: 60.0, heading_deg: 270.0, airspeed_mps: 13.0}
 
 wind:
   steady: {speed_mps: 2.24, from_deg: 270.0}
@@ -34,7 +34,7 @@ camera:
 
 scene:
   file: flat_field
-  target: {north_m: 0.0, east_m: 0.0, size_m: 2.0}
+  target: {north_m: 80.0, east_m: 60.0, size_m: 2.0}
 
 mission:
   start_mode: orbit

@@ -11,7 +11,7 @@ from __future__ import annotations
 import difflib
 import math
 from pathlib import Path
-from typing import Any, Literal, Optional
+from typing import Any, Literal, Optional, get_args, get_origin
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
@@ -386,3 +386,43 @@ def load_scenario(path: str | Path, overrides: list[str] | tuple[str, ...] = ())
 
 def scenario_to_dict(s: Scenario) -> dict[str, Any]:
     return s.model_dump(mode="json")
+
+
+def reference_markdown() -> str:
+    """Markdown table of every scenario key with its type, default and description (docs/scenarios.md)."""
+    rows: list[str] = []
+
+    def walk(model: type[BaseModel], prefix: str) -> None:
+        for name, f in model.model_fields.items():
+            ann = f.annotation
+            key = f"{prefix}{name}"
+            if isinstance(ann, type) and issubclass(ann, BaseModel):
+                walk(ann, key + ".")
+                continue
+            tname = str(ann).replace("typing.", "").replace("<class '", "").replace("'>", "")
+            if get_origin(ann) is Literal:
+                tname = " / ".join(map(str, get_args(ann)))
+            tname = tname.replace("|", "or")
+            default = f.default if f.default is not None else "null"
+            if isinstance(default, BaseModel):
+                default = default.model_dump(mode="json")
+            limits = " ".join(
+                f"{k} {getattr(m, k)}" for m in f.metadata for k in ("gt", "ge", "lt", "le") if getattr(m, k, None) is not None
+            )
+            desc = f.description or ""
+            rows.append(f"| `{key}` | {tname} | `{default}` | {limits} | {desc} |")
+
+    walk(Scenario, "")
+    head = [
+        "# Scenario keys",
+        "",
+        "Generated from `sim/scenario.py` (`python -c 'import sim.scenario as s; print(s.reference_markdown())'`);",
+        "a test keeps this file in step with the schema. Units are in the key names. A scenario may",
+        "start with `base: other.yaml` and override any key; `uavloc run --set key.path=value` overrides",
+        "one key from the command line. Unknown keys, wrong types and out-of-range values are errors",
+        "that name the file and the key path.",
+        "",
+        "| key | type | default | limits | meaning |",
+        "|---|---|---|---|---|",
+    ]
+    return "\n".join(head + rows) + "\n"

@@ -1,0 +1,121 @@
+"""`uavloc run SCENARIO.yaml`: fly one scenario headless and write its run folder."""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import sys
+from pathlib import Path
+
+from sim.errors import UavlocInputError
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "run",
+        help="fly a scenario closed loop, headless, writing recording.rrd, metrics.json, samples.csv",
+        description="Fly SCENARIO closed loop and write recording.rrd, metrics.json and samples.csv into --out.",
+    )
+    p.add_argument("scenario", help="scenario YAML file, or the name of one in scenarios/ (e.g. thesis_orbit)")
+    p.add_argument("--out", type=Path, default=None, help="output folder (default: a new folder under runs/)")
+    p.add_argument("--seed", type=int, default=None, help="override the scenario seed")
+    p.add_argument("--duration", type=float, default=None, metavar="S", help="override duration_s")
+    p.add_argument("--no-render", action="store_true", help="analytic projection + pixel noise instead of rendering")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE",
+                   help="override a scenario key, e.g. --set wind.steady.speed_mps=4 (repeatable)")
+    p.add_argument("--no-recording", action="store_true", help="skip the rerun recording")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or summary table")
+    p.set_defaults(func=main)
+
+
+def default_out_dir(name: str) -> Path:
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    base = Path("runs") / f"{name}-{stamp}"
+    out, i = base, 1
+    while out.exists():
+        out, i = Path(f"{base}-{i}"), i + 1
+    return out
+
+
+def prepare(args) -> tuple:
+    from sim.scenario import load_scenario
+
+    overrides = list(args.overrides)
+    if args.seed is not None:
+        if args.seed < 0:
+            raise UavlocInputError(f"--seed must be >= 0, got {args.seed}")
+        overrides.append(f"seed={args.seed}")
+    if args.duration is not None:
+        if not args.duration > 0:
+            raise UavlocInputError(f"--duration must be positive seconds, got {args.duration}")
+        overrides.append(f"duration_s={args.duration}")
+    scn = load_scenario(args.scenario, overrides)
+    out = args.out if args.out is not None else default_out_dir(scn.name)
+    if out.exists() and not out.is_dir():
+        raise UavlocInputError(f"--out {out}: exists and is not a folder")
+    return scn, out
+
+
+def summary_table(metrics: dict, out: Path):
+    from rich.table import Table
+
+    t = Table(title=f"{metrics['scenario']} (seed {metrics['seed']}): {out}")
+    t.add_column("estimate")
+    t.add_column("final error (m)", justify="right")
+    t.add_column("after 10 s", justify="right")
+    t.add_column("after 50 s", justify="right")
+    fmt = lambda v: "-" if v is None else f"{v:.2f}"  # noqa: E731
+    raw = metrics["raw"]
+    t.add_row("raw samples (rms / median / p95)", f"{fmt(raw['rms_error_m'])} / {fmt(raw['median_error_m'])} / "
+              f"{fmt(raw['p95_error_m'])}", "", "")
+    for name, f in metrics["filters"].items():
+        t.add_row(name, fmt(f["final_error_m"]), fmt(f["error_m_after"]["10"]), fmt(f["error_m_after"]["50"]))
+    return t
+
+
+def main(args: argparse.Namespace) -> int:
+    from rich.console import Console
+
+    from sim.loop import run_scenario
+    from sim.outputs import write_outputs
+
+    scn, out = prepare(args)
+    out.mkdir(parents=True, exist_ok=True)
+    err = Console(stderr=True, quiet=args.quiet)
+    recorder = None
+    if scn.logging.recording and not args.no_recording:
+        from sim.recording import Recorder
+
+        recorder = Recorder(out / "recording.rrd", application_id=f"uavloc/{scn.name}",
+                            image_every_n=scn.logging.image_every_n, jpeg_quality=scn.logging.jpeg_quality)
+    result = None
+    try:
+        from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+        with Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.completed:.0f}/"
+                      "{task.total:.0f} sim s"), TimeRemainingColumn(), console=err, transient=True,
+                      disable=args.quiet) as bar:
+            task = bar.add_task(f"{scn.name} seed {scn.seed}", total=scn.duration_s)
+            result = run_scenario(scn, render=not args.no_render, recorder=recorder,
+                                  progress=lambda t, total: bar.update(task, completed=t))
+    except Exception as exc:  # keep what was produced, then report
+        result = getattr(exc, "uavloc_result", None)
+        if result is not None:
+            write_outputs(result, out)
+        if isinstance(exc, (UavlocInputError, FileNotFoundError)):
+            raise
+        print(f"uavloc run: {scn.name} failed at t = {getattr(result, 'sim_time_s', 0.0):.2f} s: "
+              f"{type(exc).__name__}: {exc}\n  partial outputs written to {out}", file=sys.stderr)
+        return 1
+    finally:
+        if recorder is not None:
+            recorder.close()
+    metrics = write_outputs(result, out)
+    if not args.quiet:
+        con = Console()
+        con.print(summary_table(metrics, out))
+        con.print(f"frames {metrics['frames']}, detections {metrics['detections']}, samples used "
+                  f"{metrics['samples_used']}, orbit radius rms error {metrics['orbit']['radius_rms_error_m']} m, "
+                  f"real-time factor {metrics['real_time_factor']}x, termination: {metrics['termination']}")
+        con.print(f"open the recording with: uavloc view {out}")
+    return 0

@@ -1,0 +1,108 @@
+"""Mission logic of thesis 2.5: search, orbit the first estimate, follow the filtered estimate.
+
+Modes: ``search`` (lawnmower over the target's general area) and ``orbit``
+(vector-field orbit whose centre follows the chosen filter). Mode changes and
+orbit-centre moves are events ``(t_s, text)`` collected by :meth:`poll_events`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Optional
+
+import numpy as np
+
+from sim.guidance import Lawnmower, Orbit
+from sim.scenario import Scenario
+
+
+class Mission:
+    def __init__(self, scn: Scenario, truth_ned_m: np.ndarray):
+        self.scn = scn
+        m = scn.mission
+        self.mode = m.start_mode
+        self._events: list[tuple[float, str]] = []
+        self._orbit: Optional[Orbit] = None
+        self._orbit_entry_t_s = 0.0
+        self._last_move_t_s = -math.inf
+        self._angle_rad: Optional[float] = None
+        self._swept_rad = 0.0
+        self.finished: Optional[str] = None
+        self._search = Lawnmower(
+            center_ne_m=m.search.center_ne_m,
+            width_m=m.search.width_m,
+            height_m=m.search.height_m,
+            line_spacing_m=m.search.line_spacing_m,
+            heading_deg=m.search.heading_deg,
+            altitude_m=m.altitude_m,
+            airspeed_mps=m.airspeed_mps,
+        )
+        if self.mode == "orbit":
+            guess = np.asarray(truth_ned_m[:2], float) + np.asarray(m.orbit.initial_guess_error_m, float)
+            self._enter_orbit(0.0, guess, "operator's initial guess")
+
+    # --- guidance -------------------------------------------------------------------
+    @property
+    def orbit_center_ne_m(self) -> Optional[np.ndarray]:
+        return None if self._orbit is None else np.asarray(self._orbit.center_ne_m, float)
+
+    def guidance_command(self, state):
+        g = self._orbit if self.mode == "orbit" else self._search
+        return g.command(state)
+
+    def _enter_orbit(self, t_s: float, center_ne_m, why: str) -> None:
+        m = self.scn.mission
+        self._orbit = Orbit(
+            center_ne_m=tuple(float(v) for v in center_ne_m),
+            radius_m=m.orbit.radius_m,
+            direction=m.orbit.direction,
+            altitude_m=m.altitude_m,
+            airspeed_mps=m.airspeed_mps,
+        )
+        prev, self.mode = self.mode, "orbit"
+        self._orbit_entry_t_s = t_s
+        self._last_move_t_s = t_s
+        c = self._orbit.center_ne_m
+        self._events.append((t_s, f"mode {prev} -> orbit around ({c[0]:.1f}, {c[1]:.1f}) m: {why}"))
+
+    # --- ground-station inputs ------------------------------------------------------
+    def on_estimate(self, t_s: float, raw_ned_m, filtered_ne_m, used: bool, n_used: int) -> None:
+        m = self.scn.mission
+        if self.mode == "search":
+            if raw_ned_m is not None:
+                self._enter_orbit(t_s, raw_ned_m[:2], "first detection")
+            return
+        if (
+            filtered_ne_m is not None
+            and n_used >= m.min_samples_to_move
+            and t_s - self._last_move_t_s >= m.center_update_period_s
+        ):
+            self._orbit.center_ne_m = tuple(float(v) for v in filtered_ne_m)
+            self._last_move_t_s = t_s
+
+    def on_miss(self, t_s: float) -> None:
+        """Nothing to do: the orbit holds the last estimate; the gimbal tracker handles the search."""
+
+    def poll_events(self) -> list[tuple[float, str]]:
+        out, self._events = self._events, []
+        return out
+
+    # --- bookkeeping ----------------------------------------------------------------
+    def orbit_radius_error(self, state) -> Optional[float]:
+        """Distance to the current orbit centre minus the radius (m), once settled; also counts orbits."""
+        if self.mode != "orbit":
+            return None
+        rel = np.asarray(state.pos_ned_m[:2], float) - self.orbit_center_ne_m
+        ang = math.atan2(rel[1], rel[0])
+        if self._angle_rad is not None:
+            self._swept_rad += abs((ang - self._angle_rad + math.pi) % (2 * math.pi) - math.pi)
+        self._angle_rad = ang
+        if self.scn.mission.max_orbits is not None and self._swept_rad >= 2 * math.pi * self.scn.mission.max_orbits:
+            self.finished = "max_orbits"
+        if state.t_s - self._orbit_entry_t_s < self.scn.mission.orbit.settle_s:
+            return None
+        return float(np.hypot(*rel) - self.scn.mission.orbit.radius_m)
+
+    @property
+    def orbits_flown(self) -> float:
+        return self._swept_rad / (2 * math.pi)

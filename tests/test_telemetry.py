@@ -1,0 +1,114 @@
+"""Telemetry error model and the gimbal tracker."""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from localization.geometry import CameraIntrinsics, project
+from sim.scenario import Telemetry, Tracker, load_scenario
+from sim.telemetry import TelemetryModel
+from sim.tracker import GimbalTracker, pixel_to_gimbal_angles
+
+
+@dataclass(frozen=True)
+class _State:
+    t_s: float
+    pos_ned_m: np.ndarray
+    vel_ned_mps: np.ndarray
+    euler_rad: np.ndarray
+    omega_body_rps: np.ndarray
+
+
+def _straight(t, v=(13.0, 0.0, 0.0), yaw=0.0):
+    v = np.asarray(v)
+    return _State(t, np.array([0.0, 0.0, -60.0]) + v * t, v, np.array([0.0, 0.0, yaw]), np.zeros(3))
+
+
+def test_perfect_telemetry_is_truth():
+    tm = TelemetryModel(Telemetry(heading_source="true"), np.random.default_rng(0))
+    s = _straight(2.3, yaw=0.4)
+    rec = tm.sample(s, [1.0, 0.5])
+    np.testing.assert_allclose(rec.pos_ned_m, s.pos_ned_m, atol=1e-12)
+    np.testing.assert_allclose(rec.att_rad, s.euler_rad, atol=1e-12)
+    np.testing.assert_allclose(rec.gimbal_rad, [1.0, 0.5])
+
+
+def test_first_order_prediction_between_fixes_is_exact_for_straight_flight():
+    cfg = Telemetry.model_validate({"gps": {"rate_hz": 1.0}, "heading_source": "gps_course"})
+    tm = TelemetryModel(cfg, np.random.default_rng(0))
+    v = np.array([9.0, 5.0, 0.0])
+    for t in np.arange(0.0, 3.0, 0.1):
+        rec = tm.sample(_straight(t, v), [0, 0])
+        np.testing.assert_allclose(rec.pos_ned_m[:2], (_straight(t, v).pos_ned_m)[:2], atol=1e-9)
+        assert rec.att_rad[2] == pytest.approx(math.atan2(5.0, 9.0))  # ground course, not yaw
+
+
+def test_gps_course_heading_is_wrong_by_the_crab_angle():
+    # Flying north with yaw crabbed 10 deg into a west wind: GPS course reads 0, truth is -10 deg.
+    cfg = Telemetry(heading_source="gps_course")
+    tm = TelemetryModel(cfg, np.random.default_rng(0))
+    s = _State(0.0, np.array([0.0, 0, -60]), np.array([13.0, 0, 0]), np.radians([0, 0, -10.0]), np.zeros(3))
+    rec = tm.sample(s, [0, 0])
+    assert math.degrees(rec.att_rad[2] - s.euler_rad[2]) == pytest.approx(10.0)
+
+
+def test_noise_and_bias_statistics_match_configuration():
+    cfg = load_scenario("thesis_orbit").telemetry
+    biases, errs = [], []
+    for seed in range(300):
+        tm = TelemetryModel(cfg.model_copy(update={"heading_source": "ahrs"}), np.random.default_rng(seed))
+        biases.append(tm.att_bias_static_rad[0])
+        rec = tm.sample(_straight(0.0), [0, 0])
+        errs.append(rec.att_rad[0])
+    total = math.radians(math.hypot(cfg.attitude.static_deg.noise_sigma, cfg.attitude.static_deg.bias_sigma))
+    assert np.std(biases) == pytest.approx(math.radians(cfg.attitude.static_deg.bias_sigma), rel=0.15)
+    assert np.std(errs) == pytest.approx(total, rel=0.15)
+
+
+def test_same_seed_same_numbers():
+    cfg = load_scenario("thesis_orbit").telemetry
+    a = [TelemetryModel(cfg, np.random.default_rng(5)).sample(_straight(t), [0, 0]).pos_ned_m for t in (0, 1)]
+    b = [TelemetryModel(cfg, np.random.default_rng(5)).sample(_straight(t), [0, 0]).pos_ned_m for t in (0, 1)]
+    np.testing.assert_array_equal(a, b)
+
+
+def test_dynamic_attitude_model_in_fast_roll():
+    tm = TelemetryModel(load_scenario("thesis_orbit").telemetry, np.random.default_rng(0))
+    s = _State(0.0, np.zeros(3), np.array([13.0, 0, 0]), np.zeros(3), np.array([math.radians(40), 0, 0]))
+    assert tm.sample(s, [0, 0]).dynamic
+    assert not tm.sample(_straight(0.1), [0, 0]).dynamic
+
+
+def test_pixel_to_gimbal_angles_centres_the_target():
+    k = CameraIntrinsics()
+    rng = np.random.default_rng(1)
+    for _ in range(50):
+        gim = np.array([rng.uniform(-np.pi, np.pi), rng.uniform(0.2, 1.4)])
+        tgt = np.array([rng.uniform(-30, 30), rng.uniform(-30, 30), 0.0])
+        pose = (np.array([0, 0, -60.0]), np.zeros(3))
+        px = project(tgt, pose[0], pose[1], gim, k)
+        if not px.in_image[0]:
+            continue
+        new = pixel_to_gimbal_angles(px.pixel_xy[0], gim, k)
+        np.testing.assert_allclose(project(tgt, pose[0], pose[1], new, k).pixel_xy[0], [320, 240], atol=1e-6)
+
+
+def test_tracker_states_lost_then_search():
+    tr = GimbalTracker(Tracker(lost_timeout_s=2.0), CameraIntrinsics())
+    assert tr.state == "searching"
+    tr.on_detection(0.0, [330.0, 250.0])
+    assert tr.state == "tracking"
+
+    class Tel:
+        pos_ned_m = np.array([0.0, 0.0, -60.0])
+        att_rad = np.zeros(3)
+
+    cmd = tr.on_miss(1.0, Tel(), np.array([0.0, 50.0, 0.0]))
+    assert tr.state == "lost"
+    assert math.degrees(cmd[0]) == pytest.approx(90.0) and math.degrees(cmd[1]) == pytest.approx(50.19, abs=0.01)
+    cmd = tr.on_miss(3.5, Tel(), np.array([0.0, 50.0, 0.0]))
+    assert tr.state == "searching"
+    np.testing.assert_allclose(np.degrees(cmd), [0.0, 60.0])
+    assert [e.to_state for e in tr.events] == ["tracking", "lost", "searching"]
