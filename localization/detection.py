@@ -1,0 +1,201 @@
+"""Colour segmentation of the red target cloth (thesis 2.5: the bright red cloth).
+
+Pipeline of :func:`detect_target`: HSV threshold (two red hue bands) ->
+morphological opening then closing -> connected components with stats ->
+area and shape limits -> choice of one component (nearest a prior pixel if
+given, else the largest confident one).
+
+Pixel convention: OpenCV's. Pixel (column i, row j) has its centre at
+(x, y) = (i, j), x to the right and y down, the same convention as
+``cv2.fillPoly`` and image moments. A renderer that puts pixel centres at
+(i + 0.5, j + 0.5) needs 0.5 px added to ``pixel_xy``.
+
+Pure numpy/OpenCV; never imports the simulator.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+# Affine-invariant compactness area / (4 pi sqrt(det Sigma)) of a solid square
+# (and of any parallelogram, hence of a square seen under weak perspective):
+# 3 / pi. A solid ellipse scores 1, rings, L shapes and scattered blobs less.
+SQUARE_COMPACTNESS = 3.0 / np.pi
+
+
+@dataclass(frozen=True)
+class DetectorConfig:
+    """Thresholds of the red-cloth detector.
+
+    Hue is OpenCV's 0-179 scale (degrees / 2); red wraps around 0, so a pixel
+    is red when ``hue <= hue_low_max`` or ``hue >= hue_high_min``. Saturation
+    and value are 0-255.
+
+    Shape limits, computed on each connected component:
+    - ``fill_ratio`` = area / bounding-box area (a square at 45 deg: 0.5);
+    - ``aspect_ratio`` = major / minor axis from the second central moments,
+      sqrt(lambda_max / lambda_min): rotation invariant, 1 for a square,
+      large for lines; ``max_aspect_ratio`` 4 admits a square seen 15 deg
+      above the horizon;
+    - ``compactness`` = area / (4 pi sqrt(det Sigma)), Sigma the pixel
+      covariance: affine invariant, 0.955 for any parallelogram, 1 for an
+      ellipse, low for rings, L shapes and ragged clutter.
+    """
+
+    hue_low_max: int = 8  # red band 1: hue in [0, hue_low_max] (16 deg)
+    hue_high_min: int = 172  # red band 2: hue in [hue_high_min, 179]
+    sat_min: int = 110
+    val_min: int = 60
+    kernel_px: int = 3  # square structuring element; <= 1 disables morphology
+    min_area_px: int = 12
+    max_area_px: int = 60_000
+    min_fill_ratio: float = 0.3
+    max_aspect_ratio: float = 4.0
+    min_compactness: float = 0.6
+    connectivity: int = 8
+
+    def __post_init__(self) -> None:
+        if not (0 <= self.hue_low_max < self.hue_high_min <= 179):
+            raise ValueError(
+                f"need 0 <= hue_low_max < hue_high_min <= 179 (OpenCV hue), got {self.hue_low_max}, {self.hue_high_min}"
+            )
+        if not (0 <= self.sat_min <= 255 and 0 <= self.val_min <= 255):
+            raise ValueError(f"sat_min and val_min must be in 0..255, got {self.sat_min}, {self.val_min}")
+        if not (0 < self.min_area_px <= self.max_area_px):
+            raise ValueError(f"need 0 < min_area_px <= max_area_px, got {self.min_area_px}, {self.max_area_px}")
+        if self.max_aspect_ratio < 1.0:
+            raise ValueError(f"max_aspect_ratio must be >= 1, got {self.max_aspect_ratio}")
+        if self.connectivity not in (4, 8):
+            raise ValueError(f"connectivity must be 4 or 8, got {self.connectivity}")
+
+
+@dataclass(frozen=True)
+class Detection:
+    """One detected target blob.
+
+    ``pixel_xy`` (2,) float: sub-pixel centroid (first image moments of the
+    chosen component, after morphology). ``area_px``: pixel count. ``bbox``:
+    (x, y, w, h) in pixels. ``touches_border``: the blob reaches the image
+    edge, so the centroid is that of the visible part only.
+
+    ``confidence`` in [0, 1] = colour purity x shape score, where colour
+    purity is the component's mean saturation / 255 and shape score is
+    min(1, compactness / SQUARE_COMPACTNESS) (1 for a solid square or any
+    quadrilateral close to a parallelogram).
+    """
+
+    pixel_xy: np.ndarray
+    area_px: int
+    confidence: float
+    bbox: tuple[int, int, int, int]
+    aspect_ratio: float = 1.0
+    fill_ratio: float = 1.0
+    touches_border: bool = False
+
+
+def red_mask(image_rgb: np.ndarray, config: DetectorConfig = DetectorConfig()) -> np.ndarray:
+    """(H, W) uint8 mask (255 = red) of ``image_rgb`` (H, W, 3) uint8, before morphology."""
+    hsv = _hsv(image_rgb)
+    return _threshold(hsv, config)
+
+
+def _hsv(image_rgb: np.ndarray) -> np.ndarray:
+    return cv2.cvtColor(image_rgb, cv2.COLOR_RGB2HSV)
+
+
+def _threshold(hsv: np.ndarray, config: DetectorConfig) -> np.ndarray:
+    # Two bands, not one band on a red/blue-swapped image: the swap reflects
+    # the hue circle exactly, but OpenCV's rounding of hue then moves the band
+    # edges by one unit for ~0.5% of red pixels.
+    low = cv2.inRange(hsv, (0, config.sat_min, config.val_min), (config.hue_low_max, 255, 255))
+    high = cv2.inRange(hsv, (config.hue_high_min, config.sat_min, config.val_min), (179, 255, 255))
+    return cv2.bitwise_or(low, high, dst=low)
+
+
+def _validate(image_rgb: np.ndarray) -> None:
+    if not isinstance(image_rgb, np.ndarray) or image_rgb.ndim != 3 or image_rgb.shape[2] != 3:
+        raise ValueError(f"image_rgb must be an (H, W, 3) array, got shape {getattr(image_rgb, 'shape', None)}")
+    if image_rgb.dtype != np.uint8:
+        raise ValueError(f"image_rgb must be uint8, got {image_rgb.dtype}")
+
+
+def _kernel(size: int) -> np.ndarray:
+    return np.ones((size, size), np.uint8)
+
+
+def detect_target(
+    image_rgb: np.ndarray,
+    config: DetectorConfig = DetectorConfig(),
+    prior_xy=None,
+) -> Detection | None:
+    """Find the red target in ``image_rgb`` (H, W, 3) uint8 RGB; None if nothing passes.
+
+    ``prior_xy`` (2,) pixels: if given, the accepted component whose centroid
+    is nearest to it wins (tracking); otherwise the one with the largest
+    area x confidence.
+    """
+    _validate(image_rgb)
+    height, width = image_rgb.shape[:2]
+    hsv = _hsv(image_rgb)
+    mask = _threshold(hsv, config)
+    if config.kernel_px > 1:
+        k = _kernel(config.kernel_px)
+        # Opening removes isolated speckle and thin lines; closing then fills
+        # pinholes that noise punches into the cloth.
+        mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, k)
+        mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, k)
+
+    # Labelling the full frame costs ~1 ms here; labelling only the bounding
+    # box of all red pixels (usually small) costs tens of microseconds.
+    x0, y0, bw, bh = cv2.boundingRect(mask)
+    if bw == 0 or bh == 0:
+        return None
+    roi = mask[y0 : y0 + bh, x0 : x0 + bw]
+    n, labels, stats, centroids = cv2.connectedComponentsWithStats(roi, connectivity=config.connectivity)
+
+    sat = hsv[y0 : y0 + bh, x0 : x0 + bw, 1]
+    best: Detection | None = None
+    best_key = np.inf
+    prior = None if prior_xy is None else np.asarray(prior_xy, dtype=float).reshape(2)
+    for i in range(1, n):
+        area = int(stats[i, cv2.CC_STAT_AREA])
+        if area < config.min_area_px or area > config.max_area_px:
+            continue
+        cx, cy, cw, ch = (int(v) for v in stats[i, :4])
+        fill = area / float(cw * ch)
+        if fill < config.min_fill_ratio:
+            continue
+        comp = labels[cy : cy + ch, cx : cx + cw] == i
+        m = cv2.moments(comp.view(np.uint8), binaryImage=True)
+        a, b, c = m["mu20"] / area, m["mu11"] / area, m["mu02"] / area
+        half_diff = np.hypot(0.5 * (a - c), b)
+        lam_max = 0.5 * (a + c) + half_diff
+        lam_min = 0.5 * (a + c) - half_diff
+        if lam_min <= 0.0:
+            continue  # a single row or column of pixels
+        aspect = float(np.sqrt(lam_max / lam_min))
+        if aspect > config.max_aspect_ratio:
+            continue
+        compactness = area / (4.0 * np.pi * np.sqrt(lam_max * lam_min))
+        if compactness < config.min_compactness:
+            continue
+        purity = float(np.mean(sat[cy : cy + ch, cx : cx + cw][comp])) / 255.0
+        confidence = float(np.clip(purity * min(1.0, compactness / SQUARE_COMPACTNESS), 0.0, 1.0))
+        xy = np.array([centroids[i, 0] + x0, centroids[i, 1] + y0])
+        gx, gy = cx + x0, cy + y0
+        det = Detection(
+            pixel_xy=xy,
+            area_px=area,
+            confidence=confidence,
+            bbox=(gx, gy, cw, ch),
+            aspect_ratio=aspect,
+            fill_ratio=fill,
+            touches_border=gx == 0 or gy == 0 or gx + cw == width or gy + ch == height,
+        )
+        key = float(np.hypot(*(xy - prior))) if prior is not None else -area * confidence
+        if key < best_key:
+            best, best_key = det, key
+    return best
