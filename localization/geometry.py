@@ -269,7 +269,8 @@ def geolocate(
     # R_c^g = (R_g^c)^T turns it into (1, u, v) in gimbal axes.
     u = (pix[:, 0] - k.ox_px) / k.fx_px
     v = (pix[:, 1] - k.oy_px) / k.fy_px
-    ray_ned = _gimbal_ray_to_ned(u, v, att, gim)
+    with np.errstate(invalid="ignore"):  # cos/sin of inf: those samples are flagged NON_FINITE
+        ray_ned = _gimbal_ray_to_ned(u, v, att, gim)
     p_cc = np.broadcast_to(camera_center_ned(pos, att, gim, mount), (n, 3))
     return _finish(p_cc, p_cc + ray_ned, ground_down_m, finite)
 
@@ -360,12 +361,15 @@ def geolocate_htm(
 ) -> Geolocation:
     """Eqs. 3.9-3.14 written literally with 4x4 matrix inverses (reference implementation)."""
     pix = _as_rows(pixel_xy, 2, "pixel_xy")
-    T = T_cam_from_inertial(pos_ned_m, att_rad, gimbal_rad, mount)
+    with np.errstate(invalid="ignore"):  # cos/sin of inf: those samples are flagged NON_FINITE
+        T = T_cam_from_inertial(pos_ned_m, att_rad, gimbal_rad, mount)
     n = _broadcast_rows(pixel_xy=pix, T=T[:, 0, :])
     finite = np.isfinite(pix).all(1) & np.isfinite(T.reshape(T.shape[0], -1)).all(1)
     finite = np.broadcast_to(finite, (n,))
-    T = np.broadcast_to(np.where(np.isfinite(T), T, 0.0), (n, 4, 4)).copy()
-    T[:, 3, 3] = 1.0
+    # Non-finite samples get an identity transform (zeroing entries would make T singular);
+    # they are flagged NON_FINITE and never returned as points.
+    T_ok = np.isfinite(T).all(axis=(1, 2))
+    T = np.broadcast_to(np.where(T_ok[:, None, None], T, np.eye(4)), (n, 4, 4))
     p_cc = np.linalg.inv(T) @ np.array([0.0, 0.0, 0.0, 1.0])  # eq. 3.9
     q = np.concatenate([pix, np.ones((pix.shape[0], 2))], axis=1)  # eq. 3.11
     q = np.broadcast_to(np.where(np.isfinite(q), q, 0.0), (n, 4))
