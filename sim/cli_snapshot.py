@@ -1,0 +1,162 @@
+"""`uavloc snapshot SCENE --out DIR`: the camera view and a top view of a scene, as PNGs.
+
+The UAV pose defaults to the thesis geometry: 50 m south of the target at
+60 m altitude, flying west in a 20 deg right bank (a clockwise orbit), with the
+gimbal pointed at the target unless ``--az-deg/--el-deg`` are given.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+from localization.geometry import CameraIntrinsics, geolocate, look_at_gimbal, project
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser(
+        "snapshot", help="render the camera view and a top view of a scene to PNG files",
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("scene", help="scene YAML path or a name from scenes/ (e.g. flat_field, hilly)")
+    p.add_argument("--out", required=True, type=Path, help="output directory (created)")
+    p.add_argument("--north", type=float, default=None, help="UAV north, m (default: target - 50)")
+    p.add_argument("--east", type=float, default=None, help="UAV east, m (default: target's)")
+    p.add_argument("--altitude", type=float, default=60.0, help="UAV altitude above the NED origin, m")
+    p.add_argument("--roll-deg", type=float, default=20.0)
+    p.add_argument("--pitch-deg", type=float, default=0.0)
+    p.add_argument("--yaw-deg", type=float, default=270.0)
+    p.add_argument("--az-deg", type=float, default=None, help="gimbal azimuth (default: look at the target)")
+    p.add_argument("--el-deg", type=float, default=None, help="gimbal elevation (default: look at the target)")
+    p.add_argument("--width", type=int, default=640)
+    p.add_argument("--height", type=int, default=480)
+    p.add_argument("--fx", type=float, default=None, help="focal length, px (default 500 * width / 640)")
+    p.add_argument("--top-extent", type=float, default=300.0, help="side of the top view, m")
+    p.add_argument("--top-size", type=int, default=700, help="side of the top view's map, px")
+    p.add_argument("--shading", choices=("flat", "lit"), default="flat")
+    p.set_defaults(func=_main)
+
+
+def snapshot(
+    scene,
+    pos_ned_m,
+    att_rad,
+    gimbal_rad,
+    out_dir: Path,
+    intrinsics: CameraIntrinsics = CameraIntrinsics(),
+    top_extent_m: float = 300.0,
+    top_size_px: int = 700,
+    shading: str = "flat",
+) -> dict:
+    """Render and write ``camera.png`` and ``top.png`` into out_dir; returns paths and facts."""
+    import cv2
+
+    from sim.camera import CameraRenderer
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    pos = np.asarray(pos_ned_m, float)
+    att = np.asarray(att_rad, float)
+    gim = np.asarray(gimbal_rad, float)
+    tgt = scene.target.center_ned_m
+    with CameraRenderer(scene, intrinsics, shading=shading) as cam:
+        img = cam.render(pos, att, gim)
+        center = 0.5 * (pos[:2] + tgt[:2])
+        top, (nc, ec, mpp) = cam.render_top_view(top_size_px, top_extent_m, (float(center[0]), float(center[1])))
+    cam_path = out_dir / "camera.png"
+    cv2.imwrite(str(cam_path), np.ascontiguousarray(img[..., ::-1]))
+    proj = project(tgt, pos, att, gim, intrinsics)
+    top_path = out_dir / "top.png"
+    _write_top_view(top_path, scene, top, nc, ec, mpp, pos, att, gim, intrinsics)
+    return {
+        "camera_png": cam_path,
+        "top_png": top_path,
+        "target_pixel_xy": proj.pixel_xy[0],
+        "target_in_image": bool(proj.in_image[0]),
+    }
+
+
+def _write_top_view(path, scene, top, nc, ec, mpp, pos, att, gim, k: CameraIntrinsics) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    size = top.shape[0]
+    half = 0.5 * size * mpp
+    extent = (ec - half, ec + half, nc - half, nc + half)  # east left/right, north bottom/top
+    fig, ax = plt.subplots(figsize=(6.4, 6.0), dpi=100)
+    ax.imshow(top, extent=extent, origin="upper", interpolation="bilinear")
+    T = scene.terrain
+    if not T.is_flat:
+        ee, nn = np.meshgrid(T.east_m, T.north_m)
+        cs = ax.contour(ee, nn, T.heights_m, levels=10, colors="white", linewidths=0.6, alpha=0.7)
+        ax.clabel(cs, fontsize=6, fmt="%.0f m")
+    tgt = scene.target.center_ned_m
+    ax.plot(tgt[1], tgt[0], "o", mfc="none", mec="red", ms=12, mew=1.5, label="target")
+    # Camera footprint on the target's ground plane (sky rays dropped).
+    w, h = k.width_px - 1, k.height_px - 1
+    s = np.linspace(0, 1, 25)
+    border = np.concatenate([
+        np.column_stack([s * w, 0 * s]), np.column_stack([w + 0 * s, s * h]),
+        np.column_stack([(1 - s) * w, h + 0 * s]), np.column_stack([0 * s, (1 - s) * h]),
+    ])
+    g = geolocate(border, pos, att, gim, k, ground_down_m=scene.target.ground_down_m)
+    pts = g.target_ned_m[g.valid]
+    if len(pts) > 2:
+        far = np.hypot(pts[:, 0] - pos[0], pts[:, 1] - pos[1]) < 4 * half
+        pts = pts[far]
+        ax.fill(pts[:, 1], pts[:, 0], fc="yellow", ec="yellow", alpha=0.18, lw=1.0, label="camera footprint")
+    ax.plot(pos[1], pos[0], marker=(3, 0, -np.degrees(att[2])), color="cyan", ms=12, ls="none", label="UAV")
+    hd = np.array([np.cos(att[2]), np.sin(att[2])]) * 0.06 * 2 * half
+    ax.annotate("", xy=(pos[1] + hd[1], pos[0] + hd[0]), xytext=(pos[1], pos[0]),
+                arrowprops=dict(arrowstyle="->", color="cyan"))
+    ax.set_xlim(extent[0], extent[1])
+    ax.set_ylim(extent[2], extent[3])
+    ax.set_xlabel("east (m)")
+    ax.set_ylabel("north (m)")
+    ax.set_title(f"{scene.name}: top view, UAV at {-pos[2]:.0f} m altitude", fontsize=10)
+    ax.legend(loc="upper right", fontsize=8, framealpha=0.7)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def _main(args) -> int:
+    from sim.errors import UavlocInputError
+    from sim.scene import load_scene
+
+    if args.width <= 0 or args.height <= 0:
+        raise UavlocInputError(f"--width/--height must be positive, got {args.width} x {args.height}")
+    scene = load_scene(args.scene)
+    tgt = scene.target.center_ned_m
+    north = tgt[0] - 50.0 if args.north is None else args.north
+    east = tgt[1] if args.east is None else args.east
+    pos = np.array([north, east, -args.altitude])
+    ground = float(scene.ground_down_m(north, east))
+    if pos[2] >= ground:
+        raise UavlocInputError(f"--altitude {args.altitude} m is at or below the ground ({-ground:.1f} m) there")
+    att = np.radians([args.roll_deg, args.pitch_deg, args.yaw_deg])
+    aim = look_at_gimbal(tgt, pos, att)[0]
+    gim = np.array([
+        aim[0] if args.az_deg is None else np.radians(args.az_deg),
+        aim[1] if args.el_deg is None else np.radians(args.el_deg),
+    ])
+    fx = 500.0 * args.width / 640.0 if args.fx is None else args.fx
+    k = CameraIntrinsics(args.width, args.height, fx, fx, args.width / 2.0, args.height / 2.0)
+    res = snapshot(scene, pos, att, gim, args.out, k, args.top_extent, args.top_size, args.shading)
+    px = res["target_pixel_xy"]
+    where = f"pixel ({px[0]:.1f}, {px[1]:.1f})" if res["target_in_image"] else "outside the image"
+    print(f"camera view: {res['camera_png']}")
+    print(f"top view:    {res['top_png']}")
+    print(f"gimbal az {np.degrees(gim[0]):.1f} deg, el {np.degrees(gim[1]):.1f} deg; target at {where}")
+    return 0
+
+
+def main(argv: Optional[list[str]] = None) -> int:  # pragma: no cover - convenience
+    from sim.cli import main as cli_main
+
+    return cli_main(["snapshot", *(argv or [])])

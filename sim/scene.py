@@ -1,0 +1,754 @@
+"""Scenes: terrain, the red-cloth target, distractors and occluders, from YAML.
+
+A scene file (``scenes/<name>.yaml``) is validated by pydantic; unknown keys are
+rejected with the file and the dotted key path. :func:`load_scene` returns a
+:class:`Scene`, whose geometry is plain numpy (no renderer import here):
+
+- world coordinates are local NED metres; heights are altitudes (``-down``);
+- the terrain is a regular grid of vertices, every cell split into two
+  triangles along its south-west -> north-east diagonal; :meth:`Scene.height_m`
+  interpolates on exactly those triangles, so it equals the rendered mesh;
+- outside the grid the edge heights extend outwards (``height_m`` clamps its
+  arguments to the grid), and the renderer draws a matching skirt
+  ``terrain.skirt_m`` wide, so the query and the picture agree everywhere.
+
+Heightmap files (``.npy`` or 8/16-bit grayscale ``.png``) are read as a map
+image: row 0 is the NORTH edge, column 0 the WEST edge.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+from typing import Any, Literal, Optional, Union
+
+import numpy as np
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from sim.errors import UavlocInputError
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+SCENE_DIR = REPO_ROOT / "scenes"
+
+RGB = tuple[float, float, float]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+def _check_rgb(v: RGB) -> RGB:
+    if not all(0.0 <= c <= 1.0 for c in v):
+        raise ValueError(f"colours are floats in 0..1 (a 0-255 colour renders wrong), got {list(v)}")
+    return v
+
+
+# --- schema ----------------------------------------------------------------------------
+
+
+class TextureConfig(_Strict):
+    """Ground appearance. ``grass``: a seeded, seamless grass tile repeated every
+    ``tile_m`` times large-scale patches in the vertex colours; ``plain``: one colour."""
+
+    kind: Literal["grass", "plain"] = "grass"
+    color_rgb: RGB = (0.30, 0.48, 0.20)
+    seed: int = Field(0, ge=0)
+    tile_m: float = Field(24.0, gt=0, description="ground size of one texture tile")
+    tile_px: int = Field(512, ge=16, le=4096)
+    patch_variation: float = Field(0.22, ge=0, le=1, description="large-scale brightness variation (0..1)")
+    patch_scale_m: float = Field(30.0, gt=0)
+    soil_fraction: float = Field(0.08, ge=0, le=0.9, description="fraction of bare brownish soil in the tile")
+    shading: bool = Field(True, description="bake sun shading of slopes into the vertex colours")
+
+    _rgb = field_validator("color_rgb")(_check_rgb)
+
+
+class SunConfig(_Strict):
+    azimuth_deg: float = Field(135.0, description="direction towards the sun, clockwise from north")
+    elevation_deg: float = Field(50.0, gt=0, le=90)
+    ambient: float = Field(0.45, ge=0, le=1)
+
+
+class TerrainConfig(_Strict):
+    kind: Literal["flat", "procedural", "heightmap"] = "flat"
+    size_m: tuple[float, float] = Field((800.0, 800.0), description="north, east extent of the grid")
+    center_ne_m: tuple[float, float] = (0.0, 0.0)
+    grid_n: int = Field(129, ge=2, le=2049, description="vertices per side (flat, procedural)")
+    height_offset_m: float = Field(0.0, description="added to every height (altitude of the lowest point)")
+    # procedural
+    seed: int = Field(0, ge=0)
+    relief_m: float = Field(25.0, ge=0, description="peak-to-peak height (procedural)")
+    feature_m: float = Field(180.0, gt=0, description="wavelength of the largest hills (procedural)")
+    roughness: float = Field(2.6, ge=0, le=6, description="spectral exponent: larger is smoother")
+    # heightmap
+    file: Optional[str] = Field(None, description="heightmap .npy or .png, relative to the scene file")
+    height_scale_m: float = Field(
+        1.0, gt=0, description=".npy: multiplier; .png: height of full white (255 or 65535)"
+    )
+    skirt_m: float = Field(3000.0, ge=0, description="edge-height extension drawn around the grid")
+    texture: TextureConfig = TextureConfig()
+
+    @field_validator("size_m")
+    @classmethod
+    def _positive_size(cls, v):
+        if not (v[0] > 0 and v[1] > 0):
+            raise ValueError(f"size_m must be positive (north, east) metres, got {list(v)}")
+        return v
+
+    @model_validator(mode="after")
+    def _kind_fields(self):
+        if self.kind == "heightmap" and not self.file:
+            raise ValueError("kind heightmap needs `file: <heightmap.npy|.png>`")
+        if self.kind != "heightmap" and self.file:
+            raise ValueError(f"`file` is only read for kind heightmap (kind is {self.kind}); remove it")
+        return self
+
+
+class TargetConfig(_Strict):
+    """The red cloth, lying on the terrain (it drapes over slopes)."""
+
+    north_m: float = 0.0
+    east_m: float = 0.0
+    size_m: Union[float, tuple[float, float]] = Field(2.0, description="side, or (length, width)")
+    yaw_deg: float = Field(0.0, description="length axis, clockwise from north")
+    color_rgb: RGB = (0.85, 0.06, 0.05)
+    lift_m: float = Field(0.03, ge=0, le=1, description="height of the cloth above the ground (no z-fighting)")
+    grid_n: int = Field(9, ge=2, le=65, description="vertices per side of the draped cloth")
+
+    _rgb = field_validator("color_rgb")(_check_rgb)
+
+    @field_validator("size_m")
+    @classmethod
+    def _size(cls, v):
+        lw = (v, v) if isinstance(v, (int, float)) else v
+        if not (0 < lw[0] <= 100 and 0 < lw[1] <= 100):
+            raise ValueError(f"size_m must be in (0, 100] m, got {v}")
+        return v
+
+    @property
+    def size_lw_m(self) -> tuple[float, float]:
+        v = self.size_m
+        return (float(v), float(v)) if isinstance(v, (int, float)) else (float(v[0]), float(v[1]))
+
+
+ObjectKind = Literal["box", "cylinder", "tarp", "tree", "building"]
+
+# Default colours by kind; tarps and boxes default to reddish: they are the distractors.
+_DEFAULT_COLOR: dict[str, RGB] = {
+    "box": (0.62, 0.16, 0.12),
+    "cylinder": (0.55, 0.30, 0.22),
+    "tarp": (0.72, 0.28, 0.20),
+    "tree": (0.13, 0.27, 0.10),
+    "building": (0.62, 0.58, 0.52),
+}
+
+
+class ObjectConfig(_Strict):
+    """One distractor (box, cylinder, tarp) or occluder (tree, building).
+
+    ``size_m`` is (length, width, height); a cylinder or tree uses length and
+    width as its diameters, a tarp ignores the height.
+    """
+
+    kind: ObjectKind
+    north_m: float
+    east_m: float
+    size_m: tuple[float, float, float] = (2.0, 2.0, 2.0)
+    yaw_deg: float = 0.0
+    color_rgb: Optional[RGB] = None
+
+    @field_validator("color_rgb")
+    @classmethod
+    def _rgb(cls, v):
+        return None if v is None else _check_rgb(v)
+
+    @field_validator("size_m")
+    @classmethod
+    def _size(cls, v):
+        if not all(x > 0 for x in v):
+            raise ValueError(f"size_m must be positive (length, width, height), got {list(v)}")
+        return v
+
+
+class ScatterConfig(_Strict):
+    """``count`` objects of one kind at seeded random places (uniform in a disc or the grid)."""
+
+    kind: ObjectKind
+    count: int = Field(10, ge=0, le=5000)
+    seed: int = Field(0, ge=0)
+    size_m: tuple[float, float, float] = (2.0, 2.0, 2.0)
+    size_jitter: float = Field(0.3, ge=0, lt=1, description="relative uniform jitter of every size")
+    color_rgb: Optional[RGB] = None
+    color_jitter: float = Field(0.08, ge=0, le=0.5)
+    center_ne_m: Optional[tuple[float, float]] = Field(None, description="disc centre (default: the target)")
+    radius_m: Optional[float] = Field(None, gt=0, description="disc radius (default: the whole grid)")
+    keep_clear_m: float = Field(8.0, ge=0, description="no object centre this close to the target")
+
+    @field_validator("color_rgb")
+    @classmethod
+    def _rgb(cls, v):
+        return None if v is None else _check_rgb(v)
+
+
+class SceneConfig(_Strict):
+    name: str = "unnamed"
+    description: str = ""
+    terrain: TerrainConfig = TerrainConfig()
+    target: TargetConfig = TargetConfig()
+    objects: list[ObjectConfig] = []
+    scatter: list[ScatterConfig] = []
+    sun: SunConfig = SunConfig()
+    sky_rgb: RGB = (0.62, 0.74, 0.90)
+
+    _rgb = field_validator("sky_rgb")(_check_rgb)
+
+
+# --- loading ---------------------------------------------------------------------------
+
+
+def _deep_merge(base: dict, over: dict) -> dict:
+    out = copy.deepcopy(base)
+    for k, v in over.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = _deep_merge(out[k], v)
+        else:
+            out[k] = copy.deepcopy(v)
+    return out
+
+
+def resolve_scene_path(path_or_name: Union[str, Path]) -> Path:
+    """A path to an existing file, or a bare name looked up as ``scenes/<name>.yaml``."""
+    p = Path(path_or_name)
+    if p.is_file():
+        return p.resolve()
+    for cand in (SCENE_DIR / p.name, SCENE_DIR / f"{p.name}.yaml"):
+        if p.parent == Path(".") and cand.is_file():
+            return cand
+    known = sorted(q.stem for q in SCENE_DIR.glob("*.yaml"))
+    raise UavlocInputError(f"scene {str(path_or_name)!r} not found: give a YAML path or one of {known}")
+
+
+def _format_validation(err: ValidationError, source: str) -> str:
+    lines = [f"{source}: invalid scene"]
+    for e in err.errors():
+        loc = ".".join(str(x) for x in e["loc"]) or "(top level)"
+        msg = e["msg"]
+        if e["type"] == "extra_forbidden":
+            msg = "unknown key (check the spelling; see sim/scene.py for the schema)"
+        lines.append(f"  {loc}: {msg}")
+    return "\n".join(lines)
+
+
+def load_scene(path_or_name: Union[str, Path], overrides: Optional[dict[str, Any]] = None) -> "Scene":
+    """Read, merge ``overrides`` (nested dict, deep-merged over the file) and validate a scene."""
+    path = resolve_scene_path(path_or_name)
+    try:
+        raw = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as exc:
+        raise UavlocInputError(f"{path}: not valid YAML: {exc}") from exc
+    if not isinstance(raw, dict):
+        raise UavlocInputError(f"{path}: a scene file is a mapping of keys (terrain, target, ...)")
+    if overrides:
+        raw = _deep_merge(raw, overrides)
+    try:
+        cfg = SceneConfig.model_validate(raw)
+    except ValidationError as exc:
+        src = f"{path}" + (" (with overrides)" if overrides else "")
+        raise UavlocInputError(_format_validation(exc, src)) from None
+    return Scene(cfg, base_dir=path.parent, source=path)
+
+
+# --- geometry --------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class MeshData:
+    """A triangle mesh in world NED metres, for the renderer.
+
+    Faces wind counter-clockwise seen from outside (normals out, right-handed).
+    Either ``vertex_rgb`` or ``face_rgb`` (floats 0..1) colours it; ``uv`` and
+    ``texture_rgb`` (H, W, 3 uint8, repeated) add a multiplicative texture.
+    """
+
+    name: str
+    positions_ned_m: np.ndarray  # (V, 3) float32
+    faces: np.ndarray  # (F, 3) uint32
+    vertex_rgb: Optional[np.ndarray] = None  # (V, 3) float32
+    face_rgb: Optional[np.ndarray] = None  # (F, 3) float32
+    uv: Optional[np.ndarray] = None  # (V, 2) float32
+    texture_rgb: Optional[np.ndarray] = None
+
+
+def _spectral_noise(rng: np.random.Generator, shape: tuple[int, int], spacing: tuple[float, float],
+                    amplitude) -> np.ndarray:
+    """Zero-mean, unit-std periodic Gaussian field with radial amplitude spectrum ``amplitude(k)``
+    (k in cycles per metre)."""
+    kn = np.fft.fftfreq(shape[0], d=spacing[0])[:, None]
+    ke = np.fft.fftfreq(shape[1], d=spacing[1])[None, :]
+    k = np.hypot(kn, ke)
+    spec = np.fft.fft2(rng.standard_normal(shape)) * amplitude(k)
+    spec[0, 0] = 0.0
+    f = np.real(np.fft.ifft2(spec))
+    s = f.std()
+    return f / s if s > 0 else f
+
+
+def _procedural_heights(cfg: TerrainConfig, n_n: int, n_e: int, d_n: float, d_e: float) -> np.ndarray:
+    rng = np.random.default_rng(cfg.seed)
+    k0 = 1.0 / cfg.feature_m
+    kmax = 1.0 / (4.0 * max(d_n, d_e))  # nothing finer than ~4 cells: the mesh resolves it
+    # Generate on twice the size and crop, so the FFT's periodicity does not show.
+    f = _spectral_noise(
+        rng, (2 * n_n, 2 * n_e), (d_n, d_e),
+        lambda k: (k * k + k0 * k0) ** (-cfg.roughness / 2.0) * np.exp(-((k / kmax) ** 2)),
+    )[:n_n, :n_e]
+    span = f.max() - f.min()
+    return (f - f.min()) * (cfg.relief_m / span if span > 0 else 0.0)
+
+
+def _read_heightmap(path: Path, scale_m: float) -> np.ndarray:
+    """(rows, cols) map image -> heights (north index ascending, east index ascending)."""
+    if not path.is_file():
+        raise UavlocInputError(f"terrain.file: heightmap {path} not found")
+    if path.suffix.lower() == ".npy":
+        a = np.load(path).astype(float) * scale_m
+    elif path.suffix.lower() == ".png":
+        import cv2
+
+        img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        if img is None:
+            raise UavlocInputError(f"terrain.file: cannot read image {path}")
+        if img.ndim == 3:
+            img = img[..., :3].mean(axis=2)
+        full = 65535.0 if img.dtype == np.uint16 else 255.0
+        a = img.astype(float) / full * scale_m
+    else:
+        raise UavlocInputError(f"terrain.file: {path} must be .npy or .png")
+    if a.ndim != 2 or min(a.shape) < 2 or not np.all(np.isfinite(a)):
+        raise UavlocInputError(f"terrain.file: {path} must be a finite 2-D array at least 2 x 2, got {a.shape}")
+    return a[::-1, :].copy()  # row 0 is the north edge; our index 0 is the south edge
+
+
+class Terrain:
+    """Height grid ``heights_m[i, j]`` at ``north_m[i]``, ``east_m[j]`` (altitudes, m)."""
+
+    def __init__(self, north_m: np.ndarray, east_m: np.ndarray, heights_m: np.ndarray, cfg: TerrainConfig):
+        self.north_m = np.asarray(north_m, float)
+        self.east_m = np.asarray(east_m, float)
+        self.heights_m = np.asarray(heights_m, float)
+        self.config = cfg
+        self.cell_m = (float(self.north_m[1] - self.north_m[0]), float(self.east_m[1] - self.east_m[0]))
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.heights_m.shape
+
+    @property
+    def is_flat(self) -> bool:
+        return bool(np.ptp(self.heights_m) == 0.0)
+
+    @property
+    def bounds_ne_m(self) -> tuple[float, float, float, float]:
+        """(north_min, north_max, east_min, east_max) of the grid."""
+        return (float(self.north_m[0]), float(self.north_m[-1]), float(self.east_m[0]), float(self.east_m[-1]))
+
+    def height_m(self, north_m, east_m) -> np.ndarray:
+        """Altitude of the mesh surface at (north, east), m; any broadcastable shapes.
+
+        Cell (i, j) is split along its diagonal from (i, j) to (i+1, j+1): with
+        u, v the fractional north, east offsets, triangle u >= v interpolates
+        corners (i,j), (i+1,j), (i+1,j+1) and triangle u < v corners (i,j),
+        (i,j+1), (i+1,j+1), the triangles the mesh is built from. Points off the
+        grid take the height of the nearest edge point.
+        """
+        n, e = np.broadcast_arrays(np.asarray(north_m, float), np.asarray(east_m, float))
+        H = self.heights_m
+        fi = (np.clip(n, self.north_m[0], self.north_m[-1]) - self.north_m[0]) / self.cell_m[0]
+        fj = (np.clip(e, self.east_m[0], self.east_m[-1]) - self.east_m[0]) / self.cell_m[1]
+        i = np.clip(np.floor(fi).astype(np.int64), 0, H.shape[0] - 2)
+        j = np.clip(np.floor(fj).astype(np.int64), 0, H.shape[1] - 2)
+        u, v = fi - i, fj - j
+        ha, hb, hc, hd = H[i, j], H[i + 1, j], H[i, j + 1], H[i + 1, j + 1]
+        lower = ha + u * (hb - ha) + v * (hd - hb)  # u >= v
+        upper = ha + v * (hc - ha) + u * (hd - hc)  # u < v
+        return np.where(u >= v, lower, upper)
+
+    def normal_ned(self, north_m, east_m) -> np.ndarray:
+        """Upward unit normal of the mesh triangle under (north, east): (..., 3) NED."""
+        n, e = np.broadcast_arrays(np.asarray(north_m, float), np.asarray(east_m, float))
+        H = self.heights_m
+        fi = (np.clip(n, self.north_m[0], self.north_m[-1]) - self.north_m[0]) / self.cell_m[0]
+        fj = (np.clip(e, self.east_m[0], self.east_m[-1]) - self.east_m[0]) / self.cell_m[1]
+        i = np.clip(np.floor(fi).astype(np.int64), 0, H.shape[0] - 2)
+        j = np.clip(np.floor(fj).astype(np.int64), 0, H.shape[1] - 2)
+        u, v = fi - i, fj - j
+        ha, hb, hc, hd = H[i, j], H[i + 1, j], H[i, j + 1], H[i + 1, j + 1]
+        dh_dn = np.where(u >= v, hb - ha, hd - hc) / self.cell_m[0]
+        dh_de = np.where(u >= v, hd - hb, hc - ha) / self.cell_m[1]
+        nrm = np.stack([-dh_dn, -dh_de, -np.ones_like(dh_dn)], axis=-1)  # up: towards -down
+        return nrm / np.linalg.norm(nrm, axis=-1, keepdims=True)
+
+
+def _grid_faces(n_n: int, n_e: int) -> np.ndarray:
+    """Two triangles per cell, split (i,j)-(i+1,j+1), wound so their normals point up (-down)."""
+    idx = np.arange(n_n * n_e, dtype=np.uint32).reshape(n_n, n_e)
+    a, b = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel()  # b: north of a
+    c, d = idx[:-1, 1:].ravel(), idx[1:, 1:].ravel()  # c: east of a
+    # In NED north x east = down, so (a, d, b) and (a, c, d) have up-pointing normals.
+    return np.concatenate([np.stack([a, d, b], 1), np.stack([a, c, d], 1)]).astype(np.uint32)
+
+
+def _grass_tile(cfg: TextureConfig) -> np.ndarray:
+    """Seamless (periodic) grass texture, (tile_px, tile_px, 3) uint8."""
+    rng = np.random.default_rng(cfg.seed + 7919)
+    n = cfg.tile_px
+    px_m = cfg.tile_m / n
+    shape, sp = (n, n), (px_m, px_m)
+
+    def band(scale_m):  # noise with features about scale_m across
+        return _spectral_noise(rng, shape, sp, lambda k: np.exp(-((k * scale_m) ** 2)))
+
+    clumps = band(1.2)
+    blades = band(0.05)
+    dry = band(3.0)
+    soil_n = band(0.6)
+    base = np.asarray(cfg.color_rgb, float)
+    dark = base * np.array([0.62, 0.70, 0.55])
+    yellow = np.clip(base * np.array([1.55, 1.15, 0.85]), 0, 1)
+    t = 1.0 / (1.0 + np.exp(-1.5 * clumps))  # dark <-> base
+    col = dark[None, None] * (1 - t[..., None]) + base[None, None] * t[..., None]
+    w_dry = np.clip(0.5 * (dry - 0.6), 0, 0.6)[..., None]
+    col = col * (1 - w_dry) + yellow[None, None] * w_dry
+    col = col * (1.0 + 0.16 * np.clip(blades, -2.5, 2.5))[..., None]
+    if cfg.soil_fraction > 0:
+        thr = np.quantile(soil_n, 1.0 - cfg.soil_fraction)
+        w_soil = np.clip((soil_n - thr) / 0.25, 0, 1)[..., None]
+        soil = np.array([0.43, 0.34, 0.24]) * (1.0 + 0.08 * blades)[..., None]
+        col = col * (1 - w_soil) + soil * w_soil
+    return (np.clip(col, 0, 1) * 255.0 + 0.5).astype(np.uint8)
+
+
+def _box(size_lwh, z_from: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Axis box in local (x fwd, y right, z down) coordinates from z_from up to z_from - h."""
+    L, W, Hh = size_lwh
+    x, y = np.array([-L / 2, L / 2]), np.array([-W / 2, W / 2])
+    v = np.array([[x[i], y[j], z_from - Hh * k] for k in (0, 1) for j in (0, 1) for i in (0, 1)])
+    # vertex index = i + 2 j + 4 k; faces wound outward in a right-handed frame.
+    f = np.array([
+        [0, 1, 3], [0, 3, 2],  # bottom (z = z_from, normal +z)
+        [4, 6, 7], [4, 7, 5],  # top
+        [0, 4, 5], [0, 5, 1],  # y = -W/2
+        [2, 3, 7], [2, 7, 6],  # y = +W/2
+        [0, 2, 6], [0, 6, 4],  # x = -L/2
+        [1, 5, 7], [1, 7, 3],  # x = +L/2
+    ])
+    return v, _orient_outward(v, f)
+
+
+def _prism(diam_x: float, diam_y: float, h: float, top_scale: float, z_from: float = 0.0, sides: int = 12):
+    """Cylinder (top_scale 1) or cone (top_scale 0) standing on z = z_from, z down."""
+    a = np.linspace(0, 2 * np.pi, sides, endpoint=False)
+    ring = np.stack([0.5 * diam_x * np.cos(a), 0.5 * diam_y * np.sin(a)], 1)
+    bottom = np.column_stack([ring, np.full(sides, z_from)])
+    top = np.column_stack([ring * max(top_scale, 1e-3), np.full(sides, z_from - h)])
+    v = np.vstack([bottom, top, [[0, 0, z_from], [0, 0, z_from - h]]])
+    cb, ct = 2 * sides, 2 * sides + 1
+    f = []
+    for k in range(sides):
+        k2 = (k + 1) % sides
+        f += [[k, k2, sides + k2], [k, sides + k2, sides + k], [cb, k2, k], [ct, sides + k, sides + k2]]
+    return v, _orient_outward(v, np.array(f))
+
+
+def _orient_outward(v: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """Flip faces of a convex solid whose normal points towards its centroid."""
+    c = v.mean(axis=0)
+    p0, p1, p2 = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+    nrm = np.cross(p1 - p0, p2 - p0)
+    inward = np.einsum("ij,ij->i", nrm, (p0 + p1 + p2) / 3 - c) < 0
+    f = f.copy()
+    f[inward] = f[inward][:, ::-1]
+    return f
+
+
+def _lambert(v: np.ndarray, f: np.ndarray, sun_ned: np.ndarray, ambient: float) -> np.ndarray:
+    p0, p1, p2 = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+    nrm = np.cross(p1 - p0, p2 - p0)
+    nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-12)
+    return ambient + (1 - ambient) * np.clip(nrm @ sun_ned, 0, 1)
+
+
+class Scene:
+    """A validated scene: terrain, target, objects; geometry queries and meshes for rendering."""
+
+    def __init__(self, config: SceneConfig, base_dir: Optional[Path] = None, source: Optional[Path] = None):
+        self.config = config
+        self.name = config.name
+        self.source = source
+        self._base_dir = Path(base_dir) if base_dir is not None else SCENE_DIR
+        self.terrain = self._build_terrain(config.terrain)
+        self.target = self._build_target(config.target)
+        self.objects = self._build_objects()
+
+    # -- terrain --
+    def _build_terrain(self, cfg: TerrainConfig) -> Terrain:
+        if cfg.kind == "heightmap":
+            p = Path(cfg.file)
+            p = p if p.is_absolute() else self._base_dir / p
+            H = _read_heightmap(p, cfg.height_scale_m)
+        else:
+            H = np.zeros((cfg.grid_n, cfg.grid_n))
+        n_n, n_e = H.shape
+        d_n, d_e = cfg.size_m[0] / (n_n - 1), cfg.size_m[1] / (n_e - 1)
+        if cfg.kind == "procedural":
+            H = _procedural_heights(cfg, n_n, n_e, d_n, d_e)
+        north = cfg.center_ne_m[0] - cfg.size_m[0] / 2 + d_n * np.arange(n_n)
+        east = cfg.center_ne_m[1] - cfg.size_m[1] / 2 + d_e * np.arange(n_e)
+        return Terrain(north, east, H + cfg.height_offset_m, cfg)
+
+    def height_m(self, north_m, east_m) -> np.ndarray:
+        """Terrain altitude (m, up) at (north, east), exactly on the rendered mesh."""
+        return self.terrain.height_m(north_m, east_m)
+
+    def ground_down_m(self, north_m, east_m) -> np.ndarray:
+        """NED down coordinate of the ground, -height_m (for geolocate's ``ground_down_m``)."""
+        return -self.terrain.height_m(north_m, east_m)
+
+    @property
+    def sun_ned(self) -> np.ndarray:
+        """(3,) unit vector towards the sun, NED."""
+        az, el = np.radians(self.config.sun.azimuth_deg), np.radians(self.config.sun.elevation_deg)
+        return np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), -np.sin(el)])
+
+    # -- target --
+    def _build_target(self, cfg: TargetConfig) -> "Target":
+        return Target(self, cfg)
+
+    # -- objects --
+    def _build_objects(self) -> list[ObjectConfig]:
+        out = list(self.config.objects)
+        t = self.config.target
+        b = self.terrain.bounds_ne_m
+        for s in self.config.scatter:
+            rng = np.random.default_rng(s.seed)
+            placed: list[ObjectConfig] = []
+            tries = 0
+            while len(placed) < s.count and tries < 50 * max(s.count, 1):
+                tries += 1
+                if s.radius_m is not None:
+                    c = s.center_ne_m if s.center_ne_m is not None else (t.north_m, t.east_m)
+                    r, a = s.radius_m * np.sqrt(rng.random()), 2 * np.pi * rng.random()
+                    n, e = c[0] + r * np.cos(a), c[1] + r * np.sin(a)
+                else:
+                    n, e = rng.uniform(b[0], b[1]), rng.uniform(b[2], b[3])
+                if np.hypot(n - t.north_m, e - t.east_m) < s.keep_clear_m:
+                    continue
+                jit = 1.0 + s.size_jitter * rng.uniform(-1, 1, 3)
+                if s.kind in ("tree", "cylinder"):
+                    jit[1] = jit[0]  # round
+                base = np.asarray(s.color_rgb if s.color_rgb is not None else _DEFAULT_COLOR[s.kind])
+                col = np.clip(base * (1 + s.color_jitter * rng.uniform(-1, 1, 3)), 0, 1)
+                placed.append(
+                    ObjectConfig(
+                        kind=s.kind, north_m=float(n), east_m=float(e),
+                        size_m=tuple(float(x) for x in np.asarray(s.size_m) * jit),
+                        yaw_deg=float(rng.uniform(0, 360)), color_rgb=tuple(float(x) for x in col),
+                    )
+                )
+            out += placed
+        return out
+
+    # -- meshes for the renderer --
+    def terrain_mesh(self, with_skirt: bool = True) -> MeshData:
+        """The terrain grid (and its skirt), coloured and textured as configured."""
+        T = self.terrain
+        tex = T.config.texture
+        N, E = np.meshgrid(T.north_m, T.east_m, indexing="ij")
+        H = T.heights_m
+        faces = _grid_faces(*H.shape)
+        # Per-vertex colour: large-scale patches times baked sun shading.
+        col = np.ones(H.shape + (3,))
+        if tex.kind == "plain":
+            col = col * np.asarray(tex.color_rgb)[None, None]
+        elif tex.patch_variation > 0:
+            rng = np.random.default_rng(tex.seed + 104729)
+            p1 = _spectral_noise(rng, H.shape, T.cell_m, lambda k: np.exp(-((k * tex.patch_scale_m) ** 2)))
+            p2 = _spectral_noise(rng, H.shape, T.cell_m, lambda k: np.exp(-((k * 3 * tex.patch_scale_m) ** 2)))
+            bright = 1.0 - tex.patch_variation * (0.5 + 0.25 * np.clip(p1, -2, 2))
+            tint = 1.0 + 0.5 * tex.patch_variation * np.clip(p2, -2, 2) / 2
+            col = bright[..., None] * np.stack([tint, np.ones_like(tint), 2.0 - tint], -1)
+        if tex.shading:
+            sun = self.sun_ned
+            nrm = self._vertex_normals(H)
+            shade = self.config.sun.ambient + (1 - self.config.sun.ambient) * np.clip(nrm @ sun, 0, 1)
+            col = col * shade[..., None]
+        pos = np.stack([N, E, -H], -1).reshape(-1, 3)
+        col = np.clip(col, 0, 1).reshape(-1, 3)
+        if with_skirt and T.config.skirt_m > 0:
+            pos, faces, col = self._add_skirt(pos, faces, col, T.config.skirt_m)
+        uv = None
+        texture = None
+        if tex.kind == "grass":
+            uv = np.stack([pos[:, 1], pos[:, 0]], 1) / tex.tile_m
+            texture = _grass_tile(tex)
+        return MeshData(
+            "terrain", pos.astype(np.float32), faces.astype(np.uint32), vertex_rgb=col.astype(np.float32),
+            uv=None if uv is None else uv.astype(np.float32), texture_rgb=texture,
+        )
+
+    def _vertex_normals(self, H: np.ndarray) -> np.ndarray:
+        """(n, e, 3) upward unit normals from central differences (for shading only)."""
+        gn, ge = np.gradient(H, *self.terrain.cell_m)
+        nrm = np.stack([-gn, -ge, -np.ones_like(gn)], -1)
+        return nrm / np.linalg.norm(nrm, axis=-1, keepdims=True)
+
+    def _add_skirt(self, pos, faces, col, skirt_m):
+        """Quads from every edge vertex out to skirt_m beyond, at the edge heights (= height_m)."""
+        T = self.terrain
+        n_n, n_e = T.shape
+        idx = np.arange(n_n * n_e).reshape(n_n, n_e)
+        P, F, C = [pos], [faces], [col]
+        nv = pos.shape[0]
+        n0, n1, e0, e1 = T.bounds_ne_m
+        # edge vertex index rows, their outward offset, walking so that (in, next-in, out) winds up
+        edges = [
+            (idx[0, :], np.array([-skirt_m, 0.0])),  # south edge, west -> east
+            (idx[:, -1], np.array([0.0, skirt_m])),  # east edge, south -> north
+            (idx[-1, ::-1], np.array([skirt_m, 0.0])),  # north edge, east -> west
+            (idx[::-1, 0], np.array([0.0, -skirt_m])),  # west edge, north -> south
+        ]
+        for ring, off in edges:
+            inner = pos[ring]
+            outer = inner.copy()
+            outer[:, :2] += off
+            k = len(ring)
+            out_idx = nv + np.arange(k)
+            a, b = ring[:-1], ring[1:]
+            c, d = out_idx[:-1], out_idx[1:]
+            F.append(np.concatenate([np.stack([a, b, d], 1), np.stack([a, d, c], 1)]))
+            P.append(outer)
+            C.append(col[ring])
+            nv += k
+        # Corner squares, at the corner heights.
+        corners = [(idx[0, 0], (-1, -1)), (idx[0, -1], (-1, 1)), (idx[-1, -1], (1, 1)), (idx[-1, 0], (1, -1))]
+        for ci, (sn, se) in corners:
+            p = pos[ci]
+            quad = np.array([p, p, p, p], float)
+            quad[1, 0] += sn * skirt_m
+            quad[2, 0] += sn * skirt_m
+            quad[2, 1] += se * skirt_m
+            quad[3, 1] += se * skirt_m
+            q = nv + np.arange(4)
+            F.append(np.array([[q[0], q[1], q[2]], [q[0], q[2], q[3]]]))
+            P.append(quad)
+            C.append(np.repeat(col[ci][None], 4, 0))
+            nv += 4
+        pos = np.concatenate(P)
+        faces = _fix_up_winding(pos, np.concatenate(F))
+        return pos, faces, np.concatenate(C)
+
+    def object_meshes(self) -> list[MeshData]:
+        """Distractors and occluders as face-coloured meshes with baked sun shading."""
+        out = []
+        sun, amb = self.sun_ned, self.config.sun.ambient
+        for k, o in enumerate(self.objects):
+            base = np.asarray(o.color_rgb if o.color_rgb is not None else _DEFAULT_COLOR[o.kind], float)
+            L, W, Hh = o.size_m
+            parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+            if o.kind == "box":
+                v, f = _box((L, W, Hh))
+                parts.append((v, f, base))
+            elif o.kind == "building":
+                v, f = _box((L, W, Hh))
+                parts.append((v, f, base))
+                vr, fr = _box((L * 1.04, W * 1.04, 0.25), z_from=-Hh)
+                parts.append((vr, fr, np.array([0.45, 0.22, 0.17])))
+            elif o.kind == "cylinder":
+                v, f = _prism(L, W, Hh, 1.0)
+                parts.append((v, f, base))
+            elif o.kind == "tree":
+                trunk_h = 0.3 * Hh
+                v, f = _prism(0.12 * L, 0.12 * W, trunk_h + 0.2, 1.0, sides=6)
+                parts.append((v, f, np.array([0.30, 0.22, 0.14])))
+                v, f = _prism(L, W, Hh - trunk_h, 0.0, z_from=-trunk_h, sides=10)
+                parts.append((v, f, base))
+            elif o.kind == "tarp":
+                out.append(self._draped_quad(f"tarp{k}", o.north_m, o.east_m, (L, W), o.yaw_deg, base, 0.02, 5))
+                continue
+            yaw = np.radians(o.yaw_deg)
+            R = np.array([[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0], [0, 0, 1]])
+            # Sink the base to the lowest ground under the footprint so nothing floats on a slope.
+            r = 0.5 * max(L, W)
+            g = self.terrain.height_m(o.north_m + r * np.array([0, 1, -1, 0, 0]), o.east_m + r * np.array([0, 0, 0, 1, -1]))
+            z0 = -float(g.min())
+            P, Fs, Cs, nv = [], [], [], 0
+            for v, f, c in parts:
+                w = v @ R.T + np.array([o.north_m, o.east_m, z0])
+                tri = w[f]  # unshared vertices: flat colour per face
+                P.append(tri.reshape(-1, 3))
+                Fs.append(nv + np.arange(3 * len(f)).reshape(-1, 3))
+                Cs.append(np.clip(c[None] * _lambert(w, f, sun, amb)[:, None], 0, 1))
+                nv += 3 * len(f)
+            out.append(MeshData(f"{o.kind}{k}", np.concatenate(P).astype(np.float32),
+                                np.concatenate(Fs).astype(np.uint32), face_rgb=np.concatenate(Cs).astype(np.float32)))
+        return out
+
+    def _draped_quad(self, name, north_m, east_m, size_lw, yaw_deg, rgb, lift_m, grid_n) -> MeshData:
+        pos, faces = _draped_grid(self.terrain, north_m, east_m, size_lw, yaw_deg, lift_m, grid_n)
+        col = np.repeat(np.asarray(rgb, np.float32)[None], pos.shape[0], 0)
+        return MeshData(name, pos.astype(np.float32), faces.astype(np.uint32), vertex_rgb=col)
+
+    def target_mesh(self) -> MeshData:
+        t = self.config.target
+        return self._draped_quad("target", t.north_m, t.east_m, t.size_lw_m, t.yaw_deg, t.color_rgb, t.lift_m, t.grid_n)
+
+
+def _fix_up_winding(pos: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Wind every triangle of a height field so that its normal points up (-down)."""
+    p0, p1, p2 = pos[faces[:, 0]], pos[faces[:, 1]], pos[faces[:, 2]]
+    nz = np.cross(p1 - p0, p2 - p0)[:, 2]
+    faces = faces.copy()
+    down = nz > 0
+    faces[down] = faces[down][:, ::-1]
+    return faces
+
+
+def _draped_grid(terrain: Terrain, north_m, east_m, size_lw, yaw_deg, lift_m, grid_n):
+    """A grid_n x grid_n rectangle centred at (north, east), length along yaw, lying on the terrain."""
+    L, W = size_lw
+    s = np.linspace(-0.5, 0.5, grid_n)
+    a, b = np.meshgrid(s * L, s * W, indexing="ij")
+    yaw = np.radians(yaw_deg)
+    n = north_m + a * np.cos(yaw) - b * np.sin(yaw)
+    e = east_m + a * np.sin(yaw) + b * np.cos(yaw)
+    d = -terrain.height_m(n, e) - lift_m
+    pos = np.stack([n, e, d], -1).reshape(-1, 3)
+    faces = _fix_up_winding(pos, _grid_faces(grid_n, grid_n).astype(np.int64))
+    return pos, faces
+
+
+class Target:
+    """The red cloth: ``center_ned_m`` (3,) (on the cloth, ``lift_m`` above the ground),
+    ``size_m`` (length, width), ``yaw_deg``, ``color_rgb``, ``corners_ned_m`` (4, 3)."""
+
+    def __init__(self, scene: Scene, cfg: TargetConfig):
+        self.config = cfg
+        self.size_m = cfg.size_lw_m
+        self.yaw_deg = float(cfg.yaw_deg)
+        self.color_rgb = tuple(float(c) for c in cfg.color_rgb)
+        ground = float(scene.terrain.height_m(cfg.north_m, cfg.east_m))
+        self.ground_down_m = -ground
+        self.center_ned_m = np.array([cfg.north_m, cfg.east_m, -ground - cfg.lift_m])
+        L, W = self.size_m
+        yaw = np.radians(self.yaw_deg)
+        ab = np.array([[L, W], [L, -W], [-L, -W], [-L, W]]) / 2
+        n = cfg.north_m + ab[:, 0] * np.cos(yaw) - ab[:, 1] * np.sin(yaw)
+        e = cfg.east_m + ab[:, 0] * np.sin(yaw) + ab[:, 1] * np.cos(yaw)
+        self.corners_ned_m = np.stack([n, e, -scene.terrain.height_m(n, e) - cfg.lift_m], -1)
+
+    def __repr__(self) -> str:
+        c = self.center_ned_m
+        return f"Target(center_ned_m=[{c[0]:.2f}, {c[1]:.2f}, {c[2]:.2f}], size_m={self.size_m}, yaw_deg={self.yaw_deg})"
