@@ -142,10 +142,19 @@ class MovingAverage:
         """Average over the last full orbit of period ``orbit_period_s`` (s)."""
         return cls(window_s=orbit_period_s)
 
+    _RESUM_EVERY = 1024  # recompute the running sum exactly this often (bounds rounding drift)
+
     def reset(self) -> None:
-        self._z: deque[np.ndarray] = deque(maxlen=self.window)
+        self._z: deque[np.ndarray] = deque()
         self._t: deque[float] = deque()
+        self._sum = np.zeros(2)
+        self._updates = 0
         self._mean: np.ndarray | None = None
+
+    def _pop_oldest(self) -> None:
+        self._sum -= self._z.popleft()
+        if self._t:
+            self._t.popleft()
 
     def update(self, z, t_s: float | None = None) -> np.ndarray | None:
         z = _as_point(z)
@@ -157,13 +166,17 @@ class MovingAverage:
             if self._t and t_s < self._t[-1]:
                 raise ValueError(f"sample times must not decrease: {t_s} after {self._t[-1]}")
             self._t.append(float(t_s))
-            self._z.append(z)
+        self._z.append(z)
+        self._sum += z
+        if self.window_s is not None:
             while self._t[0] <= t_s - self.window_s:  # keep t_s - window_s < t_i <= t_s
-                self._t.popleft()
-                self._z.popleft()
-        else:
-            self._z.append(z)  # the deque's maxlen drops the oldest: (3.16) over the last n
-        self._mean = np.mean(self._z, axis=0)  # (3.16)
+                self._pop_oldest()
+        elif len(self._z) > self.window:  # keep the last n
+            self._pop_oldest()
+        self._updates += 1
+        if self._updates % self._RESUM_EVERY == 0:
+            self._sum = np.sum(self._z, axis=0)
+        self._mean = self._sum / len(self._z)  # (3.16)
         return self.estimate
 
     @property
