@@ -1,0 +1,486 @@
+"""Rerun recording of a run: truth against estimates, on the timeline ``sim_time``.
+
+:class:`Recorder` writes one ``.rrd`` file through its own
+``rr.RecordingStream`` (never the global one) with a default blueprint: the
+3D world, the camera image with the detection, and time-series plots. Every
+``log_*`` method takes ``t_s``, the sim time, set as a duration on the
+timeline ``sim_time``. The wall-clock ``log_time`` timeline is disabled so
+that a seed gives the same recording content.
+
+Entity paths (world is NED, logged with ``ViewCoordinates.FRD``: x north
+"forward", y east "right", z down):
+
+- ``world/terrain`` (static): ground mesh, or a flat quad.
+- ``world/target/truth`` (static): true target point; ``world/target/cloth``
+  (static): the cloth quad, if its corners are given.
+- ``world/uav``: UAV position marker (no transform, so that its children
+  stay in world coordinates); ``world/uav/body``: body pose (Transform3D)
+  with axes and a flying-wing outline; ``world/uav/path``: trail, one
+  segment every ``path_dt_s``, shown over the last ``trail_s`` seconds.
+- ``world/uav/camera``: camera pose (Transform3D, in world coordinates) +
+  Pinhole (RDF axes) + Image every ``image_every_n``-th frame;
+  ``world/uav/camera/detection``: detected pixel (Points2D, empty when none).
+- ``world/estimates/raw``: one point per raw sample, all shown up to the
+  time cursor; ``world/estimates/<filter>``: current filtered estimate.
+- ``world/orbit``: orbit circle (logged only when it changes).
+- ``plots/airspeed_mps``, ``plots/altitude_m``, ``plots/wind/{north,east,down}``,
+  ``plots/gimbal/{az,el}_{cmd,}deg``, ``plots/error_m/raw``,
+  ``plots/error_m/<filter>``, ``plots/lambda_m``.
+- ``events``: TextLog (mode changes).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+TIMELINE = "sim_time"
+
+# Thesis camera axes (x_c up in the image, y_c right, z_c optical axis) from
+# rerun's RDF camera axes (x right, y down, z forward): columns are the RDF
+# axes written in thesis camera coordinates.
+R_THESIS_CAM_FROM_RDF = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+
+_PALETTE = [
+    (31, 119, 180),
+    (255, 127, 14),
+    (44, 160, 44),
+    (148, 103, 189),
+    (140, 86, 75),
+    (227, 119, 194),
+    (23, 190, 207),
+    (188, 189, 34),
+]
+_RAW_COLOR = (127, 127, 127)
+_TRUTH_COLOR = (220, 20, 20)
+_UAV_COLOR = (30, 30, 30)
+
+# Flying-wing outline in body axes (x nose, y right wing, z down), metres (Zagi-sized).
+_WING_VERTICES = np.array([[0.35, 0.0, 0.0], [-0.35, -0.6, 0.0], [-0.2, 0.0, 0.0], [-0.35, 0.6, 0.0], [-0.3, 0.0, -0.15]])
+_WING_TRIANGLES = np.array([[0, 1, 2], [0, 2, 3], [0, 2, 4]], dtype=np.uint32)
+
+
+@dataclass(frozen=True)
+class CameraIntrinsicsPx:
+    """(fx, fy, ox, oy, width, height) in pixels, in the thesis's image convention (x right, y down)."""
+
+    fx: float
+    fy: float
+    ox: float
+    oy: float
+    width: int
+    height: int
+
+
+def _intrinsics_tuple(intrinsics: Any) -> tuple[float, float, float, float, int, int]:
+    """Accept a 6-sequence, a :class:`CameraIntrinsicsPx` or ``localization.geometry.CameraIntrinsics``."""
+    if hasattr(intrinsics, "fx_px"):
+        return (
+            float(intrinsics.fx_px),
+            float(intrinsics.fy_px),
+            float(intrinsics.ox_px),
+            float(intrinsics.oy_px),
+            int(intrinsics.width_px),
+            int(intrinsics.height_px),
+        )
+    if isinstance(intrinsics, CameraIntrinsicsPx):
+        i = intrinsics
+        return (float(i.fx), float(i.fy), float(i.ox), float(i.oy), int(i.width), int(i.height))
+    fx, fy, ox, oy, w, h = intrinsics
+    return (float(fx), float(fy), float(ox), float(oy), int(w), int(h))
+
+
+def default_blueprint(trail_s: float = 120.0) -> rrb.Blueprint:
+    """World 3D view and event log on the left; camera, error plots and telemetry plots on the right."""
+    accumulate = rrb.VisibleTimeRanges(
+        timeline=TIMELINE, start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.cursor_relative()
+    )
+    trail = rrb.VisibleTimeRanges(
+        timeline=TIMELINE,
+        start=rrb.TimeRangeBoundary.cursor_relative(seconds=-float(trail_s)),
+        end=rrb.TimeRangeBoundary.cursor_relative(),
+    )
+    world = rrb.Spatial3DView(
+        origin="world",
+        name="World (NED)",
+        overrides={"world/estimates/raw": accumulate, "world/uav/path": trail},
+    )
+    camera = rrb.Spatial2DView(origin="world/uav/camera", name="Camera")
+    errors = rrb.TimeSeriesView(origin="plots/error_m", name="Localization error (m)")
+    telemetry = rrb.Tabs(
+        rrb.TimeSeriesView(origin="plots/gimbal", name="Gimbal (deg)"),
+        rrb.TimeSeriesView(origin="plots/lambda_m", name="Lambda (m)"),
+        rrb.TimeSeriesView(origin="plots/altitude_m", name="Altitude (m)"),
+        rrb.TimeSeriesView(origin="plots/airspeed_mps", name="Airspeed (m/s)"),
+        rrb.TimeSeriesView(origin="plots/wind", name="Wind (m/s)"),
+    )
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(world, rrb.TextLogView(origin="events", name="Events"), row_shares=[4, 1]),
+            rrb.Vertical(camera, errors, telemetry, row_shares=[3, 2, 2]),
+            column_shares=[3, 2],
+        ),
+        rrb.TimePanel(timeline=TIMELINE),
+        collapse_panels=True,
+    )
+
+
+class Recorder:
+    """Writes a run to ``path`` (.rrd) with a default blueprint; see the module docstring for entities.
+
+    ``image_every_n``: log every n-th camera image passed to :meth:`log_camera`
+    (the pinhole pose and detection are logged every call). ``jpeg_quality``:
+    1-100 to store images as JPEG (via OpenCV), None for raw RGB.
+    ``trail_s``: trail length shown in the 3D view; ``path_dt_s``: trail
+    segment spacing. ``frustum_m``: drawn image-plane distance of the camera.
+    ``uav_scale``: drawing scale of the UAV outline.
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        *,
+        application_id: str = "uavloc",
+        recording_id: str | None = None,
+        image_every_n: int = 1,
+        jpeg_quality: int | None = 80,
+        trail_s: float = 120.0,
+        path_dt_s: float = 0.5,
+        frustum_m: float = 5.0,
+        uav_scale: float = 3.0,
+    ) -> None:
+        if image_every_n < 1:
+            raise ValueError(f"image_every_n must be >= 1, got {image_every_n}")
+        if jpeg_quality is not None and not 1 <= jpeg_quality <= 100:
+            raise ValueError(f"jpeg_quality must be in 1..100 or None, got {jpeg_quality}")
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.image_every_n = int(image_every_n)
+        self.jpeg_quality = jpeg_quality
+        self.path_dt_s = float(path_dt_s)
+        self.frustum_m = float(frustum_m)
+        self.uav_scale = float(uav_scale)
+        self._rec = rr.RecordingStream(application_id, recording_id=recording_id)
+        self._rec.set_log_time_enabled(False)
+        self._rec.save(str(self.path), default_blueprint=default_blueprint(trail_s))
+        self._closed = False
+        self._ground_down_m = 0.0
+        self._last_path_point: tuple[float, np.ndarray] | None = None
+        self._camera_calls = 0
+        self._images_seen = 0
+        self._pinhole: tuple | None = None
+        self._orbit: tuple | None = None
+        self._series_styled: set[str] = set()
+        self._filter_colors: dict[str, tuple[int, int, int]] = {}
+        self._log_static_styles()
+
+    # ------------------------------------------------------------------ plumbing
+
+    def __enter__(self) -> Recorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Flush and finalise the file (footer written); idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        self._rec.flush()
+        self._rec.disconnect()
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def _time(self, t_s: float) -> None:
+        if self._closed:
+            raise RuntimeError(f"Recorder for {self.path} is closed")
+        self._rec.set_time(TIMELINE, duration=float(t_s))
+
+    def _scalar(self, entity: str, value: float, name: str | None = None, color=None) -> None:
+        if entity not in self._series_styled:
+            self._series_styled.add(entity)
+            kw: dict[str, Any] = {"names": name or entity.rsplit("/", 1)[-1]}
+            if color is not None:
+                kw["colors"] = [color]
+            self._rec.log(entity, rr.SeriesLines(**kw), static=True)
+        self._rec.log(entity, rr.Scalars(float(value)))
+
+    def _filter_color(self, name: str) -> tuple[int, int, int]:
+        if name not in self._filter_colors:
+            self._filter_colors[name] = _PALETTE[len(self._filter_colors) % len(_PALETTE)]
+        return self._filter_colors[name]
+
+    def _log_static_styles(self) -> None:
+        rec = self._rec
+        rec.log("world", rr.ViewCoordinates.FRD, static=True)
+        rec.log(
+            "world/uav/body",
+            rr.Mesh3D(
+                vertex_positions=_WING_VERTICES * self.uav_scale,
+                triangle_indices=_WING_TRIANGLES,
+                albedo_factor=(60, 60, 200, 255),
+            ),
+            rr.TransformAxes3D(axis_length=1.0 * self.uav_scale),
+            static=True,
+        )
+
+    # ------------------------------------------------------------------ scene
+
+    def log_static_scene(
+        self,
+        target_truth_ned_m,
+        *,
+        target_corners_ned_m=None,
+        terrain_vertices_ned_m=None,
+        terrain_faces=None,
+        terrain_extent_ne_m: tuple[float, float, float, float] | None = None,
+    ) -> None:
+        """Static truth: target point (3,), cloth corners (4, 3), and the ground.
+
+        Ground: a mesh (vertices (N, 3) NED, faces (M, 3) int) if given, else a
+        flat quad at the target's down over ``terrain_extent_ne_m`` =
+        (north_min, north_max, east_min, east_max), default target +- 150 m.
+        """
+        truth = np.asarray(target_truth_ned_m, dtype=float).reshape(3)
+        self._ground_down_m = float(truth[2])
+        rec = self._rec
+        rec.log("world/target/truth", rr.Points3D([truth], radii=0.6, colors=[_TRUTH_COLOR], labels=["target"]), static=True)
+        if target_corners_ned_m is not None:
+            corners = np.asarray(target_corners_ned_m, dtype=float).reshape(4, 3)
+            rec.log(
+                "world/target/cloth",
+                rr.Mesh3D(vertex_positions=corners, triangle_indices=[[0, 1, 2], [0, 2, 3]], albedo_factor=(230, 20, 20, 255)),
+                static=True,
+            )
+        if terrain_vertices_ned_m is not None:
+            if terrain_faces is None:
+                raise ValueError("terrain_faces (M, 3) is required with terrain_vertices_ned_m")
+            v = np.asarray(terrain_vertices_ned_m, dtype=float).reshape(-1, 3)
+            f = np.asarray(terrain_faces, dtype=np.uint32).reshape(-1, 3)
+            # Shade by height (altitude = -down) so that relief is readable from above.
+            alt = -v[:, 2]
+            span = float(np.ptp(alt)) or 1.0
+            s = ((alt - alt.min()) / span)[:, None]
+            colors = (np.array([70, 120, 50]) * (1 - s) + np.array([150, 130, 90]) * s).astype(np.uint8)
+            rec.log("world/terrain", rr.Mesh3D(vertex_positions=v, triangle_indices=f, vertex_colors=colors), static=True)
+        else:
+            if terrain_extent_ne_m is None:
+                terrain_extent_ne_m = (truth[0] - 150.0, truth[0] + 150.0, truth[1] - 150.0, truth[1] + 150.0)
+            n0, n1, e0, e1 = (float(x) for x in terrain_extent_ne_m)
+            d = self._ground_down_m
+            quad = np.array([[n0, e0, d], [n1, e0, d], [n1, e1, d], [n0, e1, d]])
+            rec.log(
+                "world/terrain",
+                rr.Mesh3D(vertex_positions=quad, triangle_indices=[[0, 1, 2], [0, 2, 3]], albedo_factor=(90, 130, 60, 255)),
+                static=True,
+            )
+
+    # ------------------------------------------------------------------ vehicle
+
+    def log_uav(self, t_s: float, pos_ned_m, R_ned_from_body, airspeed_mps: float, altitude_m: float, wind_ned_mps) -> None:
+        """UAV pose (3,), (3, 3), and its airspeed, altitude and wind (3,) NED plots."""
+        self._time(t_s)
+        rec = self._rec
+        pos = np.asarray(pos_ned_m, dtype=float).reshape(3)
+        R = np.asarray(R_ned_from_body, dtype=float).reshape(3, 3)
+        rec.log("world/uav", rr.Points3D([pos], radii=0.3, colors=[_UAV_COLOR]))
+        rec.log("world/uav/body", rr.Transform3D(translation=pos, mat3x3=R))
+        last = self._last_path_point
+        if last is None:
+            self._last_path_point = (float(t_s), pos)
+        elif float(t_s) - last[0] >= self.path_dt_s:
+            rec.log("world/uav/path", rr.LineStrips3D([np.stack([last[1], pos])], radii=0.15, colors=[(80, 80, 80)]))
+            self._last_path_point = (float(t_s), pos)
+        wind = np.asarray(wind_ned_mps, dtype=float).reshape(3)
+        self._scalar("plots/airspeed_mps", airspeed_mps)
+        self._scalar("plots/altitude_m", altitude_m)
+        for k, name in enumerate(("north", "east", "down")):
+            self._scalar(f"plots/wind/{name}", wind[k], color=_PALETTE[k])
+
+    def log_camera(
+        self,
+        t_s: float,
+        pos_cam_ned_m,
+        R_ned_from_cam_thesis,
+        intrinsics,
+        image_rgb: np.ndarray | None = None,
+        detection_xy=None,
+    ) -> None:
+        """Camera pose (3,), (3, 3) thesis camera -> NED; intrinsics (fx, fy, ox, oy, w, h);
+        optional (H, W, 3) uint8 image; detected pixel (2,) or None."""
+        self._time(t_s)
+        rec = self._rec
+        fx, fy, ox, oy, w, h = _intrinsics_tuple(intrinsics)
+        if self._pinhole != (fx, fy, ox, oy, w, h):
+            self._pinhole = (fx, fy, ox, oy, w, h)
+            rec.log(
+                "world/uav/camera",
+                rr.Pinhole(
+                    image_from_camera=[[fx, 0.0, ox], [0.0, fy, oy], [0.0, 0.0, 1.0]],
+                    resolution=[w, h],
+                    camera_xyz=rr.ViewCoordinates.RDF,
+                    image_plane_distance=self.frustum_m,
+                ),
+                static=True,
+            )
+        R = np.asarray(R_ned_from_cam_thesis, dtype=float).reshape(3, 3) @ R_THESIS_CAM_FROM_RDF
+        rec.log("world/uav/camera", rr.Transform3D(translation=np.asarray(pos_cam_ned_m, dtype=float).reshape(3), mat3x3=R))
+        if image_rgb is not None:
+            if self._images_seen % self.image_every_n == 0:
+                rec.log("world/uav/camera", self._image(image_rgb))
+            self._images_seen += 1
+        if detection_xy is None:
+            rec.log("world/uav/camera/detection", rr.Points2D(np.zeros((0, 2))))
+        else:
+            rec.log(
+                "world/uav/camera/detection",
+                rr.Points2D([np.asarray(detection_xy, dtype=float).reshape(2)], radii=4.0, colors=[(255, 255, 0)]),
+            )
+        self._camera_calls += 1
+
+    def _image(self, image_rgb: np.ndarray):
+        img = np.asarray(image_rgb)
+        if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
+            raise ValueError(f"image_rgb must be (H, W, 3) uint8, got {img.shape} {img.dtype}")
+        if self.jpeg_quality is None:
+            return rr.Image(img, color_model="RGB")
+        ok, buf = cv2.imencode(".jpg", cv2.cvtColor(img, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, int(self.jpeg_quality)])
+        if not ok:
+            raise RuntimeError("OpenCV failed to JPEG-encode the camera image")
+        return rr.EncodedImage(contents=buf.tobytes(), media_type="image/jpeg")
+
+    def log_gimbal(self, t_s: float, commanded_rad, actual_rad) -> None:
+        """Gimbal (azimuth, elevation) commanded and actual, radians (2,); plotted in degrees."""
+        self._time(t_s)
+        cmd = np.degrees(np.asarray(commanded_rad, dtype=float).reshape(2))
+        act = np.degrees(np.asarray(actual_rad, dtype=float).reshape(2))
+        self._scalar("plots/gimbal/az_cmd_deg", cmd[0], color=_PALETTE[0])
+        self._scalar("plots/gimbal/az_deg", act[0], color=_PALETTE[1])
+        self._scalar("plots/gimbal/el_cmd_deg", cmd[1], color=_PALETTE[2])
+        self._scalar("plots/gimbal/el_deg", act[1], color=_PALETTE[3])
+
+    # ------------------------------------------------------------------ estimates
+
+    def log_estimates(
+        self,
+        t_s: float,
+        raw_ned_m,
+        lam_m: float | None,
+        filters: Mapping[str, Any],
+        errors_m: Mapping[str, float],
+    ) -> None:
+        """Raw estimate (3,) NED or None; lambda (m) or None; filters name -> (2,) NE estimate or None;
+        errors_m name -> horizontal error (m), key ``"raw"`` for the raw sample."""
+        self._time(t_s)
+        rec = self._rec
+        if raw_ned_m is not None:
+            raw = np.asarray(raw_ned_m, dtype=float).reshape(3)
+            rec.log("world/estimates/raw", rr.Points3D([raw], radii=0.35, colors=[_RAW_COLOR]))
+        for name, est in filters.items():
+            if est is None:
+                continue
+            ne = np.asarray(est, dtype=float).reshape(-1)
+            point = np.array([ne[0], ne[1], ne[2] if ne.size > 2 else self._ground_down_m])
+            rec.log(f"world/estimates/{name}", rr.Points3D([point], radii=0.8, colors=[self._filter_color(name)], labels=[name]))
+        for name, err in errors_m.items():
+            if err is None or not math.isfinite(float(err)):
+                continue
+            color = _RAW_COLOR if name == "raw" else self._filter_color(name)
+            self._scalar(f"plots/error_m/{name}", err, color=color)
+        if lam_m is not None and math.isfinite(float(lam_m)):
+            self._scalar("plots/lambda_m", lam_m)
+
+    def log_orbit(self, t_s: float, center_ne_m, radius_m: float, altitude_m: float, n_points: int = 73) -> None:
+        """Orbit circle (centre (2,) NE, radius, altitude); logged only when it changed."""
+        c = np.asarray(center_ne_m, dtype=float).reshape(2)
+        key = (float(c[0]), float(c[1]), float(radius_m), float(altitude_m))
+        if key == self._orbit:
+            return
+        self._time(t_s)
+        self._orbit = key
+        a = np.linspace(0.0, 2.0 * np.pi, n_points)
+        strip = np.column_stack([c[0] + radius_m * np.cos(a), c[1] + radius_m * np.sin(a), np.full(n_points, -float(altitude_m))])
+        self._rec.log("world/orbit", rr.LineStrips3D([strip], radii=0.2, colors=[(0, 160, 255)]))
+
+    def log_event(self, t_s: float, text: str, level: str = "INFO") -> None:
+        """A text event (mode change) on the ``events`` log."""
+        self._time(t_s)
+        self._rec.log("events", rr.TextLog(str(text), level=level))
+
+
+# ---------------------------------------------------------------------- reading back
+
+
+def read_recording(path: str | Path, *, static: bool | None = None, by_archetype: bool = False) -> dict[str, int]:
+    """Rows per entity path (without the leading '/') in the recording store of ``path``.
+
+    ``static``: None counts all rows, True only static rows, False only rows
+    on a timeline. ``by_archetype``: key ``"<entity>:<Archetype>"`` (e.g.
+    ``"world/uav/camera:EncodedImage"``), counting the rows that carry that
+    archetype. The recording-properties entity is left out.
+    """
+    import pyarrow.compute as pc
+    from rerun.chunk import RrdReader
+
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"no recording at {p}")
+    counts: dict[str, int] = {}
+    for chunk in RrdReader(p).stream():
+        entity = chunk.entity_path.lstrip("/")
+        if entity.startswith("__properties"):
+            continue
+        if static is not None and chunk.is_static != static:
+            continue
+        if not by_archetype:
+            counts[entity] = counts.get(entity, 0) + chunk.num_rows
+            continue
+        batch = chunk.to_record_batch()
+        present: dict[str, np.ndarray] = {}
+        for name, column in zip(batch.schema.names, batch.columns):
+            if ":" not in name:
+                continue  # row ids and timelines
+            arch = name.split(":", 1)[0]
+            valid = pc.is_valid(column).to_numpy(zero_copy_only=False)
+            present[arch] = present[arch] | valid if arch in present else valid
+        for arch, rows in present.items():
+            key = f"{entity}:{arch}"
+            counts[key] = counts.get(key, 0) + int(rows.sum())
+    return counts
+
+
+def read_series(path: str | Path, entity_path: str):
+    """A logged scalar series as a pandas DataFrame with columns ``t_s`` and ``value``, sorted by time."""
+    import pandas as pd
+    from rerun.chunk import RrdReader
+
+    want = "/" + entity_path.lstrip("/")
+    t_parts: list[np.ndarray] = []
+    v_parts: list[np.ndarray] = []
+    for chunk in RrdReader(Path(path)).stream():
+        if chunk.entity_path != want or chunk.is_static:
+            continue
+        batch = chunk.to_record_batch()
+        names = batch.schema.names
+        scol = next((n for n in names if n.endswith("Scalars:scalars")), None)
+        if scol is None or TIMELINE not in names:
+            continue
+        t_ns = batch.column(TIMELINE).cast("int64").to_numpy(zero_copy_only=False)
+        vals = batch.column(scol).to_pylist()
+        t_parts.append(t_ns * 1e-9)
+        v_parts.append(np.array([v[0] if v else np.nan for v in vals], dtype=float))
+    if not t_parts:
+        return pd.DataFrame({"t_s": np.zeros(0), "value": np.zeros(0)})
+    df = pd.DataFrame({"t_s": np.concatenate(t_parts), "value": np.concatenate(v_parts)})
+    return df.sort_values("t_s", kind="stable").reset_index(drop=True)
