@@ -234,3 +234,19 @@ def test_project_flags_points_behind_the_camera():
     np.testing.assert_array_equal(p.in_front, [True, False])
     assert np.isnan(p.pixel_xy[1]).all() and not p.in_image[1]
     np.testing.assert_allclose(p.pixel_xy[0], [320, 240], atol=1e-12)
+
+
+def test_project_agrees_with_opencv_after_the_documented_axis_change():
+    # docs/frames.md: x_cv = y_c, y_cv = -x_c, z_cv = z_c; then C = K R_c^cv with OpenCV's K.
+    cv2 = pytest.importorskip("cv2")
+    rng = np.random.default_rng(4)
+    pos, att, gim = np.array([3.0, -4.0, -70.0]), np.deg2rad([12.0, -4.0, 33.0]), np.deg2rad([80.0, 40.0])
+    R_c_cv = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    k = CameraIntrinsics(fx_px=510.0, fy_px=490.0, ox_px=318.0, oy_px=243.0)
+    K = np.array([[k.fx_px, 0, k.ox_px], [0, k.fy_px, k.oy_px], [0, 0, 1.0]])
+    np.testing.assert_allclose(K @ R_c_cv, k.C, atol=0)
+    R_I_cv = R_c_cv @ R_cam_from_ned(att, gim)[0]
+    tvec = -R_I_cv @ pos
+    tgt = geolocate(rng.uniform([0, 0], [640, 480], (50, 2)), pos, att, gim, intrinsics=k).target_ned_m
+    pix_cv, _ = cv2.projectPoints(tgt, cv2.Rodrigues(R_I_cv)[0], tvec, K, np.zeros(5))
+    np.testing.assert_allclose(project(tgt, pos, att, gim, intrinsics=k).pixel_xy, pix_cv[:, 0], atol=1e-6)
