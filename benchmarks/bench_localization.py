@@ -35,11 +35,14 @@ def _best_of(fn, repeats: int) -> float:
 def run() -> list[tuple[str, float, str]]:
     rows: list[tuple[str, float, str]] = []
     args = _batch(BATCH)
-    rows.append(("geolocate, batch of 1e6", BATCH / _best_of(lambda: geolocate(*args), 3), "samples/s"))
-    rows.append(("geolocate_htm (literal 4x4 chain), batch of 1e6", BATCH / _best_of(lambda: geolocate_htm(*args), 1), "samples/s"))
+    rate = BATCH / _best_of(lambda: geolocate(*args), 3)
+    rows.append(("geolocate, batch of 1e6", rate, "samples/s"))
+    rate_htm = BATCH / _best_of(lambda: geolocate_htm(*args), 1)
+    rows.append(("geolocate_htm (literal 4x4 chain), batch of 1e6", rate_htm, "samples/s"))
     one = tuple(a[:1] for a in args)
     n_single = 2_000
-    rows.append(("geolocate, one sample per call", _best_of(lambda: [geolocate(*one) for _ in range(n_single)], 2) / n_single * 1e6, "us/call"))
+    per_call = _best_of(lambda: [geolocate(*one) for _ in range(n_single)], 2) / n_single
+    rows.append(("geolocate, one sample per call", per_call * 1e6, "us/call"))
 
     z = np.random.default_rng(1).normal([5.0, 50.0], 10.0, (FILTER_UPDATES, 2))
     t = np.arange(FILTER_UPDATES) * 0.2  # 5 Hz images, as in the thesis
@@ -59,7 +62,8 @@ def run() -> list[tuple[str, float, str]]:
                 f.update(z[k], t_s=t[k])
 
         label = name + "".join(f" {k}={v:g}" for k, v in params.items())
-        rows.append((f"{label}: update, mean of {FILTER_UPDATES}", _best_of(feed, 2) / FILTER_UPDATES * 1e6, "us/update"))
+        per_update = _best_of(feed, 2) / FILTER_UPDATES
+        rows.append((f"{label}: update, mean of {FILTER_UPDATES}", per_update * 1e6, "us/update"))
 
     rows.append(("sensitivity study (partials + 1e5-draw Monte Carlo)", _best_of(run_study, 1), "s/study"))
     return rows

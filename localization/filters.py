@@ -281,7 +281,10 @@ class RecursiveLeastSquares:
     def covariance(self) -> np.ndarray | None:
         if self.n < 2:
             return None
-        var = [float(np.sum((ax.b_N - ax.A_N[:, 0] * ax.X) ** 2)) / (ax.N - 1) * float(ax.P_N[0, 0]) for ax in self.axes]
+        var = []
+        for ax in self.axes:
+            s2 = float(np.sum((ax.b_N - ax.A_N[:, 0] * ax.X) ** 2)) / (ax.N - 1)  # residual variance
+            var.append(s2 * float(ax.P_N[0, 0]))
         return np.diag(var)
 
 

@@ -202,7 +202,10 @@ def nominal_target(nominal: Nominal = Nominal()) -> tuple[np.ndarray, float]:
     status = RayStatus(int(g.status[0]))
     if status != RayStatus.OK:
         why = {
-            RayStatus.SKY: "the line of sight points at or above the horizon (increase gimbal_el_deg to look further down, or change the attitude)",
+            RayStatus.SKY: (
+                "the line of sight points at or above the horizon "
+                "(increase gimbal_el_deg to look further down, or change the attitude)"
+            ),
             RayStatus.BELOW_GROUND: "the camera is at or below the ground (altitude_m must be > 0)",
             RayStatus.NON_FINITE: "an input is not finite",
         }[status]
@@ -216,7 +219,9 @@ def _errors(values: np.ndarray, nominal: Nominal, p0: np.ndarray) -> tuple[np.nd
     return g.target_ned_m[:, :2] - p0, g.valid
 
 
-def partials(nominal: Nominal = Nominal(), uncertainty: Uncertainty = Uncertainty(), n_grid: int = 101) -> tuple[Partial, ...]:
+def partials(
+    nominal: Nominal = Nominal(), uncertainty: Uncertainty = Uncertainty(), n_grid: int = 101
+) -> tuple[Partial, ...]:
     """Slope-method and sequential-perturbation partials of every source (Table 4.3)."""
     if n_grid < 3 or n_grid % 2 == 0:
         raise ValueError(f"n_grid must be odd and >= 3 (it includes 0 and +-U), got {n_grid}")

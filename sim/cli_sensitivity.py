@@ -8,7 +8,9 @@ import sys
 
 from sim.errors import UavlocInputError
 
-NOMINAL_HELP = "gimbal_az_deg, gimbal_el_deg, roll_deg, pitch_deg, yaw_deg, north_m, east_m, altitude_m, pixel_x, pixel_y, focal_px"
+NOMINAL_HELP = (
+    "gimbal_az_deg, gimbal_el_deg, roll_deg, pitch_deg, yaw_deg, north_m, east_m, altitude_m, pixel_x, pixel_y, focal_px"
+)
 
 
 def add_parser(sub) -> None:
@@ -117,8 +119,8 @@ def render(study) -> None:
         t.add_row(p.name, f"{s.thesis_slope:.2f}", f"{p.slope:.3f}", f"{s.thesis_sp:.2f}", f"{p.sp:.3f}", p.unit,
                   f"{p.uncertainty:g}", f"{100 * mc.shares[p.name]:.1f}%")  # fmt: skip
     t.add_section()
-    t.add_row("Gamma (m)", f"{THESIS_GAMMA_M['slope']:.1f}", f"{study.gamma_slope_m:.2f}", f"{THESIS_GAMMA_M['sp']:.1f}",
-              f"{study.gamma_sp_m:.2f}", "m", "", "")  # fmt: skip
+    t.add_row("Gamma (m)", f"{THESIS_GAMMA_M['slope']:.1f}", f"{study.gamma_slope_m:.2f}",
+              f"{THESIS_GAMMA_M['sp']:.1f}", f"{study.gamma_sp_m:.2f}", "m", "", "")  # fmt: skip
     con = Console()
     if not con.is_terminal:
         con = Console(width=100)  # pipes and captured output: no wrapping at 80 columns
