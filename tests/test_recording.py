@@ -1,0 +1,279 @@
+"""Rerun recording: write a short synthetic run, read it back, verify it with the rerun CLI."""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import rerun as rr
+from rerun.chunk import RrdReader
+
+from localization.geometry import CameraIntrinsics, R_body_from_vehicle, R_cam_from_ned, look_at_gimbal, project
+from sim import cli, cli_view
+from sim.recording import Recorder, read_recording, read_series
+
+RERUN = Path(sys.executable).parent / "rerun"
+N_TICKS = 40
+DT_S = 0.2
+FILTERS = ("true_average", "moving_average", "rls", "kalman")
+TARGET_NED = np.array([30.0, -20.0, 0.0])
+INTR = CameraIntrinsics()
+
+
+def _fake_run(path: Path, *, image_every_n: int = 3, jpeg_quality: int | None = 80, seed: int = 0) -> dict:
+    """Log a fake run and return what was logged, counted independently of the recorder."""
+    rng = np.random.default_rng(seed)
+    logged = {
+        "frames": 0,
+        "images": 0,
+        "raw": 0,
+        "filters": {f: 0 for f in FILTERS},
+        "errors": {f: [] for f in ("raw",) + FILTERS},
+        "orbits": 0,
+        "events": 0,
+        "t": [],
+    }
+    last_orbit = None
+    with Recorder(path, image_every_n=image_every_n, jpeg_quality=jpeg_quality, recording_id="test", path_dt_s=0.5) as rec:
+        rec.log_static_scene(TARGET_NED, target_corners_ned_m=TARGET_NED + np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]]))
+        rec.log_event(0.0, "SEARCH")
+        logged["events"] += 1
+        images_passed = 0
+        for k in range(N_TICKS):
+            t = k * DT_S
+            logged["t"].append(t)
+            a = 0.26 * t
+            pos = np.array([50.0 * np.cos(a), 50.0 * np.sin(a), -60.0])
+            att = np.array([0.35, 0.05, a + np.pi / 2])
+            R_nb = R_body_from_vehicle(*att)[0].T
+            rec.log_uav(t, pos, R_nb, 13.0 + 0.1 * k, 60.0 - 0.01 * k, (2.0, -1.0, 0.0))
+            gim = np.array([1.4, 0.6])
+            rec.log_gimbal(t, gim, gim + 0.01)
+            if k % 2 == 0:  # camera at half the tick rate
+                img = rng.integers(0, 256, (INTR.height_px, INTR.width_px, 3), dtype=np.uint8) if k % 4 == 0 else None
+                if img is not None:
+                    if images_passed % image_every_n == 0:
+                        logged["images"] += 1
+                    images_passed += 1
+                det = None if k % 6 == 0 else (320.0 + k, 240.0 - k)
+                R_nc = R_cam_from_ned(att, gim)[0].T
+                rec.log_camera(t, pos, R_nc, INTR, img, det)
+                logged["frames"] += 1
+            if k >= 5:
+                raw = TARGET_NED + np.append(rng.normal(0, 5, 2), 0.0)
+                rec_filters = {f: (raw[:2] if (f != "moving_average" or k >= 10) else None) for f in FILTERS}
+                errors = {"raw": float(np.hypot(*(raw - TARGET_NED)[:2]))}
+                for f in FILTERS:
+                    errors[f] = np.nan if rec_filters[f] is None else 0.1 * k + FILTERS.index(f)
+                rec.log_estimates(t, raw, 75.0 + k, rec_filters, errors)
+                logged["raw"] += 1
+                for f in FILTERS:
+                    logged["filters"][f] += rec_filters[f] is not None
+                for name, e in errors.items():
+                    if np.isfinite(e):
+                        logged["errors"][name].append((t, e))
+            center = (0.0, 0.0) if k < 20 else (3.0, -2.0) if k < 30 else (4.0, -2.5)
+            rec.log_orbit(t, center, 50.0, 60.0)
+            if center != last_orbit:
+                logged["orbits"] += 1
+                last_orbit = center
+            if k in (10, 30):
+                rec.log_event(t, "ORBIT" if k == 10 else "RECENTER", level="WARN" if k == 30 else "INFO")
+                logged["events"] += 1
+    return logged
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory):
+    path = tmp_path_factory.mktemp("rec") / "recording.rrd"
+    return path, _fake_run(path)
+
+
+def test_entities_and_row_counts_match_what_was_logged(recording):
+    path, L = recording
+    got = read_recording(path, static=False, by_archetype=True)
+    n = N_TICKS
+    n_segments = sum(1 for _ in range(0, n, 3)) - 1  # one segment per 0.5 s at 0.2 s ticks: ticks 0, 3, 6, ...
+    expected = {
+        "world/uav:Points3D": n,
+        "world/uav/body:Transform3D": n,
+        "world/uav/path:LineStrips3D": n_segments,
+        "world/uav/camera:Transform3D": L["frames"],
+        "world/uav/camera:EncodedImage": L["images"],
+        "world/uav/camera/detection:Points2D": L["frames"],
+        "world/estimates/raw:Points3D": L["raw"],
+        "world/orbit:LineStrips3D": L["orbits"],
+        "events:TextLog": L["events"],
+        "plots/airspeed_mps:Scalars": n,
+        "plots/altitude_m:Scalars": n,
+        "plots/lambda_m:Scalars": L["raw"],
+    }
+    for axis in ("north", "east", "down"):
+        expected[f"plots/wind/{axis}:Scalars"] = n
+    for s in ("az_cmd_deg", "az_deg", "el_cmd_deg", "el_deg"):
+        expected[f"plots/gimbal/{s}:Scalars"] = n
+    for f in FILTERS:
+        expected[f"world/estimates/{f}:Points3D"] = L["filters"][f]
+    for name, rows in L["errors"].items():
+        expected[f"plots/error_m/{name}:Scalars"] = len(rows)
+    assert got == expected
+    assert L["images"] == 4 and L["orbits"] == 3 and L["filters"]["moving_average"] < L["filters"]["kalman"]
+
+    static = read_recording(path, static=True, by_archetype=True)
+    for key in ("world:ViewCoordinates", "world/target/truth:Points3D", "world/target/cloth:Mesh3D", "world/terrain:Mesh3D", "world/uav/camera:Pinhole"):
+        assert static[key] == 1
+    # The issue's entity list, plain entity paths.
+    entities = set(read_recording(path))
+    required = {"world/uav", "world/uav/camera", "world/target/truth", "world/estimates/raw", "world/orbit", "events"}
+    required |= {f"world/estimates/{f}" for f in FILTERS}
+    assert required <= entities
+
+
+def test_time_series_values_round_trip(recording):
+    path, L = recording
+    for name in ("raw", "kalman", "moving_average"):
+        df = read_series(path, f"plots/error_m/{name}")
+        t, e = np.array(L["errors"][name]).T
+        np.testing.assert_allclose(df["t_s"].to_numpy(), t, atol=1e-9)
+        np.testing.assert_allclose(df["value"].to_numpy(), e)
+    df = read_series(path, "plots/gimbal/el_deg")
+    np.testing.assert_allclose(df["value"].to_numpy(), np.degrees(0.61))
+    np.testing.assert_allclose(df["t_s"].to_numpy(), L["t"], atol=1e-9)
+
+
+def test_rerun_rrd_verify_passes(recording):
+    path, _ = recording
+    proc = subprocess.run([str(RERUN), "rrd", "verify", str(path)], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+
+
+def test_file_has_a_default_blueprint(recording):
+    path, _ = recording
+    reader = RrdReader(path)
+    assert len(reader.recordings()) == 1
+    assert len(reader.blueprints()) == 1
+
+
+def _column(path: Path, entity: str, column: str, static: bool) -> list:
+    rows = []
+    for chunk in RrdReader(path).stream():
+        if chunk.entity_path == entity and chunk.is_static == static:
+            batch = chunk.to_record_batch()
+            if column in batch.schema.names:
+                rows += batch.column(column).to_pylist()
+    return rows
+
+
+def test_logged_pinhole_projects_the_target_where_the_thesis_model_does(tmp_path):
+    """Transform3D + Pinhole (RDF) as stored must reproduce geometry.project (thesis eq. 3.1)."""
+    path = tmp_path / "cam.rrd"
+    pos = np.array([10.0, -40.0, -60.0])
+    att = np.array([0.3, 0.08, 0.9])
+    target = np.array([35.0, -18.0, 0.0])
+    gim = look_at_gimbal(target, pos, att)[0] + [0.25, -0.2]  # target off-centre on both axes, in the image
+    with Recorder(path) as rec:
+        rec.log_camera(0.0, pos, R_cam_from_ned(att, gim)[0].T, INTR, None, None)
+    # Mat3x3 is stored column-major (rerun's Mat3x3 datatype).
+    R = np.array(_column(path, "/world/uav/camera", "Transform3D:mat3x3", False)[0][0]).reshape(3, 3).T
+    t = np.array(_column(path, "/world/uav/camera", "Transform3D:translation", False)[0][0])
+    K = np.array(_column(path, "/world/uav/camera", "Pinhole:image_from_camera", True)[0][0]).reshape(3, 3).T
+    xyz = _column(path, "/world/uav/camera", "Pinhole:camera_xyz", True)[0][0]
+    assert list(xyz) == list(rr.ViewCoordinates.RDF.as_arrow_array().to_pylist()[0])
+    p_cam = R.T @ (target - t)  # world -> camera (RDF)
+    uvw = K @ p_cam
+    expected = project(target, pos, att, gim, INTR)
+    assert expected.in_image[0]
+    assert np.all(np.abs(expected.pixel_xy[0] - [INTR.ox_px, INTR.oy_px]) > 30.0)  # catches axis swaps and flips
+    np.testing.assert_allclose(uvw[:2] / uvw[2], expected.pixel_xy[0], atol=1e-9)
+    np.testing.assert_allclose(t, pos)
+
+
+@pytest.mark.parametrize("jpeg_quality", [None, 90])
+def test_images_round_trip_in_rgb_order(tmp_path, jpeg_quality):
+    path = tmp_path / "img.rrd"
+    img = np.zeros((48, 64, 3), np.uint8)
+    img[:, :20] = (220, 30, 20)  # red
+    img[:, 20:40] = (20, 200, 40)  # green
+    img[:, 40:] = (30, 40, 210)  # blue
+    with Recorder(path, jpeg_quality=jpeg_quality) as rec:
+        rec.log_camera(0.0, np.zeros(3), np.eye(3), (50, 50, 32, 24, 64, 48), img, None)
+    if jpeg_quality is None:
+        counts = read_recording(path, by_archetype=True)
+        assert counts["world/uav/camera:Image"] == 1 and "world/uav/camera:EncodedImage" not in counts
+        buf = np.array(_column(path, "/world/uav/camera", "Image:buffer", False)[0][0], np.uint8)
+        np.testing.assert_array_equal(buf.reshape(img.shape), img)
+    else:
+        blob = np.array(_column(path, "/world/uav/camera", "EncodedImage:blob", False)[0][0], np.uint8)
+        decoded = cv2.cvtColor(cv2.imdecode(blob, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+        assert np.abs(decoded.astype(int) - img).mean() < 4.0
+
+
+def test_recorder_uses_its_own_stream_and_refuses_logging_after_close(tmp_path):
+    before = rr.get_global_data_recording()
+    rec = Recorder(tmp_path / "x.rrd")
+    assert rr.get_global_data_recording() is before
+    rec.log_event(0.0, "hello")
+    rec.close()
+    rec.close()  # idempotent
+    assert rec.closed
+    with pytest.raises(RuntimeError, match="closed"):
+        rec.log_event(1.0, "late")
+    assert read_recording(tmp_path / "x.rrd") == {"events": 1, "world": 1, "world/uav/body": 1}
+
+
+def test_same_inputs_give_identical_recordings(tmp_path):
+    a, b, c = tmp_path / "a.rrd", tmp_path / "b.rrd", tmp_path / "c.rrd"
+    _fake_run(a, seed=1)
+    _fake_run(b, seed=1)
+    _fake_run(c, seed=2)
+    same = subprocess.run([str(RERUN), "rrd", "compare", str(a), str(b)], capture_output=True, timeout=120)
+    diff = subprocess.run([str(RERUN), "rrd", "compare", str(a), str(c)], capture_output=True, timeout=120)
+    assert same.returncode == 0, same.stderr
+    assert diff.returncode != 0
+
+
+def test_bad_arguments_raise(tmp_path):
+    with pytest.raises(ValueError, match="image_every_n"):
+        Recorder(tmp_path / "a.rrd", image_every_n=0)
+    with pytest.raises(ValueError, match="jpeg_quality"):
+        Recorder(tmp_path / "b.rrd", jpeg_quality=0)
+    with Recorder(tmp_path / "c.rrd") as rec:
+        with pytest.raises(ValueError, match="uint8"):
+            rec.log_camera(0.0, np.zeros(3), np.eye(3), INTR, np.zeros((4, 4, 3), np.float32), None)
+    with pytest.raises(FileNotFoundError):
+        read_recording(tmp_path / "missing.rrd")
+
+
+# ---------------------------------------------------------------------- uavloc view
+
+
+def test_view_missing_path_exits_2(tmp_path, capsys):
+    missing = tmp_path / "nope"
+    assert cli.main(["view", str(missing)]) == 2
+    assert "nope" in capsys.readouterr().err
+
+
+def test_view_directory_without_recording_exits_2(tmp_path, capsys):
+    assert cli.main(["view", str(tmp_path)]) == 2
+    assert "recording.rrd" in capsys.readouterr().err
+
+
+def test_view_dry_run_prints_the_viewer_command(recording, capsys):
+    path, _ = recording
+    assert cli.main(["view", "--dry-run", str(path.parent)]) == 0
+    out = capsys.readouterr().out.strip()
+    assert out == f"{RERUN} {path}"
+
+
+def test_view_spawns_rerun_on_the_file(recording):
+    path, _ = recording
+    calls = []
+    rc = cli_view.run(argparse.Namespace(path=str(path), dry_run=False), spawn=lambda cmd: calls.append(cmd) or 0)
+    assert rc == 0
+    assert calls == [[str(RERUN), str(path)]]
+    assert RERUN.is_file()
