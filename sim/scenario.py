@@ -128,7 +128,7 @@ class Telemetry(_Strict):
 class ImageEffects(_Strict):
     noise_sigma: float = Field(0.0, ge=0, description="additive Gaussian, 0-255 scale")
     gain: float = Field(1.0, gt=0)
-    blur_px: float = Field(0.0, ge=0)
+    blur_sigma_px: float = Field(0.0, ge=0)
 
 
 class Camera(_Strict):
@@ -154,8 +154,8 @@ class Gimbal(_Strict):
 
 
 class Detector(_Strict):
-    min_area_px: float = Field(4.0, ge=0)
-    max_area_px: float = Field(60000.0, gt=0)
+    min_area_px: int = Field(12, ge=1, description="smallest accepted red blob")
+    max_area_px: int = Field(60000, gt=1)
 
 
 class Tracker(_Strict):
