@@ -342,6 +342,11 @@ class CameraRenderer:
             self._ps.remove_node(node)
         return color, (float(center_ne_m[0]), float(center_ne_m[1]), extent_m / size_px)
 
+    def set_effects(self, effects: ImageEffects) -> None:
+        """Replace the image effects; the noise generator restarts from ``effects.seed``."""
+        self.effects = effects
+        self._rng = np.random.default_rng(effects.seed)
+
     def _apply_effects(self, img: np.ndarray) -> np.ndarray:
         e = self.effects
         if not e.active:
