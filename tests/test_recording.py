@@ -25,7 +25,7 @@ TARGET_NED = np.array([30.0, -20.0, 0.0])
 INTR = CameraIntrinsics()
 
 
-def _fake_run(path: Path, *, image_every_n: int = 3, jpeg_quality: int | None = 80, seed: int = 0) -> dict:
+def _fake_run(path: Path, *, image_every_n: int = 3, jpeg_quality: int | None = 80, seed: int = 0, batch_rows: int = 500) -> dict:
     """Log a fake run and return what was logged, counted independently of the recorder."""
     rng = np.random.default_rng(seed)
     logged = {
@@ -39,7 +39,9 @@ def _fake_run(path: Path, *, image_every_n: int = 3, jpeg_quality: int | None = 
         "t": [],
     }
     last_orbit = None
-    with Recorder(path, image_every_n=image_every_n, jpeg_quality=jpeg_quality, recording_id="test", path_dt_s=0.5) as rec:
+    with Recorder(
+        path, image_every_n=image_every_n, jpeg_quality=jpeg_quality, recording_id="test", path_dt_s=0.5, batch_rows=batch_rows
+    ) as rec:
         rec.log_static_scene(TARGET_NED, target_corners_ned_m=TARGET_NED + np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]]))
         rec.log_event(0.0, "SEARCH")
         logged["events"] += 1
@@ -144,6 +146,16 @@ def test_time_series_values_round_trip(recording):
     df = read_series(path, "plots/gimbal/el_deg")
     np.testing.assert_allclose(df["value"].to_numpy(), np.degrees(0.61))
     np.testing.assert_allclose(df["t_s"].to_numpy(), L["t"], atol=1e-9)
+
+
+def test_batching_changes_chunks_not_content(recording, tmp_path):
+    path, _ = recording
+    small = tmp_path / "small_batches.rrd"
+    _fake_run(small, batch_rows=7)  # 40 ticks: several partial batches per entity
+    assert read_recording(small, by_archetype=True) == read_recording(path, by_archetype=True)
+    for entity in ("plots/error_m/kalman", "plots/airspeed_mps"):
+        a, b = read_series(small, entity), read_series(path, entity)
+        np.testing.assert_array_equal(a.to_numpy(), b.to_numpy())
 
 
 def test_rerun_rrd_verify_passes(recording):
