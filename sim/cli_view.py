@@ -26,7 +26,9 @@ def resolve_recording(target: str | Path) -> Path:
         if len(found) == 1:
             return found[0]
         if not found:
-            raise UavlocInputError(f"{p}: no {RECORDING_NAME} (nor any .rrd) in this directory; pass a run directory written by `uavloc run`")
+            raise UavlocInputError(
+                f"{p}: no {RECORDING_NAME} (nor any .rrd) in this directory; pass a run directory written by `uavloc run`"
+            )
         names = ", ".join(f.name for f in found)
         raise UavlocInputError(f"{p}: several recordings ({names}); pass one of them explicitly")
     if p.is_file():
@@ -45,7 +47,9 @@ def rerun_executable() -> Path:
     found = shutil.which("rerun")
     if found:
         return Path(found)
-    raise UavlocInputError(f"the rerun viewer was not found next to {sys.executable} nor on PATH; install rerun-sdk in this environment")
+    raise UavlocInputError(
+        f"the rerun viewer was not found next to {sys.executable} nor on PATH; install rerun-sdk in this environment"
+    )
 
 
 def viewer_command(target: str | Path) -> list[str]:

@@ -314,8 +314,8 @@ class Recorder:
     def log_static_scene(
         self,
         target_truth_ned_m,
-        *,
         target_corners_ned_m=None,
+        *,
         terrain_vertices_ned_m=None,
         terrain_faces=None,
         terrain_extent_ne_m: tuple[float, float, float, float] | None = None,

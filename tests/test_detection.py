@@ -225,7 +225,7 @@ def test_thin_red_line_rejected_by_shape_limits(angle_deg):
     n = np.array([-d[1], d[0]])
     c = np.array([320.0, 240.0])
     half_len, half_width = 80.3, 2.6  # ends not on pixel boundaries: no half-covered ties
-    P = np.array([c - half_len * d - half_width * n, c + half_len * d - half_width * n, c + half_len * d + half_width * n, c - half_len * d + half_width * n])
+    P = np.array([c + sl * half_len * d + sw * half_width * n for sl, sw in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
     img = to_u8(paint(img, P, RED))
     assert (red_mask(img) > 0).sum() > 500  # the line is red and thick enough to survive the opening
     assert detect_target(img) is None

@@ -42,7 +42,7 @@ def _fake_run(path: Path, *, image_every_n: int = 3, jpeg_quality: int | None = 
     with Recorder(
         path, image_every_n=image_every_n, jpeg_quality=jpeg_quality, recording_id="test", path_dt_s=0.5, batch_rows=batch_rows
     ) as rec:
-        rec.log_static_scene(TARGET_NED, target_corners_ned_m=TARGET_NED + np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]]))
+        rec.log_static_scene(TARGET_NED, TARGET_NED + np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]]))
         rec.log_event(0.0, "SEARCH")
         logged["events"] += 1
         images_passed = 0
@@ -127,7 +127,13 @@ def test_entities_and_row_counts_match_what_was_logged(recording):
     assert L["images"] == 4 and L["orbits"] == 3 and L["filters"]["moving_average"] < L["filters"]["kalman"]
 
     static = read_recording(path, static=True, by_archetype=True)
-    for key in ("world:ViewCoordinates", "world/target/truth:Points3D", "world/target/cloth:Mesh3D", "world/terrain:Mesh3D", "world/uav/camera:Pinhole"):
+    for key in (
+        "world:ViewCoordinates",
+        "world/target/truth:Points3D",
+        "world/target/cloth:Mesh3D",
+        "world/terrain:Mesh3D",
+        "world/uav/camera:Pinhole",
+    ):
         assert static[key] == 1
     # The entity list, plain entity paths.
     entities = set(read_recording(path))
