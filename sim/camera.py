@@ -227,11 +227,26 @@ def _primitive(m: MeshData, lit: bool) -> pyrender.Primitive:
     )
 
 
+def _merge_face_coloured(name: str, meshes: list[MeshData]) -> MeshData:
+    """Untextured meshes -> one mesh with unshared vertices and per-face colours."""
+    pos, rgb = [], []
+    for m in meshes:
+        pos.append(m.positions_ned_m[m.faces.ravel()])
+        rgb.append(m.face_rgb if m.face_rgb is not None else m.vertex_rgb[m.faces].mean(axis=1))
+    p = np.concatenate(pos).astype(np.float32)
+    return MeshData(name, p, np.arange(len(p), dtype=np.uint32).reshape(-1, 3),
+                    face_rgb=np.concatenate(rgb).astype(np.float32))
+
+
 def build_pyrender_scene(scene: Scene, lit: bool = False) -> pyrender.Scene:
     """A pyrender.Scene (NED world) holding the terrain, the target and the objects."""
     sky = list(scene.config.sky_rgb) + [1.0]
     ps = pyrender.Scene(bg_color=sky, ambient_light=[0.35, 0.35, 0.35])
-    meshes = [scene.terrain_mesh(), scene.target_mesh(), *scene.object_meshes()]
+    meshes = [scene.terrain_mesh(), scene.target_mesh()]
+    objects = scene.object_meshes()
+    if objects:
+        # One draw call for all objects: pyrender costs ~0.15 ms of Python per mesh node.
+        meshes.append(_merge_face_coloured("objects", objects))
     for m in meshes:
         ps.add(pyrender.Mesh([_primitive(m, lit)]), name=m.name)
     if lit:
