@@ -21,12 +21,12 @@ def _frames(seed: int = 0) -> dict[str, np.ndarray]:
     empty = np.clip(grass, 0, 255).astype(np.uint8)
     target = empty.copy()
     quad = np.array([[300, 220], [338, 226], [334, 262], [296, 255]], np.int32)
-    cv2.fillPoly(target, [quad], (205, 35, 30))
+    cv2.fillPoly(target, [quad], (217, 15, 13))  # the rendered cloth colour
     clutter = target.copy()
     for i in range(12):  # small red specks and blobs elsewhere
         x, y = int(rng.integers(20, W - 20)), int(rng.integers(20, H - 20))
         r = int(rng.integers(1, 5))
-        cv2.circle(clutter, (x, y), r, (200, 40, 35), thickness=-1)
+        cv2.circle(clutter, (x, y), r, (217, 15, 13), thickness=-1)
     noisy = np.clip(target.astype(np.float32) + rng.normal(0.0, 12.0, target.shape), 0, 255).astype(np.uint8)
     return {"target": target, "no target": empty, "target + 12 red distractors": clutter, "target, noise sigma 12": noisy}
 

@@ -43,12 +43,18 @@ class DetectorConfig:
     - ``compactness`` = area / (4 pi sqrt(det Sigma)), Sigma the pixel
       covariance: affine invariant, 0.955 for any parallelogram, 1 for an
       ellipse, low for rings, L shapes and ragged clutter.
+
+    The colour defaults are set on frames rendered from scenes/flat_field.yaml
+    and hilly.yaml (flat shading), HSV medians: cloth (0, 240, 217); reddish
+    car (2, 209, 105-122), rejected by value; orange-red tarp (8-9, 196, 200),
+    rejected by hue. Lit shading gives the cloth (1, 184, 147), still
+    accepted at gain 1. Scenes with other colours need their own thresholds.
     """
 
-    hue_low_max: int = 8  # red band 1: hue in [0, hue_low_max] (16 deg)
-    hue_high_min: int = 172  # red band 2: hue in [hue_high_min, 179]
-    sat_min: int = 110
-    val_min: int = 60
+    hue_low_max: int = 5  # red band 1: hue in [0, hue_low_max] (10 deg)
+    hue_high_min: int = 175  # red band 2: hue in [hue_high_min, 179]
+    sat_min: int = 170
+    val_min: int = 135  # "bright" red: rejects dark red (the scene's car) at any hue
     kernel_px: int = 3  # square structuring element; <= 1 disables morphology
     min_area_px: int = 12
     max_area_px: int = 60_000

@@ -16,7 +16,7 @@ import pytest
 from localization.detection import SQUARE_COMPACTNESS, Detection, DetectorConfig, detect_target, red_mask
 
 H, W = 480, 640
-RED = (205, 35, 30)
+RED = (217, 15, 13)  # the cloth as rendered from scenes/flat_field.yaml (HSV 0, 240, 217)
 GREEN = (70, 115, 45)
 BROWN = (115, 90, 55)
 
@@ -190,6 +190,8 @@ def test_partially_out_of_frame_target_gives_centroid_of_visible_part(center_xy)
         ((140, 100, 95), "sat"),  # dusty red-brown, saturation 0.32
         ((188, 143, 143), "sat"),  # rosy brown
         ((48, 18, 14), "val"),  # very dark maroon-brown
+        ((122, 29, 22), "val"),  # flat_field's reddish car as rendered (HSV 2, 209, 122)
+        ((199, 92, 46), "hue"),  # flat_field's orange-red tarp as rendered (HSV 9, 196, 199)
     ],
 )
 def test_reddish_brown_distractors_rejected_by_thresholds(rgb, reason):
