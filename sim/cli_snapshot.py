@@ -37,6 +37,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--top-extent", type=float, default=300.0, help="side of the top view, m")
     p.add_argument("--top-size", type=int, default=700, help="side of the top view's map, px")
     p.add_argument("--shading", choices=("flat", "lit"), default="flat")
+    p.add_argument("--palette", action="store_true", help="write 256-colour PNGs (small files, e.g. for docs)")
     p.set_defaults(func=_main)
 
 
@@ -50,6 +51,7 @@ def snapshot(
     top_extent_m: float = 300.0,
     top_size_px: int = 700,
     shading: str = "flat",
+    palette: bool = False,
 ) -> dict:
     """Render and write ``camera.png`` and ``top.png`` into out_dir; returns paths and facts."""
     import cv2
@@ -68,15 +70,27 @@ def snapshot(
         top, (nc, ec, mpp) = cam.render_top_view(top_size_px, top_extent_m, (float(center[0]), float(center[1])))
     cam_path = out_dir / "camera.png"
     cv2.imwrite(str(cam_path), np.ascontiguousarray(img[..., ::-1]))
+    if palette:
+        _to_palette(cam_path)
     proj = project(tgt, pos, att, gim, intrinsics)
     top_path = out_dir / "top.png"
     _write_top_view(top_path, scene, top, nc, ec, mpp, pos, att, gim, intrinsics)
+    if palette:
+        _to_palette(top_path)
     return {
         "camera_png": cam_path,
         "top_png": top_path,
         "target_pixel_xy": proj.pixel_xy[0],
         "target_in_image": bool(proj.in_image[0]),
     }
+
+
+def _to_palette(path: Path) -> None:
+    """Rewrite a PNG with a 256-colour octree palette (keeps rare colours such as the cloth's)."""
+    from PIL import Image
+
+    im = Image.open(path).convert("RGB")
+    im.quantize(colors=256, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE).save(path, optimize=True)
 
 
 def _write_top_view(path, scene, top, nc, ec, mpp, pos, att, gim, k: CameraIntrinsics) -> None:
@@ -105,15 +119,19 @@ def _write_top_view(path, scene, top, nc, ec, mpp, pos, att, gim, k: CameraIntri
         np.column_stack([(1 - s) * w, h + 0 * s]), np.column_stack([0 * s, (1 - s) * h]),
     ])
     g = geolocate(border, pos, att, gim, k, ground_down_m=scene.target.ground_down_m)
-    pts = g.target_ned_m[g.valid]
-    if len(pts) > 2:
-        far = np.hypot(pts[:, 0] - pos[0], pts[:, 1] - pos[1]) < 4 * half
-        pts = pts[far]
-        ax.fill(pts[:, 1], pts[:, 0], fc="yellow", ec="yellow", alpha=0.18, lw=1.0, label="camera footprint")
-    ax.plot(pos[1], pos[0], marker=(3, 0, -np.degrees(att[2])), color="cyan", ms=12, ls="none", label="UAV")
-    hd = np.array([np.cos(att[2]), np.sin(att[2])]) * 0.06 * 2 * half
+    # Rays that miss the ground, or meet it far away, are cut at r_max horizontally.
+    r_max = 2.0 * half
+    ray = g.unscaled_ned_m - g.camera_ned_m
+    ray_h = np.maximum(np.hypot(ray[:, 0], ray[:, 1]), 1e-9)
+    cut = g.camera_ned_m[:, :2] + ray[:, :2] * (r_max / ray_h)[:, None]
+    hit = g.target_ned_m[:, :2]
+    far = ~g.valid | (np.hypot(hit[:, 0] - pos[0], hit[:, 1] - pos[1]) > r_max)
+    pts = np.where(far[:, None], cut, hit)
+    ax.fill(pts[:, 1], pts[:, 0], fc="yellow", ec="yellow", alpha=0.18, lw=1.0, label="camera footprint")
+    ax.plot(pos[1], pos[0], "o", color="cyan", ms=7, label="UAV (arrow: heading)")
+    hd = np.array([np.cos(att[2]), np.sin(att[2])]) * 0.1 * 2 * half
     ax.annotate("", xy=(pos[1] + hd[1], pos[0] + hd[0]), xytext=(pos[1], pos[0]),
-                arrowprops=dict(arrowstyle="->", color="cyan"))
+                arrowprops=dict(arrowstyle="->", color="cyan", lw=1.5))
     ax.set_xlim(extent[0], extent[1])
     ax.set_ylim(extent[2], extent[3])
     ax.set_xlabel("east (m)")
@@ -147,7 +165,7 @@ def _main(args) -> int:
     ])
     fx = 500.0 * args.width / 640.0 if args.fx is None else args.fx
     k = CameraIntrinsics(args.width, args.height, fx, fx, args.width / 2.0, args.height / 2.0)
-    res = snapshot(scene, pos, att, gim, args.out, k, args.top_extent, args.top_size, args.shading)
+    res = snapshot(scene, pos, att, gim, args.out, k, args.top_extent, args.top_size, args.shading, args.palette)
     px = res["target_pixel_xy"]
     where = f"pixel ({px[0]:.1f}, {px[1]:.1f})" if res["target_in_image"] else "outside the image"
     print(f"camera view: {res['camera_png']}")

@@ -68,8 +68,8 @@ class TextureConfig(_Strict):
 
 class SunConfig(_Strict):
     azimuth_deg: float = Field(135.0, description="direction towards the sun, clockwise from north")
-    elevation_deg: float = Field(50.0, gt=0, le=90)
-    ambient: float = Field(0.45, ge=0, le=1)
+    elevation_deg: float = Field(40.0, gt=0, le=90)
+    ambient: float = Field(0.3, ge=0, le=1)
 
 
 class TerrainConfig(_Strict):
