@@ -1,7 +1,7 @@
 """Colour segmentation of the red target cloth (thesis 2.5: the bright red cloth).
 
 Pipeline of :func:`detect_target`: HSV threshold (two red hue bands) ->
-morphological opening then closing -> connected components with stats ->
+morphological opening then closing -> connected components (outer contours) ->
 area and shape limits -> choice of one component (nearest a prior pixel if
 given, else the largest confident one).
 
@@ -61,7 +61,6 @@ class DetectorConfig:
     min_fill_ratio: float = 0.3
     max_aspect_ratio: float = 4.0
     min_compactness: float = 0.6
-    connectivity: int = 8
 
     def __post_init__(self) -> None:
         if not (0 <= self.hue_low_max < self.hue_high_min <= 179):
@@ -74,8 +73,6 @@ class DetectorConfig:
             raise ValueError(f"need 0 < min_area_px <= max_area_px, got {self.min_area_px}, {self.max_area_px}")
         if self.max_aspect_ratio < 1.0:
             raise ValueError(f"max_aspect_ratio must be >= 1, got {self.max_aspect_ratio}")
-        if self.connectivity not in (4, 8):
-            raise ValueError(f"connectivity must be 4 or 8, got {self.connectivity}")
 
 
 @dataclass(frozen=True)
@@ -154,28 +151,29 @@ def detect_target(
         mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, k)
         mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, k)
 
-    # Labelling the full frame costs ~1 ms here; labelling only the bounding
-    # box of all red pixels (usually small) costs tens of microseconds.
-    x0, y0, bw, bh = cv2.boundingRect(mask)
-    if bw == 0 or bh == 0:
-        return None
-    roi = mask[y0 : y0 + bh, x0 : x0 + bw]
-    n, labels, stats, centroids = cv2.connectedComponentsWithStats(roi, connectivity=config.connectivity)
-
-    sat = hsv[y0 : y0 + bh, x0 : x0 + bw, 1]
+    # Outer contours cost ~0.07 ms on a 640 x 480 frame, connected-component
+    # labelling ~1 ms. Components are 8-connected (findContours' foreground);
+    # a component's pixels are its filled outer contour AND the mask, so
+    # holes stay out of its moments.
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     best: Detection | None = None
     best_key = np.inf
     prior = None if prior_xy is None else np.asarray(prior_xy, dtype=float).reshape(2)
-    for i in range(1, n):
-        area = int(stats[i, cv2.CC_STAT_AREA])
+    for contour in contours:
+        gx, gy, cw, ch = cv2.boundingRect(contour)
+        if cw * ch < config.min_area_px:
+            continue  # area <= bounding-box area
+        roi = mask[gy : gy + ch, gx : gx + cw]
+        comp = np.zeros((ch, cw), np.uint8)
+        cv2.drawContours(comp, [contour], -1, 255, thickness=cv2.FILLED, offset=(-gx, -gy))
+        cv2.bitwise_and(comp, roi, dst=comp)
+        m = cv2.moments(comp, binaryImage=True)
+        area = int(round(m["m00"]))
         if area < config.min_area_px or area > config.max_area_px:
             continue
-        cx, cy, cw, ch = (int(v) for v in stats[i, :4])
         fill = area / float(cw * ch)
         if fill < config.min_fill_ratio:
             continue
-        comp = labels[cy : cy + ch, cx : cx + cw] == i
-        m = cv2.moments(comp.view(np.uint8), binaryImage=True)
         a, b, c = m["mu20"] / area, m["mu11"] / area, m["mu02"] / area
         half_diff = np.hypot(0.5 * (a - c), b)
         lam_max = 0.5 * (a + c) + half_diff
@@ -188,10 +186,9 @@ def detect_target(
         compactness = area / (4.0 * np.pi * np.sqrt(lam_max * lam_min))
         if compactness < config.min_compactness:
             continue
-        purity = float(np.mean(sat[cy : cy + ch, cx : cx + cw][comp])) / 255.0
+        purity = cv2.mean(hsv[gy : gy + ch, gx : gx + cw, 1], mask=comp)[0] / 255.0
         confidence = float(np.clip(purity * min(1.0, compactness / SQUARE_COMPACTNESS), 0.0, 1.0))
-        xy = np.array([centroids[i, 0] + x0, centroids[i, 1] + y0])
-        gx, gy = cx + x0, cy + y0
+        xy = np.array([m["m10"] / m["m00"] + gx, m["m01"] / m["m00"] + gy])
         det = Detection(
             pixel_xy=xy,
             area_px=area,
