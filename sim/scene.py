@@ -231,13 +231,40 @@ def resolve_scene_path(path_or_name: Union[str, Path]) -> Path:
     raise UavlocInputError(f"scene {str(path_or_name)!r} not found: give a YAML path or one of {known}")
 
 
+def _keys_at(loc: tuple) -> list[str]:
+    """Field names of the schema model that holds the key at ``loc`` (list indices skipped)."""
+    import typing
+
+    model: Any = SceneConfig
+    for part in loc[:-1]:
+        if isinstance(part, int):
+            continue
+        field = model.model_fields.get(part) if hasattr(model, "model_fields") else None
+        if field is None:
+            return []
+        ann = field.annotation
+        for arg in (ann, *typing.get_args(ann)):
+            if isinstance(arg, type) and issubclass(arg, BaseModel):
+                model = arg
+                break
+        else:
+            return []
+    return list(getattr(model, "model_fields", {}))
+
+
 def _format_validation(err: ValidationError, source: str) -> str:
+    import difflib
+
     lines = [f"{source}: invalid scene"]
     for e in err.errors():
         loc = ".".join(str(x) for x in e["loc"]) or "(top level)"
         msg = e["msg"]
         if e["type"] == "extra_forbidden":
-            msg = "unknown key (check the spelling; see sim/scene.py for the schema)"
+            keys = _keys_at(tuple(e["loc"]))
+            close = difflib.get_close_matches(str(e["loc"][-1]), keys, n=1)
+            msg = "unknown key" + (f"; did you mean {close[0]!r}?" if close else "")
+            if keys:
+                msg += f" (allowed here: {', '.join(keys)})"
         lines.append(f"  {loc}: {msg}")
     return "\n".join(lines)
 

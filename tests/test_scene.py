@@ -37,6 +37,7 @@ def test_unknown_key_names_file_and_path(tmp_path):
         load_scene(p)
     msg = str(e.value)
     assert str(p) in msg and "terrain.texture.tile_mm" in msg and "unknown key" in msg
+    assert "did you mean 'tile_m'" in msg  # the fix
 
 
 def test_bad_values_are_rejected(tmp_path):
