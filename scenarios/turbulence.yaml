@@ -3,4 +3,4 @@ base: thesis_orbit.yaml
 name: turbulence
 description: Thesis flight in moderate turbulence
 wind:
-  turbulence: {type: milspec, severity: moderate, windspeed_20ft_mps: 7.5}
+  turbulence: {type: milspec, severity: moderate}   # W20 = 30 kt (MIL-F-8785C moderate)

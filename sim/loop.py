@@ -177,7 +177,7 @@ def run_scenario(
             # 1. autopilot tick
             if step % n_ap == 0:
                 cmd = mission.guidance_command(state)
-                controls = world.autopilot.update(cmd, state)
+                controls = world.autopilot.compute(cmd, state)
             # 2. FDM
             state = world.fdm.step(controls)
             t = float(state.t_s)
@@ -218,7 +218,9 @@ def run_scenario(
                 else:
                     pixel = frame.pixel_xy
                 if pixel is None:
-                    world.gimbal.command(*tracker.on_miss(t, tel, estimate_ned))
+                    c = mission.orbit_center_ne_m
+                    guess = estimate_ned if estimate_ned is not None or c is None else np.array([c[0], c[1], 0.0])
+                    world.gimbal.command(*tracker.on_miss(t, tel, guess))
                     mission.on_miss(t)
                     prior_px = None
                     if recorder is not None and frame.image is not None:

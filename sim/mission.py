@@ -30,11 +30,11 @@ class Mission:
         self.finished: Optional[str] = None
         self._search = Lawnmower(
             center_ne_m=m.search.center_ne_m,
+            length_m=m.search.height_m,
             width_m=m.search.width_m,
-            height_m=m.search.height_m,
             line_spacing_m=m.search.line_spacing_m,
-            heading_deg=m.search.heading_deg,
             altitude_m=m.altitude_m,
+            line_course_deg=m.search.heading_deg,
             airspeed_mps=m.airspeed_mps,
         )
         if self.mode == "orbit":
@@ -55,7 +55,7 @@ class Mission:
         self._orbit = Orbit(
             center_ne_m=tuple(float(v) for v in center_ne_m),
             radius_m=m.orbit.radius_m,
-            direction=m.orbit.direction,
+            direction=1 if m.orbit.direction == "cw" else -1,
             altitude_m=m.altitude_m,
             airspeed_mps=m.airspeed_mps,
         )

@@ -68,7 +68,9 @@ class SteadyWind(_Strict):
 class Turbulence(_Strict):
     type: Literal["none", "milspec", "tustin"] = "none"
     severity: Literal["light", "moderate", "severe"] = "light"
-    windspeed_20ft_mps: float = Field(7.5, ge=0, le=40)
+    windspeed_20ft_mps: Optional[float] = Field(
+        None, ge=0, le=40, description="wind at 20 ft; null: the MIL-F-8785C value of the severity (15/30/45 kt)"
+    )
 
 
 class Gust(_Strict):
@@ -163,6 +165,8 @@ class Tracker(_Strict):
     lost_timeout_s: float = Field(10.0, gt=0)
     search_az_deg: float = 0.0
     search_el_deg: float = 60.0
+    scan_az_deg: float = Field(15.0, ge=0, le=180, description="azimuth scan around a known estimate while searching")
+    scan_period_s: float = Field(6.0, gt=0)
 
 
 # --- the scene -----------------------------------------------------------------------

@@ -75,13 +75,24 @@ class GimbalTracker:
         return self.command_rad.copy()
 
     def on_miss(self, t_s: float, telemetry=None, estimate_ned_m=None) -> np.ndarray:
-        """No detection: point at the estimate (from telemetry) until the timeout, then search."""
+        """No detection: point at the estimate until the timeout, then search.
+
+        Searching with an estimate (e.g. the orbit centre) scans the azimuth
+        around it (+-scan_az_deg over scan_period_s); without one the gimbal
+        holds the fixed search pointing.
+        """
         recent = self.last_seen_t_s is not None and t_s - self.last_seen_t_s <= self.cfg.lost_timeout_s
-        if recent and estimate_ned_m is not None and telemetry is not None:
+        have_estimate = estimate_ned_m is not None and telemetry is not None
+        if recent and have_estimate:
             self.command_rad = look_at_gimbal(estimate_ned_m, telemetry.pos_ned_m, telemetry.att_rad, self.mount)[0]
             self._set_state(t_s, "lost")
         elif not recent:
-            self.command_rad = np.radians([self.cfg.search_az_deg, self.cfg.search_el_deg])
+            if have_estimate:
+                look = look_at_gimbal(estimate_ned_m, telemetry.pos_ned_m, telemetry.att_rad, self.mount)[0]
+                scan = math.radians(self.cfg.scan_az_deg) * math.sin(2 * math.pi * t_s / self.cfg.scan_period_s)
+                self.command_rad = np.array([float(_wrap_pi(look[0] + scan)), look[1]])
+            else:
+                self.command_rad = np.radians([self.cfg.search_az_deg, self.cfg.search_el_deg])
             self._set_state(t_s, "searching")
         return self.command_rad.copy()
 

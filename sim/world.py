@@ -85,7 +85,7 @@ def build_world(
     from sim.fdm import ZagiFDM
     from sim.gimbal import Gimbal, GimbalConfig
     from sim.scene import load_scene
-    from sim.wind import GustConfig, SteadyWindConfig, TurbulenceConfig, WindConfig
+    from sim.wind import Gust, SteadyWind, Turbulence, WindConfig
 
     t = scn.scene.target
     scene = load_scene(
@@ -93,31 +93,30 @@ def build_world(
         overrides={"target": {"north_m": t.north_m, "east_m": t.east_m, "size_m": t.size_m, "yaw_deg": t.yaw_deg}},
     )
     w = scn.wind
+    turb = Turbulence()
+    if w.turbulence.type != "none":
+        turb = Turbulence.preset(w.turbulence.severity, w.turbulence.type)
+        if w.turbulence.windspeed_20ft_mps is not None:
+            turb = Turbulence(turb.type, turb.severity, w.turbulence.windspeed_20ft_mps)
     wind = WindConfig(
-        steady=SteadyWindConfig(speed_mps=w.steady.speed_mps, from_deg=w.steady.from_deg),
-        turbulence=TurbulenceConfig(
-            type=w.turbulence.type, severity=w.turbulence.severity, windspeed_20ft_mps=w.turbulence.windspeed_20ft_mps
-        ),
-        gusts=tuple(
-            GustConfig(start_s=g.start_s, duration_s=g.duration_s, amplitude_ned_mps=tuple(g.amplitude_ned_mps))
-            for g in w.gusts
-        ),
+        steady=SteadyWind(speed_mps=w.steady.speed_mps, from_deg=w.steady.from_deg),
+        turbulence=turb,
+        gusts=tuple(Gust(g.start_s, g.duration_s, tuple(g.amplitude_ned_mps)) for g in w.gusts),
     )
     i = scn.initial
     fdm = ZagiFDM(
         home_lat_deg=scn.home.lat_deg,
         home_lon_deg=scn.home.lon_deg,
         home_alt_m=scn.home.alt_m,
-        north_m=i.north_m,
-        east_m=i.east_m,
+        pos_ne_m=(i.north_m, i.east_m),
         altitude_m=i.altitude_m,
         heading_deg=i.heading_deg,
         airspeed_mps=i.airspeed_mps,
-        fdm_rate_hz=scn.aircraft.fdm_rate_hz,
+        fdm_rate_hz=int(scn.aircraft.fdm_rate_hz),
         seed=seed,
         wind=wind,
     )
-    autopilot = Autopilot(rate_hz=scn.aircraft.autopilot_rate_hz, fdm_rate_hz=scn.aircraft.fdm_rate_hz)
+    autopilot = Autopilot(fdm.trim, rate_hz=int(scn.aircraft.autopilot_rate_hz), fdm_rate_hz=int(scn.aircraft.fdm_rate_hz))
     g = scn.gimbal
     bias = rng_gimbal.normal(0.0, g.bias_deg.bias_sigma, 2)
     gimbal = Gimbal(
