@@ -1,0 +1,416 @@
+"""Typed JSBSim wrapper for the Zagi flying wing (``aircraft/zagi``).
+
+SI units and a local NED frame whose origin is the home point (geodetic
+latitude/longitude/height on WGS84, the ellipsoid JSBSim uses). JSBSim
+property names appear only in this module.
+
+Sign conventions (also in ``aircraft/zagi/zagi.xml`` and docs/aircraft.md):
+elevons deflect positive trailing-edge down; ``elevator_rad`` = mean of the two
+elevons (+ gives a nose-down moment), ``aileron_rad`` = half their difference,
+left minus right (+ rolls right wing down); throttle 0..1.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pymap3d
+
+from sim.errors import UavlocInputError
+from sim.wind import TurbulenceType, WindConfig
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+AIRCRAFT_DIR = REPO_ROOT / "aircraft"
+MODEL_NAME = "zagi"
+
+FT_M = 0.3048
+LBF_N = 4.4482216152605
+MASS_KG = 1.56
+# 1.0 of JSBSim's normalised elevator/aileron command = 25 deg of delta_e / delta_a (zagi.xml)
+SURFACE_NORM_RAD = math.radians(25.0)
+ELEVON_LIMIT_RAD = math.radians(25.0)
+DEFAULT_FDM_RATE_HZ = 100
+
+# WGS84, as in JSBSim's default planet and pymap3d's default ellipsoid
+_WGS84_A_M = 6378137.0
+_WGS84_F = 1.0 / 298.257223563
+_WGS84_E2 = _WGS84_F * (2.0 - _WGS84_F)
+
+_TURB_TYPE_CODE = {TurbulenceType.NONE: 0, TurbulenceType.MILSPEC: 3, TurbulenceType.TUSTIN: 4}
+
+# Properties read every step, in this order (see _build_state).
+_STATE_PROPS = (
+    "position/lat-geod-rad",
+    "position/long-gc-rad",
+    "position/geod-alt-ft",
+    "velocities/v-north-fps",
+    "velocities/v-east-fps",
+    "velocities/v-down-fps",
+    "attitude/phi-rad",
+    "attitude/theta-rad",
+    "attitude/psi-rad",
+    "velocities/p-rad_sec",
+    "velocities/q-rad_sec",
+    "velocities/r-rad_sec",
+    "forces/fbx-total-lbs",
+    "forces/fby-total-lbs",
+    "forces/fbz-total-lbs",
+    "velocities/vt-fps",
+    "aero/alpha-rad",
+    "aero/beta-rad",
+    "atmosphere/total-wind-north-fps",
+    "atmosphere/total-wind-east-fps",
+    "atmosphere/total-wind-down-fps",
+)
+
+
+@dataclass(frozen=True, slots=True)
+class ControlInputs:
+    """Surface and throttle commands: elevator_rad (+ nose down), aileron_rad (+ right roll), throttle 0..1."""
+
+    elevator_rad: float = 0.0
+    aileron_rad: float = 0.0
+    throttle: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class AircraftState:
+    """Aircraft state at time t_s. Arrays are read-only.
+
+    pos_ned_m (3,) CG position in the home NED frame; vel_ned_mps (3,) velocity over ground;
+    euler_rad (3,) roll, pitch, yaw (3-2-1, yaw in (-pi, pi]); omega_body_rps (3,) p, q, r;
+    accel_body_mps2 (3,) specific force at the CG in body axes (what an accelerometer reads:
+    non-gravitational force / mass; about (0, 0, -9.8) in level flight); airspeed_mps true
+    airspeed; alpha_rad, beta_rad aerodynamic angles; course_rad course over ground in
+    (-pi, pi]; wind_ned_mps (3,) total wind (steady + gust + turbulence) at the aircraft;
+    altitude_m = -pos_ned_m[2] (above home); lat_deg, lon_deg, height_m geodetic (WGS84).
+    """
+
+    t_s: float
+    pos_ned_m: np.ndarray
+    vel_ned_mps: np.ndarray
+    euler_rad: np.ndarray
+    omega_body_rps: np.ndarray
+    accel_body_mps2: np.ndarray
+    airspeed_mps: float
+    alpha_rad: float
+    beta_rad: float
+    course_rad: float
+    wind_ned_mps: np.ndarray
+    altitude_m: float
+    lat_deg: float
+    lon_deg: float
+    height_m: float
+
+    @property
+    def roll_rad(self) -> float:
+        return float(self.euler_rad[0])
+
+    @property
+    def pitch_rad(self) -> float:
+        return float(self.euler_rad[1])
+
+    @property
+    def yaw_rad(self) -> float:
+        return float(self.euler_rad[2])
+
+    @property
+    def groundspeed_mps(self) -> float:
+        """Horizontal speed over ground."""
+        return math.hypot(float(self.vel_ned_mps[0]), float(self.vel_ned_mps[1]))
+
+
+@dataclass(frozen=True, slots=True)
+class TrimResult:
+    """Wings-level, constant-altitude trim found by JSBSim at start."""
+
+    airspeed_mps: float
+    alpha_rad: float
+    pitch_rad: float
+    controls: ControlInputs
+
+
+def wrap_pi(angle_rad: float) -> float:
+    """Wrap an angle to (-pi, pi]."""
+    a = math.fmod(angle_rad + math.pi, 2.0 * math.pi)
+    if a <= 0.0:
+        a += 2.0 * math.pi
+    return a - math.pi
+
+
+class LocalFrame:
+    """Geodetic <-> local NED about a home point (WGS84). Scalar fast path for the per-step state."""
+
+    def __init__(self, lat_deg: float, lon_deg: float, height_m: float) -> None:
+        self.lat_deg, self.lon_deg, self.height_m = float(lat_deg), float(lon_deg), float(height_m)
+        lat, lon = math.radians(lat_deg), math.radians(lon_deg)
+        self._origin = self._ecef(lat, lon, height_m)
+        sl, cl, so, co = math.sin(lat), math.cos(lat), math.sin(lon), math.cos(lon)
+        self._R = ((-sl * co, -sl * so, cl), (-so, co, 0.0), (-cl * co, -cl * so, -sl))
+
+    @staticmethod
+    def _ecef(lat_rad: float, lon_rad: float, h_m: float) -> tuple[float, float, float]:
+        s, c = math.sin(lat_rad), math.cos(lat_rad)
+        n = _WGS84_A_M / math.sqrt(1.0 - _WGS84_E2 * s * s)
+        return ((n + h_m) * c * math.cos(lon_rad), (n + h_m) * c * math.sin(lon_rad), (n * (1.0 - _WGS84_E2) + h_m) * s)
+
+    def ned_from_geodetic_rad(self, lat_rad: float, lon_rad: float, h_m: float) -> tuple[float, float, float]:
+        """Local NED (m) of a geodetic point (rad, rad, m); same result as pymap3d.geodetic2ned."""
+        x, y, z = self._ecef(lat_rad, lon_rad, h_m)
+        dx, dy, dz = x - self._origin[0], y - self._origin[1], z - self._origin[2]
+        r0, r1, r2 = self._R
+        return (
+            r0[0] * dx + r0[1] * dy + r0[2] * dz,
+            r1[0] * dx + r1[1] * dy,
+            r2[0] * dx + r2[1] * dy + r2[2] * dz,
+        )
+
+    def geodetic_from_ned(self, north_m: float, east_m: float, down_m: float) -> tuple[float, float, float]:
+        """(lat_deg, lon_deg, height_m) of a local NED point, via pymap3d."""
+        lat, lon, h = pymap3d.ned2geodetic(north_m, east_m, down_m, self.lat_deg, self.lon_deg, self.height_m)
+        return float(lat), float(lon), float(h)
+
+
+def _jsbsim():
+    # The banner is printed by FGFDMExec's constructor unless the debug level is 0 first.
+    os.environ.setdefault("JSBSIM_DEBUG", "0")
+    import jsbsim
+
+    jsbsim.FGJSBBase().debug_lvl = 0
+    return jsbsim
+
+
+class ZagiFDM:
+    """The Zagi in JSBSim, trimmed wings-level at the requested airspeed and altitude at construction.
+
+    home_lat_deg, home_lon_deg, home_alt_m: NED origin (geodetic, WGS84; the terrain is
+    placed at home_alt_m). pos_ne_m: initial (north, east) m; altitude_m: initial height above
+    home; heading_deg: initial heading (clockwise from north); airspeed_mps: trim airspeed;
+    fdm_rate_hz: JSBSim integration rate; seed: scenario seed (JSBSim's random seeds are
+    derived from it); wind: steady wind, turbulence and gusts (the aircraft is trimmed in the
+    steady wind, so it starts at airspeed_mps through the air).
+    """
+
+    def __init__(
+        self,
+        home_lat_deg: float,
+        home_lon_deg: float,
+        home_alt_m: float = 0.0,
+        *,
+        pos_ne_m: tuple[float, float] = (0.0, 0.0),
+        altitude_m: float = 60.0,
+        heading_deg: float = 0.0,
+        airspeed_mps: float = 13.0,
+        fdm_rate_hz: int = DEFAULT_FDM_RATE_HZ,
+        seed: int = 0,
+        wind: WindConfig | None = None,
+    ) -> None:
+        if int(fdm_rate_hz) != fdm_rate_hz or not 20 <= fdm_rate_hz <= 1000:
+            raise UavlocInputError(f"fdm_rate_hz must be an integer in 20..1000 Hz, got {fdm_rate_hz}")
+        if not 8.0 <= airspeed_mps <= 30.0:
+            raise UavlocInputError(f"airspeed_mps {airspeed_mps} is outside the Zagi's trimmable range 8..30 m/s")
+        if altitude_m <= 1.0:
+            raise UavlocInputError(f"altitude_m must be > 1 m (the aircraft starts airborne), got {altitude_m}")
+        jsbsim = _jsbsim()
+        self.rate_hz = int(fdm_rate_hz)
+        self.dt_s = 1.0 / self.rate_hz
+        self.frame = LocalFrame(home_lat_deg, home_lon_deg, home_alt_m)
+        self._wind = wind or WindConfig()
+
+        fdm = jsbsim.FGFDMExec(str(REPO_ROOT), None)
+        fdm.set_aircraft_path("aircraft")
+        if not fdm.load_model(MODEL_NAME):
+            raise RuntimeError(f"JSBSim could not load {AIRCRAFT_DIR / MODEL_NAME / (MODEL_NAME + '.xml')}")
+        fdm.set_dt(self.dt_s)
+        self._fdm = fdm
+        rng = np.random.default_rng(seed)
+        sim_seed, atm_seed = (int(s) for s in rng.integers(1, 2**31 - 1, size=2))
+        fdm["simulation/randomseed"] = sim_seed
+        fdm["atmosphere/randomseed"] = atm_seed  # FGWinds keeps its own generator once seeded
+
+        lat, lon, h = self.frame.geodetic_from_ned(float(pos_ne_m[0]), float(pos_ne_m[1]), -float(altitude_m))
+        fdm["ic/lat-geod-deg"] = lat
+        fdm["ic/long-gc-deg"] = lon
+        fdm["ic/terrain-elevation-ft"] = home_alt_m / FT_M
+        fdm["ic/h-sl-ft"] = h / FT_M
+        fdm["ic/psi-true-deg"] = heading_deg
+        fdm["ic/phi-deg"] = 0.0
+        fdm["ic/gamma-deg"] = 0.0
+        fdm["ic/vt-fps"] = airspeed_mps / FT_M
+        fdm.run_ic()
+        trim = jsbsim.FGTrim(fdm, jsbsim.TrimMode.LONGITUDINAL)
+        try:
+            ok = trim.do_trim()
+        except jsbsim.TrimFailureError:
+            ok = False
+        if not ok:
+            raise UavlocInputError(f"the Zagi does not trim level at {airspeed_mps} m/s, {altitude_m} m; try 10..20 m/s")
+        # Move the trim routine's pitch trim into the elevator command the autopilot owns.
+        elevator_norm = fdm["fcs/elevator-cmd-norm"] + fdm["fcs/pitch-trim-cmd-norm"]
+        aileron_norm = fdm["fcs/aileron-cmd-norm"] + fdm["fcs/roll-trim-cmd-norm"]
+        fdm["fcs/pitch-trim-cmd-norm"] = 0.0
+        fdm["fcs/roll-trim-cmd-norm"] = 0.0
+        fdm["fcs/elevator-cmd-norm"] = elevator_norm
+        fdm["fcs/aileron-cmd-norm"] = aileron_norm
+        if np.any(self._wind.steady.ned_mps != 0.0):
+            self._restart_in_wind(self._wind.steady.ned_mps)
+        self.trim = TrimResult(
+            airspeed_mps=fdm["velocities/vt-fps"] * FT_M,
+            alpha_rad=fdm["aero/alpha-rad"],
+            pitch_rad=fdm["attitude/theta-rad"],
+            controls=ControlInputs(
+                elevator_rad=elevator_norm * SURFACE_NORM_RAD,
+                aileron_rad=aileron_norm * SURFACE_NORM_RAD,
+                throttle=fdm["fcs/throttle-cmd-norm"],
+            ),
+        )
+        self.controls = self.trim.controls
+
+        pm = fdm.get_property_manager()
+        self._nodes = tuple(pm.get_node(p, False) for p in _STATE_PROPS)
+        self._in_elevator = pm.get_node("fcs/elevator-cmd-norm", False)
+        self._in_aileron = pm.get_node("fcs/aileron-cmd-norm", False)
+        self._in_throttle = pm.get_node("fcs/throttle-cmd-norm", False)
+        self._gust_nodes = tuple(pm.get_node(f"atmosphere/gust-{c}-fps", False) for c in ("north", "east", "down"))
+        self.set_wind(self._wind)
+        self._t0 = fdm.get_sim_time()
+        self._steps = 0
+        self.state = self._build_state()
+
+    def _restart_in_wind(self, wind_ned_mps: np.ndarray) -> None:
+        # The trim is done in still air: JSBSim's IC wind handling does not keep the airspeed
+        # vector in a crosswind, and run_ic() / the trim reset atmosphere/wind-* to the IC wind.
+        # Restart from the trimmed attitude with ground velocity = air velocity + wind, then set
+        # the wind, so the aircraft starts trimmed relative to the moving air.
+        fdm = self._fdm
+        att = [fdm[f"attitude/{a}-rad"] for a in ("phi", "theta", "psi")]
+        vel = [fdm[f"velocities/v-{c}-fps"] for c in ("north", "east", "down")]
+        w = wind_ned_mps / FT_M
+        fdm["ic/vw-mag-fps"] = 0.0
+        fdm["ic/phi-rad"], fdm["ic/theta-rad"], fdm["ic/psi-true-rad"] = att
+        fdm["ic/vn-fps"], fdm["ic/ve-fps"], fdm["ic/vd-fps"] = (v + wc for v, wc in zip(vel, w))
+        fdm.run_ic()
+        fdm["atmosphere/wind-north-fps"], fdm["atmosphere/wind-east-fps"], fdm["atmosphere/wind-down-fps"] = (
+            float(x) for x in w
+        )
+        fdm.suspend_integration()  # recompute airspeed, alpha, forces with the wind, without advancing
+        fdm.run()
+        fdm.resume_integration()
+
+    # -- wind -----------------------------------------------------------------------------
+    @property
+    def wind(self) -> WindConfig:
+        return self._wind
+
+    def set_wind(self, wind: WindConfig) -> None:
+        """Apply a wind configuration now (steady wind, turbulence model; gusts follow sim time)."""
+        fdm = self._fdm
+        self._wind = wind
+        w = wind.steady.ned_mps / FT_M
+        fdm["atmosphere/wind-north-fps"] = float(w[0])
+        fdm["atmosphere/wind-east-fps"] = float(w[1])
+        fdm["atmosphere/wind-down-fps"] = float(w[2])
+        turb = wind.turbulence
+        fdm["atmosphere/turb-type"] = _TURB_TYPE_CODE[turb.type]
+        fdm["atmosphere/turbulence/milspec/windspeed_at_20ft_AGL-fps"] = turb.windspeed_20ft_mps / FT_M
+        fdm["atmosphere/turbulence/milspec/severity"] = int(turb.severity) if turb.enabled else 0
+        for node in self._gust_nodes:
+            node.set_double_value(0.0)
+
+    # -- stepping -------------------------------------------------------------------------
+    @property
+    def t_s(self) -> float:
+        """Simulated time since the start (s), counted in whole steps."""
+        return self._steps * self.dt_s
+
+    @property
+    def steps(self) -> int:
+        return self._steps
+
+    def _apply(self, controls: ControlInputs) -> None:
+        self.controls = controls
+        self._in_elevator.set_double_value(controls.elevator_rad / SURFACE_NORM_RAD)
+        self._in_aileron.set_double_value(controls.aileron_rad / SURFACE_NORM_RAD)
+        self._in_throttle.set_double_value(min(1.0, max(0.0, controls.throttle)))
+
+    def _run_one(self) -> None:
+        if self._wind.gusts:
+            for node, v in zip(self._gust_nodes, self._wind.gust_ned_mps(self.t_s)):
+                node.set_double_value(v / FT_M)
+        if not self._fdm.run():
+            raise RuntimeError("JSBSim stopped")
+        self._steps += 1
+
+    def step(self, controls: ControlInputs) -> AircraftState:
+        """Advance one FDM step (dt_s) with these controls; returns (and stores) the new state."""
+        self._apply(controls)
+        self._run_one()
+        self.state = self._build_state()
+        return self.state
+
+    def advance(self, controls: ControlInputs, n_steps: int) -> AircraftState:
+        """Advance n_steps FDM steps holding the controls (cheaper than n step() calls)."""
+        self._apply(controls)
+        for _ in range(int(n_steps)):
+            self._run_one()
+        self.state = self._build_state()
+        return self.state
+
+    # -- state ----------------------------------------------------------------------------
+    def _build_state(self) -> AircraftState:
+        (lat, lon, h_ft, vn, ve, vd, phi, theta, psi, p, q, r, fx, fy, fz, vt, alpha, beta, wn, we, wd) = (
+            n.get_double_value() for n in self._nodes
+        )
+        h = h_ft * FT_M
+        pn, pe, pd = self.frame.ned_from_geodetic_rad(lat, lon, h)
+        vn, ve, vd = vn * FT_M, ve * FT_M, vd * FT_M
+        k = LBF_N / MASS_KG
+        buf = np.array(
+            (pn, pe, pd, vn, ve, vd, phi, theta, wrap_pi(psi), p, q, r, fx * k, fy * k, fz * k, wn * FT_M, we * FT_M, wd * FT_M)
+        )
+        buf.flags.writeable = False
+        return AircraftState(
+            t_s=self._steps * self.dt_s,
+            pos_ned_m=buf[0:3],
+            vel_ned_mps=buf[3:6],
+            euler_rad=buf[6:9],
+            omega_body_rps=buf[9:12],
+            accel_body_mps2=buf[12:15],
+            airspeed_mps=vt * FT_M,
+            alpha_rad=alpha,
+            beta_rad=beta,
+            course_rad=math.atan2(ve, vn),
+            wind_ned_mps=buf[15:18],
+            altitude_m=-pd,
+            lat_deg=math.degrees(lat),
+            lon_deg=math.degrees(lon),
+            height_m=h,
+        )
+
+    # -- extra read-outs (not per-step) ---------------------------------------------------
+    @property
+    def elevons_rad(self) -> tuple[float, float]:
+        """Actual (left, right) elevon deflections after servo lag, rate and travel limits."""
+        return self._fdm["fcs/zagi/left-elevon-pos-rad"], self._fdm["fcs/zagi/right-elevon-pos-rad"]
+
+    @property
+    def thrust_n(self) -> float:
+        return self._fdm["propulsion/zagi/thrust-lbs"] * LBF_N
+
+    @property
+    def air_density_kgpm3(self) -> float:
+        return self._fdm["atmosphere/rho-slugs_ft3"] * 515.378818
+
+    def aero_forces_body_n(self) -> np.ndarray:
+        """(3,) aerodynamic force in body axes, N (for model checks)."""
+        f = self._fdm
+        return np.array([f["forces/fbx-aero-lbs"], f["forces/fby-aero-lbs"], f["forces/fbz-aero-lbs"]]) * LBF_N
+
+    def aero_moments_body_nm(self) -> np.ndarray:
+        """(3,) aerodynamic moment about the CG in body axes, N m (for model checks)."""
+        f = self._fdm
+        return np.array([f["moments/l-aero-lbsft"], f["moments/m-aero-lbsft"], f["moments/n-aero-lbsft"]]) * LBF_N * FT_M
