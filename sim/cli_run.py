@@ -86,7 +86,7 @@ def main(args: argparse.Namespace) -> int:
     if scn.logging.recording and not args.no_recording:
         from sim.recording import Recorder
 
-        recorder = Recorder(out / "recording.rrd", application_id=f"uavloc/{scn.name}",
+        recorder = Recorder(out / "recording.rrd", application_id=f"uavloc-{scn.name}",
                             image_every_n=scn.logging.image_every_n, jpeg_quality=scn.logging.jpeg_quality)
     result = None
     try:

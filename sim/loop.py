@@ -90,6 +90,37 @@ def intrinsics_of(scn: Scenario) -> CameraIntrinsics:
     )
 
 
+class SettleMonitor:
+    """When may the ground station trust the commanded gimbal angles? (thesis 4.1: no servo feedback)
+
+    After a command step of |d| (rad) the servos need about |d| / rate + 3 tau
+    to arrive; a frame captured before that is flagged ``gimbal_settling``.
+    Uses only the servo specification, never the actual angles.
+    """
+
+    def __init__(self, rate_limit_dps: float, time_constant_s: float, enabled: bool):
+        self.rate_rps = math.radians(rate_limit_dps)
+        self.tau_s = time_constant_s
+        self.enabled = enabled
+        self._last_cmd: Optional[np.ndarray] = None
+        self._history: deque[tuple[float, float]] = deque(maxlen=64)  # (t_cmd, settled_at)
+
+    def command(self, t_s: float, cmd_rad) -> np.ndarray:
+        cmd = np.asarray(cmd_rad, float)
+        if self._last_cmd is not None:
+            step = float(np.max(np.abs((cmd - self._last_cmd + np.pi) % (2 * np.pi) - np.pi)))
+            # Small tracking corrections settle within one frame; only count real slews.
+            if step > math.radians(1.0):
+                self._history.append((t_s, t_s + step / self.rate_rps + 3.0 * self.tau_s))
+        self._last_cmd = cmd
+        return cmd
+
+    def settling(self, capture_t_s: float) -> bool:
+        if not self.enabled:
+            return False
+        return any(t_cmd <= capture_t_s < settled for t_cmd, settled in self._history)
+
+
 def _crosswind(course_rad: float, wind_to_rad: float, reject_deg: Optional[float], wind_mps: float) -> bool:
     """True when the course is within ``reject_deg`` of perpendicular to the wind (thesis ch. 5)."""
     if reject_deg is None or wind_mps <= 0.0:
@@ -166,7 +197,8 @@ def run_scenario(
     prior_px: Optional[np.ndarray] = None
     state = world.fdm.state
     controls = None
-    world.gimbal.command(*tracker.command_rad)
+    settle = SettleMonitor(scn.gimbal.rate_limit_dps, scn.gimbal.time_constant_s, scn.tracker.reject_while_slewing)
+    world.gimbal.command(*settle.command(0.0, tracker.command_rad))
 
     if recorder is not None:
         recorder.log_static_scene(truth_ned, world.target_corners_ned_m)
@@ -203,7 +235,13 @@ def run_scenario(
                     queue.append(Frame(t, img, None, truth_px))
                 else:
                     px = None
-                    if truth_px is not None and world.target_visible(state, actual):
+                    # Like the segmentation's border rejection: the whole cloth must be in the image.
+                    half_px = intr.fx_px * scn.scene.target.size_m / (2.0 * max(float(proj.depth_m[0]), 1e-6)) + 1.0
+                    k = intr
+                    inside = truth_px is not None and (
+                        half_px <= truth_px[0] <= k.width_px - 1 - half_px and half_px <= truth_px[1] <= k.height_px - 1 - half_px
+                    )
+                    if inside and world.target_visible(state, actual):
                         px = truth_px + rng_pix.normal(0.0, scn.camera.pixel_noise_px, 2)
                     queue.append(Frame(t, None, px, truth_px))
             # 6. ground station
@@ -214,13 +252,15 @@ def run_scenario(
                     t0 = time.perf_counter()
                     det = detect_target(frame.image, det_cfg, prior_xy=prior_px)
                     t0 = sw.add("detection", t0)
+                    if det is not None and det.touches_border and scn.detector.reject_border:
+                        det = None
                     pixel = None if det is None else np.asarray(det.pixel_xy, float)
                 else:
                     pixel = frame.pixel_xy
                 if pixel is None:
                     c = mission.orbit_center_ne_m
                     guess = estimate_ned if estimate_ned is not None or c is None else np.array([c[0], c[1], 0.0])
-                    world.gimbal.command(*tracker.on_miss(t, tel, guess))
+                    world.gimbal.command(*settle.command(t, tracker.on_miss(t, tel, guess)))
                     mission.on_miss(t)
                     prior_px = None
                     if recorder is not None and frame.image is not None:
@@ -229,14 +269,15 @@ def run_scenario(
                     continue
                 res.detections += 1
                 prior_px = pixel
-                world.gimbal.command(*tracker.on_detection(t, pixel))
+                slewing = settle.settling(frame.capture_t_s)
+                world.gimbal.command(*settle.command(t, tracker.on_detection(t, pixel)))
                 t0 = time.perf_counter()
                 geo = geolocate(pixel, tel.pos_ned_m, tel.att_rad, tel.gimbal_rad, intr, mount)
                 t0 = sw.add("localization", t0)
                 ok = bool(geo.valid[0])
                 est = geo.target_ned_m[0] if ok else None
                 rejected = _crosswind(tel.course_rad, wind_to_rad, scn.mission.reject_crosswind_deg, wind.speed_mps)
-                used = ok and not rejected
+                used = ok and not rejected and not slewing
                 if res.first_sample_t_s is None and ok:
                     res.first_sample_t_s = t
                 fil_est = {}
@@ -273,6 +314,7 @@ def run_scenario(
                     "ray_status": int(geo.status[0]),
                     "used": used,
                     "crosswind_rejected": rejected,
+                    "gimbal_settling": slewing,
                 }
                 errs = {"raw": row["err_m"]}
                 for name, e in fil_est.items():

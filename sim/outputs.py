@@ -14,7 +14,7 @@ SAMPLE_COLUMNS = [
     "t_s", "capture_t_s", "telemetry_t_s", "pixel_x", "pixel_y",
     "north_m", "east_m", "altitude_m", "roll_deg", "pitch_deg", "yaw_deg", "gimbal_az_deg", "gimbal_el_deg",
     "true_north_m", "true_east_m", "true_down_m", "est_north_m", "est_east_m", "lambda_m", "err_m",
-    "ray_status", "used", "crosswind_rejected",
+    "ray_status", "used", "crosswind_rejected", "gimbal_settling",
 ]  # fmt: skip
 
 # error_m_after keys: seconds after the first localised sample.

@@ -158,6 +158,7 @@ class Gimbal(_Strict):
 class Detector(_Strict):
     min_area_px: int = Field(12, ge=1, description="smallest accepted red blob")
     max_area_px: int = Field(60000, gt=1)
+    reject_border: bool = Field(True, description="drop blobs touching the image edge (their centroid is biased)")
 
 
 class Tracker(_Strict):
@@ -165,6 +166,9 @@ class Tracker(_Strict):
     lost_timeout_s: float = Field(10.0, gt=0)
     search_az_deg: float = 0.0
     search_el_deg: float = 60.0
+    reject_while_slewing: bool = Field(
+        True, description="drop frames captured before the servos can have reached a commanded slew"
+    )
     scan_az_deg: float = Field(15.0, ge=0, le=180, description="azimuth scan around a known estimate while searching")
     scan_period_s: float = Field(6.0, gt=0)
 
