@@ -1,0 +1,155 @@
+"""The closed loop end to end: filters converge, outputs are consistent, recordings read back."""
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from localization.geometry import geolocate
+from sim.cli import main as cli_main
+from sim.loop import run_scenario
+from sim.outputs import SAMPLE_COLUMNS, compute_metrics, write_outputs
+from sim.scenario import load_scenario
+
+FILTERS = ["true_average", "moving_average", "rls", "kalman"]
+
+
+@pytest.fixture(scope="module")
+def ideal_rendered_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ideal")
+    rc = cli_main(["run", "ideal", "--duration", "45", "--out", str(out), "--quiet"])
+    assert rc == 0
+    return out
+
+
+def test_ideal_rendered_every_filter_within_half_a_metre(ideal_rendered_run):
+    m = json.loads((ideal_rendered_run / "metrics.json").read_text())
+    assert m["detections"] > 0.9 * m["frames"] - 5
+    for name in FILTERS:
+        assert m["filters"][name]["final_error_m"] < 0.5, (name, m["filters"][name])
+
+
+def test_metrics_and_samples_have_the_documented_shape(ideal_rendered_run):
+    m = json.loads((ideal_rendered_run / "metrics.json").read_text())
+    for key in ("scenario", "seed", "sim_time_s", "wall_time_s", "real_time_factor", "frames", "detections",
+                "samples_used", "raw", "filters", "orbit", "termination"):
+        assert key in m
+    assert set(m["raw"]) == {"rms_error_m", "median_error_m", "p95_error_m"}
+    assert set(m["filters"]) == set(FILTERS)
+    assert set(m["filters"]["kalman"]["error_m_after"]) == {"10", "50"}
+    assert m["sim_time_s"] == pytest.approx(45.0, abs=0.01)
+    assert m["termination"] == "duration"
+    df = pd.read_csv(ideal_rendered_run / "samples.csv")
+    assert list(df.columns[: len(SAMPLE_COLUMNS)]) == SAMPLE_COLUMNS
+    for name in FILTERS:
+        assert {f"{name}_north_m", f"{name}_east_m", f"{name}_err_m"} <= set(df.columns)
+    assert len(df) == m["detections"]
+
+
+def test_raw_estimates_recompute_from_the_csv_columns(ideal_rendered_run):
+    """Anyone can recompute the raw estimates from samples.csv with the thesis chain."""
+    df = pd.read_csv(ideal_rendered_run / "samples.csv")
+    scn = load_scenario("ideal")
+    from sim.loop import intrinsics_of
+
+    g = geolocate(
+        df[["pixel_x", "pixel_y"]].to_numpy(),
+        np.c_[df.north_m, df.east_m, -df.altitude_m],
+        np.radians(df[["roll_deg", "pitch_deg", "yaw_deg"]].to_numpy()),
+        np.radians(df[["gimbal_az_deg", "gimbal_el_deg"]].to_numpy()),
+        intrinsics_of(scn),
+    )
+    np.testing.assert_allclose(g.target_ned_m[:, 0], df.est_north_m, atol=1e-4)
+    np.testing.assert_allclose(g.target_ned_m[:, 1], df.est_east_m, atol=1e-4)
+    err = np.hypot(df.est_north_m - df.true_north_m, df.est_east_m - df.true_east_m)
+    np.testing.assert_allclose(err, df.err_m, atol=1e-5)
+
+
+def test_recording_reads_back_with_expected_entities(ideal_rendered_run):
+    from sim.recording import read_recording
+
+    rrd = ideal_rendered_run / "recording.rrd"
+    counts = read_recording(rrd)
+    timed = read_recording(rrd, static=False)  # static style rows left out
+    df = pd.read_csv(ideal_rendered_run / "samples.csv")
+    m = json.loads((ideal_rendered_run / "metrics.json").read_text())
+    for entity in ["world/uav", "world/uav/camera", "world/target/truth", "world/estimates/raw", "world/orbit",
+                   "plots/lambda_m", "plots/altitude_m", "plots/airspeed_mps", "events"]:
+        assert entity in counts, entity
+    for name in FILTERS:
+        assert f"world/estimates/{name}" in counts and f"plots/error_m/{name}" in counts
+    # one raw point and one lambda value per localised sample
+    assert timed["world/estimates/raw"] == df.est_north_m.notna().sum()
+    assert timed["plots/lambda_m"] == df.lambda_m.notna().sum()
+    # one camera pose per frame processed by the ground station
+    assert timed["world/uav/camera"] >= m["detections"]
+    rerun = Path(sys.executable).with_name("rerun")
+    assert subprocess.run([str(rerun), "rrd", "verify", str(rrd)], capture_output=True).returncode == 0
+
+
+def test_same_seed_same_numbers_other_seed_differs():
+    scn = load_scenario("thesis_orbit", ["duration_s=25"])
+    a = pd.DataFrame(run_scenario(scn, render=False).samples)
+    b = pd.DataFrame(run_scenario(scn, render=False).samples)
+    c = pd.DataFrame(run_scenario(scn.model_copy(update={"seed": scn.seed + 1}), render=False).samples)
+    pd.testing.assert_frame_equal(a, b)
+    assert len(a) > 50
+    assert not np.allclose(a.est_north_m.to_numpy()[:20], c.est_north_m.to_numpy()[:20])
+
+
+def test_crosswind_rejection_drops_exactly_the_perpendicular_legs():
+    scn = load_scenario("thesis_orbit", ["duration_s=40", "mission.reject_crosswind_deg=30"])
+    df = pd.DataFrame(run_scenario(scn, render=False).samples)
+    wind_to = math.radians(scn.wind.steady.from_deg + 180)
+    # course from the reported GPS course is not in the table; use the heading reported (gps_course source)
+    rel = np.abs((np.radians(df.yaw_deg) - wind_to + np.pi) % (2 * np.pi) - np.pi)
+    near_perp = np.abs(rel - np.pi / 2) <= math.radians(30)
+    assert df.crosswind_rejected.any() and (~df.crosswind_rejected).any()
+    np.testing.assert_array_equal(df.crosswind_rejected.to_numpy(), near_perp)
+    assert not (df.used & df.crosswind_rejected).any()
+
+
+def test_failure_midway_keeps_the_data(tmp_path):
+    class Boom(RuntimeError):
+        pass
+
+    class FailingRenderer:
+        def __init__(self):
+            self.n = 0
+
+        def render(self, *a):
+            self.n += 1
+            if self.n > 60:
+                raise Boom("renderer died")
+            return np.zeros((480, 640, 3), np.uint8)
+
+        def close(self):
+            pass
+
+    scn = load_scenario("ideal", ["duration_s=30"])
+    with pytest.raises(Boom) as e:
+        run_scenario(scn, render=True, renderer=FailingRenderer())
+    res = e.value.uavloc_result
+    assert res.frames == 61 and res.sim_time_s > 10
+    m = write_outputs(res, tmp_path)
+    assert m["termination"].startswith("error: Boom")
+    assert (tmp_path / "samples.csv").exists()
+
+
+def test_cli_bad_input_exit_code_2(tmp_path, capsys):
+    assert cli_main(["run", "thesis_orbit", "--set", "mission.orbit.radius_m=-3", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "mission.orbit.radius_m" in err and "thesis_orbit.yaml" in err
+    assert cli_main(["run", str(tmp_path / "missing.yaml")]) == 2
+    assert cli_main(["run", "thesis_orbit", "--duration", "-5"]) == 2
+
+
+def test_metrics_of_empty_run_are_null_not_nan():
+    scn = load_scenario("ideal", ["duration_s=0.5"])
+    m = compute_metrics(run_scenario(scn, render=False))
+    json.dumps(m, allow_nan=False)
