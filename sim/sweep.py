@@ -80,18 +80,11 @@ def _num(v: str):
         return v
 
 
-def iter_results(
-    scenario_path: str,
-    points: list[SweepPoint],
-    *,
-    render: bool = False,
-    workers: int = 1,
-    scheduler: Optional[str] = None,
-) -> Iterator[dict]:
-    """Yield result rows as runs finish: in-process (workers=1), a local Dask cluster, or ``scheduler``."""
+def map_unordered(fn: Callable, args_list: list[tuple], *, workers: int = 1, scheduler: Optional[str] = None) -> Iterator:
+    """Yield ``fn(*args)`` for each args tuple as runs finish: in-process, a local Dask cluster, or ``scheduler``."""
     if workers <= 1 and scheduler is None:
-        for p in points:
-            yield run_point(scenario_path, p, render)
+        for args in args_list:
+            yield fn(*args)
         return
     from dask.distributed import Client, LocalCluster, as_completed
 
@@ -101,13 +94,26 @@ def iter_results(
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
     client = Client(scheduler or cluster)
     try:
-        futures = [client.submit(run_point, scenario_path, p, render, pure=False) for p in points]
+        futures = [client.submit(fn, *args, pure=False) for args in args_list]
         for fut in as_completed(futures):
             yield fut.result()
     finally:
         client.close()
         if cluster is not None:
             cluster.close()
+
+
+def iter_results(
+    scenario_path: str,
+    points: list[SweepPoint],
+    *,
+    render: bool = False,
+    workers: int = 1,
+    scheduler: Optional[str] = None,
+) -> Iterator[dict]:
+    """Yield result rows of ``points`` as runs finish."""
+    yield from map_unordered(run_point, [(scenario_path, p, render) for p in points], workers=workers,
+                             scheduler=scheduler)
 
 
 def summarise(df: pd.DataFrame, keys: list[str]) -> pd.DataFrame:

@@ -1,0 +1,79 @@
+"""`uavloc study`: thesis_orbit over many seeds, against the thesis's chapter 4 and Table 5.1."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import asdict
+from pathlib import Path
+
+from sim.errors import UavlocInputError
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "study",
+        help="thesis reproduction: thesis_orbit over N seeds vs the Monte Carlo r95 and Table 5.1",
+        description="Fly SCENARIO (default thesis_orbit) for --seeds seeds without and with the crosswind rejection "
+        "of thesis ch. 5; compare pooled raw errors with the Monte Carlo 95%% radius and filter errors with Table 5.1.",
+    )
+    p.add_argument("--scenario", default="thesis_orbit")
+    p.add_argument("--seeds", type=int, default=20)
+    p.add_argument("--reject-crosswind-deg", type=float, default=30.0)
+    p.add_argument("--duration", type=float, default=None, metavar="S")
+    p.add_argument("--render", action="store_true", help="render and segment (default: analytic projection)")
+    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--scheduler", default=None)
+    p.add_argument("--json", action="store_true", help="print machine-readable results")
+    p.add_argument("--out", type=Path, default=None, help="also write per-run rows (CSV) and the result (JSON) here")
+    p.set_defaults(func=main)
+
+
+def main(args: argparse.Namespace) -> int:
+    import pandas as pd
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+    from rich.table import Table
+
+    from sim.studies import thesis_study
+
+    if args.seeds < 2:
+        raise UavlocInputError(f"--seeds must be >= 2 (spread over seeds is reported), got {args.seeds}")
+    err = Console(stderr=True, quiet=args.json)
+    with Progress(TextColumn("[bold]study"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(), console=err,
+                  transient=True, disable=args.json) as bar:
+        task = bar.add_task("runs", total=2 * args.seeds)
+        res = thesis_study(args.seeds, scenario=args.scenario, reject_crosswind_deg=args.reject_crosswind_deg,
+                           render=args.render, duration_s=args.duration, workers=args.workers,
+                           scheduler=args.scheduler, on_run=lambda r: bar.advance(task))
+    payload = {
+        "seeds": res.seeds,
+        "reject_crosswind_deg": res.reject_crosswind_deg,
+        "raw_p95_m": res.raw_p95_m,
+        "mc_r95_m": res.mc_r95_m,
+        "p95_over_r95": res.p95_over_r95,
+        "mc_nominal": asdict(res.mc_nominal),
+        "filters": res.filters,
+    }
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        pd.DataFrame(res.runs).to_csv(args.out / "runs.csv", index=False)
+        (args.out / "study.json").write_text(json.dumps(payload, indent=2) + "\n")
+    if args.json:
+        print(json.dumps(payload, indent=2))
+        return 0
+    con = Console()
+    t = Table(title=f"{args.scenario}: final filter error (m), mean ± sd over {res.seeds} seeds, beside thesis Table 5.1")
+    for c in ("filter", "thesis, no wind corr.", "ours, no rejection", "thesis, wind corr.",
+              f"ours, reject ±{res.reject_crosswind_deg:g}° crosswind"):
+        t.add_column(c, justify="right")
+    for name, f in res.filters.items():
+        t.add_row(name, f"{f['thesis'][0]:.1f}", f"{f['without'][0]:.2f} ± {f['without'][1]:.2f}",
+                  f"{f['thesis'][1]:.1f}", f"{f['with'][0]:.2f} ± {f['with'][1]:.2f}")
+    con.print(t)
+    n = res.mc_nominal
+    con.print(f"raw per-sample errors, pooled: p95 = {res.raw_p95_m['without']:.2f} m (with rejection "
+              f"{res.raw_p95_m['with']:.2f} m); Monte Carlo r95 at the flown geometry (az {n.gimbal_az_deg:.1f}°, "
+              f"el {n.gimbal_el_deg:.1f}°, roll {n.roll_deg:.1f}°, pitch {n.pitch_deg:.1f}°) = {res.mc_r95_m:.2f} m; "
+              f"ratio {res.p95_over_r95:.2f}")
+    return 0
