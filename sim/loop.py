@@ -215,14 +215,16 @@ def run_scenario(
             t = float(state.t_s)
             # 3. gimbal servo
             world.gimbal.step(dt)
-            t0 = sw.add("fdm", t0)
+            t0 = sw.add("fdm+autopilot", t0)
             # 4. telemetry
             if step % n_tel == 0:
                 latest_tel = tel_model.sample(state, world.gimbal.commanded_rad)
+                t0 = sw.add("telemetry", t0)
                 if recorder is not None:
                     recorder.log_uav(t, state.pos_ned_m, world.R_ned_from_body(state), state.airspeed_mps,
                                      state.altitude_m, state.wind_ned_mps)
                     recorder.log_gimbal(t, world.gimbal.commanded_rad, world.gimbal.actual_rad)
+                    t0 = sw.add("logging", t0)
             # 5. camera
             if step % n_cam == 0:
                 res.frames += 1
