@@ -110,5 +110,9 @@ def test_tracker_states_lost_then_search():
     assert math.degrees(cmd[0]) == pytest.approx(90.0) and math.degrees(cmd[1]) == pytest.approx(50.19, abs=0.01)
     cmd = tr.on_miss(3.5, Tel(), np.array([0.0, 50.0, 0.0]))
     assert tr.state == "searching"
-    np.testing.assert_allclose(np.degrees(cmd), [0.0, 60.0])
+    # with an estimate the search scans the azimuth around it: +-15 deg over 6 s
+    scan = 15.0 * math.sin(2 * math.pi * 3.5 / 6.0)
+    np.testing.assert_allclose(np.degrees(cmd), [90.0 + scan, 50.194], atol=1e-3)
+    # with nothing known it holds the fixed search pointing
+    np.testing.assert_allclose(np.degrees(tr.on_miss(4.0)), [0.0, 60.0])
     assert [e.to_state for e in tr.events] == ["tracking", "lost", "searching"]
