@@ -93,32 +93,42 @@ def intrinsics_of(scn: Scenario) -> CameraIntrinsics:
 class SettleMonitor:
     """When may the ground station trust the commanded gimbal angles? (thesis 4.1: no servo feedback)
 
-    After a command step of |d| (rad) the servos need about |d| / rate + 3 tau
-    to arrive; a frame captured before that is flagged ``gimbal_settling``.
-    Uses only the servo specification, never the actual angles.
+    From the servo specification alone (rate limit, lag; never the actual
+    angles) it predicts how far each command step is from done at a frame's
+    capture time: a rate-limited ramp of |d| / rate, then the first-order tail
+    |d| exp(-(t - t_ramp) / tau). Frames whose predicted residual exceeds
+    ``tolerance_deg`` are flagged ``gimbal_settling`` and not used.
     """
 
-    def __init__(self, rate_limit_dps: float, time_constant_s: float, enabled: bool):
+    def __init__(self, rate_limit_dps: float, time_constant_s: float, tolerance_deg: float, enabled: bool):
         self.rate_rps = math.radians(rate_limit_dps)
-        self.tau_s = time_constant_s
+        self.tau_s = max(time_constant_s, 1e-6)
+        self.tol_rad = math.radians(tolerance_deg)
         self.enabled = enabled
         self._last_cmd: Optional[np.ndarray] = None
-        self._history: deque[tuple[float, float]] = deque(maxlen=64)  # (t_cmd, settled_at)
+        self._history: deque[tuple[float, float]] = deque(maxlen=32)  # (t_cmd, step_rad)
 
     def command(self, t_s: float, cmd_rad) -> np.ndarray:
         cmd = np.asarray(cmd_rad, float)
         if self._last_cmd is not None:
             step = float(np.max(np.abs((cmd - self._last_cmd + np.pi) % (2 * np.pi) - np.pi)))
-            # Small tracking corrections settle within one frame; only count real slews.
-            if step > math.radians(1.0):
-                self._history.append((t_s, t_s + step / self.rate_rps + 3.0 * self.tau_s))
+            if step > 0.0:
+                self._history.append((t_s, step))
         self._last_cmd = cmd
         return cmd
 
+    def residual_rad(self, capture_t_s: float) -> float:
+        total = 0.0
+        for t_cmd, step in self._history:
+            dt = capture_t_s - t_cmd
+            if dt < 0:
+                continue  # commanded after the frame was taken
+            t_ramp = max(0.0, step / self.rate_rps - self.tau_s)
+            total += step if dt < t_ramp else step * math.exp(-(dt - t_ramp) / self.tau_s)
+        return total
+
     def settling(self, capture_t_s: float) -> bool:
-        if not self.enabled:
-            return False
-        return any(t_cmd <= capture_t_s < settled for t_cmd, settled in self._history)
+        return self.enabled and self.residual_rad(capture_t_s) > self.tol_rad
 
 
 def _crosswind(course_rad: float, wind_to_rad: float, reject_deg: Optional[float], wind_mps: float) -> bool:
@@ -197,7 +207,8 @@ def run_scenario(
     prior_px: Optional[np.ndarray] = None
     state = world.fdm.state
     controls = None
-    settle = SettleMonitor(scn.gimbal.rate_limit_dps, scn.gimbal.time_constant_s, scn.tracker.reject_while_slewing)
+    settle = SettleMonitor(scn.gimbal.rate_limit_dps, scn.gimbal.time_constant_s, scn.tracker.slew_tolerance_deg,
+                           scn.tracker.reject_while_slewing)
     world.gimbal.command(*settle.command(0.0, tracker.command_rad))
 
     if recorder is not None:

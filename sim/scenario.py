@@ -169,6 +169,9 @@ class Tracker(_Strict):
     reject_while_slewing: bool = Field(
         True, description="drop frames captured before the servos can have reached a commanded slew"
     )
+    slew_tolerance_deg: float = Field(
+        0.5, gt=0, description="predicted servo residual above which a frame counts as slewing (Table 4.1 U)"
+    )
     scan_az_deg: float = Field(15.0, ge=0, le=180, description="azimuth scan around a known estimate while searching")
     scan_period_s: float = Field(6.0, gt=0)
 
