@@ -1,8 +1,9 @@
 """Kestrel-style autopilot: successive loop closure (Beard & McLain ch. 6).
 
-Lateral:  course error -> PI -> roll command (+ guidance's roll feed-forward),
+Lateral:  course error -> PI -> roll command (+ guidance's roll feed-forward, slew-limited),
           roll error -> PID (derivative on the roll-rate gyro p) -> aileron.
-Longitudinal: altitude error -> PI -> pitch command (about trim pitch),
+Longitudinal: altitude error -> PI -> pitch command (about trim pitch + the reference's
+          flight-path angle),
           pitch error -> PD (derivative on theta-dot) -> elevator (about trim elevator),
           airspeed error -> PI -> throttle (about trim throttle).
 
@@ -53,6 +54,9 @@ class AutopilotGains:
     kp_course: float = 1.6
     ki_course: float = 0.15
     roll_limit_rad: float = math.radians(40.0)
+    # slew limit on the roll command: a flying wing rolling fast about its body x axis at alpha ~ 8 deg
+    # turns alpha into sideslip faster than its weak weathercock stability removes it
+    roll_rate_limit_rps: float = math.radians(60.0)
     # pitch -> elevator: a_theta1 = 2.7 1/s, a_theta2 = 87, a_theta3 = -50 1/s^2 -> wn 11.7 rad/s, zeta 0.7
     kp_pitch: float = 1.0
     kd_pitch: float = 0.25
@@ -60,10 +64,10 @@ class AutopilotGains:
     pitch_min_rad: float = math.radians(-15.0)
     pitch_max_rad: float = math.radians(25.0)
     # altitude -> pitch: bandwidth ~0.4 rad/s
-    kp_altitude: float = 0.06
-    ki_altitude: float = 0.012
+    kp_altitude: float = 0.12
+    ki_altitude: float = 0.03
     climb_rate_mps: float = 2.0
-    sink_rate_mps: float = 2.5
+    sink_rate_mps: float = 2.0
     # airspeed -> throttle: a_V1 = 0.35 1/s, a_V2 = 5.2 m/s^2 -> wn 0.8 rad/s, zeta 1
     kp_airspeed: float = 0.24
     ki_airspeed: float = 0.12
@@ -148,6 +152,7 @@ class Autopilot:
             loop.integral = 0.0
         self._h_ref = None
         self._calls = 0
+        self.roll_cmd_rad = 0.0
 
     def update(self, cmd: AutopilotCommands, state: AircraftState) -> ControlInputs:
         """Call every FDM step; recomputes every `decimation` calls, else returns the held controls."""
@@ -164,16 +169,19 @@ class Autopilot:
 
         # lateral: course -> roll -> aileron
         course_err = wrap_pi(cmd.course_rad - state.course_rad)
-        phi_c = self._course(course_err, bias=cmd.roll_ff_rad)
+        step = g.roll_rate_limit_rps * self.dt_s
+        phi_c = _sat(self._course(course_err, bias=cmd.roll_ff_rad), self.roll_cmd_rad - step, self.roll_cmd_rad + step)
         aileron = self._roll(phi_c - phi, d_term=g.kd_roll * p)
 
         # longitudinal: rate-limited altitude reference -> pitch -> elevator
         h = state.altitude_m
         if self._h_ref is None:
             self._h_ref = h
-        dh = cmd.altitude_m - self._h_ref
-        self._h_ref += _sat(dh, -g.sink_rate_mps * self.dt_s, g.climb_rate_mps * self.dt_s)
-        theta_c = self._altitude(self._h_ref - h, bias=self.trim.pitch_rad)
+        dh = _sat(cmd.altitude_m - self._h_ref, -g.sink_rate_mps * self.dt_s, g.climb_rate_mps * self.dt_s)
+        self._h_ref += dh
+        # feed-forward: the flight-path angle of the reference's climb rate
+        gamma_ff = math.asin(_sat(dh / self.dt_s / max(state.airspeed_mps, 5.0), -0.5, 0.5))
+        theta_c = self._altitude(self._h_ref - h, bias=self.trim.pitch_rad + gamma_ff)
         theta_dot = q * math.cos(phi) - r * math.sin(phi)
         # elevator + is nose down: a nose-up pitch error needs negative elevator
         elevator = _sat(

@@ -12,8 +12,10 @@ left minus right (+ rolls right wing down); throttle 0..1.
 
 from __future__ import annotations
 
+import logging
 import math
 import os
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -126,7 +128,7 @@ class AircraftState:
 
 @dataclass(frozen=True, slots=True)
 class TrimResult:
-    """Wings-level, constant-altitude trim found by JSBSim at start."""
+    """Wings-level trim found by JSBSim at start (constant altitude unless flight_path_deg was set)."""
 
     airspeed_mps: float
     alpha_rad: float
@@ -175,12 +177,61 @@ class LocalFrame:
         return float(lat), float(lon), float(h)
 
 
+_LOG = logging.getLogger("sim.fdm.jsbsim")
+_LOGGER_CLASS = None
+_LOGGERS: dict[int, object] = {}
+
+
+def _python_logger(jsbsim):
+    """A JSBSim FGLogger that forwards records to Python logging (library code does not print).
+
+    JSBSim's info and warnings go to DEBUG/INFO, its errors to ERROR, except while trimming: a
+    failed trim ("udot doesn't appear to be trimmable") is raised as UavlocInputError instead."""
+    global _LOGGER_CLASS
+    if _LOGGER_CLASS is None:
+
+        class _ToLogging(jsbsim.FGLogger):
+            def __init__(self) -> None:
+                super().__init__()
+                self._level, self._parts = 2, []
+                self.demote = False  # True while a failure is reported by raising instead
+
+            def set_level(self, level) -> None:
+                self._level, self._parts = int(level), []
+
+            def file_location(self, filename: str, line: int) -> None:
+                self._parts.append(f"{filename}:{line}: ")
+
+            def message(self, message: str) -> None:
+                self._parts.append(message)
+
+            def format(self, format) -> None:
+                pass
+
+            def flush(self) -> None:
+                text = "".join(self._parts).strip()
+                self._parts = []
+                if text:
+                    level = logging.DEBUG if self._level <= 2 else logging.INFO if self._level == 3 else logging.ERROR
+                    if self.demote:
+                        level = logging.DEBUG
+                    _LOG.log(level, "%s", text)
+
+        _LOGGER_CLASS = _ToLogging
+    return _LOGGER_CLASS()
+
+
 def _jsbsim():
     # The banner is printed by FGFDMExec's constructor unless the debug level is 0 first.
     os.environ.setdefault("JSBSIM_DEBUG", "0")
     import jsbsim
 
     jsbsim.FGJSBBase().debug_lvl = 0
+    if hasattr(jsbsim, "set_logger"):  # JSBSim >= 1.3: thread-local logger, set for this thread
+        tid = threading.get_ident()
+        if tid not in _LOGGERS:  # keep a reference: JSBSim does not own the Python object
+            _LOGGERS[tid] = _python_logger(jsbsim)
+        jsbsim.set_logger(_LOGGERS[tid])
     return jsbsim
 
 
@@ -189,7 +240,9 @@ class ZagiFDM:
 
     home_lat_deg, home_lon_deg, home_alt_m: NED origin (geodetic, WGS84; the terrain is
     placed at home_alt_m). pos_ne_m: initial (north, east) m; altitude_m: initial height above
-    home; heading_deg: initial heading (clockwise from north); airspeed_mps: trim airspeed;
+    home; heading_deg: initial heading (clockwise from north; in a crosswind the course
+    differs); airspeed_mps: trim airspeed; flight_path_deg: trimmed climb angle through the air
+    (0 = level; a steeper climb than full throttle allows raises UavlocInputError);
     fdm_rate_hz: JSBSim integration rate; seed: scenario seed (JSBSim's random seeds are
     derived from it); wind: steady wind, turbulence and gusts (the aircraft is trimmed in the
     steady wind, so it starts at airspeed_mps through the air).
@@ -205,6 +258,7 @@ class ZagiFDM:
         altitude_m: float = 60.0,
         heading_deg: float = 0.0,
         airspeed_mps: float = 13.0,
+        flight_path_deg: float = 0.0,
         fdm_rate_hz: int = DEFAULT_FDM_RATE_HZ,
         seed: int = 0,
         wind: WindConfig | None = None,
@@ -223,9 +277,10 @@ class ZagiFDM:
 
         fdm = jsbsim.FGFDMExec(str(REPO_ROOT), None)
         fdm.set_aircraft_path("aircraft")
+        # dt before loading: FCS filters and rate limits take their discrete coefficients at load time
+        fdm.set_dt(self.dt_s)
         if not fdm.load_model(MODEL_NAME):
             raise RuntimeError(f"JSBSim could not load {AIRCRAFT_DIR / MODEL_NAME / (MODEL_NAME + '.xml')}")
-        fdm.set_dt(self.dt_s)
         self._fdm = fdm
         rng = np.random.default_rng(seed)
         sim_seed, atm_seed = (int(s) for s in rng.integers(1, 2**31 - 1, size=2))
@@ -239,16 +294,25 @@ class ZagiFDM:
         fdm["ic/h-sl-ft"] = h / FT_M
         fdm["ic/psi-true-deg"] = heading_deg
         fdm["ic/phi-deg"] = 0.0
-        fdm["ic/gamma-deg"] = 0.0
         fdm["ic/vt-fps"] = airspeed_mps / FT_M
+        fdm["ic/gamma-deg"] = flight_path_deg  # after the airspeed: setting vt resets the flight path
         fdm.run_ic()
         trim = jsbsim.FGTrim(fdm, jsbsim.TrimMode.LONGITUDINAL)
+        logger = _LOGGERS.get(threading.get_ident())
+        if logger is not None:
+            logger.demote = True
         try:
             ok = trim.do_trim()
         except jsbsim.TrimFailureError:
             ok = False
+        finally:
+            if logger is not None:
+                logger.demote = False
         if not ok:
-            raise UavlocInputError(f"the Zagi does not trim level at {airspeed_mps} m/s, {altitude_m} m; try 10..20 m/s")
+            raise UavlocInputError(
+                f"the Zagi does not trim at {airspeed_mps} m/s with flight path {flight_path_deg} deg at {altitude_m} m; "
+                "use 10..20 m/s and a flight path the throttle can hold"
+            )
         # Move the trim routine's pitch trim into the elevator command the autopilot owns.
         elevator_norm = fdm["fcs/elevator-cmd-norm"] + fdm["fcs/pitch-trim-cmd-norm"]
         aileron_norm = fdm["fcs/aileron-cmd-norm"] + fdm["fcs/roll-trim-cmd-norm"]
@@ -271,7 +335,7 @@ class ZagiFDM:
         self.controls = self.trim.controls
 
         pm = fdm.get_property_manager()
-        self._nodes = tuple(pm.get_node(p, False) for p in _STATE_PROPS)
+        self._getters = tuple(pm.get_node(p, False).get_double_value for p in _STATE_PROPS)
         self._in_elevator = pm.get_node("fcs/elevator-cmd-norm", False)
         self._in_aileron = pm.get_node("fcs/aileron-cmd-norm", False)
         self._in_throttle = pm.get_node("fcs/throttle-cmd-norm", False)
@@ -362,9 +426,9 @@ class ZagiFDM:
 
     # -- state ----------------------------------------------------------------------------
     def _build_state(self) -> AircraftState:
-        (lat, lon, h_ft, vn, ve, vd, phi, theta, psi, p, q, r, fx, fy, fz, vt, alpha, beta, wn, we, wd) = (
-            n.get_double_value() for n in self._nodes
-        )
+        (lat, lon, h_ft, vn, ve, vd, phi, theta, psi, p, q, r, fx, fy, fz, vt, alpha, beta, wn, we, wd) = [
+            get() for get in self._getters
+        ]
         h = h_ft * FT_M
         pn, pe, pd = self.frame.ned_from_geodetic_rad(lat, lon, h)
         vn, ve, vd = vn * FT_M, ve * FT_M, vd * FT_M

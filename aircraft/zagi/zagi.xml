@@ -118,13 +118,13 @@
       </summer>
       <pure_gain name="fcs/zagi/elevator-cmd-rad">
         <input> fcs/zagi/elevator-sum-norm </input>
-        <gain> 0.436332 </gain>
-        <clipto> <min> -0.436332 </min> <max> 0.436332 </max> </clipto>
+        <gain> 0.4363323130 </gain>
+        <clipto> <min> -0.4363323130 </min> <max> 0.4363323130 </max> </clipto>
       </pure_gain>
       <pure_gain name="fcs/zagi/aileron-cmd-rad">
         <input> fcs/zagi/aileron-sum-norm </input>
-        <gain> 0.436332 </gain>
-        <clipto> <min> -0.436332 </min> <max> 0.436332 </max> </clipto>
+        <gain> 0.4363323130 </gain>
+        <clipto> <min> -0.4363323130 </min> <max> 0.4363323130 </max> </clipto>
       </pure_gain>
     </channel>
     <channel name="Elevons">
@@ -141,13 +141,13 @@
         <input> fcs/zagi/left-elevon-cmd-rad </input>
         <lag> 30 </lag>
         <rate_limit> 5.23599 </rate_limit>
-        <clipto> <min> -0.436332 </min> <max> 0.436332 </max> </clipto>
+        <clipto> <min> -0.4363323130 </min> <max> 0.4363323130 </max> </clipto>
       </actuator>
       <actuator name="fcs/zagi/right-elevon-pos-rad">
         <input> fcs/zagi/right-elevon-cmd-rad </input>
         <lag> 30 </lag>
         <rate_limit> 5.23599 </rate_limit>
-        <clipto> <min> -0.436332 </min> <max> 0.436332 </max> </clipto>
+        <clipto> <min> -0.4363323130 </min> <max> 0.4363323130 </max> </clipto>
       </actuator>
       <fcs_function name="fcs/zagi/elevator-pos-rad">
         <function>
@@ -265,7 +265,7 @@
         <description> qS (CYbeta beta); CY0 = CYp = CYr = CYda = 0 </description>
         <product>
           <property> aero/qbar-psf </property> <property> metrics/Sw-sqft </property>
-          <value> -0.07359 </value> <property> aero/beta-rad </property>
+          <value> -0.3006 </value> <property> aero/beta-rad </property>
         </product>
       </function>
     </axis>
@@ -306,9 +306,9 @@
         <product>
           <property> aero/qbar-psf </property> <property> metrics/Sw-sqft </property> <property> metrics/bw-ft </property>
           <sum>
-            <product> <value> 0.0400 </value> <property> aero/beta-rad </property> </product>
+            <product> <value> 0.0476 </value> <property> aero/beta-rad </property> </product>
             <product> <value> -0.01297 </value> <property> aero/zagi/phat </property> </product>
-            <product> <value> -0.0250 </value> <property> aero/zagi/rhat </property> </product>
+            <product> <value> -0.0245 </value> <property> aero/zagi/rhat </property> </product>
             <product> <value> -0.00328 </value> <property> fcs/zagi/aileron-pos-rad </property> </product>
           </sum>
         </product>
