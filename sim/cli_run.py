@@ -114,8 +114,9 @@ def main(args: argparse.Namespace) -> int:
     if not args.quiet:
         con = Console()
         con.print(summary_table(metrics, out))
+        r = metrics["orbit"]["radius_rms_error_m"]
         con.print(f"frames {metrics['frames']}, detections {metrics['detections']}, samples used "
-                  f"{metrics['samples_used']}, orbit radius rms error {metrics['orbit']['radius_rms_error_m']} m, "
-                  f"real-time factor {metrics['real_time_factor']}x, termination: {metrics['termination']}")
+                  f"{metrics['samples_used']}, orbit radius rms error {'-' if r is None else f'{r:.2f}'} m, "
+                  f"real-time factor {metrics['real_time_factor']:.1f}x, termination: {metrics['termination']}")
         con.print(f"open the recording with: uavloc view {out}")
     return 0
