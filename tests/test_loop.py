@@ -153,3 +153,37 @@ def test_metrics_of_empty_run_are_null_not_nan():
     scn = load_scenario("ideal", ["duration_s=0.5"])
     m = compute_metrics(run_scenario(scn, render=False))
     json.dumps(m, allow_nan=False)
+
+
+def test_max_orbits_ends_the_run_after_one_orbit():
+    scn = load_scenario("ideal", ["duration_s=200", "mission.max_orbits=1"])
+    res = run_scenario(scn, render=False)
+    assert res.termination == "max_orbits"
+    period = 2 * math.pi * scn.mission.orbit.radius_m / scn.mission.airspeed_mps
+    assert 0.8 * period < res.sim_time_s < 1.5 * period
+
+
+def test_search_then_orbit_on_first_detection():
+    scn = load_scenario("search_and_orbit", ["duration_s=200"])
+    res = run_scenario(scn, render=False)
+    texts = [t for _, t in res.events]
+    assert any("search -> orbit" in t and "first detection" in t for t in texts), texts
+    m = compute_metrics(res)
+    # the orbit centre followed the estimate: the UAV ends circling near the truth
+    assert m["filters"]["kalman"]["final_error_m"] < 10.0
+    assert m["orbit"]["radius_rms_error_m"] < 3.0
+
+
+def test_hilly_terrain_breaks_the_flat_ground_assumption():
+    """Raw estimates overshoot radially when the cloth sits above the datum; a full orbit averages it out."""
+    scn = load_scenario("ideal", ["duration_s=80", "scene.file=hilly"])  # perfect telemetry over the hills
+    df = pd.DataFrame(run_scenario(scn, render=False).samples)
+    height = -df.true_down_m.iloc[0]
+    assert height > 10.0
+    # closed form for the radial overshoot of a flat-ground fix: range * height / altitude above the cloth
+    rng = np.hypot(df.north_m - df.true_north_m, df.east_m - df.true_east_m)
+    expected = rng * height / (df.altitude_m - height)
+    assert np.median(df.err_m[df.used]) == pytest.approx(np.median(expected[df.used]), rel=0.02)
+    # ... and it points away from the UAV, so the orbit-averaged estimate is far better than any sample
+    res = compute_metrics(run_scenario(scn, render=False))
+    assert res["filters"]["true_average"]["final_error_m"] < 0.25 * res["raw"]["median_error_m"]
