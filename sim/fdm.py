@@ -4,6 +4,15 @@ SI units and a local NED frame whose origin is the home point (geodetic
 latitude/longitude/height on WGS84, the ellipsoid JSBSim uses). JSBSim
 property names appear only in this module.
 
+JSBSim flies the aircraft over a home point at height 0 with its standard
+atmosphere shifted so that sea level has the ISA temperature and pressure of
+the real home height: the air density at the aircraft is that of the real
+height, and JSBSim's turbulence model, which looks at the altitude above sea
+level, sees the height above home (MIL-F-8785C's low-altitude model is
+defined on height above ground; unshifted, a 1400 m home would put a 60 m
+orbit in its medium-altitude branch). Positions are reported in the home NED
+frame; ``ZagiFDM.geodetic`` converts them to real latitude, longitude, height.
+
 Sign conventions (also in ``aircraft/zagi/zagi.xml`` and docs/aircraft.md):
 elevons deflect positive trailing-edge down; ``elevator_rad`` = mean of the two
 elevons (+ gives a nose-down moment), ``aileron_rad`` = half their difference,
@@ -89,7 +98,7 @@ class AircraftState:
     non-gravitational force / mass; about (0, 0, -9.8) in level flight); airspeed_mps true
     airspeed; alpha_rad, beta_rad aerodynamic angles; course_rad course over ground in
     (-pi, pi]; wind_ned_mps (3,) total wind (steady + gust + turbulence) at the aircraft;
-    altitude_m = -pos_ned_m[2] (above home); lat_deg, lon_deg, height_m geodetic (WGS84).
+    altitude_m = -pos_ned_m[2] (above home). Geodetic coordinates: ``ZagiFDM.geodetic``.
     """
 
     t_s: float
@@ -104,9 +113,6 @@ class AircraftState:
     course_rad: float
     wind_ned_mps: np.ndarray
     altitude_m: float
-    lat_deg: float
-    lon_deg: float
-    height_m: float
 
     @property
     def roll_rad(self) -> float:
@@ -134,6 +140,13 @@ class TrimResult:
     alpha_rad: float
     pitch_rad: float
     controls: ControlInputs
+
+
+def isa_temperature_pressure(height_m: float) -> tuple[float, float]:
+    """ISA troposphere temperature (K) and pressure (Pa) at a geometric height (m)."""
+    h_geopotential = 6356766.0 * height_m / (6356766.0 + height_m)
+    temperature = 288.15 - 0.0065 * h_geopotential
+    return temperature, 101325.0 * (temperature / 288.15) ** 5.255877
 
 
 def wrap_pi(angle_rad: float) -> float:
@@ -238,8 +251,8 @@ def _jsbsim():
 class ZagiFDM:
     """The Zagi in JSBSim, trimmed wings-level at the requested airspeed and altitude at construction.
 
-    home_lat_deg, home_lon_deg, home_alt_m: NED origin (geodetic, WGS84; the terrain is
-    placed at home_alt_m). pos_ne_m: initial (north, east) m; altitude_m: initial height above
+    home_lat_deg, home_lon_deg, home_alt_m: NED origin (geodetic, WGS84; JSBSim's flat ground
+    is at the home height, and its atmosphere is ISA at the true height). pos_ne_m: initial (north, east) m; altitude_m: initial height above
     home; heading_deg: initial heading (clockwise from north; in a crosswind the course
     differs); airspeed_mps: trim airspeed; flight_path_deg: trimmed climb angle through the air
     (0 = level; a steeper climb than full throttle allows raises UavlocInputError);
@@ -272,7 +285,9 @@ class ZagiFDM:
         jsbsim = _jsbsim()
         self.rate_hz = int(fdm_rate_hz)
         self.dt_s = 1.0 / self.rate_hz
-        self.frame = LocalFrame(home_lat_deg, home_lon_deg, home_alt_m)
+        self.frame = LocalFrame(home_lat_deg, home_lon_deg, home_alt_m)  # the real home
+        self._jsb_frame = LocalFrame(home_lat_deg, home_lon_deg, 0.0)  # JSBSim's home, at height 0
+        self.home_alt_m = float(home_alt_m)
         self._wind = wind or WindConfig()
 
         fdm = jsbsim.FGFDMExec(str(REPO_ROOT), None)
@@ -287,10 +302,15 @@ class ZagiFDM:
         fdm["simulation/randomseed"] = sim_seed
         fdm["atmosphere/randomseed"] = atm_seed  # FGWinds keeps its own generator once seeded
 
-        lat, lon, h = self.frame.geodetic_from_ned(float(pos_ne_m[0]), float(pos_ne_m[1]), -float(altitude_m))
+        temperature_k, pressure_pa = isa_temperature_pressure(home_alt_m)
+        atmosphere = fdm.get_atmosphere()
+        atmosphere.set_temperature(temperature_k, 0.0, jsbsim.eTemperature.eKelvin)
+        atmosphere.set_pressure_SL(jsbsim.ePressure.ePascals, pressure_pa)
+
+        lat, lon, h = self._jsb_frame.geodetic_from_ned(float(pos_ne_m[0]), float(pos_ne_m[1]), -float(altitude_m))
         fdm["ic/lat-geod-deg"] = lat
         fdm["ic/long-gc-deg"] = lon
-        fdm["ic/terrain-elevation-ft"] = home_alt_m / FT_M
+        fdm["ic/terrain-elevation-ft"] = 0.0
         fdm["ic/h-sl-ft"] = h / FT_M
         fdm["ic/psi-true-deg"] = heading_deg
         fdm["ic/phi-deg"] = 0.0
@@ -430,7 +450,7 @@ class ZagiFDM:
             get() for get in self._getters
         ]
         h = h_ft * FT_M
-        pn, pe, pd = self.frame.ned_from_geodetic_rad(lat, lon, h)
+        pn, pe, pd = self._jsb_frame.ned_from_geodetic_rad(lat, lon, h)
         vn, ve, vd = vn * FT_M, ve * FT_M, vd * FT_M
         k = LBF_N / MASS_KG
         buf = np.array(
@@ -450,10 +470,11 @@ class ZagiFDM:
             course_rad=math.atan2(ve, vn),
             wind_ned_mps=buf[15:18],
             altitude_m=-pd,
-            lat_deg=math.degrees(lat),
-            lon_deg=math.degrees(lon),
-            height_m=h,
         )
+
+    def geodetic(self, pos_ned_m) -> tuple[float, float, float]:
+        """(lat_deg, lon_deg, height_m) on WGS84 of a position in the home NED frame (pymap3d)."""
+        return self.frame.geodetic_from_ned(float(pos_ned_m[0]), float(pos_ned_m[1]), float(pos_ned_m[2]))
 
     # -- extra read-outs (not per-step) ---------------------------------------------------
     @property

@@ -15,7 +15,7 @@ from scipy.optimize import brentq, fsolve
 
 from sim.autopilot import Autopilot
 from sim.errors import UavlocInputError
-from sim.fdm import AIRCRAFT_DIR, REPO_ROOT, ControlInputs, LocalFrame, ZagiFDM
+from sim.fdm import AIRCRAFT_DIR, REPO_ROOT, ControlInputs, LocalFrame, ZagiFDM, isa_temperature_pressure
 from sim.guidance import Waypoints
 
 HOME = (40.2338, -111.6585, 0.0)
@@ -201,7 +201,12 @@ def test_initial_state_is_where_it_was_asked_to_be():
     s = fdm.state
     np.testing.assert_allclose(s.pos_ned_m, [120.0, -35.0, -80.0], atol=0.02)
     assert s.altitude_m == pytest.approx(80.0, abs=0.02)
-    assert s.height_m == pytest.approx(1467.0, abs=0.02)
+    lat, lon, h = fdm.geodetic(s.pos_ned_m)
+    assert h == pytest.approx(1467.0, abs=0.02)
+    assert (lat, lon) == pytest.approx(pymap3d.ned2geodetic(120.0, -35.0, -80.0, 40.2338, -111.6585, 1387.0)[:2], abs=1e-7)
+    # the air is the ISA air of the true height, 1467 m
+    t_k, p_pa = isa_temperature_pressure(1467.0)
+    assert fdm.air_density_kgpm3 == pytest.approx(p_pa / (287.05287 * t_k), rel=1e-4)
     assert math.degrees(s.yaw_rad) == pytest.approx(135.0, abs=1e-6)
     assert math.degrees(s.course_rad) == pytest.approx(135.0, abs=1e-6)
     assert s.t_s == 0.0

@@ -39,8 +39,8 @@ ALPHA_ZERO_LIFT_RAD = math.radians(-3.0)
 CL_MAX, CL_MIN = 1.1, -0.6
 CD_MIN, CD_K, CL_CD_MIN = 0.025, 0.03, 0.3
 
-# --- motor and battery: 400-size outrunner on 3S -----------------------------
-KV_RPM_PER_V = 900.0
+# --- motor and battery: 2216-size 1000 Kv outrunner on 3S (~17 A, 190 W static) ----
+KV_RPM_PER_V = 1000.0
 R_OHM = 0.15
 I0_A = 0.5
 BATTERY_V = 11.1
