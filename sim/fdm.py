@@ -252,13 +252,13 @@ class ZagiFDM:
     """The Zagi in JSBSim, trimmed wings-level at the requested airspeed and altitude at construction.
 
     home_lat_deg, home_lon_deg, home_alt_m: NED origin (geodetic, WGS84; JSBSim's flat ground
-    is at the home height, and its atmosphere is ISA at the true height). pos_ne_m: initial (north, east) m; altitude_m: initial height above
-    home; heading_deg: initial heading (clockwise from north; in a crosswind the course
-    differs); airspeed_mps: trim airspeed; flight_path_deg: trimmed climb angle through the air
-    (0 = level; a steeper climb than full throttle allows raises UavlocInputError);
-    fdm_rate_hz: JSBSim integration rate; seed: scenario seed (JSBSim's random seeds are
-    derived from it); wind: steady wind, turbulence and gusts (the aircraft is trimmed in the
-    steady wind, so it starts at airspeed_mps through the air).
+    is at the home height and its atmosphere is ISA at the true height). pos_ne_m: initial
+    (north, east) m. altitude_m: initial height above home. heading_deg: initial heading,
+    clockwise from north (in a crosswind the course differs). airspeed_mps: trim airspeed.
+    flight_path_deg: trimmed climb angle through the air (0 = level; steeper than full throttle
+    can hold raises UavlocInputError). fdm_rate_hz: JSBSim integration rate. seed: scenario
+    seed (JSBSim's random seeds are derived from it). wind: steady wind, turbulence and gusts
+    (the aircraft is trimmed in the steady wind: it starts at airspeed_mps through the air).
     """
 
     def __init__(
@@ -361,7 +361,6 @@ class ZagiFDM:
         self._in_throttle = pm.get_node("fcs/throttle-cmd-norm", False)
         self._gust_nodes = tuple(pm.get_node(f"atmosphere/gust-{c}-fps", False) for c in ("north", "east", "down"))
         self.set_wind(self._wind)
-        self._t0 = fdm.get_sim_time()
         self._steps = 0
         self.state = self._build_state()
 

@@ -22,7 +22,7 @@
 
   <fileheader>
     <author> uavloc project </author>
-    <filecreationdate> 2025-01-01 </filecreationdate>
+    <filecreationdate> 2026-12-12 </filecreationdate>
     <version> 1.0 </version>
     <description> Zagi flying wing, Beard and McLain Table E.1 build-up </description>
     <reference refID="BM2012" author="R. W. Beard, T. W. McLain"
@@ -249,7 +249,7 @@
 
     <axis name="DRAG">
       <function name="aero/force/drag">
-        <description> qS (CD(alpha) + CDq qhat + CDde |d|), CDq = 0 </description>
+        <description> qS (CD(alpha) + CDq qhat + CDde mean|d|), CDq = 0; deflection drag made even, see docs/aircraft.md </description>
         <product>
           <property> aero/qbar-psf </property> <property> metrics/Sw-sqft </property>
           <sum>
@@ -262,7 +262,7 @@
 
     <axis name="SIDE">
       <function name="aero/force/side">
-        <description> qS (CYbeta beta); CY0 = CYp = CYr = CYda = 0 </description>
+        <description> qS (CYbeta beta); CY0 = CYp = CYr = CYda = 0; CYbeta changed (winglets), see docs/aircraft.md </description>
         <product>
           <property> aero/qbar-psf </property> <property> metrics/Sw-sqft </property>
           <value> -0.3006 </value> <property> aero/beta-rad </property>
@@ -302,7 +302,7 @@
 
     <axis name="YAW">
       <function name="aero/moment/yaw">
-        <description> qSb (Cnbeta beta + Cnp phat + Cnr rhat + Cnda da); Cnbeta, Cnr changed, see docs/aircraft.md </description>
+        <description> qSb (Cnbeta beta + Cnp phat + Cnr rhat + Cnda da); Cnbeta, Cnr changed (winglets), see docs/aircraft.md </description>
         <product>
           <property> aero/qbar-psf </property> <property> metrics/Sw-sqft </property> <property> metrics/bw-ft </property>
           <sum>
