@@ -39,8 +39,8 @@ class Home(_Strict):
 
 class Aircraft(_Strict):
     model: Literal["zagi"] = "zagi"
-    fdm_rate_hz: float = Field(120.0, gt=0, le=2000)
-    autopilot_rate_hz: float = Field(40.0, gt=0, le=2000)
+    fdm_rate_hz: float = Field(100.0, gt=0, le=2000)
+    autopilot_rate_hz: float = Field(50.0, gt=0, le=2000)
 
     @model_validator(mode="after")
     def _rates_divide(self):
@@ -217,7 +217,7 @@ class Mission(_Strict):
     airspeed_mps: float = Field(13.0, gt=5, le=40)
     orbit: Orbit = Orbit()
     search: Search = Search()
-    center_filter: Literal["true_average", "moving_average", "rls", "kalman", "none"] = "kalman"
+    center_filter: Literal["true_average", "moving_average", "rls", "kalman", "none"] = "true_average"
     center_update_period_s: float = Field(1.0, gt=0)
     min_samples_to_move: int = Field(5, ge=1)
     reject_crosswind_deg: Optional[float] = Field(
