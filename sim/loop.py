@@ -205,6 +205,7 @@ def run_scenario(
     last_progress = -1.0
     estimate_ned: Optional[np.ndarray] = None
     prior_px: Optional[np.ndarray] = None
+    n_used = 0
     state = world.fdm.state
     controls = None
     settle = SettleMonitor(scn.gimbal.rate_limit_dps, scn.gimbal.time_constant_s, scn.tracker.slew_tolerance_deg,
@@ -213,7 +214,9 @@ def run_scenario(
 
     if recorder is not None:
         recorder.log_static_scene(truth_ned, world.target_corners_ned_m)
-        recorder.log_event(0.0, f"mission start: {mission.mode}")
+        c = mission.orbit_center_ne_m
+        where = "" if c is None else f" around the initial guess ({c[0]:.1f}, {c[1]:.1f}) m"
+        recorder.log_event(0.0, f"mission start: {mission.mode}{where}")
     try:
         for step in range(n_steps):
             t0 = time.perf_counter()
@@ -301,7 +304,8 @@ def run_scenario(
                 estimate_ned = (
                     np.array([chosen[0], chosen[1], 0.0]) if chosen is not None else (est if ok else estimate_ned)
                 )
-                mission.on_estimate(t, est if ok else None, chosen, used, n_used=sum(1 for s in res.samples if s["used"]) + used)
+                n_used += used
+                mission.on_estimate(t, est if ok else None, chosen, used, n_used=n_used)
                 t0 = sw.add("filters", t0)
                 row = {
                     "t_s": t,

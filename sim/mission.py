@@ -12,23 +12,22 @@ from typing import Optional
 
 import numpy as np
 
-from sim.guidance import Lawnmower, Orbit
+from sim.guidance import Lawnmower, ModeManager, Orbit
 from sim.scenario import Scenario
 
 
 class Mission:
+    """Search / orbit modes on a :class:`sim.guidance.ModeManager`; the orbit centre follows the estimate."""
+
     def __init__(self, scn: Scenario, truth_ned_m: np.ndarray):
         self.scn = scn
         m = scn.mission
-        self.mode = m.start_mode
-        self._events: list[tuple[float, str]] = []
-        self._orbit: Optional[Orbit] = None
         self._orbit_entry_t_s = 0.0
         self._last_move_t_s = -math.inf
         self._angle_rad: Optional[float] = None
         self._swept_rad = 0.0
         self.finished: Optional[str] = None
-        self._search = Lawnmower(
+        search = Lawnmower(
             center_ne_m=m.search.center_ne_m,
             length_m=m.search.height_m,
             width_m=m.search.width_m,
@@ -37,33 +36,34 @@ class Mission:
             line_course_deg=m.search.heading_deg,
             airspeed_mps=m.airspeed_mps,
         )
-        if self.mode == "orbit":
-            guess = np.asarray(truth_ned_m[:2], float) + np.asarray(m.orbit.initial_guess_error_m, float)
-            self._enter_orbit(0.0, guess, "operator's initial guess")
-
-    # --- guidance -------------------------------------------------------------------
-    @property
-    def orbit_center_ne_m(self) -> Optional[np.ndarray]:
-        return None if self._orbit is None else np.asarray(self._orbit.center_ne_m, float)
-
-    def guidance_command(self, state):
-        g = self._orbit if self.mode == "orbit" else self._search
-        return g.command(state)
-
-    def _enter_orbit(self, t_s: float, center_ne_m, why: str) -> None:
-        m = self.scn.mission
         self._orbit = Orbit(
-            center_ne_m=tuple(float(v) for v in center_ne_m),
+            center_ne_m=tuple(m.search.center_ne_m),  # placeholder until an estimate exists
             radius_m=m.orbit.radius_m,
             direction=1 if m.orbit.direction == "cw" else -1,
             altitude_m=m.altitude_m,
             airspeed_mps=m.airspeed_mps,
         )
-        prev, self.mode = self.mode, "orbit"
+        if m.start_mode == "orbit":  # the operator's first guess of the target (thesis 2.5)
+            self._orbit.center_ne_m = np.asarray(truth_ned_m[:2], float) + np.asarray(m.orbit.initial_guess_error_m)
+        self.modes = ModeManager({"search": search, "orbit": self._orbit}, initial=m.start_mode)
+
+    @property
+    def mode(self) -> str:
+        return self.modes.mode
+
+    # --- guidance -------------------------------------------------------------------
+    @property
+    def orbit_center_ne_m(self) -> Optional[np.ndarray]:
+        return np.asarray(self._orbit.center_ne_m, float) if self.mode == "orbit" else None
+
+    def guidance_command(self, state):
+        return self.modes.command(state)
+
+    def _enter_orbit(self, t_s: float, center_ne_m, why: str) -> None:
+        c = np.asarray(center_ne_m, float)
+        self.modes.orbit_at(c, t_s, f"{why}: orbit around ({c[0]:.1f}, {c[1]:.1f}) m")
         self._orbit_entry_t_s = t_s
         self._last_move_t_s = t_s
-        c = self._orbit.center_ne_m
-        self._events.append((t_s, f"mode {prev} -> orbit around ({c[0]:.1f}, {c[1]:.1f}) m: {why}"))
 
     # --- ground-station inputs ------------------------------------------------------
     def on_estimate(self, t_s: float, raw_ned_m, filtered_ne_m, used: bool, n_used: int) -> None:
@@ -84,8 +84,7 @@ class Mission:
         """Nothing to do: the orbit holds the last estimate; the gimbal tracker handles the search."""
 
     def poll_events(self) -> list[tuple[float, str]]:
-        out, self._events = self._events, []
-        return out
+        return [(e.t_s, f"mode {e.from_mode} -> {e.to_mode}: {e.reason}") for e in self.modes.pop_events()]
 
     # --- bookkeeping ----------------------------------------------------------------
     def orbit_radius_error(self, state) -> Optional[float]:
