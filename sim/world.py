@@ -135,8 +135,15 @@ def build_world(
 
         e = scn.camera.effects
         seed_fx = int(rng_image.integers(0, 2**31 - 1)) if rng_image is not None else 0
-        renderer = CameraRenderer(
-            scene, intrinsics, mount,
-            effects=ImageEffects(noise_sigma=e.noise_sigma, gain=e.gain, blur_sigma_px=e.blur_sigma_px, seed=seed_fx),
-        )  # fmt: skip
+        try:
+            renderer = CameraRenderer(
+                scene, intrinsics, mount,
+                effects=ImageEffects(noise_sigma=e.noise_sigma, gain=e.gain, blur_sigma_px=e.blur_sigma_px, seed=seed_fx),
+            )  # fmt: skip
+        except Exception as exc:
+            raise RuntimeError(
+                f"could not start the offscreen EGL renderer ({type(exc).__name__}: {exc}). It needs Mesa's EGL: "
+                "apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri libgl1 (`make system` does it as root), "
+                "or fly without images: uavloc run ... --no-render"
+            ) from exc
     return World(scn, fdm, autopilot, gimbal, scene, intrinsics, mount, renderer if render else None, owns)
