@@ -1,0 +1,35 @@
+"""Sweeps: grid parsing, in-process and Dask execution give the same rows, outputs written."""
+
+import pandas as pd
+import pytest
+
+from sim.cli import main as cli_main
+from sim.errors import UavlocInputError
+from sim.sweep import parse_grid, run_sweep, sweep_points
+
+
+def test_grid_parsing_and_points():
+    grid = parse_grid(["wind.steady.speed_mps=0,2.24,5", "telemetry.latency_s=0,0.2"])
+    assert grid == [("wind.steady.speed_mps", ["0", "2.24", "5"]), ("telemetry.latency_s", ["0", "0.2"])]
+    pts = sweep_points(grid, seeds=[0, 1])
+    assert len(pts) == 3 * 2 * 2 and len({p.overrides for p in pts}) == 12
+    with pytest.raises(UavlocInputError, match="key.path=v1,v2"):
+        parse_grid(["wind.steady.speed_mps"])
+
+
+def test_sweep_in_process_and_on_dask_agree(tmp_path):
+    grid = parse_grid(["wind.steady.speed_mps=0,4"])
+    kw = dict(fixed=("duration_s=20",))
+    local = run_sweep("thesis_orbit", grid, [3], tmp_path / "local", **kw)
+    dask = run_sweep("thesis_orbit", grid, [3], tmp_path / "dask", workers=2, **kw)
+    cols = ["wind.steady.speed_mps", "seed", "raw_median_error_m", "true_average_final_error_m"]
+    pd.testing.assert_frame_equal(local[cols], dask[cols])
+    assert local["raw_median_error_m"].notna().all()
+    for f in ("results.csv", "results.parquet", "summary.csv", "errors.png"):
+        assert (tmp_path / "local" / f).stat().st_size > 0
+
+
+def test_bad_grid_key_fails_before_running(tmp_path):
+    with pytest.raises(UavlocInputError, match="wind.steady.sped"):
+        run_sweep("thesis_orbit", parse_grid(["wind.steady.sped=1,2"]), [0], tmp_path)
+    assert cli_main(["sweep", "thesis_orbit", "--grid", "wind.steady.sped=1,2", "--out", str(tmp_path)]) == 2
