@@ -202,6 +202,7 @@ def run_scenario(
     wind_to_rad = math.radians(wind.from_deg + 180.0)
     queue: deque[Frame] = deque()
     latest_tel = None
+    tel_history: deque = deque(maxlen=max(4, int(scn.telemetry.rate_hz * (scn.telemetry.latency_s + 2.0))))
     last_progress = -1.0
     estimate_ned: Optional[np.ndarray] = None
     prior_px: Optional[np.ndarray] = None
@@ -233,6 +234,7 @@ def run_scenario(
             # 4. telemetry
             if step % n_tel == 0:
                 latest_tel = tel_model.sample(state, world.gimbal.commanded_rad)
+                tel_history.append(latest_tel)
                 t0 = sw.add("telemetry", t0)
                 if recorder is not None:
                     recorder.log_uav(t, state.pos_ned_m, world.R_ned_from_body(state), state.airspeed_mps,
@@ -263,7 +265,11 @@ def run_scenario(
             # 6. ground station
             while queue and queue[0].capture_t_s + scn.telemetry.latency_s <= t + 1e-9:
                 frame = queue.popleft()
+                # The thesis pairs each image with the newest telemetry (its latency error);
+                # with compensate_latency the record nearest the image's capture time is used.
                 tel = latest_tel
+                if scn.telemetry.compensate_latency and tel_history:
+                    tel = min(tel_history, key=lambda r: abs(r.t_s - frame.capture_t_s))
                 if frame.image is not None:
                     t0 = time.perf_counter()
                     det = detect_target(frame.image, det_cfg, prior_xy=prior_px)

@@ -117,6 +117,9 @@ class Telemetry(_Strict):
     attitude: Attitude = Attitude()
     heading_source: Literal["true", "ahrs", "gps_course"] = "ahrs"
     latency_s: float = Field(0.0, ge=0, le=5, description="image data lags telemetry by this much")
+    compensate_latency: bool = Field(
+        False, description="pair each image with the telemetry nearest its capture time, not the newest"
+    )
 
     @field_validator("heading_source", mode="before")
     @classmethod

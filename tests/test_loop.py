@@ -187,3 +187,15 @@ def test_hilly_terrain_breaks_the_flat_ground_assumption():
     # ... and it points away from the UAV, so the orbit-averaged estimate is far better than any sample
     res = compute_metrics(run_scenario(scn, render=False))
     assert res["filters"]["true_average"]["final_error_m"] < 0.25 * res["raw"]["median_error_m"]
+
+
+def test_latency_compensation_pairs_images_with_their_own_telemetry():
+    base = ["duration_s=60", "telemetry.latency_s=0.5"]
+    lagged = pd.DataFrame(run_scenario(load_scenario("thesis_orbit", base), render=False).samples)
+    fixed = pd.DataFrame(
+        run_scenario(load_scenario("thesis_orbit", base + ["telemetry.compensate_latency=true"]), render=False).samples
+    )
+    # newest telemetry is 0.5 s younger than the image; compensated, it is the capture-time record
+    assert (lagged.telemetry_t_s - lagged.capture_t_s).median() == pytest.approx(0.5, abs=0.06)
+    assert (fixed.telemetry_t_s - fixed.capture_t_s).abs().max() <= 0.05 + 1e-9
+    assert fixed.err_m.median() < 0.5 * lagged.err_m.median()
