@@ -1,0 +1,229 @@
+"""Step 6 of the loop: what the ground station does with each frame that reaches it.
+
+Segment the cloth (or take the analytic pixel), servo the gimbal, localise
+the pixel with the telemetry (thesis eqs. 3.9-3.14), decide whether the
+sample is used (ray met the ground, not a crosswind leg, servos not slewing),
+update every filter, move the orbit centre, and emit one ``samples.csv`` row.
+It sees telemetry, never the truth, except to score its errors.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from dataclasses import dataclass
+from typing import Callable, Optional
+
+import numpy as np
+
+from localization.detection import DetectorConfig, detect_target
+from localization.filters import PointFilter, make_filter
+from localization.geometry import CameraIntrinsics, MountGeometry, geolocate
+from sim.mission import Mission
+from sim.scenario import Scenario
+from sim.telemetry import TelemetryRecord
+from sim.tracker import GimbalTracker
+
+
+@dataclass(frozen=True)
+class Frame:
+    """A camera frame on its way to the ground station (it arrives after the latency)."""
+
+    capture_t_s: float
+    image: Optional[np.ndarray]  # (H, W, 3) uint8; None without rendering
+    pixel_xy: Optional[np.ndarray]  # (2,) analytic pixel (no-render mode) or None
+    camera_ned_m: np.ndarray  # (3,) true camera centre at capture (for the recording)
+    R_ned_from_cam: np.ndarray  # (3, 3) true camera attitude at capture (for the recording)
+
+
+class Stopwatch:
+    """Wall time per loop stage (s), for the benchmark's breakdown."""
+
+    def __init__(self):
+        self.totals: dict[str, float] = {}
+
+    def add(self, stage: str, t0: float) -> float:
+        t1 = time.perf_counter()
+        self.totals[stage] = self.totals.get(stage, 0.0) + (t1 - t0)
+        return t1
+
+
+class SettleMonitor:
+    """When may the ground station trust the commanded gimbal angles? (thesis 4.1: no servo feedback)
+
+    From the servo specification alone (rate limit, lag; never the actual
+    angles) it predicts how far each command step is from done at a frame's
+    capture time: a rate-limited ramp of |d| / rate, then the first-order tail
+    |d| exp(-(t - t_ramp) / tau). Frames whose predicted residual exceeds
+    ``tolerance_deg`` are flagged ``gimbal_settling`` and not used.
+    """
+
+    def __init__(self, rate_limit_dps: float, time_constant_s: float, tolerance_deg: float, enabled: bool):
+        self.rate_rps = math.radians(rate_limit_dps)
+        self.tau_s = max(time_constant_s, 1e-6)
+        self.tol_rad = math.radians(tolerance_deg)
+        self.enabled = enabled
+        self._last_cmd: Optional[np.ndarray] = None
+        self._history: deque[tuple[float, float]] = deque(maxlen=32)  # (t_cmd, step_rad)
+
+    def command(self, t_s: float, cmd_rad) -> np.ndarray:
+        cmd = np.asarray(cmd_rad, float)
+        if self._last_cmd is not None:
+            step = float(np.max(np.abs((cmd - self._last_cmd + np.pi) % (2 * np.pi) - np.pi)))
+            if step > 0.0:
+                self._history.append((t_s, step))
+        self._last_cmd = cmd
+        return cmd
+
+    def residual_rad(self, capture_t_s: float) -> float:
+        total = 0.0
+        for t_cmd, step in self._history:
+            dt = capture_t_s - t_cmd
+            if dt < 0:
+                continue  # commanded after the frame was taken
+            t_ramp = max(0.0, step / self.rate_rps - self.tau_s)
+            total += step if dt < t_ramp else step * math.exp(-(dt - t_ramp) / self.tau_s)
+        return total
+
+    def settling(self, capture_t_s: float) -> bool:
+        return self.enabled and self.residual_rad(capture_t_s) > self.tol_rad
+
+
+def crosswind(course_rad: float, wind_to_rad: float, reject_deg: Optional[float], wind_mps: float) -> bool:
+    """True when the course is within ``reject_deg`` of perpendicular to the wind (thesis ch. 5)."""
+    if reject_deg is None or wind_mps <= 0.0:
+        return False
+    rel = abs((course_rad - wind_to_rad + math.pi) % (2 * math.pi) - math.pi)  # 0..pi
+    return abs(rel - math.pi / 2) <= math.radians(reject_deg)
+
+
+def build_filters(scn: Scenario) -> dict[str, PointFilter]:
+    """The scenario's filters, side by side; the moving average spans one orbit by default."""
+    k = scn.filters.kalman
+    w = scn.filters.moving_average_window
+    params = {
+        "moving_average": {"window_s": scn.orbit_period_s} if w == "orbit" else {"window": int(w)},
+        "kalman": {"x0": k.x0_m, "p0": k.p0_m2, "q": k.q_m2, "r": k.r_m2},
+    }
+    return {name: make_filter(name, **params.get(name, {})) for name in scn.filters.enabled}
+
+
+class GroundStation:
+    """Processes frames in arrival order; ``command_gimbal(t_s, (az, el))`` sends gimbal commands."""
+
+    def __init__(
+        self,
+        scn: Scenario,
+        intrinsics: CameraIntrinsics,
+        mount: MountGeometry,
+        truth_ned_m: np.ndarray,
+        mission: Mission,
+        command_gimbal: Callable[[float, np.ndarray], None],
+        stopwatch: Stopwatch,
+        recorder=None,
+    ):
+        self.scn = scn
+        self.intr = intrinsics
+        self.mount = mount
+        self.truth_ned_m = np.asarray(truth_ned_m, float)
+        self.mission = mission
+        self.command_gimbal = command_gimbal
+        self.sw = stopwatch
+        self.recorder = recorder
+        self.tracker = GimbalTracker(scn.tracker, intrinsics, mount)
+        self.settle = SettleMonitor(
+            scn.gimbal.rate_limit_dps, scn.gimbal.time_constant_s, scn.tracker.slew_tolerance_deg,
+            scn.tracker.reject_while_slewing,
+        )  # fmt: skip
+        self.filters = build_filters(scn)
+        self.detector = DetectorConfig(min_area_px=scn.detector.min_area_px, max_area_px=scn.detector.max_area_px)
+        w = scn.wind.steady
+        self._wind_to_rad, self._wind_mps = math.radians(w.from_deg + 180.0), w.speed_mps
+        self.estimate_ned_m: Optional[np.ndarray] = None  # best current estimate (chosen filter, else raw)
+        self.prior_px: Optional[np.ndarray] = None
+        self.detections = 0
+        self.n_used = 0
+        self.first_sample_t_s: Optional[float] = None
+
+    def start(self) -> None:
+        """Initial gimbal pointing (the tracker's search pointing)."""
+        self.command_gimbal(0.0, self.settle.command(0.0, self.tracker.command_rad))
+
+    def _command(self, t_s: float, cmd) -> None:
+        self.command_gimbal(t_s, self.settle.command(t_s, cmd))
+
+    def _segment(self, frame: Frame) -> Optional[np.ndarray]:
+        if frame.image is None:
+            return frame.pixel_xy
+        t0 = time.perf_counter()
+        det = detect_target(frame.image, self.detector, prior_xy=self.prior_px)
+        self.sw.add("detection", t0)
+        if det is not None and det.touches_border and self.scn.detector.reject_border:
+            return None  # a cut-off blob's centroid is biased towards the image centre
+        return None if det is None else np.asarray(det.pixel_xy, float)
+
+    def process(self, t_s: float, frame: Frame, tel: TelemetryRecord) -> Optional[dict]:
+        """Handle one frame at ground time ``t_s`` with telemetry ``tel``; the samples row, or None."""
+        pixel = self._segment(frame)
+        rec = self.recorder
+        if rec is not None and frame.image is not None:
+            rec.log_camera(frame.capture_t_s, frame.camera_ned_m, frame.R_ned_from_cam, self.intr, frame.image, pixel)
+        if pixel is None:
+            c = self.mission.orbit_center_ne_m
+            guess = self.estimate_ned_m if self.estimate_ned_m is not None or c is None else np.array([c[0], c[1], 0.0])
+            self._command(t_s, self.tracker.on_miss(t_s, tel, guess))
+            self.mission.on_miss(t_s)
+            self.prior_px = None
+            return None
+        self.detections += 1
+        self.prior_px = pixel
+        slewing = self.settle.settling(frame.capture_t_s)
+        self._command(t_s, self.tracker.on_detection(t_s, pixel))
+
+        t0 = time.perf_counter()
+        geo = geolocate(pixel, tel.pos_ned_m, tel.att_rad, tel.gimbal_rad, self.intr, self.mount)
+        t0 = self.sw.add("localization", t0)
+        ok = bool(geo.valid[0])
+        est = geo.target_ned_m[0] if ok else None
+        m = self.scn.mission
+        rejected = crosswind(tel.course_rad, self._wind_to_rad, m.reject_crosswind_deg, self._wind_mps)
+        used = ok and not rejected and not slewing
+        if self.first_sample_t_s is None and ok:
+            self.first_sample_t_s = t_s
+        fil = {}
+        for name, f in self.filters.items():
+            e = f.update(est[:2] if used else None, t_s=t_s)  # update(None): a missed measurement
+            fil[name] = None if e is None else np.asarray(e, float)
+        chosen = fil.get(m.center_filter)
+        if chosen is not None:
+            self.estimate_ned_m = np.array([chosen[0], chosen[1], 0.0])
+        elif ok:
+            self.estimate_ned_m = est
+        self.n_used += used
+        self.mission.on_estimate(t_s, est, chosen, used, n_used=self.n_used)
+        t0 = self.sw.add("filters", t0)
+
+        truth = self.truth_ned_m
+        row = {
+            "t_s": t_s, "capture_t_s": frame.capture_t_s, "telemetry_t_s": tel.t_s,
+            "pixel_x": pixel[0], "pixel_y": pixel[1],
+            "north_m": tel.pos_ned_m[0], "east_m": tel.pos_ned_m[1], "altitude_m": -tel.pos_ned_m[2],
+            "roll_deg": math.degrees(tel.att_rad[0]), "pitch_deg": math.degrees(tel.att_rad[1]),
+            "yaw_deg": math.degrees(tel.att_rad[2]),
+            "gimbal_az_deg": math.degrees(tel.gimbal_rad[0]), "gimbal_el_deg": math.degrees(tel.gimbal_rad[1]),
+            "true_north_m": truth[0], "true_east_m": truth[1], "true_down_m": truth[2],
+            "est_north_m": est[0] if ok else math.nan, "est_east_m": est[1] if ok else math.nan,
+            "lambda_m": geo.lam_m[0],
+            "err_m": float(np.hypot(*(est[:2] - truth[:2]))) if ok else math.nan,
+            "ray_status": int(geo.status[0]), "used": used, "crosswind_rejected": rejected, "gimbal_settling": slewing,
+        }  # fmt: skip
+        errs = {"raw": row["err_m"]}
+        for name, e in fil.items():
+            row[f"{name}_north_m"] = e[0] if e is not None else math.nan
+            row[f"{name}_east_m"] = e[1] if e is not None else math.nan
+            row[f"{name}_err_m"] = errs[name] = float(np.hypot(*(e - truth[:2]))) if e is not None else math.nan
+        if rec is not None:
+            rec.log_estimates(t_s, est, row["lambda_m"], fil, errs)
+        self.sw.add("logging", t0)
+        return row
