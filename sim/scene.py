@@ -382,6 +382,16 @@ class Terrain:
         """(north_min, north_max, east_min, east_max) of the grid."""
         return (float(self.north_m[0]), float(self.north_m[-1]), float(self.east_m[0]), float(self.east_m[-1]))
 
+    def _cell(self, north_m, east_m):
+        """Cell-local coordinates (u, v) in [0, 1] and the cell's corner heights (i,j), (i+1,j), (i,j+1), (i+1,j+1)."""
+        n, e = np.broadcast_arrays(np.asarray(north_m, float), np.asarray(east_m, float))
+        H = self.heights_m
+        fi = (np.clip(n, self.north_m[0], self.north_m[-1]) - self.north_m[0]) / self.cell_m[0]
+        fj = (np.clip(e, self.east_m[0], self.east_m[-1]) - self.east_m[0]) / self.cell_m[1]
+        i = np.clip(np.floor(fi).astype(np.int64), 0, H.shape[0] - 2)
+        j = np.clip(np.floor(fj).astype(np.int64), 0, H.shape[1] - 2)
+        return fi - i, fj - j, H[i, j], H[i + 1, j], H[i, j + 1], H[i + 1, j + 1]
+
     def height_m(self, north_m, east_m) -> np.ndarray:
         """Altitude of the mesh surface at (north, east), m; any broadcastable shapes.
 
@@ -391,28 +401,14 @@ class Terrain:
         (i,j+1), (i+1,j+1), the triangles the mesh is built from. Points off the
         grid take the height of the nearest edge point.
         """
-        n, e = np.broadcast_arrays(np.asarray(north_m, float), np.asarray(east_m, float))
-        H = self.heights_m
-        fi = (np.clip(n, self.north_m[0], self.north_m[-1]) - self.north_m[0]) / self.cell_m[0]
-        fj = (np.clip(e, self.east_m[0], self.east_m[-1]) - self.east_m[0]) / self.cell_m[1]
-        i = np.clip(np.floor(fi).astype(np.int64), 0, H.shape[0] - 2)
-        j = np.clip(np.floor(fj).astype(np.int64), 0, H.shape[1] - 2)
-        u, v = fi - i, fj - j
-        ha, hb, hc, hd = H[i, j], H[i + 1, j], H[i, j + 1], H[i + 1, j + 1]
+        u, v, ha, hb, hc, hd = self._cell(north_m, east_m)
         lower = ha + u * (hb - ha) + v * (hd - hb)  # u >= v
         upper = ha + v * (hc - ha) + u * (hd - hc)  # u < v
         return np.where(u >= v, lower, upper)
 
     def normal_ned(self, north_m, east_m) -> np.ndarray:
         """Upward unit normal of the mesh triangle under (north, east): (..., 3) NED."""
-        n, e = np.broadcast_arrays(np.asarray(north_m, float), np.asarray(east_m, float))
-        H = self.heights_m
-        fi = (np.clip(n, self.north_m[0], self.north_m[-1]) - self.north_m[0]) / self.cell_m[0]
-        fj = (np.clip(e, self.east_m[0], self.east_m[-1]) - self.east_m[0]) / self.cell_m[1]
-        i = np.clip(np.floor(fi).astype(np.int64), 0, H.shape[0] - 2)
-        j = np.clip(np.floor(fj).astype(np.int64), 0, H.shape[1] - 2)
-        u, v = fi - i, fj - j
-        ha, hb, hc, hd = H[i, j], H[i + 1, j], H[i, j + 1], H[i + 1, j + 1]
+        u, v, ha, hb, hc, hd = self._cell(north_m, east_m)
         dh_dn = np.where(u >= v, hb - ha, hd - hc) / self.cell_m[0]
         dh_de = np.where(u >= v, hd - hb, hc - ha) / self.cell_m[1]
         nrm = np.stack([-dh_dn, -dh_de, -np.ones_like(dh_dn)], axis=-1)  # up: towards -down
