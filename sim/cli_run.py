@@ -98,6 +98,12 @@ def main(args: argparse.Namespace) -> int:
             task = bar.add_task(f"{scn.name} seed {scn.seed}", total=scn.duration_s)
             result = run_scenario(scn, render=not args.no_render, recorder=recorder,
                                   progress=lambda t, total: bar.update(task, completed=t))
+    except KeyboardInterrupt as exc:  # Ctrl-C: keep what was produced
+        result = getattr(exc, "uavloc_result", None)
+        if result is not None:
+            write_outputs(result, out)
+            print(f"uavloc run: interrupted at t = {result.sim_time_s:.2f} s; partial outputs in {out}", file=sys.stderr)
+        raise
     except Exception as exc:  # keep what was produced, then report
         result = getattr(exc, "uavloc_result", None)
         if result is not None:
