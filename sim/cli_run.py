@@ -13,7 +13,7 @@ from sim.errors import UavlocInputError
 def add_parser(sub) -> None:
     p = sub.add_parser(
         "run",
-        help="fly a scenario closed loop, headless, writing recording.rrd, metrics.json, samples.csv",
+        help="fly a scenario closed loop, headless, writing recording.rrd, metrics.json, samples.csv, plots",
         description="Fly SCENARIO closed loop and write recording.rrd, metrics.json and samples.csv into --out.",
     )
     p.add_argument("scenario", help="scenario YAML file, or the name of one in scenarios/ (e.g. thesis_orbit)")
@@ -24,6 +24,7 @@ def add_parser(sub) -> None:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE",
                    help="override a scenario key, e.g. --set wind.steady.speed_mps=4 (repeatable)")
     p.add_argument("--no-recording", action="store_true", help="skip the rerun recording")
+    p.add_argument("--no-plots", action="store_true", help="skip estimates.png and convergence.png")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary table")
     p.set_defaults(func=main)
 
@@ -117,6 +118,11 @@ def main(args: argparse.Namespace) -> int:
         if recorder is not None:
             recorder.close()
     metrics = write_outputs(result, out)
+    if not args.no_plots:
+        from sim.outputs import samples_frame
+        from sim.plots import plot_run
+
+        plot_run(samples_frame(result), result.filter_names, out, title=scn.name)
     if not args.quiet:
         con = Console()
         con.print(summary_table(metrics, out))

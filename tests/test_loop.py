@@ -34,6 +34,12 @@ def test_ideal_rendered_every_filter_within_half_a_metre(ideal_rendered_run):
         assert m["filters"][name]["final_error_m"] < 0.5, (name, m["filters"][name])
 
 
+def test_run_folder_has_plots(ideal_rendered_run):
+    for name in ("estimates.png", "convergence.png"):
+        png = (ideal_rendered_run / name).read_bytes()
+        assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
+
+
 def test_metrics_and_samples_have_the_documented_shape(ideal_rendered_run):
     m = json.loads((ideal_rendered_run / "metrics.json").read_text())
     for key in ("scenario", "seed", "sim_time_s", "wall_time_s", "real_time_factor", "frames", "detections",
