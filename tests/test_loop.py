@@ -205,3 +205,23 @@ def test_latency_compensation_pairs_images_with_their_own_telemetry():
     assert (lagged.telemetry_t_s - lagged.capture_t_s).median() == pytest.approx(0.5, abs=0.06)
     assert (fixed.telemetry_t_s - fixed.capture_t_s).abs().max() <= 0.05 + 1e-9
     assert fixed.err_m.median() < 0.5 * lagged.err_m.median()
+
+
+@pytest.mark.parametrize("wind_mps", [2.24, 5.0])
+def test_gps_course_heading_bias_matches_the_crab_closed_form(wind_mps):
+    """With the ground course reported as heading, the crab angle c = asin(w_perp / Va) rotates each
+    estimate by c about the UAV; over a circle that leaves the bias -(r / 2pi) * integral c(theta) t(theta),
+    across the wind, while every constant error averages out. Perfect telemetry otherwise."""
+    scn = load_scenario("ideal", ["duration_s=150", f"wind.steady.speed_mps={wind_mps}",
+                                  "telemetry.heading_source=gps_course"])
+    d = pd.DataFrame(run_scenario(scn, render=False).samples)
+    u = d[d.used]
+    bias = np.array([u.est_north_m.mean() - u.true_north_m.iloc[0], u.est_east_m.mean() - u.true_east_m.iloc[0]])
+    th = np.linspace(0, 2 * np.pi, 3600, endpoint=False)  # UAV bearing from the target, clockwise orbit
+    tangent = np.stack([-np.sin(th), np.cos(th)], 1)
+    inward = -np.stack([np.cos(th), np.sin(th)], 1)  # the right-hand normal of a clockwise orbit
+    to_deg = math.radians(scn.wind.steady.from_deg + 180)
+    w = wind_mps * np.array([math.cos(to_deg), math.sin(to_deg)])
+    crab = np.arcsin(inward @ w / scn.mission.airspeed_mps)
+    expected = (-scn.mission.orbit.radius_m * crab[:, None] * tangent).mean(0)
+    np.testing.assert_allclose(bias, expected, atol=0.1 * np.linalg.norm(expected))
