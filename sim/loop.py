@@ -140,7 +140,11 @@ def run_scenario(
     radius_m, altitude_m = scn.mission.orbit.radius_m, scn.mission.altitude_m
 
     if recorder is not None:
-        recorder.log_static_scene(truth_ned, world.target_corners_ned_m)
+        terrain = {}
+        if not world.scene.terrain.is_flat:  # hills: log the mesh itself (flat ground: a quad)
+            mesh = world.scene.terrain_mesh(with_skirt=False)
+            terrain = {"terrain_vertices_ned_m": mesh.positions_ned_m, "terrain_faces": mesh.faces}
+        recorder.log_static_scene(truth_ned, world.target_corners_ned_m, **terrain)
         c = mission.orbit_center_ne_m
         where = "" if c is None else f" around the initial guess ({c[0]:.1f}, {c[1]:.1f}) m"
         recorder.log_event(0.0, f"mission start: {mission.mode}{where}")
