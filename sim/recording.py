@@ -395,7 +395,9 @@ class Recorder:
         detection_xy=None,
     ) -> None:
         """Camera pose (3,), (3, 3) thesis camera -> NED; intrinsics (fx, fy, ox, oy, w, h);
-        optional (H, W, 3) uint8 image; detected pixel (2,) or None."""
+        optional (H, W, 3) uint8 image; detected pixel (2,) or None. With images, the detection is
+        logged only alongside the images actually stored (every ``image_every_n``-th), so that
+        the camera view never shows a detection over another frame's image."""
         self._check_open()
         rec = self._rec
         fx, fy, ox, oy, w, h = _intrinsics_tuple(intrinsics)
@@ -413,12 +415,16 @@ class Recorder:
             )
         R = np.asarray(R_ned_from_cam_thesis, dtype=float).reshape(3, 3) @ R_THESIS_CAM_FROM_RDF
         self._row("world/uav/camera", rr.Transform3D, t_s, translation=np.asarray(pos_cam_ned_m, dtype=float).reshape(3), mat3x3=R)
+        image_logged = False
         if image_rgb is not None:
             if self._images_seen % self.image_every_n == 0:
                 image = self._image(image_rgb)
                 self._time(t_s)
                 rec.log("world/uav/camera", image)
+                image_logged = True
             self._images_seen += 1
+        if image_rgb is not None and not image_logged:
+            return  # the 2D view would show this detection over an older image
         if "world/uav/camera/detection" not in self._styled:
             self._style("world/uav/camera/detection", rr.Points2D.from_fields(radii=[4.0], colors=[(255, 255, 0)]))
         xy = np.zeros((0, 2)) if detection_xy is None else np.asarray(detection_xy, dtype=float).reshape(1, 2)

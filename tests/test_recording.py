@@ -30,6 +30,7 @@ def _fake_run(path: Path, *, image_every_n: int = 3, jpeg_quality: int | None = 
     rng = np.random.default_rng(seed)
     logged = {
         "frames": 0,
+        "detections": 0,
         "images": 0,
         "raw": 0,
         "filters": {f: 0 for f in FILTERS},
@@ -58,10 +59,13 @@ def _fake_run(path: Path, *, image_every_n: int = 3, jpeg_quality: int | None = 
             rec.log_gimbal(t, gim, gim + 0.01)
             if k % 2 == 0:  # camera at half the tick rate
                 img = rng.integers(0, 256, (INTR.height_px, INTR.width_px, 3), dtype=np.uint8) if k % 4 == 0 else None
+                stored = img is None  # frames without an image always log their detection
                 if img is not None:
                     if images_passed % image_every_n == 0:
                         logged["images"] += 1
+                        stored = True
                     images_passed += 1
+                logged["detections"] += stored
                 det = None if k % 6 == 0 else (320.0 + k, 240.0 - k)
                 R_nc = R_cam_from_ned(att, gim)[0].T
                 rec.log_camera(t, pos, R_nc, INTR, img, det)
@@ -107,7 +111,7 @@ def test_entities_and_row_counts_match_what_was_logged(recording):
         "world/uav/path:LineStrips3D": n_segments,
         "world/uav/camera:Transform3D": L["frames"],
         "world/uav/camera:EncodedImage": L["images"],
-        "world/uav/camera/detection:Points2D": L["frames"],
+        "world/uav/camera/detection:Points2D": L["detections"],
         "world/estimates/raw:Points3D": L["raw"],
         "world/orbit:LineStrips3D": L["orbits"],
         "events:TextLog": L["events"],
