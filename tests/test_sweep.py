@@ -33,3 +33,18 @@ def test_bad_grid_key_fails_before_running(tmp_path):
     with pytest.raises(UavlocInputError, match="wind.steady.sped"):
         run_sweep("thesis_orbit", parse_grid(["wind.steady.sped=1,2"]), [0], tmp_path)
     assert cli_main(["sweep", "thesis_orbit", "--grid", "wind.steady.sped=1,2", "--out", str(tmp_path)]) == 2
+
+
+def test_study_and_sweep_commands_end_to_end(tmp_path, capsys):
+    import json
+
+    assert cli_main(["study", "--seeds", "2", "--duration", "20", "--json", "--out", str(tmp_path / "st")]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert set(out["filters"]) == {"true_average", "moving_average", "rls", "kalman"}
+    assert out["mc_r95_m"] > 0 and out["raw_p95_m"]["without"] > 0
+    assert (tmp_path / "st" / "runs.csv").read_text().count("\n") == 1 + 2 * 2
+    assert cli_main(["sweep", "ideal", "--grid", "wind.steady.speed_mps=0,3", "--seeds", "1", "--duration", "15",
+                     "--out", str(tmp_path / "sw")]) == 0
+    table = capsys.readouterr().out
+    assert "2 runs" in table and "failed runs: 0" in table
+    assert cli_main(["study", "--seeds", "1"]) == 2
