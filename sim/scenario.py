@@ -8,7 +8,6 @@ Every error names the file and the dotted key path, and says how to fix it.
 
 from __future__ import annotations
 
-import difflib
 import math
 from pathlib import Path
 from typing import Any, Literal, Optional, get_args, get_origin
@@ -16,6 +15,7 @@ from typing import Any, Literal, Optional, get_args, get_origin
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from sim.config_io import closest_key, deep_merge, read_yaml_mapping
 from sim.errors import UavlocInputError
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -301,30 +301,11 @@ def resolve_scenario_path(name: str | Path, relative_to: Path | None = None) -> 
     raise FileNotFoundError(f"scenario file {str(name)!r} not found (shipped scenarios: {shipped})")
 
 
-def _deep_merge(base: dict, over: dict) -> dict:
-    out = dict(base)
-    for k, v in over.items():
-        out[k] = _deep_merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
-    return out
-
-
-def _read_yaml(path: Path) -> dict:
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise UavlocInputError(f"{path}: not valid YAML: {exc}") from exc
-    if data is None:
-        return {}
-    if not isinstance(data, dict):
-        raise UavlocInputError(f"{path}: the top level must be a mapping of keys, got {type(data).__name__}")
-    return data
-
-
 def load_raw(path: Path, _chain: tuple[Path, ...] = ()) -> dict:
     """The merged mapping of ``path`` and its ``base:`` chain (child keys win)."""
     if path in _chain:
         raise UavlocInputError(f"{path}: 'base' chain loops: {' -> '.join(map(str, _chain + (path,)))}")
-    data = _read_yaml(path)
+    data = read_yaml_mapping(path)
     base = data.pop("base", None)
     if base is None:
         return data
@@ -332,7 +313,7 @@ def load_raw(path: Path, _chain: tuple[Path, ...] = ()) -> dict:
         base_path = resolve_scenario_path(base, relative_to=path)
     except FileNotFoundError as exc:
         raise UavlocInputError(f"{path}: key 'base': {exc}") from exc
-    return _deep_merge(load_raw(base_path, _chain + (path,)), data)
+    return deep_merge(load_raw(base_path, _chain + (path,)), data)
 
 
 def apply_override(data: dict, assignment: str) -> dict:
@@ -344,7 +325,7 @@ def apply_override(data: dict, assignment: str) -> dict:
     if not parts:
         raise UavlocInputError(f"--set {assignment!r}: empty key")
     value = yaml.safe_load(raw) if raw.strip() else ""
-    out = _deep_merge(data, {})
+    out = deep_merge(data, {})
     node = out
     for p in parts[:-1]:
         child = node.get(p)
@@ -354,28 +335,13 @@ def apply_override(data: dict, assignment: str) -> dict:
     return out
 
 
-def _valid_keys(loc: tuple) -> list[str]:
-    """Field names of the model that holds the key at ``loc`` (for typo hints)."""
-    model: Any = Scenario
-    for part in loc[:-1]:
-        field = getattr(model, "model_fields", {}).get(part)
-        if field is None:
-            return []
-        ann = field.annotation
-        model = ann if isinstance(ann, type) and issubclass(ann, BaseModel) else None
-        if model is None:
-            return []
-    return list(getattr(model, "model_fields", {}))
-
-
 def _format_validation(source: str, exc: ValidationError) -> str:
     lines = [f"{source}: {exc.error_count()} problem(s) in the scenario:"]
     for err in exc.errors():
         where = ".".join(str(p) for p in err["loc"]) or "(top level)"
         if err["type"] == "extra_forbidden":
-            valid = _valid_keys(tuple(err["loc"]))
-            close = difflib.get_close_matches(str(err["loc"][-1]), valid, n=1)
-            hint = f"did you mean '{close[0]}'?" if close else f"valid keys here: {', '.join(valid)}"
+            close, valid = closest_key(Scenario, tuple(err["loc"]))
+            hint = f"did you mean '{close}'?" if close else f"valid keys here: {', '.join(valid)}"
             lines.append(f"  - key '{where}': unknown key; {hint}")
         else:
             got = err.get("input")

@@ -18,16 +18,15 @@ image: row 0 is the NORTH edge, column 0 the WEST edge.
 
 from __future__ import annotations
 
-import copy
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
 from typing import Any, Literal, Optional, Union
 
 import numpy as np
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from sim.config_io import closest_key, deep_merge, read_yaml_mapping
 from sim.errors import UavlocInputError
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -209,16 +208,6 @@ class SceneConfig(_Strict):
 # --- loading ---------------------------------------------------------------------------
 
 
-def _deep_merge(base: dict, over: dict) -> dict:
-    out = copy.deepcopy(base)
-    for k, v in over.items():
-        if isinstance(v, dict) and isinstance(out.get(k), dict):
-            out[k] = _deep_merge(out[k], v)
-        else:
-            out[k] = copy.deepcopy(v)
-    return out
-
-
 def resolve_scene_path(path_or_name: Union[str, Path]) -> Path:
     """A path to an existing file, or a bare name looked up as ``scenes/<name>.yaml``."""
     p = Path(path_or_name)
@@ -231,38 +220,14 @@ def resolve_scene_path(path_or_name: Union[str, Path]) -> Path:
     raise UavlocInputError(f"scene {str(path_or_name)!r} not found: give a YAML path or one of {known}")
 
 
-def _keys_at(loc: tuple) -> list[str]:
-    """Field names of the schema model that holds the key at ``loc`` (list indices skipped)."""
-    import typing
-
-    model: Any = SceneConfig
-    for part in loc[:-1]:
-        if isinstance(part, int):
-            continue
-        field = model.model_fields.get(part) if hasattr(model, "model_fields") else None
-        if field is None:
-            return []
-        ann = field.annotation
-        for arg in (ann, *typing.get_args(ann)):
-            if isinstance(arg, type) and issubclass(arg, BaseModel):
-                model = arg
-                break
-        else:
-            return []
-    return list(getattr(model, "model_fields", {}))
-
-
 def _format_validation(err: ValidationError, source: str) -> str:
-    import difflib
-
     lines = [f"{source}: invalid scene"]
     for e in err.errors():
         loc = ".".join(str(x) for x in e["loc"]) or "(top level)"
         msg = e["msg"]
         if e["type"] == "extra_forbidden":
-            keys = _keys_at(tuple(e["loc"]))
-            close = difflib.get_close_matches(str(e["loc"][-1]), keys, n=1)
-            msg = "unknown key" + (f"; did you mean {close[0]!r}?" if close else "")
+            close, keys = closest_key(SceneConfig, tuple(e["loc"]))
+            msg = "unknown key" + (f"; did you mean {close!r}?" if close else "")
             if keys:
                 msg += f" (allowed here: {', '.join(keys)})"
         lines.append(f"  {loc}: {msg}")
@@ -272,14 +237,9 @@ def _format_validation(err: ValidationError, source: str) -> str:
 def load_scene(path_or_name: Union[str, Path], overrides: Optional[dict[str, Any]] = None) -> "Scene":
     """Read, merge ``overrides`` (nested dict, deep-merged over the file) and validate a scene."""
     path = resolve_scene_path(path_or_name)
-    try:
-        raw = yaml.safe_load(path.read_text()) or {}
-    except yaml.YAMLError as exc:
-        raise UavlocInputError(f"{path}: not valid YAML: {exc}") from exc
-    if not isinstance(raw, dict):
-        raise UavlocInputError(f"{path}: a scene file is a mapping of keys (terrain, target, ...)")
+    raw = read_yaml_mapping(path, "a scene file is a mapping of keys (terrain, target, ...)")
     if overrides:
-        raw = _deep_merge(raw, overrides)
+        raw = deep_merge(raw, overrides)
     try:
         cfg = SceneConfig.model_validate(raw)
     except ValidationError as exc:

@@ -92,3 +92,9 @@ def test_rates_must_divide():
 def test_docs_reference_is_current():
     doc = Path(__file__).resolve().parents[1] / "docs" / "scenarios.md"
     assert doc.read_text() == reference_markdown(), "regenerate docs/scenarios.md from sim.scenario.reference_markdown()"
+
+
+def test_typo_inside_a_list_still_gets_a_hint():
+    with pytest.raises(UavlocInputError) as e:
+        load_scenario("thesis_orbit", ["wind.gusts=[{stat_s: 10, duration_s: 2, amplitude_ned_mps: [0, 3, 0]}]"])
+    assert "wind.gusts.0.stat_s" in str(e.value) and "did you mean 'start_s'" in str(e.value)
