@@ -29,9 +29,10 @@ def add_parser(sub) -> None:
     p.set_defaults(func=main)
 
 
-def default_out_dir(name: str) -> Path:
+def default_out_dir(name: str, parent: str = "runs") -> Path:
+    """A new folder ``parent/<name>-<date>-<time>[-k]`` that does not exist yet."""
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-    base = Path("runs") / f"{name}-{stamp}"
+    base = Path(parent) / f"{name}-{stamp}"
     out, i = base, 1
     while out.exists():
         out, i = Path(f"{base}-{i}"), i + 1

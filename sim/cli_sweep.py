@@ -47,7 +47,7 @@ def main(args: argparse.Namespace) -> int:
     grid = parse_grid(args.grid)
     fixed = tuple(args.overrides) + ((f"duration_s={args.duration}",) if args.duration else ())
     seeds = list(range(args.seed_start, args.seed_start + args.seeds))
-    out = args.out or Path(str(default_out_dir(Path(args.scenario).stem)).replace("runs", "sweeps", 1))
+    out = args.out or default_out_dir(Path(args.scenario).stem, parent="sweeps")
     n_points = len(seeds) * math.prod(len(v) for _, v in grid)
     err = Console(stderr=True, quiet=args.quiet)
     with Progress(TextColumn("[bold]sweep"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),

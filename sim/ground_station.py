@@ -173,7 +173,6 @@ class GroundStation:
             c = self.mission.orbit_center_ne_m
             guess = self.estimate_ned_m if self.estimate_ned_m is not None or c is None else np.array([c[0], c[1], 0.0])
             self._command(t_s, self.tracker.on_miss(t_s, tel, guess))
-            self.mission.on_miss(t_s)
             self.prior_px = None
             return None
         self.detections += 1

@@ -26,7 +26,6 @@ Every random draw comes from Generators spawned from the scenario seed.
 
 from __future__ import annotations
 
-import math
 import time
 from collections import deque
 from dataclasses import dataclass, field

@@ -1,8 +1,9 @@
 """Mission logic of thesis 2.5: search, orbit the first estimate, follow the filtered estimate.
 
 Modes: ``search`` (lawnmower over the target's general area) and ``orbit``
-(vector-field orbit whose centre follows the chosen filter). Mode changes and
-orbit-centre moves are events ``(t_s, text)`` collected by :meth:`poll_events`.
+(vector-field orbit whose centre follows the chosen filter). Mode changes are
+events ``(t_s, text)`` collected by :meth:`poll_events`; when the target is
+lost the orbit holds the last estimate (the gimbal tracker does the looking).
 """
 
 from __future__ import annotations
@@ -80,9 +81,6 @@ class Mission:
             self._orbit.center_ne_m = tuple(float(v) for v in filtered_ne_m)
             self._last_move_t_s = t_s
 
-    def on_miss(self, t_s: float) -> None:
-        """Nothing to do: the orbit holds the last estimate; the gimbal tracker handles the search."""
-
     def poll_events(self) -> list[tuple[float, str]]:
         return [(e.t_s, f"mode {e.from_mode} -> {e.to_mode}: {e.reason}") for e in self.modes.pop_events()]
 
@@ -101,7 +99,3 @@ class Mission:
         if state.t_s - self._orbit_entry_t_s < self.scn.mission.orbit.settle_s:
             return None
         return float(np.hypot(*rel) - self.scn.mission.orbit.radius_m)
-
-    @property
-    def orbits_flown(self) -> float:
-        return self._swept_rad / (2 * math.pi)

@@ -19,7 +19,6 @@ image: row 0 is the NORTH edge, column 0 the WEST edge.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property
 from pathlib import Path
 from typing import Any, Literal, Optional, Union
 

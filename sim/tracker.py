@@ -95,8 +95,3 @@ class GimbalTracker:
                 self.command_rad = np.radians([self.cfg.search_az_deg, self.cfg.search_el_deg])
             self._set_state(t_s, "searching")
         return self.command_rad.copy()
-
-    def point_at(self, estimate_ned_m, telemetry) -> np.ndarray:
-        """Open-loop pointing at an estimate (used when a new orbit starts)."""
-        self.command_rad = look_at_gimbal(estimate_ned_m, telemetry.pos_ned_m, telemetry.att_rad, self.mount)[0]
-        return self.command_rad.copy()

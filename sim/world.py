@@ -6,14 +6,12 @@ together from the scenario, so that each part keeps its own small interface.
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Optional
 
 import numpy as np
 
 from localization.geometry import (
-    R_CAM_FROM_GIMBAL,
     CameraIntrinsics,
     MountGeometry,
     R_body_from_vehicle,
@@ -34,7 +32,6 @@ class World:
     mount: MountGeometry
     renderer: Any = None
     owns_renderer: bool = True
-    _occluder_check: Optional[Any] = field(default=None, repr=False)
 
     @property
     def target_ned_m(self) -> np.ndarray:
@@ -46,10 +43,6 @@ class World:
 
     def render(self, pos_ned_m, att_rad, gimbal_rad) -> np.ndarray:
         return self.renderer.render(pos_ned_m, att_rad, gimbal_rad)
-
-    def target_visible(self, state, gimbal_rad) -> bool:
-        """No-render mode: the target counts as seen when it projects inside the image (no occlusion model)."""
-        return True
 
     @staticmethod
     def R_ned_from_body(state) -> np.ndarray:
