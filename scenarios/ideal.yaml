@@ -15,6 +15,6 @@ telemetry:
     static_deg: {noise_sigma: 0.0, bias_sigma: 0.0}
     dynamic_deg: {noise_sigma: 0.0, bias_sigma: 0.0}
 gimbal:
-  bias_deg: {noise_sigma: 0.0, bias_sigma: 0.0}
+  bias_sigma_deg: 0.0
 camera:
   pixel_noise_px: 0.0

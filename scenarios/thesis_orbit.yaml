@@ -26,7 +26,7 @@ telemetry:
     dynamic_deg: {noise_sigma: 3.0, bias_sigma: 4.0}    # U = 10 deg -> sigma 5 deg
 
 gimbal:
-  bias_deg: {noise_sigma: 0.0, bias_sigma: 0.25}        # U = 0.5 deg, no servo feedback
+  bias_sigma_deg: 0.25      # U = 0.5 deg: a constant servo error per run, no servo feedback
 
 camera:
   rate_hz: 5.0

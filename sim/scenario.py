@@ -155,7 +155,9 @@ class Gimbal(_Strict):
     time_constant_s: float = Field(0.05, ge=0)
     az_limits_deg: tuple[float, float] = (-180.0, 180.0)
     el_limits_deg: tuple[float, float] = (-10.0, 100.0)
-    bias_deg: ErrorSource = ErrorSource(noise_sigma=0.0, bias_sigma=0.0)
+    bias_sigma_deg: float = Field(
+        0.0, ge=0, description="1 sigma of the constant actual-minus-commanded error, drawn once per run per axis"
+    )
 
 
 class Detector(_Strict):

@@ -45,7 +45,7 @@ def uncertainty_of(scn: Scenario) -> Uncertainty:
     att = 2 * _total(t.attitude.static_deg)
     crab_rms_deg = math.degrees(math.asin(min(1.0, scn.wind.steady.speed_mps / scn.mission.airspeed_mps))) / math.sqrt(2)
     yaw = {"ahrs": att, "true": 0.0, "gps_course": 2 * crab_rms_deg}[t.heading_source]
-    gim = 2 * math.hypot(scn.gimbal.bias_deg.noise_sigma, scn.gimbal.bias_deg.bias_sigma)
+    gim = 2 * scn.gimbal.bias_sigma_deg
     gps = 2 * _total(t.gps.horizontal_m)
     pix = 2 * scn.camera.pixel_noise_px
     return Uncertainty(

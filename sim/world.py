@@ -111,7 +111,7 @@ def build_world(
     )
     autopilot = Autopilot(fdm.trim, rate_hz=int(scn.aircraft.autopilot_rate_hz), fdm_rate_hz=int(scn.aircraft.fdm_rate_hz))
     g = scn.gimbal
-    bias = rng_gimbal.normal(0.0, g.bias_deg.bias_sigma, 2)
+    bias = rng_gimbal.normal(0.0, g.bias_sigma_deg, 2)
     gimbal = Gimbal(
         GimbalConfig(
             rate_limit_dps=g.rate_limit_dps,
