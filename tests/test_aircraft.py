@@ -11,11 +11,12 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pymap3d
 import pytest
-from scipy.optimize import brentq, fsolve
+from scipy.optimize import fsolve
 
 from sim.autopilot import Autopilot
 from sim.errors import UavlocInputError
 from sim.fdm import AIRCRAFT_DIR, REPO_ROOT, ControlInputs, LocalFrame, ZagiFDM, isa_temperature_pressure
+from sim.flight import best_climb_mps, throttle_for_climb
 from sim.guidance import Waypoints
 
 HOME = (40.2338, -111.6585, 0.0)
@@ -112,16 +113,10 @@ def test_trim_holds_open_loop_for_a_while():
 
 
 def test_climbs_faster_than_1p5_mps_at_full_throttle():
-    def throttle_for_climb(rate_mps: float) -> float:
-        try:
-            fdm = ZagiFDM(*HOME, altitude_m=60.0, flight_path_deg=math.degrees(math.asin(rate_mps / 13.0)))
-        except UavlocInputError:
-            return 1.5  # cannot trim: more than full throttle needed
-        return fdm.trim.controls.throttle
-
     assert throttle_for_climb(1.5) < 1.0
-    best = brentq(lambda r: throttle_for_climb(r) - 1.0, 1.5, 5.0, xtol=0.02)
+    best = best_climb_mps()
     assert best >= 1.5
+    assert throttle_for_climb(best - 0.05) < 1.0 < throttle_for_climb(best + 0.05)  # it is the full-throttle root
 
     # the trimmed 1.5 m/s climb really climbs at 1.5 m/s through the air
     fdm = ZagiFDM(*HOME, altitude_m=60.0, flight_path_deg=math.degrees(math.asin(1.5 / 13.0)))

@@ -11,7 +11,7 @@ import pytest
 from sim.autopilot import Autopilot, AutopilotCommands
 from sim.errors import UavlocInputError
 from sim.fdm import ZagiFDM
-from sim.flight import fly
+from sim.flight import fly, fly_orbit, fly_square_route, rms, waypoint_misses_m
 from sim.guidance import Guidance, Lawnmower, ModeEvent, ModeManager, Orbit, StraightLine, Waypoints, line_course_rad
 from sim.wind import SteadyWind, Turbulence, WindConfig
 
@@ -30,15 +30,8 @@ class _FakeState:
         self.course_rad, self.yaw_rad, self.groundspeed_mps, self.t_s = course, yaw, vg, t_s
 
 
-def _fly_orbit(wind=None, seconds=180.0, direction=1, seed=0):
-    fdm = ZagiFDM(*HOME, pos_ne_m=(0.0, -50.0 * direction), altitude_m=60.0, heading_deg=0.0, wind=wind, seed=seed)
-    ap = Autopilot(fdm.trim, fdm_rate_hz=fdm.rate_hz)
-    orbit = Orbit((0.0, 0.0), 50.0, direction, 60.0, 13.0)
-    return fly(fdm, ap, orbit, seconds), orbit
-
-
-def _rms(x):
-    return float(np.sqrt(np.mean(np.square(x))))
+_fly_orbit = fly_orbit  # the acceptance flights are shared with `uavloc flight-check`
+_rms = rms
 
 
 # --- vector fields ---------------------------------------------------------------------------
@@ -167,15 +160,10 @@ def test_orbit_centre_moved_in_flight():
 
 
 def test_square_waypoint_route_passes_every_waypoint():
-    wps = np.array([[0.0, 0.0], [300.0, 0.0], [300.0, 300.0], [0.0, 300.0]])
-    fdm = ZagiFDM(*HOME, pos_ne_m=(-100.0, 30.0), altitude_m=60.0)
-    ap = Autopilot(fdm.trim, fdm_rate_hz=fdm.rate_hz)
-    route = Waypoints(wps, 60.0, loop=True)
-    h = fly(fdm, ap, route, 220.0)
+    h, route = fly_square_route(220.0)
     assert [i for _, i in route.passed] == [1, 2, 3, 0, 1, 2, 3, 0]
-    settled = h.after(30.0)  # after acquiring the first leg from the off-route start
-    for w in wps:
-        assert np.linalg.norm(h.pos_ned_m[settled, :2] - w, axis=1).min() < 5.0
+    # after acquiring the first leg from the off-route start (30 s)
+    assert np.all(waypoint_misses_m(h, settle_s=30.0) < 5.0)
 
 
 def test_waypoints_finish_and_mode_manager_logs_the_transition():
@@ -251,3 +239,16 @@ def test_lawnmower_covers_its_area_at_the_stated_spacing():
     for q in track:
         covered |= (np.abs(grid[:, 1] - q[1]) <= spacing / 2 + 2.0) & (np.abs(grid[:, 0] - q[0]) <= 1.5)
     assert covered.all()
+
+
+def test_flight_check_command_reports_the_acceptance_figures(capsys):
+    from sim.cli import main as cli_main
+
+    assert cli_main(["flight-check"]) == 0
+    out = capsys.readouterr().out
+    rows = {line.split("│")[1].strip(): float(line.split("│")[2]) for line in out.splitlines() if line.count("│") == 4}
+    assert 30.0 <= rows["trim 13 m/s, sea level: throttle"] <= 80.0
+    assert rows["best climb at 13 m/s, full throttle, sea level"] >= 1.5
+    assert rows["calm orbit: RMS radius error"] < 2.0 and rows["orbit in 2.24 m/s wind: RMS radius error"] < 4.0
+    assert rows["orbit in moderate turbulence: RMS radius error"] < 8.0
+    assert rows["square route: closest approach, worst waypoint"] < 5.0
