@@ -164,10 +164,8 @@ def run_sweep(
     """Run the grid, writing ``results.csv`` after every finished run, then parquet, summary and plot."""
     from sim.scenario import load_scenario
 
-    load_scenario(scenario_path, list(fixed))  # fail fast on a bad file or override
     points = sweep_points(grid, seeds, fixed)
-    for p in points[:1]:
-        load_scenario(scenario_path, list(p.overrides))  # and on a bad grid key
+    load_scenario(scenario_path, list(points[0].overrides))  # fail fast: bad file, override or grid key
     out_dir.mkdir(parents=True, exist_ok=True)
     rows: list[dict] = []
     try:
