@@ -8,10 +8,10 @@ from __future__ import annotations
 
 import time
 
-from sim.autopilot import Autopilot
-from sim.fdm import ZagiFDM
-from sim.flight import fly
-from sim.guidance import Orbit
+from sim.vehicle.autopilot import Autopilot
+from sim.vehicle.fdm import ZagiFDM
+from sim.vehicle.flight import fly
+from sim.vehicle.guidance import Orbit
 
 SIM_S = 120.0
 

@@ -6,7 +6,7 @@ import time
 
 import numpy as np
 
-from localization.filters import make_filter
+from localization.estimators.filters import make_filter
 from localization.geometry import geolocate, geolocate_htm
 from localization.sensitivity import run_study
 

@@ -10,9 +10,9 @@ DURATION_S = 60.0
 
 
 def _one(render: bool, record: bool) -> tuple[float, float, dict]:
+    from sim.config.scenario import load_scenario
     from sim.loop import run_scenario
-    from sim.recording import Recorder
-    from sim.scenario import load_scenario
+    from sim.output.recording import Recorder
 
     scn = load_scenario("thesis_orbit", [f"duration_s={DURATION_S}"])
     with tempfile.TemporaryDirectory() as d:

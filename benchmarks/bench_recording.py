@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.recording import Recorder
+from sim.output.recording import Recorder
 
 FILTERS = ("true_average", "moving_average", "rls", "kalman")
 INTRINSICS = (500.0, 500.0, 320.0, 240.0, 640, 480)

@@ -4,7 +4,7 @@ Variants (all pyrender 0.1.45 on Mesa llvmpipe through EGL):
 - ``lit+msaa``: pyrender's default lit shading (a sun DirectionalLight) and its
   built-in 4x multisampled framebuffer with colour and depth read-back;
 - ``flat+msaa``: ``RenderFlags.FLAT`` (sun baked into vertex colours), same framebuffer;
-- ``flat+adapter``: FLAT with sim.camera's single-sample, colour-only adapter (the default);
+- ``flat+adapter``: FLAT with sim.sensors.camera's single-sample, colour-only adapter (the default);
 - ``flat+adapter+depth``: the same with depth read-back (``render_depth``).
 
 Frames fly along the thesis orbit (60 m altitude, 50 m radius, gimbal on the
@@ -41,7 +41,7 @@ def _orbit_poses(scene, n: int):
 
 
 def _time_variant(scene, k: CameraIntrinsics, shading: str, fast_framebuffer: bool, depth: bool, frames: int):
-    from sim.camera import CameraRenderer
+    from sim.sensors.camera import CameraRenderer
 
     poses = _orbit_poses(scene, frames + 3)
     with CameraRenderer(scene, k, shading=shading, fast_framebuffer=fast_framebuffer) as cam:

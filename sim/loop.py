@@ -12,7 +12,7 @@ Order of one FDM tick (dt = 1 / aircraft.fdm_rate_hz):
 5. camera tick (every fdm/camera steps): render the true pose with the actual
    gimbal angles (or, with ``render=False``, project the target analytically
    and add pixel noise); the frame is queued with its capture time;
-6. ground station (:class:`sim.ground_station.GroundStation`): each queued
+6. ground station (:class:`sim.ground.station.GroundStation`): each queued
    frame whose latency has elapsed is segmented, drives the gimbal tracker,
    is localised with the newest telemetry (thesis eqs. 3.9-3.14), passes the
    crosswind and slew checks, and updates every filter; the orbit centre
@@ -34,11 +34,11 @@ from typing import Callable, Optional
 import numpy as np
 
 from localization.geometry import CameraIntrinsics, MountGeometry, project
-from sim.errors import UavlocInputError
-from sim.ground_station import Frame, GroundStation, Stopwatch
-from sim.mission import Mission
-from sim.scenario import Scenario
-from sim.telemetry import TelemetryModel
+from sim.config.errors import UavlocInputError
+from sim.config.scenario import Scenario
+from sim.ground.mission import Mission
+from sim.ground.station import Frame, GroundStation, Stopwatch
+from sim.sensors.telemetry import TelemetryModel
 
 
 @dataclass
@@ -99,13 +99,15 @@ def run_scenario(
     progress: Callable[[float, float], None] | None = None,
     renderer=None,
 ) -> RunResult:
-    """Fly ``scn`` closed loop; ``recorder`` (sim.recording.Recorder) is optional.
+    """Fly ``scn`` closed loop; ``recorder`` (sim.output.recording.Recorder) is optional.
 
     ``progress(sim_time_s, duration_s)`` is called about once per simulated
     second. If a component raises, the exception carries everything produced
     so far as ``exc.uavloc_result`` (the CLI writes it out) and is re-raised.
     """
-    from sim.world import build_world  # heavy imports (JSBSim, pyrender) only when flying
+    from sim.world import (
+        build_world,  # heavy imports (JSBSim, pyrender) only when flying
+    )
 
     wall0 = time.perf_counter()
     rng_tel, rng_pix, rng_gimbal, rng_img, rng_fdm = (

@@ -18,7 +18,7 @@ from localization.geometry import (
     R_cam_from_ned,
     camera_center_ned,
 )
-from sim.scenario import Scenario
+from sim.config.scenario import Scenario
 
 
 @dataclass
@@ -74,11 +74,11 @@ def build_world(
     renderer=None,
     rng_image: Optional[np.random.Generator] = None,
 ) -> World:
-    from sim.autopilot import Autopilot
-    from sim.fdm import ZagiFDM
-    from sim.gimbal import Gimbal, GimbalConfig
     from sim.scene import load_scene
-    from sim.wind import Gust, SteadyWind, Turbulence, WindConfig
+    from sim.sensors.gimbal import Gimbal, GimbalConfig
+    from sim.vehicle.autopilot import Autopilot
+    from sim.vehicle.fdm import ZagiFDM
+    from sim.vehicle.wind import Gust, SteadyWind, Turbulence, WindConfig
 
     t = scn.scene.target
     scene = load_scene(
@@ -124,7 +124,7 @@ def build_world(
     )
     owns = renderer is None
     if render and renderer is None:
-        from sim.camera import CameraRenderer, ImageEffects
+        from sim.sensors.camera import CameraRenderer, ImageEffects
 
         e = scn.camera.effects
         seed_fx = int(rng_image.integers(0, 2**31 - 1)) if rng_image is not None else 0

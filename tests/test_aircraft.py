@@ -13,11 +13,18 @@ import pymap3d
 import pytest
 from scipy.optimize import fsolve
 
-from sim.autopilot import Autopilot
-from sim.errors import UavlocInputError
-from sim.fdm import AIRCRAFT_DIR, REPO_ROOT, ControlInputs, LocalFrame, ZagiFDM, isa_temperature_pressure
-from sim.flight import best_climb_mps, throttle_for_climb
-from sim.guidance import Waypoints
+from sim.config.errors import UavlocInputError
+from sim.vehicle.autopilot import Autopilot
+from sim.vehicle.fdm import (
+    AIRCRAFT_DIR,
+    REPO_ROOT,
+    ControlInputs,
+    LocalFrame,
+    ZagiFDM,
+    isa_temperature_pressure,
+)
+from sim.vehicle.flight import best_climb_mps, throttle_for_climb
+from sim.vehicle.guidance import Waypoints
 
 HOME = (40.2338, -111.6585, 0.0)
 

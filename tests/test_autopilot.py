@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from sim.autopilot import Autopilot, AutopilotCommands, AutopilotGains, _PI
-from sim.errors import UavlocInputError
-from sim.fdm import ZagiFDM
-from sim.flight import fly
+from sim.config.errors import UavlocInputError
+from sim.vehicle.autopilot import _PI, Autopilot, AutopilotCommands, AutopilotGains
+from sim.vehicle.fdm import ZagiFDM
+from sim.vehicle.flight import fly
 
 HOME = (40.2338, -111.6585, 0.0)
 
@@ -109,8 +109,8 @@ def test_descent_and_airspeed_changes_hold_the_other_loops():
 
 def test_crabs_into_a_crosswind_on_a_straight_leg():
     """Course over ground is held; heading is turned into the wind by asin(w_perp / Va)."""
-    from sim.guidance import StraightLine
-    from sim.wind import SteadyWind, WindConfig
+    from sim.vehicle.guidance import StraightLine
+    from sim.vehicle.wind import SteadyWind, WindConfig
 
     fdm, ap = _setup(wind=WindConfig(steady=SteadyWind(speed_mps=2.24, from_deg=270.0)))
     line = StraightLine((0.0, 0.0), 0.0, 60.0, 13.0)  # northbound, wind from the west

@@ -17,8 +17,8 @@ from localization.geometry import (
     look_at_gimbal,
     project,
 )
-from sim.camera import CameraRenderer, ImageEffects, pyrender_camera_pose
 from sim.scene import load_scene
+from sim.sensors.camera import CameraRenderer, ImageEffects, pyrender_camera_pose
 
 PLAIN = {"terrain": {"texture": {"kind": "plain", "shading": False}}, "objects": [], "scatter": []}
 

@@ -13,7 +13,13 @@ import cv2
 import numpy as np
 import pytest
 
-from localization.detection import SQUARE_COMPACTNESS, Detection, DetectorConfig, detect_target, red_mask
+from localization.detection import (
+    SQUARE_COMPACTNESS,
+    Detection,
+    DetectorConfig,
+    detect_target,
+    red_mask,
+)
 
 H, W = 480, 640
 RED = (217, 15, 13)  # the cloth as rendered from scenes/flat_field.yaml (HSV 0, 240, 217)

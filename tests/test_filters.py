@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from localization.filters import (
+from localization.estimators.filters import (
     FILTERS,
     KalmanFilter,
     MovingAverage,

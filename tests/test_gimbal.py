@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
-from sim.gimbal import Gimbal, GimbalConfig
+from sim.sensors.gimbal import Gimbal, GimbalConfig
 
 
 def _euler_reference(a0, goal, rate, tau, t_end, dt=1e-5):

@@ -8,12 +8,21 @@ import math
 import numpy as np
 import pytest
 
-from sim.autopilot import Autopilot, AutopilotCommands
-from sim.errors import UavlocInputError
-from sim.fdm import ZagiFDM
-from sim.flight import fly, fly_orbit, fly_square_route, rms, waypoint_misses_m
-from sim.guidance import Guidance, Lawnmower, ModeEvent, ModeManager, Orbit, StraightLine, Waypoints, line_course_rad
-from sim.wind import SteadyWind, Turbulence, WindConfig
+from sim.config.errors import UavlocInputError
+from sim.vehicle.autopilot import Autopilot, AutopilotCommands
+from sim.vehicle.fdm import ZagiFDM
+from sim.vehicle.flight import fly, fly_orbit, fly_square_route, rms, waypoint_misses_m
+from sim.vehicle.guidance import (
+    Guidance,
+    Lawnmower,
+    ModeEvent,
+    ModeManager,
+    Orbit,
+    StraightLine,
+    Waypoints,
+    line_course_rad,
+)
+from sim.vehicle.wind import SteadyWind, Turbulence, WindConfig
 
 HOME = (40.2338, -111.6585, 0.0)
 

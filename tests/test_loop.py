@@ -12,9 +12,9 @@ import pytest
 
 from localization.geometry import geolocate
 from sim.cli import main as cli_main
+from sim.config.scenario import load_scenario
 from sim.loop import run_scenario
-from sim.outputs import SAMPLE_COLUMNS, compute_metrics, write_outputs
-from sim.scenario import load_scenario
+from sim.output.run_folder import SAMPLE_COLUMNS, compute_metrics, write_outputs
 
 FILTERS = ["true_average", "moving_average", "rls", "kalman"]
 
@@ -77,7 +77,7 @@ def test_raw_estimates_recompute_from_the_csv_columns(ideal_rendered_run):
 
 
 def test_recording_reads_back_with_expected_entities(ideal_rendered_run):
-    from sim.recording import read_recording
+    from sim.output.recording import read_recording
 
     rrd = ideal_rendered_run / "recording.rrd"
     counts = read_recording(rrd)

@@ -13,9 +13,16 @@ import pytest
 import rerun as rr
 from rerun.chunk import RrdReader
 
-from localization.geometry import CameraIntrinsics, R_body_from_vehicle, R_cam_from_ned, look_at_gimbal, project
-from sim import cli, cli_view
-from sim.recording import Recorder, read_recording, read_series
+from localization.geometry import (
+    CameraIntrinsics,
+    R_body_from_vehicle,
+    R_cam_from_ned,
+    look_at_gimbal,
+    project,
+)
+from sim import cli
+from sim.cli import view as cli_view
+from sim.output.recording import Recorder, read_recording, read_series
 
 RERUN = Path(sys.executable).parent / "rerun"
 N_TICKS = 40

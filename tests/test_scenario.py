@@ -4,8 +4,8 @@ from pathlib import Path
 
 import pytest
 
-from sim.errors import UavlocInputError
-from sim.scenario import SCENARIO_DIR, load_scenario, reference_markdown
+from sim.config.errors import UavlocInputError
+from sim.config.scenario import SCENARIO_DIR, load_scenario, reference_markdown
 
 SHIPPED = sorted(SCENARIO_DIR.glob("*.yaml"))
 REQUIRED = {"thesis_orbit", "ideal", "search_and_orbit", "crosswind", "turbulence", "hilly"}
@@ -91,7 +91,7 @@ def test_rates_must_divide():
 
 def test_docs_reference_is_current():
     doc = Path(__file__).resolve().parents[1] / "docs" / "scenarios.md"
-    assert doc.read_text() == reference_markdown(), "regenerate docs/scenarios.md from sim.scenario.reference_markdown()"
+    assert doc.read_text() == reference_markdown(), "regenerate docs/scenarios.md from sim.config.scenario.reference_markdown()"
 
 
 def test_typo_inside_a_list_still_gets_a_hint():

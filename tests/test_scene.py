@@ -7,7 +7,7 @@ import pytest
 import yaml
 from matplotlib.tri import LinearTriInterpolator, Triangulation
 
-from sim.errors import UavlocInputError
+from sim.config.errors import UavlocInputError
 from sim.scene import SCENE_DIR, load_scene
 
 

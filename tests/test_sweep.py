@@ -4,8 +4,8 @@ import pandas as pd
 import pytest
 
 from sim.cli import main as cli_main
-from sim.errors import UavlocInputError
-from sim.sweep import parse_grid, run_sweep, sweep_points
+from sim.config.errors import UavlocInputError
+from sim.experiments.sweep import parse_grid, run_sweep, sweep_points
 
 
 def test_grid_parsing_and_points():

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from localization.geometry import CameraIntrinsics, project
-from sim.scenario import Telemetry, Tracker, load_scenario
-from sim.telemetry import TelemetryModel
-from sim.tracker import GimbalTracker, pixel_to_gimbal_angles
+from sim.config.scenario import Telemetry, Tracker, load_scenario
+from sim.ground.tracker import GimbalTracker, pixel_to_gimbal_angles
+from sim.sensors.telemetry import TelemetryModel
 
 
 @dataclass(frozen=True)

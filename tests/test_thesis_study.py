@@ -5,8 +5,8 @@ import math
 import pytest
 
 from localization.sensitivity import Uncertainty
-from sim.scenario import load_scenario
-from sim.studies import THESIS_TABLE_5_1, thesis_study, uncertainty_of
+from sim.config.scenario import load_scenario
+from sim.experiments.study import THESIS_TABLE_5_1, thesis_study, uncertainty_of
 
 
 def test_error_budget_of_thesis_orbit_is_table_4_1():

@@ -8,12 +8,19 @@ import math
 import numpy as np
 import pytest
 
-from sim.autopilot import Autopilot
-from sim.errors import UavlocInputError
-from sim.fdm import ZagiFDM
-from sim.flight import fly
-from sim.guidance import Orbit, StraightLine
-from sim.wind import KNOT_MPS, Gust, SteadyWind, Turbulence, TurbulenceType, WindConfig
+from sim.config.errors import UavlocInputError
+from sim.vehicle.autopilot import Autopilot
+from sim.vehicle.fdm import ZagiFDM
+from sim.vehicle.flight import fly
+from sim.vehicle.guidance import Orbit, StraightLine
+from sim.vehicle.wind import (
+    KNOT_MPS,
+    Gust,
+    SteadyWind,
+    Turbulence,
+    TurbulenceType,
+    WindConfig,
+)
 
 HOME = (40.2338, -111.6585, 0.0)
 FT = 0.3048

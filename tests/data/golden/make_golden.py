@@ -1,8 +1,10 @@
 import sys
 from pathlib import Path
+
+from sim.config.scenario import load_scenario
 from sim.loop import run_scenario
-from sim.scenario import load_scenario
-from sim.outputs import samples_frame
+from sim.output.run_folder import samples_frame
+
 CASES = [
     ("thesis_orbit", 1, 60, False), ("thesis_orbit", 2, 30, False), ("search_and_orbit", 1, 120, False),
     ("turbulence", 1, 40, False), ("hilly", 1, 40, False), ("crosswind", 3, 30, False),

@@ -1,6 +1,6 @@
 """Wind configuration: steady wind, JSBSim turbulence and discrete gusts.
 
-Plain frozen dataclasses; :class:`sim.fdm.ZagiFDM` applies them through JSBSim
+Plain frozen dataclasses; :class:`sim.vehicle.fdm.ZagiFDM` applies them through JSBSim
 properties (the property names live there, not here).
 
 Conventions
@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from sim.errors import UavlocInputError
+from sim.config.errors import UavlocInputError
 
 KNOT_MPS = 0.514444
 

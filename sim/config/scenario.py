@@ -13,13 +13,18 @@ from pathlib import Path
 from typing import Any, Literal, Optional, get_args, get_origin
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
-from sim.config_io import closest_key, deep_merge, read_yaml_mapping
-from sim.errors import UavlocInputError
-
-REPO_ROOT = Path(__file__).resolve().parents[1]
-SCENARIO_DIR = REPO_ROOT / "scenarios"
+from sim.config.errors import UavlocInputError
+from sim.config.paths import REPO_ROOT, SCENARIO_DIR  # noqa: F401
+from sim.config.yaml_io import closest_key, deep_merge, read_yaml_mapping
 
 
 class _Strict(BaseModel):
@@ -398,7 +403,7 @@ def reference_markdown() -> str:
     head = [
         "# Scenario keys",
         "",
-        "Generated from `sim/scenario.py` (`python -c 'import sim.scenario as s; print(s.reference_markdown())'`);",
+        "Generated from `sim/scenario.py` (`python -c 'import sim.config.scenario as s; print(s.reference_markdown())'`);",
         "a test keeps this file in step with the schema. Units are in the key names. A scenario may",
         "start with `base: other.yaml` and override any key; `uavloc run --set key.path=value` overrides",
         "one key from the command line. Unknown keys, wrong types and out-of-range values are errors",

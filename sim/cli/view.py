@@ -10,7 +10,7 @@ import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from sim.errors import UavlocInputError
+from sim.config.errors import UavlocInputError
 
 RECORDING_NAME = "recording.rrd"
 

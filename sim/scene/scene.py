@@ -18,191 +18,31 @@ image: row 0 is the NORTH edge, column 0 the WEST edge.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal, Optional, Union
+from typing import Any, Optional, Union
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import ValidationError
 
-from sim.config_io import closest_key, deep_merge, read_yaml_mapping
-from sim.errors import UavlocInputError
-
-REPO_ROOT = Path(__file__).resolve().parents[1]
-SCENE_DIR = REPO_ROOT / "scenes"
-
-RGB = tuple[float, float, float]
-
-
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-
-def _check_rgb(v: RGB) -> RGB:
-    if not all(0.0 <= c <= 1.0 for c in v):
-        raise ValueError(f"colours are floats in 0..1 (a 0-255 colour renders wrong), got {list(v)}")
-    return v
-
-
-# --- schema ----------------------------------------------------------------------------
-
-
-class TextureConfig(_Strict):
-    """Ground appearance. ``grass``: a seeded, seamless grass tile repeated every
-    ``tile_m`` times large-scale patches in the vertex colours; ``plain``: one colour."""
-
-    kind: Literal["grass", "plain"] = "grass"
-    color_rgb: RGB = (0.30, 0.48, 0.20)
-    seed: int = Field(0, ge=0)
-    tile_m: float = Field(24.0, gt=0, description="ground size of one texture tile")
-    tile_px: int = Field(512, ge=16, le=4096)
-    patch_variation: float = Field(0.22, ge=0, le=1, description="large-scale brightness variation (0..1)")
-    patch_scale_m: float = Field(30.0, gt=0)
-    soil_fraction: float = Field(0.08, ge=0, le=0.9, description="fraction of bare brownish soil in the tile")
-    shading: bool = Field(True, description="bake sun shading of slopes into the vertex colours")
-
-    _rgb = field_validator("color_rgb")(_check_rgb)
-
-
-class SunConfig(_Strict):
-    azimuth_deg: float = Field(135.0, description="direction towards the sun, clockwise from north")
-    elevation_deg: float = Field(40.0, gt=0, le=90)
-    ambient: float = Field(0.3, ge=0, le=1)
-
-
-class TerrainConfig(_Strict):
-    kind: Literal["flat", "procedural", "heightmap"] = "flat"
-    size_m: tuple[float, float] = Field((800.0, 800.0), description="north, east extent of the grid")
-    center_ne_m: tuple[float, float] = (0.0, 0.0)
-    grid_n: int = Field(129, ge=2, le=2049, description="vertices per side (flat, procedural)")
-    height_offset_m: float = Field(0.0, description="added to every height (altitude of the lowest point)")
-    # procedural
-    seed: int = Field(0, ge=0)
-    relief_m: float = Field(25.0, ge=0, description="peak-to-peak height (procedural)")
-    feature_m: float = Field(180.0, gt=0, description="wavelength of the largest hills (procedural)")
-    roughness: float = Field(2.6, ge=0, le=6, description="spectral exponent: larger is smoother")
-    # heightmap
-    file: Optional[str] = Field(None, description="heightmap .npy or .png, relative to the scene file")
-    height_scale_m: float = Field(
-        1.0, gt=0, description=".npy: multiplier; .png: height of full white (255 or 65535)"
-    )
-    skirt_m: float = Field(3000.0, ge=0, description="edge-height extension drawn around the grid")
-    texture: TextureConfig = TextureConfig()
-
-    @field_validator("size_m")
-    @classmethod
-    def _positive_size(cls, v):
-        if not (v[0] > 0 and v[1] > 0):
-            raise ValueError(f"size_m must be positive (north, east) metres, got {list(v)}")
-        return v
-
-    @model_validator(mode="after")
-    def _kind_fields(self):
-        if self.kind == "heightmap" and not self.file:
-            raise ValueError("kind heightmap needs `file: <heightmap.npy|.png>`")
-        if self.kind != "heightmap" and self.file:
-            raise ValueError(f"`file` is only read for kind heightmap (kind is {self.kind}); remove it")
-        return self
-
-
-class TargetConfig(_Strict):
-    """The red cloth, lying on the terrain (it drapes over slopes)."""
-
-    north_m: float = 0.0
-    east_m: float = 0.0
-    size_m: Union[float, tuple[float, float]] = Field(2.0, description="side, or (length, width)")
-    yaw_deg: float = Field(0.0, description="length axis, clockwise from north")
-    color_rgb: RGB = (0.85, 0.06, 0.05)
-    lift_m: float = Field(0.03, ge=0, le=1, description="height of the cloth above the ground (no z-fighting)")
-    grid_n: int = Field(9, ge=2, le=65, description="vertices per side of the draped cloth")
-
-    _rgb = field_validator("color_rgb")(_check_rgb)
-
-    @field_validator("size_m")
-    @classmethod
-    def _size(cls, v):
-        lw = (v, v) if isinstance(v, (int, float)) else v
-        if not (0 < lw[0] <= 100 and 0 < lw[1] <= 100):
-            raise ValueError(f"size_m must be in (0, 100] m, got {v}")
-        return v
-
-    @property
-    def size_lw_m(self) -> tuple[float, float]:
-        v = self.size_m
-        return (float(v), float(v)) if isinstance(v, (int, float)) else (float(v[0]), float(v[1]))
-
-
-ObjectKind = Literal["box", "cylinder", "tarp", "tree", "building"]
-
-# Default colours by kind; tarps and boxes default to reddish: they are the distractors.
-_DEFAULT_COLOR: dict[str, RGB] = {
-    "box": (0.62, 0.16, 0.12),
-    "cylinder": (0.55, 0.30, 0.22),
-    "tarp": (0.72, 0.28, 0.20),
-    "tree": (0.13, 0.27, 0.10),
-    "building": (0.62, 0.58, 0.52),
-}
-
-
-class ObjectConfig(_Strict):
-    """One distractor (box, cylinder, tarp) or occluder (tree, building).
-
-    ``size_m`` is (length, width, height); a cylinder or tree uses length and
-    width as its diameters, a tarp ignores the height.
-    """
-
-    kind: ObjectKind
-    north_m: float
-    east_m: float
-    size_m: tuple[float, float, float] = (2.0, 2.0, 2.0)
-    yaw_deg: float = 0.0
-    color_rgb: Optional[RGB] = None
-
-    @field_validator("color_rgb")
-    @classmethod
-    def _rgb(cls, v):
-        return None if v is None else _check_rgb(v)
-
-    @field_validator("size_m")
-    @classmethod
-    def _size(cls, v):
-        if not all(x > 0 for x in v):
-            raise ValueError(f"size_m must be positive (length, width, height), got {list(v)}")
-        return v
-
-
-class ScatterConfig(_Strict):
-    """``count`` objects of one kind at seeded random places (uniform in a disc or the grid)."""
-
-    kind: ObjectKind
-    count: int = Field(10, ge=0, le=5000)
-    seed: int = Field(0, ge=0)
-    size_m: tuple[float, float, float] = (2.0, 2.0, 2.0)
-    size_jitter: float = Field(0.3, ge=0, lt=1, description="relative uniform jitter of every size")
-    color_rgb: Optional[RGB] = None
-    color_jitter: float = Field(0.08, ge=0, le=0.5)
-    center_ne_m: Optional[tuple[float, float]] = Field(None, description="disc centre (default: the target)")
-    radius_m: Optional[float] = Field(None, gt=0, description="disc radius (default: the whole grid)")
-    keep_clear_m: float = Field(8.0, ge=0, description="no object centre this close to the target")
-
-    @field_validator("color_rgb")
-    @classmethod
-    def _rgb(cls, v):
-        return None if v is None else _check_rgb(v)
-
-
-class SceneConfig(_Strict):
-    name: str = "unnamed"
-    description: str = ""
-    terrain: TerrainConfig = TerrainConfig()
-    target: TargetConfig = TargetConfig()
-    objects: list[ObjectConfig] = []
-    scatter: list[ScatterConfig] = []
-    sun: SunConfig = SunConfig()
-    sky_rgb: RGB = (0.62, 0.74, 0.90)
-
-    _rgb = field_validator("sky_rgb")(_check_rgb)
-
+from sim.config.errors import UavlocInputError
+from sim.config.paths import SCENE_DIR
+from sim.config.yaml_io import closest_key, deep_merge, read_yaml_mapping
+from sim.scene.config import (
+    _DEFAULT_COLOR,
+    ObjectConfig,
+    SceneConfig,
+    TargetConfig,
+    TerrainConfig,
+    TextureConfig,
+)
+from sim.scene.terrain import (
+    MeshData,
+    Terrain,
+    _grid_faces,
+    _procedural_heights,
+    _read_heightmap,
+    _spectral_noise,
+)
 
 # --- loading ---------------------------------------------------------------------------
 
@@ -245,142 +85,6 @@ def load_scene(path_or_name: Union[str, Path], overrides: Optional[dict[str, Any
         src = f"{path}" + (" (with overrides)" if overrides else "")
         raise UavlocInputError(_format_validation(exc, src)) from None
     return Scene(cfg, base_dir=path.parent, source=path)
-
-
-# --- geometry --------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class MeshData:
-    """A triangle mesh in world NED metres, for the renderer.
-
-    Faces wind counter-clockwise seen from outside (normals out, right-handed).
-    Either ``vertex_rgb`` or ``face_rgb`` (floats 0..1) colours it; ``uv`` and
-    ``texture_rgb`` (H, W, 3 uint8, repeated) add a multiplicative texture.
-    """
-
-    name: str
-    positions_ned_m: np.ndarray  # (V, 3) float32
-    faces: np.ndarray  # (F, 3) uint32
-    vertex_rgb: Optional[np.ndarray] = None  # (V, 3) float32
-    face_rgb: Optional[np.ndarray] = None  # (F, 3) float32
-    uv: Optional[np.ndarray] = None  # (V, 2) float32
-    texture_rgb: Optional[np.ndarray] = None
-
-
-def _spectral_noise(rng: np.random.Generator, shape: tuple[int, int], spacing: tuple[float, float],
-                    amplitude) -> np.ndarray:
-    """Zero-mean, unit-std periodic Gaussian field with radial amplitude spectrum ``amplitude(k)``
-    (k in cycles per metre)."""
-    kn = np.fft.fftfreq(shape[0], d=spacing[0])[:, None]
-    ke = np.fft.fftfreq(shape[1], d=spacing[1])[None, :]
-    k = np.hypot(kn, ke)
-    spec = np.fft.fft2(rng.standard_normal(shape)) * amplitude(k)
-    spec[0, 0] = 0.0
-    f = np.real(np.fft.ifft2(spec))
-    s = f.std()
-    return f / s if s > 0 else f
-
-
-def _procedural_heights(cfg: TerrainConfig, n_n: int, n_e: int, d_n: float, d_e: float) -> np.ndarray:
-    rng = np.random.default_rng(cfg.seed)
-    k0 = 1.0 / cfg.feature_m
-    kmax = 1.0 / (4.0 * max(d_n, d_e))  # nothing finer than ~4 cells: the mesh resolves it
-    # Generate on twice the size and crop, so the FFT's periodicity does not show.
-    f = _spectral_noise(
-        rng, (2 * n_n, 2 * n_e), (d_n, d_e),
-        lambda k: (k * k + k0 * k0) ** (-cfg.roughness / 2.0) * np.exp(-((k / kmax) ** 2)),
-    )[:n_n, :n_e]
-    span = f.max() - f.min()
-    return (f - f.min()) * (cfg.relief_m / span if span > 0 else 0.0)
-
-
-def _read_heightmap(path: Path, scale_m: float) -> np.ndarray:
-    """(rows, cols) map image -> heights (north index ascending, east index ascending)."""
-    if not path.is_file():
-        raise UavlocInputError(f"terrain.file: heightmap {path} not found")
-    if path.suffix.lower() == ".npy":
-        a = np.load(path).astype(float) * scale_m
-    elif path.suffix.lower() == ".png":
-        import cv2
-
-        img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-        if img is None:
-            raise UavlocInputError(f"terrain.file: cannot read image {path}")
-        if img.ndim == 3:
-            img = img[..., :3].mean(axis=2)
-        full = 65535.0 if img.dtype == np.uint16 else 255.0
-        a = img.astype(float) / full * scale_m
-    else:
-        raise UavlocInputError(f"terrain.file: {path} must be .npy or .png")
-    if a.ndim != 2 or min(a.shape) < 2 or not np.all(np.isfinite(a)):
-        raise UavlocInputError(f"terrain.file: {path} must be a finite 2-D array at least 2 x 2, got {a.shape}")
-    return a[::-1, :].copy()  # row 0 is the north edge; our index 0 is the south edge
-
-
-class Terrain:
-    """Height grid ``heights_m[i, j]`` at ``north_m[i]``, ``east_m[j]`` (altitudes, m)."""
-
-    def __init__(self, north_m: np.ndarray, east_m: np.ndarray, heights_m: np.ndarray, cfg: TerrainConfig):
-        self.north_m = np.asarray(north_m, float)
-        self.east_m = np.asarray(east_m, float)
-        self.heights_m = np.asarray(heights_m, float)
-        self.config = cfg
-        self.cell_m = (float(self.north_m[1] - self.north_m[0]), float(self.east_m[1] - self.east_m[0]))
-
-    @property
-    def shape(self) -> tuple[int, int]:
-        return self.heights_m.shape
-
-    @property
-    def is_flat(self) -> bool:
-        return bool(np.ptp(self.heights_m) == 0.0)
-
-    @property
-    def bounds_ne_m(self) -> tuple[float, float, float, float]:
-        """(north_min, north_max, east_min, east_max) of the grid."""
-        return (float(self.north_m[0]), float(self.north_m[-1]), float(self.east_m[0]), float(self.east_m[-1]))
-
-    def _cell(self, north_m, east_m):
-        """Cell-local coordinates (u, v) in [0, 1] and the cell's corner heights (i,j), (i+1,j), (i,j+1), (i+1,j+1)."""
-        n, e = np.broadcast_arrays(np.asarray(north_m, float), np.asarray(east_m, float))
-        H = self.heights_m
-        fi = (np.clip(n, self.north_m[0], self.north_m[-1]) - self.north_m[0]) / self.cell_m[0]
-        fj = (np.clip(e, self.east_m[0], self.east_m[-1]) - self.east_m[0]) / self.cell_m[1]
-        i = np.clip(np.floor(fi).astype(np.int64), 0, H.shape[0] - 2)
-        j = np.clip(np.floor(fj).astype(np.int64), 0, H.shape[1] - 2)
-        return fi - i, fj - j, H[i, j], H[i + 1, j], H[i, j + 1], H[i + 1, j + 1]
-
-    def height_m(self, north_m, east_m) -> np.ndarray:
-        """Altitude of the mesh surface at (north, east), m; any broadcastable shapes.
-
-        Cell (i, j) is split along its diagonal from (i, j) to (i+1, j+1): with
-        u, v the fractional north, east offsets, triangle u >= v interpolates
-        corners (i,j), (i+1,j), (i+1,j+1) and triangle u < v corners (i,j),
-        (i,j+1), (i+1,j+1), the triangles the mesh is built from. Points off the
-        grid take the height of the nearest edge point.
-        """
-        u, v, ha, hb, hc, hd = self._cell(north_m, east_m)
-        lower = ha + u * (hb - ha) + v * (hd - hb)  # u >= v
-        upper = ha + v * (hc - ha) + u * (hd - hc)  # u < v
-        return np.where(u >= v, lower, upper)
-
-    def normal_ned(self, north_m, east_m) -> np.ndarray:
-        """Upward unit normal of the mesh triangle under (north, east): (..., 3) NED."""
-        u, v, ha, hb, hc, hd = self._cell(north_m, east_m)
-        dh_dn = np.where(u >= v, hb - ha, hd - hc) / self.cell_m[0]
-        dh_de = np.where(u >= v, hd - hb, hc - ha) / self.cell_m[1]
-        nrm = np.stack([-dh_dn, -dh_de, -np.ones_like(dh_dn)], axis=-1)  # up: towards -down
-        return nrm / np.linalg.norm(nrm, axis=-1, keepdims=True)
-
-
-def _grid_faces(n_n: int, n_e: int) -> np.ndarray:
-    """Two triangles per cell, split (i,j)-(i+1,j+1), wound so their normals point up (-down)."""
-    idx = np.arange(n_n * n_e, dtype=np.uint32).reshape(n_n, n_e)
-    a, b = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel()  # b: north of a
-    c, d = idx[:-1, 1:].ravel(), idx[1:, 1:].ravel()  # c: east of a
-    # In NED north x east = down, so (a, d, b) and (a, c, d) have up-pointing normals.
-    return np.concatenate([np.stack([a, d, b], 1), np.stack([a, c, d], 1)]).astype(np.uint32)
 
 
 def _grass_tile(cfg: TextureConfig) -> np.ndarray:

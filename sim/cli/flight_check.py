@@ -19,7 +19,7 @@ def main(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.table import Table
 
-    from sim.flight import flight_check
+    from sim.vehicle.flight import flight_check
 
     t = Table(title="Zagi flight check (60 m, 50 m orbit, 13 m/s)")
     t.add_column("figure")

@@ -13,12 +13,12 @@ from typing import Optional
 
 import numpy as np
 
-from sim.guidance import Lawnmower, ModeManager, Orbit
-from sim.scenario import Scenario
+from sim.config.scenario import Scenario
+from sim.vehicle.guidance import Lawnmower, ModeManager, Orbit
 
 
 class Mission:
-    """Search / orbit modes on a :class:`sim.guidance.ModeManager`; the orbit centre follows the estimate."""
+    """Search / orbit modes on a :class:`sim.vehicle.guidance.ModeManager`; the orbit centre follows the estimate."""
 
     def __init__(self, scn: Scenario, truth_ned_m: np.ndarray):
         self.scn = scn

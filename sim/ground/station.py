@@ -18,12 +18,12 @@ from typing import Callable, Optional
 import numpy as np
 
 from localization.detection import DetectorConfig, detect_target
-from localization.filters import PointFilter, make_filter
+from localization.estimators.filters import PointFilter, make_filter
 from localization.geometry import CameraIntrinsics, MountGeometry, geolocate
-from sim.mission import Mission
-from sim.scenario import Scenario
-from sim.telemetry import TelemetryRecord
-from sim.tracker import GimbalTracker
+from sim.config.scenario import Scenario
+from sim.ground.mission import Mission
+from sim.ground.tracker import GimbalTracker
+from sim.sensors.telemetry import TelemetryRecord
 
 
 @dataclass(frozen=True)

@@ -6,7 +6,7 @@ import argparse
 import math
 from pathlib import Path
 
-from sim.errors import UavlocInputError
+from sim.config.errors import UavlocInputError
 
 
 def add_parser(sub) -> None:
@@ -34,11 +34,17 @@ def add_parser(sub) -> None:
 
 def main(args: argparse.Namespace) -> int:
     from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeRemainingColumn,
+    )
     from rich.table import Table
 
-    from sim.cli_run import default_out_dir
-    from sim.sweep import parse_grid, run_sweep, summarise
+    from sim.cli.run import default_out_dir
+    from sim.experiments.sweep import parse_grid, run_sweep, summarise
 
     if args.seeds < 1:
         raise UavlocInputError(f"--seeds must be >= 1, got {args.seeds}")

@@ -56,7 +56,7 @@ def snapshot(
     """Render and write ``camera.png`` and ``top.png`` into out_dir; returns paths and facts."""
     import cv2
 
-    from sim.camera import CameraRenderer
+    from sim.sensors.camera import CameraRenderer
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -144,7 +144,7 @@ def _write_top_view(path, scene, top, nc, ec, mpp, pos, att, gim, k: CameraIntri
 
 
 def _main(args) -> int:
-    from sim.errors import UavlocInputError
+    from sim.config.errors import UavlocInputError
     from sim.scene import load_scene
 
     if args.width <= 0 or args.height <= 0:

@@ -6,7 +6,7 @@ import dataclasses
 import json
 import sys
 
-from sim.errors import UavlocInputError
+from sim.config.errors import UavlocInputError
 
 NOMINAL_HELP = (
     "gimbal_az_deg, gimbal_el_deg, roll_deg, pitch_deg, yaw_deg, north_m, east_m, altitude_m, pixel_x, pixel_y, focal_px"

@@ -15,7 +15,7 @@ altitude changes. Every integrator uses conditional integration: it holds
 while its loop output is saturated in the direction the error would push it
 (anti-windup), and is clamped.
 
-Sign conventions follow :mod:`sim.fdm`: elevator + = trailing edge down (nose
+Sign conventions follow :mod:`sim.vehicle.fdm`: elevator + = trailing edge down (nose
 down), aileron + = right wing down. Gains and their derivation: docs/aircraft.md.
 """
 
@@ -24,8 +24,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from sim.errors import UavlocInputError
-from sim.fdm import AircraftState, ControlInputs, TrimResult, wrap_pi
+from sim.config.errors import UavlocInputError
+from sim.vehicle.fdm import AircraftState, ControlInputs, TrimResult, wrap_pi
 
 DEFAULT_AUTOPILOT_RATE_HZ = 50
 

@@ -15,7 +15,7 @@ from typing import Any
 import yaml
 from pydantic import BaseModel
 
-from sim.errors import UavlocInputError
+from sim.config.errors import UavlocInputError
 
 
 def read_yaml_mapping(path: Path, what: str = "the top level must be a mapping of keys") -> dict:

@@ -30,9 +30,9 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from sim.autopilot import AutopilotCommands
-from sim.errors import UavlocInputError
-from sim.fdm import AircraftState, wrap_pi
+from sim.config.errors import UavlocInputError
+from sim.vehicle.autopilot import AutopilotCommands
+from sim.vehicle.fdm import AircraftState, wrap_pi
 
 GRAVITY_MPS2 = 9.80665
 DEFAULT_AIRSPEED_MPS = 13.0

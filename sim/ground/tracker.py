@@ -19,7 +19,7 @@ from localization.geometry import (
     R_gimbal_from_body,
     look_at_gimbal,
 )
-from sim.scenario import Tracker as TrackerConfig
+from sim.config.scenario import Tracker as TrackerConfig
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,7 @@ import json
 from dataclasses import asdict
 from pathlib import Path
 
-from sim.errors import UavlocInputError
+from sim.config.errors import UavlocInputError
 
 
 def add_parser(sub) -> None:
@@ -32,10 +32,16 @@ def add_parser(sub) -> None:
 def main(args: argparse.Namespace) -> int:
     import pandas as pd
     from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeRemainingColumn,
+    )
     from rich.table import Table
 
-    from sim.studies import thesis_study
+    from sim.experiments.study import thesis_study
 
     if args.seeds < 2:
         raise UavlocInputError(f"--seeds must be >= 2 (spread over seeds is reported), got {args.seeds}")

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim.scenario import Telemetry as TelemetryConfig
+from sim.config.scenario import Telemetry as TelemetryConfig
 
 G_MPS2 = 9.80665
 

@@ -18,8 +18,8 @@ from typing import Callable, Optional
 import numpy as np
 
 from localization.sensitivity import Nominal, Uncertainty, monte_carlo
-from sim.scenario import Scenario, load_scenario
-from sim.sweep import map_unordered
+from sim.config.scenario import Scenario, load_scenario
+from sim.experiments.sweep import map_unordered
 
 # Thesis Table 5.1: converged error (m) without / with wind correction.
 THESIS_TABLE_5_1 = {
@@ -57,7 +57,7 @@ def uncertainty_of(scn: Scenario) -> Uncertainty:
 
 def _run(scenario: str, overrides: tuple[str, ...], render: bool) -> dict:
     from sim.loop import run_scenario
-    from sim.outputs import compute_metrics, samples_frame
+    from sim.output.run_folder import compute_metrics, samples_frame
 
     scn = load_scenario(scenario, list(overrides))
     res = run_scenario(scn, render=render)

@@ -23,9 +23,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMAND_MODULES:
         try:
-            mod = importlib.import_module(f"sim.cli_{name}")
+            mod = importlib.import_module(f"sim.cli.{name}")
         except ModuleNotFoundError as exc:
-            if exc.name == f"sim.cli_{name}":
+            if exc.name == f"sim.cli.{name}":
                 continue  # command not built yet
             raise
         mod.add_parser(sub)
@@ -40,7 +40,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     from pydantic import ValidationError
 
-    from sim.errors import UavlocInputError
+    from sim.config.errors import UavlocInputError
 
     try:
         return int(args.func(args) or 0)

@@ -7,7 +7,7 @@ import datetime as _dt
 import sys
 from pathlib import Path
 
-from sim.errors import UavlocInputError
+from sim.config.errors import UavlocInputError
 
 
 def add_parser(sub) -> None:
@@ -40,7 +40,7 @@ def default_out_dir(name: str, parent: str = "runs") -> Path:
 
 
 def prepare(args) -> tuple:
-    from sim.scenario import load_scenario
+    from sim.config.scenario import load_scenario
 
     overrides = list(args.overrides)
     if args.seed is not None:
@@ -79,14 +79,14 @@ def main(args: argparse.Namespace) -> int:
     from rich.console import Console
 
     from sim.loop import run_scenario
-    from sim.outputs import write_outputs
+    from sim.output.run_folder import write_outputs
 
     scn, out = prepare(args)
     out.mkdir(parents=True, exist_ok=True)
     err = Console(stderr=True, quiet=args.quiet)
     recorder = None
     if scn.logging.recording and not args.no_recording:
-        from sim.recording import Recorder
+        from sim.output.recording import Recorder
 
         recorder = Recorder(out / "recording.rrd", application_id=f"uavloc-{scn.name}",
                             image_every_n=scn.logging.image_every_n, jpeg_quality=scn.logging.jpeg_quality)
@@ -120,8 +120,8 @@ def main(args: argparse.Namespace) -> int:
             recorder.close()
     metrics = write_outputs(result, out)
     if not args.no_plots:
-        from sim.outputs import samples_frame
-        from sim.plots import plot_run
+        from sim.output.plots import plot_run
+        from sim.output.run_folder import samples_frame
 
         plot_run(samples_frame(result), result.filter_names, out, title=scn.name)
     if not args.quiet:

@@ -15,7 +15,7 @@ from typing import Callable, Iterator, Optional
 
 import pandas as pd
 
-from sim.errors import UavlocInputError
+from sim.config.errors import UavlocInputError
 
 
 @dataclass(frozen=True)
@@ -51,9 +51,9 @@ def sweep_points(grid: list[tuple[str, list[str]]], seeds: list[int], fixed: tup
 
 def run_point(scenario_path: str, point: SweepPoint, render: bool) -> dict:
     """Run one sweep point and flatten its metrics into a row (also used on Dask workers)."""
+    from sim.config.scenario import load_scenario
     from sim.loop import run_scenario
-    from sim.outputs import compute_metrics
-    from sim.scenario import load_scenario
+    from sim.output.run_folder import compute_metrics
 
     scn = load_scenario(scenario_path, list(point.overrides))
     row: dict = {"index": point.index, "seed": point.seed, **{k: _num(v) for k, v in point.params}}
@@ -162,7 +162,7 @@ def run_sweep(
     on_row: Callable[[dict], None] | None = None,
 ) -> pd.DataFrame:
     """Run the grid, writing ``results.csv`` after every finished run, then parquet, summary and plot."""
-    from sim.scenario import load_scenario
+    from sim.config.scenario import load_scenario
 
     points = sweep_points(grid, seeds, fixed)
     load_scenario(scenario_path, list(points[0].overrides))  # fail fast: bad file, override or grid key

@@ -12,9 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim.autopilot import Autopilot
-from sim.fdm import AircraftState, ZagiFDM
-from sim.guidance import Guidance
+from sim.vehicle.autopilot import Autopilot
+from sim.vehicle.fdm import AircraftState, ZagiFDM
+from sim.vehicle.guidance import Guidance
 
 
 @dataclass(frozen=True)
@@ -118,7 +118,7 @@ def rms(x) -> float:
 
 def fly_orbit(wind=None, seconds: float = 180.0, direction: int = 1, seed: int = 0, home=HOME):
     """The thesis orbit (50 m about the origin, 60 m, 13 m/s) from a start on the circle: (history, orbit)."""
-    from sim.guidance import Orbit
+    from sim.vehicle.guidance import Orbit
 
     fdm = ZagiFDM(*home, pos_ne_m=(0.0, -50.0 * direction), altitude_m=60.0, heading_deg=0.0, wind=wind, seed=seed)
     ap = Autopilot(fdm.trim, fdm_rate_hz=fdm.rate_hz)
@@ -138,7 +138,7 @@ def orbit_errors(h: FlightHistory, settle_s: float = 60.0) -> dict[str, float]:
 
 def throttle_for_climb(rate_mps: float, airspeed_mps: float = 13.0, home=HOME) -> float:
     """Trim throttle for a steady climb at ``rate_mps`` (1.5 when more than full throttle is needed)."""
-    from sim.errors import UavlocInputError
+    from sim.config.errors import UavlocInputError
 
     try:
         fdm = ZagiFDM(*home, altitude_m=60.0, airspeed_mps=airspeed_mps,
@@ -157,7 +157,7 @@ def best_climb_mps(airspeed_mps: float = 13.0, home=HOME) -> float:
 
 def fly_square_route(seconds: float = 220.0):
     """Two laps of the 300 m square from an off-route start: (history, route)."""
-    from sim.guidance import Waypoints
+    from sim.vehicle.guidance import Waypoints
 
     fdm = ZagiFDM(*HOME, pos_ne_m=(-100.0, 30.0), altitude_m=60.0)
     ap = Autopilot(fdm.trim, fdm_rate_hz=fdm.rate_hz)
@@ -173,7 +173,7 @@ def waypoint_misses_m(h: FlightHistory, settle_s: float = 30.0) -> np.ndarray:
 
 def flight_check() -> list[tuple[str, float, str]]:
     """The aircraft's acceptance figures as (figure, value, unit) rows."""
-    from sim.wind import SteadyWind, Turbulence, WindConfig
+    from sim.vehicle.wind import SteadyWind, Turbulence, WindConfig
 
     rows: list[tuple[str, float, str]] = []
     for label, home in (("sea level", HOME), ("1387 m", HOME[:2] + (1387.0,))):

@@ -26,16 +26,14 @@ import math
 import os
 import threading
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import pymap3d
 
-from sim.errors import UavlocInputError
-from sim.wind import TurbulenceType, WindConfig
+from sim.config.errors import UavlocInputError
+from sim.config.paths import AIRCRAFT_DIR, REPO_ROOT  # noqa: F401
+from sim.vehicle.wind import TurbulenceType, WindConfig
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
-AIRCRAFT_DIR = REPO_ROOT / "aircraft"
 MODEL_NAME = "zagi"
 
 FT_M = 0.3048
@@ -190,7 +188,7 @@ class LocalFrame:
         return float(lat), float(lon), float(h)
 
 
-_LOG = logging.getLogger("sim.fdm.jsbsim")
+_LOG = logging.getLogger("sim.vehicle.fdm.jsbsim")
 _LOGGER_CLASS = None
 _LOGGERS: dict[int, object] = {}
 

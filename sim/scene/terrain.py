@@ -1,0 +1,149 @@
+"""Terrain: the height grid and its triangulation (the one the renderer draws)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+from sim.config.errors import UavlocInputError
+from sim.scene.config import TerrainConfig
+
+# --- geometry --------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class MeshData:
+    """A triangle mesh in world NED metres, for the renderer.
+
+    Faces wind counter-clockwise seen from outside (normals out, right-handed).
+    Either ``vertex_rgb`` or ``face_rgb`` (floats 0..1) colours it; ``uv`` and
+    ``texture_rgb`` (H, W, 3 uint8, repeated) add a multiplicative texture.
+    """
+
+    name: str
+    positions_ned_m: np.ndarray  # (V, 3) float32
+    faces: np.ndarray  # (F, 3) uint32
+    vertex_rgb: Optional[np.ndarray] = None  # (V, 3) float32
+    face_rgb: Optional[np.ndarray] = None  # (F, 3) float32
+    uv: Optional[np.ndarray] = None  # (V, 2) float32
+    texture_rgb: Optional[np.ndarray] = None
+
+
+def _spectral_noise(rng: np.random.Generator, shape: tuple[int, int], spacing: tuple[float, float],
+                    amplitude) -> np.ndarray:
+    """Zero-mean, unit-std periodic Gaussian field with radial amplitude spectrum ``amplitude(k)``
+    (k in cycles per metre)."""
+    kn = np.fft.fftfreq(shape[0], d=spacing[0])[:, None]
+    ke = np.fft.fftfreq(shape[1], d=spacing[1])[None, :]
+    k = np.hypot(kn, ke)
+    spec = np.fft.fft2(rng.standard_normal(shape)) * amplitude(k)
+    spec[0, 0] = 0.0
+    f = np.real(np.fft.ifft2(spec))
+    s = f.std()
+    return f / s if s > 0 else f
+
+
+def _procedural_heights(cfg: TerrainConfig, n_n: int, n_e: int, d_n: float, d_e: float) -> np.ndarray:
+    rng = np.random.default_rng(cfg.seed)
+    k0 = 1.0 / cfg.feature_m
+    kmax = 1.0 / (4.0 * max(d_n, d_e))  # nothing finer than ~4 cells: the mesh resolves it
+    # Generate on twice the size and crop, so the FFT's periodicity does not show.
+    f = _spectral_noise(
+        rng, (2 * n_n, 2 * n_e), (d_n, d_e),
+        lambda k: (k * k + k0 * k0) ** (-cfg.roughness / 2.0) * np.exp(-((k / kmax) ** 2)),
+    )[:n_n, :n_e]
+    span = f.max() - f.min()
+    return (f - f.min()) * (cfg.relief_m / span if span > 0 else 0.0)
+
+
+def _read_heightmap(path: Path, scale_m: float) -> np.ndarray:
+    """(rows, cols) map image -> heights (north index ascending, east index ascending)."""
+    if not path.is_file():
+        raise UavlocInputError(f"terrain.file: heightmap {path} not found")
+    if path.suffix.lower() == ".npy":
+        a = np.load(path).astype(float) * scale_m
+    elif path.suffix.lower() == ".png":
+        import cv2
+
+        img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        if img is None:
+            raise UavlocInputError(f"terrain.file: cannot read image {path}")
+        if img.ndim == 3:
+            img = img[..., :3].mean(axis=2)
+        full = 65535.0 if img.dtype == np.uint16 else 255.0
+        a = img.astype(float) / full * scale_m
+    else:
+        raise UavlocInputError(f"terrain.file: {path} must be .npy or .png")
+    if a.ndim != 2 or min(a.shape) < 2 or not np.all(np.isfinite(a)):
+        raise UavlocInputError(f"terrain.file: {path} must be a finite 2-D array at least 2 x 2, got {a.shape}")
+    return a[::-1, :].copy()  # row 0 is the north edge; our index 0 is the south edge
+
+
+class Terrain:
+    """Height grid ``heights_m[i, j]`` at ``north_m[i]``, ``east_m[j]`` (altitudes, m)."""
+
+    def __init__(self, north_m: np.ndarray, east_m: np.ndarray, heights_m: np.ndarray, cfg: TerrainConfig):
+        self.north_m = np.asarray(north_m, float)
+        self.east_m = np.asarray(east_m, float)
+        self.heights_m = np.asarray(heights_m, float)
+        self.config = cfg
+        self.cell_m = (float(self.north_m[1] - self.north_m[0]), float(self.east_m[1] - self.east_m[0]))
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.heights_m.shape
+
+    @property
+    def is_flat(self) -> bool:
+        return bool(np.ptp(self.heights_m) == 0.0)
+
+    @property
+    def bounds_ne_m(self) -> tuple[float, float, float, float]:
+        """(north_min, north_max, east_min, east_max) of the grid."""
+        return (float(self.north_m[0]), float(self.north_m[-1]), float(self.east_m[0]), float(self.east_m[-1]))
+
+    def _cell(self, north_m, east_m):
+        """Cell-local coordinates (u, v) in [0, 1] and the cell's corner heights (i,j), (i+1,j), (i,j+1), (i+1,j+1)."""
+        n, e = np.broadcast_arrays(np.asarray(north_m, float), np.asarray(east_m, float))
+        H = self.heights_m
+        fi = (np.clip(n, self.north_m[0], self.north_m[-1]) - self.north_m[0]) / self.cell_m[0]
+        fj = (np.clip(e, self.east_m[0], self.east_m[-1]) - self.east_m[0]) / self.cell_m[1]
+        i = np.clip(np.floor(fi).astype(np.int64), 0, H.shape[0] - 2)
+        j = np.clip(np.floor(fj).astype(np.int64), 0, H.shape[1] - 2)
+        return fi - i, fj - j, H[i, j], H[i + 1, j], H[i, j + 1], H[i + 1, j + 1]
+
+    def height_m(self, north_m, east_m) -> np.ndarray:
+        """Altitude of the mesh surface at (north, east), m; any broadcastable shapes.
+
+        Cell (i, j) is split along its diagonal from (i, j) to (i+1, j+1): with
+        u, v the fractional north, east offsets, triangle u >= v interpolates
+        corners (i,j), (i+1,j), (i+1,j+1) and triangle u < v corners (i,j),
+        (i,j+1), (i+1,j+1), the triangles the mesh is built from. Points off the
+        grid take the height of the nearest edge point.
+        """
+        u, v, ha, hb, hc, hd = self._cell(north_m, east_m)
+        lower = ha + u * (hb - ha) + v * (hd - hb)  # u >= v
+        upper = ha + v * (hc - ha) + u * (hd - hc)  # u < v
+        return np.where(u >= v, lower, upper)
+
+    def normal_ned(self, north_m, east_m) -> np.ndarray:
+        """Upward unit normal of the mesh triangle under (north, east): (..., 3) NED."""
+        u, v, ha, hb, hc, hd = self._cell(north_m, east_m)
+        dh_dn = np.where(u >= v, hb - ha, hd - hc) / self.cell_m[0]
+        dh_de = np.where(u >= v, hd - hb, hc - ha) / self.cell_m[1]
+        nrm = np.stack([-dh_dn, -dh_de, -np.ones_like(dh_dn)], axis=-1)  # up: towards -down
+        return nrm / np.linalg.norm(nrm, axis=-1, keepdims=True)
+
+
+def _grid_faces(n_n: int, n_e: int) -> np.ndarray:
+    """Two triangles per cell, split (i,j)-(i+1,j+1), wound so their normals point up (-down)."""
+    idx = np.arange(n_n * n_e, dtype=np.uint32).reshape(n_n, n_e)
+    a, b = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel()  # b: north of a
+    c, d = idx[:-1, 1:].ravel(), idx[1:, 1:].ravel()  # c: east of a
+    # In NED north x east = down, so (a, d, b) and (a, c, d) have up-pointing normals.
+    return np.concatenate([np.stack([a, d, b], 1), np.stack([a, c, d], 1)]).astype(np.uint32)
+
+
