@@ -1,0 +1,222 @@
+"""The estimator contract: one :class:`Observation` per frame in, an NED position out.
+
+An estimator is any class with
+
+- ``__init__(**params)``: ``params`` come from the scenario's ``estimators:``
+  entry (``{name: LABEL, kind: KIND, params: {...}}``);
+- ``update(obs: Observation) -> None``: called once for every frame that
+  reaches the ground station, detected or not, used or not (caller-driven, as
+  in filterpy: a frame without a detection is ``obs.pixel_xy is None``, the
+  estimator's ``update(None)``);
+- ``estimate(t_s) -> (3,) NED position in m, or None``: the target position
+  at time ``t_s`` (moving-target estimators predict to it);
+- optionally ``covariance(t_s) -> (2, 2) or (3, 3) m^2, or None``;
+- ``reset()``: back to the state after construction.
+
+:class:`Estimator` is the ``typing.Protocol`` of that contract,
+``localization/estimators/template.py`` a template to copy, and
+``docs/estimators.md`` the user's guide with a worked example.
+
+The thesis's four filters (:mod:`localization.estimators.filters`) become
+estimators through one adapter, :class:`PointFilterEstimator`, which feeds them
+the ground points of *used* observations.
+"""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+from dataclasses import dataclass
+from typing import Any, Callable, Optional, Protocol, runtime_checkable
+
+import numpy as np
+
+from localization.geometry import CameraIntrinsics, MountGeometry
+
+
+@runtime_checkable
+class TelemetryLike(Protocol):
+    """What an estimator may read of the telemetry record paired with a frame."""
+
+    t_s: float
+    pos_ned_m: np.ndarray  # (3,) reported UAV position, m NED
+    att_rad: np.ndarray  # (3,) reported roll, pitch, heading, rad
+    gimbal_rad: np.ndarray  # (2,) commanded azimuth, elevation, rad
+    course_rad: float  # GPS ground course, rad
+
+
+@dataclass(frozen=True)
+class Observation:
+    """Everything the ground station knows about one frame (never the truth).
+
+    ``t_s`` is the capture time (s). Without a detection ``pixel_xy``,
+    ``ray_origin_ned_m``, ``ray_dir_ned`` and ``ground_ned_m`` are None.
+    ``ground_ned_m`` is the flat-ground (or terrain) geolocation, None when
+    the ray never met the ground. ``used`` says whether the frame passed the
+    crosswind, slew and ray checks (the thesis filters take only used frames;
+    other estimators may decide for themselves).
+    """
+
+    t_s: float
+    pixel_xy: Optional[np.ndarray]  # (2,) px
+    telemetry: TelemetryLike
+    intrinsics: CameraIntrinsics
+    mount: MountGeometry
+    ray_origin_ned_m: Optional[np.ndarray]  # (3,) camera centre, m NED
+    ray_dir_ned: Optional[np.ndarray]  # (3,) unit line of sight
+    ground_ned_m: Optional[np.ndarray]  # (3,) geolocated point, m NED
+    used: bool
+
+    @property
+    def detected(self) -> bool:
+        return self.pixel_xy is not None
+
+
+@runtime_checkable
+class Estimator(Protocol):
+    """The plug-in interface; see the module docstring."""
+
+    def update(self, obs: Observation) -> None: ...
+
+    def estimate(self, t_s: float) -> Optional[np.ndarray]: ...
+
+    def reset(self) -> None: ...
+
+
+def has_covariance(est: Any) -> bool:
+    return callable(getattr(est, "covariance", None))
+
+
+class PointFilterEstimator:
+    """Adapter: a 2-D point filter (``update(z | None, t_s)``, ``estimate``, ``covariance`` properties)
+    as an :class:`Estimator`. It feeds the (north, east) of the ground point of each *used*
+    observation and ``None`` otherwise; the estimate's down is that of the newest used ground point
+    (the ground model's height there, 0 on the flat-ground datum)."""
+
+    def __init__(self, point_filter):
+        self.filter = point_filter
+        self._down_m = 0.0
+
+    def update(self, obs: Observation) -> None:
+        z = obs.ground_ned_m if obs.used else None
+        if z is not None:
+            self._down_m = float(z[2])
+        self.filter.update(None if z is None else z[:2], t_s=obs.t_s)  # update(None): a missed measurement
+
+    def estimate(self, t_s: float) -> Optional[np.ndarray]:
+        e = self.filter.estimate
+        return None if e is None else np.array([e[0], e[1], self._down_m])
+
+    def covariance(self, t_s: float) -> Optional[np.ndarray]:
+        return self.filter.covariance
+
+    def reset(self) -> None:
+        self.filter.reset()
+        self._down_m = 0.0
+
+
+# --- registry ------------------------------------------------------------------------------
+
+# kind -> constructor taking the entry's params. Built-ins register here; a kind of the form
+# ``package.module:Class`` is imported from the user's PYTHONPATH instead.
+BUILTIN: dict[str, Callable[..., Estimator]] = {}
+
+
+def register(kind: str):
+    """Class decorator / function: make ``kind`` a built-in estimator name."""
+
+    def deco(factory):
+        BUILTIN[kind] = factory
+        return factory
+
+    return deco
+
+
+def _thesis_filter(name: str):
+    def make(**params):
+        from localization.estimators.filters import make_filter
+
+        return PointFilterEstimator(make_filter(name, **params))
+
+    make.__name__ = f"thesis_{name}"
+    make.__doc__ = f"The thesis's {name} filter behind the estimator adapter."
+    make.filter_name = name
+    return make
+
+
+for _name in ("true_average", "moving_average", "rls", "kalman"):
+    BUILTIN[_name] = _thesis_filter(_name)
+
+
+def _load_builtins() -> None:
+    """Import the modules whose estimators register themselves (later methods)."""
+    for mod in ("triangulation", "bias_ls", "cv_kalman"):
+        try:
+            importlib.import_module(f"localization.estimators.{mod}")
+        except ModuleNotFoundError as exc:
+            if exc.name != f"localization.estimators.{mod}":
+                raise
+
+
+def builtin_kinds() -> list[str]:
+    _load_builtins()
+    return sorted(BUILTIN)
+
+
+def resolve_kind(kind: str) -> Callable[..., Estimator]:
+    """The constructor for ``kind``: a built-in name or ``package.module:Class``.
+
+    Raises ValueError naming the built-ins, or saying what failed to import.
+    """
+    if ":" in kind:
+        mod_name, _, attr = kind.partition(":")
+        try:
+            mod = importlib.import_module(mod_name)
+        except ImportError as exc:
+            raise ValueError(
+                f"estimator kind {kind!r}: cannot import module {mod_name!r} ({exc}); "
+                "is its folder on PYTHONPATH?"
+            ) from None
+        try:
+            return getattr(mod, attr)
+        except AttributeError:
+            raise ValueError(f"estimator kind {kind!r}: module {mod_name!r} has no {attr!r}") from None
+    _load_builtins()
+    try:
+        return BUILTIN[kind]
+    except KeyError:
+        raise ValueError(
+            f"unknown estimator kind {kind!r}; built-in kinds: {', '.join(sorted(BUILTIN))}, "
+            "or 'package.module:Class' for your own"
+        ) from None
+
+
+def check_params(kind: str, factory: Callable, params: dict) -> None:
+    """ValueError if ``params`` do not fit the constructor's signature (before anything flies)."""
+    target = factory
+    name = getattr(factory, "filter_name", None)
+    if name is not None:
+        from localization.estimators.filters import FILTERS
+
+        target = FILTERS[name]
+    try:
+        sig = inspect.signature(target)
+    except (TypeError, ValueError):
+        return
+    try:
+        sig.bind(**params)
+    except TypeError:
+        valid = ", ".join(p for p in sig.parameters if p != "self") or "(none)"
+        raise ValueError(f"estimator kind {kind!r} got params {sorted(params)}; it takes: {valid}") from None
+
+
+def make_estimator(kind: str, params: dict | None = None) -> Estimator:
+    """Build one estimator and check that it has the contract's methods."""
+    params = dict(params or {})
+    factory = resolve_kind(kind)
+    check_params(kind, factory, params)
+    est = factory(**params)
+    missing = [m for m in ("update", "estimate", "reset") if not callable(getattr(est, m, None))]
+    if missing:
+        raise ValueError(f"estimator kind {kind!r} lacks {', '.join(missing)} (see docs/estimators.md)")
+    return est
