@@ -220,3 +220,31 @@ def make_estimator(kind: str, params: dict | None = None) -> Estimator:
     if missing:
         raise ValueError(f"estimator kind {kind!r} lacks {', '.join(missing)} (see docs/estimators.md)")
     return est
+
+
+def observation_from(
+    t_s: float,
+    pixel_xy,
+    telemetry: TelemetryLike,
+    intrinsics: CameraIntrinsics,
+    mount: MountGeometry,
+    *,
+    used: bool = True,
+    ground_down_m: float = 0.0,
+) -> Observation:
+    """The :class:`Observation` of one frame from its pixel (or None) and telemetry, with the
+    flat-ground geolocation at ``ground_down_m`` (the ground station and the tests build them so)."""
+    from localization.geometry import geolocate
+
+    if pixel_xy is None:
+        return Observation(t_s, None, telemetry, intrinsics, mount, None, None, None, False)
+    px = np.asarray(pixel_xy, float).reshape(2)
+    geo = geolocate(px, telemetry.pos_ned_m, telemetry.att_rad, telemetry.gimbal_rad, intrinsics, mount,
+                    ground_down_m=ground_down_m)
+    origin = geo.camera_ned_m[0].copy()
+    ray = geo.unscaled_ned_m[0] - origin
+    norm = float(np.linalg.norm(ray))
+    ray_dir = ray / norm if np.isfinite(norm) and norm > 0 else None
+    ok = bool(geo.valid[0])
+    ground = geo.target_ned_m[0].copy() if ok else None
+    return Observation(t_s, px, telemetry, intrinsics, mount, origin, ray_dir, ground, bool(used and ok))
