@@ -41,4 +41,4 @@ mission:
   altitude_m: 60.0
   airspeed_mps: 13.0
   orbit: {radius_m: 50.0, direction: cw, initial_guess_error_m: [12.0, -8.0]}
-  center_filter: true_average   # the most stable estimate (thesis 5, Fig. 5.3)
+  center_estimator: true_average   # the most stable estimate (thesis 5, Fig. 5.3)

@@ -1,101 +1,169 @@
-"""Builds the simulated world of a scenario: aircraft, autopilot, gimbal, scene and camera.
+"""The one config boundary: :func:`build` turns a validated scenario into components.
 
-The loop (:mod:`sim.loop`) owns the clock; this module only wires parts
-together from the scenario, so that each part keeps its own small interface.
+Each scenario section becomes its runtime object here and nowhere else:
+
+| section | component | where its error sources live |
+|---|---|---|
+| ``home``, ``initial``, ``aircraft``, ``wind`` | :class:`sim.vehicle.base.AutopilotedAircraft` (JSBSim + autopilot) | wind, turbulence, gusts: ``sim/vehicle/wind.py`` |
+| ``gimbal`` | :class:`sim.sensors.gimbal.Gimbal` | servo bias: ``Gimbal.from_spec`` |
+| ``camera`` | :class:`~sim.sensors.rendered_camera.RenderedCamera` or :class:`~sim.sensors.analytic_camera.AnalyticCamera` | image effects / pixel noise: those modules |
+| ``telemetry`` | :class:`sim.sensors.telemetry.TelemetryModel`, :class:`sim.sensors.video_link.VideoLink` | GPS, baro, attitude; latency and pairing |
+| ``scene`` | :class:`sim.scene.Scene` (terrain, target, objects) | |
+| ``detector``, ``tracker``, ``estimators``, ``mission`` | :class:`sim.ground.station.GroundStation` with its detector, estimators and :class:`sim.ground.mission.Mission` | |
+| ``logging`` | the recorder (passed in) | |
+
+Every random draw comes from Generators spawned here from the scenario seed,
+in a fixed order (telemetry, pixels, gimbal, image, FDM), so that the same
+seed gives the same numbers.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Optional
+from typing import Any
 
 import numpy as np
 
-from localization.geometry import (
-    CameraIntrinsics,
-    MountGeometry,
-    R_body_from_vehicle,
-    R_cam_from_ned,
-    camera_center_ned,
-)
-from sim.config.scenario import Scenario
+from localization.geometry import CameraIntrinsics, MountGeometry
+from sim.config.errors import UavlocInputError
+from sim.config.scenario import Scenario, resolved_estimator_params
+from sim.output.base import NullRecorder
 
 
-@dataclass
-class World:
+@dataclass(frozen=True)
+class Components:
+    """Everything :func:`sim.loop.simulate` needs; built by :func:`build` (or by hand, in tests)."""
+
     scenario: Scenario
-    fdm: Any
-    autopilot: Any
-    gimbal: Any
-    scene: Any
-    intrinsics: CameraIntrinsics
-    mount: MountGeometry
-    renderer: Any = None
-    owns_renderer: bool = True
+    vehicle: Any  # sim.vehicle.base.Vehicle
+    gimbal: Any  # sim.sensors.gimbal.Gimbal
+    camera: Any  # sim.sensors.base.Camera
+    telemetry: Any  # sim.sensors.base.TelemetrySource
+    link: Any  # sim.sensors.base.VideoLinkLike
+    station: Any  # sim.ground.station.GroundStation
+    mission: Any  # sim.ground.mission.Mission
+    recorder: Any  # sim.output.base.RecorderLike
+    scene: Any  # sim.scene.Scene
+    stopwatch: Any  # sim.ground.station.Stopwatch
+    telemetry_every: int  # FDM steps per telemetry record
+    camera_every: int  # FDM steps per camera frame
+    autopilot_every: int  # FDM steps per autopilot tick
 
     @property
     def target_ned_m(self) -> np.ndarray:
         return np.asarray(self.scene.target.center_ned_m, float)
 
-    @property
-    def target_corners_ned_m(self) -> np.ndarray:
-        return np.asarray(self.scene.target.corners_ned_m, float)
-
-    def render(self, pos_ned_m, att_rad, gimbal_rad) -> np.ndarray:
-        return self.renderer.render(pos_ned_m, att_rad, gimbal_rad)
-
-    @staticmethod
-    def R_ned_from_body(state) -> np.ndarray:
-        e = state.euler_rad
-        return R_body_from_vehicle(e[0], e[1], e[2])[0].T
-
-    def R_ned_from_cam(self, state) -> np.ndarray:
-        return R_cam_from_ned(state.euler_rad, self.gimbal.actual_rad)[0].T
-
-    def camera_center(self, state) -> np.ndarray:
-        return camera_center_ned(state.pos_ned_m, state.euler_rad, self.gimbal.actual_rad, self.mount)[0]
-
     def close(self) -> None:
-        if self.renderer is not None and self.owns_renderer:
-            self.renderer.close()
-        close = getattr(self.fdm, "close", None)
-        if close is not None:
-            close()
+        self.camera.close()
+        self.vehicle.close()
 
 
-def build_world(
-    scn: Scenario,
-    *,
-    seed: int,
-    rng_gimbal: np.random.Generator,
-    render: bool,
-    intrinsics: CameraIntrinsics,
-    mount: MountGeometry,
-    renderer=None,
-    rng_image: Optional[np.random.Generator] = None,
-) -> World:
+def steps_per(fast_hz: float, slow_hz: float, what: str) -> int:
+    """How many FDM steps one tick of a slower part takes; it must divide the FDM rate."""
+    r = fast_hz / slow_hz
+    if abs(r - round(r)) > 1e-6 or round(r) < 1:
+        raise UavlocInputError(
+            f"{what} ({slow_hz} Hz) must divide aircraft.fdm_rate_hz ({fast_hz} Hz); "
+            f"choose e.g. {fast_hz / max(1, round(r))} Hz"
+        )
+    return int(round(r))
+
+
+def intrinsics_of(scn: Scenario) -> CameraIntrinsics:
+    """The camera section as intrinsics (principal point at the image centre unless given)."""
+    c = scn.camera
+    return CameraIntrinsics(
+        width_px=c.width_px,
+        height_px=c.height_px,
+        fx_px=c.fx_px,
+        fy_px=c.fy_px,
+        ox_px=c.width_px / 2.0 if c.ox_px is None else c.ox_px,
+        oy_px=c.height_px / 2.0 if c.oy_px is None else c.oy_px,
+    )
+
+
+def mount_of(scn: Scenario) -> MountGeometry:
+    return MountGeometry(tuple(scn.camera.gimbal_offset_b_m), tuple(scn.camera.camera_offset_g_m))
+
+
+def build_estimators(scn: Scenario) -> dict:
+    """name -> estimator, for every ``estimators`` entry (params resolved, e.g. window: orbit)."""
+    from localization.estimators.base import make_estimator
+
+    return {e.name: make_estimator(e.kind, resolved_estimator_params(e, scn.orbit_period_s)) for e in scn.estimators}
+
+
+def build_scene(scn: Scenario):
     from sim.scene import load_scene
-    from sim.sensors.gimbal import Gimbal, GimbalConfig
-    from sim.vehicle.autopilot import Autopilot
-    from sim.vehicle.fdm import ZagiFDM
-    from sim.vehicle.wind import Gust, SteadyWind, Turbulence, WindConfig
 
     t = scn.scene.target
-    scene = load_scene(
+    return load_scene(
         scn.scene.file,
         overrides={"target": {"north_m": t.north_m, "east_m": t.east_m, "size_m": t.size_m, "yaw_deg": t.yaw_deg}},
     )
-    w = scn.wind
-    turb = Turbulence()
-    if w.turbulence.type != "none":
-        turb = Turbulence.preset(w.turbulence.severity, w.turbulence.type)
-        if w.turbulence.windspeed_20ft_mps is not None:
-            turb = Turbulence(turb.type, turb.severity, w.turbulence.windspeed_20ft_mps)
-    wind = WindConfig(
-        steady=SteadyWind(speed_mps=w.steady.speed_mps, from_deg=w.steady.from_deg),
-        turbulence=turb,
-        gusts=tuple(Gust(g.start_s, g.duration_s, tuple(g.amplitude_ned_mps)) for g in w.gusts),
+
+
+def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Components:
+    """All components of ``scn``. ``render``: the pyrender camera (else the analytic one);
+    ``renderer``: an already started CameraRenderer to reuse (not closed with the run);
+    ``recorder``: a Recorder, or None for the NullRecorder."""
+    from sim.ground.detector import ColourDetector, PassThroughDetector
+    from sim.ground.mission import Mission
+    from sim.ground.station import GroundStation, Stopwatch
+    from sim.sensors.analytic_camera import AnalyticCamera
+    from sim.sensors.gimbal import Gimbal
+    from sim.sensors.telemetry import TelemetryModel
+    from sim.sensors.video_link import VideoLink
+    from sim.vehicle.base import AutopilotedAircraft
+
+    rng_tel, rng_pix, rng_gimbal, rng_img, rng_fdm = (
+        np.random.default_rng(s) for s in np.random.SeedSequence(scn.seed).spawn(5)
     )
+    fdm_hz = scn.aircraft.fdm_rate_hz
+    n_ap = steps_per(fdm_hz, scn.aircraft.autopilot_rate_hz, "aircraft.autopilot_rate_hz")
+    n_tel = steps_per(fdm_hz, scn.telemetry.rate_hz, "telemetry.rate_hz")
+    n_cam = steps_per(fdm_hz, scn.camera.rate_hz, "camera.rate_hz")
+    intr, mount = intrinsics_of(scn), mount_of(scn)
+    recorder = NullRecorder() if recorder is None else recorder
+    estimators = build_estimators(scn)
+
+    scene = build_scene(scn)
+    truth_ned = np.asarray(scene.target.center_ned_m, float)
+    fdm, autopilot = _build_aircraft(scn, seed=int(rng_fdm.integers(1, 2**31 - 1)))
+    vehicle = AutopilotedAircraft(fdm, autopilot, n_ap)
+    gimbal = Gimbal.from_spec(scn.gimbal, rng_gimbal, initial_deg=(scn.tracker.search_az_deg, scn.tracker.search_el_deg))
+    try:
+        if render:
+            from sim.sensors.rendered_camera import RenderedCamera
+
+            if renderer is None:
+                camera = RenderedCamera.start(scene, intr, mount, scn.camera.effects, rng_img)
+            else:
+                camera = RenderedCamera(renderer, mount, owns_renderer=False)
+            detector = ColourDetector.from_spec(scn.detector)
+        else:
+            camera = AnalyticCamera(truth_ned, scn.scene.target.size_m, intr, mount, scn.camera.pixel_noise_px, rng_pix)
+            detector = PassThroughDetector()
+    except BaseException:
+        vehicle.close()
+        raise
+    mission = Mission(scn, truth_ned)
+    sw = Stopwatch()
+    station = GroundStation(scn, intr, mount, truth_ned, mission, lambda t, cmd: gimbal.command(*cmd), sw,
+                            detector, estimators, recorder)
+    return Components(
+        scenario=scn, vehicle=vehicle, gimbal=gimbal, camera=camera, telemetry=TelemetryModel(scn.telemetry, rng_tel),
+        link=VideoLink.from_spec(scn.telemetry), station=station, mission=mission, recorder=recorder, scene=scene,
+        stopwatch=sw, telemetry_every=n_tel, camera_every=n_cam, autopilot_every=n_ap,
+    )  # fmt: skip
+
+
+def _build_aircraft(scn: Scenario, seed: int):
+    """JSBSim's Zagi at the initial state in the scenario's wind, and its autopilot."""
+    from sim.vehicle.autopilot import Autopilot
+    from sim.vehicle.fdm import ZagiFDM
+    from sim.vehicle.wind import WindConfig
+
     i = scn.initial
     fdm = ZagiFDM(
         home_lat_deg=scn.home.lat_deg,
@@ -107,36 +175,7 @@ def build_world(
         airspeed_mps=i.airspeed_mps,
         fdm_rate_hz=int(scn.aircraft.fdm_rate_hz),
         seed=seed,
-        wind=wind,
+        wind=WindConfig.from_spec(scn.wind),
     )
     autopilot = Autopilot(fdm.trim, rate_hz=int(scn.aircraft.autopilot_rate_hz), fdm_rate_hz=int(scn.aircraft.fdm_rate_hz))
-    g = scn.gimbal
-    bias = rng_gimbal.normal(0.0, g.bias_sigma_deg, 2)
-    gimbal = Gimbal(
-        GimbalConfig(
-            rate_limit_dps=g.rate_limit_dps,
-            time_constant_s=g.time_constant_s,
-            az_limits_deg=g.az_limits_deg,
-            el_limits_deg=g.el_limits_deg,
-            bias_deg=(float(bias[0]), float(bias[1])),
-            initial_deg=(scn.tracker.search_az_deg, scn.tracker.search_el_deg),
-        )
-    )
-    owns = renderer is None
-    if render and renderer is None:
-        from sim.sensors.camera import CameraRenderer, ImageEffects
-
-        e = scn.camera.effects
-        seed_fx = int(rng_image.integers(0, 2**31 - 1)) if rng_image is not None else 0
-        try:
-            renderer = CameraRenderer(
-                scene, intrinsics, mount,
-                effects=ImageEffects(noise_sigma=e.noise_sigma, gain=e.gain, blur_sigma_px=e.blur_sigma_px, seed=seed_fx),
-            )  # fmt: skip
-        except Exception as exc:
-            raise RuntimeError(
-                f"could not start the offscreen EGL renderer ({type(exc).__name__}: {exc}). It needs Mesa's EGL: "
-                "apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri libgl1 (`make system` does it as root), "
-                "or fly without images: uavloc run ... --no-render"
-            ) from exc
-    return World(scn, fdm, autopilot, gimbal, scene, intrinsics, mount, renderer if render else None, owns)
+    return fdm, autopilot

@@ -14,7 +14,8 @@ from localization.geometry import geolocate
 from sim.cli import main as cli_main
 from sim.config.scenario import load_scenario
 from sim.loop import run_scenario
-from sim.output.run_folder import SAMPLE_COLUMNS, compute_metrics, write_outputs
+from sim.ground.sample import SAMPLE_COLUMNS
+from sim.output.run_folder import compute_metrics, write_outputs
 
 FILTERS = ["true_average", "moving_average", "rls", "kalman"]
 
@@ -31,7 +32,7 @@ def test_ideal_rendered_every_filter_within_half_a_metre(ideal_rendered_run):
     m = json.loads((ideal_rendered_run / "metrics.json").read_text())
     assert m["detections"] > 0.9 * m["frames"] - 5
     for name in FILTERS:
-        assert m["filters"][name]["final_error_m"] < 0.5, (name, m["filters"][name])
+        assert m["estimators"][name]["final_error_m"] < 0.5, (name, m["estimators"][name])
 
 
 def test_run_folder_has_plots(ideal_rendered_run):
@@ -43,11 +44,11 @@ def test_run_folder_has_plots(ideal_rendered_run):
 def test_metrics_and_samples_have_the_documented_shape(ideal_rendered_run):
     m = json.loads((ideal_rendered_run / "metrics.json").read_text())
     for key in ("scenario", "seed", "sim_time_s", "wall_time_s", "real_time_factor", "frames", "detections",
-                "samples_used", "raw", "filters", "orbit", "termination"):
+                "samples_used", "raw", "estimators", "orbit", "termination"):
         assert key in m
     assert set(m["raw"]) == {"rms_error_m", "median_error_m", "p95_error_m"}
-    assert set(m["filters"]) == set(FILTERS)
-    assert set(m["filters"]["kalman"]["error_m_after"]) == {"10", "50"}
+    assert set(m["estimators"]) == set(FILTERS)
+    assert set(m["estimators"]["kalman"]["error_m_after"]) == {"10", "50"}
     assert m["sim_time_s"] == pytest.approx(45.0, abs=0.01)
     assert m["termination"] == "duration"
     df = pd.read_csv(ideal_rendered_run / "samples.csv")
@@ -61,7 +62,7 @@ def test_raw_estimates_recompute_from_the_csv_columns(ideal_rendered_run):
     """Anyone can recompute the raw estimates from samples.csv with the thesis chain."""
     df = pd.read_csv(ideal_rendered_run / "samples.csv")
     scn = load_scenario("ideal")
-    from sim.loop import intrinsics_of
+    from sim.world import intrinsics_of
 
     g = geolocate(
         df[["pixel_x", "pixel_y"]].to_numpy(),
@@ -176,7 +177,7 @@ def test_search_then_orbit_on_first_detection():
     assert any("search -> orbit" in t and "first detection" in t for t in texts), texts
     m = compute_metrics(res)
     # the orbit centre followed the estimate: the UAV ends circling near the truth
-    assert m["filters"]["kalman"]["final_error_m"] < 10.0
+    assert m["estimators"]["kalman"]["final_error_m"] < 10.0
     assert m["orbit"]["radius_rms_error_m"] < 3.0
 
 
@@ -192,7 +193,7 @@ def test_hilly_terrain_breaks_the_flat_ground_assumption():
     assert np.median(df.err_m[df.used]) == pytest.approx(np.median(expected[df.used]), rel=0.02)
     # ... and it points away from the UAV, so the orbit-averaged estimate is far better than any sample
     res = compute_metrics(run_scenario(scn, render=False))
-    assert res["filters"]["true_average"]["final_error_m"] < 0.25 * res["raw"]["median_error_m"]
+    assert res["estimators"]["true_average"]["final_error_m"] < 0.25 * res["raw"]["median_error_m"]
 
 
 def test_latency_compensation_pairs_images_with_their_own_telemetry():
@@ -234,4 +235,4 @@ def test_constant_biases_average_out_over_an_orbit():
                                   "seed=4"])
     m = compute_metrics(run_scenario(scn, render=False))
     assert m["raw"]["median_error_m"] > 5.0  # the biases are real ...
-    assert m["filters"]["true_average"]["final_error_m"] < 0.2 * m["raw"]["median_error_m"]  # ... and cancel
+    assert m["estimators"]["true_average"]["final_error_m"] < 0.2 * m["raw"]["median_error_m"]  # ... and cancel

@@ -40,7 +40,7 @@ def test_study_and_sweep_commands_end_to_end(tmp_path, capsys):
 
     assert cli_main(["study", "--seeds", "2", "--duration", "20", "--json", "--out", str(tmp_path / "st")]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert set(out["filters"]) == {"true_average", "moving_average", "rls", "kalman"}
+    assert set(out["estimators"]) == {"true_average", "moving_average", "rls", "kalman"}
     assert out["mc_r95_m"] > 0 and out["raw_p95_m"]["without"] > 0
     assert (tmp_path / "st" / "runs.csv").read_text().count("\n") == 1 + 2 * 2
     assert cli_main(["sweep", "ideal", "--grid", "wind.steady.speed_mps=0,3", "--seeds", "1", "--duration", "15",

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from localization.geometry import CameraIntrinsics, project
-from sim.config.scenario import Telemetry, Tracker, load_scenario
+from sim.config.scenario import TelemetrySpec, TrackerSpec, load_scenario
 from sim.ground.tracker import GimbalTracker, pixel_to_gimbal_angles
 from sim.sensors.telemetry import TelemetryModel
 
@@ -27,7 +27,7 @@ def _straight(t, v=(13.0, 0.0, 0.0), yaw=0.0):
 
 
 def test_perfect_telemetry_is_truth():
-    tm = TelemetryModel(Telemetry(heading_source="true"), np.random.default_rng(0))
+    tm = TelemetryModel(TelemetrySpec(heading_source="true"), np.random.default_rng(0))
     s = _straight(2.3, yaw=0.4)
     rec = tm.sample(s, [1.0, 0.5])
     np.testing.assert_allclose(rec.pos_ned_m, s.pos_ned_m, atol=1e-12)
@@ -36,7 +36,7 @@ def test_perfect_telemetry_is_truth():
 
 
 def test_first_order_prediction_between_fixes_is_exact_for_straight_flight():
-    cfg = Telemetry.model_validate({"gps": {"rate_hz": 1.0}, "heading_source": "gps_course"})
+    cfg = TelemetrySpec.model_validate({"gps": {"rate_hz": 1.0}, "heading_source": "gps_course"})
     tm = TelemetryModel(cfg, np.random.default_rng(0))
     v = np.array([9.0, 5.0, 0.0])
     for t in np.arange(0.0, 3.0, 0.1):
@@ -47,7 +47,7 @@ def test_first_order_prediction_between_fixes_is_exact_for_straight_flight():
 
 def test_gps_course_heading_is_wrong_by_the_crab_angle():
     # Flying north with yaw crabbed 10 deg into a west wind: GPS course reads 0, truth is -10 deg.
-    cfg = Telemetry(heading_source="gps_course")
+    cfg = TelemetrySpec(heading_source="gps_course")
     tm = TelemetryModel(cfg, np.random.default_rng(0))
     s = _State(0.0, np.array([0.0, 0, -60]), np.array([13.0, 0, 0]), np.radians([0, 0, -10.0]), np.zeros(3))
     rec = tm.sample(s, [0, 0])
@@ -96,7 +96,7 @@ def test_pixel_to_gimbal_angles_centres_the_target():
 
 
 def test_tracker_states_lost_then_search():
-    tr = GimbalTracker(Tracker(lost_timeout_s=2.0), CameraIntrinsics())
+    tr = GimbalTracker(TrackerSpec(lost_timeout_s=2.0), CameraIntrinsics())
     assert tr.state == "searching"
     tr.on_detection(0.0, [330.0, 250.0])
     assert tr.state == "tracking"

@@ -8,6 +8,8 @@ import math
 import numpy as np
 import pytest
 
+from sim.config.scenario import WindSpec
+
 from sim.config.errors import UavlocInputError
 from sim.vehicle.autopilot import Autopilot
 from sim.vehicle.fdm import ZagiFDM
@@ -31,7 +33,7 @@ def test_steady_wind_direction_is_where_it_blows_from():
     np.testing.assert_allclose(SteadyWind(2.0, 0.0).ned_mps, [-2.0, 0.0, 0.0], atol=1e-12)  # northerly: moves south
     np.testing.assert_allclose(SteadyWind(2.0, 135.0, down_mps=-0.5).ned_mps, [math.sqrt(2), -math.sqrt(2), -0.5])
     with pytest.raises(UavlocInputError):
-        SteadyWind(-1.0)
+        SteadyWind(-1.0, 0.0)
 
 
 def test_turbulence_presets_and_validation():
@@ -48,24 +50,21 @@ def test_turbulence_presets_and_validation():
         Turbulence.preset("gale")
 
 
-def test_gust_profile_and_config_from_mapping():
+def test_gust_profile_and_config_from_the_scenario_section():
     g = Gust(10.0, 4.0, (0.0, 3.0, -1.0))
     assert g.factor(9.99) == 0.0 and g.factor(14.01) == 0.0
     assert g.factor(12.0) == pytest.approx(1.0)
     assert g.factor(11.0) == pytest.approx(0.5)
-    cfg = WindConfig.from_mapping(
-        {
+    cfg = WindConfig.from_spec(
+        WindSpec.model_validate({
             "steady": {"speed_mps": 2.24, "from_deg": 270},
-            "turbulence": "moderate",
+            "turbulence": {"type": "milspec", "severity": "moderate"},
             "gusts": [{"start_s": 10, "duration_s": 4, "amplitude_ned_mps": [0, 3, -1]}],
-        }
+        })
     )
     assert cfg.gust_ned_mps(12.0) == pytest.approx((0.0, 3.0, -1.0))
     assert cfg.turbulence.severity == 4 and cfg.steady.speed_mps == 2.24
-    with pytest.raises(UavlocInputError, match="unknown key"):
-        WindConfig.from_mapping({"steady": {}, "gust": []})
-    with pytest.raises(UavlocInputError):
-        WindConfig.from_mapping({"steady": {"speed": 3}})
+    assert cfg.turbulence.windspeed_20ft_mps == pytest.approx(30 * 0.514444)  # the moderate preset's W20
 
 
 def test_steady_wind_moves_the_aircraft_with_the_air():

@@ -66,6 +66,7 @@ class Observation:
     ray_dir_ned: Optional[np.ndarray]  # (3,) unit line of sight
     ground_ned_m: Optional[np.ndarray]  # (3,) geolocated point, m NED
     used: bool
+    arrival_t_s: Optional[float] = None  # when the frame reached the ground station (s)
 
     @property
     def detected(self) -> bool:
@@ -101,7 +102,9 @@ class PointFilterEstimator:
         z = obs.ground_ned_m if obs.used else None
         if z is not None:
             self._down_m = float(z[2])
-        self.filter.update(None if z is None else z[:2], t_s=obs.t_s)  # update(None): a missed measurement
+        # The thesis's ground station time-stamps a sample when it processes it (the arrival time).
+        t = obs.t_s if obs.arrival_t_s is None else obs.arrival_t_s
+        self.filter.update(None if z is None else z[:2], t_s=t)  # update(None): a missed measurement
 
     def estimate(self, t_s: float) -> Optional[np.ndarray]:
         e = self.filter.estimate
@@ -231,20 +234,30 @@ def observation_from(
     *,
     used: bool = True,
     ground_down_m: float = 0.0,
+    arrival_t_s: Optional[float] = None,
 ) -> Observation:
     """The :class:`Observation` of one frame from its pixel (or None) and telemetry, with the
-    flat-ground geolocation at ``ground_down_m`` (the ground station and the tests build them so)."""
+    flat-ground geolocation at ``ground_down_m`` (tests build them so)."""
     from localization.geometry import geolocate
 
     if pixel_xy is None:
-        return Observation(t_s, None, telemetry, intrinsics, mount, None, None, None, False)
+        return observation_from_geolocation(t_s, None, telemetry, intrinsics, mount, None, False, arrival_t_s)
     px = np.asarray(pixel_xy, float).reshape(2)
     geo = geolocate(px, telemetry.pos_ned_m, telemetry.att_rad, telemetry.gimbal_rad, intrinsics, mount,
                     ground_down_m=ground_down_m)
+    return observation_from_geolocation(t_s, px, telemetry, intrinsics, mount, geo, used, arrival_t_s)
+
+
+def observation_from_geolocation(t_s, pixel_xy, telemetry, intrinsics, mount, geo, used: bool,
+                                 arrival_t_s: Optional[float] = None) -> Observation:
+    """The :class:`Observation` of one frame whose pixel was already geolocated (``geo``, one row)."""
+    arrival = t_s if arrival_t_s is None else arrival_t_s
+    if pixel_xy is None or geo is None:
+        return Observation(t_s, None, telemetry, intrinsics, mount, None, None, None, False, arrival)
     origin = geo.camera_ned_m[0].copy()
     ray = geo.unscaled_ned_m[0] - origin
     norm = float(np.linalg.norm(ray))
     ray_dir = ray / norm if np.isfinite(norm) and norm > 0 else None
     ok = bool(geo.valid[0])
     ground = geo.target_ned_m[0].copy() if ok else None
-    return Observation(t_s, px, telemetry, intrinsics, mount, origin, ray_dir, ground, bool(used and ok))
+    return Observation(t_s, pixel_xy, telemetry, intrinsics, mount, origin, ray_dir, ground, bool(used and ok), arrival)

@@ -70,7 +70,7 @@ def summary_table(metrics: dict, out: Path):
     raw = metrics["raw"]
     t.add_row("raw samples (rms / median / p95)", f"{fmt(raw['rms_error_m'])} / {fmt(raw['median_error_m'])} / "
               f"{fmt(raw['p95_error_m'])}", "", "")
-    for name, f in metrics["filters"].items():
+    for name, f in metrics["estimators"].items():
         t.add_row(name, fmt(f["final_error_m"]), fmt(f["error_m_after"]["10"]), fmt(f["error_m_after"]["50"]))
     return t
 
@@ -123,7 +123,7 @@ def main(args: argparse.Namespace) -> int:
         from sim.output.plots import plot_run
         from sim.output.run_folder import samples_frame
 
-        plot_run(samples_frame(result), result.filter_names, out, title=scn.name)
+        plot_run(samples_frame(result), result.estimator_names, out, title=scn.name)
     if not args.quiet:
         con = Console()
         con.print(summary_table(metrics, out))

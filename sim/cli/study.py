@@ -59,7 +59,7 @@ def main(args: argparse.Namespace) -> int:
         "mc_r95_m": res.mc_r95_m,
         "p95_over_r95": res.p95_over_r95,
         "mc_nominal": asdict(res.mc_nominal),
-        "filters": res.filters,
+        "estimators": res.filters,
     }
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)

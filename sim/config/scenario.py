@@ -9,13 +9,13 @@ Every error names the file and the dotted key path, and says how to fix it.
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 from typing import Any, Literal, Optional, get_args, get_origin
 
 import yaml
 from pydantic import (
     BaseModel,
-    ConfigDict,
     Field,
     ValidationError,
     field_validator,
@@ -24,17 +24,14 @@ from pydantic import (
 
 from sim.config.errors import UavlocInputError
 from sim.config.paths import REPO_ROOT, SCENARIO_DIR  # noqa: F401
-from sim.config.yaml_io import closest_key, deep_merge, read_yaml_mapping
-
-
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+from sim.config.schema_base import Strict, format_validation
+from sim.config.yaml_io import deep_merge, read_yaml_mapping
 
 
 # --- world -------------------------------------------------------------------------
 
 
-class Home(_Strict):
+class HomeSpec(Strict):
     """Geodetic origin of the local NED frame (BYU's flying field by default)."""
 
     lat_deg: float = Field(40.2466, ge=-90, le=90)
@@ -42,7 +39,7 @@ class Home(_Strict):
     alt_m: float = Field(1387.0, ge=-500, le=9000)
 
 
-class Aircraft(_Strict):
+class AircraftSpec(Strict):
     model: Literal["zagi"] = "zagi"
     fdm_rate_hz: float = Field(100.0, gt=0, le=2000)
     autopilot_rate_hz: float = Field(50.0, gt=0, le=2000)
@@ -57,7 +54,7 @@ class Aircraft(_Strict):
         return self
 
 
-class Initial(_Strict):
+class InitialSpec(Strict):
     north_m: float = 0.0
     east_m: float = 0.0
     altitude_m: float = Field(60.0, gt=0, description="above home, m")
@@ -65,12 +62,12 @@ class Initial(_Strict):
     airspeed_mps: float = Field(13.0, gt=5, le=40)
 
 
-class SteadyWind(_Strict):
+class SteadyWindSpec(Strict):
     speed_mps: float = Field(0.0, ge=0, le=30)
     from_deg: float = Field(270.0, ge=-360, le=360, description="direction the wind blows FROM, deg true")
 
 
-class Turbulence(_Strict):
+class TurbulenceSpec(Strict):
     type: Literal["none", "milspec", "tustin"] = "none"
     severity: Literal["light", "moderate", "severe"] = "light"
     windspeed_20ft_mps: Optional[float] = Field(
@@ -78,48 +75,48 @@ class Turbulence(_Strict):
     )
 
 
-class Gust(_Strict):
+class GustSpec(Strict):
     start_s: float = Field(ge=0)
     duration_s: float = Field(gt=0)
     amplitude_ned_mps: tuple[float, float, float]
 
 
-class Wind(_Strict):
-    steady: SteadyWind = SteadyWind()
-    turbulence: Turbulence = Turbulence()
-    gusts: list[Gust] = []
+class WindSpec(Strict):
+    steady: SteadyWindSpec = SteadyWindSpec()
+    turbulence: TurbulenceSpec = TurbulenceSpec()
+    gusts: list[GustSpec] = []
 
 
 # --- what the ground station receives ------------------------------------------------
 
 
-class ErrorSource(_Strict):
+class ErrorSourceSpec(Strict):
     """A telemetry error: white noise (1 sigma) plus a per-run constant bias drawn once (1 sigma)."""
 
     noise_sigma: float = Field(0.0, ge=0)
     bias_sigma: float = Field(0.0, ge=0)
 
 
-class Gps(_Strict):
+class GpsSpec(Strict):
     rate_hz: float = Field(1.0, ge=0.2, le=20)
-    horizontal_m: ErrorSource = ErrorSource()
+    horizontal_m: ErrorSourceSpec = ErrorSourceSpec()
     predict: bool = Field(True, description="first-order prediction between fixes (thesis 1.3.1)")
 
 
-class Attitude(_Strict):
+class AttitudeSpec(Strict):
     """Roll/pitch/yaw errors in degrees; dynamic values apply in turns or accelerations."""
 
-    static_deg: ErrorSource = ErrorSource()
-    dynamic_deg: ErrorSource = ErrorSource()
+    static_deg: ErrorSourceSpec = ErrorSourceSpec()
+    dynamic_deg: ErrorSourceSpec = ErrorSourceSpec()
     dynamic_roll_rate_dps: float = Field(15.0, gt=0, description="|p| above this counts as dynamic")
     dynamic_accel_g: float = Field(0.25, gt=0, description="|specific force - 1 g| above this is dynamic")
 
 
-class Telemetry(_Strict):
+class TelemetrySpec(Strict):
     rate_hz: float = Field(10.0, gt=0, le=200)
-    gps: Gps = Gps()
-    baro_altitude_m: ErrorSource = ErrorSource()
-    attitude: Attitude = Attitude()
+    gps: GpsSpec = GpsSpec()
+    baro_altitude_m: ErrorSourceSpec = ErrorSourceSpec()
+    attitude: AttitudeSpec = AttitudeSpec()
     heading_source: Literal["true", "ahrs", "gps_course"] = "ahrs"
     latency_s: float = Field(0.0, ge=0, le=5, description="image data lags telemetry by this much")
     compensate_latency: bool = Field(
@@ -135,13 +132,13 @@ class Telemetry(_Strict):
 # --- sensors and actuators -------------------------------------------------------------
 
 
-class ImageEffects(_Strict):
+class ImageEffectsSpec(Strict):
     noise_sigma: float = Field(0.0, ge=0, description="additive Gaussian, 0-255 scale")
     gain: float = Field(1.0, gt=0)
     blur_sigma_px: float = Field(0.0, ge=0)
 
 
-class Camera(_Strict):
+class CameraSpec(Strict):
     width_px: int = Field(640, gt=0, le=4096)
     height_px: int = Field(480, gt=0, le=4096)
     fx_px: float = Field(500.0, gt=0)
@@ -152,10 +149,10 @@ class Camera(_Strict):
     pixel_noise_px: float = Field(2.5, ge=0, description="1 sigma, used only with --no-render")
     gimbal_offset_b_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     camera_offset_g_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    effects: ImageEffects = ImageEffects()
+    effects: ImageEffectsSpec = ImageEffectsSpec()
 
 
-class Gimbal(_Strict):
+class GimbalSpec(Strict):
     rate_limit_dps: float = Field(200.0, gt=0, description="thesis servos: about 5 ms per degree")
     time_constant_s: float = Field(0.05, ge=0)
     az_limits_deg: tuple[float, float] = (-180.0, 180.0)
@@ -165,13 +162,13 @@ class Gimbal(_Strict):
     )
 
 
-class Detector(_Strict):
+class DetectorSpec(Strict):
     min_area_px: int = Field(12, ge=1, description="smallest accepted red blob")
     max_area_px: int = Field(60000, gt=1)
     reject_border: bool = Field(True, description="drop blobs touching the image edge (their centroid is biased)")
 
 
-class Tracker(_Strict):
+class TrackerSpec(Strict):
     gain: float = Field(0.7, gt=0, le=1, description="fraction of the pixel error corrected per image")
     lost_timeout_s: float = Field(10.0, gt=0)
     search_az_deg: float = 0.0
@@ -189,22 +186,22 @@ class Tracker(_Strict):
 # --- the scene -----------------------------------------------------------------------
 
 
-class Target(_Strict):
+class TargetSpec(Strict):
     north_m: float = 0.0
     east_m: float = 0.0
     size_m: float = Field(2.0, gt=0, le=50)
     yaw_deg: float = 0.0
 
 
-class SceneRef(_Strict):
+class SceneRefSpec(Strict):
     file: str = "flat_field"
-    target: Target = Target()
+    target: TargetSpec = TargetSpec()
 
 
 # --- mission -------------------------------------------------------------------------
 
 
-class Orbit(_Strict):
+class OrbitSpec(Strict):
     radius_m: float = Field(50.0, gt=5, le=2000)
     direction: Literal["cw", "ccw"] = "cw"
     initial_guess_error_m: tuple[float, float] = Field(
@@ -213,7 +210,7 @@ class Orbit(_Strict):
     settle_s: float = Field(30.0, ge=0, description="orbit metrics ignore this long after each entry")
 
 
-class Search(_Strict):
+class SearchSpec(Strict):
     center_ne_m: tuple[float, float] = (0.0, 0.0)
     width_m: float = Field(200.0, gt=0)
     height_m: float = Field(200.0, gt=0)
@@ -221,13 +218,15 @@ class Search(_Strict):
     heading_deg: float = 0.0
 
 
-class Mission(_Strict):
+class MissionSpec(Strict):
     start_mode: Literal["search", "orbit"] = "orbit"
     altitude_m: float = Field(60.0, gt=5, le=2000)
     airspeed_mps: float = Field(13.0, gt=5, le=40)
-    orbit: Orbit = Orbit()
-    search: Search = Search()
-    center_filter: Literal["true_average", "moving_average", "rls", "kalman", "none"] = "true_average"
+    orbit: OrbitSpec = OrbitSpec()
+    search: SearchSpec = SearchSpec()
+    center_estimator: str = Field(
+        "true_average", description="name of the estimators entry the orbit centre follows, or none"
+    )
     center_update_period_s: float = Field(1.0, gt=0)
     min_samples_to_move: int = Field(5, ge=1)
     reject_crosswind_deg: Optional[float] = Field(
@@ -236,48 +235,73 @@ class Mission(_Strict):
     max_orbits: Optional[float] = Field(None, gt=0)
 
 
-class KalmanParams(_Strict):
-    x0_m: tuple[float, float] = (0.0, 0.0)
-    p0_m2: float = Field(1200.0, gt=0)
-    q_m2: float = Field(0.01, ge=0)
-    r_m2: float = Field(100.0, gt=0)
+class EstimatorSpec(Strict):
+    """One estimator: ``kind`` is a built-in name or ``package.module:Class`` (importable from
+    ``PYTHONPATH``); ``params`` go to its constructor as keyword arguments (docs/estimators.md).
+    For ``moving_average``, ``params.window: orbit`` means the last full orbit (its period in s)."""
+
+    name: str = Field(min_length=1, description="label: samples.csv columns, metrics.json block, recording")
+    kind: str = Field(min_length=1, description="built-in kind or package.module:Class")
+    params: dict[str, Any] = {}
+
+    @field_validator("name")
+    @classmethod
+    def _label(cls, v: str) -> str:
+        if not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]*", v):
+            raise ValueError(f"name {v!r} must be a letter then letters, digits or '_' (it names CSV columns)")
+        return v
+
+    @model_validator(mode="after")
+    def _kind_and_params(self):
+        from localization.estimators.base import check_params, resolve_kind
+
+        check_params(self.kind, resolve_kind(self.kind), resolved_estimator_params(self, orbit_period_s=1.0))
+        return self
 
 
-class Filters(_Strict):
-    enabled: list[Literal["true_average", "moving_average", "rls", "kalman"]] = [
-        "true_average",
-        "moving_average",
-        "rls",
-        "kalman",
-    ]
-    moving_average_window: Literal["orbit"] | int = "orbit"
-    kalman: KalmanParams = KalmanParams()
+def resolved_estimator_params(spec: EstimatorSpec, orbit_period_s: float) -> dict[str, Any]:
+    """The constructor keywords of ``spec``: ``moving_average``'s ``window: orbit`` becomes
+    ``window_s`` = the orbit period (s); everything else as written."""
+    params = dict(spec.params)
+    if spec.kind == "moving_average" and params.get("window") == "orbit":
+        params.pop("window")
+        params["window_s"] = orbit_period_s
+    return params
 
 
-class Logging(_Strict):
+# The thesis's four filters (3.5), side by side; each filter's own defaults are its parameters.
+DEFAULT_ESTIMATORS = (
+    EstimatorSpec(name="true_average", kind="true_average"),
+    EstimatorSpec(name="moving_average", kind="moving_average", params={"window": "orbit"}),
+    EstimatorSpec(name="rls", kind="rls"),
+    EstimatorSpec(name="kalman", kind="kalman"),
+)
+
+
+class LoggingSpec(Strict):
     recording: bool = True
     image_every_n: int = Field(5, ge=1, description="log every n-th camera image to the recording")
     jpeg_quality: int = Field(75, ge=10, le=100)
 
 
-class Scenario(_Strict):
+class Scenario(Strict):
     name: str = "unnamed"
     description: str = ""
     seed: int = Field(0, ge=0)
     duration_s: float = Field(300.0, gt=0, le=36000)
-    home: Home = Home()
-    aircraft: Aircraft = Aircraft()
-    initial: Initial = Initial()
-    wind: Wind = Wind()
-    telemetry: Telemetry = Telemetry()
-    camera: Camera = Camera()
-    gimbal: Gimbal = Gimbal()
-    detector: Detector = Detector()
-    tracker: Tracker = Tracker()
-    scene: SceneRef = SceneRef()
-    mission: Mission = Mission()
-    filters: Filters = Filters()
-    logging: Logging = Logging()
+    home: HomeSpec = HomeSpec()
+    aircraft: AircraftSpec = AircraftSpec()
+    initial: InitialSpec = InitialSpec()
+    wind: WindSpec = WindSpec()
+    telemetry: TelemetrySpec = TelemetrySpec()
+    camera: CameraSpec = CameraSpec()
+    gimbal: GimbalSpec = GimbalSpec()
+    detector: DetectorSpec = DetectorSpec()
+    tracker: TrackerSpec = TrackerSpec()
+    scene: SceneRefSpec = SceneRefSpec()
+    mission: MissionSpec = MissionSpec()
+    estimators: list[EstimatorSpec] = list(DEFAULT_ESTIMATORS)
+    logging: LoggingSpec = LoggingSpec()
 
     @field_validator("name")
     @classmethod
@@ -285,6 +309,30 @@ class Scenario(_Strict):
         if not v.strip():
             raise ValueError("name must not be empty")
         return v
+
+    @model_validator(mode="before")
+    @classmethod
+    def _renamed_sections(cls, data):
+        if isinstance(data, dict):
+            if "filters" in data:
+                raise ValueError("section 'filters' is now 'estimators': a list of {name, kind, params} "
+                                 "(docs/estimators.md); the default is the thesis's four filters")
+            m = data.get("mission")
+            if isinstance(m, dict) and "center_filter" in m:
+                raise ValueError("mission.center_filter is now mission.center_estimator (an estimators entry's name)")
+        return data
+
+    @model_validator(mode="after")
+    def _estimators_named(self):
+        names = [e.name for e in self.estimators]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise ValueError(f"estimators: names must be unique, {dup} given twice")
+        c = self.mission.center_estimator
+        if c != "none" and c not in names:
+            raise ValueError(f"mission.center_estimator {c!r} is not an estimators entry; "
+                             f"choose one of {names} or none")
+        return self
 
     @property
     def orbit_period_s(self) -> float:
@@ -342,21 +390,6 @@ def apply_override(data: dict, assignment: str) -> dict:
     return out
 
 
-def _format_validation(source: str, exc: ValidationError) -> str:
-    lines = [f"{source}: {exc.error_count()} problem(s) in the scenario:"]
-    for err in exc.errors():
-        where = ".".join(str(p) for p in err["loc"]) or "(top level)"
-        if err["type"] == "extra_forbidden":
-            close, valid = closest_key(Scenario, tuple(err["loc"]))
-            hint = f"did you mean '{close}'?" if close else f"valid keys here: {', '.join(valid)}"
-            lines.append(f"  - key '{where}': unknown key; {hint}")
-        else:
-            got = err.get("input")
-            got_s = "" if isinstance(got, dict) else f" (got {got!r})"
-            lines.append(f"  - key '{where}': {err['msg']}{got_s}")
-    return "\n".join(lines)
-
-
 def load_scenario(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Scenario:
     """Read, merge (``base:``), override (``key.path=value``) and validate a scenario."""
     resolved = resolve_scenario_path(path)
@@ -368,7 +401,7 @@ def load_scenario(path: str | Path, overrides: list[str] | tuple[str, ...] = ())
         return Scenario.model_validate(data)
     except ValidationError as exc:
         source = str(resolved) + (f" (with --set {', '.join(overrides)})" if overrides else "")
-        raise UavlocInputError(_format_validation(source, exc)) from None
+        raise UavlocInputError(format_validation(source, exc, Scenario)) from None
 
 
 def scenario_to_dict(s: Scenario) -> dict[str, Any]:
@@ -403,7 +436,7 @@ def reference_markdown() -> str:
     head = [
         "# Scenario keys",
         "",
-        "Generated from `sim/scenario.py` (`python -c 'import sim.config.scenario as s; print(s.reference_markdown())'`);",
+        "Generated from `sim/config/scenario.py` (`python -c 'import sim.config.scenario as s; print(s.reference_markdown())'`);",
         "a test keeps this file in step with the schema. Units are in the key names. A scenario may",
         "start with `base: other.yaml` and override any key; `uavloc run --set key.path=value` overrides",
         "one key from the command line. Unknown keys, wrong types and out-of-range values are errors",

@@ -120,17 +120,17 @@ def thesis_study(
                       pixel_x=base.camera.width_px / 2, pixel_y=base.camera.height_px / 2, focal_px=base.camera.fx_px)
     mc = monte_carlo(nominal, uncertainty_of(base), samples=mc_samples, seed=0)
     filters = {}
-    for name in base.filters.enabled:
+    for name in [e.name for e in base.estimators]:
         row = {}
         for key, rs in (("without", without), ("with", with_)):
-            vals = np.array([r["metrics"]["filters"][name]["final_error_m"] for r in rs], float)
+            vals = np.array([r["metrics"]["estimators"][name]["final_error_m"] for r in rs], float)
             vals = vals[np.isfinite(vals)]
             row[key] = (float(vals.mean()), float(vals.std(ddof=1)) if vals.size > 1 else 0.0) if vals.size else (math.nan, math.nan)
         row["thesis"] = THESIS_TABLE_5_1.get(name, (math.nan, math.nan))
         filters[name] = row
     runs = [{"seed": r["seed"], "reject_crosswind_deg": r["reject"], **{
         "raw_p95_error_m": r["metrics"]["raw"]["p95_error_m"],
-        **{f"{n}_final_error_m": f["final_error_m"] for n, f in r["metrics"]["filters"].items()}}} for r in out]
+        **{f"{n}_final_error_m": f["final_error_m"] for n, f in r["metrics"]["estimators"].items()}}} for r in out]
     return StudyResult(
         seeds=seeds,
         reject_crosswind_deg=reject_crosswind_deg,

@@ -68,7 +68,7 @@ def run_point(scenario_path: str, point: SweepPoint, render: bool) -> dict:
         raw_p95_error_m=m["raw"]["p95_error_m"], orbit_radius_rms_error_m=m["orbit"]["radius_rms_error_m"],
         real_time_factor=m["real_time_factor"],
     )
-    for name, f in m["filters"].items():
+    for name, f in m["estimators"].items():
         row[f"{name}_final_error_m"] = f["final_error_m"]
     return row
 

@@ -3,7 +3,7 @@
 Segment the cloth (or take the analytic pixel), servo the gimbal, localise
 the pixel with the telemetry (thesis eqs. 3.9-3.14), decide whether the
 sample is used (ray met the ground, not a crosswind leg, servos not slewing),
-update every filter, move the orbit centre, and emit one ``samples.csv`` row.
+update every estimator, move the orbit centre, and emit one ``samples.csv`` row (a Sample).
 It sees telemetry, never the truth, except to score its errors.
 """
 
@@ -12,29 +12,20 @@ from __future__ import annotations
 import math
 import time
 from collections import deque
-from dataclasses import dataclass
 from typing import Callable, Optional
 
 import numpy as np
 
-from localization.detection import DetectorConfig, detect_target
-from localization.estimators.filters import PointFilter, make_filter
+from localization.estimators.base import Estimator, Observation, PointFilterEstimator, observation_from_geolocation
 from localization.geometry import CameraIntrinsics, MountGeometry, geolocate
 from sim.config.scenario import Scenario
+from sim.ground.detector import Detector
 from sim.ground.mission import Mission
+from sim.ground.sample import Sample
 from sim.ground.tracker import GimbalTracker
+from sim.output.base import RecorderLike
+from sim.sensors.base import Frame
 from sim.sensors.telemetry import TelemetryRecord
-
-
-@dataclass(frozen=True)
-class Frame:
-    """A camera frame on its way to the ground station (it arrives after the latency)."""
-
-    capture_t_s: float
-    image: Optional[np.ndarray]  # (H, W, 3) uint8; None without rendering
-    pixel_xy: Optional[np.ndarray]  # (2,) analytic pixel (no-render mode) or None
-    camera_ned_m: np.ndarray  # (3,) true camera centre at capture (for the recording)
-    R_ned_from_cam: np.ndarray  # (3, 3) true camera attitude at capture (for the recording)
 
 
 class Stopwatch:
@@ -98,19 +89,14 @@ def crosswind(course_rad: float, wind_to_rad: float, reject_deg: Optional[float]
     return abs(rel - math.pi / 2) <= math.radians(reject_deg)
 
 
-def build_filters(scn: Scenario) -> dict[str, PointFilter]:
-    """The scenario's filters, side by side; the moving average spans one orbit by default."""
-    k = scn.filters.kalman
-    w = scn.filters.moving_average_window
-    params = {
-        "moving_average": {"window_s": scn.orbit_period_s} if w == "orbit" else {"window": int(w)},
-        "kalman": {"x0": k.x0_m, "p0": k.p0_m2, "q": k.q_m2, "r": k.r_m2},
-    }
-    return {name: make_filter(name, **params.get(name, {})) for name in scn.filters.enabled}
-
-
 class GroundStation:
-    """Processes frames in arrival order; ``command_gimbal(t_s, (az, el))`` sends gimbal commands."""
+    """Processes frames in arrival order; ``command_gimbal(t_s, (az, el))`` sends gimbal commands.
+
+    ``estimators`` maps each scenario entry's name to its estimator; the orbit
+    centre follows ``center_estimator`` (a name, or "none"). Every frame that
+    arrives becomes one :class:`Observation` for every estimator; a detection
+    also becomes one :class:`Sample` row.
+    """
 
     def __init__(
         self,
@@ -121,7 +107,9 @@ class GroundStation:
         mission: Mission,
         command_gimbal: Callable[[float, np.ndarray], None],
         stopwatch: Stopwatch,
-        recorder=None,
+        detector: Detector,
+        estimators: dict[str, Estimator],
+        recorder: RecorderLike,
     ):
         self.scn = scn
         self.intr = intrinsics
@@ -131,16 +119,17 @@ class GroundStation:
         self.command_gimbal = command_gimbal
         self.sw = stopwatch
         self.recorder = recorder
+        self.detector = detector
+        self.estimators = estimators
+        self.center_estimator = scn.mission.center_estimator
         self.tracker = GimbalTracker(scn.tracker, intrinsics, mount)
         self.settle = SettleMonitor(
             scn.gimbal.rate_limit_dps, scn.gimbal.time_constant_s, scn.tracker.slew_tolerance_deg,
             scn.tracker.reject_while_slewing,
         )  # fmt: skip
-        self.filters = build_filters(scn)
-        self.detector = DetectorConfig(min_area_px=scn.detector.min_area_px, max_area_px=scn.detector.max_area_px)
         w = scn.wind.steady
         self._wind_to_rad, self._wind_mps = math.radians(w.from_deg + 180.0), w.speed_mps
-        self.estimate_ned_m: Optional[np.ndarray] = None  # best current estimate (chosen filter, else raw)
+        self.estimate_ned_m: Optional[np.ndarray] = None  # best current estimate (chosen estimator, else raw)
         self.prior_px: Optional[np.ndarray] = None
         self.detections = 0
         self.n_used = 0
@@ -153,27 +142,35 @@ class GroundStation:
     def _command(self, t_s: float, cmd) -> None:
         self.command_gimbal(t_s, self.settle.command(t_s, cmd))
 
-    def _segment(self, frame: Frame) -> Optional[np.ndarray]:
-        if frame.image is None:
-            return frame.pixel_xy
+    def _detect(self, frame: Frame) -> Optional[np.ndarray]:
         t0 = time.perf_counter()
-        det = detect_target(frame.image, self.detector, prior_xy=self.prior_px)
-        self.sw.add("detection", t0)
-        if det is not None and det.touches_border and self.scn.detector.reject_border:
-            return None  # a cut-off blob's centroid is biased towards the image centre
-        return None if det is None else np.asarray(det.pixel_xy, float)
+        pixel = self.detector.detect(frame, self.prior_px)
+        if frame.image is not None:
+            self.sw.add("detection", t0)
+        return pixel
 
-    def process(self, t_s: float, frame: Frame, tel: TelemetryRecord) -> Optional[dict]:
-        """Handle one frame at ground time ``t_s`` with telemetry ``tel``; the samples row, or None."""
-        pixel = self._segment(frame)
+    def _update_estimators(self, obs: Observation, t_s: float) -> dict[str, Optional[np.ndarray]]:
+        out = {}
+        for name, est in self.estimators.items():
+            est.update(obs)
+            e = est.estimate(t_s)
+            out[name] = None if e is None else np.asarray(e, float)
+        return out
+
+    def process(self, t_s: float, frame: Frame, tel: TelemetryRecord) -> Optional[Sample]:
+        """Handle one frame at ground time ``t_s`` with telemetry ``tel``; its Sample, or None."""
+        pixel = self._detect(frame)
         rec = self.recorder
-        if rec is not None and frame.image is not None:
+        if frame.image is not None:
             rec.log_camera(frame.capture_t_s, frame.camera_ned_m, frame.R_ned_from_cam, self.intr, frame.image, pixel)
         if pixel is None:
             c = self.mission.orbit_center_ne_m
             guess = self.estimate_ned_m if self.estimate_ned_m is not None or c is None else np.array([c[0], c[1], 0.0])
             self._command(t_s, self.tracker.on_miss(t_s, tel, guess))
             self.prior_px = None
+            self._update_estimators(
+                observation_from_geolocation(frame.capture_t_s, None, tel, self.intr, self.mount, None, False, t_s),
+                t_s)  # fmt: skip
             return None
         self.detections += 1
         self.prior_px = pixel
@@ -190,39 +187,42 @@ class GroundStation:
         used = ok and not rejected and not slewing
         if self.first_sample_t_s is None and ok:
             self.first_sample_t_s = t_s
-        fil = {}
-        for name, f in self.filters.items():
-            e = f.update(est[:2] if used else None, t_s=t_s)  # update(None): a missed measurement
-            fil[name] = None if e is None else np.asarray(e, float)
-        chosen = fil.get(m.center_filter)
+        obs = observation_from_geolocation(frame.capture_t_s, pixel, tel, self.intr, self.mount, geo, used, t_s)
+        estimates = self._update_estimators(obs, t_s)
+        center = estimates.get(self.center_estimator)
+        chosen = None if center is None else center[:2]
         if chosen is not None:
             self.estimate_ned_m = np.array([chosen[0], chosen[1], 0.0])
         elif ok:
             self.estimate_ned_m = est
         self.n_used += used
         self.mission.on_estimate(t_s, est, chosen, used, n_used=self.n_used)
-        t0 = self.sw.add("filters", t0)
+        t0 = self.sw.add("estimators", t0)
 
         truth = self.truth_ned_m
-        row = {
-            "t_s": t_s, "capture_t_s": frame.capture_t_s, "telemetry_t_s": tel.t_s,
-            "pixel_x": pixel[0], "pixel_y": pixel[1],
-            "north_m": tel.pos_ned_m[0], "east_m": tel.pos_ned_m[1], "altitude_m": -tel.pos_ned_m[2],
-            "roll_deg": math.degrees(tel.att_rad[0]), "pitch_deg": math.degrees(tel.att_rad[1]),
-            "yaw_deg": math.degrees(tel.att_rad[2]),
-            "gimbal_az_deg": math.degrees(tel.gimbal_rad[0]), "gimbal_el_deg": math.degrees(tel.gimbal_rad[1]),
-            "true_north_m": truth[0], "true_east_m": truth[1], "true_down_m": truth[2],
-            "est_north_m": est[0] if ok else math.nan, "est_east_m": est[1] if ok else math.nan,
-            "lambda_m": geo.lam_m[0],
-            "err_m": float(np.hypot(*(est[:2] - truth[:2]))) if ok else math.nan,
-            "ray_status": int(geo.status[0]), "used": used, "crosswind_rejected": rejected, "gimbal_settling": slewing,
-        }  # fmt: skip
-        errs = {"raw": row["err_m"]}
-        for name, e in fil.items():
-            row[f"{name}_north_m"] = e[0] if e is not None else math.nan
-            row[f"{name}_east_m"] = e[1] if e is not None else math.nan
-            row[f"{name}_err_m"] = errs[name] = float(np.hypot(*(e - truth[:2]))) if e is not None else math.nan
-        if rec is not None:
-            rec.log_estimates(t_s, est, row["lambda_m"], fil, errs)
+        errs = {"raw": float(np.hypot(*(est[:2] - truth[:2]))) if ok else math.nan}
+        per_est = {}
+        for name, e in estimates.items():
+            if e is None:
+                per_est[name] = (math.nan, math.nan, math.nan)
+            else:
+                per_est[name] = (e[0], e[1], float(np.hypot(*(e[:2] - truth[:2]))))
+            errs[name] = per_est[name][2]
+        sample = Sample(
+            t_s=t_s, capture_t_s=frame.capture_t_s, telemetry_t_s=tel.t_s,
+            pixel_x=pixel[0], pixel_y=pixel[1],
+            north_m=tel.pos_ned_m[0], east_m=tel.pos_ned_m[1], altitude_m=-tel.pos_ned_m[2],
+            roll_deg=math.degrees(tel.att_rad[0]), pitch_deg=math.degrees(tel.att_rad[1]),
+            yaw_deg=math.degrees(tel.att_rad[2]),
+            gimbal_az_deg=math.degrees(tel.gimbal_rad[0]), gimbal_el_deg=math.degrees(tel.gimbal_rad[1]),
+            true_north_m=truth[0], true_east_m=truth[1], true_down_m=truth[2],
+            est_north_m=est[0] if ok else math.nan, est_east_m=est[1] if ok else math.nan,
+            lambda_m=geo.lam_m[0], err_m=errs["raw"],
+            ray_status=int(geo.status[0]), used=used, crosswind_rejected=rejected, gimbal_settling=slewing,
+            estimates=per_est,
+        )  # fmt: skip
+        shown = {n: (e if e is None or not isinstance(self.estimators[n], PointFilterEstimator) else e[:2])
+                 for n, e in estimates.items()}
+        rec.log_estimates(t_s, est, sample.lambda_m, shown, errs)
         self.sw.add("logging", t0)
-        return row
+        return sample

@@ -19,7 +19,7 @@ from localization.geometry import (
     R_gimbal_from_body,
     look_at_gimbal,
 )
-from sim.config.scenario import Tracker as TrackerConfig
+from sim.config.scenario import TrackerSpec
 
 
 @dataclass(frozen=True)
@@ -50,7 +50,7 @@ def _wrap_pi(a):
 class GimbalTracker:
     """Turns detections (or their absence) into gimbal commands (rad)."""
 
-    def __init__(self, cfg: TrackerConfig, intrinsics: CameraIntrinsics, mount: MountGeometry = MountGeometry()):
+    def __init__(self, cfg: TrackerSpec, intrinsics: CameraIntrinsics, mount: MountGeometry = MountGeometry()):
         self.cfg = cfg
         self.intrinsics = intrinsics
         self.mount = mount

@@ -180,6 +180,8 @@ class Recorder:
     own ``t_s``.
     """
 
+    active = True  # a NullRecorder says False: the loop skips building what only a recording needs
+
     def __init__(
         self,
         path: str | Path,

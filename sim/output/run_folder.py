@@ -9,21 +9,14 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-# Columns every samples.csv starts with (filter columns follow).
-SAMPLE_COLUMNS = [
-    "t_s", "capture_t_s", "telemetry_t_s", "pixel_x", "pixel_y",
-    "north_m", "east_m", "altitude_m", "roll_deg", "pitch_deg", "yaw_deg", "gimbal_az_deg", "gimbal_el_deg",
-    "true_north_m", "true_east_m", "true_down_m", "est_north_m", "est_east_m", "lambda_m", "err_m",
-    "ray_status", "used", "crosswind_rejected", "gimbal_settling",
-]  # fmt: skip
+from sim.ground.sample import SAMPLE_COLUMNS, columns  # noqa: F401  (the samples.csv columns)
 
 # error_m_after keys: seconds after the first localised sample.
 ERROR_AFTER_S = (10, 50)
 
 
 def samples_frame(result) -> pd.DataFrame:
-    cols = SAMPLE_COLUMNS + [f"{n}_{c}" for n in result.filter_names for c in ("north_m", "east_m", "err_m")]
-    return pd.DataFrame(result.samples, columns=cols)
+    return pd.DataFrame(result.samples, columns=columns(result.estimator_names))
 
 
 def _finite(x) -> float | None:
@@ -40,9 +33,9 @@ def compute_metrics(result) -> dict:
         "median_error_m": _finite(np.median(err)) if err.size else None,
         "p95_error_m": _finite(np.percentile(err, 95)) if err.size else None,
     }
-    filters = {}
+    estimators = {}
     t_first = result.first_sample_t_s
-    for name in result.filter_names:
+    for name in result.estimator_names:
         col = df[f"{name}_err_m"] if len(df) else pd.Series(dtype=float)
         good = col.dropna()
         after = {}
@@ -53,7 +46,7 @@ def compute_metrics(result) -> dict:
             sel = df[(df["t_s"] <= t_first + s)][f"{name}_err_m"].dropna()
             reached = len(df) and df["t_s"].iloc[-1] >= t_first + s
             after[str(s)] = _finite(sel.iloc[-1]) if len(sel) and reached else None
-        filters[name] = {"final_error_m": _finite(good.iloc[-1]) if len(good) else None, "error_m_after": after}
+        estimators[name] = {"final_error_m": _finite(good.iloc[-1]) if len(good) else None, "error_m_after": after}
     r = np.asarray(result.orbit_radius_errors_m, float)
     scn = result.scenario
     return {
@@ -66,7 +59,7 @@ def compute_metrics(result) -> dict:
         "detections": result.detections,
         "samples_used": int(df["used"].astype(bool).sum()) if len(df) else 0,
         "raw": raw,
-        "filters": filters,
+        "estimators": estimators,
         "orbit": {"radius_rms_error_m": _finite(np.sqrt(np.mean(r**2))) if r.size else None},
         "termination": result.termination,
         "first_sample_t_s": result.first_sample_t_s,

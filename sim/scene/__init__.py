@@ -1,6 +1,7 @@
 """Scenes: config (schema), terrain (height grid), scene (target, objects, meshes)."""
 
-from sim.scene.config import SCENE_DIR, SceneConfig
+from sim.config.paths import SCENE_DIR
+from sim.scene.config import SceneConfig
 from sim.scene.scene import Scene, load_scene, resolve_scene_path
 from sim.scene.terrain import MeshData, Terrain
 

@@ -4,15 +4,11 @@ from __future__ import annotations
 
 from typing import Literal, Optional, Union
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import Field, field_validator, model_validator
 
-from sim.config.paths import REPO_ROOT, SCENE_DIR  # noqa: F401
+from sim.config.schema_base import Strict
 
 RGB = tuple[float, float, float]
-
-
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
 
 def _check_rgb(v: RGB) -> RGB:
@@ -24,7 +20,7 @@ def _check_rgb(v: RGB) -> RGB:
 # --- schema ----------------------------------------------------------------------------
 
 
-class TextureConfig(_Strict):
+class TextureConfig(Strict):
     """Ground appearance. ``grass``: a seeded, seamless grass tile repeated every
     ``tile_m`` times large-scale patches in the vertex colours; ``plain``: one colour."""
 
@@ -41,13 +37,13 @@ class TextureConfig(_Strict):
     _rgb = field_validator("color_rgb")(_check_rgb)
 
 
-class SunConfig(_Strict):
+class SunConfig(Strict):
     azimuth_deg: float = Field(135.0, description="direction towards the sun, clockwise from north")
     elevation_deg: float = Field(40.0, gt=0, le=90)
     ambient: float = Field(0.3, ge=0, le=1)
 
 
-class TerrainConfig(_Strict):
+class TerrainConfig(Strict):
     kind: Literal["flat", "procedural", "heightmap"] = "flat"
     size_m: tuple[float, float] = Field((800.0, 800.0), description="north, east extent of the grid")
     center_ne_m: tuple[float, float] = (0.0, 0.0)
@@ -82,7 +78,7 @@ class TerrainConfig(_Strict):
         return self
 
 
-class TargetConfig(_Strict):
+class TargetConfig(Strict):
     """The red cloth, lying on the terrain (it drapes over slopes)."""
 
     north_m: float = 0.0
@@ -121,7 +117,7 @@ _DEFAULT_COLOR: dict[str, RGB] = {
 }
 
 
-class ObjectConfig(_Strict):
+class ObjectConfig(Strict):
     """One distractor (box, cylinder, tarp) or occluder (tree, building).
 
     ``size_m`` is (length, width, height); a cylinder or tree uses length and
@@ -148,7 +144,7 @@ class ObjectConfig(_Strict):
         return v
 
 
-class ScatterConfig(_Strict):
+class ScatterConfig(Strict):
     """``count`` objects of one kind at seeded random places (uniform in a disc or the grid)."""
 
     kind: ObjectKind
@@ -168,7 +164,7 @@ class ScatterConfig(_Strict):
         return None if v is None else _check_rgb(v)
 
 
-class SceneConfig(_Strict):
+class SceneConfig(Strict):
     name: str = "unnamed"
     description: str = ""
     terrain: TerrainConfig = TerrainConfig()

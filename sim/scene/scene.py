@@ -25,8 +25,9 @@ import numpy as np
 from pydantic import ValidationError
 
 from sim.config.errors import UavlocInputError
+from sim.config.schema_base import format_validation
 from sim.config.paths import SCENE_DIR
-from sim.config.yaml_io import closest_key, deep_merge, read_yaml_mapping
+from sim.config.yaml_io import deep_merge, read_yaml_mapping
 from sim.scene.config import (
     _DEFAULT_COLOR,
     ObjectConfig,
@@ -59,20 +60,6 @@ def resolve_scene_path(path_or_name: Union[str, Path]) -> Path:
     raise UavlocInputError(f"scene {str(path_or_name)!r} not found: give a YAML path or one of {known}")
 
 
-def _format_validation(err: ValidationError, source: str) -> str:
-    lines = [f"{source}: invalid scene"]
-    for e in err.errors():
-        loc = ".".join(str(x) for x in e["loc"]) or "(top level)"
-        msg = e["msg"]
-        if e["type"] == "extra_forbidden":
-            close, keys = closest_key(SceneConfig, tuple(e["loc"]))
-            msg = "unknown key" + (f"; did you mean {close!r}?" if close else "")
-            if keys:
-                msg += f" (allowed here: {', '.join(keys)})"
-        lines.append(f"  {loc}: {msg}")
-    return "\n".join(lines)
-
-
 def load_scene(path_or_name: Union[str, Path], overrides: Optional[dict[str, Any]] = None) -> "Scene":
     """Read, merge ``overrides`` (nested dict, deep-merged over the file) and validate a scene."""
     path = resolve_scene_path(path_or_name)
@@ -83,7 +70,7 @@ def load_scene(path_or_name: Union[str, Path], overrides: Optional[dict[str, Any
         cfg = SceneConfig.model_validate(raw)
     except ValidationError as exc:
         src = f"{path}" + (" (with overrides)" if overrides else "")
-        raise UavlocInputError(_format_validation(exc, src)) from None
+        raise UavlocInputError(format_validation(src, exc, SceneConfig, "the scene")) from None
     return Scene(cfg, base_dir=path.parent, source=path)
 
 

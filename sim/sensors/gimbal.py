@@ -62,6 +62,22 @@ class Gimbal:
         # The initial command is what would hold the initial actual angle.
         self._commanded = np.clip(start - self._bias, self._lo, self._hi)
 
+    @classmethod
+    def from_spec(cls, spec, rng: np.random.Generator, initial_deg: tuple[float, float]) -> "Gimbal":
+        """From the scenario's ``gimbal`` section; the servo error source lives here: a constant
+        actual-minus-commanded bias per axis, drawn once per run with 1 sigma ``bias_sigma_deg``."""
+        bias = rng.normal(0.0, spec.bias_sigma_deg, 2)
+        return cls(
+            GimbalConfig(
+                rate_limit_dps=spec.rate_limit_dps,
+                time_constant_s=spec.time_constant_s,
+                az_limits_deg=spec.az_limits_deg,
+                el_limits_deg=spec.el_limits_deg,
+                bias_deg=(float(bias[0]), float(bias[1])),
+                initial_deg=initial_deg,
+            )
+        )
+
     @property
     def commanded_rad(self) -> np.ndarray:
         return self._commanded.copy()

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim.config.scenario import Telemetry as TelemetryConfig
+from sim.config.scenario import TelemetrySpec
 
 G_MPS2 = 9.80665
 
@@ -46,7 +46,7 @@ class TelemetryModel:
     ``omega_body_rps`` and optionally ``accel_body_mps2`` (specific force).
     """
 
-    def __init__(self, cfg: TelemetryConfig, rng: np.random.Generator):
+    def __init__(self, cfg: TelemetrySpec, rng: np.random.Generator):
         self.cfg = cfg
         self.rng = rng
         deg = math.pi / 180.0

@@ -21,10 +21,8 @@ Conventions
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
 from dataclasses import dataclass, field
 from enum import Enum
-from typing import Any
 
 import numpy as np
 
@@ -43,8 +41,8 @@ class TurbulenceType(str, Enum):
 class SteadyWind:
     """Steady wind: horizontal speed (m/s), direction it blows from (deg, clockwise from north), vertical (m/s, +down)."""
 
-    speed_mps: float = 0.0
-    from_deg: float = 0.0
+    speed_mps: float
+    from_deg: float
     down_mps: float = 0.0
 
     def __post_init__(self) -> None:
@@ -123,7 +121,7 @@ class Gust:
 class WindConfig:
     """Everything the FDM needs to know about the air: steady wind, turbulence, gusts."""
 
-    steady: SteadyWind = field(default_factory=SteadyWind)
+    steady: SteadyWind = field(default_factory=lambda: SteadyWind(0.0, 0.0))  # calm
     turbulence: Turbulence = field(default_factory=Turbulence)
     gusts: tuple[Gust, ...] = ()
 
@@ -142,19 +140,16 @@ class WindConfig:
         return n, e, d
 
     @classmethod
-    def from_mapping(cls, data: Mapping[str, Any], source: str = "wind") -> WindConfig:
-        """Build from a scenario mapping such as ``{"steady": {"speed_mps": 2.24, "from_deg": 270},
-        "turbulence": "moderate" | {"type": "milspec", "severity": 4, "windspeed_20ft_mps": 15.4},
-        "gusts": [{"start_s": 30, "duration_s": 4, "amplitude_ned_mps": [0, 3, 0]}]}``."""
-        known = {"steady", "turbulence", "gusts"}
-        unknown = set(data) - known
-        if unknown:
-            raise UavlocInputError(f"{source}: unknown key(s) {sorted(unknown)}; allowed: {sorted(known)}")
-        try:
-            steady = SteadyWind(**data.get("steady", {}))
-            turb_raw = data.get("turbulence", {})
-            turbulence = Turbulence.preset(turb_raw) if isinstance(turb_raw, str) else Turbulence(**turb_raw)
-            gusts = tuple(Gust(**g) for g in data.get("gusts", ()))
-        except TypeError as exc:
-            raise UavlocInputError(f"{source}: {exc}") from None
-        return cls(steady=steady, turbulence=turbulence, gusts=gusts)
+    def from_spec(cls, spec) -> WindConfig:
+        """From the scenario's ``wind`` section (:class:`sim.config.scenario.WindSpec`): the one place it
+        becomes runtime wind. Turbulence presets are MIL-F-8785C's; ``windspeed_20ft_mps`` overrides W20."""
+        turb = Turbulence()
+        if spec.turbulence.type != "none":
+            turb = Turbulence.preset(spec.turbulence.severity, spec.turbulence.type)
+            if spec.turbulence.windspeed_20ft_mps is not None:
+                turb = Turbulence(turb.type, turb.severity, spec.turbulence.windspeed_20ft_mps)
+        return cls(
+            steady=SteadyWind(speed_mps=spec.steady.speed_mps, from_deg=spec.steady.from_deg),
+            turbulence=turb,
+            gusts=tuple(Gust(g.start_s, g.duration_s, tuple(g.amplitude_ned_mps)) for g in spec.gusts),
+        )

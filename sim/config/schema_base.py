@@ -1,0 +1,34 @@
+"""The one base of every schema model, and the one formatter of pydantic errors.
+
+Scenario and scene files both report problems the same way: the file, the
+dotted key path, what is wrong, and the closest valid key for a typo.
+"""
+
+from __future__ import annotations
+
+from pydantic import BaseModel, ConfigDict, ValidationError
+
+from sim.config.yaml_io import closest_key
+
+
+class Strict(BaseModel):
+    """Frozen, and unknown keys are errors."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+def format_validation(source: str, exc: ValidationError, root: type[BaseModel], what: str = "the scenario") -> str:
+    """One line per problem: ``key 'a.b.c': message (got value)``, with a typo hint for unknown keys."""
+    lines = [f"{source}: {exc.error_count()} problem(s) in {what}:"]
+    for err in exc.errors():
+        where = ".".join(str(p) for p in err["loc"]) or "(top level)"
+        if err["type"] == "extra_forbidden":
+            close, valid = closest_key(root, tuple(err["loc"]))
+            hint = f"did you mean '{close}'?" if close else f"valid keys here: {', '.join(valid)}"
+            lines.append(f"  - key '{where}': unknown key; {hint}")
+        else:
+            got = err.get("input")
+            got_s = "" if isinstance(got, (dict, list)) else f" (got {got!r})"
+            msg = err["msg"].removeprefix("Value error, ")
+            lines.append(f"  - key '{where}': {msg}{got_s}")
+    return "\n".join(lines)

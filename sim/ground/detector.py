@@ -1,0 +1,48 @@
+"""The detector role: find the target's pixel in a frame, or say there is none.
+
+:class:`ColourDetector` segments the red cloth with OpenCV
+(:func:`localization.detection.detect_target`); :class:`PassThroughDetector`
+takes the analytic camera's pixel as it is (and is the template).
+"""
+
+from __future__ import annotations
+
+from typing import Optional, Protocol, runtime_checkable
+
+import numpy as np
+
+from localization.detection import DetectorConfig, detect_target
+from sim.sensors.base import Frame
+
+
+@runtime_checkable
+class Detector(Protocol):
+    """``detect(frame, prior_xy)`` -> (2,) pixel or None; ``prior_xy`` is the last detection (or None)."""
+
+    def detect(self, frame: Frame, prior_xy: Optional[np.ndarray]) -> Optional[np.ndarray]: ...
+
+
+class ColourDetector:
+    """HSV segmentation of the red cloth; blobs touching the border are dropped if ``reject_border``."""
+
+    def __init__(self, config: DetectorConfig, reject_border: bool):
+        self.config = config
+        self.reject_border = reject_border
+
+    @classmethod
+    def from_spec(cls, spec) -> "ColourDetector":
+        """From the scenario's ``detector`` section."""
+        return cls(DetectorConfig(min_area_px=spec.min_area_px, max_area_px=spec.max_area_px), spec.reject_border)
+
+    def detect(self, frame: Frame, prior_xy=None) -> Optional[np.ndarray]:
+        det = detect_target(frame.image, self.config, prior_xy=prior_xy)
+        if det is None or (det.touches_border and self.reject_border):
+            return None  # a cut-off blob's centroid is biased towards the image centre
+        return np.asarray(det.pixel_xy, float)
+
+
+class PassThroughDetector:
+    """The analytic camera already says where the target is (with its pixel noise)."""
+
+    def detect(self, frame: Frame, prior_xy=None) -> Optional[np.ndarray]:
+        return frame.pixel_xy

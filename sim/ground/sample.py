@@ -1,0 +1,58 @@
+"""One ``samples.csv`` row per detection: the :class:`Sample` dataclass defines the columns.
+
+The ground station fills it; :mod:`sim.output.run_folder` writes it. Fixed
+columns first (in field order), then ``<estimator>_north_m``, ``_east_m`` and
+``_err_m`` per estimator. Units are in the names; telemetry columns are what
+the ground station received, ``true_*`` the simulator's truth.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+ESTIMATOR_COLUMNS = ("north_m", "east_m", "err_m")
+
+
+@dataclass(frozen=True)
+class Sample:
+    t_s: float  # ground-station time the frame was processed
+    capture_t_s: float
+    telemetry_t_s: float
+    pixel_x: float
+    pixel_y: float
+    north_m: float  # reported UAV position / attitude / gimbal (telemetry)
+    east_m: float
+    altitude_m: float
+    roll_deg: float
+    pitch_deg: float
+    yaw_deg: float
+    gimbal_az_deg: float
+    gimbal_el_deg: float
+    true_north_m: float  # target truth
+    true_east_m: float
+    true_down_m: float
+    est_north_m: float  # this frame's raw geolocation (NaN if the ray missed the ground)
+    est_east_m: float
+    lambda_m: float
+    err_m: float
+    ray_status: int
+    used: bool
+    crosswind_rejected: bool
+    gimbal_settling: bool
+    estimates: dict = field(default_factory=dict)  # name -> (north_m, east_m, err_m)
+
+    def as_row(self) -> dict:
+        row = {f.name: getattr(self, f.name) for f in FIXED_FIELDS}
+        for name, (n, e, err) in self.estimates.items():
+            row[f"{name}_north_m"], row[f"{name}_east_m"], row[f"{name}_err_m"] = n, e, err
+        return row
+
+
+FIXED_FIELDS = tuple(f for f in dataclasses.fields(Sample) if f.name != "estimates")
+SAMPLE_COLUMNS = [f.name for f in FIXED_FIELDS]
+
+
+def columns(estimator_names) -> list[str]:
+    """Every samples.csv column, in order, for these estimators."""
+    return SAMPLE_COLUMNS + [f"{n}_{c}" for n in estimator_names for c in ESTIMATOR_COLUMNS]

@@ -1,0 +1,49 @@
+"""The rendered camera: pyrender's offscreen image of the scene from the true pose (EGL, CPU)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from localization.geometry import CameraIntrinsics, MountGeometry, R_cam_from_ned, camera_center_ned
+from sim.sensors.base import Frame
+
+EGL_HELP = (
+    "It needs Mesa's EGL: apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri libgl1 "
+    "(`make system` does it as root), or fly without images: uavloc run ... --no-render"
+)
+
+
+class RenderedCamera:
+    """Frames carry the (H, W, 3) uint8 image; the detector finds the target in it."""
+
+    def __init__(self, renderer, mount: MountGeometry, owns_renderer: bool = True):
+        self.renderer = renderer
+        self.mount = mount
+        self.owns_renderer = owns_renderer
+
+    @classmethod
+    def start(cls, scene, intrinsics: CameraIntrinsics, mount: MountGeometry, effects_spec,
+              rng: np.random.Generator) -> "RenderedCamera":
+        """Start the EGL renderer for ``scene``; ``effects_spec`` is the scenario's ``camera.effects``."""
+        from sim.sensors.camera import CameraRenderer, ImageEffects
+
+        e = effects_spec
+        seed_fx = int(rng.integers(0, 2**31 - 1))
+        try:
+            renderer = CameraRenderer(
+                scene, intrinsics, mount,
+                effects=ImageEffects(noise_sigma=e.noise_sigma, gain=e.gain, blur_sigma_px=e.blur_sigma_px, seed=seed_fx),
+            )  # fmt: skip
+        except Exception as exc:
+            raise RuntimeError(f"could not start the offscreen EGL renderer ({type(exc).__name__}: {exc}). {EGL_HELP}") from exc
+        return cls(renderer, mount)
+
+    def capture(self, t_s: float, state, gimbal_actual_rad) -> Frame:
+        centre = camera_center_ned(state.pos_ned_m, state.euler_rad, gimbal_actual_rad, self.mount)[0]
+        R = R_cam_from_ned(state.euler_rad, gimbal_actual_rad)[0].T
+        img = self.renderer.render(state.pos_ned_m, state.euler_rad, gimbal_actual_rad)
+        return Frame(t_s, img, None, centre, R)
+
+    def close(self) -> None:
+        if self.owns_renderer:
+            self.renderer.close()

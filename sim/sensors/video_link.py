@@ -1,0 +1,52 @@
+"""The video link: image latency and the pairing of each image with telemetry.
+
+Every error of timing lives here. A frame captured at ``capture_t_s`` reaches
+the ground station at ``capture_t_s + latency_s``. The thesis pairs each image
+with the newest telemetry record at arrival (so latency becomes a pose error);
+with ``compensate`` the record nearest the capture time is used instead
+(thesis ch. 6, future work).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+from sim.sensors.base import Frame
+
+
+class VideoLink:
+    """``telemetry(rec)`` as records arrive, ``send(frame)`` at capture, ``arrivals(t_s)`` each tick."""
+
+    def __init__(self, latency_s: float, compensate: bool, telemetry_rate_hz: float):
+        self.latency_s = float(latency_s)
+        self.compensate = bool(compensate)
+        self._frames: deque[Frame] = deque()
+        # enough history to reach back over the latency (plus margin)
+        self._history: deque = deque(maxlen=max(4, int(telemetry_rate_hz * (self.latency_s + 2.0))))
+        self._latest = None
+
+    @classmethod
+    def from_spec(cls, telemetry_spec) -> "VideoLink":
+        """From the scenario's ``telemetry`` section (``latency_s``, ``compensate_latency``, ``rate_hz``)."""
+        t = telemetry_spec
+        return cls(t.latency_s, t.compensate_latency, t.rate_hz)
+
+    def telemetry(self, record) -> None:
+        self._latest = record
+        self._history.append(record)
+
+    def send(self, frame: Frame) -> None:
+        self._frames.append(frame)
+
+    def _pair(self, frame: Frame):
+        if self.compensate and self._history:
+            return min(self._history, key=lambda r: abs(r.t_s - frame.capture_t_s))
+        return self._latest
+
+    def arrivals(self, t_s: float) -> list[tuple[Frame, object]]:
+        """Frames whose latency has elapsed by ``t_s``, in capture order, each with its telemetry."""
+        out = []
+        while self._frames and self._frames[0].capture_t_s + self.latency_s <= t_s + 1e-9:
+            frame = self._frames.popleft()
+            out.append((frame, self._pair(frame)))
+        return out
