@@ -234,6 +234,11 @@ class WindEstimator:
     def __len__(self) -> int:
         return len(self._buf)
 
+    @property
+    def fit_t_s(self) -> Optional[float]:
+        """Sample time (s) of the newest sample the current fit used (None before the first attempt)."""
+        return self._t_fit
+
     def add(self, t_s: float, ground_vel_ne_mps, airspeed_mps: float) -> None:
         """Append one sample: time (s, non-decreasing), ground velocity (2,) m/s, airspeed m/s."""
         t = float(t_s)

@@ -147,9 +147,11 @@ def test_streaming_estimator_waits_for_turning_then_matches_the_batch_fit():
     ready = next(i for i in range(t.size) if np.degrees(course_spread_rad(vg[: i + 1])) >= 90.0)
     assert ready <= first <= ready + 10
     final = est.estimate()
-    n = len(est)
-    assert n in (400, 401)  # the 40 s window at 10 Hz (whether 20.0 s stays is down to rounding)
-    batch = estimate_wind(vg[-n:], va[-n:])
+    assert len(est) in (400, 401)  # the 40 s window at 10 Hz (whether its oldest end stays is down to rounding)
+    # the cached fit is the batch fit over the window ending at its fit time
+    assert t[-1] - 1.0 < est.fit_t_s <= t[-1]
+    sel = (t <= est.fit_t_s) & (t >= est.fit_t_s - 40.0)
+    batch = estimate_wind(vg[sel], va[sel])
     np.testing.assert_allclose(final.wind_ne_mps, batch.wind_ne_mps, atol=1e-9)
     np.testing.assert_allclose(final.covariance, batch.covariance, rtol=1e-6)
     assert np.linalg.norm(final.wind_ne_mps - w) < 0.1
