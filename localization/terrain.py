@@ -275,13 +275,21 @@ class _Walker:
         self.ni, self.nj = grid.shape[0] - 1, grid.shape[1] - 1  # last vertex index
         self.hmin, self.hmax = float(self.H.min()), float(self.H.max())
 
+    def _height_at(self, fi: float, fj: float) -> float:
+        """Scalar HeightGrid._interp (same formulas; numpy call overhead dominates one point)."""
+        i, j = min(int(np.floor(fi)), self.ni - 1), min(int(np.floor(fj)), self.nj - 1)
+        u, v = fi - i, fj - j
+        H = self.H
+        ha, hb, hc, hd = H[i, j], H[i + 1, j], H[i, j + 1], H[i + 1, j + 1]
+        return float(ha + u * (hb - ha) + v * (hd - hb) if u >= v else ha + v * (hc - ha) + u * (hd - hc))
+
     def ray(self, o: np.ndarray, d: np.ndarray) -> tuple[float, int]:
         """(t, status) for one ray; ``d`` a unit vector, t the range in m."""
         fi0, fj0 = (o[0] - self.n0) / self.dn, (o[1] - self.e0) / self.de
         if not (0.0 <= fi0 <= self.ni and 0.0 <= fj0 <= self.nj):
             return np.nan, TerrainStatus.LEFT_MAP
         alt0, s = -o[2], -d[2]  # altitude and its rate per metre along the ray
-        if alt0 <= float(self.g._interp(np.array(fi0), np.array(fj0))):
+        if alt0 <= self._height_at(fi0, fj0):
             return np.nan, TerrainStatus.ORIGIN_BELOW
         gi, gj = d[0] / self.dn, d[1] / self.de  # fractional-index rates per metre
         # Range at which the horizontal projection leaves the grid (inf if vertical).
@@ -326,8 +334,10 @@ class _Walker:
         ts = np.sort(np.concatenate(cuts))
         ts = ts[(ts >= t_lo) & (ts <= t_hi)]
         mid = 0.5 * (ts[:-1] + ts[1:]) if ts.size > 1 else ts
-        i = np.clip(np.floor(fi0 + gi * mid).astype(np.int64), 0, self.ni - 1)
-        j = np.clip(np.floor(fj0 + gj * mid).astype(np.int64), 0, self.nj - 1)
+        # Rounding can put a midpoint a hair past the grid's edge: clamp to the edge cells
+        # (np.minimum/np.maximum, as np.clip's overhead shows at this size).
+        i = np.minimum(np.maximum(np.floor(fi0 + gi * mid), 0.0), self.ni - 1).astype(np.int64)
+        j = np.minimum(np.maximum(np.floor(fj0 + gj * mid), 0.0), self.nj - 1).astype(np.int64)
         H = self.H
         ha, hb, hc, hd = H[i, j], H[i + 1, j], H[i, j + 1], H[i + 1, j + 1]
         u0, v0 = fi0 - i, fj0 - j  # cell-local coordinates of the origin

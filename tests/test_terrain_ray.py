@@ -287,4 +287,4 @@ def test_cost_per_ray_on_a_300_grid():
     hit = intersect_ray(g, o, d)
     per_ray = (time.perf_counter() - t0) / m
     assert hit.valid.mean() > 0.8
-    assert per_ray < 2e-3  # measured ~0.2 ms on the shared 2-core box; generous for load
+    assert per_ray < 2e-3  # measured ~0.1 ms on the shared 2-core box; generous for load
