@@ -300,11 +300,21 @@ class KalmanFilter:
     A missed measurement (None) changes nothing, as the thesis's routine
     only runs when there is an image; ``estimate``/``covariance`` are None
     before the first measurement (x0, P0 are a prior, not an estimate).
+
+    ``gate_chi2`` (optional, default None = the thesis's filter, no gating):
+    once the filter has an estimate, a measurement whose innovation
+    nu = z - x has ``nu^T S^-1 nu > gate_chi2`` (S = P + Q + R, the
+    innovation covariance after the predict) is skipped (no predict, no update)
+    and counted in ``n_gated``; e.g. 13.8 is chi2(2) at 0.999. The first
+    measurement is never gated (the prior P0 is not a measured estimate).
     """
 
     name = "kalman"
 
-    def __init__(self, x0=(0.0, 0.0), p0=1200.0, q=0.01, r=100.0) -> None:
+    def __init__(self, x0=(0.0, 0.0), p0=1200.0, q=0.01, r=100.0, gate_chi2=None) -> None:
+        if gate_chi2 is not None and not (np.isfinite(gate_chi2) and gate_chi2 > 0):
+            raise ValueError(f"gate_chi2 must be None (no gating) or a positive chi-square bound, got {gate_chi2!r}")
+        self.gate_chi2 = None if gate_chi2 is None else float(gate_chi2)
         self.x0 = np.asarray(x0, dtype=float).reshape(-1)
         if self.x0.shape != (2,) or not np.isfinite(self.x0).all():
             raise ValueError(f"x0 must be a finite (2,) north/east point, got {x0!r}")
@@ -323,9 +333,21 @@ class KalmanFilter:
         kf.H = np.eye(2)  # the measurement Y (3.34) is the position itself
         self.kf = kf
         self.n = 0
+        self.n_gated = 0
+
+    def _gated(self, z: np.ndarray) -> bool:
+        """True if gating is on, there is an estimate, and z's innovation is beyond the gate."""
+        if self.gate_chi2 is None or self.n == 0:
+            return False
+        nu = z - self.kf.x  # innovation Y - x_old (H = I)
+        S = self.kf.P + self.Q + self.R  # S = (P_old + Q) + R, the (3.36) denominator
+        return float(nu @ np.linalg.solve(S, nu)) > self.gate_chi2  # nu^T S^-1 nu > gate
 
     def update(self, z, t_s: float | None = None) -> np.ndarray | None:
         z = _as_point(z)  # Y of (3.34): x_cc + lambda (xbar_obj - x_cc), same for y
+        if z is not None and self._gated(z):
+            self.n_gated += 1
+            return self.estimate
         if z is not None:
             self.kf.predict()  # (3.35) P = P_old + Q  (x = F x_old = x_old)
             self.kf.update(z)  # (3.36) K = P (P + R)^-1; (3.37) x = x_old + K (Y - x_old); (3.38) P = (I - K) P
