@@ -1,0 +1,145 @@
+"""Constant-velocity Kalman filter of a moving ground target (filterpy), with innovation gating.
+
+State x = [north, east, v_north, v_east] (m, m/s). Measurements are the (north, east) of the
+flat-ground points of *used* observations, z = H x + v, H = [I 0], R = r_m2 I (m^2; the thesis's
+R = 100 I by default). The target's acceleration is white noise of spectral density q^2
+(q = ``q_mps2`` in m/s^2 per sqrt(Hz)), discretised exactly for the actual dt between frames
+(Bar-Shalom et al. 2001, 6.2.2):
+
+    F(dt) = [[I, dt I], [0, I]],     Q(dt) = q^2 [[dt^3/3 I, dt^2/2 I], [dt^2/2 I, dt I]].
+
+Each used measurement: predict to its capture time, gate, update. After ``warmup`` accepted
+measurements, one whose innovation nu = z - H x has nu^T S^-1 nu > ``gate_chi2``
+(S = H P H^T + R) is skipped and counted in ``n_gated``; the state stays as it was (not even
+predicted: F and Q compose exactly, so a later predict reaches the same state).
+``estimate(t_s)`` / ``covariance(t_s)`` predict to ``t_s`` without changing the state.
+"""
+
+from __future__ import annotations
+
+from typing import Optional
+
+import numpy as np
+from filterpy.kalman import KalmanFilter as _FilterpyKalman
+
+from localization.estimators.base import Observation, register
+
+_H = np.hstack([np.eye(2), np.zeros((2, 2))])  # z = H x: the position
+
+
+def cv_F(dt: float) -> np.ndarray:
+    """(4, 4) constant-velocity transition over dt (s)."""
+    F = np.eye(4)
+    F[0, 2] = F[1, 3] = dt  # p' = p + dt v
+    return F
+
+
+def cv_Q(dt: float, q_mps2: float) -> np.ndarray:
+    """(4, 4) process noise of white acceleration (density q_mps2^2) over dt >= 0 (s)."""
+    q2 = q_mps2**2
+    Q = np.zeros((4, 4))
+    Q[0, 0] = Q[1, 1] = q2 * dt**3 / 3.0  # position: q^2 dt^3 / 3
+    Q[0, 2] = Q[2, 0] = Q[1, 3] = Q[3, 1] = q2 * dt**2 / 2.0  # cross: q^2 dt^2 / 2
+    Q[2, 2] = Q[3, 3] = q2 * dt  # velocity: q^2 dt
+    return Q
+
+
+@register("cv_kalman")
+class CVKalman:
+    """Constant-velocity target tracker; see the module docstring.
+
+    Params: ``r_m2`` (100.0) measurement variance per axis (m^2); ``q_mps2`` (0.2) white
+    acceleration density (m/s^2/sqrt(Hz)); ``v0_sigma_mps`` (5.0) prior velocity std at the
+    first measurement (the first position is the first measurement, variance r_m2);
+    ``gate_chi2`` (13.8 = chi2(2) at 0.999; None: no gating); ``warmup`` (5) accepted
+    measurements before gating starts.
+    """
+
+    def __init__(self, r_m2: float = 100.0, q_mps2: float = 0.2, v0_sigma_mps: float = 5.0,
+                 gate_chi2: Optional[float] = 13.8, warmup: int = 5) -> None:
+        for name, v in (("r_m2", r_m2), ("v0_sigma_mps", v0_sigma_mps)):
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be a positive number, got {v!r}")
+        if not (np.isfinite(q_mps2) and q_mps2 >= 0):
+            raise ValueError(f"q_mps2 must be >= 0 (m/s^2 per sqrt(Hz); 0 = exactly constant velocity), got {q_mps2!r}")
+        if gate_chi2 is not None and not (np.isfinite(gate_chi2) and gate_chi2 > 0):
+            raise ValueError(f"gate_chi2 must be None (no gating) or a positive chi-square bound, got {gate_chi2!r}")
+        if int(warmup) != warmup or warmup < 1:
+            raise ValueError(f"warmup must be a positive whole number of measurements, got {warmup!r}")
+        self.r_m2 = float(r_m2)
+        self.q_mps2 = float(q_mps2)
+        self.v0_sigma_mps = float(v0_sigma_mps)
+        self.gate_chi2 = None if gate_chi2 is None else float(gate_chi2)
+        self.warmup = int(warmup)
+        self.reset()
+
+    def reset(self) -> None:
+        kf = _FilterpyKalman(dim_x=4, dim_z=2)
+        kf.H = _H.copy()
+        kf.R = self.r_m2 * np.eye(2)  # R = r I
+        self.kf = kf
+        self.n = 0  # accepted measurements
+        self.n_gated = 0
+        self.n_out_of_order = 0  # used measurements older than the state (skipped)
+        self._t: Optional[float] = None  # time of the state
+        self._down_m = 0.0
+
+    def update(self, obs: Observation) -> None:
+        z3 = obs.ground_ned_m if obs.used else None
+        if z3 is None:
+            return  # no detection / not used: bookkeeping only
+        z = np.asarray(z3, float)[:2]
+        t = float(obs.t_s)
+        kf = self.kf
+        if self.n == 0:
+            kf.x = np.array([z[0], z[1], 0.0, 0.0])  # x0 = [z, 0]
+            kf.P = np.diag([self.r_m2, self.r_m2, self.v0_sigma_mps**2, self.v0_sigma_mps**2])
+            self._t, self._down_m, self.n = t, float(z3[2]), 1
+            return
+        dt = t - self._t
+        if dt < 0:
+            self.n_out_of_order += 1
+            return
+        F, Q = cv_F(dt), cv_Q(dt, self.q_mps2)
+        x_pred = F @ kf.x  # x- = F x
+        P_pred = F @ kf.P @ F.T + Q  # P- = F P F^T + Q
+        if self.gate_chi2 is not None and self.n >= self.warmup:
+            nu = z - _H @ x_pred  # innovation
+            S = _H @ P_pred @ _H.T + kf.R  # S = H P- H^T + R
+            if float(nu @ np.linalg.solve(S, nu)) > self.gate_chi2:  # nu^T S^-1 nu > gate
+                self.n_gated += 1
+                return
+        kf.F, kf.Q = F, Q
+        kf.predict()  # x = F x; P = F P F^T + Q
+        kf.update(z)  # K = P H^T S^-1; x = x + K nu; P = (I - K H) P (I - K H)^T + K R K^T
+        self._t, self._down_m = t, float(z3[2])
+        self.n += 1
+
+    def _predict(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        dt = float(t_s) - self._t
+        F = cv_F(dt)
+        x = F @ self.kf.x
+        P = F @ self.kf.P @ F.T + cv_Q(max(dt, 0.0), self.q_mps2)  # no process noise backwards
+        return x, P
+
+    def estimate(self, t_s: float) -> Optional[np.ndarray]:
+        """(3,) NED position predicted to t_s (down: that of the newest used ground point), or None."""
+        if self.n == 0:
+            return None
+        x, _ = self._predict(t_s)
+        return np.array([x[0], x[1], self._down_m])
+
+    def covariance(self, t_s: float) -> Optional[np.ndarray]:
+        """(2, 2) m^2 north/east covariance predicted to t_s, or None."""
+        if self.n == 0:
+            return None
+        return self._predict(t_s)[1][:2, :2].copy()
+
+    def state_covariance(self, t_s: float) -> Optional[np.ndarray]:
+        """(4, 4) covariance of [n, e, vn, ve] predicted to t_s, or None."""
+        return None if self.n == 0 else self._predict(t_s)[1]
+
+    @property
+    def velocity_ne_mps(self) -> Optional[np.ndarray]:
+        """(2,) estimated north/east velocity (m/s), or None before the first measurement."""
+        return None if self.n == 0 else np.array(self.kf.x[2:4], float)
