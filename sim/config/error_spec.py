@@ -1,0 +1,163 @@
+"""Pydantic schema of sensor error processes, the sensor suite and the onboard attitude estimator.
+
+Every default value, its source and a plausible range are in docs/sensors.md.
+Units are in the field names: an ``ErrorProcessSpec`` has no unit of its own;
+it takes the unit of the field holding it (``error_dps`` -> deg/s, the random
+walk then in deg/s per sqrt(s)). White sigmas are per sample at the sensor's
+``rate_hz`` (a datasheet noise density N in unit/sqrt(Hz) gives
+N * sqrt(noise bandwidth in Hz)).
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from sim.sensors.error_processes import gauss_markov_from_driving
+
+G_MPS2 = 9.80665
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class GaussMarkovSpec(_Strict):
+    """First-order Gauss-Markov process: stationary std ``sigma`` (0 = off) and time constant ``tau_s``."""
+
+    sigma: float = Field(0.0, ge=0, description="stationary 1-sigma, unit of the parent field")
+    tau_s: float = Field(1.0, gt=0, description="correlation time constant, s")
+
+
+class ErrorProcessSpec(_Strict):
+    """White + per-run bias + Gauss-Markov + random walk; every part defaults to 0 (off).
+
+    Beard & McLain's GPS recursion nu[n+1] = exp(-k Ts) nu[n] + eta is a
+    Gauss-Markov part with ``sigma, tau_s = gauss_markov_from_driving(sigma_eta, k, Ts)``.
+    """
+
+    white_sigma: float = Field(0.0, ge=0, description="1-sigma per sample")
+    bias_sigma: float = Field(0.0, ge=0, description="1-sigma of the constant drawn once per run")
+    gauss_markov: GaussMarkovSpec = GaussMarkovSpec()
+    random_walk_sigma_per_sqrt_s: float = Field(0.0, ge=0, description="std growth per sqrt(s)")
+
+
+def _gm(sigma: float, tau_s: float) -> GaussMarkovSpec:
+    return GaussMarkovSpec(sigma=sigma, tau_s=tau_s)
+
+
+# Beard & McLain (2012) sec. 7.5: k = 1/1100 s^-1, Ts = 1 s, eta 0.21 m (N, E), 0.40 m (D).
+_GPS_H_SIGMA_M, _GPS_TAU_S = gauss_markov_from_driving(0.21, 1.0 / 1100.0, 1.0)
+_GPS_V_SIGMA_M, _ = gauss_markov_from_driving(0.40, 1.0 / 1100.0, 1.0)
+
+
+class GyroSpec(_Strict):
+    """3-axis rate gyros (ADXRS150/300 class); errors in deg/s per axis."""
+
+    rate_hz: float = Field(100.0, gt=0, le=2000)
+    error_dps: ErrorProcessSpec = ErrorProcessSpec(
+        white_sigma=0.5, bias_sigma=0.1, gauss_markov=_gm(0.05, 300.0)
+    )
+
+
+class AccelSpec(_Strict):
+    """3-axis accelerometers (ADXL202 class) reading specific force; errors in m/s^2 per axis."""
+
+    rate_hz: float = Field(100.0, gt=0, le=2000)
+    error_mps2: ErrorProcessSpec = ErrorProcessSpec(
+        white_sigma=0.0025 * G_MPS2, bias_sigma=0.01 * G_MPS2, gauss_markov=_gm(0.005 * G_MPS2, 600.0)
+    )
+
+
+class GpsSpec(_Strict):
+    """GPS receiver (u-blox / Furuno class, 1 Hz): position error per axis, velocity noise; course from velocity."""
+
+    rate_hz: float = Field(1.0, gt=0, le=20)
+    horizontal_error_m: ErrorProcessSpec = ErrorProcessSpec(gauss_markov=_gm(_GPS_H_SIGMA_M, _GPS_TAU_S))
+    vertical_error_m: ErrorProcessSpec = ErrorProcessSpec(gauss_markov=_gm(_GPS_V_SIGMA_M, _GPS_TAU_S))
+    velocity_error_mps: ErrorProcessSpec = ErrorProcessSpec(white_sigma=0.05)
+
+
+class PitotSpec(_Strict):
+    """Differential-pressure airspeed (MPXV5004DP class): error in Pa of dynamic pressure.
+
+    Reading: Va_meas = sqrt(max(0, Va^2 + 2 e / rho)) with ``air_density_kgpm3`` rho.
+    """
+
+    rate_hz: float = Field(20.0, gt=0, le=1000)
+    error_pa: ErrorProcessSpec = ErrorProcessSpec(white_sigma=2.0, bias_sigma=5.0, gauss_markov=_gm(3.0, 600.0))
+    air_density_kgpm3: float = Field(1.07, gt=0, le=1.5, description="ISA at 1387 m (BYU field)")
+
+
+class BaroSpec(_Strict):
+    """Absolute-pressure altimeter (MPX4115A class) zeroed at home: error in m of altitude."""
+
+    rate_hz: float = Field(20.0, gt=0, le=1000)
+    error_m: ErrorProcessSpec = ErrorProcessSpec(white_sigma=1.0, bias_sigma=2.0, gauss_markov=_gm(3.0, 600.0))
+
+
+class MagnetometerSpec(_Strict):
+    """Optional 3-axis magnetometer (Honeywell HMC100x/HMC2003 class): earth field + error in microtesla.
+
+    Earth field in NED: F [cos I cos D, cos I sin D, sin I] (D declination east of
+    north, I inclination, down positive); defaults: Provo, UT, about 2005 (WMM2005).
+    """
+
+    enabled: bool = False
+    rate_hz: float = Field(50.0, gt=0, le=1000)
+    declination_deg: float = Field(12.0, ge=-180, le=180)
+    inclination_deg: float = Field(65.8, ge=-90, le=90)
+    field_ut: float = Field(52.0, gt=0, le=70)
+    error_ut: ErrorProcessSpec = ErrorProcessSpec(white_sigma=0.1, bias_sigma=0.4)
+
+
+class SensorSuiteSpec(_Strict):
+    """Every onboard sensor; each samples the true state at its own rate."""
+
+    gyro: GyroSpec = GyroSpec()
+    accel: AccelSpec = AccelSpec()
+    gps: GpsSpec = GpsSpec()
+    pitot: PitotSpec = PitotSpec()
+    baro: BaroSpec = BaroSpec()
+    magnetometer: MagnetometerSpec = MagnetometerSpec()
+
+
+class AttitudeEstimatorSpec(_Strict):
+    """Onboard roll/pitch/heading estimator (Beard & McLain ch. 8).
+
+    ``method`` "ekf": continuous-discrete EKF on (phi, theta), gyro propagation,
+    accelerometer update with model (8.23); process noise ``process_noise_deg_per_sqrt_s``
+    (continuous, per axis), measurement noise ``accel_noise_mps2`` (per axis;
+    larger than the sensor noise to cover unmodelled accelerations).
+    ``method`` "complementary": first-order blend of gyro propagation and the
+    accelerometer's gravity angles with time constant ``complementary_time_constant_s``.
+    ``centripetal_compensation``: model the accelerometer as gravity plus
+    Va x omega (eq. 8.23) instead of gravity only.
+    Heading: propagated with the gyros, corrected by each heading measurement
+    with ``heading_gain`` (1 = take the measurement); from the magnetometer
+    when one is enabled, else the GPS course when ground speed >= ``min_ground_speed_mps``.
+    """
+
+    method: Literal["ekf", "complementary"] = "ekf"
+    centripetal_compensation: bool = True
+    process_noise_deg_per_sqrt_s: float = Field(0.2, gt=0)
+    accel_noise_mps2: float = Field(0.5, gt=0)
+    complementary_time_constant_s: float = Field(2.0, gt=0)
+    heading_gain: float = Field(1.0, gt=0, le=1)
+    min_ground_speed_mps: float = Field(3.0, ge=0)
+    initial_std_deg: float = Field(10.0, gt=0, description="EKF initial 1-sigma of roll and pitch")
+
+
+__all__ = [
+    "GaussMarkovSpec",
+    "ErrorProcessSpec",
+    "GyroSpec",
+    "AccelSpec",
+    "GpsSpec",
+    "PitotSpec",
+    "BaroSpec",
+    "MagnetometerSpec",
+    "SensorSuiteSpec",
+    "AttitudeEstimatorSpec",
+]

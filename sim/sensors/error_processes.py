@@ -1,0 +1,153 @@
+"""Stochastic error processes for simulated sensors.
+
+An error source is any sum of four independent parts, each ``(dim,)`` and
+independent per axis:
+
+- white noise, drawn afresh at every call (``white_sigma``, 1 sigma per sample);
+- a constant bias, drawn once per run (``bias_sigma``);
+- a first-order Gauss-Markov (GM) process with stationary std ``gm_sigma`` and
+  time constant ``gm_tau_s``, discretised exactly for any step dt::
+
+      x[k+1] = exp(-dt/tau) x[k] + sqrt(1 - exp(-2 dt/tau)) sigma w[k],   w ~ N(0, 1)
+
+  and initialised from its stationary distribution N(0, sigma^2), so its
+  autocovariance is sigma^2 exp(-|lag|/tau) from the first sample on;
+- a random walk started at 0 at the first sample, growing as
+  ``rw_sigma_per_sqrt_s * sqrt(dt) * w`` per step (variance sigma^2 (t - t0)).
+
+Beard & McLain's GPS model ("Small Unmanned Aircraft", 2012, sec. 7.5),
+``nu[n+1] = exp(-k Ts) nu[n] + eta[n]`` with eta ~ N(0, sigma_eta^2), is the
+GM process above with ``tau = 1/k`` and stationary std
+``sigma_eta / sqrt(1 - exp(-2 k Ts))``: see :func:`gauss_markov_from_driving`.
+Sampled at Ts it reproduces their recursion exactly; sampled at any other
+rate it is the same continuous-time process.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["ErrorProcess", "gauss_markov_from_driving", "gauss_markov_driving_sigma"]
+
+
+def gauss_markov_from_driving(driving_sigma: float, k_per_s: float, ts_s: float) -> tuple[float, float]:
+    """Stationary std and time constant of ``nu[n+1] = exp(-k Ts) nu[n] + eta``, eta ~ N(0, driving_sigma^2).
+
+    Returns ``(sigma_stationary, tau_s)`` with ``tau_s = 1/k`` and
+    ``sigma_stationary = driving_sigma / sqrt(1 - exp(-2 k Ts))`` (the fixed
+    point of var = exp(-2kTs) var + driving_sigma^2). Beard & McLain's GPS
+    (k = 1/1100 s^-1, Ts = 1 s, driving sigma 0.21 m north/east, 0.40 m down)
+    gives (4.93 m, 1100 s) and (9.38 m, 1100 s).
+    """
+    if not (driving_sigma >= 0.0 and math.isfinite(driving_sigma)):
+        raise ValueError(f"driving_sigma must be a finite number >= 0, got {driving_sigma}")
+    if not (k_per_s > 0.0 and ts_s > 0.0 and math.isfinite(k_per_s) and math.isfinite(ts_s)):
+        raise ValueError(f"k_per_s and ts_s must be finite and > 0, got k_per_s={k_per_s}, ts_s={ts_s}")
+    return driving_sigma / math.sqrt(-math.expm1(-2.0 * k_per_s * ts_s)), 1.0 / k_per_s
+
+
+def gauss_markov_driving_sigma(sigma_stationary: float, tau_s: float, ts_s: float) -> float:
+    """Inverse of :func:`gauss_markov_from_driving`: the per-step driving std at step ts_s."""
+    return sigma_stationary * math.sqrt(-math.expm1(-2.0 * ts_s / tau_s))
+
+
+def _check_sigma(name: str, value: float) -> float:
+    v = float(value)
+    if not (v >= 0.0 and math.isfinite(v)):
+        raise ValueError(f"{name} must be a finite number >= 0 (0 turns that part off), got {value}")
+    return v
+
+
+class ErrorProcess:
+    """White + bias + Gauss-Markov + random-walk error of dimension ``dim``, per axis independent.
+
+    Parameters (all 1 sigma, in the unit of the quantity the error adds to):
+    ``white_sigma`` per sample; ``bias_sigma`` of the per-run constant;
+    ``gm_sigma`` the GM process's stationary std, ``gm_tau_s`` its time
+    constant (s, > 0; ignored when gm_sigma is 0); ``rw_sigma_per_sqrt_s`` the
+    random walk's std growth (unit / sqrt(s)). ``rng`` supplies every draw.
+
+    The bias and the GM initial state are drawn at construction; each
+    :meth:`sample` draws 3*dim standard normals whatever parts are on, so
+    switching a part on or off never shifts the rest of the run's random stream.
+    """
+
+    def __init__(
+        self,
+        dim: int,
+        *,
+        white_sigma: float = 0.0,
+        bias_sigma: float = 0.0,
+        gm_sigma: float = 0.0,
+        gm_tau_s: float = 1.0,
+        rw_sigma_per_sqrt_s: float = 0.0,
+        rng: np.random.Generator,
+    ):
+        if int(dim) != dim or dim < 1:
+            raise ValueError(f"dim must be a positive integer, got {dim}")
+        if not isinstance(rng, np.random.Generator):
+            raise ValueError("rng must be a numpy.random.Generator (e.g. numpy.random.default_rng(seed))")
+        self.dim = int(dim)
+        self.white_sigma = _check_sigma("white_sigma", white_sigma)
+        self.bias_sigma = _check_sigma("bias_sigma", bias_sigma)
+        self.gm_sigma = _check_sigma("gm_sigma", gm_sigma)
+        self.rw_sigma_per_sqrt_s = _check_sigma("rw_sigma_per_sqrt_s", rw_sigma_per_sqrt_s)
+        if not (float(gm_tau_s) > 0.0 and math.isfinite(gm_tau_s)):
+            raise ValueError(f"gm_tau_s must be a finite time constant > 0 s, got {gm_tau_s}")
+        self.gm_tau_s = float(gm_tau_s)
+        self._rng = rng
+        z = rng.standard_normal((2, self.dim))
+        self.bias = self.bias_sigma * z[0]  # (dim,) constant for the run
+        self._gm = self.gm_sigma * z[1]  # (dim,) stationary initial state, N(0, sigma^2)
+        self._rw = np.zeros(self.dim)
+        self._t_prev_s: float | None = None
+
+    @classmethod
+    def from_spec(cls, spec, dim: int, rng: np.random.Generator, scale: float = 1.0) -> "ErrorProcess":
+        """Build from a :class:`sim.config.error_spec.ErrorProcessSpec`; every sigma is multiplied by ``scale``
+        (e.g. ``math.radians(1.0)`` for a spec written in degrees); tau is not scaled."""
+        scale = float(scale)
+        if not (scale >= 0.0 and math.isfinite(scale)):
+            raise ValueError(f"scale must be finite and >= 0, got {scale}")
+        return cls(
+            dim,
+            white_sigma=spec.white_sigma * scale,
+            bias_sigma=spec.bias_sigma * scale,
+            gm_sigma=spec.gauss_markov.sigma * scale,
+            gm_tau_s=spec.gauss_markov.tau_s,
+            rw_sigma_per_sqrt_s=spec.random_walk_sigma_per_sqrt_s * scale,
+            rng=rng,
+        )
+
+    @property
+    def is_zero(self) -> bool:
+        """True when every part is off (the process always returns zeros)."""
+        return self.white_sigma == self.bias_sigma == self.gm_sigma == self.rw_sigma_per_sqrt_s == 0.0
+
+    @property
+    def slow_error(self) -> np.ndarray:
+        """(dim,) bias + GM + random walk at the last sample (the error without its white part)."""
+        return self.bias + self._gm + self._rw
+
+    def sample(self, t_s: float) -> np.ndarray:
+        """(dim,) error at time ``t_s`` (s). Times must not decrease; dt is taken from the previous call,
+        so irregular sampling is exact. A repeated time keeps the slow parts and redraws the white part."""
+        t = float(t_s)
+        if not math.isfinite(t):
+            raise ValueError(f"t_s must be finite, got {t_s}")
+        z = self._rng.standard_normal((3, self.dim))
+        if self._t_prev_s is not None:
+            dt = t - self._t_prev_s
+            if dt < 0.0:
+                raise ValueError(
+                    f"sample times must not decrease: got t_s={t} after {self._t_prev_s}; "
+                    "use one ErrorProcess per time stream"
+                )
+            if dt > 0.0:
+                phi = math.exp(-dt / self.gm_tau_s)  # exp(-dt/tau)
+                self._gm = phi * self._gm + math.sqrt(-math.expm1(-2.0 * dt / self.gm_tau_s)) * self.gm_sigma * z[1]
+                self._rw = self._rw + self.rw_sigma_per_sqrt_s * math.sqrt(dt) * z[2]  # var grows sigma^2 dt
+        self._t_prev_s = t
+        return self.bias + self._gm + self._rw + self.white_sigma * z[0]
