@@ -27,7 +27,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-__all__ = ["opencv_K", "distort_pixels", "undistort_pixels", "distortion_maps", "distort_image", "DistortionMaps"]
+__all__ = ["DistortionMaps", "distort_image", "distort_pixels", "distortion_maps", "opencv_K", "undistort_pixels"]
 
 UNDISTORT_TOL_PX = 0.05
 _CRITERIA = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-9)

@@ -7,7 +7,12 @@ import pytest
 from scipy.linalg import solve_discrete_are
 from scipy.optimize import fsolve
 
-from sim.config.error_spec import AttitudeEstimatorSpec, ErrorProcessSpec, MagnetometerSpec, SensorSuiteSpec
+from sim.config.error_spec import (
+    AttitudeEstimatorSpec,
+    ErrorProcessSpec,
+    MagnetometerSpec,
+    SensorSuiteSpec,
+)
 from sim.sensors.attitude_estimator import AttitudeEstimator
 from sim.sensors.sensor_suite import GpsReading, ImuReading, SensorSuite
 from sim.vehicle.fdm import AircraftState
@@ -26,7 +31,7 @@ def turn_imu(phi_rad, va=VA, theta_rad=0.0):
 
 
 def run(est, omega, f, t_end_s=40.0, va=VA, t0=0.0):
-    n = int(round(t_end_s / DT))
+    n = round(t_end_s / DT)
     for k in range(n):
         est.update_imu(ImuReading(t0 + k * DT, omega, f), va)
     return est.attitude_rad

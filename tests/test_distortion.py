@@ -4,7 +4,13 @@ import cv2
 import numpy as np
 import pytest
 
-from localization.distortion import distort_image, distort_pixels, distortion_maps, opencv_K, undistort_pixels
+from localization.distortion import (
+    distort_image,
+    distort_pixels,
+    distortion_maps,
+    opencv_K,
+    undistort_pixels,
+)
 from localization.geometry import CameraIntrinsics
 
 CAM = CameraIntrinsics()

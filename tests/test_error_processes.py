@@ -7,7 +7,11 @@ import pytest
 from pydantic import ValidationError
 
 from sim.config.error_spec import ErrorProcessSpec, GaussMarkovSpec, GpsSpec
-from sim.sensors.error_processes import ErrorProcess, gauss_markov_driving_sigma, gauss_markov_from_driving
+from sim.sensors.error_processes import (
+    ErrorProcess,
+    gauss_markov_driving_sigma,
+    gauss_markov_from_driving,
+)
 
 
 def _series(proc: ErrorProcess, times) -> np.ndarray:

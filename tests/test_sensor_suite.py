@@ -6,7 +6,12 @@ import numpy as np
 import pytest
 
 from localization.geometry import R_body_from_vehicle
-from sim.config.error_spec import ErrorProcessSpec, GpsSpec, MagnetometerSpec, SensorSuiteSpec
+from sim.config.error_spec import (
+    ErrorProcessSpec,
+    GpsSpec,
+    MagnetometerSpec,
+    SensorSuiteSpec,
+)
 from sim.sensors.sensor_suite import SensorSuite, earth_field_ned_ut
 from sim.vehicle.fdm import AircraftState
 

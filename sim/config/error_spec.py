@@ -150,14 +150,14 @@ class AttitudeEstimatorSpec(_Strict):
 
 
 __all__ = [
-    "GaussMarkovSpec",
-    "ErrorProcessSpec",
-    "GyroSpec",
     "AccelSpec",
-    "GpsSpec",
-    "PitotSpec",
-    "BaroSpec",
-    "MagnetometerSpec",
-    "SensorSuiteSpec",
     "AttitudeEstimatorSpec",
+    "BaroSpec",
+    "ErrorProcessSpec",
+    "GaussMarkovSpec",
+    "GpsSpec",
+    "GyroSpec",
+    "MagnetometerSpec",
+    "PitotSpec",
+    "SensorSuiteSpec",
 ]

@@ -56,7 +56,7 @@ from sim.sensors.sensor_suite import GpsReading, ImuReading, MagReading, SensorF
 G_MPS2 = 9.80665
 DEG = math.pi / 180.0
 
-__all__ = ["AttitudeEstimator", "euler_rates", "accel_model", "accel_model_jacobian", "euler_rates_jacobian"]
+__all__ = ["AttitudeEstimator", "accel_model", "accel_model_jacobian", "euler_rates", "euler_rates_jacobian"]
 
 
 def _wrap_pi(a: float) -> float:
@@ -234,7 +234,7 @@ class AttitudeEstimator:
                 return False
             meas = self.mag_heading_rad(reading)
         else:
-            raise ValueError(f"update_heading takes a GpsReading or a MagReading, got {type(reading).__name__}")
+            raise ValueError(f"update_heading takes a GpsReading or a MagReading, got {type(reading).__name__}")  # noqa: TRY004 (project rule: bad input is a ValueError)
         if not self.heading_valid:
             self._psi, self.heading_valid = meas, True
         else:

@@ -29,7 +29,7 @@ import math
 
 import numpy as np
 
-__all__ = ["ErrorProcess", "gauss_markov_from_driving", "gauss_markov_driving_sigma"]
+__all__ = ["ErrorProcess", "gauss_markov_driving_sigma", "gauss_markov_from_driving"]
 
 
 def gauss_markov_from_driving(driving_sigma: float, k_per_s: float, ts_s: float) -> tuple[float, float]:
@@ -88,7 +88,7 @@ class ErrorProcess:
         if int(dim) != dim or dim < 1:
             raise ValueError(f"dim must be a positive integer, got {dim}")
         if not isinstance(rng, np.random.Generator):
-            raise ValueError("rng must be a numpy.random.Generator (e.g. numpy.random.default_rng(seed))")
+            raise ValueError("rng must be a numpy.random.Generator (e.g. numpy.random.default_rng(seed))")  # noqa: TRY004 (project rule: bad input is a ValueError)
         self.dim = int(dim)
         self.white_sigma = _check_sigma("white_sigma", white_sigma)
         self.bias_sigma = _check_sigma("bias_sigma", bias_sigma)
@@ -105,7 +105,7 @@ class ErrorProcess:
         self._t_prev_s: float | None = None
 
     @classmethod
-    def from_spec(cls, spec, dim: int, rng: np.random.Generator, scale: float = 1.0) -> "ErrorProcess":
+    def from_spec(cls, spec, dim: int, rng: np.random.Generator, scale: float = 1.0) -> ErrorProcess:
         """Build from a :class:`sim.config.error_spec.ErrorProcessSpec`; every sigma is multiplied by ``scale``
         (e.g. ``math.radians(1.0)`` for a spec written in degrees); tau is not scaled."""
         scale = float(scale)

@@ -38,9 +38,9 @@ DEG = math.pi / 180.0
 _EPS_S = 1e-9
 
 __all__ = [
-    "ImuReading",
-    "GpsReading",
     "AirData",
+    "GpsReading",
+    "ImuReading",
     "MagReading",
     "SensorFrame",
     "SensorSuite",
@@ -141,7 +141,7 @@ class SensorSuite:
 
     def __init__(self, spec: SensorSuiteSpec, rng: np.random.Generator):
         if not isinstance(rng, np.random.Generator):
-            raise ValueError("rng must be a numpy.random.Generator (numpy.random.default_rng(seed))")
+            raise ValueError("rng must be a numpy.random.Generator (numpy.random.default_rng(seed))")  # noqa: TRY004 (project rule: bad input is a ValueError)
         self.spec = spec
         self._gyro_err = ErrorProcess.from_spec(spec.gyro.error_dps, 3, rng, scale=DEG)
         self._accel_err = ErrorProcess.from_spec(spec.accel.error_mps2, 3, rng)
