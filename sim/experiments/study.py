@@ -7,19 +7,29 @@ Monte Carlo 95 % radius of :mod:`localization.sensitivity` evaluated at the
 flown geometry (median gimbal and attitude of the pooled samples) with the
 scenario's own error budget (U = 2 sigma). Filtered final errors are set
 beside Table 5.1. Nothing here is tuned to match the thesis.
+
+Reliability: every finished run is kept. With ``runs_path`` each run's row is
+appended to a JSON-lines file (flush + fsync) as it finishes; on Ctrl-C the
+study stops, and returns what it has with ``interrupted=True`` (or re-raises
+KeyboardInterrupt if no run finished). Runs that failed (``termination:
+error: ...``) are counted in ``failed`` and left out of the statistics.
+:func:`study_payload` is the JSON form with every NaN as null.
 """
 
 from __future__ import annotations
 
+import json
 import math
-from dataclasses import dataclass
-from typing import Callable, Optional
+import os
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Optional
 
 import numpy as np
 
 from localization.sensitivity import Nominal, Uncertainty, monte_carlo
-from sim.config.scenario import Scenario, load_scenario
-from sim.experiments.sweep import map_unordered
+from sim.config.scenario import Scenario
+from sim.experiments.sweep import _json_safe, map_unordered, scenario_document, scenario_from_document
 
 # Thesis Table 5.1: converged error (m) without / with wind correction.
 THESIS_TABLE_5_1 = {
@@ -55,21 +65,40 @@ def uncertainty_of(scn: Scenario) -> Uncertainty:
     )  # fmt: skip
 
 
-def _run(scenario: str, overrides: tuple[str, ...], render: bool) -> dict:
+def _estimators(metrics: dict) -> dict:
+    return metrics.get("estimators", metrics.get("filters")) or {}
+
+
+def _run(scenario_doc: dict, overrides: tuple[str, ...], render: bool) -> dict:
+    """One study flight of the scenario document (a dict, also on Dask workers)."""
     from sim.loop import run_scenario
     from sim.output.run_folder import compute_metrics, samples_frame
 
-    scn = load_scenario(scenario, list(overrides))
+    scn = scenario_from_document(scenario_doc, overrides)
     res = run_scenario(scn, render=render)
     df = samples_frame(res)
-    used = df[df["used"].astype(bool)]
+    metrics = compute_metrics(res)
+    if len(df) and "used" in df:
+        used = df[df["used"].astype(bool)]
+        err = used["err_m"].dropna().to_numpy()
+        geom = used[["gimbal_az_deg", "gimbal_el_deg", "roll_deg", "pitch_deg"]].to_numpy()
+    else:
+        err, geom = np.empty(0), np.empty((0, 4))
     return {
         "seed": scn.seed,
         "reject": scn.mission.reject_crosswind_deg,
-        "metrics": compute_metrics(res),
-        "err_m": used["err_m"].dropna().to_numpy(),
-        "geometry": used[["gimbal_az_deg", "gimbal_el_deg", "roll_deg", "pitch_deg"]].to_numpy(),
+        "metrics": metrics,
+        "err_m": err,
+        "geometry": geom,
+        "failed": str(metrics.get("termination", "")).startswith("error"),
     }
+
+
+def _run_row(r: dict) -> dict:
+    m = r["metrics"]
+    return {"seed": r["seed"], "reject_crosswind_deg": r["reject"], "termination": m.get("termination"),
+            "raw_p95_error_m": (m.get("raw") or {}).get("p95_error_m"),
+            **{f"{n}_final_error_m": f["final_error_m"] for n, f in _estimators(m).items()}}
 
 
 @dataclass(frozen=True)
@@ -81,10 +110,33 @@ class StudyResult:
     mc_nominal: Nominal
     filters: dict  # name -> {"without": (mean, std), "with": (mean, std), "thesis": (without, with)}
     runs: list  # per-run metrics rows
+    interrupted: bool = False  # Ctrl-C: the figures are over the runs that finished
+    failed: list = field(default_factory=list)  # rows of runs that ended in an error (left out of the figures)
 
     @property
     def p95_over_r95(self) -> float:
-        return self.raw_p95_m["without"] / self.mc_r95_m
+        return self.raw_p95_m["without"] / self.mc_r95_m if self.mc_r95_m > 0 else math.nan
+
+
+def study_payload(res: StudyResult) -> dict:
+    """The JSON form of a study (``uavloc study --json`` / study.json): every NaN and inf as null."""
+    return _json_safe({
+        "seeds": res.seeds,
+        "reject_crosswind_deg": res.reject_crosswind_deg,
+        "raw_p95_m": res.raw_p95_m,
+        "mc_r95_m": res.mc_r95_m,
+        "p95_over_r95": res.p95_over_r95,
+        "mc_nominal": asdict(res.mc_nominal),
+        "filters": res.filters,
+        "runs_finished": len(res.runs),
+        "runs_failed": len(res.failed),
+        "interrupted": res.interrupted,
+    })
+
+
+def dumps_study(res: StudyResult) -> str:
+    """``study_payload`` as strict JSON text (``allow_nan=False``: a NaN would be a bug, not a figure)."""
+    return json.dumps(study_payload(res), indent=2, allow_nan=False) + "\n"
 
 
 def thesis_study(
@@ -98,23 +150,59 @@ def thesis_study(
     scheduler: Optional[str] = None,
     on_run: Callable[[dict], None] | None = None,
     mc_samples: int = 100_000,
+    runs_path: Optional[Path] = None,
 ) -> StudyResult:
-    base = load_scenario(scenario)
+    """Run the study; ``runs_path``: append each finished run's row there (JSON lines, fsync'd)."""
+    doc, source = scenario_document(scenario)
+    base = scenario_from_document(doc, (), str(source))
     extra = (f"duration_s={duration_s}",) if duration_s else ()
     jobs = []
     for seed in range(seeds):
         for reject in (None, reject_crosswind_deg):
             ov = extra + (f"seed={seed}", f"mission.reject_crosswind_deg={'null' if reject is None else reject}")
-            jobs.append((scenario, ov, render))
-    out = []
-    for r in map_unordered(_run, jobs, workers=workers, scheduler=scheduler):
-        out.append(r)
-        if on_run is not None:
-            on_run(r)
+            scenario_from_document(doc, ov, str(source))  # every job valid before the first flight
+            jobs.append((doc, ov, render))
+    out, failed = [], []
+    interrupted = False
+    log = None
+    if runs_path is not None:
+        Path(runs_path).parent.mkdir(parents=True, exist_ok=True)
+        log = open(runs_path, "a", encoding="utf-8")
+    try:
+        for i, r in map_unordered(_run, jobs, workers=workers, scheduler=scheduler):
+            if isinstance(r, BaseException):
+                ov = jobs[i][1]
+                failed.append({"job": list(ov), "termination": f"error: {type(r).__name__}: {r}"})
+                continue
+            (failed if r["failed"] else out).append(_run_row(r) if r["failed"] else r)
+            if log is not None:
+                log.write(json.dumps(_json_safe(_run_row(r)), allow_nan=False) + "\n")
+                log.flush()
+                os.fsync(log.fileno())
+            if on_run is not None:
+                on_run(r)
+    except KeyboardInterrupt:
+        if not out:
+            raise
+        interrupted = True
+    finally:
+        if log is not None:
+            log.close()
+    return _summarise(base, out, failed, seeds, reject_crosswind_deg, mc_samples, interrupted)
+
+
+def _summarise(base: Scenario, out: list, failed: list, seeds: int, reject_crosswind_deg: float,
+               mc_samples: int, interrupted: bool) -> StudyResult:
     without = [r for r in out if r["reject"] is None]
     with_ = [r for r in out if r["reject"] is not None]
-    pooled = {k: np.concatenate([r["err_m"] for r in rs]) for k, rs in (("without", without), ("with", with_))}
-    geom = np.median(np.concatenate([r["geometry"] for r in without]), axis=0)
+    pooled = {k: np.concatenate([r["err_m"] for r in rs] or [np.empty(0)])
+              for k, rs in (("without", without), ("with", with_))}
+    flown = np.concatenate([r["geometry"] for r in without] or [np.empty((0, 4))])
+    if not len(flown):
+        flown = np.concatenate([r["geometry"] for r in out] or [np.empty((0, 4))])
+    if not len(flown):
+        raise RuntimeError(f"study: no run produced a used sample ({len(failed)} failed); nothing to compare")
+    geom = np.median(flown, axis=0)
     nominal = Nominal(gimbal_az_deg=float(geom[0]), gimbal_el_deg=float(geom[1]), roll_deg=float(geom[2]),
                       pitch_deg=float(geom[3]), yaw_deg=0.0, altitude_m=base.mission.altitude_m,
                       pixel_x=base.camera.width_px / 2, pixel_y=base.camera.height_px / 2, focal_px=base.camera.fx_px)
@@ -123,14 +211,12 @@ def thesis_study(
     for name in base.filters.enabled:
         row = {}
         for key, rs in (("without", without), ("with", with_)):
-            vals = np.array([r["metrics"]["filters"][name]["final_error_m"] for r in rs], float)
+            vals = np.array([_estimators(r["metrics"]).get(name, {}).get("final_error_m") for r in rs], float)
             vals = vals[np.isfinite(vals)]
             row[key] = (float(vals.mean()), float(vals.std(ddof=1)) if vals.size > 1 else 0.0) if vals.size else (math.nan, math.nan)
         row["thesis"] = THESIS_TABLE_5_1.get(name, (math.nan, math.nan))
         filters[name] = row
-    runs = [{"seed": r["seed"], "reject_crosswind_deg": r["reject"], **{
-        "raw_p95_error_m": r["metrics"]["raw"]["p95_error_m"],
-        **{f"{n}_final_error_m": f["final_error_m"] for n, f in r["metrics"]["filters"].items()}}} for r in out]
+    runs = [_run_row(r) for r in out]
     return StudyResult(
         seeds=seeds,
         reject_crosswind_deg=reject_crosswind_deg,
@@ -139,4 +225,6 @@ def thesis_study(
         mc_nominal=nominal,
         filters=filters,
         runs=sorted(runs, key=lambda r: (r["seed"], r["reject_crosswind_deg"] is not None)),
+        interrupted=interrupted,
+        failed=failed,
     )

@@ -2,20 +2,53 @@
 
 A sweep point is a list of ``key.path=value`` overrides plus a seed; each runs
 :func:`sim.loop.run_scenario` (no recording) and yields one row of figures.
-Rows come back in completion order and are written as they arrive, so an
-interrupted sweep keeps every finished run.
+
+The sweep folder is resumable and self-describing:
+
+- ``sweep.json``, the manifest: the scenario document (the merged mapping of the
+  file and its ``base:`` chain), the fixed overrides, the grid, the seeds, the
+  duration, the camera mode and the versions. Rerunning the same command into
+  the folder resumes it; a different sweep into the same folder is refused.
+- ``runs.jsonl``: one JSON line per finished run, appended with flush + fsync
+  as each run ends (``{"index", "status": "ok" | "failed", "row"}``). On a rerun
+  the ``ok`` lines are kept byte for byte and their points skipped; failed and
+  interrupted (absent) points are run again. A truncated last line (power cut
+  mid-write) is dropped.
+- ``results.csv`` (regenerated from ``runs.jsonl`` after every run),
+  ``results.parquet``, ``summary.csv``, ``errors.png``: written to a temporary
+  name and renamed, so an interruption never leaves half a file; a rerun into
+  a complete folder writes nothing at all.
+
+Workers (Dask or in-process) receive the resolved scenario document, a dict,
+never a path: a relative path would be resolved against each worker's cwd.
 """
 
 from __future__ import annotations
 
 import itertools
+import json
+import math
+import os
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterator, Optional
+from typing import Any, Callable, Iterator, Optional
 
 import pandas as pd
 
 from sim.config.errors import UavlocInputError
+
+MANIFEST = "sweep.json"
+RUNS = "runs.jsonl"
+MANIFEST_FORMAT = 1
+
+
+class SweepFailedError(RuntimeError):
+    """Every run of a sweep failed; ``results`` holds their rows (the outputs are written)."""
+
+    def __init__(self, message: str, results: pd.DataFrame):
+        super().__init__(message)
+        self.results = results
 
 
 @dataclass(frozen=True)
@@ -27,15 +60,36 @@ class SweepPoint:
 
 
 def parse_grid(specs: list[str]) -> list[tuple[str, list[str]]]:
-    """``["wind.steady.speed_mps=0,2,4", ...]`` -> [(key, [values])]."""
-    grid = []
+    """``["wind.steady.speed_mps=0,2,4", ...]`` -> [(key, [values])]; a key given twice is an error."""
+    grid: list[tuple[str, list[str]]] = []
     for spec in specs:
         key, sep, values = spec.partition("=")
         vals = [v.strip() for v in values.split(",") if v.strip()]
         if not sep or not key.strip() or not vals:
             raise UavlocInputError(f"--grid {spec!r}: expected key.path=v1,v2,..., e.g. wind.steady.speed_mps=0,2.24,5")
         grid.append((key.strip(), vals))
+    check_grid(grid)
     return grid
+
+
+def _key_of(assignment: str) -> str:
+    return ".".join(p for p in assignment.partition("=")[0].strip().split(".") if p)
+
+
+def check_grid(grid: list[tuple[str, list[str]]], fixed: tuple[str, ...] = ()) -> None:
+    """UavlocInputError if a grid key is given twice, or also as a fixed ``--set``, or repeats a value."""
+    seen: set[str] = set()
+    fixed_keys = {_key_of(a) for a in fixed}
+    for key, vals in grid:
+        k = _key_of(f"{key}=")
+        if k in seen:
+            raise UavlocInputError(f"--grid {key}: the key is given twice; give all its values in one --grid {key}=v1,v2")
+        if k in fixed_keys:
+            raise UavlocInputError(f"--grid {key}: the key is also fixed by --set; drop one of them")
+        dup = sorted({v for v in vals if vals.count(v) > 1})
+        if dup:
+            raise UavlocInputError(f"--grid {key}: value(s) {', '.join(dup)} listed twice")
+        seen.add(k)
 
 
 def sweep_points(grid: list[tuple[str, list[str]]], seeds: list[int], fixed: tuple[str, ...] = ()) -> list[SweepPoint]:
@@ -49,15 +103,83 @@ def sweep_points(grid: list[tuple[str, list[str]]], seeds: list[int], fixed: tup
     return points
 
 
-def run_point(scenario_path: str, point: SweepPoint, render: bool) -> dict:
-    """Run one sweep point and flatten its metrics into a row (also used on Dask workers)."""
-    from sim.config.scenario import load_scenario
+# --- the scenario document --------------------------------------------------------------
+
+
+def scenario_document(scenario_path: str | Path) -> tuple[dict, Path]:
+    """(the merged mapping of the scenario file and its base chain, with its name set, the resolved path).
+
+    ``scene.file`` given as a path that exists from here is made absolute, so the document means
+    the same on every worker.
+    """
+    from sim.config.scenario import load_raw, resolve_scenario_path
+
+    resolved = resolve_scenario_path(scenario_path)
+    doc = load_raw(resolved)
+    doc.setdefault("name", resolved.stem)
+    scene = doc.get("scene")
+    if isinstance(scene, dict) and isinstance(scene.get("file"), str) and Path(scene["file"]).is_file():
+        scene["file"] = str(Path(scene["file"]).resolve())
+    return doc, resolved
+
+
+def scenario_from_document(doc: dict, overrides: tuple[str, ...] | list[str] = (), source: str = "scenario"):
+    """Validate ``doc`` with ``key.path=value`` overrides: the same checks and messages as load_scenario."""
+    from pydantic import ValidationError
+
+    from sim.config.scenario import Scenario, _format_validation, apply_override
+
+    data = doc
+    for assignment in overrides:
+        data = apply_override(data, assignment)
+    try:
+        return Scenario.model_validate(data)
+    except ValidationError as exc:
+        where = source + (f" (with --set {', '.join(overrides)})" if overrides else "")
+        raise UavlocInputError(_format_validation(where, exc)) from None
+
+
+# --- one run -----------------------------------------------------------------------------
+
+
+def _num(v: str):
+    try:
+        return float(v)
+    except ValueError:
+        return v
+
+
+def _json_safe(x: Any) -> Any:
+    """NaN and infinities as None (JSON has no NaN), numpy scalars as Python numbers."""
+    if isinstance(x, dict):
+        return {str(k): _json_safe(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_json_safe(v) for v in x]
+    if hasattr(x, "item") and not isinstance(x, (str, bytes)):
+        x = x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def _base_row(point: SweepPoint) -> dict:
+    return {"index": point.index, "seed": point.seed, **{k: _num(v) for k, v in point.params}}
+
+
+def run_point(scenario_doc: dict, point: SweepPoint, render: bool) -> dict:
+    """Run one sweep point of the scenario document and flatten its metrics into a row.
+
+    Also used on Dask workers: ``scenario_doc`` is a plain dict (see :func:`scenario_document`).
+    A run that raises or ends with ``termination: error: ...`` gives a row whose termination says so.
+    """
+    if not isinstance(scenario_doc, dict):
+        raise TypeError(f"run_point needs the scenario document (a dict), got {type(scenario_doc).__name__}")
     from sim.loop import run_scenario
     from sim.output.run_folder import compute_metrics
 
-    scn = load_scenario(scenario_path, list(point.overrides))
-    row: dict = {"index": point.index, "seed": point.seed, **{k: _num(v) for k, v in point.params}}
+    row = _base_row(point)
     try:
+        scn = scenario_from_document(scenario_doc, point.overrides)
         m = compute_metrics(run_scenario(scn, render=render))
     except Exception as exc:  # one failed point must not sink the sweep
         row["termination"] = f"error: {type(exc).__name__}: {exc}"
@@ -68,23 +190,28 @@ def run_point(scenario_path: str, point: SweepPoint, render: bool) -> dict:
         raw_p95_error_m=m["raw"]["p95_error_m"], orbit_radius_rms_error_m=m["orbit"]["radius_rms_error_m"],
         real_time_factor=m["real_time_factor"],
     )
-    for name, f in m["filters"].items():
+    for name, f in (m.get("estimators", m.get("filters")) or {}).items():
         row[f"{name}_final_error_m"] = f["final_error_m"]
     return row
 
 
-def _num(v: str):
-    try:
-        return float(v)
-    except ValueError:
-        return v
+def row_failed(row: dict) -> bool:
+    return str(row.get("termination", "")).startswith("error")
 
 
 def map_unordered(fn: Callable, args_list: list[tuple], *, workers: int = 1, scheduler: Optional[str] = None) -> Iterator:
-    """Yield ``fn(*args)`` for each args tuple as runs finish: in-process, a local Dask cluster, or ``scheduler``."""
+    """Yield ``(i, fn(*args_list[i]))`` as runs finish: in-process, a local Dask cluster, or ``scheduler``.
+
+    An exception of one task (a crashed worker included) is yielded as ``(i, exc)``, not raised, so
+    the other tasks carry on; KeyboardInterrupt stops everything.
+    """
     if workers <= 1 and scheduler is None:
-        for args in args_list:
-            yield fn(*args)
+        for i, args in enumerate(args_list):
+            try:
+                res = fn(*args)
+            except Exception as exc:  # noqa: BLE001 (reported per task)
+                res = exc
+            yield i, res
         return
     from dask.distributed import Client, LocalCluster, as_completed
 
@@ -95,8 +222,13 @@ def map_unordered(fn: Callable, args_list: list[tuple], *, workers: int = 1, sch
     client = Client(scheduler or cluster)
     try:
         futures = [client.submit(fn, *args, pure=False) for args in args_list]
+        index = {f.key: i for i, f in enumerate(futures)}
         for fut in as_completed(futures):
-            yield fut.result()
+            try:
+                res = fut.result()
+            except Exception as exc:  # noqa: BLE001
+                res = exc
+            yield index[fut.key], res
     finally:
         client.close()
         if cluster is not None:
@@ -104,20 +236,28 @@ def map_unordered(fn: Callable, args_list: list[tuple], *, workers: int = 1, sch
 
 
 def iter_results(
-    scenario_path: str,
+    scenario_doc: dict,
     points: list[SweepPoint],
     *,
     render: bool = False,
     workers: int = 1,
     scheduler: Optional[str] = None,
 ) -> Iterator[dict]:
-    """Yield result rows of ``points`` as runs finish."""
-    yield from map_unordered(run_point, [(scenario_path, p, render) for p in points], workers=workers,
-                             scheduler=scheduler)
+    """Yield result rows of ``points`` as runs finish (a task that raised gives an ``error:`` row)."""
+    for i, res in map_unordered(run_point, [(scenario_doc, p, render) for p in points], workers=workers,
+                                scheduler=scheduler):
+        if isinstance(res, BaseException):
+            res = {**_base_row(points[i]), "termination": f"error: {type(res).__name__}: {res}"}
+        yield res
+
+
+# --- outputs -----------------------------------------------------------------------------
 
 
 def summarise(df: pd.DataFrame, keys: list[str]) -> pd.DataFrame:
-    """Mean over seeds of every error figure, per grid point."""
+    """Mean over seeds of every error figure, per grid point (failed runs left out)."""
+    if "termination" in df:
+        df = df[~df["termination"].astype(str).str.startswith("error")]
     figures = [c for c in df.columns if c.endswith("_error_m")]
     if not keys:
         return df[figures].agg(["mean", "std"]).T
@@ -135,7 +275,10 @@ def plot(df: pd.DataFrame, keys: list[str], path: Path) -> Optional[Path]:
 
     x = keys[0]
     figs = ["raw_p95_error_m", "raw_median_error_m"] + [c for c in df.columns if c.endswith("_final_error_m")]
-    g = df.groupby(x)[[c for c in figs if c in df]].mean()
+    figs = [c for c in figs if c in df]
+    if not figs:
+        return None
+    g = df.groupby(x)[figs].mean()
     fig, ax = plt.subplots(figsize=(7, 4.5))
     for c in g.columns:
         ax.plot(g.index, g[c], marker="o", label=c.replace("_error_m", ""))
@@ -144,9 +287,133 @@ def plot(df: pd.DataFrame, keys: list[str], path: Path) -> Optional[Path]:
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    _atomic(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
     plt.close(fig)
     return path
+
+
+def _atomic(path: Path, write: Callable[[Path], None]) -> None:
+    """Write ``path`` through ``write(tmp)`` to a temporary name in the same folder, fsync, rename."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    tmp_p = Path(tmp)
+    try:
+        write(tmp_p)
+        with open(tmp_p, "rb+") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp_p, path)
+    finally:
+        if tmp_p.exists():
+            tmp_p.unlink()
+
+
+def _write_text(path: Path, text: str) -> None:
+    _atomic(path, lambda tmp: tmp.write_text(text))
+
+
+def _frame(rows: list[dict]) -> pd.DataFrame:
+    if not rows:
+        return pd.DataFrame()
+    return pd.DataFrame(rows).sort_values("index").reset_index(drop=True)
+
+
+# --- manifest and run log ------------------------------------------------------------------
+
+
+def _versions() -> dict:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        v = version("uavloc")
+    except PackageNotFoundError:
+        v = "unknown"
+    return {"manifest_format": MANIFEST_FORMAT, "uavloc": v}
+
+
+def _manifest(doc: dict, source: Path, grid, seeds, fixed, duration_s: float, render: bool) -> dict:
+    return {
+        "version": _versions(),
+        "scenario_source": str(source),
+        "scenario": doc,
+        "fixed": list(fixed),
+        "grid": [[k, list(v)] for k, v in grid],
+        "seeds": list(seeds),
+        "duration_s": duration_s,
+        "render": bool(render),
+    }
+
+
+_COMPARED = ("version", "scenario", "fixed", "grid", "seeds", "duration_s", "render")
+
+
+def _dumps(obj: Any, where: str) -> str:
+    try:
+        return json.dumps(obj, indent=2, sort_keys=True, allow_nan=False)
+    except (ValueError, TypeError) as exc:
+        raise UavlocInputError(f"{where}: the scenario cannot be stored as JSON ({exc}); NaN, infinities "
+                               "and non-text keys are not allowed") from None
+
+
+def _check_or_write_manifest(out_dir: Path, manifest: dict) -> None:
+    path = out_dir / MANIFEST
+    text = _dumps(manifest, str(manifest["scenario_source"])) + "\n"
+    if not path.exists():
+        if (out_dir / RUNS).exists():
+            raise UavlocInputError(f"{out_dir}: holds {RUNS} but no {MANIFEST}; it is not a sweep folder this "
+                                   "version can resume: give another --out")
+        _write_text(path, text)
+        return
+    try:
+        old = json.loads(path.read_text())
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise UavlocInputError(f"{path}: unreadable sweep manifest ({exc}); give another --out") from None
+    new = json.loads(text)
+    differ = [k for k in _COMPARED if old.get(k) != new.get(k)]
+    if differ:
+        raise UavlocInputError(
+            f"{out_dir}: holds a different sweep (it differs in: {', '.join(differ)}; see {path}); "
+            "rerun the original command to resume it, or give another --out"
+        )
+
+
+def _read_runs(out_dir: Path, n_points: int) -> tuple[dict[int, str], dict[int, dict], bool]:
+    """(index -> the exact line of each finished ok run, index -> failed rows, the file needs rewriting)."""
+    path = out_dir / RUNS
+    if not path.exists():
+        return {}, {}, False
+    ok: dict[int, str] = {}
+    failed: dict[int, dict] = {}
+    raw = path.read_bytes()
+    lines = raw.split(b"\n")
+    dirty = not raw.endswith(b"\n") and raw != b""
+    for ln in lines:
+        if not ln.strip():
+            continue
+        try:
+            rec = json.loads(ln.decode("utf-8"))
+            i = int(rec["index"])
+            row = rec["row"]
+            status = rec["status"]
+        except (ValueError, KeyError, TypeError, UnicodeDecodeError):
+            dirty = True  # a torn or foreign line: dropped
+            continue
+        if not (0 <= i < n_points) or i in ok:
+            dirty = True
+            continue
+        if status == "ok":
+            ok[i] = ln.decode("utf-8")
+            failed.pop(i, None)
+        else:
+            failed[i] = row
+            dirty = True  # failed lines are dropped: their points run again
+    return ok, failed, dirty
+
+
+def _append_run(fh, index: int, row: dict) -> None:
+    rec = {"index": index, "status": "failed" if row_failed(row) else "ok", "row": _json_safe(row)}
+    fh.write(json.dumps(rec, sort_keys=True, allow_nan=False) + "\n")
+    fh.flush()
+    os.fsync(fh.fileno())
 
 
 def run_sweep(
@@ -161,24 +428,66 @@ def run_sweep(
     scheduler: Optional[str] = None,
     on_row: Callable[[dict], None] | None = None,
 ) -> pd.DataFrame:
-    """Run the grid, writing ``results.csv`` after every finished run, then parquet, summary and plot."""
-    from sim.config.scenario import load_scenario
+    """Run (or resume) the grid in ``out_dir``; the DataFrame of every point's row, sorted by index.
 
+    Before the first run: the grid keys are checked (a key given twice is an error), the scenario is
+    built for EVERY point (UavlocInputError naming the file, the override and the key), and the
+    manifest is written or compared with the folder's (a different sweep is refused).
+    ``on_row`` is called for each row, finished earlier (skipped) or now.
+    Raises :class:`SweepFailedError` (after writing the outputs) when every run failed.
+    """
+    out_dir = Path(out_dir)
+    check_grid(grid, fixed)
+    if not seeds:
+        raise UavlocInputError("a sweep needs at least one seed")
+    doc, source = scenario_document(scenario_path)
     points = sweep_points(grid, seeds, fixed)
-    load_scenario(scenario_path, list(points[0].overrides))  # fail fast: bad file, override or grid key
+    first = None
+    for p in points:  # fail fast: bad file, override or grid value, whichever point it is
+        scn = scenario_from_document(doc, p.overrides, str(source))
+        first = first or scn
+    manifest = _manifest(doc, source, grid, seeds, fixed, first.duration_s, render)
+    _dumps(manifest, str(source))
     out_dir.mkdir(parents=True, exist_ok=True)
-    rows: list[dict] = []
+    _check_or_write_manifest(out_dir, manifest)
+
+    done_lines, _, dirty = _read_runs(out_dir, len(points))
+    runs_path = out_dir / RUNS
+    if dirty:  # drop torn and failed lines; finished lines are rewritten with exactly their bytes
+        _write_text(runs_path, "".join(line + "\n" for _, line in sorted(done_lines.items())))
+    rows: dict[int, dict] = {i: json.loads(line)["row"] for i, line in done_lines.items()}
+    if on_row is not None:
+        for i in sorted(rows):
+            on_row(rows[i])
+    todo = [p for p in points if p.index not in rows]
+    keys = [k for k, _ in grid]
+    outputs = [out_dir / n for n in ("results.csv", "results.parquet", "summary.csv")]
+    if not todo and all(p.exists() for p in outputs):
+        return _frame(list(rows.values()))  # complete: nothing to run, nothing to write
+
+    ran_new = False
     try:
-        for row in iter_results(scenario_path, points, render=render, workers=workers, scheduler=scheduler):
-            rows.append(row)
-            pd.DataFrame(rows).sort_values("index").to_csv(out_dir / "results.csv", index=False)
-            if on_row is not None:
-                on_row(row)
+        if todo:
+            with open(runs_path, "a", encoding="utf-8") as fh:
+                for row in iter_results(doc, todo, render=render, workers=workers, scheduler=scheduler):
+                    row = _json_safe(row)
+                    _append_run(fh, row["index"], row)
+                    rows[row["index"]] = row
+                    ran_new = True
+                    _atomic(out_dir / "results.csv", lambda tmp: _frame(list(rows.values())).to_csv(tmp, index=False))
+                    if on_row is not None:
+                        on_row(row)
     finally:
-        if rows:
-            df = pd.DataFrame(rows).sort_values("index").reset_index(drop=True)
-            df.to_parquet(out_dir / "results.parquet", index=False)
-            keys = [k for k, _ in grid]
-            summarise(df, keys).to_csv(out_dir / "summary.csv", index=bool(not keys))
+        if rows and (ran_new or not all(p.exists() for p in outputs)):
+            df = _frame(list(rows.values()))
+            _atomic(out_dir / "results.csv", lambda tmp: df.to_csv(tmp, index=False))
+            _atomic(out_dir / "results.parquet", lambda tmp: df.to_parquet(tmp, index=False))
+            _atomic(out_dir / "summary.csv", lambda tmp: summarise(df, keys).to_csv(tmp, index=bool(not keys)))
             plot(df, keys, out_dir / "errors.png")
-    return pd.DataFrame(rows).sort_values("index").reset_index(drop=True)
+    df = _frame(list(rows.values()))
+    failed = df[df["termination"].astype(str).str.startswith("error")] if "termination" in df else df.iloc[:0]
+    if len(df) and len(failed) == len(df):
+        raise SweepFailedError(
+            f"sweep of {source}: all {len(df)} runs failed (first: index {int(failed['index'].iloc[0])}: "
+            f"{failed['termination'].iloc[0]}); rows in {out_dir / 'results.csv'}", df)
+    return df
