@@ -1,5 +1,7 @@
 """Sweeps: grid parsing, in-process and Dask execution give the same rows, outputs written."""
 
+from pathlib import Path
+
 import pandas as pd
 import pytest
 
@@ -48,3 +50,196 @@ def test_study_and_sweep_commands_end_to_end(tmp_path, capsys):
     table = capsys.readouterr().out
     assert "2 runs" in table and "failed runs: 0" in table
     assert cli_main(["study", "--seeds", "1"]) == 2
+
+
+# --- reliability: manifest, resume, refusal, validation, failures ----------------------------------------
+
+import json  # noqa: E402
+import math  # noqa: E402
+
+import sim.experiments.sweep as sweep_mod  # noqa: E402
+from sim.experiments.sweep import SweepFailedError, run_point, scenario_document  # noqa: E402
+
+FAST = ("duration_s=6",)
+
+
+def _snapshot(folder):
+    return {p.name: p.read_bytes() for p in sorted(folder.iterdir())}
+
+
+def test_manifest_holds_document_grid_seeds_and_duration(tmp_path):
+    grid = parse_grid(["wind.steady.speed_mps=0,3"])
+    df = run_sweep("ideal", grid, [1], tmp_path, fixed=FAST)
+    man = json.loads((tmp_path / "sweep.json").read_text())
+    doc, _ = scenario_document("ideal")
+    assert man["scenario"] == doc and man["scenario"]["name"] == "ideal" and "base" not in man["scenario"]
+    assert man["grid"] == [["wind.steady.speed_mps", ["0", "3"]]] and man["seeds"] == [1]
+    assert man["duration_s"] == 6.0 and man["fixed"] == ["duration_s=6"] and man["version"]["manifest_format"] == 1
+    lines = (tmp_path / "runs.jsonl").read_text().splitlines()
+    assert sorted(json.loads(ln)["index"] for ln in lines) == [0, 1]
+    assert all(json.loads(ln)["status"] == "ok" for ln in lines)
+    assert list(df["index"]) == [0, 1] and df["raw_median_error_m"].notna().all()
+
+
+def test_resume_keeps_finished_runs_and_redoes_failed_and_missing(tmp_path, monkeypatch):
+    grid = parse_grid(["wind.steady.speed_mps=0,2,4"])
+    real = sweep_mod.run_point
+    calls = []
+
+    def flaky(doc, point, render):
+        calls.append(point.index)
+        if point.index == 1:
+            return {**sweep_mod._base_row(point), "termination": "error: RuntimeError: injected"}
+        if point.index == 2:
+            raise KeyboardInterrupt  # Ctrl-C during the third run
+        return real(doc, point, render)
+
+    monkeypatch.setattr(sweep_mod, "run_point", flaky)
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep("ideal", grid, [0], tmp_path, fixed=FAST)
+    first_lines = (tmp_path / "runs.jsonl").read_bytes().splitlines(keepends=True)
+    assert [json.loads(x)["status"] for x in first_lines] == ["ok", "failed"]
+    csv = pd.read_csv(tmp_path / "results.csv")  # written before the interruption
+    assert list(csv["index"]) == [0, 1] and csv["termination"].iloc[1].startswith("error")
+
+    monkeypatch.setattr(sweep_mod, "run_point", lambda d, p, r: (calls.append(p.index), real(d, p, r))[1])
+    calls.clear()
+    df = run_sweep("ideal", grid, [0], tmp_path, fixed=FAST)
+    assert sorted(calls) == [1, 2]  # the finished run is skipped; the failed and the interrupted are redone
+    lines = (tmp_path / "runs.jsonl").read_bytes().splitlines(keepends=True)
+    assert lines[0] == first_lines[0]  # byte for byte
+    assert len(lines) == 3 and all(json.loads(x)["status"] == "ok" for x in lines)
+    assert list(df["index"]) == [0, 1, 2] and not df["termination"].str.startswith("error").any()
+
+
+def test_rerun_into_a_complete_folder_changes_nothing(tmp_path, monkeypatch):
+    grid = parse_grid(["wind.steady.speed_mps=0,3"])
+    df1 = run_sweep("ideal", grid, [0], tmp_path, fixed=FAST)
+    before = _snapshot(tmp_path)
+    assert {"sweep.json", "runs.jsonl", "results.csv", "results.parquet", "summary.csv", "errors.png"} <= set(before)
+    monkeypatch.setattr(sweep_mod, "run_point", lambda *a: pytest.fail("a finished run was run again"))
+    seen = []
+    df2 = run_sweep("ideal", grid, [0], tmp_path, fixed=FAST, on_row=seen.append)
+    assert _snapshot(tmp_path) == before and len(seen) == 2
+    pd.testing.assert_frame_equal(df1, df2, check_dtype=False)
+
+
+def test_torn_last_line_is_dropped_and_redone(tmp_path):
+    grid = parse_grid(["wind.steady.speed_mps=0,3"])
+    run_sweep("ideal", grid, [0], tmp_path, fixed=FAST)
+    path = tmp_path / "runs.jsonl"
+    lines = path.read_bytes().splitlines(keepends=True)
+    path.write_bytes(lines[0] + lines[1][:20])  # power cut in the middle of the second line
+    df = run_sweep("ideal", grid, [0], tmp_path, fixed=FAST)
+    new = path.read_bytes().splitlines(keepends=True)
+    assert new[0] == lines[0] and len(new) == 2 and json.loads(new[1])["status"] == "ok"
+    assert len(df) == 2
+
+
+def test_a_different_sweep_into_the_same_folder_is_refused(tmp_path):
+    grid = parse_grid(["wind.steady.speed_mps=0,3"])
+    run_sweep("ideal", grid, [0], tmp_path, fixed=FAST)
+    before = _snapshot(tmp_path)
+    with pytest.raises(UavlocInputError, match=r"different sweep .*differs in: seeds"):
+        run_sweep("ideal", grid, [0, 1], tmp_path, fixed=FAST)
+    with pytest.raises(UavlocInputError, match=r"differs in: .*grid"):
+        run_sweep("ideal", parse_grid(["wind.steady.speed_mps=0,4"]), [0], tmp_path, fixed=FAST)
+    with pytest.raises(UavlocInputError, match=r"differs in: .*scenario"):
+        run_sweep("thesis_orbit", grid, [0], tmp_path, fixed=FAST)
+    assert _snapshot(tmp_path) == before
+
+
+def test_every_grid_value_is_validated_before_the_first_run(tmp_path, monkeypatch):
+    monkeypatch.setattr(sweep_mod, "run_point", lambda *a: pytest.fail("ran before validating"))
+    # the LAST value of the second key is out of range (speed <= 30): found before anything runs
+    grid = parse_grid(["telemetry.latency_s=0,0.1", "wind.steady.speed_mps=0,3,99"])
+    with pytest.raises(UavlocInputError, match=r"(?s)wind.steady.speed_mps=99.*key 'wind.steady.speed_mps'.*less than or equal to 30"):
+        run_sweep("ideal", grid, [0], tmp_path / "a", fixed=FAST)
+    assert not (tmp_path / "a").exists()
+    with pytest.raises(UavlocInputError, match=r"--grid wind.steady.speed_mps=\[1: the value '\[1' is not valid YAML"):
+        run_sweep("ideal", [("wind.steady.speed_mps", ["[1"])], [0], tmp_path / "b", fixed=FAST)
+    with pytest.raises(UavlocInputError, match=r"--set 'seed=\{': the value"):
+        run_sweep("ideal", [], [0], tmp_path / "b", fixed=("seed={",))
+    assert not (tmp_path / "b").exists()
+
+
+def test_grid_key_given_twice_is_an_error():
+    with pytest.raises(UavlocInputError, match="wind.steady.speed_mps: the key is given twice"):
+        parse_grid(["wind.steady.speed_mps=0,1", "wind.steady.speed_mps=3"])
+    with pytest.raises(UavlocInputError, match="also fixed by --set"):
+        run_sweep("ideal", parse_grid(["seed=1,2"]), [0], Path("unused"), fixed=("seed=3",))
+    with pytest.raises(UavlocInputError, match="listed twice"):
+        parse_grid(["wind.steady.speed_mps=1,1"])
+
+
+def test_all_runs_failed_raises_after_writing_rows(tmp_path, monkeypatch):
+    monkeypatch.setattr(sweep_mod, "run_point",
+                        lambda d, p, r: {**sweep_mod._base_row(p), "termination": "error: RuntimeError: boom"})
+    with pytest.raises(SweepFailedError, match=r"all 2 runs failed .*boom") as e:
+        run_sweep("ideal", parse_grid(["wind.steady.speed_mps=0,3"]), [0], tmp_path, fixed=FAST)
+    assert len(e.value.results) == 2
+    assert pd.read_csv(tmp_path / "results.csv")["termination"].str.startswith("error").all()
+
+
+def test_a_task_that_raises_becomes_a_failed_row(tmp_path, monkeypatch):
+    real = sweep_mod.run_point
+
+    def crash_one(d, p, r):
+        if p.index == 0:
+            raise MemoryError("worker died")
+        return real(d, p, r)
+
+    monkeypatch.setattr(sweep_mod, "run_point", crash_one)
+    df = run_sweep("ideal", parse_grid(["wind.steady.speed_mps=0,3"]), [0], tmp_path, fixed=FAST)
+    assert df["termination"].iloc[0] == "error: MemoryError: worker died"
+    assert df["raw_median_error_m"].iloc[1] > 0
+
+
+def test_workers_get_the_document_not_a_path(tmp_path, monkeypatch):
+    # A scenario given by a path relative to the cwd: a worker elsewhere must not need that cwd.
+    (tmp_path / "mine.yaml").write_text("base: ideal\nname: mine\nwind: {steady: {speed_mps: 1.5}}\n")
+    monkeypatch.chdir(tmp_path)
+    doc, _ = scenario_document("mine.yaml")
+    monkeypatch.chdir("/")
+    with pytest.raises(TypeError, match="scenario document"):
+        run_point("mine.yaml", sweep_points([], [0], FAST)[0], False)
+    row = run_point(doc, sweep_points([], [0], FAST)[0], False)
+    assert not str(row["termination"]).startswith("error") and row["raw_median_error_m"] > 0
+
+
+@pytest.mark.slow
+def test_dask_sweep_from_a_relative_path_and_resume(tmp_path, monkeypatch):
+    (tmp_path / "mine.yaml").write_text("base: ideal\nname: mine\n")
+    monkeypatch.chdir(tmp_path)
+    grid = parse_grid(["wind.steady.speed_mps=0,3"])
+    df = run_sweep("mine.yaml", grid, [0], tmp_path / "out", fixed=FAST, workers=2)
+    assert not df["termination"].str.startswith("error").any()
+    before = _snapshot(tmp_path / "out")
+    run_sweep("mine.yaml", grid, [0], tmp_path / "out", fixed=FAST, workers=2)
+    assert _snapshot(tmp_path / "out") == before
+
+
+def test_study_keeps_finished_runs_on_ctrl_c_and_writes_no_nan(tmp_path, monkeypatch):
+    import sim.experiments.study as study_mod
+
+    real = study_mod._run
+    n = []
+
+    def interrupt_third(doc, ov, render):
+        n.append(1)
+        if len(n) == 3:
+            raise KeyboardInterrupt
+        return real(doc, ov, render)
+
+    monkeypatch.setattr(study_mod, "_run", interrupt_third)
+    res = study_mod.thesis_study(2, duration_s=8, mc_samples=2000, runs_path=tmp_path / "runs.jsonl")
+    assert res.interrupted and len(res.runs) == 2
+    logged = [json.loads(x) for x in (tmp_path / "runs.jsonl").read_text().splitlines()]
+    assert [r["seed"] for r in logged] == [0, 0] and len(logged) == 2
+    # only seed 0 without/with rejection: "with" has one run, its std over seeds is 0, no NaN anywhere
+    text = study_mod.dumps_study(res)
+    assert "NaN" not in text and "Infinity" not in text
+    payload = json.loads(text)
+    assert payload["interrupted"] is True and payload["runs_finished"] == 2
+    res2 = study_mod.StudyResult(**{**res.__dict__, "raw_p95_m": {"without": math.nan, "with": 1.0}})
+    assert json.loads(study_mod.dumps_study(res2))["raw_p95_m"]["without"] is None

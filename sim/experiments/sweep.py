@@ -37,6 +37,7 @@ from typing import Any, Callable, Iterator, Optional
 import pandas as pd
 
 from sim.config.errors import UavlocInputError
+from sim.config.yaml_io import parse_yaml_value
 
 MANIFEST = "sweep.json"
 RUNS = "runs.jsonl"
@@ -80,12 +81,16 @@ def check_grid(grid: list[tuple[str, list[str]]], fixed: tuple[str, ...] = ()) -
     """UavlocInputError if a grid key is given twice, or also as a fixed ``--set``, or repeats a value."""
     seen: set[str] = set()
     fixed_keys = {_key_of(a) for a in fixed}
+    for a in fixed:
+        parse_yaml_value(a.partition("=")[2], f"--set {a!r}")
     for key, vals in grid:
         k = _key_of(f"{key}=")
         if k in seen:
             raise UavlocInputError(f"--grid {key}: the key is given twice; give all its values in one --grid {key}=v1,v2")
         if k in fixed_keys:
             raise UavlocInputError(f"--grid {key}: the key is also fixed by --set; drop one of them")
+        for v in vals:  # broken YAML named by option, not a traceback from the override parser
+            parse_yaml_value(v, f"--grid {key}={v}")
         dup = sorted({v for v in vals if vals.count(v) > 1})
         if dup:
             raise UavlocInputError(f"--grid {key}: value(s) {', '.join(dup)} listed twice")
@@ -411,7 +416,7 @@ def _read_runs(out_dir: Path, n_points: int) -> tuple[dict[int, str], dict[int, 
 
 def _append_run(fh, index: int, row: dict) -> None:
     rec = {"index": index, "status": "failed" if row_failed(row) else "ok", "row": _json_safe(row)}
-    fh.write(json.dumps(rec, sort_keys=True, allow_nan=False) + "\n")
+    fh.write(json.dumps(rec, allow_nan=False) + "\n")
     fh.flush()
     os.fsync(fh.fileno())
 
