@@ -132,7 +132,8 @@ def scenario_from_document(doc: dict, overrides: tuple[str, ...] | list[str] = (
     """Validate ``doc`` with ``key.path=value`` overrides: the same checks and messages as load_scenario."""
     from pydantic import ValidationError
 
-    from sim.config.scenario import Scenario, _format_validation, apply_override
+    from sim.config.scenario import Scenario, apply_override
+    from sim.config.schema_base import format_validation
 
     data = doc
     for assignment in overrides:
@@ -141,7 +142,7 @@ def scenario_from_document(doc: dict, overrides: tuple[str, ...] | list[str] = (
         return Scenario.model_validate(data)
     except ValidationError as exc:
         where = source + (f" (with --set {', '.join(overrides)})" if overrides else "")
-        raise UavlocInputError(_format_validation(where, exc)) from None
+        raise UavlocInputError(format_validation(where, exc, Scenario)) from None
 
 
 # --- one run -----------------------------------------------------------------------------
