@@ -1,8 +1,10 @@
 """`uavloc` command line. The only place that prints for users and sets exit codes.
 
-Each subcommand lives in its own module ``sim/cli_<name>.py`` exposing
+Each subcommand lives in its own module ``sim/cli/<name>.py`` exposing
 ``add_parser(subparsers)`` (which sets ``func`` on its parser) so that parts
-of the testbed add commands without editing one shared file.
+of the testbed add commands without editing one shared file. Exit codes: 0 done,
+1 a run failed or uavloc has a bug (the traceback goes to a log file), 2 bad
+input (the message names the file, the key and the fix), 130 interrupted.
 """
 
 from __future__ import annotations
@@ -38,18 +40,36 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
-    from pydantic import ValidationError
-
     from sim.config.errors import UavlocInputError
 
     try:
         return int(args.func(args) or 0)
-    except (UavlocInputError, FileNotFoundError, ValidationError, ValueError) as exc:
+    except (UavlocInputError, FileNotFoundError) as exc:  # the user's mistake: exit 2, say how to fix it
         print(f"uavloc {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"uavloc {args.command}: interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:  # a bug in uavloc: one line, and the traceback in a log file
+        log = _write_traceback(args.command)
+        print(f"uavloc {args.command}: internal error: {type(exc).__name__}: {exc} (traceback in {log}; "
+              "please report it)", file=sys.stderr)
+        return 1
+
+
+def _write_traceback(command: str) -> str:
+    import datetime
+    import tempfile
+    import traceback
+    from pathlib import Path
+
+    stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
+    path = Path(tempfile.gettempdir()) / f"uavloc-{command}-{stamp}.log"
+    try:
+        path.write_text(traceback.format_exc())
+    except OSError:
+        return "(could not write a log)"
+    return str(path)
 
 
 if __name__ == "__main__":

@@ -3,8 +3,7 @@
 from __future__ import annotations
 
 import argparse
-import json
-from dataclasses import asdict
+import sys
 from pathlib import Path
 
 from sim.config.errors import UavlocInputError
@@ -52,22 +51,21 @@ def main(args: argparse.Namespace) -> int:
         res = thesis_study(args.seeds, scenario=args.scenario, reject_crosswind_deg=args.reject_crosswind_deg,
                            render=args.render, duration_s=args.duration, workers=args.workers,
                            scheduler=args.scheduler, on_run=lambda r: bar.advance(task))
-    payload = {
-        "seeds": res.seeds,
-        "reject_crosswind_deg": res.reject_crosswind_deg,
-        "raw_p95_m": res.raw_p95_m,
-        "mc_r95_m": res.mc_r95_m,
-        "p95_over_r95": res.p95_over_r95,
-        "mc_nominal": asdict(res.mc_nominal),
-        "estimators": res.filters,
-    }
+    from sim.experiments.study import dumps_study
+
+    text = dumps_study(res)  # strict JSON: NaN figures are null
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
         pd.DataFrame(res.runs).to_csv(args.out / "runs.csv", index=False)
-        (args.out / "study.json").write_text(json.dumps(payload, indent=2) + "\n")
+        (args.out / "study.json").write_text(text)
+    if res.interrupted:
+        print(f"uavloc study: interrupted after {len(res.runs)} finished runs; figures are over those",
+              file=sys.stderr)
+    if res.failed:
+        print(f"uavloc study: {len(res.failed)} run(s) failed and are left out of the figures", file=sys.stderr)
     if args.json:
-        print(json.dumps(payload, indent=2))
-        return 0
+        print(text, end="")
+        return 130 if res.interrupted else 0
     con = Console()
     t = Table(title=f"{args.scenario}: final filter error (m), mean ± sd over {res.seeds} seeds, beside thesis Table 5.1")
     for c in ("filter", "thesis, no wind corr.", "ours, no rejection", "thesis, wind corr.",

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 import math
 from pathlib import Path
 
@@ -27,7 +28,7 @@ def add_parser(sub) -> None:
     p.add_argument("--render", action="store_true", help="render and segment (default: analytic, --no-render)")
     p.add_argument("--workers", type=int, default=1, help="local Dask worker processes (1: in-process)")
     p.add_argument("--scheduler", default=None, help="address of a running Dask scheduler, e.g. tcp://host:8786")
-    p.add_argument("--out", type=Path, default=None, help="output folder (default sweeps/<scenario>-<time>)")
+    p.add_argument("--out", type=Path, default=None, help="output folder (default sweeps/<scenario>-<time>); rerunning into the same folder resumes")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=main)
 
@@ -44,7 +45,7 @@ def main(args: argparse.Namespace) -> int:
     from rich.table import Table
 
     from sim.cli.run import default_out_dir
-    from sim.experiments.sweep import parse_grid, run_sweep, summarise
+    from sim.experiments.sweep import SweepFailedError, parse_grid, run_sweep, summarise
 
     if args.seeds < 1:
         raise UavlocInputError(f"--seeds must be >= 1, got {args.seeds}")
@@ -59,8 +60,12 @@ def main(args: argparse.Namespace) -> int:
     with Progress(TextColumn("[bold]sweep"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
                   console=err, transient=True, disable=args.quiet) as bar:
         task = bar.add_task("sweep", total=n_points)
-        df = run_sweep(args.scenario, grid, seeds, out, fixed=fixed, render=args.render, workers=args.workers,
-                       scheduler=args.scheduler, on_row=lambda row: bar.advance(task))
+        try:
+            df = run_sweep(args.scenario, grid, seeds, out, fixed=fixed, render=args.render, workers=args.workers,
+                           scheduler=args.scheduler, on_row=lambda row: bar.advance(task))
+        except SweepFailedError as exc:
+            print(f"uavloc sweep: {exc}", file=sys.stderr)
+            return 1
     if not args.quiet:
         keys = [k for k, _ in grid]
         summary = summarise(df, keys)
@@ -73,5 +78,6 @@ def main(args: argparse.Namespace) -> int:
             t.add_row(*[f"{v:.2f}" if isinstance(v, float) else str(v) for v in r.tolist()])
         Console().print(t)
         failed = df["termination"].astype(str).str.startswith("error").sum() if "termination" in df else 0
-        Console().print(f"results: {out}/results.csv, summary.csv, errors.png; failed runs: {failed}")
+        Console().print(f"results: {out}/results.csv, summary.csv, errors.png; failed runs: {failed}"
+                        + (f" (rerun the same command with --out {out} to redo them)" if failed else ""))
     return 0

@@ -127,7 +127,7 @@ def study_payload(res: StudyResult) -> dict:
         "mc_r95_m": res.mc_r95_m,
         "p95_over_r95": res.p95_over_r95,
         "mc_nominal": asdict(res.mc_nominal),
-        "filters": res.filters,
+        "estimators": res.filters,
         "runs_finished": len(res.runs),
         "runs_failed": len(res.failed),
         "interrupted": res.interrupted,
