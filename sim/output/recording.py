@@ -10,9 +10,13 @@ that a seed gives the same recording content.
 Entity paths (world is NED, logged with ``ViewCoordinates.FRD``: x north
 "forward", y east "right", z down):
 
-- ``world/terrain`` (static): ground mesh, or a flat quad.
+- ``world/terrain`` (static): the scene's terrain mesh with its vertex
+  colours, or a height-shaded mesh, or a flat quad.
+- ``world/scene/<name>`` (static): the scene objects (trees, car, building,
+  tarp, ...) as vertex-coloured meshes, when given.
 - ``world/target/truth`` (static): true target point; ``world/target/cloth``
-  (static): the cloth quad, if its corners are given.
+  (static): the cloth (the scene's draped target mesh, or the quad of its
+  corners).
 - ``world/uav``: UAV position marker (no transform, so that its children
   stay in world coordinates); ``world/uav/body``: body pose (Transform3D)
   with axes and a flying-wing outline; ``world/uav/path``: trail, one
@@ -20,13 +24,26 @@ Entity paths (world is NED, logged with ``ViewCoordinates.FRD``: x north
 - ``world/uav/camera``: camera pose (Transform3D, in world coordinates) +
   Pinhole (RDF axes) + Image every ``image_every_n``-th frame;
   ``world/uav/camera/detection``: detected pixel (Points2D, empty when none).
-- ``world/estimates/raw``: one point per raw sample, all shown up to the
-  time cursor; ``world/estimates/<filter>``: current filtered estimate.
+- ``world/estimates/raw``: one point per raw sample that entered the
+  filters, ``world/estimates/rejected``: one per sample that did not (gimbal
+  settling, crosswind leg), both shown up to the time cursor;
+  ``world/estimates/<filter>``: current estimate (label on hover only);
+  ``world/estimates/<filter>/ellipse95``: its 95 % horizontal ellipse when a
+  covariance is given.
 - ``world/orbit``: orbit circle (logged only when it changes).
 - ``plots/airspeed_mps``, ``plots/altitude_m``, ``plots/wind/{north,east,down}``,
   ``plots/gimbal/{az,el}_{cmd,}deg``, ``plots/error_m/raw``,
   ``plots/error_m/<filter>``, ``plots/lambda_m``.
 - ``events``: TextLog (mode changes).
+- ``map/...`` (only with ``home_lat_lon_alt``): GeoPoints on a map view:
+  ``map/uav`` (current position), ``map/uav/track`` (every ``path_dt_s``,
+  shown up to the cursor), ``map/target/truth`` (static),
+  ``map/estimates/raw`` and ``map/estimates/<filter>``.
+
+The default blueprint's 3D eye frames the orbit (centre, radius, altitude
+from ``view_orbit`` or the first :meth:`Recorder.log_orbit`, else the target
++- 100 m): the file is opened, and the blueprint written, at the first timed
+log call; what is logged before that is buffered.
 """
 
 from __future__ import annotations
@@ -59,9 +76,15 @@ _PALETTE = [
     (23, 190, 207),
     (188, 189, 34),
 ]
-_RAW_COLOR = (127, 127, 127)
-_TRUTH_COLOR = (220, 20, 20)
+_RAW_COLOR = (255, 200, 0)  # used raw samples: bright amber, visible on grass at the default zoom
+_REJECTED_COLOR = (0, 230, 255)  # samples the filters did not take: cyan
+_RAW_PLOT_COLOR = (127, 127, 127)
+_TRUTH_COLOR = (255, 0, 0)
 _UAV_COLOR = (30, 30, 30)
+RAW_RADIUS_M = 1.5
+ESTIMATE_RADIUS_M = 2.0
+TRUTH_RADIUS_M = 1.5
+CHI2_2DOF_95 = 5.991  # chi-square quantile, 2 degrees of freedom, 95 %
 
 # Flying-wing outline in body axes (x nose, y right wing, z down), metres (Zagi-sized).
 _WING_VERTICES = np.array([[0.35, 0.0, 0.0], [-0.35, -0.6, 0.0], [-0.2, 0.0, 0.0], [-0.35, 0.6, 0.0], [-0.3, 0.0, -0.15]])
@@ -98,8 +121,39 @@ def _intrinsics_tuple(intrinsics: Any) -> tuple[float, float, float, float, int,
     return (float(fx), float(fy), float(ox), float(oy), int(w), int(h))
 
 
-def default_blueprint(trail_s: float = 120.0) -> rrb.Blueprint:
-    """World 3D view and event log on the left; camera, error plots and telemetry plots on the right."""
+def orbit_eye(center_ne_m, radius_m: float, altitude_m: float, ground_down_m: float = 0.0,
+              bearing_deg: float = 200.0, elevation_deg: float = 35.0) -> tuple[np.ndarray, np.ndarray]:
+    """(eye position, look target), NED m, from which the orbit fills most of a 3D view.
+
+    The eye looks at the point between the orbit centre on the ground and the
+    orbit, from ``bearing_deg`` (true, seen from the centre) and
+    ``elevation_deg`` above the horizon, at 2.6 orbit radii (about 1.3 orbit
+    diameters across a ~60 deg field of view).
+    """
+    c = np.asarray(center_ne_m, dtype=float).reshape(2)
+    r = max(float(radius_m), 10.0)
+    target = np.array([c[0], c[1], float(ground_down_m) - 0.4 * float(altitude_m)])
+    b, e = math.radians(bearing_deg), math.radians(elevation_deg)
+    d = 2.6 * r + 0.5 * float(altitude_m)
+    eye = target + d * np.array([math.cos(e) * math.cos(b), math.cos(e) * math.sin(b), -math.sin(e)])
+    return eye, target
+
+
+def default_blueprint(
+    trail_s: float = 120.0,
+    orbit_center_ne_m=None,
+    orbit_radius_m: float | None = None,
+    orbit_altitude_m: float | None = None,
+    *,
+    ground_down_m: float = 0.0,
+    map_view: bool = False,
+) -> rrb.Blueprint:
+    """World 3D view (and map) and event log on the left; camera, error plots and telemetry on the right.
+
+    With an orbit (centre (2,) NE m, radius m, altitude m above the ground) the
+    3D eye frames it (:func:`orbit_eye`); without one rerun frames the scene
+    bounds. ``map_view``: add a map tab of the ``map`` entities (GeoPoints).
+    """
     accumulate = rrb.VisibleTimeRanges(
         timeline=TIMELINE, start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.cursor_relative()
     )
@@ -108,11 +162,25 @@ def default_blueprint(trail_s: float = 120.0) -> rrb.Blueprint:
         start=rrb.TimeRangeBoundary.cursor_relative(seconds=-float(trail_s)),
         end=rrb.TimeRangeBoundary.cursor_relative(),
     )
+    eye = None
+    if orbit_center_ne_m is not None and orbit_radius_m is not None:
+        position, look = orbit_eye(orbit_center_ne_m, orbit_radius_m, orbit_altitude_m or 0.0, ground_down_m)
+        eye = rrb.EyeControls3D(position=position, look_target=look, eye_up=[0.0, 0.0, -1.0])
     world = rrb.Spatial3DView(
         origin="world",
         name="World (NED)",
-        overrides={"world/estimates/raw": accumulate, "world/uav/path": trail},
+        overrides={"world/estimates/raw": accumulate, "world/estimates/rejected": accumulate, "world/uav/path": trail},
+        eye_controls=eye,
     )
+    left = world
+    if map_view:
+        geo = rrb.MapView(
+            origin="map",
+            name="Map",
+            overrides={"map/uav/track": trail, "map/estimates/raw": accumulate},
+            zoom=17.0,
+        )
+        left = rrb.Tabs(world, geo)
     camera = rrb.Spatial2DView(origin="world/uav/camera", name="Camera")
     errors = rrb.TimeSeriesView(origin="plots/error_m", name="Localization error (m)")
     telemetry = rrb.Tabs(
@@ -124,13 +192,78 @@ def default_blueprint(trail_s: float = 120.0) -> rrb.Blueprint:
     )
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Vertical(world, rrb.TextLogView(origin="events", name="Events"), row_shares=[4, 1]),
+            rrb.Vertical(left, rrb.TextLogView(origin="events", name="Events"), row_shares=[4, 1]),
             rrb.Vertical(camera, errors, telemetry, row_shares=[3, 2, 2]),
             column_shares=[3, 2],
         ),
         rrb.TimePanel(timeline=TIMELINE),
         collapse_panels=True,
     )
+
+
+def ellipse_points(center_ne_m, cov, chi2: float = CHI2_2DOF_95, n: int = 49) -> np.ndarray | None:
+    """(n, 2) NE points of the ``chi2`` contour of a 2x2 (or the NE block of a 3x3) covariance, m^2; None if
+    the covariance is not finite and positive semi-definite."""
+    P = np.asarray(cov, dtype=float)
+    if P.ndim != 2 or P.shape[0] < 2 or P.shape[0] != P.shape[1]:
+        return None
+    P = P[:2, :2]
+    if not np.all(np.isfinite(P)):
+        return None
+    P = 0.5 * (P + P.T)
+    w, V = np.linalg.eigh(P)
+    if w[0] < -1e-9 * max(1.0, abs(w[1])):
+        return None
+    a = np.linspace(0.0, 2.0 * np.pi, n)
+    unit = np.stack([np.cos(a), np.sin(a)], 1)
+    return np.asarray(center_ne_m, float).reshape(-1)[:2] + (unit * np.sqrt(chi2 * np.clip(w, 0.0, None))) @ V.T
+
+
+class _GeoFrame:
+    """NED metres -> (lat, lon) deg about a home, linearised once with pymap3d (error < 1 mm within 2 km)."""
+
+    def __init__(self, lat_deg: float, lon_deg: float, alt_m: float) -> None:
+        import pymap3d
+
+        self.home = (float(lat_deg), float(lon_deg), float(alt_m))
+        d = 100.0
+        lat_n, lon_n, _ = pymap3d.ned2geodetic(d, 0.0, 0.0, *self.home)
+        lat_e, lon_e, _ = pymap3d.ned2geodetic(0.0, d, 0.0, *self.home)
+        self._J = np.array([[lat_n - lat_deg, lat_e - lat_deg], [lon_n - lon_deg, lon_e - lon_deg]]) / d
+
+    def lat_lon(self, ne_m) -> np.ndarray:
+        ne = np.asarray(ne_m, dtype=float).reshape(-1)[:2]
+        return np.array(self.home[:2]) + self._J @ ne
+
+
+def _rgb_u8(rgb) -> np.ndarray:
+    c = np.asarray(rgb)
+    if c.dtype != np.uint8:
+        c = np.clip(np.round(np.asarray(c, float) * (255.0 if c.size and float(np.nanmax(c)) <= 1.0 else 1.0)), 0, 255)
+    return c.astype(np.uint8)
+
+
+def _mesh3d(mesh, default_rgb=(160, 160, 160)) -> rr.Mesh3D:
+    """A ``MeshData``-like (``positions_ned_m``, ``faces``, ``vertex_rgb`` or ``face_rgb`` 0..1) as ``rr.Mesh3D``.
+
+    Face colours become vertex colours; where faces share vertices, the
+    vertices are unshared first. Textures are not carried over (the vertex
+    colours hold the large-scale pattern).
+    """
+    pos = np.asarray(mesh.positions_ned_m, dtype=np.float32).reshape(-1, 3)
+    faces = np.asarray(mesh.faces, dtype=np.uint32).reshape(-1, 3)
+    vrgb = getattr(mesh, "vertex_rgb", None)
+    frgb = getattr(mesh, "face_rgb", None)
+    if vrgb is not None:
+        return rr.Mesh3D(vertex_positions=pos, triangle_indices=faces, vertex_colors=_rgb_u8(vrgb).reshape(-1, 3))
+    if frgb is not None:
+        fc = _rgb_u8(frgb).reshape(-1, 3)
+        if np.array_equal(faces.reshape(-1), np.arange(faces.size)):  # already unshared (object meshes)
+            return rr.Mesh3D(vertex_positions=pos, triangle_indices=faces, vertex_colors=np.repeat(fc, 3, axis=0))
+        p = pos[faces].reshape(-1, 3)
+        return rr.Mesh3D(vertex_positions=p, triangle_indices=np.arange(p.shape[0], dtype=np.uint32).reshape(-1, 3),
+                         vertex_colors=np.repeat(fc, 3, axis=0))
+    return rr.Mesh3D(vertex_positions=pos, triangle_indices=faces, albedo_factor=(*default_rgb, 255))
 
 
 class _ColumnBuffer:
@@ -175,6 +308,10 @@ class Recorder:
     segment spacing. ``frustum_m``: drawn image-plane distance of the camera.
     ``uav_scale``: drawing scale of the UAV outline. ``batch_rows``: rows
     buffered per entity before they are written (all are written on close).
+    ``home_lat_lon_alt``: geodetic origin (deg, deg, m) of the NED frame; with
+    it the ``map`` entities and a map view are recorded. ``view_orbit``:
+    (centre (2,) NE m, radius m, altitude m) framed by the default 3D view;
+    without it the first :meth:`log_orbit` before any timed row frames it.
 
     Calls need not come in time order across methods; each row carries its
     own ``t_s``.
@@ -195,6 +332,8 @@ class Recorder:
         frustum_m: float = 5.0,
         uav_scale: float = 3.0,
         batch_rows: int = 500,
+        home_lat_lon_alt: tuple[float, float, float] | None = None,
+        view_orbit: tuple | None = None,
     ) -> None:
         if image_every_n < 1:
             raise ValueError(f"image_every_n must be >= 1, got {image_every_n}")
@@ -210,9 +349,17 @@ class Recorder:
         self.frustum_m = float(frustum_m)
         self.uav_scale = float(uav_scale)
         self.batch_rows = int(batch_rows)
+        self.trail_s = float(trail_s)
         self._rec = rr.RecordingStream(application_id, recording_id=recording_id)
         self._rec.set_log_time_enabled(False)
-        self._rec.save(str(self.path), default_blueprint=default_blueprint(trail_s))
+        self._saved = False  # the file and its blueprint are opened at the first timed row (see module doc)
+        self._view_orbit = None if view_orbit is None else (tuple(np.asarray(view_orbit[0], float).reshape(2)),
+                                                            float(view_orbit[1]), float(view_orbit[2]))
+        self._geo: _GeoFrame | None = None
+        if home_lat_lon_alt is not None:
+            self._geo = _GeoFrame(*home_lat_lon_alt)
+        self._target_ne: np.ndarray | None = None
+        self._last_map_point_t: float | None = None
         self._closed = False
         self._ground_down_m = 0.0
         self._last_path_point: tuple[float, np.ndarray] | None = None
@@ -232,8 +379,25 @@ class Recorder:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
+    def blueprint(self) -> rrb.Blueprint:
+        """The default blueprint for what is known now (orbit, target, home)."""
+        if self._view_orbit is not None:
+            c, r, h = self._view_orbit
+        elif self._target_ne is not None:
+            c, r, h = self._target_ne, 60.0, 60.0  # no orbit yet (search): frame the target +- ~150 m
+        else:
+            c = r = h = None
+        return default_blueprint(self.trail_s, c, r, h, ground_down_m=self._ground_down_m,
+                                 map_view=self._geo is not None)
+
+    def _open_file(self) -> None:
+        if not self._saved:
+            self._saved = True
+            self._rec.save(str(self.path), default_blueprint=self.blueprint())
+
     def flush(self) -> None:
         """Write all buffered rows to the file."""
+        self._open_file()
         for entity, buf in self._buffers.items():
             buf.send(self._rec, entity)
         self._rec.flush()
@@ -256,9 +420,11 @@ class Recorder:
 
     def _time(self, t_s: float) -> None:
         self._check_open()
+        self._open_file()
         self._rec.set_time(TIMELINE, duration=float(t_s))
 
     def _row(self, entity: str, archetype: type, t_s: float, variable_length: bool = False, **fields) -> None:
+        self._open_file()
         buf = self._buffers.get(entity)
         if buf is None:
             buf = self._buffers[entity] = _ColumnBuffer(archetype, tuple(fields), variable_length)
@@ -287,10 +453,19 @@ class Recorder:
     def _point3(self, entity: str, t_s: float, point: np.ndarray, radius: float, color, label: str | None = None) -> None:
         if entity not in self._styled:
             style = {"radii": [radius], "colors": [color]}
-            if label is not None:
+            if label is not None:  # shown on hover only: permanent labels pile up into a blob
                 style["labels"] = [label]
+                style["show_labels"] = False
             self._style(entity, rr.Points3D.from_fields(**style))
         self._row(entity, rr.Points3D, t_s, positions=point)
+
+    def _geo_point(self, entity: str, t_s: float, ne_m, radius_px: float, color) -> None:
+        """A map point (only with a home); radii negative = screen pixels."""
+        if self._geo is None:
+            return
+        if entity not in self._styled:
+            self._style(entity, rr.GeoPoints.from_fields(radii=[-float(radius_px)], colors=[color]))
+        self._row(entity, rr.GeoPoints, t_s, lat_lon=self._geo.lat_lon(ne_m))
 
     def _filter_color(self, name: str) -> tuple[int, int, int]:
         if name not in self._filter_colors:
@@ -321,27 +496,53 @@ class Recorder:
         terrain_vertices_ned_m=None,
         terrain_faces=None,
         terrain_extent_ne_m: tuple[float, float, float, float] | None = None,
+        terrain_mesh=None,
+        object_meshes=(),
+        target_mesh=None,
+        home_lat_lon_alt: tuple[float, float, float] | None = None,
     ) -> None:
-        """Static truth: target point (3,), cloth corners (4, 3), and the ground.
+        """Static truth: target point (3,), cloth corners (4, 3), the ground and the scene objects.
 
-        Ground: a mesh (vertices (N, 3) NED, faces (M, 3) int) if given, else a
-        flat quad at the target's down over ``terrain_extent_ne_m`` =
-        (north_min, north_max, east_min, east_max), default target +- 150 m.
-        Filter estimates given as (north, east) are drawn at the target's down.
+        Ground, first that applies: ``terrain_mesh`` (a ``MeshData``, e.g.
+        ``scene.terrain_mesh(with_skirt=False)``, drawn with its vertex
+        colours), a bare mesh ``terrain_vertices_ned_m`` (N, 3) NED +
+        ``terrain_faces`` (M, 3) (shaded by height), else a flat quad at the
+        target's down over ``terrain_extent_ne_m`` = (north_min, north_max,
+        east_min, east_max), default target +- 150 m. ``object_meshes``:
+        ``MeshData`` of the scene objects (``scene.object_meshes()``), one
+        entity ``world/scene/<name>`` each. ``target_mesh``: the cloth as
+        drawn in the scene (``scene.target_mesh()``), else the quad of
+        ``target_corners_ned_m``. ``home_lat_lon_alt``: as for the
+        constructor (ignored once the file is open). Filter estimates given
+        as (north, east) are drawn at the target's down.
         """
         self._check_open()
         truth = np.asarray(target_truth_ned_m, dtype=float).reshape(3)
         self._ground_down_m = float(truth[2])
+        self._target_ne = truth[:2].copy()
+        if home_lat_lon_alt is not None and self._geo is None and not self._saved:
+            self._geo = _GeoFrame(*home_lat_lon_alt)
         rec = self._rec
-        rec.log("world/target/truth", rr.Points3D([truth], radii=0.6, colors=[_TRUTH_COLOR], labels=["target"]), static=True)
-        if target_corners_ned_m is not None:
+        rec.log("world/target/truth", rr.Points3D([truth], radii=TRUTH_RADIUS_M, colors=[_TRUTH_COLOR],
+                                                  labels=["target (truth)"], show_labels=False), static=True)
+        if target_mesh is not None:
+            rec.log("world/target/cloth", _mesh3d(target_mesh), static=True)
+        elif target_corners_ned_m is not None:
             corners = np.asarray(target_corners_ned_m, dtype=float).reshape(4, 3)
             rec.log(
                 "world/target/cloth",
                 rr.Mesh3D(vertex_positions=corners, triangle_indices=[[0, 1, 2], [0, 2, 3]], albedo_factor=(230, 20, 20, 255)),
                 static=True,
             )
-        if terrain_vertices_ned_m is not None:
+        for k, mesh in enumerate(object_meshes or ()):
+            name = str(getattr(mesh, "name", "") or f"object{k}").replace("/", "_")
+            rec.log(f"world/scene/{name}", _mesh3d(mesh), static=True)
+        if self._geo is not None:
+            rec.log("map/target/truth", rr.GeoPoints(lat_lon=[self._geo.lat_lon(truth)], radii=[-7.0],
+                                                     colors=[_TRUTH_COLOR]), static=True)
+        if terrain_mesh is not None:
+            rec.log("world/terrain", _mesh3d(terrain_mesh, default_rgb=(90, 130, 60)), static=True)
+        elif terrain_vertices_ned_m is not None:
             if terrain_faces is None:
                 raise ValueError("terrain_faces (M, 3) is required with terrain_vertices_ned_m")
             v = np.asarray(terrain_vertices_ned_m, dtype=float).reshape(-1, 3)
@@ -381,6 +582,12 @@ class Recorder:
                 self._style("world/uav/path", rr.LineStrips3D.from_fields(radii=[0.15], colors=[(80, 80, 80)]))
             self._row("world/uav/path", rr.LineStrips3D, t_s, strips=np.stack([last[1], pos]))
             self._last_path_point = (float(t_s), pos)
+        if self._geo is not None:
+            self._geo_point("map/uav", t_s, pos, 6.0, (40, 40, 220))
+            lm = self._last_map_point_t
+            if lm is None or float(t_s) - lm >= self.path_dt_s:
+                self._geo_point("map/uav/track", t_s, pos, 2.0, (90, 90, 90))
+                self._last_map_point_t = float(t_s)
         wind = np.asarray(wind_ned_mps, dtype=float).reshape(3)
         self._scalar("plots/airspeed_mps", t_s, airspeed_mps)
         self._scalar("plots/altitude_m", t_s, altitude_m)
@@ -462,26 +669,48 @@ class Recorder:
         lam_m: float | None,
         filters: Mapping[str, Any],
         errors_m: Mapping[str, float],
+        *,
+        used: bool = True,
+        covariances: Mapping[str, Any] | None = None,
     ) -> None:
         """Raw estimate (3,) NED or None; lambda (m) or None; filters name -> (2,) NE (or (3,) NED)
         estimate or None; errors_m name -> horizontal error (m), key ``"raw"`` for the raw sample.
-        None or non-finite values are skipped."""
+        ``used``: whether the raw sample entered the filters (else it is drawn under
+        ``world/estimates/rejected``). ``covariances``: name -> (2, 2) or (3, 3) m^2 (or None), drawn as
+        the 95 % horizontal ellipse around that estimate. None or non-finite values are skipped."""
         self._check_open()
         if raw_ned_m is not None:
             raw = np.asarray(raw_ned_m, dtype=float).reshape(3)
             if np.all(np.isfinite(raw)):
-                self._point3("world/estimates/raw", t_s, raw, 0.35, _RAW_COLOR)
+                if used:
+                    self._point3("world/estimates/raw", t_s, raw, RAW_RADIUS_M, _RAW_COLOR)
+                    self._geo_point("map/estimates/raw", t_s, raw, 2.0, _RAW_COLOR)
+                else:
+                    self._point3("world/estimates/rejected", t_s, raw, 0.8 * RAW_RADIUS_M, _REJECTED_COLOR)
+        covariances = covariances or {}
         for name, est in filters.items():
             if est is None:
                 continue
             ne = np.asarray(est, dtype=float).reshape(-1)
             point = np.array([ne[0], ne[1], ne[2] if ne.size > 2 else self._ground_down_m])
-            if np.all(np.isfinite(point)):
-                self._point3(f"world/estimates/{name}", t_s, point, 0.8, self._filter_color(name), label=name)
+            if not np.all(np.isfinite(point)):
+                continue
+            color = self._filter_color(name)
+            self._point3(f"world/estimates/{name}", t_s, point, ESTIMATE_RADIUS_M, color, label=name)
+            self._geo_point(f"map/estimates/{name}", t_s, point, 5.0, color)
+            cov = covariances.get(name)
+            ring = None if cov is None else ellipse_points(point[:2], cov)
+            if ring is not None:
+                entity = f"world/estimates/{name}/ellipse95"
+                if entity not in self._styled:
+                    self._style(entity, rr.LineStrips3D.from_fields(radii=[0.25], colors=[color],
+                                                                    labels=[f"{name} 95 %"], show_labels=False))
+                strip = np.column_stack([ring, np.full(len(ring), point[2] - 0.2)])
+                self._row(entity, rr.LineStrips3D, t_s, strips=strip)
         for name, err in errors_m.items():
             if err is None or not math.isfinite(float(err)):
                 continue
-            color = _RAW_COLOR if name == "raw" else self._filter_color(name)
+            color = _RAW_PLOT_COLOR if name == "raw" else self._filter_color(name)
             self._scalar(f"plots/error_m/{name}", t_s, err, color=color)
         if lam_m is not None and math.isfinite(float(lam_m)):
             self._scalar("plots/lambda_m", t_s, lam_m)
@@ -494,6 +723,8 @@ class Recorder:
         if key == self._orbit:
             return
         self._orbit = key
+        if not self._saved and self._view_orbit is None:
+            self._view_orbit = ((key[0], key[1]), key[2], key[3])  # frames the default 3D view
         a = np.linspace(0.0, 2.0 * np.pi, n_points)
         strip = np.column_stack([c[0] + radius_m * np.cos(a), c[1] + radius_m * np.sin(a), np.full(n_points, -float(altitude_m))])
         self._time(t_s)
