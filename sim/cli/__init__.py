@@ -12,7 +12,7 @@ import importlib
 import sys
 
 # Subcommand modules, in the order `uavloc --help` lists them.
-COMMAND_MODULES = ("run", "study", "sweep", "view", "sensitivity", "snapshot", "flight_check")
+COMMAND_MODULES = ("run", "study", "sweep", "view", "sensitivity", "snapshot", "flight_check", "report")
 
 
 def build_parser() -> argparse.ArgumentParser:

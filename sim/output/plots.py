@@ -16,22 +16,37 @@ import pandas as pd
 _COLORS = {"true_average": "tab:blue", "moving_average": "tab:orange", "rls": "tab:green", "kalman": "tab:purple"}
 
 
-def plot_run(samples: pd.DataFrame, filter_names: list[str], out_dir: Path, title: str = "",
-             accuracy_m: float | None = 15.5) -> list[Path]:
-    """Write estimates.png and convergence.png into ``out_dir``; returns the paths (none without samples)."""
-    if samples.empty:
-        return []
+def _plt():
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    return plt
+
+
+def plot_run(samples: pd.DataFrame, filter_names: list[str], out_dir: Path, title: str = "",
+             accuracy_m: float | None = 15.5) -> list[Path]:
+    """Write estimates.png and convergence.png into ``out_dir``; returns the paths (none without samples)."""
+    if samples.empty:
+        return []
+    plt = _plt()
     out_dir.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for name, make in (("estimates.png", estimates_figure), ("convergence.png", convergence_figure)):
+        fig = make(samples, filter_names, title=title, accuracy_m=accuracy_m)
+        paths.append(out_dir / name)
+        fig.savefig(paths[-1], dpi=100)
+        plt.close(fig)
+    return paths
+
+
+def estimates_figure(samples: pd.DataFrame, filter_names: list[str], title: str = "", accuracy_m: float | None = 15.5):
+    """Fig. 5.1/5.3: raw estimates, each filter's track, the truth and the accuracy circle (a matplotlib Figure)."""
+    plt = _plt()
     d = samples
     used = d[d["used"].astype(bool)]
     tn, te = float(d["true_north_m"].iloc[0]), float(d["true_east_m"].iloc[0])
-    paths = []
-
     fig, ax = plt.subplots(figsize=(6.4, 6.0))
     ax.scatter(used["est_east_m"], used["est_north_m"], s=4, c="0.6", label="raw estimates (used)", zorder=1)
     dropped = d[~d["used"].astype(bool)]
@@ -58,10 +73,13 @@ def plot_run(samples: pd.DataFrame, filter_names: list[str], out_dir: Path, titl
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=7, loc="upper right")
     fig.tight_layout()
-    paths.append(out_dir / "estimates.png")
-    fig.savefig(paths[-1], dpi=100)
-    plt.close(fig)
+    return fig
 
+
+def convergence_figure(samples: pd.DataFrame, filter_names: list[str], title: str = "", accuracy_m=None):
+    """Fig. 5.4: each filter's error against time since the first sample (a matplotlib Figure)."""
+    plt = _plt()
+    d = samples
     fig, ax = plt.subplots(figsize=(7.0, 4.0))
     t = d["t_s"] - d["t_s"].iloc[0]
     ax.plot(t, d["err_m"], ".", ms=2, color="0.7", label="raw")
@@ -74,7 +92,4 @@ def plot_run(samples: pd.DataFrame, filter_names: list[str], out_dir: Path, titl
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=7, ncol=5, loc="upper right")
     fig.tight_layout()
-    paths.append(out_dir / "convergence.png")
-    fig.savefig(paths[-1], dpi=100)
-    plt.close(fig)
-    return paths
+    return fig

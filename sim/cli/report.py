@@ -1,0 +1,32 @@
+"""`uavloc report DIR`: one self-contained HTML page (DIR/report.html) for a run, sweep or study folder."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "report",
+        help="write DIR/report.html for a run, sweep or study folder (tables and embedded figures)",
+        description="Write one self-contained HTML report for DIR: a run folder (metrics.json + samples.csv), a "
+        "sweep folder (results.csv) or a study folder (study.json / runs.csv), told by the files present.",
+    )
+    p.add_argument("dir", type=Path, help="run, sweep or study folder")
+    p.add_argument("--scenario", default=None,
+                   help="the scenario a sweep/study flew (file or name), for the sensitivity predictions, when the "
+                   "folder does not record it")
+    p.add_argument("--out", type=Path, default=None, help="output file (default DIR/report.html)")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=main)
+
+
+def main(args: argparse.Namespace) -> int:
+    from sim.output.report import folder_kind, write_report
+
+    kind = folder_kind(args.dir)
+    path = write_report(args.dir, scenario=args.scenario, out=args.out)
+    if not args.quiet:
+        print(f"{kind} report: {path}")
+    return 0

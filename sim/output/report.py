@@ -1,0 +1,618 @@
+"""One self-contained HTML report (``report.html``) for a run, a sweep or a study folder.
+
+The kind is told by the files present:
+
+- run: ``metrics.json`` + ``samples.csv`` (``uavloc run``);
+- sweep: ``results.csv`` or ``results.parquet`` (+ ``summary.csv``) (``uavloc sweep``);
+- study: ``study.json`` and/or ``runs.csv`` (``uavloc study --out``).
+
+Figures are matplotlib PNGs embedded as base64 ``data:`` URIs, so the page
+has no external references. Nothing here reruns a simulation; the
+sensitivity predictions (thesis ch. 4: Gamma and the Monte Carlo r95) are
+evaluated with :mod:`localization.sensitivity` at the conditions of each
+run or grid point, where the scenario is known.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Optional
+
+import numpy as np
+import pandas as pd
+
+REPORT_NAME = "report.html"
+SCENARIO_NAME = "scenario.yaml"
+# Sweep result columns that are figures, not swept keys.
+_SWEEP_FIXED = {"index", "seed", "detections", "samples_used", "termination", "raw_rms_error_m", "raw_median_error_m",
+                "raw_p95_error_m", "orbit_radius_rms_error_m", "real_time_factor"}
+MC_SAMPLES = 20_000
+
+_CSS = """
+body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;margin:2em auto;max-width:1100px;color:#222;
+padding:0 1em}
+h1{font-size:1.6em}h2{border-bottom:1px solid #ccc;padding-bottom:.2em;margin-top:1.6em}
+table{border-collapse:collapse;margin:.6em 0;font-size:.9em}
+th,td{border:1px solid #ccc;padding:.25em .6em;text-align:right}th{background:#f2f2f2}
+td.l,th.l{text-align:left}figure{margin:1em 0}figcaption{font-size:.85em;color:#555}
+img{max-width:100%;height:auto}pre{background:#f7f7f7;padding:.8em;overflow:auto;font-size:.8em}
+.note{color:#8a5a00;background:#fff6e0;padding:.4em .8em;border-left:3px solid #e0a000}
+nav a{margin-right:1em}
+"""
+
+
+# ---------------------------------------------------------------------- scenario.yaml
+
+
+def scenario_yaml(scenario) -> str:
+    """The scenario as flown (every key, defaults filled in), as YAML text."""
+    import yaml
+
+    return yaml.safe_dump(scenario.model_dump(mode="json"), sort_keys=False)
+
+
+def write_scenario_yaml(scenario, out_dir: Path) -> Path:
+    """Write ``out_dir/scenario.yaml`` (for ``uavloc run`` to call next to metrics.json)."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / SCENARIO_NAME
+    path.write_text(scenario_yaml(scenario))
+    return path
+
+
+def _load_scenario(path_or_name, overrides=()):
+    from sim.config.scenario import load_scenario
+
+    return load_scenario(path_or_name, list(overrides))
+
+
+# ---------------------------------------------------------------------- HTML building
+
+
+@dataclass
+class _Page:
+    title: str
+    sections: list[tuple[str, str, str]] = field(default_factory=list)  # (id, heading, html body)
+
+    def add(self, sid: str, heading: str, body: str) -> None:
+        self.sections.append((sid, heading, body))
+
+    def render(self) -> str:
+        nav = " ".join(f'<a href="#{s}">{html.escape(h)}</a>' for s, h, _ in self.sections)
+        parts = [
+            "<!DOCTYPE html>",
+            '<html lang="en">',
+            "<head>",
+            '<meta charset="utf-8">',
+            '<meta name="viewport" content="width=device-width, initial-scale=1">',
+            f"<title>{html.escape(self.title)}</title>",
+            f"<style>{_CSS}</style>",
+            "</head>",
+            "<body>",
+            f"<h1>{html.escape(self.title)}</h1>",
+            f"<nav>{nav}</nav>",
+        ]
+        for sid, heading, body in self.sections:
+            parts.append(f'<section id="{sid}">\n<h2>{html.escape(heading)}</h2>\n{body}\n</section>')
+        parts += ["</body>", "</html>", ""]
+        return "\n".join(parts)
+
+
+def _p(text: str, cls: str | None = None) -> str:
+    c = f' class="{cls}"' if cls else ""
+    return f"<p{c}>{html.escape(text)}</p>"
+
+
+def _fmt(v, digits: int = 2) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, (bool, np.bool_)):
+        return str(bool(v))
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    if isinstance(v, (float, np.floating)):
+        return "-" if not math.isfinite(float(v)) else f"{float(v):.{digits}f}"
+    return str(v)
+
+
+def _table(header: list[str], rows: list[list[Any]], left_cols: int = 1) -> str:
+    def cell(tag, v, k):
+        cls = ' class="l"' if k < left_cols else ""
+        return f"<{tag}{cls}>{html.escape(_fmt(v))}</{tag}>"
+
+    head = "<tr>" + "".join(cell("th", h, k) for k, h in enumerate(header)) + "</tr>"
+    body = "\n".join("<tr>" + "".join(cell("td", v, k) for k, v in enumerate(r)) + "</tr>" for r in rows)
+    return f"<table>\n<thead>{head}</thead>\n<tbody>\n{body}\n</tbody>\n</table>"
+
+
+def _df_table(df: pd.DataFrame, left_cols: int = 1, max_rows: int = 500) -> str:
+    note = ""
+    if len(df) > max_rows:
+        note = _p(f"first {max_rows} of {len(df)} rows")
+        df = df.head(max_rows)
+    return _table([str(c) for c in df.columns], df.values.tolist(), left_cols) + note
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _figure(fig, caption: str, alt: str | None = None) -> str:
+    """A matplotlib figure as an embedded PNG ``<figure>``; the figure is closed."""
+    plt = _plt()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=90)
+    plt.close(fig)
+    b64 = base64.b64encode(buf.getvalue()).decode("ascii")
+    a = html.escape(alt or caption, quote=True)
+    return (f'<figure><img alt="{a}" src="data:image/png;base64,{b64}">'
+            f"<figcaption>{html.escape(caption)}</figcaption></figure>")
+
+
+# ---------------------------------------------------------------------- detection
+
+
+def folder_kind(folder: Path) -> str:
+    """``"run"``, ``"sweep"`` or ``"study"`` from the files in ``folder``; ValueError if none fits."""
+    f = Path(folder)
+    if not f.is_dir():
+        raise FileNotFoundError(f"{f}: no such folder; pass a run, sweep or study folder")
+    if (f / "metrics.json").is_file() and (f / "samples.csv").is_file():
+        return "run"
+    if (f / "results.csv").is_file() or (f / "results.parquet").is_file():
+        return "sweep"
+    if (f / "study.json").is_file() or (f / "runs.csv").is_file():
+        return "study"
+    raise ValueError(f"{f}: not a run folder (metrics.json + samples.csv), a sweep folder (results.csv) "
+                     "nor a study folder (study.json / runs.csv)")
+
+
+def write_report(folder: str | Path, *, scenario: str | None = None, out: str | Path | None = None) -> Path:
+    """Write the report of ``folder`` to ``out`` (default ``folder/report.html``); returns its path.
+
+    ``scenario``: the scenario (file or name) a sweep or study flew, for the
+    sensitivity predictions, when the folder does not say.
+    """
+    folder = Path(folder)
+    kind = folder_kind(folder)
+    page = {"run": _run_report, "sweep": _sweep_report, "study": _study_report}[kind](folder, scenario)
+    path = Path(out) if out is not None else folder / REPORT_NAME
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(page.render(), encoding="utf-8")
+    return path
+
+
+# ---------------------------------------------------------------------- sensitivity prediction
+
+
+def orbit_nominal(scn, gimbal_az_deg=None, gimbal_el_deg=None, roll_deg=None, pitch_deg=None):
+    """Chapter-4 nominal conditions for ``scn``: the flown medians where given, else the ideal orbit.
+
+    Ideal orbit: calm air, the target at the orbit centre, bank for a
+    coordinated turn at the commanded airspeed and radius, level pitch, the
+    gimbal on the target (:func:`localization.geometry.look_at_gimbal`).
+    """
+    from localization.geometry import look_at_gimbal
+    from localization.sensitivity import Nominal
+
+    m = scn.mission
+    R, V, h = float(m.orbit.radius_m), float(m.airspeed_mps), float(m.altitude_m)
+    sign = 1.0 if getattr(m.orbit, "direction", "cw") == "cw" else -1.0
+    roll = sign * math.degrees(math.atan(V * V / (9.80665 * R)))
+    pitch = 0.0
+    att = np.radians([[roll, pitch, 0.0]])
+    gim = np.degrees(look_at_gimbal([[0.0, sign * R, 0.0]], [[0.0, 0.0, -h]], att)[0])
+    cam = scn.camera
+    pick = lambda given, ideal: float(ideal if given is None or not math.isfinite(given) else given)  # noqa: E731
+    return Nominal(gimbal_az_deg=pick(gimbal_az_deg, gim[0]), gimbal_el_deg=pick(gimbal_el_deg, gim[1]),
+                   roll_deg=pick(roll_deg, roll), pitch_deg=pick(pitch_deg, pitch), yaw_deg=0.0, altitude_m=h,
+                   pixel_x=cam.width_px / 2, pixel_y=cam.height_px / 2, focal_px=cam.fx_px)
+
+
+def predict(scn, nominal=None) -> dict:
+    """Gamma (slope, SP) and the Monte Carlo r95 for ``scn``'s error budget at ``nominal``; errors as ``error``."""
+    from localization.sensitivity import run_study
+    from sim.experiments.study import uncertainty_of
+
+    nominal = nominal or orbit_nominal(scn)
+    try:
+        st = run_study(nominal, uncertainty_of(scn), samples=MC_SAMPLES, seed=0, n_grid=21)
+    except ValueError as exc:
+        return {"error": str(exc)}
+    return {"gamma_slope_m": st.gamma_slope_m, "gamma_sp_m": st.gamma_sp_m, "mc_r95_m": st.monte_carlo.r95_m,
+            "nominal": nominal}
+
+
+def _nominal_text(n) -> str:
+    return (f"gimbal az {n.gimbal_az_deg:.1f} deg, el {n.gimbal_el_deg:.1f} deg, roll {n.roll_deg:.1f} deg, "
+            f"pitch {n.pitch_deg:.1f} deg, altitude {n.altitude_m:.0f} m")
+
+
+# ---------------------------------------------------------------------- run report
+
+
+def _scene_top_view(ax, scn) -> bool:
+    """Draw the scene's terrain colours and objects from above on ``ax`` (no renderer); False if impossible."""
+    try:
+        from sim.world import build_scene
+
+        scene = build_scene(scn)
+    except Exception:
+        return False
+    from matplotlib.collections import PolyCollection
+
+    T = scene.terrain
+    mesh = scene.terrain_mesh(with_skirt=False)
+    img = np.asarray(mesh.vertex_rgb, float).reshape(len(T.north_m), len(T.east_m), 3)
+    n0, n1, e0, e1 = T.bounds_ne_m
+    ax.imshow(np.clip(img, 0, 1), origin="lower", extent=(e0, e1, n0, n1), interpolation="bilinear", zorder=0)
+    meshes = list(scene.object_meshes()) + [scene.target_mesh()]
+    for m in meshes:
+        p, f = np.asarray(m.positions_ned_m, float), np.asarray(m.faces)
+        col = m.face_rgb if m.face_rgb is not None else np.asarray(m.vertex_rgb)[f].mean(axis=1)
+        order = np.argsort(p[f][:, :, 2].mean(axis=1))[::-1]  # lowest (largest down) first, tops last
+        polys = p[f][order][:, :, [1, 0]]
+        ax.add_collection(PolyCollection(polys, facecolors=np.clip(np.asarray(col)[order], 0, 1), edgecolors="none",
+                                         zorder=1))
+    return True
+
+
+def _flight_figure(d: pd.DataFrame, scn):
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.4, 6.0))
+    tn, te = float(d["true_north_m"].iloc[0]), float(d["true_east_m"].iloc[0])
+    drew_scene = scn is not None and _scene_top_view(ax, scn)
+    ax.plot(d["east_m"], d["north_m"], ".", ms=1.5, color="navy", label="UAV (telemetry at detections)", zorder=2)
+    r = float(scn.mission.orbit.radius_m) if scn is not None else float(np.median(np.hypot(d["north_m"] - tn,
+                                                                                            d["east_m"] - te)))
+    a = np.linspace(0, 2 * np.pi, 200)
+    ax.plot(te + r * np.sin(a), tn + r * np.cos(a), "--", color="deepskyblue", lw=1,
+            label=f"orbit radius {r:.0f} m about the target", zorder=2)
+    ax.plot(te, tn, marker="*", ms=14, color="red", mec="k", label="target (truth)", zorder=3)
+    span = max(1.3 * r, float(np.nanmax(np.hypot(d["north_m"] - tn, d["east_m"] - te))) + 10)
+    ax.set_xlim(te - span, te + span)
+    ax.set_ylim(tn - span, tn + span)
+    ax.set_aspect("equal")
+    ax.set_xlabel("east (m)")
+    ax.set_ylabel("north (m)")
+    ax.legend(fontsize=7, loc="upper right")
+    ax.set_title("flight path over the scene (top view)" if drew_scene else "flight path")
+    fig.tight_layout()
+    return fig, drew_scene
+
+
+def _gimbal_lambda_figure(d: pd.DataFrame):
+    plt = _plt()
+    fig, axs = plt.subplots(3, 1, figsize=(7.0, 6.5), sharex=True)
+    t = d["t_s"]
+    axs[0].plot(t, d["gimbal_az_deg"], lw=0.8)
+    axs[0].set_ylabel("gimbal az (deg)")
+    axs[1].plot(t, d["gimbal_el_deg"], lw=0.8, color="tab:orange")
+    axs[1].set_ylabel("gimbal el (deg)")
+    axs[2].plot(t, d["lambda_m"], lw=0.8, color="tab:green")
+    axs[2].set_ylabel("lambda (m)")
+    axs[2].set_xlabel("time (s)")
+    for ax in axs:
+        ax.grid(True, alpha=0.3)
+    fig.suptitle("gimbal (commanded, as telemetered) and image depth lambda at each detection")
+    fig.tight_layout()
+    return fig
+
+
+def _run_report(folder: Path, scenario: str | None) -> _Page:
+    from sim.output.plots import convergence_figure, estimates_figure
+
+    metrics = json.loads((folder / "metrics.json").read_text())
+    d = pd.read_csv(folder / "samples.csv")
+    names = list(metrics.get("estimators", metrics.get("filters", {})))
+    scn, scn_note = None, None
+    yaml_path = folder / SCENARIO_NAME
+    if yaml_path.is_file():
+        try:
+            scn = _load_scenario(yaml_path)
+        except Exception as exc:  # an old or hand-edited file: show it, report why it did not load
+            scn_note = f"{SCENARIO_NAME} did not load ({type(exc).__name__}: {exc}); figures use samples.csv only"
+    elif scenario is not None:
+        scn = _load_scenario(scenario, [f"seed={metrics.get('seed', 0)}"])
+    page = _Page(f"uavloc run report: {metrics.get('scenario', folder.name)} (seed {metrics.get('seed', '-')})")
+
+    # summary
+    raw = metrics.get("raw", {})
+    rows = [["raw samples: rms / median / p95 (m)",
+             f"{_fmt(raw.get('rms_error_m'))} / {_fmt(raw.get('median_error_m'))} / {_fmt(raw.get('p95_error_m'))}",
+             "", ""]]
+    for n in names:
+        f = metrics["estimators"][n]
+        after = f.get("error_m_after", {})
+        rows.append([n, f.get("final_error_m"), after.get("10"), after.get("50")])
+    body = _table(["estimate", "final error (m)", "after 10 s", "after 50 s"], rows)
+    facts = [[k, metrics.get(k)] for k in ("scenario", "seed", "sim_time_s", "wall_time_s", "real_time_factor",
+                                           "frames", "detections", "samples_used", "first_sample_t_s",
+                                           "termination")]
+    facts.append(["orbit radius rms error (m)", (metrics.get("orbit") or {}).get("radius_rms_error_m")])
+    body += _table(["figure", "value"], facts, left_cols=2)
+    page.add("summary", "Summary", body)
+
+    # figures
+    if len(d):
+        body = _figure(estimates_figure(d, names, title=metrics.get("scenario", "")),
+                       "Estimates around the truth (thesis Fig. 5.1/5.3): raw samples used (grey) and not used "
+                       "(light grey), each estimator's track and final estimate, the 15.5 m circle of ch. 4.")
+        body += _figure(convergence_figure(d, names, title=metrics.get("scenario", "")),
+                        "Horizontal error against time since the first detection, per estimator (Fig. 5.4).")
+    else:
+        body = _p("no detections: samples.csv is empty, nothing to plot", "note")
+    page.add("figures", "Estimates and convergence", body)
+
+    # flight path
+    if len(d):
+        fig, drew = _flight_figure(d, scn)
+        cap = ("Flight path (telemetry at each detection) over the scene's terrain and objects seen from above, the "
+               "target and the orbit radius about it." if drew else
+               "Flight path (telemetry at each detection), the target and the orbit radius about it "
+               "(no scene: " + ("the scenario is not known" if scn is None else "the scene did not load") + ").")
+        body = _figure(fig, cap)
+    else:
+        body = _p("no detections: no telemetry rows to draw", "note")
+    page.add("flight", "Flight path", body)
+
+    # gimbal and lambda
+    body = _figure(_gimbal_lambda_figure(d), "Gimbal azimuth and elevation and lambda at each detection.") if len(d) \
+        else _p("no detections", "note")
+    page.add("gimbal", "Gimbal and lambda", body)
+
+    # prediction
+    if scn is not None and len(d):
+        used = d[d["used"].astype(bool)]
+        med = used[["gimbal_az_deg", "gimbal_el_deg", "roll_deg", "pitch_deg"]].median() if len(used) else {}
+        nom = orbit_nominal(scn, *(float(med[k]) if len(used) else None for k in
+                                   ("gimbal_az_deg", "gimbal_el_deg", "roll_deg", "pitch_deg")))
+        pr = predict(scn, nom)
+        if "error" in pr:
+            body = _p(f"no prediction: {pr['error']}", "note")
+        else:
+            body = _table(["figure", "measured p95 (m)", "Monte Carlo r95 (m)", "Gamma slope (m)", "Gamma SP (m)"],
+                          [["raw per-sample error", raw.get("p95_error_m"), pr["mc_r95_m"], pr["gamma_slope_m"],
+                            pr["gamma_sp_m"]]])
+            body += _p("Prediction (uavloc sensitivity) with the scenario's error budget (U = 2 sigma, "
+                       f"sim.experiments.study.uncertainty_of) at the median flown geometry: {_nominal_text(nom)}.")
+    else:
+        body = _p("no prediction: the scenario is not known (no scenario.yaml) or there were no detections", "note")
+    page.add("prediction", "Measured against the chapter-4 prediction", body)
+
+    # events
+    ev = metrics.get("events", [])
+    body = _table(["t (s)", "event"], [[e.get("t_s"), e.get("text")] for e in ev], left_cols=2) if ev \
+        else _p("no events")
+    page.add("events", "Events", body)
+
+    # scenario
+    if yaml_path.is_file():
+        body = (_p(scn_note, "note") if scn_note else "") + f"<pre>{html.escape(yaml_path.read_text())}</pre>"
+    elif scn is not None:
+        body = _p(f"this run folder has no {SCENARIO_NAME}; shown: the scenario given with --scenario, "
+                  "which may differ from what flew", "note") + f"<pre>{html.escape(scenario_yaml(scn))}</pre>"
+    else:
+        body = _p(f"this run folder has no {SCENARIO_NAME}: the scenario as flown is not recorded "
+                  f"(scenario {metrics.get('scenario')!r}, seed {metrics.get('seed')})", "note")
+    page.add("scenario", "Scenario as flown", body)
+    return page
+
+
+# ---------------------------------------------------------------------- sweeps and studies
+
+
+def _estimator_figures(df: pd.DataFrame) -> list[str]:
+    figs = [c for c in ("raw_p95_error_m", "raw_median_error_m") if c in df]
+    return figs + [c for c in df.columns if c.endswith("_final_error_m")]
+
+
+def _label(col: str) -> str:
+    return col.replace("_final_error_m", "").replace("_error_m", "")
+
+
+def _key_figure(df: pd.DataFrame, key: str, figs: list[str], others: list[str]):
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7.0, 4.5))
+    g = df.groupby(key)[figs]
+    mean, std, n = g.mean(), g.std(ddof=1), g.count()
+    numeric = pd.api.types.is_numeric_dtype(mean.index)
+    x = mean.index.to_numpy(float) if numeric else np.arange(len(mean))
+    for k, c in enumerate(figs):
+        ax.errorbar(x + (0 if not numeric else 0), mean[c], yerr=std[c].fillna(0.0), marker="o", capsize=3,
+                    label=_label(c))
+    if not numeric:
+        ax.set_xticks(x, [str(v) for v in mean.index])
+    ax.set_xlabel(key)
+    ax.set_ylabel("horizontal error (m)")
+    spread = "seeds" + (f" and {', '.join(others)}" if others else "")
+    ax.set_title(f"error against {key}: mean +- std over {spread} (n = {int(n.min().min())}..{int(n.max().max())})",
+                 fontsize=9)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def _heat_figure(df: pd.DataFrame, kx: str, ky: str, figs: list[str]):
+    plt = _plt()
+    n = len(figs)
+    cols = min(3, n)
+    rows = int(math.ceil(n / cols))
+    fig, axs = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.6 * rows), squeeze=False)
+    for k, c in enumerate(figs):
+        ax = axs[k // cols][k % cols]
+        piv = df.pivot_table(index=ky, columns=kx, values=c, aggfunc="mean")
+        im = ax.imshow(piv.to_numpy(float), origin="lower", aspect="auto", cmap="viridis")
+        ax.set_xticks(range(piv.shape[1]), [f"{v:g}" if isinstance(v, float) else str(v) for v in piv.columns],
+                      fontsize=7)
+        ax.set_yticks(range(piv.shape[0]), [f"{v:g}" if isinstance(v, float) else str(v) for v in piv.index],
+                      fontsize=7)
+        for (i, j), v in np.ndenumerate(piv.to_numpy(float)):
+            if math.isfinite(v):
+                ax.text(j, i, f"{v:.1f}", ha="center", va="center", fontsize=7, color="w")
+        ax.set_xlabel(kx, fontsize=7)
+        ax.set_ylabel(ky, fontsize=7)
+        ax.set_title(_label(c), fontsize=9)
+        fig.colorbar(im, ax=ax, shrink=0.8)
+    for k in range(n, rows * cols):
+        axs[k // cols][k % cols].axis("off")
+    fig.suptitle(f"mean error (m) over {kx} x {ky}", fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def _sweep_scenario(folder: Path, scenario: str | None) -> tuple[Optional[str], tuple[str, ...]]:
+    """The scenario a sweep flew and its fixed overrides: --scenario, sweep.json, else the folder name."""
+    meta = folder / "sweep.json"
+    fixed: tuple[str, ...] = ()
+    if meta.is_file():
+        m = json.loads(meta.read_text())
+        fixed = tuple(m.get("fixed", ()))
+        scenario = scenario or m.get("scenario")
+    if scenario is None:  # default folder names are <scenario>-<date>-<time>
+        stem = folder.name.split("-")[0]
+        from sim.config.scenario import resolve_scenario_path
+
+        try:
+            if resolve_scenario_path(stem).is_file():
+                scenario = stem
+        except Exception:
+            scenario = None
+    return scenario, fixed
+
+
+def _prediction_section(df: pd.DataFrame, keys: list[str], scenario: Optional[str], fixed: tuple[str, ...]) -> str:
+    if scenario is None:
+        return _p("no prediction: the scenario is not known (pass --scenario to uavloc report)", "note")
+    rows, meas, pred = [], [], []
+    groups = df.groupby(keys) if keys else [((), df)]
+    for vals, g in groups:
+        vals = vals if isinstance(vals, tuple) else (vals,)
+        ov = list(fixed) + [f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in zip(keys, vals)]
+        try:
+            scn = _load_scenario(scenario, ov)
+            pr = predict(scn)
+        except Exception as exc:
+            pr = {"error": f"{type(exc).__name__}: {exc}"}
+        p95 = g["raw_p95_error_m"].astype(float) if "raw_p95_error_m" in g else pd.Series(dtype=float)
+        m, s = float(p95.mean()), float(p95.std(ddof=1)) if p95.count() > 1 else float("nan")
+        if "error" in pr:
+            rows.append([*vals, m, s, None, None, None])
+        else:
+            rows.append([*vals, m, s, pr["mc_r95_m"], pr["gamma_slope_m"], pr["gamma_sp_m"]])
+            meas.append(m)
+            pred.append(pr["mc_r95_m"])
+    body = _table([*keys, "measured raw p95 (m), mean", "std over seeds", "Monte Carlo r95 (m)", "Gamma slope (m)",
+                   "Gamma SP (m)"], rows, left_cols=len(keys))
+    if pred:
+        plt = _plt()
+        fig, ax = plt.subplots(figsize=(5.0, 4.5))
+        ax.plot(pred, meas, "o")
+        hi = max(max(pred), np.nanmax(meas) if np.isfinite(meas).any() else 0) * 1.1 + 1
+        ax.plot([0, hi], [0, hi], "k--", lw=0.8, label="measured = predicted")
+        ax.set_xlabel("Monte Carlo r95 (m), predicted")
+        ax.set_ylabel("raw p95 (m), measured (mean over seeds)")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        body += _figure(fig, "Measured raw p95 against the predicted 95 % radius, one point per grid point.")
+    body += _p(f"Prediction (uavloc sensitivity, {MC_SAMPLES} Monte Carlo draws) for scenario {scenario!r} with each "
+               "grid point's error budget (sim.experiments.study.uncertainty_of) at the ideal orbit geometry (calm "
+               "air, coordinated bank, level pitch, gimbal on the target); it covers the raw per-sample error only."
+               + (f" Fixed overrides: {', '.join(fixed)}." if fixed else ""))
+    return body
+
+
+def _sweep_report(folder: Path, scenario: str | None) -> _Page:
+    if (folder / "results.parquet").is_file():
+        df = pd.read_parquet(folder / "results.parquet")
+    else:
+        df = pd.read_csv(folder / "results.csv")
+    df = df.sort_values("index").reset_index(drop=True) if "index" in df else df
+    figs = [c for c in _estimator_figures(df) if df[c].notna().any()]
+    keys = [c for c in df.columns if c not in _SWEEP_FIXED and not c.endswith("_error_m")]
+    scenario, fixed = _sweep_scenario(folder, scenario)
+    page = _Page(f"uavloc sweep report: {scenario or folder.name}")
+    failed = int(df["termination"].astype(str).str.startswith("error").sum()) if "termination" in df else 0
+    body = _p(f"{len(df)} runs, swept keys: {', '.join(keys) or '(none)'}, seeds: "
+              f"{df['seed'].nunique() if 'seed' in df else '-'}, failed runs: {failed}")
+    if (folder / "summary.csv").is_file():
+        body += "<h3>Summary (mean over seeds)</h3>" + _df_table(pd.read_csv(folder / "summary.csv"),
+                                                                 left_cols=max(1, len(keys)))
+    body += "<h3>All runs</h3>" + _df_table(df, left_cols=0)
+    page.add("results", "Results", body)
+
+    body = "".join(_figure(_key_figure(df, k, figs, [o for o in keys if o != k]),
+                           f"Error against {k}, per estimator: mean +- std over seeds.") for k in keys) \
+        if keys and figs else _p("nothing swept (no grid keys) or no error figures", "note")
+    page.add("by-key", "Error against each swept key", body)
+
+    pairs = [(keys[i], keys[j]) for i in range(len(keys)) for j in range(i + 1, len(keys))][:3]
+    body = "".join(_figure(_heat_figure(df, kx, ky, figs), f"Mean error over {kx} and {ky}.") for kx, ky in pairs) \
+        if pairs and figs else _p("heat maps need two swept keys", "note")
+    page.add("heatmaps", "Heat maps", body)
+
+    page.add("prediction", "Measured against the chapter-4 prediction", _prediction_section(df, keys, scenario, fixed))
+    return page
+
+
+def _study_report(folder: Path, scenario: str | None) -> _Page:
+    meta = json.loads((folder / "study.json").read_text()) if (folder / "study.json").is_file() else None
+    runs = pd.read_csv(folder / "runs.csv") if (folder / "runs.csv").is_file() else pd.DataFrame()
+    page = _Page(f"uavloc study report: {scenario or folder.name}")
+    body = _p(f"{len(runs)} runs" + (f", {meta['seeds']} seeds, crosswind rejection +-"
+                                     f"{meta['reject_crosswind_deg']:g} deg" if meta else ""))
+    body += _df_table(runs, left_cols=0) if len(runs) else _p("no runs.csv", "note")
+    page.add("results", "Results", body)
+
+    if meta:
+        rows = []
+        for name, f in meta.get("estimators", {}).items():
+            th, wo, wi = f.get("thesis", [None, None]), f.get("without", [None, None]), f.get("with", [None, None])
+            rows.append([name, th[0], f"{_fmt(wo[0])} +- {_fmt(wo[1])}", th[1], f"{_fmt(wi[0])} +- {_fmt(wi[1])}"])
+        body = _table(["estimator", "thesis, no wind corr.", "ours, no rejection (mean +- sd)", "thesis, wind corr.",
+                       f"ours, reject +-{meta.get('reject_crosswind_deg', 0):g} deg crosswind"], rows)
+        body += _p("Final filter error (m) over seeds beside the thesis's Table 5.1.")
+    else:
+        body = _p("no study.json: the Table 5.1 counterpart is not available", "note")
+    page.add("table51", "Table 5.1 counterpart", body)
+
+    if len(runs):
+        df = runs.copy()
+        key = "reject_crosswind_deg"
+        if key in df:
+            df[key] = df[key].map(lambda v: "none" if v is None or (isinstance(v, float) and math.isnan(v))
+                                  else f"+-{float(v):g} deg")
+        figs = [c for c in _estimator_figures(df) if df[c].notna().any()]
+        body = _figure(_key_figure(df, key, figs, []), "Error without and with the crosswind rejection: mean +- std "
+                       "over seeds.") if key in df and figs else _p("no per-run figures", "note")
+    else:
+        body = _p("no runs.csv", "note")
+    page.add("by-key", "Error against the crosswind rejection", body)
+
+    if meta:
+        n = meta.get("mc_nominal", {})
+        raw = meta.get("raw_p95_m", {})
+        body = _table(["figure", "value (m)"], [["pooled raw p95, no rejection", raw.get("without")],
+                                                ["pooled raw p95, with rejection", raw.get("with")],
+                                                ["Monte Carlo r95 at the flown geometry", meta.get("mc_r95_m")],
+                                                ["p95 / r95", meta.get("p95_over_r95")]], left_cols=1)
+        if n:
+            body += _p("Flown geometry (median of the pooled samples): " + ", ".join(
+                f"{k} {float(v):.1f}" for k, v in n.items() if isinstance(v, (int, float))))
+    else:
+        body = _p("no study.json", "note")
+    page.add("prediction", "Measured against the chapter-4 prediction", body)
+    return page
