@@ -306,3 +306,108 @@ def test_view_spawns_rerun_on_the_file(recording):
     assert rc == 0
     assert calls == [[str(RERUN), str(path)]]
     assert RERUN.is_file()
+
+
+# ---------------------------------------------------------------------- scene, map, ellipses, rejected samples
+
+HOME = (40.2466, -111.6480, 1387.0)
+
+
+def _scene_run(path: Path) -> dict:
+    """A short run with the flat_field scene's meshes, a home, covariances and rejected samples."""
+    from sim.scene import load_scene
+
+    scene = load_scene("flat_field")
+    truth = np.asarray(scene.target.center_ned_m, float)
+    objects = scene.object_meshes()
+    L = {"used": 0, "rejected": 0, "ellipses": 0, "uav": 0, "objects": [m.name for m in objects]}
+    with Recorder(path, recording_id="scene", home_lat_lon_alt=HOME) as rec:
+        rec.log_static_scene(truth, scene.target.corners_ned_m, terrain_mesh=scene.terrain_mesh(with_skirt=False),
+                             object_meshes=objects, target_mesh=scene.target_mesh())
+        rec.log_orbit(0.0, truth[:2], 50.0, 60.0)
+        for k in range(20):
+            t = 0.2 * k
+            a = 0.26 * t
+            pos = truth + np.array([50 * np.cos(a), 50 * np.sin(a), -60.0])
+            rec.log_uav(t, pos, np.eye(3), 13.0, 60.0, (0.0, 0.0, 0.0))
+            L["uav"] += 1
+            used = k % 4 != 0
+            cov = {"kalman": np.diag([4.0, 1.0]), "rls": None, "bias_ls": np.diag([9.0, 4.0, 1.0])}
+            est = {"kalman": truth[:2] + 0.5, "rls": truth[:2], "bias_ls": truth + 0.2}
+            rec.log_estimates(t, truth + np.array([3.0, -2.0, 0.0]), 80.0, est, {"raw": 3.6}, used=used,
+                              covariances=cov)
+            L["used" if used else "rejected"] += 1
+            L["ellipses"] += 1
+            # no image (--no-render): pose, pinhole and detection are still logged
+            rec.log_camera(t, pos, np.eye(3), INTR, None, (320.0, 240.0) if k % 2 else None)
+    return L
+
+
+def test_scene_meshes_map_ellipses_and_rejected_samples(tmp_path):
+    path = tmp_path / "scene.rrd"
+    L = _scene_run(path)
+    static = read_recording(path, static=True, by_archetype=True)
+    assert static["world/terrain:Mesh3D"] == 1
+    assert static["world/target/cloth:Mesh3D"] == 1
+    for name in L["objects"]:
+        assert static[f"world/scene/{name}:Mesh3D"] == 1
+    assert any(n.startswith("tree") for n in L["objects"]) and any(n.startswith("building") for n in L["objects"])
+    assert static["map/target/truth:GeoPoints"] == 1
+    timed = read_recording(path, static=False, by_archetype=True)
+    assert timed["world/estimates/raw:Points3D"] == L["used"]
+    assert timed["world/estimates/rejected:Points3D"] == L["rejected"] > 0
+    assert timed["world/estimates/kalman/ellipse95:LineStrips3D"] == L["ellipses"]
+    assert timed["world/estimates/bias_ls/ellipse95:LineStrips3D"] == L["ellipses"]
+    assert "world/estimates/rls/ellipse95:LineStrips3D" not in timed
+    assert timed["map/uav:GeoPoints"] == L["uav"]
+    assert 0 < timed["map/uav/track:GeoPoints"] < L["uav"]
+    assert timed["map/estimates/kalman:GeoPoints"] == L["used"] + L["rejected"]
+    assert timed["map/estimates/raw:GeoPoints"] == L["used"]
+    assert timed["world/uav/camera:Transform3D"] == L["uav"]  # the frustum moves without images
+    assert timed["world/uav/camera/detection:Points2D"] == L["uav"]
+    assert static["world/uav/camera:Pinhole"] == 1
+    # terrain vertex colours round-trip; labels are hover-only
+    colors = _column(path, "/world/terrain", "Mesh3D:vertex_colors", static=True)
+    assert colors and len(colors[0]) > 1000
+    show = _column(path, "/world/estimates/kalman", "Points3D:show_labels", static=True)
+    assert show == [[False]] or show == [False]
+    proc = subprocess.run([str(RERUN), "rrd", "verify", str(path)], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+
+
+def test_map_points_are_at_the_geodetic_position(tmp_path):
+    import pymap3d
+
+    path = tmp_path / "geo.rrd"
+    with Recorder(path, recording_id="geo", home_lat_lon_alt=HOME) as rec:
+        rec.log_static_scene(np.array([300.0, -400.0, 0.0]))
+    ll = _column(path, "/map/target/truth", "GeoPoints:positions", static=True)
+    lat, lon, _ = pymap3d.ned2geodetic(300.0, -400.0, 0.0, *HOME)
+    np.testing.assert_allclose(np.asarray(ll[0]).reshape(-1), [lat, lon], atol=1e-8)
+
+
+def test_no_home_no_map(recording):
+    path, _ = recording
+    assert not any(e.startswith("map") for e in read_recording(path))
+
+
+def test_ellipse_is_the_95_percent_contour():
+    from sim.output.recording import CHI2_2DOF_95, ellipse_points
+
+    P = np.array([[9.0, 2.0], [2.0, 4.0]])
+    ring = ellipse_points((10.0, -5.0), P)
+    d = ring - [10.0, -5.0]
+    np.testing.assert_allclose(np.einsum("ni,ij,nj->n", d, np.linalg.inv(P), d), CHI2_2DOF_95, rtol=1e-9)
+    assert ellipse_points((0, 0), np.array([[1.0, 0], [0, -5.0]])) is None
+    assert ellipse_points((0, 0), np.full((2, 2), np.nan)) is None
+    np.testing.assert_allclose(ellipse_points((0, 0), np.diag([4.0, 1.0, 99.0])), ellipse_points((0, 0), np.diag([4.0, 1.0])))
+
+
+def test_default_blueprint_frames_the_orbit():
+    from sim.output.recording import default_blueprint, orbit_eye
+
+    eye, look = orbit_eye((100.0, 50.0), 50.0, 60.0)
+    assert np.hypot(*(look[:2] - [100.0, 50.0])) < 1e-9 and -60.0 < look[2] < 0.0
+    dist = np.linalg.norm(eye - look)
+    assert 2.0 * 50 < dist < 4.0 * 50 and eye[2] < look[2]  # above, a couple of orbit diameters away
+    default_blueprint(120.0, (100.0, 50.0), 50.0, 60.0, map_view=True)  # builds

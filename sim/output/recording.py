@@ -465,7 +465,7 @@ class Recorder:
             return
         if entity not in self._styled:
             self._style(entity, rr.GeoPoints.from_fields(radii=[-float(radius_px)], colors=[color]))
-        self._row(entity, rr.GeoPoints, t_s, lat_lon=self._geo.lat_lon(ne_m))
+        self._row(entity, rr.GeoPoints, t_s, positions=self._geo.lat_lon(ne_m))
 
     def _filter_color(self, name: str) -> tuple[int, int, int]:
         if name not in self._filter_colors:
