@@ -52,11 +52,11 @@ class RunResult:
 
 def _start_recording(c) -> None:
     rec, mission, scene = c.recorder, c.mission, c.scene
-    terrain = {}
-    if not scene.terrain.is_flat:  # hills: log the mesh itself (flat ground: a quad)
-        mesh = scene.terrain_mesh(with_skirt=False)
-        terrain = {"terrain_vertices_ned_m": mesh.positions_ned_m, "terrain_faces": mesh.faces}
-    rec.log_static_scene(c.target_ned_m, scene.target.corners_ned_m, **terrain)
+    if rec.active:  # the scene as rendered: terrain with its colours, objects, the cloth
+        home = c.scenario.home
+        rec.log_static_scene(c.target_ned_m, scene.target.corners_ned_m,
+                             terrain_mesh=scene.terrain_mesh(with_skirt=False), object_meshes=scene.object_meshes(),
+                             target_mesh=scene.target_mesh(), home_lat_lon_alt=(home.lat_deg, home.lon_deg, home.alt_m))
     m = c.scenario.mission
     centre = mission.orbit_center_ne_m
     where = "" if centre is None else f" around the initial guess ({centre[0]:.1f}, {centre[1]:.1f}) m"

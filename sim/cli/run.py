@@ -81,15 +81,19 @@ def main(args: argparse.Namespace) -> int:
     from sim.loop import run_scenario
     from sim.output.run_folder import write_outputs
 
+    from sim.output.report import write_scenario_yaml
+
     scn, out = prepare(args)
     out.mkdir(parents=True, exist_ok=True)
+    write_scenario_yaml(scn, out)  # the scenario as flown (merged, validated), first
     err = Console(stderr=True, quiet=args.quiet)
     recorder = None
     if scn.logging.recording and not args.no_recording:
         from sim.output.recording import Recorder
 
         recorder = Recorder(out / "recording.rrd", application_id=f"uavloc-{scn.name}",
-                            image_every_n=scn.logging.image_every_n, jpeg_quality=scn.logging.jpeg_quality)
+                            image_every_n=scn.logging.image_every_n, jpeg_quality=scn.logging.jpeg_quality,
+                            home_lat_lon_alt=(scn.home.lat_deg, scn.home.lon_deg, scn.home.alt_m))
     result = None
     try:
         from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn

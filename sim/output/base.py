@@ -24,7 +24,7 @@ class RecorderLike(Protocol):
                    detection_xy=None) -> None: ...
 
     def log_estimates(self, t_s: float, raw_ned_m, lam_m, estimates: Mapping[str, Any],
-                      errors_m: Mapping[str, float]) -> None: ...
+                      errors_m: Mapping[str, float], *, used: bool = True, covariances=None) -> None: ...
 
     def log_orbit(self, t_s: float, center_ne_m, radius_m: float, altitude_m: float) -> None: ...
 
@@ -38,7 +38,7 @@ class NullRecorder:
 
     active = False
 
-    def log_static_scene(self, target_truth_ned_m, target_corners_ned_m=None, **terrain) -> None:
+    def log_static_scene(self, target_truth_ned_m, target_corners_ned_m=None, **scene) -> None:
         pass
 
     def log_uav(self, t_s, pos_ned_m, R_ned_from_body, airspeed_mps, altitude_m, wind_ned_mps) -> None:
@@ -51,7 +51,7 @@ class NullRecorder:
                    detection_xy=None) -> None:
         pass
 
-    def log_estimates(self, t_s, raw_ned_m, lam_m, estimates, errors_m) -> None:
+    def log_estimates(self, t_s, raw_ned_m, lam_m, estimates, errors_m, *, used=True, covariances=None) -> None:
         pass
 
     def log_orbit(self, t_s, center_ne_m, radius_m, altitude_m) -> None:

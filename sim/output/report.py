@@ -27,6 +27,8 @@ from typing import Any, Optional
 import numpy as np
 import pandas as pd
 
+from sim.config.errors import UavlocInputError
+
 REPORT_NAME = "report.html"
 SCENARIO_NAME = "scenario.yaml"
 # Sweep result columns that are figures, not swept keys.
@@ -67,6 +69,11 @@ def write_scenario_yaml(scenario, out_dir: Path) -> Path:
 
 
 def _load_scenario(path_or_name, overrides=()):
+    """A scenario by name or path, or from a sweep manifest's resolved document (a mapping)."""
+    if isinstance(path_or_name, dict):
+        from sim.experiments.sweep import scenario_from_document
+
+        return scenario_from_document(path_or_name, list(overrides), source="sweep.json")
     from sim.config.scenario import load_scenario
 
     return load_scenario(path_or_name, list(overrides))
@@ -174,7 +181,7 @@ def folder_kind(folder: Path) -> str:
         return "sweep"
     if (f / "study.json").is_file() or (f / "runs.csv").is_file():
         return "study"
-    raise ValueError(f"{f}: not a run folder (metrics.json + samples.csv), a sweep folder (results.csv) "
+    raise UavlocInputError(f"{f}: not a run folder (metrics.json + samples.csv), a sweep folder (results.csv) "
                      "nor a study folder (study.json / runs.csv)")
 
 
