@@ -17,6 +17,8 @@ a servo swings through its range, it does not take the short way round.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
@@ -48,52 +50,122 @@ class Gimbal:
     ``commanded_rad`` (2,): the last command, clipped to the limits (what the
     ground station knows). ``actual_rad`` (2,): the servo angles now (what the
     camera sees with).
+
+    The state is kept as Python floats and advanced with scalar arithmetic that
+    reproduces the former numpy formulation operation by operation (same IEEE
+    results); ``np.exp`` is kept for the exponential because ``math.exp`` differs
+    from numpy's SIMD exp in the last bit for a few percent of arguments.
     """
 
     def __init__(self, config: GimbalConfig = GimbalConfig()):
         self.config = config
-        self._lo = np.radians([config.az_limits_deg[0], config.el_limits_deg[0]])
-        self._hi = np.radians([config.az_limits_deg[1], config.el_limits_deg[1]])
-        self._bias = np.radians(config.bias_deg)
-        self._rate = np.radians(config.rate_limit_dps)
+        lo = np.radians([config.az_limits_deg[0], config.el_limits_deg[0]])
+        hi = np.radians([config.az_limits_deg[1], config.el_limits_deg[1]])
+        bias = np.radians(config.bias_deg)
+        self._lo = lo
+        self._hi = hi
+        self._bias = bias
+        self._rate = float(np.radians(config.rate_limit_dps))
         self._tau = float(config.time_constant_s)
-        start = np.clip(np.radians(config.initial_deg), self._lo, self._hi)
-        self._actual = start.copy()
+        self._lo0, self._lo1 = float(lo[0]), float(lo[1])
+        self._hi0, self._hi1 = float(hi[0]), float(hi[1])
+        self._b0, self._b1 = float(bias[0]), float(bias[1])
+        self._decay: dict[float, float] = {}  # dt -> exp(-dt / tau), the pure-lag step factor
+        start = np.clip(np.radians(config.initial_deg), lo, hi)
+        self._a0, self._a1 = float(start[0]), float(start[1])
         # The initial command is what would hold the initial actual angle.
-        self._commanded = np.clip(start - self._bias, self._lo, self._hi)
+        self._set_command(float(start[0]) - self._b0, float(start[1]) - self._b1)
+
+    def _set_command(self, az: float, el: float) -> None:
+        """Clip and store a command; also the angles it settles at (clip(command + bias))."""
+        c0 = min(max(az, self._lo0), self._hi0)
+        c1 = min(max(el, self._lo1), self._hi1)
+        self._c0, self._c1 = c0, c1
+        self._g0 = min(max(c0 + self._b0, self._lo0), self._hi0)
+        self._g1 = min(max(c1 + self._b1, self._lo1), self._hi1)
 
     @property
     def commanded_rad(self) -> np.ndarray:
-        return self._commanded.copy()
+        return np.array([self._c0, self._c1])
 
     @property
     def actual_rad(self) -> np.ndarray:
-        return self._actual.copy()
+        return np.array([self._a0, self._a1])
 
     @property
     def settle_rad(self) -> np.ndarray:
         """(2,) angles the servos settle at for the current command."""
-        return np.clip(self._commanded + self._bias, self._lo, self._hi)
+        return np.array([self._g0, self._g1])
 
     def command(self, az_rad: float, el_rad: float) -> None:
         """New angle command (rad); clipped to the limits, non-finite values rejected."""
-        cmd = np.array([az_rad, el_rad], dtype=float)
-        if not np.all(np.isfinite(cmd)):
-            raise ValueError(f"gimbal command must be finite, got {cmd}")
-        self._commanded = np.clip(cmd, self._lo, self._hi)
+        az, el = float(az_rad), float(el_rad)
+        if not (math.isfinite(az) and math.isfinite(el)):
+            raise ValueError(f"gimbal command must be finite, got {np.array([az_rad, el_rad], dtype=float)}")
+        self._set_command(az, el)
 
     def reset(self, actual_rad) -> None:
         """Put the servos at ``actual_rad`` (2,) with the command that holds them there."""
         a = np.clip(np.asarray(actual_rad, float), self._lo, self._hi)
-        self._actual = a
-        self._commanded = np.clip(a - self._bias, self._lo, self._hi)
+        self._a0, self._a1 = float(a[0]), float(a[1])
+        self._set_command(self._a0 - self._b0, self._a1 - self._b1)
+
+    def _advance(self, dt: float) -> None:
+        if dt < 0:
+            raise ValueError(f"dt_s must be >= 0, got {dt}")
+        rate, tau = self._rate, self._tau
+        decay = None
+        if tau > 0.0:
+            decay = self._decay.get(dt)
+            if decay is None:
+                decay = self._decay[dt] = float(np.exp(-(dt - 0.0) / tau))
+        self._a0 = _servo_flow_1(self._a0, self._g0, rate, tau, dt, decay)
+        self._a1 = _servo_flow_1(self._a1, self._g1, rate, tau, dt, decay)
 
     def step(self, dt_s: float) -> np.ndarray:
         """Advance by dt_s seconds (exact for a constant command); returns ``actual_rad``."""
-        if dt_s < 0:
-            raise ValueError(f"dt_s must be >= 0, got {dt_s}")
-        self._actual = _servo_flow(self._actual, self.settle_rad, self._rate, self._tau, float(dt_s))
-        return self.actual_rad
+        self._advance(float(dt_s))
+        return np.array([self._a0, self._a1])
+
+    def advance(self, dt_s: float) -> None:
+        """Advance by dt_s seconds in one exact step (constant command); returns nothing.
+
+        Over a whole interval (e.g. up to the next camera frame or command) this is the
+        exact servo solution, equal to many short :meth:`step` calls only up to rounding."""
+        self._advance(float(dt_s))
+
+    def advance_steps(self, n_steps: int, dt_s: float) -> None:
+        """``n_steps`` successive steps of dt_s: bit-identical to n_steps :meth:`step` calls, cheaper."""
+        dt = float(dt_s)
+        for _ in range(int(n_steps)):
+            self._advance(dt)
+
+
+def _servo_flow_1(a: float, goal: float, rate: float, tau: float, dt: float, decay: float | None) -> float:
+    """One axis of :func:`_servo_flow` in scalar arithmetic, operation for operation the same.
+
+    ``decay`` = exp(-dt / tau) computed with np.exp (used when there is no ramp: t_ramp == 0)."""
+    err = goal - a
+    if err > 0.0:
+        mag, sgn = err, 1.0
+    elif err < 0.0:
+        mag, sgn = -err, -1.0
+    elif err == 0.0:
+        mag, sgn = 0.0, 0.0
+    else:  # nan: as numpy
+        return float(_servo_flow(np.array([a]), np.array([goal]), rate, tau, dt)[0])
+    if tau <= 0.0:
+        r = mag - rate * dt
+        return goal - sgn * (r if r > 0.0 else 0.0)
+    knee = rate * tau
+    x = mag - knee
+    t_ramp = (x if x > 0.0 else 0.0) / rate
+    if dt <= t_ramp:
+        return goal - sgn * (mag - rate * dt)
+    m = mag if mag < knee else knee
+    if t_ramp == 0.0:
+        return goal - sgn * (m * decay)
+    return goal - sgn * (m * float(np.exp(-(dt - t_ramp) / tau)))
 
 
 def _servo_flow(a: np.ndarray, goal: np.ndarray, rate: float, tau: float, dt: float) -> np.ndarray:
