@@ -129,6 +129,12 @@ class AircraftState:
         """Horizontal speed over ground."""
         return math.hypot(float(self.vel_ned_mps[0]), float(self.vel_ned_mps[1]))
 
+    @property
+    def body_rates_rps(self) -> tuple[float, float, float]:
+        """(p, q, r) as floats (``omega_body_rps`` without the array)."""
+        w = self.omega_body_rps
+        return float(w[0]), float(w[1]), float(w[2])
+
 
 @dataclass(frozen=True, slots=True)
 class TrimResult:
@@ -138,6 +144,140 @@ class TrimResult:
     alpha_rad: float
     pitch_rad: float
     controls: ControlInputs
+
+
+_K_ACCEL = LBF_N / MASS_KG  # lbf -> specific force m/s^2
+
+
+def _readonly(*values: float) -> np.ndarray:
+    a = np.array(values)
+    a.flags.writeable = False
+    return a
+
+
+def _ned(s: _FDMState) -> tuple[float, float, float]:
+    ned = s._ned
+    if ned is None:
+        r = s._raw
+        ned = s._frame.ned_from_geodetic_rad(r[0], r[1], r[2] * FT_M)
+        object.__setattr__(s, "_ned", ned)
+    return ned
+
+
+def _lazy_pos(s: _FDMState) -> np.ndarray:
+    return _readonly(*_ned(s))
+
+
+def _lazy_vel(s: _FDMState) -> np.ndarray:
+    r = s._raw
+    return _readonly(r[3] * FT_M, r[4] * FT_M, r[5] * FT_M)
+
+
+def _lazy_euler(s: _FDMState) -> np.ndarray:
+    r = s._raw
+    return _readonly(r[6], r[7], wrap_pi(r[8]))
+
+
+def _lazy_omega(s: _FDMState) -> np.ndarray:
+    r = s._raw
+    return _readonly(r[9], r[10], r[11])
+
+
+def _lazy_accel(s: _FDMState) -> np.ndarray:
+    r = s._raw
+    return _readonly(r[12] * _K_ACCEL, r[13] * _K_ACCEL, r[14] * _K_ACCEL)
+
+
+def _lazy_wind(s: _FDMState) -> np.ndarray:
+    r = s._raw
+    return _readonly(r[18] * FT_M, r[19] * FT_M, r[20] * FT_M)
+
+
+def _lazy_course(s: _FDMState) -> float:
+    r = s._raw
+    return math.atan2(r[4] * FT_M, r[3] * FT_M)
+
+
+def _lazy_altitude(s: _FDMState) -> float:
+    return -_ned(s)[2]
+
+
+_LAZY_FIELDS = {
+    "pos_ned_m": _lazy_pos,
+    "vel_ned_mps": _lazy_vel,
+    "euler_rad": _lazy_euler,
+    "omega_body_rps": _lazy_omega,
+    "accel_body_mps2": _lazy_accel,
+    "airspeed_mps": lambda s: s._raw[15] * FT_M,
+    "alpha_rad": lambda s: s._raw[16],
+    "beta_rad": lambda s: s._raw[17],
+    "course_rad": _lazy_course,
+    "wind_ned_mps": _lazy_wind,
+    "altitude_m": _lazy_altitude,
+}
+
+
+class _FDMState(AircraftState):
+    """An :class:`AircraftState` of one FDM step, filled in on demand.
+
+    ``ZagiFDM.step`` reads the raw JSBSim properties (one snapshot per step, so the
+    values are those of that step whenever they are looked at) but builds a field,
+    e.g. the numpy array ``pos_ned_m``, only when it is first read: most steps
+    between the autopilot, telemetry and camera ticks are never looked at. Each
+    field is computed from the same properties with the same arithmetic as an
+    eagerly built state, so the values are bit-identical; once built, a field is an
+    ordinary slot (read at full speed). The scalar accessors (``roll_rad``,
+    ``pitch_rad``, ``yaw_rad``, ``groundspeed_mps``, ``body_rates_rps``) answer
+    from the raw values without building arrays.
+    """
+
+    __slots__ = ("_raw", "_frame", "_ned")
+
+    def __reduce__(self):  # copies and pickles are plain AircraftStates with the same values
+        return AircraftState, tuple(getattr(self, f) for f in AircraftState.__dataclass_fields__)
+
+    def __getattr__(self, name: str):  # called only for a field slot not filled yet
+        build = _LAZY_FIELDS.get(name)
+        if build is None:
+            raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+        value = build(self)
+        object.__setattr__(self, name, value)
+        return value
+
+    @property
+    def roll_rad(self) -> float:
+        return self._raw[6]
+
+    @property
+    def pitch_rad(self) -> float:
+        return self._raw[7]
+
+    @property
+    def yaw_rad(self) -> float:
+        return wrap_pi(self._raw[8])
+
+    @property
+    def body_rates_rps(self) -> tuple[float, float, float]:
+        r = self._raw
+        return r[9], r[10], r[11]
+
+    @property
+    def groundspeed_mps(self) -> float:
+        r = self._raw
+        return math.hypot(r[3] * FT_M, r[4] * FT_M)
+
+
+_new_state = object.__new__
+_set = object.__setattr__
+
+
+def _fdm_state(t_s: float, raw: tuple, frame: LocalFrame) -> _FDMState:
+    s = _new_state(_FDMState)
+    _set(s, "t_s", t_s)
+    _set(s, "_raw", raw)
+    _set(s, "_frame", frame)
+    _set(s, "_ned", None)
+    return s
 
 
 def isa_temperature_pressure(height_m: float) -> tuple[float, float]:
@@ -353,7 +493,11 @@ class ZagiFDM:
         self.controls = self.trim.controls
 
         pm = fdm.get_property_manager()
-        self._getters = tuple(pm.get_node(p, False).get_double_value for p in _STATE_PROPS)
+        self._state_nodes = tuple(pm.get_node(p, False) for p in _STATE_PROPS)
+        self._getters = tuple(node.get_double_value for node in self._state_nodes)
+        self._get_double = type(self._state_nodes[0]).get_double_value  # map()ped over the nodes
+        self._run_jsbsim = fdm.run
+        self._applied: ControlInputs | None = None  # the controls the JSBSim inputs hold now
         self._in_elevator = pm.get_node("fcs/elevator-cmd-norm", False)
         self._in_aileron = pm.get_node("fcs/aileron-cmd-norm", False)
         self._in_throttle = pm.get_node("fcs/throttle-cmd-norm", False)
@@ -401,6 +545,7 @@ class ZagiFDM:
         fdm["atmosphere/turbulence/milspec/severity"] = int(turb.severity) if turb.enabled else 0
         for node in self._gust_nodes:
             node.set_double_value(0.0)
+        self._gusty = bool(wind.gusts)
 
     # -- stepping -------------------------------------------------------------------------
     @property
@@ -417,25 +562,42 @@ class ZagiFDM:
         self._in_elevator.set_double_value(controls.elevator_rad / SURFACE_NORM_RAD)
         self._in_aileron.set_double_value(controls.aileron_rad / SURFACE_NORM_RAD)
         self._in_throttle.set_double_value(min(1.0, max(0.0, controls.throttle)))
+        self._applied = controls
 
     def _run_one(self) -> None:
-        if self._wind.gusts:
+        if self._gusty:
             for node, v in zip(self._gust_nodes, self._wind.gust_ned_mps(self.t_s)):
                 node.set_double_value(v / FT_M)
-        if not self._fdm.run():
+        if not self._run_jsbsim():
             raise RuntimeError("JSBSim stopped")
         self._steps += 1
 
     def step(self, controls: ControlInputs) -> AircraftState:
-        """Advance one FDM step (dt_s) with these controls; returns (and stores) the new state."""
-        self._apply(controls)
-        self._run_one()
-        self.state = self._build_state()
-        return self.state
+        """Advance one FDM step (dt_s) with these controls; returns (and stores) the new state.
+
+        The state's fields are built when first read (values as of this step, see
+        :class:`_FDMState`). Passing the same ControlInputs object as the previous step
+        skips re-writing the JSBSim inputs (they still hold exactly those values)."""
+        if controls is not self._applied:
+            self._apply(controls)
+        if self._gusty:
+            self._run_one()
+        else:
+            if not self._run_jsbsim():
+                raise RuntimeError("JSBSim stopped")
+            self._steps += 1
+        self.state = s = _fdm_state(self._steps * self.dt_s, tuple(map(self._get_double, self._state_nodes)),
+                                    self._jsb_frame)
+        return s
+
+    def step_n(self, n_steps: int, controls: ControlInputs) -> AircraftState:
+        """``n_steps`` FDM steps holding the controls; the same as n_steps :meth:`step` calls."""
+        return self.advance(controls, n_steps)
 
     def advance(self, controls: ControlInputs, n_steps: int) -> AircraftState:
         """Advance n_steps FDM steps holding the controls (cheaper than n step() calls)."""
-        self._apply(controls)
+        if controls is not self._applied:
+            self._apply(controls)
         for _ in range(int(n_steps)):
             self._run_one()
         self.state = self._build_state()
@@ -443,6 +605,11 @@ class ZagiFDM:
 
     # -- state ----------------------------------------------------------------------------
     def _build_state(self) -> AircraftState:
+        """The state now (lazily filled; see :class:`_FDMState`)."""
+        return _fdm_state(self._steps * self.dt_s, tuple(map(self._get_double, self._state_nodes)), self._jsb_frame)
+
+    def _build_state_eager(self) -> AircraftState:
+        """The former eager build, kept as the reference the lazy state must equal bit for bit."""
         (lat, lon, h_ft, vn, ve, vd, phi, theta, psi, p, q, r, fx, fy, fz, vt, alpha, beta, wn, we, wd) = [
             get() for get in self._getters
         ]
