@@ -24,6 +24,7 @@ from __future__ import annotations
 import logging
 import math
 import os
+import struct
 import threading
 from dataclasses import dataclass
 
@@ -147,73 +148,43 @@ class TrimResult:
 
 
 _K_ACCEL = LBF_N / MASS_KG  # lbf -> specific force m/s^2
+_set = object.__setattr__
+# read-only float64 arrays straight from packed doubles (cheaper than np.array + flags.writeable = False)
+_frombuffer = np.frombuffer
+_pack3 = struct.Struct("3d").pack
+_pack15 = struct.Struct("15d").pack
 
 
-def _readonly(*values: float) -> np.ndarray:
-    a = np.array(values)
-    a.flags.writeable = False
-    return a
-
-
-def _ned(s: _FDMState) -> tuple[float, float, float]:
-    ned = s._ned
-    if ned is None:
-        r = s._raw
-        ned = s._frame.ned_from_geodetic_rad(r[0], r[1], r[2] * FT_M)
-        object.__setattr__(s, "_ned", ned)
-    return ned
-
-
-def _lazy_pos(s: _FDMState) -> np.ndarray:
-    return _readonly(*_ned(s))
-
-
-def _lazy_vel(s: _FDMState) -> np.ndarray:
+def _fill_position(s: _FDMState) -> None:
+    """Position and the scalar fields (what guidance and the autopilot read)."""
     r = s._raw
-    return _readonly(r[3] * FT_M, r[4] * FT_M, r[5] * FT_M)
+    pn, pe, pd = s._frame.ned_from_geodetic_rad(r[0], r[1], r[2] * FT_M)
+    _set(s, "pos_ned_m", _frombuffer(_pack3(pn, pe, pd)))
+    _set(s, "altitude_m", -pd)
+    _set(s, "course_rad", math.atan2(r[4] * FT_M, r[3] * FT_M))
+    _set(s, "airspeed_mps", r[15] * FT_M)
+    _set(s, "alpha_rad", r[16])
+    _set(s, "beta_rad", r[17])
 
 
-def _lazy_euler(s: _FDMState) -> np.ndarray:
+def _fill_vectors(s: _FDMState) -> None:
+    """The other arrays (telemetry, camera), views of one read-only buffer as before."""
     r = s._raw
-    return _readonly(r[6], r[7], wrap_pi(r[8]))
+    k = _K_ACCEL
+    buf = _frombuffer(_pack15(
+        r[3] * FT_M, r[4] * FT_M, r[5] * FT_M, r[6], r[7], wrap_pi(r[8]), r[9], r[10], r[11],
+        r[12] * k, r[13] * k, r[14] * k, r[18] * FT_M, r[19] * FT_M, r[20] * FT_M,
+    ))  # fmt: skip
+    _set(s, "vel_ned_mps", buf[0:3])
+    _set(s, "euler_rad", buf[3:6])
+    _set(s, "omega_body_rps", buf[6:9])
+    _set(s, "accel_body_mps2", buf[9:12])
+    _set(s, "wind_ned_mps", buf[12:15])
 
 
-def _lazy_omega(s: _FDMState) -> np.ndarray:
-    r = s._raw
-    return _readonly(r[9], r[10], r[11])
-
-
-def _lazy_accel(s: _FDMState) -> np.ndarray:
-    r = s._raw
-    return _readonly(r[12] * _K_ACCEL, r[13] * _K_ACCEL, r[14] * _K_ACCEL)
-
-
-def _lazy_wind(s: _FDMState) -> np.ndarray:
-    r = s._raw
-    return _readonly(r[18] * FT_M, r[19] * FT_M, r[20] * FT_M)
-
-
-def _lazy_course(s: _FDMState) -> float:
-    r = s._raw
-    return math.atan2(r[4] * FT_M, r[3] * FT_M)
-
-
-def _lazy_altitude(s: _FDMState) -> float:
-    return -_ned(s)[2]
-
-
-_LAZY_FIELDS = {
-    "pos_ned_m": _lazy_pos,
-    "vel_ned_mps": _lazy_vel,
-    "euler_rad": _lazy_euler,
-    "omega_body_rps": _lazy_omega,
-    "accel_body_mps2": _lazy_accel,
-    "airspeed_mps": lambda s: s._raw[15] * FT_M,
-    "alpha_rad": lambda s: s._raw[16],
-    "beta_rad": lambda s: s._raw[17],
-    "course_rad": _lazy_course,
-    "wind_ned_mps": _lazy_wind,
-    "altitude_m": _lazy_altitude,
+_FILL = {
+    **dict.fromkeys(("pos_ned_m", "altitude_m", "course_rad", "airspeed_mps", "alpha_rad", "beta_rad"), _fill_position),
+    **dict.fromkeys(("vel_ned_mps", "euler_rad", "omega_body_rps", "accel_body_mps2", "wind_ned_mps"), _fill_vectors),
 }
 
 
@@ -231,18 +202,17 @@ class _FDMState(AircraftState):
     from the raw values without building arrays.
     """
 
-    __slots__ = ("_raw", "_frame", "_ned")
+    __slots__ = ("_raw", "_frame")
 
     def __reduce__(self):  # copies and pickles are plain AircraftStates with the same values
         return AircraftState, tuple(getattr(self, f) for f in AircraftState.__dataclass_fields__)
 
     def __getattr__(self, name: str):  # called only for a field slot not filled yet
-        build = _LAZY_FIELDS.get(name)
-        if build is None:
+        fill = _FILL.get(name)
+        if fill is None:
             raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
-        value = build(self)
-        object.__setattr__(self, name, value)
-        return value
+        fill(self)
+        return getattr(self, name)
 
     @property
     def roll_rad(self) -> float:
@@ -268,7 +238,6 @@ class _FDMState(AircraftState):
 
 
 _new_state = object.__new__
-_set = object.__setattr__
 
 
 def _fdm_state(t_s: float, raw: tuple, frame: LocalFrame) -> _FDMState:
@@ -276,7 +245,6 @@ def _fdm_state(t_s: float, raw: tuple, frame: LocalFrame) -> _FDMState:
     _set(s, "t_s", t_s)
     _set(s, "_raw", raw)
     _set(s, "_frame", frame)
-    _set(s, "_ned", None)
     return s
 
 
