@@ -89,8 +89,9 @@ class Mission:
         """Distance to the current orbit centre minus the radius (m), once settled; also counts orbits."""
         if self.mode != "orbit":
             return None
-        rel = np.asarray(state.pos_ned_m[:2], float) - self.orbit_center_ne_m
-        ang = math.atan2(rel[1], rel[0])
+        pos, c = state.pos_ned_m, self._orbit.center_ne_m
+        rel0, rel1 = float(pos[0]) - float(c[0]), float(pos[1]) - float(c[1])  # floats, same values as the arrays'
+        ang = math.atan2(rel1, rel0)
         if self._angle_rad is not None:
             self._swept_rad += abs((ang - self._angle_rad + math.pi) % (2 * math.pi) - math.pi)
         self._angle_rad = ang
@@ -98,4 +99,4 @@ class Mission:
             self.finished = "max_orbits"
         if state.t_s - self._orbit_entry_t_s < self.scn.mission.orbit.settle_s:
             return None
-        return float(np.hypot(*rel) - self.scn.mission.orbit.radius_m)
+        return float(np.hypot(rel0, rel1) - self.scn.mission.orbit.radius_m)  # np.hypot: math.hypot may differ

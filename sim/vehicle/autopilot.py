@@ -164,12 +164,15 @@ class Autopilot:
     def compute(self, cmd: AutopilotCommands, state: AircraftState) -> ControlInputs:
         """One autopilot cycle (dt_s = 1 / rate_hz)."""
         g = self.gains
-        phi, theta, _ = state.euler_rad
-        p, q, r = state.omega_body_rps
+        dt = self.dt_s
+        # scalar reads (floats, the same values as the arrays' elements; no arrays are built)
+        phi, theta = state.roll_rad, state.pitch_rad
+        p, q, r = state.body_rates_rps
+        airspeed = state.airspeed_mps
 
         # lateral: course -> roll -> aileron
         course_err = wrap_pi(cmd.course_rad - state.course_rad)
-        step = g.roll_rate_limit_rps * self.dt_s
+        step = g.roll_rate_limit_rps * dt
         phi_c = _sat(self._course(course_err, bias=cmd.roll_ff_rad), self.roll_cmd_rad - step, self.roll_cmd_rad + step)
         aileron = self._roll(phi_c - phi, d_term=g.kd_roll * p)
 
@@ -177,10 +180,10 @@ class Autopilot:
         h = state.altitude_m
         if self._h_ref is None:
             self._h_ref = h
-        dh = _sat(cmd.altitude_m - self._h_ref, -g.sink_rate_mps * self.dt_s, g.climb_rate_mps * self.dt_s)
+        dh = _sat(cmd.altitude_m - self._h_ref, -g.sink_rate_mps * dt, g.climb_rate_mps * dt)
         self._h_ref += dh
         # feed-forward: the flight-path angle of the reference's climb rate
-        gamma_ff = math.asin(_sat(dh / self.dt_s / max(state.airspeed_mps, 5.0), -0.5, 0.5))
+        gamma_ff = math.asin(_sat(dh / dt / max(airspeed, 5.0), -0.5, 0.5))
         theta_c = self._altitude(self._h_ref - h, bias=self.trim.pitch_rad + gamma_ff)
         theta_dot = q * math.cos(phi) - r * math.sin(phi)
         # elevator + is nose down: a nose-up pitch error needs negative elevator
@@ -189,7 +192,7 @@ class Autopilot:
             -g.elevator_limit_rad,
             g.elevator_limit_rad,
         )
-        throttle = self._airspeed(cmd.airspeed_mps - state.airspeed_mps, bias=self.trim.controls.throttle)
+        throttle = self._airspeed(cmd.airspeed_mps - airspeed, bias=self.trim.controls.throttle)
 
         self.roll_cmd_rad, self.pitch_cmd_rad, self.altitude_ref_m = phi_c, theta_c, self._h_ref
         return ControlInputs(elevator_rad=elevator, aileron_rad=aileron, throttle=throttle)

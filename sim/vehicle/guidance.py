@@ -179,7 +179,10 @@ class Orbit:
 
     @center_ne_m.setter
     def center_ne_m(self, value: Sequence[float]) -> None:
-        self._center = _ne(value, "Orbit center_ne_m")
+        c = _ne(value, "Orbit center_ne_m").copy()  # a private read-only copy: the float cache below stays true
+        c.flags.writeable = False
+        self._center = c
+        self._cn, self._ce = float(c[0]), float(c[1])
 
     def set_center(self, center_ne_m: Sequence[float]) -> None:
         self.center_ne_m = center_ne_m
@@ -189,7 +192,8 @@ class Orbit:
         return math.hypot(state.pos_ned_m[0] - self._center[0], state.pos_ned_m[1] - self._center[1]) - self.radius_m
 
     def command(self, state: AircraftState) -> AutopilotCommands:
-        dn, de = float(state.pos_ned_m[0] - self._center[0]), float(state.pos_ned_m[1] - self._center[1])
+        pos = state.pos_ned_m
+        dn, de = float(pos[0]) - self._cn, float(pos[1]) - self._ce  # as float(pos[i] - center[i])
         d = math.hypot(dn, de)
         gamma = math.atan2(de, dn)
         lam, rho = self.direction, self.radius_m
