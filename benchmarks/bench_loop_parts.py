@@ -97,24 +97,29 @@ def _fly(timers: _Timers | None):
     orig_build = world_mod.build_world
 
     def build(*a, **k):  # start-up (scene, JSBSim load + trim) is not loop time
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         w = orig_build(*a, **k)
-        setup["s"] = time.perf_counter() - t0
+        setup["s"], setup["cpu"] = time.perf_counter() - t0, time.process_time() - c0
         return w
 
     world_mod.build_world = build
     try:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         if timers is None:
             res = run_scenario(scn, render=False)
         else:
             with _instrumented(timers):
                 res = run_scenario(scn, render=False)
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     finally:
         world_mod.build_world = orig_build
     steps = int(round(res.sim_time_s * scn.aircraft.fdm_rate_hz))
+    if timers is None:
+        timers_cpu["loop"] = cpu - setup["cpu"]
     return res, wall, setup["s"], steps
+
+
+timers_cpu: dict[str, float] = {}
 
 
 def jsbsim_alone_us(seconds: float = 60.0) -> float:
@@ -136,6 +141,8 @@ def run() -> list[tuple[str, float, str]]:
     loop_s = wall - setup_s
     rows.append(("loop real-time factor (plain run, start-up excluded)", res.sim_time_s / loop_s, "sim s / wall s"))
     rows.append(("loop per FDM step (plain run)", loop_s / steps * 1e6, "us"))
+    rows.append(("loop per FDM step (plain run, CPU time)", timers_cpu["loop"] / steps * 1e6, "us"))
+    rows.append(("loop real-time factor (CPU time)", res.sim_time_s / timers_cpu["loop"], "sim s / CPU s"))
     rows.append(("start-up: build_world (scene, JSBSim load + trim)", setup_s * 1e3, "ms"))
 
     timers = _Timers()

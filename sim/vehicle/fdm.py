@@ -29,7 +29,6 @@ import threading
 from dataclasses import dataclass
 
 import numpy as np
-import pymap3d
 
 from sim.config.errors import UavlocInputError
 from sim.config.paths import AIRCRAFT_DIR, REPO_ROOT  # noqa: F401
@@ -292,6 +291,7 @@ class LocalFrame:
 
     def geodetic_from_ned(self, north_m: float, east_m: float, down_m: float) -> tuple[float, float, float]:
         """(lat_deg, lon_deg, height_m) of a local NED point, via pymap3d."""
+        import pymap3d  # ~70 ms to import; needed once per FDM construction, not to import this module
         lat, lon, h = pymap3d.ned2geodetic(north_m, east_m, down_m, self.lat_deg, self.lon_deg, self.height_m)
         return float(lat), float(lon), float(h)
 
