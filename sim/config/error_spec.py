@@ -10,9 +10,9 @@ N * sqrt(noise bandwidth in Hz)).
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Literal, Optional
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from sim.sensors.error_processes import gauss_markov_from_driving
 
@@ -149,8 +149,111 @@ class AttitudeEstimatorSpec(_Strict):
     initial_std_deg: float = Field(10.0, gt=0, description="EKF initial 1-sigma of roll and pitch")
 
 
+# --- telemetry models built on the sensors / on error processes ------------------------
+
+
+class SensorTelemetrySpec(_Strict):
+    """Telemetry as the autopilot computes it (:class:`sim.sensors.sensor_telemetry.SensorTelemetry`).
+
+    The sensor suite samples the true state at every FDM step, the attitude
+    estimator runs on its IMU samples; each telemetry record carries the last
+    GPS fix (predicted to first order between fixes when ``gps_predict``), the
+    baro altitude, the estimator's roll and pitch, and a heading from
+    ``heading``: ``estimator`` (its gyro-propagated heading, corrected by the
+    magnetometer if enabled, else by the GPS course), ``gps_course`` (the last
+    fix's course, predicted with the measured yaw rate, as the thesis did) or
+    ``magnetometer`` (tilt-compensated with the estimated roll and pitch; needs
+    ``sensors.magnetometer.enabled``).
+    """
+
+    sensors: SensorSuiteSpec = SensorSuiteSpec()
+    attitude_estimator: AttitudeEstimatorSpec = AttitudeEstimatorSpec()
+    heading: Literal["gps_course", "magnetometer", "estimator"] = "estimator"
+    gps_predict: bool = Field(True, description="first-order prediction between fixes (thesis 1.3.1)")
+
+    @model_validator(mode="after")
+    def _mag_needed(self):
+        if self.heading == "magnetometer" and not self.sensors.magnetometer.enabled:
+            raise ValueError("heading: magnetometer needs sensors.magnetometer.enabled: true "
+                             "(or choose heading: estimator / gps_course)")
+        return self
+
+
+class ProcessGpsSpec(_Strict):
+    """GPS of :class:`ProcessTelemetrySpec`: errors drawn at each fix, per axis, in m (velocity in m/s)."""
+
+    rate_hz: float = Field(1.0, ge=0.2, le=20)
+    north_error_m: ErrorProcessSpec = ErrorProcessSpec()
+    east_error_m: ErrorProcessSpec = ErrorProcessSpec()
+    velocity_error_mps: ErrorProcessSpec = ErrorProcessSpec()  # north and east, each its own process
+    predict: bool = Field(True, description="first-order prediction between fixes (thesis 1.3.1)")
+
+
+class AttitudeAxesSpec(_Strict):
+    """One error process per attitude axis, in degrees."""
+
+    roll_error_deg: ErrorProcessSpec = ErrorProcessSpec()
+    pitch_error_deg: ErrorProcessSpec = ErrorProcessSpec()
+    heading_error_deg: ErrorProcessSpec = ErrorProcessSpec()
+
+
+class ProcessAttitudeSpec(_Strict):
+    """Static processes, and optionally others for turns / accelerations (``dynamic``; null = static always).
+
+    Both sets are sampled at every record (so the regime never shifts the random
+    stream and each Gauss-Markov / random-walk part evolves continuously); the
+    record reports the set of the current regime.
+    """
+
+    static: AttitudeAxesSpec = AttitudeAxesSpec()
+    dynamic: Optional[AttitudeAxesSpec] = None
+    dynamic_roll_rate_dps: float = Field(15.0, gt=0, description="|p| above this counts as dynamic")
+    dynamic_accel_g: float = Field(0.25, gt=0, description="|specific force - 1 g| above this is dynamic")
+
+
+class ProcessTelemetrySpec(_Strict):
+    """The drawn telemetry model with every source an :class:`ErrorProcessSpec`
+    (:class:`sim.sensors.sensor_telemetry.ProcessTelemetry`).
+
+    Table 4.1 (white + bias per source, static/dynamic attitude) is one instance:
+    :meth:`from_table_4_1` of a scenario ``telemetry`` section.
+    """
+
+    gps: ProcessGpsSpec = ProcessGpsSpec()
+    baro_altitude_error_m: ErrorProcessSpec = ErrorProcessSpec()
+    attitude: ProcessAttitudeSpec = ProcessAttitudeSpec()
+    heading_source: Literal["true", "ahrs", "gps_course"] = "ahrs"
+
+    @field_validator("heading_source", mode="before")
+    @classmethod
+    def _yaml_true(cls, v):
+        return "true" if v is True else v  # bare `true` in YAML is a boolean
+
+    @classmethod
+    def from_table_4_1(cls, tel) -> "ProcessTelemetrySpec":
+        """The same error model as :class:`sim.sensors.telemetry.TelemetryModel` for the scenario
+        ``telemetry`` section ``tel`` (noise_sigma -> white_sigma, bias_sigma -> bias_sigma)."""
+
+        def ep(src) -> ErrorProcessSpec:
+            return ErrorProcessSpec(white_sigma=src.noise_sigma, bias_sigma=src.bias_sigma)
+
+        def axes(src) -> AttitudeAxesSpec:
+            return AttitudeAxesSpec(roll_error_deg=ep(src), pitch_error_deg=ep(src), heading_error_deg=ep(src))
+
+        a = tel.attitude
+        return cls(
+            gps=ProcessGpsSpec(rate_hz=tel.gps.rate_hz, north_error_m=ep(tel.gps.horizontal_m),
+                               east_error_m=ep(tel.gps.horizontal_m), predict=tel.gps.predict),
+            baro_altitude_error_m=ep(tel.baro_altitude_m),
+            attitude=ProcessAttitudeSpec(static=axes(a.static_deg), dynamic=axes(a.dynamic_deg),
+                                         dynamic_roll_rate_dps=a.dynamic_roll_rate_dps, dynamic_accel_g=a.dynamic_accel_g),
+            heading_source=tel.heading_source,
+        )  # fmt: skip
+
+
 __all__ = [
     "AccelSpec",
+    "AttitudeAxesSpec",
     "AttitudeEstimatorSpec",
     "BaroSpec",
     "ErrorProcessSpec",
@@ -159,5 +262,9 @@ __all__ = [
     "GyroSpec",
     "MagnetometerSpec",
     "PitotSpec",
+    "ProcessAttitudeSpec",
+    "ProcessGpsSpec",
+    "ProcessTelemetrySpec",
     "SensorSuiteSpec",
+    "SensorTelemetrySpec",
 ]
