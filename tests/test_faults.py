@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 from types import SimpleNamespace
 
@@ -71,7 +72,7 @@ def test_link_loses_duplicates_and_drops_when_drawn_and_in_windows():
     assert len(delivered) == 2000 - c["telemetry_lost"]
     assert c["telemetry_lost"] / 2000 == pytest.approx(0.1, abs=0.03)
     assert c["telemetry_duplicated"] / 2000 == pytest.approx(0.1, abs=0.03)
-    assert sum(1 for a, b in zip(delivered, delivered[1:]) if a is b) == c["telemetry_duplicated"]
+    assert sum(1 for a, b in itertools.pairwise(delivered) if a is b) == c["telemetry_duplicated"]
     assert not [t for t in arrived if 10.0 - 1e-9 <= t < 12.0 - 1e-9]  # window: every frame dropped
     assert len(arrived) == 1000 - c["frames_dropped"]
     assert (c["frames_dropped"] - 10) / 990 == pytest.approx(0.2, abs=0.04)

@@ -10,7 +10,7 @@ N * sqrt(noise bandwidth in Hz)).
 
 from __future__ import annotations
 
-from typing import Literal, Optional
+from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
@@ -206,7 +206,7 @@ class ProcessAttitudeSpec(_Strict):
     """
 
     static: AttitudeAxesSpec = AttitudeAxesSpec()
-    dynamic: Optional[AttitudeAxesSpec] = None
+    dynamic: AttitudeAxesSpec | None = None
     dynamic_roll_rate_dps: float = Field(15.0, gt=0, description="|p| above this counts as dynamic")
     dynamic_accel_g: float = Field(0.25, gt=0, description="|specific force - 1 g| above this is dynamic")
 
@@ -230,7 +230,7 @@ class ProcessTelemetrySpec(_Strict):
         return "true" if v is True else v  # bare `true` in YAML is a boolean
 
     @classmethod
-    def from_table_4_1(cls, tel) -> "ProcessTelemetrySpec":
+    def from_table_4_1(cls, tel) -> ProcessTelemetrySpec:
         """The same error model as :class:`sim.sensors.telemetry.TelemetryModel` for the scenario
         ``telemetry`` section ``tel`` (noise_sigma -> white_sigma, bias_sigma -> bias_sigma)."""
 

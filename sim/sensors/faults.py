@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Callable, Optional
+from collections.abc import Callable
 
 import numpy as np
 
@@ -55,7 +55,7 @@ class Windows:
             pairs.append((float(start), float(start) + float(dur)))
         self.spans = sorted(pairs)
 
-    def index(self, t_s: float) -> Optional[int]:
+    def index(self, t_s: float) -> int | None:
         """Index of the window holding ``t_s``, or None."""
         for i, (a, b) in enumerate(self.spans):
             if a - 1e-9 <= t_s < b - 1e-9:
@@ -73,7 +73,7 @@ class _Fault:
         self.name = name
         self.counts: dict[str, int] = {}
         self.events: list[tuple[float, str]] = []
-        self._open: dict[str, Optional[int]] = {}
+        self._open: dict[str, int | None] = {}
 
     def _count(self, key: str, n: int = 1) -> None:
         self.counts[key] = self.counts.get(key, 0) + n
@@ -210,7 +210,7 @@ class GpsOutageTelemetry:
         self._good = None  # last record outside an outage
         self._vel = np.zeros(2)
         self._course = 0.0
-        self._t_prev: Optional[float] = None
+        self._t_prev: float | None = None
 
     def _inner_velocity(self) -> np.ndarray:
         v = getattr(self.inner, "last_fix_velocity_ne_mps", None)
