@@ -7,7 +7,14 @@ Order of one FDM tick (dt = 1 / aircraft.fdm_rate_hz, 100 Hz by default):
    the autopilot asks the mission for guidance (search pattern or orbit ->
    course / altitude / airspeed) and sets elevons and throttle; then JSBSim
    advances -> the true aircraft state;
-2. gimbal servo step towards the current command (rate limit, lag, bias);
+   The envelope monitor (:mod:`sim.vehicle.envelope`) checks the new state
+   whenever the autopilot or the camera ticks: ground or terrain contact, loss
+   of control, an orbit that cannot be held, or leaving the scene end the run
+   with their own termination reason, before any frame of such a state is taken;
+   a telemetry model that needs every state (simulated IMU) gets it here;
+2. gimbal servo step towards the current command (rate limit, lag, bias):
+   advanced lazily, exactly as step by step, just before anything reads the
+   actual angles or sends a new command;
 3. telemetry (every ``telemetry_every`` steps, 10 Hz): what the ground station
    receives (GPS fix when due, prediction between fixes, baro, attitude,
    commanded gimbal angles) goes into the video link;
@@ -48,6 +55,17 @@ class RunResult:
     stage_s: dict[str, float] = field(default_factory=dict)
     first_sample_t_s: Optional[float] = None
     estimator_names: list[str] = field(default_factory=list)
+    faults: dict = field(default_factory=dict)  # FaultSet.summary(): counts per fault, dead-reckoning error
+    analytic_dropped: dict = field(default_factory=dict)  # frames the analytic camera's honesty checks dropped
+
+
+# Termination reasons that mean the flight, not the run, failed (the CLI exits 3 on them).
+ENVELOPE_REASONS = ("ground_contact", "loss_of_control", "orbit_not_held", "left_scene")
+
+
+def envelope_failure(termination: str) -> bool:
+    """True when ``termination`` is one of the envelope monitor's reasons."""
+    return termination.split(":", 1)[0] in ENVELOPE_REASONS
 
 
 def _start_recording(c) -> None:
@@ -82,7 +100,18 @@ def simulate(c, *, progress: Callable[[float, float], None] | None = None) -> Ru
     n_steps = int(round(scn.duration_s * scn.aircraft.fdm_rate_hz))
     radius_m, altitude_m = scn.mission.orbit.radius_m, scn.mission.altitude_m
     res = RunResult(scenario=scn, estimator_names=list(station.estimators))
+    monitor, faults = c.monitor, c.faults
+    tel_step = getattr(c.telemetry, "step", None)  # sensor-level telemetry sees every state
     last_progress = -1.0
+    last_r_err: Optional[float] = None
+    pending = 0  # gimbal servo steps not yet integrated
+
+    def flush_gimbal() -> None:
+        nonlocal pending
+        if pending:
+            gimbal.advance_steps(pending, dt)  # bit-identical to `pending` calls of step(dt)
+            pending = 0
+
     station.start()
     _start_recording(c)
     try:
@@ -91,24 +120,38 @@ def simulate(c, *, progress: Callable[[float, float], None] | None = None) -> Ru
             # 1. vehicle: autopilot tick (with mission guidance) when due, then JSBSim
             state = vehicle.step(mission.guidance_command)
             t = float(state.t_s)
-            # 2. gimbal servo
-            gimbal.step(dt)
+            if tel_step is not None:
+                tel_step(state)
+            if monitor is not None and (step % n_ap == 0 or step % n_cam == 0):
+                reason = monitor.check(t, state, last_r_err)
+                if reason is not None:
+                    res.termination = reason
+                    res.events.append((t, f"run ended: {reason}"))
+                    rec.log_event(t, f"run ended: {reason}", level="ERROR")
+                    res.sim_time_s = t
+                    break
+            # 2. gimbal servo (integrated when next read or commanded)
+            pending += 1
             t0 = sw.add("fdm+autopilot", t0)
             # 3. telemetry into the video link
             if step % n_tel == 0:
                 link.telemetry(c.telemetry.sample(state, gimbal.commanded_rad))
                 t0 = sw.add("telemetry", t0)
-                rec.log_uav(t, state.pos_ned_m, R_ned_from_body(state), state.airspeed_mps, state.altitude_m,
-                            state.wind_ned_mps)
-                rec.log_gimbal(t, gimbal.commanded_rad, gimbal.actual_rad)
-                t0 = sw.add("logging", t0)
+                if rec.active:
+                    flush_gimbal()
+                    rec.log_uav(t, state.pos_ned_m, R_ned_from_body(state), state.airspeed_mps, state.altitude_m,
+                                state.wind_ned_mps)
+                    rec.log_gimbal(t, gimbal.commanded_rad, gimbal.actual_rad)
+                    t0 = sw.add("logging", t0)
             # 4. camera: the true pose with the ACTUAL gimbal angles
             if step % n_cam == 0:
+                flush_gimbal()
                 res.frames += 1
                 link.send(camera.capture(t, state, gimbal.actual_rad))
                 t0 = sw.add("render", t0)
             # 5. ground station, for each frame whose latency has elapsed
             for frame, tel in link.arrivals(t):
+                flush_gimbal()  # the station may command the gimbal
                 sample = station.process(t, frame, tel)
                 if sample is not None:
                     res.samples.append(sample.as_row())
@@ -118,10 +161,12 @@ def simulate(c, *, progress: Callable[[float, float], None] | None = None) -> Ru
                     (e.t_s, f"gimbal tracker: {e.from_state} -> {e.to_state}") for e in station.tracker.events
                 ]
                 station.tracker.events.clear()
+                if faults is not None:
+                    events += faults.drain_events()
                 for ev in events:
                     res.events.append(ev)
                     rec.log_event(*ev)
-                r_err = mission.orbit_radius_error(state)
+                r_err = last_r_err = mission.orbit_radius_error(state)
                 if r_err is not None:
                     res.orbit_radius_errors_m.append(r_err)
                 centre = mission.orbit_center_ne_m
@@ -146,6 +191,8 @@ def simulate(c, *, progress: Callable[[float, float], None] | None = None) -> Ru
         res.first_sample_t_s = station.first_sample_t_s
         res.wall_time_s = time.perf_counter() - wall0
         res.stage_s = dict(sw.totals)
+        res.faults = faults.summary() if faults is not None else {}
+        res.analytic_dropped = dict(getattr(camera, "dropped", {}))
         c.close()
     return res
 

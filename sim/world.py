@@ -48,6 +48,8 @@ class Components:
     telemetry_every: int  # FDM steps per telemetry record
     camera_every: int  # FDM steps per camera frame
     autopilot_every: int  # FDM steps per autopilot tick
+    monitor: Any = None  # sim.vehicle.envelope.EnvelopeMonitor, or None (envelope.enabled false)
+    faults: Any = None  # sim.sensors.faults.FaultSet, or None (no faults switched on)
 
     @property
     def target_ned_m(self) -> np.ndarray:
@@ -112,12 +114,12 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
     from sim.ground.station import GroundStation, Stopwatch
     from sim.sensors.analytic_camera import AnalyticCamera
     from sim.sensors.gimbal import Gimbal
-    from sim.sensors.telemetry import TelemetryModel
     from sim.sensors.video_link import VideoLink
     from sim.vehicle.base import AutopilotedAircraft
 
-    rng_tel, rng_pix, rng_gimbal, rng_img, rng_fdm = (
-        np.random.default_rng(s) for s in np.random.SeedSequence(scn.seed).spawn(5)
+    # spawn(n)[:5] equals spawn(5): streams added later leave the first five (and old results) alone
+    rng_tel, rng_pix, rng_gimbal, rng_img, rng_fdm, rng_sens, rng_faults = (
+        np.random.default_rng(s) for s in np.random.SeedSequence(scn.seed).spawn(7)
     )
     fdm_hz = scn.aircraft.fdm_rate_hz
     n_ap = steps_per(fdm_hz, scn.aircraft.autopilot_rate_hz, "aircraft.autopilot_rate_hz")
@@ -142,7 +144,11 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
                 camera = RenderedCamera(renderer, mount, owns_renderer=False)
             detector = ColourDetector.from_spec(scn.detector)
         else:
-            camera = AnalyticCamera(truth_ned, scn.scene.target.size_m, intr, mount, scn.camera.pixel_noise_px, rng_pix)
+            from sim.scene.raycast import SceneRaycaster
+
+            camera = AnalyticCamera(truth_ned, scn.scene.target.size_m, intr, mount, scn.camera.pixel_noise_px, rng_pix,
+                                    corners_ned_m=scene.target.corners_ned_m, detector_spec=scn.detector,
+                                    raycaster=SceneRaycaster(scene))
             detector = PassThroughDetector()
     except BaseException:
         vehicle.close()
@@ -151,11 +157,36 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
     sw = Stopwatch()
     station = GroundStation(scn, intr, mount, truth_ned, mission, lambda t, cmd: gimbal.command(*cmd), sw,
                             detector, estimators, recorder)
-    return Components(
-        scenario=scn, vehicle=vehicle, gimbal=gimbal, camera=camera, telemetry=TelemetryModel(scn.telemetry, rng_tel),
+    monitor = None
+    if scn.envelope.enabled:
+        from sim.vehicle.envelope import EnvelopeMonitor, limits_from_spec
+
+        monitor = EnvelopeMonitor(limits_from_spec(scn.envelope), scene.height_m, scene.terrain.bounds_ne_m)
+    c = Components(
+        scenario=scn, vehicle=vehicle, gimbal=gimbal, camera=camera, telemetry=_build_telemetry(scn, rng_tel, rng_sens),
         link=VideoLink.from_spec(scn.telemetry), station=station, mission=mission, recorder=recorder, scene=scene,
-        stopwatch=sw, telemetry_every=n_tel, camera_every=n_cam, autopilot_every=n_ap,
+        stopwatch=sw, telemetry_every=n_tel, camera_every=n_cam, autopilot_every=n_ap, monitor=monitor,
     )  # fmt: skip
+    if scn.faults.any:
+        from sim.sensors.faults import apply_faults
+
+        c, _ = apply_faults(c, scn.faults, rng_faults)
+    return c
+
+
+def _build_telemetry(scn: Scenario, rng_tel: np.random.Generator, rng_sens: np.random.Generator):
+    """The telemetry model of ``telemetry.model`` (table_4_1 draws from the original stream)."""
+    t = scn.telemetry
+    if t.model == "table_4_1":
+        from sim.sensors.telemetry import TelemetryModel
+
+        return TelemetryModel(t, rng_tel)
+    from sim.config.error_spec import ProcessTelemetrySpec
+    from sim.sensors.sensor_telemetry import ProcessTelemetry, SensorTelemetry
+
+    if t.model == "process":
+        return ProcessTelemetry.from_spec(t.process or ProcessTelemetrySpec.from_table_4_1(t), rng_sens, t.rate_hz)
+    return SensorTelemetry.from_spec(t.sensors, rng_sens, t.rate_hz)
 
 
 def _build_aircraft(scn: Scenario, seed: int):

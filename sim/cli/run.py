@@ -10,6 +10,11 @@ from pathlib import Path
 from sim.config.errors import UavlocInputError
 
 
+# A run that left the flight envelope (ground contact, loss of control, orbit not held, left the
+# scene) wrote its outputs but is not a result.
+EXIT_FLIGHT_FAILED = 3
+
+
 def add_parser(sub) -> None:
     p = sub.add_parser(
         "run",
@@ -136,4 +141,10 @@ def main(args: argparse.Namespace) -> int:
                   f"{metrics['samples_used']}, orbit radius rms error {'-' if r is None else f'{r:.2f}'} m, "
                   f"real-time factor {metrics['real_time_factor']:.1f}x, termination: {metrics['termination']}")
         con.print(f"open the recording with: uavloc view {out}")
+    from sim.loop import envelope_failure
+
+    if envelope_failure(result.termination):
+        print(f"uavloc run: the flight failed ({result.termination}) at t = {result.sim_time_s:.2f} s; its figures "
+              f"are not a result (exit code {EXIT_FLIGHT_FAILED})", file=sys.stderr)
+        return EXIT_FLIGHT_FAILED
     return 0

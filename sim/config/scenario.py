@@ -22,7 +22,9 @@ from pydantic import (
     model_validator,
 )
 
+from sim.config.error_spec import ProcessTelemetrySpec, SensorTelemetrySpec
 from sim.config.errors import UavlocInputError
+from sim.config.faults_spec import FaultsSpec
 from sim.config.paths import REPO_ROOT, SCENARIO_DIR  # noqa: F401
 from sim.config.schema_base import Strict, format_validation
 from sim.config.yaml_io import deep_merge, read_yaml_mapping
@@ -122,6 +124,16 @@ class TelemetrySpec(Strict):
     compensate_latency: bool = Field(
         False, description="pair each image with the telemetry nearest its capture time, not the newest"
     )
+    model: Literal["table_4_1", "process", "sensors"] = Field(
+        "table_4_1",
+        description="table_4_1: drawn noise + per-run bias (thesis Table 4.1, the keys above); process: every "
+        "source an error process (telemetry.process, or the keys above as one); sensors: simulated gyros, "
+        "accelerometers, GPS, pitot, baro (+ magnetometer) and an onboard attitude estimator (docs/sensors.md)",
+    )
+    process: Optional[ProcessTelemetrySpec] = Field(
+        None, description="model process: each source's error process; null = the Table 4.1 keys above as one"
+    )
+    sensors: SensorTelemetrySpec = SensorTelemetrySpec()
 
     @field_validator("heading_source", mode="before")
     @classmethod
@@ -278,6 +290,27 @@ DEFAULT_ESTIMATORS = (
 )
 
 
+class EnvelopeSpec(Strict):
+    """The flight envelope: a run that leaves it ends with its own termination reason (never "duration")."""
+
+    min_airspeed_mps: float = Field(6.0, ge=0, le=40)
+    max_airspeed_mps: float = Field(35.0, gt=0, le=100)
+    max_bank_deg: float = Field(75.0, gt=0, le=180)
+    max_pitch_deg: float = Field(50.0, gt=0, le=90)
+    loss_of_control_s: float = Field(0.5, ge=0, description="a limit must be broken this long to end the run")
+    min_height_above_terrain_m: float = Field(2.0, description="below this over the scene's terrain: ground contact")
+    orbit_radius_error_m: float = Field(25.0, gt=0, description="orbit not held: |radius error| above this ...")
+    orbit_error_s: float = Field(20.0, ge=0, description="... for longer than this (after orbit.settle_s)")
+    scene_margin_m: float = Field(0.0, ge=0, description="allowed distance beyond the scene's terrain grid")
+    enabled: bool = Field(True, description="false: fly on whatever happens (for studying crashes)")
+
+    @model_validator(mode="after")
+    def _ordered(self):
+        if not self.max_airspeed_mps > self.min_airspeed_mps:
+            raise ValueError("envelope: max_airspeed_mps must exceed min_airspeed_mps")
+        return self
+
+
 class LoggingSpec(Strict):
     recording: bool = True
     image_every_n: int = Field(5, ge=1, description="log every n-th camera image to the recording")
@@ -302,6 +335,8 @@ class Scenario(Strict):
     mission: MissionSpec = MissionSpec()
     estimators: list[EstimatorSpec] = list(DEFAULT_ESTIMATORS)
     logging: LoggingSpec = LoggingSpec()
+    faults: FaultsSpec = FaultsSpec()
+    envelope: EnvelopeSpec = EnvelopeSpec()
 
     @field_validator("name")
     @classmethod

@@ -210,7 +210,8 @@ def analytic_detectable(
     - area (the pixel count of a rasterised polygon is its area) in [min_area_px, max_area_px];
     - the 3 x 3 opening erases blobs thinner than ``kernel_px``: the minor width sqrt(12 lambda_min)
       of the outline's second moments (a rectangle's width) must be >= kernel_px;
-    - the detector's shape limits: aspect sqrt(lambda_max / lambda_min) <= max_aspect_ratio,
+    - the detector's shape limits: aspect sqrt(lambda_max / lambda_min) <= max_aspect_ratio (with each
+      pixel's own 1/12 px^2 variance added, as the detector's pixel moments have it),
       fill ratio area / bbox area >= min_fill_ratio.
 
     Occlusion is not judged here: combine with :meth:`SceneRaycaster.visible`.
@@ -230,6 +231,8 @@ def analytic_detectable(
         return False
     if kernel_px > 1 and np.sqrt(12.0 * lmin) < kernel_px:
         return False
-    if np.sqrt(lmax / lmin) > max_aspect_ratio:
+    # The detector measures the moments of whole pixels: each adds the variance of a unit square,
+    # 1/12 px^2 per axis, which makes a thin rasterised cloth less elongated than its outline.
+    if np.sqrt((lmax + 1.0 / 12.0) / (lmin + 1.0 / 12.0)) > max_aspect_ratio:
         return False
     return bool(bbox > 0 and area / bbox >= min_fill_ratio)

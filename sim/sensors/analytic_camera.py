@@ -1,8 +1,20 @@
 """The analytic camera (``--no-render``): the target's projected centre plus pixel noise.
 
 It sees what the thesis's chain predicts, through the same intrinsics and
-mount as the rendered camera; like the segmentation's border rejection, the
-whole cloth must be inside the image. Pixel noise is this camera's error source.
+mount as the rendered camera, and must not see what the rendered camera and
+its detector cannot (issue: "the analytic camera is honest"):
+
+- the whole cloth inside the image (the segmentation's border rejection);
+- the cloth's projected outline passes the detector's limits
+  (:func:`sim.scene.raycast.analytic_detectable`: area against ``min_area_px`` /
+  ``max_area_px``, the morphological opening, shape limits);
+- the cloth not hidden by terrain or scene objects (ray casts against the
+  scene's meshes, :class:`sim.scene.raycast.SceneRaycaster`): at least 3 of its
+  centre and 4 corners visible.
+
+Pixel noise is this camera's error source. It is drawn, as before these
+checks existed, for every frame with the cloth's centre wholly in the image,
+so that a frame the new checks drop does not shift the noise of later frames.
 """
 
 from __future__ import annotations
@@ -19,8 +31,13 @@ class AnalyticCamera:
     """Frames carry ``pixel_xy`` (2,) px, or None when the cloth is not wholly in the image."""
 
     def __init__(self, target_ned_m, target_size_m: float, intrinsics: CameraIntrinsics, mount: MountGeometry,
-                 pixel_noise_px: float, rng: np.random.Generator):
+                 pixel_noise_px: float, rng: np.random.Generator, *, corners_ned_m=None, detector_spec=None,
+                 raycaster=None):
         self.target_ned_m = np.asarray(target_ned_m, float)
+        self.corners_ned_m = None if corners_ned_m is None else np.asarray(corners_ned_m, float).reshape(-1, 3)
+        self.detector_spec = detector_spec
+        self.raycaster = raycaster
+        self.dropped = {"detector_limits": 0, "occluded": 0}
         self.target_size_m = float(target_size_m)
         self.intrinsics = intrinsics
         self.mount = mount
@@ -39,10 +56,55 @@ class AnalyticCamera:
             return None
         return px + self.rng.normal(0.0, self.pixel_noise_px, 2)
 
+    def _detectable(self, state, gimbal_rad, camera_ned_m) -> bool:
+        if self.corners_ned_m is not None and self.detector_spec is not None:
+            intr = self.intrinsics
+            proj = project(self.corners_ned_m, state.pos_ned_m, state.euler_rad, gimbal_rad, intr, self.mount)
+            if not (proj.in_front.all() and raster_detectable(proj.pixel_xy, self.detector_spec)):
+                self.dropped["detector_limits"] += 1
+                return False
+        if self.raycaster is not None:
+            pts = self.target_ned_m[None] if self.corners_ned_m is None else np.vstack([self.target_ned_m,
+                                                                                         self.corners_ned_m])
+            if int(self.raycaster.visible(camera_ned_m, pts).sum()) < min(3, len(pts)):
+                self.dropped["occluded"] += 1
+                return False
+        return True
+
     def capture(self, t_s: float, state, gimbal_actual_rad) -> Frame:
         centre = camera_center_ned(state.pos_ned_m, state.euler_rad, gimbal_actual_rad, self.mount)[0]
         R = R_cam_from_ned(state.euler_rad, gimbal_actual_rad)[0].T
-        return Frame(t_s, None, self._pixel(state, gimbal_actual_rad), centre, R)
+        px = self._pixel(state, gimbal_actual_rad)
+        if px is not None and not self._detectable(state, gimbal_actual_rad, centre):
+            px = None
+        return Frame(t_s, None, px, centre, R)
 
     def close(self) -> None:
         pass
+
+
+def raster_detectable(corners_px, detector_spec, margin_px: int = 6) -> bool:
+    """Would the detector accept the cloth whose outline projects to ``corners_px`` (M, 2)?
+
+    The outline is rasterised (pixel centres at integers, as the renderer's) into
+    a small pure-red patch, and the real detector
+    (:func:`localization.detection.detect_target`: colour, morphology, area and
+    shape limits) runs on it. The image border is judged by the caller.
+    """
+    import cv2
+
+    from localization.detection import DetectorConfig, detect_target
+
+    poly = np.asarray(corners_px, float).reshape(-1, 2)
+    if not np.all(np.isfinite(poly)):
+        return False
+    lo = np.floor(poly.min(axis=0)).astype(int) - margin_px
+    size = np.ceil(poly.max(axis=0)).astype(int) + margin_px - lo + 1
+    if size.prod() > 4 * detector_spec.max_area_px + 10_000:  # far larger than any accepted blob
+        return False
+    patch = np.zeros((int(size[1]), int(size[0]), 3), np.uint8)
+    shift = 4  # sub-pixel vertices: fillPoly's fixed-point shift
+    pts = np.round((poly - lo) * (1 << shift)).astype(np.int32)
+    cv2.fillPoly(patch, [pts], (255, 0, 0), lineType=cv2.LINE_8, shift=shift)
+    cfg = DetectorConfig(min_area_px=detector_spec.min_area_px, max_area_px=detector_spec.max_area_px)
+    return detect_target(patch, cfg) is not None

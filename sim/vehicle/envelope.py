@@ -60,6 +60,11 @@ class EnvelopeLimits:
             raise ValueError(f"EnvelopeLimits: need {', '.join(bad)}; got {self}")
 
 
+def limits_from_spec(spec) -> EnvelopeLimits:
+    """The scenario's ``envelope`` section as limits (the schema holds the defaults)."""
+    return EnvelopeLimits(**{f: getattr(spec, f) for f in EnvelopeLimits.__dataclass_fields__})
+
+
 class EnvelopeMonitor:
     """Checks states against ``limits``.
 
