@@ -13,8 +13,15 @@ Each scenario section becomes its runtime object here and nowhere else:
 | ``logging`` | the recorder (passed in) | |
 
 Every random draw comes from Generators spawned here from the scenario seed,
-in a fixed order (telemetry, pixels, gimbal, image, FDM), so that the same
-seed gives the same numbers.
+in a fixed order (telemetry, pixels, gimbal, image, FDM, then air data and
+the ground station's map), so that the same seed gives the same numbers.
+New streams are added by spawning more children (``SeedSequence.spawn(8)``:
+its first five children are those of ``spawn(5)``), so older results stay
+identical.
+
+``localization.ground: terrain`` gives the ground station its own height map
+(:func:`ground_map_of`): the scene's terrain grid, resampled and perturbed per
+``localization.map``.
 """
 
 from __future__ import annotations
@@ -103,6 +110,25 @@ def build_scene(scn: Scenario):
     )
 
 
+N_STREAMS = 8  # Generators spawned from the scenario seed (see build)
+
+
+def ground_map_of(scn: Scenario, scene, rng: np.random.Generator):
+    """The height map the ground station knows: ``scene``'s terrain grid as a
+    :class:`localization.terrain.HeightGrid`, resampled to ``localization.map.cell_m`` (null: as
+    is) and given the map's height errors (bias + correlated noise drawn from ``rng``)."""
+    from localization.terrain import HeightGrid
+
+    m = scn.localization.map
+    t = scene.terrain
+    grid = HeightGrid(t.north_m, t.east_m, t.heights_m)
+    if m.cell_m is not None:
+        grid = grid.resampled(m.cell_m)
+    if m.height_sigma_m > 0 or m.height_bias_m != 0:
+        grid = grid.with_height_error(rng, m.height_sigma_m, m.height_correlation_m, m.height_bias_m)
+    return grid
+
+
 def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Components:
     """All components of ``scn``. ``render``: the pyrender camera (else the analytic one);
     ``renderer``: an already started CameraRenderer to reuse (not closed with the run);
@@ -116,8 +142,10 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
     from sim.sensors.video_link import VideoLink
     from sim.vehicle.base import AutopilotedAircraft
 
-    rng_tel, rng_pix, rng_gimbal, rng_img, rng_fdm = (
-        np.random.default_rng(s) for s in np.random.SeedSequence(scn.seed).spawn(5)
+    # children 0-4 as always (spawn(N)[:5] == spawn(5)); 5: air data (pitot, GPS velocity);
+    # 6: the ground station's map errors; 7: spare.
+    rng_tel, rng_pix, rng_gimbal, rng_img, rng_fdm, rng_air, rng_map, _ = (
+        np.random.default_rng(s) for s in np.random.SeedSequence(scn.seed).spawn(N_STREAMS)
     )
     fdm_hz = scn.aircraft.fdm_rate_hz
     n_ap = steps_per(fdm_hz, scn.aircraft.autopilot_rate_hz, "aircraft.autopilot_rate_hz")
@@ -149,10 +177,11 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
         raise
     mission = Mission(scn, truth_ned)
     sw = Stopwatch()
+    ground_map = ground_map_of(scn, scene, rng_map) if scn.localization.ground == "terrain" else None
     station = GroundStation(scn, intr, mount, truth_ned, mission, lambda t, cmd: gimbal.command(*cmd), sw,
-                            detector, estimators, recorder)
+                            detector, estimators, recorder, ground_map=ground_map)
     return Components(
-        scenario=scn, vehicle=vehicle, gimbal=gimbal, camera=camera, telemetry=TelemetryModel(scn.telemetry, rng_tel),
+        scenario=scn, vehicle=vehicle, gimbal=gimbal, camera=camera, telemetry=TelemetryModel(scn.telemetry, rng_tel, rng_air),
         link=VideoLink.from_spec(scn.telemetry), station=station, mission=mission, recorder=recorder, scene=scene,
         stopwatch=sw, telemetry_every=n_tel, camera_every=n_cam, autopilot_every=n_ap,
     )  # fmt: skip

@@ -100,6 +100,11 @@ class ErrorSourceSpec(Strict):
 class GpsSpec(Strict):
     rate_hz: float = Field(1.0, ge=0.2, le=20)
     horizontal_m: ErrorSourceSpec = ErrorSourceSpec()
+    velocity_mps: ErrorSourceSpec = Field(
+        ErrorSourceSpec(),
+        description="error of the fix's ground velocity (north, east), m/s per axis; drawn from the "
+        "air-data stream, not the telemetry one",
+    )
     predict: bool = Field(True, description="first-order prediction between fixes (thesis 1.3.1)")
 
 
@@ -112,9 +117,21 @@ class AttitudeSpec(Strict):
     dynamic_accel_g: float = Field(0.25, gt=0, description="|specific force - 1 g| above this is dynamic")
 
 
+class AirspeedSpec(Strict):
+    """The pitot's true-airspeed reading (m/s): ``(1 + scale_error) * Va + bias + noise``.
+
+    Its noise and per-run bias come from their own random stream (spawned after
+    the original five), so adding them changes no other draw."""
+
+    noise_sigma: float = Field(0.0, ge=0, description="white noise, 1 sigma, m/s")
+    bias_sigma: float = Field(0.0, ge=0, description="per-run constant bias drawn once, 1 sigma, m/s")
+    scale_error: float = Field(0.0, ge=-0.5, le=0.5, description="fractional scale error (0.05: reads 5 % high)")
+
+
 class TelemetrySpec(Strict):
     rate_hz: float = Field(10.0, gt=0, le=200)
     gps: GpsSpec = GpsSpec()
+    airspeed_mps: AirspeedSpec = AirspeedSpec()
     baro_altitude_m: ErrorSourceSpec = ErrorSourceSpec()
     attitude: AttitudeSpec = AttitudeSpec()
     heading_source: Literal["true", "ahrs", "gps_course"] = "ahrs"
@@ -278,6 +295,49 @@ DEFAULT_ESTIMATORS = (
 )
 
 
+# --- ground-station localization options (beyond the thesis) ---------------------------------
+
+
+class MapSpec(Strict):
+    """The terrain map as the ground station knows it (``localization.ground: terrain``): the
+    scene's height grid, resampled to ``cell_m`` and perturbed by
+    ``height_bias_m + height_sigma_m * z``, z a unit-variance field smoothed over
+    ``height_correlation_m``, drawn from its own stream of the scenario seed."""
+
+    cell_m: Optional[float] = Field(None, gt=0, le=1000, description="map resolution, m; null: the scene's own grid")
+    height_sigma_m: float = Field(0.0, ge=0, le=100, description="1 sigma of the map's height error, m")
+    height_correlation_m: float = Field(
+        0.0, ge=0, le=10000, description="Gaussian correlation length of the height error, m (0: white per vertex)"
+    )
+    height_bias_m: float = Field(0.0, ge=-100, le=100, description="constant height error of the map, m")
+
+
+class WindEstimatorSpec(Strict):
+    """The wind-triangle fit (``localization.wind.WindEstimator``) on GPS velocity and pitot airspeed."""
+
+    window_s: float = Field(120.0, gt=0, le=3600, description="sliding window of fixes fitted, s")
+    min_samples: int = Field(20, ge=4, description="fixes needed before the wind is used")
+    min_course_spread_deg: float = Field(
+        90.0, ge=0, le=360, description="ground courses in the window must span this much turn, deg"
+    )
+    fit_airspeed_scale: bool = Field(True, description="also fit the pitot scale k in |v_g - w| = k Va")
+
+
+class LocalizationSpec(Strict):
+    """Ground-station options that go beyond the thesis's pipeline (docs/localization_methods.md)."""
+
+    wind: Literal["none", "estimate"] = Field(
+        "none",
+        description="estimate: fit the wind from GPS velocity and airspeed; with heading_source gps_course "
+        "the heading is corrected by the crab angle before geolocating",
+    )
+    ground: Literal["flat", "terrain"] = Field(
+        "flat", description="flat: the thesis's ground plane at the home altitude; terrain: intersect the ray with the map"
+    )
+    map: MapSpec = MapSpec()
+    wind_estimator: WindEstimatorSpec = WindEstimatorSpec()
+
+
 class LoggingSpec(Strict):
     recording: bool = True
     image_every_n: int = Field(5, ge=1, description="log every n-th camera image to the recording")
@@ -301,6 +361,7 @@ class Scenario(Strict):
     scene: SceneRefSpec = SceneRefSpec()
     mission: MissionSpec = MissionSpec()
     estimators: list[EstimatorSpec] = list(DEFAULT_ESTIMATORS)
+    localization: LocalizationSpec = LocalizationSpec()
     logging: LoggingSpec = LoggingSpec()
 
     @field_validator("name")

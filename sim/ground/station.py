@@ -5,19 +5,38 @@ the pixel with the telemetry (thesis eqs. 3.9-3.14), decide whether the
 sample is used (ray met the ground, not a crosswind leg, servos not slewing),
 update every estimator, move the orbit centre, and emit one ``samples.csv`` row (a Sample).
 It sees telemetry, never the truth, except to score its errors.
+
+Beyond the thesis (scenario section ``localization``):
+
+- ``wind: estimate``: a :class:`localization.wind.WindEstimator` is fed each new
+  GPS fix's ground velocity with the pitot airspeed of the telemetry that
+  carries it; once the wind is determined, a GPS-course heading
+  (``telemetry.heading_source: gps_course``) is corrected by the crab angle
+  (:func:`localization.wind.crab_angle_rad` of the course, which between
+  fixes is the gyro-predicted one) before geolocating, and crosswind rejection
+  uses the estimated wind. The corrected telemetry is what the Observation carries.
+- ``ground: terrain``: the line of sight is intersected with the ground
+  station's height map (:func:`localization.terrain.intersect_ray`); a ray that
+  leaves the map is flagged ``ray_status`` 4 (LEFT_MAP) and never used.
+  ``lambda_m`` stays the image depth along the optical axis (camera z), as in
+  eq. 3.14: the range along the ray times the cosine of the pixel's off-axis angle.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections import deque
+from dataclasses import dataclass, field
 from typing import Callable, Optional
 
 import numpy as np
 
 from localization.estimators.base import Estimator, Observation, PointFilterEstimator, observation_from_geolocation
-from localization.geometry import CameraIntrinsics, MountGeometry, geolocate
+from localization.geometry import CameraIntrinsics, Geolocation, MountGeometry, geolocate
+from localization.terrain import HeightGrid, TerrainStatus, intersect_ray
+from localization.wind import WindEstimate, WindEstimator, crab_angle_rad
 from sim.config.scenario import Scenario
 from sim.ground.detector import Detector
 from sim.ground.mission import Mission
@@ -89,6 +108,33 @@ def crosswind(course_rad: float, wind_to_rad: float, reject_deg: Optional[float]
     return abs(rel - math.pi / 2) <= math.radians(reject_deg)
 
 
+@dataclass(frozen=True)
+class LocalizedSample(Sample):
+    """A Sample with the extra columns of the ``localization`` options (appended after the fixed ones)."""
+
+    extra: dict = field(default_factory=dict)
+
+    def as_row(self) -> dict:
+        row = super().as_row()
+        row.update(self.extra)
+        return row
+
+
+def terrain_geolocation(geo: Geolocation, ground_map: HeightGrid) -> Geolocation:
+    """``geo`` (flat-ground, one or more rows) with its points replaced by the first crossing of each
+    line of sight with ``ground_map``. ``lam_m`` is the depth along the optical axis (the
+    unscaled point is at unit depth); ``status`` holds :class:`TerrainStatus` codes."""
+    ray = geo.unscaled_ned_m - geo.camera_ned_m
+    hit = intersect_ray(ground_map, geo.camera_ned_m, ray)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        lam = hit.range_m / np.linalg.norm(ray, axis=1)
+    ok = hit.status == TerrainStatus.OK
+    return Geolocation(
+        target_ned_m=np.where(ok[:, None], hit.point_ned_m, np.nan), lam_m=np.where(ok, lam, np.nan),
+        camera_ned_m=geo.camera_ned_m, unscaled_ned_m=geo.unscaled_ned_m, status=hit.status.astype(np.int8),
+    )  # fmt: skip
+
+
 class GroundStation:
     """Processes frames in arrival order; ``command_gimbal(t_s, (az, el))`` sends gimbal commands.
 
@@ -110,6 +156,8 @@ class GroundStation:
         detector: Detector,
         estimators: dict[str, Estimator],
         recorder: RecorderLike,
+        *,
+        ground_map: Optional[HeightGrid] = None,
     ):
         self.scn = scn
         self.intr = intrinsics
@@ -134,6 +182,46 @@ class GroundStation:
         self.detections = 0
         self.n_used = 0
         self.first_sample_t_s: Optional[float] = None
+        loc = scn.localization
+        self.wind_estimator = WindEstimator(**loc.wind_estimator.model_dump()) if loc.wind == "estimate" else None
+        self.wind: Optional[WindEstimate] = None  # the current wind estimate, once determined
+        self._last_fix_t_s = -math.inf
+        self.correct_heading = self.wind_estimator is not None and scn.telemetry.heading_source == "gps_course"
+        if loc.ground == "terrain" and ground_map is None:
+            raise ValueError("localization.ground: terrain needs the ground station's height map (ground_map)")
+        self.ground_map = ground_map if loc.ground == "terrain" else None
+        # (telemetry t_s, received heading, heading used) per frame, rad: for tests and diagnostics
+        self.heading_log: list[tuple[float, float, float]] = []
+
+    def _observe_air(self, tel: TelemetryRecord) -> None:
+        """Feed each new GPS fix (ground velocity + airspeed) to the wind estimator."""
+        fix_t = float(getattr(tel, "gps_fix_t_s", math.nan))
+        if self.wind_estimator is None or not fix_t > self._last_fix_t_s:
+            return
+        self._last_fix_t_s = fix_t
+        self.wind_estimator.add(fix_t, tel.gps_vel_ne_mps, tel.airspeed_mps)
+        self.wind = self.wind_estimator.estimate()
+
+    def _corrected(self, tel: TelemetryRecord) -> TelemetryRecord:
+        """``tel`` with a GPS-course heading corrected by the crab angle of the estimated wind."""
+        w = self.wind
+        if not self.correct_heading or w is None:
+            return tel
+        crab = float(crab_angle_rad(tel.course_rad, w.wind_ne_mps, w.airspeed_scale * tel.airspeed_mps))
+        if not math.isfinite(crab):
+            return tel
+        att = np.asarray(tel.att_rad, float).copy()
+        att[2] = (tel.course_rad + crab + math.pi) % (2.0 * math.pi) - math.pi
+        return dataclasses.replace(tel, att_rad=att)
+
+    def _wind_extra(self) -> dict:
+        w = self.wind
+        if self.wind_estimator is None:
+            return {}
+        if w is None:
+            return {"wind_north_mps": math.nan, "wind_east_mps": math.nan, "airspeed_scale": math.nan}
+        return {"wind_north_mps": float(w.wind_ne_mps[0]), "wind_east_mps": float(w.wind_ne_mps[1]),
+                "airspeed_scale": float(w.airspeed_scale)}
 
     def start(self) -> None:
         """Initial gimbal pointing (the tracker's search pointing)."""
@@ -161,6 +249,10 @@ class GroundStation:
         """Handle one frame at ground time ``t_s`` with telemetry ``tel``; its Sample, or None."""
         pixel = self._detect(frame)
         rec = self.recorder
+        self._observe_air(tel)
+        received_heading = float(tel.att_rad[2])
+        tel = self._corrected(tel)
+        self.heading_log.append((tel.t_s, received_heading, float(tel.att_rad[2])))
         if frame.image is not None:
             rec.log_camera(frame.capture_t_s, frame.camera_ned_m, frame.R_ned_from_cam, self.intr, frame.image, pixel)
         if pixel is None:
@@ -179,11 +271,16 @@ class GroundStation:
 
         t0 = time.perf_counter()
         geo = geolocate(pixel, tel.pos_ned_m, tel.att_rad, tel.gimbal_rad, self.intr, self.mount)
+        if self.ground_map is not None:
+            geo = terrain_geolocation(geo, self.ground_map)
         t0 = self.sw.add("localization", t0)
         ok = bool(geo.valid[0])
         est = geo.target_ned_m[0] if ok else None
         m = self.scn.mission
-        rejected = crosswind(tel.course_rad, self._wind_to_rad, m.reject_crosswind_deg, self._wind_mps)
+        wind_to, wind_mps = self._wind_to_rad, self._wind_mps
+        if self.wind is not None:  # the estimated wind, once there is one
+            wind_to, wind_mps = math.atan2(self.wind.wind_ne_mps[1], self.wind.wind_ne_mps[0]), self.wind.speed_mps
+        rejected = crosswind(tel.course_rad, wind_to, m.reject_crosswind_deg, wind_mps)
         used = ok and not rejected and not slewing
         if self.first_sample_t_s is None and ok:
             self.first_sample_t_s = t_s
@@ -192,7 +289,10 @@ class GroundStation:
         center = estimates.get(self.center_estimator)
         chosen = None if center is None else center[:2]
         if chosen is not None:
-            self.estimate_ned_m = np.array([chosen[0], chosen[1], 0.0])
+            down = 0.0
+            if self.ground_map is not None:  # the map's ground there (clamped to the map's edge)
+                down = -float(self.ground_map.height_m(chosen[0], chosen[1], clamp=True))
+            self.estimate_ned_m = np.array([chosen[0], chosen[1], down])
         elif ok:
             self.estimate_ned_m = est
         self.n_used += used
@@ -208,7 +308,10 @@ class GroundStation:
             else:
                 per_est[name] = (e[0], e[1], float(np.hypot(*(e[:2] - truth[:2]))))
             errs[name] = per_est[name][2]
-        sample = Sample(
+        extra = self._wind_extra()
+        if self.ground_map is not None:
+            extra["est_down_m"] = float(est[2]) if ok else math.nan
+        sample = LocalizedSample(
             t_s=t_s, capture_t_s=frame.capture_t_s, telemetry_t_s=tel.t_s,
             pixel_x=pixel[0], pixel_y=pixel[1],
             north_m=tel.pos_ned_m[0], east_m=tel.pos_ned_m[1], altitude_m=-tel.pos_ned_m[2],
@@ -219,7 +322,7 @@ class GroundStation:
             est_north_m=est[0] if ok else math.nan, est_east_m=est[1] if ok else math.nan,
             lambda_m=geo.lam_m[0], err_m=errs["raw"],
             ray_status=int(geo.status[0]), used=used, crosswind_rejected=rejected, gimbal_settling=slewing,
-            estimates=per_est,
+            estimates=per_est, extra=extra,
         )  # fmt: skip
         shown = {n: (e if e is None or not isinstance(self.estimators[n], PointFilterEstimator) else e[:2])
                  for n, e in estimates.items()}

@@ -16,7 +16,35 @@ ERROR_AFTER_S = (10, 50)
 
 
 def samples_frame(result) -> pd.DataFrame:
-    return pd.DataFrame(result.samples, columns=columns(result.estimator_names))
+    """samples.csv as a frame: the fixed and estimator columns, then any extra columns the
+    ``localization`` options add (``wind_north_mps``, ``wind_east_mps``, ``airspeed_scale``,
+    ``est_down_m``), in the order the rows give them."""
+    cols = columns(result.estimator_names)
+    known = set(cols)
+    extra = [k for k in (result.samples[0] if result.samples else {}) if k not in known]
+    return pd.DataFrame(result.samples, columns=cols + extra)
+
+
+def wind_metrics(result, df: pd.DataFrame) -> dict | None:
+    """The ``wind`` block of metrics.json (``localization.wind: estimate`` only): the last wind
+    estimate the ground station held at a detection against the true steady wind (air-mass
+    velocity north, east, m/s; turbulence and gusts are not in the truth)."""
+    scn = result.scenario
+    if scn.localization.wind != "estimate":
+        return None
+    from localization.wind import wind_from_meteo
+
+    true = wind_from_meteo(scn.wind.steady.speed_mps, scn.wind.steady.from_deg)
+    out = {"estimate_ne_mps": None, "true_ne_mps": [round(float(x), 6) for x in true], "error_mps": None,
+           "airspeed_scale": None, "determined_t_s": None}
+    if len(df) and "wind_north_mps" in df:
+        have = df.dropna(subset=["wind_north_mps", "wind_east_mps"])
+        if len(have):
+            last = have.iloc[-1]
+            w = np.array([last["wind_north_mps"], last["wind_east_mps"]], float)
+            out.update(estimate_ne_mps=[round(float(x), 6) for x in w], error_mps=_finite(np.hypot(*(w - true))),
+                       airspeed_scale=_finite(last["airspeed_scale"]), determined_t_s=_finite(have["t_s"].iloc[0]))
+    return out
 
 
 def _finite(x) -> float | None:
@@ -49,7 +77,7 @@ def compute_metrics(result) -> dict:
         estimators[name] = {"final_error_m": _finite(good.iloc[-1]) if len(good) else None, "error_m_after": after}
     r = np.asarray(result.orbit_radius_errors_m, float)
     scn = result.scenario
-    return {
+    metrics = {
         "scenario": scn.name,
         "seed": scn.seed,
         "sim_time_s": round(result.sim_time_s, 6),
@@ -66,6 +94,12 @@ def compute_metrics(result) -> dict:
         "stage_wall_s": {k: round(v, 4) for k, v in result.stage_s.items()},
         "events": [{"t_s": round(t, 3), "text": txt} for t, txt in result.events],
     }
+    wind = wind_metrics(result, df)
+    if wind is not None:  # after "estimators"
+        keys = list(metrics)
+        at = keys.index("estimators") + 1
+        metrics = {k: metrics[k] for k in keys[:at]} | {"wind": wind} | {k: metrics[k] for k in keys[at:]}
+    return metrics
 
 
 def write_outputs(result, out_dir: Path) -> dict:

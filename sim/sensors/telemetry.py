@@ -5,12 +5,17 @@ run's ``numpy.random.Generator``. GPS fixes arrive at their own rate; in
 between, position (and GPS-course heading) are predicted to first order
 (thesis 1.3.1). Gimbal angles are reported as commanded: the servos have no
 feedback (thesis 4.1).
+
+Air data for the wind triangle: the pitot's airspeed (scale error, bias,
+noise) and the fix's GPS ground velocity (bias, noise). Their errors come
+from a second Generator (``rng_air``) so that the telemetry Generator's draw
+order, and hence every older result, is unchanged.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -29,6 +34,9 @@ class TelemetryRecord:
     gimbal_rad: np.ndarray  # (2,) commanded azimuth, elevation
     course_rad: float  # GPS ground course (predicted between fixes)
     dynamic: bool  # attitude error drawn from the dynamic (turn/acceleration) model
+    airspeed_mps: float = math.nan  # pitot true airspeed, m/s (with its errors)
+    gps_vel_ne_mps: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))  # (2,) ground velocity of the fix
+    gps_fix_t_s: float = math.nan  # time of the GPS fix that position and velocity come from, s
 
     @property
     def altitude_m(self) -> float:
@@ -46,9 +54,13 @@ class TelemetryModel:
     ``omega_body_rps`` and optionally ``accel_body_mps2`` (specific force).
     """
 
-    def __init__(self, cfg: TelemetrySpec, rng: np.random.Generator):
+    def __init__(self, cfg: TelemetrySpec, rng: np.random.Generator, rng_air: np.random.Generator | None = None):
         self.cfg = cfg
         self.rng = rng
+        # Air-data errors (pitot, GPS velocity) from their own stream (default: a Generator seeded 0).
+        self.rng_air = np.random.default_rng(0) if rng_air is None else rng_air
+        self.airspeed_bias_mps = float(self.rng_air.normal(0.0, cfg.airspeed_mps.bias_sigma))
+        self.gps_vel_bias_mps = self.rng_air.normal(0.0, cfg.gps.velocity_mps.bias_sigma, 2)
         deg = math.pi / 180.0
         a = cfg.attitude
         # Per-run constant biases, drawn once.
@@ -69,6 +81,10 @@ class TelemetryModel:
         )
         self._fix_vel_ne_mps = np.asarray(state.vel_ned_mps[:2], float).copy()
         self._fix_course_rad = math.atan2(self._fix_vel_ne_mps[1], self._fix_vel_ne_mps[0])
+        # The velocity the GPS reports (the prediction above uses the true one, as before).
+        self._fix_vel_reported = (
+            self._fix_vel_ne_mps + self.gps_vel_bias_mps + self.rng_air.normal(0.0, g.velocity_mps.noise_sigma, 2)
+        )
 
     def is_dynamic(self, state) -> bool:
         a = self.cfg.attitude
@@ -106,6 +122,12 @@ class TelemetryModel:
             "ahrs": lambda: true_att[2] + att_err[2],
             "gps_course": lambda: course,
         }[self.cfg.heading_source]()
+        p = self.cfg.airspeed_mps
+        airspeed = (
+            (1.0 + p.scale_error) * float(getattr(state, "airspeed_mps", math.nan))
+            + self.airspeed_bias_mps
+            + float(self.rng_air.normal(0.0, p.noise_sigma))
+        )
         return TelemetryRecord(
             t_s=t,
             pos_ned_m=np.array([ne[0], ne[1], -altitude]),
@@ -113,4 +135,7 @@ class TelemetryModel:
             gimbal_rad=np.asarray(gimbal_cmd_rad, float).copy(),
             course_rad=course,
             dynamic=dynamic,
+            airspeed_mps=airspeed,
+            gps_vel_ne_mps=self._fix_vel_reported.copy(),
+            gps_fix_t_s=float(self._fix_t_s),
         )
