@@ -336,6 +336,16 @@ class LocalizationSpec(Strict):
     )
     map: MapSpec = MapSpec()
     wind_estimator: WindEstimatorSpec = WindEstimatorSpec()
+    yaw_from_bank: bool = Field(
+        False,
+        description="with wind: estimate, also add the yaw of the nose off the air-velocity direction in a banked "
+        "turn (angle of attack from the reported pitch and roll, level flight, no sideslip)",
+    )
+    arc_prediction: bool = Field(
+        False,
+        description="with wind: estimate, re-predict the position between GPS fixes along the turn "
+        "(air-relative arc plus wind drift) instead of the telemetry's straight line",
+    )
 
 
 class LoggingSpec(Strict):

@@ -36,7 +36,7 @@ import numpy as np
 from localization.estimators.base import Estimator, Observation, PointFilterEstimator, observation_from_geolocation
 from localization.geometry import CameraIntrinsics, Geolocation, MountGeometry, geolocate
 from localization.terrain import HeightGrid, TerrainStatus, intersect_ray
-from localization.wind import WindEstimate, WindEstimator, crab_angle_rad
+from localization.wind import WindEstimate, WindEstimator, crab_angle_rad, heading_from_wind
 from sim.config.scenario import Scenario
 from sim.ground.detector import Detector
 from sim.ground.mission import Mission
@@ -98,6 +98,22 @@ class SettleMonitor:
 
     def settling(self, capture_t_s: float) -> bool:
         return self.enabled and self.residual_rad(capture_t_s) > self.tol_rad
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def yaw_off_air_velocity_rad(roll_rad: float, pitch_rad: float) -> float:
+    """Body yaw minus the heading of the air-relative velocity (rad), no sideslip, level flight.
+
+    The air velocity is ``V [cos a, 0, sin a]`` in body axes; level flight gives
+    ``tan a = tan(theta) / cos(phi)``; its horizontal direction is the yaw minus
+    ``atan2(sin a sin phi, cos a cos theta + sin a cos phi sin theta)`` (about theta tan phi:
+    3 deg for the Zagi's 10 deg pitch in a 19 deg bank)."""
+    phi, theta = float(roll_rad), float(pitch_rad)
+    a = math.atan2(math.tan(theta), max(math.cos(phi), 1e-3))
+    return math.atan2(math.sin(a) * math.sin(phi), math.cos(a) * math.cos(theta) + math.sin(a) * math.cos(phi) * math.sin(theta))
 
 
 def crosswind(course_rad: float, wind_to_rad: float, reject_deg: Optional[float], wind_mps: float) -> bool:
@@ -203,16 +219,45 @@ class GroundStation:
         self.wind = self.wind_estimator.estimate()
 
     def _corrected(self, tel: TelemetryRecord) -> TelemetryRecord:
-        """``tel`` with a GPS-course heading corrected by the crab angle of the estimated wind."""
+        """``tel`` with a GPS-course heading replaced by the body yaw from the estimated wind.
+
+        Between fixes the telemetry's course is the fix's course plus the gyro-integrated
+        *heading* change, so the crab angle to add is the one at the fix (from the fix's
+        ground velocity), not the crab of the predicted course. With ``yaw_from_bank`` the
+        nose's yaw off the air-velocity direction in a banked turn is added; with
+        ``arc_prediction`` the position between fixes follows the turn."""
         w = self.wind
         if not self.correct_heading or w is None:
             return tel
-        crab = float(crab_angle_rad(tel.course_rad, w.wind_ne_mps, w.airspeed_scale * tel.airspeed_mps))
+        loc = self.scn.localization
+        v_fix = np.asarray(getattr(tel, "gps_vel_ne_mps", (math.nan, math.nan)), float)
+        if np.all(np.isfinite(v_fix)) and np.hypot(*v_fix) > 0.0:
+            course_fix = math.atan2(v_fix[1], v_fix[0])
+            air_fix = float(heading_from_wind(v_fix, w.wind_ne_mps))
+            crab = _wrap(air_fix - course_fix)
+        else:  # no fix velocity: the crab angle of the (predicted) course
+            course_fix = air_fix = math.nan
+            crab = float(crab_angle_rad(tel.course_rad, w.wind_ne_mps, w.airspeed_scale * tel.airspeed_mps))
         if not math.isfinite(crab):
             return tel
         att = np.asarray(tel.att_rad, float).copy()
-        att[2] = (tel.course_rad + crab + math.pi) % (2.0 * math.pi) - math.pi
-        return dataclasses.replace(tel, att_rad=att)
+        air_heading = tel.course_rad + crab
+        yaw = air_heading
+        if loc.yaw_from_bank:
+            yaw += yaw_off_air_velocity_rad(att[0], att[1])
+        att[2] = _wrap(yaw)
+        pos = np.asarray(tel.pos_ned_m, float).copy()
+        fix_ne = np.asarray(getattr(tel, "gps_fix_ne_m", (math.nan, math.nan)), float)
+        dt = tel.t_s - float(getattr(tel, "gps_fix_t_s", math.nan))
+        if (loc.arc_prediction and self.scn.telemetry.gps.predict and math.isfinite(air_fix)
+                and np.all(np.isfinite(fix_ne)) and dt > 0.0):
+            turn = _wrap(tel.course_rad - course_fix)  # gyro-integrated heading change since the fix
+            va = float(np.hypot(*(v_fix - w.wind_ne_mps)))
+            half = 0.5 * turn
+            chord = va * dt * (math.sin(half) / half if abs(half) > 1e-9 else 1.0)
+            mid = air_fix + half
+            pos[:2] = fix_ne + w.wind_ne_mps * dt + chord * np.array([math.cos(mid), math.sin(mid)])
+        return dataclasses.replace(tel, att_rad=att, pos_ned_m=pos)
 
     def _wind_extra(self) -> dict:
         w = self.wind

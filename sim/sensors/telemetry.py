@@ -37,6 +37,7 @@ class TelemetryRecord:
     airspeed_mps: float = math.nan  # pitot true airspeed, m/s (with its errors)
     gps_vel_ne_mps: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))  # (2,) ground velocity of the fix
     gps_fix_t_s: float = math.nan  # time of the GPS fix that position and velocity come from, s
+    gps_fix_ne_m: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))  # (2,) that fix's position
 
     @property
     def altitude_m(self) -> float:
@@ -79,12 +80,13 @@ class TelemetryModel:
         self._fix_ne_m = (
             np.asarray(state.pos_ned_m[:2], float) + self.gps_bias_m + self.rng.normal(0.0, g.horizontal_m.noise_sigma, 2)
         )
-        self._fix_vel_ne_mps = np.asarray(state.vel_ned_mps[:2], float).copy()
+        # The ground velocity the GPS reports (with zero velocity errors: exactly the true one);
+        # the prediction between fixes and the GPS course use it.
+        self._fix_vel_ne_mps = (
+            np.asarray(state.vel_ned_mps[:2], float) + self.gps_vel_bias_mps
+            + self.rng_air.normal(0.0, g.velocity_mps.noise_sigma, 2)
+        )  # fmt: skip
         self._fix_course_rad = math.atan2(self._fix_vel_ne_mps[1], self._fix_vel_ne_mps[0])
-        # The velocity the GPS reports (the prediction above uses the true one, as before).
-        self._fix_vel_reported = (
-            self._fix_vel_ne_mps + self.gps_vel_bias_mps + self.rng_air.normal(0.0, g.velocity_mps.noise_sigma, 2)
-        )
 
     def is_dynamic(self, state) -> bool:
         a = self.cfg.attitude
@@ -136,6 +138,7 @@ class TelemetryModel:
             course_rad=course,
             dynamic=dynamic,
             airspeed_mps=airspeed,
-            gps_vel_ne_mps=self._fix_vel_reported.copy(),
+            gps_vel_ne_mps=self._fix_vel_ne_mps.copy(),
+            gps_fix_ne_m=self._fix_ne_m.copy(),
             gps_fix_t_s=float(self._fix_t_s),
         )
