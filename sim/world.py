@@ -13,8 +13,15 @@ Each scenario section becomes its runtime object here and nowhere else:
 | ``logging`` | the recorder (passed in) | |
 
 Every random draw comes from Generators spawned here from the scenario seed,
-in a fixed order (telemetry, pixels, gimbal, image, FDM), so that the same
-seed gives the same numbers.
+in a fixed order (telemetry, pixels, gimbal, image, FDM, then air data and
+the ground station's map), so that the same seed gives the same numbers.
+New streams are added by spawning more children (``SeedSequence.spawn(8)``:
+its first five children are those of ``spawn(5)``), so older results stay
+identical.
+
+``localization.ground: terrain`` gives the ground station its own height map
+(:func:`ground_map_of`): the scene's terrain grid, resampled and perturbed per
+``localization.map``.
 """
 
 from __future__ import annotations
@@ -105,6 +112,25 @@ def build_scene(scn: Scenario):
     )
 
 
+N_STREAMS = 10  # Generators spawned from the scenario seed (see build)
+
+
+def ground_map_of(scn: Scenario, scene, rng: np.random.Generator):
+    """The height map the ground station knows: ``scene``'s terrain grid as a
+    :class:`localization.terrain.HeightGrid`, resampled to ``localization.map.cell_m`` (null: as
+    is) and given the map's height errors (bias + correlated noise drawn from ``rng``)."""
+    from localization.terrain import HeightGrid
+
+    m = scn.localization.map
+    t = scene.terrain
+    grid = HeightGrid(t.north_m, t.east_m, t.heights_m)
+    if m.cell_m is not None:
+        grid = grid.resampled(m.cell_m)
+    if m.height_sigma_m > 0 or m.height_bias_m != 0:
+        grid = grid.with_height_error(rng, m.height_sigma_m, m.height_correlation_m, m.height_bias_m)
+    return grid
+
+
 def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Components:
     """All components of ``scn``. ``render``: the pyrender camera (else the analytic one);
     ``renderer``: an already started CameraRenderer to reuse (not closed with the run);
@@ -117,9 +143,10 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
     from sim.sensors.video_link import VideoLink
     from sim.vehicle.base import AutopilotedAircraft
 
-    # spawn(n)[:5] equals spawn(5): streams added later leave the first five (and old results) alone
-    rng_tel, rng_pix, rng_gimbal, rng_img, rng_fdm, rng_sens, rng_faults = (
-        np.random.default_rng(s) for s in np.random.SeedSequence(scn.seed).spawn(7)
+    # children 0-4 as always (spawn(N)[:5] == spawn(5), so old results stay); 5: air data (pitot, GPS
+    # velocity); 6: the ground station's map errors; 7: sensor-level telemetry; 8: faults; 9: spare.
+    rng_tel, rng_pix, rng_gimbal, rng_img, rng_fdm, rng_air, rng_map, rng_sens, rng_faults, _ = (
+        np.random.default_rng(s) for s in np.random.SeedSequence(scn.seed).spawn(N_STREAMS)
     )
     fdm_hz = scn.aircraft.fdm_rate_hz
     n_ap = steps_per(fdm_hz, scn.aircraft.autopilot_rate_hz, "aircraft.autopilot_rate_hz")
@@ -155,15 +182,16 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
         raise
     mission = Mission(scn, truth_ned)
     sw = Stopwatch()
+    ground_map = ground_map_of(scn, scene, rng_map) if scn.localization.ground == "terrain" else None
     station = GroundStation(scn, intr, mount, truth_ned, mission, lambda t, cmd: gimbal.command(*cmd), sw,
-                            detector, estimators, recorder)
+                            detector, estimators, recorder, ground_map=ground_map)
     monitor = None
     if scn.envelope.enabled:
         from sim.vehicle.envelope import EnvelopeMonitor, limits_from_spec
 
         monitor = EnvelopeMonitor(limits_from_spec(scn.envelope), scene.height_m, scene.terrain.bounds_ne_m)
     c = Components(
-        scenario=scn, vehicle=vehicle, gimbal=gimbal, camera=camera, telemetry=_build_telemetry(scn, rng_tel, rng_sens),
+        scenario=scn, vehicle=vehicle, gimbal=gimbal, camera=camera, telemetry=_build_telemetry(scn, rng_tel, rng_air, rng_sens),
         link=VideoLink.from_spec(scn.telemetry), station=station, mission=mission, recorder=recorder, scene=scene,
         stopwatch=sw, telemetry_every=n_tel, camera_every=n_cam, autopilot_every=n_ap, monitor=monitor,
     )  # fmt: skip
@@ -174,13 +202,14 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
     return c
 
 
-def _build_telemetry(scn: Scenario, rng_tel: np.random.Generator, rng_sens: np.random.Generator):
+def _build_telemetry(scn: Scenario, rng_tel: np.random.Generator, rng_air: np.random.Generator,
+                     rng_sens: np.random.Generator):
     """The telemetry model of ``telemetry.model`` (table_4_1 draws from the original stream)."""
     t = scn.telemetry
     if t.model == "table_4_1":
         from sim.sensors.telemetry import TelemetryModel
 
-        return TelemetryModel(t, rng_tel)
+        return TelemetryModel(t, rng_tel, rng_air)
     from sim.config.error_spec import ProcessTelemetrySpec
     from sim.sensors.sensor_telemetry import ProcessTelemetry, SensorTelemetry
 
