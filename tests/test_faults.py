@@ -179,7 +179,8 @@ def test_faulty_closed_loop_ends_with_finite_figures(model):
     assert counts["gps_fixes_lost"] == 10 and counts["gps_dead_reckoned_records"] == 100
     assert res.frames == 250 and res.termination == "duration"
     assert 0.1 < counts["frames_dropped"] / res.frames < 0.3
-    events = faults.drain_events()
+    events = [e for e in res.events if e[1].startswith("fault")]  # the loop drained them into the run's events
+    assert res.faults["counts"] == counts  # and summarised them for metrics.json
     starts = {e[1].split(" window")[0]: e[0] for e in events if e[1].endswith("started")}
     # logged at the first record (10 Hz) / gimbal command (per frame, 5 Hz) inside the window
     assert 20.0 <= starts["fault: gps_outage"] <= 20.1 and 35.0 <= starts["fault: gimbal_limit"] <= 35.2

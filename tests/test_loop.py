@@ -91,7 +91,9 @@ def test_recording_reads_back_with_expected_entities(ideal_rendered_run):
     for name in FILTERS:
         assert f"world/estimates/{name}" in counts and f"plots/error_m/{name}" in counts
     # one raw point and one lambda value per localised sample
-    assert timed["world/estimates/raw"] == df.est_north_m.notna().sum()
+    used = df.used.astype(bool)
+    assert timed["world/estimates/raw"] == (df.est_north_m.notna() & used).sum()  # used samples
+    assert timed.get("world/estimates/rejected", 0) == (df.est_north_m.notna() & ~used).sum()
     assert timed["plots/lambda_m"] == df.lambda_m.notna().sum()
     # one camera pose per frame processed by the ground station
     assert timed["world/uav/camera"] >= m["detections"]

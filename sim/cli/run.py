@@ -9,7 +9,6 @@ from pathlib import Path
 
 from sim.config.errors import UavlocInputError
 
-
 # A run that left the flight envelope (ground contact, loss of control, orbit not held, left the
 # scene) wrote its outputs but is not a result.
 EXIT_FLIGHT_FAILED = 3
@@ -84,9 +83,8 @@ def main(args: argparse.Namespace) -> int:
     from rich.console import Console
 
     from sim.loop import run_scenario
-    from sim.output.run_folder import write_outputs
-
     from sim.output.report import write_scenario_yaml
+    from sim.output.run_folder import write_outputs
 
     scn, out = prepare(args)
     out.mkdir(parents=True, exist_ok=True)

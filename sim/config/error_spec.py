@@ -13,8 +13,9 @@ from __future__ import annotations
 import math
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import Field, field_validator, model_validator
 
+from sim.config.schema_base import Strict
 
 G_MPS2 = 9.80665
 
@@ -41,18 +42,16 @@ def gauss_markov_driving_sigma(sigma_stationary: float, tau_s: float, ts_s: floa
     return sigma_stationary * math.sqrt(-math.expm1(-2.0 * ts_s / tau_s))
 
 
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
 
-class GaussMarkovSpec(_Strict):
+class GaussMarkovSpec(Strict):
     """First-order Gauss-Markov process: stationary std ``sigma`` (0 = off) and time constant ``tau_s``."""
 
     sigma: float = Field(0.0, ge=0, description="stationary 1-sigma, unit of the parent field")
     tau_s: float = Field(1.0, gt=0, description="correlation time constant, s")
 
 
-class ErrorProcessSpec(_Strict):
+class ErrorProcessSpec(Strict):
     """White + per-run bias + Gauss-Markov + random walk; every part defaults to 0 (off).
 
     Beard & McLain's GPS recursion nu[n+1] = exp(-k Ts) nu[n] + eta is a
@@ -74,7 +73,7 @@ _GPS_H_SIGMA_M, _GPS_TAU_S = gauss_markov_from_driving(0.21, 1.0 / 1100.0, 1.0)
 _GPS_V_SIGMA_M, _ = gauss_markov_from_driving(0.40, 1.0 / 1100.0, 1.0)
 
 
-class GyroSpec(_Strict):
+class GyroSpec(Strict):
     """3-axis rate gyros (ADXRS150/300 class); errors in deg/s per axis."""
 
     rate_hz: float = Field(100.0, gt=0, le=2000)
@@ -83,7 +82,7 @@ class GyroSpec(_Strict):
     )
 
 
-class AccelSpec(_Strict):
+class AccelSpec(Strict):
     """3-axis accelerometers (ADXL202 class) reading specific force; errors in m/s^2 per axis."""
 
     rate_hz: float = Field(100.0, gt=0, le=2000)
@@ -92,7 +91,7 @@ class AccelSpec(_Strict):
     )
 
 
-class GpsSpec(_Strict):
+class GpsSpec(Strict):
     """GPS receiver (u-blox / Furuno class, 1 Hz): position error per axis, velocity noise; course from velocity."""
 
     rate_hz: float = Field(1.0, gt=0, le=20)
@@ -101,7 +100,7 @@ class GpsSpec(_Strict):
     velocity_error_mps: ErrorProcessSpec = ErrorProcessSpec(white_sigma=0.05)
 
 
-class PitotSpec(_Strict):
+class PitotSpec(Strict):
     """Differential-pressure airspeed (MPXV5004DP class): error in Pa of dynamic pressure.
 
     Reading: Va_meas = sqrt(max(0, Va^2 + 2 e / rho)) with ``air_density_kgpm3`` rho.
@@ -112,14 +111,14 @@ class PitotSpec(_Strict):
     air_density_kgpm3: float = Field(1.07, gt=0, le=1.5, description="ISA at 1387 m (BYU field)")
 
 
-class BaroSpec(_Strict):
+class BaroSpec(Strict):
     """Absolute-pressure altimeter (MPX4115A class) zeroed at home: error in m of altitude."""
 
     rate_hz: float = Field(20.0, gt=0, le=1000)
     error_m: ErrorProcessSpec = ErrorProcessSpec(white_sigma=1.0, bias_sigma=2.0, gauss_markov=_gm(3.0, 600.0))
 
 
-class MagnetometerSpec(_Strict):
+class MagnetometerSpec(Strict):
     """Optional 3-axis magnetometer (Honeywell HMC100x/HMC2003 class): earth field + error in microtesla.
 
     Earth field in NED: F [cos I cos D, cos I sin D, sin I] (D declination east of
@@ -134,7 +133,7 @@ class MagnetometerSpec(_Strict):
     error_ut: ErrorProcessSpec = ErrorProcessSpec(white_sigma=0.1, bias_sigma=0.4)
 
 
-class SensorSuiteSpec(_Strict):
+class SensorSuiteSpec(Strict):
     """Every onboard sensor; each samples the true state at its own rate."""
 
     gyro: GyroSpec = GyroSpec()
@@ -145,7 +144,7 @@ class SensorSuiteSpec(_Strict):
     magnetometer: MagnetometerSpec = MagnetometerSpec()
 
 
-class AttitudeEstimatorSpec(_Strict):
+class AttitudeEstimatorSpec(Strict):
     """Onboard roll/pitch/heading estimator (Beard & McLain ch. 8).
 
     ``method`` "ekf": continuous-discrete EKF on (phi, theta), gyro propagation,
@@ -174,7 +173,7 @@ class AttitudeEstimatorSpec(_Strict):
 # --- telemetry models built on the sensors / on error processes ------------------------
 
 
-class SensorTelemetrySpec(_Strict):
+class SensorTelemetrySpec(Strict):
     """Telemetry as the autopilot computes it (:class:`sim.sensors.sensor_telemetry.SensorTelemetry`).
 
     The sensor suite samples the true state at every FDM step, the attitude
@@ -201,7 +200,7 @@ class SensorTelemetrySpec(_Strict):
         return self
 
 
-class ProcessGpsSpec(_Strict):
+class ProcessGpsSpec(Strict):
     """GPS of :class:`ProcessTelemetrySpec`: errors drawn at each fix, per axis, in m (velocity in m/s)."""
 
     rate_hz: float = Field(1.0, ge=0.2, le=20)
@@ -211,7 +210,7 @@ class ProcessGpsSpec(_Strict):
     predict: bool = Field(True, description="first-order prediction between fixes (thesis 1.3.1)")
 
 
-class AttitudeAxesSpec(_Strict):
+class AttitudeAxesSpec(Strict):
     """One error process per attitude axis, in degrees."""
 
     roll_error_deg: ErrorProcessSpec = ErrorProcessSpec()
@@ -219,7 +218,7 @@ class AttitudeAxesSpec(_Strict):
     heading_error_deg: ErrorProcessSpec = ErrorProcessSpec()
 
 
-class ProcessAttitudeSpec(_Strict):
+class ProcessAttitudeSpec(Strict):
     """Static processes, and optionally others for turns / accelerations (``dynamic``; null = static always).
 
     Both sets are sampled at every record (so the regime never shifts the random
@@ -233,7 +232,7 @@ class ProcessAttitudeSpec(_Strict):
     dynamic_accel_g: float = Field(0.25, gt=0, description="|specific force - 1 g| above this is dynamic")
 
 
-class ProcessTelemetrySpec(_Strict):
+class ProcessTelemetrySpec(Strict):
     """The drawn telemetry model with every source an :class:`ErrorProcessSpec`
     (:class:`sim.sensors.sensor_telemetry.ProcessTelemetry`).
 

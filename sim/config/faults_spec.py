@@ -10,14 +10,12 @@ their meaning and how they act on the loop.
 
 from __future__ import annotations
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import Field, model_validator
+
+from sim.config.schema_base import Strict
 
 
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-
-class WindowSpec(_Strict):
+class WindowSpec(Strict):
     """A sim-time interval [start_s, start_s + duration_s)."""
 
     start_s: float = Field(ge=0, le=36000)
@@ -27,7 +25,7 @@ class WindowSpec(_Strict):
 Windows = list[WindowSpec]
 
 
-class DetectionFaultsSpec(_Strict):
+class DetectionFaultsSpec(Strict):
     """Faults of the detector: drop-outs (returns None) and false blobs (a random pixel in the image)."""
 
     drop_probability_per_frame: float = Field(0.0, ge=0, le=1)
@@ -35,7 +33,7 @@ class DetectionFaultsSpec(_Strict):
     false_blob_probability_per_frame: float = Field(0.0, ge=0, le=1)
 
 
-class OcclusionFaultsSpec(_Strict):
+class OcclusionFaultsSpec(Strict):
     """Occlusion of the target by scene objects (trees, buildings, boxes): the analytic camera
     reports no pixel when the ray from the camera to the target centre hits a scene object first.
     Defined here; the ray caster is wired by the camera (the rendered camera occludes by itself)."""
@@ -43,13 +41,13 @@ class OcclusionFaultsSpec(_Strict):
     by_scene_objects: bool = False
 
 
-class GpsFaultsSpec(_Strict):
+class GpsFaultsSpec(Strict):
     """GPS outages: no fix inside a window; the telemetry dead-reckons from the last fix with its velocity."""
 
     outage_windows_s: Windows = []
 
 
-class TelemetryLinkFaultsSpec(_Strict):
+class TelemetryLinkFaultsSpec(Strict):
     """Telemetry records on the video link: lost (not delivered) or duplicated (the previous record
     delivered again instead of the new one); one uniform draw per record decides."""
 
@@ -63,14 +61,14 @@ class TelemetryLinkFaultsSpec(_Strict):
         return self
 
 
-class VideoLinkFaultsSpec(_Strict):
+class VideoLinkFaultsSpec(Strict):
     """Video frames dropped on the link (never reach the ground station)."""
 
     frame_drop_probability_per_frame: float = Field(0.0, ge=0, le=1)
     frame_drop_windows_s: Windows = []
 
 
-class GimbalFaultsSpec(_Strict):
+class GimbalFaultsSpec(Strict):
     """The gimbal at its limit: during ``limit_windows_s`` every gimbal command is clamped into
     ``az_limits_deg`` x ``el_limits_deg`` (a narrower range than the servos' own; equal low and
     high pin that axis at one angle, e.g. el_limits_deg [20, 20] = stuck at 20 deg)."""
@@ -88,7 +86,7 @@ class GimbalFaultsSpec(_Strict):
         return self
 
 
-class FaultsSpec(_Strict):
+class FaultsSpec(Strict):
     """All scheduled faults of a run (every part off by default)."""
 
     detection: DetectionFaultsSpec = DetectionFaultsSpec()

@@ -29,7 +29,6 @@ from sim.config.paths import REPO_ROOT, SCENARIO_DIR  # noqa: F401
 from sim.config.schema_base import Strict, format_validation
 from sim.config.yaml_io import deep_merge, read_yaml_mapping
 
-
 # --- world -------------------------------------------------------------------------
 
 

@@ -29,7 +29,12 @@ import numpy as np
 
 from localization.sensitivity import Nominal, Uncertainty, monte_carlo
 from sim.config.scenario import Scenario
-from sim.experiments.sweep import _json_safe, map_unordered, scenario_document, scenario_from_document
+from sim.experiments.sweep import (
+    _json_safe,
+    map_unordered,
+    scenario_document,
+    scenario_from_document,
+)
 
 # Thesis Table 5.1: converged error (m) without / with wind correction.
 THESIS_TABLE_5_1 = {

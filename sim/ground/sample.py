@@ -1,14 +1,15 @@
 """One ``samples.csv`` row per detection: the :class:`Sample` dataclass defines the columns.
 
 The ground station fills it; :mod:`sim.output.run_folder` writes it. Fixed
-columns first (in field order), then ``<estimator>_north_m``, ``_east_m`` and
-``_err_m`` per estimator. Units are in the names; telemetry columns are what
+columns first (in field order), then the extra columns of the ``localization``
+options, then ``<estimator>_north_m``, ``_east_m`` and ``_err_m`` per estimator. Units are in the names; telemetry columns are what
 the ground station received, ``true_*`` the simulator's truth.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 
 ESTIMATOR_COLUMNS = ("north_m", "east_m", "err_m")
@@ -40,16 +41,24 @@ class Sample:
     used: bool
     crosswind_rejected: bool
     gimbal_settling: bool
+    true_uav_north_m: float = math.nan  # the UAV's true pose at capture: every telemetry error is reported
+    true_uav_east_m: float = math.nan  # minus these (the scenario knows them; the ground station does not)
+    true_altitude_m: float = math.nan
+    true_roll_deg: float = math.nan
+    true_pitch_deg: float = math.nan
+    true_yaw_deg: float = math.nan
     estimates: dict = field(default_factory=dict)  # name -> (north_m, east_m, err_m)
+    extra: dict = field(default_factory=dict)  # columns of options (wind estimate, terrain down), after the fixed
 
     def as_row(self) -> dict:
         row = {f.name: getattr(self, f.name) for f in FIXED_FIELDS}
+        row.update(self.extra)
         for name, (n, e, err) in self.estimates.items():
             row[f"{name}_north_m"], row[f"{name}_east_m"], row[f"{name}_err_m"] = n, e, err
         return row
 
 
-FIXED_FIELDS = tuple(f for f in dataclasses.fields(Sample) if f.name != "estimates")
+FIXED_FIELDS = tuple(f for f in dataclasses.fields(Sample) if f.name not in ("estimates", "extra"))
 SAMPLE_COLUMNS = [f.name for f in FIXED_FIELDS]
 
 

@@ -28,15 +28,30 @@ import dataclasses
 import math
 import time
 from collections import deque
-from dataclasses import dataclass, field
 from typing import Callable, Optional
 
 import numpy as np
 
-from localization.estimators.base import Estimator, Observation, PointFilterEstimator, observation_from_geolocation
-from localization.geometry import CameraIntrinsics, Geolocation, MountGeometry, geolocate
+from localization.estimators.base import (
+    Estimator,
+    Observation,
+    PointFilterEstimator,
+    has_covariance,
+    observation_from_geolocation,
+)
+from localization.geometry import (
+    CameraIntrinsics,
+    Geolocation,
+    MountGeometry,
+    geolocate,
+)
 from localization.terrain import HeightGrid, TerrainStatus, intersect_ray
-from localization.wind import WindEstimate, WindEstimator, crab_angle_rad, heading_from_wind
+from localization.wind import (
+    WindEstimate,
+    WindEstimator,
+    crab_angle_rad,
+    heading_from_wind,
+)
 from sim.config.scenario import Scenario
 from sim.ground.detector import Detector
 from sim.ground.mission import Mission
@@ -122,18 +137,6 @@ def crosswind(course_rad: float, wind_to_rad: float, reject_deg: Optional[float]
         return False
     rel = abs((course_rad - wind_to_rad + math.pi) % (2 * math.pi) - math.pi)  # 0..pi
     return abs(rel - math.pi / 2) <= math.radians(reject_deg)
-
-
-@dataclass(frozen=True)
-class LocalizedSample(Sample):
-    """A Sample with the extra columns of the ``localization`` options (appended after the fixed ones)."""
-
-    extra: dict = field(default_factory=dict)
-
-    def as_row(self) -> dict:
-        row = super().as_row()
-        row.update(self.extra)
-        return row
 
 
 def terrain_geolocation(geo: Geolocation, ground_map: HeightGrid) -> Geolocation:
@@ -298,8 +301,7 @@ class GroundStation:
         received_heading = float(tel.att_rad[2])
         tel = self._corrected(tel)
         self.heading_log.append((tel.t_s, received_heading, float(tel.att_rad[2])))
-        if frame.image is not None:
-            rec.log_camera(frame.capture_t_s, frame.camera_ned_m, frame.R_ned_from_cam, self.intr, frame.image, pixel)
+        rec.log_camera(frame.capture_t_s, frame.camera_ned_m, frame.R_ned_from_cam, self.intr, frame.image, pixel)
         if pixel is None:
             c = self.mission.orbit_center_ne_m
             guess = self.estimate_ned_m if self.estimate_ned_m is not None or c is None else np.array([c[0], c[1], 0.0])
@@ -356,7 +358,11 @@ class GroundStation:
         extra = self._wind_extra()
         if self.ground_map is not None:
             extra["est_down_m"] = float(est[2]) if ok else math.nan
-        sample = LocalizedSample(
+        tp, te = frame.true_pos_ned_m, frame.true_euler_rad
+        truth_pose = {} if tp is None else dict(
+            true_uav_north_m=tp[0], true_uav_east_m=tp[1], true_altitude_m=-tp[2],
+            true_roll_deg=math.degrees(te[0]), true_pitch_deg=math.degrees(te[1]), true_yaw_deg=math.degrees(te[2]))
+        sample = Sample(
             t_s=t_s, capture_t_s=frame.capture_t_s, telemetry_t_s=tel.t_s,
             pixel_x=pixel[0], pixel_y=pixel[1],
             north_m=tel.pos_ned_m[0], east_m=tel.pos_ned_m[1], altitude_m=-tel.pos_ned_m[2],
@@ -367,10 +373,13 @@ class GroundStation:
             est_north_m=est[0] if ok else math.nan, est_east_m=est[1] if ok else math.nan,
             lambda_m=geo.lam_m[0], err_m=errs["raw"],
             ray_status=int(geo.status[0]), used=used, crosswind_rejected=rejected, gimbal_settling=slewing,
-            estimates=per_est, extra=extra,
+            estimates=per_est, extra=extra, **truth_pose,
         )  # fmt: skip
         shown = {n: (e if e is None or not isinstance(self.estimators[n], PointFilterEstimator) else e[:2])
                  for n, e in estimates.items()}
-        rec.log_estimates(t_s, est, sample.lambda_m, shown, errs)
+        covs = None
+        if rec.active:
+            covs = {n: e.covariance(t_s) for n, e in self.estimators.items() if has_covariance(e)}
+        rec.log_estimates(t_s, est, sample.lambda_m, shown, errs, used=used, covariances=covs)
         self.sw.add("logging", t0)
         return sample

@@ -10,6 +10,7 @@ import numpy as np
 import pandas as pd
 
 from sim.ground.sample import SAMPLE_COLUMNS, columns  # noqa: F401  (the samples.csv columns)
+from sim.loop import envelope_failure
 
 # error_m_after keys: seconds after the first localised sample.
 ERROR_AFTER_S = (10, 50)
@@ -22,7 +23,8 @@ def samples_frame(result) -> pd.DataFrame:
     cols = columns(result.estimator_names)
     known = set(cols)
     extra = [k for k in (result.samples[0] if result.samples else {}) if k not in known]
-    return pd.DataFrame(result.samples, columns=cols + extra)
+    n_fixed = len(SAMPLE_COLUMNS)
+    return pd.DataFrame(result.samples, columns=cols[:n_fixed] + extra + cols[n_fixed:])
 
 
 def wind_metrics(result, df: pd.DataFrame) -> dict | None:
@@ -90,6 +92,9 @@ def compute_metrics(result) -> dict:
         "estimators": estimators,
         "orbit": {"radius_rms_error_m": _finite(np.sqrt(np.mean(r**2))) if r.size else None},
         "termination": result.termination,
+        "flight_failed": envelope_failure(result.termination),
+        "faults": getattr(result, "faults", {}) or {},
+        "analytic_camera_dropped": getattr(result, "analytic_dropped", {}) or {},
         "first_sample_t_s": result.first_sample_t_s,
         "stage_wall_s": {k: round(v, 4) for k, v in result.stage_s.items()},
         "events": [{"t_s": round(t, 3), "text": txt} for t, txt in result.events],

@@ -25,8 +25,8 @@ import numpy as np
 from pydantic import ValidationError
 
 from sim.config.errors import UavlocInputError
-from sim.config.schema_base import format_validation
 from sim.config.paths import SCENE_DIR
+from sim.config.schema_base import format_validation
 from sim.config.yaml_io import deep_merge, read_yaml_mapping
 from sim.scene.config import (
     _DEFAULT_COLOR,

@@ -23,7 +23,13 @@ from typing import Optional
 
 import numpy as np
 
-from localization.geometry import CameraIntrinsics, MountGeometry, R_cam_from_ned, camera_center_ned, project
+from localization.geometry import (
+    CameraIntrinsics,
+    MountGeometry,
+    R_cam_from_ned,
+    camera_center_ned,
+    project,
+)
 from sim.sensors.base import Frame
 
 
@@ -77,7 +83,7 @@ class AnalyticCamera:
         px = self._pixel(state, gimbal_actual_rad)
         if px is not None and not self._detectable(state, gimbal_actual_rad, centre):
             px = None
-        return Frame(t_s, None, px, centre, R)
+        return Frame(t_s, None, px, centre, R, np.array(state.pos_ned_m, float), np.array(state.euler_rad, float))
 
     def close(self) -> None:
         pass

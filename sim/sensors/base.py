@@ -25,6 +25,8 @@ class Frame:
     pixel_xy: Optional[np.ndarray]  # (2,) analytic target pixel (with noise), None if not seen / rendered
     camera_ned_m: np.ndarray  # (3,) true camera centre at capture (for the recording)
     R_ned_from_cam: np.ndarray  # (3, 3) true thesis-camera -> NED at capture (for the recording)
+    true_pos_ned_m: Optional[np.ndarray] = None  # (3,) true UAV position at capture (scoring only)
+    true_euler_rad: Optional[np.ndarray] = None  # (3,) true roll, pitch, yaw at capture (scoring only)
 
 
 @runtime_checkable

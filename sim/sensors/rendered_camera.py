@@ -4,7 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from localization.geometry import CameraIntrinsics, MountGeometry, R_cam_from_ned, camera_center_ned
+from localization.geometry import (
+    CameraIntrinsics,
+    MountGeometry,
+    R_cam_from_ned,
+    camera_center_ned,
+)
 from sim.sensors.base import Frame
 
 EGL_HELP = (
@@ -42,7 +47,7 @@ class RenderedCamera:
         centre = camera_center_ned(state.pos_ned_m, state.euler_rad, gimbal_actual_rad, self.mount)[0]
         R = R_cam_from_ned(state.euler_rad, gimbal_actual_rad)[0].T
         img = self.renderer.render(state.pos_ned_m, state.euler_rad, gimbal_actual_rad)
-        return Frame(t_s, img, None, centre, R)
+        return Frame(t_s, img, None, centre, R, np.array(state.pos_ned_m, float), np.array(state.euler_rad, float))
 
     def close(self) -> None:
         if self.owns_renderer:
