@@ -97,15 +97,37 @@ def check_grid(grid: list[tuple[str, list[str]]], fixed: tuple[str, ...] = ()) -
         seen.add(k)
 
 
-def sweep_points(grid: list[tuple[str, list[str]]], seeds: list[int], fixed: tuple[str, ...] = ()) -> list[SweepPoint]:
+Sample = tuple[tuple[str, str], ...]  # one random point: (key, value text) per sampled key
+
+
+def sweep_points(grid: list[tuple[str, list[str]]], seeds: list[int], fixed: tuple[str, ...] = (),
+                 samples: list[Sample] | None = None) -> list[SweepPoint]:
+    """The points: every grid combination (x every random sample, if any) x every seed, in that order."""
     keys = [k for k, _ in grid]
     points = []
     for combo in itertools.product(*(v for _, v in grid)) if grid else [()]:
-        params = tuple(zip(keys, combo))
-        for seed in seeds:
-            ov = fixed + tuple(f"{k}={v}" for k, v in params) + (f"seed={seed}",)
-            points.append(SweepPoint(len(points), ov, params, seed))
+        for sample in samples if samples else [()]:
+            params = tuple(zip(keys, combo)) + tuple(sample)
+            for seed in seeds:
+                ov = fixed + tuple(f"{k}={v}" for k, v in params) + (f"seed={seed}",)
+                points.append(SweepPoint(len(points), ov, params, seed))
     return points
+
+
+def check_samples(samples: list[Sample], grid: list[tuple[str, list[str]]], fixed: tuple[str, ...] = ()) -> None:
+    """UavlocInputError if a sampled key is also a grid key or fixed, or the samples disagree on their keys."""
+    if not samples:
+        return
+    keys = [_key_of(f"{k}=") for k, _ in samples[0]]
+    taken = {_key_of(f"{k}=") for k, _ in grid} | {_key_of(a) for a in fixed}
+    for k in keys:
+        if k in taken:
+            raise UavlocInputError(f"random key {k}: the key is also swept by the grid or fixed by --set; drop one")
+    for s in samples:
+        if [_key_of(f"{k}=") for k, _ in s] != keys:
+            raise UavlocInputError("random samples must all give the same keys in the same order")
+        for k, v in s:
+            parse_yaml_value(v, f"random {k}={v}")
 
 
 # --- the scenario document --------------------------------------------------------------
@@ -286,8 +308,9 @@ def plot(df: pd.DataFrame, keys: list[str], path: Path) -> Optional[Path]:
         return None
     g = df.groupby(x)[figs].mean()
     fig, ax = plt.subplots(figsize=(7, 4.5))
+    style = {"marker": "o"} if len(g) <= 12 else {"marker": ".", "linestyle": "none"}  # random x: a scatter
     for c in g.columns:
-        ax.plot(g.index, g[c], marker="o", label=c.replace("_error_m", ""))
+        ax.plot(g.index, g[c], label=c.replace("_error_m", ""), **style)
     ax.set_xlabel(x)
     ax.set_ylabel("horizontal error (m), mean over seeds" + (f" and {', '.join(keys[1:])}" if keys[1:] else ""))
     ax.grid(True, alpha=0.3)
@@ -336,8 +359,9 @@ def _versions() -> dict:
     return {"manifest_format": MANIFEST_FORMAT, "uavloc": v}
 
 
-def _manifest(doc: dict, source: Path, grid, seeds, fixed, duration_s: float, render: bool) -> dict:
-    return {
+def _manifest(doc: dict, source: Path, grid, seeds, fixed, duration_s: float, render: bool,
+              samples: list[Sample] | None = None, sweep_file: str | None = None) -> dict:
+    man = {
         "version": _versions(),
         "scenario_source": str(source),
         "scenario": doc,
@@ -347,9 +371,14 @@ def _manifest(doc: dict, source: Path, grid, seeds, fixed, duration_s: float, re
         "duration_s": duration_s,
         "render": bool(render),
     }
+    if samples:  # absent for grid sweeps: folders written before random sampling existed still resume
+        man["samples"] = [[[k, v] for k, v in s] for s in samples]
+    if sweep_file is not None:
+        man["sweep_file"] = sweep_file
+    return man
 
 
-_COMPARED = ("version", "scenario", "fixed", "grid", "seeds", "duration_s", "render")
+_COMPARED = ("version", "scenario", "fixed", "grid", "seeds", "duration_s", "render", "samples")
 
 
 def _dumps(obj: Any, where: str) -> str:
@@ -433,26 +462,31 @@ def run_sweep(
     workers: int = 1,
     scheduler: Optional[str] = None,
     on_row: Callable[[dict], None] | None = None,
+    samples: list[Sample] | None = None,
+    sweep_file: str | None = None,
 ) -> pd.DataFrame:
     """Run (or resume) the grid in ``out_dir``; the DataFrame of every point's row, sorted by index.
 
     Before the first run: the grid keys are checked (a key given twice is an error), the scenario is
     built for EVERY point (UavlocInputError naming the file, the override and the key), and the
     manifest is written or compared with the folder's (a different sweep is refused).
-    ``on_row`` is called for each row, finished earlier (skipped) or now.
+    ``on_row`` is called for each row, finished earlier (skipped) or now. ``samples``: random points
+    (:mod:`sim.experiments.sweep_spec`), each combined with every grid combination; their keys become
+    result columns like the grid's. ``sweep_file`` is recorded in the manifest (not compared).
     Raises :class:`SweepFailedError` (after writing the outputs) when every run failed.
     """
     out_dir = Path(out_dir)
     check_grid(grid, fixed)
+    check_samples(samples or [], grid, fixed)
     if not seeds:
         raise UavlocInputError("a sweep needs at least one seed")
     doc, source = scenario_document(scenario_path)
-    points = sweep_points(grid, seeds, fixed)
+    points = sweep_points(grid, seeds, fixed, samples)
     first = None
     for p in points:  # fail fast: bad file, override or grid value, whichever point it is
         scn = scenario_from_document(doc, p.overrides, str(source))
         first = first or scn
-    manifest = _manifest(doc, source, grid, seeds, fixed, first.duration_s, render)
+    manifest = _manifest(doc, source, grid, seeds, fixed, first.duration_s, render, samples, sweep_file)
     _dumps(manifest, str(source))
     out_dir.mkdir(parents=True, exist_ok=True)
     _check_or_write_manifest(out_dir, manifest)
@@ -466,7 +500,7 @@ def run_sweep(
         for i in sorted(rows):
             on_row(rows[i])
     todo = [p for p in points if p.index not in rows]
-    keys = [k for k, _ in grid]
+    keys = [k for k, _ in grid] + ([k for k, _ in samples[0]] if samples else [])
     outputs = [out_dir / n for n in ("results.csv", "results.parquet", "summary.csv")]
     if not todo and all(p.exists() for p in outputs):
         return _frame(list(rows.values()))  # complete: nothing to run, nothing to write

@@ -1,0 +1,337 @@
+"""Sweep files: a YAML document that describes a whole sweep (docs/sweeps.md).
+
+::
+
+    scenario: thesis_orbit            # a name from scenarios/, or a path relative to this file
+    grid:                             # scenario key path -> list of values (cartesian product)
+      wind.steady.speed_mps: [0, 2.24, 5]
+    seeds: 5                          # seeds 0..4 per point, or a list: [1, 7, 9]
+    duration_s: 120                   # optional: overrides the scenario's
+    set: {telemetry.latency_s: 0.2}   # optional fixed overrides
+    render: false                     # optional (default false: the analytic camera)
+    random:                           # optional Monte Carlo points
+      samples: 20
+      method: lhs                     # lhs (scipy.stats.qmc.LatinHypercube) or uniform
+      seed: 0
+      keys:
+        telemetry.attitude.static_deg.noise_sigma: {uniform: [0.5, 3.0]}
+        camera.pixel_noise_px: {normal: [2.5, 0.5]}
+
+The file is read with the strict YAML reader and validated with pydantic (unknown keys, wrong
+types, bad ranges: errors naming the file and the key path). :func:`prepare_sweep` then builds the
+scenario of EVERY point (grid combinations x random samples) before anything runs, so a grid value or
+a sample the scenario would reject fails first, naming the sweep file and its key.
+
+YAML values are typed; each becomes a ``key=value`` override written as YAML flow
+(:func:`override_text`), which :func:`sim.config.scenario.apply_override` parses back to the same value.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal, Optional, Union
+
+import numpy as np
+import yaml
+from pydantic import Field, ValidationError, field_validator, model_validator
+
+from sim.config.errors import UavlocInputError
+from sim.config.schema_base import Strict, format_validation
+from sim.config.yaml_io import read_yaml_mapping, reject_non_finite
+
+SWEEP_KEYS = ("grid", "random")  # a YAML file with one of these at the top level is a sweep file
+MAX_POINTS = 100_000
+
+
+def _check_key_path(k: str) -> str:
+    parts = k.split(".")
+    if not k or any(not p.strip() or p != p.strip() for p in parts):
+        raise ValueError(f"key path {k!r} must be dotted scenario keys, e.g. wind.steady.speed_mps")
+    if k == "seed":
+        raise ValueError("'seed' is set per run from 'seeds:'; give the seeds there, not as a key")
+    return k
+
+
+class Distribution(Strict):
+    """One sampled key: exactly one of ``uniform: [lo, hi]`` or ``normal: [mean, sigma]``."""
+
+    uniform: Optional[tuple[float, float]] = None
+    normal: Optional[tuple[float, float]] = None
+
+    @field_validator("uniform", "normal", mode="before")
+    @classmethod
+    def _finite(cls, v):
+        return reject_non_finite(v, "a bound")
+
+    @model_validator(mode="after")
+    def _one(self):
+        given = [n for n in ("uniform", "normal") if getattr(self, n) is not None]
+        if len(given) != 1:
+            raise ValueError("give exactly one of uniform: [lo, hi] or normal: [mean, sigma]")
+        if self.uniform is not None and not self.uniform[0] < self.uniform[1]:
+            raise ValueError(f"uniform: [lo, hi] needs lo < hi, got {list(self.uniform)}")
+        if self.normal is not None and not self.normal[1] > 0:
+            raise ValueError(f"normal: [mean, sigma] needs sigma > 0, got {list(self.normal)}")
+        return self
+
+    def transform(self, u: np.ndarray) -> np.ndarray:
+        """Map uniforms in [0, 1) onto this distribution (inverse CDF for the normal)."""
+        if self.uniform is not None:
+            lo, hi = self.uniform
+            return lo + (hi - lo) * u
+        from scipy.stats import norm
+
+        mean, sigma = self.normal
+        return norm.ppf(np.clip(u, 1e-12, 1 - 1e-12), loc=mean, scale=sigma)
+
+    def cdf(self, x: np.ndarray) -> np.ndarray:
+        """The inverse of :meth:`transform` (for stratification checks)."""
+        if self.uniform is not None:
+            lo, hi = self.uniform
+            return (np.asarray(x) - lo) / (hi - lo)
+        from scipy.stats import norm
+
+        return norm.cdf(x, loc=self.normal[0], scale=self.normal[1])
+
+
+class RandomSpec(Strict):
+    """Monte Carlo points: ``samples`` draws of ``keys``, Latin hypercube or independent uniform."""
+
+    samples: int = Field(gt=0, le=MAX_POINTS)
+    method: Literal["lhs", "uniform"] = "lhs"
+    seed: int = Field(0, ge=0)
+    keys: dict[str, Distribution] = Field(min_length=1)
+
+    @field_validator("keys")
+    @classmethod
+    def _paths(cls, v: dict) -> dict:
+        for k in v:
+            _check_key_path(k)
+        return v
+
+
+class SweepSpec(Strict):
+    scenario: str = Field(min_length=1, description="scenario name (scenarios/) or path relative to the sweep file")
+    grid: dict[str, list[Any]] = {}
+    seeds: Union[int, list[int]] = 5
+    duration_s: Optional[float] = Field(None, gt=0, le=36000)
+    random: Optional[RandomSpec] = None
+    set: dict[str, Any] = {}
+    render: bool = False
+
+    @field_validator("duration_s", mode="before")
+    @classmethod
+    def _finite_duration(cls, v):
+        return reject_non_finite(v, "duration_s")
+
+    @field_validator("seeds")
+    @classmethod
+    def _seeds(cls, v):
+        if isinstance(v, int):
+            if not 1 <= v <= MAX_POINTS:
+                raise ValueError(f"seeds: a count must be 1..{MAX_POINTS}, got {v}")
+            return v
+        if not v:
+            raise ValueError("seeds: the list is empty; give at least one seed")
+        if any(s < 0 for s in v):
+            raise ValueError("seeds must be >= 0")
+        dup = sorted({s for s in v if v.count(s) > 1})
+        if dup:
+            raise ValueError(f"seeds {dup} listed twice")
+        return v
+
+    @field_validator("grid")
+    @classmethod
+    def _grid(cls, v: dict) -> dict:
+        for k, vals in v.items():
+            _check_key_path(k)
+            if not vals:
+                raise ValueError(f"grid key {k}: the list of values is empty")
+            texts = [override_text(x) for x in vals]
+            dup = sorted({t for t in texts if texts.count(t) > 1})
+            if dup:
+                raise ValueError(f"grid key {k}: value(s) {', '.join(dup)} listed twice")
+        return v
+
+    @field_validator("set")
+    @classmethod
+    def _set(cls, v: dict) -> dict:
+        for k in v:
+            _check_key_path(k)
+        return v
+
+    @model_validator(mode="after")
+    def _shape(self):
+        if not self.grid and self.random is None:
+            raise ValueError("a sweep file needs 'grid:' (key path -> list of values) or 'random:' (or both)")
+        owner: dict[str, str] = {}
+        for where, keys in (("grid", self.grid), ("random.keys", self.random.keys if self.random else {}),
+                            ("set", self.set)):
+            for k in keys:
+                if k in owner:
+                    raise ValueError(f"key {k} is given in both {owner[k]} and {where}; give it once")
+                owner[k] = where
+        if self.duration_s is not None and "duration_s" in owner:
+            raise ValueError(f"duration_s is given at the top level and in {owner['duration_s']}; give it once")
+        n = math.prod(len(v) for v in self.grid.values()) * (self.random.samples if self.random else 1)
+        n *= self.seeds if isinstance(self.seeds, int) else len(self.seeds)
+        if n > MAX_POINTS:
+            raise ValueError(f"the sweep has {n} runs (more than {MAX_POINTS}); split it")
+        return self
+
+    def seed_list(self) -> list[int]:
+        return list(range(self.seeds)) if isinstance(self.seeds, int) else list(self.seeds)
+
+
+# --- values and samples ----------------------------------------------------------------------
+
+
+def override_text(value: Any) -> str:
+    """``value`` as YAML flow text: ``key=<text>`` parses back to ``value`` in apply_override."""
+    text = yaml.safe_dump(value, default_flow_style=True, width=1 << 30, sort_keys=False).strip()
+    return text[:-4].rstrip() if text.endswith("\n...") else text  # a scalar's document-end marker
+
+
+def draw_samples(spec: RandomSpec) -> dict[str, np.ndarray]:
+    """``{key: (samples,) values}``, reproducible for ``spec.seed``; keys in file order.
+
+    ``lhs``: one ``scipy.stats.qmc.LatinHypercube`` design over all keys (each of the N strata of
+    every key hit exactly once), then each column through its distribution's inverse CDF;
+    ``uniform``: independent uniforms from ``numpy.random.default_rng(seed)``, transformed the same way.
+    """
+    keys = list(spec.keys)
+    if spec.method == "lhs":
+        from scipy.stats import qmc
+
+        u = qmc.LatinHypercube(d=len(keys), rng=np.random.default_rng(spec.seed)).random(spec.samples)
+    else:
+        u = np.random.default_rng(spec.seed).random((spec.samples, len(keys)))
+    return {k: spec.keys[k].transform(u[:, j]) for j, k in enumerate(keys)}
+
+
+def sample_points(spec: RandomSpec) -> list[tuple[tuple[str, str], ...]]:
+    """The samples as sweep points: per sample, ``(key, value text)`` for every sampled key."""
+    drawn = draw_samples(spec)
+    return [tuple((k, override_text(float(v[i]))) for k, v in drawn.items()) for i in range(spec.samples)]
+
+
+# --- loading ---------------------------------------------------------------------------------
+
+
+def looks_like_sweep_file(path: str | Path) -> bool:
+    """A ``.yaml``/``.yml`` file whose top level has ``grid:`` or ``random:`` (a scenario never does)."""
+    p = Path(path)
+    if p.suffix.lower() not in (".yaml", ".yml") or not p.is_file():
+        return False
+    try:
+        data = read_yaml_mapping(p)
+    except UavlocInputError:
+        return False
+    return any(k in data for k in SWEEP_KEYS)
+
+
+def load_sweep_spec(path: str | Path) -> SweepSpec:
+    """Read and validate a sweep file; UavlocInputError naming the file and the key path."""
+    p = Path(path)
+    if not p.is_file():
+        raise UavlocInputError(f"{p}: no such sweep file")
+    data = read_yaml_mapping(p, what="the top level must be a mapping with 'scenario:' and 'grid:' or 'random:'")
+    try:
+        return SweepSpec.model_validate(data)
+    except ValidationError as exc:
+        raise UavlocInputError(format_validation(str(p), exc, SweepSpec, what="the sweep file")) from None
+
+
+def resolve_sweep_scenario(spec: SweepSpec, sweep_path: Path) -> Path:
+    """The scenario file: a path relative to the sweep file (or absolute), else a name from scenarios/."""
+    from sim.config.scenario import resolve_scenario_path
+
+    p = Path(spec.scenario)
+    base = sweep_path.resolve().parent
+    for c in ([p] if p.is_absolute() else [base / p, base / f"{p}.yaml"]):
+        if c.is_file():
+            return c.resolve()
+    if not p.is_absolute() and len(p.parts) == 1:
+        try:
+            return resolve_scenario_path(p.name if p.suffix else p)
+        except FileNotFoundError as exc:
+            raise UavlocInputError(f"{sweep_path}: key 'scenario': {exc}") from None
+    raise UavlocInputError(f"{sweep_path}: key 'scenario': {spec.scenario!r} not found (looked relative to "
+                           f"{base}; a bare name is looked up in scenarios/)")
+
+
+@dataclass(frozen=True)
+class PreparedSweep:
+    """Everything :func:`sim.experiments.sweep.run_sweep` needs, checked."""
+
+    sweep_path: Path
+    spec: SweepSpec
+    scenario_path: Path
+    grid: list[tuple[str, list[str]]]
+    samples: list[tuple[tuple[str, str], ...]]
+    seeds: list[int]
+    fixed: tuple[str, ...]
+    render: bool
+
+    @property
+    def n_runs(self) -> int:
+        return math.prod(len(v) for _, v in self.grid) * max(1, len(self.samples)) * len(self.seeds)
+
+    @property
+    def keys(self) -> list[str]:
+        return [k for k, _ in self.grid] + ([k for k, _ in self.samples[0]] if self.samples else [])
+
+
+def prepare_sweep(path: str | Path, *, seeds: list[int] | None = None, duration_s: float | None = None,
+                  extra_fixed: tuple[str, ...] = (), render: bool | None = None) -> PreparedSweep:
+    """Load the sweep file, apply command-line overrides (``seeds``, ``duration_s``, extra ``--set``,
+    ``render``) and validate EVERY point's scenario; UavlocInputError before anything runs."""
+    from sim.experiments.sweep import check_grid, check_samples, scenario_document, scenario_from_document
+
+    p = Path(path)
+    spec = load_sweep_spec(p)
+    scenario_path = resolve_sweep_scenario(spec, p)
+    grid = [(k, [override_text(v) for v in vals]) for k, vals in spec.grid.items()]
+    fixed = tuple(f"{k}={override_text(v)}" for k, v in spec.set.items()) + tuple(extra_fixed)
+    dur = duration_s if duration_s is not None else spec.duration_s
+    if dur is not None:
+        if duration_s is not None and ("duration_s" in spec.set or "duration_s" in spec.grid):
+            raise UavlocInputError(f"{p}: --duration given, but the file sets duration_s in 'set' or 'grid'")
+        fixed += (f"duration_s={override_text(float(dur))}",)
+    samples = sample_points(spec.random) if spec.random else []
+    try:
+        check_grid(grid, fixed)
+        check_samples(samples, grid, fixed)
+    except UavlocInputError as exc:
+        raise UavlocInputError(f"{p}: {exc}") from None
+    seeds = list(seeds) if seeds is not None else spec.seed_list()
+    doc, _ = scenario_document(scenario_path)
+    # One key at a time first, so that an error names the sweep file's key and value ...
+    scenario_from_document(doc, fixed, f"{p}: key 'set' (scenario {scenario_path})")
+    for k, vals in grid:
+        for j, v in enumerate(vals):
+            scenario_from_document(doc, fixed + (f"{k}={v}",), f"{p}: key 'grid.{k}' value {j + 1} ({v})")
+    for i, s in enumerate(samples):
+        scenario_from_document(doc, fixed + tuple(f"{k}={v}" for k, v in s),
+                               f"{p}: key 'random' sample {i} ({', '.join(f'{k}={v}' for k, v in s)})")
+    # ... then every combination (keys may constrain each other).
+    from sim.experiments.sweep import sweep_points
+
+    for pt in sweep_points(grid, seeds[:1], fixed, samples):  # the seed never makes a point invalid
+        scenario_from_document(doc, pt.overrides, f"{p}: point {pt.index}")
+    return PreparedSweep(p, spec, scenario_path, grid, samples, seeds, fixed,
+                         spec.render if render is None else bool(render))
+
+
+def run_sweep_file(path: str | Path, out_dir: Path, *, seeds: list[int] | None = None,
+                   duration_s: float | None = None, extra_fixed: tuple[str, ...] = (), render: bool | None = None,
+                   workers: int = 1, scheduler: Optional[str] = None, on_row=None):
+    """Prepare (validate everything) and run (or resume) a sweep file into ``out_dir``."""
+    from sim.experiments.sweep import run_sweep
+
+    prep = prepare_sweep(path, seeds=seeds, duration_s=duration_s, extra_fixed=extra_fixed, render=render)
+    return run_sweep(str(prep.scenario_path), prep.grid, prep.seeds, Path(out_dir), fixed=prep.fixed,
+                     render=prep.render, workers=workers, scheduler=scheduler, on_row=on_row,
+                     samples=prep.samples or None, sweep_file=str(prep.sweep_path.resolve()))
