@@ -1,10 +1,14 @@
-"""`uavloc sweep SCENARIO --grid key=v1,v2 --seeds N`: wind / sensor-noise studies."""
+"""`uavloc sweep SCENARIO --grid key=v1,v2 --seeds N` or `uavloc sweep FILE.yaml`: wind / sensor-noise studies.
+
+A ``.yaml``/``.yml`` argument whose top level has ``grid:`` or ``random:`` is a sweep file
+(docs/sweeps.md, :mod:`sim.experiments.sweep_spec`); anything else is a scenario, swept by ``--grid``.
+"""
 
 from __future__ import annotations
 
 import argparse
-import sys
 import math
+import sys
 from pathlib import Path
 
 from sim.config.errors import UavlocInputError
@@ -14,15 +18,17 @@ def add_parser(sub) -> None:
     p = sub.add_parser(
         "sweep",
         help="sweep scenario keys (wind, sensor noise, ...) over seeds, locally or on a Dask cluster",
-        description="Run SCENARIO over the cartesian product of --grid values and --seeds; write results.csv, "
-        "results.parquet, summary.csv and errors.png into --out.",
+        description="Run SCENARIO over the cartesian product of --grid values and --seeds, or run a sweep file "
+        "(FILE.yaml with grid: and/or random:, docs/sweeps.md; --duration and --seeds override the file); write "
+        "results.csv, results.parquet, summary.csv and errors.png into --out.",
     )
-    p.add_argument("scenario")
+    p.add_argument("scenario", help="a scenario (name or path) swept with --grid, or a sweep file FILE.yaml")
     p.add_argument("--grid", action="append", default=[], metavar="KEY.PATH=V1,V2,...",
                    help="a swept key and its values (repeatable), e.g. wind.steady.speed_mps=0,2.24,5")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE",
                    help="a fixed override for every run (repeatable)")
-    p.add_argument("--seeds", type=int, default=5, help="seeds 0..N-1 per grid point (default 5)")
+    p.add_argument("--seeds", type=int, default=None,
+                   help="seeds START..START+N-1 per grid point (default 5, or the sweep file's seeds:)")
     p.add_argument("--seed-start", type=int, default=0)
     p.add_argument("--duration", type=float, default=None, metavar="S")
     p.add_argument("--render", action="store_true", help="render and segment (default: analytic, --no-render)")
@@ -46,30 +52,51 @@ def main(args: argparse.Namespace) -> int:
 
     from sim.cli.run import default_out_dir
     from sim.experiments.sweep import SweepFailedError, parse_grid, run_sweep, summarise
+    from sim.experiments.sweep_spec import looks_like_sweep_file, prepare_sweep
 
-    if args.seeds < 1:
+    if args.seeds is not None and args.seeds < 1:
         raise UavlocInputError(f"--seeds must be >= 1, got {args.seeds}")
     if args.workers < 1:
         raise UavlocInputError(f"--workers must be >= 1, got {args.workers}")
-    grid = parse_grid(args.grid)
-    fixed = tuple(args.overrides) + ((f"duration_s={args.duration}",) if args.duration else ())
-    seeds = list(range(args.seed_start, args.seed_start + args.seeds))
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise UavlocInputError(f"--duration must be a positive number of seconds, got {args.duration}")
+    seeds = None if args.seeds is None else list(range(args.seed_start, args.seed_start + args.seeds))
+    samples = None
+    sweep_file = None
+    if looks_like_sweep_file(args.scenario):
+        if args.grid:
+            raise UavlocInputError(f"{args.scenario}: a sweep file gives its grid itself; drop --grid "
+                                   "(or add the key to the file's grid:)")
+        prep = prepare_sweep(args.scenario, seeds=seeds, duration_s=args.duration,
+                             extra_fixed=tuple(args.overrides), render=True if args.render else None)
+        scenario, grid, seeds, fixed, render = (str(prep.scenario_path), prep.grid, prep.seeds, prep.fixed,
+                                                prep.render)
+        samples, sweep_file, keys, n_points = prep.samples or None, str(prep.sweep_path.resolve()), prep.keys, prep.n_runs
+    else:
+        grid = parse_grid(args.grid)
+        fixed = tuple(args.overrides) + ((f"duration_s={args.duration}",) if args.duration else ())
+        seeds = seeds or list(range(args.seed_start, args.seed_start + 5))
+        scenario, render, keys = args.scenario, args.render, [k for k, _ in grid]
+        n_points = len(seeds) * math.prod(len(v) for _, v in grid)
     out = args.out or default_out_dir(Path(args.scenario).stem, parent="sweeps")
-    n_points = len(seeds) * math.prod(len(v) for _, v in grid)
     err = Console(stderr=True, quiet=args.quiet)
     with Progress(TextColumn("[bold]sweep"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
                   console=err, transient=True, disable=args.quiet) as bar:
         task = bar.add_task("sweep", total=n_points)
         try:
-            df = run_sweep(args.scenario, grid, seeds, out, fixed=fixed, render=args.render, workers=args.workers,
-                           scheduler=args.scheduler, on_row=lambda row: bar.advance(task))
+            df = run_sweep(scenario, grid, seeds, out, fixed=fixed, render=render, workers=args.workers,
+                           scheduler=args.scheduler, on_row=lambda row: bar.advance(task), samples=samples,
+                           sweep_file=sweep_file)
         except SweepFailedError as exc:
             print(f"uavloc sweep: {exc}", file=sys.stderr)
             return 1
     if not args.quiet:
-        keys = [k for k, _ in grid]
         summary = summarise(df, keys)
-        t = Table(title=f"sweep of {args.scenario}: {len(df)} runs, mean over {len(seeds)} seed(s)")
+        if keys and len(summary) > 40:  # many random samples: the overall mean and spread instead
+            keys = []
+            summary = summarise(df, keys)
+        per = f"mean over {len(seeds)} seed(s)" if keys else "mean and std over all runs"
+        t = Table(title=f"sweep of {args.scenario}: {len(df)} runs, {per}")
         cols = list(summary.reset_index().columns) if not keys else list(summary.columns)
         tab = summary.reset_index() if not keys else summary
         for c in cols:

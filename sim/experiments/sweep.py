@@ -30,9 +30,10 @@ import json
 import math
 import os
 import tempfile
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterator, Optional
+from typing import Any
 
 import pandas as pd
 
@@ -227,7 +228,7 @@ def row_failed(row: dict) -> bool:
     return str(row.get("termination", "")).startswith("error")
 
 
-def map_unordered(fn: Callable, args_list: list[tuple], *, workers: int = 1, scheduler: Optional[str] = None) -> Iterator:
+def map_unordered(fn: Callable, args_list: list[tuple], *, workers: int = 1, scheduler: str | None = None) -> Iterator:
     """Yield ``(i, fn(*args_list[i]))`` as runs finish: in-process, a local Dask cluster, or ``scheduler``.
 
     An exception of one task (a crashed worker included) is yielded as ``(i, exc)``, not raised, so
@@ -269,7 +270,7 @@ def iter_results(
     *,
     render: bool = False,
     workers: int = 1,
-    scheduler: Optional[str] = None,
+    scheduler: str | None = None,
 ) -> Iterator[dict]:
     """Yield result rows of ``points`` as runs finish (a task that raised gives an ``error:`` row)."""
     for i, res in map_unordered(run_point, [(scenario_doc, p, render) for p in points], workers=workers,
@@ -292,7 +293,7 @@ def summarise(df: pd.DataFrame, keys: list[str]) -> pd.DataFrame:
     return df.groupby(keys)[figures].mean().reset_index()
 
 
-def plot(df: pd.DataFrame, keys: list[str], path: Path) -> Optional[Path]:
+def plot(df: pd.DataFrame, keys: list[str], path: Path) -> Path | None:
     """Error versus the first swept key (one line per filter); None if nothing to plot."""
     if not keys or df.empty:
         return None
@@ -460,7 +461,7 @@ def run_sweep(
     fixed: tuple[str, ...] = (),
     render: bool = False,
     workers: int = 1,
-    scheduler: Optional[str] = None,
+    scheduler: str | None = None,
     on_row: Callable[[dict], None] | None = None,
     samples: list[Sample] | None = None,
     sweep_file: str | None = None,

@@ -31,7 +31,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal, Optional, Union
+from typing import Any, Literal
 
 import numpy as np
 import yaml
@@ -41,7 +41,9 @@ from sim.config.errors import UavlocInputError
 from sim.config.schema_base import Strict, format_validation
 from sim.config.yaml_io import read_yaml_mapping, reject_non_finite
 
-SWEEP_KEYS = ("grid", "random")  # a YAML file with one of these at the top level is a sweep file
+# A YAML file with one of these at the top level is a sweep file (a scenario has none of them, so a
+# sweep file with a typo, e.g. 'gird:', is still reported against the sweep schema, not the scenario's).
+SWEEP_KEYS = ("grid", "random", "scenario")
 MAX_POINTS = 100_000
 
 
@@ -57,8 +59,8 @@ def _check_key_path(k: str) -> str:
 class Distribution(Strict):
     """One sampled key: exactly one of ``uniform: [lo, hi]`` or ``normal: [mean, sigma]``."""
 
-    uniform: Optional[tuple[float, float]] = None
-    normal: Optional[tuple[float, float]] = None
+    uniform: tuple[float, float] | None = None
+    normal: tuple[float, float] | None = None
 
     @field_validator("uniform", "normal", mode="before")
     @classmethod
@@ -114,11 +116,11 @@ class RandomSpec(Strict):
 
 class SweepSpec(Strict):
     scenario: str = Field(min_length=1, description="scenario name (scenarios/) or path relative to the sweep file")
-    grid: dict[str, list[Any]] = {}
-    seeds: Union[int, list[int]] = 5
-    duration_s: Optional[float] = Field(None, gt=0, le=36000)
-    random: Optional[RandomSpec] = None
-    set: dict[str, Any] = {}
+    grid: dict[str, list[Any]] = Field(default_factory=dict)
+    seeds: int | list[int] = 5
+    duration_s: float | None = Field(None, gt=0, le=36000)
+    random: RandomSpec | None = None
+    set: dict[str, Any] = Field(default_factory=dict)
     render: bool = False
 
     @field_validator("duration_s", mode="before")
@@ -149,8 +151,9 @@ class SweepSpec(Strict):
             _check_key_path(k)
             if not vals:
                 raise ValueError(f"grid key {k}: the list of values is empty")
-            texts = [override_text(x) for x in vals]
-            dup = sorted({t for t in texts if texts.count(t) > 1})
+            same = [float(x) if isinstance(x, (int, float)) and not isinstance(x, bool) else override_text(x)
+                    for x in vals]  # 1 and 1.0 are the same value
+            dup = sorted({override_text(x) for x, t in zip(vals, same) if same.count(t) > 1})
             if dup:
                 raise ValueError(f"grid key {k}: value(s) {', '.join(dup)} listed twice")
         return v
@@ -221,7 +224,8 @@ def sample_points(spec: RandomSpec) -> list[tuple[tuple[str, str], ...]]:
 
 
 def looks_like_sweep_file(path: str | Path) -> bool:
-    """A ``.yaml``/``.yml`` file whose top level has ``grid:`` or ``random:`` (a scenario never does)."""
+    """A ``.yaml``/``.yml`` file whose top level has ``grid:``, ``random:`` or ``scenario:`` (a scenario
+    file never does); an unreadable file is not (it is then reported as a scenario)."""
     p = Path(path)
     if p.suffix.lower() not in (".yaml", ".yml") or not p.is_file():
         return False
@@ -288,7 +292,12 @@ def prepare_sweep(path: str | Path, *, seeds: list[int] | None = None, duration_
                   extra_fixed: tuple[str, ...] = (), render: bool | None = None) -> PreparedSweep:
     """Load the sweep file, apply command-line overrides (``seeds``, ``duration_s``, extra ``--set``,
     ``render``) and validate EVERY point's scenario; UavlocInputError before anything runs."""
-    from sim.experiments.sweep import check_grid, check_samples, scenario_document, scenario_from_document
+    from sim.experiments.sweep import (
+        check_grid,
+        check_samples,
+        scenario_document,
+        scenario_from_document,
+    )
 
     p = Path(path)
     spec = load_sweep_spec(p)
@@ -308,26 +317,35 @@ def prepare_sweep(path: str | Path, *, seeds: list[int] | None = None, duration_
         raise UavlocInputError(f"{p}: {exc}") from None
     seeds = list(seeds) if seeds is not None else spec.seed_list()
     doc, _ = scenario_document(scenario_path)
-    # One key at a time first, so that an error names the sweep file's key and value ...
-    scenario_from_document(doc, fixed, f"{p}: key 'set' (scenario {scenario_path})")
-    for k, vals in grid:
-        for j, v in enumerate(vals):
-            scenario_from_document(doc, fixed + (f"{k}={v}",), f"{p}: key 'grid.{k}' value {j + 1} ({v})")
-    for i, s in enumerate(samples):
-        scenario_from_document(doc, fixed + tuple(f"{k}={v}" for k, v in s),
-                               f"{p}: key 'random' sample {i} ({', '.join(f'{k}={v}' for k, v in s)})")
-    # ... then every combination (keys may constrain each other).
+    # Every combination (keys may constrain each other: the scenario is judged as a whole). When a
+    # point fails, the message names the sweep file's key and value that fail on their own, if any.
     from sim.experiments.sweep import sweep_points
 
+    def culprit() -> None:
+        scenario_from_document(doc, fixed, f"{p}: key 'set' (scenario {scenario_path})")
+        for k, vals in grid:
+            for j, v in enumerate(vals):
+                scenario_from_document(doc, fixed + (f"{k}={v}",), f"{p}: key 'grid.{k}' value {j + 1} ({v})")
+        for i, smp in enumerate(samples):
+            scenario_from_document(doc, fixed + tuple(f"{k}={v}" for k, v in smp),
+                                   f"{p}: key 'random' sample {i} ({', '.join(f'{k}={v}' for k, v in smp)})")
+
     for pt in sweep_points(grid, seeds[:1], fixed, samples):  # the seed never makes a point invalid
-        scenario_from_document(doc, pt.overrides, f"{p}: point {pt.index}")
+        try:
+            scenario_from_document(doc, pt.overrides, f"{p}: point {pt.index}")
+        except UavlocInputError as whole:
+            try:
+                culprit()
+            except UavlocInputError as single:
+                raise single from None
+            raise whole from None
     return PreparedSweep(p, spec, scenario_path, grid, samples, seeds, fixed,
                          spec.render if render is None else bool(render))
 
 
 def run_sweep_file(path: str | Path, out_dir: Path, *, seeds: list[int] | None = None,
                    duration_s: float | None = None, extra_fixed: tuple[str, ...] = (), render: bool | None = None,
-                   workers: int = 1, scheduler: Optional[str] = None, on_row=None):
+                   workers: int = 1, scheduler: str | None = None, on_row=None):
     """Prepare (validate everything) and run (or resume) a sweep file into ``out_dir``."""
     from sim.experiments.sweep import run_sweep
 
