@@ -6,7 +6,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.uavloc-installed
 export PYOPENGL_PLATFORM ?= egl
 
-.PHONY: demo test test-slow bench sensitivity system venv clean
+.PHONY: demo test test-slow bench sensitivity system venv clean figures figures-system
 
 # Debian packages that provide EGL + Mesa's software rasteriser for pyrender.
 SYSTEM_PKGS := libegl1 libegl-mesa0 libgl1-mesa-dri libgl1 libglu1-mesa
@@ -44,6 +44,26 @@ bench: venv
 
 sensitivity: venv
 	$(VENV)/bin/uavloc sensitivity
+
+# README figures from the native rerun viewer, headless: it renders with Vulkan, so it needs a
+# Vulkan driver; Mesa's software one (lavapipe) is Debian's mesa-vulkan-drivers. Only this target
+# needs it (not `system`).
+FIGURES_PKGS := mesa-vulkan-drivers
+
+figures-system:
+	@if ls /usr/share/vulkan/icd.d/*.json >/dev/null 2>&1; then :; \
+	elif [ "$$(id -u)" = "0" ] && command -v apt-get >/dev/null; then \
+	  echo "uavloc: no Vulkan driver; installing Debian packages: $(FIGURES_PKGS)"; \
+	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $(FIGURES_PKGS); \
+	else \
+	  echo "uavloc: the headless rerun viewer needs a Vulkan driver. Install it with:"; \
+	  echo "  sudo apt-get install $(FIGURES_PKGS)"; exit 1; \
+	fi
+
+# Fly `uavloc run thesis_orbit --duration 60 --out runs/figures` and screenshot its recording
+# into docs/img/rerun_viewer.png.
+figures: venv figures-system
+	$(VENV)/bin/uavloc figures --out docs/img --run-dir runs/figures
 
 clean:
 	rm -rf runs .pytest_cache
