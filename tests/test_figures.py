@@ -20,7 +20,7 @@ REASON = _unavailable()
 
 
 def test_missing_vulkan_driver_names_the_debian_package(monkeypatch, capsys):
-    monkeypatch.setattr(figures, "vulkan_icds", lambda: [])
+    monkeypatch.setattr(figures, "vulkan_icds", list)
     monkeypatch.setattr(figures, "_rerun_version", lambda exe: (0, 41, 0))
     if REASON and "Vulkan" not in REASON:
         pytest.skip(REASON)

@@ -35,7 +35,11 @@ def add_parser(sub) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from sim.output.figures import FiguresUnavailable, check_headless_viewer, make_figures
+    from sim.output.figures import (
+        FiguresUnavailable,
+        check_headless_viewer,
+        make_figures,
+    )
 
     if not args.duration > 0:
         raise UavlocInputError(f"--duration must be > 0, got {args.duration}")

@@ -40,7 +40,7 @@ def vulkan_icds() -> list[str]:
 
 
 def _rerun_version(exe: Path) -> tuple[int, ...]:
-    out = subprocess.run([str(exe), "--version"], capture_output=True, text=True, timeout=30).stdout
+    out = subprocess.run([str(exe), "--version"], capture_output=True, text=True, timeout=30, check=False).stdout
     m = re.search(r"(\d+)\.(\d+)\.(\d+)", out)
     return tuple(int(x) for x in m.groups()) if m else ()
 
@@ -55,7 +55,7 @@ def check_headless_viewer() -> Path:
         exe = rerun_executable()
     except UavlocInputError as exc:
         raise FiguresUnavailable(str(exc)) from None
-    help_text = subprocess.run([str(exe), "--help"], capture_output=True, text=True, timeout=30).stdout
+    help_text = subprocess.run([str(exe), "--help"], capture_output=True, text=True, timeout=30, check=False).stdout
     version = _rerun_version(exe)
     need = ".".join(map(str, MIN_RERUN))
     missing = [f for f in ("--headless", "--screenshot-to", "--window-size") if f not in help_text]
@@ -104,7 +104,7 @@ def screenshot_recording(rrd: str | Path, png: str | Path, *, size: tuple[int, i
         env["XDG_RUNTIME_DIR"] = runtime.name
     cmd = [str(exe), "--headless", "--hide-welcome-screen", "--window-size", f"{size[0]}x{size[1]}",
            "--port", str(port), str(rrd)]
-    log = tempfile.TemporaryFile()
+    log = tempfile.TemporaryFile()  # noqa: SIM115 (closed in the finally below)
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=log, start_new_session=True)
 
     def died() -> FiguresUnavailable:
