@@ -233,6 +233,10 @@ class MissionSpec(Strict):
         None, ge=0, le=90, description="drop samples flown within this angle of perpendicular to the wind"
     )
     max_orbits: Optional[float] = Field(None, gt=0)
+    orbit_pattern: Literal["one_way", "cw_then_ccw"] = Field(
+        "one_way", description="cw_then_ccw: fly orbit.direction for one orbit (counted from orbit.settle_s "
+        "after orbit entry), then reverse and keep flying the other way"
+    )
 
 
 class EstimatorSpec(Strict):

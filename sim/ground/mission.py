@@ -4,6 +4,12 @@ Modes: ``search`` (lawnmower over the target's general area) and ``orbit``
 (vector-field orbit whose centre follows the chosen filter). Mode changes are
 events ``(t_s, text)`` collected by :meth:`poll_events`; when the target is
 lost the orbit holds the last estimate (the gimbal tracker does the looking).
+
+``mission.orbit_pattern: cw_then_ccw`` flies ``orbit.direction`` for one full orbit,
+then reverses and keeps flying the other way. The orbit is counted from
+``orbit.settle_s`` after the (latest) orbit entry, as the bearing of the UAV about the
+current orbit centre sweeps 2 pi (the same sweep :meth:`Mission.orbit_radius_error`
+uses for ``max_orbits``); the reversal is logged as a mission event. It happens once.
 """
 
 from __future__ import annotations
@@ -28,6 +34,10 @@ class Mission:
         self._angle_rad: Optional[float] = None
         self._swept_rad = 0.0
         self.finished: Optional[str] = None
+        self._events: list[tuple[float, str]] = []  # mission events other than mode changes
+        self._reverse_pending = m.orbit_pattern == "cw_then_ccw"
+        self._rev_angle_rad: Optional[float] = None
+        self._rev_swept_rad = 0.0
         search = Lawnmower(
             center_ne_m=m.search.center_ne_m,
             length_m=m.search.height_m,
@@ -58,13 +68,33 @@ class Mission:
         return np.asarray(self._orbit.center_ne_m, float) if self.mode == "orbit" else None
 
     def guidance_command(self, state):
+        if self._reverse_pending and self.mode == "orbit":
+            self._count_for_reversal(state)
         return self.modes.command(state)
+
+    def _count_for_reversal(self, state) -> None:
+        """cw_then_ccw: sweep the bearing about the orbit centre from settle_s after entry; reverse at 2 pi."""
+        if state.t_s - self._orbit_entry_t_s < self.scn.mission.orbit.settle_s:
+            return
+        c = self._orbit.center_ne_m
+        ang = math.atan2(float(state.pos_ned_m[1]) - float(c[1]), float(state.pos_ned_m[0]) - float(c[0]))
+        if self._rev_angle_rad is not None:
+            self._rev_swept_rad += abs((ang - self._rev_angle_rad + math.pi) % (2 * math.pi) - math.pi)
+        self._rev_angle_rad = ang
+        if self._rev_swept_rad >= 2 * math.pi:
+            old = self._orbit.direction
+            self._orbit.reverse()
+            self._reverse_pending = False
+            names = {1: "cw", -1: "ccw"}
+            self._events.append((float(state.t_s), f"orbit direction reversed: {names[old]} -> {names[-old]} "
+                                                   "after one full orbit"))
 
     def _enter_orbit(self, t_s: float, center_ne_m, why: str) -> None:
         c = np.asarray(center_ne_m, float)
         self.modes.orbit_at(c, t_s, f"{why}: orbit around ({c[0]:.1f}, {c[1]:.1f}) m")
         self._orbit_entry_t_s = t_s
         self._last_move_t_s = t_s
+        self._rev_angle_rad, self._rev_swept_rad = None, 0.0  # count the orbit from this entry
 
     # --- ground-station inputs ------------------------------------------------------
     def on_estimate(self, t_s: float, raw_ned_m, filtered_ne_m, used: bool, n_used: int) -> None:
@@ -82,7 +112,15 @@ class Mission:
             self._last_move_t_s = t_s
 
     def poll_events(self) -> list[tuple[float, str]]:
-        return [(e.t_s, f"mode {e.from_mode} -> {e.to_mode}: {e.reason}") for e in self.modes.pop_events()]
+        events = [(e.t_s, f"mode {e.from_mode} -> {e.to_mode}: {e.reason}") for e in self.modes.pop_events()]
+        if self._events:
+            events, self._events = sorted(events + self._events), []
+        return events
+
+    @property
+    def orbit_direction(self) -> int:
+        """+1 clockwise, -1 counter-clockwise: the direction the orbit is flown now."""
+        return self._orbit.direction
 
     # --- bookkeeping ----------------------------------------------------------------
     def orbit_radius_error(self, state) -> Optional[float]:

@@ -187,6 +187,11 @@ class Orbit:
     def set_center(self, center_ne_m: Sequence[float]) -> None:
         self.center_ne_m = center_ne_m
 
+    def reverse(self) -> int:
+        """Fly the circle the other way from now on (the vector field turns the aircraft round); the new direction."""
+        self.direction = -self.direction
+        return self.direction
+
     def radius_error_m(self, state: AircraftState) -> float:
         """Distance from the centre minus the radius (+ outside)."""
         return math.hypot(state.pos_ned_m[0] - self._center[0], state.pos_ned_m[1] - self._center[1]) - self.radius_m
