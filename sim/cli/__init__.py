@@ -14,7 +14,8 @@ import importlib
 import sys
 
 # Subcommand modules, in the order `uavloc --help` lists them.
-COMMAND_MODULES = ("run", "study", "sweep", "view", "sensitivity", "snapshot", "flight_check", "report")
+COMMAND_MODULES = ("run", "study", "sweep", "view", "sensitivity", "snapshot", "flight_check", "report", "plan",
+                   "compare", "nees")
 
 
 def build_parser() -> argparse.ArgumentParser:
