@@ -1,0 +1,69 @@
+"""`uavloc compare`: scenarios x localization methods, median / p95 final error over seeds."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from sim.config.errors import UavlocInputError
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "compare",
+        help="methods comparison: thesis pipeline vs each method alone vs all together, over scenarios",
+        description="Fly each scenario row with each method (scenario overrides and extra estimators, "
+        "sim/experiments/compare.py) over --seeds seeds; write comparison.csv and comparison.md into --out. "
+        "Rows or methods not available yet are reported as n/a.",
+    )
+    p.add_argument("--seeds", type=int, default=20)
+    p.add_argument("--workers", type=int, default=1, help="processes (at most 2 on a shared machine)")
+    p.add_argument("--out", type=Path, default=None, help="output folder (default comparisons/<time>)")
+    p.add_argument("--duration", type=float, default=None, metavar="S", help="seconds per run (default: scenario's)")
+    p.add_argument("--rows", default=None, help="comma-separated row names (default: all)")
+    p.add_argument("--methods", default=None, help="comma-separated method names (default: all)")
+    p.add_argument("--no-all", action="store_true", help="leave out the all-methods column")
+    p.set_defaults(func=main)
+
+
+def main(args: argparse.Namespace) -> int:
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+    from rich.table import Table
+
+    from sim.cli.run import default_out_dir
+    from sim.experiments import compare as C
+
+    if args.workers < 1:
+        raise UavlocInputError(f"--workers must be >= 1, got {args.workers}")
+    if args.duration is not None and not args.duration > 0:
+        raise UavlocInputError(f"--duration must be > 0, got {args.duration}")
+    rows = C.select(args.rows.split(",") if args.rows else None, C.ROWS, "rows")
+    methods = C.select(args.methods.split(",") if args.methods else None, C.METHODS, "methods")
+    out = args.out or default_out_dir("compare", parent="comparisons")
+    with Progress(TextColumn("[bold]compare"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
+                  console=Console(stderr=True), transient=True) as bar:
+        task = bar.add_task("runs", total=None)
+        cells = C.run_comparison(seeds=args.seeds, workers=args.workers, duration_s=args.duration, rows=rows,
+                                 methods=methods, include_all=not args.no_all,
+                                 on_plan=lambda n: bar.update(task, total=n), on_run=lambda: bar.advance(task))
+    csv, md = C.write_outputs(cells, out, args.seeds, args.duration)
+    cols = list(dict.fromkeys(c.method for c in cells))
+    t = Table(title=f"final error median / p95 over {args.seeds} seed(s), m")
+    t.add_column("scenario")
+    for m in cols:
+        t.add_column(m, justify="right")
+    by = {(c.row, c.method): c for c in cells}
+    for r in dict.fromkeys(c.row for c in cells):
+        t.add_row(r, *[by[(r, m)].text() for m in cols])
+    con = Console()
+    con.print(t)
+    for c in cells:
+        if not c.available and c.method == cols[0]:
+            con.print(f"{c.row}: {c.note}")
+    notes = {c.method: c.note for c in cells if not c.available and c.note.startswith("key")}
+    for m, n in notes.items():
+        con.print(f"{m}: {n}")
+    con.print(f"wrote {csv} and {md}")
+    failed = sum(c.failed for c in cells)
+    return 1 if failed and not any(c.errors_m for c in cells) else 0

@@ -1,0 +1,60 @@
+"""`uavloc nees SCENARIO --seeds N`: consistency of each estimator's reported covariance."""
+
+from __future__ import annotations
+
+import argparse
+
+from sim.config.errors import UavlocInputError
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "nees",
+        help="consistency study: NEES of every estimator's final estimate over seeds vs its chi-square band",
+        description="Fly SCENARIO for --seeds seeds in-process; for every estimator that reports a covariance, the "
+        "mean NEES of its final estimate against the truth, with the two-sided chi-square band.",
+    )
+    p.add_argument("scenario")
+    p.add_argument("--seeds", type=int, default=20)
+    p.add_argument("--seed-start", type=int, default=0)
+    p.add_argument("--duration", type=float, default=None, metavar="S")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE",
+                   help="e.g. 'estimators=[{name: triangulation, kind: triangulation}]' (value is YAML)")
+    p.add_argument("--render", action="store_true")
+    p.add_argument("--workers", type=int, default=1, help="processes (at most 2 on a shared machine)")
+    p.add_argument("--confidence", type=float, default=0.95)
+    p.set_defaults(func=main)
+
+
+def main(args: argparse.Namespace) -> int:
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+    from rich.table import Table
+
+    from sim.experiments.consistency_study import nees_study
+
+    if args.workers < 1:
+        raise UavlocInputError(f"--workers must be >= 1, got {args.workers}")
+    if not 0 < args.confidence < 1:
+        raise UavlocInputError(f"--confidence must be in (0, 1), got {args.confidence}")
+    with Progress(TextColumn("[bold]nees"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
+                  console=Console(stderr=True), transient=True) as bar:
+        task = bar.add_task("runs", total=args.seeds)
+        res = nees_study(args.scenario, args.seeds, overrides=tuple(args.overrides), render=args.render,
+                         workers=args.workers, seed_start=args.seed_start, duration_s=args.duration,
+                         confidence=args.confidence, on_run=lambda: bar.advance(task))
+    t = Table(title=f"NEES of the final estimate, {res.scenario}: {args.seeds} seeds, "
+                    f"{args.confidence:.0%} chi-square band of the mean")
+    for c in ("estimator", "kind", "dof", "runs", "mean NEES", "median NEES", "band", "mean |error| m",
+              "mean sigma m", "verdict"):
+        t.add_column(c, justify="left" if c in ("estimator", "kind", "verdict") else "right")
+    for r in res.rows:
+        t.add_row(r.estimator, r.kind, str(r.dof), str(r.runs), f"{r.mean_nees:.3g}", f"{r.median_nees:.3g}",
+                  f"({r.band[0]:.2f}, {r.band[1]:.2f})", f"{r.mean_error_m:.2f}", f"{r.mean_sigma_m:.2f}", r.verdict)
+    con = Console()
+    con.print(t)
+    if res.skipped:
+        con.print(f"no covariance reported (skipped): {', '.join(res.skipped)}")
+    if res.failed:
+        con.print(f"[red]{len(res.failed)} run(s) failed[/]: " + "; ".join(f"seed {s}: {m}" for s, m in res.failed))
+    return 1 if res.failed and not res.rows else 0

@@ -1,0 +1,247 @@
+"""The methods comparison: scenarios (rows) x localization methods (columns), final error over seeds.
+
+Rows and methods are small data tables (:data:`ROWS`, :data:`METHODS`): add an entry to extend
+the comparison. A method is a set of scenario overrides plus, optionally, extra estimators, and
+names the estimator whose final error fills its cell. ``all`` switches every *available* method
+on together (all overrides, all extra estimators) and reports the row's ``all_estimator``.
+
+Availability: a row whose scenario file does not exist, or a method whose override keys are not
+in the scenario schema yet (or do not validate), gives ``n/a (not available)`` cells instead of
+an error; the reason is kept in ``comparison.csv``'s ``note`` column.
+
+Each cell is the median and 95th percentile of the final horizontal error (m) of its estimator
+over the seeds (analytic camera).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Optional
+
+import numpy as np
+import pandas as pd
+
+from sim.config.errors import UavlocInputError
+
+NA = "n/a (not available)"
+
+
+@dataclass(frozen=True)
+class Row:
+    name: str
+    scenario: str
+    overrides: tuple[str, ...] = ()
+    all_estimator: str = "bias_ls"  # the estimator the ``all`` column reports
+
+
+@dataclass(frozen=True)
+class Method:
+    name: str
+    overrides: tuple[str, ...] = ()
+    estimator: str = "true_average"  # whose final error the cell reports
+    estimators: tuple[str, ...] = ()  # extra estimator kinds (name = kind) flown beside true_average
+
+
+ROWS: tuple[Row, ...] = (
+    Row("thesis_orbit", "thesis_orbit"),
+    Row("crosswind", "crosswind"),
+    Row("hilly", "hilly"),
+    Row("moving_target", "moving_target", all_estimator="cv_kalman"),
+    Row("latency_0.5s", "thesis_orbit", ("telemetry.latency_s=0.5",)),
+)
+
+METHODS: tuple[Method, ...] = (
+    Method("thesis"),  # the thesis pipeline: true_average, everything else as the scenario says
+    Method("wind_estimate", ("localization.wind=estimate",)),
+    Method("terrain", ("localization.ground=terrain",)),
+    Method("latency_comp", ("telemetry.compensate_latency=true",)),
+    Method("triangulation", (), "triangulation", ("triangulation",)),
+    Method("bias_ls", ("mission.orbit_pattern=cw_then_ccw",), "bias_ls", ("bias_ls",)),
+    Method("cv_kalman", (), "cv_kalman", ("cv_kalman",)),
+)
+ALL = "all"
+
+
+def schema_has(key: str) -> bool:
+    """Is the dotted key a field path of the scenario schema (``estimators`` counts as a leaf)?"""
+    from pydantic import BaseModel
+
+    from sim.config.scenario import Scenario
+
+    model = Scenario
+    for part in key.split("."):
+        f = model.model_fields.get(part)
+        if f is None:
+            return False
+        ann = f.annotation
+        model = ann if isinstance(ann, type) and issubclass(ann, BaseModel) else None
+        if model is None:
+            return part == key.split(".")[-1]
+    return True
+
+
+def _estimators_override(kinds: tuple[str, ...]) -> tuple[str, ...]:
+    if not kinds:
+        return ()
+    items = ["{name: true_average, kind: true_average}"] + [f"{{name: {k}, kind: {k}}}" for k in kinds]
+    return ("estimators=[" + ", ".join(items) + "]",)
+
+
+@dataclass(frozen=True)
+class Cell:
+    row: str
+    method: str
+    estimator: str
+    overrides: tuple[str, ...]
+    available: bool
+    note: str = ""
+    errors_m: tuple = field(default_factory=tuple)
+    failed: int = 0
+
+    @property
+    def median_m(self) -> float:
+        return float(np.median(self.errors_m)) if self.errors_m else math.nan
+
+    @property
+    def p95_m(self) -> float:
+        return float(np.percentile(self.errors_m, 95)) if self.errors_m else math.nan
+
+    def text(self) -> str:
+        if not self.available:
+            return NA
+        if not self.errors_m:
+            return "no result" + (f" ({self.failed} failed)" if self.failed else "")
+        return f"{self.median_m:.2f} / {self.p95_m:.2f}"
+
+
+def _method_available(m: Method) -> Optional[str]:
+    missing = [o.partition("=")[0] for o in m.overrides if not schema_has(o.partition("=")[0])]
+    if missing:
+        return f"key(s) not in the scenario schema yet: {', '.join(missing)}"
+    from localization.estimators.base import builtin_kinds
+
+    unknown = [k for k in m.estimators if k not in builtin_kinds()]
+    return f"estimator kind(s) not built in: {', '.join(unknown)}" if unknown else None
+
+
+def plan_cells(rows=ROWS, methods=METHODS, *, include_all: bool = True, fixed: tuple[str, ...] = ()) -> list:
+    """Every (row, method) cell with its overrides and availability (nothing flown)."""
+    from sim.experiments.sweep import scenario_document, scenario_from_document
+
+    cells = []
+    for row in rows:
+        try:
+            doc, source = scenario_document(row.scenario)
+        except FileNotFoundError:
+            doc, source = None, None
+        cols = list(methods)
+        if include_all:
+            avail = [m for m in methods if _method_available(m) is None]
+            kinds = tuple(dict.fromkeys(k for m in avail for k in m.estimators))
+            ov = tuple(dict.fromkeys(o for m in avail for o in m.overrides))
+            cols.append(Method(ALL, ov, row.all_estimator, kinds))
+        for m in cols:
+            ov = fixed + row.overrides + m.overrides + _estimators_override(m.estimators)
+            if doc is None:
+                cells.append(Cell(row.name, m.name, m.estimator, ov, False, f"scenario {row.scenario!r} not found"))
+                continue
+            why = _method_available(m) if m.name != ALL else None
+            if why is None and m.name == ALL and m.estimator not in m.estimators and m.estimator != "true_average":
+                why = f"estimator {m.estimator} not available"
+            if why is None:
+                try:
+                    scenario_from_document(doc, ov, str(source))
+                except UavlocInputError as exc:
+                    why = f"does not validate: {str(exc).splitlines()[0]}"
+            cells.append(Cell(row.name, m.name, m.estimator, ov, why is None, why or ""))
+    return cells
+
+
+def _cell_job(doc: dict, overrides: tuple, seed: int, estimator: str) -> Optional[float]:
+    from sim.experiments.sweep import SweepPoint, row_failed, run_point
+
+    row = run_point(doc, SweepPoint(0, overrides + (f"seed={seed}",), (), seed), False)
+    if row_failed(row):
+        raise RuntimeError(row["termination"])
+    return row.get(f"{estimator}_final_error_m")
+
+
+def run_comparison(*, seeds: int = 20, workers: int = 1, duration_s: Optional[float] = None, rows=ROWS,
+                   methods=METHODS, include_all: bool = True,
+                   on_run: Callable[[], None] | None = None, on_plan: Callable[[int], None] | None = None) -> list:
+    """Fly every available cell for ``seeds`` seeds; the cells with their final errors."""
+    from sim.experiments.sweep import map_unordered, scenario_document
+
+    if seeds < 1:
+        raise UavlocInputError(f"--seeds must be >= 1, got {seeds}")
+    fixed = (f"duration_s={duration_s}",) if duration_s else ()
+    cells = plan_cells(rows, methods, include_all=include_all, fixed=fixed)
+    docs = {r.name: scenario_document(r.scenario)[0] for r in rows
+            if any(c.row == r.name and c.available for c in cells)}
+    jobs, owner = [], []
+    for ci, c in enumerate(cells):
+        if c.available:
+            for s in range(seeds):
+                jobs.append((docs[c.row], c.overrides, s, c.estimator))
+                owner.append(ci)
+    if on_plan is not None:
+        on_plan(len(jobs))
+    errs: dict[int, list] = {i: [] for i in range(len(cells))}
+    failed: dict[int, int] = {i: 0 for i in range(len(cells))}
+    for j, r in map_unordered(_cell_job, jobs, workers=workers):
+        ci = owner[j]
+        if isinstance(r, BaseException) or r is None:
+            failed[ci] += 1
+        else:
+            errs[ci].append(float(r))
+        if on_run is not None:
+            on_run()
+    return [Cell(c.row, c.method, c.estimator, c.overrides, c.available, c.note, tuple(errs[i]), failed[i])
+            for i, c in enumerate(cells)]
+
+
+def cells_frame(cells: list) -> pd.DataFrame:
+    return pd.DataFrame([{"row": c.row, "method": c.method, "estimator": c.estimator,
+                          "available": c.available, "runs": len(c.errors_m), "failed": c.failed,
+                          "median_final_error_m": c.median_m, "p95_final_error_m": c.p95_m, "cell": c.text(),
+                          "note": c.note, "overrides": " ".join(c.overrides)} for c in cells])
+
+
+def markdown(cells: list, seeds: int, duration_s: Optional[float]) -> str:
+    rows = list(dict.fromkeys(c.row for c in cells))
+    cols = list(dict.fromkeys(c.method for c in cells))
+    by = {(c.row, c.method): c for c in cells}
+    est = {m: next(c.estimator for c in cells if c.method == m) for m in cols if m != ALL}
+    head = ["scenario"] + [f"{m} ({est[m]})" if m in est else f"{m} (row's estimator)" for m in cols]
+    lines = [f"Final horizontal error, median / 95th percentile over {seeds} seed(s), m"
+             + (f", {duration_s:g} s runs" if duration_s else "") + " (analytic camera).", "",
+             "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in rows:
+        cells_r = [by[(r, m)].text() if (r, m) in by else "" for m in cols]
+        alls = by.get((r, ALL))
+        if alls is not None and alls.available:
+            cells_r[cols.index(ALL)] += f" ({alls.estimator})"
+        lines.append("| " + " | ".join([r] + cells_r) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def write_outputs(cells: list, out_dir: Path, seeds: int, duration_s: Optional[float]) -> tuple[Path, Path]:
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    csv, md = out_dir / "comparison.csv", out_dir / "comparison.md"
+    cells_frame(cells).to_csv(csv, index=False)
+    md.write_text(markdown(cells, seeds, duration_s))
+    return csv, md
+
+
+def select(names: Optional[list[str]], table: tuple, what: str) -> tuple:
+    """The entries of ``table`` named in ``names`` (all when None); UavlocInputError for unknown names."""
+    if not names:
+        return table
+    known = {t.name: t for t in table}
+    bad = [n for n in names if n not in known]
+    if bad:
+        raise UavlocInputError(f"--{what} {', '.join(bad)}: unknown; choose from {', '.join(known)}")
+    return tuple(known[n] for n in names)

@@ -1,0 +1,146 @@
+"""Consistency (NEES) of every estimator that reports a covariance, over seeds.
+
+For each seed the scenario is built (:func:`sim.world.build`, analytic camera unless ``render``)
+and flown (:func:`sim.loop.simulate`) in-process; after the run each estimator's final estimate
+``estimate(t_end)`` and its reported ``covariance(t_end)`` are read from
+``components.station.estimators`` (the estimator objects stay readable after the components are
+closed). The error is taken against the target truth of the samples (``true_north_m``,
+``true_east_m``, ``true_down_m`` of the last sample, the same as the scene's target), in 2-D
+(north, east) or 3-D (with down) as the covariance is (2, 2) or (3, 3). The NEES
+``e^T P^-1 e`` is averaged over the seeds and compared with
+:func:`localization.estimators.consistency.chi2_band` for ``dof`` and the number of seeds.
+
+The thesis filters' covariances describe the scatter of the samples about their mean (the true
+average's is S / N), not the per-run biases and the crab angle that every sample shares, so they
+are expected to be overconfident (mean NEES far above the band).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable, Optional
+
+import numpy as np
+
+from localization.estimators.consistency import chi2_band, nees
+from sim.config.errors import UavlocInputError
+
+
+@dataclass(frozen=True)
+class NeesRow:
+    estimator: str
+    kind: str
+    dof: int
+    runs: int  # seeds whose estimator gave an estimate and a covariance
+    mean_nees: float
+    median_nees: float
+    band: tuple[float, float]
+    mean_error_m: float  # mean |error| over the seeds (in the estimator's dof)
+    mean_sigma_m: float  # mean sqrt(trace P)
+
+    @property
+    def verdict(self) -> str:
+        if self.runs == 0 or not math.isfinite(self.mean_nees):
+            return "n/a"
+        lo, hi = self.band
+        if self.mean_nees > hi:
+            return "outside (overconfident)"
+        if self.mean_nees < lo:
+            return "outside (conservative)"
+        return "inside"
+
+
+@dataclass(frozen=True)
+class NeesStudy:
+    scenario: str
+    seeds: int
+    rows: list
+    failed: list  # (seed, message)
+    skipped: list  # estimators without a covariance
+
+
+def nees_run(doc: dict, overrides: tuple, render: bool = False) -> dict:
+    """Fly one seed in-process; per estimator with a covariance: (error vector, covariance)."""
+    from localization.estimators.base import has_covariance
+    from sim.experiments.sweep import scenario_from_document
+    from sim.loop import simulate
+    from sim.world import build
+
+    scn = scenario_from_document(doc, overrides)
+    c = build(scn, render=render)
+    res = simulate(c)
+    if res.samples:
+        last = res.samples[-1]
+        truth = np.array([last["true_north_m"], last["true_east_m"], last["true_down_m"]], float)
+    else:
+        truth = np.asarray(c.target_ned_m, float)
+    t_end = res.sim_time_s
+    out, skipped = {}, []
+    for name, est in c.station.estimators.items():
+        if not has_covariance(est):
+            skipped.append(name)
+            continue
+        x, P = est.estimate(t_end), est.covariance(t_end)
+        if x is None or P is None:
+            out[name] = None
+            continue
+        P = np.asarray(P, float)
+        k = P.shape[0]
+        out[name] = {"error": (np.asarray(x, float)[:k] - truth[:k]).tolist(), "cov": P.tolist()}
+    return {"seed": scn.seed, "estimators": out, "skipped": skipped,
+            "kinds": {e.name: e.kind for e in scn.estimators}, "termination": res.termination}
+
+
+def summarise(runs: list[dict], confidence: float = 0.95) -> tuple[list, list]:
+    names: list[str] = []
+    for r in runs:
+        names += [n for n in r["estimators"] if n not in names]
+    rows = []
+    for name in names:
+        errs, covs, kind = [], [], ""
+        for r in runs:
+            kind = r["kinds"].get(name, kind)
+            v = r["estimators"].get(name)
+            if v is not None:
+                errs.append(v["error"])
+                covs.append(v["cov"])
+        if not errs:
+            rows.append(NeesRow(name, kind, 0, 0, math.nan, math.nan, (math.nan, math.nan), math.nan, math.nan))
+            continue
+        e, P = np.asarray(errs, float), np.asarray(covs, float)
+        k = e.shape[1]
+        q = nees(e, P)
+        rows.append(NeesRow(name, kind, k, len(q), float(q.mean()), float(np.median(q)),
+                            chi2_band(k, len(q), confidence), float(np.linalg.norm(e, axis=1).mean()),
+                            float(np.sqrt(np.trace(P, axis1=1, axis2=2)).mean())))
+    skipped = sorted({n for r in runs for n in r["skipped"]})
+    return rows, skipped
+
+
+def nees_study(scenario: str, seeds: int = 20, *, overrides: tuple = (), render: bool = False, workers: int = 1,
+               seed_start: int = 0, on_run: Callable[[], None] | None = None,
+               confidence: float = 0.95, duration_s: Optional[float] = None) -> NeesStudy:
+    from sim.experiments.sweep import map_unordered, scenario_document, scenario_from_document
+
+    if seeds < 1:
+        raise UavlocInputError(f"--seeds must be >= 1, got {seeds}")
+    doc, source = scenario_document(scenario)
+    fixed = tuple(overrides) + ((f"duration_s={duration_s}",) if duration_s else ())
+    jobs = []
+    for s in range(seed_start, seed_start + seeds):
+        ov = fixed + (f"seed={s}",)
+        scenario_from_document(doc, ov, str(source))  # every job valid before the first flight
+        jobs.append((doc, ov, render))
+    runs, failed = [], []
+    for i, r in map_unordered(nees_run, jobs, workers=workers):
+        if isinstance(r, BaseException):
+            failed.append((seed_start + i, f"{type(r).__name__}: {r}"))
+        elif str(r["termination"]).startswith("error"):
+            failed.append((r["seed"], r["termination"]))
+        else:
+            runs.append(r)
+        if on_run is not None:
+            on_run()
+    rows, skipped = summarise(runs, confidence)
+    return NeesStudy(str(doc.get("name", scenario)), seeds, rows, failed, skipped)
