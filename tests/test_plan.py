@@ -94,3 +94,12 @@ def test_cli_plan_prints_the_table_and_the_recommendation(capsys, monkeypatch):
     out = capsys.readouterr().out
     assert "roll limit" in out and "recommended: radius 50 m, altitude 60 m" in out
     assert main(["plan", "thesis_orbit", "--radii", "abc"]) == 2
+
+
+@pytest.mark.slow
+def test_predicted_ranking_agrees_with_flights():
+    """3 x 3 orbits x 3 seeds x 150 s, analytic camera (about 3 minutes on one core)."""
+    res = P.check_plan("thesis_orbit", seeds=3, duration_s=150.0)
+    assert res.failed == 0 and len(res.points) == 9
+    assert res.spearman >= 0.8
+    assert res.spearman_raw >= 0.6

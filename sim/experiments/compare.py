@@ -3,7 +3,8 @@
 Rows and methods are small data tables (:data:`ROWS`, :data:`METHODS`): add an entry to extend
 the comparison. A method is a set of scenario overrides plus, optionally, extra estimators, and
 names the estimator whose final error fills its cell. ``all`` switches every *available* method
-on together (all overrides, all extra estimators) and reports the row's ``all_estimator``.
+on together (all overrides, all extra estimators) and reports the row's ``all_estimator``
+(``true_average`` if that estimator is not among the methods compared).
 
 Availability: a row whose scenario file does not exist, or a method whose override keys are not
 in the scenario schema yet (or do not validate), gives ``n/a (not available)`` cells instead of
@@ -141,15 +142,14 @@ def plan_cells(rows=ROWS, methods=METHODS, *, include_all: bool = True, fixed: t
             avail = [m for m in methods if _method_available(m) is None]
             kinds = tuple(dict.fromkeys(k for m in avail for k in m.estimators))
             ov = tuple(dict.fromkeys(o for m in avail for o in m.overrides))
-            cols.append(Method(ALL, ov, row.all_estimator, kinds))
+            est = row.all_estimator if row.all_estimator in kinds else "true_average"  # fall back to the thesis's
+            cols.append(Method(ALL, ov, est, kinds))
         for m in cols:
             ov = fixed + row.overrides + m.overrides + _estimators_override(m.estimators)
             if doc is None:
                 cells.append(Cell(row.name, m.name, m.estimator, ov, False, f"scenario {row.scenario!r} not found"))
                 continue
             why = _method_available(m) if m.name != ALL else None
-            if why is None and m.name == ALL and m.estimator not in m.estimators and m.estimator != "true_average":
-                why = f"estimator {m.estimator} not available"
             if why is None:
                 try:
                     scenario_from_document(doc, ov, str(source))

@@ -1,0 +1,84 @@
+"""Methods comparison (compare.py) and the NEES study (consistency_study.py), short runs."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from localization.estimators.consistency import chi2_band
+from sim.experiments import compare as C
+from sim.experiments.consistency_study import NeesRow, nees_run, summarise
+from sim.experiments.sweep import scenario_document
+
+
+def test_schema_has_knows_existing_and_missing_keys():
+    assert C.schema_has("telemetry.compensate_latency") and C.schema_has("mission.orbit_pattern")
+    assert C.schema_has("estimators")
+    assert not C.schema_has("telemetry.no_such_key") and not C.schema_has("no_section.key")
+
+
+def test_missing_rows_and_keys_are_not_available_instead_of_errors():
+    rows = (C.Row("thesis_orbit", "thesis_orbit"), C.Row("nowhere", "no_such_scenario_file"))
+    methods = (C.Method("thesis"), C.Method("future", ("localization.future_key=1",)),
+               C.Method("latency_comp", ("telemetry.compensate_latency=true",)))
+    cells = {(c.row, c.method): c for c in C.plan_cells(rows, methods)}
+    assert cells[("thesis_orbit", "thesis")].available
+    assert not cells[("thesis_orbit", "future")].available
+    assert "localization.future_key" in cells[("thesis_orbit", "future")].note
+    assert cells[("thesis_orbit", "future")].text() == C.NA
+    assert all(not cells[("nowhere", m)].available for m in ("thesis", "future", "latency_comp", "all"))
+    # 'all' takes only the available methods' overrides
+    assert "telemetry.compensate_latency=true" in cells[("thesis_orbit", "all")].overrides
+    assert not any("future" in o for o in cells[("thesis_orbit", "all")].overrides)
+
+
+def test_compare_short_run_writes_csv_and_markdown(tmp_path, monkeypatch):
+    from sim.cli import main
+
+    monkeypatch.setenv("COLUMNS", "300")
+    rc = main(["compare", "--seeds", "2", "--duration", "20", "--rows", "thesis_orbit,moving_target",
+               "--methods", "thesis,latency_comp,triangulation", "--out", str(tmp_path)])
+    assert rc == 0
+    df = pd.read_csv(tmp_path / "comparison.csv")
+    assert set(df["method"]) == {"thesis", "latency_comp", "triangulation", "all"}
+    t = df[df["row"] == "thesis_orbit"].set_index("method")
+    assert (t["runs"] == 2).all() and (t["failed"] == 0).all()
+    # thesis_orbit's 0.1 s latency: compensation pairs each image with its own telemetry; a change,
+    # not the same number (the runs differ only in that key)
+    assert t.loc["thesis", "median_final_error_m"] != t.loc["latency_comp", "median_final_error_m"]
+    assert np.isfinite(t["p95_final_error_m"]).all() and (t["p95_final_error_m"] >= t["median_final_error_m"]).all()
+    mt = df[df["row"] == "moving_target"]
+    if not mt["available"].any():  # moving_target.yaml not merged yet
+        assert (mt["cell"] == C.NA).all()
+    md = (tmp_path / "comparison.md").read_text()
+    assert md.count("\n| ") >= 3 and "thesis (true_average)" in md and "triangulation (triangulation)" in md
+
+
+def test_nees_of_a_known_error_and_the_band():
+    # hand-made runs: errors drawn exactly from the reported covariance -> mean NEES near dof
+    rng = np.random.default_rng(3)
+    P = np.diag([4.0, 1.0])
+    runs = [{"seed": i, "kinds": {"a": "x"}, "skipped": ["m"],
+             "estimators": {"a": {"error": rng.multivariate_normal([0, 0], P).tolist(), "cov": P.tolist()}}}
+            for i in range(400)]
+    (row,), skipped = summarise(runs)
+    assert row.dof == 2 and row.runs == 400 and skipped == ["m"]
+    assert row.band == chi2_band(2, 400)
+    assert row.band[0] < row.mean_nees < row.band[1] and row.verdict == "inside"
+    over = NeesRow("b", "x", 2, 20, 50.0, 40.0, chi2_band(2, 20), 5.0, 0.5)
+    assert over.verdict == "outside (overconfident)"
+
+
+def test_nees_run_reads_covariances_after_the_run():
+    doc, _ = scenario_document("thesis_orbit")
+    ov = ("duration_s=30", "seed=2", "estimators=[{name: true_average, kind: true_average}, "
+          "{name: triangulation, kind: triangulation}]")
+    r = nees_run(doc, ov)
+    ta, tri = r["estimators"]["true_average"], r["estimators"]["triangulation"]
+    assert np.shape(ta["cov"]) == (2, 2) and np.shape(tri["cov"]) == (3, 3)
+    assert len(ta["error"]) == 2 and len(tri["error"]) == 3
+    # the true average's covariance is S / N of its samples: tiny against its error (overconfident)
+    assert math.sqrt(np.trace(ta["cov"])) < 0.5 * np.linalg.norm(ta["error"])
