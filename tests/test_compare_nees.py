@@ -6,7 +6,6 @@ import math
 
 import numpy as np
 import pandas as pd
-import pytest
 
 from localization.estimators.consistency import chi2_band
 from sim.experiments import compare as C
@@ -74,8 +73,8 @@ def test_nees_of_a_known_error_and_the_band():
 
 def test_nees_run_reads_covariances_after_the_run():
     doc, _ = scenario_document("thesis_orbit")
-    ov = ("duration_s=30", "seed=2", "estimators=[{name: true_average, kind: true_average}, "
-          "{name: triangulation, kind: triangulation}]")
+    est = "estimators=[{name: true_average, kind: true_average}, {name: triangulation, kind: triangulation}]"
+    ov = ("duration_s=30", "seed=2", est)
     r = nees_run(doc, ov)
     ta, tri = r["estimators"]["true_average"], r["estimators"]["triangulation"]
     assert np.shape(ta["cov"]) == (2, 2) and np.shape(tri["cov"]) == (3, 3)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -32,7 +33,7 @@ def test_geometry_points_the_camera_at_the_target_and_banks_for_a_coordinated_tu
 
 def test_raw_error_grows_with_altitude_above_the_thesis_height(thesis):
     r95 = [P.evaluate(thesis, 50.0, h, estimator="raw", mc_samples=5000).raw_r95_m for h in (60, 100, 160, 250)]
-    assert all(b > a for a, b in zip(r95, r95[1:])), r95
+    assert all(b > a for a, b in itertools.pairwise(r95)), r95
 
 
 def test_crab_bias_is_the_closed_form_proportional_to_radius_and_cancelled_by_cw_then_ccw(thesis):

@@ -84,7 +84,13 @@ def main(args: argparse.Namespace) -> int:
 
 def _check(args: argparse.Namespace, pitch: float) -> int:
     from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeRemainingColumn,
+    )
     from rich.table import Table
 
     from sim.experiments.plan import check_plan

@@ -17,9 +17,9 @@ over the seeds (analytic camera).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Optional
 
 import numpy as np
 import pandas as pd
@@ -117,7 +117,7 @@ class Cell:
         return f"{self.median_m:.2f} / {self.p95_m:.2f}"
 
 
-def _method_available(m: Method) -> Optional[str]:
+def _method_available(m: Method) -> str | None:
     missing = [o.partition("=")[0] for o in m.overrides if not schema_has(o.partition("=")[0])]
     if missing:
         return f"key(s) not in the scenario schema yet: {', '.join(missing)}"
@@ -159,7 +159,7 @@ def plan_cells(rows=ROWS, methods=METHODS, *, include_all: bool = True, fixed: t
     return cells
 
 
-def _cell_job(doc: dict, overrides: tuple, seed: int, estimator: str) -> Optional[float]:
+def _cell_job(doc: dict, overrides: tuple, seed: int, estimator: str) -> float | None:
     from sim.experiments.sweep import SweepPoint, row_failed, run_point
 
     row = run_point(doc, SweepPoint(0, overrides + (f"seed={seed}",), (), seed), False)
@@ -168,7 +168,7 @@ def _cell_job(doc: dict, overrides: tuple, seed: int, estimator: str) -> Optiona
     return row.get(f"{estimator}_final_error_m")
 
 
-def run_comparison(*, seeds: int = 20, workers: int = 1, duration_s: Optional[float] = None, rows=ROWS,
+def run_comparison(*, seeds: int = 20, workers: int = 1, duration_s: float | None = None, rows=ROWS,
                    methods=METHODS, include_all: bool = True,
                    on_run: Callable[[], None] | None = None, on_plan: Callable[[int], None] | None = None) -> list:
     """Fly every available cell for ``seeds`` seeds; the cells with their final errors."""
@@ -209,7 +209,7 @@ def cells_frame(cells: list) -> pd.DataFrame:
                           "note": c.note, "overrides": " ".join(c.overrides)} for c in cells])
 
 
-def markdown(cells: list, seeds: int, duration_s: Optional[float]) -> str:
+def markdown(cells: list, seeds: int, duration_s: float | None) -> str:
     rows = list(dict.fromkeys(c.row for c in cells))
     cols = list(dict.fromkeys(c.method for c in cells))
     by = {(c.row, c.method): c for c in cells}
@@ -227,7 +227,7 @@ def markdown(cells: list, seeds: int, duration_s: Optional[float]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_outputs(cells: list, out_dir: Path, seeds: int, duration_s: Optional[float]) -> tuple[Path, Path]:
+def write_outputs(cells: list, out_dir: Path, seeds: int, duration_s: float | None) -> tuple[Path, Path]:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     csv, md = out_dir / "comparison.csv", out_dir / "comparison.md"
@@ -236,7 +236,7 @@ def write_outputs(cells: list, out_dir: Path, seeds: int, duration_s: Optional[f
     return csv, md
 
 
-def select(names: Optional[list[str]], table: tuple, what: str) -> tuple:
+def select(names: list[str] | None, table: tuple, what: str) -> tuple:
     """The entries of ``table`` named in ``names`` (all when None); UavlocInputError for unknown names."""
     if not names:
         return table

@@ -18,8 +18,8 @@ are expected to be overconfident (mean NEES far above the band).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable, Optional
 
 import numpy as np
 
@@ -120,8 +120,12 @@ def summarise(runs: list[dict], confidence: float = 0.95) -> tuple[list, list]:
 
 def nees_study(scenario: str, seeds: int = 20, *, overrides: tuple = (), render: bool = False, workers: int = 1,
                seed_start: int = 0, on_run: Callable[[], None] | None = None,
-               confidence: float = 0.95, duration_s: Optional[float] = None) -> NeesStudy:
-    from sim.experiments.sweep import map_unordered, scenario_document, scenario_from_document
+               confidence: float = 0.95, duration_s: float | None = None) -> NeesStudy:
+    from sim.experiments.sweep import (
+        map_unordered,
+        scenario_document,
+        scenario_from_document,
+    )
 
     if seeds < 1:
         raise UavlocInputError(f"--seeds must be >= 1, got {seeds}")

@@ -56,12 +56,18 @@ predicted and measured errors (Spearman's rho).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
-from typing import Callable, Iterable, Optional
 
 import numpy as np
 
-from localization.sensitivity import SOURCES, Nominal, Uncertainty, jacobian, monte_carlo
+from localization.sensitivity import (
+    SOURCES,
+    Nominal,
+    Uncertainty,
+    jacobian,
+    monte_carlo,
+)
 from sim.config.errors import UavlocInputError
 from sim.config.scenario import Scenario
 
@@ -117,7 +123,7 @@ class Plan:
     scenario: str
     estimator: str
     candidates: tuple[Candidate, ...]
-    best: Optional[Candidate]
+    best: Candidate | None
     notes: tuple[str, ...] = field(default_factory=tuple)
 
 
@@ -289,7 +295,7 @@ def evaluate(scn: Scenario, radius_m: float, altitude_m: float, *, estimator: st
                      not reasons, tuple(reasons), estimator)
 
 
-def plan(scn: Scenario, *, estimator: Optional[str] = None, radii_m: Iterable[float] = DEFAULT_RADII_M,
+def plan(scn: Scenario, *, estimator: str | None = None, radii_m: Iterable[float] = DEFAULT_RADII_M,
          altitudes_m: Iterable[float] = DEFAULT_ALTITUDES_M, pitch_deg: float = DEFAULT_PITCH_DEG,
          mc_samples: int = 20_000) -> Plan:
     """Evaluate every radius x altitude and pick the feasible one with the least predicted error."""
@@ -332,13 +338,18 @@ def _check_job(doc: dict, overrides: tuple, index: int) -> dict:
 
 
 def check_plan(scenario: str, *, radii_m=(40.0, 60.0, 90.0), altitudes_m=(45.0, 70.0, 110.0), seeds: int = 4,
-               duration_s: float = 180.0, estimator: Optional[str] = None, workers: int = 1,
+               duration_s: float = 180.0, estimator: str | None = None, workers: int = 1,
                pitch_deg: float = DEFAULT_PITCH_DEG, overrides: tuple = (),
                on_run: Callable[[], None] | None = None) -> CheckResult:
     """Fly every radius x altitude for ``seeds`` seeds (analytic camera) and rank-correlate."""
     from scipy.stats import spearmanr
 
-    from sim.experiments.sweep import map_unordered, row_failed, scenario_document, scenario_from_document
+    from sim.experiments.sweep import (
+        map_unordered,
+        row_failed,
+        scenario_document,
+        scenario_from_document,
+    )
 
     if seeds < 1:
         raise UavlocInputError(f"--seeds must be >= 1, got {seeds}")

@@ -36,7 +36,7 @@ class Mission:
         self.finished: Optional[str] = None
         self._events: list[tuple[float, str]] = []  # mission events other than mode changes
         self._reverse_pending = m.orbit_pattern == "cw_then_ccw"
-        self._rev_angle_rad: Optional[float] = None
+        self._rev_angle_rad: float | None = None
         self._rev_swept_rad = 0.0
         search = Lawnmower(
             center_ne_m=m.search.center_ne_m,
@@ -86,8 +86,8 @@ class Mission:
             self._orbit.reverse()
             self._reverse_pending = False
             names = {1: "cw", -1: "ccw"}
-            self._events.append((float(state.t_s), f"orbit direction reversed: {names[old]} -> {names[-old]} "
-                                                   "after one full orbit"))
+            text = f"orbit direction reversed: {names[old]} -> {names[-old]} after one full orbit"
+            self._events.append((float(state.t_s), text))
 
     def _enter_orbit(self, t_s: float, center_ne_m, why: str) -> None:
         c = np.asarray(center_ne_m, float)
