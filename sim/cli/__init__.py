@@ -14,7 +14,8 @@ import importlib
 import sys
 
 # Subcommand modules, in the order `uavloc --help` lists them.
-COMMAND_MODULES = ("run", "study", "sweep", "view", "sensitivity", "snapshot", "flight_check", "report", "figures")
+COMMAND_MODULES = ("run", "study", "sweep", "view", "report", "figures", "sensitivity", "plan", "compare", "nees",
+                   "snapshot", "flight_check")
 
 
 def build_parser() -> argparse.ArgumentParser:
