@@ -145,7 +145,7 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
 
     # children 0-4 as always (spawn(N)[:5] == spawn(5), so old results stay); 5: air data (pitot, GPS
     # velocity); 6: the ground station's map errors; 7: sensor-level telemetry; 8: faults; 9: spare.
-    rng_tel, rng_pix, rng_gimbal, rng_img, rng_fdm, rng_air, rng_map, rng_sens, rng_faults, _ = (
+    rng_tel, rng_pix, rng_gimbal, rng_img, rng_fdm, rng_air, rng_map, rng_sens, rng_faults, rng_clock = (
         np.random.default_rng(s) for s in np.random.SeedSequence(scn.seed).spawn(N_STREAMS)
     )
     fdm_hz = scn.aircraft.fdm_rate_hz
@@ -153,6 +153,7 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
     n_tel = steps_per(fdm_hz, scn.telemetry.rate_hz, "telemetry.rate_hz")
     n_cam = steps_per(fdm_hz, scn.camera.rate_hz, "camera.rate_hz")
     intr, mount = intrinsics_of(scn), mount_of(scn)
+    cam_err = _camera_errors(scn, intr)  # camera / mount / clock errors (all off by default)
     recorder = NullRecorder() if recorder is None else recorder
     estimators = build_estimators(scn)
 
@@ -169,13 +170,15 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
                 camera = RenderedCamera.start(scene, intr, mount, scn.camera.effects, rng_img)
             else:
                 camera = RenderedCamera(renderer, mount, owns_renderer=False)
+            camera.misalignment_rad, camera.distortion_maps = cam_err["misalignment_rad"], cam_err["maps"]
             detector = ColourDetector.from_spec(scn.detector)
         else:
             from sim.scene.raycast import SceneRaycaster
 
             camera = AnalyticCamera(truth_ned, scn.scene.target.size_m, intr, mount, scn.camera.pixel_noise_px, rng_pix,
                                     corners_ned_m=scene.target.corners_ned_m, detector_spec=scn.detector,
-                                    raycaster=SceneRaycaster(scene))
+                                    raycaster=SceneRaycaster(scene), misalignment_rad=cam_err["misalignment_rad"],
+                                    distorter=cam_err["distorter"])
             detector = PassThroughDetector()
     except BaseException:
         vehicle.close()
@@ -183,8 +186,8 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
     mission = Mission(scn, truth_ned)
     sw = Stopwatch()
     ground_map = ground_map_of(scn, scene, rng_map) if scn.localization.ground == "terrain" else None
-    station = GroundStation(scn, intr, mount, truth_ned, mission, lambda t, cmd: gimbal.command(*cmd), sw,
-                            detector, estimators, recorder, ground_map=ground_map)
+    station = GroundStation(scn, cam_err["believed"], mount, truth_ned, mission, lambda t, cmd: gimbal.command(*cmd), sw,
+                            detector, estimators, recorder, ground_map=ground_map, undistort=cam_err["undistort"])
     monitor = None
     if scn.envelope.enabled:
         from sim.vehicle.envelope import EnvelopeMonitor, limits_from_spec
@@ -192,7 +195,7 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
         monitor = EnvelopeMonitor(limits_from_spec(scn.envelope), scene.height_m, scene.terrain.bounds_ne_m)
     c = Components(
         scenario=scn, vehicle=vehicle, gimbal=gimbal, camera=camera, telemetry=_build_telemetry(scn, rng_tel, rng_air, rng_sens),
-        link=VideoLink.from_spec(scn.telemetry), station=station, mission=mission, recorder=recorder, scene=scene,
+        link=VideoLink.from_spec(scn.telemetry, rng_clock), station=station, mission=mission, recorder=recorder, scene=scene,
         stopwatch=sw, telemetry_every=n_tel, camera_every=n_cam, autopilot_every=n_ap, monitor=monitor,
     )  # fmt: skip
     if scn.faults.any:
@@ -200,6 +203,25 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
 
         c, _ = apply_faults(c, scn.faults, rng_faults)
     return c
+
+
+def _camera_errors(scn: Scenario, intr: CameraIntrinsics) -> dict:
+    """The camera section's errors (sim/sensors/camera_errors.py): ``believed`` intrinsics of the
+    station, its ``undistort`` (or None), the lens's ``distorter`` (analytic) and remap ``maps``
+    (rendered; built once), the mount ``misalignment_rad`` (or None). All None / ``intr`` when off."""
+    from sim.sensors.camera_errors import PixelDistorter, believed_intrinsics, station_undistorter
+
+    c = scn.camera
+    believed = believed_intrinsics(intr, c.calibration_error)
+    distorter = maps = None
+    if c.distortion.lens_distorts:
+        from localization.distortion import distortion_maps, opencv_K
+
+        distorter = PixelDistorter(intr, c.distortion.lens)
+        maps = distortion_maps(intr.width_px, intr.height_px, opencv_K(intr), c.distortion.lens)
+    mis = np.radians(np.asarray(scn.gimbal.mount_misalignment_deg, float))
+    return {"believed": believed, "undistort": station_undistorter(believed, c.distortion), "distorter": distorter,
+            "maps": maps, "misalignment_rad": mis if np.any(mis) else None}
 
 
 def _build_telemetry(scn: Scenario, rng_tel: np.random.Generator, rng_air: np.random.Generator,

@@ -22,6 +22,7 @@ from pydantic import (
     model_validator,
 )
 
+from sim.config.camera_error_spec import CalibrationErrorSpec, ClockSpec, DistortionSpec
 from sim.config.error_spec import ProcessTelemetrySpec, SensorTelemetrySpec
 from sim.config.errors import UavlocInputError
 from sim.config.faults_spec import FaultsSpec
@@ -150,6 +151,7 @@ class TelemetrySpec(Strict):
         None, description="model process: each source's error process; null = the Table 4.1 keys above as one"
     )
     sensors: SensorTelemetrySpec = SensorTelemetrySpec()
+    clock: ClockSpec = Field(ClockSpec(), description="image timestamp error (camera vs telemetry clock)")
 
     @field_validator("heading_source", mode="before")
     @classmethod
@@ -178,6 +180,8 @@ class CameraSpec(Strict):
     gimbal_offset_b_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     camera_offset_g_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     effects: ImageEffectsSpec = ImageEffectsSpec()
+    calibration_error: CalibrationErrorSpec = CalibrationErrorSpec()
+    distortion: DistortionSpec = DistortionSpec()
 
 
 class GimbalSpec(Strict):
@@ -187,6 +191,10 @@ class GimbalSpec(Strict):
     el_limits_deg: tuple[float, float] = (-10.0, 100.0)
     bias_sigma_deg: float = Field(
         0.0, ge=0, description="1 sigma of the constant actual-minus-commanded error, drawn once per run per axis"
+    )
+    mount_misalignment_deg: tuple[float, float, float] = Field(
+        (0.0, 0.0, 0.0), description="gimbal base relative to the body: roll, pitch, yaw (3-2-1), deg; true camera "
+        "pose only, the ground station assumes 0"
     )
 
 

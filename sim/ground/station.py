@@ -177,8 +177,10 @@ class GroundStation:
         recorder: RecorderLike,
         *,
         ground_map: Optional[HeightGrid] = None,
+        undistort: Optional[Callable[[np.ndarray], np.ndarray]] = None,
     ):
         self.scn = scn
+        self.undistort = undistort  # believed lens model: detected pixel -> ideal pixel (camera.distortion)
         self.intr = intrinsics
         self.mount = mount
         self.truth_ned_m = np.asarray(truth_ned_m, float)
@@ -283,6 +285,8 @@ class GroundStation:
         pixel = self.detector.detect(frame, self.prior_px)
         if frame.image is not None:
             self.sw.add("detection", t0)
+        if pixel is not None and self.undistort is not None:
+            pixel = np.asarray(self.undistort(pixel), float)
         return pixel
 
     def _update_estimators(self, obs: Observation, t_s: float) -> dict[str, Optional[np.ndarray]]:

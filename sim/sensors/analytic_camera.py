@@ -38,7 +38,9 @@ class AnalyticCamera:
 
     def __init__(self, target_ned_m, target_size_m: float, intrinsics: CameraIntrinsics, mount: MountGeometry,
                  pixel_noise_px: float, rng: np.random.Generator, *, corners_ned_m=None, detector_spec=None,
-                 raycaster=None):
+                 raycaster=None, misalignment_rad=None, distorter=None):
+        self.misalignment_rad = None if misalignment_rad is None else np.asarray(misalignment_rad, float)
+        self.distorter = distorter  # sim.sensors.camera_errors.PixelDistorter (the lens), or None
         self.target_ned_m = np.asarray(target_ned_m, float)
         self.corners_ned_m = None if corners_ned_m is None else np.asarray(corners_ned_m, float).reshape(-1, 3)
         self.detector_spec = detector_spec
@@ -50,12 +52,22 @@ class AnalyticCamera:
         self.pixel_noise_px = float(pixel_noise_px)
         self.rng = rng
 
+    def _att(self, state) -> np.ndarray:
+        """The true camera's attitude: the body's, turned by the mount misalignment (if any)."""
+        if self.misalignment_rad is None:
+            return state.euler_rad
+        from sim.sensors.camera_errors import misaligned_attitude
+
+        return misaligned_attitude(state.euler_rad, self.misalignment_rad)
+
     def _pixel(self, state, gimbal_rad) -> Optional[np.ndarray]:
         intr = self.intrinsics
-        proj = project(self.target_ned_m, state.pos_ned_m, state.euler_rad, gimbal_rad, intr, self.mount)
+        proj = project(self.target_ned_m, state.pos_ned_m, self._att(state), gimbal_rad, intr, self.mount)
         if not proj.in_image[0]:
             return None
         px = proj.pixel_xy[0]
+        if self.distorter is not None:
+            px = self.distorter(px)[0]
         # Like the segmentation's border rejection: the whole cloth must be inside the image.
         half_px = intr.fx_px * self.target_size_m / (2.0 * max(float(proj.depth_m[0]), 1e-6)) + 1.0
         if not (half_px <= px[0] <= intr.width_px - 1 - half_px and half_px <= px[1] <= intr.height_px - 1 - half_px):
@@ -65,8 +77,9 @@ class AnalyticCamera:
     def _detectable(self, state, gimbal_rad, camera_ned_m) -> bool:
         if self.corners_ned_m is not None and self.detector_spec is not None:
             intr = self.intrinsics
-            proj = project(self.corners_ned_m, state.pos_ned_m, state.euler_rad, gimbal_rad, intr, self.mount)
-            if not (proj.in_front.all() and raster_detectable(proj.pixel_xy, self.detector_spec)):
+            proj = project(self.corners_ned_m, state.pos_ned_m, self._att(state), gimbal_rad, intr, self.mount)
+            corners_px = proj.pixel_xy if self.distorter is None else self.distorter(proj.pixel_xy)
+            if not (proj.in_front.all() and raster_detectable(corners_px, self.detector_spec)):
                 self.dropped["detector_limits"] += 1
                 return False
         if self.raycaster is not None:
@@ -78,8 +91,9 @@ class AnalyticCamera:
         return True
 
     def capture(self, t_s: float, state, gimbal_actual_rad) -> Frame:
-        centre = camera_center_ned(state.pos_ned_m, state.euler_rad, gimbal_actual_rad, self.mount)[0]
-        R = R_cam_from_ned(state.euler_rad, gimbal_actual_rad)[0].T
+        att = self._att(state)
+        centre = camera_center_ned(state.pos_ned_m, att, gimbal_actual_rad, self.mount)[0]
+        R = R_cam_from_ned(att, gimbal_actual_rad)[0].T
         px = self._pixel(state, gimbal_actual_rad)
         if px is not None and not self._detectable(state, gimbal_actual_rad, centre):
             px = None

@@ -21,10 +21,15 @@ EGL_HELP = (
 class RenderedCamera:
     """Frames carry the (H, W, 3) uint8 image; the detector finds the target in it."""
 
-    def __init__(self, renderer, mount: MountGeometry, owns_renderer: bool = True):
+    def __init__(self, renderer, mount: MountGeometry, owns_renderer: bool = True, *, misalignment_rad=None,
+                 distortion_maps=None):
         self.renderer = renderer
         self.mount = mount
         self.owns_renderer = owns_renderer
+        # the camera's errors (sim.sensors.camera_errors): the mount misalignment turns the true pose;
+        # the lens remaps each rendered (pinhole) image with maps built once (localization.distortion)
+        self.misalignment_rad = None if misalignment_rad is None else np.asarray(misalignment_rad, float)
+        self.distortion_maps = distortion_maps
 
     @classmethod
     def start(cls, scene, intrinsics: CameraIntrinsics, mount: MountGeometry, effects_spec,
@@ -44,9 +49,18 @@ class RenderedCamera:
         return cls(renderer, mount)
 
     def capture(self, t_s: float, state, gimbal_actual_rad) -> Frame:
-        centre = camera_center_ned(state.pos_ned_m, state.euler_rad, gimbal_actual_rad, self.mount)[0]
-        R = R_cam_from_ned(state.euler_rad, gimbal_actual_rad)[0].T
-        img = self.renderer.render(state.pos_ned_m, state.euler_rad, gimbal_actual_rad)
+        att = state.euler_rad
+        if self.misalignment_rad is not None:
+            from sim.sensors.camera_errors import misaligned_attitude
+
+            att = misaligned_attitude(att, self.misalignment_rad)
+        centre = camera_center_ned(state.pos_ned_m, att, gimbal_actual_rad, self.mount)[0]
+        R = R_cam_from_ned(att, gimbal_actual_rad)[0].T
+        img = self.renderer.render(state.pos_ned_m, att, gimbal_actual_rad)
+        if self.distortion_maps is not None:
+            from localization.distortion import distort_image
+
+            img = distort_image(img, self.distortion_maps)
         return Frame(t_s, img, None, centre, R, np.array(state.pos_ned_m, float), np.array(state.euler_rad, float))
 
     def close(self) -> None:

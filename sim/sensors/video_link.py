@@ -9,6 +9,7 @@ with ``compensate`` the record nearest the capture time is used instead
 
 from __future__ import annotations
 
+import dataclasses
 from collections import deque
 
 from sim.sensors.base import Frame
@@ -17,25 +18,33 @@ from sim.sensors.base import Frame
 class VideoLink:
     """``telemetry(rec)`` as records arrive, ``send(frame)`` at capture, ``arrivals(t_s)`` each tick."""
 
-    def __init__(self, latency_s: float, compensate: bool, telemetry_rate_hz: float):
+    def __init__(self, latency_s: float, compensate: bool, telemetry_rate_hz: float, clock=None):
         self.latency_s = float(latency_s)
         self.compensate = bool(compensate)
+        # telemetry.clock (sim.sensors.camera_errors.FrameClock) or None: the station sees each frame
+        # stamped at clock.stamp(capture); arrival stays capture + latency (physical time)
+        self.clock = clock
         self._frames: deque[Frame] = deque()
         # enough history to reach back over the latency (plus margin)
         self._history: deque = deque(maxlen=max(4, int(telemetry_rate_hz * (self.latency_s + 2.0))))
         self._latest = None
 
     @classmethod
-    def from_spec(cls, telemetry_spec) -> "VideoLink":
-        """From the scenario's ``telemetry`` section (``latency_s``, ``compensate_latency``, ``rate_hz``)."""
+    def from_spec(cls, telemetry_spec, rng_clock=None) -> "VideoLink":
+        """From the scenario's ``telemetry`` section (``latency_s``, ``compensate_latency``, ``rate_hz``,
+        ``clock`` with ``rng_clock`` for its jitter)."""
+        from sim.sensors.camera_errors import FrameClock
+
         t = telemetry_spec
-        return cls(t.latency_s, t.compensate_latency, t.rate_hz)
+        return cls(t.latency_s, t.compensate_latency, t.rate_hz, FrameClock.from_spec(getattr(t, "clock", None), rng_clock))
 
     def telemetry(self, record) -> None:
         self._latest = record
         self._history.append(record)
 
     def send(self, frame: Frame) -> None:
+        if self.clock is not None:  # physical capture time kept for the arrival, the stamp for the station
+            frame = _Stamped(frame, self.clock.stamp(frame.capture_t_s))
         self._frames.append(frame)
 
     def _pair(self, frame: Frame):
@@ -46,7 +55,26 @@ class VideoLink:
     def arrivals(self, t_s: float) -> list[tuple[Frame, object]]:
         """Frames whose latency has elapsed by ``t_s``, in capture order, each with its telemetry."""
         out = []
-        while self._frames and self._frames[0].capture_t_s + self.latency_s <= t_s + 1e-9:
+        while self._frames and _physical_t(self._frames[0]) + self.latency_s <= t_s + 1e-9:
             frame = self._frames.popleft()
+            if isinstance(frame, _Stamped):
+                frame = dataclasses.replace(frame.frame, capture_t_s=frame.stamp_t_s)
             out.append((frame, self._pair(frame)))
         return out
+
+
+class _Stamped:
+    """A frame in flight with its clock stamp (the station receives the frame with ``capture_t_s`` = stamp)."""
+
+    __slots__ = ("frame", "stamp_t_s")
+
+    def __init__(self, frame: Frame, stamp_t_s: float):
+        self.frame, self.stamp_t_s = frame, stamp_t_s
+
+    @property
+    def capture_t_s(self) -> float:
+        return self.frame.capture_t_s
+
+
+def _physical_t(f) -> float:
+    return f.capture_t_s
