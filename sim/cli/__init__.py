@@ -15,7 +15,7 @@ import sys
 
 # Subcommand modules, in the order `uavloc --help` lists them.
 COMMAND_MODULES = ("run", "study", "sweep", "view", "report", "figures", "sensitivity", "plan", "compare", "nees",
-                   "snapshot", "flight_check")
+                   "snapshot", "flight_check", "budget")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,56 @@
+"""`uavloc budget SCENARIO --seeds N [--workers 2] [--out DIR]`: the error budget of a scenario."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from sim.config.errors import UavlocInputError
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "budget",
+        help="error budget: final error with each error source alone, and with all but it",
+        description="For each error source of SCENARIO (sim/experiments/budget.py: SOURCES), run the thesis "
+        "pipeline with ONLY that source on and with everything BUT it, over --seeds; write budget.csv, "
+        "budget.md, budget.png and runs.csv into --out.",
+    )
+    p.add_argument("scenario")
+    p.add_argument("--seeds", type=int, default=10)
+    p.add_argument("--seed-start", type=int, default=0)
+    p.add_argument("--duration", type=float, default=None, metavar="S")
+    p.add_argument("--render", action="store_true", help="render and segment (default: analytic)")
+    p.add_argument("--no-render", dest="render", action="store_false")
+    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--sources", default=None, help="comma-separated subset of the sources")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE",
+                   help="a fixed override for every run (repeatable)")
+    p.add_argument("--out", type=Path, default=None)
+    p.set_defaults(func=main)
+
+
+def main(args: argparse.Namespace) -> int:
+    from rich.console import Console
+
+    from sim.cli.run import default_out_dir
+    from sim.experiments.budget import markdown, run_budget, write_outputs
+
+    if args.workers < 1:
+        raise UavlocInputError(f"--workers must be >= 1, got {args.workers}")
+    out = args.out or default_out_dir(f"budget-{Path(args.scenario).stem}")
+    con = Console(stderr=True)
+
+    def progress(done: int, total: int) -> None:
+        con.print(f"budget: {done}/{total} runs", end="\r")
+
+    res = run_budget(args.scenario, seeds=args.seeds, seed_start=args.seed_start, duration_s=args.duration,
+                     render=args.render, workers=args.workers,
+                     sources=[s for s in args.sources.split(",") if s] if args.sources else None,
+                     fixed=tuple(args.overrides), progress=progress)
+    dur = f", {args.duration:g} s" if args.duration else ""
+    title = f"{Path(args.scenario).stem}: error budget ({len(res.seeds)} seeds{dur}, {'rendered' if args.render else 'analytic'})"
+    write_outputs(res, out, title)
+    print(markdown(res, title))
+    print(f"written: {out}/budget.csv, budget.md, budget.png, runs.csv")
+    return 0
