@@ -19,7 +19,8 @@ def test_grid_parsing_and_points():
         parse_grid(["wind.steady.speed_mps"])
 
 
-def test_sweep_in_process_and_on_dask_agree(tmp_path):
+@pytest.mark.slow
+def test_sweep_in_process_and_on_dask_agree(tmp_path):  # starts a local Dask cluster
     grid = parse_grid(["wind.steady.speed_mps=0,4"])
     kw = dict(fixed=("duration_s=20",))
     local = run_sweep("thesis_orbit", grid, [3], tmp_path / "local", **kw)

@@ -97,7 +97,8 @@ def _turbulent_orbit(seed: int, seconds: float, turbulence: Turbulence):
     return fly(fdm, ap, Orbit((0.0, 0.0), 50.0, 1, 60.0), seconds)
 
 
-def test_turbulence_intensity_follows_mil_f_8785c_low_altitude_model():
+@pytest.mark.slow
+def test_turbulence_intensity_follows_mil_f_8785c_low_altitude_model():  # a 600 s flight
     turb = Turbulence.preset("moderate")
     h = _turbulent_orbit(seed=11, seconds=600.0, turbulence=turb)
     m = h.after(30.0)

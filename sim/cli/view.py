@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import argparse
 import shlex
-import shutil
 import subprocess
-import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from sim.config.errors import UavlocInputError
+from sim.output.viewer import rerun_executable  # noqa: F401 (part of this command's API)
 
 RECORDING_NAME = "recording.rrd"
 
@@ -36,20 +35,6 @@ def resolve_recording(target: str | Path) -> Path:
             raise UavlocInputError(f"{p}: not a .rrd recording; pass a run directory or its {RECORDING_NAME}")
         return p
     raise UavlocInputError(f"{p}: no such file or directory; pass a run directory or a .rrd file")
-
-
-def rerun_executable() -> Path:
-    """The `rerun` viewer installed with rerun-sdk: next to this Python, else on PATH."""
-    here = Path(sys.executable).parent
-    for name in ("rerun", "rerun.exe"):
-        if (here / name).is_file():
-            return here / name
-    found = shutil.which("rerun")
-    if found:
-        return Path(found)
-    raise UavlocInputError(
-        f"the rerun viewer was not found next to {sys.executable} nor on PATH; install rerun-sdk in this environment"
-    )
 
 
 def viewer_command(target: str | Path) -> list[str]:

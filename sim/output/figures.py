@@ -48,7 +48,7 @@ def _rerun_version(exe: Path) -> tuple[int, ...]:
 def check_headless_viewer() -> Path:
     """The ``rerun`` executable if the headless screenshot can work here, else FiguresUnavailable
     naming the Debian package or the rerun-sdk version needed."""
-    from sim.cli.view import rerun_executable
+    from sim.output.viewer import rerun_executable
     from sim.config.errors import UavlocInputError
 
     try:
@@ -173,11 +173,26 @@ def make_figures(out_dir: str | Path = "docs/img", *, run_dir: str | Path = "run
     screenshot its recording into ``out_dir/rerun_viewer.png``; the files written."""
     check_headless_viewer()  # before the flight: fail fast with the package to install
     if recording is None:
-        from sim.cli import main as cli_main
-
-        rc = cli_main(["run", scenario, "--duration", str(duration_s), "--out", str(run_dir), "--quiet",
-                       "--no-plots"])
-        if rc != 0:
-            raise RuntimeError(f"the demo run `uavloc run {scenario} --duration {duration_s}` failed (exit {rc})")
-        recording = Path(run_dir) / "recording.rrd"
+        recording = _demo_run(scenario, duration_s, Path(run_dir))
     return [screenshot_recording(recording, Path(out_dir) / "rerun_viewer.png", size=size)]
+
+
+def _demo_run(scenario: str, duration_s: float, run_dir: Path) -> Path:
+    """Fly ``scenario`` rendered for ``duration_s`` with a recording into ``run_dir``; the .rrd path."""
+    from sim.config.scenario import load_scenario
+    from sim.loop import run_scenario
+    from sim.output.recording import Recorder
+    from sim.output.run_folder import write_outputs
+
+    scn = load_scenario(scenario, [f"duration_s={duration_s}"])
+    run_dir.mkdir(parents=True, exist_ok=True)
+    path = run_dir / "recording.rrd"
+    rec = Recorder(path, application_id=f"uavloc-{scn.name}", image_every_n=scn.logging.image_every_n,
+                   jpeg_quality=scn.logging.jpeg_quality, home_lat_lon_alt=(scn.home.lat_deg, scn.home.lon_deg,
+                                                                            scn.home.alt_m))
+    try:
+        res = run_scenario(scn, render=True, recorder=rec)
+    finally:
+        rec.close()
+    write_outputs(res, run_dir)
+    return path

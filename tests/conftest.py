@@ -1,0 +1,85 @@
+"""Shared fixtures and markers.
+
+Markers: ``render`` (needs the EGL offscreen renderer; skipped, with the Debian
+packages to install, when Mesa's EGL is missing) and ``slow`` (long runs: the
+default ``make test`` leaves them out, ``make test-slow`` runs them).
+Fixtures: ``home`` (the flight-test home), ``make_fdm`` (a JSBSim Zagi factory),
+``run`` (fly a shipped scenario with overrides, analytic camera by default).
+"""
+
+from __future__ import annotations
+
+import ctypes.util
+import functools
+import glob
+
+import pytest
+
+RENDER_MODULES = {"test_camera.py", "test_camera_snapshot.py"}
+RENDER_FIXTURES = {"ideal_rendered_run"}
+
+
+@functools.lru_cache(maxsize=1)
+def egl_missing() -> str | None:
+    """Why the EGL renderer cannot start here, or None if it can."""
+    if ctypes.util.find_library("EGL") is None:
+        return "libEGL not found"
+    if not glob.glob("/usr/lib/*/dri/swrast_dri.so") and not glob.glob("/usr/lib/*/dri/*_dri.so"):
+        return "Mesa's DRI software rasteriser not found"
+    return None
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.path.name in RENDER_MODULES or RENDER_FIXTURES & set(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.render)
+    why = egl_missing()
+    if why is None:
+        return
+    skip = pytest.mark.skip(reason=f"EGL offscreen rendering unavailable ({why}): "
+                                   "apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri libgl1")
+    for item in items:
+        if "render" in item.keywords:
+            item.add_marker(skip)
+
+
+@pytest.fixture
+def home():
+    """(lat_deg, lon_deg, alt_m) of the flight tests: BYU's field at sea-level height."""
+    from sim.vehicle.flight import HOME
+
+    return HOME
+
+
+@pytest.fixture
+def make_fdm(home):
+    """``make_fdm(**kw)``: a ZagiFDM at ``home`` (60 m, 13 m/s by default), closed after the test."""
+    from sim.vehicle.fdm import ZagiFDM
+
+    made = []
+
+    def make(**kw):
+        kw.setdefault("altitude_m", 60.0)
+        fdm = ZagiFDM(*home, **kw)
+        made.append(fdm)
+        return fdm
+
+    yield make
+    for fdm in made:
+        close = getattr(fdm, "close", None)
+        if close is not None:
+            close()
+
+
+@pytest.fixture
+def run():
+    """``run(name, *overrides, render=False)``: fly a scenario closed loop; returns (RunResult, metrics)."""
+    from sim.config.scenario import load_scenario
+    from sim.loop import run_scenario
+    from sim.output.run_folder import compute_metrics
+
+    def fly(name: str, *overrides: str, render: bool = False):
+        res = run_scenario(load_scenario(name, list(overrides)), render=render)
+        return res, compute_metrics(res)
+
+    return fly
