@@ -73,6 +73,9 @@ def sources_for(scn, names: Optional[list[str]] = None) -> dict[str, tuple[str, 
 
     Sources that are already off in ``scn`` stay in the table (their rows then show no effect), except
     ``magnetometer`` when the magnetometer is disabled."""
+    if scn.telemetry.model == "process" and scn.telemetry.process is None:
+        raise UavlocInputError("budget: telemetry.model process with telemetry.process null uses the Table 4.1 keys; "
+                               "write telemetry.process out (its rows switch off its blocks), or use model table_4_1")
     table = dict(SOURCES[scn.telemetry.model])
     if scn.telemetry.model == "sensors" and not scn.telemetry.sensors.sensors.magnetometer.enabled:
         table.pop("magnetometer", None)
