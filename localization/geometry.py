@@ -21,10 +21,23 @@ azimuth, elevation. Scalars and single rows broadcast.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from enum import IntEnum
 
 import numpy as np
+
+
+def wrap_pi(angle_rad):
+    """Angle(s) wrapped to [-pi, pi) rad; a Python float stays a float, arrays stay arrays.
+
+    The one wrap of the project: (a + pi) mod 2 pi - pi, with Python's (and numpy's)
+    floored modulo, exact for every finite angle.
+    """
+    if isinstance(angle_rad, (float, int)):
+        return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
+    return (np.asarray(angle_rad, dtype=float) + np.pi) % (2.0 * np.pi) - np.pi
+
 
 # R_g^c: X_c = -Z_g, Y_c = Y_g, Z_c = X_g (thesis 3.2.4).
 R_CAM_FROM_GIMBAL = np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])

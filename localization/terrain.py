@@ -156,7 +156,7 @@ class HeightGrid:
         dn_new, de_new = (float(c) for c in np.broadcast_to(np.asarray(cell_m, float), (2,)))
         if not (dn_new > 0 and de_new > 0):
             raise ValueError(f"cell_m must be > 0, got {cell_m}")
-        (n_n, n_e), (dn, de) = self.shape, self.cell_m
+        dn, de = self.cell_m
         axes = []
         for axis_old, step_old, step_new in ((self.north_m, dn, dn_new), (self.east_m, de, de_new)):
             span = (axis_old.size - 1) * step_old

@@ -19,6 +19,7 @@ from typing import Optional
 
 import numpy as np
 
+from localization.geometry import wrap_pi
 from sim.config.scenario import Scenario
 from sim.vehicle.guidance import Lawnmower, ModeManager, Orbit
 
@@ -79,7 +80,7 @@ class Mission:
         c = self._orbit.center_ne_m
         ang = math.atan2(float(state.pos_ned_m[1]) - float(c[1]), float(state.pos_ned_m[0]) - float(c[0]))
         if self._rev_angle_rad is not None:
-            self._rev_swept_rad += abs((ang - self._rev_angle_rad + math.pi) % (2 * math.pi) - math.pi)
+            self._rev_swept_rad += abs(wrap_pi(ang - self._rev_angle_rad))
         self._rev_angle_rad = ang
         if self._rev_swept_rad >= 2 * math.pi:
             old = self._orbit.direction
@@ -131,7 +132,7 @@ class Mission:
         rel0, rel1 = float(pos[0]) - float(c[0]), float(pos[1]) - float(c[1])  # floats, same values as the arrays'
         ang = math.atan2(rel1, rel0)
         if self._angle_rad is not None:
-            self._swept_rad += abs((ang - self._angle_rad + math.pi) % (2 * math.pi) - math.pi)
+            self._swept_rad += abs(wrap_pi(ang - self._angle_rad))
         self._angle_rad = ang
         if self.scn.mission.max_orbits is not None and self._swept_rad >= 2 * math.pi * self.scn.mission.max_orbits:
             self.finished = "max_orbits"

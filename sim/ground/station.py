@@ -44,6 +44,7 @@ from localization.geometry import (
     Geolocation,
     MountGeometry,
     geolocate,
+    wrap_pi,
 )
 from localization.terrain import HeightGrid, TerrainStatus, intersect_ray
 from localization.wind import (
@@ -95,7 +96,7 @@ class SettleMonitor:
     def command(self, t_s: float, cmd_rad) -> np.ndarray:
         cmd = np.asarray(cmd_rad, float)
         if self._last_cmd is not None:
-            step = float(np.max(np.abs((cmd - self._last_cmd + np.pi) % (2 * np.pi) - np.pi)))
+            step = float(np.max(np.abs(wrap_pi(cmd - self._last_cmd))))
             if step > 0.0:
                 self._history.append((t_s, step))
         self._last_cmd = cmd
@@ -115,8 +116,6 @@ class SettleMonitor:
         return self.enabled and self.residual_rad(capture_t_s) > self.tol_rad
 
 
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def yaw_off_air_velocity_rad(roll_rad: float, pitch_rad: float) -> float:
@@ -135,7 +134,7 @@ def crosswind(course_rad: float, wind_to_rad: float, reject_deg: Optional[float]
     """True when the course is within ``reject_deg`` of perpendicular to the wind (thesis ch. 5)."""
     if reject_deg is None or wind_mps <= 0.0:
         return False
-    rel = abs((course_rad - wind_to_rad + math.pi) % (2 * math.pi) - math.pi)  # 0..pi
+    rel = abs(wrap_pi(course_rad - wind_to_rad))  # 0..pi
     return abs(rel - math.pi / 2) <= math.radians(reject_deg)
 
 
@@ -237,7 +236,7 @@ class GroundStation:
         if np.all(np.isfinite(v_fix)) and np.hypot(*v_fix) > 0.0:
             course_fix = math.atan2(v_fix[1], v_fix[0])
             air_fix = float(heading_from_wind(v_fix, w.wind_ne_mps))
-            crab = _wrap(air_fix - course_fix)
+            crab = wrap_pi(air_fix - course_fix)
         else:  # no fix velocity: the crab angle of the (predicted) course
             course_fix = air_fix = math.nan
             crab = float(crab_angle_rad(tel.course_rad, w.wind_ne_mps, w.airspeed_scale * tel.airspeed_mps))
@@ -248,13 +247,13 @@ class GroundStation:
         yaw = air_heading
         if loc.yaw_from_bank:
             yaw += yaw_off_air_velocity_rad(att[0], att[1])
-        att[2] = _wrap(yaw)
+        att[2] = wrap_pi(yaw)
         pos = np.asarray(tel.pos_ned_m, float).copy()
         fix_ne = np.asarray(getattr(tel, "gps_fix_ne_m", (math.nan, math.nan)), float)
         dt = tel.t_s - float(getattr(tel, "gps_fix_t_s", math.nan))
         if (loc.arc_prediction and self.scn.telemetry.gps.predict and math.isfinite(air_fix)
                 and np.all(np.isfinite(fix_ne)) and dt > 0.0):
-            turn = _wrap(tel.course_rad - course_fix)  # gyro-integrated heading change since the fix
+            turn = wrap_pi(tel.course_rad - course_fix)  # gyro-integrated heading change since the fix
             va = float(np.hypot(*(v_fix - w.wind_ne_mps)))
             half = 0.5 * turn
             chord = va * dt * (math.sin(half) / half if abs(half) > 1e-9 else 1.0)

@@ -18,6 +18,7 @@ from localization.geometry import (
     MountGeometry,
     R_gimbal_from_body,
     look_at_gimbal,
+    wrap_pi,
 )
 from sim.config.scenario import TrackerSpec
 
@@ -43,8 +44,6 @@ def pixel_to_gimbal_angles(pixel_xy, gimbal_rad, intrinsics: CameraIntrinsics) -
     return np.array([math.atan2(ray_b[1], ray_b[0]), math.atan2(ray_b[2], math.hypot(ray_b[0], ray_b[1]))])
 
 
-def _wrap_pi(a):
-    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
 
 
 class GimbalTracker:
@@ -67,9 +66,9 @@ class GimbalTracker:
     def on_detection(self, t_s: float, pixel_xy) -> np.ndarray:
         """Servo towards the detected pixel: command += gain * (angles to pixel - command)."""
         target = pixel_to_gimbal_angles(pixel_xy, self.command_rad, self.intrinsics)
-        delta = _wrap_pi(target - self.command_rad)
+        delta = wrap_pi(target - self.command_rad)
         self.command_rad = self.command_rad + self.cfg.gain * delta
-        self.command_rad[0] = float(_wrap_pi(self.command_rad[0]))
+        self.command_rad[0] = float(wrap_pi(self.command_rad[0]))
         self.last_seen_t_s = t_s
         self._set_state(t_s, "tracking")
         return self.command_rad.copy()
@@ -90,7 +89,7 @@ class GimbalTracker:
             if have_estimate:
                 look = look_at_gimbal(estimate_ned_m, telemetry.pos_ned_m, telemetry.att_rad, self.mount)[0]
                 scan = math.radians(self.cfg.scan_az_deg) * math.sin(2 * math.pi * t_s / self.cfg.scan_period_s)
-                self.command_rad = np.array([float(_wrap_pi(look[0] + scan)), look[1]])
+                self.command_rad = np.array([float(wrap_pi(look[0] + scan)), look[1]])
             else:
                 self.command_rad = np.radians([self.cfg.search_az_deg, self.cfg.search_el_deg])
             self._set_state(t_s, "searching")

@@ -48,8 +48,8 @@ def _rerun_version(exe: Path) -> tuple[int, ...]:
 def check_headless_viewer() -> Path:
     """The ``rerun`` executable if the headless screenshot can work here, else FiguresUnavailable
     naming the Debian package or the rerun-sdk version needed."""
-    from sim.output.viewer import rerun_executable
     from sim.config.errors import UavlocInputError
+    from sim.output.viewer import rerun_executable
 
     try:
         exe = rerun_executable()

@@ -50,6 +50,7 @@ from collections.abc import Iterable
 
 import numpy as np
 
+from localization.geometry import wrap_pi
 from sim.config.error_spec import AttitudeEstimatorSpec, MagnetometerSpec
 from sim.sensors.sensor_suite import GpsReading, ImuReading, MagReading, SensorFrame
 
@@ -59,8 +60,6 @@ DEG = math.pi / 180.0
 __all__ = ["AttitudeEstimator", "accel_model", "accel_model_jacobian", "euler_rates", "euler_rates_jacobian"]
 
 
-def _wrap_pi(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def euler_rates(x: np.ndarray, omega_rps: np.ndarray) -> np.ndarray:
@@ -141,7 +140,7 @@ class AttitudeEstimator:
     @property
     def attitude_rad(self) -> np.ndarray:
         """(3,) estimated roll, pitch, heading (rad, heading in (-pi, pi]; 0 until the first heading fix)."""
-        return np.array([self._x[0], self._x[1], _wrap_pi(self._psi)])
+        return np.array([self._x[0], self._x[1], wrap_pi(self._psi)])
 
     @property
     def roll_pitch_cov_rad2(self) -> np.ndarray:
@@ -205,9 +204,9 @@ class AttitudeEstimator:
         else:
             xa = self._accel_angles(y, omega, va, comp, theta_guess=xm[1])
             alpha = -math.expm1(-dt / self.spec.complementary_time_constant_s)  # 1 - exp(-dt/tau)
-            d = np.array([_wrap_pi(xa[0] - xm[0]), xa[1] - xm[1]])
+            d = np.array([wrap_pi(xa[0] - xm[0]), xa[1] - xm[1]])
             self._x = xm + alpha * d
-        self._x[0] = _wrap_pi(self._x[0])
+        self._x[0] = wrap_pi(self._x[0])
 
     def _accel_angles(self, y, omega, va, comp, theta_guess) -> np.ndarray:
         """(2,) roll, pitch of the gravity part of the specific force (measurement minus the Va-terms of h)."""
@@ -238,7 +237,7 @@ class AttitudeEstimator:
         if not self.heading_valid:
             self._psi, self.heading_valid = meas, True
         else:
-            self._psi = _wrap_pi(self._psi + self.spec.heading_gain * _wrap_pi(meas - self._psi))
+            self._psi = wrap_pi(self._psi + self.spec.heading_gain * wrap_pi(meas - self._psi))
         return True
 
     def mag_heading_rad(self, reading: MagReading) -> float:
@@ -250,7 +249,7 @@ class AttitudeEstimator:
         my1 = cf * m[1] - sf * m[2]
         mz1 = sf * m[1] + cf * m[2]
         mx2 = ct * m[0] + st * mz1
-        return _wrap_pi(self._declination_rad - math.atan2(my1, mx2))
+        return wrap_pi(self._declination_rad - math.atan2(my1, mx2))
 
     def process_frame(self, frame: SensorFrame) -> None:
         """Feed one :class:`SensorFrame`: air data first (its airspeed is kept), then IMU, then heading readings."""

@@ -29,6 +29,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from localization.geometry import wrap_pi
 from sim.config.faults_spec import FaultsSpec
 
 __all__ = [
@@ -230,7 +231,7 @@ class GpsOutageTelemetry:
         q, r = float(state.omega_body_rps[1]), float(state.omega_body_rps[2])
         self._course += (q * math.sin(phi) + r * math.cos(phi)) / max(math.cos(theta), 1e-3) * (t - self._t_prev)
         self._t_prev = t
-        course = (self._course + math.pi) % (2.0 * math.pi) - math.pi
+        course = wrap_pi(self._course)
         ne = np.asarray(self._good.pos_ned_m[:2], float) + self._vel * (t - self._good.t_s)
         self.outage.dead_reckoning(t, float(np.hypot(*(ne - np.asarray(state.pos_ned_m[:2], float)))))
         att = np.asarray(rec.att_rad, float).copy()

@@ -34,6 +34,7 @@ import math
 
 import numpy as np
 
+from localization.geometry import wrap_pi
 from sim.config.error_spec import ProcessTelemetrySpec, SensorTelemetrySpec
 from sim.sensors.attitude_estimator import AttitudeEstimator
 from sim.sensors.error_processes import ErrorProcess
@@ -46,8 +47,6 @@ DEG = math.pi / 180.0
 __all__ = ["ProcessTelemetry", "SensorTelemetry"]
 
 
-def _wrap_pi(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def _psi_dot(phi: float, theta: float, q: float, r: float) -> float:
@@ -131,7 +130,7 @@ class ProcessTelemetry:
         if self.spec.gps.predict:
             ne = self._fix_ne_m + self._fix_vel_ne_mps * dt
             psi_dot = _psi_dot(phi, theta, float(state.omega_body_rps[1]), float(state.omega_body_rps[2]))
-            course = _wrap_pi(self._fix_course_rad + psi_dot * dt)
+            course = wrap_pi(self._fix_course_rad + psi_dot * dt)
         else:
             ne, course = self._fix_ne_m.copy(), self._fix_course_rad
         if self.gps_outage is not None and self.gps_outage.active(t):
@@ -151,7 +150,7 @@ class ProcessTelemetry:
         return TelemetryRecord(
             t_s=t,
             pos_ned_m=np.array([ne[0], ne[1], -altitude]),
-            att_rad=np.array([true_att[0] + att_err[0], true_att[1] + att_err[1], _wrap_pi(float(heading))]),
+            att_rad=np.array([true_att[0] + att_err[0], true_att[1] + att_err[1], wrap_pi(float(heading))]),
             gimbal_rad=np.asarray(gimbal_cmd_rad, float).copy(),
             course_rad=course,
             dynamic=dynamic,
@@ -247,7 +246,7 @@ class SensorTelemetry:
         omega = np.asarray(self._imu.gyro_rps, float) - est.gyro_bias_rps if self._imu is not None else np.zeros(3)
         if self.gps_predict:
             ne = np.asarray(fix.pos_ned_m[:2], float) + np.asarray(fix.vel_ned_mps[:2], float) * dt
-            course = _wrap_pi(fix.course_rad + _psi_dot(phi, theta, omega[1], omega[2]) * dt)
+            course = wrap_pi(fix.course_rad + _psi_dot(phi, theta, omega[1], omega[2]) * dt)
         else:
             ne, course = np.asarray(fix.pos_ned_m[:2], float).copy(), float(fix.course_rad)
         if self.gps_outage is not None and self.gps_outage.active(t):
@@ -264,7 +263,7 @@ class SensorTelemetry:
         return TelemetryRecord(
             t_s=t,
             pos_ned_m=np.array([ne[0], ne[1], -altitude]),
-            att_rad=np.array([phi, theta, _wrap_pi(heading)]),
+            att_rad=np.array([phi, theta, wrap_pi(heading)]),
             gimbal_rad=np.asarray(gimbal_cmd_rad, float).copy(),
             course_rad=course,
             dynamic=dynamic,

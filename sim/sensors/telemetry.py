@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from localization.geometry import wrap_pi
 from sim.config.scenario import TelemetrySpec
 
 G_MPS2 = 9.80665
@@ -44,8 +45,6 @@ class TelemetryRecord:
         return -float(self.pos_ned_m[2])
 
 
-def _wrap_pi(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 class TelemetryModel:
@@ -107,7 +106,7 @@ class TelemetryModel:
             phi, theta = float(state.euler_rad[0]), float(state.euler_rad[1])
             q, r = float(state.omega_body_rps[1]), float(state.omega_body_rps[2])
             psi_dot = (q * math.sin(phi) + r * math.cos(phi)) / max(math.cos(theta), 1e-3)
-            course = _wrap_pi(self._fix_course_rad + psi_dot * dt)
+            course = wrap_pi(self._fix_course_rad + psi_dot * dt)
         else:
             ne, course = self._fix_ne_m.copy(), self._fix_course_rad
         baro = self.cfg.baro_altitude_m
@@ -133,7 +132,7 @@ class TelemetryModel:
         return TelemetryRecord(
             t_s=t,
             pos_ned_m=np.array([ne[0], ne[1], -altitude]),
-            att_rad=np.array([roll, pitch, _wrap_pi(float(heading))]),
+            att_rad=np.array([roll, pitch, wrap_pi(float(heading))]),
             gimbal_rad=np.asarray(gimbal_cmd_rad, float).copy(),
             course_rad=course,
             dynamic=dynamic,

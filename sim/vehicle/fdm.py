@@ -30,6 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from localization.geometry import wrap_pi  # noqa: F401 (guidance and autopilot import it from here too)
 from sim.config.errors import UavlocInputError
 from sim.config.paths import AIRCRAFT_DIR, REPO_ROOT  # noqa: F401
 from sim.vehicle.wind import TurbulenceType, WindConfig
@@ -254,12 +255,6 @@ def isa_temperature_pressure(height_m: float) -> tuple[float, float]:
     return temperature, 101325.0 * (temperature / 288.15) ** 5.255877
 
 
-def wrap_pi(angle_rad: float) -> float:
-    """Wrap an angle to (-pi, pi]."""
-    a = math.fmod(angle_rad + math.pi, 2.0 * math.pi)
-    if a <= 0.0:
-        a += 2.0 * math.pi
-    return a - math.pi
 
 
 class LocalFrame:
