@@ -22,6 +22,8 @@ from pydantic import (
     model_validator,
 )
 
+from localization.detection import DetectorConfig
+from localization.geometry import CameraIntrinsics
 from sim.config.error_spec import ProcessTelemetrySpec, SensorTelemetrySpec
 from sim.config.errors import UavlocInputError
 from sim.config.faults_spec import FaultsSpec
@@ -167,10 +169,10 @@ class ImageEffectsSpec(Strict):
 
 
 class CameraSpec(Strict):
-    width_px: int = Field(640, gt=0, le=4096)
-    height_px: int = Field(480, gt=0, le=4096)
-    fx_px: float = Field(500.0, gt=0)
-    fy_px: float = Field(500.0, gt=0)
+    width_px: int = Field(CameraIntrinsics.width_px, gt=0, le=4096)
+    height_px: int = Field(CameraIntrinsics.height_px, gt=0, le=4096)
+    fx_px: float = Field(CameraIntrinsics.fx_px, gt=0)
+    fy_px: float = Field(CameraIntrinsics.fy_px, gt=0)
     ox_px: Optional[float] = None
     oy_px: Optional[float] = None
     rate_hz: float = Field(5.0, gt=0, le=60)
@@ -191,8 +193,8 @@ class GimbalSpec(Strict):
 
 
 class DetectorSpec(Strict):
-    min_area_px: int = Field(12, ge=1, description="smallest accepted red blob")
-    max_area_px: int = Field(60000, gt=1)
+    min_area_px: int = Field(DetectorConfig.min_area_px, ge=1, description="smallest accepted red blob")
+    max_area_px: int = Field(DetectorConfig.max_area_px, gt=1)
     reject_border: bool = Field(True, description="drop blobs touching the image edge (their centroid is biased)")
 
 

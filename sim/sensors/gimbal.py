@@ -22,16 +22,21 @@ import math
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from sim.config.scenario import GimbalSpec
+
+_SPEC = GimbalSpec.model_fields
+
 
 class GimbalConfig(BaseModel):
     """Servo parameters (frozen). Defaults: thesis rate, 50 ms lag, no error."""
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    rate_limit_dps: float = Field(200.0, gt=0, description="thesis servos: about 5 ms per degree")
-    time_constant_s: float = Field(0.05, ge=0, description="first-order lag; 0 = pure rate limit")
-    az_limits_deg: tuple[float, float] = (-180.0, 180.0)
-    el_limits_deg: tuple[float, float] = (-10.0, 100.0)
+    # The scenario's gimbal section holds the defaults; the servo takes them from there.
+    rate_limit_dps: float = Field(_SPEC["rate_limit_dps"].default, gt=0, description="about 5 ms per degree")
+    time_constant_s: float = Field(_SPEC["time_constant_s"].default, ge=0, description="first-order lag; 0 = pure rate limit")
+    az_limits_deg: tuple[float, float] = _SPEC["az_limits_deg"].default
+    el_limits_deg: tuple[float, float] = _SPEC["el_limits_deg"].default
     bias_deg: tuple[float, float] = Field((0.0, 0.0), description="actual minus commanded (az, el), constant")
     initial_deg: tuple[float, float] = Field((0.0, 45.0), description="actual angles at start (az, el)")
 
