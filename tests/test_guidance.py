@@ -145,8 +145,9 @@ def test_orbit_in_steady_wind_holds_radius_and_crabs_on_crosswind_legs():
     assert np.degrees(np.mean(heading_minus_course[south] - offset[south])) == pytest.approx(9.92, abs=0.5)
 
 
-def test_orbit_in_moderate_turbulence_holds_and_nothing_diverges():
-    h, _ = _fly_orbit(WindConfig(turbulence=Turbulence.preset("moderate")), seconds=240.0, seed=7)
+@pytest.mark.parametrize("seed", [3, 7])
+def test_orbit_in_moderate_turbulence_holds_and_nothing_diverges(seed):
+    h, _ = _fly_orbit(WindConfig(turbulence=Turbulence.preset("moderate")), seconds=240.0, seed=seed)
     m = h.after(60.0)
     for name in ("pos_ned_m", "euler_rad", "omega_body_rps", "airspeed_mps", "controls"):
         assert np.all(np.isfinite(getattr(h, name)))

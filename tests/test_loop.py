@@ -230,11 +230,12 @@ def test_gps_course_heading_bias_matches_the_crab_closed_form(wind_mps):
     np.testing.assert_allclose(bias, expected, atol=0.1 * np.linalg.norm(expected))
 
 
-def test_constant_biases_average_out_over_an_orbit():
+@pytest.mark.parametrize("seed", [2, 4, 7])
+def test_constant_biases_average_out_over_an_orbit(seed):
     """Per-run attitude and baro biases displace each estimate in a direction that turns with the orbit."""
     scn = load_scenario("ideal", ["duration_s=100", "telemetry.heading_source=ahrs",
                                   "telemetry.attitude.static_deg.bias_sigma=4", "telemetry.baro_altitude_m.bias_sigma=6",
-                                  "seed=4"])
+                                  f"seed={seed}"])
     m = compute_metrics(run_scenario(scn, render=False))
     assert m["raw"]["median_error_m"] > 5.0  # the biases are real ...
     assert m["estimators"]["true_average"]["final_error_m"] < 0.2 * m["raw"]["median_error_m"]  # ... and cancel
