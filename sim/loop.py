@@ -83,11 +83,13 @@ def _start_recording(c) -> None:
         rec.log_orbit(0.0, centre, m.orbit.radius_m, m.altitude_m)
 
 
-def simulate(c, *, progress: Callable[[float, float], None] | None = None) -> RunResult:
+def simulate(c, *, progress: Callable[[float, float], None] | None = None,
+             on_sample: Callable[[dict], None] | None = None) -> RunResult:
     """Fly the components ``c`` (a :class:`sim.world.Components`) for the scenario's duration.
 
     ``progress(sim_time_s, duration_s)`` is called about once per simulated
-    second. If a component raises, the exception carries everything produced
+    second; ``on_sample(row)`` with each samples.csv row as it is produced (the CLI streams them
+    to disk). If a component raises, the exception carries everything produced
     so far as ``exc.uavloc_result`` (the CLI writes it out) and is re-raised.
     The components are closed at the end.
     """
@@ -154,7 +156,9 @@ def simulate(c, *, progress: Callable[[float, float], None] | None = None) -> Ru
                 flush_gimbal()  # the station may command the gimbal
                 sample = station.process(t, frame, tel)
                 if sample is not None:
-                    res.samples.append(sample.as_row())
+                    res.samples.append(row := sample.as_row())
+                    if on_sample is not None:
+                        on_sample(row)
             # 6. mission bookkeeping: mode changes, orbit metrics, termination
             if step % n_ap == 0:
                 events = mission.poll_events() + [
@@ -180,7 +184,10 @@ def simulate(c, *, progress: Callable[[float, float], None] | None = None) -> Ru
                 last_progress = t
             res.sim_time_s = t
     except BaseException as exc:
-        res.termination = f"error: {type(exc).__name__}: {exc}"
+        if isinstance(exc, KeyboardInterrupt):  # Ctrl-C, or SIGTERM raised as KeyboardInterrupt("SIGTERM")
+            res.termination = f"interrupted: {exc or 'SIGINT'}"
+        else:
+            res.termination = f"error: {type(exc).__name__}: {exc}"
         try:
             exc.uavloc_result = res  # the CLI writes what was produced before the failure
         except AttributeError:
@@ -197,11 +204,13 @@ def simulate(c, *, progress: Callable[[float, float], None] | None = None) -> Ru
     return res
 
 
-def run_scenario(scn: Scenario, *, render: bool = True, recorder=None, progress=None, renderer=None) -> RunResult:
+def run_scenario(scn: Scenario, *, render: bool = True, recorder=None, progress=None, renderer=None,
+                 on_sample=None) -> RunResult:
     """Build the components of ``scn`` (:func:`sim.world.build`) and :func:`simulate` them."""
     from sim.world import build
 
     wall0 = time.perf_counter()
-    res = simulate(build(scn, render=render, recorder=recorder, renderer=renderer), progress=progress)
+    res = simulate(build(scn, render=render, recorder=recorder, renderer=renderer), progress=progress,
+                   on_sample=on_sample)
     res.wall_time_s = time.perf_counter() - wall0  # start-up (JSBSim load, trim, renderer) included, as before
     return res

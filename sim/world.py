@@ -69,13 +69,14 @@ class Components:
 
 def steps_per(fast_hz: float, slow_hz: float, what: str) -> int:
     """How many FDM steps one tick of a slower part takes; it must divide the FDM rate."""
-    r = fast_hz / slow_hz
-    if abs(r - round(r)) > 1e-6 or round(r) < 1:
+    from sim.config.limits import divides, divisors_hint
+
+    if not divides(fast_hz, slow_hz):  # the schema checks this first (Scenario._rates_divide_fdm)
         raise UavlocInputError(
             f"{what} ({slow_hz} Hz) must divide aircraft.fdm_rate_hz ({fast_hz} Hz); "
-            f"choose e.g. {fast_hz / max(1, round(r))} Hz"
+            f"choose e.g. {divisors_hint(fast_hz, slow_hz)}"
         )
-    return int(round(r))
+    return int(round(fast_hz / slow_hz))
 
 
 def intrinsics_of(scn: Scenario) -> CameraIntrinsics:
@@ -105,11 +106,17 @@ def build_estimators(scn: Scenario) -> dict:
 def build_scene(scn: Scenario):
     from sim.scene import load_scene
 
-    t = scn.scene.target
-    return load_scene(
-        scn.scene.file,
-        overrides={"target": {"north_m": t.north_m, "east_m": t.east_m, "size_m": t.size_m, "yaw_deg": t.yaw_deg}},
-    )
+    t = scn.scene.target.overrides()  # the keys the scenario gives; the rest stay the scene file's
+    return load_scene(scn.scene.file, overrides={"target": t} if t else None)
+
+
+def target_size_of(scn: Scenario, scene=None) -> float:
+    """The cloth's side for the analytic camera: the scenario's ``scene.target.size_m``, else the
+    scene file's (its longer side)."""
+    if scn.scene.target.size_m is not None:
+        return float(scn.scene.target.size_m)
+    scene = build_scene(scn) if scene is None else scene
+    return float(max(scene.target.size_m))
 
 
 N_STREAMS = 10  # Generators spawned from the scenario seed (see build)
@@ -173,7 +180,7 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
         else:
             from sim.scene.raycast import SceneRaycaster
 
-            camera = AnalyticCamera(truth_ned, scn.scene.target.size_m, intr, mount, scn.camera.pixel_noise_px, rng_pix,
+            camera = AnalyticCamera(truth_ned, target_size_of(scn, scene), intr, mount, scn.camera.pixel_noise_px, rng_pix,
                                     corners_ned_m=scene.target.corners_ned_m, detector_spec=scn.detector,
                                     raycaster=SceneRaycaster(scene))
             detector = PassThroughDetector()

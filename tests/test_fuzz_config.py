@@ -81,20 +81,16 @@ def test_apply_override_then_validate(key, value):
         load_scenario("thesis_orbit", [f"{key}={value}"])
     except OK:
         pass
-    except yaml.YAMLError:  # the known gap below: only for values the strict parser reports by option
-        with pytest.raises(UavlocInputError, match="--set"):
-            parse_yaml_value(value, f"--set {key}={value}")
 
 
-@pytest.mark.xfail(strict=True, raises=yaml.YAMLError,
-                   reason="scenario.apply_override parses with yaml.safe_load; it must call parse_yaml_value")
-def test_broken_set_value_is_an_input_error_KNOWN_GAP():
-    apply_override({}, "wind.steady.speed_mps=[")
+def test_broken_set_value_is_an_input_error():  # was a KNOWN_GAP (yaml.safe_load in apply_override)
+    with pytest.raises(UavlocInputError, match=r"--set 'wind.steady.speed_mps=\['.*not valid YAML"):
+        apply_override({}, "wind.steady.speed_mps=[")
 
 
-@pytest.mark.xfail(strict=True, raises=TypeError, reason="scenario.load_raw passes a non-text 'base' to Path()")
-def test_non_text_base_is_an_input_error_KNOWN_GAP(tmp_path):
+@pytest.mark.parametrize("base", ["5", "[a.yaml, b.yaml]", "{x: 1}", "''", "true"])
+def test_non_text_base_is_an_input_error(tmp_path, base):  # was a KNOWN_GAP (TypeError from Path)
     f = tmp_path / "b.yaml"
-    f.write_text("base: 5\n")
-    with pytest.raises(UavlocInputError):
+    f.write_text(f"base: {base}\nname: x\n")
+    with pytest.raises(UavlocInputError, match=r"b.yaml: key 'base': must be one scenario file"):
         load_scenario(f)

@@ -30,13 +30,18 @@ def add_parser(sub) -> None:
     p.add_argument("--no-recording", action="store_true", help="skip the rerun recording")
     p.add_argument("--no-plots", action="store_true", help="skip estimates.png and convergence.png")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary table")
+    p.add_argument("--force", action="store_true",
+                   help="--out holds an earlier run's files: delete them (only those) and write this run there")
     p.set_defaults(func=main)
 
 
 def default_out_dir(name: str, parent: str = "runs") -> Path:
-    """A new folder ``parent/<name>-<date>-<time>[-k]`` that does not exist yet."""
+    """A new folder ``parent/<name>-<date>-<time>[-k]`` that does not exist yet (``name``
+    sanitised: no separators, no ``..``, at most 64 characters)."""
+    from sim.cli.outdir import safe_name
+
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-    base = Path(parent) / f"{name}-{stamp}"
+    base = Path(parent) / f"{safe_name(name)}-{stamp}"
     out, i = base, 1
     while out.exists():
         out, i = Path(f"{base}-{i}"), i + 1
@@ -56,9 +61,17 @@ def prepare(args) -> tuple:
             raise UavlocInputError(f"--duration must be positive seconds, got {args.duration}")
         overrides.append(f"duration_s={args.duration}")
     scn = load_scenario(args.scenario, overrides)
+    from sim.cli.outdir import check_out_dir
+    from sim.output.run_folder import run_files_in
+    from sim.world import build_scene
+
+    build_scene(scn)  # the scene file and its heightmap are input too: checked before any folder exists
     out = args.out if args.out is not None else default_out_dir(scn.name)
-    if out.exists() and not out.is_dir():
-        raise UavlocInputError(f"--out {out}: exists and is not a folder")
+    check_out_dir(out)
+    held = run_files_in(out)
+    if held and not getattr(args, "force", False):
+        raise UavlocInputError(f"--out {out}: the folder holds another run's files ({', '.join(held)}); "
+                               "give a new folder, or add --force to delete those files first")
     return scn, out
 
 
@@ -84,11 +97,25 @@ def main(args: argparse.Namespace) -> int:
 
     from sim.loop import run_scenario
     from sim.output.report import write_scenario_yaml
-    from sim.output.run_folder import write_outputs
+    import signal
+
+    from sim.output.run_folder import SampleStream, clear_run_files, write_metrics, write_outputs
 
     scn, out = prepare(args)
+    if getattr(args, "force", False):
+        clear_run_files(out)
     out.mkdir(parents=True, exist_ok=True)
     write_scenario_yaml(scn, out)  # the scenario as flown (merged, validated), first
+
+    def _sigterm(signum, frame):  # handled like Ctrl-C: outputs written, the recording closed
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a second SIGTERM must not cut the writing short
+        raise KeyboardInterrupt("SIGTERM")
+
+    try:
+        old_term = signal.signal(signal.SIGTERM, _sigterm)
+    except ValueError:  # not the main thread
+        old_term = None
+    stream = SampleStream(out / "samples.csv", [e.name for e in scn.estimators])
     err = Console(stderr=True, quiet=args.quiet)
     recorder = None
     if scn.logging.recording and not args.no_recording:
@@ -105,15 +132,22 @@ def main(args: argparse.Namespace) -> int:
                       "{task.total:.0f} sim s"), TimeRemainingColumn(), console=err, transient=True,
                       disable=args.quiet) as bar:
             task = bar.add_task(f"{scn.name} seed {scn.seed}", total=scn.duration_s)
-            result = run_scenario(scn, render=not args.no_render, recorder=recorder,
-                                  progress=lambda t, total: bar.update(task, completed=t))
-    except KeyboardInterrupt as exc:  # Ctrl-C: keep what was produced
+
+            def progress(t, total):
+                bar.update(task, completed=t)
+                stream.tick()  # rows reach the disk at least once a wall second
+
+            result = run_scenario(scn, render=not args.no_render, recorder=recorder, progress=progress,
+                                  on_sample=stream)
+    except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM: keep what was produced
+        stream.close()
         result = getattr(exc, "uavloc_result", None)
         if result is not None:
             write_outputs(result, out)
             print(f"uavloc run: interrupted at t = {result.sim_time_s:.2f} s; partial outputs in {out}", file=sys.stderr)
         raise
     except Exception as exc:  # keep what was produced, then report
+        stream.close()
         result = getattr(exc, "uavloc_result", None)
         if result is not None:
             write_outputs(result, out)
@@ -123,14 +157,21 @@ def main(args: argparse.Namespace) -> int:
               f"{type(exc).__name__}: {exc}\n  partial outputs written to {out}", file=sys.stderr)
         return 1
     finally:
-        if recorder is not None:
-            recorder.close()
-    metrics = write_outputs(result, out)
+        try:
+            stream.close()
+        finally:
+            if recorder is not None:
+                recorder.close()
+            if old_term is not None:
+                signal.signal(signal.SIGTERM, old_term)
+    stream.close()
+    metrics = write_outputs(result, out, metrics=False)
     if not args.no_plots:
         from sim.output.plots import plot_run
         from sim.output.run_folder import samples_frame
 
         plot_run(samples_frame(result), result.estimator_names, out, title=scn.name)
+    write_metrics(metrics, out)  # last: a folder without metrics.json is an unfinished run
     if not args.quiet:
         con = Console()
         con.print(summary_table(metrics, out))

@@ -13,7 +13,6 @@ import re
 from pathlib import Path
 from typing import Any, Literal, Optional, get_args, get_origin
 
-import yaml
 from pydantic import (
     BaseModel,
     Field,
@@ -25,9 +24,10 @@ from pydantic import (
 from sim.config.error_spec import ProcessTelemetrySpec, SensorTelemetrySpec
 from sim.config.errors import UavlocInputError
 from sim.config.faults_spec import FaultsSpec
-from sim.config.paths import REPO_ROOT, SCENARIO_DIR  # noqa: F401
+from sim.config import limits as L
+from sim.config.paths import REPO_ROOT, SCENARIO_DIR, SCENE_DIR  # noqa: F401
 from sim.config.schema_base import Strict, format_validation
-from sim.config.yaml_io import deep_merge, read_yaml_mapping
+from sim.config.yaml_io import deep_merge, parse_yaml_value, read_yaml_mapping
 
 # --- world -------------------------------------------------------------------------
 
@@ -42,11 +42,16 @@ class HomeSpec(Strict):
 
 class AircraftSpec(Strict):
     model: Literal["zagi"] = "zagi"
-    fdm_rate_hz: float = Field(100.0, gt=0, le=2000)
-    autopilot_rate_hz: float = Field(50.0, gt=0, le=2000)
+    fdm_rate_hz: float = Field(100.0, ge=L.FDM_RATE_HZ_MIN, le=L.FDM_RATE_HZ_MAX,
+                               description="JSBSim rate, a whole number of Hz")
+    autopilot_rate_hz: float = Field(50.0, gt=0, le=L.FDM_RATE_HZ_MAX, description="a whole number of Hz")
 
     @model_validator(mode="after")
     def _rates_divide(self):
+        for key in ("fdm_rate_hz", "autopilot_rate_hz"):
+            v = getattr(self, key)
+            if v != int(v):
+                raise ValueError(f"{key} ({v}) must be a whole number of Hz")
         ratio = self.fdm_rate_hz / self.autopilot_rate_hz
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
             raise ValueError(
@@ -58,9 +63,10 @@ class AircraftSpec(Strict):
 class InitialSpec(Strict):
     north_m: float = 0.0
     east_m: float = 0.0
-    altitude_m: float = Field(60.0, gt=0, description="above home, m")
+    altitude_m: float = Field(60.0, gt=L.MIN_INITIAL_ALTITUDE_M, description="above home, m")
     heading_deg: float = Field(0.0, ge=-360, le=360)
-    airspeed_mps: float = Field(13.0, gt=5, le=40)
+    airspeed_mps: float = Field(13.0, ge=L.TRIM_AIRSPEED_MPS_MIN, le=L.TRIM_AIRSPEED_MPS_MAX,
+                                description="the Zagi's trimmable range")
 
 
 class SteadyWindSpec(Strict):
@@ -189,11 +195,26 @@ class GimbalSpec(Strict):
         0.0, ge=0, description="1 sigma of the constant actual-minus-commanded error, drawn once per run per axis"
     )
 
+    @model_validator(mode="after")
+    def _limits_ordered(self):
+        for key in ("az_limits_deg", "el_limits_deg"):
+            lo, hi = getattr(self, key)
+            if not lo < hi:
+                raise ValueError(f"gimbal.{key}: the low limit ({lo}) must be below the high one ({hi})")
+        return self
+
 
 class DetectorSpec(Strict):
     min_area_px: int = Field(12, ge=1, description="smallest accepted red blob")
     max_area_px: int = Field(60000, gt=1)
     reject_border: bool = Field(True, description="drop blobs touching the image edge (their centroid is biased)")
+
+    @model_validator(mode="after")
+    def _areas_ordered(self):
+        if not self.min_area_px <= self.max_area_px:
+            raise ValueError(f"detector.min_area_px ({self.min_area_px}) must not exceed max_area_px "
+                             f"({self.max_area_px})")
+        return self
 
 
 class TrackerSpec(Strict):
@@ -215,14 +236,20 @@ class TrackerSpec(Strict):
 
 
 class TargetSpec(Strict):
-    north_m: float = 0.0
-    east_m: float = 0.0
-    size_m: float = Field(2.0, gt=0, le=50)
-    yaw_deg: float = 0.0
+    """Where the cloth lies; a key left out (null) keeps the scene file's own value."""
+
+    north_m: Optional[float] = Field(None, description="null: the scene file's target")
+    east_m: Optional[float] = Field(None, description="null: the scene file's target")
+    size_m: Optional[float] = Field(None, gt=0, le=50, description="null: the scene file's target")
+    yaw_deg: Optional[float] = Field(None, description="null: the scene file's target")
+
+    def overrides(self) -> dict:
+        """The keys given, as scene-file ``target`` overrides."""
+        return {k: v for k, v in self.model_dump().items() if v is not None}
 
 
 class SceneRefSpec(Strict):
-    file: str = "flat_field"
+    file: str = Field("flat_field", description="a name in scenes/, or a path relative to the scenario file")
     target: TargetSpec = TargetSpec()
 
 
@@ -249,7 +276,8 @@ class SearchSpec(Strict):
 class MissionSpec(Strict):
     start_mode: Literal["search", "orbit"] = "orbit"
     altitude_m: float = Field(60.0, gt=5, le=2000)
-    airspeed_mps: float = Field(13.0, gt=5, le=40)
+    airspeed_mps: float = Field(13.0, ge=L.TRIM_AIRSPEED_MPS_MIN, le=L.TRIM_AIRSPEED_MPS_MAX,
+                                description="commanded airspeed, within the Zagi's trimmable range")
     orbit: OrbitSpec = OrbitSpec()
     search: SearchSpec = SearchSpec()
     center_estimator: str = Field(
@@ -286,6 +314,17 @@ class EstimatorSpec(Strict):
     @model_validator(mode="after")
     def _kind_and_params(self):
         from localization.estimators.base import check_params, resolve_kind
+
+        if self.kind == "moving_average":
+            w = self.params.get("window")
+            if "window" in self.params and w != "orbit" and (isinstance(w, bool) or not isinstance(w, int) or w < 1):
+                raise ValueError(f"estimator {self.name!r}: params.window must be a whole number of samples >= 1 "
+                                 f"or 'orbit', got {w!r}")
+            ws = self.params.get("window_s")
+            if "window_s" in self.params and (isinstance(ws, bool) or not isinstance(ws, (int, float))
+                                              or not (math.isfinite(ws) and ws > 0)):
+                raise ValueError(f"estimator {self.name!r}: params.window_s must be a positive number of seconds, "
+                                 f"got {ws!r}")
 
         check_params(self.kind, resolve_kind(self.kind), resolved_estimator_params(self, orbit_period_s=1.0))
         return self
@@ -443,6 +482,15 @@ class Scenario(Strict):
                              f"choose one of {names} or none")
         return self
 
+    @model_validator(mode="after")
+    def _rates_divide_fdm(self):
+        fdm = self.aircraft.fdm_rate_hz
+        for key, hz in (("telemetry.rate_hz", self.telemetry.rate_hz), ("camera.rate_hz", self.camera.rate_hz)):
+            if not L.divides(fdm, hz):
+                raise ValueError(f"{key} ({hz} Hz) must divide aircraft.fdm_rate_hz ({fdm} Hz); "
+                                 f"choose e.g. {L.divisors_hint(fdm, hz)}")
+        return self
+
     @property
     def orbit_period_s(self) -> float:
         return 2.0 * math.pi * self.mission.orbit.radius_m / self.mission.airspeed_mps
@@ -470,14 +518,33 @@ def load_raw(path: Path, _chain: tuple[Path, ...] = ()) -> dict:
     if path in _chain:
         raise UavlocInputError(f"{path}: 'base' chain loops: {' -> '.join(map(str, _chain + (path,)))}")
     data = read_yaml_mapping(path)
+    _resolve_scene_file(path, data)
     base = data.pop("base", None)
     if base is None:
         return data
+    if not isinstance(base, str) or not base.strip():
+        raise UavlocInputError(f"{path}: key 'base': must be one scenario file name or path (text), "
+                               f"e.g. 'base: thesis_orbit.yaml'; got {base!r}")
     try:
         base_path = resolve_scenario_path(base, relative_to=path)
     except FileNotFoundError as exc:
         raise UavlocInputError(f"{path}: key 'base': {exc}") from exc
     return deep_merge(load_raw(base_path, _chain + (path,)), data)
+
+
+def _resolve_scene_file(path: Path, data: dict) -> None:
+    """``scene.file`` given relative to the scenario file (like ``base:``) becomes absolute; a bare
+    name (``flat_field``) found nowhere there stays a name for ``scenes/``."""
+    scene = data.get("scene")
+    f = scene.get("file") if isinstance(scene, dict) else None
+    if isinstance(f, str) and f.strip() and not Path(f).is_absolute():
+        cand = path.parent / f
+        if cand.is_file():
+            scene["file"] = str(cand.resolve())
+        elif (Path(f).parent != Path(".") or Path(f).suffix in (".yaml", ".yml")) and not Path(f).is_file():
+            if not (SCENE_DIR / Path(f).name).is_file():
+                raise UavlocInputError(f"{path}: key 'scene.file': {f!r} not found (looked for {cand}, relative "
+                                       "to the scenario file, and in scenes/)")
 
 
 def apply_override(data: dict, assignment: str) -> dict:
@@ -488,7 +555,7 @@ def apply_override(data: dict, assignment: str) -> dict:
     parts = [p for p in key.strip().split(".") if p]
     if not parts:
         raise UavlocInputError(f"--set {assignment!r}: empty key")
-    value = yaml.safe_load(raw) if raw.strip() else ""
+    value = parse_yaml_value(raw, f"--set {assignment!r}")
     out = deep_merge(data, {})
     node = out
     for p in parts[:-1]:

@@ -12,9 +12,9 @@ from sim.config.yaml_io import closest_key
 
 
 class Strict(BaseModel):
-    """Frozen, and unknown keys are errors."""
+    """Frozen, unknown keys are errors, and so are NaN and infinite numbers (reported by name)."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 def format_validation(source: str, exc: ValidationError, root: type[BaseModel], what: str = "the scenario") -> str:
@@ -30,5 +30,7 @@ def format_validation(source: str, exc: ValidationError, root: type[BaseModel], 
             got = err.get("input")
             got_s = "" if isinstance(got, (dict, list)) else f" (got {got!r})"
             msg = err["msg"].removeprefix("Value error, ")
+            if err["type"] == "finite_number" and isinstance(got, float):
+                msg = f"is {'NaN' if got != got else 'infinite'}; give a finite number"
             lines.append(f"  - key '{where}': {msg}{got_s}")
     return "\n".join(lines)

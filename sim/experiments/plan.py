@@ -264,7 +264,9 @@ def evaluate(scn: Scenario, radius_m: float, altitude_m: float, *, estimator: st
     lo, hi = scn.gimbal.el_limits_deg
     if not lo <= g.gimbal_el_deg <= hi:
         reasons.append(f"gimbal el {g.gimbal_el_deg:.0f} deg outside gimbal.el_limits_deg [{lo:g}, {hi:g}]")
-    area = (scn.camera.fx_px * scn.scene.target.size_m / g.slant_range_m) ** 2 * math.sin(math.radians(g.depression_deg))
+    from sim.world import target_size_of
+
+    area = (scn.camera.fx_px * target_size_of(scn) / g.slant_range_m) ** 2 * math.sin(math.radians(g.depression_deg))
     if area < scn.detector.min_area_px:
         reasons.append(f"target {area:.1f} px^2 < detector.min_area_px {scn.detector.min_area_px}")
     dynamic = is_dynamic(scn, g.bank_deg)

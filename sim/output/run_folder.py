@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import time
 from pathlib import Path
 
 import numpy as np
@@ -107,10 +109,117 @@ def compute_metrics(result) -> dict:
     return metrics
 
 
-def write_outputs(result, out_dir: Path) -> dict:
-    """Write samples.csv and metrics.json into ``out_dir``; returns the metrics."""
+def write_outputs(result, out_dir: Path, *, metrics: bool = True) -> dict:
+    """Write samples.csv and (``metrics``) metrics.json into ``out_dir``, each to a temporary name
+    then renamed; returns the metrics. ``metrics=False``: the caller writes them last
+    (:func:`write_metrics`), so a folder without metrics.json is an unfinished run."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    samples_frame(result).to_csv(out_dir / "samples.csv", index=False, float_format="%.6f")
-    metrics = compute_metrics(result)
-    (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-    return metrics
+    tmp = out_dir / "samples.csv.tmp"
+    samples_frame(result).to_csv(tmp, index=False, float_format="%.6f")
+    os.replace(tmp, out_dir / "samples.csv")
+    m = compute_metrics(result)
+    if metrics:
+        write_metrics(m, out_dir)
+    return m
+
+
+def write_metrics(metrics: dict, out_dir: Path) -> Path:
+    """metrics.json, atomically (temporary file, fsync, rename): it is written last and marks a
+    finished (or cleanly interrupted) run."""
+    path = Path(out_dir) / "metrics.json"
+    tmp = path.with_name("metrics.json.tmp")
+    with open(tmp, "w") as f:
+        f.write(json.dumps(metrics, indent=2) + "\n")
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    return path
+
+
+# Files a run writes into its folder; a folder holding any of them holds a run.
+RUN_FILES = ("scenario.yaml", "metrics.json", "samples.csv", "recording.rrd", "estimates.png", "convergence.png",
+             "metrics.json.tmp", "samples.csv.tmp")
+
+
+def run_files_in(out_dir: Path) -> list[str]:
+    """The run files already in ``out_dir`` (empty if it does not exist)."""
+    out_dir = Path(out_dir)
+    return [n for n in RUN_FILES if (out_dir / n).exists()] if out_dir.is_dir() else []
+
+
+def clear_run_files(out_dir: Path) -> None:
+    """Delete the run files of an earlier run in ``out_dir`` (nothing else)."""
+    for n in run_files_in(out_dir):
+        p = Path(out_dir) / n
+        if p.is_dir():
+            import shutil
+
+            shutil.rmtree(p)
+        else:
+            p.unlink()
+
+
+class SampleStream:
+    """samples.csv written while the run flies: rows go to disk at least once a second of wall
+    time (flushed and fsync'd), so a killed run keeps what was sampled. The columns are fixed by the
+    first row (as :func:`samples_frame` orders them); at the end :func:`write_outputs` rewrites the
+    file with pandas, so the final file is exactly what it would have been."""
+
+    def __init__(self, path: Path, estimator_names: list[str], every_s: float = 1.0):
+        self.path = Path(path)
+        self.estimator_names = list(estimator_names)
+        self.every_s = float(every_s)
+        self._f = None
+        self._cols: list[str] | None = None
+        self._buf: list[dict] = []
+        self._last = 0.0
+        self._closed = False
+
+    def __call__(self, row: dict) -> None:
+        self._buf.append(row)
+        self.tick()
+
+    def tick(self) -> None:
+        """Flush if the last flush is ``every_s`` of wall time ago (call it often)."""
+        if self._buf and time.monotonic() - self._last >= self.every_s:
+            self.flush()
+
+    def flush(self) -> None:
+        import csv
+
+        self._last = time.monotonic()
+        if not self._buf or self._closed:
+            return
+        if self._f is None:
+            cols = columns(self.estimator_names)
+            n_fixed = len(SAMPLE_COLUMNS)
+            extra = [k for k in self._buf[0] if k not in set(cols)]
+            self._cols = cols[:n_fixed] + extra + cols[n_fixed:]
+            self._f = open(self.path, "w", newline="")
+            self._w = csv.writer(self._f, lineterminator="\n")
+            self._w.writerow(self._cols)
+        for row in self._buf:
+            self._w.writerow([_cell(row.get(c)) for c in self._cols])
+        self._buf.clear()
+        self._f.flush()
+        os.fsync(self._f.fileno())
+
+    def close(self) -> None:
+        """Flush and close; later rows and flushes are ignored (write_outputs owns the file then)."""
+        if self._closed:
+            return
+        try:
+            self.flush()
+        finally:
+            self._closed = True
+            if self._f is not None:
+                self._f.close()
+                self._f = None
+
+
+def _cell(v) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, (float, np.floating)):
+        return "" if not math.isfinite(v) else f"{v:.6f}"
+    return str(v)

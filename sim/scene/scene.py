@@ -71,7 +71,10 @@ def load_scene(path_or_name: Union[str, Path], overrides: Optional[dict[str, Any
     except ValidationError as exc:
         src = f"{path}" + (" (with overrides)" if overrides else "")
         raise UavlocInputError(format_validation(src, exc, SceneConfig, "the scene")) from None
-    return Scene(cfg, base_dir=path.parent, source=path)
+    try:
+        return Scene(cfg, base_dir=path.parent, source=path)
+    except UavlocInputError as exc:  # heightmap contents: name the scene file too
+        raise UavlocInputError(f"{path}: {exc}") from None
 
 
 def _grass_tile(cfg: TextureConfig) -> np.ndarray:

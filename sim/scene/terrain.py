@@ -64,7 +64,10 @@ def _read_heightmap(path: Path, scale_m: float) -> np.ndarray:
     if not path.is_file():
         raise UavlocInputError(f"terrain.file: heightmap {path} not found")
     if path.suffix.lower() == ".npy":
-        a = np.load(path).astype(float) * scale_m
+        try:
+            a = np.asarray(np.load(path, allow_pickle=False), dtype=float) * scale_m
+        except (ValueError, TypeError, OSError, EOFError) as exc:
+            raise UavlocInputError(f"terrain.file: cannot read {path} as a numeric .npy array ({exc})") from None
     elif path.suffix.lower() == ".png":
         import cv2
 
@@ -77,8 +80,13 @@ def _read_heightmap(path: Path, scale_m: float) -> np.ndarray:
         a = img.astype(float) / full * scale_m
     else:
         raise UavlocInputError(f"terrain.file: {path} must be .npy or .png")
-    if a.ndim != 2 or min(a.shape) < 2 or not np.all(np.isfinite(a)):
-        raise UavlocInputError(f"terrain.file: {path} must be a finite 2-D array at least 2 x 2, got {a.shape}")
+    if a.ndim != 2 or min(a.shape) < 2:
+        raise UavlocInputError(f"terrain.file: {path} must be a 2-D array at least 2 x 2, got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        bad = np.argwhere(~np.isfinite(a))
+        kind = "NaN" if np.isnan(a).any() else "infinite"
+        raise UavlocInputError(f"terrain.file: {path} holds {len(bad)} {kind} height(s), the first at row "
+                               f"{bad[0][0]}, column {bad[0][1]}; every height must be a finite number")
     return a[::-1, :].copy()  # row 0 is the north edge; our index 0 is the south edge
 
 

@@ -382,12 +382,17 @@ class ZagiFDM:
         seed: int = 0,
         wind: WindConfig | None = None,
     ) -> None:
-        if int(fdm_rate_hz) != fdm_rate_hz or not 20 <= fdm_rate_hz <= 1000:
-            raise UavlocInputError(f"fdm_rate_hz must be an integer in 20..1000 Hz, got {fdm_rate_hz}")
-        if not 8.0 <= airspeed_mps <= 30.0:
-            raise UavlocInputError(f"airspeed_mps {airspeed_mps} is outside the Zagi's trimmable range 8..30 m/s")
-        if altitude_m <= 1.0:
-            raise UavlocInputError(f"altitude_m must be > 1 m (the aircraft starts airborne), got {altitude_m}")
+        from sim.config import limits as L  # the schema's limits (aircraft.fdm_rate_hz, initial.*)
+
+        if int(fdm_rate_hz) != fdm_rate_hz or not L.FDM_RATE_HZ_MIN <= fdm_rate_hz <= L.FDM_RATE_HZ_MAX:
+            raise UavlocInputError(f"fdm_rate_hz must be an integer in {L.FDM_RATE_HZ_MIN}..{L.FDM_RATE_HZ_MAX} Hz, "
+                                   f"got {fdm_rate_hz}")
+        if not L.TRIM_AIRSPEED_MPS_MIN <= airspeed_mps <= L.TRIM_AIRSPEED_MPS_MAX:
+            raise UavlocInputError(f"airspeed_mps {airspeed_mps} is outside the Zagi's trimmable range "
+                                   f"{L.TRIM_AIRSPEED_MPS_MIN:g}..{L.TRIM_AIRSPEED_MPS_MAX:g} m/s")
+        if altitude_m <= L.MIN_INITIAL_ALTITUDE_M:
+            raise UavlocInputError(f"altitude_m must be > {L.MIN_INITIAL_ALTITUDE_M:g} m (the aircraft starts "
+                                   f"airborne), got {altitude_m}")
         jsbsim = _jsbsim()
         self.rate_hz = int(fdm_rate_hz)
         self.dt_s = 1.0 / self.rate_hz

@@ -1,0 +1,63 @@
+"""Checks of output paths given on the command line, before anything is computed or written.
+
+Every subcommand that writes calls :func:`check_out_dir` (a folder) or :func:`check_out_file`
+(a file) first, so a path under a file, a read-only folder or a file where a folder is meant is an
+input error (exit 2) naming the option and the path, not a traceback after the runs.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import tempfile
+from pathlib import Path
+
+from sim.config.errors import UavlocInputError
+
+NAME_MAX = 64
+
+
+def safe_name(name: str, fallback: str = "unnamed") -> str:
+    """``name`` as one harmless path component: letters, digits, ``.``, ``_``, ``-`` (others
+    become ``_``), no leading dots (so no ``..``), at most :data:`NAME_MAX` characters."""
+    s = re.sub(r"[^A-Za-z0-9._-]+", "_", str(name)).lstrip(".")
+    s = s.replace("..", "_")[:NAME_MAX].strip("_.") or fallback
+    return s
+
+
+def _nearest_existing(p: Path) -> Path:
+    p = Path(os.path.abspath(p))
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    return p
+
+
+def _writable(folder: Path) -> bool:
+    try:  # a real probe: os.access says yes to root on a read-only mount
+        with tempfile.TemporaryFile(dir=folder):
+            return True
+    except OSError:
+        return False
+
+
+def check_out_dir(out: Path, option: str = "--out") -> Path:
+    """UavlocInputError unless ``out`` is (or can be created as) a writable folder."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise UavlocInputError(f"{option} {out}: exists and is not a folder; give a folder path")
+    anc = _nearest_existing(out)
+    if not anc.is_dir():
+        raise UavlocInputError(f"{option} {out}: {anc} is a file, so no folder can be made under it; "
+                               "give another path")
+    if not _writable(anc):
+        raise UavlocInputError(f"{option} {out}: the folder {anc} is not writable; give a writable path")
+    return out
+
+
+def check_out_file(out: Path, option: str = "--out") -> Path:
+    """UavlocInputError unless the file ``out`` can be written (its folder exists or can be made)."""
+    out = Path(out)
+    if out.is_dir():
+        raise UavlocInputError(f"{option} {out}: is a folder; give a file path")
+    check_out_dir(out.parent if str(out.parent) else Path("."), option=option)
+    return out

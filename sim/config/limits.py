@@ -1,0 +1,29 @@
+"""Limits the schema checks and the runtime enforces, written once.
+
+``sim/config/scenario.py`` puts them into the ``Field`` bounds (and so into docs/scenarios.md);
+``sim/vehicle/fdm.py`` and ``sim/vehicle/autopilot.py`` raise with the same numbers, so a value
+the schema accepts is never refused at build time.
+"""
+
+from __future__ import annotations
+
+# JSBSim integration rate the Zagi model is flown at (an integer number of Hz).
+FDM_RATE_HZ_MIN = 20
+FDM_RATE_HZ_MAX = 1000
+# True airspeeds at which the Zagi trims (the initial state, and what the autopilot is asked to hold).
+TRIM_AIRSPEED_MPS_MIN = 8.0
+TRIM_AIRSPEED_MPS_MAX = 30.0
+# The aircraft starts airborne: initial altitude above home must exceed this.
+MIN_INITIAL_ALTITUDE_M = 1.0
+
+
+def divides(fast_hz: float, slow_hz: float, tol: float = 1e-6) -> bool:
+    """True when ``slow_hz`` ticks every whole number (>= 1) of ``fast_hz`` steps."""
+    r = fast_hz / slow_hz
+    return abs(r - round(r)) <= tol and round(r) >= 1
+
+
+def divisors_hint(fast_hz: float, slow_hz: float) -> str:
+    """A rate near ``slow_hz`` that divides ``fast_hz``, for the error message."""
+    r = fast_hz / slow_hz
+    return f"{fast_hz / max(1, round(r)):g} Hz"
