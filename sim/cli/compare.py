@@ -46,7 +46,9 @@ def main(args: argparse.Namespace) -> int:
         raise UavlocInputError(f"--duration must be > 0, got {args.duration}")
     rows = C.select(args.rows.split(",") if args.rows else None, C.ROWS, "rows")
     methods = C.select(args.methods.split(",") if args.methods else None, C.METHODS, "methods")
-    out = args.out or default_out_dir("compare", parent="comparisons")
+    from sim.cli.outdir import check_out_dir
+
+    out = check_out_dir(args.out or default_out_dir("compare", parent="comparisons"))
     with Progress(TextColumn("[bold]compare"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
                   console=Console(stderr=True), transient=True) as bar:
         task = bar.add_task("runs", total=None)

@@ -41,8 +41,14 @@ def main(args: argparse.Namespace) -> int:
         make_figures,
     )
 
-    if not args.duration > 0:
-        raise UavlocInputError(f"--duration must be > 0, got {args.duration}")
+    if not (args.duration > 0 and args.duration <= 36000):
+        raise UavlocInputError(f"--duration must be in (0, 36000] s, got {args.duration}")
+    from sim.cli.outdir import check_out_dir
+
+    if not args.check:
+        check_out_dir(args.out)
+        if args.recording is None:
+            check_out_dir(args.run_dir, "--run-dir")
     try:
         if args.check:
             print(f"headless rerun viewer: ok ({check_headless_viewer()})")

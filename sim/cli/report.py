@@ -25,6 +25,10 @@ def add_parser(sub) -> None:
 def main(args: argparse.Namespace) -> int:
     from sim.output.report import folder_kind, write_report
 
+    if args.out is not None:
+        from sim.cli.outdir import check_out_file
+
+        check_out_file(args.out)
     kind = folder_kind(args.dir)
     path = write_report(args.dir, scenario=args.scenario, out=args.out)
     if not args.quiet:

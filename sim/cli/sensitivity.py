@@ -13,6 +13,23 @@ NOMINAL_HELP = (
 )
 
 
+MAX_SAMPLES = 10_000_000  # Monte Carlo draws: about 0.8 GB of float64 at the bound
+
+
+def _count(text: str) -> int:
+    """A whole number of draws; ``1e6`` is accepted when it is whole."""
+    import argparse
+    import math
+
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(v) or v != int(v):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number")
+    return int(v)
+
+
 def add_parser(sub) -> None:
     p = sub.add_parser(
         "sensitivity",
@@ -27,7 +44,7 @@ def add_parser(sub) -> None:
                    help=f"override a nominal condition (repeatable); NAME is one of: {NOMINAL_HELP}")
     p.add_argument("--uncertainty", action="append", default=[], metavar="NAME=VALUE",
                    help="override a +-U bound of Table 4.1 (repeatable); NAME as for --set, without focal_px")
-    p.add_argument("--samples", type=int, default=100_000, help="Monte Carlo draws (default 100000)")
+    p.add_argument("--samples", type=_count, default=100_000, help="Monte Carlo draws (default 100000)")
     p.add_argument("--seed", type=int, default=0, help="Monte Carlo seed (default 0)")
     p.add_argument("--json", action="store_true", help="print machine-readable JSON instead of the table")
     p.set_defaults(func=main)
@@ -54,8 +71,9 @@ def parse_assignments(items: list[str], cls, option: str) -> dict[str, float]:
 def study_from_args(args):
     from localization.sensitivity import Nominal, Uncertainty, run_study
 
-    if args.samples < 2:
-        raise UavlocInputError(f"--samples must be >= 2, got {args.samples}")
+    if not 2 <= args.samples <= MAX_SAMPLES:
+        raise UavlocInputError(f"--samples must be in 2..{MAX_SAMPLES} (each draw holds 10 numbers), "
+                               f"got {args.samples}")
     if args.seed < 0:
         raise UavlocInputError(f"--seed must be >= 0, got {args.seed}")
     try:

@@ -147,8 +147,26 @@ def _main(args) -> int:
     from sim.config.errors import UavlocInputError
     from sim.scene import load_scene
 
-    if args.width <= 0 or args.height <= 0:
-        raise UavlocInputError(f"--width/--height must be positive, got {args.width} x {args.height}")
+    import math
+
+    from sim.cli.outdir import check_out_dir
+
+    for opt, v, lo, hi in (("--width", args.width, 1, 4096), ("--height", args.height, 1, 4096),
+                           ("--top-size", args.top_size, 16, 4096)):
+        if not lo <= v <= hi:
+            raise UavlocInputError(f"{opt} must be in {lo}..{hi} px, got {v}")
+    for opt in ("north", "east", "altitude", "roll_deg", "pitch_deg", "yaw_deg", "az_deg", "el_deg", "fx",
+                "top_extent"):
+        v = getattr(args, opt)
+        if v is not None and not math.isfinite(v):
+            raise UavlocInputError(f"--{opt.replace('_', '-')} must be a finite number, got {v}")
+    if not 0 < args.top_extent <= 100_000:
+        raise UavlocInputError(f"--top-extent must be in (0, 100000] m, got {args.top_extent}")
+    if args.fx is not None and not 0 < args.fx <= 100_000:
+        raise UavlocInputError(f"--fx must be in (0, 100000] px, got {args.fx}")
+    if not -90 <= args.pitch_deg <= 90:
+        raise UavlocInputError(f"--pitch-deg must be in -90..90, got {args.pitch_deg}")
+    check_out_dir(args.out)
     scene = load_scene(args.scene)
     tgt = scene.target.center_ned_m
     north = tgt[0] - 50.0 if args.north is None else args.north

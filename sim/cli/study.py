@@ -44,6 +44,25 @@ def main(args: argparse.Namespace) -> int:
 
     if args.seeds < 2:
         raise UavlocInputError(f"--seeds must be >= 2 (spread over seeds is reported), got {args.seeds}")
+    if args.seeds > 100_000:
+        raise UavlocInputError(f"--seeds must be <= 100000, got {args.seeds}")
+    if args.workers < 1:
+        raise UavlocInputError(f"--workers must be >= 1, got {args.workers}")
+    if args.duration is not None and not (args.duration > 0 and args.duration < float("inf")):
+        raise UavlocInputError(f"--duration must be a positive number of seconds, got {args.duration}")
+    if not (0 <= args.reject_crosswind_deg <= 90):
+        raise UavlocInputError(f"--reject-crosswind-deg must be in 0..90, got {args.reject_crosswind_deg}")
+    if args.out is not None:  # before the runs, not after them
+        from sim.cli.outdir import check_out_dir
+
+        check_out_dir(args.out)
+    if args.scheduler is not None:
+        from sim.experiments.sweep import check_scheduler
+
+        check_scheduler(args.scheduler)
+    from sim.config.scenario import load_scenario
+
+    load_scenario(args.scenario)  # a bad scenario is an input error before any run
     err = Console(stderr=True, quiet=args.json)
     with Progress(TextColumn("[bold]study"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(), console=err,
                   transient=True, disable=args.json) as bar:

@@ -60,6 +60,18 @@ def main(args: argparse.Namespace) -> int:
         raise UavlocInputError(f"--workers must be >= 1, got {args.workers}")
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise UavlocInputError(f"--duration must be a positive number of seconds, got {args.duration}")
+    if args.seeds is not None and args.seeds > 100_000:
+        raise UavlocInputError(f"--seeds must be <= 100000, got {args.seeds}")
+    if args.seed_start < 0:
+        raise UavlocInputError(f"--seed-start must be >= 0, got {args.seed_start}")
+    from sim.cli.outdir import check_out_dir
+
+    if args.out is not None:
+        check_out_dir(args.out)
+    if args.scheduler is not None:
+        from sim.experiments.sweep import check_scheduler
+
+        check_scheduler(args.scheduler)
     seeds = None if args.seeds is None else list(range(args.seed_start, args.seed_start + args.seeds))
     samples = None
     sweep_file = None
@@ -78,7 +90,7 @@ def main(args: argparse.Namespace) -> int:
         seeds = seeds or list(range(args.seed_start, args.seed_start + 5))
         scenario, render, keys = args.scenario, args.render, [k for k, _ in grid]
         n_points = len(seeds) * math.prod(len(v) for _, v in grid)
-    out = args.out or default_out_dir(Path(args.scenario).stem, parent="sweeps")
+    out = args.out or check_out_dir(default_out_dir(Path(args.scenario).stem, parent="sweeps"))
     err = Console(stderr=True, quiet=args.quiet)
     with Progress(TextColumn("[bold]sweep"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
                   console=err, transient=True, disable=args.quiet) as bar:

@@ -25,5 +25,9 @@ def divides(fast_hz: float, slow_hz: float, tol: float = 1e-6) -> bool:
 
 def divisors_hint(fast_hz: float, slow_hz: float) -> str:
     """A rate near ``slow_hz`` that divides ``fast_hz``, for the error message."""
-    r = fast_hz / slow_hz
-    return f"{fast_hz / max(1, round(r)):g} Hz"
+    if fast_hz == int(fast_hz):
+        n = int(fast_hz)
+        divs = [d for d in range(1, n + 1) if n % d == 0]
+        near = sorted(divs, key=lambda d: abs(d - slow_hz))[:2]
+        return " or ".join(f"{d:g} Hz" for d in sorted(near))
+    return f"{fast_hz / max(1, round(fast_hz / slow_hz)):g} Hz"

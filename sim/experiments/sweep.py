@@ -66,6 +66,10 @@ def parse_grid(specs: list[str]) -> list[tuple[str, list[str]]]:
     grid: list[tuple[str, list[str]]] = []
     for spec in specs:
         key, sep, values = spec.partition("=")
+        if values.strip()[:1] in ("[", "{"):
+            raise UavlocInputError(f"--grid {spec!r}: give the values comma-separated without brackets, e.g. "
+                                   f"--grid {key.strip()}=0,2.24,5 (a value that is itself a list or mapping "
+                                   "cannot be swept from the command line; use a sweep file, docs/sweeps.md)")
         vals = [v.strip() for v in values.split(",") if v.strip()]
         if not sep or not key.strip() or not vals:
             raise UavlocInputError(f"--grid {spec!r}: expected key.path=v1,v2,..., e.g. wind.steady.speed_mps=0,2.24,5")
@@ -226,6 +230,43 @@ def run_point(scenario_doc: dict, point: SweepPoint, render: bool) -> dict:
 
 def row_failed(row: dict) -> bool:
     return str(row.get("termination", "")).startswith("error")
+
+
+def check_scheduler(address: str, timeout_s: float = 3.0) -> None:
+    """UavlocInputError unless something accepts a TCP connection at the Dask ``address``
+    (``tcp://host:port`` or ``host:port``) within ``timeout_s``: fail fast, before any run."""
+    import socket
+    from urllib.parse import urlsplit
+
+    text = str(address).strip()
+    u = urlsplit(text if "://" in text else f"tcp://{text}")
+    if u.scheme not in ("tcp", "tls") or not u.hostname:
+        raise UavlocInputError(f"--scheduler {address!r}: expected tcp://HOST:PORT, e.g. tcp://10.0.0.5:8786")
+    try:
+        port = u.port or 8786
+    except ValueError:
+        raise UavlocInputError(f"--scheduler {address!r}: the port is not a number in 0..65535") from None
+    hint = "start one (`dask scheduler`) or drop --scheduler to run locally"
+    try:
+        with socket.create_connection((u.hostname, port), timeout=timeout_s) as sock:
+            # A Dask comm writes its handshake as soon as it accepts (8 bytes: the frames' length, then
+            # msgpack); a proxy or another server that accepts and stays silent is not a scheduler.
+            sock.settimeout(timeout_s)
+            head = b""
+            while len(head) < 8:
+                chunk = sock.recv(8 - len(head))
+                if not chunk:
+                    break
+                head += chunk
+    except socket.timeout:
+        head = None
+    except OSError as exc:
+        raise UavlocInputError(f"--scheduler {address!r}: no Dask scheduler answers at {u.hostname}:{port} "
+                               f"({exc or 'timed out'}; waited {timeout_s:g} s); {hint}") from None
+    n = int.from_bytes(head, "little") if head and len(head) == 8 else -1
+    if not 0 < n < 1 << 24:
+        raise UavlocInputError(f"--scheduler {address!r}: something accepts connections at {u.hostname}:{port} but "
+                               f"sent no Dask handshake within {timeout_s:g} s: not a Dask scheduler; {hint}")
 
 
 def map_unordered(fn: Callable, args_list: list[tuple], *, workers: int = 1, scheduler: str | None = None) -> Iterator:
