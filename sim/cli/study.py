@@ -82,11 +82,16 @@ def main(args: argparse.Namespace) -> int:
               file=sys.stderr)
     if res.failed:
         print(f"uavloc study: {len(res.failed)} run(s) failed and are left out of the figures", file=sys.stderr)
+    if res.flight_failed:
+        print(f"uavloc study: {res.flight_failed} flight(s) failed (left the envelope; see runs.csv termination) "
+              "and are left out of the figures", file=sys.stderr)
     if args.json:
         print(text, end="")
         return 130 if res.interrupted else 0
     con = Console()
-    t = Table(title=f"{args.scenario}: final filter error (m), mean ± sd over {res.seeds} seeds, beside thesis Table 5.1")
+    excl = f"; {res.flight_failed} failed flight(s) left out" if res.flight_failed else ""
+    t = Table(title=f"{args.scenario}: final filter error (m), mean ± sd over {res.seeds} seeds{excl}, beside thesis "
+              "Table 5.1")
     for c in ("filter", "thesis, no wind corr.", "ours, no rejection", "thesis, wind corr.",
               f"ours, reject ±{res.reject_crosswind_deg:g}° crosswind"):
         t.add_column(c, justify="right")

@@ -116,7 +116,11 @@ def main(args: argparse.Namespace) -> int:
         for _, r in tab.iterrows():
             t.add_row(*[f"{v:.2f}" if isinstance(v, float) else str(v) for v in r.tolist()])
         Console().print(t)
+        from sim.experiments.sweep import flight_failed_mask
+
         failed = df["termination"].astype(str).str.startswith("error").sum() if "termination" in df else 0
+        flights = int(flight_failed_mask(df).sum())
         Console().print(f"results: {out}/results.csv, summary.csv, errors.png; failed runs: {failed}"
-                        + (f" (rerun the same command with --out {out} to redo them)" if failed else ""))
+                        + (f" (rerun the same command with --out {out} to redo them)" if failed else "")
+                        + f"; failed flights (left the envelope) left out of the summary: {flights}")
     return 0

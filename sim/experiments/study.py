@@ -96,12 +96,14 @@ def _run(scenario_doc: dict, overrides: tuple[str, ...], render: bool) -> dict:
         "err_m": err,
         "geometry": geom,
         "failed": str(metrics.get("termination", "")).startswith("error"),
+        "flight_failed": bool(metrics.get("flight_failed", False)),
     }
 
 
 def _run_row(r: dict) -> dict:
     m = r["metrics"]
     return {"seed": r["seed"], "reject_crosswind_deg": r["reject"], "termination": m.get("termination"),
+            "flight_failed": bool(m.get("flight_failed", False)),
             "raw_p95_error_m": (m.get("raw") or {}).get("p95_error_m"),
             **{f"{n}_final_error_m": f["final_error_m"] for n, f in _estimators(m).items()}}
 
@@ -117,6 +119,7 @@ class StudyResult:
     runs: list  # per-run metrics rows
     interrupted: bool = False  # Ctrl-C: the figures are over the runs that finished
     failed: list = field(default_factory=list)  # rows of runs that ended in an error (left out of the figures)
+    flight_failed: int = 0  # runs whose flight left the envelope (in ``runs``, left out of the figures)
 
     @property
     def p95_over_r95(self) -> float:
@@ -135,6 +138,7 @@ def study_payload(res: StudyResult) -> dict:
         "estimators": res.filters,
         "runs_finished": len(res.runs),
         "runs_failed": len(res.failed),
+        "runs_flight_failed_excluded": res.flight_failed,
         "interrupted": res.interrupted,
     })
 
@@ -198,6 +202,7 @@ def thesis_study(
 
 def _summarise(base: Scenario, out: list, failed: list, seeds: int, reject_crosswind_deg: float,
                mc_samples: int, interrupted: bool) -> StudyResult:
+    all_out, out = out, [r for r in out if not r.get("flight_failed")]  # failed flights: no figures
     without = [r for r in out if r["reject"] is None]
     with_ = [r for r in out if r["reject"] is not None]
     pooled = {k: np.concatenate([r["err_m"] for r in rs] or [np.empty(0)])
@@ -206,7 +211,8 @@ def _summarise(base: Scenario, out: list, failed: list, seeds: int, reject_cross
     if not len(flown):
         flown = np.concatenate([r["geometry"] for r in out] or [np.empty((0, 4))])
     if not len(flown):
-        raise RuntimeError(f"study: no run produced a used sample ({len(failed)} failed); nothing to compare")
+        raise RuntimeError(f"study: no run produced a used sample ({len(failed)} failed, "
+                           f"{len(all_out) - len(out)} flights failed); nothing to compare")
     geom = np.median(flown, axis=0)
     nominal = Nominal(gimbal_az_deg=float(geom[0]), gimbal_el_deg=float(geom[1]), roll_deg=float(geom[2]),
                       pitch_deg=float(geom[3]), yaw_deg=0.0, altitude_m=base.mission.altitude_m,
@@ -221,7 +227,7 @@ def _summarise(base: Scenario, out: list, failed: list, seeds: int, reject_cross
             row[key] = (float(vals.mean()), float(vals.std(ddof=1)) if vals.size > 1 else 0.0) if vals.size else (math.nan, math.nan)
         row["thesis"] = THESIS_TABLE_5_1.get(name, (math.nan, math.nan))
         filters[name] = row
-    runs = [_run_row(r) for r in out]
+    runs = [_run_row(r) for r in all_out]
     return StudyResult(
         seeds=seeds,
         reject_crosswind_deg=reject_crosswind_deg,
@@ -232,4 +238,5 @@ def _summarise(base: Scenario, out: list, failed: list, seeds: int, reject_cross
         runs=sorted(runs, key=lambda r: (r["seed"], r["reject_crosswind_deg"] is not None)),
         interrupted=interrupted,
         failed=failed,
+        flight_failed=len(all_out) - len(out),
     )

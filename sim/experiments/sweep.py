@@ -221,7 +221,7 @@ def run_point(scenario_doc: dict, point: SweepPoint, render: bool) -> dict:
         detections=m["detections"], samples_used=m["samples_used"], termination=m["termination"],
         raw_rms_error_m=m["raw"]["rms_error_m"], raw_median_error_m=m["raw"]["median_error_m"],
         raw_p95_error_m=m["raw"]["p95_error_m"], orbit_radius_rms_error_m=m["orbit"]["radius_rms_error_m"],
-        real_time_factor=m["real_time_factor"],
+        real_time_factor=m["real_time_factor"], flight_failed=bool(m.get("flight_failed", False)),
     )
     for name, f in (m.get("estimators", m.get("filters")) or {}).items():
         row[f"{name}_final_error_m"] = f["final_error_m"]
@@ -324,14 +324,36 @@ def iter_results(
 # --- outputs -----------------------------------------------------------------------------
 
 
-def summarise(df: pd.DataFrame, keys: list[str]) -> pd.DataFrame:
-    """Mean over seeds of every error figure, per grid point (failed runs left out)."""
+def flight_failed_mask(df: pd.DataFrame) -> pd.Series:
+    """True for rows whose flight left the envelope (``sim.loop.envelope_failure`` of the termination)."""
+    from sim.loop import envelope_failure
+
+    if "termination" not in df:
+        return pd.Series(False, index=df.index)
+    return df["termination"].astype(str).map(envelope_failure).astype(bool)
+
+
+def summarise(df: pd.DataFrame, keys: list[str], include_flight_failed: bool = False) -> pd.DataFrame:
+    """Mean over seeds of every error figure, per grid point. Runs that raised are left out; so are
+    runs whose flight failed (ground contact, loss of control, ...) unless ``include_flight_failed``.
+    Per grid point ``runs`` counts the runs averaged and ``flight_failed_excluded`` those left out for a
+    failed flight (without keys: two extra rows, the count in ``mean``)."""
     if "termination" in df:
         df = df[~df["termination"].astype(str).str.startswith("error")]
+    ff = flight_failed_mask(df)
+    kept = df if include_flight_failed else df[~ff]
+    excluded = df[ff] if not include_flight_failed else df.iloc[:0]
     figures = [c for c in df.columns if c.endswith("_error_m")]
     if not keys:
-        return df[figures].agg(["mean", "std"]).T
-    return df.groupby(keys)[figures].mean().reset_index()
+        out = kept[figures].agg(["mean", "std"]).T
+        out.loc["runs"] = [float(len(kept)), math.nan]
+        out.loc["flight_failed_excluded"] = [float(len(excluded)), math.nan]
+        return out
+    all_points = df.groupby(keys).size().index  # a point whose every flight failed still gets its row
+    out = kept.groupby(keys)[figures].mean().reindex(all_points)
+    out["runs"] = kept.groupby(keys).size().reindex(all_points).fillna(0).astype(int)
+    out["flight_failed_excluded"] = excluded.groupby(keys).size().reindex(all_points).fillna(0).astype(int)
+    return out.reset_index()
 
 
 def plot(df: pd.DataFrame, keys: list[str], path: Path) -> Path | None:
@@ -565,7 +587,7 @@ def run_sweep(
             _atomic(out_dir / "results.csv", lambda tmp: df.to_csv(tmp, index=False))
             _atomic(out_dir / "results.parquet", lambda tmp: df.to_parquet(tmp, index=False))
             _atomic(out_dir / "summary.csv", lambda tmp: summarise(df, keys).to_csv(tmp, index=bool(not keys)))
-            plot(df, keys, out_dir / "errors.png")
+            plot(df[~flight_failed_mask(df)], keys, out_dir / "errors.png")  # failed flights: no figures
     df = _frame(list(rows.values()))
     failed = df[df["termination"].astype(str).str.startswith("error")] if "termination" in df else df.iloc[:0]
     if len(df) and len(failed) == len(df):
