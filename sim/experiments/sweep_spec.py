@@ -193,8 +193,28 @@ class SweepSpec(Strict):
 
 def override_text(value: Any) -> str:
     """``value`` as YAML flow text: ``key=<text>`` parses back to ``value`` in apply_override."""
-    text = yaml.safe_dump(value, default_flow_style=True, width=1 << 30, sort_keys=False).strip()
+    text = yaml.dump(value, Dumper=_QuotingDumper, default_flow_style=True, width=1 << 30, sort_keys=False).strip()
     return text[:-4].rstrip() if text.endswith("\n...") else text  # a scalar's document-end marker
+
+
+class _QuotingDumper(yaml.SafeDumper):
+    """Strings that YAML 1.2 would read as something else (``1e3`` is a float there, as apply_override
+    parses it) are double-quoted; others are written as PyYAML writes them."""
+
+
+def _represent_str(dumper, v: str):
+    from sim.config.yaml_io import loads_strict
+
+    plain = yaml.safe_dump(v, default_flow_style=True).strip()
+    plain = plain[:-4].rstrip() if plain.endswith("\n...") else plain
+    try:
+        same = loads_strict(plain) == v
+    except yaml.YAMLError:
+        same = False
+    return dumper.represent_scalar("tag:yaml.org,2002:str", v, style=None if same else '"')
+
+
+_QuotingDumper.add_representer(str, _represent_str)
 
 
 def draw_samples(spec: RandomSpec) -> dict[str, np.ndarray]:
