@@ -66,6 +66,10 @@ def parse_grid(specs: list[str]) -> list[tuple[str, list[str]]]:
     grid: list[tuple[str, list[str]]] = []
     for spec in specs:
         key, sep, values = spec.partition("=")
+        if values.strip()[:1] in ("[", "{"):
+            raise UavlocInputError(f"--grid {spec!r}: give the values comma-separated without brackets, e.g. "
+                                   f"--grid {key.strip()}=0,2.24,5 (a value that is itself a list or mapping "
+                                   "cannot be swept from the command line; use a sweep file, docs/sweeps.md)")
         vals = [v.strip() for v in values.split(",") if v.strip()]
         if not sep or not key.strip() or not vals:
             raise UavlocInputError(f"--grid {spec!r}: expected key.path=v1,v2,..., e.g. wind.steady.speed_mps=0,2.24,5")
@@ -217,7 +221,7 @@ def run_point(scenario_doc: dict, point: SweepPoint, render: bool) -> dict:
         detections=m["detections"], samples_used=m["samples_used"], termination=m["termination"],
         raw_rms_error_m=m["raw"]["rms_error_m"], raw_median_error_m=m["raw"]["median_error_m"],
         raw_p95_error_m=m["raw"]["p95_error_m"], orbit_radius_rms_error_m=m["orbit"]["radius_rms_error_m"],
-        real_time_factor=m["real_time_factor"],
+        real_time_factor=m["real_time_factor"], flight_failed=bool(m.get("flight_failed", False)),
     )
     for name, f in (m.get("estimators", m.get("filters")) or {}).items():
         row[f"{name}_final_error_m"] = f["final_error_m"]
@@ -226,6 +230,43 @@ def run_point(scenario_doc: dict, point: SweepPoint, render: bool) -> dict:
 
 def row_failed(row: dict) -> bool:
     return str(row.get("termination", "")).startswith("error")
+
+
+def check_scheduler(address: str, timeout_s: float = 3.0) -> None:
+    """UavlocInputError unless something accepts a TCP connection at the Dask ``address``
+    (``tcp://host:port`` or ``host:port``) within ``timeout_s``: fail fast, before any run."""
+    import socket
+    from urllib.parse import urlsplit
+
+    text = str(address).strip()
+    u = urlsplit(text if "://" in text else f"tcp://{text}")
+    if u.scheme not in ("tcp", "tls") or not u.hostname:
+        raise UavlocInputError(f"--scheduler {address!r}: expected tcp://HOST:PORT, e.g. tcp://10.0.0.5:8786")
+    try:
+        port = u.port or 8786
+    except ValueError:
+        raise UavlocInputError(f"--scheduler {address!r}: the port is not a number in 0..65535") from None
+    hint = "start one (`dask scheduler`) or drop --scheduler to run locally"
+    try:
+        with socket.create_connection((u.hostname, port), timeout=timeout_s) as sock:
+            # A Dask comm writes its handshake as soon as it accepts (8 bytes: the frames' length, then
+            # msgpack); a proxy or another server that accepts and stays silent is not a scheduler.
+            sock.settimeout(timeout_s)
+            head = b""
+            while len(head) < 8:
+                chunk = sock.recv(8 - len(head))
+                if not chunk:
+                    break
+                head += chunk
+    except socket.timeout:
+        head = None
+    except OSError as exc:
+        raise UavlocInputError(f"--scheduler {address!r}: no Dask scheduler answers at {u.hostname}:{port} "
+                               f"({exc or 'timed out'}; waited {timeout_s:g} s); {hint}") from None
+    n = int.from_bytes(head, "little") if head and len(head) == 8 else -1
+    if not 0 < n < 1 << 24:
+        raise UavlocInputError(f"--scheduler {address!r}: something accepts connections at {u.hostname}:{port} but "
+                               f"sent no Dask handshake within {timeout_s:g} s: not a Dask scheduler; {hint}")
 
 
 def map_unordered(fn: Callable, args_list: list[tuple], *, workers: int = 1, scheduler: str | None = None) -> Iterator:
@@ -283,14 +324,36 @@ def iter_results(
 # --- outputs -----------------------------------------------------------------------------
 
 
-def summarise(df: pd.DataFrame, keys: list[str]) -> pd.DataFrame:
-    """Mean over seeds of every error figure, per grid point (failed runs left out)."""
+def flight_failed_mask(df: pd.DataFrame) -> pd.Series:
+    """True for rows whose flight left the envelope (``sim.loop.envelope_failure`` of the termination)."""
+    from sim.loop import envelope_failure
+
+    if "termination" not in df:
+        return pd.Series(False, index=df.index)
+    return df["termination"].astype(str).map(envelope_failure).astype(bool)
+
+
+def summarise(df: pd.DataFrame, keys: list[str], include_flight_failed: bool = False) -> pd.DataFrame:
+    """Mean over seeds of every error figure, per grid point. Runs that raised are left out; so are
+    runs whose flight failed (ground contact, loss of control, ...) unless ``include_flight_failed``.
+    Per grid point ``runs`` counts the runs averaged and ``flight_failed_excluded`` those left out for a
+    failed flight (without keys: two extra rows, the count in ``mean``)."""
     if "termination" in df:
         df = df[~df["termination"].astype(str).str.startswith("error")]
+    ff = flight_failed_mask(df)
+    kept = df if include_flight_failed else df[~ff]
+    excluded = df[ff] if not include_flight_failed else df.iloc[:0]
     figures = [c for c in df.columns if c.endswith("_error_m")]
     if not keys:
-        return df[figures].agg(["mean", "std"]).T
-    return df.groupby(keys)[figures].mean().reset_index()
+        out = kept[figures].agg(["mean", "std"]).T
+        out.loc["runs"] = [float(len(kept)), math.nan]
+        out.loc["flight_failed_excluded"] = [float(len(excluded)), math.nan]
+        return out
+    all_points = df.groupby(keys).size().index  # a point whose every flight failed still gets its row
+    out = kept.groupby(keys)[figures].mean().reindex(all_points)
+    out["runs"] = kept.groupby(keys).size().reindex(all_points).fillna(0).astype(int)
+    out["flight_failed_excluded"] = excluded.groupby(keys).size().reindex(all_points).fillna(0).astype(int)
+    return out.reset_index()
 
 
 def plot(df: pd.DataFrame, keys: list[str], path: Path) -> Path | None:
@@ -524,7 +587,7 @@ def run_sweep(
             _atomic(out_dir / "results.csv", lambda tmp: df.to_csv(tmp, index=False))
             _atomic(out_dir / "results.parquet", lambda tmp: df.to_parquet(tmp, index=False))
             _atomic(out_dir / "summary.csv", lambda tmp: summarise(df, keys).to_csv(tmp, index=bool(not keys)))
-            plot(df, keys, out_dir / "errors.png")
+            plot(df[~flight_failed_mask(df)], keys, out_dir / "errors.png")  # failed flights: no figures
     df = _frame(list(rows.values()))
     failed = df[df["termination"].astype(str).str.startswith("error")] if "termination" in df else df.iloc[:0]
     if len(df) and len(failed) == len(df):
