@@ -18,7 +18,7 @@ from sim.config.errors import UavlocInputError
 from sim.config.scenario import Scenario, load_scenario
 
 SKIP = {"duration_s", "seed"}  # the run's length and seed: their limits are exercised everywhere else
-SECTIONS_FLOWN = ("aircraft", "initial", "mission", "camera", "gimbal", "telemetry", "tracker", "detector", "wind",
+SECTIONS_FLOWN = ("home", "aircraft", "initial", "mission", "camera", "gimbal", "telemetry", "tracker", "detector", "wind",
                   "scene", "envelope", "localization")
 
 

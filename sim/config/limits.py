@@ -7,12 +7,16 @@ the schema accepts is never refused at build time.
 
 from __future__ import annotations
 
-# JSBSim integration rate the Zagi model is flown at (an integer number of Hz).
+# JSBSim integration rate the Zagi model is flown at (an integer number of Hz). Measured: JSBSim's
+# longitudinal trim of the model (with its elevon servo lag) succeeds from 20 to 120 Hz and fails from
+# 150 Hz on (tests/test_schema_limits.py flies both ends).
 FDM_RATE_HZ_MIN = 20
-FDM_RATE_HZ_MAX = 1000
-# True airspeeds at which the Zagi trims (the initial state, and what the autopilot is asked to hold).
-TRIM_AIRSPEED_MPS_MIN = 8.0
-TRIM_AIRSPEED_MPS_MAX = 30.0
+FDM_RATE_HZ_MAX = 120
+# True airspeeds at which the Zagi trims level (the initial state, and what the autopilot is asked to
+# hold). Measured at 60 m above homes from -500 to 5000 m: 12 and 20 m/s trim everywhere; below 10-11
+# or above 21 m/s the trim fails (at 3000 m already at 10 m/s).
+TRIM_AIRSPEED_MPS_MIN = 12.0
+TRIM_AIRSPEED_MPS_MAX = 20.0
 # The aircraft starts airborne: initial altitude above home must exceed this.
 MIN_INITIAL_ALTITUDE_M = 1.0
 

@@ -39,7 +39,7 @@ class HomeSpec(Strict):
 
     lat_deg: float = Field(40.2466, ge=-90, le=90)
     lon_deg: float = Field(-111.6480, ge=-180, le=180)
-    alt_m: float = Field(1387.0, ge=-500, le=9000)
+    alt_m: float = Field(1387.0, ge=-500, le=5000, description="home altitude above sea level, m (the Zagi trims up to 5000 m)")
 
 
 class AircraftSpec(Strict):

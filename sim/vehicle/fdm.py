@@ -437,7 +437,7 @@ class ZagiFDM:
         if not ok:
             raise UavlocInputError(
                 f"the Zagi does not trim at {airspeed_mps} m/s with flight path {flight_path_deg} deg at {altitude_m} m; "
-                "use 10..20 m/s and a flight path the throttle can hold"
+                f"use {L.TRIM_AIRSPEED_MPS_MIN:g}..{L.TRIM_AIRSPEED_MPS_MAX:g} m/s and a flight path the throttle can hold"
             )
         # Move the trim routine's pitch trim into the elevator command the autopilot owns.
         elevator_norm = fdm["fcs/elevator-cmd-norm"] + fdm["fcs/pitch-trim-cmd-norm"]
