@@ -397,8 +397,12 @@ def point_in_camera(target_ned_m, pos_ned_m, att_rad, gimbal_rad, mount: MountGe
     att = _as_rows(att_rad, 3, "att_rad")
     gim = _as_rows(gimbal_rad, 2, "gimbal_rad")
     n = _broadcast_rows(target_ned_m=tgt, pos_ned_m=pos, att_rad=att, gimbal_rad=gim)
-    R_ci = np.broadcast_to(R_cam_from_ned(att, gim), (n, 3, 3))
-    p_cc = np.broadcast_to(camera_center_ned(pos, att, gim, mount), (n, 3))
+    return _in_camera(tgt, R_cam_from_ned(att, gim), camera_center_ned(pos, att, gim, mount), n)
+
+
+def _in_camera(tgt: np.ndarray, R_ci: np.ndarray, p_cc: np.ndarray, n: int) -> np.ndarray:
+    R_ci = np.broadcast_to(R_ci, (n, 3, 3))
+    p_cc = np.broadcast_to(p_cc, (n, 3))
     return np.einsum("nij,nj->ni", R_ci, np.broadcast_to(tgt, (n, 3)) - p_cc)
 
 
@@ -411,7 +415,19 @@ def project(
     mount: MountGeometry = ZERO_MOUNT,
 ) -> Projection:
     """The forward model q = C T_g^c T_b^g T_v^b T_I^v p_obj (eq. 3.1), the exact inverse of geolocate."""
-    p_c = point_in_camera(target_ned_m, pos_ned_m, att_rad, gimbal_rad, mount)
+    return _projection(point_in_camera(target_ned_m, pos_ned_m, att_rad, gimbal_rad, mount), intrinsics)
+
+
+def project_pose(target_ned_m, R_cam_from_ned_1: np.ndarray, camera_ned_1: np.ndarray,
+                 intrinsics: CameraIntrinsics = CameraIntrinsics()) -> Projection:
+    """:func:`project` of points seen from ONE pose given as its ``R_cam_from_ned`` (1, 3, 3) and
+    ``camera_center_ned`` (1, 3) results, computed once and shared by several projections of
+    the same pose: the same operations as :func:`project`, so the same doubles."""
+    tgt = _as_rows(target_ned_m, 3, "target_ned_m")
+    return _projection(_in_camera(tgt, R_cam_from_ned_1, camera_ned_1, tgt.shape[0]), intrinsics)
+
+
+def _projection(p_c: np.ndarray, intrinsics: CameraIntrinsics) -> Projection:
     z = p_c[:, 2]
     in_front = z > 0.0
     with np.errstate(divide="ignore", invalid="ignore"):

@@ -189,7 +189,7 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
     if scn.envelope.enabled:
         from sim.vehicle.envelope import EnvelopeMonitor, limits_from_spec
 
-        monitor = EnvelopeMonitor(limits_from_spec(scn.envelope), scene.height_m, scene.terrain.bounds_ne_m)
+        monitor = EnvelopeMonitor(limits_from_spec(scn.envelope), scene.height_at, scene.terrain.bounds_ne_m)
     c = Components(
         scenario=scn, vehicle=vehicle, gimbal=gimbal, camera=camera, telemetry=_build_telemetry(scn, rng_tel, rng_air, rng_sens),
         link=VideoLink.from_spec(scn.telemetry), station=station, mission=mission, recorder=recorder, scene=scene,

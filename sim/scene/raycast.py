@@ -55,6 +55,9 @@ class SceneRaycaster:
                 continue
             self._objects.append((tri.reshape(-1, 3).min(0), tri.reshape(-1, 3).max(0), tri[:, 0],
                                   tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]))
+        # every object's box at once (M, 3), for one vectorised slab test per query
+        self._lo = np.array([o[0] for o in self._objects], float).reshape(-1, 3)
+        self._hi = np.array([o[1] for o in self._objects], float).reshape(-1, 3)
 
     # -- public --
     def visible(self, camera_ned_m, points_ned_m) -> np.ndarray:
@@ -109,17 +112,20 @@ class SceneRaycaster:
         blocked = np.zeros(len(p), bool)
         with np.errstate(divide="ignore", invalid="ignore"):
             inv = 1.0 / d
-        for lo, hi, v0, e1, e2 in self._objects:
-            # slab test of the segment [0, t_end] against the object's box
-            with np.errstate(invalid="ignore"):
-                ta, tb = (lo - cam) * inv, (hi - cam) * inv
-            tmin = np.nanmax(np.minimum(ta, tb), axis=1)
-            tmax = np.nanmin(np.maximum(ta, tb), axis=1)
-            inside = np.all((cam >= lo) & (cam <= hi))
-            cand = ~blocked & (tmax >= np.maximum(tmin, 0.0)) & (tmin <= t_end)
-            cand |= ~blocked & inside
+        # slab test of each segment [0, t_end] against every object's box at once: (K, M, 3), the same
+        # element-wise operations as one object at a time (NaN-ignoring max/min: fmax/fmin)
+        with np.errstate(invalid="ignore"):
+            ta, tb = (self._lo - cam)[None] * inv[:, None, :], (self._hi - cam)[None] * inv[:, None, :]
+        tmin = np.fmax.reduce(np.minimum(ta, tb), axis=2)
+        tmax = np.fmin.reduce(np.maximum(ta, tb), axis=2)
+        box = (tmax >= np.maximum(tmin, 0.0)) & (tmin <= t_end[:, None])  # (K, M)
+        inside = np.all((cam >= self._lo) & (cam <= self._hi), axis=1)  # (M,)
+        box |= inside[None, :]
+        for m in np.nonzero(box.any(axis=0))[0]:
+            cand = ~blocked & box[:, m]
             if not cand.any():
                 continue
+            _, _, v0, e1, e2 = self._objects[m]
             idx = np.nonzero(cand)[0]
             blocked[idx] = _segments_hit_triangles(cam, d[idx], t_end[idx], v0, e1, e2)
         return blocked

@@ -186,6 +186,10 @@ class Scene:
         """Terrain altitude (m, up) at (north, east), exactly on the rendered mesh."""
         return self.terrain.height_m(north_m, east_m)
 
+    def height_at(self, north_m: float, east_m: float) -> float:
+        """:meth:`height_m` of one point as a float (bit-identical, no arrays)."""
+        return self.terrain.height_at(north_m, east_m)
+
     def ground_down_m(self, north_m, east_m) -> np.ndarray:
         """NED down coordinate of the ground, -height_m (for geolocate's ``ground_down_m``)."""
         return -self.terrain.height_m(north_m, east_m)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
@@ -128,6 +129,24 @@ class Terrain:
         lower = ha + u * (hb - ha) + v * (hd - hb)  # u >= v
         upper = ha + v * (hc - ha) + u * (hd - hc)  # u < v
         return np.where(u >= v, lower, upper)
+
+    def height_at(self, north_m: float, east_m: float) -> float:
+        """:meth:`height_m` of one finite point as a float, without arrays (the envelope monitor's
+        per-tick query): the same operations in the same order, so the same double."""
+        n, e = float(north_m), float(east_m)
+        if not (math.isfinite(n) and math.isfinite(e)):
+            return float(self.height_m(n, e))
+        N, E, H = self.north_m, self.east_m, self.heights_m
+        n0, e0 = float(N[0]), float(E[0])
+        fi = (min(max(n, n0), float(N[-1])) - n0) / self.cell_m[0]
+        fj = (min(max(e, e0), float(E[-1])) - e0) / self.cell_m[1]
+        i = min(max(math.floor(fi), 0), H.shape[0] - 2)
+        j = min(max(math.floor(fj), 0), H.shape[1] - 2)
+        u, v = fi - i, fj - j
+        ha, hb, hc, hd = float(H[i, j]), float(H[i + 1, j]), float(H[i, j + 1]), float(H[i + 1, j + 1])
+        if u >= v:
+            return ha + u * (hb - ha) + v * (hd - hb)
+        return ha + v * (hc - ha) + u * (hd - hc)
 
     def normal_ned(self, north_m, east_m) -> np.ndarray:
         """Upward unit normal of the mesh triangle under (north, east): (..., 3) NED."""

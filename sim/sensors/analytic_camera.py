@@ -28,7 +28,7 @@ from localization.geometry import (
     MountGeometry,
     R_cam_from_ned,
     camera_center_ned,
-    project,
+    project_pose,
 )
 from sim.sensors.base import Frame
 
@@ -50,9 +50,9 @@ class AnalyticCamera:
         self.pixel_noise_px = float(pixel_noise_px)
         self.rng = rng
 
-    def _pixel(self, state, gimbal_rad) -> Optional[np.ndarray]:
+    def _pixel(self, R_ci, p_cc) -> Optional[np.ndarray]:
         intr = self.intrinsics
-        proj = project(self.target_ned_m, state.pos_ned_m, state.euler_rad, gimbal_rad, intr, self.mount)
+        proj = project_pose(self.target_ned_m, R_ci, p_cc, intr)
         if not proj.in_image[0]:
             return None
         px = proj.pixel_xy[0]
@@ -62,10 +62,10 @@ class AnalyticCamera:
             return None
         return px + self.rng.normal(0.0, self.pixel_noise_px, 2)
 
-    def _detectable(self, state, gimbal_rad, camera_ned_m) -> bool:
+    def _detectable(self, R_ci, p_cc, camera_ned_m) -> bool:
         if self.corners_ned_m is not None and self.detector_spec is not None:
             intr = self.intrinsics
-            proj = project(self.corners_ned_m, state.pos_ned_m, state.euler_rad, gimbal_rad, intr, self.mount)
+            proj = project_pose(self.corners_ned_m, R_ci, p_cc, intr)
             if not (proj.in_front.all() and raster_detectable(proj.pixel_xy, self.detector_spec)):
                 self.dropped["detector_limits"] += 1
                 return False
@@ -78,10 +78,12 @@ class AnalyticCamera:
         return True
 
     def capture(self, t_s: float, state, gimbal_actual_rad) -> Frame:
-        centre = camera_center_ned(state.pos_ned_m, state.euler_rad, gimbal_actual_rad, self.mount)[0]
-        R = R_cam_from_ned(state.euler_rad, gimbal_actual_rad)[0].T
-        px = self._pixel(state, gimbal_actual_rad)
-        if px is not None and not self._detectable(state, gimbal_actual_rad, centre):
+        # the pose's rotation and camera centre, once (shared by both projections)
+        p_cc = camera_center_ned(state.pos_ned_m, state.euler_rad, gimbal_actual_rad, self.mount)
+        R_ci = R_cam_from_ned(state.euler_rad, gimbal_actual_rad)
+        centre, R = p_cc[0], R_ci[0].T
+        px = self._pixel(R_ci, p_cc)
+        if px is not None and not self._detectable(R_ci, p_cc, centre):
             px = None
         return Frame(t_s, None, px, centre, R, np.array(state.pos_ned_m, float), np.array(state.euler_rad, float))
 
