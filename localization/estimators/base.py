@@ -184,7 +184,8 @@ def resolve_kind(kind: str) -> Callable[..., Estimator]:
             return getattr(mod, attr)
         except AttributeError:
             raise ValueError(f"estimator kind {kind!r}: module {mod_name!r} has no {attr!r}") from None
-    _load_builtins()
+    if kind not in BUILTIN:  # the later methods' modules (scipy.optimize) only when asked for
+        _load_builtins()
     try:
         return BUILTIN[kind]
     except KeyError:

@@ -9,7 +9,8 @@ Implementations: :class:`TrueAverage` (eq. 3.15), :class:`MovingAverage`
 (eq. 3.16, by sample count or by time, e.g. the last full orbit),
 :class:`RecursiveLeastSquares` (the pseudo-code 3.17-3.29, literally) and
 :class:`KalmanFilter` (the pseudo-code 3.30-3.40 on
-``filterpy.kalman.KalmanFilter``). :func:`make_filter` builds one by name.
+``filterpy.kalman.KalmanFilter``'s equations, written out: :class:`_Kalman2`).
+:func:`make_filter` builds one by name.
 """
 
 from __future__ import annotations
@@ -19,7 +20,47 @@ from collections import deque
 from typing import Callable, Protocol, runtime_checkable
 
 import numpy as np
-from filterpy.kalman import KalmanFilter as _FilterpyKalman
+
+
+class _Kalman2:
+    """The part of ``filterpy.kalman.KalmanFilter`` (1.4.5) the thesis filter uses, written out with
+    the same numpy operations in the same order (so the same doubles): ``predict()`` with no
+    control input and ``update(z)`` with the filter's own R and H (Joseph form). Importing
+    filterpy pulls in scipy (about a second); tests hold the two equal."""
+
+    def __init__(self, dim_x: int, dim_z: int):
+        self.dim_x, self.dim_z = dim_x, dim_z
+        self.x = np.zeros(dim_x)
+        self.P = np.eye(dim_x)
+        self.Q = np.eye(dim_x)
+        self.R = np.eye(dim_z)
+        self.F = np.eye(dim_x)
+        self.H = np.zeros((dim_z, dim_x))
+        self._alpha_sq = 1.0
+        self._I = np.eye(dim_x)
+
+    def predict(self) -> None:
+        dot = np.dot
+        self.x = dot(self.F, self.x)
+        self.P = self._alpha_sq * dot(dot(self.F, self.P), self.F.T) + self.Q
+
+    def update(self, z) -> None:
+        dot = np.dot
+        z = np.atleast_2d(z)  # filterpy's reshape_z for a 1-D state
+        if z.shape[1] == self.dim_z:
+            z = z.T
+        if z.shape != (self.dim_z, 1):
+            raise ValueError(f"z (shape {z.shape}) must be convertible to shape ({self.dim_z}, 1)")
+        if self.x.ndim == 1:
+            z = z[:, 0]
+        R, H = self.R, self.H
+        y = z - dot(H, self.x)
+        PHT = dot(self.P, H.T)
+        S = dot(H, PHT) + R
+        K = dot(PHT, np.linalg.inv(S))
+        self.x = self.x + dot(K, y)
+        I_KH = self._I - dot(K, H)
+        self.P = dot(dot(I_KH, self.P), I_KH.T) + dot(dot(K, R), K.T)
 
 
 @runtime_checkable
@@ -324,7 +365,7 @@ class KalmanFilter:
         self.reset()
 
     def reset(self) -> None:
-        kf = _FilterpyKalman(dim_x=2, dim_z=2)
+        kf = _Kalman2(dim_x=2, dim_z=2)  # filterpy.kalman.KalmanFilter, written out (same doubles)
         kf.x = self.x0.copy()  # (3.30) x_old = [0, 0]^T
         kf.P = self.P0.copy()  # (3.31) P_old = 1200 I
         kf.Q = self.Q.copy()  # (3.32) Q = 0.01 I

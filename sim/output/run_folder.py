@@ -6,8 +6,10 @@ import json
 import math
 from pathlib import Path
 
+import csv
+import numbers
+
 import numpy as np
-import pandas as pd
 
 from sim.ground.sample import SAMPLE_COLUMNS, columns  # noqa: F401  (the samples.csv columns)
 from sim.loop import envelope_failure
@@ -16,36 +18,109 @@ from sim.loop import envelope_failure
 ERROR_AFTER_S = (10, 50)
 
 
-def samples_frame(result) -> pd.DataFrame:
-    """samples.csv as a frame: the fixed and estimator columns, then any extra columns the
+def sample_columns(result) -> list[str]:
+    """samples.csv's columns: the fixed and estimator columns, then any extra columns the
     ``localization`` options add (``wind_north_mps``, ``wind_east_mps``, ``airspeed_scale``,
     ``est_down_m``), in the order the rows give them."""
     cols = columns(result.estimator_names)
     known = set(cols)
     extra = [k for k in (result.samples[0] if result.samples else {}) if k not in known]
     n_fixed = len(SAMPLE_COLUMNS)
-    return pd.DataFrame(result.samples, columns=cols[:n_fixed] + extra + cols[n_fixed:])
+    return cols[:n_fixed] + extra + cols[n_fixed:]
 
 
-def wind_metrics(result, df: pd.DataFrame) -> dict | None:
+def samples_frame(result):
+    """samples.csv as a pandas DataFrame (pandas is imported here, for the callers that want a frame)."""
+    import pandas as pd
+
+    return pd.DataFrame(result.samples, columns=sample_columns(result))
+
+
+def _missing(v) -> bool:
+    return v is None or (isinstance(v, float) and v != v)
+
+
+class _Table:
+    """The samples as columns of Python values (what :func:`samples_frame` holds, without pandas):
+    ``col(name)`` a list with None for missing cells; ``floats(name)`` the column as float64."""
+
+    def __init__(self, result):
+        self.names = sample_columns(result)
+        rows = result.samples
+        self.n = len(rows)
+        self._cols = {c: [r.get(c) for r in rows] for c in self.names}
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __contains__(self, name) -> bool:
+        return name in self._cols
+
+    def col(self, name: str) -> list:
+        return self._cols[name]
+
+    def floats(self, name: str) -> np.ndarray:
+        return np.array([np.nan if v is None else v for v in self._cols[name]], float)
+
+    def csv_cells(self, name: str) -> list[str]:
+        """The column as pandas' ``to_csv(float_format="%.6f")`` writes it: the column's dtype is
+        inferred as pandas does (bools -> bool, ints -> int64, numbers -> float64 with NaN for
+        missing cells, else object) and formatted by it (float64: "%.6f", NaN: "")."""
+        vals = self._cols[name]
+        present = [v for v in vals if not _missing(v)]
+        n_missing = len(vals) - len(present)
+        if present and all(isinstance(v, (bool, np.bool_)) for v in present):
+            kind = "bool" if not n_missing else "object"
+        elif present and all(isinstance(v, numbers.Integral) and not isinstance(v, (bool, np.bool_)) for v in present):
+            kind = "int" if not n_missing else "float"
+        elif all(isinstance(v, numbers.Real) and not isinstance(v, (bool, np.bool_)) for v in present):
+            kind = "float"  # (an all-missing column too: float64 NaN)
+        else:
+            kind = "object"
+        if kind == "float":
+            return ["" if _missing(v) else "%.6f" % float(v) for v in vals]
+        if kind == "int":
+            return [str(int(v)) for v in vals]
+        if kind == "bool":
+            return [str(bool(v)) for v in vals]
+        return ["" if _missing(v) else str(v) for v in vals]
+
+
+def write_samples_csv(result, path: Path, table: "_Table | None" = None) -> None:
+    """samples.csv, byte for byte what ``samples_frame(result).to_csv(path, index=False,
+    float_format="%.6f")`` writes, with the csv module (no pandas)."""
+    t = _Table(result) if table is None else table
+    cells = [t.csv_cells(c) for c in t.names]
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f, lineterminator="\n")
+        w.writerow(t.names)
+        w.writerows(zip(*cells))
+
+
+def wind_metrics(result, df) -> dict | None:
     """The ``wind`` block of metrics.json (``localization.wind: estimate`` only): the last wind
     estimate the ground station held at a detection against the true steady wind (air-mass
-    velocity north, east, m/s; turbulence and gusts are not in the truth)."""
+    velocity north, east, m/s; turbulence and gusts are not in the truth). ``df``: the samples
+    (:func:`samples_frame`, or the table :func:`compute_metrics` builds)."""
     scn = result.scenario
     if scn.localization.wind != "estimate":
         return None
     from localization.wind import wind_from_meteo
 
+    if not isinstance(df, _Table):
+        df = _Table(result)
     true = wind_from_meteo(scn.wind.steady.speed_mps, scn.wind.steady.from_deg)
     out = {"estimate_ne_mps": None, "true_ne_mps": [round(float(x), 6) for x in true], "error_mps": None,
            "airspeed_scale": None, "determined_t_s": None}
     if len(df) and "wind_north_mps" in df:
-        have = df.dropna(subset=["wind_north_mps", "wind_east_mps"])
+        wn, we = df.floats("wind_north_mps"), df.floats("wind_east_mps")
+        have = np.nonzero(~np.isnan(wn) & ~np.isnan(we))[0]
         if len(have):
-            last = have.iloc[-1]
-            w = np.array([last["wind_north_mps"], last["wind_east_mps"]], float)
+            last = have[-1]
+            w = np.array([wn[last], we[last]], float)
             out.update(estimate_ne_mps=[round(float(x), 6) for x in w], error_mps=_finite(np.hypot(*(w - true))),
-                       airspeed_scale=_finite(last["airspeed_scale"]), determined_t_s=_finite(have["t_s"].iloc[0]))
+                       airspeed_scale=_finite(df.floats("airspeed_scale")[last]),
+                       determined_t_s=_finite(df.floats("t_s")[have[0]]))
     return out
 
 
@@ -53,11 +128,14 @@ def _finite(x) -> float | None:
     return None if x is None or not math.isfinite(float(x)) else float(x)
 
 
-def compute_metrics(result) -> dict:
+def compute_metrics(result, table: "_Table | None" = None) -> dict:
     """The metrics.json mapping (NaN-free: missing figures are null)."""
-    df = samples_frame(result)
-    used = df[df["used"].astype(bool)] if len(df) else df
-    err = used["err_m"].dropna().to_numpy() if len(used) else np.array([])
+    df = _Table(result) if table is None else table
+    n = len(df)
+    used_mask = np.array([bool(True if v is None else v) for v in df.col("used")], bool) if n else np.zeros(0, bool)
+    err_all = df.floats("err_m") if n else np.array([])
+    err = err_all[used_mask] if n else err_all
+    err = err[~np.isnan(err)]
     raw = {
         "rms_error_m": _finite(np.sqrt(np.mean(err**2))) if err.size else None,
         "median_error_m": _finite(np.median(err)) if err.size else None,
@@ -65,18 +143,19 @@ def compute_metrics(result) -> dict:
     }
     estimators = {}
     t_first = result.first_sample_t_s
+    t = df.floats("t_s") if n else np.array([])
     for name in result.estimator_names:
-        col = df[f"{name}_err_m"] if len(df) else pd.Series(dtype=float)
-        good = col.dropna()
+        col = df.floats(f"{name}_err_m") if n else np.array([])
+        good = col[~np.isnan(col)]
         after = {}
         for s in ERROR_AFTER_S:
-            if t_first is None or not len(df):
+            if t_first is None or not n:
                 after[str(s)] = None
                 continue
-            sel = df[(df["t_s"] <= t_first + s)][f"{name}_err_m"].dropna()
-            reached = len(df) and df["t_s"].iloc[-1] >= t_first + s
-            after[str(s)] = _finite(sel.iloc[-1]) if len(sel) and reached else None
-        estimators[name] = {"final_error_m": _finite(good.iloc[-1]) if len(good) else None, "error_m_after": after}
+            sel = col[(t <= t_first + s) & ~np.isnan(col)]
+            reached = n and t[-1] >= t_first + s
+            after[str(s)] = _finite(sel[-1]) if len(sel) and reached else None
+        estimators[name] = {"final_error_m": _finite(good[-1]) if len(good) else None, "error_m_after": after}
     r = np.asarray(result.orbit_radius_errors_m, float)
     scn = result.scenario
     metrics = {
@@ -87,7 +166,7 @@ def compute_metrics(result) -> dict:
         "real_time_factor": round(result.sim_time_s / result.wall_time_s, 3) if result.wall_time_s > 0 else None,
         "frames": result.frames,
         "detections": result.detections,
-        "samples_used": int(df["used"].astype(bool).sum()) if len(df) else 0,
+        "samples_used": int(used_mask.sum()) if n else 0,
         "raw": raw,
         "estimators": estimators,
         "orbit": {"radius_rms_error_m": _finite(np.sqrt(np.mean(r**2))) if r.size else None},
@@ -110,7 +189,8 @@ def compute_metrics(result) -> dict:
 def write_outputs(result, out_dir: Path) -> dict:
     """Write samples.csv and metrics.json into ``out_dir``; returns the metrics."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    samples_frame(result).to_csv(out_dir / "samples.csv", index=False, float_format="%.6f")
-    metrics = compute_metrics(result)
+    table = _Table(result)
+    write_samples_csv(result, out_dir / "samples.csv", table)
+    metrics = compute_metrics(result, table)
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     return metrics
