@@ -27,7 +27,6 @@ from enum import IntEnum
 from typing import Union
 
 import numpy as np
-from scipy.ndimage import gaussian_filter
 
 __all__ = ["HeightGrid", "TerrainStatus", "TerrainHit", "intersect_ray"]
 
@@ -204,6 +203,8 @@ class HeightGrid:
         z = rng.standard_normal(self.shape)
         if correlation_m > 0.0:
             dn, de = self.cell_m
+            from scipy.ndimage import gaussian_filter  # (lazy: scipy.ndimage costs ~0.1-0.3 s to import)
+
             z = gaussian_filter(z, sigma=(correlation_m / dn, correlation_m / de), mode="reflect")
         z = z - z.mean()
         s = z.std()

@@ -28,7 +28,6 @@ from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
-from scipy.optimize import least_squares
 
 __all__ = [
     "WindEstimate",
@@ -170,6 +169,8 @@ def estimate_wind(
         if fit_airspeed_scale:
             cols.append(-va)
         return np.column_stack(cols)
+
+    from scipy.optimize import least_squares  # (lazy: scipy.optimize costs ~0.5 s to import)
 
     sol = least_squares(resid, x0, jac=jac, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15)
     x = sol.x

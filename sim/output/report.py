@@ -25,9 +25,20 @@ from pathlib import Path
 from typing import Any, Optional
 
 import numpy as np
-import pandas as pd
 
 from sim.config.errors import UavlocInputError
+
+
+class _LazyPandas:
+    """``pd``, imported on first use: `uavloc run` needs only write_scenario_yaml from here."""
+
+    def __getattr__(self, name):
+        import pandas
+
+        return getattr(pandas, name)
+
+
+pd = _LazyPandas()
 
 REPORT_NAME = "report.html"
 SCENARIO_NAME = "scenario.yaml"

@@ -1,0 +1,149 @@
+"""The issue's goal figures, each as a ratio: ``python -m benchmarks goals`` (or ``python -m benchmarks.bench_goals``).
+
+Prints ``figure, measured, goal, met?`` for:
+
+1. the ``--no-render`` loop's real-time factor (``real_time_factor`` of metrics.json: 240 s of
+   thesis_orbit, start-up included, as run_scenario measures it);
+2. the whole ``uavloc run thesis_orbit --no-render`` command (a fresh process: imports, JSBSim
+   load and trim, 240 s, outputs) against a process that loads the same JSBSim model and runs
+   it alone for the same 240 s (24 000 steps); with ``--no-plots --no-recording`` and as typed;
+3. rendered 640x480 at 5 Hz with recording: real-time factor;
+4. that rendered loop's wall time against its own render + FDM stages (stopwatch);
+5. a 40-run ``--no-render`` sweep (30 s runs) on 2 Dask workers against 1 (in-process);
+6. a 1,000-run sweep of 240 s runs, estimated from (1) and (5): minutes.
+
+The two sides of each ratio run in the same invocation, interleaved, medians of ``REPEAT``.
+The machine is shared: expect +-15 %. Total about 3-4 minutes.
+"""
+
+from __future__ import annotations
+
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+REPEAT = 3
+SWEEP_RUNS, SWEEP_S = 40, 30.0
+RENDER_S = 40.0
+
+JSBSIM_ALONE = """
+import time
+t0 = time.perf_counter()
+from sim.vehicle.fdm import ZagiFDM
+f = ZagiFDM(40.2338, -111.6585, 1387.0, fdm_rate_hz=100)
+run = f._fdm.run
+for _ in range(24000):
+    run()
+"""
+
+UAVLOC = "import sys; from sim.cli import main; sys.argv[0] = 'uavloc'; sys.exit(main())"
+
+
+def _env() -> dict:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    return env
+
+
+def _wall(cmd: list[str]) -> float:
+    t0 = time.perf_counter()
+    subprocess.run(cmd, cwd=ROOT, env=_env(), check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return time.perf_counter() - t0
+
+
+def loop_rtf() -> tuple[float, float]:
+    """(real-time factor, wall s) of one 240 s --no-render run of thesis_orbit."""
+    from sim.config.scenario import load_scenario
+    from sim.loop import run_scenario
+
+    res = run_scenario(load_scenario("thesis_orbit", ["duration_s=240"]), render=False)
+    return res.sim_time_s / res.wall_time_s, res.wall_time_s
+
+
+def command_ratios() -> tuple[float, float, float]:
+    """(plain command / JSBSim alone, as-typed command / JSBSim alone, JSBSim alone s), medians."""
+    py = sys.executable
+    jsb, plain, typed = [], [], []
+    with tempfile.TemporaryDirectory() as d:
+        for k in range(REPEAT):
+            jsb.append(_wall([py, "-c", JSBSIM_ALONE]))
+            plain.append(_wall([py, "-c", UAVLOC, "run", "thesis_orbit", "--no-render", "--no-plots", "--no-recording",
+                                "--quiet", "--out", f"{d}/p{k}"]))
+            typed.append(_wall([py, "-c", UAVLOC, "run", "thesis_orbit", "--no-render", "--quiet", "--out", f"{d}/t{k}"]))
+    j = statistics.median(jsb)
+    return statistics.median(plain) / j, statistics.median(typed) / j, j
+
+
+def rendered() -> tuple[float, float]:
+    """(real-time factor with recording, loop wall / (render + fdm stages)) of RENDER_S s rendered."""
+    from sim.config.scenario import load_scenario
+    from sim.loop import run_scenario
+    from sim.output.recording import Recorder
+
+    scn = load_scenario("thesis_orbit", [f"duration_s={RENDER_S}"])
+    with tempfile.TemporaryDirectory() as d:
+        rec = Recorder(Path(d) / "r.rrd", image_every_n=scn.logging.image_every_n, jpeg_quality=scn.logging.jpeg_quality)
+        t0 = time.perf_counter()
+        res = run_scenario(scn, render=True, recorder=rec)
+        rec.close()
+        wall = time.perf_counter() - t0
+    st = res.stage_s
+    return res.sim_time_s / wall, wall / (st.get("render", 0.0) + st.get("fdm+autopilot", 0.0))
+
+
+def sweep_speedup() -> tuple[float, float, float]:
+    """(2 workers / 1 worker throughput, 1-worker s, 2-worker s) for SWEEP_RUNS runs of SWEEP_S s."""
+    from sim.experiments.sweep import map_unordered, run_point, scenario_document, sweep_points
+
+    doc, _ = scenario_document("thesis_orbit")
+    points = sweep_points([], list(range(1, SWEEP_RUNS + 1)), (f"duration_s={SWEEP_S}",))
+    args = [(doc, p, False) for p in points]
+    t0 = time.perf_counter()
+    list(map_unordered(run_point, args, workers=1))
+    t1 = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    list(map_unordered(run_point, args, workers=2))
+    t2 = time.perf_counter() - t0
+    return t1 / t2, t1, t2
+
+
+def rows() -> list[tuple[str, float, str, bool]]:
+    out = []
+    rtfs = [loop_rtf() for _ in range(REPEAT)]
+    rtf = statistics.median(r[0] for r in rtfs)
+    run_s = statistics.median(r[1] for r in rtfs)
+    out.append(("--no-render loop real-time factor (240 s)", rtf, ">= 300x", rtf >= 300))
+    plain, typed, _ = command_ratios()
+    out.append(("uavloc run --no-render --no-plots --no-recording / JSBSim alone", plain, "<= 12x", plain <= 12))
+    out.append(("uavloc run --no-render (as typed: recording, plots) / JSBSim alone", typed, "<= 12x", typed <= 12))
+    r_rtf, r_ratio = rendered()
+    out.append(("rendered 640x480 5 Hz + recording real-time factor", r_rtf, ">= 16x", r_rtf >= 16))
+    out.append(("rendered loop / (render + FDM stages)", r_ratio, "<= 1.15", r_ratio <= 1.15))
+    sp, _, _ = sweep_speedup()
+    out.append((f"sweep of {SWEEP_RUNS} --no-render runs: 2 workers vs 1", sp, ">= 1.8x", sp >= 1.8))
+    est_min = 1000 * run_s / max(sp, 1.0) / 60.0
+    out.append(("1,000 x 240 s --no-render sweep, 2 workers (estimate, min)", est_min, "< 10 min", est_min < 10))
+    return out
+
+
+def run() -> list[tuple[str, float, str]]:
+    """For ``python -m benchmarks goals``."""
+    return [(f"{fig}  [goal {goal}: {'met' if met else 'NOT met'}]", val, "") for fig, val, goal, met in rows()]
+
+
+def main() -> int:
+    res = rows()
+    w = max(len(r[0]) for r in res)
+    print(f"{'figure':<{w}}  {'measured':>10}  {'goal':>9}  met?")
+    for fig, val, goal, met in res:
+        print(f"{fig:<{w}}  {val:>10.3g}  {goal:>9}  {'yes' if met else 'NO'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
