@@ -27,7 +27,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-REPEAT = 3
+REPEAT = int(os.environ.get("BENCH_REPEAT", "3"))
 SWEEP_RUNS, SWEEP_S = 40, 30.0
 RENDER_S = 40.0
 
