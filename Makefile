@@ -6,7 +6,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.uavloc-installed
 export PYOPENGL_PLATFORM ?= egl
 
-.PHONY: demo test test-slow bench sensitivity system venv clean figures figures-system
+.PHONY: demo test test-slow bench bench-all sensitivity system venv clean figures figures-system
 
 # Debian packages that provide EGL + Mesa's software rasteriser for pyrender.
 SYSTEM_PKGS := libegl1 libegl-mesa0 libgl1-mesa-dri libgl1 libglu1-mesa
@@ -39,7 +39,11 @@ test: venv
 test-slow: venv
 	$(PY) -m pytest -q -m slow
 
+# The issue's goal figures as ratios, under 5 minutes (benchmarks/bench_goals.py); bench-all: every benchmark.
 bench: venv
+	$(PY) -m benchmarks.bench_goals
+
+bench-all: venv
 	$(PY) -m benchmarks
 
 sensitivity: venv
