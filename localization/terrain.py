@@ -27,7 +27,6 @@ from enum import IntEnum
 from typing import Union
 
 import numpy as np
-from scipy.ndimage import gaussian_filter
 
 __all__ = ["HeightGrid", "TerrainStatus", "TerrainHit", "intersect_ray"]
 
@@ -156,7 +155,7 @@ class HeightGrid:
         dn_new, de_new = (float(c) for c in np.broadcast_to(np.asarray(cell_m, float), (2,)))
         if not (dn_new > 0 and de_new > 0):
             raise ValueError(f"cell_m must be > 0, got {cell_m}")
-        (n_n, n_e), (dn, de) = self.shape, self.cell_m
+        dn, de = self.cell_m
         axes = []
         for axis_old, step_old, step_new in ((self.north_m, dn, dn_new), (self.east_m, de, de_new)):
             span = (axis_old.size - 1) * step_old
@@ -204,6 +203,8 @@ class HeightGrid:
         z = rng.standard_normal(self.shape)
         if correlation_m > 0.0:
             dn, de = self.cell_m
+            from scipy.ndimage import gaussian_filter  # (lazy: scipy.ndimage costs ~0.1-0.3 s to import)
+
             z = gaussian_filter(z, sigma=(correlation_m / dn, correlation_m / de), mode="reflect")
         z = z - z.mean()
         s = z.std()

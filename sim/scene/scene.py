@@ -71,7 +71,10 @@ def load_scene(path_or_name: Union[str, Path], overrides: Optional[dict[str, Any
     except ValidationError as exc:
         src = f"{path}" + (" (with overrides)" if overrides else "")
         raise UavlocInputError(format_validation(src, exc, SceneConfig, "the scene")) from None
-    return Scene(cfg, base_dir=path.parent, source=path)
+    try:
+        return Scene(cfg, base_dir=path.parent, source=path)
+    except UavlocInputError as exc:  # heightmap contents: name the scene file too
+        raise UavlocInputError(f"{path}: {exc}") from None
 
 
 def _grass_tile(cfg: TextureConfig) -> np.ndarray:
@@ -185,6 +188,10 @@ class Scene:
     def height_m(self, north_m, east_m) -> np.ndarray:
         """Terrain altitude (m, up) at (north, east), exactly on the rendered mesh."""
         return self.terrain.height_m(north_m, east_m)
+
+    def height_at(self, north_m: float, east_m: float) -> float:
+        """:meth:`height_m` of one point as a float (bit-identical, no arrays)."""
+        return self.terrain.height_at(north_m, east_m)
 
     def ground_down_m(self, north_m, east_m) -> np.ndarray:
         """NED down coordinate of the ground, -height_m (for geolocate's ``ground_down_m``)."""
