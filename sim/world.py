@@ -57,6 +57,7 @@ class Components:
     autopilot_every: int  # FDM steps per autopilot tick
     monitor: Any = None  # sim.vehicle.envelope.EnvelopeMonitor, or None (envelope.enabled false)
     faults: Any = None  # sim.sensors.faults.FaultSet, or None (no faults switched on)
+    target_motion: Any = None  # sim.scene.motion.TargetMotion: the target's truth at time t
 
     @property
     def target_ned_m(self) -> np.ndarray:
@@ -144,8 +145,9 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
     from sim.vehicle.base import AutopilotedAircraft
 
     # children 0-4 as always (spawn(N)[:5] == spawn(5), so old results stay); 5: air data (pitot, GPS
-    # velocity); 6: the ground station's map errors; 7: sensor-level telemetry; 8: faults; 9: spare.
-    rng_tel, rng_pix, rng_gimbal, rng_img, rng_fdm, rng_air, rng_map, rng_sens, rng_faults, _ = (
+    # velocity); 6: the ground station's map errors; 7: sensor-level telemetry; 8: faults; 9: the target's
+    # random walk (scene.target.motion kind random_walk; drawn from nowhere else).
+    rng_tel, rng_pix, rng_gimbal, rng_img, rng_fdm, rng_air, rng_map, rng_sens, rng_faults, rng_target = (
         np.random.default_rng(s) for s in np.random.SeedSequence(scn.seed).spawn(N_STREAMS)
     )
     fdm_hz = scn.aircraft.fdm_rate_hz
@@ -158,6 +160,13 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
 
     scene = build_scene(scn)
     truth_ned = np.asarray(scene.target.center_ned_m, float)
+    from sim.scene.motion import TargetMotion
+
+    motion = TargetMotion(scene, scn.scene.target.motion, rng_target)
+    left = motion.check_inside(scene.terrain.bounds_ne_m, scn.duration_s)
+    if left is not None:
+        raise UavlocInputError(f"scene.target.motion: {left}; start it elsewhere or use waypoints that turn back")
+    moving = motion if motion.moving else None  # stationary: the components exactly as before
     fdm, autopilot = _build_aircraft(scn, seed=int(rng_fdm.integers(1, 2**31 - 1)))
     vehicle = AutopilotedAircraft(fdm, autopilot, n_ap)
     gimbal = Gimbal.from_spec(scn.gimbal, rng_gimbal, initial_deg=(scn.tracker.search_az_deg, scn.tracker.search_el_deg))
@@ -166,16 +175,16 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
             from sim.sensors.rendered_camera import RenderedCamera
 
             if renderer is None:
-                camera = RenderedCamera.start(scene, intr, mount, scn.camera.effects, rng_img)
+                camera = RenderedCamera.start(scene, intr, mount, scn.camera.effects, rng_img, motion=moving)
             else:
-                camera = RenderedCamera(renderer, mount, owns_renderer=False)
+                camera = RenderedCamera(renderer, mount, owns_renderer=False, motion=moving)
             detector = ColourDetector.from_spec(scn.detector)
         else:
             from sim.scene.raycast import SceneRaycaster
 
             camera = AnalyticCamera(truth_ned, scn.scene.target.size_m, intr, mount, scn.camera.pixel_noise_px, rng_pix,
                                     corners_ned_m=scene.target.corners_ned_m, detector_spec=scn.detector,
-                                    raycaster=SceneRaycaster(scene))
+                                    raycaster=SceneRaycaster(scene), motion=moving)
             detector = PassThroughDetector()
     except BaseException:
         vehicle.close()
@@ -184,7 +193,7 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
     sw = Stopwatch()
     ground_map = ground_map_of(scn, scene, rng_map) if scn.localization.ground == "terrain" else None
     station = GroundStation(scn, intr, mount, truth_ned, mission, lambda t, cmd: gimbal.command(*cmd), sw,
-                            detector, estimators, recorder, ground_map=ground_map)
+                            detector, estimators, recorder, ground_map=ground_map, target_motion=moving)
     monitor = None
     if scn.envelope.enabled:
         from sim.vehicle.envelope import EnvelopeMonitor, limits_from_spec
@@ -194,6 +203,7 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
         scenario=scn, vehicle=vehicle, gimbal=gimbal, camera=camera, telemetry=_build_telemetry(scn, rng_tel, rng_air, rng_sens),
         link=VideoLink.from_spec(scn.telemetry), station=station, mission=mission, recorder=recorder, scene=scene,
         stopwatch=sw, telemetry_every=n_tel, camera_every=n_cam, autopilot_every=n_ap, monitor=monitor,
+        target_motion=motion,
     )  # fmt: skip
     if scn.faults.any:
         from sim.sensors.faults import apply_faults

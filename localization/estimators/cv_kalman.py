@@ -55,6 +55,8 @@ class CVKalman:
     measurements before gating starts.
     """
 
+    predicts_motion = True  # estimate(t_s) moves with t_s: the ground station points and orbits there
+
     def __init__(self, r_m2: float = 100.0, q_mps2: float = 0.2, v0_sigma_mps: float = 5.0,
                  gate_chi2: Optional[float] = 13.8, warmup: int = 5) -> None:
         for name, v in (("r_m2", r_m2), ("v0_sigma_mps", v0_sigma_mps)):

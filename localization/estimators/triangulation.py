@@ -48,6 +48,8 @@ class Triangulation:
     ``min_sigma_m`` (0.05) floor of the residual scale s.
     """
 
+    estimates_height = True  # its down is estimated (metrics.json: error_3d_m)
+
     def __init__(self, min_rays: int = 10, huber_m: Optional[float] = 3.0, refit_every: int = 25,
                  irls_iters: int = 5, window_s: Optional[float] = None, use_unused: bool = True,
                  gate_chi2: Optional[float] = None, min_sigma_m: float = 0.05) -> None:

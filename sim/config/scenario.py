@@ -25,6 +25,7 @@ from pydantic import (
 from sim.config.error_spec import ProcessTelemetrySpec, SensorTelemetrySpec
 from sim.config.errors import UavlocInputError
 from sim.config.faults_spec import FaultsSpec
+from sim.config.motion_spec import TargetMotionSpec
 from sim.config.paths import REPO_ROOT, SCENARIO_DIR  # noqa: F401
 from sim.config.schema_base import Strict, format_validation
 from sim.config.yaml_io import deep_merge, read_yaml_mapping
@@ -219,6 +220,7 @@ class TargetSpec(Strict):
     east_m: float = 0.0
     size_m: float = Field(2.0, gt=0, le=50)
     yaw_deg: float = 0.0
+    motion: TargetMotionSpec = TargetMotionSpec()  # moving targets (sim/scene/motion.py)
 
 
 class SceneRefSpec(Strict):

@@ -2,7 +2,8 @@
 
 The ground station fills it; :mod:`sim.output.run_folder` writes it. Fixed
 columns first (in field order), then the extra columns of the ``localization``
-options, then ``<estimator>_north_m``, ``_east_m`` and ``_err_m`` per estimator. Units are in the names; telemetry columns are what
+options, then ``<estimator>_north_m``, ``_east_m``, ``_err_m`` and ``_down_m`` per estimator
+(``_err_m``: horizontal, against the target's truth at ``t_s``, when the estimate was made). Units are in the names; telemetry columns are what
 the ground station received, ``true_*`` the simulator's truth.
 """
 
@@ -12,7 +13,7 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 
-ESTIMATOR_COLUMNS = ("north_m", "east_m", "err_m")
+ESTIMATOR_COLUMNS = ("north_m", "east_m", "err_m", "down_m")
 
 
 @dataclass(frozen=True)
@@ -47,14 +48,15 @@ class Sample:
     true_roll_deg: float = math.nan
     true_pitch_deg: float = math.nan
     true_yaw_deg: float = math.nan
-    estimates: dict = field(default_factory=dict)  # name -> (north_m, east_m, err_m)
+    estimates: dict = field(default_factory=dict)  # name -> (north_m, east_m, err_m[, down_m])
     extra: dict = field(default_factory=dict)  # columns of options (wind estimate, terrain down), after the fixed
 
     def as_row(self) -> dict:
         row = {f.name: getattr(self, f.name) for f in FIXED_FIELDS}
         row.update(self.extra)
-        for name, (n, e, err) in self.estimates.items():
-            row[f"{name}_north_m"], row[f"{name}_east_m"], row[f"{name}_err_m"] = n, e, err
+        for name, vals in self.estimates.items():
+            row[f"{name}_north_m"], row[f"{name}_east_m"], row[f"{name}_err_m"] = vals[:3]
+            row[f"{name}_down_m"] = vals[3] if len(vals) > 3 else math.nan
         return row
 
 

@@ -177,11 +177,13 @@ class GroundStation:
         recorder: RecorderLike,
         *,
         ground_map: Optional[HeightGrid] = None,
+        target_motion=None,
     ):
         self.scn = scn
         self.intr = intrinsics
         self.mount = mount
         self.truth_ned_m = np.asarray(truth_ned_m, float)
+        self.target_motion = target_motion  # sim.scene.motion.TargetMotion of a moving target (scoring only)
         self.mission = mission
         self.command_gimbal = command_gimbal
         self.sw = stopwatch
@@ -271,6 +273,22 @@ class GroundStation:
         return {"wind_north_mps": float(w.wind_ne_mps[0]), "wind_east_mps": float(w.wind_ne_mps[1]),
                 "airspeed_scale": float(w.airspeed_scale)}
 
+    def _on_ground(self, ne) -> np.ndarray:
+        """(3,) the point ``ne`` on the ground the station knows (the map's, clamped to its edge; else 0)."""
+        down = 0.0
+        if self.ground_map is not None:
+            down = -float(self.ground_map.height_m(ne[0], ne[1], clamp=True))
+        return np.array([ne[0], ne[1], down])
+
+    def _predicted_center(self, t_s: float) -> Optional[np.ndarray]:
+        """The centre estimator's estimate at ``t_s`` on the ground, if it predicts a moving target
+        (class attribute ``predicts_motion``, e.g. cv_kalman); else None (its estimate stays put)."""
+        est = self.estimators.get(self.center_estimator)
+        if est is None or not getattr(est, "predicts_motion", False):
+            return None
+        e = est.estimate(t_s)
+        return None if e is None else self._on_ground(np.asarray(e, float)[:2])
+
     def start(self) -> None:
         """Initial gimbal pointing (the tracker's search pointing)."""
         self.command_gimbal(0.0, self.settle.command(0.0, self.tracker.command_rad))
@@ -305,6 +323,10 @@ class GroundStation:
         if pixel is None:
             c = self.mission.orbit_center_ne_m
             guess = self.estimate_ned_m if self.estimate_ned_m is not None or c is None else np.array([c[0], c[1], 0.0])
+            predicted = self._predicted_center(t_s)
+            if predicted is not None:  # a moving-target estimator: point (and orbit) where it predicts now
+                guess = predicted
+                self.mission.on_estimate(t_s, None, predicted[:2], False, n_used=self.n_used)
             self._command(t_s, self.tracker.on_miss(t_s, tel, guess))
             self.prior_px = None
             self._update_estimators(
@@ -336,26 +358,28 @@ class GroundStation:
         center = estimates.get(self.center_estimator)
         chosen = None if center is None else center[:2]
         if chosen is not None:
-            down = 0.0
-            if self.ground_map is not None:  # the map's ground there (clamped to the map's edge)
-                down = -float(self.ground_map.height_m(chosen[0], chosen[1], clamp=True))
-            self.estimate_ned_m = np.array([chosen[0], chosen[1], down])
+            self.estimate_ned_m = self._on_ground(chosen)
         elif ok:
             self.estimate_ned_m = est
         self.n_used += used
         self.mission.on_estimate(t_s, est, chosen, used, n_used=self.n_used)
         t0 = self.sw.add("estimators", t0)
 
-        truth = self.truth_ned_m
+        truth = truth_now = self.truth_ned_m
+        if self.target_motion is not None:  # the raw point is of the capture time, the estimates of t_s
+            truth = self.target_motion.position_ned_m(frame.capture_t_s)
+            truth_now = self.target_motion.position_ned_m(t_s)
         errs = {"raw": float(np.hypot(*(est[:2] - truth[:2]))) if ok else math.nan}
         per_est = {}
         for name, e in estimates.items():
             if e is None:
-                per_est[name] = (math.nan, math.nan, math.nan)
+                per_est[name] = (math.nan, math.nan, math.nan, math.nan)
             else:
-                per_est[name] = (e[0], e[1], float(np.hypot(*(e[:2] - truth[:2]))))
+                per_est[name] = (e[0], e[1], float(np.hypot(*(e[:2] - truth_now[:2]))), e[2] if len(e) > 2 else math.nan)
             errs[name] = per_est[name][2]
         extra = self._wind_extra()
+        if self.target_motion is not None:
+            extra.update(true_now_north_m=truth_now[0], true_now_east_m=truth_now[1], true_now_down_m=truth_now[2])
         if self.ground_map is not None:
             extra["est_down_m"] = float(est[2]) if ok else math.nan
         tp, te = frame.true_pos_ned_m, frame.true_euler_rad

@@ -53,6 +53,41 @@ def _finite(x) -> float | None:
     return None if x is None or not math.isfinite(float(x)) else float(x)
 
 
+def estimates_height(scn, name: str) -> bool:
+    """Does estimator ``name`` estimate the target's height (class attribute ``estimates_height``)?"""
+    from localization.estimators.base import resolve_kind
+
+    kind = next((e.kind for e in scn.estimators if e.name == name), None)
+    try:
+        return kind is not None and bool(getattr(resolve_kind(kind), "estimates_height", False))
+    except ValueError:
+        return False
+
+
+def estimator_outputs(result, df: pd.DataFrame, name: str) -> dict:
+    """The per-estimator keys beyond ``final_error_m``: ``rms_error_m`` (RMS of ``<name>_err_m`` over
+    the rows with ``t_s`` in the second half of the run, ``t_s >= sim_time_s / 2``), ``estimate_ned_m``
+    (its last estimate: ``<name>_north_m``, ``_east_m``, ``_down_m``) and ``error_3d_m`` (that
+    estimate's 3-D error against the truth at its ``t_s``; only for estimators that estimate height,
+    else null)."""
+    out = {"rms_error_m": None, "estimate_ned_m": None, "error_3d_m": None}
+    if not len(df) or f"{name}_err_m" not in df:
+        return out
+    late = df.loc[df["t_s"] >= result.sim_time_s / 2.0, f"{name}_err_m"].dropna().to_numpy(float)
+    if late.size:
+        out["rms_error_m"] = _finite(np.sqrt(np.mean(late**2)))
+    have = df.dropna(subset=[f"{name}_north_m", f"{name}_east_m"])
+    if len(have):
+        last = have.iloc[-1]
+        p = np.array([last[f"{name}_north_m"], last[f"{name}_east_m"], last.get(f"{name}_down_m", math.nan)], float)
+        out["estimate_ned_m"] = [_finite(v) for v in p]
+        if estimates_height(result.scenario, name):
+            now = "true_now_" if "true_now_north_m" in df else "true_"  # truth at t_s (moving targets)
+            truth = np.array([last[f"{now}north_m"], last[f"{now}east_m"], last[f"{now}down_m"]], float)
+            out["error_3d_m"] = _finite(np.linalg.norm(p - truth))
+    return out
+
+
 def compute_metrics(result) -> dict:
     """The metrics.json mapping (NaN-free: missing figures are null)."""
     df = samples_frame(result)
@@ -77,6 +112,7 @@ def compute_metrics(result) -> dict:
             reached = len(df) and df["t_s"].iloc[-1] >= t_first + s
             after[str(s)] = _finite(sel.iloc[-1]) if len(sel) and reached else None
         estimators[name] = {"final_error_m": _finite(good.iloc[-1]) if len(good) else None, "error_m_after": after}
+        estimators[name].update(estimator_outputs(result, df, name))
     r = np.asarray(result.orbit_radius_errors_m, float)
     scn = result.scenario
     metrics = {

@@ -12,6 +12,9 @@ its detector cannot (issue: "the analytic camera is honest"):
   scene's meshes, :class:`sim.scene.raycast.SceneRaycaster`): at least 3 of its
   centre and 4 corners visible.
 
+A moving target (``motion``, :class:`sim.scene.motion.TargetMotion`) is projected where it is
+at the frame's capture time.
+
 Pixel noise is this camera's error source. It is drawn, as before these
 checks existed, for every frame with the cloth's centre wholly in the image,
 so that a frame the new checks drop does not shift the noise of later frames.
@@ -38,7 +41,8 @@ class AnalyticCamera:
 
     def __init__(self, target_ned_m, target_size_m: float, intrinsics: CameraIntrinsics, mount: MountGeometry,
                  pixel_noise_px: float, rng: np.random.Generator, *, corners_ned_m=None, detector_spec=None,
-                 raycaster=None):
+                 raycaster=None, motion=None):
+        self.motion = motion  # sim.scene.motion.TargetMotion of a moving target: seen where it is at capture
         self.target_ned_m = np.asarray(target_ned_m, float)
         self.corners_ned_m = None if corners_ned_m is None else np.asarray(corners_ned_m, float).reshape(-1, 3)
         self.detector_spec = detector_spec
@@ -78,6 +82,10 @@ class AnalyticCamera:
         return True
 
     def capture(self, t_s: float, state, gimbal_actual_rad) -> Frame:
+        if self.motion is not None:  # a moving target: where it is at the capture time
+            self.target_ned_m = self.motion.position_ned_m(t_s)
+            if self.corners_ned_m is not None:
+                self.corners_ned_m = self.motion.corners_ned_m(t_s)
         centre = camera_center_ned(state.pos_ned_m, state.euler_rad, gimbal_actual_rad, self.mount)[0]
         R = R_cam_from_ned(state.euler_rad, gimbal_actual_rad)[0].T
         px = self._pixel(state, gimbal_actual_rad)

@@ -297,6 +297,17 @@ class CameraRenderer:
         self._cam_node = self._ps.add(self._cam, pose=np.eye(4), name="camera")
         self._r = _Offscreen(k.width_px, k.height_px, fast=fast_framebuffer)
         self._closed = False
+        self.target_offset_ned_m: Optional[np.ndarray] = None  # the cloth's translation (moving targets)
+
+    def set_target_offset(self, offset_ned_m) -> None:
+        """Move the cloth's mesh rigidly by ``offset_ned_m`` (3,) m from where the scene draped it
+        (None: back there). A moving target on a slope is translated, not re-draped."""
+        node = next(n for n in self._ps.mesh_nodes if n.name == "target")
+        pose = np.eye(4)
+        if offset_ned_m is not None:
+            pose[:3, 3] = np.asarray(offset_ned_m, float)
+        self._ps.set_pose(node, pose)
+        self.target_offset_ned_m = None if offset_ned_m is None else pose[:3, 3].copy()
 
     # -- rendering --
     def _draw(self, pose: np.ndarray, depth: bool, camera_node=None, size=None):

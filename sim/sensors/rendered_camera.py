@@ -21,14 +21,17 @@ EGL_HELP = (
 class RenderedCamera:
     """Frames carry the (H, W, 3) uint8 image; the detector finds the target in it."""
 
-    def __init__(self, renderer, mount: MountGeometry, owns_renderer: bool = True):
+    def __init__(self, renderer, mount: MountGeometry, owns_renderer: bool = True, motion=None):
         self.renderer = renderer
         self.mount = mount
         self.owns_renderer = owns_renderer
+        self.motion = motion  # sim.scene.motion.TargetMotion of a moving target, or None
+        if motion is None and getattr(renderer, "target_offset_ned_m", None) is not None:
+            renderer.set_target_offset(None)  # a reused renderer: the cloth back where the scene put it
 
     @classmethod
     def start(cls, scene, intrinsics: CameraIntrinsics, mount: MountGeometry, effects_spec,
-              rng: np.random.Generator) -> "RenderedCamera":
+              rng: np.random.Generator, motion=None) -> "RenderedCamera":
         """Start the EGL renderer for ``scene``; ``effects_spec`` is the scenario's ``camera.effects``."""
         from sim.sensors.camera import CameraRenderer, ImageEffects
 
@@ -41,11 +44,13 @@ class RenderedCamera:
             )  # fmt: skip
         except Exception as exc:
             raise RuntimeError(f"could not start the offscreen EGL renderer ({type(exc).__name__}: {exc}). {EGL_HELP}") from exc
-        return cls(renderer, mount)
+        return cls(renderer, mount, motion=motion)
 
     def capture(self, t_s: float, state, gimbal_actual_rad) -> Frame:
         centre = camera_center_ned(state.pos_ned_m, state.euler_rad, gimbal_actual_rad, self.mount)[0]
         R = R_cam_from_ned(state.euler_rad, gimbal_actual_rad)[0].T
+        if self.motion is not None:  # the cloth where it is at the capture time (rigid translation)
+            self.renderer.set_target_offset(self.motion.translation_ned_m(t_s))
         img = self.renderer.render(state.pos_ned_m, state.euler_rad, gimbal_actual_rad)
         return Frame(t_s, img, None, centre, R, np.array(state.pos_ned_m, float), np.array(state.euler_rad, float))
 
