@@ -24,8 +24,9 @@ estimators:
   - {name: moving_average, kind: moving_average, params: {window: orbit}}
   - {name: rls, kind: rls}
   - {name: kalman, kind: kalman}
-  # q_mps2 0.01 (the code default 0.2 follows the orbit-periodic errors: 7.1 m median, 2.4 m here)
-  - {name: cv_kalman, kind: cv_kalman, params: {r_m2: 100.0, q_mps2: 0.01}}
+  # q_mps2 0.005: the code default 0.2 follows the orbit-periodic errors (7.1 m median final
+  # error against 2.6 m; docs/localization_methods.md, "Moving targets")
+  - {name: cv_kalman, kind: cv_kalman, params: {r_m2: 100.0, q_mps2: 0.005}}
 
 mission:
   center_estimator: cv_kalman
