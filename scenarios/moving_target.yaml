@@ -32,5 +32,5 @@ mission:
   center_estimator: cv_kalman
 
 # The crab-angle bias of the GPS-course heading (about 5-7 m here) does not average out and a
-# tracker cannot average it either: estimate the wind and correct the heading (without: 5.8 m).
+# tracker cannot average it either: estimate the wind and correct the heading (without: 5.2 m).
 localization: {wind: estimate}
