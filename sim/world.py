@@ -70,13 +70,14 @@ class Components:
 
 def steps_per(fast_hz: float, slow_hz: float, what: str) -> int:
     """How many FDM steps one tick of a slower part takes; it must divide the FDM rate."""
-    r = fast_hz / slow_hz
-    if abs(r - round(r)) > 1e-6 or round(r) < 1:
+    from sim.config.limits import divides, divisors_hint
+
+    if not divides(fast_hz, slow_hz):  # the schema checks this first (Scenario._rates_divide_fdm)
         raise UavlocInputError(
             f"{what} ({slow_hz} Hz) must divide aircraft.fdm_rate_hz ({fast_hz} Hz); "
-            f"choose e.g. {fast_hz / max(1, round(r))} Hz"
+            f"choose e.g. {divisors_hint(fast_hz, slow_hz)}"
         )
-    return int(round(r))
+    return int(round(fast_hz / slow_hz))
 
 
 def intrinsics_of(scn: Scenario) -> CameraIntrinsics:
@@ -106,11 +107,17 @@ def build_estimators(scn: Scenario) -> dict:
 def build_scene(scn: Scenario):
     from sim.scene import load_scene
 
-    t = scn.scene.target
-    return load_scene(
-        scn.scene.file,
-        overrides={"target": {"north_m": t.north_m, "east_m": t.east_m, "size_m": t.size_m, "yaw_deg": t.yaw_deg}},
-    )
+    t = scn.scene.target.overrides()  # the keys the scenario gives; the rest stay the scene file's
+    return load_scene(scn.scene.file, overrides={"target": t} if t else None)
+
+
+def target_size_of(scn: Scenario, scene=None) -> float:
+    """The cloth's side for the analytic camera: the scenario's ``scene.target.size_m``, else the
+    scene file's (its longer side)."""
+    if scn.scene.target.size_m is not None:
+        return float(scn.scene.target.size_m)
+    scene = build_scene(scn) if scene is None else scene
+    return float(max(scene.target.size_m))
 
 
 N_STREAMS = 10  # Generators spawned from the scenario seed (see build)
@@ -182,7 +189,7 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
         else:
             from sim.scene.raycast import SceneRaycaster
 
-            camera = AnalyticCamera(truth_ned, scn.scene.target.size_m, intr, mount, scn.camera.pixel_noise_px, rng_pix,
+            camera = AnalyticCamera(truth_ned, target_size_of(scn, scene), intr, mount, scn.camera.pixel_noise_px, rng_pix,
                                     corners_ned_m=scene.target.corners_ned_m, detector_spec=scn.detector,
                                     raycaster=SceneRaycaster(scene), motion=moving)
             detector = PassThroughDetector()
@@ -198,7 +205,7 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
     if scn.envelope.enabled:
         from sim.vehicle.envelope import EnvelopeMonitor, limits_from_spec
 
-        monitor = EnvelopeMonitor(limits_from_spec(scn.envelope), scene.height_m, scene.terrain.bounds_ne_m)
+        monitor = EnvelopeMonitor(limits_from_spec(scn.envelope), scene.height_at, scene.terrain.bounds_ne_m)
     c = Components(
         scenario=scn, vehicle=vehicle, gimbal=gimbal, camera=camera, telemetry=_build_telemetry(scn, rng_tel, rng_air, rng_sens),
         link=VideoLink.from_spec(scn.telemetry), station=station, mission=mission, recorder=recorder, scene=scene,

@@ -44,6 +44,25 @@ def main(args: argparse.Namespace) -> int:
 
     if args.seeds < 2:
         raise UavlocInputError(f"--seeds must be >= 2 (spread over seeds is reported), got {args.seeds}")
+    if args.seeds > 100_000:
+        raise UavlocInputError(f"--seeds must be <= 100000, got {args.seeds}")
+    if args.workers < 1:
+        raise UavlocInputError(f"--workers must be >= 1, got {args.workers}")
+    if args.duration is not None and not (args.duration > 0 and args.duration < float("inf")):
+        raise UavlocInputError(f"--duration must be a positive number of seconds, got {args.duration}")
+    if not (0 <= args.reject_crosswind_deg <= 90):
+        raise UavlocInputError(f"--reject-crosswind-deg must be in 0..90, got {args.reject_crosswind_deg}")
+    if args.out is not None:  # before the runs, not after them
+        from sim.cli.outdir import check_out_dir
+
+        check_out_dir(args.out)
+    if args.scheduler is not None:
+        from sim.experiments.sweep import check_scheduler
+
+        check_scheduler(args.scheduler)
+    from sim.config.scenario import load_scenario
+
+    load_scenario(args.scenario)  # a bad scenario is an input error before any run
     err = Console(stderr=True, quiet=args.json)
     with Progress(TextColumn("[bold]study"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(), console=err,
                   transient=True, disable=args.json) as bar:
@@ -63,11 +82,16 @@ def main(args: argparse.Namespace) -> int:
               file=sys.stderr)
     if res.failed:
         print(f"uavloc study: {len(res.failed)} run(s) failed and are left out of the figures", file=sys.stderr)
+    if res.flight_failed:
+        print(f"uavloc study: {res.flight_failed} flight(s) failed (left the envelope; see runs.csv termination) "
+              "and are left out of the figures", file=sys.stderr)
     if args.json:
         print(text, end="")
         return 130 if res.interrupted else 0
     con = Console()
-    t = Table(title=f"{args.scenario}: final filter error (m), mean ± sd over {res.seeds} seeds, beside thesis Table 5.1")
+    excl = f"; {res.flight_failed} failed flight(s) left out" if res.flight_failed else ""
+    t = Table(title=f"{args.scenario}: final filter error (m), mean ± sd over {res.seeds} seeds{excl}, beside thesis "
+              "Table 5.1")
     for c in ("filter", "thesis, no wind corr.", "ours, no rejection", "thesis, wind corr.",
               f"ours, reject ±{res.reject_crosswind_deg:g}° crosswind"):
         t.add_column(c, justify="right")
