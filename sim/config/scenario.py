@@ -27,6 +27,7 @@ from sim.config.camera_error_spec import CalibrationErrorSpec, ClockSpec, Distor
 from sim.config.error_spec import ProcessTelemetrySpec, SensorTelemetrySpec
 from sim.config.errors import UavlocInputError
 from sim.config.faults_spec import FaultsSpec
+from sim.config.motion_spec import TargetMotionSpec
 from sim.config import limits as L
 from sim.config.paths import REPO_ROOT, SCENARIO_DIR, SCENE_DIR  # noqa: F401
 from sim.config.schema_base import Strict, format_validation
@@ -252,10 +253,11 @@ class TargetSpec(Strict):
     east_m: Optional[float] = Field(None, description="null: the scene file's target")
     size_m: Optional[float] = Field(None, gt=0, le=50, description="null: the scene file's target")
     yaw_deg: Optional[float] = Field(None, description="null: the scene file's target")
+    motion: TargetMotionSpec = TargetMotionSpec()  # moving targets (sim/scene/motion.py); not a scene-file key
 
     def overrides(self) -> dict:
         """The keys given, as scene-file ``target`` overrides."""
-        return {k: v for k, v in self.model_dump().items() if v is not None}
+        return {k: v for k, v in self.model_dump(exclude={"motion"}).items() if v is not None}
 
 
 class SceneRefSpec(Strict):

@@ -130,6 +130,46 @@ def _finite(x) -> float | None:
     return None if x is None or not math.isfinite(float(x)) else float(x)
 
 
+def estimates_height(scn, name: str) -> bool:
+    """Does estimator ``name`` estimate the target's height (class attribute ``estimates_height``)?"""
+    from localization.estimators.base import resolve_kind
+
+    kind = next((e.kind for e in scn.estimators if e.name == name), None)
+    try:
+        return kind is not None and bool(getattr(resolve_kind(kind), "estimates_height", False))
+    except ValueError:
+        return False
+
+
+def estimator_outputs(result, df: "_Table", name: str) -> dict:
+    """The per-estimator keys beyond ``final_error_m``: ``rms_error_m`` (RMS of ``<name>_err_m`` over
+    the rows with ``t_s`` in the second half of the run, ``t_s >= sim_time_s / 2``), ``estimate_ned_m``
+    (its last estimate: ``<name>_north_m``, ``_east_m``, ``_down_m``) and ``error_3d_m`` (that
+    estimate's 3-D error against the truth at its ``t_s``; only for estimators that estimate height,
+    else null)."""
+    out = {"rms_error_m": None, "estimate_ned_m": None, "error_3d_m": None}
+    if not len(df) or f"{name}_err_m" not in df:
+        return out
+    if not isinstance(df, _Table):
+        df = _Table(result)
+    err = df.floats(f"{name}_err_m")
+    late = err[(df.floats("t_s") >= result.sim_time_s / 2.0) & ~np.isnan(err)]
+    if late.size:
+        out["rms_error_m"] = _finite(np.sqrt(np.mean(late**2)))
+    n_, e_ = df.floats(f"{name}_north_m"), df.floats(f"{name}_east_m")
+    have = np.nonzero(~np.isnan(n_) & ~np.isnan(e_))[0]
+    if len(have):
+        i = have[-1]
+        d_ = df.floats(f"{name}_down_m")[i] if f"{name}_down_m" in df else math.nan
+        p = np.array([n_[i], e_[i], d_], float)
+        out["estimate_ned_m"] = [_finite(v) for v in p]
+        if estimates_height(result.scenario, name):
+            now = "true_now_" if "true_now_north_m" in df else "true_"  # truth at t_s (moving targets)
+            truth = np.array([df.floats(f"{now}{c}")[i] for c in ("north_m", "east_m", "down_m")], float)
+            out["error_3d_m"] = _finite(np.linalg.norm(p - truth))
+    return out
+
+
 def compute_metrics(result, table: "_Table | None" = None) -> dict:
     """The metrics.json mapping (NaN-free: missing figures are null)."""
     df = _Table(result) if table is None else table
@@ -158,6 +198,7 @@ def compute_metrics(result, table: "_Table | None" = None) -> dict:
             reached = n and t[-1] >= t_first + s
             after[str(s)] = _finite(sel[-1]) if len(sel) and reached else None
         estimators[name] = {"final_error_m": _finite(good[-1]) if len(good) else None, "error_m_after": after}
+        estimators[name].update(estimator_outputs(result, df, name))
     r = np.asarray(result.orbit_radius_errors_m, float)
     scn = result.scenario
     metrics = {
