@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from localization.estimators import base
-from localization.estimators.bias_ls import BiasLS, observability, stack_observations
+from localization.estimators.bias_ls import observability, stack_observations
 from orbit_synth import K, MOUNT, concat, observations, orbit_truth
 
 BIAS = dict(roll=3.0, el=1.0, alt=5.0)

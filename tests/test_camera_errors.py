@@ -17,7 +17,6 @@ from sim.sensors.analytic_camera import AnalyticCamera
 from sim.sensors.base import Frame
 from sim.sensors.camera_errors import (
     FrameClock,
-    PixelDistorter,
     believed_intrinsics,
     misaligned_attitude,
     station_undistorter,

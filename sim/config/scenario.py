@@ -192,6 +192,15 @@ class CameraSpec(Strict):
     calibration_error: CalibrationErrorSpec = CalibrationErrorSpec()
     distortion: DistortionSpec = DistortionSpec()
 
+    @model_validator(mode="after")
+    def _believed_focal_positive(self):
+        for axis in ("fx_px", "fy_px"):
+            believed = getattr(self, axis) + getattr(self.calibration_error, axis)
+            if not believed > 0:
+                raise ValueError(f"camera.calibration_error.{axis} makes the ground station's focal length "
+                                 f"{believed:g} px; it must stay > 0 (camera.{axis} is {getattr(self, axis):g})")
+        return self
+
 
 class GimbalSpec(Strict):
     rate_limit_dps: float = Field(200.0, gt=0, description="thesis servos: about 5 ms per degree")
