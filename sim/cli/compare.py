@@ -5,8 +5,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from sim.config.errors import UavlocInputError
-
 
 def add_parser(sub) -> None:
     p = sub.add_parser(
@@ -28,29 +26,19 @@ def add_parser(sub) -> None:
 
 def main(args: argparse.Namespace) -> int:
     from rich.console import Console
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeRemainingColumn,
-    )
     from rich.table import Table
 
+    from sim.cli.common import check_run_options, run_progress
     from sim.cli.run import default_out_dir
     from sim.experiments import compare as C
 
-    if args.workers < 1:
-        raise UavlocInputError(f"--workers must be >= 1, got {args.workers}")
-    if args.duration is not None and not args.duration > 0:
-        raise UavlocInputError(f"--duration must be > 0, got {args.duration}")
+    check_run_options(args)
     rows = C.select(args.rows.split(",") if args.rows else None, C.ROWS, "rows")
     methods = C.select(args.methods.split(",") if args.methods else None, C.METHODS, "methods")
     from sim.cli.outdir import check_out_dir
 
     out = check_out_dir(args.out or default_out_dir("compare", parent="comparisons"))
-    with Progress(TextColumn("[bold]compare"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
-                  console=Console(stderr=True), transient=True) as bar:
+    with run_progress("compare", Console(stderr=True)) as bar:
         task = bar.add_task("runs", total=None)
         cells = C.run_comparison(seeds=args.seeds, workers=args.workers, duration_s=args.duration, rows=rows,
                                  methods=methods, include_all=not args.no_all,

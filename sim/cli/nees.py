@@ -28,23 +28,15 @@ def add_parser(sub) -> None:
 
 def main(args: argparse.Namespace) -> int:
     from rich.console import Console
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeRemainingColumn,
-    )
     from rich.table import Table
 
+    from sim.cli.common import check_run_options, run_progress
     from sim.experiments.consistency_study import nees_study
 
-    if args.workers < 1:
-        raise UavlocInputError(f"--workers must be >= 1, got {args.workers}")
+    check_run_options(args)
     if not 0 < args.confidence < 1:
         raise UavlocInputError(f"--confidence must be in (0, 1), got {args.confidence}")
-    with Progress(TextColumn("[bold]nees"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
-                  console=Console(stderr=True), transient=True) as bar:
+    with run_progress("nees", Console(stderr=True)) as bar:
         task = bar.add_task("runs", total=args.seeds)
         res = nees_study(args.scenario, args.seeds, overrides=tuple(args.overrides), render=args.render,
                          workers=args.workers, seed_start=args.seed_start, duration_s=args.duration,

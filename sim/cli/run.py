@@ -93,13 +93,18 @@ def summary_table(metrics: dict, out: Path):
 
 
 def main(args: argparse.Namespace) -> int:
+    import signal
+
     from rich.console import Console
 
     from sim.loop import run_scenario
     from sim.output.report import write_scenario_yaml
-    import signal
-
-    from sim.output.run_folder import SampleStream, clear_run_files, write_metrics, write_outputs
+    from sim.output.run_folder import (
+        SampleStream,
+        clear_run_files,
+        write_metrics,
+        write_outputs,
+    )
 
     scn, out = prepare(args)
     if getattr(args, "force", False):

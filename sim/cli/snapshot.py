@@ -144,12 +144,11 @@ def _write_top_view(path, scene, top, nc, ec, mpp, pos, att, gim, k: CameraIntri
 
 
 def _main(args) -> int:
-    from sim.config.errors import UavlocInputError
-    from sim.scene import load_scene
-
     import math
 
     from sim.cli.outdir import check_out_dir
+    from sim.config.errors import UavlocInputError
+    from sim.scene import load_scene
 
     for opt, v, lo, hi in (("--width", args.width, 1, 4096), ("--height", args.height, 1, 4096),
                            ("--top-size", args.top_size, 16, 4096)):

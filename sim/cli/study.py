@@ -31,25 +31,14 @@ def add_parser(sub) -> None:
 def main(args: argparse.Namespace) -> int:
     import pandas as pd
     from rich.console import Console
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeRemainingColumn,
-    )
     from rich.table import Table
 
+    from sim.cli.common import check_run_options, run_progress
     from sim.experiments.study import thesis_study
 
+    check_run_options(args)
     if args.seeds < 2:
         raise UavlocInputError(f"--seeds must be >= 2 (spread over seeds is reported), got {args.seeds}")
-    if args.seeds > 100_000:
-        raise UavlocInputError(f"--seeds must be <= 100000, got {args.seeds}")
-    if args.workers < 1:
-        raise UavlocInputError(f"--workers must be >= 1, got {args.workers}")
-    if args.duration is not None and not (args.duration > 0 and args.duration < float("inf")):
-        raise UavlocInputError(f"--duration must be a positive number of seconds, got {args.duration}")
     if not (0 <= args.reject_crosswind_deg <= 90):
         raise UavlocInputError(f"--reject-crosswind-deg must be in 0..90, got {args.reject_crosswind_deg}")
     if args.out is not None:  # before the runs, not after them
@@ -64,8 +53,7 @@ def main(args: argparse.Namespace) -> int:
 
     load_scenario(args.scenario)  # a bad scenario is an input error before any run
     err = Console(stderr=True, quiet=args.json)
-    with Progress(TextColumn("[bold]study"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(), console=err,
-                  transient=True, disable=args.json) as bar:
+    with run_progress("study", err, disable=args.json) as bar:
         task = bar.add_task("runs", total=2 * args.seeds)
         res = thesis_study(args.seeds, scenario=args.scenario, reject_crosswind_deg=args.reject_crosswind_deg,
                            render=args.render, duration_s=args.duration, workers=args.workers,

@@ -41,27 +41,14 @@ def add_parser(sub) -> None:
 
 def main(args: argparse.Namespace) -> int:
     from rich.console import Console
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeRemainingColumn,
-    )
     from rich.table import Table
 
+    from sim.cli.common import check_run_options, run_progress
     from sim.cli.run import default_out_dir
     from sim.experiments.sweep import SweepFailedError, parse_grid, run_sweep, summarise
     from sim.experiments.sweep_spec import looks_like_sweep_file, prepare_sweep
 
-    if args.seeds is not None and args.seeds < 1:
-        raise UavlocInputError(f"--seeds must be >= 1, got {args.seeds}")
-    if args.workers < 1:
-        raise UavlocInputError(f"--workers must be >= 1, got {args.workers}")
-    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
-        raise UavlocInputError(f"--duration must be a positive number of seconds, got {args.duration}")
-    if args.seeds is not None and args.seeds > 100_000:
-        raise UavlocInputError(f"--seeds must be <= 100000, got {args.seeds}")
+    check_run_options(args)
     if args.seed_start < 0:
         raise UavlocInputError(f"--seed-start must be >= 0, got {args.seed_start}")
     from sim.cli.outdir import check_out_dir
@@ -92,8 +79,7 @@ def main(args: argparse.Namespace) -> int:
         n_points = len(seeds) * math.prod(len(v) for _, v in grid)
     out = args.out or check_out_dir(default_out_dir(Path(args.scenario).stem, parent="sweeps"))
     err = Console(stderr=True, quiet=args.quiet)
-    with Progress(TextColumn("[bold]sweep"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
-                  console=err, transient=True, disable=args.quiet) as bar:
+    with run_progress("sweep", err, disable=args.quiet) as bar:
         task = bar.add_task("sweep", total=n_points)
         try:
             df = run_sweep(scenario, grid, seeds, out, fixed=fixed, render=render, workers=args.workers,
