@@ -8,7 +8,7 @@ Order of one FDM tick (dt = 1 / aircraft.fdm_rate_hz, 100 Hz by default):
    course / altitude / airspeed) and sets elevons and throttle; then JSBSim
    advances -> the true aircraft state;
    The envelope monitor (:mod:`sim.vehicle.envelope`) checks the new state
-   whenever the autopilot or the camera ticks: ground or terrain contact, loss
+   whenever the telemetry (10 Hz) or the camera ticks: ground or terrain contact, loss
    of control, an orbit that cannot be held, or leaving the scene end the run
    with their own termination reason, before any frame of such a state is taken;
    a telemetry model that needs every state (simulated IMU) gets it here;
@@ -124,7 +124,7 @@ def simulate(c, *, progress: Callable[[float, float], None] | None = None,
             t = float(state.t_s)
             if tel_step is not None:
                 tel_step(state)
-            if monitor is not None and (step % n_ap == 0 or step % n_cam == 0):
+            if monitor is not None and (step % n_tel == 0 or step % n_cam == 0):
                 reason = monitor.check(t, state, last_r_err)
                 if reason is not None:
                     res.termination = reason

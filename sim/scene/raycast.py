@@ -48,6 +48,9 @@ class SceneRaycaster:
         self._n0, self._e0 = float(T.north_m[0]), float(T.east_m[0])
         self._dn, self._de = T.cell_m
         self._nn, self._ne = T.shape
+        h = np.asarray(T.heights_m, float)
+        # flat ground: a segment between two points above a plane stays above it, so only its ends count
+        self._flat_height_m = float(h.flat[0]) if np.all(h == h.flat[0]) else None
         self._objects = []  # (bbox_min (3,), bbox_max (3,), v0 (F,3), e1 (F,3), e2 (F,3))
         for m in scene.object_meshes():
             tri = m.positions_ned_m.astype(float)[m.faces.astype(np.int64)]
@@ -87,6 +90,8 @@ class SceneRaycaster:
     # -- terrain --
     def _terrain_min(self, cam: np.ndarray, p: np.ndarray, t_end: np.ndarray) -> np.ndarray:
         d = p - cam
+        if self._flat_height_m is not None:  # the altitude is linear along the segment: its ends bound it
+            return np.minimum(-cam[2], -(cam[2] + t_end * d[:, 2])) - self._flat_height_m
         fi0, fi1 = (cam[0] - self._n0) / self._dn, (p[:, 0] - self._n0) / self._dn
         fj0, fj1 = (cam[1] - self._e0) / self._de, (p[:, 1] - self._e0) / self._de
         dfi, dfj = fi1 - fi0, fj1 - fj0
