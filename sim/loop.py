@@ -104,6 +104,7 @@ def simulate(c, *, progress: Callable[[float, float], None] | None = None,
     res = RunResult(scenario=scn, estimator_names=list(station.estimators))
     monitor, faults = c.monitor, c.faults
     tel_step = getattr(c.telemetry, "step", None)  # sensor-level telemetry sees every state
+    camera_events = getattr(camera, "drain_events", None)  # the analytic camera's occlusion events
     last_progress = -1.0
     last_r_err: Optional[float] = None
     pending = 0  # gimbal servo steps not yet integrated
@@ -167,6 +168,8 @@ def simulate(c, *, progress: Callable[[float, float], None] | None = None,
                 station.tracker.events.clear()
                 if faults is not None:
                     events += faults.drain_events()
+                if camera_events is not None:
+                    events += camera_events()
                 for ev in events:
                     res.events.append(ev)
                     rec.log_event(*ev)
@@ -200,6 +203,8 @@ def simulate(c, *, progress: Callable[[float, float], None] | None = None,
         res.stage_s = dict(sw.totals)
         res.faults = faults.summary() if faults is not None else {}
         res.analytic_dropped = dict(getattr(camera, "dropped", {}))
+        if res.analytic_dropped.get("occluded"):
+            res.faults.setdefault("counts", {})["frames_occluded"] = res.analytic_dropped["occluded"]
         c.close()
     return res
 

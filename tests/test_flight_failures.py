@@ -111,3 +111,30 @@ def test_faults_from_the_scenario_are_counted_in_the_metrics():
     assert 0.1 < c["frames_dropped"] / m["frames"] < 0.3
     assert any(e["text"].startswith("fault") for e in m["events"])
     assert np.isfinite(m["estimators"]["true_average"]["final_error_m"])
+
+
+def test_occlusion_is_counted_and_logged_by_the_analytic_camera():
+    from localization.geometry import look_at_gimbal
+    from sim.scene.raycast import SceneRaycaster
+    from sim.sensors.analytic_camera import AnalyticCamera
+    from sim.world import build_scene, intrinsics_of, mount_of
+
+    scn = load_scenario("thesis_orbit")
+    scene = build_scene(scn)
+    b = next(m for m in scene.object_meshes() if "building" in m.name).positions_ned_m
+    target = b.mean(axis=0) + [0.0, (b[:, 1].max() - b[:, 1].min()) * 0.5 + 3.0, 0.0]
+    target[2] = -scene.height_m(target[0], target[1]) - 0.02
+    cam = AnalyticCamera(target, 2.0, intrinsics_of(scn), mount_of(scn), 0.0, np.random.default_rng(0),
+                         raycaster=SceneRaycaster(scene))
+
+    class S:
+        def __init__(self, pos):
+            self.pos_ned_m, self.euler_rad = np.asarray(pos, float), np.zeros(3)
+
+    low = S(target + [0.0, -70.0, -0.5 * float(-b[:, 2].max())])  # west of the building, below its roof
+    high = S(target + [-40.0, 0.0, -60.0])  # north-west and high: over the roof
+    seen = [cam.capture(t, st, look_at_gimbal(target, st.pos_ned_m, st.euler_rad)[0]).pixel_xy is not None
+            for t, st in ((1.0, high), (2.0, low), (3.0, low), (4.0, high))]
+    assert seen == [True, False, False, True]
+    assert cam.dropped["occluded"] == 2
+    assert [e[0] for e in cam.drain_events()] == [2.0, 4.0] and cam.drain_events() == []

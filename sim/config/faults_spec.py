@@ -33,14 +33,6 @@ class DetectionFaultsSpec(Strict):
     false_blob_probability_per_frame: float = Field(0.0, ge=0, le=1)
 
 
-class OcclusionFaultsSpec(Strict):
-    """Occlusion of the target by scene objects (trees, buildings, boxes): the analytic camera
-    reports no pixel when the ray from the camera to the target centre hits a scene object first.
-    Defined here; the ray caster is wired by the camera (the rendered camera occludes by itself)."""
-
-    by_scene_objects: bool = False
-
-
 class GpsFaultsSpec(Strict):
     """GPS outages: no fix inside a window; the telemetry dead-reckons from the last fix with its velocity."""
 
@@ -90,7 +82,6 @@ class FaultsSpec(Strict):
     """All scheduled faults of a run (every part off by default)."""
 
     detection: DetectionFaultsSpec = DetectionFaultsSpec()
-    occlusion: OcclusionFaultsSpec = OcclusionFaultsSpec()
     gps: GpsFaultsSpec = GpsFaultsSpec()
     telemetry_link: TelemetryLinkFaultsSpec = TelemetryLinkFaultsSpec()
     video_link: VideoLinkFaultsSpec = VideoLinkFaultsSpec()
@@ -107,7 +98,6 @@ __all__ = [
     "FaultsSpec",
     "GimbalFaultsSpec",
     "GpsFaultsSpec",
-    "OcclusionFaultsSpec",
     "TelemetryLinkFaultsSpec",
     "VideoLinkFaultsSpec",
     "WindowSpec",

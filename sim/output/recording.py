@@ -247,12 +247,20 @@ def _mesh3d(mesh, default_rgb=(160, 160, 160)) -> rr.Mesh3D:
     """A ``MeshData``-like (``positions_ned_m``, ``faces``, ``vertex_rgb`` or ``face_rgb`` 0..1) as ``rr.Mesh3D``.
 
     Face colours become vertex colours; where faces share vertices, the
-    vertices are unshared first. Textures are not carried over (the vertex
-    colours hold the large-scale pattern).
+    vertices are unshared first. A texture is not carried over as an image: the
+    renderer multiplies it with the vertex colours (which then hold only the
+    large-scale tint), so here the vertex colours are multiplied by the
+    texture's mean colour, and the ground keeps its colour.
     """
     pos = np.asarray(mesh.positions_ned_m, dtype=np.float32).reshape(-1, 3)
     faces = np.asarray(mesh.faces, dtype=np.uint32).reshape(-1, 3)
     vrgb = getattr(mesh, "vertex_rgb", None)
+    tex = getattr(mesh, "texture_rgb", None)
+    if vrgb is not None and tex is not None:
+        mean = np.asarray(tex, dtype=np.float64).reshape(-1, 3).mean(axis=0) / 255.0
+        vrgb = np.asarray(vrgb, dtype=np.float64).reshape(-1, 3) * mean
+    if vrgb is not None and np.asarray(vrgb).dtype != np.uint8:  # floats are 0..1 (a tint may exceed 1)
+        vrgb = np.clip(np.asarray(vrgb, dtype=np.float64), 0.0, 1.0)
     frgb = getattr(mesh, "face_rgb", None)
     if vrgb is not None:
         return rr.Mesh3D(vertex_positions=pos, triangle_indices=faces, vertex_colors=_rgb_u8(vrgb).reshape(-1, 3))

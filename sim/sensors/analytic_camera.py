@@ -50,6 +50,8 @@ class AnalyticCamera:
         self.detector_spec = detector_spec
         self.raycaster = raycaster
         self.dropped = {"detector_limits": 0, "occluded": 0}
+        self._occluded = False
+        self._events: list[tuple[float, str]] = []
         self.target_size_m = float(target_size_m)
         self.intrinsics = intrinsics
         self.mount = mount
@@ -78,7 +80,7 @@ class AnalyticCamera:
             return None
         return px + self.rng.normal(0.0, self.pixel_noise_px, 2)
 
-    def _detectable(self, R_ci, p_cc, camera_ned_m) -> bool:
+    def _detectable(self, R_ci, p_cc, camera_ned_m, t_s: float = 0.0) -> bool:
         if self.corners_ned_m is not None and self.detector_spec is not None:
             intr = self.intrinsics
             proj = project_pose(self.corners_ned_m, R_ci, p_cc, intr)
@@ -89,10 +91,20 @@ class AnalyticCamera:
         if self.raycaster is not None:
             pts = self.target_ned_m[None] if self.corners_ned_m is None else np.vstack([self.target_ned_m,
                                                                                          self.corners_ned_m])
-            if int(self.raycaster.visible(camera_ned_m, pts).sum()) < min(3, len(pts)):
+            hidden = int(self.raycaster.visible(camera_ned_m, pts).sum()) < min(3, len(pts))
+            if hidden != self._occluded:
+                self._occluded = hidden
+                self._events.append((t_s, "occlusion: the scene hides the target" if hidden
+                                     else "occlusion: the target is visible again"))
+            if hidden:
                 self.dropped["occluded"] += 1
                 return False
         return True
+
+    def drain_events(self) -> list[tuple[float, str]]:
+        """Occlusion events since the last call, ``(t_s, text)``."""
+        out, self._events = self._events, []
+        return out
 
     def capture(self, t_s: float, state, gimbal_actual_rad) -> Frame:
         if self.motion is not None:  # a moving target: where it is at the capture time
@@ -106,7 +118,7 @@ class AnalyticCamera:
         R_ci = R_cam_from_ned(att, gimbal_actual_rad)
         centre, R = p_cc[0], R_ci[0].T
         px = self._pixel(R_ci, p_cc)
-        if px is not None and not self._detectable(R_ci, p_cc, centre):
+        if px is not None and not self._detectable(R_ci, p_cc, centre, t_s):
             px = None
         return Frame(t_s, None, px, centre, R, np.array(state.pos_ned_m, float), np.array(state.euler_rad, float))
 

@@ -17,8 +17,9 @@ windowed faults happen in ``{start_s, duration_s}`` windows of sim time.
 
 :func:`apply_faults` wraps a built :class:`sim.world.Components` from a
 :class:`sim.config.faults_spec.FaultsSpec` and returns the :class:`FaultSet`.
-Occlusion by scene objects is a camera flag (``faults.occlusion.by_scene_objects``),
-not a wrapper.
+Occlusion by scene objects is always modelled (the rendered camera sees what is in front; the analytic
+camera ray-casts the scene and counts the frames as ``frames_occluded``, with events): it is not a
+fault wrapper.
 """
 
 from __future__ import annotations
