@@ -2,26 +2,26 @@
 
 Each scenario section becomes its runtime object here and nowhere else:
 
-| section | component | where its error sources live |
+| section (keys) | component | where its error sources are drawn |
 |---|---|---|
-| ``home``, ``initial``, ``aircraft``, ``wind`` | :class:`sim.vehicle.base.AutopilotedAircraft` (JSBSim + autopilot) | wind, turbulence, gusts: ``sim/vehicle/wind.py`` |
-| ``gimbal`` | :class:`sim.sensors.gimbal.Gimbal` | servo bias: ``Gimbal.from_spec`` |
-| ``camera`` | :class:`~sim.sensors.rendered_camera.RenderedCamera` or :class:`~sim.sensors.analytic_camera.AnalyticCamera` | image effects / pixel noise: those modules |
-| ``telemetry`` | :class:`sim.sensors.telemetry.TelemetryModel`, :class:`sim.sensors.video_link.VideoLink` | GPS, baro, attitude; latency and pairing |
-| ``scene`` | :class:`sim.scene.Scene` (terrain, target, objects) | |
-| ``detector``, ``tracker``, ``estimators``, ``mission`` | :class:`sim.ground.station.GroundStation` with its detector, estimators and :class:`sim.ground.mission.Mission` | |
+| ``home``, ``initial``, ``aircraft`` | :class:`sim.vehicle.base.AutopilotedAircraft` (JSBSim + autopilot) | |
+| ``wind`` (``steady``, ``turbulence``, ``gusts``) | configured by ``sim/vehicle/wind.py``, applied by ``sim/vehicle/fdm.py`` | turbulence: JSBSim's Dryden model, seeded from the FDM stream |
+| ``gimbal`` (``bias_sigma_deg``, ``mount_misalignment_deg``) | :class:`sim.sensors.gimbal.Gimbal` | servo bias: ``Gimbal.from_spec``; mount: ``sim/sensors/camera_errors.py`` |
+| ``camera`` (``pixel_noise_px``, ``effects``, ``calibration_error``, ``distortion``) | ``RenderedCamera`` / ``AnalyticCamera`` (``sim/sensors/``) | pixel noise: ``analytic_camera.py``; image noise: ``camera.py``; lens and calibration: ``camera_errors.py`` |
+| ``telemetry`` (``gps``, ``baro_altitude_m``, ``attitude``, ``heading_source``, ``airspeed_mps``, ``model``, ``process``, ``sensors``) | ``TelemetryModel`` (``telemetry.py``, Table 4.1), ``ProcessTelemetry`` / ``SensorTelemetry`` (``sensor_telemetry.py``, ``sensor_suite.py``, ``attitude_estimator.py``, ``error_processes.py``) | there |
+| ``telemetry`` (``latency_s``, ``compensate_latency``, ``clock``) | :class:`sim.sensors.video_link.VideoLink` | latency, pairing, clock offset and jitter |
+| ``faults`` | wrappers from ``sim/sensors/faults.py`` around the detector, link, telemetry and gimbal command | there |
+| ``scene`` | :class:`sim.scene.Scene` (terrain, target, objects), ``sim/scene/motion.py`` (a moving target) | the random walk: ``motion.py`` |
+| ``detector``, ``tracker``, ``estimators``, ``mission``, ``localization`` | :class:`sim.ground.station.GroundStation` with its detector, estimators, map and :class:`sim.ground.mission.Mission` | the map's height error: ``ground_map_of`` |
+| ``envelope`` | :class:`sim.vehicle.envelope.EnvelopeMonitor` | |
 | ``logging`` | the recorder (passed in) | |
 
 Every random draw comes from Generators spawned here from the scenario seed,
-in a fixed order (telemetry, pixels, gimbal, image, FDM, then air data and
-the ground station's map), so that the same seed gives the same numbers.
-New streams are added by spawning more children (``SeedSequence.spawn(8)``:
-its first five children are those of ``spawn(5)``), so older results stay
-identical.
-
-``localization.ground: terrain`` gives the ground station its own height map
-(:func:`ground_map_of`): the scene's terrain grid, resampled and perturbed per
-``localization.map``.
+one per component, in a fixed order (see :func:`build`: telemetry, pixels,
+gimbal, image, FDM, air data, map, sensors, faults, clock, target motion), so
+that the same seed gives the same numbers. New streams are added at the end
+(``SeedSequence(seed).spawn(n)[:k]`` equals ``spawn(k)``), so older results
+stay identical.
 """
 
 from __future__ import annotations

@@ -597,7 +597,7 @@ def load_scenario(path: str | Path, overrides: list[str] | tuple[str, ...] = ())
     try:
         return Scenario.model_validate(data)
     except ValidationError as exc:
-        source = str(resolved) + (f" (with --set {', '.join(overrides)})" if overrides else "")
+        source = str(resolved) + (f" (with overrides {', '.join(overrides)})" if overrides else "")
         raise UavlocInputError(format_validation(source, exc, Scenario)) from None
 
 
@@ -609,27 +609,33 @@ def reference_markdown() -> str:
     """Markdown table of every scenario key with its type, default and description (docs/scenarios.md)."""
     rows: list[str] = []
 
-    def walk(model: type[BaseModel], prefix: str) -> None:
+    def walk(model: type[BaseModel], prefix: str, defaults: BaseModel | None) -> None:
+        # ``defaults``: the instance the parent holds by default, so that a sub-model's defaults set by
+        # its parent (the gyro's noise in the sensor suite, say) are the ones shown
         for name, f in model.model_fields.items():
             ann = f.annotation
             key = f"{prefix}{name}"
-            if isinstance(ann, type) and issubclass(ann, BaseModel):
-                walk(ann, key + ".")
+            value = getattr(defaults, name) if defaults is not None else f.default
+            sub = [a for a in (ann, *get_args(ann)) if isinstance(a, type) and issubclass(a, BaseModel)]
+            if sub and get_origin(ann) is not list:
+                walk(sub[0], key + ".", value if isinstance(value, BaseModel) else None)
                 continue
             tname = str(ann).replace("typing.", "").replace("<class '", "").replace("'>", "")
             if get_origin(ann) is Literal:
                 tname = " / ".join(map(str, get_args(ann)))
             tname = tname.replace("|", "or")
-            default = f.default if f.default is not None else "null"
+            default = value if value is not None else "null"
             if isinstance(default, BaseModel):
                 default = default.model_dump(mode="json")
+            elif isinstance(default, list) and default and isinstance(default[0], BaseModel):
+                default = [d.model_dump(mode="json") for d in default]
             limits = " ".join(
                 f"{k} {getattr(m, k)}" for m in f.metadata for k in ("gt", "ge", "lt", "le") if getattr(m, k, None) is not None
             )
             desc = f.description or ""
             rows.append(f"| `{key}` | {tname} | `{default}` | {limits} | {desc} |")
 
-    walk(Scenario, "")
+    walk(Scenario, "", Scenario())
     head = [
         "# Scenario keys",
         "",

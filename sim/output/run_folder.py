@@ -259,7 +259,7 @@ def write_metrics(metrics: dict, out_dir: Path) -> Path:
 
 # Files a run writes into its folder; a folder holding any of them holds a run.
 RUN_FILES = ("scenario.yaml", "metrics.json", "samples.csv", "recording.rrd", "estimates.png", "convergence.png",
-             "metrics.json.tmp", "samples.csv.tmp")
+             "metrics.json.tmp", "samples.csv.tmp", "report.html")
 
 
 def run_files_in(out_dir: Path) -> list[str]:
