@@ -358,7 +358,10 @@ class Recorder:
         self.uav_scale = float(uav_scale)
         self.batch_rows = int(batch_rows)
         self.trail_s = float(trail_s)
-        self._rec = rr.RecordingStream(application_id, recording_id=recording_id)
+        # Chunks are cut by size, never by wall-clock time (rerun's default flush tick), so the same
+        # run gives the same file, chunk for chunk, however loaded the machine is.
+        batcher = rr.ChunkBatcherConfig(flush_tick=1e9, flush_num_bytes=1 << 20)
+        self._rec = rr.RecordingStream(application_id, recording_id=recording_id, batcher_config=batcher)
         self._rec.set_log_time_enabled(False)
         self._saved = False  # the file and its blueprint are opened at the first timed row (see module doc)
         self._view_orbit = None if view_orbit is None else (tuple(np.asarray(view_orbit[0], float).reshape(2)),
