@@ -8,18 +8,24 @@ export PYOPENGL_PLATFORM ?= egl
 
 .PHONY: demo test test-slow bench bench-all sensitivity system venv clean figures figures-system
 
+# $(call debian_need,CHECK,PACKAGES,WHAT): run the shell test CHECK; if it fails, install PACKAGES
+# with apt-get when root, otherwise print the exact command and fail.
+define debian_need
+	@if $(1); then :; \
+	elif [ "$$(id -u)" = "0" ] && command -v apt-get >/dev/null; then \
+	  echo "uavloc: $(3) missing; installing Debian packages: $(2)"; \
+	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $(2); \
+	else \
+	  echo "uavloc: $(3) missing. Install it with:"; \
+	  echo "  sudo apt-get install $(2)"; exit 1; \
+	fi
+endef
+
 # Debian packages that provide EGL + Mesa's software rasteriser for pyrender.
 SYSTEM_PKGS := libegl1 libegl-mesa0 libgl1-mesa-dri libgl1 libglu1-mesa
 
 system:
-	@if ldconfig -p | grep -q 'libEGL.so.1' && ls /usr/lib/*/dri/swrast_dri.so >/dev/null 2>&1; then :; \
-	elif [ "$$(id -u)" = "0" ] && command -v apt-get >/dev/null; then \
-	  echo "uavloc: EGL/Mesa missing; installing Debian packages: $(SYSTEM_PKGS)"; \
-	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $(SYSTEM_PKGS); \
-	else \
-	  echo "uavloc: EGL/Mesa software rendering is missing. Install it with:"; \
-	  echo "  sudo apt-get install $(SYSTEM_PKGS)"; exit 1; \
-	fi
+	$(call debian_need,ldconfig -p | grep -q 'libEGL.so.1' && ls /usr/lib/*/dri/swrast_dri.so >/dev/null 2>&1,$(SYSTEM_PKGS),EGL/Mesa software rendering)
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -55,14 +61,7 @@ sensitivity: venv
 FIGURES_PKGS := mesa-vulkan-drivers
 
 figures-system:
-	@if ls /usr/share/vulkan/icd.d/*.json >/dev/null 2>&1; then :; \
-	elif [ "$$(id -u)" = "0" ] && command -v apt-get >/dev/null; then \
-	  echo "uavloc: no Vulkan driver; installing Debian packages: $(FIGURES_PKGS)"; \
-	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $(FIGURES_PKGS); \
-	else \
-	  echo "uavloc: the headless rerun viewer needs a Vulkan driver. Install it with:"; \
-	  echo "  sudo apt-get install $(FIGURES_PKGS)"; exit 1; \
-	fi
+	$(call debian_need,ls /usr/share/vulkan/icd.d/*.json >/dev/null 2>&1,$(FIGURES_PKGS),a Vulkan driver for the headless rerun viewer)
 
 # Fly `uavloc run thesis_orbit --duration 60 --out runs/figures` and screenshot its recording
 # into docs/img/rerun_viewer.png.

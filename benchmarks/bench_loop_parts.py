@@ -24,16 +24,14 @@ DURATION_S = 240.0
 # (label, module, attribute path) of what is timed; the loop calls these at the rates shown
 PARTS = (
     ("ZagiFDM.step (JSBSim + state)", "sim.vehicle.fdm", "ZagiFDM.step"),
-    ("Gimbal.step (servo flow)", "sim.sensors.gimbal", "Gimbal.step"),
+    ("gimbal servo (advance_steps, lazily)", "sim.sensors.gimbal", "Gimbal.advance_steps"),
     ("mission guidance (50 Hz)", "sim.ground.mission", "Mission.guidance_command"),
     ("Autopilot.compute (50 Hz)", "sim.vehicle.autopilot", "Autopilot.compute"),
     ("mission bookkeeping (50 Hz)", "sim.ground.mission", "Mission.orbit_radius_error"),
     ("mission events (50 Hz)", "sim.ground.mission", "Mission.poll_events"),
+    ("envelope monitor (10 Hz)", "sim.vehicle.envelope", "EnvelopeMonitor.check"),
     ("telemetry sample (10 Hz)", "sim.sensors.telemetry", "TelemetryModel.sample"),
-    ("camera pose (5 Hz)", "sim.world", "World.camera_center"),
-    ("camera attitude (5 Hz)", "sim.world", "World.R_ned_from_cam"),
-    ("camera projection (5 Hz)", "sim.loop", "project"),
-    ("analytic pixel (5 Hz)", "sim.loop", "_analytic_pixel"),
+    ("analytic camera capture (5 Hz)", "sim.sensors.analytic_camera", "AnalyticCamera.capture"),
     ("ground station frame (5 Hz)", "sim.ground.station", "GroundStation.process"),
     ("loop stopwatch (2-4 per step)", "sim.ground.station", "Stopwatch.add"),
 )
@@ -87,36 +85,26 @@ def _instrumented(timers: _Timers):
 
 
 def _fly(timers: _Timers | None):
+    """Build the components (start-up: scene, JSBSim load and trim) and time :func:`simulate` alone."""
     from sim.config.scenario import load_scenario
-    from sim.loop import run_scenario
+    from sim.loop import simulate
+    from sim.world import build
 
     scn = load_scenario(SCENARIO, [f"duration_s={DURATION_S}"])
-    import sim.world as world_mod
-
-    setup = {}
-    orig_build = world_mod.build_world
-
-    def build(*a, **k):  # start-up (scene, JSBSim load + trim) is not loop time
-        t0, c0 = time.perf_counter(), time.process_time()
-        w = orig_build(*a, **k)
-        setup["s"], setup["cpu"] = time.perf_counter() - t0, time.process_time() - c0
-        return w
-
-    world_mod.build_world = build
-    try:
-        t0, c0 = time.perf_counter(), time.process_time()
-        if timers is None:
-            res = run_scenario(scn, render=False)
-        else:
-            with _instrumented(timers):
-                res = run_scenario(scn, render=False)
-        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-    finally:
-        world_mod.build_world = orig_build
+    t0, c0 = time.perf_counter(), time.process_time()
+    components = build(scn, render=False)
+    setup_s = time.perf_counter() - t0
+    t0, c0 = time.perf_counter(), time.process_time()
+    if timers is None:
+        res = simulate(components)
+    else:
+        with _instrumented(timers):
+            res = simulate(components)
+    loop_wall, loop_cpu = time.perf_counter() - t0, time.process_time() - c0
     steps = int(round(res.sim_time_s * scn.aircraft.fdm_rate_hz))
     if timers is None:
-        timers_cpu["loop"] = cpu - setup["cpu"]
-    return res, wall, setup["s"], steps
+        timers_cpu["loop"] = loop_cpu
+    return res, setup_s + loop_wall, setup_s, steps
 
 
 timers_cpu: dict[str, float] = {}
@@ -143,7 +131,7 @@ def run() -> list[tuple[str, float, str]]:
     rows.append(("loop per FDM step (plain run)", loop_s / steps * 1e6, "us"))
     rows.append(("loop per FDM step (plain run, CPU time)", timers_cpu["loop"] / steps * 1e6, "us"))
     rows.append(("loop real-time factor (CPU time)", res.sim_time_s / timers_cpu["loop"], "sim s / CPU s"))
-    rows.append(("start-up: build_world (scene, JSBSim load + trim)", setup_s * 1e3, "ms"))
+    rows.append(("start-up: world.build (scene, JSBSim load + trim)", setup_s * 1e3, "ms"))
 
     timers = _Timers()
     res, wall, setup_s, steps = _fly(timers)

@@ -227,7 +227,11 @@ def _camera_errors(scn: Scenario, intr: CameraIntrinsics) -> dict:
     """The camera section's errors (sim/sensors/camera_errors.py): ``believed`` intrinsics of the
     station, its ``undistort`` (or None), the lens's ``distorter`` (analytic) and remap ``maps``
     (rendered; built once), the mount ``misalignment_rad`` (or None). All None / ``intr`` when off."""
-    from sim.sensors.camera_errors import PixelDistorter, believed_intrinsics, station_undistorter
+    from sim.sensors.camera_errors import (
+        PixelDistorter,
+        believed_intrinsics,
+        station_undistorter,
+    )
 
     c = scn.camera
     believed = believed_intrinsics(intr, c.calibration_error)

@@ -135,25 +135,6 @@ FAULTS = FaultsSpec(
 )
 
 
-class _Tap:
-    """The vehicle calling ``telemetry.step(state)`` after every FDM step (the loop should do it itself)."""
-
-    def __init__(self, inner, telemetry):
-        self.inner, self.telemetry, self.dt_s = inner, telemetry, inner.dt_s
-
-    @property
-    def state(self):
-        return self.inner.state
-
-    def step(self, guidance):
-        s = self.inner.step(guidance)
-        self.telemetry.step(s)
-        return s
-
-    def close(self):
-        self.inner.close()
-
-
 @pytest.mark.parametrize("model", ["table_4_1", "process", "sensors"])
 def test_faulty_closed_loop_ends_with_finite_figures(model):
     from sim.loop import simulate
@@ -169,7 +150,7 @@ def test_faulty_closed_loop_ends_with_finite_figures(model):
         from sim.sensors.sensor_telemetry import SensorTelemetry
 
         tel = SensorTelemetry.from_spec(SensorTelemetrySpec(), np.random.default_rng(4), scn.telemetry.rate_hz)
-        c = dataclasses.replace(c, telemetry=tel, vehicle=_Tap(c.vehicle, tel))
+        c = dataclasses.replace(c, telemetry=tel)  # the loop calls tel.step(state) every FDM step
     c, faults = apply_faults(c, FAULTS, np.random.default_rng(np.random.SeedSequence(scn.seed).spawn(6)[5]))
     res = simulate(c)
     counts = faults.counts

@@ -81,25 +81,17 @@ def test_process_telemetry_dead_reckons_through_a_gps_outage():
     assert out.max_dead_reckoning_error_m == pytest.approx(20.7, abs=1e-6)
 
 
-class _Tap:
-    """The vehicle, calling ``telemetry.step(state)`` after every FDM step (the loop should do this itself)."""
+def _logging_steps(telemetry, log):
+    """Wrap ``telemetry.step`` (the loop calls it after every FDM step) to log truth and estimate."""
+    inner = telemetry.step
 
-    def __init__(self, inner, telemetry, log):
-        self.inner, self.telemetry, self.log, self.dt_s = inner, telemetry, log, inner.dt_s
+    def step(s):
+        inner(s)
+        est = telemetry.estimator.attitude_rad
+        log.append((s.t_s, s.euler_rad[0], s.euler_rad[1], est[0], est[1]))
 
-    @property
-    def state(self):
-        return self.inner.state
-
-    def step(self, guidance):
-        s = self.inner.step(guidance)
-        self.telemetry.step(s)
-        est = self.telemetry.estimator.attitude_rad
-        self.log.append((s.t_s, s.euler_rad[0], s.euler_rad[1], est[0], est[1]))
-        return s
-
-    def close(self):
-        self.inner.close()
+    telemetry.step = step
+    return telemetry
 
 
 def _closed_loop(compensate: bool, duration_s: float = 40.0):
@@ -111,7 +103,7 @@ def _closed_loop(compensate: bool, duration_s: float = 40.0):
     spec = SensorTelemetrySpec(attitude_estimator=AttitudeEstimatorSpec(centripetal_compensation=compensate))
     tel = SensorTelemetry.from_spec(spec, np.random.default_rng(7), scn.telemetry.rate_hz)
     log: list = []
-    res = simulate(dataclasses.replace(c, telemetry=tel, vehicle=_Tap(c.vehicle, tel, log)))
+    res = simulate(dataclasses.replace(c, telemetry=_logging_steps(tel, log)))
     return res, tel, np.degrees(np.array(log)[:, 1:]), np.array(log)[:, 0]
 
 

@@ -23,12 +23,12 @@ from pydantic import (
 
 from localization.detection import DetectorConfig
 from localization.geometry import CameraIntrinsics
+from sim.config import limits as L
 from sim.config.camera_error_spec import CalibrationErrorSpec, ClockSpec, DistortionSpec
 from sim.config.error_spec import ProcessTelemetrySpec, SensorTelemetrySpec
 from sim.config.errors import UavlocInputError
 from sim.config.faults_spec import FaultsSpec
 from sim.config.motion_spec import TargetMotionSpec
-from sim.config import limits as L
 from sim.config.paths import REPO_ROOT, SCENARIO_DIR, SCENE_DIR  # noqa: F401
 from sim.config.schema_base import Strict, format_validation
 from sim.config.yaml_io import deep_merge, parse_yaml_value, read_yaml_mapping
@@ -202,6 +202,15 @@ class CameraSpec(Strict):
         return self
 
 
+def check_limits_ordered(gimbal, prefix: str = "") -> None:
+    """ValueError unless both of ``gimbal``'s angle limits are (low, high) with low < high (the schema's
+    gimbal section and the servo's own config share this rule)."""
+    for key in ("az_limits_deg", "el_limits_deg"):
+        lo, hi = getattr(gimbal, key)
+        if not lo < hi:
+            raise ValueError(f"{prefix}{key}: the low limit ({lo}) must be below the high one ({hi})")
+
+
 class GimbalSpec(Strict):
     rate_limit_dps: float = Field(200.0, gt=0, description="thesis servos: about 5 ms per degree")
     time_constant_s: float = Field(0.05, ge=0)
@@ -217,10 +226,7 @@ class GimbalSpec(Strict):
 
     @model_validator(mode="after")
     def _limits_ordered(self):
-        for key in ("az_limits_deg", "el_limits_deg"):
-            lo, hi = getattr(self, key)
-            if not lo < hi:
-                raise ValueError(f"gimbal.{key}: the low limit ({lo}) must be below the high one ({hi})")
+        check_limits_ordered(self, "gimbal.")
         return self
 
 

@@ -104,9 +104,9 @@ def budget_cases(sources: dict[str, tuple[str, ...]]) -> list[BudgetCase]:
 
 
 def _run(doc: dict, overrides: tuple[str, ...], seed: int, duration_s: Optional[float], render: bool) -> dict:
-    from sim.experiments.sweep import SweepPoint, run_point
+    from sim.experiments.sweep import SweepPoint, run_overrides, run_point
 
-    ovs = tuple(overrides) + (f"seed={seed}",) + (() if duration_s is None else (f"duration_s={duration_s}",))
+    ovs = run_overrides(tuple(overrides) + (f"seed={seed}",), duration_s)
     return run_point(doc, SweepPoint(0, ovs, (), seed), render)
 
 
@@ -123,11 +123,13 @@ def run_budget(scenario: str, *, seeds: int = 10, seed_start: int = 0, duration_
                progress: Optional[Callable[[int, int], None]] = None) -> BudgetResult:
     """Run the budget of ``scenario`` (name or path); ``fixed``: overrides for every run; ``table``:
     a source table to use instead of :func:`sources_for`."""
-    from sim.experiments.sweep import map_unordered, scenario_document, scenario_from_document
+    from sim.experiments.sweep import (
+        experiment_inputs,
+        map_unordered,
+        scenario_from_document,
+    )
 
-    if seeds < 1:
-        raise UavlocInputError(f"--seeds must be >= 1, got {seeds}")
-    doc, path = scenario_document(scenario)
+    doc, path, _ = experiment_inputs(scenario, seeds)
     scn = scenario_from_document(doc, fixed, source=str(path))
     if table is None:
         table = sources_for(scn, sources)

@@ -172,11 +172,15 @@ def run_comparison(*, seeds: int = 20, workers: int = 1, duration_s: float | Non
                    methods=METHODS, include_all: bool = True,
                    on_run: Callable[[], None] | None = None, on_plan: Callable[[int], None] | None = None) -> list:
     """Fly every available cell for ``seeds`` seeds; the cells with their final errors."""
-    from sim.experiments.sweep import map_unordered, scenario_document
+    from sim.experiments.sweep import (
+        check_seed_count,
+        map_unordered,
+        run_overrides,
+        scenario_document,
+    )
 
-    if seeds < 1:
-        raise UavlocInputError(f"--seeds must be >= 1, got {seeds}")
-    fixed = (f"duration_s={duration_s}",) if duration_s else ()
+    check_seed_count(seeds)
+    fixed = run_overrides((), duration_s)
     cells = plan_cells(rows, methods, include_all=include_all, fixed=fixed)
     docs = {r.name: scenario_document(r.scenario)[0] for r in rows
             if any(c.row == r.name and c.available for c in cells)}

@@ -24,7 +24,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from localization.estimators.consistency import chi2_band, nees
-from sim.config.errors import UavlocInputError
 
 
 @dataclass(frozen=True)
@@ -122,15 +121,12 @@ def nees_study(scenario: str, seeds: int = 20, *, overrides: tuple = (), render:
                seed_start: int = 0, on_run: Callable[[], None] | None = None,
                confidence: float = 0.95, duration_s: float | None = None) -> NeesStudy:
     from sim.experiments.sweep import (
+        experiment_inputs,
         map_unordered,
-        scenario_document,
         scenario_from_document,
     )
 
-    if seeds < 1:
-        raise UavlocInputError(f"--seeds must be >= 1, got {seeds}")
-    doc, source = scenario_document(scenario)
-    fixed = tuple(overrides) + ((f"duration_s={duration_s}",) if duration_s else ())
+    doc, source, fixed = experiment_inputs(scenario, seeds, overrides, duration_s)
     jobs = []
     for s in range(seed_start, seed_start + seeds):
         ov = fixed + (f"seed={s}",)

@@ -347,16 +347,13 @@ def check_plan(scenario: str, *, radii_m=(40.0, 60.0, 90.0), altitudes_m=(45.0, 
     from scipy.stats import spearmanr
 
     from sim.experiments.sweep import (
+        experiment_inputs,
         map_unordered,
         row_failed,
-        scenario_document,
         scenario_from_document,
     )
 
-    if seeds < 1:
-        raise UavlocInputError(f"--seeds must be >= 1, got {seeds}")
-    doc, source = scenario_document(scenario)
-    fixed = tuple(overrides) + (f"duration_s={duration_s}",)
+    doc, source, fixed = experiment_inputs(scenario, seeds, overrides, duration_s)
     base = scenario_from_document(doc, fixed, str(source))
     est = estimator or base.mission.center_estimator
     if est != "raw" and est not in [e.name for e in base.estimators]:

@@ -32,6 +32,7 @@ from sim.config.scenario import Scenario
 from sim.experiments.sweep import (
     _json_safe,
     map_unordered,
+    run_overrides,
     scenario_document,
     scenario_from_document,
 )
@@ -164,7 +165,7 @@ def thesis_study(
     """Run the study; ``runs_path``: append each finished run's row there (JSON lines, fsync'd)."""
     doc, source = scenario_document(scenario)
     base = scenario_from_document(doc, (), str(source))
-    extra = (f"duration_s={duration_s}",) if duration_s else ()
+    extra = run_overrides((), duration_s)
     jobs = []
     for seed in range(seeds):
         for reject in (None, reject_crosswind_deg):

@@ -138,6 +138,26 @@ def check_samples(samples: list[Sample], grid: list[tuple[str, list[str]]], fixe
 # --- the scenario document --------------------------------------------------------------
 
 
+def check_seed_count(seeds: int) -> None:
+    """UavlocInputError unless an experiment is asked for at least one seed."""
+    if seeds < 1:
+        raise UavlocInputError(f"--seeds must be >= 1, got {seeds}")
+
+
+def run_overrides(overrides=(), duration_s: float | None = None) -> tuple[str, ...]:
+    """The ``key=value`` overrides every run of an experiment gets: ``overrides``, then the
+    duration when one is given (None or 0: the scenario's own ``duration_s``)."""
+    return tuple(overrides) + ((f"duration_s={duration_s}",) if duration_s else ())
+
+
+def experiment_inputs(scenario, seeds: int, overrides=(), duration_s: float | None = None):
+    """What every multi-seed experiment starts from: ``(document, source path, fixed overrides)``,
+    after checking the seed count (the same checks and messages for study, plan, nees, budget)."""
+    check_seed_count(seeds)
+    doc, source = scenario_document(scenario)
+    return doc, source, run_overrides(overrides, duration_s)
+
+
 def scenario_document(scenario_path: str | Path) -> tuple[dict, Path]:
     """(the merged mapping of the scenario file and its base chain, with its name set, the resolved path).
 

@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import math
+import numbers
 import os
 import time
 from pathlib import Path
-
-import csv
-import numbers
 
 import numpy as np
 

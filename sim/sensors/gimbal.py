@@ -22,7 +22,7 @@ import math
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from sim.config.scenario import GimbalSpec
+from sim.config.scenario import GimbalSpec, check_limits_ordered
 
 _SPEC = GimbalSpec.model_fields
 
@@ -42,10 +42,7 @@ class GimbalConfig(BaseModel):
 
     @model_validator(mode="after")
     def _ordered(self):
-        for name in ("az_limits_deg", "el_limits_deg"):
-            lo, hi = getattr(self, name)
-            if not lo < hi:
-                raise ValueError(f"{name} must be (low, high) with low < high, got {[lo, hi]}")
+        check_limits_ordered(self)
         return self
 
 

@@ -377,7 +377,9 @@ class ZagiFDM:
         seed: int = 0,
         wind: WindConfig | None = None,
     ) -> None:
-        from sim.config import limits as L  # the schema's limits (aircraft.fdm_rate_hz, initial.*)
+        from sim.config import (
+            limits as L,  # the schema's limits (aircraft.fdm_rate_hz, initial.*)
+        )
 
         if int(fdm_rate_hz) != fdm_rate_hz or not L.FDM_RATE_HZ_MIN <= fdm_rate_hz <= L.FDM_RATE_HZ_MAX:
             raise UavlocInputError(f"fdm_rate_hz must be an integer in {L.FDM_RATE_HZ_MIN}..{L.FDM_RATE_HZ_MAX} Hz, "
