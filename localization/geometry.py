@@ -112,7 +112,8 @@ class MountGeometry:
 
     @property
     def is_zero(self) -> bool:
-        return not (np.any(self.gimbal_offset_b_m) or np.any(self.camera_offset_g_m))
+        # plain any(): the same truth as np.any on these few floats (NaN counts as non-zero), ~20x cheaper
+        return not (any(self.gimbal_offset_b_m) or any(self.camera_offset_g_m))
 
 
 ZERO_MOUNT = MountGeometry()
@@ -186,13 +187,45 @@ def R_gimbal_from_body(az, el) -> np.ndarray:
     new y axis (positive below the horizon); az = 90, el = 30 deg looks out
     the right wing, 30 deg down.
     """
+    if np.ndim(az) == 0 and np.ndim(el) == 0:  # one pose (the tracker): same doubles, fewer arrays
+        (ca, ce), (sa, se) = _cos_sin_1(az, el)
+        return _R_gb_1(ca, sa, ce, se)
     return rot_y_thesis(el) @ rot_z(az)
+
+
+# --- one pose, built from floats --------------------------------------------------------
+# The per-frame callers (analytic camera, tracker) ask for ONE pose. These build the same
+# (1, 3, 3) matrices as rot_y_thesis / rot_z / R_body_from_vehicle from the same cos/sin values
+# (numpy's, of the same angles) with the same element products in the same order, and leave
+# every matrix product to the same numpy matmul: the same doubles without ~30 small-array calls.
+
+
+def _cos_sin_1(*angles) -> tuple[list[float], list[float]]:
+    a = np.array(angles, float)
+    return np.cos(a).tolist(), np.sin(a).tolist()
+
+
+def _R_gb_1(ca: float, sa: float, ce: float, se: float) -> np.ndarray:
+    R_y = np.array((ce, 0.0, se, 0.0, 1.0, 0.0, -se, 0.0, ce)).reshape(1, 3, 3)
+    R_z = np.array((ca, sa, 0.0, -sa, ca, 0.0, 0.0, 0.0, 1.0)).reshape(1, 3, 3)
+    return R_y @ R_z
+
+
+def _R_bv_1(cf: float, sf: float, ct: float, st: float, cp: float, sp: float) -> np.ndarray:
+    return np.array((
+        ct * cp, ct * sp, -st,
+        sf * st * cp - cf * sp, sf * st * sp + cf * cp, sf * ct,
+        cf * st * cp + sf * sp, cf * st * sp - sf * cp, cf * ct,
+    )).reshape(1, 3, 3)  # fmt: skip
 
 
 def R_cam_from_ned(att_rad, gimbal_rad) -> np.ndarray:
     """R_I^c = R_g^c R_b^g R_v^b: world NED vectors to camera axes, (N, 3, 3)."""
     att = _as_rows(att_rad, 3, "att_rad")
     gim = _as_rows(gimbal_rad, 2, "gimbal_rad")
+    if att.shape[0] == 1 and gim.shape[0] == 1:  # one pose: same doubles, fewer arrays
+        (cf, ct, cp, ca, ce), (sf, st, sp, sa, se) = _cos_sin_1(*att[0].tolist(), *gim[0].tolist())
+        return R_CAM_FROM_GIMBAL @ _R_gb_1(ca, sa, ce, se) @ _R_bv_1(cf, sf, ct, st, cp, sp)
     R_bv = R_body_from_vehicle(att[:, 0], att[:, 1], att[:, 2])
     R_gb = R_gimbal_from_body(gim[:, 0], gim[:, 1])
     return R_CAM_FROM_GIMBAL @ R_gb @ R_bv

@@ -30,6 +30,7 @@ from typing import Optional
 import numpy as np
 
 _CHUNK = 1024  # rays per vectorised block (memory: about CHUNK x 4 x grid_n floats)
+_NEAR_M = 0.01  # margin of the segments' bounding box against object boxes (far above rounding)
 
 
 class SceneRaycaster:
@@ -113,24 +114,35 @@ class SceneRaycaster:
 
     # -- objects --
     def _objects_block(self, cam, p, t_end) -> np.ndarray:
-        d = p - cam
         blocked = np.zeros(len(p), bool)
+        # Only boxes that overlap the bounding box of all the segments (camera and points, widened by
+        # _NEAR_M) can pass the slab test below: a box separated from it along one axis by more than
+        # rounding gives an entry parameter > 1 or an exit parameter < 0 on that axis (or +-inf for a
+        # segment parallel to it), so its column of ``box`` would be all False. The slab test runs on
+        # the others only, with the same element-wise operations: the same result, cheaper.
+        seg_lo = np.minimum(cam, np.fmin.reduce(p, axis=0)) - _NEAR_M  # fmin: a NaN point is never blocked
+        seg_hi = np.maximum(cam, np.fmax.reduce(p, axis=0)) + _NEAR_M
+        near = np.nonzero(((self._lo <= seg_hi) & (self._hi >= seg_lo)).all(axis=1))[0]
+        if not len(near):
+            return blocked
+        lo, hi = self._lo[near], self._hi[near]
+        d = p - cam
         with np.errstate(divide="ignore", invalid="ignore"):
             inv = 1.0 / d
-        # slab test of each segment [0, t_end] against every object's box at once: (K, M, 3), the same
-        # element-wise operations as one object at a time (NaN-ignoring max/min: fmax/fmin)
+        # slab test of each segment [0, t_end] against every near object's box at once: (K, M, 3), the
+        # same element-wise operations as one object at a time (NaN-ignoring max/min: fmax/fmin)
         with np.errstate(invalid="ignore"):
-            ta, tb = (self._lo - cam)[None] * inv[:, None, :], (self._hi - cam)[None] * inv[:, None, :]
+            ta, tb = (lo - cam)[None] * inv[:, None, :], (hi - cam)[None] * inv[:, None, :]
         tmin = np.fmax.reduce(np.minimum(ta, tb), axis=2)
         tmax = np.fmin.reduce(np.maximum(ta, tb), axis=2)
         box = (tmax >= np.maximum(tmin, 0.0)) & (tmin <= t_end[:, None])  # (K, M)
-        inside = np.all((cam >= self._lo) & (cam <= self._hi), axis=1)  # (M,)
+        inside = np.all((cam >= lo) & (cam <= hi), axis=1)  # (M,)
         box |= inside[None, :]
-        for m in np.nonzero(box.any(axis=0))[0]:
-            cand = ~blocked & box[:, m]
+        for j in np.nonzero(box.any(axis=0))[0]:
+            cand = ~blocked & box[:, j]
             if not cand.any():
                 continue
-            _, _, v0, e1, e2 = self._objects[m]
+            _, _, v0, e1, e2 = self._objects[near[j]]
             idx = np.nonzero(cand)[0]
             blocked[idx] = _segments_hit_triangles(cam, d[idx], t_end[idx], v0, e1, e2)
         return blocked
