@@ -305,6 +305,12 @@ def geolocate(
     pos = _as_rows(pos_ned_m, 3, "pos_ned_m")
     att = _as_rows(att_rad, 3, "att_rad")
     gim = _as_rows(gimbal_rad, 2, "gimbal_rad")
+    if pix.shape[0] == pos.shape[0] == att.shape[0] == gim.shape[0] == 1 and mount.is_zero \
+            and np.ndim(ground_down_m) == 0:
+        one = _geolocate_1(pix[0].tolist(), pos[0].tolist(), att[0].tolist(), gim[0].tolist(), intrinsics,
+                           float(ground_down_m))
+        if one is not None:
+            return one
     n = _broadcast_rows(pixel_xy=pix, pos_ned_m=pos, att_rad=att, gimbal_rad=gim)
     finite = (
         np.isfinite(pix).all(1) & np.isfinite(pos).all(1) & np.isfinite(att).all(1) & np.isfinite(gim).all(1)
@@ -319,6 +325,38 @@ def geolocate(
         ray_ned = _gimbal_ray_to_ned(u, v, att, gim)
     p_cc = np.broadcast_to(camera_center_ned(pos, att, gim, mount), (n, 3))
     return _finish(p_cc, p_cc + ray_ned, ground_down_m, finite)
+
+
+def _geolocate_1(pix: list, pos: list, att: list, gim: list, k: CameraIntrinsics,
+                 ground: float) -> Geolocation | None:
+    """:func:`geolocate` of ONE sample with a zero mount, in floats: the same element-wise
+    operations in the same order as the (N,) code (cos/sin from numpy), so the same doubles.
+    None (the caller takes the generic path) unless every input is finite and the ray points
+    below the horizon (dz > 0): the other cases' NaN/inf/zero-division handling stays numpy's."""
+    vals = (*pix, *pos, *att, *gim, ground)
+    if not all(map(math.isfinite, vals)):
+        return None
+    u = (pix[0] - k.ox_px) / k.fx_px
+    v = (pix[1] - k.oy_px) / k.fy_px
+    (ce, ca, cf, ct, cp), (se, sa, sf, st, sp) = _cos_sin_1(gim[1], gim[0], att[0], att[1], att[2])
+    x1, z1 = ce - se * v, se + ce * v  # _gimbal_ray_to_ned, term for term
+    x2, y2 = ca * x1 - sa * u, sa * x1 + ca * u
+    y3, z3 = cf * y2 - sf * z1, sf * y2 + cf * z1
+    x4, z4 = ct * x2 + st * z3, ct * z3 - st * x2
+    x5, y5 = cp * x4 - sp * y3, sp * x4 + cp * y3
+    p0, p1, p2 = pos  # camera_center_ned with a zero mount: the position
+    b0, b1, b2 = p0 + x5, p1 + y5, p2 + z4  # p_bar = p_cc + ray
+    dz = b2 - p2  # _finish, term for term
+    if not dz > 0.0:
+        return None
+    lam = (ground - p2) / dz
+    if lam > 0.0:
+        status = RayStatus.OK
+        target = (p0 + lam * (b0 - p0), p1 + lam * (b1 - p1), p2 + lam * (b2 - p2))
+    else:
+        status, lam, target = RayStatus.BELOW_GROUND, math.nan, (math.nan, math.nan, math.nan)
+    return Geolocation(np.array((target,)), np.array((lam,)), np.array(((p0, p1, p2),)),
+                       np.array(((b0, b1, b2),)), np.array((status,), np.int8))
 
 
 def _gimbal_ray_to_ned(u: np.ndarray, v: np.ndarray, att: np.ndarray, gim: np.ndarray) -> np.ndarray:

@@ -70,3 +70,34 @@ def test_near_box_prefilter_changes_no_visibility(name):
         assert got.tolist() == _brute_visible(rc, cam, pts).tolist()
         blocked += int((~got).sum())
     assert blocked > 10  # the cases do exercise occlusion
+
+
+def _same_geo(a: g.Geolocation, b: g.Geolocation) -> bool:
+    return all(np.asarray(getattr(a, f)).tobytes() == np.asarray(getattr(b, f)).tobytes() and
+               np.asarray(getattr(a, f)).dtype == np.asarray(getattr(b, f)).dtype
+               for f in ("target_ned_m", "lam_m", "camera_ned_m", "unscaled_ned_m", "status"))
+
+
+def test_one_sample_geolocation_equals_the_batched_one():
+    rng = np.random.default_rng(7)
+    n = 3000
+    pix = rng.uniform(-50, 700, (n, 2))
+    pos = np.column_stack([rng.uniform(-200, 200, (n, 2)), rng.uniform(-150, 20, n)])  # some below ground
+    att = np.column_stack([rng.normal(0, 0.4, n), rng.normal(0, 0.3, n), rng.uniform(-4, 4, n)])
+    gim = np.column_stack([rng.uniform(-4, 4, n), rng.uniform(-0.5, 2.0, n)])  # some sky rays
+    pix[0, 0] = pos[1, 2] = att[2, 1] = np.inf
+    pix[3, 1] = np.nan
+    intr = g.CameraIntrinsics(width_px=640, height_px=480, fx_px=480.0, fy_px=520.0, ox_px=321.5, oy_px=239.0)
+    ground = rng.uniform(-5, 5, n)
+    # the generic path for all samples at once (a per-sample ground array keeps it generic)
+    with np.errstate(invalid="ignore"):  # the inf samples (NON_FINITE)
+        batch = g.geolocate(pix, pos, att, gim, intr, ground_down_m=ground)
+    statuses = set()
+    for i in range(n):
+        with np.errstate(invalid="ignore"):
+            one = g.geolocate(pix[i], pos[i], att[i], gim[i], intr, ground_down_m=float(ground[i]))
+        row = g.Geolocation(*(np.asarray(getattr(batch, f))[i : i + 1] for f in
+                              ("target_ned_m", "lam_m", "camera_ned_m", "unscaled_ned_m", "status")))
+        assert _same_geo(one, row), i
+        statuses.add(int(one.status[0]))
+    assert statuses == {0, 1, 2, 3}  # OK, non-finite, sky and below ground all exercised
