@@ -117,15 +117,25 @@ def simulate(c, *, progress: Callable[[float, float], None] | None = None,
 
     station.start()
     _start_recording(c)
+    # Hot-loop locals (the loop runs 100 times per simulated second; attribute lookups add up).
+    perf = time.perf_counter
+    vstep, guidance = vehicle.step, mission.guidance_command
+    tel_sample, send, capture, arrivals = c.telemetry.sample, link.send, camera.capture, link.arrivals
+    in_flight = getattr(link, "in_flight", None)  # VideoLink's frame queue: no arrivals while it is empty
+    tracker_events = station.tracker.events
+    totals = sw.totals
+    fdm_s = totals.setdefault("fdm+autopilot", 0.0)  # summed here, stored at the end (same key order)
+    n_ap10 = n_ap * 10
     try:
         for step in range(n_steps):
-            t0 = time.perf_counter()
+            t0 = perf()
             # 1. vehicle: autopilot tick (with mission guidance) when due, then JSBSim
-            state = vehicle.step(mission.guidance_command)
+            state = vstep(guidance)
             t = float(state.t_s)
             if tel_step is not None:
                 tel_step(state)
-            if monitor is not None and (step % n_tel == 0 or step % n_cam == 0):
+            tel_due, cam_due = step % n_tel == 0, step % n_cam == 0
+            if monitor is not None and (tel_due or cam_due):
                 reason = monitor.check(t, state, last_r_err)
                 if reason is not None:
                     res.termination = reason
@@ -135,10 +145,12 @@ def simulate(c, *, progress: Callable[[float, float], None] | None = None,
                     break
             # 2. gimbal servo (integrated when next read or commanded)
             pending += 1
-            t0 = sw.add("fdm+autopilot", t0)
+            t1 = perf()
+            fdm_s += t1 - t0
+            t0 = t1
             # 3. telemetry into the video link
-            if step % n_tel == 0:
-                link.telemetry(c.telemetry.sample(state, gimbal.commanded_rad))
+            if tel_due:
+                link.telemetry(tel_sample(state, gimbal.commanded_rad))
                 t0 = sw.add("telemetry", t0)
                 if rec.active:
                     flush_gimbal()
@@ -147,25 +159,26 @@ def simulate(c, *, progress: Callable[[float, float], None] | None = None,
                     rec.log_gimbal(t, gimbal.commanded_rad, gimbal.actual_rad)
                     t0 = sw.add("logging", t0)
             # 4. camera: the true pose with the ACTUAL gimbal angles
-            if step % n_cam == 0:
+            if cam_due:
                 flush_gimbal()
                 res.frames += 1
-                link.send(camera.capture(t, state, gimbal.actual_rad))
+                send(capture(t, state, gimbal.actual_rad))
                 t0 = sw.add("render", t0)
             # 5. ground station, for each frame whose latency has elapsed
-            for frame, tel in link.arrivals(t):
-                flush_gimbal()  # the station may command the gimbal
-                sample = station.process(t, frame, tel)
-                if sample is not None:
-                    res.samples.append(row := sample.as_row())
-                    if on_sample is not None:
-                        on_sample(row)
+            if in_flight is None or in_flight:
+                for frame, tel in arrivals(t):
+                    flush_gimbal()  # the station may command the gimbal
+                    sample = station.process(t, frame, tel)
+                    if sample is not None:
+                        res.samples.append(row := sample.as_row())
+                        if on_sample is not None:
+                            on_sample(row)
             # 6. mission bookkeeping: mode changes, orbit metrics, termination
             if step % n_ap == 0:
-                events = mission.poll_events() + [
-                    (e.t_s, f"gimbal tracker: {e.from_state} -> {e.to_state}") for e in station.tracker.events
-                ]
-                station.tracker.events.clear()
+                events = mission.poll_events()
+                if tracker_events:
+                    events += [(e.t_s, f"gimbal tracker: {e.from_state} -> {e.to_state}") for e in tracker_events]
+                    tracker_events.clear()
                 if faults is not None:
                     events += faults.drain_events()
                 if camera_events is not None:
@@ -176,9 +189,10 @@ def simulate(c, *, progress: Callable[[float, float], None] | None = None,
                 r_err = last_r_err = mission.orbit_radius_error(state)
                 if r_err is not None:
                     res.orbit_radius_errors_m.append(r_err)
-                centre = mission.orbit_center_ne_m
-                if centre is not None and (events or step % (n_ap * 10) == 0):
-                    rec.log_orbit(t, centre, radius_m, altitude_m)  # the recorder drops unchanged circles
+                if rec.active and (events or step % n_ap10 == 0):  # (a NullRecorder logs no circle)
+                    centre = mission.orbit_center_ne_m
+                    if centre is not None:
+                        rec.log_orbit(t, centre, radius_m, altitude_m)  # the recorder drops unchanged circles
                 if mission.finished:
                     res.termination = mission.finished
                     break
@@ -197,6 +211,7 @@ def simulate(c, *, progress: Callable[[float, float], None] | None = None,
             pass
         raise
     finally:
+        totals["fdm+autopilot"] = fdm_s
         res.detections = station.detections
         res.first_sample_t_s = station.first_sample_t_s
         res.wall_time_s = time.perf_counter() - wall0

@@ -132,7 +132,7 @@ class Mission:
         rel0, rel1 = float(pos[0]) - float(c[0]), float(pos[1]) - float(c[1])  # floats, same values as the arrays'
         ang = math.atan2(rel1, rel0)
         if self._angle_rad is not None:
-            self._swept_rad += abs(wrap_pi(ang - self._angle_rad))
+            self._swept_rad += abs((ang - self._angle_rad + math.pi) % (2.0 * math.pi) - math.pi)  # wrap_pi
         self._angle_rad = ang
         if self.scn.mission.max_orbits is not None and self._swept_rad >= 2 * math.pi * self.scn.mission.max_orbits:
             self.finished = "max_orbits"

@@ -25,6 +25,7 @@ class VideoLink:
         # stamped at clock.stamp(capture); arrival stays capture + latency (physical time)
         self.clock = clock
         self._frames: deque[Frame] = deque()
+        self.in_flight = self._frames  # frames sent and not yet arrived (the loop skips arrivals() while empty)
         # enough history to reach back over the latency (plus margin)
         self._history: deque = deque(maxlen=max(4, int(telemetry_rate_hz * (self.latency_s + 2.0))))
         self._latest = None

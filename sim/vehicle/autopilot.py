@@ -80,6 +80,9 @@ class AutopilotGains:
                 raise UavlocInputError(f"autopilot gains: {name} must be >= 0, got {value}")
 
 
+_WRAP_PI, _WRAP_TWO_PI = math.pi, 2.0 * math.pi  # wrap_pi's constants, for its formula inlined on floats
+
+
 def _sat(x: float, lo: float, hi: float) -> float:
     return lo if x < lo else hi if x > hi else x
 
@@ -171,7 +174,7 @@ class Autopilot:
         airspeed = state.airspeed_mps
 
         # lateral: course -> roll -> aileron
-        course_err = wrap_pi(cmd.course_rad - state.course_rad)
+        course_err = (cmd.course_rad - state.course_rad + _WRAP_PI) % _WRAP_TWO_PI - _WRAP_PI  # wrap_pi, inlined
         step = g.roll_rate_limit_rps * dt
         phi_c = _sat(self._course(course_err, bias=cmd.roll_ff_rad), self.roll_cmd_rad - step, self.roll_cmd_rad + step)
         aileron = self._roll(phi_c - phi, d_term=g.kd_roll * p)

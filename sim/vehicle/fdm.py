@@ -224,7 +224,7 @@ class _FDMState(AircraftState):
 
     @property
     def yaw_rad(self) -> float:
-        return wrap_pi(self._raw[8])
+        return (self._raw[8] + math.pi) % (2.0 * math.pi) - math.pi  # wrap_pi, inlined
 
     @property
     def body_rates_rps(self) -> tuple[float, float, float]:
@@ -266,6 +266,7 @@ class LocalFrame:
         self._origin = self._ecef(lat, lon, height_m)
         sl, cl, so, co = math.sin(lat), math.cos(lat), math.sin(lon), math.cos(lon)
         self._R = ((-sl * co, -sl * so, cl), (-so, co, 0.0), (-cl * co, -cl * so, -sl))
+        self._flat = (*self._origin, *self._R[0], *self._R[1][:2], *self._R[2])  # for the per-step fast path
 
     @staticmethod
     def _ecef(lat_rad: float, lon_rad: float, h_m: float) -> tuple[float, float, float]:
@@ -275,14 +276,14 @@ class LocalFrame:
 
     def ned_from_geodetic_rad(self, lat_rad: float, lon_rad: float, h_m: float) -> tuple[float, float, float]:
         """Local NED (m) of a geodetic point (rad, rad, m); same result as pymap3d.geodetic2ned."""
-        x, y, z = self._ecef(lat_rad, lon_rad, h_m)
-        dx, dy, dz = x - self._origin[0], y - self._origin[1], z - self._origin[2]
-        r0, r1, r2 = self._R
-        return (
-            r0[0] * dx + r0[1] * dy + r0[2] * dz,
-            r1[0] * dx + r1[1] * dy,
-            r2[0] * dx + r2[1] * dy + r2[2] * dz,
-        )
+        # _ecef and the rotation written out in one function (called every FDM step): same operations
+        o0, o1, o2, r00, r01, r02, r10, r11, r20, r21, r22 = self._flat
+        s, c = math.sin(lat_rad), math.cos(lat_rad)
+        n = _WGS84_A_M / math.sqrt(1.0 - _WGS84_E2 * s * s)
+        dx = (n + h_m) * c * math.cos(lon_rad) - o0
+        dy = (n + h_m) * c * math.sin(lon_rad) - o1
+        dz = (n * (1.0 - _WGS84_E2) + h_m) * s - o2
+        return r00 * dx + r01 * dy + r02 * dz, r10 * dx + r11 * dy, r20 * dx + r21 * dy + r22 * dz
 
     def geodetic_from_ned(self, north_m: float, east_m: float, down_m: float) -> tuple[float, float, float]:
         """(lat_deg, lon_deg, height_m) of a local NED point, via pymap3d."""

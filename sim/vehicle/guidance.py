@@ -34,6 +34,8 @@ from sim.config.errors import UavlocInputError
 from sim.vehicle.autopilot import AutopilotCommands
 from sim.vehicle.fdm import AircraftState, wrap_pi
 
+_WRAP_PI, _WRAP_TWO_PI = math.pi, 2.0 * math.pi  # wrap_pi's formula, inlined on floats in Orbit.command
+
 GRAVITY_MPS2 = 9.80665
 DEFAULT_AIRSPEED_MPS = 13.0
 
@@ -208,9 +210,10 @@ class Orbit:
             weight = max(0.0, 1.0 - abs(d - rho) / (0.5 * rho))  # only near the circle
             if weight > 0.0:
                 vg = state.groundspeed_mps
-                crab = math.cos(wrap_pi(state.course_rad - state.yaw_rad))
+                crab = math.cos((state.course_rad - state.yaw_rad + _WRAP_PI) % _WRAP_TWO_PI - _WRAP_PI)  # wrap_pi, inlined
                 phi_ff = weight * lam * math.atan(vg * vg / (GRAVITY_MPS2 * rho * max(crab, 0.5)))
-        return AutopilotCommands(wrap_pi(chi_c), self.altitude_m, self.airspeed_mps, phi_ff)
+        chi_c = (chi_c + _WRAP_PI) % _WRAP_TWO_PI - _WRAP_PI  # wrap_pi, inlined
+        return AutopilotCommands(chi_c, self.altitude_m, self.airspeed_mps, phi_ff)
 
 
 class Lawnmower:
