@@ -125,8 +125,15 @@ def _validate(image_rgb: np.ndarray) -> None:
         raise ValueError(f"image_rgb must be uint8, got {image_rgb.dtype}")
 
 
+_KERNELS: dict[int, np.ndarray] = {}
+
+
 def _kernel(size: int) -> np.ndarray:
-    return np.ones((size, size), np.uint8)
+    k = _KERNELS.get(size)
+    if k is None:  # one read-only kernel per size (built once, not per frame)
+        k = _KERNELS[size] = np.ones((size, size), np.uint8)
+        k.flags.writeable = False
+    return k
 
 
 def detect_target(
@@ -141,9 +148,16 @@ def detect_target(
     area x confidence.
     """
     _validate(image_rgb)
-    height, width = image_rgb.shape[:2]
     hsv = _hsv(image_rgb)
-    mask = _threshold(hsv, config)
+    return detect_in_mask(_threshold(hsv, config), config, hsv[:, :, 1], prior_xy)
+
+
+def detect_in_mask(mask: np.ndarray, config: DetectorConfig = DetectorConfig(), saturation=None,
+                   prior_xy=None) -> Detection | None:
+    """:func:`detect_target` from its colour mask on: ``mask`` (H, W) uint8 (255 = red, before
+    morphology), ``saturation`` (H, W) the HSV saturation channel for the colour purity (None: a
+    pure-colour mask: purity 1). Acceptance never depends on the purity (it only ranks blobs)."""
+    height, width = mask.shape[:2]
     if config.kernel_px > 1:
         k = _kernel(config.kernel_px)
         # Opening removes isolated speckle and thin lines; closing then fills
@@ -186,8 +200,9 @@ def detect_target(
         compactness = area / (4.0 * np.pi * np.sqrt(lam_max * lam_min))
         if compactness < config.min_compactness:
             continue
-        purity = cv2.mean(hsv[gy : gy + ch, gx : gx + cw, 1], mask=comp)[0] / 255.0
-        confidence = float(np.clip(purity * min(1.0, compactness / SQUARE_COMPACTNESS), 0.0, 1.0))
+        purity = 1.0 if saturation is None else cv2.mean(saturation[gy : gy + ch, gx : gx + cw], mask=comp)[0] / 255.0
+        # min/max: np.clip's value for a finite scalar, without its ~5 us of overhead
+        confidence = float(min(max(purity * min(1.0, compactness / SQUARE_COMPACTNESS), 0.0), 1.0))
         xy = np.array([m["m10"] / m["m00"] + gx, m["m01"] / m["m00"] + gy])
         det = Detection(
             pixel_xy=xy,

@@ -101,3 +101,43 @@ def test_one_sample_geolocation_equals_the_batched_one():
         assert _same_geo(one, row), i
         statuses.add(int(one.status[0]))
     assert statuses == {0, 1, 2, 3}  # OK, non-finite, sky and below ground all exercised
+
+
+def test_rasterised_mask_detection_equals_the_rgb_patch_detection():
+    """raster_detectable fills the mask directly; the detector on the pure-red RGB patch agrees."""
+    import cv2
+
+    from localization.detection import DetectorConfig, _threshold, detect_in_mask, detect_target
+    from sim.sensors.analytic_camera import raster_detectable
+
+    class Spec:
+        min_area_px, max_area_px = 12, 2000
+
+    rng = np.random.default_rng(11)
+    cfg = DetectorConfig(min_area_px=Spec.min_area_px, max_area_px=Spec.max_area_px)
+    outcomes = set()
+    for _ in range(400):
+        c = rng.uniform(20, 60, 2)
+        half = rng.uniform(0.3, 30.0) * np.array([1.0, rng.uniform(0.05, 1.0)])
+        a = rng.uniform(0, np.pi)
+        R = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+        poly = c + (np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) * half) @ R.T + rng.normal(0, 0.3 * half.min(), (4, 2))
+        # the former way: an RGB patch with the red cloth, through the whole detector
+        lo = np.floor(poly.min(axis=0)).astype(int) - 6
+        size = np.ceil(poly.max(axis=0)).astype(int) + 6 - lo + 1
+        patch = np.zeros((int(size[1]), int(size[0]), 3), np.uint8)
+        pts = np.round((poly - lo) * 16).astype(np.int32)
+        cv2.fillPoly(patch, [pts], (255, 0, 0), lineType=cv2.LINE_8, shift=4)
+        mask = np.zeros(patch.shape[:2], np.uint8)
+        cv2.fillPoly(mask, [pts], 255, lineType=cv2.LINE_8, shift=4)
+        hsv = cv2.cvtColor(patch, cv2.COLOR_RGB2HSV)
+        assert np.array_equal(_threshold(hsv, cfg), mask)
+        rgb = detect_target(patch, cfg)
+        got = raster_detectable(poly, Spec)
+        assert got == (rgb is not None)
+        if rgb is not None:  # the same blob (confidence only ranks blobs: cv2.mean's purity is 1 to ~1e-16)
+            m = detect_in_mask(mask, cfg)
+            assert m.pixel_xy.tobytes() == rgb.pixel_xy.tobytes() and (m.area_px, m.bbox) == (rgb.area_px, rgb.bbox)
+            assert m.confidence == pytest.approx(rgb.confidence, rel=1e-12)
+        outcomes.add(got)
+    assert outcomes == {True, False}

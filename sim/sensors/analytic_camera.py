@@ -136,7 +136,7 @@ def raster_detectable(corners_px, detector_spec, margin_px: int = 6) -> bool:
     """
     import cv2
 
-    from localization.detection import DetectorConfig, detect_target
+    from localization.detection import detect_in_mask
 
     poly = np.asarray(corners_px, float).reshape(-1, 2)
     if not np.all(np.isfinite(poly)):
@@ -145,9 +145,24 @@ def raster_detectable(corners_px, detector_spec, margin_px: int = 6) -> bool:
     size = np.ceil(poly.max(axis=0)).astype(int) + margin_px - lo + 1
     if size.prod() > 4 * detector_spec.max_area_px + 10_000:  # far larger than any accepted blob
         return False
-    patch = np.zeros((int(size[1]), int(size[0]), 3), np.uint8)
+    # The pure-red cloth on black: the detector's colour threshold of that RGB patch is exactly the
+    # filled polygon (red (255, 0, 0) is HSV (0, 255, 255), inside the default red band; black is
+    # rejected by value), so the mask is rasterised directly and the detector runs from its mask on.
+    mask = np.zeros((int(size[1]), int(size[0])), np.uint8)
     shift = 4  # sub-pixel vertices: fillPoly's fixed-point shift
     pts = np.round((poly - lo) * (1 << shift)).astype(np.int32)
-    cv2.fillPoly(patch, [pts], (255, 0, 0), lineType=cv2.LINE_8, shift=shift)
-    cfg = DetectorConfig(min_area_px=detector_spec.min_area_px, max_area_px=detector_spec.max_area_px)
-    return detect_target(patch, cfg) is not None
+    cv2.fillPoly(mask, [pts], 255, lineType=cv2.LINE_8, shift=shift)
+    return detect_in_mask(mask, _detector_config(detector_spec.min_area_px, detector_spec.max_area_px)) is not None
+
+
+_CONFIGS: dict = {}
+
+
+def _detector_config(min_area_px, max_area_px):
+    """The detector's default colour thresholds with these area limits (one object per limits)."""
+    cfg = _CONFIGS.get((min_area_px, max_area_px))
+    if cfg is None:
+        from localization.detection import DetectorConfig
+
+        cfg = _CONFIGS[(min_area_px, max_area_px)] = DetectorConfig(min_area_px=min_area_px, max_area_px=max_area_px)
+    return cfg
