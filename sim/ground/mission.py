@@ -21,7 +21,7 @@ import numpy as np
 
 from localization.geometry import wrap_pi
 from sim.config.scenario import Scenario
-from sim.vehicle.guidance import Lawnmower, ModeManager, Orbit
+from sim.vehicle.guidance import Lawnmower, ModeManager, Orbit, north_east_m
 
 
 class Mission:
@@ -128,8 +128,8 @@ class Mission:
         """Distance to the current orbit centre minus the radius (m), once settled; also counts orbits."""
         if self.mode != "orbit":
             return None
-        pos, c = state.pos_ned_m, self._orbit.center_ne_m
-        rel0, rel1 = float(pos[0]) - float(c[0]), float(pos[1]) - float(c[1])  # floats, same values as the arrays'
+        (pn, pe), c = north_east_m(state), self._orbit.center_ne_m
+        rel0, rel1 = pn - float(c[0]), pe - float(c[1])  # floats, same values as the arrays'
         ang = math.atan2(rel1, rel0)
         if self._angle_rad is not None:
             self._swept_rad += abs((ang - self._angle_rad + math.pi) % (2.0 * math.pi) - math.pi)  # wrap_pi

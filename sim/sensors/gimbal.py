@@ -154,9 +154,20 @@ class Gimbal:
 
     def advance_steps(self, n_steps: int, dt_s: float) -> None:
         """``n_steps`` successive steps of dt_s: bit-identical to n_steps :meth:`step` calls, cheaper."""
-        dt = float(dt_s)
-        for _ in range(int(n_steps)):
-            self._advance(dt)
+        dt, n = float(dt_s), int(n_steps)
+        if n <= 0:
+            return
+        self._advance(dt)  # the first step checks dt and caches the decay, as every step would
+        if n == 1:
+            return
+        # the remaining steps: _advance's two _servo_flow_1 calls with its arguments held in locals
+        rate, tau, flow = self._rate, self._tau, _servo_flow_1
+        decay = self._decay.get(dt) if tau > 0.0 else None
+        a0, a1, g0, g1 = self._a0, self._a1, self._g0, self._g1
+        for _ in range(n - 1):
+            a0 = flow(a0, g0, rate, tau, dt, decay)
+            a1 = flow(a1, g1, rate, tau, dt, decay)
+        self._a0, self._a1 = a0, a1
 
 
 def _servo_flow_1(a: float, goal: float, rate: float, tau: float, dt: float, decay: float | None) -> float:

@@ -131,6 +131,11 @@ class AircraftState:
         return math.hypot(float(self.vel_ned_mps[0]), float(self.vel_ned_mps[1]))
 
     @property
+    def north_east_m(self) -> tuple[float, float]:
+        """(north, east) of ``pos_ned_m`` as floats (guidance and orbit bookkeeping need no array)."""
+        return float(self.pos_ned_m[0]), float(self.pos_ned_m[1])
+
+    @property
     def body_rates_rps(self) -> tuple[float, float, float]:
         """(p, q, r) as floats (``omega_body_rps`` without the array)."""
         w = self.omega_body_rps
@@ -156,15 +161,21 @@ _pack15 = struct.Struct("15d").pack
 
 
 def _fill_position(s: _FDMState) -> None:
-    """Position and the scalar fields (what guidance and the autopilot read)."""
+    """Position as floats and the scalar fields (what guidance and the autopilot read)."""
     r = s._raw
     pn, pe, pd = s._frame.ned_from_geodetic_rad(r[0], r[1], r[2] * FT_M)
-    _set(s, "pos_ned_m", _frombuffer(_pack3(pn, pe, pd)))
+    _set(s, "_ned", (pn, pe, pd))
+    _set(s, "north_east_m", (pn, pe))
     _set(s, "altitude_m", -pd)
     _set(s, "course_rad", math.atan2(r[4] * FT_M, r[3] * FT_M))
     _set(s, "airspeed_mps", r[15] * FT_M)
     _set(s, "alpha_rad", r[16])
     _set(s, "beta_rad", r[17])
+
+
+def _fill_pos_array(s: _FDMState) -> None:
+    """``pos_ned_m``, the read-only array of the position floats."""
+    _set(s, "pos_ned_m", _frombuffer(_pack3(*s._ned)))
 
 
 def _fill_vectors(s: _FDMState) -> None:
@@ -183,7 +194,9 @@ def _fill_vectors(s: _FDMState) -> None:
 
 
 _FILL = {
-    **dict.fromkeys(("pos_ned_m", "altitude_m", "course_rad", "airspeed_mps", "alpha_rad", "beta_rad"), _fill_position),
+    **dict.fromkeys(("_ned", "north_east_m", "altitude_m", "course_rad", "airspeed_mps", "alpha_rad", "beta_rad"),
+                    _fill_position),
+    "pos_ned_m": _fill_pos_array,
     **dict.fromkeys(("vel_ned_mps", "euler_rad", "omega_body_rps", "accel_body_mps2", "wind_ned_mps"), _fill_vectors),
 }
 
@@ -202,7 +215,7 @@ class _FDMState(AircraftState):
     from the raw values without building arrays.
     """
 
-    __slots__ = ("_raw", "_frame")
+    __slots__ = ("_raw", "_frame", "_ned", "north_east_m")  # north_east_m: a slot here, a property in the base
 
     def __reduce__(self):  # copies and pickles are plain AircraftStates with the same values
         return AircraftState, tuple(getattr(self, f) for f in AircraftState.__dataclass_fields__)

@@ -36,6 +36,16 @@ from sim.vehicle.fdm import AircraftState, wrap_pi
 
 _WRAP_PI, _WRAP_TWO_PI = math.pi, 2.0 * math.pi  # wrap_pi's formula, inlined on floats in Orbit.command
 
+
+def north_east_m(state) -> tuple[float, float]:
+    """(north, east) of ``state.pos_ned_m`` as floats: AircraftState.north_east_m (no array for the
+    FDM's lazy state), or from pos_ned_m for a state-like object without it."""
+    ne = getattr(state, "north_east_m", None)
+    if ne is None:
+        pos = state.pos_ned_m
+        return float(pos[0]), float(pos[1])
+    return ne
+
 GRAVITY_MPS2 = 9.80665
 DEFAULT_AIRSPEED_MPS = 13.0
 
@@ -199,8 +209,8 @@ class Orbit:
         return math.hypot(state.pos_ned_m[0] - self._center[0], state.pos_ned_m[1] - self._center[1]) - self.radius_m
 
     def command(self, state: AircraftState) -> AutopilotCommands:
-        pos = state.pos_ned_m
-        dn, de = float(pos[0]) - self._cn, float(pos[1]) - self._ce  # as float(pos[i] - center[i])
+        pn, pe = north_east_m(state)
+        dn, de = pn - self._cn, pe - self._ce  # as float(pos[i] - center[i])
         d = math.hypot(dn, de)
         gamma = math.atan2(de, dn)
         lam, rho = self.direction, self.radius_m
