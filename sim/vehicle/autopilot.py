@@ -142,6 +142,11 @@ class Autopilot:
         self._altitude = _PI(g.kp_altitude, g.ki_altitude, g.pitch_min_rad, g.pitch_max_rad, dt)
         self._airspeed = _PI(g.kp_airspeed, g.ki_airspeed, 0.0, 1.0, dt)
         self._e_trim = e_trim
+        # compute()'s constants, each the same expression of gains, trim and dt as written out there
+        self._k = (
+            g.roll_rate_limit_rps * dt, g.kd_roll, -g.sink_rate_mps * dt, g.climb_rate_mps * dt, g.kp_pitch,
+            g.kd_pitch, -g.elevator_limit_rad, g.elevator_limit_rad, trim.pitch_rad, trim.controls.throttle,
+        )  # fmt: skip
         self._h_ref: float | None = None
         self._calls = 0
         self.controls = trim.controls
@@ -166,8 +171,10 @@ class Autopilot:
 
     def compute(self, cmd: AutopilotCommands, state: AircraftState) -> ControlInputs:
         """One autopilot cycle (dt_s = 1 / rate_hz)."""
-        g = self.gains
         dt = self.dt_s
+        # g.roll_rate_limit_rps * dt, g.kd_roll, -g.sink_rate_mps * dt, g.climb_rate_mps * dt, g.kp_pitch,
+        # g.kd_pitch, -/+ g.elevator_limit_rad, trim pitch and throttle (precomputed, the same values)
+        roll_step, kd_roll, dh_lo, dh_hi, kp_pitch, kd_pitch, e_lo, e_hi, trim_pitch, trim_throttle = self._k
         # scalar reads (floats, the same values as the arrays' elements; no arrays are built)
         phi, theta = state.roll_rad, state.pitch_rad
         p, q, r = state.body_rates_rps
@@ -175,27 +182,24 @@ class Autopilot:
 
         # lateral: course -> roll -> aileron
         course_err = (cmd.course_rad - state.course_rad + _WRAP_PI) % _WRAP_TWO_PI - _WRAP_PI  # wrap_pi, inlined
-        step = g.roll_rate_limit_rps * dt
-        phi_c = _sat(self._course(course_err, bias=cmd.roll_ff_rad), self.roll_cmd_rad - step, self.roll_cmd_rad + step)
-        aileron = self._roll(phi_c - phi, d_term=g.kd_roll * p)
+        phi_prev = self.roll_cmd_rad
+        phi_c = _sat(self._course(course_err, cmd.roll_ff_rad), phi_prev - roll_step, phi_prev + roll_step)
+        aileron = self._roll(phi_c - phi, 0.0, kd_roll * p)
 
         # longitudinal: rate-limited altitude reference -> pitch -> elevator
         h = state.altitude_m
-        if self._h_ref is None:
-            self._h_ref = h
-        dh = _sat(cmd.altitude_m - self._h_ref, -g.sink_rate_mps * dt, g.climb_rate_mps * dt)
-        self._h_ref += dh
+        h_ref = self._h_ref
+        if h_ref is None:
+            h_ref = h
+        dh = _sat(cmd.altitude_m - h_ref, dh_lo, dh_hi)
+        self._h_ref = h_ref = h_ref + dh
         # feed-forward: the flight-path angle of the reference's climb rate
         gamma_ff = math.asin(_sat(dh / dt / max(airspeed, 5.0), -0.5, 0.5))
-        theta_c = self._altitude(self._h_ref - h, bias=self.trim.pitch_rad + gamma_ff)
+        theta_c = self._altitude(h_ref - h, trim_pitch + gamma_ff)
         theta_dot = q * math.cos(phi) - r * math.sin(phi)
         # elevator + is nose down: a nose-up pitch error needs negative elevator
-        elevator = _sat(
-            self._e_trim - g.kp_pitch * (theta_c - theta) + g.kd_pitch * theta_dot,
-            -g.elevator_limit_rad,
-            g.elevator_limit_rad,
-        )
-        throttle = self._airspeed(cmd.airspeed_mps - airspeed, bias=self.trim.controls.throttle)
+        elevator = _sat(self._e_trim - kp_pitch * (theta_c - theta) + kd_pitch * theta_dot, e_lo, e_hi)
+        throttle = self._airspeed(cmd.airspeed_mps - airspeed, trim_throttle)
 
-        self.roll_cmd_rad, self.pitch_cmd_rad, self.altitude_ref_m = phi_c, theta_c, self._h_ref
-        return ControlInputs(elevator_rad=elevator, aileron_rad=aileron, throttle=throttle)
+        self.roll_cmd_rad, self.pitch_cmd_rad, self.altitude_ref_m = phi_c, theta_c, h_ref
+        return ControlInputs(elevator, aileron, throttle)

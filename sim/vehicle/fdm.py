@@ -572,6 +572,7 @@ class ZagiFDM:
             self._steps += 1
         self.state = s = _fdm_state(self._steps * self.dt_s, tuple(map(self._get_double, self._state_nodes)),
                                     self._jsb_frame)
+        _fill_position(s)  # every step's position is read (guidance or orbit bookkeeping): fill it now
         return s
 
     def step_n(self, n_steps: int, controls: ControlInputs) -> AircraftState:
