@@ -141,3 +141,20 @@ def test_rasterised_mask_detection_equals_the_rgb_patch_detection():
             assert m.confidence == pytest.approx(rgb.confidence, rel=1e-12)
         outcomes.add(got)
     assert outcomes == {True, False}
+
+
+def test_lazy_fdm_state_equals_the_eager_build():
+    """ZagiFDM.step's lazily filled state (position eagerly, north_east_m floats) is the eager build's."""
+    from sim.vehicle.fdm import AircraftState, ControlInputs, ZagiFDM
+
+    fdm = ZagiFDM(40.2338, -111.6585, 1387.0, fdm_rate_hz=100, heading_deg=30.0)
+    for k in range(300):
+        controls = ControlInputs(0.01 * np.sin(k / 40.0), 0.05 * np.cos(k / 25.0), 0.6)
+        s = fdm.step(controls)
+        ref = fdm._build_state_eager()
+        for name in AircraftState.__dataclass_fields__:
+            a, b = getattr(s, name), getattr(ref, name)
+            assert np.asarray(a).tobytes() == np.asarray(b).tobytes(), (k, name)
+        assert s.north_east_m == (float(ref.pos_ned_m[0]), float(ref.pos_ned_m[1]))
+        assert (s.roll_rad, s.pitch_rad, s.yaw_rad) == tuple(float(v) for v in ref.euler_rad)
+        assert s.groundspeed_mps == ref.groundspeed_mps

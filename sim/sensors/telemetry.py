@@ -47,6 +47,15 @@ class TelemetryRecord:
 
 
 
+def _norm(v) -> float:
+    """float(np.linalg.norm(v)): for a float64 vector that is sqrt(v.dot(v)), computed here without
+    norm()'s dispatch (the same dot, the same correctly rounded sqrt)."""
+    x = np.asarray(v)
+    if x.dtype == np.float64 and x.ndim == 1:
+        return math.sqrt(x.dot(x))
+    return float(np.linalg.norm(x))
+
+
 class TelemetryModel:
     """Turns true aircraft states into telemetry records. Call ``sample`` at the telemetry rate.
 
@@ -91,7 +100,7 @@ class TelemetryModel:
         a = self.cfg.attitude
         p_dps = abs(float(state.omega_body_rps[0])) * 180.0 / math.pi
         accel = getattr(state, "accel_body_mps2", None)
-        load_dev_g = 0.0 if accel is None else abs(float(np.linalg.norm(accel)) / G_MPS2 - 1.0)
+        load_dev_g = 0.0 if accel is None else abs(_norm(accel) / G_MPS2 - 1.0)
         return p_dps > a.dynamic_roll_rate_dps or load_dev_g > a.dynamic_accel_g
 
     def sample(self, state, gimbal_cmd_rad) -> TelemetryRecord:
@@ -118,11 +127,15 @@ class TelemetryModel:
         att_err = bias + self.rng.normal(0.0, src.noise_sigma, 3) * (math.pi / 180.0)
         true_att = np.asarray(state.euler_rad, float)
         roll, pitch = true_att[0] + att_err[0], true_att[1] + att_err[1]
-        heading = {
-            "true": lambda: true_att[2],
-            "ahrs": lambda: true_att[2] + att_err[2],
-            "gps_course": lambda: course,
-        }[self.cfg.heading_source]()
+        source = self.cfg.heading_source
+        if source == "gps_course":
+            heading = course
+        elif source == "true":
+            heading = true_att[2]
+        elif source == "ahrs":
+            heading = true_att[2] + att_err[2]
+        else:
+            raise KeyError(source)
         p = self.cfg.airspeed_mps
         airspeed = (
             (1.0 + p.scale_error) * float(getattr(state, "airspeed_mps", math.nan))

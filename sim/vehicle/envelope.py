@@ -97,14 +97,20 @@ class EnvelopeMonitor:
 
     def height_above_terrain_m(self, state) -> float:
         n, e, d = (float(x) for x in state.pos_ned_m)
+        return self._height(n, e, d)
+
+    def _height(self, n: float, e: float, d: float) -> float:
         ground = 0.0 if self._terrain is None else float(self._terrain(n, e))
         return -d - ground
 
-    def _loss_of_control(self, state) -> Optional[str]:
+    def _loss_of_control(self, state, pos: Optional[list] = None) -> Optional[str]:
         lim = self.limits
         va = float(state.airspeed_mps)
-        roll, pitch = (math.degrees(float(a)) for a in np.asarray(state.euler_rad)[:2])
-        if not all(math.isfinite(x) for x in (va, roll, pitch, *np.asarray(state.pos_ned_m, float))):
+        euler = np.asarray(state.euler_rad)
+        roll, pitch = math.degrees(float(euler[0])), math.degrees(float(euler[1]))
+        if pos is None:
+            pos = np.asarray(state.pos_ned_m, float).tolist()
+        if not (math.isfinite(va) and math.isfinite(roll) and math.isfinite(pitch) and all(map(math.isfinite, pos))):
             return "non-finite state (the FDM diverged)"
         if va < lim.min_airspeed_mps:
             return f"airspeed {va:.1f} m/s below {lim.min_airspeed_mps:.1f}"
@@ -125,11 +131,12 @@ class EnvelopeMonitor:
         if self.reason is not None:
             return self.reason
         lim = self.limits
-        n, e = float(state.pos_ned_m[0]), float(state.pos_ned_m[1])
-        loc = self._loss_of_control(state)
+        pos = np.asarray(state.pos_ned_m, float).tolist()  # floats, as float() of each element
+        n, e = pos[0], pos[1]
+        loc = self._loss_of_control(state, pos)
         if loc is not None and loc.startswith("non-finite"):
             return self._stop(t_s, f"loss_of_control: {loc}")
-        h = self.height_above_terrain_m(state)
+        h = self._height(n, e, pos[2])
         if h < lim.min_height_above_terrain_m:
             return self._stop(t_s, f"ground_contact: {h:.1f} m above the terrain at N {n:.0f} E {e:.0f} m, "
                                    f"below {lim.min_height_above_terrain_m:.1f}")
