@@ -76,6 +76,9 @@ class CameraIntrinsics:
             raise ValueError(f"image size must be positive, got {self.width_px} x {self.height_px}")
         if not (self.fx_px > 0 and self.fy_px > 0):
             raise ValueError(f"focal lengths must be positive pixels, got fx={self.fx_px}, fy={self.fy_px}")
+        C = self.C
+        C.flags.writeable = False
+        object.__setattr__(self, "_C_ro", C)  # not a field: the per-frame projection reuses it
 
     @property
     def C(self) -> np.ndarray:
@@ -485,9 +488,15 @@ def point_in_camera(target_ned_m, pos_ned_m, att_rad, gimbal_rad, mount: MountGe
 
 
 def _in_camera(tgt: np.ndarray, R_ci: np.ndarray, p_cc: np.ndarray, n: int) -> np.ndarray:
-    R_ci = np.broadcast_to(R_ci, (n, 3, 3))
-    p_cc = np.broadcast_to(p_cc, (n, 3))
-    return np.einsum("nij,nj->ni", R_ci, np.broadcast_to(tgt, (n, 3)) - p_cc)
+    # broadcast_to only where a shape differs: a view of an array to its own shape has its strides, and
+    # the subtraction broadcasts p_cc itself, so einsum sees the same operands (the same doubles)
+    if R_ci.shape != (n, 3, 3):
+        R_ci = np.broadcast_to(R_ci, (n, 3, 3))
+    if tgt.shape != (n, 3):
+        tgt = np.broadcast_to(tgt, (n, 3))
+    if p_cc.shape != (n, 3) and p_cc.shape != (1, 3):
+        p_cc = np.broadcast_to(p_cc, (n, 3))
+    return np.einsum("nij,nj->ni", R_ci, tgt - p_cc)
 
 
 def project(
@@ -514,8 +523,9 @@ def project_pose(target_ned_m, R_cam_from_ned_1: np.ndarray, camera_ned_1: np.nd
 def _projection(p_c: np.ndarray, intrinsics: CameraIntrinsics) -> Projection:
     z = p_c[:, 2]
     in_front = z > 0.0
+    C = intrinsics.__dict__.get("_C_ro")  # CameraIntrinsics keeps a read-only C (same values as .C)
     with np.errstate(divide="ignore", invalid="ignore"):
-        uvw = p_c @ intrinsics.C.T
+        uvw = p_c @ (intrinsics.C if C is None else C).T
         pix = uvw[:, :2] / uvw[:, 2:3]
     pix = np.where(in_front[:, None], pix, np.nan)
     k = intrinsics

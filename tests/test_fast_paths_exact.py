@@ -158,3 +158,23 @@ def test_lazy_fdm_state_equals_the_eager_build():
         assert s.north_east_m == (float(ref.pos_ned_m[0]), float(ref.pos_ned_m[1]))
         assert (s.roll_rad, s.pitch_rad, s.yaw_rad) == tuple(float(v) for v in ref.euler_rad)
         assert s.groundspeed_mps == ref.groundspeed_mps
+
+
+def test_projection_of_one_pose_equals_the_broadcast_einsum():
+    """_in_camera skips broadcast_to where shapes already agree; the cached C is .C's values."""
+    rng = np.random.default_rng(9)
+    intr = g.CameraIntrinsics(fx_px=510.0, fy_px=490.0, ox_px=300.5, oy_px=250.0)
+    assert intr._C_ro.tobytes() == intr.C.tobytes() and not intr._C_ro.flags.writeable
+    for _ in range(300):
+        R = g.R_cam_from_ned(rng.uniform(-3, 3, 3), rng.uniform(-3, 3, 2))
+        p_cc = rng.normal(0, 50, (1, 3))
+        for n in (1, 4):
+            tgt = rng.normal(0, 80, (n, 3))
+            ref = np.einsum("nij,nj->ni", np.broadcast_to(R, (n, 3, 3)),
+                            np.broadcast_to(tgt, (n, 3)) - np.broadcast_to(p_cc, (n, 3)))
+            assert g._in_camera(tgt, R, p_cc, n).tobytes() == ref.tobytes()
+            proj = g.project_pose(tgt, R, p_cc, intr)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                pix = ref @ intr.C.T
+                pix = pix[:, :2] / pix[:, 2:3]
+            assert np.where(ref[:, 2:3] > 0, pix, np.nan).tobytes() == proj.pixel_xy.tobytes()

@@ -51,6 +51,7 @@ class AnalyticCamera:
         self.raycaster = raycaster
         self.dropped = {"detector_limits": 0, "occluded": 0}
         self._occluded = False
+        self._ray_src = None  # (target_ned_m, corners_ned_m, their stacked points), see _ray_points
         self._events: list[tuple[float, str]] = []
         self.target_size_m = float(target_size_m)
         self.intrinsics = intrinsics
@@ -89,8 +90,7 @@ class AnalyticCamera:
                 self.dropped["detector_limits"] += 1
                 return False
         if self.raycaster is not None:
-            pts = self.target_ned_m[None] if self.corners_ned_m is None else np.vstack([self.target_ned_m,
-                                                                                         self.corners_ned_m])
+            pts = self._ray_points()
             hidden = int(self.raycaster.visible(camera_ned_m, pts).sum()) < min(3, len(pts))
             if hidden != self._occluded:
                 self._occluded = hidden
@@ -100,6 +100,16 @@ class AnalyticCamera:
                 self.dropped["occluded"] += 1
                 return False
         return True
+
+    def _ray_points(self) -> np.ndarray:
+        """(K, 3) the points whose visibility is cast: the centre, then the corners (rebuilt only when
+        ``target_ned_m`` or ``corners_ned_m`` is a new array, e.g. a moving target's)."""
+        src = self._ray_src
+        if src is None or src[0] is not self.target_ned_m or src[1] is not self.corners_ned_m:
+            pts = self.target_ned_m[None] if self.corners_ned_m is None else np.vstack([self.target_ned_m,
+                                                                                         self.corners_ned_m])
+            self._ray_src = src = (self.target_ned_m, self.corners_ned_m, pts)
+        return src[2]
 
     def drain_events(self) -> list[tuple[float, str]]:
         """Occlusion events since the last call, ``(t_s, text)``."""
