@@ -16,6 +16,7 @@ Implementations: :class:`TrueAverage` (eq. 3.15), :class:`MovingAverage`
 from __future__ import annotations
 
 import inspect
+import math
 from collections import deque
 from typing import Callable, Protocol, runtime_checkable
 
@@ -98,7 +99,8 @@ def _as_point(z) -> np.ndarray | None:
     arr = np.asarray(z, dtype=float).reshape(-1)
     if arr.shape != (2,):
         raise ValueError(f"a point estimate must have shape (2,) (north, east in m), got {np.shape(z)}")
-    if not np.isfinite(arr).all():
+    a0, a1 = arr.tolist()
+    if not (math.isfinite(a0) and math.isfinite(a1)):
         raise ValueError(f"a point estimate must be finite, got {arr}; pass None for a missed measurement")
     return arr
 
@@ -236,6 +238,10 @@ class MovingAverage:
         return np.cov(np.asarray(self._z), rowvar=False) / len(self._z)
 
 
+_I_1x1 = np.eye(1)  # a_N1 of (3.17), one read-only array (the same values as np.eye(1) per update)
+_I_1x1.flags.writeable = False
+
+
 class _RlsAxis:
     """The thesis's RLS pseudo-code for one axis (3.17-3.29), kept literal.
 
@@ -268,7 +274,7 @@ class _RlsAxis:
         self.N += 1
 
     def update(self, b_N1: float) -> float:
-        a_N1 = np.eye(1)  # (3.17) a_N1 = I_1x1; b_N1 (3.18) is the caller's x_cc + lambda (xbar - x_cc)
+        a_N1 = _I_1x1  # (3.17) a_N1 = I_1x1; b_N1 (3.18) is the caller's x_cc + lambda (xbar - x_cc)
         if self.N == 0:  # isempty(A_N)
             self._append(a_N1[0], b_N1)  # (3.19) A_N = [a_N1], (3.20) b_N = [b_N1]
             A_N = self.A_N

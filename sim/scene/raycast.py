@@ -73,7 +73,8 @@ class SceneRaycaster:
         out = np.empty(len(pts), bool)
         for s in range(0, len(pts), _CHUNK):
             p = pts[s : s + _CHUNK]
-            length = np.linalg.norm(p - cam, axis=1)
+            d = p - cam
+            length = np.sqrt(np.add.reduce(d * d, axis=1))  # np.linalg.norm(d, axis=1) for real d, without its dispatch
             t_end = np.clip(1.0 - self.end_tolerance_m / np.maximum(length, 1e-12), 0.0, 1.0)
             vis = ~self._terrain_blocks(cam, p, t_end)
             if self._objects and vis.any():

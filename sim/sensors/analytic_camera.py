@@ -149,7 +149,7 @@ def raster_detectable(corners_px, detector_spec, margin_px: int = 6) -> bool:
     from localization.detection import detect_in_mask
 
     poly = np.asarray(corners_px, float).reshape(-1, 2)
-    if not np.all(np.isfinite(poly)):
+    if not np.isfinite(poly).all():
         return False
     lo = np.floor(poly.min(axis=0)).astype(int) - margin_px
     size = np.ceil(poly.max(axis=0)).astype(int) + margin_px - lo + 1
