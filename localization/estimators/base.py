@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import importlib
 import inspect
+import math
 from dataclasses import dataclass
 from typing import Any, Callable, Optional, Protocol, runtime_checkable
 
@@ -257,7 +258,7 @@ def observation_from_geolocation(t_s, pixel_xy, telemetry, intrinsics, mount, ge
         return Observation(t_s, None, telemetry, intrinsics, mount, None, None, None, False, arrival)
     origin = geo.camera_ned_m[0].copy()
     ray = geo.unscaled_ned_m[0] - origin
-    norm = float(np.linalg.norm(ray))
+    norm = math.sqrt(ray.dot(ray))  # np.linalg.norm of a real vector: sqrt(x.dot(x)), without its dispatch
     ray_dir = ray / norm if np.isfinite(norm) and norm > 0 else None
     ok = bool(geo.valid[0])
     ground = geo.target_ned_m[0].copy() if ok else None

@@ -372,13 +372,15 @@ class GroundStation:
         if self.target_motion is not None:  # the raw point is of the capture time, the estimates of t_s
             truth = self.target_motion.position_ned_m(frame.capture_t_s)
             truth_now = self.target_motion.position_ned_m(t_s)
-        errs = {"raw": float(np.hypot(*(est[:2] - truth[:2]))) if ok else math.nan}
+        # np.hypot of the element differences (the same doubles as of the sliced arrays' difference)
+        errs = {"raw": float(np.hypot(est[0] - truth[0], est[1] - truth[1])) if ok else math.nan}
         per_est = {}
         for name, e in estimates.items():
             if e is None:
                 per_est[name] = (math.nan, math.nan, math.nan, math.nan)
             else:
-                per_est[name] = (e[0], e[1], float(np.hypot(*(e[:2] - truth_now[:2]))), e[2] if len(e) > 2 else math.nan)
+                err = float(np.hypot(e[0] - truth_now[0], e[1] - truth_now[1]))
+                per_est[name] = (e[0], e[1], err, e[2] if len(e) > 2 else math.nan)
             errs[name] = per_est[name][2]
         extra = self._wind_extra()
         if self.target_motion is not None:
