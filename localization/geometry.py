@@ -529,9 +529,14 @@ def _projection(p_c: np.ndarray, intrinsics: CameraIntrinsics) -> Projection:
         pix = uvw[:, :2] / uvw[:, 2:3]
     pix = np.where(in_front[:, None], pix, np.nan)
     k = intrinsics
-    in_image = (
-        in_front & (pix[:, 0] >= 0) & (pix[:, 0] < k.width_px) & (pix[:, 1] >= 0) & (pix[:, 1] < k.height_px)
-    )
+    if pix.shape[0] <= 8:  # a few points (one pose's centre or corners): the same comparisons on floats
+        W, H = k.width_px, k.height_px
+        in_image = np.array([f and 0 <= x < W and 0 <= y < H for f, (x, y) in zip(in_front.tolist(), pix.tolist())],
+                            bool)
+    else:
+        in_image = (
+            in_front & (pix[:, 0] >= 0) & (pix[:, 0] < k.width_px) & (pix[:, 1] >= 0) & (pix[:, 1] < k.height_px)
+        )
     return Projection(pix, z, in_front, in_image)
 
 

@@ -178,3 +178,19 @@ def test_projection_of_one_pose_equals_the_broadcast_einsum():
                 pix = ref @ intr.C.T
                 pix = pix[:, :2] / pix[:, 2:3]
             assert np.where(ref[:, 2:3] > 0, pix, np.nan).tobytes() == proj.pixel_xy.tobytes()
+
+
+def test_in_image_of_a_few_points_equals_the_array_comparisons():
+    rng = np.random.default_rng(4)
+    intr = g.CameraIntrinsics(width_px=64, height_px=48)
+    for n in (1, 4, 8, 9):
+        for _ in range(200):
+            p_c = rng.normal(0, 1, (n, 3)) * [30, 30, 1]
+            p_c[rng.random(n) < 0.1] = np.nan
+            p_c[rng.random(n) < 0.1, 0] = 0.0  # on a border row/column
+            with np.errstate(invalid="ignore"):
+                proj = g._projection(p_c, intr)
+            x, y = proj.pixel_xy[:, 0], proj.pixel_xy[:, 1]
+            with np.errstate(invalid="ignore"):
+                ref = proj.in_front & (x >= 0) & (x < 64) & (y >= 0) & (y < 48)
+            assert proj.in_image.dtype == bool and proj.in_image.tolist() == ref.tolist()

@@ -393,6 +393,8 @@ class ModeManager:
         return new
 
     def command(self, state: AircraftState) -> AutopilotCommands:
-        if getattr(self.guidance, "done", False) and self.mode in self.on_done:
+        guidance = self.modes[self.mode]  # self.guidance, looked up once
+        if getattr(guidance, "done", False) and self.mode in self.on_done:
             self.switch(self.on_done[self.mode], state.t_s, f"{self.mode} complete")
-        return self.guidance.command(state)
+            guidance = self.modes[self.mode]
+        return guidance.command(state)
