@@ -175,7 +175,7 @@ def simulate(c, *, progress: Callable[[float, float], None] | None = None,
                             on_sample(row)
             # 6. mission bookkeeping: mode changes, orbit metrics, termination
             if step % n_ap == 0:
-                events = mission.poll_events()
+                events = list(mission.poll_events())  # a list of our own: extended below
                 if tracker_events:
                     events += [(e.t_s, f"gimbal tracker: {e.from_state} -> {e.to_state}") for e in tracker_events]
                     tracker_events.clear()

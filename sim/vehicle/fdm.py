@@ -210,7 +210,9 @@ class _FDMState(AircraftState):
     between the autopilot, telemetry and camera ticks are never looked at. Each
     field is computed from the same properties with the same arithmetic as an
     eagerly built state, so the values are bit-identical; once built, a field is an
-    ordinary slot (read at full speed). The scalar accessors (``roll_rad``,
+    ordinary slot (read at full speed). ``step`` fills the position group at once (every
+    step's position is read, by guidance or the orbit bookkeeping), with ``north_east_m`` as
+    floats; ``pos_ned_m`` is built from them when read. The scalar accessors (``roll_rad``,
     ``pitch_rad``, ``yaw_rad``, ``groundspeed_mps``, ``body_rates_rps``) answer
     from the raw values without building arrays.
     """
