@@ -289,6 +289,62 @@ def check_scheduler(address: str, timeout_s: float = 3.0) -> None:
                                f"sent no Dask handshake within {timeout_s:g} s: not a Dask scheduler; {hint}")
 
 
+# What a --no-render run imports (sim.loop and what sim.world.build imports lazily): imported in the
+# parent before a local cluster forks its workers, so that no worker imports them again.
+WARM_MODULES = (
+    "jsbsim", "pymap3d", "sim.loop", "sim.world", "sim.output.run_folder", "sim.config.scenario",
+    "sim.ground.station", "sim.ground.detector", "sim.sensors.analytic_camera", "sim.sensors.gimbal",
+    "sim.sensors.telemetry", "sim.sensors.video_link", "sim.scene.raycast", "sim.scene.motion",
+    "sim.vehicle.fdm", "sim.vehicle.envelope", "localization.estimators.filters",
+)
+
+
+def start_method() -> str:
+    """How a local cluster starts its worker processes: ``fork`` where the platform has it, else ``spawn``.
+
+    Fork gives workers the parent's imported modules for free; Dask's default (spawn) makes every
+    worker re-import dask, distributed and the simulator (~1.5 s of CPU each), which on a 2-core
+    machine costs as much as a few runs. ``UAVLOC_DASK_START=spawn|forkserver|fork`` overrides it.
+    """
+    import multiprocessing
+
+    method = os.environ.get("UAVLOC_DASK_START", "").strip()
+    if method:
+        if method not in multiprocessing.get_all_start_methods():
+            raise UavlocInputError(f"UAVLOC_DASK_START={method!r}: not a start method here; use one of "
+                                   f"{', '.join(multiprocessing.get_all_start_methods())}")
+        return method
+    return "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
+
+
+def local_cluster(workers: int):
+    """A local Dask cluster of ``workers`` single-threaded processes, started warm (see :func:`start_method`).
+
+    One thread per worker: JSBSim and the renderer are per-process, and the 2 cores are the workers'.
+    Dask's statistical profiler (which samples the task's stack every 10 ms, ~10-15 % of a run's
+    CPU) is off, and its monitors tick less often: nobody looks at a dashboard during a sweep.
+    """
+    import importlib
+
+    import dask
+    from dask.distributed import LocalCluster
+
+    method = start_method()
+    if method == "fork":
+        for name in WARM_MODULES:
+            importlib.import_module(name)
+    with dask.config.set({"distributed.worker.multiprocessing-method": method,
+                          "distributed.worker.profile.enabled": False,
+                          # the event-loop health tick (20 ms), system monitor (500 ms) and memory
+                          # monitor (100 ms) wake each worker's event loop, which then takes the GIL
+                          # from the run: ~5 % of its CPU at the defaults
+                          "distributed.admin.tick.interval": "1s",
+                          "distributed.admin.system-monitor.interval": "5s",
+                          "distributed.worker.memory.monitor-interval": "1s"}):
+        return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                            dashboard_address="127.0.0.1:0")  # a free port: no warning when 8787 is taken
+
+
 def map_unordered(fn: Callable, args_list: list[tuple], *, workers: int = 1, scheduler: str | None = None) -> Iterator:
     """Yield ``(i, fn(*args_list[i]))`` as runs finish: in-process, a local Dask cluster, or ``scheduler``.
 
@@ -303,12 +359,9 @@ def map_unordered(fn: Callable, args_list: list[tuple], *, workers: int = 1, sch
                 res = exc
             yield i, res
         return
-    from dask.distributed import Client, LocalCluster, as_completed
+    from dask.distributed import Client, as_completed
 
-    cluster = None
-    if scheduler is None:
-        # One single-threaded process per worker: JSBSim and the renderer are per-process.
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
+    cluster = None if scheduler is not None else local_cluster(workers)
     client = Client(scheduler or cluster)
     try:
         futures = [client.submit(fn, *args, pure=False) for args in args_list]
