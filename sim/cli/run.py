@@ -93,6 +93,24 @@ def summary_table(metrics: dict, out: Path):
 
 
 def main(args: argparse.Namespace) -> int:
+    scn, out = prepare(args)
+    # Without camera images the recording is written by the worker too; with them it stays here:
+    # rerun's batcher cuts image chunks by arrival timing, which the worker's replay changes.
+    remote_rec = bool(scn.logging.recording and not args.no_recording and args.no_render)
+    if not (remote_rec or not args.no_plots):
+        return _run(args, scn, out, None)
+    from sim.output.output_worker import OutputWorker
+
+    # rerun and matplotlib are imported, and the recording and plots written, by a child process
+    # on the other core while this one flies (sim/output/output_worker.py)
+    worker = OutputWorker(recording=remote_rec, plots=not args.no_plots)
+    try:
+        return _run(args, scn, out, worker)
+    finally:
+        worker.close()
+
+
+def _run(args: argparse.Namespace, scn, out: Path, worker) -> int:
     import signal
 
     from rich.console import Console
@@ -106,7 +124,6 @@ def main(args: argparse.Namespace) -> int:
         write_outputs,
     )
 
-    scn, out = prepare(args)
     if getattr(args, "force", False):
         clear_run_files(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -124,11 +141,14 @@ def main(args: argparse.Namespace) -> int:
     err = Console(stderr=True, quiet=args.quiet)
     recorder = None
     if scn.logging.recording and not args.no_recording:
-        from sim.output.recording import Recorder
+        kw = dict(application_id=f"uavloc-{scn.name}", image_every_n=scn.logging.image_every_n,
+                  jpeg_quality=scn.logging.jpeg_quality, home_lat_lon_alt=(scn.home.lat_deg, scn.home.lon_deg, scn.home.alt_m))
+        if args.no_render:
+            recorder = worker.recorder(out / "recording.rrd", **kw)
+        else:
+            from sim.output.recording import Recorder
 
-        recorder = Recorder(out / "recording.rrd", application_id=f"uavloc-{scn.name}",
-                            image_every_n=scn.logging.image_every_n, jpeg_quality=scn.logging.jpeg_quality,
-                            home_lat_lon_alt=(scn.home.lat_deg, scn.home.lon_deg, scn.home.alt_m))
+            recorder = Recorder(out / "recording.rrd", **kw)
     result = None
     try:
         from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
@@ -170,12 +190,11 @@ def main(args: argparse.Namespace) -> int:
             if old_term is not None:
                 signal.signal(signal.SIGTERM, old_term)
     stream.close()
+    if not args.no_plots and result.samples:  # drawn in the worker while the outputs are written here
+        worker.plot_run(result, out, title=scn.name)
     metrics = write_outputs(result, out, metrics=False)
-    if not args.no_plots:
-        from sim.output.plots import plot_run
-        from sim.output.run_folder import samples_frame
-
-        plot_run(samples_frame(result), result.estimator_names, out, title=scn.name)
+    if worker is not None:
+        worker.wait()
     write_metrics(metrics, out)  # last: a folder without metrics.json is an unfinished run
     if not args.quiet:
         con = Console()

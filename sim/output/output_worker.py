@@ -1,0 +1,363 @@
+"""A child process that writes a run's recording and plots while the run flies on the other core.
+
+Importing rerun (~0.7 s) and matplotlib + pandas (~1.3 s) and logging every sample to rerun
+(~2 s of CPU for 240 s of thesis_orbit) cost as much as the flight itself. ``uavloc run`` starts
+:class:`OutputWorker` first: the child (``python -m sim.output.output_worker``) imports them
+while the parent builds and flies; :class:`RemoteRecorder` (a ``RecorderLike``) pickles each log
+call when it is made and streams it to the child, which replays it, in order, into a real
+:class:`sim.output.recording.Recorder`; at the end the child draws the plots from the samples.
+The same calls with the same arguments make the same recording; the same samples the same PNGs.
+
+The parent never imports rerun, matplotlib or pandas. The child ignores SIGINT/SIGTERM (the
+parent handles them and then closes the recording); if the parent dies, the child sees the end
+of its input, closes the recording it has (a valid, shorter file) and exits.
+
+Wire format (parent -> child, stdin): frames of an 8-byte little-endian length and a pickle of
+``(op, payload)``. Replies (child -> parent, stdout, only for ``close``/``plot``): one pickle
+frame ``("ok", None)`` or ``("error", text)``.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import pickle
+import struct
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+_LEN = struct.Struct("<Q")
+_FLUSH_BYTES = 1 << 16  # calls are written to the pipe in blocks of about this size
+_PIPE_BYTES = 1 << 20  # pipe buffer asked for (Linux), so that the parent rarely waits for the child
+
+
+class OutputWorkerError(RuntimeError):
+    """The output worker failed (its message and the end of its stderr)."""
+
+
+def _rebuild_array(data: bytes, dtype: str, shape: tuple, order: str) -> np.ndarray:
+    return np.frombuffer(bytearray(data), dtype=np.dtype(dtype)).reshape(shape, order=order)
+
+
+def _rebuild_scalar(data: bytes, dtype: str):
+    return np.frombuffer(data, dtype=np.dtype(dtype))[0]
+
+
+class _Pickler(pickle.Pickler):
+    """numpy arrays and scalars as (bytes, dtype, shape, order): ~2 us instead of ~20 us each through
+    numpy's own reduce; the same values, dtype and memory order (C, or F when only F-contiguous),
+    as numpy's pickling gives."""
+
+    def reducer_override(self, obj):
+        if isinstance(obj, np.ndarray) and not obj.dtype.hasobject and type(obj) is np.ndarray:
+            order = "F" if obj.flags.f_contiguous and not obj.flags.c_contiguous else "C"
+            return _rebuild_array, (obj.tobytes(order), obj.dtype.str, obj.shape, order)
+        if isinstance(obj, np.generic) and not isinstance(obj, np.object_) and obj.dtype.kind in "biufc":
+            return _rebuild_scalar, (obj.tobytes(), obj.dtype.str)
+        return NotImplemented
+
+
+def _frame(op: str, payload) -> bytes:
+    f = io.BytesIO()
+    f.write(b"\0" * _LEN.size)
+    _Pickler(f, protocol=pickle.HIGHEST_PROTOCOL).dump((op, payload))
+    data = f.getbuffer()
+    data[: _LEN.size] = _LEN.pack(len(data) - _LEN.size)
+    return bytes(data)
+
+
+def _read_frame(fh):
+    head = fh.read(_LEN.size)
+    if len(head) < _LEN.size:
+        return None
+    (n,) = _LEN.unpack(head)
+    data = fh.read(n)
+    if len(data) < n:
+        return None
+    return pickle.loads(data)
+
+
+class OutputWorker:
+    """The child process; ``recording`` / ``plots``: what it imports at once (both may be asked later)."""
+
+    def __init__(self, *, recording: bool = True, plots: bool = True) -> None:
+        import sim
+
+        env = dict(os.environ)
+        root = str(Path(sim.__file__).resolve().parents[1])  # the same sim package as the parent's
+        env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+        self._stderr = tempfile.TemporaryFile()
+        imports = ",".join(k for k, on in (("recording", recording), ("plots", plots)) if on) or "none"
+        self._proc = subprocess.Popen(
+            [sys.executable, "-m", "sim.output.output_worker", imports],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._stderr, env=env,
+        )
+        try:
+            import fcntl
+
+            fcntl.fcntl(self._proc.stdin.fileno(), fcntl.F_SETPIPE_SZ, _PIPE_BYTES)
+        except (ImportError, AttributeError, OSError):  # not Linux, or above /proc/sys/fs/pipe-max-size
+            pass
+        self._buf = bytearray()
+        self._pending = 0  # requests sent whose reply has not been read
+        self._closed = False
+
+    # --- sending
+    def send(self, op: str, payload=None, *, now: bool = False) -> None:
+        """Queue one frame (pickled now, so later changes to the arguments do not reach it)."""
+        if self._closed:
+            raise OutputWorkerError("the output worker is closed")
+        self._buf += _frame(op, payload)
+        if now or len(self._buf) >= _FLUSH_BYTES:
+            self._write()
+
+    def _write(self) -> None:
+        if not self._buf:
+            return
+        try:
+            self._proc.stdin.write(self._buf)
+            self._proc.stdin.flush()
+        except (BrokenPipeError, OSError):
+            raise self._failure("the output worker exited early") from None
+        self._buf = bytearray()
+
+    def request(self, op: str, payload=None) -> None:
+        """Send ``op``; its reply is read by :meth:`wait`."""
+        self.send(op, payload, now=True)
+        self._pending += 1
+
+    def wait(self) -> None:
+        """Read the replies of every request sent; OutputWorkerError on the first that failed."""
+        errors = []
+        while self._pending:
+            rep = _read_frame(self._proc.stdout)
+            if rep is None:
+                self._pending = 0
+                raise self._failure("the output worker exited early")
+            self._pending -= 1
+            if rep[0] != "ok":
+                errors.append(rep[1])
+        if errors:
+            raise OutputWorkerError("the output worker failed: " + "; ".join(errors))
+
+    def _failure(self, what: str) -> OutputWorkerError:
+        try:
+            self._proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            pass
+        self._stderr.seek(0)
+        tail = self._stderr.read().decode("utf-8", "replace").strip().splitlines()[-15:]
+        return OutputWorkerError(f"{what} (exit code {self._proc.returncode})" + (":\n" + "\n".join(tail) if tail else ""))
+
+    def close(self) -> None:
+        """Wait for every reply, end the child; idempotent."""
+        if self._closed:
+            return
+        try:
+            self.wait()
+            self.send("exit", now=True)
+        finally:
+            self._closed = True
+            try:
+                self._proc.stdin.close()
+            except OSError:
+                pass
+            self._proc.wait()
+            self._proc.stdout.close()
+            self._stderr.close()
+
+    def __enter__(self) -> OutputWorker:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # --- what it writes
+    def recorder(self, path, **kwargs) -> RemoteRecorder:
+        """A RecorderLike writing ``path`` in the child: ``kwargs`` are :class:`Recorder`'s."""
+        return RemoteRecorder(self, path, **kwargs)
+
+    def plot_run(self, result, out_dir, title: str = "") -> None:
+        """Request estimates.png and convergence.png from ``result``'s samples (as
+        ``plot_run(samples_frame(result), ...)``); done, or failed, at :meth:`wait`."""
+        from sim.output.run_folder import sample_columns
+
+        self.request("plot", (list(result.samples), sample_columns(result), list(result.estimator_names),
+                              str(out_dir), title))
+
+
+class RemoteRecorder:
+    """A :class:`sim.output.base.RecorderLike` whose calls are replayed into a Recorder in the child."""
+
+    active = True
+
+    def __init__(self, worker: OutputWorker, path, **kwargs) -> None:
+        image_every_n, jpeg_quality = kwargs.get("image_every_n", 1), kwargs.get("jpeg_quality", 80)
+        if image_every_n < 1:  # Recorder's own checks, here so that they fail at once
+            raise ValueError(f"image_every_n must be >= 1, got {image_every_n}")
+        if jpeg_quality is not None and not 1 <= jpeg_quality <= 100:
+            raise ValueError(f"jpeg_quality must be in 1..100 or None, got {jpeg_quality}")
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._worker = worker
+        self._closed = False
+        worker.send("open", (str(self.path), kwargs))
+
+    def _call(self, name: str, args, kwargs) -> None:
+        if self._closed:
+            raise RuntimeError(f"Recorder for {self.path} is closed")
+        self._worker.send("call", (name, args, kwargs))
+
+    def log_static_scene(self, *args, **kwargs) -> None:
+        self._call("log_static_scene", args, kwargs)
+
+    def log_uav(self, *args, **kwargs) -> None:
+        self._call("log_uav", args, kwargs)
+
+    def log_gimbal(self, *args, **kwargs) -> None:
+        self._call("log_gimbal", args, kwargs)
+
+    def log_camera(self, *args, **kwargs) -> None:
+        self._call("log_camera", args, kwargs)
+
+    def log_estimates(self, *args, **kwargs) -> None:
+        self._call("log_estimates", args, kwargs)
+
+    def log_orbit(self, *args, **kwargs) -> None:
+        self._call("log_orbit", args, kwargs)
+
+    def log_event(self, *args, **kwargs) -> None:
+        self._call("log_event", args, kwargs)
+
+    def flush(self) -> None:
+        self._call("flush", (), {})
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def close(self) -> None:
+        """Finalise the file in the child and wait for it (OutputWorkerError if it failed); idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        self._worker.request("close")
+        self._worker.wait()
+
+    def __enter__(self) -> RemoteRecorder:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+# ---------------------------------------------------------------------- the child
+
+
+def _reader(fd: int, q) -> None:
+    """Drain ``fd`` into ``q`` in large blocks as they arrive (b"" at the end), so that the parent
+    seldom waits on a full pipe while this process imports; one GIL hand-over per block."""
+    while True:
+        try:
+            block = os.read(fd, 1 << 20)
+        except OSError:
+            block = b""
+        q.put(block)
+        if not block:
+            return
+
+
+def _frames(q):
+    """The decoded frames of the blocks in ``q``; stops at the end of the input."""
+    buf = bytearray()
+    pos = 0
+    while True:
+        while len(buf) - pos >= _LEN.size:
+            (n,) = _LEN.unpack_from(buf, pos)
+            if len(buf) - pos - _LEN.size < n:
+                break
+            start = pos + _LEN.size
+            yield pickle.loads(memoryview(buf)[start : start + n])
+            pos = start + n
+        block = q.get()
+        if not block:
+            return
+        del buf[:pos]
+        pos = 0
+        buf += block
+
+
+def _reply(out, ok: bool, text=None) -> None:
+    out.write(_frame("ok" if ok else "error", text))
+    out.flush()
+
+
+def main(argv: list[str]) -> int:
+    import queue
+    import signal
+    import threading
+    import traceback
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C, then closes the recording
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    stdout = sys.stdout.buffer
+    sys.stdout = sys.stderr  # nothing but replies on the reply pipe
+    q: queue.Queue = queue.Queue()
+    threading.Thread(target=_reader, args=(sys.stdin.fileno(), q), daemon=True).start()
+    wanted = set((argv[0] if argv else "").split(","))
+    if "recording" in wanted:
+        import sim.output.recording  # noqa: F401  (rerun, while the parent flies)
+    if "plots" in wanted:
+        import sim.output.plots  # noqa: F401  (matplotlib, pandas)
+
+        sim.output.plots._plt()
+    rec = None
+    failed: str | None = None  # the first error of the recording: reported at its close
+    for op, payload in _frames(q):
+        if op == "exit":
+            break
+        try:
+            if op == "open":
+                from sim.output.recording import Recorder
+
+                path, kwargs = payload
+                rec, failed = Recorder(path, **kwargs), None
+            elif op == "call":
+                if failed is None:
+                    name, args, kwargs = payload
+                    getattr(rec, name)(*args, **kwargs)
+            elif op == "close":
+                if rec is not None:
+                    rec.close()
+                if failed is not None:
+                    _reply(stdout, False, f"recording: {failed}")
+                else:
+                    _reply(stdout, True)
+            elif op == "plot":
+                import pandas as pd
+
+                from sim.output.plots import plot_run
+
+                samples, cols, names, out_dir, title = payload
+                plot_run(pd.DataFrame(samples, columns=cols), names, Path(out_dir), title=title)
+                _reply(stdout, True)
+            else:
+                raise ValueError(f"unknown request {op!r}")
+        except Exception as exc:  # noqa: BLE001 (reported to the parent)
+            text = f"{type(exc).__name__}: {exc}"
+            traceback.print_exc()
+            if op in ("plot", "close"):
+                _reply(stdout, False, f"{op}: {text}")
+            elif failed is None:
+                failed = text
+    if rec is not None and not rec.closed:
+        rec.close()  # the parent went away: keep what was recorded
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

@@ -1,0 +1,171 @@
+"""The output worker (sim/output/output_worker.py): the recording and plots written in a child
+process are the ones written in-process; its wire format keeps values, dtypes and memory order;
+failures in the child are reported; a parent that goes away leaves a valid recording."""
+
+from __future__ import annotations
+
+import pickle
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from localization.geometry import CameraIntrinsics, R_body_from_vehicle, R_cam_from_ned
+from sim.output.output_worker import _LEN, OutputWorker, OutputWorkerError, _frame
+
+RERUN = Path(sys.executable).parent / "rerun"
+TARGET = np.array([30.0, -20.0, 0.0])
+FILTERS = ("true_average", "kalman")
+
+
+def _script(rec, n: int = 60, images: bool = False) -> None:
+    """A run's worth of every kind of call, with numpy scalars, F-ordered and read-only arrays,
+    covariances and (``images``) camera images: what the loop and the ground station pass.
+    ``uavloc run`` sends no images to the worker (rerun cuts image chunks by arrival timing)."""
+    rng = np.random.default_rng(3)
+    v = np.array([[-100.0, -100.0, 0.0], [100.0, -100.0, 0.0], [100.0, 100.0, -2.0], [-100.0, 100.0, 0.0]])
+    rec.log_static_scene(TARGET, TARGET + np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]]),
+                         terrain_vertices_ned_m=v, terrain_faces=np.array([[0, 1, 2], [0, 2, 3]]))
+    rec.log_event(0.0, "mission start")
+    intr = CameraIntrinsics()
+    for k in range(n):
+        t = 0.1 * k
+        pos = np.frombuffer(np.array([50 * np.cos(t), 50 * np.sin(t), -60.0]).tobytes())  # read-only, as the FDM's
+        att = np.array([0.3, 0.02, t + np.pi / 2])
+        R_nb = R_body_from_vehicle(*att)[0].T  # a transposed (F-ordered) view
+        rec.log_uav(t, pos, R_nb, np.float64(13.0 + 0.01 * k), 60.0, (1.0, -0.5, 0.0))
+        rec.log_gimbal(t, np.array([1.4, 0.6]), np.array([1.41, 0.61]))
+        if k % 2 == 0:
+            img = rng.integers(0, 256, (intr.height_px, intr.width_px, 3), dtype=np.uint8) if k % 10 == 0 and images else None
+            rec.log_camera(t, pos, R_cam_from_ned(att, np.array([1.4, 0.6]))[0].T, intr, img,
+                           None if k % 6 == 0 else (320.0 + k, 240.0 - k))
+        if k >= 5:
+            raw = TARGET + np.append(rng.normal(0, 5, 2), 0.0)
+            P = np.array([[4.0 + k, 0.5], [0.5, 3.0]])
+            rec.log_estimates(t, raw, np.float64(75.0 + k), {f: raw[:2] for f in FILTERS},
+                              {"raw": np.float64(np.hypot(*(raw - TARGET)[:2])), "kalman": 0.1 * k, "true_average": None},
+                              used=k % 7 != 0, covariances={"kalman": P})
+            P[0, 0] = 1e9  # changed after the call: must not reach the recording
+        rec.log_orbit(t, (0.0, 0.0) if k < 30 else (3.0, -2.0), 50.0, 60.0)
+
+
+def _recorder_kwargs() -> dict:
+    return dict(recording_id="test", image_every_n=2, jpeg_quality=80, home_lat_lon_alt=(40.2338, -111.6585, 1387.0))
+
+
+def test_wire_format_keeps_what_numpy_pickling_keeps():
+    values = [np.arange(6.0).reshape(2, 3), np.asfortranarray(np.arange(6.0).reshape(2, 3)),
+              np.arange(12.0).reshape(3, 4)[:, ::2], np.frombuffer(np.arange(3.0).tobytes()),
+              np.array(2.5), np.zeros((0, 2)), np.arange(4, dtype=np.int32), np.array([True, False]),
+              np.float32(1.25), np.float64(-0.1), np.int64(7), np.bool_(True), np.arange(3, dtype=">f8"),
+              {"a": [np.float64(np.nan), None, (1, "x")]}]
+    for v in values:
+        got = pickle.loads(_frame("x", v)[_LEN.size:])[1]
+        ref = pickle.loads(pickle.dumps(v))  # numpy's own pickling: the second implementation
+        if isinstance(v, dict):
+            assert repr(got) == repr(ref)
+            assert type(got["a"][0]) is np.float64
+            continue
+        assert type(got) is type(ref)
+        assert got.dtype == np.asarray(v).dtype and np.shape(got) == np.shape(ref)
+        np.testing.assert_array_equal(got, ref)
+        if isinstance(v, np.ndarray):
+            assert got.flags.c_contiguous == ref.flags.c_contiguous
+            assert got.flags.f_contiguous == ref.flags.f_contiguous
+            assert got.flags.writeable
+
+
+def test_recording_written_by_the_worker_is_the_in_process_one(tmp_path):
+    from sim.output.recording import Recorder
+
+    local = tmp_path / "local.rrd"
+    with Recorder(local, **_recorder_kwargs()) as rec:
+        _script(rec)
+    remote = tmp_path / "remote.rrd"
+    with OutputWorker(recording=True, plots=False) as w:
+        rec = w.recorder(remote, **_recorder_kwargs())
+        _script(rec)
+        rec.close()
+        assert rec.closed and remote.stat().st_size > 0  # final when close returns
+    same = subprocess.run([str(RERUN), "rrd", "compare", str(local), str(remote)], capture_output=True, timeout=120)
+    assert same.returncode == 0, same.stderr
+    other = tmp_path / "other.rrd"
+    with Recorder(other, **_recorder_kwargs()) as rec:
+        _script(rec, n=59)
+    diff = subprocess.run([str(RERUN), "rrd", "compare", str(local), str(other)], capture_output=True, timeout=120)
+    assert diff.returncode != 0  # the comparison can fail
+
+
+def _samples(n: int = 80) -> tuple[list[dict], list[str]]:
+    from sim.output.run_folder import columns
+
+    cols = columns(list(FILTERS))
+    rng = np.random.default_rng(1)
+    rows = []
+    for k in range(n):
+        row = {c: float(rng.normal()) for c in cols}
+        row.update(t_s=10.0 + 0.2 * k, used=bool(k % 5), true_north_m=TARGET[0], true_east_m=TARGET[1],
+                   est_north_m=TARGET[0] + rng.normal(0, 4), est_east_m=TARGET[1] + rng.normal(0, 4),
+                   err_m=abs(rng.normal(0, 4)))
+        for f in FILTERS:
+            row[f"{f}_north_m"], row[f"{f}_east_m"] = TARGET[0] + 3 / (k + 1), TARGET[1] - 2 / (k + 1)
+            row[f"{f}_err_m"] = 4 / (k + 1)
+        rows.append(row)
+    return rows, cols
+
+
+def test_plots_drawn_by_the_worker_are_the_in_process_ones(tmp_path):
+    from types import SimpleNamespace
+
+    from sim.output.plots import plot_run
+    from sim.output.run_folder import samples_frame
+
+    rows, _ = _samples()
+    result = SimpleNamespace(samples=rows, estimator_names=list(FILTERS))
+    local = plot_run(samples_frame(result), list(FILTERS), tmp_path / "local", title="t")
+    with OutputWorker(recording=False, plots=True) as w:
+        w.plot_run(result, tmp_path / "remote", title="t")
+        w.wait()
+        for p in local:
+            assert (tmp_path / "remote" / p.name).read_bytes() == p.read_bytes()
+
+
+def test_a_failing_call_is_reported_at_close(tmp_path):
+    with OutputWorker(recording=True, plots=False) as w:
+        rec = w.recorder(tmp_path / "r.rrd", recording_id="x")
+        rec.log_uav(0.0, np.zeros(2), np.eye(3), 13.0, 60.0, np.zeros(3))  # a 2-vector position
+        with pytest.raises(OutputWorkerError, match="recording: ValueError"):
+            rec.close()
+    with pytest.raises(ValueError, match="image_every_n"):
+        OutputWorker.recorder(None, tmp_path / "r2.rrd", image_every_n=0)
+
+
+def test_a_dead_worker_is_reported_not_waited_for(tmp_path):
+    w = OutputWorker(recording=False, plots=False)
+    w._proc.kill()
+    w._proc.wait()
+    rec = w.recorder(tmp_path / "r.rrd")
+    with pytest.raises(OutputWorkerError, match="exited early"):
+        for k in range(5000):  # until the queued frames reach the closed pipe
+            rec.log_event(float(k), "x" * 100)
+        rec.close()
+    with pytest.raises(OutputWorkerError):
+        w.close()
+
+
+def test_when_the_parent_goes_away_the_recording_is_kept(tmp_path):
+    from sim.output.recording import read_recording
+
+    path = tmp_path / "r.rrd"
+    w = OutputWorker(recording=True, plots=False)
+    rec = w.recorder(path, recording_id="x")
+    for k in range(30):
+        rec.log_gimbal(0.1 * k, np.array([1.0, 0.5]), np.array([1.0, 0.5]))
+    w.send("call", ("flush", (), {}), now=True)
+    w._proc.stdin.close()  # as if the parent died: end of input without close
+    assert w._proc.wait(timeout=60) == 0
+    assert read_recording(path, static=False)["plots/gimbal/az_deg"] == 30
+    proc = subprocess.run([str(RERUN), "rrd", "verify", str(path)], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
