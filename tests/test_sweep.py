@@ -244,3 +244,48 @@ def test_study_keeps_finished_runs_on_ctrl_c_and_writes_no_nan(tmp_path, monkeyp
     assert payload["interrupted"] is True and payload["runs_finished"] == 2
     res2 = study_mod.StudyResult(**{**res.__dict__, "raw_p95_m": {"without": math.nan, "with": 1.0}})
     assert json.loads(study_mod.dumps_study(res2))["raw_p95_m"]["without"] is None
+
+
+def test_local_workers_start_warm_by_fork(monkeypatch):
+    import importlib
+    import multiprocessing
+
+    from sim.experiments.sweep import WARM_MODULES, start_method
+
+    for name in WARM_MODULES:  # a renamed module would silently leave the workers cold
+        importlib.import_module(name)
+    monkeypatch.delenv("UAVLOC_DASK_START", raising=False)
+    assert start_method() == ("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
+    monkeypatch.setenv("UAVLOC_DASK_START", "spawn")
+    assert start_method() == "spawn"
+    monkeypatch.setenv("UAVLOC_DASK_START", "vfork")
+    with pytest.raises(UavlocInputError, match="UAVLOC_DASK_START='vfork'"):
+        start_method()
+
+
+@pytest.mark.slow
+def test_local_cluster_workers_are_forked_single_threaded_and_unprofiled():  # starts a local Dask cluster
+    import os
+
+    from dask.distributed import Client
+
+    from sim.experiments.sweep import local_cluster
+
+    def probe():
+        import sys
+
+        import dask
+
+        return (os.getppid(), "sim.loop" in sys.modules, dask.config.get("distributed.worker.profile.enabled"))
+
+    cluster = local_cluster(2)
+    try:
+        with Client(cluster) as client:
+            info = client.run(probe)
+            threads = {w["nthreads"] for w in client.scheduler_info()["workers"].values()}
+    finally:
+        cluster.close()
+    assert len(info) == 2 and threads == {1}
+    for ppid, warm, profiled in info.values():
+        assert ppid == os.getpid()  # the nanny lives in this process
+        assert warm and not profiled  # forked with the simulator imported; no statistical profiler
