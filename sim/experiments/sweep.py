@@ -14,7 +14,9 @@ The sweep folder is resumable and self-describing:
   the ``ok`` lines are kept byte for byte and their points skipped; failed and
   interrupted (absent) points are run again. A truncated last line (power cut
   mid-write) is dropped.
-- ``results.csv`` (regenerated from ``runs.jsonl`` after every run),
+- ``results.csv`` (regenerated from ``runs.jsonl`` at most every ``RESULTS_EVERY_S`` of wall time
+  while the sweep runs, and at its end or interruption: rewriting it after every one of 1,000
+  runs cost the parent O(N^2), ~10 s of CPU taken from the workers),
   ``results.parquet``, ``summary.csv``, ``errors.png``: written to a temporary
   name and renamed, so an interruption never leaves half a file; a rerun into
   a complete folder writes nothing at all.
@@ -43,6 +45,7 @@ from sim.config.yaml_io import parse_yaml_value
 MANIFEST = "sweep.json"
 RUNS = "runs.jsonl"
 MANIFEST_FORMAT = 1
+RESULTS_EVERY_S = 2.0
 
 
 class SweepFailedError(RuntimeError):
@@ -643,15 +646,20 @@ def run_sweep(
         return _frame(list(rows.values()))  # complete: nothing to run, nothing to write
 
     ran_new = False
+    csv_at = -math.inf
     try:
         if todo:
+            import time
+
             with open(runs_path, "a", encoding="utf-8") as fh:
                 for row in iter_results(doc, todo, render=render, workers=workers, scheduler=scheduler):
                     row = _json_safe(row)
                     _append_run(fh, row["index"], row)
                     rows[row["index"]] = row
                     ran_new = True
-                    _atomic(out_dir / "results.csv", lambda tmp: _frame(list(rows.values())).to_csv(tmp, index=False))
+                    if time.monotonic() - csv_at >= RESULTS_EVERY_S:  # runs.jsonl holds every row already
+                        _atomic(out_dir / "results.csv", lambda tmp: _frame(list(rows.values())).to_csv(tmp, index=False))
+                        csv_at = time.monotonic()
                     if on_row is not None:
                         on_row(row)
     finally:
