@@ -116,6 +116,7 @@ def _samples(n: int = 80) -> tuple[list[dict], list[str]]:
     return rows, cols
 
 
+@pytest.mark.slow  # matplotlib imported twice, ~5-10 s
 def test_plots_drawn_by_the_worker_are_the_in_process_ones(tmp_path):
     from types import SimpleNamespace
 
