@@ -59,6 +59,8 @@ METHODS: tuple[Method, ...] = (
     Method("terrain", ("localization.ground=terrain",)),
     Method("latency_comp", ("telemetry.compensate_latency=true",)),
     Method("triangulation", (), "triangulation", ("triangulation",)),
+    # the rays with the wind estimate's crab correction (the crab angle is what triangulation cannot average)
+    Method("triangulation_wind", ("localization.wind=estimate",), "triangulation", ("triangulation",)),
     Method("bias_ls", ("mission.orbit_pattern=cw_then_ccw",), "bias_ls", ("bias_ls",)),
     Method("cv_kalman", (), "cv_kalman", ("cv_kalman",)),
 )
