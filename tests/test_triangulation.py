@@ -5,10 +5,11 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+import pytest
 
 from localization.estimators import base
 from localization.estimators.consistency import chi2_band, nees
-from localization.geometry import project
+from localization.geometry import MountGeometry, project
 from orbit_synth import K, MOUNT, Tel, observations, orbit_truth
 
 HILL = np.array([10.0, -5.0, -24.0])  # a target 24 m above the datum
@@ -97,3 +98,89 @@ def test_window_keeps_only_recent_rays():
     assert n in (120, 121)  # 24 s at 5 Hz (the boundary ray is a float comparison)
     ref = _run(base.make_estimator("triangulation", {}), obs[-n:])
     np.testing.assert_allclose(est.estimate(0.0), ref, atol=1e-6)
+
+
+# --- heading model: the crab angle of a GPS course as heading --------------------------------
+
+ORBIT_S = 2 * np.pi * 50.0 / 13.0  # one orbit of orbit_truth (50 m at 13 m/s)
+CRAB = np.deg2rad([1.0, 8.0, -3.0])  # c_0, a_1, b_1 of h(course) = c_0 + a_1 cos(course) + b_1 sin(course)
+
+
+def _crabbed(tr, coeffs=CRAB, mount=MOUNT, rng=None, pixel_sigma=0.0):
+    """Observations whose reported heading is the course chi, wrong by h(chi) = c_0 + a cos chi + b sin
+    chi (reported = true + h, solved for chi by fixed point); pixels of the true pose with ``mount``."""
+    c0, a, b = coeffs
+    psi = tr.att[:, 2]
+    chi = psi.copy()
+    for _ in range(60):  # contraction: |dh/dchi| <= |(a, b)| < 1
+        chi = psi + c0 + a * np.cos(chi) + b * np.sin(chi)
+    att = tr.att.copy()
+    att[:, 2] = chi
+    pix = project(tr.target, tr.uav, tr.att, tr.gimbal, K, mount).pixel_xy
+    if rng is not None:
+        pix = pix + rng.normal(0.0, pixel_sigma, pix.shape)
+    return [base.observation_from(float(tr.t[i]), pix[i], Tel(float(tr.t[i]), tr.uav[i], att[i], tr.gimbal[i], float(chi[i])),
+                                  K, mount) for i in range(tr.t.shape[0])]
+
+
+def test_a_course_dependent_heading_error_moves_plain_triangulation_by_the_cone_factor():
+    # cw orbit, bearing beta of the UAV, heading beta + 90 deg: h = c_0 - a sin(beta) + b cos(beta) rotates
+    # each ray about the vertical, shifting it by R h (sin beta, -cos beta) at the target; the mean shift
+    # is R (-a/2, -b/2) and the cone of rays (depression delta) amplifies it by 1 / (1 - cos^2(delta) / 2)
+    tr = orbit_truth(5 * ORBIT_S, target0=HILL)
+    est = base.make_estimator("triangulation", {"huber_m": None})
+    err = _run(est, _crabbed(tr)) - HILL
+    delta = np.arctan2(60.0 - 24.0, 50.0)
+    expected = 50.0 * np.array([-CRAB[1], -CRAB[2]]) / 2 / (1 - np.cos(delta) ** 2 / 2)
+    np.testing.assert_allclose(err[:2], expected, rtol=0.05)  # first order in h (8 deg)
+    assert np.linalg.norm(err[:2]) > 5.0
+
+
+@pytest.mark.parametrize("k", [1, 2])
+def test_heading_harmonics_recover_the_target_and_the_crab_exactly(k):
+    tr = orbit_truth(3 * ORBIT_S, target0=HILL, wander_m=4.0)
+    est = base.make_estimator("triangulation", {"heading_harmonics": k})
+    np.testing.assert_allclose(_run(est, _crabbed(tr)), HILL, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(est.heading_coeffs_rad[:3], CRAB, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(est.heading_coeffs_rad[3:], 0.0, atol=1e-9)  # no second harmonic in the data
+
+
+def test_heading_model_rotates_the_lever_arm_too():
+    mount = MountGeometry(gimbal_offset_b_m=(0.4, 0.1, 0.3), camera_offset_g_m=(0.05, 0.0, 0.1))
+    tr = orbit_truth(2 * ORBIT_S, target0=HILL)
+    obs = _crabbed(tr, mount=mount)
+    assert np.linalg.norm(obs[0].ray_origin_ned_m - obs[0].telemetry.pos_ned_m) > 0.3
+    est = base.make_estimator("triangulation", {"heading_harmonics": 1})
+    np.testing.assert_allclose(_run(est, obs), HILL, rtol=0, atol=1e-6)
+
+
+def test_heading_model_waits_for_the_course_to_go_round():
+    tr = orbit_truth(0.6 * ORBIT_S, target0=HILL)  # 216 deg of course: a target offset and the crab alike
+    obs = _crabbed(tr)
+    plain = base.make_estimator("triangulation", {})
+    model = base.make_estimator("triangulation", {"heading_harmonics": 1})
+    for o in obs:
+        plain.update(o)
+        model.update(o)
+        if plain.estimate(0.0) is not None:
+            np.testing.assert_array_equal(model.estimate(0.0), plain.estimate(0.0))
+    assert not model.heading_coeffs_rad.any()
+
+
+def test_heading_model_covariance_is_consistent_over_seeds():
+    tr = orbit_truth(2 * ORBIT_S, target0=HILL, wander_m=3.0)
+    errs, covs = [], []
+    for seed in range(30):
+        obs = _crabbed(tr, rng=np.random.default_rng(200 + seed), pixel_sigma=2.0)
+        est = base.make_estimator("triangulation", {"heading_harmonics": 1})
+        errs.append(_run(est, obs) - HILL)
+        covs.append(est.covariance(obs[-1].t_s))
+    m = nees(np.array(errs), np.array(covs)).mean()
+    lo, hi = chi2_band(3, 30)
+    assert lo < m < hi, (m, lo, hi)
+
+
+@pytest.mark.parametrize("k", [-1, 1.5, 4])
+def test_bad_heading_harmonics_say_what_is_allowed(k):
+    with pytest.raises(ValueError, match="heading_harmonics must be a whole number from 0"):
+        base.make_estimator("triangulation", {"heading_harmonics": k})

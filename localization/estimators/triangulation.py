@@ -15,6 +15,26 @@ Covariance: cov(p*) = s^2 A^-1 with s^2 = sum_i w_i |r_i|^2 / (2 n - 3) (each ra
 directions; three unknowns), floored at ``min_sigma_m``^2. This treats the residual as isotropic
 in metres: exact for errors that are isotropic in the plane across each ray with a common scale
 (e.g. pixel noise at a common range, as on an orbit).
+
+Heading model (``heading_harmonics`` = k >= 1; default 0: the rays as given). A heading error
+rotates a ray about the vertical through the aircraft. When the heading reported is the GPS
+course, the error is the crab angle, which depends on the course (to first order in wind /
+airspeed it is a sinusoid of the course): on an orbit it turns with the orbit, and every ray
+misses the target sideways by range x crab. Plain triangulation cannot average that out, and the
+cone of lines of sight amplifies it: for rays at depression delta around a circle, a mean sideways
+shift D moves the horizontal estimate by D / (1 - cos^2(delta) / 2) (1.5 x at 35 deg). With k >= 1
+the heading error is modelled as
+
+    h(chi) = c_0 + sum_{j=1..k} (a_j cos(j chi) + b_j sin(j chi)),   chi the reported course,
+
+each ray (and its lever arm about the reported position) is rotated by -h about the vertical, and
+(p, c, a, b) are fitted jointly by Gauss-Newton inside the IRLS refits. A target offset and the
+first harmonic of h both move the rays sideways by a sinusoid of the orbit phase, but only the
+target offset also moves them in their vertical plane (by the radial component times
+sin(delta)): that is what separates them, so no wind estimate and no ground model are needed.
+The harmonics are fitted only once the courses in the window go round (the mean resultant
+length of exp(i j chi) at most 0.25 for every j <= k, i.e. about one full orbit); before that
+h = 0. The covariance then is s^2 (A - A_pt A_tt^-1 A_tp)^-1 (the coefficients marginalised).
 """
 
 from __future__ import annotations
@@ -26,12 +46,36 @@ import numpy as np
 from localization.estimators.base import Observation, register
 
 
+_MAX_HARMONICS = 3
+_COVERAGE_R = 0.25  # harmonics are fitted once |mean exp(i j chi)| <= this for every j (about one orbit)
+
+
+def _rot_z(v: np.ndarray, ang: np.ndarray) -> np.ndarray:
+    """(n, 3) vectors v rotated by ang (n,) rad about the NED down axis (clockwise seen from above)."""
+    c, s = np.cos(ang), np.sin(ang)
+    return np.stack([c * v[:, 0] - s * v[:, 1], s * v[:, 0] + c * v[:, 1], v[:, 2]], axis=1)
+
+
+def _z_cross(v: np.ndarray) -> np.ndarray:
+    """(n, 3) z x v for the down axis z: the derivative of a rotation about it."""
+    return np.stack([-v[:, 1], v[:, 0], np.zeros(v.shape[0])], axis=1)
+
+
 def _perp_basis(d: np.ndarray) -> np.ndarray:
     """(2, 3) orthonormal rows spanning the plane perpendicular to the unit vector d (3,)."""
     a = np.eye(3)[int(np.argmin(np.abs(d)))]  # the axis least aligned with d
     e1 = np.cross(d, a)
     e1 /= np.linalg.norm(e1)
     return np.stack([e1, np.cross(d, e1)])
+
+
+def _ls_point(o: np.ndarray, d: np.ndarray, w: np.ndarray) -> Optional[np.ndarray]:
+    """argmin sum w_i |P_i (p - o_i)|^2 for rays (n, 3), (n, 3); None when they are (nearly) parallel."""
+    P = np.eye(3)[None] - d[:, :, None] * d[:, None, :]
+    A = np.einsum("n,nij->ij", w, P)
+    if np.linalg.cond(A) > 1e12:
+        return None
+    return np.linalg.solve(A, w @ np.einsum("nij,nj->ni", P, o))
 
 
 @register("triangulation")
@@ -45,14 +89,16 @@ class Triangulation:
     rays of detected frames that failed the flat-ground checks; ``gate_chi2`` (None) once an
     estimate exists, skip (and count in ``n_gated``) a ray whose 2-D perpendicular residual has
     Mahalanobis^2 > gate_chi2 against S = E (cov + s^2 I) E^T (E: the basis across the ray);
-    ``min_sigma_m`` (0.05) floor of the residual scale s.
+    ``min_sigma_m`` (0.05) floor of the residual scale s; ``heading_harmonics`` (0) k >= 1 fits the
+    heading error as a constant plus k harmonics of the reported course (the crab angle of a GPS
+    course as heading; module docstring), 0 leaves the rays as given.
     """
 
     estimates_height = True  # its down is estimated (metrics.json: error_3d_m)
 
     def __init__(self, min_rays: int = 10, huber_m: Optional[float] = 3.0, refit_every: int = 25,
                  irls_iters: int = 5, window_s: Optional[float] = None, use_unused: bool = True,
-                 gate_chi2: Optional[float] = None, min_sigma_m: float = 0.05) -> None:
+                 gate_chi2: Optional[float] = None, min_sigma_m: float = 0.05, heading_harmonics: int = 0) -> None:
         if int(min_rays) != min_rays or min_rays < 2:
             raise ValueError(f"min_rays must be a whole number >= 2 (two rays fix a point), got {min_rays!r}")
         if huber_m is not None and not (np.isfinite(huber_m) and huber_m > 0):
@@ -67,6 +113,9 @@ class Triangulation:
             raise ValueError(f"gate_chi2 must be None (no gating) or a positive chi-square bound, got {gate_chi2!r}")
         if not (np.isfinite(min_sigma_m) and min_sigma_m > 0):
             raise ValueError(f"min_sigma_m must be a positive distance in m, got {min_sigma_m!r}")
+        if int(heading_harmonics) != heading_harmonics or not 0 <= heading_harmonics <= _MAX_HARMONICS:
+            raise ValueError(f"heading_harmonics must be a whole number from 0 (no heading model) to "
+                             f"{_MAX_HARMONICS}, got {heading_harmonics!r}")
         self.min_rays = int(min_rays)
         self.huber_m = None if huber_m is None else float(huber_m)
         self.refit_every = int(refit_every)
@@ -75,6 +124,7 @@ class Triangulation:
         self.use_unused = bool(use_unused)
         self.gate_chi2 = None if gate_chi2 is None else float(gate_chi2)
         self.min_sigma_m = float(min_sigma_m)
+        self.heading_harmonics = int(heading_harmonics)
         self.reset()
 
     # --- state ---------------------------------------------------------------------------
@@ -85,6 +135,13 @@ class Triangulation:
         self._d = np.empty((cap, 3))  # unit directions
         self._t = np.empty(cap)
         self._w = np.empty(cap)  # the weight each ray carries in the sums
+        # heading model only: the rays as received (_o, _d hold them rotated by -h), course, lever arm
+        self._o0 = np.empty((cap, 3))
+        self._d0 = np.empty((cap, 3))
+        self._chi = np.empty(cap)
+        self._lev = np.empty((cap, 3))  # camera centre - reported position (m)
+        self._theta = np.zeros(1 + 2 * self.heading_harmonics)  # c_0, a_1, b_1, ... (rad)
+        self._schur = np.zeros((3, 3))  # A_pt A_tt^-1 A_tp of the last refit (covariance)
         self._start = 0  # first ray inside the window
         self._n = 0  # rays stored
         self._ref: Optional[np.ndarray] = None  # first origin: sums are centred on it (rounding)
@@ -105,7 +162,7 @@ class Triangulation:
         keep = slice(self._start, self._n)
         m = self._n - self._start
         cap = max(256, 2 * m + 2)
-        for name in ("_o", "_d", "_t", "_w"):
+        for name in ("_o", "_d", "_t", "_w", "_o0", "_d0", "_chi", "_lev"):
             old = getattr(self, name)
             new = np.empty((cap,) + old.shape[1:])
             new[:m] = old[keep]
@@ -135,6 +192,8 @@ class Triangulation:
 
     def _refit(self) -> None:
         """IRLS over the window: w <- huber(|P_i (p - o_i)|), rebuild A, b, c exactly."""
+        if self.heading_harmonics and self._refit_heading():
+            return
         sl = slice(self._start, self._n)
         o, d = self._o[sl], self._d[sl]
         w = np.ones(o.shape[0])
@@ -166,6 +225,94 @@ class Triangulation:
         self._p = self._solve()
         self._since_refit = 0
 
+    # --- heading model --------------------------------------------------------------------
+
+    def _phi(self, chi: np.ndarray) -> np.ndarray:
+        """(n, 1 + 2k) regressors [1, cos chi, sin chi, cos 2 chi, ...]; a non-finite course: constant only."""
+        ok = np.isfinite(chi)
+        c = np.where(ok, chi, 0.0)
+        cols = [np.ones_like(c)]
+        for j in range(1, self.heading_harmonics + 1):
+            cols += [np.where(ok, np.cos(j * c), 0.0), np.where(ok, np.sin(j * c), 0.0)]
+        return np.stack(cols, axis=1)
+
+    def _covered(self, chi: np.ndarray) -> bool:
+        """Have the courses gone round enough for every harmonic to be told from a target offset?"""
+        c = chi[np.isfinite(chi)]
+        if c.size < self.min_rays:
+            return False
+        return all(abs(np.exp(1j * j * c).mean()) <= _COVERAGE_R for j in range(1, self.heading_harmonics + 1))
+
+    def _rotated(self, sl: slice, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Origins (n, 3) and directions (n, 3) of the rays in ``sl`` corrected by -h, and h (n,)."""
+        h = self._phi(self._chi[sl]) @ theta
+        lev = _rot_z(self._lev[sl], -h)
+        return self._o0[sl] - self._lev[sl] + lev, _rot_z(self._d0[sl], -h), h
+
+    def _refit_heading(self) -> bool:
+        """Gauss-Newton for (p, theta) with Huber IRLS weights, then rebuild the sums with the
+        corrected rays (rays added before the next refit use the same theta). False (nothing
+        fitted, theta = 0, the window's rays as received) while the courses have not gone round
+        or heading and position are not separable: the plain refit follows."""
+        sl = slice(self._start, self._n)
+        chi = self._chi[sl]
+        theta = self._theta.copy()
+        ok = self._covered(chi)
+        if ok:
+            Phi = self._phi(chi)
+            m = Phi.shape[1]
+            w = np.ones(chi.shape[0])
+            o, d, _ = self._rotated(sl, theta)
+            p = _ls_point(o, d, w)
+            ok = p is not None
+        schur = np.zeros((3, 3))
+        for _ in range(self.irls_iters if ok else 0):  # one Gauss-Newton step on (p, theta) per pass
+            v = p - o
+            s = np.einsum("ni,ni->n", v, d)
+            r = v - d * s[:, None]  # P' (p - o'), (n, 3)
+            zl = _z_cross(o - (self._o0[sl] - self._lev[sl]))  # z x (rotated lever arm)
+            jh = zl - d * np.einsum("ni,ni->n", d, zl)[:, None] + s[:, None] * _z_cross(d)  # dr/dh, (n, 3)
+            P = np.eye(3)[None] - d[:, :, None] * d[:, None, :]
+            N = np.zeros((3 + m, 3 + m))  # the Gauss-Newton normal matrix of (p, theta)
+            N[:3, :3] = np.einsum("n,nij->ij", w, P)
+            N[:3, 3:] = np.einsum("n,ni,nk->ik", w, jh, Phi)
+            N[3:, :3] = N[:3, 3:].T
+            N[3:, 3:] = np.einsum("n,n,nj,nk->jk", w, np.einsum("ni,ni->n", jh, jh), Phi, Phi)
+            if np.linalg.cond(N) > 1e12:  # heading and position not separable from these rays
+                ok = False
+                break
+            g = np.concatenate([w @ r, Phi.T @ (w * np.einsum("ni,ni->n", jh, r))])
+            step = -np.linalg.solve(N, g)
+            p, theta = p + step[:3], theta + step[3:]
+            schur = N[:3, 3:] @ np.linalg.solve(N[3:, 3:], N[3:, :3])
+            o, d, _ = self._rotated(sl, theta)
+            res = p - o
+            w_new = self._huber(np.linalg.norm(res - d * np.einsum("ni,ni->n", res, d)[:, None], axis=1))
+            if np.abs(step).max() < 1e-12 * (1.0 + np.linalg.norm(p)):
+                break
+            w = w_new
+        if not ok:
+            self._theta, self._schur = np.zeros_like(self._theta), np.zeros((3, 3))
+            self._o[sl], self._d[sl] = self._o0[sl], self._d0[sl]
+            return False
+        self._theta, self._schur = theta, schur
+        self._o[sl], self._d[sl] = o, d
+        P = np.eye(3)[None] - d[:, :, None] * d[:, None, :]
+        Po = np.einsum("nij,nj->ni", P, o)
+        self._w[sl] = w
+        self._A = np.einsum("n,nij->ij", w, P)
+        self._b = w @ Po
+        self._c = float(w @ np.einsum("ni,ni->n", o, Po))
+        self._sw = float(w.sum())
+        self._p = self._solve()
+        self._since_refit = 0
+        return True
+
+    @property
+    def heading_coeffs_rad(self) -> np.ndarray:
+        """(1 + 2k,) fitted heading error c_0, a_1, b_1, a_2, b_2, ... (rad); zeros until fitted."""
+        return self._theta.copy()
+
     # --- contract -------------------------------------------------------------------------
 
     def update(self, obs: Observation) -> None:
@@ -178,6 +325,13 @@ class Triangulation:
             self._ref = np.asarray(obs.ray_origin_ned_m, float).copy()
         o = np.asarray(obs.ray_origin_ned_m, float) - self._ref
         t = float(obs.t_s)
+        if self.heading_harmonics:  # keep the ray as received; use it corrected by the current h
+            o0, d0 = o, d
+            chi = float(obs.telemetry.course_rad)
+            lev = np.asarray(obs.ray_origin_ned_m, float) - np.asarray(obs.telemetry.pos_ned_m, float)
+            h = self._phi(np.array([chi])) @ self._theta
+            o = o0 - lev + _rot_z(lev[None], -h)[0]
+            d = _rot_z(d0[None], -h)[0]
         if self._p is not None and self.gate_chi2 is not None:
             E = _perp_basis(d)
             r = E @ (self._p - o)  # 2-D perpendicular residual of the new ray
@@ -192,6 +346,8 @@ class Triangulation:
             self._grow()
         i = self._n
         self._o[i], self._d[i], self._t[i], self._w[i] = o, d, t, w
+        if self.heading_harmonics:
+            self._o0[i], self._d0[i], self._chi[i], self._lev[i] = o0, d0, chi, lev
         self._n += 1
         self._add(o, d, w)
         if self.window_s is not None:
@@ -209,10 +365,12 @@ class Triangulation:
         """Residual variance per direction: sum w |r|^2 / (2 n - 3), floored (m^2)."""
         p = self._p
         ssr = float(p @ self._A @ p - 2.0 * self._b @ p + self._c)  # sum w |P (p - o)|^2
-        dof = max(2 * self.n_rays - 3, 1)
+        dof = max(2 * self.n_rays - 3 - (self._theta.size if self._theta.any() else 0), 1)
         return max(ssr / dof, self.min_sigma_m**2)
 
     def _cov_rel(self) -> np.ndarray:
+        if self.heading_harmonics and self._theta.any():  # heading coefficients marginalised
+            return self._s2() * np.linalg.inv(self._A - self._schur)
         return self._s2() * np.linalg.inv(self._A)  # cov = s^2 A^-1
 
     def estimate(self, t_s: float) -> Optional[np.ndarray]:

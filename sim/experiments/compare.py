@@ -42,7 +42,9 @@ class Method:
     name: str
     overrides: tuple[str, ...] = ()
     estimator: str = "true_average"  # whose final error the cell reports
-    estimators: tuple[str, ...] = ()  # extra estimator kinds (name = kind) flown beside true_average
+    # extra estimators flown beside true_average: a kind (name = kind), or "name=kind {params}" with
+    # params a YAML flow mapping, e.g. "tri_heading=triangulation {heading_harmonics: 1}"
+    estimators: tuple[str, ...] = ()
 
 
 ROWS: tuple[Row, ...] = (
@@ -61,6 +63,8 @@ METHODS: tuple[Method, ...] = (
     Method("triangulation", (), "triangulation", ("triangulation",)),
     # the rays with the wind estimate's crab correction (the crab angle is what triangulation cannot average)
     Method("triangulation_wind", ("localization.wind=estimate",), "triangulation", ("triangulation",)),
+    # the crab angle fitted by the triangulation itself (heading error = harmonics of the course)
+    Method("triangulation_heading", (), "tri_heading", ("tri_heading=triangulation {heading_harmonics: 1}",)),
     Method("bias_ls", ("mission.orbit_pattern=cw_then_ccw",), "bias_ls", ("bias_ls",)),
     Method("cv_kalman", (), "cv_kalman", ("cv_kalman",)),
 )
@@ -85,10 +89,19 @@ def schema_has(key: str) -> bool:
     return True
 
 
+def _estimator_entry(spec: str) -> tuple[str, str]:
+    """(kind, YAML flow entry) of a Method.estimators item: "kind" or "name=kind {params}"."""
+    name, eq, rest = spec.partition("=")
+    if not eq:
+        return spec, f"{{name: {spec}, kind: {spec}}}"
+    kind, _, params = rest.strip().partition(" ")
+    return kind, f"{{name: {name}, kind: {kind}" + (f", params: {params.strip()}}}" if params.strip() else "}")
+
+
 def _estimators_override(kinds: tuple[str, ...]) -> tuple[str, ...]:
     if not kinds:
         return ()
-    items = ["{name: true_average, kind: true_average}"] + [f"{{name: {k}, kind: {k}}}" for k in kinds]
+    items = ["{name: true_average, kind: true_average}"] + [_estimator_entry(k)[1] for k in kinds]
     return ("estimators=[" + ", ".join(items) + "]",)
 
 
@@ -125,7 +138,7 @@ def _method_available(m: Method) -> str | None:
         return f"key(s) not in the scenario schema yet: {', '.join(missing)}"
     from localization.estimators.base import builtin_kinds
 
-    unknown = [k for k in m.estimators if k not in builtin_kinds()]
+    unknown = [k for k in (_estimator_entry(e)[0] for e in m.estimators) if k not in builtin_kinds()]
     return f"estimator kind(s) not built in: {', '.join(unknown)}" if unknown else None
 
 
