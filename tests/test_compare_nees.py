@@ -81,3 +81,21 @@ def test_nees_run_reads_covariances_after_the_run():
     assert len(ta["error"]) == 2 and len(tri["error"]) == 3
     # the true average's covariance is S / N of its samples: tiny against its error (overconfident)
     assert math.sqrt(np.trace(ta["cov"])) < 0.5 * np.linalg.norm(ta["error"])
+
+
+def test_compare_method_estimators_with_params_become_scenario_entries():
+    import yaml
+
+    from sim.experiments import compare as C
+
+    assert C._estimator_entry("bias_ls") == ("bias_ls", "{name: bias_ls, kind: bias_ls}")
+    kind, entry = C._estimator_entry("tri_heading=triangulation {heading_harmonics: 1}")
+    assert kind == "triangulation"
+    assert yaml.safe_load(entry) == {"name": "tri_heading", "kind": "triangulation", "params": {"heading_harmonics": 1}}
+    cells = C.plan_cells(C.select(["hilly"], C.ROWS, "rows"),
+                         C.select(["triangulation_wind", "triangulation_heading"], C.METHODS, "methods"))
+    by = {c.method: c for c in cells}
+    assert by["triangulation_heading"].available and by["triangulation_heading"].estimator == "tri_heading"
+    assert "localization.wind=estimate" in by["triangulation_wind"].overrides
+    assert not any(o.startswith("localization.wind") for o in by["triangulation_heading"].overrides)
+    assert "heading_harmonics: 1" in by["all"].overrides[-1]  # 'all' flies it too
