@@ -184,3 +184,31 @@ def test_heading_model_covariance_is_consistent_over_seeds():
 def test_bad_heading_harmonics_say_what_is_allowed(k):
     with pytest.raises(ValueError, match="heading_harmonics must be a whole number from 0"):
         base.make_estimator("triangulation", {"heading_harmonics": k})
+
+
+def test_heading_model_is_not_fitted_on_two_opposite_straight_legs():
+    # north then south: the mean of exp(i chi) is 0 (the coverage check passes), but two courses give h
+    # only two values for three coefficients (the sin column is zero): the normal matrix is singular and
+    # the estimate stays plain triangulation's, with no coefficients
+    t = np.arange(200) / 5.0
+    leg = np.where(t < 20.0, 1.0, -1.0)
+    north = np.where(t < 20.0, -60.0 + 13.0 * t, 200.0 - 13.0 * (t - 20.0))
+    uav = np.c_[north, np.where(t < 20.0, -40.0, 40.0), np.full_like(t, -60.0)]
+    att = np.c_[np.zeros_like(t), np.zeros_like(t), np.where(leg > 0, 0.0, np.pi)]
+    tr = orbit_synth_truth(t, uav, att)
+    obs = _crabbed(tr)
+    plain = _run(base.make_estimator("triangulation", {}), obs)
+    model = base.make_estimator("triangulation", {"heading_harmonics": 1})
+    np.testing.assert_array_equal(_run(model, obs), plain)
+    assert not model.heading_coeffs_rad.any()
+
+
+def orbit_synth_truth(t, uav, att):
+    """A Truth for given UAV positions and attitudes, the gimbal on the target HILL."""
+    from localization.geometry import look_at_gimbal
+
+    from orbit_synth import Truth
+
+    tgt = np.tile(HILL, (t.shape[0], 1))
+    gim = look_at_gimbal(tgt, uav, att, MOUNT)
+    return Truth(t, uav, att, gim, tgt, project(tgt, uav, att, gim, K, MOUNT).pixel_xy)
