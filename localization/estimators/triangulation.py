@@ -33,7 +33,7 @@ first harmonic of h both move the rays sideways by a sinusoid of the orbit phase
 target offset also moves them in their vertical plane (by the radial component times
 sin(delta)): that is what separates them, so no wind estimate and no ground model are needed.
 The harmonics are fitted only once the courses in the window go round (the mean resultant
-length of exp(i j chi) at most 0.25 for every j <= k, i.e. about one full orbit); before that
+length of exp(i j chi) at most 0.25 for every j <= k, i.e. about 0.8 of an orbit); before that
 h = 0. The covariance then is s^2 (A - A_pt A_tt^-1 A_tp)^-1 (the coefficients marginalised).
 """
 
@@ -47,7 +47,7 @@ from localization.estimators.base import Observation, register
 
 
 _MAX_HARMONICS = 3
-_COVERAGE_R = 0.25  # harmonics are fitted once |mean exp(i j chi)| <= this for every j (about one orbit)
+_COVERAGE_R = 0.25  # harmonics are fitted once |mean exp(i j chi)| <= this for every j (0.8 of an orbit)
 
 
 def _rot_z(v: np.ndarray, ang: np.ndarray) -> np.ndarray:
