@@ -37,6 +37,8 @@ __all__ = [
     "heading_from_wind",
     "crab_angle_rad",
     "wind_from_meteo",
+    "ground_speed_mps",
+    "EqualAngleSampler",
 ]
 
 
@@ -303,3 +305,50 @@ def crab_angle_rad(course_rad, wind_ne_mps, airspeed_mps) -> np.ndarray:
     ratio = w_left / np.asarray(airspeed_mps, float)
     with np.errstate(invalid="ignore"):
         return np.where(np.abs(ratio) <= 1.0, np.arcsin(np.clip(ratio, -1.0, 1.0)), np.nan)
+
+
+def ground_speed_mps(air_heading_rad, wind_ne_mps, airspeed_mps) -> np.ndarray:
+    """Ground speed (m/s) ``|Va [cos psi, sin psi] + w|`` of the wind triangle at air heading ``psi``.
+
+    ``air_heading_rad`` (...), ``wind_ne_mps`` (..., 2), ``airspeed_mps`` (...) broadcast (true
+    airspeed, i.e. ``k Va_measured`` of a fit)."""
+    psi = np.asarray(air_heading_rad, float)
+    va = np.asarray(airspeed_mps, float)
+    w = np.asarray(wind_ne_mps, float)
+    return np.hypot(va * np.cos(psi) + w[..., 0], va * np.sin(psi) + w[..., 1])
+
+
+class EqualAngleSampler:
+    """Keep samples in proportion to the ground speed, so an orbit's stretches weigh the same.
+
+    Frames come at a fixed rate in time, but in wind the aircraft spends longer on the upwind
+    side of an orbit (ground speed ``Va - |w|``) than on the downwind side (``Va + |w|``): a
+    plain average of the samples then weighs each stretch of the orbit by ``1 / Vg``, and an
+    error that turns with the orbit (a constant heading, roll or pitch bias) no longer averages
+    out. Keeping each sample with probability ``Vg / (Va + |w|)`` makes the kept samples
+    uniform in arc length, i.e. in orbit angle for a circle. The choice is deterministic: a
+    credit grows by that ratio per offered sample and a sample is kept whenever the credit
+    reaches 1 (then 1 is spent), so about ``sum(ratio)`` of the samples are kept, spread evenly.
+    """
+
+    def __init__(self):
+        self._credit = 0.0
+
+    @staticmethod
+    def keep_ratio(air_heading_rad: float, wind_ne_mps, airspeed_mps: float) -> float:
+        """``Vg / (Va + |w|)`` in [0, 1] at air heading ``psi`` (rad); 1 for invalid input."""
+        va = float(airspeed_mps)
+        w = np.asarray(wind_ne_mps, float).reshape(2)
+        vmax = va + float(np.hypot(*w))
+        vg = float(ground_speed_mps(air_heading_rad, w, va))
+        if not (np.isfinite(vg) and np.isfinite(vmax) and vmax > 0.0):
+            return 1.0
+        return min(max(vg / vmax, 0.0), 1.0)
+
+    def offer(self, ratio: float) -> bool:
+        """True if the sample offered with keep ratio ``ratio`` (0..1) is kept."""
+        self._credit += min(max(float(ratio), 0.0), 1.0)
+        if self._credit >= 1.0 - 1e-12:
+            self._credit -= 1.0
+            return True
+        return False

@@ -448,6 +448,13 @@ class LocalizationSpec(Strict):
         description="with wind: estimate, re-predict the position between GPS fixes along the turn "
         "(air-relative arc plus wind drift) instead of the telemetry's straight line",
     )
+    orbit_weighting: Literal["time", "angle"] = Field(
+        "time",
+        description="with wind: estimate, time: every sample counts (the thesis); angle: once the wind is "
+        "determined, samples are kept in proportion to the ground speed of the wind triangle, so each stretch "
+        "of the orbit weighs the same however long the aircraft takes over it (kept: used; the rest: "
+        "orbit_thinned in samples.csv)",
+    )
 
 
 class LoggingSpec(Strict):

@@ -15,6 +15,9 @@ Beyond the thesis (scenario section ``localization``):
   (:func:`localization.wind.crab_angle_rad` of the course, which between
   fixes is the gyro-predicted one) before geolocating, and crosswind rejection
   uses the estimated wind. The corrected telemetry is what the Observation carries.
+  With ``orbit_weighting: angle`` the usable samples are thinned in proportion to the
+  ground speed (:class:`localization.wind.EqualAngleSampler`), so that the estimators
+  weigh every stretch of the orbit equally (the rest: ``orbit_thinned``, not used).
 - ``ground: terrain``: the line of sight is intersected with the ground
   station's height map (:func:`localization.terrain.intersect_ray`); a ray that
   leaves the map is flagged ``ray_status`` 4 (LEFT_MAP) and never used.
@@ -48,6 +51,7 @@ from localization.geometry import (
 )
 from localization.terrain import HeightGrid, TerrainStatus, intersect_ray
 from localization.wind import (
+    EqualAngleSampler,
     WindEstimate,
     WindEstimator,
     crab_angle_rad,
@@ -209,6 +213,8 @@ class GroundStation:
         self.wind: Optional[WindEstimate] = None  # the current wind estimate, once determined
         self._last_fix_t_s = -math.inf
         self.correct_heading = self.wind_estimator is not None and scn.telemetry.heading_source == "gps_course"
+        angle = self.wind_estimator is not None and loc.orbit_weighting == "angle"
+        self.angle_sampler = EqualAngleSampler() if angle else None
         if loc.ground == "terrain" and ground_map is None:
             raise ValueError("localization.ground: terrain needs the ground station's height map (ground_map)")
         self.ground_map = ground_map if loc.ground == "terrain" else None
@@ -264,6 +270,23 @@ class GroundStation:
             mid = air_fix + half
             pos[:2] = fix_ne + w.wind_ne_mps * dt + chord * np.array([math.cos(mid), math.sin(mid)])
         return dataclasses.replace(tel, att_rad=att, pos_ned_m=pos)
+
+    def _thinned(self, tel: TelemetryRecord) -> bool:
+        """``orbit_weighting: angle``: is this otherwise usable sample left out to even out the orbit?
+
+        The keep ratio is ``Vg / (Va + |w|)`` of the wind triangle at the sample's air heading
+        (the crab-corrected heading; else the fix's ground course, which is the air heading
+        to within the crab angle); nothing is thinned before the wind is determined."""
+        w = self.wind
+        if self.angle_sampler is None or w is None:
+            return False
+        va = w.airspeed_scale * float(tel.airspeed_mps)
+        if self.correct_heading:
+            psi = float(tel.att_rad[2])
+        else:
+            v_fix = np.asarray(getattr(tel, "gps_vel_ne_mps", (math.nan, math.nan)), float)
+            psi = float(heading_from_wind(v_fix, w.wind_ne_mps))
+        return not self.angle_sampler.offer(self.angle_sampler.keep_ratio(psi, w.wind_ne_mps, va))
 
     def _wind_extra(self) -> dict:
         w = self.wind
@@ -354,6 +377,8 @@ class GroundStation:
             wind_to, wind_mps = math.atan2(self.wind.wind_ne_mps[1], self.wind.wind_ne_mps[0]), self.wind.speed_mps
         rejected = crosswind(tel.course_rad, wind_to, m.reject_crosswind_deg, wind_mps)
         used = ok and not rejected and not slewing
+        thinned = used and self._thinned(tel)
+        used = used and not thinned
         if self.first_sample_t_s is None and ok:
             self.first_sample_t_s = t_s
         obs = observation_from_geolocation(frame.capture_t_s, pixel, tel, self.intr, self.mount, geo, used, t_s)
@@ -381,6 +406,8 @@ class GroundStation:
                 per_est[name] = (e[0], e[1], float(np.hypot(*(e[:2] - truth_now[:2]))), e[2] if len(e) > 2 else math.nan)
             errs[name] = per_est[name][2]
         extra = self._wind_extra()
+        if self.angle_sampler is not None:
+            extra["orbit_thinned"] = thinned
         if self.target_motion is not None:
             extra.update(true_now_north_m=truth_now[0], true_now_east_m=truth_now[1], true_now_down_m=truth_now[2])
         if self.ground_map is not None:
