@@ -12,6 +12,15 @@ minimised by ``scipy.optimize.least_squares`` over the observations of the last 
 seconds, at most every ``refit_period_s``, warm-started from the last solution. The covariance
 is (J^T J)^-1 at the solution (sigma_px taken as the true pixel noise). See
 docs/estimator_methods.md for which biases one orbit (and cw + ccw) makes observable.
+
+Two options (off by default):
+
+- ``crab``: the reported heading is the GPS ground course chi, wrong by the crab angle; two more
+  unknowns ``c = (w_n, w_e) / Va`` (air-mass velocity over airspeed) give the heading
+  ``chi + asin(c_n sin chi - c_e cos chi)`` (then minus b_heading), with a prior ``c / prior_sigma_crab``.
+- ``adapt_sigma``: the pixel sigma of the residuals is re-estimated from the fit (the reprojection
+  scatter is mostly telemetry noise, ~20 px in thesis_orbit, not the 2 px of the pixel), so that
+  the bias priors keep the weight they are meant to have.
 """
 
 from __future__ import annotations
@@ -57,15 +66,28 @@ def stack_observations(observations: Sequence[Observation]) -> FrameArrays:
     )
 
 
-def param_names(estimate_down: bool) -> tuple[str, ...]:
-    return ("north", "east") + (("down",) if estimate_down else ()) + BIAS_NAMES
+CRAB_NAMES = ("crab_n", "crab_e")  # air-mass velocity (north, east) / airspeed, dimensionless
+
+
+def param_names(estimate_down: bool, crab: bool = False) -> tuple[str, ...]:
+    return ("north", "east") + (("down",) if estimate_down else ()) + BIAS_NAMES + (CRAB_NAMES if crab else ())
+
+
+def crab_heading_rad(course_rad: np.ndarray, crab_ne) -> np.ndarray:
+    """Heading (rad) of an aircraft holding ground course ``course_rad`` (N,) in an air-mass velocity of
+    ``crab_ne`` = (w_n, w_e) / Va: ``chi + asin(c_n sin chi - c_e cos chi)`` (no sideslip); the sine
+    is clipped to +-0.99 so that any hypothesis of the solver has a heading."""
+    chi = np.asarray(course_rad, float)
+    s = np.clip(crab_ne[0] * np.sin(chi) - crab_ne[1] * np.cos(chi), -0.99, 0.99)
+    return chi + np.arcsin(s)
 
 
 def reprojection_residuals(theta: np.ndarray, frames: FrameArrays, intrinsics: CameraIntrinsics,
                            mount: MountGeometry, sigma_px: float, estimate_down: bool,
-                           down_m: float = 0.0) -> np.ndarray:
+                           down_m: float = 0.0, crab: bool = False) -> np.ndarray:
     """(2N,) pixel residuals / sigma_px of the hypothesis theta (no priors); see the module docstring.
 
+    With ``crab`` theta ends with (c_n, c_e) and the reported heading is taken as the ground course.
     Hypotheses that put the target behind a camera give a residual of 1e3 / sigma_px there.
     """
     k = 3 if estimate_down else 2
@@ -73,6 +95,8 @@ def reprojection_residuals(theta: np.ndarray, frames: FrameArrays, intrinsics: C
     b = theta[k:]
     pos = frames.pos + np.array([0.0, 0.0, b[5]])  # true down = reported down + b_alt
     att = frames.att - b[0:3]  # true attitude = reported - bias
+    if crab:
+        att[:, 2] = crab_heading_rad(frames.att[:, 2], b[6:8]) - b[2]
     gim = frames.gimbal - b[3:5]
     pred = project(tgt, pos, att, gim, intrinsics, mount).pixel_xy
     r = (pred - frames.pixel) / sigma_px
@@ -152,13 +176,15 @@ class BiasLS:
     ``prior_sigma_alt_m`` (10.0) zero-mean Gaussian bias priors; ``estimate_down`` (False: the target
     is on the datum ``down_m`` = 0); ``use_unused`` (False: only frames that passed the slew and
     crosswind checks, as the commanded gimbal is wrong during a slew); ``loss`` ("linear", or any
-    ``least_squares`` robust loss with ``f_scale_px``); ``max_nfev`` (100) per refit.
+    ``least_squares`` robust loss with ``f_scale_px``); ``max_nfev`` (100) per refit; ``crab``
+    (False) and ``prior_sigma_crab`` (0.5, of w / Va), ``adapt_sigma`` (False): see the module docstring.
     """
 
     def __init__(self, window_s: Optional[float] = None, refit_period_s: float = 2.0, min_frames: int = 20,
                  sigma_px: float = 2.0, prior_sigma_deg=5.0, prior_sigma_alt_m: float = 10.0,
                  estimate_down: bool = False, down_m: float = 0.0, use_unused: bool = False,
-                 loss: str = "linear", f_scale_px: float = 3.0, max_nfev: int = 100) -> None:
+                 loss: str = "linear", f_scale_px: float = 3.0, max_nfev: int = 100, crab: bool = False,
+                 prior_sigma_crab: float = 0.5, adapt_sigma: bool = False) -> None:
         if window_s is not None and not (np.isfinite(window_s) and window_s > 0):
             raise ValueError(f"window_s must be a positive number of seconds or None (all frames), got {window_s!r}")
         if not (np.isfinite(refit_period_s) and refit_period_s >= 0):
@@ -169,7 +195,8 @@ class BiasLS:
             else np.asarray(prior_sigma_deg, float)
         if sig.shape != (5,) or not (np.isfinite(sig).all() and (sig > 0).all()):
             raise ValueError(f"prior_sigma_deg must be a positive scalar or 5 values (roll, pitch, heading, az, el), got {prior_sigma_deg!r}")
-        for name, v in (("sigma_px", sigma_px), ("prior_sigma_alt_m", prior_sigma_alt_m), ("f_scale_px", f_scale_px)):
+        for name, v in (("sigma_px", sigma_px), ("prior_sigma_alt_m", prior_sigma_alt_m), ("f_scale_px", f_scale_px),
+                        ("prior_sigma_crab", prior_sigma_crab)):
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a positive number, got {v!r}")
         if loss not in ("linear", "soft_l1", "huber", "cauchy", "arctan"):
@@ -178,12 +205,16 @@ class BiasLS:
         self.refit_period_s = float(refit_period_s)
         self.min_frames = int(min_frames)
         self.sigma_px = float(sigma_px)
-        self.prior_sigma = np.r_[np.deg2rad(sig), float(prior_sigma_alt_m)]  # (6,) rad..., m
+        self.crab = bool(crab)
+        self.adapt_sigma = bool(adapt_sigma)
+        # (6,) rad..., m; with crab (8,): then two of w / Va
+        self.prior_sigma = np.r_[np.deg2rad(sig), float(prior_sigma_alt_m)] if not self.crab else \
+            np.r_[np.deg2rad(sig), float(prior_sigma_alt_m), float(prior_sigma_crab), float(prior_sigma_crab)]
         self.estimate_down = bool(estimate_down)
         self.down_m = float(down_m)
         self.use_unused = bool(use_unused)
         self.loss = loss
-        self.f_scale = float(f_scale_px) / self.sigma_px
+        self.f_scale_px = float(f_scale_px)
         self.max_nfev = int(max_nfev)
         self.reset()
 
@@ -194,6 +225,7 @@ class BiasLS:
         self.fit: Optional[BiasFit] = None
         self.n_fits = 0
         self._last_fit_t = -np.inf
+        self._sigma_fit_px = self.sigma_px  # the residual scale of the fits (adapt_sigma: re-estimated)
 
     @property
     def _k(self) -> int:
@@ -229,7 +261,7 @@ class BiasLS:
         else:
             c = np.array([x[2] for x in self._frames]).mean(axis=0)  # under the orbit
         start = [c[0], c[1]] + ([self.down_m] if self.estimate_down else [])
-        return np.r_[start, np.zeros(6)]
+        return np.r_[start, np.zeros(self.prior_sigma.shape[0])]
 
     def refit(self) -> BiasFit:
         """Solve now over the current window (normally called by ``update``)."""
@@ -238,19 +270,28 @@ class BiasLS:
         frames = self._arrays()
         k = self._k
         K, M = self._intrinsics, self._mount
+        m = 2 * len(frames)
+        x0 = self._theta0()
+        for _ in range(3 if self.adapt_sigma else 1):
+            sigma = self._sigma_fit_px
 
-        def fun(theta):
-            r = reprojection_residuals(theta, frames, K, M, self.sigma_px, self.estimate_down, self.down_m)
-            return np.r_[r, theta[k:] / self.prior_sigma]  # pixel residuals, then b_j / sigma_j
+            def fun(theta, sigma=sigma):
+                r = reprojection_residuals(theta, frames, K, M, sigma, self.estimate_down, self.down_m, self.crab)
+                return np.r_[r, theta[k:] / self.prior_sigma]  # pixel residuals, then b_j / sigma_j
 
-        x_scale = np.r_[np.ones(k) * 10.0, self.prior_sigma]
-        res = least_squares(fun, self._theta0(), method="trf", x_scale=x_scale, loss=self.loss,
-                            f_scale=self.f_scale, max_nfev=self.max_nfev)
+            x_scale = np.r_[np.ones(k) * 10.0, self.prior_sigma]
+            res = least_squares(fun, x0, method="trf", x_scale=x_scale, loss=self.loss,
+                                f_scale=self.f_scale_px / sigma, max_nfev=self.max_nfev)
+            x0 = res.x
+            chi2 = float(np.sum(res.fun[:m] ** 2))
+            if self.adapt_sigma:  # the RMS pixel residual of this fit is the sigma of the next
+                rms = sigma * float(np.sqrt(chi2 / max(m - res.x.shape[0], 1)))
+                if not np.isfinite(rms) or abs(rms / sigma - 1.0) < 0.02:
+                    break
+                self._sigma_fit_px = max(rms, self.sigma_px)  # never below the pixel noise
         J = res.jac
         cov = np.linalg.pinv(J.T @ J)  # (J^T J)^-1, whitened residuals
-        m = 2 * len(frames)
-        chi2 = float(np.sum(res.fun[:m] ** 2))
-        self.fit = BiasFit(res.x.copy(), cov, param_names(self.estimate_down), float(res.cost),
+        self.fit = BiasFit(res.x.copy(), cov, param_names(self.estimate_down, self.crab), float(res.cost),
                            chi2 / max(m - res.x.shape[0], 1), len(frames), float(frames.t[-1]), bool(res.success))
         self.n_fits += 1
         self._last_fit_t = float(frames.t[-1])
@@ -291,3 +332,10 @@ class BiasLS:
         out = {f"{n}_deg": float(np.rad2deg(v)) for n, v in zip(BIAS_NAMES[:5], sd[:5])}
         out["alt_m"] = float(sd[5])
         return out
+
+    @property
+    def crab_ne(self) -> Optional[np.ndarray]:
+        """With ``crab``: the fitted (w_n, w_e) / Va (2,), dimensionless; else None."""
+        if self.fit is None or not self.crab:
+            return None
+        return self.fit.theta[self._k + 6:self._k + 8].copy()

@@ -35,6 +35,13 @@ CASES = {
                        "final:true_average", "median <= 1.0 m"),
     "wind_crosswind": Case("wind_crosswind", "crosswind", ("localization.wind=estimate",), ("crosswind", ()),
                            "final:true_average", "median <= 1.5 m"),
+    # orbit_weighting: angle against the wind estimate alone (docs/localization_methods.md)
+    "wind_orbit_angle": Case("wind_orbit_angle", "thesis_orbit",
+                             ("localization.wind=estimate", "localization.orbit_weighting=angle"),
+                             ("thesis_orbit", ("localization.wind=estimate",)), "final:true_average", "median <= 1.0 m"),
+    "wind_crosswind_angle": Case("wind_crosswind_angle", "crosswind",
+                                 ("localization.wind=estimate", "localization.orbit_weighting=angle"),
+                                 ("crosswind", ("localization.wind=estimate",)), "final:true_average", "median <= 1.5 m"),
     "terrain_hilly": Case("terrain_hilly", "hilly", ("localization.ground=terrain",), ("thesis_orbit", ()),
                           "raw_median", "ratio to flat <= 1.25"),
 }  # fmt: skip
