@@ -91,3 +91,77 @@ def test_noise_free_recovery_is_close_and_flat_ground_estimate_is_not():
     obs = observations(tr, bias=BIAS)
     miss = np.linalg.norm(np.array([o.ground_ned_m[:2] for o in obs if o.ground_ned_m is not None]), axis=1)
     assert np.median(miss) > 5.0
+
+
+# --- crab: the reported heading is the GPS course ----------------------------------------------
+
+
+def test_crab_heading_agrees_with_the_wind_triangle():
+    from localization.estimators.bias_ls import crab_heading_rad
+    from localization.wind import heading_from_wind
+
+    va, w = 13.0, np.array([1.0, 4.0])  # air-mass velocity, m/s
+    chi = np.linspace(-np.pi, np.pi, 73)
+    u = np.stack([np.cos(chi), np.sin(chi)], axis=1)
+    # ground speed along chi: |Vg u - w| = Va, Vg > 0
+    wu = u @ w
+    vg = wu + np.sqrt(va**2 - (w @ w - wu**2))
+    want = heading_from_wind(vg[:, None] * u, w)  # the air velocity's direction
+    got = crab_heading_rad(chi, w / va)
+    np.testing.assert_allclose(np.angle(np.exp(1j * (got - want))), 0.0, atol=1e-12)
+    # flying north with the air moving east (wind from the west): nose to the west of north
+    assert crab_heading_rad(np.array([0.0]), (0.0, 0.2))[0] == pytest.approx(-np.arcsin(0.2))
+
+
+def _course_reported(tr, crab_ne, iters=60):
+    """The truth's orbit with the reported heading replaced by the ground course chi that a crab of
+    ``crab_ne`` = w / Va turns into the true heading: solve psi = chi + asin(c_n sin chi - c_e cos chi)."""
+    psi = tr.att[:, 2]
+    chi = psi.copy()
+    for _ in range(iters):
+        chi = psi - np.arcsin(crab_ne[0] * np.sin(chi) - crab_ne[1] * np.cos(chi))
+    return chi
+
+
+@pytest.mark.parametrize("legs", [((1, 120.0),), ((1, 120.0), (-1, 60.0))])
+def test_crab_unknowns_remove_a_course_dependent_heading_error(legs):
+    from orbit_synth import Tel
+    from localization.estimators.base import observation_from
+
+    c_true = np.array([0.0, 2.24 / 13.0])  # thesis_orbit: 5 mph from the west, 13 m/s
+    # cw (then less time ccw: the crab's error, which changes sign with the direction, would cancel
+    # between equal times each way)
+    t0 = np.cumsum([0.0] + [d for _, d in legs])
+    tr = concat(*[orbit_truth(d, direction=s, t0=t, wander_m=10.0) for (s, d), t in zip(legs, t0)])
+    chi = _course_reported(tr, c_true)
+    obs = []
+    for i in range(tr.t.shape[0]):
+        att = tr.att[i].copy()
+        att[2] = chi[i]
+        obs.append(observation_from(float(tr.t[i]), tr.pixel[i], Tel(float(tr.t[i]), tr.uav[i], att, tr.gimbal[i],
+                                                                      float(chi[i])), K, MOUNT))
+    plain = base.make_estimator("bias_ls", {"sigma_px": 1.0, "refit_period_s": 1e9})
+    crab = base.make_estimator("bias_ls", {"sigma_px": 1.0, "refit_period_s": 1e9, "crab": True, "max_nfev": 300})
+    for est in (plain, crab):
+        for o in obs:
+            est.update(o)
+        est.refit()
+    # the crab of up to 9.9 deg as heading error: metres without the model, exact with it
+    assert np.linalg.norm(plain.estimate(0.0)[:2]) > 1.0
+    assert np.linalg.norm(crab.estimate(0.0)[:2]) < 0.02
+    np.testing.assert_allclose(crab.crab_ne, c_true, atol=2e-3)
+    assert crab.fit.names[-2:] == ("crab_n", "crab_e")
+
+
+def test_adapt_sigma_scales_the_residuals_to_their_scatter():
+    tr = _plan((1, -1), 10.0)
+    obs = observations(tr, np.random.default_rng(3), bias=BIAS, pixel_sigma=1.0, att_sigma_deg=1.0)
+    fixed = base.make_estimator("bias_ls", {"sigma_px": 1.0, "refit_period_s": 1e9})
+    adapt = base.make_estimator("bias_ls", {"sigma_px": 1.0, "refit_period_s": 1e9, "adapt_sigma": True})
+    for est in (fixed, adapt):
+        for o in obs:
+            est.update(o)
+    # 1 deg of attitude noise is ~10 px: the fixed 1 px sigma gives a reduced chi2 of ~100
+    assert fixed.fit.reduced_chi2 > 30.0
+    assert adapt.fit.reduced_chi2 == pytest.approx(1.0, abs=0.05)
+    assert adapt._sigma_fit_px > 5.0
