@@ -15,18 +15,23 @@ coordinates put pixel centres at half integers, hence ``cx = Ox + 0.5``,
 from the top row of the returned image, so no flip of ``Oy`` is needed).
 
 Speed on Mesa's llvmpipe (CPU): unlit ``RenderFlags.FLAT`` shading with the
-sun baked into vertex colours by the scene, and :class:`_FastRenderer`, a small
-adapter that replaces pyrender's hard-wired 4x multisampled framebuffer with a
-single-sample one and reads depth back only when asked for.
+sun baked into vertex colours by the scene, into a single-sample framebuffer
+whose depth is read back only when asked for. The default engine, :class:`_FlatGL`,
+draws that with PyOpenGL directly, reproducing pyrender's flat pipeline bit for bit
+without importing pyrender (about 1 s of CPU); lit shading and pyrender's 4x
+multisampled path go through pyrender (:mod:`sim.sensors.camera_pyrender`).
 
-One renderer per process: pyrender meshes are bound to the GL context that
-first drew them, so a second renderer needs its own :class:`CameraRenderer`
-(which builds its own meshes) and the first should be closed first.
+Each renderer has its own GL context and uploads its own meshes; several may be
+alive at once (the EGL display is terminated only when the last one closes).
 """
 
 from __future__ import annotations
 
+import ctypes
+import importlib.util
 import os
+import re
+from pathlib import Path
 
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
@@ -34,7 +39,6 @@ from dataclasses import dataclass  # noqa: E402
 from typing import Literal, Optional  # noqa: E402
 
 import numpy as np  # noqa: E402
-import pyrender  # noqa: E402
 from OpenGL import GL  # noqa: E402
 
 from localization.geometry import (  # noqa: E402
@@ -81,150 +85,20 @@ class ImageEffects:
         return self.gain != 1.0 or self.blur_sigma_px > 0 or self.noise_sigma > 0
 
 
-class _FastRenderer(pyrender.Renderer):
-    """pyrender.Renderer with a single-sample framebuffer and optional depth read-back.
-
-    pyrender 0.1.45 always renders into a 4x multisampled framebuffer, blits it
-    to a plain one and reads back both colour and depth (about half the frame
-    time on llvmpipe). Here the multisample framebuffer *is* the plain one
-    (``_main_fb_ms = _main_fb``, so pyrender's forward pass draws straight into
-    it) and ``_read_main_framebuffer`` reads colour, plus depth only when
-    ``read_depth`` is set. Only the three framebuffer methods are overridden.
-    """
-
-    read_depth = False
-    read_color = True
-
-    def _configure_main_framebuffer(self):
-        if self._main_fb is not None and (self.viewport_width, self.viewport_height) != self._main_fb_dims:
-            self._delete_main_framebuffer()
-        if self._main_fb is None:
-            self._main_cb, self._main_db = GL.glGenRenderbuffers(2)
-            GL.glBindRenderbuffer(GL.GL_RENDERBUFFER, self._main_cb)
-            GL.glRenderbufferStorage(GL.GL_RENDERBUFFER, GL.GL_RGBA8, self.viewport_width, self.viewport_height)
-            GL.glBindRenderbuffer(GL.GL_RENDERBUFFER, self._main_db)
-            GL.glRenderbufferStorage(
-                GL.GL_RENDERBUFFER, GL.GL_DEPTH_COMPONENT24, self.viewport_width, self.viewport_height
-            )
-            self._main_fb = GL.glGenFramebuffers(1)
-            GL.glBindFramebuffer(GL.GL_DRAW_FRAMEBUFFER, self._main_fb)
-            GL.glFramebufferRenderbuffer(
-                GL.GL_DRAW_FRAMEBUFFER, GL.GL_COLOR_ATTACHMENT0, GL.GL_RENDERBUFFER, self._main_cb
-            )
-            GL.glFramebufferRenderbuffer(
-                GL.GL_DRAW_FRAMEBUFFER, GL.GL_DEPTH_ATTACHMENT, GL.GL_RENDERBUFFER, self._main_db
-            )
-            self._main_fb_ms = self._main_fb
-            self._main_cb_ms, self._main_db_ms = self._main_cb, self._main_db
-            self._main_fb_dims = (self.viewport_width, self.viewport_height)
-
-    def _delete_main_framebuffer(self):
-        if self._main_fb is not None:
-            GL.glDeleteFramebuffers(1, [self._main_fb])
-        if self._main_cb is not None:
-            GL.glDeleteRenderbuffers(2, [self._main_cb, self._main_db])
-        self._main_fb = self._main_cb = self._main_db = None
-        self._main_fb_ms = self._main_cb_ms = self._main_db_ms = None
-        self._main_fb_dims = (None, None)
-
-    def _read_main_framebuffer(self, scene, flags):
-        w, h = self._main_fb_dims
-        GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, self._main_fb)
-        GL.glPixelStorei(GL.GL_PACK_ALIGNMENT, 1)
-        color = depth = None
-        if self.read_color:
-            buf = GL.glReadPixels(0, 0, w, h, GL.GL_RGB, GL.GL_UNSIGNED_BYTE)
-            color = np.frombuffer(buf, dtype=np.uint8).reshape(h, w, 3)[::-1].copy()
-        if self.read_depth:
-            buf = GL.glReadPixels(0, 0, w, h, GL.GL_DEPTH_COMPONENT, GL.GL_FLOAT)
-            depth = _linear_depth(np.frombuffer(buf, dtype=np.float32).reshape(h, w)[::-1],
-                                  scene.main_camera_node.camera)
-        return color, depth
-
-
-def _linear_depth(z_window: np.ndarray, camera) -> np.ndarray:
+def _linear_depth(z_window: np.ndarray, znear: float, zfar: Optional[float], ortho: bool) -> np.ndarray:
     """Window depth (0..1) -> distance along the viewing axis, m; inf where nothing was drawn."""
-    n, f = camera.znear, camera.zfar
+    n, f = znear, zfar
     z = z_window.astype(np.float64)
     out = np.full(z.shape, np.inf)
     hit = z < 1.0
     ndc = 2.0 * z[hit] - 1.0
-    if isinstance(camera, pyrender.OrthographicCamera):
+    if ortho:
         out[hit] = 0.5 * (ndc * (f - n) + (f + n))
     elif f is None:
         out[hit] = 2.0 * n / (1.0 - ndc)
     else:
         out[hit] = 2.0 * n * f / (f + n - ndc * (f - n))
     return out
-
-
-class _Offscreen(pyrender.OffscreenRenderer):
-    """OffscreenRenderer with the :class:`_FastRenderer` (``fast``) and a delete that is safe
-    with several renderers alive: pyrender's EGL platform calls ``eglTerminate`` on the
-    display all contexts share, which kills every other renderer; here only the last one does."""
-
-    _live = 0
-
-    def __init__(self, width: int, height: int, fast: bool = True):
-        self._fast = fast
-        super().__init__(width, height)
-
-    def _create(self):
-        super()._create()
-        if self._fast:
-            # pyrender's Renderer holds no GL objects until it first draws: swap it.
-            self._renderer = _FastRenderer(self.viewport_width, self.viewport_height)
-        _Offscreen._live += 1
-
-    def delete(self):
-        if self._platform is None:
-            return
-        plat = self._platform
-        if _Offscreen._live > 1 and hasattr(plat, "_egl_context"):
-            from OpenGL.EGL import eglDestroyContext
-
-            def _destroy_only():
-                if plat._egl_context is not None:
-                    eglDestroyContext(plat._egl_display, plat._egl_context)
-                    plat._egl_context = None
-
-            plat.delete_context = _destroy_only
-        try:
-            super().delete()
-        finally:
-            _Offscreen._live -= 1
-
-
-def _primitive(m: MeshData, lit: bool) -> pyrender.Primitive:
-    pos, faces = m.positions_ned_m, m.faces
-    colors = m.vertex_rgb
-    if m.face_rgb is not None:  # unshared vertices: expand face colours to corners
-        pos = pos[faces.ravel()].reshape(-1, 3)
-        colors = np.repeat(m.face_rgb, 3, axis=0)
-        faces = np.arange(pos.shape[0], dtype=np.uint32).reshape(-1, 3)
-    normals = None
-    if lit:
-        p0, p1, p2 = (pos[faces[:, k]].astype(np.float64) for k in range(3))
-        fn = np.cross(p1 - p0, p2 - p0)
-        vn = np.zeros(pos.shape)
-        for k in range(3):
-            np.add.at(vn, faces[:, k], fn)
-        normals = (vn / np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-12)).astype(np.float32)
-    material_kw = dict(baseColorFactor=[1.0, 1.0, 1.0, 1.0], metallicFactor=0.0, roughnessFactor=1.0)
-    if m.texture_rgb is not None:
-        tex = pyrender.Texture(
-            source=m.texture_rgb, source_channels="RGB",
-            sampler=pyrender.Sampler(magFilter=GL.GL_LINEAR, minFilter=GL.GL_LINEAR_MIPMAP_LINEAR),
-        )
-        material_kw["baseColorTexture"] = tex
-    material = pyrender.MetallicRoughnessMaterial(**material_kw)
-    col4 = None
-    if colors is not None:
-        col4 = np.concatenate([colors, np.ones((colors.shape[0], 1), np.float32)], 1).astype(np.float32)
-    return pyrender.Primitive(
-        positions=pos.astype(np.float32), indices=faces.astype(np.uint32), normals=normals,
-        color_0=col4, texcoord_0=m.uv, material=material,
-    )
 
 
 def _merge_face_coloured(name: str, meshes: list[MeshData]) -> MeshData:
@@ -238,26 +112,357 @@ def _merge_face_coloured(name: str, meshes: list[MeshData]) -> MeshData:
                     face_rgb=np.concatenate(rgb).astype(np.float32))
 
 
-def build_pyrender_scene(scene: Scene, lit: bool = False) -> pyrender.Scene:
-    """A pyrender.Scene (NED world) holding the terrain, the target and the objects."""
-    sky = list(scene.config.sky_rgb) + [1.0]
-    ps = pyrender.Scene(bg_color=sky, ambient_light=[0.35, 0.35, 0.35])
-    meshes = [scene.terrain_mesh(), scene.target_mesh()]
-    objects = scene.object_meshes()
-    if objects:
-        # One draw call for all objects: pyrender costs ~0.15 ms of Python per mesh node.
-        meshes.append(_merge_face_coloured("objects", objects))
-    for m in meshes:
-        ps.add(pyrender.Mesh([_primitive(m, lit)]), name=m.name)
-    if lit:
-        sun = scene.sun_ned
-        z = -sun  # DirectionalLight shines along its -z axis: towards -sun
-        x = np.cross([0.0, 0.0, 1.0], z)
-        x = x / np.linalg.norm(x) if np.linalg.norm(x) > 1e-9 else np.array([1.0, 0, 0])
-        pose = np.eye(4)
-        pose[:3, :3] = np.column_stack([x, np.cross(z, x), z])
-        ps.add(pyrender.DirectionalLight(color=np.ones(3), intensity=3.0), pose=pose)
-    return ps
+EGL_LIVE = [0]  # live EGL contexts of either engine: the last one to close may terminate the display
+
+
+def _pyrender_shader_dir() -> Path:
+    """pyrender's installed ``shaders/`` folder, found without importing pyrender."""
+    spec = importlib.util.find_spec("pyrender")
+    if spec is None or not spec.submodule_search_locations:
+        raise RuntimeError("pyrender is not installed (its flat shaders are needed): pip install 'pyrender>=0.1.45,<0.2'")
+    return Path(list(spec.submodule_search_locations)[0]) / "shaders"
+
+
+def _shader_text(path: Path, defines: dict) -> str:
+    """The shader source as pyrender 0.1.45's ``ShaderProgram._load`` makes it (same text, same program)."""
+    text = path.read_text()
+    ifdef = re.compile("#ifdef\\s+([a-zA-Z_][a-zA-Z_0-9]*)\\s*$", re.MULTILINE)
+    ifndef = re.compile("#ifndef\\s+([a-zA-Z_][a-zA-Z_0-9]*)\\s*$", re.MULTILINE)
+    text = re.sub(ifdef, lambda m: "#if 1" if m.group(1) in defines else "#if 0", text)
+    text = re.sub(ifndef, lambda m: "#if 0" if m.group(1) in defines else "#if 1", text)
+    for name, value in defines.items():
+        text = text.replace(name, str(value))
+    return text
+
+
+class _EGLContext:
+    """A surfaceless OpenGL 4.1 core context on the first EGL device, made as pyrender's EGL platform makes it."""
+
+    def __init__(self):
+        import ctypes
+
+        from OpenGL import EGL, arrays
+        from OpenGL._opaque import opaque_pointer_cls
+
+        def egl_func(name, restype):
+            address = EGL.eglGetProcAddress(name)
+            if address is None:
+                return None
+            proto = ctypes.CFUNCTYPE(restype)
+            return proto(address)
+
+        query = egl_func("eglQueryDevicesEXT", EGL.EGLBoolean)
+        platform_display = egl_func("eglGetPlatformDisplayEXT", EGL.EGLDisplay)
+        saved_display = os.environ.pop("DISPLAY", None)
+        try:
+            device = None
+            if query is not None:
+                n = EGL.EGLint()
+                if query(0, None, ctypes.pointer(n)) and n.value >= 1:
+                    devices = (opaque_pointer_cls("EGLDeviceEXT") * n.value)()
+                    if query(n.value, devices, ctypes.pointer(n)) and n.value >= 1:
+                        device = devices[0]
+            if device is None:
+                self._display = EGL.eglGetDisplay(EGL.EGL_DEFAULT_DISPLAY)
+            else:
+                self._display = platform_display(0x313F, device, None)  # EGL_PLATFORM_DEVICE_EXT
+        finally:
+            if saved_display is not None:
+                os.environ["DISPLAY"] = saved_display
+        major, minor = ctypes.c_long(), ctypes.c_long()
+        if not EGL.eglInitialize(self._display, major, minor):
+            raise RuntimeError("eglInitialize failed")
+        config_attributes = arrays.GLintArray.asArray([
+            EGL.EGL_SURFACE_TYPE, EGL.EGL_PBUFFER_BIT, EGL.EGL_BLUE_SIZE, 8, EGL.EGL_RED_SIZE, 8,
+            EGL.EGL_GREEN_SIZE, 8, EGL.EGL_DEPTH_SIZE, 24, EGL.EGL_COLOR_BUFFER_TYPE, EGL.EGL_RGB_BUFFER,
+            EGL.EGL_RENDERABLE_TYPE, EGL.EGL_OPENGL_BIT, EGL.EGL_CONFORMANT, EGL.EGL_OPENGL_BIT, EGL.EGL_NONE,
+        ])  # fmt: skip
+        context_attributes = arrays.GLintArray.asArray([
+            EGL.EGL_CONTEXT_MAJOR_VERSION, 4, EGL.EGL_CONTEXT_MINOR_VERSION, 1,
+            EGL.EGL_CONTEXT_OPENGL_PROFILE_MASK, EGL.EGL_CONTEXT_OPENGL_CORE_PROFILE_BIT, EGL.EGL_NONE,
+        ])  # fmt: skip
+        configs = (EGL.EGLConfig * 1)()
+        n_configs = ctypes.c_long()
+        if not EGL.eglChooseConfig(self._display, config_attributes, configs, 1, n_configs):
+            raise RuntimeError("eglChooseConfig failed")
+        if not EGL.eglBindAPI(EGL.EGL_OPENGL_API):
+            raise RuntimeError("eglBindAPI(EGL_OPENGL_API) failed")
+        self._context = EGL.eglCreateContext(self._display, configs[0], EGL.EGL_NO_CONTEXT, context_attributes)
+        if not self._context:
+            raise RuntimeError("eglCreateContext failed")
+        self._egl = EGL
+        EGL_LIVE[0] += 1
+        self.make_current()
+
+    def make_current(self) -> None:
+        if not self._egl.eglMakeCurrent(self._display, self._egl.EGL_NO_SURFACE, self._egl.EGL_NO_SURFACE,
+                                        self._context):
+            raise RuntimeError("eglMakeCurrent failed")
+
+    def release(self) -> None:
+        """Detach the context from the calling thread (so that another thread may make it current)."""
+        self._egl.eglMakeCurrent(self._display, self._egl.EGL_NO_SURFACE, self._egl.EGL_NO_SURFACE,
+                                 self._egl.EGL_NO_CONTEXT)
+
+    def delete(self) -> None:
+        if self._context is None:
+            return
+        EGL = self._egl
+        EGL.eglDestroyContext(self._display, self._context)
+        self._context = None
+        EGL_LIVE[0] -= 1
+        if EGL_LIVE[0] == 0:  # eglTerminate ends every context on the display: only the last one
+            EGL.eglTerminate(self._display)
+
+
+class _Draw:
+    """One mesh on the GPU: its VAO, index count, program and uniform locations, texture."""
+
+    __slots__ = ("name", "vao", "buffers", "n_indices", "program", "loc", "texture", "matrix")
+
+    def __init__(self, name, vao, buffers, n_indices, program, loc, texture):
+        self.name, self.vao, self.buffers, self.n_indices = name, vao, buffers, n_indices
+        self.program, self.loc, self.texture = program, loc, texture
+        self.matrix = np.eye(4)  # the node's pose (pyrender's Node.matrix)
+
+
+class _FlatGL:
+    """pyrender 0.1.45's ``RenderFlags.FLAT`` forward pass through :class:`_FastRenderer`'s single-sample,
+    colour-only framebuffer, drawn with PyOpenGL directly.
+
+    The same shaders (pyrender's ``flat.vert`` / ``flat.frag`` with the defines pyrender gives them),
+    the same vertex, index and texture data (float32 positions, texture coordinates and RGBA colours;
+    RGB uint8 texture flipped, mipmapped, trilinear, repeating), the same uniforms (``M``, ``V``, ``P``
+    as float32 of the float64 matrices pyrender computes) and GL state, and the same draw order
+    (opaque meshes farthest pose first, ties in insertion order): the same pixels, bit for bit
+    (``tests/test_camera_engine.py``). Without pyrender's per-frame scene bookkeeping, and without
+    importing pyrender (trimesh, scipy.spatial, networkx, pyglet: about 1 s of CPU).
+    """
+
+    def __init__(self, scene: Scene, intrinsics: CameraIntrinsics, *, znear_m: float, zfar_m: float):
+        self._ctx = _EGLContext()
+        try:
+            self._setup(scene, intrinsics, znear_m, zfar_m)
+        except BaseException:
+            self._ctx.delete()
+            raise
+
+    def _setup(self, scene, k, znear_m, zfar_m):
+        self._bg = [float(c) for c in scene.config.sky_rgb] + [1.0]
+        self._k, self._znear, self._zfar = k, float(znear_m), float(zfar_m)
+        self._fbs: dict = {}
+        self._programs: dict = {}
+        meshes = [scene.terrain_mesh(), scene.target_mesh()]
+        objects = scene.object_meshes()
+        if objects:
+            meshes.append(_merge_face_coloured("objects", objects))
+        self._draws = [self._upload(m) for m in meshes]
+        self._target = next(d for d in self._draws if d.name == "target")
+
+    # -- uploads (once) --
+    def _program(self, textured: bool):
+        if textured not in self._programs:
+            from OpenGL.GL import shaders
+
+            defines = {"TEXCOORD_0_LOC": 1, "COLOR_0_LOC": 2, "INST_M_LOC": 3} if textured else {
+                "COLOR_0_LOC": 1, "INST_M_LOC": 2}
+            defines.update(MAX_DIRECTIONAL_LIGHTS=4, MAX_SPOT_LIGHTS=4, MAX_POINT_LIGHTS=4)
+            if textured:
+                defines["HAS_BASE_COLOR_TEX"] = 1
+            defines["USE_METALLIC_MATERIAL"] = 1
+            d = _pyrender_shader_dir()
+            vs = shaders.compileShader(_shader_text(d / "flat.vert", defines), GL.GL_VERTEX_SHADER)
+            fs = shaders.compileShader(_shader_text(d / "flat.frag", defines), GL.GL_FRAGMENT_SHADER)
+            vao = GL.glGenVertexArrays(1)  # pyrender binds an empty VAO while linking (validation)
+            GL.glBindVertexArray(vao)
+            prog = shaders.compileProgram(vs, fs)
+            GL.glBindVertexArray(0)
+            names = ("M", "V", "P", "cam_pos", "material.emissive_factor", "material.base_color_factor",
+                     "material.metallic_factor", "material.roughness_factor", "material.base_color_texture")
+            loc = {n: GL.glGetUniformLocation(prog, n) for n in names}
+            self._programs[textured] = (prog, {n: v for n, v in loc.items() if v != -1}, vao)
+        return self._programs[textured]
+
+    def _upload(self, m: MeshData) -> _Draw:
+        pos, faces, colors = m.positions_ned_m, m.faces, m.vertex_rgb
+        if m.face_rgb is not None:  # unshared vertices: expand face colours to corners (as _primitive)
+            pos = pos[faces.ravel()].reshape(-1, 3)
+            colors = np.repeat(m.face_rgb, 3, axis=0)
+            faces = np.arange(pos.shape[0], dtype=np.uint32).reshape(-1, 3)
+        pos = np.ascontiguousarray(np.asanyarray(pos.astype(np.float32), dtype=np.float32))
+        cols = [pos]
+        textured = m.texture_rgb is not None
+        if m.uv is not None:
+            cols.append(np.ascontiguousarray(np.asanyarray(m.uv, dtype=np.float32))[:, :2])
+        if colors is not None:
+            col4 = np.concatenate([colors, np.ones((colors.shape[0], 1), np.float32)], 1).astype(np.float32)
+            cols.append(col4.astype(np.float32))
+        vertex_data = np.ascontiguousarray(np.hstack(cols).flatten().astype(np.float32))
+        sizes = [c.shape[1] for c in cols]
+        # pyrender keeps indices as float32 and uploads them as uint32
+        indices = np.ascontiguousarray(np.asanyarray(faces.astype(np.uint32), dtype=np.float32))
+        prog, loc, _ = self._program(textured)
+        vao = GL.glGenVertexArrays(1)
+        GL.glBindVertexArray(vao)
+        vbo, mbo, ebo = (int(b) for b in GL.glGenBuffers(3))
+        GL.glBindBuffer(GL.GL_ARRAY_BUFFER, vbo)
+        GL.glBufferData(GL.GL_ARRAY_BUFFER, 4 * len(vertex_data), vertex_data, GL.GL_STATIC_DRAW)
+        stride, offset = 4 * sum(sizes), 0
+        for i, sz in enumerate(sizes):
+            GL.glVertexAttribPointer(i, sz, GL.GL_FLOAT, GL.GL_FALSE, stride, ctypes.c_void_p(4 * offset))
+            GL.glEnableVertexAttribArray(i)
+            offset += sz
+        pose_data = np.ascontiguousarray(np.eye(4).flatten().astype(np.float32))  # the instance matrix
+        GL.glBindBuffer(GL.GL_ARRAY_BUFFER, mbo)
+        GL.glBufferData(GL.GL_ARRAY_BUFFER, 4 * len(pose_data), pose_data, GL.GL_STATIC_DRAW)
+        for i in range(4):
+            idx = i + len(sizes)
+            GL.glEnableVertexAttribArray(idx)
+            GL.glVertexAttribPointer(idx, 4, GL.GL_FLOAT, GL.GL_FALSE, 64, ctypes.c_void_p(16 * i))
+            GL.glVertexAttribDivisor(idx, 1)
+        GL.glBindBuffer(GL.GL_ELEMENT_ARRAY_BUFFER, ebo)
+        GL.glBufferData(GL.GL_ELEMENT_ARRAY_BUFFER, 4 * indices.size, indices.flatten().astype(np.uint32),
+                        GL.GL_STATIC_DRAW)
+        GL.glBindVertexArray(0)
+        tex = self._texture(m.texture_rgb) if textured else None
+        return _Draw(m.name, vao, (vbo, mbo, ebo), int(indices.size), prog, loc, tex)
+
+    @staticmethod
+    def _texture(rgb: np.ndarray) -> int:
+        src = np.asarray(rgb)
+        if np.issubdtype(src.dtype, np.floating):  # pyrender's format_texture_source
+            src = np.array(src * 255.0, dtype=np.uint8)
+        else:
+            src = src.astype(np.uint8)
+        src = src[:, :, (0, 1, 2)]
+        tex = GL.glGenTextures(1)
+        GL.glBindTexture(GL.GL_TEXTURE_2D, tex)
+        data = np.ascontiguousarray(np.flip(src, axis=0).flatten())
+        GL.glTexImage2D(GL.GL_TEXTURE_2D, 0, GL.GL_RGB, src.shape[1], src.shape[0], 0, GL.GL_RGB,
+                        GL.GL_UNSIGNED_BYTE, data)
+        GL.glGenerateMipmap(GL.GL_TEXTURE_2D)
+        GL.glTexParameteri(GL.GL_TEXTURE_2D, GL.GL_TEXTURE_MAG_FILTER, GL.GL_LINEAR)
+        GL.glTexParameteri(GL.GL_TEXTURE_2D, GL.GL_TEXTURE_MIN_FILTER, GL.GL_LINEAR_MIPMAP_LINEAR)
+        GL.glTexParameteri(GL.GL_TEXTURE_2D, GL.GL_TEXTURE_WRAP_S, GL.GL_REPEAT)
+        GL.glTexParameteri(GL.GL_TEXTURE_2D, GL.GL_TEXTURE_WRAP_T, GL.GL_REPEAT)
+        GL.glTexParameterfv(GL.GL_TEXTURE_2D, GL.GL_TEXTURE_BORDER_COLOR, 255 * np.ones(4).astype(np.uint8))
+        GL.glBindTexture(GL.GL_TEXTURE_2D, 0)
+        return int(tex)
+
+    def _framebuffer(self, w: int, h: int) -> int:
+        fb = self._fbs.get((w, h))
+        if fb is None:
+            cb, db = GL.glGenRenderbuffers(2)
+            GL.glBindRenderbuffer(GL.GL_RENDERBUFFER, cb)
+            GL.glRenderbufferStorage(GL.GL_RENDERBUFFER, GL.GL_RGBA8, w, h)
+            GL.glBindRenderbuffer(GL.GL_RENDERBUFFER, db)
+            GL.glRenderbufferStorage(GL.GL_RENDERBUFFER, GL.GL_DEPTH_COMPONENT24, w, h)
+            fb = int(GL.glGenFramebuffers(1))
+            GL.glBindFramebuffer(GL.GL_DRAW_FRAMEBUFFER, fb)
+            GL.glFramebufferRenderbuffer(GL.GL_DRAW_FRAMEBUFFER, GL.GL_COLOR_ATTACHMENT0, GL.GL_RENDERBUFFER, cb)
+            GL.glFramebufferRenderbuffer(GL.GL_DRAW_FRAMEBUFFER, GL.GL_DEPTH_ATTACHMENT, GL.GL_RENDERBUFFER, db)
+            self._fbs[(w, h)] = fb
+        return fb
+
+    # -- per frame --
+    def set_target_pose(self, pose: np.ndarray) -> None:
+        self._target.matrix = np.asanyarray(pose)
+
+    def _projection(self, w: int, h: int, ortho) -> np.ndarray:
+        P = np.zeros((4, 4))
+        if ortho is not None:  # pyrender.OrthographicCamera.get_projection_matrix(w, h)
+            xmag, ymag, n, f = ortho
+            xmag = w / h * ymag
+            P[0][0] = 1.0 / xmag
+            P[1][1] = 1.0 / ymag
+            P[2][2] = 2.0 / (n - f)
+            P[2][3] = (f + n) / (n - f)
+            P[3][3] = 1.0
+            return P
+        k, n, f = self._k, self._znear, self._zfar  # pyrender.IntrinsicsCamera.get_projection_matrix(w, h)
+        width, height = float(w), float(h)
+        cx, cy = k.ox_px + 0.5, k.oy_px + 0.5
+        P[0][0] = 2.0 * k.fx_px / width
+        P[1][1] = 2.0 * k.fy_px / height
+        P[0][2] = 1.0 - 2.0 * cx / width
+        P[1][2] = 2.0 * cy / height - 1.0
+        P[3][2] = -1.0
+        P[2][2] = (f + n) / (n - f)
+        P[2][3] = (2 * f * n) / (n - f)
+        return P
+
+    def draw(self, pose: np.ndarray, depth: bool, ortho=None, size=None):
+        """(colour (H, W, 3) uint8, depth (H, W) float64 or None) for camera pose (4, 4) (GL axes in NED);
+        ``ortho``: (xmag, ymag, znear, zfar) of an orthographic view of ``size`` (w, h) px."""
+        w, h = size or (self._k.width_px, self._k.height_px)
+        self._ctx.make_current()
+        fb = self._framebuffer(w, h)
+        GL.glBindFramebuffer(GL.GL_DRAW_FRAMEBUFFER, fb)
+        GL.glViewport(0, 0, w, h)
+        GL.glEnable(GL.GL_DEPTH_TEST)
+        GL.glDepthMask(GL.GL_TRUE)
+        GL.glDepthFunc(GL.GL_LESS)
+        GL.glDepthRange(0.0, 1.0)
+        GL.glClearColor(*self._bg)
+        GL.glClear(GL.GL_COLOR_BUFFER_BIT | GL.GL_DEPTH_BUFFER_BIT)
+        GL.glEnable(GL.GL_MULTISAMPLE)
+        cam_pose = np.dot(np.asanyarray(pose), np.eye(4))  # pyrender's Scene.get_pose of a root node
+        V = np.linalg.inv(cam_pose)
+        P = self._projection(w, h, ortho)
+        cam_loc = cam_pose[:3, 3]
+        # pyrender's draw order: opaque meshes, farthest node position first (stable sort)
+        order = sorted(self._draws, key=lambda d: -np.linalg.norm(np.dot(d.matrix, np.eye(4))[:3, 3] - cam_loc))
+        for d in order:
+            loc = d.loc
+            GL.glUseProgram(d.program)
+            GL.glUniformMatrix4fv(loc["V"], 1, GL.GL_TRUE, V.astype(np.float32))
+            GL.glUniformMatrix4fv(loc["P"], 1, GL.GL_TRUE, P.astype(np.float32))
+            if "cam_pos" in loc:
+                GL.glUniform3fv(loc["cam_pos"], 1, cam_loc.astype(np.float32))
+            M = np.dot(d.matrix, np.eye(4))
+            GL.glUniformMatrix4fv(loc["M"], 1, GL.GL_TRUE, M.astype(np.float32))
+            GL.glBindVertexArray(d.vao)
+            if d.texture is not None:
+                GL.glActiveTexture(GL.GL_TEXTURE0)
+                GL.glBindTexture(GL.GL_TEXTURE_2D, d.texture)
+                if "material.base_color_texture" in loc:
+                    GL.glUniform1i(loc["material.base_color_texture"], 0)
+            self._material_uniforms(loc)
+            GL.glEnable(GL.GL_BLEND)
+            GL.glBlendFunc(GL.GL_ONE, GL.GL_ZERO)
+            GL.glPolygonMode(GL.GL_FRONT_AND_BACK, GL.GL_FILL)
+            GL.glEnable(GL.GL_CULL_FACE)
+            GL.glCullFace(GL.GL_BACK)
+            GL.glDisable(GL.GL_PROGRAM_POINT_SIZE)
+            GL.glDrawElementsInstanced(GL.GL_TRIANGLES, d.n_indices, GL.GL_UNSIGNED_INT, ctypes.c_void_p(0), 1)
+            GL.glBindVertexArray(0)
+        GL.glUseProgram(0)
+        GL.glFlush()
+        GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, fb)
+        GL.glPixelStorei(GL.GL_PACK_ALIGNMENT, 1)
+        buf = GL.glReadPixels(0, 0, w, h, GL.GL_RGB, GL.GL_UNSIGNED_BYTE)
+        color = np.frombuffer(buf, dtype=np.uint8).reshape(h, w, 3)[::-1].copy()
+        d = None
+        if depth:
+            buf = GL.glReadPixels(0, 0, w, h, GL.GL_DEPTH_COMPONENT, GL.GL_FLOAT)
+            zn, zf = (ortho[2], ortho[3]) if ortho is not None else (self._znear, self._zfar)
+            d = _linear_depth(np.frombuffer(buf, dtype=np.float32).reshape(h, w)[::-1], zn, zf, ortho is not None)
+        return color, d
+
+    @staticmethod
+    def _material_uniforms(loc) -> None:
+        # pyrender's MetallicRoughnessMaterial(baseColorFactor=1, metallicFactor=0, roughnessFactor=1)
+        if "material.emissive_factor" in loc:
+            GL.glUniform3fv(loc["material.emissive_factor"], 1, np.zeros(3, np.float32))
+        if "material.base_color_factor" in loc:
+            GL.glUniform4fv(loc["material.base_color_factor"], 1, np.ones(4, np.float32))
+        if "material.metallic_factor" in loc:
+            GL.glUniform1f(loc["material.metallic_factor"], 0.0)
+        if "material.roughness_factor" in loc:
+            GL.glUniform1f(loc["material.roughness_factor"], 1.0)
+
+    def close(self) -> None:
+        self._ctx.delete()
 
 
 class CameraRenderer:
@@ -265,9 +470,11 @@ class CameraRenderer:
 
     ``shading``: ``"flat"`` (default, unlit, sun baked in by the scene) or
     ``"lit"`` (pyrender's default lit shading plus a sun light; for comparison).
-    ``fast_framebuffer``: the single-sample, colour-only adapter (default) or
-    pyrender's own 4x multisampled path. Use as a context manager or call
-    :meth:`close`.
+    ``fast_framebuffer``: the single-sample, colour-only framebuffer (default) or
+    pyrender's own 4x multisampled path. ``engine``: ``"auto"`` draws flat, single-sample
+    frames with :class:`_FlatGL` (no pyrender import, the same pixels) and everything else
+    with pyrender (:mod:`sim.sensors.camera_pyrender`); ``"pyrender"`` forces pyrender.
+    Use as a context manager or call :meth:`close`.
     """
 
     def __init__(
@@ -281,52 +488,44 @@ class CameraRenderer:
         fast_framebuffer: bool = True,
         znear_m: float = 0.5,
         zfar_m: float = 8000.0,
+        engine: Literal["auto", "gl", "pyrender"] = "auto",
     ):
+        if engine not in ("auto", "gl", "pyrender"):
+            raise ValueError(f"engine must be 'auto', 'gl' or 'pyrender', got {engine!r}")
+        flat_fast = shading == "flat" and fast_framebuffer
+        if engine == "gl" and not flat_fast:
+            raise ValueError("engine='gl' draws flat shading into the single-sample framebuffer only")
         self.scene = scene
         self.intrinsics = intrinsics
         self.mount = mount
         self.effects = effects
         self._rng = np.random.default_rng(effects.seed)
-        k = intrinsics
-        self._flags = pyrender.RenderFlags.FLAT if shading == "flat" else pyrender.RenderFlags.NONE
-        self._fast = fast_framebuffer
-        self._ps = build_pyrender_scene(scene, lit=(shading == "lit"))
-        self._cam = pyrender.IntrinsicsCamera(
-            fx=k.fx_px, fy=k.fy_px, cx=k.ox_px + 0.5, cy=k.oy_px + 0.5, znear=znear_m, zfar=zfar_m
-        )
-        self._cam_node = self._ps.add(self._cam, pose=np.eye(4), name="camera")
-        self._r = _Offscreen(k.width_px, k.height_px, fast=fast_framebuffer)
+        self._closed = True
+        if engine == "pyrender" or not flat_fast:
+            from sim.sensors.camera_pyrender import PyrenderEngine
+
+            self._engine = PyrenderEngine(scene, intrinsics, shading=shading, fast_framebuffer=fast_framebuffer,
+                                          znear_m=znear_m, zfar_m=zfar_m)
+        else:
+            self._engine = _FlatGL(scene, intrinsics, znear_m=znear_m, zfar_m=zfar_m)
+        self.engine = "pyrender" if engine == "pyrender" or not flat_fast else "gl"
         self._closed = False
         self.target_offset_ned_m: Optional[np.ndarray] = None  # the cloth's translation (moving targets)
 
     def set_target_offset(self, offset_ned_m) -> None:
         """Move the cloth's mesh rigidly by ``offset_ned_m`` (3,) m from where the scene draped it
         (None: back there). A moving target on a slope is translated, not re-draped."""
-        node = next(n for n in self._ps.mesh_nodes if n.name == "target")
         pose = np.eye(4)
         if offset_ned_m is not None:
             pose[:3, 3] = np.asarray(offset_ned_m, float)
-        self._ps.set_pose(node, pose)
+        self._engine.set_target_pose(pose)
         self.target_offset_ned_m = None if offset_ned_m is None else pose[:3, 3].copy()
 
     # -- rendering --
-    def _draw(self, pose: np.ndarray, depth: bool, camera_node=None, size=None):
+    def _draw(self, pose: np.ndarray, depth: bool, ortho=None, size=None):
         if self._closed:
             raise RuntimeError("CameraRenderer is closed")
-        node = camera_node or self._cam_node
-        self._ps.main_camera_node = node
-        self._ps.set_pose(node, pose)
-        w, h = size or (self.intrinsics.width_px, self.intrinsics.height_px)
-        self._r.viewport_width, self._r.viewport_height = w, h
-        if self._fast:
-            self._r._renderer.read_depth = depth
-            color, d = self._r.render(self._ps, flags=self._flags)
-        else:
-            color, d = self._r.render(self._ps, flags=self._flags)
-            d = np.where(d > 0, d, np.inf).astype(np.float64) if depth else None
-            color = np.ascontiguousarray(color)
-        self._ps.main_camera_node = self._cam_node
-        return color, d
+        return self._engine.draw(pose, depth, ortho, size)
 
     def render(self, pos_ned_m, att_rad, gimbal_rad) -> np.ndarray:
         """(H, W, 3) uint8 RGB view for a UAV position (3,) m NED, attitude (3,) rad
@@ -356,16 +555,12 @@ class CameraRenderer:
         if center_ne_m is None:
             center_ne_m = (0.5 * (b[0] + b[1]), 0.5 * (b[2] + b[3]))
         top_alt = float(T.heights_m.max()) + 200.0
-        cam = pyrender.OrthographicCamera(xmag=extent_m / 2, ymag=extent_m / 2, znear=1.0, zfar=top_alt + 500.0)
-        node = self._ps.add(cam, pose=np.eye(4), name="top_view")
         pose = np.eye(4)
         # GL camera axes in NED: x = east, y = north, z = up (looking down).
         pose[:3, :3] = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
         pose[:3, 3] = [center_ne_m[0], center_ne_m[1], -top_alt]
-        try:
-            color, _ = self._draw(pose, depth=False, camera_node=node, size=(size_px, size_px))
-        finally:
-            self._ps.remove_node(node)
+        ortho = (extent_m / 2, extent_m / 2, 1.0, top_alt + 500.0)
+        color, _ = self._draw(pose, depth=False, ortho=ortho, size=(size_px, size_px))
         return color, (float(center_ne_m[0]), float(center_ne_m[1]), extent_m / size_px)
 
     def set_effects(self, effects: ImageEffects) -> None:
@@ -391,8 +586,8 @@ class CameraRenderer:
     # -- lifetime --
     def close(self) -> None:
         if not self._closed:
-            self._r.delete()
             self._closed = True
+            self._engine.close()
 
     def __enter__(self) -> "CameraRenderer":
         return self

@@ -1,0 +1,88 @@
+"""The flat GL engine against pyrender: the same pixels and depths, bit for bit.
+
+``CameraRenderer`` draws flat, single-sample frames with its own PyOpenGL engine
+(``sim.sensors.camera._FlatGL``) instead of pyrender; that engine claims to
+reproduce pyrender's flat pipeline exactly, so that results do not change. The
+second implementation here is pyrender itself (``engine="pyrender"``).
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from localization.geometry import CameraIntrinsics, look_at_gimbal
+from sim.scene import load_scene
+from sim.sensors.camera import CameraRenderer
+
+pytestmark = pytest.mark.render
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _views(scene, rng, n: int):
+    """UAV poses around and above the cloth, gimbal roughly on it (some far off, some looking at the horizon)."""
+    tgt = scene.target.center_ned_m
+    out = []
+    for _ in range(n):
+        a = rng.uniform(0, 2 * np.pi)
+        r = rng.uniform(20, 150)
+        pos = np.array([tgt[0] - r * np.cos(a), tgt[1] - r * np.sin(a), tgt[2] - rng.uniform(30, 120)])
+        att = np.array([rng.normal(0, 0.3), rng.normal(0, 0.1), rng.uniform(-np.pi, np.pi)])
+        gim = look_at_gimbal(tgt + rng.normal(0, 10, 3), pos, att)[0] + rng.normal(0, 0.2, 2)
+        out.append((pos, att, gim))
+    return out
+
+
+@pytest.mark.parametrize("scene_name", ["flat_field", "hilly"])
+def test_gl_engine_reproduces_pyrender(scene_name):
+    scene = load_scene(scene_name)
+    k = CameraIntrinsics(320, 240, 250.0, 250.0, 160.0, 120.0)  # small: the test compares many views
+    rng = np.random.default_rng(7)
+    with CameraRenderer(scene, k, engine="pyrender") as ref, CameraRenderer(scene, k) as gl:
+        assert (ref.engine, gl.engine) == ("pyrender", "gl")
+        n_target_px = 0
+        for i, view in enumerate(_views(scene, rng, 16)):
+            if i % 5 == 4:  # a moving cloth: the node pose changes the draw order and the vertices
+                off = rng.normal(0, 4, 3)
+                ref.set_target_offset(off)
+                gl.set_target_offset(off)
+            img_r, depth_r = ref.render_depth(*view)
+            img_g, depth_g = gl.render_depth(*view)
+            assert img_g.dtype == np.uint8 and img_g.shape == (240, 320, 3) and img_g.flags.c_contiguous
+            np.testing.assert_array_equal(img_g, img_r)
+            np.testing.assert_array_equal(depth_g, depth_r)
+            assert np.array_equal(gl.render(*view), img_r)  # colour only: the same frame
+            n_target_px += int(((img_r[..., 0] > 150) & (img_r[..., 1] < 60)).sum())
+        assert n_target_px > 100  # the views do show the cloth
+        top_r, geo_r = ref.render_top_view(200)
+        top_g, geo_g = gl.render_top_view(200)
+        np.testing.assert_array_equal(top_g, top_r)
+        assert geo_g == geo_r
+        view = _views(scene, rng, 1)[0]  # back to the perspective framebuffer after the top view
+        np.testing.assert_array_equal(gl.render(*view), ref.render(*view))
+
+
+def test_engine_choice_and_errors():
+    scene = load_scene("flat_field")
+    with pytest.raises(ValueError, match="engine"):
+        CameraRenderer(scene, engine="vulkan")
+    with pytest.raises(ValueError, match="flat shading"):
+        CameraRenderer(scene, shading="lit", engine="gl")
+
+
+def test_rendered_run_does_not_import_pyrender():
+    """The default engine renders without pyrender (and so without trimesh / scipy)."""
+    code = ("import sys\nfrom sim.config.scenario import load_scenario\nfrom sim.loop import run_scenario\n"
+            "res = run_scenario(load_scenario('thesis_orbit', ['duration_s=1.2']), render=True)\n"
+            "print(res.frames, res.detections, sorted(m for m in ('pyrender', 'trimesh', 'scipy') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300,
+                         env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})
+    assert out.returncode == 0, out.stderr
+    frames, detections, mods = out.stdout.strip().split(" ", 2)
+    assert int(frames) == 6 and int(detections) >= 1
+    assert mods == "[]"
