@@ -46,7 +46,12 @@ def test_gl_engine_reproduces_pyrender(scene_name):
     with CameraRenderer(scene, k, engine="pyrender") as ref, CameraRenderer(scene, k) as gl:
         assert (ref.engine, gl.engine) == ("pyrender", "gl")
         n_target_px = 0
-        for i, view in enumerate(_views(scene, rng, 16)):
+        views = _views(scene, rng, 16)
+        tgt = scene.target.center_ned_m
+        for alt_m, el in ((3.0, -0.05), (15.0, -0.3), (400.0, -1.5)):  # near the ground, the horizon; high
+            pos = np.array([tgt[0] - 60.0, tgt[1], tgt[2] - alt_m])
+            views.append((pos, np.zeros(3), np.array([0.0, el])))
+        for i, view in enumerate(views):
             if i % 5 == 4:  # a moving cloth: the node pose changes the draw order and the vertices
                 off = rng.normal(0, 4, 3)
                 ref.set_target_offset(off)
@@ -65,6 +70,38 @@ def test_gl_engine_reproduces_pyrender(scene_name):
         assert geo_g == geo_r
         view = _views(scene, rng, 1)[0]  # back to the perspective framebuffer after the top view
         np.testing.assert_array_equal(gl.render(*view), ref.render(*view))
+
+
+@pytest.mark.parametrize("scene_name", ["flat_field", "hilly"])
+def test_culling_keeps_every_triangle_that_can_reach_the_view(scene_name):
+    """Against a per-triangle test: a triangle may be dropped only if its three vertices lie outside
+    one plane of the (unwidened) view volume; and most of the terrain is dropped on the thesis orbit."""
+    from sim.sensors.camera import CULL_CHUNK, _chunk_boxes, _visible_runs, projection_matrix, pyrender_camera_pose
+
+    scene = load_scene(scene_name)
+    mesh = scene.terrain_mesh()
+    pos, faces = mesh.positions_ned_m, mesh.faces.astype(np.int64)
+    boxes = _chunk_boxes(pos, faces, CULL_CHUNK)
+    k = CameraIntrinsics()
+    P = projection_matrix(k, 0.5, 8000.0, 640, 480)
+    rng = np.random.default_rng(3)
+    hom = np.concatenate([pos.astype(np.float64), np.ones((len(pos), 1))], 1)
+    kept_share = []
+    for view in _views(scene, rng, 12):
+        C = P @ np.linalg.inv(pyrender_camera_pose(*view))
+        first, count = _visible_runs(boxes, C, CULL_CHUNK, len(faces))
+        kept = np.zeros(len(faces), bool)
+        for f, n in zip(first, count):
+            kept[f:f + n] = True
+        clip = hom @ C.T
+        v = clip[faces]  # (F, 3, 4)
+        w = v[..., 3]
+        outside = np.zeros(len(faces), bool)
+        for axis in range(3):
+            outside |= np.all(v[..., axis] > w, axis=1) | np.all(v[..., axis] < -w, axis=1)
+        assert not np.any(~outside & ~kept)  # nothing that may be seen is dropped
+        kept_share.append(kept.mean())
+    assert np.median(kept_share) < 0.5  # and it does drop something
 
 
 def test_engine_choice_and_errors():

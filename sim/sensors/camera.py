@@ -218,12 +218,79 @@ class _EGLContext:
 class _Draw:
     """One mesh on the GPU: its VAO, index count, program and uniform locations, texture."""
 
-    __slots__ = ("name", "vao", "buffers", "n_indices", "program", "loc", "texture", "matrix")
+    __slots__ = ("name", "vao", "buffers", "n_indices", "program", "loc", "texture", "matrix", "chunk_boxes")
 
-    def __init__(self, name, vao, buffers, n_indices, program, loc, texture):
+    def __init__(self, name, vao, buffers, n_indices, program, loc, texture, chunk_boxes=None):
         self.name, self.vao, self.buffers, self.n_indices = name, vao, buffers, n_indices
         self.program, self.loc, self.texture = program, loc, texture
         self.matrix = np.eye(4)  # the node's pose (pyrender's Node.matrix)
+        self.chunk_boxes = chunk_boxes  # (centre, half extent) (C, 3) of the boxes of CULL_CHUNK faces, or None
+
+
+CULL_CHUNK = 32  # faces per culling box (in the mesh's own face order)
+CULL_MIN_FACES = 4096  # meshes with fewer faces are drawn whole
+
+
+def _chunk_boxes(pos: np.ndarray, faces: np.ndarray, chunk: int) -> tuple[np.ndarray, np.ndarray]:
+    """(centre (C, 3), half extent (C, 3)) of the bounding box of each run of ``chunk`` faces, in face order."""
+    n = faces.shape[0]
+    pad = (-n) % chunk
+    tri = pos[faces].astype(np.float64)  # (F, 3, 3): the float32 vertices, exactly
+    if pad:
+        tri = np.concatenate([tri, np.repeat(tri[-1:], pad, axis=0)])
+    tri = tri.reshape(-1, chunk * 3, 3)
+    lo, hi = tri.min(axis=1), tri.max(axis=1)
+    return 0.5 * (lo + hi), 0.5 * (hi - lo)
+
+
+def _visible_runs(boxes: tuple[np.ndarray, np.ndarray], clip_from_model: np.ndarray, chunk: int, n_faces: int):
+    """(first faces (R,), face counts (R,)) of the runs, in face order, of chunks whose box may reach the view.
+
+    A chunk is dropped only when its whole box lies outside one plane of a view volume widened
+    to |x|, |y|, |z| <= 1.01 w + 1 in clip coordinates (far more than the float32 rounding of the
+    GPU's transform; the widened volume holds the true one, where w >= 0): none of its
+    triangles can then cover a pixel, so drawing the others, in their order, gives the same
+    image and depth as drawing all of them. The box's largest value of a plane's linear
+    function is n . centre + |n| . half, attained at one of its corners."""
+    centre, half = boxes
+    C = clip_from_model
+    planes = np.concatenate([1.01 * C[3] - C[:3], 1.01 * C[3] + C[:3]])  # (6, 4): inside where >= 0
+    planes[:, 3] += 1.0
+    top = centre @ planes[:, :3].T + half @ np.abs(planes[:, :3]).T + planes[:, 3]  # (C, 6)
+    keep = np.flatnonzero((top >= 0.0).all(axis=1))
+    if keep.size == 0:
+        return keep, keep
+    breaks = np.flatnonzero(np.diff(keep) > 1)
+    starts = np.concatenate([keep[:1], keep[breaks + 1]])
+    ends = np.concatenate([keep[breaks], keep[-1:]]) + 1
+    first = starts * chunk
+    return first, np.minimum(ends * chunk, n_faces) - first
+
+
+def projection_matrix(k: CameraIntrinsics, znear_m: float, zfar_m: float, w: int, h: int, ortho=None) -> np.ndarray:
+    """(4, 4) OpenGL projection of pyrender's ``IntrinsicsCamera`` (cx = Ox + 0.5, cy = Oy + 0.5) for a
+    (w, h) px viewport, or of its ``OrthographicCamera`` for ``ortho`` = (xmag, ymag, znear, zfar)."""
+    P = np.zeros((4, 4))
+    if ortho is not None:  # pyrender.OrthographicCamera.get_projection_matrix(w, h)
+        xmag, ymag, n, f = ortho
+        xmag = w / h * ymag
+        P[0][0] = 1.0 / xmag
+        P[1][1] = 1.0 / ymag
+        P[2][2] = 2.0 / (n - f)
+        P[2][3] = (f + n) / (n - f)
+        P[3][3] = 1.0
+        return P
+    n, f = znear_m, zfar_m  # pyrender.IntrinsicsCamera.get_projection_matrix(w, h)
+    width, height = float(w), float(h)
+    cx, cy = k.ox_px + 0.5, k.oy_px + 0.5
+    P[0][0] = 2.0 * k.fx_px / width
+    P[1][1] = 2.0 * k.fy_px / height
+    P[0][2] = 1.0 - 2.0 * cx / width
+    P[1][2] = 2.0 * cy / height - 1.0
+    P[3][2] = -1.0
+    P[2][2] = (f + n) / (n - f)
+    P[2][3] = (2 * f * n) / (n - f)
+    return P
 
 
 class _FlatGL:
@@ -239,7 +306,9 @@ class _FlatGL:
     importing pyrender (trimesh, scipy.spatial, networkx, pyglet: about 1 s of CPU).
     """
 
-    def __init__(self, scene: Scene, intrinsics: CameraIntrinsics, *, znear_m: float, zfar_m: float):
+    def __init__(self, scene: Scene, intrinsics: CameraIntrinsics, *, znear_m: float, zfar_m: float,
+                 cull: bool = True):
+        self.cull = cull  # skip runs of CULL_CHUNK faces wholly outside the view volume (same pixels)
         self._ctx = _EGLContext()
         try:
             self._setup(scene, intrinsics, znear_m, zfar_m)
@@ -325,7 +394,10 @@ class _FlatGL:
                         GL.GL_STATIC_DRAW)
         GL.glBindVertexArray(0)
         tex = self._texture(m.texture_rgb) if textured else None
-        return _Draw(m.name, vao, (vbo, mbo, ebo), int(indices.size), prog, loc, tex)
+        boxes = None
+        if self.cull and faces.shape[0] >= CULL_MIN_FACES:
+            boxes = _chunk_boxes(pos, np.asarray(faces, np.int64), CULL_CHUNK)
+        return _Draw(m.name, vao, (vbo, mbo, ebo), int(indices.size), prog, loc, tex, boxes)
 
     @staticmethod
     def _texture(rgb: np.ndarray) -> int:
@@ -368,29 +440,6 @@ class _FlatGL:
     def set_target_pose(self, pose: np.ndarray) -> None:
         self._target.matrix = np.asanyarray(pose)
 
-    def _projection(self, w: int, h: int, ortho) -> np.ndarray:
-        P = np.zeros((4, 4))
-        if ortho is not None:  # pyrender.OrthographicCamera.get_projection_matrix(w, h)
-            xmag, ymag, n, f = ortho
-            xmag = w / h * ymag
-            P[0][0] = 1.0 / xmag
-            P[1][1] = 1.0 / ymag
-            P[2][2] = 2.0 / (n - f)
-            P[2][3] = (f + n) / (n - f)
-            P[3][3] = 1.0
-            return P
-        k, n, f = self._k, self._znear, self._zfar  # pyrender.IntrinsicsCamera.get_projection_matrix(w, h)
-        width, height = float(w), float(h)
-        cx, cy = k.ox_px + 0.5, k.oy_px + 0.5
-        P[0][0] = 2.0 * k.fx_px / width
-        P[1][1] = 2.0 * k.fy_px / height
-        P[0][2] = 1.0 - 2.0 * cx / width
-        P[1][2] = 2.0 * cy / height - 1.0
-        P[3][2] = -1.0
-        P[2][2] = (f + n) / (n - f)
-        P[2][3] = (2 * f * n) / (n - f)
-        return P
-
     def draw(self, pose: np.ndarray, depth: bool, ortho=None, size=None):
         """(colour (H, W, 3) uint8, depth (H, W) float64 or None) for camera pose (4, 4) (GL axes in NED);
         ``ortho``: (xmag, ymag, znear, zfar) of an orthographic view of ``size`` (w, h) px."""
@@ -408,7 +457,7 @@ class _FlatGL:
         GL.glEnable(GL.GL_MULTISAMPLE)
         cam_pose = np.dot(np.asanyarray(pose), np.eye(4))  # pyrender's Scene.get_pose of a root node
         V = np.linalg.inv(cam_pose)
-        P = self._projection(w, h, ortho)
+        P = projection_matrix(self._k, self._znear, self._zfar, w, h, ortho)
         cam_loc = cam_pose[:3, 3]
         # pyrender's draw order: opaque meshes, farthest node position first (stable sort)
         order = sorted(self._draws, key=lambda d: -np.linalg.norm(np.dot(d.matrix, np.eye(4))[:3, 3] - cam_loc))
@@ -434,7 +483,10 @@ class _FlatGL:
             GL.glEnable(GL.GL_CULL_FACE)
             GL.glCullFace(GL.GL_BACK)
             GL.glDisable(GL.GL_PROGRAM_POINT_SIZE)
-            GL.glDrawElementsInstanced(GL.GL_TRIANGLES, d.n_indices, GL.GL_UNSIGNED_INT, ctypes.c_void_p(0), 1)
+            if d.chunk_boxes is None:
+                GL.glDrawElementsInstanced(GL.GL_TRIANGLES, d.n_indices, GL.GL_UNSIGNED_INT, ctypes.c_void_p(0), 1)
+            else:
+                self._draw_runs(*_visible_runs(d.chunk_boxes, P @ V @ M, CULL_CHUNK, d.n_indices // 3))
             GL.glBindVertexArray(0)
         GL.glUseProgram(0)
         GL.glFlush()
@@ -448,6 +500,17 @@ class _FlatGL:
             zn, zf = (ortho[2], ortho[3]) if ortho is not None else (self._znear, self._zfar)
             d = _linear_depth(np.frombuffer(buf, dtype=np.float32).reshape(h, w)[::-1], zn, zf, ortho is not None)
         return color, d
+
+    @staticmethod
+    def _draw_runs(first: np.ndarray, count: np.ndarray) -> None:
+        """Draw runs (first face, face count) of the bound VAO's triangles, in order: one glMultiDrawElements,
+        specified as the same sequence of glDrawElements calls."""
+        if first.size == 0:
+            return
+        counts = np.ascontiguousarray(3 * count, dtype=np.int32)
+        offsets = np.ascontiguousarray(12 * first, dtype=np.uintp)  # bytes into the index buffer: 3 uint32 per face
+        GL.glMultiDrawElements(GL.GL_TRIANGLES, counts, GL.GL_UNSIGNED_INT,
+                               (ctypes.c_void_p * offsets.size).from_buffer(offsets), int(offsets.size))
 
     @staticmethod
     def _material_uniforms(loc) -> None:
