@@ -83,6 +83,17 @@ def _start_recording(c) -> None:
         rec.log_orbit(0.0, centre, m.orbit.radius_m, m.altitude_m)
 
 
+def _deferred_readback(camera):
+    """A rendered camera reads each image back when its frame arrives (after the link latency), not at
+    capture: the rasteriser works while the loop flies on. Its ``resolve(frame)``, or None."""
+    from sim.sensors.rendered_camera import RenderedCamera
+
+    if type(camera) is not RenderedCamera:  # wrappers (experiments) keep the images at capture
+        return None
+    camera.deferred_readback = True
+    return camera.resolve
+
+
 def simulate(c, *, progress: Callable[[float, float], None] | None = None,
              on_sample: Callable[[dict], None] | None = None) -> RunResult:
     """Fly the components ``c`` (a :class:`sim.world.Components`) for the scenario's duration.
@@ -105,6 +116,7 @@ def simulate(c, *, progress: Callable[[float, float], None] | None = None,
     monitor, faults = c.monitor, c.faults
     tel_step = getattr(c.telemetry, "step", None)  # sensor-level telemetry sees every state
     camera_events = getattr(camera, "drain_events", None)  # the analytic camera's occlusion events
+    resolve = _deferred_readback(camera)
     last_progress = -1.0
     last_r_err: Optional[float] = None
     pending = 0  # gimbal servo steps not yet integrated
@@ -154,6 +166,10 @@ def simulate(c, *, progress: Callable[[float, float], None] | None = None,
                 t0 = sw.add("render", t0)
             # 5. ground station, for each frame whose latency has elapsed
             for frame, tel in link.arrivals(t):
+                if resolve is not None:  # the rendered image, finished while the loop flew on
+                    tr = time.perf_counter()
+                    frame = resolve(frame)
+                    sw.add("render", tr)
                 flush_gimbal()  # the station may command the gimbal
                 sample = station.process(t, frame, tel)
                 if sample is not None:

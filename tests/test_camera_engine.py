@@ -123,3 +123,52 @@ def test_rendered_run_does_not_import_pyrender():
     frames, detections, mods = out.stdout.strip().split(" ", 2)
     assert int(frames) == 6 and int(detections) >= 1
     assert mods == "[]"
+
+
+def test_submit_then_result_gives_the_render_images_in_order():
+    """Deferred read-back: the same images as render(), with image noise drawn frame by frame in
+    submission order, whichever order the results are taken in; untaken older frames are forgotten."""
+    from sim.sensors.camera import ImageEffects
+
+    scene = load_scene("flat_field")
+    k = CameraIntrinsics(160, 120, 125.0, 125.0, 80.0, 60.0)
+    fx = ImageEffects(noise_sigma=6.0, gain=1.2, seed=11)
+    views = _views(scene, np.random.default_rng(5), 6)
+    with CameraRenderer(scene, k, effects=fx) as ref:
+        expected = [ref.render(*v) for v in views]
+    with CameraRenderer(scene, k, effects=fx) as cam:
+        t0 = cam.submit(*views[0])
+        np.testing.assert_array_equal(cam.result(t0), expected[0])
+        t1, t2 = cam.submit(*views[1]), cam.submit(*views[2])  # the second submit finishes the first
+        np.testing.assert_array_equal(cam.result(t2), expected[2])
+        with pytest.raises(KeyError, match="ticket"):
+            cam.result(t1)  # taking t2 forgot t1 (a frame the link dropped)
+        t3 = cam.submit(*views[3])
+        np.testing.assert_array_equal(cam.render(*views[4]), expected[4])  # render() finishes t3 first
+        np.testing.assert_array_equal(cam.result(t3), expected[3])
+        with pytest.raises(KeyError):
+            cam.result(t3)
+
+
+def test_deferred_capture_resolves_to_the_immediate_frame():
+    from localization.geometry import MountGeometry
+    from sim.sensors.rendered_camera import RenderedCamera, _PendingImage
+
+    class State:
+        def __init__(self, pos, att):
+            self.pos_ned_m, self.euler_rad = pos, att
+
+    scene = load_scene("flat_field")
+    k = CameraIntrinsics(160, 120, 125.0, 125.0, 80.0, 60.0)
+    views = _views(scene, np.random.default_rng(9), 3)
+    with CameraRenderer(scene, k) as r:
+        cam = RenderedCamera(r, MountGeometry(), owns_renderer=False)
+        now = [cam.capture(0.2 * i, State(p, a), g) for i, (p, a, g) in enumerate(views)]
+        cam.deferred_readback = True
+        later = [cam.capture(0.2 * i, State(p, a), g) for i, (p, a, g) in enumerate(views)]
+        assert all(isinstance(f.image, _PendingImage) for f in later)
+        for a, b in zip(now, later):
+            b = cam.resolve(b)
+            np.testing.assert_array_equal(b.image, a.image)
+            assert b.capture_t_s == a.capture_t_s and np.array_equal(b.camera_ned_m, a.camera_ned_m)
+        assert cam.resolve(now[0]) is now[0]  # a frame with its image passes unchanged

@@ -443,6 +443,12 @@ class _FlatGL:
     def draw(self, pose: np.ndarray, depth: bool, ortho=None, size=None):
         """(colour (H, W, 3) uint8, depth (H, W) float64 or None) for camera pose (4, 4) (GL axes in NED);
         ``ortho``: (xmag, ymag, znear, zfar) of an orthographic view of ``size`` (w, h) px."""
+        self.submit(pose, ortho, size)
+        return self.read(depth)
+
+    def submit(self, pose: np.ndarray, ortho=None, size=None) -> None:
+        """Issue the draw calls and flush: llvmpipe's threads rasterise while the caller goes on.
+        The frame stays in the framebuffer until :meth:`read` (the next submit overwrites it)."""
         w, h = size or (self._k.width_px, self._k.height_px)
         self._ctx.make_current()
         fb = self._framebuffer(w, h)
@@ -490,6 +496,12 @@ class _FlatGL:
             GL.glBindVertexArray(0)
         GL.glUseProgram(0)
         GL.glFlush()
+        self._submitted = (fb, w, h, ortho)
+
+    def read(self, depth: bool = False):
+        """(colour, depth or None) of the last submitted frame (waits for the rasteriser)."""
+        fb, w, h, ortho = self._submitted
+        self._ctx.make_current()
         GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, fb)
         GL.glPixelStorei(GL.GL_PACK_ALIGNMENT, 1)
         buf = GL.glReadPixels(0, 0, w, h, GL.GL_RGB, GL.GL_UNSIGNED_BYTE)
@@ -572,6 +584,9 @@ class CameraRenderer:
         else:
             self._engine = _FlatGL(scene, intrinsics, znear_m=znear_m, zfar_m=zfar_m)
         self.engine = "pyrender" if engine == "pyrender" or not flat_fast else "gl"
+        self._tickets = 0  # submit(): the last ticket issued, the one still in the framebuffer, finished images
+        self._pending: Optional[int] = None
+        self._done: dict[int, np.ndarray] = {}
         self._closed = False
         self.target_offset_ned_m: Optional[np.ndarray] = None  # the cloth's translation (moving targets)
 
@@ -588,6 +603,7 @@ class CameraRenderer:
     def _draw(self, pose: np.ndarray, depth: bool, ortho=None, size=None):
         if self._closed:
             raise RuntimeError("CameraRenderer is closed")
+        self._finish_pending()  # a submitted frame is read back (in order) before the framebuffer is reused
         return self._engine.draw(pose, depth, ortho, size)
 
     def render(self, pos_ned_m, att_rad, gimbal_rad) -> np.ndarray:
@@ -595,6 +611,43 @@ class CameraRenderer:
         (roll, pitch, yaw) and ACTUAL gimbal angles (2,) rad (az, el)."""
         color, _ = self._draw(pyrender_camera_pose(pos_ned_m, att_rad, gimbal_rad, self.mount), depth=False)
         return self._apply_effects(color)
+
+    def submit(self, pos_ned_m, att_rad, gimbal_rad) -> int:
+        """Start rendering the view :meth:`render` would return; a ticket for :meth:`result`.
+
+        With the flat GL engine the draw calls are issued and the rasteriser's threads work
+        while the caller goes on; :meth:`result` waits for them and reads the image back. Frames
+        are finished in submission order (a new submit first reads back any unread frame, so the
+        image effects' noise stream is drawn frame by frame exactly as with :meth:`render`)."""
+        if self._closed:
+            raise RuntimeError("CameraRenderer is closed")
+        self._finish_pending()
+        self._tickets += 1
+        pose = pyrender_camera_pose(pos_ned_m, att_rad, gimbal_rad, self.mount)
+        if isinstance(self._engine, _FlatGL):
+            self._engine.submit(pose)
+            self._pending = self._tickets
+        else:
+            self._done[self._tickets] = self._apply_effects(self._engine.draw(pose, False)[0])
+        return self._tickets
+
+    def result(self, ticket: int) -> np.ndarray:
+        """The (H, W, 3) uint8 image of a :meth:`submit` ticket (each ticket once; taking one forgets
+        the images of older tickets never taken, e.g. of frames the video link dropped)."""
+        if ticket == self._pending:
+            self._finish_pending()
+        try:
+            img = self._done.pop(ticket)
+        except KeyError:
+            raise KeyError(f"no image for render ticket {ticket} (already taken, or never submitted)") from None
+        for old in [k for k in self._done if k < ticket]:  # frames taken in order: older ones were dropped
+            del self._done[old]
+        return img
+
+    def _finish_pending(self) -> None:
+        if self._pending is not None:
+            ticket, self._pending = self._pending, None
+            self._done[ticket] = self._apply_effects(self._engine.read(False)[0])
 
     def render_depth(self, pos_ned_m, att_rad, gimbal_rad) -> tuple[np.ndarray, np.ndarray]:
         """(rgb (H, W, 3) uint8, depth (H, W) float64): depth is the camera-frame z_c
@@ -628,6 +681,7 @@ class CameraRenderer:
 
     def set_effects(self, effects: ImageEffects) -> None:
         """Replace the image effects; the noise generator restarts from ``effects.seed``."""
+        self._finish_pending()  # a submitted frame keeps the effects it was submitted with
         self.effects = effects
         self._rng = np.random.default_rng(effects.seed)
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from localization.geometry import (
@@ -18,8 +20,34 @@ EGL_HELP = (
 )
 
 
+class _PendingImage:
+    """A frame's image still being rasterised (:attr:`RenderedCamera.deferred_readback`)."""
+
+    __slots__ = ("camera", "ticket")
+
+    def __init__(self, camera: "RenderedCamera", ticket: int):
+        self.camera, self.ticket = camera, ticket
+
+    def get(self) -> np.ndarray:
+        img = self.camera.renderer.result(self.ticket)
+        if self.camera.distortion_maps is not None:
+            from localization.distortion import distort_image
+
+            img = distort_image(img, self.camera.distortion_maps)
+        return img
+
+
 class RenderedCamera:
-    """Frames carry the (H, W, 3) uint8 image; the detector finds the target in it."""
+    """Frames carry the (H, W, 3) uint8 image; the detector finds the target in it.
+
+    ``deferred_readback`` (off unless the loop switches it on): :meth:`capture` only starts the
+    rendering and the frame carries a placeholder until :meth:`resolve` (the loop calls it when
+    the frame arrives at the ground station, after the video link's latency), so that Mesa's
+    rasteriser threads work while the loop flies on. The images are the same; frames are
+    finished in capture order.
+    """
+
+    deferred_readback = False
 
     def __init__(self, renderer, mount: MountGeometry, owns_renderer: bool = True, *, misalignment_rad=None,
                  distortion_maps=None, motion=None):
@@ -61,12 +89,22 @@ class RenderedCamera:
         R = R_cam_from_ned(att, gimbal_actual_rad)[0].T
         if self.motion is not None:  # the cloth where it is at the capture time (rigid translation)
             self.renderer.set_target_offset(self.motion.translation_ned_m(t_s))
-        img = self.renderer.render(state.pos_ned_m, att, gimbal_actual_rad)
-        if self.distortion_maps is not None:
-            from localization.distortion import distort_image
+        if self.deferred_readback and hasattr(self.renderer, "submit"):
+            img = _PendingImage(self, self.renderer.submit(state.pos_ned_m, att, gimbal_actual_rad))
+        else:
+            img = self.renderer.render(state.pos_ned_m, att, gimbal_actual_rad)
+            if self.distortion_maps is not None:
+                from localization.distortion import distort_image
 
-            img = distort_image(img, self.distortion_maps)
+                img = distort_image(img, self.distortion_maps)
         return Frame(t_s, img, None, centre, R, np.array(state.pos_ned_m, float), np.array(state.euler_rad, float))
+
+    @staticmethod
+    def resolve(frame: Frame) -> Frame:
+        """``frame`` with its image read back (a frame of :attr:`deferred_readback`), else itself."""
+        if isinstance(frame.image, _PendingImage):
+            return dataclasses.replace(frame, image=frame.image.get())
+        return frame
 
     def close(self) -> None:
         if self.owns_renderer:
