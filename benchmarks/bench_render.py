@@ -1,20 +1,32 @@
-"""Camera rendering cost: ms per frame on the flat and hilly scenes, 640 x 480 and 320 x 240.
+"""Camera rendering cost: ms per frame on the flat and hilly scenes, 640 x 480 and 320 x 240;
+and, with ``python -m benchmarks.bench_render --threads``, rendered runs per minute against
+Mesa's ``LP_NUM_THREADS`` and the number of processes (``threads()``).
 
-Variants (all pyrender 0.1.45 on Mesa llvmpipe through EGL):
-- ``lit+msaa``: pyrender's default lit shading (a sun DirectionalLight) and its
+Variants (Mesa llvmpipe through EGL):
+- ``lit+msaa``: pyrender 0.1.45's default lit shading (a sun DirectionalLight) and its
   built-in 4x multisampled framebuffer with colour and depth read-back;
 - ``flat+msaa``: ``RenderFlags.FLAT`` (sun baked into vertex colours), same framebuffer;
-- ``flat+adapter``: FLAT with sim.sensors.camera's single-sample, colour-only adapter (the default);
-- ``flat+adapter+depth``: the same with depth read-back (``render_depth``).
+- ``flat+adapter``: FLAT through pyrender with sim.sensors.camera_pyrender's single-sample,
+  colour-only adapter (``engine="pyrender"``; the default before the flat GL engine);
+- ``gl``: the default, sim.sensors.camera's flat GL engine (the same pixels as ``flat+adapter``,
+  no pyrender, terrain chunks outside the view skipped);
+- ``gl, no culling``: the same drawing every terrain face;
+- ``gl+depth``: the default with depth read-back (``render_depth``).
 
-Frames fly along the thesis orbit (60 m altitude, 50 m radius, gimbal on the
-target), so every frame has a new pose. The first frame (uploads, shader
-compilation) is reported separately. Per-frame figures are medians.
+Per frame: wall (median), CPU of the whole process (all of llvmpipe's threads) and of the
+calling thread alone (means). Frames fly along the thesis orbit (60 m altitude, 50 m radius,
+gimbal on the target), so every frame has a new pose. The first frame (uploads, shader
+compilation) is reported separately.
 """
 
 from __future__ import annotations
 
+import os
+import statistics
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -23,10 +35,13 @@ from localization.geometry import CameraIntrinsics, look_at_gimbal
 VARIANTS = {
     "lit+msaa": dict(shading="lit", fast_framebuffer=False, depth=False),
     "flat+msaa": dict(shading="flat", fast_framebuffer=False, depth=False),
-    "flat+adapter": dict(shading="flat", fast_framebuffer=True, depth=False),
-    "flat+adapter+depth": dict(shading="flat", fast_framebuffer=True, depth=True),
+    "flat+adapter": dict(shading="flat", fast_framebuffer=True, depth=False, engine="pyrender"),
+    "gl": dict(shading="flat", fast_framebuffer=True, depth=False),
+    "gl, no culling": dict(shading="flat", fast_framebuffer=True, depth=False, cull=False),
+    "gl+depth": dict(shading="flat", fast_framebuffer=True, depth=True),
 }
 SIZES = {"640x480": CameraIntrinsics(), "320x240": CameraIntrinsics(320, 240, 250.0, 250.0, 160.0, 120.0)}
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def _orbit_poses(scene, n: int):
@@ -40,11 +55,15 @@ def _orbit_poses(scene, n: int):
     return out
 
 
-def _time_variant(scene, k: CameraIntrinsics, shading: str, fast_framebuffer: bool, depth: bool, frames: int):
+def _time_variant(scene, k: CameraIntrinsics, shading: str, fast_framebuffer: bool, depth: bool, frames: int,
+                  engine: str = "auto", cull: bool = True):
     from sim.sensors.camera import CameraRenderer
 
     poses = _orbit_poses(scene, frames + 3)
-    with CameraRenderer(scene, k, shading=shading, fast_framebuffer=fast_framebuffer) as cam:
+    with CameraRenderer(scene, k, shading=shading, fast_framebuffer=fast_framebuffer, engine=engine) as cam:
+        if not cull:
+            for d in cam._engine._draws:
+                d.chunk_boxes = None
         draw = cam.render_depth if depth else cam.render
         t0 = time.perf_counter()
         draw(*poses[0])
@@ -52,12 +71,15 @@ def _time_variant(scene, k: CameraIntrinsics, shading: str, fast_framebuffer: bo
         for p in poses[1:3]:
             draw(*p)
         per_frame = []
+        c0, th0 = time.process_time(), time.thread_time()
         for p in poses[3:]:
             t0 = time.perf_counter()
             draw(*p)
             per_frame.append(time.perf_counter() - t0)
+        cpu = (time.process_time() - c0) / frames
+        cpu_main = (time.thread_time() - th0) / frames
     # Median: other processes share the 2 cores; spikes are theirs, not the renderer's.
-    return first, float(np.median(per_frame))
+    return first, float(np.median(per_frame)), cpu, cpu_main
 
 
 def run() -> list[tuple[str, float, str]]:
@@ -74,8 +96,57 @@ def run() -> list[tuple[str, float, str]]:
         for size, k in SIZES.items():
             for var, kw in VARIANTS.items():
                 frames = 12 if "msaa" in var else 40
-                first, per = _time_variant(scene, k, frames=frames, **kw)
-                rows.append((f"{name} {size} {var}", per * 1e3, "ms/frame (median)"))
-                if size == "640x480" and var == "flat+adapter":
+                first, per, cpu, cpu_main = _time_variant(scene, k, frames=frames, **kw)
+                rows.append((f"{name} {size} {var}", per * 1e3, "ms/frame wall (median)"))
+                rows.append((f"{name} {size} {var}: CPU", cpu * 1e3, "ms/frame, all threads"))
+                rows.append((f"{name} {size} {var}: CPU, calling thread", cpu_main * 1e3, "ms/frame"))
+                if size == "640x480" and var in ("flat+adapter", "gl"):
                     rows.append((f"{name} {size} {var}: first frame", first * 1e3, "ms"))
     return rows
+
+
+# -- rendered runs per minute: LP_NUM_THREADS x processes --
+RUN = ("import sys; from sim.cli import main; sys.argv[0] = 'uavloc'; sys.exit(main())")
+THREAD_CASES = (  # (label, LP_NUM_THREADS or None for Mesa's default, processes at once)
+    ("1 process, default threads", None, 1),
+    ("1 process, LP_NUM_THREADS=0", "0", 1),
+    ("1 process, LP_NUM_THREADS=1", "1", 1),
+    ("1 process, LP_NUM_THREADS=2", "2", 1),
+    ("2 processes, LP_NUM_THREADS=0", "0", 2),
+    ("2 processes, LP_NUM_THREADS=1", "1", 2),
+    ("2 processes, default threads", None, 2),
+)
+
+
+def _runs_per_minute(lp: str | None, procs: int, duration_s: float, out: Path, tag: str) -> float:
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    env.pop("LP_NUM_THREADS", None)
+    if lp is not None:
+        env["LP_NUM_THREADS"] = lp
+    cmd = [sys.executable, "-c", RUN, "run", "thesis_orbit", "--duration", str(duration_s), "--no-plots", "--quiet"]
+    t0 = time.perf_counter()
+    ps = [subprocess.Popen(cmd + ["--out", str(out / f"{tag}-{i}")], cwd=ROOT, env=env,
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) for i in range(procs)]
+    if any(p.wait() != 0 for p in ps):
+        raise RuntimeError(f"a rendered run failed ({tag})")
+    return 60.0 * procs / (time.perf_counter() - t0)
+
+
+def threads(duration_s: float = 40.0, repeat: int = 2) -> list[tuple[str, float, str]]:
+    """Whole ``uavloc run thesis_orbit`` commands (rendered, recording, no plots) per minute of wall
+    time, each case ``repeat`` times, interleaved; medians."""
+    import tempfile
+
+    got: dict[str, list[float]] = {c[0]: [] for c in THREAD_CASES}
+    with tempfile.TemporaryDirectory() as d:
+        for r in range(repeat):
+            for i, (label, lp, procs) in enumerate(THREAD_CASES):
+                got[label].append(_runs_per_minute(lp, procs, duration_s, Path(d), f"r{r}c{i}"))
+    return [(label, statistics.median(v), f"rendered {duration_s:.0f} s runs per minute") for label, v in got.items()]
+
+
+if __name__ == "__main__":
+    rows = threads() if "--threads" in sys.argv else run()
+    w = max(len(r[0]) for r in rows)
+    for fig, val, unit in rows:
+        print(f"{fig:<{w}}  {val:>10.4g}  {unit}")

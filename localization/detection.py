@@ -129,6 +129,30 @@ def _kernel(size: int) -> np.ndarray:
     return np.ones((size, size), np.uint8)
 
 
+def _candidate_box(image_rgb: np.ndarray, config: DetectorConfig) -> tuple[int, int, int, int] | None:
+    """(x0, y0, x1, y1) crop holding every pixel that can pass the colour threshold, with a margin
+    wider than the morphology reaches; None when no pixel can; the whole image when unsure.
+
+    OpenCV's 8-bit RGB -> HSV gives a hue in [30, 150] (of 0-179) whenever red is not the largest
+    channel, so with both red bands inside [0, 25] and [155, 179] a red pixel has V = R; its
+    saturation round(255 (V - min) / V) >= sat_min bounds min(G, B) <= 256 - sat_min, and for
+    hue <= hue_low_max (G >= B) G - B <= (V - min) (hue_low_max + 1) / 30. So every mask pixel has
+    R >= val_min and G <= 256 - sat_min + 255 (hue_low_max + 1) / 30 (one cheap cv2.inRange on the
+    RGB image; tests/test_detection_crop.py checks it on all 2^24 colours). Opening cannot grow the
+    mask and closing grows it by less than ``kernel_px``: outside the crop the mask stays zero,
+    and inside it every morphology and contour result is that of the whole image."""
+    h, w = image_rgb.shape[:2]
+    if config.hue_low_max > 25 or config.hue_high_min < 155:
+        return 0, 0, w, h
+    g_max = min(255, 256 - config.sat_min + (255 * (config.hue_low_max + 1) + 29) // 30)
+    cand = cv2.inRange(image_rgb, (config.val_min, 0, 0), (255, g_max, 255))
+    bx, by, bw, bh = cv2.boundingRect(cand)
+    if bw == 0 or bh == 0:
+        return None
+    pad = 2 * max(config.kernel_px, 1) + 2
+    return max(bx - pad, 0), max(by - pad, 0), min(bx + bw + pad, w), min(by + bh + pad, h)
+
+
 def detect_target(
     image_rgb: np.ndarray,
     config: DetectorConfig = DetectorConfig(),
@@ -142,7 +166,12 @@ def detect_target(
     """
     _validate(image_rgb)
     height, width = image_rgb.shape[:2]
-    hsv = _hsv(image_rgb)
+    box = _candidate_box(image_rgb, config)
+    if box is None:
+        return None  # no pixel can pass the colour threshold: the mask is empty
+    x0, y0, x1, y1 = box
+    # The threshold, morphology and contours of the crop are those of the whole image (_candidate_box)
+    hsv = _hsv(image_rgb[y0:y1, x0:x1])
     mask = _threshold(hsv, config)
     if config.kernel_px > 1:
         k = _kernel(config.kernel_px)
@@ -154,8 +183,8 @@ def detect_target(
     # Outer contours cost ~0.07 ms on a 640 x 480 frame, connected-component
     # labelling ~1 ms. Components are 8-connected (findContours' foreground);
     # a component's pixels are its filled outer contour AND the mask, so
-    # holes stay out of its moments.
-    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    # holes stay out of its moments. Contours come in whole-image pixels (offset).
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE, offset=(x0, y0))
     best: Detection | None = None
     best_key = np.inf
     prior = None if prior_xy is None else np.asarray(prior_xy, dtype=float).reshape(2)
@@ -163,7 +192,7 @@ def detect_target(
         gx, gy, cw, ch = cv2.boundingRect(contour)
         if cw * ch < config.min_area_px:
             continue  # area <= bounding-box area
-        roi = mask[gy : gy + ch, gx : gx + cw]
+        roi = mask[gy - y0 : gy - y0 + ch, gx - x0 : gx - x0 + cw]
         comp = np.zeros((ch, cw), np.uint8)
         cv2.drawContours(comp, [contour], -1, 255, thickness=cv2.FILLED, offset=(-gx, -gy))
         cv2.bitwise_and(comp, roi, dst=comp)
@@ -186,7 +215,7 @@ def detect_target(
         compactness = area / (4.0 * np.pi * np.sqrt(lam_max * lam_min))
         if compactness < config.min_compactness:
             continue
-        purity = cv2.mean(hsv[gy : gy + ch, gx : gx + cw, 1], mask=comp)[0] / 255.0
+        purity = cv2.mean(hsv[gy - y0 : gy - y0 + ch, gx - x0 : gx - x0 + cw, 1], mask=comp)[0] / 255.0
         confidence = float(np.clip(purity * min(1.0, compactness / SQUARE_COMPACTNESS), 0.0, 1.0))
         xy = np.array([m["m10"] / m["m00"] + gx, m["m01"] / m["m00"] + gy])
         det = Detection(

@@ -1,0 +1,89 @@
+"""The detector's crop (``_candidate_box``) cannot change a detection.
+
+1. Exhaustively, on all 2^24 RGB colours: every pixel OpenCV's HSV threshold accepts satisfies the
+   crop's cheap RGB condition (R >= val_min, G <= g_max), for the default thresholds and extreme ones.
+2. The detector with the crop against the same detector on the whole image (the crop forced to the
+   full frame: the code as it was), on synthetic scenes built to stress it (blobs at the image
+   border and at the crop's edge, speckle, the scene's orange tarp and dark red car colours, noise).
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+import localization.detection as det
+from localization.detection import DetectorConfig, detect_target, red_mask
+
+
+@pytest.fixture(scope="module")
+def all_colours() -> np.ndarray:
+    v = np.arange(1 << 24, dtype=np.uint32)
+    rgb = np.stack([(v >> 16) & 255, (v >> 8) & 255, v & 255], axis=-1).astype(np.uint8)
+    return rgb.reshape(4096, 4096, 3)
+
+
+@pytest.mark.parametrize("kw", [
+    {}, dict(sat_min=0), dict(sat_min=255), dict(val_min=0), dict(val_min=255), dict(hue_low_max=0),
+    dict(hue_low_max=25), dict(hue_high_min=155), dict(hue_high_min=179), dict(sat_min=60, val_min=40, hue_low_max=20),
+])
+def test_every_red_pixel_passes_the_crop_condition(all_colours, kw):
+    cfg = DetectorConfig(**kw)
+    mask = red_mask(all_colours, cfg) > 0
+    g_max = min(255, 256 - cfg.sat_min + (255 * (cfg.hue_low_max + 1) + 29) // 30)
+    cand = cv2.inRange(all_colours, (cfg.val_min, 0, 0), (255, g_max, 255)) > 0
+    assert mask.any()
+    assert not np.any(mask & ~cand)
+    if not kw:
+        assert cand.mean() < 0.3  # and, with the default thresholds, it excludes three quarters of them
+
+
+def _scene(rng, h=240, w=320) -> np.ndarray:
+    img = np.empty((h, w, 3), np.uint8)
+    img[:] = (52, 74, 30)  # grass
+    img[: h // 5] = (150, 190, 235)  # sky
+    cloth, tarp, car = (217, 13, 11), (200, 92, 46), (115, 28, 22)
+    for colour in (cloth, cloth, tarp, car):
+        for _ in range(rng.integers(0, 3)):
+            cx, cy = rng.integers(-5, w + 5), rng.integers(-5, h + 5)
+            half = rng.integers(1, 14)
+            poly = np.array([[cx - half, cy - half], [cx + half, cy - half // 2], [cx + half // 2, cy + half],
+                             [cx - half, cy + half]], np.int32)
+            cv2.fillPoly(img, [poly], colour)
+    for _ in range(rng.integers(0, 20)):  # speckle of cloth colour: opened away
+        img[rng.integers(0, h), rng.integers(0, w)] = cloth
+    if rng.random() < 0.5:
+        noise = rng.normal(0, rng.uniform(2, 25), img.shape)
+        img = np.clip(img + noise + 0.5, 0, 255).astype(np.uint8)
+    return img
+
+
+def _detect_whole(img, cfg, prior):
+    orig = det._candidate_box
+    det._candidate_box = lambda image, config: (0, 0, image.shape[1], image.shape[0])
+    try:
+        return detect_target(img, cfg, prior)
+    finally:
+        det._candidate_box = orig
+
+
+@pytest.mark.parametrize("kw", [{}, dict(kernel_px=1), dict(kernel_px=4), dict(min_area_px=4, min_compactness=0.3)])
+def test_crop_gives_the_whole_image_detection(kw):
+    cfg = DetectorConfig(**kw)
+    rng = np.random.default_rng(42)
+    found = cropped_any = 0
+    for i in range(300):
+        img = _scene(rng)
+        prior = None if i % 3 == 0 else rng.uniform(0, 320, 2)
+        a = detect_target(img, cfg, prior)
+        b = _detect_whole(img, cfg, prior)
+        assert (a is None) == (b is None)
+        if a is not None:
+            found += 1
+            np.testing.assert_array_equal(a.pixel_xy, b.pixel_xy)
+            assert (a.area_px, a.confidence, a.bbox, a.aspect_ratio, a.fill_ratio, a.touches_border) == (
+                b.area_px, b.confidence, b.bbox, b.aspect_ratio, b.fill_ratio, b.touches_border)
+        box = det._candidate_box(img, cfg)
+        cropped_any += box is None or box != (0, 0, 320, 240)
+    assert found > 100 and cropped_any > 100  # the cases do find blobs, and do crop
