@@ -199,11 +199,6 @@ class _EGLContext:
                                         self._context):
             raise RuntimeError("eglMakeCurrent failed")
 
-    def release(self) -> None:
-        """Detach the context from the calling thread (so that another thread may make it current)."""
-        self._egl.eglMakeCurrent(self._display, self._egl.EGL_NO_SURFACE, self._egl.EGL_NO_SURFACE,
-                                 self._egl.EGL_NO_CONTEXT)
-
     def delete(self) -> None:
         if self._context is None:
             return
