@@ -84,3 +84,52 @@ def test_a_false_detection_40m_off_is_gated_and_does_not_pull():
     before = ungated.estimate(o.t_s)
     ungated.update(fake)
     assert np.linalg.norm(ungated.estimate(o.t_s) - before) > 1.0  # without the gate it is pulled
+
+
+def _stationary_with_a_bad_start(seed: int, false_rate: float = 0.0):
+    """A stationary target at (30, -20) m seen with honest R = 100 I noise for 120 s at 5 Hz, after
+    a 4 s burst of 20 ground points running east at 15 m/s (a false track the filter follows), and
+    false detections 50-150 m off with probability ``false_rate`` per frame."""
+    rng = np.random.default_rng(seed)
+    tr = orbit_truth(121.0)
+    base_obs = observations(tr)
+    target = np.array([30.0, -20.0])
+    pts = target + rng.normal(0.0, 10.0, (len(base_obs), 2))
+    pts[:20] = target + np.c_[np.zeros(20), 15.0 * tr.t[:20]]  # the burst: 15 m/s east
+    false = rng.random(len(base_obs)) < false_rate
+    false[:20] = False
+    ang = rng.uniform(0, 2 * np.pi, false.sum())
+    pts[false] = target + rng.uniform(50.0, 150.0, false.sum())[:, None] * np.c_[np.cos(ang), np.sin(ang)]
+    return [dataclasses.replace(o, ground_ned_m=np.r_[pts[i], 0.0]) for i, o in enumerate(base_obs)], target
+
+
+def test_a_gate_lock_out_on_a_stationary_target_is_reacquired():
+    obs, target = _stationary_with_a_bad_start(3)
+    t = obs[-1].t_s
+    locked = _run(base.make_estimator("cv_kalman", {"reacquire_after": None}), obs)
+    # before the fix: the filter learns ~15 m/s, the gate rejects every true point and the
+    # prediction coasts on: nu^T S^-1 nu tends to (dv)^T P_v^-1 dv, which stays above the gate
+    assert locked.n == 20 and locked.n_gated == len(obs) - 20
+    assert np.linalg.norm(locked.estimate(t)[:2] - target) > 10.0 * t  # > 10 m/s x 120 s away
+    fixed = _run(base.make_estimator("cv_kalman", {}), obs)
+    assert fixed.n_restarts == 1 and 5 <= fixed.n_gated <= 10  # 5 rejections, a fresh track from them
+    # a stationary target, 600 honest points of sigma 10 m with q = 0.2: a few metres
+    assert np.linalg.norm(fixed.estimate(t)[:2] - target) < 6.0
+    assert np.linalg.norm(fixed.velocity_ne_mps) < 1.0
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_a_stationary_target_with_false_detections_does_not_diverge(seed):
+    obs, target = _stationary_with_a_bad_start(10 + seed, false_rate=0.1)
+    est = _run(base.make_estimator("cv_kalman", {}), obs)
+    n_false = sum(1 for o in obs[20:] if np.linalg.norm(o.ground_ned_m[:2] - target) > 49.0)
+    assert n_false > 40
+    t = obs[-1].t_s
+    assert np.linalg.norm(est.estimate(t)[:2] - target) < 6.0
+    assert np.linalg.norm(est.estimate(t + 30.0)[:2] - target) < 6.0 + 30.0 * 1.0  # no runaway velocity
+    assert est.n_gated >= n_false  # every false point gated (plus the burst's rejections)
+
+
+def test_reacquire_after_is_checked():
+    with pytest.raises(ValueError, match="reacquire_after"):
+        base.make_estimator("cv_kalman", {"reacquire_after": 0})

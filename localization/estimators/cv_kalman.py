@@ -13,6 +13,15 @@ measurements, one whose innovation nu = z - H x has nu^T S^-1 nu > ``gate_chi2``
 (S = H P H^T + R) is skipped and counted in ``n_gated``; the state stays as it was (not even
 predicted: F and Q compose exactly, so a later predict reaches the same state).
 ``estimate(t_s)`` / ``covariance(t_s)`` predict to ``t_s`` without changing the state.
+
+Re-acquisition: after ``reacquire_after`` consecutive gated measurements the track is declared
+lost and restarted from those measurements (a fresh filter fed them in order; ``n_restarts``).
+Without it a gate that rejects everything is a trap: the state coasts on its last velocity, the
+innovation and its predicted sigma both grow linearly with the coast, so nu^T S^-1 nu tends to
+the constant (v_true - v)^T P_v^-1 (v_true - v) and, for a spurious velocity beyond the gate, the
+filter never accepts again while its prediction runs off at that speed (docs/estimator_methods.md,
+"cv_kalman: the lock-out"). A false detection (a random pixel) rarely repeats
+``reacquire_after`` times in a row; a lost track always does.
 """
 
 from __future__ import annotations
@@ -44,6 +53,13 @@ def cv_Q(dt: float, q_mps2: float) -> np.ndarray:
     return Q
 
 
+def check_reacquire_after(reacquire_after) -> None:
+    """ValueError unless None or a whole number >= 1 of consecutive gated measurements."""
+    if reacquire_after is not None and (int(reacquire_after) != reacquire_after or reacquire_after < 1):
+        raise ValueError(f"reacquire_after must be None (never) or a whole number >= 1 of consecutive gated "
+                         f"measurements, got {reacquire_after!r}")
+
+
 @register("cv_kalman")
 class CVKalman:
     """Constant-velocity target tracker; see the module docstring.
@@ -52,13 +68,15 @@ class CVKalman:
     acceleration density (m/s^2/sqrt(Hz)); ``v0_sigma_mps`` (5.0) prior velocity std at the
     first measurement (the first position is the first measurement, variance r_m2);
     ``gate_chi2`` (13.8 = chi2(2) at 0.999; None: no gating); ``warmup`` (5) accepted
-    measurements before gating starts.
+    measurements before gating starts; ``reacquire_after`` (5) consecutive gated measurements
+    after which the track restarts from them (None: never, the behaviour before the fix).
     """
 
     predicts_motion = True  # estimate(t_s) moves with t_s: the ground station points and orbits there
 
     def __init__(self, r_m2: float = 100.0, q_mps2: float = 0.2, v0_sigma_mps: float = 5.0,
-                 gate_chi2: Optional[float] = 13.8, warmup: int = 5) -> None:
+                 gate_chi2: Optional[float] = 13.8, warmup: int = 5,
+                 reacquire_after: Optional[int] = 5) -> None:
         for name, v in (("r_m2", r_m2), ("v0_sigma_mps", v0_sigma_mps)):
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a positive number, got {v!r}")
@@ -68,11 +86,13 @@ class CVKalman:
             raise ValueError(f"gate_chi2 must be None (no gating) or a positive chi-square bound, got {gate_chi2!r}")
         if int(warmup) != warmup or warmup < 1:
             raise ValueError(f"warmup must be a positive whole number of measurements, got {warmup!r}")
+        check_reacquire_after(reacquire_after)
         self.r_m2 = float(r_m2)
         self.q_mps2 = float(q_mps2)
         self.v0_sigma_mps = float(v0_sigma_mps)
         self.gate_chi2 = None if gate_chi2 is None else float(gate_chi2)
         self.warmup = int(warmup)
+        self.reacquire_after = None if reacquire_after is None else int(reacquire_after)
         self.reset()
 
     def reset(self) -> None:
@@ -83,6 +103,8 @@ class CVKalman:
         self.n = 0  # accepted measurements
         self.n_gated = 0
         self.n_out_of_order = 0  # used measurements older than the state (skipped)
+        self.n_restarts = 0  # re-acquisitions after reacquire_after consecutive gated measurements
+        self._rejected: list[tuple[float, np.ndarray]] = []  # (t_s, (3,) ground point) since the last accepted
         self._t: Optional[float] = None  # time of the state
         self._down_m = 0.0
 
@@ -90,8 +112,20 @@ class CVKalman:
         z3 = obs.ground_ned_m if obs.used else None
         if z3 is None:
             return  # no detection / not used: bookkeeping only
-        z = np.asarray(z3, float)[:2]
-        t = float(obs.t_s)
+        self._measure(float(obs.t_s), np.asarray(z3, float))
+        if self.reacquire_after is not None and len(self._rejected) >= self.reacquire_after:
+            self._restart()
+
+    def _restart(self) -> None:
+        """The track is lost: a fresh track from the consecutive rejected measurements (counters kept)."""
+        buffered, counts = self._rejected, (self.n_gated, self.n_out_of_order, self.n_restarts + 1)
+        self.reset()
+        for t, z3 in buffered:
+            self._measure(t, z3)
+        self.n_gated, self.n_out_of_order, self.n_restarts = counts
+
+    def _measure(self, t: float, z3: np.ndarray) -> None:
+        z = z3[:2]
         kf = self.kf
         if self.n == 0:
             kf.x = np.array([z[0], z[1], 0.0, 0.0])  # x0 = [z, 0]
@@ -110,12 +144,14 @@ class CVKalman:
             S = _H @ P_pred @ _H.T + kf.R  # S = H P- H^T + R
             if float(nu @ np.linalg.solve(S, nu)) > self.gate_chi2:  # nu^T S^-1 nu > gate
                 self.n_gated += 1
+                self._rejected.append((t, z3))
                 return
         kf.F, kf.Q = F, Q
         kf.predict()  # x = F x; P = F P F^T + Q
         kf.update(z)  # K = P H^T S^-1; x = x + K nu; P = (I - K H) P (I - K H)^T + K R K^T
         self._t, self._down_m = t, float(z3[2])
         self.n += 1
+        self._rejected.clear()
 
     def _predict(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
         dt = float(t_s) - self._t
