@@ -12,7 +12,7 @@ from localization.estimators.consistency import chi2_band, mahalanobis2, nees
 from localization.estimators.filters import KalmanFilter
 from orbit_synth import K, MOUNT, observations, orbit_truth
 
-NEW_KINDS = ("triangulation", "bias_ls", "cv_kalman")
+NEW_KINDS = ("triangulation", "bias_ls", "cv_kalman", "imm")
 
 
 @pytest.fixture(scope="module")
@@ -47,7 +47,7 @@ def test_contract(kind, orbit_obs):
     assert est.estimate(t) is None and est.covariance(t) is None
 
 
-@pytest.mark.parametrize("kind, params", [("triangulation", {"huber_m": -1.0}), ("cv_kalman", {"r_m2": 0.0}),
+@pytest.mark.parametrize("kind, params", [("triangulation", {"huber_m": -1.0}), ("cv_kalman", {"r_m2": 0.0}), ("imm", {"q_cv_mps2": 2.0}),
                                           ("bias_ls", {"prior_sigma_deg": [1.0, 2.0]}),
                                           ("triangulation", {"bogus": 1})])
 def test_bad_params_raise_valueerror_saying_what(kind, params):

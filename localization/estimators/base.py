@@ -153,7 +153,7 @@ for _name in ("true_average", "moving_average", "rls", "kalman"):
 
 def _load_builtins() -> None:
     """Import the modules whose estimators register themselves (later methods)."""
-    for mod in ("triangulation", "bias_ls", "cv_kalman"):
+    for mod in ("triangulation", "bias_ls", "cv_kalman", "imm"):
         try:
             importlib.import_module(f"localization.estimators.{mod}")
         except ModuleNotFoundError as exc:

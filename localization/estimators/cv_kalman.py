@@ -60,8 +60,35 @@ def check_reacquire_after(reacquire_after) -> None:
                          f"measurements, got {reacquire_after!r}")
 
 
+class ReacquiringTrack:
+    """The update/re-acquisition logic the gated trackers share (cv_kalman, imm).
+
+    The subclass has ``reset()`` (which empties ``_rejected`` and zeroes the counters),
+    ``_measure(t_s, z3)`` (accept, gate into ``_rejected``, or skip as out of order),
+    ``reacquire_after`` and the counters ``n_gated``, ``n_out_of_order``, ``n_restarts``.
+    """
+
+    reacquire_after: Optional[int]
+
+    def update(self, obs: Observation) -> None:
+        z3 = obs.ground_ned_m if obs.used else None
+        if z3 is None:
+            return  # no detection / not used: bookkeeping only
+        self._measure(float(obs.t_s), np.asarray(z3, float))
+        if self.reacquire_after is not None and len(self._rejected) >= self.reacquire_after:
+            self._restart()
+
+    def _restart(self) -> None:
+        """The track is lost: a fresh track from the consecutive rejected measurements (counters kept)."""
+        buffered, counts = self._rejected, (self.n_gated, self.n_out_of_order, self.n_restarts + 1)
+        self.reset()
+        for t, z3 in buffered:
+            self._measure(t, z3)
+        self.n_gated, self.n_out_of_order, self.n_restarts = counts
+
+
 @register("cv_kalman")
-class CVKalman:
+class CVKalman(ReacquiringTrack):
     """Constant-velocity target tracker; see the module docstring.
 
     Params: ``r_m2`` (100.0) measurement variance per axis (m^2); ``q_mps2`` (0.2) white
@@ -107,22 +134,6 @@ class CVKalman:
         self._rejected: list[tuple[float, np.ndarray]] = []  # (t_s, (3,) ground point) since the last accepted
         self._t: Optional[float] = None  # time of the state
         self._down_m = 0.0
-
-    def update(self, obs: Observation) -> None:
-        z3 = obs.ground_ned_m if obs.used else None
-        if z3 is None:
-            return  # no detection / not used: bookkeeping only
-        self._measure(float(obs.t_s), np.asarray(z3, float))
-        if self.reacquire_after is not None and len(self._rejected) >= self.reacquire_after:
-            self._restart()
-
-    def _restart(self) -> None:
-        """The track is lost: a fresh track from the consecutive rejected measurements (counters kept)."""
-        buffered, counts = self._rejected, (self.n_gated, self.n_out_of_order, self.n_restarts + 1)
-        self.reset()
-        for t, z3 in buffered:
-            self._measure(t, z3)
-        self.n_gated, self.n_out_of_order, self.n_restarts = counts
 
     def _measure(self, t: float, z3: np.ndarray) -> None:
         z = z3[:2]
