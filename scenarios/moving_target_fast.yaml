@@ -20,11 +20,23 @@ scene:
       at_end: loop
 
 # In the turns a constant-velocity filter's innovations grow; with a small q_mps2 and the
-# default gate it rejects every measurement after the first turn and coasts off (q 0.01
-# gated: 1.2 km median final error). q 0.3 without gating follows the turns.
+# default gate it rejected every measurement after the first turn and coasted off (q 0.01
+# gated: 1.2 km median final error, before cv_kalman's re-acquisition). q 0.3 without gating
+# follows the turns.
+# imm: a near-constant-velocity model and a manoeuvre model (docs/estimator_methods.md). The
+# orbit follows it (it followed cv_kalman before): a smoother orbit centre gives better frames
+# to every estimator (docs/localization_methods.md, "Moving targets"). r_m2 400: the ground
+# points' errors are correlated over seconds (lag-1 correlation about 0.5 at 5 Hz, a tail of
+# 0.2-0.4 for 4-8 s), so a white R of 100 over-weights each frame; sojourn 120 s / 5 s: long
+# straight legs, short turns.
 estimators:
   - {name: true_average, kind: true_average}
   - {name: moving_average, kind: moving_average, params: {window: orbit}}
   - {name: rls, kind: rls}
   - {name: kalman, kind: kalman}
   - {name: cv_kalman, kind: cv_kalman, params: {r_m2: 100.0, q_mps2: 0.3, gate_chi2: null}}
+  - {name: imm, kind: imm, params: {r_m2: 400.0, q_cv_mps2: 0.005, q_manoeuvre_mps2: 0.5,
+                                    sojourn_cv_s: 120.0, sojourn_manoeuvre_s: 5.0}}
+
+mission:
+  center_estimator: imm

@@ -1,6 +1,6 @@
 """Moving targets: final errors of every estimator over seeds (docs/localization_methods.md, "Moving targets").
 
-    PYTHONPATH=. python -m sim.experiments.moving moving_target --seeds 1-12 --jobs 2 [--set key=value ...]
+    PYTHONPATH=. python -m sim.experiments.moving moving_target --seeds 1-12 --jobs 2 [--set key=value ...] [--json PATH]
 
 Analytic camera (``--no-render``), the scenario's duration; prints the median (and max) over the
 seeds of each estimator's ``final_error_m`` and ``rms_error_m`` (metrics.json).
@@ -9,7 +9,10 @@ seeds of each estimator's ``final_error_m`` and ``rms_error_m`` (metrics.json).
 from __future__ import annotations
 
 import argparse
+import json
+from collections import Counter
 from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
 
 import numpy as np
 
@@ -52,10 +55,17 @@ def main(argv=None) -> None:
     p.add_argument("--seeds", default="1-12")
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--set", dest="sets", action="append", default=[])
+    p.add_argument("--json", metavar="PATH", help="also write every seed's final and rms errors (JSON)")
     a = p.parse_args(argv)
     res = measure(a.scenario, seeds_of(a.seeds), a.sets, a.jobs)
-    terms = sorted({r["termination"] for r in res["runs"]})
-    print(f"{a.scenario} {' '.join(a.sets)} seeds {a.seeds}: terminations {terms}")
+    if a.json:
+        per_seed = [{"seed": r["seed"], "termination": r["termination"],
+                     "final_error_m": {k: v["final_error_m"] for k, v in r["estimators"].items()},
+                     "rms_error_m": {k: v["rms_error_m"] for k, v in r["estimators"].items()}} for r in res["runs"]]
+        Path(a.json).write_text(json.dumps({"scenario": a.scenario, "sets": a.sets, "table": res["table"],
+                                            "runs": per_seed}, indent=1))
+    terms = Counter(r["termination"] for r in res["runs"])  # how many runs ended how (a lost flight shows here)
+    print(f"{a.scenario} {' '.join(a.sets)} seeds {a.seeds}: terminations {dict(sorted(terms.items()))}")
     print(f"{'estimator':16s} {'final median':>12s} {'final max':>10s} {'rms (2nd half) median':>22s}")
     for est, row in res["table"].items():
         print(f"{est:16s} {row['final_median_m']:12.2f} {row['final_max_m']:10.2f} {row['rms_median_m']:22.2f}")
