@@ -18,9 +18,10 @@ Re-acquisition: after ``reacquire_after`` consecutive gated measurements the tra
 lost and restarted from those measurements (a fresh filter fed them in order; ``n_restarts``).
 Without it a gate that rejects everything is a trap: the state coasts on its last velocity, the
 innovation and its predicted sigma both grow linearly with the coast, so nu^T S^-1 nu tends to
-the constant (v_true - v)^T P_v^-1 (v_true - v) and, for a spurious velocity beyond the gate, the
-filter never accepts again while its prediction runs off at that speed (docs/estimator_methods.md,
-"cv_kalman: the lock-out"). A false detection (a random pixel) rarely repeats
+the constant (v_true - v)^T P_v^-1 (v_true - v); for a spurious velocity beyond the gate only the
+slow q^2 dt growth of P_v lets a measurement in again, if ever, while the prediction runs off at
+that speed (docs/estimator_methods.md, "The lock-out, and re-acquisition"). A false detection (a
+random pixel) rarely repeats
 ``reacquire_after`` times in a row; a lost track always does.
 """
 
