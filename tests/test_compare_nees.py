@@ -99,3 +99,25 @@ def test_compare_method_estimators_with_params_become_scenario_entries():
     assert "localization.wind=estimate" in by["triangulation_wind"].overrides
     assert not any(o.startswith("localization.wind") for o in by["triangulation_heading"].overrides)
     assert "heading_harmonics: 1" in by["all"].overrides[-1]  # 'all' flies it too
+
+
+def test_compare_keeps_a_moving_rows_orbit_estimator_and_reports_named_all_estimators():
+    """A row whose orbit follows its own tracker (moving_target_fast: imm) stays valid when a method
+    replaces the estimators: the tracker is kept, so the orbit still follows it; the 'all' column
+    reports the row's estimator by its entry name (bias_ls_crab is a named bias_ls)."""
+    import yaml
+
+    from sim.experiments import compare as C
+
+    rows = C.select(["moving_target_5mps", "thesis_orbit"], C.ROWS, "rows")
+    cells = {(c.row, c.method): c for c in C.plan_cells(rows, C.select(["triangulation", "bias_ls_crab"], C.METHODS, "methods"))}
+    tri = cells[("moving_target_5mps", "triangulation")]
+    assert tri.available, tri.note
+    entries = yaml.safe_load(tri.overrides[-1].partition("=")[2])
+    assert [e["name"] for e in entries] == ["true_average", "triangulation", "imm"]
+    assert entries[2]["params"]["r_m2"] == 400.0  # the scenario's own imm, not the default one
+    # a stationary row's orbit follows true_average: nothing is added
+    entries = yaml.safe_load(cells[("thesis_orbit", "triangulation")].overrides[-1].partition("=")[2])
+    assert [e["name"] for e in entries] == ["true_average", "triangulation"]
+    assert cells[("thesis_orbit", "all")].estimator == "bias_ls_crab"
+    assert cells[("moving_target_5mps", "all")].estimator == "true_average"  # imm is not among these methods

@@ -16,6 +16,7 @@ over the seeds (analytic camera).
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -34,7 +35,7 @@ class Row:
     name: str
     scenario: str
     overrides: tuple[str, ...] = ()
-    all_estimator: str = "bias_ls"  # the estimator the ``all`` column reports
+    all_estimator: str = "bias_ls_crab"  # the estimator the ``all`` column reports
 
 
 @dataclass(frozen=True)
@@ -52,12 +53,15 @@ ROWS: tuple[Row, ...] = (
     Row("crosswind", "crosswind"),
     Row("hilly", "hilly"),
     Row("moving_target", "moving_target", all_estimator="cv_kalman"),
+    Row("moving_target_5mps", "moving_target_fast", all_estimator="imm"),  # the orbit follows its imm
     Row("latency_0.5s", "thesis_orbit", ("telemetry.latency_s=0.5",)),
 )
 
 METHODS: tuple[Method, ...] = (
     Method("thesis"),  # the thesis pipeline: true_average, everything else as the scenario says
     Method("wind_estimate", ("localization.wind=estimate",)),
+    # the wind estimate with samples kept uniformly in orbit angle (not in time: the upwind side is slower)
+    Method("wind_angle", ("localization.wind=estimate", "localization.orbit_weighting=angle")),
     Method("terrain", ("localization.ground=terrain",)),
     Method("latency_comp", ("telemetry.compensate_latency=true",)),
     Method("triangulation", (), "triangulation", ("triangulation",)),
@@ -66,7 +70,11 @@ METHODS: tuple[Method, ...] = (
     # the crab angle fitted by the triangulation itself (heading error = harmonics of the course)
     Method("triangulation_heading", (), "tri_heading", ("tri_heading=triangulation {heading_harmonics: 1}",)),
     Method("bias_ls", ("mission.orbit_pattern=cw_then_ccw",), "bias_ls", ("bias_ls",)),
+    # bias_ls with the crab (w / Va) among its unknowns and the pixel sigma from its residuals
+    Method("bias_ls_crab", ("mission.orbit_pattern=cw_then_ccw",), "bias_ls_crab",
+           ("bias_ls_crab=bias_ls {crab: true, adapt_sigma: true}",)),
     Method("cv_kalman", (), "cv_kalman", ("cv_kalman",)),
+    Method("imm", (), "imm", ("imm",)),
 )
 ALL = "all"
 
@@ -98,11 +106,31 @@ def _estimator_entry(spec: str) -> tuple[str, str]:
     return kind, f"{{name: {name}, kind: {kind}" + (f", params: {params.strip()}}}" if params.strip() else "}")
 
 
-def _estimators_override(kinds: tuple[str, ...]) -> tuple[str, ...]:
+def _entry_name(spec: str) -> str:
+    """The estimator name of a Method.estimators item ("kind" or "name=kind {params}")."""
+    return spec.partition("=")[0].strip()
+
+
+def _estimators_override(kinds: tuple[str, ...], centre_entry: dict | None = None) -> tuple[str, ...]:
+    """``estimators=[...]``: true_average, the method's extra estimators and, when the row's scenario
+    flies its orbit on another estimator (``centre_entry``, its scenario entry) that the method does
+    not replace, that one too (so the orbit keeps following it)."""
     if not kinds:
         return ()
     items = ["{name: true_average, kind: true_average}"] + [_estimator_entry(k)[1] for k in kinds]
+    if centre_entry is not None and centre_entry["name"] not in {_entry_name(k) for k in kinds}:
+        items.append(json.dumps(centre_entry))  # JSON is YAML flow
     return ("estimators=[" + ", ".join(items) + "]",)
+
+
+def _centre_entry(doc: dict | None) -> dict | None:
+    """The scenario's entry of its orbit-centre estimator when that is not true_average, else None."""
+    if doc is None:
+        return None
+    name = (doc.get("mission") or {}).get("center_estimator")
+    if name in (None, "true_average"):
+        return None
+    return next((e for e in doc.get("estimators") or () if e.get("name") == name), None)
 
 
 @dataclass(frozen=True)
@@ -157,10 +185,11 @@ def plan_cells(rows=ROWS, methods=METHODS, *, include_all: bool = True, fixed: t
             avail = [m for m in methods if _method_available(m) is None]
             kinds = tuple(dict.fromkeys(k for m in avail for k in m.estimators))
             ov = tuple(dict.fromkeys(o for m in avail for o in m.overrides))
-            est = row.all_estimator if row.all_estimator in kinds else "true_average"  # fall back to the thesis's
+            names = {_entry_name(k) for k in kinds}
+            est = row.all_estimator if row.all_estimator in names else "true_average"  # fall back to the thesis's
             cols.append(Method(ALL, ov, est, kinds))
         for m in cols:
-            ov = fixed + row.overrides + m.overrides + _estimators_override(m.estimators)
+            ov = fixed + row.overrides + m.overrides + _estimators_override(m.estimators, _centre_entry(doc))
             if doc is None:
                 cells.append(Cell(row.name, m.name, m.estimator, ov, False, f"scenario {row.scenario!r} not found"))
                 continue
