@@ -54,6 +54,12 @@ def test_compare_short_run_writes_csv_and_markdown(tmp_path, monkeypatch):
         assert (mt["cell"] == C.NA).all()
     md = (tmp_path / "comparison.md").read_text()
     assert md.count("\n| ") >= 3 and "thesis (true_average)" in md and "triangulation (triangulation)" in md
+    # every run was streamed to runs.csv as it finished: the cells are their medians
+    runs = pd.read_csv(tmp_path / "runs.csv")
+    assert len(runs) == df["runs"].sum() + df["failed"].sum()
+    med = runs.dropna(subset=["final_error_m"]).groupby(["row", "method"])["final_error_m"].median()
+    for (r, m), v in med.items():
+        assert v == df[(df["row"] == r) & (df["method"] == m)]["median_final_error_m"].item()
 
 
 def test_nees_of_a_known_error_and_the_band():

@@ -20,8 +20,54 @@ def check_run_options(args, *, min_seeds: int = 1, max_seeds: int = 100_000) -> 
         raise UavlocInputError(f"--seeds must be in {min_seeds}..{max_seeds}, got {seeds}")
 
 
+class LineProgress:
+    """Progress as plain lines for a console that is not a terminal (a log file, CI, nohup): the same
+    ``add_task`` / ``update`` / ``advance`` calls as rich's bar; one line at most every ``every_s``
+    seconds of wall time (and at the end): ``label: k/n runs, elapsed, remaining``."""
+
+    def __init__(self, label: str, console, every_s: float = 30.0, clock=None):
+        import time
+
+        self.label, self.console, self.every_s = label, console, every_s
+        self._clock = clock or time.monotonic
+        self.total: int | None = None
+        self.done = 0
+        self._t0 = self._last = self._clock()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.done:
+            self._print()
+
+    def add_task(self, _description: str, total=None) -> int:
+        self.total = total
+        return 0
+
+    def update(self, _task: int, total=None) -> None:
+        if total is not None:
+            self.total = total
+
+    def advance(self, _task: int, n: int = 1) -> None:
+        self.done += n
+        if self._clock() - self._last >= self.every_s:
+            self._print()
+
+    def _print(self) -> None:
+        now = self._last = self._clock()
+        elapsed = now - self._t0
+        line = f"{self.label}: {self.done}" + (f"/{self.total}" if self.total else "") + f" runs, {elapsed:.0f} s"
+        if self.total and 0 < self.done < self.total:
+            line += f", about {elapsed * (self.total - self.done) / self.done:.0f} s left"
+        self.console.print(line, highlight=False)
+
+
 def run_progress(label: str, console, disable: bool = False):
-    """A rich progress bar counting finished runs (``bar.add_task(label, total=n)``, ``bar.advance``)."""
+    """A rich progress bar counting finished runs (``bar.add_task(label, total=n)``, ``bar.advance``);
+    plain lines every 30 s when ``console`` is not a terminal (:class:`LineProgress`)."""
+    if not disable and not console.is_terminal:
+        return LineProgress(label, console)
     from rich.progress import (
         BarColumn,
         MofNCompleteColumn,

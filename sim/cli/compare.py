@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import csv as csv_module
 from pathlib import Path
 
 
@@ -11,7 +12,8 @@ def add_parser(sub) -> None:
         "compare",
         help="methods comparison: thesis pipeline vs each method alone vs all together, over scenarios",
         description="Fly each scenario row with each method (scenario overrides and extra estimators, "
-        "sim/experiments/compare.py) over --seeds seeds; write comparison.csv and comparison.md into --out. "
+        "sim/experiments/compare.py) over --seeds seeds; write comparison.csv and comparison.md into --out "
+        "(and runs.csv, one line per run as it finishes, so a stopped comparison keeps what it flew). "
         "Rows or methods not available yet are reported as n/a.",
     )
     p.add_argument("--seeds", type=int, default=20)
@@ -38,11 +40,23 @@ def main(args: argparse.Namespace) -> int:
     from sim.cli.outdir import check_out_dir
 
     out = check_out_dir(args.out or default_out_dir("compare", parent="comparisons"))
-    with run_progress("compare", Console(stderr=True)) as bar:
+    out.mkdir(parents=True, exist_ok=True)
+    with run_progress("compare", Console(stderr=True)) as bar, open(out / "runs.csv", "w", newline="") as f:
+        # every finished run at once (row, method, seed, final error), so a stopped comparison keeps them
+        w = csv_module.writer(f)
+        w.writerow(["row", "method", "estimator", "seed", "final_error_m", "failure"])
+
+        def on_result(cell, seed, r) -> None:
+            bad = isinstance(r, BaseException) or r is None
+            w.writerow([cell.row, cell.method, cell.estimator, seed, "" if bad else repr(float(r)),
+                        (f"{type(r).__name__}: {r}" if isinstance(r, BaseException) else "no estimate") if bad else ""])
+            f.flush()
+
         task = bar.add_task("runs", total=None)
         cells = C.run_comparison(seeds=args.seeds, workers=args.workers, duration_s=args.duration, rows=rows,
                                  methods=methods, include_all=not args.no_all,
-                                 on_plan=lambda n: bar.update(task, total=n), on_run=lambda: bar.advance(task))
+                                 on_plan=lambda n: bar.update(task, total=n), on_run=lambda: bar.advance(task),
+                                 on_result=on_result)
     csv, md = C.write_outputs(cells, out, args.seeds, args.duration)
     cols = list(dict.fromkeys(c.method for c in cells))
     t = Table(title=f"final error median / p95 over {args.seeds} seed(s), m")

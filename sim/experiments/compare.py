@@ -214,8 +214,12 @@ def _cell_job(doc: dict, overrides: tuple, seed: int, estimator: str) -> float |
 
 def run_comparison(*, seeds: int = 20, workers: int = 1, duration_s: float | None = None, rows=ROWS,
                    methods=METHODS, include_all: bool = True,
-                   on_run: Callable[[], None] | None = None, on_plan: Callable[[int], None] | None = None) -> list:
-    """Fly every available cell for ``seeds`` seeds; the cells with their final errors."""
+                   on_run: Callable[[], None] | None = None, on_plan: Callable[[int], None] | None = None,
+                   on_result: Callable[[Cell, int, object], None] | None = None) -> list:
+    """Fly every available cell for ``seeds`` seeds; the cells with their final errors.
+
+    ``on_result(cell, seed, result)`` is called as each run finishes (``result``: the final error in
+    m, None, or the exception), so a caller can keep what was flown if the comparison is stopped."""
     from sim.experiments.sweep import (
         check_seed_count,
         map_unordered,
@@ -240,6 +244,8 @@ def run_comparison(*, seeds: int = 20, workers: int = 1, duration_s: float | Non
     failed: dict[int, int] = {i: 0 for i in range(len(cells))}
     for j, r in map_unordered(_cell_job, jobs, workers=workers):
         ci = owner[j]
+        if on_result is not None:
+            on_result(cells[ci], jobs[j][2], r)
         if isinstance(r, BaseException) or r is None:
             failed[ci] += 1
         else:
