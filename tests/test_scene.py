@@ -167,3 +167,22 @@ def test_grass_texture_has_variation_and_plain_does_not():
     p = load_scene("flat_field", {"terrain": {"texture": {"kind": "plain", "shading": False}}}).terrain_mesh()
     assert p.texture_rgb is None
     np.testing.assert_allclose(p.vertex_rgb, np.broadcast_to(np.float32((0.30, 0.48, 0.20)), p.vertex_rgb.shape))
+
+
+def test_grass_texture_is_built_once_per_scene_and_equals_a_fresh_tile():
+    """The renderer and the recording both ask for the terrain mesh: the grass tile is cached, read-only,
+    and identical to the tile built from the texture config alone."""
+    import numpy as np
+
+    from sim.scene.scene import _grass_tile, load_scene
+
+    scene = load_scene("flat_field")
+    tex = scene.terrain.config.texture
+    if tex.kind != "grass":
+        import pytest
+
+        pytest.skip("flat_field has no grass texture")
+    a = scene.terrain_mesh().texture_rgb
+    b = scene.terrain_mesh(with_skirt=False).texture_rgb
+    assert a is b and not a.flags.writeable
+    assert np.array_equal(a, _grass_tile(tex))

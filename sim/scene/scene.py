@@ -273,11 +273,21 @@ class Scene:
         texture = None
         if tex.kind == "grass":
             uv = np.stack([pos[:, 1], pos[:, 0]], 1) / tex.tile_m
-            texture = _grass_tile(tex)
+            texture = self._grass_texture(tex)
         return MeshData(
             "terrain", pos.astype(np.float32), faces.astype(np.uint32), vertex_rgb=col.astype(np.float32),
             uv=None if uv is None else uv.astype(np.float32), texture_rgb=texture,
         )
+
+    def _grass_texture(self, tex: TextureConfig) -> np.ndarray:
+        """:func:`_grass_tile` of ``tex``, built once per scene (the renderer and the recording both
+        ask for the terrain mesh; ~0.4 s each): read-only, shared."""
+        cached = self.__dict__.get("_grass_cache")
+        if cached is None or cached[0] != tex:
+            rgb = _grass_tile(tex)
+            rgb.flags.writeable = False
+            cached = self._grass_cache = (tex.model_copy(deep=True), rgb)
+        return cached[1]
 
     def _vertex_normals(self, H: np.ndarray) -> np.ndarray:
         """(n, e, 3) upward unit normals from central differences (for shading only)."""
