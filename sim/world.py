@@ -183,7 +183,8 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
             from sim.sensors.rendered_camera import RenderedCamera
 
             if renderer is None:
-                camera = RenderedCamera.start(scene, intr, mount, scn.camera.effects, rng_img, motion=moving)
+                camera = RenderedCamera.start(scene, intr, mount, scn.camera.effects, rng_img, motion=moving,
+                                              engine=scn.camera.engine)
             else:
                 camera = RenderedCamera(renderer, mount, owns_renderer=False, motion=moving)
             camera.misalignment_rad, camera.distortion_maps = cam_err["misalignment_rad"], cam_err["maps"]

@@ -172,3 +172,26 @@ def test_deferred_capture_resolves_to_the_immediate_frame():
             np.testing.assert_array_equal(b.image, a.image)
             assert b.capture_t_s == a.capture_t_s and np.array_equal(b.camera_ned_m, a.camera_ned_m)
         assert cam.resolve(now[0]) is now[0]  # a frame with its image passes unchanged
+
+
+@pytest.mark.slow  # two rendered flights, one through pyrender (the pixel identity itself is tested above)
+def test_closed_loop_with_camera_engine_pyrender_equals_the_default_engine():
+    """`camera.engine: pyrender` flies the same run, sample for sample, as the default flat GL engine
+    (the loop closes through the images, so any pixel difference would show)."""
+    from sim.config.scenario import load_scenario
+    from sim.loop import run_scenario
+
+    runs = {}
+    for engine in ("auto", "pyrender"):
+        scn = load_scenario("thesis_orbit", ["duration_s=12", "seed=3", f"camera.engine={engine}"])
+        runs[engine] = [repr(sorted(row.items())) for row in run_scenario(scn, render=True).samples]  # NaN-safe
+    assert len(runs["auto"]) > 20
+    assert runs["auto"] == runs["pyrender"]
+
+
+def test_camera_engine_typo_is_an_input_error_naming_the_key():
+    from sim.config.errors import UavlocInputError
+    from sim.config.scenario import load_scenario
+
+    with pytest.raises(UavlocInputError, match=r"camera\.engine"):
+        load_scenario("thesis_orbit", ["camera.engine=opengl"])

@@ -191,6 +191,10 @@ class CameraSpec(Strict):
     effects: ImageEffectsSpec = ImageEffectsSpec()
     calibration_error: CalibrationErrorSpec = CalibrationErrorSpec()
     distortion: DistortionSpec = DistortionSpec()
+    engine: Literal["auto", "gl", "pyrender"] = Field(
+        "auto", description="rendered runs: 'auto' draws with the flat GL engine (pixel- and depth-identical "
+        "to pyrender's flat path, tests/test_camera_engine.py, without importing pyrender), 'pyrender' "
+        "renders through pyrender itself")
 
     @model_validator(mode="after")
     def _believed_focal_positive(self):

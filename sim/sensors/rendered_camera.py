@@ -64,8 +64,9 @@ class RenderedCamera:
 
     @classmethod
     def start(cls, scene, intrinsics: CameraIntrinsics, mount: MountGeometry, effects_spec,
-              rng: np.random.Generator, motion=None) -> "RenderedCamera":
-        """Start the EGL renderer for ``scene``; ``effects_spec`` is the scenario's ``camera.effects``."""
+              rng: np.random.Generator, motion=None, engine: str = "auto") -> "RenderedCamera":
+        """Start the EGL renderer for ``scene``; ``effects_spec`` is the scenario's ``camera.effects``,
+        ``engine`` its ``camera.engine`` (:class:`sim.sensors.camera.CameraRenderer`)."""
         from sim.sensors.camera import CameraRenderer, ImageEffects
 
         e = effects_spec
@@ -74,6 +75,7 @@ class RenderedCamera:
             renderer = CameraRenderer(
                 scene, intrinsics, mount,
                 effects=ImageEffects(noise_sigma=e.noise_sigma, gain=e.gain, blur_sigma_px=e.blur_sigma_px, seed=seed_fx),
+                engine=engine,
             )  # fmt: skip
         except Exception as exc:
             raise RuntimeError(f"could not start the offscreen EGL renderer ({type(exc).__name__}: {exc}). {EGL_HELP}") from exc
