@@ -127,3 +127,15 @@ def test_compare_keeps_a_moving_rows_orbit_estimator_and_reports_named_all_estim
     assert [e["name"] for e in entries] == ["true_average", "triangulation"]
     assert cells[("thesis_orbit", "all")].estimator == "bias_ls_crab"
     assert cells[("moving_target_5mps", "all")].estimator == "true_average"  # imm is not among these methods
+
+
+def test_compare_refuses_to_overwrite_an_earlier_comparison(tmp_path, capsys):
+    from sim.cli import main
+
+    (tmp_path / "comparison.csv").write_text("row,method\n")
+    rc = main(["compare", "--seeds", "1", "--duration", "5", "--rows", "thesis_orbit", "--methods", "thesis",
+               "--no-all", "--out", str(tmp_path)])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "earlier comparison" in err and "--force" in err
+    assert (tmp_path / "comparison.csv").read_text() == "row,method\n"  # untouched

@@ -18,7 +18,7 @@ def add_parser(sub) -> None:
     )
     p.add_argument("scenario")
     p.add_argument("--seeds", type=int, default=10)
-    p.add_argument("--seed-start", type=int, default=0)
+    p.add_argument("--seed-start", type=int, default=0, metavar="START", help="the first seed (default 0)")
     p.add_argument("--duration", type=float, default=None, metavar="S")
     p.add_argument("--render", action="store_true", help="render and segment (default: analytic)")
     p.add_argument("--no-render", dest="render", action="store_false")

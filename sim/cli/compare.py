@@ -20,9 +20,14 @@ def add_parser(sub) -> None:
     p.add_argument("--workers", type=int, default=1, help="processes (at most 2 on a shared machine)")
     p.add_argument("--out", type=Path, default=None, help="output folder (default comparisons/<time>)")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="seconds per run (default: scenario's)")
-    p.add_argument("--rows", default=None, help="comma-separated row names (default: all)")
-    p.add_argument("--methods", default=None, help="comma-separated method names (default: all)")
+    from sim.experiments.compare import METHODS, ROWS
+
+    p.add_argument("--rows", default=None,
+                   help="comma-separated row names (default: all): " + ", ".join(r.name for r in ROWS))
+    p.add_argument("--methods", default=None,
+                   help="comma-separated method names (default: all): " + ", ".join(m.name for m in METHODS))
     p.add_argument("--no-all", action="store_true", help="leave out the all-methods column")
+    p.add_argument("--force", action="store_true", help="overwrite an earlier comparison in --out")
     p.set_defaults(func=main)
 
 
@@ -40,6 +45,12 @@ def main(args: argparse.Namespace) -> int:
     from sim.cli.outdir import check_out_dir
 
     out = check_out_dir(args.out or default_out_dir("compare", parent="comparisons"))
+    earlier = [n for n in ("comparison.csv", "comparison.md", "runs.csv") if (out / n).exists()]
+    if earlier and not args.force:
+        from sim.config.errors import UavlocInputError
+
+        raise UavlocInputError(f"--out {out}: holds an earlier comparison ({', '.join(earlier)}); give another "
+                               "--out, or --force to overwrite it")
     out.mkdir(parents=True, exist_ok=True)
     with run_progress("compare", Console(stderr=True)) as bar, open(out / "runs.csv", "w", newline="") as f:
         # every finished run at once (row, method, seed, final error), so a stopped comparison keeps them

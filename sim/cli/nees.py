@@ -16,7 +16,7 @@ def add_parser(sub) -> None:
     )
     p.add_argument("scenario")
     p.add_argument("--seeds", type=int, default=20)
-    p.add_argument("--seed-start", type=int, default=0)
+    p.add_argument("--seed-start", type=int, default=0, metavar="START", help="the first seed (default 0)")
     p.add_argument("--duration", type=float, default=None, metavar="S")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE",
                    help="e.g. 'estimators=[{name: triangulation, kind: triangulation}]' (value is YAML)")

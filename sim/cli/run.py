@@ -203,7 +203,8 @@ def _run(args: argparse.Namespace, scn, out: Path, worker) -> int:
         con.print(f"frames {metrics['frames']}, detections {metrics['detections']}, samples used "
                   f"{metrics['samples_used']}, orbit radius rms error {'-' if r is None else f'{r:.2f}'} m, "
                   f"real-time factor {metrics['real_time_factor']:.1f}x, termination: {metrics['termination']}")
-        con.print(f"open the recording with: uavloc view {out}")
+        if (out / "recording.rrd").exists():
+            con.print(f"open the recording with: uavloc view {out}")
     from sim.loop import envelope_failure
 
     if envelope_failure(result.termination):

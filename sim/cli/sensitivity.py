@@ -37,7 +37,7 @@ def add_parser(sub) -> None:
         description=(
             "Partial derivatives of the horizontal localization error by the slope method and by sequential "
             "perturbation at the nominal conditions of Table 4.2 with the uncertainties of Table 4.1, the RSS "
-            "total Gamma (eq. 4.3), and a Monte Carlo propagation (sigma = U/2) giving the 95%% error radius."
+            "total Gamma (eq. 4.3), and a Monte Carlo propagation (sigma = U/2) giving the 95% error radius."
         ),
     )
     p.add_argument("--set", dest="nominal", action="append", default=[], metavar="NAME=VALUE",

@@ -14,7 +14,7 @@ def add_parser(sub) -> None:
         "study",
         help="thesis reproduction: thesis_orbit over N seeds vs the Monte Carlo r95 and Table 5.1",
         description="Fly SCENARIO (default thesis_orbit) for --seeds seeds without and with the crosswind rejection "
-        "of thesis ch. 5; compare pooled raw errors with the Monte Carlo 95%% radius and filter errors with Table 5.1.",
+        "of thesis ch. 5; compare pooled raw errors with the Monte Carlo 95% radius and filter errors with Table 5.1.",
     )
     p.add_argument("--scenario", default="thesis_orbit")
     p.add_argument("--seeds", type=int, default=20)

@@ -29,7 +29,7 @@ def add_parser(sub) -> None:
                    help="a fixed override for every run (repeatable)")
     p.add_argument("--seeds", type=int, default=None,
                    help="seeds START..START+N-1 per grid point (default 5, or the sweep file's seeds:)")
-    p.add_argument("--seed-start", type=int, default=0)
+    p.add_argument("--seed-start", type=int, default=0, metavar="START", help="the first seed (default 0)")
     p.add_argument("--duration", type=float, default=None, metavar="S")
     p.add_argument("--render", action="store_true", help="render and segment (default: analytic, --no-render)")
     p.add_argument("--workers", type=int, default=1, help="local Dask worker processes (1: in-process)")

@@ -23,7 +23,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 
 from sim.config.errors import UavlocInputError
 
@@ -256,7 +255,10 @@ def run_comparison(*, seeds: int = 20, workers: int = 1, duration_s: float | Non
             for i, c in enumerate(cells)]
 
 
-def cells_frame(cells: list) -> pd.DataFrame:
+def cells_frame(cells: list):
+    """The cells as a pandas DataFrame (one row per cell)."""
+    import pandas as pd  # here: the CLI lists ROWS / METHODS in its help without importing pandas
+
     return pd.DataFrame([{"row": c.row, "method": c.method, "estimator": c.estimator,
                           "available": c.available, "runs": len(c.errors_m), "failed": c.failed,
                           "median_final_error_m": c.median_m, "p95_final_error_m": c.p95_m, "cell": c.text(),
