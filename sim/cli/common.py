@@ -78,3 +78,16 @@ def run_progress(label: str, console, disable: bool = False):
 
     return Progress(TextColumn(f"[bold]{label}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
                     console=console, transient=True, disable=disable)
+
+
+def table_console(**kwargs):
+    """A rich Console for result tables: a log or a pipe gets 200 columns (rich's 80 would truncate the
+    headers and wrap every row); a terminal or an explicit ``COLUMNS`` keeps its own width."""
+    import os
+
+    from rich.console import Console
+
+    con = Console(**kwargs)
+    if not con.is_terminal and "COLUMNS" not in os.environ and "width" not in kwargs:
+        con = Console(width=200, **kwargs)
+    return con

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from sim.cli.common import table_console
+
 import argparse
 import csv as csv_module
 from pathlib import Path
@@ -77,7 +79,7 @@ def main(args: argparse.Namespace) -> int:
     by = {(c.row, c.method): c for c in cells}
     for r in dict.fromkeys(c.row for c in cells):
         t.add_row(r, *[by[(r, m)].text() for m in cols])
-    con = Console()
+    con = table_console()
     con.print(t)
     for c in cells:
         if not c.available and c.method == cols[0]:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from sim.cli.common import table_console
+
 import argparse
 
 
@@ -16,7 +18,6 @@ def add_parser(sub) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from rich.console import Console
     from rich.table import Table
 
     from sim.vehicle.flight import flight_check
@@ -27,5 +28,5 @@ def main(args: argparse.Namespace) -> int:
     t.add_column("unit")
     for figure, value, unit in flight_check():
         t.add_row(figure, f"{value:.3g}" if abs(value) < 100 else f"{value:.0f}", unit)
-    Console().print(t)
+    table_console().print(t)
     return 0

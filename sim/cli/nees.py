@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from sim.cli.common import table_console
+
 import argparse
 
 from sim.config.errors import UavlocInputError
@@ -49,7 +51,7 @@ def main(args: argparse.Namespace) -> int:
     for r in res.rows:
         t.add_row(r.estimator, r.kind, str(r.dof), str(r.runs), f"{r.mean_nees:.3g}", f"{r.median_nees:.3g}",
                   f"({r.band[0]:.2f}, {r.band[1]:.2f})", f"{r.mean_error_m:.2f}", f"{r.mean_sigma_m:.2f}", r.verdict)
-    con = Console()
+    con = table_console()
     con.print(t)
     if res.skipped:
         con.print(f"no covariance reported (skipped): {', '.join(res.skipped)}")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from sim.cli.common import table_console
+
 import argparse
 import math
 
@@ -41,7 +43,6 @@ def add_parser(sub) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from rich.console import Console
     from rich.table import Table
 
     from sim.config.scenario import load_scenario
@@ -67,7 +68,7 @@ def main(args: argparse.Namespace) -> int:
         t.add_row(f"{g.radius_m:g}", f"{g.altitude_m:g}", f"{g.bank_deg:.1f}", f"{g.gimbal_el_deg:.1f}",
                   f"{c.target_area_px:.0f}", f"{c.raw_r95_m:.2f}", f"{c.noise_m:.2f}", f"{c.rotating_m:.2f}",
                   f"{c.fixed_m:.2f}", f"{c.predicted_m:.2f}", mark)
-    con = Console()
+    con = table_console()
     con.print(t)
     for n in res.notes:
         con.print(f"note: {n}")
@@ -114,7 +115,7 @@ def _check(args: argparse.Namespace, pitch: float) -> int:
     for p in sorted(res.points, key=lambda p: (p["radius_m"], p["altitude_m"])):
         t.add_row(f"{p['radius_m']:g}", f"{p['altitude_m']:g}", f"{p['predicted_m']:.2f}", f"{p['measured_m']:.2f}",
                   f"{p['raw_r95_m']:.2f}", f"{p['raw_p95_m']:.2f}", str(p["runs"]))
-    con = Console()
+    con = table_console()
     con.print(t)
     ok = res.spearman >= 0.8
     con.print(f"Spearman rho, {res.estimator} predicted vs measured: {res.spearman:.3f} "

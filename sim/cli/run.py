@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from sim.cli.common import table_console
+
 import argparse
 import datetime as _dt
 import sys
@@ -197,7 +199,7 @@ def _run(args: argparse.Namespace, scn, out: Path, worker) -> int:
         worker.wait()
     write_metrics(metrics, out)  # last: a folder without metrics.json is an unfinished run
     if not args.quiet:
-        con = Console()
+        con = table_console()
         con.print(summary_table(metrics, out))
         r = metrics["orbit"]["radius_rms_error_m"]
         con.print(f"frames {metrics['frames']}, detections {metrics['detections']}, samples used "

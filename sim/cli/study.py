@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from sim.cli.common import table_console
+
 import argparse
 import sys
 from pathlib import Path
@@ -76,7 +78,7 @@ def main(args: argparse.Namespace) -> int:
     if args.json:
         print(text, end="")
         return 130 if res.interrupted else 0
-    con = Console()
+    con = table_console()
     excl = f"; {res.flight_failed} failed flight(s) left out" if res.flight_failed else ""
     t = Table(title=f"{args.scenario}: final filter error (m), mean ± sd over {res.seeds} seeds{excl}, beside thesis "
               "Table 5.1")

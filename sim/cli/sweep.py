@@ -6,6 +6,8 @@ A ``.yaml``/``.yml`` argument whose top level has ``grid:`` or ``random:`` is a 
 
 from __future__ import annotations
 
+from sim.cli.common import table_console
+
 import argparse
 import math
 import sys
@@ -101,12 +103,12 @@ def main(args: argparse.Namespace) -> int:
             t.add_column(str(c), justify="right")
         for _, r in tab.iterrows():
             t.add_row(*[f"{v:.2f}" if isinstance(v, float) else str(v) for v in r.tolist()])
-        Console().print(t)
+        table_console().print(t)
         from sim.experiments.sweep import flight_failed_mask
 
         failed = df["termination"].astype(str).str.startswith("error").sum() if "termination" in df else 0
         flights = int(flight_failed_mask(df).sum())
-        Console().print(f"results: {out}/results.csv, summary.csv, errors.png; failed runs: {failed}"
+        table_console().print(f"results: {out}/results.csv, summary.csv, errors.png; failed runs: {failed}"
                         + (f" (rerun the same command with --out {out} to redo them)" if failed else "")
                         + f"; failed flights (left the envelope) left out of the summary: {flights}")
     return 0
