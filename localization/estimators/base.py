@@ -27,6 +27,7 @@ from __future__ import annotations
 import importlib
 import inspect
 import math
+import re
 from dataclasses import dataclass
 from typing import Any, Callable, Optional, Protocol, runtime_checkable
 
@@ -117,6 +118,85 @@ class PointFilterEstimator:
     def reset(self) -> None:
         self.filter.reset()
         self._down_m = 0.0
+
+
+# --- parameter checks (shared by the built-ins; a plug-in may use them too) -------------------------
+
+
+def param_bool(name: str, value: Any) -> bool:
+    """``value`` if it is a real boolean, else ValueError naming ``name`` (YAML 1.2 reads ``no`` as text,
+    and any non-empty text is truthy in Python, so ``crab: "no"`` must not mean true)."""
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    raise ValueError(f"{name} must be true or false, got {value!r}")
+
+
+def param_int(name: str, value: Any, lo: Optional[int] = None, hi: Optional[int] = None, *,
+              none_ok: bool = False, what: str = "") -> Optional[int]:
+    """``value`` as an int if it is a whole number (not a bool, not text) in [lo, hi], else ValueError
+    naming ``name``, the range and ``what`` it counts; None passes when ``none_ok``."""
+    if value is None and none_ok:
+        return None
+    ok = isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+    if not ok and isinstance(value, (float, np.floating)) and math.isfinite(value) and value == int(value):
+        ok = True  # 10.0 is a whole number
+    if ok and (lo is None or value >= lo) and (hi is None or value <= hi):
+        return int(value)
+    rng = (f"from {lo} to {hi}" if hi is not None else f">= {lo}") if lo is not None else \
+        (f"<= {hi}" if hi is not None else "")
+    desc = " ".join(x for x in ("a whole number", rng, what) if x)
+    raise ValueError(f"{name} must be {desc}{' or null' if none_ok else ''}, got {value!r}")
+
+
+def param_number(name: str, value: Any, *, gt: Optional[float] = None, ge: Optional[float] = None,
+                 none_ok: bool = False, what: str = "") -> Optional[float]:
+    """``value`` as a finite float (not a bool, not text) with ``value > gt`` / ``>= ge``, else ValueError
+    naming ``name``; None passes when ``none_ok``."""
+    if value is None and none_ok:
+        return None
+    ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+    if ok and math.isfinite(value) and (gt is None or value > gt) and (ge is None or value >= ge):
+        return float(value)
+    bound = f" > {gt}" if gt is not None else (f" >= {ge}" if ge is not None else "")
+    desc = f"a finite number{bound}" + (f" ({what})" if what else "")
+    raise ValueError(f"{name} must be {desc}{' or null' if none_ok else ''}, got {value!r}")
+
+
+def param_problems(kind: str, factory: Callable, params: dict) -> list[tuple[Optional[str], str]]:
+    """Every problem of ``params`` the constructor reports, as (param name or None, message).
+
+    The constructor is tried with all ``params``; a ValueError/TypeError that names one of them (as
+    the built-ins' messages do, first word) records it, drops that key (back to its default) and tries
+    again, so that several bad values are all found. A message naming none of the given keys is
+    recorded once against the whole entry (None). Construction runs the kind's own checks, so plug-ins
+    get them too; it must not fly anything (estimators only build state in ``__init__``).
+    """
+    try:
+        check_params(kind, factory, params)
+    except ValueError as exc:
+        return [(None, str(exc))]
+    problems: list[tuple[Optional[str], str]] = []
+    left = dict(params)
+    for _ in range(len(params) + 1):
+        try:
+            est = factory(**left)
+        except (ValueError, TypeError) as exc:
+            msg = str(exc)
+            words = re.findall(r"[A-Za-z_][A-Za-z0-9_]*", msg)
+            key = next((w for w in words if w in left), None)
+            if key is None:
+                if not problems:  # a dropped key's default may clash with another key: not the user's
+                    problems.append((None, msg))
+                break
+            problems.append((key, msg))
+            left.pop(key)
+            continue
+        if not problems:
+            missing = [m for m in ("update", "estimate", "reset") if not callable(getattr(est, m, None))]
+            if missing:
+                problems.append((None, f"estimator kind {kind!r} lacks {', '.join(missing)} (see docs/estimators.md)"))
+        break
+    return problems
 
 
 # --- registry ------------------------------------------------------------------------------

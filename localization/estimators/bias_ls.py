@@ -31,7 +31,7 @@ from typing import Optional, Sequence
 import numpy as np
 from scipy.optimize import least_squares
 
-from localization.estimators.base import Observation, register
+from localization.estimators.base import Observation, param_bool, param_int, param_number, register
 from localization.geometry import CameraIntrinsics, MountGeometry, project
 
 BIAS_NAMES = ("roll", "pitch", "heading", "az", "el", "alt")  # the last in m, the others in rad
@@ -185,20 +185,24 @@ class BiasLS:
                  estimate_down: bool = False, down_m: float = 0.0, use_unused: bool = False,
                  loss: str = "linear", f_scale_px: float = 3.0, max_nfev: int = 100, crab: bool = False,
                  prior_sigma_crab: float = 0.5, adapt_sigma: bool = False) -> None:
-        if window_s is not None and not (np.isfinite(window_s) and window_s > 0):
-            raise ValueError(f"window_s must be a positive number of seconds or None (all frames), got {window_s!r}")
-        if not (np.isfinite(refit_period_s) and refit_period_s >= 0):
-            raise ValueError(f"refit_period_s must be >= 0 s, got {refit_period_s!r}")
-        if int(min_frames) != min_frames or min_frames < 5:
-            raise ValueError(f"min_frames must be a whole number >= 5, got {min_frames!r}")
+        param_number("window_s", window_s, gt=0, none_ok=True, what="seconds; null: all frames")
+        param_number("refit_period_s", refit_period_s, ge=0, what="s")
+        param_int("min_frames", min_frames, 5, what="frames before the first fit")
+        param_int("max_nfev", max_nfev, 1, what="solver evaluations per refit")
+        for name, v in (("estimate_down", estimate_down), ("use_unused", use_unused), ("crab", crab),
+                        ("adapt_sigma", adapt_sigma)):
+            param_bool(name, v)
+        param_number("down_m", down_m, what="datum down, m")
+        if isinstance(prior_sigma_deg, (bool, str)):
+            raise ValueError(f"prior_sigma_deg must be a positive scalar or 5 values (roll, pitch, heading, az, el), "
+                             f"got {prior_sigma_deg!r}")
         sig = np.broadcast_to(np.asarray(prior_sigma_deg, float), (5,)) if np.ndim(prior_sigma_deg) == 0 \
             else np.asarray(prior_sigma_deg, float)
         if sig.shape != (5,) or not (np.isfinite(sig).all() and (sig > 0).all()):
             raise ValueError(f"prior_sigma_deg must be a positive scalar or 5 values (roll, pitch, heading, az, el), got {prior_sigma_deg!r}")
         for name, v in (("sigma_px", sigma_px), ("prior_sigma_alt_m", prior_sigma_alt_m), ("f_scale_px", f_scale_px),
                         ("prior_sigma_crab", prior_sigma_crab)):
-            if not (np.isfinite(v) and v > 0):
-                raise ValueError(f"{name} must be a positive number, got {v!r}")
+            param_number(name, v, gt=0)
         if loss not in ("linear", "soft_l1", "huber", "cauchy", "arctan"):
             raise ValueError(f"loss must be one of linear, soft_l1, huber, cauchy, arctan; got {loss!r}")
         self.window_s = None if window_s is None else float(window_s)

@@ -32,7 +32,7 @@ from typing import Optional
 import numpy as np
 from filterpy.kalman import KalmanFilter as _FilterpyKalman
 
-from localization.estimators.base import Observation, register
+from localization.estimators.base import Observation, param_int, param_number, register
 
 _H = np.hstack([np.eye(2), np.zeros((2, 2))])  # z = H x: the position
 
@@ -56,9 +56,8 @@ def cv_Q(dt: float, q_mps2: float) -> np.ndarray:
 
 def check_reacquire_after(reacquire_after) -> None:
     """ValueError unless None or a whole number >= 1 of consecutive gated measurements."""
-    if reacquire_after is not None and (int(reacquire_after) != reacquire_after or reacquire_after < 1):
-        raise ValueError(f"reacquire_after must be None (never) or a whole number >= 1 of consecutive gated "
-                         f"measurements, got {reacquire_after!r}")
+    param_int("reacquire_after", reacquire_after, 1, none_ok=True,
+              what="of consecutive gated measurements (null: never)")
 
 
 class ReacquiringTrack:
@@ -106,14 +105,10 @@ class CVKalman(ReacquiringTrack):
                  gate_chi2: Optional[float] = 13.8, warmup: int = 5,
                  reacquire_after: Optional[int] = 5) -> None:
         for name, v in (("r_m2", r_m2), ("v0_sigma_mps", v0_sigma_mps)):
-            if not (np.isfinite(v) and v > 0):
-                raise ValueError(f"{name} must be a positive number, got {v!r}")
-        if not (np.isfinite(q_mps2) and q_mps2 >= 0):
-            raise ValueError(f"q_mps2 must be >= 0 (m/s^2 per sqrt(Hz); 0 = exactly constant velocity), got {q_mps2!r}")
-        if gate_chi2 is not None and not (np.isfinite(gate_chi2) and gate_chi2 > 0):
-            raise ValueError(f"gate_chi2 must be None (no gating) or a positive chi-square bound, got {gate_chi2!r}")
-        if int(warmup) != warmup or warmup < 1:
-            raise ValueError(f"warmup must be a positive whole number of measurements, got {warmup!r}")
+            param_number(name, v, gt=0)
+        param_number("q_mps2", q_mps2, ge=0, what="m/s^2 per sqrt(Hz); 0 = exactly constant velocity")
+        param_number("gate_chi2", gate_chi2, gt=0, none_ok=True, what="chi-square bound; null: no gating")
+        param_int("warmup", warmup, 1, what="measurements")
         check_reacquire_after(reacquire_after)
         self.r_m2 = float(r_m2)
         self.q_mps2 = float(q_mps2)

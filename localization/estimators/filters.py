@@ -22,6 +22,8 @@ from typing import Callable, Protocol, runtime_checkable
 
 import numpy as np
 
+from localization.estimators.base import param_int, param_number
+
 
 class _Kalman2:
     """The part of ``filterpy.kalman.KalmanFilter`` (1.4.5) the thesis filter uses, written out with
@@ -117,6 +119,19 @@ def _as_matrix(value, name: str) -> np.ndarray:
     return arr
 
 
+def _as_covariance(value, name: str, definite: bool) -> np.ndarray:
+    """:func:`_as_matrix`, and ValueError unless symmetric with eigenvalues > 0 (``definite``) or >= 0:
+    a negative variance (``q: -1``) would make the filter's covariance meaningless, not fail."""
+    if isinstance(value, (bool, str)):
+        raise ValueError(f"{name} must be a finite scalar, (2,) diagonal or (2, 2) matrix, got {value!r}")
+    arr = _as_matrix(value, name)
+    eig = np.linalg.eigvalsh(arr) if np.allclose(arr, arr.T) else None
+    if eig is None or (eig.min() <= 0 if definite else eig.min() < 0):
+        need = "positive definite (variances > 0)" if definite else "positive semi-definite (variances >= 0)"
+        raise ValueError(f"{name} must be a symmetric {need} covariance, m^2 (a scalar means that times I), got {value!r}")
+    return arr
+
+
 def _copy(a: np.ndarray | None) -> np.ndarray | None:
     return None if a is None else a.copy()
 
@@ -172,10 +187,8 @@ class MovingAverage:
     def __init__(self, window: int | None = None, window_s: float | None = None) -> None:
         if (window is None) == (window_s is None):
             raise ValueError("MovingAverage needs exactly one of window (samples) or window_s (seconds)")
-        if window is not None and (int(window) != window or window < 1):
-            raise ValueError(f"window must be a positive whole number of samples, got {window!r}")
-        if window_s is not None and not (np.isfinite(window_s) and window_s > 0):
-            raise ValueError(f"window_s must be a positive number of seconds, got {window_s!r}")
+        param_int("window", window, 1, none_ok=True, what="samples")
+        param_number("window_s", window_s, gt=0, none_ok=True, what="seconds")
         self.window = None if window is None else int(window)
         self.window_s = None if window_s is None else float(window_s)
         self.reset()
@@ -359,15 +372,14 @@ class KalmanFilter:
     name = "kalman"
 
     def __init__(self, x0=(0.0, 0.0), p0=1200.0, q=0.01, r=100.0, gate_chi2=None) -> None:
-        if gate_chi2 is not None and not (np.isfinite(gate_chi2) and gate_chi2 > 0):
-            raise ValueError(f"gate_chi2 must be None (no gating) or a positive chi-square bound, got {gate_chi2!r}")
+        param_number("gate_chi2", gate_chi2, gt=0, none_ok=True, what="chi-square bound; null: no gating")
         self.gate_chi2 = None if gate_chi2 is None else float(gate_chi2)
         self.x0 = np.asarray(x0, dtype=float).reshape(-1)
         if self.x0.shape != (2,) or not np.isfinite(self.x0).all():
             raise ValueError(f"x0 must be a finite (2,) north/east point, got {x0!r}")
-        self.P0 = _as_matrix(p0, "p0")
-        self.Q = _as_matrix(q, "q")
-        self.R = _as_matrix(r, "r")
+        self.P0 = _as_covariance(p0, "p0", definite=True)
+        self.Q = _as_covariance(q, "q", definite=False)
+        self.R = _as_covariance(r, "r", definite=True)
         self.reset()
 
     def reset(self) -> None:

@@ -33,7 +33,7 @@ import numpy as np
 from filterpy.kalman import IMMEstimator as _FilterpyIMM
 from filterpy.kalman import KalmanFilter as _FilterpyKalman
 
-from localization.estimators.base import register
+from localization.estimators.base import param_int, param_number, register
 from localization.estimators.cv_kalman import _H, ReacquiringTrack, check_reacquire_after, cv_F, cv_Q
 
 
@@ -64,15 +64,13 @@ class IMM(ReacquiringTrack):
                  gate_chi2: Optional[float] = 13.8, warmup: int = 5, reacquire_after: Optional[int] = 5) -> None:
         for name, v in (("r_m2", r_m2), ("v0_sigma_mps", v0_sigma_mps), ("sojourn_cv_s", sojourn_cv_s),
                         ("sojourn_manoeuvre_s", sojourn_manoeuvre_s), ("q_manoeuvre_mps2", q_manoeuvre_mps2)):
-            if not (np.isfinite(v) and v > 0):
-                raise ValueError(f"{name} must be a positive number, got {v!r}")
-        if not (np.isfinite(q_cv_mps2) and 0 <= q_cv_mps2 < q_manoeuvre_mps2):
+            param_number(name, v, gt=0)
+        param_number("q_cv_mps2", q_cv_mps2, ge=0, what="m/s^2 per sqrt(Hz)")
+        if not q_cv_mps2 < q_manoeuvre_mps2:
             raise ValueError(f"q_cv_mps2 must be >= 0 and below q_manoeuvre_mps2 ({q_manoeuvre_mps2!r}), "
                              f"got {q_cv_mps2!r}")
-        if gate_chi2 is not None and not (np.isfinite(gate_chi2) and gate_chi2 > 0):
-            raise ValueError(f"gate_chi2 must be None (no gating) or a positive chi-square bound, got {gate_chi2!r}")
-        if int(warmup) != warmup or warmup < 1:
-            raise ValueError(f"warmup must be a positive whole number of measurements, got {warmup!r}")
+        param_number("gate_chi2", gate_chi2, gt=0, none_ok=True, what="chi-square bound; null: no gating")
+        param_int("warmup", warmup, 1, what="measurements")
         check_reacquire_after(reacquire_after)
         self.r_m2 = float(r_m2)
         self.q_mps2 = (float(q_cv_mps2), float(q_manoeuvre_mps2))

@@ -43,7 +43,7 @@ from typing import Optional
 
 import numpy as np
 
-from localization.estimators.base import Observation, register
+from localization.estimators.base import Observation, param_bool, param_int, param_number, register
 
 
 _MAX_HARMONICS = 3
@@ -99,23 +99,15 @@ class Triangulation:
     def __init__(self, min_rays: int = 10, huber_m: Optional[float] = 3.0, refit_every: int = 25,
                  irls_iters: int = 5, window_s: Optional[float] = None, use_unused: bool = True,
                  gate_chi2: Optional[float] = None, min_sigma_m: float = 0.05, heading_harmonics: int = 0) -> None:
-        if int(min_rays) != min_rays or min_rays < 2:
-            raise ValueError(f"min_rays must be a whole number >= 2 (two rays fix a point), got {min_rays!r}")
-        if huber_m is not None and not (np.isfinite(huber_m) and huber_m > 0):
-            raise ValueError(f"huber_m must be a positive distance in m, or None for plain least squares, got {huber_m!r}")
-        if int(refit_every) != refit_every or refit_every < 1:
-            raise ValueError(f"refit_every must be a positive whole number of rays, got {refit_every!r}")
-        if int(irls_iters) != irls_iters or irls_iters < 1:
-            raise ValueError(f"irls_iters must be a positive whole number, got {irls_iters!r}")
-        if window_s is not None and not (np.isfinite(window_s) and window_s > 0):
-            raise ValueError(f"window_s must be a positive number of seconds or None (all rays), got {window_s!r}")
-        if gate_chi2 is not None and not (np.isfinite(gate_chi2) and gate_chi2 > 0):
-            raise ValueError(f"gate_chi2 must be None (no gating) or a positive chi-square bound, got {gate_chi2!r}")
-        if not (np.isfinite(min_sigma_m) and min_sigma_m > 0):
-            raise ValueError(f"min_sigma_m must be a positive distance in m, got {min_sigma_m!r}")
-        if int(heading_harmonics) != heading_harmonics or not 0 <= heading_harmonics <= _MAX_HARMONICS:
-            raise ValueError(f"heading_harmonics must be a whole number from 0 (no heading model) to "
-                             f"{_MAX_HARMONICS}, got {heading_harmonics!r}")
+        param_int("min_rays", min_rays, 2, what="(two rays fix a point)")
+        param_number("huber_m", huber_m, gt=0, none_ok=True, what="m; null: plain least squares")
+        param_int("refit_every", refit_every, 1, what="rays")
+        param_int("irls_iters", irls_iters, 1)
+        param_number("window_s", window_s, gt=0, none_ok=True, what="seconds; null: all rays")
+        param_bool("use_unused", use_unused)
+        param_number("gate_chi2", gate_chi2, gt=0, none_ok=True, what="chi-square bound; null: no gating")
+        param_number("min_sigma_m", min_sigma_m, gt=0, what="m")
+        param_int("heading_harmonics", heading_harmonics, 0, _MAX_HARMONICS, what="(0: no heading model)")
         self.min_rays = int(min_rays)
         self.huber_m = None if huber_m is None else float(huber_m)
         self.refit_every = int(refit_every)

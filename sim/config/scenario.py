@@ -8,6 +8,7 @@ Every error names the file and the dotted key path, and says how to fix it.
 
 from __future__ import annotations
 
+import difflib
 import math
 import re
 from pathlib import Path
@@ -26,7 +27,7 @@ from localization.geometry import CameraIntrinsics
 from sim.config import limits as L
 from sim.config.camera_error_spec import CalibrationErrorSpec, ClockSpec, DistortionSpec
 from sim.config.error_spec import ProcessTelemetrySpec, SensorTelemetrySpec
-from sim.config.errors import UavlocInputError
+from sim.config.errors import KeyedProblems, UavlocInputError
 from sim.config.faults_spec import FaultsSpec
 from sim.config.motion_spec import TargetMotionSpec
 from sim.config.paths import REPO_ROOT, SCENARIO_DIR, SCENE_DIR  # noqa: F401
@@ -509,15 +510,40 @@ class Scenario(Strict):
         return data
 
     @model_validator(mode="after")
-    def _estimators_named(self):
+    def _estimators_checked(self):
+        """Names unique, the centre estimator one of them, and every entry's params accepted by its
+        constructor (built once here with the params the run will use), all reported together, so
+        that a bad value fails at load (exit 2) rather than at t = 0 of the flight."""
+        from localization.estimators.base import param_problems, resolve_kind
+
+        problems: list[tuple[tuple, str]] = []
         names = [e.name for e in self.estimators]
+        if not names:
+            problems.append((("estimators",), "the list is empty; give at least one {name, kind, params} entry, "
+                             "or leave 'estimators' out for the thesis's four filters"))
         dup = sorted({n for n in names if names.count(n) > 1})
         if dup:
-            raise ValueError(f"estimators: names must be unique, {dup} given twice")
+            problems.append((("estimators",), f"names must be unique, {dup} given twice"))
         c = self.mission.center_estimator
         if c != "none" and c not in names:
-            raise ValueError(f"mission.center_estimator {c!r} is not an estimators entry; "
-                             f"choose one of {names} or none")
+            close = difflib.get_close_matches(c, names, n=1)
+            hint = f"did you mean '{close[0]}'? " if close else ""
+            choices = f"one of {', '.join(names)} or none" if names else "none (the estimators list is empty)"
+            problems.append((("mission", "center_estimator"), f"{c!r} is not the name of an estimators entry; "
+                             f"{hint}choose {choices} (got {c!r})"))
+        for i, spec in enumerate(self.estimators):
+            params = resolved_estimator_params(spec, self.orbit_period_s)
+            for key, msg in param_problems(spec.kind, resolve_kind(spec.kind), params):
+                loc = ("estimators", i, "params") + ((key,) if key is not None else ())
+                got = f" (kind {spec.kind!r})" if key is None else ""
+                problems.append((loc, msg + got))
+        loc_w = self.localization
+        if loc_w.orbit_weighting == "angle" and loc_w.wind != "estimate":
+            problems.append((("localization", "orbit_weighting"),
+                             "angle weighting needs the estimated wind: set localization.wind: estimate, or "
+                             f"localization.orbit_weighting: time (got angle with localization.wind: {loc_w.wind})"))
+        if problems:
+            raise KeyedProblems(problems)
         return self
 
     @model_validator(mode="after")

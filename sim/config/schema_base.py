@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict, ValidationError
 
+from sim.config.errors import KeyedProblems
 from sim.config.yaml_io import closest_key
 
 
@@ -19,8 +20,13 @@ class Strict(BaseModel):
 
 def format_validation(source: str, exc: ValidationError, root: type[BaseModel], what: str = "the scenario") -> str:
     """One line per problem: ``key 'a.b.c': message (got value)``, with a typo hint for unknown keys."""
-    lines = [f"{source}: {exc.error_count()} problem(s) in {what}:"]
+    lines: list[str] = []
     for err in exc.errors():
+        keyed = (err.get("ctx") or {}).get("error")
+        if isinstance(keyed, KeyedProblems):
+            for loc, msg in keyed.problems:
+                lines.append(f"  - key '{'.'.join(str(p) for p in (*err['loc'], *loc)) or '(top level)'}': {msg}")
+            continue
         where = ".".join(str(p) for p in err["loc"]) or "(top level)"
         if err["type"] == "extra_forbidden":
             close, valid = closest_key(root, tuple(err["loc"]))
@@ -33,4 +39,4 @@ def format_validation(source: str, exc: ValidationError, root: type[BaseModel], 
             if err["type"] == "finite_number" and isinstance(got, float):
                 msg = f"is {'NaN' if got != got else 'infinite'}; give a finite number"
             lines.append(f"  - key '{where}': {msg}{got_s}")
-    return "\n".join(lines)
+    return "\n".join([f"{source}: {len(lines)} problem(s) in {what}:"] + lines)
