@@ -39,7 +39,7 @@ def _cases(tmp, afile):
         (run + ["--set", "detector.min_area_px=500", "--set", "detector.max_area_px=100", "--out", str(tmp / "r")],
          "detector.min_area_px (500) must not exceed max_area_px (100)"),
         (run + ["--set", "estimators=[{name: m, kind: moving_average, params: {window: 0}}]",
-                "--set", "mission.center_estimator=m", "--out", str(tmp / "r")], "params.window must be a whole number"),
+                "--set", "mission.center_estimator=m", "--out", str(tmp / "r")], "params.window': window must be a whole number"),
         (run + ["--set", "estimators=[{name: m, kind: moving_average, params: {window: 2.5}}]",
                 "--set", "mission.center_estimator=m", "--out", str(tmp / "r")], "or 'orbit', got 2.5"),
         ([*run[:1], str(bad_scn), *run[2:], "--out", str(tmp / "r")], "key 'scene.file': 'nowhere.yaml' not found"),

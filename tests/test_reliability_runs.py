@@ -57,7 +57,7 @@ def test_moving_average_window_orbit_or_whole_number():
     for ok in ("orbit", "1", "25"):
         load_scenario("thesis_orbit", [est % ok, "mission.center_estimator=m"])
     for bad in ("0", "-3", "2.5", "true", "weekly"):
-        with pytest.raises(UavlocInputError, match="params.window must be a whole number of samples >= 1 or 'orbit'"):
+        with pytest.raises(UavlocInputError, match="params.window': window must be a whole number of samples >= 1 or 'orbit'"):
             load_scenario("thesis_orbit", [est % bad, "mission.center_estimator=m"])
 
 
