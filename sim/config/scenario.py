@@ -350,13 +350,13 @@ class EstimatorSpec(Strict):
         if self.kind == "moving_average":
             w = self.params.get("window")
             if "window" in self.params and w != "orbit" and (isinstance(w, bool) or not isinstance(w, int) or w < 1):
-                raise KeyedProblems([(("params", "window"), f"window must be a whole number of samples >= 1 "
-                                                             f"or 'orbit' (estimator {self.name!r}), got {w!r}")])
+                raise KeyedProblems([(("params", "window"), "window must be a whole number of samples >= 1 "
+                                                             f"or 'orbit', got {w!r}")])
             ws = self.params.get("window_s")
             if "window_s" in self.params and (isinstance(ws, bool) or not isinstance(ws, (int, float))
                                               or not (math.isfinite(ws) and ws > 0)):
-                raise KeyedProblems([(("params", "window_s"), f"window_s must be a positive number of seconds "
-                                                               f"(estimator {self.name!r}), got {ws!r}")])
+                raise KeyedProblems([(("params", "window_s"), "window_s must be a positive number of seconds, "
+                                                               f"got {ws!r}")])
 
         check_params(self.kind, resolve_kind(self.kind), resolved_estimator_params(self, orbit_period_s=1.0))
         return self
