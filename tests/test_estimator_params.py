@@ -176,3 +176,10 @@ def test_no_render_run_imports_no_filterpy_or_scipy():
                          env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip().splitlines()[-1] == "[]"
+
+
+@pytest.mark.parametrize("key", ["yaw_from_bank", "arc_prediction"])
+def test_heading_correction_options_need_wind_estimate(key):
+    with pytest.raises(UavlocInputError, match=rf"key 'localization\.{key}'.*localization\.wind: estimate"):
+        load_scenario("thesis_orbit", [f"localization.{key}=true"])
+    load_scenario("thesis_orbit", [f"localization.{key}=true", "localization.wind=estimate"])  # fine with it

@@ -542,6 +542,11 @@ class Scenario(Strict):
             problems.append((("localization", "orbit_weighting"),
                              "angle weighting needs the estimated wind: set localization.wind: estimate, or "
                              f"localization.orbit_weighting: time (got angle with localization.wind: {loc_w.wind})"))
+        for key in ("yaw_from_bank", "arc_prediction"):  # both act inside the wind estimate's heading correction
+            if getattr(loc_w, key) and loc_w.wind != "estimate":
+                problems.append((("localization", key),
+                                 f"localization.{key} works only with the estimated wind: set localization.wind: "
+                                 f"estimate, or localization.{key}: false (got localization.wind: {loc_w.wind})"))
         if problems:
             raise KeyedProblems(problems)
         return self
