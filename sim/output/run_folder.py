@@ -169,6 +169,32 @@ def estimator_outputs(result, df: "_Table", name: str) -> dict:
     return out
 
 
+# (reason, the samples.csv flag column, the value that marks it) for the detections a run did not use
+_NOT_USED = (("ray_missed", "ray_status", None), ("crosswind_rejected", "crosswind_rejected", True),
+             ("gimbal_settling", "gimbal_settling", True), ("orbit_thinned", "orbit_thinned", True))
+
+
+def not_used_reasons(df, used_mask: np.ndarray) -> dict[str, int]:
+    """Why detections did not enter the filters: count of not-used rows per flag (a row can carry
+    several), flags that never occurred left out; ``ray_missed`` is any ``ray_status`` other than 0."""
+    out: dict[str, int] = {}
+    if not len(df):
+        return out
+    unused = ~used_mask
+    for reason, col, value in _NOT_USED:
+        if col not in df:
+            continue
+        vals = df.col(col)
+        if value is None:
+            hit = np.array([v is not None and int(v) != 0 for v in vals], bool)
+        else:
+            hit = np.array([bool(v) is value if v is not None else False for v in vals], bool)
+        k = int((hit & unused).sum())
+        if k:
+            out[reason] = k
+    return out
+
+
 def compute_metrics(result, table: "_Table | None" = None) -> dict:
     """The metrics.json mapping (NaN-free: missing figures are null)."""
     df = _Table(result) if table is None else table
@@ -209,6 +235,7 @@ def compute_metrics(result, table: "_Table | None" = None) -> dict:
         "frames": result.frames,
         "detections": result.detections,
         "samples_used": int(used_mask.sum()) if n else 0,
+        "samples_not_used": not_used_reasons(df, used_mask),
         "raw": raw,
         "estimators": estimators,
         "orbit": {"radius_rms_error_m": _finite(np.sqrt(np.mean(r**2))) if r.size else None},
