@@ -5,7 +5,7 @@ Vulkan rasteriser (Mesa's lavapipe, Debian package ``mesa-vulkan-drivers``). ``r
 --screenshot-to PNG recording.rrd`` alone takes its picture a few frames after start-up, before the
 recording has loaded and with the time cursor at the first frame, so the picture is an empty
 scene. Instead the viewer is started headless with the recording, and driven through
-``rerun.experimental.ViewerClient`` over its gRPC port: wait until everything is loaded, move the
+``rerun.Viewer`` (``rerun.experimental.ViewerClient`` before rerun-sdk 0.47) over its gRPC port: wait until everything is loaded, move the
 time cursor to the end of the flight, then ``save_screenshot``.
 """
 
@@ -45,6 +45,23 @@ def _rerun_version(exe: Path) -> tuple[int, ...]:
     return tuple(int(x) for x in m.groups()) if m else ()
 
 
+_CLIENT_METHODS = ("connect", "get_state", "set_time", "save_screenshot")
+
+
+def _viewer_client():
+    """rerun's viewer-control class: ``rerun.Viewer`` (rerun-sdk >= 0.47), else the older
+    ``rerun.experimental.ViewerClient`` (deprecated in 0.47, same methods); None if neither has them."""
+    import rerun
+
+    cls = getattr(rerun, "Viewer", None)
+    if cls is None or not all(hasattr(cls, a) for a in _CLIENT_METHODS):
+        try:
+            from rerun.experimental import ViewerClient as cls
+        except ImportError:
+            return None
+    return cls if all(hasattr(cls, a) for a in _CLIENT_METHODS) else None
+
+
 def check_headless_viewer() -> Path:
     """The ``rerun`` executable if the headless screenshot can work here, else FiguresUnavailable
     naming the Debian package or the rerun-sdk version needed."""
@@ -59,15 +76,10 @@ def check_headless_viewer() -> Path:
     version = _rerun_version(exe)
     need = ".".join(map(str, MIN_RERUN))
     missing = [f for f in ("--headless", "--screenshot-to", "--window-size") if f not in help_text]
-    try:
-        from rerun.experimental import ViewerClient
-
-        client_ok = all(hasattr(ViewerClient, a) for a in ("connect", "get_state", "set_time", "save_screenshot"))
-    except ImportError:
-        client_ok = False
+    client_ok = _viewer_client() is not None
     if missing or not client_ok or (version and version[:2] < MIN_RERUN):
         have = ".".join(map(str, version)) or "unknown"
-        what = f"the flag(s) {', '.join(missing)}" if missing else "rerun.experimental.ViewerClient"
+        what = f"the flag(s) {', '.join(missing)}" if missing else "rerun.Viewer (or rerun.experimental.ViewerClient)"
         raise FiguresUnavailable(f"the installed rerun ({exe}, version {have}) lacks {what}: the headless "
                                  f"screenshot needs rerun-sdk >= {need} (pip install 'rerun-sdk>={need}')")
     if not vulkan_icds():
@@ -87,9 +99,9 @@ def screenshot_recording(rrd: str | Path, png: str | Path, *, size: tuple[int, i
                          time_s: float | None = None, timeout_s: float = 90.0) -> Path:
     """Open ``rrd`` in a headless rerun viewer, put the time cursor at ``time_s`` (default: the end of
     the recording's ``sim_time``), paused, and save a screenshot of the whole viewer to ``png``."""
-    from rerun.experimental import ViewerClient
-
     from sim.output.recording import TIMELINE
+
+    ViewerClient = _viewer_client()
 
     exe = check_headless_viewer()
     rrd, png = Path(rrd).resolve(), Path(png).resolve()
