@@ -183,3 +183,35 @@ def test_heading_correction_options_need_wind_estimate(key):
     with pytest.raises(UavlocInputError, match=rf"key 'localization\.{key}'.*localization\.wind: estimate"):
         load_scenario("thesis_orbit", [f"localization.{key}=true"])
     load_scenario("thesis_orbit", [f"localization.{key}=true", "localization.wind=estimate"])  # fine with it
+
+
+def test_a_bad_window_does_not_hide_the_next_entrys_problem(tmp_path):
+    # the new-user trial: a moving_average window typo used to stop validation at that entry
+    entries = ("- {name: m, kind: moving_average, params: {window: orbitt}}\n"
+               "- {name: k, kind: kalman, params: {q: abc}}\n")
+    path = _scenario(tmp_path, entries)
+    path.write_text(path.read_text().replace("center_estimator: none", "center_estimator: kalmann"))
+    with pytest.raises(UavlocInputError) as exc:
+        load_scenario(path)
+    msg = str(exc.value)
+    for k in ("estimators.0.params.window", "estimators.1.params.q", "mission.center_estimator"):
+        assert f"key '{k}'" in msg, k
+    assert "3 problem(s)" in msg
+    assert "exactly one of window" not in msg  # the dropped window's default is not the user's problem
+
+
+@pytest.mark.parametrize("entry, key, hint", [
+    ("{name: t, kind: triangulation, params: {heading_harmonic: 1}}", "estimators.0.params.heading_harmonic",
+     "did you mean 'heading_harmonics'?"),
+    ("{name: m, kind: moving_average, params: {windw: orbit}}", "estimators.0.params.windw", "did you mean 'window'?"),
+    ("{name: t, kind: triangulaton}", "estimators.0.kind", "did you mean 'triangulation'?"),
+])
+def test_unknown_param_or_kind_is_named_with_the_closest_and_the_centre_check_still_runs(tmp_path, entry, key, hint):
+    path = _scenario(tmp_path, f"- {entry}\n")
+    path.write_text(path.read_text().replace("center_estimator: none", "center_estimator: true_average"))
+    with pytest.raises(UavlocInputError) as exc:
+        load_scenario(path)
+    msg = str(exc.value)
+    assert f"key '{key}'" in msg and hint in msg
+    assert "key 'mission.center_estimator'" in msg
+    assert "2 problem(s)" in msg

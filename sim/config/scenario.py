@@ -343,23 +343,53 @@ class EstimatorSpec(Strict):
             raise ValueError(f"name {v!r} must be a letter then letters, digits or '_' (it names CSV columns)")
         return v
 
-    @model_validator(mode="after")
-    def _kind_and_params(self):
-        from localization.estimators.base import check_params, resolve_kind
+    # kind and params are checked by ScenarioSpec (entry_problems), so that every entry's problems
+    # and the centre estimator's are reported together: a failing entry would stop pydantic there.
 
-        if self.kind == "moving_average":
-            w = self.params.get("window")
-            if "window" in self.params and w != "orbit" and (isinstance(w, bool) or not isinstance(w, int) or w < 1):
-                raise KeyedProblems([(("params", "window"), "window must be a whole number of samples >= 1 "
-                                                             f"or 'orbit', got {w!r}")])
-            ws = self.params.get("window_s")
-            if "window_s" in self.params and (isinstance(ws, bool) or not isinstance(ws, (int, float))
-                                              or not (math.isfinite(ws) and ws > 0)):
-                raise KeyedProblems([(("params", "window_s"), "window_s must be a positive number of seconds, "
-                                                               f"got {ws!r}")])
 
-        check_params(self.kind, resolve_kind(self.kind), resolved_estimator_params(self, orbit_period_s=1.0))
-        return self
+def entry_problems(spec: EstimatorSpec, orbit_period_s: float) -> list[tuple[tuple, str]]:
+    """Every problem of one estimators entry as (key path under the entry, message): an unknown kind,
+    an unknown param (with the closest valid name), and each bad value its constructor reports."""
+    from localization.estimators.base import BUILTIN, _load_builtins, param_problems, resolve_kind, signature_names
+
+    try:
+        factory = resolve_kind(spec.kind)
+    except ValueError as exc:
+        msg = str(exc)
+        if ":" not in spec.kind:
+            _load_builtins()
+            close = difflib.get_close_matches(spec.kind, sorted(BUILTIN), n=1)
+            if close:
+                msg = f"did you mean {close[0]!r}? " + msg
+        return [(("kind",), msg)]
+    problems: list[tuple[tuple, str]] = []
+    params = dict(spec.params)
+    if spec.kind == "moving_average":
+        w = params.get("window")
+        if "window" in params and w != "orbit" and (isinstance(w, bool) or not isinstance(w, int) or w < 1):
+            problems.append((("params", "window"), f"window must be a whole number of samples >= 1 or 'orbit', got {w!r}"))
+            params.pop("window")
+        ws = params.get("window_s")
+        if "window_s" in params and (isinstance(ws, bool) or not isinstance(ws, (int, float))
+                                     or not (math.isfinite(ws) and ws > 0)):
+            problems.append((("params", "window_s"), f"window_s must be a positive number of seconds, got {ws!r}"))
+            params.pop("window_s")
+    valid = signature_names(factory)
+    if valid is not None:
+        if spec.kind == "moving_average":
+            valid = valid | {"window"}  # window: orbit becomes window_s
+        for key in [k for k in params if k not in valid]:
+            close = difflib.get_close_matches(key, sorted(valid), n=1)
+            hint = f"did you mean {close[0]!r}? " if close else ""
+            problems.append((("params", key), f"unknown param of kind {spec.kind!r}; {hint}it takes: "
+                             f"{', '.join(sorted(valid)) or '(none)'}"))
+            params.pop(key)
+    checked = EstimatorSpec.model_construct(name=spec.name, kind=spec.kind, params=params)
+    for key, msg in param_problems(spec.kind, factory, resolved_estimator_params(checked, orbit_period_s)):
+        if key is None and problems:  # a dropped key's default may clash with another key: not the user's
+            continue
+        problems.append((("params",) + ((key,) if key is not None else ()), msg + ("" if key else f" (kind {spec.kind!r})")))
+    return problems
 
 
 def resolved_estimator_params(spec: EstimatorSpec, orbit_period_s: float) -> dict[str, Any]:
@@ -514,8 +544,6 @@ class Scenario(Strict):
         """Names unique, the centre estimator one of them, and every entry's params accepted by its
         constructor (built once here with the params the run will use), all reported together, so
         that a bad value fails at load (exit 2) rather than at t = 0 of the flight."""
-        from localization.estimators.base import param_problems, resolve_kind
-
         problems: list[tuple[tuple, str]] = []
         names = [e.name for e in self.estimators]
         if not names:
@@ -532,11 +560,7 @@ class Scenario(Strict):
             problems.append((("mission", "center_estimator"), f"{c!r} is not the name of an estimators entry; "
                              f"{hint}choose {choices} (got {c!r})"))
         for i, spec in enumerate(self.estimators):
-            params = resolved_estimator_params(spec, self.orbit_period_s)
-            for key, msg in param_problems(spec.kind, resolve_kind(spec.kind), params):
-                loc = ("estimators", i, "params") + ((key,) if key is not None else ())
-                got = f" (kind {spec.kind!r})" if key is None else ""
-                problems.append((loc, msg + got))
+            problems.extend((("estimators", i) + loc, msg) for loc, msg in entry_problems(spec, self.orbit_period_s))
         loc_w = self.localization
         if loc_w.orbit_weighting == "angle" and loc_w.wind != "estimate":
             problems.append((("localization", "orbit_weighting"),
