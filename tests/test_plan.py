@@ -97,6 +97,29 @@ def test_cli_plan_prints_the_table_and_the_recommendation(capsys, monkeypatch):
     assert main(["plan", "thesis_orbit", "--radii", "abc"]) == 2
 
 
+def test_recommendation_keeps_the_users_overrides_and_the_note_follows_the_pattern(capsys, monkeypatch):
+    from sim.cli import main
+
+    monkeypatch.setenv("COLUMNS", "400")
+    assert main(["plan", "thesis_orbit", "--radii", "50", "--altitudes", "60",
+                 "--set", "mission.orbit_pattern=cw_then_ccw", "--set", "mission.orbit.radius_m=80"]) == 0
+    out = " ".join(capsys.readouterr().out.split())
+    cmd = out.split("fly it with: ", 1)[1]
+    assert cmd.startswith("uavloc run thesis_orbit --set mission.orbit_pattern=cw_then_ccw --set mission.orbit.radius_m=50 ")
+    assert "radius_m=80" not in cmd  # the recommendation replaces the user's radius
+    assert "as set" in out and "cw_then_ccw cancels it)" not in out
+
+
+def test_centre_estimator_without_a_model_names_where_it_came_from(capsys):
+    from sim.cli import main
+
+    assert main(["plan", "moving_target"]) == 2
+    err = capsys.readouterr().err
+    assert "mission.center_estimator is 'cv_kalman'" in err and "--estimator true_average" in err
+    with pytest.raises(UavlocInputError, match="--estimator 'cv_kalman'"):
+        P.plan(load_scenario("moving_target"), estimator="cv_kalman")
+
+
 @pytest.mark.slow
 def test_predicted_ranking_agrees_with_flights():
     """3 x 3 orbits x 3 seeds x 150 s, analytic camera (about 3 minutes on one core)."""

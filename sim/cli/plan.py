@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-from sim.cli.common import table_console
-
 import argparse
 import math
+import shlex
 
+from sim.cli.common import table_console
 from sim.config.errors import UavlocInputError
 
 
@@ -18,6 +18,11 @@ def _floats(text: str, opt: str) -> list[float]:
     if not vals or any(not (math.isfinite(v) and v > 0) for v in vals):
         raise UavlocInputError(f"{opt} {text!r}: give positive numbers (m), e.g. {opt} 30,50,80")
     return vals
+
+
+def _without_orbit(overrides: list[str]) -> list[str]:
+    """The user's --set overrides, less the two the recommendation replaces."""
+    return [o for o in overrides if o.split("=", 1)[0].strip() not in ("mission.orbit.radius_m", "mission.altitude_m")]
 
 
 def add_parser(sub) -> None:
@@ -78,8 +83,10 @@ def main(args: argparse.Namespace) -> int:
     b = res.best
     con.print(f"recommended: radius {b.geometry.radius_m:g} m, altitude {b.geometry.altitude_m:g} m: predicted "
               f"{res.estimator} error {b.predicted_m:.2f} m (raw r95 {b.raw_r95_m:.2f} m); "
-              f"fly it with --set mission.orbit.radius_m={b.geometry.radius_m:g} "
-              f"--set mission.altitude_m={b.geometry.altitude_m:g}")
+              f"fly it with: uavloc run {args.scenario} "
+              + " ".join(f"--set {shlex.quote(o)}" for o in _without_orbit(args.overrides))
+              + (" " if _without_orbit(args.overrides) else "")
+              + f"--set mission.orbit.radius_m={b.geometry.radius_m:g} --set mission.altitude_m={b.geometry.altitude_m:g}")
     return 0
 
 

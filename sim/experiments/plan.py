@@ -305,6 +305,10 @@ def plan(scn: Scenario, *, estimator: str | None = None, radii_m: Iterable[float
     if est not in ESTIMATOR_MODELS:
         kinds = {e.name: e.kind for e in scn.estimators}
         est = kinds.get(est, est)
+    if estimator is None and est not in ESTIMATOR_MODELS:  # the user never typed --estimator: say where it came from
+        raise UavlocInputError(f"{scn.name}: mission.center_estimator is {scn.mission.center_estimator!r} (kind "
+                               f"{est!r}), which the planner has no error model for; pass --estimator with one of "
+                               f"{', '.join(ESTIMATOR_MODELS)} (e.g. --estimator true_average)")
     radii, alts = [float(r) for r in radii_m], [float(a) for a in altitudes_m]
     if not radii or not alts:
         raise UavlocInputError("--radii and --altitudes need at least one value each")
@@ -314,8 +318,12 @@ def plan(scn: Scenario, *, estimator: str | None = None, radii_m: Iterable[float
     best = min(ok, key=lambda c: c.predicted_m) if ok else None
     notes = []
     if scn.telemetry.heading_source == "gps_course" and scn.wind.steady.speed_mps > 0:
-        notes.append("GPS course as heading: the crab bias grows with the radius and does not average out "
-                     "(mission.orbit_pattern=cw_then_ccw cancels it)")
+        if scn.mission.orbit_pattern == "cw_then_ccw":
+            notes.append("GPS course as heading: the crab bias grows with the radius; flying cw then ccw "
+                         "(mission.orbit_pattern, as set) cancels it in proportion to the time flown each way")
+        else:
+            notes.append("GPS course as heading: the crab bias grows with the radius and does not average out "
+                         "(mission.orbit_pattern=cw_then_ccw cancels it)")
     return Plan(scn.name, est, cands, best, tuple(notes))
 
 
