@@ -34,7 +34,7 @@ def test_missing_rows_and_keys_are_not_available_instead_of_errors():
     assert not any("future" in o for o in cells[("thesis_orbit", "all")].overrides)
 
 
-def test_compare_short_run_writes_csv_and_markdown(tmp_path, monkeypatch):
+def test_compare_short_run_writes_csv_and_markdown(tmp_path, monkeypatch, capsys):
     from sim.cli import main
 
     monkeypatch.setenv("COLUMNS", "300")
@@ -54,6 +54,10 @@ def test_compare_short_run_writes_csv_and_markdown(tmp_path, monkeypatch):
         assert (mt["cell"] == C.NA).all()
     md = (tmp_path / "comparison.md").read_text()
     assert md.count("\n| ") >= 3 and "thesis (true_average)" in md and "triangulation (triangulation)" in md
+    out = capsys.readouterr().out
+    # the terminal table names each column's estimator, and says when 'all' fell back to true_average
+    assert "(triangulation)" in out and "(true_average)" in out
+    assert "thesis_orbit, all: reports true_average" in out
     # every run was streamed to runs.csv as it finished: the cells are their medians
     runs = pd.read_csv(tmp_path / "runs.csv")
     assert len(runs) == df["runs"].sum() + df["failed"].sum()
@@ -127,6 +131,8 @@ def test_compare_keeps_a_moving_rows_orbit_estimator_and_reports_named_all_estim
     assert [e["name"] for e in entries] == ["true_average", "triangulation"]
     assert cells[("thesis_orbit", "all")].estimator == "bias_ls_crab"
     assert cells[("moving_target_5mps", "all")].estimator == "true_average"  # imm is not among these methods
+    assert "imm is not among the chosen methods" in cells[("moving_target_5mps", "all")].note
+    assert cells[("thesis_orbit", "all")].note == ""
 
 
 def test_compare_refuses_to_overwrite_an_earlier_comparison(tmp_path, capsys):

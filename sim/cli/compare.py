@@ -71,14 +71,17 @@ def main(args: argparse.Namespace) -> int:
                                  on_plan=lambda n: bar.update(task, total=n), on_run=lambda: bar.advance(task),
                                  on_result=on_result)
     csv, md = C.write_outputs(cells, out, args.seeds, args.duration)
-    cols = list(dict.fromkeys(c.method for c in cells))
-    t = Table(title=f"final error median / p95 over {args.seeds} seed(s), m")
+    heads = C.column_estimators(cells)
+    cols = list(heads)
+    t = Table(title=f"final error median / p95 over {args.seeds} seed(s), m (the estimator each column reports "
+                    "in brackets)")
     t.add_column("scenario")
-    for m in cols:
-        t.add_column(m, justify="right")
+    for m, e in heads.items():
+        t.add_column(f"{m}\n({e})", justify="right")
     by = {(c.row, c.method): c for c in cells}
     for r in dict.fromkeys(c.row for c in cells):
-        t.add_row(r, *[by[(r, m)].text() for m in cols])
+        t.add_row(r, *[by[(r, m)].text() + (f" ({by[(r, m)].estimator})" if m == C.ALL and by[(r, m)].available
+                                             else "") if (r, m) in by else "" for m in cols])
     con = table_console()
     con.print(t)
     for c in cells:
@@ -87,6 +90,9 @@ def main(args: argparse.Namespace) -> int:
     notes = {c.method: c.note for c in cells if not c.available and c.note.startswith("key")}
     for m, n in notes.items():
         con.print(f"{m}: {n}")
+    for c in cells:
+        if c.method == C.ALL and c.available and c.note:
+            con.print(f"{c.row}, all: {c.note}")
     con.print(f"wrote {csv} and {md}")
     failed = sum(c.failed for c in cells)
     return 1 if failed and not any(c.errors_m for c in cells) else 0

@@ -187,6 +187,8 @@ def plan_cells(rows=ROWS, methods=METHODS, *, include_all: bool = True, fixed: t
             names = {_entry_name(k) for k in kinds}
             est = row.all_estimator if row.all_estimator in names else "true_average"  # fall back to the thesis's
             cols.append(Method(ALL, ov, est, kinds))
+            fallback = "" if est == row.all_estimator else (
+                f"reports true_average: the row's estimator {row.all_estimator} is not among the chosen methods")
         for m in cols:
             ov = fixed + row.overrides + m.overrides + _estimators_override(m.estimators, _centre_entry(doc))
             if doc is None:
@@ -198,7 +200,8 @@ def plan_cells(rows=ROWS, methods=METHODS, *, include_all: bool = True, fixed: t
                     scenario_from_document(doc, ov, str(source))
                 except UavlocInputError as exc:
                     why = f"does not validate: {str(exc).splitlines()[0]}"
-            cells.append(Cell(row.name, m.name, m.estimator, ov, why is None, why or ""))
+            note = why or (fallback if m.name == ALL else "")
+            cells.append(Cell(row.name, m.name, m.estimator, ov, why is None, note))
     return cells
 
 
@@ -269,8 +272,7 @@ def markdown(cells: list, seeds: int, duration_s: float | None) -> str:
     rows = list(dict.fromkeys(c.row for c in cells))
     cols = list(dict.fromkeys(c.method for c in cells))
     by = {(c.row, c.method): c for c in cells}
-    est = {m: next(c.estimator for c in cells if c.method == m) for m in cols if m != ALL}
-    head = ["scenario"] + [f"{m} ({est[m]})" if m in est else f"{m} (row's estimator)" for m in cols]
+    head = ["scenario"] + [f"{m} ({e})" for m, e in column_estimators(cells).items()]
     lines = [f"Final horizontal error, median / 95th percentile over {seeds} seed(s), m"
              + (f", {duration_s:g} s runs" if duration_s else "") + " (analytic camera).", "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -281,6 +283,12 @@ def markdown(cells: list, seeds: int, duration_s: float | None) -> str:
             cells_r[cols.index(ALL)] += f" ({alls.estimator})"
         lines.append("| " + " | ".join([r] + cells_r) + " |")
     return "\n".join(lines) + "\n"
+
+
+def column_estimators(cells: list) -> dict[str, str]:
+    """method -> the estimator its column reports (``row's estimator`` for ``all``), in column order."""
+    cols = list(dict.fromkeys(c.method for c in cells))
+    return {m: "row's estimator" if m == ALL else next(c.estimator for c in cells if c.method == m) for m in cols}
 
 
 def write_outputs(cells: list, out_dir: Path, seeds: int, duration_s: float | None) -> tuple[Path, Path]:
