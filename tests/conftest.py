@@ -83,3 +83,28 @@ def run():
         return res, compute_metrics(res)
 
     return fly
+
+
+@pytest.fixture
+def imported_by_short_run():
+    """``imported_by_short_run(render, prefixes) -> (frames, detections, sorted top-level modules among
+    prefixes)`` that a fresh interpreter imported for a 1.2 s thesis_orbit run."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+
+    def probe(render: bool, prefixes: tuple[str, ...]):
+        code = ("import sys\nfrom sim.config.scenario import load_scenario\nfrom sim.loop import run_scenario\n"
+                f"res = run_scenario(load_scenario('thesis_orbit', ['duration_s=1.2']), render={render})\n"
+                f"mods = sorted({{m.split('.')[0] for m in sys.modules}} & set({prefixes!r}))\n"
+                "print(res.frames, res.detections, ','.join(mods))")
+        out = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True, timeout=300,
+                             env={"PYTHONPATH": str(root), "PATH": "/usr/bin:/bin"})
+        assert out.returncode == 0, out.stderr
+        frames, detections, mods = (out.stdout.strip().splitlines()[-1].split(" ") + [""])[:3]
+        return int(frames), int(detections), [m for m in mods.split(",") if m]
+
+    return probe
+

@@ -8,8 +8,6 @@ second implementation here is pyrender itself (``engine="pyrender"``).
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -112,17 +110,11 @@ def test_engine_choice_and_errors():
         CameraRenderer(scene, shading="lit", engine="gl")
 
 
-def test_rendered_run_does_not_import_pyrender():
+def test_rendered_run_does_not_import_pyrender(imported_by_short_run):
     """The default engine renders without pyrender (and so without trimesh / scipy)."""
-    code = ("import sys\nfrom sim.config.scenario import load_scenario\nfrom sim.loop import run_scenario\n"
-            "res = run_scenario(load_scenario('thesis_orbit', ['duration_s=1.2']), render=True)\n"
-            "print(res.frames, res.detections, sorted(m for m in ('pyrender', 'trimesh', 'scipy') if m in sys.modules))")
-    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300,
-                         env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})
-    assert out.returncode == 0, out.stderr
-    frames, detections, mods = out.stdout.strip().split(" ", 2)
-    assert int(frames) == 6 and int(detections) >= 1
-    assert mods == "[]"
+    frames, detections, mods = imported_by_short_run(True, ("pyrender", "trimesh", "scipy"))
+    assert frames == 6 and detections >= 1
+    assert mods == []
 
 
 def test_submit_then_result_gives_the_render_images_in_order():

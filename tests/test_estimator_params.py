@@ -3,8 +3,6 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
 import textwrap
 from pathlib import Path
 
@@ -168,14 +166,8 @@ def test_shipped_scenarios_still_load():
         assert load_scenario(n).estimators
 
 
-def test_no_render_run_imports_no_filterpy_or_scipy():
-    code = ("import sys\nfrom sim.config.scenario import load_scenario\nfrom sim.loop import run_scenario\n"
-            "res = run_scenario(load_scenario('thesis_orbit', ['duration_s=1.2']), render=False)\n"
-            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('filterpy', 'scipy')))")
-    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300,
-                         env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})
-    assert out.returncode == 0, out.stderr
-    assert out.stdout.strip().splitlines()[-1] == "[]"
+def test_no_render_run_imports_no_filterpy_or_scipy(imported_by_short_run):
+    assert imported_by_short_run(False, ("filterpy", "scipy"))[2] == []
 
 
 @pytest.mark.parametrize("key", ["yaw_from_bank", "arc_prediction"])

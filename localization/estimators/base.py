@@ -276,9 +276,8 @@ def resolve_kind(kind: str) -> Callable[..., Estimator]:
         ) from None
 
 
-def signature_names(factory: Callable) -> "set[str] | None":
-    """The keyword names ``factory`` takes (a thesis filter's own constructor for its adapter), or
-    None when it takes any (``**kwargs``) or has no signature to read."""
+def _signature(factory: Callable) -> "inspect.Signature | None":
+    """The constructor signature behind ``factory`` (a thesis filter's own for its adapter), or None."""
     target = factory
     name = getattr(factory, "filter_name", None)
     if name is not None:
@@ -286,25 +285,24 @@ def signature_names(factory: Callable) -> "set[str] | None":
 
         target = FILTERS[name]
     try:
-        sig = inspect.signature(target)
+        return inspect.signature(target)
     except (TypeError, ValueError):
         return None
-    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in sig.parameters.values()):
+
+
+def signature_names(factory: Callable) -> "set[str] | None":
+    """The keyword names ``factory`` takes, or None when it takes any (``**kwargs``) or has no
+    signature to read."""
+    sig = _signature(factory)
+    if sig is None or any(p.kind is inspect.Parameter.VAR_KEYWORD for p in sig.parameters.values()):
         return None
     return {p for p, v in sig.parameters.items() if p != "self" and v.kind is not inspect.Parameter.VAR_POSITIONAL}
 
 
 def check_params(kind: str, factory: Callable, params: dict) -> None:
     """ValueError if ``params`` do not fit the constructor's signature (before anything flies)."""
-    target = factory
-    name = getattr(factory, "filter_name", None)
-    if name is not None:
-        from localization.estimators.filters import FILTERS
-
-        target = FILTERS[name]
-    try:
-        sig = inspect.signature(target)
-    except (TypeError, ValueError):
+    sig = _signature(factory)
+    if sig is None:
         return
     try:
         sig.bind(**params)

@@ -65,7 +65,8 @@ class ReacquiringTrack:
 
     The subclass has ``reset()`` (which empties ``_rejected`` and zeroes the counters),
     ``_measure(t_s, z3)`` (accept, gate into ``_rejected``, or skip as out of order),
-    ``reacquire_after`` and the counters ``n_gated``, ``n_out_of_order``, ``n_restarts``.
+    ``reacquire_after`` and the counters ``n_gated``, ``n_out_of_order``, ``n_restarts``; and the
+    accessors of a predicted track, from its ``_predict`` and ``_state_x``.
     """
 
     reacquire_after: Optional[int]
@@ -85,6 +86,47 @@ class ReacquiringTrack:
         for t, z3 in buffered:
             self._measure(t, z3)
         self.n_gated, self.n_out_of_order, self.n_restarts = counts
+
+    def _set_gating(self, gate_chi2, warmup, reacquire_after) -> None:
+        """Check and keep the gate (chi-square bound or None), warm-up count and re-acquisition count."""
+        param_number("gate_chi2", gate_chi2, gt=0, none_ok=True, what="chi-square bound; null: no gating")
+        param_int("warmup", warmup, 1, what="measurements")
+        check_reacquire_after(reacquire_after)
+        self.gate_chi2 = None if gate_chi2 is None else float(gate_chi2)
+        self.warmup = int(warmup)
+        self.reacquire_after = None if reacquire_after is None else int(reacquire_after)
+
+    def _gated(self, t: float, z3: np.ndarray) -> None:
+        self.n_gated += 1
+        self._rejected.append((t, z3))
+
+    def _accepted(self, t: float, z3: np.ndarray) -> None:
+        self._t, self._down_m = t, float(z3[2])
+        self.n += 1
+        self._rejected.clear()
+
+    # the subclass's ``_predict(t_s) -> (x (4,), P (4, 4))`` and ``_state_x()`` (its filter's state)
+    def estimate(self, t_s: float) -> Optional[np.ndarray]:
+        """(3,) NED position predicted to t_s (down: that of the newest used ground point), or None."""
+        if self.n == 0:
+            return None
+        x, _ = self._predict(t_s)
+        return np.array([x[0], x[1], self._down_m])
+
+    def covariance(self, t_s: float) -> Optional[np.ndarray]:
+        """(2, 2) m^2 north/east covariance predicted to t_s, or None."""
+        if self.n == 0:
+            return None
+        return self._predict(t_s)[1][:2, :2].copy()
+
+    def state_covariance(self, t_s: float) -> Optional[np.ndarray]:
+        """(4, 4) covariance of [n, e, vn, ve] predicted to t_s, or None."""
+        return None if self.n == 0 else self._predict(t_s)[1]
+
+    @property
+    def velocity_ne_mps(self) -> Optional[np.ndarray]:
+        """(2,) estimated north/east velocity (m/s), or None before the first measurement."""
+        return None if self.n == 0 else np.array(self._state_x()[2:4], float)
 
 
 @register("cv_kalman")
@@ -107,15 +149,10 @@ class CVKalman(ReacquiringTrack):
         for name, v in (("r_m2", r_m2), ("v0_sigma_mps", v0_sigma_mps)):
             param_number(name, v, gt=0)
         param_number("q_mps2", q_mps2, ge=0, what="m/s^2 per sqrt(Hz); 0 = exactly constant velocity")
-        param_number("gate_chi2", gate_chi2, gt=0, none_ok=True, what="chi-square bound; null: no gating")
-        param_int("warmup", warmup, 1, what="measurements")
-        check_reacquire_after(reacquire_after)
         self.r_m2 = float(r_m2)
         self.q_mps2 = float(q_mps2)
         self.v0_sigma_mps = float(v0_sigma_mps)
-        self.gate_chi2 = None if gate_chi2 is None else float(gate_chi2)
-        self.warmup = int(warmup)
-        self.reacquire_after = None if reacquire_after is None else int(reacquire_after)
+        self._set_gating(gate_chi2, warmup, reacquire_after)
         self.reset()
 
     def reset(self) -> None:
@@ -150,15 +187,12 @@ class CVKalman(ReacquiringTrack):
             nu = z - _H @ x_pred  # innovation
             S = _H @ P_pred @ _H.T + kf.R  # S = H P- H^T + R
             if float(nu @ np.linalg.solve(S, nu)) > self.gate_chi2:  # nu^T S^-1 nu > gate
-                self.n_gated += 1
-                self._rejected.append((t, z3))
+                self._gated(t, z3)
                 return
         kf.F, kf.Q = F, Q
         kf.predict()  # x = F x; P = F P F^T + Q
         kf.update(z)  # K = P H^T S^-1; x = x + K nu; P = (I - K H) P (I - K H)^T + K R K^T
-        self._t, self._down_m = t, float(z3[2])
-        self.n += 1
-        self._rejected.clear()
+        self._accepted(t, z3)
 
     def _predict(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
         dt = float(t_s) - self._t
@@ -167,24 +201,5 @@ class CVKalman(ReacquiringTrack):
         P = F @ self.kf.P @ F.T + cv_Q(max(dt, 0.0), self.q_mps2)  # no process noise backwards
         return x, P
 
-    def estimate(self, t_s: float) -> Optional[np.ndarray]:
-        """(3,) NED position predicted to t_s (down: that of the newest used ground point), or None."""
-        if self.n == 0:
-            return None
-        x, _ = self._predict(t_s)
-        return np.array([x[0], x[1], self._down_m])
-
-    def covariance(self, t_s: float) -> Optional[np.ndarray]:
-        """(2, 2) m^2 north/east covariance predicted to t_s, or None."""
-        if self.n == 0:
-            return None
-        return self._predict(t_s)[1][:2, :2].copy()
-
-    def state_covariance(self, t_s: float) -> Optional[np.ndarray]:
-        """(4, 4) covariance of [n, e, vn, ve] predicted to t_s, or None."""
-        return None if self.n == 0 else self._predict(t_s)[1]
-
-    @property
-    def velocity_ne_mps(self) -> Optional[np.ndarray]:
-        """(2,) estimated north/east velocity (m/s), or None before the first measurement."""
-        return None if self.n == 0 else np.array(self.kf.x[2:4], float)
+    def _state_x(self) -> np.ndarray:
+        return self.kf.x

@@ -33,8 +33,8 @@ import numpy as np
 from filterpy.kalman import IMMEstimator as _FilterpyIMM
 from filterpy.kalman import KalmanFilter as _FilterpyKalman
 
-from localization.estimators.base import param_int, param_number, register
-from localization.estimators.cv_kalman import _H, ReacquiringTrack, check_reacquire_after, cv_F, cv_Q
+from localization.estimators.base import param_number, register
+from localization.estimators.cv_kalman import _H, ReacquiringTrack, cv_F, cv_Q
 
 
 def mode_transition(dt: float, sojourn_s: tuple[float, float]) -> np.ndarray:
@@ -69,16 +69,11 @@ class IMM(ReacquiringTrack):
         if not q_cv_mps2 < q_manoeuvre_mps2:
             raise ValueError(f"q_cv_mps2 must be >= 0 and below q_manoeuvre_mps2 ({q_manoeuvre_mps2!r}), "
                              f"got {q_cv_mps2!r}")
-        param_number("gate_chi2", gate_chi2, gt=0, none_ok=True, what="chi-square bound; null: no gating")
-        param_int("warmup", warmup, 1, what="measurements")
-        check_reacquire_after(reacquire_after)
         self.r_m2 = float(r_m2)
         self.q_mps2 = (float(q_cv_mps2), float(q_manoeuvre_mps2))
         self.sojourn_s = (float(sojourn_cv_s), float(sojourn_manoeuvre_s))
         self.v0_sigma_mps = float(v0_sigma_mps)
-        self.gate_chi2 = None if gate_chi2 is None else float(gate_chi2)
-        self.warmup = int(warmup)
-        self.reacquire_after = None if reacquire_after is None else int(reacquire_after)
+        self._set_gating(gate_chi2, warmup, reacquire_after)
         self.reset()
 
     def reset(self) -> None:
@@ -130,13 +125,10 @@ class IMM(ReacquiringTrack):
                     kf.x, kf.P = x, P
                 imm.x, imm.P, imm.M = saved[1], saved[2], saved[3]
                 imm._compute_mixing_probabilities()  # omega, cbar of the restored mu and M
-                self.n_gated += 1
-                self._rejected.append((t, z3))
+                self._gated(t, z3)
                 return
         imm.update(z)  # per-model update; mu_j ~ c_j L_j; combined x, P
-        self._t, self._down_m = t, float(z3[2])
-        self.n += 1
-        self._rejected.clear()
+        self._accepted(t, z3)
 
     def _predict(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
         dt = float(t_s) - self._t
@@ -148,29 +140,10 @@ class IMM(ReacquiringTrack):
             P = P + sum(cj * cv_Q(dt, q) for cj, q in zip(c, self.q_mps2))
         return x, P
 
-    def estimate(self, t_s: float) -> Optional[np.ndarray]:
-        """(3,) NED position predicted to t_s (down: that of the newest used ground point), or None."""
-        if self.n == 0:
-            return None
-        x, _ = self._predict(t_s)
-        return np.array([x[0], x[1], self._down_m])
-
-    def covariance(self, t_s: float) -> Optional[np.ndarray]:
-        """(2, 2) m^2 north/east covariance of the mixture predicted to t_s, or None."""
-        if self.n == 0:
-            return None
-        return self._predict(t_s)[1][:2, :2].copy()
-
-    def state_covariance(self, t_s: float) -> Optional[np.ndarray]:
-        """(4, 4) covariance of [n, e, vn, ve] predicted to t_s, or None."""
-        return None if self.n == 0 else self._predict(t_s)[1]
+    def _state_x(self) -> np.ndarray:
+        return self.imm.x
 
     @property
     def mode_probabilities(self) -> Optional[np.ndarray]:
         """(2,) probabilities of (near-constant velocity, manoeuvre) after the last accepted measurement."""
         return None if self.n == 0 else np.array(self.imm.mu, float)
-
-    @property
-    def velocity_ne_mps(self) -> Optional[np.ndarray]:
-        """(2,) estimated north/east velocity (m/s), or None before the first measurement."""
-        return None if self.n == 0 else np.array(self.imm.x[2:4], float)

@@ -206,16 +206,7 @@ class Triangulation:
             if converged or self.huber_m is None:
                 break
             w = w_new
-        # rebuild the sums with the final weights
-        P = np.eye(3)[None] - d[:, :, None] * d[:, None, :]
-        Po = np.einsum("nij,nj->ni", P, o)
-        self._w[sl] = w
-        self._A = np.einsum("n,nij->ij", w, P)
-        self._b = w @ Po
-        self._c = float(w @ np.einsum("ni,ni->n", o, Po))
-        self._sw = float(w.sum())
-        self._p = self._solve()
-        self._since_refit = 0
+        self._set_sums(sl, o, d, w)  # the sums rebuilt with the final weights
 
     # --- heading model --------------------------------------------------------------------
 
@@ -289,6 +280,11 @@ class Triangulation:
             return False
         self._theta, self._schur = theta, schur
         self._o[sl], self._d[sl] = o, d
+        self._set_sums(sl, o, d, w)
+        return True
+
+    def _set_sums(self, sl, o: np.ndarray, d: np.ndarray, w: np.ndarray) -> None:
+        """The normal-equation sums of the rays (origins o, unit directions d, (n, 3)) with weights w."""
         P = np.eye(3)[None] - d[:, :, None] * d[:, None, :]
         Po = np.einsum("nij,nj->ni", P, o)
         self._w[sl] = w
@@ -298,7 +294,6 @@ class Triangulation:
         self._sw = float(w.sum())
         self._p = self._solve()
         self._since_refit = 0
-        return True
 
     @property
     def heading_coeffs_rad(self) -> np.ndarray:
