@@ -170,3 +170,23 @@ def test_when_the_parent_goes_away_the_recording_is_kept(tmp_path):
     assert read_recording(path, static=False)["plots/gimbal/az_deg"] == 30
     proc = subprocess.run([str(RERUN), "rrd", "verify", str(path)], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
+
+
+def test_plot_columns_without_pandas_are_what_pandas_makes_of_the_rows():
+    """The worker draws from columns_from_rows (no pandas import); pandas' frame of the same rows is
+    the second implementation: the same dtype kind and the same values, NaN where a cell is missing."""
+    import pandas as pd
+
+    from sim.output.plots import columns_from_rows
+
+    rows, cols = _samples(30)
+    for k in (0, 7, 29):  # missing cells, as an estimator without an estimate leaves them
+        rows[k]["true_average_north_m"] = None
+        rows[k]["kalman_err_m"] = float("nan")
+    got = columns_from_rows(rows, cols)
+    want = pd.DataFrame(rows, columns=cols)
+    assert list(got) == cols
+    for c in cols:
+        w = want[c].to_numpy()
+        assert got[c].dtype.kind == w.dtype.kind, c
+        np.testing.assert_array_equal(got[c], w)

@@ -1,6 +1,6 @@
 """A child process that writes a run's recording and plots while the run flies on the other core.
 
-Importing rerun (~0.7 s) and matplotlib + pandas (~1.3 s) and logging every sample to rerun
+Importing rerun (~0.7 s) and matplotlib (~0.9 s; the plots need no pandas) and logging every sample to rerun
 (~2 s of CPU for 240 s of thesis_orbit) cost as much as the flight itself. ``uavloc run`` starts
 :class:`OutputWorker` first: the child (``python -m sim.output.output_worker``) imports them
 while the parent builds and flies; :class:`RemoteRecorder` (a ``RecorderLike``) pickles each log
@@ -312,7 +312,7 @@ def main(argv: list[str]) -> int:
     if "recording" in wanted:
         import sim.output.recording  # noqa: F401  (rerun, while the parent flies)
     if "plots" in wanted:
-        import sim.output.plots  # noqa: F401  (matplotlib, pandas)
+        import sim.output.plots  # noqa: F401  (matplotlib)
 
         sim.output.plots._plt()
     rec = None
@@ -338,12 +338,10 @@ def main(argv: list[str]) -> int:
                 else:
                     _reply(stdout, True)
             elif op == "plot":
-                import pandas as pd
-
-                from sim.output.plots import plot_run
+                from sim.output.plots import columns_from_rows, plot_run
 
                 samples, cols, names, out_dir, title = payload
-                plot_run(pd.DataFrame(samples, columns=cols), names, Path(out_dir), title=title)
+                plot_run(columns_from_rows(samples, cols), names, Path(out_dir), title=title)
                 _reply(stdout, True)
             else:
                 raise ValueError(f"unknown request {op!r}")

@@ -10,10 +10,31 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from collections.abc import Mapping, Sequence
+
 import numpy as np
-import pandas as pd
 
 _COLORS = {"true_average": "tab:blue", "moving_average": "tab:orange", "rls": "tab:green", "kalman": "tab:purple"}
+
+
+def columns_from_rows(rows: Sequence[Mapping], names: Sequence[str]) -> dict[str, np.ndarray]:
+    """samples.csv rows (dicts) as columns: bool for an all-bool column, else float64 with NaN for
+    missing cells (what pandas makes of them), without importing pandas."""
+    out = {}
+    for c in names:
+        vals = [r.get(c) for r in rows]
+        if vals and all(isinstance(v, (bool, np.bool_)) for v in vals):
+            out[c] = np.array(vals, bool)
+        else:
+            out[c] = np.array([np.nan if v is None else v for v in vals], float)
+    return out
+
+
+def _columns(samples) -> Mapping:
+    """A DataFrame or a mapping of columns, read as numpy arrays (``d[c]`` -> ndarray)."""
+    if isinstance(samples, Mapping):
+        return samples
+    return {c: samples[c].to_numpy() for c in samples.columns}
 
 
 def _plt():
@@ -25,10 +46,12 @@ def _plt():
     return plt
 
 
-def plot_run(samples: pd.DataFrame, filter_names: list[str], out_dir: Path, title: str = "",
+def plot_run(samples, filter_names: list[str], out_dir: Path, title: str = "",
              accuracy_m: float | None = 15.5) -> list[Path]:
-    """Write estimates.png and convergence.png into ``out_dir``; returns the paths (none without samples)."""
-    if samples.empty:
+    """Write estimates.png and convergence.png into ``out_dir``; returns the paths (none without samples).
+    ``samples``: samples.csv as a pandas DataFrame or a mapping of column name -> (N,) array."""
+    samples = _columns(samples)
+    if not len(samples.get("t_s", ())):
         return []
     plt = _plt()
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -41,29 +64,30 @@ def plot_run(samples: pd.DataFrame, filter_names: list[str], out_dir: Path, titl
     return paths
 
 
-def estimates_figure(samples: pd.DataFrame, filter_names: list[str], title: str = "", accuracy_m: float | None = 15.5):
+def estimates_figure(samples, filter_names: list[str], title: str = "", accuracy_m: float | None = 15.5):
     """Fig. 5.1/5.3: raw estimates, each filter's track, the truth and the accuracy circle (a matplotlib Figure)."""
     plt = _plt()
-    d = samples
-    used = d[d["used"].astype(bool)]
-    tn, te = float(d["true_north_m"].iloc[0]), float(d["true_east_m"].iloc[0])
+    d = _columns(samples)
+    used_mask = np.asarray(d["used"]).astype(bool)
+    en, ee = np.asarray(d["est_north_m"], float), np.asarray(d["est_east_m"], float)
+    tn, te = float(d["true_north_m"][0]), float(d["true_east_m"][0])
     fig, ax = plt.subplots(figsize=(6.4, 6.0))
-    ax.scatter(used["est_east_m"], used["est_north_m"], s=4, c="0.6", label="raw estimates (used)", zorder=1)
-    dropped = d[~d["used"].astype(bool)]
-    if len(dropped):
-        ax.scatter(dropped["est_east_m"], dropped["est_north_m"], s=4, c="0.85", label="raw (not used)", zorder=0)
+    ax.scatter(ee[used_mask], en[used_mask], s=4, c="0.6", label="raw estimates (used)", zorder=1)
+    if (~used_mask).any():
+        ax.scatter(ee[~used_mask], en[~used_mask], s=4, c="0.85", label="raw (not used)", zorder=0)
     for name in filter_names:
         c = _COLORS.get(name)
-        ax.plot(d[f"{name}_east_m"], d[f"{name}_north_m"], lw=1.0, color=c, label=f"{name}", zorder=2)
-        last = d[[f"{name}_east_m", f"{name}_north_m"]].dropna().tail(1)
-        if len(last):
-            ax.plot(*last.to_numpy()[0], marker="o", ms=6, color=c, zorder=3)
+        fe, fn = np.asarray(d[f"{name}_east_m"], float), np.asarray(d[f"{name}_north_m"], float)
+        ax.plot(fe, fn, lw=1.0, color=c, label=f"{name}", zorder=2)
+        have = np.nonzero(~np.isnan(fe) & ~np.isnan(fn))[0]
+        if len(have):
+            ax.plot(fe[have[-1]], fn[have[-1]], marker="o", ms=6, color=c, zorder=3)
     ax.plot(te, tn, marker="*", ms=16, color="red", mec="k", label="target (truth)", zorder=4)
     if accuracy_m:
         a = np.linspace(0, 2 * np.pi, 200)
         ax.plot(te + accuracy_m * np.sin(a), tn + accuracy_m * np.cos(a), "k--", lw=0.8,
                 label=f"{accuracy_m:g} m (thesis ch. 4)")
-    span = max(25.0, float(np.nanpercentile(np.hypot(used["est_north_m"] - tn, used["est_east_m"] - te), 98)) + 5)
+    span = max(25.0, float(np.nanpercentile(np.hypot(en[used_mask] - tn, ee[used_mask] - te), 98)) + 5)
     ax.set_xlim(te - span, te + span)
     ax.set_ylim(tn - span, tn + span)
     ax.set_aspect("equal")
@@ -76,18 +100,20 @@ def estimates_figure(samples: pd.DataFrame, filter_names: list[str], title: str 
     return fig
 
 
-def convergence_figure(samples: pd.DataFrame, filter_names: list[str], title: str = "", accuracy_m=None):
+def convergence_figure(samples, filter_names: list[str], title: str = "", accuracy_m=None):
     """Fig. 5.4: each filter's error against time since the first sample (a matplotlib Figure)."""
     plt = _plt()
-    d = samples
+    d = _columns(samples)
     fig, ax = plt.subplots(figsize=(7.0, 4.0))
-    t = d["t_s"] - d["t_s"].iloc[0]
-    ax.plot(t, d["err_m"], ".", ms=2, color="0.7", label="raw")
+    t_s = np.asarray(d["t_s"], float)
+    t = t_s - t_s[0]
+    err = np.asarray(d["err_m"], float)
+    ax.plot(t, err, ".", ms=2, color="0.7", label="raw")
     for name in filter_names:
-        ax.plot(t, d[f"{name}_err_m"], lw=1.2, color=_COLORS.get(name), label=name)
+        ax.plot(t, np.asarray(d[f"{name}_err_m"], float), lw=1.2, color=_COLORS.get(name), label=name)
     ax.set_xlabel("time since first detection (s)")
     ax.set_ylabel("horizontal error (m)")
-    ax.set_ylim(0, max(5.0, float(np.nanpercentile(d["err_m"], 95)) * 1.1))
+    ax.set_ylim(0, max(5.0, float(np.nanpercentile(err, 95)) * 1.1))
     ax.set_title(f"{title} filter error convergence" if title else "filter error convergence")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=7, ncol=5, loc="upper right")
