@@ -204,7 +204,8 @@ def _run(args: argparse.Namespace, scn, out: Path, worker) -> int:
         r = metrics["orbit"]["radius_rms_error_m"]
         why = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in metrics["samples_not_used"].items())
         con.print(f"frames {metrics['frames']}, detections {metrics['detections']}, samples used "
-                  f"{metrics['samples_used']}{f' (not used: {why})' if why else ''}, orbit radius rms error {'-' if r is None else f'{r:.2f}'} m, "
+                  f"{metrics['samples_used']}{f' (not used: {why})' if why else ''}, orbit radius rms error "
+                  f"{'- (no orbit flown past mission.orbit.settle_s)' if r is None else f'{r:.2f} m'}, "
                   f"real-time factor {metrics['real_time_factor']:.1f}x, termination: {metrics['termination']}")
         if (out / "recording.rrd").exists():
             con.print(f"open the recording with: uavloc view {out}")
