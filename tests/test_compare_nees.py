@@ -120,12 +120,20 @@ def test_compare_keeps_a_moving_rows_orbit_estimator_and_reports_named_all_estim
     from sim.experiments import compare as C
 
     rows = C.select(["moving_target_5mps", "thesis_orbit"], C.ROWS, "rows")
-    cells = {(c.row, c.method): c for c in C.plan_cells(rows, C.select(["triangulation", "bias_ls_crab"], C.METHODS, "methods"))}
-    tri = cells[("moving_target_5mps", "triangulation")]
-    assert tri.available, tri.note
-    entries = yaml.safe_load(tri.overrides[-1].partition("=")[2])
-    assert [e["name"] for e in entries] == ["true_average", "triangulation", "imm"]
+    methods = C.select(["triangulation", "bias_ls_crab", "cv_kalman"], C.METHODS, "methods")
+    cells = {(c.row, c.method): c for c in C.plan_cells(rows, methods)}
+    cvk = cells[("moving_target_5mps", "cv_kalman")]
+    assert cvk.available, cvk.note
+    entries = yaml.safe_load(cvk.overrides[-1].partition("=")[2])
+    assert [e["name"] for e in entries] == ["true_average", "cv_kalman", "imm"]
     assert entries[2]["params"]["r_m2"] == 400.0  # the scenario's own imm, not the default one
+    # a fixed-point estimator on a moving target is n/a, and stays out of the row's 'all'
+    for m in ("triangulation", "bias_ls_crab"):
+        c = cells[("moving_target_5mps", m)]
+        assert not c.available and "stationary target" in c.note and c.text() == C.NA
+    assert "bias_ls" not in cells[("moving_target_5mps", "all")].overrides[-1]
+    assert "cw_then_ccw" not in " ".join(cells[("moving_target_5mps", "all")].overrides)
+    assert cells[("thesis_orbit", "triangulation")].available
     # a stationary row's orbit follows true_average: nothing is added
     entries = yaml.safe_load(cells[("thesis_orbit", "triangulation")].overrides[-1].partition("=")[2])
     assert [e["name"] for e in entries] == ["true_average", "triangulation"]
@@ -145,3 +153,35 @@ def test_compare_refuses_to_overwrite_an_earlier_comparison(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "earlier comparison" in err and "--force" in err
     assert (tmp_path / "comparison.csv").read_text() == "row,method\n"  # untouched
+
+
+def test_a_stopped_comparison_resumes_with_the_runs_it_kept(tmp_path, capsys):
+    """--resume flies only the runs missing from runs.csv, and ends with the table of an unbroken run."""
+    from sim.cli import main
+
+    args = ["compare", "--seeds", "2", "--duration", "8", "--rows", "thesis_orbit", "--methods",
+            "thesis,latency_comp", "--no-all"]
+    assert main(args + ["--out", str(tmp_path / "full")]) == 0
+    full = pd.read_csv(tmp_path / "full" / "comparison.csv")
+    runs = (tmp_path / "full" / "runs.csv").read_text().splitlines()
+    assert len(runs) == 1 + 4 and runs[0].endswith(",overrides")
+    part = tmp_path / "part"
+    part.mkdir()
+    (part / "runs.csv").write_text("\n".join(runs[:3]) + "\n")  # stopped after two runs
+    capsys.readouterr()
+    assert main(args + ["--out", str(part)]) == 2  # without --resume: refused, nothing touched
+    assert "--resume" in capsys.readouterr().err
+    assert main(args + ["--out", str(part), "--resume"]) == 0
+    resumed = pd.read_csv(part / "comparison.csv")
+    pd.testing.assert_frame_equal(resumed, full)
+    kept = pd.read_csv(part / "runs.csv")
+    assert len(kept) == 4 and not kept.duplicated(["row", "method", "seed"]).any()
+    # another duration is another run: nothing of the earlier file matches, all four are flown again
+    from sim.cli.compare import read_runs
+    from sim.experiments import compare as C
+
+    done, _ = read_runs(part / "runs.csv")
+    cells = C.plan_cells(C.select(["thesis_orbit"], C.ROWS, "rows"),
+                         C.select(["thesis", "latency_comp"], C.METHODS, "methods"), include_all=False,
+                         fixed=("duration_s=9.0",))
+    assert not any(C.run_key(c, s) in done for c in cells for s in range(2))

@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-from sim.cli.common import table_console
-
 import argparse
 import csv as csv_module
 from pathlib import Path
+
+from sim.cli.common import table_console
 
 
 def add_parser(sub) -> None:
@@ -30,7 +30,27 @@ def add_parser(sub) -> None:
                    help="comma-separated method names (default: all): " + ", ".join(m.name for m in METHODS))
     p.add_argument("--no-all", action="store_true", help="leave out the all-methods column")
     p.add_argument("--force", action="store_true", help="overwrite an earlier comparison in --out")
+    p.add_argument("--resume", action="store_true",
+                   help="go on with a stopped comparison in --out: the runs in its runs.csv with the same row, "
+                   "method, seed and overrides are kept, the rest flown")
     p.set_defaults(func=main)
+
+
+RUNS_COLUMNS = ["row", "method", "estimator", "seed", "final_error_m", "failure", "overrides"]
+
+
+def read_runs(path: Path) -> tuple[dict, list[list[str]]]:
+    """({run key: final error m or None (failed)}, the rows to keep) of an earlier runs.csv; rows
+    without the overrides column (written before it existed) cannot be matched and are not kept."""
+    done, kept = {}, []
+    with open(path, newline="") as f:
+        for r in csv_module.DictReader(f):
+            if r.get("overrides") is None:
+                continue
+            key = (r["row"], r["method"], r["estimator"], int(r["seed"]), r["overrides"])
+            done[key] = float(r["final_error_m"]) if r["final_error_m"] else None
+            kept.append([r[c] for c in RUNS_COLUMNS])
+    return done, kept
 
 
 def main(args: argparse.Namespace) -> int:
@@ -47,29 +67,40 @@ def main(args: argparse.Namespace) -> int:
     from sim.cli.outdir import check_out_dir
 
     out = check_out_dir(args.out or default_out_dir("compare", parent="comparisons"))
-    earlier = [n for n in ("comparison.csv", "comparison.md", "runs.csv") if (out / n).exists()]
-    if earlier and not args.force:
-        from sim.config.errors import UavlocInputError
+    from sim.config.errors import UavlocInputError
 
+    if args.resume and args.force:
+        raise UavlocInputError("--resume and --force: choose one (--force starts the comparison afresh)")
+    earlier = [n for n in ("comparison.csv", "comparison.md", "runs.csv") if (out / n).exists()]
+    if earlier and not (args.force or args.resume):
         raise UavlocInputError(f"--out {out}: holds an earlier comparison ({', '.join(earlier)}); give another "
-                               "--out, or --force to overwrite it")
+                               "--out, --resume to go on with it, or --force to overwrite it")
+    done, kept_rows = {}, []
+    if args.resume:
+        if not (out / "runs.csv").is_file():
+            raise UavlocInputError(f"--resume: {out / 'runs.csv'} does not exist (nothing to go on with); "
+                                   "leave out --resume to start a comparison there")
+        done, kept_rows = read_runs(out / "runs.csv")
     out.mkdir(parents=True, exist_ok=True)
     with run_progress("compare", Console(stderr=True)) as bar, open(out / "runs.csv", "w", newline="") as f:
         # every finished run at once (row, method, seed, final error), so a stopped comparison keeps them
         w = csv_module.writer(f)
-        w.writerow(["row", "method", "estimator", "seed", "final_error_m", "failure"])
+        w.writerow(RUNS_COLUMNS)
+        w.writerows(kept_rows)
+        f.flush()
 
         def on_result(cell, seed, r) -> None:
             bad = isinstance(r, BaseException) or r is None
             w.writerow([cell.row, cell.method, cell.estimator, seed, "" if bad else repr(float(r)),
-                        (f"{type(r).__name__}: {r}" if isinstance(r, BaseException) else "no estimate") if bad else ""])
+                        (f"{type(r).__name__}: {r}" if isinstance(r, BaseException) else "no estimate") if bad else "",
+                        " ".join(cell.overrides)])
             f.flush()
 
         task = bar.add_task("runs", total=None)
         cells = C.run_comparison(seeds=args.seeds, workers=args.workers, duration_s=args.duration, rows=rows,
                                  methods=methods, include_all=not args.no_all,
                                  on_plan=lambda n: bar.update(task, total=n), on_run=lambda: bar.advance(task),
-                                 on_result=on_result)
+                                 on_result=on_result, done=done)
     csv, md = C.write_outputs(cells, out, args.seeds, args.duration)
     heads = C.column_estimators(cells)
     cols = list(heads)

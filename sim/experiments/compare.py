@@ -35,6 +35,7 @@ class Row:
     scenario: str
     overrides: tuple[str, ...] = ()
     all_estimator: str = "bias_ls_crab"  # the estimator the ``all`` column reports
+    moving: bool = False  # a moving target: the methods whose estimator assumes a fixed point are n/a
 
 
 @dataclass(frozen=True)
@@ -45,14 +46,15 @@ class Method:
     # extra estimators flown beside true_average: a kind (name = kind), or "name=kind {params}" with
     # params a YAML flow mapping, e.g. "tri_heading=triangulation {heading_harmonics: 1}"
     estimators: tuple[str, ...] = ()
+    stationary_only: bool = False  # its estimator models a fixed target point (n/a on a moving row)
 
 
 ROWS: tuple[Row, ...] = (
     Row("thesis_orbit", "thesis_orbit"),
     Row("crosswind", "crosswind"),
     Row("hilly", "hilly"),
-    Row("moving_target", "moving_target", all_estimator="cv_kalman"),
-    Row("moving_target_5mps", "moving_target_fast", all_estimator="imm"),  # the orbit follows its imm
+    Row("moving_target", "moving_target", all_estimator="cv_kalman", moving=True),
+    Row("moving_target_5mps", "moving_target_fast", all_estimator="imm", moving=True),  # the orbit follows its imm
     Row("latency_0.5s", "thesis_orbit", ("telemetry.latency_s=0.5",)),
 )
 
@@ -63,15 +65,17 @@ METHODS: tuple[Method, ...] = (
     Method("wind_angle", ("localization.wind=estimate", "localization.orbit_weighting=angle")),
     Method("terrain", ("localization.ground=terrain",)),
     Method("latency_comp", ("telemetry.compensate_latency=true",)),
-    Method("triangulation", (), "triangulation", ("triangulation",)),
+    Method("triangulation", (), "triangulation", ("triangulation",), stationary_only=True),
     # the rays with the wind estimate's crab correction (the crab angle is what triangulation cannot average)
-    Method("triangulation_wind", ("localization.wind=estimate",), "triangulation", ("triangulation",)),
+    Method("triangulation_wind", ("localization.wind=estimate",), "triangulation", ("triangulation",),
+           stationary_only=True),
     # the crab angle fitted by the triangulation itself (heading error = harmonics of the course)
-    Method("triangulation_heading", (), "tri_heading", ("tri_heading=triangulation {heading_harmonics: 1}",)),
-    Method("bias_ls", ("mission.orbit_pattern=cw_then_ccw",), "bias_ls", ("bias_ls",)),
+    Method("triangulation_heading", (), "tri_heading", ("tri_heading=triangulation {heading_harmonics: 1}",),
+           stationary_only=True),
+    Method("bias_ls", ("mission.orbit_pattern=cw_then_ccw",), "bias_ls", ("bias_ls",), stationary_only=True),
     # bias_ls with the crab (w / Va) among its unknowns and the pixel sigma from its residuals
     Method("bias_ls_crab", ("mission.orbit_pattern=cw_then_ccw",), "bias_ls_crab",
-           ("bias_ls_crab=bias_ls {crab: true, adapt_sigma: true}",)),
+           ("bias_ls_crab=bias_ls {crab: true, adapt_sigma: true}",), stationary_only=True),
     Method("cv_kalman", (), "cv_kalman", ("cv_kalman",)),
     Method("imm", (), "imm", ("imm",)),
 )
@@ -181,7 +185,7 @@ def plan_cells(rows=ROWS, methods=METHODS, *, include_all: bool = True, fixed: t
             doc, source = None, None
         cols = list(methods)
         if include_all:
-            avail = [m for m in methods if _method_available(m) is None]
+            avail = [m for m in methods if _method_available(m) is None and not (row.moving and m.stationary_only)]
             kinds = tuple(dict.fromkeys(k for m in avail for k in m.estimators))
             ov = tuple(dict.fromkeys(o for m in avail for o in m.overrides))
             names = {_entry_name(k) for k in kinds}
@@ -195,6 +199,8 @@ def plan_cells(rows=ROWS, methods=METHODS, *, include_all: bool = True, fixed: t
                 cells.append(Cell(row.name, m.name, m.estimator, ov, False, f"scenario {row.scenario!r} not found"))
                 continue
             why = _method_available(m) if m.name != ALL else None
+            if why is None and row.moving and m.stationary_only:
+                why = "its estimator assumes a stationary target"
             if why is None:
                 try:
                     scenario_from_document(doc, ov, str(source))
@@ -217,11 +223,14 @@ def _cell_job(doc: dict, overrides: tuple, seed: int, estimator: str) -> float |
 def run_comparison(*, seeds: int = 20, workers: int = 1, duration_s: float | None = None, rows=ROWS,
                    methods=METHODS, include_all: bool = True,
                    on_run: Callable[[], None] | None = None, on_plan: Callable[[int], None] | None = None,
-                   on_result: Callable[[Cell, int, object], None] | None = None) -> list:
+                   on_result: Callable[[Cell, int, object], None] | None = None,
+                   done: dict | None = None) -> list:
     """Fly every available cell for ``seeds`` seeds; the cells with their final errors.
 
     ``on_result(cell, seed, result)`` is called as each run finishes (``result``: the final error in
-    m, None, or the exception), so a caller can keep what was flown if the comparison is stopped."""
+    m, None, or the exception), so a caller can keep what was flown if the comparison is stopped.
+    ``done`` maps :func:`run_key` of runs already flown (an earlier, stopped comparison) to their
+    result (final error in m, or None for a failed run): those are taken, not flown again."""
     from sim.experiments.sweep import (
         check_seed_count,
         map_unordered,
@@ -234,16 +243,24 @@ def run_comparison(*, seeds: int = 20, workers: int = 1, duration_s: float | Non
     cells = plan_cells(rows, methods, include_all=include_all, fixed=fixed)
     docs = {r.name: scenario_document(r.scenario)[0] for r in rows
             if any(c.row == r.name and c.available for c in cells)}
+    done = done or {}
     jobs, owner = [], []
+    errs: dict[int, list] = {i: [] for i in range(len(cells))}
+    failed: dict[int, int] = {i: 0 for i in range(len(cells))}
     for ci, c in enumerate(cells):
         if c.available:
             for s in range(seeds):
+                key = run_key(c, s)
+                if key in done:
+                    if done[key] is None:
+                        failed[ci] += 1
+                    else:
+                        errs[ci].append(float(done[key]))
+                    continue
                 jobs.append((docs[c.row], c.overrides, s, c.estimator))
                 owner.append(ci)
     if on_plan is not None:
         on_plan(len(jobs))
-    errs: dict[int, list] = {i: [] for i in range(len(cells))}
-    failed: dict[int, int] = {i: 0 for i in range(len(cells))}
     for j, r in map_unordered(_cell_job, jobs, workers=workers):
         ci = owner[j]
         if on_result is not None:
@@ -256,6 +273,11 @@ def run_comparison(*, seeds: int = 20, workers: int = 1, duration_s: float | Non
             on_run()
     return [Cell(c.row, c.method, c.estimator, c.overrides, c.available, c.note, tuple(errs[i]), failed[i])
             for i, c in enumerate(cells)]
+
+
+def run_key(cell: Cell, seed: int) -> tuple[str, str, str, int, str]:
+    """What identifies one run of a comparison (runs.csv's row, method, estimator, seed, overrides)."""
+    return (cell.row, cell.method, cell.estimator, int(seed), " ".join(cell.overrides))
 
 
 def cells_frame(cells: list):
