@@ -19,20 +19,18 @@ REPEAT = 3
 
 
 def _world():
-    from localization.geometry import MountGeometry
-    from sim.config.scenario import load_scenario
-    from sim.ground.mission import Mission
-    from sim.loop import intrinsics_of
-    from sim.vehicle.flight import fly
-    from sim.world import build_world
+    """(the world's FDM, autopilot, gimbal and autopilot decimation, mission), flown 20 s into the scenario."""
+    from types import SimpleNamespace
 
-    scn = load_scenario(SCENARIO)
-    mount = MountGeometry(tuple(scn.camera.gimbal_offset_b_m), tuple(scn.camera.camera_offset_g_m))
-    w = build_world(scn, seed=1, rng_gimbal=np.random.default_rng(0), render=False, intrinsics=intrinsics_of(scn),
-                    mount=mount)  # fmt: skip
-    mission = Mission(scn, w.target_ned_m)
-    fly(w.fdm, w.autopilot, mission.modes, 20.0)
-    return w, mission
+    from sim.config.scenario import load_scenario
+    from sim.vehicle.flight import fly
+    from sim.world import build
+
+    c = build(load_scenario(SCENARIO), render=False)
+    v = c.vehicle
+    w = SimpleNamespace(fdm=v.fdm, autopilot=v.autopilot, gimbal=c.gimbal, decimation=c.autopilot_every)
+    fly(w.fdm, w.autopilot, c.mission.modes, 20.0)
+    return w, c.mission
 
 
 def _best(fn) -> float:
@@ -59,7 +57,7 @@ def run() -> list[tuple[str, float, str]]:
     w, mission = _world()
     fdm, ap, gimbal = w.fdm, w.autopilot, w.gimbal
     n = int(SIM_S * fdm.rate_hz)
-    n_ap = ap.decimation
+    n_ap = w.decimation
     dt = fdm.dt_s
 
     def jsbsim_alone():

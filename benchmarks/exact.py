@@ -41,15 +41,40 @@ def digests() -> dict[str, str]:
     return out
 
 
+# the packages whose versions move last bits (numpy's kernels, JSBSim's integrators, filterpy, OpenCV)
+PACKAGES = ("numpy", "scipy", "jsbsim", "filterpy", "opencv-python-headless", "pymap3d")
+
+
+def environment() -> dict[str, str]:
+    """Python and the versions of PACKAGES: digests are only comparable within one environment."""
+    import platform
+    from importlib import metadata
+
+    env = {"python": platform.python_version(), "machine": platform.machine()}
+    for p in PACKAGES:
+        try:
+            env[p] = metadata.version(p)
+        except metadata.PackageNotFoundError:
+            env[p] = "-"
+    return env
+
+
 def main(argv: list[str]) -> int:
     d = digests()
+    env = environment()
     if len(argv) == 2 and argv[0] == "--save":
-        Path(argv[1]).write_text(json.dumps(d, indent=1))
+        Path(argv[1]).write_text(json.dumps({"environment": env, "digests": d}, indent=1))
     if len(argv) == 2 and argv[0] == "--check":
-        want = json.loads(Path(argv[1]).read_text())
+        saved = json.loads(Path(argv[1]).read_text())
+        want, was = (saved["digests"], saved.get("environment", {})) if "digests" in saved else (saved, {})
         bad = [k for k in want if want[k] != d.get(k)]
         for k in sorted(d):
             print(f"{'OK  ' if k not in bad else 'DIFF'} {k}")
+        moved = {k: (was.get(k, "?"), v) for k, v in env.items() if was.get(k) != v}
+        if bad and moved:
+            print("the environment differs from the one the digests were saved in ("
+                  + ", ".join(f"{k} {a} -> {b}" for k, (a, b) in moved.items()) + "): last bits can move with "
+                  "these; to check a change, --save the digests of its parent commit here and --check against them")
         return 1 if bad else 0
     for k, v in d.items():
         print(v[:16], k)

@@ -120,13 +120,16 @@ def test_compare_keeps_a_moving_rows_orbit_estimator_and_reports_named_all_estim
     from sim.experiments import compare as C
 
     rows = C.select(["moving_target_5mps", "thesis_orbit"], C.ROWS, "rows")
-    methods = C.select(["triangulation", "bias_ls_crab", "cv_kalman"], C.METHODS, "methods")
+    methods = C.select(["triangulation", "bias_ls_crab", "cv_kalman", "imm"], C.METHODS, "methods")
     cells = {(c.row, c.method): c for c in C.plan_cells(rows, methods)}
     cvk = cells[("moving_target_5mps", "cv_kalman")]
     assert cvk.available, cvk.note
     entries = yaml.safe_load(cvk.overrides[-1].partition("=")[2])
     assert [e["name"] for e in entries] == ["true_average", "cv_kalman", "imm"]
     assert entries[2]["params"]["r_m2"] == 400.0  # the scenario's own imm, not the default one
+    # the method of the row's own tracker is that tuned tracker, once (not a default one in its place)
+    entries = yaml.safe_load(cells[("moving_target_5mps", "imm")].overrides[-1].partition("=")[2])
+    assert [e["name"] for e in entries] == ["true_average", "imm"] and entries[1]["params"]["r_m2"] == 400.0
     # a fixed-point estimator on a moving target is n/a, and stays out of the row's 'all'
     for m in ("triangulation", "bias_ls_crab"):
         c = cells[("moving_target_5mps", m)]

@@ -116,13 +116,17 @@ def _entry_name(spec: str) -> str:
 
 def _estimators_override(kinds: tuple[str, ...], centre_entry: dict | None = None) -> tuple[str, ...]:
     """``estimators=[...]``: true_average, the method's extra estimators and, when the row's scenario
-    flies its orbit on another estimator (``centre_entry``, its scenario entry) that the method does
-    not replace, that one too (so the orbit keeps following it)."""
+    flies its orbit on another estimator (``centre_entry``, its scenario entry), that one too, so the
+    orbit keeps following it. A method estimator of the same name as that entry is the scenario's
+    own, tuned entry (moving_target's cv_kalman, moving_target_fast's imm), not a default one."""
     if not kinds:
         return ()
-    items = ["{name: true_average, kind: true_average}"] + [_estimator_entry(k)[1] for k in kinds]
-    if centre_entry is not None and centre_entry["name"] not in {_entry_name(k) for k in kinds}:
-        items.append(json.dumps(centre_entry))  # JSON is YAML flow
+    centre = None if centre_entry is None else centre_entry["name"]
+    own = json.dumps(centre_entry) if centre_entry is not None else None  # JSON is YAML flow
+    items = ["{name: true_average, kind: true_average}"] + [
+        own if _entry_name(k) == centre else _estimator_entry(k)[1] for k in kinds]
+    if centre is not None and centre not in {_entry_name(k) for k in kinds}:
+        items.append(own)
     return ("estimators=[" + ", ".join(items) + "]",)
 
 
