@@ -141,8 +141,10 @@ def test_compare_keeps_a_moving_rows_orbit_estimator_and_reports_named_all_estim
     entries = yaml.safe_load(cells[("thesis_orbit", "triangulation")].overrides[-1].partition("=")[2])
     assert [e["name"] for e in entries] == ["true_average", "triangulation"]
     assert cells[("thesis_orbit", "all")].estimator == "bias_ls_crab"
-    assert cells[("moving_target_5mps", "all")].estimator == "true_average"  # imm is not among these methods
-    assert "imm is not among the chosen methods" in cells[("moving_target_5mps", "all")].note
+    assert cells[("moving_target_5mps", "all")].estimator == "imm"
+    without = {(c.row, c.method): c for c in C.plan_cells(rows, C.select(["cv_kalman"], C.METHODS, "methods"))}
+    assert without[("moving_target_5mps", "all")].estimator == "true_average"  # imm is not among these methods
+    assert "imm is not among the chosen methods" in without[("moving_target_5mps", "all")].note
     assert cells[("thesis_orbit", "all")].note == ""
 
 
