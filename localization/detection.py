@@ -136,6 +136,43 @@ def _kernel(size: int) -> np.ndarray:
     return k
 
 
+def candidate_rgb_box(config: DetectorConfig) -> tuple[tuple[int, int, int], tuple[int, int, int]] | None:
+    """(lo, hi) inclusive 8-bit RGB bounds holding every colour the colour threshold can accept
+    (R >= val_min, G <= g_max: see :func:`_candidate_box`), or None when the red bands reach
+    outside hue [0, 25] and [155, 179], where that bound is not proven. A colour outside the box
+    is never part of the mask, so a renderer may skip pixels that can only show such colours."""
+    if config.hue_low_max > 25 or config.hue_high_min < 155:
+        return None
+    g_max = min(255, 256 - config.sat_min + (255 * (config.hue_low_max + 1) + 29) // 30)
+    return (config.val_min, 0, 0), (255, g_max, 255)
+
+
+_EXACT_COLOURS = 1 << 21  # colour boxes up to this many colours are tried one by one (about 20 ms)
+
+
+def colours_can_pass(lo, hi, config: DetectorConfig = DetectorConfig(), g_over_r_min: float = 0.0) -> bool:
+    """Can any 8-bit RGB colour in the box ``lo`` .. ``hi`` ((3,) each, inclusive) pass the colour
+    threshold? ``g_over_r_min``: the colours are known to have G >= g_over_r_min R before their
+    rounding to 8 bits (a textured surface's channels are correlated: grass is never redder than
+    green), so a colour with G8 < g_over_r_min (R8 - 3/2) - 3 is left out (the 8-bit rounding of the
+    pixel and of mipmap texels moves each channel by at most one unit; this allows three). Every remaining colour of the box is thresholded (:func:`red_mask`) when the box has at
+    most 2^21 colours; a larger box is judged by :func:`candidate_rgb_box` (True when that cannot rule
+    it out). A renderer may leave black every pixel that can only show colours for which this is False."""
+    lo = np.clip(np.asarray(lo, int).reshape(3), 0, 255)
+    hi = np.clip(np.asarray(hi, int).reshape(3), 0, 255)
+    if np.any(hi < lo):
+        return False
+    n = int(np.prod(hi - lo + 1))
+    if n > _EXACT_COLOURS:
+        box = candidate_rgb_box(config)
+        return box is None or bool(np.all(hi >= box[0]) and np.all(lo <= box[1]))
+    axes = [np.arange(a, b + 1, dtype=np.uint8) for a, b in zip(lo, hi)]
+    rgb = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    if g_over_r_min > 0.0:
+        rgb = rgb[rgb[:, 1] >= g_over_r_min * (rgb[:, 0] - 1.5) - 3.0]
+    return bool(len(rgb)) and bool(red_mask(rgb.reshape(1, -1, 3), config).any())
+
+
 def _candidate_box(image_rgb: np.ndarray, config: DetectorConfig) -> tuple[int, int, int, int] | None:
     """(x0, y0, x1, y1) crop holding every pixel that can pass the colour threshold, with a margin
     wider than the morphology reaches; None when no pixel can; the whole image when unsure.
@@ -149,10 +186,10 @@ def _candidate_box(image_rgb: np.ndarray, config: DetectorConfig) -> tuple[int, 
     mask and closing grows it by less than ``kernel_px``: outside the crop the mask stays zero,
     and inside it every morphology and contour result is that of the whole image."""
     h, w = image_rgb.shape[:2]
-    if config.hue_low_max > 25 or config.hue_high_min < 155:
+    box = candidate_rgb_box(config)
+    if box is None:
         return 0, 0, w, h
-    g_max = min(255, 256 - config.sat_min + (255 * (config.hue_low_max + 1) + 29) // 30)
-    cand = cv2.inRange(image_rgb, (config.val_min, 0, 0), (255, g_max, 255))
+    cand = cv2.inRange(image_rgb, box[0], box[1])
     bx, by, bw, bh = cv2.boundingRect(cand)
     if bw == 0 or bh == 0:
         return None

@@ -117,6 +117,10 @@ def simulate(c, *, progress: Callable[[float, float], None] | None = None,
     tel_step = getattr(c.telemetry, "step", None)  # sensor-level telemetry sees every state
     camera_events = getattr(camera, "drain_events", None)  # the analytic camera's occlusion events
     resolve = _deferred_readback(camera)
+    if resolve is not None and camera.partial_frames:  # which images the recording will store, frame by frame
+        camera.keep_whole = getattr(rec, "stores_image", lambda ahead: True)
+        queue = getattr(link, "in_flight", None)  # frames in flight are logged before the one being captured
+        camera.frames_ahead = queue.__len__ if queue is not None else (lambda: 0)
     last_progress = -1.0
     last_r_err: Optional[float] = None
     pending = 0  # gimbal servo steps not yet integrated

@@ -189,6 +189,13 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
                 camera = RenderedCamera(renderer, mount, owns_renderer=False, motion=moving)
             camera.misalignment_rad, camera.distortion_maps = cam_err["misalignment_rad"], cam_err["maps"]
             detector = ColourDetector.from_spec(scn.detector)
+            enable = getattr(camera.renderer, "enable_partial", None)
+            if scn.camera.partial_frames and camera.distortion_maps is None and enable is not None:
+                from localization.detection import colours_can_pass
+
+                # frames the recording does not store: drawn only where the detector can find red
+                cfg = detector.config
+                camera.partial_frames = enable(lambda lo, hi, q: colours_can_pass(lo, hi, cfg, q), max(cfg.kernel_px, 1))
         else:
             from sim.scene.raycast import SceneRaycaster
 

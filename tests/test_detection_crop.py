@@ -31,8 +31,8 @@ def all_colours() -> np.ndarray:
 def test_every_red_pixel_passes_the_crop_condition(all_colours, kw):
     cfg = DetectorConfig(**kw)
     mask = red_mask(all_colours, cfg) > 0
-    g_max = min(255, 256 - cfg.sat_min + (255 * (cfg.hue_low_max + 1) + 29) // 30)
-    cand = cv2.inRange(all_colours, (cfg.val_min, 0, 0), (255, g_max, 255)) > 0
+    lo, hi = det.candidate_rgb_box(cfg)  # what the crop and the rendered camera's partial frames rely on
+    cand = cv2.inRange(all_colours, lo, hi) > 0
     assert mask.any()
     assert not np.any(mask & ~cand)
     if not kw:

@@ -23,7 +23,7 @@ FILTERS = ("true_average", "kalman")
 def _script(rec, n: int = 60, images: bool = False) -> None:
     """A run's worth of every kind of call, with numpy scalars, F-ordered and read-only arrays,
     covariances and (``images``) camera images: what the loop and the ground station pass.
-    ``uavloc run`` sends no images to the worker (rerun cuts image chunks by arrival timing)."""
+    ``uavloc run`` sends the images of rendered runs too."""
     rng = np.random.default_rng(3)
     v = np.array([[-100.0, -100.0, 0.0], [100.0, -100.0, 0.0], [100.0, 100.0, -2.0], [-100.0, 100.0, 0.0]])
     rec.log_static_scene(TARGET, TARGET + np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]]),
@@ -77,24 +77,31 @@ def test_wire_format_keeps_what_numpy_pickling_keeps():
             assert got.flags.writeable
 
 
-def test_recording_written_by_the_worker_is_the_in_process_one(tmp_path):
+@pytest.mark.parametrize("images", [False, True])
+def test_recording_written_by_the_worker_is_the_in_process_one(tmp_path, images):
+    """With ``images``: every other image is stored; the others reach the child as a placeholder
+    (RemoteRecorder counts them as Recorder does, ``stores_image``) and must not change the file."""
     from sim.output.recording import Recorder
 
     local = tmp_path / "local.rrd"
     with Recorder(local, **_recorder_kwargs()) as rec:
-        _script(rec)
+        _script(rec, images=images)
     remote = tmp_path / "remote.rrd"
     with OutputWorker(recording=True, plots=False) as w:
         rec = w.recorder(remote, **_recorder_kwargs())
-        _script(rec)
+        _script(rec, images=images)
         rec.close()
         assert rec.closed and remote.stat().st_size > 0  # final when close returns
-    same = subprocess.run([str(RERUN), "rrd", "compare", str(local), str(remote)], capture_output=True, timeout=120)
+    # rerun's batcher cuts chunks next to images as rows reach its thread (in-process recordings
+    # repeat chunk for chunk; the worker's timing differs), so with images they are compared as
+    # data (--unordered), not chunk by chunk
+    how = ["--unordered"] if images else []
+    same = subprocess.run([str(RERUN), "rrd", "compare", *how, str(local), str(remote)], capture_output=True, timeout=120)
     assert same.returncode == 0, same.stderr
     other = tmp_path / "other.rrd"
     with Recorder(other, **_recorder_kwargs()) as rec:
-        _script(rec, n=59)
-    diff = subprocess.run([str(RERUN), "rrd", "compare", str(local), str(other)], capture_output=True, timeout=120)
+        _script(rec, n=59, images=images)
+    diff = subprocess.run([str(RERUN), "rrd", "compare", *how, str(local), str(other)], capture_output=True, timeout=120)
     assert diff.returncode != 0  # the comparison can fail
 
 

@@ -196,6 +196,11 @@ class CameraSpec(Strict):
         "auto", description="rendered runs: 'auto' draws with the flat GL engine (pixel- and depth-identical "
         "to pyrender's flat path, tests/test_camera_engine.py, without importing pyrender), 'pyrender' "
         "renders through pyrender itself")
+    partial_frames: bool = Field(
+        True, description="rendered runs: a frame whose image the recording does not store is drawn only "
+        "where the detector can find its colours (the cloth, red distractors) and is black elsewhere; the "
+        "detections are those of whole frames (tests/test_partial_frames.py), 2-4x cheaper. Off with "
+        "image effects, lens distortion or pyrender's engine; false: every frame whole")
 
     @model_validator(mode="after")
     def _believed_focal_positive(self):

@@ -30,6 +30,11 @@ class RecorderLike(Protocol):
 
     def log_event(self, t_s: float, text: str, level: str = "INFO") -> None: ...
 
+    def stores_image(self, ahead: int = 0) -> bool:
+        """Would the image passed to the ``ahead``-th :meth:`log_camera` call from now (0: the next)
+        be stored? (A rendered camera draws the others only where the detector looks.)"""
+        ...
+
     def close(self) -> None: ...
 
 
@@ -59,6 +64,9 @@ class NullRecorder:
 
     def log_event(self, t_s, text, level="INFO") -> None:
         pass
+
+    def stores_image(self, ahead: int = 0) -> bool:
+        return False
 
     def close(self) -> None:
         pass

@@ -190,6 +190,9 @@ class OutputWorker:
                               str(out_dir), title))
 
 
+_NOT_STORED = np.zeros((1, 1, 3), np.uint8)  # stands for an image the recording counts but does not store
+
+
 class RemoteRecorder:
     """A :class:`sim.output.base.RecorderLike` whose calls are replayed into a Recorder in the child."""
 
@@ -205,6 +208,8 @@ class RemoteRecorder:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._worker = worker
         self._closed = False
+        self._image_every_n = int(image_every_n)
+        self._images_seen = 0  # the child's Recorder counts the same images (stores_image, log_camera)
         worker.send("open", (str(self.path), kwargs))
 
     def _call(self, name: str, args, kwargs) -> None:
@@ -221,8 +226,17 @@ class RemoteRecorder:
     def log_gimbal(self, *args, **kwargs) -> None:
         self._call("log_gimbal", args, kwargs)
 
-    def log_camera(self, *args, **kwargs) -> None:
-        self._call("log_camera", args, kwargs)
+    def stores_image(self, ahead: int = 0) -> bool:
+        """:meth:`Recorder.stores_image`, counted here."""
+        return (self._images_seen + ahead) % self._image_every_n == 0
+
+    def log_camera(self, t_s, pos_cam_ned_m, R_ned_from_cam_thesis, intrinsics, image_rgb=None,
+                   detection_xy=None) -> None:
+        if image_rgb is not None:
+            if not self.stores_image(0):  # the child only counts it: a placeholder, not 0.9 MB through the pipe
+                image_rgb = _NOT_STORED
+            self._images_seen += 1
+        self._call("log_camera", (t_s, pos_cam_ned_m, R_ned_from_cam_thesis, intrinsics, image_rgb, detection_xy), {})
 
     def log_estimates(self, *args, **kwargs) -> None:
         self._call("log_estimates", args, kwargs)

@@ -605,6 +605,11 @@ class Recorder:
         for k, name in enumerate(("north", "east", "down")):
             self._scalar(f"plots/wind/{name}", t_s, wind[k], color=_PALETTE[k])
 
+    def stores_image(self, ahead: int = 0) -> bool:
+        """Would the image of the ``ahead``-th :meth:`log_camera` call from now (0: the next) be stored
+        (every ``image_every_n``-th image)?"""
+        return (self._images_seen + ahead) % self.image_every_n == 0
+
     def log_camera(
         self,
         t_s: float,

@@ -238,7 +238,8 @@ def _chunk_boxes(pos: np.ndarray, faces: np.ndarray, chunk: int) -> tuple[np.nda
     return 0.5 * (lo + hi), 0.5 * (hi - lo)
 
 
-def _visible_runs(boxes: tuple[np.ndarray, np.ndarray], clip_from_model: np.ndarray, chunk: int, n_faces: int):
+def _visible_runs(boxes: tuple[np.ndarray, np.ndarray], clip_from_model: np.ndarray, chunk: int, n_faces: int,
+                  ndc_rect=None):
     """(first faces (R,), face counts (R,)) of the runs, in face order, of chunks whose box may reach the view.
 
     A chunk is dropped only when its whole box lies outside one plane of a view volume widened
@@ -246,10 +247,18 @@ def _visible_runs(boxes: tuple[np.ndarray, np.ndarray], clip_from_model: np.ndar
     GPU's transform; the widened volume holds the true one, where w >= 0): none of its
     triangles can then cover a pixel, so drawing the others, in their order, gives the same
     image and depth as drawing all of them. The box's largest value of a plane's linear
-    function is n . centre + |n| . half, attained at one of its corners."""
+    function is n . centre + |n| . half, attained at one of its corners.
+
+    ``ndc_rect`` (x0, x1, y0, y1) in normalised device coordinates: only that part of the view
+    is drawn (a scissored frame, :meth:`_FlatGL.submit`); its sides replace the x and y planes,
+    widened by the same 1 in clip coordinates (the caller widens the rectangle by pixels)."""
     centre, half = boxes
     C = clip_from_model
     planes = np.concatenate([1.01 * C[3] - C[:3], 1.01 * C[3] + C[:3]])  # (6, 4): inside where >= 0
+    if ndc_rect is not None:
+        x0, x1, y0, y1 = ndc_rect
+        planes[0], planes[3] = x1 * C[3] - C[0], C[0] - x0 * C[3]
+        planes[1], planes[4] = y1 * C[3] - C[1], C[1] - y0 * C[3]
     planes[:, 3] += 1.0
     top = centre @ planes[:, :3].T + half @ np.abs(planes[:, :3]).T + planes[:, 3]  # (C, 6)
     keep = np.flatnonzero((top >= 0.0).all(axis=1))
@@ -260,6 +269,63 @@ def _visible_runs(boxes: tuple[np.ndarray, np.ndarray], clip_from_model: np.ndar
     ends = np.concatenate([keep[breaks], keep[-1:]]) + 1
     first = starts * chunk
     return first, np.minimum(ends * chunk, n_faces) - first
+
+
+def _colour_range(m: MeshData) -> tuple[np.ndarray, np.ndarray, float]:
+    """(lo, hi, g_over_r): (3,) 8-bit bounds of every pixel colour a mesh can give through the flat
+    shader, and a lower bound of G / R of those colours before rounding. pyrender's flat.frag writes
+    texel x vertex colour; each is interpolated within its own range (trilinear mipmaps average texels,
+    barycentric weights are convex), so every channel lies between the products of the ranges' ends
+    (widened by 1 for the float32 colours and the 8-bit rounding), and G >= a R holds for the
+    interpolated texels (and vertex colours) when it holds for each, so the product has G / R >= the
+    product of the two ratios' minima (0 when some colour has G = 0)."""
+    col = m.face_rgb if m.face_rgb is not None else m.vertex_rgb
+    if col is None:
+        vlo = vhi = np.ones(3)
+        v_ratio = 1.0
+    else:
+        c = np.asarray(col, np.float32).astype(np.float64).reshape(-1, 3)
+        vlo, vhi = c.min(axis=0), c.max(axis=0)
+        v_ratio = _min_ratio(c[:, 1], c[:, 0])
+    tlo = thi = np.ones(3)
+    t_ratio = 1.0
+    if m.texture_rgb is not None:
+        t = np.asarray(m.texture_rgb)
+        t = np.array(t * 255.0, dtype=np.uint8) if np.issubdtype(t.dtype, np.floating) else t.astype(np.uint8)
+        t = t[..., :3].reshape(-1, 3) / 255.0  # as _texture uploads it
+        tlo, thi = t.min(axis=0), t.max(axis=0)
+        t_ratio = _min_ratio(t[:, 1], t[:, 0])
+    lo = np.floor(255.0 * np.clip(tlo * vlo, 0.0, 1.0)) - 1.0
+    hi = np.ceil(255.0 * np.clip(thi * vhi, 0.0, 1.0)) + 1.0
+    ratio = v_ratio * t_ratio
+    ratio = 0.0 if np.isnan(ratio) else (1.0 - 1e-6) * ratio  # nan: inf x 0 (some colours without red)
+    return np.clip(lo, 0.0, 255.0), np.clip(hi, 0.0, 255.0), ratio
+
+
+def _min_ratio(num: np.ndarray, den: np.ndarray) -> float:
+    """min num / den over the entries with den > 0 (inf for none); 0 when some num is 0 there."""
+    ok = den > 0.0
+    return float(np.min(num[ok] / den[ok])) if ok.any() else np.inf
+
+
+def _box_corners(m: MeshData) -> np.ndarray:
+    """(8, 4) homogeneous corners of the bounding box of a mesh's vertices (model coordinates)."""
+    p = np.asarray(m.positions_ned_m, np.float32).astype(np.float64).reshape(-1, 3)
+    lo, hi = p.min(axis=0), p.max(axis=0)
+    return np.array([[x, y, z, 1.0] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+
+
+@dataclass(frozen=True)
+class _Part:
+    """A piece of the scene for the partial frames: its colour range and box; ``draw``: the mesh whose
+    pose moves it (the cloth), None for a part that stays where the scene put it."""
+
+    name: str
+    rgb_lo: np.ndarray
+    rgb_hi: np.ndarray
+    g_over_r: float  # G / R of its colours is at least this (before 8-bit rounding)
+    corners: np.ndarray
+    draw: Optional[object] = None
 
 
 def projection_matrix(k: CameraIntrinsics, znear_m: float, zfar_m: float, w: int, h: int, ortho=None) -> np.ndarray:
@@ -322,6 +388,13 @@ class _FlatGL:
             meshes.append(_merge_face_coloured("objects", objects))
         self._draws = [self._upload(m) for m in meshes]
         self._target = next(d for d in self._draws if d.name == "target")
+        # what the partial frames need (CameraRenderer.enable_partial): each part's colour range and box,
+        # every object on its own (they are drawn merged)
+        self.sky_rgb_range = (np.clip(np.floor(255.0 * np.array(self._bg[:3])) - 1.0, 0.0, 255.0),
+                              np.clip(np.ceil(255.0 * np.array(self._bg[:3])) + 1.0, 0.0, 255.0))
+        self.parts = [_Part(m.name, *_colour_range(m), _box_corners(m),
+                            self._target if m.name == "target" else None)
+                      for m in meshes[:2] + list(objects) if len(m.positions_ned_m)]
 
     # -- uploads (once) --
     def _program(self, textured: bool):
@@ -441,14 +514,29 @@ class _FlatGL:
         self.submit(pose, ortho, size)
         return self.read(depth)
 
-    def submit(self, pose: np.ndarray, ortho=None, size=None) -> None:
+    def submit(self, pose: np.ndarray, ortho=None, size=None, rect=None) -> None:
         """Issue the draw calls and flush: llvmpipe's threads rasterise while the caller goes on.
-        The frame stays in the framebuffer until :meth:`read` (the next submit overwrites it)."""
+        The frame stays in the framebuffer until :meth:`read` (the next submit overwrites it).
+
+        ``rect`` (x, y, w, h) window pixels (GL's, from the bottom-left): draw only those pixels
+        (a scissor; every pixel inside it is the whole frame's, bit for bit: the viewport, the
+        matrices and the triangles that reach it are the same) and read back only them; an empty
+        rectangle draws nothing."""
         w, h = size or (self._k.width_px, self._k.height_px)
+        if rect is not None and (rect[2] <= 0 or rect[3] <= 0):
+            self._submitted = (None, w, h, ortho, rect)
+            return
         self._ctx.make_current()
         fb = self._framebuffer(w, h)
         GL.glBindFramebuffer(GL.GL_DRAW_FRAMEBUFFER, fb)
         GL.glViewport(0, 0, w, h)
+        ndc_rect = None
+        if rect is not None:
+            GL.glEnable(GL.GL_SCISSOR_TEST)
+            GL.glScissor(*rect)
+            rx, ry, rw, rh = rect  # the culling rectangle: the scissor widened by 2 px
+            ndc_rect = (2.0 * (rx - 2) / w - 1.0, 2.0 * (rx + rw + 2) / w - 1.0,
+                        2.0 * (ry - 2) / h - 1.0, 2.0 * (ry + rh + 2) / h - 1.0)
         GL.glEnable(GL.GL_DEPTH_TEST)
         GL.glDepthMask(GL.GL_TRUE)
         GL.glDepthFunc(GL.GL_LESS)
@@ -487,15 +575,30 @@ class _FlatGL:
             if d.chunk_boxes is None:
                 GL.glDrawElementsInstanced(GL.GL_TRIANGLES, d.n_indices, GL.GL_UNSIGNED_INT, ctypes.c_void_p(0), 1)
             else:
-                self._draw_runs(*_visible_runs(d.chunk_boxes, P @ V @ M, CULL_CHUNK, d.n_indices // 3))
+                self._draw_runs(*_visible_runs(d.chunk_boxes, P @ V @ M, CULL_CHUNK, d.n_indices // 3, ndc_rect))
             GL.glBindVertexArray(0)
         GL.glUseProgram(0)
+        if rect is not None:
+            GL.glDisable(GL.GL_SCISSOR_TEST)
         GL.glFlush()
-        self._submitted = (fb, w, h, ortho)
+        self._submitted = (fb, w, h, ortho, rect)
 
     def read(self, depth: bool = False):
-        """(colour, depth or None) of the last submitted frame (waits for the rasteriser)."""
-        fb, w, h, ortho = self._submitted
+        """(colour, depth or None) of the last submitted frame (waits for the rasteriser). A frame
+        submitted with a ``rect`` is black outside it (and has no depth)."""
+        fb, w, h, ortho, rect = self._submitted
+        if rect is not None:
+            if depth:
+                raise ValueError("a frame drawn in a rectangle has no depth read-back")
+            color = np.zeros((h, w, 3), np.uint8)
+            rx, ry, rw, rh = rect
+            if rw > 0 and rh > 0:
+                self._ctx.make_current()
+                GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, fb)
+                GL.glPixelStorei(GL.GL_PACK_ALIGNMENT, 1)
+                buf = GL.glReadPixels(rx, ry, rw, rh, GL.GL_RGB, GL.GL_UNSIGNED_BYTE)
+                color[h - ry - rh : h - ry, rx : rx + rw] = np.frombuffer(buf, dtype=np.uint8).reshape(rh, rw, 3)[::-1]
+            return color, None
         self._ctx.make_current()
         GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, fb)
         GL.glPixelStorei(GL.GL_PACK_ALIGNMENT, 1)
@@ -584,6 +687,67 @@ class CameraRenderer:
         self._done: dict[int, np.ndarray] = {}
         self._closed = False
         self.target_offset_ned_m: Optional[np.ndarray] = None  # the cloth's translation (moving targets)
+        self._red_parts: Optional[list] = None  # enable_partial(): the parts that can show the detector's colours
+
+    # -- partial frames: only the pixels the detector can use --
+    def enable_partial(self, can_pass, margin_px: int = 2) -> bool:
+        """Let :meth:`submit` (``whole=False``) draw only where the scene can show a colour the
+        detector's threshold accepts. ``can_pass(lo, hi)``: can a colour of that 8-bit RGB box pass
+        (:func:`localization.detection.colours_can_pass`); ``margin_px``: how far beyond the pixels
+        of such colours the detector's result can depend on the image (its morphology's reach).
+
+        Only the projected bounding boxes of the meshes whose colour range (:func:`_colour_range`)
+        can pass are drawn (the cloth, red distractors), widened by ``margin_px`` + 2; the rest of
+        the frame is black. Inside, every pixel is the whole frame's; outside, no pixel of the
+        whole frame is in the detector's mask, nor is black; so the mask, and the detection, are
+        the whole frame's. Returns False (whole frames only) for pyrender's engine, or when the sky,
+        the terrain or black itself could pass."""
+        eng = self._engine
+        self._red_parts = None
+        if not isinstance(eng, _FlatGL):
+            return False
+        if can_pass(np.zeros(3), np.zeros(3), 0.0) or can_pass(*eng.sky_rgb_range, 0.0):
+            return False
+        red = [p for p in eng.parts if can_pass(p.rgb_lo, p.rgb_hi, p.g_over_r)]
+        if any(p.name == "terrain" for p in red):
+            return False
+        self._red_parts = red
+        self._partial_margin_px = int(margin_px) + 2
+        return True
+
+    @property
+    def partial_enabled(self) -> bool:
+        return self._red_parts is not None
+
+    def partial_rect(self, pose: np.ndarray) -> Optional[tuple[int, int, int, int]]:
+        """(x, y, w, h) GL window pixels (from the bottom-left) holding the projection of every part
+        that can show the detector's colours, widened by the margin (the detector's reach plus 2 px: the
+        float32 transform and pixel-centre coverage are far inside that); (0, 0, 0, 0) when none is in
+        view; None (the whole frame) when
+        a part's box reaches behind the camera or the rectangle is the whole frame."""
+        eng = self._engine
+        W, H = eng._k.width_px, eng._k.height_px
+        PV = projection_matrix(eng._k, eng._znear, eng._zfar, W, H) @ np.linalg.inv(pose)
+        xs, ys = [], []
+        for part in self._red_parts:
+            C = PV if part.draw is None else PV @ part.draw.matrix
+            clip = part.corners @ C.T
+            w = clip[:, 3]
+            if not (np.all(w > 1e-6) and np.all(np.isfinite(clip))):
+                return None
+            xs.append(clip[:, 0] / w)
+            ys.append(clip[:, 1] / w)
+        if not xs:
+            return 0, 0, 0, 0
+        x, y = (np.concatenate(xs) + 1.0) * (0.5 * W), (np.concatenate(ys) + 1.0) * (0.5 * H)
+        m = self._partial_margin_px
+        x0, x1 = max(int(np.floor(x.min())) - m, 0), min(int(np.ceil(x.max())) + m, W)
+        y0, y1 = max(int(np.floor(y.min())) - m, 0), min(int(np.ceil(y.max())) + m, H)
+        if x1 <= x0 or y1 <= y0:
+            return 0, 0, 0, 0
+        if (x0, y0, x1, y1) == (0, 0, W, H):
+            return None
+        return x0, y0, x1 - x0, y1 - y0
 
     def set_target_offset(self, offset_ned_m) -> None:
         """Move the cloth's mesh rigidly by ``offset_ned_m`` (3,) m from where the scene draped it
@@ -607,20 +771,25 @@ class CameraRenderer:
         color, _ = self._draw(pyrender_camera_pose(pos_ned_m, att_rad, gimbal_rad, self.mount), depth=False)
         return self._apply_effects(color)
 
-    def submit(self, pos_ned_m, att_rad, gimbal_rad) -> int:
+    def submit(self, pos_ned_m, att_rad, gimbal_rad, whole: bool = True) -> int:
         """Start rendering the view :meth:`render` would return; a ticket for :meth:`result`.
 
         With the flat GL engine the draw calls are issued and the rasteriser's threads work
         while the caller goes on; :meth:`result` waits for them and reads the image back. Frames
         are finished in submission order (a new submit first reads back any unread frame, so the
-        image effects' noise stream is drawn frame by frame exactly as with :meth:`render`)."""
+        image effects' noise stream is drawn frame by frame exactly as with :meth:`render`).
+        ``whole=False`` (after :meth:`enable_partial`, without image effects): only the part of the
+        frame where the detector can find its colours is drawn, the rest is black."""
         if self._closed:
             raise RuntimeError("CameraRenderer is closed")
         self._finish_pending()
         self._tickets += 1
         pose = pyrender_camera_pose(pos_ned_m, att_rad, gimbal_rad, self.mount)
         if isinstance(self._engine, _FlatGL):
-            self._engine.submit(pose)
+            rect = None
+            if not whole and self._red_parts is not None and not self.effects.active:
+                rect = self.partial_rect(pose)
+            self._engine.submit(pose, rect=rect)
             self._pending = self._tickets
         else:
             self._done[self._tickets] = self._apply_effects(self._engine.draw(pose, False)[0])

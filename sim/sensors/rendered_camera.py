@@ -21,15 +21,19 @@ EGL_HELP = (
 
 
 class _PendingImage:
-    """A frame's image still being rasterised (:attr:`RenderedCamera.deferred_readback`)."""
+    """A frame's image still being rasterised (:attr:`RenderedCamera.deferred_readback`); ``redo``:
+    the pose of a partial frame, drawn whole after all if the recording turns out to store it."""
 
-    __slots__ = ("camera", "ticket")
+    __slots__ = ("camera", "ticket", "redo")
 
-    def __init__(self, camera: "RenderedCamera", ticket: int):
-        self.camera, self.ticket = camera, ticket
+    def __init__(self, camera: "RenderedCamera", ticket: int, redo=None):
+        self.camera, self.ticket, self.redo = camera, ticket, redo
 
     def get(self) -> np.ndarray:
-        img = self.camera.renderer.result(self.ticket)
+        cam = self.camera
+        img = cam.renderer.result(self.ticket)
+        if self.redo is not None and cam.keep_whole(0):  # predicted unrecorded, but the recording stores it
+            img = cam.renderer.render(*self.redo)
         if self.camera.distortion_maps is not None:
             from localization.distortion import distort_image
 
@@ -48,6 +52,15 @@ class RenderedCamera:
     """
 
     deferred_readback = False
+    # Partial frames (build() switches them on: camera.partial_frames, a colour detector, no lens or
+    # image effects; CameraRenderer.enable_partial): a frame whose image the recording will not store
+    # is drawn only where the detector can find its colours, black elsewhere; the detections are
+    # those of the whole frame. ``keep_whole(ahead)`` (the loop sets it from the recorder) says
+    # whether the recording stores the image of the frame ``ahead`` frames after the next to arrive,
+    # ``frames_ahead()`` how many frames are in flight; a frame predicted wrongly is drawn whole.
+    partial_frames = False
+    keep_whole = staticmethod(lambda ahead: True)
+    frames_ahead = staticmethod(lambda: 0)
 
     def __init__(self, renderer, mount: MountGeometry, owns_renderer: bool = True, *, misalignment_rad=None,
                  distortion_maps=None, motion=None):
@@ -92,7 +105,12 @@ class RenderedCamera:
         if self.motion is not None:  # the cloth where it is at the capture time (rigid translation)
             self.renderer.set_target_offset(self.motion.translation_ned_m(t_s))
         if self.deferred_readback and hasattr(self.renderer, "submit"):
-            img = _PendingImage(self, self.renderer.submit(state.pos_ned_m, att, gimbal_actual_rad))
+            pos = state.pos_ned_m
+            if self.partial_frames and not self.keep_whole(self.frames_ahead()):
+                img = _PendingImage(self, self.renderer.submit(pos, att, gimbal_actual_rad, whole=False),
+                                    (pos, att, np.array(gimbal_actual_rad, float)))
+            else:
+                img = _PendingImage(self, self.renderer.submit(pos, att, gimbal_actual_rad))
         else:
             img = self.renderer.render(state.pos_ned_m, att, gimbal_actual_rad)
             if self.distortion_maps is not None:
