@@ -152,20 +152,27 @@ _EXACT_COLOURS = 1 << 21  # colour boxes up to this many colours are tried one b
 
 def colours_can_pass(lo, hi, config: DetectorConfig = DetectorConfig(), g_over_r_min: float = 0.0) -> bool:
     """Can any 8-bit RGB colour in the box ``lo`` .. ``hi`` ((3,) each, inclusive) pass the colour
-    threshold? ``g_over_r_min``: the colours are known to have G >= g_over_r_min R before their
-    rounding to 8 bits (a textured surface's channels are correlated: grass is never redder than
-    green), so a colour with G8 < g_over_r_min (R8 - 3/2) - 3 is left out (the 8-bit rounding of the
-    pixel and of mipmap texels moves each channel by at most one unit; this allows three). Every remaining colour of the box is thresholded (:func:`red_mask`) when the box has at
-    most 2^21 colours; a larger box is judged by :func:`candidate_rgb_box` (True when that cannot rule
-    it out). A renderer may leave black every pixel that can only show colours for which this is False."""
+    threshold? Only the part of the box inside :func:`candidate_rgb_box` can hold one.
+
+    ``g_over_r_min``: the colours are known to have G >= g_over_r_min R before their rounding to
+    8 bits (a textured surface's channels are correlated: grass is never redder than green), so a
+    colour with G8 < g_over_r_min (R8 - 3/2) - 3 is left out (the 8-bit rounding of the pixel and
+    of mipmap texels moves each channel by at most one unit; this allows three). Every remaining
+    colour is thresholded (:func:`red_mask`) when there are at most 2^21 of them; more give True
+    (not ruled out). A renderer may leave black every pixel that can only show colours for which
+    this is False."""
     lo = np.clip(np.asarray(lo, int).reshape(3), 0, 255)
     hi = np.clip(np.asarray(hi, int).reshape(3), 0, 255)
     if np.any(hi < lo):
         return False
+    box = candidate_rgb_box(config)
+    if box is not None:  # every passing colour is inside the candidate box: only its part of ours counts
+        lo, hi = np.maximum(lo, box[0]), np.minimum(hi, box[1])
+        if np.any(hi < lo):
+            return False
     n = int(np.prod(hi - lo + 1))
     if n > _EXACT_COLOURS:
-        box = candidate_rgb_box(config)
-        return box is None or bool(np.all(hi >= box[0]) and np.all(lo <= box[1]))
+        return True
     axes = [np.arange(a, b + 1, dtype=np.uint8) for a, b in zip(lo, hi)]
     rgb = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
     if g_over_r_min > 0.0:

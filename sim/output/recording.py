@@ -214,9 +214,15 @@ def ellipse_points(center_ne_m, cov, chi2: float = CHI2_2DOF_95, n: int = 49) ->
     w, V = np.linalg.eigh(P)
     if w[0] < -1e-9 * max(1.0, abs(w[1])):
         return None
-    a = np.linspace(0.0, 2.0 * np.pi, n)
-    unit = np.stack([np.cos(a), np.sin(a)], 1)
+    unit = _UNIT_CIRCLES.get(n)
+    if unit is None:  # the same n points every call: built once
+        a = np.linspace(0.0, 2.0 * np.pi, n)
+        unit = _UNIT_CIRCLES[n] = np.stack([np.cos(a), np.sin(a)], 1)
+        unit.flags.writeable = False
     return np.asarray(center_ne_m, float).reshape(-1)[:2] + (unit * np.sqrt(chi2 * np.clip(w, 0.0, None))) @ V.T
+
+
+_UNIT_CIRCLES: dict[int, np.ndarray] = {}
 
 
 class _GeoFrame:

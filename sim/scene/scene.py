@@ -249,7 +249,32 @@ class Scene:
         N, E = np.meshgrid(T.north_m, T.east_m, indexing="ij")
         H = T.heights_m
         faces = _grid_faces(*H.shape)
+        pos = np.stack([N, E, -H], -1).reshape(-1, 3)
+        col = self._terrain_colours(tex, H)
+        if with_skirt and T.config.skirt_m > 0:
+            pos, faces, col = self._add_skirt(pos, faces, col, T.config.skirt_m)
+        uv = None
+        texture = None
+        if tex.kind == "grass":
+            uv = np.stack([pos[:, 1], pos[:, 0]], 1) / tex.tile_m
+            texture = self._grass_texture(tex)
+        return MeshData(
+            "terrain", pos.astype(np.float32), faces.astype(np.uint32), vertex_rgb=col.astype(np.float32),
+            uv=None if uv is None else uv.astype(np.float32), texture_rgb=texture,
+        )
+
+    def _terrain_colours(self, tex: TextureConfig, H: np.ndarray) -> np.ndarray:
+        """(V, 3) per-vertex colours of the terrain grid, computed once per scene (the renderer and the
+        recording both ask for the mesh; the patches' FFTs take ~0.1 s): a copy of the cached array."""
+        key = (tex.model_dump_json(), self.config.sun.model_dump_json())
+        cached = self.__dict__.get("_terrain_colour_cache")
+        if cached is None or cached[0] != key:
+            cached = self._terrain_colour_cache = (key, self._compute_terrain_colours(tex, H))
+        return cached[1].copy()
+
+    def _compute_terrain_colours(self, tex: TextureConfig, H: np.ndarray) -> np.ndarray:
         # Per-vertex colour: large-scale patches times baked sun shading.
+        T = self.terrain
         col = np.ones(H.shape + (3,))
         if tex.kind == "plain":
             col = col * np.asarray(tex.color_rgb)[None, None]
@@ -265,19 +290,7 @@ class Scene:
             nrm = self._vertex_normals(H)
             shade = self.config.sun.ambient + (1 - self.config.sun.ambient) * np.clip(nrm @ sun, 0, 1)
             col = col * shade[..., None]
-        pos = np.stack([N, E, -H], -1).reshape(-1, 3)
-        col = np.clip(col, 0, 1).reshape(-1, 3)
-        if with_skirt and T.config.skirt_m > 0:
-            pos, faces, col = self._add_skirt(pos, faces, col, T.config.skirt_m)
-        uv = None
-        texture = None
-        if tex.kind == "grass":
-            uv = np.stack([pos[:, 1], pos[:, 0]], 1) / tex.tile_m
-            texture = self._grass_texture(tex)
-        return MeshData(
-            "terrain", pos.astype(np.float32), faces.astype(np.uint32), vertex_rgb=col.astype(np.float32),
-            uv=None if uv is None else uv.astype(np.float32), texture_rgb=texture,
-        )
+        return np.clip(col, 0, 1).reshape(-1, 3)
 
     def _grass_texture(self, tex: TextureConfig) -> np.ndarray:
         """:func:`_grass_tile` of ``tex``, built once per scene (the renderer and the recording both
