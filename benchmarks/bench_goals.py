@@ -7,13 +7,14 @@ Prints ``figure, measured, goal, met?`` for:
 2. the whole ``uavloc run thesis_orbit --no-render`` command (a fresh process: imports, JSBSim
    load and trim, 240 s, outputs) against a process that loads the same JSBSim model and runs
    it alone for the same 240 s (24 000 steps); with ``--no-plots --no-recording`` and as typed;
-3. rendered 640x480 at 5 Hz with recording: real-time factor;
+3. rendered 640x480 at 5 Hz with recording (in-process, as ``uavloc run`` records rendered runs):
+   real-time factor;
 4. that rendered loop's wall time against its own render + FDM stages (stopwatch);
 5. a 40-run ``--no-render`` sweep (30 s runs) on 2 Dask workers against 1 (in-process);
 6. a 1,000-run sweep of 240 s runs, estimated from (1) and (5): minutes.
 
 The two sides of each ratio run in the same invocation, interleaved, medians of ``REPEAT``.
-The machine is shared: expect +-15 %. Total about 3-4 minutes.
+The machine is shared: expect +-15 %. Total about 4 minutes.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 REPEAT = int(os.environ.get("BENCH_REPEAT", "3"))
 SWEEP_RUNS, SWEEP_S = 40, 30.0
-RENDER_S = 40.0
+RENDER_S = 240.0  # as the loop figure and `make demo`: thesis_orbit, 240 s
 
 JSBSIM_ALONE = """
 import time
@@ -121,8 +122,9 @@ def rows() -> list[tuple[str, float, str, bool]]:
     plain, typed, _ = command_ratios()
     out.append(("uavloc run --no-render --no-plots --no-recording / JSBSim alone", plain, "<= 12x", plain <= 12))
     out.append(("uavloc run --no-render (as typed: recording, plots) / JSBSim alone", typed, "<= 12x", typed <= 12))
-    r_rtf, r_ratio = rendered()
-    out.append(("rendered 640x480 5 Hz + recording real-time factor", r_rtf, ">= 16x", r_rtf >= 16))
+    rend = [rendered() for _ in range(REPEAT)]  # medians: one rendered run varies by +-20 % here
+    r_rtf, r_ratio = statistics.median(r[0] for r in rend), statistics.median(r[1] for r in rend)
+    out.append((f"rendered 640x480 5 Hz + recording real-time factor ({RENDER_S:.0f} s)", r_rtf, ">= 16x", r_rtf >= 16))
     out.append(("rendered loop / (render + FDM stages)", r_ratio, "<= 1.15", r_ratio <= 1.15))
     sp, _, _ = sweep_speedup()
     out.append((f"sweep of {SWEEP_RUNS} --no-render runs: 2 workers vs 1", sp, ">= 1.8x", sp >= 1.8))

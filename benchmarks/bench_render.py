@@ -11,7 +11,9 @@ Variants (Mesa llvmpipe through EGL):
 - ``gl``: the default, sim.sensors.camera's flat GL engine (the same pixels as ``flat+adapter``,
   no pyrender, terrain chunks outside the view skipped);
 - ``gl, no culling``: the same drawing every terrain face;
-- ``gl+depth``: the default with depth read-back (``render_depth``).
+- ``gl+depth``: the default with depth read-back (``render_depth``);
+- ``gl, partial``: a frame the recording does not store (``camera.partial_frames``): only the
+  projected boxes of the meshes that can show the detector's colours are drawn.
 
 Per frame: wall (median), CPU of the whole process (all of llvmpipe's threads) and of the
 calling thread alone (means). Frames fly along the thesis orbit (60 m altitude, 50 m radius,
@@ -39,6 +41,7 @@ VARIANTS = {
     "gl": dict(shading="flat", fast_framebuffer=True, depth=False),
     "gl, no culling": dict(shading="flat", fast_framebuffer=True, depth=False, cull=False),
     "gl+depth": dict(shading="flat", fast_framebuffer=True, depth=True),
+    "gl, partial": dict(shading="flat", fast_framebuffer=True, depth=False, partial=True),
 }
 SIZES = {"640x480": CameraIntrinsics(), "320x240": CameraIntrinsics(320, 240, 250.0, 250.0, 160.0, 120.0)}
 ROOT = Path(__file__).resolve().parents[1]
@@ -56,7 +59,8 @@ def _orbit_poses(scene, n: int):
 
 
 def _time_variant(scene, k: CameraIntrinsics, shading: str, fast_framebuffer: bool, depth: bool, frames: int,
-                  engine: str = "auto", cull: bool = True):
+                  engine: str = "auto", cull: bool = True, partial: bool = False):
+    from localization.detection import DetectorConfig, colours_can_pass
     from sim.sensors.camera import CameraRenderer
 
     poses = _orbit_poses(scene, frames + 3)
@@ -65,6 +69,12 @@ def _time_variant(scene, k: CameraIntrinsics, shading: str, fast_framebuffer: bo
             for d in cam._engine._draws:
                 d.chunk_boxes = None
         draw = cam.render_depth if depth else cam.render
+        if partial:
+            cfg = DetectorConfig()
+            assert cam.enable_partial(lambda lo, hi, q: colours_can_pass(lo, hi, cfg, q), cfg.kernel_px)
+
+            def draw(*pose):
+                return cam.result(cam.submit(*pose, whole=False))
         t0 = time.perf_counter()
         draw(*poses[0])
         first = time.perf_counter() - t0
