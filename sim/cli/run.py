@@ -97,9 +97,10 @@ def summary_table(metrics: dict, out: Path):
 def main(args: argparse.Namespace) -> int:
     scn, out = prepare(args)
     # Without camera images the recording is written by the worker too. A rendered run keeps it here:
-    # Mesa's rasteriser threads already use both cores, and the worker replaying every call (the
-    # images' JPEG encoding among them) competes with them: 40 s of thesis_orbit rendered ran at
-    # 12-13x real time with the worker, 15x without (2026-12-19).
+    # Mesa's rasteriser threads use the second core, and the worker replaying every call (the images'
+    # JPEG encoding among them) competes with them. 2026-12-19, thesis_orbit: 40 s with whole frames
+    # ran at 12-13x real time with the worker, 15x without; 240 s with partial frames, 22-23x with
+    # the worker, 21-27x without. No gain, so the simpler path.
     remote_rec = bool(scn.logging.recording and not args.no_recording and args.no_render)
     if not (remote_rec or not args.no_plots):
         return _run(args, scn, out, None)
