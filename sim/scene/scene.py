@@ -354,7 +354,17 @@ class Scene:
         return pos, faces, np.concatenate(C)
 
     def object_meshes(self) -> list[MeshData]:
-        """Distractors and occluders as face-coloured meshes with baked sun shading."""
+        """Distractors and occluders as face-coloured meshes with baked sun shading (built once per
+        scene: the renderer, the recording and the ray caster all ask; each call gets its own arrays)."""
+        key = (self.config.sun.model_dump_json(), tuple(o.model_dump_json() for o in self.objects))
+        cached = self.__dict__.get("_object_mesh_cache")
+        if cached is None or cached[0] != key:
+            cached = self._object_mesh_cache = (key, self._build_object_meshes())
+        return [MeshData(m.name, *(None if a is None else a.copy() for a in (m.positions_ned_m, m.faces, m.vertex_rgb,
+                                                                               m.face_rgb, m.uv, m.texture_rgb)))
+                for m in cached[1]]
+
+    def _build_object_meshes(self) -> list[MeshData]:
         out = []
         sun, amb = self.sun_ned, self.config.sun.ambient
         for k, o in enumerate(self.objects):
