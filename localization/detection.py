@@ -180,7 +180,7 @@ def colours_can_pass(lo, hi, config: DetectorConfig = DetectorConfig(), g_over_r
     return bool(len(rgb)) and bool(red_mask(rgb.reshape(1, -1, 3), config).any())
 
 
-def _candidate_box(image_rgb: np.ndarray, config: DetectorConfig) -> tuple[int, int, int, int] | None:
+def _candidate_box(image_rgb: np.ndarray, config: DetectorConfig, black_outside=None) -> tuple[int, int, int, int] | None:
     """(x0, y0, x1, y1) crop holding every pixel that can pass the colour threshold, with a margin
     wider than the morphology reaches; None when no pixel can; the whole image when unsure.
 
@@ -191,13 +191,22 @@ def _candidate_box(image_rgb: np.ndarray, config: DetectorConfig) -> tuple[int, 
     R >= val_min and G <= 256 - sat_min + 255 (hue_low_max + 1) / 30 (one cheap cv2.inRange on the
     RGB image; tests/test_detection_crop.py checks it on all 2^24 colours). Opening cannot grow the
     mask and closing grows it by less than ``kernel_px``: outside the crop the mask stays zero,
-    and inside it every morphology and contour result is that of the whole image."""
+    and inside it every morphology and contour result is that of the whole image.
+
+    ``black_outside`` (x0, y0, x1, y1): the image is black outside it (a partial frame); black is no
+    candidate when val_min > 0, so only that part is searched, for the same box."""
     h, w = image_rgb.shape[:2]
     box = candidate_rgb_box(config)
     if box is None:
         return 0, 0, w, h
-    cand = cv2.inRange(image_rgb, box[0], box[1])
-    bx, by, bw, bh = cv2.boundingRect(cand)
+    if black_outside is not None and box[0][0] > 0:
+        rx0, ry0, rx1, ry1 = black_outside
+        if rx1 <= rx0 or ry1 <= ry0:
+            return None  # all black
+        bx, by, bw, bh = cv2.boundingRect(cv2.inRange(image_rgb[ry0:ry1, rx0:rx1], box[0], box[1]))
+        bx, by = bx + rx0, by + ry0
+    else:
+        bx, by, bw, bh = cv2.boundingRect(cv2.inRange(image_rgb, box[0], box[1]))
     if bw == 0 or bh == 0:
         return None
     pad = 2 * max(config.kernel_px, 1) + 2
@@ -208,15 +217,18 @@ def detect_target(
     image_rgb: np.ndarray,
     config: DetectorConfig = DetectorConfig(),
     prior_xy=None,
+    black_outside=None,
 ) -> Detection | None:
     """Find the red target in ``image_rgb`` (H, W, 3) uint8 RGB; None if nothing passes.
 
     ``prior_xy`` (2,) pixels: if given, the accepted component whose centroid
     is nearest to it wins (tracking); otherwise the one with the largest
-    area x confidence.
+    area x confidence. ``black_outside`` (x0, y0, x1, y1) px: the image is black
+    outside that rectangle (a rendered partial frame), so the search for red
+    pixels can skip the rest; the result is the same.
     """
     _validate(image_rgb)
-    box = _candidate_box(image_rgb, config)
+    box = _candidate_box(image_rgb, config) if black_outside is None else _candidate_box(image_rgb, config, black_outside)
     if box is None:
         return None  # no pixel can pass the colour threshold: the mask is empty
     x0, y0, x1, y1 = box

@@ -87,3 +87,29 @@ def test_crop_gives_the_whole_image_detection(kw):
         box = det._candidate_box(img, cfg)
         cropped_any += box is None or box != (0, 0, 320, 240)
     assert found > 100 and cropped_any > 100  # the cases do find blobs, and do crop
+
+
+@pytest.mark.parametrize("kw", [{}, dict(kernel_px=4), dict(val_min=0, sat_min=200)])
+def test_a_black_outside_hint_gives_the_same_detection(kw):
+    """``detect_target(..., black_outside=rect)`` on an image that is black outside ``rect`` (a rendered
+    partial frame) searches only the rectangle; the detection is the one without the hint (with
+    val_min = 0 black is a candidate colour, and the hint is not used)."""
+    cfg = DetectorConfig(**kw)
+    rng = np.random.default_rng(8)
+    found = 0
+    for i in range(200):
+        img = _scene(rng)
+        x0, y0 = int(rng.integers(0, 160)), int(rng.integers(0, 120))
+        x1, y1 = min(x0 + int(rng.integers(0, 240)), 320), min(y0 + int(rng.integers(0, 180)), 240)
+        outside = np.ones(img.shape[:2], bool)
+        outside[y0:y1, x0:x1] = False
+        img[outside] = 0
+        prior = None if i % 3 == 0 else rng.uniform(0, 320, 2)
+        a = detect_target(img, cfg, prior, black_outside=(x0, y0, x1, y1))
+        b = detect_target(img, cfg, prior)
+        assert (a is None) == (b is None)
+        if a is not None:
+            found += 1
+            np.testing.assert_array_equal(a.pixel_xy, b.pixel_xy)
+            assert (a.area_px, a.confidence, a.bbox, a.touches_border) == (b.area_px, b.confidence, b.bbox, b.touches_border)
+    assert found > 20

@@ -103,16 +103,21 @@ def test_a_partial_frame_is_the_whole_frame_where_the_detector_can_look(scene_na
                 part.set_target_offset(off)
             img_w = whole.render(*view)
             rect = part.partial_rect(pyrender_camera_pose(*view, part.mount))
-            img_p = part.result(part.submit(*view, whole=False))
+            ticket = part.submit(*view, whole=False)
+            region = part.black_outside(ticket)
+            img_p = part.result(ticket)
             det_w, det_p = detect_target(img_w, cfg), detect_target(img_p, cfg)
             _same_detection(det_w, det_p)
+            _same_detection(det_w, detect_target(img_p, cfg, black_outside=region))  # searching only there
             detected += det_w is not None
             if rect is None:
+                assert region is None
                 kinds["whole"] += 1
                 np.testing.assert_array_equal(img_p, img_w)
                 continue
             kinds["empty" if rect[2] == 0 else "rect"] += 1
             x, y, w, h = rect
+            assert region == (x, k.height_px - y - h, x + w, k.height_px - y)
             inside = np.zeros(img_w.shape[:2], bool)
             inside[k.height_px - y - h : k.height_px - y, x : x + w] = True
             np.testing.assert_array_equal(img_p[inside], img_w[inside])

@@ -27,6 +27,7 @@ class Frame:
     R_ned_from_cam: np.ndarray  # (3, 3) true thesis-camera -> NED at capture (for the recording)
     true_pos_ned_m: Optional[np.ndarray] = None  # (3,) true UAV position at capture (scoring only)
     true_euler_rad: Optional[np.ndarray] = None  # (3,) true roll, pitch, yaw at capture (scoring only)
+    image_black_outside: Optional[tuple[int, int, int, int]] = None  # (x0, y0, x1, y1) px of a partial frame
 
 
 @runtime_checkable

@@ -688,6 +688,7 @@ class CameraRenderer:
         self._closed = False
         self.target_offset_ned_m: Optional[np.ndarray] = None  # the cloth's translation (moving targets)
         self._red_parts: Optional[list] = None  # enable_partial(): the parts that can show the detector's colours
+        self._regions: dict[int, tuple[int, int, int, int]] = {}  # partial tickets: their drawn rectangle
 
     # -- partial frames: only the pixels the detector can use --
     def enable_partial(self, can_pass, margin_px: int = 2) -> bool:
@@ -790,6 +791,10 @@ class CameraRenderer:
             if not whole and self._red_parts is not None and not self.effects.active:
                 rect = self.partial_rect(pose)
             self._engine.submit(pose, rect=rect)
+            if rect is not None:  # in image pixels (rows from the top), for black_outside()
+                x, y, w, h = rect
+                H = self._engine._k.height_px
+                self._regions[self._tickets] = (x, H - y - h, x + w, H - y)
             self._pending = self._tickets
         else:
             self._done[self._tickets] = self._apply_effects(self._engine.draw(pose, False)[0])
@@ -806,7 +811,14 @@ class CameraRenderer:
             raise KeyError(f"no image for render ticket {ticket} (already taken, or never submitted)") from None
         for old in [k for k in self._done if k < ticket]:  # frames taken in order: older ones were dropped
             del self._done[old]
+        for old in [k for k in self._regions if k < ticket]:
+            del self._regions[old]
         return img
+
+    def black_outside(self, ticket: int) -> Optional[tuple[int, int, int, int]]:
+        """(x0, y0, x1, y1) image pixels outside which the image of a partial ``ticket`` is black (drawn
+        only there; (0, 0, 0, 0): nothing drawn), None for a whole frame. Ask before :meth:`result`."""
+        return self._regions.pop(ticket, None)
 
     def _finish_pending(self) -> None:
         if self._pending is not None:

@@ -29,16 +29,18 @@ class _PendingImage:
     def __init__(self, camera: "RenderedCamera", ticket: int, redo=None):
         self.camera, self.ticket, self.redo = camera, ticket, redo
 
-    def get(self) -> np.ndarray:
+    def get(self) -> tuple[np.ndarray, tuple | None]:
+        """(image, the rectangle outside which it is black, or None)."""
         cam = self.camera
+        region = cam.renderer.black_outside(self.ticket) if self.redo is not None else None
         img = cam.renderer.result(self.ticket)
         if self.redo is not None and cam.keep_whole(0):  # predicted unrecorded, but the recording stores it
-            img = cam.renderer.render(*self.redo)
+            img, region = cam.renderer.render(*self.redo), None
         if self.camera.distortion_maps is not None:
             from localization.distortion import distort_image
 
-            img = distort_image(img, self.camera.distortion_maps)
-        return img
+            img, region = distort_image(img, self.camera.distortion_maps), None
+        return img, region
 
 
 class RenderedCamera:
@@ -123,7 +125,8 @@ class RenderedCamera:
     def resolve(frame: Frame) -> Frame:
         """``frame`` with its image read back (a frame of :attr:`deferred_readback`), else itself."""
         if isinstance(frame.image, _PendingImage):
-            return dataclasses.replace(frame, image=frame.image.get())
+            img, region = frame.image.get()
+            return dataclasses.replace(frame, image=img, image_black_outside=region)
         return frame
 
     def close(self) -> None:
