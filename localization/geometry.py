@@ -171,6 +171,9 @@ def rot_z(a) -> np.ndarray:
 
 def R_body_from_vehicle(roll, pitch, yaw) -> np.ndarray:
     """R_v^b of thesis 3.2.2 (3-2-1 Euler angles, rad): (N, 3, 3)."""
+    if np.ndim(roll) == 0 and np.ndim(pitch) == 0 and np.ndim(yaw) == 0:  # one pose: same doubles, fewer arrays
+        (cf, ct, cp), (sf, st, sp) = _cos_sin_1(roll, pitch, yaw)
+        return _R_bv_1(cf, sf, ct, st, cp, sp)
     roll, pitch, yaw = np.broadcast_arrays(*(np.atleast_1d(np.asarray(v, float)) for v in (roll, pitch, yaw)))
     cf, sf = np.cos(roll), np.sin(roll)
     ct, st = np.cos(pitch), np.sin(pitch)

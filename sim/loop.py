@@ -72,9 +72,13 @@ def _start_recording(c) -> None:
     rec, mission, scene = c.recorder, c.mission, c.scene
     if rec.active:  # the scene as rendered: terrain with its colours, objects, the cloth
         home = c.scenario.home
-        rec.log_static_scene(c.target_ned_m, scene.target.corners_ned_m,
-                             terrain_mesh=scene.terrain_mesh(with_skirt=False), object_meshes=scene.object_meshes(),
-                             target_mesh=scene.target_mesh(), home_lat_lon_alt=(home.lat_deg, home.lon_deg, home.alt_m))
+        home_lla = (home.lat_deg, home.lon_deg, home.alt_m)
+        if hasattr(rec, "log_scene"):  # the recorder builds the meshes (the output worker: in its process)
+            rec.log_scene(scene, c.target_ned_m, home_lla)
+        else:
+            rec.log_static_scene(c.target_ned_m, scene.target.corners_ned_m,
+                                 terrain_mesh=scene.terrain_mesh(with_skirt=False), object_meshes=scene.object_meshes(),
+                                 target_mesh=scene.target_mesh(), home_lat_lon_alt=home_lla)
     m = c.scenario.mission
     centre = mission.orbit_center_ne_m
     where = "" if centre is None else f" around the initial guess ({centre[0]:.1f}, {centre[1]:.1f}) m"

@@ -27,9 +27,12 @@ def test_one_pose_rotations_equal_the_batched_ones():
     R_all = g.R_CAM_FROM_GIMBAL @ g.R_gimbal_from_body(gim[:, 0], gim[:, 1]) @ g.R_body_from_vehicle(
         att[:, 0], att[:, 1], att[:, 2])
     gb_all = g.R_gimbal_from_body(gim[:, 0], gim[:, 1])
+    bv_all = g.R_body_from_vehicle(att[:, 0], att[:, 1], att[:, 2])
     for i in range(len(att)):
         assert g.R_cam_from_ned(att[i], gim[i]).tobytes() == R_all[i : i + 1].tobytes()
         assert g.R_gimbal_from_body(float(gim[i, 0]), gim[i, 1]).tobytes() == gb_all[i : i + 1].tobytes()
+        e = att[i]  # the recording's R_ned_from_body: numpy scalars of a state's euler_rad
+        assert g.R_body_from_vehicle(e[0], float(e[1]), e[2]).tobytes() == bv_all[i : i + 1].tobytes()
 
 
 def test_mount_is_zero_as_numpy_any():
@@ -194,3 +197,35 @@ def test_in_image_of_a_few_points_equals_the_array_comparisons():
             with np.errstate(invalid="ignore"):
                 ref = proj.in_front & (x >= 0) & (x < 64) & (y >= 0) & (y < 48)
             assert proj.in_image.dtype == bool and proj.in_image.tolist() == ref.tolist()
+
+
+@pytest.mark.parametrize("kw", [dict(window=7), dict(window=300), dict(window_s=37.0)])
+def test_moving_average_buffer_equals_a_deque_of_the_samples(kw):
+    """MovingAverage keeps its window in one array (no deque -> array per covariance); its estimate and
+    covariance equal, bit for bit, the running sum and np.cov of a deque of the same samples (through
+    the buffer's compactions and growth, and the exact re-sum every 1024 updates)."""
+    from collections import deque
+
+    from localization.estimators.filters import MovingAverage
+
+    rng = np.random.default_rng(3)
+    ma = MovingAverage(**kw)
+    ref, times, total, t = deque(), deque(), np.zeros(2), 0.0
+    for k in range(3000):
+        t += 0.2 + (rng.uniform(0, 20) if k % 50 == 0 else 0.0)  # gaps empty the time window now and then
+        z = rng.normal(0, 8, 2) + (30.0, -20.0)
+        ma.update(z, t)
+        ref.append(z.copy())
+        times.append(t)
+        total += z
+        if "window_s" in kw:
+            while times[0] <= t - kw["window_s"]:
+                total -= ref.popleft()
+                times.popleft()
+        elif len(ref) > kw["window"]:
+            total -= ref.popleft()
+        if (k + 1) % 1024 == 0:
+            total = np.sum(ref, axis=0)
+        assert ma.estimate.tobytes() == (total / len(ref)).tobytes()
+        if len(ref) >= 2:
+            assert ma.covariance.tobytes() == (np.cov(np.asarray(ref), rowvar=False) / len(ref)).tobytes()

@@ -197,3 +197,26 @@ def test_plot_columns_without_pandas_are_what_pandas_makes_of_the_rows():
         w = want[c].to_numpy()
         assert got[c].dtype.kind == w.dtype.kind, c
         np.testing.assert_array_equal(got[c], w)
+
+
+def test_the_scene_sent_to_the_worker_is_recorded_as_the_in_process_meshes(tmp_path):
+    """``log_scene``: the RemoteRecorder pickles the Scene (without its mesh caches) and the child
+    builds the meshes; the recording is the in-process one, whose meshes the parent built (and
+    cached) first."""
+    from sim.output.recording import Recorder
+    from sim.scene import load_scene
+
+    scene = load_scene("flat_field")
+    scene.terrain_mesh()  # caches filled in the parent: they must not travel, nor matter
+    local, remote = tmp_path / "local.rrd", tmp_path / "remote.rrd"
+    with Recorder(local, **_recorder_kwargs()) as rec:
+        rec.log_scene(scene, scene.target.center_ned_m, (40.2338, -111.6585, 1387.0))
+        rec.log_event(0.0, "mission start")
+    with OutputWorker(recording=True, plots=False) as w:
+        rec = w.recorder(remote, **_recorder_kwargs())
+        rec.log_scene(scene, scene.target.center_ned_m, (40.2338, -111.6585, 1387.0))
+        rec.log_event(0.0, "mission start")
+        rec.close()
+    assert len(pickle.dumps(scene)) < 1_000_000  # the caches (2 MB here) stay behind
+    same = subprocess.run([str(RERUN), "rrd", "compare", str(local), str(remote)], capture_output=True, timeout=120)
+    assert same.returncode == 0, same.stderr

@@ -173,6 +173,39 @@ class TrueAverage:
         return self._m2 / (self.n - 1) / self.n
 
 
+class _RowBuffer:
+    """(2,) rows in arrival order in one (capacity, 2) array: ``append``, ``popleft``, ``len`` and
+    ``rows()``, the (n, 2) C-contiguous view of them (the values ``np.asarray`` of a deque of the rows
+    gives, without building it per call)."""
+
+    __slots__ = ("_a", "_i0", "_i1")
+
+    def __init__(self, capacity: int = 64) -> None:
+        self._a = np.empty((capacity, 2))
+        self._i0 = self._i1 = 0
+
+    def __len__(self) -> int:
+        return self._i1 - self._i0
+
+    def append(self, row: np.ndarray) -> None:
+        if self._i1 == self._a.shape[0]:  # at the end: move the rows to the front, or into twice the room
+            n = self._i1 - self._i0
+            a = self._a if n <= self._a.shape[0] // 2 else np.empty((2 * self._a.shape[0], 2))
+            a[:n] = self._a[self._i0 : self._i1]
+            self._a, self._i0, self._i1 = a, 0, n
+        self._a[self._i1] = row
+        self._i1 += 1
+
+    def popleft(self) -> np.ndarray:
+        """The oldest row (a view, valid until the next append)."""
+        row = self._a[self._i0]
+        self._i0 += 1
+        return row
+
+    def rows(self) -> np.ndarray:
+        return self._a[self._i0 : self._i1]
+
+
 class MovingAverage:
     """Mean of the most recent samples (eq. 3.16): the last ``window`` samples,
     or those taken less than ``window_s`` seconds before the newest one.
@@ -201,7 +234,7 @@ class MovingAverage:
     _RESUM_EVERY = 1024  # recompute the running sum exactly this often (bounds rounding drift)
 
     def reset(self) -> None:
-        self._z: deque[np.ndarray] = deque()
+        self._z = _RowBuffer()
         self._t: deque[float] = deque()
         self._sum = np.zeros(2)
         self._updates = 0
@@ -231,7 +264,7 @@ class MovingAverage:
             self._pop_oldest()
         self._updates += 1
         if self._updates % self._RESUM_EVERY == 0:
-            self._sum = np.sum(self._z, axis=0)
+            self._sum = np.sum(self._z.rows(), axis=0)
         self._mean = self._sum / len(self._z)  # (3.16)
         return self.estimate
 
@@ -248,7 +281,7 @@ class MovingAverage:
     def covariance(self) -> np.ndarray | None:
         if len(self._z) < 2:
             return None
-        return np.cov(np.asarray(self._z), rowvar=False) / len(self._z)
+        return np.cov(self._z.rows(), rowvar=False) / len(self._z)
 
 
 _I_1x1 = np.eye(1)  # a_N1 of (3.17), one read-only array (the same values as np.eye(1) per update)

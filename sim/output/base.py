@@ -15,6 +15,10 @@ class RecorderLike(Protocol):
 
     def log_static_scene(self, target_truth_ned_m, target_corners_ned_m=None, **terrain) -> None: ...
 
+    def log_scene(self, scene, target_truth_ned_m, home_lat_lon_alt=None) -> None:
+        """``log_static_scene`` of a scene's meshes (optional: the loop falls back to building them)."""
+        ...
+
     def log_uav(self, t_s: float, pos_ned_m, R_ned_from_body, airspeed_mps: float, altitude_m: float,
                 wind_ned_mps) -> None: ...
 
@@ -44,6 +48,9 @@ class NullRecorder:
     active = False
 
     def log_static_scene(self, target_truth_ned_m, target_corners_ned_m=None, **scene) -> None:
+        pass
+
+    def log_scene(self, scene, target_truth_ned_m, home_lat_lon_alt=None) -> None:
         pass
 
     def log_uav(self, t_s, pos_ned_m, R_ned_from_body, airspeed_mps, altitude_m, wind_ned_mps) -> None:

@@ -220,6 +220,10 @@ class RemoteRecorder:
     def log_static_scene(self, *args, **kwargs) -> None:
         self._call("log_static_scene", args, kwargs)
 
+    def log_scene(self, scene, target_truth_ned_m, home_lat_lon_alt=None) -> None:
+        """The scene itself goes to the child (~0.3 MB), which builds its meshes (~0.2 s, off this core)."""
+        self._call("log_scene", (scene, target_truth_ned_m, home_lat_lon_alt), {})
+
     def log_uav(self, *args, **kwargs) -> None:
         self._call("log_uav", args, kwargs)
 

@@ -505,6 +505,14 @@ class Recorder:
 
     # ------------------------------------------------------------------ scene
 
+    def log_scene(self, scene, target_truth_ned_m, home_lat_lon_alt=None) -> None:
+        """:meth:`log_static_scene` of a :class:`sim.scene.Scene` as rendered: the terrain with its
+        colours, the objects, the cloth (the meshes are built here: a RemoteRecorder sends the scene,
+        and its child builds them)."""
+        self.log_static_scene(target_truth_ned_m, scene.target.corners_ned_m,
+                              terrain_mesh=scene.terrain_mesh(with_skirt=False), object_meshes=scene.object_meshes(),
+                              target_mesh=scene.target_mesh(), home_lat_lon_alt=home_lat_lon_alt)
+
     def log_static_scene(
         self,
         target_truth_ned_m,

@@ -169,6 +169,10 @@ class Scene:
         self.target = self._build_target(config.target)
         self.objects = self._build_objects()
 
+    def __getstate__(self) -> dict:
+        """Pickled without the mesh caches (they are rebuilt, the same, where needed)."""
+        return {k: v for k, v in self.__dict__.items() if not k.endswith("_cache")}
+
     # -- terrain --
     def _build_terrain(self, cfg: TerrainConfig) -> Terrain:
         if cfg.kind == "heightmap":
