@@ -190,7 +190,9 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
             camera.misalignment_rad, camera.distortion_maps = cam_err["misalignment_rad"], cam_err["maps"]
             detector = ColourDetector.from_spec(scn.detector)
             enable = getattr(camera.renderer, "enable_partial", None)
-            if scn.camera.partial_frames and camera.distortion_maps is None and enable is not None:
+            fx = scn.camera.effects
+            plain = fx.gain == 1.0 and fx.blur_sigma_px == 0 and fx.noise_sigma == 0  # no image effects
+            if scn.camera.partial_frames and plain and camera.distortion_maps is None and enable is not None:
                 from localization.detection import colours_can_pass
 
                 # frames the recording does not store: drawn only where the detector can find red

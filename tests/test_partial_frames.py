@@ -134,9 +134,14 @@ def test_partial_frames_are_refused_where_the_bound_does_not_hold():
         assert not r.enable_partial(lambda lo, hi, q: colours_can_pass(lo, hi, loose, q), 3)
         assert not r.enable_partial(lambda lo, hi, q: True, 3)
         assert r.enable_partial(lambda lo, hi, q: colours_can_pass(lo, hi, g_over_r_min=q), 3)
-        view = (np.array([-60.0, 0.0, -60.0]), np.zeros(3), np.array([0.0, -0.8]))
+        view = (np.array([-60.0, 0.0, -60.0]), np.zeros(3), np.array([0.0, 0.8]))  # the cloth in view
+        ticket = r.submit(*view, whole=False)
+        assert r.black_outside(ticket) is not None
+        r.result(ticket)
         r.set_effects(r.effects.__class__(gain=1.2))  # image effects: the whole frame again
-        np.testing.assert_array_equal(r.result(r.submit(*view, whole=False)), r.render(*view))
+        ticket = r.submit(*view, whole=False)
+        assert r.black_outside(ticket) is None  # so RenderedCamera never redraws it (a redraw draws noise)
+        np.testing.assert_array_equal(r.result(ticket), r.render(*view))
     red_ground = load_scene("flat_field", {"terrain": {"texture": {"kind": "plain", "color_rgb": [0.9, 0.05, 0.05]}}})
     with CameraRenderer(red_ground, k) as r:
         assert not r.enable_partial(lambda lo, hi, q: colours_can_pass(lo, hi, g_over_r_min=q), 3)
@@ -169,13 +174,15 @@ class _SpyRecorder:
         raise AttributeError(name)
 
 
-@pytest.mark.parametrize("lie", [False, True])
-def test_the_loop_with_partial_frames_gives_the_whole_frames_results(lie):
+@pytest.mark.parametrize("lie, effects", [(False, False), (True, False), (True, True)])
+def test_the_loop_with_partial_frames_gives_the_whole_frames_results(lie, effects):
     from sim.config.scenario import load_scenario
     from sim.loop import run_scenario
 
     sets = ["duration_s=14", "camera.width_px=320", "camera.height_px=240", "camera.fx_px=250", "camera.fy_px=250",
             "telemetry.latency_s=0.5"]  # several frames in flight: the prediction looks ahead
+    if effects:  # image noise: every frame whole, and no redraw may draw the noise twice
+        sets.append("camera.effects.noise_sigma=4")
     out = {}
     for partial in (False, True):
         rec = _SpyRecorder(every=3, lie=lie)
@@ -186,7 +193,9 @@ def test_the_loop_with_partial_frames_gives_the_whole_frames_results(lie):
     assert whole.detections >= 20 and part.detections == whole.detections
     assert part.samples == whole.samples  # every value, bit for bit
     assert rec_w.black == 0
-    if not lie:
+    if effects:
+        assert rec_p.black == 0
+    elif not lie:
         assert rec_p.black >= 0.6 * rec_p.seen  # the frames not stored were partial
     # lie: every stored frame was predicted unstored (drawn partial) and is whole all the same (redrawn)
     assert len(rec_p.stored) == len(rec_w.stored) > 5

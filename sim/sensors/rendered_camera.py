@@ -34,7 +34,9 @@ class _PendingImage:
         cam = self.camera
         region = cam.renderer.black_outside(self.ticket) if self.redo is not None else None
         img = cam.renderer.result(self.ticket)
-        if self.redo is not None and cam.keep_whole(0):  # predicted unrecorded, but the recording stores it
+        # drawn partial (region: not with image effects, whose noise a redraw would shift) but predicted
+        # wrongly: the recording stores this image, so it is drawn whole
+        if region is not None and cam.keep_whole(0):
             img, region = cam.renderer.render(*self.redo), None
         if self.camera.distortion_maps is not None:
             from localization.distortion import distort_image
