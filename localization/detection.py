@@ -155,9 +155,9 @@ def colours_can_pass(lo, hi, config: DetectorConfig = DetectorConfig(), g_over_r
     threshold? Only the part of the box inside :func:`candidate_rgb_box` can hold one.
 
     ``g_over_r_min``: the colours are known to have G >= g_over_r_min R before their rounding to
-    8 bits (a textured surface's channels are correlated: grass is never redder than green), so a
-    colour with G8 < g_over_r_min (R8 - 3/2) - 3 is left out (the 8-bit rounding of the pixel and
-    of mipmap texels moves each channel by at most one unit; this allows three). Every remaining
+    8 bits (a textured surface's channels are correlated: grass is never much redder than green), so
+    a colour with G8 < g_over_r_min (R8 - 2) - 5 is left out (the pixel's 8-bit rounding and a GPU's
+    fixed-point texture filtering move each channel by a few units; this allows five). Every remaining
     colour is thresholded (:func:`red_mask`) when there are at most 2^21 of them; more give True
     (not ruled out). A renderer may leave black every pixel that can only show colours for which
     this is False."""
@@ -176,7 +176,7 @@ def colours_can_pass(lo, hi, config: DetectorConfig = DetectorConfig(), g_over_r
     axes = [np.arange(a, b + 1, dtype=np.uint8) for a, b in zip(lo, hi)]
     rgb = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
     if g_over_r_min > 0.0:
-        rgb = rgb[rgb[:, 1] >= g_over_r_min * (rgb[:, 0] - 1.5) - 3.0]
+        rgb = rgb[rgb[:, 1] >= g_over_r_min * (rgb[:, 0] - 2.0) - 5.0]
     return bool(len(rgb)) and bool(red_mask(rgb.reshape(1, -1, 3), config).any())
 
 

@@ -174,23 +174,26 @@ class _SpyRecorder:
         raise AttributeError(name)
 
 
-@pytest.mark.parametrize("lie, effects", [(False, False), (True, False), (True, True)])
-def test_the_loop_with_partial_frames_gives_the_whole_frames_results(lie, effects):
+@pytest.mark.parametrize("scenario, lie, effects", [
+    ("thesis_orbit", False, False), ("thesis_orbit", True, False), ("thesis_orbit", True, True),
+    ("moving_target_fast", True, False),  # a redraw must put the cloth where it was at capture
+])
+def test_the_loop_with_partial_frames_gives_the_whole_frames_results(scenario, lie, effects):
     from sim.config.scenario import load_scenario
     from sim.loop import run_scenario
 
-    sets = ["duration_s=14", "camera.width_px=320", "camera.height_px=240", "camera.fx_px=250", "camera.fy_px=250",
+    sets = [f"duration_s={30 if scenario.startswith('moving') else 14}", "camera.width_px=320", "camera.height_px=240", "camera.fx_px=250", "camera.fy_px=250",
             "telemetry.latency_s=0.5"]  # several frames in flight: the prediction looks ahead
     if effects:  # image noise: every frame whole, and no redraw may draw the noise twice
         sets.append("camera.effects.noise_sigma=4")
     out = {}
     for partial in (False, True):
         rec = _SpyRecorder(every=3, lie=lie)
-        res = run_scenario(load_scenario("thesis_orbit", sets + [f"camera.partial_frames={str(partial).lower()}"]),
+        res = run_scenario(load_scenario(scenario, sets + [f"camera.partial_frames={str(partial).lower()}"]),
                            render=True, recorder=rec)
         out[partial] = (res, rec)
     (whole, rec_w), (part, rec_p) = out[False], out[True]
-    assert whole.detections >= 20 and part.detections == whole.detections
+    assert whole.detections >= (5 if scenario.startswith("moving") else 20) and part.detections == whole.detections
     assert part.samples == whole.samples  # every value, bit for bit
     assert rec_w.black == 0
     if effects:

@@ -271,14 +271,16 @@ def _visible_runs(boxes: tuple[np.ndarray, np.ndarray], clip_from_model: np.ndar
     return first, np.minimum(ends * chunk, n_faces) - first
 
 
-def _colour_range(m: MeshData) -> tuple[np.ndarray, np.ndarray, float]:
+def _colour_range(m: MeshData, texels: Optional[np.ndarray] = None) -> tuple[np.ndarray, np.ndarray, float]:
     """(lo, hi, g_over_r): (3,) 8-bit bounds of every pixel colour a mesh can give through the flat
     shader, and a lower bound of G / R of those colours before rounding. pyrender's flat.frag writes
-    texel x vertex colour; each is interpolated within its own range (trilinear mipmaps average texels,
-    barycentric weights are convex), so every channel lies between the products of the ranges' ends
-    (widened by 1 for the float32 colours and the 8-bit rounding), and G >= a R holds for the
-    interpolated texels (and vertex colours) when it holds for each, so the product has G / R >= the
-    product of the two ratios' minima (0 when some colour has G = 0)."""
+    texel x vertex colour; each is interpolated within its own range (trilinear filtering blends
+    texels of two mipmap levels, barycentric weights are convex), so every channel lies between the
+    products of the ranges' ends (widened by 1 for the float32 colours and the 8-bit rounding), and
+    G >= a R holds for the interpolated texels (and vertex colours) when it holds for each, so the
+    product has G / R >= the product of the two ratios' minima (0 when some colour has G = 0).
+    ``texels`` (K, 3) uint8: every texel the GPU samples, all mipmap levels as it built them (their
+    rounding can move a ratio); default: the mesh's texture."""
     col = m.face_rgb if m.face_rgb is not None else m.vertex_rgb
     if col is None:
         vlo = vhi = np.ones(3)
@@ -290,9 +292,10 @@ def _colour_range(m: MeshData) -> tuple[np.ndarray, np.ndarray, float]:
     tlo = thi = np.ones(3)
     t_ratio = 1.0
     if m.texture_rgb is not None:
-        t = np.asarray(m.texture_rgb)
-        t = np.array(t * 255.0, dtype=np.uint8) if np.issubdtype(t.dtype, np.floating) else t.astype(np.uint8)
-        t = t[..., :3].reshape(-1, 3) / 255.0  # as _texture uploads it
+        if texels is None:
+            t = np.asarray(m.texture_rgb)
+            texels = np.array(t * 255.0, dtype=np.uint8) if np.issubdtype(t.dtype, np.floating) else t.astype(np.uint8)
+        t = np.asarray(texels)[..., :3].reshape(-1, 3) / 255.0  # as _texture uploads it
         tlo, thi = t.min(axis=0), t.max(axis=0)
         t_ratio = _min_ratio(t[:, 1], t[:, 0])
     lo = np.floor(255.0 * np.clip(tlo * vlo, 0.0, 1.0)) - 1.0
@@ -392,7 +395,8 @@ class _FlatGL:
         # every object on its own (they are drawn merged)
         self.sky_rgb_range = (np.clip(np.floor(255.0 * np.array(self._bg[:3])) - 1.0, 0.0, 255.0),
                               np.clip(np.ceil(255.0 * np.array(self._bg[:3])) + 1.0, 0.0, 255.0))
-        self.parts = [_Part(m.name, *_colour_range(m), _box_corners(m),
+        texels = {d.name: self._texture_levels(d.texture) for d in self._draws if d.texture is not None}
+        self.parts = [_Part(m.name, *_colour_range(m, texels.get(m.name)), _box_corners(m),
                             self._target if m.name == "target" else None)
                       for m in meshes[:2] + list(objects) if len(m.positions_ned_m)]
 
@@ -488,6 +492,25 @@ class _FlatGL:
         GL.glTexParameterfv(GL.GL_TEXTURE_2D, GL.GL_TEXTURE_BORDER_COLOR, 255 * np.ones(4).astype(np.uint8))
         GL.glBindTexture(GL.GL_TEXTURE_2D, 0)
         return int(tex)
+
+    @staticmethod
+    def _texture_levels(tex: int) -> np.ndarray:
+        """(K, 3) uint8: the texels of every mipmap level of texture ``tex``, read back as the GPU built them."""
+        GL.glBindTexture(GL.GL_TEXTURE_2D, tex)
+        out, level = [], 0
+        GL.glPixelStorei(GL.GL_PACK_ALIGNMENT, 1)
+        while True:
+            w = int(GL.glGetTexLevelParameteriv(GL.GL_TEXTURE_2D, level, GL.GL_TEXTURE_WIDTH))
+            h = int(GL.glGetTexLevelParameteriv(GL.GL_TEXTURE_2D, level, GL.GL_TEXTURE_HEIGHT))
+            if w == 0 or h == 0:
+                break
+            buf = GL.glGetTexImage(GL.GL_TEXTURE_2D, level, GL.GL_RGB, GL.GL_UNSIGNED_BYTE)
+            out.append(np.frombuffer(buf, np.uint8).reshape(-1, 3))
+            if w == 1 and h == 1:
+                break
+            level += 1
+        GL.glBindTexture(GL.GL_TEXTURE_2D, 0)
+        return np.concatenate(out)
 
     def _framebuffer(self, w: int, h: int) -> int:
         fb = self._fbs.get((w, h))

@@ -37,7 +37,7 @@ class _PendingImage:
         # drawn partial (region: not with image effects, whose noise a redraw would shift) but predicted
         # wrongly: the recording stores this image, so it is drawn whole
         if region is not None and cam.keep_whole(0):
-            img, region = cam.renderer.render(*self.redo), None
+            img, region = cam.redraw(*self.redo), None
         if self.camera.distortion_maps is not None:
             from localization.distortion import distort_image
 
@@ -111,8 +111,9 @@ class RenderedCamera:
         if self.deferred_readback and hasattr(self.renderer, "submit"):
             pos = state.pos_ned_m
             if self.partial_frames and not self.keep_whole(self.frames_ahead()):
+                offset = self.renderer.target_offset_ned_m  # the cloth where it was at capture (moving targets)
                 img = _PendingImage(self, self.renderer.submit(pos, att, gimbal_actual_rad, whole=False),
-                                    (pos, att, np.array(gimbal_actual_rad, float)))
+                                    (pos, att, np.array(gimbal_actual_rad, float), offset))
             else:
                 img = _PendingImage(self, self.renderer.submit(pos, att, gimbal_actual_rad))
         else:
@@ -122,6 +123,17 @@ class RenderedCamera:
 
                 img = distort_image(img, self.distortion_maps)
         return Frame(t_s, img, None, centre, R, np.array(state.pos_ned_m, float), np.array(state.euler_rad, float))
+
+    def redraw(self, pos_ned_m, att_rad, gimbal_rad, target_offset_ned_m) -> np.ndarray:
+        """The whole frame of a capture, drawn now: with the cloth where it was then (later captures of a
+        moving target have moved it since), and put back afterwards."""
+        r = self.renderer
+        now = r.target_offset_ned_m
+        r.set_target_offset(target_offset_ned_m)
+        try:
+            return r.render(pos_ned_m, att_rad, gimbal_rad)
+        finally:
+            r.set_target_offset(now)
 
     @staticmethod
     def resolve(frame: Frame) -> Frame:
