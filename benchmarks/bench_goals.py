@@ -14,7 +14,9 @@ Prints ``figure, measured, goal, met?`` for:
 6. a 1,000-run sweep of 240 s runs, estimated from (1) and (5): minutes.
 
 The two sides of each ratio run in the same invocation, interleaved, medians of ``REPEAT``.
-The machine is shared: expect +-15 %. Total about 4 minutes.
+``--ceiling``: instead, what two processes give at best here (the 40 runs split over two
+independent processes, no Dask), the bound of figure 5.
+The machine is shared: expect +-15 %. Total about 2 minutes.
 """
 
 from __future__ import annotations
@@ -113,6 +115,34 @@ def sweep_speedup() -> tuple[float, float, float]:
     return t1 / t2, t1, t2
 
 
+CEILING = """
+import sys, time
+from sim.experiments.sweep import run_point, scenario_document, sweep_points
+doc, _ = scenario_document("thesis_orbit")
+points = sweep_points([], list(range(1, int(sys.argv[1]) + 1)), ("duration_s=30",))
+run_point(doc, points[0], False)  # warm: imports, first JSBSim load
+t = time.perf_counter()
+for p in points:
+    run_point(doc, p, False)
+print(time.perf_counter() - t)
+"""
+
+
+def process_ceiling() -> tuple[float, float, float]:
+    """(speed-up, 1-process s, 2-process s): SWEEP_RUNS runs in one process against half of them in
+    each of two processes at once, without Dask: what two workers can give on this machine at best."""
+    py = sys.executable
+
+    def timed(n: int, copies: int) -> float:
+        procs = [subprocess.Popen([py, "-c", CEILING, str(n)], cwd=ROOT, env=_env(), stdout=subprocess.PIPE,
+                                  stderr=subprocess.DEVNULL, text=True) for _ in range(copies)]
+        return max(float(p.communicate()[0]) for p in procs)
+
+    one = timed(SWEEP_RUNS, 1)
+    two = timed(SWEEP_RUNS // 2, 2)
+    return one / two, one, two
+
+
 def rows() -> list[tuple[str, float, str, bool]]:
     out = []
     rtfs = [loop_rtf() for _ in range(REPEAT)]
@@ -139,6 +169,11 @@ def run() -> list[tuple[str, float, str]]:
 
 
 def main() -> int:
+    if "--ceiling" in sys.argv[1:]:  # not in `make bench`: about 30 s more
+        sp, one, two = process_ceiling()
+        print(f"{SWEEP_RUNS} runs of {SWEEP_S:.0f} s: 1 process {one:.2f} s, 2 processes at once (half each) "
+              f"{two:.2f} s: {sp:.2f}x without Dask")
+        return 0
     res = rows()
     w = max(len(r[0]) for r in res)
     print(f"{'figure':<{w}}  {'measured':>10}  {'goal':>9}  met?")
