@@ -22,8 +22,9 @@ pytestmark = pytest.mark.render
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _views(scene, rng, n: int):
-    """UAV poses around and above the cloth, gimbal roughly on it (some far off, some looking at the horizon)."""
+def _views(scene, rng, n: int, aim_sigma_m: float = 10.0, gimbal_sigma_rad: float = 0.2):
+    """UAV poses around and above the cloth, gimbal roughly on it (some far off, some looking at the
+    horizon): aimed at the cloth + N(0, aim_sigma_m), then off by N(0, gimbal_sigma_rad)."""
     tgt = scene.target.center_ned_m
     out = []
     for _ in range(n):
@@ -31,7 +32,7 @@ def _views(scene, rng, n: int):
         r = rng.uniform(20, 150)
         pos = np.array([tgt[0] - r * np.cos(a), tgt[1] - r * np.sin(a), tgt[2] - rng.uniform(30, 120)])
         att = np.array([rng.normal(0, 0.3), rng.normal(0, 0.1), rng.uniform(-np.pi, np.pi)])
-        gim = look_at_gimbal(tgt + rng.normal(0, 10, 3), pos, att)[0] + rng.normal(0, 0.2, 2)
+        gim = look_at_gimbal(tgt + rng.normal(0, aim_sigma_m, 3), pos, att)[0] + rng.normal(0, gimbal_sigma_rad, 2)
         out.append((pos, att, gim))
     return out
 

@@ -20,9 +20,10 @@ import numpy as np
 import pytest
 
 from localization.detection import DetectorConfig, colours_can_pass, detect_target, red_mask
-from localization.geometry import CameraIntrinsics, look_at_gimbal
+from localization.geometry import CameraIntrinsics
 from sim.scene import load_scene
 from sim.sensors.camera import CameraRenderer, pyrender_camera_pose
+from test_camera_engine import _views
 
 pytestmark = pytest.mark.render
 
@@ -57,21 +58,6 @@ def test_colour_boxes_are_judged_like_the_threshold_of_every_colour(cube_mask):
     assert exact_false > 100  # most boxes hold no passing colour: the test can tell
 
 
-def _views(scene, rng, n: int):
-    """UAV poses around the cloth, gimbal roughly on it, some far off (cloth out of the frame or cut
-    by its edge)."""
-    tgt = scene.target.center_ned_m
-    out = []
-    for _ in range(n):
-        a = rng.uniform(0, 2 * np.pi)
-        r = rng.uniform(20, 150)
-        pos = np.array([tgt[0] - r * np.cos(a), tgt[1] - r * np.sin(a), tgt[2] - rng.uniform(30, 120)])
-        att = np.array([rng.normal(0, 0.3), rng.normal(0, 0.1), rng.uniform(-np.pi, np.pi)])
-        gim = look_at_gimbal(tgt + rng.normal(0, 12, 3), pos, att)[0] + rng.normal(0, 0.25, 2)
-        out.append((pos, att, gim))
-    return out
-
-
 def _same_detection(a, b) -> None:
     assert (a is None) == (b is None)
     if a is not None:
@@ -96,7 +82,8 @@ def test_a_partial_frame_is_the_whole_frame_where_the_detector_can_look(scene_na
         assert red == (["box0", "target"] if overrides else ["target"])  # the tarp's colours cannot pass
         kinds = {"rect": 0, "empty": 0, "whole": 0}
         detected = 0
-        for i, view in enumerate(_views(scene, rng, 40)):
+        # aimed loosely: some views have the cloth out of the frame or cut by its edge
+        for i, view in enumerate(_views(scene, rng, 40, aim_sigma_m=12.0, gimbal_sigma_rad=0.25)):
             if i % 7 == 6:  # a moving cloth: its mesh pose moves the rectangle
                 off = rng.normal(0, 3, 3) * (1, 1, 0)
                 whole.set_target_offset(off)
