@@ -337,6 +337,9 @@ def main(argv: list[str]) -> int:
     failed: str | None = None  # the first error of the recording: reported at its close
     for op, payload in _frames(q):
         if op == "exit":
+            if rec is None or rec.closed:  # every reply sent, every file closed: skip the interpreter's
+                sys.stderr.flush()  # teardown (rerun's and matplotlib's, ~0.4 s the parent would wait)
+                os._exit(0)
             break
         try:
             if op == "open":
