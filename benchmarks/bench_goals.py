@@ -16,7 +16,7 @@ Prints ``figure, measured, goal, met?`` for:
 The two sides of each ratio run in the same invocation, interleaved, medians of ``REPEAT``.
 ``--ceiling``: instead, what two processes give at best here (the 40 runs split over two
 independent processes, no Dask), the bound of figure 5.
-The machine is shared: expect +-15 %. Total about 2 minutes.
+The machine is shared: expect +-15 %. Total about 3 minutes.
 """
 
 from __future__ import annotations
@@ -156,7 +156,7 @@ def rows() -> list[tuple[str, float, str, bool]]:
     r_rtf, r_ratio = statistics.median(r[0] for r in rend), statistics.median(r[1] for r in rend)
     out.append((f"rendered 640x480 5 Hz + recording real-time factor ({RENDER_S:.0f} s)", r_rtf, ">= 16x", r_rtf >= 16))
     out.append(("rendered loop / (render + FDM stages)", r_ratio, "<= 1.15", r_ratio <= 1.15))
-    sp, _, _ = sweep_speedup()
+    sp = statistics.median(sweep_speedup()[0] for _ in range(REPEAT))  # one pair varies 1.5-2.1x here
     out.append((f"sweep of {SWEEP_RUNS} --no-render runs: 2 workers vs 1", sp, ">= 1.8x", sp >= 1.8))
     est_min = 1000 * run_s / max(sp, 1.0) / 60.0
     out.append(("1,000 x 240 s --no-render sweep, 2 workers (estimate, min)", est_min, "< 10 min", est_min < 10))
