@@ -13,6 +13,10 @@ Prints ``figure, measured, goal, met?`` for:
 5. a 40-run ``--no-render`` sweep (30 s runs) on 2 Dask workers against 1 (in-process);
 6. a 1,000-run sweep of 240 s runs, estimated from (1) and (5): minutes.
 
+Beside figures 1, 4 and 6 it prints a bound, what the figure would be if everything but the named
+parts cost nothing: the loop's ceiling (start-up, then the aircraft's steps alone), the rendered
+ratio's floor (start-up counts in neither stage), the sweep's floor (1,000 ceiling runs at a perfect 2x).
+
 The two sides of each ratio run in the same invocation, interleaved, medians of ``REPEAT``.
 ``--ceiling``: instead, what two processes give at best here (the 40 runs split over two
 independent processes, no Dask), the bound of figure 5.
@@ -68,6 +72,24 @@ def loop_rtf() -> tuple[float, float]:
     return res.sim_time_s / res.wall_time_s, res.wall_time_s
 
 
+def loop_ceiling() -> tuple[float, float]:
+    """(real-time factor, wall s) of the ``--no-render`` loop's ceiling: ``world.build`` of the same 240 s
+    run, then only the aircraft's step (JSBSim, guidance and autopilot at 50 Hz) 24 000 times: no
+    telemetry, camera, station, gimbal or bookkeeping. Figure 1 cannot exceed it."""
+    from sim.config.scenario import load_scenario
+    from sim.world import build
+
+    scn = load_scenario("thesis_orbit", ["duration_s=240"])
+    t0 = time.perf_counter()
+    c = build(scn, render=False)
+    step, guidance = c.vehicle.step, c.mission.guidance_command
+    for _ in range(int(round(scn.duration_s * scn.aircraft.fdm_rate_hz))):
+        step(guidance)
+    wall = time.perf_counter() - t0
+    c.close()
+    return scn.duration_s / wall, wall
+
+
 def command_ratios() -> tuple[float, float, float]:
     """(plain command / JSBSim alone, as-typed command / JSBSim alone, JSBSim alone s), medians."""
     py = sys.executable
@@ -82,21 +104,27 @@ def command_ratios() -> tuple[float, float, float]:
     return statistics.median(plain) / j, statistics.median(typed) / j, j
 
 
-def rendered() -> tuple[float, float]:
-    """(real-time factor with recording, loop wall / (render + fdm stages)) of RENDER_S s rendered."""
+def rendered() -> tuple[float, float, float]:
+    """(real-time factor with recording, loop wall / (render + fdm stages), the ratio's floor) of RENDER_S s
+    rendered. The floor is (start-up + render + fdm) / (render + fdm): the ratio if the detector, the
+    station, the telemetry, the mission and the recording cost nothing."""
     from sim.config.scenario import load_scenario
-    from sim.loop import run_scenario
+    from sim.loop import simulate
     from sim.output.recording import Recorder
+    from sim.world import build
 
     scn = load_scenario("thesis_orbit", [f"duration_s={RENDER_S}"])
     with tempfile.TemporaryDirectory() as d:
         rec = Recorder(Path(d) / "r.rrd", image_every_n=scn.logging.image_every_n, jpeg_quality=scn.logging.jpeg_quality)
         t0 = time.perf_counter()
-        res = run_scenario(scn, render=True, recorder=rec)
+        c = build(scn, render=True, recorder=rec)  # what run_scenario does, with the start-up timed on its own
+        build_s = time.perf_counter() - t0
+        res = simulate(c)
         rec.close()
         wall = time.perf_counter() - t0
     st = res.stage_s
-    return res.sim_time_s / wall, wall / (st.get("render", 0.0) + st.get("fdm+autopilot", 0.0))
+    core = st.get("render", 0.0) + st.get("fdm+autopilot", 0.0)
+    return res.sim_time_s / wall, wall / core, (build_s + core) / core
 
 
 def sweep_speedup() -> tuple[float, float, float]:
@@ -143,12 +171,16 @@ def process_ceiling() -> tuple[float, float, float]:
     return one / two, one, two
 
 
-def rows() -> list[tuple[str, float, str, bool]]:
+def rows() -> list[tuple[str, float, str, bool | None]]:
+    """(figure, value, goal, met?) per goal; met None for a bound printed beside its goal's figure."""
     out = []
     rtfs = [loop_rtf() for _ in range(REPEAT)]
     rtf = statistics.median(r[0] for r in rtfs)
     run_s = statistics.median(r[1] for r in rtfs)
     out.append(("--no-render loop real-time factor (240 s)", rtf, ">= 300x", rtf >= 300))
+    ceil = [loop_ceiling() for _ in range(REPEAT)]
+    ceil_rtf, ceil_s = statistics.median(r[0] for r in ceil), statistics.median(r[1] for r in ceil)
+    out.append(("  its ceiling: start-up + the aircraft's steps alone", ceil_rtf, "(bound)", None))
     plain, typed, _ = command_ratios()
     out.append(("uavloc run --no-render --no-plots --no-recording / JSBSim alone", plain, "<= 12x", plain <= 12))
     out.append(("uavloc run --no-render (as typed: recording, plots) / JSBSim alone", typed, "<= 12x", typed <= 12))
@@ -156,16 +188,21 @@ def rows() -> list[tuple[str, float, str, bool]]:
     r_rtf, r_ratio = statistics.median(r[0] for r in rend), statistics.median(r[1] for r in rend)
     out.append((f"rendered 640x480 5 Hz + recording real-time factor ({RENDER_S:.0f} s)", r_rtf, ">= 16x", r_rtf >= 16))
     out.append(("rendered loop / (render + FDM stages)", r_ratio, "<= 1.15", r_ratio <= 1.15))
+    out.append(("  its floor: (start-up + render + FDM) / (render + FDM)", statistics.median(r[2] for r in rend),
+                "(bound)", None))
     sp = statistics.median(sweep_speedup()[0] for _ in range(REPEAT))  # one pair varies 1.5-2.1x here
     out.append((f"sweep of {SWEEP_RUNS} --no-render runs: 2 workers vs 1", sp, ">= 1.8x", sp >= 1.8))
     est_min = 1000 * run_s / max(sp, 1.0) / 60.0
     out.append(("1,000 x 240 s --no-render sweep, 2 workers (estimate, min)", est_min, "< 10 min", est_min < 10))
+    out.append(("  its floor: 1,000 ceiling runs (row 2), 2 workers at a perfect 2x", 1000 * ceil_s / 2 / 60.0,
+                "(bound)", None))
     return out
 
 
 def run() -> list[tuple[str, float, str]]:
     """For ``python -m benchmarks goals``."""
-    return [(f"{fig}  [goal {goal}: {'met' if met else 'NOT met'}]", val, "") for fig, val, goal, met in rows()]
+    return [(fig if met is None else f"{fig}  [goal {goal}: {'met' if met else 'NOT met'}]", val, "")
+            for fig, val, goal, met in rows()]
 
 
 def main() -> int:
@@ -178,7 +215,7 @@ def main() -> int:
     w = max(len(r[0]) for r in res)
     print(f"{'figure':<{w}}  {'measured':>10}  {'goal':>9}  met?")
     for fig, val, goal, met in res:
-        print(f"{fig:<{w}}  {val:>10.3g}  {goal:>9}  {'yes' if met else 'NO'}")
+        print(f"{fig:<{w}}  {val:>10.3g}  {goal:>9}  {'' if met is None else 'yes' if met else 'NO'}")
     return 0
 
 
