@@ -226,7 +226,7 @@ def simulate(c, *, progress: Callable[[float, float], None] | None = None,
             res.sim_time_s = t
     except BaseException as exc:
         if isinstance(exc, KeyboardInterrupt):  # Ctrl-C, or SIGTERM raised as KeyboardInterrupt("SIGTERM")
-            res.termination = f"interrupted: {exc or 'SIGINT'}"
+            res.termination = f"interrupted: {str(exc) or 'SIGINT'}"  # (the exception itself is always truthy)
         else:
             res.termination = f"error: {type(exc).__name__}: {exc}"
         try:

@@ -145,7 +145,9 @@ def _start(out: Path) -> subprocess.Popen:
     code = "import sys; from sim.cli import main; sys.exit(main(sys.argv[1:]))"
     return subprocess.Popen([sys.executable, "-c", code, *RUN, "--duration", "600", "--out", str(out)],
                             cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)},
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            # as from a terminal: SIGINT not inherited as ignored (Python then raises on it)
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
 
 
 def _wait_rows(out: Path, proc, rows: int = 20, timeout_s: float = 120) -> None:
@@ -173,19 +175,22 @@ def test_sigkill_leaves_streamed_samples_and_no_metrics(tmp_path):
     assert (out / "scenario.yaml").exists()
 
 
-def test_sigterm_is_handled_like_ctrl_c(tmp_path):
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
+def test_sigterm_is_handled_like_ctrl_c(tmp_path, sig):
     out = tmp_path / "termed"
     proc = _start(out)
     try:
         _wait_rows(out, proc)
-        proc.send_signal(signal.SIGTERM)
+        proc.send_signal(sig)
         _, err = proc.communicate(timeout=120)
     finally:
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 130, err
     m = json.loads((out / "metrics.json").read_text())
-    assert m["termination"] == "interrupted: SIGTERM" and m["sim_time_s"] > 1
+    assert m["termination"] == f"interrupted: {sig.name}" and m["sim_time_s"] > 1
+    said = [ln for ln in err.splitlines() if "interrupted" in ln]
+    assert len(said) == 1 and "partial outputs in" in said[0], err  # one message, naming the folder
     assert len(pd.read_csv(out / "samples.csv")) > 20
     v = subprocess.run([str(RERUN), "rrd", "verify", str(out / "recording.rrd")], capture_output=True, text=True,
                        timeout=120)

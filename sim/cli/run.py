@@ -175,6 +175,7 @@ def _run(args: argparse.Namespace, scn, out: Path, worker) -> int:
         if result is not None:
             write_outputs(result, out)
             print(f"uavloc run: interrupted at t = {result.sim_time_s:.2f} s; partial outputs in {out}", file=sys.stderr)
+            return 130  # said once, here (the top level would add its own "interrupted" line)
         raise
     except Exception as exc:  # keep what was produced, then report
         stream.close()
