@@ -246,6 +246,29 @@ def test_study_keeps_finished_runs_on_ctrl_c_and_writes_no_nan(tmp_path, monkeyp
     assert json.loads(study_mod.dumps_study(res2))["raw_p95_m"]["without"] is None
 
 
+def test_interrupted_study_command_exits_130_and_names_the_runs_its_table_is_over(tmp_path, monkeypatch, capsys):
+    import sim.experiments.study as study_mod
+
+    real, n = study_mod._run, []
+
+    def interrupt_fourth(doc, ov, render):
+        n.append(1)
+        if len(n) == 4:  # seed 0 without and with rejection, seed 1 without: then Ctrl-C
+            raise KeyboardInterrupt
+        return real(doc, ov, render)
+
+    monkeypatch.setattr(study_mod, "_run", interrupt_fourth)
+    rc = cli_main(["study", "--seeds", "3", "--duration", "8", "--out", str(tmp_path / "st")])
+    cap = capsys.readouterr()
+    assert rc == 130, cap.err
+    assert "interrupted after 3 finished runs" in cap.err
+    title = " ".join(cap.out.split())  # the table title, however rich wraps it
+    assert "over 2 (no rejection) and 1 (rejection) of 3 seeds" in title, cap.out
+    payload = json.loads((tmp_path / "st" / "study.json").read_text())
+    assert payload["runs_in_figures"] == {"without": 2, "with": 1} and payload["interrupted"] is True
+    assert len(pd.read_csv(tmp_path / "st" / "runs.csv")) == 3
+
+
 def test_local_workers_start_warm_by_fork(monkeypatch):
     import importlib
     import multiprocessing

@@ -80,7 +80,10 @@ def main(args: argparse.Namespace) -> int:
         return 130 if res.interrupted else 0
     con = table_console()
     excl = f"; {res.flight_failed} failed flight(s) left out" if res.flight_failed else ""
-    t = Table(title=f"{args.scenario}: final filter error (m), mean ± sd over {res.seeds} seeds{excl}, beside thesis "
+    n_wo, n_w = res.runs_in_figures.get("without", res.seeds), res.runs_in_figures.get("with", res.seeds)
+    over = (f"{res.seeds} seeds" if n_wo == n_w == res.seeds else
+            f"{n_wo} (no rejection) and {n_w} (rejection) of {res.seeds} seeds")  # interrupted or failed runs
+    t = Table(title=f"{args.scenario}: final filter error (m), mean ± sd over {over}{excl}, beside thesis "
               "Table 5.1")
     for c in ("filter", "thesis, no wind corr.", "ours, no rejection", "thesis, wind corr.",
               f"ours, reject ±{res.reject_crosswind_deg:g}° crosswind"):
@@ -94,4 +97,4 @@ def main(args: argparse.Namespace) -> int:
               f"{res.raw_p95_m['with']:.2f} m); Monte Carlo r95 at the flown geometry (az {n.gimbal_az_deg:.1f}°, "
               f"el {n.gimbal_el_deg:.1f}°, roll {n.roll_deg:.1f}°, pitch {n.pitch_deg:.1f}°) = {res.mc_r95_m:.2f} m; "
               f"ratio {res.p95_over_r95:.2f}")
-    return 0
+    return 130 if res.interrupted else 0

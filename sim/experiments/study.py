@@ -121,6 +121,7 @@ class StudyResult:
     interrupted: bool = False  # Ctrl-C: the figures are over the runs that finished
     failed: list = field(default_factory=list)  # rows of runs that ended in an error (left out of the figures)
     flight_failed: int = 0  # runs whose flight left the envelope (in ``runs``, left out of the figures)
+    runs_in_figures: dict = field(default_factory=dict)  # {"without": n, "with": n}: the runs each column is over
 
     @property
     def p95_over_r95(self) -> float:
@@ -140,6 +141,7 @@ def study_payload(res: StudyResult) -> dict:
         "runs_finished": len(res.runs),
         "runs_failed": len(res.failed),
         "runs_flight_failed_excluded": res.flight_failed,
+        "runs_in_figures": res.runs_in_figures,
         "interrupted": res.interrupted,
     })
 
@@ -240,4 +242,5 @@ def _summarise(base: Scenario, out: list, failed: list, seeds: int, reject_cross
         interrupted=interrupted,
         failed=failed,
         flight_failed=len(all_out) - len(out),
+        runs_in_figures={"without": len(without), "with": len(with_)},
     )
