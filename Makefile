@@ -35,9 +35,9 @@ $(STAMP): pyproject.toml
 
 venv: system $(STAMP)
 
-# The main job: the thesis flight, closed loop, headless, writing a recording.
+# The main job: the thesis flight, closed loop, headless, writing a recording (each demo replaces the last).
 demo: venv
-	$(VENV)/bin/uavloc run scenarios/thesis_orbit.yaml --out runs/demo
+	$(VENV)/bin/uavloc run scenarios/thesis_orbit.yaml --out runs/demo --force
 
 test: venv
 	$(PY) -m pytest -q -n 2

@@ -126,6 +126,42 @@ def test_refuse_a_folder_with_another_run_unless_force(tmp_path, capsys):
     assert (out / "notes.txt").read_text() == "mine"  # --force deletes run files only
 
 
+def test_a_crashing_plugin_estimator_names_its_line_and_leaves_a_traceback(tmp_path, monkeypatch, capsys):
+    import textwrap
+
+    user = tmp_path / "user"
+    user.mkdir()
+    (user / "crash_est.py").write_text(textwrap.dedent("""
+        class Crashy:
+            def __init__(self):
+                self.n = 0
+            def update(self, obs):
+                self.n += 1
+                if self.n == 3:
+                    return 1 <= "one"  # a plug-in bug on the third frame
+            def estimate(self, t_s):
+                return None
+            def reset(self):
+                self.n = 0
+    """))
+    monkeypatch.syspath_prepend(str(user))
+    scn = tmp_path / "mine.yaml"
+    scn.write_text("base: thesis_orbit\nname: mine\nestimators:\n  - {name: true_average, kind: true_average}\n"
+                   "  - {name: crashy, kind: 'crash_est:Crashy'}\n")
+    out = tmp_path / "out"
+    rc = main(["run", str(scn), "--no-render", "--quiet", "--no-plots", "--duration", "5", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 1, err
+    assert "TypeError" in err and f"{user / 'crash_est.py'}:8 in update" in err, err
+    log = (out / "error.log").read_text()
+    assert "Traceback (most recent call last)" in log and 'return 1 <= "one"' in log
+    assert f"traceback in {out / 'error.log'}" in err
+    assert json.loads((out / "metrics.json").read_text())["termination"].startswith("error: TypeError")
+    # the folder now holds a run's files: a new run there needs --force, which also clears error.log
+    assert main(["run", str(scn), "--no-render", "--quiet", "--no-plots", "--duration", "5", "--out", str(out)]) == 2
+    assert "error.log" in capsys.readouterr().err
+
+
 def test_sample_stream_equals_the_final_file(tmp_path):
     from sim.loop import run_scenario
     from sim.output.run_folder import SampleStream, write_outputs
@@ -239,3 +275,18 @@ def test_study_leaves_failed_flights_out_and_says_so():
     assert res.filters["kalman"]["without"][0] == 1.0  # the 500 m crash is not in the mean
     assert study_payload(res)["runs_flight_failed_excluded"] == 1
     assert [r["flight_failed"] for r in res.runs].count(True) == 1
+
+
+def test_the_view_hint_is_a_command_that_works_here(monkeypatch, tmp_path):
+    import shutil
+
+    from sim.cli.run import _uavloc_command
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(shutil, "which", lambda name: None)  # no activated virtual environment
+    monkeypatch.setattr(sys, "argv", [".venv/bin/uavloc", "run"])
+    assert _uavloc_command() == os.path.join(".venv", "bin", "uavloc")
+    monkeypatch.setattr(sys, "argv", [str(tmp_path / "v" / "bin" / "uavloc"), "run"])
+    assert _uavloc_command() == os.path.join("v", "bin", "uavloc")
+    monkeypatch.setattr(shutil, "which", lambda name: "/usr/local/bin/uavloc")
+    assert _uavloc_command() == "uavloc"

@@ -184,8 +184,10 @@ def _run(args: argparse.Namespace, scn, out: Path, worker) -> int:
             write_outputs(result, out)
         if isinstance(exc, (UavlocInputError, FileNotFoundError)):
             raise
+        where, log = _write_error_log(exc, out)
         print(f"uavloc run: {scn.name} failed at t = {getattr(result, 'sim_time_s', 0.0):.2f} s: "
-              f"{type(exc).__name__}: {exc}\n  partial outputs written to {out}", file=sys.stderr)
+              f"{type(exc).__name__}: {exc}{where}\n  partial outputs written to {out}; traceback in {log}",
+              file=sys.stderr)
         return 1
     finally:
         try:
@@ -212,7 +214,7 @@ def _run(args: argparse.Namespace, scn, out: Path, worker) -> int:
                   f"{'- (no orbit flown past mission.orbit.settle_s)' if r is None else f'{r:.2f} m'}, "
                   f"real-time factor {metrics['real_time_factor']:.1f}x, termination: {metrics['termination']}")
         if (out / "recording.rrd").exists():
-            con.print(f"open the recording with: uavloc view {out}")
+            con.print(f"open the recording with: {_uavloc_command()} view {out}")
     from sim.loop import envelope_failure
 
     if envelope_failure(result.termination):
@@ -220,3 +222,31 @@ def _run(args: argparse.Namespace, scn, out: Path, worker) -> int:
               f"are not a result (exit code {EXIT_FLIGHT_FAILED})", file=sys.stderr)
         return EXIT_FLIGHT_FAILED
     return 0
+
+
+def _write_error_log(exc: BaseException, out: Path) -> tuple[str, str]:
+    """Write the failure's traceback to ``out/error.log``: (" (at file:line in function)" of the
+    innermost frame, e.g. in a plug-in estimator, or "", the log's path or why it is missing)."""
+    import traceback
+
+    frames = traceback.extract_tb(exc.__traceback__)
+    where = f" (at {frames[-1].filename}:{frames[-1].lineno} in {frames[-1].name})" if frames else ""
+    log = Path(out) / "error.log"
+    try:
+        log.parent.mkdir(parents=True, exist_ok=True)
+        log.write_text("".join(traceback.format_exception(type(exc), exc, exc.__traceback__)))
+    except OSError as err:
+        return where, f"(none: could not write {log}: {err})"
+    return where, str(log)
+
+
+def _uavloc_command() -> str:
+    """How to type ``uavloc`` here: the bare name when it is on PATH, else the path it was started by
+    (e.g. ``.venv/bin/uavloc`` without an activated virtual environment)."""
+    import os
+    import shutil
+
+    argv0 = sys.argv[0] if sys.argv and sys.argv[0] else ""
+    if shutil.which("uavloc") or os.path.basename(argv0) != "uavloc":
+        return "uavloc"
+    return os.path.relpath(argv0) if not os.path.isabs(argv0) or argv0.startswith(os.getcwd()) else argv0

@@ -285,7 +285,7 @@ def write_metrics(metrics: dict, out_dir: Path) -> Path:
 
 # Files a run writes into its folder; a folder holding any of them holds a run.
 RUN_FILES = ("scenario.yaml", "metrics.json", "samples.csv", "recording.rrd", "estimates.png", "convergence.png",
-             "metrics.json.tmp", "samples.csv.tmp", "report.html")
+             "metrics.json.tmp", "samples.csv.tmp", "report.html", "error.log")
 
 
 def run_files_in(out_dir: Path) -> list[str]:
