@@ -57,6 +57,7 @@ class RunResult:
     estimator_names: list[str] = field(default_factory=list)
     faults: dict = field(default_factory=dict)  # FaultSet.summary(): counts per fault, dead-reckoning error
     analytic_dropped: dict = field(default_factory=dict)  # frames the analytic camera's honesty checks dropped
+    camera: str = ""  # how the run saw: the camera's ``kind`` ("rendered", "analytic") or its class name
 
 
 # Termination reasons that mean the flight, not the run, failed (the CLI exits 3 on them).
@@ -116,7 +117,8 @@ def simulate(c, *, progress: Callable[[float, float], None] | None = None,
     dt = vehicle.dt_s
     n_steps = int(round(scn.duration_s * scn.aircraft.fdm_rate_hz))
     radius_m, altitude_m = scn.mission.orbit.radius_m, scn.mission.altitude_m
-    res = RunResult(scenario=scn, estimator_names=list(station.estimators))
+    res = RunResult(scenario=scn, estimator_names=list(station.estimators),
+                    camera=str(getattr(camera, "kind", type(camera).__name__)))
     monitor, faults = c.monitor, c.faults
     tel_step = getattr(c.telemetry, "step", None)  # sensor-level telemetry sees every state
     camera_events = getattr(camera, "drain_events", None)  # the analytic camera's occlusion events

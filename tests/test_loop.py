@@ -51,6 +51,7 @@ def test_metrics_and_samples_have_the_documented_shape(ideal_rendered_run):
     assert set(m["estimators"]["kalman"]["error_m_after"]) == {"10", "50"}
     assert m["sim_time_s"] == pytest.approx(45.0, abs=0.01)
     assert m["termination"] == "duration"
+    assert m["camera"] == "rendered"  # how it saw: scenario.yaml reproduces it only with the same choice
     df = pd.read_csv(ideal_rendered_run / "samples.csv")
     assert list(df.columns[: len(SAMPLE_COLUMNS)]) == SAMPLE_COLUMNS
     for name in FILTERS:

@@ -156,7 +156,8 @@ def test_a_crashing_plugin_estimator_names_its_line_and_leaves_a_traceback(tmp_p
     log = (out / "error.log").read_text()
     assert "Traceback (most recent call last)" in log and 'return 1 <= "one"' in log
     assert f"traceback in {out / 'error.log'}" in err
-    assert json.loads((out / "metrics.json").read_text())["termination"].startswith("error: TypeError")
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["termination"].startswith("error: TypeError") and m["camera"] == "analytic"
     # the folder now holds a run's files: a new run there needs --force, which also clears error.log
     assert main(["run", str(scn), "--no-render", "--quiet", "--no-plots", "--duration", "5", "--out", str(out)]) == 2
     assert "error.log" in capsys.readouterr().err

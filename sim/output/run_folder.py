@@ -229,6 +229,7 @@ def compute_metrics(result, table: "_Table | None" = None) -> dict:
     metrics = {
         "scenario": scn.name,
         "seed": scn.seed,
+        "camera": getattr(result, "camera", "") or None,  # "rendered" or "analytic" (--no-render)
         "sim_time_s": round(result.sim_time_s, 6),
         "wall_time_s": round(result.wall_time_s, 3),
         "real_time_factor": round(result.sim_time_s / result.wall_time_s, 3) if result.wall_time_s > 0 else None,

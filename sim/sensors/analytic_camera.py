@@ -39,6 +39,8 @@ from sim.sensors.base import Frame
 class AnalyticCamera:
     """Frames carry ``pixel_xy`` (2,) px, or None when the cloth is not wholly in the image."""
 
+    kind = "analytic"  # metrics.json "camera": how the run saw (``uavloc run --no-render``)
+
     def __init__(self, target_ned_m, target_size_m: float, intrinsics: CameraIntrinsics, mount: MountGeometry,
                  pixel_noise_px: float, rng: np.random.Generator, *, corners_ned_m=None, detector_spec=None,
                  raycaster=None, misalignment_rad=None, distorter=None, motion=None):

@@ -32,7 +32,10 @@ class Frame:
 
 @runtime_checkable
 class Camera(Protocol):
-    """Captures one frame of the scene from the true UAV state and the actual gimbal angles (rad)."""
+    """Captures one frame of the scene from the true UAV state and the actual gimbal angles (rad).
+
+    An optional class attribute ``kind`` ("rendered", "analytic") is written to metrics.json
+    as ``camera`` (else the class name)."""
 
     def capture(self, t_s: float, state, gimbal_actual_rad: np.ndarray) -> Frame: ...
 

@@ -55,6 +55,7 @@ class RenderedCamera:
     finished in capture order.
     """
 
+    kind = "rendered"  # metrics.json "camera": how the run saw
     deferred_readback = False
     # Partial frames (build() switches them on: camera.partial_frames, a colour detector, no lens or
     # image effects; CameraRenderer.enable_partial): a frame whose image the recording will not store
