@@ -45,6 +45,30 @@ def test_schema_limits_are_the_runtime_limits():
         load_scenario("thesis_orbit", ["aircraft.fdm_rate_hz=100.5"])
 
 
+def test_an_orbit_tighter_than_the_bank_limit_is_refused_and_one_above_it_is_held(tmp_path):
+    import math
+
+    from sim.vehicle.autopilot import AutopilotGains
+
+    assert math.radians(L.ROLL_LIMIT_DEG) == AutopilotGains().roll_limit_rad  # the schema uses the autopilot's limit
+    r_min = 13.0**2 / (9.80665 * math.tan(math.radians(40.0)))  # Vg^2 / (g tan phi_max): 20.5 m
+    assert L.min_orbit_radius_m(13.0) == pytest.approx(r_min, rel=1e-12)
+    assert L.min_orbit_radius_m(13.0, 2.24) == pytest.approx((13.0 + 2.24) ** 2 / 9.80665 / math.tan(math.radians(40)))
+    with pytest.raises(UavlocInputError, match=r"key 'mission\.orbit\.radius_m': 8 m is tighter than the autopilot "
+                                               r"can fly at mission\.airspeed_mps 13 m/s: 20\.5 m in still air.*"
+                                               r"use at least 21 m"):
+        load_scenario("thesis_orbit", ["mission.orbit.radius_m=8"])
+    load_scenario("thesis_orbit", ["mission.orbit.radius_m=21"])
+    with pytest.raises(UavlocInputError, match="mission.orbit.radius_m"):  # a faster airspeed needs a wider orbit
+        load_scenario("thesis_orbit", ["mission.orbit.radius_m=25", "mission.airspeed_mps=15"])
+    # the bound is the aircraft's: in still air a radius a quarter above it is held (8 m used to fly ~26 m
+    # and end "duration", not failed)
+    out = tmp_path / "r26"
+    assert main(["run", "ideal", "--set", "mission.orbit.radius_m=26", "--no-render", "--duration", "60", "--quiet",
+                 "--no-plots", "--no-recording", "--out", str(out)]) == 0
+    assert json.loads((out / "metrics.json").read_text())["orbit"]["radius_rms_error_m"] < 0.5
+
+
 def test_rates_are_checked_by_the_schema_with_a_divisor_hint():
     with pytest.raises(UavlocInputError, match=r"camera.rate_hz \(3.0 Hz\) must divide aircraft.fdm_rate_hz "
                                                r"\(100.0 Hz\); choose e.g. 2 Hz or 4 Hz"):

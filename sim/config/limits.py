@@ -7,6 +7,8 @@ the schema accepts is never refused at build time.
 
 from __future__ import annotations
 
+import math
+
 # JSBSim integration rate the Zagi model is flown at (an integer number of Hz). Measured: JSBSim's
 # longitudinal trim of the model (with its elevon servo lag) succeeds from 20 to 120 Hz and fails from
 # 150 Hz on (tests/test_schema_limits.py flies both ends).
@@ -19,6 +21,16 @@ TRIM_AIRSPEED_MPS_MIN = 12.0
 TRIM_AIRSPEED_MPS_MAX = 20.0
 # The aircraft starts airborne: initial altitude above home must exceed this.
 MIN_INITIAL_ALTITUDE_M = 1.0
+# The autopilot's bank limit (sim/vehicle/autopilot.py, AutopilotGains.roll_limit_rad). A coordinated
+# turn at ground speed Vg and bank phi has radius Vg^2 / (g tan phi): no tighter orbit can be held.
+ROLL_LIMIT_DEG = 40.0
+GRAVITY_MPS2 = 9.80665
+
+
+def min_orbit_radius_m(airspeed_mps: float, wind_mps: float = 0.0) -> float:
+    """The tightest orbit (m) the autopilot can hold: at ground speed airspeed + wind (the downwind
+    side), banked at :data:`ROLL_LIMIT_DEG`. 13 m/s in still air: 20.5 m."""
+    return (airspeed_mps + wind_mps) ** 2 / (GRAVITY_MPS2 * math.tan(math.radians(ROLL_LIMIT_DEG)))
 
 
 def divides(fast_hz: float, slow_hz: float, tol: float = 1e-6) -> bool:

@@ -294,7 +294,8 @@ class SceneRefSpec(Strict):
 
 
 class OrbitSpec(Strict):
-    radius_m: float = Field(50.0, gt=5, le=2000)
+    radius_m: float = Field(50.0, gt=5, le=2000, description="at least mission.airspeed_mps^2 / (g tan 40 deg), "
+                            "the autopilot's tightest still-air turn: 20.5 m at 13 m/s (checked at load)")
     direction: Literal["cw", "ccw"] = "cw"
     initial_guess_error_m: tuple[float, float] = Field(
         (0.0, 0.0), description="operator's first guess minus truth, north/east m (start_mode orbit)"
@@ -330,6 +331,19 @@ class MissionSpec(Strict):
         "one_way", description="cw_then_ccw: fly orbit.direction for one orbit (counted from orbit.settle_s "
         "after orbit entry), then reverse and keep flying the other way"
     )
+
+    @model_validator(mode="after")
+    def _orbit_flyable(self):
+        """An orbit tighter than the autopilot's bank limit allows even in still air cannot be flown: the
+        aircraft circles wider and the run's figures would be of another orbit."""
+        r_min = L.min_orbit_radius_m(self.airspeed_mps)
+        if self.orbit.radius_m < r_min:
+            raise KeyedProblems([(("orbit", "radius_m"), (
+                f"{self.orbit.radius_m:g} m is tighter than the autopilot can fly at mission.airspeed_mps "
+                f"{self.airspeed_mps:g} m/s: {r_min:.1f} m in still air (bank limit {L.ROLL_LIMIT_DEG:g} deg; "
+                f"wind needs more, `uavloc plan` checks the geometry); use at least {math.ceil(r_min)} m, or a "
+                "lower airspeed"))])
+        return self
 
 
 class EstimatorSpec(Strict):

@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from sim.config import limits as L
 from sim.config.errors import UavlocInputError
 from sim.vehicle.fdm import AircraftState, ControlInputs, TrimResult, wrap_pi
 
@@ -53,7 +54,7 @@ class AutopilotGains:
     # course -> roll: bandwidth 1/8 of the roll loop, zeta 1 at Vg = 13 m/s
     kp_course: float = 1.6
     ki_course: float = 0.15
-    roll_limit_rad: float = math.radians(40.0)
+    roll_limit_rad: float = math.radians(L.ROLL_LIMIT_DEG)  # the schema's orbit radius check uses it too
     # slew limit on the roll command: a flying wing rolling fast about its body x axis at alpha ~ 8 deg
     # turns alpha into sideslip faster than its weak weathercock stability removes it
     roll_rate_limit_rps: float = math.radians(60.0)
