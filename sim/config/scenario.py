@@ -621,8 +621,15 @@ def resolve_scenario_path(name: str | Path, relative_to: Path | None = None) -> 
     for c in candidates:
         if c.is_file():
             return c.resolve()
-    shipped = ", ".join(sorted(f.stem for f in SCENARIO_DIR.glob("*.yaml")))
-    raise FileNotFoundError(f"scenario file {str(name)!r} not found (shipped scenarios: {shipped})")
+    names = sorted(f.stem for f in SCENARIO_DIR.glob("*.yaml"))
+    if p.is_dir():
+        raise FileNotFoundError(f"scenario {str(name)!r} is a folder, not a scenario file; give a .yaml file "
+                                f"(a run folder's scenario.yaml, say) or a shipped name: {', '.join(names)}")
+    import difflib
+
+    close = difflib.get_close_matches(p.stem, names, n=3, cutoff=0.6) if p.suffix in ("", ".yaml", ".yml") else []
+    hint = f"; did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
+    raise FileNotFoundError(f"scenario file {str(name)!r} not found{hint} (shipped scenarios: {', '.join(names)})")
 
 
 def load_raw(path: Path, _chain: tuple[Path, ...] = ()) -> dict:
