@@ -10,6 +10,7 @@ input (the message names the file, the key and the fix), 130 interrupted.
 from __future__ import annotations
 
 import argparse
+import difflib
 import importlib
 import sys
 
@@ -18,12 +19,64 @@ COMMAND_MODULES = ("run", "study", "sweep", "view", "report", "figures", "sensit
                    "snapshot", "flight_check", "budget")
 
 
+def version() -> str:
+    """uavloc's version: the installed package's metadata, else ``pyproject.toml`` next to ``sim/``."""
+    from importlib.metadata import PackageNotFoundError
+    from importlib.metadata import version as dist_version
+
+    try:
+        return dist_version("uavloc")
+    except PackageNotFoundError:
+        pass
+    from pathlib import Path
+
+    try:
+        import tomllib  # Python 3.11+
+    except ImportError:
+        return "unknown"
+    try:
+        with open(Path(__file__).resolve().parents[2] / "pyproject.toml", "rb") as fh:
+            return str(tomllib.load(fh)["project"]["version"])
+    except (OSError, KeyError, tomllib.TOMLDecodeError):
+        return "unknown"
+
+
+class SubcommandParser(argparse.ArgumentParser):
+    """A subcommand's parser that rejects arguments it does not know itself, so that the message and the
+    usage are the subcommand's (``uavloc run: error: unrecognized arguments: --no-rendr (did you mean
+    --no-render?)``) rather than the top-level ``usage: uavloc [-h] COMMAND ...``. (argparse hands a
+    subparser's leftovers up to the top-level parser, which reports them with its own usage.)"""
+
+    def parse_known_args(self, args=None, namespace=None):
+        namespace, extras = super().parse_known_args(args, namespace)
+        if extras:
+            self.error(self.unrecognized_message(extras))
+        return namespace, extras
+
+    def unrecognized_message(self, extras: list[str]) -> str:
+        options = [s for a in self._actions for s in a.option_strings]
+        hints = []
+        for arg in extras:
+            if arg.startswith("-"):
+                close = difflib.get_close_matches(arg.split("=", 1)[0], options, n=1)
+                if close:
+                    hints.append((arg, close[0]))
+        msg = "unrecognized arguments: " + " ".join(extras)
+        if len(hints) == 1 and len(extras) == 1:
+            msg += f" (did you mean {hints[0][1]}?)"
+        elif hints:
+            msg += " (did you mean " + ", ".join(f"{c} for {a}" for a, c in hints) + "?)"
+        return msg
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="uavloc",
         description="Closed-loop flight simulation testbed for vision-based target localization (Redding 2005).",
     )
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    parser.add_argument("--version", action="version", version=f"uavloc {version()}",
+                        help="print uavloc's version and exit")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=SubcommandParser)
     for name in COMMAND_MODULES:
         try:
             mod = importlib.import_module(f"sim.cli.{name}")

@@ -33,6 +33,7 @@ def add_parser(sub) -> None:
 def main(args: argparse.Namespace) -> int:
     from rich.console import Console
 
+    from sim.cli.common import run_progress
     from sim.cli.run import default_out_dir
     from sim.experiments.budget import markdown, run_budget, write_outputs
 
@@ -40,17 +41,30 @@ def main(args: argparse.Namespace) -> int:
         raise UavlocInputError(f"--workers must be >= 1, got {args.workers}")
     out = args.out or default_out_dir(f"budget-{Path(args.scenario).stem}")
     con = Console(stderr=True)
+    # the same progress as `uavloc sweep` / `study`: a bar on a terminal, whole lines in a log
+    with run_progress("budget", con) as bar:
+        task = bar.add_task("budget", total=None)
+        shown = 0
 
-    def progress(done: int, total: int) -> None:
-        con.print(f"budget: {done}/{total} runs", end="\r")
+        def progress(done: int, total: int) -> None:
+            nonlocal shown
+            bar.update(task, total=total)
+            bar.advance(task, done - shown)
+            shown = done
 
-    res = run_budget(args.scenario, seeds=args.seeds, seed_start=args.seed_start, duration_s=args.duration,
-                     render=args.render, workers=args.workers,
-                     sources=[s for s in args.sources.split(",") if s] if args.sources else None,
-                     fixed=tuple(args.overrides), progress=progress)
+        res = run_budget(args.scenario, seeds=args.seeds, seed_start=args.seed_start, duration_s=args.duration,
+                         render=args.render, workers=args.workers,
+                         sources=[s for s in args.sources.split(",") if s] if args.sources else None,
+                         fixed=tuple(args.overrides), progress=progress)
     dur = f", {args.duration:g} s" if args.duration else ""
-    title = f"{Path(args.scenario).stem}: error budget ({len(res.seeds)} seeds{dur}, {'rendered' if args.render else 'analytic'})"
+    title = (f"{Path(args.scenario).stem}: error budget ({_seeds(len(res.seeds))}{dur}, "
+             f"{'rendered' if args.render else 'analytic'})")
     write_outputs(res, out, title)
     print(markdown(res, title))
     print(f"written: {out}/budget.csv, budget.md, budget.png, runs.csv")
     return 0
+
+
+def _seeds(n: int) -> str:
+    return f"{n} seed" if n == 1 else f"{n} seeds"
+

@@ -10,6 +10,7 @@ from sim.cli.common import table_console
 
 import argparse
 import math
+import re
 import sys
 from pathlib import Path
 
@@ -41,9 +42,163 @@ def add_parser(sub) -> None:
     p.set_defaults(func=main)
 
 
+COUNT_COLUMNS = ("runs", "flight_failed_excluded")  # counts in :func:`sim.experiments.sweep.summarise`
+
+
+def _number(v, fmt: str = ".2f") -> str:
+    """A figure for the table: ``fmt`` for numbers, '-' where it is undefined (NaN: no run, or not measured)."""
+    if v is None or (isinstance(v, (float, int)) and not isinstance(v, bool) and math.isnan(v)):
+        return "-"
+    if isinstance(v, (float, int)) and not isinstance(v, bool):
+        return format(v, fmt)
+    return str(v)
+
+
+def _grid_value(v) -> str:
+    """A swept value as it would be written in --grid (0, 2.24, 1e-05, rls), not rounded to 2 decimals."""
+    if isinstance(v, float):
+        return "-" if math.isnan(v) else format(v, "g")
+    return str(v)
+
+
+def _count(v) -> str:
+    return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else str(int(v))
+
+
+def _header_tokens(name: str) -> list[str]:
+    """``wind.steady.speed_mps`` -> ``wind.`` ``steady.`` ``speed_`` ``mps``: where a header may break."""
+    return re.findall(r"[^._]*[._]|[^._]+$", name) or [name]
+
+
+def wrap_header(name: str, width: int) -> str:
+    """``name`` on lines of at most ``width`` characters, broken after a '.' or '_' (a part longer than
+    ``width`` is folded)."""
+    lines, cur = [], ""
+    for tok in _header_tokens(name):
+        while len(tok) > width:
+            if cur:
+                lines.append(cur)
+                cur = ""
+            lines.append(tok[:width])
+            tok = tok[width:]
+        if cur and len(cur) + len(tok) > width:
+            lines.append(cur)
+            cur = ""
+        cur += tok
+    if cur:
+        lines.append(cur)
+    return "\n".join(lines)
+
+
+_WORD = 12  # a header part ('horizontal_', 'speed_') up to this long is kept on one line
+
+
+class _Layout:
+    """Widths of a table's columns: a column is as wide as its widest cell, and its header is wrapped
+    (:func:`wrap_header`) at ``limit`` characters but never below its widest cell nor its longest part
+    (up to ``_WORD`` characters)."""
+
+    def __init__(self, headers: list[str], cells: list[list[str]]):
+        self.headers = headers
+        self.cell_w = [max((len(c) for c in col), default=0) for col in cells]
+        self.floor = [max(c, min(_WORD, max(len(t) for t in _header_tokens(h))))
+                      for h, c in zip(headers, self.cell_w)]
+
+    def wrapped(self, idx: list[int], limit: int) -> list[str]:
+        return [self.headers[i] if limit >= len(self.headers[i])
+                else wrap_header(self.headers[i], max(limit, self.floor[i])) for i in idx]
+
+    def width(self, idx: list[int], limit: int) -> int:
+        heads = self.wrapped(idx, limit)
+        return 3 * len(idx) + 1 + sum(max(self.cell_w[i], *(len(line) for line in h.split("\n")))
+                                      for i, h in zip(idx, heads))
+
+    def limit(self, idx: list[int], width: int) -> int:
+        """The widest wrap limit at which columns ``idx`` fit in ``width`` (0 if they never do: rich folds)."""
+        for limit in range(max(len(self.headers[i]) for i in idx), 0, -1):
+            if self.width(idx, limit) <= width:
+                return limit
+        return 0
+
+    def chunks(self, n_keys: int, width: int) -> list[list[int]]:
+        """The columns split into tables that each fit in ``width`` (the first ``n_keys`` in every one):
+        one table if all fit."""
+        keys, rest = list(range(n_keys)), list(range(n_keys, len(self.headers)))
+        if self.width(keys + rest, 0) <= width or not rest:
+            return [keys + rest]
+        greedy, cur = [], []
+        for i in rest:
+            if cur and self.width(keys + cur + [i], 0) > width:
+                greedy.append(cur)
+                cur = []
+            cur.append(i)
+        greedy.append(cur)
+        per = -(-len(rest) // len(greedy))  # as many tables, with the columns shared out evenly if they fit
+        even = [rest[j:j + per] for j in range(0, len(rest), per)]
+        best = even if len(even) == len(greedy) and all(self.width(keys + c, 0) <= width for c in even) else greedy
+        return [keys + c for c in best]
+
+
+def summary_table(summary, keys: list[str], title: str, n_seeds: int):
+    """The sweep summary (``summarise(df, keys)``) as rich tables as wide as the console at most:
+    one row per grid point, the swept values as given, figures to 2 decimals ('-' where undefined),
+    ``runs`` and ``flight_failed_excluded`` as whole numbers, and headers whole (wrapped after a '.' or
+    '_' when the table would not fit, never cut short with an ellipsis). A table too wide even so is
+    split into several, each repeating the swept keys.
+
+    Without keys (no --grid, or too many random samples) the summary is one row over all runs: each
+    figure as ``mean ± std``, or the mean alone when the std is undefined (a single run)."""
+    if keys:
+        title = f"{title}, mean over {n_seeds} seed{'' if n_seeds == 1 else 's'}"
+        headers = [str(c) for c in summary.columns]
+        rows = [[_grid_value(rec[c]) if c in keys else _count(rec[c]) if c in COUNT_COLUMNS else _number(rec[c])
+                 for c in summary.columns]
+                for rec in summary.to_dict("records")]  # per column: counts stay ints (iterrows makes floats)
+    else:
+        runs = int(summary.loc["runs", "mean"]) if "runs" in summary.index else 0
+        spread = runs > 1
+        title += (", mean ± std over all runs" if spread else " (one run summarised, so no std)" if runs == 1
+                  else " (no run to summarise)")
+        figures = [f for f in summary.index if f not in COUNT_COLUMNS]
+        counts = [c for c in COUNT_COLUMNS if c in summary.index]
+        row = []
+        for f in figures:
+            m, sd = summary.loc[f, "mean"], summary.loc[f, "std"]
+            cell = _number(m)
+            if spread and cell != "-" and not math.isnan(sd):
+                cell += f" ± {sd:.2f}"
+            row.append(cell)
+        row += [_count(summary.loc[c, "mean"]) for c in counts]
+        headers, rows = [str(f) for f in figures + counts], [row]
+    return _FittedTables(title, headers, rows, len(keys))
+
+
+class _FittedTables:
+    """Rich tables of ``headers`` and ``rows`` laid out for the console they are printed on (its width
+    is known only then): one table if it fits, headers wrapped (:class:`_Layout`) as little as needed,
+    else several tables, each with the first ``n_keys`` columns."""
+
+    def __init__(self, title: str, headers: list[str], rows: list[list[str]], n_keys: int):
+        self.title, self.headers, self.rows, self.n_keys = title, headers, rows, n_keys
+
+    def __rich_console__(self, console, options):
+        from rich.table import Table
+
+        width = options.max_width
+        layout = _Layout(self.headers, [[r[i] for r in self.rows] for i in range(len(self.headers))])
+        chunks = layout.chunks(self.n_keys, width)
+        limit = min(layout.limit(idx, width) for idx in chunks)  # the same wrapping in every table
+        for k, idx in enumerate(chunks):
+            t = Table(title=self.title if k == 0 else None)
+            for h in layout.wrapped(idx, limit):
+                t.add_column(h, justify="right", overflow="fold")
+            for r in self.rows:
+                t.add_row(*[r[i] for i in idx])
+            yield t
+
+
 def main(args: argparse.Namespace) -> int:
     from rich.console import Console
-    from rich.table import Table
 
     from sim.cli.common import check_run_options, run_progress
     from sim.cli.run import default_out_dir
@@ -95,15 +250,8 @@ def main(args: argparse.Namespace) -> int:
         if keys and len(summary) > 40:  # many random samples: the overall mean and spread instead
             keys = []
             summary = summarise(df, keys)
-        per = f"mean over {len(seeds)} seed(s)" if keys else "mean and std over all runs"
-        t = Table(title=f"sweep of {args.scenario}: {len(df)} runs, {per}")
-        cols = list(summary.reset_index().columns) if not keys else list(summary.columns)
-        tab = summary.reset_index() if not keys else summary
-        for c in cols:
-            t.add_column(str(c), justify="right")
-        for _, r in tab.iterrows():
-            t.add_row(*[f"{v:.2f}" if isinstance(v, float) else str(v) for v in r.tolist()])
-        table_console().print(t)
+        title = f"sweep of {args.scenario}: {len(df)} run{'' if len(df) == 1 else 's'}"
+        table_console().print(summary_table(summary, keys, title, n_seeds=len(seeds)))
         from sim.experiments.sweep import flight_failed_mask
 
         failed = df["termination"].astype(str).str.startswith("error").sum() if "termination" in df else 0

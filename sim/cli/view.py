@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import os
 import shlex
 import subprocess
+import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -42,7 +44,36 @@ def viewer_command(target: str | Path) -> list[str]:
     return [str(rerun_executable()), str(resolve_recording(target))]
 
 
-def run(args: argparse.Namespace, spawn: Callable[[Sequence[str]], int] = subprocess.call) -> int:
+def has_display(environ=None, platform: str | None = None) -> bool:
+    """Whether a window can be opened: always on macOS and Windows; elsewhere (Linux, BSD) only with an
+    X11 or Wayland display in the environment (what the rerun viewer needs)."""
+    environ = os.environ if environ is None else environ
+    platform = sys.platform if platform is None else platform
+    if platform == "darwin" or platform.startswith(("win", "cygwin")):
+        return True
+    return any(environ.get(v) for v in ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET"))
+
+
+def check_display(recording: str | Path, environ=None, platform: str | None = None) -> None:
+    """Raise :class:`UavlocInputError` (exit 2, one line) if there is no display to open the viewer on,
+    instead of letting rerun fail with its own message."""
+    if has_display(environ, platform):
+        return
+    rec = Path(recording)
+    raise UavlocInputError(
+        f"{rec}: no display to open the rerun viewer on (DISPLAY and WAYLAND_DISPLAY are not set); copy "
+        f"{rec.name} to a machine with a display and run `rerun {shlex.quote(rec.name)}` there, or print the "
+        f"viewer command with `uavloc view --dry-run {shlex.quote(str(rec))}`"
+    )
+
+
+def spawn_viewer(cmd: Sequence[str]) -> int:
+    """Start the viewer (``cmd`` from :func:`viewer_command`, the recording last) once a display is known."""
+    check_display(cmd[-1])
+    return subprocess.call(cmd)
+
+
+def run(args: argparse.Namespace, spawn: Callable[[Sequence[str]], int] = spawn_viewer) -> int:
     cmd = viewer_command(args.path)
     if args.dry_run:
         print(shlex.join(cmd))

@@ -186,17 +186,24 @@ def summarise(runs: list[dict], sources: list[str]) -> list[dict]:
 
 
 def markdown(res: BudgetResult, title: str) -> str:
+    """The budget table as Markdown; with one seed there is no spread, so no "± sd"."""
     all_m = res.rows[0]["only_mean_m"]
-    lines = [f"### {title}", "", f"true_average final error (m), mean ± sd over {len(res.seeds)} seeds; "
+    one = len(res.seeds) == 1
+    over = "from 1 seed (no spread; --seeds N for mean ± sd)" if one else f"mean ± sd over {len(res.seeds)} seeds"
+
+    def cell(mean: float, sd: float) -> str:
+        return f"{mean:.2f}" if one else f"{mean:.2f} ± {sd:.2f}"
+
+    lines = [f"### {title}", "", f"true_average final error (m), {over}; "
              f"'all on' = {all_m:.2f} m (thesis Table 5.1: 11.5 m, 10.9 m with crosswind rejection)", "",
              "| source | only this source on (m) | all but this source (m) | all on minus all-but (m) |",
              "|---|---|---|---|"]
     for r in res.rows:
         if r["source"].startswith("("):
-            lines.append(f"| {r['source']} | {r['only_mean_m']:.2f} ± {r['only_sd_m']:.2f} | | |")
+            lines.append(f"| {r['source']} | {cell(r['only_mean_m'], r['only_sd_m'])} | | |")
         else:
-            lines.append(f"| {r['source']} | {r['only_mean_m']:.2f} ± {r['only_sd_m']:.2f} | "
-                         f"{r['all_but_mean_m']:.2f} ± {r['all_but_sd_m']:.2f} | {all_m - r['all_but_mean_m']:+.2f} |")
+            lines.append(f"| {r['source']} | {cell(r['only_mean_m'], r['only_sd_m'])} | "
+                         f"{cell(r['all_but_mean_m'], r['all_but_sd_m'])} | {all_m - r['all_but_mean_m']:+.2f} |")
     return "\n".join(lines) + "\n"
 
 
