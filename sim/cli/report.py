@@ -11,7 +11,9 @@ def add_parser(sub) -> None:
         "report",
         help="write DIR/report.html for a run, sweep or study folder (tables and embedded figures)",
         description="Write one self-contained HTML report for DIR: a run folder (metrics.json + samples.csv), a "
-        "sweep folder (results.csv) or a study folder (study.json / runs.csv), told by the files present.",
+        "sweep folder (results.csv) or a study folder (study.json), told by the files that define each. A uavloc "
+        "compare folder (comparison.md) or budget folder (budget.md, budget.png) is refused (exit 2): those "
+        "commands write their own tables (and budget its bar chart).",
     )
     p.add_argument("dir", type=Path, help="run, sweep or study folder")
     p.add_argument("--scenario", default=None,

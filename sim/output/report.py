@@ -1,10 +1,16 @@
 """One self-contained HTML report (``report.html``) for a run, a sweep or a study folder.
 
-The kind is told by the files present:
+The kind is told by the files that define it, as the commands write them:
 
 - run: ``metrics.json`` + ``samples.csv`` (``uavloc run``);
-- sweep: ``results.csv`` or ``results.parquet`` (+ ``summary.csv``) (``uavloc sweep``);
-- study: ``study.json`` and/or ``runs.csv`` (``uavloc study --out``).
+- sweep: ``results.csv`` or ``results.parquet`` (``uavloc sweep``, next to ``sweep.json``, ``runs.jsonl``,
+  ``summary.csv`` and ``errors.png``);
+- study: ``study.json`` (``uavloc study --out``, next to ``runs.csv``).
+
+``runs.csv`` alone defines nothing: ``uavloc study``, ``compare`` and ``budget`` all write one. A
+``uavloc compare`` folder (``comparison.csv``, ``comparison.md``, ``runs.csv``) and a ``uavloc budget``
+folder (``budget.csv``, ``budget.md``, ``budget.png``, ``runs.csv``) are recognised and refused with an
+error that names the outputs those commands wrote themselves.
 
 Figures are matplotlib PNGs embedded as base64 ``data:`` URIs, so the page
 has no external references. Nothing here reruns a simulation; the
@@ -181,19 +187,81 @@ def _figure(fig, caption: str, alt: str | None = None) -> str:
 # ---------------------------------------------------------------------- detection
 
 
+# The files each command writes into its folder (sim/cli/*.py, sim/experiments/*.py).
+RUN_FILES = ("metrics.json", "samples.csv")  # uavloc run (both needed)
+SWEEP_RESULTS = ("results.csv", "results.parquet")  # uavloc sweep (either: what the sweep report reads)
+SWEEP_MARKERS = ("sweep.json", "runs.jsonl")  # uavloc sweep: its manifest and run log
+STUDY_FILE = "study.json"  # uavloc study --out (with runs.csv)
+COMPARE_FILES = ("comparison.csv", "comparison.md")  # uavloc compare (with runs.csv)
+BUDGET_FILES = ("budget.csv", "budget.md", "budget.png")  # uavloc budget (with runs.csv)
+# The header of the runs.csv each command writes: told apart when runs.csv is all a folder holds.
+_COMPARE_RUNS_HEAD = ["row", "method", "estimator", "seed"]  # sim.cli.compare.RUNS_COLUMNS
+_BUDGET_RUNS_HEAD = ["case", "seed"]  # sim.experiments.budget: one row per (case, seed)
+_STUDY_RUNS_HEAD = ["seed", "reject_crosswind_deg"]  # sim.experiments.study: one row per (seed, rejection)
+_SUPPORTED = "`uavloc report` makes reports of run, sweep and study folders only"
+
+
+def _runs_csv_head(f: Path) -> list[str]:
+    try:
+        with open(f / "runs.csv", encoding="utf-8", errors="replace") as fh:
+            return [c.strip() for c in fh.readline().strip().split(",")]
+    except OSError:
+        return []
+
+
 def folder_kind(folder: Path) -> str:
-    """``"run"``, ``"sweep"`` or ``"study"`` from the files in ``folder``; ValueError if none fits."""
+    """``"run"``, ``"sweep"`` or ``"study"`` from the files that define each kind in ``folder``.
+
+    FileNotFoundError if ``folder`` is not a folder; :class:`UavlocInputError` for a ``uavloc compare``
+    or ``uavloc budget`` folder (named as such, with the outputs that command wrote itself) and for a
+    folder none of the kinds fits.
+    """
     f = Path(folder)
     if not f.is_dir():
         raise FileNotFoundError(f"{f}: no such folder; pass a run, sweep or study folder")
-    if (f / "metrics.json").is_file() and (f / "samples.csv").is_file():
+    has = lambda name: (f / name).is_file()  # noqa: E731
+    if all(has(n) for n in RUN_FILES):
         return "run"
-    if (f / "results.csv").is_file() or (f / "results.parquet").is_file():
+    if any(has(n) for n in SWEEP_RESULTS):
         return "sweep"
-    if (f / "study.json").is_file() or (f / "runs.csv").is_file():
+    if has(STUDY_FILE):
         return "study"
+    if any(has(n) for n in COMPARE_FILES):
+        raise UavlocInputError(
+            f"{f}: a `uavloc compare` folder (comparison.csv, comparison.md, runs.csv), not a run, sweep or study "
+            f"folder: {_SUPPORTED}. uavloc compare wrote its own outputs there: comparison.md (the table of "
+            "median / p95 final error per scenario and method), comparison.csv (the same, one line per cell) and "
+            "runs.csv (one line per run); compare draws no figures")
+    if any(has(n) for n in BUDGET_FILES):
+        raise UavlocInputError(
+            f"{f}: a `uavloc budget` folder (budget.csv, budget.md, budget.png, runs.csv), not a run, sweep or "
+            f"study folder: {_SUPPORTED}. uavloc budget wrote its own outputs there: budget.md (the table of final "
+            "error with each source alone and with all but it), budget.png (its bar chart), budget.csv (the same "
+            "figures) and runs.csv (one line per run)")
+    if any(has(n) for n in SWEEP_MARKERS):
+        raise UavlocInputError(
+            f"{f}: a `uavloc sweep` folder with no results yet (no results.csv / results.parquet: no run has "
+            "finished); rerun the same uavloc sweep command with --out pointing here to resume it, then report it")
+    if has("runs.csv"):
+        head = _runs_csv_head(f)
+        if head[:len(_COMPARE_RUNS_HEAD)] == _COMPARE_RUNS_HEAD:
+            raise UavlocInputError(
+                f"{f}: a stopped `uavloc compare` folder (runs.csv only: comparison.csv and comparison.md are "
+                f"written when the comparison ends), not a run, sweep or study folder: {_SUPPORTED}. Finish it with "
+                f"uavloc compare --resume --out {f} (the same --rows, --methods and --seeds) to get its table, "
+                "comparison.md")
+        if head[:len(_BUDGET_RUNS_HEAD)] == _BUDGET_RUNS_HEAD:
+            what = "a `uavloc budget` folder without its budget.csv, budget.md and budget.png"
+        elif head[:len(_STUDY_RUNS_HEAD)] == _STUDY_RUNS_HEAD:
+            what = ("a `uavloc study` folder without its study.json (uavloc study --out writes both; the study "
+                    "report needs study.json)")
+        else:
+            what = ("a folder with a runs.csv but none of the files that define a folder kind (uavloc study, "
+                    "compare and budget all write a runs.csv)")
+        raise UavlocInputError(f"{f}: {what}; {_SUPPORTED}: a run folder (metrics.json + samples.csv), a sweep "
+                               "folder (results.csv) or a study folder (study.json)")
     raise UavlocInputError(f"{f}: not a run folder (metrics.json + samples.csv), a sweep folder (results.csv) "
-                     "nor a study folder (study.json / runs.csv)")
+                           "nor a study folder (study.json); " + _SUPPORTED)
 
 
 def write_report(folder: str | Path, *, scenario: str | None = None, out: str | Path | None = None) -> Path:
