@@ -197,6 +197,22 @@ class _FittedTables:
             yield t
 
 
+def _scenario_exists(arg: str) -> None:
+    """FileNotFoundError unless ``arg`` names a scenario; a missing ``.yaml`` path may have meant a sweep
+    file, so the shipped sweep files are listed beside the scenarios."""
+    from sim.config.paths import SCENARIO_DIR
+    from sim.config.scenario import resolve_scenario_path
+
+    try:
+        resolve_scenario_path(arg)
+    except FileNotFoundError as exc:
+        if Path(arg).suffix.lower() not in (".yaml", ".yml"):
+            raise
+        sweeps = ", ".join(f"scenarios/sweeps/{f.name}" for f in sorted((SCENARIO_DIR / "sweeps").glob("*.yaml")))
+        raise FileNotFoundError(f"{arg}: no such sweep file or scenario (shipped sweep files: {sweeps}); "
+                                f"{exc}") from None
+
+
 def main(args: argparse.Namespace) -> int:
     from rich.console import Console
 
@@ -229,6 +245,7 @@ def main(args: argparse.Namespace) -> int:
                                                 prep.render)
         samples, sweep_file, keys, n_points = prep.samples or None, str(prep.sweep_path.resolve()), prep.keys, prep.n_runs
     else:
+        _scenario_exists(args.scenario)
         grid = parse_grid(args.grid)
         fixed = tuple(args.overrides) + ((f"duration_s={args.duration}",) if args.duration else ())
         seeds = seeds or list(range(args.seed_start, args.seed_start + 5))
