@@ -315,3 +315,14 @@ def test_the_view_hint_is_a_command_that_works_here(monkeypatch, tmp_path):
     assert _uavloc_command() == os.path.join("v", "bin", "uavloc")
     monkeypatch.setattr(shutil, "which", lambda name: "/usr/local/bin/uavloc")
     assert _uavloc_command() == "uavloc"
+
+
+def test_scenario_yaml_says_how_to_fly_the_run_again_and_does(tmp_path):
+    first, again = tmp_path / "first", tmp_path / "again"
+    opts = ["--no-render", "--duration", "20", "--quiet", "--no-plots", "--no-recording"]
+    assert main(["run", "thesis_orbit", "--seed", "3", *opts, "--out", str(first)]) == 0
+    head = (first / "scenario.yaml").read_text().splitlines()[0]
+    assert head.startswith("# ") and "`uavloc run scenario.yaml --no-render` flies it again" in head
+    assert json.loads((first / "metrics.json").read_text())["camera"] == "analytic"
+    assert main(["run", str(first / "scenario.yaml"), *opts, "--out", str(again)]) == 0  # the seed is in the file
+    assert (first / "samples.csv").read_bytes() == (again / "samples.csv").read_bytes()

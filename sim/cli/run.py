@@ -132,7 +132,7 @@ def _run(args: argparse.Namespace, scn, out: Path, worker) -> int:
     if getattr(args, "force", False):
         clear_run_files(out)
     out.mkdir(parents=True, exist_ok=True)
-    write_scenario_yaml(scn, out)  # the scenario as flown (merged, validated), first
+    write_scenario_yaml(scn, out, rendered=not args.no_render)  # the scenario as flown (merged, validated), first
 
     def _sigterm(signum, frame):  # handled like Ctrl-C: outputs written, the recording closed
         signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a second SIGTERM must not cut the writing short

@@ -76,12 +76,19 @@ def scenario_yaml(scenario) -> str:
     return yaml.safe_dump(scenario.model_dump(mode="json"), sort_keys=False)
 
 
-def write_scenario_yaml(scenario, out_dir: Path) -> Path:
-    """Write ``out_dir/scenario.yaml`` (for ``uavloc run`` to call next to metrics.json)."""
+def write_scenario_yaml(scenario, out_dir: Path, *, rendered: bool | None = None) -> Path:
+    """Write ``out_dir/scenario.yaml`` (for ``uavloc run`` to call next to metrics.json). ``rendered``
+    (when known) heads the file with the comment of how to fly it again: the camera is a command-line
+    choice, not a scenario key."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / SCENARIO_NAME
-    path.write_text(scenario_yaml(scenario))
+    head = ""
+    if rendered is not None:
+        how = ("rendered camera: `uavloc run scenario.yaml` flies it again" if rendered else
+               "analytic camera: `uavloc run scenario.yaml --no-render` flies it again")
+        head = f"# The scenario as flown, with the {how} (the same samples for the same seed).\n"
+    path.write_text(head + scenario_yaml(scenario))
     return path
 
 
