@@ -27,11 +27,14 @@ never a path: a relative path would be resolved against each worker's cwd.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import json
 import math
 import os
+import signal
 import tempfile
+import threading
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -344,15 +347,131 @@ def local_cluster(workers: int):
                           "distributed.admin.tick.interval": "1s",
                           "distributed.admin.system-monitor.interval": "5s",
                           "distributed.worker.memory.monitor-interval": "1s"}):
-        return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                            dashboard_address="127.0.0.1:0")  # a free port: no warning when 8787 is taken
+        with _workers_ignore_sigint(method) as interrupted:
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                   dashboard_address="127.0.0.1:0")  # a free port: no warning when 8787 is taken
+    if interrupted():  # Ctrl-C while the workers started: honoured now that they are up
+        _close_quietly(None, cluster)
+        raise KeyboardInterrupt
+    return cluster
+
+
+@contextlib.contextmanager
+def _workers_ignore_sigint(method: str) -> Iterator[Callable[[], bool]]:
+    """Start processes inside this block so that they never raise KeyboardInterrupt; yields "was Ctrl-C pressed?".
+
+    A terminal's Ctrl-C goes to the whole process group: without this every worker raises
+    KeyboardInterrupt in its event loop and prints tracebacks while the parent closes the cluster.
+    The parent alone handles Ctrl-C (it closes the cluster, see :func:`_close_quietly`); SIGTERM is
+    left alone. A forked worker inherits the handler installed here (it notes the signal in the
+    worker, harmlessly, and keeps asyncio from installing its own); a spawned or forkserver one
+    inherits only an ignored signal ("SIGINT is translated into KeyboardInterrupt if the parent has
+    not changed it"), so with those a Ctrl-C during the start (about a second) is dropped. The
+    parent's handler is restored after. Outside the main thread signals cannot be changed: a no-op.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield lambda: False
+        return
+    seen = []
+    old = signal.getsignal(signal.SIGINT)
+    if old is None or old is signal.SIG_IGN:  # not set from Python, or already ignored: leave it
+        yield lambda: False
+        return
+    signal.signal(signal.SIGINT, (lambda signum, frame: seen.append(signum)) if method == "fork" else signal.SIG_IGN)
+    try:
+        yield lambda: bool(seen)
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+_QUIET_LOGGERS = ("distributed", "tornado", "asyncio")
+
+
+def _quiet_loggers() -> list:
+    """Dask's loggers: ``distributed`` and its children (some have their own level), tornado, asyncio."""
+    import logging
+
+    names = {n for n in list(logging.root.manager.loggerDict) if n.split(".")[0] in _QUIET_LOGGERS}
+    return [logging.getLogger(n) for n in sorted(names | set(_QUIET_LOGGERS))]
+
+
+def _silence_dask_logs() -> None:
+    """Run on each worker of an interrupted local cluster: what it logs while being closed (cancelled
+    tasks, closed comms) is no error; it is about to be shut down and never logs again."""
+    import logging
+
+    for lg in _quiet_loggers():
+        lg.setLevel(logging.CRITICAL + 1)
+
+
+@contextlib.contextmanager
+def _dask_logs_silenced() -> Iterator[None]:
+    """The parent's Dask loggers silent inside the block (the shutdown of an interrupted local cluster
+    only: a normal run's warnings and errors are logged as ever); their levels restored after."""
+    import logging
+
+    loggers = _quiet_loggers()
+    old = [lg.level for lg in loggers]
+    for lg in loggers:
+        lg.setLevel(logging.CRITICAL + 1)
+    try:
+        yield
+    finally:
+        for lg, lvl in zip(loggers, old):
+            lg.setLevel(lvl)
+
+
+async def _close_workers(nannies: list, timeout: float) -> None:
+    """Close the local workers, each killed after ``0.8 * timeout`` if its run has not returned by then."""
+    import asyncio
+
+    await asyncio.gather(*(n.close(timeout=timeout) for n in nannies), return_exceptions=True)
+
+
+def _close_quietly(client, cluster, worker_grace_s: float = 1.0) -> None:
+    """Close ``client`` and the local ``cluster`` after Ctrl-C: in about a second, without Dask's chatter.
+
+    The runs in progress are abandoned (no row is written for them; rerunning the sweep into its
+    folder runs them), so the workers are not waited for: each gets ``worker_grace_s`` to stop, then
+    is killed (before, Dask waited 4 s for the run, then killed it, with a warning). The workers are
+    told to log nothing more first, and the parent's Dask loggers are silent meanwhile. Ctrl-C is
+    ignored while this runs (in the main thread): a second one must not leave the workers behind.
+    """
+    with _sigint_ignored(), _dask_logs_silenced():
+        # Errors are not reported here: whatever fails, the workers exit with this process (they
+        # watch it), and the user asked to stop.
+        if client is not None:
+            with contextlib.suppress(Exception):  # (Client.run hands callback_timeout to Client.sync)
+                client.run(_silence_dask_logs, on_error="ignore", callback_timeout=2)
+            with contextlib.suppress(Exception):
+                client.close(timeout=5)
+        if cluster is not None:
+            with contextlib.suppress(Exception):
+                cluster.sync(_close_workers, list(cluster.workers.values()), worker_grace_s)
+            with contextlib.suppress(Exception):
+                cluster.close(timeout=10)
+
+
+@contextlib.contextmanager
+def _sigint_ignored() -> Iterator[None]:
+    """SIGINT ignored inside the block (in the main thread; elsewhere signals cannot be changed)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old if old is not None else signal.SIG_DFL)
 
 
 def map_unordered(fn: Callable, args_list: list[tuple], *, workers: int = 1, scheduler: str | None = None) -> Iterator:
     """Yield ``(i, fn(*args_list[i]))`` as runs finish: in-process, a local Dask cluster, or ``scheduler``.
 
     An exception of one task (a crashed worker included) is yielded as ``(i, exc)``, not raised, so
-    the other tasks carry on; KeyboardInterrupt stops everything.
+    the other tasks carry on; KeyboardInterrupt stops everything. A local cluster stopped early (Ctrl-C,
+    or the caller closing this generator) is shut down by :func:`_close_quietly`: at once, without
+    Dask's tracebacks and warnings; one that ran to the end, or a ``scheduler``'s client, is closed as usual.
     """
     if workers <= 1 and scheduler is None:
         for i, args in enumerate(args_list):
@@ -364,9 +483,12 @@ def map_unordered(fn: Callable, args_list: list[tuple], *, workers: int = 1, sch
         return
     from dask.distributed import Client, as_completed
 
-    cluster = None if scheduler is not None else local_cluster(workers)
-    client = Client(scheduler or cluster)
+    cluster = client = None
+    abandoned = False
     try:
+        if scheduler is None:
+            cluster = local_cluster(workers)  # closed by itself if Ctrl-C comes while it starts
+        client = Client(scheduler or cluster)
         futures = [client.submit(fn, *args, pure=False) for args in args_list]
         index = {f.key: i for i, f in enumerate(futures)}
         for fut in as_completed(futures):
@@ -375,10 +497,17 @@ def map_unordered(fn: Callable, args_list: list[tuple], *, workers: int = 1, sch
             except Exception as exc:  # noqa: BLE001
                 res = exc
             yield index[fut.key], res
+    except (KeyboardInterrupt, GeneratorExit):  # Ctrl-C, or the caller stopped iterating (its own error)
+        abandoned = cluster is not None
+        raise
     finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+        if abandoned:
+            _close_quietly(client, cluster)
+        else:
+            if client is not None:
+                client.close()
+            if cluster is not None:
+                cluster.close()
 
 
 def iter_results(
@@ -432,30 +561,70 @@ def summarise(df: pd.DataFrame, keys: list[str], include_flight_failed: bool = F
     return out.reset_index()
 
 
-def plot(df: pd.DataFrame, keys: list[str], path: Path) -> Path | None:
-    """Error versus the first swept key (one line per filter); None if nothing to plot."""
+_WRAP_CHARS = 80  # errors.png: characters per title / x-label line (the 7 in figure holds ~100 at 9-10 pt)
+
+
+def errors_figure(df: pd.DataFrame, keys: list[str]):
+    """The figure of errors.png: error versus the first swept key, one line per filter; None if nothing to plot.
+
+    The y label is short ("horizontal error (m)"); what the mean is over (the seeds and the other swept
+    keys, whose names can be long) is the title, wrapped, so no label outgrows the figure."""
     if not keys or df.empty:
         return None
+    figs = ["raw_p95_error_m", "raw_median_error_m"] + [c for c in df.columns if c.endswith("_final_error_m")]
+    figs = [c for c in figs if c in df]
+    if not figs:
+        return None
+    import textwrap
+
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     x = keys[0]
-    figs = ["raw_p95_error_m", "raw_median_error_m"] + [c for c in df.columns if c.endswith("_final_error_m")]
-    figs = [c for c in figs if c in df]
-    if not figs:
-        return None
     g = df.groupby(x)[figs].mean()
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+    title = textwrap.fill(f"horizontal error against {x}, mean over seeds"
+                          + (f" and {', '.join(keys[1:])}" if keys[1:] else ""), _WRAP_CHARS)
+    xlabel = textwrap.fill(x, _WRAP_CHARS)
+    extra_lines = title.count("\n") + xlabel.count("\n")
+    fig, ax = plt.subplots(figsize=(7, 4.5 + 0.16 * extra_lines))
     style = {"marker": "o"} if len(g) <= 12 else {"marker": ".", "linestyle": "none"}  # random x: a scatter
     for c in g.columns:
         ax.plot(g.index, g[c], label=c.replace("_error_m", ""), **style)
-    ax.set_xlabel(x)
-    ax.set_ylabel("horizontal error (m), mean over seeds" + (f" and {', '.join(keys[1:])}" if keys[1:] else ""))
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("horizontal error (m)")
+    ax.set_title(title, fontsize=9)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
+    _fit_width(fig, [ax.title, ax.xaxis.label])  # wide glyphs: 80 of them can still overflow 7 in
+    return fig
+
+
+def _fit_width(fig, texts) -> None:
+    """Shrink each horizontally centred text of ``texts`` that runs past the figure's left or right edge."""
+    renderer = fig.canvas.get_renderer()
+    fb = fig.bbox
+    shrunk = False
+    for t in texts:
+        bb = t.get_window_extent(renderer)
+        c = 0.5 * (bb.x0 + bb.x1)
+        room = 0.98 * min(c - fb.x0, fb.x1 - c)
+        if bb.width > 0 and 0.5 * bb.width > room > 0:
+            t.set_fontsize(t.get_fontsize() * room / (0.5 * bb.width))
+            shrunk = True
+    if shrunk:
+        fig.tight_layout()
+
+
+def plot(df: pd.DataFrame, keys: list[str], path: Path) -> Path | None:
+    """Write errors.png (:func:`errors_figure`) to ``path``; None if nothing to plot."""
+    fig = errors_figure(df, keys)
+    if fig is None:
+        return None
+    import matplotlib.pyplot as plt
+
     _atomic(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
     plt.close(fig)
     return path
