@@ -429,9 +429,10 @@ async def _close_workers(nannies: list, timeout: float) -> None:
 
 
 def _close_quietly(client, cluster, worker_grace_s: float = 1.0) -> None:
-    """Close ``client`` and the local ``cluster`` after Ctrl-C: in about a second, without Dask's chatter.
+    """Close ``client`` and the local ``cluster`` at the end of a sweep or after Ctrl-C: in about a
+    second, without Dask's chatter (at the end the workers are idle and stop at once).
 
-    The runs in progress are abandoned (no row is written for them; rerunning the sweep into its
+    After Ctrl-C the runs in progress are abandoned (no row is written for them; rerunning the sweep into its
     folder runs them), so the workers are not waited for: each gets ``worker_grace_s`` to stop, then
     is killed (before, Dask waited 4 s for the run, then killed it, with a warning). The workers are
     told to log nothing more first, and the parent's Dask loggers are silent meanwhile. Ctrl-C is
@@ -469,9 +470,9 @@ def map_unordered(fn: Callable, args_list: list[tuple], *, workers: int = 1, sch
     """Yield ``(i, fn(*args_list[i]))`` as runs finish: in-process, a local Dask cluster, or ``scheduler``.
 
     An exception of one task (a crashed worker included) is yielded as ``(i, exc)``, not raised, so
-    the other tasks carry on; KeyboardInterrupt stops everything. A local cluster stopped early (Ctrl-C,
-    or the caller closing this generator) is shut down by :func:`_close_quietly`: at once, without
-    Dask's tracebacks and warnings; one that ran to the end, or a ``scheduler``'s client, is closed as usual.
+    the other tasks carry on; KeyboardInterrupt stops everything. A local cluster, finished or stopped
+    early (Ctrl-C, or the caller closing this generator), is shut down by :func:`_close_quietly`: at
+    once, without Dask's tracebacks and warnings; a ``scheduler``'s client is closed as usual.
     """
     if workers <= 1 and scheduler is None:
         for i, args in enumerate(args_list):
@@ -484,7 +485,6 @@ def map_unordered(fn: Callable, args_list: list[tuple], *, workers: int = 1, sch
     from dask.distributed import Client, as_completed
 
     cluster = client = None
-    abandoned = False
     try:
         if scheduler is None:
             cluster = local_cluster(workers)  # closed by itself if Ctrl-C comes while it starts
@@ -497,17 +497,11 @@ def map_unordered(fn: Callable, args_list: list[tuple], *, workers: int = 1, sch
             except Exception as exc:  # noqa: BLE001
                 res = exc
             yield index[fut.key], res
-    except (KeyboardInterrupt, GeneratorExit):  # Ctrl-C, or the caller stopped iterating (its own error)
-        abandoned = cluster is not None
-        raise
     finally:
-        if abandoned:
-            _close_quietly(client, cluster)
-        else:
-            if client is not None:
-                client.close()
-            if cluster is not None:
-                cluster.close()
+        if cluster is not None:  # a local cluster, stopped or finished: its shutdown is not the user's news
+            _close_quietly(client, cluster)  # (Dask's workers may log a closed heartbeat comm as they go)
+        elif client is not None:
+            client.close()
 
 
 def iter_results(
