@@ -345,7 +345,9 @@ class GroundStation:
         received_heading = float(tel.att_rad[2])
         tel = self._corrected(tel)
         self.heading_log.append((tel.t_s, received_heading, float(tel.att_rad[2])))
+        t0 = time.perf_counter()  # timed: the stored images' JPEG encoding is most of a rendered run's recording
         rec.log_camera(frame.capture_t_s, frame.camera_ned_m, frame.R_ned_from_cam, self.intr, frame.image, pixel)
+        self.sw.add("logging", t0)
         if pixel is None:
             c = self.mission.orbit_center_ne_m
             guess = self.estimate_ned_m if self.estimate_ned_m is not None or c is None else np.array([c[0], c[1], 0.0])
