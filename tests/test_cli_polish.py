@@ -300,3 +300,29 @@ def test_the_compare_output_folder_is_ignored():
     for path in ("comparisons/compare-20260101-000000/comparison.csv", "runs/x/metrics.json", "sweeps/x/a.csv"):
         assert subprocess.run(["git", "check-ignore", "-q", path], cwd=REPO).returncode == 0, path
     assert subprocess.run(["git", "check-ignore", "-q", "sim/cli/compare.py"], cwd=REPO).returncode == 1
+
+
+def test_render_and_no_render_are_both_accepted_where_the_docs_name_them(tmp_path, monkeypatch):
+    from sim.experiments import sweep_spec
+
+    parser = cli.build_parser()
+    for cmd in (["sweep", "thesis_orbit"], ["study"], ["nees", "thesis_orbit"]):
+        assert parser.parse_args(cmd + ["--render"]).render is True
+        assert parser.parse_args(cmd + ["--no-render"]).render is False
+    assert parser.parse_args(["sweep", "thesis_orbit"]).render is None  # a sweep file's render: decides
+    assert parser.parse_args(["study"]).render is False
+    # --no-render overrides a sweep file's render: true (it used to be refused as an unknown flag)
+    f = tmp_path / "s.yaml"
+    f.write_text("scenario: thesis_orbit\nrender: true\nduration_s: 1\nseeds: [0]\ngrid:\n  wind.steady.speed_mps: [0]\n")
+    seen = {}
+    real = sweep_spec.prepare_sweep
+
+    def spy(path, **kw):
+        seen["render"] = kw["render"]
+        return real(path, **kw)
+
+    monkeypatch.setattr(sweep_spec, "prepare_sweep", spy)
+    assert cli.main(["sweep", str(f), "--no-render", "--quiet", "--out", str(tmp_path / "o")]) == 0
+    assert seen["render"] is False
+    runs = pd.read_csv(tmp_path / "o" / "results.csv")
+    assert len(runs) == 1 and runs["termination"].iloc[0] == "duration"

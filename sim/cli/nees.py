@@ -22,7 +22,8 @@ def add_parser(sub) -> None:
     p.add_argument("--duration", type=float, default=None, metavar="S")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE",
                    help="e.g. 'estimators=[{name: triangulation, kind: triangulation}]' (value is YAML)")
-    p.add_argument("--render", action="store_true")
+    p.add_argument("--render", action=argparse.BooleanOptionalAction, default=False,
+                   help="render and segment, or not (default: analytic projection)")
     p.add_argument("--workers", type=int, default=1, help="processes (at most 2 on a shared machine)")
     p.add_argument("--confidence", type=float, default=0.95)
     p.set_defaults(func=main)

@@ -22,7 +22,8 @@ def add_parser(sub) -> None:
     p.add_argument("--seeds", type=int, default=20)
     p.add_argument("--reject-crosswind-deg", type=float, default=30.0)
     p.add_argument("--duration", type=float, default=None, metavar="S")
-    p.add_argument("--render", action="store_true", help="render and segment (default: analytic projection)")
+    p.add_argument("--render", action=argparse.BooleanOptionalAction, default=False,
+                   help="render and segment, or not (default: analytic projection)")
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--scheduler", default=None)
     p.add_argument("--json", action="store_true", help="print machine-readable results")

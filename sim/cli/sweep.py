@@ -34,7 +34,8 @@ def add_parser(sub) -> None:
                    help="seeds START..START+N-1 per grid point (default 5, or the sweep file's seeds:)")
     p.add_argument("--seed-start", type=int, default=0, metavar="START", help="the first seed (default 0)")
     p.add_argument("--duration", type=float, default=None, metavar="S")
-    p.add_argument("--render", action="store_true", help="render and segment (default: analytic, --no-render)")
+    p.add_argument("--render", action=argparse.BooleanOptionalAction, default=None,
+                   help="render and segment, or not (default: a sweep file's render:, else analytic)")
     p.add_argument("--workers", type=int, default=1, help="local Dask worker processes (1: in-process)")
     p.add_argument("--scheduler", default=None, help="address of a running Dask scheduler, e.g. tcp://host:8786")
     p.add_argument("--out", type=Path, default=None, help="output folder (default sweeps/<scenario>-<time>); rerunning into the same folder resumes")
@@ -240,7 +241,7 @@ def main(args: argparse.Namespace) -> int:
             raise UavlocInputError(f"{args.scenario}: a sweep file gives its grid itself; drop --grid "
                                    "(or add the key to the file's grid:)")
         prep = prepare_sweep(args.scenario, seeds=seeds, duration_s=args.duration,
-                             extra_fixed=tuple(args.overrides), render=True if args.render else None)
+                             extra_fixed=tuple(args.overrides), render=args.render)
         scenario, grid, seeds, fixed, render = (str(prep.scenario_path), prep.grid, prep.seeds, prep.fixed,
                                                 prep.render)
         samples, sweep_file, keys, n_points = prep.samples or None, str(prep.sweep_path.resolve()), prep.keys, prep.n_runs
@@ -249,7 +250,7 @@ def main(args: argparse.Namespace) -> int:
         grid = parse_grid(args.grid)
         fixed = tuple(args.overrides) + ((f"duration_s={args.duration}",) if args.duration else ())
         seeds = seeds or list(range(args.seed_start, args.seed_start + 5))
-        scenario, render, keys = args.scenario, args.render, [k for k, _ in grid]
+        scenario, render, keys = args.scenario, bool(args.render), [k for k, _ in grid]
         n_points = len(seeds) * math.prod(len(v) for _, v in grid)
     out = args.out or check_out_dir(default_out_dir(Path(args.scenario).stem, parent="sweeps"))
     err = Console(stderr=True, quiet=args.quiet)
