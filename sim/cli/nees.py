@@ -17,11 +17,12 @@ def add_parser(sub) -> None:
         "mean NEES of its final estimate against the truth, with the two-sided chi-square band.",
     )
     p.add_argument("scenario")
-    p.add_argument("--seeds", type=int, default=20)
+    p.add_argument("--seeds", type=int, default=20, help="how many seeds (default 20)")
     p.add_argument("--seed-start", type=int, default=0, metavar="START", help="the first seed (default 0)")
     p.add_argument("--duration", type=float, default=None, metavar="S")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE",
-                   help="e.g. 'estimators=[{name: triangulation, kind: triangulation}]' (value is YAML)")
+                   help="a scenario override (value is YAML), repeatable; e.g. --set 'estimators=[{name: tri, kind: "
+                   "triangulation}]' --set mission.center_estimator=tri (the orbit centre must follow an entry)")
     p.add_argument("--render", action=argparse.BooleanOptionalAction, default=False,
                    help="render and segment, or not (default: analytic projection)")
     p.add_argument("--workers", type=int, default=1, help="processes (at most 2 on a shared machine)")
