@@ -190,6 +190,14 @@ def test_study_report(tmp_path):
     check_page(path, ["results", "table51", "by-key", "prediction"])
     text = path.read_text()
     assert "12.20" in text and "4.10 +- 1.00" in text and "13.10" in text
+    assert "4 runs, 2 seeds," in text and "interrupted" not in text
+    # interrupted after 3 runs of 8 (4 seeds asked): the page says so and counts the seeds flown
+    payload.update(seeds=4, interrupted=True, runs_finished=3, runs_in_figures={"without": 2, "with": 1})
+    (d / "study.json").write_text(json.dumps(payload))
+    pd.read_csv(d / "runs.csv").iloc[:3].to_csv(d / "runs.csv", index=False)
+    text = report.write_report(d).read_text()
+    assert "3 runs, 2 of 4 seeds," in text
+    assert "The study was interrupted after 3 finished runs of 8. The figures are over 2 runs without and 1 with" in text
 
 
 @pytest.mark.skipif(not (shutil.which("chromium") or shutil.which("chromium-browser")),

@@ -665,8 +665,19 @@ def _study_report(folder: Path, scenario: str | None) -> _Page:
     meta = json.loads((folder / "study.json").read_text()) if (folder / "study.json").is_file() else None
     runs = pd.read_csv(folder / "runs.csv") if (folder / "runs.csv").is_file() else pd.DataFrame()
     page = _Page(f"uavloc study report: {scenario or folder.name}")
-    body = _p(f"{len(runs)} runs" + (f", {meta['seeds']} seeds, crosswind rejection +-"
-                                     f"{meta['reject_crosswind_deg']:g} deg" if meta else ""))
+    seeds_flown = runs["seed"].nunique() if "seed" in runs else None
+    if meta:
+        asked = meta["seeds"]
+        flown = f"{seeds_flown} of {asked} seeds" if seeds_flown is not None and seeds_flown != asked else f"{asked} seeds"
+        body = _p(f"{len(runs)} runs, {flown}, crosswind rejection +-{meta['reject_crosswind_deg']:g} deg")
+        fig = meta.get("runs_in_figures")
+        if meta.get("interrupted"):
+            over = (f" The figures are over {fig['without']} runs without and {fig['with']} with the rejection."
+                    if fig else "")
+            body += _p(f"The study was interrupted after {meta.get('runs_finished', len(runs))} finished runs of "
+                       f"{2 * asked}.{over}", "note")
+    else:
+        body = _p(f"{len(runs)} runs" + (f", {seeds_flown} seeds" if seeds_flown is not None else ""))
     body += _df_table(runs, left_cols=0) if len(runs) else _p("no runs.csv", "note")
     page.add("results", "Results", body)
 
