@@ -124,7 +124,7 @@ def _check(args: argparse.Namespace, pitch: float) -> int:
                   f"{p['raw_r95_m']:.2f}", f"{p['raw_p95_m']:.2f}", str(p["runs"]))
     con = table_console()
     con.print(t)
-    ok = res.spearman >= 0.8
+    ok = res.spearman >= 0.8 - 1e-9  # a rank correlation of few points is exactly 0.8 but for rounding
     con.print(f"Spearman rho, {res.estimator} predicted vs measured: {res.spearman:.3f} "
               f"({'agrees' if ok else 'DISAGREES'}: threshold 0.8); raw r95 vs raw p95: {res.spearman_raw:.3f}; "
               f"failed runs: {res.failed}")
