@@ -127,3 +127,23 @@ def test_predicted_ranking_agrees_with_flights():
     assert res.failed == 0 and len(res.points) == 9
     assert res.spearman >= 0.8
     assert res.spearman_raw >= 0.6
+
+
+def test_the_plan_names_the_error_sources_its_model_leaves_out():
+    from sim.config.scenario import load_scenario
+    from sim.experiments.plan import plan, unmodelled_errors
+
+    assert unmodelled_errors(load_scenario("thesis_orbit")) == []  # Table 4.1 on flat ground: all modelled
+    k = " ".join(unmodelled_errors(load_scenario("kestrel_2005")))
+    for key in ("telemetry.model sensors", "telemetry.clock", "gimbal.mount_misalignment_deg",
+                "camera.calibration_error", "camera.distortion"):
+        assert key in k
+    hilly = unmodelled_errors(load_scenario("hilly"))
+    assert len(hilly) == 1 and hilly[0].startswith("terrain relief of 40 m")  # scenes/hilly.yaml: relief_m 40
+    assert unmodelled_errors(load_scenario("hilly", ["localization.ground=terrain"])) == []
+    faulty = load_scenario("thesis_orbit", ["faults.detection.drop_probability_per_frame=0.1"])
+    assert unmodelled_errors(faulty) == ["faults"]
+    notes = plan(load_scenario("hilly"), radii_m=(50,), altitudes_m=(60,), mc_samples=2000).notes
+    assert any(n.startswith("not in the prediction") and "terrain relief" in n for n in notes)
+    assert not any(n.startswith("not in the prediction")
+                   for n in plan(load_scenario("thesis_orbit"), radii_m=(50,), altitudes_m=(60,), mc_samples=2000).notes)

@@ -324,7 +324,54 @@ def plan(scn: Scenario, *, estimator: str | None = None, radii_m: Iterable[float
         else:
             notes.append("GPS course as heading: the crab bias grows with the radius and does not average out "
                          "(mission.orbit_pattern=cw_then_ccw cancels it)")
+    missing = unmodelled_errors(scn)
+    if missing:
+        notes.append("not in the prediction (it is a lower bound here; `uavloc plan --check` flies the candidates): "
+                     + "; ".join(missing))
     return Plan(scn.name, est, cands, best, tuple(notes))
+
+
+def unmodelled_errors(scn: Scenario, scene=None) -> list[str]:
+    """The error sources ``scn`` switches on that the planner's model (module docstring) leaves out,
+    each as a short phrase naming its scenario key."""
+    out = []
+    t = scn.telemetry
+    if t.model != "table_4_1":
+        out.append(f"telemetry.model {t.model} (the prediction uses the telemetry.* Table 4.1 budget, not this "
+                   "model's GPS/IMU/EKF errors)")
+    if scn.scene.target.motion.kind != "stationary":
+        out.append(f"scene.target.motion {scn.scene.target.motion.kind} (the planner's target stays put)")
+    if t.clock.offset_s or t.clock.jitter_sigma_s:
+        out.append("telemetry.clock (image time-stamp offset and jitter)")
+    if any(scn.gimbal.mount_misalignment_deg):
+        out.append("gimbal.mount_misalignment_deg")
+    cal = scn.camera.calibration_error
+    if any((cal.fx_px, cal.fy_px, cal.ox_px, cal.oy_px)):
+        out.append("camera.calibration_error")
+    dist = scn.camera.distortion
+    if any(dist.lens_k1_k2_p1_p2_k3) and tuple(dist.calibrated_k1_k2_p1_p2_k3 or ()) != tuple(dist.lens_k1_k2_p1_p2_k3):
+        out.append("camera.distortion (lens distortion not calibrated out)")
+    if scn.localization.ground == "flat":
+        from sim.world import build_scene
+
+        terrain = (scene or build_scene(scn)).terrain
+        if not terrain.is_flat:
+            h = terrain.heights_m
+            out.append(f"terrain relief of {float(h.max() - h.min()):.0f} m under the flat ground of thesis eq. 3.13 "
+                       "(localization.ground: terrain intersects the map)")
+    if _faults_on(scn.faults):
+        out.append("faults")
+    return out
+
+
+def _faults_on(spec) -> bool:
+    """Any fault switched on: a non-zero probability or a window anywhere in the faults: section."""
+    for v in spec.model_dump().values():
+        for k, x in v.items():
+            if (k.endswith("_windows_s") and x) or (k.endswith("_probability_per_frame") and x) or (
+                    k.endswith("_probability_per_record") and x):
+                return True
+    return False
 
 
 # --- check against flights ---------------------------------------------------------------------
