@@ -50,7 +50,7 @@ def _cases(tmp, afile):
         (["run", str(tmp), *run[2:], "--out", str(tmp / "r")], "is a folder, not a scenario file"),
         (sweep + ["--grid", "wind.steady.speed_mps=[1,2]", "--out", str(tmp / "s")], "without brackets"),
         (["sweep", "scenarios/sweeps/nosuch.yaml", "--out", str(tmp / "s")],
-         "no such sweep file or scenario (shipped sweep files: scenarios/sweeps/monte_carlo_table_4_1.yaml"),
+         "no such sweep file or scenario (shipped sweep files, by name or as"),
         (sweep + ["--grid", "wind.steady.speed_mps=1", "--out", str(afile / "s")], "is a file"),
         (sweep + ["--grid", "wind.steady.speed_mps=1", "--scheduler", "tcp://127.0.0.1:1", "--out", str(tmp / "s")],
          "no Dask scheduler answers at 127.0.0.1:1"),

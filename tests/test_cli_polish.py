@@ -326,3 +326,14 @@ def test_render_and_no_render_are_both_accepted_where_the_docs_name_them(tmp_pat
     assert seen["render"] is False
     runs = pd.read_csv(tmp_path / "o" / "results.csv")
     assert len(runs) == 1 and runs["termination"].iloc[0] == "duration"
+
+
+def test_a_shipped_sweep_file_is_found_by_its_name(tmp_path, monkeypatch):
+    from sim.config.paths import SCENARIO_DIR
+
+    monkeypatch.chdir(tmp_path)  # from anywhere, like a scenario name
+    assert cli_sweep._shipped_sweep("wind_attitude") == str(SCENARIO_DIR / "sweeps" / "wind_attitude.yaml")
+    assert cli_sweep._shipped_sweep("thesis_orbit") == "thesis_orbit"  # a scenario name stays a scenario
+    assert cli_sweep._shipped_sweep("nosuch") == "nosuch"
+    (tmp_path / "wind_attitude").write_text("x")  # a file here wins
+    assert cli_sweep._shipped_sweep("wind_attitude") == "wind_attitude"

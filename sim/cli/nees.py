@@ -45,7 +45,7 @@ def main(args: argparse.Namespace) -> int:
         res = nees_study(args.scenario, args.seeds, overrides=tuple(args.overrides), render=args.render,
                          workers=args.workers, seed_start=args.seed_start, duration_s=args.duration,
                          confidence=args.confidence, on_run=lambda: bar.advance(task))
-    t = Table(title=f"NEES of the final estimate, {res.scenario}: {args.seeds} seeds, "
+    t = Table(title=f"NEES of the final estimate, {res.scenario}: {args.seeds} seed{'' if args.seeds == 1 else 's'}, "
                     f"{args.confidence:.0%} chi-square band of the mean")
     for c in ("estimator", "kind", "dof", "runs", "mean NEES", "median NEES", "band", "mean |error| m",
               "mean sigma m", "verdict"):

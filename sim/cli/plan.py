@@ -114,7 +114,7 @@ def _check(args: argparse.Namespace, pitch: float) -> int:
         res = check_plan(args.scenario, radii_m=radii, altitudes_m=alts, seeds=args.seeds, duration_s=args.duration,
                          estimator=args.estimator, workers=args.workers, pitch_deg=pitch,
                          overrides=tuple(args.overrides), on_run=lambda: bar.advance(task))
-    t = Table(title=f"plan check, {args.scenario}: {res.seeds} seeds x {res.duration_s:g} s per orbit "
+    t = Table(title=f"plan check, {args.scenario}: {res.seeds} seed{'' if res.seeds == 1 else 's'} x {res.duration_s:g} s per orbit "
                     f"(analytic camera), mean over seeds")
     for c in ("radius m", "alt m", f"{res.estimator} predicted m", f"{res.estimator} measured m", "raw r95 m",
               "raw p95 measured m", "runs"):

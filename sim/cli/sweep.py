@@ -198,6 +198,18 @@ class _FittedTables:
             yield t
 
 
+def _shipped_sweep(arg: str) -> str:
+    """``arg``, or the shipped sweep file ``scenarios/sweeps/ARG.yaml`` when ``arg`` is a bare name that
+    is no file here and no scenario (``uavloc sweep wind_attitude``)."""
+    from sim.config.paths import SCENARIO_DIR
+
+    p = Path(arg)
+    shipped = SCENARIO_DIR / "sweeps" / f"{p.name}.yaml"
+    if p.suffix or p.exists() or len(p.parts) != 1 or (SCENARIO_DIR / f"{p.name}.yaml").is_file():
+        return arg
+    return str(shipped) if shipped.is_file() else arg
+
+
 def _scenario_exists(arg: str) -> None:
     """FileNotFoundError unless ``arg`` names a scenario; a missing ``.yaml`` path may have meant a sweep
     file, so the shipped sweep files are listed beside the scenarios."""
@@ -207,11 +219,11 @@ def _scenario_exists(arg: str) -> None:
     try:
         resolve_scenario_path(arg)
     except FileNotFoundError as exc:
-        if Path(arg).suffix.lower() not in (".yaml", ".yml"):
+        if Path(arg).suffix.lower() not in (".yaml", ".yml") and len(Path(arg).parts) != 1:
             raise
-        sweeps = ", ".join(f"scenarios/sweeps/{f.name}" for f in sorted((SCENARIO_DIR / "sweeps").glob("*.yaml")))
-        raise FileNotFoundError(f"{arg}: no such sweep file or scenario (shipped sweep files: {sweeps}); "
-                                f"{exc}") from None
+        sweeps = ", ".join(f.stem for f in sorted((SCENARIO_DIR / "sweeps").glob("*.yaml")))
+        raise FileNotFoundError(f"{arg}: no such sweep file or scenario (shipped sweep files, by name or as "
+                                f"{SCENARIO_DIR / 'sweeps'}/NAME.yaml: {sweeps}); {exc}") from None
 
 
 def main(args: argparse.Namespace) -> int:
@@ -236,6 +248,7 @@ def main(args: argparse.Namespace) -> int:
     seeds = None if args.seeds is None else list(range(args.seed_start, args.seed_start + args.seeds))
     samples = None
     sweep_file = None
+    args.scenario = _shipped_sweep(args.scenario)
     if looks_like_sweep_file(args.scenario):
         if args.grid:
             raise UavlocInputError(f"{args.scenario}: a sweep file gives its grid itself; drop --grid "
