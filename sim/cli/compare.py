@@ -15,10 +15,11 @@ def add_parser(sub) -> None:
         help="methods comparison: thesis pipeline vs each method alone vs all together, over scenarios",
         description="Fly each scenario row with each method (scenario overrides and extra estimators, "
         "sim/experiments/compare.py) over --seeds seeds; write comparison.csv and comparison.md into --out "
-        "(and runs.csv, one line per run as it finishes, so a stopped comparison keeps what it flew). "
+        "(and runs.csv, one line per run as it finishes, so a stopped comparison keeps what it flew; and "
+        "comparison.json, its settings, so --resume goes on with the same comparison). "
         "Rows or methods not available yet are reported as n/a.",
     )
-    p.add_argument("--seeds", type=int, default=20)
+    p.add_argument("--seeds", type=int, default=None, help=f"seeds per cell (default {DEFAULT_SEEDS})")
     p.add_argument("--workers", type=int, default=1, help="processes (at most 2 on a shared machine)")
     p.add_argument("--out", type=Path, default=None, help="output folder (default comparisons/<time>)")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="seconds per run (default: scenario's)")
@@ -28,12 +29,16 @@ def add_parser(sub) -> None:
                    help="comma-separated row names (default: all): " + ", ".join(r.name for r in ROWS))
     p.add_argument("--methods", default=None,
                    help="comma-separated method names (default: all): " + ", ".join(m.name for m in METHODS))
-    p.add_argument("--no-all", action="store_true", help="leave out the all-methods column")
+    p.add_argument("--no-all", action="store_true", default=None, help="leave out the all-methods column")
     p.add_argument("--force", action="store_true", help="overwrite an earlier comparison in --out")
     p.add_argument("--resume", action="store_true",
-                   help="go on with a stopped comparison in --out: the runs in its runs.csv with the same row, "
-                   "method, seed and overrides are kept, the rest flown")
+                   help="go on with a stopped comparison in --out, with the settings stored in its comparison.json "
+                   "(--rows, --methods, --seeds, --duration, --no-all given as well must be the same as stored): "
+                   "the runs in its runs.csv with the same row, method, seed and overrides are kept, the rest flown")
     p.set_defaults(func=main)
+
+
+DEFAULT_SEEDS = 20
 
 
 RUNS_COLUMNS = ["row", "method", "estimator", "seed", "final_error_m", "failure", "overrides"]
@@ -53,35 +58,108 @@ def read_runs(path: Path) -> tuple[dict, list[list[str]]]:
     return done, kept
 
 
+def _legacy_hint(path: Path) -> str:
+    """The options a runs.csv written without a manifest seems to come from (what it holds so far)."""
+    import re
+
+    rows, methods, seeds, durations = {}, {}, set(), set()  # dicts: the names in their first order
+    try:
+        with open(path, newline="") as f:
+            for r in csv_module.DictReader(f):
+                rows[r["row"]] = methods[r["method"]] = None
+                seeds.add(int(r["seed"]))
+                m = re.match(r"duration_s=(\S+)", r.get("overrides") or "")
+                durations.add(float(m.group(1)) if m else None)
+    except (OSError, KeyError, ValueError, TypeError):
+        return ""
+    if not rows:
+        return ""
+    opts = [f"--rows {','.join(rows)}", f"--methods {','.join(m for m in methods if m != 'all')}",
+            f"--seeds {max(seeds) + 1}"]
+    if len(durations) == 1 and None not in durations:
+        opts.append(f"--duration {next(iter(durations)):g}")
+    if "all" not in methods:
+        opts.append("--no-all")
+    return (f"; its runs.csv holds runs of {' '.join(opts)} (at least: a stopped comparison may not have reached "
+            "every row, method or seed)")
+
+
 def main(args: argparse.Namespace) -> int:
+    import sys
+
     from rich.console import Console
     from rich.table import Table
 
     from sim.cli.common import check_run_options, run_progress
     from sim.cli.run import default_out_dir
+    from sim.config.errors import UavlocInputError
     from sim.experiments import compare as C
 
     check_run_options(args)
-    rows = C.select(args.rows.split(",") if args.rows else None, C.ROWS, "rows")
-    methods = C.select(args.methods.split(",") if args.methods else None, C.METHODS, "methods")
+    # the run-defining options given on this command line (None: not given); unknown names fail first
+    given = {"rows": args.rows.split(",") if args.rows else None,
+             "methods": args.methods.split(",") if args.methods else None,
+             "seeds": args.seeds, "duration_s": args.duration,
+             "include_all": False if args.no_all else None}
+    given = {k: v for k, v in given.items() if v is not None}
+    C.select(given.get("rows"), C.ROWS, "rows")
+    C.select(given.get("methods"), C.METHODS, "methods")
     from sim.cli.outdir import check_out_dir
 
     out = check_out_dir(args.out or default_out_dir("compare", parent="comparisons"))
-    from sim.config.errors import UavlocInputError
 
     if args.resume and args.force:
         raise UavlocInputError("--resume and --force: choose one (--force starts the comparison afresh)")
-    earlier = [n for n in ("comparison.csv", "comparison.md", "runs.csv") if (out / n).exists()]
+    earlier = [n for n in ("comparison.csv", "comparison.md", "runs.csv", C.MANIFEST) if (out / n).exists()]
     if earlier and not (args.force or args.resume):
         raise UavlocInputError(f"--out {out}: holds an earlier comparison ({', '.join(earlier)}); give another "
                                "--out, --resume to go on with it, or --force to overwrite it")
-    done, kept_rows = {}, []
-    if args.resume:
+    stored = C.read_manifest(out) if args.resume else None
+    if args.resume and stored is None:
         if not (out / "runs.csv").is_file():
             raise UavlocInputError(f"--resume: {out / 'runs.csv'} does not exist (nothing to go on with); "
                                    "leave out --resume to start a comparison there")
+        if not given:
+            raise UavlocInputError(
+                f"--resume --out {out}: it has no {C.MANIFEST} (made by an older uavloc), so its settings are not "
+                "known: give the --rows, --methods, --seeds, --duration (and --no-all) it was made with"
+                + _legacy_hint(out / "runs.csv"))
+    base = stored or {"rows": None, "methods": None, "seeds": DEFAULT_SEEDS, "duration_s": None,
+                      "include_all": True}
+    settings = {k: given.get(k, base[k]) for k in C.OPTIONS}
+    where = f" (stored in {out / C.MANIFEST})" if stored is not None else ""
+    try:
+        rows = C.select(settings["rows"], C.ROWS, "rows")
+        methods = C.select(settings["methods"], C.METHODS, "methods")
+    except UavlocInputError as exc:
+        raise UavlocInputError(f"{exc}{where}") from None
+    man = C.manifest(rows, methods, seeds=settings["seeds"], duration_s=settings["duration_s"],
+                     include_all=settings["include_all"])
+    if stored is not None:
+        options, other = C.manifest_differences(stored, man)
+        if options or other:
+            how = []
+            if options:
+                how.append(f"leave out {', '.join(o.partition(':')[0] for o in options)} to resume it with its "
+                           f"stored settings (uavloc compare --out {out} --resume)")
+            if other:
+                how.append("give --force instead of --resume to start it afresh")
+            how.append("give another --out for a new comparison")
+            raise UavlocInputError(
+                f"--resume --out {out}: holds a different comparison (it differs in: {'; '.join(options + other)}; "
+                f"see {out / C.MANIFEST}); " + ", or ".join(how))
+    seeds, duration = man["seeds"], man["duration_s"]
+    include_all = man["include_all"]
+    done, kept_rows = {}, []
+    if args.resume and (out / "runs.csv").is_file():
         done, kept_rows = read_runs(out / "runs.csv")
+    if args.resume:
+        keys = C.plan_keys(rows, methods, seeds=seeds, duration_s=duration, include_all=include_all)
+        print(f"resuming {out}: {len(keys)} runs, {sum(k in done for k in keys)} done "
+              f"({C.settings_args(man)}{f'; the settings stored in {C.MANIFEST}' if stored is not None else ''})",
+              file=sys.stderr)
     out.mkdir(parents=True, exist_ok=True)
+    C.write_manifest(out, man)
     with run_progress("compare", Console(stderr=True)) as bar, open(out / "runs.csv", "w", newline="") as f:
         # every finished run at once (row, method, seed, final error), so a stopped comparison keeps them
         w = csv_module.writer(f)
@@ -97,14 +175,14 @@ def main(args: argparse.Namespace) -> int:
             f.flush()
 
         task = bar.add_task("runs", total=None)
-        cells = C.run_comparison(seeds=args.seeds, workers=args.workers, duration_s=args.duration, rows=rows,
-                                 methods=methods, include_all=not args.no_all,
+        cells = C.run_comparison(seeds=seeds, workers=args.workers, duration_s=duration, rows=rows,
+                                 methods=methods, include_all=include_all,
                                  on_plan=lambda n: bar.update(task, total=n), on_run=lambda: bar.advance(task),
                                  on_result=on_result, done=done)
-    csv, md = C.write_outputs(cells, out, args.seeds, args.duration)
+    csv, md = C.write_outputs(cells, out, seeds, duration)
     heads = C.column_estimators(cells)
     cols = list(heads)
-    t = Table(title=f"final error median / p95 over {args.seeds} seed(s), m (the estimator each column reports "
+    t = Table(title=f"final error median / p95 over {seeds} seed(s), m (the estimator each column reports "
                     "in brackets)")
     t.add_column("scenario")
     for m, e in heads.items():

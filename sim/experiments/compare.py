@@ -335,3 +335,142 @@ def select(names: list[str] | None, table: tuple, what: str) -> tuple:
     if bad:
         raise UavlocInputError(f"--{what} {', '.join(bad)}: unknown; choose from {', '.join(known)}")
     return tuple(known[n] for n in names)
+
+
+# --- the manifest: what a comparison folder was started with ----------------------------------
+
+MANIFEST = "comparison.json"
+MANIFEST_FORMAT = 1
+# the settings that define a comparison's runs, with the option that sets each (``--resume`` compares them)
+OPTIONS = {"rows": "--rows", "methods": "--methods", "seeds": "--seeds", "duration_s": "--duration",
+           "include_all": "--no-all"}
+_COMPARED = (*OPTIONS, "render", "scenarios", "version")
+
+
+def _versions() -> dict:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        v = version("uavloc")
+    except PackageNotFoundError:
+        v = "unknown"
+    return {"manifest_format": MANIFEST_FORMAT, "uavloc": v}
+
+
+def manifest(rows, methods, *, seeds: int, duration_s: float | None, include_all: bool) -> dict:
+    """The manifest of a comparison (``comparison.json``): the settings that define its runs (row and
+    method names, seed count, duration, the all column, the camera: always analytic), the scenario
+    document each row flies (the merged file and ``base:`` chain, ``None`` if the file does not exist;
+    its path is recorded, not compared) and the versions. Plain JSON types (as read back)."""
+    from sim.experiments.sweep import scenario_document
+
+    scenarios: dict = {}
+    for r in rows:
+        if r.scenario not in scenarios:
+            try:
+                doc, source = scenario_document(r.scenario)
+                scenarios[r.scenario] = {"source": str(source), "document": doc}
+            except FileNotFoundError:
+                scenarios[r.scenario] = None
+    man = {"version": _versions(), "rows": [r.name for r in rows], "methods": [m.name for m in methods],
+           "seeds": int(seeds), "duration_s": None if duration_s is None else float(duration_s),
+           "include_all": bool(include_all), "render": False, "scenarios": scenarios}
+    return json.loads(_manifest_text(man))
+
+
+def _manifest_text(man: dict) -> str:
+    try:
+        return json.dumps(man, indent=2, sort_keys=True, allow_nan=False) + "\n"
+    except (ValueError, TypeError) as exc:
+        raise UavlocInputError(f"a scenario of the comparison cannot be stored as JSON ({exc}); NaN, infinities "
+                               "and non-text keys are not allowed") from None
+
+
+def write_manifest(out_dir: Path, man: dict) -> Path:
+    """Write ``comparison.json`` into ``out_dir`` (a temporary name, then renamed)."""
+    import os
+    import tempfile
+
+    path = Path(out_dir) / MANIFEST
+    fd, tmp = tempfile.mkstemp(prefix=f".{MANIFEST}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(_manifest_text(man))
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return path
+
+
+def read_manifest(out_dir: Path) -> dict | None:
+    """The ``comparison.json`` of ``out_dir``, or None when it has none (a folder of an older uavloc)."""
+    path = Path(out_dir) / MANIFEST
+    if not path.is_file():
+        return None
+    try:
+        man = json.loads(path.read_text())
+        if not isinstance(man, dict) or any(k not in man for k in OPTIONS):
+            raise ValueError("not a comparison manifest")
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise UavlocInputError(f"{path}: unreadable comparison manifest ({exc}); give another --out, or --force "
+                               "to start a comparison there afresh") from None
+    return man
+
+
+def setting_text(key: str, value) -> str:
+    """A manifest setting as the command line gives it (``duration_s`` None: the scenario's)."""
+    if key in ("rows", "methods"):
+        return ",".join(value)
+    if key == "duration_s":
+        return "the scenario's" if value is None else f"{value:g} s"
+    if key == "include_all":
+        return "all column included" if value else "all column left out"
+    return str(value)
+
+
+def settings_args(man: dict) -> str:
+    """The options that make ``man``'s comparison: ``--rows a --methods b,c --seeds 1 --duration 20``."""
+    parts = [f"--rows {','.join(man['rows'])}", f"--methods {','.join(man['methods'])}", f"--seeds {man['seeds']}"]
+    if man["duration_s"] is not None:
+        parts.append(f"--duration {man['duration_s']:g}")
+    if not man["include_all"]:
+        parts.append("--no-all")
+    return " ".join(parts)
+
+
+def manifest_differences(old: dict, new: dict) -> tuple[list[str], list[str]]:
+    """(the options, the other things — scenario documents, versions, camera — in which ``new`` differs
+    from ``old``), each as ``what: old -> new``."""
+    options, other = [], []
+    for k in _COMPARED:
+        a, b = old.get(k), new.get(k)
+        if a == b:
+            continue
+        if k in OPTIONS:
+            options.append(f"{OPTIONS[k]}: {setting_text(k, a)} -> {setting_text(k, b)}")
+        elif k == "scenarios":
+            for name in dict.fromkeys([*(a or {}), *(b or {})]):
+                sa, sb = (a or {}).get(name), (b or {}).get(name)
+                da, db = (sa or {}).get("document"), (sb or {}).get("document")
+                if name in (a or {}) and name in (b or {}) and da != db:
+                    where = (sb or sa or {}).get("source", name)
+                    other.append(f"scenario {name}: " + ("its file is gone" if sb is None else
+                                                         "appeared since" if sa is None else
+                                                         f"{where} changed since the comparison started"))
+        elif k == "version":
+            va, vb = (a or {}).get("uavloc"), (b or {}).get("uavloc")
+            other.append(f"uavloc {va} -> {vb}" if va != vb else f"manifest format {a} -> {b}")
+        else:
+            other.append(f"{k}: {a} -> {b}")
+    return options, other
+
+
+def plan_keys(rows, methods, *, seeds: int, duration_s: float | None, include_all: bool) -> list[tuple]:
+    """The :func:`run_key` of every run a comparison flies (nothing flown)."""
+    from sim.experiments.sweep import run_overrides
+
+    cells = plan_cells(rows, methods, include_all=include_all, fixed=run_overrides((), duration_s))
+    return [run_key(c, s) for c in cells if c.available for s in range(seeds)]

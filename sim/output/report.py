@@ -255,7 +255,7 @@ def folder_kind(folder: Path) -> str:
             raise UavlocInputError(
                 f"{f}: a stopped `uavloc compare` folder (runs.csv only: comparison.csv and comparison.md are "
                 f"written when the comparison ends), not a run, sweep or study folder: {_SUPPORTED}. Finish it with "
-                f"uavloc compare --resume --out {f} (the same --rows, --methods and --seeds) to get its table, "
+                f"uavloc compare --resume --out {f} (its comparison.json keeps the settings) to get its table, "
                 "comparison.md")
         if head[:len(_BUDGET_RUNS_HEAD)] == _BUDGET_RUNS_HEAD:
             what = "a `uavloc budget` folder without its budget.csv, budget.md and budget.png"
