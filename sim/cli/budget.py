@@ -14,7 +14,8 @@ def add_parser(sub) -> None:
         help="error budget: final error with each error source alone, and with all but it",
         description="For each error source of SCENARIO (sim/experiments/budget.py: SOURCES), run the thesis "
         "pipeline with ONLY that source on and with everything BUT it, over --seeds; write budget.csv, "
-        "budget.md, budget.png and runs.csv into --out.",
+        "budget.md, budget.png and runs.csv into --out. --out must be a new folder or an earlier budget's "
+        "(with --force); a run, sweep, study or compare folder is refused.",
     )
     p.add_argument("scenario")
     p.add_argument("--seeds", type=int, default=10)
@@ -23,10 +24,14 @@ def add_parser(sub) -> None:
     p.add_argument("--render", action="store_true", help="render and segment (default: analytic)")
     p.add_argument("--no-render", dest="render", action="store_false")
     p.add_argument("--workers", type=int, default=1)
-    p.add_argument("--sources", default=None, help="comma-separated subset of the sources")
+    p.add_argument("--sources", default=None,
+                   help="comma-separated subset of the sources; every other source is off in every run")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE",
                    help="a fixed override for every run (repeatable)")
     p.add_argument("--out", type=Path, default=None)
+    p.add_argument("--force", action="store_true",
+                   help="replace an earlier budget's files in --out (budget.csv, budget.md, budget.png, runs.csv; "
+                   "nothing else); a folder with another command's files is refused even so")
     p.set_defaults(func=main)
 
 
@@ -35,11 +40,14 @@ def main(args: argparse.Namespace) -> int:
 
     from sim.cli.common import run_progress
     from sim.cli.run import default_out_dir
-    from sim.experiments.budget import markdown, run_budget, write_outputs
+    from sim.cli.outdir import check_out_dir
+    from sim.experiments.budget import check_out_folder, clear_budget_files, markdown, run_budget, write_outputs
 
     if args.workers < 1:
         raise UavlocInputError(f"--workers must be >= 1, got {args.workers}")
-    out = args.out or default_out_dir(f"budget-{Path(args.scenario).stem}")
+    out = check_out_dir(args.out or default_out_dir(f"budget-{Path(args.scenario).stem}"))
+    force = bool(getattr(args, "force", False))
+    earlier = check_out_folder(out, force=force)  # before any run
     con = Console(stderr=True)
     # the same progress as `uavloc sweep` / `study`: a bar on a terminal, whole lines in a log
     with run_progress("budget", con) as bar:
@@ -59,6 +67,8 @@ def main(args: argparse.Namespace) -> int:
     dur = f", {args.duration:g} s" if args.duration else ""
     title = (f"{Path(args.scenario).stem}: error budget ({_seeds(len(res.seeds))}{dur}, "
              f"{'rendered' if args.render else 'analytic'})")
+    if earlier:  # --force: the earlier budget's files go once the new runs are done (nothing else is touched)
+        clear_budget_files(out)
     write_outputs(res, out, title)
     print(markdown(res, title))
     print(f"written: {out}/budget.csv, budget.md, budget.png, runs.csv")

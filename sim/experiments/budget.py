@@ -9,6 +9,14 @@ to all). For each source X and seed:
 - plus ``all`` (nothing switched off) and ``none`` (everything switched off: what the pipeline
   does by itself, e.g. GPS prediction between fixes, servo lag, the analytic camera's quantisation-free pixel).
 
+With ``sources`` a subset, every source outside it is OFF in every run: ``all`` is the subset on
+(the rest off), ``none`` is still everything off (the same runs as the full budget's), ``only X`` is X
+alone (the same runs as the full budget's), ``all but X`` the subset without X.
+
+A source whose overrides do not change the scenario (it is off in it already, e.g. ``calibration``
+in ``thesis_orbit``) is "not in this scenario": it is not run and its row has no figures
+(``in_scenario`` false); its overrides still go into the other runs, where they change nothing.
+
 Runs with identical override sets are run once (with two sources "only A" is "all but B").
 The figure is ``true_average`` final error (the thesis's Table 5.1 row, ``mission.center_estimator``
 as in the scenario), mean and sd over seeds. Nothing is tuned.
@@ -18,7 +26,7 @@ from __future__ import annotations
 
 import csv
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Optional
 
@@ -71,8 +79,8 @@ FIGURE = "true_average_final_error_m"
 def sources_for(scn, names: Optional[list[str]] = None) -> dict[str, tuple[str, ...]]:
     """The source table of ``scn`` (its telemetry model's rows + the common ones), optionally only ``names``.
 
-    Sources that are already off in ``scn`` stay in the table (their rows then show no effect), except
-    ``magnetometer`` when the magnetometer is disabled."""
+    Sources that are already off in ``scn`` stay in the table (:func:`not_in_scenario` finds them; the
+    budget does not run them), except ``magnetometer`` when the magnetometer is disabled."""
     if scn.telemetry.model == "process" and scn.telemetry.process is None:
         raise UavlocInputError("budget: telemetry.model process with telemetry.process null uses the Table 4.1 keys; "
                                "write telemetry.process out (its rows switch off its blocks), or use model table_4_1")
@@ -94,13 +102,47 @@ class BudgetCase:
     overrides: tuple[str, ...]
 
 
-def budget_cases(sources: dict[str, tuple[str, ...]]) -> list[BudgetCase]:
-    every = tuple(o for ovs in sources.values() for o in ovs)
-    cases = [BudgetCase("all", ()), BudgetCase("none", every)]
-    for name, ovs in sources.items():
-        cases.append(BudgetCase(f"only:{name}", tuple(o for n, v in sources.items() if n != name for o in v)))
-        cases.append(BudgetCase(f"all_but:{name}", tuple(ovs)))
+def budget_cases(table: dict[str, tuple[str, ...]], subset: Optional[list[str]] = None,
+                 skip: tuple[str, ...] = ()) -> list[BudgetCase]:
+    """The runs of a budget over ``table`` (every source of the scenario); ``subset``: the sources
+    budgeted (default all of ``table``), every other source of ``table`` off in every case; ``skip``:
+    sources of the subset with no only / all-but cases (not in the scenario).
+
+    A case is the set of sources switched off; its overrides are theirs, in ``table`` order (so the
+    ``none`` and ``only X`` runs of a subset are the full budget's, override for override)."""
+    names = list(table) if subset is None else list(subset)
+    unknown = [n for n in names if n not in table]
+    if unknown:
+        raise UavlocInputError(f"budget: sources {unknown} are not in the table {sorted(table)}")
+    outside = set(table) - set(names)
+
+    def off(sources: set) -> tuple[str, ...]:
+        return tuple(o for n, ovs in table.items() if n in sources for o in ovs)
+
+    cases = [BudgetCase("all", off(outside)), BudgetCase("none", off(set(table)))]
+    for name in names:
+        if name in skip:
+            continue
+        cases.append(BudgetCase(f"only:{name}", off(set(table) - {name})))
+        cases.append(BudgetCase(f"all_but:{name}", off(outside | {name})))
     return cases
+
+
+def _dump(scn) -> str:
+    import json
+
+    return json.dumps(scn.model_dump(mode="json"), sort_keys=True, default=str)
+
+
+def not_in_scenario(doc: dict, fixed: tuple[str, ...], table: dict[str, tuple[str, ...]],
+                    names: Optional[list[str]] = None, source: str = "scenario") -> list[str]:
+    """The sources (of ``names``, default all of ``table``) whose overrides leave the scenario (with
+    ``fixed``) unchanged: already off in it, so switching them off or on changes nothing."""
+    from sim.experiments.sweep import scenario_from_document
+
+    base = _dump(scenario_from_document(doc, fixed, source=source))
+    return [n for n in (list(table) if names is None else names)
+            if _dump(scenario_from_document(doc, tuple(fixed) + table[n], source=f"{source} [budget {n}]")) == base]
 
 
 def _run(doc: dict, overrides: tuple[str, ...], seed: int, duration_s: Optional[float], render: bool) -> dict:
@@ -112,17 +154,20 @@ def _run(doc: dict, overrides: tuple[str, ...], seed: int, duration_s: Optional[
 
 @dataclass
 class BudgetResult:
-    rows: list[dict]  # one per source: source, only mean/sd, all_but mean/sd (+ all, none rows)
+    rows: list[dict]  # one per source: source, only mean/sd, all_but mean/sd, n, in_scenario (+ all, none rows)
     runs: list[dict]  # every run: label, seed, figure, termination
     seeds: list[int]
+    subset: Optional[list[str]] = None  # --sources: the sources budgeted (every other one off in every run)
+    not_in_scenario: list[str] = field(default_factory=list)  # sources already off in the scenario (not run)
 
 
 def run_budget(scenario: str, *, seeds: int = 10, seed_start: int = 0, duration_s: Optional[float] = None,
                render: bool = False, workers: int = 1, sources: Optional[list[str]] = None,
                fixed: tuple[str, ...] = (), table: Optional[dict[str, tuple[str, ...]]] = None,
                progress: Optional[Callable[[int, int], None]] = None) -> BudgetResult:
-    """Run the budget of ``scenario`` (name or path); ``fixed``: overrides for every run; ``table``:
-    a source table to use instead of :func:`sources_for`."""
+    """Run the budget of ``scenario`` (name or path); ``sources``: a subset (every other source off in
+    every run); ``fixed``: overrides for every run; ``table``: a source table to use instead of
+    :func:`sources_for` (all of it, or ``sources`` of it)."""
     from sim.experiments.sweep import (
         experiment_inputs,
         map_unordered,
@@ -132,8 +177,16 @@ def run_budget(scenario: str, *, seeds: int = 10, seed_start: int = 0, duration_
     doc, path, _ = experiment_inputs(scenario, seeds)
     scn = scenario_from_document(doc, fixed, source=str(path))
     if table is None:
-        table = sources_for(scn, sources)
-    cases = budget_cases(table)
+        table = sources_for(scn)
+        names = list(sources_for(scn, sources)) if sources else list(table)  # (unknown names raise)
+    else:
+        names = list(dict.fromkeys(sources)) if sources else list(table)
+        unknown = [n for n in names if n not in table]
+        if unknown:
+            raise UavlocInputError(f"--sources: unknown {unknown}; choose from {sorted(table)}")
+    subset = names if set(names) != set(table) else None
+    absent = not_in_scenario(doc, tuple(fixed), table, names, source=str(path))
+    cases = budget_cases(table, names, skip=tuple(absent))
     for c in cases:  # every override set must validate before anything runs
         scenario_from_document(doc, tuple(fixed) + c.overrides, source=f"{path} [budget {c.label}]")
     seed_list = list(range(seed_start, seed_start + seeds))
@@ -159,7 +212,7 @@ def run_budget(scenario: str, *, seeds: int = 10, seed_start: int = 0, duration_
             runs.append({"case": c.label, "seed": s, FIGURE: r.get(FIGURE, math.nan),
                          "raw_median_error_m": r.get("raw_median_error_m", math.nan),
                          "termination": r.get("termination", "")})
-    return BudgetResult(summarise(runs, list(table)), runs, seed_list)
+    return BudgetResult(summarise(runs, names, absent), runs, seed_list, subset, absent)
 
 
 def _stats(runs: list[dict], case: str) -> tuple[float, float, int]:
@@ -171,18 +224,29 @@ def _stats(runs: list[dict], case: str) -> tuple[float, float, int]:
     return float(v.mean()), float(v.std(ddof=1)) if v.size > 1 else 0.0, int(v.size)
 
 
-def summarise(runs: list[dict], sources: list[str]) -> list[dict]:
+def summarise(runs: list[dict], sources: list[str], not_in: list[str] = ()) -> list[dict]:
     rows = []
     for label in ("all", "none"):
         m, sd, n = _stats(runs, label)
         rows.append({"source": f"({label})", "only_mean_m": m, "only_sd_m": sd, "all_but_mean_m": m,
-                     "all_but_sd_m": sd, "n": n})
+                     "all_but_sd_m": sd, "n": n, "in_scenario": True})
     for s in sources:
+        if s in not_in:
+            rows.append({"source": s, "only_mean_m": math.nan, "only_sd_m": math.nan, "all_but_mean_m": math.nan,
+                         "all_but_sd_m": math.nan, "n": 0, "in_scenario": False})
+            continue
         m1, sd1, n1 = _stats(runs, f"only:{s}")
         m2, sd2, n2 = _stats(runs, f"all_but:{s}")
         rows.append({"source": s, "only_mean_m": m1, "only_sd_m": sd1, "all_but_mean_m": m2, "all_but_sd_m": sd2,
-                     "n": min(n1, n2)})
+                     "n": min(n1, n2), "in_scenario": True})
     return rows
+
+
+NOT_IN_SCENARIO = "not in this scenario"
+
+
+def _in(r: dict) -> bool:
+    return bool(r.get("in_scenario", True))
 
 
 def markdown(res: BudgetResult, title: str) -> str:
@@ -190,21 +254,82 @@ def markdown(res: BudgetResult, title: str) -> str:
     all_m = res.rows[0]["only_mean_m"]
     one = len(res.seeds) == 1
     over = "from 1 seed (no spread; --seeds N for mean ± sd)" if one else f"mean ± sd over {len(res.seeds)} seeds"
+    subset = getattr(res, "subset", None)
+    absent = list(getattr(res, "not_in_scenario", []) or [])
 
     def cell(mean: float, sd: float) -> str:
         return f"{mean:.2f}" if one else f"{mean:.2f} ± {sd:.2f}"
 
-    lines = [f"### {title}", "", f"true_average final error (m), {over}; "
-             f"'all on' = {all_m:.2f} m (thesis Table 5.1: 11.5 m, 10.9 m with crosswind rejection)", "",
-             "| source | only this source on (m) | all but this source (m) | all on minus all-but (m) |",
-             "|---|---|---|---|"]
+    if subset:
+        head = (f"subset: {', '.join(subset)}, every other source off in every row; "
+                f"'(all)' = the subset on = {all_m:.2f} m, '(none)' = everything off")
+        cols = ("| source | only this source on (m) | the subset but this source (m) | "
+                "subset on minus subset-but (m) |")
+    else:
+        head = f"'all on' = {all_m:.2f} m (thesis Table 5.1: 11.5 m, 10.9 m with crosswind rejection)"
+        cols = "| source | only this source on (m) | all but this source (m) | all on minus all-but (m) |"
+    lines = [f"### {title}", "", f"true_average final error (m), {over}; {head}", "", cols, "|---|---|---|---|"]
     for r in res.rows:
         if r["source"].startswith("("):
             lines.append(f"| {r['source']} | {cell(r['only_mean_m'], r['only_sd_m'])} | | |")
-        else:
+        elif _in(r):
             lines.append(f"| {r['source']} | {cell(r['only_mean_m'], r['only_sd_m'])} | "
                          f"{cell(r['all_but_mean_m'], r['all_but_sd_m'])} | {all_m - r['all_but_mean_m']:+.2f} |")
+    if absent:
+        lines += ["", f"{NOT_IN_SCENARIO} (already off in it, so not run; switching them off changes nothing): "
+                  f"{', '.join(absent)}"]
     return "\n".join(lines) + "\n"
+
+
+# What `uavloc budget` writes into --out; the files other commands write there (never replaced).
+OWN_FILES = ("budget.csv", "budget.md", "budget.png", "runs.csv")
+_BUDGET_RUNS_HEAD = ["case", "seed"]  # the head of a budget's runs.csv (as sim.output.report tells it)
+
+
+def _other_files() -> tuple[str, ...]:
+    from sim.output import report
+    from sim.output.run_folder import RUN_FILES
+
+    names = (RUN_FILES + report.SWEEP_RESULTS + report.SWEEP_MARKERS + ("summary.csv", "errors.png")
+             + (report.STUDY_FILE,) + report.COMPARE_FILES)
+    return tuple(dict.fromkeys(n for n in names if n not in OWN_FILES))
+
+
+def _runs_csv_is_budgets(out: Path) -> bool:
+    try:
+        with open(out / "runs.csv", encoding="utf-8", errors="replace") as fh:
+            head = [c.strip() for c in fh.readline().strip().split(",")]
+    except OSError:
+        return False
+    return head[:len(_BUDGET_RUNS_HEAD)] == _BUDGET_RUNS_HEAD
+
+
+def check_out_folder(out: Path, force: bool = False) -> list[str]:
+    """Before any run: :class:`UavlocInputError` if ``out`` holds another command's files (a run,
+    sweep, study or compare folder; even with ``force``), or an earlier budget's files without
+    ``force``. Returns the earlier budget's files (what :func:`clear_budget_files` deletes)."""
+    out = Path(out)
+    if not out.is_dir():
+        return []
+    other = [n for n in _other_files() if (out / n).exists()]
+    if (out / "runs.csv").exists() and not _runs_csv_is_budgets(out):
+        other.append("runs.csv (not a budget's: its header is not case,seed,...)")
+    if other:
+        raise UavlocInputError(f"--out {out}: the folder holds another command's files ({', '.join(other)}); "
+                               "uavloc budget does not write there (not even with --force): give a new folder")
+    mine = [n for n in OWN_FILES if (out / n).exists()]
+    if mine and not force:
+        raise UavlocInputError(f"--out {out}: the folder holds an earlier budget ({', '.join(mine)}); give a new "
+                               "folder, or add --force to replace those files")
+    return mine
+
+
+def clear_budget_files(out: Path) -> None:
+    """Delete an earlier budget's files in ``out`` (:data:`OWN_FILES`, nothing else)."""
+    for n in OWN_FILES:
+        p = Path(out) / n
+        if p.is_file():
+            p.unlink()
 
 
 def write_outputs(res: BudgetResult, out: Path, title: str) -> dict[str, Path]:
@@ -229,21 +354,26 @@ def plot(res: BudgetResult, path: Path, title: str) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rows = [r for r in res.rows if not r["source"].startswith("(")]
+    rows = [r for r in res.rows if not r["source"].startswith("(") and _in(r)]
+    subset = getattr(res, "subset", None)
     y = np.arange(len(rows))
     fig, ax = plt.subplots(figsize=(7.5, 0.45 * len(rows) + 1.8))
     h = 0.38
     ax.barh(y - h / 2, [r["only_mean_m"] for r in rows], h, xerr=[r["only_sd_m"] for r in rows], label="only this source on")
     ax.barh(y + h / 2, [r["all_but_mean_m"] for r in rows], h, xerr=[r["all_but_sd_m"] for r in rows],
-            label="all but this source")
+            label="the subset but this source" if subset else "all but this source")
     all_m, none_m = res.rows[0]["only_mean_m"], res.rows[1]["only_mean_m"]
-    ax.axvline(all_m, color="k", lw=1, label=f"all on ({all_m:.1f} m)")
+    ax.axvline(all_m, color="k", lw=1, label=f"{'the subset' if subset else 'all'} on ({all_m:.1f} m)")
     ax.axvline(none_m, color="grey", lw=1, ls=":", label=f"all off ({none_m:.1f} m)")
-    ax.axvline(11.5, color="r", lw=1, ls="--", label="thesis Table 5.1 (11.5 m)")
+    if not subset:  # with a subset the other sources are off: no comparison with the thesis's flight
+        ax.axvline(11.5, color="r", lw=1, ls="--", label="thesis Table 5.1 (11.5 m)")
     ax.set_yticks(y, [r["source"] for r in rows])
     ax.invert_yaxis()
     ax.set_xlabel("true_average final error (m)")
-    ax.set_title(title, fontsize=10)
+    absent = list(getattr(res, "not_in_scenario", []) or [])
+    note = ([f"subset: {', '.join(subset)} (every other source off)"] if subset else []) + (
+        [f"{NOT_IN_SCENARIO}: {', '.join(absent)}"] if absent else [])
+    ax.set_title("\n".join([title] + note), fontsize=10 if not note else 8)
     ax.legend(fontsize=7, loc="lower right")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
