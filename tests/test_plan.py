@@ -95,6 +95,9 @@ def test_cli_plan_prints_the_table_and_the_recommendation(capsys, monkeypatch):
     out = capsys.readouterr().out
     assert "roll limit" in out and "recommended: radius 50 m, altitude 60 m" in out
     assert main(["plan", "thesis_orbit", "--radii", "abc"]) == 2
+    capsys.readouterr()
+    assert main(["plan", "thesis_orbit", "--seeds", "2", "--duration", "30"]) == 2  # check options without --check
+    assert "--seeds, --duration: only with --check" in capsys.readouterr().err
 
 
 def test_recommendation_keeps_the_users_overrides_and_the_note_follows_the_pattern(capsys, monkeypatch):

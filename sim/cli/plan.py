@@ -41,9 +41,9 @@ def add_parser(sub) -> None:
     p.add_argument("--pitch-deg", type=float, default=None, help="trim pitch in the orbit (default 10)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE")
     p.add_argument("--check", action="store_true", help="fly the grid and rank-correlate predicted vs measured")
-    p.add_argument("--seeds", type=int, default=4, help="--check: seeds per grid point (default 4)")
-    p.add_argument("--duration", type=float, default=180.0, metavar="S", help="--check: seconds per run (180)")
-    p.add_argument("--workers", type=int, default=1, help="--check: processes (at most 2 on a shared machine)")
+    p.add_argument("--seeds", type=int, default=None, help="--check: seeds per grid point (default 4)")
+    p.add_argument("--duration", type=float, default=None, metavar="S", help="--check: seconds per run (180)")
+    p.add_argument("--workers", type=int, default=None, help="--check: processes (at most 2 on a shared machine)")
     p.set_defaults(func=main)
 
 
@@ -54,8 +54,15 @@ def main(args: argparse.Namespace) -> int:
     from sim.experiments import plan as P
 
     pitch = P.DEFAULT_PITCH_DEG if args.pitch_deg is None else args.pitch_deg
+    check_only = [f"--{k}" for k in ("seeds", "duration", "workers") if getattr(args, k) is not None]
     if args.check:
+        args.seeds = 4 if args.seeds is None else args.seeds
+        args.duration = 180.0 if args.duration is None else args.duration
+        args.workers = 1 if args.workers is None else args.workers
         return _check(args, pitch)
+    if check_only:  # the prediction flies nothing: these would be silently ignored
+        raise UavlocInputError(f"{', '.join(check_only)}: only with --check (which flies the grid); the plan "
+                               "itself is a prediction and flies nothing")
     radii = _floats(args.radii, "--radii") if args.radii else P.DEFAULT_RADII_M
     alts = _floats(args.altitudes, "--altitudes") if args.altitudes else P.DEFAULT_ALTITUDES_M
     scn = load_scenario(args.scenario, args.overrides)
