@@ -348,13 +348,9 @@ _COMPARED = (*OPTIONS, "render", "scenarios", "version")
 
 
 def _versions() -> dict:
-    from importlib.metadata import PackageNotFoundError, version
+    from sim.experiments.sweep import package_version
 
-    try:
-        v = version("uavloc")
-    except PackageNotFoundError:
-        v = "unknown"
-    return {"manifest_format": MANIFEST_FORMAT, "uavloc": v}
+    return {"manifest_format": MANIFEST_FORMAT, "uavloc": package_version()}
 
 
 def manifest(rows, methods, *, seeds: int, duration_s: float | None, include_all: bool) -> dict:

@@ -652,14 +652,18 @@ def _frame(rows: list[dict]) -> pd.DataFrame:
 # --- manifest and run log ------------------------------------------------------------------
 
 
-def _versions() -> dict:
+def package_version() -> str:
+    """The installed uavloc's version (manifests record it), or "unknown"."""
     from importlib.metadata import PackageNotFoundError, version
 
     try:
-        v = version("uavloc")
+        return version("uavloc")
     except PackageNotFoundError:
-        v = "unknown"
-    return {"manifest_format": MANIFEST_FORMAT, "uavloc": v}
+        return "unknown"
+
+
+def _versions() -> dict:
+    return {"manifest_format": MANIFEST_FORMAT, "uavloc": package_version()}
 
 
 def _manifest(doc: dict, source: Path, grid, seeds, fixed, duration_s: float, render: bool,
