@@ -71,6 +71,8 @@ def _cases(tmp, afile):
         (["snapshot", "flat_field", "--out", str(tmp / "p"), "--yaw-deg", "inf"], "--yaw-deg must be a finite"),
         (["snapshot", "flat_field", "--out", str(tmp / "p"), "--top-extent", "0"], "--top-extent must be in"),
         (["snapshot", "flat_field", "--out", str(afile / "p")], "is a file"),
+        (["snapshot", "flat_feild", "--out", str(tmp / "p")], "not found (did you mean 'flat_field'?)"),
+        (["snapshot", "thesis_orbit", "--out", str(tmp / "p")], "'thesis_orbit' is a scenario; its scene is"),
     ]
 
 

@@ -57,7 +57,16 @@ def resolve_scene_path(path_or_name: Union[str, Path]) -> Path:
         if p.parent == Path(".") and cand.is_file():
             return cand
     known = sorted(q.stem for q in SCENE_DIR.glob("*.yaml"))
-    raise UavlocInputError(f"scene {str(path_or_name)!r} not found: give a YAML path or one of {known}")
+    import difflib
+
+    from sim.config.paths import SCENARIO_DIR
+
+    hint = ""
+    if p.parent == Path(".") and (SCENARIO_DIR / f"{p.stem}.yaml").is_file():  # a scenario, not a scene
+        hint = f" ({p.stem!r} is a scenario; its scene is the scenario's scene.file)"
+    elif close := difflib.get_close_matches(p.stem, known, n=2, cutoff=0.6):
+        hint = f" (did you mean {' or '.join(repr(c) for c in close)}?)"
+    raise UavlocInputError(f"scene {str(path_or_name)!r} not found{hint}; give a YAML path or one of {known}")
 
 
 def load_scene(path_or_name: Union[str, Path], overrides: Optional[dict[str, Any]] = None) -> "Scene":
