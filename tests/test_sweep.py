@@ -141,7 +141,7 @@ def test_a_different_sweep_into_the_same_folder_is_refused(tmp_path):
     grid = parse_grid(["wind.steady.speed_mps=0,3"])
     run_sweep("ideal", grid, [0], tmp_path, fixed=FAST)
     before = _snapshot(tmp_path)
-    with pytest.raises(UavlocInputError, match=r"different sweep .*differs in: seeds"):
+    with pytest.raises(UavlocInputError, match=r"different sweep .*differs in: seeds \(--seeds\): \[0\] -> \[0, 1\]"):
         run_sweep("ideal", grid, [0, 1], tmp_path, fixed=FAST)
     with pytest.raises(UavlocInputError, match=r"differs in: .*grid"):
         run_sweep("ideal", parse_grid(["wind.steady.speed_mps=0,4"]), [0], tmp_path, fixed=FAST)

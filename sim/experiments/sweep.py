@@ -713,9 +713,29 @@ def _check_or_write_manifest(out_dir: Path, manifest: dict) -> None:
     differ = [k for k in _COMPARED if old.get(k) != new.get(k)]
     if differ:
         raise UavlocInputError(
-            f"{out_dir}: holds a different sweep (it differs in: {', '.join(differ)}; see {path}); "
-            "rerun the original command to resume it, or give another --out"
+            f"{out_dir}: holds a different sweep (it differs in: {'; '.join(_difference(k, old, new) for k in differ)}"
+            f"; see {path}); rerun the original command to resume it, or give another --out"
         )
+
+
+# How a manifest key is set, for the refusal message ("fixed" is the --set overrides and duration).
+_SET_BY = {"fixed": "--set / --duration", "grid": "--grid or the file's grid:", "seeds": "--seeds",
+           "duration_s": "--duration", "render": "--render", "samples": "the file's random:",
+           "scenario": "the scenario file's contents"}
+
+
+def _difference(key: str, old: dict, new: dict, width: int = 70) -> str:
+    """``key (how it is set): old -> new``, values shortened; the scenario document by name only."""
+    how = _SET_BY.get(key)
+    label = f"{key} ({how})" if how else key
+    if key in ("scenario", "samples", "version"):
+        return label
+
+    def short(v) -> str:
+        t = json.dumps(v, sort_keys=True)
+        return t if len(t) <= width else t[: width - 3] + "..."
+
+    return f"{label}: {short(old.get(key))} -> {short(new.get(key))}"
 
 
 def _read_runs(out_dir: Path, n_points: int) -> tuple[dict[int, str], dict[int, dict], bool]:
