@@ -58,7 +58,7 @@ def test_each_bad_value_is_an_input_error_at_load_naming_the_key(tmp_path, kind,
     msg = str(exc.value)
     assert str(path) in msg
     assert f"key 'estimators.0.params.{key}': {key} must be" in msg
-    assert "1 problem(s)" in msg
+    assert "1 problem in" in msg
 
 
 @pytest.mark.parametrize("kind,key,value", [BAD[0], BAD[7], BAD[12], BAD[14]])
@@ -88,7 +88,7 @@ def test_every_problem_is_reported_with_the_centre_and_weighting_checks(tmp_path
     for k in keys:
         assert f"key '{k}'" in msg, k
     assert "irls_iters" not in msg  # a good value among bad ones is not reported
-    assert f"{len(keys)} problem(s)" in msg
+    assert f"{len(keys)} problems" in msg
     assert "did you mean 'kalman'?" in msg
     assert "(top level)" not in msg
     assert "localization.wind: estimate" in msg
@@ -188,7 +188,7 @@ def test_a_bad_window_does_not_hide_the_next_entrys_problem(tmp_path):
     msg = str(exc.value)
     for k in ("estimators.0.params.window", "estimators.1.params.q", "mission.center_estimator"):
         assert f"key '{k}'" in msg, k
-    assert "3 problem(s)" in msg
+    assert "3 problems" in msg
     assert "exactly one of window" not in msg  # the dropped window's default is not the user's problem
 
 
@@ -206,4 +206,4 @@ def test_unknown_param_or_kind_is_named_with_the_closest_and_the_centre_check_st
     msg = str(exc.value)
     assert f"key '{key}'" in msg and hint in msg
     assert "key 'mission.center_estimator'" in msg
-    assert "2 problem(s)" in msg
+    assert "2 problems" in msg

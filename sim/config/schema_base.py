@@ -39,4 +39,4 @@ def format_validation(source: str, exc: ValidationError, root: type[BaseModel], 
             if err["type"] == "finite_number" and isinstance(got, float):
                 msg = f"is {'NaN' if got != got else 'infinite'}; give a finite number"
             lines.append(f"  - key '{where}': {msg}{got_s}")
-    return "\n".join([f"{source}: {len(lines)} problem(s) in {what}:"] + lines)
+    return "\n".join([f"{source}: {len(lines)} problem{'' if len(lines) == 1 else 's'} in {what}:"] + lines)
