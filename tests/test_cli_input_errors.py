@@ -64,6 +64,7 @@ def _cases(tmp, afile):
         (["compare", "--out", str(afile / "c")], "is a file"),
         (["sensitivity", "--samples", "1e9"], "--samples must be in 2..10000000"),
         (["sensitivity", "--samples", "1"], "--samples must be in 2.."),
+        (["sensitivity", "--set", "roll=5"], "unknown name 'roll' (did you mean 'roll_deg'?)"),
         (["snapshot", "flat_field", "--out", str(tmp / "p"), "--width", "0"], "--width must be in 1..4096"),
         (["snapshot", "flat_field", "--out", str(tmp / "p"), "--height", "100000"], "--height must be in 1..4096"),
         (["snapshot", "flat_field", "--out", str(tmp / "p"), "--top-size", "0"], "--top-size must be in 16..4096"),

@@ -60,7 +60,11 @@ def parse_assignments(items: list[str], cls, option: str) -> dict[str, float]:
         if not sep:
             raise UavlocInputError(f"{option} {item!r}: expected NAME=VALUE, e.g. {option} {valid[0]}=1.5")
         if name not in valid:
-            raise UavlocInputError(f"{option} {item!r}: unknown name {name!r}; valid names: {', '.join(valid)}")
+            import difflib
+
+            close = difflib.get_close_matches(name, valid, n=1, cutoff=0.5) or [v for v in valid if v.startswith(name)][:1]
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise UavlocInputError(f"{option} {item!r}: unknown name {name!r}{hint}; valid names: {', '.join(valid)}")
         try:
             out[name] = float(value)
         except ValueError:
