@@ -20,6 +20,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 UAVLOC = Path(sys.executable).with_name("uavloc")
+N_RUNS = 24
 
 
 def _finished_lines(path: Path) -> list[str]:
@@ -40,13 +41,17 @@ def _group_alive(pgid: int) -> bool:
 @pytest.mark.parametrize("to_group", [True, False], ids=["ctrl-c", "kill-int-parent"])
 def test_interrupted_sweep_is_quiet_keeps_rows_and_exits_130(tmp_path, to_group):
     out = tmp_path / "sw"
-    cmd = [str(UAVLOC), "sweep", "thesis_orbit", "--seeds", "12", "--workers", "2", "--set", "duration_s=10",
+    # runs long enough (~0.5 s each) that the sweep is still going when the first row is seen: with
+    # 12 x 10 s it could finish before the signal arrived (exit 0)
+    cmd = [str(UAVLOC), "sweep", "thesis_orbit", "--seeds", str(N_RUNS), "--workers", "2", "--set", "duration_s=60",
            "--out", str(out), "--quiet"]
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             start_new_session=True)  # its own process group, as a terminal's job is
     try:
         deadline = time.monotonic() + 120
-        while not _finished_lines(out / "runs.jsonl"):
+        # a finished row, and the results.csv written after it (a signal between the two is a window of
+        # a few bytecodes that a real Ctrl-C almost never hits, but a poll of runs.jsonl always would)
+        while not (_finished_lines(out / "runs.jsonl") and (out / "results.csv").exists()):
             assert proc.poll() is None, proc.communicate()
             assert time.monotonic() < deadline, "no run finished in 120 s"
             time.sleep(0.02)
@@ -72,7 +77,7 @@ def test_interrupted_sweep_is_quiet_keeps_rows_and_exits_130(tmp_path, to_group)
     assert not _group_alive(proc.pid), "worker processes left running"
 
     kept = _finished_lines(out / "runs.jsonl")
-    assert 1 <= len(kept) < 12
+    assert 1 <= len(kept) < N_RUNS
     recs = [json.loads(line) for line in kept]
     assert all(r["status"] == "ok" for r in recs)
     csv = pd.read_csv(out / "results.csv")  # rewritten at the interruption, from the finished runs
@@ -85,7 +90,7 @@ def test_interrupted_sweep_is_quiet_keeps_rows_and_exits_130(tmp_path, to_group)
     assert done.returncode == 0, done.stderr
     lines = _finished_lines(out / "runs.jsonl")
     assert lines[: len(kept)] == kept
-    assert sorted(json.loads(x)["index"] for x in lines) == list(range(12))
+    assert sorted(json.loads(x)["index"] for x in lines) == list(range(N_RUNS))
 
 
 STUDY_STOPPED_BY_CALLER = """

@@ -350,6 +350,12 @@ def local_cluster(workers: int):
         with _workers_ignore_sigint(method) as interrupted:
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                    dashboard_address="127.0.0.1:0")  # a free port: no warning when 8787 is taken
+    # The scheduler (in this process) hooks a GC-timing callback into gc.callbacks; a Ctrl-C that lands
+    # inside it is printed as "Exception ignored" and lost, and the sweep runs on. Its diagnosis is a
+    # log line about long collections: not needed here.
+    from distributed.gc import disable_gc_diagnosis
+
+    disable_gc_diagnosis(force=True)
     if interrupted():  # Ctrl-C while the workers started: honoured now that they are up
         _close_quietly(None, cluster)
         raise KeyboardInterrupt
