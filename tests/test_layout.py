@@ -25,8 +25,12 @@ FORBIDDEN = {
     "sim.ground": ("sim.experiments", "sim.cli", "sim.world", "sim.sensors.camera", "sim.sensors.rendered_camera"),
     "sim.output": ("sim.cli",),
     "sim.experiments": ("sim.cli",),
+    "sim.harness": ("sim.cli",),
 }
-ROLE_PACKAGES = ("cli", "config", "vehicle", "sensors", "scene", "ground", "output", "experiments")
+# the flight system never imports the harness (truth, scoring, tolerance rules)
+for _pkg in ("sim.config", "sim.vehicle", "sim.scene", "sim.sensors", "sim.ground"):
+    FORBIDDEN[_pkg] += ("sim.harness",)
+ROLE_PACKAGES = ("cli", "config", "vehicle", "sensors", "scene", "ground", "output", "experiments", "harness")
 
 
 def _module_name(path: Path) -> str:
