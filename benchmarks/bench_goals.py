@@ -1,26 +1,30 @@
 """The issue's goal figures, each as a ratio: ``python -m benchmarks goals`` (or ``python -m benchmarks.bench_goals``).
 
-Prints ``figure, measured, goal, met?`` for:
+Prints ``figure, measured, goal, met?`` for the goals of the speed issue (#19):
 
-1. the ``--no-render`` loop's real-time factor (``real_time_factor`` of metrics.json: 240 s of
-   thesis_orbit, start-up included, as run_scenario measures it);
-2. the whole ``uavloc run thesis_orbit --no-render`` command (a fresh process: imports, JSBSim
-   load and trim, 240 s, outputs) against a process that loads the same JSBSim model and runs
-   it alone for the same 240 s (24 000 steps); with ``--no-plots --no-recording`` and as typed;
+1. the ``--no-render`` loop's real-time factor (240 s of thesis_orbit, start-up included, as
+   run_scenario measures it), goal >= 300x;
+2. the whole ``uavloc run thesis_orbit --no-render --no-plots --no-recording`` command (a fresh
+   process: imports, JSBSim load and trim, 240 s, outputs) against a process that loads the same
+   JSBSim model and runs it alone for the same 240 s (24 000 steps), goal <= 6x; and the command as
+   typed (recording and plots on), goal <= 8x;
 3. rendered 640x480 at 5 Hz with recording (in-process, as ``uavloc run`` records rendered runs):
-   real-time factor;
-4. that rendered loop's wall time against its own render + FDM stages (stopwatch);
-5. a 40-run ``--no-render`` sweep (30 s runs) on 2 Dask workers against 1 (in-process);
-6. a 1,000-run sweep of 240 s runs, estimated from (1) and (5): minutes.
+   real-time factor, goal >= 30x;
+4. that rendered run's wall time outside its render stage against the wall time of the
+   ``--no-render`` run of (1): what rendering costs besides the pictures, goal <= 1.3;
+5. a 40-run ``--no-render`` sweep (30 s runs) on 2 Dask workers against 1 (in-process), goal >= 1.85x;
+6. a 1,000-run sweep of 240 s runs, estimated from (1) and (5): minutes, goal <= 8;
+7. ``uavloc compare --seeds 20`` (the default table, 1,360 runs) on 2 workers, estimated as 20 times
+   a flown 1-seed comparison (conservative: its start-up and its tail are counted 20 times), goal <= 20 min.
 
-Beside figures 1, 4 and 6 it prints a bound, what the figure would be if everything but the named
-parts cost nothing: the loop's ceiling (start-up, then the aircraft's steps alone), the rendered
-ratio's floor (start-up counts in neither stage), the sweep's floor (1,000 ceiling runs at a perfect 2x).
+Beside figures 1 and 6 it prints a bound, what the figure would be if everything but the named
+parts cost nothing: the loop's ceiling (start-up, then the aircraft's steps alone), the sweep's
+floor (1,000 ceiling runs at a perfect 2x).
 
 The two sides of each ratio run in the same invocation, interleaved, medians of ``REPEAT``.
 ``--ceiling``: instead, what two processes give at best here (the 40 runs split over two
 independent processes, no Dask), the bound of figure 5.
-The machine is shared: expect +-15 %. Total about 3 minutes.
+The machine is shared: expect +-15 %. Total about 5 minutes.
 """
 
 from __future__ import annotations
@@ -104,10 +108,9 @@ def command_ratios() -> tuple[float, float, float]:
     return statistics.median(plain) / j, statistics.median(typed) / j, j
 
 
-def rendered() -> tuple[float, float, float]:
-    """(real-time factor with recording, loop wall / (render + fdm stages), the ratio's floor) of RENDER_S s
-    rendered. The floor is (start-up + render + fdm) / (render + fdm): the ratio if the detector, the
-    station, the telemetry, the mission and the recording cost nothing."""
+def rendered() -> tuple[float, float]:
+    """(real-time factor with recording, wall s outside the render stage) of RENDER_S s rendered,
+    start-up included."""
     from sim.config.scenario import load_scenario
     from sim.loop import simulate
     from sim.output.recording import Recorder
@@ -118,13 +121,19 @@ def rendered() -> tuple[float, float, float]:
         rec = Recorder(Path(d) / "r.rrd", image_every_n=scn.logging.image_every_n, jpeg_quality=scn.logging.jpeg_quality)
         t0 = time.perf_counter()
         c = build(scn, render=True, recorder=rec)  # what run_scenario does, with the start-up timed on its own
-        build_s = time.perf_counter() - t0
         res = simulate(c)
         rec.close()
         wall = time.perf_counter() - t0
-    st = res.stage_s
-    core = st.get("render", 0.0) + st.get("fdm+autopilot", 0.0)
-    return res.sim_time_s / wall, wall / core, (build_s + core) / core
+    return res.sim_time_s / wall, wall - res.stage_s.get("render", 0.0)
+
+
+def compare_minutes() -> float:
+    """Minutes of ``uavloc compare --seeds 20`` on 2 workers, estimated as 20 x a flown 1-seed comparison."""
+    from sim.experiments.compare import run_comparison
+
+    t0 = time.perf_counter()
+    run_comparison(seeds=1, workers=2)
+    return 20 * (time.perf_counter() - t0) / 60.0
 
 
 def sweep_speedup() -> tuple[float, float, float]:
@@ -182,20 +191,22 @@ def rows() -> list[tuple[str, float, str, bool | None]]:
     ceil_rtf, ceil_s = statistics.median(r[0] for r in ceil), statistics.median(r[1] for r in ceil)
     out.append(("  its ceiling: start-up + the aircraft's steps alone", ceil_rtf, "(bound)", None))
     plain, typed, _ = command_ratios()
-    out.append(("uavloc run --no-render --no-plots --no-recording / JSBSim alone", plain, "<= 12x", plain <= 12))
-    out.append(("uavloc run --no-render (as typed: recording, plots) / JSBSim alone", typed, "<= 12x", typed <= 12))
+    out.append(("uavloc run --no-render --no-plots --no-recording / JSBSim alone", plain, "<= 6x", plain <= 6))
+    out.append(("uavloc run --no-render (as typed: recording, plots) / JSBSim alone", typed, "<= 8x", typed <= 8))
     rend = [rendered() for _ in range(REPEAT)]  # medians: one rendered run varies by +-20 % here
-    r_rtf, r_ratio = statistics.median(r[0] for r in rend), statistics.median(r[1] for r in rend)
-    out.append((f"rendered 640x480 5 Hz + recording real-time factor ({RENDER_S:.0f} s)", r_rtf, ">= 16x", r_rtf >= 16))
-    out.append(("rendered loop / (render + FDM stages)", r_ratio, "<= 1.15", r_ratio <= 1.15))
-    out.append(("  its floor: (start-up + render + FDM) / (render + FDM)", statistics.median(r[2] for r in rend),
-                "(bound)", None))
+    r_rtf, r_out = statistics.median(r[0] for r in rend), statistics.median(r[1] for r in rend)
+    out.append((f"rendered 640x480 5 Hz + recording real-time factor ({RENDER_S:.0f} s)", r_rtf, ">= 30x", r_rtf >= 30))
+    ratio = r_out / run_s
+    out.append(("rendered run outside its render stage / --no-render run (wall)", ratio, "<= 1.3", ratio <= 1.3))
     sp = statistics.median(sweep_speedup()[0] for _ in range(REPEAT))  # one pair varies 1.5-2.1x here
-    out.append((f"sweep of {SWEEP_RUNS} --no-render runs: 2 workers vs 1", sp, ">= 1.8x", sp >= 1.8))
+    out.append((f"sweep of {SWEEP_RUNS} --no-render runs: 2 workers vs 1", sp, ">= 1.85x", sp >= 1.85))
     est_min = 1000 * run_s / max(sp, 1.0) / 60.0
-    out.append(("1,000 x 240 s --no-render sweep, 2 workers (estimate, min)", est_min, "< 10 min", est_min < 10))
+    out.append(("1,000 x 240 s --no-render sweep, 2 workers (estimate, min)", est_min, "<= 8 min", est_min <= 8))
     out.append(("  its floor: 1,000 ceiling runs (row 2), 2 workers at a perfect 2x", 1000 * ceil_s / 2 / 60.0,
                 "(bound)", None))
+    cmp_min = compare_minutes()
+    out.append(("uavloc compare --seeds 20, 2 workers (20 x a 1-seed comparison, min)", cmp_min, "<= 20 min",
+                cmp_min <= 20))
     return out
 
 

@@ -165,3 +165,25 @@ def test_adapt_sigma_scales_the_residuals_to_their_scatter():
     assert fixed.fit.reduced_chi2 > 30.0
     assert adapt.fit.reduced_chi2 == pytest.approx(1.0, abs=0.05)
     assert adapt._sigma_fit_px > 5.0
+
+
+def test_the_zero_mount_pixel_columns_equal_project():
+    """bias_ls's written-out chain (pixels_zero_mount) against the thesis chain of ``project``, on poses
+    all round the sphere (some with the target behind the camera: NaN in both)."""
+    from localization.estimators.bias_ls import pixels_zero_mount
+    from localization.geometry import CameraIntrinsics, MountGeometry, project
+
+    rng = np.random.default_rng(3)
+    n = 2000
+    pos = np.c_[rng.uniform(-80, 80, (n, 2)), -rng.uniform(20, 120, n)]
+    att = np.c_[rng.uniform(-0.8, 0.8, n), rng.uniform(-0.5, 0.5, n), rng.uniform(-np.pi, np.pi, n)]
+    gim = np.c_[rng.uniform(-np.pi, np.pi, n), rng.uniform(-0.2, 1.5, n)]
+    K = CameraIntrinsics(fx_px=610.0, fy_px=590.0, ox_px=331.0, oy_px=229.0)
+    tgt = np.array([7.0, -4.0, 0.5])
+    want = project(tgt, pos, att, gim, K, MountGeometry()).pixel_xy
+    got = pixels_zero_mount(tgt, pos, att, gim, K)
+    behind = np.isnan(want[:, 0])
+    assert 0.1 * n < behind.sum() < 0.9 * n  # both cases are exercised
+    np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
+    scale = np.maximum(1.0, np.abs(want[~behind]))
+    assert np.max(np.abs(got[~behind] - want[~behind]) / scale) < 1e-12

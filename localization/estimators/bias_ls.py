@@ -98,9 +98,46 @@ def reprojection_residuals(theta: np.ndarray, frames: FrameArrays, intrinsics: C
     if crab:
         att[:, 2] = crab_heading_rad(frames.att[:, 2], b[6:8]) - b[2]
     gim = frames.gimbal - b[3:5]
-    pred = project(tgt, pos, att, gim, intrinsics, mount).pixel_xy
+    if mount.is_zero:
+        pred = pixels_zero_mount(tgt, pos, att, gim, intrinsics)
+    else:
+        pred = project(tgt, pos, att, gim, intrinsics, mount).pixel_xy
     r = (pred - frames.pixel) / sigma_px
     return np.where(np.isfinite(r), r, 1e3 / sigma_px).ravel()
+
+
+def pixels_zero_mount(tgt: np.ndarray, pos: np.ndarray, att: np.ndarray, gim: np.ndarray,
+                      intrinsics: CameraIntrinsics) -> np.ndarray:
+    """(N, 2) pixels of one target (3,) seen from N poses with a zero mount: :func:`project`'s chain
+    (eq. 3.1) written out on (N,) columns, NaN behind the camera.
+
+    The solver calls the residuals a dozen times per Jacobian over every frame, so this skips the
+    (N, 3, 3) matrix stacks: v = R_v^b (p_obj - p_uav), g = R_b^g v (with R_b^g's zeros dropped),
+    c = R_g^c g (a permutation), q = C c. The same values as :func:`project` to rounding
+    (tests/test_bias_ls.py holds them to 1e-9 px)."""
+    d = (tgt[None, :] - pos).T  # (3, N)
+    cf, sf = np.cos(att[:, 0]), np.sin(att[:, 0])
+    ct, st = np.cos(att[:, 1]), np.sin(att[:, 1])
+    cp, sp = np.cos(att[:, 2]), np.sin(att[:, 2])
+    ca, sa = np.cos(gim[:, 0]), np.sin(gim[:, 0])
+    ce, se = np.cos(gim[:, 1]), np.sin(gim[:, 1])
+    # R_v^b rows (thesis 3.2.2) applied to d
+    v0 = ct * cp * d[0] + ct * sp * d[1] - st * d[2]
+    v1 = (sf * st * cp - cf * sp) * d[0] + (sf * st * sp + cf * cp) * d[1] + sf * ct * d[2]
+    v2 = (cf * st * cp + sf * sp) * d[0] + (cf * st * sp - sf * cp) * d[1] + cf * ct * d[2]
+    # R_b^g = R_y(el) R_z(az) = [[ce ca, ce sa, se], [-sa, ca, 0], [-se ca, -se sa, ce]]
+    h = ca * v0 + sa * v1
+    g0 = ce * h + se * v2
+    g1 = ca * v1 - sa * v0
+    g2 = ce * v2 - se * h
+    # R_g^c = [[0, 0, -1], [0, 1, 0], [1, 0, 0]]: camera (x, y, z) = (-g2, g1, g0), z the depth
+    C = intrinsics.C
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = (C[0, 0] * -g2 + C[0, 1] * g1 + C[0, 2] * g0) / g0
+        w = (C[1, 0] * -g2 + C[1, 1] * g1 + C[1, 2] * g0) / g0
+    pix = np.stack([u, w], axis=1)
+    pix[~(g0 > 0.0)] = np.nan
+    return pix
 
 
 @dataclass(frozen=True)
