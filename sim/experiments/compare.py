@@ -224,6 +224,64 @@ def _cell_job(doc: dict, overrides: tuple, seed: int, estimator: str) -> float |
     return row.get(f"{estimator}_final_error_m")
 
 
+def _group_job(doc: dict, overrides: tuple, seed: int, estimators: tuple[str, ...],
+               separate: tuple[tuple, ...]) -> list:
+    """One flight for several cells that fly alike (see :func:`flight_groups`): the final error of each
+    cell's ``estimators[i]``. If that flight fails for a reason other than its envelope (an estimator
+    raised, say), each cell is flown on its own with its own overrides ``separate[i]``, so that one
+    cell's failure is not the others'. Per cell: a float, None, or the exception of its run."""
+    from sim.experiments.sweep import SweepPoint, row_failed, run_point
+
+    if len(estimators) > 1:
+        row = run_point(doc, SweepPoint(0, overrides + (f"seed={seed}",), (), seed), False)
+        if not row_failed(row):
+            return [row.get(f"{e}_final_error_m") for e in estimators]
+    out = []
+    for ov, e in zip(separate, estimators):
+        try:
+            out.append(_cell_job(doc, ov, seed, e))
+        except Exception as exc:  # noqa: BLE001 (reported per cell, as map_unordered does per task)
+            out.append(exc)
+    return out
+
+
+_EST = "estimators="
+
+
+def flight_groups(cells: list, docs: dict[str, dict]) -> list[tuple[tuple, list[int]]]:
+    """Cells that fly the same flight, grouped: ``[(overrides of the shared flight, [cell index, ...])]``.
+
+    Estimators only ride along (the orbit centre follows the scenario's ``mission.center_estimator``,
+    which every cell of a row keeps): two cells whose overrides differ only in their ``estimators``
+    list fly the same aircraft, see the same frames and give every estimator the same observations,
+    so one flight with the union of their lists gives each cell's estimator the same final error,
+    bit for bit, as its own flight (tests/test_compare_resume.py checks it). Entries are compared as
+    validated (name, kind, params); two cells that give one name different entries stay apart."""
+    from sim.experiments.sweep import scenario_from_document
+
+    groups: list[tuple[tuple, dict[str, dict], list[int]]] = []
+    for ci, c in enumerate(cells):
+        if not c.available:
+            continue
+        base = tuple(o for o in c.overrides if not o.startswith(_EST))
+        scn = scenario_from_document(docs[c.row], c.overrides)
+        entries = {e.name: e.model_dump(mode="json") for e in scn.estimators}
+        for key, union, members in groups:
+            if key == (c.row, base) and all(union.get(n, v) == v for n, v in entries.items()):
+                union.update(entries)
+                members.append(ci)
+                break
+        else:
+            groups.append(((c.row, base), dict(entries), [ci]))
+    out = []
+    for (_, base), union, members in groups:
+        if len(members) == 1:
+            out.append((cells[members[0]].overrides, members))
+        else:  # JSON is YAML flow: the override reads back as the same entries
+            out.append((base + (_EST + json.dumps(list(union.values())),), members))
+    return out
+
+
 def run_comparison(*, seeds: int = 20, workers: int = 1, duration_s: float | None = None, rows=ROWS,
                    methods=METHODS, include_all: bool = True,
                    on_run: Callable[[], None] | None = None, on_plan: Callable[[int], None] | None = None,
@@ -231,10 +289,12 @@ def run_comparison(*, seeds: int = 20, workers: int = 1, duration_s: float | Non
                    done: dict | None = None) -> list:
     """Fly every available cell for ``seeds`` seeds; the cells with their final errors.
 
-    ``on_result(cell, seed, result)`` is called as each run finishes (``result``: the final error in
-    m, None, or the exception), so a caller can keep what was flown if the comparison is stopped.
-    ``done`` maps :func:`run_key` of runs already flown (an earlier, stopped comparison) to their
-    result (final error in m, or None for a failed run): those are taken, not flown again."""
+    Cells that differ only in the estimators riding along share one flight per seed
+    (:func:`flight_groups`). ``on_plan(n)`` gets the number of cell runs, ``on_run()`` is called as
+    each cell run's result arrives, and ``on_result(cell, seed, result)`` with it (``result``: the
+    final error in m, None, or the exception), so a caller can keep what was flown if the comparison
+    is stopped. ``done`` maps :func:`run_key` of runs already flown (an earlier, stopped comparison)
+    to their result (final error in m, or None for a failed run): those are taken, not flown again."""
     from sim.experiments.sweep import (
         check_seed_count,
         map_unordered,
@@ -251,32 +311,52 @@ def run_comparison(*, seeds: int = 20, workers: int = 1, duration_s: float | Non
     jobs, owner = [], []
     errs: dict[int, list] = {i: [] for i in range(len(cells))}
     failed: dict[int, int] = {i: 0 for i in range(len(cells))}
-    for ci, c in enumerate(cells):
-        if c.available:
-            for s in range(seeds):
-                key = run_key(c, s)
+    n_runs = 0
+    for overrides, members in flight_groups(cells, docs):
+        for s in range(seeds):
+            todo = []
+            for ci in members:
+                key = run_key(cells[ci], s)
                 if key in done:
                     if done[key] is None:
                         failed[ci] += 1
                     else:
                         errs[ci].append(float(done[key]))
                     continue
-                jobs.append((docs[c.row], c.overrides, s, c.estimator))
-                owner.append(ci)
+                todo.append(ci)
+            if not todo:
+                continue
+            flight = overrides if len(todo) == len(members) or len(todo) > 1 else cells[todo[0]].overrides
+            jobs.append((docs[cells[todo[0]].row], flight, s, tuple(cells[ci].estimator for ci in todo),
+                         tuple(cells[ci].overrides for ci in todo)))
+            owner.append(todo)
+            n_runs += len(todo)
     if on_plan is not None:
-        on_plan(len(jobs))
-    for j, r in map_unordered(_cell_job, jobs, workers=workers):
-        ci = owner[j]
-        if on_result is not None:
-            on_result(cells[ci], jobs[j][2], r)
-        if isinstance(r, BaseException) or r is None:
-            failed[ci] += 1
-        else:
-            errs[ci].append(float(r))
-        if on_run is not None:
-            on_run()
+        on_plan(n_runs)
+    # the longest flights first (the batch fits of bias_ls cost about a flight each), so that the
+    # workers do not end on them one by one
+    order = sorted(range(len(jobs)), key=lambda j: -_cost(cells, owner[j], jobs[j][1]))
+    jobs, owner = [jobs[j] for j in order], [owner[j] for j in order]
+    for j, res in map_unordered(_group_job, jobs, workers=workers):
+        seed = jobs[j][2]
+        results = [res] * len(owner[j]) if isinstance(res, BaseException) else res
+        for ci, r in zip(owner[j], results):
+            if on_result is not None:
+                on_result(cells[ci], seed, r)
+            if isinstance(r, BaseException) or r is None:
+                failed[ci] += 1
+            else:
+                errs[ci].append(float(r))
+            if on_run is not None:
+                on_run()
     return [Cell(c.row, c.method, c.estimator, c.overrides, c.available, c.note, tuple(errs[i]), failed[i])
             for i, c in enumerate(cells)]
+
+
+def _cost(cells: list, members: list[int], overrides: tuple) -> float:
+    """A rough cost of one flight, in flights: 1, plus 1.5 for each bias_ls estimator it carries."""
+    n = sum(o.count('"kind": "bias_ls"') + o.count("kind: bias_ls") for o in overrides)
+    return 1.0 + 1.5 * n
 
 
 def run_key(cell: Cell, seed: int) -> tuple[str, str, str, int, str]:
