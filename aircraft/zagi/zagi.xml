@@ -94,6 +94,14 @@
       </thruster>
     </engine>
   </propulsion>
+  <!-- The autopilot and guidance in XML (docs/aircraft.md, "The autopilot in JSBSim XML"), idle
+       unless ap/engaged = 1. Loaded before Systems/propulsion.xml: while engaged, ap_loops.xml's
+       throttle replaces fcs/throttle-pos-norm before the propulsion system reads it. JSBSim runs
+       every <system> before <flight_control>, in this order. -->
+  <system file="systems/ap_setup"/>
+  <system file="systems/ap_guidance"/>
+  <system file="systems/ap_loops"/>
+  <system file="systems/ap_sample"/>
   <system file="propulsion"/>
 
   <external_reactions>
@@ -116,13 +124,22 @@
         <input> fcs/aileron-cmd-norm </input>
         <input> fcs/roll-trim-cmd-norm </input>
       </summer>
+      <!-- ap/engaged = 1: the XML autopilot's held commands replace the inputs (exact pass-through otherwise) -->
+      <switch name="fcs/zagi/elevator-in-norm">
+        <default value="fcs/zagi/elevator-sum-norm"/>
+        <test value="ap/elevator-cmd-norm"> ap/engaged == 1 </test>
+      </switch>
+      <switch name="fcs/zagi/aileron-in-norm">
+        <default value="fcs/zagi/aileron-sum-norm"/>
+        <test value="ap/aileron-cmd-norm"> ap/engaged == 1 </test>
+      </switch>
       <pure_gain name="fcs/zagi/elevator-cmd-rad">
-        <input> fcs/zagi/elevator-sum-norm </input>
+        <input> fcs/zagi/elevator-in-norm </input>
         <gain> 0.4363323130 </gain>
         <clipto> <min> -0.4363323130 </min> <max> 0.4363323130 </max> </clipto>
       </pure_gain>
       <pure_gain name="fcs/zagi/aileron-cmd-rad">
-        <input> fcs/zagi/aileron-sum-norm </input>
+        <input> fcs/zagi/aileron-in-norm </input>
         <gain> 0.4363323130 </gain>
         <clipto> <min> -0.4363323130 </min> <max> 0.4363323130 </max> </clipto>
       </pure_gain>
