@@ -46,6 +46,18 @@ def north_east_m(state) -> tuple[float, float]:
         return float(pos[0]), float(pos[1])
     return ne
 
+
+def groundspeed_mps(state) -> float:
+    """Horizontal speed over ground as sqrt(vn^2 + ve^2), the arithmetic JSBSim's XML can repeat
+    (``state.groundspeed_mps`` is math.hypot, a different algorithm). A state-like object without
+    ``vel_ned_mps`` answers with its ``groundspeed_mps``."""
+    v = getattr(state, "vel_ned_mps", None)
+    if v is None:
+        return float(state.groundspeed_mps)
+    vn, ve = float(v[0]), float(v[1])
+    return math.sqrt(vn * vn + ve * ve)
+
+
 GRAVITY_MPS2 = 9.80665
 DEFAULT_AIRSPEED_MPS = 13.0
 
@@ -136,29 +148,36 @@ class Waypoints:
     def _has_next(self) -> bool:
         return self.loop or self.target < len(self.waypoints_ne_m) - 1
 
+    def _unit(self, i: int, j: int) -> tuple[float, float]:
+        """Unit vector from waypoint i to waypoint j (scalar arithmetic, as the XML autopilot's)."""
+        a, b = self._wp(i), self._wp(j)
+        dn, de = float(b[0]) - float(a[0]), float(b[1]) - float(a[1])
+        length = math.sqrt(dn * dn + de * de)
+        return dn / length, de / length
+
     def command(self, state: AircraftState) -> AutopilotCommands:
-        p = state.pos_ned_m[:2]
-        a, b = self._wp(self.target - 1), self._wp(self.target)
-        q_in = (b - a) / np.linalg.norm(b - a)
+        # Scalar floats throughout (no np.dot / np.linalg.norm, whose BLAS kernels may fuse multiply-adds):
+        # aircraft/zagi/systems/ap_guidance.xml repeats every operation in this order.
+        pn, pe = north_east_m(state)
         if not self.done:
+            qn, qe = self._unit(self.target - 1, self.target)
             if self._has_next():
-                c = self._wp(self.target + 1)
-                q_out = (c - b) / np.linalg.norm(c - b)
-                n = q_in + q_out
-                n = n / np.linalg.norm(n) if np.linalg.norm(n) > 1e-9 else q_in
+                on, oe = self._unit(self.target, self.target + 1)
+                nn, ne = qn + on, qe + oe
+                length = math.sqrt(nn * nn + ne * ne)
+                nn, ne = (nn / length, ne / length) if length > 1e-9 else (qn, qe)
             else:
-                n = q_in
-            if float(np.dot(p - b, n)) >= 0.0:
+                nn, ne = qn, qe
+            b = self._wp(self.target)
+            if (pn - float(b[0])) * nn + (pe - float(b[1])) * ne >= 0.0:
                 self.passed.append((state.t_s, int(self.target % len(self.waypoints_ne_m))))
                 if self._has_next():
                     self.target += 1
-                    a, b = b, self._wp(self.target)
-                    q_in = (b - a) / np.linalg.norm(b - a)
                 else:
                     self.done = True
-        chi, _ = line_course_rad(
-            float(p[0]), float(p[1]), a, math.atan2(q_in[1], q_in[0]), self.chi_inf_rad, self.k_path
-        )
+        a = self._wp(self.target - 1)
+        qn, qe = self._unit(self.target - 1, self.target)
+        chi, _ = line_course_rad(pn, pe, a, math.atan2(qe, qn), self.chi_inf_rad, self.k_path)
         return AutopilotCommands(chi, self.altitude_m, self.airspeed_mps)
 
 
@@ -211,7 +230,7 @@ class Orbit:
     def command(self, state: AircraftState) -> AutopilotCommands:
         pn, pe = north_east_m(state)
         dn, de = pn - self._cn, pe - self._ce  # as float(pos[i] - center[i])
-        d = math.hypot(dn, de)
+        d = math.sqrt(dn * dn + de * de)  # not math.hypot: the XML autopilot (systems/ap_guidance.xml) has no hypot
         gamma = math.atan2(de, dn)
         lam, rho = self.direction, self.radius_m
         chi_c = gamma + lam * (0.5 * math.pi + math.atan(self.k_orbit * (d - rho) / rho))
@@ -219,7 +238,7 @@ class Orbit:
         if self.roll_ff:
             weight = max(0.0, 1.0 - abs(d - rho) / (0.5 * rho))  # only near the circle
             if weight > 0.0:
-                vg = state.groundspeed_mps
+                vg = groundspeed_mps(state)
                 crab = math.cos((state.course_rad - state.yaw_rad + _WRAP_PI) % _WRAP_TWO_PI - _WRAP_PI)  # wrap_pi, inlined
                 phi_ff = weight * lam * math.atan(vg * vg / (GRAVITY_MPS2 * rho * max(crab, 0.5)))
         chi_c = (chi_c + _WRAP_PI) % _WRAP_TWO_PI - _WRAP_PI  # wrap_pi, inlined
@@ -315,9 +334,10 @@ class Lawnmower:
         return np.stack([centres - half, centres + half], axis=1)
 
     def command(self, state: AircraftState) -> AutopilotCommands:
-        p = state.pos_ned_m[:2]
+        pn, pe = north_east_m(state)
         origin, course, end = self._line_geometry(self.line)
-        along = float(np.dot(p - origin, np.array([math.cos(course), math.sin(course)])))
+        # scalar floats (not np.dot), as aircraft/zagi/systems/ap_guidance.xml
+        along = (pn - float(origin[0])) * math.cos(course) + (pe - float(origin[1])) * math.sin(course)
         if along >= end and not self.done:
             if self.repeat or self.line < self.n_lines - 1:
                 self.line += 1
@@ -326,7 +346,7 @@ class Lawnmower:
                 origin, course, end = self._line_geometry(self.line)
             else:
                 self.done = True
-        chi, _ = line_course_rad(float(p[0]), float(p[1]), origin, course, self.chi_inf_rad, self.k_path)
+        chi, _ = line_course_rad(pn, pe, origin, course, self.chi_inf_rad, self.k_path)
         return AutopilotCommands(wrap_pi(chi), self.altitude_m, self.airspeed_mps)
 
 
