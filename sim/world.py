@@ -4,7 +4,7 @@ Each scenario section becomes its runtime object here and nowhere else:
 
 | section (keys) | component | where its error sources are drawn |
 |---|---|---|
-| ``home``, ``initial``, ``aircraft`` | :class:`sim.vehicle.base.AutopilotedAircraft` (JSBSim + autopilot) | |
+| ``home``, ``initial``, ``aircraft`` | :class:`sim.vehicle.base.XmlAutopilotedAircraft` (JSBSim with the autopilot and guidance in its XML; ``aircraft.autopilot: python``: :class:`sim.vehicle.base.AutopilotedAircraft`, the Python reference) | |
 | ``wind`` (``steady``, ``turbulence``, ``gusts``) | configured by ``sim/vehicle/wind.py``, applied by ``sim/vehicle/fdm.py`` | turbulence: JSBSim's Dryden model, seeded from the FDM stream |
 | ``gimbal`` (``bias_sigma_deg``, ``mount_misalignment_deg``) | :class:`sim.sensors.gimbal.Gimbal` | servo bias: ``Gimbal.from_spec``; mount: ``sim/sensors/camera_errors.py`` |
 | ``camera`` (``pixel_noise_px``, ``effects``, ``calibration_error``, ``distortion``) | ``RenderedCamera`` / ``AnalyticCamera`` (``sim/sensors/``) | pixel noise: ``analytic_camera.py``; image noise: ``camera.py``; lens and calibration: ``camera_errors.py`` |
@@ -176,7 +176,15 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
         raise UavlocInputError(f"scene.target.motion: {left}; start it elsewhere or use waypoints that turn back")
     moving = motion if motion.moving else None  # stationary: the components exactly as before
     fdm, autopilot = _build_aircraft(scn, seed=int(rng_fdm.integers(1, 2**31 - 1)))
-    vehicle = AutopilotedAircraft(fdm, autopilot, n_ap)
+    mission = Mission(scn, truth_ned)
+    if scn.aircraft.autopilot == "jsbsim":  # the loops and guidance in aircraft/zagi/systems (the default)
+        from sim.vehicle.base import XmlAutopilotedAircraft
+        from sim.vehicle.jsbsim_autopilot import JSBSimAutopilotAircraft
+
+        xml = JSBSimAutopilotAircraft(fdm, rate_hz=int(scn.aircraft.autopilot_rate_hz))
+        vehicle = XmlAutopilotedAircraft(xml, n_ap, mission.active_guidance)
+    else:  # the Python reference (sim/vehicle/autopilot.py, guidance.py)
+        vehicle = AutopilotedAircraft(fdm, autopilot, n_ap)
     gimbal = Gimbal.from_spec(scn.gimbal, rng_gimbal, initial_deg=(scn.tracker.search_az_deg, scn.tracker.search_el_deg))
     try:
         if render:
@@ -209,7 +217,6 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
     except BaseException:
         vehicle.close()
         raise
-    mission = Mission(scn, truth_ned)
     sw = Stopwatch()
     ground_map = ground_map_of(scn, scene, rng_map) if scn.localization.ground == "terrain" else None
     station = GroundStation(scn, cam_err["believed"], mount, truth_ned, mission, lambda t, cmd: gimbal.command(*cmd), sw,

@@ -50,6 +50,10 @@ class AircraftSpec(Strict):
     fdm_rate_hz: float = Field(100.0, ge=L.FDM_RATE_HZ_MIN, le=L.FDM_RATE_HZ_MAX,
                                description="JSBSim rate, a whole number of Hz")
     autopilot_rate_hz: float = Field(50.0, gt=0, le=L.FDM_RATE_HZ_MAX, description="a whole number of Hz")
+    autopilot: Literal["jsbsim", "python"] = Field(
+        "jsbsim", description="where the autopilot and guidance run: jsbsim (aircraft/zagi/systems, the XML) or "
+                              "python (sim/vehicle/autopilot.py and guidance.py, the reference); the same flight "
+                              "to rounding")
 
     @model_validator(mode="after")
     def _rates_divide(self):

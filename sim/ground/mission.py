@@ -69,9 +69,15 @@ class Mission:
         return np.asarray(self._orbit.center_ne_m, float) if self.mode == "orbit" else None
 
     def guidance_command(self, state):
+        return self.active_guidance(state).command(state)
+
+    def active_guidance(self, state):
+        """The guidance object to follow at this autopilot tick (the orbit reversal counted, the mode
+        manager's switches made), for an autopilot that flies it itself (``aircraft.autopilot: jsbsim``):
+        what :meth:`guidance_command` would compute the command of."""
         if self._reverse_pending and self.mode == "orbit":
             self._count_for_reversal(state)
-        return self.modes.command(state)
+        return self.modes.active(state)
 
     def _count_for_reversal(self, state) -> None:
         """cw_then_ccw: sweep the bearing about the orbit centre from settle_s after entry; reverse at 2 pi."""

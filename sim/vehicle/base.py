@@ -84,3 +84,76 @@ class StaticVehicle:
 
     def close(self) -> None:
         pass
+
+
+class XmlAutopilotedAircraft:
+    """The Zagi under the autopilot and guidance inside JSBSim (``aircraft.autopilot: jsbsim``).
+
+    ``aircraft``: a :class:`sim.vehicle.jsbsim_autopilot.JSBSimAutopilotAircraft` (engaged).
+    ``guidance_source(state)``: the Python guidance object to follow at an autopilot tick (an
+    :class:`~sim.vehicle.guidance.Orbit`, :class:`~sim.vehicle.guidance.Lawnmower` or
+    :class:`~sim.vehicle.guidance.Waypoints`; :meth:`sim.ground.mission.Mission.active_guidance`).
+    At each tick (every ``autopilot_every`` steps, the first included, as
+    :class:`AutopilotedAircraft`) the object's parameters are written to JSBSim's ``ap/``
+    properties when they changed since the last tick (an orbit's centre, direction; a new mode);
+    the XML computes the command in the same run() with the same timing and arithmetic as the
+    Python autopilot (docs/aircraft.md). Between ticks a step is JSBSim's run() alone: the state's
+    properties are read only when something looks at the state (:meth:`ZagiFDM.run_step`).
+
+    The XML owns the progress of a search pattern or a route while it is flown (the Python object
+    is not commanded); when the mission leaves that mode, the progress is copied back into the object.
+    """
+
+    def __init__(self, aircraft, autopilot_every: int, guidance_source: Callable):
+        self.aircraft = aircraft
+        self.fdm = aircraft.fdm
+        self.autopilot_every = int(autopilot_every)
+        self.dt_s = float(self.fdm.dt_s)
+        self._source = guidance_source
+        self._state = self.fdm.state
+        self._k = 0
+        self._guidance = None  # the object mirrored now
+        self._key: tuple | None = None
+
+    @property
+    def state(self):
+        return self._state
+
+    def step(self, guidance: Callable | None = None):
+        """One FDM step; ``guidance`` (the Python command function) is not used: the guidance source is."""
+        if self._k % self.autopilot_every == 0:
+            self._mirror(self._source(self._state))
+        self._k += 1
+        self._state = self.fdm.run_step()
+        return self._state
+
+    def _mirror(self, g) -> None:
+        from sim.config.errors import UavlocInputError
+        from sim.vehicle.guidance import Lawnmower, Orbit, Waypoints
+
+        if type(g) is Orbit:
+            key = (id(g), g._cn, g._ce, g.radius_m, g.direction, g.altitude_m, g.airspeed_mps, g.k_orbit, g.roll_ff)
+        elif type(g) in (Lawnmower, Waypoints):
+            key = (id(g),)  # its progress is the XML's from here on
+        else:
+            raise UavlocInputError(f"aircraft.autopilot: jsbsim flies Orbit, Lawnmower and Waypoints guidance, not "
+                                   f"{type(g).__name__}; set aircraft.autopilot: python for it")
+        if key == self._key:
+            return
+        if g is not self._guidance:
+            self._hand_back()
+        self.aircraft.set_guidance(g)
+        self._guidance, self._key = g, key
+
+    def _hand_back(self) -> None:
+        """The progress the XML made on the pattern or route being left, into its Python object."""
+        from sim.vehicle.guidance import Lawnmower, Waypoints
+
+        g, a = self._guidance, self.aircraft
+        if type(g) is Lawnmower:
+            g.line, g.sweep, g.done = a.lawnmower_line, a.lawnmower_sweep, a.lawnmower_done
+        elif type(g) is Waypoints:
+            g.target, g.done = a.waypoint_target, a.waypoints_done
+
+    def close(self) -> None:
+        self.fdm.close() if hasattr(self.fdm, "close") else None

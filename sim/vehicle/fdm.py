@@ -193,7 +193,18 @@ def _fill_vectors(s: _FDMState) -> None:
     _set(s, "wind_ned_mps", buf[12:15])
 
 
+def _fill_raw(s: _FDMState) -> None:
+    """The JSBSim properties of a state made by :meth:`ZagiFDM.run_step`, read when first needed, which
+    must be before the FDM's next step (they are that step's values only until then)."""
+    fdm = s._fdm
+    if fdm is None or fdm._steps != s._step:
+        raise RuntimeError(f"the FDM state of step {s._step} was first read after step {fdm and fdm._steps}: "
+                           f"read a state before the next step, or use ZagiFDM.step")
+    _set(s, "_raw", tuple(map(fdm._get_double, fdm._state_nodes)))
+
+
 _FILL = {
+    "_raw": _fill_raw,
     **dict.fromkeys(("_ned", "north_east_m", "altitude_m", "course_rad", "airspeed_mps", "alpha_rad", "beta_rad"),
                     _fill_position),
     "pos_ned_m": _fill_pos_array,
@@ -217,7 +228,9 @@ class _FDMState(AircraftState):
     from the raw values without building arrays.
     """
 
-    __slots__ = ("_raw", "_frame", "_ned", "north_east_m")  # north_east_m: a slot here, a property in the base
+    # north_east_m: a slot here, a property in the base; _fdm, _step: the FDM and its step count of a state
+    # whose properties are read on demand (ZagiFDM.run_step), else None
+    __slots__ = ("_raw", "_frame", "_ned", "north_east_m", "_fdm", "_step")
 
     def __reduce__(self):  # copies and pickles are plain AircraftStates with the same values
         return AircraftState, tuple(getattr(self, f) for f in AircraftState.__dataclass_fields__)
@@ -260,6 +273,16 @@ def _fdm_state(t_s: float, raw: tuple, frame: LocalFrame) -> _FDMState:
     _set(s, "t_s", t_s)
     _set(s, "_raw", raw)
     _set(s, "_frame", frame)
+    _set(s, "_fdm", None)
+    return s
+
+
+def _fdm_state_on_demand(t_s: float, fdm: ZagiFDM) -> _FDMState:
+    s = _new_state(_FDMState)
+    _set(s, "t_s", t_s)
+    _set(s, "_frame", fdm._jsb_frame)
+    _set(s, "_fdm", fdm)
+    _set(s, "_step", fdm._steps)
     return s
 
 
@@ -575,6 +598,15 @@ class ZagiFDM:
         self.state = s = _fdm_state(self._steps * self.dt_s, tuple(map(self._get_double, self._state_nodes)),
                                     self._jsb_frame)
         _fill_position(s)  # every step's position is read (guidance or orbit bookkeeping): fill it now
+        return s
+
+    def run_step(self) -> AircraftState:
+        """Advance one FDM step with the JSBSim inputs as they are (an autopilot inside JSBSim sets them);
+        returns (and stores) the new state, whose properties are read when it is first looked at: the
+        steps nobody looks at cost JSBSim's run() alone. Read it before the next step (a later first read
+        raises RuntimeError); the values are those :meth:`step` would have given."""
+        self._run_one()
+        self.state = s = _fdm_state_on_demand(self._steps * self.dt_s, self)
         return s
 
     def step_n(self, n_steps: int, controls: ControlInputs) -> AircraftState:

@@ -412,9 +412,13 @@ class ModeManager:
         self._unread = len(self.events)
         return new
 
-    def command(self, state: AircraftState) -> AutopilotCommands:
+    def active(self, state: AircraftState) -> Guidance:
+        """The guidance to follow now: the current mode's, after the switch its ``done`` asks for."""
         guidance = self.modes[self.mode]  # self.guidance, looked up once
         if getattr(guidance, "done", False) and self.mode in self.on_done:
             self.switch(self.on_done[self.mode], state.t_s, f"{self.mode} complete")
             guidance = self.modes[self.mode]
-        return guidance.command(state)
+        return guidance
+
+    def command(self, state: AircraftState) -> AutopilotCommands:
+        return self.active(state).command(state)
