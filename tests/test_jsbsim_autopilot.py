@@ -279,3 +279,21 @@ def test_disengaged_flight_is_unchanged_by_the_autopilot_systems(tmp_path, monke
     monkeypatch.setattr(fdm_module, "REPO_ROOT", tmp_path)
     without_ap = _python_flight()
     np.testing.assert_array_equal(with_ap, without_ap)
+
+
+def test_disengage_hands_back_and_engage_restarts():
+    f = ZagiFDM(*HOME, pos_ne_m=(0.0, -50.0))
+    v = JSBSimAutopilotAircraft(f, guidance=_orbit())
+    v.advance(1000)
+    v.disengage()
+    assert not v.engaged and f._fdm["ap/tick"] == 0.0
+    ap = Autopilot(f.trim, fdm_rate_hz=f.rate_hz)  # Python flies again, through fdm.controls
+    py = AutopilotedAircraft(f, ap, ap.decimation)
+    orbit, before = _orbit(), f._fdm["ap/roll-cmd-rad"]
+    for _ in range(500):
+        py.step(orbit.command)
+    assert f._fdm["ap/roll-cmd-rad"] == before  # the XML autopilot's channels did not run
+    assert f.controls is py._controls
+    v.engage()
+    s = v.advance(2000)
+    assert abs(math.hypot(*s.north_east_m) - 50.0) < 3.0 and abs(s.altitude_m - 60.0) < 2.0

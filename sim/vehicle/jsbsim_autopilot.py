@@ -142,11 +142,17 @@ class JSBSimAutopilotAircraft:
                             ("phi-rad", s.roll_rad), ("theta-rad", s.pitch_rad), ("psi-rad", j["attitude/psi-rad"]),
                             ("p-rps", p), ("q-rps", q), ("r-rps", r)):
             j[f"ap/s/{name}"] = value
+        j["ap/sampling"] = 1.0
         j["ap/engaged"] = 1.0
 
     def disengage(self) -> None:
-        """Hand the surfaces and throttle back to the Python control inputs (fdm.controls)."""
-        self._j["ap/engaged"] = 0.0
+        """Hand the surfaces and throttle back to the Python control inputs (fdm.controls); the XML
+        autopilot's channels stop (tick flags cleared), ``engage()`` restarts it from the state then."""
+        j = self._j
+        j["ap/engaged"] = 0.0
+        j["ap/sampling"] = 0.0
+        for name in ("ap/tick", "ap/tick-course", "ap/tick-orbit", "ap/tick-wp", "ap/tick-lm"):
+            j[name] = 0.0
 
     @property
     def engaged(self) -> bool:

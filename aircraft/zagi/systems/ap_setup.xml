@@ -5,9 +5,10 @@
 <system name="zagi_ap_setup">
   <property value="0.0"> ap/engaged </property>  <!-- 1: the XML autopilot flies (surface and throttle commands), 0: Python does -->
   <property value="0.0"> ap/mode </property>  <!-- 0 course hold, 1 orbit, 2 waypoints, 3 lawnmower -->
-  <property value="0.0"> ap/sampling </property>  <!-- 1: sample the state every frame even while disengaged (a script engaging later) -->
+  <property value="0.0"> ap/sampling </property>  <!-- 1: sample the state at the end of every frame (ap/s/*); needed while engaged -->
   <property value="0.0"> ap/capture-trim </property>  <!-- 1: copy the trim (elevator, throttle, pitch) into ap/trim/* this frame -->
   <property value="0.0"> ap/frame </property>  <!-- frame counter, 0 .. ap/decimation - 1; the autopilot ticks at 0 -->
+  <property value="0.0"> ap/tick </property>  <!-- 1 in the frames the autopilot computes -->
   <property value="60.0"> ap/altitude-setpoint-m </property>  <!-- above home -->
   <property value="13.0"> ap/airspeed-setpoint-mps </property>
   <property value="0.0"> ap/course-setpoint-rad </property>  <!-- mode 0 -->
@@ -152,13 +153,13 @@
   <property value="0.0"> ap/trim/elevator-rad </property>
   <property value="0.02"> ap/dt-s </property>
   <property value="2.0"> ap/decimation </property>
-  <channel name="ap_clock">
-    <!-- runs every frame: the 50 Hz tick (first frame after engagement included) -->
+  <channel name="ap_clock" execute="ap/engaged">
+    <!-- every frame while engaged: the autopilot tick, every ap/decimation-th frame from the first engaged one (disengaging leaves the tick flags as they were: JSBSimAutopilotAircraft.disengage clears them) -->
       <fcs_function name="ap/tick">
-        <function> <and><p>ap/engaged</p> <eq><p>ap/frame</p> <v>0.0</v></eq></and> </function>
+        <function> <eq><p>ap/frame</p> <v>0.0</v></eq> </function>
       </fcs_function>
       <fcs_function name="ap/frame">
-        <function> <ifthen><p>ap/engaged</p> <ifthen><ge><sum><p>ap/frame</p> <v>1.0</v></sum> <p>ap/decimation</p></ge> <v>0.0</v> <sum><p>ap/frame</p> <v>1.0</v></sum></ifthen> <v>0.0</v></ifthen> </function>
+        <function> <ifthen><ge><sum><p>ap/frame</p> <v>1.0</v></sum> <p>ap/decimation</p></ge> <v>0.0</v> <sum><p>ap/frame</p> <v>1.0</v></sum></ifthen> </function>
       </fcs_function>
       <fcs_function name="ap/tick-course">
         <function> <and><p>ap/tick</p> <eq><p>ap/mode</p> <v>0.0</v></eq></and> </function>
@@ -171,9 +172,6 @@
       </fcs_function>
       <fcs_function name="ap/tick-lm">
         <function> <and><p>ap/tick</p> <eq><p>ap/mode</p> <v>3.0</v></eq></and> </function>
-      </fcs_function>
-      <fcs_function name="ap/sample-now">
-        <function> <or><p>ap/engaged</p> <p>ap/sampling</p></or> </function>
       </fcs_function>
   </channel>
   <channel name="ap_trim_capture" execute="ap/capture-trim">

@@ -153,9 +153,10 @@ def setup_file() -> str:
     props: list[tuple[str, float, str]] = [
         ("ap/engaged", 0, "1: the XML autopilot flies (surface and throttle commands), 0: Python does"),
         ("ap/mode", 0, "0 course hold, 1 orbit, 2 waypoints, 3 lawnmower"),
-        ("ap/sampling", 0, "1: sample the state every frame even while disengaged (a script engaging later)"),
+        ("ap/sampling", 0, "1: sample the state at the end of every frame (ap/s/*); needed while engaged"),
         ("ap/capture-trim", 0, "1: copy the trim (elevator, throttle, pitch) into ap/trim/* this frame"),
         ("ap/frame", 0, "frame counter, 0 .. ap/decimation - 1; the autopilot ticks at 0"),
+        ("ap/tick", 0, "1 in the frames the autopilot computes"),
         ("ap/altitude-setpoint-m", 60.0, "above home"),
         ("ap/airspeed-setpoint-mps", 13.0, ""),
         ("ap/course-setpoint-rad", 0.0, "mode 0"),
@@ -208,12 +209,13 @@ def setup_file() -> str:
         props.append((f"{pre}/integral", 0.0, ""))
     props += default_parameters()
 
-    clock = Channel("ap_clock", comment="runs every frame: the 50 Hz tick (first frame after engagement included)")
-    clock.fn("ap/tick", and_("ap/engaged", eq("ap/frame", 0.0)))
-    clock.fn("ap/frame", ifthen("ap/engaged", ifthen(ge(add("ap/frame", 1.0), "ap/decimation"), 0.0, add("ap/frame", 1.0)), 0.0))
+    clock = Channel("ap_clock", "ap/engaged", "every frame while engaged: the autopilot tick, every ap/decimation-th "
+                    "frame from the first engaged one (disengaging leaves the tick flags as they were: "
+                    "JSBSimAutopilotAircraft.disengage clears them)")
+    clock.fn("ap/tick", eq("ap/frame", 0.0))
+    clock.fn("ap/frame", ifthen(ge(add("ap/frame", 1.0), "ap/decimation"), 0.0, add("ap/frame", 1.0)))
     for name, m in (("course", 0), ("orbit", 1), ("wp", 2), ("lm", 3)):
         clock.fn(f"ap/tick-{name}", and_("ap/tick", eq("ap/mode", float(m))))
-    clock.fn("ap/sample-now", or_("ap/engaged", "ap/sampling"))
 
     cap = Channel("ap_trim_capture", "ap/capture-trim", "the trim as ZagiFDM takes it: (elevator + pitch trim) norm in rad, throttle, pitch")
     cap.fn("ap/trim/elevator-rad", mul(add("fcs/elevator-cmd-norm", "fcs/pitch-trim-cmd-norm"), "ap/surface-norm-rad"))
@@ -397,7 +399,7 @@ def loops_file() -> str:
 
 
 def sample_file() -> str:
-    home = Channel("ap_home", "ap/sample-now", "the home point's ECEF origin and NED rotation (LocalFrame.__init__)")
+    home = Channel("ap_home", "ap/sampling", "the home point's ECEF origin and NED rotation (LocalFrame.__init__)")
     h = "ap/home"
     home.fn(f"{h}/lat-rad", mul("ap/home-lat-deg", math.pi / 180.0), comment="math.radians")
     home.fn(f"{h}/lon-rad", mul("ap/home-lon-deg", math.pi / 180.0))
@@ -413,7 +415,7 @@ def sample_file() -> str:
     for k, e in rot.items():
         home.fn(f"{h}/{k}", e)
 
-    s = Channel("ap_sample", "ap/sample-now", "the state the next tick uses, as ZagiFDM builds it after run(): "
+    s = Channel("ap_sample", "ap/sampling", "the state the next tick uses, as ZagiFDM builds it after run(): "
                 "sampled here, after Propagate, and read in the next frame before Propagate has moved on "
                 "(the autopilot of frame k sees the state of frame k-1, as Python's does)")
     lat, lon = "position/lat-geod-rad", "position/long-gc-rad"
