@@ -14,7 +14,9 @@ from sim.world import build
 
 
 def _fly(overrides):
-    scn = load_scenario("ideal", overrides)
+    # the Python autopilot: its guidance_command is what the spy sees (tests/test_autopilot_xml_loop.py holds
+    # the XML autopilot, the default, to the same flight, the reversal included)
+    scn = load_scenario("ideal", [*overrides, "aircraft.autopilot=python"])
     c = build(scn, render=False)
     log = []
     inner = c.mission.guidance_command
