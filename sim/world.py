@@ -207,11 +207,11 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
                 cfg = detector.config
                 camera.partial_frames = enable(lambda lo, hi, q: colours_can_pass(lo, hi, cfg, q), max(cfg.kernel_px, 1))
         else:
-            from sim.scene.raycast import SceneRaycaster
+            from sim.scene.raycast import raycaster_for
 
             camera = AnalyticCamera(truth_ned, target_size_of(scn, scene), intr, mount, scn.camera.pixel_noise_px, rng_pix,
                                     corners_ned_m=scene.target.corners_ned_m, detector_spec=scn.detector,
-                                    raycaster=SceneRaycaster(scene), misalignment_rad=cam_err["misalignment_rad"],
+                                    raycaster=raycaster_for(scene), misalignment_rad=cam_err["misalignment_rad"],
                                     distorter=cam_err["distorter"], motion=moving)
             detector = PassThroughDetector()
     except BaseException:

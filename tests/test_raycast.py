@@ -166,3 +166,21 @@ def test_analytic_detectable_agrees_with_render_and_detector():
     assert r.sum() >= 60 and (~r).sum() >= 60 and border.sum() >= 30 and far.sum() >= 80
     assert agree >= 0.98
     assert not r[far].any() and not a[far].any()  # a 2 m cloth is far below 12 px beyond 1 km
+
+
+def test_scenes_of_one_geometry_share_a_raycaster_and_others_do_not():
+    from sim.scene import load_scene
+    from sim.scene.raycast import raycaster_for
+
+    a, b = load_scene("flat_field"), load_scene("flat_field", overrides={"target": {"north_m": 10.0, "east_m": 5.0}})
+    assert raycaster_for(a) is raycaster_for(b)  # the target is not what the rays test against
+    h = load_scene("hilly")
+    assert raycaster_for(h) is not raycaster_for(a)
+    moved = load_scene("flat_field", overrides={"objects": []})
+    assert raycaster_for(moved) is not raycaster_for(a)
+    # the shared one answers as a fresh one does
+    from sim.scene.raycast import SceneRaycaster
+
+    cam = np.array([[0.0, 0.0, -60.0]])
+    pts = np.array([[30.0, 40.0, 0.0], [-50.0, 20.0, 0.0], [5.0, -70.0, -1.0]])
+    np.testing.assert_array_equal(raycaster_for(b).visible(cam[0], pts), SceneRaycaster(b).visible(cam[0], pts))

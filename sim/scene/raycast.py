@@ -33,6 +33,35 @@ _CHUNK = 1024  # rays per vectorised block (memory: about CHUNK x 4 x grid_n flo
 _NEAR_M = 0.01  # margin of the segments' bounding box against object boxes (far above rounding)
 
 
+_CACHE: dict[tuple, "SceneRaycaster"] = {}
+_CACHE_SIZE = 8
+
+
+def raycaster_for(scene, end_tolerance_m: float = 0.25) -> "SceneRaycaster":
+    """The :class:`SceneRaycaster` of ``scene``, shared by every scene of the same geometry in this process.
+
+    A sweep or comparison builds the same scene for each of its runs, and the raycaster's object
+    triangles cost about as much as the FDM's start-up. The key is what the raycaster is made of: the
+    terrain's heights and grid and the objects' configuration (the target, the sun and the sky are not
+    geometry it tests against). The raycaster keeps no state between queries, so sharing it changes
+    no result."""
+    import hashlib
+
+    T = scene.terrain
+    cfg = scene.config
+    key = (hashlib.blake2b(np.ascontiguousarray(T.heights_m, float).tobytes(), digest_size=16).hexdigest(),
+           tuple(map(float, T.north_m[[0, -1]])), tuple(map(float, T.east_m[[0, -1]])), T.shape,
+           cfg.model_dump_json(include={"objects", "scatter", "terrain"}), str(getattr(scene, "_base_dir", "")),
+           float(end_tolerance_m))
+    rc = _CACHE.get(key)
+    if rc is None:
+        rc = SceneRaycaster(scene, end_tolerance_m)
+        if len(_CACHE) >= _CACHE_SIZE:
+            _CACHE.pop(next(iter(_CACHE)))  # the oldest
+        _CACHE[key] = rc
+    return rc
+
+
 class SceneRaycaster:
     """Visibility of world points from a camera centre over ``scene``.
 
