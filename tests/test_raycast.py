@@ -170,17 +170,16 @@ def test_analytic_detectable_agrees_with_render_and_detector():
 
 def test_scenes_of_one_geometry_share_a_raycaster_and_others_do_not():
     from sim.scene import load_scene
-    from sim.scene.raycast import raycaster_for
+    from sim.scene.raycast import SceneRaycaster, raycaster_for
 
-    a, b = load_scene("flat_field"), load_scene("flat_field", overrides={"target": {"north_m": 10.0, "east_m": 5.0}})
-    assert raycaster_for(a) is raycaster_for(b)  # the target is not what the rays test against
-    h = load_scene("hilly")
-    assert raycaster_for(h) is not raycaster_for(a)
-    moved = load_scene("flat_field", overrides={"objects": []})
-    assert raycaster_for(moved) is not raycaster_for(a)
-    # the shared one answers as a fresh one does
-    from sim.scene.raycast import SceneRaycaster
-
-    cam = np.array([[0.0, 0.0, -60.0]])
+    a = load_scene("flat_field")
+    b = load_scene("flat_field", overrides={"target": {"size_m": 3.0, "color_rgb": [0.9, 0.1, 0.1]}})
+    assert raycaster_for(a) is raycaster_for(b)  # the cloth is not what the rays test against
+    moved = load_scene("flat_field", overrides={"target": {"north_m": 10.0, "east_m": 5.0}})
+    assert raycaster_for(moved) is not raycaster_for(a)  # the scattered trees keep clear of the cloth: they move
+    assert raycaster_for(load_scene("hilly")) is not raycaster_for(a)
+    assert raycaster_for(load_scene("flat_field", overrides={"objects": []})) is not raycaster_for(a)
+    cam = np.array([0.0, 0.0, -60.0])
     pts = np.array([[30.0, 40.0, 0.0], [-50.0, 20.0, 0.0], [5.0, -70.0, -1.0]])
-    np.testing.assert_array_equal(raycaster_for(b).visible(cam[0], pts), SceneRaycaster(b).visible(cam[0], pts))
+    for scene in (b, moved):  # a shared raycaster answers as a fresh one of that scene does
+        np.testing.assert_array_equal(raycaster_for(scene).visible(cam, pts), SceneRaycaster(scene).visible(cam, pts))

@@ -42,17 +42,15 @@ def raycaster_for(scene, end_tolerance_m: float = 0.25) -> "SceneRaycaster":
 
     A sweep or comparison builds the same scene for each of its runs, and the raycaster's object
     triangles cost about as much as the FDM's start-up. The key is what the raycaster is made of: the
-    terrain's heights and grid and the objects' configuration (the target, the sun and the sky are not
-    geometry it tests against). The raycaster keeps no state between queries, so sharing it changes
+    terrain's heights and grid and the objects as placed (a scatter keeps clear of the target, so the
+    placed objects, not the scatter's settings; the sun and the sky are no geometry). The raycaster keeps no state between queries, so sharing it changes
     no result."""
     import hashlib
 
     T = scene.terrain
-    cfg = scene.config
     key = (hashlib.blake2b(np.ascontiguousarray(T.heights_m, float).tobytes(), digest_size=16).hexdigest(),
            tuple(map(float, T.north_m[[0, -1]])), tuple(map(float, T.east_m[[0, -1]])), T.shape,
-           cfg.model_dump_json(include={"objects", "scatter", "terrain"}), str(getattr(scene, "_base_dir", "")),
-           float(end_tolerance_m))
+           tuple(o.model_dump_json() for o in scene.objects), float(end_tolerance_m))
     rc = _CACHE.get(key)
     if rc is None:
         rc = SceneRaycaster(scene, end_tolerance_m)
