@@ -485,9 +485,14 @@ class Recorder:
         self._row(entity, rr.GeoPoints, t_s, positions=self._geo.lat_lon(ne_m))
 
     def _filter_color(self, name: str) -> tuple[int, int, int]:
-        if name not in self._filter_colors:
-            self._filter_colors[name] = _PALETTE[len(self._filter_colors) % len(_PALETTE)]
-        return self._filter_colors[name]
+        """sim.output.colors' colour of ``name`` among the estimators seen so far, in the order first seen
+        (the run's order: the plots and the report colour them the same)."""
+        c = self._filter_colors.get(name)
+        if c is None:
+            from sim.output.colors import estimator_colors
+
+            c = self._filter_colors[name] = estimator_colors([*self._filter_colors, name])[name]
+        return c
 
     def _log_static_styles(self) -> None:
         rec = self._rec
@@ -718,6 +723,8 @@ class Recorder:
                 else:
                     self._point3("world/estimates/rejected", t_s, raw, 0.8 * RAW_RADIUS_M, _REJECTED_COLOR)
         covariances = covariances or {}
+        for name in filters:  # colours in the run's estimator order, estimates yet or not (as the plots)
+            self._filter_color(name)
         for name, est in filters.items():
             if est is None:
                 continue

@@ -50,7 +50,7 @@ REPORT_NAME = "report.html"
 SCENARIO_NAME = "scenario.yaml"
 # Sweep result columns that are figures, not swept keys.
 _SWEEP_FIXED = {"index", "seed", "detections", "samples_used", "termination", "raw_rms_error_m", "raw_median_error_m",
-                "raw_p95_error_m", "orbit_radius_rms_error_m", "real_time_factor"}
+                "raw_p95_error_m", "orbit_radius_rms_error_m", "real_time_factor", "flight_failed"}
 MC_SAMPLES = 20_000
 
 _CSS = """
@@ -362,20 +362,32 @@ def _scene_top_view(ax, scn) -> bool:
 
 
 def _flight_figure(d: pd.DataFrame, scn):
+    """The UAV's path over the scene with the truth: a moving target's track, its final position starred
+    (the orbit circle drawn about it); the axes frame everything drawn."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6.4, 6.0))
-    tn, te = float(d["true_north_m"].iloc[0]), float(d["true_east_m"].iloc[0])
+    tn_all, te_all = d["true_north_m"].to_numpy(float), d["true_east_m"].to_numpy(float)
+    tn, te = float(tn_all[-1]), float(te_all[-1])
+    moving = bool(np.nanmax(np.hypot(tn_all - tn, te_all - te)) > 0.01)
     drew_scene = scn is not None and _scene_top_view(ax, scn)
     ax.plot(d["east_m"], d["north_m"], ".", ms=1.5, color="navy", label="UAV (telemetry at detections)", zorder=2)
     r = float(scn.mission.orbit.radius_m) if scn is not None else float(np.median(np.hypot(d["north_m"] - tn,
                                                                                             d["east_m"] - te)))
     a = np.linspace(0, 2 * np.pi, 200)
     ax.plot(te + r * np.sin(a), tn + r * np.cos(a), "--", color="deepskyblue", lw=1,
-            label=f"orbit radius {r:.0f} m about the target", zorder=2)
-    ax.plot(te, tn, marker="*", ms=14, color="red", mec="k", label="target (truth)", zorder=3)
-    span = max(1.3 * r, float(np.nanmax(np.hypot(d["north_m"] - tn, d["east_m"] - te))) + 10)
-    ax.set_xlim(te - span, te + span)
-    ax.set_ylim(tn - span, tn + span)
+            label=f"orbit radius {r:.0f} m about the {'final ' if moving else ''}target", zorder=2)
+    if moving:
+        ax.plot(te_all, tn_all, "-", color="red", lw=1.2, label="target track (truth)", zorder=3)
+    ax.plot(te, tn, marker="*", ms=14, color="red", mec="k", label="target at the end (truth)" if moving else
+            "target (truth)", zorder=3)
+    n = np.r_[d["north_m"].to_numpy(float), tn_all, tn - r, tn + r]
+    e = np.r_[d["east_m"].to_numpy(float), te_all, te - r, te + r]
+    keep = np.isfinite(n) & np.isfinite(e)
+    n, e = n[keep], e[keep]
+    half = 0.5 * max(n.max() - n.min(), e.max() - e.min()) + 10.0
+    cn, ce = 0.5 * (n.max() + n.min()), 0.5 * (e.max() + e.min())
+    ax.set_xlim(ce - half, ce + half)
+    ax.set_ylim(cn - half, cn + half)
     ax.set_aspect("equal")
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")
@@ -522,9 +534,14 @@ def _key_figure(df: pd.DataFrame, key: str, figs: list[str], others: list[str]):
     mean, std, n = g.mean(), g.std(ddof=1), g.count()
     numeric = pd.api.types.is_numeric_dtype(mean.index)
     x = mean.index.to_numpy(float) if numeric else np.arange(len(mean))
+    from sim.output.colors import estimator_colors, mpl
+
+    names = [_label(c) for c in figs if c.endswith("_final_error_m")]
+    colors = {n: mpl(v) for n, v in estimator_colors(names).items()}  # as the run's plots and recording
+    raw_colors = {"raw_p95_error_m": "0.35", "raw_median_error_m": "0.65"}
     for k, c in enumerate(figs):
-        ax.errorbar(x + (0 if not numeric else 0), mean[c], yerr=std[c].fillna(0.0), marker="o", capsize=3,
-                    label=_label(c))
+        ax.errorbar(x, mean[c], yerr=std[c].fillna(0.0), marker="o", capsize=3, label=_label(c),
+                    color=raw_colors.get(c) or colors[_label(c)])
     if not numeric:
         ax.set_xticks(x, [str(v) for v in mean.index])
     ax.set_xlabel(key)
@@ -566,30 +583,55 @@ def _heat_figure(df: pd.DataFrame, kx: str, ky: str, figs: list[str]):
     return fig
 
 
-def _sweep_scenario(folder: Path, scenario: str | None) -> tuple[Optional[str], tuple[str, ...]]:
-    """The scenario a sweep flew and its fixed overrides: --scenario, sweep.json, else the folder name."""
+@dataclass(frozen=True)
+class _SweepMeta:
+    """What a sweep folder says of itself: ``name`` (the title), ``scenario`` (a name, a path or the
+    manifest's resolved document, for the predictions; None if unknown), ``fixed`` overrides and the
+    swept ``keys`` (from the manifest's grid and random samples; None without a manifest)."""
+
+    name: str
+    scenario: Any
+    fixed: tuple[str, ...]
+    keys: Optional[list[str]]
+
+
+def _sweep_meta(folder: Path, scenario: str | None) -> _SweepMeta:
+    """--scenario, else sweep.json (its scenario document, grid and samples), else the folder name."""
     meta = folder / "sweep.json"
     fixed: tuple[str, ...] = ()
+    keys: Optional[list[str]] = None
+    doc = None
+    name = None
     if meta.is_file():
         m = json.loads(meta.read_text())
         fixed = tuple(m.get("fixed", ()))
-        scenario = scenario or m.get("scenario")
-    if scenario is None:  # default folder names are <scenario>-<date>-<time>
-        stem = folder.name.split("-")[0]
-        from sim.config.scenario import resolve_scenario_path
+        keys = [k for k, _ in m.get("grid", ())]
+        for sample in m.get("samples", ())[:1]:  # random (Latin hypercube) points: their keys
+            keys += [k for k, _ in sample if k not in keys]
+        doc = m.get("scenario")
+        if isinstance(doc, dict):  # the resolved document (manifest format 1)
+            src = m.get("scenario_source")
+            name = str(doc.get("name") or (Path(src).stem if src else folder.name))
+        elif isinstance(doc, str):
+            name = Path(doc).stem
+    if scenario is not None:
+        return _SweepMeta(Path(scenario).stem, scenario, fixed, keys)
+    if doc is not None:
+        return _SweepMeta(name, doc, fixed, keys)
+    stem = folder.name.split("-")[0]  # default folder names are <scenario>-<date>-<time>
+    from sim.config.scenario import resolve_scenario_path
 
-        try:
-            if resolve_scenario_path(stem).is_file():
-                scenario = stem
-        except Exception:
-            scenario = None
-    return scenario, fixed
+    try:
+        known = resolve_scenario_path(stem).is_file()
+    except Exception:  # noqa: BLE001 (no such scenario: the report says the prediction needs --scenario)
+        known = False
+    return _SweepMeta(stem if known else folder.name, stem if known else None, fixed, keys)
 
 
-def _prediction_section(df: pd.DataFrame, keys: list[str], scenario: Optional[str], fixed: tuple[str, ...]) -> str:
+def _prediction_section(df: pd.DataFrame, keys: list[str], scenario, fixed: tuple[str, ...]) -> str:
     if scenario is None:
         return _p("no prediction: the scenario is not known (pass --scenario to uavloc report)", "note")
-    rows, meas, pred = [], [], []
+    rows, meas, pred, failures = [], [], [], []
     groups = df.groupby(keys) if keys else [((), df)]
     for vals, g in groups:
         vals = vals if isinstance(vals, tuple) else (vals,)
@@ -602,13 +644,17 @@ def _prediction_section(df: pd.DataFrame, keys: list[str], scenario: Optional[st
         p95 = g["raw_p95_error_m"].astype(float) if "raw_p95_error_m" in g else pd.Series(dtype=float)
         m, s = float(p95.mean()), float(p95.std(ddof=1)) if p95.count() > 1 else float("nan")
         if "error" in pr:
-            rows.append([*vals, m, s, None, None, None])
+            rows.append([*vals, m, s, "no prediction (below)", None, None])
+            failures.append(f"{', '.join(ov) or 'the scenario'}: {pr['error']}")
         else:
             rows.append([*vals, m, s, pr["mc_r95_m"], pr["gamma_slope_m"], pr["gamma_sp_m"]])
             meas.append(m)
             pred.append(pr["mc_r95_m"])
     body = _table([*keys, "measured raw p95 (m), mean", "std over seeds", "Monte Carlo r95 (m)", "Gamma slope (m)",
                    "Gamma SP (m)"], rows, left_cols=len(keys))
+    if failures:  # never an empty cell without its reason
+        body += _p(f"{len(failures)} of {len(rows)} grid points have no prediction: "
+                   + "; ".join(html.escape(f) for f in failures[:5]) + (" ..." if len(failures) > 5 else ""), "note")
     if pred:
         plt = _plt()
         fig, ax = plt.subplots(figsize=(5.0, 4.5))
@@ -635,9 +681,13 @@ def _sweep_report(folder: Path, scenario: str | None) -> _Page:
         df = pd.read_csv(folder / "results.csv")
     df = df.sort_values("index").reset_index(drop=True) if "index" in df else df
     figs = [c for c in _estimator_figures(df) if df[c].notna().any()]
-    keys = [c for c in df.columns if c not in _SWEEP_FIXED and not c.endswith("_error_m")]
-    scenario, fixed = _sweep_scenario(folder, scenario)
-    page = _Page(f"uavloc sweep report: {scenario or folder.name}")
+    meta = _sweep_meta(folder, scenario)
+    if meta.keys is not None:  # the manifest names what was swept
+        keys = [k for k in meta.keys if k in df.columns]
+    else:  # an old folder: every column that is no result
+        keys = [c for c in df.columns if c not in _SWEEP_FIXED and not c.endswith("_error_m")]
+    scenario, fixed = meta.scenario, meta.fixed
+    page = _Page(f"uavloc sweep report: {meta.name}")
     failed = int(df["termination"].astype(str).str.startswith("error").sum()) if "termination" in df else 0
     body = _p(f"{len(df)} runs, swept keys: {', '.join(keys) or '(none)'}, seeds: "
               f"{df['seed'].nunique() if 'seed' in df else '-'}, failed runs: {failed}")
