@@ -145,6 +145,8 @@ def simulate(c, *, progress: Callable[[float, float], None] | None = None,
     tel_sample, send, capture, arrivals = c.telemetry.sample, link.send, camera.capture, link.arrivals
     in_flight = getattr(link, "in_flight", None)  # VideoLink's frame queue: no arrivals while it is empty
     tracker_events = station.tracker.events
+    target_motion = c.target_motion
+    log_target = rec.log_target if rec.active and target_motion is not None and target_motion.moving else None
     totals = sw.totals
     fdm_s = totals.setdefault("fdm+autopilot", 0.0)  # summed here, stored at the end (same key order)
     n_ap10 = n_ap * 10
@@ -186,6 +188,9 @@ def simulate(c, *, progress: Callable[[float, float], None] | None = None,
                 res.frames += 1
                 send(capture(t, state, gimbal.actual_rad))
                 t0 = sw.add("render", t0)
+                if log_target is not None:  # a moving target's truth, where it is now
+                    log_target(t, target_motion.position_ned_m(t))
+                    t0 = sw.add("logging", t0)
             # 5. ground station, for each frame whose latency has elapsed
             if in_flight is None or in_flight:
                 for frame, tel in arrivals(t):

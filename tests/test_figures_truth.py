@@ -124,3 +124,45 @@ def test_a_prediction_that_fails_says_why(sweep_folder, monkeypatch, tmp_path):
     html = report.write_report(sweep_folder, out=tmp_path / "r.html").read_text()
     pred = html.split('id="prediction"')[1]
     assert "2 of 2 grid points have no prediction" in pred and "the gimbal never sees the target" in pred
+
+
+def _points3(path, entity: str) -> dict[float, np.ndarray]:
+    """t_s -> (3,) of a timed Points3D entity of a recording."""
+    from rerun.chunk import RrdReader
+
+    from sim.output.recording import TIMELINE
+
+    out = {}
+    for chunk in RrdReader(path).stream():
+        if chunk.entity_path != "/" + entity or chunk.is_static:
+            continue
+        b = chunk.to_record_batch()
+        col = next((n for n in b.schema.names if n.endswith("Points3D:positions")), None)
+        if col is None:
+            continue
+        ts = b.column(TIMELINE).cast("int64").to_numpy(zero_copy_only=False) * 1e-9
+        for t, v in zip(ts, b.column(col).to_pylist()):
+            if v:
+                out[round(float(t), 6)] = np.array(v[0], float)
+    return out
+
+
+def test_the_recording_follows_a_moving_targets_truth(tmp_path):
+    pytest.importorskip("rerun")
+    from sim.output.recording import Recorder
+
+    rec = Recorder(tmp_path / "r.rrd")
+    res = run_scenario(load_scenario("moving_target", ["duration_s=20"]), render=False, recorder=rec)
+    rec.close()
+    d = samples_frame(res)
+    now = _points3(tmp_path / "r.rrd", "world/target/now")
+    assert len(now) >= 95  # every frame (5 Hz for 20 s)
+    checked = 0
+    for _, row in d.iterrows():  # the truth at each detection's capture time, as the samples have it
+        p = now.get(round(float(row["capture_t_s"]), 6))
+        if p is not None:
+            np.testing.assert_allclose(p, [row["true_north_m"], row["true_east_m"], row["true_down_m"]], atol=1e-4)
+            checked += 1
+    assert checked > 50
+    first, last = now[min(now)], now[max(now)]
+    assert np.hypot(*(last - first)[:2]) > 20.0  # it is drawn where it went, not where it started

@@ -24,6 +24,10 @@ class RecorderLike(Protocol):
 
     def log_gimbal(self, t_s: float, commanded_rad, actual_rad) -> None: ...
 
+    def log_target(self, t_s: float, truth_ned_m) -> None:
+        """A moving target's true position now (3,) NED."""
+        ...
+
     def log_camera(self, t_s: float, pos_cam_ned_m, R_ned_from_cam_thesis, intrinsics, image_rgb=None,
                    detection_xy=None) -> None: ...
 
@@ -57,6 +61,9 @@ class NullRecorder:
         pass
 
     def log_gimbal(self, t_s, commanded_rad, actual_rad) -> None:
+        pass
+
+    def log_target(self, t_s, truth_ned_m) -> None:
         pass
 
     def log_camera(self, t_s, pos_cam_ned_m, R_ned_from_cam_thesis, intrinsics, image_rgb=None,

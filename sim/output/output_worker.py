@@ -230,6 +230,9 @@ class RemoteRecorder:
     def log_gimbal(self, *args, **kwargs) -> None:
         self._call("log_gimbal", args, kwargs)
 
+    def log_target(self, *args, **kwargs) -> None:
+        self._call("log_target", args, kwargs)
+
     def stores_image(self, ahead: int = 0) -> bool:
         """:meth:`Recorder.stores_image`, counted here."""
         return (self._images_seen + ahead) % self._image_every_n == 0

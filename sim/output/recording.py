@@ -380,6 +380,7 @@ class Recorder:
         self._closed = False
         self._ground_down_m = 0.0
         self._last_path_point: tuple[float, np.ndarray] | None = None
+        self._last_target_point: tuple[float, np.ndarray] | None = None
         self._images_seen = 0
         self._pinhole: tuple | None = None
         self._orbit: tuple | None = None
@@ -623,6 +624,24 @@ class Recorder:
         self._scalar("plots/altitude_m", t_s, altitude_m)
         for k, name in enumerate(("north", "east", "down")):
             self._scalar(f"plots/wind/{name}", t_s, wind[k], color=_PALETTE[k])
+
+    def log_target(self, t_s: float, truth_ned_m) -> None:
+        """A moving target's true position (3,) NED now (``world/target/now``) and its track
+        (``world/target/track``, a segment every ``path_dt_s``); the static ``world/target/truth`` is
+        where it started."""
+        self._check_open()
+        p = np.asarray(truth_ned_m, dtype=float).reshape(3)
+        self._point3("world/target/now", t_s, p, TRUTH_RADIUS_M, _TRUTH_COLOR, label="target now (truth)")
+        last = self._last_target_point
+        if last is None:
+            self._last_target_point = (float(t_s), p)
+        elif float(t_s) - last[0] >= self.path_dt_s:
+            if "world/target/track" not in self._styled:
+                self._style("world/target/track", rr.LineStrips3D.from_fields(radii=[0.3], colors=[_TRUTH_COLOR]))
+            self._row("world/target/track", rr.LineStrips3D, t_s, strips=np.stack([last[1], p]))
+            self._last_target_point = (float(t_s), p)
+        if self._geo is not None:
+            self._geo_point("map/target/now", t_s, p, 6.0, _TRUTH_COLOR)
 
     def stores_image(self, ahead: int = 0) -> bool:
         """Would the image of the ``ahead``-th :meth:`log_camera` call from now (0: the next) be stored
