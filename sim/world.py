@@ -111,6 +111,33 @@ def build_scene(scn: Scenario):
     return load_scene(scn.scene.file, overrides={"target": t} if t else None)
 
 
+def preflight(scn: Scenario, scene=None, source: str = "the scenario", motion=None) -> None:
+    """The input checks that need the scene, made before anything is built or written (UavlocInputError
+    naming ``source``, the key and the fix): the aircraft starts over the scene, a stationary target
+    lies on it, a moving target's path stays on it for the whole run. (A flight that leaves the scene
+    later is the envelope monitor's ``left_scene``, a result; a start outside it is an input error.)"""
+    from sim.scene.motion import TargetMotion
+
+    scene = build_scene(scn) if scene is None else scene
+    n0, n1, e0, e1 = scene.terrain.bounds_ne_m
+    where = f"the scene {scn.scene.file} spans {n0:.0f}..{n1:.0f} m north, {e0:.0f}..{e1:.0f} m east"
+    i = scn.initial
+    if not (n0 <= i.north_m <= n1 and e0 <= i.east_m <= e1):
+        raise UavlocInputError(f"{source}: initial.north_m, initial.east_m: the aircraft starts at ({i.north_m:g}, "
+                               f"{i.east_m:g}) m, outside the scene ({where}); start it over the scene")
+    tn, te = (float(v) for v in np.asarray(scene.target.center_ned_m, float)[:2])
+    if not (n0 <= tn <= n1 and e0 <= te <= e1):
+        raise UavlocInputError(f"{source}: scene.target: the target at ({tn:g}, {te:g}) m is outside the scene "
+                               f"({where}); put it on the scene")
+    if motion is None:  # the run's path (a random walk's draws: a Generator of the run's own target stream)
+        rng = np.random.default_rng(np.random.SeedSequence(scn.seed).spawn(N_STREAMS)[10])
+        motion = TargetMotion(scene, scn.scene.target.motion, rng)
+    left = motion.check_inside(scene.terrain.bounds_ne_m, scn.duration_s)
+    if left is not None:
+        raise UavlocInputError(f"{source}: scene.target.motion: {left}; start it elsewhere, slow it down, shorten "
+                               "duration_s or give waypoints that turn back")
+
+
 def target_size_of(scn: Scenario, scene=None) -> float:
     """The cloth's side for the analytic camera: the scenario's ``scene.target.size_m``, else the
     scene file's (its longer side)."""
@@ -171,9 +198,7 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
     from sim.scene.motion import TargetMotion
 
     motion = TargetMotion(scene, scn.scene.target.motion, rng_target)
-    left = motion.check_inside(scene.terrain.bounds_ne_m, scn.duration_s)
-    if left is not None:
-        raise UavlocInputError(f"scene.target.motion: {left}; start it elsewhere or use waypoints that turn back")
+    preflight(scn, scene, motion=motion)
     moving = motion if motion.moving else None  # stationary: the components exactly as before
     fdm, autopilot = _build_aircraft(scn, seed=int(rng_fdm.integers(1, 2**31 - 1)))
     mission = Mission(scn, truth_ned)

@@ -107,3 +107,21 @@ def test_read_only_out_folder(tmp_path):
         assert main(["run", "thesis_orbit", "--no-render", "--duration", "1", "--out", str(ro / "x")]) == 2
     finally:
         ro.chmod(0o755)
+
+
+@pytest.mark.parametrize("sets, key", [
+    (["scene.target.motion.kind=constant_velocity", "scene.target.motion.speed_mps=5"], "scene.target.motion"),
+    (["initial.north_m=5000"], "initial.north_m"),
+    (["scene.target.north_m=900"], "scene.target"),
+])
+def test_a_path_or_position_off_the_scene_is_an_input_error_that_writes_nothing(tmp_path, capsys, sets, key):
+    from sim.cli import main
+
+    out = tmp_path / "x"
+    args = ["run", "thesis_orbit", "--no-render", "--out", str(out)]
+    for s in sets:
+        args += ["--set", s]
+    assert main(args) == 2
+    assert not out.exists()  # nothing written: the corrected run needs no --force
+    err = capsys.readouterr().err
+    assert "thesis_orbit.yaml" in err and f"{key}" in err

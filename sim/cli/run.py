@@ -65,9 +65,12 @@ def prepare(args) -> tuple:
     scn = load_scenario(args.scenario, overrides)
     from sim.cli.outdir import check_out_dir
     from sim.output.run_folder import run_files_in
-    from sim.world import build_scene
+    from sim.config.scenario import resolve_scenario_path
+    from sim.world import preflight
 
-    build_scene(scn)  # the scene file and its heightmap are input too: checked before any folder exists
+    # the scene file, its heightmap and the positions on it are input too: checked before any folder exists
+    preflight(scn, source=str(resolve_scenario_path(args.scenario)) + (f" (with --set {', '.join(overrides)})"
+                                                                        if overrides else ""))
     out = args.out if args.out is not None else default_out_dir(scn.name)
     check_out_dir(out)
     held = run_files_in(out)
