@@ -312,3 +312,36 @@ def test_local_cluster_workers_are_forked_single_threaded_and_unprofiled():  # s
     for ppid, warm, profiled in info.values():
         assert ppid == os.getpid()  # the nanny lives in this process
         assert warm and not profiled  # forked with the simulator imported; no statistical profiler
+
+
+def _blas_threads() -> list[int]:
+    from threadpoolctl import threadpool_info
+
+    return [i["num_threads"] for i in threadpool_info() if i.get("user_api") == "blas"]
+
+
+def _bias_like_fit(seed: int) -> bytes:
+    """A least-squares fit of bias_ls's size (2400 x 11 Jacobian, J^T J), its solution's bytes."""
+    import numpy as np
+    from scipy.optimize import least_squares
+
+    rng = np.random.default_rng(seed)
+    A = rng.normal(size=(2400, 11))
+    y = A @ rng.normal(size=11) + 0.01 * rng.normal(size=2400)
+    res = least_squares(lambda x: np.sin(A @ x) - np.sin(y), np.zeros(11), method="trf")
+    return res.x.tobytes() + (res.jac.T @ res.jac).tobytes()
+
+
+def test_sweep_workers_run_one_blas_thread_and_it_changes_no_result():  # starts a local Dask cluster
+    pytest.importorskip("threadpoolctl")
+    from threadpoolctl import threadpool_limits
+
+    from sim.experiments.sweep import map_unordered
+
+    threads = dict(map_unordered(_blas_threads, [()] * 4, workers=2))
+    assert all(t and set(t) == {1} for t in threads.values()), threads
+    with threadpool_limits(2):
+        two = _bias_like_fit(3)
+    with threadpool_limits(1):
+        one = _bias_like_fit(3)
+    assert one == two  # the same bytes: the thread count is no input of the results

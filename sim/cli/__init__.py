@@ -88,7 +88,19 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+# One BLAS / OpenMP thread per uavloc process. The numerical work is small matrices (bias_ls's Jacobians
+# at most), which gain nothing from a second thread, while two sweep workers with two OpenBLAS threads
+# each on the two cores spin against each other: a bias_ls run took 8.4 s instead of 2.2 s, two at once
+# (benchmarks/README.md, round 7). Set before numpy is imported, so workers inherit it;
+# sim.experiments.sweep.single_threaded_blas covers processes where numpy came first.
+_BLAS_ENV = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
 def main(argv: list[str] | None = None) -> int:
+    import os
+
+    for name in _BLAS_ENV:
+        os.environ.setdefault(name, "1")
     parser = build_parser()
     try:
         args = parser.parse_args(argv)

@@ -333,9 +333,10 @@ def run_comparison(*, seeds: int = 20, workers: int = 1, duration_s: float | Non
             n_runs += len(todo)
     if on_plan is not None:
         on_plan(n_runs)
-    # the longest flights first (the batch fits of bias_ls cost about a flight each), so that the
-    # workers do not end on them one by one
-    order = sorted(range(len(jobs)), key=lambda j: -_cost(cells, owner[j], jobs[j][1]))
+    # seed by seed (the progress bar's estimate holds from the first seed on), and within a seed the
+    # longest flights first (the batch fits of bias_ls cost about a flight each), so that the workers
+    # do not end on long ones one by one
+    order = sorted(range(len(jobs)), key=lambda j: (jobs[j][2], -_cost(cells, owner[j], jobs[j][1])))
     jobs, owner = [jobs[j] for j in order], [owner[j] for j in order]
     for j, res in map_unordered(_group_job, jobs, workers=workers):
         seed = jobs[j][2]

@@ -472,6 +472,34 @@ def _sigint_ignored() -> Iterator[None]:
         signal.signal(signal.SIGINT, old if old is not None else signal.SIG_DFL)
 
 
+_BLAS_LIMITED = False
+
+
+def single_threaded_blas() -> None:
+    """One BLAS (OpenBLAS, MKL) and OpenMP thread in this process from now on (done once per process).
+
+    Runs are single-threaded by design (one per worker, one worker per core); a multi-threaded BLAS in
+    each of two workers on two cores makes their threads spin against each other (bias_ls: 4x slower).
+    The CLI sets the environment before numpy loads; this covers a process that imported numpy first
+    (a notebook, a Dask worker of an outside cluster). The same matrices give the same results with one
+    thread as with two here (tests/test_sweep.py)."""
+    global _BLAS_LIMITED
+    if _BLAS_LIMITED:
+        return
+    _BLAS_LIMITED = True
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # without threadpoolctl the environment (set by the CLI) is what counts
+        return
+    threadpool_limits(1)
+
+
+def _task(fn: Callable, *args):
+    """A sweep task on a worker: one BLAS thread there, then ``fn(*args)``."""
+    single_threaded_blas()
+    return fn(*args)
+
+
 def map_unordered(fn: Callable, args_list: list[tuple], *, workers: int = 1, scheduler: str | None = None) -> Iterator:
     """Yield ``(i, fn(*args_list[i]))`` as runs finish: in-process, a local Dask cluster, or ``scheduler``.
 
@@ -480,6 +508,7 @@ def map_unordered(fn: Callable, args_list: list[tuple], *, workers: int = 1, sch
     early (Ctrl-C, or the caller closing this generator), is shut down by :func:`_close_quietly`: at
     once, without Dask's tracebacks and warnings; a ``scheduler``'s client is closed as usual.
     """
+    single_threaded_blas()  # here too: the same results in-process as on the workers, and forked workers inherit it
     if workers <= 1 and scheduler is None:
         for i, args in enumerate(args_list):
             try:
@@ -495,7 +524,7 @@ def map_unordered(fn: Callable, args_list: list[tuple], *, workers: int = 1, sch
         if scheduler is None:
             cluster = local_cluster(workers)  # closed by itself if Ctrl-C comes while it starts
         client = Client(scheduler or cluster)
-        futures = [client.submit(fn, *args, pure=False) for args in args_list]
+        futures = [client.submit(_task, fn, *args, pure=False) for args in args_list]
         index = {f.key: i for i, f in enumerate(futures)}
         for fut in as_completed(futures):
             try:

@@ -48,6 +48,8 @@ log call; what is logged before that is buffered.
 
 from __future__ import annotations
 
+from collections import deque
+
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -381,6 +383,8 @@ class Recorder:
         self._ground_down_m = 0.0
         self._last_path_point: tuple[float, np.ndarray] | None = None
         self._last_target_point: tuple[float, np.ndarray] | None = None
+        self._encoder = None  # a one-thread pool for the JPEG encoding, started with the first image
+        self._pending_images: deque = deque()  # (t_s, Future of the EncodedImage), in logging order
         self._images_seen = 0
         self._pinhole: tuple | None = None
         self._orbit: tuple | None = None
@@ -414,8 +418,9 @@ class Recorder:
             self._rec.save(str(self.path), default_blueprint=self.blueprint())
 
     def flush(self) -> None:
-        """Write all buffered rows to the file."""
+        """Write all buffered rows (and the images still being encoded) to the file."""
         self._open_file()
+        self._log_encoded(wait=True)
         for entity, buf in self._buffers.items():
             buf.send(self._rec, entity)
         self._rec.flush()
@@ -425,6 +430,9 @@ class Recorder:
         if self._closed:
             return
         self.flush()
+        if self._encoder is not None:
+            self._encoder.shutdown(wait=True)
+            self._encoder = None
         self._closed = True
         self._rec.disconnect()
 
@@ -681,9 +689,12 @@ class Recorder:
         image_logged = False
         if image_rgb is not None:
             if self._images_seen % self.image_every_n == 0:
-                image = self._image(image_rgb)
-                self._time(t_s)
-                rec.log("world/uav/camera", image)
+                if self.jpeg_quality is None:
+                    self._time(t_s)
+                    rec.log("world/uav/camera", self._image(image_rgb))
+                else:  # encoded on a worker thread (OpenCV releases the GIL), logged when done, in order
+                    self._pending_images.append((float(t_s), self._encode_async(image_rgb)))
+                    self._log_encoded(wait=False)
                 image_logged = True
             self._images_seen += 1
         if image_rgb is not None and not image_logged:
@@ -692,6 +703,35 @@ class Recorder:
             self._style("world/uav/camera/detection", rr.Points2D.from_fields(radii=[4.0], colors=[(255, 255, 0)]))
         xy = np.zeros((0, 2)) if detection_xy is None else np.asarray(detection_xy, dtype=float).reshape(1, 2)
         self._row("world/uav/camera/detection", rr.Points2D, t_s, variable_length=True, positions=xy)
+
+    def _encode_async(self, image_rgb: np.ndarray):
+        """A Future of the JPEG ``rr.EncodedImage`` of ``image_rgb`` (converted to BGR here: the worker
+        thread gets a private array, whatever the caller does with its buffer next)."""
+        img = np.asarray(image_rgb)
+        if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
+            raise ValueError(f"image_rgb must be (H, W, 3) uint8, got {img.shape} {img.dtype}")
+        bgr = cv2.cvtColor(img, cv2.COLOR_RGB2BGR)
+        if self._encoder is None:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self._encoder = ThreadPoolExecutor(max_workers=1, thread_name_prefix="uavloc-jpeg")
+        quality = int(self.jpeg_quality)
+
+        def encode():
+            ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, quality])
+            if not ok:
+                raise RuntimeError("OpenCV failed to JPEG-encode the camera image")
+            return rr.EncodedImage(contents=buf.tobytes(), media_type="image/jpeg")
+
+        return self._encoder.submit(encode)
+
+    def _log_encoded(self, wait: bool) -> None:
+        """Log the encoded images that are ready (all of them with ``wait``), oldest first, at their times."""
+        pending = self._pending_images
+        while pending and (wait or pending[0][1].done()):
+            t_s, fut = pending.popleft()
+            self._time(t_s)
+            self._rec.log("world/uav/camera", fut.result())
 
     def _image(self, image_rgb: np.ndarray):
         img = np.asarray(image_rgb)
