@@ -207,7 +207,7 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
         from sim.vehicle.jsbsim_autopilot import JSBSimAutopilotAircraft
 
         xml = JSBSimAutopilotAircraft(fdm, rate_hz=int(scn.aircraft.autopilot_rate_hz))
-        vehicle = XmlAutopilotedAircraft(xml, n_ap, mission.active_guidance)
+        vehicle = XmlAutopilotedAircraft(xml, n_ap, mission.active_guidance, mission.guidance_token)
     else:  # the Python reference (sim/vehicle/autopilot.py, guidance.py)
         vehicle = AutopilotedAircraft(fdm, autopilot, n_ap)
     gimbal = Gimbal.from_spec(scn.gimbal, rng_gimbal, initial_deg=(scn.tracker.search_az_deg, scn.tracker.search_el_deg))

@@ -31,6 +31,7 @@ class Mission:
         self.scn = scn
         m = scn.mission
         self._orbit_entry_t_s = 0.0
+        self._guidance_changes = 0  # counts centre moves and reversals (guidance_token)
         self._last_move_t_s = -math.inf
         self._angle_rad: Optional[float] = None
         self._swept_rad = 0.0
@@ -71,6 +72,15 @@ class Mission:
     def guidance_command(self, state):
         return self.active_guidance(state).command(state)
 
+    def guidance_token(self):
+        """What identifies the guidance's parameters now (changes whenever the orbit centre moves, the
+        direction reverses or the mode changes), or None while :meth:`active_guidance` must run at every
+        tick (the cw -> ccw count looks at each tick's state). An autopilot that flies the guidance itself
+        asks :meth:`active_guidance` only when this changed."""
+        if self._reverse_pending and self.mode == "orbit":
+            return None
+        return self._guidance_changes, len(self.modes.events), self.mode
+
     def active_guidance(self, state):
         """The guidance object to follow at this autopilot tick (the orbit reversal counted, the mode
         manager's switches made), for an autopilot that flies it itself (``aircraft.autopilot: jsbsim``):
@@ -91,6 +101,7 @@ class Mission:
         if self._rev_swept_rad >= 2 * math.pi:
             old = self._orbit.direction
             self._orbit.reverse()
+            self._guidance_changes += 1
             self._reverse_pending = False
             names = {1: "cw", -1: "ccw"}
             text = f"orbit direction reversed: {names[old]} -> {names[-old]} after one full orbit"
@@ -99,6 +110,7 @@ class Mission:
     def _enter_orbit(self, t_s: float, center_ne_m, why: str) -> None:
         c = np.asarray(center_ne_m, float)
         self.modes.orbit_at(c, t_s, f"{why}: orbit around ({c[0]:.1f}, {c[1]:.1f}) m")
+        self._guidance_changes += 1  # the centre moves even when the mode stays orbit
         self._orbit_entry_t_s = t_s
         self._last_move_t_s = t_s
         self._rev_angle_rad, self._rev_swept_rad = None, 0.0  # count the orbit from this entry
@@ -117,6 +129,7 @@ class Mission:
         ):
             self._orbit.center_ne_m = tuple(float(v) for v in filtered_ne_m)
             self._last_move_t_s = t_s
+            self._guidance_changes += 1
 
     def poll_events(self) -> list[tuple[float, str]]:
         events = [(e.t_s, f"mode {e.from_mode} -> {e.to_mode}: {e.reason}") for e in self.modes.pop_events()]

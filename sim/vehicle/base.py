@@ -104,8 +104,13 @@ class XmlAutopilotedAircraft:
     is not commanded); when the mission leaves that mode, the progress is copied back into the object.
     """
 
-    def __init__(self, aircraft, autopilot_every: int, guidance_source: Callable):
+    def __init__(self, aircraft, autopilot_every: int, guidance_source: Callable,
+                 guidance_token: Callable[[], object] | None = None):
         self.aircraft = aircraft
+        # guidance_token(): a value that changes whenever the guidance may have (None: ask at every tick);
+        # between changes a tick costs one call and a compare (Mission.guidance_token)
+        self._token_of = guidance_token
+        self._token: object = object()
         self.fdm = aircraft.fdm
         self.autopilot_every = int(autopilot_every)
         self.dt_s = float(self.fdm.dt_s)
@@ -122,7 +127,10 @@ class XmlAutopilotedAircraft:
     def step(self, guidance: Callable | None = None):
         """One FDM step; ``guidance`` (the Python command function) is not used: the guidance source is."""
         if self._k % self.autopilot_every == 0:
-            self._mirror(self._source(self._state))
+            token = None if self._token_of is None else self._token_of()
+            if token is None or token != self._token:
+                self._mirror(self._source(self._state))
+                self._token = token if token is not None else object()
         self._k += 1
         self._state = self.fdm.run_step()
         return self._state
