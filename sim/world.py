@@ -114,10 +114,17 @@ def build_scene(scn: Scenario):
 def preflight(scn: Scenario, scene=None, source: str = "the scenario", motion=None) -> None:
     """The input checks that need the scene, made before anything is built or written (UavlocInputError
     naming ``source``, the key and the fix): the aircraft starts over the scene, a stationary target
-    lies on it, a moving target's path stays on it for the whole run. (A flight that leaves the scene
+    lies on it, a moving target's path stays on it for the whole run, no estimator's name overwrites
+    samples.csv's own columns. (A flight that leaves the scene
     later is the envelope monitor's ``left_scene``, a result; a start outside it is an input error.)"""
     from sim.scene.motion import TargetMotion
 
+    from sim.ground.sample import estimator_name_problem
+
+    for k, e in enumerate(scn.estimators):
+        why = estimator_name_problem(e.name)
+        if why is not None:
+            raise UavlocInputError(f"{source}: estimators[{k}].name: {why}")
     scene = build_scene(scn) if scene is None else scene
     n0, n1, e0, e1 = scene.terrain.bounds_ne_m
     where = f"the scene {scn.scene.file} spans {n0:.0f}..{n1:.0f} m north, {e0:.0f}..{e1:.0f} m east"

@@ -181,6 +181,20 @@ def scenario_document(scenario_path: str | Path) -> tuple[dict, Path]:
     return doc, resolved
 
 
+def preflight_once(scn, checked: set, source: str) -> None:
+    """:func:`sim.world.preflight` of ``scn`` (the scene, positions on it, the target's path, estimator
+    names) unless a scenario with the same of these was checked already (``checked`` keeps their keys):
+    every point of a sweep before its first run flies, at a scene build per distinct scene."""
+    from sim.world import preflight
+
+    motion = scn.scene.target.motion
+    key = (scn.scene.model_dump_json(), scn.initial.model_dump_json(), tuple(e.name for e in scn.estimators),
+           scn.duration_s, scn.seed if getattr(motion, "kind", None) == "random_walk" else None)
+    if key not in checked:
+        preflight(scn, source=source)
+        checked.add(key)
+
+
 def scenario_from_document(doc: dict, overrides: tuple[str, ...] | list[str] = (), source: str = "scenario"):
     """Validate ``doc`` with ``key.path=value`` overrides: the same checks and messages as load_scenario."""
     from pydantic import ValidationError
@@ -577,7 +591,7 @@ def summarise(df: pd.DataFrame, keys: list[str], include_flight_failed: bool = F
     ff = flight_failed_mask(df)
     kept = df if include_flight_failed else df[~ff]
     excluded = df[ff] if not include_flight_failed else df.iloc[:0]
-    figures = [c for c in df.columns if c.endswith("_error_m")]
+    figures = [c for c in df.columns if c.endswith("_error_m") and c not in keys]  # a swept key may end so too
     if not keys:
         out = kept[figures].agg(["mean", "std"]).T
         out.loc["runs"] = [float(len(kept)), math.nan]
@@ -601,7 +615,7 @@ def errors_figure(df: pd.DataFrame, keys: list[str]):
     if not keys or df.empty:
         return None
     figs = ["raw_p95_error_m", "raw_median_error_m"] + [c for c in df.columns if c.endswith("_final_error_m")]
-    figs = [c for c in figs if c in df]
+    figs = [c for c in figs if c in df and c not in keys]
     if not figs:
         return None
     import textwrap
@@ -845,9 +859,11 @@ def run_sweep(
     doc, source = scenario_document(scenario_path)
     points = sweep_points(grid, seeds, fixed, samples)
     first = None
+    checked: set = set()
     for p in points:  # fail fast: bad file, override or grid value, whichever point it is
         scn = scenario_from_document(doc, p.overrides, str(source))
         first = first or scn
+        preflight_once(scn, checked, f"{source} (with --set {', '.join(p.overrides)})")
     manifest = _manifest(doc, source, grid, seeds, fixed, first.duration_s, render, samples, sweep_file)
     _dumps(manifest, str(source))
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -64,6 +64,22 @@ FIXED_FIELDS = tuple(f for f in dataclasses.fields(Sample) if f.name not in ("es
 SAMPLE_COLUMNS = [f.name for f in FIXED_FIELDS]
 
 
+# Columns the ground station's options add to a row (Sample.extra): the wind estimate, the orbit
+# thinning flag, a moving target's truth now, the terrain map's down of the raw estimate.
+EXTRA_COLUMNS = ("wind_north_mps", "wind_east_mps", "airspeed_scale", "orbit_thinned", "true_now_north_m",
+                 "true_now_east_m", "true_now_down_m", "est_down_m")
+
+
+def estimator_name_problem(name: str) -> str | None:
+    """Why ``name`` cannot name an estimator (its columns would overwrite samples.csv's own), or None."""
+    own = set(SAMPLE_COLUMNS) | set(EXTRA_COLUMNS)
+    clash = [c for c in (f"{name}_{s}" for s in ESTIMATOR_COLUMNS) if c in own]
+    if clash:
+        return (f"{name!r} would write the columns {', '.join(clash)}, which samples.csv already has for the "
+                f"truth or the raw estimate; choose another name (e.g. {name}_est)")
+    return None
+
+
 def columns(estimator_names) -> list[str]:
     """Every samples.csv column, in order, for these estimators."""
     return SAMPLE_COLUMNS + [f"{n}_{c}" for n in estimator_names for c in ESTIMATOR_COLUMNS]
