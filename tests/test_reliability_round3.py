@@ -46,3 +46,74 @@ def test_a_sweep_checks_every_points_scene_before_its_first_run(tmp_path, monkey
         sweep.run_sweep("thesis_orbit", [("scene.target.motion.speed_mps", ["0.5", "5"])], [0], tmp_path / "s",
                         fixed=("scene.target.motion.kind=constant_velocity", "duration_s=200"))
     assert not flown and not (tmp_path / "s").exists()
+
+
+PLUGINS = '''
+import math
+import numpy as np
+
+
+class Exits:
+    def __init__(self, after_s=5.0):
+        self.after_s = after_s
+
+    def reset(self):
+        pass
+
+    def update(self, obs):
+        if obs.t_s > self.after_s:
+            raise SystemExit(0)
+
+    def estimate(self, t_s):
+        return None
+
+
+class Diverges:
+    """The last used raw estimate until after_s, NaN from then on."""
+
+    def __init__(self, after_s=10.0):
+        self.after_s, self.last = after_s, None
+
+    def reset(self):
+        self.last = None
+
+    def update(self, obs):
+        if obs.ground_ned_m is not None:
+            self.last = np.asarray(obs.ground_ned_m, float)[:2]
+
+    def estimate(self, t_s):
+        if self.last is None:
+            return None
+        return np.array([math.nan, math.nan]) if t_s > self.after_s else self.last
+'''
+
+
+def _plugin_run(tmp_path, monkeypatch, kind: str) -> tuple[int, object]:
+    import json
+
+    user = tmp_path / "user"
+    user.mkdir()
+    (user / "bad_plugins.py").write_text(PLUGINS)
+    monkeypatch.syspath_prepend(str(user))
+    out = tmp_path / "run"
+    code = main(["run", "thesis_orbit", "--no-render", "--duration", "20", "--out", str(out), "--quiet", "--no-plots",
+                 "--no-recording", "--set",
+                 f"estimators=[{{name: true_average, kind: true_average}}, {{name: p, kind: 'bad_plugins:{kind}'}}]"])
+    m = out / "metrics.json"
+    return code, (json.loads(m.read_text()) if m.exists() else None), out
+
+
+def test_a_plugin_calling_sys_exit_fails_the_run_instead_of_ending_it_as_a_success(tmp_path, monkeypatch, capsys):
+    code, metrics, out = _plugin_run(tmp_path, monkeypatch, "Exits")
+    assert code == 1  # was 0, with no metrics.json
+    assert "called sys.exit(0)" in capsys.readouterr().err
+    assert (out / "error.log").is_file() and metrics is not None and metrics["termination"].startswith("error")
+
+
+def test_a_plugin_whose_final_estimate_is_nan_has_no_final_error(tmp_path, monkeypatch):
+    code, metrics, _ = _plugin_run(tmp_path, monkeypatch, "Diverges")
+    assert code == 0
+    p = metrics["estimators"]["p"]
+    assert p["final_error_m"] is None and p["no_final_estimate"] is True  # it kept its last finite error before
+    assert metrics["estimators"]["true_average"]["final_error_m"] is not None
+    assert "no_final_estimate" not in metrics["estimators"]["true_average"]

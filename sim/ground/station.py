@@ -332,8 +332,12 @@ class GroundStation:
     def _update_estimators(self, obs: Observation, t_s: float) -> dict[str, Optional[np.ndarray]]:
         out = {}
         for name, est in self.estimators.items():
-            est.update(obs)
-            e = est.estimate(t_s)
+            try:
+                est.update(obs)
+                e = est.estimate(t_s)
+            except SystemExit as exc:  # a plug-in cannot end the run as a success (SystemExit is no Exception)
+                raise RuntimeError(f"estimator {name!r} called sys.exit({exc.code!r}); an estimator reports a "
+                                   f"missed update by returning None from estimate(), it never exits") from exc
             out[name] = None if e is None else np.asarray(e, float)
         return out
 

@@ -222,7 +222,12 @@ def compute_metrics(result, table: "_Table | None" = None) -> dict:
             sel = col[(t <= t_first + s) & ~np.isnan(col)]
             reached = n and t[-1] >= t_first + s
             after[str(s)] = _finite(sel[-1]) if len(sel) and reached else None
-        estimators[name] = {"final_error_m": _finite(good[-1]) if len(good) else None, "error_m_after": after}
+        # the error of the LAST sample: an estimator whose final estimate is missing or NaN (it diverged, or
+        # stopped answering) has no final error, and says so, rather than keep an older finite one
+        final = _finite(col[-1]) if len(col) else None
+        estimators[name] = {"final_error_m": final, "error_m_after": after}
+        if final is None and len(good):
+            estimators[name]["no_final_estimate"] = True  # it had estimates, the last one is missing or NaN
         estimators[name].update(estimator_outputs(result, df, name))
     r = np.asarray(result.orbit_radius_errors_m, float)
     scn = result.scenario
