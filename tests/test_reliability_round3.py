@@ -117,3 +117,35 @@ def test_a_plugin_whose_final_estimate_is_nan_has_no_final_error(tmp_path, monke
     assert p["final_error_m"] is None and p["no_final_estimate"] is True  # it kept its last finite error before
     assert metrics["estimators"]["true_average"]["final_error_m"] is not None
     assert "no_final_estimate" not in metrics["estimators"]["true_average"]
+
+
+# a flight that cannot hold its orbit: |radius error| above 0.01 m for 1 s after the settle time
+NOT_HELD = ("envelope.orbit_radius_error_m=0.01", "envelope.orbit_error_s=1", "mission.orbit.settle_s=2")
+
+
+def test_experiments_leave_failed_flights_out_count_them_and_say_so():
+    from sim.experiments.budget import markdown, run_budget
+    from sim.experiments.consistency_study import nees_study
+    from sim.experiments.plan import check_plan
+
+    st = nees_study("thesis_orbit", seeds=1, overrides=NOT_HELD, duration_s=20)
+    assert len(st.failed) == 1 and "orbit_not_held" in st.failed[0][1]  # no verdict from it
+
+    b = run_budget("thesis_orbit", seeds=1, duration_s=20, sources=["attitude"], fixed=NOT_HELD)
+    assert all(r["n"] == 0 for r in b.rows if r.get("in_scenario", True))
+    assert "left the envelope and are left out" in markdown(b, "t")
+
+    with pytest.raises(RuntimeError, match=r"0 grid points produced a result \(1 runs failed\)"):  # no rho from it
+        check_plan("thesis_orbit", radii_m=(50.0,), altitudes_m=(60.0,), seeds=1, overrides=NOT_HELD, duration_s=20)
+
+
+def test_a_comparison_counts_a_failed_flight_as_a_failed_run():
+    from sim.experiments import compare as C
+
+    cells = C.run_comparison(seeds=1, duration_s=20, rows=C.select(["thesis_orbit"], C.ROWS, "row"),
+                             methods=C.select(["thesis", "cv_kalman"], C.METHODS, "method"), include_all=False)
+    # the same, failing: the envelope overrides go in through a row of their own
+    row = C.Row("held_badly", "thesis_orbit", NOT_HELD)
+    bad = C.run_comparison(seeds=1, duration_s=20, rows=(row,), methods=C.select(["thesis", "cv_kalman"], C.METHODS,
+                                                                                  "method"), include_all=False)
+    assert all(c.errors_m for c in cells) and all(not c.errors_m and c.failed == 1 for c in bad)

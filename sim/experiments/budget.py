@@ -216,8 +216,10 @@ def run_budget(scenario: str, *, seeds: int = 10, seed_start: int = 0, duration_
 
 
 def _stats(runs: list[dict], case: str) -> tuple[float, float, int]:
-    v = np.array([r[FIGURE] for r in runs if r["case"] == case and not str(r["termination"]).startswith("error")],
-                 float)
+    from sim.experiments.sweep import run_status
+
+    # runs that raised and flights that left their envelope give no figure (markdown() counts the latter)
+    v = np.array([r[FIGURE] for r in runs if r["case"] == case and run_status(r["termination"]) == "ok"], float)
     v = v[np.isfinite(v)]
     if v.size == 0:
         return math.nan, math.nan, 0
@@ -278,6 +280,13 @@ def markdown(res: BudgetResult, title: str) -> str:
     if absent:
         lines += ["", f"{NOT_IN_SCENARIO} (already off in it, so not run; switching them off changes nothing): "
                   f"{', '.join(absent)}"]
+    from sim.experiments.sweep import run_status
+
+    ff = [r for r in getattr(res, "runs", []) if run_status(r.get("termination")) == "flight_failed"]
+    if ff:
+        lines += ["", f"{len(ff)} flight(s) left the envelope and are left out of the means: "
+                  + "; ".join(f"{r['case']} seed {r['seed']}: {r['termination']}" for r in ff[:5])
+                  + (" ..." if len(ff) > 5 else "")]
     return "\n".join(lines) + "\n"
 
 

@@ -216,11 +216,13 @@ def plan_cells(rows=ROWS, methods=METHODS, *, include_all: bool = True, fixed: t
 
 
 def _cell_job(doc: dict, overrides: tuple, seed: int, estimator: str) -> float | None:
-    from sim.experiments.sweep import SweepPoint, row_failed, run_point
+    from sim.experiments.sweep import SweepPoint, row_failed, run_point, run_status
 
     row = run_point(doc, SweepPoint(0, overrides + (f"seed={seed}",), (), seed), False)
     if row_failed(row):
         raise RuntimeError(row["termination"])
+    if run_status(row["termination"]) == "flight_failed":  # its figures are no result: a failed run of the cell
+        raise RuntimeError(f"the flight failed: {row['termination']}")
     return row.get(f"{estimator}_final_error_m")
 
 
@@ -230,10 +232,12 @@ def _group_job(doc: dict, overrides: tuple, seed: int, estimators: tuple[str, ..
     cell's ``estimators[i]``. If that flight fails for a reason other than its envelope (an estimator
     raised, say), each cell is flown on its own with its own overrides ``separate[i]``, so that one
     cell's failure is not the others'. Per cell: a float, None, or the exception of its run."""
-    from sim.experiments.sweep import SweepPoint, row_failed, run_point
+    from sim.experiments.sweep import SweepPoint, row_failed, run_point, run_status
 
     if len(estimators) > 1:
         row = run_point(doc, SweepPoint(0, overrides + (f"seed={seed}",), (), seed), False)
+        if run_status(row.get("termination")) == "flight_failed":  # the same flight for every cell: failed for each
+            return [RuntimeError(f"the flight failed: {row['termination']}") for _ in estimators]
         if not row_failed(row):
             return [row.get(f"{e}_final_error_m") for e in estimators]
     out = []

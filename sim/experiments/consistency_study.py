@@ -123,6 +123,7 @@ def nees_study(scenario: str, seeds: int = 20, *, overrides: tuple = (), render:
     from sim.experiments.sweep import (
         experiment_inputs,
         map_unordered,
+        run_status,
         scenario_from_document,
     )
 
@@ -136,7 +137,7 @@ def nees_study(scenario: str, seeds: int = 20, *, overrides: tuple = (), render:
     for i, r in map_unordered(nees_run, jobs, workers=workers):
         if isinstance(r, BaseException):
             failed.append((seed_start + i, f"{type(r).__name__}: {r}"))
-        elif str(r["termination"]).startswith("error"):
+        elif run_status(r["termination"]) != "ok":  # raised, or the flight left its envelope: no verdict
             failed.append((r["seed"], r["termination"]))
         else:
             runs.append(r)

@@ -404,7 +404,7 @@ def check_plan(scenario: str, *, radii_m=(40.0, 60.0, 90.0), altitudes_m=(45.0, 
     from sim.experiments.sweep import (
         experiment_inputs,
         map_unordered,
-        row_failed,
+        run_status,
         scenario_from_document,
     )
 
@@ -426,7 +426,7 @@ def check_plan(scenario: str, *, radii_m=(40.0, 60.0, 90.0), altitudes_m=(45.0, 
     rows: dict = {k: [] for k in keys}
     failed = 0
     for i, row in map_unordered(_check_job, jobs, workers=workers):
-        if isinstance(row, BaseException) or row_failed(row):
+        if isinstance(row, BaseException) or run_status(row.get("termination")) != "ok":  # raised or left the envelope
             failed += 1
         else:
             rows[keys[i]].append(row)

@@ -269,7 +269,20 @@ def run_point(scenario_doc: dict, point: SweepPoint, render: bool) -> dict:
 
 
 def row_failed(row: dict) -> bool:
+    """The run raised (its row has no figures)."""
     return str(row.get("termination", "")).startswith("error")
+
+
+def run_status(termination) -> str:
+    """What a run's termination makes of its figures, for every experiment alike: ``"error"`` (it raised:
+    no figures), ``"flight_failed"`` (the flight left its envelope, ``sim.loop.envelope_failure``: its
+    figures are no result and are left out, counted) or ``"ok"``."""
+    from sim.loop import envelope_failure
+
+    t = str(termination or "")
+    if t.startswith("error"):
+        return "error"
+    return "flight_failed" if envelope_failure(t) else "ok"
 
 
 def check_scheduler(address: str, timeout_s: float = 3.0) -> None:
