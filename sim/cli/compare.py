@@ -30,6 +30,9 @@ def add_parser(sub) -> None:
     p.add_argument("--methods", default=None,
                    help="comma-separated method names (default: all): " + ", ".join(m.name for m in METHODS))
     p.add_argument("--no-all", action="store_true", default=None, help="leave out the all-methods column")
+    p.add_argument("--eval", action="store_true", default=None,
+                   help="fly the evaluation seeds (100000 on), which no tuning looks at, instead of the tuning "
+                        "seeds (0-99): for figures to report")
     p.add_argument("--force", action="store_true", help="overwrite an earlier comparison in --out")
     p.add_argument("--resume", action="store_true",
                    help="go on with a stopped comparison in --out, with the settings stored in its comparison.json "
@@ -100,7 +103,8 @@ def main(args: argparse.Namespace) -> int:
     given = {"rows": args.rows.split(",") if args.rows else None,
              "methods": args.methods.split(",") if args.methods else None,
              "seeds": args.seeds, "duration_s": args.duration,
-             "include_all": False if args.no_all else None}
+             "include_all": False if args.no_all else None,
+             "seed_start": C.EVAL_SEED_START if args.eval else None}
     given = {k: v for k, v in given.items() if v is not None}
     C.select(given.get("rows"), C.ROWS, "rows")
     C.select(given.get("methods"), C.METHODS, "methods")
@@ -125,8 +129,14 @@ def main(args: argparse.Namespace) -> int:
                 "known: give the --rows, --methods, --seeds, --duration (and --no-all) it was made with"
                 + _legacy_hint(out / "runs.csv"))
     base = stored or {"rows": None, "methods": None, "seeds": DEFAULT_SEEDS, "duration_s": None,
-                      "include_all": True}
-    settings = {k: given.get(k, base[k]) for k in C.OPTIONS}
+                      "include_all": True, "seed_start": 0}
+    settings = {k: given.get(k, base.get(k, 0 if k == "seed_start" else None)) for k in C.OPTIONS}
+    pool = C.EVAL_SEEDS if settings["seed_start"] else C.TUNING_SEEDS
+    if settings["seeds"] > len(pool):
+        raise UavlocInputError(f"--seeds {settings['seeds']}: the {C.setting_text('seed_start', settings['seed_start'])} "
+                               f"are {pool.start}-{pool.stop - 1} ({len(pool)}); "
+                               + ("give at most 1000" if settings["seed_start"] else
+                                  "give at most 100, or --eval for up to 1,000 evaluation seeds"))
     where = f" (stored in {out / C.MANIFEST})" if stored is not None else ""
     try:
         rows = C.select(settings["rows"], C.ROWS, "rows")
@@ -134,7 +144,7 @@ def main(args: argparse.Namespace) -> int:
     except UavlocInputError as exc:
         raise UavlocInputError(f"{exc}{where}") from None
     man = C.manifest(rows, methods, seeds=settings["seeds"], duration_s=settings["duration_s"],
-                     include_all=settings["include_all"])
+                     include_all=settings["include_all"], seed_start=settings["seed_start"])
     if stored is not None:
         options, other = C.manifest_differences(stored, man)
         if options or other:
@@ -154,7 +164,8 @@ def main(args: argparse.Namespace) -> int:
     if args.resume and (out / "runs.csv").is_file():
         done, kept_rows = read_runs(out / "runs.csv")
     if args.resume:
-        keys = C.plan_keys(rows, methods, seeds=seeds, duration_s=duration, include_all=include_all)
+        keys = C.plan_keys(rows, methods, seeds=seeds, duration_s=duration, include_all=include_all,
+                           seed_start=man["seed_start"])
         print(f"resuming {out}: {len(keys)} runs, {sum(k in done for k in keys)} done "
               f"({C.settings_args(man)}{f'; the settings stored in {C.MANIFEST}' if stored is not None else ''})",
               file=sys.stderr)
@@ -178,12 +189,12 @@ def main(args: argparse.Namespace) -> int:
         cells = C.run_comparison(seeds=seeds, workers=args.workers, duration_s=duration, rows=rows,
                                  methods=methods, include_all=include_all,
                                  on_plan=lambda n: bar.update(task, total=n), on_run=lambda: bar.advance(task),
-                                 on_result=on_result, done=done)
+                                 on_result=on_result, done=done, seed_start=man["seed_start"])
     csv, md = C.write_outputs(cells, out, seeds, duration)
     heads = C.column_estimators(cells)
     cols = list(heads)
-    t = Table(title=f"final error median / p95 over {seeds} seed(s), m (the estimator each column reports "
-                    "in brackets)")
+    t = Table(title=f"final error median [95 % bootstrap interval] / p95 over {seeds} seed(s) "
+                    f"({C.seed_range_text(cells)}), m (the estimator each column reports in brackets)")
     t.add_column("scenario")
     for m, e in heads.items():
         t.add_column(f"{m}\n({e})", justify="right")

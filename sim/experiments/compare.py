@@ -150,6 +150,7 @@ class Cell:
     note: str = ""
     errors_m: tuple = field(default_factory=tuple)
     failed: int = 0
+    seeds: tuple = field(default_factory=tuple)  # the seed of each errors_m entry (same order)
 
     @property
     def median_m(self) -> float:
@@ -159,12 +160,56 @@ class Cell:
     def p95_m(self) -> float:
         return float(np.percentile(self.errors_m, 95)) if self.errors_m else math.nan
 
+    @property
+    def mean_m(self) -> float:
+        return float(np.mean(self.errors_m)) if self.errors_m else math.nan
+
+    def interval_m(self, statistic: str = "median") -> tuple[float, float]:
+        """The 95 % bootstrap interval of the cell's median (or ``"mean"``) over its seeds, m."""
+        return bootstrap_interval(self.errors_m, statistic)
+
     def text(self) -> str:
         if not self.available:
             return NA
         if not self.errors_m:
             return "no result" + (f" ({self.failed} failed)" if self.failed else "")
-        return f"{self.median_m:.2f} / {self.p95_m:.2f}"
+        lo, hi = self.interval_m()
+        ci = f" [{lo:.2f}, {hi:.2f}]" if math.isfinite(lo) else ""
+        return f"{self.median_m:.2f}{ci} / {self.p95_m:.2f}"
+
+
+BOOTSTRAP_RESAMPLES = 2000
+BOOTSTRAP_SEED = 0  # the intervals are deterministic: the same errors, the same interval
+
+
+def bootstrap_interval(values, statistic: str = "median", confidence: float = 0.95) -> tuple[float, float]:
+    """(low, high) of the ``confidence`` percentile-bootstrap interval of the median (or the mean) of
+    ``values`` (scipy.stats.bootstrap, BOOTSTRAP_RESAMPLES resamples from a Generator seeded
+    BOOTSTRAP_SEED); NaN for fewer than 3 values (no interval from 1 or 2 seeds)."""
+    v = np.asarray([x for x in values if x is not None and math.isfinite(x)], float)
+    if v.size < 3:
+        return math.nan, math.nan
+    if np.all(v == v[0]):
+        return float(v[0]), float(v[0])
+    from scipy.stats import bootstrap
+
+    fn = np.median if statistic == "median" else np.mean
+    res = bootstrap((v,), fn, n_resamples=BOOTSTRAP_RESAMPLES, confidence_level=confidence, method="percentile",
+                    random_state=np.random.default_rng(BOOTSTRAP_SEED), vectorized=True, axis=-1)
+    return float(res.confidence_interval.low), float(res.confidence_interval.high)
+
+
+def paired_p_value(a: Cell, b: Cell) -> float:
+    """The two-sided Wilcoxon signed-rank p-value of cell ``a`` against cell ``b`` on the seeds both
+    have (the same flights' seeds: a paired test); NaN for fewer than 5 common seeds or no differences."""
+    ea, eb = dict(zip(a.seeds, a.errors_m)), dict(zip(b.seeds, b.errors_m))
+    common = sorted(set(ea) & set(eb))
+    d = np.array([ea[s] - eb[s] for s in common], float)
+    if len(common) < 5 or not np.any(d != 0):
+        return math.nan
+    from scipy.stats import wilcoxon
+
+    return float(wilcoxon(d).pvalue)
 
 
 def _method_available(m: Method) -> str | None:
@@ -290,7 +335,7 @@ def run_comparison(*, seeds: int = 20, workers: int = 1, duration_s: float | Non
                    methods=METHODS, include_all: bool = True,
                    on_run: Callable[[], None] | None = None, on_plan: Callable[[int], None] | None = None,
                    on_result: Callable[[Cell, int, object], None] | None = None,
-                   done: dict | None = None) -> list:
+                   done: dict | None = None, seed_start: int = 0) -> list:
     """Fly every available cell for ``seeds`` seeds; the cells with their final errors.
 
     Cells that differ only in the estimators riding along share one flight per seed
@@ -314,10 +359,11 @@ def run_comparison(*, seeds: int = 20, workers: int = 1, duration_s: float | Non
     done = done or {}
     jobs, owner = [], []
     errs: dict[int, list] = {i: [] for i in range(len(cells))}
+    seeds_of: dict[int, list] = {i: [] for i in range(len(cells))}
     failed: dict[int, int] = {i: 0 for i in range(len(cells))}
     n_runs = 0
     for overrides, members in flight_groups(cells, docs):
-        for s in range(seeds):
+        for s in range(seed_start, seed_start + seeds):
             todo = []
             for ci in members:
                 key = run_key(cells[ci], s)
@@ -326,6 +372,7 @@ def run_comparison(*, seeds: int = 20, workers: int = 1, duration_s: float | Non
                         failed[ci] += 1
                     else:
                         errs[ci].append(float(done[key]))
+                        seeds_of[ci].append(s)
                     continue
                 todo.append(ci)
             if not todo:
@@ -352,10 +399,15 @@ def run_comparison(*, seeds: int = 20, workers: int = 1, duration_s: float | Non
                 failed[ci] += 1
             else:
                 errs[ci].append(float(r))
+                seeds_of[ci].append(seed)
             if on_run is not None:
                 on_run()
-    return [Cell(c.row, c.method, c.estimator, c.overrides, c.available, c.note, tuple(errs[i]), failed[i])
-            for i, c in enumerate(cells)]
+    out = []
+    for i, c in enumerate(cells):  # each cell's errors in seed order
+        order = sorted(range(len(errs[i])), key=lambda k: seeds_of[i][k])
+        out.append(Cell(c.row, c.method, c.estimator, c.overrides, c.available, c.note,
+                        tuple(errs[i][k] for k in order), failed[i], tuple(seeds_of[i][k] for k in order)))
+    return out
 
 
 def _cost(cells: list, members: list[int], overrides: tuple) -> float:
@@ -369,29 +421,67 @@ def run_key(cell: Cell, seed: int) -> tuple[str, str, str, int, str]:
     return (cell.row, cell.method, cell.estimator, int(seed), " ".join(cell.overrides))
 
 
+def _thesis_of(cells: list) -> dict[str, Cell]:
+    """row -> its ``thesis`` cell (the baseline each method is tested against), where flown."""
+    return {c.row: c for c in cells if c.method == "thesis" and c.available and c.errors_m}
+
+
+def seed_range_text(cells: list) -> str:
+    """The seeds the cells were flown on, e.g. ``seeds 100000-100019`` (``seeds 0-19``)."""
+    seeds = sorted({s for c in cells for s in c.seeds})
+    if not seeds:
+        return "no seeds"
+    if seeds == list(range(seeds[0], seeds[-1] + 1)):
+        return f"seeds {seeds[0]}-{seeds[-1]}" if len(seeds) > 1 else f"seed {seeds[0]}"
+    return "seeds " + ",".join(map(str, seeds))
+
+
 def cells_frame(cells: list):
-    """The cells as a pandas DataFrame (one row per cell)."""
+    """The cells as a pandas DataFrame (one row per cell): median, mean, their 95 % bootstrap intervals,
+    p95, and the paired Wilcoxon p-value against the row's thesis cell on the same seeds."""
     import pandas as pd  # here: the CLI lists ROWS / METHODS in its help without importing pandas
 
-    return pd.DataFrame([{"row": c.row, "method": c.method, "estimator": c.estimator,
-                          "available": c.available, "runs": len(c.errors_m), "failed": c.failed,
-                          "median_final_error_m": c.median_m, "p95_final_error_m": c.p95_m, "cell": c.text(),
-                          "note": c.note, "overrides": " ".join(c.overrides)} for c in cells])
+    base = _thesis_of(cells)
+    rows = []
+    for c in cells:
+        mlo, mhi = c.interval_m("median")
+        alo, ahi = c.interval_m("mean")
+        b = base.get(c.row)
+        p = paired_p_value(c, b) if b is not None and c.method != "thesis" and c.errors_m else math.nan
+        rows.append({"row": c.row, "method": c.method, "estimator": c.estimator, "available": c.available,
+                     "runs": len(c.errors_m), "failed": c.failed, "median_final_error_m": c.median_m,
+                     "median_ci95_low_m": mlo, "median_ci95_high_m": mhi, "mean_final_error_m": c.mean_m,
+                     "mean_ci95_low_m": alo, "mean_ci95_high_m": ahi, "p95_final_error_m": c.p95_m,
+                     "wilcoxon_p_vs_thesis": p, "seeds": seed_range_text([c]) if c.seeds else "",
+                     "cell": c.text(), "note": c.note, "overrides": " ".join(c.overrides)})
+    return pd.DataFrame(rows)
 
 
 def markdown(cells: list, seeds: int, duration_s: float | None) -> str:
     rows = list(dict.fromkeys(c.row for c in cells))
     cols = list(dict.fromkeys(c.method for c in cells))
     by = {(c.row, c.method): c for c in cells}
+    base = _thesis_of(cells)
     head = ["scenario"] + [f"{m} ({e})" for m, e in column_estimators(cells).items()]
-    lines = [f"Final horizontal error, median / 95th percentile over {seeds} seed(s), m"
-             + (f", {duration_s:g} s runs" if duration_s else "") + " (analytic camera).", "",
+    lines = [f"Final horizontal error, median [95 % bootstrap interval] / 95th percentile over {seeds} seed(s) "
+             f"({seed_range_text(cells)}), m" + (f", {duration_s:g} s runs" if duration_s else "")
+             + " (analytic camera). * : differs from the row's thesis cell on the same seeds (paired Wilcoxon "
+             "signed-rank, p < 0.05).", "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
-        cells_r = [by[(r, m)].text() if (r, m) in by else "" for m in cols]
-        alls = by.get((r, ALL))
-        if alls is not None and alls.available:
-            cells_r[cols.index(ALL)] += f" ({alls.estimator})"
+        cells_r = []
+        for m in cols:
+            c = by.get((r, m))
+            if c is None:
+                cells_r.append("")
+                continue
+            t = c.text()
+            b = base.get(r)
+            if b is not None and m != "thesis" and c.errors_m and paired_p_value(c, b) < 0.05:
+                t += " *"
+            if m == ALL and c.available:
+                t += f" ({c.estimator})"
+            cells_r.append(t)
         lines.append("| " + " | ".join([r] + cells_r) + " |")
     return "\n".join(lines) + "\n"
 
@@ -428,7 +518,12 @@ MANIFEST = "comparison.json"
 MANIFEST_FORMAT = 1
 # the settings that define a comparison's runs, with the option that sets each (``--resume`` compares them)
 OPTIONS = {"rows": "--rows", "methods": "--methods", "seeds": "--seeds", "duration_s": "--duration",
-           "include_all": "--no-all"}
+           "include_all": "--no-all", "seed_start": "--eval"}
+# Seeds: a method or parameter chosen by looking at results is chosen on the tuning seeds (0-99, the
+# default range); figures are reported on the evaluation seeds (--eval), which no tuning looks at.
+TUNING_SEEDS = range(0, 100)
+EVAL_SEED_START = 100_000
+EVAL_SEEDS = range(EVAL_SEED_START, EVAL_SEED_START + 1000)
 _COMPARED = (*OPTIONS, "render", "scenarios", "version")
 
 
@@ -438,7 +533,7 @@ def _versions() -> dict:
     return {"manifest_format": MANIFEST_FORMAT, "uavloc": package_version()}
 
 
-def manifest(rows, methods, *, seeds: int, duration_s: float | None, include_all: bool) -> dict:
+def manifest(rows, methods, *, seeds: int, duration_s: float | None, include_all: bool, seed_start: int = 0) -> dict:
     """The manifest of a comparison (``comparison.json``): the settings that define its runs (row and
     method names, seed count, duration, the all column, the camera: always analytic), the scenario
     document each row flies (the merged file and ``base:`` chain, ``None`` if the file does not exist;
@@ -455,7 +550,7 @@ def manifest(rows, methods, *, seeds: int, duration_s: float | None, include_all
                 scenarios[r.scenario] = None
     man = {"version": _versions(), "rows": [r.name for r in rows], "methods": [m.name for m in methods],
            "seeds": int(seeds), "duration_s": None if duration_s is None else float(duration_s),
-           "include_all": bool(include_all), "render": False, "scenarios": scenarios}
+           "include_all": bool(include_all), "seed_start": int(seed_start), "render": False, "scenarios": scenarios}
     return json.loads(_manifest_text(man))
 
 
@@ -509,6 +604,8 @@ def setting_text(key: str, value) -> str:
         return "the scenario's" if value is None else f"{value:g} s"
     if key == "include_all":
         return "all column included" if value else "all column left out"
+    if key == "seed_start":
+        return "the evaluation seeds" if value else "the tuning seeds"
     return str(value)
 
 
@@ -519,6 +616,8 @@ def settings_args(man: dict) -> str:
         parts.append(f"--duration {man['duration_s']:g}")
     if not man["include_all"]:
         parts.append("--no-all")
+    if man.get("seed_start"):
+        parts.append("--eval")
     return " ".join(parts)
 
 
@@ -528,6 +627,8 @@ def manifest_differences(old: dict, new: dict) -> tuple[list[str], list[str]]:
     options, other = [], []
     for k in _COMPARED:
         a, b = old.get(k), new.get(k)
+        if k == "seed_start":  # manifests written before --eval flew the tuning seeds
+            a, b = a or 0, b or 0
         if a == b:
             continue
         if k in OPTIONS:
@@ -549,9 +650,10 @@ def manifest_differences(old: dict, new: dict) -> tuple[list[str], list[str]]:
     return options, other
 
 
-def plan_keys(rows, methods, *, seeds: int, duration_s: float | None, include_all: bool) -> list[tuple]:
+def plan_keys(rows, methods, *, seeds: int, duration_s: float | None, include_all: bool,
+              seed_start: int = 0) -> list[tuple]:
     """The :func:`run_key` of every run a comparison flies (nothing flown)."""
     from sim.experiments.sweep import run_overrides
 
     cells = plan_cells(rows, methods, include_all=include_all, fixed=run_overrides((), duration_s))
-    return [run_key(c, s) for c in cells if c.available for s in range(seeds)]
+    return [run_key(c, s) for c in cells if c.available for s in range(seed_start, seed_start + seeds)]
