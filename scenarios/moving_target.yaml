@@ -25,7 +25,9 @@ estimators:
   - {name: rls, kind: rls}
   - {name: kalman, kind: kalman}
   # q_mps2 0.005: the code default 0.2 follows the orbit-periodic errors (7.1 m median final
-  # error against 2.6 m; docs/localization_methods.md, "Moving targets")
+  # error against 2.6 m; docs/localization_methods.md, "Moving targets"). Tuned on the tuning
+  # seeds 1-10 (q 0.2 / 0.05 / 0.02 / 0.01 / 0.005 riding along): report it on the evaluation
+  # seeds (uavloc compare --eval, seeds 100000 on), which no tuning looked at.
   - {name: cv_kalman, kind: cv_kalman, params: {r_m2: 100.0, q_mps2: 0.005}}
 
 mission:

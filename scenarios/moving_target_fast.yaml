@@ -28,7 +28,9 @@ scene:
 # to every estimator (docs/localization_methods.md, "Moving targets"). r_m2 400: the ground
 # points' errors are correlated over seconds (lag-1 correlation about 0.5 at 5 Hz, a tail of
 # 0.2-0.4 for 4-8 s), so a white R of 100 over-weights each frame; sojourn 120 s / 5 s: long
-# straight legs, short turns.
+# straight legs, short turns. The imm and its parameters, and cv_kalman's q 0.3 without a gate,
+# were chosen on the tuning seeds 0-19 (and 1-10): report them on the evaluation seeds
+# (uavloc compare --eval, seeds 100000 on), which no tuning looked at.
 estimators:
   - {name: true_average, kind: true_average}
   - {name: moving_average, kind: moving_average, params: {window: orbit}}
