@@ -19,7 +19,7 @@ def _cell(errors, seeds=None, method="m", row="r"):
 
 def test_the_bootstrap_interval_of_a_mean_matches_the_normal_closed_form():
     v = np.random.default_rng(4).normal(10.0, 2.0, 400)
-    lo, hi = C.bootstrap_interval(v, "mean")
+    lo, hi = C.bootstrap_interval(v, "mean")  # sim.harness.stats, as the compare module uses it
     half = 1.96 * v.std(ddof=1) / math.sqrt(v.size)  # the CLT interval
     assert lo < v.mean() < hi
     assert (hi - lo) / 2 == pytest.approx(half, rel=0.15)
@@ -61,3 +61,14 @@ def test_eval_flies_the_evaluation_seeds_and_says_so(tmp_path):
 def test_more_tuning_seeds_than_the_tuning_range_is_refused(capsys):
     assert main(["compare", "--rows", "thesis_orbit", "--methods", "thesis", "--seeds", "101", "--no-all"]) == 2
     assert "--eval" in capsys.readouterr().err
+
+
+def test_the_study_reports_each_filters_mean_with_its_interval():
+    from sim.experiments.study import dumps_study, thesis_study
+
+    res = thesis_study(seeds=4, duration_s=30)
+    f = res.filters["true_average"]
+    lo, hi = f["without_mean_ci95_m"]
+    vals = [r["true_average_final_error_m"] for r in res.runs if r.get("reject_crosswind_deg") is None]
+    assert min(vals) <= lo <= f["without"][0] <= hi <= max(vals)
+    assert "without_mean_ci95_m" in dumps_study(res)

@@ -84,14 +84,18 @@ def main(args: argparse.Namespace) -> int:
     n_wo, n_w = res.runs_in_figures.get("without", res.seeds), res.runs_in_figures.get("with", res.seeds)
     over = (f"{res.seeds} seeds" if n_wo == n_w == res.seeds else
             f"{n_wo} (no rejection) and {n_w} (rejection) of {res.seeds} seeds")  # interrupted or failed runs
-    t = Table(title=f"{args.scenario}: final filter error (m), mean ± sd over {over}{excl}, beside thesis "
-              "Table 5.1")
+    t = Table(title=f"{args.scenario}: final filter error (m), mean ± sd [95 % bootstrap interval of the mean] "
+              f"over {over}{excl}, beside thesis Table 5.1")
     for c in ("filter", "thesis, no wind corr.", "ours, no rejection", "thesis, wind corr.",
               f"ours, reject ±{res.reject_crosswind_deg:g}° crosswind"):
         t.add_column(c, justify="right")
+    def cell(f: dict, key: str) -> str:
+        lo, hi = f.get(f"{key}_mean_ci95_m", (float("nan"),) * 2)
+        ci = f" [{lo:.2f}, {hi:.2f}]" if lo == lo else ""
+        return f"{f[key][0]:.2f} ± {f[key][1]:.2f}{ci}"
+
     for name, f in res.filters.items():
-        t.add_row(name, f"{f['thesis'][0]:.1f}", f"{f['without'][0]:.2f} ± {f['without'][1]:.2f}",
-                  f"{f['thesis'][1]:.1f}", f"{f['with'][0]:.2f} ± {f['with'][1]:.2f}")
+        t.add_row(name, f"{f['thesis'][0]:.1f}", cell(f, "without"), f"{f['thesis'][1]:.1f}", cell(f, "with"))
     con.print(t)
     n = res.mc_nominal
     con.print(f"raw per-sample errors, pooled: p95 = {res.raw_p95_m['without']:.2f} m (with rejection "

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from sim.config.errors import UavlocInputError
+from sim.harness.stats import bootstrap_interval
 
 NA = "n/a (not available)"
 
@@ -176,27 +177,6 @@ class Cell:
         lo, hi = self.interval_m()
         ci = f" [{lo:.2f}, {hi:.2f}]" if math.isfinite(lo) else ""
         return f"{self.median_m:.2f}{ci} / {self.p95_m:.2f}"
-
-
-BOOTSTRAP_RESAMPLES = 2000
-BOOTSTRAP_SEED = 0  # the intervals are deterministic: the same errors, the same interval
-
-
-def bootstrap_interval(values, statistic: str = "median", confidence: float = 0.95) -> tuple[float, float]:
-    """(low, high) of the ``confidence`` percentile-bootstrap interval of the median (or the mean) of
-    ``values`` (scipy.stats.bootstrap, BOOTSTRAP_RESAMPLES resamples from a Generator seeded
-    BOOTSTRAP_SEED); NaN for fewer than 3 values (no interval from 1 or 2 seeds)."""
-    v = np.asarray([x for x in values if x is not None and math.isfinite(x)], float)
-    if v.size < 3:
-        return math.nan, math.nan
-    if np.all(v == v[0]):
-        return float(v[0]), float(v[0])
-    from scipy.stats import bootstrap
-
-    fn = np.median if statistic == "median" else np.mean
-    res = bootstrap((v,), fn, n_resamples=BOOTSTRAP_RESAMPLES, confidence_level=confidence, method="percentile",
-                    random_state=np.random.default_rng(BOOTSTRAP_SEED), vectorized=True, axis=-1)
-    return float(res.confidence_interval.low), float(res.confidence_interval.high)
 
 
 def paired_p_value(a: Cell, b: Cell) -> float:

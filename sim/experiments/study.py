@@ -27,6 +27,8 @@ from typing import Callable, Optional
 
 import numpy as np
 
+from sim.harness.stats import bootstrap_interval
+
 from localization.sensitivity import Nominal, Uncertainty, monte_carlo
 from sim.config.scenario import Scenario
 from sim.experiments.sweep import (
@@ -116,7 +118,8 @@ class StudyResult:
     raw_p95_m: dict  # {"without": x, "with": x}: pooled 95th percentile of raw errors
     mc_r95_m: float  # Monte Carlo 95 % radius at the flown geometry
     mc_nominal: Nominal
-    filters: dict  # name -> {"without": (mean, std), "with": (mean, std), "thesis": (without, with)}
+    filters: dict  # name -> {"without": (mean, std), "with": (mean, std), "thesis": (without, with),
+    #                         "without_mean_ci95_m": (low, high), "with_mean_ci95_m": (low, high)}
     runs: list  # per-run metrics rows
     interrupted: bool = False  # Ctrl-C: the figures are over the runs that finished
     failed: list = field(default_factory=list)  # rows of runs that ended in an error (left out of the figures)
@@ -228,6 +231,7 @@ def _summarise(base: Scenario, out: list, failed: list, seeds: int, reject_cross
             vals = np.array([_estimators(r["metrics"]).get(name, {}).get("final_error_m") for r in rs], float)
             vals = vals[np.isfinite(vals)]
             row[key] = (float(vals.mean()), float(vals.std(ddof=1)) if vals.size > 1 else 0.0) if vals.size else (math.nan, math.nan)
+            row[f"{key}_mean_ci95_m"] = bootstrap_interval(vals, "mean")  # the mean's 95 % bootstrap interval
         row["thesis"] = THESIS_TABLE_5_1.get(name, (math.nan, math.nan))
         filters[name] = row
     runs = [_run_row(r) for r in all_out]
