@@ -226,12 +226,24 @@ def _stats(runs: list[dict], case: str) -> tuple[float, float, int]:
     return float(v.mean()), float(v.std(ddof=1)) if v.size > 1 else 0.0, int(v.size)
 
 
+def _ci(runs: list[dict], case: str) -> tuple[float, float]:
+    """The 95 % bootstrap interval of ``case``'s mean figure (the runs :func:`_stats` averages)."""
+    from sim.experiments.sweep import run_status
+    from sim.harness.stats import bootstrap_interval
+
+    return bootstrap_interval([r[FIGURE] for r in runs if r["case"] == case and run_status(r["termination"]) == "ok"],
+                              "mean")
+
+
 def summarise(runs: list[dict], sources: list[str], not_in: list[str] = ()) -> list[dict]:
+    """One row per source: the mean, sd and 95 % bootstrap interval of the mean with only it on and with
+    all but it (``only_ci95_m`` / ``all_but_ci95_m``, (low, high) m), over the seeds."""
     rows = []
     for label in ("all", "none"):
         m, sd, n = _stats(runs, label)
+        ci = _ci(runs, label)
         rows.append({"source": f"({label})", "only_mean_m": m, "only_sd_m": sd, "all_but_mean_m": m,
-                     "all_but_sd_m": sd, "n": n, "in_scenario": True})
+                     "all_but_sd_m": sd, "n": n, "in_scenario": True, "only_ci95_m": ci, "all_but_ci95_m": ci})
     for s in sources:
         if s in not_in:
             rows.append({"source": s, "only_mean_m": math.nan, "only_sd_m": math.nan, "all_but_mean_m": math.nan,
@@ -240,7 +252,8 @@ def summarise(runs: list[dict], sources: list[str], not_in: list[str] = ()) -> l
         m1, sd1, n1 = _stats(runs, f"only:{s}")
         m2, sd2, n2 = _stats(runs, f"all_but:{s}")
         rows.append({"source": s, "only_mean_m": m1, "only_sd_m": sd1, "all_but_mean_m": m2, "all_but_sd_m": sd2,
-                     "n": min(n1, n2), "in_scenario": True})
+                     "n": min(n1, n2), "in_scenario": True, "only_ci95_m": _ci(runs, f"only:{s}"),
+                     "all_but_ci95_m": _ci(runs, f"all_but:{s}")})
     return rows
 
 
@@ -255,12 +268,16 @@ def markdown(res: BudgetResult, title: str) -> str:
     """The budget table as Markdown; with one seed there is no spread, so no "± sd"."""
     all_m = res.rows[0]["only_mean_m"]
     one = len(res.seeds) == 1
-    over = "from 1 seed (no spread; --seeds N for mean ± sd)" if one else f"mean ± sd over {len(res.seeds)} seeds"
+    over = ("from 1 seed (no spread; --seeds N for mean ± sd)" if one else
+            f"mean ± sd [95 % bootstrap interval of the mean] over {len(res.seeds)} seeds")
     subset = getattr(res, "subset", None)
     absent = list(getattr(res, "not_in_scenario", []) or [])
 
-    def cell(mean: float, sd: float) -> str:
-        return f"{mean:.2f}" if one else f"{mean:.2f} ± {sd:.2f}"
+    def cell(mean: float, sd: float, ci=None) -> str:
+        if one:
+            return f"{mean:.2f}"
+        lo, hi = ci if ci is not None else (math.nan, math.nan)
+        return f"{mean:.2f} ± {sd:.2f}" + (f" [{lo:.2f}, {hi:.2f}]" if math.isfinite(lo) else "")
 
     if subset:
         head = (f"subset: {', '.join(subset)}, every other source off in every row; "
@@ -273,10 +290,11 @@ def markdown(res: BudgetResult, title: str) -> str:
     lines = [f"### {title}", "", f"true_average final error (m), {over}; {head}", "", cols, "|---|---|---|---|"]
     for r in res.rows:
         if r["source"].startswith("("):
-            lines.append(f"| {r['source']} | {cell(r['only_mean_m'], r['only_sd_m'])} | | |")
+            lines.append(f"| {r['source']} | {cell(r['only_mean_m'], r['only_sd_m'], r.get('only_ci95_m'))} | | |")
         elif _in(r):
-            lines.append(f"| {r['source']} | {cell(r['only_mean_m'], r['only_sd_m'])} | "
-                         f"{cell(r['all_but_mean_m'], r['all_but_sd_m'])} | {all_m - r['all_but_mean_m']:+.2f} |")
+            lines.append(f"| {r['source']} | {cell(r['only_mean_m'], r['only_sd_m'], r.get('only_ci95_m'))} | "
+                         f"{cell(r['all_but_mean_m'], r['all_but_sd_m'], r.get('all_but_ci95_m'))} | "
+                         f"{all_m - r['all_but_mean_m']:+.2f} |")
     if absent:
         lines += ["", f"{NOT_IN_SCENARIO} (already off in it, so not run; switching them off changes nothing): "
                   f"{', '.join(absent)}"]
