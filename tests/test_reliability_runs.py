@@ -305,7 +305,7 @@ def test_study_leaves_failed_flights_out_and_says_so():
 def test_the_view_hint_is_a_command_that_works_here(monkeypatch, tmp_path):
     import shutil
 
-    from sim.cli.run import _uavloc_command
+    from sim.cli.common import uavloc_command as _uavloc_command
 
     monkeypatch.chdir(tmp_path)
     monkeypatch.setattr(shutil, "which", lambda name: None)  # no activated virtual environment

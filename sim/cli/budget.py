@@ -39,8 +39,8 @@ def main(args: argparse.Namespace) -> int:
     from rich.console import Console
 
     from sim.cli.common import run_progress
-    from sim.cli.run import default_out_dir
-    from sim.cli.outdir import check_out_dir
+    from sim.output.outdir import default_out_dir
+    from sim.output.outdir import check_out_dir
     from sim.experiments.budget import check_out_folder, clear_budget_files, markdown, run_budget, write_outputs
 
     if args.workers < 1:

@@ -91,3 +91,51 @@ def table_console(**kwargs):
     if not con.is_terminal and "COLUMNS" not in os.environ and "width" not in kwargs:
         con = Console(width=200, **kwargs)
     return con
+
+
+def run_summary_table(metrics: dict, out):
+    """``uavloc run``'s summary: the raw samples' rms / median / p95 error and each estimator's final
+    error and its error 10 s and 50 s after the first sample (m)."""
+    from rich.table import Table
+
+    t = Table(title=f"{metrics['scenario']} (seed {metrics['seed']}): {out}")
+    t.add_column("estimate")
+    t.add_column("final error (m)", justify="right")
+    t.add_column("after 10 s", justify="right")
+    t.add_column("after 50 s", justify="right")
+    fmt = lambda v: "-" if v is None else f"{v:.2f}"  # noqa: E731
+    raw = metrics["raw"]
+    t.add_row("raw samples (rms / median / p95)", f"{fmt(raw['rms_error_m'])} / {fmt(raw['median_error_m'])} / "
+              f"{fmt(raw['p95_error_m'])}", "", "")
+    for name, f in metrics["estimators"].items():
+        t.add_row(name, fmt(f["final_error_m"]), fmt(f["error_m_after"]["10"]), fmt(f["error_m_after"]["50"]))
+    return t
+
+
+def print_run_summary(metrics: dict, out) -> None:
+    """The summary table of a finished run, its counts and, when it has a recording, how to view it."""
+    con = table_console()
+    con.print(run_summary_table(metrics, out))
+    r = metrics["orbit"]["radius_rms_error_m"]
+    why = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in metrics["samples_not_used"].items())
+    con.print(f"frames {metrics['frames']}, detections {metrics['detections']}, samples used "
+              f"{metrics['samples_used']}{f' (not used: {why})' if why else ''}, orbit radius rms error "
+              f"{'- (no orbit flown past mission.orbit.settle_s)' if r is None else f'{r:.2f} m'}, "
+              f"real-time factor {metrics['real_time_factor']:.1f}x, termination: {metrics['termination']}")
+    from pathlib import Path
+
+    if (Path(out) / "recording.rrd").exists():
+        con.print(f"open the recording with: {uavloc_command()} view {out}")
+
+
+def uavloc_command() -> str:
+    """How to type ``uavloc`` here: the bare name when it is on PATH, else the path it was started by
+    (e.g. ``.venv/bin/uavloc`` without an activated virtual environment)."""
+    import os
+    import shutil
+    import sys
+
+    argv0 = sys.argv[0] if sys.argv and sys.argv[0] else ""
+    if shutil.which("uavloc") or os.path.basename(argv0) != "uavloc":
+        return "uavloc"
+    return os.path.relpath(argv0) if not os.path.isabs(argv0) or argv0.startswith(os.getcwd()) else argv0

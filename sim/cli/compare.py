@@ -91,7 +91,7 @@ def main(args: argparse.Namespace) -> int:
     from rich.table import Table
 
     from sim.cli.common import check_run_options, run_progress
-    from sim.cli.run import default_out_dir
+    from sim.output.outdir import default_out_dir
     from sim.config.errors import UavlocInputError
     from sim.experiments import compare as C
 
@@ -104,7 +104,7 @@ def main(args: argparse.Namespace) -> int:
     given = {k: v for k, v in given.items() if v is not None}
     C.select(given.get("rows"), C.ROWS, "rows")
     C.select(given.get("methods"), C.METHODS, "methods")
-    from sim.cli.outdir import check_out_dir
+    from sim.output.outdir import check_out_dir
 
     out = check_out_dir(args.out or default_out_dir("compare", parent="comparisons"))
 

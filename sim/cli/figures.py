@@ -43,7 +43,7 @@ def main(args: argparse.Namespace) -> int:
 
     if not (args.duration > 0 and args.duration <= 36000):
         raise UavlocInputError(f"--duration must be in (0, 36000] s, got {args.duration}")
-    from sim.cli.outdir import check_out_dir
+    from sim.output.outdir import check_out_dir
 
     if not args.check:
         check_out_dir(args.out)

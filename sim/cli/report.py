@@ -28,7 +28,7 @@ def main(args: argparse.Namespace) -> int:
     from sim.output.report import folder_kind, write_report
 
     if args.out is not None:
-        from sim.cli.outdir import check_out_file
+        from sim.output.outdir import check_out_file
 
         check_out_file(args.out)
     kind = folder_kind(args.dir)

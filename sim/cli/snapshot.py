@@ -146,7 +146,7 @@ def _write_top_view(path, scene, top, nc, ec, mpp, pos, att, gim, k: CameraIntri
 def _main(args) -> int:
     import math
 
-    from sim.cli.outdir import check_out_dir
+    from sim.output.outdir import check_out_dir
     from sim.config.errors import UavlocInputError
     from sim.scene import load_scene
 

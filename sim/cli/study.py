@@ -45,7 +45,7 @@ def main(args: argparse.Namespace) -> int:
     if not (0 <= args.reject_crosswind_deg <= 90):
         raise UavlocInputError(f"--reject-crosswind-deg must be in 0..90, got {args.reject_crosswind_deg}")
     if args.out is not None:  # before the runs, not after them
-        from sim.cli.outdir import check_out_dir
+        from sim.output.outdir import check_out_dir
 
         check_out_dir(args.out)
     if args.scheduler is not None:

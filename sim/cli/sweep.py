@@ -230,14 +230,14 @@ def main(args: argparse.Namespace) -> int:
     from rich.console import Console
 
     from sim.cli.common import check_run_options, run_progress
-    from sim.cli.run import default_out_dir
+    from sim.output.outdir import default_out_dir
     from sim.experiments.sweep import SweepFailedError, parse_grid, run_sweep, summarise
     from sim.experiments.sweep_spec import looks_like_sweep_file, prepare_sweep
 
     check_run_options(args)
     if args.seed_start < 0:
         raise UavlocInputError(f"--seed-start must be >= 0, got {args.seed_start}")
-    from sim.cli.outdir import check_out_dir
+    from sim.output.outdir import check_out_dir
 
     if args.out is not None:
         check_out_dir(args.out)

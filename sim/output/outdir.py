@@ -1,4 +1,5 @@
-"""Checks of output paths given on the command line, before anything is computed or written.
+"""Output paths: checks of folders and files to write, before anything is computed or written, and
+the default run folder's name.
 
 Every subcommand that writes calls :func:`check_out_dir` (a folder) or :func:`check_out_file`
 (a file) first, so a path under a file, a read-only folder or a file where a folder is meant is an
@@ -7,6 +8,7 @@ input error (exit 2) naming the option and the path, not a traceback after the r
 
 from __future__ import annotations
 
+import datetime as _dt
 import os
 import re
 import tempfile
@@ -23,6 +25,17 @@ def safe_name(name: str, fallback: str = "unnamed") -> str:
     s = re.sub(r"[^A-Za-z0-9._-]+", "_", str(name)).lstrip(".")
     s = s.replace("..", "_")[:NAME_MAX].strip("_.") or fallback
     return s
+
+
+def default_out_dir(name: str, parent: str = "runs") -> Path:
+    """A new folder ``parent/<name>-<date>-<time>[-k]`` that does not exist yet (``name``
+    sanitised: no separators, no ``..``, at most 64 characters)."""
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    base = Path(parent) / f"{safe_name(name)}-{stamp}"
+    out, i = base, 1
+    while out.exists():
+        out, i = Path(f"{base}-{i}"), i + 1
+    return out
 
 
 def _nearest_existing(p: Path) -> Path:

@@ -1,0 +1,235 @@
+"""A run folder's lifecycle as a library call: :func:`fly_to_folder` flies one scenario and writes
+what ``uavloc run`` writes; :func:`fly` flies it and writes nothing.
+
+The folder, in the order it is written: the input checks first (the scene, the folder: an input
+error raises before anything exists), ``scenario.yaml`` (the scenario as flown), ``samples.csv``
+streamed while the run flies (on disk at least once a wall second), ``recording.rrd`` (in this
+process for a rendered run, else in the output worker, :mod:`sim.output.output_worker`), the plots
+(``estimates.png``, ``convergence.png``, drawn by the worker), ``metrics.json`` last and atomically
+(a folder without it is an unfinished run). A run that fails part-way keeps its partial outputs and
+gets ``error.log`` (the traceback); Ctrl-C (and SIGTERM, when asked for) keeps them too. Neither
+function prints or exits: the outcome says what happened (:class:`RunOutcome`).
+"""
+
+from __future__ import annotations
+
+import signal
+import traceback
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Literal
+
+from sim.config.errors import UavlocInputError
+from sim.config.scenario import Scenario
+
+Status = Literal["done", "flight_failed", "interrupted", "failed"]
+# the command line's exit code per status (sim/cli/__init__.py: 0 done, 1 failed, 3 flight failed, 130)
+EXIT_CODES: dict[str, int] = {"done": 0, "failed": 1, "flight_failed": 3, "interrupted": 130}
+
+
+@dataclass(frozen=True)
+class RunOutcome:
+    """What one flight produced.
+
+    ``status``: ``done``; ``flight_failed`` (the envelope monitor ended it: ground contact, loss of
+    control, orbit not held, left the scene; the outputs are written but are no result);
+    ``interrupted`` (Ctrl-C or SIGTERM: partial outputs, ``result`` None if it came before the flight
+    started); ``failed`` (an exception part-way: partial outputs and ``error.log``).
+    ``result``: the :class:`sim.loop.RunResult` (None when nothing flew); ``metrics``: metrics.json's
+    mapping (None when nothing flew); ``out``: the folder (None for :func:`fly`); ``files``: the run
+    files in it at the end; ``error``: the exception of a failed run, ``error_at`` where it was
+    raised (`` (at file:line in function)`` or ""), ``error_log`` the path of error.log (or why it
+    is missing)."""
+
+    status: Status
+    result: object | None = None
+    metrics: dict | None = None
+    out: Path | None = None
+    files: tuple[str, ...] = ()
+    error: BaseException | None = field(default=None, compare=False)
+    error_at: str = ""
+    error_log: str = ""
+
+    @property
+    def exit_code(self) -> int:
+        """``uavloc run``'s exit code for this outcome: 0, 1, 3 or 130."""
+        return EXIT_CODES[self.status]
+
+    @property
+    def sim_time_s(self) -> float:
+        """Simulated seconds flown (0 when nothing flew)."""
+        return float(getattr(self.result, "sim_time_s", 0.0))
+
+
+def check_run_folder(scn: Scenario, out: Path, *, force: bool = False, source: str | None = None,
+                     option: str = "out", force_option: str = "force=True") -> Path:
+    """The input checks of a run, before anything is written (UavlocInputError naming ``source``, the
+    key or the folder, and the fix): the scene and the positions on it (:func:`sim.world.preflight`),
+    ``out`` a writable folder, holding no earlier run's files unless ``force``. ``option`` and
+    ``force_option`` name the folder and the override in the messages (the CLI: ``--out``, ``--force``)."""
+    from sim.output.outdir import check_out_dir
+    from sim.output.run_folder import run_files_in
+    from sim.world import preflight
+
+    preflight(scn, source=source or f"the scenario {scn.name!r}")
+    out = check_out_dir(Path(out), option=option)
+    held = run_files_in(out)
+    if held and not force:
+        raise UavlocInputError(f"{option} {out}: the folder holds another run's files ({', '.join(held)}); "
+                               f"give a new folder, or add {force_option} to delete those files first")
+    return out
+
+
+def fly(scn: Scenario, *, render: bool = True, progress: Callable[[float, float], None] | None = None,
+        source: str | None = None) -> RunOutcome:
+    """Fly ``scn`` and write nothing (no recording, no plots): the outcome's ``result`` and
+    ``metrics`` as :func:`fly_to_folder` would give them. ``render``: the rendered camera (else the
+    analytic one); ``progress(sim_time_s, duration_s)`` about once per simulated second. Input errors
+    raise UavlocInputError (nothing flown); Ctrl-C raises KeyboardInterrupt with the partial
+    :class:`sim.loop.RunResult` as ``exc.uavloc_result``; a run that fails part-way is
+    ``status="failed"`` with its partial result and ``error``."""
+    from sim.loop import envelope_failure, run_scenario
+    from sim.output.run_folder import compute_metrics
+    from sim.world import preflight
+
+    preflight(scn, source=source or f"the scenario {scn.name!r}")
+    try:
+        result = run_scenario(scn, render=render, progress=progress)
+    except (UavlocInputError, FileNotFoundError, KeyboardInterrupt):
+        raise
+    except Exception as exc:  # noqa: BLE001 (reported in the outcome)
+        result = getattr(exc, "uavloc_result", None)
+        frames = traceback.extract_tb(exc.__traceback__)
+        where = f" (at {frames[-1].filename}:{frames[-1].lineno} in {frames[-1].name})" if frames else ""
+        return RunOutcome("failed", result, compute_metrics(result) if result is not None else None,
+                          error=exc, error_at=where)
+    return RunOutcome("flight_failed" if envelope_failure(result.termination) else "done", result,
+                      compute_metrics(result))
+
+
+def fly_to_folder(scn: Scenario, out: Path, *, render: bool = True, recording: bool = True, plots: bool = True,
+                  force: bool = False, progress: Callable[[float, float], None] | None = None,
+                  sigterm: bool = False, source: str | None = None, option: str = "out",
+                  force_option: str = "force=True") -> RunOutcome:
+    """Fly ``scn`` and write its run folder ``out``, exactly as ``uavloc run`` does.
+
+    ``render``: the rendered camera (else the analytic one); ``recording``: recording.rrd (when the
+    scenario's ``logging.recording`` is on too); ``plots``: estimates.png and convergence.png;
+    ``force``: delete an earlier run's files in ``out`` first (only those); ``progress(sim_time_s,
+    duration_s)`` about once per simulated second; ``sigterm``: SIGTERM handled like Ctrl-C while
+    the run flies (main thread only; the previous handler is restored); ``source``, ``option``,
+    ``force_option``: how the input-error messages name the scenario, the folder and the override.
+
+    Input errors raise UavlocInputError (or FileNotFoundError) before anything is written
+    (:func:`check_run_folder`); one found while the components are built (a plug-in estimator that
+    cannot be imported) raises after scenario.yaml. Anything else that goes wrong part-way is an
+    outcome, never an exception: ``failed`` (partial outputs, error.log) or ``interrupted``.
+    """
+    out = check_run_folder(scn, out, force=force, source=source, option=option, force_option=force_option)
+    # Without camera images the recording is written by the worker too. A rendered run keeps it here:
+    # Mesa's rasteriser threads use the second core, and the worker replaying every call (the images'
+    # JPEG encoding among them) competes with them. 2026-12-19, thesis_orbit: 40 s with whole frames
+    # ran at 12-13x real time with the worker, 15x without; 240 s with partial frames, 22-23x with
+    # the worker, 21-27x without. No gain, so the simpler path.
+    recording = bool(scn.logging.recording and recording)
+    remote_rec = recording and not render
+    if not (remote_rec or plots):
+        return _fly(scn, out, None, render=render, recording=recording, plots=plots, force=force,
+                    progress=progress, sigterm=sigterm)
+    from sim.output.output_worker import OutputWorker
+
+    # rerun and matplotlib are imported, and the recording and plots written, by a child process
+    # on the other core while this one flies (sim/output/output_worker.py)
+    worker = OutputWorker(recording=remote_rec, plots=plots)
+    try:
+        return _fly(scn, out, worker, render=render, recording=recording, plots=plots, force=force,
+                    progress=progress, sigterm=sigterm)
+    finally:
+        worker.close()
+
+
+def _fly(scn: Scenario, out: Path, worker, *, render: bool, recording: bool, plots: bool, force: bool,
+         progress, sigterm: bool) -> RunOutcome:
+    from sim.loop import envelope_failure, run_scenario
+    from sim.output.report import write_scenario_yaml
+    from sim.output.run_folder import SampleStream, clear_run_files, run_files_in, write_metrics, write_outputs
+
+    if force:
+        clear_run_files(out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_scenario_yaml(scn, out, rendered=render)  # the scenario as flown (merged, validated), first
+
+    def _sigterm(signum, frame):  # handled like Ctrl-C: outputs written, the recording closed
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a second SIGTERM must not cut the writing short
+        raise KeyboardInterrupt("SIGTERM")
+
+    old_term = None
+    if sigterm:
+        try:
+            old_term = signal.signal(signal.SIGTERM, _sigterm)
+        except ValueError:  # not the main thread
+            old_term = None
+    stream = SampleStream(out / "samples.csv", [e.name for e in scn.estimators])
+    recorder = None
+    if recording:
+        kw = dict(application_id=f"uavloc-{scn.name}", image_every_n=scn.logging.image_every_n,
+                  jpeg_quality=scn.logging.jpeg_quality, home_lat_lon_alt=(scn.home.lat_deg, scn.home.lon_deg, scn.home.alt_m))
+        if not render:
+            recorder = worker.recorder(out / "recording.rrd", **kw)
+        else:
+            from sim.output.recording import Recorder
+
+            recorder = Recorder(out / "recording.rrd", **kw)
+
+    def tick(t: float, total: float) -> None:
+        stream.tick()  # rows reach the disk at least once a wall second
+        if progress is not None:
+            progress(t, total)
+
+    def done(status: Status, result, metrics, **err) -> RunOutcome:
+        return RunOutcome(status, result, metrics, out, tuple(run_files_in(out)), **err)
+
+    try:
+        result = run_scenario(scn, render=render, recorder=recorder, progress=tick, on_sample=stream)
+    except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM: keep what was produced
+        stream.close()
+        result = getattr(exc, "uavloc_result", None)
+        metrics = write_outputs(result, out) if result is not None else None
+        return done("interrupted", result, metrics)
+    except Exception as exc:  # keep what was produced, then report
+        stream.close()
+        result = getattr(exc, "uavloc_result", None)
+        metrics = write_outputs(result, out) if result is not None else None
+        if isinstance(exc, (UavlocInputError, FileNotFoundError)):
+            raise
+        where, log = _write_error_log(exc, out)
+        return done("failed", result, metrics, error=exc, error_at=where, error_log=log)
+    finally:
+        try:
+            stream.close()
+        finally:
+            if recorder is not None:
+                recorder.close()
+            if old_term is not None:
+                signal.signal(signal.SIGTERM, old_term)
+    if plots and result.samples:  # drawn in the worker while the outputs are written here
+        worker.plot_run(result, out, title=scn.name)
+    metrics = write_outputs(result, out, metrics=False)
+    if worker is not None:
+        worker.wait()
+    write_metrics(metrics, out)  # last: a folder without metrics.json is an unfinished run
+    return done("flight_failed" if envelope_failure(result.termination) else "done", result, metrics)
+
+
+def _write_error_log(exc: BaseException, out: Path) -> tuple[str, str]:
+    """Write the failure's traceback to ``out/error.log``: (" (at file:line in function)" of the
+    innermost frame, e.g. in a plug-in estimator, or "", the log's path or why it is missing)."""
+    frames = traceback.extract_tb(exc.__traceback__)
+    where = f" (at {frames[-1].filename}:{frames[-1].lineno} in {frames[-1].name})" if frames else ""
+    log = Path(out) / "error.log"
+    try:
+        log.parent.mkdir(parents=True, exist_ok=True)
+        log.write_text("".join(traceback.format_exception(type(exc), exc, exc.__traceback__)))
+    except OSError as err:
+        return where, f"(none: could not write {log}: {err})"
+    return where, str(log)
