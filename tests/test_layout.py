@@ -26,6 +26,7 @@ FORBIDDEN = {
     "sim.output": ("sim.cli",),
     "sim.experiments": ("sim.cli",),
     "sim.harness": ("sim.cli",),
+    "uavloc": ("sim.cli",),  # the public package is a library face: it never prints or exits
 }
 # the flight system never imports the harness (truth, scoring, tolerance rules)
 for _pkg in ("sim.config", "sim.vehicle", "sim.scene", "sim.sensors", "sim.ground"):
@@ -51,7 +52,7 @@ def _imports(path: Path) -> list[tuple[int, str]]:
 
 
 def _sources():
-    return sorted(p for d in ("sim", "localization") for p in (ROOT / d).rglob("*.py"))
+    return sorted(p for d in ("sim", "localization", "uavloc") for p in (ROOT / d).rglob("*.py"))
 
 
 def test_role_packages_and_at_most_three_modules_directly_in_sim():
@@ -89,6 +90,16 @@ def test_fixed_top_level_layout():
     for d in ("sim", "aircraft", "scenes", "localization", "scenarios", "tests"):
         assert (ROOT / d).is_dir(), d
     assert (ROOT / "pyproject.toml").is_file()
+
+
+def test_the_public_package_is_thin_and_packaged():
+    """``uavloc/`` (``import uavloc``) is the library face: packaged, one thin module over ``sim``."""
+    tomllib = pytest.importorskip("tomllib")  # Python 3.11+
+
+    assert sorted(p.name for p in (ROOT / "uavloc").iterdir() if p.suffix == ".py") == ["__init__.py"]
+    with open(ROOT / "pyproject.toml", "rb") as fh:
+        include = tomllib.load(fh)["tool"]["setuptools"]["packages"]["find"]["include"]
+    assert {"sim*", "localization*", "uavloc*"} <= set(include), include
 
 
 def test_ci_runs_the_readme_test_command():

@@ -817,7 +817,7 @@ def run_sweep(
     scenario_path: str,
     grid: list[tuple[str, list[str]]],
     seeds: list[int],
-    out_dir: Path,
+    out_dir: Path | None,
     *,
     fixed: tuple[str, ...] = (),
     render: bool = False,
@@ -828,6 +828,7 @@ def run_sweep(
     sweep_file: str | None = None,
 ) -> pd.DataFrame:
     """Run (or resume) the grid in ``out_dir``; the DataFrame of every point's row, sorted by index.
+    ``out_dir`` None: run every point and write nothing (no manifest, no run log, no results files).
 
     Before the first run: the grid keys are checked (a key given twice is an error), the scenario is
     built for EVERY point (UavlocInputError naming the file, the override and the key), and the
@@ -837,7 +838,6 @@ def run_sweep(
     result columns like the grid's. ``sweep_file`` is recorded in the manifest (not compared).
     Raises :class:`SweepFailedError` (after writing the outputs) when every run failed.
     """
-    out_dir = Path(out_dir)
     check_grid(grid, fixed)
     check_samples(samples or [], grid, fixed)
     if not seeds:
@@ -848,6 +848,14 @@ def run_sweep(
     for p in points:  # fail fast: bad file, override or grid value, whichever point it is
         scn = scenario_from_document(doc, p.overrides, str(source))
         first = first or scn
+    if out_dir is None:  # nothing written: the rows as they come, then the table
+        rows = []
+        for row in iter_results(doc, points, render=render, workers=workers, scheduler=scheduler):
+            rows.append(row := _json_safe(row))
+            if on_row is not None:
+                on_row(row)
+        return _all_failed_check(_frame(rows), source, None)
+    out_dir = Path(out_dir)
     manifest = _manifest(doc, source, grid, seeds, fixed, first.duration_s, render, samples, sweep_file)
     _dumps(manifest, str(source))
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -891,10 +899,15 @@ def run_sweep(
             _atomic(out_dir / "results.parquet", lambda tmp: df.to_parquet(tmp, index=False))
             _atomic(out_dir / "summary.csv", lambda tmp: summarise(df, keys).to_csv(tmp, index=bool(not keys)))
             plot(df[~flight_failed_mask(df)], keys, out_dir / "errors.png")  # failed flights: no figures
-    df = _frame(list(rows.values()))
+    return _all_failed_check(_frame(list(rows.values())), source, out_dir)
+
+
+def _all_failed_check(df: pd.DataFrame, source, out_dir: Path | None) -> pd.DataFrame:
+    """``df``, or SweepFailedError (holding it) when every run failed."""
     failed = df[df["termination"].astype(str).str.startswith("error")] if "termination" in df else df.iloc[:0]
     if len(df) and len(failed) == len(df):
+        where = f"rows in {out_dir / 'results.csv'}" if out_dir is not None else "rows in the error's .results"
         raise SweepFailedError(
             f"sweep of {source}: all {len(df)} runs failed (first: index {int(failed['index'].iloc[0])}: "
-            f"{failed['termination'].iloc[0]}); rows in {out_dir / 'results.csv'}", df)
+            f"{failed['termination'].iloc[0]}); {where}", df)
     return df

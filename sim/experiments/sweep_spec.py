@@ -29,6 +29,7 @@ YAML values are typed; each becomes a ``key=value`` override written as YAML flo
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -262,10 +263,51 @@ def load_sweep_spec(path: str | Path) -> SweepSpec:
     if not p.is_file():
         raise UavlocInputError(f"{p}: no such sweep file")
     data = read_yaml_mapping(p, what="the top level must be a mapping with 'scenario:' and 'grid:' or 'random:'")
+    return validate_sweep_spec(data, str(p))
+
+
+def validate_sweep_spec(data: Mapping, source: str) -> SweepSpec:
+    """A sweep file's mapping (e.g. given in Python) validated; UavlocInputError naming ``source`` and the key."""
+    if not isinstance(data, Mapping):
+        raise UavlocInputError(f"{source}: a sweep must be a mapping with 'scenario:' and 'grid:' or 'random:', "
+                               f"got {type(data).__name__}")
     try:
-        return SweepSpec.model_validate(data)
+        return SweepSpec.model_validate(dict(data))
     except ValidationError as exc:
-        raise UavlocInputError(format_validation(str(p), exc, SweepSpec, what="the sweep file")) from None
+        raise UavlocInputError(format_validation(source, exc, SweepSpec, what="the sweep file")) from None
+
+
+# How a sweep given as a mapping is named in messages; its relative scenario paths are taken from the cwd.
+SWEEP_MAPPING = "<sweep mapping>"
+
+
+def find_sweep_file(name: str | Path) -> Path:
+    """A sweep file given as a path, or by name as a shipped one (``scenarios/sweeps/NAME.yaml``);
+    UavlocInputError naming what was looked for and the shipped files when there is none, or when
+    the file is no sweep file (a scenario: no 'grid:', 'random:' or 'scenario:' at its top level)."""
+    from sim.config.paths import SCENARIO_DIR
+
+    p = Path(name)
+    shipped = sorted(f.stem for f in (SCENARIO_DIR / "sweeps").glob("*.yaml"))
+    found = next((c for c in ([p] + ([SCENARIO_DIR / "sweeps" / f"{p.name}.yaml", SCENARIO_DIR / "sweeps" / p.name]
+                                     if len(p.parts) == 1 else [])) if c.is_file()), None)
+    if found is None:
+        from sim.config.scenario import resolve_scenario_path
+
+        try:
+            scenario = resolve_scenario_path(name)
+        except FileNotFoundError:
+            scenario = None
+        if scenario is not None:
+            raise UavlocInputError(f"{name}: not a sweep file but the scenario {scenario}; sweep it with a mapping "
+                                   f"naming it, e.g. {{'scenario': '{name}', 'grid': {{'wind.steady.speed_mps': "
+                                   "[0, 5]}, 'seeds': 5}")
+        raise UavlocInputError(f"{name}: no such sweep file (give a path, or the name of a shipped one in "
+                               f"{SCENARIO_DIR / 'sweeps'}: {', '.join(shipped)})")
+    if not looks_like_sweep_file(found):
+        raise UavlocInputError(f"{found}: not a sweep file (its top level has none of {', '.join(SWEEP_KEYS)}); "
+                               "a scenario is swept with a sweep file or mapping naming it under 'scenario:'")
+    return found
 
 
 def resolve_sweep_scenario(spec: SweepSpec, sweep_path: Path) -> Path:
@@ -308,10 +350,12 @@ class PreparedSweep:
         return [k for k, _ in self.grid] + ([k for k, _ in self.samples[0]] if self.samples else [])
 
 
-def prepare_sweep(path: str | Path, *, seeds: list[int] | None = None, duration_s: float | None = None,
+def prepare_sweep(path: str | Path | Mapping, *, seeds: list[int] | None = None, duration_s: float | None = None,
                   extra_fixed: tuple[str, ...] = (), render: bool | None = None) -> PreparedSweep:
-    """Load the sweep file, apply command-line overrides (``seeds``, ``duration_s``, extra ``--set``,
-    ``render``) and validate EVERY point's scenario; UavlocInputError before anything runs."""
+    """Load the sweep file (or validate a mapping of the same keys: messages name it
+    :data:`SWEEP_MAPPING`, its relative scenario path is taken from the cwd), apply command-line
+    overrides (``seeds``, ``duration_s``, extra ``--set``, ``render``) and validate EVERY point's
+    scenario; UavlocInputError before anything runs."""
     from sim.experiments.sweep import (
         check_grid,
         check_samples,
@@ -319,8 +363,12 @@ def prepare_sweep(path: str | Path, *, seeds: list[int] | None = None, duration_
         scenario_from_document,
     )
 
-    p = Path(path)
-    spec = load_sweep_spec(p)
+    if isinstance(path, Mapping):
+        p = Path(SWEEP_MAPPING)
+        spec = validate_sweep_spec(path, SWEEP_MAPPING)
+    else:
+        p = Path(path)
+        spec = load_sweep_spec(p)
     scenario_path = resolve_sweep_scenario(spec, p)
     grid = [(k, [override_text(v) for v in vals]) for k, vals in spec.grid.items()]
     fixed = tuple(f"{k}={override_text(v)}" for k, v in spec.set.items()) + tuple(extra_fixed)
