@@ -188,7 +188,7 @@ def test_budget_progress_is_whole_lines_in_a_log_and_one_seed_has_no_spread(tmp_
         assert "| (all) | 5.00 | | |" in md and "| latency | 2.00 | 4.00 | +1.00 |" in md
         assert "from 1 seed (no spread" in md
     else:
-        assert "error budget (2 seeds, analytic)" in md and "mean ± sd over 2 seeds" in md
+        assert "error budget (2 seeds, analytic)" in md and "mean ± sd [95 % bootstrap interval of the mean] over 2 seeds" in md
         assert "| latency | 2.00 ± 0.25 | 4.00 ± 0.25 | +1.00 |" in md
 
 
