@@ -6,7 +6,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.uavloc-installed
 export PYOPENGL_PLATFORM ?= egl
 
-.PHONY: demo test test-slow bench bench-all sensitivity system venv clean figures figures-system
+.PHONY: demo test test-slow lint bench bench-all sensitivity system venv clean figures figures-system
 
 # $(call debian_need,CHECK,PACKAGES,WHAT): run the shell test CHECK; if it fails, install PACKAGES
 # with apt-get when root, otherwise print the exact command and fail.
@@ -44,6 +44,10 @@ test: venv
 
 test-slow: venv
 	$(PY) -m pytest -q -m slow
+
+# ruff's lint rules of pyproject.toml ([tool.ruff]) over the whole tree; .ci/run runs it before the tests.
+lint: venv
+	$(VENV)/bin/ruff check .
 
 # The issue's goal figures as ratios, under 5 minutes (benchmarks/bench_goals.py); bench-all: every benchmark.
 bench: venv

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import time
 
-import numpy as np
 
 SCENARIO = "thesis_orbit"
 SIM_S = 240.0

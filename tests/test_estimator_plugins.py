@@ -86,7 +86,8 @@ def test_unknown_kind_and_bad_params_are_clear_input_errors(tmp_path):
     with pytest.raises(UavlocInputError, match=r"estimators\.0.*it takes"):
         load_scenario(bad)
     bad.write_text("base: thesis_orbit\nmission: {center_estimator: kalman2}\n")
-    with pytest.raises(UavlocInputError, match=r"key 'mission.center_estimator': 'kalman2' is not the name of an estimators entry; did you mean 'kalman'\?"):
+    with pytest.raises(UavlocInputError, match=r"key 'mission.center_estimator': 'kalman2' is not the name of an "
+                                               r"estimators entry; did you mean 'kalman'\?"):
         load_scenario(bad)
     bad.write_text("base: thesis_orbit\nfilters: {enabled: [kalman]}\n")
     with pytest.raises(UavlocInputError, match="now 'estimators'"):

@@ -21,8 +21,10 @@ def test_kalman2_equals_filterpy_bit_for_bit(seed):
         kf.H = np.eye(2)
     for _ in range(300):
         z = rng.normal([30.0, -20.0], 8.0, 2)
-        a.predict(); a.update(z)
-        b.predict(); b.update(z)
+        a.predict()
+        a.update(z)
+        b.predict()
+        b.update(z)
         assert a.x.tobytes() == b.x.tobytes() and a.P.tobytes() == b.P.tobytes()
 
 

@@ -169,7 +169,8 @@ def test_the_loop_with_partial_frames_gives_the_whole_frames_results(scenario, l
     from sim.config.scenario import load_scenario
     from sim.loop import run_scenario
 
-    sets = [f"duration_s={30 if scenario.startswith('moving') else 14}", "camera.width_px=320", "camera.height_px=240", "camera.fx_px=250", "camera.fy_px=250",
+    sets = [f"duration_s={30 if scenario.startswith('moving') else 14}", "camera.width_px=320", "camera.height_px=240",
+            "camera.fx_px=250", "camera.fy_px=250",
             "telemetry.latency_s=0.5"]  # several frames in flight: the prediction looks ahead
     if effects:  # image noise: every frame whole, and no redraw may draw the noise twice
         sets.append("camera.effects.noise_sigma=4")

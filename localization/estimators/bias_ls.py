@@ -236,7 +236,8 @@ class BiasLS:
         sig = np.broadcast_to(np.asarray(prior_sigma_deg, float), (5,)) if np.ndim(prior_sigma_deg) == 0 \
             else np.asarray(prior_sigma_deg, float)
         if sig.shape != (5,) or not (np.isfinite(sig).all() and (sig > 0).all()):
-            raise ValueError(f"prior_sigma_deg must be a positive scalar or 5 values (roll, pitch, heading, az, el), got {prior_sigma_deg!r}")
+            raise ValueError("prior_sigma_deg must be a positive scalar or 5 values (roll, pitch, heading, az, el), "
+                             f"got {prior_sigma_deg!r}")
         for name, v in (("sigma_px", sigma_px), ("prior_sigma_alt_m", prior_sigma_alt_m), ("f_scale_px", f_scale_px),
                         ("prior_sigma_crab", prior_sigma_crab)):
             param_number(name, v, gt=0)

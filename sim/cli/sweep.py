@@ -38,7 +38,8 @@ def add_parser(sub) -> None:
                    help="render and segment, or not (default: a sweep file's render:, else analytic)")
     p.add_argument("--workers", type=int, default=1, help="local Dask worker processes (1: in-process)")
     p.add_argument("--scheduler", default=None, help="address of a running Dask scheduler, e.g. tcp://host:8786")
-    p.add_argument("--out", type=Path, default=None, help="output folder (default sweeps/<scenario>-<time>); rerunning into the same folder resumes")
+    p.add_argument("--out", type=Path, default=None,
+                   help="output folder (default sweeps/<scenario>-<time>); rerunning into the same folder resumes")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=main)
 

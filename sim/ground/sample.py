@@ -3,7 +3,8 @@
 The ground station fills it; :mod:`sim.output.run_folder` writes it. Fixed
 columns first (in field order), then the extra columns of the ``localization``
 options, then ``<estimator>_north_m``, ``_east_m``, ``_err_m`` and ``_down_m`` per estimator
-(``_err_m``: horizontal, against the target's truth at ``t_s``, when the estimate was made). Units are in the names; telemetry columns are what
+(``_err_m``: horizontal, against the target's truth at ``t_s``, when the estimate was made).
+Units are in the names; telemetry columns are what
 the ground station received, ``true_*`` the simulator's truth.
 """
 

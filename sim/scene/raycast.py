@@ -43,7 +43,8 @@ def raycaster_for(scene, end_tolerance_m: float = 0.25) -> "SceneRaycaster":
     A sweep or comparison builds the same scene for each of its runs, and the raycaster's object
     triangles cost about as much as the FDM's start-up. The key is what the raycaster is made of: the
     terrain's heights and grid and the objects as placed (a scatter keeps clear of the target, so the
-    placed objects, not the scatter's settings; the sun and the sky are no geometry). The raycaster keeps no state between queries, so sharing it changes
+    placed objects, not the scatter's settings; the sun and the sky are no geometry). The raycaster keeps
+    no state between queries, so sharing it changes
     no result."""
     import hashlib
 

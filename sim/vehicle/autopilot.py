@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 from sim.config import limits as L
 from sim.config.errors import UavlocInputError
-from sim.vehicle.fdm import AircraftState, ControlInputs, TrimResult, wrap_pi
+from sim.vehicle.fdm import AircraftState, ControlInputs, TrimResult
 
 DEFAULT_AUTOPILOT_RATE_HZ = 50
 
