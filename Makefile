@@ -6,7 +6,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.uavloc-installed
 export PYOPENGL_PLATFORM ?= egl
 
-.PHONY: demo test test-slow lint bench bench-all sensitivity system venv clean figures figures-system
+.PHONY: demo test test-slow lint lock bench bench-all sensitivity system venv clean figures figures-system
 
 # $(call debian_need,CHECK,PACKAGES,WHAT): run the shell test CHECK; if it fails, install PACKAGES
 # with apt-get when root, otherwise print the exact command and fail.
@@ -27,11 +27,27 @@ SYSTEM_PKGS := libegl1 libegl-mesa0 libgl1-mesa-dri libgl1 libglu1-mesa
 system:
 	$(call debian_need,ldconfig -p | grep -q 'libEGL.so.1' && ls /usr/lib/*/dri/swrast_dri.so >/dev/null 2>&1,$(SYSTEM_PKGS),EGL/Mesa software rendering)
 
-$(STAMP): pyproject.toml
+# The packages come from requirements.lock (pinned: the golden checks depend on exact versions), the
+# project itself without dependencies; pip check fails if pyproject.toml needs what the lock lacks
+# (then: make lock).
+$(STAMP): pyproject.toml requirements.lock
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[test]'
+	$(PY) -m pip install -q -r requirements.lock
+	$(PY) -m pip install -q --no-deps -e .
+	$(PY) -m pip check
 	@touch $(STAMP)
+
+# Refresh requirements.lock from pyproject.toml: a fresh environment resolves '.[test]' and is frozen.
+LOCK_VENV := .lock-venv
+lock:
+	rm -rf $(LOCK_VENV) && $(PYTHON) -m venv $(LOCK_VENV)
+	$(LOCK_VENV)/bin/pip install -q --upgrade pip
+	$(LOCK_VENV)/bin/pip install -q -e '.[test]'
+	{ echo "# The test environment, pinned: generated from pyproject.toml ('.[test]') by \`make lock\` on $$(date +%F)"; \
+	  echo "# (Python $$($(LOCK_VENV)/bin/python -c 'import platform; print(platform.python_version())')). make venv / make test / .ci/run install exactly these."; \
+	  $(LOCK_VENV)/bin/pip freeze --exclude-editable; } > requirements.lock
+	rm -rf $(LOCK_VENV)
 
 venv: system $(STAMP)
 
