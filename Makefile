@@ -6,7 +6,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.uavloc-installed
 export PYOPENGL_PLATFORM ?= egl
 
-.PHONY: demo test test-slow lint lock bench bench-all sensitivity system venv clean figures figures-system
+.PHONY: demo test test-slow lint lock bench bench-all sensitivity system venv clean figures docs-figures figures-system
 
 # $(call debian_need,CHECK,PACKAGES,WHAT): run the shell test CHECK; if it fails, install PACKAGES
 # with apt-get when root, otherwise print the exact command and fail.
@@ -84,8 +84,13 @@ figures-system:
 	$(call debian_need,ls /usr/share/vulkan/icd.d/*.json >/dev/null 2>&1,$(FIGURES_PKGS),a Vulkan driver for the headless rerun viewer)
 
 # Fly `uavloc run thesis_orbit --duration 60 --out runs/figures` and screenshot its recording
-# into docs/img/rerun_viewer.png.
+# into runs/figures/rerun_viewer.png; docs-figures writes the README's copy, docs/img/rerun_viewer.png
+# (a tracked file: commit it when it should change).
 figures: venv figures-system
+	$(VENV)/bin/uavloc figures --run-dir runs/figures
+
+docs-figures: venv figures-system
+	@echo "make docs-figures: writes the README's screenshot docs/img/rerun_viewer.png (tracked in git)"
 	$(VENV)/bin/uavloc figures --out docs/img --run-dir runs/figures
 
 clean:

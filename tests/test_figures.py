@@ -45,3 +45,16 @@ def test_figures_command_writes_a_png(tmp_path):
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
     w, h = struct.unpack(">II", png[16:24])
     assert (w, h) in ((800, 450), (1600, 900))  # logical points, times the scale factor if any
+
+
+def test_figures_write_next_to_the_run_or_the_recording_never_into_the_source_tree(tmp_path, monkeypatch):
+    seen = []
+    monkeypatch.setattr(figures, "make_figures", lambda out, **kw: seen.append((out, kw)) or [])
+    monkeypatch.chdir(tmp_path)  # as a user runs it from another folder
+    assert cli_main(["figures", "--run-dir", "runs/demo"]) == 0
+    rec = tmp_path / "elsewhere" / "recording.rrd"
+    rec.parent.mkdir()
+    rec.write_bytes(b"")
+    assert cli_main(["figures", "--recording", str(rec)]) == 0
+    assert [str(o) for o, _ in seen] == ["runs/demo", str(rec.parent)]
+    assert not (tmp_path / "docs").exists()

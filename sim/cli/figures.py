@@ -22,9 +22,11 @@ def add_parser(sub) -> None:
         help="make the README's viewer screenshot (headless rerun viewer, needs a Vulkan driver)",
         description="Fly a short demo run (uavloc run thesis_orbit --duration 60 --out runs/figures) and "
         "screenshot its recording in the native rerun viewer, headless (Vulkan: Debian's mesa-vulkan-drivers), "
-        "into OUT/rerun_viewer.png.",
+        "into OUT/rerun_viewer.png (OUT: the run's folder unless --out is given).",
     )
-    p.add_argument("--out", type=Path, default=Path("docs/img"), help="folder for the PNGs (default docs/img)")
+    p.add_argument("--out", type=Path, default=None,
+                   help="folder for the PNGs (default: the run's folder, --run-dir; or the recording's folder with "
+                        "--recording); make docs-figures writes the README's copy into docs/img")
     p.add_argument("--run-dir", type=Path, default=Path("runs/figures"), help="where the demo run goes")
     p.add_argument("--scenario", default="thesis_orbit")
     p.add_argument("--duration", type=float, default=60.0, metavar="S", help="demo flight length (default 60)")
@@ -45,6 +47,8 @@ def main(args: argparse.Namespace) -> int:
         raise UavlocInputError(f"--duration must be in (0, 36000] s, got {args.duration}")
     from sim.output.outdir import check_out_dir
 
+    if args.out is None:  # next to what it shows: never the source tree unless asked (make docs-figures)
+        args.out = args.recording.parent if args.recording is not None else args.run_dir
     if not args.check:
         check_out_dir(args.out)
         if args.recording is None:
