@@ -166,3 +166,16 @@ def test_the_recording_follows_a_moving_targets_truth(tmp_path):
     assert checked > 50
     first, last = now[min(now)], now[max(now)]
     assert np.hypot(*(last - first)[:2]) > 20.0  # it is drawn where it went, not where it started
+
+
+def test_a_run_without_detections_says_why_it_has_no_plots(tmp_path, capsys):
+    from sim.cli import main
+
+    out = tmp_path / "r"
+    # a blob must cover most of the image: no frame can show the 2 m cloth that large
+    code = main(["run", "thesis_orbit", "--no-render", "--duration", "6", "--out", str(out), "--no-recording",
+                 "--set", "detector.min_area_px=200000", "--set", "detector.max_area_px=300000"])
+    assert code == 0
+    text = capsys.readouterr().out
+    assert not (out / "estimates.png").exists()
+    assert "no plots: no frame had the target detected" in text

@@ -124,6 +124,12 @@ def print_run_summary(metrics: dict, out) -> None:
               f"real-time factor {metrics['real_time_factor']:.1f}x, termination: {metrics['termination']}")
     from pathlib import Path
 
+    if not (Path(out) / "estimates.png").exists() and not metrics["detections"]:
+        con.print(f"no plots: no frame had the target detected ({metrics['frames']} frames, 0 detections), so there "
+                  "is no estimate to draw; the recording shows what the camera saw")
+    elif not (Path(out) / "estimates.png").exists() and not metrics["samples_used"] and metrics["detections"]:
+        con.print(f"no plots: none of the {metrics['detections']} detections was localised (see samples.csv's "
+                  "ray_status)")
     if (Path(out) / "recording.rrd").exists():
         con.print(f"open the recording with: {uavloc_command()} view {out}")
 
