@@ -149,3 +149,65 @@ def test_a_comparison_counts_a_failed_flight_as_a_failed_run():
     bad = C.run_comparison(seeds=1, duration_s=20, rows=(row,), methods=C.select(["thesis", "cv_kalman"], C.METHODS,
                                                                                   "method"), include_all=False)
     assert all(c.errors_m for c in cells) and all(not c.errors_m and c.failed == 1 for c in bad)
+
+
+def _snapshot(d):
+    return {p.name: (p.read_bytes(), p.stat().st_mtime_ns) for p in sorted(d.iterdir())}
+
+
+@pytest.fixture(scope="module")
+def command_folders(tmp_path_factory):
+    """One folder of each command's outputs, and one of a user's own files."""
+    root = tmp_path_factory.mktemp("folders")
+    made = {
+        "run": ["run", "thesis_orbit", "--no-render", "--duration", "5", "--no-recording", "--no-plots", "--quiet"],
+        "sweep": ["sweep", "thesis_orbit", "--grid", "wind.steady.speed_mps=0,2", "--seeds", "1", "--duration", "5",
+                  "--quiet"],
+        "study": ["study", "--seeds", "2", "--duration", "5", "--json"],
+        "compare": ["compare", "--rows", "thesis_orbit", "--methods", "thesis", "--seeds", "1", "--duration", "5",
+                    "--no-all"],
+    }
+    out = {}
+    for kind, args in made.items():
+        d = root / kind
+        assert main([*args, "--out", str(d)]) == 0, kind
+        out[kind] = d
+    user = root / "user"
+    user.mkdir()
+    (user / "results.csv").write_text("my,own\n1,2\n")
+    (user / "notes.txt").write_text("mine\n")
+    out["files"] = user
+    return out
+
+
+COMMANDS = {
+    "run": ["run", "thesis_orbit", "--no-render", "--duration", "5", "--no-recording", "--no-plots", "--quiet"],
+    "sweep": ["sweep", "thesis_orbit", "--grid", "wind.steady.speed_mps=0,2", "--seeds", "1", "--duration", "5",
+              "--quiet"],
+    "study": ["study", "--seeds", "2", "--duration", "5", "--json"],
+    "compare": ["compare", "--rows", "thesis_orbit", "--methods", "thesis", "--seeds", "1", "--duration", "5",
+                "--no-all"],
+}
+
+
+@pytest.mark.parametrize("command", sorted(COMMANDS))
+def test_no_command_changes_a_folder_it_did_not_write(command, command_folders, capsys):
+    for kind, d in command_folders.items():
+        if kind == command:
+            continue
+        before = _snapshot(d)
+        for extra in ([], ["--force"] if command in ("run", "compare") else []):
+            code = main([*COMMANDS[command], "--out", str(d), *extra])
+            assert code == 2, (command, kind, extra)
+            assert _snapshot(d) == before, (command, kind, extra)  # not a byte, not a time stamp
+        err = capsys.readouterr().err
+        assert "writes only into an empty folder or its own" in err
+
+
+def test_run_force_never_deletes_the_scenario_it_flies(tmp_path):
+    d = tmp_path / "mine"
+    d.mkdir()
+    scn = d / "scenario.yaml"
+    scn.write_text("base: thesis_orbit\nname: mine\n")
+    assert main(["run", str(scn), "--no-render", "--duration", "5", "--out", str(d), "--force", "--quiet"]) == 2
+    assert scn.read_text() == "base: thesis_orbit\nname: mine\n"

@@ -111,6 +111,9 @@ def main(args: argparse.Namespace) -> int:
     from sim.output.outdir import check_out_dir
 
     out = check_out_dir(args.out or default_out_dir("compare", parent="comparisons"))
+    from sim.output.outdir import refuse_foreign_folder
+
+    refuse_foreign_folder(out, "compare")
 
     if args.resume and args.force:
         raise UavlocInputError("--resume and --force: choose one (--force starts the comparison afresh)")

@@ -45,9 +45,10 @@ def main(args: argparse.Namespace) -> int:
     if not (0 <= args.reject_crosswind_deg <= 90):
         raise UavlocInputError(f"--reject-crosswind-deg must be in 0..90, got {args.reject_crosswind_deg}")
     if args.out is not None:  # before the runs, not after them
-        from sim.output.outdir import check_out_dir
+        from sim.output.outdir import check_out_dir, refuse_foreign_folder
 
         check_out_dir(args.out)
+        refuse_foreign_folder(args.out, "study")  # e.g. a comparison's runs.csv (its resume state) is not replaced
     if args.scheduler is not None:
         from sim.experiments.sweep import check_scheduler
 

@@ -241,7 +241,10 @@ def main(args: argparse.Namespace) -> int:
     from sim.output.outdir import check_out_dir
 
     if args.out is not None:
+        from sim.output.outdir import refuse_foreign_folder
+
         check_out_dir(args.out)
+        refuse_foreign_folder(args.out, "sweep")
     if args.scheduler is not None:
         from sim.experiments.sweep import check_scheduler
 

@@ -67,12 +67,18 @@ def check_run_folder(scn: Scenario, out: Path, *, force: bool = False, source: s
     key or the folder, and the fix): the scene and the positions on it (:func:`sim.world.preflight`),
     ``out`` a writable folder, holding no earlier run's files unless ``force``. ``option`` and
     ``force_option`` name the folder and the override in the messages (the CLI: ``--out``, ``--force``)."""
-    from sim.output.outdir import check_out_dir
+    from sim.output.outdir import check_out_dir, refuse_foreign_folder
     from sim.output.run_folder import run_files_in
     from sim.world import preflight
 
     preflight(scn, source=source or f"the scenario {scn.name!r}")
     out = check_out_dir(Path(out), option=option)
+    refuse_foreign_folder(out, "run", option=option)
+    kept = out / "scenario.yaml"
+    src = Path(str(source).split(" (with --set")[0]) if source else None
+    if src is not None and kept.is_file() and src.is_file() and kept.resolve() == src.resolve():
+        raise UavlocInputError(f"{option} {out}: holds the scenario being flown ({kept}), which the run writes as "
+                               "flown; give another folder (the run never replaces its own input)")
     held = run_files_in(out)
     if held and not force:
         raise UavlocInputError(f"{option} {out}: the folder holds another run's files ({', '.join(held)}); "

@@ -74,3 +74,22 @@ def check_out_file(out: Path, option: str = "--out") -> Path:
         raise UavlocInputError(f"{option} {out}: is a folder; give a file path")
     check_out_dir(out.parent if str(out.parent) else Path("."), option=option)
     return out
+
+
+def refuse_foreign_folder(out: Path, command: str, option: str = "--out") -> None:
+    """The folder rule of every command that takes ``--out``: it writes into an empty (or new) folder or
+    into one that holds its own earlier outputs (to resume them, or to replace them with --force, which
+    removes only the files that command writes). A folder holding another command's outputs, or files no
+    uavloc command wrote (a user's own results.csv, say), is refused, with or without --force: nothing
+    the command did not write is ever changed."""
+    from sim.output.report import folder_owner
+
+    owner = folder_owner(out)
+    if owner in (None, command):
+        return
+    held = sorted(p.name for p in Path(out).iterdir())[:8]
+    what = (f"a `uavloc {owner}` folder's outputs" if owner != "files" else "files that no uavloc command wrote")
+    raise UavlocInputError(f"{option} {out}: holds {what} ({', '.join(held)}{', ...' if len(held) == 8 else ''}); "
+                           f"uavloc {command} writes only into an empty folder or its own: give another {option} "
+                           f"(--force replaces only a {command} folder's own files, never another command's or yours)")
+

@@ -216,6 +216,33 @@ def _runs_csv_head(f: Path) -> list[str]:
         return []
 
 
+def folder_owner(folder: Path) -> str | None:
+    """Whose outputs ``folder`` holds: ``"run"``, ``"sweep"``, ``"study"``, ``"compare"`` or ``"budget"`` (by the
+    files that define each command's folder; a runs.csv by its header), ``"files"`` for files none of them
+    wrote, None when it does not exist or is empty. Every command that takes ``--out`` asks this first
+    (:func:`sim.output.outdir.refuse_foreign_folder`)."""
+    f = Path(folder)
+    if not f.is_dir() or not any(f.iterdir()):
+        return None
+    has = lambda name: (f / name).is_file()  # noqa: E731 (a local shorthand)
+    if has(STUDY_FILE):
+        return "study"
+    if any(has(n) for n in SWEEP_MARKERS):
+        return "sweep"
+    if any(has(n) for n in (*COMPARE_FILES, "comparison.json")):
+        return "compare"
+    if any(has(n) for n in BUDGET_FILES):
+        return "budget"
+    if any(has(n) for n in (*RUN_FILES, "scenario.yaml", "recording.rrd")):
+        return "run"
+    if has("runs.csv"):
+        head = _runs_csv_head(f)
+        for kind, want in (("compare", _COMPARE_RUNS_HEAD), ("budget", _BUDGET_RUNS_HEAD), ("study", _STUDY_RUNS_HEAD)):
+            if head[:len(want)] == want:
+                return kind
+    return "files"
+
+
 def folder_kind(folder: Path) -> str:
     """``"run"``, ``"sweep"`` or ``"study"`` from the files that define each kind in ``folder``.
 
