@@ -211,3 +211,15 @@ def test_run_force_never_deletes_the_scenario_it_flies(tmp_path):
     scn.write_text("base: thesis_orbit\nname: mine\n")
     assert main(["run", str(scn), "--no-render", "--duration", "5", "--out", str(d), "--force", "--quiet"]) == 2
     assert scn.read_text() == "base: thesis_orbit\nname: mine\n"
+
+
+def test_sweep_and_compare_outputs_follow_the_umask(command_folders):
+    import os
+    import stat
+
+    mask = os.umask(0)
+    os.umask(mask)
+    want = 0o666 & ~mask
+    for kind, names in (("sweep", ("results.csv", "summary.csv", "sweep.json")), ("compare", ("comparison.json",))):
+        for n in names:
+            assert stat.S_IMODE((command_folders[kind] / n).stat().st_mode) == want, (kind, n)  # was 0o600

@@ -548,7 +548,10 @@ def write_manifest(out_dir: Path, man: dict) -> Path:
     import tempfile
 
     path = Path(out_dir) / MANIFEST
+    from sim.experiments.sweep import umask_mode
+
     fd, tmp = tempfile.mkstemp(prefix=f".{MANIFEST}.", suffix=".tmp", dir=path.parent)
+    os.chmod(tmp, umask_mode())  # not mkstemp's 0o600
     try:
         with os.fdopen(fd, "w") as f:
             f.write(_manifest_text(man))

@@ -686,10 +686,20 @@ def plot(df: pd.DataFrame, keys: list[str], path: Path) -> Path | None:
     return path
 
 
+def umask_mode() -> int:
+    """The mode a new file gets here (0o666 less the process's umask): mkstemp makes 0o600, which would
+    survive the rename and leave outputs unreadable to the user's group (issue #23)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
 def _atomic(path: Path, write: Callable[[Path], None]) -> None:
-    """Write ``path`` through ``write(tmp)`` to a temporary name in the same folder, fsync, rename."""
+    """Write ``path`` through ``write(tmp)`` to a temporary name in the same folder, fsync, rename (the
+    file gets the umask's mode, as a plain open() would give it)."""
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     os.close(fd)
+    os.chmod(tmp, umask_mode())
     tmp_p = Path(tmp)
     try:
         write(tmp_p)
