@@ -223,3 +223,13 @@ def test_sweep_and_compare_outputs_follow_the_umask(command_folders):
     for kind, names in (("sweep", ("results.csv", "summary.csv", "sweep.json")), ("compare", ("comparison.json",))):
         for n in names:
             assert stat.S_IMODE((command_folders[kind] / n).stat().st_mode) == want, (kind, n)  # was 0o600
+
+
+def test_a_sweep_of_too_many_runs_and_a_hanging_random_walk_are_refused_at_once(tmp_path, capsys):
+    values = ",".join(str(k) for k in range(450))
+    code = main(["sweep", "thesis_orbit", "--grid", f"wind.steady.speed_mps={values}", "--grid",
+                 f"camera.pixel_noise_px={values}", "--seeds", "1", "--out", str(tmp_path / "s")])
+    assert code == 2 and "202,500 runs" in capsys.readouterr().err
+    code = main(["run", "thesis_orbit", "--no-render", "--out", str(tmp_path / "r"), "--set",
+                 "scene.target.motion={kind: random_walk, speed_mps: 1, step_s: 1.0e-7}"])
+    assert code == 2 and "step_s" in capsys.readouterr().err  # refused at validation (it hung: ~1e9 steps)

@@ -33,7 +33,9 @@ class TargetMotionSpec(Strict):
         "loop", description="waypoints: loop: back to the start and round again; stop: stay at the last point"
     )
     accel_sigma_mps2: float = Field(0.3, ge=0, le=10, description="random_walk: 1 sigma of the acceleration per axis")
-    step_s: float = Field(0.1, gt=0, le=10, description="random_walk: time step of the walk (positions in between are linear)")
+    # at least 0.01 s: a walk of 1e-7 s steps would draw ~1e9 of them for a 240 s run (a hang, not a target)
+    step_s: float = Field(0.1, ge=0.01, le=10,
+                          description="random_walk: time step of the walk (positions in between are linear), 0.01-10 s")
     radius_m: float = Field(
         200.0, gt=0, le=5000, description="random_walk: beyond this distance from the start the target turns back"
     )

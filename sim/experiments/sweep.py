@@ -111,9 +111,21 @@ def check_grid(grid: list[tuple[str, list[str]]], fixed: tuple[str, ...] = ()) -
 Sample = tuple[tuple[str, str], ...]  # one random point: (key, value text) per sampled key
 
 
+MAX_SWEEP_RUNS = 100_000  # about a day of 240 s runs on 2 cores; beyond it, split the sweep
+
+
 def sweep_points(grid: list[tuple[str, list[str]]], seeds: list[int], fixed: tuple[str, ...] = (),
                  samples: list[Sample] | None = None) -> list[SweepPoint]:
-    """The points: every grid combination (x every random sample, if any) x every seed, in that order."""
+    """The points: every grid combination (x every random sample, if any) x every seed, in that order.
+    UavlocInputError beyond MAX_SWEEP_RUNS runs (before anything is built: the count is a product)."""
+    n = max(1, len(samples or ())) * len(seeds)
+    for _, vals in grid:
+        n *= len(vals)
+    if n > MAX_SWEEP_RUNS:
+        sizes = " x ".join([*(str(len(v)) for _, v in grid), *([str(len(samples))] if samples else []),
+                            f"{len(seeds)} seeds"])
+        raise UavlocInputError(f"the sweep has {n:,} runs ({sizes}), more than {MAX_SWEEP_RUNS:,}; give fewer values "
+                               "or seeds, or split it into several sweeps")
     keys = [k for k, _ in grid]
     points = []
     for combo in itertools.product(*(v for _, v in grid)) if grid else [()]:
