@@ -111,6 +111,14 @@ def build_scene(scn: Scenario):
     return load_scene(scn.scene.file, overrides={"target": t} if t else None)
 
 
+def operator_of(scn: Scenario):
+    """The scenario's ``operator:`` section as the ground station receives it (:class:`OperatorKnowledge`)."""
+    from sim.ground.operator import OperatorKnowledge
+
+    f = scn.operator.wind_forecast
+    return OperatorKnowledge() if f is None else OperatorKnowledge.with_forecast(f.speed_mps, f.from_deg)
+
+
 def preflight(scn: Scenario, scene=None, source: str = "the scenario", motion=None) -> None:
     """The input checks that need the scene, made before anything is built or written (UavlocInputError
     naming ``source``, the key and the fix): the aircraft starts over the scene, a stationary target
@@ -253,7 +261,7 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
     ground_map = ground_map_of(scn, scene, rng_map) if scn.localization.ground == "terrain" else None
     station = GroundStation(scn, cam_err["believed"], mount, truth_ned, mission, lambda t, cmd: gimbal.command(*cmd), sw,
                             detector, estimators, recorder, ground_map=ground_map, undistort=cam_err["undistort"],
-                            target_motion=moving)
+                            target_motion=moving, operator=operator_of(scn))
     monitor = None
     if scn.envelope.enabled:
         from sim.vehicle.envelope import EnvelopeMonitor, limits_from_spec

@@ -113,9 +113,10 @@ def test_same_seed_same_numbers_other_seed_differs():
 
 
 def test_crosswind_rejection_drops_exactly_the_perpendicular_legs():
-    scn = load_scenario("thesis_orbit", ["duration_s=40", "mission.reject_crosswind_deg=30"])
+    scn = load_scenario("thesis_orbit", ["duration_s=40", "mission.reject_crosswind_deg=30",
+                                         "operator.wind_forecast={speed_mps: 2.24, from_deg: 270}"])
     df = pd.DataFrame(run_scenario(scn, render=False).samples)
-    wind_to = math.radians(scn.wind.steady.from_deg + 180)
+    wind_to = math.radians(scn.operator.wind_forecast.from_deg + 180)  # the wind the station knows
     # course from the reported GPS course is not in the table; use the heading reported (gps_course source)
     rel = np.abs((np.radians(df.yaw_deg) - wind_to + np.pi) % (2 * np.pi) - np.pi)
     near_perp = np.abs(rel - np.pi / 2) <= math.radians(30)

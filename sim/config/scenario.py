@@ -103,6 +103,23 @@ class WindSpec(Strict):
     gusts: list[GustSpec] = []
 
 
+# --- what the operator knows -----------------------------------------------------------
+
+
+class WindForecastSpec(Strict):
+    speed_mps: float = Field(ge=0, le=30, description="forecast wind speed")
+    from_deg: float = Field(ge=-360, le=360, description="direction the forecast wind blows FROM, deg true")
+
+
+class OperatorSpec(Strict):
+    """What the operator knows before the flight, besides the aircraft's telemetry: the only knowledge of
+    the world the flight system (ground station) gets. The true wind (``wind``) never reaches it."""
+
+    wind_forecast: Optional[WindForecastSpec] = Field(
+        None, description="the wind the operator was told {speed_mps, from_deg}, or null; crosswind rejection "
+                          "uses it while localization.wind has no estimate")
+
+
 # --- what the ground station receives ------------------------------------------------
 
 
@@ -530,6 +547,7 @@ class Scenario(Strict):
     aircraft: AircraftSpec = AircraftSpec()
     initial: InitialSpec = InitialSpec()
     wind: WindSpec = WindSpec()
+    operator: OperatorSpec = OperatorSpec()
     telemetry: TelemetrySpec = TelemetrySpec()
     camera: CameraSpec = CameraSpec()
     gimbal: GimbalSpec = GimbalSpec()
@@ -596,6 +614,16 @@ class Scenario(Strict):
                                  f"estimate, or localization.{key}: false (got localization.wind: {loc_w.wind})"))
         if problems:
             raise KeyedProblems(problems)
+        return self
+
+    @model_validator(mode="after")
+    def _rejection_knows_the_wind(self):
+        if (self.mission.reject_crosswind_deg is not None and self.operator.wind_forecast is None
+                and self.localization.wind != "estimate"):
+            raise KeyedProblems([(("mission", "reject_crosswind_deg"), (
+                "crosswind rejection needs a wind the ground station knows: give operator.wind_forecast "
+                "{speed_mps, from_deg} (what the operator was told; the true wind never reaches the station) "
+                "or localization.wind: estimate"))])
         return self
 
     @model_validator(mode="after")

@@ -171,10 +171,19 @@ def thesis_study(
     doc, source = scenario_document(scenario)
     base = scenario_from_document(doc, (), str(source))
     extra = run_overrides((), duration_s)
+    # The rejection needs the wind the operator knows. As in the thesis, whose operators knew the wind
+    # they flew in, the study gives them a perfect forecast, the scenario's steady wind, unless the
+    # scenario gives its own forecast (operator.wind_forecast): the harness says so, the station never
+    # reads the true wind.
+    w = base.wind.steady
+    forecast = () if base.operator.wind_forecast is not None else (
+        f"operator.wind_forecast={{speed_mps: {w.speed_mps!r}, from_deg: {w.from_deg!r}}}",)
     jobs = []
     for seed in range(seeds):
         for reject in (None, reject_crosswind_deg):
             ov = extra + (f"seed={seed}", f"mission.reject_crosswind_deg={'null' if reject is None else reject}")
+            if reject is not None:
+                ov += forecast
             scenario_from_document(doc, ov, str(source))  # every job valid before the first flight
             jobs.append((doc, ov, render))
     out, failed = [], []

@@ -60,6 +60,7 @@ from localization.wind import (
 from sim.config.scenario import Scenario
 from sim.ground.detector import Detector
 from sim.ground.mission import Mission
+from sim.ground.operator import OperatorKnowledge
 from sim.ground.sample import Sample
 from sim.ground.tracker import GimbalTracker
 from sim.output.base import RecorderLike
@@ -182,6 +183,7 @@ class GroundStation:
         ground_map: Optional[HeightGrid] = None,
         undistort: Optional[Callable[[np.ndarray], np.ndarray]] = None,
         target_motion=None,
+        operator: Optional[OperatorKnowledge] = None,
     ):
         self.scn = scn
         self.undistort = undistort  # believed lens model: detected pixel -> ideal pixel (camera.distortion)
@@ -201,8 +203,10 @@ class GroundStation:
             scn.gimbal.rate_limit_dps, scn.gimbal.time_constant_s, scn.tracker.slew_tolerance_deg,
             scn.tracker.reject_while_slewing,
         )  # fmt: skip
-        w = scn.wind.steady
-        self._wind_to_rad, self._wind_mps = math.radians(w.from_deg + 180.0), w.speed_mps
+        # crosswind rejection's wind before (or without) an estimate: the operator's forecast, never the truth
+        self.operator = operator if operator is not None else OperatorKnowledge()
+        self._wind_to_rad = self.operator.wind_forecast_to_rad or 0.0
+        self._wind_mps = self.operator.wind_forecast_mps or 0.0
         self.estimate_ned_m: Optional[np.ndarray] = None  # best current estimate (chosen estimator, else raw)
         self.prior_px: Optional[np.ndarray] = None
         self.detections = 0
