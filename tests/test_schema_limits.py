@@ -68,8 +68,10 @@ def test_components_build_and_fly_at_each_limit(key, value):
     from sim.loop import simulate
     from sim.world import build
 
+    # keys that need a companion to be valid at all (crosswind rejection needs a wind the station knows)
+    companion = {"mission.reject_crosswind_deg": ["operator.wind_forecast={speed_mps: 2.24, from_deg: 270}"]}
     try:
-        scn = load_scenario("thesis_orbit", [f"{key}={value!r}", "duration_s=0.2"])
+        scn = load_scenario("thesis_orbit", [f"{key}={value!r}", "duration_s=0.2", *companion.get(key, [])])
     except UavlocInputError:
         pytest.skip("rejected by a cross-key rule of the schema")
     assert math.isfinite(value)
