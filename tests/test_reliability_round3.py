@@ -155,20 +155,23 @@ def _snapshot(d):
     return {p.name: (p.read_bytes(), p.stat().st_mtime_ns) for p in sorted(d.iterdir())}
 
 
+COMMANDS = {
+    "run": ["run", "thesis_orbit", "--no-render", "--duration", "5", "--no-recording", "--no-plots", "--quiet"],
+    "sweep": ["sweep", "thesis_orbit", "--grid", "wind.steady.speed_mps=0,2", "--seeds", "1", "--duration", "5",
+              "--quiet"],
+    "study": ["study", "--seeds", "2", "--duration", "5", "--json"],
+    "compare": ["compare", "--rows", "thesis_orbit", "--methods", "thesis", "--seeds", "1", "--duration", "5",
+                "--no-all"],
+}
+
+
+
 @pytest.fixture(scope="module")
 def command_folders(tmp_path_factory):
     """One folder of each command's outputs, and one of a user's own files."""
     root = tmp_path_factory.mktemp("folders")
-    made = {
-        "run": ["run", "thesis_orbit", "--no-render", "--duration", "5", "--no-recording", "--no-plots", "--quiet"],
-        "sweep": ["sweep", "thesis_orbit", "--grid", "wind.steady.speed_mps=0,2", "--seeds", "1", "--duration", "5",
-                  "--quiet"],
-        "study": ["study", "--seeds", "2", "--duration", "5", "--json"],
-        "compare": ["compare", "--rows", "thesis_orbit", "--methods", "thesis", "--seeds", "1", "--duration", "5",
-                    "--no-all"],
-    }
     out = {}
-    for kind, args in made.items():
+    for kind, args in COMMANDS.items():  # each command's own outputs, made by the command
         d = root / kind
         assert main([*args, "--out", str(d)]) == 0, kind
         out[kind] = d
@@ -178,16 +181,6 @@ def command_folders(tmp_path_factory):
     (user / "notes.txt").write_text("mine\n")
     out["files"] = user
     return out
-
-
-COMMANDS = {
-    "run": ["run", "thesis_orbit", "--no-render", "--duration", "5", "--no-recording", "--no-plots", "--quiet"],
-    "sweep": ["sweep", "thesis_orbit", "--grid", "wind.steady.speed_mps=0,2", "--seeds", "1", "--duration", "5",
-              "--quiet"],
-    "study": ["study", "--seeds", "2", "--duration", "5", "--json"],
-    "compare": ["compare", "--rows", "thesis_orbit", "--methods", "thesis", "--seeds", "1", "--duration", "5",
-                "--no-all"],
-}
 
 
 @pytest.mark.parametrize("command", sorted(COMMANDS))
