@@ -182,7 +182,7 @@ def R_body_from_vehicle(roll, pitch, yaw) -> np.ndarray:
         ct * cp, ct * sp, -st,
         sf * st * cp - cf * sp, sf * st * sp + cf * cp, sf * ct,
         cf * st * cp + sf * sp, cf * st * sp - sf * cp, cf * ct,
-    ]  # fmt: skip
+    ]  # fmt: skip (aligned by hand)
     return np.stack(rows, axis=-1).reshape(roll.shape + (3, 3))
 
 
@@ -222,7 +222,7 @@ def _R_bv_1(cf: float, sf: float, ct: float, st: float, cp: float, sp: float) ->
         ct * cp, ct * sp, -st,
         sf * st * cp - cf * sp, sf * st * sp + cf * cp, sf * ct,
         cf * st * cp + sf * sp, cf * st * sp - sf * cp, cf * ct,
-    )).reshape(1, 3, 3)  # fmt: skip
+    )).reshape(1, 3, 3)  # fmt: skip (aligned by hand)
 
 
 def R_cam_from_ned(att_rad, gimbal_rad) -> np.ndarray:

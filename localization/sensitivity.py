@@ -250,7 +250,7 @@ def partials(
         Partial(s.name, s.unit, float(U[i]), float(slope[i]), float(sp[i]), float(slope_p[i]), float(slope_m[i]),
                 float(e[i, -1]), float(e[i, 0]))
         for i, s in enumerate(SOURCES)
-    )  # fmt: skip
+    )  # fmt: skip (aligned by hand)
 
 
 def gamma(parts: tuple[Partial, ...], method: str = "slope") -> float:
@@ -302,7 +302,7 @@ def gaussian_radius_quantile(cov: np.ndarray, coverage: float = 0.95) -> float:
 
 
 def linearised_r95(nominal: Nominal = Nominal(), uncertainty: Uncertainty = Uncertainty(), coverage: float = 0.95,
-                   sigma_per_bound: float = 0.5) -> float:  # fmt: skip
+                   sigma_per_bound: float = 0.5) -> float:  # fmt: skip (aligned by hand)
     """r95 of the first-order error covariance J diag(sigma^2) J^T, sigma = U * sigma_per_bound (m)."""
     J = jacobian(nominal)
     sigma = uncertainty.vector() * sigma_per_bound

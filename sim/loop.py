@@ -112,7 +112,7 @@ def simulate(c, *, progress: Callable[[float, float], None] | None = None,
     wall0 = time.perf_counter()
     scn = c.scenario
     vehicle, gimbal, camera, link, station, mission, rec, sw = (
-        c.vehicle, c.gimbal, c.camera, c.link, c.station, c.mission, c.recorder, c.stopwatch)  # fmt: skip
+        c.vehicle, c.gimbal, c.camera, c.link, c.station, c.mission, c.recorder, c.stopwatch)  # fmt: skip (aligned by hand)
     n_ap, n_tel, n_cam = c.autopilot_every, c.telemetry_every, c.camera_every
     dt = vehicle.dt_s
     n_steps = int(round(scn.duration_s * scn.aircraft.fdm_rate_hz))

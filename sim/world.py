@@ -272,7 +272,7 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
         link=VideoLink.from_spec(scn.telemetry, rng_clock), station=station, mission=mission, recorder=recorder, scene=scene,
         stopwatch=sw, telemetry_every=n_tel, camera_every=n_cam, autopilot_every=n_ap, monitor=monitor,
         target_motion=motion,
-    )  # fmt: skip
+    )  # fmt: skip (aligned by hand)
     if scn.faults.any:
         from sim.sensors.faults import apply_faults
 

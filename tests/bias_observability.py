@@ -19,8 +19,8 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from localization.estimators.bias_ls import BiasLS, observability, stack_observations  # noqa: E402
-from orbit_synth import K, MOUNT, concat, observations, orbit_truth  # noqa: E402
+from localization.estimators.bias_ls import BiasLS, observability, stack_observations  # noqa: E402 (after the sys.path lines above (run as a script))
+from orbit_synth import K, MOUNT, concat, observations, orbit_truth  # noqa: E402 (after the sys.path lines above (run as a script))
 
 
 def plans(wander_m: float):

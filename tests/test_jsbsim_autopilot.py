@@ -146,9 +146,9 @@ def test_orbit_matches_python_reference(case):
 def test_orbit_altitude_step_and_reversal_match():
     """A climb (rate-limited reference, gamma feed-forward, saturated loops) and a reversed orbit."""
     def climb():
-        def py(h): h["g"].altitude_m = 90.0  # noqa: E704
+        def py(h): h["g"].altitude_m = 90.0  # noqa: E704 (a one-line step of the case)
         return py, (lambda v: v._j.__setitem__("ap/altitude-setpoint-m", 90.0))
-    def rev():  # noqa: E306
+    def rev():  # noqa: E306 (a helper of the case, defined beside its use)
         return (lambda h: h["g"].reverse()), (lambda v: v.reverse_orbit())
     worst, g, xml, _ = _fly_pair(dict(pos_ne_m=(0.0, -50.0), altitude_m=60.0), _orbit, 120.0,
                                  {2000: climb(), 6001: rev()})
@@ -165,7 +165,7 @@ def test_course_hold_matches():
 
 
 def test_waypoints_match_python_reference():
-    route = lambda: Waypoints(SQUARE_ROUTE_NE_M, 60.0, loop=True)  # noqa: E731
+    route = lambda: Waypoints(SQUARE_ROUTE_NE_M, 60.0, loop=True)  # noqa: E731 (a local shorthand)
     worst, g, xml, _ = _fly_pair(dict(pos_ne_m=(-100.0, 30.0), altitude_m=60.0), route, 220.0)
     _assert_close(worst)
     assert len(g.passed) >= 6 and xml.waypoints_passed == g.passed
@@ -173,16 +173,16 @@ def test_waypoints_match_python_reference():
 
 
 def test_waypoints_end_of_route_matches():
-    route = lambda: Waypoints([[0.0, 0.0], [150.0, 0.0], [150.0, 150.0]], 60.0)  # noqa: E731
+    route = lambda: Waypoints([[0.0, 0.0], [150.0, 0.0], [150.0, 150.0]], 60.0)  # noqa: E731 (a local shorthand)
     worst, g, xml, _ = _fly_pair(dict(pos_ne_m=(-30.0, 10.0), altitude_m=60.0), route, 60.0)
     _assert_close(worst)
     assert g.done and xml.waypoints_done and xml.waypoints_passed == g.passed
 
 
 def test_lawnmower_then_orbit_matches():
-    lm = lambda: Lawnmower((150.0, 50.0), 300.0, 200.0, 60.0, 60.0, line_course_deg=30.0)  # noqa: E731
+    lm = lambda: Lawnmower((150.0, 50.0), 300.0, 200.0, 60.0, 60.0, line_course_deg=30.0)  # noqa: E731 (a local shorthand)
     def to_orbit():  # the search finds the target at 150 s: orbit it
-        def py(h): h["g"] = Orbit((200.0, 80.0), 60.0, -1, 60.0, 13.0)  # noqa: E704
+        def py(h): h["g"] = Orbit((200.0, 80.0), 60.0, -1, 60.0, 13.0)  # noqa: E704 (a one-line step of the case)
         return py, (lambda v: v.set_orbit((200.0, 80.0), 60.0, -1, 60.0, 13.0))
     worst, g, xml, _ = _fly_pair(dict(altitude_m=60.0), lm, 200.0, {15000: to_orbit()})
     _assert_close(worst)
@@ -191,7 +191,7 @@ def test_lawnmower_then_orbit_matches():
 
 
 def test_lawnmower_lines_match():
-    lm = lambda: Lawnmower((100.0, 0.0), 250.0, 150.0, 50.0, 60.0, line_course_deg=-20.0, repeat=False)  # noqa: E731
+    lm = lambda: Lawnmower((100.0, 0.0), 250.0, 150.0, 50.0, 60.0, line_course_deg=-20.0, repeat=False)  # noqa: E731 (a local shorthand)
     worst, g, xml, _ = _fly_pair(dict(altitude_m=60.0, heading_deg=-20.0), lm, 150.0)
     _assert_close(worst)
     assert xml.lawnmower_line == g.line and xml.lawnmower_sweep == g.sweep and xml.lawnmower_done == g.done

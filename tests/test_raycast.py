@@ -109,7 +109,7 @@ def test_visibility_agrees_with_the_rendered_depth(hilly):
 
 
 def test_analytic_detectable_rules():
-    sq = lambda cx, cy, h: np.array([[cx - h, cy - h], [cx + h, cy - h], [cx + h, cy + h], [cx - h, cy + h]])  # noqa
+    sq = lambda cx, cy, h: np.array([[cx - h, cy - h], [cx + h, cy - h], [cx + h, cy + h], [cx - h, cy + h]])  # noqa: E731 (a local shorthand)
     assert analytic_detectable(sq(320, 240, 10), 640, 480)  # 400 px square in the middle
     assert not analytic_detectable(sq(320, 240, 1.5), 640, 480)  # 9 px < 12
     assert analytic_detectable(sq(320, 240, 1.8), 640, 480)  # 13 px, 3.6 px wide

@@ -39,7 +39,7 @@ def folders(tmp_path_factory) -> dict[str, Path]:
 
 def test_the_commands_write_the_defining_files(folders):
     """What folder_kind keys on is what the commands write (a change there must show up here)."""
-    has = lambda k, names: {n for n in names if (folders[k] / n).is_file()}  # noqa: E731
+    has = lambda k, names: {n for n in names if (folders[k] / n).is_file()}  # noqa: E731 (a local shorthand)
     assert has("run", report.RUN_FILES) == set(report.RUN_FILES)
     assert has("sweep", (*report.SWEEP_RESULTS, *report.SWEEP_MARKERS)) == {*report.SWEEP_RESULTS,
                                                                              *report.SWEEP_MARKERS}

@@ -27,7 +27,7 @@ def test_thesis_orbit_matches_the_thesis_flight():
     assert s.wind.steady.speed_mps == pytest.approx(5 * 0.44704, abs=0.01)  # 5 mph
     assert s.telemetry.heading_source == "gps_course"
     # Table 4.1 read as 95 %: total 1-sigma = U / 2.
-    total = lambda e: (e.noise_sigma**2 + e.bias_sigma**2) ** 0.5  # noqa: E731
+    total = lambda e: (e.noise_sigma**2 + e.bias_sigma**2) ** 0.5  # noqa: E731 (a local shorthand)
     assert total(s.telemetry.attitude.static_deg) == pytest.approx(2.5, rel=0.01)
     assert total(s.telemetry.baro_altitude_m) == pytest.approx(4.0, rel=0.01)
     assert total(s.telemetry.gps.horizontal_m) == pytest.approx(2.5, rel=0.01)

@@ -183,7 +183,7 @@ def test_cli_json_shape(capsys):
 
 def test_cli_set_and_uncertainty_overrides(capsys):
     assert cli_main(["sensitivity", "--json", "--samples", "1000", "--set", "altitude_m=120",
-                     "--uncertainty", "yaw_deg=1", "--set", "focal_px=1000"]) == 0  # fmt: skip
+                     "--uncertainty", "yaw_deg=1", "--set", "focal_px=1000"]) == 0  # fmt: skip (aligned by hand)
     out = json.loads(capsys.readouterr().out)
     assert out["nominal"]["altitude_m"] == 120 and out["nominal"]["focal_px"] == 1000
     assert out["partials"]["yaw"]["uncertainty"] == 1

@@ -54,7 +54,7 @@ def errors_one_run(seed, n=60):
             np.degrees(suite.gyro(s) - s.omega_body_rps), suite.accel(s) - s.accel_body_mps2,
             g.pos_ned_m - s.pos_ned_m, g.vel_ned_mps - s.vel_ned_mps, [pitot_pa], [suite.baro(s) - s.altitude_m],
             suite.mag(s).field_body_ut - m_true,
-        ]))  # fmt: skip
+        ]))  # fmt: skip (aligned by hand)
     return np.array(rows)
 
 

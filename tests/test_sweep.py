@@ -55,11 +55,11 @@ def test_study_and_sweep_commands_end_to_end(tmp_path, capsys):
 
 # --- reliability: manifest, resume, refusal, validation, failures ----------------------------------------
 
-import json  # noqa: E402
-import math  # noqa: E402
+import json  # noqa: E402 (the second block of tests, with its own imports)
+import math  # noqa: E402 (the second block of tests, with its own imports)
 
-import sim.experiments.sweep as sweep_mod  # noqa: E402
-from sim.experiments.sweep import SweepFailedError, run_point, scenario_document  # noqa: E402
+import sim.experiments.sweep as sweep_mod  # noqa: E402 (the second block of tests, with its own imports)
+from sim.experiments.sweep import SweepFailedError, run_point, scenario_document  # noqa: E402 (the second block of tests, with its own imports)
 
 FAST = ("duration_s=6",)
 

@@ -103,7 +103,7 @@ def run_summary_table(metrics: dict, out):
     t.add_column("final error (m)", justify="right")
     t.add_column("after 10 s", justify="right")
     t.add_column("after 50 s", justify="right")
-    fmt = lambda v: "-" if v is None else f"{v:.2f}"  # noqa: E731
+    fmt = lambda v: "-" if v is None else f"{v:.2f}"  # noqa: E731 (a local shorthand)
     raw = metrics["raw"]
     t.add_row("raw samples (rms / median / p95)", f"{fmt(raw['rms_error_m'])} / {fmt(raw['median_error_m'])} / "
               f"{fmt(raw['p95_error_m'])}", "", "")

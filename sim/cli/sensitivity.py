@@ -139,10 +139,10 @@ def render(study) -> None:
         t.add_column(col, justify="left" if col in ("source", "unit") else "right", no_wrap=True)
     for s, p in zip(SOURCES, study.partials):
         t.add_row(p.name, f"{s.thesis_slope:.2f}", f"{p.slope:.3f}", f"{s.thesis_sp:.2f}", f"{p.sp:.3f}", p.unit,
-                  f"{p.uncertainty:g}", f"{100 * mc.shares[p.name]:.1f}%")  # fmt: skip
+                  f"{p.uncertainty:g}", f"{100 * mc.shares[p.name]:.1f}%")  # fmt: skip (aligned by hand)
     t.add_section()
     t.add_row("Gamma (m)", f"{THESIS_GAMMA_M['slope']:.1f}", f"{study.gamma_slope_m:.2f}",
-              f"{THESIS_GAMMA_M['sp']:.1f}", f"{study.gamma_sp_m:.2f}", "m", "", "")  # fmt: skip
+              f"{THESIS_GAMMA_M['sp']:.1f}", f"{study.gamma_sp_m:.2f}", "m", "", "")  # fmt: skip (aligned by hand)
     con = Console()
     if not con.is_terminal:
         con = Console(width=100)  # pipes and captured output: no wrapping at 80 columns

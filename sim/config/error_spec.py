@@ -269,7 +269,7 @@ class ProcessTelemetrySpec(Strict):
             attitude=ProcessAttitudeSpec(static=axes(a.static_deg), dynamic=axes(a.dynamic_deg),
                                          dynamic_roll_rate_dps=a.dynamic_roll_rate_dps, dynamic_accel_g=a.dynamic_accel_g),
             heading_source=tel.heading_source,
-        )  # fmt: skip
+        )  # fmt: skip (aligned by hand)
 
 
 __all__ = [

@@ -30,7 +30,7 @@ from sim.config.error_spec import ProcessTelemetrySpec, SensorTelemetrySpec
 from sim.config.errors import KeyedProblems, UavlocInputError
 from sim.config.faults_spec import FaultsSpec
 from sim.config.motion_spec import TargetMotionSpec
-from sim.config.paths import REPO_ROOT, SCENARIO_DIR, SCENE_DIR  # noqa: F401
+from sim.config.paths import REPO_ROOT, SCENARIO_DIR, SCENE_DIR  # noqa: F401 (re-exported: other modules import it from here)
 from sim.config.schema_base import Strict, format_validation
 from sim.config.yaml_io import deep_merge, parse_yaml_value, read_yaml_mapping
 

@@ -70,7 +70,7 @@ def uncertainty_of(scn: Scenario) -> Uncertainty:
         gimbal_az_deg=max(gim, 1e-9), gimbal_el_deg=max(gim, 1e-9), roll_deg=max(att, 1e-9),
         pitch_deg=max(att, 1e-9), yaw_deg=max(yaw, 1e-9), north_m=max(gps, 1e-9), east_m=max(gps, 1e-9),
         altitude_m=max(2 * _total(t.baro_altitude_m), 1e-9), pixel_x=max(pix, 1e-9), pixel_y=max(pix, 1e-9),
-    )  # fmt: skip
+    )  # fmt: skip (aligned by hand)
 
 
 def _estimators(metrics: dict) -> dict:

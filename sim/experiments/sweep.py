@@ -568,7 +568,7 @@ def map_unordered(fn: Callable, args_list: list[tuple], *, workers: int = 1, sch
         for fut in as_completed(futures):
             try:
                 res = fut.result()
-            except Exception as exc:  # noqa: BLE001
+            except Exception as exc:  # noqa: BLE001 (one task's failure is reported with the others, not raised)
                 res = exc
             yield index[fut.key], res
     finally:

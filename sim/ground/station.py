@@ -155,7 +155,7 @@ def terrain_geolocation(geo: Geolocation, ground_map: HeightGrid) -> Geolocation
     return Geolocation(
         target_ned_m=np.where(ok[:, None], hit.point_ned_m, np.nan), lam_m=np.where(ok, lam, np.nan),
         camera_ned_m=geo.camera_ned_m, unscaled_ned_m=geo.unscaled_ned_m, status=hit.status.astype(np.int8),
-    )  # fmt: skip
+    )  # fmt: skip (aligned by hand)
 
 
 class GroundStation:
@@ -202,7 +202,7 @@ class GroundStation:
         self.settle = SettleMonitor(
             scn.gimbal.rate_limit_dps, scn.gimbal.time_constant_s, scn.tracker.slew_tolerance_deg,
             scn.tracker.reject_while_slewing,
-        )  # fmt: skip
+        )  # fmt: skip (aligned by hand)
         # crosswind rejection's wind before (or without) an estimate: the operator's forecast, never the truth
         self.operator = operator if operator is not None else OperatorKnowledge()
         self._wind_to_rad = self.operator.wind_forecast_to_rad or 0.0
@@ -367,7 +367,7 @@ class GroundStation:
             self.prior_px = None
             self._update_estimators(
                 observation_from_geolocation(frame.capture_t_s, None, tel, self.intr, self.mount, None, False, t_s),
-                t_s)  # fmt: skip
+                t_s)  # fmt: skip (aligned by hand)
             return None
         self.detections += 1
         self.prior_px = pixel
@@ -440,7 +440,7 @@ class GroundStation:
             lambda_m=geo.lam_m[0], err_m=errs["raw"],
             ray_status=int(geo.status[0]), used=used, crosswind_rejected=rejected, gimbal_settling=slewing,
             estimates=per_est, extra=extra, **truth_pose,
-        )  # fmt: skip
+        )  # fmt: skip (aligned by hand)
         shown = {n: (e if e is None or not isinstance(self.estimators[n], PointFilterEstimator) else e[:2])
                  for n, e in estimates.items()}
         covs = None

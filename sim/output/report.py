@@ -253,7 +253,7 @@ def folder_kind(folder: Path) -> str:
     f = Path(folder)
     if not f.is_dir():
         raise FileNotFoundError(f"{f}: no such folder; pass a run, sweep or study folder")
-    has = lambda name: (f / name).is_file()  # noqa: E731
+    has = lambda name: (f / name).is_file()  # noqa: E731 (a local shorthand)
     if all(has(n) for n in RUN_FILES):
         return "run"
     if any(has(n) for n in SWEEP_RESULTS):
@@ -334,7 +334,7 @@ def orbit_nominal(scn, gimbal_az_deg=None, gimbal_el_deg=None, roll_deg=None, pi
     att = np.radians([[roll, pitch, 0.0]])
     gim = np.degrees(look_at_gimbal([[0.0, sign * R, 0.0]], [[0.0, 0.0, -h]], att)[0])
     cam = scn.camera
-    pick = lambda given, ideal: float(ideal if given is None or not math.isfinite(given) else given)  # noqa: E731
+    pick = lambda given, ideal: float(ideal if given is None or not math.isfinite(given) else given)  # noqa: E731 (a local shorthand)
     return Nominal(gimbal_az_deg=pick(gimbal_az_deg, gim[0]), gimbal_el_deg=pick(gimbal_el_deg, gim[1]),
                    roll_deg=pick(roll_deg, roll), pitch_deg=pick(pitch_deg, pitch), yaw_deg=0.0, altitude_m=h,
                    pixel_x=cam.width_px / 2, pixel_y=cam.height_px / 2, focal_px=cam.fx_px)

@@ -88,7 +88,7 @@ def accel_model(x: np.ndarray, omega_rps: np.ndarray, airspeed_mps: float, compe
         c * q * st + g * st,
         c * (r * ct - p * st) - g * ct * sf,
         -c * q * ct - g * ct * cf,
-    ])  # fmt: skip
+    ])  # fmt: skip (aligned by hand)
 
 
 def accel_model_jacobian(x: np.ndarray, omega_rps: np.ndarray, airspeed_mps: float, compensate: bool, g: float = G_MPS2) -> np.ndarray:
@@ -101,7 +101,7 @@ def accel_model_jacobian(x: np.ndarray, omega_rps: np.ndarray, airspeed_mps: flo
         [0.0, c * q * ct + g * ct],
         [-g * cf * ct, c * (-r * st - p * ct) + g * sf * st],
         [g * sf * ct, (c * q + g * cf) * st],
-    ])  # fmt: skip
+    ])  # fmt: skip (aligned by hand)
 
 
 class AttitudeEstimator:

@@ -35,20 +35,20 @@ from pathlib import Path
 
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
-from dataclasses import dataclass  # noqa: E402
-from typing import Literal, Optional  # noqa: E402
+from dataclasses import dataclass  # noqa: E402 (after PYOPENGL_PLATFORM is chosen: OpenGL reads it on import)
+from typing import Literal, Optional  # noqa: E402 (after PYOPENGL_PLATFORM is chosen: OpenGL reads it on import)
 
-import numpy as np  # noqa: E402
-from OpenGL import GL  # noqa: E402
+import numpy as np  # noqa: E402 (after PYOPENGL_PLATFORM is chosen: OpenGL reads it on import)
+from OpenGL import GL  # noqa: E402 (after PYOPENGL_PLATFORM is chosen: OpenGL reads it on import)
 
-from localization.geometry import (  # noqa: E402
+from localization.geometry import (  # noqa: E402 (after PYOPENGL_PLATFORM is chosen: OpenGL reads it on import)
     ZERO_MOUNT,
     CameraIntrinsics,
     MountGeometry,
     R_cam_from_ned,
     camera_center_ned,
 )
-from sim.scene import MeshData, Scene  # noqa: E402
+from sim.scene import MeshData, Scene  # noqa: E402 (after PYOPENGL_PLATFORM is chosen: OpenGL reads it on import)
 
 # Thesis camera axes (x_c up in the image, y_c right, z_c optical axis) to
 # OpenGL camera axes (x right, y up, looking along -z).
@@ -176,11 +176,11 @@ class _EGLContext:
             EGL.EGL_SURFACE_TYPE, EGL.EGL_PBUFFER_BIT, EGL.EGL_BLUE_SIZE, 8, EGL.EGL_RED_SIZE, 8,
             EGL.EGL_GREEN_SIZE, 8, EGL.EGL_DEPTH_SIZE, 24, EGL.EGL_COLOR_BUFFER_TYPE, EGL.EGL_RGB_BUFFER,
             EGL.EGL_RENDERABLE_TYPE, EGL.EGL_OPENGL_BIT, EGL.EGL_CONFORMANT, EGL.EGL_OPENGL_BIT, EGL.EGL_NONE,
-        ])  # fmt: skip
+        ])  # fmt: skip (aligned by hand)
         context_attributes = arrays.GLintArray.asArray([
             EGL.EGL_CONTEXT_MAJOR_VERSION, 4, EGL.EGL_CONTEXT_MINOR_VERSION, 1,
             EGL.EGL_CONTEXT_OPENGL_PROFILE_MASK, EGL.EGL_CONTEXT_OPENGL_CORE_PROFILE_BIT, EGL.EGL_NONE,
-        ])  # fmt: skip
+        ])  # fmt: skip (aligned by hand)
         configs = (EGL.EGLConfig * 1)()
         n_configs = ctypes.c_long()
         if not EGL.eglChooseConfig(self._display, config_attributes, configs, 1, n_configs):

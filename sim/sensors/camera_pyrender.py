@@ -13,13 +13,13 @@ import os
 
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
-import numpy as np  # noqa: E402
-import pyrender  # noqa: E402
-from OpenGL import GL  # noqa: E402
+import numpy as np  # noqa: E402 (after PYOPENGL_PLATFORM is chosen: OpenGL reads it on import)
+import pyrender  # noqa: E402 (after PYOPENGL_PLATFORM is chosen: OpenGL reads it on import)
+from OpenGL import GL  # noqa: E402 (after PYOPENGL_PLATFORM is chosen: OpenGL reads it on import)
 
-from sim.scene import MeshData, Scene  # noqa: E402
-from sim.sensors import camera as _camera  # noqa: E402
-from sim.sensors.camera import _linear_depth, _merge_face_coloured  # noqa: E402
+from sim.scene import MeshData, Scene  # noqa: E402 (after PYOPENGL_PLATFORM is chosen: OpenGL reads it on import)
+from sim.sensors import camera as _camera  # noqa: E402 (after PYOPENGL_PLATFORM is chosen: OpenGL reads it on import)
+from sim.sensors.camera import _linear_depth, _merge_face_coloured  # noqa: E402 (after PYOPENGL_PLATFORM is chosen: OpenGL reads it on import)
 
 
 class _FastRenderer(pyrender.Renderer):

@@ -375,7 +375,7 @@ def apply_faults(c, spec: FaultsSpec, rng: np.random.Generator):
         st.detector = FaultyDetector(
             st.detector, rng_det, width_px=scn.camera.width_px, height_px=scn.camera.height_px,
             drop_probability=d.drop_probability_per_frame, drop_windows=d.drop_windows_s,
-            false_blob_probability=d.false_blob_probability_per_frame)  # fmt: skip
+            false_blob_probability=d.false_blob_probability_per_frame)  # fmt: skip (aligned by hand)
         faults.append(st.detector)
     if gb.limit_windows_s:
         st.command_gimbal = GimbalLimit(st.command_gimbal, windows=gb.limit_windows_s,

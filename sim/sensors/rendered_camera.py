@@ -94,7 +94,7 @@ class RenderedCamera:
                 scene, intrinsics, mount,
                 effects=ImageEffects(noise_sigma=e.noise_sigma, gain=e.gain, blur_sigma_px=e.blur_sigma_px, seed=seed_fx),
                 engine=engine,
-            )  # fmt: skip
+            )  # fmt: skip (aligned by hand)
         except Exception as exc:
             raise RuntimeError(f"could not start the offscreen EGL renderer ({type(exc).__name__}: {exc}). {EGL_HELP}") from exc
         return cls(renderer, mount, motion=motion)

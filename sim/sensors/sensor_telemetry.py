@@ -82,7 +82,7 @@ class ProcessTelemetry:
             regime: [ErrorProcess.from_spec(getattr(axes, k), 1, rng, scale=DEG)
                      for k in ("roll_error_deg", "pitch_error_deg", "heading_error_deg")]
             for regime, axes in (("static", a.static), ("dynamic", dyn))
-        }  # fmt: skip
+        }  # fmt: skip (aligned by hand)
         self._fix_t_s: float | None = None  # last fix used
         self._due_t_s: float | None = None  # last fix the receiver made (used or lost)
         self._fix_ne_m = np.zeros(2)

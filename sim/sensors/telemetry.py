@@ -93,7 +93,7 @@ class TelemetryModel:
         self._fix_vel_ne_mps = (
             np.asarray(state.vel_ned_mps[:2], float) + self.gps_vel_bias_mps
             + self.rng_air.normal(0.0, g.velocity_mps.noise_sigma, 2)
-        )  # fmt: skip
+        )  # fmt: skip (aligned by hand)
         self._fix_course_rad = math.atan2(self._fix_vel_ne_mps[1], self._fix_vel_ne_mps[0])
 
     def is_dynamic(self, state) -> bool:

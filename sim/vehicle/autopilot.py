@@ -147,7 +147,7 @@ class Autopilot:
         self._k = (
             g.roll_rate_limit_rps * dt, g.kd_roll, -g.sink_rate_mps * dt, g.climb_rate_mps * dt, g.kp_pitch,
             g.kd_pitch, -g.elevator_limit_rad, g.elevator_limit_rad, trim.pitch_rad, trim.controls.throttle,
-        )  # fmt: skip
+        )  # fmt: skip (aligned by hand)
         self._h_ref: float | None = None
         self._calls = 0
         self.controls = trim.controls

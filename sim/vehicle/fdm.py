@@ -32,7 +32,7 @@ import numpy as np
 
 from localization.geometry import wrap_pi  # noqa: F401 (guidance and autopilot import it from here too)
 from sim.config.errors import UavlocInputError
-from sim.config.paths import AIRCRAFT_DIR, REPO_ROOT  # noqa: F401
+from sim.config.paths import AIRCRAFT_DIR, REPO_ROOT  # noqa: F401 (re-exported: other modules import it from here)
 from sim.vehicle.wind import TurbulenceType, WindConfig
 
 MODEL_NAME = "zagi"
@@ -185,7 +185,7 @@ def _fill_vectors(s: _FDMState) -> None:
     buf = _frombuffer(_pack15(
         r[3] * FT_M, r[4] * FT_M, r[5] * FT_M, r[6], r[7], wrap_pi(r[8]), r[9], r[10], r[11],
         r[12] * k, r[13] * k, r[14] * k, r[18] * FT_M, r[19] * FT_M, r[20] * FT_M,
-    ))  # fmt: skip
+    ))  # fmt: skip (aligned by hand)
     _set(s, "vel_ned_mps", buf[0:3])
     _set(s, "euler_rad", buf[3:6])
     _set(s, "omega_body_rps", buf[6:9])

@@ -50,7 +50,7 @@ def autopilot_parameters(ap: Autopilot) -> dict[str, float]:
         "ap/gain/elevator-lo-rad": e_lo, "ap/gain/elevator-hi-rad": e_hi,
         "ap/trim/pitch-rad": trim_pitch, "ap/trim/throttle": trim_throttle, "ap/trim/elevator-rad": ap._e_trim,
         "ap/dt-s": ap.dt_s, "ap/decimation": float(ap.decimation),
-    })  # fmt: skip
+    })  # fmt: skip (aligned by hand)
     return {k: float(v) for k, v in out.items()}
 
 

@@ -23,7 +23,7 @@ ROOT = HERE.parents[2]
 OUT = HERE.parent / "systems"
 sys.path.insert(0, str(ROOT))
 
-from sim.vehicle.fdm import _WGS84_A_M, _WGS84_E2, FT_M, SURFACE_NORM_RAD  # noqa: E402
+from sim.vehicle.fdm import _WGS84_A_M, _WGS84_E2, FT_M, SURFACE_NORM_RAD  # noqa: E402 (after the repository root is put on sys.path (run as a script))
 
 PI = math.pi
 TWO_PI = 2.0 * math.pi
@@ -52,20 +52,20 @@ def op(name: str, *args) -> str:
     return f"<{name}>" + " ".join(_arg(a) for a in args) + f"</{name}>"
 
 
-def add(*a): return op("sum", *a)  # noqa: E704
-def sub(*a): return op("difference", *a)  # noqa: E704
-def mul(*a): return op("product", *a)  # noqa: E704
-def div(a, b): return op("quotient", a, b)  # noqa: E704
-def neg(a): return mul(-1.0, a)  # (1.0 * -1.0) * a == -a exactly  # noqa: E704
-def ifthen(c, a, b): return op("ifthen", c, a, b)  # noqa: E704
-def lt(a, b): return op("lt", a, b)  # noqa: E704
-def gt(a, b): return op("gt", a, b)  # noqa: E704
-def ge(a, b): return op("ge", a, b)  # noqa: E704
-def le(a, b): return op("le", a, b)  # noqa: E704
-def eq(a, b): return op("eq", a, b)  # noqa: E704
-def and_(*a): return op("and", *a)  # noqa: E704
-def or_(*a): return op("or", *a)  # noqa: E704
-def not_(a): return op("not", a)  # noqa: E704
+def add(*a): return op("sum", *a)
+def sub(*a): return op("difference", *a)
+def mul(*a): return op("product", *a)
+def div(a, b): return op("quotient", a, b)
+def neg(a): return mul(-1.0, a)  # (1.0 * -1.0) * a == -a exactly
+def ifthen(c, a, b): return op("ifthen", c, a, b)
+def lt(a, b): return op("lt", a, b)
+def gt(a, b): return op("gt", a, b)
+def ge(a, b): return op("ge", a, b)
+def le(a, b): return op("le", a, b)
+def eq(a, b): return op("eq", a, b)
+def and_(*a): return op("and", *a)
+def or_(*a): return op("or", *a)
+def not_(a): return op("not", a)
 
 
 def sat(x, lo, hi) -> str:
