@@ -72,3 +72,17 @@ def test_the_study_reports_each_filters_mean_with_its_interval():
     vals = [r["true_average_final_error_m"] for r in res.runs if r.get("reject_crosswind_deg") is None]
     assert min(vals) <= lo <= f["without"][0] <= hi <= max(vals)
     assert "without_mean_ci95_m" in dumps_study(res)
+
+
+def test_a_sweep_writes_each_points_median_and_mean_with_their_intervals(tmp_path):
+    import pandas as pd
+
+    out = tmp_path / "s"
+    assert main(["sweep", "thesis_orbit", "--grid", "wind.steady.speed_mps=0,3", "--seeds", "4", "--duration", "20",
+                 "--out", str(out), "--quiet"]) == 0
+    iv = pd.read_csv(out / "intervals.csv")
+    results = pd.read_csv(out / "results.csv")
+    row = iv[(iv["wind.steady.speed_mps"] == 3) & (iv.figure == "true_average_final_error_m")].iloc[0]
+    v = results[results["wind.steady.speed_mps"] == 3]["true_average_final_error_m"]
+    assert row.runs == 4 and row.median_m == pytest.approx(v.median()) and row.mean_m == pytest.approx(v.mean())
+    assert v.min() <= row.median_ci95_low_m <= row.median_m <= row.median_ci95_high_m <= v.max()

@@ -629,6 +629,32 @@ def summarise(df: pd.DataFrame, keys: list[str], include_flight_failed: bool = F
     return out.reset_index()
 
 
+def intervals(df: pd.DataFrame, keys: list[str]) -> pd.DataFrame:
+    """Per grid point and error figure (the raw statistics and each estimator's final error): the runs,
+    the median and the mean, each with its 95 % bootstrap interval over the seeds
+    (:func:`sim.harness.stats.bootstrap_interval`; NaN with fewer than 3 runs). Runs that raised and
+    flights that failed are left out, as in :func:`summarise`. One row per (grid point, figure)."""
+    import numpy as np
+
+    from sim.harness.stats import bootstrap_interval
+
+    ok = df[df["termination"].astype(str).map(run_status) == "ok"] if "termination" in df else df
+    figures = [c for c in df.columns if c.endswith("_error_m") and c not in keys]
+    groups = ok.groupby(keys) if keys else [((), ok)]
+    rows = []
+    for vals, g in groups:
+        vals = vals if isinstance(vals, tuple) else (vals,)
+        for f in figures:
+            v = pd.to_numeric(g[f], errors="coerce").dropna().to_numpy(float)
+            mlo, mhi = bootstrap_interval(v, "median")
+            alo, ahi = bootstrap_interval(v, "mean")
+            rows.append({**dict(zip(keys, vals)), "figure": f, "runs": int(v.size),
+                         "median_m": float(np.median(v)) if v.size else math.nan, "median_ci95_low_m": mlo,
+                         "median_ci95_high_m": mhi, "mean_m": float(v.mean()) if v.size else math.nan,
+                         "mean_ci95_low_m": alo, "mean_ci95_high_m": ahi})
+    return pd.DataFrame(rows)
+
+
 _WRAP_CHARS = 80  # errors.png: characters per title / x-label line (the 7 in figure holds ~100 at 9-10 pt)
 
 
@@ -949,6 +975,7 @@ def run_sweep(
             _atomic(out_dir / "results.csv", lambda tmp: df.to_csv(tmp, index=False))
             _atomic(out_dir / "results.parquet", lambda tmp: df.to_parquet(tmp, index=False))
             _atomic(out_dir / "summary.csv", lambda tmp: summarise(df, keys).to_csv(tmp, index=bool(not keys)))
+            _atomic(out_dir / "intervals.csv", lambda tmp: intervals(df, keys).to_csv(tmp, index=False))
             plot(df[~flight_failed_mask(df)], keys, out_dir / "errors.png")  # failed flights: no figures
     return _all_failed_check(_frame(list(rows.values())), source, out_dir)
 
