@@ -226,3 +226,45 @@ def test_a_sweep_of_too_many_runs_and_a_hanging_random_walk_are_refused_at_once(
     code = main(["run", "thesis_orbit", "--no-render", "--out", str(tmp_path / "r"), "--set",
                  "scene.target.motion={kind: random_walk, speed_mps: 1, step_s: 1.0e-7}"])
     assert code == 2 and "step_s" in capsys.readouterr().err  # refused at validation (it hung: ~1e9 steps)
+
+
+COV_PLUGIN = '''
+import numpy as np
+
+
+class BadCov:
+    """The true average with a covariance that is no covariance (``how``: singular, negative, shape)."""
+
+    def __init__(self, how="singular"):
+        self.how, self.pts = how, []
+
+    def reset(self):
+        self.pts = []
+
+    def update(self, obs):
+        if obs.ground_ned_m is not None and obs.used:
+            self.pts.append(np.asarray(obs.ground_ned_m, float)[:2])
+
+    def estimate(self, t_s):
+        return np.mean(self.pts, axis=0) if self.pts else None
+
+    def covariance(self, t_s):
+        if not self.pts:
+            return None
+        return {"singular": np.zeros((2, 2)), "negative": -np.eye(2), "shape": np.eye(4)}[self.how]
+'''
+
+
+@pytest.mark.parametrize("how", ["singular", "negative", "shape"])
+def test_nees_leaves_a_covariance_that_is_none_out_and_says_why(tmp_path, monkeypatch, how):
+    from sim.experiments.consistency_study import nees_study
+
+    user = tmp_path / "u"
+    user.mkdir()
+    (user / "badcov.py").write_text(COV_PLUGIN)
+    monkeypatch.syspath_prepend(str(user))
+    st = nees_study("thesis_orbit", seeds=2, duration_s=20, overrides=(
+        f"estimators=[{{name: true_average, kind: true_average}}, {{name: b, kind: 'badcov:BadCov', params: {{how: {how}}}}}]",))
+    row = next(r for r in st.rows if r.estimator == "b")
+    assert row.verdict == "n/a" and len(row.invalid) == 2  # no verdict (it crashed, or judged a negative one)
+    assert {"singular": "positive definite", "negative": "positive definite", "shape": "shape"}[how] in row.invalid[0][1]

@@ -57,6 +57,11 @@ def main(args: argparse.Namespace) -> int:
     con.print(t)
     if res.skipped:
         con.print(f"no covariance reported (skipped): {', '.join(res.skipped)}")
+    for r in res.rows:
+        if r.invalid:
+            con.print(f"{r.estimator}: {len(r.invalid)} covariance(s) that are no covariance, left out (seed "
+                      + "; seed ".join(f"{s}: {why}" for s, why in r.invalid[:3]) + (" ..." if len(r.invalid) > 3 else "")
+                      + ")")
     if res.failed:
         con.print(f"[red]{len(res.failed)} run(s) failed[/]: " + "; ".join(f"seed {s}: {m}" for s, m in res.failed))
     return 1 if res.failed and not res.rows else 0

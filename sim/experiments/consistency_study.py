@@ -37,6 +37,8 @@ class NeesRow:
     band: tuple[float, float]
     mean_error_m: float  # mean |error| over the seeds (in the estimator's dof)
     mean_sigma_m: float  # mean sqrt(trace P)
+    invalid: tuple = ()  # (seed, why) of covariances that are no covariance (wrong shape, not finite, not
+    #                      symmetric positive definite): left out of the figures, never a verdict
 
     @property
     def verdict(self) -> str:
@@ -57,6 +59,24 @@ class NeesStudy:
     rows: list
     failed: list  # (seed, message)
     skipped: list  # estimators without a covariance
+
+
+def covariance_problem(P) -> str | None:
+    """Why ``P`` is no position covariance (None if it is one): not a (2, 2) or (3, 3) array, not finite,
+    not symmetric, or not positive definite."""
+    try:
+        a = np.asarray(P, float)
+    except (TypeError, ValueError):
+        return f"not a numeric array ({type(P).__name__})"
+    if a.ndim != 2 or a.shape not in ((2, 2), (3, 3)):
+        return f"shape {a.shape}, not (2, 2) or (3, 3)"
+    if not np.all(np.isfinite(a)):
+        return "not finite"
+    if not np.allclose(a, a.T, rtol=1e-6, atol=1e-9 * max(1.0, float(np.abs(a).max()))):
+        return "not symmetric"
+    if np.linalg.eigvalsh(0.5 * (a + a.T)).min() <= 0.0:
+        return "not positive definite (singular or negative)"
+    return None
 
 
 def nees_run(doc: dict, overrides: tuple, render: bool = False) -> dict:
@@ -84,6 +104,10 @@ def nees_run(doc: dict, overrides: tuple, render: bool = False) -> dict:
         if x is None or P is None:
             out[name] = None
             continue
+        why = covariance_problem(P)
+        if why is not None:  # a plug-in's wrong covariance: counted and said, not a crash after every seed
+            out[name] = {"invalid": why}
+            continue
         P = np.asarray(P, float)
         k = P.shape[0]
         out[name] = {"error": (np.asarray(x, float)[:k] - truth[:k]).tolist(), "cov": P.tolist()}
@@ -97,22 +121,25 @@ def summarise(runs: list[dict], confidence: float = 0.95) -> tuple[list, list]:
         names += [n for n in r["estimators"] if n not in names]
     rows = []
     for name in names:
-        errs, covs, kind = [], [], ""
+        errs, covs, kind, invalid = [], [], "", []
         for r in runs:
             kind = r["kinds"].get(name, kind)
             v = r["estimators"].get(name)
-            if v is not None:
+            if v is not None and "invalid" in v:
+                invalid.append((r["seed"], v["invalid"]))
+            elif v is not None:
                 errs.append(v["error"])
                 covs.append(v["cov"])
         if not errs:
-            rows.append(NeesRow(name, kind, 0, 0, math.nan, math.nan, (math.nan, math.nan), math.nan, math.nan))
+            rows.append(NeesRow(name, kind, 0, 0, math.nan, math.nan, (math.nan, math.nan), math.nan, math.nan,
+                                tuple(invalid)))
             continue
         e, P = np.asarray(errs, float), np.asarray(covs, float)
         k = e.shape[1]
         q = nees(e, P)
         rows.append(NeesRow(name, kind, k, len(q), float(q.mean()), float(np.median(q)),
                             chi2_band(k, len(q), confidence), float(np.linalg.norm(e, axis=1).mean()),
-                            float(np.sqrt(np.trace(P, axis1=1, axis2=2)).mean())))
+                            float(np.sqrt(np.trace(P, axis1=1, axis2=2)).mean()), tuple(invalid)))
     skipped = sorted({n for r in runs for n in r["skipped"]})
     return rows, skipped
 
