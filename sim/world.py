@@ -127,12 +127,17 @@ def preflight(scn: Scenario, scene=None, source: str = "the scenario", motion=No
     later is the envelope monitor's ``left_scene``, a result; a start outside it is an input error.)"""
     from sim.scene.motion import TargetMotion
 
+    from localization.estimators.base import make_estimator
     from sim.ground.sample import estimator_name_problem
 
     for k, e in enumerate(scn.estimators):
         why = estimator_name_problem(e.name)
         if why is not None:
             raise UavlocInputError(f"{source}: estimators[{k}].name: {why}")
+        try:  # a plug-in whose constructor fails is the user's input: said now, not after files exist
+            make_estimator(e.kind, resolved_estimator_params(e, scn.orbit_period_s))
+        except ValueError as exc:
+            raise UavlocInputError(f"{source}: estimators[{k}] ({e.name}): {exc}") from None
     scene = build_scene(scn) if scene is None else scene
     n0, n1, e0, e1 = scene.terrain.bounds_ne_m
     where = f"the scene {scn.scene.file} spans {n0:.0f}..{n1:.0f} m north, {e0:.0f}..{e1:.0f} m east"

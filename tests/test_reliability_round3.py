@@ -268,3 +268,22 @@ def test_nees_leaves_a_covariance_that_is_none_out_and_says_why(tmp_path, monkey
     row = next(r for r in st.rows if r.estimator == "b")
     assert row.verdict == "n/a" and len(row.invalid) == 2  # no verdict (it crashed, or judged a negative one)
     assert {"singular": "positive definite", "negative": "positive definite", "shape": "shape"}[how] in row.invalid[0][1]
+
+
+@pytest.mark.parametrize("source, what", [
+    ("def broken(:\n", "SyntaxError"),
+    ("raise RuntimeError('config missing')\n", "RuntimeError: config missing"),
+    ("class Est:\n    def __init__(self):\n        raise KeyError('no table')\n", "its constructor raised"),
+])
+def test_a_plugin_that_fails_to_import_or_build_is_an_input_error_naming_its_file(tmp_path, monkeypatch, capsys,
+                                                                                 source, what):
+    user = tmp_path / "u"
+    user.mkdir()
+    (user / "badmod.py").write_text(source)
+    monkeypatch.syspath_prepend(str(user))
+    out = tmp_path / "r"
+    code = main(["run", "thesis_orbit", "--no-render", "--duration", "5", "--out", str(out), "--set",
+                 "estimators=[{name: true_average, kind: true_average}, {name: b, kind: 'badmod:Est'}]"])
+    assert code == 2 and not out.exists()  # was an internal error (exit 1)
+    err = capsys.readouterr().err
+    assert what in err and "badmod.py" in err

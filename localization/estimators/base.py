@@ -191,6 +191,9 @@ def param_problems(kind: str, factory: Callable, params: dict) -> list[tuple[Opt
             problems.append((key, msg))
             left.pop(key)
             continue
+        except Exception as exc:  # noqa: BLE001 (a plug-in constructor's own bug: the user's input, named)
+            problems.append((None, f"its constructor raised{_where(exc)}: {type(exc).__name__}: {exc}"))
+            break
         if not problems:
             missing = [m for m in ("update", "estimate", "reset") if not callable(getattr(est, m, None))]
             if missing:
@@ -247,6 +250,16 @@ def builtin_kinds() -> list[str]:
     return sorted(BUILTIN)
 
 
+def _where(exc: BaseException) -> str:
+    """`` (at FILE:LINE)`` of where ``exc`` was raised (a SyntaxError: the line it names), or ""."""
+    if isinstance(exc, SyntaxError) and exc.filename:
+        return f" (at {exc.filename}:{exc.lineno})"
+    tb = exc.__traceback__
+    while tb is not None and tb.tb_next is not None:
+        tb = tb.tb_next
+    return f" (at {tb.tb_frame.f_code.co_filename}:{tb.tb_lineno})" if tb is not None else ""
+
+
 def resolve_kind(kind: str) -> Callable[..., Estimator]:
     """The constructor for ``kind``: a built-in name or ``package.module:Class``.
 
@@ -261,6 +274,9 @@ def resolve_kind(kind: str) -> Callable[..., Estimator]:
                 f"estimator kind {kind!r}: cannot import module {mod_name!r} ({exc}); "
                 "is its folder on PYTHONPATH?"
             ) from None
+        except Exception as exc:  # noqa: BLE001 (a plug-in's own bug at import: the user's input, named)
+            raise ValueError(f"estimator kind {kind!r}: importing module {mod_name!r} failed"
+                             f"{_where(exc)}: {type(exc).__name__}: {exc}") from None
         try:
             return getattr(mod, attr)
         except AttributeError:
@@ -316,7 +332,13 @@ def make_estimator(kind: str, params: dict | None = None) -> Estimator:
     params = dict(params or {})
     factory = resolve_kind(kind)
     check_params(kind, factory, params)
-    est = factory(**params)
+    try:
+        est = factory(**params)
+    except (ValueError, TypeError):
+        raise  # the documented way to refuse parameters: the message names them
+    except Exception as exc:  # noqa: BLE001 (a plug-in constructor's own bug: the user's input, named)
+        raise ValueError(f"estimator kind {kind!r}: its constructor raised{_where(exc)}: "
+                         f"{type(exc).__name__}: {exc}") from None
     missing = [m for m in ("update", "estimate", "reset") if not callable(getattr(est, m, None))]
     if missing:
         raise ValueError(f"estimator kind {kind!r} lacks {', '.join(missing)} (see docs/estimators.md)")
