@@ -287,3 +287,15 @@ def test_a_plugin_that_fails_to_import_or_build_is_an_input_error_naming_its_fil
     assert code == 2 and not out.exists()  # was an internal error (exit 1)
     err = capsys.readouterr().err
     assert what in err and "badmod.py" in err
+
+
+@pytest.mark.parametrize("text", ['{"scenario": "thesis_orbit", "seed": 1, "fra', "[1, 2]", ""])
+def test_report_on_a_half_written_or_foreign_metrics_json_is_an_input_error(command_folders, tmp_path, capsys, text):
+    import shutil
+
+    d = tmp_path / "run"
+    shutil.copytree(command_folders["run"], d)
+    (d / "metrics.json").write_text(text)
+    assert main(["report", str(d)]) == 2  # was an internal error
+    err = capsys.readouterr().err
+    assert "metrics.json" in err and "fly the run again" in err

@@ -216,6 +216,18 @@ def _runs_csv_head(f: Path) -> list[str]:
         return []
 
 
+def _read_mapping(path: Path, fix: str) -> dict:
+    """The JSON mapping in ``path``; UavlocInputError naming the file, what is wrong and ``fix`` when it is
+    half-written, not JSON or not a mapping."""
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise UavlocInputError(f"{path}: unreadable ({type(exc).__name__}: {exc}); {fix}") from None
+    if not isinstance(data, dict):
+        raise UavlocInputError(f"{path}: holds a {type(data).__name__}, not the mapping uavloc writes; {fix}")
+    return data
+
+
 def folder_owner(folder: Path) -> str | None:
     """Whose outputs ``folder`` holds: ``"run"``, ``"sweep"``, ``"study"``, ``"compare"`` or ``"budget"`` (by the
     files that define each command's folder; a runs.csv by its header), ``"files"`` for files none of them
@@ -445,7 +457,8 @@ def _gimbal_lambda_figure(d: pd.DataFrame):
 def _run_report(folder: Path, scenario: str | None) -> _Page:
     from sim.output.plots import convergence_figure, estimates_figure
 
-    metrics = json.loads((folder / "metrics.json").read_text())
+    metrics = _read_mapping(folder / "metrics.json", "a run's metrics.json is written last, when the run ends: "
+                            "fly the run again, or report a finished run")
     d = pd.read_csv(folder / "samples.csv")
     names = list(metrics.get("estimators", metrics.get("filters", {})))
     scn, scn_note = None, None
@@ -630,7 +643,7 @@ def _sweep_meta(folder: Path, scenario: str | None) -> _SweepMeta:
     doc = None
     name = None
     if meta.is_file():
-        m = json.loads(meta.read_text())
+        m = _read_mapping(meta, "a sweep writes it before its first run: rerun the sweep into this folder")
         fixed = tuple(m.get("fixed", ()))
         keys = [k for k, _ in m.get("grid", ())]
         for sample in m.get("samples", ())[:1]:  # random (Latin hypercube) points: their keys
@@ -739,7 +752,8 @@ def _sweep_report(folder: Path, scenario: str | None) -> _Page:
 
 
 def _study_report(folder: Path, scenario: str | None) -> _Page:
-    meta = json.loads((folder / "study.json").read_text()) if (folder / "study.json").is_file() else None
+    meta = (_read_mapping(folder / "study.json", "uavloc study --out writes it at the end: run the study again")
+            if (folder / "study.json").is_file() else None)
     runs = pd.read_csv(folder / "runs.csv") if (folder / "runs.csv").is_file() else pd.DataFrame()
     page = _Page(f"uavloc study report: {scenario or folder.name}")
     seeds_flown = runs["seed"].nunique() if "seed" in runs else None
