@@ -299,3 +299,15 @@ def test_report_on_a_half_written_or_foreign_metrics_json_is_an_input_error(comm
     assert main(["report", str(d)]) == 2  # was an internal error
     err = capsys.readouterr().err
     assert "metrics.json" in err and "fly the run again" in err
+
+
+def test_a_study_with_no_usable_run_keeps_its_runs_and_says_so(tmp_path, capsys):
+    scn = tmp_path / "held_badly.yaml"
+    scn.write_text("base: thesis_orbit\nname: held_badly\nenvelope: {orbit_radius_error_m: 0.01, orbit_error_s: 1}\n"
+                   "mission: {orbit: {settle_s: 2}}\n")
+    out = tmp_path / "study"
+    assert main(["study", "--scenario", str(scn), "--seeds", "2", "--duration", "20", "--out", str(out),
+                 "--json"]) == 1  # was an internal error, and the flown runs were lost
+    assert "no run produced a used sample" in capsys.readouterr().err
+    runs = pd.read_csv(out / "runs.csv")
+    assert len(runs) == 4 and runs["termination"].astype(str).str.startswith("orbit_not_held").all()

@@ -37,7 +37,7 @@ def main(args: argparse.Namespace) -> int:
     from rich.table import Table
 
     from sim.cli.common import check_run_options, run_progress
-    from sim.experiments.study import thesis_study
+    from sim.experiments.study import StudyFailedError, thesis_study
 
     check_run_options(args)
     if args.seeds < 2:
@@ -59,9 +59,18 @@ def main(args: argparse.Namespace) -> int:
     err = Console(stderr=True, quiet=args.json)
     with run_progress("study", err, disable=args.json) as bar:
         task = bar.add_task("runs", total=2 * args.seeds)
-        res = thesis_study(args.seeds, scenario=args.scenario, reject_crosswind_deg=args.reject_crosswind_deg,
-                           render=args.render, duration_s=args.duration, workers=args.workers,
-                           scheduler=args.scheduler, on_run=lambda r: bar.advance(task))
+        try:
+            res = thesis_study(args.seeds, scenario=args.scenario, reject_crosswind_deg=args.reject_crosswind_deg,
+                               render=args.render, duration_s=args.duration, workers=args.workers,
+                               scheduler=args.scheduler, on_run=lambda r: bar.advance(task))
+        except StudyFailedError as exc:  # no figure; what was flown is kept
+            where = ""
+            if args.out is not None:
+                args.out.mkdir(parents=True, exist_ok=True)
+                pd.DataFrame(exc.runs).to_csv(args.out / "runs.csv", index=False)
+                where = f"; the runs are in {args.out / 'runs.csv'}"
+            print(f"uavloc {exc}{where}", file=sys.stderr)
+            return 1
     from sim.experiments.study import dumps_study
 
     text = dumps_study(res)  # strict JSON: NaN figures are null

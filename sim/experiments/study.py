@@ -111,6 +111,15 @@ def _run_row(r: dict) -> dict:
             **{f"{n}_final_error_m": f["final_error_m"] for n, f in _estimators(m).items()}}
 
 
+class StudyFailedError(RuntimeError):
+    """No run of the study gave a figure; ``runs`` holds the rows of every run that finished or failed
+    (the CLI writes them, so nothing flown is lost)."""
+
+    def __init__(self, message: str, runs: list):
+        super().__init__(message)
+        self.runs = runs
+
+
 @dataclass(frozen=True)
 class StudyResult:
     seeds: int
@@ -226,8 +235,9 @@ def _summarise(base: Scenario, out: list, failed: list, seeds: int, reject_cross
     if not len(flown):
         flown = np.concatenate([r["geometry"] for r in out] or [np.empty((0, 4))])
     if not len(flown):
-        raise RuntimeError(f"study: no run produced a used sample ({len(failed)} failed, "
-                           f"{len(all_out) - len(out)} flights failed); nothing to compare")
+        raise StudyFailedError(f"study: no run produced a used sample ({len(failed)} failed, "
+                               f"{len(all_out) - len(out)} flights failed); nothing to compare",
+                               sorted((_run_row(r) for r in all_out), key=lambda r: r["seed"]) + list(failed))
     geom = np.median(flown, axis=0)
     nominal = Nominal(gimbal_az_deg=float(geom[0]), gimbal_el_deg=float(geom[1]), roll_deg=float(geom[2]),
                       pitch_deg=float(geom[3]), yaw_deg=0.0, altitude_m=base.mission.altitude_m,
