@@ -311,3 +311,11 @@ def test_a_study_with_no_usable_run_keeps_its_runs_and_says_so(tmp_path, capsys)
     assert "no run produced a used sample" in capsys.readouterr().err
     runs = pd.read_csv(out / "runs.csv")
     assert len(runs) == 4 and runs["termination"].astype(str).str.startswith("orbit_not_held").all()
+
+
+def test_a_sweep_whose_every_flight_failed_exits_1(tmp_path, capsys):
+    code = main(["sweep", "thesis_orbit", "--grid", "wind.steady.speed_mps=0,2", "--seeds", "1", "--duration", "20",
+                 "--set", NOT_HELD[0], "--set", NOT_HELD[1], "--set", NOT_HELD[2], "--out", str(tmp_path / "s"),
+                 "--quiet"])
+    assert code == 1 and "no run of the sweep gave a result" in capsys.readouterr().err  # it exited 0
+    assert (tmp_path / "s" / "results.csv").is_file()  # and kept them

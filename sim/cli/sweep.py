@@ -294,4 +294,10 @@ def main(args: argparse.Namespace) -> int:
         table_console().print(f"results: {out}/results.csv, summary.csv, errors.png; failed runs: {failed}"
                         + (f" (rerun the same command with --out {out} to redo them)" if failed else "")
                         + f"; failed flights (left the envelope) left out of the summary: {flights}")
+    from sim.experiments.sweep import run_status
+
+    if len(df) and "termination" in df and (df["termination"].map(run_status) != "ok").all():
+        print(f"uavloc sweep: no run of the sweep gave a result (every run failed or its flight left the envelope; "
+              f"see the termination column of {out}/results.csv)", file=sys.stderr)
+        return 1
     return 0
