@@ -319,3 +319,14 @@ def test_a_sweep_whose_every_flight_failed_exits_1(tmp_path, capsys):
                  "--quiet"])
     assert code == 1 and "no run of the sweep gave a result" in capsys.readouterr().err  # it exited 0
     assert (tmp_path / "s" / "results.csv").is_file()  # and kept them
+
+
+def test_seeds_true_and_a_motion_without_a_kind_are_refused(tmp_path, capsys):
+    f = tmp_path / "s.yaml"
+    f.write_text("scenario: thesis_orbit\nseeds: true\ngrid:\n  wind.steady.speed_mps: [0, 2]\n")
+    assert main(["sweep", str(f), "--out", str(tmp_path / "o")]) == 2  # was 1 seed
+    assert "not a yes/no" in capsys.readouterr().err
+    with pytest.raises(UavlocInputError, match="give the motion's kind"):
+        from sim.config.scenario import load_scenario
+
+        load_scenario("thesis_orbit", ["scene.target.motion={speed_mps: 3, heading_deg: 90}"])  # was stationary

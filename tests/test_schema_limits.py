@@ -70,6 +70,10 @@ def test_components_build_and_fly_at_each_limit(key, value):
 
     # keys that need a companion to be valid at all (crosswind rejection needs a wind the station knows)
     companion = {"mission.reject_crosswind_deg": ["operator.wind_forecast={speed_mps: 2.24, from_deg: 270}"]}
+    if key.startswith("scene.target.motion.") and key != "scene.target.motion.kind":  # a motion names its kind
+        kind = "constant_velocity" if key.endswith(".heading_deg") else "random_walk"
+        companion[key] = [f"scene.target.motion.kind={kind}"] + (
+            ["scene.target.motion.speed_mps=1"] if not key.endswith(".speed_mps") else [])
     try:
         scn = load_scenario("thesis_orbit", [f"{key}={value!r}", "duration_s=0.2", *companion.get(key, [])])
     except UavlocInputError:

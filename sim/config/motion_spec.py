@@ -40,6 +40,15 @@ class TargetMotionSpec(Strict):
         200.0, gt=0, le=5000, description="random_walk: beyond this distance from the start the target turns back"
     )
 
+    @model_validator(mode="before")
+    @classmethod
+    def _kind_given(cls, data):
+        # a motion with a speed, a heading or waypoints but no kind would silently be a stationary target
+        if isinstance(data, dict) and "kind" not in data and set(data) - {"kind"}:
+            raise ValueError(f"give the motion's kind (stationary, constant_velocity, waypoints or random_walk) "
+                             f"with its {', '.join(sorted(data))}")
+        return data
+
     @model_validator(mode="after")
     def _needs(self):
         if self.kind == "waypoints":

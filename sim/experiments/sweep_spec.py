@@ -129,6 +129,13 @@ class SweepSpec(Strict):
     def _finite_duration(cls, v):
         return reject_non_finite(v, "duration_s")
 
+    @field_validator("seeds", mode="before")
+    @classmethod
+    def _seeds_not_bool(cls, v):
+        if isinstance(v, bool) or (isinstance(v, list) and any(isinstance(s, bool) for s in v)):
+            raise ValueError(f"seeds: a count or a list of seeds, not a yes/no ({v!r}); e.g. seeds: 5 or [1, 7, 9]")
+        return v
+
     @field_validator("seeds")
     @classmethod
     def _seeds(cls, v):
