@@ -330,3 +330,9 @@ def test_seeds_true_and_a_motion_without_a_kind_are_refused(tmp_path, capsys):
         from sim.config.scenario import load_scenario
 
         load_scenario("thesis_orbit", ["scene.target.motion={speed_mps: 3, heading_deg: 90}"])  # was stationary
+
+
+@pytest.mark.parametrize("pitch", ["90", "nan", "-80"])
+def test_plan_refuses_a_pitch_no_orbit_has(pitch, capsys):
+    assert main(["plan", "thesis_orbit", "--pitch-deg", pitch]) == 2  # 90 recommended an orbit, nan crashed
+    assert "--pitch-deg" in capsys.readouterr().err

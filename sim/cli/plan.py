@@ -54,6 +54,9 @@ def main(args: argparse.Namespace) -> int:
     from sim.experiments import plan as P
 
     pitch = P.DEFAULT_PITCH_DEG if args.pitch_deg is None else args.pitch_deg
+    if not (math.isfinite(pitch) and -30.0 <= pitch <= 45.0):  # 90 deg is no orbit the Zagi can fly
+        raise UavlocInputError(f"--pitch-deg must be a trim pitch in -30..45 deg (the Zagi trims near 8-10 deg at "
+                               f"13 m/s), got {args.pitch_deg}")
     check_only = [f"--{k}" for k in ("seeds", "duration", "workers") if getattr(args, k) is not None]
     if args.check:
         args.seeds = 4 if args.seeds is None else args.seeds
