@@ -336,3 +336,12 @@ def test_seeds_true_and_a_motion_without_a_kind_are_refused(tmp_path, capsys):
 def test_plan_refuses_a_pitch_no_orbit_has(pitch, capsys):
     assert main(["plan", "thesis_orbit", "--pitch-deg", pitch]) == 2  # 90 recommended an orbit, nan crashed
     assert "--pitch-deg" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("command", ["run", "sweep", "study", "compare", "budget", "report", "snapshot", "figures"])
+def test_an_empty_out_is_refused(command, capsys):
+    args = {"run": ["run", "thesis_orbit"], "sweep": ["sweep", "thesis_orbit"], "study": ["study"],
+            "compare": ["compare"], "budget": ["budget", "thesis_orbit"], "report": ["report", "."],
+            "snapshot": ["snapshot", "flat_field"], "figures": ["figures"]}[command]
+    assert main([*args, "--out", ""]) == 2  # "" was the working folder
+    assert "empty path" in capsys.readouterr().err

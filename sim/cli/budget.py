@@ -7,6 +7,8 @@ from pathlib import Path
 
 from sim.config.errors import UavlocInputError
 
+from sim.cli.common import out_path
+
 
 def add_parser(sub) -> None:
     p = sub.add_parser(
@@ -28,7 +30,7 @@ def add_parser(sub) -> None:
                    help="comma-separated subset of the sources; every other source is off in every run")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE",
                    help="a fixed override for every run (repeatable)")
-    p.add_argument("--out", type=Path, default=None)
+    p.add_argument("--out", type=out_path, default=None)
     p.add_argument("--force", action="store_true",
                    help="replace an earlier budget's files in --out (budget.csv, budget.md, budget.png, runs.csv; "
                    "nothing else); a folder with another command's files is refused even so")

@@ -7,6 +7,17 @@ import math
 from sim.config.errors import UavlocInputError
 
 
+def out_path(text: str):
+    """argparse type of every ``--out``: a path, never the empty string (which would mean the working
+    folder, so that a run's files land among the user's)."""
+    import argparse
+    from pathlib import Path
+
+    if not str(text).strip():
+        raise argparse.ArgumentTypeError("an empty path means the working folder; give a folder name, e.g. runs/x")
+    return Path(text)
+
+
 def check_run_options(args, *, min_seeds: int = 1, max_seeds: int = 100_000) -> None:
     """``--workers`` >= 1, ``--duration`` > 0 (if given), ``--seeds`` in range (if the command has them)."""
     workers = getattr(args, "workers", None)

@@ -6,7 +6,7 @@ import argparse
 import csv as csv_module
 from pathlib import Path
 
-from sim.cli.common import table_console
+from sim.cli.common import table_console, out_path
 
 
 def add_parser(sub) -> None:
@@ -21,7 +21,7 @@ def add_parser(sub) -> None:
     )
     p.add_argument("--seeds", type=int, default=None, help=f"seeds per cell (default {DEFAULT_SEEDS})")
     p.add_argument("--workers", type=int, default=1, help="processes (at most 2 on a shared machine)")
-    p.add_argument("--out", type=Path, default=None, help="output folder (default comparisons/<time>)")
+    p.add_argument("--out", type=out_path, default=None, help="output folder (default comparisons/<time>)")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="seconds per run (default: scenario's)")
     from sim.experiments.compare import METHODS, ROWS
 

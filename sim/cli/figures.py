@@ -6,6 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from sim.cli.common import out_path
+
 from sim.config.errors import UavlocInputError
 
 
@@ -24,7 +26,7 @@ def add_parser(sub) -> None:
         "screenshot its recording in the native rerun viewer, headless (Vulkan: Debian's mesa-vulkan-drivers), "
         "into OUT/rerun_viewer.png (OUT: the run's folder unless --out is given).",
     )
-    p.add_argument("--out", type=Path, default=None,
+    p.add_argument("--out", type=out_path, default=None,
                    help="folder for the PNGs (default: the run's folder, --run-dir; or the recording's folder with "
                         "--recording); make docs-figures writes the README's copy into docs/img")
     p.add_argument("--run-dir", type=Path, default=Path("runs/figures"), help="where the demo run goes")

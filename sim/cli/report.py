@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from sim.cli.common import out_path
+
 
 def add_parser(sub) -> None:
     p = sub.add_parser(
@@ -19,7 +21,7 @@ def add_parser(sub) -> None:
     p.add_argument("--scenario", default=None,
                    help="the scenario a sweep/study flew (file or name), for the sensitivity predictions, when the "
                    "folder does not record it")
-    p.add_argument("--out", type=Path, default=None, help="output file (default DIR/report.html)")
+    p.add_argument("--out", type=out_path, default=None, help="output file (default DIR/report.html)")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=main)
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
+from sim.cli.common import out_path
 from sim.config.errors import UavlocInputError
 from sim.harness.run_folder import EXIT_CODES
 from sim.output.outdir import default_out_dir  # noqa: F401  (other commands and tests import it from here)
@@ -23,7 +23,7 @@ def add_parser(sub) -> None:
         description="Fly SCENARIO closed loop and write recording.rrd, metrics.json and samples.csv into --out.",
     )
     p.add_argument("scenario", help="scenario YAML file, or the name of one in scenarios/ (e.g. thesis_orbit)")
-    p.add_argument("--out", type=Path, default=None, help="output folder (default: a new folder under runs/)")
+    p.add_argument("--out", type=out_path, default=None, help="output folder (default: a new folder under runs/)")
     p.add_argument("--seed", type=int, default=None, help="override the scenario seed")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="override duration_s")
     p.add_argument("--no-render", action="store_true", help="analytic projection + pixel noise instead of rendering")

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+
+from sim.cli.common import out_path
 from typing import Optional
 
 import numpy as np
@@ -22,7 +24,7 @@ def add_parser(subparsers) -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("scene", help="scene YAML path or a name from scenes/ (e.g. flat_field, hilly)")
-    p.add_argument("--out", required=True, type=Path, help="output directory (created)")
+    p.add_argument("--out", required=True, type=out_path, help="output directory (created)")
     p.add_argument("--north", type=float, default=None, help="UAV north, m (default: target - 50)")
     p.add_argument("--east", type=float, default=None, help="UAV east, m (default: target's)")
     p.add_argument("--altitude", type=float, default=60.0, help="UAV altitude above the NED origin, m")

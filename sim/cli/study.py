@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-from sim.cli.common import table_console
+from sim.cli.common import table_console, out_path
 
 import argparse
 import sys
-from pathlib import Path
 
 from sim.config.errors import UavlocInputError
 
@@ -27,7 +26,7 @@ def add_parser(sub) -> None:
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--scheduler", default=None)
     p.add_argument("--json", action="store_true", help="print machine-readable results")
-    p.add_argument("--out", type=Path, default=None, help="also write per-run rows (CSV) and the result (JSON) here")
+    p.add_argument("--out", type=out_path, default=None, help="also write per-run rows (CSV) and the result (JSON) here")
     p.set_defaults(func=main)
 
 

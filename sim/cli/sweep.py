@@ -6,7 +6,7 @@ A ``.yaml``/``.yml`` argument whose top level has ``grid:`` or ``random:`` is a 
 
 from __future__ import annotations
 
-from sim.cli.common import table_console
+from sim.cli.common import table_console, out_path
 
 import argparse
 import math
@@ -38,7 +38,7 @@ def add_parser(sub) -> None:
                    help="render and segment, or not (default: a sweep file's render:, else analytic)")
     p.add_argument("--workers", type=int, default=1, help="local Dask worker processes (1: in-process)")
     p.add_argument("--scheduler", default=None, help="address of a running Dask scheduler, e.g. tcp://host:8786")
-    p.add_argument("--out", type=Path, default=None,
+    p.add_argument("--out", type=out_path, default=None,
                    help="output folder (default sweeps/<scenario>-<time>); rerunning into the same folder resumes")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=main)
