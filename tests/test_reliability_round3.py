@@ -345,3 +345,45 @@ def test_an_empty_out_is_refused(command, capsys):
             "snapshot": ["snapshot", "flat_field"], "figures": ["figures"]}[command]
     assert main([*args, "--out", ""]) == 2  # "" was the working folder
     assert "empty path" in capsys.readouterr().err
+
+
+SHAPE_PLUGIN = '''
+import math
+import numpy as np
+
+
+class Odd:
+    def __init__(self, what="shape"):
+        self.what, self.n = what, 0
+
+    def reset(self):
+        pass
+
+    def update(self, obs):
+        self.n += 1
+
+    def estimate(self, t_s):
+        if self.n < 5:
+            return None
+        return np.zeros(5) if self.what == "shape" else np.array([math.nan, 1.0])
+'''
+
+
+@pytest.mark.parametrize("what, centre, says", [
+    ("shape", False, "returned shape (5,)"),
+    ("nan", True, "orbit centre's estimator 'p' returned a non-finite estimate"),
+])
+def test_a_wrong_estimate_is_reported_naming_its_estimator(tmp_path, monkeypatch, capsys, what, centre, says):
+    user = tmp_path / "u"
+    user.mkdir()
+    (user / "odd_plugins.py").write_text(SHAPE_PLUGIN)
+    monkeypatch.syspath_prepend(str(user))
+    sets = ["--set", f"estimators=[{{name: true_average, kind: true_average}}, {{name: p, kind: 'odd_plugins:Odd', "
+                     f"params: {{what: {what}}}}}]"]
+    if centre:
+        sets += ["--set", "mission.center_estimator=p"]
+    out = tmp_path / "r"
+    code = main(["run", "thesis_orbit", "--no-render", "--duration", "20", "--out", str(out), "--no-recording",
+                 "--no-plots", *sets])
+    assert code == 1 and says in capsys.readouterr().err  # a numpy message / "Orbit center_ne_m must be finite", exit 2
+    assert (out / "error.log").is_file()

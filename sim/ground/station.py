@@ -342,7 +342,15 @@ class GroundStation:
             except SystemExit as exc:  # a plug-in cannot end the run as a success (SystemExit is no Exception)
                 raise RuntimeError(f"estimator {name!r} called sys.exit({exc.code!r}); an estimator reports a "
                                    f"missed update by returning None from estimate(), it never exits") from exc
-            out[name] = None if e is None else np.asarray(e, float)
+            if e is not None:
+                try:
+                    e = np.asarray(e, float)
+                except (TypeError, ValueError):
+                    e = np.empty(0)  # no array at all: reported as such below
+                if e.shape not in ((2,), (3,)):  # named here, not as a numpy message somewhere downstream
+                    raise RuntimeError(f"estimator {name!r}: estimate({t_s:g}) returned shape {e.shape}; it must be "
+                                       "(north, east) or (north, east, down) in metres, or None for no estimate")
+            out[name] = e
         return out
 
     def process(self, t_s: float, frame: Frame, tel: TelemetryRecord) -> Optional[Sample]:
@@ -395,6 +403,9 @@ class GroundStation:
         estimates = self._update_estimators(obs, t_s)
         center = estimates.get(self.center_estimator)
         chosen = None if center is None else center[:2]
+        if chosen is not None and not np.all(np.isfinite(chosen)):  # the orbit cannot follow a NaN
+            raise RuntimeError(f"the orbit centre's estimator {self.center_estimator!r} returned a non-finite "
+                               f"estimate {chosen.tolist()} at t = {t_s:g} s; it must return finite metres or None")
         if chosen is not None:
             self.estimate_ned_m = self._on_ground(chosen)
         elif ok:
