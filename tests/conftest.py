@@ -4,7 +4,8 @@ Markers: ``render`` (needs the EGL offscreen renderer; skipped, with the Debian
 packages to install, when Mesa's EGL is missing) and ``slow`` (long runs: the
 default ``make test`` leaves them out, ``make test-slow`` runs them).
 Fixtures: ``home`` (the flight-test home), ``make_fdm`` (a JSBSim Zagi factory),
-``run`` (fly a shipped scenario with overrides, analytic camera by default).
+``run`` (fly a shipped scenario with overrides, analytic camera by default), ``user_plugin`` (install a
+plug-in module from its source, outside the repository, as PYTHONPATH=elsewhere would).
 """
 
 from __future__ import annotations
@@ -107,4 +108,20 @@ def imported_by_short_run():
         return int(frames), int(detections), [m for m in mods.split(",") if m]
 
     return probe
+
+
+@pytest.fixture
+def user_plugin(tmp_path_factory, monkeypatch):
+    """``install(module, source) -> Path``: write ``source`` (dedented) as ``module.py`` in a fresh folder
+    outside the repository and put that folder first on sys.path for this test; the file's path."""
+    import textwrap
+
+    def install(module: str, source: str):
+        folder = tmp_path_factory.mktemp("user")
+        path = folder / f"{module}.py"
+        path.write_text(textwrap.dedent(source))
+        monkeypatch.syspath_prepend(str(folder))
+        return path
+
+    return install
 

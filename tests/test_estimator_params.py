@@ -103,10 +103,8 @@ def test_cross_parameter_constraint_is_judged_on_the_given_values(tmp_path):
         load_scenario(_scenario(tmp_path, bad))
 
 
-def test_plugin_kind_gets_the_same_check(tmp_path, monkeypatch):
-    user = tmp_path / "user"
-    user.mkdir()
-    (user / "my_est_params.py").write_text(textwrap.dedent("""
+def test_plugin_kind_gets_the_same_check(tmp_path, user_plugin):
+    user_plugin("my_est_params", """
         class Const:
             def __init__(self, gain=1.0, label="x"):
                 if not gain > 0:
@@ -114,8 +112,7 @@ def test_plugin_kind_gets_the_same_check(tmp_path, monkeypatch):
             def update(self, obs): pass
             def estimate(self, t_s): return None
             def reset(self): pass
-    """))
-    monkeypatch.syspath_prepend(str(user))
+    """)
     good = "- {name: mine, kind: 'my_est_params:Const', params: {gain: 2.0}}\n"
     assert load_scenario(_scenario(tmp_path, good)).estimators[0].kind == "my_est_params:Const"
     bad = "- {name: mine, kind: 'my_est_params:Const', params: {gain: -2.0, label: y}}\n"

@@ -122,11 +122,8 @@ class LastPoint:
 '''
 
 
-def test_a_user_estimator_from_outside_the_repo_runs_from_a_scenario(tmp_path, monkeypatch):
-    user = tmp_path / "elsewhere"
-    user.mkdir()
-    (user / "my_estimators.py").write_text(textwrap.dedent(USER_MODULE))
-    monkeypatch.syspath_prepend(str(user))  # as PYTHONPATH=elsewhere would
+def test_a_user_estimator_from_outside_the_repo_runs_from_a_scenario(tmp_path, user_plugin):
+    user_plugin("my_estimators", USER_MODULE)  # outside the repository, as PYTHONPATH=elsewhere would
     scn = tmp_path / "mine.yaml"
     scn.write_text(textwrap.dedent("""\
         base: thesis_orbit

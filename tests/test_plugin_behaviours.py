@@ -21,14 +21,13 @@ import sys
 
 import numpy as np
 
-SCRIPT = json.loads(os.environ["UAVLOC_TEST_SCRIPT"])
-
-
 class Scripted:
-    """estimate() #k does SCRIPT[k % len(SCRIPT)]: good, none, nan, shape, raise, exit."""
+    """estimate() #k does script[k % len(script)]: good, none, nan, shape, raise, exit; the script is
+    read when the estimator is built (the module is imported once for every example)."""
 
     def __init__(self):
         self.k, self.last = 0, None
+        self.script = json.loads(os.environ["UAVLOC_TEST_SCRIPT"])
 
     def reset(self):
         self.k = 0
@@ -38,7 +37,7 @@ class Scripted:
             self.last = np.asarray(obs.ground_ned_m, float)[:2]
 
     def estimate(self, t_s):
-        what = SCRIPT[self.k % len(SCRIPT)]
+        what = self.script[self.k % len(self.script)]
         self.k += 1
         if what == "good" or self.last is None:
             return None if self.last is None else self.last
@@ -58,10 +57,10 @@ ACTIONS = st.sampled_from(["good", "none", "nan", "shape", "raise", "exit"])
 
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(script=st.lists(ACTIONS, min_size=1, max_size=4))
-def test_a_plugin_never_ends_with_a_finite_error_it_did_not_produce(tmp_path_factory, monkeypatch, script):
+def test_a_plugin_never_ends_with_a_finite_error_it_did_not_produce(tmp_path_factory, monkeypatch, user_plugin,
+                                                                    script):
+    user_plugin("scripted_plugin", PLUGIN)  # the script is read per run from the environment, below
     d = tmp_path_factory.mktemp("p")
-    (d / "scripted_plugin.py").write_text(PLUGIN)
-    monkeypatch.syspath_prepend(str(d))
     monkeypatch.setenv("UAVLOC_TEST_SCRIPT", json.dumps(script))
     out = d / "run"
     code = main(["run", "thesis_orbit", "--no-render", "--duration", "8", "--out", str(out), "--quiet",

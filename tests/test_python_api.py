@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import re
-import textwrap
 from pathlib import Path
 
 import pandas as pd
@@ -114,23 +113,10 @@ def test_input_errors_raise_before_any_file(tmp_path):
     assert r.metrics["sim_time_s"] == pytest.approx(3, abs=0.02)
 
 
-def test_a_run_that_fails_part_way_is_an_outcome_with_error_log(tmp_path, monkeypatch):
-    user = tmp_path / "user"
-    user.mkdir()
-    (user / "crash_api.py").write_text(textwrap.dedent("""
-        class Crashy:
-            def __init__(self):
-                self.n = 0
-            def update(self, obs):
-                self.n += 1
-                if self.n == 3:
-                    raise RuntimeError("plug-in bug")
-            def estimate(self, t_s):
-                return None
-            def reset(self):
-                self.n = 0
-    """))
-    monkeypatch.syspath_prepend(str(user))
+def test_a_run_that_fails_part_way_is_an_outcome_with_error_log(tmp_path, user_plugin):
+    from plugin_sources import CRASHY
+
+    user_plugin("crash_api", CRASHY.format(crash='raise RuntimeError("plug-in bug")'))
     scn = uavloc.load_scenario("thesis_orbit", {"estimators": [{"name": "true_average", "kind": "true_average"},
                                                               {"name": "crashy", "kind": "crash_api:Crashy"}]})
     r = uavloc.run(scn, duration_s=10, render=False, out=tmp_path / "out", plots=False)

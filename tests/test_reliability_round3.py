@@ -88,13 +88,10 @@ class Diverges:
 '''
 
 
-def _plugin_run(tmp_path, monkeypatch, kind: str) -> tuple[int, object]:
+def _plugin_run(tmp_path, user_plugin, kind: str) -> tuple[int, object]:
     import json
 
-    user = tmp_path / "user"
-    user.mkdir()
-    (user / "bad_plugins.py").write_text(PLUGINS)
-    monkeypatch.syspath_prepend(str(user))
+    user_plugin("bad_plugins", PLUGINS)
     out = tmp_path / "run"
     code = main(["run", "thesis_orbit", "--no-render", "--duration", "20", "--out", str(out), "--quiet", "--no-plots",
                  "--no-recording", "--set",
@@ -103,15 +100,15 @@ def _plugin_run(tmp_path, monkeypatch, kind: str) -> tuple[int, object]:
     return code, (json.loads(m.read_text()) if m.exists() else None), out
 
 
-def test_a_plugin_calling_sys_exit_fails_the_run_instead_of_ending_it_as_a_success(tmp_path, monkeypatch, capsys):
-    code, metrics, out = _plugin_run(tmp_path, monkeypatch, "Exits")
+def test_a_plugin_calling_sys_exit_fails_the_run_instead_of_ending_it_as_a_success(tmp_path, user_plugin, capsys):
+    code, metrics, out = _plugin_run(tmp_path, user_plugin, "Exits")
     assert code == 1  # was 0, with no metrics.json
     assert "called sys.exit(0)" in capsys.readouterr().err
     assert (out / "error.log").is_file() and metrics is not None and metrics["termination"].startswith("error")
 
 
-def test_a_plugin_whose_final_estimate_is_nan_has_no_final_error(tmp_path, monkeypatch):
-    code, metrics, _ = _plugin_run(tmp_path, monkeypatch, "Diverges")
+def test_a_plugin_whose_final_estimate_is_nan_has_no_final_error(tmp_path, user_plugin):
+    code, metrics, _ = _plugin_run(tmp_path, user_plugin, "Diverges")
     assert code == 0
     p = metrics["estimators"]["p"]
     assert p["final_error_m"] is None and p["no_final_estimate"] is True  # it kept its last finite error before
@@ -256,13 +253,10 @@ class BadCov:
 
 
 @pytest.mark.parametrize("how", ["singular", "negative", "shape"])
-def test_nees_leaves_a_covariance_that_is_none_out_and_says_why(tmp_path, monkeypatch, how):
+def test_nees_leaves_a_covariance_that_is_none_out_and_says_why(user_plugin, how):
     from sim.experiments.consistency_study import nees_study
 
-    user = tmp_path / "u"
-    user.mkdir()
-    (user / "badcov.py").write_text(COV_PLUGIN)
-    monkeypatch.syspath_prepend(str(user))
+    user_plugin("badcov", COV_PLUGIN)
     st = nees_study("thesis_orbit", seeds=2, duration_s=20, overrides=(
         f"estimators=[{{name: true_average, kind: true_average}}, {{name: b, kind: 'badcov:BadCov', params: {{how: {how}}}}}]",))
     row = next(r for r in st.rows if r.estimator == "b")
@@ -275,12 +269,9 @@ def test_nees_leaves_a_covariance_that_is_none_out_and_says_why(tmp_path, monkey
     ("raise RuntimeError('config missing')\n", "RuntimeError: config missing"),
     ("class Est:\n    def __init__(self):\n        raise KeyError('no table')\n", "its constructor raised"),
 ])
-def test_a_plugin_that_fails_to_import_or_build_is_an_input_error_naming_its_file(tmp_path, monkeypatch, capsys,
+def test_a_plugin_that_fails_to_import_or_build_is_an_input_error_naming_its_file(tmp_path, user_plugin, capsys,
                                                                                  source, what):
-    user = tmp_path / "u"
-    user.mkdir()
-    (user / "badmod.py").write_text(source)
-    monkeypatch.syspath_prepend(str(user))
+    user_plugin("badmod", source)
     out = tmp_path / "r"
     code = main(["run", "thesis_orbit", "--no-render", "--duration", "5", "--out", str(out), "--set",
                  "estimators=[{name: true_average, kind: true_average}, {name: b, kind: 'badmod:Est'}]"])
@@ -373,11 +364,8 @@ class Odd:
     ("shape", False, "returned shape (5,)"),
     ("nan", True, "orbit centre's estimator 'p' returned a non-finite estimate"),
 ])
-def test_a_wrong_estimate_is_reported_naming_its_estimator(tmp_path, monkeypatch, capsys, what, centre, says):
-    user = tmp_path / "u"
-    user.mkdir()
-    (user / "odd_plugins.py").write_text(SHAPE_PLUGIN)
-    monkeypatch.syspath_prepend(str(user))
+def test_a_wrong_estimate_is_reported_naming_its_estimator(tmp_path, user_plugin, capsys, what, centre, says):
+    user_plugin("odd_plugins", SHAPE_PLUGIN)
     sets = ["--set", f"estimators=[{{name: true_average, kind: true_average}}, {{name: p, kind: 'odd_plugins:Odd', "
                      f"params: {{what: {what}}}}}]"]
     if centre:

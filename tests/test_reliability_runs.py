@@ -150,25 +150,10 @@ def test_refuse_a_folder_with_another_run_unless_force(tmp_path, capsys):
     assert (out / "notes.txt").read_text() == "mine"  # --force deletes run files only
 
 
-def test_a_crashing_plugin_estimator_names_its_line_and_leaves_a_traceback(tmp_path, monkeypatch, capsys):
-    import textwrap
+def test_a_crashing_plugin_estimator_names_its_line_and_leaves_a_traceback(tmp_path, user_plugin, capsys):
+    from plugin_sources import CRASH_LINE, CRASHY
 
-    user = tmp_path / "user"
-    user.mkdir()
-    (user / "crash_est.py").write_text(textwrap.dedent("""
-        class Crashy:
-            def __init__(self):
-                self.n = 0
-            def update(self, obs):
-                self.n += 1
-                if self.n == 3:
-                    return 1 <= "one"  # a plug-in bug on the third frame
-            def estimate(self, t_s):
-                return None
-            def reset(self):
-                self.n = 0
-    """))
-    monkeypatch.syspath_prepend(str(user))
+    plugin = user_plugin("crash_est", CRASHY.format(crash='return 1 <= "one"  # a plug-in bug on the third frame'))
     scn = tmp_path / "mine.yaml"
     scn.write_text("base: thesis_orbit\nname: mine\nestimators:\n  - {name: true_average, kind: true_average}\n"
                    "  - {name: crashy, kind: 'crash_est:Crashy'}\n")
@@ -176,7 +161,7 @@ def test_a_crashing_plugin_estimator_names_its_line_and_leaves_a_traceback(tmp_p
     rc = main(["run", str(scn), "--no-render", "--quiet", "--no-plots", "--duration", "5", "--out", str(out)])
     err = capsys.readouterr().err
     assert rc == 1, err
-    assert "TypeError" in err and f"{user / 'crash_est.py'}:8 in update" in err, err
+    assert "TypeError" in err and f"{plugin}:{CRASH_LINE} in update" in err, err
     log = (out / "error.log").read_text()
     assert "Traceback (most recent call last)" in log and 'return 1 <= "one"' in log
     assert f"traceback in {out / 'error.log'}" in err

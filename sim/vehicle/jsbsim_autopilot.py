@@ -54,6 +54,21 @@ def autopilot_parameters(ap: Autopilot) -> dict[str, float]:
     return {k: float(v) for k, v in out.items()}
 
 
+def _flag(value: float) -> bool:
+    return value != 0.0
+
+
+class _Output:
+    """A read-only attribute that reads one of the XML autopilot's output properties, as ``convert`` of
+    its double (float, int for an index or a count, :func:`_flag` for a 0/1 flag)."""
+
+    def __init__(self, prop: str, doc: str, convert=float) -> None:
+        self.prop, self.convert, self.__doc__ = prop, convert, f"{doc} (``{prop}``)"
+
+    def __get__(self, obj, owner=None):
+        return self if obj is None else self.convert(obj._j[self.prop])
+
+
 class JSBSimAutopilotAircraft:
     """A :class:`ZagiFDM` flown by the XML autopilot (``ap/engaged`` = 1) from construction on.
 
@@ -303,21 +318,10 @@ class JSBSimAutopilotAircraft:
         self._seen = self._counters()
 
     # -- read-outs -----------------------------------------------------------------------------
-    @property
-    def roll_cmd_rad(self) -> float:
-        return self._j["ap/roll-cmd-rad"]
-
-    @property
-    def pitch_cmd_rad(self) -> float:
-        return self._j["ap/pitch-cmd-rad"]
-
-    @property
-    def altitude_ref_m(self) -> float:
-        return self._j["ap/altitude-ref-m"]
-
-    @property
-    def course_cmd_rad(self) -> float:
-        return self._j["ap/course-cmd-rad"]
+    roll_cmd_rad = _Output("ap/roll-cmd-rad", "the roll command, rad")
+    pitch_cmd_rad = _Output("ap/pitch-cmd-rad", "the pitch command, rad")
+    altitude_ref_m = _Output("ap/altitude-ref-m", "the rate-limited altitude reference, m above home")
+    course_cmd_rad = _Output("ap/course-cmd-rad", "the course command of the guidance, rad")
 
     @property
     def controls(self) -> ControlInputs:
@@ -325,25 +329,11 @@ class JSBSimAutopilotAircraft:
         j = self._j
         return ControlInputs(j["ap/elevator-cmd-rad"], j["ap/aileron-cmd-rad"], j["ap/throttle-cmd-norm"])
 
-    @property
-    def waypoint_target(self) -> int:
-        return int(self._j["ap/wp/target"])
-
-    @property
-    def waypoints_done(self) -> bool:
-        return self._wp_done.get_double_value() != 0.0
-
-    @property
-    def lawnmower_line(self) -> int:
-        return int(self._lm_line.get_double_value())
-
-    @property
-    def lawnmower_sweep(self) -> int:
-        return int(self._j["ap/lm/sweep"])
-
-    @property
-    def lawnmower_done(self) -> bool:
-        return self._lm_done.get_double_value() != 0.0
+    waypoint_target = _Output("ap/wp/target", "index of the waypoint the current leg ends at", int)
+    waypoints_done = _Output("ap/wp/done", "the route's last waypoint passed (no loop)", _flag)
+    lawnmower_line = _Output("ap/lm/line", "index into the search pattern's sweep order", int)
+    lawnmower_sweep = _Output("ap/lm/sweep", "completed passes over the search area", int)
+    lawnmower_done = _Output("ap/lm/done", "the search pattern's last line flown (no repeat)", _flag)
 
     def _counters(self) -> tuple[float, float, float, float]:
         return (self._wp_passed.get_double_value(), self._wp_done.get_double_value(),
