@@ -22,9 +22,11 @@ Order of one FDM tick (dt = 1 / aircraft.fdm_rate_hz, 100 Hz by default):
    the ACTUAL gimbal angles, rendered or analytic, is sent down the link;
 5. ground station (:class:`sim.ground.station.GroundStation`): each frame whose
    latency has elapsed arrives with its paired telemetry; it is searched for
-   the target, drives the gimbal tracker, is localised (thesis eqs. 3.9-3.14),
-   checked (crosswind, slew, ray) and given to every estimator; the orbit
-   centre follows the chosen estimator;
+   the target, drives the gimbal tracker, is localised (its geolocator: thesis eqs.
+   3.9-3.14), checked (crosswind, slew, ray) and given to every estimator; the orbit
+   centre follows the chosen estimator. The harness (:class:`sim.harness.scoring.Scoring`)
+   then scores the station's report against the truth: the samples.csv row and the
+   recording's camera, raw point and estimates;
 6. mission bookkeeping (with the autopilot tick): mode and tracker events,
    orbit metrics, termination.
 
@@ -144,7 +146,7 @@ def simulate(c, *, progress: Callable[[float, float], None] | None = None,
     vstep, guidance = vehicle.step, mission.guidance_command
     tel_sample, send, capture, arrivals = c.telemetry.sample, link.send, camera.capture, link.arrivals
     in_flight = getattr(link, "in_flight", None)  # VideoLink's frame queue: no arrivals while it is empty
-    tracker_events = station.tracker.events
+    scoring = c.scoring
     target_motion = c.target_motion
     log_target = rec.log_target if rec.active and target_motion is not None and target_motion.moving else None
     totals = sw.totals
@@ -199,7 +201,7 @@ def simulate(c, *, progress: Callable[[float, float], None] | None = None,
                         frame = resolve(frame)
                         sw.add("render", tr)
                     flush_gimbal()  # the station may command the gimbal
-                    sample = station.process(t, frame, tel)
+                    sample = scoring.frame(frame, station.process(t, frame, tel))  # the harness scores it
                     if sample is not None:
                         res.samples.append(row := sample.as_row())
                         if on_sample is not None:
@@ -207,9 +209,7 @@ def simulate(c, *, progress: Callable[[float, float], None] | None = None,
             # 6. mission bookkeeping: mode changes, orbit metrics, termination
             if step % n_ap == 0:
                 events = list(mission.poll_events())  # a list of our own: extended below
-                if tracker_events:
-                    events += [(e.t_s, f"gimbal tracker: {e.from_state} -> {e.to_state}") for e in tracker_events]
-                    tracker_events.clear()
+                events += station.drain_events()
                 if faults is not None:
                     events += faults.drain_events()
                 if camera_events is not None:

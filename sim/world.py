@@ -55,6 +55,7 @@ class Components:
     telemetry_every: int  # FDM steps per telemetry record
     camera_every: int  # FDM steps per camera frame
     autopilot_every: int  # FDM steps per autopilot tick
+    scoring: Any = None  # sim.harness.scoring.Scoring: the station's reports against the truth (the harness)
     monitor: Any = None  # sim.vehicle.envelope.EnvelopeMonitor, or None (envelope.enabled false)
     faults: Any = None  # sim.sensors.faults.FaultSet, or None (no faults switched on)
     target_motion: Any = None  # sim.scene.motion.TargetMotion: the target's truth at time t
@@ -111,12 +112,74 @@ def build_scene(scn: Scenario):
     return load_scene(scn.scene.file, overrides={"target": t} if t else None)
 
 
-def operator_of(scn: Scenario):
-    """The scenario's ``operator:`` section as the ground station receives it (:class:`OperatorKnowledge`)."""
+def operator_of(scn: Scenario, truth_ned_m=None, ground_map=None):
+    """The scenario's ``operator:`` section as the flight system receives it (:class:`OperatorKnowledge`).
+
+    ``operator.target_guess_ne_m``, or else (scenarios written before it) the true target
+    ``truth_ned_m`` plus ``mission.orbit.initial_guess_error_m``: the one place that offset is
+    converted into a position. ``ground_map``: the map the operator carries (``ground_map_of``)."""
     from sim.ground.operator import OperatorKnowledge
 
-    f = scn.operator.wind_forecast
-    return OperatorKnowledge() if f is None else OperatorKnowledge.with_forecast(f.speed_mps, f.from_deg)
+    op = scn.operator
+    guess = None
+    if op.target_guess_ne_m is not None:
+        guess = np.asarray(op.target_guess_ne_m, float)
+    elif truth_ned_m is not None:
+        guess = np.asarray(truth_ned_m[:2], float) + np.asarray(scn.mission.orbit.initial_guess_error_m)
+    rest = {"target_guess_ne_m": guess, "ground_map": ground_map}
+    f = op.wind_forecast
+    return OperatorKnowledge(**rest) if f is None else OperatorKnowledge.with_forecast(f.speed_mps, f.from_deg, **rest)
+
+
+def _frozen(cls, spec, **given):
+    """``cls`` (a frozen dataclass) from the same-named attributes of the schema object ``spec``; nested
+    dataclass fields recurse; ``given`` fields are taken as they are."""
+    import dataclasses
+
+    values = {}
+    for f in dataclasses.fields(cls):
+        if f.name in given:
+            values[f.name] = given[f.name]
+            continue
+        v = getattr(spec, f.name)
+        sub = f.default_factory if f.default_factory is not dataclasses.MISSING else None
+        values[f.name] = _frozen(sub, v) if isinstance(sub, type) and dataclasses.is_dataclass(sub) else v
+    return cls(**values)
+
+
+def mission_config_of(scn: Scenario):
+    """The ``mission`` section as the :class:`sim.ground.config.MissionConfig` the mission flies."""
+    from sim.ground.config import MissionConfig
+
+    return _frozen(MissionConfig, scn.mission)
+
+
+def station_config_of(scn: Scenario):
+    """What the ground station is configured with (:class:`sim.ground.config.StationConfig`): the
+    ``tracker``, ``localization`` and ``mission`` options, the servo specification it predicts settling
+    from (``gimbal``) and what its telemetry is made of (``telemetry``)."""
+    from sim.ground.config import StationConfig, TrackerConfig
+
+    loc, m = scn.localization, scn.mission
+    return StationConfig(
+        center_estimator=m.center_estimator, reject_crosswind_deg=m.reject_crosswind_deg,
+        tracker=_frozen(TrackerConfig, scn.tracker), servo_rate_limit_dps=scn.gimbal.rate_limit_dps,
+        servo_time_constant_s=scn.gimbal.time_constant_s,
+        heading_from_gps_course=scn.telemetry.heading_source == "gps_course",
+        gps_predicts_between_fixes=scn.telemetry.gps.predict, yaw_from_bank=loc.yaw_from_bank,
+        arc_prediction=loc.arc_prediction, orbit_weighting=loc.orbit_weighting,
+    )  # fmt: skip (aligned by hand)
+
+
+def geolocator_of(scn: Scenario, intrinsics: CameraIntrinsics, mount: MountGeometry, operator):
+    """The geolocator of ``localization.ground``: flat (the thesis), or the operator's height map."""
+    from sim.ground.geolocator import FlatGeolocator, TerrainGeolocator
+
+    if scn.localization.ground == "terrain":
+        if operator.ground_map is None:
+            raise ValueError("localization.ground: terrain needs the operator's height map (ground_map)")
+        return TerrainGeolocator(intrinsics, mount, operator.ground_map)
+    return FlatGeolocator(intrinsics, mount)
 
 
 def preflight(scn: Scenario, scene=None, source: str = "the scenario", motion=None) -> None:
@@ -128,7 +191,7 @@ def preflight(scn: Scenario, scene=None, source: str = "the scenario", motion=No
     from sim.scene.motion import TargetMotion
 
     from localization.estimators.base import make_estimator
-    from sim.ground.sample import estimator_name_problem
+    from sim.harness.sample import estimator_name_problem
 
     for k, e in enumerate(scn.estimators):
         why = estimator_name_problem(e.name)
@@ -193,6 +256,7 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
     from sim.ground.detector import ColourDetector, PassThroughDetector
     from sim.ground.mission import Mission
     from sim.ground.station import GroundStation, Stopwatch
+    from sim.harness.scoring import Scoring
     from sim.sensors.analytic_camera import AnalyticCamera
     from sim.sensors.gimbal import Gimbal
     from sim.sensors.video_link import VideoLink
@@ -221,7 +285,10 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
     preflight(scn, scene, motion=motion)
     moving = motion if motion.moving else None  # stationary: the components exactly as before
     fdm, autopilot = _build_aircraft(scn, seed=int(rng_fdm.integers(1, 2**31 - 1)))
-    mission = Mission(scn, truth_ned)
+    sw = Stopwatch()
+    ground_map = ground_map_of(scn, scene, rng_map) if scn.localization.ground == "terrain" else None
+    operator = operator_of(scn, truth_ned, ground_map)
+    mission = Mission(mission_config_of(scn), operator.target_guess_ne_m)
     if scn.aircraft.autopilot == "jsbsim":  # the loops and guidance in aircraft/zagi/systems (the default)
         from sim.vehicle.base import XmlAutopilotedAircraft
         from sim.vehicle.jsbsim_autopilot import JSBSimAutopilotAircraft
@@ -262,11 +329,16 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
     except BaseException:
         vehicle.close()
         raise
-    sw = Stopwatch()
-    ground_map = ground_map_of(scn, scene, rng_map) if scn.localization.ground == "terrain" else None
-    station = GroundStation(scn, cam_err["believed"], mount, truth_ned, mission, lambda t, cmd: gimbal.command(*cmd), sw,
-                            detector, estimators, recorder, ground_map=ground_map, undistort=cam_err["undistort"],
-                            target_motion=moving, operator=operator_of(scn))
+    wind_estimator = None
+    if scn.localization.wind == "estimate":
+        from localization.wind import WindEstimator
+
+        wind_estimator = WindEstimator(**scn.localization.wind_estimator.model_dump())
+    believed = cam_err["believed"]
+    station = GroundStation(station_config_of(scn), believed, mount, mission, lambda t, cmd: gimbal.command(*cmd), sw,
+                            detector, estimators, geolocator_of(scn, believed, mount, operator),
+                            undistort=cam_err["undistort"], operator=operator, wind_estimator=wind_estimator)
+    scoring = Scoring(truth_ned, recorder, believed, estimators, sw, motion=moving)
     monitor = None
     if scn.envelope.enabled:
         from sim.vehicle.envelope import EnvelopeMonitor, limits_from_spec
@@ -275,8 +347,8 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
     c = Components(
         scenario=scn, vehicle=vehicle, gimbal=gimbal, camera=camera, telemetry=_build_telemetry(scn, rng_tel, rng_air, rng_sens),
         link=VideoLink.from_spec(scn.telemetry, rng_clock), station=station, mission=mission, recorder=recorder, scene=scene,
-        stopwatch=sw, telemetry_every=n_tel, camera_every=n_cam, autopilot_every=n_ap, monitor=monitor,
-        target_motion=motion,
+        stopwatch=sw, telemetry_every=n_tel, camera_every=n_cam, autopilot_every=n_ap, scoring=scoring,
+        monitor=monitor, target_motion=motion,
     )  # fmt: skip (aligned by hand)
     if scn.faults.any:
         from sim.sensors.faults import apply_faults

@@ -22,7 +22,9 @@ FORBIDDEN = {
     "sim.scene": ("sim.vehicle", "sim.sensors", "sim.ground", "sim.output", "sim.experiments", "sim.cli", "sim.loop",
                   "sim.world"),
     "sim.sensors": ("sim.ground", "sim.output", "sim.experiments", "sim.cli", "sim.loop", "sim.world"),
-    "sim.ground": ("sim.experiments", "sim.cli", "sim.world", "sim.sensors.camera", "sim.sensors.rendered_camera"),
+    # the ground station is configured by frozen configs (sim/ground/config.py) made in sim.world: no schema
+    "sim.ground": ("sim.experiments", "sim.cli", "sim.world", "sim.sensors.camera", "sim.sensors.rendered_camera",
+                   "sim.config", "sim.output"),
     "sim.output": ("sim.cli",),
     "sim.experiments": ("sim.cli",),
     "sim.harness": ("sim.cli",),

@@ -12,7 +12,7 @@ import pytest
 from localization.terrain import HeightGrid, TerrainStatus
 from localization.wind import wind_from_meteo
 from sim.config.scenario import ErrorSourceSpec, TelemetrySpec, load_scenario
-from sim.ground.station import terrain_geolocation
+from sim.ground.geolocator import TerrainGeolocator, terrain_geolocation
 from sim.loop import run_scenario, simulate
 from sim.output.run_folder import compute_metrics, samples_frame
 from sim.sensors.telemetry import TelemetryModel
@@ -133,7 +133,8 @@ def test_ray_that_leaves_the_map_is_flagged_not_guessed():
 def test_frames_beyond_the_map_are_never_used_in_closed_loop():
     c = build(load_scenario("hilly", ["seed=1", "duration_s=25", "localization.ground=terrain"]), render=False)
     # a map that covers only a patch far from the orbit: every ray starts off the map
-    c.station.ground_map = HeightGrid.from_flat((300.0, 350.0, 300.0, 350.0), 5.0)
+    st = c.station
+    st.geolocator = TerrainGeolocator(st.intr, st.mount, HeightGrid.from_flat((300.0, 350.0, 300.0, 350.0), 5.0))
     res = simulate(c)
     df = samples_frame(res)
     assert len(df) > 20

@@ -14,7 +14,7 @@ from localization.geometry import geolocate
 from sim.cli import main as cli_main
 from sim.config.scenario import load_scenario
 from sim.loop import run_scenario
-from sim.ground.sample import SAMPLE_COLUMNS
+from sim.harness.sample import SAMPLE_COLUMNS
 from sim.output.run_folder import compute_metrics, write_outputs
 
 FILTERS = ["true_average", "moving_average", "rls", "kalman"]

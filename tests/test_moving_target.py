@@ -226,7 +226,7 @@ def test_stationary_scenarios_are_untouched():
     from sim.world import build
 
     c = build(load_scenario("thesis_orbit", ["duration_s=15"]), render=False)
-    assert not c.target_motion.moving and c.station.target_motion is None and c.camera.motion is None
+    assert not c.target_motion.moving and c.scoring.motion is None and c.camera.motion is None
     df = samples_frame(simulate(c))
     assert len(df) and "true_now_north_m" not in df
     np.testing.assert_array_equal(df[["true_north_m", "true_east_m", "true_down_m"]].to_numpy(),

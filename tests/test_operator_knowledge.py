@@ -20,8 +20,8 @@ def _decisions(true_wind: str, frames: list) -> list:
     try:
         out = []
         for t, frame, tel in frames:
-            s = c.station.process(t, frame, tel)
-            out.append(None if s is None else (s.used, s.crosswind_rejected, s.est_north_m, s.est_east_m))
+            r = c.station.process(t, frame, tel)
+            out.append(None if not r.detected else (r.used, r.crosswind_rejected, *r.geo.target_ned_m[0, :2]))
         return out
     finally:
         c.close()

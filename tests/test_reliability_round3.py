@@ -20,7 +20,7 @@ def test_an_estimator_name_that_would_overwrite_samples_columns_is_refused(tmp_p
 
 
 def test_every_samples_csv_header_is_unique_for_any_accepted_name():
-    from sim.ground.sample import EXTRA_COLUMNS, SAMPLE_COLUMNS, columns, estimator_name_problem
+    from sim.harness.sample import EXTRA_COLUMNS, SAMPLE_COLUMNS, columns, estimator_name_problem
 
     for name in ["true_average", "kalman", "wind", "orbit", "true_uav_x", "est_x", "pixel", "gimbal"]:
         if estimator_name_problem(name) is None:

@@ -30,7 +30,7 @@ def test_csv_writer_dtypes_like_pandas(tmp_path):
         samples = [{"t_s": 1, "used": True, "ray_status": 0, "x": None, "s": "a,b"},
                    {"t_s": 2.5, "used": math.nan, "ray_status": None, "x": math.nan, "s": "c"}]
 
-    import sim.ground.sample as S
+    import sim.harness.sample as S
 
     cols = S.SAMPLE_COLUMNS
     R.samples = [{c: r.get(c, 0.25) for c in cols} | r for r in R.samples]

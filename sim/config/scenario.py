@@ -118,6 +118,9 @@ class OperatorSpec(Strict):
     wind_forecast: Optional[WindForecastSpec] = Field(
         None, description="the wind the operator was told {speed_mps, from_deg}, or null; crosswind rejection "
                           "uses it while localization.wind has no estimate")
+    target_guess_ne_m: Optional[tuple[float, float]] = Field(
+        None, description="where the operator believes the target is, north/east m: the first orbit's centre "
+                          "(mission.start_mode orbit); null: the true target plus mission.orbit.initial_guess_error_m")
 
 
 # --- what the ground station receives ------------------------------------------------
@@ -624,6 +627,14 @@ class Scenario(Strict):
                 "crosswind rejection needs a wind the ground station knows: give operator.wind_forecast "
                 "{speed_mps, from_deg} (what the operator was told; the true wind never reaches the station) "
                 "or localization.wind: estimate"))])
+        return self
+
+    @model_validator(mode="after")
+    def _one_target_guess(self):
+        if self.operator.target_guess_ne_m is not None and any(self.mission.orbit.initial_guess_error_m):
+            raise KeyedProblems([(("operator", "target_guess_ne_m"), (
+                "give the operator's first guess once: operator.target_guess_ne_m (a position) or "
+                "mission.orbit.initial_guess_error_m (an offset from the truth), not both"))])
         return self
 
     @model_validator(mode="after")

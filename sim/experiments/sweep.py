@@ -338,7 +338,8 @@ def check_scheduler(address: str, timeout_s: float = 3.0) -> None:
 # parent before a local cluster forks its workers, so that no worker imports them again.
 WARM_MODULES = (
     "jsbsim", "pymap3d", "sim.loop", "sim.world", "sim.output.run_folder", "sim.config.scenario",
-    "sim.ground.station", "sim.ground.detector", "sim.sensors.analytic_camera", "sim.sensors.gimbal",
+    "sim.ground.station", "sim.ground.detector", "sim.ground.geolocator", "sim.harness.scoring",
+    "sim.sensors.analytic_camera", "sim.sensors.gimbal",
     "sim.sensors.telemetry", "sim.sensors.video_link", "sim.scene.raycast", "sim.scene.motion",
     "sim.vehicle.fdm", "sim.vehicle.envelope", "localization.estimators.filters",
 )

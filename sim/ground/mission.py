@@ -20,16 +20,17 @@ from typing import Optional
 import numpy as np
 
 from localization.geometry import wrap_pi
-from sim.config.scenario import Scenario
+from sim.ground.config import MissionConfig
 from sim.vehicle.guidance import Lawnmower, ModeManager, Orbit, north_east_m
 
 
 class Mission:
     """Search / orbit modes on a :class:`sim.vehicle.guidance.ModeManager`; the orbit centre follows the estimate."""
 
-    def __init__(self, scn: Scenario, truth_ned_m: np.ndarray):
-        self.scn = scn
-        m = scn.mission
+    def __init__(self, cfg: MissionConfig, target_guess_ne_m=None):
+        """``target_guess_ne_m``: (2,) the operator's guess of the target (north, east m), where
+        ``start_mode: orbit`` orbits first (thesis 2.5); required then, unused in search."""
+        self.cfg = m = cfg
         self._orbit_entry_t_s = 0.0
         self._guidance_changes = 0  # counts centre moves and reversals (guidance_token)
         self._last_move_t_s = -math.inf
@@ -57,7 +58,9 @@ class Mission:
             airspeed_mps=m.airspeed_mps,
         )
         if m.start_mode == "orbit":  # the operator's first guess of the target (thesis 2.5)
-            self._orbit.center_ne_m = np.asarray(truth_ned_m[:2], float) + np.asarray(m.orbit.initial_guess_error_m)
+            if target_guess_ne_m is None:
+                raise ValueError("mission start_mode orbit needs the operator's target_guess_ne_m (its first centre)")
+            self._orbit.center_ne_m = np.asarray(target_guess_ne_m, float)
         self.modes = ModeManager({"search": search, "orbit": self._orbit}, initial=m.start_mode)
 
     @property
@@ -91,7 +94,7 @@ class Mission:
 
     def _count_for_reversal(self, state) -> None:
         """cw_then_ccw: sweep the bearing about the orbit centre from settle_s after entry; reverse at 2 pi."""
-        if state.t_s - self._orbit_entry_t_s < self.scn.mission.orbit.settle_s:
+        if state.t_s - self._orbit_entry_t_s < self.cfg.orbit.settle_s:
             return
         c = self._orbit.center_ne_m
         ang = math.atan2(float(state.pos_ned_m[1]) - float(c[1]), float(state.pos_ned_m[0]) - float(c[0]))
@@ -117,7 +120,7 @@ class Mission:
 
     # --- ground-station inputs ------------------------------------------------------
     def on_estimate(self, t_s: float, raw_ned_m, filtered_ne_m, used: bool, n_used: int) -> None:
-        m = self.scn.mission
+        m = self.cfg
         if self.mode == "search":
             if raw_ned_m is not None:
                 self._enter_orbit(t_s, raw_ned_m[:2], "first detection")
@@ -153,8 +156,8 @@ class Mission:
         if self._angle_rad is not None:
             self._swept_rad += abs((ang - self._angle_rad + math.pi) % (2.0 * math.pi) - math.pi)  # wrap_pi
         self._angle_rad = ang
-        if self.scn.mission.max_orbits is not None and self._swept_rad >= 2 * math.pi * self.scn.mission.max_orbits:
+        if self.cfg.max_orbits is not None and self._swept_rad >= 2 * math.pi * self.cfg.max_orbits:
             self.finished = "max_orbits"
-        if state.t_s - self._orbit_entry_t_s < self.scn.mission.orbit.settle_s:
+        if state.t_s - self._orbit_entry_t_s < self.cfg.orbit.settle_s:
             return None
-        return float(np.hypot(rel0, rel1) - self.scn.mission.orbit.radius_m)  # np.hypot: math.hypot may differ
+        return float(np.hypot(rel0, rel1) - self.cfg.orbit.radius_m)  # np.hypot: math.hypot may differ

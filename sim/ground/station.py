@@ -3,8 +3,10 @@
 Segment the cloth (or take the analytic pixel), servo the gimbal, localise
 the pixel with the telemetry (thesis eqs. 3.9-3.14), decide whether the
 sample is used (ray met the ground, not a crosswind leg, servos not slewing),
-update every estimator, move the orbit centre, and emit one ``samples.csv`` row (a Sample).
-It sees telemetry, never the truth, except to score its errors.
+update every estimator, move the orbit centre, and report what it decided (a
+:class:`FrameReport`). It is configured by a :class:`sim.ground.config.StationConfig` and knows
+the world only through the frames, the telemetry and the :class:`OperatorKnowledge`; the
+harness (:mod:`sim.harness.scoring`) turns each report into a ``samples.csv`` row.
 
 Beyond the thesis (scenario section ``localization``):
 
@@ -18,11 +20,8 @@ Beyond the thesis (scenario section ``localization``):
   With ``orbit_weighting: angle`` the usable samples are thinned in proportion to the
   ground speed (:class:`localization.wind.EqualAngleSampler`), so that the estimators
   weigh every stretch of the orbit equally (the rest: ``orbit_thinned``, not used).
-- ``ground: terrain``: the line of sight is intersected with the ground
-  station's height map (:func:`localization.terrain.intersect_ray`); a ray that
-  leaves the map is flagged ``ray_status`` 4 (LEFT_MAP) and never used.
-  ``lambda_m`` stays the image depth along the optical axis (camera z), as in
-  eq. 3.14: the range along the ray times the cosine of the pixel's off-axis angle.
+- ``ground: terrain``: the geolocator (:mod:`sim.ground.geolocator`) intersects the line of
+  sight with the operator's height map; a ray that leaves the map is never used.
 """
 
 from __future__ import annotations
@@ -31,6 +30,7 @@ import dataclasses
 import math
 import time
 from collections import deque
+from dataclasses import dataclass, field
 from typing import Callable, Optional
 
 import numpy as np
@@ -38,18 +38,9 @@ import numpy as np
 from localization.estimators.base import (
     Estimator,
     Observation,
-    PointFilterEstimator,
-    has_covariance,
     observation_from_geolocation,
 )
-from localization.geometry import (
-    CameraIntrinsics,
-    Geolocation,
-    MountGeometry,
-    geolocate,
-    wrap_pi,
-)
-from localization.terrain import HeightGrid, TerrainStatus, intersect_ray
+from localization.geometry import CameraIntrinsics, Geolocation, MountGeometry, wrap_pi
 from localization.wind import (
     EqualAngleSampler,
     WindEstimate,
@@ -57,13 +48,12 @@ from localization.wind import (
     crab_angle_rad,
     heading_from_wind,
 )
-from sim.config.scenario import Scenario
+from sim.ground.config import StationConfig
 from sim.ground.detector import Detector
+from sim.ground.geolocator import Geolocator
 from sim.ground.mission import Mission
 from sim.ground.operator import OperatorKnowledge
-from sim.ground.sample import Sample
 from sim.ground.tracker import GimbalTracker
-from sim.output.base import RecorderLike
 from sim.sensors.base import Frame
 from sim.sensors.telemetry import TelemetryRecord
 
@@ -143,19 +133,30 @@ def crosswind(course_rad: float, wind_to_rad: float, reject_deg: Optional[float]
     return abs(rel - math.pi / 2) <= math.radians(reject_deg)
 
 
-def terrain_geolocation(geo: Geolocation, ground_map: HeightGrid) -> Geolocation:
-    """``geo`` (flat-ground, one or more rows) with its points replaced by the first crossing of each
-    line of sight with ``ground_map``. ``lam_m`` is the depth along the optical axis (the
-    unscaled point is at unit depth); ``status`` holds :class:`TerrainStatus` codes."""
-    ray = geo.unscaled_ned_m - geo.camera_ned_m
-    hit = intersect_ray(ground_map, geo.camera_ned_m, ray)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        lam = hit.range_m / np.linalg.norm(ray, axis=1)
-    ok = hit.status == TerrainStatus.OK
-    return Geolocation(
-        target_ned_m=np.where(ok[:, None], hit.point_ned_m, np.nan), lam_m=np.where(ok, lam, np.nan),
-        camera_ned_m=geo.camera_ned_m, unscaled_ned_m=geo.unscaled_ned_m, status=hit.status.astype(np.int8),
-    )  # fmt: skip (aligned by hand)
+@dataclass(frozen=True)
+class FrameReport:
+    """What the station decided about one frame that reached it (the harness scores it: :mod:`sim.harness.scoring`).
+
+    ``pixel_xy``: (2,) the detection (undistorted), None when nothing was found (then ``geo`` is
+    None and the flags are False); ``telemetry``: the record as used (crab-corrected);
+    ``geo``: the one-row geolocation; ``estimates``: name -> (2,) or (3,) NED m, or None;
+    ``extra``: the columns of the options (wind estimate, orbit thinning, the map's down)."""
+
+    t_s: float  # ground-station time the frame was processed
+    capture_t_s: float
+    telemetry: TelemetryRecord
+    pixel_xy: Optional[np.ndarray]
+    geo: Optional[Geolocation]
+    used: bool
+    crosswind_rejected: bool
+    gimbal_settling: bool
+    orbit_thinned: Optional[bool]
+    estimates: dict[str, Optional[np.ndarray]]
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def detected(self) -> bool:
+        return self.pixel_xy is not None
 
 
 class GroundStation:
@@ -163,47 +164,42 @@ class GroundStation:
 
     ``estimators`` maps each scenario entry's name to its estimator; the orbit
     centre follows ``center_estimator`` (a name, or "none"). Every frame that
-    arrives becomes one :class:`Observation` for every estimator; a detection
-    also becomes one :class:`Sample` row.
+    arrives becomes one :class:`Observation` for every estimator and one :class:`FrameReport`.
     """
 
     def __init__(
         self,
-        scn: Scenario,
+        cfg: StationConfig,
         intrinsics: CameraIntrinsics,
         mount: MountGeometry,
-        truth_ned_m: np.ndarray,
         mission: Mission,
         command_gimbal: Callable[[float, np.ndarray], None],
         stopwatch: Stopwatch,
         detector: Detector,
         estimators: dict[str, Estimator],
-        recorder: RecorderLike,
+        geolocator: Geolocator,
         *,
-        ground_map: Optional[HeightGrid] = None,
         undistort: Optional[Callable[[np.ndarray], np.ndarray]] = None,
-        target_motion=None,
         operator: Optional[OperatorKnowledge] = None,
+        wind_estimator: Optional[WindEstimator] = None,
     ):
-        self.scn = scn
+        self.cfg = cfg
         self.undistort = undistort  # believed lens model: detected pixel -> ideal pixel (camera.distortion)
         self.intr = intrinsics
         self.mount = mount
-        self.truth_ned_m = np.asarray(truth_ned_m, float)
-        self.target_motion = target_motion  # sim.scene.motion.TargetMotion of a moving target (scoring only)
         self.mission = mission
         self.command_gimbal = command_gimbal
         self.sw = stopwatch
-        self.recorder = recorder
         self.detector = detector
         self.estimators = estimators
-        self.center_estimator = scn.mission.center_estimator
-        self.tracker = GimbalTracker(scn.tracker, intrinsics, mount)
+        self.geolocator = geolocator
+        self.center_estimator = cfg.center_estimator
+        self.tracker = GimbalTracker(cfg.tracker, intrinsics, mount)
         self.settle = SettleMonitor(
-            scn.gimbal.rate_limit_dps, scn.gimbal.time_constant_s, scn.tracker.slew_tolerance_deg,
-            scn.tracker.reject_while_slewing,
+            cfg.servo_rate_limit_dps, cfg.servo_time_constant_s, cfg.tracker.slew_tolerance_deg,
+            cfg.tracker.reject_while_slewing,
         )  # fmt: skip (aligned by hand)
-        # crosswind rejection's wind before (or without) an estimate: the operator's forecast, never the truth
+        # crosswind rejection's wind before (or without) an estimate: the operator's forecast
         self.operator = operator if operator is not None else OperatorKnowledge()
         self._wind_to_rad = self.operator.wind_forecast_to_rad or 0.0
         self._wind_mps = self.operator.wind_forecast_mps or 0.0
@@ -212,18 +208,23 @@ class GroundStation:
         self.detections = 0
         self.n_used = 0
         self.first_sample_t_s: Optional[float] = None
-        loc = scn.localization
-        self.wind_estimator = WindEstimator(**loc.wind_estimator.model_dump()) if loc.wind == "estimate" else None
+        self.wind_estimator = wind_estimator  # localization.wind: estimate
         self.wind: Optional[WindEstimate] = None  # the current wind estimate, once determined
         self._last_fix_t_s = -math.inf
-        self.correct_heading = self.wind_estimator is not None and scn.telemetry.heading_source == "gps_course"
-        angle = self.wind_estimator is not None and loc.orbit_weighting == "angle"
+        self.correct_heading = self.wind_estimator is not None and cfg.heading_from_gps_course
+        angle = self.wind_estimator is not None and cfg.orbit_weighting == "angle"
         self.angle_sampler = EqualAngleSampler() if angle else None
-        if loc.ground == "terrain" and ground_map is None:
-            raise ValueError("localization.ground: terrain needs the ground station's height map (ground_map)")
-        self.ground_map = ground_map if loc.ground == "terrain" else None
         # (telemetry t_s, received heading, heading used) per frame, rad: for tests and diagnostics
         self.heading_log: list[tuple[float, float, float]] = []
+
+    def drain_events(self) -> list[tuple[float, str]]:
+        """The gimbal tracker's state changes since the last call, as ``(t_s, text)``."""
+        ev = self.tracker.events
+        if not ev:
+            return []
+        out = [(e.t_s, f"gimbal tracker: {e.from_state} -> {e.to_state}") for e in ev]
+        ev.clear()
+        return out
 
     def _observe_air(self, tel: TelemetryRecord) -> None:
         """Feed each new GPS fix (ground velocity + airspeed) to the wind estimator."""
@@ -245,7 +246,7 @@ class GroundStation:
         w = self.wind
         if not self.correct_heading or w is None:
             return tel
-        loc = self.scn.localization
+        cfg = self.cfg
         v_fix = np.asarray(getattr(tel, "gps_vel_ne_mps", (math.nan, math.nan)), float)
         if np.all(np.isfinite(v_fix)) and np.hypot(*v_fix) > 0.0:
             course_fix = math.atan2(v_fix[1], v_fix[0])
@@ -259,13 +260,13 @@ class GroundStation:
         att = np.asarray(tel.att_rad, float).copy()
         air_heading = tel.course_rad + crab
         yaw = air_heading
-        if loc.yaw_from_bank:
+        if cfg.yaw_from_bank:
             yaw += yaw_off_air_velocity_rad(att[0], att[1])
         att[2] = wrap_pi(yaw)
         pos = np.asarray(tel.pos_ned_m, float).copy()
         fix_ne = np.asarray(getattr(tel, "gps_fix_ne_m", (math.nan, math.nan)), float)
         dt = tel.t_s - float(getattr(tel, "gps_fix_t_s", math.nan))
-        if (loc.arc_prediction and self.scn.telemetry.gps.predict and math.isfinite(air_fix)
+        if (cfg.arc_prediction and cfg.gps_predicts_between_fixes and math.isfinite(air_fix)
                 and np.all(np.isfinite(fix_ne)) and dt > 0.0):
             turn = wrap_pi(tel.course_rad - course_fix)  # gyro-integrated heading change since the fix
             va = float(np.hypot(*(v_fix - w.wind_ne_mps)))
@@ -302,11 +303,8 @@ class GroundStation:
                 "airspeed_scale": float(w.airspeed_scale)}
 
     def _on_ground(self, ne) -> np.ndarray:
-        """(3,) the point ``ne`` on the ground the station knows (the map's, clamped to its edge; else 0)."""
-        down = 0.0
-        if self.ground_map is not None:
-            down = -float(self.ground_map.height_m(ne[0], ne[1], clamp=True))
-        return np.array([ne[0], ne[1], down])
+        """(3,) the point ``ne`` on the ground the station knows (its geolocator's)."""
+        return self.geolocator.on_ground(ne)
 
     def _predicted_center(self, t_s: float) -> Optional[np.ndarray]:
         """The centre estimator's estimate at ``t_s`` on the ground, if it predicts a moving target
@@ -353,17 +351,13 @@ class GroundStation:
             out[name] = e
         return out
 
-    def process(self, t_s: float, frame: Frame, tel: TelemetryRecord) -> Optional[Sample]:
-        """Handle one frame at ground time ``t_s`` with telemetry ``tel``; its Sample, or None."""
+    def process(self, t_s: float, frame: Frame, tel: TelemetryRecord) -> FrameReport:
+        """Handle one frame at ground time ``t_s`` with telemetry ``tel``: what was decided."""
         pixel = self._detect(frame)
-        rec = self.recorder
         self._observe_air(tel)
         received_heading = float(tel.att_rad[2])
         tel = self._corrected(tel)
         self.heading_log.append((tel.t_s, received_heading, float(tel.att_rad[2])))
-        t0 = time.perf_counter()  # timed: the stored images' JPEG encoding is most of a rendered run's recording
-        rec.log_camera(frame.capture_t_s, frame.camera_ned_m, frame.R_ned_from_cam, self.intr, frame.image, pixel)
-        self.sw.add("logging", t0)
         if pixel is None:
             c = self.mission.orbit_center_ne_m
             guess = self.estimate_ned_m if self.estimate_ned_m is not None or c is None else np.array([c[0], c[1], 0.0])
@@ -373,27 +367,24 @@ class GroundStation:
                 self.mission.on_estimate(t_s, None, predicted[:2], False, n_used=self.n_used)
             self._command(t_s, self.tracker.on_miss(t_s, tel, guess))
             self.prior_px = None
-            self._update_estimators(
+            estimates = self._update_estimators(
                 observation_from_geolocation(frame.capture_t_s, None, tel, self.intr, self.mount, None, False, t_s),
                 t_s)  # fmt: skip (aligned by hand)
-            return None
+            return FrameReport(t_s, frame.capture_t_s, tel, None, None, False, False, False, None, estimates, {})
         self.detections += 1
         self.prior_px = pixel
         slewing = self.settle.settling(frame.capture_t_s)
         self._command(t_s, self.tracker.on_detection(t_s, pixel))
 
         t0 = time.perf_counter()
-        geo = geolocate(pixel, tel.pos_ned_m, tel.att_rad, tel.gimbal_rad, self.intr, self.mount)
-        if self.ground_map is not None:
-            geo = terrain_geolocation(geo, self.ground_map)
+        geo = self.geolocator.locate(pixel, tel)
         t0 = self.sw.add("localization", t0)
         ok = bool(geo.valid[0])
         est = geo.target_ned_m[0] if ok else None
-        m = self.scn.mission
         wind_to, wind_mps = self._wind_to_rad, self._wind_mps
         if self.wind is not None:  # the estimated wind, once there is one
             wind_to, wind_mps = math.atan2(self.wind.wind_ne_mps[1], self.wind.wind_ne_mps[0]), self.wind.speed_mps
-        rejected = crosswind(tel.course_rad, wind_to, m.reject_crosswind_deg, wind_mps)
+        rejected = crosswind(tel.course_rad, wind_to, self.cfg.reject_crosswind_deg, wind_mps)
         used = ok and not rejected and not slewing
         thinned = used and self._thinned(tel)
         used = used and not thinned
@@ -412,51 +403,11 @@ class GroundStation:
             self.estimate_ned_m = est
         self.n_used += used
         self.mission.on_estimate(t_s, est, chosen, used, n_used=self.n_used)
-        t0 = self.sw.add("estimators", t0)
-
-        truth = truth_now = self.truth_ned_m
-        if self.target_motion is not None:  # the raw point is of the capture time, the estimates of t_s
-            truth = self.target_motion.position_ned_m(frame.capture_t_s)
-            truth_now = self.target_motion.position_ned_m(t_s)
-        # np.hypot of the element differences (the same doubles as of the sliced arrays' difference)
-        errs = {"raw": float(np.hypot(est[0] - truth[0], est[1] - truth[1])) if ok else math.nan}
-        per_est = {}
-        for name, e in estimates.items():
-            if e is None:
-                per_est[name] = (math.nan, math.nan, math.nan, math.nan)
-            else:
-                err = float(np.hypot(e[0] - truth_now[0], e[1] - truth_now[1]))
-                per_est[name] = (e[0], e[1], err, e[2] if len(e) > 2 else math.nan)
-            errs[name] = per_est[name][2]
+        self.sw.add("estimators", t0)
         extra = self._wind_extra()
         if self.angle_sampler is not None:
             extra["orbit_thinned"] = thinned
-        if self.target_motion is not None:
-            extra.update(true_now_north_m=truth_now[0], true_now_east_m=truth_now[1], true_now_down_m=truth_now[2])
-        if self.ground_map is not None:
+        if self.geolocator.reports_down:
             extra["est_down_m"] = float(est[2]) if ok else math.nan
-        tp, te = frame.true_pos_ned_m, frame.true_euler_rad
-        truth_pose = {} if tp is None else dict(
-            true_uav_north_m=tp[0], true_uav_east_m=tp[1], true_altitude_m=-tp[2],
-            true_roll_deg=math.degrees(te[0]), true_pitch_deg=math.degrees(te[1]), true_yaw_deg=math.degrees(te[2]))
-        sample = Sample(
-            t_s=t_s, capture_t_s=frame.capture_t_s, telemetry_t_s=tel.t_s,
-            pixel_x=pixel[0], pixel_y=pixel[1],
-            north_m=tel.pos_ned_m[0], east_m=tel.pos_ned_m[1], altitude_m=-tel.pos_ned_m[2],
-            roll_deg=math.degrees(tel.att_rad[0]), pitch_deg=math.degrees(tel.att_rad[1]),
-            yaw_deg=math.degrees(tel.att_rad[2]),
-            gimbal_az_deg=math.degrees(tel.gimbal_rad[0]), gimbal_el_deg=math.degrees(tel.gimbal_rad[1]),
-            true_north_m=truth[0], true_east_m=truth[1], true_down_m=truth[2],
-            est_north_m=est[0] if ok else math.nan, est_east_m=est[1] if ok else math.nan,
-            lambda_m=geo.lam_m[0], err_m=errs["raw"],
-            ray_status=int(geo.status[0]), used=used, crosswind_rejected=rejected, gimbal_settling=slewing,
-            estimates=per_est, extra=extra, **truth_pose,
-        )  # fmt: skip (aligned by hand)
-        shown = {n: (e if e is None or not isinstance(self.estimators[n], PointFilterEstimator) else e[:2])
-                 for n, e in estimates.items()}
-        covs = None
-        if rec.active:
-            covs = {n: e.covariance(t_s) for n, e in self.estimators.items() if has_covariance(e)}
-        rec.log_estimates(t_s, est, sample.lambda_m, shown, errs, used=used, covariances=covs)
-        self.sw.add("logging", t0)
-        return sample
+        return FrameReport(t_s, frame.capture_t_s, tel, pixel, geo, used, rejected, slewing,
+                           thinned if self.angle_sampler is not None else None, estimates, extra)

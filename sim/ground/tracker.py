@@ -20,7 +20,7 @@ from localization.geometry import (
     look_at_gimbal,
     wrap_pi,
 )
-from sim.config.scenario import TrackerSpec
+from sim.ground.config import TrackerConfig
 
 
 @dataclass(frozen=True)
@@ -49,7 +49,7 @@ def pixel_to_gimbal_angles(pixel_xy, gimbal_rad, intrinsics: CameraIntrinsics) -
 class GimbalTracker:
     """Turns detections (or their absence) into gimbal commands (rad)."""
 
-    def __init__(self, cfg: TrackerSpec, intrinsics: CameraIntrinsics, mount: MountGeometry = MountGeometry()):
+    def __init__(self, cfg: TrackerConfig, intrinsics: CameraIntrinsics, mount: MountGeometry = MountGeometry()):
         self.cfg = cfg
         self.intrinsics = intrinsics
         self.mount = mount

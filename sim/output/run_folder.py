@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.ground.sample import SAMPLE_COLUMNS, columns  # noqa: F401  (the samples.csv columns)
+from sim.harness.sample import SAMPLE_COLUMNS, columns  # noqa: F401  (the samples.csv columns)
 from sim.loop import envelope_failure
 
 # error_m_after keys: seconds after the first localised sample.

@@ -1,6 +1,7 @@
 """One ``samples.csv`` row per detection: the :class:`Sample` dataclass defines the columns.
 
-The ground station fills it; :mod:`sim.output.run_folder` writes it. Fixed
+The scoring (:mod:`sim.harness.scoring`) fills it from the ground station's FrameReport and the
+truth; :mod:`sim.output.run_folder` writes it. Fixed
 columns first (in field order), then the extra columns of the ``localization``
 options, then ``<estimator>_north_m``, ``_east_m``, ``_err_m`` and ``_down_m`` per estimator
 (``_err_m``: horizontal, against the target's truth at ``t_s``, when the estimate was made).
