@@ -37,15 +37,28 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Callable, Optional
+from typing import TYPE_CHECKING, Any, Callable, Optional
 
-from sim.config.scenario import Scenario
 from sim.vehicle.base import R_ned_from_body
+
+if TYPE_CHECKING:
+    from sim.world import Components
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    """What the loop itself needs of the scenario (made by :func:`sim.world.build`)."""
+
+    duration_s: float
+    fdm_rate_hz: float
+    orbit_radius_m: float  # the recording's orbit circle
+    altitude_m: float
+    home_lat_lon_alt: tuple[float, float, float]  # deg, deg, m: the recording's geodetic anchor
 
 
 @dataclass
 class RunResult:
-    scenario: Scenario
+    scenario: Any  # the sim.config.scenario.Scenario the run flew (for the outputs; the loop never reads it)
     samples: list[dict] = field(default_factory=list)  # Sample.as_row() per detection
     frames: int = 0
     detections: int = 0
@@ -71,37 +84,18 @@ def envelope_failure(termination: str) -> bool:
     return termination.split(":", 1)[0] in ENVELOPE_REASONS
 
 
-def _start_recording(c) -> None:
-    rec, mission, scene = c.recorder, c.mission, c.scene
+def _start_recording(c: Components) -> None:
+    rec, mission, cfg = c.recorder, c.mission, c.loop
     if rec.active:  # the scene as rendered: terrain with its colours, objects, the cloth
-        home = c.scenario.home
-        home_lla = (home.lat_deg, home.lon_deg, home.alt_m)
-        if hasattr(rec, "log_scene"):  # the recorder builds the meshes (the output worker: in its process)
-            rec.log_scene(scene, c.target_ned_m, home_lla)
-        else:
-            rec.log_static_scene(c.target_ned_m, scene.target.corners_ned_m,
-                                 terrain_mesh=scene.terrain_mesh(with_skirt=False), object_meshes=scene.object_meshes(),
-                                 target_mesh=scene.target_mesh(), home_lat_lon_alt=home_lla)
-    m = c.scenario.mission
+        rec.log_scene(c.scene, c.target_ned_m, cfg.home_lat_lon_alt)
     centre = mission.orbit_center_ne_m
     where = "" if centre is None else f" around the initial guess ({centre[0]:.1f}, {centre[1]:.1f}) m"
     rec.log_event(0.0, f"mission start: {mission.mode}{where}")
     if centre is not None:
-        rec.log_orbit(0.0, centre, m.orbit.radius_m, m.altitude_m)
+        rec.log_orbit(0.0, centre, cfg.orbit_radius_m, cfg.altitude_m)
 
 
-def _deferred_readback(camera):
-    """A rendered camera reads each image back when its frame arrives (after the link latency), not at
-    capture: the rasteriser works while the loop flies on. Its ``resolve(frame)``, or None."""
-    from sim.sensors.rendered_camera import RenderedCamera
-
-    if type(camera) is not RenderedCamera:  # wrappers (experiments) keep the images at capture
-        return None
-    camera.deferred_readback = True
-    return camera.resolve
-
-
-def simulate(c, *, progress: Callable[[float, float], None] | None = None,
+def simulate(c: Components, *, progress: Callable[[float, float], None] | None = None,
              on_sample: Callable[[dict], None] | None = None) -> RunResult:
     """Fly the components ``c`` (a :class:`sim.world.Components`) for the scenario's duration.
 
@@ -112,23 +106,19 @@ def simulate(c, *, progress: Callable[[float, float], None] | None = None,
     The components are closed at the end.
     """
     wall0 = time.perf_counter()
-    scn = c.scenario
+    cfg = c.loop
     vehicle, gimbal, camera, link, station, mission, rec, sw = (
         c.vehicle, c.gimbal, c.camera, c.link, c.station, c.mission, c.recorder, c.stopwatch)  # fmt: skip (aligned by hand)
     n_ap, n_tel, n_cam = c.autopilot_every, c.telemetry_every, c.camera_every
     dt = vehicle.dt_s
-    n_steps = int(round(scn.duration_s * scn.aircraft.fdm_rate_hz))
-    radius_m, altitude_m = scn.mission.orbit.radius_m, scn.mission.altitude_m
-    res = RunResult(scenario=scn, estimator_names=list(station.estimators),
-                    camera=str(getattr(camera, "kind", type(camera).__name__)))
+    n_steps = int(round(cfg.duration_s * cfg.fdm_rate_hz))
+    radius_m, altitude_m = cfg.orbit_radius_m, cfg.altitude_m
+    res = RunResult(scenario=c.scenario, estimator_names=list(station.estimators), camera=str(camera.kind))
     monitor, faults = c.monitor, c.faults
-    tel_step = getattr(c.telemetry, "step", None)  # sensor-level telemetry sees every state
-    camera_events = getattr(camera, "drain_events", None)  # the analytic camera's occlusion events
-    resolve = _deferred_readback(camera)
-    if resolve is not None and camera.partial_frames:  # which images the recording will store, frame by frame
-        camera.keep_whole = getattr(rec, "stores_image", lambda ahead: True)
-        queue = getattr(link, "in_flight", None)  # frames in flight are logged before the one being captured
-        camera.frames_ahead = queue.__len__ if queue is not None else (lambda: 0)
+    tel_step = c.telemetry.step if c.telemetry.wants_every_state else None  # sensor-level telemetry
+    in_flight = link.in_flight  # frames in flight are logged before the one being captured
+    camera.start_run(rec.stores_image, in_flight.__len__)
+    resolve = camera.resolve if camera.defers_readback else None
     last_progress = -1.0
     last_r_err: Optional[float] = None
     pending = 0  # gimbal servo steps not yet integrated
@@ -145,7 +135,6 @@ def simulate(c, *, progress: Callable[[float, float], None] | None = None,
     perf = time.perf_counter
     vstep, guidance = vehicle.step, mission.guidance_command
     tel_sample, send, capture, arrivals = c.telemetry.sample, link.send, camera.capture, link.arrivals
-    in_flight = getattr(link, "in_flight", None)  # VideoLink's frame queue: no arrivals while it is empty
     scoring = c.scoring
     target_motion = c.target_motion
     log_target = rec.log_target if rec.active and target_motion is not None and target_motion.moving else None
@@ -194,7 +183,7 @@ def simulate(c, *, progress: Callable[[float, float], None] | None = None,
                     log_target(t, target_motion.position_ned_m(t))
                     t0 = sw.add("logging", t0)
             # 5. ground station, for each frame whose latency has elapsed
-            if in_flight is None or in_flight:
+            if in_flight:  # no arrivals while no frame is on its way
                 for frame, tel in arrivals(t):
                     if resolve is not None:  # the rendered image, finished while the loop flew on
                         tr = time.perf_counter()
@@ -212,8 +201,7 @@ def simulate(c, *, progress: Callable[[float, float], None] | None = None,
                 events += station.drain_events()
                 if faults is not None:
                     events += faults.drain_events()
-                if camera_events is not None:
-                    events += camera_events()
+                events += camera.drain_events()
                 for ev in events:
                     res.events.append(ev)
                     rec.log_event(*ev)
@@ -228,7 +216,7 @@ def simulate(c, *, progress: Callable[[float, float], None] | None = None,
                     res.termination = mission.finished
                     break
             if progress is not None and t - last_progress >= 1.0:
-                progress(t, scn.duration_s)
+                progress(t, cfg.duration_s)
                 last_progress = t
             res.sim_time_s = t
     except BaseException as exc:
@@ -248,14 +236,14 @@ def simulate(c, *, progress: Callable[[float, float], None] | None = None,
         res.wall_time_s = time.perf_counter() - wall0
         res.stage_s = dict(sw.totals)
         res.faults = faults.summary() if faults is not None else {}
-        res.analytic_dropped = dict(getattr(camera, "dropped", {}))
+        res.analytic_dropped = dict(camera.dropped)
         if res.analytic_dropped.get("occluded"):
             res.faults.setdefault("counts", {})["frames_occluded"] = res.analytic_dropped["occluded"]
         c.close()
     return res
 
 
-def run_scenario(scn: Scenario, *, render: bool = True, recorder=None, progress=None, renderer=None,
+def run_scenario(scn, *, render: bool = True, recorder=None, progress=None, renderer=None,
                  on_sample=None) -> RunResult:
     """Build the components of ``scn`` (:func:`sim.world.build`) and :func:`simulate` them."""
     from sim.world import build

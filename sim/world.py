@@ -27,37 +27,42 @@ stay identical.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Optional
 
 import numpy as np
 
 from localization.geometry import CameraIntrinsics, MountGeometry
+from sim import roles
 from sim.config.errors import UavlocInputError
 from sim.config.scenario import Scenario, resolved_estimator_params
+from sim.ground.station import Stopwatch
+from sim.loop import LoopConfig
 from sim.output.base import NullRecorder
 
 
 @dataclass(frozen=True)
 class Components:
-    """Everything :func:`sim.loop.simulate` needs; built by :func:`build` (or by hand, in tests)."""
+    """Everything :func:`sim.loop.simulate` needs, each typed by its role (:mod:`sim.roles`); built by
+    :func:`build` (or by hand, in tests)."""
 
-    scenario: Scenario
-    vehicle: Any  # sim.vehicle.base.Vehicle
-    gimbal: Any  # sim.sensors.gimbal.Gimbal
-    camera: Any  # sim.sensors.base.Camera
-    telemetry: Any  # sim.sensors.base.TelemetrySource
-    link: Any  # sim.sensors.base.VideoLinkLike
-    station: Any  # sim.ground.station.GroundStation
-    mission: Any  # sim.ground.mission.Mission
-    recorder: Any  # sim.output.base.RecorderLike
-    scene: Any  # sim.scene.Scene
-    stopwatch: Any  # sim.ground.station.Stopwatch
+    scenario: Scenario  # what the run flew (the outputs read it; the loop reads ``loop``)
+    loop: LoopConfig
+    vehicle: roles.Vehicle
+    gimbal: roles.Gimbal
+    camera: roles.Camera
+    telemetry: roles.TelemetrySource
+    link: roles.VideoLink
+    station: roles.Station
+    mission: roles.Mission
+    recorder: roles.Recorder
+    scene: Any  # sim.scene.Scene: the world as built (the truth)
+    stopwatch: Stopwatch
     telemetry_every: int  # FDM steps per telemetry record
     camera_every: int  # FDM steps per camera frame
     autopilot_every: int  # FDM steps per autopilot tick
-    scoring: Any = None  # sim.harness.scoring.Scoring: the station's reports against the truth (the harness)
-    monitor: Any = None  # sim.vehicle.envelope.EnvelopeMonitor, or None (envelope.enabled false)
-    faults: Any = None  # sim.sensors.faults.FaultSet, or None (no faults switched on)
+    scoring: roles.Scorer
+    monitor: Optional[roles.Monitor] = None  # None: envelope.enabled false
+    faults: Optional[roles.Faults] = None  # None: no faults switched on
     target_motion: Any = None  # sim.scene.motion.TargetMotion: the target's truth at time t
 
     @property
@@ -255,7 +260,7 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
     ``recorder``: a Recorder, or None for the NullRecorder."""
     from sim.ground.detector import ColourDetector, PassThroughDetector
     from sim.ground.mission import Mission
-    from sim.ground.station import GroundStation, Stopwatch
+    from sim.ground.station import GroundStation
     from sim.harness.scoring import Scoring
     from sim.sensors.analytic_camera import AnalyticCamera
     from sim.sensors.gimbal import Gimbal
@@ -344,8 +349,11 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
         from sim.vehicle.envelope import EnvelopeMonitor, limits_from_spec
 
         monitor = EnvelopeMonitor(limits_from_spec(scn.envelope), scene.height_at, scene.terrain.bounds_ne_m)
+    home = scn.home
+    loop = LoopConfig(duration_s=scn.duration_s, fdm_rate_hz=scn.aircraft.fdm_rate_hz, orbit_radius_m=scn.mission.orbit.radius_m,
+                      altitude_m=scn.mission.altitude_m, home_lat_lon_alt=(home.lat_deg, home.lon_deg, home.alt_m))
     c = Components(
-        scenario=scn, vehicle=vehicle, gimbal=gimbal, camera=camera, telemetry=_build_telemetry(scn, rng_tel, rng_air, rng_sens),
+        scenario=scn, loop=loop, vehicle=vehicle, gimbal=gimbal, camera=camera, telemetry=_build_telemetry(scn, rng_tel, rng_air, rng_sens),
         link=VideoLink.from_spec(scn.telemetry, rng_clock), station=station, mission=mission, recorder=recorder, scene=scene,
         stopwatch=sw, telemetry_every=n_tel, camera_every=n_cam, autopilot_every=n_ap, scoring=scoring,
         monitor=monitor, target_motion=motion,

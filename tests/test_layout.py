@@ -57,11 +57,11 @@ def _sources():
     return sorted(p for d in ("sim", "localization", "uavloc") for p in (ROOT / d).rglob("*.py"))
 
 
-def test_role_packages_and_at_most_three_modules_directly_in_sim():
+def test_role_packages_and_at_most_four_modules_directly_in_sim():
     for d in ROLE_PACKAGES:
         assert (ROOT / "sim" / d / "__init__.py").is_file(), d
     top = sorted(p.name for p in (ROOT / "sim").glob("*.py"))
-    assert set(top) <= {"__init__.py", "loop.py", "world.py"}, top
+    assert set(top) <= {"__init__.py", "loop.py", "world.py", "roles.py"}, top
     assert (ROOT / "localization" / "estimators" / "template.py").is_file()
 
 

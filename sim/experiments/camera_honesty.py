@@ -37,6 +37,15 @@ class _Probe:
         self.rows.append((float(t_s), seen_r, seen_a))
         return frame
 
+    defers_readback = False  # the detector looks at each image at capture
+
+    def start_run(self, stores_image, frames_ahead) -> None:
+        pass
+
+    @staticmethod
+    def resolve(frame):
+        return frame
+
     def close(self):
         self.rendered.close()
 

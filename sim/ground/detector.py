@@ -1,4 +1,4 @@
-"""The detector role: find the target's pixel in a frame, or say there is none.
+"""The detector role (:class:`sim.roles.Detector`): find the target's pixel in a frame, or say there is none.
 
 :class:`ColourDetector` segments the red cloth with OpenCV
 (:func:`localization.detection.detect_target`); :class:`PassThroughDetector`
@@ -7,19 +7,12 @@ takes the analytic camera's pixel as it is (and is the template).
 
 from __future__ import annotations
 
-from typing import Optional, Protocol, runtime_checkable
+from typing import Optional
 
 import numpy as np
 
 from localization.detection import DetectorConfig, detect_target
 from sim.sensors.base import Frame
-
-
-@runtime_checkable
-class Detector(Protocol):
-    """``detect(frame, prior_xy)`` -> (2,) pixel or None; ``prior_xy`` is the last detection (or None)."""
-
-    def detect(self, frame: Frame, prior_xy: Optional[np.ndarray]) -> Optional[np.ndarray]: ...
 
 
 class ColourDetector:

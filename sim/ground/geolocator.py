@@ -1,4 +1,5 @@
-"""The geolocator role: pixel -> line of sight -> point on the ground the station knows.
+"""The geolocator role (:class:`sim.roles.Geolocator`): pixel -> line of sight -> point on the ground the
+station knows.
 
 The ground station calls :meth:`Geolocator.locate` for every detected pixel, with the
 telemetry it received; a user replaces the geolocator as they replace an estimator
@@ -16,26 +17,11 @@ argument). Two ship:
 
 from __future__ import annotations
 
-from typing import Protocol, runtime_checkable
-
 import numpy as np
 
 from localization.geometry import CameraIntrinsics, Geolocation, MountGeometry, geolocate
 from localization.terrain import HeightGrid, TerrainStatus, intersect_ray
 from sim.sensors.telemetry import TelemetryRecord
-
-
-@runtime_checkable
-class Geolocator(Protocol):
-    """``locate(pixel_xy, tel)`` -> one-row :class:`Geolocation` (NED m); ``on_ground(ne_m)`` -> (3,)
-    the point ``ne_m`` on the ground this geolocator knows; ``reports_down``: its points carry a
-    height of their own (samples.csv's ``est_down_m``), rather than the flat datum."""
-
-    reports_down: bool
-
-    def locate(self, pixel_xy: np.ndarray, tel: TelemetryRecord) -> Geolocation: ...
-
-    def on_ground(self, ne_m) -> np.ndarray: ...
 
 
 class FlatGeolocator:

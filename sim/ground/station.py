@@ -49,11 +49,10 @@ from localization.wind import (
     heading_from_wind,
 )
 from sim.ground.config import StationConfig
-from sim.ground.detector import Detector
-from sim.ground.geolocator import Geolocator
 from sim.ground.mission import Mission
 from sim.ground.operator import OperatorKnowledge
 from sim.ground.tracker import GimbalTracker
+from sim.roles import Detector, Geolocator
 from sim.sensors.base import Frame
 from sim.sensors.telemetry import TelemetryRecord
 

@@ -3,7 +3,7 @@
 Importing rerun (~0.7 s) and matplotlib (~0.9 s; the plots need no pandas) and logging every sample to rerun
 (~2 s of CPU for 240 s of thesis_orbit) cost as much as the flight itself. ``uavloc run`` starts
 :class:`OutputWorker` first: the child (``python -m sim.output.output_worker``) imports them
-while the parent builds and flies; :class:`RemoteRecorder` (a ``RecorderLike``) pickles each log
+while the parent builds and flies; :class:`RemoteRecorder` (a :class:`sim.roles.Recorder`) pickles each log
 call when it is made and streams it to the child, which replays it, in order, into a real
 :class:`sim.output.recording.Recorder`; at the end the child draws the plots from the samples.
 The same calls with the same arguments make the same recording; the same samples the same PNGs.
@@ -178,7 +178,7 @@ class OutputWorker:
 
     # --- what it writes
     def recorder(self, path, **kwargs) -> RemoteRecorder:
-        """A RecorderLike writing ``path`` in the child: ``kwargs`` are :class:`Recorder`'s."""
+        """A Recorder writing ``path`` in the child: ``kwargs`` are :class:`Recorder`'s."""
         return RemoteRecorder(self, path, **kwargs)
 
     def plot_run(self, result, out_dir, title: str = "") -> None:
@@ -194,7 +194,7 @@ _NOT_STORED = np.zeros((1, 1, 3), np.uint8)  # stands for an image the recording
 
 
 class RemoteRecorder:
-    """A :class:`sim.output.base.RecorderLike` whose calls are replayed into a Recorder in the child."""
+    """A :class:`sim.roles.Recorder` whose calls are replayed into a Recorder in the child."""
 
     active = True
 

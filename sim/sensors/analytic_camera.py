@@ -113,6 +113,15 @@ class AnalyticCamera:
             self._ray_src = src = (self.target_ned_m, self.corners_ned_m, pts)
         return src[2]
 
+    defers_readback = False  # (no image to read back)
+
+    def start_run(self, stores_image, frames_ahead) -> None:
+        pass  # no image: nothing the recording's choices change
+
+    @staticmethod
+    def resolve(frame: Frame) -> Frame:
+        return frame
+
     def drain_events(self) -> list[tuple[float, str]]:
         """Occlusion events since the last call, ``(t_s, text)``."""
         out, self._events = self._events, []

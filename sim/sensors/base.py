@@ -1,7 +1,6 @@
-"""The sensors' roles: what a camera, a telemetry source and a video link give the loop.
+"""What the sensors give the loop: the :class:`Frame` (the roles' protocols: :mod:`sim.roles`).
 
-Each role is a ``typing.Protocol``; the implementations live beside it:
-cameras in :mod:`sim.sensors.rendered_camera` (pyrender) and
+The implementations: cameras in :mod:`sim.sensors.rendered_camera` (pyrender) and
 :mod:`sim.sensors.analytic_camera` (projection + pixel noise), telemetry in
 :mod:`sim.sensors.telemetry`, the video link in :mod:`sim.sensors.video_link`.
 A camera sees the TRUE pose with the ACTUAL gimbal angles; the ground station
@@ -11,7 +10,7 @@ only ever gets telemetry and frames.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional, Protocol, runtime_checkable
+from typing import Optional
 
 import numpy as np
 
@@ -28,35 +27,3 @@ class Frame:
     true_pos_ned_m: Optional[np.ndarray] = None  # (3,) true UAV position at capture (scoring only)
     true_euler_rad: Optional[np.ndarray] = None  # (3,) true roll, pitch, yaw at capture (scoring only)
     image_black_outside: Optional[tuple[int, int, int, int]] = None  # (x0, y0, x1, y1) px of a partial frame
-
-
-@runtime_checkable
-class Camera(Protocol):
-    """Captures one frame of the scene from the true UAV state and the actual gimbal angles (rad).
-
-    An optional class attribute ``kind`` ("rendered", "analytic") is written to metrics.json
-    as ``camera`` (else the class name)."""
-
-    def capture(self, t_s: float, state, gimbal_actual_rad: np.ndarray) -> Frame: ...
-
-    def close(self) -> None: ...
-
-
-@runtime_checkable
-class TelemetrySource(Protocol):
-    """Turns the true state into what the ground station receives (sampled at the telemetry rate)."""
-
-    def sample(self, state, gimbal_cmd_rad):
-        """A telemetry record (``t_s, pos_ned_m, att_rad, gimbal_rad, course_rad``) for ``state``."""
-        ...
-
-
-@runtime_checkable
-class VideoLinkLike(Protocol):
-    """Frames and telemetry in; (frame, paired telemetry) pairs out once a frame has arrived."""
-
-    def telemetry(self, record) -> None: ...
-
-    def send(self, frame: Frame) -> None: ...
-
-    def arrivals(self, t_s: float) -> list: ...

@@ -57,6 +57,7 @@ class RenderedCamera:
 
     kind = "rendered"  # metrics.json "camera": how the run saw
     deferred_readback = False
+    dropped: dict = {}  # (no honesty checks of its own: it draws what is there)
     # Partial frames (build() switches them on: camera.partial_frames, a colour detector, no lens or
     # image effects; CameraRenderer.enable_partial): a frame whose image the recording will not store
     # is drawn only where the detector can find its colours, black elsewhere; the detections are
@@ -135,6 +136,21 @@ class RenderedCamera:
             return r.render(pos_ned_m, att_rad, gimbal_rad)
         finally:
             r.set_target_offset(now)
+
+    @property
+    def defers_readback(self) -> bool:
+        return self.deferred_readback
+
+    def start_run(self, stores_image, frames_ahead) -> None:
+        """The loop is about to fly: read each image back when its frame arrives (not at capture), and
+        with partial frames draw whole only the images the recording stores (``stores_image(ahead)``;
+        ``frames_ahead()``: how many frames are in flight)."""
+        self.deferred_readback = True
+        if self.partial_frames:
+            self.keep_whole, self.frames_ahead = stores_image, frames_ahead
+
+    def drain_events(self) -> list[tuple[float, str]]:
+        return []  # occlusion is simply drawn
 
     @staticmethod
     def resolve(frame: Frame) -> Frame:

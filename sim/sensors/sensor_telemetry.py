@@ -69,6 +69,12 @@ class ProcessTelemetry:
     the static spec when ``attitude.dynamic`` is null).
     """
 
+    wants_every_state = False  # its processes are advanced per record
+
+    def step(self, state) -> None:
+        pass
+
+
     def __init__(self, spec: ProcessTelemetrySpec, rng: np.random.Generator, gps_outage=None):
         self.spec = spec
         self.gps_outage = gps_outage
@@ -173,6 +179,9 @@ class SensorTelemetry:
     measured roll rate above 15 deg/s or the measured load factor off 1 g by
     more than 0.25 (the Table 4.1 model's default thresholds; informative only).
     """
+
+    wants_every_state = True  # the IMU and the attitude estimator integrate every FDM state (step)
+
 
     DYNAMIC_ROLL_RATE_DPS = 15.0
     DYNAMIC_ACCEL_G = 0.25

@@ -63,6 +63,11 @@ class TelemetryModel:
     ``omega_body_rps`` and optionally ``accel_body_mps2`` (specific force).
     """
 
+    wants_every_state = False  # (Table 4.1 draws its errors per record: no per-step integration)
+
+    def step(self, state) -> None:
+        pass
+
     def __init__(self, cfg: TelemetrySpec, rng: np.random.Generator, rng_air: np.random.Generator | None = None):
         self.cfg = cfg
         self.rng = rng

@@ -1,4 +1,4 @@
-"""The vehicle role: an aircraft flown by its autopilot, advanced one FDM step at a time.
+"""The vehicle role (:class:`sim.roles.Vehicle`): an aircraft flown by its autopilot, advanced one FDM step at a time.
 
 :class:`AutopilotedAircraft` is JSBSim's Zagi (:mod:`sim.vehicle.fdm`) under the
 Kestrel-style autopilot (:mod:`sim.vehicle.autopilot`); :class:`StaticVehicle` is
@@ -7,27 +7,11 @@ the template (a vehicle that holds one state, for tests of the other parts).
 
 from __future__ import annotations
 
-from typing import Callable, Protocol, runtime_checkable
+from typing import Callable
 
 import numpy as np
 
 from localization.geometry import R_body_from_vehicle
-
-
-@runtime_checkable
-class Vehicle(Protocol):
-    """``state`` is the true state now (``t_s, pos_ned_m, vel_ned_mps, euler_rad, omega_body_rps,
-    accel_body_mps2, airspeed_mps, course_rad, wind_ned_mps, altitude_m``); ``step(guidance)``
-    advances by ``dt_s``, asking ``guidance(state)`` for a command whenever its autopilot ticks."""
-
-    dt_s: float
-
-    @property
-    def state(self): ...
-
-    def step(self, guidance: Callable): ...
-
-    def close(self) -> None: ...
 
 
 def R_ned_from_body(state) -> np.ndarray:
