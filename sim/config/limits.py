@@ -25,6 +25,8 @@ MIN_INITIAL_ALTITUDE_M = 1.0
 # turn at ground speed Vg and bank phi has radius Vg^2 / (g tan phi): no tighter orbit can be held.
 ROLL_LIMIT_DEG = 40.0
 GRAVITY_MPS2 = 9.80665
+# scene.target.motion: a walking / slowly driven target; faster ones are out of scope (the random walk's cap too).
+MAX_TARGET_SPEED_MPS = 5.0
 
 
 def min_orbit_radius_m(airspeed_mps: float, wind_mps: float = 0.0) -> float:

@@ -6,9 +6,8 @@ from typing import Literal
 
 from pydantic import Field, model_validator
 
+from sim.config.limits import MAX_TARGET_SPEED_MPS
 from sim.config.schema_base import Strict
-
-MAX_TARGET_SPEED_MPS = 5.0  # a walking / slowly driven target; faster ones are out of scope
 
 
 class TargetMotionSpec(Strict):

@@ -29,7 +29,7 @@ import math
 
 import numpy as np
 
-from sim.config.error_spec import gauss_markov_driving_sigma, gauss_markov_from_driving  # noqa: F401 (re-exported)
+from sim.config.gauss_markov import gauss_markov_driving_sigma, gauss_markov_from_driving  # noqa: F401 (re-exported)
 
 __all__ = ["ErrorProcess", "gauss_markov_driving_sigma", "gauss_markov_from_driving"]
 
