@@ -6,7 +6,7 @@ Each scenario section becomes its runtime object here and nowhere else:
 |---|---|---|
 | ``home``, ``initial``, ``aircraft`` | :class:`sim.vehicle.base.XmlAutopilotedAircraft` (JSBSim with the autopilot and guidance in its XML; ``aircraft.autopilot: python``: :class:`sim.vehicle.base.AutopilotedAircraft`, the Python reference) | |
 | ``wind`` (``steady``, ``turbulence``, ``gusts``) | configured by ``sim/vehicle/wind.py``, applied by ``sim/vehicle/fdm.py`` | turbulence: JSBSim's Dryden model, seeded from the FDM stream |
-| ``gimbal`` (``bias_sigma_deg``, ``mount_misalignment_deg``) | :class:`sim.sensors.gimbal.Gimbal` | servo bias: ``Gimbal.from_spec``; mount: ``sim/sensors/camera_errors.py`` |
+| ``gimbal`` (``bias_sigma_deg``, ``mount_misalignment_deg``) | :class:`sim.sensors.gimbal.Gimbal` | servo bias: ``sim.sensors.gimbal.draw_bias_deg``; mount: ``sim/sensors/camera_errors.py`` |
 | ``camera`` (``pixel_noise_px``, ``effects``, ``calibration_error``, ``distortion``) | ``RenderedCamera`` / ``AnalyticCamera`` (``sim/sensors/``) | pixel noise: ``analytic_camera.py``; image noise: ``camera.py``; lens and calibration: ``camera_errors.py`` |
 | ``telemetry`` (``gps``, ``baro_altitude_m``, ``attitude``, ``heading_source``, ``airspeed_mps``, ``model``, ``process``, ``sensors``) | ``TelemetryModel`` (``telemetry.py``, Table 4.1), ``ProcessTelemetry`` / ``SensorTelemetry`` (``sensor_telemetry.py``, ``sensor_suite.py``, ``attitude_estimator.py``, ``error_processes.py``) | there |
 | ``telemetry`` (``latency_s``, ``compensate_latency``, ``clock``) | :class:`sim.sensors.video_link.VideoLink` | latency, pairing, clock offset and jitter |
@@ -26,6 +26,9 @@ stay identical.
 
 from __future__ import annotations
 
+import dataclasses
+import types
+import typing
 from dataclasses import dataclass
 from typing import Any
 
@@ -194,7 +197,6 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
     from sim.ground.mission import Mission
     from sim.ground.station import GroundStation, Stopwatch
     from sim.sensors.analytic_camera import AnalyticCamera
-    from sim.sensors.gimbal import Gimbal
     from sim.sensors.video_link import VideoLink
     from sim.vehicle.base import AutopilotedAircraft
 
@@ -230,7 +232,7 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
         vehicle = XmlAutopilotedAircraft(xml, n_ap, mission.active_guidance, mission.guidance_token)
     else:  # the Python reference (sim/vehicle/autopilot.py, guidance.py)
         vehicle = AutopilotedAircraft(fdm, autopilot, n_ap)
-    gimbal = Gimbal.from_spec(scn.gimbal, rng_gimbal, initial_deg=(scn.tracker.search_az_deg, scn.tracker.search_el_deg))
+    gimbal = _build_gimbal(scn, rng_gimbal)
     try:
         if render:
             from sim.sensors.rendered_camera import RenderedCamera
@@ -283,6 +285,41 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
 
         c, _ = apply_faults(c, scn.faults, rng_faults)
     return c
+
+
+def frozen_config(cls, spec, **given):
+    """The frozen dataclass ``cls`` from the schema object ``spec``: each field is the spec's attribute of
+    the same name (``given`` ones excepted); nested dataclass fields (also optional ones and tuples of
+    them) are converted the same way, lists become tuples. The one spec -> runtime config converter."""
+    hints = typing.get_type_hints(cls)
+    kw = {f.name: given[f.name] if f.name in given else _config_value(hints[f.name], getattr(spec, f.name))
+          for f in dataclasses.fields(cls) if f.init}
+    return cls(**kw)
+
+
+def _config_value(hint, value):
+    """``value`` (from a spec) as a field of type ``hint`` of a runtime config."""
+    if value is None:
+        return None
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin in (typing.Union, types.UnionType):
+        arms = [a for a in args if a is not type(None)]
+        return _config_value(arms[0], value) if len(arms) == 1 else value
+    if origin is tuple and isinstance(value, (list, tuple)):
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_config_value(args[0], v) for v in value)
+        return tuple(_config_value(a, v) for a, v in zip(args, value)) if args else tuple(value)
+    if isinstance(hint, type) and dataclasses.is_dataclass(hint):
+        return frozen_config(hint, value)
+    return value
+
+
+def _build_gimbal(scn: Scenario, rng: np.random.Generator):
+    """The servos of the ``gimbal`` section (bias drawn from ``rng``), pointing where the tracker searches."""
+    from sim.sensors.gimbal import Gimbal, GimbalConfig, draw_bias_deg
+
+    return Gimbal(frozen_config(GimbalConfig, scn.gimbal, bias_deg=draw_bias_deg(rng, scn.gimbal.bias_sigma_deg),
+                                initial_deg=(scn.tracker.search_az_deg, scn.tracker.search_el_deg)))
 
 
 def _camera_errors(scn: Scenario, intr: CameraIntrinsics) -> dict:

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from pydantic import ValidationError
-
 from sim.sensors.gimbal import Gimbal, GimbalConfig
 
 
@@ -76,7 +74,16 @@ def test_limits_and_constant_error():
 
 
 def test_config_validation():
-    with pytest.raises(ValidationError):
+    with pytest.raises(ValueError, match="el_limits_deg"):
         GimbalConfig(el_limits_deg=(90.0, 0.0))
-    with pytest.raises(ValidationError):
+    with pytest.raises(TypeError):
         GimbalConfig(rate_limit_dsp=10.0)  # typo: unknown key
+
+
+def test_config_defaults_are_the_scenario_sections():
+    """The runtime config and the scenario's gimbal section default alike (the schema holds them)."""
+    from sim.config.scenario import GimbalSpec
+    from sim.world import frozen_config
+
+    spec = GimbalSpec()
+    assert frozen_config(GimbalConfig, spec, bias_deg=(0.0, 0.0), initial_deg=(0.0, 45.0)) == GimbalConfig()

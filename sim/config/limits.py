@@ -35,6 +35,15 @@ def min_orbit_radius_m(airspeed_mps: float, wind_mps: float = 0.0) -> float:
     return (airspeed_mps + wind_mps) ** 2 / (GRAVITY_MPS2 * math.tan(math.radians(ROLL_LIMIT_DEG)))
 
 
+def check_limits_ordered(gimbal, prefix: str = "") -> None:
+    """ValueError unless both of ``gimbal``'s angle limits are (low, high) with low < high (the schema's
+    gimbal section and the servo's own config share this rule)."""
+    for key in ("az_limits_deg", "el_limits_deg"):
+        lo, hi = getattr(gimbal, key)
+        if not lo < hi:
+            raise ValueError(f"{prefix}{key}: the low limit ({lo}) must be below the high one ({hi})")
+
+
 def divides(fast_hz: float, slow_hz: float, tol: float = 1e-6) -> bool:
     """True when ``slow_hz`` ticks every whole number (>= 1) of ``fast_hz`` steps."""
     r = fast_hz / slow_hz

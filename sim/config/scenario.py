@@ -25,6 +25,7 @@ from pydantic import (
 from localization.detection import DetectorConfig
 from localization.geometry import CameraIntrinsics
 from sim.config import limits as L
+from sim.config.limits import check_limits_ordered  # noqa: F401 (re-exported: the gimbal section's rule)
 from sim.config.camera_error_spec import CalibrationErrorSpec, ClockSpec, DistortionSpec
 from sim.config.error_spec import ProcessTelemetrySpec, SensorTelemetrySpec
 from sim.config.errors import KeyedProblems, UavlocInputError
@@ -231,15 +232,6 @@ class CameraSpec(Strict):
                 raise ValueError(f"camera.calibration_error.{axis} makes the ground station's focal length "
                                  f"{believed:g} px; it must stay > 0 (camera.{axis} is {getattr(self, axis):g})")
         return self
-
-
-def check_limits_ordered(gimbal, prefix: str = "") -> None:
-    """ValueError unless both of ``gimbal``'s angle limits are (low, high) with low < high (the schema's
-    gimbal section and the servo's own config share this rule)."""
-    for key in ("az_limits_deg", "el_limits_deg"):
-        lo, hi = getattr(gimbal, key)
-        if not lo < hi:
-            raise ValueError(f"{prefix}{key}: the low limit ({lo}) must be below the high one ({hi})")
 
 
 class GimbalSpec(Strict):

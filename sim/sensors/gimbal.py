@@ -18,32 +18,43 @@ a servo swings through its range, it does not take the short way round.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from sim.config.scenario import GimbalSpec, check_limits_ordered
-
-_SPEC = GimbalSpec.model_fields
+from sim.config.limits import check_limits_ordered
 
 
-class GimbalConfig(BaseModel):
-    """Servo parameters (frozen). Defaults: thesis rate, 50 ms lag, no error."""
+@dataclass(frozen=True)
+class GimbalConfig:
+    """Servo parameters. Defaults: the scenario's ``gimbal`` section's (thesis rate, 50 ms lag), no error.
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    :func:`sim.world.build` makes it from that section (the schema validates it); the checks here
+    only keep a hand-made config sane."""
 
-    # The scenario's gimbal section holds the defaults; the servo takes them from there.
-    rate_limit_dps: float = Field(_SPEC["rate_limit_dps"].default, gt=0, description="about 5 ms per degree")
-    time_constant_s: float = Field(_SPEC["time_constant_s"].default, ge=0, description="first-order lag; 0 = pure rate limit")
-    az_limits_deg: tuple[float, float] = _SPEC["az_limits_deg"].default
-    el_limits_deg: tuple[float, float] = _SPEC["el_limits_deg"].default
-    bias_deg: tuple[float, float] = Field((0.0, 0.0), description="actual minus commanded (az, el), constant")
-    initial_deg: tuple[float, float] = Field((0.0, 45.0), description="actual angles at start (az, el)")
+    rate_limit_dps: float = 200.0  # about 5 ms per degree
+    time_constant_s: float = 0.05  # first-order lag; 0 = pure rate limit
+    az_limits_deg: tuple[float, float] = (-180.0, 180.0)
+    el_limits_deg: tuple[float, float] = (-10.0, 100.0)
+    bias_deg: tuple[float, float] = (0.0, 0.0)  # actual minus commanded (az, el), constant
+    initial_deg: tuple[float, float] = (0.0, 45.0)  # actual angles at start (az, el)
 
-    @model_validator(mode="after")
-    def _ordered(self):
-        check_limits_ordered(self)
-        return self
+    def __post_init__(self) -> None:
+        for name in ("az_limits_deg", "el_limits_deg", "bias_deg", "initial_deg"):
+            pair = tuple(float(v) for v in getattr(self, name))
+            if len(pair) != 2:
+                raise ValueError(f"GimbalConfig.{name} must be (az, el) or (low, high), got {getattr(self, name)}")
+            object.__setattr__(self, name, pair)
+        if not self.rate_limit_dps > 0 or not self.time_constant_s >= 0:
+            raise ValueError(f"GimbalConfig: need rate_limit_dps > 0 and time_constant_s >= 0, got {self}")
+        check_limits_ordered(self, "GimbalConfig.")
+
+
+def draw_bias_deg(rng: np.random.Generator, bias_sigma_deg: float) -> tuple[float, float]:
+    """The servo error source: a constant actual-minus-commanded bias (az, el), deg, drawn once per
+    run with 1 sigma ``bias_sigma_deg`` (the scenario's ``gimbal.bias_sigma_deg``)."""
+    bias = rng.normal(0.0, bias_sigma_deg, 2)
+    return float(bias[0]), float(bias[1])
 
 
 class Gimbal:
@@ -85,22 +96,6 @@ class Gimbal:
         self._c0, self._c1 = c0, c1
         self._g0 = min(max(c0 + self._b0, self._lo0), self._hi0)
         self._g1 = min(max(c1 + self._b1, self._lo1), self._hi1)
-
-    @classmethod
-    def from_spec(cls, spec, rng: np.random.Generator, initial_deg: tuple[float, float]) -> "Gimbal":
-        """From the scenario's ``gimbal`` section; the servo error source lives here: a constant
-        actual-minus-commanded bias per axis, drawn once per run with 1 sigma ``bias_sigma_deg``."""
-        bias = rng.normal(0.0, spec.bias_sigma_deg, 2)
-        return cls(
-            GimbalConfig(
-                rate_limit_dps=spec.rate_limit_dps,
-                time_constant_s=spec.time_constant_s,
-                az_limits_deg=spec.az_limits_deg,
-                el_limits_deg=spec.el_limits_deg,
-                bias_deg=(float(bias[0]), float(bias[1])),
-                initial_deg=initial_deg,
-            )
-        )
 
     @property
     def commanded_rad(self) -> np.ndarray:
