@@ -271,9 +271,9 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
                             target_motion=moving, operator=operator_of(scn))
     monitor = None
     if scn.envelope.enabled:
-        from sim.vehicle.envelope import EnvelopeMonitor, limits_from_spec
+        from sim.vehicle.envelope import EnvelopeLimits, EnvelopeMonitor
 
-        monitor = EnvelopeMonitor(limits_from_spec(scn.envelope), scene.height_at, scene.terrain.bounds_ne_m)
+        monitor = EnvelopeMonitor(frozen_config(EnvelopeLimits, scn.envelope), scene.height_at, scene.terrain.bounds_ne_m)
     c = Components(
         scenario=scn, vehicle=vehicle, gimbal=gimbal, camera=camera, telemetry=_build_telemetry(scn, rng_tel, rng_air, rng_sens),
         link=VideoLink.from_spec(scn.telemetry, rng_clock), station=station, mission=mission, recorder=recorder, scene=scene,

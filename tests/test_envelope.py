@@ -67,6 +67,16 @@ def test_limits_are_checked():
         EnvelopeMonitor(bounds_ne_m=(10, -10, 0, 5))
 
 
+def test_default_limits_are_the_scenario_sections():
+    """The runtime limits and the scenario's envelope section default alike (the schema holds them)."""
+    from sim.config.scenario import EnvelopeSpec
+    from sim.world import frozen_config
+
+    assert frozen_config(EnvelopeLimits, EnvelopeSpec()) == EnvelopeLimits()
+    spec = EnvelopeSpec(max_bank_deg=30.0, scene_margin_m=5.0)
+    assert frozen_config(EnvelopeLimits, spec) == EnvelopeLimits(max_bank_deg=30.0, scene_margin_m=5.0)
+
+
 # --- real flights -------------------------------------------------------------------------------
 
 

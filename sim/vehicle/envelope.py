@@ -27,24 +27,21 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from sim.config.scenario import EnvelopeSpec
-
-_SPEC = EnvelopeSpec.model_fields  # the scenario's envelope section holds the defaults
-
 
 @dataclass(frozen=True)
 class EnvelopeLimits:
-    """Limits of the monitored envelope (defaults: the scenario's ``envelope`` section)."""
+    """Limits of the monitored envelope (defaults: the scenario's ``envelope`` section's; :func:`sim.world.build`
+    makes them from that section)."""
 
-    min_airspeed_mps: float = _SPEC['min_airspeed_mps'].default
-    max_airspeed_mps: float = _SPEC['max_airspeed_mps'].default
-    max_bank_deg: float = _SPEC['max_bank_deg'].default
-    max_pitch_deg: float = _SPEC['max_pitch_deg'].default
-    loss_of_control_s: float = _SPEC['loss_of_control_s'].default  # a limit must be broken this long (turbulence spikes are not a loss)
-    min_height_above_terrain_m: float = _SPEC['min_height_above_terrain_m'].default
-    orbit_radius_error_m: float = _SPEC['orbit_radius_error_m'].default
-    orbit_error_s: float = _SPEC['orbit_error_s'].default
-    scene_margin_m: float = _SPEC['scene_margin_m'].default  # allowed distance beyond the scene bounds
+    min_airspeed_mps: float = 6.0
+    max_airspeed_mps: float = 35.0
+    max_bank_deg: float = 75.0
+    max_pitch_deg: float = 50.0
+    loss_of_control_s: float = 0.5  # a limit must be broken this long (turbulence spikes are not a loss)
+    min_height_above_terrain_m: float = 2.0
+    orbit_radius_error_m: float = 25.0
+    orbit_error_s: float = 20.0
+    scene_margin_m: float = 0.0  # allowed distance beyond the scene bounds
 
     def __post_init__(self) -> None:
         checks = {
@@ -62,11 +59,6 @@ class EnvelopeLimits:
             bad = ["finite values"]
         if bad:
             raise ValueError(f"EnvelopeLimits: need {', '.join(bad)}; got {self}")
-
-
-def limits_from_spec(spec) -> EnvelopeLimits:
-    """The scenario's ``envelope`` section as limits (the schema holds the defaults)."""
-    return EnvelopeLimits(**{f: getattr(spec, f) for f in EnvelopeLimits.__dataclass_fields__})
 
 
 class EnvelopeMonitor:
