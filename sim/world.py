@@ -128,7 +128,7 @@ def preflight(scn: Scenario, scene=None, source: str = "the scenario", motion=No
     lies on it, a moving target's path stays on it for the whole run, no estimator's name overwrites
     samples.csv's own columns. (A flight that leaves the scene
     later is the envelope monitor's ``left_scene``, a result; a start outside it is an input error.)"""
-    from sim.scene.motion import TargetMotion
+    from sim.scene.motion import TargetMotion, TargetMotionConfig
 
     from localization.estimators.base import make_estimator
     from sim.ground.sample import estimator_name_problem
@@ -154,7 +154,7 @@ def preflight(scn: Scenario, scene=None, source: str = "the scenario", motion=No
                                f"({where}); put it on the scene")
     if motion is None:  # the run's path (a random walk's draws: a Generator of the run's own target stream)
         rng = np.random.default_rng(np.random.SeedSequence(scn.seed).spawn(N_STREAMS)[10])
-        motion = TargetMotion(scene, scn.scene.target.motion, rng)
+        motion = TargetMotion(scene, frozen_config(TargetMotionConfig, scn.scene.target.motion), rng)
     left = motion.check_inside(scene.terrain.bounds_ne_m, scn.duration_s)
     if left is not None:
         raise UavlocInputError(f"{source}: scene.target.motion: {left}; start it elsewhere, slow it down, shorten "
@@ -217,9 +217,9 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
 
     scene = build_scene(scn)
     truth_ned = np.asarray(scene.target.center_ned_m, float)
-    from sim.scene.motion import TargetMotion
+    from sim.scene.motion import TargetMotion, TargetMotionConfig
 
-    motion = TargetMotion(scene, scn.scene.target.motion, rng_target)
+    motion = TargetMotion(scene, frozen_config(TargetMotionConfig, scn.scene.target.motion), rng_target)
     preflight(scn, scene, motion=motion)
     moving = motion if motion.moving else None  # stationary: the components exactly as before
     fdm, autopilot = _build_aircraft(scn, seed=int(rng_fdm.integers(1, 2**31 - 1)))

@@ -17,7 +17,8 @@ from sim.config.errors import UavlocInputError
 from sim.config.motion_spec import TargetMotionSpec
 from sim.config.scenario import load_scenario
 from sim.scene import load_scene
-from sim.scene.motion import TargetMotion
+from sim.scene.motion import TargetMotion, TargetMotionConfig
+from sim.world import frozen_config
 
 REPO = Path(__file__).resolve().parents[1]
 PLAIN = {"terrain": {"texture": {"kind": "plain", "shading": False}}, "objects": [], "scatter": []}
@@ -25,7 +26,7 @@ PLAIN = {"terrain": {"texture": {"kind": "plain", "shading": False}}, "objects":
 
 def _motion(scene_name="flat_field", target=None, **spec):
     scene = load_scene(scene_name, {**PLAIN, "target": target or {"north_m": 10.0, "east_m": -20.0}})
-    return TargetMotion(scene, TargetMotionSpec(**spec), np.random.default_rng(3)), scene
+    return TargetMotion(scene, frozen_config(TargetMotionConfig, TargetMotionSpec(**spec)), np.random.default_rng(3)), scene
 
 
 # --- the truth as a function of time -----------------------------------------------------------

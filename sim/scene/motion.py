@@ -1,7 +1,7 @@
 """The target's truth as a function of time: :class:`TargetMotion` (built once in :func:`sim.world.build`).
 
 ``position_ned_m(t_s)`` is the cloth's centre at time ``t_s`` (s): its north/east from the motion
-of ``scene.target.motion`` (:class:`sim.config.motion_spec.TargetMotionSpec`), its down on the
+of ``scene.target.motion`` (as a :class:`TargetMotionConfig`), its down on the
 terrain there (``-height - lift_m``, as :class:`sim.scene.scene.Target` puts the static cloth).
 ``corners_ned_m(t_s)`` are the static cloth's corners moved by the same north/east, each on the
 terrain under it; the cloth keeps its yaw (it does not turn with its course).
@@ -17,11 +17,27 @@ chunks of a fixed size, so its path does not depend on when or how often it is a
 from __future__ import annotations
 
 import math
-from typing import Optional
+from dataclasses import dataclass
+from typing import Literal, Optional
 
 import numpy as np
 
-from sim.config.motion_spec import MAX_TARGET_SPEED_MPS, TargetMotionSpec
+from sim.config.limits import MAX_TARGET_SPEED_MPS
+
+
+@dataclass(frozen=True)
+class TargetMotionConfig:
+    """What :class:`TargetMotion` reads of the scenario's ``scene.target.motion`` (made by
+    :func:`sim.world.build`; the schema validates it and says what each key means)."""
+
+    kind: Literal["stationary", "constant_velocity", "waypoints", "random_walk"]
+    speed_mps: float  # constant_velocity, waypoints: the ground speed; random_walk: the speed cap
+    heading_deg: float  # constant_velocity: course, clockwise from north
+    waypoints_ne_m: tuple[tuple[float, float], ...]  # waypoints: north/east points after the start
+    at_end: Literal["loop", "stop"]  # waypoints: round again, or stay at the last point
+    accel_sigma_mps2: float  # random_walk: 1 sigma of the acceleration per axis
+    step_s: float  # random_walk: time step of the walk
+    radius_m: float  # random_walk: beyond this distance from the start the target turns back
 
 
 class TargetMotion:
@@ -29,27 +45,27 @@ class TargetMotion:
 
     CHUNK = 1024  # random-walk steps drawn at a time
 
-    def __init__(self, scene, spec: TargetMotionSpec, rng: Optional[np.random.Generator] = None):
+    def __init__(self, scene, config: TargetMotionConfig, rng: Optional[np.random.Generator] = None):
         self.scene = scene
-        self.spec = spec
+        self.config = c = config
         tgt = scene.target
         self.lift_m = float(tgt.config.lift_m)
         self.start_ned_m = np.asarray(tgt.center_ned_m, float).copy()
         self._corners0 = np.asarray(tgt.corners_ned_m, float).copy()
-        self.moving = spec.kind != "stationary" and (spec.kind != "constant_velocity" or spec.speed_mps > 0)
+        self.moving = c.kind != "stationary" and (c.kind != "constant_velocity" or c.speed_mps > 0)
         p0 = self.start_ned_m[:2]
-        if spec.kind == "waypoints":
-            pts = [p0] + [np.asarray(w, float) for w in spec.waypoints_ne_m]
-            if spec.at_end == "loop":
+        if c.kind == "waypoints":
+            pts = [p0] + [np.asarray(w, float) for w in c.waypoints_ne_m]
+            if c.at_end == "loop":
                 pts.append(p0)
             self._pts = np.array(pts)
             seg = np.linalg.norm(np.diff(self._pts, axis=0), axis=1)
             self._cum = np.concatenate([[0.0], np.cumsum(seg)])
             if self._cum[-1] <= 0:
                 self.moving = False
-        elif spec.kind == "random_walk":
+        elif c.kind == "random_walk":
             if rng is None:
-                raise ValueError("a random_walk target needs its Generator (sim.world.build: child 9)")
+                raise ValueError("a random_walk target needs its Generator (sim.world.build: child 10)")
             self._rng = rng
             self._walk_p = [p0.copy()]  # positions at k * step_s
             self._walk_v = np.zeros(2)
@@ -57,7 +73,7 @@ class TargetMotion:
     # --- north/east -------------------------------------------------------------------------
     def ne_m(self, t_s: float) -> np.ndarray:
         """(2,) north/east of the centre at ``t_s`` (s); times before 0 give the start."""
-        s = self.spec
+        s = self.config
         p0 = self.start_ned_m[:2]
         t = max(float(t_s), 0.0)
         if not self.moving:
@@ -75,7 +91,7 @@ class TargetMotion:
         return self._walk(t)
 
     def _walk(self, t: float) -> np.ndarray:
-        s = self.spec
+        s = self.config
         k = t / s.step_s
         i = int(math.floor(k))
         while len(self._walk_p) <= i + 1:
@@ -85,7 +101,7 @@ class TargetMotion:
 
     def _extend(self) -> None:
         """CHUNK more steps: v += sigma sqrt(dt) N(0, I), |v| capped, turned back beyond radius_m."""
-        s = self.spec
+        s = self.config
         dt = s.step_s
         dv = self._rng.normal(0.0, s.accel_sigma_mps2 * math.sqrt(dt), (self.CHUNK, 2))
         p, v, p0 = self._walk_p[-1].copy(), self._walk_v, self.start_ned_m[:2]
