@@ -350,9 +350,9 @@ def _build_telemetry(scn: Scenario, rng_tel: np.random.Generator, rng_air: np.ra
     """The telemetry model of ``telemetry.model`` (table_4_1 draws from the original stream)."""
     t = scn.telemetry
     if t.model == "table_4_1":
-        from sim.sensors.telemetry import TelemetryModel
+        from sim.sensors.telemetry import TelemetryConfig, TelemetryModel
 
-        return TelemetryModel(t, rng_tel, rng_air)
+        return TelemetryModel(frozen_config(TelemetryConfig, t), rng_tel, rng_air)
     from sim.config.error_spec import ProcessTelemetrySpec
     from sim.sensors.sensor_telemetry import ProcessTelemetry, SensorTelemetry
 

@@ -22,8 +22,9 @@ from sim.sensors.faults import (
     GpsOutageTelemetry,
     apply_faults,
 )
-from sim.sensors.telemetry import TelemetryModel
+from sim.sensors.telemetry import TelemetryConfig, TelemetryModel
 from sim.sensors.video_link import VideoLink
+from sim.world import frozen_config
 
 
 def _frame(t, px=(320.0, 240.0)):
@@ -98,7 +99,7 @@ def _moving(t, v_east):
 
 def test_gps_outage_wrapper_dead_reckons_todays_model():
     cfg = load_scenario("ideal").telemetry.model_copy(update={"heading_source": "gps_course"})
-    inner = TelemetryModel(cfg, np.random.default_rng(0))
+    inner = TelemetryModel(frozen_config(TelemetryConfig, cfg), np.random.default_rng(0))
     out = GpsOutage([(5.0, 10.0)])
     tel = GpsOutageTelemetry(inner, out)
     rows = [(0.1 * k, tel.sample(_moving(0.1 * k, 5.0), (0, 0))) for k in range(200)]

@@ -15,8 +15,8 @@ from sim.config.scenario import ErrorSourceSpec, TelemetrySpec, load_scenario
 from sim.ground.station import terrain_geolocation
 from sim.loop import run_scenario, simulate
 from sim.output.run_folder import compute_metrics, samples_frame
-from sim.sensors.telemetry import TelemetryModel
-from sim.world import build
+from sim.sensors.telemetry import TelemetryConfig, TelemetryModel
+from sim.world import build, frozen_config
 
 
 def _wrap(a):
@@ -44,8 +44,8 @@ def test_air_data_errors_do_not_disturb_the_telemetry_stream():
             self.t_s, self.pos_ned_m, self.vel_ned_mps = t, np.array([13.0 * t, 0, -60]), np.array([13.0, 1.0, 0])
             self.euler_rad, self.omega_body_rps, self.airspeed_mps = np.array([0.1, 0.02, 0.3]), np.zeros(3), 13.0
 
-    a = TelemetryModel(base, np.random.default_rng(4), np.random.default_rng(9))
-    b = TelemetryModel(noisy, np.random.default_rng(4), np.random.default_rng(9))
+    a = TelemetryModel(frozen_config(TelemetryConfig, base), np.random.default_rng(4), np.random.default_rng(9))
+    b = TelemetryModel(frozen_config(TelemetryConfig, noisy), np.random.default_rng(4), np.random.default_rng(9))
     for k in range(30):
         ra, rb = a.sample(S(0.1 * k), [0, 0]), b.sample(S(0.1 * k), [0, 0])
         # the telemetry Generator's draws (baro, roll, pitch; GPS position noise) are the same

@@ -20,7 +20,8 @@ from sim.config.error_spec import (
 from sim.config.scenario import load_scenario
 from sim.sensors.faults import GpsOutage
 from sim.sensors.sensor_telemetry import ProcessTelemetry, SensorTelemetry
-from sim.sensors.telemetry import TelemetryModel, TelemetryRecord
+from sim.sensors.telemetry import TelemetryConfig, TelemetryModel, TelemetryRecord
+from sim.world import frozen_config
 
 
 def _state(t, north=0.0, v_north=0.0):
@@ -48,7 +49,7 @@ def test_process_gps_gauss_markov_autocorrelation_matches_closed_form():
 def test_table_4_1_is_one_process_instance_with_the_same_statistics():
     scn = load_scenario("thesis_orbit")
     proc = ProcessTelemetry.table_4_1(scn.telemetry, np.random.default_rng(3))
-    drawn = TelemetryModel(scn.telemetry, np.random.default_rng(3))
+    drawn = TelemetryModel(frozen_config(TelemetryConfig, scn.telemetry), np.random.default_rng(3))
     for tel in (proc, drawn):
         recs = [tel.sample(_state(0.1 * k), (0.0, 0.5)) for k in range(4000)]
         assert isinstance(recs[0], TelemetryRecord)

@@ -9,7 +9,8 @@ import pytest
 from localization.geometry import CameraIntrinsics, project
 from sim.config.scenario import TelemetrySpec, TrackerSpec, load_scenario
 from sim.ground.tracker import GimbalTracker, pixel_to_gimbal_angles
-from sim.sensors.telemetry import TelemetryModel
+from sim.sensors.telemetry import TelemetryConfig, TelemetryModel
+from sim.world import frozen_config
 
 
 @dataclass(frozen=True)
@@ -21,13 +22,18 @@ class _State:
     omega_body_rps: np.ndarray
 
 
+def _model(spec: TelemetrySpec, rng) -> TelemetryModel:
+    """The Table 4.1 model of a scenario ``telemetry`` section (as sim.world builds it)."""
+    return TelemetryModel(frozen_config(TelemetryConfig, spec), rng)
+
+
 def _straight(t, v=(13.0, 0.0, 0.0), yaw=0.0):
     v = np.asarray(v)
     return _State(t, np.array([0.0, 0.0, -60.0]) + v * t, v, np.array([0.0, 0.0, yaw]), np.zeros(3))
 
 
 def test_perfect_telemetry_is_truth():
-    tm = TelemetryModel(TelemetrySpec(heading_source="true"), np.random.default_rng(0))
+    tm = _model(TelemetrySpec(heading_source="true"), np.random.default_rng(0))
     s = _straight(2.3, yaw=0.4)
     rec = tm.sample(s, [1.0, 0.5])
     np.testing.assert_allclose(rec.pos_ned_m, s.pos_ned_m, atol=1e-12)
@@ -37,7 +43,7 @@ def test_perfect_telemetry_is_truth():
 
 def test_first_order_prediction_between_fixes_is_exact_for_straight_flight():
     cfg = TelemetrySpec.model_validate({"gps": {"rate_hz": 1.0}, "heading_source": "gps_course"})
-    tm = TelemetryModel(cfg, np.random.default_rng(0))
+    tm = _model(cfg, np.random.default_rng(0))
     v = np.array([9.0, 5.0, 0.0])
     for t in np.arange(0.0, 3.0, 0.1):
         rec = tm.sample(_straight(t, v), [0, 0])
@@ -48,7 +54,7 @@ def test_first_order_prediction_between_fixes_is_exact_for_straight_flight():
 def test_gps_course_heading_is_wrong_by_the_crab_angle():
     # Flying north with yaw crabbed 10 deg into a west wind: GPS course reads 0, truth is -10 deg.
     cfg = TelemetrySpec(heading_source="gps_course")
-    tm = TelemetryModel(cfg, np.random.default_rng(0))
+    tm = _model(cfg, np.random.default_rng(0))
     s = _State(0.0, np.array([0.0, 0, -60]), np.array([13.0, 0, 0]), np.radians([0, 0, -10.0]), np.zeros(3))
     rec = tm.sample(s, [0, 0])
     assert math.degrees(rec.att_rad[2] - s.euler_rad[2]) == pytest.approx(10.0)
@@ -58,7 +64,7 @@ def test_noise_and_bias_statistics_match_configuration():
     cfg = load_scenario("thesis_orbit").telemetry
     biases, errs = [], []
     for seed in range(300):
-        tm = TelemetryModel(cfg.model_copy(update={"heading_source": "ahrs"}), np.random.default_rng(seed))
+        tm = _model(cfg.model_copy(update={"heading_source": "ahrs"}), np.random.default_rng(seed))
         biases.append(tm.att_bias_static_rad[0])
         rec = tm.sample(_straight(0.0), [0, 0])
         errs.append(rec.att_rad[0])
@@ -69,13 +75,13 @@ def test_noise_and_bias_statistics_match_configuration():
 
 def test_same_seed_same_numbers():
     cfg = load_scenario("thesis_orbit").telemetry
-    a = [TelemetryModel(cfg, np.random.default_rng(5)).sample(_straight(t), [0, 0]).pos_ned_m for t in (0, 1)]
-    b = [TelemetryModel(cfg, np.random.default_rng(5)).sample(_straight(t), [0, 0]).pos_ned_m for t in (0, 1)]
+    a = [_model(cfg, np.random.default_rng(5)).sample(_straight(t), [0, 0]).pos_ned_m for t in (0, 1)]
+    b = [_model(cfg, np.random.default_rng(5)).sample(_straight(t), [0, 0]).pos_ned_m for t in (0, 1)]
     np.testing.assert_array_equal(a, b)
 
 
 def test_dynamic_attitude_model_in_fast_roll():
-    tm = TelemetryModel(load_scenario("thesis_orbit").telemetry, np.random.default_rng(0))
+    tm = _model(load_scenario("thesis_orbit").telemetry, np.random.default_rng(0))
     s = _State(0.0, np.zeros(3), np.array([13.0, 0, 0]), np.zeros(3), np.array([math.radians(40), 0, 0]))
     assert tm.sample(s, [0, 0]).dynamic
     assert not tm.sample(_straight(0.1), [0, 0]).dynamic

@@ -16,13 +16,62 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 
 from localization.geometry import wrap_pi
-from sim.config.scenario import TelemetrySpec
 
 G_MPS2 = 9.80665
+
+
+@dataclass(frozen=True)
+class ErrorSourceConfig:
+    """White noise (1 sigma) plus a per-run constant bias drawn once (1 sigma), in the unit of the field holding it."""
+
+    noise_sigma: float
+    bias_sigma: float
+
+
+@dataclass(frozen=True)
+class GpsErrorConfig:
+    """The GPS fixes: rate, horizontal position error (m per axis), velocity error (m/s per axis), prediction."""
+
+    rate_hz: float
+    horizontal_m: ErrorSourceConfig
+    velocity_mps: ErrorSourceConfig  # drawn from the air-data stream
+    predict: bool  # first-order prediction between fixes
+
+
+@dataclass(frozen=True)
+class AttitudeErrorConfig:
+    """Roll/pitch/yaw errors (deg), static and in turns or accelerations, and what counts as dynamic."""
+
+    static_deg: ErrorSourceConfig
+    dynamic_deg: ErrorSourceConfig
+    dynamic_roll_rate_dps: float  # |p| above this counts as dynamic
+    dynamic_accel_g: float  # |specific force - 1 g| above this is dynamic
+
+
+@dataclass(frozen=True)
+class AirspeedErrorConfig:
+    """The pitot's reading, ``(1 + scale_error) * Va + bias + noise`` (m/s; drawn from the air-data stream)."""
+
+    noise_sigma: float
+    bias_sigma: float
+    scale_error: float
+
+
+@dataclass(frozen=True)
+class TelemetryConfig:
+    """What :class:`TelemetryModel` reads of the scenario's ``telemetry`` section (Table 4.1's keys;
+    made by :func:`sim.world.build`, validated and documented by the schema)."""
+
+    gps: GpsErrorConfig
+    airspeed_mps: AirspeedErrorConfig
+    baro_altitude_m: ErrorSourceConfig
+    attitude: AttitudeErrorConfig
+    heading_source: Literal["true", "ahrs", "gps_course"]
 
 
 @dataclass(frozen=True)
@@ -45,8 +94,6 @@ class TelemetryRecord:
         return -float(self.pos_ned_m[2])
 
 
-
-
 def _norm(v) -> float:
     """float(np.linalg.norm(v)): for a float64 vector that is sqrt(v.dot(v)), computed here without
     norm()'s dispatch (the same dot, the same correctly rounded sqrt)."""
@@ -63,7 +110,7 @@ class TelemetryModel:
     ``omega_body_rps`` and optionally ``accel_body_mps2`` (specific force).
     """
 
-    def __init__(self, cfg: TelemetrySpec, rng: np.random.Generator, rng_air: np.random.Generator | None = None):
+    def __init__(self, cfg: TelemetryConfig, rng: np.random.Generator, rng_air: np.random.Generator | None = None):
         self.cfg = cfg
         self.rng = rng
         # Air-data errors (pitot, GPS velocity) from their own stream (default: a Generator seeded 0).
