@@ -353,12 +353,20 @@ def _build_telemetry(scn: Scenario, rng_tel: np.random.Generator, rng_air: np.ra
         from sim.sensors.telemetry import TelemetryConfig, TelemetryModel
 
         return TelemetryModel(frozen_config(TelemetryConfig, t), rng_tel, rng_air)
-    from sim.config.error_spec import ProcessTelemetrySpec
-    from sim.sensors.sensor_telemetry import ProcessTelemetry, SensorTelemetry
+    from sim.sensors.sensor_telemetry import ProcessTelemetry, SensorTelemetry, SensorTelemetryConfig
 
     if t.model == "process":
-        return ProcessTelemetry.from_spec(t.process or ProcessTelemetrySpec.from_table_4_1(t), rng_sens, t.rate_hz)
-    return SensorTelemetry.from_spec(t.sensors, rng_sens, t.rate_hz)
+        return ProcessTelemetry.from_config(process_telemetry_config(t), rng_sens, t.rate_hz)
+    return SensorTelemetry.from_config(frozen_config(SensorTelemetryConfig, t.sensors), rng_sens, t.rate_hz)
+
+
+def process_telemetry_config(tel):
+    """The :class:`sim.sensors.sensor_telemetry.ProcessTelemetryConfig` of a scenario ``telemetry`` section:
+    its ``process`` section, or (null) its Table 4.1 keys as one (``ProcessTelemetrySpec.from_table_4_1``)."""
+    from sim.config.error_spec import ProcessTelemetrySpec
+    from sim.sensors.sensor_telemetry import ProcessTelemetryConfig
+
+    return frozen_config(ProcessTelemetryConfig, tel.process or ProcessTelemetrySpec.from_table_4_1(tel))
 
 
 def _build_aircraft(scn: Scenario, seed: int):

@@ -13,13 +13,24 @@ from sim.config.error_spec import (
     MagnetometerSpec,
     SensorSuiteSpec,
 )
-from sim.sensors.attitude_estimator import AttitudeEstimator
-from sim.sensors.sensor_suite import GpsReading, ImuReading, SensorSuite
+from sim.sensors.attitude_estimator import AttitudeEstimator, AttitudeEstimatorConfig
+from sim.sensors.sensor_suite import GpsReading, ImuReading, MagnetometerConfig, SensorSuite, SensorSuiteConfig
 from sim.vehicle.fdm import AircraftState
+from sim.world import frozen_config
 
 G = 9.80665
 DT = 0.01  # 100 Hz IMU
 VA = 13.0
+
+
+def _estimator(spec: AttitudeEstimatorSpec, magnetometer: MagnetometerSpec | None = None) -> AttitudeEstimator:
+    """The estimator of a scenario's ``telemetry.sensors`` settings (as sim.world builds it)."""
+    mag = None if magnetometer is None else frozen_config(MagnetometerConfig, magnetometer)
+    return AttitudeEstimator(frozen_config(AttitudeEstimatorConfig, spec), magnetometer=mag)
+
+
+def _suite(spec: SensorSuiteSpec, rng) -> SensorSuite:
+    return SensorSuite(frozen_config(SensorSuiteConfig, spec), rng)
 
 
 def turn_imu(phi_rad, va=VA, theta_rad=0.0):
@@ -90,7 +101,7 @@ def test_ekf_without_compensation_pulled_towards_wings_level(bank_deg):
     phi = math.radians(bank_deg)
     omega, f, _ = turn_imu(phi)
     spec = AttitudeEstimatorSpec(method="ekf", centripetal_compensation=False)
-    att = run(AttitudeEstimator(spec), omega, f)
+    att = run(_estimator(spec), omega, f)
     x_ss = ekf_fixed_point(omega, f, spec)
     np.testing.assert_allclose(att[:2], x_ss, atol=2e-5)
     # sign and size: the estimate sits between wings level and the true bank, the pitch estimate noses up
@@ -106,7 +117,7 @@ def test_complementary_without_compensation_closed_form(bank_deg):
     omega, f, psi_dot = turn_imu(phi)
     tau = 2.0
     spec = AttitudeEstimatorSpec(method="complementary", centripetal_compensation=False, complementary_time_constant_s=tau)
-    att = run(AttitudeEstimator(spec), omega, f)
+    att = run(_estimator(spec), omega, f)
     # gravity-only accelerometer angles of (0, 0, -g/cos phi) are exactly (0, 0): "wings level"
     x_ss = complementary_fixed_point(omega, (0.0, 0.0), tau)
     np.testing.assert_allclose(att[:2], x_ss, atol=1e-6)
@@ -122,7 +133,7 @@ def test_complementary_without_compensation_closed_form(bank_deg):
 def test_with_compensation_turn_is_exact(method, bank_deg):
     phi = math.radians(bank_deg)
     omega, f, _ = turn_imu(phi)
-    est = AttitudeEstimator(AttitudeEstimatorSpec(method=method, centripetal_compensation=True))
+    est = _estimator(AttitudeEstimatorSpec(method=method, centripetal_compensation=True))
     # start 15 deg off: first reading of a wings-level accelerometer, then the turn
     est.update_imu(ImuReading(-DT, np.zeros(3), np.array([0.0, 0.0, -G])), VA)
     att = run(est, omega, f, t_end_s=30.0)
@@ -135,7 +146,7 @@ def test_with_compensation_turn_is_exact(method, bank_deg):
 def test_straight_level_converges_to_truth(method, comp):
     theta = math.radians(4.0)  # level flight at 4 deg pitch (alpha = theta)
     f = np.array([G * math.sin(theta), 0.0, -G * math.cos(theta)])
-    est = AttitudeEstimator(AttitudeEstimatorSpec(method=method, centripetal_compensation=comp))
+    est = _estimator(AttitudeEstimatorSpec(method=method, centripetal_compensation=comp))
     bad = math.radians(20.0)
     est.update_imu(ImuReading(-DT, np.zeros(3), np.array([0.0, -G * math.sin(bad), -G * math.cos(bad)])), VA)
     assert est.attitude_rad[0] == pytest.approx(bad, abs=1e-9)  # initialised from that reading
@@ -148,20 +159,20 @@ def test_gyro_bias_steady_error_and_calibration():
     tau = 2.0
     f = np.array([0.0, 0.0, -G])
     spec = AttitudeEstimatorSpec(method="complementary", complementary_time_constant_s=tau)
-    att = run(AttitudeEstimator(spec), np.array([b, 0.0, 0.0]), f)
+    att = run(_estimator(spec), np.array([b, 0.0, 0.0]), f)
     e = math.exp(-DT / tau)
     assert att[0] == pytest.approx(b * DT * e / (1 - e), rel=1e-6)  # phi = b dt e/(1-e) ~ b tau
     assert att[0] == pytest.approx(b * tau, rel=0.01)
     # EKF: the same bias gives the DARE fixed point
     spec_e = AttitudeEstimatorSpec(method="ekf", centripetal_compensation=False)
-    att_e = run(AttitudeEstimator(spec_e), np.array([b, 0.0, 0.0]), f)
+    att_e = run(_estimator(spec_e), np.array([b, 0.0, 0.0]), f)
     np.testing.assert_allclose(att_e[:2], ekf_fixed_point(np.array([b, 0.0, 0.0]), f, spec_e, guess=(0.01, 0.0)), atol=2e-6)
     assert att_e[0] > 0.0
     # calibration at rest: noisy gyro readings around the bias, then flight with the bias gone
     rng = np.random.default_rng(0)
     bias = np.radians([0.5, -0.3, 0.2])
     rest = [ImuReading(k * DT, bias + rng.normal(0, math.radians(0.5), 3), f) for k in range(3000)]
-    est = AttitudeEstimator(spec_e)
+    est = _estimator(spec_e)
     got = est.calibrate_gyro_bias(rest)
     np.testing.assert_allclose(got, bias, atol=4 * math.radians(0.5) / math.sqrt(3000))
     att_c = run(est, bias, f)
@@ -181,10 +192,10 @@ def test_noisy_sensors_compensated_turn_within_noise():
     spec = SensorSuiteSpec(gyro={"error_dps": {"white_sigma": 0.5}}, accel={"error_mps2": {"white_sigma": 0.0245}},
                            gps={"horizontal_error_m": zero, "vertical_error_m": zero}, pitot={"error_pa": {"white_sigma": 2.0}},
                            baro={"error_m": zero})
-    suite = SensorSuite(spec, np.random.default_rng(11))
+    suite = _suite(spec, np.random.default_rng(11))
     phi = math.radians(30.0)
     omega, f, psi_dot = turn_imu(phi)
-    est = AttitudeEstimator(AttitudeEstimatorSpec())
+    est = _estimator(AttitudeEstimatorSpec())
     errs = []
     for k in range(6000):
         t = k * DT
@@ -201,7 +212,7 @@ def test_noisy_sensors_compensated_turn_within_noise():
 def test_heading_from_gps_course_and_propagation():
     phi = math.radians(30.0)
     omega, f, psi_dot = turn_imu(phi)
-    est = AttitudeEstimator(AttitudeEstimatorSpec())
+    est = _estimator(AttitudeEstimatorSpec())
     est.update_imu(ImuReading(0.0, omega, f), VA)
     assert not est.heading_valid
     # crab: heading 0, crosswind -> course 0.2 rad; the GPS-course heading takes the course
@@ -215,8 +226,8 @@ def test_heading_from_gps_course_and_propagation():
 
 def test_heading_from_magnetometer_tilt_compensated():
     mag = MagnetometerSpec(enabled=True, error_ut=ErrorProcessSpec())
-    suite = SensorSuite(SensorSuiteSpec(magnetometer=mag), np.random.default_rng(0))
-    est = AttitudeEstimator(AttitudeEstimatorSpec(), magnetometer=mag)
+    suite = _suite(SensorSuiteSpec(magnetometer=mag), np.random.default_rng(0))
+    est = _estimator(AttitudeEstimatorSpec(), magnetometer=mag)
     euler = np.radians([25.0, 8.0, -130.0])
     # feed the exact gravity of that attitude so roll/pitch are right
     cf, sf, ct, st = math.cos(euler[0]), math.sin(euler[0]), math.cos(euler[1]), math.sin(euler[1])
@@ -231,6 +242,6 @@ def test_heading_from_magnetometer_tilt_compensated():
 
 
 def test_compensation_needs_airspeed():
-    est = AttitudeEstimator(AttitudeEstimatorSpec(centripetal_compensation=True))
+    est = _estimator(AttitudeEstimatorSpec(centripetal_compensation=True))
     with pytest.raises(ValueError, match="airspeed"):
         est.update_imu(ImuReading(0.0, np.zeros(3), np.array([0, 0, -G])))

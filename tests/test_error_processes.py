@@ -9,9 +9,16 @@ from pydantic import ValidationError
 from sim.config.error_spec import ErrorProcessSpec, GaussMarkovSpec, GpsSpec
 from sim.sensors.error_processes import (
     ErrorProcess,
+    ErrorProcessConfig,
     gauss_markov_driving_sigma,
     gauss_markov_from_driving,
 )
+from sim.world import frozen_config
+
+
+def _from_spec(spec: ErrorProcessSpec, dim: int, rng, scale: float = 1.0) -> ErrorProcess:
+    """The process of a scenario's error-process section (as sim.world builds it)."""
+    return ErrorProcess.from_config(frozen_config(ErrorProcessConfig, spec), dim, rng, scale=scale)
 
 
 def _series(proc: ErrorProcess, times) -> np.ndarray:
@@ -132,15 +139,15 @@ def test_determinism_and_repeated_time():
     spec = ErrorProcessSpec(white_sigma=0.1, bias_sigma=1.0, gauss_markov=GaussMarkovSpec(sigma=0.5, tau_s=3.0),
                             random_walk_sigma_per_sqrt_s=0.2)
     times = [0.0, 0.1, 0.35, 1.0, 1.0, 2.5]
-    x1 = _series(ErrorProcess.from_spec(spec, 3, np.random.default_rng(42)), times)
-    x2 = _series(ErrorProcess.from_spec(spec, 3, np.random.default_rng(42)), times)
-    x3 = _series(ErrorProcess.from_spec(spec, 3, np.random.default_rng(43)), times)
+    x1 = _series(_from_spec(spec, 3, np.random.default_rng(42)), times)
+    x2 = _series(_from_spec(spec, 3, np.random.default_rng(42)), times)
+    x3 = _series(_from_spec(spec, 3, np.random.default_rng(43)), times)
     np.testing.assert_array_equal(x1, x2)
     assert not np.allclose(x1, x3)
     # scale multiplies every sigma (degrees -> radians)
-    xd = _series(ErrorProcess.from_spec(spec, 3, np.random.default_rng(42), scale=math.pi / 180), times)
+    xd = _series(_from_spec(spec, 3, np.random.default_rng(42), scale=math.pi / 180), times)
     np.testing.assert_allclose(xd, x1 * math.pi / 180, rtol=1e-12)
-    p = ErrorProcess.from_spec(spec, 2, np.random.default_rng(1))
+    p = _from_spec(spec, 2, np.random.default_rng(1))
     p.sample(1.0)
     slow = p.slow_error.copy()
     p.sample(1.0)  # same time: slow parts unchanged
@@ -150,7 +157,7 @@ def test_determinism_and_repeated_time():
 
 
 def test_all_off_is_zero_and_bad_inputs_raise():
-    p = ErrorProcess.from_spec(ErrorProcessSpec(), 3, np.random.default_rng(0))
+    p = _from_spec(ErrorProcessSpec(), 3, np.random.default_rng(0))
     assert p.is_zero
     assert np.all(_series(p, [0.0, 1.0, 2.0]) == 0.0)
     with pytest.raises(ValueError, match="Generator"):

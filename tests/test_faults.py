@@ -140,17 +140,18 @@ FAULTS = FaultsSpec(
 def test_faulty_closed_loop_ends_with_finite_figures(model):
     from sim.loop import simulate
     from sim.sensors.sensor_telemetry import ProcessTelemetry
-    from sim.world import build
+    from sim.world import build, process_telemetry_config
 
     scn = load_scenario("thesis_orbit", ["duration_s=50"])
     c = build(scn, render=False)
     if model == "process":
-        c = dataclasses.replace(c, telemetry=ProcessTelemetry.table_4_1(scn.telemetry, np.random.default_rng(4)))
+        c = dataclasses.replace(c, telemetry=ProcessTelemetry(process_telemetry_config(scn.telemetry), np.random.default_rng(4)))
     elif model == "sensors":
         from sim.config.error_spec import SensorTelemetrySpec
-        from sim.sensors.sensor_telemetry import SensorTelemetry
+        from sim.sensors.sensor_telemetry import SensorTelemetry, SensorTelemetryConfig
 
-        tel = SensorTelemetry.from_spec(SensorTelemetrySpec(), np.random.default_rng(4), scn.telemetry.rate_hz)
+        tel = SensorTelemetry.from_config(frozen_config(SensorTelemetryConfig, SensorTelemetrySpec()), np.random.default_rng(4),
+                                          scn.telemetry.rate_hz)
         c = dataclasses.replace(c, telemetry=tel)  # the loop calls tel.step(state) every FDM step
     c, faults = apply_faults(c, FAULTS, np.random.default_rng(np.random.SeedSequence(scn.seed).spawn(6)[5]))
     res = simulate(c)

@@ -12,11 +12,17 @@ from sim.config.error_spec import (
     MagnetometerSpec,
     SensorSuiteSpec,
 )
-from sim.sensors.sensor_suite import SensorSuite, earth_field_ned_ut
+from sim.sensors.sensor_suite import MagnetometerConfig, SensorSuite, SensorSuiteConfig, earth_field_ned_ut
 from sim.vehicle.fdm import AircraftState
+from sim.world import frozen_config
 
 G = 9.80665
 ZERO = ErrorProcessSpec()
+
+
+def _suite(spec: SensorSuiteSpec, rng) -> SensorSuite:
+    """The suite of a scenario's ``telemetry.sensors.sensors`` section (as sim.world builds it)."""
+    return SensorSuite(frozen_config(SensorSuiteConfig, spec), rng)
 
 
 def state(t=0.0, euler=(0.1, 0.05, 0.3), vel=(12.0, 3.0, 0.5), omega=(0.01, -0.02, 0.03), accel=(0.2, -0.1, -9.7), va=13.0, alt=60.0):
@@ -42,7 +48,7 @@ SPEC = SensorSuiteSpec(
 
 def errors_one_run(seed, n=60):
     """(n, k) errors of every measured quantity for one run (constant truth, 100 Hz steps)."""
-    suite = SensorSuite(SPEC, np.random.default_rng(seed))
+    suite = _suite(SPEC, np.random.default_rng(seed))
     s0 = state()
     m_true = R_body_from_vehicle(*s0.euler_rad)[0] @ suite.mag_field_ned_ut
     rows = []
@@ -75,7 +81,7 @@ def test_gps_gauss_markov_autocorrelation_through_the_suite():
     sigma, tau, dt, n = 2.0, 1.0, 0.5, 60_000
     spec = SensorSuiteSpec(gps=GpsSpec(rate_hz=1.0 / dt, horizontal_error_m={"gauss_markov": {"sigma": sigma, "tau_s": tau}},
                                        vertical_error_m=ZERO, velocity_error_mps=ZERO))
-    suite = SensorSuite(spec, np.random.default_rng(5))
+    suite = _suite(spec, np.random.default_rng(5))
     s = state()
     x = np.array([suite.gps(state(t=k * dt)).pos_ned_m[:2] for k in range(n)]) - s.pos_ned_m[:2]
     n_eff = n * dt / (2 * tau)
@@ -89,12 +95,12 @@ def test_gps_gauss_markov_autocorrelation_through_the_suite():
 def test_default_gps_is_bm_model_stationary_std():
     # Across runs the first fix's error has the stationary std of B&M's model: 4.93 m N/E, 9.39 m D
     s = state()
-    e = np.array([SensorSuite(SensorSuiteSpec(), np.random.default_rng(i)).gps(s).pos_ned_m - s.pos_ned_m for i in range(3000)])
+    e = np.array([_suite(SensorSuiteSpec(), np.random.default_rng(i)).gps(s).pos_ned_m - s.pos_ned_m for i in range(3000)])
     np.testing.assert_allclose(e.std(axis=0), [4.927, 4.927, 9.385], rtol=0.06)
 
 
 def test_gps_course_from_measured_velocity():
-    suite = SensorSuite(SPEC, np.random.default_rng(1))
+    suite = _suite(SPEC, np.random.default_rng(1))
     g = suite.gps(state())
     assert g.course_rad == pytest.approx(math.atan2(g.vel_ned_mps[1], g.vel_ned_mps[0]), abs=1e-15)
     assert g.course_rad != pytest.approx(state().course_rad, abs=1e-6)  # the velocity noise reaches the course
@@ -106,7 +112,7 @@ def test_accelerometers_read_the_centripetal_term_of_a_turn():
     phi, va = math.radians(30.0), 13.0
     psi_dot = G * math.tan(phi) / va
     spec = SensorSuiteSpec(accel={"error_mps2": {"white_sigma": 0.025}})
-    suite = SensorSuite(spec, np.random.default_rng(2))
+    suite = _suite(spec, np.random.default_rng(2))
     readings, n = [], 4000
     for k in range(n):
         t = k * 0.01
@@ -124,28 +130,28 @@ def test_accelerometers_read_the_centripetal_term_of_a_turn():
 
 def test_rates_and_hold():
     spec = SensorSuiteSpec(magnetometer={"enabled": True})
-    suite = SensorSuite(spec, np.random.default_rng(3))
+    suite = _suite(spec, np.random.default_rng(3))
     counts = {"imu": 0, "gps": 0, "air": 0, "mag": 0}
     for k in range(1000):  # 10 s at 100 Hz
         fr = suite.sample(state(t=k * 0.01))
         for name in counts:
             counts[name] += getattr(fr, name) is not None
     assert counts == {"imu": 1000, "gps": 10, "air": 200, "mag": 500}
-    off = SensorSuite(SensorSuiteSpec(), np.random.default_rng(3))
+    off = _suite(SensorSuiteSpec(), np.random.default_rng(3))
     assert all(off.sample(state(t=k * 0.01)).mag is None for k in range(100))
     # determinism for a seed
-    a = [SensorSuite(spec, np.random.default_rng(9)).sample(state(t=0.0)) for _ in range(2)]
+    a = [_suite(spec, np.random.default_rng(9)).sample(state(t=0.0)) for _ in range(2)]
     np.testing.assert_array_equal(a[0].imu.gyro_rps, a[1].imu.gyro_rps)
     np.testing.assert_array_equal(a[0].gps.pos_ned_m, a[1].gps.pos_ned_m)
 
 
 def test_earth_field_and_magnetometer_rotation():
     m = MagnetometerSpec(declination_deg=12.0, inclination_deg=65.8, field_ut=52.0)
-    f = earth_field_ned_ut(m)
+    f = earth_field_ned_ut(frozen_config(MagnetometerConfig, m))
     assert np.linalg.norm(f) == pytest.approx(52.0)
     assert math.degrees(math.atan2(f[1], f[0])) == pytest.approx(12.0)
     assert math.degrees(math.atan2(f[2], math.hypot(f[0], f[1]))) == pytest.approx(65.8)
-    suite = SensorSuite(SensorSuiteSpec(magnetometer=MagnetometerSpec(enabled=True, error_ut=ZERO)), np.random.default_rng(0))
+    suite = _suite(SensorSuiteSpec(magnetometer=MagnetometerSpec(enabled=True, error_ut=ZERO)), np.random.default_rng(0))
     rd = suite.mag(state(euler=(0.0, 0.0, math.radians(12.0))))  # nose on magnetic north: no field along y_b
     assert rd.field_body_ut[1] == pytest.approx(0.0, abs=1e-12)
     assert rd.field_body_ut[0] > 0 and rd.field_body_ut[2] > 0
@@ -153,7 +159,7 @@ def test_earth_field_and_magnetometer_rotation():
 
 def test_pitot_error_scales_with_airspeed_and_clips_at_zero():
     spec = SensorSuiteSpec(pitot={"error_pa": {"white_sigma": 2.0}})
-    suite = SensorSuite(spec, np.random.default_rng(4))
+    suite = _suite(spec, np.random.default_rng(4))
     rho = spec.pitot.air_density_kgpm3
     for va in (8.0, 20.0):
         vm = np.array([suite.airspeed(state(t=k * 0.01 + va * 1000, va=va)) for k in range(5000)])
@@ -164,4 +170,4 @@ def test_pitot_error_scales_with_airspeed_and_clips_at_zero():
 
 def test_bad_rng_raises():
     with pytest.raises(ValueError, match="Generator"):
-        SensorSuite(SensorSuiteSpec(), rng=None)
+        _suite(SensorSuiteSpec(), rng=None)

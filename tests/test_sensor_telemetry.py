@@ -19,9 +19,9 @@ from sim.config.error_spec import (
 )
 from sim.config.scenario import load_scenario
 from sim.sensors.faults import GpsOutage
-from sim.sensors.sensor_telemetry import ProcessTelemetry, SensorTelemetry
+from sim.sensors.sensor_telemetry import ProcessTelemetry, ProcessTelemetryConfig, SensorTelemetry, SensorTelemetryConfig
 from sim.sensors.telemetry import TelemetryConfig, TelemetryModel, TelemetryRecord
-from sim.world import frozen_config
+from sim.world import frozen_config, process_telemetry_config
 
 
 def _state(t, north=0.0, v_north=0.0):
@@ -33,7 +33,7 @@ def test_process_gps_gauss_markov_autocorrelation_matches_closed_form():
     sigma, tau = 3.0, 5.0
     gm = ErrorProcessSpec(gauss_markov=GaussMarkovSpec(sigma=sigma, tau_s=tau))
     spec = ProcessTelemetrySpec(gps=ProcessGpsSpec(rate_hz=1.0, north_error_m=gm, east_error_m=gm, predict=False))
-    tel = ProcessTelemetry.from_spec(spec, np.random.default_rng(11), rate_hz=1.0)
+    tel = ProcessTelemetry.from_config(frozen_config(ProcessTelemetryConfig, spec), np.random.default_rng(11), rate_hz=1.0)
     n = 20000
     e = np.array([tel.sample(_state(float(k)), (0.0, 0.0)).pos_ned_m[:2] for k in range(n)])
     assert tel.fixes == n
@@ -48,7 +48,7 @@ def test_process_gps_gauss_markov_autocorrelation_matches_closed_form():
 
 def test_table_4_1_is_one_process_instance_with_the_same_statistics():
     scn = load_scenario("thesis_orbit")
-    proc = ProcessTelemetry.table_4_1(scn.telemetry, np.random.default_rng(3))
+    proc = ProcessTelemetry(process_telemetry_config(scn.telemetry), np.random.default_rng(3))
     drawn = TelemetryModel(frozen_config(TelemetryConfig, scn.telemetry), np.random.default_rng(3))
     for tel in (proc, drawn):
         recs = [tel.sample(_state(0.1 * k), (0.0, 0.5)) for k in range(4000)]
@@ -65,7 +65,7 @@ def test_table_4_1_is_one_process_instance_with_the_same_statistics():
 def test_process_telemetry_dead_reckons_through_a_gps_outage():
     spec = ProcessTelemetrySpec(gps=ProcessGpsSpec(rate_hz=1.0))  # noise-free
     out = GpsOutage([(5.0, 10.0)])
-    tel = ProcessTelemetry(spec, np.random.default_rng(0), gps_outage=out)
+    tel = ProcessTelemetry(frozen_config(ProcessTelemetryConfig, spec), np.random.default_rng(0), gps_outage=out)
     got = []
     for k in range(250):  # 10 Hz; velocity 13 m/s north until t = 8 s, then 10 m/s
         t = 0.1 * k
@@ -102,7 +102,7 @@ def _closed_loop(compensate: bool, duration_s: float = 40.0):
     scn = load_scenario("thesis_orbit", [f"duration_s={duration_s}"])
     c = build(scn, render=False)
     spec = SensorTelemetrySpec(attitude_estimator=AttitudeEstimatorSpec(centripetal_compensation=compensate))
-    tel = SensorTelemetry.from_spec(spec, np.random.default_rng(7), scn.telemetry.rate_hz)
+    tel = SensorTelemetry.from_config(frozen_config(SensorTelemetryConfig, spec), np.random.default_rng(7), scn.telemetry.rate_hz)
     log: list = []
     res = simulate(dataclasses.replace(c, telemetry=_logging_steps(tel, log)))
     return res, tel, np.degrees(np.array(log)[:, 1:]), np.array(log)[:, 0]

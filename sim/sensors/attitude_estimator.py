@@ -34,7 +34,7 @@ closed-form fixed point of both methods).
 Heading psi is propagated with psi_dot = (q sin(phi) + r cos(phi)) / cos(theta)
 and corrected by each heading measurement with ``heading_gain``: the
 magnetometer (tilt-compensated with the estimated roll and pitch, plus the
-declination) when the estimator is given an enabled magnetometer spec, else
+declination) when the estimator is given an enabled magnetometer config, else
 the GPS ground course, as the thesis did (so crab angle in wind is a heading error).
 
 Gyro biases are not estimated in flight: :meth:`AttitudeEstimator.calibrate_gyro_bias`
@@ -47,19 +47,34 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable
+from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
 from localization.geometry import wrap_pi
-from sim.config.error_spec import AttitudeEstimatorSpec, MagnetometerSpec
-from sim.sensors.sensor_suite import GpsReading, ImuReading, MagReading, SensorFrame
+from sim.sensors.sensor_suite import GpsReading, ImuReading, MagnetometerConfig, MagReading, SensorFrame
 
 G_MPS2 = 9.80665
 DEG = math.pi / 180.0
 
-__all__ = ["AttitudeEstimator", "accel_model", "accel_model_jacobian", "euler_rates", "euler_rates_jacobian"]
+__all__ = ["AttitudeEstimator", "AttitudeEstimatorConfig", "accel_model", "accel_model_jacobian", "euler_rates",
+           "euler_rates_jacobian"]
 
 
+@dataclass(frozen=True)
+class AttitudeEstimatorConfig:
+    """The estimator's settings (the scenario's ``telemetry.sensors.attitude_estimator``, made by
+    :func:`sim.world.frozen_config`; the schema documents and validates each)."""
+
+    method: Literal["ekf", "complementary"]
+    centripetal_compensation: bool
+    process_noise_deg_per_sqrt_s: float  # EKF, continuous, per axis
+    accel_noise_mps2: float  # EKF measurement noise per axis
+    complementary_time_constant_s: float
+    heading_gain: float  # 1 = take each heading measurement
+    min_ground_speed_mps: float  # GPS course used at or above this ground speed
+    initial_std_deg: float  # EKF initial 1-sigma of roll and pitch
 
 
 def euler_rates(x: np.ndarray, omega_rps: np.ndarray) -> np.ndarray:
@@ -107,28 +122,28 @@ def accel_model_jacobian(x: np.ndarray, omega_rps: np.ndarray, airspeed_mps: flo
 class AttitudeEstimator:
     """Roll, pitch (EKF or complementary filter) and heading from onboard sensor readings.
 
-    ``spec``: :class:`AttitudeEstimatorSpec`. ``magnetometer``: the suite's
-    magnetometer spec; heading comes from it when given and enabled, otherwise
+    ``config``: :class:`AttitudeEstimatorConfig`. ``magnetometer``: the suite's
+    :class:`~sim.sensors.sensor_suite.MagnetometerConfig`; heading comes from it when given and enabled, otherwise
     from the GPS course. ``gyro_bias_rps`` (3,): bias subtracted from every gyro reading.
     """
 
     def __init__(
         self,
-        spec: AttitudeEstimatorSpec,
+        config: AttitudeEstimatorConfig,
         *,
-        magnetometer: MagnetometerSpec | None = None,
+        magnetometer: MagnetometerConfig | None = None,
         gyro_bias_rps=(0.0, 0.0, 0.0),
         gravity_mps2: float = G_MPS2,
     ):
-        self.spec = spec
+        self.config = c = config
         self.g_mps2 = float(gravity_mps2)
         self.heading_source = "magnetometer" if (magnetometer is not None and magnetometer.enabled) else "gps_course"
         self._declination_rad = magnetometer.declination_deg * DEG if magnetometer is not None else 0.0
         self.gyro_bias_rps = np.asarray(gyro_bias_rps, float).reshape(3).copy()
         self._x = np.zeros(2)  # (phi, theta), rad
-        self._P = np.eye(2) * (spec.initial_std_deg * DEG) ** 2  # rad^2
-        self._Q = np.eye(2) * (spec.process_noise_deg_per_sqrt_s * DEG) ** 2  # rad^2 / s, continuous
-        self._R = np.eye(3) * spec.accel_noise_mps2**2  # (m/s^2)^2 per sample
+        self._P = np.eye(2) * (c.initial_std_deg * DEG) ** 2  # rad^2
+        self._Q = np.eye(2) * (c.process_noise_deg_per_sqrt_s * DEG) ** 2  # rad^2 / s, continuous
+        self._R = np.eye(3) * c.accel_noise_mps2**2  # (m/s^2)^2 per sample
         self._psi = 0.0
         self.heading_valid = False
         self._t_prev_s: float | None = None
@@ -169,7 +184,7 @@ class AttitudeEstimator:
         t = float(reading.t_s)
         omega = np.asarray(reading.gyro_rps, float) - self.gyro_bias_rps
         y = np.asarray(reading.accel_mps2, float)
-        comp = self.spec.centripetal_compensation
+        comp = self.config.centripetal_compensation
         if comp:
             if airspeed_mps is None:
                 raise ValueError("centripetal_compensation needs airspeed_mps (pitot) in update_imu; "
@@ -190,7 +205,7 @@ class AttitudeEstimator:
         xm = x0 + dt * f  # x- = x + dt f(x, omega)
         # heading propagation: psi_dot = (q sin(phi) + r cos(phi)) / cos(theta)
         self._psi += dt * (omega[1] * math.sin(x0[0]) + omega[2] * math.cos(x0[0])) / max(math.cos(x0[1]), 1e-3)
-        if self.spec.method == "ekf":
+        if self.config.method == "ekf":
             phi_m = np.eye(2) + dt * euler_rates_jacobian(x0, omega)  # Phi = I + dt A
             pm = phi_m @ self._P @ phi_m.T + self._Q * dt  # P- = Phi P Phi^T + Q dt
             h = accel_model(xm, omega, va, comp, self.g_mps2)
@@ -203,7 +218,7 @@ class AttitudeEstimator:
             self.last_gain = K
         else:
             xa = self._accel_angles(y, omega, va, comp, theta_guess=xm[1])
-            alpha = -math.expm1(-dt / self.spec.complementary_time_constant_s)  # 1 - exp(-dt/tau)
+            alpha = -math.expm1(-dt / self.config.complementary_time_constant_s)  # 1 - exp(-dt/tau)
             d = np.array([wrap_pi(xa[0] - xm[0]), xa[1] - xm[1]])
             self._x = xm + alpha * d
         self._x[0] = wrap_pi(self._x[0])
@@ -225,7 +240,7 @@ class AttitudeEstimator:
         or a reading of the other source is ignored).
         """
         if isinstance(reading, GpsReading):
-            if self.heading_source != "gps_course" or reading.groundspeed_mps < self.spec.min_ground_speed_mps:
+            if self.heading_source != "gps_course" or reading.groundspeed_mps < self.config.min_ground_speed_mps:
                 return False
             meas = float(reading.course_rad)
         elif isinstance(reading, MagReading):
@@ -237,7 +252,7 @@ class AttitudeEstimator:
         if not self.heading_valid:
             self._psi, self.heading_valid = meas, True
         else:
-            self._psi = wrap_pi(self._psi + self.spec.heading_gain * wrap_pi(meas - self._psi))
+            self._psi = wrap_pi(self._psi + self.config.heading_gain * wrap_pi(meas - self._psi))
         return True
 
     def mag_heading_rad(self, reading: MagReading) -> float:

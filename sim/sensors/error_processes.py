@@ -26,12 +26,33 @@ rate it is the same continuous-time process.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
 from sim.config.gauss_markov import gauss_markov_driving_sigma, gauss_markov_from_driving  # noqa: F401 (re-exported)
 
-__all__ = ["ErrorProcess", "gauss_markov_driving_sigma", "gauss_markov_from_driving"]
+__all__ = ["ErrorProcess", "ErrorProcessConfig", "GaussMarkovConfig", "gauss_markov_driving_sigma", "gauss_markov_from_driving"]
+
+
+@dataclass(frozen=True)
+class GaussMarkovConfig:
+    """A first-order Gauss-Markov part: stationary std ``sigma`` (0 = off, the unit of the parent) and ``tau_s``."""
+
+    sigma: float
+    tau_s: float
+
+
+@dataclass(frozen=True)
+class ErrorProcessConfig:
+    """An error source's parts, 1 sigma in the unit of the field holding it (a scenario's
+    ``ErrorProcessSpec``, made by :func:`sim.world.frozen_config`): white per sample, per-run bias,
+    Gauss-Markov, random walk per sqrt(s)."""
+
+    white_sigma: float
+    bias_sigma: float
+    gauss_markov: GaussMarkovConfig
+    random_walk_sigma_per_sqrt_s: float
 
 
 def _check_sigma(name: str, value: float) -> float:
@@ -86,19 +107,19 @@ class ErrorProcess:
         self._t_prev_s: float | None = None
 
     @classmethod
-    def from_spec(cls, spec, dim: int, rng: np.random.Generator, scale: float = 1.0) -> ErrorProcess:
-        """Build from a :class:`sim.config.error_spec.ErrorProcessSpec`; every sigma is multiplied by ``scale``
-        (e.g. ``math.radians(1.0)`` for a spec written in degrees); tau is not scaled."""
+    def from_config(cls, config: ErrorProcessConfig, dim: int, rng: np.random.Generator, scale: float = 1.0) -> ErrorProcess:
+        """Build from an :class:`ErrorProcessConfig`; every sigma is multiplied by ``scale``
+        (e.g. ``math.radians(1.0)`` for a config written in degrees); tau is not scaled."""
         scale = float(scale)
         if not (scale >= 0.0 and math.isfinite(scale)):
             raise ValueError(f"scale must be finite and >= 0, got {scale}")
         return cls(
             dim,
-            white_sigma=spec.white_sigma * scale,
-            bias_sigma=spec.bias_sigma * scale,
-            gm_sigma=spec.gauss_markov.sigma * scale,
-            gm_tau_s=spec.gauss_markov.tau_s,
-            rw_sigma_per_sqrt_s=spec.random_walk_sigma_per_sqrt_s * scale,
+            white_sigma=config.white_sigma * scale,
+            bias_sigma=config.bias_sigma * scale,
+            gm_sigma=config.gauss_markov.sigma * scale,
+            gm_tau_s=config.gauss_markov.tau_s,
+            rw_sigma_per_sqrt_s=config.random_walk_sigma_per_sqrt_s * scale,
             rng=rng,
         )
 

@@ -2,10 +2,11 @@
 
 Inputs are :class:`sim.vehicle.fdm.AircraftState` (or anything with the same
 fields). Every sensor adds an :class:`ErrorProcess` (white noise, per-run bias,
-Gauss-Markov drift, random walk) built from its spec in
-:mod:`sim.config.error_spec`; defaults and sources are in docs/sensors.md.
+Gauss-Markov drift, random walk) built from its config (:class:`SensorSuiteConfig`, made by
+:func:`sim.world.build` from the scenario's ``telemetry.sensors.sensors``); defaults and sources
+are in docs/sensors.md.
 
-- rate gyros: omega_body + e, e in rad/s (spec in deg/s);
+- rate gyros: omega_body + e, e in rad/s (configured in deg/s);
 - accelerometers: specific force ``accel_body_mps2`` + e; the state's specific
   force already holds the centripetal acceleration of a turn, so in a level
   coordinated turn they read about (0, 0, -g / cos(phi));
@@ -31,21 +32,94 @@ from dataclasses import dataclass
 import numpy as np
 
 from localization.geometry import R_body_from_vehicle
-from sim.config.error_spec import MagnetometerSpec, SensorSuiteSpec
-from sim.sensors.error_processes import ErrorProcess
+from sim.sensors.error_processes import ErrorProcess, ErrorProcessConfig
 
 DEG = math.pi / 180.0
 _EPS_S = 1e-9
 
 __all__ = [
+    "AccelConfig",
     "AirData",
+    "BaroConfig",
     "GpsReading",
+    "GpsReceiverConfig",
+    "GyroConfig",
     "ImuReading",
     "MagReading",
+    "MagnetometerConfig",
+    "PitotConfig",
     "SensorFrame",
     "SensorSuite",
+    "SensorSuiteConfig",
     "earth_field_ned_ut",
 ]
+
+
+@dataclass(frozen=True)
+class GyroConfig:
+    """3-axis rate gyros: sample rate, error in deg/s per axis."""
+
+    rate_hz: float
+    error_dps: ErrorProcessConfig
+
+
+@dataclass(frozen=True)
+class AccelConfig:
+    """3-axis accelerometers (specific force): sample rate, error in m/s^2 per axis."""
+
+    rate_hz: float
+    error_mps2: ErrorProcessConfig
+
+
+@dataclass(frozen=True)
+class GpsReceiverConfig:
+    """GPS receiver: fix rate, position error per axis (m), velocity error per axis (m/s)."""
+
+    rate_hz: float
+    horizontal_error_m: ErrorProcessConfig
+    vertical_error_m: ErrorProcessConfig
+    velocity_error_mps: ErrorProcessConfig
+
+
+@dataclass(frozen=True)
+class PitotConfig:
+    """Differential-pressure airspeed: sample rate, error in Pa of dynamic pressure, the air density assumed."""
+
+    rate_hz: float
+    error_pa: ErrorProcessConfig
+    air_density_kgpm3: float
+
+
+@dataclass(frozen=True)
+class BaroConfig:
+    """Barometric altimeter zeroed at home: sample rate, error in m of altitude."""
+
+    rate_hz: float
+    error_m: ErrorProcessConfig
+
+
+@dataclass(frozen=True)
+class MagnetometerConfig:
+    """Optional 3-axis magnetometer: the earth field (declination, inclination, strength) and its error (microtesla)."""
+
+    enabled: bool
+    rate_hz: float
+    declination_deg: float
+    inclination_deg: float
+    field_ut: float
+    error_ut: ErrorProcessConfig
+
+
+@dataclass(frozen=True)
+class SensorSuiteConfig:
+    """Every onboard sensor (the scenario's ``telemetry.sensors.sensors``, made by :func:`sim.world.frozen_config`)."""
+
+    gyro: GyroConfig
+    accel: AccelConfig
+    gps: GpsReceiverConfig
+    pitot: PitotConfig
+    baro: BaroConfig
+    magnetometer: MagnetometerConfig
 
 
 def _ro(a) -> np.ndarray:
@@ -105,10 +179,10 @@ class SensorFrame:
     mag: MagReading | None = None
 
 
-def earth_field_ned_ut(spec: MagnetometerSpec) -> np.ndarray:
+def earth_field_ned_ut(mag: MagnetometerConfig) -> np.ndarray:
     """(3,) earth field in NED, microtesla: F [cos I cos D, cos I sin D, sin I]."""
-    d, i = spec.declination_deg * DEG, spec.inclination_deg * DEG
-    return spec.field_ut * np.array([math.cos(i) * math.cos(d), math.cos(i) * math.sin(d), math.sin(i)])
+    d, i = mag.declination_deg * DEG, mag.inclination_deg * DEG
+    return mag.field_ut * np.array([math.cos(i) * math.cos(d), math.cos(i) * math.sin(d), math.sin(i)])
 
 
 class _Schedule:
@@ -131,7 +205,7 @@ class _Schedule:
 
 
 class SensorSuite:
-    """All onboard sensors of ``spec``, drawing from ``rng`` (a numpy Generator).
+    """All onboard sensors of ``config``, drawing from ``rng`` (a numpy Generator).
 
     The per-run biases and Gauss-Markov initial states are drawn here, in a fixed
     order (gyro, accel, GPS horizontal, vertical, velocity, pitot, baro, magnetometer),
@@ -139,21 +213,21 @@ class SensorSuite:
     :meth:`gps`, :meth:`airspeed`, :meth:`baro`, :meth:`mag` sample on demand.
     """
 
-    def __init__(self, spec: SensorSuiteSpec, rng: np.random.Generator):
+    def __init__(self, config: SensorSuiteConfig, rng: np.random.Generator):
         if not isinstance(rng, np.random.Generator):
             raise ValueError("rng must be a numpy.random.Generator (numpy.random.default_rng(seed))")  # noqa: TRY004 (project rule: bad input is a ValueError)
-        self.spec = spec
-        self._gyro_err = ErrorProcess.from_spec(spec.gyro.error_dps, 3, rng, scale=DEG)
-        self._accel_err = ErrorProcess.from_spec(spec.accel.error_mps2, 3, rng)
-        self._gps_h_err = ErrorProcess.from_spec(spec.gps.horizontal_error_m, 2, rng)
-        self._gps_v_err = ErrorProcess.from_spec(spec.gps.vertical_error_m, 1, rng)
-        self._gps_vel_err = ErrorProcess.from_spec(spec.gps.velocity_error_mps, 3, rng)
-        self._pitot_err = ErrorProcess.from_spec(spec.pitot.error_pa, 1, rng)
-        self._baro_err = ErrorProcess.from_spec(spec.baro.error_m, 1, rng)
-        self._mag_err = ErrorProcess.from_spec(spec.magnetometer.error_ut, 3, rng)
-        self.mag_field_ned_ut = earth_field_ned_ut(spec.magnetometer)
+        self.config = c = config
+        self._gyro_err = ErrorProcess.from_config(c.gyro.error_dps, 3, rng, scale=DEG)
+        self._accel_err = ErrorProcess.from_config(c.accel.error_mps2, 3, rng)
+        self._gps_h_err = ErrorProcess.from_config(c.gps.horizontal_error_m, 2, rng)
+        self._gps_v_err = ErrorProcess.from_config(c.gps.vertical_error_m, 1, rng)
+        self._gps_vel_err = ErrorProcess.from_config(c.gps.velocity_error_mps, 3, rng)
+        self._pitot_err = ErrorProcess.from_config(c.pitot.error_pa, 1, rng)
+        self._baro_err = ErrorProcess.from_config(c.baro.error_m, 1, rng)
+        self._mag_err = ErrorProcess.from_config(c.magnetometer.error_ut, 3, rng)
+        self.mag_field_ned_ut = earth_field_ned_ut(c.magnetometer)
         self._sched = {
-            name: _Schedule(getattr(spec, name).rate_hz) for name in ("gyro", "accel", "gps", "pitot", "baro", "magnetometer")
+            name: _Schedule(getattr(c, name).rate_hz) for name in ("gyro", "accel", "gps", "pitot", "baro", "magnetometer")
         }
         self._last_gyro: np.ndarray | None = None
         self._last_accel: np.ndarray | None = None
@@ -179,7 +253,7 @@ class SensorSuite:
     def airspeed(self, state) -> float:
         """Pitot airspeed, m/s: sqrt(max(0, Va^2 + 2 e_pa / rho))."""
         e_pa = float(self._pitot_err.sample(state.t_s)[0])
-        va2 = float(state.airspeed_mps) ** 2 + 2.0 * e_pa / self.spec.pitot.air_density_kgpm3  # q = rho Va^2 / 2
+        va2 = float(state.airspeed_mps) ** 2 + 2.0 * e_pa / self.config.pitot.air_density_kgpm3  # q = rho Va^2 / 2
         return math.sqrt(max(0.0, va2))
 
     def baro(self, state) -> float:
@@ -215,6 +289,6 @@ class SensorSuite:
             air = AirData(t_s=t, airspeed_mps=self._last_airspeed, baro_altitude_m=self._last_baro)
         if s["gps"].due(t):
             gps = self.gps(state)
-        if self.spec.magnetometer.enabled and s["magnetometer"].due(t):
+        if self.config.magnetometer.enabled and s["magnetometer"].due(t):
             mag = self.mag(state)
         return SensorFrame(t_s=t, imu=imu, gps=gps, air=air, mag=mag)

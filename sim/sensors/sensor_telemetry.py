@@ -8,9 +8,10 @@ and the ground station are unchanged.
   static and optionally dynamic attitude sets) is an
   :class:`~sim.sensors.error_processes.ErrorProcess` (white + bias +
   Gauss-Markov + random walk). GPS errors are drawn at each fix, the others at
-  each record. ``ProcessTelemetrySpec.from_table_4_1(scn.telemetry)`` is the
-  Table 4.1 model of :class:`~sim.sensors.telemetry.TelemetryModel` (same
-  distributions, not the same random draws).
+  each record. ``sim.world.process_telemetry_config(scn.telemetry)`` without a
+  ``telemetry.process`` section is the Table 4.1 model of
+  :class:`~sim.sensors.telemetry.TelemetryModel` (same distributions, not the
+  same random draws).
 - :class:`SensorTelemetry`: telemetry as the autopilot computes it: the
   :class:`~sim.sensors.sensor_suite.SensorSuite` sampled at EVERY FDM step
   (:meth:`SensorTelemetry.step`), its IMU samples driving the
@@ -31,21 +32,81 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
 from localization.geometry import wrap_pi
-from sim.config.error_spec import ProcessTelemetrySpec, SensorTelemetrySpec
-from sim.sensors.attitude_estimator import AttitudeEstimator
-from sim.sensors.error_processes import ErrorProcess
-from sim.sensors.sensor_suite import GpsReading, SensorSuite
+from sim.sensors.attitude_estimator import AttitudeEstimator, AttitudeEstimatorConfig
+from sim.sensors.error_processes import ErrorProcess, ErrorProcessConfig
+from sim.sensors.sensor_suite import GpsReading, SensorSuite, SensorSuiteConfig
 from sim.sensors.telemetry import TelemetryRecord
 
 G_MPS2 = 9.80665
 DEG = math.pi / 180.0
 
-__all__ = ["ProcessTelemetry", "SensorTelemetry"]
+__all__ = [
+    "AttitudeAxesConfig",
+    "ProcessAttitudeConfig",
+    "ProcessGpsConfig",
+    "ProcessTelemetry",
+    "ProcessTelemetryConfig",
+    "SensorTelemetry",
+    "SensorTelemetryConfig",
+]
 
+
+@dataclass(frozen=True)
+class ProcessGpsConfig:
+    """GPS of :class:`ProcessTelemetryConfig`: fix rate, errors per axis drawn at each fix (m; velocity m/s)."""
+
+    rate_hz: float
+    north_error_m: ErrorProcessConfig
+    east_error_m: ErrorProcessConfig
+    velocity_error_mps: ErrorProcessConfig  # north and east, each its own process
+    predict: bool  # first-order prediction between fixes
+
+
+@dataclass(frozen=True)
+class AttitudeAxesConfig:
+    """One error process per attitude axis, in degrees."""
+
+    roll_error_deg: ErrorProcessConfig
+    pitch_error_deg: ErrorProcessConfig
+    heading_error_deg: ErrorProcessConfig
+
+
+@dataclass(frozen=True)
+class ProcessAttitudeConfig:
+    """Static processes, and optionally others for turns / accelerations (``dynamic``; None = static always)."""
+
+    static: AttitudeAxesConfig
+    dynamic: AttitudeAxesConfig | None
+    dynamic_roll_rate_dps: float  # |p| above this counts as dynamic
+    dynamic_accel_g: float  # |specific force - 1 g| above this is dynamic
+
+
+@dataclass(frozen=True)
+class ProcessTelemetryConfig:
+    """What :class:`ProcessTelemetry` reads (the scenario's ``telemetry.process``, or its Table 4.1
+    keys as one: :func:`sim.world.process_telemetry_config`)."""
+
+    gps: ProcessGpsConfig
+    baro_altitude_error_m: ErrorProcessConfig
+    attitude: ProcessAttitudeConfig
+    heading_source: Literal["true", "ahrs", "gps_course"]
+
+
+@dataclass(frozen=True)
+class SensorTelemetryConfig:
+    """What :meth:`SensorTelemetry.from_config` reads (the scenario's ``telemetry.sensors``, made by
+    :func:`sim.world.frozen_config`)."""
+
+    sensors: SensorSuiteConfig
+    attitude_estimator: AttitudeEstimatorConfig
+    heading: Literal["gps_course", "magnetometer", "estimator"]
+    gps_predict: bool  # first-order prediction between fixes
 
 
 
@@ -66,20 +127,20 @@ class ProcessTelemetry:
     and optionally ``accel_body_mps2``. Processes are built from ``rng`` in a
     fixed order: GPS north, east, velocity (2), baro, static roll, pitch,
     heading, dynamic roll, pitch, heading (the dynamic set always, a copy of
-    the static spec when ``attitude.dynamic`` is null).
+    the static config when ``attitude.dynamic`` is None).
     """
 
-    def __init__(self, spec: ProcessTelemetrySpec, rng: np.random.Generator, gps_outage=None):
-        self.spec = spec
+    def __init__(self, config: ProcessTelemetryConfig, rng: np.random.Generator, gps_outage=None):
+        self.config = config
         self.gps_outage = gps_outage
-        g, a = spec.gps, spec.attitude
-        self._north = ErrorProcess.from_spec(g.north_error_m, 1, rng)
-        self._east = ErrorProcess.from_spec(g.east_error_m, 1, rng)
-        self._vel = ErrorProcess.from_spec(g.velocity_error_mps, 2, rng)
-        self._baro = ErrorProcess.from_spec(spec.baro_altitude_error_m, 1, rng)
+        g, a = config.gps, config.attitude
+        self._north = ErrorProcess.from_config(g.north_error_m, 1, rng)
+        self._east = ErrorProcess.from_config(g.east_error_m, 1, rng)
+        self._vel = ErrorProcess.from_config(g.velocity_error_mps, 2, rng)
+        self._baro = ErrorProcess.from_config(config.baro_altitude_error_m, 1, rng)
         dyn = a.dynamic if a.dynamic is not None else a.static
         self._att = {
-            regime: [ErrorProcess.from_spec(getattr(axes, k), 1, rng, scale=DEG)
+            regime: [ErrorProcess.from_config(getattr(axes, k), 1, rng, scale=DEG)
                      for k in ("roll_error_deg", "pitch_error_deg", "heading_error_deg")]
             for regime, axes in (("static", a.static), ("dynamic", dyn))
         }  # fmt: skip (aligned by hand)
@@ -91,23 +152,18 @@ class ProcessTelemetry:
         self.fixes = 0
 
     @classmethod
-    def from_spec(cls, spec: ProcessTelemetrySpec, rng: np.random.Generator, rate_hz: float | None = None,
-                  gps_outage=None) -> ProcessTelemetry:
+    def from_config(cls, config: ProcessTelemetryConfig, rng: np.random.Generator, rate_hz: float | None = None,
+                    gps_outage=None) -> ProcessTelemetry:
         """``rate_hz`` (the telemetry rate) is accepted for symmetry with :class:`SensorTelemetry`;
         this model samples its processes at the call times, whatever the rate."""
-        return cls(spec, rng, gps_outage=gps_outage)
-
-    @classmethod
-    def table_4_1(cls, telemetry_spec, rng: np.random.Generator, gps_outage=None) -> ProcessTelemetry:
-        """The Table 4.1 model of the scenario ``telemetry`` section, as process telemetry."""
-        return cls(ProcessTelemetrySpec.from_table_4_1(telemetry_spec), rng, gps_outage=gps_outage)
+        return cls(config, rng, gps_outage=gps_outage)
 
     @property
     def last_fix_velocity_ne_mps(self) -> np.ndarray:
         return self._fix_vel_ne_mps.copy()
 
     def _fix_due(self, t: float) -> bool:
-        return self._due_t_s is None or t - self._due_t_s >= 1.0 / self.spec.gps.rate_hz - 1e-9
+        return self._due_t_s is None or t - self._due_t_s >= 1.0 / self.config.gps.rate_hz - 1e-9
 
     def _take_fix(self, state, t: float) -> None:
         self._due_t_s = t  # the receiver's schedule goes on through an outage
@@ -127,7 +183,7 @@ class ProcessTelemetry:
             self._take_fix(state, t)
         dt = t - self._fix_t_s
         phi, theta = float(state.euler_rad[0]), float(state.euler_rad[1])
-        if self.spec.gps.predict:
+        if self.config.gps.predict:
             ne = self._fix_ne_m + self._fix_vel_ne_mps * dt
             psi_dot = _psi_dot(phi, theta, float(state.omega_body_rps[1]), float(state.omega_body_rps[2]))
             course = wrap_pi(self._fix_course_rad + psi_dot * dt)
@@ -136,7 +192,7 @@ class ProcessTelemetry:
         if self.gps_outage is not None and self.gps_outage.active(t):
             self.gps_outage.dead_reckoning(t, float(np.hypot(*(ne - np.asarray(state.pos_ned_m[:2], float)))))
         altitude = -float(state.pos_ned_m[2]) + float(self._baro.sample(t)[0])
-        a = self.spec.attitude
+        a = self.config.attitude
         dynamic = _is_dynamic(float(state.omega_body_rps[0]), getattr(state, "accel_body_mps2", None),
                               a.dynamic_roll_rate_dps, a.dynamic_accel_g)
         errs = {k: np.array([p.sample(t)[0] for p in procs]) for k, procs in self._att.items()}
@@ -146,7 +202,7 @@ class ProcessTelemetry:
             "true": lambda: true_att[2],
             "ahrs": lambda: true_att[2] + att_err[2],
             "gps_course": lambda: course,
-        }[self.spec.heading_source]()
+        }[self.config.heading_source]()
         return TelemetryRecord(
             t_s=t,
             pos_ned_m=np.array([ne[0], ne[1], -altitude]),
@@ -181,7 +237,7 @@ class SensorTelemetry:
                  gps_predict: bool = True, rate_hz: float = 10.0, gps_outage=None):
         if heading not in ("estimator", "gps_course", "magnetometer"):
             raise ValueError(f"heading must be estimator, gps_course or magnetometer, got {heading!r}")
-        if heading == "magnetometer" and not suite.spec.magnetometer.enabled:
+        if heading == "magnetometer" and not suite.config.magnetometer.enabled:
             raise ValueError("heading 'magnetometer' needs an enabled magnetometer in the sensor suite")
         self.suite = suite
         self.estimator = estimator
@@ -199,13 +255,13 @@ class SensorTelemetry:
         self.fixes = 0
 
     @classmethod
-    def from_spec(cls, spec: SensorTelemetrySpec, rng: np.random.Generator, rate_hz: float,
-                  gps_outage=None) -> SensorTelemetry:
-        """Sensors drawn from ``rng`` (SensorSuite order), the estimator of ``spec.attitude_estimator``
+    def from_config(cls, config: SensorTelemetryConfig, rng: np.random.Generator, rate_hz: float,
+                    gps_outage=None) -> SensorTelemetry:
+        """Sensors drawn from ``rng`` (SensorSuite order), the estimator of ``config.attitude_estimator``
         (heading from the magnetometer if the suite has one enabled); ``rate_hz`` the telemetry rate."""
-        suite = SensorSuite(spec.sensors, rng)
-        est = AttitudeEstimator(spec.attitude_estimator, magnetometer=spec.sensors.magnetometer)
-        return cls(suite, est, heading=spec.heading, gps_predict=spec.gps_predict, rate_hz=rate_hz,
+        suite = SensorSuite(config.sensors, rng)
+        est = AttitudeEstimator(config.attitude_estimator, magnetometer=config.sensors.magnetometer)
+        return cls(suite, est, heading=config.heading, gps_predict=config.gps_predict, rate_hz=rate_hz,
                    gps_outage=gps_outage)
 
     @property
