@@ -266,7 +266,9 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
         raise
     sw = Stopwatch()
     ground_map = ground_map_of(scn, scene, rng_map) if scn.localization.ground == "terrain" else None
-    station = GroundStation(scn, cam_err["believed"], mount, truth_ned, mission, lambda t, cmd: gimbal.command(*cmd), sw,
+    faults = _fault_wrappers(scn, rng_faults)  # the faults wrap each part before it is built in
+    detector, command_gimbal = faults.detector(detector), faults.gimbal_command(lambda t, cmd: gimbal.command(*cmd))
+    station = GroundStation(scn, cam_err["believed"], mount, truth_ned, mission, command_gimbal, sw,
                             detector, estimators, recorder, ground_map=ground_map, undistort=cam_err["undistort"],
                             target_motion=moving, operator=operator_of(scn))
     monitor = None
@@ -274,16 +276,14 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
         from sim.vehicle.envelope import EnvelopeLimits, EnvelopeMonitor
 
         monitor = EnvelopeMonitor(frozen_config(EnvelopeLimits, scn.envelope), scene.height_at, scene.terrain.bounds_ne_m)
+    telemetry = _build_telemetry(scn, rng_tel, rng_air, rng_sens, faults.gps_outage)
+    link = faults.link(VideoLink.from_spec(scn.telemetry, rng_clock))
     c = Components(
-        scenario=scn, vehicle=vehicle, gimbal=gimbal, camera=camera, telemetry=_build_telemetry(scn, rng_tel, rng_air, rng_sens),
-        link=VideoLink.from_spec(scn.telemetry, rng_clock), station=station, mission=mission, recorder=recorder, scene=scene,
+        scenario=scn, vehicle=vehicle, gimbal=gimbal, camera=camera, telemetry=telemetry,
+        link=link, station=station, mission=mission, recorder=recorder, scene=scene,
         stopwatch=sw, telemetry_every=n_tel, camera_every=n_cam, autopilot_every=n_ap, monitor=monitor,
-        target_motion=motion,
+        target_motion=motion, faults=faults.fault_set,
     )  # fmt: skip (aligned by hand)
-    if scn.faults.any:
-        from sim.sensors.faults import apply_faults
-
-        c, _ = apply_faults(c, scn.faults, rng_faults)
     return c
 
 
@@ -312,6 +312,17 @@ def _config_value(hint, value):
     if isinstance(hint, type) and dataclasses.is_dataclass(hint):
         return frozen_config(hint, value)
     return value
+
+
+def _fault_wrappers(scn: Scenario, rng: np.random.Generator):
+    """The ``faults`` section's wrappers (:class:`sim.sensors.faults.FaultWrappers`; none when every fault
+    is off, and then ``rng`` is not touched)."""
+    from sim.sensors.faults import FaultsConfig, FaultWrappers
+
+    if not scn.faults.any:
+        return FaultWrappers(None)
+    return FaultWrappers(frozen_config(FaultsConfig, scn.faults), rng, width_px=scn.camera.width_px,
+                         height_px=scn.camera.height_px)
 
 
 def _build_gimbal(scn: Scenario, rng: np.random.Generator):
@@ -346,18 +357,22 @@ def _camera_errors(scn: Scenario, intr: CameraIntrinsics) -> dict:
 
 
 def _build_telemetry(scn: Scenario, rng_tel: np.random.Generator, rng_air: np.random.Generator,
-                     rng_sens: np.random.Generator):
-    """The telemetry model of ``telemetry.model`` (table_4_1 draws from the original stream)."""
+                     rng_sens: np.random.Generator, gps_outage=None):
+    """The telemetry model of ``telemetry.model`` (table_4_1 draws from the original stream), with
+    ``gps_outage`` (a :class:`sim.sensors.faults.GpsOutage`, or None) built in or wrapped around it."""
     t = scn.telemetry
     if t.model == "table_4_1":
+        from sim.sensors.faults import GpsOutageTelemetry
         from sim.sensors.telemetry import TelemetryConfig, TelemetryModel
 
-        return TelemetryModel(frozen_config(TelemetryConfig, t), rng_tel, rng_air)
+        model = TelemetryModel(frozen_config(TelemetryConfig, t), rng_tel, rng_air)
+        return model if gps_outage is None else GpsOutageTelemetry(model, gps_outage)
     from sim.sensors.sensor_telemetry import ProcessTelemetry, SensorTelemetry, SensorTelemetryConfig
 
     if t.model == "process":
-        return ProcessTelemetry.from_config(process_telemetry_config(t), rng_sens, t.rate_hz)
-    return SensorTelemetry.from_config(frozen_config(SensorTelemetryConfig, t.sensors), rng_sens, t.rate_hz)
+        return ProcessTelemetry.from_config(process_telemetry_config(t), rng_sens, t.rate_hz, gps_outage=gps_outage)
+    return SensorTelemetry.from_config(frozen_config(SensorTelemetryConfig, t.sensors), rng_sens, t.rate_hz,
+                                       gps_outage=gps_outage)
 
 
 def process_telemetry_config(tel):

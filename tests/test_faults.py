@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import itertools
 import math
 from types import SimpleNamespace
@@ -20,7 +19,6 @@ from sim.sensors.faults import (
     GimbalLimit,
     GpsOutage,
     GpsOutageTelemetry,
-    apply_faults,
 )
 from sim.sensors.telemetry import TelemetryConfig, TelemetryModel
 from sim.sensors.video_link import VideoLink
@@ -136,24 +134,38 @@ FAULTS = FaultsSpec(
 )
 
 
+def _faulty(model: str, duration_s: float = 50.0):
+    """thesis_orbit with FAULTS and ``telemetry.model`` ``model``, built (sim.world wraps as it builds)."""
+    from sim.world import build
+
+    scn = load_scenario("thesis_orbit", [f"duration_s={duration_s:g}", f"telemetry.model={model}"])
+    return build(scn.model_copy(update={"faults": FAULTS}), render=False)
+
+
+def test_build_wraps_each_part_before_it_is_built_in():
+    from sim.sensors.sensor_telemetry import SensorTelemetry
+    from sim.world import build
+
+    c = _faulty("table_4_1")
+    assert isinstance(c.station.detector, FaultyDetector) and isinstance(c.station.command_gimbal, GimbalLimit)
+    assert isinstance(c.telemetry, GpsOutageTelemetry) and isinstance(c.link, FaultyLink)
+    assert [f.name for f in c.faults.faults] == ["detection", "gimbal", "gps", "link"]  # the FaultSet's order
+    assert c.telemetry.outage is c.faults.faults[2]
+    c.close()
+    c = _faulty("sensors", 10.0)  # a model with built-in outages gets its GpsOutage when it is made
+    assert isinstance(c.telemetry, SensorTelemetry) and c.telemetry.gps_outage is c.faults.faults[2]
+    c.close()
+    c = build(load_scenario("thesis_orbit", ["duration_s=10"]), render=False)
+    assert c.faults is None and not isinstance(c.link, FaultyLink) and not isinstance(c.station.command_gimbal, GimbalLimit)
+    c.close()
+
+
 @pytest.mark.parametrize("model", ["table_4_1", "process", "sensors"])
 def test_faulty_closed_loop_ends_with_finite_figures(model):
     from sim.loop import simulate
-    from sim.sensors.sensor_telemetry import ProcessTelemetry
-    from sim.world import build, process_telemetry_config
 
-    scn = load_scenario("thesis_orbit", ["duration_s=50"])
-    c = build(scn, render=False)
-    if model == "process":
-        c = dataclasses.replace(c, telemetry=ProcessTelemetry(process_telemetry_config(scn.telemetry), np.random.default_rng(4)))
-    elif model == "sensors":
-        from sim.config.error_spec import SensorTelemetrySpec
-        from sim.sensors.sensor_telemetry import SensorTelemetry, SensorTelemetryConfig
-
-        tel = SensorTelemetry.from_config(frozen_config(SensorTelemetryConfig, SensorTelemetrySpec()), np.random.default_rng(4),
-                                          scn.telemetry.rate_hz)
-        c = dataclasses.replace(c, telemetry=tel)  # the loop calls tel.step(state) every FDM step
-    c, faults = apply_faults(c, FAULTS, np.random.default_rng(np.random.SeedSequence(scn.seed).spawn(6)[5]))
+    c = _faulty(model)  # the loop calls a sensors model's step(state) every FDM step
+    faults = c.faults
     res = simulate(c)
     counts = faults.counts
     for key in ("frames_dropped_out", "false_blobs", "gps_fixes_lost", "gps_dead_reckoned_records",
@@ -172,7 +184,7 @@ def test_faulty_closed_loop_ends_with_finite_figures(model):
     for name in res.estimator_names:
         assert math.isfinite(last[f"{name}_err_m"]), name
     # the estimators did not diverge; the sensor model's GPS Gauss-Markov error (4.9 m per axis) and
-    # baro drift alone leave 16.6 m in this run without faults (26 m with them)
+    # baro drift alone leave 14.2 m in this run without faults (18.1 m with them)
     assert last["true_average_err_m"] < (40.0 if model == "sensors" else 20.0)
     # constant-velocity dead reckoning on a 50 m orbit (~0.26 rad/s): the straight line leaves the
     # circle, ~140 m off after 10 s; the estimators survive it

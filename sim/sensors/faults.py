@@ -15,8 +15,11 @@ windowed faults happen in ``{start_s, duration_s}`` windows of sim time.
 | telemetry lost / duplicated, frames dropped | :class:`FaultyLink` | the VideoLink (``telemetry``, ``send``) |
 | gimbal at a limit | :class:`GimbalLimit` | the station's gimbal command function ``(t_s, (az, el))`` |
 
-:func:`apply_faults` wraps a built :class:`sim.world.Components` from a
-:class:`sim.config.faults_spec.FaultsSpec` and returns the :class:`FaultSet`.
+:class:`FaultWrappers` makes the wrappers of a :class:`FaultsConfig` (the scenario's ``faults:``
+section, converted by :func:`sim.world.build`) around each part BEFORE that part is built into
+the loop (the station gets the wrapped detector and gimbal command function, the telemetry model
+its :class:`GpsOutage` or its wrapper); nothing is patched after it is built. Its ``fault_set``
+is the run's :class:`FaultSet`.
 Occlusion by scene objects is always modelled (the rendered camera sees what is in front; the analytic
 camera ray-casts the scene and counts the frames as ``frames_occluded``, with events): it is not a
 fault wrapper.
@@ -27,26 +30,86 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
 from localization.geometry import wrap_pi
-from sim.config.faults_spec import FaultsSpec
 
 __all__ = [
+    "DetectionFaultsConfig",
     "FaultSet",
+    "FaultWrappers",
+    "FaultsConfig",
     "FaultyDetector",
     "FaultyLink",
+    "GimbalFaultsConfig",
     "GimbalLimit",
+    "GpsFaultsConfig",
     "GpsOutage",
     "GpsOutageTelemetry",
+    "TelemetryLinkFaultsConfig",
+    "VideoLinkFaultsConfig",
+    "WindowConfig",
     "Windows",
-    "apply_faults",
 ]
 
 
+# --- what the wrappers read of the scenario's faults: section (the schema validates and documents it) ---
+
+
+@dataclass(frozen=True)
+class WindowConfig:
+    """A sim-time interval [start_s, start_s + duration_s)."""
+
+    start_s: float
+    duration_s: float
+
+
+@dataclass(frozen=True)
+class DetectionFaultsConfig:
+    drop_probability_per_frame: float
+    drop_windows_s: tuple[WindowConfig, ...]
+    false_blob_probability_per_frame: float
+
+
+@dataclass(frozen=True)
+class GpsFaultsConfig:
+    outage_windows_s: tuple[WindowConfig, ...]
+
+
+@dataclass(frozen=True)
+class TelemetryLinkFaultsConfig:
+    lost_probability_per_record: float
+    duplicated_probability_per_record: float
+
+
+@dataclass(frozen=True)
+class VideoLinkFaultsConfig:
+    frame_drop_probability_per_frame: float
+    frame_drop_windows_s: tuple[WindowConfig, ...]
+
+
+@dataclass(frozen=True)
+class GimbalFaultsConfig:
+    limit_windows_s: tuple[WindowConfig, ...]
+    az_limits_deg: tuple[float, float]
+    el_limits_deg: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class FaultsConfig:
+    """All scheduled faults of a run (made by :func:`sim.world.build` from ``faults:``)."""
+
+    detection: DetectionFaultsConfig
+    gps: GpsFaultsConfig
+    telemetry_link: TelemetryLinkFaultsConfig
+    video_link: VideoLinkFaultsConfig
+    gimbal: GimbalFaultsConfig
+
+
 class Windows:
-    """Sim-time windows [start, start + duration); from ``WindowSpec``s or ``(start_s, duration_s)`` pairs."""
+    """Sim-time windows [start, start + duration); from :class:`WindowConfig`s or ``(start_s, duration_s)`` pairs."""
 
     def __init__(self, windows=()):
         pairs = []
@@ -358,46 +421,68 @@ class FaultSet:
         return out
 
 
-def apply_faults(c, spec: FaultsSpec, rng: np.random.Generator):
-    """Wrap the components ``c`` (:class:`sim.world.Components`) with the faults of ``spec``.
+class FaultWrappers:
+    """The fault wrappers of ``config``, put around each part before it is built into the loop.
 
-    Returns ``(components, FaultSet)``: the telemetry source and link replaced by
-    wrappers (``dataclasses.replace``; a ``faults`` field, when Components has one,
-    is set to the FaultSet); the station's detector and gimbal command function
-    are wrapped in place. Only faults switched on are wrapped. ``rng`` is spawned
-    into one Generator per random fault (detector, link), in that order.
+    ``config`` None: every method returns what it is given and ``fault_set`` is None (no fault on).
+    Otherwise ``rng`` is spawned into one Generator per random fault (detector, link), in that
+    order; only faults switched on are wrapped. :meth:`detector`, :meth:`gimbal_command` and
+    :meth:`link` return the wrapped part (call each once); ``gps_outage`` is the :class:`GpsOutage`
+    to give a telemetry model with built-in outages (or to wrap one without in
+    :class:`GpsOutageTelemetry`), or None. ``fault_set``: the wrappers as one :class:`FaultSet`
+    (detection, gimbal, GPS, link).
     """
-    rng_det, rng_link = rng.spawn(2)
-    faults: list[_Fault] = []
-    st, scn = c.station, c.scenario
-    d, g, tl, vl, gb = spec.detection, spec.gps, spec.telemetry_link, spec.video_link, spec.gimbal
-    if d.drop_probability_per_frame > 0 or d.drop_windows_s or d.false_blob_probability_per_frame > 0:
-        st.detector = FaultyDetector(
-            st.detector, rng_det, width_px=scn.camera.width_px, height_px=scn.camera.height_px,
+
+    def __init__(self, config: FaultsConfig | None, rng: np.random.Generator | None = None, *, width_px: int = 0,
+                 height_px: int = 0):
+        self.config = config
+        self.width_px, self.height_px = int(width_px), int(height_px)
+        self._detection: FaultyDetector | None = None
+        self._gimbal: GimbalLimit | None = None
+        self._link: FaultyLink | None = None
+        self.gps_outage: GpsOutage | None = None
+        if config is None:
+            return
+        self._rng_det, self._rng_link = rng.spawn(2)
+        if config.gps.outage_windows_s:
+            self.gps_outage = GpsOutage(config.gps.outage_windows_s)
+
+    def detector(self, inner):
+        """The station's detector, with drop-outs and false blobs when they are on."""
+        d = None if self.config is None else self.config.detection
+        if d is None or not (d.drop_probability_per_frame > 0 or d.drop_windows_s or d.false_blob_probability_per_frame > 0):
+            return inner
+        self._detection = FaultyDetector(
+            inner, self._rng_det, width_px=self.width_px, height_px=self.height_px,
             drop_probability=d.drop_probability_per_frame, drop_windows=d.drop_windows_s,
             false_blob_probability=d.false_blob_probability_per_frame)  # fmt: skip (aligned by hand)
-        faults.append(st.detector)
-    if gb.limit_windows_s:
-        st.command_gimbal = GimbalLimit(st.command_gimbal, windows=gb.limit_windows_s,
-                                        az_limits_deg=gb.az_limits_deg, el_limits_deg=gb.el_limits_deg)
-        faults.append(st.command_gimbal)
-    telemetry, link = c.telemetry, c.link
-    if g.outage_windows_s:
-        outage = GpsOutage(g.outage_windows_s)
-        if hasattr(telemetry, "gps_outage"):
-            telemetry.gps_outage = outage  # built in: no fix, prediction goes on
-        else:
-            telemetry = GpsOutageTelemetry(telemetry, outage)
-        faults.append(outage)
-    if (tl.lost_probability_per_record > 0 or tl.duplicated_probability_per_record > 0
-            or vl.frame_drop_probability_per_frame > 0 or vl.frame_drop_windows_s):
-        link = FaultyLink(link, rng_link, lost_probability=tl.lost_probability_per_record,
-                          duplicated_probability=tl.duplicated_probability_per_record,
-                          frame_drop_probability=vl.frame_drop_probability_per_frame,
-                          frame_drop_windows=vl.frame_drop_windows_s)
-        faults.append(link)
-    fs = FaultSet(faults)
-    changes = {"telemetry": telemetry, "link": link}
-    if "faults" in {f.name for f in dataclasses.fields(c)}:
-        changes["faults"] = fs
-    return dataclasses.replace(c, **changes), fs
+        return self._detection
+
+    def gimbal_command(self, inner: Callable) -> Callable:
+        """The station's gimbal command function ``(t_s, (az, el))``, clamped in the limit windows when on."""
+        gb = None if self.config is None else self.config.gimbal
+        if gb is None or not gb.limit_windows_s:
+            return inner
+        self._gimbal = GimbalLimit(inner, windows=gb.limit_windows_s, az_limits_deg=gb.az_limits_deg,
+                                   el_limits_deg=gb.el_limits_deg)
+        return self._gimbal
+
+    def link(self, inner):
+        """The video link, losing / duplicating telemetry records and dropping frames when on."""
+        if self.config is None:
+            return inner
+        tl, vl = self.config.telemetry_link, self.config.video_link
+        if not (tl.lost_probability_per_record > 0 or tl.duplicated_probability_per_record > 0
+                or vl.frame_drop_probability_per_frame > 0 or vl.frame_drop_windows_s):
+            return inner
+        self._link = FaultyLink(inner, self._rng_link, lost_probability=tl.lost_probability_per_record,
+                                duplicated_probability=tl.duplicated_probability_per_record,
+                                frame_drop_probability=vl.frame_drop_probability_per_frame,
+                                frame_drop_windows=vl.frame_drop_windows_s)
+        return self._link
+
+    @property
+    def fault_set(self) -> FaultSet | None:
+        if self.config is None:
+            return None
+        return FaultSet(f for f in (self._detection, self._gimbal, self.gps_outage, self._link) if f is not None)
