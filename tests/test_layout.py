@@ -33,6 +33,16 @@ for _pkg in ("sim.config", "sim.vehicle", "sim.scene", "sim.sensors", "sim.groun
     FORBIDDEN[_pkg] += ("sim.harness",)
 ROLE_PACKAGES = ("cli", "config", "vehicle", "sensors", "scene", "ground", "output", "experiments", "harness")
 
+# One config boundary (#20): the scenario file's schema modules (pydantic) are read by sim/world.py,
+# which makes each component's small frozen config; the components themselves never import them.
+# (sim.config.errors, .paths, .limits and .gauss_markov hold no schema classes and stay allowed.)
+SCHEMA_MODULES = ("sim.config.scenario", "sim.config.error_spec", "sim.config.faults_spec", "sim.config.motion_spec",
+                  "sim.config.camera_error_spec")
+# packages/modules whose modules import none of SCHEMA_MODULES (directly or lazily);
+# sim.ground and sim.loop join it in #20's ground-room change
+SCHEMA_FREE = ("sim.vehicle", "sim.sensors", "sim.scene")
+SCHEMA_FREE_EXCEPT = ("sim.scene.config", "sim.scene.scene")  # the scene FILE's own schema and its loader
+
 
 def _module_name(path: Path) -> str:
     rel = path.relative_to(ROOT).with_suffix("")
@@ -49,6 +59,24 @@ def _imports(path: Path) -> list[tuple[int, str]]:
         elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
             out.append((node.lineno, node.module))
     return out
+
+
+def _schema_imports(path: Path) -> list[tuple[int, str]]:
+    """(line, module) of every import of a schema module in ``path``; ``from sim.config import scenario``
+    counts as ``sim.config.scenario``."""
+    tree = ast.parse(path.read_text(), str(path))
+    names = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names += [(node.lineno, a.name) for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names += [(node.lineno, node.module)] + [(node.lineno, f"{node.module}.{a.name}") for a in node.names]
+    return sorted({(n, s) for n, m in names for s in SCHEMA_MODULES if m == s or m.startswith(s + ".")})
+
+
+def _schema_free(mod: str) -> bool:
+    inside = any(mod == p or mod.startswith(p + ".") for p in SCHEMA_FREE)
+    return inside and not any(mod == e or mod.startswith(e + ".") for e in SCHEMA_FREE_EXCEPT)
 
 
 def _sources():
@@ -112,3 +140,21 @@ def test_the_rule_checker_catches_a_wrong_direction(tmp_path):
     bad = tmp_path / "x.py"
     bad.write_text("def f():\n    from sim.ground.station import GroundStation\n")
     assert (2, "sim.ground.station") in _imports(bad)
+
+
+@pytest.mark.parametrize("path", [p for p in _sources() if _schema_free(_module_name(p))],
+                         ids=lambda p: str(p.relative_to(ROOT)))
+def test_components_never_import_the_scenario_schema(path):
+    bad = _schema_imports(path)
+    assert not bad, (f"{path.relative_to(ROOT)} imports the scenario schema ({', '.join(f'line {n}: {m}' for n, m in bad)}); "
+                     "take a small frozen config that sim/world.py makes from the spec")
+
+
+def test_the_schema_checker_catches_a_schema_import(tmp_path):
+    bad = tmp_path / "x.py"
+    bad.write_text("from sim.config import errors, limits\n"
+                   "def f():\n    from sim.config.scenario import GimbalSpec\n"
+                   "    from sim.config import faults_spec\n    import sim.config.motion_spec as m\n")
+    assert _schema_imports(bad) == [(3, "sim.config.scenario"), (4, "sim.config.faults_spec"), (5, "sim.config.motion_spec")]
+    assert _schema_free("sim.sensors.gimbal") and _schema_free("sim.scene.motion") and _schema_free("sim.vehicle")
+    assert not _schema_free("sim.scene.config") and not _schema_free("sim.scene.scene") and not _schema_free("sim.world")
