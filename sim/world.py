@@ -1,5 +1,10 @@
 """The one config boundary: :func:`build` turns a validated scenario into components.
 
+The components never import the scenario schema (tests/test_layout.py): each reads a small frozen
+config defined in its own module (``GimbalConfig``, ``EnvelopeLimits``, ``TargetMotionConfig``,
+``TelemetryConfig``, ``ProcessTelemetryConfig``, ``SensorTelemetryConfig``, ``FaultsConfig``, ...),
+which :func:`frozen_config` makes here from its section, field by field.
+
 Each scenario section becomes its runtime object here and nowhere else:
 
 | section (keys) | component | where its error sources are drawn |

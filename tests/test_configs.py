@@ -1,0 +1,72 @@
+"""One config boundary (#20): sim.world makes each component's small frozen config from its scenario
+section (:func:`sim.world.frozen_config`); the component reads only that config, never a schema object."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+from pydantic import BaseModel
+
+from sim.config.error_spec import AttitudeEstimatorSpec, ErrorProcessSpec, ProcessTelemetrySpec, SensorSuiteSpec, SensorTelemetrySpec
+from sim.config.faults_spec import FaultsSpec
+from sim.config.motion_spec import TargetMotionSpec
+from sim.config.scenario import EnvelopeSpec, TelemetrySpec, load_scenario
+from sim.scene.motion import TargetMotionConfig
+from sim.sensors.attitude_estimator import AttitudeEstimatorConfig
+from sim.sensors.error_processes import ErrorProcessConfig
+from sim.sensors.faults import FaultsConfig, WindowConfig
+from sim.sensors.sensor_suite import SensorSuiteConfig
+from sim.sensors.sensor_telemetry import ProcessTelemetryConfig, SensorTelemetryConfig
+from sim.sensors.telemetry import TelemetryConfig
+from sim.vehicle.envelope import EnvelopeLimits
+from sim.world import frozen_config, process_telemetry_config
+
+PAIRS = [
+    (EnvelopeLimits, EnvelopeSpec()),
+    (TargetMotionConfig, TargetMotionSpec(kind="waypoints", speed_mps=2.0, waypoints_ne_m=[(10.0, 0.0), (0.0, 10.0)])),
+    (TelemetryConfig, TelemetrySpec()),
+    (ErrorProcessConfig, ErrorProcessSpec(gauss_markov={"sigma": 1.0, "tau_s": 5.0})),
+    (SensorSuiteConfig, SensorSuiteSpec()),
+    (AttitudeEstimatorConfig, AttitudeEstimatorSpec()),
+    (ProcessTelemetryConfig, ProcessTelemetrySpec()),
+    (SensorTelemetryConfig, SensorTelemetrySpec()),
+    (FaultsConfig, FaultsSpec(gps={"outage_windows_s": [{"start_s": 2.0, "duration_s": 3.0}]})),
+]
+
+
+def _values(x):
+    yield x
+    if dataclasses.is_dataclass(x):
+        for f in dataclasses.fields(x):
+            yield from _values(getattr(x, f.name))
+    elif isinstance(x, (tuple, list)):
+        for v in x:
+            yield from _values(v)
+
+
+@pytest.mark.parametrize(("cls", "spec"), PAIRS, ids=lambda v: v.__name__ if isinstance(v, type) else "")
+def test_every_config_is_frozen_plain_data_made_from_its_section(cls, spec):
+    cfg = frozen_config(cls, spec)
+    assert isinstance(cfg, cls)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        setattr(cfg, dataclasses.fields(cls)[0].name, None)
+    inside = list(_values(cfg))
+    assert not [v for v in inside if isinstance(v, (BaseModel, list))]  # no schema object, no mutable list
+    hash(cfg)  # tuples all the way down
+    for f in dataclasses.fields(cls):  # the same values as the section, field by field
+        got, want = getattr(cfg, f.name), getattr(spec, f.name)
+        if not isinstance(want, BaseModel) and not (isinstance(want, list) and want and isinstance(want[0], BaseModel)):
+            assert got == (tuple(want) if isinstance(want, list) else want), f.name
+
+
+def test_nested_optional_and_windows():
+    scn = load_scenario("thesis_orbit")
+    proc = process_telemetry_config(scn.telemetry)  # Table 4.1 as one process instance: a dynamic set
+    assert proc.attitude.dynamic is not None
+    assert proc.gps.north_error_m.white_sigma == scn.telemetry.gps.horizontal_m.noise_sigma
+    assert frozen_config(ProcessTelemetryConfig, ProcessTelemetrySpec()).attitude.dynamic is None
+    f = frozen_config(FaultsConfig, PAIRS[-1][1])
+    assert f.gps.outage_windows_s == (WindowConfig(2.0, 3.0),) and f.detection.drop_windows_s == ()
+    wp = frozen_config(*PAIRS[1])
+    assert wp.waypoints_ne_m == ((10.0, 0.0), (0.0, 10.0))
