@@ -1,12 +1,17 @@
 """The one config boundary: :func:`build` turns a validated scenario into components.
 
+The components never import the scenario schema (tests/test_layout.py): each reads a small frozen
+config defined in its own module (``GimbalConfig``, ``EnvelopeLimits``, ``TargetMotionConfig``,
+``TelemetryConfig``, ``ProcessTelemetryConfig``, ``SensorTelemetryConfig``, ``FaultsConfig``, ...),
+which :func:`frozen_config` makes here from its section, field by field.
+
 Each scenario section becomes its runtime object here and nowhere else:
 
 | section (keys) | component | where its error sources are drawn |
 |---|---|---|
 | ``home``, ``initial``, ``aircraft`` | :class:`sim.vehicle.base.XmlAutopilotedAircraft` (JSBSim with the autopilot and guidance in its XML; ``aircraft.autopilot: python``: :class:`sim.vehicle.base.AutopilotedAircraft`, the Python reference) | |
 | ``wind`` (``steady``, ``turbulence``, ``gusts``) | configured by ``sim/vehicle/wind.py``, applied by ``sim/vehicle/fdm.py`` | turbulence: JSBSim's Dryden model, seeded from the FDM stream |
-| ``gimbal`` (``bias_sigma_deg``, ``mount_misalignment_deg``) | :class:`sim.sensors.gimbal.Gimbal` | servo bias: ``Gimbal.from_spec``; mount: ``sim/sensors/camera_errors.py`` |
+| ``gimbal`` (``bias_sigma_deg``, ``mount_misalignment_deg``) | :class:`sim.sensors.gimbal.Gimbal` | servo bias: ``sim.sensors.gimbal.draw_bias_deg``; mount: ``sim/sensors/camera_errors.py`` |
 | ``camera`` (``pixel_noise_px``, ``effects``, ``calibration_error``, ``distortion``) | ``RenderedCamera`` / ``AnalyticCamera`` (``sim/sensors/``) | pixel noise: ``analytic_camera.py``; image noise: ``camera.py``; lens and calibration: ``camera_errors.py`` |
 | ``telemetry`` (``gps``, ``baro_altitude_m``, ``attitude``, ``heading_source``, ``airspeed_mps``, ``model``, ``process``, ``sensors``) | ``TelemetryModel`` (``telemetry.py``, Table 4.1), ``ProcessTelemetry`` / ``SensorTelemetry`` (``sensor_telemetry.py``, ``sensor_suite.py``, ``attitude_estimator.py``, ``error_processes.py``) | there |
 | ``telemetry`` (``latency_s``, ``compensate_latency``, ``clock``) | :class:`sim.sensors.video_link.VideoLink` | latency, pairing, clock offset and jitter |
@@ -26,6 +31,9 @@ stay identical.
 
 from __future__ import annotations
 
+import dataclasses
+import types
+import typing
 from dataclasses import dataclass
 from typing import Any, Optional
 
@@ -136,27 +144,11 @@ def operator_of(scn: Scenario, truth_ned_m=None, ground_map=None):
     return OperatorKnowledge(**rest) if f is None else OperatorKnowledge.with_forecast(f.speed_mps, f.from_deg, **rest)
 
 
-def _frozen(cls, spec, **given):
-    """``cls`` (a frozen dataclass) from the same-named attributes of the schema object ``spec``; nested
-    dataclass fields recurse; ``given`` fields are taken as they are."""
-    import dataclasses
-
-    values = {}
-    for f in dataclasses.fields(cls):
-        if f.name in given:
-            values[f.name] = given[f.name]
-            continue
-        v = getattr(spec, f.name)
-        sub = f.default_factory if f.default_factory is not dataclasses.MISSING else None
-        values[f.name] = _frozen(sub, v) if isinstance(sub, type) and dataclasses.is_dataclass(sub) else v
-    return cls(**values)
-
-
 def mission_config_of(scn: Scenario):
     """The ``mission`` section as the :class:`sim.ground.config.MissionConfig` the mission flies."""
     from sim.ground.config import MissionConfig
 
-    return _frozen(MissionConfig, scn.mission)
+    return frozen_config(MissionConfig, scn.mission)
 
 
 def station_config_of(scn: Scenario):
@@ -168,7 +160,7 @@ def station_config_of(scn: Scenario):
     loc, m = scn.localization, scn.mission
     return StationConfig(
         center_estimator=m.center_estimator, reject_crosswind_deg=m.reject_crosswind_deg,
-        tracker=_frozen(TrackerConfig, scn.tracker), servo_rate_limit_dps=scn.gimbal.rate_limit_dps,
+        tracker=frozen_config(TrackerConfig, scn.tracker), servo_rate_limit_dps=scn.gimbal.rate_limit_dps,
         servo_time_constant_s=scn.gimbal.time_constant_s,
         heading_from_gps_course=scn.telemetry.heading_source == "gps_course",
         gps_predicts_between_fixes=scn.telemetry.gps.predict, yaw_from_bank=loc.yaw_from_bank,
@@ -193,7 +185,7 @@ def preflight(scn: Scenario, scene=None, source: str = "the scenario", motion=No
     lies on it, a moving target's path stays on it for the whole run, no estimator's name overwrites
     samples.csv's own columns. (A flight that leaves the scene
     later is the envelope monitor's ``left_scene``, a result; a start outside it is an input error.)"""
-    from sim.scene.motion import TargetMotion
+    from sim.scene.motion import TargetMotion, TargetMotionConfig
 
     from localization.estimators.base import make_estimator
     from sim.harness.sample import estimator_name_problem
@@ -219,7 +211,7 @@ def preflight(scn: Scenario, scene=None, source: str = "the scenario", motion=No
                                f"({where}); put it on the scene")
     if motion is None:  # the run's path (a random walk's draws: a Generator of the run's own target stream)
         rng = np.random.default_rng(np.random.SeedSequence(scn.seed).spawn(N_STREAMS)[10])
-        motion = TargetMotion(scene, scn.scene.target.motion, rng)
+        motion = TargetMotion(scene, frozen_config(TargetMotionConfig, scn.scene.target.motion), rng)
     left = motion.check_inside(scene.terrain.bounds_ne_m, scn.duration_s)
     if left is not None:
         raise UavlocInputError(f"{source}: scene.target.motion: {left}; start it elsewhere, slow it down, shorten "
@@ -263,7 +255,6 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
     from sim.ground.station import GroundStation
     from sim.harness.scoring import Scoring
     from sim.sensors.analytic_camera import AnalyticCamera
-    from sim.sensors.gimbal import Gimbal
     from sim.sensors.video_link import VideoLink
     from sim.vehicle.base import AutopilotedAircraft
 
@@ -284,9 +275,9 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
 
     scene = build_scene(scn)
     truth_ned = np.asarray(scene.target.center_ned_m, float)
-    from sim.scene.motion import TargetMotion
+    from sim.scene.motion import TargetMotion, TargetMotionConfig
 
-    motion = TargetMotion(scene, scn.scene.target.motion, rng_target)
+    motion = TargetMotion(scene, frozen_config(TargetMotionConfig, scn.scene.target.motion), rng_target)
     preflight(scn, scene, motion=motion)
     moving = motion if motion.moving else None  # stationary: the components exactly as before
     fdm, autopilot = _build_aircraft(scn, seed=int(rng_fdm.integers(1, 2**31 - 1)))
@@ -302,7 +293,7 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
         vehicle = XmlAutopilotedAircraft(xml, n_ap, mission.active_guidance, mission.guidance_token)
     else:  # the Python reference (sim/vehicle/autopilot.py, guidance.py)
         vehicle = AutopilotedAircraft(fdm, autopilot, n_ap)
-    gimbal = Gimbal.from_spec(scn.gimbal, rng_gimbal, initial_deg=(scn.tracker.search_az_deg, scn.tracker.search_el_deg))
+    gimbal = _build_gimbal(scn, rng_gimbal)
     try:
         if render:
             from sim.sensors.rendered_camera import RenderedCamera
@@ -334,35 +325,81 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
     except BaseException:
         vehicle.close()
         raise
+    faults = _fault_wrappers(scn, rng_faults)  # the faults wrap each part before it is built in
+    detector, command_gimbal = faults.detector(detector), faults.gimbal_command(lambda t, cmd: gimbal.command(*cmd))
     wind_estimator = None
     if scn.localization.wind == "estimate":
         from localization.wind import WindEstimator
 
         wind_estimator = WindEstimator(**scn.localization.wind_estimator.model_dump())
     believed = cam_err["believed"]
-    station = GroundStation(station_config_of(scn), believed, mount, mission, lambda t, cmd: gimbal.command(*cmd), sw,
+    station = GroundStation(station_config_of(scn), believed, mount, mission, command_gimbal, sw,
                             detector, estimators, geolocator_of(scn, believed, mount, operator),
                             undistort=cam_err["undistort"], operator=operator, wind_estimator=wind_estimator)
     scoring = Scoring(truth_ned, recorder, believed, estimators, sw, motion=moving)
     monitor = None
     if scn.envelope.enabled:
-        from sim.vehicle.envelope import EnvelopeMonitor, limits_from_spec
+        from sim.vehicle.envelope import EnvelopeLimits, EnvelopeMonitor
 
-        monitor = EnvelopeMonitor(limits_from_spec(scn.envelope), scene.height_at, scene.terrain.bounds_ne_m)
+        monitor = EnvelopeMonitor(frozen_config(EnvelopeLimits, scn.envelope), scene.height_at, scene.terrain.bounds_ne_m)
+    telemetry = _build_telemetry(scn, rng_tel, rng_air, rng_sens, faults.gps_outage)
+    link = faults.link(VideoLink.from_spec(scn.telemetry, rng_clock))
     home = scn.home
     loop = LoopConfig(duration_s=scn.duration_s, fdm_rate_hz=scn.aircraft.fdm_rate_hz, orbit_radius_m=scn.mission.orbit.radius_m,
                       altitude_m=scn.mission.altitude_m, home_lat_lon_alt=(home.lat_deg, home.lon_deg, home.alt_m))
     c = Components(
-        scenario=scn, loop=loop, vehicle=vehicle, gimbal=gimbal, camera=camera, telemetry=_build_telemetry(scn, rng_tel, rng_air, rng_sens),
-        link=VideoLink.from_spec(scn.telemetry, rng_clock), station=station, mission=mission, recorder=recorder, scene=scene,
+        scenario=scn, loop=loop, vehicle=vehicle, gimbal=gimbal, camera=camera, telemetry=telemetry,
+        link=link, station=station, mission=mission, recorder=recorder, scene=scene,
         stopwatch=sw, telemetry_every=n_tel, camera_every=n_cam, autopilot_every=n_ap, scoring=scoring,
-        monitor=monitor, target_motion=motion,
+        monitor=monitor, target_motion=motion, faults=faults.fault_set,
     )  # fmt: skip (aligned by hand)
-    if scn.faults.any:
-        from sim.sensors.faults import apply_faults
-
-        c, _ = apply_faults(c, scn.faults, rng_faults)
     return c
+
+
+def frozen_config(cls, spec, **given):
+    """The frozen dataclass ``cls`` from the schema object ``spec``: each field is the spec's attribute of
+    the same name (``given`` ones excepted); nested dataclass fields (also optional ones and tuples of
+    them) are converted the same way, lists become tuples. The one spec -> runtime config converter."""
+    hints = typing.get_type_hints(cls)
+    kw = {f.name: given[f.name] if f.name in given else _config_value(hints[f.name], getattr(spec, f.name))
+          for f in dataclasses.fields(cls) if f.init}
+    return cls(**kw)
+
+
+def _config_value(hint, value):
+    """``value`` (from a spec) as a field of type ``hint`` of a runtime config."""
+    if value is None:
+        return None
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin in (typing.Union, types.UnionType):
+        arms = [a for a in args if a is not type(None)]
+        return _config_value(arms[0], value) if len(arms) == 1 else value
+    if origin is tuple and isinstance(value, (list, tuple)):
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_config_value(args[0], v) for v in value)
+        return tuple(_config_value(a, v) for a, v in zip(args, value)) if args else tuple(value)
+    if isinstance(hint, type) and dataclasses.is_dataclass(hint):
+        return frozen_config(hint, value)
+    return value
+
+
+def _fault_wrappers(scn: Scenario, rng: np.random.Generator):
+    """The ``faults`` section's wrappers (:class:`sim.sensors.faults.FaultWrappers`; none when every fault
+    is off, and then ``rng`` is not touched)."""
+    from sim.sensors.faults import FaultsConfig, FaultWrappers
+
+    if not scn.faults.any:
+        return FaultWrappers(None)
+    return FaultWrappers(frozen_config(FaultsConfig, scn.faults), rng, width_px=scn.camera.width_px,
+                         height_px=scn.camera.height_px)
+
+
+def _build_gimbal(scn: Scenario, rng: np.random.Generator):
+    """The servos of the ``gimbal`` section (bias drawn from ``rng``), pointing where the tracker searches."""
+    from sim.sensors.gimbal import Gimbal, GimbalConfig, draw_bias_deg
+
+    return Gimbal(frozen_config(GimbalConfig, scn.gimbal, bias_deg=draw_bias_deg(rng, scn.gimbal.bias_sigma_deg),
+                                initial_deg=(scn.tracker.search_az_deg, scn.tracker.search_el_deg)))
 
 
 def _camera_errors(scn: Scenario, intr: CameraIntrinsics) -> dict:
@@ -389,19 +426,31 @@ def _camera_errors(scn: Scenario, intr: CameraIntrinsics) -> dict:
 
 
 def _build_telemetry(scn: Scenario, rng_tel: np.random.Generator, rng_air: np.random.Generator,
-                     rng_sens: np.random.Generator):
-    """The telemetry model of ``telemetry.model`` (table_4_1 draws from the original stream)."""
+                     rng_sens: np.random.Generator, gps_outage=None):
+    """The telemetry model of ``telemetry.model`` (table_4_1 draws from the original stream), with
+    ``gps_outage`` (a :class:`sim.sensors.faults.GpsOutage`, or None) built in or wrapped around it."""
     t = scn.telemetry
     if t.model == "table_4_1":
-        from sim.sensors.telemetry import TelemetryModel
+        from sim.sensors.faults import GpsOutageTelemetry
+        from sim.sensors.telemetry import TelemetryConfig, TelemetryModel
 
-        return TelemetryModel(t, rng_tel, rng_air)
-    from sim.config.error_spec import ProcessTelemetrySpec
-    from sim.sensors.sensor_telemetry import ProcessTelemetry, SensorTelemetry
+        model = TelemetryModel(frozen_config(TelemetryConfig, t), rng_tel, rng_air)
+        return model if gps_outage is None else GpsOutageTelemetry(model, gps_outage)
+    from sim.sensors.sensor_telemetry import ProcessTelemetry, SensorTelemetry, SensorTelemetryConfig
 
     if t.model == "process":
-        return ProcessTelemetry.from_spec(t.process or ProcessTelemetrySpec.from_table_4_1(t), rng_sens, t.rate_hz)
-    return SensorTelemetry.from_spec(t.sensors, rng_sens, t.rate_hz)
+        return ProcessTelemetry.from_config(process_telemetry_config(t), rng_sens, t.rate_hz, gps_outage=gps_outage)
+    return SensorTelemetry.from_config(frozen_config(SensorTelemetryConfig, t.sensors), rng_sens, t.rate_hz,
+                                       gps_outage=gps_outage)
+
+
+def process_telemetry_config(tel):
+    """The :class:`sim.sensors.sensor_telemetry.ProcessTelemetryConfig` of a scenario ``telemetry`` section:
+    its ``process`` section, or (null) its Table 4.1 keys as one (``ProcessTelemetrySpec.from_table_4_1``)."""
+    from sim.config.error_spec import ProcessTelemetrySpec
+    from sim.sensors.sensor_telemetry import ProcessTelemetryConfig
+
+    return frozen_config(ProcessTelemetryConfig, tel.process or ProcessTelemetrySpec.from_table_4_1(tel))
 
 
 def _build_aircraft(scn: Scenario, seed: int):

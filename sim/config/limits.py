@@ -25,12 +25,23 @@ MIN_INITIAL_ALTITUDE_M = 1.0
 # turn at ground speed Vg and bank phi has radius Vg^2 / (g tan phi): no tighter orbit can be held.
 ROLL_LIMIT_DEG = 40.0
 GRAVITY_MPS2 = 9.80665
+# scene.target.motion: a walking / slowly driven target; faster ones are out of scope (the random walk's cap too).
+MAX_TARGET_SPEED_MPS = 5.0
 
 
 def min_orbit_radius_m(airspeed_mps: float, wind_mps: float = 0.0) -> float:
     """The tightest orbit (m) the autopilot can hold: at ground speed airspeed + wind (the downwind
     side), banked at :data:`ROLL_LIMIT_DEG`. 13 m/s in still air: 20.5 m."""
     return (airspeed_mps + wind_mps) ** 2 / (GRAVITY_MPS2 * math.tan(math.radians(ROLL_LIMIT_DEG)))
+
+
+def check_limits_ordered(gimbal, prefix: str = "") -> None:
+    """ValueError unless both of ``gimbal``'s angle limits are (low, high) with low < high (the schema's
+    gimbal section and the servo's own config share this rule)."""
+    for key in ("az_limits_deg", "el_limits_deg"):
+        lo, hi = getattr(gimbal, key)
+        if not lo < hi:
+            raise ValueError(f"{prefix}{key}: the low limit ({lo}) must be below the high one ({hi})")
 
 
 def divides(fast_hz: float, slow_hz: float, tol: float = 1e-6) -> bool:
