@@ -69,7 +69,33 @@ class ReacquiringTrack:
     accessors of a predicted track, from its ``_predict`` and ``_state_x``.
     """
 
+    # set by _set_gating
+    gate_chi2: Optional[float]
+    warmup: int
     reacquire_after: Optional[int]
+    # set by the subclass's reset()
+    n: int  # accepted measurements
+    n_gated: int
+    n_out_of_order: int  # used measurements older than the state (skipped)
+    n_restarts: int  # re-acquisitions after reacquire_after consecutive gated measurements
+    _rejected: list[tuple[float, np.ndarray]]  # (t_s, (3,) ground point) since the last accepted
+    _t: Optional[float]  # time of the state, None before the first measurement
+    _down_m: float
+
+    # the subclass's
+    def reset(self) -> None:
+        raise NotImplementedError
+
+    def _measure(self, t: float, z3: np.ndarray) -> None:
+        raise NotImplementedError
+
+    def _predict(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """(x (4,), P (4, 4)) predicted to t_s without changing the state (only once n > 0)."""
+        raise NotImplementedError
+
+    def _state_x(self) -> np.ndarray:
+        """(4,) the state of the subclass's filter (only once n > 0)."""
+        raise NotImplementedError
 
     def update(self, obs: Observation) -> None:
         z3 = obs.ground_ned_m if obs.used else None
@@ -105,7 +131,6 @@ class ReacquiringTrack:
         self.n += 1
         self._rejected.clear()
 
-    # the subclass's ``_predict(t_s) -> (x (4,), P (4, 4))`` and ``_state_x()`` (its filter's state)
     def estimate(self, t_s: float) -> Optional[np.ndarray]:
         """(3,) NED position predicted to t_s (down: that of the newest used ground point), or None."""
         if self.n == 0:
@@ -164,8 +189,8 @@ class CVKalman(ReacquiringTrack):
         self.n_gated = 0
         self.n_out_of_order = 0  # used measurements older than the state (skipped)
         self.n_restarts = 0  # re-acquisitions after reacquire_after consecutive gated measurements
-        self._rejected: list[tuple[float, np.ndarray]] = []  # (t_s, (3,) ground point) since the last accepted
-        self._t: Optional[float] = None  # time of the state
+        self._rejected = []  # (t_s, (3,) ground point) since the last accepted
+        self._t = None  # time of the state
         self._down_m = 0.0
 
     def _measure(self, t: float, z3: np.ndarray) -> None:
@@ -176,6 +201,7 @@ class CVKalman(ReacquiringTrack):
             kf.P = np.diag([self.r_m2, self.r_m2, self.v0_sigma_mps**2, self.v0_sigma_mps**2])
             self._t, self._down_m, self.n = t, float(z3[2]), 1
             return
+        assert self._t is not None  # n > 0: set by the first measurement
         dt = t - self._t
         if dt < 0:
             self.n_out_of_order += 1
@@ -195,6 +221,7 @@ class CVKalman(ReacquiringTrack):
         self._accepted(t, z3)
 
     def _predict(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        assert self._t is not None  # only called once n > 0
         dt = float(t_s) - self._t
         F = cv_F(dt)
         x = F @ self.kf.x

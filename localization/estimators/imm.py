@@ -82,8 +82,8 @@ class IMM(ReacquiringTrack):
         self.n_gated = 0
         self.n_out_of_order = 0
         self.n_restarts = 0
-        self._rejected: list[tuple[float, np.ndarray]] = []
-        self._t: Optional[float] = None  # time of the state
+        self._rejected = []
+        self._t = None  # time of the state
         self._down_m = 0.0
 
     def _start(self, t: float, z3: np.ndarray) -> None:
@@ -98,16 +98,22 @@ class IMM(ReacquiringTrack):
         self.imm = _FilterpyIMM(filters, np.array([l1, l0]) / (l0 + l1), np.eye(2))  # stationary mu
         self._t, self._down_m, self.n = t, float(z3[2]), 1
 
+    def _running(self) -> _FilterpyIMM:
+        """The filterpy IMM, which exists from the first measurement on (n > 0)."""
+        assert self.imm is not None, "no IMM before the first measurement"
+        return self.imm
+
     def _measure(self, t: float, z3: np.ndarray) -> None:
         z = z3[:2]
         if self.n == 0:
             self._start(t, z3)
             return
+        assert self._t is not None  # n > 0: set by the first measurement
         dt = t - self._t
         if dt < 0:
             self.n_out_of_order += 1
             return
-        imm = self.imm
+        imm = self._running()
         saved = [(kf.x.copy(), kf.P.copy()) for kf in imm.filters], imm.x.copy(), imm.P.copy(), imm.M
         for kf, q in zip(imm.filters, self.q_mps2):
             kf.F, kf.Q = cv_F(dt), cv_Q(dt, q)
@@ -131,19 +137,21 @@ class IMM(ReacquiringTrack):
         self._accepted(t, z3)
 
     def _predict(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        assert self._t is not None  # only called once n > 0
         dt = float(t_s) - self._t
+        imm = self._running()
         F = cv_F(dt)
-        x = F @ self.imm.x
-        P = F @ self.imm.P @ F.T
+        x = F @ imm.x
+        P = F @ imm.P @ F.T
         if dt > 0:  # no process noise backwards
-            c = self.imm.mu @ mode_transition(dt, self.sojourn_s)
+            c = imm.mu @ mode_transition(dt, self.sojourn_s)
             P = P + sum(cj * cv_Q(dt, q) for cj, q in zip(c, self.q_mps2))
         return x, P
 
     def _state_x(self) -> np.ndarray:
-        return self.imm.x
+        return self._running().x
 
     @property
     def mode_probabilities(self) -> Optional[np.ndarray]:
         """(2,) probabilities of (near-constant velocity, manoeuvre) after the last accepted measurement."""
-        return None if self.n == 0 else np.array(self.imm.mu, float)
+        return None if self.n == 0 else np.array(self._running().mu, float)
