@@ -226,9 +226,9 @@ class BiasLS:
         param_number("refit_period_s", refit_period_s, ge=0, what="s")
         param_int("min_frames", min_frames, 5, what="frames before the first fit")
         param_int("max_nfev", max_nfev, 1, what="solver evaluations per refit")
-        for name, v in (("estimate_down", estimate_down), ("use_unused", use_unused), ("crab", crab),
-                        ("adapt_sigma", adapt_sigma)):
-            param_bool(name, v)
+        for name, flag in (("estimate_down", estimate_down), ("use_unused", use_unused), ("crab", crab),
+                           ("adapt_sigma", adapt_sigma)):
+            param_bool(name, flag)
         param_number("down_m", down_m, what="datum down, m")
         if isinstance(prior_sigma_deg, (bool, str)):
             raise ValueError(f"prior_sigma_deg must be a positive scalar or 5 values (roll, pitch, heading, az, el), "
@@ -312,6 +312,7 @@ class BiasLS:
         frames = self._arrays()
         k = self._k
         K, M = self._intrinsics, self._mount
+        assert K is not None and M is not None  # set by the first frame, and there are min_frames
         m = 2 * len(frames)
         x0 = self._theta0()
         for _ in range(3 if self.adapt_sigma else 1):

@@ -258,10 +258,13 @@ class MovingAverage:
         self._z.append(z)
         self._sum += z
         if self.window_s is not None:
+            assert t_s is not None  # checked above
             while self._t[0] <= t_s - self.window_s:  # keep t_s - window_s < t_i <= t_s
                 self._pop_oldest()
-        elif len(self._z) > self.window:  # keep the last n
-            self._pop_oldest()
+        else:
+            assert self.window is not None  # exactly one of window, window_s (the constructor)
+            if len(self._z) > self.window:  # keep the last n
+                self._pop_oldest()
         self._updates += 1
         if self._updates % self._RESUM_EVERY == 0:
             self._sum = np.sum(self._z.rows(), axis=0)
@@ -328,6 +331,7 @@ class _RlsAxis:
             X_N1 = P_N1 @ A_N.T @ self.b_N  # (3.22) X_N1 = P_N A_N^T b_N
         else:
             P_N = self.P_N
+            assert P_N is not None  # N > 0: set by the first sample
             P_N1 = P_N - (P_N @ a_N1.T @ a_N1 @ P_N) / (1.0 + a_N1 @ P_N @ a_N1.T)  # (3.23)
             self._append(a_N1[0], b_N1)  # (3.24) A_N1 = [A_N a_N1]^T, (3.25) b_N1 = [b_N b_N1]^T
             X_N1 = P_N1 @ self.A_N.T @ self.b_N  # (3.26) X_N1 = P_N1 A_N1^T b_N1
@@ -376,6 +380,7 @@ class RecursiveLeastSquares:
             return None
         var = []
         for ax in self.axes:
+            assert ax.P_N is not None  # N >= 2: set by the first sample
             s2 = float(np.sum((ax.b_N - ax.A_N[:, 0] * ax.X) ** 2)) / (ax.N - 1)  # residual variance
             var.append(s2 * float(ax.P_N[0, 0]))
         return np.diag(var)

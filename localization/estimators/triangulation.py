@@ -351,6 +351,7 @@ class Triangulation:
     def _s2(self) -> float:
         """Residual variance per direction: sum w |r|^2 / (2 n - 3), floored (m^2)."""
         p = self._p
+        assert p is not None  # only called with an estimate (covariance)
         ssr = float(p @ self._A @ p - 2.0 * self._b @ p + self._c)  # sum w |P (p - o)|^2
         dof = max(2 * self.n_rays - 3 - (self._theta.size if self._theta.any() else 0), 1)
         return max(ssr / dof, self.min_sigma_m**2)
