@@ -227,7 +227,7 @@ def _thesis_filter(name: str):
 
     make.__name__ = f"thesis_{name}"
     make.__doc__ = f"The thesis's {name} filter behind the estimator adapter."
-    make.filter_name = name
+    setattr(make, "filter_name", name)  # read back by _signature (getattr): a function's attribute, untyped
     return make
 
 
