@@ -6,7 +6,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.uavloc-installed
 export PYOPENGL_PLATFORM ?= egl
 
-.PHONY: demo test test-slow lint lock bench bench-all sensitivity system venv clean figures docs-figures figures-system
+.PHONY: demo test test-slow lint typecheck lock bench bench-all sensitivity system venv clean figures docs-figures figures-system
 
 # $(call debian_need,CHECK,PACKAGES,WHAT): run the shell test CHECK; if it fails, install PACKAGES
 # with apt-get when root, otherwise print the exact command and fail.
@@ -64,6 +64,11 @@ test-slow: venv
 # ruff's lint rules of pyproject.toml ([tool.ruff]) over the whole tree; .ci/run runs it before the tests.
 lint: venv
 	$(VENV)/bin/ruff check .
+
+# mypy over the files of pyproject.toml ([tool.mypy] files: localization/ for now); .ci/run runs it
+# after the lint, before the tests.
+typecheck: venv
+	$(PY) -m mypy
 
 # The issue's goal figures as ratios, under 5 minutes (benchmarks/bench_goals.py); bench-all: every benchmark.
 bench: venv
