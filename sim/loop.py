@@ -225,7 +225,7 @@ def simulate(c: Components, *, progress: Callable[[float, float], None] | None =
         else:
             res.termination = f"error: {type(exc).__name__}: {exc}"
         try:
-            exc.uavloc_result = res  # the CLI writes what was produced before the failure
+            setattr(exc, "uavloc_result", res)  # the CLI writes what was produced before the failure
         except AttributeError:
             pass
         raise

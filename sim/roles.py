@@ -62,7 +62,8 @@ class Vehicle(Protocol):
     state (``t_s, pos_ned_m, vel_ned_mps, euler_rad, omega_body_rps, accel_body_mps2, airspeed_mps,
     course_rad, wind_ned_mps, altitude_m``), asking ``guidance(state)`` whenever its autopilot ticks."""
 
-    dt_s: float
+    @property
+    def dt_s(self) -> float: ...
 
     @property
     def state(self) -> Any: ...
@@ -94,7 +95,9 @@ class TelemetrySource(Protocol):
     telemetry rate; ``step(state)`` at every FDM step, called only when ``wants_every_state`` (a
     sensor-level model integrating its IMU)."""
 
-    wants_every_state: bool
+    @property
+    def wants_every_state(self) -> bool: ...
+
 
     def step(self, state: Any) -> None: ...
 
@@ -114,9 +117,15 @@ class Camera(Protocol):
       in flight (``frames_ahead()``);
     - ``dropped``: frames its own honesty checks dropped, by cause; :meth:`drain_events`: its events."""
 
-    kind: str
-    defers_readback: bool
-    dropped: Mapping[str, int]
+    @property
+    def kind(self) -> str: ...
+
+    @property
+    def defers_readback(self) -> bool: ...
+
+    @property
+    def dropped(self) -> Mapping[str, int]: ...
+
 
     def capture(self, t_s: float, state: Any, gimbal_actual_rad: np.ndarray) -> Frame: ...
 
@@ -134,7 +143,9 @@ class VideoLink(Protocol):
     """Frames and telemetry in; ``arrivals(t_s)``: (frame, paired telemetry) once a frame's latency has
     elapsed. ``in_flight``: the frames sent and not yet arrived (the loop skips ``arrivals`` while empty)."""
 
-    in_flight: Sized
+    @property
+    def in_flight(self) -> Sized: ...
+
 
     def telemetry(self, record: TelemetryRecord) -> None: ...
 
@@ -155,7 +166,9 @@ class Geolocator(Protocol):
     """``locate(pixel_xy, tel)`` -> one-row :class:`Geolocation`; ``on_ground(ne_m)`` -> (3,) the point
     on the ground it knows; ``reports_down``: its points carry their own height (``est_down_m``)."""
 
-    reports_down: bool
+    @property
+    def reports_down(self) -> bool: ...
+
 
     def locate(self, pixel_xy: np.ndarray, tel: TelemetryRecord) -> Geolocation: ...
 
@@ -167,9 +180,15 @@ class Station(Protocol):
     """The ground station: ``process`` each arriving frame with its telemetry into a
     :class:`FrameReport`; ``start()`` points the gimbal before the first frame."""
 
-    estimators: Mapping[str, Estimator]
-    detections: int
-    first_sample_t_s: Optional[float]
+    @property
+    def estimators(self) -> Mapping[str, Estimator]: ...
+
+    @property
+    def detections(self) -> int: ...
+
+    @property
+    def first_sample_t_s(self) -> Optional[float]: ...
+
 
     def start(self) -> None: ...
 
@@ -184,8 +203,11 @@ class Mission(Protocol):
     ``guidance_token`` for one that flies the guidance itself), ``orbit_radius_error(state)`` once
     settled, ``finished``: a termination reason or None."""
 
-    mode: str
-    finished: Optional[str]
+    @property
+    def mode(self) -> str: ...
+
+    @property
+    def finished(self) -> Optional[str]: ...
 
     @property
     def orbit_center_ne_m(self) -> Optional[np.ndarray]: ...
@@ -212,7 +234,9 @@ class Recorder(Protocol):
     """What the loop and the scoring log. ``active`` False: the loop skips building what only a
     recording needs (a :class:`sim.output.base.NullRecorder`)."""
 
-    active: bool
+    @property
+    def active(self) -> bool: ...
+
 
     def log_scene(self, scene: Any, target_truth_ned_m: Any, home_lat_lon_alt: Any = None) -> None: ...
 

@@ -108,7 +108,8 @@ def intrinsics_of(scn: Scenario) -> CameraIntrinsics:
 
 
 def mount_of(scn: Scenario) -> MountGeometry:
-    return MountGeometry(tuple(scn.camera.gimbal_offset_b_m), tuple(scn.camera.camera_offset_g_m))
+    g, c = (tuple(float(v) for v in xyz) for xyz in (scn.camera.gimbal_offset_b_m, scn.camera.camera_offset_g_m))
+    return MountGeometry((g[0], g[1], g[2]), (c[0], c[1], c[2]))
 
 
 def build_estimators(scn: Scenario) -> dict:
@@ -290,30 +291,33 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
         from sim.vehicle.jsbsim_autopilot import JSBSimAutopilotAircraft
 
         xml = JSBSimAutopilotAircraft(fdm, rate_hz=int(scn.aircraft.autopilot_rate_hz))
-        vehicle = XmlAutopilotedAircraft(xml, n_ap, mission.active_guidance, mission.guidance_token)
+        vehicle: roles.Vehicle = XmlAutopilotedAircraft(xml, n_ap, mission.active_guidance, mission.guidance_token)
     else:  # the Python reference (sim/vehicle/autopilot.py, guidance.py)
         vehicle = AutopilotedAircraft(fdm, autopilot, n_ap)
     gimbal = _build_gimbal(scn, rng_gimbal)
+    camera: roles.Camera
+    detector: roles.Detector
     try:
         if render:
             from sim.sensors.rendered_camera import RenderedCamera
 
             if renderer is None:
-                camera = RenderedCamera.start(scene, intr, mount, scn.camera.effects, rng_img, motion=moving,
-                                              engine=scn.camera.engine)
+                rc = RenderedCamera.start(scene, intr, mount, scn.camera.effects, rng_img, motion=moving,
+                                          engine=scn.camera.engine)
             else:
-                camera = RenderedCamera(renderer, mount, owns_renderer=False, motion=moving)
-            camera.misalignment_rad, camera.distortion_maps = cam_err["misalignment_rad"], cam_err["maps"]
-            detector = ColourDetector.from_spec(scn.detector)
-            enable = getattr(camera.renderer, "enable_partial", None)
+                rc = RenderedCamera(renderer, mount, owns_renderer=False, motion=moving)
+            rc.misalignment_rad, rc.distortion_maps = cam_err["misalignment_rad"], cam_err["maps"]
+            colour = ColourDetector.from_spec(scn.detector)
+            enable = getattr(rc.renderer, "enable_partial", None)  # (a renderer passed in may not have it)
             fx = scn.camera.effects
             plain = fx.gain == 1.0 and fx.blur_sigma_px == 0 and fx.noise_sigma == 0  # no image effects
-            if scn.camera.partial_frames and plain and camera.distortion_maps is None and enable is not None:
+            if scn.camera.partial_frames and plain and rc.distortion_maps is None and enable is not None:
                 from localization.detection import colours_can_pass
 
                 # frames the recording does not store: drawn only where the detector can find red
-                cfg = detector.config
-                camera.partial_frames = enable(lambda lo, hi, q: colours_can_pass(lo, hi, cfg, q), max(cfg.kernel_px, 1))
+                cfg = colour.config
+                rc.partial_frames = enable(lambda lo, hi, q: colours_can_pass(lo, hi, cfg, q), max(cfg.kernel_px, 1))
+            camera, detector = rc, colour
         else:
             from sim.scene.raycast import raycaster_for
 
