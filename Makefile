@@ -61,12 +61,14 @@ test: venv
 test-slow: venv
 	$(PY) -m pytest -q -m slow
 
-# ruff's lint rules of pyproject.toml ([tool.ruff]) over the whole tree; .ci/run runs it before the tests.
+# ruff's lint rules and its formatter ([tool.ruff] of pyproject.toml) over the whole tree; .ci/run runs
+# it before the tests (`ruff format .` fixes what the format check finds).
 lint: venv
 	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
 
-# mypy over the files of pyproject.toml ([tool.mypy] files: localization/ for now); .ci/run runs it
-# after the lint, before the tests.
+# mypy over the files of pyproject.toml ([tool.mypy] files: localization/, sim/roles.py, sim/loop.py,
+# sim/world.py); .ci/run runs it after the lint, before the tests.
 typecheck: venv
 	$(PY) -m mypy
 

@@ -101,8 +101,23 @@ def command_ratios() -> tuple[float, float, float]:
     with tempfile.TemporaryDirectory() as d:
         for k in range(REPEAT):
             jsb.append(_wall([py, "-c", JSBSIM_ALONE]))
-            plain.append(_wall([py, "-c", UAVLOC, "run", "thesis_orbit", "--no-render", "--no-plots", "--no-recording",
-                                "--quiet", "--out", f"{d}/p{k}"]))
+            plain.append(
+                _wall(
+                    [
+                        py,
+                        "-c",
+                        UAVLOC,
+                        "run",
+                        "thesis_orbit",
+                        "--no-render",
+                        "--no-plots",
+                        "--no-recording",
+                        "--quiet",
+                        "--out",
+                        f"{d}/p{k}",
+                    ]
+                )
+            )
             typed.append(_wall([py, "-c", UAVLOC, "run", "thesis_orbit", "--no-render", "--quiet", "--out", f"{d}/t{k}"]))
     j = statistics.median(jsb)
     return statistics.median(plain) / j, statistics.median(typed) / j, j
@@ -171,8 +186,12 @@ def process_ceiling() -> tuple[float, float, float]:
     py = sys.executable
 
     def timed(n: int, copies: int) -> float:
-        procs = [subprocess.Popen([py, "-c", CEILING, str(n)], cwd=ROOT, env=_env(), stdout=subprocess.PIPE,
-                                  stderr=subprocess.DEVNULL, text=True) for _ in range(copies)]
+        procs = [
+            subprocess.Popen(
+                [py, "-c", CEILING, str(n)], cwd=ROOT, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True
+            )
+            for _ in range(copies)
+        ]
         return max(float(p.communicate()[0]) for p in procs)
 
     one = timed(SWEEP_RUNS, 1)
@@ -202,25 +221,24 @@ def rows() -> list[tuple[str, float, str, bool | None]]:
     out.append((f"sweep of {SWEEP_RUNS} --no-render runs: 2 workers vs 1", sp, ">= 1.85x", sp >= 1.85))
     est_min = 1000 * run_s / max(sp, 1.0) / 60.0
     out.append(("1,000 x 240 s --no-render sweep, 2 workers (estimate, min)", est_min, "<= 8 min", est_min <= 8))
-    out.append(("  its floor: 1,000 ceiling runs (row 2), 2 workers at a perfect 2x", 1000 * ceil_s / 2 / 60.0,
-                "(bound)", None))
+    out.append(("  its floor: 1,000 ceiling runs (row 2), 2 workers at a perfect 2x", 1000 * ceil_s / 2 / 60.0, "(bound)", None))
     cmp_min = compare_minutes()
-    out.append(("uavloc compare --seeds 20, 2 workers (20 x a 1-seed comparison, min)", cmp_min, "<= 20 min",
-                cmp_min <= 20))
+    out.append(("uavloc compare --seeds 20, 2 workers (20 x a 1-seed comparison, min)", cmp_min, "<= 20 min", cmp_min <= 20))
     return out
 
 
 def run() -> list[tuple[str, float, str]]:
     """For ``python -m benchmarks goals``."""
-    return [(fig if met is None else f"{fig}  [goal {goal}: {'met' if met else 'NOT met'}]", val, "")
-            for fig, val, goal, met in rows()]
+    return [(fig if met is None else f"{fig}  [goal {goal}: {'met' if met else 'NOT met'}]", val, "") for fig, val, goal, met in rows()]
 
 
 def main() -> int:
     if "--ceiling" in sys.argv[1:]:  # not in `make bench`: about 30 s more
         sp, one, two = process_ceiling()
-        print(f"{SWEEP_RUNS} runs of {SWEEP_S:.0f} s: 1 process {one:.2f} s, 2 processes at once (half each) "
-              f"{two:.2f} s: {sp:.2f}x without Dask")
+        print(
+            f"{SWEEP_RUNS} runs of {SWEEP_S:.0f} s: 1 process {one:.2f} s, 2 processes at once (half each) "
+            f"{two:.2f} s: {sp:.2f}x without Dask"
+        )
         return 0
     res = rows()
     w = max(len(r[0]) for r in res)

@@ -58,8 +58,17 @@ def _orbit_poses(scene, n: int):
     return out
 
 
-def _time_variant(scene, k: CameraIntrinsics, shading: str, fast_framebuffer: bool, depth: bool, frames: int,
-                  engine: str = "auto", cull: bool = True, partial: bool = False):
+def _time_variant(
+    scene,
+    k: CameraIntrinsics,
+    shading: str,
+    fast_framebuffer: bool,
+    depth: bool,
+    frames: int,
+    engine: str = "auto",
+    cull: bool = True,
+    partial: bool = False,
+):
     from localization.detection import DetectorConfig, colours_can_pass
     from sim.sensors.camera import CameraRenderer
 
@@ -75,6 +84,7 @@ def _time_variant(scene, k: CameraIntrinsics, shading: str, fast_framebuffer: bo
 
             def draw(*pose):
                 return cam.result(cam.submit(*pose, whole=False))
+
         t0 = time.perf_counter()
         draw(*poses[0])
         first = time.perf_counter() - t0
@@ -116,7 +126,7 @@ def run() -> list[tuple[str, float, str]]:
 
 
 # -- rendered runs per minute: LP_NUM_THREADS x processes --
-RUN = ("import sys; from sim.cli import main; sys.argv[0] = 'uavloc'; sys.exit(main())")
+RUN = "import sys; from sim.cli import main; sys.argv[0] = 'uavloc'; sys.exit(main())"
 THREAD_CASES = (  # (label, LP_NUM_THREADS or None for Mesa's default, processes at once)
     ("1 process, default threads", None, 1),
     ("1 process, LP_NUM_THREADS=0", "0", 1),
@@ -135,8 +145,10 @@ def _runs_per_minute(lp: str | None, procs: int, duration_s: float, out: Path, t
         env["LP_NUM_THREADS"] = lp
     cmd = [sys.executable, "-c", RUN, "run", "thesis_orbit", "--duration", str(duration_s), "--no-plots", "--quiet"]
     t0 = time.perf_counter()
-    ps = [subprocess.Popen(cmd + ["--out", str(out / f"{tag}-{i}")], cwd=ROOT, env=env,
-                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) for i in range(procs)]
+    ps = [
+        subprocess.Popen(cmd + ["--out", str(out / f"{tag}-{i}")], cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        for i in range(procs)
+    ]
     if any(p.wait() != 0 for p in ps):
         raise RuntimeError(f"a rendered run failed ({tag})")
     return 60.0 * procs / (time.perf_counter() - t0)

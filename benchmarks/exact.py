@@ -83,8 +83,9 @@ def _rounded(x):
 
 
 def save(path: Path, recs: dict[str, dict]) -> None:
-    recs = {n: {**r, "samples": _rounded(r["samples"]), "orbit_radius_errors_m": _rounded(r["orbit_radius_errors_m"])}
-            for n, r in recs.items()}
+    recs = {
+        n: {**r, "samples": _rounded(r["samples"]), "orbit_radius_errors_m": _rounded(r["orbit_radius_errors_m"])} for n, r in recs.items()
+    }
     data = json.dumps({"environment": environment(), "records": recs}, separators=(",", ":"), allow_nan=True)
     with gzip.open(path, "wt", encoding="utf-8", compresslevel=9) as f:
         f.write(data)
@@ -115,8 +116,11 @@ def check(path: Path, recs: dict[str, dict], out=print) -> bool:
         ok &= c.ok
     moved = {k: (was.get(k, "?"), v) for k, v in environment().items() if was.get(k) != v}
     if not ok and moved:
-        out("the environment differs from the one the records were saved in ("
-            + ", ".join(f"{k} {a} -> {b}" for k, (a, b) in moved.items()) + ")")
+        out(
+            "the environment differs from the one the records were saved in ("
+            + ", ".join(f"{k} {a} -> {b}" for k, (a, b) in moved.items())
+            + ")"
+        )
     return ok
 
 

@@ -64,9 +64,7 @@ class DetectorConfig:
 
     def __post_init__(self) -> None:
         if not (0 <= self.hue_low_max < self.hue_high_min <= 179):
-            raise ValueError(
-                f"need 0 <= hue_low_max < hue_high_min <= 179 (OpenCV hue), got {self.hue_low_max}, {self.hue_high_min}"
-            )
+            raise ValueError(f"need 0 <= hue_low_max < hue_high_min <= 179 (OpenCV hue), got {self.hue_low_max}, {self.hue_high_min}")
         if not (0 <= self.sat_min <= 255 and 0 <= self.val_min <= 255):
             raise ValueError(f"sat_min and val_min must be in 0..255, got {self.sat_min}, {self.val_min}")
         if not (0 < self.min_area_px <= self.max_area_px):
@@ -234,12 +232,12 @@ def detect_target(
     x0, y0, x1, y1 = box
     # The threshold, morphology and contours of the crop are those of the whole image (_candidate_box)
     hsv = _hsv(image_rgb[y0:y1, x0:x1])
-    return detect_in_mask(_threshold(hsv, config), config, hsv[:, :, 1], prior_xy,
-                          offset_xy=(x0, y0), image_hw=image_rgb.shape[:2])
+    return detect_in_mask(_threshold(hsv, config), config, hsv[:, :, 1], prior_xy, offset_xy=(x0, y0), image_hw=image_rgb.shape[:2])
 
 
-def detect_in_mask(mask: np.ndarray, config: DetectorConfig = DetectorConfig(), saturation=None,
-                   prior_xy=None, *, offset_xy=(0, 0), image_hw=None) -> Detection | None:
+def detect_in_mask(
+    mask: np.ndarray, config: DetectorConfig = DetectorConfig(), saturation=None, prior_xy=None, *, offset_xy=(0, 0), image_hw=None
+) -> Detection | None:
     """:func:`detect_target` from its colour mask on: ``mask`` (H, W) uint8 (255 = red, before
     morphology), ``saturation`` (H, W) the HSV saturation channel for the colour purity (None: a
     pure-colour mask: purity 1). Acceptance never depends on the purity (it only ranks blobs).
@@ -289,8 +287,7 @@ def detect_in_mask(mask: np.ndarray, config: DetectorConfig = DetectorConfig(), 
         compactness = area / (4.0 * np.pi * np.sqrt(lam_max * lam_min))
         if compactness < config.min_compactness:
             continue
-        purity = 1.0 if saturation is None else cv2.mean(
-            saturation[gy - y0 : gy - y0 + ch, gx - x0 : gx - x0 + cw], mask=comp)[0] / 255.0
+        purity = 1.0 if saturation is None else cv2.mean(saturation[gy - y0 : gy - y0 + ch, gx - x0 : gx - x0 + cw], mask=comp)[0] / 255.0
         # min/max: np.clip's value for a finite scalar, without its ~5 us of overhead
         confidence = float(min(max(purity * min(1.0, compactness / SQUARE_COMPACTNESS), 0.0), 1.0))
         xy = np.array([m["m10"] / m["m00"] + gx, m["m01"] / m["m00"] + gy])

@@ -46,8 +46,10 @@ def _check(px, K, dist) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         raise ValueError(f"pixels must have shape (N, 2) [x right, y down], got {np.shape(px)}")
     K = np.asarray(K, float)
     if K.shape != (3, 3) or K[0, 1] != 0.0 or K[1, 0] != 0.0 or K[2].tolist() != [0.0, 0.0, 1.0]:
-        raise ValueError("K must be OpenCV's [[fx, 0, ox], [0, fy, oy], [0, 0, 1]]; build it with opencv_K(intrinsics) "
-                         "(CameraIntrinsics.C uses thesis axes and is not K)")
+        raise ValueError(
+            "K must be OpenCV's [[fx, 0, ox], [0, fy, oy], [0, 0, 1]]; build it with opencv_K(intrinsics) "
+            "(CameraIntrinsics.C uses thesis axes and is not K)"
+        )
     d = np.asarray(dist, float).reshape(-1)
     if d.shape != (5,):
         raise ValueError(f"dist must be (k1, k2, p1, p2, k3), 5 values; got {d.shape[0]}")
@@ -128,7 +130,8 @@ def distort_image(img: np.ndarray, maps: DistortionMaps, *, border_value=0) -> n
     output pixels whose source falls outside ``img`` get ``border_value``."""
     img = np.asarray(img)
     if img.shape[:2] != maps.shape:
-        raise ValueError(f"image is {img.shape[1]} x {img.shape[0]} px but the maps are for "
-                         f"{maps.shape[1]} x {maps.shape[0]} px; build maps with distortion_maps(width, height, ...)")
-    return cv2.remap(img, maps.map_x, maps.map_y, interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
-                     borderValue=border_value)
+        raise ValueError(
+            f"image is {img.shape[1]} x {img.shape[0]} px but the maps are for "
+            f"{maps.shape[1]} x {maps.shape[0]} px; build maps with distortion_maps(width, height, ...)"
+        )
+    return cv2.remap(img, maps.map_x, maps.map_y, interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=border_value)

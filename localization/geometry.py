@@ -182,7 +182,7 @@ def R_body_from_vehicle(roll, pitch, yaw) -> np.ndarray:
         ct * cp, ct * sp, -st,
         sf * st * cp - cf * sp, sf * st * sp + cf * cp, sf * ct,
         cf * st * cp + sf * sp, cf * st * sp - sf * cp, cf * ct,
-    ]  # fmt: skip (aligned by hand)
+    ]  # aligned by hand # fmt: skip
     return np.stack(rows, axis=-1).reshape(roll.shape + (3, 3))
 
 
@@ -222,7 +222,7 @@ def _R_bv_1(cf: float, sf: float, ct: float, st: float, cp: float, sp: float) ->
         ct * cp, ct * sp, -st,
         sf * st * cp - cf * sp, sf * st * sp + cf * cp, sf * ct,
         cf * st * cp + sf * sp, cf * st * sp - sf * cp, cf * ct,
-    )).reshape(1, 3, 3)  # fmt: skip (aligned by hand)
+    )).reshape(1, 3, 3)  # aligned by hand # fmt: skip
 
 
 def R_cam_from_ned(att_rad, gimbal_rad) -> np.ndarray:
@@ -247,9 +247,7 @@ def camera_center_ned(pos_ned_m, att_rad, gimbal_rad, mount: MountGeometry = ZER
     R_bv = R_body_from_vehicle(att[:, 0], att[:, 1], att[:, 2])
     R_gb = R_gimbal_from_body(gim[:, 0], gim[:, 1])
     # CG -> gimbal centre (body) -> camera centre (gimbal), both rotated back to NED.
-    lever_b = np.asarray(mount.gimbal_offset_b_m, float) + np.einsum(
-        "nji,j->ni", R_gb, np.asarray(mount.camera_offset_g_m, float)
-    )
+    lever_b = np.asarray(mount.gimbal_offset_b_m, float) + np.einsum("nji,j->ni", R_gb, np.asarray(mount.camera_offset_g_m, float))
     return pos + np.einsum("nji,nj->ni", R_bv, lever_b)
 
 
@@ -311,16 +309,12 @@ def geolocate(
     pos = _as_rows(pos_ned_m, 3, "pos_ned_m")
     att = _as_rows(att_rad, 3, "att_rad")
     gim = _as_rows(gimbal_rad, 2, "gimbal_rad")
-    if pix.shape[0] == pos.shape[0] == att.shape[0] == gim.shape[0] == 1 and mount.is_zero \
-            and np.ndim(ground_down_m) == 0:
-        one = _geolocate_1(pix[0].tolist(), pos[0].tolist(), att[0].tolist(), gim[0].tolist(), intrinsics,
-                           float(ground_down_m))
+    if pix.shape[0] == pos.shape[0] == att.shape[0] == gim.shape[0] == 1 and mount.is_zero and np.ndim(ground_down_m) == 0:
+        one = _geolocate_1(pix[0].tolist(), pos[0].tolist(), att[0].tolist(), gim[0].tolist(), intrinsics, float(ground_down_m))
         if one is not None:
             return one
     n = _broadcast_rows(pixel_xy=pix, pos_ned_m=pos, att_rad=att, gimbal_rad=gim)
-    finite = (
-        np.isfinite(pix).all(1) & np.isfinite(pos).all(1) & np.isfinite(att).all(1) & np.isfinite(gim).all(1)
-    )
+    finite = np.isfinite(pix).all(1) & np.isfinite(pos).all(1) & np.isfinite(att).all(1) & np.isfinite(gim).all(1)
     finite = np.broadcast_to(finite, (n,))
     k = intrinsics
     # C^{-1} [x y 1] is the camera-frame point at unit depth, [-(y-Oy)/fy, (x-Ox)/fx, 1];
@@ -333,8 +327,7 @@ def geolocate(
     return _finish(p_cc, p_cc + ray_ned, ground_down_m, finite)
 
 
-def _geolocate_1(pix: list, pos: list, att: list, gim: list, k: CameraIntrinsics,
-                 ground: float) -> Geolocation | None:
+def _geolocate_1(pix: list, pos: list, att: list, gim: list, k: CameraIntrinsics, ground: float) -> Geolocation | None:
     """:func:`geolocate` of ONE sample with a zero mount, in floats: the same element-wise
     operations in the same order as the (N,) code (cos/sin from numpy), so the same doubles.
     None (the caller takes the generic path) unless every input is finite and the ray points
@@ -361,8 +354,9 @@ def _geolocate_1(pix: list, pos: list, att: list, gim: list, k: CameraIntrinsics
         target = (p0 + lam * (b0 - p0), p1 + lam * (b1 - p1), p2 + lam * (b2 - p2))
     else:
         status, lam, target = RayStatus.BELOW_GROUND, math.nan, (math.nan, math.nan, math.nan)
-    return Geolocation(np.array((target,)), np.array((lam,)), np.array(((p0, p1, p2),)),
-                       np.array(((b0, b1, b2),)), np.array((status,), np.int8))
+    return Geolocation(
+        np.array((target,)), np.array((lam,)), np.array(((p0, p1, p2),)), np.array(((b0, b1, b2),)), np.array((status,), np.int8)
+    )
 
 
 def _gimbal_ray_to_ned(u: np.ndarray, v: np.ndarray, att: np.ndarray, gim: np.ndarray) -> np.ndarray:
@@ -402,9 +396,7 @@ def htm(R: np.ndarray, d: np.ndarray) -> np.ndarray:
 
 def T_vehicle_from_inertial(north_m, east_m, altitude_m) -> np.ndarray:
     """T_I^v (3.2.1): translation by d_I^v = [x_uav, y_uav, -h_uav]."""
-    north_m, east_m, altitude_m = np.broadcast_arrays(
-        *(np.atleast_1d(np.asarray(v, float)) for v in (north_m, east_m, altitude_m))
-    )
+    north_m, east_m, altitude_m = np.broadcast_arrays(*(np.atleast_1d(np.asarray(v, float)) for v in (north_m, east_m, altitude_m)))
     d = np.stack([north_m, east_m, -altitude_m], axis=-1)
     return htm(np.broadcast_to(np.eye(3), (d.shape[0], 3, 3)), d)
 
@@ -514,8 +506,9 @@ def project(
     return _projection(point_in_camera(target_ned_m, pos_ned_m, att_rad, gimbal_rad, mount), intrinsics)
 
 
-def project_pose(target_ned_m, R_cam_from_ned_1: np.ndarray, camera_ned_1: np.ndarray,
-                 intrinsics: CameraIntrinsics = CameraIntrinsics()) -> Projection:
+def project_pose(
+    target_ned_m, R_cam_from_ned_1: np.ndarray, camera_ned_1: np.ndarray, intrinsics: CameraIntrinsics = CameraIntrinsics()
+) -> Projection:
     """:func:`project` of points seen from ONE pose given as its ``R_cam_from_ned`` (1, 3, 3) and
     ``camera_center_ned`` (1, 3) results, computed once and shared by several projections of
     the same pose: the same operations as :func:`project`, so the same doubles."""
@@ -534,12 +527,9 @@ def _projection(p_c: np.ndarray, intrinsics: CameraIntrinsics) -> Projection:
     k = intrinsics
     if pix.shape[0] <= 8:  # a few points (one pose's centre or corners): the same comparisons on floats
         W, H = k.width_px, k.height_px
-        in_image = np.array([f and 0 <= x < W and 0 <= y < H for f, (x, y) in zip(in_front.tolist(), pix.tolist())],
-                            bool)
+        in_image = np.array([f and 0 <= x < W and 0 <= y < H for f, (x, y) in zip(in_front.tolist(), pix.tolist())], bool)
     else:
-        in_image = (
-            in_front & (pix[:, 0] >= 0) & (pix[:, 0] < k.width_px) & (pix[:, 1] >= 0) & (pix[:, 1] < k.height_px)
-        )
+        in_image = in_front & (pix[:, 0] >= 0) & (pix[:, 0] < k.width_px) & (pix[:, 1] >= 0) & (pix[:, 1] < k.height_px)
     return Projection(pix, z, in_front, in_image)
 
 

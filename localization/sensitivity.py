@@ -203,8 +203,7 @@ def nominal_target(nominal: Nominal = Nominal()) -> tuple[np.ndarray, float]:
     if status != RayStatus.OK:
         why = {
             RayStatus.SKY: (
-                "the line of sight points at or above the horizon "
-                "(increase gimbal_el_deg to look further down, or change the attitude)"
+                "the line of sight points at or above the horizon (increase gimbal_el_deg to look further down, or change the attitude)"
             ),
             RayStatus.BELOW_GROUND: "the camera is at or below the ground (altitude_m must be > 0)",
             RayStatus.NON_FINITE: "an input is not finite",
@@ -219,9 +218,7 @@ def _errors(values: np.ndarray, nominal: Nominal, p0: np.ndarray) -> tuple[np.nd
     return g.target_ned_m[:, :2] - p0, g.valid
 
 
-def partials(
-    nominal: Nominal = Nominal(), uncertainty: Uncertainty = Uncertainty(), n_grid: int = 101
-) -> tuple[Partial, ...]:
+def partials(nominal: Nominal = Nominal(), uncertainty: Uncertainty = Uncertainty(), n_grid: int = 101) -> tuple[Partial, ...]:
     """Slope-method and sequential-perturbation partials of every source (Table 4.3)."""
     if n_grid < 3 or n_grid % 2 == 0:
         raise ValueError(f"n_grid must be odd and >= 3 (it includes 0 and +-U), got {n_grid}")
@@ -250,7 +247,7 @@ def partials(
         Partial(s.name, s.unit, float(U[i]), float(slope[i]), float(sp[i]), float(slope_p[i]), float(slope_m[i]),
                 float(e[i, -1]), float(e[i, 0]))
         for i, s in enumerate(SOURCES)
-    )  # fmt: skip (aligned by hand)
+    )  # aligned by hand # fmt: skip
 
 
 def gamma(parts: tuple[Partial, ...], method: str = "slope") -> float:
@@ -302,7 +299,7 @@ def gaussian_radius_quantile(cov: np.ndarray, coverage: float = 0.95) -> float:
 
 
 def linearised_r95(nominal: Nominal = Nominal(), uncertainty: Uncertainty = Uncertainty(), coverage: float = 0.95,
-                   sigma_per_bound: float = 0.5) -> float:  # fmt: skip (aligned by hand)
+                   sigma_per_bound: float = 0.5) -> float:  # aligned by hand # fmt: skip
     """r95 of the first-order error covariance J diag(sigma^2) J^T, sigma = U * sigma_per_bound (m)."""
     J = jacobian(nominal)
     sigma = uncertainty.vector() * sigma_per_bound

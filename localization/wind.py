@@ -183,9 +183,7 @@ def estimate_wind(
     s2 = float(r @ r) / dof
     JtJ = J.T @ J
     if np.linalg.cond(JtJ) > 1e12:
-        raise ValueError(
-            "the wind is not determined by these samples (singular fit): fly a wider turn, ideally a full orbit"
-        )
+        raise ValueError("the wind is not determined by these samples (singular fit): fly a wider turn, ideally a full orbit")
     cov = s2 * np.linalg.inv(JtJ)
     w, k = split(x)
     return WindEstimate(
@@ -269,7 +267,8 @@ class WindEstimator:
         a = np.asarray(self._buf)
         try:
             self._cached = estimate_wind(
-                a[:, 1:3], a[:, 3],
+                a[:, 1:3],
+                a[:, 3],
                 fit_airspeed_scale=self.fit_airspeed_scale,
                 min_course_spread_deg=self.min_course_spread_deg,
             )

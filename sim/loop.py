@@ -95,8 +95,9 @@ def _start_recording(c: Components) -> None:
         rec.log_orbit(0.0, centre, cfg.orbit_radius_m, cfg.altitude_m)
 
 
-def simulate(c: Components, *, progress: Callable[[float, float], None] | None = None,
-             on_sample: Callable[[dict], None] | None = None) -> RunResult:
+def simulate(
+    c: Components, *, progress: Callable[[float, float], None] | None = None, on_sample: Callable[[dict], None] | None = None
+) -> RunResult:
     """Fly the components ``c`` (a :class:`sim.world.Components`) for the scenario's duration.
 
     ``progress(sim_time_s, duration_s)`` is called about once per simulated
@@ -108,7 +109,7 @@ def simulate(c: Components, *, progress: Callable[[float, float], None] | None =
     wall0 = time.perf_counter()
     cfg = c.loop
     vehicle, gimbal, camera, link, station, mission, rec, sw = (
-        c.vehicle, c.gimbal, c.camera, c.link, c.station, c.mission, c.recorder, c.stopwatch)  # fmt: skip (aligned by hand)
+        c.vehicle, c.gimbal, c.camera, c.link, c.station, c.mission, c.recorder, c.stopwatch)  # aligned by hand # fmt: skip
     n_ap, n_tel, n_cam = c.autopilot_every, c.telemetry_every, c.camera_every
     dt = vehicle.dt_s
     n_steps = int(round(cfg.duration_s * cfg.fdm_rate_hz))
@@ -169,8 +170,7 @@ def simulate(c: Components, *, progress: Callable[[float, float], None] | None =
                 t0 = sw.add("telemetry", t0)
                 if rec.active:
                     flush_gimbal()
-                    rec.log_uav(t, state.pos_ned_m, R_ned_from_body(state), state.airspeed_mps, state.altitude_m,
-                                state.wind_ned_mps)
+                    rec.log_uav(t, state.pos_ned_m, R_ned_from_body(state), state.airspeed_mps, state.altitude_m, state.wind_ned_mps)
                     rec.log_gimbal(t, gimbal.commanded_rad, gimbal.actual_rad)
                     t0 = sw.add("logging", t0)
             # 4. camera: the true pose with the ACTUAL gimbal angles
@@ -243,13 +243,11 @@ def simulate(c: Components, *, progress: Callable[[float, float], None] | None =
     return res
 
 
-def run_scenario(scn, *, render: bool = True, recorder=None, progress=None, renderer=None,
-                 on_sample=None) -> RunResult:
+def run_scenario(scn, *, render: bool = True, recorder=None, progress=None, renderer=None, on_sample=None) -> RunResult:
     """Build the components of ``scn`` (:func:`sim.world.build`) and :func:`simulate` them."""
     from sim.world import build
 
     wall0 = time.perf_counter()
-    res = simulate(build(scn, render=render, recorder=recorder, renderer=renderer), progress=progress,
-                   on_sample=on_sample)
+    res = simulate(build(scn, render=render, recorder=recorder, renderer=renderer), progress=progress, on_sample=on_sample)
     res.wall_time_s = time.perf_counter() - wall0  # start-up (JSBSim load, trim, renderer) included, as before
     return res

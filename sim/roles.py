@@ -51,7 +51,7 @@ if TYPE_CHECKING:  # the data the roles pass (imported for the annotations only:
 __all__ = [
     "Camera", "Detector", "Estimator", "Faults", "Geolocator", "Gimbal", "Mission", "Monitor", "Recorder", "ROLES",
     "Scorer", "Station", "TelemetrySource", "Vehicle", "VideoLink",
-]  # fmt: skip (one list)
+]  # one list # fmt: skip
 
 Event = tuple[float, str]  # (t_s, text): a line of the run's event log
 
@@ -98,7 +98,6 @@ class TelemetrySource(Protocol):
     @property
     def wants_every_state(self) -> bool: ...
 
-
     def step(self, state: Any) -> None: ...
 
     def sample(self, state: Any, gimbal_cmd_rad: np.ndarray) -> TelemetryRecord: ...
@@ -126,7 +125,6 @@ class Camera(Protocol):
     @property
     def dropped(self) -> Mapping[str, int]: ...
 
-
     def capture(self, t_s: float, state: Any, gimbal_actual_rad: np.ndarray) -> Frame: ...
 
     def resolve(self, frame: Frame) -> Frame: ...
@@ -145,7 +143,6 @@ class VideoLink(Protocol):
 
     @property
     def in_flight(self) -> Sized: ...
-
 
     def telemetry(self, record: TelemetryRecord) -> None: ...
 
@@ -169,7 +166,6 @@ class Geolocator(Protocol):
     @property
     def reports_down(self) -> bool: ...
 
-
     def locate(self, pixel_xy: np.ndarray, tel: TelemetryRecord) -> Geolocation: ...
 
     def on_ground(self, ne_m: Any) -> np.ndarray: ...
@@ -188,7 +184,6 @@ class Station(Protocol):
 
     @property
     def first_sample_t_s(self) -> Optional[float]: ...
-
 
     def start(self) -> None: ...
 
@@ -237,21 +232,31 @@ class Recorder(Protocol):
     @property
     def active(self) -> bool: ...
 
-
     def log_scene(self, scene: Any, target_truth_ned_m: Any, home_lat_lon_alt: Any = None) -> None: ...
 
-    def log_uav(self, t_s: float, pos_ned_m: Any, R_ned_from_body: Any, airspeed_mps: float, altitude_m: float,
-                wind_ned_mps: Any) -> None: ...
+    def log_uav(
+        self, t_s: float, pos_ned_m: Any, R_ned_from_body: Any, airspeed_mps: float, altitude_m: float, wind_ned_mps: Any
+    ) -> None: ...
 
     def log_gimbal(self, t_s: float, commanded_rad: Any, actual_rad: Any) -> None: ...
 
     def log_target(self, t_s: float, truth_ned_m: Any) -> None: ...
 
-    def log_camera(self, t_s: float, pos_cam_ned_m: Any, R_ned_from_cam_thesis: Any, intrinsics: Any,
-                   image_rgb: Any = None, detection_xy: Any = None) -> None: ...
+    def log_camera(
+        self, t_s: float, pos_cam_ned_m: Any, R_ned_from_cam_thesis: Any, intrinsics: Any, image_rgb: Any = None, detection_xy: Any = None
+    ) -> None: ...
 
-    def log_estimates(self, t_s: float, raw_ned_m: Any, lam_m: Any, estimates: Mapping[str, Any],
-                      errors_m: Mapping[str, float], *, used: bool = True, covariances: Any = None) -> None: ...
+    def log_estimates(
+        self,
+        t_s: float,
+        raw_ned_m: Any,
+        lam_m: Any,
+        estimates: Mapping[str, Any],
+        errors_m: Mapping[str, float],
+        *,
+        used: bool = True,
+        covariances: Any = None,
+    ) -> None: ...
 
     def log_orbit(self, t_s: float, center_ne_m: Any, radius_m: float, altitude_m: float) -> None: ...
 
@@ -283,4 +288,4 @@ ROLES: dict[str, type] = {
     "vehicle": Vehicle, "gimbal": Gimbal, "telemetry": TelemetrySource, "camera": Camera, "link": VideoLink,
     "detector": Detector, "geolocator": Geolocator, "estimator": Estimator, "station": Station, "mission": Mission,
     "scoring": Scorer, "recorder": Recorder, "monitor": Monitor, "faults": Faults,
-}  # fmt: skip (one table)
+}  # one table # fmt: skip

@@ -88,8 +88,7 @@ def steps_per(fast_hz: float, slow_hz: float, what: str) -> int:
 
     if not divides(fast_hz, slow_hz):  # the schema checks this first (Scenario._rates_divide_fdm)
         raise UavlocInputError(
-            f"{what} ({slow_hz} Hz) must divide aircraft.fdm_rate_hz ({fast_hz} Hz); "
-            f"choose e.g. {divisors_hint(fast_hz, slow_hz)}"
+            f"{what} ({slow_hz} Hz) must divide aircraft.fdm_rate_hz ({fast_hz} Hz); choose e.g. {divisors_hint(fast_hz, slow_hz)}"
         )
     return int(round(fast_hz / slow_hz))
 
@@ -166,7 +165,7 @@ def station_config_of(scn: Scenario):
         heading_from_gps_course=scn.telemetry.heading_source == "gps_course",
         gps_predicts_between_fixes=scn.telemetry.gps.predict, yaw_from_bank=loc.yaw_from_bank,
         arc_prediction=loc.arc_prediction, orbit_weighting=loc.orbit_weighting,
-    )  # fmt: skip (aligned by hand)
+    )  # aligned by hand # fmt: skip
 
 
 def geolocator_of(scn: Scenario, intrinsics: CameraIntrinsics, mount: MountGeometry, operator):
@@ -204,19 +203,23 @@ def preflight(scn: Scenario, scene=None, source: str = "the scenario", motion=No
     where = f"the scene {scn.scene.file} spans {n0:.0f}..{n1:.0f} m north, {e0:.0f}..{e1:.0f} m east"
     i = scn.initial
     if not (n0 <= i.north_m <= n1 and e0 <= i.east_m <= e1):
-        raise UavlocInputError(f"{source}: initial.north_m, initial.east_m: the aircraft starts at ({i.north_m:g}, "
-                               f"{i.east_m:g}) m, outside the scene ({where}); start it over the scene")
+        raise UavlocInputError(
+            f"{source}: initial.north_m, initial.east_m: the aircraft starts at ({i.north_m:g}, "
+            f"{i.east_m:g}) m, outside the scene ({where}); start it over the scene"
+        )
     tn, te = (float(v) for v in np.asarray(scene.target.center_ned_m, float)[:2])
     if not (n0 <= tn <= n1 and e0 <= te <= e1):
-        raise UavlocInputError(f"{source}: scene.target: the target at ({tn:g}, {te:g}) m is outside the scene "
-                               f"({where}); put it on the scene")
+        raise UavlocInputError(
+            f"{source}: scene.target: the target at ({tn:g}, {te:g}) m is outside the scene ({where}); put it on the scene"
+        )
     if motion is None:  # the run's path (a random walk's draws: a Generator of the run's own target stream)
         rng = np.random.default_rng(np.random.SeedSequence(scn.seed).spawn(N_STREAMS)[10])
         motion = TargetMotion(scene, frozen_config(TargetMotionConfig, scn.scene.target.motion), rng)
     left = motion.check_inside(scene.terrain.bounds_ne_m, scn.duration_s)
     if left is not None:
-        raise UavlocInputError(f"{source}: scene.target.motion: {left}; start it elsewhere, slow it down, shorten "
-                               "duration_s or give waypoints that turn back")
+        raise UavlocInputError(
+            f"{source}: scene.target.motion: {left}; start it elsewhere, slow it down, shorten duration_s or give waypoints that turn back"
+        )
 
 
 def target_size_of(scn: Scenario, scene=None) -> float:
@@ -302,8 +305,7 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
             from sim.sensors.rendered_camera import RenderedCamera
 
             if renderer is None:
-                rc = RenderedCamera.start(scene, intr, mount, scn.camera.effects, rng_img, motion=moving,
-                                          engine=scn.camera.engine)
+                rc = RenderedCamera.start(scene, intr, mount, scn.camera.effects, rng_img, motion=moving, engine=scn.camera.engine)
             else:
                 rc = RenderedCamera(renderer, mount, owns_renderer=False, motion=moving)
             rc.misalignment_rad, rc.distortion_maps = cam_err["misalignment_rad"], cam_err["maps"]
@@ -321,10 +323,20 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
         else:
             from sim.scene.raycast import raycaster_for
 
-            camera = AnalyticCamera(truth_ned, target_size_of(scn, scene), intr, mount, scn.camera.pixel_noise_px, rng_pix,
-                                    corners_ned_m=scene.target.corners_ned_m, detector_spec=scn.detector,
-                                    raycaster=raycaster_for(scene), misalignment_rad=cam_err["misalignment_rad"],
-                                    distorter=cam_err["distorter"], motion=moving)
+            camera = AnalyticCamera(
+                truth_ned,
+                target_size_of(scn, scene),
+                intr,
+                mount,
+                scn.camera.pixel_noise_px,
+                rng_pix,
+                corners_ned_m=scene.target.corners_ned_m,
+                detector_spec=scn.detector,
+                raycaster=raycaster_for(scene),
+                misalignment_rad=cam_err["misalignment_rad"],
+                distorter=cam_err["distorter"],
+                motion=moving,
+            )
             detector = PassThroughDetector()
     except BaseException:
         vehicle.close()
@@ -337,9 +349,20 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
 
         wind_estimator = WindEstimator(**scn.localization.wind_estimator.model_dump())
     believed = cam_err["believed"]
-    station = GroundStation(station_config_of(scn), believed, mount, mission, command_gimbal, sw,
-                            detector, estimators, geolocator_of(scn, believed, mount, operator),
-                            undistort=cam_err["undistort"], operator=operator, wind_estimator=wind_estimator)
+    station = GroundStation(
+        station_config_of(scn),
+        believed,
+        mount,
+        mission,
+        command_gimbal,
+        sw,
+        detector,
+        estimators,
+        geolocator_of(scn, believed, mount, operator),
+        undistort=cam_err["undistort"],
+        operator=operator,
+        wind_estimator=wind_estimator,
+    )
     scoring = Scoring(truth_ned, recorder, believed, estimators, sw, motion=moving)
     monitor = None
     if scn.envelope.enabled:
@@ -349,14 +372,19 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
     telemetry = _build_telemetry(scn, rng_tel, rng_air, rng_sens, faults.gps_outage)
     link = faults.link(VideoLink.from_spec(scn.telemetry, rng_clock))
     home = scn.home
-    loop = LoopConfig(duration_s=scn.duration_s, fdm_rate_hz=scn.aircraft.fdm_rate_hz, orbit_radius_m=scn.mission.orbit.radius_m,
-                      altitude_m=scn.mission.altitude_m, home_lat_lon_alt=(home.lat_deg, home.lon_deg, home.alt_m))
+    loop = LoopConfig(
+        duration_s=scn.duration_s,
+        fdm_rate_hz=scn.aircraft.fdm_rate_hz,
+        orbit_radius_m=scn.mission.orbit.radius_m,
+        altitude_m=scn.mission.altitude_m,
+        home_lat_lon_alt=(home.lat_deg, home.lon_deg, home.alt_m),
+    )
     c = Components(
         scenario=scn, loop=loop, vehicle=vehicle, gimbal=gimbal, camera=camera, telemetry=telemetry,
         link=link, station=station, mission=mission, recorder=recorder, scene=scene,
         stopwatch=sw, telemetry_every=n_tel, camera_every=n_cam, autopilot_every=n_ap, scoring=scoring,
         monitor=monitor, target_motion=motion, faults=faults.fault_set,
-    )  # fmt: skip (aligned by hand)
+    )  # aligned by hand # fmt: skip
     return c
 
 
@@ -365,8 +393,11 @@ def frozen_config(cls, spec, **given):
     the same name (``given`` ones excepted); nested dataclass fields (also optional ones and tuples of
     them) are converted the same way, lists become tuples. The one spec -> runtime config converter."""
     hints = typing.get_type_hints(cls)
-    kw = {f.name: given[f.name] if f.name in given else _config_value(hints[f.name], getattr(spec, f.name))
-          for f in dataclasses.fields(cls) if f.init}
+    kw = {
+        f.name: given[f.name] if f.name in given else _config_value(hints[f.name], getattr(spec, f.name))
+        for f in dataclasses.fields(cls)
+        if f.init
+    }
     return cls(**kw)
 
 
@@ -394,16 +425,21 @@ def _fault_wrappers(scn: Scenario, rng: np.random.Generator):
 
     if not scn.faults.any:
         return FaultWrappers(None)
-    return FaultWrappers(frozen_config(FaultsConfig, scn.faults), rng, width_px=scn.camera.width_px,
-                         height_px=scn.camera.height_px)
+    return FaultWrappers(frozen_config(FaultsConfig, scn.faults), rng, width_px=scn.camera.width_px, height_px=scn.camera.height_px)
 
 
 def _build_gimbal(scn: Scenario, rng: np.random.Generator):
     """The servos of the ``gimbal`` section (bias drawn from ``rng``), pointing where the tracker searches."""
     from sim.sensors.gimbal import Gimbal, GimbalConfig, draw_bias_deg
 
-    return Gimbal(frozen_config(GimbalConfig, scn.gimbal, bias_deg=draw_bias_deg(rng, scn.gimbal.bias_sigma_deg),
-                                initial_deg=(scn.tracker.search_az_deg, scn.tracker.search_el_deg)))
+    return Gimbal(
+        frozen_config(
+            GimbalConfig,
+            scn.gimbal,
+            bias_deg=draw_bias_deg(rng, scn.gimbal.bias_sigma_deg),
+            initial_deg=(scn.tracker.search_az_deg, scn.tracker.search_el_deg),
+        )
+    )
 
 
 def _camera_errors(scn: Scenario, intr: CameraIntrinsics) -> dict:
@@ -425,12 +461,18 @@ def _camera_errors(scn: Scenario, intr: CameraIntrinsics) -> dict:
         distorter = PixelDistorter(intr, c.distortion.lens)
         maps = distortion_maps(intr.width_px, intr.height_px, opencv_K(intr), c.distortion.lens)
     mis = np.radians(np.asarray(scn.gimbal.mount_misalignment_deg, float))
-    return {"believed": believed, "undistort": station_undistorter(believed, c.distortion), "distorter": distorter,
-            "maps": maps, "misalignment_rad": mis if np.any(mis) else None}
+    return {
+        "believed": believed,
+        "undistort": station_undistorter(believed, c.distortion),
+        "distorter": distorter,
+        "maps": maps,
+        "misalignment_rad": mis if np.any(mis) else None,
+    }
 
 
-def _build_telemetry(scn: Scenario, rng_tel: np.random.Generator, rng_air: np.random.Generator,
-                     rng_sens: np.random.Generator, gps_outage=None):
+def _build_telemetry(
+    scn: Scenario, rng_tel: np.random.Generator, rng_air: np.random.Generator, rng_sens: np.random.Generator, gps_outage=None
+):
     """The telemetry model of ``telemetry.model`` (table_4_1 draws from the original stream), with
     ``gps_outage`` (a :class:`sim.sensors.faults.GpsOutage`, or None) built in or wrapped around it."""
     t = scn.telemetry
@@ -444,8 +486,7 @@ def _build_telemetry(scn: Scenario, rng_tel: np.random.Generator, rng_air: np.ra
 
     if t.model == "process":
         return ProcessTelemetry.from_config(process_telemetry_config(t), rng_sens, t.rate_hz, gps_outage=gps_outage)
-    return SensorTelemetry.from_config(frozen_config(SensorTelemetryConfig, t.sensors), rng_sens, t.rate_hz,
-                                       gps_outage=gps_outage)
+    return SensorTelemetry.from_config(frozen_config(SensorTelemetryConfig, t.sensors), rng_sens, t.rate_hz, gps_outage=gps_outage)
 
 
 def process_telemetry_config(tel):

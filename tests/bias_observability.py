@@ -43,8 +43,7 @@ def report(out=sys.stdout) -> None:
                 print("null direction  ", v, file=out)
             print("posterior sigma ", ob.sigma, file=out)
             C = ob.correlation
-            pairs = sorted(((abs(C[i, j]), ob.names[i], ob.names[j], C[i, j]) for i in range(len(C))
-                            for j in range(i)), reverse=True)[:4]
+            pairs = sorted(((abs(C[i, j]), ob.names[i], ob.names[j], C[i, j]) for i in range(len(C)) for j in range(i)), reverse=True)[:4]
             print("top correlations", [(a, b, round(c, 3)) for _, a, b, c in pairs], file=out)
     # recovery and cost of the estimator itself
     bias = dict(roll=3.0, el=1.0, alt=5.0)
@@ -57,11 +56,13 @@ def report(out=sys.stdout) -> None:
                 est.update(o)
             dt = time.perf_counter() - t0
             b, s = est.biases, est.bias_sigmas
-            print(f"\nrecovery {name}, wander {wander:g} m: target {est.estimate(0)[:2]}, "
-                  f"{est.n_fits} refits, {1e3 * dt / len(obs):.2f} ms per update", file=out)
+            print(
+                f"\nrecovery {name}, wander {wander:g} m: target {est.estimate(0)[:2]}, "
+                f"{est.n_fits} refits, {1e3 * dt / len(obs):.2f} ms per update",
+                file=out,
+            )
             for k, true in (("roll_deg", 3.0), ("el_deg", 1.0), ("alt_m", 5.0)):
-                print(f"  {k}: {b[k]:.3f} +- {s[k]:.3f} (true {true}, error {100 * (b[k] - true) / true:+.1f} %)",
-                      file=out)
+                print(f"  {k}: {b[k]:.3f} +- {s[k]:.3f} (true {true}, error {100 * (b[k] - true) / true:+.1f} %)", file=out)
 
 
 if __name__ == "__main__":

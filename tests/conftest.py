@@ -37,8 +37,9 @@ def pytest_collection_modifyitems(config, items):
     why = egl_missing()
     if why is None:
         return
-    skip = pytest.mark.skip(reason=f"EGL offscreen rendering unavailable ({why}): "
-                                   "apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri libgl1")
+    skip = pytest.mark.skip(
+        reason=f"EGL offscreen rendering unavailable ({why}): apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri libgl1"
+    )
     for item in items:
         if "render" in item.keywords:
             item.add_marker(skip)
@@ -97,12 +98,20 @@ def imported_by_short_run():
     root = Path(__file__).resolve().parents[1]
 
     def probe(render: bool, prefixes: tuple[str, ...]):
-        code = ("import sys\nfrom sim.config.scenario import load_scenario\nfrom sim.loop import run_scenario\n"
-                f"res = run_scenario(load_scenario('thesis_orbit', ['duration_s=1.2']), render={render})\n"
-                f"mods = sorted({{m.split('.')[0] for m in sys.modules}} & set({prefixes!r}))\n"
-                "print(res.frames, res.detections, ','.join(mods))")
-        out = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True, timeout=300,
-                             env={"PYTHONPATH": str(root), "PATH": "/usr/bin:/bin"})
+        code = (
+            "import sys\nfrom sim.config.scenario import load_scenario\nfrom sim.loop import run_scenario\n"
+            f"res = run_scenario(load_scenario('thesis_orbit', ['duration_s=1.2']), render={render})\n"
+            f"mods = sorted({{m.split('.')[0] for m in sys.modules}} & set({prefixes!r}))\n"
+            "print(res.frames, res.detections, ','.join(mods))"
+        )
+        out = subprocess.run(
+            [sys.executable, "-c", code],
+            cwd=root,
+            capture_output=True,
+            text=True,
+            timeout=300,
+            env={"PYTHONPATH": str(root), "PATH": "/usr/bin:/bin"},
+        )
         assert out.returncode == 0, out.stderr
         frames, detections, mods = (out.stdout.strip().splitlines()[-1].split(" ") + [""])[:3]
         return int(frames), int(detections), [m for m in mods.split(",") if m]
@@ -124,4 +133,3 @@ def user_plugin(tmp_path_factory, monkeypatch):
         return path
 
     return install
-

@@ -45,9 +45,21 @@ class Truth:
     pixel: np.ndarray
 
 
-def orbit_truth(duration_s, *, direction=+1, rate_hz=5.0, radius_m=50.0, alt_m=60.0, speed_mps=13.0,
-                pitch_deg=2.0, target0=(0.0, 0.0, 0.0), target_vel=(0.0, 0.0), t0=0.0, phase0=0.0,
-                wander_m=0.0) -> Truth:
+def orbit_truth(
+    duration_s,
+    *,
+    direction=+1,
+    rate_hz=5.0,
+    radius_m=50.0,
+    alt_m=60.0,
+    speed_mps=13.0,
+    pitch_deg=2.0,
+    target0=(0.0, 0.0, 0.0),
+    target_vel=(0.0, 0.0),
+    t0=0.0,
+    phase0=0.0,
+    wander_m=0.0,
+) -> Truth:
     """``direction`` +1 clockwise (right turn), -1 counter-clockwise. ``wander_m``: the gimbal points at
     target + wander_m (sin(0.37 t + 1), sin(0.23 t + 2), 0) instead of the target (tracking error),
     so the target wanders over the image (about +-90 px per 5 m)."""
@@ -71,8 +83,16 @@ def concat(*truths: Truth) -> Truth:
 BIAS_NAMES = ("roll", "pitch", "heading", "az", "el", "alt")
 
 
-def observations(truth: Truth, rng: np.random.Generator | None = None, *, bias=None, pixel_sigma=0.0,
-                 att_sigma_deg=0.0, pos_sigma_m=0.0, ground_down_m=0.0) -> list[Observation]:
+def observations(
+    truth: Truth,
+    rng: np.random.Generator | None = None,
+    *,
+    bias=None,
+    pixel_sigma=0.0,
+    att_sigma_deg=0.0,
+    pos_sigma_m=0.0,
+    ground_down_m=0.0,
+) -> list[Observation]:
     """Observations with reported = true + bias + noise. ``bias``: dict of BIAS_NAMES (deg, alt in m)."""
     bias = dict(bias or {})
     unknown = set(bias) - set(BIAS_NAMES)

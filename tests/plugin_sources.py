@@ -1,7 +1,7 @@
 """Plug-in estimator sources the tests install as a user's module (the ``user_plugin`` fixture)."""
 
 # A plug-in that crashes on its third update; CRASH is the statement that fails there, on line CRASH_LINE.
-CRASHY = '''\
+CRASHY = """\
 class Crashy:
     def __init__(self):
         self.n = 0
@@ -16,5 +16,5 @@ class Crashy:
 
     def reset(self):
         self.n = 0
-'''
+"""
 CRASH_LINE = 1 + CRASHY.splitlines().index("            {crash}")

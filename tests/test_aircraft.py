@@ -99,7 +99,7 @@ def test_trim_at_13mps_is_reasonable_and_matches_an_independent_solution():
 
     def residual(x):
         a, de = x
-        cl, cd, *_ , cm, _ = book_coefficients(a, 0.0, v, 0.0, 0.0, 0.0, de, de)
+        cl, cd, *_, cm, _ = book_coefficients(a, 0.0, v, 0.0, 0.0, 0.0, de, de)
         z = qs * (-cd * math.sin(a) - cl * math.cos(a)) + weight * math.cos(a)
         return [z, cm]
 

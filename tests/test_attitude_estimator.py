@@ -57,8 +57,12 @@ def _f(x, w):
 def _A(x, w):
     phi, th = x
     _, q, r = w
-    return np.array([[(q * math.cos(phi) - r * math.sin(phi)) * math.tan(th), (q * math.sin(phi) + r * math.cos(phi)) / math.cos(th) ** 2],
-                     [-q * math.sin(phi) - r * math.cos(phi), 0.0]])
+    return np.array(
+        [
+            [(q * math.cos(phi) - r * math.sin(phi)) * math.tan(th), (q * math.sin(phi) + r * math.cos(phi)) / math.cos(th) ** 2],
+            [-q * math.sin(phi) - r * math.cos(phi), 0.0],
+        ]
+    )
 
 
 def _h_gravity(x):
@@ -68,8 +72,13 @@ def _h_gravity(x):
 
 def _H_gravity(x):
     phi, th = x
-    return G * np.array([[0.0, math.cos(th)], [-math.cos(phi) * math.cos(th), math.sin(phi) * math.sin(th)],
-                         [math.sin(phi) * math.cos(th), math.cos(phi) * math.sin(th)]])
+    return G * np.array(
+        [
+            [0.0, math.cos(th)],
+            [-math.cos(phi) * math.cos(th), math.sin(phi) * math.sin(th)],
+            [math.sin(phi) * math.cos(th), math.cos(phi) * math.sin(th)],
+        ]
+    )
 
 
 def ekf_fixed_point(omega, y, spec, guess=(0.1, 0.1)):
@@ -181,17 +190,32 @@ def test_gyro_bias_steady_error_and_calibration():
 
 def _state(t, euler, vel_ned, omega, accel_b, va=VA):
     v = np.asarray(vel_ned, float)
-    return AircraftState(t_s=t, pos_ned_m=np.array([0.0, 0.0, -60.0]), vel_ned_mps=v, euler_rad=np.asarray(euler, float),
-                         omega_body_rps=np.asarray(omega, float), accel_body_mps2=np.asarray(accel_b, float), airspeed_mps=va,
-                         alpha_rad=0.0, beta_rad=0.0, course_rad=math.atan2(v[1], v[0]), wind_ned_mps=np.zeros(3), altitude_m=60.0)
+    return AircraftState(
+        t_s=t,
+        pos_ned_m=np.array([0.0, 0.0, -60.0]),
+        vel_ned_mps=v,
+        euler_rad=np.asarray(euler, float),
+        omega_body_rps=np.asarray(omega, float),
+        accel_body_mps2=np.asarray(accel_b, float),
+        airspeed_mps=va,
+        alpha_rad=0.0,
+        beta_rad=0.0,
+        course_rad=math.atan2(v[1], v[0]),
+        wind_ned_mps=np.zeros(3),
+        altitude_m=60.0,
+    )
 
 
 def test_noisy_sensors_compensated_turn_within_noise():
     # white noise only (no biases): the estimate is unbiased; its scatter is well below a degree
     zero = ErrorProcessSpec()
-    spec = SensorSuiteSpec(gyro={"error_dps": {"white_sigma": 0.5}}, accel={"error_mps2": {"white_sigma": 0.0245}},
-                           gps={"horizontal_error_m": zero, "vertical_error_m": zero}, pitot={"error_pa": {"white_sigma": 2.0}},
-                           baro={"error_m": zero})
+    spec = SensorSuiteSpec(
+        gyro={"error_dps": {"white_sigma": 0.5}},
+        accel={"error_mps2": {"white_sigma": 0.0245}},
+        gps={"horizontal_error_m": zero, "vertical_error_m": zero},
+        pitot={"error_pa": {"white_sigma": 2.0}},
+        baro={"error_m": zero},
+    )
     suite = _suite(spec, np.random.default_rng(11))
     phi = math.radians(30.0)
     omega, f, psi_dot = turn_imu(phi)

@@ -21,8 +21,7 @@ def _obs(tr):
     return stack_observations(observations(tr))
 
 
-@pytest.mark.parametrize("dirs, wander, rank", [((1,), 0.0, 4), ((1, -1), 0.0, 6), ((1,), 10.0, 5),
-                                                ((1, -1), 10.0, 7)])
+@pytest.mark.parametrize("dirs, wander, rank", [((1,), 0.0, 4), ((1, -1), 0.0, 6), ((1,), 10.0, 5), ((1, -1), 10.0, 7)])
 def test_jacobian_rank(dirs, wander, rank):
     ob = observability(_obs(_plan(dirs, wander)), np.zeros(8), K, MOUNT)
     assert ob.names == NAMES
@@ -138,8 +137,9 @@ def test_crab_unknowns_remove_a_course_dependent_heading_error(legs):
     for i in range(tr.t.shape[0]):
         att = tr.att[i].copy()
         att[2] = chi[i]
-        obs.append(observation_from(float(tr.t[i]), tr.pixel[i], Tel(float(tr.t[i]), tr.uav[i], att, tr.gimbal[i],
-                                                                      float(chi[i])), K, MOUNT))
+        obs.append(
+            observation_from(float(tr.t[i]), tr.pixel[i], Tel(float(tr.t[i]), tr.uav[i], att, tr.gimbal[i], float(chi[i])), K, MOUNT)
+        )
     plain = base.make_estimator("bias_ls", {"sigma_px": 1.0, "refit_period_s": 1e9})
     crab = base.make_estimator("bias_ls", {"sigma_px": 1.0, "refit_period_s": 1e9, "crab": True, "max_nfev": 300})
     for est in (plain, crab):

@@ -124,8 +124,7 @@ def test_sources_not_in_the_scenario_are_said_so_not_shown_as_zero(full, tmp_pat
 
 def test_cli_subset_prints_the_subset_rows(tmp_path, capsys, full):
     out = tmp_path / "b"
-    assert cli.main(["budget", "thesis_orbit", "--seeds", "1", "--duration", "5", "--sources", "latency",
-                     "--out", str(out)]) == 0
+    assert cli.main(["budget", "thesis_orbit", "--seeds", "1", "--duration", "5", "--sources", "latency", "--out", str(out)]) == 0
     text = capsys.readouterr().out
     none = _by_source(full)["(none)"]["only_mean_m"]
     assert f"| (none) | {none:.2f} | | |" in text and "subset: latency" in text
@@ -144,16 +143,19 @@ def _no_runs(monkeypatch):
 def _fake_runs(monkeypatch):
     def run_budget(scenario, *, seeds, progress=None, **kw):
         progress(1, 1)
-        rows = [{"source": s, "only_mean_m": 1.0, "only_sd_m": 0.0, "all_but_mean_m": 1.0, "all_but_sd_m": 0.0,
-                 "n": 1, "in_scenario": True} for s in ("(all)", "(none)", "latency")]
+        rows = [
+            {"source": s, "only_mean_m": 1.0, "only_sd_m": 0.0, "all_but_mean_m": 1.0, "all_but_sd_m": 0.0, "n": 1, "in_scenario": True}
+            for s in ("(all)", "(none)", "latency")
+        ]
         runs = [{"case": "all", "seed": 0, B.FIGURE: 1.0, "raw_median_error_m": 1.0, "termination": "duration"}]
         return B.BudgetResult(rows, runs, [0])
 
     monkeypatch.setattr(B, "run_budget", run_budget)
 
 
-@pytest.mark.parametrize("name", ["metrics.json", "samples.csv", "results.csv", "study.json", "comparison.csv",
-                                  "sweep.json", "summary.csv"])
+@pytest.mark.parametrize(
+    "name", ["metrics.json", "samples.csv", "results.csv", "study.json", "comparison.csv", "sweep.json", "summary.csv"]
+)
 @pytest.mark.parametrize("force", [False, True])
 def test_out_folder_of_another_command_is_refused_even_with_force(tmp_path, capsys, monkeypatch, name, force):
     _no_runs(monkeypatch)

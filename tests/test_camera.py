@@ -46,8 +46,7 @@ def _polygon_area_centroid(p: np.ndarray) -> tuple[float, np.ndarray]:
 @pytest.fixture(scope="module")
 def flat_scene():
     # A non-square, rotated cloth: a swapped or mirrored axis moves its centroid.
-    return load_scene("flat_field", {**PLAIN, "target": {"north_m": 3.0, "east_m": -2.0, "size_m": [2.0, 1.4],
-                                                         "yaw_deg": 25.0}})
+    return load_scene("flat_field", {**PLAIN, "target": {"north_m": 3.0, "east_m": -2.0, "size_m": [2.0, 1.4], "yaw_deg": 25.0}})
 
 
 @pytest.fixture(scope="module")
@@ -64,9 +63,7 @@ def _random_views(rng, scene, k: CameraIntrinsics, mount, n: int, margin_px=3.0,
         r, bearing = rng.uniform(0, 130), rng.uniform(0, 2 * np.pi)
         pos = tgt + np.array([r * np.cos(bearing), r * np.sin(bearing), -rng.uniform(35, 150)])
         att = np.array([rng.uniform(-0.6, 0.6), rng.uniform(-0.26, 0.26), rng.uniform(-np.pi, np.pi)])
-        gim = look_at_gimbal(tgt, pos, att, mount)[0] + rng.uniform(-1, 1, 2) * 0.4 * np.array(
-            [k.hfov_rad / 2, k.vfov_rad / 2]
-        )
+        gim = look_at_gimbal(tgt, pos, att, mount)[0] + rng.uniform(-1, 1, 2) * 0.4 * np.array([k.hfov_rad / 2, k.vfov_rad / 2])
         px = project(scene.target.corners_ned_m, pos, att, gim, k, mount)
         if not px.in_front.all():
             continue
@@ -157,10 +154,12 @@ def test_nadir_target_at_principal_point_and_azimuth_rotates_image():
                 for az_deg in (-90.0, -30.0, 0.0, 45.0, 90.0, 180.0):
                     phi = np.radians(yaw_deg + az_deg)
                     dn, de = corners[:, 0] - pos[0], corners[:, 1] - pos[1]
-                    want_px = np.column_stack([
-                        k.ox_px + k.fx_px * (-dn * np.sin(phi) + de * np.cos(phi)) / h,
-                        k.oy_px - k.fy_px * (dn * np.cos(phi) + de * np.sin(phi)) / h,
-                    ])
+                    want_px = np.column_stack(
+                        [
+                            k.ox_px + k.fx_px * (-dn * np.sin(phi) + de * np.cos(phi)) / h,
+                            k.oy_px - k.fy_px * (dn * np.cos(phi) + de * np.sin(phi)) / h,
+                        ]
+                    )
                     want, want_n = _sampled_centroid(want_px, (k.height_px, k.width_px))
                     mask = _red_mask(cam.render(pos, np.radians([0.0, 0.0, yaw_deg]), np.radians([az_deg, 90.0])))
                     msg = f"target north {north_m}, yaw {yaw_deg}, az {az_deg}"

@@ -91,7 +91,7 @@ def test_culling_keeps_every_triangle_that_can_reach_the_view(scene_name):
         first, count = _visible_runs(boxes, C, CULL_CHUNK, len(faces))
         kept = np.zeros(len(faces), bool)
         for f, n in zip(first, count):
-            kept[f:f + n] = True
+            kept[f : f + n] = True
         clip = hom @ C.T
         v = clip[faces]  # (F, 3, 4)
         w = v[..., 3]

@@ -45,8 +45,9 @@ def test_distorted_then_undistorted_pixel_returns_through_the_station_path():
     # the station's own path: GroundStation._detect undistorts what the detector returns
     back = []
     for px in distorted:
-        stub = SimpleNamespace(detector=SimpleNamespace(detect=lambda f, p, px=px: px.copy()), prior_px=None,
-                               sw=None, undistort=err["undistort"])
+        stub = SimpleNamespace(
+            detector=SimpleNamespace(detect=lambda f, p, px=px: px.copy()), prior_px=None, sw=None, undistort=err["undistort"]
+        )
         back.append(GroundStation._detect(stub, Frame(0.0, None, px, POS, np.eye(3))))
     assert np.max(np.linalg.norm(np.array(back) - ideal, axis=1)) < 0.05
 
@@ -71,8 +72,7 @@ def test_misaligned_attitude_composes_the_rotations():
 def test_mount_pitch_misalignment_shifts_a_nadir_ground_point_by_h_tan(pitch_deg):
     intr, mis = CameraIntrinsics(), np.radians([0.0, pitch_deg, 0.0])
     # the target where the TRUE (misaligned) optical axis meets the ground: geolocate with the rotated attitude
-    target = geolocate(np.array([intr.ox_px, intr.oy_px]), POS, misaligned_attitude(np.zeros(3), mis), NADIR,
-                       intr).target_ned_m[0]
+    target = geolocate(np.array([intr.ox_px, intr.oy_px]), POS, misaligned_attitude(np.zeros(3), mis), NADIR, intr).target_ned_m[0]
     cam = AnalyticCamera(target, 2.0, intr, MountGeometry(), 0.0, np.random.default_rng(0), misalignment_rad=mis)
     frame = cam.capture(0.0, _state(), NADIR)
     np.testing.assert_allclose(frame.pixel_xy, [intr.ox_px, intr.oy_px], atol=1e-9)  # it sees it on its axis

@@ -36,26 +36,53 @@ def _cases(tmp, afile):
         (run + ["--set", "initial.airspeed_mps=35", "--out", str(tmp / "r")], "initial.airspeed_mps"),
         (run + ["--set", "mission.airspeed_mps=6", "--out", str(tmp / "r")], "mission.airspeed_mps"),
         (run + ["--set", "gimbal.az_limits_deg=[90,-90]", "--out", str(tmp / "r")], "gimbal.az_limits_deg: the low"),
-        (run + ["--set", "detector.min_area_px=500", "--set", "detector.max_area_px=100", "--out", str(tmp / "r")],
-         "detector.min_area_px (500) must not exceed max_area_px (100)"),
-        (run + ["--set", "estimators=[{name: m, kind: moving_average, params: {window: 0}}]",
-                "--set", "mission.center_estimator=m", "--out", str(tmp / "r")], "params.window': window must be a whole number"),
-        (run + ["--set", "estimators=[{name: m, kind: moving_average, params: {window: 2.5}}]",
-                "--set", "mission.center_estimator=m", "--out", str(tmp / "r")], "or 'orbit', got 2.5"),
+        (
+            run + ["--set", "detector.min_area_px=500", "--set", "detector.max_area_px=100", "--out", str(tmp / "r")],
+            "detector.min_area_px (500) must not exceed max_area_px (100)",
+        ),
+        (
+            run
+            + [
+                "--set",
+                "estimators=[{name: m, kind: moving_average, params: {window: 0}}]",
+                "--set",
+                "mission.center_estimator=m",
+                "--out",
+                str(tmp / "r"),
+            ],
+            "params.window': window must be a whole number",
+        ),
+        (
+            run
+            + [
+                "--set",
+                "estimators=[{name: m, kind: moving_average, params: {window: 2.5}}]",
+                "--set",
+                "mission.center_estimator=m",
+                "--out",
+                str(tmp / "r"),
+            ],
+            "or 'orbit', got 2.5",
+        ),
         ([*run[:1], str(bad_scn), *run[2:], "--out", str(tmp / "r")], "key 'scene.file': 'nowhere.yaml' not found"),
         (run + ["--seed", "-1", "--out", str(tmp / "r")], "--seed must be >= 0"),
-        (run + ["--set", "mission.orbit.radius_m=8", "--out", str(tmp / "r")],
-         "8 m is tighter than the autopilot can fly at mission.airspeed_mps 13 m/s"),
+        (
+            run + ["--set", "mission.orbit.radius_m=8", "--out", str(tmp / "r")],
+            "8 m is tighter than the autopilot can fly at mission.airspeed_mps 13 m/s",
+        ),
         (["run", "thesis_orbt", *run[2:], "--out", str(tmp / "r")], "not found; did you mean 'thesis_orbit'?"),
         (["run", str(tmp), *run[2:], "--out", str(tmp / "r")], "is a folder, not a scenario file"),
         (sweep + ["--grid", "wind.steady.speed_mps=[1,2]", "--out", str(tmp / "s")], "without brackets"),
-        (["sweep", "scenarios/sweeps/nosuch.yaml", "--out", str(tmp / "s")],
-         "no such sweep file or scenario (shipped sweep files, by name or as"),
+        (
+            ["sweep", "scenarios/sweeps/nosuch.yaml", "--out", str(tmp / "s")],
+            "no such sweep file or scenario (shipped sweep files, by name or as",
+        ),
         (sweep + ["--grid", "wind.steady.speed_mps=1", "--out", str(afile / "s")], "is a file"),
-        (sweep + ["--grid", "wind.steady.speed_mps=1", "--scheduler", "tcp://127.0.0.1:1", "--out", str(tmp / "s")],
-         "no Dask scheduler answers at 127.0.0.1:1"),
-        (sweep + ["--grid", "wind.steady.speed_mps=1", "--scheduler", "http://x", "--out", str(tmp / "s")],
-         "expected tcp://HOST:PORT"),
+        (
+            sweep + ["--grid", "wind.steady.speed_mps=1", "--scheduler", "tcp://127.0.0.1:1", "--out", str(tmp / "s")],
+            "no Dask scheduler answers at 127.0.0.1:1",
+        ),
+        (sweep + ["--grid", "wind.steady.speed_mps=1", "--scheduler", "http://x", "--out", str(tmp / "s")], "expected tcp://HOST:PORT"),
         (["study", "--seeds", "2", "--duration", "1", "--out", str(afile)], "exists and is not a folder"),
         (["study", "--seeds", "2", "--duration", "1", "--scheduler", "tcp://127.0.0.1:1"], "no Dask scheduler"),
         (["study", "--seeds", "2", "--workers", "0"], "--workers must be >= 1"),
@@ -93,8 +120,21 @@ def test_every_mistake_exits_2_with_a_message(tmp_path, afile, capsys):
 
 def test_unroutable_scheduler_fails_fast(tmp_path):
     t0 = time.monotonic()
-    rc = main(["sweep", "thesis_orbit", "--grid", "wind.steady.speed_mps=1", "--seeds", "1", "--quiet",
-               "--scheduler", "tcp://10.255.255.1:8786", "--out", str(tmp_path / "s")])
+    rc = main(
+        [
+            "sweep",
+            "thesis_orbit",
+            "--grid",
+            "wind.steady.speed_mps=1",
+            "--seeds",
+            "1",
+            "--quiet",
+            "--scheduler",
+            "tcp://10.255.255.1:8786",
+            "--out",
+            str(tmp_path / "s"),
+        ]
+    )
     assert rc == 2 and time.monotonic() - t0 < 10
 
 
@@ -109,11 +149,14 @@ def test_read_only_out_folder(tmp_path):
         ro.chmod(0o755)
 
 
-@pytest.mark.parametrize("sets, key", [
-    (["scene.target.motion.kind=constant_velocity", "scene.target.motion.speed_mps=5"], "scene.target.motion"),
-    (["initial.north_m=5000"], "initial.north_m"),
-    (["scene.target.north_m=900"], "scene.target"),
-])
+@pytest.mark.parametrize(
+    "sets, key",
+    [
+        (["scene.target.motion.kind=constant_velocity", "scene.target.motion.speed_mps=5"], "scene.target.motion"),
+        (["initial.north_m=5000"], "initial.north_m"),
+        (["scene.target.north_m=900"], "scene.target"),
+    ],
+)
 def test_a_path_or_position_off_the_scene_is_an_input_error_that_writes_nothing(tmp_path, capsys, sets, key):
     from sim.cli import main
 

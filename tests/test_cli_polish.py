@@ -63,9 +63,17 @@ def _results(points: list[dict], seeds: int = 2) -> pd.DataFrame:
     rows = []
     for k, p in enumerate(points):
         for s in range(seeds):
-            rows.append({"index": k * seeds + s, "seed": s, **p, "termination": "duration",
-                         "raw_median_error_m": 6.5 + k + s, "true_average_final_error_m": 3.25 + k + 0.5 * s,
-                         "orbit_radius_rms_error_m": math.nan})
+            rows.append(
+                {
+                    "index": k * seeds + s,
+                    "seed": s,
+                    **p,
+                    "termination": "duration",
+                    "raw_median_error_m": 6.5 + k + s,
+                    "true_average_final_error_m": 3.25 + k + 0.5 * s,
+                    "orbit_radius_rms_error_m": math.nan,
+                }
+            )
     return pd.DataFrame(rows)
 
 
@@ -78,17 +86,33 @@ def test_grid_table_shows_whole_key_headers_int_counts_and_values_as_given():
     text = _render(cli_sweep.summary_table(summary, [K1, K2], "sweep of x: 6 runs", n_seeds=2), 200)
     assert "…" not in text and "sweep of x: 6 runs, mean over 2 seeds" in text
     [(headers, rows)] = _tables(text)
-    assert headers == [K1, K2, "raw_median_error_m", "true_average_final_error_m", "orbit_radius_rms_error_m",
-                       "runs", "flight_failed_excluded"]
-    assert rows == [["0", "1", "7.00", "3.50", "-", "2", "0"],  # grid points in order, values not rounded
-                    ["1e-05", "2", "9.00", "5.50", "-", "2", "0"],
-                    ["2.24", "1", "8.00", "4.50", "-", "2", "0"]]
+    assert headers == [
+        K1,
+        K2,
+        "raw_median_error_m",
+        "true_average_final_error_m",
+        "orbit_radius_rms_error_m",
+        "runs",
+        "flight_failed_excluded",
+    ]
+    assert rows == [
+        ["0", "1", "7.00", "3.50", "-", "2", "0"],  # grid points in order, values not rounded
+        ["1e-05", "2", "9.00", "5.50", "-", "2", "0"],
+        ["2.24", "1", "8.00", "4.50", "-", "2", "0"],
+    ]
 
 
 @pytest.mark.parametrize("width", [120, 80, 60])
 def test_a_narrow_table_wraps_or_splits_headers_but_never_cuts_them_or_the_numbers(width):
-    figs = ["raw_rms_error_m", "raw_median_error_m", "raw_p95_error_m", "true_average_final_error_m",
-            "moving_average_final_error_m", "rls_final_error_m", "kalman_final_error_m"]
+    figs = [
+        "raw_rms_error_m",
+        "raw_median_error_m",
+        "raw_p95_error_m",
+        "true_average_final_error_m",
+        "moving_average_final_error_m",
+        "rls_final_error_m",
+        "kalman_final_error_m",
+    ]
     df = _results([{K1: 0.0, K2: 1.0}, {K1: 5.0, K2: 2.0}])
     for f in figs:
         df[f] = 12.345 + df["seed"]
@@ -115,8 +139,7 @@ def test_no_grid_one_run_is_one_row_without_index_or_std():
     summary = summarise(_results([{}], seeds=1), [])
     text = _render(cli_sweep.summary_table(summary, [], "sweep of x: 1 run", n_seeds=1), 200)
     [(headers, rows)] = _tables(text)
-    assert headers == ["raw_median_error_m", "true_average_final_error_m", "orbit_radius_rms_error_m", "runs",
-                       "flight_failed_excluded"]
+    assert headers == ["raw_median_error_m", "true_average_final_error_m", "orbit_radius_rms_error_m", "runs", "flight_failed_excluded"]
     assert rows == [["6.50", "3.25", "-", "1", "0"]]
     assert "index" not in text and "nan" not in text and "±" not in text and "std" in text  # "so no std"
 
@@ -137,8 +160,25 @@ def test_sweep_command_prints_the_polished_tables(tmp_path, capsys, monkeypatch)
     [(headers, rows)] = _tables(out)
     assert "index" not in headers and "std" not in headers and headers[-2:] == ["runs", "flight_failed_excluded"]
     assert rows[0][-2:] == ["1", "0"] and "nan" not in out and "±" not in out
-    assert cli.main(["sweep", "thesis_orbit", "--grid", f"{K1}=0,2.24", "--grid", f"{K2}=1", "--seeds", "1",
-                     "--duration", "5", "--out", str(tmp_path / "b")]) == 0
+    assert (
+        cli.main(
+            [
+                "sweep",
+                "thesis_orbit",
+                "--grid",
+                f"{K1}=0,2.24",
+                "--grid",
+                f"{K2}=1",
+                "--seeds",
+                "1",
+                "--duration",
+                "5",
+                "--out",
+                str(tmp_path / "b"),
+            ]
+        )
+        == 0
+    )
     out = capsys.readouterr().out
     assert "2 runs, mean over 1 seed" in out and "…" not in out
     [(headers, rows)] = _tables(out)
@@ -158,14 +198,19 @@ def _fake_budget(n_seeds: int):
         for done in (1, 2, 3):
             progress(done, 3)
         sd = 0.0 if n_seeds == 1 else 0.25
-        rows = [{"source": "(all)", "only_mean_m": 5.0, "only_sd_m": sd, "all_but_mean_m": 5.0, "all_but_sd_m": sd,
-                 "n": n_seeds},
-                {"source": "(none)", "only_mean_m": 1.0, "only_sd_m": sd, "all_but_mean_m": 1.0,
-                 "all_but_sd_m": sd, "n": n_seeds},
-                {"source": "latency", "only_mean_m": 2.0, "only_sd_m": sd, "all_but_mean_m": 4.0,
-                 "all_but_sd_m": math.nan if n_seeds == 1 else sd, "n": n_seeds}]
-        runs = [{"case": "all", "seed": s, B.FIGURE: 5.0, "raw_median_error_m": 6.0, "termination": "duration"}
-                for s in range(n_seeds)]
+        rows = [
+            {"source": "(all)", "only_mean_m": 5.0, "only_sd_m": sd, "all_but_mean_m": 5.0, "all_but_sd_m": sd, "n": n_seeds},
+            {"source": "(none)", "only_mean_m": 1.0, "only_sd_m": sd, "all_but_mean_m": 1.0, "all_but_sd_m": sd, "n": n_seeds},
+            {
+                "source": "latency",
+                "only_mean_m": 2.0,
+                "only_sd_m": sd,
+                "all_but_mean_m": 4.0,
+                "all_but_sd_m": math.nan if n_seeds == 1 else sd,
+                "n": n_seeds,
+            },
+        ]
+        runs = [{"case": "all", "seed": s, B.FIGURE: 5.0, "raw_median_error_m": 6.0, "termination": "duration"} for s in range(n_seeds)]
         return B.BudgetResult(rows, runs, list(range(n_seeds)))
 
     return run_budget
@@ -193,8 +238,12 @@ def test_budget_progress_is_whole_lines_in_a_log_and_one_seed_has_no_spread(tmp_
 
 
 def test_budget_command_one_seed_end_to_end(tmp_path, capsys):
-    assert cli.main(["budget", "thesis_orbit", "--seeds", "1", "--duration", "5", "--sources", "latency,pixel_noise",
-                     "--out", str(tmp_path / "b")]) == 0
+    assert (
+        cli.main(
+            ["budget", "thesis_orbit", "--seeds", "1", "--duration", "5", "--sources", "latency,pixel_noise", "--out", str(tmp_path / "b")]
+        )
+        == 0
+    )
     cap = capsys.readouterr()
     assert "\r" not in cap.err and cap.err.startswith("budget: 4/4 runs")
     assert "(1 seed, 5 s, analytic)" in cap.out
@@ -280,8 +329,8 @@ def test_unknown_flags_without_a_close_match_and_several_at_once(capsys):
     assert capsys.readouterr().err.splitlines()[-1] == "uavloc sweep: error: unrecognized arguments: --zzz"
     assert cli.main(["sweep", "thesis_orbit", "--grdi", "a=1", "--quite"]) == 2
     assert capsys.readouterr().err.splitlines()[-1] == (
-        "uavloc sweep: error: unrecognized arguments: --grdi a=1 --quite "
-        "(did you mean --grid for --grdi, --quiet for --quite?)")
+        "uavloc sweep: error: unrecognized arguments: --grdi a=1 --quite (did you mean --grid for --grdi, --quiet for --quite?)"
+    )
 
 
 def test_bad_values_and_top_level_flags_keep_their_usage(capsys):

@@ -21,8 +21,11 @@ def test_schema_has_knows_existing_and_missing_keys():
 
 def test_missing_rows_and_keys_are_not_available_instead_of_errors():
     rows = (C.Row("thesis_orbit", "thesis_orbit"), C.Row("nowhere", "no_such_scenario_file"))
-    methods = (C.Method("thesis"), C.Method("future", ("localization.future_key=1",)),
-               C.Method("latency_comp", ("telemetry.compensate_latency=true",)))
+    methods = (
+        C.Method("thesis"),
+        C.Method("future", ("localization.future_key=1",)),
+        C.Method("latency_comp", ("telemetry.compensate_latency=true",)),
+    )
     cells = {(c.row, c.method): c for c in C.plan_cells(rows, methods)}
     assert cells[("thesis_orbit", "thesis")].available
     assert not cells[("thesis_orbit", "future")].available
@@ -38,8 +41,21 @@ def test_compare_short_run_writes_csv_and_markdown(tmp_path, monkeypatch, capsys
     from sim.cli import main
 
     monkeypatch.setenv("COLUMNS", "300")
-    rc = main(["compare", "--seeds", "2", "--duration", "20", "--rows", "thesis_orbit,moving_target",
-               "--methods", "thesis,latency_comp,triangulation", "--out", str(tmp_path)])
+    rc = main(
+        [
+            "compare",
+            "--seeds",
+            "2",
+            "--duration",
+            "20",
+            "--rows",
+            "thesis_orbit,moving_target",
+            "--methods",
+            "thesis,latency_comp,triangulation",
+            "--out",
+            str(tmp_path),
+        ]
+    )
     assert rc == 0
     df = pd.read_csv(tmp_path / "comparison.csv")
     assert set(df["method"]) == {"thesis", "latency_comp", "triangulation", "all"}
@@ -70,9 +86,15 @@ def test_nees_of_a_known_error_and_the_band():
     # hand-made runs: errors drawn exactly from the reported covariance -> mean NEES near dof
     rng = np.random.default_rng(3)
     P = np.diag([4.0, 1.0])
-    runs = [{"seed": i, "kinds": {"a": "x"}, "skipped": ["m"],
-             "estimators": {"a": {"error": rng.multivariate_normal([0, 0], P).tolist(), "cov": P.tolist()}}}
-            for i in range(400)]
+    runs = [
+        {
+            "seed": i,
+            "kinds": {"a": "x"},
+            "skipped": ["m"],
+            "estimators": {"a": {"error": rng.multivariate_normal([0, 0], P).tolist(), "cov": P.tolist()}},
+        }
+        for i in range(400)
+    ]
     (row,), skipped = summarise(runs)
     assert row.dof == 2 and row.runs == 400 and skipped == ["m"]
     assert row.band == chi2_band(2, 400)
@@ -102,8 +124,9 @@ def test_compare_method_estimators_with_params_become_scenario_entries():
     kind, entry = C._estimator_entry("tri_heading=triangulation {heading_harmonics: 1}")
     assert kind == "triangulation"
     assert yaml.safe_load(entry) == {"name": "tri_heading", "kind": "triangulation", "params": {"heading_harmonics": 1}}
-    cells = C.plan_cells(C.select(["hilly"], C.ROWS, "rows"),
-                         C.select(["triangulation_wind", "triangulation_heading"], C.METHODS, "methods"))
+    cells = C.plan_cells(
+        C.select(["hilly"], C.ROWS, "rows"), C.select(["triangulation_wind", "triangulation_heading"], C.METHODS, "methods")
+    )
     by = {c.method: c for c in cells}
     assert by["triangulation_heading"].available and by["triangulation_heading"].estimator == "tri_heading"
     assert "localization.wind=estimate" in by["triangulation_wind"].overrides
@@ -152,8 +175,9 @@ def test_compare_refuses_to_overwrite_an_earlier_comparison(tmp_path, capsys):
     from sim.cli import main
 
     (tmp_path / "comparison.csv").write_text("row,method\n")
-    rc = main(["compare", "--seeds", "1", "--duration", "5", "--rows", "thesis_orbit", "--methods", "thesis",
-               "--no-all", "--out", str(tmp_path)])
+    rc = main(
+        ["compare", "--seeds", "1", "--duration", "5", "--rows", "thesis_orbit", "--methods", "thesis", "--no-all", "--out", str(tmp_path)]
+    )
     assert rc == 2
     err = capsys.readouterr().err
     assert "earlier comparison" in err and "--force" in err
@@ -164,8 +188,7 @@ def test_a_stopped_comparison_resumes_with_the_runs_it_kept(tmp_path, capsys):
     """--resume flies only the runs missing from runs.csv, and ends with the table of an unbroken run."""
     from sim.cli import main
 
-    args = ["compare", "--seeds", "2", "--duration", "8", "--rows", "thesis_orbit", "--methods",
-            "thesis,latency_comp", "--no-all"]
+    args = ["compare", "--seeds", "2", "--duration", "8", "--rows", "thesis_orbit", "--methods", "thesis,latency_comp", "--no-all"]
     assert main(args + ["--out", str(tmp_path / "full")]) == 0
     full = pd.read_csv(tmp_path / "full" / "comparison.csv")
     runs = (tmp_path / "full" / "runs.csv").read_text().splitlines()
@@ -186,7 +209,10 @@ def test_a_stopped_comparison_resumes_with_the_runs_it_kept(tmp_path, capsys):
     from sim.experiments import compare as C
 
     done, _ = read_runs(part / "runs.csv")
-    cells = C.plan_cells(C.select(["thesis_orbit"], C.ROWS, "rows"),
-                         C.select(["thesis", "latency_comp"], C.METHODS, "methods"), include_all=False,
-                         fixed=("duration_s=9.0",))
+    cells = C.plan_cells(
+        C.select(["thesis_orbit"], C.ROWS, "rows"),
+        C.select(["thesis", "latency_comp"], C.METHODS, "methods"),
+        include_all=False,
+        fixed=("duration_s=9.0",),
+    )
     assert not any(C.run_key(c, s) in done for c in cells for s in range(2))

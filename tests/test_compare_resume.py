@@ -43,8 +43,10 @@ def _files(d):
 @pytest.fixture
 def no_runs(monkeypatch):
     """Fail if anything is flown."""
+
     def boom(*a, **k):
         raise AssertionError("a run was started")
+
     monkeypatch.setattr(C, "run_comparison", boom)
 
 
@@ -131,20 +133,44 @@ def test_without_resume_a_folder_with_a_manifest_is_refused_and_force_replaces_i
     (d / C.MANIFEST).write_text((full / C.MANIFEST).read_text())  # a comparison stopped before its first run
     assert main(["compare", *OPTIONS, "--out", str(d)]) == 2
     assert "earlier comparison (comparison.json)" in capsys.readouterr().err
-    assert main(["compare", "--seeds", "1", "--rows", "thesis_orbit", "--methods", "thesis", "--no-all",
-                 "--duration", "8", "--out", str(d), "--force"]) == 0
+    assert (
+        main(
+            [
+                "compare",
+                "--seeds",
+                "1",
+                "--rows",
+                "thesis_orbit",
+                "--methods",
+                "thesis",
+                "--no-all",
+                "--duration",
+                "8",
+                "--out",
+                str(d),
+                "--force",
+            ]
+        )
+        == 0
+    )
     man = json.loads((d / C.MANIFEST).read_text())
     assert man["methods"] == ["thesis"] and man["include_all"] is False
     assert pd.read_csv(d / "runs.csv")["method"].tolist() == ["thesis"]
 
 
 def test_manifest_differences_names_old_and_new_values():
-    a = {"rows": ["thesis_orbit"], "methods": ["thesis"], "seeds": 1, "duration_s": None, "include_all": True,
-         "render": False, "scenarios": {"thesis_orbit": {"source": "x.yaml", "document": {"a": 1}}},
-         "version": {"manifest_format": 1, "uavloc": "1"}}
+    a = {
+        "rows": ["thesis_orbit"],
+        "methods": ["thesis"],
+        "seeds": 1,
+        "duration_s": None,
+        "include_all": True,
+        "render": False,
+        "scenarios": {"thesis_orbit": {"source": "x.yaml", "document": {"a": 1}}},
+        "version": {"manifest_format": 1, "uavloc": "1"},
+    }
     assert C.manifest_differences(a, json.loads(json.dumps(a))) == ([], [])
     b = json.loads(json.dumps(a))
     b.update(duration_s=20.0, rows=["thesis_orbit", "hilly"])
     b["scenarios"]["thesis_orbit"]["source"] = "elsewhere/x.yaml"  # the path is recorded, not compared
-    assert C.manifest_differences(a, b) == (
-        ["--rows: thesis_orbit -> thesis_orbit,hilly", "--duration: the scenario's -> 20 s"], [])
+    assert C.manifest_differences(a, b) == (["--rows: thesis_orbit -> thesis_orbit,hilly", "--duration: the scenario's -> 20 s"], [])

@@ -39,8 +39,20 @@ def test_the_paired_test_has_the_exact_signed_rank_p_value():
 
 def test_eval_flies_the_evaluation_seeds_and_says_so(tmp_path):
     out = tmp_path / "c"
-    args = ["compare", "--rows", "thesis_orbit", "--methods", "thesis,wind_estimate", "--seeds", "6", "--duration",
-            "40", "--no-all", "--out", str(out)]
+    args = [
+        "compare",
+        "--rows",
+        "thesis_orbit",
+        "--methods",
+        "thesis,wind_estimate",
+        "--seeds",
+        "6",
+        "--duration",
+        "40",
+        "--no-all",
+        "--out",
+        str(out),
+    ]
     assert main([*args, "--eval"]) == 0
     import pandas as pd
 
@@ -54,8 +66,26 @@ def test_eval_flies_the_evaluation_seeds_and_says_so(tmp_path):
     assert 0 < row["wilcoxon_p_vs_thesis"] <= 1
     # resuming it goes on with the stored evaluation seeds; the tuning seeds are another comparison
     assert main(["compare", "--out", str(out), "--resume"]) == 0
-    assert main(["compare", "--out", str(out), "--resume", "--seeds", "6", "--rows", "thesis_orbit", "--methods",
-                 "thesis,wind_estimate", "--no-all", "--duration", "40"]) == 0
+    assert (
+        main(
+            [
+                "compare",
+                "--out",
+                str(out),
+                "--resume",
+                "--seeds",
+                "6",
+                "--rows",
+                "thesis_orbit",
+                "--methods",
+                "thesis,wind_estimate",
+                "--no-all",
+                "--duration",
+                "40",
+            ]
+        )
+        == 0
+    )
 
 
 def test_more_tuning_seeds_than_the_tuning_range_is_refused(capsys):
@@ -78,8 +108,24 @@ def test_a_sweep_writes_each_points_median_and_mean_with_their_intervals(tmp_pat
     import pandas as pd
 
     out = tmp_path / "s"
-    assert main(["sweep", "thesis_orbit", "--grid", "wind.steady.speed_mps=0,3", "--seeds", "4", "--duration", "20",
-                 "--out", str(out), "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "sweep",
+                "thesis_orbit",
+                "--grid",
+                "wind.steady.speed_mps=0,3",
+                "--seeds",
+                "4",
+                "--duration",
+                "20",
+                "--out",
+                str(out),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     iv = pd.read_csv(out / "intervals.csv")
     results = pd.read_csv(out / "results.csv")
     row = iv[(iv["wind.steady.speed_mps"] == 3) & (iv.figure == "true_average_final_error_m")].iloc[0]

@@ -35,8 +35,9 @@ def test_tracks_a_constant_velocity_target(speed):
     t = obs[-1].t_s
     assert np.linalg.norm(est.estimate(t)[:2] - tr.target[-1, :2]) < 2.5
     np.testing.assert_allclose(est.velocity_ne_mps, vel, atol=0.3)
-    np.testing.assert_allclose(est.estimate(t + 10.0)[:2] - est.estimate(t)[:2], 10.0 * est.velocity_ne_mps,
-                               atol=1e-9)  # estimate(t) predicts; the state does not change
+    np.testing.assert_allclose(
+        est.estimate(t + 10.0)[:2] - est.estimate(t)[:2], 10.0 * est.velocity_ne_mps, atol=1e-9
+    )  # estimate(t) predicts; the state does not change
     np.testing.assert_allclose(est.estimate(t)[:2], est.estimate(t)[:2])
     # the stationary thesis filter lags a moving target
     thesis = _run(base.make_estimator("kalman", {}), obs)
@@ -51,8 +52,7 @@ def test_nees_of_honest_measurements_is_inside_the_chi2_band():
     for seed in range(30):
         rng = np.random.default_rng(500 + seed)
         noise = rng.normal(0.0, 10.0, (len(base_obs), 2))  # exactly R = 100 I
-        obs = [dataclasses.replace(o, ground_ned_m=np.r_[tr.target[i, :2] + noise[i], 0.0])
-               for i, o in enumerate(base_obs)]
+        obs = [dataclasses.replace(o, ground_ned_m=np.r_[tr.target[i, :2] + noise[i], 0.0]) for i, o in enumerate(base_obs)]
         est = _run(base.make_estimator("cv_kalman", {"q_mps2": 0.0}), obs)  # the true model: q = 0
         t = obs[-1].t_s
         pos_err.append(est.estimate(t)[:2] - tr.target[-1, :2])

@@ -24,10 +24,21 @@ def all_colours() -> np.ndarray:
     return rgb.reshape(4096, 4096, 3)
 
 
-@pytest.mark.parametrize("kw", [
-    {}, dict(sat_min=0), dict(sat_min=255), dict(val_min=0), dict(val_min=255), dict(hue_low_max=0),
-    dict(hue_low_max=25), dict(hue_high_min=155), dict(hue_high_min=179), dict(sat_min=60, val_min=40, hue_low_max=20),
-])
+@pytest.mark.parametrize(
+    "kw",
+    [
+        {},
+        dict(sat_min=0),
+        dict(sat_min=255),
+        dict(val_min=0),
+        dict(val_min=255),
+        dict(hue_low_max=0),
+        dict(hue_low_max=25),
+        dict(hue_high_min=155),
+        dict(hue_high_min=179),
+        dict(sat_min=60, val_min=40, hue_low_max=20),
+    ],
+)
 def test_every_red_pixel_passes_the_crop_condition(all_colours, kw):
     cfg = DetectorConfig(**kw)
     mask = red_mask(all_colours, cfg) > 0
@@ -48,8 +59,9 @@ def _scene(rng, h=240, w=320) -> np.ndarray:
         for _ in range(rng.integers(0, 3)):
             cx, cy = rng.integers(-5, w + 5), rng.integers(-5, h + 5)
             half = rng.integers(1, 14)
-            poly = np.array([[cx - half, cy - half], [cx + half, cy - half // 2], [cx + half // 2, cy + half],
-                             [cx - half, cy + half]], np.int32)
+            poly = np.array(
+                [[cx - half, cy - half], [cx + half, cy - half // 2], [cx + half // 2, cy + half], [cx - half, cy + half]], np.int32
+            )
             cv2.fillPoly(img, [poly], colour)
     for _ in range(rng.integers(0, 20)):  # speckle of cloth colour: opened away
         img[rng.integers(0, h), rng.integers(0, w)] = cloth
@@ -83,7 +95,13 @@ def test_crop_gives_the_whole_image_detection(kw):
             found += 1
             np.testing.assert_array_equal(a.pixel_xy, b.pixel_xy)
             assert (a.area_px, a.confidence, a.bbox, a.aspect_ratio, a.fill_ratio, a.touches_border) == (
-                b.area_px, b.confidence, b.bbox, b.aspect_ratio, b.fill_ratio, b.touches_border)
+                b.area_px,
+                b.confidence,
+                b.bbox,
+                b.aspect_ratio,
+                b.fill_ratio,
+                b.touches_border,
+            )
         box = det._candidate_box(img, cfg)
         cropped_any += box is None or box != (0, 0, 320, 240)
     assert found > 100 and cropped_any > 100  # the cases do find blobs, and do crop

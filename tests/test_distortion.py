@@ -60,7 +60,7 @@ def test_red_square_moves_where_distort_pixels_says():
     for centre in [(80.0, 60.0), (560.0, 400.0), (320.0, 240.0), (500.0, 90.0)]:
         img = np.zeros((H, W, 3), np.uint8)
         cx, cy = int(centre[0]), int(centre[1])
-        img[cy - 3: cy + 4, cx - 3: cx + 4] = (0, 0, 255)  # 7 x 7 px red square (BGR) centred on (cx, cy)
+        img[cy - 3 : cy + 4, cx - 3 : cx + 4] = (0, 0, 255)  # 7 x 7 px red square (BGR) centred on (cx, cy)
         out = distort_image(img, maps)
         w = out[:, :, 2].astype(float)
         vv, uu = np.nonzero(w)

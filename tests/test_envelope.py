@@ -12,10 +12,20 @@ from sim.vehicle.fdm import AircraftState
 
 def state(t=0.0, n=0.0, e=0.0, alt=60.0, va=13.0, roll_deg=0.0, pitch_deg=0.0):
     z = np.zeros(3)
-    return AircraftState(t_s=t, pos_ned_m=np.array([n, e, -alt]), vel_ned_mps=np.array([va, 0.0, 0.0]),
-                         euler_rad=np.radians([roll_deg, pitch_deg, 0.0]), omega_body_rps=z, accel_body_mps2=z,
-                         airspeed_mps=va, alpha_rad=0.0, beta_rad=0.0, course_rad=0.0, wind_ned_mps=z,
-                         altitude_m=alt)
+    return AircraftState(
+        t_s=t,
+        pos_ned_m=np.array([n, e, -alt]),
+        vel_ned_mps=np.array([va, 0.0, 0.0]),
+        euler_rad=np.radians([roll_deg, pitch_deg, 0.0]),
+        omega_body_rps=z,
+        accel_body_mps2=z,
+        airspeed_mps=va,
+        alpha_rad=0.0,
+        beta_rad=0.0,
+        course_rad=0.0,
+        wind_ned_mps=z,
+        altitude_m=alt,
+    )
 
 
 def test_nominal_state_passes_and_each_limit_is_named():
@@ -151,8 +161,7 @@ def test_normal_thesis_orbit_never_triggers():
     wind = WindConfig(steady=SteadyWind(speed_mps=2.24, from_deg=270.0))  # the thesis's 5 mph
     fdm = ZagiFDM(*HOME, pos_ne_m=(0.0, -50.0), altitude_m=60.0, heading_deg=0.0, wind=wind)
     orbit = Orbit((0.0, 0.0), 50.0, 1, 60.0, 13.0)
-    mon = EnvelopeMonitor(EnvelopeLimits(orbit_radius_error_m=10.0, orbit_error_s=2.0),
-                          bounds_ne_m=(-400, 400, -400, 400))
+    mon = EnvelopeMonitor(EnvelopeLimits(orbit_radius_error_m=10.0, orbit_error_s=2.0), bounds_ne_m=(-400, 400, -400, 400))
     reason, t, st = _fly(fdm, orbit, mon, 60.0, orbit=((0.0, 0.0), 50.0), settle_s=20.0)
     assert reason is None and t == pytest.approx(60.0, abs=0.02)
     assert abs(math.hypot(*st.pos_ned_m[:2]) - 50.0) < 10.0

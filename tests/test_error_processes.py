@@ -136,8 +136,9 @@ def test_same_dt_path_irregular_vs_regular_in_distribution():
 
 
 def test_determinism_and_repeated_time():
-    spec = ErrorProcessSpec(white_sigma=0.1, bias_sigma=1.0, gauss_markov=GaussMarkovSpec(sigma=0.5, tau_s=3.0),
-                            random_walk_sigma_per_sqrt_s=0.2)
+    spec = ErrorProcessSpec(
+        white_sigma=0.1, bias_sigma=1.0, gauss_markov=GaussMarkovSpec(sigma=0.5, tau_s=3.0), random_walk_sigma_per_sqrt_s=0.2
+    )
     times = [0.0, 0.1, 0.35, 1.0, 1.0, 2.5]
     x1 = _series(_from_spec(spec, 3, np.random.default_rng(42)), times)
     x2 = _series(_from_spec(spec, 3, np.random.default_rng(42)), times)

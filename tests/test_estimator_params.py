@@ -39,14 +39,20 @@ BAD = [
 
 def _scenario(tmp_path, entries: str, extra: str = "") -> Path:
     p = tmp_path / "bad.yaml"
-    p.write_text("base: thesis_orbit\nmission: {center_estimator: none}\nestimators:\n"
-                 + textwrap.indent(entries, "  ") + extra)
+    p.write_text("base: thesis_orbit\nmission: {center_estimator: none}\nestimators:\n" + textwrap.indent(entries, "  ") + extra)
     return p
 
 
 def _entry(kind, key, value) -> str:
-    v = "null" if value is None else repr(value) if isinstance(value, str) else str(value).lower() \
-        if isinstance(value, bool) else str(value)
+    v = (
+        "null"
+        if value is None
+        else repr(value)
+        if isinstance(value, str)
+        else str(value).lower()
+        if isinstance(value, bool)
+        else str(value)
+    )
     return f"- {{name: e, kind: {kind}, params: {{{key}: {v}}}}}\n"
 
 
@@ -71,20 +77,30 @@ def test_cli_exits_2_before_writing_anything(tmp_path, capsys, kind, key, value)
 
 
 def test_every_problem_is_reported_with_the_centre_and_weighting_checks(tmp_path):
-    entries = ("- {name: tri, kind: triangulation, params: {heading_harmonics: one, min_rays: -5, irls_iters: 3}}\n"
-               "- {name: imm, kind: imm, params: {r_m2: -4, sojourn_cv_s: 0, q_cv_mps2: -1}}\n"
-               "- {name: bls, kind: bias_ls, params: {crab: 'no', min_frames: 0}}\n"
-               "- {name: kalman, kind: kalman, params: {q: -1}}\n")
+    entries = (
+        "- {name: tri, kind: triangulation, params: {heading_harmonics: one, min_rays: -5, irls_iters: 3}}\n"
+        "- {name: imm, kind: imm, params: {r_m2: -4, sojourn_cv_s: 0, q_cv_mps2: -1}}\n"
+        "- {name: bls, kind: bias_ls, params: {crab: 'no', min_frames: 0}}\n"
+        "- {name: kalman, kind: kalman, params: {q: -1}}\n"
+    )
     path = _scenario(tmp_path, entries, "localization: {orbit_weighting: angle}\n")
     text = path.read_text().replace("center_estimator: none", "center_estimator: kalmann")
     path.write_text(text)
     with pytest.raises(UavlocInputError) as exc:
         load_scenario(path)
     msg = str(exc.value)
-    keys = ["estimators.0.params.heading_harmonics", "estimators.0.params.min_rays", "estimators.1.params.r_m2",
-            "estimators.1.params.sojourn_cv_s", "estimators.1.params.q_cv_mps2", "estimators.2.params.crab",
-            "estimators.2.params.min_frames", "estimators.3.params.q", "mission.center_estimator",
-            "localization.orbit_weighting"]
+    keys = [
+        "estimators.0.params.heading_harmonics",
+        "estimators.0.params.min_rays",
+        "estimators.1.params.r_m2",
+        "estimators.1.params.sojourn_cv_s",
+        "estimators.1.params.q_cv_mps2",
+        "estimators.2.params.crab",
+        "estimators.2.params.min_frames",
+        "estimators.3.params.q",
+        "mission.center_estimator",
+        "localization.orbit_weighting",
+    ]
     for k in keys:
         assert f"key '{k}'" in msg, k
     assert "irls_iters" not in msg  # a good value among bad ones is not reported
@@ -104,7 +120,9 @@ def test_cross_parameter_constraint_is_judged_on_the_given_values(tmp_path):
 
 
 def test_plugin_kind_gets_the_same_check(tmp_path, user_plugin):
-    user_plugin("my_est_params", """
+    user_plugin(
+        "my_est_params",
+        """
         class Const:
             def __init__(self, gain=1.0, label="x"):
                 if not gain > 0:
@@ -112,7 +130,8 @@ def test_plugin_kind_gets_the_same_check(tmp_path, user_plugin):
             def update(self, obs): pass
             def estimate(self, t_s): return None
             def reset(self): pass
-    """)
+    """,
+    )
     good = "- {name: mine, kind: 'my_est_params:Const', params: {gain: 2.0}}\n"
     assert load_scenario(_scenario(tmp_path, good)).estimators[0].kind == "my_est_params:Const"
     bad = "- {name: mine, kind: 'my_est_params:Const', params: {gain: -2.0, label: y}}\n"
@@ -176,8 +195,7 @@ def test_heading_correction_options_need_wind_estimate(key):
 
 def test_a_bad_window_does_not_hide_the_next_entrys_problem(tmp_path):
     # the new-user trial: a moving_average window typo used to stop validation at that entry
-    entries = ("- {name: m, kind: moving_average, params: {window: orbitt}}\n"
-               "- {name: k, kind: kalman, params: {q: abc}}\n")
+    entries = "- {name: m, kind: moving_average, params: {window: orbitt}}\n- {name: k, kind: kalman, params: {q: abc}}\n"
     path = _scenario(tmp_path, entries)
     path.write_text(path.read_text().replace("center_estimator: none", "center_estimator: kalmann"))
     with pytest.raises(UavlocInputError) as exc:
@@ -189,12 +207,18 @@ def test_a_bad_window_does_not_hide_the_next_entrys_problem(tmp_path):
     assert "exactly one of window" not in msg  # the dropped window's default is not the user's problem
 
 
-@pytest.mark.parametrize("entry, key, hint", [
-    ("{name: t, kind: triangulation, params: {heading_harmonic: 1}}", "estimators.0.params.heading_harmonic",
-     "did you mean 'heading_harmonics'?"),
-    ("{name: m, kind: moving_average, params: {windw: orbit}}", "estimators.0.params.windw", "did you mean 'window'?"),
-    ("{name: t, kind: triangulaton}", "estimators.0.kind", "did you mean 'triangulation'?"),
-])
+@pytest.mark.parametrize(
+    "entry, key, hint",
+    [
+        (
+            "{name: t, kind: triangulation, params: {heading_harmonic: 1}}",
+            "estimators.0.params.heading_harmonic",
+            "did you mean 'heading_harmonics'?",
+        ),
+        ("{name: m, kind: moving_average, params: {windw: orbit}}", "estimators.0.params.windw", "did you mean 'window'?"),
+        ("{name: t, kind: triangulaton}", "estimators.0.kind", "did you mean 'triangulation'?"),
+    ],
+)
 def test_unknown_param_or_kind_is_named_with_the_closest_and_the_centre_check_still_runs(tmp_path, entry, key, hint):
     path = _scenario(tmp_path, f"- {entry}\n")
     path.write_text(path.read_text().replace("center_estimator: none", "center_estimator: true_average"))

@@ -86,8 +86,11 @@ def test_unknown_kind_and_bad_params_are_clear_input_errors(tmp_path):
     with pytest.raises(UavlocInputError, match=r"estimators\.0.*it takes"):
         load_scenario(bad)
     bad.write_text("base: thesis_orbit\nmission: {center_estimator: kalman2}\n")
-    with pytest.raises(UavlocInputError, match=r"key 'mission.center_estimator': 'kalman2' is not the name of an "
-                                               r"estimators entry; did you mean 'kalman'\?"):
+    with pytest.raises(
+        UavlocInputError,
+        match=r"key 'mission.center_estimator': 'kalman2' is not the name of an "
+        r"estimators entry; did you mean 'kalman'\?",
+    ):
         load_scenario(bad)
     bad.write_text("base: thesis_orbit\nfilters: {enabled: [kalman]}\n")
     with pytest.raises(UavlocInputError, match="now 'estimators'"):
@@ -125,7 +128,8 @@ class LastPoint:
 def test_a_user_estimator_from_outside_the_repo_runs_from_a_scenario(tmp_path, user_plugin):
     user_plugin("my_estimators", USER_MODULE)  # outside the repository, as PYTHONPATH=elsewhere would
     scn = tmp_path / "mine.yaml"
-    scn.write_text(textwrap.dedent("""\
+    scn.write_text(
+        textwrap.dedent("""\
         base: thesis_orbit
         name: mine
         estimators:
@@ -133,10 +137,10 @@ def test_a_user_estimator_from_outside_the_repo_runs_from_a_scenario(tmp_path, u
           - {name: last, kind: "my_estimators:LastPoint", params: {lag: 1}}
           - {name: median, kind: "localization.estimators.template:MedianEstimator"}
         mission: {center_estimator: median}
-        """))
+        """)
+    )
     out = tmp_path / "run"
-    assert cli_main(["run", str(scn), "--no-render", "--duration", "40", "--out", str(out), "--quiet",
-                     "--no-plots", "--no-recording"]) == 0
+    assert cli_main(["run", str(scn), "--no-render", "--duration", "40", "--out", str(out), "--quiet", "--no-plots", "--no-recording"]) == 0
     m = json.loads((out / "metrics.json").read_text())
     assert list(m["estimators"]) == ["true_average", "last", "median"]
     df = pd.read_csv(out / "samples.csv")

@@ -47,9 +47,16 @@ def test_contract(kind, orbit_obs):
     assert est.estimate(t) is None and est.covariance(t) is None
 
 
-@pytest.mark.parametrize("kind, params", [("triangulation", {"huber_m": -1.0}), ("cv_kalman", {"r_m2": 0.0}), ("imm", {"q_cv_mps2": 2.0}),
-                                          ("bias_ls", {"prior_sigma_deg": [1.0, 2.0]}),
-                                          ("triangulation", {"bogus": 1})])
+@pytest.mark.parametrize(
+    "kind, params",
+    [
+        ("triangulation", {"huber_m": -1.0}),
+        ("cv_kalman", {"r_m2": 0.0}),
+        ("imm", {"q_cv_mps2": 2.0}),
+        ("bias_ls", {"prior_sigma_deg": [1.0, 2.0]}),
+        ("triangulation", {"bogus": 1}),
+    ],
+)
 def test_bad_params_raise_valueerror_saying_what(kind, params):
     with pytest.raises(ValueError, match=list(params)[0]):
         base.make_estimator(kind, params)

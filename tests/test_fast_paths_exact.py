@@ -24,8 +24,7 @@ def _poses(n: int, seed: int = 5):
 def test_one_pose_rotations_equal_the_batched_ones():
     att, gim = _poses(2000)
     # the generic (N,) path, one call for all poses (not the one-pose branch)
-    R_all = g.R_CAM_FROM_GIMBAL @ g.R_gimbal_from_body(gim[:, 0], gim[:, 1]) @ g.R_body_from_vehicle(
-        att[:, 0], att[:, 1], att[:, 2])
+    R_all = g.R_CAM_FROM_GIMBAL @ g.R_gimbal_from_body(gim[:, 0], gim[:, 1]) @ g.R_body_from_vehicle(att[:, 0], att[:, 1], att[:, 2])
     gb_all = g.R_gimbal_from_body(gim[:, 0], gim[:, 1])
     bv_all = g.R_body_from_vehicle(att[:, 0], att[:, 1], att[:, 2])
     for i in range(len(att)):
@@ -36,8 +35,12 @@ def test_one_pose_rotations_equal_the_batched_ones():
 
 
 def test_mount_is_zero_as_numpy_any():
-    for gb, cg in [((0.0, 0.0, 0.0), (0.0, 0.0, 0.0)), ((0.0, -0.0, 0.0), (0.0, 0.0, 0.0)),
-                   ((0.0, 0.0, 0.1), (0.0, 0.0, 0.0)), ((0.0, 0.0, 0.0), (np.nan, 0.0, 0.0))]:
+    for gb, cg in [
+        ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0)),
+        ((0.0, -0.0, 0.0), (0.0, 0.0, 0.0)),
+        ((0.0, 0.0, 0.1), (0.0, 0.0, 0.0)),
+        ((0.0, 0.0, 0.0), (np.nan, 0.0, 0.0)),
+    ]:
         m = g.MountGeometry(gb, cg)
         assert m.is_zero == (not (np.any(gb) or np.any(cg)))
 
@@ -76,9 +79,11 @@ def test_near_box_prefilter_changes_no_visibility(name):
 
 
 def _same_geo(a: g.Geolocation, b: g.Geolocation) -> bool:
-    return all(np.asarray(getattr(a, f)).tobytes() == np.asarray(getattr(b, f)).tobytes() and
-               np.asarray(getattr(a, f)).dtype == np.asarray(getattr(b, f)).dtype
-               for f in ("target_ned_m", "lam_m", "camera_ned_m", "unscaled_ned_m", "status"))
+    return all(
+        np.asarray(getattr(a, f)).tobytes() == np.asarray(getattr(b, f)).tobytes()
+        and np.asarray(getattr(a, f)).dtype == np.asarray(getattr(b, f)).dtype
+        for f in ("target_ned_m", "lam_m", "camera_ned_m", "unscaled_ned_m", "status")
+    )
 
 
 def test_one_sample_geolocation_equals_the_batched_one():
@@ -99,8 +104,9 @@ def test_one_sample_geolocation_equals_the_batched_one():
     for i in range(n):
         with np.errstate(invalid="ignore"):
             one = g.geolocate(pix[i], pos[i], att[i], gim[i], intr, ground_down_m=float(ground[i]))
-        row = g.Geolocation(*(np.asarray(getattr(batch, f))[i : i + 1] for f in
-                              ("target_ned_m", "lam_m", "camera_ned_m", "unscaled_ned_m", "status")))
+        row = g.Geolocation(
+            *(np.asarray(getattr(batch, f))[i : i + 1] for f in ("target_ned_m", "lam_m", "camera_ned_m", "unscaled_ned_m", "status"))
+        )
         assert _same_geo(one, row), i
         statuses.add(int(one.status[0]))
     assert statuses == {0, 1, 2, 3}  # OK, non-finite, sky and below ground all exercised
@@ -173,8 +179,7 @@ def test_projection_of_one_pose_equals_the_broadcast_einsum():
         p_cc = rng.normal(0, 50, (1, 3))
         for n in (1, 4):
             tgt = rng.normal(0, 80, (n, 3))
-            ref = np.einsum("nij,nj->ni", np.broadcast_to(R, (n, 3, 3)),
-                            np.broadcast_to(tgt, (n, 3)) - np.broadcast_to(p_cc, (n, 3)))
+            ref = np.einsum("nij,nj->ni", np.broadcast_to(R, (n, 3, 3)), np.broadcast_to(tgt, (n, 3)) - np.broadcast_to(p_cc, (n, 3)))
             assert g._in_camera(tgt, R, p_cc, n).tobytes() == ref.tobytes()
             proj = g.project_pose(tgt, R, p_cc, intr)
             with np.errstate(divide="ignore", invalid="ignore"):

@@ -42,8 +42,9 @@ def test_detector_drop_window_and_probabilities():
     assert det.counts == {"detection_drop_windows": 1, "frames_dropped_out": 5, "detections_dropped": 5}
     assert [round(e[0], 6) for e in det.drain_events()] == [2.0, 3.0] and det.events == []
 
-    det = FaultyDetector(_Always(), np.random.default_rng(2), width_px=640, height_px=480,
-                         drop_probability=0.3, false_blob_probability=0.05)
+    det = FaultyDetector(
+        _Always(), np.random.default_rng(2), width_px=640, height_px=480, drop_probability=0.3, false_blob_probability=0.05
+    )
     px = [det.detect(_frame(0.2 * k)) for k in range(20000)]
     c = det.counts
     assert c["frames_dropped_out"] / 20000 == pytest.approx(0.3, abs=0.015)
@@ -55,8 +56,14 @@ def test_detector_drop_window_and_probabilities():
 
 
 def test_link_loses_duplicates_and_drops_when_drawn_and_in_windows():
-    link = FaultyLink(VideoLink(0.0, False, 10.0), np.random.default_rng(3), lost_probability=0.1,
-                      duplicated_probability=0.1, frame_drop_probability=0.2, frame_drop_windows=[(10.0, 2.0)])
+    link = FaultyLink(
+        VideoLink(0.0, False, 10.0),
+        np.random.default_rng(3),
+        lost_probability=0.1,
+        duplicated_probability=0.1,
+        frame_drop_probability=0.2,
+        frame_drop_windows=[(10.0, 2.0)],
+    )
     delivered = []
     link.inner.telemetry = lambda r, _orig=link.inner.telemetry: (delivered.append(r), _orig(r))
     arrived = []
@@ -81,8 +88,9 @@ def test_link_loses_duplicates_and_drops_when_drawn_and_in_windows():
 
 def test_gimbal_limit_clamps_only_inside_its_window():
     sent = []
-    g = GimbalLimit(lambda t, cmd: sent.append((t, np.degrees(cmd))), windows=[(5.0, 5.0)],
-                    az_limits_deg=(-30.0, 30.0), el_limits_deg=(20.0, 20.0))
+    g = GimbalLimit(
+        lambda t, cmd: sent.append((t, np.degrees(cmd))), windows=[(5.0, 5.0)], az_limits_deg=(-30.0, 30.0), el_limits_deg=(20.0, 20.0)
+    )
     for t in (0.0, 4.9, 5.0, 7.0, 9.9, 10.0):
         g(t, np.radians([90.0, 60.0]))
     assert [tuple(np.round(c, 6)) for _, c in sent] == [(90, 60), (90, 60), (30, 20), (30, 20), (30, 20), (90, 60)]
@@ -91,8 +99,14 @@ def test_gimbal_limit_clamps_only_inside_its_window():
 
 def _moving(t, v_east):
     east = 13.0 * min(t, 8.0) + v_east * max(t - 8.0, 0.0)
-    return SimpleNamespace(t_s=t, pos_ned_m=np.array([0.0, east, -60.0]), vel_ned_mps=np.array([0.0, 13.0 if t < 8 else v_east, 0.0]),
-                           euler_rad=np.zeros(3), omega_body_rps=np.zeros(3), accel_body_mps2=np.array([0, 0, -9.80665]))
+    return SimpleNamespace(
+        t_s=t,
+        pos_ned_m=np.array([0.0, east, -60.0]),
+        vel_ned_mps=np.array([0.0, 13.0 if t < 8 else v_east, 0.0]),
+        euler_rad=np.zeros(3),
+        omega_body_rps=np.zeros(3),
+        accel_body_mps2=np.array([0, 0, -9.80665]),
+    )
 
 
 def test_gps_outage_wrapper_dead_reckons_todays_model():
@@ -168,8 +182,16 @@ def test_faulty_closed_loop_ends_with_finite_figures(model):
     faults = c.faults
     res = simulate(c)
     counts = faults.counts
-    for key in ("frames_dropped_out", "false_blobs", "gps_fixes_lost", "gps_dead_reckoned_records",
-                "telemetry_lost", "telemetry_duplicated", "frames_dropped", "gimbal_commands_clamped"):
+    for key in (
+        "frames_dropped_out",
+        "false_blobs",
+        "gps_fixes_lost",
+        "gps_dead_reckoned_records",
+        "telemetry_lost",
+        "telemetry_duplicated",
+        "frames_dropped",
+        "gimbal_commands_clamped",
+    ):
         assert counts.get(key, 0) > 0, key
     assert counts["gps_fixes_lost"] == 10 and counts["gps_dead_reckoned_records"] == 100
     assert res.frames == 250 and res.termination == "duration"

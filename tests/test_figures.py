@@ -39,8 +39,7 @@ def test_an_old_rerun_names_the_version_needed(monkeypatch):
 @pytest.mark.skipif(REASON is not None, reason=f"headless rerun viewer unavailable: {REASON}")
 def test_figures_command_writes_a_png(tmp_path):
     out = tmp_path / "img"
-    assert cli_main(["figures", "--out", str(out), "--run-dir", str(tmp_path / "run"), "--duration", "8",
-                     "--size", "800x450"]) == 0
+    assert cli_main(["figures", "--out", str(out), "--run-dir", str(tmp_path / "run"), "--duration", "8", "--size", "800x450"]) == 0
     png = (out / "rerun_viewer.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
     w, h = struct.unpack(">II", png[16:24])

@@ -64,8 +64,19 @@ def test_no_two_estimators_share_a_colour_and_the_recording_agrees():
     from sim.output.colors import estimator_colors
     from sim.output.plots import _colors
 
-    names = ["true_average", "moving_average", "rls", "kalman", "cv_kalman", "imm", "triangulation", "tri_heading",
-             "bias_ls", "bias_ls_crab", *(f"plugin{i}" for i in range(12))]
+    names = [
+        "true_average",
+        "moving_average",
+        "rls",
+        "kalman",
+        "cv_kalman",
+        "imm",
+        "triangulation",
+        "tri_heading",
+        "bias_ls",
+        "bias_ls_crab",
+        *(f"plugin{i}" for i in range(12)),
+    ]
     rgb = estimator_colors(names)
     assert len(set(rgb.values())) == len(names)
     assert all(c not in {(255, 0, 0), (127, 127, 127)} for c in rgb.values())  # the truth's red, the raw grey
@@ -90,8 +101,13 @@ def test_an_estimator_equal_to_another_is_drawn_dashed_and_named(moving):
         rls = next(ln for lab, ln in lines.items() if lab.startswith("rls"))
         assert "= true_average" in rls.get_label() and rls.get_linestyle() == "--"
         assert lines["true_average"].get_linestyle() == "-"
-        assert len({tuple(ln.get_color()) if not isinstance(ln.get_color(), str) else ln.get_color()
-                    for lab, ln in lines.items() if lab.split(" ")[0] in res.estimator_names}) == len(res.estimator_names)
+        assert len(
+            {
+                tuple(ln.get_color()) if not isinstance(ln.get_color(), str) else ln.get_color()
+                for lab, ln in lines.items()
+                if lab.split(" ")[0] in res.estimator_names
+            }
+        ) == len(res.estimator_names)
 
 
 @pytest.fixture(scope="module")
@@ -99,8 +115,24 @@ def sweep_folder(tmp_path_factory):
     from sim.cli import main
 
     out = tmp_path_factory.mktemp("sweep") / "s"
-    assert main(["sweep", "thesis_orbit", "--grid", "wind.steady.speed_mps=0,3", "--seeds", "1", "--set",
-                 "duration_s=8", "--out", str(out), "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "sweep",
+                "thesis_orbit",
+                "--grid",
+                "wind.steady.speed_mps=0,3",
+                "--seeds",
+                "1",
+                "--set",
+                "duration_s=8",
+                "--out",
+                str(out),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     return out
 
 
@@ -173,8 +205,22 @@ def test_a_run_without_detections_says_why_it_has_no_plots(tmp_path, capsys):
 
     out = tmp_path / "r"
     # a blob must cover most of the image: no frame can show the 2 m cloth that large
-    code = main(["run", "thesis_orbit", "--no-render", "--duration", "6", "--out", str(out), "--no-recording",
-                 "--set", "detector.min_area_px=200000", "--set", "detector.max_area_px=300000"])
+    code = main(
+        [
+            "run",
+            "thesis_orbit",
+            "--no-render",
+            "--duration",
+            "6",
+            "--out",
+            str(out),
+            "--no-recording",
+            "--set",
+            "detector.min_area_px=200000",
+            "--set",
+            "detector.max_area_px=300000",
+        ]
+    )
     assert code == 0
     text = capsys.readouterr().out
     assert not (out / "estimates.png").exists()

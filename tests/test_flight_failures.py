@@ -18,8 +18,9 @@ from sim.output.run_folder import compute_metrics
 def test_a_flight_into_the_hills_ends_in_ground_contact_before_any_sample_below_the_terrain(seed):
     from sim.world import build_scene
 
-    scn = load_scenario("hilly", [f"seed={seed}", "duration_s=120", "mission.altitude_m=6",
-                                  "mission.orbit.radius_m=120"])  # starts at 60 m, descends into the hills
+    scn = load_scenario(
+        "hilly", [f"seed={seed}", "duration_s=120", "mission.altitude_m=6", "mission.orbit.radius_m=120"]
+    )  # starts at 60 m, descends into the hills
     res = run_scenario(scn, render=False)
     assert res.termination.startswith("ground_contact"), res.termination
     assert envelope_failure(res.termination) and res.sim_time_s < 120
@@ -34,8 +35,22 @@ def test_a_flight_into_the_hills_ends_in_ground_contact_before_any_sample_below_
 
 def test_an_orbit_in_a_wind_stronger_than_the_airspeed_is_not_held(tmp_path):
     out = tmp_path / "run"
-    rc = cli_main(["run", "thesis_orbit", "--no-render", "--duration", "120", "--quiet", "--no-plots",
-                   "--no-recording", "--out", str(out), "--set", "wind.steady.speed_mps=16"])
+    rc = cli_main(
+        [
+            "run",
+            "thesis_orbit",
+            "--no-render",
+            "--duration",
+            "120",
+            "--quiet",
+            "--no-plots",
+            "--no-recording",
+            "--out",
+            str(out),
+            "--set",
+            "wind.steady.speed_mps=16",
+        ]
+    )
     m = json.loads((out / "metrics.json").read_text())
     assert rc == 3, m["termination"]
     assert m["termination"].split(":")[0] in ("orbit_not_held", "left_scene")
@@ -55,8 +70,16 @@ def test_the_analytic_camera_does_not_see_a_cloth_too_small_to_detect():
     scn = load_scenario("thesis_orbit")
     scene = build_scene(scn)
     target = np.asarray(scene.target.center_ned_m, float)
-    cam = AnalyticCamera(target, scn.scene.target.size_m, intrinsics_of(scn), mount_of(scn), 0.0,
-                         np.random.default_rng(0), corners_ned_m=scene.target.corners_ned_m, detector_spec=scn.detector)
+    cam = AnalyticCamera(
+        target,
+        scn.scene.target.size_m,
+        intrinsics_of(scn),
+        mount_of(scn),
+        0.0,
+        np.random.default_rng(0),
+        corners_ned_m=scene.target.corners_ned_m,
+        detector_spec=scn.detector,
+    )
 
     class S:
         def __init__(self, pos):
@@ -101,9 +124,12 @@ def test_telemetry_models_run_from_the_scenario(model):
 
 
 def test_faults_from_the_scenario_are_counted_in_the_metrics():
-    over = ["duration_s=40", "faults.detection.drop_probability_per_frame=0.3",
-            "faults.video_link.frame_drop_probability_per_frame=0.2",
-            "faults.gps.outage_windows_s=[{start_s: 10, duration_s: 5}]"]
+    over = [
+        "duration_s=40",
+        "faults.detection.drop_probability_per_frame=0.3",
+        "faults.video_link.frame_drop_probability_per_frame=0.2",
+        "faults.gps.outage_windows_s=[{start_s: 10, duration_s: 5}]",
+    ]
     res = run_scenario(load_scenario("thesis_orbit", over), render=False)
     m = compute_metrics(res)
     c = m["faults"]["counts"]
@@ -124,8 +150,7 @@ def test_occlusion_is_counted_and_logged_by_the_analytic_camera():
     b = next(m for m in scene.object_meshes() if "building" in m.name).positions_ned_m
     target = b.mean(axis=0) + [0.0, (b[:, 1].max() - b[:, 1].min()) * 0.5 + 3.0, 0.0]
     target[2] = -scene.height_m(target[0], target[1]) - 0.02
-    cam = AnalyticCamera(target, 2.0, intrinsics_of(scn), mount_of(scn), 0.0, np.random.default_rng(0),
-                         raycaster=SceneRaycaster(scene))
+    cam = AnalyticCamera(target, 2.0, intrinsics_of(scn), mount_of(scn), 0.0, np.random.default_rng(0), raycaster=SceneRaycaster(scene))
 
     class S:
         def __init__(self, pos):
@@ -133,8 +158,10 @@ def test_occlusion_is_counted_and_logged_by_the_analytic_camera():
 
     low = S(target + [0.0, -70.0, -0.5 * float(-b[:, 2].max())])  # west of the building, below its roof
     high = S(target + [-40.0, 0.0, -60.0])  # north-west and high: over the roof
-    seen = [cam.capture(t, st, look_at_gimbal(target, st.pos_ned_m, st.euler_rad)[0]).pixel_xy is not None
-            for t, st in ((1.0, high), (2.0, low), (3.0, low), (4.0, high))]
+    seen = [
+        cam.capture(t, st, look_at_gimbal(target, st.pos_ned_m, st.euler_rad)[0]).pixel_xy is not None
+        for t, st in ((1.0, high), (2.0, low), (3.0, low), (4.0, high))
+    ]
     assert seen == [True, False, False, True]
     assert cam.dropped["occluded"] == 2
     assert [e[0] for e in cam.drain_events()] == [2.0, 4.0] and cam.drain_events() == []

@@ -70,8 +70,7 @@ def _decisions(overrides: list[str], frames: list) -> list:
             r = c.station.process(t, frame, tel)
             est = {k: None if v is None else tuple(v) for k, v in r.estimates.items()}
             geo = None if r.geo is None else tuple(r.geo.target_ned_m[0])
-            out.append((r.detected, r.used, r.crosswind_rejected, r.gimbal_settling, geo, est,
-                        tuple(c.mission.orbit_center_ne_m)))
+            out.append((r.detected, r.used, r.crosswind_rejected, r.gimbal_settling, geo, est, tuple(c.mission.orbit_center_ne_m)))
         return out
     finally:
         c.close()
@@ -96,8 +95,9 @@ def test_the_operator_guess_as_a_position_flies_as_the_old_offset():
     err = base.mission.orbit.initial_guess_error_m
     assert any(err)  # thesis_orbit starts off the truth
     guess = (truth[:2] + np.asarray(err)).tolist()
-    as_position = load_scenario("thesis_orbit", ["duration_s=20", "mission.orbit.initial_guess_error_m=[0, 0]",
-                                                 f"operator.target_guess_ne_m={guess}"])
+    as_position = load_scenario(
+        "thesis_orbit", ["duration_s=20", "mission.orbit.initial_guess_error_m=[0, 0]", f"operator.target_guess_ne_m={guess}"]
+    )
     a, b = samples_frame(simulate(build(base, render=False))), samples_frame(simulate(build(as_position, render=False)))
     assert len(a) > 20
     np.testing.assert_array_equal(a.to_numpy(float), b.to_numpy(float))
@@ -113,5 +113,4 @@ def test_scoring_is_where_the_errors_come_from():
     c = build(load_scenario("thesis_orbit", ["duration_s=20"]), render=False)
     df = samples_frame(simulate(c))
     truth = c.scoring.truth_at(10.0)
-    np.testing.assert_allclose(df["err_m"], np.hypot(df.est_north_m - truth[0], df.est_east_m - truth[1]),
-                               rtol=0, atol=1e-9)
+    np.testing.assert_allclose(df["err_m"], np.hypot(df.est_north_m - truth[0], df.est_east_m - truth[1]), rtol=0, atol=1e-9)

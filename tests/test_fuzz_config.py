@@ -13,16 +13,46 @@ from sim.config.scenario import apply_override, load_scenario
 from sim.config.yaml_io import parse_yaml_value
 
 FUZZ = settings(max_examples=200, deadline=2000, suppress_health_check=[HealthCheck.function_scoped_fixture])
-KEYS = ["seed", "duration_s", "name", "wind", "steady", "speed_mps", "from_deg", "mission", "orbit", "radius_m",
-        "camera", "fx_px", "telemetry", "heading_source", "gps", "rate_hz", "filters", "enabled", "scene", "file",
-        "target", "gusts", "start_s", "aircraft", "fdm_rate_hz", "bogus", "base"]
+KEYS = [
+    "seed",
+    "duration_s",
+    "name",
+    "wind",
+    "steady",
+    "speed_mps",
+    "from_deg",
+    "mission",
+    "orbit",
+    "radius_m",
+    "camera",
+    "fx_px",
+    "telemetry",
+    "heading_source",
+    "gps",
+    "rate_hz",
+    "filters",
+    "enabled",
+    "scene",
+    "file",
+    "target",
+    "gusts",
+    "start_s",
+    "aircraft",
+    "fdm_rate_hz",
+    "bogus",
+    "base",
+]
 scalars = st.one_of(
-    st.none(), st.booleans(), st.integers(-10**6, 10**6), st.floats(allow_nan=True, allow_infinity=True),
-    st.text(string.printable, max_size=12), st.sampled_from(["yes", "no", "1:30", "017", "1e3", ".nan", "cw", "true"]),
+    st.none(),
+    st.booleans(),
+    st.integers(-(10**6), 10**6),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.text(string.printable, max_size=12),
+    st.sampled_from(["yes", "no", "1:30", "017", "1e3", ".nan", "cw", "true"]),
 )
-documents = st.recursive(scalars, lambda kids: st.one_of(st.lists(kids, max_size=4),
-                                                          st.dictionaries(st.sampled_from(KEYS), kids, max_size=5)),
-                         max_leaves=25)
+documents = st.recursive(
+    scalars, lambda kids: st.one_of(st.lists(kids, max_size=4), st.dictionaries(st.sampled_from(KEYS), kids, max_size=5)), max_leaves=25
+)
 OK = (UavlocInputError, FileNotFoundError)
 
 

@@ -58,8 +58,7 @@ def test_first_order_lag_time_constant():
 
 
 def test_limits_and_constant_error():
-    cfg = GimbalConfig(az_limits_deg=(-90.0, 90.0), el_limits_deg=(0.0, 90.0), bias_deg=(0.5, -0.3),
-                       initial_deg=(0.0, 45.0))
+    cfg = GimbalConfig(az_limits_deg=(-90.0, 90.0), el_limits_deg=(0.0, 90.0), bias_deg=(0.5, -0.3), initial_deg=(0.0, 45.0))
     g = Gimbal(cfg)
     g.command(np.radians(30.0), np.radians(60.0))
     g.step(5.0)

@@ -43,8 +43,7 @@ def saved_records():
     return exact.load(exact.RECORDS)["records"]
 
 
-@pytest.mark.parametrize(
-    "path", [pytest.param(p, marks=[pytest.mark.render] if _rendered(p) else [], id=p.stem) for p in CASES])
+@pytest.mark.parametrize("path", [pytest.param(p, marks=[pytest.mark.render] if _rendered(p) else [], id=p.stem) for p in CASES])
 def test_runs_match_the_golden_files_within_the_tolerance_rule(path, saved_records):
     res = exact.fly_case(path.stem)
     buf = io.StringIO()

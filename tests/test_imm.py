@@ -34,8 +34,7 @@ def test_mode_transition_is_a_markov_chain_that_composes():
     soj = (60.0, 10.0)
     M = mode_transition(0.3, soj)
     np.testing.assert_allclose(M.sum(axis=1), 1.0)
-    np.testing.assert_allclose(mode_transition(0.3, soj) @ mode_transition(0.5, soj), mode_transition(0.8, soj),
-                               atol=1e-15)
+    np.testing.assert_allclose(mode_transition(0.3, soj) @ mode_transition(0.5, soj), mode_transition(0.8, soj), atol=1e-15)
     np.testing.assert_allclose(mode_transition(0.0, soj), np.eye(2))
     pi = np.array([1 / 10.0, 1 / 60.0]) / (1 / 10.0 + 1 / 60.0)  # stationary: (l1, l0) / (l0 + l1)
     np.testing.assert_allclose(pi @ M, pi, atol=1e-15)

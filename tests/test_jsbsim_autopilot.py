@@ -38,8 +38,7 @@ class _CourseHold:
         return AutopilotCommands(self.course_rad, self.altitude_m, self.airspeed_mps)
 
 
-def _fly_pair(fdm_kwargs: dict, guidance, seconds: float, schedule=None, *, seed: int = 0, wind=None,
-              mirror: bool = True):
+def _fly_pair(fdm_kwargs: dict, guidance, seconds: float, schedule=None, *, seed: int = 0, wind=None, mirror: bool = True):
     """Fly the Python reference (AutopilotedAircraft + guidance) and the XML autopilot side by side.
 
     schedule: {step: (python_action(ref_guidance_holder), xml_action(vehicle))}, applied before that step.
@@ -64,8 +63,12 @@ def _fly_pair(fdm_kwargs: dict, guidance, seconds: float, schedule=None, *, seed
             worst["roll_cmd_rad"] = max(worst["roll_cmd_rad"], abs(ap.roll_cmd_rad - xml.roll_cmd_rad))
             worst["pitch_cmd_rad"] = max(worst["pitch_cmd_rad"], abs(ap.pitch_cmd_rad - xml.pitch_cmd_rad))
             c_py, c_xml = py._controls, xml.controls
-            worst["controls"] = max(worst["controls"], abs(c_py.elevator_rad - c_xml.elevator_rad),
-                                    abs(c_py.aileron_rad - c_xml.aileron_rad), abs(c_py.throttle - c_xml.throttle))
+            worst["controls"] = max(
+                worst["controls"],
+                abs(c_py.elevator_rad - c_xml.elevator_rad),
+                abs(c_py.aileron_rad - c_xml.aileron_rad),
+                abs(c_py.throttle - c_xml.throttle),
+            )
             worst["pos_m"] = max(worst["pos_m"], float(np.abs(s_py.pos_ned_m - s_xml.pos_ned_m).max()))
             g = holder["g"]
             if isinstance(g, Orbit):
@@ -84,8 +87,10 @@ def _assert_close(worst: dict) -> None:
 
 def _orbit_moves(steps_per_s: int = 100):
     """The orbit centre moves by 10 m at 60 s and again at 150 s, identically in both flights."""
+
     def move(c):
         return (lambda h: h["g"].set_center(c)), (lambda v: v.set_orbit_center(c))
+
     return {60 * steps_per_s: move((10.0, 0.0)), 150 * steps_per_s: move((10.0, 10.0))}
 
 
@@ -112,8 +117,14 @@ print(json.dumps({"radius_rms_m": rms(rad), "altitude_rms_m": rms(alt), "end_s":
 
 
 def test_script_flies_the_orbit_with_jsbsim_alone():
-    out = subprocess.run([sys.executable, "-c", _SCRIPT_FLIGHT, str(REPO_ROOT)], capture_output=True, text=True,
-                         timeout=120, cwd=str(REPO_ROOT), env={"JSBSIM_DEBUG": "0", "PATH": ""})
+    out = subprocess.run(
+        [sys.executable, "-c", _SCRIPT_FLIGHT, str(REPO_ROOT)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=str(REPO_ROOT),
+        env={"JSBSIM_DEBUG": "0", "PATH": ""},
+    )
     assert out.returncode == 0, out.stderr[-2000:]
     r = json.loads(out.stdout.strip().splitlines()[-1])
     print(r)
@@ -130,11 +141,12 @@ def _orbit():
 
 @pytest.mark.parametrize("case", ["calm", "crosswind", "turbulence"])
 def test_orbit_matches_python_reference(case):
-    wind, seed = {"calm": (None, 0),
-                  "crosswind": (WindConfig(steady=SteadyWind(speed_mps=2.24, from_deg=270.0)), 0),
-                  "turbulence": (WindConfig(turbulence=Turbulence.preset("moderate")), 7)}[case]
-    worst, _, xml, _ = _fly_pair(dict(pos_ne_m=(0.0, -50.0), altitude_m=60.0), _orbit, 240.0, _orbit_moves(),
-                                 seed=seed, wind=wind)
+    wind, seed = {
+        "calm": (None, 0),
+        "crosswind": (WindConfig(steady=SteadyWind(speed_mps=2.24, from_deg=270.0)), 0),
+        "turbulence": (WindConfig(turbulence=Turbulence.preset("moderate")), 7),
+    }[case]
+    worst, _, xml, _ = _fly_pair(dict(pos_ne_m=(0.0, -50.0), altitude_m=60.0), _orbit, 240.0, _orbit_moves(), seed=seed, wind=wind)
     _assert_close(worst)
     s = xml.state  # and it is a real orbit flight: on the (twice moved) circle at the end, in that wind
     assert xml.mode == "orbit" and abs(math.dist(s.north_east_m, (10.0, 10.0)) - 50.0) < 2.0
@@ -145,22 +157,29 @@ def test_orbit_matches_python_reference(case):
 
 def test_orbit_altitude_step_and_reversal_match():
     """A climb (rate-limited reference, gamma feed-forward, saturated loops) and a reversed orbit."""
+
     def climb():
-        def py(h): h["g"].altitude_m = 90.0  # noqa: E704 (a one-line step of the case)
+        def py(h):
+            h["g"].altitude_m = 90.0  # noqa: E704 (a one-line step of the case)
+
         return py, (lambda v: v._j.__setitem__("ap/altitude-setpoint-m", 90.0))
+
     def rev():  # noqa: E306 (a helper of the case, defined beside its use)
         return (lambda h: h["g"].reverse()), (lambda v: v.reverse_orbit())
-    worst, g, xml, _ = _fly_pair(dict(pos_ne_m=(0.0, -50.0), altitude_m=60.0), _orbit, 120.0,
-                                 {2000: climb(), 6001: rev()})
+
+    worst, g, xml, _ = _fly_pair(dict(pos_ne_m=(0.0, -50.0), altitude_m=60.0), _orbit, 120.0, {2000: climb(), 6001: rev()})
     _assert_close(worst)
     assert xml.orbit_direction == g.direction == -1
 
 
 def test_course_hold_matches():
-    worst, *_ = _fly_pair(dict(altitude_m=60.0, heading_deg=10.0),
-                          lambda: _CourseHold(math.radians(-100.0), 50.0, 14.0), 60.0,
-                          {0: ((lambda h: None), (lambda v: v.set_course_hold(math.radians(-100.0), 50.0, 14.0)))},
-                          mirror=False)
+    worst, *_ = _fly_pair(
+        dict(altitude_m=60.0, heading_deg=10.0),
+        lambda: _CourseHold(math.radians(-100.0), 50.0, 14.0),
+        60.0,
+        {0: ((lambda h: None), (lambda v: v.set_course_hold(math.radians(-100.0), 50.0, 14.0)))},
+        mirror=False,
+    )
     _assert_close(worst)
 
 
@@ -181,9 +200,13 @@ def test_waypoints_end_of_route_matches():
 
 def test_lawnmower_then_orbit_matches():
     lm = lambda: Lawnmower((150.0, 50.0), 300.0, 200.0, 60.0, 60.0, line_course_deg=30.0)  # noqa: E731 (a local shorthand)
+
     def to_orbit():  # the search finds the target at 150 s: orbit it
-        def py(h): h["g"] = Orbit((200.0, 80.0), 60.0, -1, 60.0, 13.0)  # noqa: E704 (a one-line step of the case)
+        def py(h):
+            h["g"] = Orbit((200.0, 80.0), 60.0, -1, 60.0, 13.0)  # noqa: E704 (a one-line step of the case)
+
         return py, (lambda v: v.set_orbit((200.0, 80.0), 60.0, -1, 60.0, 13.0))
+
     worst, g, xml, _ = _fly_pair(dict(altitude_m=60.0), lm, 200.0, {15000: to_orbit()})
     _assert_close(worst)
     assert xml.mode == "orbit" and xml.lawnmower_line >= 3
@@ -233,8 +256,9 @@ def test_gains_come_from_autopilot_gains():
 
 
 def test_generated_xml_is_current_and_defaults_are_the_default_gains():
-    out = subprocess.run([sys.executable, "aircraft/zagi/tools/make_autopilot.py", "--check"], cwd=str(REPO_ROOT),
-                         capture_output=True, text=True, timeout=60)
+    out = subprocess.run(
+        [sys.executable, "aircraft/zagi/tools/make_autopilot.py", "--check"], cwd=str(REPO_ROOT), capture_output=True, text=True, timeout=60
+    )
     assert out.returncode == 0, out.stdout + out.stderr
     f = ZagiFDM(*HOME)  # not engaged: the XML defaults
     params = autopilot_parameters(Autopilot(f.trim, fdm_rate_hz=f.rate_hz))
@@ -242,6 +266,7 @@ def test_generated_xml_is_current_and_defaults_are_the_default_gains():
         if not k.startswith("ap/trim/"):
             assert f._fdm[k] == val, k
     from sim.vehicle import guidance
+
     sys.path.insert(0, str(REPO_ROOT / "aircraft" / "zagi" / "tools"))
     try:
         import make_autopilot

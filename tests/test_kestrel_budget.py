@@ -30,8 +30,21 @@ def test_kestrel_2005_validates_and_a_30_s_run_has_finite_figures():
 def test_every_source_row_validates_on_kestrel():
     scn = load_scenario("kestrel_2005")
     table = sources_for(scn)
-    assert {"gps", "baro", "gyro", "accel", "pitot", "wind_crab", "latency", "calibration", "distortion", "mount",
-            "clock", "gimbal_bias", "pixel_noise"} <= set(table)
+    assert {
+        "gps",
+        "baro",
+        "gyro",
+        "accel",
+        "pitot",
+        "wind_crab",
+        "latency",
+        "calibration",
+        "distortion",
+        "mount",
+        "clock",
+        "gimbal_bias",
+        "pixel_noise",
+    } <= set(table)
     for case in budget_cases(table):
         load_scenario("kestrel_2005", list(case.overrides))  # raises on a bad key
     for row in SOURCES["table_4_1"].values():

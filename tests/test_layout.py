@@ -16,15 +16,30 @@ ROOT = Path(__file__).resolve().parents[1]
 # package -> packages it must never import (directly or lazily)
 FORBIDDEN = {
     "localization": ("sim",),
-    "sim.config": ("sim.vehicle", "sim.sensors", "sim.scene", "sim.ground", "sim.output", "sim.experiments", "sim.cli",
-                   "sim.loop", "sim.world"),
+    "sim.config": (
+        "sim.vehicle",
+        "sim.sensors",
+        "sim.scene",
+        "sim.ground",
+        "sim.output",
+        "sim.experiments",
+        "sim.cli",
+        "sim.loop",
+        "sim.world",
+    ),
     "sim.vehicle": ("sim.sensors", "sim.ground", "sim.output", "sim.experiments", "sim.cli", "sim.loop", "sim.world"),
-    "sim.scene": ("sim.vehicle", "sim.sensors", "sim.ground", "sim.output", "sim.experiments", "sim.cli", "sim.loop",
-                  "sim.world"),
+    "sim.scene": ("sim.vehicle", "sim.sensors", "sim.ground", "sim.output", "sim.experiments", "sim.cli", "sim.loop", "sim.world"),
     "sim.sensors": ("sim.ground", "sim.output", "sim.experiments", "sim.cli", "sim.loop", "sim.world"),
     # the ground station is configured by frozen configs (sim/ground/config.py) made in sim.world: no schema
-    "sim.ground": ("sim.experiments", "sim.cli", "sim.world", "sim.sensors.camera", "sim.sensors.rendered_camera",
-                   "sim.config", "sim.output"),
+    "sim.ground": (
+        "sim.experiments",
+        "sim.cli",
+        "sim.world",
+        "sim.sensors.camera",
+        "sim.sensors.rendered_camera",
+        "sim.config",
+        "sim.output",
+    ),
     "sim.output": ("sim.cli",),
     "sim.experiments": ("sim.cli",),
     "sim.harness": ("sim.cli",),
@@ -38,8 +53,13 @@ ROLE_PACKAGES = ("cli", "config", "vehicle", "sensors", "scene", "ground", "outp
 # One config boundary (#20): the scenario file's schema modules (pydantic) are read by sim/world.py,
 # which makes each component's small frozen config; the components themselves never import them.
 # (sim.config.errors, .paths, .limits and .gauss_markov hold no schema classes and stay allowed.)
-SCHEMA_MODULES = ("sim.config.scenario", "sim.config.error_spec", "sim.config.faults_spec", "sim.config.motion_spec",
-                  "sim.config.camera_error_spec")
+SCHEMA_MODULES = (
+    "sim.config.scenario",
+    "sim.config.error_spec",
+    "sim.config.faults_spec",
+    "sim.config.motion_spec",
+    "sim.config.camera_error_spec",
+)
 # packages/modules whose modules import none of SCHEMA_MODULES (directly or lazily): every runtime module
 # but sim.world (the one config boundary) and the harness and tools around the loop
 SCHEMA_FREE = ("sim.vehicle", "sim.sensors", "sim.scene", "sim.ground", "sim.loop", "sim.roles")
@@ -144,19 +164,22 @@ def test_the_rule_checker_catches_a_wrong_direction(tmp_path):
     assert (2, "sim.ground.station") in _imports(bad)
 
 
-@pytest.mark.parametrize("path", [p for p in _sources() if _schema_free(_module_name(p))],
-                         ids=lambda p: str(p.relative_to(ROOT)))
+@pytest.mark.parametrize("path", [p for p in _sources() if _schema_free(_module_name(p))], ids=lambda p: str(p.relative_to(ROOT)))
 def test_components_never_import_the_scenario_schema(path):
     bad = _schema_imports(path)
-    assert not bad, (f"{path.relative_to(ROOT)} imports the scenario schema ({', '.join(f'line {n}: {m}' for n, m in bad)}); "
-                     "take a small frozen config that sim/world.py makes from the spec")
+    assert not bad, (
+        f"{path.relative_to(ROOT)} imports the scenario schema ({', '.join(f'line {n}: {m}' for n, m in bad)}); "
+        "take a small frozen config that sim/world.py makes from the spec"
+    )
 
 
 def test_the_schema_checker_catches_a_schema_import(tmp_path):
     bad = tmp_path / "x.py"
-    bad.write_text("from sim.config import errors, limits\n"
-                   "def f():\n    from sim.config.scenario import GimbalSpec\n"
-                   "    from sim.config import faults_spec\n    import sim.config.motion_spec as m\n")
+    bad.write_text(
+        "from sim.config import errors, limits\n"
+        "def f():\n    from sim.config.scenario import GimbalSpec\n"
+        "    from sim.config import faults_spec\n    import sim.config.motion_spec as m\n"
+    )
     assert _schema_imports(bad) == [(3, "sim.config.scenario"), (4, "sim.config.faults_spec"), (5, "sim.config.motion_spec")]
     assert _schema_free("sim.sensors.gimbal") and _schema_free("sim.scene.motion") and _schema_free("sim.vehicle")
     assert not _schema_free("sim.scene.config") and not _schema_free("sim.scene.scene") and not _schema_free("sim.world")

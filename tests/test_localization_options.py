@@ -36,7 +36,7 @@ def test_air_data_errors_do_not_disturb_the_telemetry_stream():
     noisy = base.model_copy(update={
         "airspeed_mps": base.airspeed_mps.model_copy(update={"noise_sigma": 0.5, "bias_sigma": 0.3, "scale_error": 0.05}),
         "gps": base.gps.model_copy(update={"velocity_mps": ErrorSourceSpec(noise_sigma=0.2, bias_sigma=0.1)}),
-    })  # fmt: skip (aligned by hand)
+    })  # aligned by hand # fmt: skip
     noisy = TelemetrySpec.model_validate(noisy.model_dump())
 
     class S:
@@ -60,7 +60,7 @@ def test_known_wind_is_recovered_in_closed_loop():
         "seed=2", "duration_s=60", "localization.wind=estimate",
         "telemetry.airspeed_mps.noise_sigma=0.3", "telemetry.airspeed_mps.bias_sigma=0.2",
         "telemetry.airspeed_mps.scale_error=0.04", "telemetry.gps.velocity_mps.noise_sigma=0.15",
-    ])  # fmt: skip (aligned by hand)
+    ])  # aligned by hand # fmt: skip
     res = run_scenario(scn, render=False)
     m = compute_metrics(res)
     w = m["wind"]
@@ -103,8 +103,7 @@ def test_crab_correction_removes_most_of_the_gps_course_heading_error():
 
 def test_terrain_ground_model_over_hills():
     flat = compute_metrics(run_scenario(load_scenario("hilly", ["seed=1", "duration_s=60"]), render=False))
-    terr_res = run_scenario(load_scenario("hilly", ["seed=1", "duration_s=60", "localization.ground=terrain"]),
-                            render=False)
+    terr_res = run_scenario(load_scenario("hilly", ["seed=1", "duration_s=60", "localization.ground=terrain"]), render=False)
     terr = compute_metrics(terr_res)
     assert terr["raw"]["median_error_m"] < 0.5 * flat["raw"]["median_error_m"]
     df = samples_frame(terr_res)

@@ -43,8 +43,20 @@ def test_run_folder_has_plots(ideal_rendered_run):
 
 def test_metrics_and_samples_have_the_documented_shape(ideal_rendered_run):
     m = json.loads((ideal_rendered_run / "metrics.json").read_text())
-    for key in ("scenario", "seed", "sim_time_s", "wall_time_s", "real_time_factor", "frames", "detections",
-                "samples_used", "raw", "estimators", "orbit", "termination"):
+    for key in (
+        "scenario",
+        "seed",
+        "sim_time_s",
+        "wall_time_s",
+        "real_time_factor",
+        "frames",
+        "detections",
+        "samples_used",
+        "raw",
+        "estimators",
+        "orbit",
+        "termination",
+    ):
         assert key in m
     assert set(m["raw"]) == {"rms_error_m", "median_error_m", "p95_error_m"}
     assert set(m["estimators"]) == set(FILTERS)
@@ -86,8 +98,17 @@ def test_recording_reads_back_with_expected_entities(ideal_rendered_run):
     timed = read_recording(rrd, static=False)  # static style rows left out
     df = pd.read_csv(ideal_rendered_run / "samples.csv")
     m = json.loads((ideal_rendered_run / "metrics.json").read_text())
-    for entity in ["world/uav", "world/uav/camera", "world/target/truth", "world/estimates/raw", "world/orbit",
-                   "plots/lambda_m", "plots/altitude_m", "plots/airspeed_mps", "events"]:
+    for entity in [
+        "world/uav",
+        "world/uav/camera",
+        "world/target/truth",
+        "world/estimates/raw",
+        "world/orbit",
+        "plots/lambda_m",
+        "plots/altitude_m",
+        "plots/airspeed_mps",
+        "events",
+    ]:
         assert entity in counts, entity
     for name in FILTERS:
         assert f"world/estimates/{name}" in counts and f"plots/error_m/{name}" in counts
@@ -113,8 +134,9 @@ def test_same_seed_same_numbers_other_seed_differs():
 
 
 def test_crosswind_rejection_drops_exactly_the_perpendicular_legs():
-    scn = load_scenario("thesis_orbit", ["duration_s=40", "mission.reject_crosswind_deg=30",
-                                         "operator.wind_forecast={speed_mps: 2.24, from_deg: 270}"])
+    scn = load_scenario(
+        "thesis_orbit", ["duration_s=40", "mission.reject_crosswind_deg=30", "operator.wind_forecast={speed_mps: 2.24, from_deg: 270}"]
+    )
     df = pd.DataFrame(run_scenario(scn, render=False).samples)
     wind_to = math.radians(scn.operator.wind_forecast.from_deg + 180)  # the wind the station knows
     # course from the reported GPS course is not in the table; use the heading reported (gps_course source)
@@ -203,9 +225,7 @@ def test_hilly_terrain_breaks_the_flat_ground_assumption():
 def test_latency_compensation_pairs_images_with_their_own_telemetry():
     base = ["duration_s=60", "telemetry.latency_s=0.5"]
     lagged = pd.DataFrame(run_scenario(load_scenario("thesis_orbit", base), render=False).samples)
-    fixed = pd.DataFrame(
-        run_scenario(load_scenario("thesis_orbit", base + ["telemetry.compensate_latency=true"]), render=False).samples
-    )
+    fixed = pd.DataFrame(run_scenario(load_scenario("thesis_orbit", base + ["telemetry.compensate_latency=true"]), render=False).samples)
     # newest telemetry is 0.5 s younger than the image; compensated, it is the capture-time record
     assert (lagged.telemetry_t_s - lagged.capture_t_s).median() == pytest.approx(0.5, abs=0.06)
     assert (fixed.telemetry_t_s - fixed.capture_t_s).abs().max() <= 0.05 + 1e-9
@@ -217,8 +237,7 @@ def test_gps_course_heading_bias_matches_the_crab_closed_form(wind_mps):
     """With the ground course reported as heading, the crab angle c = asin(w_perp / Va) rotates each
     estimate by c about the UAV; over a circle that leaves the bias -(r / 2pi) * integral c(theta) t(theta),
     across the wind, while every constant error averages out. Perfect telemetry otherwise."""
-    scn = load_scenario("ideal", ["duration_s=150", f"wind.steady.speed_mps={wind_mps}",
-                                  "telemetry.heading_source=gps_course"])
+    scn = load_scenario("ideal", ["duration_s=150", f"wind.steady.speed_mps={wind_mps}", "telemetry.heading_source=gps_course"])
     d = pd.DataFrame(run_scenario(scn, render=False).samples)
     u = d[d.used]
     bias = np.array([u.est_north_m.mean() - u.true_north_m.iloc[0], u.est_east_m.mean() - u.true_east_m.iloc[0]])
@@ -235,9 +254,16 @@ def test_gps_course_heading_bias_matches_the_crab_closed_form(wind_mps):
 @pytest.mark.parametrize("seed", [2, 4, 7])
 def test_constant_biases_average_out_over_an_orbit(seed):
     """Per-run attitude and baro biases displace each estimate in a direction that turns with the orbit."""
-    scn = load_scenario("ideal", ["duration_s=100", "telemetry.heading_source=ahrs",
-                                  "telemetry.attitude.static_deg.bias_sigma=4", "telemetry.baro_altitude_m.bias_sigma=6",
-                                  f"seed={seed}"])
+    scn = load_scenario(
+        "ideal",
+        [
+            "duration_s=100",
+            "telemetry.heading_source=ahrs",
+            "telemetry.attitude.static_deg.bias_sigma=4",
+            "telemetry.baro_altitude_m.bias_sigma=6",
+            f"seed={seed}",
+        ],
+    )
     m = compute_metrics(run_scenario(scn, render=False))
     assert m["raw"]["median_error_m"] > 5.0  # the biases are real ...
     assert m["estimators"]["true_average"]["final_error_m"] < 0.2 * m["raw"]["median_error_m"]  # ... and cancel

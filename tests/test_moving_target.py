@@ -45,8 +45,7 @@ def test_constant_velocity_truth_is_analytic():
 
 
 def test_moving_target_stays_on_the_terrain():
-    m, scene = _motion("hilly", target={"north_m": 0.0, "east_m": 0.0}, kind="constant_velocity", speed_mps=5.0,
-                       heading_deg=100.0)
+    m, scene = _motion("hilly", target={"north_m": 0.0, "east_m": 0.0}, kind="constant_velocity", speed_mps=5.0, heading_deg=100.0)
     for t in (0.0, 20.0, 45.0):
         p = m.position_ned_m(t)
         assert p[2] == pytest.approx(-float(scene.height_m(p[0], p[1])) - scene.target.config.lift_m, abs=1e-9)
@@ -96,8 +95,9 @@ def test_analytic_camera_sees_the_target_where_it_is_at_capture():
 
     m, scene = _motion(kind="constant_velocity", speed_mps=2.0, heading_deg=0.0)
     intr, mount = CameraIntrinsics(), MountGeometry()
-    cam = AnalyticCamera(scene.target.center_ned_m, 2.0, intr, mount, 0.0, np.random.default_rng(0),
-                         corners_ned_m=scene.target.corners_ned_m, motion=m)
+    cam = AnalyticCamera(
+        scene.target.center_ned_m, 2.0, intr, mount, 0.0, np.random.default_rng(0), corners_ned_m=scene.target.corners_ned_m, motion=m
+    )
     t = 30.0
     where = m.position_ned_m(t)  # 60 m north of the start
     state = SimpleNamespace(pos_ned_m=where + np.array([-40.0, 30.0, -60.0]), euler_rad=np.radians([10.0, 3.0, 80.0]))
@@ -209,8 +209,7 @@ def test_metrics_blocks_have_the_new_keys_and_rms_recomputes(moving_run):
         late = df.loc[df.t_s >= r.sim_time_s / 2, f"{name}_err_m"].dropna()
         assert block["rms_error_m"] == pytest.approx(float(np.sqrt(np.mean(late**2))), abs=1e-5)
         last = df.dropna(subset=[f"{name}_north_m"]).iloc[-1]
-        np.testing.assert_allclose(block["estimate_ned_m"][:2], [last[f"{name}_north_m"], last[f"{name}_east_m"]],
-                                   atol=1e-6)
+        np.testing.assert_allclose(block["estimate_ned_m"][:2], [last[f"{name}_north_m"], last[f"{name}_east_m"]], atol=1e-6)
         assert block["final_error_m"] == pytest.approx(df[f"{name}_err_m"].dropna().iloc[-1], abs=1e-6)
     assert m["estimators"]["true_average"]["error_3d_m"] is None  # flat-ground estimators: no height
     tri = m["estimators"]["triangulation"]
@@ -230,5 +229,6 @@ def test_stationary_scenarios_are_untouched():
     assert not c.target_motion.moving and c.scoring.motion is None and c.camera.motion is None
     df = samples_frame(simulate(c))
     assert len(df) and "true_now_north_m" not in df
-    np.testing.assert_array_equal(df[["true_north_m", "true_east_m", "true_down_m"]].to_numpy(),
-                                  np.tile(c.scene.target.center_ned_m, (len(df), 1)))
+    np.testing.assert_array_equal(
+        df[["true_north_m", "true_east_m", "true_down_m"]].to_numpy(), np.tile(c.scene.target.center_ned_m, (len(df), 1))
+    )

@@ -14,8 +14,9 @@ FORECAST = "operator.wind_forecast={speed_mps: 3.0, from_deg: 270}"
 
 def _decisions(true_wind: str, frames: list) -> list:
     """The station of a scenario with this true wind, fed the same frames and telemetry."""
-    scn = load_scenario("thesis_orbit", ["duration_s=30", "mission.reject_crosswind_deg=30", FORECAST,
-                                         f"wind.steady.speed_mps={true_wind}"])
+    scn = load_scenario(
+        "thesis_orbit", ["duration_s=30", "mission.reject_crosswind_deg=30", FORECAST, f"wind.steady.speed_mps={true_wind}"]
+    )
     c = build(scn, render=False)
     try:
         out = []

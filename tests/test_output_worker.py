@@ -26,8 +26,12 @@ def _script(rec, n: int = 60, images: bool = False) -> None:
     ``uavloc run`` sends the images of rendered runs too."""
     rng = np.random.default_rng(3)
     v = np.array([[-100.0, -100.0, 0.0], [100.0, -100.0, 0.0], [100.0, 100.0, -2.0], [-100.0, 100.0, 0.0]])
-    rec.log_static_scene(TARGET, TARGET + np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]]),
-                         terrain_vertices_ned_m=v, terrain_faces=np.array([[0, 1, 2], [0, 2, 3]]))
+    rec.log_static_scene(
+        TARGET,
+        TARGET + np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]]),
+        terrain_vertices_ned_m=v,
+        terrain_faces=np.array([[0, 1, 2], [0, 2, 3]]),
+    )
     rec.log_event(0.0, "mission start")
     intr = CameraIntrinsics()
     for k in range(n):
@@ -39,14 +43,21 @@ def _script(rec, n: int = 60, images: bool = False) -> None:
         rec.log_gimbal(t, np.array([1.4, 0.6]), np.array([1.41, 0.61]))
         if k % 2 == 0:
             img = rng.integers(0, 256, (intr.height_px, intr.width_px, 3), dtype=np.uint8) if k % 10 == 0 and images else None
-            rec.log_camera(t, pos, R_cam_from_ned(att, np.array([1.4, 0.6]))[0].T, intr, img,
-                           None if k % 6 == 0 else (320.0 + k, 240.0 - k))
+            rec.log_camera(
+                t, pos, R_cam_from_ned(att, np.array([1.4, 0.6]))[0].T, intr, img, None if k % 6 == 0 else (320.0 + k, 240.0 - k)
+            )
         if k >= 5:
             raw = TARGET + np.append(rng.normal(0, 5, 2), 0.0)
             P = np.array([[4.0 + k, 0.5], [0.5, 3.0]])
-            rec.log_estimates(t, raw, np.float64(75.0 + k), {f: raw[:2] for f in FILTERS},
-                              {"raw": np.float64(np.hypot(*(raw - TARGET)[:2])), "kalman": 0.1 * k, "true_average": None},
-                              used=k % 7 != 0, covariances={"kalman": P})
+            rec.log_estimates(
+                t,
+                raw,
+                np.float64(75.0 + k),
+                {f: raw[:2] for f in FILTERS},
+                {"raw": np.float64(np.hypot(*(raw - TARGET)[:2])), "kalman": 0.1 * k, "true_average": None},
+                used=k % 7 != 0,
+                covariances={"kalman": P},
+            )
             P[0, 0] = 1e9  # changed after the call: must not reach the recording
         rec.log_orbit(t, (0.0, 0.0) if k < 30 else (3.0, -2.0), 50.0, 60.0)
 
@@ -56,13 +67,24 @@ def _recorder_kwargs() -> dict:
 
 
 def test_wire_format_keeps_what_numpy_pickling_keeps():
-    values = [np.arange(6.0).reshape(2, 3), np.asfortranarray(np.arange(6.0).reshape(2, 3)),
-              np.arange(12.0).reshape(3, 4)[:, ::2], np.frombuffer(np.arange(3.0).tobytes()),
-              np.array(2.5), np.zeros((0, 2)), np.arange(4, dtype=np.int32), np.array([True, False]),
-              np.float32(1.25), np.float64(-0.1), np.int64(7), np.bool_(True), np.arange(3, dtype=">f8"),
-              {"a": [np.float64(np.nan), None, (1, "x")]}]
+    values = [
+        np.arange(6.0).reshape(2, 3),
+        np.asfortranarray(np.arange(6.0).reshape(2, 3)),
+        np.arange(12.0).reshape(3, 4)[:, ::2],
+        np.frombuffer(np.arange(3.0).tobytes()),
+        np.array(2.5),
+        np.zeros((0, 2)),
+        np.arange(4, dtype=np.int32),
+        np.array([True, False]),
+        np.float32(1.25),
+        np.float64(-0.1),
+        np.int64(7),
+        np.bool_(True),
+        np.arange(3, dtype=">f8"),
+        {"a": [np.float64(np.nan), None, (1, "x")]},
+    ]
     for v in values:
-        got = pickle.loads(_frame("x", v)[_LEN.size:])[1]
+        got = pickle.loads(_frame("x", v)[_LEN.size :])[1]
         ref = pickle.loads(pickle.dumps(v))  # numpy's own pickling: the second implementation
         if isinstance(v, dict):
             assert repr(got) == repr(ref)
@@ -113,9 +135,15 @@ def _samples(n: int = 80) -> tuple[list[dict], list[str]]:
     rows = []
     for k in range(n):
         row = {c: float(rng.normal()) for c in cols}
-        row.update(t_s=10.0 + 0.2 * k, used=bool(k % 5), true_north_m=TARGET[0], true_east_m=TARGET[1],
-                   est_north_m=TARGET[0] + rng.normal(0, 4), est_east_m=TARGET[1] + rng.normal(0, 4),
-                   err_m=abs(rng.normal(0, 4)))
+        row.update(
+            t_s=10.0 + 0.2 * k,
+            used=bool(k % 5),
+            true_north_m=TARGET[0],
+            true_east_m=TARGET[1],
+            est_north_m=TARGET[0] + rng.normal(0, 4),
+            est_east_m=TARGET[1] + rng.normal(0, 4),
+            err_m=abs(rng.normal(0, 4)),
+        )
         for f in FILTERS:
             row[f"{f}_north_m"], row[f"{f}_east_m"] = TARGET[0] + 3 / (k + 1), TARGET[1] - 2 / (k + 1)
             row[f"{f}_err_m"] = 4 / (k + 1)

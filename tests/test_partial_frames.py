@@ -41,15 +41,21 @@ def cube_mask() -> np.ndarray:
 def test_colour_boxes_are_judged_like_the_threshold_of_every_colour(cube_mask):
     """The box alone (no channel correlation); the G / R bound is checked on rendered frames below."""
     rng = np.random.default_rng(5)
-    boxes = [((215, 14, 11), (218, 17, 14)), ((197, 90, 44), (200, 93, 47)), ((14, 28, 7), (123, 141, 70)),
-             ((0, 0, 0), (0, 0, 0)), ((0, 0, 0), (255, 255, 255)), ((136, 0, 0), (136, 0, 0))]
+    boxes = [
+        ((215, 14, 11), (218, 17, 14)),
+        ((197, 90, 44), (200, 93, 47)),
+        ((14, 28, 7), (123, 141, 70)),
+        ((0, 0, 0), (0, 0, 0)),
+        ((0, 0, 0), (255, 255, 255)),
+        ((136, 0, 0), (136, 0, 0)),
+    ]
     for _ in range(300):
         lo = rng.integers(0, 256, 3)
         hi = np.minimum(lo + rng.integers(0, rng.choice([4, 40, 256]), 3), 255)
         boxes.append((tuple(lo), tuple(hi)))
     exact_false = 0
     for lo, hi in boxes:
-        truth = bool(cube_mask[lo[0]:hi[0] + 1, lo[1]:hi[1] + 1, lo[2]:hi[2] + 1].any())
+        truth = bool(cube_mask[lo[0] : hi[0] + 1, lo[1] : hi[1] + 1, lo[2] : hi[2] + 1].any())
         got = colours_can_pass(lo, hi)
         assert got or not truth, (lo, hi)  # never rules out a box with a passing colour
         if np.prod(np.subtract(hi, lo) + 1) <= 1 << 21:
@@ -65,12 +71,22 @@ def _same_detection(a, b) -> None:
         assert (a.area_px, a.confidence, a.bbox, a.touches_border) == (b.area_px, b.confidence, b.bbox, b.touches_border)
 
 
-@pytest.mark.parametrize("scene_name, overrides", [
-    ("flat_field", None),
-    ("hilly", None),
-    ("flat_field", {"objects": [BRIGHT_RED_BOX, {"kind": "tarp", "north_m": -8.0, "east_m": 6.0,
-                                                  "size_m": [3.0, 2.0, 0.1], "color_rgb": [0.78, 0.36, 0.18]}]}),
-])
+@pytest.mark.parametrize(
+    "scene_name, overrides",
+    [
+        ("flat_field", None),
+        ("hilly", None),
+        (
+            "flat_field",
+            {
+                "objects": [
+                    BRIGHT_RED_BOX,
+                    {"kind": "tarp", "north_m": -8.0, "east_m": 6.0, "size_m": [3.0, 2.0, 0.1], "color_rgb": [0.78, 0.36, 0.18]},
+                ]
+            },
+        ),
+    ],
+)
 def test_a_partial_frame_is_the_whole_frame_where_the_detector_can_look(scene_name, overrides):
     scene = load_scene(scene_name, overrides)
     k = CameraIntrinsics(320, 240, 250.0, 250.0, 160.0, 120.0)
@@ -161,24 +177,33 @@ class _SpyRecorder:
         raise AttributeError(name)
 
 
-@pytest.mark.parametrize("scenario, lie, effects", [
-    ("thesis_orbit", False, False), ("thesis_orbit", True, False), ("thesis_orbit", True, True),
-    ("moving_target_fast", True, False),  # a redraw must put the cloth where it was at capture
-])
+@pytest.mark.parametrize(
+    "scenario, lie, effects",
+    [
+        ("thesis_orbit", False, False),
+        ("thesis_orbit", True, False),
+        ("thesis_orbit", True, True),
+        ("moving_target_fast", True, False),  # a redraw must put the cloth where it was at capture
+    ],
+)
 def test_the_loop_with_partial_frames_gives_the_whole_frames_results(scenario, lie, effects):
     from sim.config.scenario import load_scenario
     from sim.loop import run_scenario
 
-    sets = [f"duration_s={30 if scenario.startswith('moving') else 14}", "camera.width_px=320", "camera.height_px=240",
-            "camera.fx_px=250", "camera.fy_px=250",
-            "telemetry.latency_s=0.5"]  # several frames in flight: the prediction looks ahead
+    sets = [
+        f"duration_s={30 if scenario.startswith('moving') else 14}",
+        "camera.width_px=320",
+        "camera.height_px=240",
+        "camera.fx_px=250",
+        "camera.fy_px=250",
+        "telemetry.latency_s=0.5",
+    ]  # several frames in flight: the prediction looks ahead
     if effects:  # image noise: every frame whole, and no redraw may draw the noise twice
         sets.append("camera.effects.noise_sigma=4")
     out = {}
     for partial in (False, True):
         rec = _SpyRecorder(every=3, lie=lie)
-        res = run_scenario(load_scenario(scenario, sets + [f"camera.partial_frames={str(partial).lower()}"]),
-                           render=True, recorder=rec)
+        res = run_scenario(load_scenario(scenario, sets + [f"camera.partial_frames={str(partial).lower()}"]), render=True, recorder=rec)
         out[partial] = (res, rec)
     (whole, rec_w), (part, rec_p) = out[False], out[True]
     assert whole.detections >= (5 if scenario.startswith("moving") else 20) and part.detections == whole.detections

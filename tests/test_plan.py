@@ -24,8 +24,12 @@ def test_geometry_points_the_camera_at_the_target_and_banks_for_a_coordinated_tu
     assert g.bank_deg == pytest.approx(math.degrees(math.atan(13.0**2 / (9.80665 * 50.0))))  # 19.0 deg
     assert g.slant_range_m == pytest.approx(math.hypot(50, 60))
     # the image centre geolocates onto the target: 50 m to the right of a UAV flying north
-    geo = geolocate(np.array([320.0, 240.0]), np.array([0.0, 0.0, -60.0]),
-                    np.radians([g.bank_deg, 10.0, 0.0]), np.radians([g.gimbal_az_deg, g.gimbal_el_deg]))
+    geo = geolocate(
+        np.array([320.0, 240.0]),
+        np.array([0.0, 0.0, -60.0]),
+        np.radians([g.bank_deg, 10.0, 0.0]),
+        np.radians([g.gimbal_az_deg, g.gimbal_el_deg]),
+    )
     np.testing.assert_allclose(geo.target_ned_m[0], [0.0, 50.0, 0.0], atol=1e-9)
     # thesis Table 4.2 geometry: depression 50 deg minus about 20 deg of roll -> el about 30 deg
     assert 28 < g.gimbal_el_deg < 33
@@ -48,8 +52,9 @@ def test_crab_bias_is_the_closed_form_proportional_to_radius_and_cancelled_by_cw
     assert abs(a.crab_bias_ne_m[1]) < 1e-6 * abs(a.crab_bias_ne_m[0])
     assert a.predicted_m < b.predicted_m
     # flown both ways for equal times the crab cancels; ahrs heading has none
-    both = load_scenario("thesis_orbit", ["mission.orbit_pattern=cw_then_ccw", "duration_s=108.5",
-                                          "mission.orbit.settle_s=30"])  # 30 + 24.2 = half of 108.5 s
+    both = load_scenario(
+        "thesis_orbit", ["mission.orbit_pattern=cw_then_ccw", "duration_s=108.5", "mission.orbit.settle_s=30"]
+    )  # 30 + 24.2 = half of 108.5 s
     assert np.linalg.norm(P.evaluate(both, 50.0, 60.0, mc_samples=2000).crab_bias_ne_m) < 0.01
     ahrs = load_scenario("thesis_orbit", ["telemetry.heading_source=ahrs"])
     assert P.evaluate(ahrs, 50.0, 60.0, mc_samples=2000).fixed_m == 0.0
@@ -104,8 +109,23 @@ def test_recommendation_keeps_the_users_overrides_and_the_note_follows_the_patte
     from sim.cli import main
 
     monkeypatch.setenv("COLUMNS", "400")
-    assert main(["plan", "thesis_orbit", "--radii", "50", "--altitudes", "60",
-                 "--set", "mission.orbit_pattern=cw_then_ccw", "--set", "mission.orbit.radius_m=80"]) == 0
+    assert (
+        main(
+            [
+                "plan",
+                "thesis_orbit",
+                "--radii",
+                "50",
+                "--altitudes",
+                "60",
+                "--set",
+                "mission.orbit_pattern=cw_then_ccw",
+                "--set",
+                "mission.orbit.radius_m=80",
+            ]
+        )
+        == 0
+    )
     out = " ".join(capsys.readouterr().out.split())
     cmd = out.split("fly it with: ", 1)[1]
     assert cmd.startswith("uavloc run thesis_orbit --set mission.orbit_pattern=cw_then_ccw --set mission.orbit.radius_m=50 ")
@@ -138,8 +158,13 @@ def test_the_plan_names_the_error_sources_its_model_leaves_out():
 
     assert unmodelled_errors(load_scenario("thesis_orbit")) == []  # Table 4.1 on flat ground: all modelled
     k = " ".join(unmodelled_errors(load_scenario("kestrel_2005")))
-    for key in ("telemetry.model sensors", "telemetry.clock", "gimbal.mount_misalignment_deg",
-                "camera.calibration_error", "camera.distortion"):
+    for key in (
+        "telemetry.model sensors",
+        "telemetry.clock",
+        "gimbal.mount_misalignment_deg",
+        "camera.calibration_error",
+        "camera.distortion",
+    ):
         assert key in k
     hilly = unmodelled_errors(load_scenario("hilly"))
     assert len(hilly) == 1 and hilly[0].startswith("terrain relief of 40 m")  # scenes/hilly.yaml: relief_m 40
@@ -148,5 +173,7 @@ def test_the_plan_names_the_error_sources_its_model_leaves_out():
     assert unmodelled_errors(faulty) == ["faults"]
     notes = plan(load_scenario("hilly"), radii_m=(50,), altitudes_m=(60,), mc_samples=2000).notes
     assert any(n.startswith("not in the prediction") and "terrain relief" in n for n in notes)
-    assert not any(n.startswith("not in the prediction")
-                   for n in plan(load_scenario("thesis_orbit"), radii_m=(50,), altitudes_m=(60,), mc_samples=2000).notes)
+    assert not any(
+        n.startswith("not in the prediction")
+        for n in plan(load_scenario("thesis_orbit"), radii_m=(50,), altitudes_m=(60,), mc_samples=2000).notes
+    )

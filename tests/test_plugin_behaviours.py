@@ -57,15 +57,27 @@ ACTIONS = st.sampled_from(["good", "none", "nan", "shape", "raise", "exit"])
 
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(script=st.lists(ACTIONS, min_size=1, max_size=4))
-def test_a_plugin_never_ends_with_a_finite_error_it_did_not_produce(tmp_path_factory, monkeypatch, user_plugin,
-                                                                    script):
+def test_a_plugin_never_ends_with_a_finite_error_it_did_not_produce(tmp_path_factory, monkeypatch, user_plugin, script):
     user_plugin("scripted_plugin", PLUGIN)  # the script is read per run from the environment, below
     d = tmp_path_factory.mktemp("p")
     monkeypatch.setenv("UAVLOC_TEST_SCRIPT", json.dumps(script))
     out = d / "run"
-    code = main(["run", "thesis_orbit", "--no-render", "--duration", "8", "--out", str(out), "--quiet",
-                 "--no-recording", "--no-plots", "--set",
-                 "estimators=[{name: true_average, kind: true_average}, {name: p, kind: 'scripted_plugin:Scripted'}]"])
+    code = main(
+        [
+            "run",
+            "thesis_orbit",
+            "--no-render",
+            "--duration",
+            "8",
+            "--out",
+            str(out),
+            "--quiet",
+            "--no-recording",
+            "--no-plots",
+            "--set",
+            "estimators=[{name: true_average, kind: true_average}, {name: p, kind: 'scripted_plugin:Scripted'}]",
+        ]
+    )
     assert code in (0, 1)  # a result, or a failed run (never exit 0 from sys.exit, never an internal error)
     m = json.loads((out / "metrics.json").read_text())
     final = m["estimators"]["p"]["final_error_m"]

@@ -35,8 +35,7 @@ def test_the_package_face():
 def test_run_writes_the_folder_uavloc_run_writes(tmp_path):
     lib, cli = tmp_path / "lib", tmp_path / "cli"
     r = uavloc.run(uavloc.load_scenario("thesis_orbit"), seed=7, duration_s=90, render=False, out=lib)
-    assert main(["run", "thesis_orbit", "--seed", "7", "--duration", "90", "--no-render", "--quiet",
-                 "--out", str(cli)]) == 0
+    assert main(["run", "thesis_orbit", "--seed", "7", "--duration", "90", "--no-render", "--quiet", "--out", str(cli)]) == 0
     assert r.status == "done" and r.ok and r.out == lib
     assert (lib / "samples.csv").read_bytes() == (cli / "samples.csv").read_bytes()
     assert (lib / "scenario.yaml").read_text() == (cli / "scenario.yaml").read_text()
@@ -58,8 +57,7 @@ def test_without_a_folder_nothing_is_written(tmp_path, monkeypatch):
     assert r.out is None and r.files == () and r.status == "done"
     assert r.metrics["seed"] == 3 and r.metrics["sim_time_s"] == pytest.approx(10, abs=0.02)
     assert len(r.samples) == r.metrics["detections"] > 0
-    table = uavloc.sweep({"scenario": "thesis_orbit", "grid": {"camera.pixel_noise_px": [0, 2]}, "seeds": 1,
-                          "duration_s": 5})
+    table = uavloc.sweep({"scenario": "thesis_orbit", "grid": {"camera.pixel_noise_px": [0, 2]}, "seeds": 1, "duration_s": 5})
     assert len(table) == 2
     assert list(tmp_path.iterdir()) == []
     assert _repo_outputs() == before
@@ -83,8 +81,9 @@ def test_the_library_never_prints(tmp_path, capfd):
     scn = uavloc.load_scenario("thesis_orbit", ["wind.steady.speed_mps=3"])
     uavloc.run(scn, seed=1, duration_s=10, render=False)
     uavloc.run(scn, seed=1, duration_s=10, render=False, out=tmp_path / "run")
-    uavloc.sweep({"scenario": "thesis_orbit", "grid": {"camera.pixel_noise_px": [0, 2]}, "seeds": 1,
-                  "duration_s": 3}, out=tmp_path / "sweep")
+    uavloc.sweep(
+        {"scenario": "thesis_orbit", "grid": {"camera.pixel_noise_px": [0, 2]}, "seeds": 1, "duration_s": 3}, out=tmp_path / "sweep"
+    )
     out, err = capfd.readouterr()
     assert out == "" and err == ""
 
@@ -117,8 +116,9 @@ def test_a_run_that_fails_part_way_is_an_outcome_with_error_log(tmp_path, user_p
     from plugin_sources import CRASHY
 
     user_plugin("crash_api", CRASHY.format(crash='raise RuntimeError("plug-in bug")'))
-    scn = uavloc.load_scenario("thesis_orbit", {"estimators": [{"name": "true_average", "kind": "true_average"},
-                                                              {"name": "crashy", "kind": "crash_api:Crashy"}]})
+    scn = uavloc.load_scenario(
+        "thesis_orbit", {"estimators": [{"name": "true_average", "kind": "true_average"}, {"name": "crashy", "kind": "crash_api:Crashy"}]}
+    )
     r = uavloc.run(scn, duration_s=10, render=False, out=tmp_path / "out", plots=False)
     assert r.status == "failed" and not r.ok and isinstance(r.error, RuntimeError)
     assert "plug-in bug" in (tmp_path / "out" / "error.log").read_text() and r.error_log.endswith("error.log")

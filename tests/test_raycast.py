@@ -14,8 +14,10 @@ FLAT = {"terrain": {"texture": {"kind": "plain", "shading": False}}, "scatter": 
 
 @pytest.fixture(scope="module")
 def building_scene():
-    return load_scene("flat_field", {**FLAT, "objects": [
-        {"kind": "building", "north_m": 30.0, "east_m": 0.0, "size_m": [10.0, 10.0, 8.0], "yaw_deg": 0.0}]})
+    return load_scene(
+        "flat_field",
+        {**FLAT, "objects": [{"kind": "building", "north_m": 30.0, "east_m": 0.0, "size_m": [10.0, 10.0, 8.0], "yaw_deg": 0.0}]},
+    )
 
 
 @pytest.fixture(scope="module")
@@ -26,14 +28,16 @@ def hilly():
 def test_point_behind_a_building_is_occluded_in_the_open_visible(building_scene):
     rc = SceneRaycaster(building_scene)
     cam = np.array([0.0, 0.0, -5.0])  # 5 m up, looking north at a building 25..35 m north, 8 m tall
-    pts = np.array([
-        [50.0, 0.0, 0.0],  # behind the building, on the ground
-        [50.0, 0.0, -5.0],  # behind, at camera height
-        [50.0, 20.0, 0.0],  # off to the side, in the open
-        [20.0, 0.0, 0.0],  # in front of the building
-        [50.0, 0.0, -40.0],  # high above the roof's line
-        [25.0, 0.0, -3.0],  # on the near wall (the end tolerance keeps the wall from hiding it)
-    ])
+    pts = np.array(
+        [
+            [50.0, 0.0, 0.0],  # behind the building, on the ground
+            [50.0, 0.0, -5.0],  # behind, at camera height
+            [50.0, 20.0, 0.0],  # off to the side, in the open
+            [20.0, 0.0, 0.0],  # in front of the building
+            [50.0, 0.0, -40.0],  # high above the roof's line
+            [25.0, 0.0, -3.0],  # on the near wall (the end tolerance keeps the wall from hiding it)
+        ]
+    )
     assert rc.visible(cam, pts).tolist() == [False, False, True, True, True, True]
     # the building is taller than the eye: every ground point past it along the axis is hidden
     n = np.linspace(36, 200, 50)
@@ -82,9 +86,11 @@ def test_visibility_agrees_with_the_rendered_depth(hilly):
     rc = SceneRaycaster(hilly)
     rng = np.random.default_rng(11)
     tgt = hilly.target.center_ned_m
-    views = [(tgt + np.array([-120.0, -150.0, -30.0]), np.radians([0.0, 0.0, 45.0])),
-             (tgt + np.array([60.0, 200.0, -25.0]), np.radians([10.0, 3.0, 250.0])),
-             (tgt + np.array([-50.0, 0.0, -45.0]), np.radians([20.0, 2.0, 270.0]))]
+    views = [
+        (tgt + np.array([-120.0, -150.0, -30.0]), np.radians([0.0, 0.0, 45.0])),
+        (tgt + np.array([60.0, 200.0, -25.0]), np.radians([10.0, 3.0, 250.0])),
+        (tgt + np.array([-50.0, 0.0, -45.0]), np.radians([20.0, 2.0, 270.0])),
+    ]
     agree, total = 0, 0
     with CameraRenderer(hilly, k) as cam:
         for pos, att in views:
@@ -148,21 +154,29 @@ def test_analytic_detectable_agrees_with_render_and_detector():
             # off-axis by up to the half field of view, so many clothes land near or across the borders
             gim = gim + np.radians(rng.uniform(-40, 40, 2)) * np.array([1.0, 0.8])
             proj = project(corners, pos, att, gim, k)
-            analytic = analytic_detectable(proj.pixel_xy, k.width_px, k.height_px, min_area_px=cfg.min_area_px,
-                                           max_area_px=cfg.max_area_px, reject_border=True, in_front=proj.in_front)
+            analytic = analytic_detectable(
+                proj.pixel_xy,
+                k.width_px,
+                k.height_px,
+                min_area_px=cfg.min_area_px,
+                max_area_px=cfg.max_area_px,
+                reject_border=True,
+                in_front=proj.in_front,
+            )
             det = detect_target(cam.render(pos, att, gim), cfg)
             rendered = det is not None and not det.touches_border
             px = proj.pixel_xy
-            near_border = np.all(proj.in_front) and (px.min() < 15 or px[:, 0].max() > k.width_px - 15
-                                                     or px[:, 1].max() > k.height_px - 15)
+            near_border = np.all(proj.in_front) and (px.min() < 15 or px[:, 0].max() > k.width_px - 15 or px[:, 1].max() > k.height_px - 15)
             results.append((analytic, rendered, rng_m, near_border))
     a = np.array([r[0] for r in results])
     r = np.array([r[1] for r in results])
     far = np.array([r[2] for r in results]) > 1000
     border = np.array([r[3] for r in results])
     agree = (a == r).mean()
-    print(f"analytic vs rendered detectability: {100 * agree:.1f} % agree over {len(a)} poses "
-          f"({r.sum()} detected, {border.sum()} near a border, {far.sum()} beyond 1 km)")
+    print(
+        f"analytic vs rendered detectability: {100 * agree:.1f} % agree over {len(a)} poses "
+        f"({r.sum()} detected, {border.sum()} near a border, {far.sum()} beyond 1 km)"
+    )
     assert r.sum() >= 60 and (~r).sum() >= 60 and border.sum() >= 30 and far.sum() >= 80
     assert agree >= 0.98
     assert not r[far].any() and not a[far].any()  # a 2 m cloth is far below 12 px beyond 1 km

@@ -322,8 +322,13 @@ def _scene_run(path: Path) -> dict:
     objects = scene.object_meshes()
     L = {"used": 0, "rejected": 0, "ellipses": 0, "uav": 0, "objects": [m.name for m in objects]}
     with Recorder(path, recording_id="scene", home_lat_lon_alt=HOME) as rec:
-        rec.log_static_scene(truth, scene.target.corners_ned_m, terrain_mesh=scene.terrain_mesh(with_skirt=False),
-                             object_meshes=objects, target_mesh=scene.target_mesh())
+        rec.log_static_scene(
+            truth,
+            scene.target.corners_ned_m,
+            terrain_mesh=scene.terrain_mesh(with_skirt=False),
+            object_meshes=objects,
+            target_mesh=scene.target_mesh(),
+        )
         rec.log_orbit(0.0, truth[:2], 50.0, 60.0)
         for k in range(20):
             t = 0.2 * k
@@ -334,8 +339,7 @@ def _scene_run(path: Path) -> dict:
             used = k % 4 != 0
             cov = {"kalman": np.diag([4.0, 1.0]), "rls": None, "bias_ls": np.diag([9.0, 4.0, 1.0])}
             est = {"kalman": truth[:2] + 0.5, "rls": truth[:2], "bias_ls": truth + 0.2}
-            rec.log_estimates(t, truth + np.array([3.0, -2.0, 0.0]), 80.0, est, {"raw": 3.6}, used=used,
-                              covariances=cov)
+            rec.log_estimates(t, truth + np.array([3.0, -2.0, 0.0]), 80.0, est, {"raw": 3.6}, used=used, covariances=cov)
             L["used" if used else "rejected"] += 1
             L["ellipses"] += 1
             # no image (--no-render): pose, pinhole and detection are still logged

@@ -12,8 +12,21 @@ from sim.config.errors import UavlocInputError
 @pytest.mark.parametrize("name", ["true", "est", "true_uav", "true_now"])
 def test_an_estimator_name_that_would_overwrite_samples_columns_is_refused(tmp_path, capsys, name):
     out = tmp_path / "x"
-    code = main(["run", "thesis_orbit", "--no-render", "--duration", "5", "--out", str(out), "--set",
-                 f"estimators=[{{name: '{name}', kind: true_average}}]", "--set", f"mission.center_estimator='{name}'"])
+    code = main(
+        [
+            "run",
+            "thesis_orbit",
+            "--no-render",
+            "--duration",
+            "5",
+            "--out",
+            str(out),
+            "--set",
+            f"estimators=[{{name: '{name}', kind: true_average}}]",
+            "--set",
+            f"mission.center_estimator='{name}'",
+        ]
+    )
     assert code == 2 and not out.exists()
     err = capsys.readouterr().err
     assert "estimators[0].name" in err and f"{name}_" in err and "choose another name" in err
@@ -31,8 +44,24 @@ def test_every_samples_csv_header_is_unique_for_any_accepted_name():
 
 def test_a_swept_key_ending_in_error_m_is_a_key_not_a_figure(tmp_path):
     out = tmp_path / "s"
-    assert main(["sweep", "thesis_orbit", "--grid", "envelope.orbit_radius_error_m=20,30", "--seeds", "1",
-                 "--duration", "5", "--out", str(out), "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "sweep",
+                "thesis_orbit",
+                "--grid",
+                "envelope.orbit_radius_error_m=20,30",
+                "--seeds",
+                "1",
+                "--duration",
+                "5",
+                "--out",
+                str(out),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     summary = pd.read_csv(out / "summary.csv")
     assert sorted(summary["envelope.orbit_radius_error_m"]) == [20, 30]
 
@@ -43,8 +72,13 @@ def test_a_sweep_checks_every_points_scene_before_its_first_run(tmp_path, monkey
     flown = []
     monkeypatch.setattr(sweep, "run_point", lambda *a, **k: flown.append(a) or {})
     with pytest.raises(UavlocInputError, match=r"scene\.target\.motion: the target leaves the scene"):
-        sweep.run_sweep("thesis_orbit", [("scene.target.motion.speed_mps", ["0.5", "5"])], [0], tmp_path / "s",
-                        fixed=("scene.target.motion.kind=constant_velocity", "duration_s=200"))
+        sweep.run_sweep(
+            "thesis_orbit",
+            [("scene.target.motion.speed_mps", ["0.5", "5"])],
+            [0],
+            tmp_path / "s",
+            fixed=("scene.target.motion.kind=constant_velocity", "duration_s=200"),
+        )
     assert not flown and not (tmp_path / "s").exists()
 
 
@@ -93,9 +127,22 @@ def _plugin_run(tmp_path, user_plugin, kind: str) -> tuple[int, object]:
 
     user_plugin("bad_plugins", PLUGINS)
     out = tmp_path / "run"
-    code = main(["run", "thesis_orbit", "--no-render", "--duration", "20", "--out", str(out), "--quiet", "--no-plots",
-                 "--no-recording", "--set",
-                 f"estimators=[{{name: true_average, kind: true_average}}, {{name: p, kind: 'bad_plugins:{kind}'}}]"])
+    code = main(
+        [
+            "run",
+            "thesis_orbit",
+            "--no-render",
+            "--duration",
+            "20",
+            "--out",
+            str(out),
+            "--quiet",
+            "--no-plots",
+            "--no-recording",
+            "--set",
+            f"estimators=[{{name: true_average, kind: true_average}}, {{name: p, kind: 'bad_plugins:{kind}'}}]",
+        ]
+    )
     m = out / "metrics.json"
     return code, (json.loads(m.read_text()) if m.exists() else None), out
 
@@ -139,12 +186,18 @@ def test_experiments_leave_failed_flights_out_count_them_and_say_so():
 def test_a_comparison_counts_a_failed_flight_as_a_failed_run():
     from sim.experiments import compare as C
 
-    cells = C.run_comparison(seeds=1, duration_s=20, rows=C.select(["thesis_orbit"], C.ROWS, "row"),
-                             methods=C.select(["thesis", "cv_kalman"], C.METHODS, "method"), include_all=False)
+    cells = C.run_comparison(
+        seeds=1,
+        duration_s=20,
+        rows=C.select(["thesis_orbit"], C.ROWS, "row"),
+        methods=C.select(["thesis", "cv_kalman"], C.METHODS, "method"),
+        include_all=False,
+    )
     # the same, failing: the envelope overrides go in through a row of their own
     row = C.Row("held_badly", "thesis_orbit", NOT_HELD)
-    bad = C.run_comparison(seeds=1, duration_s=20, rows=(row,), methods=C.select(["thesis", "cv_kalman"], C.METHODS,
-                                                                                  "method"), include_all=False)
+    bad = C.run_comparison(
+        seeds=1, duration_s=20, rows=(row,), methods=C.select(["thesis", "cv_kalman"], C.METHODS, "method"), include_all=False
+    )
     assert all(c.errors_m for c in cells) and all(not c.errors_m and c.failed == 1 for c in bad)
 
 
@@ -154,13 +207,10 @@ def _snapshot(d):
 
 COMMANDS = {
     "run": ["run", "thesis_orbit", "--no-render", "--duration", "5", "--no-recording", "--no-plots", "--quiet"],
-    "sweep": ["sweep", "thesis_orbit", "--grid", "wind.steady.speed_mps=0,2", "--seeds", "1", "--duration", "5",
-              "--quiet"],
+    "sweep": ["sweep", "thesis_orbit", "--grid", "wind.steady.speed_mps=0,2", "--seeds", "1", "--duration", "5", "--quiet"],
     "study": ["study", "--seeds", "2", "--duration", "5", "--json"],
-    "compare": ["compare", "--rows", "thesis_orbit", "--methods", "thesis", "--seeds", "1", "--duration", "5",
-                "--no-all"],
+    "compare": ["compare", "--rows", "thesis_orbit", "--methods", "thesis", "--seeds", "1", "--duration", "5", "--no-all"],
 }
-
 
 
 @pytest.fixture(scope="module")
@@ -217,11 +267,32 @@ def test_sweep_and_compare_outputs_follow_the_umask(command_folders):
 
 def test_a_sweep_of_too_many_runs_and_a_hanging_random_walk_are_refused_at_once(tmp_path, capsys):
     values = ",".join(str(k) for k in range(450))
-    code = main(["sweep", "thesis_orbit", "--grid", f"wind.steady.speed_mps={values}", "--grid",
-                 f"camera.pixel_noise_px={values}", "--seeds", "1", "--out", str(tmp_path / "s")])
+    code = main(
+        [
+            "sweep",
+            "thesis_orbit",
+            "--grid",
+            f"wind.steady.speed_mps={values}",
+            "--grid",
+            f"camera.pixel_noise_px={values}",
+            "--seeds",
+            "1",
+            "--out",
+            str(tmp_path / "s"),
+        ]
+    )
     assert code == 2 and "202,500 runs" in capsys.readouterr().err
-    code = main(["run", "thesis_orbit", "--no-render", "--out", str(tmp_path / "r"), "--set",
-                 "scene.target.motion={kind: random_walk, speed_mps: 1, step_s: 1.0e-7}"])
+    code = main(
+        [
+            "run",
+            "thesis_orbit",
+            "--no-render",
+            "--out",
+            str(tmp_path / "r"),
+            "--set",
+            "scene.target.motion={kind: random_walk, speed_mps: 1, step_s: 1.0e-7}",
+        ]
+    )
     assert code == 2 and "step_s" in capsys.readouterr().err  # refused at validation (it hung: ~1e9 steps)
 
 
@@ -257,24 +328,41 @@ def test_nees_leaves_a_covariance_that_is_none_out_and_says_why(user_plugin, how
     from sim.experiments.consistency_study import nees_study
 
     user_plugin("badcov", COV_PLUGIN)
-    st = nees_study("thesis_orbit", seeds=2, duration_s=20, overrides=(
-        f"estimators=[{{name: true_average, kind: true_average}}, {{name: b, kind: 'badcov:BadCov', params: {{how: {how}}}}}]",))
+    st = nees_study(
+        "thesis_orbit",
+        seeds=2,
+        duration_s=20,
+        overrides=(f"estimators=[{{name: true_average, kind: true_average}}, {{name: b, kind: 'badcov:BadCov', params: {{how: {how}}}}}]",),
+    )
     row = next(r for r in st.rows if r.estimator == "b")
     assert row.verdict == "n/a" and len(row.invalid) == 2  # no verdict (it crashed, or judged a negative one)
     assert {"singular": "positive definite", "negative": "positive definite", "shape": "shape"}[how] in row.invalid[0][1]
 
 
-@pytest.mark.parametrize("source, what", [
-    ("def broken(:\n", "SyntaxError"),
-    ("raise RuntimeError('config missing')\n", "RuntimeError: config missing"),
-    ("class Est:\n    def __init__(self):\n        raise KeyError('no table')\n", "its constructor raised"),
-])
-def test_a_plugin_that_fails_to_import_or_build_is_an_input_error_naming_its_file(tmp_path, user_plugin, capsys,
-                                                                                 source, what):
+@pytest.mark.parametrize(
+    "source, what",
+    [
+        ("def broken(:\n", "SyntaxError"),
+        ("raise RuntimeError('config missing')\n", "RuntimeError: config missing"),
+        ("class Est:\n    def __init__(self):\n        raise KeyError('no table')\n", "its constructor raised"),
+    ],
+)
+def test_a_plugin_that_fails_to_import_or_build_is_an_input_error_naming_its_file(tmp_path, user_plugin, capsys, source, what):
     user_plugin("badmod", source)
     out = tmp_path / "r"
-    code = main(["run", "thesis_orbit", "--no-render", "--duration", "5", "--out", str(out), "--set",
-                 "estimators=[{name: true_average, kind: true_average}, {name: b, kind: 'badmod:Est'}]"])
+    code = main(
+        [
+            "run",
+            "thesis_orbit",
+            "--no-render",
+            "--duration",
+            "5",
+            "--out",
+            str(out),
+            "--set",
+            "estimators=[{name: true_average, kind: true_average}, {name: b, kind: 'badmod:Est'}]",
+        ]
+    )
     assert code == 2 and not out.exists()  # was an internal error (exit 1)
     err = capsys.readouterr().err
     assert what in err and "badmod.py" in err
@@ -294,20 +382,40 @@ def test_report_on_a_half_written_or_foreign_metrics_json_is_an_input_error(comm
 
 def test_a_study_with_no_usable_run_keeps_its_runs_and_says_so(tmp_path, capsys):
     scn = tmp_path / "held_badly.yaml"
-    scn.write_text("base: thesis_orbit\nname: held_badly\nenvelope: {orbit_radius_error_m: 0.01, orbit_error_s: 1}\n"
-                   "mission: {orbit: {settle_s: 2}}\n")
+    scn.write_text(
+        "base: thesis_orbit\nname: held_badly\nenvelope: {orbit_radius_error_m: 0.01, orbit_error_s: 1}\nmission: {orbit: {settle_s: 2}}\n"
+    )
     out = tmp_path / "study"
-    assert main(["study", "--scenario", str(scn), "--seeds", "2", "--duration", "20", "--out", str(out),
-                 "--json"]) == 1  # was an internal error, and the flown runs were lost
+    assert (
+        main(["study", "--scenario", str(scn), "--seeds", "2", "--duration", "20", "--out", str(out), "--json"]) == 1
+    )  # was an internal error, and the flown runs were lost
     assert "no run produced a used sample" in capsys.readouterr().err
     runs = pd.read_csv(out / "runs.csv")
     assert len(runs) == 4 and runs["termination"].astype(str).str.startswith("orbit_not_held").all()
 
 
 def test_a_sweep_whose_every_flight_failed_exits_1(tmp_path, capsys):
-    code = main(["sweep", "thesis_orbit", "--grid", "wind.steady.speed_mps=0,2", "--seeds", "1", "--duration", "20",
-                 "--set", NOT_HELD[0], "--set", NOT_HELD[1], "--set", NOT_HELD[2], "--out", str(tmp_path / "s"),
-                 "--quiet"])
+    code = main(
+        [
+            "sweep",
+            "thesis_orbit",
+            "--grid",
+            "wind.steady.speed_mps=0,2",
+            "--seeds",
+            "1",
+            "--duration",
+            "20",
+            "--set",
+            NOT_HELD[0],
+            "--set",
+            NOT_HELD[1],
+            "--set",
+            NOT_HELD[2],
+            "--out",
+            str(tmp_path / "s"),
+            "--quiet",
+        ]
+    )
     assert code == 1 and "no run of the sweep gave a result" in capsys.readouterr().err  # it exited 0
     assert (tmp_path / "s" / "results.csv").is_file()  # and kept them
 
@@ -331,14 +439,21 @@ def test_plan_refuses_a_pitch_no_orbit_has(pitch, capsys):
 
 @pytest.mark.parametrize("command", ["run", "sweep", "study", "compare", "budget", "report", "snapshot", "figures"])
 def test_an_empty_out_is_refused(command, capsys):
-    args = {"run": ["run", "thesis_orbit"], "sweep": ["sweep", "thesis_orbit"], "study": ["study"],
-            "compare": ["compare"], "budget": ["budget", "thesis_orbit"], "report": ["report", "."],
-            "snapshot": ["snapshot", "flat_field"], "figures": ["figures"]}[command]
+    args = {
+        "run": ["run", "thesis_orbit"],
+        "sweep": ["sweep", "thesis_orbit"],
+        "study": ["study"],
+        "compare": ["compare"],
+        "budget": ["budget", "thesis_orbit"],
+        "report": ["report", "."],
+        "snapshot": ["snapshot", "flat_field"],
+        "figures": ["figures"],
+    }[command]
     assert main([*args, "--out", ""]) == 2  # "" was the working folder
     assert "empty path" in capsys.readouterr().err
 
 
-SHAPE_PLUGIN = '''
+SHAPE_PLUGIN = """
 import math
 import numpy as np
 
@@ -357,21 +472,25 @@ class Odd:
         if self.n < 5:
             return None
         return np.zeros(5) if self.what == "shape" else np.array([math.nan, 1.0])
-'''
+"""
 
 
-@pytest.mark.parametrize("what, centre, says", [
-    ("shape", False, "returned shape (5,)"),
-    ("nan", True, "orbit centre's estimator 'p' returned a non-finite estimate"),
-])
+@pytest.mark.parametrize(
+    "what, centre, says",
+    [
+        ("shape", False, "returned shape (5,)"),
+        ("nan", True, "orbit centre's estimator 'p' returned a non-finite estimate"),
+    ],
+)
 def test_a_wrong_estimate_is_reported_naming_its_estimator(tmp_path, user_plugin, capsys, what, centre, says):
     user_plugin("odd_plugins", SHAPE_PLUGIN)
-    sets = ["--set", f"estimators=[{{name: true_average, kind: true_average}}, {{name: p, kind: 'odd_plugins:Odd', "
-                     f"params: {{what: {what}}}}}]"]
+    sets = [
+        "--set",
+        f"estimators=[{{name: true_average, kind: true_average}}, {{name: p, kind: 'odd_plugins:Odd', params: {{what: {what}}}}}]",
+    ]
     if centre:
         sets += ["--set", "mission.center_estimator=p"]
     out = tmp_path / "r"
-    code = main(["run", "thesis_orbit", "--no-render", "--duration", "20", "--out", str(out), "--no-recording",
-                 "--no-plots", *sets])
+    code = main(["run", "thesis_orbit", "--no-render", "--duration", "20", "--out", str(out), "--no-recording", "--no-plots", *sets])
     assert code == 1 and says in capsys.readouterr().err  # a numpy message / "Orbit center_ne_m must be finite", exit 2
     assert (out / "error.log").is_file()

@@ -54,9 +54,12 @@ def test_an_orbit_tighter_than_the_bank_limit_is_refused_and_one_above_it_is_hel
     r_min = 13.0**2 / (9.80665 * math.tan(math.radians(40.0)))  # Vg^2 / (g tan phi_max): 20.5 m
     assert L.min_orbit_radius_m(13.0) == pytest.approx(r_min, rel=1e-12)
     assert L.min_orbit_radius_m(13.0, 2.24) == pytest.approx((13.0 + 2.24) ** 2 / 9.80665 / math.tan(math.radians(40)))
-    with pytest.raises(UavlocInputError, match=r"key 'mission\.orbit\.radius_m': 8 m is tighter than the autopilot "
-                                               r"can fly at mission\.airspeed_mps 13 m/s: 20\.5 m in still air.*"
-                                               r"use at least 21 m"):
+    with pytest.raises(
+        UavlocInputError,
+        match=r"key 'mission\.orbit\.radius_m': 8 m is tighter than the autopilot "
+        r"can fly at mission\.airspeed_mps 13 m/s: 20\.5 m in still air.*"
+        r"use at least 21 m",
+    ):
         load_scenario("thesis_orbit", ["mission.orbit.radius_m=8"])
     load_scenario("thesis_orbit", ["mission.orbit.radius_m=21"])
     with pytest.raises(UavlocInputError, match="mission.orbit.radius_m"):  # a faster airspeed needs a wider orbit
@@ -64,14 +67,34 @@ def test_an_orbit_tighter_than_the_bank_limit_is_refused_and_one_above_it_is_hel
     # the bound is the aircraft's: in still air a radius a quarter above it is held (8 m used to fly ~26 m
     # and end "duration", not failed)
     out = tmp_path / "r26"
-    assert main(["run", "ideal", "--set", "mission.orbit.radius_m=26", "--no-render", "--duration", "60", "--quiet",
-                 "--no-plots", "--no-recording", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "run",
+                "ideal",
+                "--set",
+                "mission.orbit.radius_m=26",
+                "--no-render",
+                "--duration",
+                "60",
+                "--quiet",
+                "--no-plots",
+                "--no-recording",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     assert json.loads((out / "metrics.json").read_text())["orbit"]["radius_rms_error_m"] < 0.5
 
 
 def test_rates_are_checked_by_the_schema_with_a_divisor_hint():
-    with pytest.raises(UavlocInputError, match=r"camera.rate_hz \(3.0 Hz\) must divide aircraft.fdm_rate_hz "
-                                               r"\(100.0 Hz\); choose e.g. 2 Hz or 4 Hz"):
+    with pytest.raises(
+        UavlocInputError,
+        match=r"camera.rate_hz \(3.0 Hz\) must divide aircraft.fdm_rate_hz "
+        r"\(100.0 Hz\); choose e.g. 2 Hz or 4 Hz",
+    ):
         load_scenario("thesis_orbit", ["camera.rate_hz=3"])
     load_scenario("thesis_orbit", ["camera.rate_hz=4", "telemetry.rate_hz=20"])
 
@@ -85,11 +108,14 @@ def test_moving_average_window_orbit_or_whole_number():
             load_scenario("thesis_orbit", [est % bad, "mission.center_estimator=m"])
 
 
-@pytest.mark.parametrize("content, message", [
-    (None, "heightmap .* not found"),
-    (np.zeros(5), "must be a 2-D array at least 2 x 2, got shape \\(5,\\)"),
-    (np.array([[0.0, 1.0], [np.nan, 2.0]]), "holds 1 NaN height\\(s\\), the first at row 1, column 0"),
-])
+@pytest.mark.parametrize(
+    "content, message",
+    [
+        (None, "heightmap .* not found"),
+        (np.zeros(5), "must be a 2-D array at least 2 x 2, got shape \\(5,\\)"),
+        (np.array([[0.0, 1.0], [np.nan, 2.0]]), "holds 1 NaN height\\(s\\), the first at row 1, column 0"),
+    ],
+)
 def test_bad_heightmap_is_exit_2_before_the_run_folder(tmp_path, content, message, capsys):
     if content is not None:
         np.save(tmp_path / "h.npy", content)
@@ -155,8 +181,10 @@ def test_a_crashing_plugin_estimator_names_its_line_and_leaves_a_traceback(tmp_p
 
     plugin = user_plugin("crash_est", CRASHY.format(crash='return 1 <= "one"  # a plug-in bug on the third frame'))
     scn = tmp_path / "mine.yaml"
-    scn.write_text("base: thesis_orbit\nname: mine\nestimators:\n  - {name: true_average, kind: true_average}\n"
-                   "  - {name: crashy, kind: 'crash_est:Crashy'}\n")
+    scn.write_text(
+        "base: thesis_orbit\nname: mine\nestimators:\n  - {name: true_average, kind: true_average}\n"
+        "  - {name: crashy, kind: 'crash_est:Crashy'}\n"
+    )
     out = tmp_path / "out"
     rc = main(["run", str(scn), "--no-render", "--quiet", "--no-plots", "--duration", "5", "--out", str(out)])
     err = capsys.readouterr().err
@@ -189,11 +217,16 @@ def test_sample_stream_equals_the_final_file(tmp_path):
 
 def _start(out: Path) -> subprocess.Popen:
     code = "import sys; from sim.cli import main; sys.exit(main(sys.argv[1:]))"
-    return subprocess.Popen([sys.executable, "-c", code, *RUN, "--duration", "600", "--out", str(out)],
-                            cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)},
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            # as from a terminal: SIGINT not inherited as ignored (Python then raises on it)
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    return subprocess.Popen(
+        [sys.executable, "-c", code, *RUN, "--duration", "600", "--out", str(out)],
+        cwd=REPO,
+        env={**os.environ, "PYTHONPATH": str(REPO)},
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        # as from a terminal: SIGINT not inherited as ignored (Python then raises on it)
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
 
 
 def _wait_rows(out: Path, proc, rows: int = 20, timeout_s: float = 120) -> None:
@@ -238,8 +271,7 @@ def test_sigterm_is_handled_like_ctrl_c(tmp_path, sig):
     said = [ln for ln in err.splitlines() if "interrupted" in ln]
     assert len(said) == 1 and "partial outputs in" in said[0], err  # one message, naming the folder
     assert len(pd.read_csv(out / "samples.csv")) > 20
-    v = subprocess.run([str(RERUN), "rrd", "verify", str(out / "recording.rrd")], capture_output=True, text=True,
-                       timeout=120)
+    v = subprocess.run([str(RERUN), "rrd", "verify", str(out / "recording.rrd")], capture_output=True, text=True, timeout=120)
     assert v.returncode == 0, v.stderr
 
 
@@ -248,8 +280,20 @@ def test_sigterm_is_handled_like_ctrl_c(tmp_path, sig):
 
 def test_sweep_counts_failed_flights_and_leaves_them_out(tmp_path, capsys):
     out = tmp_path / "sw"
-    rc = main(["sweep", "thesis_orbit", "--grid", "envelope.min_height_above_terrain_m=2,100", "--seeds", "2",
-               "--duration", "3", "--out", str(out)])
+    rc = main(
+        [
+            "sweep",
+            "thesis_orbit",
+            "--grid",
+            "envelope.min_height_above_terrain_m=2,100",
+            "--seeds",
+            "2",
+            "--duration",
+            "3",
+            "--out",
+            str(out),
+        ]
+    )
     assert rc == 0
     assert "failed flights (left the envelope) left out of the summary: 2" in " ".join(capsys.readouterr().out.split())
     res = pd.read_csv(out / "results.csv")
@@ -263,7 +307,8 @@ def test_sweep_counts_failed_flights_and_leaves_them_out(tmp_path, capsys):
     from sim.experiments.sweep import summarise
 
     both = summarise(res, ["envelope.min_height_above_terrain_m"], include_flight_failed=True).set_index(
-        "envelope.min_height_above_terrain_m")
+        "envelope.min_height_above_terrain_m"
+    )
     assert both.loc[100, "runs"] == 2
 
 
@@ -274,10 +319,21 @@ def test_study_leaves_failed_flights_out_and_says_so():
     base = ls("thesis_orbit")
 
     def run(seed, reject, ff, err):
-        m = {"termination": "ground_contact: x" if ff else "duration", "flight_failed": ff, "raw": {},
-             "estimators": {e.name: {"final_error_m": err} for e in base.estimators}}
-        return {"seed": seed, "reject": reject, "metrics": m, "err_m": np.array([err]),
-                "geometry": np.array([[0.0, 60.0, 20.0, 0.0]]), "failed": False, "flight_failed": ff}
+        m = {
+            "termination": "ground_contact: x" if ff else "duration",
+            "flight_failed": ff,
+            "raw": {},
+            "estimators": {e.name: {"final_error_m": err} for e in base.estimators},
+        }
+        return {
+            "seed": seed,
+            "reject": reject,
+            "metrics": m,
+            "err_m": np.array([err]),
+            "geometry": np.array([[0.0, 60.0, 20.0, 0.0]]),
+            "failed": False,
+            "flight_failed": ff,
+        }
 
     out = [run(0, None, False, 1.0), run(0, 30.0, False, 1.0), run(1, None, True, 500.0), run(1, 30.0, False, 3.0)]
     res = _summarise(base, out, [], 2, 30.0, 2000, False)

@@ -95,8 +95,24 @@ def run_dir(tmp_path_factory):
 @pytest.fixture(scope="module")
 def sweep_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("sweep") / "thesis_orbit-20250101-000000"
-    assert cli.main(["sweep", "thesis_orbit", "--grid", "wind.steady.speed_mps=0,3", "--seeds", "1", "--duration",
-                     "10", "--out", str(out), "--quiet"]) == 0
+    assert (
+        cli.main(
+            [
+                "sweep",
+                "thesis_orbit",
+                "--grid",
+                "wind.steady.speed_mps=0,3",
+                "--seeds",
+                "1",
+                "--duration",
+                "10",
+                "--out",
+                str(out),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     return out
 
 
@@ -158,10 +174,19 @@ def test_two_key_sweep_report_has_heat_maps(tmp_path):
     rows = []
     for i, (w, a) in enumerate([(w, a) for w in (0.0, 2.0) for a in (0.0, 1.5)]):
         for seed in (0, 1):
-            rows.append({"index": len(rows), "seed": seed, "wind.steady.speed_mps": w,
-                         "telemetry.attitude.static_deg.noise_sigma": a, "termination": "duration",
-                         "raw_p95_error_m": 10 + w + a + seed, "raw_median_error_m": 5 + w,
-                         "kalman_final_error_m": 2 + w + 0.1 * seed, "rls_final_error_m": 3 + a})
+            rows.append(
+                {
+                    "index": len(rows),
+                    "seed": seed,
+                    "wind.steady.speed_mps": w,
+                    "telemetry.attitude.static_deg.noise_sigma": a,
+                    "termination": "duration",
+                    "raw_p95_error_m": 10 + w + a + seed,
+                    "raw_median_error_m": 5 + w,
+                    "kalman_final_error_m": 2 + w + 0.1 * seed,
+                    "rls_final_error_m": 3 + a,
+                }
+            )
     d = tmp_path / "sw"
     d.mkdir()
     pd.DataFrame(rows).to_csv(d / "results.csv", index=False)
@@ -175,16 +200,25 @@ def test_study_report(tmp_path):
     d = tmp_path / "study"
     d.mkdir()
     payload = {
-        "seeds": 2, "reject_crosswind_deg": 30.0, "raw_p95_m": {"without": 14.0, "with": 12.5}, "mc_r95_m": 13.1,
+        "seeds": 2,
+        "reject_crosswind_deg": 30.0,
+        "raw_p95_m": {"without": 14.0, "with": 12.5},
+        "mc_r95_m": 13.1,
         "p95_over_r95": 14.0 / 13.1,
         "mc_nominal": {"gimbal_az_deg": 95.0, "gimbal_el_deg": 31.0, "roll_deg": 18.0, "pitch_deg": 6.0},
-        "estimators": {"kalman": {"without": [4.1, 1.0], "with": [3.2, 0.8], "thesis": [12.2, 11.6]},
-                       "rls": {"without": [4.5, 1.2], "with": [3.9, 0.9], "thesis": [11.5, 10.9]}},
+        "estimators": {
+            "kalman": {"without": [4.1, 1.0], "with": [3.2, 0.8], "thesis": [12.2, 11.6]},
+            "rls": {"without": [4.5, 1.2], "with": [3.9, 0.9], "thesis": [11.5, 10.9]},
+        },
     }
     (d / "study.json").write_text(json.dumps(payload))
-    pd.DataFrame([{"seed": s, "reject_crosswind_deg": r, "raw_p95_error_m": 13 + s, "kalman_final_error_m": 4 + s,
-                   "rls_final_error_m": 4.5 + s} for s in (0, 1) for r in (None, 30.0)]).to_csv(d / "runs.csv",
-                                                                                       index=False)
+    pd.DataFrame(
+        [
+            {"seed": s, "reject_crosswind_deg": r, "raw_p95_error_m": 13 + s, "kalman_final_error_m": 4 + s, "rls_final_error_m": 4.5 + s}
+            for s in (0, 1)
+            for r in (None, 30.0)
+        ]
+    ).to_csv(d / "runs.csv", index=False)
     assert report.folder_kind(d) == "study"
     path = report.write_report(d)
     check_page(path, ["results", "table51", "by-key", "prediction"])
@@ -200,13 +234,19 @@ def test_study_report(tmp_path):
     assert "The study was interrupted after 3 finished runs of 8. The figures are over 2 runs without and 1 with" in text
 
 
-@pytest.mark.skipif(not (shutil.which("chromium") or shutil.which("chromium-browser")),
-                    reason="Debian's chromium is not installed (not installed by the tests)")
+@pytest.mark.skipif(
+    not (shutil.which("chromium") or shutil.which("chromium-browser")),
+    reason="Debian's chromium is not installed (not installed by the tests)",
+)
 def test_chromium_opens_the_run_report(run_dir, tmp_path):
     path = report.write_report(run_dir, out=tmp_path / "r.html")
     exe = shutil.which("chromium") or shutil.which("chromium-browser")
     shot = tmp_path / "shot.png"
-    proc = subprocess.run([exe, "--headless", "--no-sandbox", "--disable-gpu", f"--screenshot={shot}",
-                           "--window-size=1200,2000", path.as_uri()], capture_output=True, text=True, timeout=120)
+    proc = subprocess.run(
+        [exe, "--headless", "--no-sandbox", "--disable-gpu", f"--screenshot={shot}", "--window-size=1200,2000", path.as_uri()],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert proc.returncode == 0, proc.stderr
     assert Image.open(shot).size == (1200, 2000)

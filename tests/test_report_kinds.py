@@ -25,15 +25,48 @@ LONG_KEY = "telemetry.attitude.static_deg.noise_sigma"  # the README sweep's sec
 def folders(tmp_path_factory) -> dict[str, Path]:
     root = tmp_path_factory.mktemp("kinds")
     d = {k: root / k for k in ("run", "sweep", "study", "compare", "budget")}
-    assert cli.main(["run", "ideal", "--no-render", "--duration", DURATION, "--no-plots", "--out", str(d["run"]),
-                     "--quiet"]) == 0
-    assert cli.main(["sweep", "thesis_orbit", "--grid", "wind.steady.speed_mps=0,3", "--grid", f"{LONG_KEY}=0,3",
-                     "--seeds", "1", "--duration", DURATION, "--out", str(d["sweep"]), "--quiet"]) == 0
+    assert cli.main(["run", "ideal", "--no-render", "--duration", DURATION, "--no-plots", "--out", str(d["run"]), "--quiet"]) == 0
+    assert (
+        cli.main(
+            [
+                "sweep",
+                "thesis_orbit",
+                "--grid",
+                "wind.steady.speed_mps=0,3",
+                "--grid",
+                f"{LONG_KEY}=0,3",
+                "--seeds",
+                "1",
+                "--duration",
+                DURATION,
+                "--out",
+                str(d["sweep"]),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     assert cli.main(["study", "--seeds", "2", "--duration", DURATION, "--json", "--out", str(d["study"])]) == 0
-    assert cli.main(["compare", "--seeds", "1", "--duration", DURATION, "--rows", "thesis_orbit", "--methods",
-                     "thesis", "--no-all", "--out", str(d["compare"])]) == 0
-    assert cli.main(["budget", "thesis_orbit", "--seeds", "1", "--duration", DURATION, "--sources", "gps", "--out",
-                     str(d["budget"])]) == 0
+    assert (
+        cli.main(
+            [
+                "compare",
+                "--seeds",
+                "1",
+                "--duration",
+                DURATION,
+                "--rows",
+                "thesis_orbit",
+                "--methods",
+                "thesis",
+                "--no-all",
+                "--out",
+                str(d["compare"]),
+            ]
+        )
+        == 0
+    )
+    assert cli.main(["budget", "thesis_orbit", "--seeds", "1", "--duration", DURATION, "--sources", "gps", "--out", str(d["budget"])]) == 0
     return d
 
 
@@ -41,8 +74,7 @@ def test_the_commands_write_the_defining_files(folders):
     """What folder_kind keys on is what the commands write (a change there must show up here)."""
     has = lambda k, names: {n for n in names if (folders[k] / n).is_file()}  # noqa: E731 (a local shorthand)
     assert has("run", report.RUN_FILES) == set(report.RUN_FILES)
-    assert has("sweep", (*report.SWEEP_RESULTS, *report.SWEEP_MARKERS)) == {*report.SWEEP_RESULTS,
-                                                                             *report.SWEEP_MARKERS}
+    assert has("sweep", (*report.SWEEP_RESULTS, *report.SWEEP_MARKERS)) == {*report.SWEEP_RESULTS, *report.SWEEP_MARKERS}
     assert (folders["study"] / report.STUDY_FILE).is_file()
     assert has("compare", report.COMPARE_FILES) == set(report.COMPARE_FILES)
     assert has("budget", report.BUDGET_FILES) == set(report.BUDGET_FILES)
@@ -59,10 +91,13 @@ def test_supported_kinds_are_reported_as_themselves(folders, kind, tmp_path, cap
     assert f"<h1>uavloc {kind} report: " in out.read_text()
 
 
-@pytest.mark.parametrize("kind, names", [
-    ("compare", ["comparison.md", "comparison.csv", "runs.csv", "draws no figures"]),
-    ("budget", ["budget.md", "budget.png", "budget.csv", "runs.csv"]),
-])
+@pytest.mark.parametrize(
+    "kind, names",
+    [
+        ("compare", ["comparison.md", "comparison.csv", "runs.csv", "draws no figures"]),
+        ("budget", ["budget.md", "budget.png", "budget.csv", "runs.csv"]),
+    ],
+)
 def test_compare_and_budget_folders_are_refused_with_their_own_outputs_named(folders, kind, names, capsys):
     before = sorted(p.name for p in folders[kind].iterdir())
     with pytest.raises(UavlocInputError) as exc:
@@ -89,11 +124,14 @@ def test_a_stopped_comparison_is_told_by_its_runs_csv(folders, tmp_path):
         report.folder_kind(d)
 
 
-@pytest.mark.parametrize("kind, keep, expect", [
-    ("study", ["runs.csv"], r"`uavloc study` folder without its study\.json"),
-    ("budget", ["runs.csv"], r"`uavloc budget` folder without its budget\.csv"),
-    ("sweep", ["sweep.json", "runs.jsonl"], r"`uavloc sweep` folder with no results yet"),
-])
+@pytest.mark.parametrize(
+    "kind, keep, expect",
+    [
+        ("study", ["runs.csv"], r"`uavloc study` folder without its study\.json"),
+        ("budget", ["runs.csv"], r"`uavloc budget` folder without its budget\.csv"),
+        ("sweep", ["sweep.json", "runs.jsonl"], r"`uavloc sweep` folder with no results yet"),
+    ],
+)
 def test_partial_folders_are_named_not_misreported(folders, tmp_path, kind, keep, expect):
     d = tmp_path / kind
     d.mkdir()
@@ -122,21 +160,31 @@ def _inside(fig, artist) -> bool:
 def _frame(keys: list[str]) -> pd.DataFrame:
     rows = []
     for i in range(8):
-        row = {"index": i, "seed": i % 2, "raw_p95_error_m": 10.0 + i, "raw_median_error_m": 5.0 + i,
-               "kalman_final_error_m": 1.0 + 0.1 * i, "termination": "duration"}
+        row = {
+            "index": i,
+            "seed": i % 2,
+            "raw_p95_error_m": 10.0 + i,
+            "raw_median_error_m": 5.0 + i,
+            "kalman_final_error_m": 1.0 + 0.1 * i,
+            "termination": "duration",
+        }
         for k, key in enumerate(keys):
             row[key] = float((i >> k) & 1)
         rows.append(row)
     return pd.DataFrame(rows)
 
 
-@pytest.mark.parametrize("keys", [
-    ["wind.steady.speed_mps"],
-    ["wind.steady.speed_mps", LONG_KEY],
-    [LONG_KEY, "wind.steady.speed_mps", "telemetry.process.attitude.static.heading_error_deg"],
-    ["x" * 200, "y" * 150],  # keys without a space to break at
-    ["wind.steady.speed_mps"] + [f"telemetry.sensors.sensors.gyro.error_dps.{k}_very_long_name" for k in "abc"],
-], ids=["one-key", "readme-sweep", "three-keys", "no-spaces", "four-keys"])
+@pytest.mark.parametrize(
+    "keys",
+    [
+        ["wind.steady.speed_mps"],
+        ["wind.steady.speed_mps", LONG_KEY],
+        [LONG_KEY, "wind.steady.speed_mps", "telemetry.process.attitude.static.heading_error_deg"],
+        ["x" * 200, "y" * 150],  # keys without a space to break at
+        ["wind.steady.speed_mps"] + [f"telemetry.sensors.sensors.gyro.error_dps.{k}_very_long_name" for k in "abc"],
+    ],
+    ids=["one-key", "readme-sweep", "three-keys", "no-spaces", "four-keys"],
+)
 def test_errors_png_labels_fit_the_figure(keys):
     import matplotlib.pyplot as plt
 

@@ -84,8 +84,7 @@ def _implementations() -> dict[str, dict[str, object]]:
 
     def take(c):
         built.append(c)
-        for role in ("vehicle", "gimbal", "telemetry", "camera", "link", "station", "mission", "scoring",
-                     "recorder", "monitor", "faults"):
+        for role in ("vehicle", "gimbal", "telemetry", "camera", "link", "station", "mission", "scoring", "recorder", "monitor", "faults"):
             obj = getattr(c, role)
             if obj is not None:
                 found[role][type(obj).__name__] = obj
@@ -95,11 +94,13 @@ def _implementations() -> dict[str, dict[str, object]]:
 
     short = ["duration_s=5"]
     take(build(load_scenario("thesis_orbit", short), render=False))
-    take(build(load_scenario("thesis_orbit", [*short, "aircraft.autopilot=python", "telemetry.model=process"]),
-               render=False))
+    take(build(load_scenario("thesis_orbit", [*short, "aircraft.autopilot=python", "telemetry.model=process"]), render=False))
     take(build(load_scenario("kestrel_2005", short), render=False))  # telemetry.model: sensors
-    faults = ["faults.detection.drop_probability_per_frame=0.1", "faults.gps.outage_windows_s=[{start_s: 1, duration_s: 2}]",
-              "faults.telemetry_link.lost_probability_per_record=0.1"]
+    faults = [
+        "faults.detection.drop_probability_per_frame=0.1",
+        "faults.gps.outage_windows_s=[{start_s: 1, duration_s: 2}]",
+        "faults.telemetry_link.lost_probability_per_record=0.1",
+    ]
     take(build(load_scenario("thesis_orbit", [*short, *faults]), render=False))
     take(build(load_scenario("hilly", [*short, "localization.ground=terrain"]), render=False))
     take(build(load_scenario("moving_target_fast", short), render=False))  # cv_kalman, imm, triangulation

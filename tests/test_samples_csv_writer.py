@@ -11,12 +11,15 @@ from sim.output.run_folder import samples_frame, write_samples_csv
 pytest.importorskip("pandas")
 
 
-@pytest.mark.parametrize("name,overrides", [
-    ("thesis_orbit", ["seed=1", "duration_s=20"]),
-    ("thesis_orbit", ["seed=2", "duration_s=20", "localization.wind=estimate"]),
-    ("hilly", ["seed=1", "duration_s=15", "localization.ground=terrain"]),
-    ("thesis_orbit", ["seed=1", "duration_s=0.5"]),  # no samples: the header only
-])
+@pytest.mark.parametrize(
+    "name,overrides",
+    [
+        ("thesis_orbit", ["seed=1", "duration_s=20"]),
+        ("thesis_orbit", ["seed=2", "duration_s=20", "localization.wind=estimate"]),
+        ("hilly", ["seed=1", "duration_s=15", "localization.ground=terrain"]),
+        ("thesis_orbit", ["seed=1", "duration_s=0.5"]),  # no samples: the header only
+    ],
+)
 def test_csv_writer_matches_pandas(tmp_path, name, overrides):
     res = run_scenario(load_scenario(name, overrides), render=False)
     samples_frame(res).to_csv(tmp_path / "pandas.csv", index=False, float_format="%.6f")
@@ -27,8 +30,10 @@ def test_csv_writer_matches_pandas(tmp_path, name, overrides):
 def test_csv_writer_dtypes_like_pandas(tmp_path):
     class R:  # a result with awkward columns: missing ints and bools, None, strings, NaN
         estimator_names = []
-        samples = [{"t_s": 1, "used": True, "ray_status": 0, "x": None, "s": "a,b"},
-                   {"t_s": 2.5, "used": math.nan, "ray_status": None, "x": math.nan, "s": "c"}]
+        samples = [
+            {"t_s": 1, "used": True, "ray_status": 0, "x": None, "s": "a,b"},
+            {"t_s": 2.5, "used": math.nan, "ray_status": None, "x": math.nan, "s": "c"},
+        ]
 
     import sim.harness.sample as S
 

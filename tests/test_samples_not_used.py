@@ -8,11 +8,14 @@ import pytest
 from sim.output.run_folder import write_outputs
 
 
-@pytest.mark.parametrize("name, overrides", [
-    ("thesis_orbit", ("wind.steady.speed_mps=10", "duration_s=20")),  # the tracker keeps losing the cloth
-    ("thesis_orbit", ("duration_s=40",)),
-    ("crosswind", ("duration_s=90", "localization.wind=estimate", "localization.orbit_weighting=angle")),
-])
+@pytest.mark.parametrize(
+    "name, overrides",
+    [
+        ("thesis_orbit", ("wind.steady.speed_mps=10", "duration_s=20")),  # the tracker keeps losing the cloth
+        ("thesis_orbit", ("duration_s=40",)),
+        ("crosswind", ("duration_s=90", "localization.wind=estimate", "localization.orbit_weighting=angle")),
+    ],
+)
 def test_reasons_match_the_samples_file(run, tmp_path, name, overrides):
     res, m = run(name, *overrides)
     write_outputs(res, tmp_path)

@@ -46,8 +46,15 @@ def test_base_chain_child_overrides_parent():
 
 
 def test_overrides_apply_and_parse_yaml_values():
-    s = load_scenario("thesis_orbit", ["wind.steady.speed_mps=4.5", "mission.reject_crosswind_deg=30", "seed=7",
-                                       "operator.wind_forecast={speed_mps: 4.5, from_deg: 270}"])
+    s = load_scenario(
+        "thesis_orbit",
+        [
+            "wind.steady.speed_mps=4.5",
+            "mission.reject_crosswind_deg=30",
+            "seed=7",
+            "operator.wind_forecast={speed_mps: 4.5, from_deg: 270}",
+        ],
+    )
     assert (s.wind.steady.speed_mps, s.mission.reject_crosswind_deg, s.seed) == (4.5, 30.0, 7)
 
 

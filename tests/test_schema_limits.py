@@ -18,8 +18,21 @@ from sim.config.errors import UavlocInputError
 from sim.config.scenario import Scenario, load_scenario
 
 SKIP = {"duration_s", "seed"}  # the run's length and seed: their limits are exercised everywhere else
-SECTIONS_FLOWN = ("home", "aircraft", "initial", "mission", "camera", "gimbal", "telemetry", "tracker", "detector", "wind",
-                  "scene", "envelope", "localization")
+SECTIONS_FLOWN = (
+    "home",
+    "aircraft",
+    "initial",
+    "mission",
+    "camera",
+    "gimbal",
+    "telemetry",
+    "tracker",
+    "detector",
+    "wind",
+    "scene",
+    "envelope",
+    "localization",
+)
 
 
 def _numeric_limits(model: type[BaseModel], prefix: str = ""):
@@ -73,7 +86,8 @@ def test_components_build_and_fly_at_each_limit(key, value):
     if key.startswith("scene.target.motion.") and key != "scene.target.motion.kind":  # a motion names its kind
         kind = "constant_velocity" if key.endswith(".heading_deg") else "random_walk"
         companion[key] = [f"scene.target.motion.kind={kind}"] + (
-            ["scene.target.motion.speed_mps=1"] if not key.endswith(".speed_mps") else [])
+            ["scene.target.motion.speed_mps=1"] if not key.endswith(".speed_mps") else []
+        )
     try:
         scn = load_scenario("thesis_orbit", [f"{key}={value!r}", "duration_s=0.2", *companion.get(key, [])])
     except UavlocInputError:

@@ -75,9 +75,7 @@ def test_each_partial_is_within_15_percent_of_table_4_3(parts, name):
     p = parts[name]
     dev = min(abs(p.slope / thesis_slope - 1), abs(p.sp / thesis_sp - 1))
     assert dev <= 0.15, f"{name}: slope {p.slope:.3f} (thesis {thesis_slope}), sp {p.sp:.3f} (thesis {thesis_sp})"
-    assert p.unit == {"north": "m/m", "east": "m/m", "altitude": "m/m", "pixel_x": "m/pixel", "pixel_y": "m/pixel"}.get(
-        name, "m/deg"
-    )
+    assert p.unit == {"north": "m/m", "east": "m/m", "altitude": "m/m", "pixel_x": "m/pixel", "pixel_y": "m/pixel"}.get(name, "m/deg")
 
 
 def test_partials_match_closed_forms(parts):
@@ -183,7 +181,7 @@ def test_cli_json_shape(capsys):
 
 def test_cli_set_and_uncertainty_overrides(capsys):
     assert cli_main(["sensitivity", "--json", "--samples", "1000", "--set", "altitude_m=120",
-                     "--uncertainty", "yaw_deg=1", "--set", "focal_px=1000"]) == 0  # fmt: skip (aligned by hand)
+                     "--uncertainty", "yaw_deg=1", "--set", "focal_px=1000"]) == 0  # aligned by hand # fmt: skip
     out = json.loads(capsys.readouterr().out)
     assert out["nominal"]["altitude_m"] == 120 and out["nominal"]["focal_px"] == 1000
     assert out["partials"]["yaw"]["uncertainty"] == 1

@@ -27,9 +27,20 @@ def _suite(spec: SensorSuiteSpec, rng) -> SensorSuite:
 
 def state(t=0.0, euler=(0.1, 0.05, 0.3), vel=(12.0, 3.0, 0.5), omega=(0.01, -0.02, 0.03), accel=(0.2, -0.1, -9.7), va=13.0, alt=60.0):
     v = np.asarray(vel, float)
-    return AircraftState(t_s=t, pos_ned_m=np.array([100.0, -50.0, -alt]), vel_ned_mps=v, euler_rad=np.asarray(euler, float),
-                         omega_body_rps=np.asarray(omega, float), accel_body_mps2=np.asarray(accel, float), airspeed_mps=va,
-                         alpha_rad=0.05, beta_rad=0.0, course_rad=math.atan2(v[1], v[0]), wind_ned_mps=np.zeros(3), altitude_m=alt)
+    return AircraftState(
+        t_s=t,
+        pos_ned_m=np.array([100.0, -50.0, -alt]),
+        vel_ned_mps=v,
+        euler_rad=np.asarray(euler, float),
+        omega_body_rps=np.asarray(omega, float),
+        accel_body_mps2=np.asarray(accel, float),
+        airspeed_mps=va,
+        alpha_rad=0.05,
+        beta_rad=0.0,
+        course_rad=math.atan2(v[1], v[0]),
+        wind_ned_mps=np.zeros(3),
+        altitude_m=alt,
+    )
 
 
 def wb(white, bias):
@@ -60,7 +71,7 @@ def errors_one_run(seed, n=60):
             np.degrees(suite.gyro(s) - s.omega_body_rps), suite.accel(s) - s.accel_body_mps2,
             g.pos_ned_m - s.pos_ned_m, g.vel_ned_mps - s.vel_ned_mps, [pitot_pa], [suite.baro(s) - s.altitude_m],
             suite.mag(s).field_body_ut - m_true,
-        ]))  # fmt: skip (aligned by hand)
+        ]))  # aligned by hand # fmt: skip
     return np.array(rows)
 
 
@@ -79,8 +90,14 @@ def test_every_reading_matches_white_and_bias_spec():
 
 def test_gps_gauss_markov_autocorrelation_through_the_suite():
     sigma, tau, dt, n = 2.0, 1.0, 0.5, 60_000
-    spec = SensorSuiteSpec(gps=GpsSpec(rate_hz=1.0 / dt, horizontal_error_m={"gauss_markov": {"sigma": sigma, "tau_s": tau}},
-                                       vertical_error_m=ZERO, velocity_error_mps=ZERO))
+    spec = SensorSuiteSpec(
+        gps=GpsSpec(
+            rate_hz=1.0 / dt,
+            horizontal_error_m={"gauss_markov": {"sigma": sigma, "tau_s": tau}},
+            vertical_error_m=ZERO,
+            velocity_error_mps=ZERO,
+        )
+    )
     suite = _suite(spec, np.random.default_rng(5))
     s = state()
     x = np.array([suite.gps(state(t=k * dt)).pos_ned_m[:2] for k in range(n)]) - s.pos_ned_m[:2]

@@ -25,8 +25,14 @@ from sim.world import frozen_config, process_telemetry_config
 
 
 def _state(t, north=0.0, v_north=0.0):
-    return SimpleNamespace(t_s=t, pos_ned_m=np.array([north, 0.0, -60.0]), vel_ned_mps=np.array([v_north, 0.0, 0.0]),
-                           euler_rad=np.zeros(3), omega_body_rps=np.zeros(3), accel_body_mps2=np.array([0, 0, -9.80665]))
+    return SimpleNamespace(
+        t_s=t,
+        pos_ned_m=np.array([north, 0.0, -60.0]),
+        vel_ned_mps=np.array([v_north, 0.0, 0.0]),
+        euler_rad=np.zeros(3),
+        omega_body_rps=np.zeros(3),
+        accel_body_mps2=np.array([0, 0, -9.80665]),
+    )
 
 
 def test_process_gps_gauss_markov_autocorrelation_matches_closed_form():

@@ -46,8 +46,12 @@ def test_study_and_sweep_commands_end_to_end(tmp_path, capsys):
     assert set(out["estimators"]) == {"true_average", "moving_average", "rls", "kalman"}
     assert out["mc_r95_m"] > 0 and out["raw_p95_m"]["without"] > 0
     assert (tmp_path / "st" / "runs.csv").read_text().count("\n") == 1 + 2 * 2
-    assert cli_main(["sweep", "ideal", "--grid", "wind.steady.speed_mps=0,3", "--seeds", "1", "--duration", "15",
-                     "--out", str(tmp_path / "sw")]) == 0
+    assert (
+        cli_main(
+            ["sweep", "ideal", "--grid", "wind.steady.speed_mps=0,3", "--seeds", "1", "--duration", "15", "--out", str(tmp_path / "sw")]
+        )
+        == 0
+    )
     table = capsys.readouterr().out
     assert "2 runs" in table and "failed runs: 0" in table
     assert cli_main(["study", "--seeds", "1"]) == 2
@@ -174,8 +178,7 @@ def test_grid_key_given_twice_is_an_error():
 
 
 def test_all_runs_failed_raises_after_writing_rows(tmp_path, monkeypatch):
-    monkeypatch.setattr(sweep_mod, "run_point",
-                        lambda d, p, r: {**sweep_mod._base_row(p), "termination": "error: RuntimeError: boom"})
+    monkeypatch.setattr(sweep_mod, "run_point", lambda d, p, r: {**sweep_mod._base_row(p), "termination": "error: RuntimeError: boom"})
     with pytest.raises(SweepFailedError, match=r"all 2 runs failed .*boom") as e:
         run_sweep("ideal", parse_grid(["wind.steady.speed_mps=0,3"]), [0], tmp_path, fixed=FAST)
     assert len(e.value.results) == 2

@@ -41,8 +41,7 @@ def test_shipped_sweep_files_validate(no_runs):
         prep = prepare_sweep(p)  # every point's scenario is built
         assert prep.n_runs > 0 and prep.keys
     wa = prepare_sweep(SCENARIO_DIR / "sweeps" / "wind_attitude.yaml")
-    assert wa.grid == [("wind.steady.speed_mps", ["0", "2.24", "5"]),
-                       ("telemetry.attitude.static_deg.noise_sigma", ["0", "1.5", "3"])]
+    assert wa.grid == [("wind.steady.speed_mps", ["0", "2.24", "5"]), ("telemetry.attitude.static_deg.noise_sigma", ["0", "1.5", "3"])]
     assert wa.seeds == [0, 1, 2, 3, 4] and wa.n_runs == 45 and not wa.render
     mc = prepare_sweep(SCENARIO_DIR / "sweeps" / "monte_carlo_table_4_1.yaml")
     assert mc.spec.random.method == "lhs" and len(mc.samples) == mc.spec.random.samples
@@ -54,16 +53,36 @@ def test_a_scenario_file_is_not_a_sweep_file(tmp_path):
     assert looks_like_sweep_file(_write(tmp_path, "scenario: ideal\ngird: {seed: [1]}\n"))
 
 
-@pytest.mark.parametrize("value", [0, 2.24, -1.5e-7, 1e300, True, False, None, "cw", "yes", "no", "on", "1e3",
-                                   "", "a: b", [12.0, -8.0], {"type": "milspec", "severity": "light"},
-                                   [{"name": "ta", "kind": "true_average"}, {"name": "k", "kind": "kalman",
-                                                                              "params": {"q": 0.5}}]])
+@pytest.mark.parametrize(
+    "value",
+    [
+        0,
+        2.24,
+        -1.5e-7,
+        1e300,
+        True,
+        False,
+        None,
+        "cw",
+        "yes",
+        "no",
+        "on",
+        "1e3",
+        "",
+        "a: b",
+        [12.0, -8.0],
+        {"type": "milspec", "severity": "light"},
+        [{"name": "ta", "kind": "true_average"}, {"name": "k", "kind": "kalman", "params": {"q": 0.5}}],
+    ],
+)
 def test_typed_values_survive_the_override_text(value):
     assert apply_override({}, f"a.b={override_text(value)}") == {"a": {"b": value}}
 
 
 def test_typed_grid_values_become_validated_points(tmp_path, no_runs):
-    p = _write(tmp_path, """
+    p = _write(
+        tmp_path,
+        """
 scenario: ideal
 grid:
   estimators:
@@ -72,7 +91,8 @@ grid:
   telemetry.compensate_latency: [true, false]
 set: {mission.center_estimator: ta}
 seeds: 2
-""")
+""",
+    )
     prep = prepare_sweep(p)
     assert prep.n_runs == 2 * 2 * 2 and prep.fixed == ("mission.center_estimator=ta",)
     pts = sweep_mod.sweep_points(prep.grid, prep.seeds, prep.fixed)
@@ -81,31 +101,44 @@ seeds: 2
     assert scn.seed == 1
 
 
-@pytest.mark.parametrize("text, match", [
-    ("scenario: ideal\ngird: {wind.steady.speed_mps: [1]}\n", r"key 'gird': unknown key; did you mean 'grid'"),
-    ("scenario: ideal\nseeds: 2\n", r"needs 'grid:'.*or 'random:'"),
-    ("scenario: ideal\ngrid: {wind.steady.speed_mps: 3}\n", r"key 'grid.wind.steady.speed_mps'"),
-    ("scenario: ideal\ngrid: {wind.steady.speed_mps: []}\n", r"list of values is empty"),
-    ("scenario: ideal\ngrid: {wind.steady.speed_mps: [1, 1.0]}\n", r"listed twice"),
-    ("scenario: ideal\ngrid: {wind.steady.speed_mps: [1]}\nseeds: 0\n", r"key 'seeds'"),
-    ("scenario: ideal\ngrid: {wind.steady.speed_mps: [1]}\nseeds: [1, 1]\n", r"listed twice"),
-    ("scenario: ideal\ngrid: {wind.steady.speed_mps: [1]}\nrender: maybe\n", r"key 'render'"),
-    ("scenario: ideal\ngrid: {wind.steady.speed_mps: [1]}\nset: {wind.steady.speed_mps: 2}\n", r"both grid and set"),
-    ("scenario: ideal\ngrid: {seed: [1, 2]}\n", r"'seed' is set per run from 'seeds:'"),
-    ("scenario: ideal\ngrid: {wind.steady.speed_mps: [0, 99]}\n",
-     r"(?s)key 'grid.wind.steady.speed_mps' value 2 \(99\).*key 'wind.steady.speed_mps'.*less than or equal to 30"),
-    ("scenario: ideal\ngrid: {wind.steady.sped: [1]}\n", r"(?s)grid.wind.steady.sped.*did you mean 'speed_mps'"),
-    ("scenario: nowhere\ngrid: {wind.steady.speed_mps: [1]}\n", r"key 'scenario'.*not found"),
-    ("scenario: ideal\nrandom: {samples: 3, keys: {wind.steady.speed_mps: {uniform: [2, 1]}}}\n", r"lo < hi"),
-    ("scenario: ideal\nrandom: {samples: 3, keys: {wind.steady.speed_mps: {normal: [2, 1], uniform: [0, 1]}}}\n",
-     r"exactly one"),
-    ("scenario: ideal\nrandom: {samples: 3, method: sobol, keys: {wind.steady.speed_mps: {uniform: [0, 1]}}}\n",
-     r"key 'random.method'"),
-    ("scenario: ideal\nrandom: {samples: 8, keys: {wind.steady.speed_mps: {uniform: [-5, 1]}}}\n",
-     r"(?s)key 'random' sample \d+ .*greater than or equal to 0"),
-    (("scenario: ideal\ngrid: {wind.steady.speed_mps: [1]}\nrandom: {samples: 2, keys: "
-      "{wind.steady.speed_mps: {uniform: [0, 1]}}}\n"), r"both grid and random.keys"),
-])
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ("scenario: ideal\ngird: {wind.steady.speed_mps: [1]}\n", r"key 'gird': unknown key; did you mean 'grid'"),
+        ("scenario: ideal\nseeds: 2\n", r"needs 'grid:'.*or 'random:'"),
+        ("scenario: ideal\ngrid: {wind.steady.speed_mps: 3}\n", r"key 'grid.wind.steady.speed_mps'"),
+        ("scenario: ideal\ngrid: {wind.steady.speed_mps: []}\n", r"list of values is empty"),
+        ("scenario: ideal\ngrid: {wind.steady.speed_mps: [1, 1.0]}\n", r"listed twice"),
+        ("scenario: ideal\ngrid: {wind.steady.speed_mps: [1]}\nseeds: 0\n", r"key 'seeds'"),
+        ("scenario: ideal\ngrid: {wind.steady.speed_mps: [1]}\nseeds: [1, 1]\n", r"listed twice"),
+        ("scenario: ideal\ngrid: {wind.steady.speed_mps: [1]}\nrender: maybe\n", r"key 'render'"),
+        ("scenario: ideal\ngrid: {wind.steady.speed_mps: [1]}\nset: {wind.steady.speed_mps: 2}\n", r"both grid and set"),
+        ("scenario: ideal\ngrid: {seed: [1, 2]}\n", r"'seed' is set per run from 'seeds:'"),
+        (
+            "scenario: ideal\ngrid: {wind.steady.speed_mps: [0, 99]}\n",
+            r"(?s)key 'grid.wind.steady.speed_mps' value 2 \(99\).*key 'wind.steady.speed_mps'.*less than or equal to 30",
+        ),
+        ("scenario: ideal\ngrid: {wind.steady.sped: [1]}\n", r"(?s)grid.wind.steady.sped.*did you mean 'speed_mps'"),
+        ("scenario: nowhere\ngrid: {wind.steady.speed_mps: [1]}\n", r"key 'scenario'.*not found"),
+        ("scenario: ideal\nrandom: {samples: 3, keys: {wind.steady.speed_mps: {uniform: [2, 1]}}}\n", r"lo < hi"),
+        ("scenario: ideal\nrandom: {samples: 3, keys: {wind.steady.speed_mps: {normal: [2, 1], uniform: [0, 1]}}}\n", r"exactly one"),
+        (
+            "scenario: ideal\nrandom: {samples: 3, method: sobol, keys: {wind.steady.speed_mps: {uniform: [0, 1]}}}\n",
+            r"key 'random.method'",
+        ),
+        (
+            "scenario: ideal\nrandom: {samples: 8, keys: {wind.steady.speed_mps: {uniform: [-5, 1]}}}\n",
+            r"(?s)key 'random' sample \d+ .*greater than or equal to 0",
+        ),
+        (
+            (
+                "scenario: ideal\ngrid: {wind.steady.speed_mps: [1]}\nrandom: {samples: 2, keys: "
+                "{wind.steady.speed_mps: {uniform: [0, 1]}}}\n"
+            ),
+            r"both grid and random.keys",
+        ),
+    ],
+)
 def test_bad_sweep_files_fail_before_any_run(tmp_path, no_runs, text, match):
     p = _write(tmp_path, text)
     with pytest.raises(UavlocInputError, match=match) as e:
@@ -130,8 +163,14 @@ def _strata(spec: RandomSpec, drawn: dict) -> dict:
 
 
 def test_lhs_hits_every_stratum_once_and_is_reproducible():
-    spec = RandomSpec.model_validate({"samples": 25, "method": "lhs", "seed": 7, "keys": {
-        "a": {"uniform": [0.5, 3.0]}, "b": {"normal": [2.0, 0.4]}, "c": {"uniform": [-1, 1]}}})
+    spec = RandomSpec.model_validate(
+        {
+            "samples": 25,
+            "method": "lhs",
+            "seed": 7,
+            "keys": {"a": {"uniform": [0.5, 3.0]}, "b": {"normal": [2.0, 0.4]}, "c": {"uniform": [-1, 1]}},
+        }
+    )
     drawn = draw_samples(spec)
     for k, s in _strata(spec, drawn).items():
         assert sorted(s) == list(range(25)), k  # each of the N strata exactly once per key
@@ -146,14 +185,18 @@ def test_lhs_hits_every_stratum_once_and_is_reproducible():
 
 
 def test_random_points_carry_their_values_as_columns(tmp_path, monkeypatch):
-    p = _write(tmp_path, """
+    p = _write(
+        tmp_path,
+        """
 scenario: ideal
 seeds: 1
 random: {samples: 3, seed: 1, keys: {wind.steady.speed_mps: {uniform: [0, 4]}}}
 grid: {telemetry.latency_s: [0, 0.1]}
-""")
-    monkeypatch.setattr(sweep_mod, "run_point", lambda d, pt, r: {**sweep_mod._base_row(pt), "termination": "duration",
-                                                                  "raw_median_error_m": 1.0})
+""",
+    )
+    monkeypatch.setattr(
+        sweep_mod, "run_point", lambda d, pt, r: {**sweep_mod._base_row(pt), "termination": "duration", "raw_median_error_m": 1.0}
+    )
     from sim.experiments.sweep_spec import run_sweep_file
 
     df = run_sweep_file(p, tmp_path / "out")
@@ -165,14 +208,17 @@ grid: {telemetry.latency_s: [0, 0.1]}
 
 
 def test_tiny_sweep_file_end_to_end_and_resume(tmp_path, capsys):
-    p = _write(tmp_path, """
+    p = _write(
+        tmp_path,
+        """
 # two points, one seed, 10 s
 scenario: thesis_orbit
 grid:
   wind.steady.speed_mps: [0, 3]
 seeds: [2]
 duration_s: 60
-""")
+""",
+    )
     out = tmp_path / "out"
     assert cli_main(["sweep", str(p), "--duration", "10", "--out", str(out)]) == 0
     assert "2 runs" in capsys.readouterr().out

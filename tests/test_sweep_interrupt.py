@@ -43,10 +43,23 @@ def test_interrupted_sweep_is_quiet_keeps_rows_and_exits_130(tmp_path, to_group)
     out = tmp_path / "sw"
     # runs long enough (~0.5 s each) that the sweep is still going when the first row is seen: with
     # 12 x 10 s it could finish before the signal arrived (exit 0)
-    cmd = [str(UAVLOC), "sweep", "thesis_orbit", "--seeds", str(N_RUNS), "--workers", "2", "--set", "duration_s=60",
-           "--out", str(out), "--quiet"]
-    proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            start_new_session=True)  # its own process group, as a terminal's job is
+    cmd = [
+        str(UAVLOC),
+        "sweep",
+        "thesis_orbit",
+        "--seeds",
+        str(N_RUNS),
+        "--workers",
+        "2",
+        "--set",
+        "duration_s=60",
+        "--out",
+        str(out),
+        "--quiet",
+    ]
+    proc = subprocess.Popen(
+        cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True
+    )  # its own process group, as a terminal's job is
     try:
         deadline = time.monotonic() + 120
         # a finished row, and the results.csv written after it (a signal between the two is a window of
@@ -116,10 +129,8 @@ def test_study_stopped_by_its_caller_closes_the_cluster_quietly(tmp_path):
     """Ctrl-C while the parent handles a finished run (here raised by ``on_run``), the workers not
     signalled: the cluster is closed at once all the same, the workers told to log nothing first."""
     runs = tmp_path / "runs.jsonl"
-    done = subprocess.run([sys.executable, "-c", STUDY_STOPPED_BY_CALLER, str(runs)], cwd=REPO,
-                          capture_output=True, text=True, timeout=300)
+    done = subprocess.run([sys.executable, "-c", STUDY_STOPPED_BY_CALLER, str(runs)], cwd=REPO, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     assert "Traceback" not in done.stderr and "distributed." not in done.stderr, done.stderr
-    assert json.loads(done.stdout) == {"interrupted": True, "runs": 1, "levels_restored": True,
-                                       "sigint_restored": True}
+    assert json.loads(done.stdout) == {"interrupted": True, "runs": 1, "levels_restored": True, "sigint_restored": True}
     assert len(runs.read_text().splitlines()) == 1

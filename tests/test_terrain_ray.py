@@ -162,25 +162,35 @@ def test_status_codes():
     H = rng.uniform(0, 20, (11, 21))
     H[:, -3:] = 1.0  # low ground by the east edge
     g = HeightGrid(np.arange(0, 101, 10.0), np.arange(0, 201, 10.0), H)
-    o = np.array([
-        [50.0, 100.0, -50.0],  # down: OK
-        [50.0, 100.0, -50.0],  # up: SKY
-        [50.0, 100.0, -50.0],  # level, above every vertex: SKY
-        [50.0, 100.0, -50.0],  # shallow, leaves the map before coming down: LEFT_MAP
-        [50.0, 100.0, 5.0],  # 5 m under the datum, under the terrain: ORIGIN_BELOW
-        [-5.0, 100.0, -50.0],  # off the map: LEFT_MAP, even if it would come onto it
-        [50.0, 100.0, np.nan],  # NON_FINITE
-        [50.0, 100.0, -50.0],  # zero direction: NON_FINITE
-        [50.0, 195.0, -3.0],  # climbing gently from within the relief, out of the map: LEFT_MAP
-    ])
-    d = np.array([
-        [0.1, 0.2, 1.0], [0.1, 0.2, -1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.05], [0.0, 0.0, 1.0],
-        [1.0, 0.0, 1.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0], [0.0, 1.0, -0.01],
-    ])
+    o = np.array(
+        [
+            [50.0, 100.0, -50.0],  # down: OK
+            [50.0, 100.0, -50.0],  # up: SKY
+            [50.0, 100.0, -50.0],  # level, above every vertex: SKY
+            [50.0, 100.0, -50.0],  # shallow, leaves the map before coming down: LEFT_MAP
+            [50.0, 100.0, 5.0],  # 5 m under the datum, under the terrain: ORIGIN_BELOW
+            [-5.0, 100.0, -50.0],  # off the map: LEFT_MAP, even if it would come onto it
+            [50.0, 100.0, np.nan],  # NON_FINITE
+            [50.0, 100.0, -50.0],  # zero direction: NON_FINITE
+            [50.0, 195.0, -3.0],  # climbing gently from within the relief, out of the map: LEFT_MAP
+        ]
+    )
+    d = np.array(
+        [
+            [0.1, 0.2, 1.0],
+            [0.1, 0.2, -1.0],
+            [1.0, 0.0, 0.0],
+            [0.0, 1.0, 0.05],
+            [0.0, 0.0, 1.0],
+            [1.0, 0.0, 1.0],
+            [0.0, 0.0, 1.0],
+            [0.0, 0.0, 0.0],
+            [0.0, 1.0, -0.01],
+        ]
+    )
     hit = intersect_ray(g, o, d)
     S = TerrainStatus
-    assert list(hit.status) == [S.OK, S.SKY, S.SKY, S.LEFT_MAP, S.ORIGIN_BELOW, S.LEFT_MAP, S.NON_FINITE,
-                                S.NON_FINITE, S.LEFT_MAP]
+    assert list(hit.status) == [S.OK, S.SKY, S.SKY, S.LEFT_MAP, S.ORIGIN_BELOW, S.LEFT_MAP, S.NON_FINITE, S.NON_FINITE, S.LEFT_MAP]
     assert hit.status.dtype == np.int8
     assert np.isfinite(hit.point_ned_m[0]).all() and np.isnan(hit.point_ned_m[1:]).all()
     assert np.isnan(hit.range_m[1:]).all()
@@ -259,7 +269,7 @@ def test_with_height_error():
     z2 = e2 / e2.std()
     for lag in (2, 5, 10):
         r = np.mean(z2[lag:, :] * z2[:-lag, :])
-        assert r == pytest.approx(np.exp(-(3.0 * lag) ** 2 / (4 * 15.0 ** 2)), abs=0.08)
+        assert r == pytest.approx(np.exp(-((3.0 * lag) ** 2) / (4 * 15.0**2)), abs=0.08)
     with pytest.raises(ValueError, match="sigma_m"):
         g.with_height_error(np.random.default_rng(0), sigma_m=-1.0)
 

@@ -119,8 +119,10 @@ def _crabbed(tr, coeffs=CRAB, mount=MOUNT, rng=None, pixel_sigma=0.0):
     pix = project(tr.target, tr.uav, tr.att, tr.gimbal, K, mount).pixel_xy
     if rng is not None:
         pix = pix + rng.normal(0.0, pixel_sigma, pix.shape)
-    return [base.observation_from(float(tr.t[i]), pix[i], Tel(float(tr.t[i]), tr.uav[i], att[i], tr.gimbal[i], float(chi[i])),
-                                  K, mount) for i in range(tr.t.shape[0])]
+    return [
+        base.observation_from(float(tr.t[i]), pix[i], Tel(float(tr.t[i]), tr.uav[i], att[i], tr.gimbal[i], float(chi[i])), K, mount)
+        for i in range(tr.t.shape[0])
+    ]
 
 
 def test_a_course_dependent_heading_error_moves_plain_triangulation_by_the_cone_factor():

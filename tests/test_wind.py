@@ -56,11 +56,13 @@ def test_gust_profile_and_config_from_the_scenario_section():
     assert g.factor(12.0) == pytest.approx(1.0)
     assert g.factor(11.0) == pytest.approx(0.5)
     cfg = WindConfig.from_spec(
-        WindSpec.model_validate({
-            "steady": {"speed_mps": 2.24, "from_deg": 270},
-            "turbulence": {"type": "milspec", "severity": "moderate"},
-            "gusts": [{"start_s": 10, "duration_s": 4, "amplitude_ned_mps": [0, 3, -1]}],
-        })
+        WindSpec.model_validate(
+            {
+                "steady": {"speed_mps": 2.24, "from_deg": 270},
+                "turbulence": {"type": "milspec", "severity": "moderate"},
+                "gusts": [{"start_s": 10, "duration_s": 4, "amplitude_ned_mps": [0, 3, -1]}],
+            }
+        )
     )
     assert cfg.gust_ned_mps(12.0) == pytest.approx((0.0, 3.0, -1.0))
     assert cfg.turbulence.severity == 4 and cfg.steady.speed_mps == 2.24

@@ -65,11 +65,27 @@ def test_broken_yaml_names_file_and_line(tmp_path):
 @pytest.mark.parametrize(
     "text, expected",
     [
-        ("yes", "yes"), ("no", "no"), ("on", "on"), ("off", "off"), ("y", "y"),  # YAML 1.1 booleans stay text
-        ("true", True), ("False", False), ("TRUE", True),
-        ("017", 17), ("0o17", 15), ("0x1f", 31), ("-5", -5),  # decimal unless prefixed
-        ("1:30", "1:30"), ("1_000", "1_000"), ("2024-01-01", "2024-01-01"),  # no base 60, no timestamps
-        ("1e3", 1000.0), ("2.5", 2.5), (".5", 0.5), ("-1.5e-2", -0.015), ("~", None), ("null", None),
+        ("yes", "yes"),
+        ("no", "no"),
+        ("on", "on"),
+        ("off", "off"),
+        ("y", "y"),  # YAML 1.1 booleans stay text
+        ("true", True),
+        ("False", False),
+        ("TRUE", True),
+        ("017", 17),
+        ("0o17", 15),
+        ("0x1f", 31),
+        ("-5", -5),  # decimal unless prefixed
+        ("1:30", "1:30"),
+        ("1_000", "1_000"),
+        ("2024-01-01", "2024-01-01"),  # no base 60, no timestamps
+        ("1e3", 1000.0),
+        ("2.5", 2.5),
+        (".5", 0.5),
+        ("-1.5e-2", -0.015),
+        ("~", None),
+        ("null", None),
     ],
 )
 def test_scalar_dialect(text, expected):
@@ -79,8 +95,7 @@ def test_scalar_dialect(text, expected):
 
 def test_yaml11_booleans_still_work_for_boolean_keys_and_stay_text_for_strings(tmp_path):
     f = tmp_path / "quirks.yaml"
-    f.write_text("base: thesis_orbit\nname: no\ntelemetry: {gps: {predict: no}}\nlogging: {recording: off}\n"
-                 "duration_s: 1e2\n")
+    f.write_text("base: thesis_orbit\nname: no\ntelemetry: {gps: {predict: no}}\nlogging: {recording: off}\nduration_s: 1e2\n")
     s = load_scenario(f)
     assert s.telemetry.gps.predict is False and s.logging.recording is False and s.name == "no"
     assert s.duration_s == 100.0

@@ -31,8 +31,7 @@ from sim.experiments.sweep import SweepFailedError
 if TYPE_CHECKING:
     import pandas as pd
 
-__all__ = ["Run", "Scenario", "SweepFailedError", "UavlocInputError", "__version__", "load_scenario", "run",
-           "sweep"]
+__all__ = ["Run", "Scenario", "SweepFailedError", "UavlocInputError", "__version__", "load_scenario", "run", "sweep"]
 
 
 def _version() -> str:
@@ -67,18 +66,20 @@ def _override_list(overrides: Overrides) -> list[str]:
 
         bad = [k for k in overrides if not isinstance(k, str) or not k.strip()]
         if bad:
-            raise UavlocInputError(f"overrides: keys must be dotted scenario key paths (text), e.g. "
-                                   f"'wind.steady.speed_mps'; got {bad[0]!r}")
+            raise UavlocInputError(
+                f"overrides: keys must be dotted scenario key paths (text), e.g. 'wind.steady.speed_mps'; got {bad[0]!r}"
+            )
         try:
             return [f"{k}={override_text(v)}" for k, v in overrides.items()]
         except Exception as exc:  # noqa: BLE001 (a value YAML cannot write: numpy scalars, objects)
-            raise UavlocInputError(f"overrides: a value cannot be written as YAML ({exc}); give plain numbers, "
-                                   "text, booleans, lists or dicts (e.g. float(x) for a numpy number)") from None
+            raise UavlocInputError(
+                f"overrides: a value cannot be written as YAML ({exc}); give plain numbers, "
+                "text, booleans, lists or dicts (e.g. float(x) for a numpy number)"
+            ) from None
     out = list(overrides)
     bad = [a for a in out if not isinstance(a, str)]
     if bad:
-        raise UavlocInputError(f"overrides: expected 'key.path=value' strings or a dict of key paths to values; "
-                               f"got {bad[0]!r}")
+        raise UavlocInputError(f"overrides: expected 'key.path=value' strings or a dict of key paths to values; got {bad[0]!r}")
     return out
 
 
@@ -158,16 +159,24 @@ def _run_overrides(seed: int | None, duration_s: float | None) -> list[str]:
             raise UavlocInputError(f"seed must be a whole number >= 0, got {seed!r}")
         ov.append(f"seed={seed}")
     if duration_s is not None:
-        if isinstance(duration_s, bool) or not isinstance(duration_s, (int, float)) or not (
-                math.isfinite(duration_s) and duration_s > 0):
+        if isinstance(duration_s, bool) or not isinstance(duration_s, (int, float)) or not (math.isfinite(duration_s) and duration_s > 0):
             raise UavlocInputError(f"duration_s must be a positive number of seconds, got {duration_s!r}")
         ov.append(f"duration_s={duration_s}")
     return ov
 
 
-def run(scenario: Scenario | str | Path, *, seed: int | None = None, duration_s: float | None = None,
-        render: bool = True, out: str | Path | None = None, force: bool = False, recording: bool = True,
-        plots: bool = True, progress: Callable[[float, float], None] | None = None) -> Run:
+def run(
+    scenario: Scenario | str | Path,
+    *,
+    seed: int | None = None,
+    duration_s: float | None = None,
+    render: bool = True,
+    out: str | Path | None = None,
+    force: bool = False,
+    recording: bool = True,
+    plots: bool = True,
+    progress: Callable[[float, float], None] | None = None,
+) -> Run:
     """Fly ``scenario`` (a Scenario, or a file or name as :func:`load_scenario` takes) closed loop.
 
     ``seed``, ``duration_s`` (s): override the scenario's; ``render``: the rendered camera (EGL),
@@ -191,24 +200,32 @@ def run(scenario: Scenario | str | Path, *, seed: int | None = None, duration_s:
         scn = load_scenario(scenario, ov)
         source = str(resolve_scenario_path(scenario)) + (f" (with {', '.join(ov)})" if ov else "")
     else:
-        raise UavlocInputError(f"scenario: expected a Scenario (uavloc.load_scenario) or a scenario file or name, "
-                               f"got {type(scenario).__name__}")
+        raise UavlocInputError(
+            f"scenario: expected a Scenario (uavloc.load_scenario) or a scenario file or name, got {type(scenario).__name__}"
+        )
     if out is None:
         res = fly(scn, render=render, progress=progress, source=source)
     else:
-        res = fly_to_folder(scn, Path(out), render=render, recording=recording, plots=plots, force=force,
-                            progress=progress, source=source)
+        res = fly_to_folder(scn, Path(out), render=render, recording=recording, plots=plots, force=force, progress=progress, source=source)
     if res.status == "interrupted":
-        exc = KeyboardInterrupt(f"uavloc.run: interrupted at t = {res.sim_time_s:.2f} s"
-                                + (f"; partial outputs in {res.out}" if res.out is not None else ""))
+        exc = KeyboardInterrupt(
+            f"uavloc.run: interrupted at t = {res.sim_time_s:.2f} s" + (f"; partial outputs in {res.out}" if res.out is not None else "")
+        )
         exc.uavloc_result = res.result
         raise exc
     return Run(res.status, res.metrics, res.out, res.files, res.error, res.error_log, res.result)
 
 
-def sweep(spec: str | Path | Mapping[str, Any], *, workers: int = 1, scheduler: str | None = None,
-          out: str | Path | None = None, seeds: int | Sequence[int] | None = None,
-          duration_s: float | None = None, render: bool | None = None) -> pd.DataFrame:
+def sweep(
+    spec: str | Path | Mapping[str, Any],
+    *,
+    workers: int = 1,
+    scheduler: str | None = None,
+    out: str | Path | None = None,
+    seeds: int | Sequence[int] | None = None,
+    duration_s: float | None = None,
+    render: bool | None = None,
+) -> pd.DataFrame:
     """Run a sweep; the results table (results.csv's rows as a pandas DataFrame, sorted by ``index``:
     the swept keys, ``seed``, ``termination``, ``raw_*_error_m`` and ``<estimator>_final_error_m`` in m).
 
@@ -245,6 +262,15 @@ def sweep(spec: str | Path | Mapping[str, Any], *, workers: int = 1, scheduler: 
         out = check_out_dir(Path(out), option="out")
     if scheduler is not None:
         check_scheduler(scheduler)
-    return run_sweep(str(prep.scenario_path), prep.grid, prep.seeds, out, fixed=prep.fixed, render=prep.render,
-                     workers=workers, scheduler=scheduler, samples=prep.samples or None,
-                     sweep_file=None if isinstance(spec, Mapping) else str(prep.sweep_path.resolve()))
+    return run_sweep(
+        str(prep.scenario_path),
+        prep.grid,
+        prep.seeds,
+        out,
+        fixed=prep.fixed,
+        render=prep.render,
+        workers=workers,
+        scheduler=scheduler,
+        samples=prep.samples or None,
+        sweep_file=None if isinstance(spec, Mapping) else str(prep.sweep_path.resolve()),
+    )

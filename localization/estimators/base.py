@@ -131,8 +131,9 @@ def param_bool(name: str, value: Any) -> bool:
     raise ValueError(f"{name} must be true or false, got {value!r}")
 
 
-def param_int(name: str, value: Any, lo: Optional[int] = None, hi: Optional[int] = None, *,
-              none_ok: bool = False, what: str = "") -> Optional[int]:
+def param_int(
+    name: str, value: Any, lo: Optional[int] = None, hi: Optional[int] = None, *, none_ok: bool = False, what: str = ""
+) -> Optional[int]:
     """``value`` as an int if it is a whole number (not a bool, not text) in [lo, hi], else ValueError
     naming ``name``, the range and ``what`` it counts; None passes when ``none_ok``."""
     if value is None and none_ok:
@@ -142,14 +143,14 @@ def param_int(name: str, value: Any, lo: Optional[int] = None, hi: Optional[int]
         ok = True  # 10.0 is a whole number
     if ok and (lo is None or value >= lo) and (hi is None or value <= hi):
         return int(value)
-    rng = (f"from {lo} to {hi}" if hi is not None else f">= {lo}") if lo is not None else \
-        (f"<= {hi}" if hi is not None else "")
+    rng = (f"from {lo} to {hi}" if hi is not None else f">= {lo}") if lo is not None else (f"<= {hi}" if hi is not None else "")
     desc = " ".join(x for x in ("a whole number", rng, what) if x)
     raise ValueError(f"{name} must be {desc}{' or null' if none_ok else ''}, got {value!r}")
 
 
-def param_number(name: str, value: Any, *, gt: Optional[float] = None, ge: Optional[float] = None,
-                 none_ok: bool = False, what: str = "") -> Optional[float]:
+def param_number(
+    name: str, value: Any, *, gt: Optional[float] = None, ge: Optional[float] = None, none_ok: bool = False, what: str = ""
+) -> Optional[float]:
     """``value`` as a finite float (not a bool, not text) with ``value > gt`` / ``>= ge``, else ValueError
     naming ``name``; None passes when ``none_ok``."""
     if value is None and none_ok:
@@ -270,13 +271,11 @@ def resolve_kind(kind: str) -> Callable[..., Estimator]:
         try:
             mod = importlib.import_module(mod_name)
         except ImportError as exc:
-            raise ValueError(
-                f"estimator kind {kind!r}: cannot import module {mod_name!r} ({exc}); "
-                "is its folder on PYTHONPATH?"
-            ) from None
+            raise ValueError(f"estimator kind {kind!r}: cannot import module {mod_name!r} ({exc}); is its folder on PYTHONPATH?") from None
         except Exception as exc:  # noqa: BLE001 (a plug-in's own bug at import: the user's input, named)
-            raise ValueError(f"estimator kind {kind!r}: importing module {mod_name!r} failed"
-                             f"{_where(exc)}: {type(exc).__name__}: {exc}") from None
+            raise ValueError(
+                f"estimator kind {kind!r}: importing module {mod_name!r} failed{_where(exc)}: {type(exc).__name__}: {exc}"
+            ) from None
         try:
             return getattr(mod, attr)
         except AttributeError:
@@ -287,8 +286,7 @@ def resolve_kind(kind: str) -> Callable[..., Estimator]:
         return BUILTIN[kind]
     except KeyError:
         raise ValueError(
-            f"unknown estimator kind {kind!r}; built-in kinds: {', '.join(sorted(BUILTIN))}, "
-            "or 'package.module:Class' for your own"
+            f"unknown estimator kind {kind!r}; built-in kinds: {', '.join(sorted(BUILTIN))}, or 'package.module:Class' for your own"
         ) from None
 
 
@@ -337,8 +335,7 @@ def make_estimator(kind: str, params: dict | None = None) -> Estimator:
     except (ValueError, TypeError):
         raise  # the documented way to refuse parameters: the message names them
     except Exception as exc:  # noqa: BLE001 (a plug-in constructor's own bug: the user's input, named)
-        raise ValueError(f"estimator kind {kind!r}: its constructor raised{_where(exc)}: "
-                         f"{type(exc).__name__}: {exc}") from None
+        raise ValueError(f"estimator kind {kind!r}: its constructor raised{_where(exc)}: {type(exc).__name__}: {exc}") from None
     missing = [m for m in ("update", "estimate", "reset") if not callable(getattr(est, m, None))]
     if missing:
         raise ValueError(f"estimator kind {kind!r} lacks {', '.join(missing)} (see docs/estimators.md)")
@@ -363,13 +360,13 @@ def observation_from(
     if pixel_xy is None:
         return observation_from_geolocation(t_s, None, telemetry, intrinsics, mount, None, False, arrival_t_s)
     px = np.asarray(pixel_xy, float).reshape(2)
-    geo = geolocate(px, telemetry.pos_ned_m, telemetry.att_rad, telemetry.gimbal_rad, intrinsics, mount,
-                    ground_down_m=ground_down_m)
+    geo = geolocate(px, telemetry.pos_ned_m, telemetry.att_rad, telemetry.gimbal_rad, intrinsics, mount, ground_down_m=ground_down_m)
     return observation_from_geolocation(t_s, px, telemetry, intrinsics, mount, geo, used, arrival_t_s)
 
 
-def observation_from_geolocation(t_s, pixel_xy, telemetry, intrinsics, mount, geo, used: bool,
-                                 arrival_t_s: Optional[float] = None) -> Observation:
+def observation_from_geolocation(
+    t_s, pixel_xy, telemetry, intrinsics, mount, geo, used: bool, arrival_t_s: Optional[float] = None
+) -> Observation:
     """The :class:`Observation` of one frame whose pixel was already geolocated (``geo``, one row)."""
     arrival = t_s if arrival_t_s is None else arrival_t_s
     if pixel_xy is None or geo is None:

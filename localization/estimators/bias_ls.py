@@ -82,9 +82,16 @@ def crab_heading_rad(course_rad: np.ndarray, crab_ne) -> np.ndarray:
     return chi + np.arcsin(s)
 
 
-def reprojection_residuals(theta: np.ndarray, frames: FrameArrays, intrinsics: CameraIntrinsics,
-                           mount: MountGeometry, sigma_px: float, estimate_down: bool,
-                           down_m: float = 0.0, crab: bool = False) -> np.ndarray:
+def reprojection_residuals(
+    theta: np.ndarray,
+    frames: FrameArrays,
+    intrinsics: CameraIntrinsics,
+    mount: MountGeometry,
+    sigma_px: float,
+    estimate_down: bool,
+    down_m: float = 0.0,
+    crab: bool = False,
+) -> np.ndarray:
     """(2N,) pixel residuals / sigma_px of the hypothesis theta (no priors); see the module docstring.
 
     With ``crab`` theta ends with (c_n, c_e) and the reported heading is taken as the ground course.
@@ -106,8 +113,7 @@ def reprojection_residuals(theta: np.ndarray, frames: FrameArrays, intrinsics: C
     return np.where(np.isfinite(r), r, 1e3 / sigma_px).ravel()
 
 
-def pixels_zero_mount(tgt: np.ndarray, pos: np.ndarray, att: np.ndarray, gim: np.ndarray,
-                      intrinsics: CameraIntrinsics) -> np.ndarray:
+def pixels_zero_mount(tgt: np.ndarray, pos: np.ndarray, att: np.ndarray, gim: np.ndarray, intrinsics: CameraIntrinsics) -> np.ndarray:
     """(N, 2) pixels of one target (3,) seen from N poses with a zero mount: :func:`project`'s chain
     (eq. 3.1) written out on (N,) columns, NaN behind the camera.
 
@@ -170,10 +176,19 @@ class Observability:
     sigma: np.ndarray
 
 
-def observability(frames: FrameArrays, theta: np.ndarray, intrinsics: CameraIntrinsics = CameraIntrinsics(),
-                  mount: MountGeometry = MountGeometry(), *, sigma_px: float = 1.0, estimate_down: bool = False,
-                  prior_sigma_deg: float = 5.0, prior_sigma_alt_m: float = 10.0, tol: float = 1e-6,
-                  step: float = 1e-6) -> Observability:
+def observability(
+    frames: FrameArrays,
+    theta: np.ndarray,
+    intrinsics: CameraIntrinsics = CameraIntrinsics(),
+    mount: MountGeometry = MountGeometry(),
+    *,
+    sigma_px: float = 1.0,
+    estimate_down: bool = False,
+    prior_sigma_deg: float = 5.0,
+    prior_sigma_alt_m: float = 10.0,
+    tol: float = 1e-6,
+    step: float = 1e-6,
+) -> Observability:
     """Rank and conditioning of the reprojection Jacobian at ``theta`` (central differences).
 
     Columns are in metres for positions, degrees for angle biases and metres for the altitude bias,
@@ -183,7 +198,7 @@ def observability(frames: FrameArrays, theta: np.ndarray, intrinsics: CameraIntr
     theta = np.asarray(theta, float)
     k = 3 if estimate_down else 2
     scale = np.ones(theta.shape[0])
-    scale[k:k + 5] = np.deg2rad(1.0)  # per degree
+    scale[k : k + 5] = np.deg2rad(1.0)  # per degree
     cols = []
     for j in range(theta.shape[0]):
         h = np.zeros_like(theta)
@@ -195,12 +210,13 @@ def observability(frames: FrameArrays, theta: np.ndarray, intrinsics: CameraIntr
     _, s, Vt = np.linalg.svd(J, full_matrices=False)
     rank = int(np.sum(s > tol * s[0]))
     prior = np.zeros(theta.shape[0])
-    prior[k:k + 5] = 1.0 / prior_sigma_deg**2
+    prior[k : k + 5] = 1.0 / prior_sigma_deg**2
     prior[k + 5] = 1.0 / prior_sigma_alt_m**2
     C = np.linalg.inv(J.T @ J + np.diag(prior))  # posterior covariance (deg, m)
     sd = np.sqrt(np.diag(C))
-    return Observability(param_names(estimate_down), s, float(s[0] / s[-1]) if s[-1] > 0 else float("inf"),
-                         rank, Vt[rank:], C / np.outer(sd, sd), sd)
+    return Observability(
+        param_names(estimate_down), s, float(s[0] / s[-1]) if s[-1] > 0 else float("inf"), rank, Vt[rank:], C / np.outer(sd, sd), sd
+    )
 
 
 @register("bias_ls")
@@ -217,29 +233,50 @@ class BiasLS:
     (False) and ``prior_sigma_crab`` (0.5, of w / Va), ``adapt_sigma`` (False): see the module docstring.
     """
 
-    def __init__(self, window_s: Optional[float] = None, refit_period_s: float = 2.0, min_frames: int = 20,
-                 sigma_px: float = 2.0, prior_sigma_deg=5.0, prior_sigma_alt_m: float = 10.0,
-                 estimate_down: bool = False, down_m: float = 0.0, use_unused: bool = False,
-                 loss: str = "linear", f_scale_px: float = 3.0, max_nfev: int = 100, crab: bool = False,
-                 prior_sigma_crab: float = 0.5, adapt_sigma: bool = False) -> None:
+    def __init__(
+        self,
+        window_s: Optional[float] = None,
+        refit_period_s: float = 2.0,
+        min_frames: int = 20,
+        sigma_px: float = 2.0,
+        prior_sigma_deg=5.0,
+        prior_sigma_alt_m: float = 10.0,
+        estimate_down: bool = False,
+        down_m: float = 0.0,
+        use_unused: bool = False,
+        loss: str = "linear",
+        f_scale_px: float = 3.0,
+        max_nfev: int = 100,
+        crab: bool = False,
+        prior_sigma_crab: float = 0.5,
+        adapt_sigma: bool = False,
+    ) -> None:
         param_number("window_s", window_s, gt=0, none_ok=True, what="seconds; null: all frames")
         param_number("refit_period_s", refit_period_s, ge=0, what="s")
         param_int("min_frames", min_frames, 5, what="frames before the first fit")
         param_int("max_nfev", max_nfev, 1, what="solver evaluations per refit")
-        for name, flag in (("estimate_down", estimate_down), ("use_unused", use_unused), ("crab", crab),
-                           ("adapt_sigma", adapt_sigma)):
+        for name, flag in (("estimate_down", estimate_down), ("use_unused", use_unused), ("crab", crab), ("adapt_sigma", adapt_sigma)):
             param_bool(name, flag)
         param_number("down_m", down_m, what="datum down, m")
         if isinstance(prior_sigma_deg, (bool, str)):
-            raise ValueError(f"prior_sigma_deg must be a positive scalar or 5 values (roll, pitch, heading, az, el), "
-                             f"got {prior_sigma_deg!r}")
-        sig = np.broadcast_to(np.asarray(prior_sigma_deg, float), (5,)) if np.ndim(prior_sigma_deg) == 0 \
+            raise ValueError(
+                f"prior_sigma_deg must be a positive scalar or 5 values (roll, pitch, heading, az, el), got {prior_sigma_deg!r}"
+            )
+        sig = (
+            np.broadcast_to(np.asarray(prior_sigma_deg, float), (5,))
+            if np.ndim(prior_sigma_deg) == 0
             else np.asarray(prior_sigma_deg, float)
+        )
         if sig.shape != (5,) or not (np.isfinite(sig).all() and (sig > 0).all()):
-            raise ValueError("prior_sigma_deg must be a positive scalar or 5 values (roll, pitch, heading, az, el), "
-                             f"got {prior_sigma_deg!r}")
-        for name, v in (("sigma_px", sigma_px), ("prior_sigma_alt_m", prior_sigma_alt_m), ("f_scale_px", f_scale_px),
-                        ("prior_sigma_crab", prior_sigma_crab)):
+            raise ValueError(
+                f"prior_sigma_deg must be a positive scalar or 5 values (roll, pitch, heading, az, el), got {prior_sigma_deg!r}"
+            )
+        for name, v in (
+            ("sigma_px", sigma_px),
+            ("prior_sigma_alt_m", prior_sigma_alt_m),
+            ("f_scale_px", f_scale_px),
+            ("prior_sigma_crab", prior_sigma_crab),
+        ):
             param_number(name, v, gt=0)
         if loss not in ("linear", "soft_l1", "huber", "cauchy", "arctan"):
             raise ValueError(f"loss must be one of linear, soft_l1, huber, cauchy, arctan; got {loss!r}")
@@ -250,8 +287,11 @@ class BiasLS:
         self.crab = bool(crab)
         self.adapt_sigma = bool(adapt_sigma)
         # (6,) rad..., m; with crab (8,): then two of w / Va
-        self.prior_sigma = np.r_[np.deg2rad(sig), float(prior_sigma_alt_m)] if not self.crab else \
-            np.r_[np.deg2rad(sig), float(prior_sigma_alt_m), float(prior_sigma_crab), float(prior_sigma_crab)]
+        self.prior_sigma = (
+            np.r_[np.deg2rad(sig), float(prior_sigma_alt_m)]
+            if not self.crab
+            else np.r_[np.deg2rad(sig), float(prior_sigma_alt_m), float(prior_sigma_crab), float(prior_sigma_crab)]
+        )
         self.estimate_down = bool(estimate_down)
         self.down_m = float(down_m)
         self.use_unused = bool(use_unused)
@@ -279,9 +319,16 @@ class BiasLS:
         if self._intrinsics is None:
             self._intrinsics, self._mount = obs.intrinsics, obs.mount
         tel = obs.telemetry
-        self._frames.append((float(obs.t_s), np.asarray(obs.pixel_xy, float), np.asarray(tel.pos_ned_m, float),
-                             np.asarray(tel.att_rad, float), np.asarray(tel.gimbal_rad, float),
-                             None if obs.ground_ned_m is None else np.asarray(obs.ground_ned_m, float)))
+        self._frames.append(
+            (
+                float(obs.t_s),
+                np.asarray(obs.pixel_xy, float),
+                np.asarray(tel.pos_ned_m, float),
+                np.asarray(tel.att_rad, float),
+                np.asarray(tel.gimbal_rad, float),
+                None if obs.ground_ned_m is None else np.asarray(obs.ground_ned_m, float),
+            )
+        )
         t = float(obs.t_s)
         if self.window_s is not None:
             while self._frames and self._frames[0][0] <= t - self.window_s:
@@ -291,8 +338,13 @@ class BiasLS:
 
     def _arrays(self) -> FrameArrays:
         f = self._frames
-        return FrameArrays(np.array([x[0] for x in f]), np.array([x[1] for x in f]), np.array([x[2] for x in f]),
-                           np.array([x[3] for x in f]), np.array([x[4] for x in f]))
+        return FrameArrays(
+            np.array([x[0] for x in f]),
+            np.array([x[1] for x in f]),
+            np.array([x[2] for x in f]),
+            np.array([x[3] for x in f]),
+            np.array([x[4] for x in f]),
+        )
 
     def _theta0(self) -> np.ndarray:
         if self.fit is not None:
@@ -323,8 +375,9 @@ class BiasLS:
                 return np.r_[r, theta[k:] / self.prior_sigma]  # pixel residuals, then b_j / sigma_j
 
             x_scale = np.r_[np.ones(k) * 10.0, self.prior_sigma]
-            res = least_squares(fun, x0, method="trf", x_scale=x_scale, loss=self.loss,
-                                f_scale=self.f_scale_px / sigma, max_nfev=self.max_nfev)
+            res = least_squares(
+                fun, x0, method="trf", x_scale=x_scale, loss=self.loss, f_scale=self.f_scale_px / sigma, max_nfev=self.max_nfev
+            )
             x0 = res.x
             chi2 = float(np.sum(res.fun[:m] ** 2))
             if self.adapt_sigma:  # the RMS pixel residual of this fit is the sigma of the next
@@ -334,8 +387,16 @@ class BiasLS:
                 self._sigma_fit_px = max(rms, self.sigma_px)  # never below the pixel noise
         J = res.jac
         cov = np.linalg.pinv(J.T @ J)  # (J^T J)^-1, whitened residuals
-        self.fit = BiasFit(res.x.copy(), cov, param_names(self.estimate_down, self.crab), float(res.cost),
-                           chi2 / max(m - res.x.shape[0], 1), len(frames), float(frames.t[-1]), bool(res.success))
+        self.fit = BiasFit(
+            res.x.copy(),
+            cov,
+            param_names(self.estimate_down, self.crab),
+            float(res.cost),
+            chi2 / max(m - res.x.shape[0], 1),
+            len(frames),
+            float(frames.t[-1]),
+            bool(res.success),
+        )
         self.n_fits += 1
         self._last_fit_t = float(frames.t[-1])
         return self.fit
@@ -360,7 +421,7 @@ class BiasLS:
         """Bias estimates {roll_deg, pitch_deg, heading_deg, az_deg, el_deg, alt_m}, or None."""
         if self.fit is None:
             return None
-        b = self.fit.theta[self._k:]
+        b = self.fit.theta[self._k :]
         out = {f"{n}_deg": float(np.rad2deg(v)) for n, v in zip(BIAS_NAMES[:5], b[:5])}
         out["alt_m"] = float(b[5])
         return out
@@ -381,4 +442,4 @@ class BiasLS:
         """With ``crab``: the fitted (w_n, w_e) / Va (2,), dimensionless; else None."""
         if self.fit is None or not self.crab:
             return None
-        return self.fit.theta[self._k + 6:self._k + 8].copy()
+        return self.fit.theta[self._k + 6 : self._k + 8].copy()

@@ -27,8 +27,7 @@ def mahalanobis2(innovation, S) -> float | np.ndarray:
     S_b = S[None] if S.ndim == 2 else S
     if nu_b.ndim != 2 or S_b.shape[-2:] != (nu_b.shape[1], nu_b.shape[1]):
         raise ValueError(
-            f"mahalanobis2: innovation {nu.shape} and S {S.shape} do not fit; "
-            "pass innovation (k,) or (N, k) and S (k, k) or (N, k, k)"
+            f"mahalanobis2: innovation {nu.shape} and S {S.shape} do not fit; pass innovation (k,) or (N, k) and S (k, k) or (N, k, k)"
         )
     S_b = np.broadcast_to(S_b, (nu_b.shape[0],) + S_b.shape[-2:])
     x = np.linalg.solve(S_b, nu_b[..., None])[..., 0]  # S^-1 nu

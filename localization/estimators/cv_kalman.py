@@ -56,8 +56,7 @@ def cv_Q(dt: float, q_mps2: float) -> np.ndarray:
 
 def check_reacquire_after(reacquire_after) -> None:
     """ValueError unless None or a whole number >= 1 of consecutive gated measurements."""
-    param_int("reacquire_after", reacquire_after, 1, none_ok=True,
-              what="of consecutive gated measurements (null: never)")
+    param_int("reacquire_after", reacquire_after, 1, none_ok=True, what="of consecutive gated measurements (null: never)")
 
 
 class ReacquiringTrack:
@@ -168,9 +167,15 @@ class CVKalman(ReacquiringTrack):
 
     predicts_motion = True  # estimate(t_s) moves with t_s: the ground station points and orbits there
 
-    def __init__(self, r_m2: float = 100.0, q_mps2: float = 0.2, v0_sigma_mps: float = 5.0,
-                 gate_chi2: Optional[float] = 13.8, warmup: int = 5,
-                 reacquire_after: Optional[int] = 5) -> None:
+    def __init__(
+        self,
+        r_m2: float = 100.0,
+        q_mps2: float = 0.2,
+        v0_sigma_mps: float = 5.0,
+        gate_chi2: Optional[float] = 13.8,
+        warmup: int = 5,
+        reacquire_after: Optional[int] = 5,
+    ) -> None:
         for name, v in (("r_m2", r_m2), ("v0_sigma_mps", v0_sigma_mps)):
             param_number(name, v, gt=0)
         param_number("q_mps2", q_mps2, ge=0, what="m/s^2 per sqrt(Hz); 0 = exactly constant velocity")

@@ -59,16 +59,29 @@ class IMM(ReacquiringTrack):
 
     predicts_motion = True  # estimate(t_s) moves with t_s: the ground station points and orbits there
 
-    def __init__(self, r_m2: float = 100.0, q_cv_mps2: float = 0.005, q_manoeuvre_mps2: float = 1.0,
-                 sojourn_cv_s: float = 60.0, sojourn_manoeuvre_s: float = 10.0, v0_sigma_mps: float = 5.0,
-                 gate_chi2: Optional[float] = 13.8, warmup: int = 5, reacquire_after: Optional[int] = 5) -> None:
-        for name, v in (("r_m2", r_m2), ("v0_sigma_mps", v0_sigma_mps), ("sojourn_cv_s", sojourn_cv_s),
-                        ("sojourn_manoeuvre_s", sojourn_manoeuvre_s), ("q_manoeuvre_mps2", q_manoeuvre_mps2)):
+    def __init__(
+        self,
+        r_m2: float = 100.0,
+        q_cv_mps2: float = 0.005,
+        q_manoeuvre_mps2: float = 1.0,
+        sojourn_cv_s: float = 60.0,
+        sojourn_manoeuvre_s: float = 10.0,
+        v0_sigma_mps: float = 5.0,
+        gate_chi2: Optional[float] = 13.8,
+        warmup: int = 5,
+        reacquire_after: Optional[int] = 5,
+    ) -> None:
+        for name, v in (
+            ("r_m2", r_m2),
+            ("v0_sigma_mps", v0_sigma_mps),
+            ("sojourn_cv_s", sojourn_cv_s),
+            ("sojourn_manoeuvre_s", sojourn_manoeuvre_s),
+            ("q_manoeuvre_mps2", q_manoeuvre_mps2),
+        ):
             param_number(name, v, gt=0)
         param_number("q_cv_mps2", q_cv_mps2, ge=0, what="m/s^2 per sqrt(Hz)")
         if not q_cv_mps2 < q_manoeuvre_mps2:
-            raise ValueError(f"q_cv_mps2 must be >= 0 and below q_manoeuvre_mps2 ({q_manoeuvre_mps2!r}), "
-                             f"got {q_cv_mps2!r}")
+            raise ValueError(f"q_cv_mps2 must be >= 0 and below q_manoeuvre_mps2 ({q_manoeuvre_mps2!r}), got {q_cv_mps2!r}")
         self.r_m2 = float(r_m2)
         self.q_mps2 = (float(q_cv_mps2), float(q_manoeuvre_mps2))
         self.sojourn_s = (float(sojourn_cv_s), float(sojourn_manoeuvre_s))

@@ -96,9 +96,18 @@ class Triangulation:
 
     estimates_height = True  # its down is estimated (metrics.json: error_3d_m)
 
-    def __init__(self, min_rays: int = 10, huber_m: Optional[float] = 3.0, refit_every: int = 25,
-                 irls_iters: int = 5, window_s: Optional[float] = None, use_unused: bool = True,
-                 gate_chi2: Optional[float] = None, min_sigma_m: float = 0.05, heading_harmonics: int = 0) -> None:
+    def __init__(
+        self,
+        min_rays: int = 10,
+        huber_m: Optional[float] = 3.0,
+        refit_every: int = 25,
+        irls_iters: int = 5,
+        window_s: Optional[float] = None,
+        use_unused: bool = True,
+        gate_chi2: Optional[float] = None,
+        min_sigma_m: float = 0.05,
+        heading_harmonics: int = 0,
+    ) -> None:
         param_int("min_rays", min_rays, 2, what="(two rays fix a point)")
         param_number("huber_m", huber_m, gt=0, none_ok=True, what="m; null: plain least squares")
         param_int("refit_every", refit_every, 1, what="rays")

@@ -15,8 +15,21 @@ import importlib
 import sys
 
 # Subcommand modules, in the order `uavloc --help` lists them.
-COMMAND_MODULES = ("run", "study", "sweep", "view", "report", "figures", "sensitivity", "plan", "compare", "nees",
-                   "snapshot", "flight_check", "budget")
+COMMAND_MODULES = (
+    "run",
+    "study",
+    "sweep",
+    "view",
+    "report",
+    "figures",
+    "sensitivity",
+    "plan",
+    "compare",
+    "nees",
+    "snapshot",
+    "flight_check",
+    "budget",
+)
 
 
 def version() -> str:
@@ -74,8 +87,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="uavloc",
         description="Closed-loop flight simulation testbed for vision-based target localization (Redding 2005).",
     )
-    parser.add_argument("--version", action="version", version=f"uavloc {version()}",
-                        help="print uavloc's version and exit")
+    parser.add_argument("--version", action="version", version=f"uavloc {version()}", help="print uavloc's version and exit")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=SubcommandParser)
     for name in COMMAND_MODULES:
         try:
@@ -121,8 +133,7 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     except Exception as exc:  # a bug in uavloc: one line, and the traceback in a log file
         log = _write_traceback(args.command)
-        print(f"uavloc {args.command}: internal error: {type(exc).__name__}: {exc} (traceback in {log}; "
-              "please report it)", file=sys.stderr)
+        print(f"uavloc {args.command}: internal error: {type(exc).__name__}: {exc} (traceback in {log}; please report it)", file=sys.stderr)
         return 1
 
 

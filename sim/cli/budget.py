@@ -26,14 +26,17 @@ def add_parser(sub) -> None:
     p.add_argument("--render", action="store_true", help="render and segment (default: analytic)")
     p.add_argument("--no-render", dest="render", action="store_false")
     p.add_argument("--workers", type=int, default=1)
-    p.add_argument("--sources", default=None,
-                   help="comma-separated subset of the sources; every other source is off in every run")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE",
-                   help="a fixed override for every run (repeatable)")
+    p.add_argument("--sources", default=None, help="comma-separated subset of the sources; every other source is off in every run")
+    p.add_argument(
+        "--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE", help="a fixed override for every run (repeatable)"
+    )
     p.add_argument("--out", type=out_path, default=None)
-    p.add_argument("--force", action="store_true",
-                   help="replace an earlier budget's files in --out (budget.csv, budget.md, budget.png, runs.csv; "
-                   "nothing else); a folder with another command's files is refused even so")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="replace an earlier budget's files in --out (budget.csv, budget.md, budget.png, runs.csv; "
+        "nothing else); a folder with another command's files is refused even so",
+    )
     p.set_defaults(func=main)
 
 
@@ -62,13 +65,19 @@ def main(args: argparse.Namespace) -> int:
             bar.advance(task, done - shown)
             shown = done
 
-        res = run_budget(args.scenario, seeds=args.seeds, seed_start=args.seed_start, duration_s=args.duration,
-                         render=args.render, workers=args.workers,
-                         sources=[s for s in args.sources.split(",") if s] if args.sources else None,
-                         fixed=tuple(args.overrides), progress=progress)
+        res = run_budget(
+            args.scenario,
+            seeds=args.seeds,
+            seed_start=args.seed_start,
+            duration_s=args.duration,
+            render=args.render,
+            workers=args.workers,
+            sources=[s for s in args.sources.split(",") if s] if args.sources else None,
+            fixed=tuple(args.overrides),
+            progress=progress,
+        )
     dur = f", {args.duration:g} s" if args.duration else ""
-    title = (f"{Path(args.scenario).stem}: error budget ({_seeds(len(res.seeds))}{dur}, "
-             f"{'rendered' if args.render else 'analytic'})")
+    title = f"{Path(args.scenario).stem}: error budget ({_seeds(len(res.seeds))}{dur}, {'rendered' if args.render else 'analytic'})"
     if earlier:  # --force: the earlier budget's files go once the new runs are done (nothing else is touched)
         clear_budget_files(out)
     write_outputs(res, out, title)
@@ -79,4 +88,3 @@ def main(args: argparse.Namespace) -> int:
 
 def _seeds(n: int) -> str:
     return f"{n} seed" if n == 1 else f"{n} seeds"
-

@@ -87,8 +87,15 @@ def run_progress(label: str, console, disable: bool = False):
         TimeRemainingColumn,
     )
 
-    return Progress(TextColumn(f"[bold]{label}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
-                    console=console, transient=True, disable=disable)
+    return Progress(
+        TextColumn(f"[bold]{label}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeRemainingColumn(),
+        console=console,
+        transient=True,
+        disable=disable,
+    )
 
 
 def table_console(**kwargs):
@@ -116,8 +123,9 @@ def run_summary_table(metrics: dict, out):
     t.add_column("after 50 s", justify="right")
     fmt = lambda v: "-" if v is None else f"{v:.2f}"  # noqa: E731 (a local shorthand)
     raw = metrics["raw"]
-    t.add_row("raw samples (rms / median / p95)", f"{fmt(raw['rms_error_m'])} / {fmt(raw['median_error_m'])} / "
-              f"{fmt(raw['p95_error_m'])}", "", "")
+    t.add_row(
+        "raw samples (rms / median / p95)", f"{fmt(raw['rms_error_m'])} / {fmt(raw['median_error_m'])} / {fmt(raw['p95_error_m'])}", "", ""
+    )
     for name, f in metrics["estimators"].items():
         t.add_row(name, fmt(f["final_error_m"]), fmt(f["error_m_after"]["10"]), fmt(f["error_m_after"]["50"]))
     return t
@@ -129,18 +137,21 @@ def print_run_summary(metrics: dict, out) -> None:
     con.print(run_summary_table(metrics, out))
     r = metrics["orbit"]["radius_rms_error_m"]
     why = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in metrics["samples_not_used"].items())
-    con.print(f"frames {metrics['frames']}, detections {metrics['detections']}, samples used "
-              f"{metrics['samples_used']}{f' (not used: {why})' if why else ''}, orbit radius rms error "
-              f"{'- (no orbit flown past mission.orbit.settle_s)' if r is None else f'{r:.2f} m'}, "
-              f"real-time factor {metrics['real_time_factor']:.1f}x, termination: {metrics['termination']}")
+    con.print(
+        f"frames {metrics['frames']}, detections {metrics['detections']}, samples used "
+        f"{metrics['samples_used']}{f' (not used: {why})' if why else ''}, orbit radius rms error "
+        f"{'- (no orbit flown past mission.orbit.settle_s)' if r is None else f'{r:.2f} m'}, "
+        f"real-time factor {metrics['real_time_factor']:.1f}x, termination: {metrics['termination']}"
+    )
     from pathlib import Path
 
     if not (Path(out) / "estimates.png").exists() and not metrics["detections"]:
-        con.print(f"no plots: no frame had the target detected ({metrics['frames']} frames, 0 detections), so there "
-                  "is no estimate to draw; the recording shows what the camera saw")
+        con.print(
+            f"no plots: no frame had the target detected ({metrics['frames']} frames, 0 detections), so there "
+            "is no estimate to draw; the recording shows what the camera saw"
+        )
     elif not (Path(out) / "estimates.png").exists() and not metrics["samples_used"] and metrics["detections"]:
-        con.print(f"no plots: none of the {metrics['detections']} detections was localised (see samples.csv's "
-                  "ray_status)")
+        con.print(f"no plots: none of the {metrics['detections']} detections was localised (see samples.csv's ray_status)")
     if (Path(out) / "recording.rrd").exists():
         con.print(f"open the recording with: {uavloc_command()} view {out}")
 

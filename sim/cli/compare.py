@@ -25,19 +25,23 @@ def add_parser(sub) -> None:
     p.add_argument("--duration", type=float, default=None, metavar="S", help="seconds per run (default: scenario's)")
     from sim.experiments.compare import METHODS, ROWS
 
-    p.add_argument("--rows", default=None,
-                   help="comma-separated row names (default: all): " + ", ".join(r.name for r in ROWS))
-    p.add_argument("--methods", default=None,
-                   help="comma-separated method names (default: all): " + ", ".join(m.name for m in METHODS))
+    p.add_argument("--rows", default=None, help="comma-separated row names (default: all): " + ", ".join(r.name for r in ROWS))
+    p.add_argument("--methods", default=None, help="comma-separated method names (default: all): " + ", ".join(m.name for m in METHODS))
     p.add_argument("--no-all", action="store_true", default=None, help="leave out the all-methods column")
-    p.add_argument("--eval", action="store_true", default=None,
-                   help="fly the evaluation seeds (100000 on), which no tuning looks at, instead of the tuning "
-                        "seeds (0-99): for figures to report")
+    p.add_argument(
+        "--eval",
+        action="store_true",
+        default=None,
+        help="fly the evaluation seeds (100000 on), which no tuning looks at, instead of the tuning seeds (0-99): for figures to report",
+    )
     p.add_argument("--force", action="store_true", help="overwrite an earlier comparison in --out")
-    p.add_argument("--resume", action="store_true",
-                   help="go on with a stopped comparison in --out, with the settings stored in its comparison.json "
-                   "(--rows, --methods, --seeds, --duration, --no-all given as well must be the same as stored): "
-                   "the runs in its runs.csv with the same row, method, seed and overrides are kept, the rest flown")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="go on with a stopped comparison in --out, with the settings stored in its comparison.json "
+        "(--rows, --methods, --seeds, --duration, --no-all given as well must be the same as stored): "
+        "the runs in its runs.csv with the same row, method, seed and overrides are kept, the rest flown",
+    )
     p.set_defaults(func=main)
 
 
@@ -77,14 +81,12 @@ def _legacy_hint(path: Path) -> str:
         return ""
     if not rows:
         return ""
-    opts = [f"--rows {','.join(rows)}", f"--methods {','.join(m for m in methods if m != 'all')}",
-            f"--seeds {max(seeds) + 1}"]
+    opts = [f"--rows {','.join(rows)}", f"--methods {','.join(m for m in methods if m != 'all')}", f"--seeds {max(seeds) + 1}"]
     if len(durations) == 1 and None not in durations:
         opts.append(f"--duration {next(iter(durations)):g}")
     if "all" not in methods:
         opts.append("--no-all")
-    return (f"; its runs.csv holds runs of {' '.join(opts)} (at least: a stopped comparison may not have reached "
-            "every row, method or seed)")
+    return f"; its runs.csv holds runs of {' '.join(opts)} (at least: a stopped comparison may not have reached every row, method or seed)"
 
 
 def main(args: argparse.Namespace) -> int:
@@ -100,11 +102,14 @@ def main(args: argparse.Namespace) -> int:
 
     check_run_options(args)
     # the run-defining options given on this command line (None: not given); unknown names fail first
-    given = {"rows": args.rows.split(",") if args.rows else None,
-             "methods": args.methods.split(",") if args.methods else None,
-             "seeds": args.seeds, "duration_s": args.duration,
-             "include_all": False if args.no_all else None,
-             "seed_start": C.EVAL_SEED_START if args.eval else None}
+    given = {
+        "rows": args.rows.split(",") if args.rows else None,
+        "methods": args.methods.split(",") if args.methods else None,
+        "seeds": args.seeds,
+        "duration_s": args.duration,
+        "include_all": False if args.no_all else None,
+        "seed_start": C.EVAL_SEED_START if args.eval else None,
+    }
     given = {k: v for k, v in given.items() if v is not None}
     C.select(given.get("rows"), C.ROWS, "rows")
     C.select(given.get("methods"), C.METHODS, "methods")
@@ -119,59 +124,72 @@ def main(args: argparse.Namespace) -> int:
         raise UavlocInputError("--resume and --force: choose one (--force starts the comparison afresh)")
     earlier = [n for n in ("comparison.csv", "comparison.md", "runs.csv", C.MANIFEST) if (out / n).exists()]
     if earlier and not (args.force or args.resume):
-        raise UavlocInputError(f"--out {out}: holds an earlier comparison ({', '.join(earlier)}); give another "
-                               "--out, --resume to go on with it, or --force to overwrite it")
+        raise UavlocInputError(
+            f"--out {out}: holds an earlier comparison ({', '.join(earlier)}); give another "
+            "--out, --resume to go on with it, or --force to overwrite it"
+        )
     stored = C.read_manifest(out) if args.resume else None
     if args.resume and stored is None:
         if not (out / "runs.csv").is_file():
-            raise UavlocInputError(f"--resume: {out / 'runs.csv'} does not exist (nothing to go on with); "
-                                   "leave out --resume to start a comparison there")
+            raise UavlocInputError(
+                f"--resume: {out / 'runs.csv'} does not exist (nothing to go on with); leave out --resume to start a comparison there"
+            )
         if not given:
             raise UavlocInputError(
                 f"--resume --out {out}: it has no {C.MANIFEST} (made by an older uavloc), so its settings are not "
-                "known: give the --rows, --methods, --seeds, --duration (and --no-all) it was made with"
-                + _legacy_hint(out / "runs.csv"))
-    base = stored or {"rows": None, "methods": None, "seeds": DEFAULT_SEEDS, "duration_s": None,
-                      "include_all": True, "seed_start": 0}
+                "known: give the --rows, --methods, --seeds, --duration (and --no-all) it was made with" + _legacy_hint(out / "runs.csv")
+            )
+    base = stored or {"rows": None, "methods": None, "seeds": DEFAULT_SEEDS, "duration_s": None, "include_all": True, "seed_start": 0}
     settings = {k: given.get(k, base.get(k, 0 if k == "seed_start" else None)) for k in C.OPTIONS}
     pool = C.EVAL_SEEDS if settings["seed_start"] else C.TUNING_SEEDS
     if settings["seeds"] > len(pool):
-        raise UavlocInputError(f"--seeds {settings['seeds']}: the {C.setting_text('seed_start', settings['seed_start'])} "
-                               f"are {pool.start}-{pool.stop - 1} ({len(pool)}); "
-                               + ("give at most 1000" if settings["seed_start"] else
-                                  "give at most 100, or --eval for up to 1,000 evaluation seeds"))
+        raise UavlocInputError(
+            f"--seeds {settings['seeds']}: the {C.setting_text('seed_start', settings['seed_start'])} "
+            f"are {pool.start}-{pool.stop - 1} ({len(pool)}); "
+            + ("give at most 1000" if settings["seed_start"] else "give at most 100, or --eval for up to 1,000 evaluation seeds")
+        )
     where = f" (stored in {out / C.MANIFEST})" if stored is not None else ""
     try:
         rows = C.select(settings["rows"], C.ROWS, "rows")
         methods = C.select(settings["methods"], C.METHODS, "methods")
     except UavlocInputError as exc:
         raise UavlocInputError(f"{exc}{where}") from None
-    man = C.manifest(rows, methods, seeds=settings["seeds"], duration_s=settings["duration_s"],
-                     include_all=settings["include_all"], seed_start=settings["seed_start"])
+    man = C.manifest(
+        rows,
+        methods,
+        seeds=settings["seeds"],
+        duration_s=settings["duration_s"],
+        include_all=settings["include_all"],
+        seed_start=settings["seed_start"],
+    )
     if stored is not None:
         options, other = C.manifest_differences(stored, man)
         if options or other:
             how = []
             if options:
-                how.append(f"leave out {', '.join(o.partition(':')[0] for o in options)} to resume it with its "
-                           f"stored settings (uavloc compare --out {out} --resume)")
+                how.append(
+                    f"leave out {', '.join(o.partition(':')[0] for o in options)} to resume it with its "
+                    f"stored settings (uavloc compare --out {out} --resume)"
+                )
             if other:
                 how.append("give --force instead of --resume to start it afresh")
             how.append("give another --out for a new comparison")
             raise UavlocInputError(
                 f"--resume --out {out}: holds a different comparison (it differs in: {'; '.join(options + other)}; "
-                f"see {out / C.MANIFEST}); " + ", or ".join(how))
+                f"see {out / C.MANIFEST}); " + ", or ".join(how)
+            )
     seeds, duration = man["seeds"], man["duration_s"]
     include_all = man["include_all"]
     done, kept_rows = {}, []
     if args.resume and (out / "runs.csv").is_file():
         done, kept_rows = read_runs(out / "runs.csv")
     if args.resume:
-        keys = C.plan_keys(rows, methods, seeds=seeds, duration_s=duration, include_all=include_all,
-                           seed_start=man["seed_start"])
-        print(f"resuming {out}: {len(keys)} runs, {sum(k in done for k in keys)} done "
-              f"({C.settings_args(man)}{f'; the settings stored in {C.MANIFEST}' if stored is not None else ''})",
-              file=sys.stderr)
+        keys = C.plan_keys(rows, methods, seeds=seeds, duration_s=duration, include_all=include_all, seed_start=man["seed_start"])
+        print(
+            f"resuming {out}: {len(keys)} runs, {sum(k in done for k in keys)} done "
+            f"({C.settings_args(man)}{f'; the settings stored in {C.MANIFEST}' if stored is not None else ''})",
+            file=sys.stderr,
+        )
     out.mkdir(parents=True, exist_ok=True)
     C.write_manifest(out, man)
     with run_progress("compare", Console(stderr=True)) as bar, open(out / "runs.csv", "w", newline="") as f:
@@ -183,28 +201,52 @@ def main(args: argparse.Namespace) -> int:
 
         def on_result(cell, seed, r) -> None:
             bad = isinstance(r, BaseException) or r is None
-            w.writerow([cell.row, cell.method, cell.estimator, seed, "" if bad else repr(float(r)),
-                        (f"{type(r).__name__}: {r}" if isinstance(r, BaseException) else "no estimate") if bad else "",
-                        " ".join(cell.overrides)])
+            w.writerow(
+                [
+                    cell.row,
+                    cell.method,
+                    cell.estimator,
+                    seed,
+                    "" if bad else repr(float(r)),
+                    (f"{type(r).__name__}: {r}" if isinstance(r, BaseException) else "no estimate") if bad else "",
+                    " ".join(cell.overrides),
+                ]
+            )
             f.flush()
 
         task = bar.add_task("runs", total=None)
-        cells = C.run_comparison(seeds=seeds, workers=args.workers, duration_s=duration, rows=rows,
-                                 methods=methods, include_all=include_all,
-                                 on_plan=lambda n: bar.update(task, total=n), on_run=lambda: bar.advance(task),
-                                 on_result=on_result, done=done, seed_start=man["seed_start"])
+        cells = C.run_comparison(
+            seeds=seeds,
+            workers=args.workers,
+            duration_s=duration,
+            rows=rows,
+            methods=methods,
+            include_all=include_all,
+            on_plan=lambda n: bar.update(task, total=n),
+            on_run=lambda: bar.advance(task),
+            on_result=on_result,
+            done=done,
+            seed_start=man["seed_start"],
+        )
     csv, md = C.write_outputs(cells, out, seeds, duration)
     heads = C.column_estimators(cells)
     cols = list(heads)
-    t = Table(title=f"final error median [95 % bootstrap interval] / p95 over {seeds} seed(s) "
-                    f"({C.seed_range_text(cells)}), m (the estimator each column reports in brackets)")
+    t = Table(
+        title=f"final error median [95 % bootstrap interval] / p95 over {seeds} seed(s) "
+        f"({C.seed_range_text(cells)}), m (the estimator each column reports in brackets)"
+    )
     t.add_column("scenario")
     for m, e in heads.items():
         t.add_column(f"{m}\n({e})", justify="right")
     by = {(c.row, c.method): c for c in cells}
     for r in dict.fromkeys(c.row for c in cells):
-        t.add_row(r, *[by[(r, m)].text() + (f" ({by[(r, m)].estimator})" if m == C.ALL and by[(r, m)].available
-                                             else "") if (r, m) in by else "" for m in cols])
+        t.add_row(
+            r,
+            *[
+                by[(r, m)].text() + (f" ({by[(r, m)].estimator})" if m == C.ALL and by[(r, m)].available else "") if (r, m) in by else ""
+                for m in cols
+            ],
+        )
     con = table_console()
     con.print(t)
     for c in cells:

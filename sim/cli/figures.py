@@ -26,9 +26,13 @@ def add_parser(sub) -> None:
         "screenshot its recording in the native rerun viewer, headless (Vulkan: Debian's mesa-vulkan-drivers), "
         "into OUT/rerun_viewer.png (OUT: the run's folder unless --out is given).",
     )
-    p.add_argument("--out", type=out_path, default=None,
-                   help="folder for the PNGs (default: the run's folder, --run-dir; or the recording's folder with "
-                        "--recording); make docs-figures writes the README's copy into docs/img")
+    p.add_argument(
+        "--out",
+        type=out_path,
+        default=None,
+        help="folder for the PNGs (default: the run's folder, --run-dir; or the recording's folder with "
+        "--recording); make docs-figures writes the README's copy into docs/img",
+    )
     p.add_argument("--run-dir", type=Path, default=Path("runs/figures"), help="where the demo run goes")
     p.add_argument("--scenario", default="thesis_orbit")
     p.add_argument("--duration", type=float, default=60.0, metavar="S", help="demo flight length (default 60)")
@@ -59,8 +63,9 @@ def main(args: argparse.Namespace) -> int:
         if args.check:
             print(f"headless rerun viewer: ok ({check_headless_viewer()})")
             return 0
-        written = make_figures(args.out, run_dir=args.run_dir, scenario=args.scenario, duration_s=args.duration,
-                               recording=args.recording, size=args.size)
+        written = make_figures(
+            args.out, run_dir=args.run_dir, scenario=args.scenario, duration_s=args.duration, recording=args.recording, size=args.size
+        )
     except FiguresUnavailable as exc:
         print(f"uavloc figures: cannot take the viewer screenshot here: {exc}", file=sys.stderr)
         return 1

@@ -20,11 +20,18 @@ def add_parser(sub) -> None:
     p.add_argument("--seeds", type=int, default=20, help="how many seeds (default 20)")
     p.add_argument("--seed-start", type=int, default=0, metavar="START", help="the first seed (default 0)")
     p.add_argument("--duration", type=float, default=None, metavar="S")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE",
-                   help="a scenario override (value is YAML), repeatable; e.g. --set 'estimators=[{name: tri, kind: "
-                   "triangulation}]' --set mission.center_estimator=tri (the orbit centre must follow an entry)")
-    p.add_argument("--render", action=argparse.BooleanOptionalAction, default=False,
-                   help="render and segment, or not (default: analytic projection)")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY.PATH=VALUE",
+        help="a scenario override (value is YAML), repeatable; e.g. --set 'estimators=[{name: tri, kind: "
+        "triangulation}]' --set mission.center_estimator=tri (the orbit centre must follow an entry)",
+    )
+    p.add_argument(
+        "--render", action=argparse.BooleanOptionalAction, default=False, help="render and segment, or not (default: analytic projection)"
+    )
     p.add_argument("--workers", type=int, default=1, help="processes (at most 2 on a shared machine)")
     p.add_argument("--confidence", type=float, default=0.95)
     p.set_defaults(func=main)
@@ -42,26 +49,48 @@ def main(args: argparse.Namespace) -> int:
         raise UavlocInputError(f"--confidence must be in (0, 1), got {args.confidence}")
     with run_progress("nees", Console(stderr=True)) as bar:
         task = bar.add_task("runs", total=args.seeds)
-        res = nees_study(args.scenario, args.seeds, overrides=tuple(args.overrides), render=args.render,
-                         workers=args.workers, seed_start=args.seed_start, duration_s=args.duration,
-                         confidence=args.confidence, on_run=lambda: bar.advance(task))
-    t = Table(title=f"NEES of the final estimate, {res.scenario}: {args.seeds} seed{'' if args.seeds == 1 else 's'}, "
-                    f"{args.confidence:.0%} chi-square band of the mean")
-    for c in ("estimator", "kind", "dof", "runs", "mean NEES", "median NEES", "band", "mean |error| m",
-              "mean sigma m", "verdict"):
+        res = nees_study(
+            args.scenario,
+            args.seeds,
+            overrides=tuple(args.overrides),
+            render=args.render,
+            workers=args.workers,
+            seed_start=args.seed_start,
+            duration_s=args.duration,
+            confidence=args.confidence,
+            on_run=lambda: bar.advance(task),
+        )
+    t = Table(
+        title=f"NEES of the final estimate, {res.scenario}: {args.seeds} seed{'' if args.seeds == 1 else 's'}, "
+        f"{args.confidence:.0%} chi-square band of the mean"
+    )
+    for c in ("estimator", "kind", "dof", "runs", "mean NEES", "median NEES", "band", "mean |error| m", "mean sigma m", "verdict"):
         t.add_column(c, justify="left" if c in ("estimator", "kind", "verdict") else "right")
     for r in res.rows:
-        t.add_row(r.estimator, r.kind, str(r.dof), str(r.runs), f"{r.mean_nees:.3g}", f"{r.median_nees:.3g}",
-                  f"({r.band[0]:.2f}, {r.band[1]:.2f})", f"{r.mean_error_m:.2f}", f"{r.mean_sigma_m:.2f}", r.verdict)
+        t.add_row(
+            r.estimator,
+            r.kind,
+            str(r.dof),
+            str(r.runs),
+            f"{r.mean_nees:.3g}",
+            f"{r.median_nees:.3g}",
+            f"({r.band[0]:.2f}, {r.band[1]:.2f})",
+            f"{r.mean_error_m:.2f}",
+            f"{r.mean_sigma_m:.2f}",
+            r.verdict,
+        )
     con = table_console()
     con.print(t)
     if res.skipped:
         con.print(f"no covariance reported (skipped): {', '.join(res.skipped)}")
     for r in res.rows:
         if r.invalid:
-            con.print(f"{r.estimator}: {len(r.invalid)} covariance(s) that are no covariance, left out (seed "
-                      + "; seed ".join(f"{s}: {why}" for s, why in r.invalid[:3]) + (" ..." if len(r.invalid) > 3 else "")
-                      + ")")
+            con.print(
+                f"{r.estimator}: {len(r.invalid)} covariance(s) that are no covariance, left out (seed "
+                + "; seed ".join(f"{s}: {why}" for s, why in r.invalid[:3])
+                + (" ..." if len(r.invalid) > 3 else "")
+                + ")"
+            )
     if res.failed:
         con.print(f"[red]{len(res.failed)} run(s) failed[/]: " + "; ".join(f"seed {s}: {m}" for s, m in res.failed))
     return 1 if res.failed and not res.rows else 0

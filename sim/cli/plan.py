@@ -34,8 +34,7 @@ def add_parser(sub) -> None:
         "with --check fly a radius x altitude grid and compare rankings (Spearman).",
     )
     p.add_argument("scenario")
-    p.add_argument("--estimator", default=None,
-                   help="raw, true_average, rls, kalman or moving_average (default: mission.center_estimator)")
+    p.add_argument("--estimator", default=None, help="raw, true_average, rls, kalman or moving_average (default: mission.center_estimator)")
     p.add_argument("--radii", default=None, metavar="R1,R2,...", help="orbit radii, m")
     p.add_argument("--altitudes", default=None, metavar="H1,H2,...", help="orbit altitudes, m")
     p.add_argument("--pitch-deg", type=float, default=None, help="trim pitch in the orbit (default 10)")
@@ -55,8 +54,9 @@ def main(args: argparse.Namespace) -> int:
 
     pitch = P.DEFAULT_PITCH_DEG if args.pitch_deg is None else args.pitch_deg
     if not (math.isfinite(pitch) and -30.0 <= pitch <= 45.0):  # 90 deg is no orbit the Zagi can fly
-        raise UavlocInputError(f"--pitch-deg must be a trim pitch in -30..45 deg (the Zagi trims near 8-10 deg at "
-                               f"13 m/s), got {args.pitch_deg}")
+        raise UavlocInputError(
+            f"--pitch-deg must be a trim pitch in -30..45 deg (the Zagi trims near 8-10 deg at 13 m/s), got {args.pitch_deg}"
+        )
     check_only = [f"--{k}" for k in ("seeds", "duration", "workers") if getattr(args, k) is not None]
     if args.check:
         args.seeds = 4 if args.seeds is None else args.seeds
@@ -64,25 +64,49 @@ def main(args: argparse.Namespace) -> int:
         args.workers = 1 if args.workers is None else args.workers
         return _check(args, pitch)
     if check_only:  # the prediction flies nothing: these would be silently ignored
-        raise UavlocInputError(f"{', '.join(check_only)}: only with --check (which flies the grid); the plan "
-                               "itself is a prediction and flies nothing")
+        raise UavlocInputError(
+            f"{', '.join(check_only)}: only with --check (which flies the grid); the plan itself is a prediction and flies nothing"
+        )
     radii = _floats(args.radii, "--radii") if args.radii else P.DEFAULT_RADII_M
     alts = _floats(args.altitudes, "--altitudes") if args.altitudes else P.DEFAULT_ALTITUDES_M
     scn = load_scenario(args.scenario, args.overrides)
     res = P.plan(scn, estimator=args.estimator, radii_m=radii, altitudes_m=alts, pitch_deg=pitch)
-    t = Table(title=f"orbit plan for {scn.name}: predicted error of {res.estimator} "
-                    f"({scn.duration_s:g} s, {scn.mission.airspeed_mps:g} m/s, wind {scn.wind.steady.speed_mps:g} m/s)")
-    for c in ("radius m", "alt m", "bank deg", "el deg", "target px^2", "raw r95 m", "noise m", "rotating m",
-              "fixed m", "predicted m", "feasible"):
+    t = Table(
+        title=f"orbit plan for {scn.name}: predicted error of {res.estimator} "
+        f"({scn.duration_s:g} s, {scn.mission.airspeed_mps:g} m/s, wind {scn.wind.steady.speed_mps:g} m/s)"
+    )
+    for c in (
+        "radius m",
+        "alt m",
+        "bank deg",
+        "el deg",
+        "target px^2",
+        "raw r95 m",
+        "noise m",
+        "rotating m",
+        "fixed m",
+        "predicted m",
+        "feasible",
+    ):
         t.add_column(c, justify="right" if c != "feasible" else "left")
     for c in res.candidates:
         g = c.geometry
         mark = "[bold green]best[/]" if c is res.best else ("yes" if c.feasible else "[red]no: " + "; ".join(c.reasons) + "[/]")
         if c.dynamic_attitude and c.feasible:
             mark += " (dynamic attitude errors)"
-        t.add_row(f"{g.radius_m:g}", f"{g.altitude_m:g}", f"{g.bank_deg:.1f}", f"{g.gimbal_el_deg:.1f}",
-                  f"{c.target_area_px:.0f}", f"{c.raw_r95_m:.2f}", f"{c.noise_m:.2f}", f"{c.rotating_m:.2f}",
-                  f"{c.fixed_m:.2f}", f"{c.predicted_m:.2f}", mark)
+        t.add_row(
+            f"{g.radius_m:g}",
+            f"{g.altitude_m:g}",
+            f"{g.bank_deg:.1f}",
+            f"{g.gimbal_el_deg:.1f}",
+            f"{c.target_area_px:.0f}",
+            f"{c.raw_r95_m:.2f}",
+            f"{c.noise_m:.2f}",
+            f"{c.rotating_m:.2f}",
+            f"{c.fixed_m:.2f}",
+            f"{c.predicted_m:.2f}",
+            mark,
+        )
     con = table_console()
     con.print(t)
     for n in res.notes:
@@ -91,12 +115,14 @@ def main(args: argparse.Namespace) -> int:
         con.print("[red]no feasible orbit among the candidates[/]")
         return 1
     b = res.best
-    con.print(f"recommended: radius {b.geometry.radius_m:g} m, altitude {b.geometry.altitude_m:g} m: predicted "
-              f"{res.estimator} error {b.predicted_m:.2f} m (raw r95 {b.raw_r95_m:.2f} m); "
-              f"fly it with: uavloc run {args.scenario} "
-              + " ".join(f"--set {shlex.quote(o)}" for o in _without_orbit(args.overrides))
-              + (" " if _without_orbit(args.overrides) else "")
-              + f"--set mission.orbit.radius_m={b.geometry.radius_m:g} --set mission.altitude_m={b.geometry.altitude_m:g}")
+    con.print(
+        f"recommended: radius {b.geometry.radius_m:g} m, altitude {b.geometry.altitude_m:g} m: predicted "
+        f"{res.estimator} error {b.predicted_m:.2f} m (raw r95 {b.raw_r95_m:.2f} m); "
+        f"fly it with: uavloc run {args.scenario} "
+        + " ".join(f"--set {shlex.quote(o)}" for o in _without_orbit(args.overrides))
+        + (" " if _without_orbit(args.overrides) else "")
+        + f"--set mission.orbit.radius_m={b.geometry.radius_m:g} --set mission.altitude_m={b.geometry.altitude_m:g}"
+    )
     return 0
 
 
@@ -118,24 +144,57 @@ def _check(args: argparse.Namespace, pitch: float) -> int:
     radii = _floats(args.radii, "--radii") if args.radii else (40.0, 60.0, 90.0)
     alts = _floats(args.altitudes, "--altitudes") if args.altitudes else (45.0, 70.0, 110.0)
     n = len(radii) * len(alts) * args.seeds
-    with Progress(TextColumn("[bold]plan --check"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
-                  console=Console(stderr=True), transient=True) as bar:
+    with Progress(
+        TextColumn("[bold]plan --check"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeRemainingColumn(),
+        console=Console(stderr=True),
+        transient=True,
+    ) as bar:
         task = bar.add_task("runs", total=n)
-        res = check_plan(args.scenario, radii_m=radii, altitudes_m=alts, seeds=args.seeds, duration_s=args.duration,
-                         estimator=args.estimator, workers=args.workers, pitch_deg=pitch,
-                         overrides=tuple(args.overrides), on_run=lambda: bar.advance(task))
-    t = Table(title=f"plan check, {args.scenario}: {res.seeds} seed{'' if res.seeds == 1 else 's'} x {res.duration_s:g} s per orbit "
-                    f"(analytic camera), mean over seeds")
-    for c in ("radius m", "alt m", f"{res.estimator} predicted m", f"{res.estimator} measured m", "raw r95 m",
-              "raw p95 measured m", "runs"):
+        res = check_plan(
+            args.scenario,
+            radii_m=radii,
+            altitudes_m=alts,
+            seeds=args.seeds,
+            duration_s=args.duration,
+            estimator=args.estimator,
+            workers=args.workers,
+            pitch_deg=pitch,
+            overrides=tuple(args.overrides),
+            on_run=lambda: bar.advance(task),
+        )
+    t = Table(
+        title=f"plan check, {args.scenario}: {res.seeds} seed{'' if res.seeds == 1 else 's'} x {res.duration_s:g} s per orbit "
+        f"(analytic camera), mean over seeds"
+    )
+    for c in (
+        "radius m",
+        "alt m",
+        f"{res.estimator} predicted m",
+        f"{res.estimator} measured m",
+        "raw r95 m",
+        "raw p95 measured m",
+        "runs",
+    ):
         t.add_column(c, justify="right")
     for p in sorted(res.points, key=lambda p: (p["radius_m"], p["altitude_m"])):
-        t.add_row(f"{p['radius_m']:g}", f"{p['altitude_m']:g}", f"{p['predicted_m']:.2f}", f"{p['measured_m']:.2f}",
-                  f"{p['raw_r95_m']:.2f}", f"{p['raw_p95_m']:.2f}", str(p["runs"]))
+        t.add_row(
+            f"{p['radius_m']:g}",
+            f"{p['altitude_m']:g}",
+            f"{p['predicted_m']:.2f}",
+            f"{p['measured_m']:.2f}",
+            f"{p['raw_r95_m']:.2f}",
+            f"{p['raw_p95_m']:.2f}",
+            str(p["runs"]),
+        )
     con = table_console()
     con.print(t)
     ok = res.spearman >= 0.8 - 1e-9  # a rank correlation of few points is exactly 0.8 but for rounding
-    con.print(f"Spearman rho, {res.estimator} predicted vs measured: {res.spearman:.3f} "
-              f"({'agrees' if ok else 'DISAGREES'}: threshold 0.8); raw r95 vs raw p95: {res.spearman_raw:.3f}; "
-              f"failed runs: {res.failed}")
+    con.print(
+        f"Spearman rho, {res.estimator} predicted vs measured: {res.spearman:.3f} "
+        f"({'agrees' if ok else 'DISAGREES'}: threshold 0.8); raw r95 vs raw p95: {res.spearman_raw:.3f}; "
+        f"failed runs: {res.failed}"
+    )
     return 0 if ok else 1

@@ -18,9 +18,11 @@ def add_parser(sub) -> None:
         "commands write their own tables (and budget its bar chart).",
     )
     p.add_argument("dir", type=Path, help="run, sweep or study folder")
-    p.add_argument("--scenario", default=None,
-                   help="the scenario a sweep/study flew (file or name), for the sensitivity predictions, when the "
-                   "folder does not record it")
+    p.add_argument(
+        "--scenario",
+        default=None,
+        help="the scenario a sweep/study flew (file or name), for the sensitivity predictions, when the folder does not record it",
+    )
     p.add_argument("--out", type=out_path, default=None, help="output file (default DIR/report.html)")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=main)

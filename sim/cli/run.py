@@ -27,13 +27,20 @@ def add_parser(sub) -> None:
     p.add_argument("--seed", type=int, default=None, help="override the scenario seed")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="override duration_s")
     p.add_argument("--no-render", action="store_true", help="analytic projection + pixel noise instead of rendering")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE",
-                   help="override a scenario key, e.g. --set wind.steady.speed_mps=4 (repeatable)")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY.PATH=VALUE",
+        help="override a scenario key, e.g. --set wind.steady.speed_mps=4 (repeatable)",
+    )
     p.add_argument("--no-recording", action="store_true", help="skip the rerun recording")
     p.add_argument("--no-plots", action="store_true", help="skip estimates.png and convergence.png")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary table")
-    p.add_argument("--force", action="store_true",
-                   help="--out holds an earlier run's files: delete them (only those) and write this run there")
+    p.add_argument(
+        "--force", action="store_true", help="--out holds an earlier run's files: delete them (only those) and write this run there"
+    )
     p.set_defaults(func=main)
 
 
@@ -64,25 +71,48 @@ def main(args: argparse.Namespace) -> int:
 
     scn, source = prepare(args)
     out = args.out if args.out is not None else default_out_dir(scn.name)
-    with Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.completed:.0f}/"
-                  "{task.total:.0f} sim s"), TimeRemainingColumn(), console=Console(stderr=True, quiet=args.quiet),
-                  transient=True, disable=args.quiet) as bar:
+    with Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        TextColumn("{task.completed:.0f}/{task.total:.0f} sim s"),
+        TimeRemainingColumn(),
+        console=Console(stderr=True, quiet=args.quiet),
+        transient=True,
+        disable=args.quiet,
+    ) as bar:
         task = bar.add_task(f"{scn.name} seed {scn.seed}", total=scn.duration_s)
-        res = fly_to_folder(scn, out, render=not args.no_render, recording=not args.no_recording,
-                            plots=not args.no_plots, force=args.force, sigterm=True, source=source,
-                            option="--out", force_option="--force",
-                            progress=lambda t, total: bar.update(task, completed=t))
+        res = fly_to_folder(
+            scn,
+            out,
+            render=not args.no_render,
+            recording=not args.no_recording,
+            plots=not args.no_plots,
+            force=args.force,
+            sigterm=True,
+            source=source,
+            option="--out",
+            force_option="--force",
+            progress=lambda t, total: bar.update(task, completed=t),
+        )
     t = res.sim_time_s
     if res.status == "interrupted":  # said once, here (the top level would add its own "interrupted" line)
-        print(f"uavloc run: interrupted at t = {t:.2f} s; partial outputs in {out}" if res.result is not None
-              else "uavloc run: interrupted", file=sys.stderr)
+        print(
+            f"uavloc run: interrupted at t = {t:.2f} s; partial outputs in {out}" if res.result is not None else "uavloc run: interrupted",
+            file=sys.stderr,
+        )
     elif res.status == "failed":
-        print(f"uavloc run: {scn.name} failed at t = {t:.2f} s: {type(res.error).__name__}: {res.error}"
-              f"{res.error_at}\n  partial outputs written to {out}; traceback in {res.error_log}", file=sys.stderr)
+        print(
+            f"uavloc run: {scn.name} failed at t = {t:.2f} s: {type(res.error).__name__}: {res.error}"
+            f"{res.error_at}\n  partial outputs written to {out}; traceback in {res.error_log}",
+            file=sys.stderr,
+        )
     else:
         if not args.quiet:
             print_run_summary(res.metrics, out)
         if res.status == "flight_failed":
-            print(f"uavloc run: the flight failed ({res.result.termination}) at t = {t:.2f} s; its figures "
-                  f"are not a result (exit code {EXIT_FLIGHT_FAILED})", file=sys.stderr)
+            print(
+                f"uavloc run: the flight failed ({res.result.termination}) at t = {t:.2f} s; its figures "
+                f"are not a result (exit code {EXIT_FLIGHT_FAILED})",
+                file=sys.stderr,
+            )
     return res.exit_code

@@ -8,9 +8,7 @@ import sys
 
 from sim.config.errors import UavlocInputError
 
-NOMINAL_HELP = (
-    "gimbal_az_deg, gimbal_el_deg, roll_deg, pitch_deg, yaw_deg, north_m, east_m, altitude_m, pixel_x, pixel_y, focal_px"
-)
+NOMINAL_HELP = "gimbal_az_deg, gimbal_el_deg, roll_deg, pitch_deg, yaw_deg, north_m, east_m, altitude_m, pixel_x, pixel_y, focal_px"
 
 
 MAX_SAMPLES = 10_000_000  # Monte Carlo draws: about 0.8 GB of float64 at the bound
@@ -40,10 +38,21 @@ def add_parser(sub) -> None:
             "total Gamma (eq. 4.3), and a Monte Carlo propagation (sigma = U/2) giving the 95% error radius."
         ),
     )
-    p.add_argument("--set", dest="nominal", action="append", default=[], metavar="NAME=VALUE",
-                   help=f"override a nominal condition (repeatable); NAME is one of: {NOMINAL_HELP}")
-    p.add_argument("--uncertainty", action="append", default=[], metavar="NAME=VALUE",
-                   help="override a +-U bound of Table 4.1 (repeatable); NAME as for --set, without focal_px")
+    p.add_argument(
+        "--set",
+        dest="nominal",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help=f"override a nominal condition (repeatable); NAME is one of: {NOMINAL_HELP}",
+    )
+    p.add_argument(
+        "--uncertainty",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="override a +-U bound of Table 4.1 (repeatable); NAME as for --set, without focal_px",
+    )
     p.add_argument("--samples", type=_count, default=100_000, help="Monte Carlo draws (default 100000)")
     p.add_argument("--seed", type=int, default=0, help="Monte Carlo seed (default 0)")
     p.add_argument("--json", action="store_true", help="print machine-readable JSON instead of the table")
@@ -76,8 +85,7 @@ def study_from_args(args):
     from localization.sensitivity import Nominal, Uncertainty, run_study
 
     if not 2 <= args.samples <= MAX_SAMPLES:
-        raise UavlocInputError(f"--samples must be in 2..{MAX_SAMPLES} (each draw holds 10 numbers), "
-                               f"got {args.samples}")
+        raise UavlocInputError(f"--samples must be in 2..{MAX_SAMPLES} (each draw holds 10 numbers), got {args.samples}")
     if args.seed < 0:
         raise UavlocInputError(f"--seed must be >= 0, got {args.seed}")
     try:
@@ -139,10 +147,10 @@ def render(study) -> None:
         t.add_column(col, justify="left" if col in ("source", "unit") else "right", no_wrap=True)
     for s, p in zip(SOURCES, study.partials):
         t.add_row(p.name, f"{s.thesis_slope:.2f}", f"{p.slope:.3f}", f"{s.thesis_sp:.2f}", f"{p.sp:.3f}", p.unit,
-                  f"{p.uncertainty:g}", f"{100 * mc.shares[p.name]:.1f}%")  # fmt: skip (aligned by hand)
+                  f"{p.uncertainty:g}", f"{100 * mc.shares[p.name]:.1f}%")  # aligned by hand # fmt: skip
     t.add_section()
     t.add_row("Gamma (m)", f"{THESIS_GAMMA_M['slope']:.1f}", f"{study.gamma_slope_m:.2f}",
-              f"{THESIS_GAMMA_M['sp']:.1f}", f"{study.gamma_sp_m:.2f}", "m", "", "")  # fmt: skip (aligned by hand)
+              f"{THESIS_GAMMA_M['sp']:.1f}", f"{study.gamma_sp_m:.2f}", "m", "", "")  # aligned by hand # fmt: skip
     con = Console()
     if not con.is_terminal:
         con = Console(width=100)  # pipes and captured output: no wrapping at 80 columns

@@ -20,8 +20,10 @@ from localization.geometry import CameraIntrinsics, geolocate, look_at_gimbal, p
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser(
-        "snapshot", help="render the camera view and a top view of a scene to PNG files",
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+        "snapshot",
+        help="render the camera view and a top view of a scene to PNG files",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("scene", help="scene YAML path or a name from scenes/ (e.g. flat_field, hilly)")
     p.add_argument("--out", required=True, type=out_path, help="output directory (created)")
@@ -116,10 +118,14 @@ def _write_top_view(path, scene, top, nc, ec, mpp, pos, att, gim, k: CameraIntri
     # Camera footprint on the target's ground plane (sky rays dropped).
     w, h = k.width_px - 1, k.height_px - 1
     s = np.linspace(0, 1, 25)
-    border = np.concatenate([
-        np.column_stack([s * w, 0 * s]), np.column_stack([w + 0 * s, s * h]),
-        np.column_stack([(1 - s) * w, h + 0 * s]), np.column_stack([0 * s, (1 - s) * h]),
-    ])
+    border = np.concatenate(
+        [
+            np.column_stack([s * w, 0 * s]),
+            np.column_stack([w + 0 * s, s * h]),
+            np.column_stack([(1 - s) * w, h + 0 * s]),
+            np.column_stack([0 * s, (1 - s) * h]),
+        ]
+    )
     g = geolocate(border, pos, att, gim, k, ground_down_m=scene.target.ground_down_m)
     # Rays that miss the ground, or meet it far away, are cut at r_max horizontally.
     r_max = 2.0 * half
@@ -132,8 +138,7 @@ def _write_top_view(path, scene, top, nc, ec, mpp, pos, att, gim, k: CameraIntri
     ax.fill(pts[:, 1], pts[:, 0], fc="yellow", ec="yellow", alpha=0.18, lw=1.0, label="camera footprint")
     ax.plot(pos[1], pos[0], "o", color="cyan", ms=7, label="UAV (arrow: heading)")
     hd = np.array([np.cos(att[2]), np.sin(att[2])]) * 0.1 * 2 * half
-    ax.annotate("", xy=(pos[1] + hd[1], pos[0] + hd[0]), xytext=(pos[1], pos[0]),
-                arrowprops=dict(arrowstyle="->", color="cyan", lw=1.5))
+    ax.annotate("", xy=(pos[1] + hd[1], pos[0] + hd[0]), xytext=(pos[1], pos[0]), arrowprops=dict(arrowstyle="->", color="cyan", lw=1.5))
     ax.set_xlim(extent[0], extent[1])
     ax.set_ylim(extent[2], extent[3])
     ax.set_xlabel("east (m)")
@@ -152,12 +157,10 @@ def _main(args) -> int:
     from sim.config.errors import UavlocInputError
     from sim.scene import load_scene
 
-    for opt, v, lo, hi in (("--width", args.width, 1, 4096), ("--height", args.height, 1, 4096),
-                           ("--top-size", args.top_size, 16, 4096)):
+    for opt, v, lo, hi in (("--width", args.width, 1, 4096), ("--height", args.height, 1, 4096), ("--top-size", args.top_size, 16, 4096)):
         if not lo <= v <= hi:
             raise UavlocInputError(f"{opt} must be in {lo}..{hi} px, got {v}")
-    for opt in ("north", "east", "altitude", "roll_deg", "pitch_deg", "yaw_deg", "az_deg", "el_deg", "fx",
-                "top_extent"):
+    for opt in ("north", "east", "altitude", "roll_deg", "pitch_deg", "yaw_deg", "az_deg", "el_deg", "fx", "top_extent"):
         v = getattr(args, opt)
         if v is not None and not math.isfinite(v):
             raise UavlocInputError(f"--{opt.replace('_', '-')} must be a finite number, got {v}")
@@ -178,10 +181,12 @@ def _main(args) -> int:
         raise UavlocInputError(f"--altitude {args.altitude} m is at or below the ground ({-ground:.1f} m) there")
     att = np.radians([args.roll_deg, args.pitch_deg, args.yaw_deg])
     aim = look_at_gimbal(tgt, pos, att)[0]
-    gim = np.array([
-        aim[0] if args.az_deg is None else np.radians(args.az_deg),
-        aim[1] if args.el_deg is None else np.radians(args.el_deg),
-    ])
+    gim = np.array(
+        [
+            aim[0] if args.az_deg is None else np.radians(args.az_deg),
+            aim[1] if args.el_deg is None else np.radians(args.el_deg),
+        ]
+    )
     fx = 500.0 * args.width / 640.0 if args.fx is None else args.fx
     k = CameraIntrinsics(args.width, args.height, fx, fx, args.width / 2.0, args.height / 2.0)
     res = snapshot(scene, pos, att, gim, args.out, k, args.top_extent, args.top_size, args.shading, args.palette)

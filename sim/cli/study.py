@@ -21,8 +21,9 @@ def add_parser(sub) -> None:
     p.add_argument("--seeds", type=int, default=20)
     p.add_argument("--reject-crosswind-deg", type=float, default=30.0)
     p.add_argument("--duration", type=float, default=None, metavar="S")
-    p.add_argument("--render", action=argparse.BooleanOptionalAction, default=False,
-                   help="render and segment, or not (default: analytic projection)")
+    p.add_argument(
+        "--render", action=argparse.BooleanOptionalAction, default=False, help="render and segment, or not (default: analytic projection)"
+    )
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--scheduler", default=None)
     p.add_argument("--json", action="store_true", help="print machine-readable results")
@@ -59,9 +60,16 @@ def main(args: argparse.Namespace) -> int:
     with run_progress("study", err, disable=args.json) as bar:
         task = bar.add_task("runs", total=2 * args.seeds)
         try:
-            res = thesis_study(args.seeds, scenario=args.scenario, reject_crosswind_deg=args.reject_crosswind_deg,
-                               render=args.render, duration_s=args.duration, workers=args.workers,
-                               scheduler=args.scheduler, on_run=lambda r: bar.advance(task))
+            res = thesis_study(
+                args.seeds,
+                scenario=args.scenario,
+                reject_crosswind_deg=args.reject_crosswind_deg,
+                render=args.render,
+                duration_s=args.duration,
+                workers=args.workers,
+                scheduler=args.scheduler,
+                on_run=lambda r: bar.advance(task),
+            )
         except StudyFailedError as exc:  # no figure; what was flown is kept
             where = ""
             if args.out is not None:
@@ -78,26 +86,37 @@ def main(args: argparse.Namespace) -> int:
         pd.DataFrame(res.runs).to_csv(args.out / "runs.csv", index=False)
         (args.out / "study.json").write_text(text)
     if res.interrupted:
-        print(f"uavloc study: interrupted after {len(res.runs)} finished runs; figures are over those",
-              file=sys.stderr)
+        print(f"uavloc study: interrupted after {len(res.runs)} finished runs; figures are over those", file=sys.stderr)
     if res.failed:
         print(f"uavloc study: {len(res.failed)} run(s) failed and are left out of the figures", file=sys.stderr)
     if res.flight_failed:
-        print(f"uavloc study: {res.flight_failed} flight(s) failed (left the envelope; see runs.csv termination) "
-              "and are left out of the figures", file=sys.stderr)
+        print(
+            f"uavloc study: {res.flight_failed} flight(s) failed (left the envelope; see runs.csv termination) "
+            "and are left out of the figures",
+            file=sys.stderr,
+        )
     if args.json:
         print(text, end="")
         return 130 if res.interrupted else 0
     con = table_console()
     excl = f"; {res.flight_failed} failed flight(s) left out" if res.flight_failed else ""
     n_wo, n_w = res.runs_in_figures.get("without", res.seeds), res.runs_in_figures.get("with", res.seeds)
-    over = (f"{res.seeds} seeds" if n_wo == n_w == res.seeds else
-            f"{n_wo} (no rejection) and {n_w} (rejection) of {res.seeds} seeds")  # interrupted or failed runs
-    t = Table(title=f"{args.scenario}: final filter error (m), mean ± sd [95 % bootstrap interval of the mean] "
-              f"over {over}{excl}, beside thesis Table 5.1")
-    for c in ("filter", "thesis, no wind corr.", "ours, no rejection", "thesis, wind corr.",
-              f"ours, reject ±{res.reject_crosswind_deg:g}° crosswind"):
+    over = (
+        f"{res.seeds} seeds" if n_wo == n_w == res.seeds else f"{n_wo} (no rejection) and {n_w} (rejection) of {res.seeds} seeds"
+    )  # interrupted or failed runs
+    t = Table(
+        title=f"{args.scenario}: final filter error (m), mean ± sd [95 % bootstrap interval of the mean] "
+        f"over {over}{excl}, beside thesis Table 5.1"
+    )
+    for c in (
+        "filter",
+        "thesis, no wind corr.",
+        "ours, no rejection",
+        "thesis, wind corr.",
+        f"ours, reject ±{res.reject_crosswind_deg:g}° crosswind",
+    ):
         t.add_column(c, justify="right")
+
     def cell(f: dict, key: str) -> str:
         lo, hi = f.get(f"{key}_mean_ci95_m", (float("nan"),) * 2)
         ci = f" [{lo:.2f}, {hi:.2f}]" if lo == lo else ""
@@ -107,8 +126,10 @@ def main(args: argparse.Namespace) -> int:
         t.add_row(name, f"{f['thesis'][0]:.1f}", cell(f, "without"), f"{f['thesis'][1]:.1f}", cell(f, "with"))
     con.print(t)
     n = res.mc_nominal
-    con.print(f"raw per-sample errors, pooled: p95 = {res.raw_p95_m['without']:.2f} m (with rejection "
-              f"{res.raw_p95_m['with']:.2f} m); Monte Carlo r95 at the flown geometry (az {n.gimbal_az_deg:.1f}°, "
-              f"el {n.gimbal_el_deg:.1f}°, roll {n.roll_deg:.1f}°, pitch {n.pitch_deg:.1f}°) = {res.mc_r95_m:.2f} m; "
-              f"ratio {res.p95_over_r95:.2f}")
+    con.print(
+        f"raw per-sample errors, pooled: p95 = {res.raw_p95_m['without']:.2f} m (with rejection "
+        f"{res.raw_p95_m['with']:.2f} m); Monte Carlo r95 at the flown geometry (az {n.gimbal_az_deg:.1f}°, "
+        f"el {n.gimbal_el_deg:.1f}°, roll {n.roll_deg:.1f}°, pitch {n.pitch_deg:.1f}°) = {res.mc_r95_m:.2f} m; "
+        f"ratio {res.p95_over_r95:.2f}"
+    )
     return 130 if res.interrupted else 0

@@ -26,20 +26,33 @@ def add_parser(sub) -> None:
         "results.csv, results.parquet, summary.csv and errors.png into --out.",
     )
     p.add_argument("scenario", help="a scenario (name or path) swept with --grid, or a sweep file FILE.yaml")
-    p.add_argument("--grid", action="append", default=[], metavar="KEY.PATH=V1,V2,...",
-                   help="a swept key and its values (repeatable), e.g. wind.steady.speed_mps=0,2.24,5")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE",
-                   help="a fixed override for every run (repeatable)")
-    p.add_argument("--seeds", type=int, default=None,
-                   help="seeds START..START+N-1 per grid point (default 5, or the sweep file's seeds:)")
+    p.add_argument(
+        "--grid",
+        action="append",
+        default=[],
+        metavar="KEY.PATH=V1,V2,...",
+        help="a swept key and its values (repeatable), e.g. wind.steady.speed_mps=0,2.24,5",
+    )
+    p.add_argument(
+        "--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE", help="a fixed override for every run (repeatable)"
+    )
+    p.add_argument("--seeds", type=int, default=None, help="seeds START..START+N-1 per grid point (default 5, or the sweep file's seeds:)")
     p.add_argument("--seed-start", type=int, default=0, metavar="START", help="the first seed (default 0)")
     p.add_argument("--duration", type=float, default=None, metavar="S")
-    p.add_argument("--render", action=argparse.BooleanOptionalAction, default=None,
-                   help="render and segment, or not (default: a sweep file's render:, else analytic)")
+    p.add_argument(
+        "--render",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="render and segment, or not (default: a sweep file's render:, else analytic)",
+    )
     p.add_argument("--workers", type=int, default=1, help="local Dask worker processes (1: in-process)")
     p.add_argument("--scheduler", default=None, help="address of a running Dask scheduler, e.g. tcp://host:8786")
-    p.add_argument("--out", type=out_path, default=None,
-                   help="output folder (default sweeps/<scenario>-<time>); rerunning into the same folder resumes")
+    p.add_argument(
+        "--out",
+        type=out_path,
+        default=None,
+        help="output folder (default sweeps/<scenario>-<time>); rerunning into the same folder resumes",
+    )
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=main)
 
@@ -103,17 +116,14 @@ class _Layout:
     def __init__(self, headers: list[str], cells: list[list[str]]):
         self.headers = headers
         self.cell_w = [max((len(c) for c in col), default=0) for col in cells]
-        self.floor = [max(c, min(_WORD, max(len(t) for t in _header_tokens(h))))
-                      for h, c in zip(headers, self.cell_w)]
+        self.floor = [max(c, min(_WORD, max(len(t) for t in _header_tokens(h)))) for h, c in zip(headers, self.cell_w)]
 
     def wrapped(self, idx: list[int], limit: int) -> list[str]:
-        return [self.headers[i] if limit >= len(self.headers[i])
-                else wrap_header(self.headers[i], max(limit, self.floor[i])) for i in idx]
+        return [self.headers[i] if limit >= len(self.headers[i]) else wrap_header(self.headers[i], max(limit, self.floor[i])) for i in idx]
 
     def width(self, idx: list[int], limit: int) -> int:
         heads = self.wrapped(idx, limit)
-        return 3 * len(idx) + 1 + sum(max(self.cell_w[i], *(len(line) for line in h.split("\n")))
-                                      for i, h in zip(idx, heads))
+        return 3 * len(idx) + 1 + sum(max(self.cell_w[i], *(len(line) for line in h.split("\n"))) for i, h in zip(idx, heads))
 
     def limit(self, idx: list[int], width: int) -> int:
         """The widest wrap limit at which columns ``idx`` fit in ``width`` (0 if they never do: rich folds)."""
@@ -136,7 +146,7 @@ class _Layout:
             cur.append(i)
         greedy.append(cur)
         per = -(-len(rest) // len(greedy))  # as many tables, with the columns shared out evenly if they fit
-        even = [rest[j:j + per] for j in range(0, len(rest), per)]
+        even = [rest[j : j + per] for j in range(0, len(rest), per)]
         best = even if len(even) == len(greedy) and all(self.width(keys + c, 0) <= width for c in even) else greedy
         return [keys + c for c in best]
 
@@ -153,14 +163,14 @@ def summary_table(summary, keys: list[str], title: str, n_seeds: int):
     if keys:
         title = f"{title}, mean over {n_seeds} seed{'' if n_seeds == 1 else 's'}"
         headers = [str(c) for c in summary.columns]
-        rows = [[_grid_value(rec[c]) if c in keys else _count(rec[c]) if c in COUNT_COLUMNS else _number(rec[c])
-                 for c in summary.columns]
-                for rec in summary.to_dict("records")]  # per column: counts stay ints (iterrows makes floats)
+        rows = [
+            [_grid_value(rec[c]) if c in keys else _count(rec[c]) if c in COUNT_COLUMNS else _number(rec[c]) for c in summary.columns]
+            for rec in summary.to_dict("records")
+        ]  # per column: counts stay ints (iterrows makes floats)
     else:
         runs = int(summary.loc["runs", "mean"]) if "runs" in summary.index else 0
         spread = runs > 1
-        title += (", mean ± std over all runs" if spread else " (one run summarised, so no std)" if runs == 1
-                  else " (no run to summarise)")
+        title += ", mean ± std over all runs" if spread else " (one run summarised, so no std)" if runs == 1 else " (no run to summarise)"
         figures = [f for f in summary.index if f not in COUNT_COLUMNS]
         counts = [c for c in COUNT_COLUMNS if c in summary.index]
         row = []
@@ -223,8 +233,10 @@ def _scenario_exists(arg: str) -> None:
         if Path(arg).suffix.lower() not in (".yaml", ".yml") and len(Path(arg).parts) != 1:
             raise
         sweeps = ", ".join(f.stem for f in sorted((SCENARIO_DIR / "sweeps").glob("*.yaml")))
-        raise FileNotFoundError(f"{arg}: no such sweep file or scenario (shipped sweep files, by name or as "
-                                f"{SCENARIO_DIR / 'sweeps'}/NAME.yaml: {sweeps}); {exc}") from None
+        raise FileNotFoundError(
+            f"{arg}: no such sweep file or scenario (shipped sweep files, by name or as "
+            f"{SCENARIO_DIR / 'sweeps'}/NAME.yaml: {sweeps}); {exc}"
+        ) from None
 
 
 def main(args: argparse.Namespace) -> int:
@@ -255,12 +267,9 @@ def main(args: argparse.Namespace) -> int:
     args.scenario = _shipped_sweep(args.scenario)
     if looks_like_sweep_file(args.scenario):
         if args.grid:
-            raise UavlocInputError(f"{args.scenario}: a sweep file gives its grid itself; drop --grid "
-                                   "(or add the key to the file's grid:)")
-        prep = prepare_sweep(args.scenario, seeds=seeds, duration_s=args.duration,
-                             extra_fixed=tuple(args.overrides), render=args.render)
-        scenario, grid, seeds, fixed, render = (str(prep.scenario_path), prep.grid, prep.seeds, prep.fixed,
-                                                prep.render)
+            raise UavlocInputError(f"{args.scenario}: a sweep file gives its grid itself; drop --grid (or add the key to the file's grid:)")
+        prep = prepare_sweep(args.scenario, seeds=seeds, duration_s=args.duration, extra_fixed=tuple(args.overrides), render=args.render)
+        scenario, grid, seeds, fixed, render = (str(prep.scenario_path), prep.grid, prep.seeds, prep.fixed, prep.render)
         samples, sweep_file, keys, n_points = prep.samples or None, str(prep.sweep_path.resolve()), prep.keys, prep.n_runs
     else:
         _scenario_exists(args.scenario)
@@ -274,9 +283,19 @@ def main(args: argparse.Namespace) -> int:
     with run_progress("sweep", err, disable=args.quiet) as bar:
         task = bar.add_task("sweep", total=n_points)
         try:
-            df = run_sweep(scenario, grid, seeds, out, fixed=fixed, render=render, workers=args.workers,
-                           scheduler=args.scheduler, on_row=lambda row: bar.advance(task), samples=samples,
-                           sweep_file=sweep_file)
+            df = run_sweep(
+                scenario,
+                grid,
+                seeds,
+                out,
+                fixed=fixed,
+                render=render,
+                workers=args.workers,
+                scheduler=args.scheduler,
+                on_row=lambda row: bar.advance(task),
+                samples=samples,
+                sweep_file=sweep_file,
+            )
         except SweepFailedError as exc:
             print(f"uavloc sweep: {exc}", file=sys.stderr)
             return 1
@@ -291,13 +310,18 @@ def main(args: argparse.Namespace) -> int:
 
         failed = df["termination"].astype(str).str.startswith("error").sum() if "termination" in df else 0
         flights = int(flight_failed_mask(df).sum())
-        table_console().print(f"results: {out}/results.csv, summary.csv, errors.png; failed runs: {failed}"
-                        + (f" (rerun the same command with --out {out} to redo them)" if failed else "")
-                        + f"; failed flights (left the envelope) left out of the summary: {flights}")
+        table_console().print(
+            f"results: {out}/results.csv, summary.csv, errors.png; failed runs: {failed}"
+            + (f" (rerun the same command with --out {out} to redo them)" if failed else "")
+            + f"; failed flights (left the envelope) left out of the summary: {flights}"
+        )
     from sim.experiments.sweep import run_status
 
     if len(df) and "termination" in df and (df["termination"].map(run_status) != "ok").all():
-        print(f"uavloc sweep: no run of the sweep gave a result (every run failed or its flight left the envelope; "
-              f"see the termination column of {out}/results.csv)", file=sys.stderr)
+        print(
+            f"uavloc sweep: no run of the sweep gave a result (every run failed or its flight left the envelope; "
+            f"see the termination column of {out}/results.csv)",
+            file=sys.stderr,
+        )
         return 1
     return 0

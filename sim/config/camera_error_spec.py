@@ -45,9 +45,7 @@ class DistortionSpec(Strict):
     All zero (the default): no distortion and no undistortion (the pixel passes unchanged)."""
 
     lens_k1_k2_p1_p2_k3: Coeffs5 = Field(ZERO5, description="the lens's true coefficients")
-    calibrated_k1_k2_p1_p2_k3: Coeffs5 | None = Field(
-        None, description="the ground station's coefficients; null: equal to the lens's"
-    )
+    calibrated_k1_k2_p1_p2_k3: Coeffs5 | None = Field(None, description="the ground station's coefficients; null: equal to the lens's")
 
     @property
     def lens(self) -> Coeffs5:

@@ -53,9 +53,7 @@ class GyroSpec(Strict):
     """3-axis rate gyros (ADXRS150/300 class); errors in deg/s per axis."""
 
     rate_hz: float = Field(100.0, gt=0, le=2000)
-    error_dps: ErrorProcessSpec = ErrorProcessSpec(
-        white_sigma=0.5, bias_sigma=0.1, gauss_markov=_gm(0.05, 300.0)
-    )
+    error_dps: ErrorProcessSpec = ErrorProcessSpec(white_sigma=0.5, bias_sigma=0.1, gauss_markov=_gm(0.05, 300.0))
 
 
 class AccelSpec(Strict):
@@ -171,8 +169,7 @@ class SensorTelemetrySpec(Strict):
     @model_validator(mode="after")
     def _mag_needed(self):
         if self.heading == "magnetometer" and not self.sensors.magnetometer.enabled:
-            raise ValueError("heading: magnetometer needs sensors.magnetometer.enabled: true "
-                             "(or choose heading: estimator / gps_course)")
+            raise ValueError("heading: magnetometer needs sensors.magnetometer.enabled: true (or choose heading: estimator / gps_course)")
         return self
 
 
@@ -245,7 +242,7 @@ class ProcessTelemetrySpec(Strict):
             attitude=ProcessAttitudeSpec(static=axes(a.static_deg), dynamic=axes(a.dynamic_deg),
                                          dynamic_roll_rate_dps=a.dynamic_roll_rate_dps, dynamic_accel_g=a.dynamic_accel_g),
             heading_source=tel.heading_source,
-        )  # fmt: skip (aligned by hand)
+        )  # aligned by hand # fmt: skip
 
 
 __all__ = [

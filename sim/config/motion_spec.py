@@ -21,7 +21,9 @@ class TargetMotionSpec(Strict):
 
     kind: Literal["stationary", "constant_velocity", "waypoints", "random_walk"] = "stationary"
     speed_mps: float = Field(
-        0.0, ge=0, le=MAX_TARGET_SPEED_MPS,
+        0.0,
+        ge=0,
+        le=MAX_TARGET_SPEED_MPS,
         description="constant_velocity, waypoints: the ground speed; random_walk: the speed cap",
     )
     heading_deg: float = Field(0.0, ge=-360, le=360, description="constant_velocity: course, clockwise from north")
@@ -33,19 +35,19 @@ class TargetMotionSpec(Strict):
     )
     accel_sigma_mps2: float = Field(0.3, ge=0, le=10, description="random_walk: 1 sigma of the acceleration per axis")
     # at least 0.01 s: a walk of 1e-7 s steps would draw ~1e9 of them for a 240 s run (a hang, not a target)
-    step_s: float = Field(0.1, ge=0.01, le=10,
-                          description="random_walk: time step of the walk (positions in between are linear), 0.01-10 s")
-    radius_m: float = Field(
-        200.0, gt=0, le=5000, description="random_walk: beyond this distance from the start the target turns back"
+    step_s: float = Field(
+        0.1, ge=0.01, le=10, description="random_walk: time step of the walk (positions in between are linear), 0.01-10 s"
     )
+    radius_m: float = Field(200.0, gt=0, le=5000, description="random_walk: beyond this distance from the start the target turns back")
 
     @model_validator(mode="before")
     @classmethod
     def _kind_given(cls, data):
         # a motion with a speed, a heading or waypoints but no kind would silently be a stationary target
         if isinstance(data, dict) and "kind" not in data and set(data) - {"kind"}:
-            raise ValueError(f"give the motion's kind (stationary, constant_velocity, waypoints or random_walk) "
-                             f"with its {', '.join(sorted(data))}")
+            raise ValueError(
+                f"give the motion's kind (stationary, constant_velocity, waypoints or random_walk) with its {', '.join(sorted(data))}"
+            )
         return data
 
     @model_validator(mode="after")

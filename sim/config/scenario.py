@@ -48,13 +48,14 @@ class HomeSpec(Strict):
 
 class AircraftSpec(Strict):
     model: Literal["zagi"] = "zagi"
-    fdm_rate_hz: float = Field(100.0, ge=L.FDM_RATE_HZ_MIN, le=L.FDM_RATE_HZ_MAX,
-                               description="JSBSim rate, a whole number of Hz")
+    fdm_rate_hz: float = Field(100.0, ge=L.FDM_RATE_HZ_MIN, le=L.FDM_RATE_HZ_MAX, description="JSBSim rate, a whole number of Hz")
     autopilot_rate_hz: float = Field(50.0, gt=0, le=L.FDM_RATE_HZ_MAX, description="a whole number of Hz")
     autopilot: Literal["jsbsim", "python"] = Field(
-        "jsbsim", description="where the autopilot and guidance run: jsbsim (aircraft/zagi/systems, the XML) or "
-                              "python (sim/vehicle/autopilot.py and guidance.py, the reference); the same flight "
-                              "to rounding")
+        "jsbsim",
+        description="where the autopilot and guidance run: jsbsim (aircraft/zagi/systems, the XML) or "
+        "python (sim/vehicle/autopilot.py and guidance.py, the reference); the same flight "
+        "to rounding",
+    )
 
     @model_validator(mode="after")
     def _rates_divide(self):
@@ -64,9 +65,7 @@ class AircraftSpec(Strict):
                 raise ValueError(f"{key} ({v}) must be a whole number of Hz")
         ratio = self.fdm_rate_hz / self.autopilot_rate_hz
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
-            raise ValueError(
-                f"autopilot_rate_hz ({self.autopilot_rate_hz}) must divide fdm_rate_hz ({self.fdm_rate_hz})"
-            )
+            raise ValueError(f"autopilot_rate_hz ({self.autopilot_rate_hz}) must divide fdm_rate_hz ({self.fdm_rate_hz})")
         return self
 
 
@@ -75,8 +74,7 @@ class InitialSpec(Strict):
     east_m: float = 0.0
     altitude_m: float = Field(60.0, gt=L.MIN_INITIAL_ALTITUDE_M, description="above home, m")
     heading_deg: float = Field(0.0, ge=-360, le=360)
-    airspeed_mps: float = Field(13.0, ge=L.TRIM_AIRSPEED_MPS_MIN, le=L.TRIM_AIRSPEED_MPS_MAX,
-                                description="the Zagi's trimmable range")
+    airspeed_mps: float = Field(13.0, ge=L.TRIM_AIRSPEED_MPS_MIN, le=L.TRIM_AIRSPEED_MPS_MAX, description="the Zagi's trimmable range")
 
 
 class SteadyWindSpec(Strict):
@@ -117,11 +115,15 @@ class OperatorSpec(Strict):
     the world the flight system (ground station) gets. The true wind (``wind``) never reaches it."""
 
     wind_forecast: Optional[WindForecastSpec] = Field(
-        None, description="the wind the operator was told {speed_mps, from_deg}, or null; crosswind rejection "
-                          "uses it while localization.wind has no estimate")
+        None,
+        description="the wind the operator was told {speed_mps, from_deg}, or null; crosswind rejection "
+        "uses it while localization.wind has no estimate",
+    )
     target_guess_ne_m: Optional[tuple[float, float]] = Field(
-        None, description="where the operator believes the target is, north/east m: the first orbit's centre "
-                          "(mission.start_mode orbit); null: the true target plus mission.orbit.initial_guess_error_m")
+        None,
+        description="where the operator believes the target is, north/east m: the first orbit's centre "
+        "(mission.start_mode orbit); null: the true target plus mission.orbit.initial_guess_error_m",
+    )
 
 
 # --- what the ground station receives ------------------------------------------------
@@ -139,8 +141,7 @@ class GpsSpec(Strict):
     horizontal_m: ErrorSourceSpec = ErrorSourceSpec()
     velocity_mps: ErrorSourceSpec = Field(
         ErrorSourceSpec(),
-        description="error of the fix's ground velocity (north, east), m/s per axis; drawn from the "
-        "air-data stream, not the telemetry one",
+        description="error of the fix's ground velocity (north, east), m/s per axis; drawn from the air-data stream, not the telemetry one",
     )
     predict: bool = Field(True, description="first-order prediction between fixes (thesis 1.3.1)")
 
@@ -173,9 +174,7 @@ class TelemetrySpec(Strict):
     attitude: AttitudeSpec = AttitudeSpec()
     heading_source: Literal["true", "ahrs", "gps_course"] = "ahrs"
     latency_s: float = Field(0.0, ge=0, le=5, description="image data lags telemetry by this much")
-    compensate_latency: bool = Field(
-        False, description="pair each image with the telemetry nearest its capture time, not the newest"
-    )
+    compensate_latency: bool = Field(False, description="pair each image with the telemetry nearest its capture time, not the newest")
     model: Literal["table_4_1", "process", "sensors"] = Field(
         "table_4_1",
         description="table_4_1: drawn noise + per-run bias (thesis Table 4.1, the keys above); process: every "
@@ -218,22 +217,28 @@ class CameraSpec(Strict):
     calibration_error: CalibrationErrorSpec = CalibrationErrorSpec()
     distortion: DistortionSpec = DistortionSpec()
     engine: Literal["auto", "gl", "pyrender"] = Field(
-        "auto", description="rendered runs: 'auto' draws with the flat GL engine (pixel- and depth-identical "
+        "auto",
+        description="rendered runs: 'auto' draws with the flat GL engine (pixel- and depth-identical "
         "to pyrender's flat path, tests/test_camera_engine.py, without importing pyrender), 'pyrender' "
-        "renders through pyrender itself")
+        "renders through pyrender itself",
+    )
     partial_frames: bool = Field(
-        True, description="rendered runs: a frame whose image the recording does not store is drawn only "
+        True,
+        description="rendered runs: a frame whose image the recording does not store is drawn only "
         "where the detector can find its colours (the cloth, red distractors) and is black elsewhere; the "
         "detections are those of whole frames (tests/test_partial_frames.py), 2-4x cheaper. Off with "
-        "image effects, lens distortion or pyrender's engine; false: every frame whole")
+        "image effects, lens distortion or pyrender's engine; false: every frame whole",
+    )
 
     @model_validator(mode="after")
     def _believed_focal_positive(self):
         for axis in ("fx_px", "fy_px"):
             believed = getattr(self, axis) + getattr(self.calibration_error, axis)
             if not believed > 0:
-                raise ValueError(f"camera.calibration_error.{axis} makes the ground station's focal length "
-                                 f"{believed:g} px; it must stay > 0 (camera.{axis} is {getattr(self, axis):g})")
+                raise ValueError(
+                    f"camera.calibration_error.{axis} makes the ground station's focal length "
+                    f"{believed:g} px; it must stay > 0 (camera.{axis} is {getattr(self, axis):g})"
+                )
         return self
 
 
@@ -246,8 +251,8 @@ class GimbalSpec(Strict):
         0.0, ge=0, description="1 sigma of the constant actual-minus-commanded error, drawn once per run per axis"
     )
     mount_misalignment_deg: tuple[float, float, float] = Field(
-        (0.0, 0.0, 0.0), description="gimbal base relative to the body: roll, pitch, yaw (3-2-1), deg; true camera "
-        "pose only, the ground station assumes 0"
+        (0.0, 0.0, 0.0),
+        description="gimbal base relative to the body: roll, pitch, yaw (3-2-1), deg; true camera pose only, the ground station assumes 0",
     )
 
     @model_validator(mode="after")
@@ -264,8 +269,7 @@ class DetectorSpec(Strict):
     @model_validator(mode="after")
     def _areas_ordered(self):
         if not self.min_area_px <= self.max_area_px:
-            raise ValueError(f"detector.min_area_px ({self.min_area_px}) must not exceed max_area_px "
-                             f"({self.max_area_px})")
+            raise ValueError(f"detector.min_area_px ({self.min_area_px}) must not exceed max_area_px ({self.max_area_px})")
         return self
 
 
@@ -274,12 +278,8 @@ class TrackerSpec(Strict):
     lost_timeout_s: float = Field(10.0, gt=0)
     search_az_deg: float = 0.0
     search_el_deg: float = 60.0
-    reject_while_slewing: bool = Field(
-        True, description="drop frames captured before the servos can have reached a commanded slew"
-    )
-    slew_tolerance_deg: float = Field(
-        0.5, gt=0, description="predicted servo residual above which a frame counts as slewing (Table 4.1 U)"
-    )
+    reject_while_slewing: bool = Field(True, description="drop frames captured before the servos can have reached a commanded slew")
+    slew_tolerance_deg: float = Field(0.5, gt=0, description="predicted servo residual above which a frame counts as slewing (Table 4.1 U)")
     scan_az_deg: float = Field(15.0, ge=0, le=180, description="azimuth scan around a known estimate while searching")
     scan_period_s: float = Field(6.0, gt=0)
 
@@ -310,8 +310,13 @@ class SceneRefSpec(Strict):
 
 
 class OrbitSpec(Strict):
-    radius_m: float = Field(50.0, gt=5, le=2000, description="at least mission.airspeed_mps^2 / (g tan 40 deg), "
-                            "the autopilot's tightest still-air turn: 20.5 m at 13 m/s (checked at load)")
+    radius_m: float = Field(
+        50.0,
+        gt=5,
+        le=2000,
+        description="at least mission.airspeed_mps^2 / (g tan 40 deg), "
+        "the autopilot's tightest still-air turn: 20.5 m at 13 m/s (checked at load)",
+    )
     direction: Literal["cw", "ccw"] = "cw"
     initial_guess_error_m: tuple[float, float] = Field(
         (0.0, 0.0), description="operator's first guess minus truth, north/east m (start_mode orbit)"
@@ -330,13 +335,12 @@ class SearchSpec(Strict):
 class MissionSpec(Strict):
     start_mode: Literal["search", "orbit"] = "orbit"
     altitude_m: float = Field(60.0, gt=5, le=2000)
-    airspeed_mps: float = Field(13.0, ge=L.TRIM_AIRSPEED_MPS_MIN, le=L.TRIM_AIRSPEED_MPS_MAX,
-                                description="commanded airspeed, within the Zagi's trimmable range")
+    airspeed_mps: float = Field(
+        13.0, ge=L.TRIM_AIRSPEED_MPS_MIN, le=L.TRIM_AIRSPEED_MPS_MAX, description="commanded airspeed, within the Zagi's trimmable range"
+    )
     orbit: OrbitSpec = OrbitSpec()
     search: SearchSpec = SearchSpec()
-    center_estimator: str = Field(
-        "true_average", description="name of the estimators entry the orbit centre follows, or none"
-    )
+    center_estimator: str = Field("true_average", description="name of the estimators entry the orbit centre follows, or none")
     center_update_period_s: float = Field(1.0, gt=0)
     min_samples_to_move: int = Field(5, ge=1)
     reject_crosswind_deg: Optional[float] = Field(
@@ -344,8 +348,9 @@ class MissionSpec(Strict):
     )
     max_orbits: Optional[float] = Field(None, gt=0)
     orbit_pattern: Literal["one_way", "cw_then_ccw"] = Field(
-        "one_way", description="cw_then_ccw: fly orbit.direction for one orbit (counted from orbit.settle_s "
-        "after orbit entry), then reverse and keep flying the other way"
+        "one_way",
+        description="cw_then_ccw: fly orbit.direction for one orbit (counted from orbit.settle_s "
+        "after orbit entry), then reverse and keep flying the other way",
     )
 
     @model_validator(mode="after")
@@ -354,11 +359,19 @@ class MissionSpec(Strict):
         aircraft circles wider and the run's figures would be of another orbit."""
         r_min = L.min_orbit_radius_m(self.airspeed_mps)
         if self.orbit.radius_m < r_min:
-            raise KeyedProblems([(("orbit", "radius_m"), (
-                f"{self.orbit.radius_m:g} m is tighter than the autopilot can fly at mission.airspeed_mps "
-                f"{self.airspeed_mps:g} m/s: {r_min:.1f} m in still air (bank limit {L.ROLL_LIMIT_DEG:g} deg; "
-                f"wind needs more, `uavloc plan` checks the geometry); use at least {math.ceil(r_min)} m, or a "
-                "lower airspeed"))])
+            raise KeyedProblems(
+                [
+                    (
+                        ("orbit", "radius_m"),
+                        (
+                            f"{self.orbit.radius_m:g} m is tighter than the autopilot can fly at mission.airspeed_mps "
+                            f"{self.airspeed_mps:g} m/s: {r_min:.1f} m in still air (bank limit {L.ROLL_LIMIT_DEG:g} deg; "
+                            f"wind needs more, `uavloc plan` checks the geometry); use at least {math.ceil(r_min)} m, or a "
+                            "lower airspeed"
+                        ),
+                    )
+                ]
+            )
         return self
 
 
@@ -405,8 +418,7 @@ def entry_problems(spec: EstimatorSpec, orbit_period_s: float) -> list[tuple[tup
             problems.append((("params", "window"), f"window must be a whole number of samples >= 1 or 'orbit', got {w!r}"))
             params.pop("window")
         ws = params.get("window_s")
-        if "window_s" in params and (isinstance(ws, bool) or not isinstance(ws, (int, float))
-                                     or not (math.isfinite(ws) and ws > 0)):
+        if "window_s" in params and (isinstance(ws, bool) or not isinstance(ws, (int, float)) or not (math.isfinite(ws) and ws > 0)):
             problems.append((("params", "window_s"), f"window_s must be a positive number of seconds, got {ws!r}"))
             params.pop("window_s")
     valid = signature_names(factory)
@@ -416,8 +428,9 @@ def entry_problems(spec: EstimatorSpec, orbit_period_s: float) -> list[tuple[tup
         for key in [k for k in params if k not in valid]:
             close = difflib.get_close_matches(key, sorted(valid), n=1)
             hint = f"did you mean {close[0]!r}? " if close else ""
-            problems.append((("params", key), f"unknown param of kind {spec.kind!r}; {hint}it takes: "
-                             f"{', '.join(sorted(valid)) or '(none)'}"))
+            problems.append(
+                (("params", key), f"unknown param of kind {spec.kind!r}; {hint}it takes: {', '.join(sorted(valid)) or '(none)'}")
+            )
             params.pop(key)
     checked = EstimatorSpec.model_construct(name=spec.name, kind=spec.kind, params=params)
     for key, msg in param_problems(spec.kind, factory, resolved_estimator_params(checked, orbit_period_s)):
@@ -489,9 +502,7 @@ class WindEstimatorSpec(Strict):
 
     window_s: float = Field(120.0, gt=0, le=3600, description="sliding window of fixes fitted, s")
     min_samples: int = Field(20, ge=4, description="fixes needed before the wind is used")
-    min_course_spread_deg: float = Field(
-        90.0, ge=0, le=360, description="ground courses in the window must span this much turn, deg"
-    )
+    min_course_spread_deg: float = Field(90.0, ge=0, le=360, description="ground courses in the window must span this much turn, deg")
     fit_airspeed_scale: bool = Field(True, description="also fit the pitot scale k in |v_g - w| = k Va")
 
 
@@ -568,8 +579,10 @@ class Scenario(Strict):
     def _renamed_sections(cls, data):
         if isinstance(data, dict):
             if "filters" in data:
-                raise ValueError("section 'filters' is now 'estimators': a list of {name, kind, params} "
-                                 "(docs/estimators.md); the default is the thesis's four filters")
+                raise ValueError(
+                    "section 'filters' is now 'estimators': a list of {name, kind, params} "
+                    "(docs/estimators.md); the default is the thesis's four filters"
+                )
             m = data.get("mission")
             if isinstance(m, dict) and "center_filter" in m:
                 raise ValueError("mission.center_filter is now mission.center_estimator (an estimators entry's name)")
@@ -583,8 +596,13 @@ class Scenario(Strict):
         problems: list[tuple[tuple, str]] = []
         names = [e.name for e in self.estimators]
         if not names:
-            problems.append((("estimators",), "the list is empty; give at least one {name, kind, params} entry, "
-                             "or leave 'estimators' out for the thesis's four filters"))
+            problems.append(
+                (
+                    ("estimators",),
+                    "the list is empty; give at least one {name, kind, params} entry, "
+                    "or leave 'estimators' out for the thesis's four filters",
+                )
+            )
         dup = sorted({n for n in names if names.count(n) > 1})
         if dup:
             problems.append((("estimators",), f"names must be unique, {dup} given twice"))
@@ -593,40 +611,64 @@ class Scenario(Strict):
             close = difflib.get_close_matches(c, names, n=1)
             hint = f"did you mean '{close[0]}'? " if close else ""
             choices = f"one of {', '.join(names)} or none" if names else "none (the estimators list is empty)"
-            problems.append((("mission", "center_estimator"), f"{c!r} is not the name of an estimators entry; "
-                             f"{hint}choose {choices} (got {c!r})"))
+            problems.append(
+                (("mission", "center_estimator"), f"{c!r} is not the name of an estimators entry; {hint}choose {choices} (got {c!r})")
+            )
         for i, spec in enumerate(self.estimators):
             problems.extend((("estimators", i) + loc, msg) for loc, msg in entry_problems(spec, self.orbit_period_s))
         loc_w = self.localization
         if loc_w.orbit_weighting == "angle" and loc_w.wind != "estimate":
-            problems.append((("localization", "orbit_weighting"),
-                             "angle weighting needs the estimated wind: set localization.wind: estimate, or "
-                             f"localization.orbit_weighting: time (got angle with localization.wind: {loc_w.wind})"))
+            problems.append(
+                (
+                    ("localization", "orbit_weighting"),
+                    "angle weighting needs the estimated wind: set localization.wind: estimate, or "
+                    f"localization.orbit_weighting: time (got angle with localization.wind: {loc_w.wind})",
+                )
+            )
         for key in ("yaw_from_bank", "arc_prediction"):  # both act inside the wind estimate's heading correction
             if getattr(loc_w, key) and loc_w.wind != "estimate":
-                problems.append((("localization", key),
-                                 f"localization.{key} works only with the estimated wind: set localization.wind: "
-                                 f"estimate, or localization.{key}: false (got localization.wind: {loc_w.wind})"))
+                problems.append(
+                    (
+                        ("localization", key),
+                        f"localization.{key} works only with the estimated wind: set localization.wind: "
+                        f"estimate, or localization.{key}: false (got localization.wind: {loc_w.wind})",
+                    )
+                )
         if problems:
             raise KeyedProblems(problems)
         return self
 
     @model_validator(mode="after")
     def _rejection_knows_the_wind(self):
-        if (self.mission.reject_crosswind_deg is not None and self.operator.wind_forecast is None
-                and self.localization.wind != "estimate"):
-            raise KeyedProblems([(("mission", "reject_crosswind_deg"), (
-                "crosswind rejection needs a wind the ground station knows: give operator.wind_forecast "
-                "{speed_mps, from_deg} (what the operator was told; the true wind never reaches the station) "
-                "or localization.wind: estimate"))])
+        if self.mission.reject_crosswind_deg is not None and self.operator.wind_forecast is None and self.localization.wind != "estimate":
+            raise KeyedProblems(
+                [
+                    (
+                        ("mission", "reject_crosswind_deg"),
+                        (
+                            "crosswind rejection needs a wind the ground station knows: give operator.wind_forecast "
+                            "{speed_mps, from_deg} (what the operator was told; the true wind never reaches the station) "
+                            "or localization.wind: estimate"
+                        ),
+                    )
+                ]
+            )
         return self
 
     @model_validator(mode="after")
     def _one_target_guess(self):
         if self.operator.target_guess_ne_m is not None and any(self.mission.orbit.initial_guess_error_m):
-            raise KeyedProblems([(("operator", "target_guess_ne_m"), (
-                "give the operator's first guess once: operator.target_guess_ne_m (a position) or "
-                "mission.orbit.initial_guess_error_m (an offset from the truth), not both"))])
+            raise KeyedProblems(
+                [
+                    (
+                        ("operator", "target_guess_ne_m"),
+                        (
+                            "give the operator's first guess once: operator.target_guess_ne_m (a position) or "
+                            "mission.orbit.initial_guess_error_m (an offset from the truth), not both"
+                        ),
+                    )
+                ]
+            )
         return self
 
     @model_validator(mode="after")
@@ -634,8 +676,7 @@ class Scenario(Strict):
         fdm = self.aircraft.fdm_rate_hz
         for key, hz in (("telemetry.rate_hz", self.telemetry.rate_hz), ("camera.rate_hz", self.camera.rate_hz)):
             if not L.divides(fdm, hz):
-                raise ValueError(f"{key} ({hz} Hz) must divide aircraft.fdm_rate_hz ({fdm} Hz); "
-                                 f"choose e.g. {L.divisors_hint(fdm, hz)}")
+                raise ValueError(f"{key} ({hz} Hz) must divide aircraft.fdm_rate_hz ({fdm} Hz); choose e.g. {L.divisors_hint(fdm, hz)}")
         return self
 
     @property
@@ -658,8 +699,10 @@ def resolve_scenario_path(name: str | Path, relative_to: Path | None = None) -> 
             return c.resolve()
     names = sorted(f.stem for f in SCENARIO_DIR.glob("*.yaml"))
     if p.is_dir():
-        raise FileNotFoundError(f"scenario {str(name)!r} is a folder, not a scenario file; give a .yaml file "
-                                f"(a run folder's scenario.yaml, say) or a shipped name: {', '.join(names)}")
+        raise FileNotFoundError(
+            f"scenario {str(name)!r} is a folder, not a scenario file; give a .yaml file "
+            f"(a run folder's scenario.yaml, say) or a shipped name: {', '.join(names)}"
+        )
     import difflib
 
     close = difflib.get_close_matches(p.stem, names, n=3, cutoff=0.6) if p.suffix in ("", ".yaml", ".yml") else []
@@ -677,8 +720,9 @@ def load_raw(path: Path, _chain: tuple[Path, ...] = ()) -> dict:
     if base is None:
         return data
     if not isinstance(base, str) or not base.strip():
-        raise UavlocInputError(f"{path}: key 'base': must be one scenario file name or path (text), "
-                               f"e.g. 'base: thesis_orbit.yaml'; got {base!r}")
+        raise UavlocInputError(
+            f"{path}: key 'base': must be one scenario file name or path (text), e.g. 'base: thesis_orbit.yaml'; got {base!r}"
+        )
     try:
         base_path = resolve_scenario_path(base, relative_to=path)
     except FileNotFoundError as exc:
@@ -697,8 +741,9 @@ def _resolve_scene_file(path: Path, data: dict) -> None:
             scene["file"] = str(cand.resolve())
         elif (Path(f).parent != Path(".") or Path(f).suffix in (".yaml", ".yml")) and not Path(f).is_file():
             if not (SCENE_DIR / Path(f).name).is_file():
-                raise UavlocInputError(f"{path}: key 'scene.file': {f!r} not found (looked for {cand}, relative "
-                                       "to the scenario file, and in scenes/)")
+                raise UavlocInputError(
+                    f"{path}: key 'scene.file': {f!r} not found (looked for {cand}, relative to the scenario file, and in scenes/)"
+                )
 
 
 def apply_override(data: dict, assignment: str) -> dict:

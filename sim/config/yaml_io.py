@@ -59,8 +59,7 @@ class StrictLoader(yaml.SafeLoader):
 
 
 StrictLoader.yaml_implicit_resolvers = {
-    ch: [(tag, rx) for tag, rx in lst if tag not in _DROPPED]
-    for ch, lst in yaml.SafeLoader.yaml_implicit_resolvers.items()
+    ch: [(tag, rx) for tag, rx in lst if tag not in _DROPPED] for ch, lst in yaml.SafeLoader.yaml_implicit_resolvers.items()
 }
 StrictLoader.add_implicit_resolver(_BOOL, _BOOL_RE, list("tTfF"))
 StrictLoader.add_implicit_resolver(_INT, _INT_RE, list("-+0123456789"))
@@ -103,7 +102,8 @@ def _construct_mapping(loader: yaml.SafeLoader, node: yaml.MappingNode, deep: bo
         line = key_node.start_mark.line + 1
         if first is not None:
             raise yaml.constructor.ConstructorError(
-                None, None,
+                None,
+                None,
                 f"duplicate key {key!r} (first given on line {first}, again on line {line}); "
                 "a key may appear once per mapping: delete one of them",
                 key_node.start_mark,
@@ -160,8 +160,7 @@ def read_yaml_text(path: Path) -> str:
     except UnicodeDecodeError as exc:
         line = raw[: exc.start].count(b"\n") + 1
         raise UavlocInputError(
-            f"{path}: not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset {exc.start}, line {line}); "
-            "save the file as UTF-8"
+            f"{path}: not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset {exc.start}, line {line}); save the file as UTF-8"
         ) from None
 
 
@@ -177,8 +176,7 @@ def read_yaml_mapping(path: Path, what: str = "the top level must be a mapping o
         raise UavlocInputError(f"{path}: YAML nested too deeply") from None
     if data is None:
         raise UavlocInputError(
-            f"{path}: the file is empty (only whitespace or comments): {what}, "
-            "e.g. 'base: thesis_orbit' to start from a shipped scenario"
+            f"{path}: the file is empty (only whitespace or comments): {what}, e.g. 'base: thesis_orbit' to start from a shipped scenario"
         )
     if not isinstance(data, dict):
         raise UavlocInputError(f"{path}: {what}, got {type(data).__name__}")
@@ -198,8 +196,7 @@ def parse_yaml_value(text: str, what: str) -> Any:
         return loads_strict(text)
     except yaml.YAMLError as exc:
         raise UavlocInputError(
-            f"{what}: the value {text!r} is not valid YAML ({_describe(exc)}); "
-            "quote it for a string, e.g. key='\"text\"'"
+            f"{what}: the value {text!r} is not valid YAML ({_describe(exc)}); quote it for a string, e.g. key='\"text\"'"
         ) from None
     except RecursionError:
         raise UavlocInputError(f"{what}: the value is nested too deeply") from None

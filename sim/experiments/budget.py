@@ -45,16 +45,18 @@ SOURCES: dict[str, dict[str, tuple[str, ...]]] = {
         "heading_crab": ("telemetry.heading_source=true",),
     },
     "process": {
-        "gps": ("telemetry.process.gps.north_error_m={}", "telemetry.process.gps.east_error_m={}",
-                "telemetry.process.gps.velocity_error_mps={}"),
+        "gps": (
+            "telemetry.process.gps.north_error_m={}",
+            "telemetry.process.gps.east_error_m={}",
+            "telemetry.process.gps.velocity_error_mps={}",
+        ),
         "baro": ("telemetry.process.baro_altitude_error_m={}",),
         "roll": ("telemetry.process.attitude.static.roll_error_deg={}",),
         "pitch": ("telemetry.process.attitude.static.pitch_error_deg={}",),
         "heading": ("telemetry.process.attitude.static.heading_error_deg={}",),
     },
     "sensors": {
-        "gps": (f"{_SENS}.gps.horizontal_error_m={{}}", f"{_SENS}.gps.vertical_error_m={{}}",
-                f"{_SENS}.gps.velocity_error_mps={{}}"),
+        "gps": (f"{_SENS}.gps.horizontal_error_m={{}}", f"{_SENS}.gps.vertical_error_m={{}}", f"{_SENS}.gps.velocity_error_mps={{}}"),
         "baro": (f"{_SENS}.baro.error_m={{}}",),
         "gyro": (f"{_SENS}.gyro.error_dps={{}}",),
         "accel": (f"{_SENS}.accel.error_mps2={{}}",),
@@ -82,8 +84,10 @@ def sources_for(scn, names: Optional[list[str]] = None) -> dict[str, tuple[str, 
     Sources that are already off in ``scn`` stay in the table (:func:`not_in_scenario` finds them; the
     budget does not run them), except ``magnetometer`` when the magnetometer is disabled."""
     if scn.telemetry.model == "process" and scn.telemetry.process is None:
-        raise UavlocInputError("budget: telemetry.model process with telemetry.process null uses the Table 4.1 keys; "
-                               "write telemetry.process out (its rows switch off its blocks), or use model table_4_1")
+        raise UavlocInputError(
+            "budget: telemetry.model process with telemetry.process null uses the Table 4.1 keys; "
+            "write telemetry.process out (its rows switch off its blocks), or use model table_4_1"
+        )
     table = dict(SOURCES[scn.telemetry.model])
     if scn.telemetry.model == "sensors" and not scn.telemetry.sensors.sensors.magnetometer.enabled:
         table.pop("magnetometer", None)
@@ -102,8 +106,7 @@ class BudgetCase:
     overrides: tuple[str, ...]
 
 
-def budget_cases(table: dict[str, tuple[str, ...]], subset: Optional[list[str]] = None,
-                 skip: tuple[str, ...] = ()) -> list[BudgetCase]:
+def budget_cases(table: dict[str, tuple[str, ...]], subset: Optional[list[str]] = None, skip: tuple[str, ...] = ()) -> list[BudgetCase]:
     """The runs of a budget over ``table`` (every source of the scenario); ``subset``: the sources
     budgeted (default all of ``table``), every other source of ``table`` off in every case; ``skip``:
     sources of the subset with no only / all-but cases (not in the scenario).
@@ -134,15 +137,19 @@ def _dump(scn) -> str:
     return json.dumps(scn.model_dump(mode="json"), sort_keys=True, default=str)
 
 
-def not_in_scenario(doc: dict, fixed: tuple[str, ...], table: dict[str, tuple[str, ...]],
-                    names: Optional[list[str]] = None, source: str = "scenario") -> list[str]:
+def not_in_scenario(
+    doc: dict, fixed: tuple[str, ...], table: dict[str, tuple[str, ...]], names: Optional[list[str]] = None, source: str = "scenario"
+) -> list[str]:
     """The sources (of ``names``, default all of ``table``) whose overrides leave the scenario (with
     ``fixed``) unchanged: already off in it, so switching them off or on changes nothing."""
     from sim.experiments.sweep import scenario_from_document
 
     base = _dump(scenario_from_document(doc, fixed, source=source))
-    return [n for n in (list(table) if names is None else names)
-            if _dump(scenario_from_document(doc, tuple(fixed) + table[n], source=f"{source} [budget {n}]")) == base]
+    return [
+        n
+        for n in (list(table) if names is None else names)
+        if _dump(scenario_from_document(doc, tuple(fixed) + table[n], source=f"{source} [budget {n}]")) == base
+    ]
 
 
 def _run(doc: dict, overrides: tuple[str, ...], seed: int, duration_s: Optional[float], render: bool) -> dict:
@@ -161,10 +168,19 @@ class BudgetResult:
     not_in_scenario: list[str] = field(default_factory=list)  # sources already off in the scenario (not run)
 
 
-def run_budget(scenario: str, *, seeds: int = 10, seed_start: int = 0, duration_s: Optional[float] = None,
-               render: bool = False, workers: int = 1, sources: Optional[list[str]] = None,
-               fixed: tuple[str, ...] = (), table: Optional[dict[str, tuple[str, ...]]] = None,
-               progress: Optional[Callable[[int, int], None]] = None) -> BudgetResult:
+def run_budget(
+    scenario: str,
+    *,
+    seeds: int = 10,
+    seed_start: int = 0,
+    duration_s: Optional[float] = None,
+    render: bool = False,
+    workers: int = 1,
+    sources: Optional[list[str]] = None,
+    fixed: tuple[str, ...] = (),
+    table: Optional[dict[str, tuple[str, ...]]] = None,
+    progress: Optional[Callable[[int, int], None]] = None,
+) -> BudgetResult:
     """Run the budget of ``scenario`` (name or path); ``sources``: a subset (every other source off in
     every run); ``fixed``: overrides for every run; ``table``: a source table to use instead of
     :func:`sources_for` (all of it, or ``sources`` of it)."""
@@ -209,9 +225,15 @@ def run_budget(scenario: str, *, seeds: int = 10, seed_start: int = 0, duration_
     for c in cases:
         for s in seed_list:
             r = results[unique[(tuple(sorted(set(fixed + c.overrides))), s)]]
-            runs.append({"case": c.label, "seed": s, FIGURE: r.get(FIGURE, math.nan),
-                         "raw_median_error_m": r.get("raw_median_error_m", math.nan),
-                         "termination": r.get("termination", "")})
+            runs.append(
+                {
+                    "case": c.label,
+                    "seed": s,
+                    FIGURE: r.get(FIGURE, math.nan),
+                    "raw_median_error_m": r.get("raw_median_error_m", math.nan),
+                    "termination": r.get("termination", ""),
+                }
+            )
     return BudgetResult(summarise(runs, names, absent), runs, seed_list, subset, absent)
 
 
@@ -231,8 +253,7 @@ def _ci(runs: list[dict], case: str) -> tuple[float, float]:
     from sim.experiments.sweep import run_status
     from sim.harness.stats import bootstrap_interval
 
-    return bootstrap_interval([r[FIGURE] for r in runs if r["case"] == case and run_status(r["termination"]) == "ok"],
-                              "mean")
+    return bootstrap_interval([r[FIGURE] for r in runs if r["case"] == case and run_status(r["termination"]) == "ok"], "mean")
 
 
 def summarise(runs: list[dict], sources: list[str], not_in: list[str] = ()) -> list[dict]:
@@ -242,18 +263,48 @@ def summarise(runs: list[dict], sources: list[str], not_in: list[str] = ()) -> l
     for label in ("all", "none"):
         m, sd, n = _stats(runs, label)
         ci = _ci(runs, label)
-        rows.append({"source": f"({label})", "only_mean_m": m, "only_sd_m": sd, "all_but_mean_m": m,
-                     "all_but_sd_m": sd, "n": n, "in_scenario": True, "only_ci95_m": ci, "all_but_ci95_m": ci})
+        rows.append(
+            {
+                "source": f"({label})",
+                "only_mean_m": m,
+                "only_sd_m": sd,
+                "all_but_mean_m": m,
+                "all_but_sd_m": sd,
+                "n": n,
+                "in_scenario": True,
+                "only_ci95_m": ci,
+                "all_but_ci95_m": ci,
+            }
+        )
     for s in sources:
         if s in not_in:
-            rows.append({"source": s, "only_mean_m": math.nan, "only_sd_m": math.nan, "all_but_mean_m": math.nan,
-                         "all_but_sd_m": math.nan, "n": 0, "in_scenario": False})
+            rows.append(
+                {
+                    "source": s,
+                    "only_mean_m": math.nan,
+                    "only_sd_m": math.nan,
+                    "all_but_mean_m": math.nan,
+                    "all_but_sd_m": math.nan,
+                    "n": 0,
+                    "in_scenario": False,
+                }
+            )
             continue
         m1, sd1, n1 = _stats(runs, f"only:{s}")
         m2, sd2, n2 = _stats(runs, f"all_but:{s}")
-        rows.append({"source": s, "only_mean_m": m1, "only_sd_m": sd1, "all_but_mean_m": m2, "all_but_sd_m": sd2,
-                     "n": min(n1, n2), "in_scenario": True, "only_ci95_m": _ci(runs, f"only:{s}"),
-                     "all_but_ci95_m": _ci(runs, f"all_but:{s}")})
+        rows.append(
+            {
+                "source": s,
+                "only_mean_m": m1,
+                "only_sd_m": sd1,
+                "all_but_mean_m": m2,
+                "all_but_sd_m": sd2,
+                "n": min(n1, n2),
+                "in_scenario": True,
+                "only_ci95_m": _ci(runs, f"only:{s}"),
+                "all_but_ci95_m": _ci(runs, f"all_but:{s}"),
+            }
+        )
     return rows
 
 
@@ -268,8 +319,11 @@ def markdown(res: BudgetResult, title: str) -> str:
     """The budget table as Markdown; with one seed there is no spread, so no "± sd"."""
     all_m = res.rows[0]["only_mean_m"]
     one = len(res.seeds) == 1
-    over = ("from 1 seed (no spread; --seeds N for mean ± sd)" if one else
-            f"mean ± sd [95 % bootstrap interval of the mean] over {len(res.seeds)} seeds")
+    over = (
+        "from 1 seed (no spread; --seeds N for mean ± sd)"
+        if one
+        else f"mean ± sd [95 % bootstrap interval of the mean] over {len(res.seeds)} seeds"
+    )
     subset = getattr(res, "subset", None)
     absent = list(getattr(res, "not_in_scenario", []) or [])
 
@@ -280,10 +334,11 @@ def markdown(res: BudgetResult, title: str) -> str:
         return f"{mean:.2f} ± {sd:.2f}" + (f" [{lo:.2f}, {hi:.2f}]" if math.isfinite(lo) else "")
 
     if subset:
-        head = (f"subset: {', '.join(subset)}, every other source off in every row; "
-                f"'(all)' = the subset on = {all_m:.2f} m, '(none)' = everything off")
-        cols = ("| source | only this source on (m) | the subset but this source (m) | "
-                "subset on minus subset-but (m) |")
+        head = (
+            f"subset: {', '.join(subset)}, every other source off in every row; "
+            f"'(all)' = the subset on = {all_m:.2f} m, '(none)' = everything off"
+        )
+        cols = "| source | only this source on (m) | the subset but this source (m) | subset on minus subset-but (m) |"
     else:
         head = f"'all on' = {all_m:.2f} m (thesis Table 5.1: 11.5 m, 10.9 m with crosswind rejection)"
         cols = "| source | only this source on (m) | all but this source (m) | all on minus all-but (m) |"
@@ -292,19 +347,23 @@ def markdown(res: BudgetResult, title: str) -> str:
         if r["source"].startswith("("):
             lines.append(f"| {r['source']} | {cell(r['only_mean_m'], r['only_sd_m'], r.get('only_ci95_m'))} | | |")
         elif _in(r):
-            lines.append(f"| {r['source']} | {cell(r['only_mean_m'], r['only_sd_m'], r.get('only_ci95_m'))} | "
-                         f"{cell(r['all_but_mean_m'], r['all_but_sd_m'], r.get('all_but_ci95_m'))} | "
-                         f"{all_m - r['all_but_mean_m']:+.2f} |")
+            lines.append(
+                f"| {r['source']} | {cell(r['only_mean_m'], r['only_sd_m'], r.get('only_ci95_m'))} | "
+                f"{cell(r['all_but_mean_m'], r['all_but_sd_m'], r.get('all_but_ci95_m'))} | "
+                f"{all_m - r['all_but_mean_m']:+.2f} |"
+            )
     if absent:
-        lines += ["", f"{NOT_IN_SCENARIO} (already off in it, so not run; switching them off changes nothing): "
-                  f"{', '.join(absent)}"]
+        lines += ["", f"{NOT_IN_SCENARIO} (already off in it, so not run; switching them off changes nothing): {', '.join(absent)}"]
     from sim.experiments.sweep import run_status
 
     ff = [r for r in getattr(res, "runs", []) if run_status(r.get("termination")) == "flight_failed"]
     if ff:
-        lines += ["", f"{len(ff)} flight(s) left the envelope and are left out of the means: "
-                  + "; ".join(f"{r['case']} seed {r['seed']}: {r['termination']}" for r in ff[:5])
-                  + (" ..." if len(ff) > 5 else "")]
+        lines += [
+            "",
+            f"{len(ff)} flight(s) left the envelope and are left out of the means: "
+            + "; ".join(f"{r['case']} seed {r['seed']}: {r['termination']}" for r in ff[:5])
+            + (" ..." if len(ff) > 5 else ""),
+        ]
     return "\n".join(lines) + "\n"
 
 
@@ -317,8 +376,14 @@ def _other_files() -> tuple[str, ...]:
     from sim.output import report
     from sim.output.run_folder import RUN_FILES
 
-    names = (RUN_FILES + report.SWEEP_RESULTS + report.SWEEP_MARKERS + ("summary.csv", "errors.png")
-             + (report.STUDY_FILE,) + report.COMPARE_FILES)
+    names = (
+        RUN_FILES
+        + report.SWEEP_RESULTS
+        + report.SWEEP_MARKERS
+        + ("summary.csv", "errors.png")
+        + (report.STUDY_FILE,)
+        + report.COMPARE_FILES
+    )
     return tuple(dict.fromkeys(n for n in names if n not in OWN_FILES))
 
 
@@ -328,7 +393,7 @@ def _runs_csv_is_budgets(out: Path) -> bool:
             head = [c.strip() for c in fh.readline().strip().split(",")]
     except OSError:
         return False
-    return head[:len(_BUDGET_RUNS_HEAD)] == _BUDGET_RUNS_HEAD
+    return head[: len(_BUDGET_RUNS_HEAD)] == _BUDGET_RUNS_HEAD
 
 
 def check_out_folder(out: Path, force: bool = False) -> list[str]:
@@ -342,12 +407,15 @@ def check_out_folder(out: Path, force: bool = False) -> list[str]:
     if (out / "runs.csv").exists() and not _runs_csv_is_budgets(out):
         other.append("runs.csv (not a budget's: its header is not case,seed,...)")
     if other:
-        raise UavlocInputError(f"--out {out}: the folder holds another command's files ({', '.join(other)}); "
-                               "uavloc budget does not write there (not even with --force): give a new folder")
+        raise UavlocInputError(
+            f"--out {out}: the folder holds another command's files ({', '.join(other)}); "
+            "uavloc budget does not write there (not even with --force): give a new folder"
+        )
     mine = [n for n in OWN_FILES if (out / n).exists()]
     if mine and not force:
-        raise UavlocInputError(f"--out {out}: the folder holds an earlier budget ({', '.join(mine)}); give a new "
-                               "folder, or add --force to replace those files")
+        raise UavlocInputError(
+            f"--out {out}: the folder holds an earlier budget ({', '.join(mine)}); give a new folder, or add --force to replace those files"
+        )
     return mine
 
 
@@ -387,8 +455,13 @@ def plot(res: BudgetResult, path: Path, title: str) -> Path:
     fig, ax = plt.subplots(figsize=(7.5, 0.45 * len(rows) + 1.8))
     h = 0.38
     ax.barh(y - h / 2, [r["only_mean_m"] for r in rows], h, xerr=[r["only_sd_m"] for r in rows], label="only this source on")
-    ax.barh(y + h / 2, [r["all_but_mean_m"] for r in rows], h, xerr=[r["all_but_sd_m"] for r in rows],
-            label="the subset but this source" if subset else "all but this source")
+    ax.barh(
+        y + h / 2,
+        [r["all_but_mean_m"] for r in rows],
+        h,
+        xerr=[r["all_but_sd_m"] for r in rows],
+        label="the subset but this source" if subset else "all but this source",
+    )
     all_m, none_m = res.rows[0]["only_mean_m"], res.rows[1]["only_mean_m"]
     ax.axvline(all_m, color="k", lw=1, label=f"{'the subset' if subset else 'all'} on ({all_m:.1f} m)")
     ax.axvline(none_m, color="grey", lw=1, ls=":", label=f"all off ({none_m:.1f} m)")
@@ -399,7 +472,8 @@ def plot(res: BudgetResult, path: Path, title: str) -> Path:
     ax.set_xlabel("true_average final error (m)")
     absent = list(getattr(res, "not_in_scenario", []) or [])
     note = ([f"subset: {', '.join(subset)} (every other source off)"] if subset else []) + (
-        [f"{NOT_IN_SCENARIO}: {', '.join(absent)}"] if absent else [])
+        [f"{NOT_IN_SCENARIO}: {', '.join(absent)}"] if absent else []
+    )
     ax.set_title("\n".join([title] + note), fontsize=10 if not note else 8)
     ax.legend(fontsize=7, loc="lower right")
     fig.tight_layout()

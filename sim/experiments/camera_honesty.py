@@ -65,20 +65,36 @@ def measure(scenario: str, seed: int, duration_s: float) -> dict:
     scn = load_scenario(scenario, [f"seed={seed}", f"duration_s={duration_s}"])
     c = build(scn, render=True)
     scene = c.scene
-    analytic = AnalyticCamera(np.asarray(scene.target.center_ned_m, float), target_size_of(scn, scene),
-                              intrinsics_of(scn), mount_of(scn), 0.0, np.random.default_rng(0),
-                              corners_ned_m=scene.target.corners_ned_m, detector_spec=scn.detector,
-                              raycaster=SceneRaycaster(scene))
+    analytic = AnalyticCamera(
+        np.asarray(scene.target.center_ned_m, float),
+        target_size_of(scn, scene),
+        intrinsics_of(scn),
+        mount_of(scn),
+        0.0,
+        np.random.default_rng(0),
+        corners_ned_m=scene.target.corners_ned_m,
+        detector_spec=scn.detector,
+        raycaster=SceneRaycaster(scene),
+    )
     probe = _Probe(c.camera, analytic, ColourDetector.from_spec(scn.detector))
     res = simulate(dataclasses.replace(c, camera=probe))
     r = np.array([x[1] for x in probe.rows], bool)
     a = np.array([x[2] for x in probe.rows], bool)
     n = len(r)
-    return {"scenario": scn.name, "seed": seed, "duration_s": duration_s, "frames": n,
-            "agree": int((r == a).sum()), "both": int((r & a).sum()), "neither": int((~r & ~a).sum()),
-            "rendered_only": int((r & ~a).sum()), "analytic_only": int((~r & a).sum()),
-            "agreement": float((r == a).mean()) if n else None, "termination": res.termination,
-            "disagree_t_s": [round(x[0], 2) for x in probe.rows if x[1] != x[2]][:50]}
+    return {
+        "scenario": scn.name,
+        "seed": seed,
+        "duration_s": duration_s,
+        "frames": n,
+        "agree": int((r == a).sum()),
+        "both": int((r & a).sum()),
+        "neither": int((~r & ~a).sum()),
+        "rendered_only": int((r & ~a).sum()),
+        "analytic_only": int((~r & a).sum()),
+        "agreement": float((r == a).mean()) if n else None,
+        "termination": res.termination,
+        "disagree_t_s": [round(x[0], 2) for x in probe.rows if x[1] != x[2]][:50],
+    }
 
 
 def shipped_scenarios() -> list[str]:
@@ -88,8 +104,9 @@ def shipped_scenarios() -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m sim.experiments.camera_honesty", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        prog="python -m sim.experiments.camera_honesty", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--scenarios", nargs="*", default=None, help="default: every scenarios/*.yaml")
     ap.add_argument("--seeds", nargs="*", type=int, default=[1])
     ap.add_argument("--duration", type=float, default=60.0)
@@ -100,9 +117,12 @@ def main(argv: list[str] | None = None) -> int:
         for seed in a.seeds:
             m = measure(name, seed, a.duration)
             rows.append(m)
-            print(f"{m['scenario']:>18} seed {seed}: {m['agree']}/{m['frames']} frames agree "
-                  f"({100 * m['agreement']:.1f} %); both {m['both']}, neither {m['neither']}, rendered only "
-                  f"{m['rendered_only']}, analytic only {m['analytic_only']}; {m['termination']}", flush=True)
+            print(
+                f"{m['scenario']:>18} seed {seed}: {m['agree']}/{m['frames']} frames agree "
+                f"({100 * m['agreement']:.1f} %); both {m['both']}, neither {m['neither']}, rendered only "
+                f"{m['rendered_only']}, analytic only {m['analytic_only']}; {m['termination']}",
+                flush=True,
+            )
     n, k = sum(m["frames"] for m in rows), sum(m["agree"] for m in rows)
     print(f"total: {k}/{n} frames agree ({100 * k / max(n, 1):.2f} %)")
     if a.json is not None:

@@ -68,15 +68,18 @@ METHODS: tuple[Method, ...] = (
     Method("latency_comp", ("telemetry.compensate_latency=true",)),
     Method("triangulation", (), "triangulation", ("triangulation",), stationary_only=True),
     # the rays with the wind estimate's crab correction (the crab angle is what triangulation cannot average)
-    Method("triangulation_wind", ("localization.wind=estimate",), "triangulation", ("triangulation",),
-           stationary_only=True),
+    Method("triangulation_wind", ("localization.wind=estimate",), "triangulation", ("triangulation",), stationary_only=True),
     # the crab angle fitted by the triangulation itself (heading error = harmonics of the course)
-    Method("triangulation_heading", (), "tri_heading", ("tri_heading=triangulation {heading_harmonics: 1}",),
-           stationary_only=True),
+    Method("triangulation_heading", (), "tri_heading", ("tri_heading=triangulation {heading_harmonics: 1}",), stationary_only=True),
     Method("bias_ls", ("mission.orbit_pattern=cw_then_ccw",), "bias_ls", ("bias_ls",), stationary_only=True),
     # bias_ls with the crab (w / Va) among its unknowns and the pixel sigma from its residuals
-    Method("bias_ls_crab", ("mission.orbit_pattern=cw_then_ccw",), "bias_ls_crab",
-           ("bias_ls_crab=bias_ls {crab: true, adapt_sigma: true}",), stationary_only=True),
+    Method(
+        "bias_ls_crab",
+        ("mission.orbit_pattern=cw_then_ccw",),
+        "bias_ls_crab",
+        ("bias_ls_crab=bias_ls {crab: true, adapt_sigma: true}",),
+        stationary_only=True,
+    ),
     Method("cv_kalman", (), "cv_kalman", ("cv_kalman",)),
     Method("imm", (), "imm", ("imm",)),
 )
@@ -124,8 +127,7 @@ def _estimators_override(kinds: tuple[str, ...], centre_entry: dict | None = Non
         return ()
     centre = None if centre_entry is None else centre_entry["name"]
     own = json.dumps(centre_entry) if centre_entry is not None else None  # JSON is YAML flow
-    items = ["{name: true_average, kind: true_average}"] + [
-        own if _entry_name(k) == centre else _estimator_entry(k)[1] for k in kinds]
+    items = ["{name: true_average, kind: true_average}"] + [own if _entry_name(k) == centre else _estimator_entry(k)[1] for k in kinds]
     if centre is not None and centre not in {_entry_name(k) for k in kinds}:
         items.append(own)
     return ("estimators=[" + ", ".join(items) + "]",)
@@ -220,8 +222,11 @@ def plan_cells(rows=ROWS, methods=METHODS, *, include_all: bool = True, fixed: t
             names = {_entry_name(k) for k in kinds}
             est = row.all_estimator if row.all_estimator in names else "true_average"  # fall back to the thesis's
             cols.append(Method(ALL, ov, est, kinds))
-            fallback = "" if est == row.all_estimator else (
-                f"reports true_average: the row's estimator {row.all_estimator} is not among the chosen methods")
+            fallback = (
+                ""
+                if est == row.all_estimator
+                else (f"reports true_average: the row's estimator {row.all_estimator} is not among the chosen methods")
+            )
         for m in cols:
             ov = fixed + row.overrides + m.overrides + _estimators_override(m.estimators, _centre_entry(doc))
             if doc is None:
@@ -251,8 +256,7 @@ def _cell_job(doc: dict, overrides: tuple, seed: int, estimator: str) -> float |
     return row.get(f"{estimator}_final_error_m")
 
 
-def _group_job(doc: dict, overrides: tuple, seed: int, estimators: tuple[str, ...],
-               separate: tuple[tuple, ...]) -> list:
+def _group_job(doc: dict, overrides: tuple, seed: int, estimators: tuple[str, ...], separate: tuple[tuple, ...]) -> list:
     """One flight for several cells that fly alike (see :func:`flight_groups`): the final error of each
     cell's ``estimators[i]``. If that flight fails for a reason other than its envelope (an estimator
     raised, say), each cell is flown on its own with its own overrides ``separate[i]``, so that one
@@ -311,11 +315,20 @@ def flight_groups(cells: list, docs: dict[str, dict]) -> list[tuple[tuple, list[
     return out
 
 
-def run_comparison(*, seeds: int = 20, workers: int = 1, duration_s: float | None = None, rows=ROWS,
-                   methods=METHODS, include_all: bool = True,
-                   on_run: Callable[[], None] | None = None, on_plan: Callable[[int], None] | None = None,
-                   on_result: Callable[[Cell, int, object], None] | None = None,
-                   done: dict | None = None, seed_start: int = 0) -> list:
+def run_comparison(
+    *,
+    seeds: int = 20,
+    workers: int = 1,
+    duration_s: float | None = None,
+    rows=ROWS,
+    methods=METHODS,
+    include_all: bool = True,
+    on_run: Callable[[], None] | None = None,
+    on_plan: Callable[[int], None] | None = None,
+    on_result: Callable[[Cell, int, object], None] | None = None,
+    done: dict | None = None,
+    seed_start: int = 0,
+) -> list:
     """Fly every available cell for ``seeds`` seeds; the cells with their final errors.
 
     Cells that differ only in the estimators riding along share one flight per seed
@@ -334,8 +347,7 @@ def run_comparison(*, seeds: int = 20, workers: int = 1, duration_s: float | Non
     check_seed_count(seeds)
     fixed = run_overrides((), duration_s)
     cells = plan_cells(rows, methods, include_all=include_all, fixed=fixed)
-    docs = {r.name: scenario_document(r.scenario)[0] for r in rows
-            if any(c.row == r.name and c.available for c in cells)}
+    docs = {r.name: scenario_document(r.scenario)[0] for r in rows if any(c.row == r.name and c.available for c in cells)}
     done = done or {}
     jobs, owner = [], []
     errs: dict[int, list] = {i: [] for i in range(len(cells))}
@@ -358,8 +370,9 @@ def run_comparison(*, seeds: int = 20, workers: int = 1, duration_s: float | Non
             if not todo:
                 continue
             flight = overrides if len(todo) == len(members) or len(todo) > 1 else cells[todo[0]].overrides
-            jobs.append((docs[cells[todo[0]].row], flight, s, tuple(cells[ci].estimator for ci in todo),
-                         tuple(cells[ci].overrides for ci in todo)))
+            jobs.append(
+                (docs[cells[todo[0]].row], flight, s, tuple(cells[ci].estimator for ci in todo), tuple(cells[ci].overrides for ci in todo))
+            )
             owner.append(todo)
             n_runs += len(todo)
     if on_plan is not None:
@@ -385,8 +398,19 @@ def run_comparison(*, seeds: int = 20, workers: int = 1, duration_s: float | Non
     out = []
     for i, c in enumerate(cells):  # each cell's errors in seed order
         order = sorted(range(len(errs[i])), key=lambda k: seeds_of[i][k])
-        out.append(Cell(c.row, c.method, c.estimator, c.overrides, c.available, c.note,
-                        tuple(errs[i][k] for k in order), failed[i], tuple(seeds_of[i][k] for k in order)))
+        out.append(
+            Cell(
+                c.row,
+                c.method,
+                c.estimator,
+                c.overrides,
+                c.available,
+                c.note,
+                tuple(errs[i][k] for k in order),
+                failed[i],
+                tuple(seeds_of[i][k] for k in order),
+            )
+        )
     return out
 
 
@@ -428,12 +452,28 @@ def cells_frame(cells: list):
         alo, ahi = c.interval_m("mean")
         b = base.get(c.row)
         p = paired_p_value(c, b) if b is not None and c.method != "thesis" and c.errors_m else math.nan
-        rows.append({"row": c.row, "method": c.method, "estimator": c.estimator, "available": c.available,
-                     "runs": len(c.errors_m), "failed": c.failed, "median_final_error_m": c.median_m,
-                     "median_ci95_low_m": mlo, "median_ci95_high_m": mhi, "mean_final_error_m": c.mean_m,
-                     "mean_ci95_low_m": alo, "mean_ci95_high_m": ahi, "p95_final_error_m": c.p95_m,
-                     "wilcoxon_p_vs_thesis": p, "seeds": seed_range_text([c]) if c.seeds else "",
-                     "cell": c.text(), "note": c.note, "overrides": " ".join(c.overrides)})
+        rows.append(
+            {
+                "row": c.row,
+                "method": c.method,
+                "estimator": c.estimator,
+                "available": c.available,
+                "runs": len(c.errors_m),
+                "failed": c.failed,
+                "median_final_error_m": c.median_m,
+                "median_ci95_low_m": mlo,
+                "median_ci95_high_m": mhi,
+                "mean_final_error_m": c.mean_m,
+                "mean_ci95_low_m": alo,
+                "mean_ci95_high_m": ahi,
+                "p95_final_error_m": c.p95_m,
+                "wilcoxon_p_vs_thesis": p,
+                "seeds": seed_range_text([c]) if c.seeds else "",
+                "cell": c.text(),
+                "note": c.note,
+                "overrides": " ".join(c.overrides),
+            }
+        )
     return pd.DataFrame(rows)
 
 
@@ -443,11 +483,16 @@ def markdown(cells: list, seeds: int, duration_s: float | None) -> str:
     by = {(c.row, c.method): c for c in cells}
     base = _thesis_of(cells)
     head = ["scenario"] + [f"{m} ({e})" for m, e in column_estimators(cells).items()]
-    lines = [f"Final horizontal error, median [95 % bootstrap interval] / 95th percentile over {seeds} seed(s) "
-             f"({seed_range_text(cells)}), m" + (f", {duration_s:g} s runs" if duration_s else "")
-             + " (analytic camera). * : differs from the row's thesis cell on the same seeds (paired Wilcoxon "
-             "signed-rank, p < 0.05).", "",
-             "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    lines = [
+        f"Final horizontal error, median [95 % bootstrap interval] / 95th percentile over {seeds} seed(s) "
+        f"({seed_range_text(cells)}), m"
+        + (f", {duration_s:g} s runs" if duration_s else "")
+        + " (analytic camera). * : differs from the row's thesis cell on the same seeds (paired Wilcoxon "
+        "signed-rank, p < 0.05).",
+        "",
+        "| " + " | ".join(head) + " |",
+        "|" + "---|" * len(head),
+    ]
     for r in rows:
         cells_r = []
         for m in cols:
@@ -497,8 +542,14 @@ def select(names: list[str] | None, table: tuple, what: str) -> tuple:
 MANIFEST = "comparison.json"
 MANIFEST_FORMAT = 1
 # the settings that define a comparison's runs, with the option that sets each (``--resume`` compares them)
-OPTIONS = {"rows": "--rows", "methods": "--methods", "seeds": "--seeds", "duration_s": "--duration",
-           "include_all": "--no-all", "seed_start": "--eval"}
+OPTIONS = {
+    "rows": "--rows",
+    "methods": "--methods",
+    "seeds": "--seeds",
+    "duration_s": "--duration",
+    "include_all": "--no-all",
+    "seed_start": "--eval",
+}
 # Seeds: a method or parameter chosen by looking at results is chosen on the tuning seeds (0-99, the
 # default range); figures are reported on the evaluation seeds (--eval), which no tuning looks at.
 TUNING_SEEDS = range(0, 100)
@@ -528,9 +579,17 @@ def manifest(rows, methods, *, seeds: int, duration_s: float | None, include_all
                 scenarios[r.scenario] = {"source": str(source), "document": doc}
             except FileNotFoundError:
                 scenarios[r.scenario] = None
-    man = {"version": _versions(), "rows": [r.name for r in rows], "methods": [m.name for m in methods],
-           "seeds": int(seeds), "duration_s": None if duration_s is None else float(duration_s),
-           "include_all": bool(include_all), "seed_start": int(seed_start), "render": False, "scenarios": scenarios}
+    man = {
+        "version": _versions(),
+        "rows": [r.name for r in rows],
+        "methods": [m.name for m in methods],
+        "seeds": int(seeds),
+        "duration_s": None if duration_s is None else float(duration_s),
+        "include_all": bool(include_all),
+        "seed_start": int(seed_start),
+        "render": False,
+        "scenarios": scenarios,
+    }
     return json.loads(_manifest_text(man))
 
 
@@ -538,8 +597,9 @@ def _manifest_text(man: dict) -> str:
     try:
         return json.dumps(man, indent=2, sort_keys=True, allow_nan=False) + "\n"
     except (ValueError, TypeError) as exc:
-        raise UavlocInputError(f"a scenario of the comparison cannot be stored as JSON ({exc}); NaN, infinities "
-                               "and non-text keys are not allowed") from None
+        raise UavlocInputError(
+            f"a scenario of the comparison cannot be stored as JSON ({exc}); NaN, infinities and non-text keys are not allowed"
+        ) from None
 
 
 def write_manifest(out_dir: Path, man: dict) -> Path:
@@ -574,8 +634,9 @@ def read_manifest(out_dir: Path) -> dict | None:
         if not isinstance(man, dict) or any(k not in man for k in OPTIONS):
             raise ValueError("not a comparison manifest")
     except (ValueError, UnicodeDecodeError) as exc:
-        raise UavlocInputError(f"{path}: unreadable comparison manifest ({exc}); give another --out, or --force "
-                               "to start a comparison there afresh") from None
+        raise UavlocInputError(
+            f"{path}: unreadable comparison manifest ({exc}); give another --out, or --force to start a comparison there afresh"
+        ) from None
     return man
 
 
@@ -622,9 +683,16 @@ def manifest_differences(old: dict, new: dict) -> tuple[list[str], list[str]]:
                 da, db = (sa or {}).get("document"), (sb or {}).get("document")
                 if name in (a or {}) and name in (b or {}) and da != db:
                     where = (sb or sa or {}).get("source", name)
-                    other.append(f"scenario {name}: " + ("its file is gone" if sb is None else
-                                                         "appeared since" if sa is None else
-                                                         f"{where} changed since the comparison started"))
+                    other.append(
+                        f"scenario {name}: "
+                        + (
+                            "its file is gone"
+                            if sb is None
+                            else "appeared since"
+                            if sa is None
+                            else f"{where} changed since the comparison started"
+                        )
+                    )
         elif k == "version":
             va, vb = (a or {}).get("uavloc"), (b or {}).get("uavloc")
             other.append(f"uavloc {va} -> {vb}" if va != vb else f"manifest format {a} -> {b}")
@@ -633,8 +701,7 @@ def manifest_differences(old: dict, new: dict) -> tuple[list[str], list[str]]:
     return options, other
 
 
-def plan_keys(rows, methods, *, seeds: int, duration_s: float | None, include_all: bool,
-              seed_start: int = 0) -> list[tuple]:
+def plan_keys(rows, methods, *, seeds: int, duration_s: float | None, include_all: bool, seed_start: int = 0) -> list[tuple]:
     """The :func:`run_key` of every run a comparison flies (nothing flown)."""
     from sim.experiments.sweep import run_overrides
 

@@ -111,8 +111,13 @@ def nees_run(doc: dict, overrides: tuple, render: bool = False) -> dict:
         P = np.asarray(P, float)
         k = P.shape[0]
         out[name] = {"error": (np.asarray(x, float)[:k] - truth[:k]).tolist(), "cov": P.tolist()}
-    return {"seed": scn.seed, "estimators": out, "skipped": skipped,
-            "kinds": {e.name: e.kind for e in scn.estimators}, "termination": res.termination}
+    return {
+        "seed": scn.seed,
+        "estimators": out,
+        "skipped": skipped,
+        "kinds": {e.name: e.kind for e in scn.estimators},
+        "termination": res.termination,
+    }
 
 
 def summarise(runs: list[dict], confidence: float = 0.95) -> tuple[list, list]:
@@ -131,22 +136,41 @@ def summarise(runs: list[dict], confidence: float = 0.95) -> tuple[list, list]:
                 errs.append(v["error"])
                 covs.append(v["cov"])
         if not errs:
-            rows.append(NeesRow(name, kind, 0, 0, math.nan, math.nan, (math.nan, math.nan), math.nan, math.nan,
-                                tuple(invalid)))
+            rows.append(NeesRow(name, kind, 0, 0, math.nan, math.nan, (math.nan, math.nan), math.nan, math.nan, tuple(invalid)))
             continue
         e, P = np.asarray(errs, float), np.asarray(covs, float)
         k = e.shape[1]
         q = nees(e, P)
-        rows.append(NeesRow(name, kind, k, len(q), float(q.mean()), float(np.median(q)),
-                            chi2_band(k, len(q), confidence), float(np.linalg.norm(e, axis=1).mean()),
-                            float(np.sqrt(np.trace(P, axis1=1, axis2=2)).mean()), tuple(invalid)))
+        rows.append(
+            NeesRow(
+                name,
+                kind,
+                k,
+                len(q),
+                float(q.mean()),
+                float(np.median(q)),
+                chi2_band(k, len(q), confidence),
+                float(np.linalg.norm(e, axis=1).mean()),
+                float(np.sqrt(np.trace(P, axis1=1, axis2=2)).mean()),
+                tuple(invalid),
+            )
+        )
     skipped = sorted({n for r in runs for n in r["skipped"]})
     return rows, skipped
 
 
-def nees_study(scenario: str, seeds: int = 20, *, overrides: tuple = (), render: bool = False, workers: int = 1,
-               seed_start: int = 0, on_run: Callable[[], None] | None = None,
-               confidence: float = 0.95, duration_s: float | None = None) -> NeesStudy:
+def nees_study(
+    scenario: str,
+    seeds: int = 20,
+    *,
+    overrides: tuple = (),
+    render: bool = False,
+    workers: int = 1,
+    seed_start: int = 0,
+    on_run: Callable[[], None] | None = None,
+    confidence: float = 0.95,
+    duration_s: float | None = None,
+) -> NeesStudy:
     from sim.experiments.sweep import (
         experiment_inputs,
         map_unordered,

@@ -44,7 +44,7 @@ CASES = {
                                  ("crosswind", ("localization.wind=estimate",)), "final:true_average", "median <= 1.5 m"),
     "terrain_hilly": Case("terrain_hilly", "hilly", ("localization.ground=terrain",), ("thesis_orbit", ()),
                           "raw_median", "ratio to flat <= 1.25"),
-}  # fmt: skip (aligned by hand)
+}  # aligned by hand # fmt: skip
 
 
 def run_one(scenario: str, overrides: tuple[str, ...], seed: int, duration_s: float = 240.0) -> dict:
@@ -95,13 +95,14 @@ class Comparison:
 
     def report(self) -> str:
         c = self.case
-        lines = [f"{c.name}: {c.scenario} {' '.join(c.overrides)} vs {c.baseline[0]} {' '.join(c.baseline[1])}"
-                 f" ({c.figure}, seeds {self.seeds[0]}..{self.seeds[-1]}, goal {c.goal})"]
+        lines = [
+            f"{c.name}: {c.scenario} {' '.join(c.overrides)} vs {c.baseline[0]} {' '.join(c.baseline[1])}"
+            f" ({c.figure}, seeds {self.seeds[0]}..{self.seeds[-1]}, goal {c.goal})"
+        ]
         fmt = lambda x: "   n/a" if x is None else f"{x:6.2f}"  # noqa: E731 (a local shorthand)
         for s, m, b, w in zip(self.seeds, self.method, self.baseline, self.wind_error_mps):
             lines.append(f"  seed {s:3d}: method {fmt(m)} m   baseline {fmt(b)} m   wind error {fmt(w)} m/s")
-        lines.append(f"  median: method {fmt(self.method_median)} m   baseline {fmt(self.baseline_median)} m"
-                     f"   ratio {fmt(self.ratio)}")
+        lines.append(f"  median: method {fmt(self.method_median)} m   baseline {fmt(self.baseline_median)} m   ratio {fmt(self.ratio)}")
         return "\n".join(lines)
 
 
@@ -116,7 +117,7 @@ def compare_methods(case: Case | str, seeds=range(1, 13), *, jobs: int = 2, dura
     else:
         with ProcessPoolExecutor(max_workers=jobs) as pool:
             results = list(pool.map(run_one, *zip(*tasks)))
-    meth, base = results[: len(seeds)], results[len(seeds):]
+    meth, base = results[: len(seeds)], results[len(seeds) :]
     out = Comparison(c, seeds, method_metrics=meth)
     out.method = [figure_of(m, c.figure) for m in meth]
     out.baseline = [figure_of(m, c.figure) for m in base]

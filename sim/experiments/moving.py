@@ -44,8 +44,11 @@ def measure(name: str, seeds, sets=(), jobs: int = 2) -> dict:
     for est in runs[0]["estimators"]:
         fin = np.array([r["estimators"][est]["final_error_m"] or np.nan for r in runs], float)
         rms = np.array([r["estimators"][est]["rms_error_m"] or np.nan for r in runs], float)
-        table[est] = {"final_median_m": float(np.nanmedian(fin)), "final_max_m": float(np.nanmax(fin)),
-                      "rms_median_m": float(np.nanmedian(rms))}
+        table[est] = {
+            "final_median_m": float(np.nanmedian(fin)),
+            "final_max_m": float(np.nanmax(fin)),
+            "rms_median_m": float(np.nanmedian(rms)),
+        }
     return {"table": table, "runs": runs}
 
 
@@ -59,11 +62,16 @@ def main(argv=None) -> None:
     a = p.parse_args(argv)
     res = measure(a.scenario, seeds_of(a.seeds), a.sets, a.jobs)
     if a.json:
-        per_seed = [{"seed": r["seed"], "termination": r["termination"],
-                     "final_error_m": {k: v["final_error_m"] for k, v in r["estimators"].items()},
-                     "rms_error_m": {k: v["rms_error_m"] for k, v in r["estimators"].items()}} for r in res["runs"]]
-        Path(a.json).write_text(json.dumps({"scenario": a.scenario, "sets": a.sets, "table": res["table"],
-                                            "runs": per_seed}, indent=1))
+        per_seed = [
+            {
+                "seed": r["seed"],
+                "termination": r["termination"],
+                "final_error_m": {k: v["final_error_m"] for k, v in r["estimators"].items()},
+                "rms_error_m": {k: v["rms_error_m"] for k, v in r["estimators"].items()},
+            }
+            for r in res["runs"]
+        ]
+        Path(a.json).write_text(json.dumps({"scenario": a.scenario, "sets": a.sets, "table": res["table"], "runs": per_seed}, indent=1))
     terms = Counter(r["termination"] for r in res["runs"])  # how many runs ended how (a lost flight shows here)
     print(f"{a.scenario} {' '.join(a.sets)} seeds {a.seeds}: terminations {dict(sorted(terms.items()))}")
     print(f"{'estimator':16s} {'final median':>12s} {'final max':>10s} {'rms (2nd half) median':>22s}")

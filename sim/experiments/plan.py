@@ -135,14 +135,14 @@ def _wind_ne(scn: Scenario) -> np.ndarray:
     return scn.wind.steady.speed_mps * np.array([math.cos(to), math.sin(to)])
 
 
-def orbit_geometry(radius_m: float, altitude_m: float, airspeed_mps: float, wind_mps: float = 0.0,
-                   pitch_deg: float = DEFAULT_PITCH_DEG, direction: int = 1) -> Geometry:
+def orbit_geometry(
+    radius_m: float, altitude_m: float, airspeed_mps: float, wind_mps: float = 0.0, pitch_deg: float = DEFAULT_PITCH_DEG, direction: int = 1
+) -> Geometry:
     """The flown geometry of a steady orbit around the target (see the module docstring)."""
     from localization.geometry import R_body_from_vehicle
 
     if not (radius_m > 0 and altitude_m > 0 and airspeed_mps > 0):
-        raise UavlocInputError(f"orbit radius ({radius_m}), altitude ({altitude_m}) and airspeed "
-                               f"({airspeed_mps}) must be > 0")
+        raise UavlocInputError(f"orbit radius ({radius_m}), altitude ({altitude_m}) and airspeed ({airspeed_mps}) must be > 0")
     phi = direction * math.atan(airspeed_mps**2 / (GRAVITY_MPS2 * radius_m))
     phi_max = math.atan((airspeed_mps + wind_mps) ** 2 / (GRAVITY_MPS2 * radius_m))
     # UAV at the origin flying north (yaw 0); a clockwise orbit has the target on the right (east)
@@ -151,15 +151,33 @@ def orbit_geometry(radius_m: float, altitude_m: float, airspeed_mps: float, wind
     d_b = R @ d_ned
     az = math.degrees(math.atan2(d_b[1], d_b[0]))
     el = math.degrees(math.atan2(d_b[2], math.hypot(d_b[0], d_b[1])))
-    return Geometry(float(radius_m), float(altitude_m), math.degrees(abs(phi)), math.degrees(phi_max),
-                    float(pitch_deg), az, el, float(np.linalg.norm(d_ned)),
-                    math.degrees(math.atan2(altitude_m, radius_m)))
+    return Geometry(
+        float(radius_m),
+        float(altitude_m),
+        math.degrees(abs(phi)),
+        math.degrees(phi_max),
+        float(pitch_deg),
+        az,
+        el,
+        float(np.linalg.norm(d_ned)),
+        math.degrees(math.atan2(altitude_m, radius_m)),
+    )
 
 
 def nominal_of(g: Geometry, scn: Scenario, direction: int = 1) -> Nominal:
-    return Nominal(gimbal_az_deg=g.gimbal_az_deg, gimbal_el_deg=g.gimbal_el_deg, roll_deg=direction * g.bank_deg,
-                   pitch_deg=g.pitch_deg, yaw_deg=0.0, north_m=0.0, east_m=0.0, altitude_m=g.altitude_m,
-                   pixel_x=scn.camera.width_px / 2.0, pixel_y=scn.camera.height_px / 2.0, focal_px=scn.camera.fx_px)
+    return Nominal(
+        gimbal_az_deg=g.gimbal_az_deg,
+        gimbal_el_deg=g.gimbal_el_deg,
+        roll_deg=direction * g.bank_deg,
+        pitch_deg=g.pitch_deg,
+        yaw_deg=0.0,
+        north_m=0.0,
+        east_m=0.0,
+        altitude_m=g.altitude_m,
+        pixel_x=scn.camera.width_px / 2.0,
+        pixel_y=scn.camera.height_px / 2.0,
+        focal_px=scn.camera.fx_px,
+    )
 
 
 # --- error budget ---------------------------------------------------------------------------
@@ -192,13 +210,30 @@ def budget(scn: Scenario, dynamic: bool = False) -> tuple[Uncertainty, np.ndarra
         yaw = a2 if t.heading_source == "ahrs" else U.yaw_deg
         U = Uncertainty(**{**U.__dict__, "roll_deg": a2, "pitch_deg": a2, "yaw_deg": yaw})
     ahrs = t.heading_source == "ahrs"
-    noise = {"gimbal_az": 0.0, "gimbal_el": 0.0, "roll": att.noise_sigma, "pitch": att.noise_sigma,
-             "yaw": att.noise_sigma if ahrs else 0.0, "north": t.gps.horizontal_m.noise_sigma,
-             "east": t.gps.horizontal_m.noise_sigma, "altitude": t.baro_altitude_m.noise_sigma,
-             "pixel_x": scn.camera.pixel_noise_px, "pixel_y": scn.camera.pixel_noise_px}
-    bias = {"gimbal_az": scn.gimbal.bias_sigma_deg, "gimbal_el": scn.gimbal.bias_sigma_deg, "roll": att.bias_sigma,
-            "pitch": att.bias_sigma, "yaw": att.bias_sigma if ahrs else 0.0, "north": 0.0, "east": 0.0,
-            "altitude": t.baro_altitude_m.bias_sigma, "pixel_x": 0.0, "pixel_y": 0.0}
+    noise = {
+        "gimbal_az": 0.0,
+        "gimbal_el": 0.0,
+        "roll": att.noise_sigma,
+        "pitch": att.noise_sigma,
+        "yaw": att.noise_sigma if ahrs else 0.0,
+        "north": t.gps.horizontal_m.noise_sigma,
+        "east": t.gps.horizontal_m.noise_sigma,
+        "altitude": t.baro_altitude_m.noise_sigma,
+        "pixel_x": scn.camera.pixel_noise_px,
+        "pixel_y": scn.camera.pixel_noise_px,
+    }
+    bias = {
+        "gimbal_az": scn.gimbal.bias_sigma_deg,
+        "gimbal_el": scn.gimbal.bias_sigma_deg,
+        "roll": att.bias_sigma,
+        "pitch": att.bias_sigma,
+        "yaw": att.bias_sigma if ahrs else 0.0,
+        "north": 0.0,
+        "east": 0.0,
+        "altitude": t.baro_altitude_m.bias_sigma,
+        "pixel_x": 0.0,
+        "pixel_y": 0.0,
+    }
     names = [s.name for s in SOURCES]
     return U, np.array([noise[n] for n in names]), np.array([bias[n] for n in names])
 
@@ -247,20 +282,31 @@ def _directions(scn: Scenario) -> list[tuple[int, float]]:
     return [(d0, first), (-d0, 1.0 - first)]
 
 
-def evaluate(scn: Scenario, radius_m: float, altitude_m: float, *, estimator: str = "true_average",
-             pitch_deg: float = DEFAULT_PITCH_DEG, mc_samples: int = 20_000, seed: int = 0) -> Candidate:
+def evaluate(
+    scn: Scenario,
+    radius_m: float,
+    altitude_m: float,
+    *,
+    estimator: str = "true_average",
+    pitch_deg: float = DEFAULT_PITCH_DEG,
+    mc_samples: int = 20_000,
+    seed: int = 0,
+) -> Candidate:
     """Predicted errors and feasibility of one orbit for ``scn`` (its wind, budget, camera, duration)."""
     if estimator not in ESTIMATOR_MODELS:
-        raise UavlocInputError(f"--estimator {estimator!r}: the planner has an error model for "
-                               f"{', '.join(ESTIMATOR_MODELS)}; choose one of them")
+        raise UavlocInputError(
+            f"--estimator {estimator!r}: the planner has an error model for {', '.join(ESTIMATOR_MODELS)}; choose one of them"
+        )
     va, w = scn.mission.airspeed_mps, scn.wind.steady.speed_mps
     d0 = 1 if scn.mission.orbit.direction == "cw" else -1
     g = orbit_geometry(radius_m, altitude_m, va, w, pitch_deg, d0)
     reasons = []
     limit = _roll_limit_deg()
     if g.bank_max_deg > limit:
-        reasons.append(f"bank {g.bank_max_deg:.0f} deg at Vg {va + w:.1f} m/s > roll limit {limit:.0f} deg "
-                       f"(radius >= {(va + w) ** 2 / (GRAVITY_MPS2 * math.tan(math.radians(limit))):.0f} m)")
+        reasons.append(
+            f"bank {g.bank_max_deg:.0f} deg at Vg {va + w:.1f} m/s > roll limit {limit:.0f} deg "
+            f"(radius >= {(va + w) ** 2 / (GRAVITY_MPS2 * math.tan(math.radians(limit))):.0f} m)"
+        )
     lo, hi = scn.gimbal.el_limits_deg
     if not lo <= g.gimbal_el_deg <= hi:
         reasons.append(f"gimbal el {g.gimbal_el_deg:.0f} deg outside gimbal.el_limits_deg [{lo:g}, {hi:g}]")
@@ -277,8 +323,7 @@ def evaluate(scn: Scenario, radius_m: float, altitude_m: float, *, estimator: st
         J = jacobian(nom)
     except ValueError as exc:
         reasons.append(f"line of sight misses the ground ({exc})")
-        return Candidate(g, math.inf, math.inf, math.inf, math.inf, (math.nan, math.nan), dynamic, area, False,
-                         tuple(reasons), estimator)
+        return Candidate(g, math.inf, math.inf, math.inf, math.inf, (math.nan, math.nan), dynamic, area, False, tuple(reasons), estimator)
     # 1. white noise, over the independent samples in the averaging time
     window = scn.orbit_period_s if estimator in ("kalman", "moving_average") else scn.duration_s
     n_frames = max(1.0, window * min(scn.camera.rate_hz, scn.telemetry.rate_hz))
@@ -290,44 +335,58 @@ def evaluate(scn: Scenario, radius_m: float, altitude_m: float, *, estimator: st
     turn = _rotating_remainder(va * window / radius_m) if estimator not in ("kalman", "moving_average") else 0.0
     rotating = turn * math.sqrt(float(np.trace(J @ np.diag(s_bias**2) @ J.T)))
     # 3. what does not average out: crab (per direction, time-weighted) and a GPS bias
-    crab = sum(frac * crab_bias_ne_m(scn, radius_m, d) for d, frac in _directions(scn)) \
-        if estimator not in ("kalman", "moving_average") else crab_bias_ne_m(scn, radius_m, _directions(scn)[-1][0])
+    crab = (
+        sum(frac * crab_bias_ne_m(scn, radius_m, d) for d, frac in _directions(scn))
+        if estimator not in ("kalman", "moving_average")
+        else crab_bias_ne_m(scn, radius_m, _directions(scn)[-1][0])
+    )
     fixed = math.hypot(float(np.linalg.norm(crab)), math.sqrt(2.0) * scn.telemetry.gps.horizontal_m.bias_sigma)
-    return Candidate(g, r95, noise, rotating, fixed, (float(crab[0]), float(crab[1])), dynamic, area,
-                     not reasons, tuple(reasons), estimator)
+    return Candidate(
+        g, r95, noise, rotating, fixed, (float(crab[0]), float(crab[1])), dynamic, area, not reasons, tuple(reasons), estimator
+    )
 
 
-def plan(scn: Scenario, *, estimator: str | None = None, radii_m: Iterable[float] = DEFAULT_RADII_M,
-         altitudes_m: Iterable[float] = DEFAULT_ALTITUDES_M, pitch_deg: float = DEFAULT_PITCH_DEG,
-         mc_samples: int = 20_000) -> Plan:
+def plan(
+    scn: Scenario,
+    *,
+    estimator: str | None = None,
+    radii_m: Iterable[float] = DEFAULT_RADII_M,
+    altitudes_m: Iterable[float] = DEFAULT_ALTITUDES_M,
+    pitch_deg: float = DEFAULT_PITCH_DEG,
+    mc_samples: int = 20_000,
+) -> Plan:
     """Evaluate every radius x altitude and pick the feasible one with the least predicted error."""
     est = estimator or scn.mission.center_estimator
     if est not in ESTIMATOR_MODELS:
         kinds = {e.name: e.kind for e in scn.estimators}
         est = kinds.get(est, est)
     if estimator is None and est not in ESTIMATOR_MODELS:  # the user never typed --estimator: say where it came from
-        raise UavlocInputError(f"{scn.name}: mission.center_estimator is {scn.mission.center_estimator!r} (kind "
-                               f"{est!r}), which the planner has no error model for; pass --estimator with one of "
-                               f"{', '.join(ESTIMATOR_MODELS)} (e.g. --estimator true_average)")
+        raise UavlocInputError(
+            f"{scn.name}: mission.center_estimator is {scn.mission.center_estimator!r} (kind "
+            f"{est!r}), which the planner has no error model for; pass --estimator with one of "
+            f"{', '.join(ESTIMATOR_MODELS)} (e.g. --estimator true_average)"
+        )
     radii, alts = [float(r) for r in radii_m], [float(a) for a in altitudes_m]
     if not radii or not alts:
         raise UavlocInputError("--radii and --altitudes need at least one value each")
-    cands = tuple(evaluate(scn, r, a, estimator=est, pitch_deg=pitch_deg, mc_samples=mc_samples)
-                  for r in radii for a in alts)
+    cands = tuple(evaluate(scn, r, a, estimator=est, pitch_deg=pitch_deg, mc_samples=mc_samples) for r in radii for a in alts)
     ok = [c for c in cands if c.feasible]
     best = min(ok, key=lambda c: c.predicted_m) if ok else None
     notes = []
     if scn.telemetry.heading_source == "gps_course" and scn.wind.steady.speed_mps > 0:
         if scn.mission.orbit_pattern == "cw_then_ccw":
-            notes.append("GPS course as heading: the crab bias grows with the radius; flying cw then ccw "
-                         "(mission.orbit_pattern, as set) cancels it in proportion to the time flown each way")
+            notes.append(
+                "GPS course as heading: the crab bias grows with the radius; flying cw then ccw "
+                "(mission.orbit_pattern, as set) cancels it in proportion to the time flown each way"
+            )
         else:
-            notes.append("GPS course as heading: the crab bias grows with the radius and does not average out "
-                         "(mission.orbit_pattern=cw_then_ccw cancels it)")
+            notes.append(
+                "GPS course as heading: the crab bias grows with the radius and does not average out "
+                "(mission.orbit_pattern=cw_then_ccw cancels it)"
+            )
     missing = unmodelled_errors(scn)
     if missing:
-        notes.append("not in the prediction (it is a lower bound here; `uavloc plan --check` flies the candidates): "
-                     + "; ".join(missing))
+        notes.append("not in the prediction (it is a lower bound here; `uavloc plan --check` flies the candidates): " + "; ".join(missing))
     return Plan(scn.name, est, cands, best, tuple(notes))
 
 
@@ -337,8 +396,7 @@ def unmodelled_errors(scn: Scenario, scene=None) -> list[str]:
     out = []
     t = scn.telemetry
     if t.model != "table_4_1":
-        out.append(f"telemetry.model {t.model} (the prediction uses the telemetry.* Table 4.1 budget, not this "
-                   "model's GPS/IMU/EKF errors)")
+        out.append(f"telemetry.model {t.model} (the prediction uses the telemetry.* Table 4.1 budget, not this model's GPS/IMU/EKF errors)")
     if scn.scene.target.motion.kind != "stationary":
         out.append(f"scene.target.motion {scn.scene.target.motion.kind} (the planner's target stays put)")
     if t.clock.offset_s or t.clock.jitter_sigma_s:
@@ -357,8 +415,10 @@ def unmodelled_errors(scn: Scenario, scene=None) -> list[str]:
         terrain = (scene or build_scene(scn)).terrain
         if not terrain.is_flat:
             h = terrain.heights_m
-            out.append(f"terrain relief of {float(h.max() - h.min()):.0f} m under the flat ground of thesis eq. 3.13 "
-                       "(localization.ground: terrain intersects the map)")
+            out.append(
+                f"terrain relief of {float(h.max() - h.min()):.0f} m under the flat ground of thesis eq. 3.13 "
+                "(localization.ground: terrain intersects the map)"
+            )
     if _faults_on(scn.faults):
         out.append("faults")
     return out
@@ -368,8 +428,11 @@ def _faults_on(spec) -> bool:
     """Any fault switched on: a non-zero probability or a window anywhere in the faults: section."""
     for v in spec.model_dump().values():
         for k, x in v.items():
-            if (k.endswith("_windows_s") and x) or (k.endswith("_probability_per_frame") and x) or (
-                    k.endswith("_probability_per_record") and x):
+            if (
+                (k.endswith("_windows_s") and x)
+                or (k.endswith("_probability_per_frame") and x)
+                or (k.endswith("_probability_per_record") and x)
+            ):
                 return True
     return False
 
@@ -394,10 +457,19 @@ def _check_job(doc: dict, overrides: tuple, index: int) -> dict:
     return run_point(doc, SweepPoint(index, overrides, (), 0), False)
 
 
-def check_plan(scenario: str, *, radii_m=(40.0, 60.0, 90.0), altitudes_m=(45.0, 70.0, 110.0), seeds: int = 4,
-               duration_s: float = 180.0, estimator: str | None = None, workers: int = 1,
-               pitch_deg: float = DEFAULT_PITCH_DEG, overrides: tuple = (),
-               on_run: Callable[[], None] | None = None) -> CheckResult:
+def check_plan(
+    scenario: str,
+    *,
+    radii_m=(40.0, 60.0, 90.0),
+    altitudes_m=(45.0, 70.0, 110.0),
+    seeds: int = 4,
+    duration_s: float = 180.0,
+    estimator: str | None = None,
+    workers: int = 1,
+    pitch_deg: float = DEFAULT_PITCH_DEG,
+    overrides: tuple = (),
+    on_run: Callable[[], None] | None = None,
+) -> CheckResult:
     """Fly every radius x altitude for ``seeds`` seeds (analytic camera) and rank-correlate."""
     from scipy.stats import spearmanr
 
@@ -418,8 +490,7 @@ def check_plan(scenario: str, *, radii_m=(40.0, 60.0, 90.0), altitudes_m=(45.0, 
     for r in radii_m:
         for a in altitudes_m:
             for s in range(seeds):
-                ov = fixed + (f"mission.orbit.radius_m={r}", f"mission.altitude_m={a}", f"initial.altitude_m={a}",
-                              f"seed={s}")
+                ov = fixed + (f"mission.orbit.radius_m={r}", f"mission.altitude_m={a}", f"initial.altitude_m={a}", f"seed={s}")
                 scenario_from_document(doc, ov, str(source))  # every job valid before the first flight
                 jobs.append((doc, ov, len(jobs)))
                 keys.append((float(r), float(a)))
@@ -441,10 +512,18 @@ def check_plan(scenario: str, *, radii_m=(40.0, 60.0, 90.0), altitudes_m=(45.0, 
         col = "raw_p95_error_m" if est == "raw" else f"{est}_final_error_m"
         meas = [x[col] for x in rs if x.get(col) is not None]
         raw = [x["raw_p95_error_m"] for x in rs if x.get("raw_p95_error_m") is not None]
-        points.append({"radius_m": r, "altitude_m": a, "predicted_m": c.predicted_m,
-                       "measured_m": float(np.mean(meas)) if meas else math.nan, "raw_r95_m": c.raw_r95_m,
-                       "raw_p95_m": float(np.mean(raw)) if raw else math.nan, "runs": len(rs),
-                       "feasible": c.feasible})
+        points.append(
+            {
+                "radius_m": r,
+                "altitude_m": a,
+                "predicted_m": c.predicted_m,
+                "measured_m": float(np.mean(meas)) if meas else math.nan,
+                "raw_r95_m": c.raw_r95_m,
+                "raw_p95_m": float(np.mean(raw)) if raw else math.nan,
+                "runs": len(rs),
+                "feasible": c.feasible,
+            }
+        )
     ok = [p for p in points if np.isfinite(p["measured_m"])]
     if len(ok) < 3:
         raise RuntimeError(f"plan check: only {len(ok)} grid points produced a result ({failed} runs failed)")

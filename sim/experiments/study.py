@@ -70,7 +70,7 @@ def uncertainty_of(scn: Scenario) -> Uncertainty:
         gimbal_az_deg=max(gim, 1e-9), gimbal_el_deg=max(gim, 1e-9), roll_deg=max(att, 1e-9),
         pitch_deg=max(att, 1e-9), yaw_deg=max(yaw, 1e-9), north_m=max(gps, 1e-9), east_m=max(gps, 1e-9),
         altitude_m=max(2 * _total(t.baro_altitude_m), 1e-9), pixel_x=max(pix, 1e-9), pixel_y=max(pix, 1e-9),
-    )  # fmt: skip (aligned by hand)
+    )  # aligned by hand # fmt: skip
 
 
 def _estimators(metrics: dict) -> dict:
@@ -105,10 +105,14 @@ def _run(scenario_doc: dict, overrides: tuple[str, ...], render: bool) -> dict:
 
 def _run_row(r: dict) -> dict:
     m = r["metrics"]
-    return {"seed": r["seed"], "reject_crosswind_deg": r["reject"], "termination": m.get("termination"),
-            "flight_failed": bool(m.get("flight_failed", False)),
-            "raw_p95_error_m": (m.get("raw") or {}).get("p95_error_m"),
-            **{f"{n}_final_error_m": f["final_error_m"] for n, f in _estimators(m).items()}}
+    return {
+        "seed": r["seed"],
+        "reject_crosswind_deg": r["reject"],
+        "termination": m.get("termination"),
+        "flight_failed": bool(m.get("flight_failed", False)),
+        "raw_p95_error_m": (m.get("raw") or {}).get("p95_error_m"),
+        **{f"{n}_final_error_m": f["final_error_m"] for n, f in _estimators(m).items()},
+    }
 
 
 class StudyFailedError(RuntimeError):
@@ -142,20 +146,22 @@ class StudyResult:
 
 def study_payload(res: StudyResult) -> dict:
     """The JSON form of a study (``uavloc study --json`` / study.json): every NaN and inf as null."""
-    return _json_safe({
-        "seeds": res.seeds,
-        "reject_crosswind_deg": res.reject_crosswind_deg,
-        "raw_p95_m": res.raw_p95_m,
-        "mc_r95_m": res.mc_r95_m,
-        "p95_over_r95": res.p95_over_r95,
-        "mc_nominal": asdict(res.mc_nominal),
-        "estimators": res.filters,
-        "runs_finished": len(res.runs),
-        "runs_failed": len(res.failed),
-        "runs_flight_failed_excluded": res.flight_failed,
-        "runs_in_figures": res.runs_in_figures,
-        "interrupted": res.interrupted,
-    })
+    return _json_safe(
+        {
+            "seeds": res.seeds,
+            "reject_crosswind_deg": res.reject_crosswind_deg,
+            "raw_p95_m": res.raw_p95_m,
+            "mc_r95_m": res.mc_r95_m,
+            "p95_over_r95": res.p95_over_r95,
+            "mc_nominal": asdict(res.mc_nominal),
+            "estimators": res.filters,
+            "runs_finished": len(res.runs),
+            "runs_failed": len(res.failed),
+            "runs_flight_failed_excluded": res.flight_failed,
+            "runs_in_figures": res.runs_in_figures,
+            "interrupted": res.interrupted,
+        }
+    )
 
 
 def dumps_study(res: StudyResult) -> str:
@@ -185,8 +191,11 @@ def thesis_study(
     # scenario gives its own forecast (operator.wind_forecast): the harness says so, the station never
     # reads the true wind.
     w = base.wind.steady
-    forecast = () if base.operator.wind_forecast is not None else (
-        f"operator.wind_forecast={{speed_mps: {w.speed_mps!r}, from_deg: {w.from_deg!r}}}",)
+    forecast = (
+        ()
+        if base.operator.wind_forecast is not None
+        else (f"operator.wind_forecast={{speed_mps: {w.speed_mps!r}, from_deg: {w.from_deg!r}}}",)
+    )
     jobs = []
     for seed in range(seeds):
         for reject in (None, reject_crosswind_deg):
@@ -224,24 +233,33 @@ def thesis_study(
     return _summarise(base, out, failed, seeds, reject_crosswind_deg, mc_samples, interrupted)
 
 
-def _summarise(base: Scenario, out: list, failed: list, seeds: int, reject_crosswind_deg: float,
-               mc_samples: int, interrupted: bool) -> StudyResult:
+def _summarise(
+    base: Scenario, out: list, failed: list, seeds: int, reject_crosswind_deg: float, mc_samples: int, interrupted: bool
+) -> StudyResult:
     all_out, out = out, [r for r in out if not r.get("flight_failed")]  # failed flights: no figures
     without = [r for r in out if r["reject"] is None]
     with_ = [r for r in out if r["reject"] is not None]
-    pooled = {k: np.concatenate([r["err_m"] for r in rs] or [np.empty(0)])
-              for k, rs in (("without", without), ("with", with_))}
+    pooled = {k: np.concatenate([r["err_m"] for r in rs] or [np.empty(0)]) for k, rs in (("without", without), ("with", with_))}
     flown = np.concatenate([r["geometry"] for r in without] or [np.empty((0, 4))])
     if not len(flown):
         flown = np.concatenate([r["geometry"] for r in out] or [np.empty((0, 4))])
     if not len(flown):
-        raise StudyFailedError(f"study: no run produced a used sample ({len(failed)} failed, "
-                               f"{len(all_out) - len(out)} flights failed); nothing to compare",
-                               sorted((_run_row(r) for r in all_out), key=lambda r: r["seed"]) + list(failed))
+        raise StudyFailedError(
+            f"study: no run produced a used sample ({len(failed)} failed, {len(all_out) - len(out)} flights failed); nothing to compare",
+            sorted((_run_row(r) for r in all_out), key=lambda r: r["seed"]) + list(failed),
+        )
     geom = np.median(flown, axis=0)
-    nominal = Nominal(gimbal_az_deg=float(geom[0]), gimbal_el_deg=float(geom[1]), roll_deg=float(geom[2]),
-                      pitch_deg=float(geom[3]), yaw_deg=0.0, altitude_m=base.mission.altitude_m,
-                      pixel_x=base.camera.width_px / 2, pixel_y=base.camera.height_px / 2, focal_px=base.camera.fx_px)
+    nominal = Nominal(
+        gimbal_az_deg=float(geom[0]),
+        gimbal_el_deg=float(geom[1]),
+        roll_deg=float(geom[2]),
+        pitch_deg=float(geom[3]),
+        yaw_deg=0.0,
+        altitude_m=base.mission.altitude_m,
+        pixel_x=base.camera.width_px / 2,
+        pixel_y=base.camera.height_px / 2,
+        focal_px=base.camera.fx_px,
+    )
     mc = monte_carlo(nominal, uncertainty_of(base), samples=mc_samples, seed=0)
     filters = {}
     for name in [e.name for e in base.estimators]:

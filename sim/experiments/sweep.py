@@ -73,9 +73,11 @@ def parse_grid(specs: list[str]) -> list[tuple[str, list[str]]]:
     for spec in specs:
         key, sep, values = spec.partition("=")
         if values.strip()[:1] in ("[", "{"):
-            raise UavlocInputError(f"--grid {spec!r}: give the values comma-separated without brackets, e.g. "
-                                   f"--grid {key.strip()}=0,2.24,5 (a value that is itself a list or mapping "
-                                   "cannot be swept from the command line; use a sweep file, docs/sweeps.md)")
+            raise UavlocInputError(
+                f"--grid {spec!r}: give the values comma-separated without brackets, e.g. "
+                f"--grid {key.strip()}=0,2.24,5 (a value that is itself a list or mapping "
+                "cannot be swept from the command line; use a sweep file, docs/sweeps.md)"
+            )
         vals = [v.strip() for v in values.split(",") if v.strip()]
         if not sep or not key.strip() or not vals:
             raise UavlocInputError(f"--grid {spec!r}: expected key.path=v1,v2,..., e.g. wind.steady.speed_mps=0,2.24,5")
@@ -114,18 +116,19 @@ Sample = tuple[tuple[str, str], ...]  # one random point: (key, value text) per 
 MAX_SWEEP_RUNS = 100_000  # about a day of 240 s runs on 2 cores; beyond it, split the sweep
 
 
-def sweep_points(grid: list[tuple[str, list[str]]], seeds: list[int], fixed: tuple[str, ...] = (),
-                 samples: list[Sample] | None = None) -> list[SweepPoint]:
+def sweep_points(
+    grid: list[tuple[str, list[str]]], seeds: list[int], fixed: tuple[str, ...] = (), samples: list[Sample] | None = None
+) -> list[SweepPoint]:
     """The points: every grid combination (x every random sample, if any) x every seed, in that order.
     UavlocInputError beyond MAX_SWEEP_RUNS runs (before anything is built: the count is a product)."""
     n = max(1, len(samples or ())) * len(seeds)
     for _, vals in grid:
         n *= len(vals)
     if n > MAX_SWEEP_RUNS:
-        sizes = " x ".join([*(str(len(v)) for _, v in grid), *([str(len(samples))] if samples else []),
-                            f"{len(seeds)} seeds"])
-        raise UavlocInputError(f"the sweep has {n:,} runs ({sizes}), more than {MAX_SWEEP_RUNS:,}; give fewer values "
-                               "or seeds, or split it into several sweeps")
+        sizes = " x ".join([*(str(len(v)) for _, v in grid), *([str(len(samples))] if samples else []), f"{len(seeds)} seeds"])
+        raise UavlocInputError(
+            f"the sweep has {n:,} runs ({sizes}), more than {MAX_SWEEP_RUNS:,}; give fewer values or seeds, or split it into several sweeps"
+        )
     keys = [k for k, _ in grid]
     points = []
     for combo in itertools.product(*(v for _, v in grid)) if grid else [()]:
@@ -200,8 +203,13 @@ def preflight_once(scn, checked: set, source: str) -> None:
     from sim.world import preflight
 
     motion = scn.scene.target.motion
-    key = (scn.scene.model_dump_json(), scn.initial.model_dump_json(), tuple(e.name for e in scn.estimators),
-           scn.duration_s, scn.seed if getattr(motion, "kind", None) == "random_walk" else None)
+    key = (
+        scn.scene.model_dump_json(),
+        scn.initial.model_dump_json(),
+        tuple(e.name for e in scn.estimators),
+        scn.duration_s,
+        scn.seed if getattr(motion, "kind", None) == "random_walk" else None,
+    )
     if key not in checked:
         preflight(scn, source=source)
         checked.add(key)
@@ -270,10 +278,15 @@ def run_point(scenario_doc: dict, point: SweepPoint, render: bool) -> dict:
         row["termination"] = f"error: {type(exc).__name__}: {exc}"
         return row
     row.update(
-        detections=m["detections"], samples_used=m["samples_used"], termination=m["termination"],
-        raw_rms_error_m=m["raw"]["rms_error_m"], raw_median_error_m=m["raw"]["median_error_m"],
-        raw_p95_error_m=m["raw"]["p95_error_m"], orbit_radius_rms_error_m=m["orbit"]["radius_rms_error_m"],
-        real_time_factor=m["real_time_factor"], flight_failed=bool(m.get("flight_failed", False)),
+        detections=m["detections"],
+        samples_used=m["samples_used"],
+        termination=m["termination"],
+        raw_rms_error_m=m["raw"]["rms_error_m"],
+        raw_median_error_m=m["raw"]["median_error_m"],
+        raw_p95_error_m=m["raw"]["p95_error_m"],
+        orbit_radius_rms_error_m=m["orbit"]["radius_rms_error_m"],
+        real_time_factor=m["real_time_factor"],
+        flight_failed=bool(m.get("flight_failed", False)),
     )
     for name, f in (m.get("estimators", m.get("filters")) or {}).items():
         row[f"{name}_final_error_m"] = f["final_error_m"]
@@ -326,22 +339,40 @@ def check_scheduler(address: str, timeout_s: float = 3.0) -> None:
     except socket.timeout:
         head = None
     except OSError as exc:
-        raise UavlocInputError(f"--scheduler {address!r}: no Dask scheduler answers at {u.hostname}:{port} "
-                               f"({exc or 'timed out'}; waited {timeout_s:g} s); {hint}") from None
+        raise UavlocInputError(
+            f"--scheduler {address!r}: no Dask scheduler answers at {u.hostname}:{port} "
+            f"({exc or 'timed out'}; waited {timeout_s:g} s); {hint}"
+        ) from None
     n = int.from_bytes(head, "little") if head and len(head) == 8 else -1
     if not 0 < n < 1 << 24:
-        raise UavlocInputError(f"--scheduler {address!r}: something accepts connections at {u.hostname}:{port} but "
-                               f"sent no Dask handshake within {timeout_s:g} s: not a Dask scheduler; {hint}")
+        raise UavlocInputError(
+            f"--scheduler {address!r}: something accepts connections at {u.hostname}:{port} but "
+            f"sent no Dask handshake within {timeout_s:g} s: not a Dask scheduler; {hint}"
+        )
 
 
 # What a --no-render run imports (sim.loop and what sim.world.build imports lazily): imported in the
 # parent before a local cluster forks its workers, so that no worker imports them again.
 WARM_MODULES = (
-    "jsbsim", "pymap3d", "sim.loop", "sim.world", "sim.output.run_folder", "sim.config.scenario",
-    "sim.ground.station", "sim.ground.detector", "sim.ground.geolocator", "sim.harness.scoring",
-    "sim.sensors.analytic_camera", "sim.sensors.gimbal",
-    "sim.sensors.telemetry", "sim.sensors.video_link", "sim.scene.raycast", "sim.scene.motion",
-    "sim.vehicle.fdm", "sim.vehicle.envelope", "localization.estimators.filters",
+    "jsbsim",
+    "pymap3d",
+    "sim.loop",
+    "sim.world",
+    "sim.output.run_folder",
+    "sim.config.scenario",
+    "sim.ground.station",
+    "sim.ground.detector",
+    "sim.ground.geolocator",
+    "sim.harness.scoring",
+    "sim.sensors.analytic_camera",
+    "sim.sensors.gimbal",
+    "sim.sensors.telemetry",
+    "sim.sensors.video_link",
+    "sim.scene.raycast",
+    "sim.scene.motion",
+    "sim.vehicle.fdm",
+    "sim.vehicle.envelope",
+    "localization.estimators.filters",
 )
 
 
@@ -357,8 +388,9 @@ def start_method() -> str:
     method = os.environ.get("UAVLOC_DASK_START", "").strip()
     if method:
         if method not in multiprocessing.get_all_start_methods():
-            raise UavlocInputError(f"UAVLOC_DASK_START={method!r}: not a start method here; use one of "
-                                   f"{', '.join(multiprocessing.get_all_start_methods())}")
+            raise UavlocInputError(
+                f"UAVLOC_DASK_START={method!r}: not a start method here; use one of {', '.join(multiprocessing.get_all_start_methods())}"
+            )
         return method
     return "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
 
@@ -379,17 +411,22 @@ def local_cluster(workers: int):
     if method == "fork":
         for name in WARM_MODULES:
             importlib.import_module(name)
-    with dask.config.set({"distributed.worker.multiprocessing-method": method,
-                          "distributed.worker.profile.enabled": False,
-                          # the event-loop health tick (20 ms), system monitor (500 ms) and memory
-                          # monitor (100 ms) wake each worker's event loop, which then takes the GIL
-                          # from the run: ~5 % of its CPU at the defaults
-                          "distributed.admin.tick.interval": "1s",
-                          "distributed.admin.system-monitor.interval": "5s",
-                          "distributed.worker.memory.monitor-interval": "1s"}):
+    with dask.config.set(
+        {
+            "distributed.worker.multiprocessing-method": method,
+            "distributed.worker.profile.enabled": False,
+            # the event-loop health tick (20 ms), system monitor (500 ms) and memory
+            # monitor (100 ms) wake each worker's event loop, which then takes the GIL
+            # from the run: ~5 % of its CPU at the defaults
+            "distributed.admin.tick.interval": "1s",
+            "distributed.admin.system-monitor.interval": "5s",
+            "distributed.worker.memory.monitor-interval": "1s",
+        }
+    ):
         with _workers_ignore_sigint(method) as interrupted:
-            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                   dashboard_address="127.0.0.1:0")  # a free port: no warning when 8787 is taken
+            cluster = LocalCluster(
+                n_workers=workers, threads_per_worker=1, processes=True, dashboard_address="127.0.0.1:0"
+            )  # a free port: no warning when 8787 is taken
     # The scheduler (in this process) hooks a GC-timing callback into gc.callbacks; a Ctrl-C that lands
     # inside it is printed as "Exception ignored" and lost, and the sweep runs on. Its diagnosis is a
     # log line about long collections: not needed here.
@@ -588,8 +625,7 @@ def iter_results(
     scheduler: str | None = None,
 ) -> Iterator[dict]:
     """Yield result rows of ``points`` as runs finish (a task that raised gives an ``error:`` row)."""
-    for i, res in map_unordered(run_point, [(scenario_doc, p, render) for p in points], workers=workers,
-                                scheduler=scheduler):
+    for i, res in map_unordered(run_point, [(scenario_doc, p, render) for p in points], workers=workers, scheduler=scheduler):
         if isinstance(res, BaseException):
             res = {**_base_row(points[i]), "termination": f"error: {type(res).__name__}: {res}"}
         yield res
@@ -649,10 +685,19 @@ def intervals(df: pd.DataFrame, keys: list[str]) -> pd.DataFrame:
             v = pd.to_numeric(g[f], errors="coerce").dropna().to_numpy(float)
             mlo, mhi = bootstrap_interval(v, "median")
             alo, ahi = bootstrap_interval(v, "mean")
-            rows.append({**dict(zip(keys, vals)), "figure": f, "runs": int(v.size),
-                         "median_m": float(np.median(v)) if v.size else math.nan, "median_ci95_low_m": mlo,
-                         "median_ci95_high_m": mhi, "mean_m": float(v.mean()) if v.size else math.nan,
-                         "mean_ci95_low_m": alo, "mean_ci95_high_m": ahi})
+            rows.append(
+                {
+                    **dict(zip(keys, vals)),
+                    "figure": f,
+                    "runs": int(v.size),
+                    "median_m": float(np.median(v)) if v.size else math.nan,
+                    "median_ci95_low_m": mlo,
+                    "median_ci95_high_m": mhi,
+                    "mean_m": float(v.mean()) if v.size else math.nan,
+                    "mean_ci95_low_m": alo,
+                    "mean_ci95_high_m": ahi,
+                }
+            )
     return pd.DataFrame(rows)
 
 
@@ -679,8 +724,9 @@ def errors_figure(df: pd.DataFrame, keys: list[str]):
 
     x = keys[0]
     g = df.groupby(x)[figs].mean()
-    title = textwrap.fill(f"horizontal error against {x}, mean over seeds"
-                          + (f" and {', '.join(keys[1:])}" if keys[1:] else ""), _WRAP_CHARS)
+    title = textwrap.fill(
+        f"horizontal error against {x}, mean over seeds" + (f" and {', '.join(keys[1:])}" if keys[1:] else ""), _WRAP_CHARS
+    )
     xlabel = textwrap.fill(x, _WRAP_CHARS)
     extra_lines = title.count("\n") + xlabel.count("\n")
     fig, ax = plt.subplots(figsize=(7, 4.5 + 0.16 * extra_lines))
@@ -777,8 +823,17 @@ def _versions() -> dict:
     return {"manifest_format": MANIFEST_FORMAT, "uavloc": package_version()}
 
 
-def _manifest(doc: dict, source: Path, grid, seeds, fixed, duration_s: float, render: bool,
-              samples: list[Sample] | None = None, sweep_file: str | None = None) -> dict:
+def _manifest(
+    doc: dict,
+    source: Path,
+    grid,
+    seeds,
+    fixed,
+    duration_s: float,
+    render: bool,
+    samples: list[Sample] | None = None,
+    sweep_file: str | None = None,
+) -> dict:
     man = {
         "version": _versions(),
         "scenario_source": str(source),
@@ -803,8 +858,9 @@ def _dumps(obj: Any, where: str) -> str:
     try:
         return json.dumps(obj, indent=2, sort_keys=True, allow_nan=False)
     except (ValueError, TypeError) as exc:
-        raise UavlocInputError(f"{where}: the scenario cannot be stored as JSON ({exc}); NaN, infinities "
-                               "and non-text keys are not allowed") from None
+        raise UavlocInputError(
+            f"{where}: the scenario cannot be stored as JSON ({exc}); NaN, infinities and non-text keys are not allowed"
+        ) from None
 
 
 def _check_or_write_manifest(out_dir: Path, manifest: dict) -> None:
@@ -812,8 +868,9 @@ def _check_or_write_manifest(out_dir: Path, manifest: dict) -> None:
     text = _dumps(manifest, str(manifest["scenario_source"])) + "\n"
     if not path.exists():
         if (out_dir / RUNS).exists():
-            raise UavlocInputError(f"{out_dir}: holds {RUNS} but no {MANIFEST}; it is not a sweep folder this "
-                                   "version can resume: give another --out")
+            raise UavlocInputError(
+                f"{out_dir}: holds {RUNS} but no {MANIFEST}; it is not a sweep folder this version can resume: give another --out"
+            )
         _write_text(path, text)
         return
     try:
@@ -830,9 +887,15 @@ def _check_or_write_manifest(out_dir: Path, manifest: dict) -> None:
 
 
 # How a manifest key is set, for the refusal message ("fixed" is the --set overrides and duration).
-_SET_BY = {"fixed": "--set / --duration", "grid": "--grid or the file's grid:", "seeds": "--seeds",
-           "duration_s": "--duration", "render": "--render", "samples": "the file's random:",
-           "scenario": "the scenario file's contents"}
+_SET_BY = {
+    "fixed": "--set / --duration",
+    "grid": "--grid or the file's grid:",
+    "seeds": "--seeds",
+    "duration_s": "--duration",
+    "render": "--render",
+    "samples": "the file's random:",
+    "scenario": "the scenario file's contents",
+}
 
 
 def _difference(key: str, old: dict, new: dict, width: int = 70) -> str:
@@ -988,5 +1051,7 @@ def _all_failed_check(df: pd.DataFrame, source, out_dir: Path | None) -> pd.Data
         where = f"rows in {out_dir / 'results.csv'}" if out_dir is not None else "rows in the error's .results"
         raise SweepFailedError(
             f"sweep of {source}: all {len(df)} runs failed (first: index {int(failed['index'].iloc[0])}: "
-            f"{failed['termination'].iloc[0]}); {where}", df)
+            f"{failed['termination'].iloc[0]}); {where}",
+            df,
+        )
     return df

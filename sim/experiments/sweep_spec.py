@@ -159,8 +159,9 @@ class SweepSpec(Strict):
             _check_key_path(k)
             if not vals:
                 raise ValueError(f"grid key {k}: the list of values is empty")
-            same = [float(x) if isinstance(x, (int, float)) and not isinstance(x, bool) else override_text(x)
-                    for x in vals]  # 1 and 1.0 are the same value
+            same = [
+                float(x) if isinstance(x, (int, float)) and not isinstance(x, bool) else override_text(x) for x in vals
+            ]  # 1 and 1.0 are the same value
             dup = sorted({override_text(x) for x, t in zip(vals, same) if same.count(t) > 1})
             if dup:
                 raise ValueError(f"grid key {k}: value(s) {', '.join(dup)} listed twice")
@@ -178,8 +179,7 @@ class SweepSpec(Strict):
         if not self.grid and self.random is None:
             raise ValueError("a sweep file needs 'grid:' (key path -> list of values) or 'random:' (or both)")
         owner: dict[str, str] = {}
-        for where, keys in (("grid", self.grid), ("random.keys", self.random.keys if self.random else {}),
-                            ("set", self.set)):
+        for where, keys in (("grid", self.grid), ("random.keys", self.random.keys if self.random else {}), ("set", self.set)):
             for k in keys:
                 if k in owner:
                     raise ValueError(f"key {k} is given in both {owner[k]} and {where}; give it once")
@@ -276,8 +276,7 @@ def load_sweep_spec(path: str | Path) -> SweepSpec:
 def validate_sweep_spec(data: Mapping, source: str) -> SweepSpec:
     """A sweep file's mapping (e.g. given in Python) validated; UavlocInputError naming ``source`` and the key."""
     if not isinstance(data, Mapping):
-        raise UavlocInputError(f"{source}: a sweep must be a mapping with 'scenario:' and 'grid:' or 'random:', "
-                               f"got {type(data).__name__}")
+        raise UavlocInputError(f"{source}: a sweep must be a mapping with 'scenario:' and 'grid:' or 'random:', got {type(data).__name__}")
     try:
         return SweepSpec.model_validate(dict(data))
     except ValidationError as exc:
@@ -296,8 +295,14 @@ def find_sweep_file(name: str | Path) -> Path:
 
     p = Path(name)
     shipped = sorted(f.stem for f in (SCENARIO_DIR / "sweeps").glob("*.yaml"))
-    found = next((c for c in ([p] + ([SCENARIO_DIR / "sweeps" / f"{p.name}.yaml", SCENARIO_DIR / "sweeps" / p.name]
-                                     if len(p.parts) == 1 else [])) if c.is_file()), None)
+    found = next(
+        (
+            c
+            for c in ([p] + ([SCENARIO_DIR / "sweeps" / f"{p.name}.yaml", SCENARIO_DIR / "sweeps" / p.name] if len(p.parts) == 1 else []))
+            if c.is_file()
+        ),
+        None,
+    )
     if found is None:
         from sim.config.scenario import resolve_scenario_path
 
@@ -306,14 +311,19 @@ def find_sweep_file(name: str | Path) -> Path:
         except FileNotFoundError:
             scenario = None
         if scenario is not None:
-            raise UavlocInputError(f"{name}: not a sweep file but the scenario {scenario}; sweep it with a mapping "
-                                   f"naming it, e.g. {{'scenario': '{name}', 'grid': {{'wind.steady.speed_mps': "
-                                   "[0, 5]}, 'seeds': 5}")
-        raise UavlocInputError(f"{name}: no such sweep file (give a path, or the name of a shipped one in "
-                               f"{SCENARIO_DIR / 'sweeps'}: {', '.join(shipped)})")
+            raise UavlocInputError(
+                f"{name}: not a sweep file but the scenario {scenario}; sweep it with a mapping "
+                f"naming it, e.g. {{'scenario': '{name}', 'grid': {{'wind.steady.speed_mps': "
+                "[0, 5]}, 'seeds': 5}"
+            )
+        raise UavlocInputError(
+            f"{name}: no such sweep file (give a path, or the name of a shipped one in {SCENARIO_DIR / 'sweeps'}: {', '.join(shipped)})"
+        )
     if not looks_like_sweep_file(found):
-        raise UavlocInputError(f"{found}: not a sweep file (its top level has none of {', '.join(SWEEP_KEYS)}); "
-                               "a scenario is swept with a sweep file or mapping naming it under 'scenario:'")
+        raise UavlocInputError(
+            f"{found}: not a sweep file (its top level has none of {', '.join(SWEEP_KEYS)}); "
+            "a scenario is swept with a sweep file or mapping naming it under 'scenario:'"
+        )
     return found
 
 
@@ -323,7 +333,7 @@ def resolve_sweep_scenario(spec: SweepSpec, sweep_path: Path) -> Path:
 
     p = Path(spec.scenario)
     base = sweep_path.resolve().parent
-    for c in ([p] if p.is_absolute() else [base / p, base / f"{p}.yaml"]):
+    for c in [p] if p.is_absolute() else [base / p, base / f"{p}.yaml"]:
         if c.is_file():
             return c.resolve()
     if not p.is_absolute() and len(p.parts) == 1:
@@ -331,8 +341,9 @@ def resolve_sweep_scenario(spec: SweepSpec, sweep_path: Path) -> Path:
             return resolve_scenario_path(p.name if p.suffix else p)
         except FileNotFoundError as exc:
             raise UavlocInputError(f"{sweep_path}: key 'scenario': {exc}") from None
-    raise UavlocInputError(f"{sweep_path}: key 'scenario': {spec.scenario!r} not found (looked relative to "
-                           f"{base}; a bare name is looked up in scenarios/)")
+    raise UavlocInputError(
+        f"{sweep_path}: key 'scenario': {spec.scenario!r} not found (looked relative to {base}; a bare name is looked up in scenarios/)"
+    )
 
 
 @dataclass(frozen=True)
@@ -357,8 +368,14 @@ class PreparedSweep:
         return [k for k, _ in self.grid] + ([k for k, _ in self.samples[0]] if self.samples else [])
 
 
-def prepare_sweep(path: str | Path | Mapping, *, seeds: list[int] | None = None, duration_s: float | None = None,
-                  extra_fixed: tuple[str, ...] = (), render: bool | None = None) -> PreparedSweep:
+def prepare_sweep(
+    path: str | Path | Mapping,
+    *,
+    seeds: list[int] | None = None,
+    duration_s: float | None = None,
+    extra_fixed: tuple[str, ...] = (),
+    render: bool | None = None,
+) -> PreparedSweep:
     """Load the sweep file (or validate a mapping of the same keys: messages name it
     :data:`SWEEP_MAPPING`, its relative scenario path is taken from the cwd), apply command-line
     overrides (``seeds``, ``duration_s``, extra ``--set``, ``render``) and validate EVERY point's
@@ -402,8 +419,9 @@ def prepare_sweep(path: str | Path | Mapping, *, seeds: list[int] | None = None,
             for j, v in enumerate(vals):
                 scenario_from_document(doc, fixed + (f"{k}={v}",), f"{p}: key 'grid.{k}' value {j + 1} ({v})")
         for i, smp in enumerate(samples):
-            scenario_from_document(doc, fixed + tuple(f"{k}={v}" for k, v in smp),
-                                   f"{p}: key 'random' sample {i} ({', '.join(f'{k}={v}' for k, v in smp)})")
+            scenario_from_document(
+                doc, fixed + tuple(f"{k}={v}" for k, v in smp), f"{p}: key 'random' sample {i} ({', '.join(f'{k}={v}' for k, v in smp)})"
+            )
 
     for pt in sweep_points(grid, seeds[:1], fixed, samples):  # the seed never makes a point invalid
         try:
@@ -414,17 +432,35 @@ def prepare_sweep(path: str | Path | Mapping, *, seeds: list[int] | None = None,
             except UavlocInputError as single:
                 raise single from None
             raise whole from None
-    return PreparedSweep(p, spec, scenario_path, grid, samples, seeds, fixed,
-                         spec.render if render is None else bool(render))
+    return PreparedSweep(p, spec, scenario_path, grid, samples, seeds, fixed, spec.render if render is None else bool(render))
 
 
-def run_sweep_file(path: str | Path, out_dir: Path, *, seeds: list[int] | None = None,
-                   duration_s: float | None = None, extra_fixed: tuple[str, ...] = (), render: bool | None = None,
-                   workers: int = 1, scheduler: str | None = None, on_row=None):
+def run_sweep_file(
+    path: str | Path,
+    out_dir: Path,
+    *,
+    seeds: list[int] | None = None,
+    duration_s: float | None = None,
+    extra_fixed: tuple[str, ...] = (),
+    render: bool | None = None,
+    workers: int = 1,
+    scheduler: str | None = None,
+    on_row=None,
+):
     """Prepare (validate everything) and run (or resume) a sweep file into ``out_dir``."""
     from sim.experiments.sweep import run_sweep
 
     prep = prepare_sweep(path, seeds=seeds, duration_s=duration_s, extra_fixed=extra_fixed, render=render)
-    return run_sweep(str(prep.scenario_path), prep.grid, prep.seeds, Path(out_dir), fixed=prep.fixed,
-                     render=prep.render, workers=workers, scheduler=scheduler, on_row=on_row,
-                     samples=prep.samples or None, sweep_file=str(prep.sweep_path.resolve()))
+    return run_sweep(
+        str(prep.scenario_path),
+        prep.grid,
+        prep.seeds,
+        Path(out_dir),
+        fixed=prep.fixed,
+        render=prep.render,
+        workers=workers,
+        scheduler=scheduler,
+        on_row=on_row,
+        samples=prep.samples or None,
+        sweep_file=str(prep.sweep_path.resolve()),
+    )

@@ -28,8 +28,7 @@ class ColourDetector:
         return cls(DetectorConfig(min_area_px=spec.min_area_px, max_area_px=spec.max_area_px), spec.reject_border)
 
     def detect(self, frame: Frame, prior_xy=None) -> Optional[np.ndarray]:
-        det = detect_target(frame.image, self.config, prior_xy=prior_xy,
-                            black_outside=getattr(frame, "image_black_outside", None))
+        det = detect_target(frame.image, self.config, prior_xy=prior_xy, black_outside=getattr(frame, "image_black_outside", None))
         if det is None or (det.touches_border and self.reject_border):
             return None  # a cut-off blob's centroid is biased towards the image centre
         return np.asarray(det.pixel_xy, float)

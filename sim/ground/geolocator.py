@@ -68,4 +68,4 @@ def terrain_geolocation(geo: Geolocation, ground_map: HeightGrid) -> Geolocation
     return Geolocation(
         target_ned_m=np.where(ok[:, None], hit.point_ned_m, np.nan), lam_m=np.where(ok, lam, np.nan),
         camera_ned_m=geo.camera_ned_m, unscaled_ned_m=geo.unscaled_ned_m, status=hit.status.astype(np.int8),
-    )  # fmt: skip (aligned by hand)
+    )  # aligned by hand # fmt: skip

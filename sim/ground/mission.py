@@ -125,11 +125,7 @@ class Mission:
             if raw_ned_m is not None:
                 self._enter_orbit(t_s, raw_ned_m[:2], "first detection")
             return
-        if (
-            filtered_ne_m is not None
-            and n_used >= m.min_samples_to_move
-            and t_s - self._last_move_t_s >= m.center_update_period_s
-        ):
+        if filtered_ne_m is not None and n_used >= m.min_samples_to_move and t_s - self._last_move_t_s >= m.center_update_period_s:
             self._orbit.center_ne_m = tuple(float(v) for v in filtered_ne_m)
             self._last_move_t_s = t_s
             self._guidance_changes += 1

@@ -110,8 +110,6 @@ class SettleMonitor:
         return self.enabled and self.residual_rad(capture_t_s) > self.tol_rad
 
 
-
-
 def yaw_off_air_velocity_rad(roll_rad: float, pitch_rad: float) -> float:
     """Body yaw minus the heading of the air-relative velocity (rad), no sideslip, level flight.
 
@@ -197,7 +195,7 @@ class GroundStation:
         self.settle = SettleMonitor(
             cfg.servo_rate_limit_dps, cfg.servo_time_constant_s, cfg.tracker.slew_tolerance_deg,
             cfg.tracker.reject_while_slewing,
-        )  # fmt: skip (aligned by hand)
+        )  # aligned by hand # fmt: skip
         # crosswind rejection's wind before (or without) an estimate: the operator's forecast
         self.operator = operator if operator is not None else OperatorKnowledge()
         self._wind_to_rad = self.operator.wind_forecast_to_rad or 0.0
@@ -265,8 +263,7 @@ class GroundStation:
         pos = np.asarray(tel.pos_ned_m, float).copy()
         fix_ne = np.asarray(getattr(tel, "gps_fix_ne_m", (math.nan, math.nan)), float)
         dt = tel.t_s - float(getattr(tel, "gps_fix_t_s", math.nan))
-        if (cfg.arc_prediction and cfg.gps_predicts_between_fixes and math.isfinite(air_fix)
-                and np.all(np.isfinite(fix_ne)) and dt > 0.0):
+        if cfg.arc_prediction and cfg.gps_predicts_between_fixes and math.isfinite(air_fix) and np.all(np.isfinite(fix_ne)) and dt > 0.0:
             turn = wrap_pi(tel.course_rad - course_fix)  # gyro-integrated heading change since the fix
             va = float(np.hypot(*(v_fix - w.wind_ne_mps)))
             half = 0.5 * turn
@@ -298,8 +295,11 @@ class GroundStation:
             return {}
         if w is None:
             return {"wind_north_mps": math.nan, "wind_east_mps": math.nan, "airspeed_scale": math.nan}
-        return {"wind_north_mps": float(w.wind_ne_mps[0]), "wind_east_mps": float(w.wind_ne_mps[1]),
-                "airspeed_scale": float(w.airspeed_scale)}
+        return {
+            "wind_north_mps": float(w.wind_ne_mps[0]),
+            "wind_east_mps": float(w.wind_ne_mps[1]),
+            "airspeed_scale": float(w.airspeed_scale),
+        }
 
     def _on_ground(self, ne) -> np.ndarray:
         """(3,) the point ``ne`` on the ground the station knows (its geolocator's)."""
@@ -337,16 +337,20 @@ class GroundStation:
                 est.update(obs)
                 e = est.estimate(t_s)
             except SystemExit as exc:  # a plug-in cannot end the run as a success (SystemExit is no Exception)
-                raise RuntimeError(f"estimator {name!r} called sys.exit({exc.code!r}); an estimator reports a "
-                                   f"missed update by returning None from estimate(), it never exits") from exc
+                raise RuntimeError(
+                    f"estimator {name!r} called sys.exit({exc.code!r}); an estimator reports a "
+                    f"missed update by returning None from estimate(), it never exits"
+                ) from exc
             if e is not None:
                 try:
                     e = np.asarray(e, float)
                 except (TypeError, ValueError):
                     e = np.empty(0)  # no array at all: reported as such below
                 if e.shape not in ((2,), (3,)):  # named here, not as a numpy message somewhere downstream
-                    raise RuntimeError(f"estimator {name!r}: estimate({t_s:g}) returned shape {e.shape}; it must be "
-                                       "(north, east) or (north, east, down) in metres, or None for no estimate")
+                    raise RuntimeError(
+                        f"estimator {name!r}: estimate({t_s:g}) returned shape {e.shape}; it must be "
+                        "(north, east) or (north, east, down) in metres, or None for no estimate"
+                    )
             out[name] = e
         return out
 
@@ -368,7 +372,7 @@ class GroundStation:
             self.prior_px = None
             estimates = self._update_estimators(
                 observation_from_geolocation(frame.capture_t_s, None, tel, self.intr, self.mount, None, False, t_s),
-                t_s)  # fmt: skip (aligned by hand)
+                t_s)  # aligned by hand # fmt: skip
             return FrameReport(t_s, frame.capture_t_s, tel, None, None, False, False, False, None, estimates, {})
         self.detections += 1
         self.prior_px = pixel
@@ -394,8 +398,10 @@ class GroundStation:
         center = estimates.get(self.center_estimator)
         chosen = None if center is None else center[:2]
         if chosen is not None and not np.all(np.isfinite(chosen)):  # the orbit cannot follow a NaN
-            raise RuntimeError(f"the orbit centre's estimator {self.center_estimator!r} returned a non-finite "
-                               f"estimate {chosen.tolist()} at t = {t_s:g} s; it must return finite metres or None")
+            raise RuntimeError(
+                f"the orbit centre's estimator {self.center_estimator!r} returned a non-finite "
+                f"estimate {chosen.tolist()} at t = {t_s:g} s; it must return finite metres or None"
+            )
         if chosen is not None:
             self.estimate_ned_m = self._on_ground(chosen)
         elif ok:
@@ -408,5 +414,16 @@ class GroundStation:
             extra["orbit_thinned"] = thinned
         if self.geolocator.reports_down:
             extra["est_down_m"] = float(est[2]) if ok else math.nan
-        return FrameReport(t_s, frame.capture_t_s, tel, pixel, geo, used, rejected, slewing,
-                           thinned if self.angle_sampler is not None else None, estimates, extra)
+        return FrameReport(
+            t_s,
+            frame.capture_t_s,
+            tel,
+            pixel,
+            geo,
+            used,
+            rejected,
+            slewing,
+            thinned if self.angle_sampler is not None else None,
+            estimates,
+            extra,
+        )

@@ -44,8 +44,6 @@ def pixel_to_gimbal_angles(pixel_xy, gimbal_rad, intrinsics: CameraIntrinsics) -
     return np.array([math.atan2(ray_b[1], ray_b[0]), math.atan2(ray_b[2], math.hypot(ray_b[0], ray_b[1]))])
 
 
-
-
 class GimbalTracker:
     """Turns detections (or their absence) into gimbal commands (rad)."""
 

@@ -61,8 +61,9 @@ class RunOutcome:
         return float(getattr(self.result, "sim_time_s", 0.0))
 
 
-def check_run_folder(scn: Scenario, out: Path, *, force: bool = False, source: str | None = None,
-                     option: str = "out", force_option: str = "force=True") -> Path:
+def check_run_folder(
+    scn: Scenario, out: Path, *, force: bool = False, source: str | None = None, option: str = "out", force_option: str = "force=True"
+) -> Path:
     """The input checks of a run, before anything is written (UavlocInputError naming ``source``, the
     key or the folder, and the fix): the scene and the positions on it (:func:`sim.world.preflight`),
     ``out`` a writable folder, holding no earlier run's files unless ``force``. ``option`` and
@@ -77,17 +78,22 @@ def check_run_folder(scn: Scenario, out: Path, *, force: bool = False, source: s
     kept = out / "scenario.yaml"
     src = Path(str(source).split(" (with --set")[0]) if source else None
     if src is not None and kept.is_file() and src.is_file() and kept.resolve() == src.resolve():
-        raise UavlocInputError(f"{option} {out}: holds the scenario being flown ({kept}), which the run writes as "
-                               "flown; give another folder (the run never replaces its own input)")
+        raise UavlocInputError(
+            f"{option} {out}: holds the scenario being flown ({kept}), which the run writes as "
+            "flown; give another folder (the run never replaces its own input)"
+        )
     held = run_files_in(out)
     if held and not force:
-        raise UavlocInputError(f"{option} {out}: the folder holds another run's files ({', '.join(held)}); "
-                               f"give a new folder, or add {force_option} to delete those files first")
+        raise UavlocInputError(
+            f"{option} {out}: the folder holds another run's files ({', '.join(held)}); "
+            f"give a new folder, or add {force_option} to delete those files first"
+        )
     return out
 
 
-def fly(scn: Scenario, *, render: bool = True, progress: Callable[[float, float], None] | None = None,
-        source: str | None = None) -> RunOutcome:
+def fly(
+    scn: Scenario, *, render: bool = True, progress: Callable[[float, float], None] | None = None, source: str | None = None
+) -> RunOutcome:
     """Fly ``scn`` and write nothing (no recording, no plots): the outcome's ``result`` and
     ``metrics`` as :func:`fly_to_folder` would give them. ``render``: the rendered camera (else the
     analytic one); ``progress(sim_time_s, duration_s)`` about once per simulated second. Input errors
@@ -107,16 +113,24 @@ def fly(scn: Scenario, *, render: bool = True, progress: Callable[[float, float]
         result = getattr(exc, "uavloc_result", None)
         frames = traceback.extract_tb(exc.__traceback__)
         where = f" (at {frames[-1].filename}:{frames[-1].lineno} in {frames[-1].name})" if frames else ""
-        return RunOutcome("failed", result, compute_metrics(result) if result is not None else None,
-                          error=exc, error_at=where)
-    return RunOutcome("flight_failed" if envelope_failure(result.termination) else "done", result,
-                      compute_metrics(result))
+        return RunOutcome("failed", result, compute_metrics(result) if result is not None else None, error=exc, error_at=where)
+    return RunOutcome("flight_failed" if envelope_failure(result.termination) else "done", result, compute_metrics(result))
 
 
-def fly_to_folder(scn: Scenario, out: Path, *, render: bool = True, recording: bool = True, plots: bool = True,
-                  force: bool = False, progress: Callable[[float, float], None] | None = None,
-                  sigterm: bool = False, source: str | None = None, option: str = "out",
-                  force_option: str = "force=True") -> RunOutcome:
+def fly_to_folder(
+    scn: Scenario,
+    out: Path,
+    *,
+    render: bool = True,
+    recording: bool = True,
+    plots: bool = True,
+    force: bool = False,
+    progress: Callable[[float, float], None] | None = None,
+    sigterm: bool = False,
+    source: str | None = None,
+    option: str = "out",
+    force_option: str = "force=True",
+) -> RunOutcome:
     """Fly ``scn`` and write its run folder ``out``, exactly as ``uavloc run`` does.
 
     ``render``: the rendered camera (else the analytic one); ``recording``: recording.rrd (when the
@@ -140,22 +154,21 @@ def fly_to_folder(scn: Scenario, out: Path, *, render: bool = True, recording: b
     recording = bool(scn.logging.recording and recording)
     remote_rec = recording and not render
     if not (remote_rec or plots):
-        return _fly(scn, out, None, render=render, recording=recording, plots=plots, force=force,
-                    progress=progress, sigterm=sigterm)
+        return _fly(scn, out, None, render=render, recording=recording, plots=plots, force=force, progress=progress, sigterm=sigterm)
     from sim.output.output_worker import OutputWorker
 
     # rerun and matplotlib are imported, and the recording and plots written, by a child process
     # on the other core while this one flies (sim/output/output_worker.py)
     worker = OutputWorker(recording=remote_rec, plots=plots)
     try:
-        return _fly(scn, out, worker, render=render, recording=recording, plots=plots, force=force,
-                    progress=progress, sigterm=sigterm)
+        return _fly(scn, out, worker, render=render, recording=recording, plots=plots, force=force, progress=progress, sigterm=sigterm)
     finally:
         worker.close()
 
 
-def _fly(scn: Scenario, out: Path, worker, *, render: bool, recording: bool, plots: bool, force: bool,
-         progress, sigterm: bool) -> RunOutcome:
+def _fly(
+    scn: Scenario, out: Path, worker, *, render: bool, recording: bool, plots: bool, force: bool, progress, sigterm: bool
+) -> RunOutcome:
     from sim.loop import envelope_failure, run_scenario
     from sim.output.report import write_scenario_yaml
     from sim.output.run_folder import SampleStream, clear_run_files, run_files_in, write_metrics, write_outputs
@@ -178,8 +191,12 @@ def _fly(scn: Scenario, out: Path, worker, *, render: bool, recording: bool, plo
     stream = SampleStream(out / "samples.csv", [e.name for e in scn.estimators])
     recorder = None
     if recording:
-        kw = dict(application_id=f"uavloc-{scn.name}", image_every_n=scn.logging.image_every_n,
-                  jpeg_quality=scn.logging.jpeg_quality, home_lat_lon_alt=(scn.home.lat_deg, scn.home.lon_deg, scn.home.alt_m))
+        kw = dict(
+            application_id=f"uavloc-{scn.name}",
+            image_every_n=scn.logging.image_every_n,
+            jpeg_quality=scn.logging.jpeg_quality,
+            home_lat_lon_alt=(scn.home.lat_deg, scn.home.lon_deg, scn.home.alt_m),
+        )
         if not render:
             recorder = worker.recorder(out / "recording.rrd", **kw)
         else:

@@ -68,8 +68,16 @@ SAMPLE_COLUMNS = [f.name for f in FIXED_FIELDS]
 
 # Columns the ground station's options add to a row (Sample.extra): the wind estimate, the orbit
 # thinning flag, a moving target's truth now, the terrain map's down of the raw estimate.
-EXTRA_COLUMNS = ("wind_north_mps", "wind_east_mps", "airspeed_scale", "orbit_thinned", "true_now_north_m",
-                 "true_now_east_m", "true_now_down_m", "est_down_m")
+EXTRA_COLUMNS = (
+    "wind_north_mps",
+    "wind_east_mps",
+    "airspeed_scale",
+    "orbit_thinned",
+    "true_now_north_m",
+    "true_now_east_m",
+    "true_now_down_m",
+    "est_down_m",
+)
 
 
 def estimator_name_problem(name: str) -> str | None:
@@ -77,8 +85,10 @@ def estimator_name_problem(name: str) -> str | None:
     own = set(SAMPLE_COLUMNS) | set(EXTRA_COLUMNS)
     clash = [c for c in (f"{name}_{s}" for s in ESTIMATOR_COLUMNS) if c in own]
     if clash:
-        return (f"{name!r} would write the columns {', '.join(clash)}, which samples.csv already has for the "
-                f"truth or the raw estimate; choose another name (e.g. {name}_est)")
+        return (
+            f"{name!r} would write the columns {', '.join(clash)}, which samples.csv already has for the "
+            f"truth or the raw estimate; choose another name (e.g. {name}_est)"
+        )
     return None
 
 

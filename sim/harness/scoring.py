@@ -39,8 +39,9 @@ class Scoring:
     ``position_ned_m(t_s)`` provider (or None); ``intrinsics``: what the recording draws the
     camera with (the station's believed ones); ``estimators``: the station's, for their covariances."""
 
-    def __init__(self, truth_ned_m, recorder, intrinsics: CameraIntrinsics, estimators: Mapping[str, Estimator],
-                 stopwatch: Stopwatch, motion=None):
+    def __init__(
+        self, truth_ned_m, recorder, intrinsics: CameraIntrinsics, estimators: Mapping[str, Estimator], stopwatch: Stopwatch, motion=None
+    ):
         self.truth_ned_m = np.asarray(truth_ned_m, float)
         self.motion = motion
         self.recorder = recorder
@@ -56,15 +57,13 @@ class Scoring:
         """The samples.csv row of a frame with a detection (None without one); logs the frame."""
         t0 = time.perf_counter()  # timed: the stored images' JPEG encoding is most of a rendered run's recording
         rec = self.recorder
-        rec.log_camera(frame.capture_t_s, frame.camera_ned_m, frame.R_ned_from_cam, self.intr, frame.image,
-                       report.pixel_xy)
+        rec.log_camera(frame.capture_t_s, frame.camera_ned_m, frame.R_ned_from_cam, self.intr, frame.image, report.pixel_xy)
         if not report.detected:
             self.sw.add("logging", t0)
             return None
         sample, errs = self.sample(frame, report)
         estimates = report.estimates
-        shown = {n: (e if e is None or not isinstance(self.estimators[n], PointFilterEstimator) else e[:2])
-                 for n, e in estimates.items()}
+        shown = {n: (e if e is None or not isinstance(self.estimators[n], PointFilterEstimator) else e[:2]) for n, e in estimates.items()}
         covs = None
         if rec.active:
             covs = {n: e.covariance(report.t_s) for n, e in self.estimators.items() if has_covariance(e)}
@@ -96,9 +95,18 @@ class Scoring:
         if "est_down_m" in report.extra:  # after the truth, as the columns have always been ordered
             extra["est_down_m"] = report.extra["est_down_m"]
         tp, te = frame.true_pos_ned_m, frame.true_euler_rad
-        truth_pose = {} if tp is None else dict(
-            true_uav_north_m=tp[0], true_uav_east_m=tp[1], true_altitude_m=-tp[2],
-            true_roll_deg=math.degrees(te[0]), true_pitch_deg=math.degrees(te[1]), true_yaw_deg=math.degrees(te[2]))
+        truth_pose = (
+            {}
+            if tp is None
+            else dict(
+                true_uav_north_m=tp[0],
+                true_uav_east_m=tp[1],
+                true_altitude_m=-tp[2],
+                true_roll_deg=math.degrees(te[0]),
+                true_pitch_deg=math.degrees(te[1]),
+                true_yaw_deg=math.degrees(te[2]),
+            )
+        )
         sample = Sample(
             t_s=t_s, capture_t_s=report.capture_t_s, telemetry_t_s=tel.t_s,
             pixel_x=pixel[0], pixel_y=pixel[1],
@@ -111,5 +119,5 @@ class Scoring:
             lambda_m=geo.lam_m[0], err_m=errs["raw"],
             ray_status=int(geo.status[0]), used=report.used, crosswind_rejected=report.crosswind_rejected,
             gimbal_settling=report.gimbal_settling, estimates=per_est, extra=extra, **truth_pose,
-        )  # fmt: skip (aligned by hand)
+        )  # aligned by hand # fmt: skip
         return sample, errs

@@ -27,6 +27,14 @@ def bootstrap_interval(values, statistic: str = "median", confidence: float = 0.
     from scipy.stats import bootstrap
 
     fn = np.median if statistic == "median" else np.mean
-    res = bootstrap((v,), fn, n_resamples=BOOTSTRAP_RESAMPLES, confidence_level=confidence, method="percentile",
-                    random_state=np.random.default_rng(BOOTSTRAP_SEED), vectorized=True, axis=-1)
+    res = bootstrap(
+        (v,),
+        fn,
+        n_resamples=BOOTSTRAP_RESAMPLES,
+        confidence_level=confidence,
+        method="percentile",
+        random_state=np.random.default_rng(BOOTSTRAP_SEED),
+        vectorized=True,
+        axis=-1,
+    )
     return float(res.confidence_interval.low), float(res.confidence_interval.high)

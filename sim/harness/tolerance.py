@@ -121,8 +121,9 @@ def _compare_value(want, got, tol: float, where: str, largest: Largest, problems
         problems.append(f"{where}: {want!r} -> {got!r} (differs by {d:.3g}, tolerance {tol:g})")
 
 
-def compare_records(want: dict, got: dict, *, metric_tol: float = METRIC_TOL_M,
-                    sample_tol: float = SAMPLE_TOL, max_problems: int = 20) -> Comparison:
+def compare_records(
+    want: dict, got: dict, *, metric_tol: float = METRIC_TOL_M, sample_tol: float = SAMPLE_TOL, max_problems: int = 20
+) -> Comparison:
     """Compare two :func:`run_record` records under the tolerance rule."""
     c = Comparison()
     problems: list[str] = []
@@ -132,11 +133,11 @@ def compare_records(want: dict, got: dict, *, metric_tol: float = METRIC_TOL_M,
     if want.get("events") != got.get("events"):
         w, g = want.get("events") or [], got.get("events") or []
         first = next((i for i, (a, b) in enumerate(zip(w, g)) if a != b), min(len(w), len(g)))
-        problems.append(f"events differ from #{first}: {w[first:first + 1]} -> {g[first:first + 1]} "
-                        f"({len(w)} -> {len(g)} events)")
+        problems.append(f"events differ from #{first}: {w[first : first + 1]} -> {g[first : first + 1]} ({len(w)} -> {len(g)} events)")
     _compare_value(want.get("metrics", {}), got.get("metrics", {}), metric_tol, "metrics", c.metric, problems)
-    _compare_value(want.get("orbit_radius_errors_m", []), got.get("orbit_radius_errors_m", []), metric_tol,
-                   "orbit_radius_errors_m", c.trace, problems)
+    _compare_value(
+        want.get("orbit_radius_errors_m", []), got.get("orbit_radius_errors_m", []), metric_tol, "orbit_radius_errors_m", c.trace, problems
+    )
     ws, gs = want.get("samples", []), got.get("samples", [])
     if len(ws) != len(gs):
         problems.append(f"samples: {len(ws)} rows -> {len(gs)}")
@@ -147,13 +148,13 @@ def compare_records(want: dict, got: dict, *, metric_tol: float = METRIC_TOL_M,
                 problems.append(f"samples row {i}: column {k!r} gone")
                 continue
             _compare_value(a[k], b[k], sample_tol, f"samples t={t} {k}", c.sample, problems)
-    c.problems = problems[:max_problems] + ([f"... {len(problems) - max_problems} more"]
-                                            if len(problems) > max_problems else [])
+    c.problems = problems[:max_problems] + ([f"... {len(problems) - max_problems} more"] if len(problems) > max_problems else [])
     return c
 
 
-def compare_csv_text(want_rows: list[dict[str, str]], got_rows: list[dict[str, str]], *,
-                     tol: float = SAMPLE_TOL, max_problems: int = 20) -> Comparison:
+def compare_csv_text(
+    want_rows: list[dict[str, str]], got_rows: list[dict[str, str]], *, tol: float = SAMPLE_TOL, max_problems: int = 20
+) -> Comparison:
     """Compare samples.csv files read as text (``csv.DictReader`` rows): numbers within ``tol`` (so a
     last printed decimal that rounds the other way passes), every other cell identical. Columns of
     ``got`` that ``want`` lacks (added since) are ignored."""
@@ -180,6 +181,5 @@ def compare_csv_text(want_rows: list[dict[str, str]], got_rows: list[dict[str, s
             c.sample.see(d, f"row {i} {k}")
             if d > tol:
                 problems.append(f"row {i} ({a.get('t_s', '?')} s) {k}: {va} -> {vb} (differs by {d:.3g})")
-    c.problems = problems[:max_problems] + ([f"... {len(problems) - max_problems} more"]
-                                            if len(problems) > max_problems else [])
+    c.problems = problems[:max_problems] + ([f"... {len(problems) - max_problems} more"] if len(problems) > max_problems else [])
     return c

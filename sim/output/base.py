@@ -27,8 +27,7 @@ class NullRecorder:
     def log_target(self, t_s, truth_ned_m) -> None:
         pass
 
-    def log_camera(self, t_s, pos_cam_ned_m, R_ned_from_cam_thesis, intrinsics, image_rgb=None,
-                   detection_xy=None) -> None:
+    def log_camera(self, t_s, pos_cam_ned_m, R_ned_from_cam_thesis, intrinsics, image_rgb=None, detection_xy=None) -> None:
         pass
 
     def log_estimates(self, t_s, raw_ned_m, lam_m, estimates, errors_m, *, used=True, covariances=None) -> None:

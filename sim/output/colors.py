@@ -13,11 +13,18 @@ from collections.abc import Sequence
 
 RGB = tuple[int, int, int]
 
-THESIS: dict[str, RGB] = {"true_average": (31, 119, 180), "moving_average": (255, 127, 14), "rls": (44, 160, 44),
-                          "kalman": (148, 103, 189)}
+THESIS: dict[str, RGB] = {"true_average": (31, 119, 180), "moving_average": (255, 127, 14), "rls": (44, 160, 44), "kalman": (148, 103, 189)}
 # the others, in order: tab10's remaining non-red, non-grey colours, then a few darker distinct ones
-MORE: tuple[RGB, ...] = ((23, 190, 207), (188, 189, 34), (227, 119, 194), (140, 86, 75), (0, 0, 128),
-                         (0, 128, 0), (128, 128, 0), (255, 0, 255))
+MORE: tuple[RGB, ...] = (
+    (23, 190, 207),
+    (188, 189, 34),
+    (227, 119, 194),
+    (140, 86, 75),
+    (0, 0, 128),
+    (0, 128, 0),
+    (128, 128, 0),
+    (255, 0, 255),
+)
 
 
 def _extra(k: int) -> RGB:

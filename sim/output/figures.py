@@ -80,12 +80,15 @@ def check_headless_viewer() -> Path:
     if missing or not client_ok or (version and version[:2] < MIN_RERUN):
         have = ".".join(map(str, version)) or "unknown"
         what = f"the flag(s) {', '.join(missing)}" if missing else "rerun.Viewer (or rerun.experimental.ViewerClient)"
-        raise FiguresUnavailable(f"the installed rerun ({exe}, version {have}) lacks {what}: the headless "
-                                 f"screenshot needs rerun-sdk >= {need} (pip install 'rerun-sdk>={need}')")
+        raise FiguresUnavailable(
+            f"the installed rerun ({exe}, version {have}) lacks {what}: the headless "
+            f"screenshot needs rerun-sdk >= {need} (pip install 'rerun-sdk>={need}')"
+        )
     if not vulkan_icds():
         raise FiguresUnavailable(
             f"no Vulkan driver found (no ICD manifest in {', '.join(ICD_DIRS)}): the headless rerun viewer "
-            f"renders with Vulkan; install Mesa's software driver (lavapipe): sudo apt-get install {VULKAN_PACKAGE}")
+            f"renders with Vulkan; install Mesa's software driver (lavapipe): sudo apt-get install {VULKAN_PACKAGE}"
+        )
     return exe
 
 
@@ -95,8 +98,9 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def screenshot_recording(rrd: str | Path, png: str | Path, *, size: tuple[int, int] = DEFAULT_SIZE,
-                         time_s: float | None = None, timeout_s: float = 90.0) -> Path:
+def screenshot_recording(
+    rrd: str | Path, png: str | Path, *, size: tuple[int, int] = DEFAULT_SIZE, time_s: float | None = None, timeout_s: float = 90.0
+) -> Path:
     """Open ``rrd`` in a headless rerun viewer, put the time cursor at ``time_s`` (default: the end of
     the recording's ``sim_time``), paused, and save a screenshot of the whole viewer to ``png``."""
     from sim.output.recording import TIMELINE
@@ -114,18 +118,19 @@ def screenshot_recording(rrd: str | Path, png: str | Path, *, size: tuple[int, i
     if not env.get("XDG_RUNTIME_DIR"):
         runtime = tempfile.TemporaryDirectory(prefix="uavloc-xdg-")
         env["XDG_RUNTIME_DIR"] = runtime.name
-    cmd = [str(exe), "--headless", "--hide-welcome-screen", "--window-size", f"{size[0]}x{size[1]}",
-           "--port", str(port), str(rrd)]
+    cmd = [str(exe), "--headless", "--hide-welcome-screen", "--window-size", f"{size[0]}x{size[1]}", "--port", str(port), str(rrd)]
     log = tempfile.TemporaryFile()  # noqa: SIM115 (closed in the finally below)
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=log, start_new_session=True)
 
     def died() -> FiguresUnavailable:
         log.seek(0)
         tail = log.read().decode(errors="replace").strip().splitlines()[-5:]
-        hint = (f"; is a Vulkan driver installed (sudo apt-get install {VULKAN_PACKAGE})?"
-                if any("adapter" in t.lower() or "vulkan" in t.lower() for t in tail) else "")
-        return FiguresUnavailable(f"the headless viewer ({' '.join(cmd)}) exited with {proc.returncode}: "
-                                  + " | ".join(tail) + hint)
+        hint = (
+            f"; is a Vulkan driver installed (sudo apt-get install {VULKAN_PACKAGE})?"
+            if any("adapter" in t.lower() or "vulkan" in t.lower() for t in tail)
+            else ""
+        )
+        return FiguresUnavailable(f"the headless viewer ({' '.join(cmd)}) exited with {proc.returncode}: " + " | ".join(tail) + hint)
 
     deadline = time.monotonic() + timeout_s
     try:
@@ -178,9 +183,15 @@ def screenshot_recording(rrd: str | Path, png: str | Path, *, size: tuple[int, i
             runtime.cleanup()
 
 
-def make_figures(out_dir: str | Path = "docs/img", *, run_dir: str | Path = "runs/figures",
-                 scenario: str = "thesis_orbit", duration_s: float = 60.0, recording: str | Path | None = None,
-                 size: tuple[int, int] = DEFAULT_SIZE) -> list[Path]:
+def make_figures(
+    out_dir: str | Path = "docs/img",
+    *,
+    run_dir: str | Path = "runs/figures",
+    scenario: str = "thesis_orbit",
+    duration_s: float = 60.0,
+    recording: str | Path | None = None,
+    size: tuple[int, int] = DEFAULT_SIZE,
+) -> list[Path]:
     """Fly a short demo run (rendered, recorded) into ``run_dir`` unless ``recording`` is given, then
     screenshot its recording into ``out_dir/rerun_viewer.png``; the files written."""
     check_headless_viewer()  # before the flight: fail fast with the package to install
@@ -199,9 +210,13 @@ def _demo_run(scenario: str, duration_s: float, run_dir: Path) -> Path:
     scn = load_scenario(scenario, [f"duration_s={duration_s}"])
     run_dir.mkdir(parents=True, exist_ok=True)
     path = run_dir / "recording.rrd"
-    rec = Recorder(path, application_id=f"uavloc-{scn.name}", image_every_n=scn.logging.image_every_n,
-                   jpeg_quality=scn.logging.jpeg_quality, home_lat_lon_alt=(scn.home.lat_deg, scn.home.lon_deg,
-                                                                            scn.home.alt_m))
+    rec = Recorder(
+        path,
+        application_id=f"uavloc-{scn.name}",
+        image_every_n=scn.logging.image_every_n,
+        jpeg_quality=scn.logging.jpeg_quality,
+        home_lat_lon_alt=(scn.home.lat_deg, scn.home.lon_deg, scn.home.alt_m),
+    )
     try:
         res = run_scenario(scn, render=True, recorder=rec)
     finally:

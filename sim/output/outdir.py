@@ -60,8 +60,7 @@ def check_out_dir(out: Path, option: str = "--out") -> Path:
         raise UavlocInputError(f"{option} {out}: exists and is not a folder; give a folder path")
     anc = _nearest_existing(out)
     if not anc.is_dir():
-        raise UavlocInputError(f"{option} {out}: {anc} is a file, so no folder can be made under it; "
-                               "give another path")
+        raise UavlocInputError(f"{option} {out}: {anc} is a file, so no folder can be made under it; give another path")
     if not _writable(anc):
         raise UavlocInputError(f"{option} {out}: the folder {anc} is not writable; give a writable path")
     return out
@@ -88,8 +87,9 @@ def refuse_foreign_folder(out: Path, command: str, option: str = "--out") -> Non
     if owner in (None, command):
         return
     held = sorted(p.name for p in Path(out).iterdir())[:8]
-    what = (f"a `uavloc {owner}` folder's outputs" if owner != "files" else "files that no uavloc command wrote")
-    raise UavlocInputError(f"{option} {out}: holds {what} ({', '.join(held)}{', ...' if len(held) == 8 else ''}); "
-                           f"uavloc {command} writes only into an empty folder or its own: give another {option} "
-                           f"(--force replaces only a {command} folder's own files, never another command's or yours)")
-
+    what = f"a `uavloc {owner}` folder's outputs" if owner != "files" else "files that no uavloc command wrote"
+    raise UavlocInputError(
+        f"{option} {out}: holds {what} ({', '.join(held)}{', ...' if len(held) == 8 else ''}); "
+        f"uavloc {command} writes only into an empty folder or its own: give another {option} "
+        f"(--force replaces only a {command} folder's own files, never another command's or yours)"
+    )

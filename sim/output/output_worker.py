@@ -94,7 +94,10 @@ class OutputWorker:
         imports = ",".join(k for k, on in (("recording", recording), ("plots", plots)) if on) or "none"
         self._proc = subprocess.Popen(
             [sys.executable, "-m", "sim.output.output_worker", imports],
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._stderr, env=env,
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=self._stderr,
+            env=env,
         )
         try:
             import fcntl
@@ -186,8 +189,7 @@ class OutputWorker:
         ``plot_run(samples_frame(result), ...)``); done, or failed, at :meth:`wait`."""
         from sim.output.run_folder import sample_columns
 
-        self.request("plot", (list(result.samples), sample_columns(result), list(result.estimator_names),
-                              str(out_dir), title))
+        self.request("plot", (list(result.samples), sample_columns(result), list(result.estimator_names), str(out_dir), title))
 
 
 _NOT_STORED = np.zeros((1, 1, 3), np.uint8)  # stands for an image the recording counts but does not store
@@ -237,8 +239,7 @@ class RemoteRecorder:
         """:meth:`Recorder.stores_image`, counted here."""
         return (self._images_seen + ahead) % self._image_every_n == 0
 
-    def log_camera(self, t_s, pos_cam_ned_m, R_ned_from_cam_thesis, intrinsics, image_rgb=None,
-                   detection_xy=None) -> None:
+    def log_camera(self, t_s, pos_cam_ned_m, R_ned_from_cam_thesis, intrinsics, image_rgb=None, detection_xy=None) -> None:
         if image_rgb is not None:
             if not self.stores_image(0):  # the child only counts it: a placeholder, not 0.9 MB through the pipe
                 image_rgb = _NOT_STORED

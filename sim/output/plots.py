@@ -68,8 +68,7 @@ def _plt():
     return plt
 
 
-def plot_run(samples, filter_names: list[str], out_dir: Path, title: str = "",
-             accuracy_m: float | None = 15.5) -> list[Path]:
+def plot_run(samples, filter_names: list[str], out_dir: Path, title: str = "", accuracy_m: float | None = 15.5) -> list[Path]:
     """Write estimates.png and convergence.png into ``out_dir``; returns the paths (none without samples).
     ``samples``: samples.csv as a pandas DataFrame or a mapping of column name -> (N,) array."""
     samples = _columns(samples)
@@ -110,20 +109,25 @@ def estimates_figure(samples, filter_names: list[str], title: str = "", accuracy
         c = colors[name]
         fe, fn = np.asarray(d[f"{name}_east_m"], float), np.asarray(d[f"{name}_north_m"], float)
         twin = same.get(name)
-        ax.plot(fe, fn, lw=1.6 if twin else 1.0, ls="--" if twin else "-", color=c, zorder=2,
-                label=f"{name} (= {twin}, drawn dashed)" if twin else name)
+        ax.plot(
+            fe,
+            fn,
+            lw=1.6 if twin else 1.0,
+            ls="--" if twin else "-",
+            color=c,
+            zorder=2,
+            label=f"{name} (= {twin}, drawn dashed)" if twin else name,
+        )
         have = np.nonzero(~np.isnan(fe) & ~np.isnan(fn))[0]
         if len(have):
             ax.plot(fe[have[-1]], fn[have[-1]], marker="o", ms=6, color=c, zorder=3)
             drawn_n.append(fn[have]), drawn_e.append(fe[have])
     if moving:
         ax.plot(te_all, tn_all, "-", color="red", lw=1.2, zorder=3.5, label="target track (truth)")
-    ax.plot(te, tn, marker="*", ms=16, color="red", mec="k", label="target at the end (truth)" if moving else
-            "target (truth)", zorder=4)
+    ax.plot(te, tn, marker="*", ms=16, color="red", mec="k", label="target at the end (truth)" if moving else "target (truth)", zorder=4)
     if accuracy_m:
         a = np.linspace(0, 2 * np.pi, 200)
-        ax.plot(te + accuracy_m * np.sin(a), tn + accuracy_m * np.cos(a), "k--", lw=0.8,
-                label=f"{accuracy_m:g} m (thesis ch. 4)")
+        ax.plot(te + accuracy_m * np.sin(a), tn + accuracy_m * np.cos(a), "k--", lw=0.8, label=f"{accuracy_m:g} m (thesis ch. 4)")
     # frame: the truth, the filters' tracks, the accuracy circle and 98 % of the used raw points
     n_all, e_all = np.concatenate(drawn_n), np.concatenate(drawn_e)
     keep = np.isfinite(n_all) & np.isfinite(e_all)
@@ -163,8 +167,14 @@ def convergence_figure(samples, filter_names: list[str], title: str = "", accura
     same = _same_track(d, filter_names)
     for name in filter_names:
         twin = same.get(name)
-        ax.plot(t, np.asarray(d[f"{name}_err_m"], float), lw=1.6 if twin else 1.2, ls="--" if twin else "-",
-                color=colors[name], label=f"{name} (= {twin})" if twin else name)
+        ax.plot(
+            t,
+            np.asarray(d[f"{name}_err_m"], float),
+            lw=1.6 if twin else 1.2,
+            ls="--" if twin else "-",
+            color=colors[name],
+            label=f"{name} (= {twin})" if twin else name,
+        )
     ax.set_xlabel("time since first detection (s)")
     ax.set_ylabel("horizontal error (m)")
     ax.set_ylim(0, max(5.0, float(np.nanpercentile(err, 95)) * 1.1))

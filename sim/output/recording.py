@@ -123,8 +123,9 @@ def _intrinsics_tuple(intrinsics: Any) -> tuple[float, float, float, float, int,
     return (float(fx), float(fy), float(ox), float(oy), int(w), int(h))
 
 
-def orbit_eye(center_ne_m, radius_m: float, altitude_m: float, ground_down_m: float = 0.0,
-              bearing_deg: float = 200.0, elevation_deg: float = 35.0) -> tuple[np.ndarray, np.ndarray]:
+def orbit_eye(
+    center_ne_m, radius_m: float, altitude_m: float, ground_down_m: float = 0.0, bearing_deg: float = 200.0, elevation_deg: float = 35.0
+) -> tuple[np.ndarray, np.ndarray]:
     """(eye position, look target), NED m, from which the orbit fills most of a 3D view.
 
     The eye looks at the point between the orbit centre on the ground and the
@@ -277,8 +278,11 @@ def _mesh3d(mesh, default_rgb=(160, 160, 160)) -> rr.Mesh3D:
         if np.array_equal(faces.reshape(-1), np.arange(faces.size)):  # already unshared (object meshes)
             return rr.Mesh3D(vertex_positions=pos, triangle_indices=faces, vertex_colors=np.repeat(fc, 3, axis=0))
         p = pos[faces].reshape(-1, 3)
-        return rr.Mesh3D(vertex_positions=p, triangle_indices=np.arange(p.shape[0], dtype=np.uint32).reshape(-1, 3),
-                         vertex_colors=np.repeat(fc, 3, axis=0))
+        return rr.Mesh3D(
+            vertex_positions=p,
+            triangle_indices=np.arange(p.shape[0], dtype=np.uint32).reshape(-1, 3),
+            vertex_colors=np.repeat(fc, 3, axis=0),
+        )
     return rr.Mesh3D(vertex_positions=pos, triangle_indices=faces, albedo_factor=(*default_rgb, 255))
 
 
@@ -372,8 +376,9 @@ class Recorder:
         self._rec = rr.RecordingStream(application_id, recording_id=recording_id, batcher_config=batcher)
         self._rec.set_log_time_enabled(False)
         self._saved = False  # the file and its blueprint are opened at the first timed row (see module doc)
-        self._view_orbit = None if view_orbit is None else (tuple(np.asarray(view_orbit[0], float).reshape(2)),
-                                                            float(view_orbit[1]), float(view_orbit[2]))
+        self._view_orbit = (
+            None if view_orbit is None else (tuple(np.asarray(view_orbit[0], float).reshape(2)), float(view_orbit[1]), float(view_orbit[2]))
+        )
         self._geo: _GeoFrame | None = None
         if home_lat_lon_alt is not None:
             self._geo = _GeoFrame(*home_lat_lon_alt)
@@ -409,8 +414,7 @@ class Recorder:
             c, r, h = self._target_ne, 60.0, 60.0  # no orbit yet (search): frame the target +- ~150 m
         else:
             c = r = h = None
-        return default_blueprint(self.trail_s, c, r, h, ground_down_m=self._ground_down_m,
-                                 map_view=self._geo is not None)
+        return default_blueprint(self.trail_s, c, r, h, ground_down_m=self._ground_down_m, map_view=self._geo is not None)
 
     def _open_file(self) -> None:
         if not self._saved:
@@ -523,9 +527,14 @@ class Recorder:
         """:meth:`log_static_scene` of a :class:`sim.scene.Scene` as rendered: the terrain with its
         colours, the objects, the cloth (the meshes are built here: a RemoteRecorder sends the scene,
         and its child builds them)."""
-        self.log_static_scene(target_truth_ned_m, scene.target.corners_ned_m,
-                              terrain_mesh=scene.terrain_mesh(with_skirt=False), object_meshes=scene.object_meshes(),
-                              target_mesh=scene.target_mesh(), home_lat_lon_alt=home_lat_lon_alt)
+        self.log_static_scene(
+            target_truth_ned_m,
+            scene.target.corners_ned_m,
+            terrain_mesh=scene.terrain_mesh(with_skirt=False),
+            object_meshes=scene.object_meshes(),
+            target_mesh=scene.target_mesh(),
+            home_lat_lon_alt=home_lat_lon_alt,
+        )
 
     def log_static_scene(
         self,
@@ -562,8 +571,11 @@ class Recorder:
         if home_lat_lon_alt is not None and self._geo is None and not self._saved:
             self._geo = _GeoFrame(*home_lat_lon_alt)
         rec = self._rec
-        rec.log("world/target/truth", rr.Points3D([truth], radii=TRUTH_RADIUS_M, colors=[_TRUTH_COLOR],
-                                                  labels=["target (truth)"], show_labels=False), static=True)
+        rec.log(
+            "world/target/truth",
+            rr.Points3D([truth], radii=TRUTH_RADIUS_M, colors=[_TRUTH_COLOR], labels=["target (truth)"], show_labels=False),
+            static=True,
+        )
         if target_mesh is not None:
             rec.log("world/target/cloth", _mesh3d(target_mesh), static=True)
         elif target_corners_ned_m is not None:
@@ -577,8 +589,7 @@ class Recorder:
             name = str(getattr(mesh, "name", "") or f"object{k}").replace("/", "_")
             rec.log(f"world/scene/{name}", _mesh3d(mesh), static=True)
         if self._geo is not None:
-            rec.log("map/target/truth", rr.GeoPoints(lat_lon=[self._geo.lat_lon(truth)], radii=[-7.0],
-                                                     colors=[_TRUTH_COLOR]), static=True)
+            rec.log("map/target/truth", rr.GeoPoints(lat_lon=[self._geo.lat_lon(truth)], radii=[-7.0], colors=[_TRUTH_COLOR]), static=True)
         if terrain_mesh is not None:
             rec.log("world/terrain", _mesh3d(terrain_mesh, default_rgb=(90, 130, 60)), static=True)
         elif terrain_vertices_ned_m is not None:
@@ -799,8 +810,9 @@ class Recorder:
             if ring is not None:
                 entity = f"world/estimates/{name}/ellipse95"
                 if entity not in self._styled:
-                    self._style(entity, rr.LineStrips3D.from_fields(radii=[0.25], colors=[color],
-                                                                    labels=[f"{name} 95 %"], show_labels=False))
+                    self._style(
+                        entity, rr.LineStrips3D.from_fields(radii=[0.25], colors=[color], labels=[f"{name} 95 %"], show_labels=False)
+                    )
                 strip = np.column_stack([ring, np.full(len(ring), point[2] - 0.2)])
                 self._row(entity, rr.LineStrips3D, t_s, strips=strip)
         for name, err in errors_m.items():

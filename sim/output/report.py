@@ -49,8 +49,19 @@ pd = _LazyPandas()
 REPORT_NAME = "report.html"
 SCENARIO_NAME = "scenario.yaml"
 # Sweep result columns that are figures, not swept keys.
-_SWEEP_FIXED = {"index", "seed", "detections", "samples_used", "termination", "raw_rms_error_m", "raw_median_error_m",
-                "raw_p95_error_m", "orbit_radius_rms_error_m", "real_time_factor", "flight_failed"}
+_SWEEP_FIXED = {
+    "index",
+    "seed",
+    "detections",
+    "samples_used",
+    "termination",
+    "raw_rms_error_m",
+    "raw_median_error_m",
+    "raw_p95_error_m",
+    "orbit_radius_rms_error_m",
+    "real_time_factor",
+    "flight_failed",
+}
 MC_SAMPLES = 20_000
 
 _CSS = """
@@ -85,8 +96,11 @@ def write_scenario_yaml(scenario, out_dir: Path, *, rendered: bool | None = None
     path = out_dir / SCENARIO_NAME
     head = ""
     if rendered is not None:
-        how = ("rendered camera: `uavloc run scenario.yaml` flies it again" if rendered else
-               "analytic camera: `uavloc run scenario.yaml --no-render` flies it again")
+        how = (
+            "rendered camera: `uavloc run scenario.yaml` flies it again"
+            if rendered
+            else "analytic camera: `uavloc run scenario.yaml --no-render` flies it again"
+        )
         head = f"# The scenario as flown, with the {how} (the same samples for the same seed).\n"
     path.write_text(head + scenario_yaml(scenario))
     return path
@@ -187,8 +201,7 @@ def _figure(fig, caption: str, alt: str | None = None) -> str:
     plt.close(fig)
     b64 = base64.b64encode(buf.getvalue()).decode("ascii")
     a = html.escape(alt or caption, quote=True)
-    return (f'<figure><img alt="{a}" src="data:image/png;base64,{b64}">'
-            f"<figcaption>{html.escape(caption)}</figcaption></figure>")
+    return f'<figure><img alt="{a}" src="data:image/png;base64,{b64}"><figcaption>{html.escape(caption)}</figcaption></figure>'
 
 
 # ---------------------------------------------------------------------- detection
@@ -250,7 +263,7 @@ def folder_owner(folder: Path) -> str | None:
     if has("runs.csv"):
         head = _runs_csv_head(f)
         for kind, want in (("compare", _COMPARE_RUNS_HEAD), ("budget", _BUDGET_RUNS_HEAD), ("study", _STUDY_RUNS_HEAD)):
-            if head[:len(want)] == want:
+            if head[: len(want)] == want:
                 return kind
     return "files"
 
@@ -277,37 +290,45 @@ def folder_kind(folder: Path) -> str:
             f"{f}: a `uavloc compare` folder (comparison.csv, comparison.md, runs.csv), not a run, sweep or study "
             f"folder: {_SUPPORTED}. uavloc compare wrote its own outputs there: comparison.md (the table of "
             "median / p95 final error per scenario and method), comparison.csv (the same, one line per cell) and "
-            "runs.csv (one line per run); compare draws no figures")
+            "runs.csv (one line per run); compare draws no figures"
+        )
     if any(has(n) for n in BUDGET_FILES):
         raise UavlocInputError(
             f"{f}: a `uavloc budget` folder (budget.csv, budget.md, budget.png, runs.csv), not a run, sweep or "
             f"study folder: {_SUPPORTED}. uavloc budget wrote its own outputs there: budget.md (the table of final "
             "error with each source alone and with all but it), budget.png (its bar chart), budget.csv (the same "
-            "figures) and runs.csv (one line per run)")
+            "figures) and runs.csv (one line per run)"
+        )
     if any(has(n) for n in SWEEP_MARKERS):
         raise UavlocInputError(
             f"{f}: a `uavloc sweep` folder with no results yet (no results.csv / results.parquet: no run has "
-            "finished); rerun the same uavloc sweep command with --out pointing here to resume it, then report it")
+            "finished); rerun the same uavloc sweep command with --out pointing here to resume it, then report it"
+        )
     if has("runs.csv"):
         head = _runs_csv_head(f)
-        if head[:len(_COMPARE_RUNS_HEAD)] == _COMPARE_RUNS_HEAD:
+        if head[: len(_COMPARE_RUNS_HEAD)] == _COMPARE_RUNS_HEAD:
             raise UavlocInputError(
                 f"{f}: a stopped `uavloc compare` folder (runs.csv only: comparison.csv and comparison.md are "
                 f"written when the comparison ends), not a run, sweep or study folder: {_SUPPORTED}. Finish it with "
                 f"uavloc compare --resume --out {f} (its comparison.json keeps the settings) to get its table, "
-                "comparison.md")
-        if head[:len(_BUDGET_RUNS_HEAD)] == _BUDGET_RUNS_HEAD:
+                "comparison.md"
+            )
+        if head[: len(_BUDGET_RUNS_HEAD)] == _BUDGET_RUNS_HEAD:
             what = "a `uavloc budget` folder without its budget.csv, budget.md and budget.png"
-        elif head[:len(_STUDY_RUNS_HEAD)] == _STUDY_RUNS_HEAD:
-            what = ("a `uavloc study` folder without its study.json (uavloc study --out writes both; the study "
-                    "report needs study.json)")
+        elif head[: len(_STUDY_RUNS_HEAD)] == _STUDY_RUNS_HEAD:
+            what = "a `uavloc study` folder without its study.json (uavloc study --out writes both; the study report needs study.json)"
         else:
-            what = ("a folder with a runs.csv but none of the files that define a folder kind (uavloc study, "
-                    "compare and budget all write a runs.csv)")
-        raise UavlocInputError(f"{f}: {what}; {_SUPPORTED}: a run folder (metrics.json + samples.csv), a sweep "
-                               "folder (results.csv) or a study folder (study.json)")
-    raise UavlocInputError(f"{f}: not a run folder (metrics.json + samples.csv), a sweep folder (results.csv) "
-                           "nor a study folder (study.json); " + _SUPPORTED)
+            what = (
+                "a folder with a runs.csv but none of the files that define a folder kind (uavloc study, "
+                "compare and budget all write a runs.csv)"
+            )
+        raise UavlocInputError(
+            f"{f}: {what}; {_SUPPORTED}: a run folder (metrics.json + samples.csv), a sweep "
+            "folder (results.csv) or a study folder (study.json)"
+        )
+    raise UavlocInputError(
+        f"{f}: not a run folder (metrics.json + samples.csv), a sweep folder (results.csv) nor a study folder (study.json); " + _SUPPORTED
+    )
 
 
 def write_report(folder: str | Path, *, scenario: str | None = None, out: str | Path | None = None) -> Path:
@@ -347,9 +368,17 @@ def orbit_nominal(scn, gimbal_az_deg=None, gimbal_el_deg=None, roll_deg=None, pi
     gim = np.degrees(look_at_gimbal([[0.0, sign * R, 0.0]], [[0.0, 0.0, -h]], att)[0])
     cam = scn.camera
     pick = lambda given, ideal: float(ideal if given is None or not math.isfinite(given) else given)  # noqa: E731 (a local shorthand)
-    return Nominal(gimbal_az_deg=pick(gimbal_az_deg, gim[0]), gimbal_el_deg=pick(gimbal_el_deg, gim[1]),
-                   roll_deg=pick(roll_deg, roll), pitch_deg=pick(pitch_deg, pitch), yaw_deg=0.0, altitude_m=h,
-                   pixel_x=cam.width_px / 2, pixel_y=cam.height_px / 2, focal_px=cam.fx_px)
+    return Nominal(
+        gimbal_az_deg=pick(gimbal_az_deg, gim[0]),
+        gimbal_el_deg=pick(gimbal_el_deg, gim[1]),
+        roll_deg=pick(roll_deg, roll),
+        pitch_deg=pick(pitch_deg, pitch),
+        yaw_deg=0.0,
+        altitude_m=h,
+        pixel_x=cam.width_px / 2,
+        pixel_y=cam.height_px / 2,
+        focal_px=cam.fx_px,
+    )
 
 
 def predict(scn, nominal=None) -> dict:
@@ -362,13 +391,14 @@ def predict(scn, nominal=None) -> dict:
         st = run_study(nominal, uncertainty_of(scn), samples=MC_SAMPLES, seed=0, n_grid=21)
     except ValueError as exc:
         return {"error": str(exc)}
-    return {"gamma_slope_m": st.gamma_slope_m, "gamma_sp_m": st.gamma_sp_m, "mc_r95_m": st.monte_carlo.r95_m,
-            "nominal": nominal}
+    return {"gamma_slope_m": st.gamma_slope_m, "gamma_sp_m": st.gamma_sp_m, "mc_r95_m": st.monte_carlo.r95_m, "nominal": nominal}
 
 
 def _nominal_text(n) -> str:
-    return (f"gimbal az {n.gimbal_az_deg:.1f} deg, el {n.gimbal_el_deg:.1f} deg, roll {n.roll_deg:.1f} deg, "
-            f"pitch {n.pitch_deg:.1f} deg, altitude {n.altitude_m:.0f} m")
+    return (
+        f"gimbal az {n.gimbal_az_deg:.1f} deg, el {n.gimbal_el_deg:.1f} deg, roll {n.roll_deg:.1f} deg, "
+        f"pitch {n.pitch_deg:.1f} deg, altitude {n.altitude_m:.0f} m"
+    )
 
 
 # ---------------------------------------------------------------------- run report
@@ -395,8 +425,7 @@ def _scene_top_view(ax, scn) -> bool:
         col = m.face_rgb if m.face_rgb is not None else np.asarray(m.vertex_rgb)[f].mean(axis=1)
         order = np.argsort(p[f][:, :, 2].mean(axis=1))[::-1]  # lowest (largest down) first, tops last
         polys = p[f][order][:, :, [1, 0]]
-        ax.add_collection(PolyCollection(polys, facecolors=np.clip(np.asarray(col)[order], 0, 1), edgecolors="none",
-                                         zorder=1))
+        ax.add_collection(PolyCollection(polys, facecolors=np.clip(np.asarray(col)[order], 0, 1), edgecolors="none", zorder=1))
     return True
 
 
@@ -410,15 +439,20 @@ def _flight_figure(d: pd.DataFrame, scn):
     moving = bool(np.nanmax(np.hypot(tn_all - tn, te_all - te)) > 0.01)
     drew_scene = scn is not None and _scene_top_view(ax, scn)
     ax.plot(d["east_m"], d["north_m"], ".", ms=1.5, color="navy", label="UAV (telemetry at detections)", zorder=2)
-    r = float(scn.mission.orbit.radius_m) if scn is not None else float(np.median(np.hypot(d["north_m"] - tn,
-                                                                                            d["east_m"] - te)))
+    r = float(scn.mission.orbit.radius_m) if scn is not None else float(np.median(np.hypot(d["north_m"] - tn, d["east_m"] - te)))
     a = np.linspace(0, 2 * np.pi, 200)
-    ax.plot(te + r * np.sin(a), tn + r * np.cos(a), "--", color="deepskyblue", lw=1,
-            label=f"orbit radius {r:.0f} m about the {'final ' if moving else ''}target", zorder=2)
+    ax.plot(
+        te + r * np.sin(a),
+        tn + r * np.cos(a),
+        "--",
+        color="deepskyblue",
+        lw=1,
+        label=f"orbit radius {r:.0f} m about the {'final ' if moving else ''}target",
+        zorder=2,
+    )
     if moving:
         ax.plot(te_all, tn_all, "-", color="red", lw=1.2, label="target track (truth)", zorder=3)
-    ax.plot(te, tn, marker="*", ms=14, color="red", mec="k", label="target at the end (truth)" if moving else
-            "target (truth)", zorder=3)
+    ax.plot(te, tn, marker="*", ms=14, color="red", mec="k", label="target at the end (truth)" if moving else "target (truth)", zorder=3)
     n = np.r_[d["north_m"].to_numpy(float), tn_all, tn - r, tn + r]
     e = np.r_[d["east_m"].to_numpy(float), te_all, te - r, te + r]
     keep = np.isfinite(n) & np.isfinite(e)
@@ -457,8 +491,9 @@ def _gimbal_lambda_figure(d: pd.DataFrame):
 def _run_report(folder: Path, scenario: str | None) -> _Page:
     from sim.output.plots import convergence_figure, estimates_figure
 
-    metrics = _read_mapping(folder / "metrics.json", "a run's metrics.json is written last, when the run ends: "
-                            "fly the run again, or report a finished run")
+    metrics = _read_mapping(
+        folder / "metrics.json", "a run's metrics.json is written last, when the run ends: fly the run again, or report a finished run"
+    )
     d = pd.read_csv(folder / "samples.csv")
     names = list(metrics.get("estimators", metrics.get("filters", {})))
     scn, scn_note = None, None
@@ -474,28 +509,49 @@ def _run_report(folder: Path, scenario: str | None) -> _Page:
 
     # summary
     raw = metrics.get("raw", {})
-    rows = [["raw samples: rms / median / p95 (m)",
-             f"{_fmt(raw.get('rms_error_m'))} / {_fmt(raw.get('median_error_m'))} / {_fmt(raw.get('p95_error_m'))}",
-             "", ""]]
+    rows = [
+        [
+            "raw samples: rms / median / p95 (m)",
+            f"{_fmt(raw.get('rms_error_m'))} / {_fmt(raw.get('median_error_m'))} / {_fmt(raw.get('p95_error_m'))}",
+            "",
+            "",
+        ]
+    ]
     for n in names:
         f = metrics["estimators"][n]
         after = f.get("error_m_after", {})
         rows.append([n, f.get("final_error_m"), after.get("10"), after.get("50")])
     body = _table(["estimate", "final error (m)", "after 10 s", "after 50 s"], rows)
-    facts = [[k, metrics.get(k)] for k in ("scenario", "seed", "sim_time_s", "wall_time_s", "real_time_factor",
-                                           "frames", "detections", "samples_used", "first_sample_t_s",
-                                           "termination")]
+    facts = [
+        [k, metrics.get(k)]
+        for k in (
+            "scenario",
+            "seed",
+            "sim_time_s",
+            "wall_time_s",
+            "real_time_factor",
+            "frames",
+            "detections",
+            "samples_used",
+            "first_sample_t_s",
+            "termination",
+        )
+    ]
     facts.append(["orbit radius rms error (m)", (metrics.get("orbit") or {}).get("radius_rms_error_m")])
     body += _table(["figure", "value"], facts, left_cols=2)
     page.add("summary", "Summary", body)
 
     # figures
     if len(d):
-        body = _figure(estimates_figure(d, names, title=metrics.get("scenario", "")),
-                       "Estimates around the truth (thesis Fig. 5.1/5.3): raw samples used (grey) and not used "
-                       "(light grey), each estimator's track and final estimate, the 15.5 m circle of ch. 4.")
-        body += _figure(convergence_figure(d, names, title=metrics.get("scenario", "")),
-                        "Horizontal error against time since the first detection, per estimator (Fig. 5.4).")
+        body = _figure(
+            estimates_figure(d, names, title=metrics.get("scenario", "")),
+            "Estimates around the truth (thesis Fig. 5.1/5.3): raw samples used (grey) and not used "
+            "(light grey), each estimator's track and final estimate, the 15.5 m circle of ch. 4.",
+        )
+        body += _figure(
+            convergence_figure(d, names, title=metrics.get("scenario", "")),
+            "Horizontal error against time since the first detection, per estimator (Fig. 5.4).",
+        )
     else:
         body = _p("no detections: samples.csv is empty, nothing to plot", "note")
     page.add("figures", "Estimates and convergence", body)
@@ -503,54 +559,71 @@ def _run_report(folder: Path, scenario: str | None) -> _Page:
     # flight path
     if len(d):
         fig, drew = _flight_figure(d, scn)
-        cap = ("Flight path (telemetry at each detection) over the scene's terrain and objects seen from above, the "
-               "target and the orbit radius about it." if drew else
-               "Flight path (telemetry at each detection), the target and the orbit radius about it "
-               "(no scene: " + ("the scenario is not known" if scn is None else "the scene did not load") + ").")
+        cap = (
+            "Flight path (telemetry at each detection) over the scene's terrain and objects seen from above, the "
+            "target and the orbit radius about it."
+            if drew
+            else "Flight path (telemetry at each detection), the target and the orbit radius about it "
+            "(no scene: " + ("the scenario is not known" if scn is None else "the scene did not load") + ")."
+        )
         body = _figure(fig, cap)
     else:
         body = _p("no detections: no telemetry rows to draw", "note")
     page.add("flight", "Flight path", body)
 
     # gimbal and lambda
-    body = _figure(_gimbal_lambda_figure(d), "Gimbal azimuth and elevation and lambda at each detection.") if len(d) \
+    body = (
+        _figure(_gimbal_lambda_figure(d), "Gimbal azimuth and elevation and lambda at each detection.")
+        if len(d)
         else _p("no detections", "note")
+    )
     page.add("gimbal", "Gimbal and lambda", body)
 
     # prediction
     if scn is not None and len(d):
         used = d[d["used"].astype(bool)]
         med = used[["gimbal_az_deg", "gimbal_el_deg", "roll_deg", "pitch_deg"]].median() if len(used) else {}
-        nom = orbit_nominal(scn, *(float(med[k]) if len(used) else None for k in
-                                   ("gimbal_az_deg", "gimbal_el_deg", "roll_deg", "pitch_deg")))
+        nom = orbit_nominal(
+            scn, *(float(med[k]) if len(used) else None for k in ("gimbal_az_deg", "gimbal_el_deg", "roll_deg", "pitch_deg"))
+        )
         pr = predict(scn, nom)
         if "error" in pr:
             body = _p(f"no prediction: {pr['error']}", "note")
         else:
-            body = _table(["figure", "measured p95 (m)", "Monte Carlo r95 (m)", "Gamma slope (m)", "Gamma SP (m)"],
-                          [["raw per-sample error", raw.get("p95_error_m"), pr["mc_r95_m"], pr["gamma_slope_m"],
-                            pr["gamma_sp_m"]]])
-            body += _p("Prediction (uavloc sensitivity) with the scenario's error budget (U = 2 sigma, "
-                       f"sim.experiments.study.uncertainty_of) at the median flown geometry: {_nominal_text(nom)}.")
+            body = _table(
+                ["figure", "measured p95 (m)", "Monte Carlo r95 (m)", "Gamma slope (m)", "Gamma SP (m)"],
+                [["raw per-sample error", raw.get("p95_error_m"), pr["mc_r95_m"], pr["gamma_slope_m"], pr["gamma_sp_m"]]],
+            )
+            body += _p(
+                "Prediction (uavloc sensitivity) with the scenario's error budget (U = 2 sigma, "
+                f"sim.experiments.study.uncertainty_of) at the median flown geometry: {_nominal_text(nom)}."
+            )
     else:
         body = _p("no prediction: the scenario is not known (no scenario.yaml) or there were no detections", "note")
     page.add("prediction", "Measured against the chapter-4 prediction", body)
 
     # events
     ev = metrics.get("events", [])
-    body = _table(["t (s)", "event"], [[e.get("t_s"), e.get("text")] for e in ev], left_cols=2) if ev \
-        else _p("no events")
+    body = _table(["t (s)", "event"], [[e.get("t_s"), e.get("text")] for e in ev], left_cols=2) if ev else _p("no events")
     page.add("events", "Events", body)
 
     # scenario
     if yaml_path.is_file():
         body = (_p(scn_note, "note") if scn_note else "") + f"<pre>{html.escape(yaml_path.read_text())}</pre>"
     elif scn is not None:
-        body = _p(f"this run folder has no {SCENARIO_NAME}; shown: the scenario given with --scenario, "
-                  "which may differ from what flew", "note") + f"<pre>{html.escape(scenario_yaml(scn))}</pre>"
+        body = (
+            _p(
+                f"this run folder has no {SCENARIO_NAME}; shown: the scenario given with --scenario, which may differ from what flew",
+                "note",
+            )
+            + f"<pre>{html.escape(scenario_yaml(scn))}</pre>"
+        )
     else:
-        body = _p(f"this run folder has no {SCENARIO_NAME}: the scenario as flown is not recorded "
-                  f"(scenario {metrics.get('scenario')!r}, seed {metrics.get('seed')})", "note")
+        body = _p(
+            f"this run folder has no {SCENARIO_NAME}: the scenario as flown is not recorded "
+            f"(scenario {metrics.get('scenario')!r}, seed {metrics.get('seed')})",
+            "note",
+        )
     page.add("scenario", "Scenario as flown", body)
     return page
 
@@ -580,15 +653,15 @@ def _key_figure(df: pd.DataFrame, key: str, figs: list[str], others: list[str]):
     colors = {n: mpl(v) for n, v in estimator_colors(names).items()}  # as the run's plots and recording
     raw_colors = {"raw_p95_error_m": "0.35", "raw_median_error_m": "0.65"}
     for k, c in enumerate(figs):
-        ax.errorbar(x, mean[c], yerr=std[c].fillna(0.0), marker="o", capsize=3, label=_label(c),
-                    color=raw_colors.get(c) or colors[_label(c)])
+        ax.errorbar(
+            x, mean[c], yerr=std[c].fillna(0.0), marker="o", capsize=3, label=_label(c), color=raw_colors.get(c) or colors[_label(c)]
+        )
     if not numeric:
         ax.set_xticks(x, [str(v) for v in mean.index])
     ax.set_xlabel(key)
     ax.set_ylabel("horizontal error (m)")
     spread = "seeds" + (f" and {', '.join(others)}" if others else "")
-    ax.set_title(f"error against {key}: mean +- std over {spread} (n = {int(n.min().min())}..{int(n.max().max())})",
-                 fontsize=9)
+    ax.set_title(f"error against {key}: mean +- std over {spread} (n = {int(n.min().min())}..{int(n.max().max())})", fontsize=9)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=7)
     fig.tight_layout()
@@ -605,10 +678,8 @@ def _heat_figure(df: pd.DataFrame, kx: str, ky: str, figs: list[str]):
         ax = axs[k // cols][k % cols]
         piv = df.pivot_table(index=ky, columns=kx, values=c, aggfunc="mean")
         im = ax.imshow(piv.to_numpy(float), origin="lower", aspect="auto", cmap="viridis")
-        ax.set_xticks(range(piv.shape[1]), [f"{v:g}" if isinstance(v, float) else str(v) for v in piv.columns],
-                      fontsize=7)
-        ax.set_yticks(range(piv.shape[0]), [f"{v:g}" if isinstance(v, float) else str(v) for v in piv.index],
-                      fontsize=7)
+        ax.set_xticks(range(piv.shape[1]), [f"{v:g}" if isinstance(v, float) else str(v) for v in piv.columns], fontsize=7)
+        ax.set_yticks(range(piv.shape[0]), [f"{v:g}" if isinstance(v, float) else str(v) for v in piv.index], fontsize=7)
         for (i, j), v in np.ndenumerate(piv.to_numpy(float)):
             if math.isfinite(v):
                 ax.text(j, i, f"{v:.1f}", ha="center", va="center", fontsize=7, color="w")
@@ -690,11 +761,18 @@ def _prediction_section(df: pd.DataFrame, keys: list[str], scenario, fixed: tupl
             rows.append([*vals, m, s, pr["mc_r95_m"], pr["gamma_slope_m"], pr["gamma_sp_m"]])
             meas.append(m)
             pred.append(pr["mc_r95_m"])
-    body = _table([*keys, "measured raw p95 (m), mean", "std over seeds", "Monte Carlo r95 (m)", "Gamma slope (m)",
-                   "Gamma SP (m)"], rows, left_cols=len(keys))
+    body = _table(
+        [*keys, "measured raw p95 (m), mean", "std over seeds", "Monte Carlo r95 (m)", "Gamma slope (m)", "Gamma SP (m)"],
+        rows,
+        left_cols=len(keys),
+    )
     if failures:  # never an empty cell without its reason
-        body += _p(f"{len(failures)} of {len(rows)} grid points have no prediction: "
-                   + "; ".join(html.escape(f) for f in failures[:5]) + (" ..." if len(failures) > 5 else ""), "note")
+        body += _p(
+            f"{len(failures)} of {len(rows)} grid points have no prediction: "
+            + "; ".join(html.escape(f) for f in failures[:5])
+            + (" ..." if len(failures) > 5 else ""),
+            "note",
+        )
     if pred:
         plt = _plt()
         fig, ax = plt.subplots(figsize=(5.0, 4.5))
@@ -707,10 +785,12 @@ def _prediction_section(df: pd.DataFrame, keys: list[str], scenario, fixed: tupl
         ax.legend(fontsize=7)
         fig.tight_layout()
         body += _figure(fig, "Measured raw p95 against the predicted 95 % radius, one point per grid point.")
-    body += _p(f"Prediction (uavloc sensitivity, {MC_SAMPLES} Monte Carlo draws) for scenario {scenario!r} with each "
-               "grid point's error budget (sim.experiments.study.uncertainty_of) at the ideal orbit geometry (calm "
-               "air, coordinated bank, level pitch, gimbal on the target); it covers the raw per-sample error only."
-               + (f" Fixed overrides: {', '.join(fixed)}." if fixed else ""))
+    body += _p(
+        f"Prediction (uavloc sensitivity, {MC_SAMPLES} Monte Carlo draws) for scenario {scenario!r} with each "
+        "grid point's error budget (sim.experiments.study.uncertainty_of) at the ideal orbit geometry (calm "
+        "air, coordinated bank, level pitch, gimbal on the target); it covers the raw per-sample error only."
+        + (f" Fixed overrides: {', '.join(fixed)}." if fixed else "")
+    )
     return body
 
 
@@ -729,22 +809,31 @@ def _sweep_report(folder: Path, scenario: str | None) -> _Page:
     scenario, fixed = meta.scenario, meta.fixed
     page = _Page(f"uavloc sweep report: {meta.name}")
     failed = int(df["termination"].astype(str).str.startswith("error").sum()) if "termination" in df else 0
-    body = _p(f"{len(df)} runs, swept keys: {', '.join(keys) or '(none)'}, seeds: "
-              f"{df['seed'].nunique() if 'seed' in df else '-'}, failed runs: {failed}")
+    body = _p(
+        f"{len(df)} runs, swept keys: {', '.join(keys) or '(none)'}, seeds: "
+        f"{df['seed'].nunique() if 'seed' in df else '-'}, failed runs: {failed}"
+    )
     if (folder / "summary.csv").is_file():
-        body += "<h3>Summary (mean over seeds)</h3>" + _df_table(pd.read_csv(folder / "summary.csv"),
-                                                                 left_cols=max(1, len(keys)))
+        body += "<h3>Summary (mean over seeds)</h3>" + _df_table(pd.read_csv(folder / "summary.csv"), left_cols=max(1, len(keys)))
     body += "<h3>All runs</h3>" + _df_table(df, left_cols=0)
     page.add("results", "Results", body)
 
-    body = "".join(_figure(_key_figure(df, k, figs, [o for o in keys if o != k]),
-                           f"Error against {k}, per estimator: mean +- std over seeds.") for k in keys) \
-        if keys and figs else _p("nothing swept (no grid keys) or no error figures", "note")
+    body = (
+        "".join(
+            _figure(_key_figure(df, k, figs, [o for o in keys if o != k]), f"Error against {k}, per estimator: mean +- std over seeds.")
+            for k in keys
+        )
+        if keys and figs
+        else _p("nothing swept (no grid keys) or no error figures", "note")
+    )
     page.add("by-key", "Error against each swept key", body)
 
     pairs = [(keys[i], keys[j]) for i in range(len(keys)) for j in range(i + 1, len(keys))][:3]
-    body = "".join(_figure(_heat_figure(df, kx, ky, figs), f"Mean error over {kx} and {ky}.") for kx, ky in pairs) \
-        if pairs and figs else _p("heat maps need two swept keys", "note")
+    body = (
+        "".join(_figure(_heat_figure(df, kx, ky, figs), f"Mean error over {kx} and {ky}.") for kx, ky in pairs)
+        if pairs and figs
+        else _p("heat maps need two swept keys", "note")
+    )
     page.add("heatmaps", "Heat maps", body)
 
     page.add("prediction", "Measured against the chapter-4 prediction", _prediction_section(df, keys, scenario, fixed))
@@ -752,8 +841,11 @@ def _sweep_report(folder: Path, scenario: str | None) -> _Page:
 
 
 def _study_report(folder: Path, scenario: str | None) -> _Page:
-    meta = (_read_mapping(folder / "study.json", "uavloc study --out writes it at the end: run the study again")
-            if (folder / "study.json").is_file() else None)
+    meta = (
+        _read_mapping(folder / "study.json", "uavloc study --out writes it at the end: run the study again")
+        if (folder / "study.json").is_file()
+        else None
+    )
     runs = pd.read_csv(folder / "runs.csv") if (folder / "runs.csv").is_file() else pd.DataFrame()
     page = _Page(f"uavloc study report: {scenario or folder.name}")
     seeds_flown = runs["seed"].nunique() if "seed" in runs else None
@@ -763,10 +855,10 @@ def _study_report(folder: Path, scenario: str | None) -> _Page:
         body = _p(f"{len(runs)} runs, {flown}, crosswind rejection +-{meta['reject_crosswind_deg']:g} deg")
         fig = meta.get("runs_in_figures")
         if meta.get("interrupted"):
-            over = (f" The figures are over {fig['without']} runs without and {fig['with']} with the rejection."
-                    if fig else "")
-            body += _p(f"The study was interrupted after {meta.get('runs_finished', len(runs))} finished runs of "
-                       f"{2 * asked}.{over}", "note")
+            over = f" The figures are over {fig['without']} runs without and {fig['with']} with the rejection." if fig else ""
+            body += _p(
+                f"The study was interrupted after {meta.get('runs_finished', len(runs))} finished runs of {2 * asked}.{over}", "note"
+            )
     else:
         body = _p(f"{len(runs)} runs" + (f", {seeds_flown} seeds" if seeds_flown is not None else ""))
     body += _df_table(runs, left_cols=0) if len(runs) else _p("no runs.csv", "note")
@@ -777,8 +869,16 @@ def _study_report(folder: Path, scenario: str | None) -> _Page:
         for name, f in meta.get("estimators", {}).items():
             th, wo, wi = f.get("thesis", [None, None]), f.get("without", [None, None]), f.get("with", [None, None])
             rows.append([name, th[0], f"{_fmt(wo[0])} +- {_fmt(wo[1])}", th[1], f"{_fmt(wi[0])} +- {_fmt(wi[1])}"])
-        body = _table(["estimator", "thesis, no wind corr.", "ours, no rejection (mean +- sd)", "thesis, wind corr.",
-                       f"ours, reject +-{meta.get('reject_crosswind_deg', 0):g} deg crosswind"], rows)
+        body = _table(
+            [
+                "estimator",
+                "thesis, no wind corr.",
+                "ours, no rejection (mean +- sd)",
+                "thesis, wind corr.",
+                f"ours, reject +-{meta.get('reject_crosswind_deg', 0):g} deg crosswind",
+            ],
+            rows,
+        )
         body += _p("Final filter error (m) over seeds beside the thesis's Table 5.1.")
     else:
         body = _p("no study.json: the Table 5.1 counterpart is not available", "note")
@@ -788,11 +888,13 @@ def _study_report(folder: Path, scenario: str | None) -> _Page:
         df = runs.copy()
         key = "reject_crosswind_deg"
         if key in df:
-            df[key] = df[key].map(lambda v: "none" if v is None or (isinstance(v, float) and math.isnan(v))
-                                  else f"+-{float(v):g} deg")
+            df[key] = df[key].map(lambda v: "none" if v is None or (isinstance(v, float) and math.isnan(v)) else f"+-{float(v):g} deg")
         figs = [c for c in _estimator_figures(df) if df[c].notna().any()]
-        body = _figure(_key_figure(df, key, figs, []), "Error without and with the crosswind rejection: mean +- std "
-                       "over seeds.") if key in df and figs else _p("no per-run figures", "note")
+        body = (
+            _figure(_key_figure(df, key, figs, []), "Error without and with the crosswind rejection: mean +- std over seeds.")
+            if key in df and figs
+            else _p("no per-run figures", "note")
+        )
     else:
         body = _p("no runs.csv", "note")
     page.add("by-key", "Error against the crosswind rejection", body)
@@ -800,13 +902,21 @@ def _study_report(folder: Path, scenario: str | None) -> _Page:
     if meta:
         n = meta.get("mc_nominal", {})
         raw = meta.get("raw_p95_m", {})
-        body = _table(["figure", "value (m)"], [["pooled raw p95, no rejection", raw.get("without")],
-                                                ["pooled raw p95, with rejection", raw.get("with")],
-                                                ["Monte Carlo r95 at the flown geometry", meta.get("mc_r95_m")],
-                                                ["p95 / r95", meta.get("p95_over_r95")]], left_cols=1)
+        body = _table(
+            ["figure", "value (m)"],
+            [
+                ["pooled raw p95, no rejection", raw.get("without")],
+                ["pooled raw p95, with rejection", raw.get("with")],
+                ["Monte Carlo r95 at the flown geometry", meta.get("mc_r95_m")],
+                ["p95 / r95", meta.get("p95_over_r95")],
+            ],
+            left_cols=1,
+        )
         if n:
-            body += _p("Flown geometry (median of the pooled samples): " + ", ".join(
-                f"{k} {float(v):.1f}" for k, v in n.items() if isinstance(v, (int, float))))
+            body += _p(
+                "Flown geometry (median of the pooled samples): "
+                + ", ".join(f"{k} {float(v):.1f}" for k, v in n.items() if isinstance(v, (int, float)))
+            )
     else:
         body = _p("no study.json", "note")
     page.add("prediction", "Measured against the chapter-4 prediction", body)

@@ -111,17 +111,25 @@ def wind_metrics(result, df) -> dict | None:
     if not isinstance(df, _Table):
         df = _Table(result)
     true = wind_from_meteo(scn.wind.steady.speed_mps, scn.wind.steady.from_deg)
-    out = {"estimate_ne_mps": None, "true_ne_mps": [round(float(x), 6) for x in true], "error_mps": None,
-           "airspeed_scale": None, "determined_t_s": None}
+    out = {
+        "estimate_ne_mps": None,
+        "true_ne_mps": [round(float(x), 6) for x in true],
+        "error_mps": None,
+        "airspeed_scale": None,
+        "determined_t_s": None,
+    }
     if len(df) and "wind_north_mps" in df:
         wn, we = df.floats("wind_north_mps"), df.floats("wind_east_mps")
         have = np.nonzero(~np.isnan(wn) & ~np.isnan(we))[0]
         if len(have):
             last = have[-1]
             w = np.array([wn[last], we[last]], float)
-            out.update(estimate_ne_mps=[round(float(x), 6) for x in w], error_mps=_finite(np.hypot(*(w - true))),
-                       airspeed_scale=_finite(df.floats("airspeed_scale")[last]),
-                       determined_t_s=_finite(df.floats("t_s")[have[0]]))
+            out.update(
+                estimate_ne_mps=[round(float(x), 6) for x in w],
+                error_mps=_finite(np.hypot(*(w - true))),
+                airspeed_scale=_finite(df.floats("airspeed_scale")[last]),
+                determined_t_s=_finite(df.floats("t_s")[have[0]]),
+            )
     return out
 
 
@@ -170,8 +178,12 @@ def estimator_outputs(result, df: "_Table", name: str) -> dict:
 
 
 # (reason, the samples.csv flag column, the value that marks it) for the detections a run did not use
-_NOT_USED = (("ray_missed", "ray_status", None), ("crosswind_rejected", "crosswind_rejected", True),
-             ("gimbal_settling", "gimbal_settling", True), ("orbit_thinned", "orbit_thinned", True))
+_NOT_USED = (
+    ("ray_missed", "ray_status", None),
+    ("crosswind_rejected", "crosswind_rejected", True),
+    ("gimbal_settling", "gimbal_settling", True),
+    ("orbit_thinned", "orbit_thinned", True),
+)
 
 
 def not_used_reasons(df, used_mask: np.ndarray) -> dict[str, int]:
@@ -290,8 +302,18 @@ def write_metrics(metrics: dict, out_dir: Path) -> Path:
 
 
 # Files a run writes into its folder; a folder holding any of them holds a run.
-RUN_FILES = ("scenario.yaml", "metrics.json", "samples.csv", "recording.rrd", "estimates.png", "convergence.png",
-             "metrics.json.tmp", "samples.csv.tmp", "report.html", "error.log")
+RUN_FILES = (
+    "scenario.yaml",
+    "metrics.json",
+    "samples.csv",
+    "recording.rrd",
+    "estimates.png",
+    "convergence.png",
+    "metrics.json.tmp",
+    "samples.csv.tmp",
+    "report.html",
+    "error.log",
+)
 
 
 def run_files_in(out_dir: Path) -> list[str]:

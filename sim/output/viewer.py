@@ -18,6 +18,4 @@ def rerun_executable() -> Path:
     found = shutil.which("rerun")
     if found:
         return Path(found)
-    raise UavlocInputError(
-        f"the rerun viewer was not found next to {sys.executable} nor on PATH; install rerun-sdk in this environment"
-    )
+    raise UavlocInputError(f"the rerun viewer was not found next to {sys.executable} nor on PATH; install rerun-sdk in this environment")

@@ -56,9 +56,7 @@ class TerrainConfig(Strict):
     roughness: float = Field(2.6, ge=0, le=6, description="spectral exponent: larger is smoother")
     # heightmap
     file: Optional[str] = Field(None, description="heightmap .npy or .png, relative to the scene file")
-    height_scale_m: float = Field(
-        1.0, gt=0, description=".npy: multiplier; .png: height of full white (255 or 65535)"
-    )
+    height_scale_m: float = Field(1.0, gt=0, description=".npy: multiplier; .png: height of full white (255 or 65535)")
     skirt_m: float = Field(3000.0, ge=0, description="edge-height extension drawn around the grid")
     texture: TextureConfig = TextureConfig()
 
@@ -175,5 +173,3 @@ class SceneConfig(Strict):
     sky_rgb: RGB = (0.62, 0.74, 0.90)
 
     _rgb = field_validator("sky_rgb")(_check_rgb)
-
-

@@ -156,6 +156,8 @@ class TargetMotion:
         for t in np.arange(0.0, duration_s + every_s, every_s):
             n, e = self.ne_m(min(float(t), duration_s))
             if not (n0 + margin_m <= n <= n1 - margin_m and e0 + margin_m <= e <= e1 - margin_m):
-                return (f"the target leaves the scene ({n0:.0f}..{n1:.0f} m north, {e0:.0f}..{e1:.0f} m east"
-                        f"{f', less {margin_m:.0f} m' if margin_m else ''}) at t = {t:.0f} s, at ({n:.0f}, {e:.0f}) m")
+                return (
+                    f"the target leaves the scene ({n0:.0f}..{n1:.0f} m north, {e0:.0f}..{e1:.0f} m east"
+                    f"{f', less {margin_m:.0f} m' if margin_m else ''}) at t = {t:.0f} s, at ({n:.0f}, {e:.0f}) m"
+                )
         return None

@@ -49,9 +49,14 @@ def raycaster_for(scene, end_tolerance_m: float = 0.25) -> "SceneRaycaster":
     import hashlib
 
     T = scene.terrain
-    key = (hashlib.blake2b(np.ascontiguousarray(T.heights_m, float).tobytes(), digest_size=16).hexdigest(),
-           tuple(map(float, T.north_m[[0, -1]])), tuple(map(float, T.east_m[[0, -1]])), T.shape,
-           tuple(o.model_dump_json() for o in scene.objects), float(end_tolerance_m))
+    key = (
+        hashlib.blake2b(np.ascontiguousarray(T.heights_m, float).tobytes(), digest_size=16).hexdigest(),
+        tuple(map(float, T.north_m[[0, -1]])),
+        tuple(map(float, T.east_m[[0, -1]])),
+        T.shape,
+        tuple(o.model_dump_json() for o in scene.objects),
+        float(end_tolerance_m),
+    )
     rc = _CACHE.get(key)
     if rc is None:
         rc = SceneRaycaster(scene, end_tolerance_m)
@@ -85,8 +90,9 @@ class SceneRaycaster:
             tri = m.positions_ned_m.astype(float)[m.faces.astype(np.int64)]
             if not len(tri):
                 continue
-            self._objects.append((tri.reshape(-1, 3).min(0), tri.reshape(-1, 3).max(0), tri[:, 0],
-                                  tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]))
+            self._objects.append(
+                (tri.reshape(-1, 3).min(0), tri.reshape(-1, 3).max(0), tri[:, 0], tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+            )
         # every object's box at once (M, 3), for one vectorised slab test per query
         self._lo = np.array([o[0] for o in self._objects], float).reshape(-1, 3)
         self._hi = np.array([o[1] for o in self._objects], float).reshape(-1, 3)
@@ -198,8 +204,7 @@ def _segments_hit_triangles(o, d, t_end, v0, e1, e2, eps: float = 1e-12) -> np.n
 def _clip_to_image(poly: np.ndarray, width_px: int, height_px: int) -> np.ndarray:
     """Sutherland–Hodgman clip of a polygon (M, 2) to the image's pixel area [-0.5, W-0.5] x [-0.5, H-0.5]."""
     out = poly
-    for axis, bound, keep_less in ((0, -0.5, False), (0, width_px - 0.5, True), (1, -0.5, False),
-                                   (1, height_px - 0.5, True)):
+    for axis, bound, keep_less in ((0, -0.5, False), (0, width_px - 0.5, True), (1, -0.5, False), (1, height_px - 0.5, True)):
         if len(out) == 0:
             break
         src, out = out, []
@@ -273,8 +278,7 @@ def analytic_detectable(
     if not front.all() or not np.all(np.isfinite(poly)):
         return False
     if reject_border:
-        if poly[:, 0].min() <= 0 or poly[:, 1].min() <= 0 or poly[:, 0].max() >= width_px - 1 \
-                or poly[:, 1].max() >= height_px - 1:
+        if poly[:, 0].min() <= 0 or poly[:, 1].min() <= 0 or poly[:, 0].max() >= width_px - 1 or poly[:, 1].max() >= height_px - 1:
             return False
     else:
         poly = _clip_to_image(poly, width_px, height_px)

@@ -122,14 +122,22 @@ def _box(size_lwh, z_from: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     x, y = np.array([-L / 2, L / 2]), np.array([-W / 2, W / 2])
     v = np.array([[x[i], y[j], z_from - Hh * k] for k in (0, 1) for j in (0, 1) for i in (0, 1)])
     # vertex index = i + 2 j + 4 k; faces wound outward in a right-handed frame.
-    f = np.array([
-        [0, 1, 3], [0, 3, 2],  # bottom (z = z_from, normal +z)
-        [4, 6, 7], [4, 7, 5],  # top
-        [0, 4, 5], [0, 5, 1],  # y = -W/2
-        [2, 3, 7], [2, 7, 6],  # y = +W/2
-        [0, 2, 6], [0, 6, 4],  # x = -L/2
-        [1, 5, 7], [1, 7, 3],  # x = +L/2
-    ])
+    f = np.array(
+        [
+            [0, 1, 3],
+            [0, 3, 2],  # bottom (z = z_from, normal +z)
+            [4, 6, 7],
+            [4, 7, 5],  # top
+            [0, 4, 5],
+            [0, 5, 1],  # y = -W/2
+            [2, 3, 7],
+            [2, 7, 6],  # y = +W/2
+            [0, 2, 6],
+            [0, 6, 4],  # x = -L/2
+            [1, 5, 7],
+            [1, 7, 3],  # x = +L/2
+        ]
+    )
     return v, _orient_outward(v, f)
 
 
@@ -246,9 +254,12 @@ class Scene:
                 col = np.clip(base * (1 + s.color_jitter * rng.uniform(-1, 1, 3)), 0, 1)
                 placed.append(
                     ObjectConfig(
-                        kind=s.kind, north_m=float(n), east_m=float(e),
+                        kind=s.kind,
+                        north_m=float(n),
+                        east_m=float(e),
                         size_m=tuple(float(x) for x in np.asarray(s.size_m) * jit),
-                        yaw_deg=float(rng.uniform(0, 360)), color_rgb=tuple(float(x) for x in col),
+                        yaw_deg=float(rng.uniform(0, 360)),
+                        color_rgb=tuple(float(x) for x in col),
                     )
                 )
             out += placed
@@ -272,8 +283,12 @@ class Scene:
             uv = np.stack([pos[:, 1], pos[:, 0]], 1) / tex.tile_m
             texture = self._grass_texture(tex)
         return MeshData(
-            "terrain", pos.astype(np.float32), faces.astype(np.uint32), vertex_rgb=col.astype(np.float32),
-            uv=None if uv is None else uv.astype(np.float32), texture_rgb=texture,
+            "terrain",
+            pos.astype(np.float32),
+            faces.astype(np.uint32),
+            vertex_rgb=col.astype(np.float32),
+            uv=None if uv is None else uv.astype(np.float32),
+            texture_rgb=texture,
         )
 
     def _terrain_colours(self, tex: TextureConfig, H: np.ndarray) -> np.ndarray:
@@ -373,9 +388,13 @@ class Scene:
         cached = self.__dict__.get("_object_mesh_cache")
         if cached is None or cached[0] != key:
             cached = self._object_mesh_cache = (key, self._build_object_meshes())
-        return [MeshData(m.name, *(None if a is None else a.copy() for a in (m.positions_ned_m, m.faces, m.vertex_rgb,
-                                                                               m.face_rgb, m.uv, m.texture_rgb)))
-                for m in cached[1]]
+        return [
+            MeshData(
+                m.name,
+                *(None if a is None else a.copy() for a in (m.positions_ned_m, m.faces, m.vertex_rgb, m.face_rgb, m.uv, m.texture_rgb)),
+            )
+            for m in cached[1]
+        ]
 
     def _build_object_meshes(self) -> list[MeshData]:
         out = []
@@ -418,8 +437,14 @@ class Scene:
                 Fs.append(nv + np.arange(3 * len(f)).reshape(-1, 3))
                 Cs.append(np.clip(c[None] * _lambert(w, f, sun, amb)[:, None], 0, 1))
                 nv += 3 * len(f)
-            out.append(MeshData(f"{o.kind}{k}", np.concatenate(P).astype(np.float32),
-                                np.concatenate(Fs).astype(np.uint32), face_rgb=np.concatenate(Cs).astype(np.float32)))
+            out.append(
+                MeshData(
+                    f"{o.kind}{k}",
+                    np.concatenate(P).astype(np.float32),
+                    np.concatenate(Fs).astype(np.uint32),
+                    face_rgb=np.concatenate(Cs).astype(np.float32),
+                )
+            )
         return out
 
     def _draped_quad(self, name, north_m, east_m, size_lw, yaw_deg, rgb, lift_m, grid_n) -> MeshData:

@@ -33,8 +33,7 @@ class MeshData:
     texture_rgb: Optional[np.ndarray] = None
 
 
-def _spectral_noise(rng: np.random.Generator, shape: tuple[int, int], spacing: tuple[float, float],
-                    amplitude) -> np.ndarray:
+def _spectral_noise(rng: np.random.Generator, shape: tuple[int, int], spacing: tuple[float, float], amplitude) -> np.ndarray:
     """Zero-mean, unit-std periodic Gaussian field with radial amplitude spectrum ``amplitude(k)``
     (k in cycles per metre)."""
     kn = np.fft.fftfreq(shape[0], d=spacing[0])[:, None]
@@ -53,7 +52,9 @@ def _procedural_heights(cfg: TerrainConfig, n_n: int, n_e: int, d_n: float, d_e:
     kmax = 1.0 / (4.0 * max(d_n, d_e))  # nothing finer than ~4 cells: the mesh resolves it
     # Generate on twice the size and crop, so the FFT's periodicity does not show.
     f = _spectral_noise(
-        rng, (2 * n_n, 2 * n_e), (d_n, d_e),
+        rng,
+        (2 * n_n, 2 * n_e),
+        (d_n, d_e),
         lambda k: (k * k + k0 * k0) ** (-cfg.roughness / 2.0) * np.exp(-((k / kmax) ** 2)),
     )[:n_n, :n_e]
     span = f.max() - f.min()
@@ -86,8 +87,10 @@ def _read_heightmap(path: Path, scale_m: float) -> np.ndarray:
     if not np.all(np.isfinite(a)):
         bad = np.argwhere(~np.isfinite(a))
         kind = "NaN" if np.isnan(a).any() else "infinite"
-        raise UavlocInputError(f"terrain.file: {path} holds {len(bad)} {kind} height(s), the first at row "
-                               f"{bad[0][0]}, column {bad[0][1]}; every height must be a finite number")
+        raise UavlocInputError(
+            f"terrain.file: {path} holds {len(bad)} {kind} height(s), the first at row "
+            f"{bad[0][0]}, column {bad[0][1]}; every height must be a finite number"
+        )
     return a[::-1, :].copy()  # row 0 is the north edge; our index 0 is the south edge
 
 
@@ -172,5 +175,3 @@ def _grid_faces(n_n: int, n_e: int) -> np.ndarray:
     c, d = idx[:-1, 1:].ravel(), idx[1:, 1:].ravel()  # c: east of a
     # In NED north x east = down, so (a, d, b) and (a, c, d) have up-pointing normals.
     return np.concatenate([np.stack([a, d, b], 1), np.stack([a, c, d], 1)]).astype(np.uint32)
-
-

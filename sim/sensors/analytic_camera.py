@@ -41,9 +41,22 @@ class AnalyticCamera:
 
     kind = "analytic"  # metrics.json "camera": how the run saw (``uavloc run --no-render``)
 
-    def __init__(self, target_ned_m, target_size_m: float, intrinsics: CameraIntrinsics, mount: MountGeometry,
-                 pixel_noise_px: float, rng: np.random.Generator, *, corners_ned_m=None, detector_spec=None,
-                 raycaster=None, misalignment_rad=None, distorter=None, motion=None):
+    def __init__(
+        self,
+        target_ned_m,
+        target_size_m: float,
+        intrinsics: CameraIntrinsics,
+        mount: MountGeometry,
+        pixel_noise_px: float,
+        rng: np.random.Generator,
+        *,
+        corners_ned_m=None,
+        detector_spec=None,
+        raycaster=None,
+        misalignment_rad=None,
+        distorter=None,
+        motion=None,
+    ):
         self.misalignment_rad = None if misalignment_rad is None else np.asarray(misalignment_rad, float)
         self.distorter = distorter  # sim.sensors.camera_errors.PixelDistorter (the lens), or None
         self.motion = motion  # sim.scene.motion.TargetMotion of a moving target: seen where it is at capture
@@ -96,8 +109,7 @@ class AnalyticCamera:
             hidden = int(self.raycaster.visible(camera_ned_m, pts).sum()) < min(3, len(pts))
             if hidden != self._occluded:
                 self._occluded = hidden
-                self._events.append((t_s, "occlusion: the scene hides the target" if hidden
-                                     else "occlusion: the target is visible again"))
+                self._events.append((t_s, "occlusion: the scene hides the target" if hidden else "occlusion: the target is visible again"))
             if hidden:
                 self.dropped["occluded"] += 1
                 return False
@@ -108,8 +120,7 @@ class AnalyticCamera:
         ``target_ned_m`` or ``corners_ned_m`` is a new array, e.g. a moving target's)."""
         src = self._ray_src
         if src is None or src[0] is not self.target_ned_m or src[1] is not self.corners_ned_m:
-            pts = self.target_ned_m[None] if self.corners_ned_m is None else np.vstack([self.target_ned_m,
-                                                                                         self.corners_ned_m])
+            pts = self.target_ned_m[None] if self.corners_ned_m is None else np.vstack([self.target_ned_m, self.corners_ned_m])
             self._ray_src = src = (self.target_ned_m, self.corners_ned_m, pts)
         return src[2]
 

@@ -58,8 +58,7 @@ from sim.sensors.sensor_suite import GpsReading, ImuReading, MagnetometerConfig,
 G_MPS2 = 9.80665
 DEG = math.pi / 180.0
 
-__all__ = ["AttitudeEstimator", "AttitudeEstimatorConfig", "accel_model", "accel_model_jacobian", "euler_rates",
-           "euler_rates_jacobian"]
+__all__ = ["AttitudeEstimator", "AttitudeEstimatorConfig", "accel_model", "accel_model_jacobian", "euler_rates", "euler_rates_jacobian"]
 
 
 @dataclass(frozen=True)
@@ -103,7 +102,7 @@ def accel_model(x: np.ndarray, omega_rps: np.ndarray, airspeed_mps: float, compe
         c * q * st + g * st,
         c * (r * ct - p * st) - g * ct * sf,
         -c * q * ct - g * ct * cf,
-    ])  # fmt: skip (aligned by hand)
+    ])  # aligned by hand # fmt: skip
 
 
 def accel_model_jacobian(x: np.ndarray, omega_rps: np.ndarray, airspeed_mps: float, compensate: bool, g: float = G_MPS2) -> np.ndarray:
@@ -116,7 +115,7 @@ def accel_model_jacobian(x: np.ndarray, omega_rps: np.ndarray, airspeed_mps: flo
         [0.0, c * q * ct + g * ct],
         [-g * cf * ct, c * (-r * st - p * ct) + g * sf * st],
         [g * sf * ct, (c * q + g * cf) * st],
-    ])  # fmt: skip (aligned by hand)
+    ])  # aligned by hand # fmt: skip
 
 
 class AttitudeEstimator:
@@ -187,8 +186,9 @@ class AttitudeEstimator:
         comp = self.config.centripetal_compensation
         if comp:
             if airspeed_mps is None:
-                raise ValueError("centripetal_compensation needs airspeed_mps (pitot) in update_imu; "
-                                 "pass it or set centripetal_compensation: false")
+                raise ValueError(
+                    "centripetal_compensation needs airspeed_mps (pitot) in update_imu; pass it or set centripetal_compensation: false"
+                )
             va = float(airspeed_mps)
         else:
             va = 0.0

@@ -108,8 +108,7 @@ def _merge_face_coloured(name: str, meshes: list[MeshData]) -> MeshData:
         pos.append(m.positions_ned_m[m.faces.ravel()])
         rgb.append(m.face_rgb if m.face_rgb is not None else m.vertex_rgb[m.faces].mean(axis=1))
     p = np.concatenate(pos).astype(np.float32)
-    return MeshData(name, p, np.arange(len(p), dtype=np.uint32).reshape(-1, 3),
-                    face_rgb=np.concatenate(rgb).astype(np.float32))
+    return MeshData(name, p, np.arange(len(p), dtype=np.uint32).reshape(-1, 3), face_rgb=np.concatenate(rgb).astype(np.float32))
 
 
 EGL_LIVE = [0]  # live EGL contexts of either engine: the last one to close may terminate the display
@@ -176,11 +175,11 @@ class _EGLContext:
             EGL.EGL_SURFACE_TYPE, EGL.EGL_PBUFFER_BIT, EGL.EGL_BLUE_SIZE, 8, EGL.EGL_RED_SIZE, 8,
             EGL.EGL_GREEN_SIZE, 8, EGL.EGL_DEPTH_SIZE, 24, EGL.EGL_COLOR_BUFFER_TYPE, EGL.EGL_RGB_BUFFER,
             EGL.EGL_RENDERABLE_TYPE, EGL.EGL_OPENGL_BIT, EGL.EGL_CONFORMANT, EGL.EGL_OPENGL_BIT, EGL.EGL_NONE,
-        ])  # fmt: skip (aligned by hand)
+        ])  # aligned by hand # fmt: skip
         context_attributes = arrays.GLintArray.asArray([
             EGL.EGL_CONTEXT_MAJOR_VERSION, 4, EGL.EGL_CONTEXT_MINOR_VERSION, 1,
             EGL.EGL_CONTEXT_OPENGL_PROFILE_MASK, EGL.EGL_CONTEXT_OPENGL_CORE_PROFILE_BIT, EGL.EGL_NONE,
-        ])  # fmt: skip (aligned by hand)
+        ])  # aligned by hand # fmt: skip
         configs = (EGL.EGLConfig * 1)()
         n_configs = ctypes.c_long()
         if not EGL.eglChooseConfig(self._display, config_attributes, configs, 1, n_configs):
@@ -195,8 +194,7 @@ class _EGLContext:
         self.make_current()
 
     def make_current(self) -> None:
-        if not self._egl.eglMakeCurrent(self._display, self._egl.EGL_NO_SURFACE, self._egl.EGL_NO_SURFACE,
-                                        self._context):
+        if not self._egl.eglMakeCurrent(self._display, self._egl.EGL_NO_SURFACE, self._egl.EGL_NO_SURFACE, self._context):
             raise RuntimeError("eglMakeCurrent failed")
 
     def delete(self) -> None:
@@ -238,8 +236,7 @@ def _chunk_boxes(pos: np.ndarray, faces: np.ndarray, chunk: int) -> tuple[np.nda
     return 0.5 * (lo + hi), 0.5 * (hi - lo)
 
 
-def _visible_runs(boxes: tuple[np.ndarray, np.ndarray], clip_from_model: np.ndarray, chunk: int, n_faces: int,
-                  ndc_rect=None):
+def _visible_runs(boxes: tuple[np.ndarray, np.ndarray], clip_from_model: np.ndarray, chunk: int, n_faces: int, ndc_rect=None):
     """(first faces (R,), face counts (R,)) of the runs, in face order, of chunks whose box may reach the view.
 
     A chunk is dropped only when its whole box lies outside one plane of a view volume widened
@@ -370,8 +367,7 @@ class _FlatGL:
     importing pyrender (trimesh, scipy.spatial, networkx, pyglet: about 1 s of CPU).
     """
 
-    def __init__(self, scene: Scene, intrinsics: CameraIntrinsics, *, znear_m: float, zfar_m: float,
-                 cull: bool = True):
+    def __init__(self, scene: Scene, intrinsics: CameraIntrinsics, *, znear_m: float, zfar_m: float, cull: bool = True):
         self.cull = cull  # skip runs of CULL_CHUNK faces wholly outside the view volume (same pixels)
         self._ctx = _EGLContext()
         try:
@@ -393,20 +389,23 @@ class _FlatGL:
         self._target = next(d for d in self._draws if d.name == "target")
         # what the partial frames need (CameraRenderer.enable_partial): each part's colour range and box,
         # every object on its own (they are drawn merged)
-        self.sky_rgb_range = (np.clip(np.floor(255.0 * np.array(self._bg[:3])) - 1.0, 0.0, 255.0),
-                              np.clip(np.ceil(255.0 * np.array(self._bg[:3])) + 1.0, 0.0, 255.0))
+        self.sky_rgb_range = (
+            np.clip(np.floor(255.0 * np.array(self._bg[:3])) - 1.0, 0.0, 255.0),
+            np.clip(np.ceil(255.0 * np.array(self._bg[:3])) + 1.0, 0.0, 255.0),
+        )
         texels = {d.name: self._texture_levels(d.texture) for d in self._draws if d.texture is not None}
-        self.parts = [_Part(m.name, *_colour_range(m, texels.get(m.name)), _box_corners(m),
-                            self._target if m.name == "target" else None)
-                      for m in meshes[:2] + list(objects) if len(m.positions_ned_m)]
+        self.parts = [
+            _Part(m.name, *_colour_range(m, texels.get(m.name)), _box_corners(m), self._target if m.name == "target" else None)
+            for m in meshes[:2] + list(objects)
+            if len(m.positions_ned_m)
+        ]
 
     # -- uploads (once) --
     def _program(self, textured: bool):
         if textured not in self._programs:
             from OpenGL.GL import shaders
 
-            defines = {"TEXCOORD_0_LOC": 1, "COLOR_0_LOC": 2, "INST_M_LOC": 3} if textured else {
-                "COLOR_0_LOC": 1, "INST_M_LOC": 2}
+            defines = {"TEXCOORD_0_LOC": 1, "COLOR_0_LOC": 2, "INST_M_LOC": 3} if textured else {"COLOR_0_LOC": 1, "INST_M_LOC": 2}
             defines.update(MAX_DIRECTIONAL_LIGHTS=4, MAX_SPOT_LIGHTS=4, MAX_POINT_LIGHTS=4)
             if textured:
                 defines["HAS_BASE_COLOR_TEX"] = 1
@@ -418,8 +417,17 @@ class _FlatGL:
             GL.glBindVertexArray(vao)
             prog = shaders.compileProgram(vs, fs)
             GL.glBindVertexArray(0)
-            names = ("M", "V", "P", "cam_pos", "material.emissive_factor", "material.base_color_factor",
-                     "material.metallic_factor", "material.roughness_factor", "material.base_color_texture")
+            names = (
+                "M",
+                "V",
+                "P",
+                "cam_pos",
+                "material.emissive_factor",
+                "material.base_color_factor",
+                "material.metallic_factor",
+                "material.roughness_factor",
+                "material.base_color_texture",
+            )
             loc = {n: GL.glGetUniformLocation(prog, n) for n in names}
             self._programs[textured] = (prog, {n: v for n, v in loc.items() if v != -1}, vao)
         return self._programs[textured]
@@ -462,8 +470,7 @@ class _FlatGL:
             GL.glVertexAttribPointer(idx, 4, GL.GL_FLOAT, GL.GL_FALSE, 64, ctypes.c_void_p(16 * i))
             GL.glVertexAttribDivisor(idx, 1)
         GL.glBindBuffer(GL.GL_ELEMENT_ARRAY_BUFFER, ebo)
-        GL.glBufferData(GL.GL_ELEMENT_ARRAY_BUFFER, 4 * indices.size, indices.flatten().astype(np.uint32),
-                        GL.GL_STATIC_DRAW)
+        GL.glBufferData(GL.GL_ELEMENT_ARRAY_BUFFER, 4 * indices.size, indices.flatten().astype(np.uint32), GL.GL_STATIC_DRAW)
         GL.glBindVertexArray(0)
         tex = self._texture(m.texture_rgb) if textured else None
         boxes = None
@@ -482,8 +489,7 @@ class _FlatGL:
         tex = GL.glGenTextures(1)
         GL.glBindTexture(GL.GL_TEXTURE_2D, tex)
         data = np.ascontiguousarray(np.flip(src, axis=0).flatten())
-        GL.glTexImage2D(GL.GL_TEXTURE_2D, 0, GL.GL_RGB, src.shape[1], src.shape[0], 0, GL.GL_RGB,
-                        GL.GL_UNSIGNED_BYTE, data)
+        GL.glTexImage2D(GL.GL_TEXTURE_2D, 0, GL.GL_RGB, src.shape[1], src.shape[0], 0, GL.GL_RGB, GL.GL_UNSIGNED_BYTE, data)
         GL.glGenerateMipmap(GL.GL_TEXTURE_2D)
         GL.glTexParameteri(GL.GL_TEXTURE_2D, GL.GL_TEXTURE_MAG_FILTER, GL.GL_LINEAR)
         GL.glTexParameteri(GL.GL_TEXTURE_2D, GL.GL_TEXTURE_MIN_FILTER, GL.GL_LINEAR_MIPMAP_LINEAR)
@@ -558,8 +564,7 @@ class _FlatGL:
             GL.glEnable(GL.GL_SCISSOR_TEST)
             GL.glScissor(*rect)
             rx, ry, rw, rh = rect  # the culling rectangle: the scissor widened by 2 px
-            ndc_rect = (2.0 * (rx - 2) / w - 1.0, 2.0 * (rx + rw + 2) / w - 1.0,
-                        2.0 * (ry - 2) / h - 1.0, 2.0 * (ry + rh + 2) / h - 1.0)
+            ndc_rect = (2.0 * (rx - 2) / w - 1.0, 2.0 * (rx + rw + 2) / w - 1.0, 2.0 * (ry - 2) / h - 1.0, 2.0 * (ry + rh + 2) / h - 1.0)
         GL.glEnable(GL.GL_DEPTH_TEST)
         GL.glDepthMask(GL.GL_TRUE)
         GL.glDepthFunc(GL.GL_LESS)
@@ -642,8 +647,9 @@ class _FlatGL:
             return
         counts = np.ascontiguousarray(3 * count, dtype=np.int32)
         offsets = np.ascontiguousarray(12 * first, dtype=np.uintp)  # bytes into the index buffer: 3 uint32 per face
-        GL.glMultiDrawElements(GL.GL_TRIANGLES, counts, GL.GL_UNSIGNED_INT,
-                               (ctypes.c_void_p * offsets.size).from_buffer(offsets), int(offsets.size))
+        GL.glMultiDrawElements(
+            GL.GL_TRIANGLES, counts, GL.GL_UNSIGNED_INT, (ctypes.c_void_p * offsets.size).from_buffer(offsets), int(offsets.size)
+        )
 
     @staticmethod
     def _material_uniforms(loc) -> None:
@@ -700,8 +706,9 @@ class CameraRenderer:
         if engine == "pyrender" or not flat_fast:
             from sim.sensors.camera_pyrender import PyrenderEngine
 
-            self._engine = PyrenderEngine(scene, intrinsics, shading=shading, fast_framebuffer=fast_framebuffer,
-                                          znear_m=znear_m, zfar_m=zfar_m)
+            self._engine = PyrenderEngine(
+                scene, intrinsics, shading=shading, fast_framebuffer=fast_framebuffer, znear_m=znear_m, zfar_m=zfar_m
+            )
         else:
             self._engine = _FlatGL(scene, intrinsics, znear_m=znear_m, zfar_m=zfar_m)
         self.engine = "pyrender" if engine == "pyrender" or not flat_fast else "gl"

@@ -52,8 +52,9 @@ def believed_intrinsics(true: CameraIntrinsics, err) -> CameraIntrinsics:
     """The ground station's intrinsics: ``true`` plus ``err`` (a ``CalibrationErrorSpec``)."""
     if err is None or not err.any:
         return true
-    return dataclasses.replace(true, fx_px=true.fx_px + err.fx_px, fy_px=true.fy_px + err.fy_px,
-                               ox_px=true.ox_px + err.ox_px, oy_px=true.oy_px + err.oy_px)
+    return dataclasses.replace(
+        true, fx_px=true.fx_px + err.fx_px, fy_px=true.fy_px + err.fy_px, ox_px=true.ox_px + err.ox_px, oy_px=true.oy_px + err.oy_px
+    )
 
 
 class PixelDistorter:

@@ -44,17 +44,11 @@ class _FastRenderer(pyrender.Renderer):
             GL.glBindRenderbuffer(GL.GL_RENDERBUFFER, self._main_cb)
             GL.glRenderbufferStorage(GL.GL_RENDERBUFFER, GL.GL_RGBA8, self.viewport_width, self.viewport_height)
             GL.glBindRenderbuffer(GL.GL_RENDERBUFFER, self._main_db)
-            GL.glRenderbufferStorage(
-                GL.GL_RENDERBUFFER, GL.GL_DEPTH_COMPONENT24, self.viewport_width, self.viewport_height
-            )
+            GL.glRenderbufferStorage(GL.GL_RENDERBUFFER, GL.GL_DEPTH_COMPONENT24, self.viewport_width, self.viewport_height)
             self._main_fb = GL.glGenFramebuffers(1)
             GL.glBindFramebuffer(GL.GL_DRAW_FRAMEBUFFER, self._main_fb)
-            GL.glFramebufferRenderbuffer(
-                GL.GL_DRAW_FRAMEBUFFER, GL.GL_COLOR_ATTACHMENT0, GL.GL_RENDERBUFFER, self._main_cb
-            )
-            GL.glFramebufferRenderbuffer(
-                GL.GL_DRAW_FRAMEBUFFER, GL.GL_DEPTH_ATTACHMENT, GL.GL_RENDERBUFFER, self._main_db
-            )
+            GL.glFramebufferRenderbuffer(GL.GL_DRAW_FRAMEBUFFER, GL.GL_COLOR_ATTACHMENT0, GL.GL_RENDERBUFFER, self._main_cb)
+            GL.glFramebufferRenderbuffer(GL.GL_DRAW_FRAMEBUFFER, GL.GL_DEPTH_ATTACHMENT, GL.GL_RENDERBUFFER, self._main_db)
             self._main_fb_ms = self._main_fb
             self._main_cb_ms, self._main_db_ms = self._main_cb, self._main_db
             self._main_fb_dims = (self.viewport_width, self.viewport_height)
@@ -79,8 +73,9 @@ class _FastRenderer(pyrender.Renderer):
         if self.read_depth:
             buf = GL.glReadPixels(0, 0, w, h, GL.GL_DEPTH_COMPONENT, GL.GL_FLOAT)
             cam = scene.main_camera_node.camera
-            depth = _linear_depth(np.frombuffer(buf, dtype=np.float32).reshape(h, w)[::-1],
-                                  cam.znear, cam.zfar, isinstance(cam, pyrender.OrthographicCamera))
+            depth = _linear_depth(
+                np.frombuffer(buf, dtype=np.float32).reshape(h, w)[::-1], cam.znear, cam.zfar, isinstance(cam, pyrender.OrthographicCamera)
+            )
         return color, depth
 
 
@@ -138,7 +133,8 @@ def _primitive(m: MeshData, lit: bool) -> pyrender.Primitive:
     material_kw = dict(baseColorFactor=[1.0, 1.0, 1.0, 1.0], metallicFactor=0.0, roughnessFactor=1.0)
     if m.texture_rgb is not None:
         tex = pyrender.Texture(
-            source=m.texture_rgb, source_channels="RGB",
+            source=m.texture_rgb,
+            source_channels="RGB",
             sampler=pyrender.Sampler(magFilter=GL.GL_LINEAR, minFilter=GL.GL_LINEAR_MIPMAP_LINEAR),
         )
         material_kw["baseColorTexture"] = tex
@@ -147,8 +143,12 @@ def _primitive(m: MeshData, lit: bool) -> pyrender.Primitive:
     if colors is not None:
         col4 = np.concatenate([colors, np.ones((colors.shape[0], 1), np.float32)], 1).astype(np.float32)
     return pyrender.Primitive(
-        positions=pos.astype(np.float32), indices=faces.astype(np.uint32), normals=normals,
-        color_0=col4, texcoord_0=m.uv, material=material,
+        positions=pos.astype(np.float32),
+        indices=faces.astype(np.uint32),
+        normals=normals,
+        color_0=col4,
+        texcoord_0=m.uv,
+        material=material,
     )
 
 
@@ -194,15 +194,12 @@ def build_pyrender_scene(scene: Scene, lit: bool = False) -> pyrender.Scene:
 class PyrenderEngine:
     """The drawing engine of a :class:`sim.sensors.camera.CameraRenderer` through pyrender."""
 
-    def __init__(self, scene: Scene, intrinsics, *, shading: str, fast_framebuffer: bool, znear_m: float,
-                 zfar_m: float):
+    def __init__(self, scene: Scene, intrinsics, *, shading: str, fast_framebuffer: bool, znear_m: float, zfar_m: float):
         k = intrinsics
         self._flags = pyrender.RenderFlags.FLAT if shading == "flat" else pyrender.RenderFlags.NONE
         self._fast = fast_framebuffer
         self._ps = build_pyrender_scene(scene, lit=(shading == "lit"))
-        self._cam = pyrender.IntrinsicsCamera(
-            fx=k.fx_px, fy=k.fy_px, cx=k.ox_px + 0.5, cy=k.oy_px + 0.5, znear=znear_m, zfar=zfar_m
-        )
+        self._cam = pyrender.IntrinsicsCamera(fx=k.fx_px, fy=k.fy_px, cx=k.ox_px + 0.5, cy=k.oy_px + 0.5, znear=znear_m, zfar=zfar_m)
         self._cam_node = self._ps.add(self._cam, pose=np.eye(4), name="camera")
         self._size = (k.width_px, k.height_px)
         self._r = _Offscreen(k.width_px, k.height_px, fast=fast_framebuffer)
@@ -217,8 +214,7 @@ class PyrenderEngine:
         node = None
         if ortho is not None:
             xmag, ymag, zn, zf = ortho
-            node = self._ps.add(pyrender.OrthographicCamera(xmag=xmag, ymag=ymag, znear=zn, zfar=zf),
-                                pose=np.eye(4), name="top_view")
+            node = self._ps.add(pyrender.OrthographicCamera(xmag=xmag, ymag=ymag, znear=zn, zfar=zf), pose=np.eye(4), name="top_view")
         try:
             return self._draw(pose, depth, node, size)
         finally:

@@ -144,8 +144,7 @@ class ErrorProcess:
             dt = t - self._t_prev_s
             if dt < 0.0:
                 raise ValueError(
-                    f"sample times must not decrease: got t_s={t} after {self._t_prev_s}; "
-                    "use one ErrorProcess per time stream"
+                    f"sample times must not decrease: got t_s={t} after {self._t_prev_s}; use one ErrorProcess per time stream"
                 )
             if dt > 0.0:
                 phi = math.exp(-dt / self.gm_tau_s)  # exp(-dt/tau)

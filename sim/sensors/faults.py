@@ -182,8 +182,17 @@ class FaultyDetector(_Fault):
     ``detection_drop_windows``.
     """
 
-    def __init__(self, inner, rng: np.random.Generator, *, width_px: int, height_px: int,
-                 drop_probability: float = 0.0, drop_windows=(), false_blob_probability: float = 0.0):
+    def __init__(
+        self,
+        inner,
+        rng: np.random.Generator,
+        *,
+        width_px: int,
+        height_px: int,
+        drop_probability: float = 0.0,
+        drop_windows=(),
+        false_blob_probability: float = 0.0,
+    ):
         super().__init__("detection")
         for name, p in (("drop_probability", drop_probability), ("false_blob_probability", false_blob_probability)):
             if not 0.0 <= p <= 1.0:
@@ -302,8 +311,7 @@ class GpsOutageTelemetry:
         cfg = getattr(self.inner, "cfg", None)
         if getattr(cfg, "heading_source", None) == "gps_course":
             att[2] = course
-        return dataclasses.replace(rec, pos_ned_m=np.array([ne[0], ne[1], rec.pos_ned_m[2]]), att_rad=att,
-                                   course_rad=course)
+        return dataclasses.replace(rec, pos_ned_m=np.array([ne[0], ne[1], rec.pos_ned_m[2]]), att_rad=att, course_rad=course)
 
     def __getattr__(self, name):
         if name == "inner":
@@ -323,8 +331,16 @@ class FaultyLink(_Fault):
     ``frames_dropped``, ``frame_drop_windows``.
     """
 
-    def __init__(self, inner, rng: np.random.Generator, *, lost_probability: float = 0.0,
-                 duplicated_probability: float = 0.0, frame_drop_probability: float = 0.0, frame_drop_windows=()):
+    def __init__(
+        self,
+        inner,
+        rng: np.random.Generator,
+        *,
+        lost_probability: float = 0.0,
+        duplicated_probability: float = 0.0,
+        frame_drop_probability: float = 0.0,
+        frame_drop_windows=(),
+    ):
         super().__init__("link")
         ps = (lost_probability, duplicated_probability, frame_drop_probability)
         if not all(0.0 <= p <= 1.0 for p in ps) or lost_probability + duplicated_probability > 1.0:
@@ -352,8 +368,7 @@ class FaultyLink(_Fault):
 
     def send(self, frame) -> None:
         u = float(self.rng.random())
-        if self._in_window("frame_drop", self.frame_drop_windows, float(frame.capture_t_s)) \
-                or u < self.frame_drop_probability:
+        if self._in_window("frame_drop", self.frame_drop_windows, float(frame.capture_t_s)) or u < self.frame_drop_probability:
             self._count("frames_dropped")
             return
         self.inner.send(frame)
@@ -433,8 +448,7 @@ class FaultWrappers:
     (detection, gimbal, GPS, link).
     """
 
-    def __init__(self, config: FaultsConfig | None, rng: np.random.Generator | None = None, *, width_px: int = 0,
-                 height_px: int = 0):
+    def __init__(self, config: FaultsConfig | None, rng: np.random.Generator | None = None, *, width_px: int = 0, height_px: int = 0):
         self.config = config
         self.width_px, self.height_px = int(width_px), int(height_px)
         self._detection: FaultyDetector | None = None
@@ -455,7 +469,7 @@ class FaultWrappers:
         self._detection = FaultyDetector(
             inner, self._rng_det, width_px=self.width_px, height_px=self.height_px,
             drop_probability=d.drop_probability_per_frame, drop_windows=d.drop_windows_s,
-            false_blob_probability=d.false_blob_probability_per_frame)  # fmt: skip (aligned by hand)
+            false_blob_probability=d.false_blob_probability_per_frame)  # aligned by hand # fmt: skip
         return self._detection
 
     def gimbal_command(self, inner: Callable) -> Callable:
@@ -463,8 +477,7 @@ class FaultWrappers:
         gb = None if self.config is None else self.config.gimbal
         if gb is None or not gb.limit_windows_s:
             return inner
-        self._gimbal = GimbalLimit(inner, windows=gb.limit_windows_s, az_limits_deg=gb.az_limits_deg,
-                                   el_limits_deg=gb.el_limits_deg)
+        self._gimbal = GimbalLimit(inner, windows=gb.limit_windows_s, az_limits_deg=gb.az_limits_deg, el_limits_deg=gb.el_limits_deg)
         return self._gimbal
 
     def link(self, inner):
@@ -472,13 +485,21 @@ class FaultWrappers:
         if self.config is None:
             return inner
         tl, vl = self.config.telemetry_link, self.config.video_link
-        if not (tl.lost_probability_per_record > 0 or tl.duplicated_probability_per_record > 0
-                or vl.frame_drop_probability_per_frame > 0 or vl.frame_drop_windows_s):
+        if not (
+            tl.lost_probability_per_record > 0
+            or tl.duplicated_probability_per_record > 0
+            or vl.frame_drop_probability_per_frame > 0
+            or vl.frame_drop_windows_s
+        ):
             return inner
-        self._link = FaultyLink(inner, self._rng_link, lost_probability=tl.lost_probability_per_record,
-                                duplicated_probability=tl.duplicated_probability_per_record,
-                                frame_drop_probability=vl.frame_drop_probability_per_frame,
-                                frame_drop_windows=vl.frame_drop_windows_s)
+        self._link = FaultyLink(
+            inner,
+            self._rng_link,
+            lost_probability=tl.lost_probability_per_record,
+            duplicated_probability=tl.duplicated_probability_per_record,
+            frame_drop_probability=vl.frame_drop_probability_per_frame,
+            frame_drop_windows=vl.frame_drop_windows_s,
+        )
         return self._link
 
     @property

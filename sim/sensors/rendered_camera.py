@@ -68,8 +68,9 @@ class RenderedCamera:
     keep_whole = staticmethod(lambda ahead: True)
     frames_ahead = staticmethod(lambda: 0)
 
-    def __init__(self, renderer, mount: MountGeometry, owns_renderer: bool = True, *, misalignment_rad=None,
-                 distortion_maps=None, motion=None):
+    def __init__(
+        self, renderer, mount: MountGeometry, owns_renderer: bool = True, *, misalignment_rad=None, distortion_maps=None, motion=None
+    ):
         self.renderer = renderer
         self.mount = mount
         self.owns_renderer = owns_renderer
@@ -82,8 +83,16 @@ class RenderedCamera:
             renderer.set_target_offset(None)  # a reused renderer: the cloth back where the scene put it
 
     @classmethod
-    def start(cls, scene, intrinsics: CameraIntrinsics, mount: MountGeometry, effects_spec,
-              rng: np.random.Generator, motion=None, engine: str = "auto") -> "RenderedCamera":
+    def start(
+        cls,
+        scene,
+        intrinsics: CameraIntrinsics,
+        mount: MountGeometry,
+        effects_spec,
+        rng: np.random.Generator,
+        motion=None,
+        engine: str = "auto",
+    ) -> "RenderedCamera":
         """Start the EGL renderer for ``scene``; ``effects_spec`` is the scenario's ``camera.effects``,
         ``engine`` its ``camera.engine`` (:class:`sim.sensors.camera.CameraRenderer`)."""
         from sim.sensors.camera import CameraRenderer, ImageEffects
@@ -95,7 +104,7 @@ class RenderedCamera:
                 scene, intrinsics, mount,
                 effects=ImageEffects(noise_sigma=e.noise_sigma, gain=e.gain, blur_sigma_px=e.blur_sigma_px, seed=seed_fx),
                 engine=engine,
-            )  # fmt: skip (aligned by hand)
+            )  # aligned by hand # fmt: skip
         except Exception as exc:
             raise RuntimeError(f"could not start the offscreen EGL renderer ({type(exc).__name__}: {exc}). {EGL_HELP}") from exc
         return cls(renderer, mount, motion=motion)
@@ -114,8 +123,11 @@ class RenderedCamera:
             pos = state.pos_ned_m
             if self.partial_frames and not self.keep_whole(self.frames_ahead()):
                 offset = self.renderer.target_offset_ned_m  # the cloth where it was at capture (moving targets)
-                img = _PendingImage(self, self.renderer.submit(pos, att, gimbal_actual_rad, whole=False),
-                                    (pos, att, np.array(gimbal_actual_rad, float), offset))
+                img = _PendingImage(
+                    self,
+                    self.renderer.submit(pos, att, gimbal_actual_rad, whole=False),
+                    (pos, att, np.array(gimbal_actual_rad, float), offset),
+                )
             else:
                 img = _PendingImage(self, self.renderer.submit(pos, att, gimbal_actual_rad))
         else:

@@ -226,9 +226,7 @@ class SensorSuite:
         self._baro_err = ErrorProcess.from_config(c.baro.error_m, 1, rng)
         self._mag_err = ErrorProcess.from_config(c.magnetometer.error_ut, 3, rng)
         self.mag_field_ned_ut = earth_field_ned_ut(c.magnetometer)
-        self._sched = {
-            name: _Schedule(getattr(c, name).rate_hz) for name in ("gyro", "accel", "gps", "pitot", "baro", "magnetometer")
-        }
+        self._sched = {name: _Schedule(getattr(c, name).rate_hz) for name in ("gyro", "accel", "gps", "pitot", "baro", "magnetometer")}
         self._last_gyro: np.ndarray | None = None
         self._last_accel: np.ndarray | None = None
         self._last_airspeed: float | None = None

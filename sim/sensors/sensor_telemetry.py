@@ -109,7 +109,6 @@ class SensorTelemetryConfig:
     gps_predict: bool  # first-order prediction between fixes
 
 
-
 def _psi_dot(phi: float, theta: float, q: float, r: float) -> float:
     """Heading rate from body rates: (q sin(phi) + r cos(phi)) / cos(theta)."""
     return (q * math.sin(phi) + r * math.cos(phi)) / max(math.cos(theta), 1e-3)
@@ -148,7 +147,7 @@ class ProcessTelemetry:
             regime: [ErrorProcess.from_config(getattr(axes, k), 1, rng, scale=DEG)
                      for k in ("roll_error_deg", "pitch_error_deg", "heading_error_deg")]
             for regime, axes in (("static", a.static), ("dynamic", dyn))
-        }  # fmt: skip (aligned by hand)
+        }  # aligned by hand # fmt: skip
         self._fix_t_s: float | None = None  # last fix used
         self._due_t_s: float | None = None  # last fix the receiver made (used or lost)
         self._fix_ne_m = np.zeros(2)
@@ -157,8 +156,9 @@ class ProcessTelemetry:
         self.fixes = 0
 
     @classmethod
-    def from_config(cls, config: ProcessTelemetryConfig, rng: np.random.Generator, rate_hz: float | None = None,
-                    gps_outage=None) -> ProcessTelemetry:
+    def from_config(
+        cls, config: ProcessTelemetryConfig, rng: np.random.Generator, rate_hz: float | None = None, gps_outage=None
+    ) -> ProcessTelemetry:
         """``rate_hz`` (the telemetry rate) is accepted for symmetry with :class:`SensorTelemetry`;
         this model samples its processes at the call times, whatever the rate."""
         return cls(config, rng, gps_outage=gps_outage)
@@ -198,8 +198,9 @@ class ProcessTelemetry:
             self.gps_outage.dead_reckoning(t, float(np.hypot(*(ne - np.asarray(state.pos_ned_m[:2], float)))))
         altitude = -float(state.pos_ned_m[2]) + float(self._baro.sample(t)[0])
         a = self.config.attitude
-        dynamic = _is_dynamic(float(state.omega_body_rps[0]), getattr(state, "accel_body_mps2", None),
-                              a.dynamic_roll_rate_dps, a.dynamic_accel_g)
+        dynamic = _is_dynamic(
+            float(state.omega_body_rps[0]), getattr(state, "accel_body_mps2", None), a.dynamic_roll_rate_dps, a.dynamic_accel_g
+        )
         errs = {k: np.array([p.sample(t)[0] for p in procs]) for k, procs in self._att.items()}
         att_err = errs["dynamic" if dynamic else "static"]
         true_att = np.asarray(state.euler_rad, float)
@@ -237,12 +238,19 @@ class SensorTelemetry:
 
     wants_every_state = True  # the IMU and the attitude estimator integrate every FDM state (step)
 
-
     DYNAMIC_ROLL_RATE_DPS = 15.0
     DYNAMIC_ACCEL_G = 0.25
 
-    def __init__(self, suite: SensorSuite, estimator: AttitudeEstimator, *, heading: str = "estimator",
-                 gps_predict: bool = True, rate_hz: float = 10.0, gps_outage=None):
+    def __init__(
+        self,
+        suite: SensorSuite,
+        estimator: AttitudeEstimator,
+        *,
+        heading: str = "estimator",
+        gps_predict: bool = True,
+        rate_hz: float = 10.0,
+        gps_outage=None,
+    ):
         if heading not in ("estimator", "gps_course", "magnetometer"):
             raise ValueError(f"heading must be estimator, gps_course or magnetometer, got {heading!r}")
         if heading == "magnetometer" and not suite.config.magnetometer.enabled:
@@ -263,14 +271,12 @@ class SensorTelemetry:
         self.fixes = 0
 
     @classmethod
-    def from_config(cls, config: SensorTelemetryConfig, rng: np.random.Generator, rate_hz: float,
-                    gps_outage=None) -> SensorTelemetry:
+    def from_config(cls, config: SensorTelemetryConfig, rng: np.random.Generator, rate_hz: float, gps_outage=None) -> SensorTelemetry:
         """Sensors drawn from ``rng`` (SensorSuite order), the estimator of ``config.attitude_estimator``
         (heading from the magnetometer if the suite has one enabled); ``rate_hz`` the telemetry rate."""
         suite = SensorSuite(config.sensors, rng)
         est = AttitudeEstimator(config.attitude_estimator, magnetometer=config.sensors.magnetometer)
-        return cls(suite, est, heading=config.heading, gps_predict=config.gps_predict, rate_hz=rate_hz,
-                   gps_outage=gps_outage)
+        return cls(suite, est, heading=config.heading, gps_predict=config.gps_predict, rate_hz=rate_hz, gps_outage=gps_outage)
 
     @property
     def last_fix_velocity_ne_mps(self) -> np.ndarray:
@@ -284,8 +290,7 @@ class SensorTelemetry:
         self._t_step_s = t
         self.steps += 1
         frame = self.suite.sample(state)
-        if frame.gps is not None and self._fix is not None and self.gps_outage is not None \
-                and self.gps_outage.gps_blocked(t):
+        if frame.gps is not None and self._fix is not None and self.gps_outage is not None and self.gps_outage.gps_blocked(t):
             frame = dataclasses.replace(frame, gps=None)  # outage: the fix never arrives
         self.estimator.process_frame(frame)
         if frame.gps is not None:

@@ -137,15 +137,13 @@ class TelemetryModel:
     def _gps_fix(self, state) -> None:
         g = self.cfg.gps
         self._fix_t_s = float(state.t_s)
-        self._fix_ne_m = (
-            np.asarray(state.pos_ned_m[:2], float) + self.gps_bias_m + self.rng.normal(0.0, g.horizontal_m.noise_sigma, 2)
-        )
+        self._fix_ne_m = np.asarray(state.pos_ned_m[:2], float) + self.gps_bias_m + self.rng.normal(0.0, g.horizontal_m.noise_sigma, 2)
         # The ground velocity the GPS reports (with zero velocity errors: exactly the true one);
         # the prediction between fixes and the GPS course use it.
         self._fix_vel_ne_mps = (
             np.asarray(state.vel_ned_mps[:2], float) + self.gps_vel_bias_mps
             + self.rng_air.normal(0.0, g.velocity_mps.noise_sigma, 2)
-        )  # fmt: skip (aligned by hand)
+        )  # aligned by hand # fmt: skip
         self._fix_course_rad = math.atan2(self._fix_vel_ne_mps[1], self._fix_vel_ne_mps[0])
 
     def is_dynamic(self, state) -> bool:

@@ -128,9 +128,7 @@ class Autopilot:
             raise UavlocInputError(f"autopilot rate {rate_hz} Hz and FDM rate {fdm_rate_hz} Hz must be positive integers")
         if fdm_rate_hz % rate_hz != 0:
             divisors = [d for d in range(1, fdm_rate_hz + 1) if fdm_rate_hz % d == 0 and d >= 10]
-            raise UavlocInputError(
-                f"autopilot rate {rate_hz} Hz does not divide the FDM rate {fdm_rate_hz} Hz; use one of {divisors}"
-            )
+            raise UavlocInputError(f"autopilot rate {rate_hz} Hz does not divide the FDM rate {fdm_rate_hz} Hz; use one of {divisors}")
         self.gains = g = gains or AutopilotGains()
         self.rate_hz = int(rate_hz)
         self.dt_s = 1.0 / self.rate_hz
@@ -147,7 +145,7 @@ class Autopilot:
         self._k = (
             g.roll_rate_limit_rps * dt, g.kd_roll, -g.sink_rate_mps * dt, g.climb_rate_mps * dt, g.kp_pitch,
             g.kd_pitch, -g.elevator_limit_rad, g.elevator_limit_rad, trim.pitch_rad, trim.controls.throttle,
-        )  # fmt: skip (aligned by hand)
+        )  # aligned by hand # fmt: skip
         self._h_ref: float | None = None
         self._calls = 0
         self.controls = trim.controls

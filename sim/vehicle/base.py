@@ -88,8 +88,7 @@ class XmlAutopilotedAircraft:
     is not commanded); when the mission leaves that mode, the progress is copied back into the object.
     """
 
-    def __init__(self, aircraft, autopilot_every: int, guidance_source: Callable,
-                 guidance_token: Callable[[], object] | None = None):
+    def __init__(self, aircraft, autopilot_every: int, guidance_source: Callable, guidance_token: Callable[[], object] | None = None):
         self.aircraft = aircraft
         # guidance_token(): a value that changes whenever the guidance may have (None: ask at every tick);
         # between changes a tick costs one call and a compare (Mission.guidance_token)
@@ -128,8 +127,10 @@ class XmlAutopilotedAircraft:
         elif type(g) in (Lawnmower, Waypoints):
             key = (id(g),)  # its progress is the XML's from here on
         else:
-            raise UavlocInputError(f"aircraft.autopilot: jsbsim flies Orbit, Lawnmower and Waypoints guidance, not "
-                                   f"{type(g).__name__}; set aircraft.autopilot: python for it")
+            raise UavlocInputError(
+                f"aircraft.autopilot: jsbsim flies Orbit, Lawnmower and Waypoints guidance, not "
+                f"{type(g).__name__}; set aircraft.autopilot: python for it"
+            )
         if key == self._key:
             return
         if g is not self._guidance:

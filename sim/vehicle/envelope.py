@@ -78,9 +78,7 @@ class EnvelopeMonitor:
         self.limits = limits
         self._terrain = height_above_terrain_fn
         self.bounds_ne_m = None if bounds_ne_m is None else tuple(float(b) for b in bounds_ne_m)
-        if self.bounds_ne_m is not None and not (
-            self.bounds_ne_m[0] < self.bounds_ne_m[1] and self.bounds_ne_m[2] < self.bounds_ne_m[3]
-        ):
+        if self.bounds_ne_m is not None and not (self.bounds_ne_m[0] < self.bounds_ne_m[1] and self.bounds_ne_m[2] < self.bounds_ne_m[3]):
             raise ValueError(f"bounds_ne_m must be (north_min, north_max, east_min, east_max), got {bounds_ne_m}")
         self.reason: Optional[str] = None
         self.t_s: Optional[float] = None  # time of the termination
@@ -130,8 +128,9 @@ class EnvelopeMonitor:
             return self._stop(t_s, f"loss_of_control: {loc}")
         h = self._height(n, e, pos[2])
         if h < lim.min_height_above_terrain_m:
-            return self._stop(t_s, f"ground_contact: {h:.1f} m above the terrain at N {n:.0f} E {e:.0f} m, "
-                                   f"below {lim.min_height_above_terrain_m:.1f}")
+            return self._stop(
+                t_s, f"ground_contact: {h:.1f} m above the terrain at N {n:.0f} E {e:.0f} m, below {lim.min_height_above_terrain_m:.1f}"
+            )
         if loc is None:
             self._loc_since = None
         else:
@@ -142,15 +141,21 @@ class EnvelopeMonitor:
             n0, n1, e0, e1 = self.bounds_ne_m
             m = lim.scene_margin_m
             if not (n0 - m <= n <= n1 + m and e0 - m <= e <= e1 + m):
-                return self._stop(t_s, f"left_scene: at N {n:.0f} E {e:.0f} m, outside N [{n0:.0f}, {n1:.0f}] "
-                                       f"E [{e0:.0f}, {e1:.0f}]" + (f" + {m:.0f} m" if m else ""))
+                return self._stop(
+                    t_s,
+                    f"left_scene: at N {n:.0f} E {e:.0f} m, outside N [{n0:.0f}, {n1:.0f}] "
+                    f"E [{e0:.0f}, {e1:.0f}]" + (f" + {m:.0f} m" if m else ""),
+                )
         if orbit_radius_error_m is None or not math.isfinite(orbit_radius_error_m):
             self._orbit_since = None
         elif abs(orbit_radius_error_m) > lim.orbit_radius_error_m:
             self._orbit_since = t_s if self._orbit_since is None else self._orbit_since
             if t_s - self._orbit_since >= lim.orbit_error_s:
-                return self._stop(t_s, f"orbit_not_held: radius error {orbit_radius_error_m:+.0f} m beyond "
-                                       f"+-{lim.orbit_radius_error_m:.0f} m for {t_s - self._orbit_since:.0f} s")
+                return self._stop(
+                    t_s,
+                    f"orbit_not_held: radius error {orbit_radius_error_m:+.0f} m beyond "
+                    f"+-{lim.orbit_radius_error_m:.0f} m for {t_s - self._orbit_since:.0f} s",
+                )
         else:
             self._orbit_since = None
         return None

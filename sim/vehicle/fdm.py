@@ -185,7 +185,7 @@ def _fill_vectors(s: _FDMState) -> None:
     buf = _frombuffer(_pack15(
         r[3] * FT_M, r[4] * FT_M, r[5] * FT_M, r[6], r[7], wrap_pi(r[8]), r[9], r[10], r[11],
         r[12] * k, r[13] * k, r[14] * k, r[18] * FT_M, r[19] * FT_M, r[20] * FT_M,
-    ))  # fmt: skip (aligned by hand)
+    ))  # aligned by hand # fmt: skip
     _set(s, "vel_ned_mps", buf[0:3])
     _set(s, "euler_rad", buf[3:6])
     _set(s, "omega_body_rps", buf[6:9])
@@ -198,15 +198,16 @@ def _fill_raw(s: _FDMState) -> None:
     must be before the FDM's next step (they are that step's values only until then)."""
     fdm = s._fdm
     if fdm is None or fdm._steps != s._step:
-        raise RuntimeError(f"the FDM state of step {s._step} was first read after step {fdm and fdm._steps}: "
-                           f"read a state before the next step, or use ZagiFDM.step")
+        raise RuntimeError(
+            f"the FDM state of step {s._step} was first read after step {fdm and fdm._steps}: "
+            f"read a state before the next step, or use ZagiFDM.step"
+        )
     _set(s, "_raw", tuple(map(fdm._get_double, fdm._state_nodes)))
 
 
 _FILL = {
     "_raw": _fill_raw,
-    **dict.fromkeys(("_ned", "north_east_m", "altitude_m", "course_rad", "airspeed_mps", "alpha_rad", "beta_rad"),
-                    _fill_position),
+    **dict.fromkeys(("_ned", "north_east_m", "altitude_m", "course_rad", "airspeed_mps", "alpha_rad", "beta_rad"), _fill_position),
     "pos_ned_m": _fill_pos_array,
     **dict.fromkeys(("vel_ned_mps", "euler_rad", "omega_body_rps", "accel_body_mps2", "wind_ned_mps"), _fill_vectors),
 }
@@ -293,8 +294,6 @@ def isa_temperature_pressure(height_m: float) -> tuple[float, float]:
     return temperature, 101325.0 * (temperature / 288.15) ** 5.255877
 
 
-
-
 class LocalFrame:
     """Geodetic <-> local NED about a home point (WGS84). Scalar fast path for the per-step state."""
 
@@ -326,6 +325,7 @@ class LocalFrame:
     def geodetic_from_ned(self, north_m: float, east_m: float, down_m: float) -> tuple[float, float, float]:
         """(lat_deg, lon_deg, height_m) of a local NED point, via pymap3d."""
         import pymap3d  # ~70 ms to import; needed once per FDM construction, not to import this module
+
         lat, lon, h = pymap3d.ned2geodetic(north_m, east_m, down_m, self.lat_deg, self.lon_deg, self.height_m)
         return float(lat), float(lon), float(h)
 
@@ -421,14 +421,14 @@ class ZagiFDM:
         )
 
         if int(fdm_rate_hz) != fdm_rate_hz or not L.FDM_RATE_HZ_MIN <= fdm_rate_hz <= L.FDM_RATE_HZ_MAX:
-            raise UavlocInputError(f"fdm_rate_hz must be an integer in {L.FDM_RATE_HZ_MIN}..{L.FDM_RATE_HZ_MAX} Hz, "
-                                   f"got {fdm_rate_hz}")
+            raise UavlocInputError(f"fdm_rate_hz must be an integer in {L.FDM_RATE_HZ_MIN}..{L.FDM_RATE_HZ_MAX} Hz, got {fdm_rate_hz}")
         if not L.TRIM_AIRSPEED_MPS_MIN <= airspeed_mps <= L.TRIM_AIRSPEED_MPS_MAX:
-            raise UavlocInputError(f"airspeed_mps {airspeed_mps} is outside the Zagi's trimmable range "
-                                   f"{L.TRIM_AIRSPEED_MPS_MIN:g}..{L.TRIM_AIRSPEED_MPS_MAX:g} m/s")
+            raise UavlocInputError(
+                f"airspeed_mps {airspeed_mps} is outside the Zagi's trimmable range "
+                f"{L.TRIM_AIRSPEED_MPS_MIN:g}..{L.TRIM_AIRSPEED_MPS_MAX:g} m/s"
+            )
         if altitude_m <= L.MIN_INITIAL_ALTITUDE_M:
-            raise UavlocInputError(f"altitude_m must be > {L.MIN_INITIAL_ALTITUDE_M:g} m (the aircraft starts "
-                                   f"airborne), got {altitude_m}")
+            raise UavlocInputError(f"altitude_m must be > {L.MIN_INITIAL_ALTITUDE_M:g} m (the aircraft starts airborne), got {altitude_m}")
         jsbsim = _jsbsim()
         self.rate_hz = int(fdm_rate_hz)
         self.dt_s = 1.0 / self.rate_hz
@@ -528,9 +528,7 @@ class ZagiFDM:
         fdm["ic/phi-rad"], fdm["ic/theta-rad"], fdm["ic/psi-true-rad"] = att
         fdm["ic/vn-fps"], fdm["ic/ve-fps"], fdm["ic/vd-fps"] = (v + wc for v, wc in zip(vel, w))
         fdm.run_ic()
-        fdm["atmosphere/wind-north-fps"], fdm["atmosphere/wind-east-fps"], fdm["atmosphere/wind-down-fps"] = (
-            float(x) for x in w
-        )
+        fdm["atmosphere/wind-north-fps"], fdm["atmosphere/wind-east-fps"], fdm["atmosphere/wind-down-fps"] = (float(x) for x in w)
         fdm.suspend_integration()  # recompute airspeed, alpha, forces with the wind, without advancing
         fdm.run()
         fdm.resume_integration()
@@ -595,8 +593,7 @@ class ZagiFDM:
             if not self._run_jsbsim():
                 raise RuntimeError("JSBSim stopped")
             self._steps += 1
-        self.state = s = _fdm_state(self._steps * self.dt_s, tuple(map(self._get_double, self._state_nodes)),
-                                    self._jsb_frame)
+        self.state = s = _fdm_state(self._steps * self.dt_s, tuple(map(self._get_double, self._state_nodes)), self._jsb_frame)
         _fill_position(s)  # every step's position is read (guidance or orbit bookkeeping): fill it now
         return s
 
@@ -629,16 +626,12 @@ class ZagiFDM:
 
     def _build_state_eager(self) -> AircraftState:
         """The former eager build, kept as the reference the lazy state must equal bit for bit."""
-        (lat, lon, h_ft, vn, ve, vd, phi, theta, psi, p, q, r, fx, fy, fz, vt, alpha, beta, wn, we, wd) = [
-            get() for get in self._getters
-        ]
+        (lat, lon, h_ft, vn, ve, vd, phi, theta, psi, p, q, r, fx, fy, fz, vt, alpha, beta, wn, we, wd) = [get() for get in self._getters]
         h = h_ft * FT_M
         pn, pe, pd = self._jsb_frame.ned_from_geodetic_rad(lat, lon, h)
         vn, ve, vd = vn * FT_M, ve * FT_M, vd * FT_M
         k = LBF_N / MASS_KG
-        buf = np.array(
-            (pn, pe, pd, vn, ve, vd, phi, theta, wrap_pi(psi), p, q, r, fx * k, fy * k, fz * k, wn * FT_M, we * FT_M, wd * FT_M)
-        )
+        buf = np.array((pn, pe, pd, vn, ve, vd, phi, theta, wrap_pi(psi), p, q, r, fx * k, fy * k, fz * k, wn * FT_M, we * FT_M, wd * FT_M))
         buf.flags.writeable = False
         return AircraftState(
             t_s=self._steps * self.dt_s,

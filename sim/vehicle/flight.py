@@ -141,8 +141,7 @@ def throttle_for_climb(rate_mps: float, airspeed_mps: float = 13.0, home=HOME) -
     from sim.config.errors import UavlocInputError
 
     try:
-        fdm = ZagiFDM(*home, altitude_m=60.0, airspeed_mps=airspeed_mps,
-                      flight_path_deg=math.degrees(math.asin(rate_mps / airspeed_mps)))
+        fdm = ZagiFDM(*home, altitude_m=60.0, airspeed_mps=airspeed_mps, flight_path_deg=math.degrees(math.asin(rate_mps / airspeed_mps)))
     except UavlocInputError:
         return 1.5
     return fdm.trim.controls.throttle
@@ -178,10 +177,12 @@ def flight_check() -> list[tuple[str, float, str]]:
     rows: list[tuple[str, float, str]] = []
     for label, home in (("sea level", HOME), ("1387 m", HOME[:2] + (1387.0,))):
         t = ZagiFDM(*home, altitude_m=60.0, airspeed_mps=13.0).trim
-        rows += [(f"trim 13 m/s, {label}: throttle", 100 * t.controls.throttle, "%"),
-                 (f"trim 13 m/s, {label}: alpha", math.degrees(t.alpha_rad), "deg"),
-                 (f"trim 13 m/s, {label}: elevator", math.degrees(t.controls.elevator_rad), "deg"),
-                 (f"best climb at 13 m/s, full throttle, {label}", best_climb_mps(13.0, home), "m/s")]
+        rows += [
+            (f"trim 13 m/s, {label}: throttle", 100 * t.controls.throttle, "%"),
+            (f"trim 13 m/s, {label}: alpha", math.degrees(t.alpha_rad), "deg"),
+            (f"trim 13 m/s, {label}: elevator", math.degrees(t.controls.elevator_rad), "deg"),
+            (f"best climb at 13 m/s, full throttle, {label}", best_climb_mps(13.0, home), "m/s"),
+        ]
     flights = (
         ("calm orbit", None, 180.0, 0),
         ("orbit in 2.24 m/s wind", WindConfig(steady=SteadyWind(speed_mps=2.24, from_deg=270.0)), 200.0, 0),
@@ -189,10 +190,14 @@ def flight_check() -> list[tuple[str, float, str]]:
     )
     for label, wind, seconds, seed in flights:
         e = orbit_errors(fly_orbit(wind, seconds=seconds, seed=seed)[0])
-        rows += [(f"{label}: RMS radius error", e["radius_m"], "m"),
-                 (f"{label}: RMS altitude error", e["altitude_m"], "m"),
-                 (f"{label}: RMS airspeed error", e["airspeed_mps"], "m/s")]
+        rows += [
+            (f"{label}: RMS radius error", e["radius_m"], "m"),
+            (f"{label}: RMS altitude error", e["altitude_m"], "m"),
+            (f"{label}: RMS airspeed error", e["airspeed_mps"], "m/s"),
+        ]
     miss = waypoint_misses_m(fly_square_route()[0])
-    rows += [("square route: closest approach, best waypoint", float(miss.min()), "m"),
-             ("square route: closest approach, worst waypoint", float(miss.max()), "m")]
+    rows += [
+        ("square route: closest approach, best waypoint", float(miss.min()), "m"),
+        ("square route: closest approach, worst waypoint", float(miss.max()), "m"),
+    ]
     return rows

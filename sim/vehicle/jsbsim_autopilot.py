@@ -50,7 +50,7 @@ def autopilot_parameters(ap: Autopilot) -> dict[str, float]:
         "ap/gain/elevator-lo-rad": e_lo, "ap/gain/elevator-hi-rad": e_hi,
         "ap/trim/pitch-rad": trim_pitch, "ap/trim/throttle": trim_throttle, "ap/trim/elevator-rad": ap._e_trim,
         "ap/dt-s": ap.dt_s, "ap/decimation": float(ap.decimation),
-    })  # fmt: skip (aligned by hand)
+    })  # aligned by hand # fmt: skip
     return {k: float(v) for k, v in out.items()}
 
 
@@ -152,10 +152,21 @@ class JSBSimAutopilotAircraft:
         j["ap/frame"] = 0.0
         # the sample the first tick uses: the state ZagiFDM built after the last run()
         (pn, pe), vel, (p, q, r) = s.north_east_m, s.vel_ned_mps, s.body_rates_rps
-        for name, value in (("north-m", pn), ("east-m", pe), ("down-m", -s.altitude_m), ("altitude-m", s.altitude_m),
-                            ("vn-mps", float(vel[0])), ("ve-mps", float(vel[1])), ("course-rad", s.course_rad),
-                            ("phi-rad", s.roll_rad), ("theta-rad", s.pitch_rad), ("psi-rad", j["attitude/psi-rad"]),
-                            ("p-rps", p), ("q-rps", q), ("r-rps", r)):
+        for name, value in (
+            ("north-m", pn),
+            ("east-m", pe),
+            ("down-m", -s.altitude_m),
+            ("altitude-m", s.altitude_m),
+            ("vn-mps", float(vel[0])),
+            ("ve-mps", float(vel[1])),
+            ("course-rad", s.course_rad),
+            ("phi-rad", s.roll_rad),
+            ("theta-rad", s.pitch_rad),
+            ("psi-rad", j["attitude/psi-rad"]),
+            ("p-rps", p),
+            ("q-rps", q),
+            ("r-rps", r),
+        ):
             j[f"ap/s/{name}"] = value
         j["ap/sampling"] = 1.0
         j["ap/engaged"] = 1.0
@@ -209,8 +220,15 @@ class JSBSimAutopilotAircraft:
         reason: str = "orbit",
     ) -> None:
         """Mode 1: Orbit(center_ne_m, radius_m, direction, altitude_m, airspeed_mps, k_orbit=, roll_ff=)."""
-        o = Orbit(center_ne_m, radius_m, direction, 60.0 if altitude_m is None else altitude_m,
-                  DEFAULT_AIRSPEED_MPS if airspeed_mps is None else airspeed_mps, k_orbit=k_orbit, roll_ff=roll_ff)
+        o = Orbit(
+            center_ne_m,
+            radius_m,
+            direction,
+            60.0 if altitude_m is None else altitude_m,
+            DEFAULT_AIRSPEED_MPS if airspeed_mps is None else airspeed_mps,
+            k_orbit=k_orbit,
+            roll_ff=roll_ff,
+        )
         j = self._j
         j["ap/orbit-center-north-m"], j["ap/orbit-center-east-m"] = o._cn, o._ce
         j["ap/orbit-radius-m"], j["ap/orbit-direction"] = o.radius_m, float(o.direction)
@@ -284,8 +302,18 @@ class JSBSimAutopilotAircraft:
         reason: str = "search",
     ) -> None:
         """Mode 3: Lawnmower(center_ne_m, length_m, width_m, line_spacing_m, ...), from its first line."""
-        lm = Lawnmower(center_ne_m, length_m, width_m, line_spacing_m, 60.0, line_course_deg=line_course_deg,
-                       run_out_m=run_out_m, repeat=repeat, chi_inf_deg=chi_inf_deg, k_path=k_path)
+        lm = Lawnmower(
+            center_ne_m,
+            length_m,
+            width_m,
+            line_spacing_m,
+            60.0,
+            line_course_deg=line_course_deg,
+            run_out_m=run_out_m,
+            repeat=repeat,
+            chi_inf_deg=chi_inf_deg,
+            k_path=k_path,
+        )
         self._load_lawnmower(lm)
         self._setpoints(altitude_m, airspeed_mps)
         self._switch(MODE_LAWNMOWER, reason)
@@ -302,9 +330,16 @@ class JSBSimAutopilotAircraft:
         """Fly what a Python Orbit, Waypoints or Lawnmower object describes (its parameters, setpoints
         and progress: waypoint target, search line); the object itself is not used afterwards."""
         if isinstance(guidance, Orbit):
-            self.set_orbit(guidance.center_ne_m, guidance.radius_m, guidance.direction, guidance.altitude_m,
-                           guidance.airspeed_mps, k_orbit=guidance.k_orbit, roll_ff=guidance.roll_ff,
-                           reason=reason or "orbit")
+            self.set_orbit(
+                guidance.center_ne_m,
+                guidance.radius_m,
+                guidance.direction,
+                guidance.altitude_m,
+                guidance.airspeed_mps,
+                k_orbit=guidance.k_orbit,
+                roll_ff=guidance.roll_ff,
+                reason=reason or "orbit",
+            )
         elif isinstance(guidance, Waypoints):
             self._load_waypoints(guidance, guidance.target, guidance.done)
             self._setpoints(guidance.altitude_m, guidance.airspeed_mps)
@@ -336,8 +371,12 @@ class JSBSimAutopilotAircraft:
     lawnmower_done = _Output("ap/lm/done", "the search pattern's last line flown (no repeat)", _flag)
 
     def _counters(self) -> tuple[float, float, float, float]:
-        return (self._wp_passed.get_double_value(), self._wp_done.get_double_value(),
-                self._lm_line.get_double_value(), self._lm_done.get_double_value())
+        return (
+            self._wp_passed.get_double_value(),
+            self._wp_done.get_double_value(),
+            self._lm_line.get_double_value(),
+            self._lm_done.get_double_value(),
+        )
 
     def _check_counters(self) -> None:
         c = self._counters()
@@ -362,5 +401,4 @@ class JSBSimAutopilotAircraft:
         return events
 
 
-__all__ = ["JSBSimAutopilotAircraft", "autopilot_parameters", "MODE_COURSE", "MODE_ORBIT", "MODE_WAYPOINTS",
-           "MODE_LAWNMOWER"]
+__all__ = ["JSBSimAutopilotAircraft", "autopilot_parameters", "MODE_COURSE", "MODE_ORBIT", "MODE_WAYPOINTS", "MODE_LAWNMOWER"]

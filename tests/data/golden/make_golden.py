@@ -6,9 +6,14 @@ from sim.loop import run_scenario
 from sim.output.run_folder import samples_frame
 
 CASES = [
-    ("thesis_orbit", 1, 60, False), ("thesis_orbit", 2, 30, False), ("search_and_orbit", 1, 120, False),
-    ("turbulence", 1, 40, False), ("hilly", 1, 40, False), ("crosswind", 3, 30, False),
-    ("thesis_orbit", 1, 20, True), ("hilly", 1, 15, True),
+    ("thesis_orbit", 1, 60, False),
+    ("thesis_orbit", 2, 30, False),
+    ("search_and_orbit", 1, 120, False),
+    ("turbulence", 1, 40, False),
+    ("hilly", 1, 40, False),
+    ("crosswind", 3, 30, False),
+    ("thesis_orbit", 1, 20, True),
+    ("hilly", 1, 15, True),
 ]
 out = Path(sys.argv[1])
 for name, seed, dur, render in CASES:
