@@ -168,11 +168,35 @@ def station_config_of(scn: Scenario):
     )  # aligned by hand # fmt: skip
 
 
-def geolocator_of(scn: Scenario, intrinsics: CameraIntrinsics, mount: MountGeometry, operator):
-    """The geolocator of ``localization.ground``: flat (the thesis), or the operator's height map."""
+def geolocator_of(scn: Scenario, intrinsics: CameraIntrinsics, mount: MountGeometry, operator) -> roles.Geolocator:
+    """The geolocator of ``localization``: a plug-in (``localization.geolocator``: package.module:Class, built as
+    ``Class(intrinsics, mount, operator, **geolocator_params)``), else the built-in one of ``localization.ground``:
+    flat (the thesis), or the operator's height map. A plug-in that cannot be imported or built, or lacks the
+    role's members (:class:`sim.roles.Geolocator`), is a ValueError naming it."""
     from sim.ground.geolocator import FlatGeolocator, TerrainGeolocator
 
-    if scn.localization.ground == "terrain":
+    loc = scn.localization
+    if loc.geolocator is not None:
+        import importlib
+
+        mod_name, _, attr = loc.geolocator.partition(":")
+        try:
+            cls = getattr(importlib.import_module(mod_name), attr)
+        except ImportError as exc:
+            raise ValueError(f"cannot import module {mod_name!r} ({exc}); is its folder on PYTHONPATH?") from None
+        except AttributeError:
+            raise ValueError(f"module {mod_name!r} has no {attr!r}") from None
+        try:
+            geo = cls(intrinsics, mount, operator, **loc.geolocator_params)
+        except Exception as exc:  # noqa: BLE001 (a plug-in's constructor: the user's input, named)
+            raise ValueError(
+                f"{loc.geolocator}(intrinsics, mount, operator, **geolocator_params) raised {type(exc).__name__}: {exc}"
+            ) from None
+        lacks = [m for m in ("locate", "on_ground", "reports_down") if not hasattr(geo, m)]
+        if lacks:
+            raise ValueError(f"{loc.geolocator} lacks {', '.join(lacks)} (the geolocator role: docs/geolocators.md)")
+        return geo
+    if loc.ground == "terrain":
         if operator.ground_map is None:
             raise ValueError("localization.ground: terrain needs the operator's height map (ground_map)")
         return TerrainGeolocator(intrinsics, mount, operator.ground_map)
@@ -199,6 +223,14 @@ def preflight(scn: Scenario, scene=None, source: str = "the scenario", motion=No
         except ValueError as exc:
             raise UavlocInputError(f"{source}: estimators[{k}] ({e.name}): {exc}") from None
     scene = build_scene(scn) if scene is None else scene
+    if scn.localization.geolocator is not None:  # a plug-in that cannot be built: said before any file exists
+        try:
+            grid = None
+            if scn.localization.ground == "terrain":  # the map as the run draws it (its own stream, 6)
+                grid = ground_map_of(scn, scene, np.random.default_rng(np.random.SeedSequence(scn.seed).spawn(N_STREAMS)[6]))
+            geolocator_of(scn, intrinsics_of(scn), mount_of(scn), operator_of(scn, scene.target.center_ned_m, grid))
+        except ValueError as exc:
+            raise UavlocInputError(f"{source}: localization.geolocator: {exc}") from None
     n0, n1, e0, e1 = scene.terrain.bounds_ne_m
     where = f"the scene {scn.scene.file} spans {n0:.0f}..{n1:.0f} m north, {e0:.0f}..{e1:.0f} m east"
     i = scn.initial

@@ -517,6 +517,13 @@ class LocalizationSpec(Strict):
     ground: Literal["flat", "terrain"] = Field(
         "flat", description="flat: the thesis's ground plane at the home altitude; terrain: intersect the ray with the map"
     )
+    geolocator: Optional[str] = Field(
+        None,
+        description="package.module:Class of your own geolocator (pixel + telemetry -> ground point; "
+        "docs/geolocators.md), built as Class(intrinsics, mount, operator, **geolocator_params); null: the "
+        "built-in one of localization.ground",
+    )
+    geolocator_params: dict[str, Any] = Field({}, description="keyword arguments of localization.geolocator")
     map: MapSpec = MapSpec()
     wind_estimator: WindEstimatorSpec = WindEstimatorSpec()
     yaw_from_bank: bool = Field(
@@ -649,6 +656,35 @@ class Scenario(Strict):
                             "crosswind rejection needs a wind the ground station knows: give operator.wind_forecast "
                             "{speed_mps, from_deg} (what the operator was told; the true wind never reaches the station) "
                             "or localization.wind: estimate"
+                        ),
+                    )
+                ]
+            )
+        return self
+
+    @model_validator(mode="after")
+    def _geolocator_named(self):
+        loc = self.localization
+        if loc.geolocator is not None and ":" not in loc.geolocator:
+            raise KeyedProblems(
+                [
+                    (
+                        ("localization", "geolocator"),
+                        (
+                            f"{loc.geolocator!r} is not package.module:Class; the built-in geolocators are chosen by "
+                            "localization.ground (flat, terrain), a geolocator of your own is named as package.module:Class"
+                        ),
+                    )
+                ]
+            )
+        if loc.geolocator is None and loc.geolocator_params:
+            raise KeyedProblems(
+                [
+                    (
+                        ("localization", "geolocator_params"),
+                        (
+                            "geolocator_params are for a geolocator of your own: give localization.geolocator "
+                            "(package.module:Class), or leave geolocator_params out"
                         ),
                     )
                 ]
