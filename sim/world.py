@@ -162,8 +162,8 @@ def station_config_of(scn: Scenario):
         center_estimator=m.center_estimator, reject_crosswind_deg=m.reject_crosswind_deg,
         tracker=frozen_config(TrackerConfig, scn.tracker), servo_rate_limit_dps=scn.gimbal.rate_limit_dps,
         servo_time_constant_s=scn.gimbal.time_constant_s,
-        heading_from_gps_course=scn.telemetry.heading_source == "gps_course",
-        gps_predicts_between_fixes=scn.telemetry.gps.predict, yaw_from_bank=loc.yaw_from_bank,
+        heading_from_gps_course=scn.telemetry.flown_heading_source == "gps_course",
+        gps_predicts_between_fixes=scn.telemetry.flown_gps_predict, yaw_from_bank=loc.yaw_from_bank,
         arc_prediction=loc.arc_prediction, orbit_weighting=loc.orbit_weighting,
     )  # aligned by hand # fmt: skip
 

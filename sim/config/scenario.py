@@ -192,6 +192,84 @@ class TelemetrySpec(Strict):
     def _yaml_true(cls, v):
         return "true" if v is True else v  # bare `true` in YAML is a boolean
 
+    @property
+    def flown_heading_source(self) -> str:
+        """The heading the flown ``model`` reports: ``heading_source`` (table_4_1), the process section's
+        (process), or for sensors ``gps_course`` when ``sensors.heading`` is the GPS course, else ``ahrs``
+        (the estimator's or the magnetometer's heading: an attitude reference, not the course)."""
+        if self.model == "table_4_1":
+            return self.heading_source
+        if self.model == "process":
+            return self.process.heading_source if self.process is not None else self.heading_source
+        return "gps_course" if self.sensors.heading == "gps_course" else "ahrs"
+
+    @property
+    def flown_gps_predict(self) -> bool:
+        """Whether the flown ``model`` predicts the position between GPS fixes (first order)."""
+        if self.model == "table_4_1":
+            return self.gps.predict
+        if self.model == "process":
+            return self.process.gps.predict if self.process is not None else self.gps.predict
+        return self.sensors.gps_predict
+
+
+# Table 4.1's telemetry keys: read by model table_4_1, and by model process without a process section
+_TABLE_4_1_KEYS = ("telemetry.gps", "telemetry.airspeed_mps", "telemetry.baro_altitude_m", "telemetry.attitude")
+
+
+def keys_the_model_ignores(scn: Scenario) -> list[tuple[str, str]]:
+    """(key prefix, why) of the ``telemetry`` keys the flown ``telemetry.model`` does not read: a value
+    given there would change nothing (a sweep over it would give identical rows)."""
+    t = scn.telemetry
+    out: list[tuple[str, str]] = []
+    if t.model == "table_4_1":
+        why = "telemetry.model table_4_1 reads the Table 4.1 keys (telemetry.gps, .attitude, ...)"
+        out += [("telemetry.process", why), ("telemetry.sensors", why)]
+    elif t.model == "process" and t.process is not None:
+        why = "telemetry.model process with a telemetry.process section reads that section"
+        out += [(k, why) for k in (*_TABLE_4_1_KEYS, "telemetry.heading_source", "telemetry.sensors")]
+    elif t.model == "process":
+        why = "telemetry.model process without a telemetry.process section reads Table 4.1's position, baro and attitude keys"
+        out += [("telemetry.airspeed_mps", why), ("telemetry.gps.velocity_mps", why), ("telemetry.sensors", why)]
+    else:
+        why = "telemetry.model sensors reads telemetry.sensors (its heading: telemetry.sensors.heading)"
+        out += [(k, why) for k in (*_TABLE_4_1_KEYS, "telemetry.heading_source", "telemetry.process")]
+    return out
+
+
+def check_keys_read(scn: Scenario, keys, source: str) -> None:
+    """UavlocInputError when one of ``keys`` (dotted key paths given by the user: overrides, the file's own
+    keys) is one the flown telemetry model ignores (:func:`keys_the_model_ignores`) and holds another value
+    than its default, naming it and the fix."""
+    ignored = keys_the_model_ignores(scn)
+    if not ignored or not keys:
+        return
+    given, default = scn.model_dump(), _default_dump()
+
+    def at(d: Any, key: str) -> Any:
+        for part in key.split("."):
+            if not isinstance(d, dict) or part not in d:
+                return _MISSING
+            d = d[part]
+        return d
+
+    for key in keys:
+        if at(given, key) == at(default, key):
+            continue  # the default, written out (a run folder's scenario.yaml holds every key)
+        for prefix, why in ignored:
+            if key == prefix or key.startswith(prefix + "."):
+                raise UavlocInputError(
+                    f"{source}: key {key!r}: the flown model ignores it ({why}), so it would change nothing; "
+                    f"remove it, or choose the telemetry.model that reads it"
+                )
+
+
+_MISSING = object()
+
+
+def _default_dump() -> dict:
+    return Scenario().model_dump()
+
 
 # --- sensors and actuators -------------------------------------------------------------
 
@@ -663,6 +741,24 @@ class Scenario(Strict):
         return self
 
     @model_validator(mode="after")
+    def _sensor_rates_within_fdm(self):
+        """A simulated sensor samples the FDM state at most once per FDM step: a faster rate would be
+        flown at the FDM's while its noise is scaled for its own."""
+        if self.telemetry.model != "sensors":
+            return self
+        fdm, suite = self.aircraft.fdm_rate_hz, self.telemetry.sensors.sensors
+        problems = [
+            (("telemetry", "sensors", "sensors", name, "rate_hz"),
+             f"{name} at {getattr(suite, name).rate_hz:g} Hz is faster than aircraft.fdm_rate_hz ({fdm:g} Hz), "
+             f"which it samples; use at most {fdm:g} Hz, or raise aircraft.fdm_rate_hz")
+            for name in ("gyro", "accel", "gps", "pitot", "baro", "magnetometer")
+            if getattr(suite, name).rate_hz > fdm
+        ]  # aligned by hand # fmt: skip
+        if problems:
+            raise KeyedProblems(problems)
+        return self
+
+    @model_validator(mode="after")
     def _geolocator_named(self):
         loc = self.localization
         if loc.geolocator is not None and ":" not in loc.geolocator:
@@ -808,11 +904,16 @@ def load_scenario(path: str | Path, overrides: list[str] | tuple[str, ...] = ())
     for assignment in overrides:
         data = apply_override(data, assignment)
     data.setdefault("name", resolved.stem)
+    source = str(resolved) + (f" (with overrides {', '.join(overrides)})" if overrides else "")
     try:
-        return Scenario.model_validate(data)
+        scn = Scenario.model_validate(data)
     except ValidationError as exc:
-        source = str(resolved) + (f" (with overrides {', '.join(overrides)})" if overrides else "")
         raise UavlocInputError(format_validation(source, exc, Scenario)) from None
+    # a key the user sets (an override: --set, a swept key) must be read by the flown model; a file's own
+    # keys are not checked (a run folder's scenario.yaml writes every key out, inherited ones included)
+    keys = [a.partition("=")[0].strip() for a in overrides]
+    check_keys_read(scn, keys, source)
+    return scn
 
 
 def scenario_to_dict(s: Scenario) -> dict[str, Any]:

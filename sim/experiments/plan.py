@@ -241,7 +241,7 @@ def budget(scn: Scenario, dynamic: bool = False) -> tuple[Uncertainty, np.ndarra
 def crab_bias_ne_m(scn: Scenario, radius_m: float, direction: int = 1, n: int = 3600) -> np.ndarray:
     """(2,) north/east bias of the orbit average from the GPS-course crab angle (zero unless
     ``heading_source: gps_course``): ``-(R / 2 pi) oint c t dtheta``, time-weighted (1 / Vg)."""
-    if scn.telemetry.heading_source != "gps_course" or scn.wind.steady.speed_mps == 0:
+    if scn.telemetry.flown_heading_source != "gps_course" or scn.wind.steady.speed_mps == 0:
         return np.zeros(2)
     va = scn.mission.airspeed_mps
     w = _wind_ne(scn)
@@ -373,7 +373,7 @@ def plan(
     ok = [c for c in cands if c.feasible]
     best = min(ok, key=lambda c: c.predicted_m) if ok else None
     notes = []
-    if scn.telemetry.heading_source == "gps_course" and scn.wind.steady.speed_mps > 0:
+    if scn.telemetry.flown_heading_source == "gps_course" and scn.wind.steady.speed_mps > 0:
         if scn.mission.orbit_pattern == "cw_then_ccw":
             notes.append(
                 "GPS course as heading: the crab bias grows with the radius; flying cw then ccw "

@@ -219,17 +219,19 @@ def scenario_from_document(doc: dict, overrides: tuple[str, ...] | list[str] = (
     """Validate ``doc`` with ``key.path=value`` overrides: the same checks and messages as load_scenario."""
     from pydantic import ValidationError
 
-    from sim.config.scenario import Scenario, apply_override
+    from sim.config.scenario import Scenario, apply_override, check_keys_read
     from sim.config.schema_base import format_validation
 
     data = doc
     for assignment in overrides:
         data = apply_override(data, assignment)
+    where = source + (f" (with --set {', '.join(overrides)})" if overrides else "")
     try:
-        return Scenario.model_validate(data)
+        scn = Scenario.model_validate(data)
     except ValidationError as exc:
-        where = source + (f" (with --set {', '.join(overrides)})" if overrides else "")
         raise UavlocInputError(format_validation(where, exc, Scenario)) from None
+    check_keys_read(scn, [a.partition("=")[0].strip() for a in overrides], where)  # a swept key must matter
+    return scn
 
 
 # --- one run -----------------------------------------------------------------------------
