@@ -151,6 +151,14 @@ def mission_config_of(scn: Scenario):
     return frozen_config(MissionConfig, scn.mission)
 
 
+def detector_config_of(scn: Scenario):
+    """The ``detector`` section as the :class:`sim.ground.detector.ColourDetectorConfig` of the rendered
+    run's detector; its ``detection`` thresholds are also the analytic camera's detector limits."""
+    from sim.ground.detector import ColourDetectorConfig
+
+    return frozen_config(ColourDetectorConfig, scn.detector)
+
+
 def station_config_of(scn: Scenario):
     """What the ground station is configured with (:class:`sim.ground.config.StationConfig`): the
     ``tracker``, ``localization`` and ``mission`` options, the servo specification it predicts settling
@@ -300,6 +308,7 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
     gimbal = _build_gimbal(scn, rng_gimbal)
     camera: roles.Camera
     detector: roles.Detector
+    detector_cfg = detector_config_of(scn)
     try:
         if render:
             from sim.sensors.rendered_camera import RenderedCamera
@@ -309,7 +318,7 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
             else:
                 rc = RenderedCamera(renderer, mount, owns_renderer=False, motion=moving)
             rc.misalignment_rad, rc.distortion_maps = cam_err["misalignment_rad"], cam_err["maps"]
-            colour = ColourDetector.from_spec(scn.detector)
+            colour = ColourDetector.from_config(detector_cfg)
             enable = getattr(rc.renderer, "enable_partial", None)  # (a renderer passed in may not have it)
             fx = scn.camera.effects
             plain = fx.gain == 1.0 and fx.blur_sigma_px == 0 and fx.noise_sigma == 0  # no image effects
@@ -331,7 +340,7 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
                 scn.camera.pixel_noise_px,
                 rng_pix,
                 corners_ned_m=scene.target.corners_ned_m,
-                detector_spec=scn.detector,
+                detector_config=detector_cfg.detection,
                 raycaster=raycaster_for(scene),
                 misalignment_rad=cam_err["misalignment_rad"],
                 distorter=cam_err["distorter"],

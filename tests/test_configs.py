@@ -11,7 +11,8 @@ from pydantic import BaseModel
 from sim.config.error_spec import AttitudeEstimatorSpec, ErrorProcessSpec, ProcessTelemetrySpec, SensorSuiteSpec, SensorTelemetrySpec
 from sim.config.faults_spec import FaultsSpec
 from sim.config.motion_spec import TargetMotionSpec
-from sim.config.scenario import EnvelopeSpec, TelemetrySpec, load_scenario
+from sim.config.scenario import DetectorSpec, EnvelopeSpec, TelemetrySpec, load_scenario
+from sim.ground.detector import ColourDetectorConfig
 from sim.scene.motion import TargetMotionConfig
 from sim.sensors.attitude_estimator import AttitudeEstimatorConfig
 from sim.sensors.error_processes import ErrorProcessConfig
@@ -31,8 +32,11 @@ PAIRS = [
     (AttitudeEstimatorConfig, AttitudeEstimatorSpec()),
     (ProcessTelemetryConfig, ProcessTelemetrySpec()),
     (SensorTelemetryConfig, SensorTelemetrySpec()),
+    (ColourDetectorConfig, DetectorSpec(min_area_px=20, max_area_px=900, reject_border=False)),
     (FaultsConfig, FaultsSpec(gps={"outage_windows_s": [{"start_s": 2.0, "duration_s": 3.0}]})),
-]
+]  # (the faults last)
+# configs whose every field has a default: the same defaults as their section's
+DEFAULTS = [(EnvelopeLimits, EnvelopeSpec), (ColourDetectorConfig, DetectorSpec)]
 
 
 def _values(x):
@@ -58,6 +62,11 @@ def test_every_config_is_frozen_plain_data_made_from_its_section(cls, spec):
         got, want = getattr(cfg, f.name), getattr(spec, f.name)
         if not isinstance(want, BaseModel) and not (isinstance(want, list) and want and isinstance(want[0], BaseModel)):
             assert got == (tuple(want) if isinstance(want, list) else want), f.name
+
+
+@pytest.mark.parametrize(("cls", "spec"), DEFAULTS, ids=lambda v: v.__name__)
+def test_defaults_are_the_sections(cls, spec):
+    assert cls() == frozen_config(cls, spec())
 
 
 def test_nested_optional_and_windows():

@@ -119,11 +119,8 @@ def test_rasterised_mask_detection_equals_the_rgb_patch_detection():
     from localization.detection import DetectorConfig, _threshold, detect_in_mask, detect_target
     from sim.sensors.analytic_camera import raster_detectable
 
-    class Spec:
-        min_area_px, max_area_px = 12, 2000
-
     rng = np.random.default_rng(11)
-    cfg = DetectorConfig(min_area_px=Spec.min_area_px, max_area_px=Spec.max_area_px)
+    cfg = DetectorConfig(min_area_px=12, max_area_px=2000)
     outcomes = set()
     for _ in range(400):
         c = rng.uniform(20, 60, 2)
@@ -142,7 +139,7 @@ def test_rasterised_mask_detection_equals_the_rgb_patch_detection():
         hsv = cv2.cvtColor(patch, cv2.COLOR_RGB2HSV)
         assert np.array_equal(_threshold(hsv, cfg), mask)
         rgb = detect_target(patch, cfg)
-        got = raster_detectable(poly, Spec)
+        got = raster_detectable(poly, cfg)
         assert got == (rgb is not None)
         if rgb is not None:  # the same blob (confidence only ranks blobs: cv2.mean's purity is 1 to ~1e-16)
             m = detect_in_mask(mask, cfg)

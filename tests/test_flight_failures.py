@@ -65,7 +65,7 @@ def test_a_normal_thesis_flight_is_not_stopped():
 def test_the_analytic_camera_does_not_see_a_cloth_too_small_to_detect():
     from localization.geometry import look_at_gimbal
     from sim.sensors.analytic_camera import AnalyticCamera
-    from sim.world import build_scene, intrinsics_of, mount_of
+    from sim.world import build_scene, detector_config_of, intrinsics_of, mount_of
 
     scn = load_scenario("thesis_orbit")
     scene = build_scene(scn)
@@ -78,7 +78,7 @@ def test_the_analytic_camera_does_not_see_a_cloth_too_small_to_detect():
         0.0,
         np.random.default_rng(0),
         corners_ned_m=scene.target.corners_ned_m,
-        detector_spec=scn.detector,
+        detector_config=detector_config_of(scn).detection,
     )
 
     class S:

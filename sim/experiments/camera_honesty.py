@@ -60,7 +60,7 @@ def measure(scenario: str, seed: int, duration_s: float) -> dict:
     from sim.loop import simulate
     from sim.scene.raycast import SceneRaycaster
     from sim.sensors.analytic_camera import AnalyticCamera
-    from sim.world import build, intrinsics_of, mount_of, target_size_of
+    from sim.world import build, detector_config_of, intrinsics_of, mount_of, target_size_of
 
     scn = load_scenario(scenario, [f"seed={seed}", f"duration_s={duration_s}"])
     c = build(scn, render=True)
@@ -73,10 +73,10 @@ def measure(scenario: str, seed: int, duration_s: float) -> dict:
         0.0,
         np.random.default_rng(0),
         corners_ned_m=scene.target.corners_ned_m,
-        detector_spec=scn.detector,
+        detector_config=detector_config_of(scn).detection,
         raycaster=SceneRaycaster(scene),
     )
-    probe = _Probe(c.camera, analytic, ColourDetector.from_spec(scn.detector))
+    probe = _Probe(c.camera, analytic, ColourDetector.from_config(detector_config_of(scn)))
     res = simulate(dataclasses.replace(c, camera=probe))
     r = np.array([x[1] for x in probe.rows], bool)
     a = np.array([x[2] for x in probe.rows], bool)

@@ -7,12 +7,29 @@ takes the analytic camera's pixel as it is (and is the template).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
 
 from localization.detection import DetectorConfig, detect_target
 from sim.sensors.base import Frame
+
+
+@dataclass(frozen=True)
+class ColourDetectorConfig:
+    """What the scenario's ``detector`` section sets (made by :func:`sim.world.build`; defaults: the
+    section's): the accepted blob areas, px, and whether blobs touching the image border are dropped.
+    The colour, morphology and shape thresholds stay :class:`DetectorConfig`'s."""
+
+    min_area_px: int = DetectorConfig.min_area_px
+    max_area_px: int = DetectorConfig.max_area_px
+    reject_border: bool = True
+
+    @property
+    def detection(self) -> DetectorConfig:
+        """The thresholds :func:`localization.detection.detect_target` runs with (also the analytic camera's)."""
+        return DetectorConfig(min_area_px=self.min_area_px, max_area_px=self.max_area_px)
 
 
 class ColourDetector:
@@ -23,9 +40,8 @@ class ColourDetector:
         self.reject_border = reject_border
 
     @classmethod
-    def from_spec(cls, spec) -> "ColourDetector":
-        """From the scenario's ``detector`` section."""
-        return cls(DetectorConfig(min_area_px=spec.min_area_px, max_area_px=spec.max_area_px), spec.reject_border)
+    def from_config(cls, config: ColourDetectorConfig) -> "ColourDetector":
+        return cls(config.detection, config.reject_border)
 
     def detect(self, frame: Frame, prior_xy=None) -> Optional[np.ndarray]:
         det = detect_target(frame.image, self.config, prior_xy=prior_xy, black_outside=getattr(frame, "image_black_outside", None))

@@ -51,7 +51,7 @@ class AnalyticCamera:
         rng: np.random.Generator,
         *,
         corners_ned_m=None,
-        detector_spec=None,
+        detector_config=None,
         raycaster=None,
         misalignment_rad=None,
         distorter=None,
@@ -62,7 +62,8 @@ class AnalyticCamera:
         self.motion = motion  # sim.scene.motion.TargetMotion of a moving target: seen where it is at capture
         self.target_ned_m = np.asarray(target_ned_m, float)
         self.corners_ned_m = None if corners_ned_m is None else np.asarray(corners_ned_m, float).reshape(-1, 3)
-        self.detector_spec = detector_spec
+        # localization.detection.DetectorConfig: the detector whose limits the projected cloth must pass
+        self.detector_config = detector_config
         self.raycaster = raycaster
         self.dropped = {"detector_limits": 0, "occluded": 0}
         self._occluded = False
@@ -97,11 +98,11 @@ class AnalyticCamera:
         return px + self.rng.normal(0.0, self.pixel_noise_px, 2)
 
     def _detectable(self, R_ci, p_cc, camera_ned_m, t_s: float = 0.0) -> bool:
-        if self.corners_ned_m is not None and self.detector_spec is not None:
+        if self.corners_ned_m is not None and self.detector_config is not None:
             intr = self.intrinsics
             proj = project_pose(self.corners_ned_m, R_ci, p_cc, intr)
             corners_px = proj.pixel_xy if self.distorter is None else self.distorter(proj.pixel_xy)
-            if not (proj.in_front.all() and raster_detectable(corners_px, self.detector_spec)):
+            if not (proj.in_front.all() and raster_detectable(corners_px, self.detector_config)):
                 self.dropped["detector_limits"] += 1
                 return False
         if self.raycaster is not None:
@@ -158,8 +159,9 @@ class AnalyticCamera:
         pass
 
 
-def raster_detectable(corners_px, detector_spec, margin_px: int = 6) -> bool:
-    """Would the detector accept the cloth whose outline projects to ``corners_px`` (M, 2)?
+def raster_detectable(corners_px, config, margin_px: int = 6) -> bool:
+    """Would the detector with ``config`` (:class:`localization.detection.DetectorConfig`) accept the
+    cloth whose outline projects to ``corners_px`` (M, 2)?
 
     The outline is rasterised (pixel centres at integers, as the renderer's) into
     a small pure-red patch, and the real detector
@@ -175,7 +177,7 @@ def raster_detectable(corners_px, detector_spec, margin_px: int = 6) -> bool:
         return False
     lo = np.floor(poly.min(axis=0)).astype(int) - margin_px
     size = np.ceil(poly.max(axis=0)).astype(int) + margin_px - lo + 1
-    if size.prod() > 4 * detector_spec.max_area_px + 10_000:  # far larger than any accepted blob
+    if size.prod() > 4 * config.max_area_px + 10_000:  # far larger than any accepted blob
         return False
     # The pure-red cloth on black: the detector's colour threshold of that RGB patch is exactly the
     # filled polygon (red (255, 0, 0) is HSV (0, 255, 255), inside the default red band; black is
@@ -184,17 +186,4 @@ def raster_detectable(corners_px, detector_spec, margin_px: int = 6) -> bool:
     shift = 4  # sub-pixel vertices: fillPoly's fixed-point shift
     pts = np.round((poly - lo) * (1 << shift)).astype(np.int32)
     cv2.fillPoly(mask, [pts], 255, lineType=cv2.LINE_8, shift=shift)
-    return detect_in_mask(mask, _detector_config(detector_spec.min_area_px, detector_spec.max_area_px)) is not None
-
-
-_CONFIGS: dict = {}
-
-
-def _detector_config(min_area_px, max_area_px):
-    """The detector's default colour thresholds with these area limits (one object per limits)."""
-    cfg = _CONFIGS.get((min_area_px, max_area_px))
-    if cfg is None:
-        from localization.detection import DetectorConfig
-
-        cfg = _CONFIGS[(min_area_px, max_area_px)] = DetectorConfig(min_area_px=min_area_px, max_area_px=max_area_px)
-    return cfg
+    return detect_in_mask(mask, config) is not None
