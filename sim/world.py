@@ -379,7 +379,7 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
 
         monitor = EnvelopeMonitor(frozen_config(EnvelopeLimits, scn.envelope), scene.height_at, scene.terrain.bounds_ne_m)
     telemetry = _build_telemetry(scn, rng_tel, rng_air, rng_sens, faults.gps_outage)
-    link = faults.link(VideoLink.from_spec(scn.telemetry, rng_clock))
+    link = faults.link(VideoLink.from_config(video_link_config_of(scn.telemetry), rng_clock))
     home = scn.home
     loop = LoopConfig(
         duration_s=scn.duration_s,
@@ -496,6 +496,13 @@ def _build_telemetry(
     if t.model == "process":
         return ProcessTelemetry.from_config(process_telemetry_config(t), rng_sens, t.rate_hz, gps_outage=gps_outage)
     return SensorTelemetry.from_config(frozen_config(SensorTelemetryConfig, t.sensors), rng_sens, t.rate_hz, gps_outage=gps_outage)
+
+
+def video_link_config_of(tel):
+    """The :class:`sim.sensors.video_link.VideoLinkConfig` of a scenario ``telemetry`` section."""
+    from sim.sensors.video_link import VideoLinkConfig
+
+    return frozen_config(VideoLinkConfig, tel, telemetry_rate_hz=tel.rate_hz)
 
 
 def process_telemetry_config(tel):

@@ -16,6 +16,7 @@ from sim.ground.station import GroundStation
 from sim.sensors.analytic_camera import AnalyticCamera
 from sim.sensors.base import Frame
 from sim.sensors.camera_errors import (
+    ClockConfig,
     FrameClock,
     believed_intrinsics,
     misaligned_attitude,
@@ -23,7 +24,7 @@ from sim.sensors.camera_errors import (
 )
 from sim.sensors.telemetry import TelemetryRecord
 from sim.sensors.video_link import VideoLink
-from sim.world import _camera_errors, intrinsics_of
+from sim.world import _camera_errors, frozen_config, intrinsics_of, video_link_config_of
 
 H_M = 60.0
 NADIR = np.array([0.0, math.pi / 2])  # az 0, el 90 deg: looking straight down from a level UAV
@@ -127,8 +128,8 @@ def test_clock_offset_shifts_compensated_pairing_and_not_arrival(offset_s):
 
 
 def test_clock_jitter_has_its_sigma_and_off_is_none():
-    assert FrameClock.from_spec(ClockSpec(), None) is None
-    c = FrameClock.from_spec(ClockSpec(offset_s=0.05, jitter_sigma_s=0.01), np.random.default_rng(3))
+    assert FrameClock.from_config(frozen_config(ClockConfig, ClockSpec()), None) is None
+    c = FrameClock.from_config(frozen_config(ClockConfig, ClockSpec(offset_s=0.05, jitter_sigma_s=0.01)), np.random.default_rng(3))
     s = np.array([c.stamp(1.0) for _ in range(4000)]) - 1.0
     assert abs(s.mean() - 0.05) < 1e-3 and abs(s.std() - 0.01) < 1e-3
 
@@ -139,4 +140,4 @@ def test_errors_off_by_default():
     assert err["believed"] == intrinsics_of(scn)
     assert err["undistort"] is None and err["distorter"] is None and err["maps"] is None
     assert err["misalignment_rad"] is None
-    assert VideoLink.from_spec(scn.telemetry).clock is None
+    assert VideoLink.from_config(video_link_config_of(scn.telemetry)).clock is None

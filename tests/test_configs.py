@@ -8,6 +8,7 @@ import dataclasses
 import pytest
 from pydantic import BaseModel
 
+from sim.config.camera_error_spec import ClockSpec
 from sim.config.error_spec import AttitudeEstimatorSpec, ErrorProcessSpec, ProcessTelemetrySpec, SensorSuiteSpec, SensorTelemetrySpec
 from sim.config.faults_spec import FaultsSpec
 from sim.config.motion_spec import TargetMotionSpec
@@ -15,13 +16,15 @@ from sim.config.scenario import DetectorSpec, EnvelopeSpec, TelemetrySpec, load_
 from sim.ground.detector import ColourDetectorConfig
 from sim.scene.motion import TargetMotionConfig
 from sim.sensors.attitude_estimator import AttitudeEstimatorConfig
+from sim.sensors.camera_errors import ClockConfig
 from sim.sensors.error_processes import ErrorProcessConfig
 from sim.sensors.faults import FaultsConfig, WindowConfig
 from sim.sensors.sensor_suite import SensorSuiteConfig
 from sim.sensors.sensor_telemetry import ProcessTelemetryConfig, SensorTelemetryConfig
 from sim.sensors.telemetry import TelemetryConfig
+from sim.sensors.video_link import VideoLinkConfig
 from sim.vehicle.envelope import EnvelopeLimits
-from sim.world import frozen_config, process_telemetry_config
+from sim.world import frozen_config, process_telemetry_config, video_link_config_of
 
 PAIRS = [
     (EnvelopeLimits, EnvelopeSpec()),
@@ -33,10 +36,11 @@ PAIRS = [
     (ProcessTelemetryConfig, ProcessTelemetrySpec()),
     (SensorTelemetryConfig, SensorTelemetrySpec()),
     (ColourDetectorConfig, DetectorSpec(min_area_px=20, max_area_px=900, reject_border=False)),
+    (ClockConfig, ClockSpec(offset_s=0.05, jitter_sigma_s=0.01)),
     (FaultsConfig, FaultsSpec(gps={"outage_windows_s": [{"start_s": 2.0, "duration_s": 3.0}]})),
 ]  # (the faults last)
 # configs whose every field has a default: the same defaults as their section's
-DEFAULTS = [(EnvelopeLimits, EnvelopeSpec), (ColourDetectorConfig, DetectorSpec)]
+DEFAULTS = [(EnvelopeLimits, EnvelopeSpec), (ColourDetectorConfig, DetectorSpec), (ClockConfig, ClockSpec)]
 
 
 def _values(x):
@@ -67,6 +71,12 @@ def test_every_config_is_frozen_plain_data_made_from_its_section(cls, spec):
 @pytest.mark.parametrize(("cls", "spec"), DEFAULTS, ids=lambda v: v.__name__)
 def test_defaults_are_the_sections(cls, spec):
     assert cls() == frozen_config(cls, spec())
+
+
+def test_video_link_config_is_the_telemetry_sections():
+    assert video_link_config_of(TelemetrySpec()) == VideoLinkConfig()
+    tel = TelemetrySpec(rate_hz=20.0, latency_s=0.3, compensate_latency=True, clock={"offset_s": -0.1, "jitter_sigma_s": 0.02})
+    assert video_link_config_of(tel) == VideoLinkConfig(0.3, True, 20.0, ClockConfig(-0.1, 0.02))
 
 
 def test_nested_optional_and_windows():

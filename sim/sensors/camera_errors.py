@@ -11,13 +11,14 @@
 - :class:`PixelUndistorter`: the ground station's undistortion (believed intrinsics, calibrated
   coefficients) of every detected pixel.
 - :func:`believed_intrinsics`: the station's intrinsics (true + ``camera.calibration_error``).
-- :class:`FrameClock`: the image stamp the station sees (``telemetry.clock``).
+- :class:`FrameClock`: the image stamp the station sees (``telemetry.clock``, a :class:`ClockConfig`).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
@@ -86,6 +87,20 @@ def station_undistorter(believed: CameraIntrinsics, distortion_spec) -> Optional
     return PixelUndistorter(believed, distortion_spec.believed)
 
 
+@dataclass(frozen=True)
+class ClockConfig:
+    """The scenario's ``telemetry.clock`` (made by :func:`sim.world.build`; defaults: the section's): the
+    image stamp the station sees minus the true capture time, s: a constant ``offset_s`` plus white
+    per-frame jitter of 1 sigma ``jitter_sigma_s``."""
+
+    offset_s: float = 0.0
+    jitter_sigma_s: float = 0.0
+
+    @property
+    def any(self) -> bool:
+        return self.offset_s != 0.0 or self.jitter_sigma_s > 0.0
+
+
 class FrameClock:
     """Image stamps: ``capture + offset_s + N(0, jitter_sigma_s)``; one draw per frame when jitter is on."""
 
@@ -97,8 +112,9 @@ class FrameClock:
         self.rng = rng
 
     @classmethod
-    def from_spec(cls, spec, rng: Optional[np.random.Generator]) -> Optional["FrameClock"]:
-        return None if spec is None or not spec.any else cls(spec.offset_s, spec.jitter_sigma_s, rng)
+    def from_config(cls, config: Optional[ClockConfig], rng: Optional[np.random.Generator]) -> Optional["FrameClock"]:
+        """The clock of ``config``, or None when it has no error (then ``rng`` is not needed)."""
+        return None if config is None or not config.any else cls(config.offset_s, config.jitter_sigma_s, rng)
 
     def stamp(self, capture_t_s: float) -> float:
         jitter = float(self.rng.normal(0.0, self.jitter_sigma_s)) if self.jitter_sigma_s > 0 else 0.0

@@ -11,8 +11,22 @@ from __future__ import annotations
 
 import dataclasses
 from collections import deque
+from dataclasses import dataclass, field
 
 from sim.sensors.base import Frame
+from sim.sensors.camera_errors import ClockConfig, FrameClock
+
+
+@dataclass(frozen=True)
+class VideoLinkConfig:
+    """What the link reads of the scenario's ``telemetry`` section (made by :func:`sim.world.build`;
+    defaults: the section's): ``latency_s``, ``compensate_latency``, the telemetry's rate (its
+    ``rate_hz``, for the history kept) and the image ``clock``."""
+
+    latency_s: float = 0.0
+    compensate_latency: bool = False
+    telemetry_rate_hz: float = 10.0
+    clock: ClockConfig = field(default_factory=ClockConfig)
 
 
 class VideoLink:
@@ -31,13 +45,10 @@ class VideoLink:
         self._latest = None
 
     @classmethod
-    def from_spec(cls, telemetry_spec, rng_clock=None) -> "VideoLink":
-        """From the scenario's ``telemetry`` section (``latency_s``, ``compensate_latency``, ``rate_hz``,
-        ``clock`` with ``rng_clock`` for its jitter)."""
-        from sim.sensors.camera_errors import FrameClock
-
-        t = telemetry_spec
-        return cls(t.latency_s, t.compensate_latency, t.rate_hz, FrameClock.from_spec(getattr(t, "clock", None), rng_clock))
+    def from_config(cls, config: VideoLinkConfig, rng_clock=None) -> "VideoLink":
+        """The link of ``config``, its clock's jitter drawn from ``rng_clock``."""
+        c = config
+        return cls(c.latency_s, c.compensate_latency, c.telemetry_rate_hz, FrameClock.from_config(c.clock, rng_clock))
 
     def telemetry(self, record) -> None:
         self._latest = record
