@@ -456,23 +456,25 @@ def _camera_errors(scn: Scenario, intr: CameraIntrinsics) -> dict:
     station, its ``undistort`` (or None), the lens's ``distorter`` (analytic) and remap ``maps``
     (rendered; built once), the mount ``misalignment_rad`` (or None). All None / ``intr`` when off."""
     from sim.sensors.camera_errors import (
+        CalibrationErrorConfig,
+        DistortionConfig,
         PixelDistorter,
         believed_intrinsics,
         station_undistorter,
     )
 
-    c = scn.camera
-    believed = believed_intrinsics(intr, c.calibration_error)
+    believed = believed_intrinsics(intr, frozen_config(CalibrationErrorConfig, scn.camera.calibration_error))
+    lens = frozen_config(DistortionConfig, scn.camera.distortion)
     distorter = maps = None
-    if c.distortion.lens_distorts:
+    if lens.lens_distorts:
         from localization.distortion import distortion_maps, opencv_K
 
-        distorter = PixelDistorter(intr, c.distortion.lens)
-        maps = distortion_maps(intr.width_px, intr.height_px, opencv_K(intr), c.distortion.lens)
+        distorter = PixelDistorter(intr, lens.lens)
+        maps = distortion_maps(intr.width_px, intr.height_px, opencv_K(intr), lens.lens)
     mis = np.radians(np.asarray(scn.gimbal.mount_misalignment_deg, float))
     return {
         "believed": believed,
-        "undistort": station_undistorter(believed, c.distortion),
+        "undistort": station_undistorter(believed, lens),
         "distorter": distorter,
         "maps": maps,
         "misalignment_rad": mis if np.any(mis) else None,

@@ -10,13 +10,15 @@ import numpy as np
 import pytest
 
 from localization.geometry import CameraIntrinsics, MountGeometry, R_body_from_vehicle, geolocate, project
-from sim.config.camera_error_spec import CalibrationErrorSpec, ClockSpec, DistortionSpec
+from sim.config.camera_error_spec import ClockSpec, DistortionSpec
 from sim.config.scenario import load_scenario
 from sim.ground.station import GroundStation
 from sim.sensors.analytic_camera import AnalyticCamera
 from sim.sensors.base import Frame
 from sim.sensors.camera_errors import (
+    CalibrationErrorConfig,
     ClockConfig,
+    DistortionConfig,
     FrameClock,
     believed_intrinsics,
     misaligned_attitude,
@@ -54,10 +56,12 @@ def test_distorted_then_undistorted_pixel_returns_through_the_station_path():
 
 
 def test_no_distortion_means_no_undistortion_and_believed_coefficients_default_to_the_lens():
-    assert station_undistorter(CameraIntrinsics(), DistortionSpec()) is None
-    d = DistortionSpec(lens_k1_k2_p1_p2_k3=(-0.1, 0, 0, 0, 0))
-    assert d.believed == d.lens
-    ignored = DistortionSpec(lens_k1_k2_p1_p2_k3=(-0.1, 0, 0, 0, 0), calibrated_k1_k2_p1_p2_k3=(0, 0, 0, 0, 0))
+    assert station_undistorter(CameraIntrinsics(), frozen_config(DistortionConfig, DistortionSpec())) is None
+    d = frozen_config(DistortionConfig, DistortionSpec(lens_k1_k2_p1_p2_k3=(-0.1, 0, 0, 0, 0)))
+    assert d.believed == d.lens == (-0.1, 0, 0, 0, 0)
+    spec = DistortionSpec(lens_k1_k2_p1_p2_k3=(-0.1, 0, 0, 0, 0), calibrated_k1_k2_p1_p2_k3=(0, 0, 0, 0, 0))
+    ignored = frozen_config(DistortionConfig, spec)
+    assert (ignored.lens, ignored.believed) == (spec.lens, spec.believed) and ignored.lens_distorts
     assert station_undistorter(CameraIntrinsics(), ignored) is None  # the thesis: distortion ignored
 
 
@@ -88,7 +92,7 @@ def test_mount_pitch_misalignment_shifts_a_nadir_ground_point_by_h_tan(pitch_deg
 
 def test_focal_length_error_scales_the_off_centre_ground_offset():
     true = CameraIntrinsics()
-    believed = believed_intrinsics(true, CalibrationErrorSpec(fx_px=25.0, fy_px=25.0))  # 5 % long
+    believed = believed_intrinsics(true, CalibrationErrorConfig(fx_px=25.0, fy_px=25.0))  # 5 % long
     assert believed.fx_px == 525.0 and believed.ox_px == true.ox_px
     below = POS.copy()
     below[2] = 0.0
@@ -101,7 +105,7 @@ def test_focal_length_error_scales_the_off_centre_ground_offset():
 
 def test_principal_point_error_shifts_the_nadir_point_by_h_times_offset_over_f():
     true = CameraIntrinsics()
-    believed = believed_intrinsics(true, CalibrationErrorSpec(ox_px=10.0))
+    believed = believed_intrinsics(true, CalibrationErrorConfig(ox_px=10.0))
     est = geolocate(np.array([true.ox_px, true.oy_px]), POS, np.zeros(3), NADIR, believed).target_ned_m[0]
     assert abs(np.hypot(*est[:2]) - H_M * 10.0 / 500.0) < 1e-9
 

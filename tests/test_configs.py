@@ -8,7 +8,7 @@ import dataclasses
 import pytest
 from pydantic import BaseModel
 
-from sim.config.camera_error_spec import ClockSpec
+from sim.config.camera_error_spec import CalibrationErrorSpec, ClockSpec, DistortionSpec
 from sim.config.error_spec import AttitudeEstimatorSpec, ErrorProcessSpec, ProcessTelemetrySpec, SensorSuiteSpec, SensorTelemetrySpec
 from sim.config.faults_spec import FaultsSpec
 from sim.config.motion_spec import TargetMotionSpec
@@ -16,7 +16,7 @@ from sim.config.scenario import DetectorSpec, EnvelopeSpec, TelemetrySpec, load_
 from sim.ground.detector import ColourDetectorConfig
 from sim.scene.motion import TargetMotionConfig
 from sim.sensors.attitude_estimator import AttitudeEstimatorConfig
-from sim.sensors.camera_errors import ClockConfig
+from sim.sensors.camera_errors import CalibrationErrorConfig, ClockConfig, DistortionConfig
 from sim.sensors.error_processes import ErrorProcessConfig
 from sim.sensors.faults import FaultsConfig, WindowConfig
 from sim.sensors.sensor_suite import SensorSuiteConfig
@@ -37,10 +37,22 @@ PAIRS = [
     (SensorTelemetryConfig, SensorTelemetrySpec()),
     (ColourDetectorConfig, DetectorSpec(min_area_px=20, max_area_px=900, reject_border=False)),
     (ClockConfig, ClockSpec(offset_s=0.05, jitter_sigma_s=0.01)),
+    (CalibrationErrorConfig, CalibrationErrorSpec(fx_px=8.0, oy_px=-3.0)),
+    (
+        DistortionConfig,
+        DistortionSpec(lens_k1_k2_p1_p2_k3=[-0.2, 0.05, 0.001, -0.001, 0.0], calibrated_k1_k2_p1_p2_k3=[-0.19, 0.05, 0, 0, 0]),
+    ),
     (FaultsConfig, FaultsSpec(gps={"outage_windows_s": [{"start_s": 2.0, "duration_s": 3.0}]})),
 ]  # (the faults last)
+PAIRS_BY_CLASS = dict(PAIRS)
 # configs whose every field has a default: the same defaults as their section's
-DEFAULTS = [(EnvelopeLimits, EnvelopeSpec), (ColourDetectorConfig, DetectorSpec), (ClockConfig, ClockSpec)]
+DEFAULTS = [
+    (EnvelopeLimits, EnvelopeSpec),
+    (ColourDetectorConfig, DetectorSpec),
+    (ClockConfig, ClockSpec),
+    (CalibrationErrorConfig, CalibrationErrorSpec),
+    (DistortionConfig, DistortionSpec),
+]
 
 
 def _values(x):
@@ -71,6 +83,26 @@ def test_every_config_is_frozen_plain_data_made_from_its_section(cls, spec):
 @pytest.mark.parametrize(("cls", "spec"), DEFAULTS, ids=lambda v: v.__name__)
 def test_defaults_are_the_sections(cls, spec):
     assert cls() == frozen_config(cls, spec())
+
+
+DISTORTIONS = [
+    DistortionSpec(),
+    DistortionSpec(lens_k1_k2_p1_p2_k3=[-0.2, 0, 0, 0, 0]),
+    DistortionSpec(lens_k1_k2_p1_p2_k3=[-0.2, 0, 0, 0, 0], calibrated_k1_k2_p1_p2_k3=[0, 0, 0, 0, 0]),  # undistortion off
+    PAIRS_BY_CLASS[DistortionConfig],
+]
+
+
+@pytest.mark.parametrize("spec", DISTORTIONS)
+def test_camera_error_configs_say_what_their_sections_say(spec):
+    def said(d):
+        return d.lens, d.believed, d.lens_distorts, d.station_undistorts
+
+    assert said(frozen_config(DistortionConfig, spec)) == said(spec)
+    for cal in (CalibrationErrorSpec(), PAIRS_BY_CLASS[CalibrationErrorConfig]):
+        assert frozen_config(CalibrationErrorConfig, cal).any == cal.any
+    for clock in (ClockSpec(), ClockSpec(offset_s=0.1), ClockSpec(jitter_sigma_s=0.01)):
+        assert frozen_config(ClockConfig, clock).any == clock.any
 
 
 def test_video_link_config_is_the_telemetry_sections():

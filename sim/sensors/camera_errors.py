@@ -10,7 +10,12 @@
 - :class:`PixelDistorter`: the lens on an analytic pixel (true intrinsics, lens coefficients).
 - :class:`PixelUndistorter`: the ground station's undistortion (believed intrinsics, calibrated
   coefficients) of every detected pixel.
-- :func:`believed_intrinsics`: the station's intrinsics (true + ``camera.calibration_error``).
+- :func:`believed_intrinsics`: the station's intrinsics (true + ``camera.calibration_error``, a
+  :class:`CalibrationErrorConfig`).
+
+The lens and the station's calibrated model are a :class:`DistortionConfig` (``camera.distortion``).
+The configs are made by :func:`sim.world.build` from the scenario's sections; their defaults are the
+sections' (all zero: no error).
 - :class:`FrameClock`: the image stamp the station sees (``telemetry.clock``, a :class:`ClockConfig`).
 """
 
@@ -49,8 +54,54 @@ def misaligned_attitude(euler_rad, misalignment_rad) -> np.ndarray:
     return euler_of_R_body_from_vehicle(R)
 
 
-def believed_intrinsics(true: CameraIntrinsics, err) -> CameraIntrinsics:
-    """The ground station's intrinsics: ``true`` plus ``err`` (a ``CalibrationErrorSpec``)."""
+Coeffs5 = tuple[float, float, float, float, float]  # OpenCV Brown-Conrady k1, k2, p1, p2, k3
+ZERO5: Coeffs5 = (0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class CalibrationErrorConfig:
+    """``camera.calibration_error``: the ground station's believed intrinsics minus the camera's true
+    ones, px (all 0: a perfect calibration)."""
+
+    fx_px: float = 0.0
+    fy_px: float = 0.0
+    ox_px: float = 0.0
+    oy_px: float = 0.0
+
+    @property
+    def any(self) -> bool:
+        return any((self.fx_px, self.fy_px, self.ox_px, self.oy_px))
+
+
+@dataclass(frozen=True)
+class DistortionConfig:
+    """``camera.distortion``: the lens's Brown-Conrady coefficients (``lens_k1_k2_p1_p2_k3``, true;
+    dimensionless, on normalised coordinates) and the ground station's (``calibrated_k1_k2_p1_p2_k3``;
+    None: the lens's own, a perfect distortion calibration). All zero: no distortion, no undistortion."""
+
+    lens_k1_k2_p1_p2_k3: Coeffs5 = ZERO5
+    calibrated_k1_k2_p1_p2_k3: Optional[Coeffs5] = None
+
+    @property
+    def lens(self) -> Coeffs5:
+        return self.lens_k1_k2_p1_p2_k3
+
+    @property
+    def believed(self) -> Coeffs5:
+        c = self.calibrated_k1_k2_p1_p2_k3
+        return self.lens if c is None else c
+
+    @property
+    def lens_distorts(self) -> bool:
+        return any(self.lens)
+
+    @property
+    def station_undistorts(self) -> bool:
+        return any(self.believed)
+
+
+def believed_intrinsics(true: CameraIntrinsics, err: Optional[CalibrationErrorConfig]) -> CameraIntrinsics:
+    """The ground station's intrinsics: ``true`` plus ``err``."""
     if err is None or not err.any:
         return true
     return dataclasses.replace(
@@ -80,11 +131,11 @@ class PixelUndistorter:
         return undistort_pixels(np.asarray(px, float), self.K, self.dist)[0]
 
 
-def station_undistorter(believed: CameraIntrinsics, distortion_spec) -> Optional[PixelUndistorter]:
-    """The station's undistorter of ``camera.distortion``, or None when its coefficients are all zero."""
-    if distortion_spec is None or not distortion_spec.station_undistorts:
+def station_undistorter(believed: CameraIntrinsics, distortion: Optional[DistortionConfig]) -> Optional[PixelUndistorter]:
+    """The station's undistorter of ``distortion``, or None when its coefficients are all zero."""
+    if distortion is None or not distortion.station_undistorts:
         return None
-    return PixelUndistorter(believed, distortion_spec.believed)
+    return PixelUndistorter(believed, distortion.believed)
 
 
 @dataclass(frozen=True)
