@@ -311,18 +311,17 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
     detector_cfg = detector_config_of(scn)
     try:
         if render:
-            from sim.sensors.rendered_camera import RenderedCamera
+            from sim.sensors.rendered_camera import ImageEffectsConfig, RenderedCamera
 
+            effects = frozen_config(ImageEffectsConfig, scn.camera.effects)
             if renderer is None:
-                rc = RenderedCamera.start(scene, intr, mount, scn.camera.effects, rng_img, motion=moving, engine=scn.camera.engine)
+                rc = RenderedCamera.start(scene, intr, mount, effects, rng_img, motion=moving, engine=scn.camera.engine)
             else:
                 rc = RenderedCamera(renderer, mount, owns_renderer=False, motion=moving)
             rc.misalignment_rad, rc.distortion_maps = cam_err["misalignment_rad"], cam_err["maps"]
             colour = ColourDetector.from_config(detector_cfg)
             enable = getattr(rc.renderer, "enable_partial", None)  # (a renderer passed in may not have it)
-            fx = scn.camera.effects
-            plain = fx.gain == 1.0 and fx.blur_sigma_px == 0 and fx.noise_sigma == 0  # no image effects
-            if scn.camera.partial_frames and plain and rc.distortion_maps is None and enable is not None:
+            if scn.camera.partial_frames and not effects.active and rc.distortion_maps is None and enable is not None:
                 from localization.detection import colours_can_pass
 
                 # frames the recording does not store: drawn only where the detector can find red

@@ -12,13 +12,14 @@ from sim.config.camera_error_spec import CalibrationErrorSpec, ClockSpec, Distor
 from sim.config.error_spec import AttitudeEstimatorSpec, ErrorProcessSpec, ProcessTelemetrySpec, SensorSuiteSpec, SensorTelemetrySpec
 from sim.config.faults_spec import FaultsSpec
 from sim.config.motion_spec import TargetMotionSpec
-from sim.config.scenario import DetectorSpec, EnvelopeSpec, TelemetrySpec, load_scenario
+from sim.config.scenario import DetectorSpec, EnvelopeSpec, ImageEffectsSpec, TelemetrySpec, load_scenario
 from sim.ground.detector import ColourDetectorConfig
 from sim.scene.motion import TargetMotionConfig
 from sim.sensors.attitude_estimator import AttitudeEstimatorConfig
 from sim.sensors.camera_errors import CalibrationErrorConfig, ClockConfig, DistortionConfig
 from sim.sensors.error_processes import ErrorProcessConfig
 from sim.sensors.faults import FaultsConfig, WindowConfig
+from sim.sensors.rendered_camera import ImageEffectsConfig
 from sim.sensors.sensor_suite import SensorSuiteConfig
 from sim.sensors.sensor_telemetry import ProcessTelemetryConfig, SensorTelemetryConfig
 from sim.sensors.telemetry import TelemetryConfig
@@ -38,6 +39,7 @@ PAIRS = [
     (ColourDetectorConfig, DetectorSpec(min_area_px=20, max_area_px=900, reject_border=False)),
     (ClockConfig, ClockSpec(offset_s=0.05, jitter_sigma_s=0.01)),
     (CalibrationErrorConfig, CalibrationErrorSpec(fx_px=8.0, oy_px=-3.0)),
+    (ImageEffectsConfig, ImageEffectsSpec(noise_sigma=2.0, gain=1.2, blur_sigma_px=0.8)),
     (
         DistortionConfig,
         DistortionSpec(lens_k1_k2_p1_p2_k3=[-0.2, 0.05, 0.001, -0.001, 0.0], calibrated_k1_k2_p1_p2_k3=[-0.19, 0.05, 0, 0, 0]),
@@ -52,6 +54,7 @@ DEFAULTS = [
     (ClockConfig, ClockSpec),
     (CalibrationErrorConfig, CalibrationErrorSpec),
     (DistortionConfig, DistortionSpec),
+    (ImageEffectsConfig, ImageEffectsSpec),
 ]
 
 

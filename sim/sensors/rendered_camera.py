@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -18,6 +19,21 @@ EGL_HELP = (
     "It needs Mesa's EGL: apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri libgl1 "
     "(`make system` does it as root), or fly without images: uavloc run ... --no-render"
 )
+
+
+@dataclass(frozen=True)
+class ImageEffectsConfig:
+    """The scenario's ``camera.effects`` (made by :func:`sim.world.build`; defaults: the section's, all
+    off): ``gain``, then a Gaussian blur of ``blur_sigma_px``, then additive Gaussian noise of 1 sigma
+    ``noise_sigma`` (0-255 scale); the noise's seed is drawn when the camera starts."""
+
+    gain: float = 1.0
+    blur_sigma_px: float = 0.0
+    noise_sigma: float = 0.0
+
+    @property
+    def active(self) -> bool:
+        return self.gain != 1.0 or self.blur_sigma_px > 0 or self.noise_sigma > 0
 
 
 class _PendingImage:
@@ -88,16 +104,16 @@ class RenderedCamera:
         scene,
         intrinsics: CameraIntrinsics,
         mount: MountGeometry,
-        effects_spec,
+        effects: ImageEffectsConfig,
         rng: np.random.Generator,
         motion=None,
         engine: str = "auto",
     ) -> "RenderedCamera":
-        """Start the EGL renderer for ``scene``; ``effects_spec`` is the scenario's ``camera.effects``,
-        ``engine`` its ``camera.engine`` (:class:`sim.sensors.camera.CameraRenderer`)."""
+        """Start the EGL renderer for ``scene`` with the image ``effects`` (their noise seeded from ``rng``);
+        ``engine``: the scenario's ``camera.engine`` (:class:`sim.sensors.camera.CameraRenderer`)."""
         from sim.sensors.camera import CameraRenderer, ImageEffects
 
-        e = effects_spec
+        e = effects
         seed_fx = int(rng.integers(0, 2**31 - 1))
         try:
             renderer = CameraRenderer(
