@@ -515,11 +515,25 @@ def process_telemetry_config(tel):
     return frozen_config(ProcessTelemetryConfig, tel.process or ProcessTelemetrySpec.from_table_4_1(tel))
 
 
+def wind_config_of(wind):
+    """The :class:`sim.vehicle.wind.WindConfig` of a scenario ``wind`` section: its steady wind, the
+    MIL-F-8785C turbulence preset of ``turbulence.severity`` (``windspeed_20ft_mps``, if given, replacing
+    the preset's W20) and its gusts."""
+    from sim.vehicle.wind import Gust, SteadyWind, Turbulence, WindConfig
+
+    t = wind.turbulence
+    turbulence = Turbulence() if t.type == "none" else Turbulence.preset(t.severity, t.type, t.windspeed_20ft_mps)
+    return WindConfig(
+        steady=frozen_config(SteadyWind, wind.steady, down_mps=0.0),  # (the section has no vertical wind)
+        turbulence=turbulence,
+        gusts=tuple(frozen_config(Gust, g) for g in wind.gusts),
+    )
+
+
 def _build_aircraft(scn: Scenario, seed: int):
     """JSBSim's Zagi at the initial state in the scenario's wind, and its autopilot."""
     from sim.vehicle.autopilot import Autopilot
     from sim.vehicle.fdm import ZagiFDM
-    from sim.vehicle.wind import WindConfig
 
     i = scn.initial
     fdm = ZagiFDM(
@@ -532,7 +546,7 @@ def _build_aircraft(scn: Scenario, seed: int):
         airspeed_mps=i.airspeed_mps,
         fdm_rate_hz=int(scn.aircraft.fdm_rate_hz),
         seed=seed,
-        wind=WindConfig.from_spec(scn.wind),
+        wind=wind_config_of(scn.wind),
     )
     autopilot = Autopilot(fdm.trim, rate_hz=int(scn.aircraft.autopilot_rate_hz), fdm_rate_hz=int(scn.aircraft.fdm_rate_hz))
     return fdm, autopilot

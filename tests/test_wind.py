@@ -15,6 +15,7 @@ from sim.vehicle.autopilot import Autopilot
 from sim.vehicle.fdm import ZagiFDM
 from sim.vehicle.flight import fly
 from sim.vehicle.guidance import Orbit, StraightLine
+from sim.world import wind_config_of
 from sim.vehicle.wind import (
     KNOT_MPS,
     Gust,
@@ -55,7 +56,7 @@ def test_gust_profile_and_config_from_the_scenario_section():
     assert g.factor(9.99) == 0.0 and g.factor(14.01) == 0.0
     assert g.factor(12.0) == pytest.approx(1.0)
     assert g.factor(11.0) == pytest.approx(0.5)
-    cfg = WindConfig.from_spec(
+    cfg = wind_config_of(
         WindSpec.model_validate(
             {
                 "steady": {"speed_mps": 2.24, "from_deg": 270},
@@ -67,6 +68,14 @@ def test_gust_profile_and_config_from_the_scenario_section():
     assert cfg.gust_ned_mps(12.0) == pytest.approx((0.0, 3.0, -1.0))
     assert cfg.turbulence.severity == 4 and cfg.steady.speed_mps == 2.24
     assert cfg.turbulence.windspeed_20ft_mps == pytest.approx(30 * 0.514444)  # the moderate preset's W20
+    assert cfg.gusts == (Gust(10.0, 4.0, (0.0, 3.0, -1.0)),) and cfg.steady == SteadyWind(2.24, 270.0)
+    w20 = wind_config_of(WindSpec(turbulence={"type": "tustin", "severity": "severe", "windspeed_20ft_mps": 5.0}))
+    assert w20.turbulence == Turbulence(TurbulenceType.TUSTIN, 6, 5.0)  # the preset's severity, the given W20
+
+
+def test_the_default_wind_is_the_sections():
+    assert wind_config_of(WindSpec()) == WindConfig()
+    assert not WindConfig().turbulence.enabled and not np.any(WindConfig().steady.ned_mps)
 
 
 def test_steady_wind_moves_the_aircraft_with_the_air():

@@ -1,7 +1,9 @@
 """Wind configuration: steady wind, JSBSim turbulence and discrete gusts.
 
-Plain frozen dataclasses; :class:`sim.vehicle.fdm.ZagiFDM` applies them through JSBSim
-properties (the property names live there, not here).
+Plain frozen dataclasses, made from the scenario's ``wind`` section by :func:`sim.world.build`
+(``wind_config_of``; the defaults are the section's: calm, no turbulence, no gusts);
+:class:`sim.vehicle.fdm.ZagiFDM` applies them through JSBSim properties (the property names live
+there, not here).
 
 Conventions
 - Steady wind is given by its speed and the direction it blows FROM, in
@@ -78,15 +80,17 @@ class Turbulence:
             raise UavlocInputError("turbulence: severity 0 disables JSBSim's Dryden model; use 1..7 (4 = moderate)")
 
     @classmethod
-    def preset(cls, level: str, type: TurbulenceType | str = TurbulenceType.MILSPEC) -> Turbulence:
-        """MIL-F-8785C low-altitude levels: light (W20 = 15 kt), moderate (30 kt), severe (45 kt)."""
+    def preset(cls, level: str, type: TurbulenceType | str = TurbulenceType.MILSPEC, windspeed_20ft_mps: float | None = None) -> Turbulence:
+        """MIL-F-8785C low-altitude levels: light (W20 = 15 kt), moderate (30 kt), severe (45 kt);
+        ``windspeed_20ft_mps`` (not None) replaces the level's W20."""
         levels = {"light": (3, 15.0), "moderate": (4, 30.0), "severe": (6, 45.0)}
         if level == "none":
             return cls()
         if level not in levels:
             raise UavlocInputError(f"turbulence: level must be none, light, moderate or severe, got {level!r}")
         severity, w20_kt = levels[level]
-        return cls(type=TurbulenceType(type), severity=severity, windspeed_20ft_mps=w20_kt * KNOT_MPS)
+        w20_mps = w20_kt * KNOT_MPS if windspeed_20ft_mps is None else windspeed_20ft_mps
+        return cls(type=TurbulenceType(type), severity=severity, windspeed_20ft_mps=w20_mps)
 
     @property
     def enabled(self) -> bool:
@@ -121,7 +125,7 @@ class Gust:
 class WindConfig:
     """Everything the FDM needs to know about the air: steady wind, turbulence, gusts."""
 
-    steady: SteadyWind = field(default_factory=lambda: SteadyWind(0.0, 0.0))  # calm
+    steady: SteadyWind = field(default_factory=lambda: SteadyWind(0.0, 270.0))  # calm (from the section's default direction)
     turbulence: Turbulence = field(default_factory=Turbulence)
     gusts: tuple[Gust, ...] = ()
 
@@ -138,18 +142,3 @@ class WindConfig:
                 e += f * g.amplitude_ned_mps[1]
                 d += f * g.amplitude_ned_mps[2]
         return n, e, d
-
-    @classmethod
-    def from_spec(cls, spec) -> WindConfig:
-        """From the scenario's ``wind`` section (:class:`sim.config.scenario.WindSpec`): the one place it
-        becomes runtime wind. Turbulence presets are MIL-F-8785C's; ``windspeed_20ft_mps`` overrides W20."""
-        turb = Turbulence()
-        if spec.turbulence.type != "none":
-            turb = Turbulence.preset(spec.turbulence.severity, spec.turbulence.type)
-            if spec.turbulence.windspeed_20ft_mps is not None:
-                turb = Turbulence(turb.type, turb.severity, spec.turbulence.windspeed_20ft_mps)
-        return cls(
-            steady=SteadyWind(speed_mps=spec.steady.speed_mps, from_deg=spec.steady.from_deg),
-            turbulence=turb,
-            gusts=tuple(Gust(g.start_s, g.duration_s, tuple(g.amplitude_ned_mps)) for g in spec.gusts),
-        )
