@@ -1,16 +1,19 @@
 """The one config boundary: :func:`build` turns a validated scenario into components.
 
-The components never import the scenario schema (tests/test_layout.py): each reads a small frozen
-config defined in its own module (``GimbalConfig``, ``EnvelopeLimits``, ``TargetMotionConfig``,
-``TelemetryConfig``, ``ProcessTelemetryConfig``, ``SensorTelemetryConfig``, ``FaultsConfig``, ...),
-which :func:`frozen_config` makes here from its section, field by field.
+The components never import the scenario schema (tests/test_layout.py), are never handed a schema
+object (tests/test_config_boundary.py): each reads a small frozen config defined in its own module
+(``GimbalConfig``, ``EnvelopeLimits``, ``TargetMotionConfig``, ``TelemetryConfig``,
+``ProcessTelemetryConfig``, ``SensorTelemetryConfig``, ``FaultsConfig``, ``VideoLinkConfig``,
+``ClockConfig``, ``CalibrationErrorConfig``, ``DistortionConfig``, ``ImageEffectsConfig``,
+``ColourDetectorConfig``, ``WindConfig``, ...), which :func:`frozen_config` makes here from its
+section, field by field.
 
 Each scenario section becomes its runtime object here and nowhere else:
 
 | section (keys) | component | where its error sources are drawn |
 |---|---|---|
 | ``home``, ``initial``, ``aircraft`` | :class:`sim.vehicle.base.XmlAutopilotedAircraft` (JSBSim with the autopilot and guidance in its XML; ``aircraft.autopilot: python``: :class:`sim.vehicle.base.AutopilotedAircraft`, the Python reference) | |
-| ``wind`` (``steady``, ``turbulence``, ``gusts``) | configured by ``sim/vehicle/wind.py``, applied by ``sim/vehicle/fdm.py`` | turbulence: JSBSim's Dryden model, seeded from the FDM stream |
+| ``wind`` (``steady``, ``turbulence``, ``gusts``) | configured by ``sim/vehicle/wind.py`` (:func:`wind_config_of`), applied by ``sim/vehicle/fdm.py`` | turbulence: JSBSim's Dryden model, seeded from the FDM stream |
 | ``gimbal`` (``bias_sigma_deg``, ``mount_misalignment_deg``) | :class:`sim.sensors.gimbal.Gimbal` | servo bias: ``sim.sensors.gimbal.draw_bias_deg``; mount: ``sim/sensors/camera_errors.py`` |
 | ``camera`` (``pixel_noise_px``, ``effects``, ``calibration_error``, ``distortion``) | ``RenderedCamera`` / ``AnalyticCamera`` (``sim/sensors/``) | pixel noise: ``analytic_camera.py``; image noise: ``camera.py``; lens and calibration: ``camera_errors.py`` |
 | ``telemetry`` (``gps``, ``baro_altitude_m``, ``attitude``, ``heading_source``, ``airspeed_mps``, ``model``, ``process``, ``sensors``) | ``TelemetryModel`` (``telemetry.py``, Table 4.1), ``ProcessTelemetry`` / ``SensorTelemetry`` (``sensor_telemetry.py``, ``sensor_suite.py``, ``attitude_estimator.py``, ``error_processes.py``) | there |
