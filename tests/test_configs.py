@@ -12,7 +12,18 @@ from sim.config.camera_error_spec import CalibrationErrorSpec, ClockSpec, Distor
 from sim.config.error_spec import AttitudeEstimatorSpec, ErrorProcessSpec, ProcessTelemetrySpec, SensorSuiteSpec, SensorTelemetrySpec
 from sim.config.faults_spec import FaultsSpec
 from sim.config.motion_spec import TargetMotionSpec
-from sim.config.scenario import DetectorSpec, EnvelopeSpec, ImageEffectsSpec, TelemetrySpec, load_scenario
+from sim.config.scenario import (
+    DetectorSpec,
+    EnvelopeSpec,
+    ImageEffectsSpec,
+    MissionSpec,
+    OrbitSpec,
+    SearchSpec,
+    TelemetrySpec,
+    TrackerSpec,
+    load_scenario,
+)
+from sim.ground.config import MissionConfig, OrbitConfig, SearchConfig, TrackerConfig
 from sim.ground.detector import ColourDetectorConfig
 from sim.scene.motion import TargetMotionConfig
 from sim.sensors.attitude_estimator import AttitudeEstimatorConfig
@@ -55,6 +66,10 @@ DEFAULTS = [
     (CalibrationErrorConfig, CalibrationErrorSpec),
     (DistortionConfig, DistortionSpec),
     (ImageEffectsConfig, ImageEffectsSpec),
+    (TrackerConfig, TrackerSpec),
+    (OrbitConfig, OrbitSpec),
+    (SearchConfig, SearchSpec),
+    (MissionConfig, MissionSpec),
 ]
 
 
