@@ -1,16 +1,19 @@
 """The one config boundary: :func:`build` turns a validated scenario into components.
 
-The components never import the scenario schema (tests/test_layout.py): each reads a small frozen
-config defined in its own module (``GimbalConfig``, ``EnvelopeLimits``, ``TargetMotionConfig``,
-``TelemetryConfig``, ``ProcessTelemetryConfig``, ``SensorTelemetryConfig``, ``FaultsConfig``, ...),
-which :func:`frozen_config` makes here from its section, field by field.
+The components never import the scenario schema (tests/test_layout.py), are never handed a schema
+object (tests/test_config_boundary.py): each reads a small frozen config defined in its own module
+(``GimbalConfig``, ``EnvelopeLimits``, ``TargetMotionConfig``, ``TelemetryConfig``,
+``ProcessTelemetryConfig``, ``SensorTelemetryConfig``, ``FaultsConfig``, ``VideoLinkConfig``,
+``ClockConfig``, ``CalibrationErrorConfig``, ``DistortionConfig``, ``ImageEffectsConfig``,
+``ColourDetectorConfig``, ``WindConfig``, ...), which :func:`frozen_config` makes here from its
+section, field by field.
 
 Each scenario section becomes its runtime object here and nowhere else:
 
 | section (keys) | component | where its error sources are drawn |
 |---|---|---|
 | ``home``, ``initial``, ``aircraft`` | :class:`sim.vehicle.base.XmlAutopilotedAircraft` (JSBSim with the autopilot and guidance in its XML; ``aircraft.autopilot: python``: :class:`sim.vehicle.base.AutopilotedAircraft`, the Python reference) | |
-| ``wind`` (``steady``, ``turbulence``, ``gusts``) | configured by ``sim/vehicle/wind.py``, applied by ``sim/vehicle/fdm.py`` | turbulence: JSBSim's Dryden model, seeded from the FDM stream |
+| ``wind`` (``steady``, ``turbulence``, ``gusts``) | configured by ``sim/vehicle/wind.py`` (:func:`wind_config_of`), applied by ``sim/vehicle/fdm.py`` | turbulence: JSBSim's Dryden model, seeded from the FDM stream |
 | ``gimbal`` (``bias_sigma_deg``, ``mount_misalignment_deg``) | :class:`sim.sensors.gimbal.Gimbal` | servo bias: ``sim.sensors.gimbal.draw_bias_deg``; mount: ``sim/sensors/camera_errors.py`` |
 | ``camera`` (``pixel_noise_px``, ``effects``, ``calibration_error``, ``distortion``) | ``RenderedCamera`` / ``AnalyticCamera`` (``sim/sensors/``) | pixel noise: ``analytic_camera.py``; image noise: ``camera.py``; lens and calibration: ``camera_errors.py`` |
 | ``telemetry`` (``gps``, ``baro_altitude_m``, ``attitude``, ``heading_source``, ``airspeed_mps``, ``model``, ``process``, ``sensors``) | ``TelemetryModel`` (``telemetry.py``, Table 4.1), ``ProcessTelemetry`` / ``SensorTelemetry`` (``sensor_telemetry.py``, ``sensor_suite.py``, ``attitude_estimator.py``, ``error_processes.py``) | there |
@@ -149,6 +152,14 @@ def mission_config_of(scn: Scenario):
     from sim.ground.config import MissionConfig
 
     return frozen_config(MissionConfig, scn.mission)
+
+
+def detector_config_of(scn: Scenario):
+    """The ``detector`` section as the :class:`sim.ground.detector.ColourDetectorConfig` of the rendered
+    run's detector; its ``detection`` thresholds are also the analytic camera's detector limits."""
+    from sim.ground.detector import ColourDetectorConfig
+
+    return frozen_config(ColourDetectorConfig, scn.detector)
 
 
 def station_config_of(scn: Scenario):
@@ -332,20 +343,20 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
     gimbal = _build_gimbal(scn, rng_gimbal)
     camera: roles.Camera
     detector: roles.Detector
+    detector_cfg = detector_config_of(scn)
     try:
         if render:
-            from sim.sensors.rendered_camera import RenderedCamera
+            from sim.sensors.rendered_camera import ImageEffectsConfig, RenderedCamera
 
+            effects = frozen_config(ImageEffectsConfig, scn.camera.effects)
             if renderer is None:
-                rc = RenderedCamera.start(scene, intr, mount, scn.camera.effects, rng_img, motion=moving, engine=scn.camera.engine)
+                rc = RenderedCamera.start(scene, intr, mount, effects, rng_img, motion=moving, engine=scn.camera.engine)
             else:
                 rc = RenderedCamera(renderer, mount, owns_renderer=False, motion=moving)
             rc.misalignment_rad, rc.distortion_maps = cam_err["misalignment_rad"], cam_err["maps"]
-            colour = ColourDetector.from_spec(scn.detector)
+            colour = ColourDetector.from_config(detector_cfg)
             enable = getattr(rc.renderer, "enable_partial", None)  # (a renderer passed in may not have it)
-            fx = scn.camera.effects
-            plain = fx.gain == 1.0 and fx.blur_sigma_px == 0 and fx.noise_sigma == 0  # no image effects
-            if scn.camera.partial_frames and plain and rc.distortion_maps is None and enable is not None:
+            if scn.camera.partial_frames and not effects.active and rc.distortion_maps is None and enable is not None:
                 from localization.detection import colours_can_pass
 
                 # frames the recording does not store: drawn only where the detector can find red
@@ -363,7 +374,7 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
                 scn.camera.pixel_noise_px,
                 rng_pix,
                 corners_ned_m=scene.target.corners_ned_m,
-                detector_spec=scn.detector,
+                detector_config=detector_cfg.detection,
                 raycaster=raycaster_for(scene),
                 misalignment_rad=cam_err["misalignment_rad"],
                 distorter=cam_err["distorter"],
@@ -402,7 +413,7 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
 
         monitor = EnvelopeMonitor(frozen_config(EnvelopeLimits, scn.envelope), scene.height_at, scene.terrain.bounds_ne_m)
     telemetry = _build_telemetry(scn, rng_tel, rng_air, rng_sens, faults.gps_outage)
-    link = faults.link(VideoLink.from_spec(scn.telemetry, rng_clock))
+    link = faults.link(VideoLink.from_config(video_link_config_of(scn.telemetry), rng_clock))
     home = scn.home
     loop = LoopConfig(
         duration_s=scn.duration_s,
@@ -479,23 +490,25 @@ def _camera_errors(scn: Scenario, intr: CameraIntrinsics) -> dict:
     station, its ``undistort`` (or None), the lens's ``distorter`` (analytic) and remap ``maps``
     (rendered; built once), the mount ``misalignment_rad`` (or None). All None / ``intr`` when off."""
     from sim.sensors.camera_errors import (
+        CalibrationErrorConfig,
+        DistortionConfig,
         PixelDistorter,
         believed_intrinsics,
         station_undistorter,
     )
 
-    c = scn.camera
-    believed = believed_intrinsics(intr, c.calibration_error)
+    believed = believed_intrinsics(intr, frozen_config(CalibrationErrorConfig, scn.camera.calibration_error))
+    lens = frozen_config(DistortionConfig, scn.camera.distortion)
     distorter = maps = None
-    if c.distortion.lens_distorts:
+    if lens.lens_distorts:
         from localization.distortion import distortion_maps, opencv_K
 
-        distorter = PixelDistorter(intr, c.distortion.lens)
-        maps = distortion_maps(intr.width_px, intr.height_px, opencv_K(intr), c.distortion.lens)
+        distorter = PixelDistorter(intr, lens.lens)
+        maps = distortion_maps(intr.width_px, intr.height_px, opencv_K(intr), lens.lens)
     mis = np.radians(np.asarray(scn.gimbal.mount_misalignment_deg, float))
     return {
         "believed": believed,
-        "undistort": station_undistorter(believed, c.distortion),
+        "undistort": station_undistorter(believed, lens),
         "distorter": distorter,
         "maps": maps,
         "misalignment_rad": mis if np.any(mis) else None,
@@ -521,6 +534,13 @@ def _build_telemetry(
     return SensorTelemetry.from_config(frozen_config(SensorTelemetryConfig, t.sensors), rng_sens, t.rate_hz, gps_outage=gps_outage)
 
 
+def video_link_config_of(tel):
+    """The :class:`sim.sensors.video_link.VideoLinkConfig` of a scenario ``telemetry`` section."""
+    from sim.sensors.video_link import VideoLinkConfig
+
+    return frozen_config(VideoLinkConfig, tel, telemetry_rate_hz=tel.rate_hz)
+
+
 def process_telemetry_config(tel):
     """The :class:`sim.sensors.sensor_telemetry.ProcessTelemetryConfig` of a scenario ``telemetry`` section:
     its ``process`` section, or (null) its Table 4.1 keys as one (``ProcessTelemetrySpec.from_table_4_1``)."""
@@ -530,11 +550,25 @@ def process_telemetry_config(tel):
     return frozen_config(ProcessTelemetryConfig, tel.process or ProcessTelemetrySpec.from_table_4_1(tel))
 
 
+def wind_config_of(wind):
+    """The :class:`sim.vehicle.wind.WindConfig` of a scenario ``wind`` section: its steady wind, the
+    MIL-F-8785C turbulence preset of ``turbulence.severity`` (``windspeed_20ft_mps``, if given, replacing
+    the preset's W20) and its gusts."""
+    from sim.vehicle.wind import Gust, SteadyWind, Turbulence, WindConfig
+
+    t = wind.turbulence
+    turbulence = Turbulence() if t.type == "none" else Turbulence.preset(t.severity, t.type, t.windspeed_20ft_mps)
+    return WindConfig(
+        steady=frozen_config(SteadyWind, wind.steady, down_mps=0.0),  # (the section has no vertical wind)
+        turbulence=turbulence,
+        gusts=tuple(frozen_config(Gust, g) for g in wind.gusts),
+    )
+
+
 def _build_aircraft(scn: Scenario, seed: int):
     """JSBSim's Zagi at the initial state in the scenario's wind, and its autopilot."""
     from sim.vehicle.autopilot import Autopilot
     from sim.vehicle.fdm import ZagiFDM
-    from sim.vehicle.wind import WindConfig
 
     i = scn.initial
     fdm = ZagiFDM(
@@ -547,7 +581,7 @@ def _build_aircraft(scn: Scenario, seed: int):
         airspeed_mps=i.airspeed_mps,
         fdm_rate_hz=int(scn.aircraft.fdm_rate_hz),
         seed=seed,
-        wind=WindConfig.from_spec(scn.wind),
+        wind=wind_config_of(scn.wind),
     )
     autopilot = Autopilot(fdm.trim, rate_hz=int(scn.aircraft.autopilot_rate_hz), fdm_rate_hz=int(scn.aircraft.fdm_rate_hz))
     return fdm, autopilot

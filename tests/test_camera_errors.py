@@ -10,12 +10,15 @@ import numpy as np
 import pytest
 
 from localization.geometry import CameraIntrinsics, MountGeometry, R_body_from_vehicle, geolocate, project
-from sim.config.camera_error_spec import CalibrationErrorSpec, ClockSpec, DistortionSpec
+from sim.config.camera_error_spec import ClockSpec, DistortionSpec
 from sim.config.scenario import load_scenario
 from sim.ground.station import GroundStation
 from sim.sensors.analytic_camera import AnalyticCamera
 from sim.sensors.base import Frame
 from sim.sensors.camera_errors import (
+    CalibrationErrorConfig,
+    ClockConfig,
+    DistortionConfig,
     FrameClock,
     believed_intrinsics,
     misaligned_attitude,
@@ -23,7 +26,7 @@ from sim.sensors.camera_errors import (
 )
 from sim.sensors.telemetry import TelemetryRecord
 from sim.sensors.video_link import VideoLink
-from sim.world import _camera_errors, intrinsics_of
+from sim.world import _camera_errors, frozen_config, intrinsics_of, video_link_config_of
 
 H_M = 60.0
 NADIR = np.array([0.0, math.pi / 2])  # az 0, el 90 deg: looking straight down from a level UAV
@@ -53,10 +56,12 @@ def test_distorted_then_undistorted_pixel_returns_through_the_station_path():
 
 
 def test_no_distortion_means_no_undistortion_and_believed_coefficients_default_to_the_lens():
-    assert station_undistorter(CameraIntrinsics(), DistortionSpec()) is None
-    d = DistortionSpec(lens_k1_k2_p1_p2_k3=(-0.1, 0, 0, 0, 0))
-    assert d.believed == d.lens
-    ignored = DistortionSpec(lens_k1_k2_p1_p2_k3=(-0.1, 0, 0, 0, 0), calibrated_k1_k2_p1_p2_k3=(0, 0, 0, 0, 0))
+    assert station_undistorter(CameraIntrinsics(), frozen_config(DistortionConfig, DistortionSpec())) is None
+    d = frozen_config(DistortionConfig, DistortionSpec(lens_k1_k2_p1_p2_k3=(-0.1, 0, 0, 0, 0)))
+    assert d.believed == d.lens == (-0.1, 0, 0, 0, 0)
+    spec = DistortionSpec(lens_k1_k2_p1_p2_k3=(-0.1, 0, 0, 0, 0), calibrated_k1_k2_p1_p2_k3=(0, 0, 0, 0, 0))
+    ignored = frozen_config(DistortionConfig, spec)
+    assert (ignored.lens, ignored.believed) == (spec.lens, spec.believed) and ignored.lens_distorts
     assert station_undistorter(CameraIntrinsics(), ignored) is None  # the thesis: distortion ignored
 
 
@@ -87,7 +92,7 @@ def test_mount_pitch_misalignment_shifts_a_nadir_ground_point_by_h_tan(pitch_deg
 
 def test_focal_length_error_scales_the_off_centre_ground_offset():
     true = CameraIntrinsics()
-    believed = believed_intrinsics(true, CalibrationErrorSpec(fx_px=25.0, fy_px=25.0))  # 5 % long
+    believed = believed_intrinsics(true, CalibrationErrorConfig(fx_px=25.0, fy_px=25.0))  # 5 % long
     assert believed.fx_px == 525.0 and believed.ox_px == true.ox_px
     below = POS.copy()
     below[2] = 0.0
@@ -100,7 +105,7 @@ def test_focal_length_error_scales_the_off_centre_ground_offset():
 
 def test_principal_point_error_shifts_the_nadir_point_by_h_times_offset_over_f():
     true = CameraIntrinsics()
-    believed = believed_intrinsics(true, CalibrationErrorSpec(ox_px=10.0))
+    believed = believed_intrinsics(true, CalibrationErrorConfig(ox_px=10.0))
     est = geolocate(np.array([true.ox_px, true.oy_px]), POS, np.zeros(3), NADIR, believed).target_ned_m[0]
     assert abs(np.hypot(*est[:2]) - H_M * 10.0 / 500.0) < 1e-9
 
@@ -127,8 +132,8 @@ def test_clock_offset_shifts_compensated_pairing_and_not_arrival(offset_s):
 
 
 def test_clock_jitter_has_its_sigma_and_off_is_none():
-    assert FrameClock.from_spec(ClockSpec(), None) is None
-    c = FrameClock.from_spec(ClockSpec(offset_s=0.05, jitter_sigma_s=0.01), np.random.default_rng(3))
+    assert FrameClock.from_config(frozen_config(ClockConfig, ClockSpec()), None) is None
+    c = FrameClock.from_config(frozen_config(ClockConfig, ClockSpec(offset_s=0.05, jitter_sigma_s=0.01)), np.random.default_rng(3))
     s = np.array([c.stamp(1.0) for _ in range(4000)]) - 1.0
     assert abs(s.mean() - 0.05) < 1e-3 and abs(s.std() - 0.01) < 1e-3
 
@@ -139,4 +144,4 @@ def test_errors_off_by_default():
     assert err["believed"] == intrinsics_of(scn)
     assert err["undistort"] is None and err["distorter"] is None and err["maps"] is None
     assert err["misalignment_rad"] is None
-    assert VideoLink.from_spec(scn.telemetry).clock is None
+    assert VideoLink.from_config(video_link_config_of(scn.telemetry)).clock is None
