@@ -179,7 +179,7 @@ def _fly(
     write_scenario_yaml(scn, out, rendered=render)  # the scenario as flown (merged, validated), first
 
     def _sigterm(signum, frame):  # handled like Ctrl-C: outputs written, the recording closed
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a second SIGTERM must not cut the writing short
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)  # a second SIGTERM ends the process (a writing that hangs)
         raise KeyboardInterrupt("SIGTERM")
 
     old_term = None
@@ -212,36 +212,82 @@ def _fly(
     def done(status: Status, result, metrics, **err) -> RunOutcome:
         return RunOutcome(status, result, metrics, out, tuple(run_files_in(out)), **err)
 
+    flown = False
     try:
         result = run_scenario(scn, render=render, recorder=recorder, progress=tick, on_sample=stream)
+        flown = True
     except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM: keep what was produced
-        stream.close()
+        _close_quietly(stream)
         result = getattr(exc, "uavloc_result", None)
-        metrics = write_outputs(result, out) if result is not None else None
+        metrics = _outputs_kept(result, out)
         return done("interrupted", result, metrics)
     except Exception as exc:  # keep what was produced, then report
-        stream.close()
+        _close_quietly(stream)
         result = getattr(exc, "uavloc_result", None)
-        metrics = write_outputs(result, out) if result is not None else None
+        metrics = _outputs_kept(result, out)
         if isinstance(exc, (UavlocInputError, FileNotFoundError)):
             raise
+        exc = _as_disk_full(exc, out, "samples.csv and the run's other files")
         where, log = _write_error_log(exc, out)
         return done("failed", result, metrics, error=exc, error_at=where, error_log=log)
     finally:
-        try:
-            stream.close()
-        finally:
+        if not flown:  # (a flown run's stream and recorder are closed below, where their errors count)
+            _close_quietly(stream)
             if recorder is not None:
-                recorder.close()
-            if old_term is not None:
-                signal.signal(signal.SIGTERM, old_term)
-    if plots and result.samples:  # drawn in the worker while the outputs are written here
-        worker.plot_run(result, out, title=scn.name)
-    metrics = write_outputs(result, out, metrics=False)
-    if worker is not None:
-        worker.wait()
-    write_metrics(metrics, out)  # last: a folder without metrics.json is an unfinished run
+                try:
+                    recorder.close()
+                except OSError:
+                    pass  # the run's own failure is what is reported
+        if old_term is not None:
+            signal.signal(signal.SIGTERM, old_term)
+    try:  # the outputs after the flight: a full disk (or another write error) fails the run, files kept
+        stream.close()
+        if recorder is not None:
+            recorder.close()
+        if plots and result.samples:  # drawn in the worker while the outputs are written here
+            worker.plot_run(result, out, title=scn.name)
+        metrics = write_outputs(result, out, metrics=False)
+        if worker is not None:
+            worker.wait()
+        write_metrics(metrics, out)  # last: a folder without metrics.json is an unfinished run
+    except OSError as exc:
+        exc = _as_disk_full(exc, out, "the run's outputs")
+        where, log = _write_error_log(exc, out)
+        return done("failed", result, None, error=exc, error_at=where, error_log=log)
     return done("flight_failed" if envelope_failure(result.termination) else "done", result, metrics)
+
+
+def _close_quietly(stream) -> None:
+    """Close the samples stream after a failure (its own error, e.g. a full disk, is the failure's echo)."""
+    try:
+        stream.close()
+    except OSError:
+        pass
+
+
+def _outputs_kept(result, out: Path):
+    """The outputs of a run that ended early (its metrics), or None when none could be written."""
+    from sim.output.run_folder import write_outputs
+
+    if result is None:
+        return None
+    try:
+        return write_outputs(result, out)
+    except OSError:  # a full disk: what was written before is kept
+        return None
+
+
+def _as_disk_full(exc: BaseException, out: Path, what: str) -> BaseException:
+    """``exc``, or the clear :class:`DiskFullError` when it is (or happened on) a full disk."""
+    import errno
+
+    from sim.output.outdir import DiskFullError, disk_full, disk_full_error
+
+    if isinstance(exc, DiskFullError) or not isinstance(exc, OSError):
+        return exc
+    if exc.errno == errno.ENOSPC or disk_full(out):
+        return disk_full_error(out, what)
+    return exc
 
 
 def _write_error_log(exc: BaseException, out: Path) -> tuple[str, str]:
@@ -254,5 +300,9 @@ def _write_error_log(exc: BaseException, out: Path) -> tuple[str, str]:
         log.parent.mkdir(parents=True, exist_ok=True)
         log.write_text("".join(traceback.format_exception(type(exc), exc, exc.__traceback__)))
     except OSError as err:
+        try:
+            log.unlink(missing_ok=True)  # no half-written (empty) log left behind
+        except OSError:
+            pass
         return where, f"(none: could not write {log}: {err})"
     return where, str(log)

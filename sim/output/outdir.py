@@ -17,6 +17,39 @@ from pathlib import Path
 from sim.config.errors import UavlocInputError
 
 NAME_MAX = 64
+DISK_MARGIN_BYTES = 1 << 20  # below this much free space a folder's disk counts as full
+
+
+class DiskFullError(OSError):
+    """The disk that holds an output is full (errno ENOSPC): what was written before is kept."""
+
+
+def disk_full(path, margin_bytes: int = DISK_MARGIN_BYTES) -> bool:
+    """True when the disk holding ``path`` (or its nearest existing parent) has less than ``margin_bytes``
+    free (``UAVLOC_DISK_FREE_BYTES``, when set, stands for the free space: tests simulate a full disk)."""
+    fake = os.environ.get("UAVLOC_DISK_FREE_BYTES")
+    if fake is not None:
+        return int(fake) < margin_bytes
+    p = Path(path)
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    try:
+        st = os.statvfs(p)
+    except OSError:
+        return False
+    return st.f_bavail * st.f_frsize < margin_bytes
+
+
+def disk_full_error(path, what: str) -> DiskFullError:
+    """The clear error of a full disk under ``path``: what could not be written, and the fix."""
+    import errno
+
+    return DiskFullError(
+        errno.ENOSPC,
+        f"the disk holding {path} is full: {what} could not be written; free some "
+        "space and fly the run again (what was written before is kept)",
+        str(path),
+    )
 
 
 def safe_name(name: str, fallback: str = "unnamed") -> str:

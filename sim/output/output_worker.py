@@ -70,15 +70,7 @@ def _frame(op: str, payload) -> bytes:
     return bytes(data)
 
 
-def _read_frame(fh):
-    head = fh.read(_LEN.size)
-    if len(head) < _LEN.size:
-        return None
-    (n,) = _LEN.unpack(head)
-    data = fh.read(n)
-    if len(data) < n:
-        return None
-    return pickle.loads(data)
+_NO_REPLY_YET = object()
 
 
 class OutputWorker:
@@ -106,6 +98,8 @@ class OutputWorker:
         except (ImportError, AttributeError, OSError):  # not Linux, or above /proc/sys/fs/pipe-max-size
             pass
         self._buf = bytearray()
+        self._rbuf = bytearray()  # the child's replies read so far (whole frames are taken from it)
+        self._dirs: list[Path] = []  # the folders the child writes into (a full disk there ends the wait)
         self._pending = 0  # requests sent whose reply has not been read
         self._closed = False
 
@@ -134,10 +128,24 @@ class OutputWorker:
         self._pending += 1
 
     def wait(self) -> None:
-        """Read the replies of every request sent; OutputWorkerError on the first that failed."""
+        """Read the replies of every request sent; OutputWorkerError on the first that failed, a
+        :class:`sim.output.outdir.DiskFullError` when the disk it writes to is full (the child is ended:
+        rerun's writer waits for ever on a full disk)."""
+        from sim.output.outdir import disk_full, disk_full_error
+
         errors = []
+        stalled_s = 0.0
         while self._pending:
-            rep = _read_frame(self._proc.stdout)
+            rep = self._next_reply(1.0)
+            if rep is _NO_REPLY_YET:  # the child works; or is it stuck on a full disk?
+                full = [d for d in self._dirs if disk_full(d)]
+                stalled_s = stalled_s + 1.0 if full else 0.0
+                if stalled_s >= 3.0:
+                    self._pending = 0
+                    self._proc.kill()
+                    raise disk_full_error(full[0], "the recording or the plots")
+                continue
+            stalled_s = 0.0
             if rep is None:
                 self._pending = 0
                 raise self._failure("the output worker exited early")
@@ -145,7 +153,30 @@ class OutputWorker:
             if rep[0] != "ok":
                 errors.append(rep[1])
         if errors:
+            full = [d for d in self._dirs if disk_full(d)]
+            if full:
+                raise disk_full_error(full[0], "the recording or the plots")
             raise OutputWorkerError("the output worker failed: " + "; ".join(errors))
+
+    def _next_reply(self, timeout_s: float):
+        """The next reply, None at the end of the child's output, or ``_NO_REPLY_YET`` after ``timeout_s``
+        without a whole one. Read with os.read into a buffer of our own (select sees no hidden buffer)."""
+        import select
+
+        fd = self._proc.stdout.fileno()
+        while True:
+            if len(self._rbuf) >= _LEN.size:
+                (n,) = _LEN.unpack(self._rbuf[: _LEN.size])
+                if len(self._rbuf) >= _LEN.size + n:
+                    data = bytes(self._rbuf[_LEN.size : _LEN.size + n])
+                    del self._rbuf[: _LEN.size + n]
+                    return pickle.loads(data)
+            if not select.select([fd], [], [], timeout_s)[0]:
+                return _NO_REPLY_YET
+            chunk = os.read(fd, 1 << 16)
+            if not chunk:
+                return None
+            self._rbuf += chunk
 
     def _failure(self, what: str) -> OutputWorkerError:
         try:
@@ -182,6 +213,7 @@ class OutputWorker:
     # --- what it writes
     def recorder(self, path, **kwargs) -> RemoteRecorder:
         """A Recorder writing ``path`` in the child: ``kwargs`` are :class:`Recorder`'s."""
+        self._dirs.append(Path(path).parent)
         return RemoteRecorder(self, path, **kwargs)
 
     def plot_run(self, result, out_dir, title: str = "") -> None:
@@ -189,6 +221,7 @@ class OutputWorker:
         ``plot_run(samples_frame(result), ...)``); done, or failed, at :meth:`wait`."""
         from sim.output.run_folder import sample_columns
 
+        self._dirs.append(Path(out_dir))
         self.request("plot", (list(result.samples), sample_columns(result), list(result.estimator_names), str(out_dir), title))
 
 

@@ -418,6 +418,10 @@ class Recorder:
 
     def _open_file(self) -> None:
         if not self._saved:
+            from sim.output.outdir import disk_full, disk_full_error
+
+            if disk_full(self.path):  # rerun's save waits for ever on a file it cannot write
+                raise disk_full_error(self.path, "the recording")
             self._saved = True
             self._rec.save(str(self.path), default_blueprint=self.blueprint())
 
@@ -427,18 +431,27 @@ class Recorder:
         self._log_encoded(wait=True)
         for entity, buf in self._buffers.items():
             buf.send(self._rec, entity)
-        self._rec.flush()
+        try:
+            self._rec.flush()
+        except RuntimeError as exc:  # rerun's file writer gave up (it logs why: e.g. no space left on device)
+            from sim.output.outdir import disk_full, disk_full_error
+
+            if disk_full(self.path):
+                raise disk_full_error(self.path, "the recording") from None
+            raise OSError(f"the recording {self.path} could not be written: {exc}") from None
 
     def close(self) -> None:
         """Write buffered rows, flush and finalise the file (footer written); idempotent."""
         if self._closed:
             return
-        self.flush()
-        if self._encoder is not None:
-            self._encoder.shutdown(wait=True)
-            self._encoder = None
-        self._closed = True
-        self._rec.disconnect()
+        try:
+            self.flush()
+        finally:  # closed even when the flush failed (a full disk): nothing is retried for ever
+            if self._encoder is not None:
+                self._encoder.shutdown(wait=True)
+                self._encoder = None
+            self._closed = True
+            self._rec.disconnect()
 
     @property
     def closed(self) -> bool:

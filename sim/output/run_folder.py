@@ -280,8 +280,12 @@ def write_outputs(result, out_dir: Path, *, metrics: bool = True) -> dict:
     out_dir.mkdir(parents=True, exist_ok=True)
     table = _Table(result)
     tmp = out_dir / "samples.csv.tmp"
-    write_samples_csv(result, tmp, table)
-    os.replace(tmp, out_dir / "samples.csv")
+    try:
+        write_samples_csv(result, tmp, table)
+        os.replace(tmp, out_dir / "samples.csv")
+    except OSError:
+        tmp.unlink(missing_ok=True)  # (a full disk) the streamed samples.csv is kept as it was
+        raise
     m = compute_metrics(result, table)
     if metrics:
         write_metrics(m, out_dir)
@@ -293,11 +297,15 @@ def write_metrics(metrics: dict, out_dir: Path) -> Path:
     finished (or cleanly interrupted) run."""
     path = Path(out_dir) / "metrics.json"
     tmp = path.with_name("metrics.json.tmp")
-    with open(tmp, "w") as f:
-        f.write(json.dumps(metrics, indent=2) + "\n")
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "w") as f:
+            f.write(json.dumps(metrics, indent=2) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except OSError:
+        tmp.unlink(missing_ok=True)
+        raise
     return path
 
 
