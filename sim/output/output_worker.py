@@ -213,8 +213,9 @@ class OutputWorker:
     # --- what it writes
     def recorder(self, path, **kwargs) -> RemoteRecorder:
         """A Recorder writing ``path`` in the child: ``kwargs`` are :class:`Recorder`'s."""
+        rec = RemoteRecorder(self, path, **kwargs)  # (its arguments checked first)
         self._dirs.append(Path(path).parent)
-        return RemoteRecorder(self, path, **kwargs)
+        return rec
 
     def plot_run(self, result, out_dir, title: str = "") -> None:
         """Request estimates.png and convergence.png from ``result``'s samples (as
