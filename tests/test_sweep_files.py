@@ -1,5 +1,7 @@
 """Sweep files (docs/sweeps.md): schema, shipped files, typed values, random sampling, one end-to-end run."""
 
+import json
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -203,7 +205,7 @@ grid: {telemetry.latency_s: [0, 0.1]}
     assert len(df) == 6 and {"telemetry.latency_s", "wind.steady.speed_mps"} <= set(df.columns)
     expected = draw_samples(load_sweep_spec(p).random)["wind.steady.speed_mps"]
     np.testing.assert_allclose(df["wind.steady.speed_mps"].to_numpy()[:3], expected)
-    man = sweep_mod.json.loads((tmp_path / "out" / "sweep.json").read_text())
+    man = json.loads((tmp_path / "out" / "sweep.json").read_text())
     assert len(man["samples"]) == 3 and man["sweep_file"] == str(p.resolve())
 
 
@@ -225,7 +227,7 @@ duration_s: 60
     df = pd.read_csv(out / "results.csv")
     assert list(df["wind.steady.speed_mps"]) == [0.0, 3.0] and list(df["seed"]) == [2, 2]
     assert df["raw_median_error_m"].notna().all() and not df["termination"].str.startswith("error").any()
-    man = sweep_mod.json.loads((out / "sweep.json").read_text())
+    man = json.loads((out / "sweep.json").read_text())
     assert man["duration_s"] == 10.0 and man["sweep_file"] == str(p.resolve())
     before = {f.name: f.read_bytes() for f in out.iterdir()}
     assert cli_main(["sweep", str(p), "--duration", "10", "--out", str(out), "--quiet"]) == 0  # resume: nothing to do

@@ -559,7 +559,7 @@ _COMPARED = (*OPTIONS, "render", "scenarios", "version")
 
 
 def _versions() -> dict:
-    from sim.experiments.sweep import package_version
+    from sim.harness.resume import package_version
 
     return {"manifest_format": MANIFEST_FORMAT, "uavloc": package_version()}
 
@@ -608,7 +608,7 @@ def write_manifest(out_dir: Path, man: dict) -> Path:
     import tempfile
 
     path = Path(out_dir) / MANIFEST
-    from sim.experiments.sweep import umask_mode
+    from sim.harness.resume import umask_mode
 
     fd, tmp = tempfile.mkstemp(prefix=f".{MANIFEST}.", suffix=".tmp", dir=path.parent)
     os.chmod(tmp, umask_mode())  # not mkstemp's 0o600

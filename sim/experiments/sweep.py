@@ -3,7 +3,8 @@
 A sweep point is a list of ``key.path=value`` overrides plus a seed; each runs
 :func:`sim.loop.run_scenario` (no recording) and yields one row of figures.
 
-The sweep folder is resumable and self-describing:
+The sweep folder is resumable and self-describing (:mod:`sim.harness.resume`, the mechanism every
+experiment folder shares):
 
 - ``sweep.json``, the manifest: the scenario document (the merged mapping of the
   file and its ``base:`` chain), the fixed overrides, the grid, the seeds, the
@@ -29,24 +30,23 @@ from __future__ import annotations
 
 import contextlib
 import itertools
-import json
 import math
 import os
 import signal
-import tempfile
 import threading
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import pandas as pd
 
 from sim.config.errors import UavlocInputError
 from sim.config.yaml_io import parse_yaml_value
+from sim.harness.resume import Resumable, ResumableFolder, versions
+from sim.harness.resume import atomic_write as _atomic
+from sim.harness.resume import json_safe as _json_safe
 
 MANIFEST = "sweep.json"
-RUNS = "runs.jsonl"
 MANIFEST_FORMAT = 1
 RESULTS_EVERY_S = 2.0
 
@@ -240,19 +240,6 @@ def _num(v: str):
         return float(v)
     except ValueError:
         return v
-
-
-def _json_safe(x: Any) -> Any:
-    """NaN and infinities as None (JSON has no NaN), numpy scalars as Python numbers."""
-    if isinstance(x, dict):
-        return {str(k): _json_safe(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_json_safe(v) for v in x]
-    if hasattr(x, "item") and not isinstance(x, (str, bytes)):
-        x = x.item()
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
 
 
 def _base_row(point: SweepPoint) -> dict:
@@ -771,56 +758,13 @@ def plot(df: pd.DataFrame, keys: list[str], path: Path) -> Path | None:
     return path
 
 
-def umask_mode() -> int:
-    """The mode a new file gets here (0o666 less the process's umask): mkstemp makes 0o600, which would
-    survive the rename and leave outputs unreadable to the user's group (issue #23)."""
-    mask = os.umask(0)
-    os.umask(mask)
-    return 0o666 & ~mask
-
-
-def _atomic(path: Path, write: Callable[[Path], None]) -> None:
-    """Write ``path`` through ``write(tmp)`` to a temporary name in the same folder, fsync, rename (the
-    file gets the umask's mode, as a plain open() would give it)."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    os.chmod(tmp, umask_mode())
-    tmp_p = Path(tmp)
-    try:
-        write(tmp_p)
-        with open(tmp_p, "rb+") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp_p, path)
-    finally:
-        if tmp_p.exists():
-            tmp_p.unlink()
-
-
-def _write_text(path: Path, text: str) -> None:
-    _atomic(path, lambda tmp: tmp.write_text(text))
-
-
 def _frame(rows: list[dict]) -> pd.DataFrame:
     if not rows:
         return pd.DataFrame()
     return pd.DataFrame(rows).sort_values("index").reset_index(drop=True)
 
 
-# --- manifest and run log ------------------------------------------------------------------
-
-
-def package_version() -> str:
-    """The installed uavloc's version (manifests record it), or "unknown"."""
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        return version("uavloc")
-    except PackageNotFoundError:
-        return "unknown"
-
-
-def _versions() -> dict:
-    return {"manifest_format": MANIFEST_FORMAT, "uavloc": package_version()}
+# --- manifest (the run log and its rules: sim.harness.resume) ------------------------------------
 
 
 def _manifest(
@@ -835,7 +779,7 @@ def _manifest(
     sweep_file: str | None = None,
 ) -> dict:
     man = {
-        "version": _versions(),
+        "version": versions(MANIFEST_FORMAT),
         "scenario_source": str(source),
         "scenario": doc,
         "fixed": list(fixed),
@@ -851,105 +795,25 @@ def _manifest(
     return man
 
 
-_COMPARED = ("version", "scenario", "fixed", "grid", "seeds", "duration_s", "render", "samples")
-
-
-def _dumps(obj: Any, where: str) -> str:
-    try:
-        return json.dumps(obj, indent=2, sort_keys=True, allow_nan=False)
-    except (ValueError, TypeError) as exc:
-        raise UavlocInputError(
-            f"{where}: the scenario cannot be stored as JSON ({exc}); NaN, infinities and non-text keys are not allowed"
-        ) from None
-
-
-def _check_or_write_manifest(out_dir: Path, manifest: dict) -> None:
-    path = out_dir / MANIFEST
-    text = _dumps(manifest, str(manifest["scenario_source"])) + "\n"
-    if not path.exists():
-        if (out_dir / RUNS).exists():
-            raise UavlocInputError(
-                f"{out_dir}: holds {RUNS} but no {MANIFEST}; it is not a sweep folder this version can resume: give another --out"
-            )
-        _write_text(path, text)
-        return
-    try:
-        old = json.loads(path.read_text())
-    except (ValueError, UnicodeDecodeError) as exc:
-        raise UavlocInputError(f"{path}: unreadable sweep manifest ({exc}); give another --out") from None
-    new = json.loads(text)
-    differ = [k for k in _COMPARED if old.get(k) != new.get(k)]
-    if differ:
-        raise UavlocInputError(
-            f"{out_dir}: holds a different sweep (it differs in: {'; '.join(_difference(k, old, new) for k in differ)}"
-            f"; see {path}); rerun the original command to resume it, or give another --out"
-        )
-
-
-# How a manifest key is set, for the refusal message ("fixed" is the --set overrides and duration).
-_SET_BY = {
-    "fixed": "--set / --duration",
-    "grid": "--grid or the file's grid:",
-    "seeds": "--seeds",
-    "duration_s": "--duration",
-    "render": "--render",
-    "samples": "the file's random:",
-    "scenario": "the scenario file's contents",
-}
-
-
-def _difference(key: str, old: dict, new: dict, width: int = 70) -> str:
-    """``key (how it is set): old -> new``, values shortened; the scenario document by name only."""
-    how = _SET_BY.get(key)
-    label = f"{key} ({how})" if how else key
-    if key in ("scenario", "samples", "version"):
-        return label
-
-    def short(v) -> str:
-        t = json.dumps(v, sort_keys=True)
-        return t if len(t) <= width else t[: width - 3] + "..."
-
-    return f"{label}: {short(old.get(key))} -> {short(new.get(key))}"
-
-
-def _read_runs(out_dir: Path, n_points: int) -> tuple[dict[int, str], dict[int, dict], bool]:
-    """(index -> the exact line of each finished ok run, index -> failed rows, the file needs rewriting)."""
-    path = out_dir / RUNS
-    if not path.exists():
-        return {}, {}, False
-    ok: dict[int, str] = {}
-    failed: dict[int, dict] = {}
-    raw = path.read_bytes()
-    lines = raw.split(b"\n")
-    dirty = not raw.endswith(b"\n") and raw != b""
-    for ln in lines:
-        if not ln.strip():
-            continue
-        try:
-            rec = json.loads(ln.decode("utf-8"))
-            i = int(rec["index"])
-            row = rec["row"]
-            status = rec["status"]
-        except (ValueError, KeyError, TypeError, UnicodeDecodeError):
-            dirty = True  # a torn or foreign line: dropped
-            continue
-        if not (0 <= i < n_points) or i in ok:
-            dirty = True
-            continue
-        if status == "ok":
-            ok[i] = ln.decode("utf-8")
-            failed.pop(i, None)
-        else:
-            failed[i] = row
-            dirty = True  # failed lines are dropped: their points run again
-    return ok, failed, dirty
-
-
-def _append_run(fh, index: int, row: dict) -> None:
-    rec = {"index": index, "status": "failed" if row_failed(row) else "ok", "row": _json_safe(row)}
-    fh.write(json.dumps(rec, allow_nan=False) + "\n")
-    fh.flush()
-    os.fsync(fh.fileno())
+# The sweep folder: its manifest, what defines the runs (compared on a rerun) and how each is set (for
+# the refusal message; "fixed" is the --set overrides and duration), its outputs (what --force deletes).
+SPEC = Resumable(
+    kind="sweep",
+    manifest=MANIFEST,
+    compared=("version", "scenario", "fixed", "grid", "seeds", "duration_s", "render", "samples"),
+    set_by={
+        "fixed": "--set / --duration",
+        "grid": "--grid or the file's grid:",
+        "seeds": "--seeds",
+        "duration_s": "--duration",
+        "render": "--render",
+        "samples": "the file's random:",
+        "scenario": "the scenario file's contents",
+    },
+    own_files=("results.csv", "results.parquet", "summary.csv", "intervals.csv", "errors.png"),
+    key_field="index",
+    opaque=("scenario", "samples", "version"),
+)
 
 
 def run_sweep(
@@ -965,6 +829,8 @@ def run_sweep(
     on_row: Callable[[dict], None] | None = None,
     samples: list[Sample] | None = None,
     sweep_file: str | None = None,
+    force: bool = False,
+    resume: bool = False,
 ) -> pd.DataFrame:
     """Run (or resume) the grid in ``out_dir``; the DataFrame of every point's row, sorted by index.
     ``out_dir`` None: run every point and write nothing (no manifest, no run log, no results files).
@@ -975,6 +841,8 @@ def run_sweep(
     ``on_row`` is called for each row, finished earlier (skipped) or now. ``samples``: random points
     (:mod:`sim.experiments.sweep_spec`), each combined with every grid combination; their keys become
     result columns like the grid's. ``sweep_file`` is recorded in the manifest (not compared).
+    ``out_dir`` is a :mod:`sim.harness.resume` folder: ``force`` deletes the sweep's own files there
+    first (a fresh start), ``resume`` refuses a folder that holds no sweep to go on with.
     Raises :class:`SweepFailedError` (after writing the outputs) when every run failed.
     """
     check_grid(grid, fixed)
@@ -998,15 +866,8 @@ def run_sweep(
         return _all_failed_check(_frame(rows), source, None)
     out_dir = Path(out_dir)
     manifest = _manifest(doc, source, grid, seeds, fixed, first.duration_s, render, samples, sweep_file)
-    _dumps(manifest, str(source))
-    out_dir.mkdir(parents=True, exist_ok=True)
-    _check_or_write_manifest(out_dir, manifest)
-
-    done_lines, _, dirty = _read_runs(out_dir, len(points))
-    runs_path = out_dir / RUNS
-    if dirty:  # drop torn and failed lines; finished lines are rewritten with exactly their bytes
-        _write_text(runs_path, "".join(line + "\n" for _, line in sorted(done_lines.items())))
-    rows: dict[int, dict] = {i: json.loads(line)["row"] for i, line in done_lines.items()}
+    folder = ResumableFolder.open(out_dir, SPEC, manifest, keys=range(len(points)), force=force, resume=resume, where=str(source))
+    rows: dict = dict(folder.done)  # index -> row
     if on_row is not None:
         for i in sorted(rows):
             on_row(rows[i])
@@ -1016,25 +877,22 @@ def run_sweep(
     if not todo and all(p.exists() for p in outputs):
         return _frame(list(rows.values()))  # complete: nothing to run, nothing to write
 
-    ran_new = False
     csv_at = -math.inf
     try:
         if todo:
             import time
 
-            with open(runs_path, "a", encoding="utf-8") as fh:
+            with folder:
                 for row in iter_results(doc, todo, render=render, workers=workers, scheduler=scheduler):
-                    row = _json_safe(row)
-                    _append_run(fh, row["index"], row)
+                    row = folder.append(row["index"], row, ok=not row_failed(row))
                     rows[row["index"]] = row
-                    ran_new = True
                     if time.monotonic() - csv_at >= RESULTS_EVERY_S:  # runs.jsonl holds every row already
                         _atomic(out_dir / "results.csv", lambda tmp: _frame(list(rows.values())).to_csv(tmp, index=False))
                         csv_at = time.monotonic()
                     if on_row is not None:
                         on_row(row)
     finally:
-        if rows and (ran_new or not all(p.exists() for p in outputs)):
+        if rows and (folder.appended or not all(p.exists() for p in outputs)):
             df = _frame(list(rows.values()))
             _atomic(out_dir / "results.csv", lambda tmp: df.to_csv(tmp, index=False))
             _atomic(out_dir / "results.parquet", lambda tmp: df.to_parquet(tmp, index=False))
