@@ -1,8 +1,9 @@
 """`uavloc compare --resume` goes on with the comparison stored in the folder's comparison.json.
 
 One tiny comparison (1 seed, thesis_orbit, thesis + wind_estimate + all: 3 runs of 8 s, analytic camera)
-is flown once; each test copies it, stops it (drops the last line of runs.csv and the tables, as an
-interrupted comparison leaves it) and resumes it."""
+is flown once; each test copies it, stops it (drops the last line of runs.jsonl and of runs.csv and the
+tables, as an interrupted comparison leaves it; or, as the previous uavloc left it, without runs.jsonl)
+and resumes it."""
 
 from __future__ import annotations
 
@@ -25,13 +26,15 @@ def full(tmp_path_factory):
     return d
 
 
-def _stopped(full, d):
-    """A copy of ``full`` as a comparison stopped before its last run leaves it."""
+def _stopped(full, d, older: bool = False):
+    """A copy of ``full`` as a comparison stopped before its last run leaves it (``older``: as the previous
+    uavloc left it, with runs.csv its only record of the runs)."""
     shutil.copytree(full, d)
-    lines = (d / "runs.csv").read_text().splitlines(keepends=True)
-    assert len(lines) == 1 + 3
-    (d / "runs.csv").write_text("".join(lines[:-1]))
-    for n in ("comparison.csv", "comparison.md"):
+    for name in ("runs.jsonl", "runs.csv"):
+        lines = (d / name).read_text().splitlines(keepends=True)
+        assert len(lines) == (0 if name == "runs.jsonl" else 1) + 3
+        (d / name).write_text("".join(lines[:-1]))
+    for n in ("comparison.csv", "comparison.md") + (("runs.jsonl",) if older else ()):
         (d / n).unlink()
     return d
 
@@ -61,8 +64,9 @@ def test_the_manifest_holds_the_settings_and_the_scenario_documents(full):
     assert man["version"]["manifest_format"] == C.MANIFEST_FORMAT and man["version"]["uavloc"]
 
 
-def test_resume_without_options_finishes_it_with_the_stored_settings(full, tmp_path, capsys):
-    part = _stopped(full, tmp_path / "part")
+@pytest.mark.parametrize("older", [False, True], ids=["stopped", "stopped-by-the-previous-uavloc"])
+def test_resume_without_options_finishes_it_with_the_stored_settings(full, tmp_path, capsys, older):
+    part = _stopped(full, tmp_path / "part", older)
     capsys.readouterr()
     assert main(["compare", "--out", str(part), "--resume"]) == 0
     err = capsys.readouterr().err
@@ -70,9 +74,20 @@ def test_resume_without_options_finishes_it_with_the_stored_settings(full, tmp_p
     assert "compare: 1/1 runs" in err  # the missing run only, not the defaults' 1,240
     # the same runs, in the same order, as the unbroken comparison (runs.csv has no wall-clock column)
     assert (part / "runs.csv").read_text() == (full / "runs.csv").read_text()
+    assert (part / "runs.jsonl").read_text().splitlines()[:2] == (full / "runs.jsonl").read_text().splitlines()[:2]
     pd.testing.assert_frame_equal(pd.read_csv(part / "comparison.csv"), pd.read_csv(full / "comparison.csv"))
     assert (part / "comparison.md").read_text() == (full / "comparison.md").read_text()
     assert (part / C.MANIFEST).read_text() == (full / C.MANIFEST).read_text()
+
+
+def test_rerunning_the_same_command_resumes_without_resume(full, tmp_path, capsys):
+    part = _stopped(full, tmp_path / "part")
+    capsys.readouterr()
+    assert main(["compare", *OPTIONS, "--out", str(part)]) == 0
+    err = capsys.readouterr().err
+    assert f"resuming {part}: 3 runs, 2 done" in err and "compare: 1/1 runs" in err
+    for n in ("runs.csv", "comparison.md", C.MANIFEST):
+        assert (part / n).read_text() == (full / n).read_text(), n
 
 
 def test_resume_with_other_options_is_refused_before_anything_is_written(full, tmp_path, capsys, no_runs):
@@ -112,7 +127,7 @@ def test_a_changed_scenario_document_is_refused(full, tmp_path, capsys, no_runs)
 
 
 def test_an_older_folder_without_a_manifest_needs_the_options(full, tmp_path, capsys):
-    part = _stopped(full, tmp_path / "part")
+    part = _stopped(full, tmp_path / "part", older=True)
     (part / C.MANIFEST).unlink()
     before = _files(part)
     capsys.readouterr()
@@ -121,41 +136,37 @@ def test_an_older_folder_without_a_manifest_needs_the_options(full, tmp_path, ca
     assert "no comparison.json" in err
     assert "--rows thesis_orbit --methods thesis,wind_estimate --seeds 1 --duration 8" in err  # what runs.csv holds
     assert _files(part) == before
+    # without --resume its settings are not taken on trust: refused, with the way to go on
+    assert main(["compare", *OPTIONS, "--out", str(part)]) == 2
+    err = capsys.readouterr().err
+    assert "older uavloc" in err and "--resume" in err and "--force" in err and "another --out" in err
+    assert _files(part) == before
     # given explicitly: resumed as before manifests existed, and the manifest written from now on
     assert main(["compare", *OPTIONS, "--out", str(part), "--resume"]) == 0
     assert (part / "runs.csv").read_text() == (full / "runs.csv").read_text()
     assert (part / C.MANIFEST).read_text() == (full / C.MANIFEST).read_text()
 
 
-def test_without_resume_a_folder_with_a_manifest_is_refused_and_force_replaces_it(full, tmp_path, capsys):
+def test_a_folder_stopped_before_its_first_run_resumes_and_another_comparison_needs_force(full, tmp_path, capsys):
     d = tmp_path / "d"
-    shutil.copytree(full, d, ignore=shutil.ignore_patterns("comparison.*", "runs.csv"))
+    d.mkdir()
     (d / C.MANIFEST).write_text((full / C.MANIFEST).read_text())  # a comparison stopped before its first run
-    assert main(["compare", *OPTIONS, "--out", str(d)]) == 2
-    assert "earlier comparison (comparison.json)" in capsys.readouterr().err
-    assert (
-        main(
-            [
-                "compare",
-                "--seeds",
-                "1",
-                "--rows",
-                "thesis_orbit",
-                "--methods",
-                "thesis",
-                "--no-all",
-                "--duration",
-                "8",
-                "--out",
-                str(d),
-                "--force",
-            ]
-        )
-        == 0
-    )
+    assert main(["compare", *OPTIONS, "--out", str(d)]) == 0
+    for n in ("runs.csv", "comparison.md"):
+        assert (d / n).read_text() == (full / n).read_text(), n
+    other = ["compare", "--seeds", "1", "--rows", "thesis_orbit", "--methods", "thesis", "--no-all", "--duration", "8", "--out", str(d)]
+    before = _files(d)
+    capsys.readouterr()
+    assert main(other) == 2
+    err = capsys.readouterr().err
+    assert "holds a different comparison" in err and "--methods: thesis,wind_estimate -> thesis" in err
+    assert "--no-all: all column included -> all column left out" in err and "--force" in err
+    assert _files(d) == before
+    assert main([*other, "--force"]) == 0
     man = json.loads((d / C.MANIFEST).read_text())
     assert man["methods"] == ["thesis"] and man["include_all"] is False
     assert pd.read_csv(d / "runs.csv")["method"].tolist() == ["thesis"]
+    assert len((d / "runs.jsonl").read_text().splitlines()) == 1  # the earlier run log went with --force
 
 
 def test_manifest_differences_names_old_and_new_values():

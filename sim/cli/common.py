@@ -1,4 +1,5 @@
-"""What several commands share: checks of the run-count options and a progress bar over runs."""
+"""What several commands share: checks of the run-count options, a progress bar over runs, and the
+resume options of the commands that fly many runs into a folder."""
 
 from __future__ import annotations
 
@@ -29,6 +30,33 @@ def check_run_options(args, *, min_seeds: int = 1, max_seeds: int = 100_000) -> 
     seeds = getattr(args, "seeds", None)
     if isinstance(seeds, int) and not min_seeds <= seeds <= max_seeds:
         raise UavlocInputError(f"--seeds must be in {min_seeds}..{max_seeds}, got {seeds}")
+
+
+def resume_rule(command: str) -> str:
+    """The resume rule of ``uavloc sweep``, ``compare``, ``budget`` and ``study`` (sim/harness/resume.py),
+    for their --help: one behaviour for all four."""
+    return (
+        f"Rerunning the same command into the same --out resumes it: the runs finished (runs.jsonl, one line per run, "
+        f"fsync'd as it ends) are kept and only the others flown, and the outputs are the same as an uninterrupted "
+        f"{command}'s; a different {command} there is refused, naming each setting that differs (old -> new) and the "
+        "option that sets it. --resume insists on resuming, --force starts afresh."
+    )
+
+
+def add_resume_options(p, command: str, files: str, resume_extra: str = "") -> None:
+    """``--resume`` and ``--force`` of a command with a resumable folder (:func:`resume_rule`)."""
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help=f"go on with the stopped {command} in --out, refused if --out holds none (rerunning the same command "
+        f"resumes it even without --resume){resume_extra}",
+    )
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help=f"start afresh: delete the {command}'s own files in --out ({files}) before the first run, nothing else; "
+        "a folder of another command is refused even so",
+    )
 
 
 class LineProgress:

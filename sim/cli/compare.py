@@ -6,7 +6,7 @@ import argparse
 import csv as csv_module
 from pathlib import Path
 
-from sim.cli.common import table_console, out_path
+from sim.cli.common import add_resume_options, out_path, resume_rule, table_console
 
 
 def add_parser(sub) -> None:
@@ -15,9 +15,9 @@ def add_parser(sub) -> None:
         help="methods comparison: thesis pipeline vs each method alone vs all together, over scenarios",
         description="Fly each scenario row with each method (scenario overrides and extra estimators, "
         "sim/experiments/compare.py) over --seeds seeds; write comparison.csv and comparison.md into --out "
-        "(and runs.csv, one line per run as it finishes, so a stopped comparison keeps what it flew; and "
-        "comparison.json, its settings, so --resume goes on with the same comparison). "
-        "Rows or methods not available yet are reported as n/a.",
+        "(and comparison.json, its settings; runs.jsonl, one line per run as it finishes; runs.csv, the runs "
+        "as a table, written from it, also when the comparison is stopped). "
+        "Rows or methods not available yet are reported as n/a. " + resume_rule("comparison"),
     )
     p.add_argument("--seeds", type=int, default=None, help=f"seeds per cell (default {DEFAULT_SEEDS})")
     p.add_argument("--workers", type=int, default=1, help="processes (at most 2 on a shared machine)")
@@ -34,13 +34,12 @@ def add_parser(sub) -> None:
         default=None,
         help="fly the evaluation seeds (100000 on), which no tuning looks at, instead of the tuning seeds (0-99): for figures to report",
     )
-    p.add_argument("--force", action="store_true", help="overwrite an earlier comparison in --out")
-    p.add_argument(
-        "--resume",
-        action="store_true",
-        help="go on with a stopped comparison in --out, with the settings stored in its comparison.json "
-        "(--rows, --methods, --seeds, --duration, --no-all given as well must be the same as stored): "
-        "the runs in its runs.csv with the same row, method, seed and overrides are kept, the rest flown",
+    add_resume_options(
+        p,
+        "comparison",
+        "comparison.json, runs.jsonl, runs.csv, comparison.csv, comparison.md",
+        resume_extra="; with --resume the settings left out (--rows, --methods, --seeds, --duration, --no-all, --eval) "
+        "are the ones stored in its comparison.json, and those given must be the same as stored",
     )
     p.set_defaults(func=main)
 
@@ -48,12 +47,12 @@ def add_parser(sub) -> None:
 DEFAULT_SEEDS = 20
 
 
-RUNS_COLUMNS = ["row", "method", "estimator", "seed", "final_error_m", "failure", "overrides"]
+from sim.experiments.compare import RUNS_COLUMNS  # noqa: E402 (runs.csv's columns, named here as before)
 
 
 def read_runs(path: Path) -> tuple[dict, list[list[str]]]:
-    """({run key: final error m or None (failed)}, the rows to keep) of an earlier runs.csv; rows
-    without the overrides column (written before it existed) cannot be matched and are not kept."""
+    """({run key: final error m or None (failed)}, the rows to keep) of a runs.csv; rows without the
+    overrides column (written before it existed) cannot be matched and are not kept."""
     done, kept = {}, []
     with open(path, newline="") as f:
         for r in csv_module.DictReader(f):
@@ -63,6 +62,19 @@ def read_runs(path: Path) -> tuple[dict, list[list[str]]]:
             done[key] = float(r["final_error_m"]) if r["final_error_m"] else None
             kept.append([r[c] for c in RUNS_COLUMNS])
     return done, kept
+
+
+def legacy_runs(path: Path) -> list[tuple[list, dict, bool]]:
+    """The runs of a runs.csv written before comparisons had a run log, as run log entries
+    ``(run key, row, ok)`` (:mod:`sim.harness.resume`): a folder of the previous uavloc resumes from them."""
+    from sim.experiments import compare as C
+
+    _, kept = read_runs(path)
+    out = []
+    for row, method, estimator, seed, fe, failure, overrides in kept:
+        ok = bool(fe) or C.failure_is_result(failure)
+        out.append(([row, method, estimator, int(seed), overrides], {"final_error_m": float(fe) if fe else None, "failure": failure}, ok))
+    return out
 
 
 def _legacy_hint(path: Path) -> str:
@@ -120,26 +132,35 @@ def main(args: argparse.Namespace) -> int:
 
     refuse_foreign_folder(out, "compare")
 
+    from sim.harness.resume import LOG, ManifestDiffers, ResumableFolder
+
     if args.resume and args.force:
         raise UavlocInputError("--resume and --force: choose one (--force starts the comparison afresh)")
-    earlier = [n for n in ("comparison.csv", "comparison.md", "runs.csv", C.MANIFEST) if (out / n).exists()]
-    if earlier and not (args.force or args.resume):
-        raise UavlocInputError(
-            f"--out {out}: holds an earlier comparison ({', '.join(earlier)}); give another "
-            "--out, --resume to go on with it, or --force to overwrite it"
-        )
-    stored = C.read_manifest(out) if args.resume else None
-    if args.resume and stored is None:
-        if not (out / "runs.csv").is_file():
+    stored = None if args.force else C.read_manifest(out)
+    # a folder of an older uavloc: runs.csv without comparison.json (its settings unknown) or without runs.jsonl
+    legacy = not args.force and (out / "runs.csv").is_file() and not (out / LOG).exists()
+    if legacy and stored is None:
+        if not args.resume:
             raise UavlocInputError(
-                f"--resume: {out / 'runs.csv'} does not exist (nothing to go on with); leave out --resume to start a comparison there"
+                f"--out {out}: holds a comparison of an older uavloc (runs.csv, no {C.MANIFEST}), so its settings are not "
+                "known: give --resume with the --rows, --methods, --seeds, --duration (and --no-all) it was made with "
+                "to go on with it, --force to start afresh there, or another --out" + _legacy_hint(out / "runs.csv")
             )
         if not given:
             raise UavlocInputError(
                 f"--resume --out {out}: it has no {C.MANIFEST} (made by an older uavloc), so its settings are not "
                 "known: give the --rows, --methods, --seeds, --duration (and --no-all) it was made with" + _legacy_hint(out / "runs.csv")
             )
-    base = stored or {"rows": None, "methods": None, "seeds": DEFAULT_SEEDS, "duration_s": None, "include_all": True, "seed_start": 0}
+    if args.resume and stored is None and not legacy:
+        raise UavlocInputError(
+            f"--resume: --out {out} holds no comparison to go on with (no {C.MANIFEST}); leave out --resume to start a comparison there"
+        )
+    from_stored = args.resume and stored is not None  # --resume: the settings not given are the stored ones
+    base = (
+        stored
+        if from_stored
+        else {"rows": None, "methods": None, "seeds": DEFAULT_SEEDS, "duration_s": None, "include_all": True, "seed_start": 0}
+    )
     settings = {k: given.get(k, base.get(k, 0 if k == "seed_start" else None)) for k in C.OPTIONS}
     pool = C.EVAL_SEEDS if settings["seed_start"] else C.TUNING_SEEDS
     if settings["seeds"] > len(pool):
@@ -148,7 +169,7 @@ def main(args: argparse.Namespace) -> int:
             f"are {pool.start}-{pool.stop - 1} ({len(pool)}); "
             + ("give at most 1000" if settings["seed_start"] else "give at most 100, or --eval for up to 1,000 evaluation seeds")
         )
-    where = f" (stored in {out / C.MANIFEST})" if stored is not None else ""
+    where = f" (stored in {out / C.MANIFEST})" if from_stored else ""
     try:
         rows = C.select(settings["rows"], C.ROWS, "rows")
         methods = C.select(settings["methods"], C.METHODS, "methods")
@@ -162,73 +183,72 @@ def main(args: argparse.Namespace) -> int:
         include_all=settings["include_all"],
         seed_start=settings["seed_start"],
     )
-    if stored is not None:
-        options, other = C.manifest_differences(stored, man)
-        if options or other:
-            how = []
-            if options:
-                how.append(
-                    f"leave out {', '.join(o.partition(':')[0] for o in options)} to resume it with its "
-                    f"stored settings (uavloc compare --out {out} --resume)"
-                )
-            if other:
-                how.append("give --force instead of --resume to start it afresh")
-            how.append("give another --out for a new comparison")
-            raise UavlocInputError(
-                f"--resume --out {out}: holds a different comparison (it differs in: {'; '.join(options + other)}; "
-                f"see {out / C.MANIFEST}); " + ", or ".join(how)
-            )
     seeds, duration = man["seeds"], man["duration_s"]
     include_all = man["include_all"]
-    done, kept_rows = {}, []
-    if args.resume and (out / "runs.csv").is_file():
-        done, kept_rows = read_runs(out / "runs.csv")
-    if args.resume:
-        keys = C.plan_keys(rows, methods, seeds=seeds, duration_s=duration, include_all=include_all, seed_start=man["seed_start"])
+    keys = C.plan_keys(rows, methods, seeds=seeds, duration_s=duration, include_all=include_all, seed_start=man["seed_start"])
+    try:
+        folder = ResumableFolder.open(
+            out,
+            C.SPEC,
+            man,
+            keys=set(keys),
+            force=args.force,
+            resume=args.resume,
+            legacy=(lambda: legacy_runs(out / "runs.csv")) if legacy else None,
+        )
+    except ManifestDiffers as exc:
+        options, other = C.manifest_differences(exc.old, exc.new)
+        how = []
+        if options and args.resume:
+            how.append(
+                f"leave out {', '.join(o.partition(':')[0] for o in options)} to resume it with its "
+                f"stored settings (uavloc compare --out {out} --resume)"
+            )
+        elif options:
+            how.append(f"give --resume alone to go on with it with its stored settings (uavloc compare --out {out} --resume)")
+        if other or not args.resume:
+            how.append(f"give --force{' instead of --resume' if args.resume else ''} to start it afresh")
+        how.append("give another --out for a new comparison")
+        raise UavlocInputError(
+            f"{'--resume ' if args.resume else ''}--out {out}: holds a different comparison (it differs in: "
+            f"{'; '.join(options + other)}; see {out / C.MANIFEST}); " + ", or ".join(how)
+        ) from None
+    if not folder.started:
         print(
-            f"resuming {out}: {len(keys)} runs, {sum(k in done for k in keys)} done "
-            f"({C.settings_args(man)}{f'; the settings stored in {C.MANIFEST}' if stored is not None else ''})",
+            f"resuming {out}: {len(keys)} runs, {sum(k in folder.done for k in keys)} done "
+            f"({C.settings_args(man)}{f'; the settings stored in {C.MANIFEST}' if from_stored else ''})",
             file=sys.stderr,
         )
-    out.mkdir(parents=True, exist_ok=True)
-    C.write_manifest(out, man)
-    with run_progress("compare", Console(stderr=True)) as bar, open(out / "runs.csv", "w", newline="") as f:
-        # every finished run at once (row, method, seed, final error), so a stopped comparison keeps them
-        w = csv_module.writer(f)
-        w.writerow(RUNS_COLUMNS)
-        w.writerows(kept_rows)
-        f.flush()
+    done = {k: row["final_error_m"] for k, row in folder.done.items()}
+    complete = all(k in done for k in keys) and all((out / n).is_file() for n in C.SPEC.own_files)
+    try:
+        with run_progress("compare", Console(stderr=True)) as bar, folder:
+            # every finished run into runs.jsonl at once (row, method, seed, final error), so a stopped comparison keeps them
 
-        def on_result(cell, seed, r) -> None:
-            bad = isinstance(r, BaseException) or r is None
-            w.writerow(
-                [
-                    cell.row,
-                    cell.method,
-                    cell.estimator,
-                    seed,
-                    "" if bad else repr(float(r)),
-                    (f"{type(r).__name__}: {r}" if isinstance(r, BaseException) else "no estimate") if bad else "",
-                    " ".join(cell.overrides),
-                ]
+            def on_result(cell, seed, r) -> None:
+                row, ok = C.log_row(r)
+                folder.append(C.run_key(cell, seed), row, ok)
+
+            task = bar.add_task("runs", total=None)
+            cells = C.run_comparison(
+                seeds=seeds,
+                workers=args.workers,
+                duration_s=duration,
+                rows=rows,
+                methods=methods,
+                include_all=include_all,
+                on_plan=lambda n: bar.update(task, total=n),
+                on_run=lambda: bar.advance(task),
+                on_result=on_result,
+                done=done,
+                seed_start=man["seed_start"],
             )
-            f.flush()
-
-        task = bar.add_task("runs", total=None)
-        cells = C.run_comparison(
-            seeds=seeds,
-            workers=args.workers,
-            duration_s=duration,
-            rows=rows,
-            methods=methods,
-            include_all=include_all,
-            on_plan=lambda n: bar.update(task, total=n),
-            on_run=lambda: bar.advance(task),
-            on_result=on_result,
-            done=done,
-            seed_start=man["seed_start"],
-        )
-    csv, md = C.write_outputs(cells, out, seeds, duration)
+    finally:  # runs.csv from the run log, also when the comparison is stopped
+        if folder.appended or not (out / "runs.csv").is_file():
+            C.write_runs_csv(out / "runs.csv", folder.rows(), keys)
+    csv, md = out / "comparison.csv", out / "comparison.md"
+    if not complete:  # a rerun into a complete comparison writes nothing
+        C.write_outputs(cells, out, seeds, duration)
     heads = C.column_estimators(cells)
     cols = list(heads)
     t = Table(

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from sim.config.errors import UavlocInputError
+from sim.harness.resume import Resumable, manifest_text, versions
 from sim.harness.stats import bootstrap_interval
 
 NA = "n/a (not available)"
@@ -245,6 +246,9 @@ def plan_cells(rows=ROWS, methods=METHODS, *, include_all: bool = True, fixed: t
     return cells
 
 
+FLIGHT_FAILED = "the flight failed"  # a cell run's failure that is its result (the flight left its envelope)
+
+
 def _cell_job(doc: dict, overrides: tuple, seed: int, estimator: str) -> float | None:
     from sim.experiments.sweep import SweepPoint, row_failed, run_point, run_status
 
@@ -252,7 +256,7 @@ def _cell_job(doc: dict, overrides: tuple, seed: int, estimator: str) -> float |
     if row_failed(row):
         raise RuntimeError(row["termination"])
     if run_status(row["termination"]) == "flight_failed":  # its figures are no result: a failed run of the cell
-        raise RuntimeError(f"the flight failed: {row['termination']}")
+        raise RuntimeError(f"{FLIGHT_FAILED}: {row['termination']}")
     return row.get(f"{estimator}_final_error_m")
 
 
@@ -266,7 +270,7 @@ def _group_job(doc: dict, overrides: tuple, seed: int, estimators: tuple[str, ..
     if len(estimators) > 1:
         row = run_point(doc, SweepPoint(0, overrides + (f"seed={seed}",), (), seed), False)
         if run_status(row.get("termination")) == "flight_failed":  # the same flight for every cell: failed for each
-            return [RuntimeError(f"the flight failed: {row['termination']}") for _ in estimators]
+            return [RuntimeError(f"{FLIGHT_FAILED}: {row['termination']}") for _ in estimators]
         if not row_failed(row):
             return [row.get(f"{e}_final_error_m") for e in estimators]
     out = []
@@ -349,39 +353,22 @@ def run_comparison(
     cells = plan_cells(rows, methods, include_all=include_all, fixed=fixed)
     docs = {r.name: scenario_document(r.scenario)[0] for r in rows if any(c.row == r.name and c.available for c in cells)}
     done = done or {}
-    jobs, owner = [], []
     errs: dict[int, list] = {i: [] for i in range(len(cells))}
     seeds_of: dict[int, list] = {i: [] for i in range(len(cells))}
     failed: dict[int, int] = {i: 0 for i in range(len(cells))}
-    n_runs = 0
-    for overrides, members in flight_groups(cells, docs):
-        for s in range(seed_start, seed_start + seeds):
-            todo = []
-            for ci in members:
-                key = run_key(cells[ci], s)
-                if key in done:
-                    if done[key] is None:
-                        failed[ci] += 1
-                    else:
-                        errs[ci].append(float(done[key]))
-                        seeds_of[ci].append(s)
-                    continue
-                todo.append(ci)
-            if not todo:
+    for ci, c in enumerate(cells):
+        for s in range(seed_start, seed_start + seeds) if c.available else ():
+            key = run_key(c, s)
+            if key not in done:
                 continue
-            flight = overrides if len(todo) == len(members) or len(todo) > 1 else cells[todo[0]].overrides
-            jobs.append(
-                (docs[cells[todo[0]].row], flight, s, tuple(cells[ci].estimator for ci in todo), tuple(cells[ci].overrides for ci in todo))
-            )
-            owner.append(todo)
-            n_runs += len(todo)
+            if done[key] is None:
+                failed[ci] += 1
+            else:
+                errs[ci].append(float(done[key]))
+                seeds_of[ci].append(s)
+    jobs, owner = _flights(cells, docs, range(seed_start, seed_start + seeds), done)
     if on_plan is not None:
-        on_plan(n_runs)
-    # seed by seed (the progress bar's estimate holds from the first seed on), and within a seed the
-    # longest flights first (the batch fits of bias_ls cost about a flight each), so that the workers
-    # do not end on long ones one by one
-    order = sorted(range(len(jobs)), key=lambda j: (jobs[j][2], -_cost(cells, owner[j], jobs[j][1])))
-    jobs, owner = [jobs[j] for j in order], [owner[j] for j in order]
+        on_plan(sum(len(o) for o in owner))
     for j, res in map_unordered(_group_job, jobs, workers=workers):
         seed = jobs[j][2]
         results = [res] * len(owner[j]) if isinstance(res, BaseException) else res
@@ -412,6 +399,26 @@ def run_comparison(
             )
         )
     return out
+
+
+def _flights(cells: list, docs: dict[str, dict], seed_range: range, done) -> tuple[list[tuple], list[list[int]]]:
+    """(the flights still to fly, the cells each one serves): the runs of :func:`flight_groups` not in
+    ``done``, seed by seed (the progress bar's estimate holds from the first seed on), and within a seed
+    the longest flights first (the batch fits of bias_ls cost about a flight each), so that the workers
+    do not end on long ones one by one."""
+    jobs, owner = [], []
+    for overrides, members in flight_groups(cells, docs):
+        for s in seed_range:
+            todo = [ci for ci in members if run_key(cells[ci], s) not in done]
+            if not todo:
+                continue
+            flight = overrides if len(todo) == len(members) or len(todo) > 1 else cells[todo[0]].overrides
+            jobs.append(
+                (docs[cells[todo[0]].row], flight, s, tuple(cells[ci].estimator for ci in todo), tuple(cells[ci].overrides for ci in todo))
+            )
+            owner.append(todo)
+    order = sorted(range(len(jobs)), key=lambda j: (jobs[j][2], -_cost(cells, owner[j], jobs[j][1])))
+    return [jobs[j] for j in order], [owner[j] for j in order]
 
 
 def _cost(cells: list, members: list[int], overrides: tuple) -> float:
@@ -521,8 +528,11 @@ def write_outputs(cells: list, out_dir: Path, seeds: int, duration_s: float | No
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     csv, md = out_dir / "comparison.csv", out_dir / "comparison.md"
-    cells_frame(cells).to_csv(csv, index=False)
-    md.write_text(markdown(cells, seeds, duration_s))
+    from sim.harness.resume import atomic_write, write_text
+
+    frame = cells_frame(cells)
+    atomic_write(csv, lambda tmp: frame.to_csv(tmp, index=False))
+    write_text(md, markdown(cells, seeds, duration_s))
     return csv, md
 
 
@@ -559,9 +569,7 @@ _COMPARED = (*OPTIONS, "render", "scenarios", "version")
 
 
 def _versions() -> dict:
-    from sim.harness.resume import package_version
-
-    return {"manifest_format": MANIFEST_FORMAT, "uavloc": package_version()}
+    return versions(MANIFEST_FORMAT)
 
 
 def manifest(rows, methods, *, seeds: int, duration_s: float | None, include_all: bool, seed_start: int = 0) -> dict:
@@ -590,53 +598,34 @@ def manifest(rows, methods, *, seeds: int, duration_s: float | None, include_all
         "render": False,
         "scenarios": scenarios,
     }
-    return json.loads(_manifest_text(man))
+    return json.loads(manifest_text(man, MANIFEST))
 
 
-def _manifest_text(man: dict) -> str:
-    try:
-        return json.dumps(man, indent=2, sort_keys=True, allow_nan=False) + "\n"
-    except (ValueError, TypeError) as exc:
-        raise UavlocInputError(
-            f"a scenario of the comparison cannot be stored as JSON ({exc}); NaN, infinities and non-text keys are not allowed"
-        ) from None
-
-
-def write_manifest(out_dir: Path, man: dict) -> Path:
-    """Write ``comparison.json`` into ``out_dir`` (a temporary name, then renamed)."""
-    import os
-    import tempfile
-
-    path = Path(out_dir) / MANIFEST
-    from sim.harness.resume import umask_mode
-
-    fd, tmp = tempfile.mkstemp(prefix=f".{MANIFEST}.", suffix=".tmp", dir=path.parent)
-    os.chmod(tmp, umask_mode())  # not mkstemp's 0o600
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(_manifest_text(man))
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return path
+# The comparison folder (sim.harness.resume): comparison.json, runs.jsonl (one line per cell run, keyed
+# by run_key) and the outputs written from them.
+SPEC = Resumable(
+    kind="comparison",
+    command="compare",
+    manifest=MANIFEST,
+    compared=_COMPARED,
+    set_by=OPTIONS,
+    own_files=("comparison.csv", "comparison.md", "runs.csv"),
+    older=("comparison.csv", "comparison.md", "runs.csv"),  # without comparison.json: an older uavloc's
+    opaque=("scenarios", "version"),
+    defaults={"seed_start": 0},  # manifests written before --eval flew the tuning seeds
+)
 
 
 def read_manifest(out_dir: Path) -> dict | None:
     """The ``comparison.json`` of ``out_dir``, or None when it has none (a folder of an older uavloc)."""
-    path = Path(out_dir) / MANIFEST
-    if not path.is_file():
-        return None
-    try:
-        man = json.loads(path.read_text())
-        if not isinstance(man, dict) or any(k not in man for k in OPTIONS):
-            raise ValueError("not a comparison manifest")
-    except (ValueError, UnicodeDecodeError) as exc:
+    from sim.harness.resume import read_manifest as read
+
+    man = read(out_dir, SPEC)
+    if man is not None and any(k not in man for k in OPTIONS if k != "seed_start"):
         raise UavlocInputError(
-            f"{path}: unreadable comparison manifest ({exc}); give another --out, or --force to start a comparison there afresh"
-        ) from None
+            f"{Path(out_dir) / MANIFEST}: unreadable comparison manifest (not a comparison manifest); give another --out, "
+            "or --force to start a comparison there afresh"
+        )
     return man
 
 
@@ -702,8 +691,49 @@ def manifest_differences(old: dict, new: dict) -> tuple[list[str], list[str]]:
 
 
 def plan_keys(rows, methods, *, seeds: int, duration_s: float | None, include_all: bool, seed_start: int = 0) -> list[tuple]:
-    """The :func:`run_key` of every run a comparison flies (nothing flown)."""
-    from sim.experiments.sweep import run_overrides
+    """The :func:`run_key` of every run a comparison flies, in the order an uninterrupted in-process
+    comparison flies them (runs.csv's order; nothing flown)."""
+    from sim.experiments.sweep import run_overrides, scenario_document
 
     cells = plan_cells(rows, methods, include_all=include_all, fixed=run_overrides((), duration_s))
-    return [run_key(c, s) for c in cells if c.available for s in range(seed_start, seed_start + seeds)]
+    docs = {r.name: scenario_document(r.scenario)[0] for r in rows if any(c.row == r.name and c.available for c in cells)}
+    jobs, owner = _flights(cells, docs, range(seed_start, seed_start + seeds), {})
+    return [run_key(cells[ci], job[2]) for job, members in zip(jobs, owner) for ci in members]
+
+
+# --- the run log's rows and runs.csv -----------------------------------------------------------------
+
+RUNS_COLUMNS = ["row", "method", "estimator", "seed", "final_error_m", "failure", "overrides"]
+
+
+def failure_is_result(failure: str) -> bool:
+    """A cell run's ``failure`` that is its result, not a run to fly again: no estimate, or a flight that
+    left its envelope (the same again on every rerun); a run that raised is flown again on a rerun."""
+    return failure in ("", "no estimate") or failure.startswith(f"RuntimeError: {FLIGHT_FAILED}")
+
+
+def log_row(result) -> tuple[dict, bool]:
+    """(the run log's row of one cell run's ``result`` (final error m, None, or the exception), ok)."""
+    bad = isinstance(result, BaseException) or result is None
+    failure = (f"{type(result).__name__}: {result}" if isinstance(result, BaseException) else "no estimate") if bad else ""
+    return {"final_error_m": None if bad else float(result), "failure": failure}, failure_is_result(failure)
+
+
+def write_runs_csv(path: Path, rows: dict, order: list) -> None:
+    """runs.csv (one line per cell run, :data:`RUNS_COLUMNS`) from the run log's ``rows`` (run key ->
+    row), in ``order`` (:func:`plan_keys`), atomically."""
+    import csv
+
+    from sim.harness.resume import atomic_write
+
+    def write(tmp: Path) -> None:
+        with open(tmp, "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(RUNS_COLUMNS)
+            planned = set(order)
+            for key in [k for k in order if k in rows] + [k for k in rows if k not in planned]:
+                r, fe = rows[key], rows[key]["final_error_m"]
+                row, method, estimator, seed, overrides = key
+                w.writerow([row, method, estimator, seed, "" if fe is None else repr(float(fe)), r["failure"], overrides])
+
+    atomic_write(Path(path), write)

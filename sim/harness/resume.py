@@ -271,7 +271,7 @@ class ResumableFolder:
             older = [n for n in spec.older if (out_dir / n).exists()]
             if older and legacy is None:
                 raise UavlocInputError(
-                    f"--out {out_dir}: holds a {spec.kind} written by an older uavloc ({', '.join(older)}; no {spec.manifest}), "
+                    f"--out {out_dir}: holds an earlier {spec.kind} written by an older uavloc ({', '.join(older)}; no {spec.manifest}), "
                     f"which cannot be resumed: give another --out, or --force to replace those files"
                 )
             if resume and legacy is None:

@@ -214,6 +214,11 @@ SWEEP_MARKERS = ("sweep.json", "runs.jsonl")  # uavloc sweep: its manifest and r
 STUDY_FILE = "study.json"  # uavloc study --out (with runs.csv)
 COMPARE_FILES = ("comparison.csv", "comparison.md")  # uavloc compare (with runs.csv)
 BUDGET_FILES = ("budget.csv", "budget.md", "budget.png")  # uavloc budget (with runs.csv)
+# The manifests of the resumable folders (sim.harness.resume) besides sweep.json: each beside a runs.jsonl,
+# so the run log alone tells no command (a log without any manifest is an older sweep's)
+COMPARE_MANIFEST = "comparison.json"  # sim.experiments.compare.MANIFEST
+BUDGET_MANIFEST = "budget_manifest.json"  # sim.experiments.budget.MANIFEST
+STUDY_MANIFEST = "study_manifest.json"  # sim.experiments.study.MANIFEST
 # The header of the runs.csv each command writes: told apart when runs.csv is all a folder holds.
 _COMPARE_RUNS_HEAD = ["row", "method", "estimator", "seed"]  # sim.cli.compare.RUNS_COLUMNS
 _BUDGET_RUNS_HEAD = ["case", "seed"]  # sim.experiments.budget: one row per (case, seed)
@@ -250,16 +255,18 @@ def folder_owner(folder: Path) -> str | None:
     if not f.is_dir() or not any(f.iterdir()):
         return None
     has = lambda name: (f / name).is_file()  # noqa: E731 (a local shorthand)
-    if has(STUDY_FILE):
+    if has(STUDY_FILE) or has(STUDY_MANIFEST):
         return "study"
-    if any(has(n) for n in SWEEP_MARKERS):
+    if has("sweep.json"):
         return "sweep"
-    if any(has(n) for n in (*COMPARE_FILES, "comparison.json")):
+    if any(has(n) for n in (*COMPARE_FILES, COMPARE_MANIFEST)):
         return "compare"
-    if any(has(n) for n in BUDGET_FILES):
+    if any(has(n) for n in (*BUDGET_FILES, BUDGET_MANIFEST)):
         return "budget"
     if any(has(n) for n in (*RUN_FILES, "scenario.yaml", "recording.rrd")):
         return "run"
+    if has("runs.jsonl"):  # a run log without a manifest: an older sweep's
+        return "sweep"
     if has("runs.csv"):
         head = _runs_csv_head(f)
         for kind, want in (("compare", _COMPARE_RUNS_HEAD), ("budget", _BUDGET_RUNS_HEAD), ("study", _STUDY_RUNS_HEAD)):
@@ -299,23 +306,22 @@ def folder_kind(folder: Path) -> str:
             "error with each source alone and with all but it), budget.png (its bar chart), budget.csv (the same "
             "figures) and runs.csv (one line per run)"
         )
-    if any(has(n) for n in SWEEP_MARKERS):
+    owner = folder_owner(f)
+    if owner == "sweep":
         raise UavlocInputError(
             f"{f}: a `uavloc sweep` folder with no results yet (no results.csv / results.parquet: no run has "
             "finished); rerun the same uavloc sweep command with --out pointing here to resume it, then report it"
         )
-    if has("runs.csv"):
-        head = _runs_csv_head(f)
-        if head[: len(_COMPARE_RUNS_HEAD)] == _COMPARE_RUNS_HEAD:
-            raise UavlocInputError(
-                f"{f}: a stopped `uavloc compare` folder (runs.csv only: comparison.csv and comparison.md are "
-                f"written when the comparison ends), not a run, sweep or study folder: {_SUPPORTED}. Finish it with "
-                f"uavloc compare --resume --out {f} (its comparison.json keeps the settings) to get its table, "
-                "comparison.md"
-            )
-        if head[: len(_BUDGET_RUNS_HEAD)] == _BUDGET_RUNS_HEAD:
+    if owner == "compare":
+        raise UavlocInputError(
+            f"{f}: a stopped `uavloc compare` folder (comparison.csv and comparison.md are written when the "
+            f"comparison ends), not a run, sweep or study folder: {_SUPPORTED}. Finish it with uavloc compare "
+            f"--resume --out {f} (its comparison.json keeps the settings) to get its table, comparison.md"
+        )
+    if owner in ("budget", "study") or has("runs.csv"):
+        if owner == "budget":
             what = "a `uavloc budget` folder without its budget.csv, budget.md and budget.png"
-        elif head[: len(_STUDY_RUNS_HEAD)] == _STUDY_RUNS_HEAD:
+        elif owner == "study":
             what = "a `uavloc study` folder without its study.json (uavloc study --out writes both; the study report needs study.json)"
         else:
             what = (
