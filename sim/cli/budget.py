@@ -7,7 +7,7 @@ from pathlib import Path
 
 from sim.config.errors import UavlocInputError
 
-from sim.cli.common import out_path
+from sim.cli.common import add_resume_options, out_path, resume_rule
 
 
 def add_parser(sub) -> None:
@@ -16,8 +16,9 @@ def add_parser(sub) -> None:
         help="error budget: final error with each error source alone, and with all but it",
         description="For each error source of SCENARIO (sim/experiments/budget.py: SOURCES), run the thesis "
         "pipeline with ONLY that source on and with everything BUT it, over --seeds; write budget.csv, "
-        "budget.md, budget.png and runs.csv into --out. --out must be a new folder or an earlier budget's "
-        "(with --force); a run, sweep, study or compare folder is refused.",
+        "budget.md, budget.png and runs.csv into --out (and budget_manifest.json, its settings, and runs.jsonl, one "
+        "line per run). --out must be a new folder or an earlier budget's; a run, sweep, study or compare folder is "
+        "refused. " + resume_rule("budget"),
     )
     p.add_argument("scenario")
     p.add_argument("--seeds", type=int, default=10)
@@ -31,12 +32,7 @@ def add_parser(sub) -> None:
         "--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE", help="a fixed override for every run (repeatable)"
     )
     p.add_argument("--out", type=out_path, default=None)
-    p.add_argument(
-        "--force",
-        action="store_true",
-        help="replace an earlier budget's files in --out (budget.csv, budget.md, budget.png, runs.csv; "
-        "nothing else); a folder with another command's files is refused even so",
-    )
+    add_resume_options(p, "budget", "budget_manifest.json, runs.jsonl, budget.csv, budget.md, budget.png, runs.csv")
     p.set_defaults(func=main)
 
 
@@ -46,13 +42,13 @@ def main(args: argparse.Namespace) -> int:
     from sim.cli.common import run_progress
     from sim.output.outdir import default_out_dir
     from sim.output.outdir import check_out_dir
-    from sim.experiments.budget import check_out_folder, clear_budget_files, markdown, run_budget, write_outputs
+    from sim.experiments.budget import OWN_FILES, check_out_folder, markdown, run_budget, write_outputs
 
     if args.workers < 1:
         raise UavlocInputError(f"--workers must be >= 1, got {args.workers}")
     out = check_out_dir(args.out or default_out_dir(f"budget-{Path(args.scenario).stem}"))
-    force = bool(getattr(args, "force", False))
-    earlier = check_out_folder(out, force=force)  # before any run
+    force, resume = bool(getattr(args, "force", False)), bool(getattr(args, "resume", False))
+    check_out_folder(out, force=force, resume=resume)  # before any run
     con = Console(stderr=True)
     # the same progress as `uavloc sweep` / `study`: a bar on a terminal, whole lines in a log
     with run_progress("budget", con) as bar:
@@ -75,12 +71,14 @@ def main(args: argparse.Namespace) -> int:
             sources=[s for s in args.sources.split(",") if s] if args.sources else None,
             fixed=tuple(args.overrides),
             progress=progress,
+            out_dir=out,  # resumable: the runs in its runs.jsonl are not flown again (--force: its own files go first)
+            force=force,
+            resume=resume,
         )
     dur = f", {args.duration:g} s" if args.duration else ""
     title = f"{Path(args.scenario).stem}: error budget ({_seeds(len(res.seeds))}{dur}, {'rendered' if args.render else 'analytic'})"
-    if earlier:  # --force: the earlier budget's files go once the new runs are done (nothing else is touched)
-        clear_budget_files(out)
-    write_outputs(res, out, title)
+    if res.flown or force or not all((out / n).is_file() for n in OWN_FILES):  # a rerun of a complete budget writes nothing
+        write_outputs(res, out, title)
     print(markdown(res, title))
     print(f"written: {out}/budget.csv, budget.md, budget.png, runs.csv")
     return 0

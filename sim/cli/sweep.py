@@ -6,7 +6,7 @@ A ``.yaml``/``.yml`` argument whose top level has ``grid:`` or ``random:`` is a 
 
 from __future__ import annotations
 
-from sim.cli.common import table_console, out_path
+from sim.cli.common import add_resume_options, out_path, resume_rule, table_console
 
 import argparse
 import math
@@ -23,7 +23,8 @@ def add_parser(sub) -> None:
         help="sweep scenario keys (wind, sensor noise, ...) over seeds, locally or on a Dask cluster",
         description="Run SCENARIO over the cartesian product of --grid values and --seeds, or run a sweep file "
         "(FILE.yaml with grid: and/or random:, docs/sweeps.md; --duration and --seeds override the file); write "
-        "results.csv, results.parquet, summary.csv and errors.png into --out.",
+        "results.csv, results.parquet, summary.csv, intervals.csv and errors.png into --out (and sweep.json, its "
+        "settings, and runs.jsonl, one line per run). " + resume_rule("sweep"),
     )
     p.add_argument("scenario", help="a scenario (name or path) swept with --grid, or a sweep file FILE.yaml")
     p.add_argument(
@@ -53,6 +54,7 @@ def add_parser(sub) -> None:
         default=None,
         help="output folder (default sweeps/<scenario>-<time>); rerunning into the same folder resumes",
     )
+    add_resume_options(p, "sweep", "sweep.json, runs.jsonl, results.csv, results.parquet, summary.csv, intervals.csv, errors.png")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=main)
 
@@ -295,6 +297,8 @@ def main(args: argparse.Namespace) -> int:
                 on_row=lambda row: bar.advance(task),
                 samples=samples,
                 sweep_file=sweep_file,
+                force=args.force,
+                resume=args.resume,
             )
         except SweepFailedError as exc:
             print(f"uavloc sweep: {exc}", file=sys.stderr)

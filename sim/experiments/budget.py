@@ -20,6 +20,11 @@ in ``thesis_orbit``) is "not in this scenario": it is not run and its row has no
 Runs with identical override sets are run once (with two sources "only A" is "all but B").
 The figure is ``true_average`` final error (the thesis's Table 5.1 row, ``mission.center_estimator``
 as in the scenario), mean and sd over seeds. Nothing is tuned.
+
+With ``out_dir`` the budget's folder is resumable (:mod:`sim.harness.resume`): ``budget_manifest.json``
+(the scenario document, the fixed overrides, seeds, duration, camera, source subset, versions) and
+``runs.jsonl`` (one line per distinct run, keyed by its override set and seed); a rerun with the same
+settings flies only the runs not in the log, and its tables equal an uninterrupted budget's.
 """
 
 from __future__ import annotations
@@ -33,6 +38,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from sim.config.errors import UavlocInputError
+from sim.harness.resume import LOG, Resumable, ResumableFolder, atomic_write, versions, write_text
 
 _SENS = "telemetry.sensors.sensors"
 
@@ -166,6 +172,7 @@ class BudgetResult:
     seeds: list[int]
     subset: Optional[list[str]] = None  # --sources: the sources budgeted (every other one off in every run)
     not_in_scenario: list[str] = field(default_factory=list)  # sources already off in the scenario (not run)
+    flown: int = 0  # runs flown by this call (the others were in the folder's run log)
 
 
 def run_budget(
@@ -180,10 +187,16 @@ def run_budget(
     fixed: tuple[str, ...] = (),
     table: Optional[dict[str, tuple[str, ...]]] = None,
     progress: Optional[Callable[[int, int], None]] = None,
+    out_dir: Optional[Path] = None,
+    force: bool = False,
+    resume: bool = False,
 ) -> BudgetResult:
     """Run the budget of ``scenario`` (name or path); ``sources``: a subset (every other source off in
     every run); ``fixed``: overrides for every run; ``table``: a source table to use instead of
-    :func:`sources_for` (all of it, or ``sources`` of it)."""
+    :func:`sources_for` (all of it, or ``sources`` of it). ``out_dir``: the budget's resumable folder
+    (its manifest and run log; the runs logged there are not flown again; ``force``: its own files
+    deleted first; ``resume``: refused unless it holds a budget to go on with). ``progress(done, total)``
+    counts the runs logged earlier as done."""
     from sim.experiments.sweep import (
         experiment_inputs,
         map_unordered,
@@ -214,13 +227,29 @@ def run_budget(
             if key not in unique:
                 unique[key] = len(tasks)
                 tasks.append((doc, tuple(fixed) + c.overrides, s, duration_s, render))
-    results: dict[int, dict] = {}
-    for done, (i, res) in enumerate(map_unordered(_run, tasks, workers=workers), 1):
-        if isinstance(res, BaseException):
-            res = {"termination": f"error: {type(res).__name__}: {res}"}
-        results[i] = res
-        if progress is not None:
-            progress(done, len(tasks))
+    keys = list(unique)  # the run key of each task (its override set and seed)
+    folder = None
+    if out_dir is not None:
+        man = _manifest(doc, path, fixed, seed_list, duration_s, render, names if subset else None)
+        folder = ResumableFolder.open(out_dir, SPEC, man, keys=set(keys), force=force, resume=resume, where=str(path))
+    results: dict[int, dict] = {i: folder.done[k] for i, k in enumerate(keys) if k in folder.done} if folder else {}
+    todo = [i for i in range(len(tasks)) if i not in results]
+    if progress is not None and results:
+        progress(len(results), len(tasks))
+    from sim.experiments.sweep import row_failed
+    from sim.harness.resume import json_safe
+
+    try:
+        for done, (j, res) in enumerate(map_unordered(_run, [tasks[i] for i in todo], workers=workers), len(results) + 1):
+            if isinstance(res, BaseException):
+                res = {"termination": f"error: {type(res).__name__}: {res}"}
+            i = todo[j]
+            results[i] = folder.append(keys[i], res, ok=not row_failed(res)) if folder is not None else json_safe(res)
+            if progress is not None:
+                progress(done, len(tasks))
+    finally:
+        if folder is not None:
+            folder.close()
     runs = []
     for c in cases:
         for s in seed_list:
@@ -234,7 +263,7 @@ def run_budget(
                     "termination": r.get("termination", ""),
                 }
             )
-    return BudgetResult(summarise(runs, names, absent), runs, seed_list, subset, absent)
+    return BudgetResult(summarise(runs, names, absent), runs, seed_list, subset, absent, flown=len(todo))
 
 
 def _stats(runs: list[dict], case: str) -> tuple[float, float, int]:
@@ -369,7 +398,42 @@ def markdown(res: BudgetResult, title: str) -> str:
 
 # What `uavloc budget` writes into --out; the files other commands write there (never replaced).
 OWN_FILES = ("budget.csv", "budget.md", "budget.png", "runs.csv")
+MANIFEST = "budget_manifest.json"  # (sim.output.report.BUDGET_MANIFEST)
+MANIFEST_FORMAT = 1
 _BUDGET_RUNS_HEAD = ["case", "seed"]  # the head of a budget's runs.csv (as sim.output.report tells it)
+
+# The budget's resumable folder (sim.harness.resume): its manifest, the settings that define its runs and
+# the option that sets each, its outputs (what --force deletes). A folder with the outputs and no
+# manifest is an older uavloc's budget: it has no run log to resume from.
+SPEC = Resumable(
+    kind="budget",
+    manifest=MANIFEST,
+    compared=("version", "scenario", "fixed", "seeds", "duration_s", "render", "sources"),
+    set_by={
+        "scenario": "SCENARIO, its file's contents",
+        "fixed": "--set",
+        "seeds": "--seeds / --seed-start",
+        "duration_s": "--duration",
+        "render": "--render / --no-render",
+        "sources": "--sources",
+    },
+    own_files=OWN_FILES,
+    older=OWN_FILES,
+    opaque=("scenario", "version"),
+)
+
+
+def _manifest(doc: dict, source, fixed, seeds: list[int], duration_s, render: bool, sources) -> dict:
+    return {
+        "version": versions(MANIFEST_FORMAT),
+        "scenario_source": str(source),
+        "scenario": doc,
+        "fixed": list(fixed),
+        "seeds": list(seeds),
+        "duration_s": duration_s,
+        "render": bool(render),
+        "sources": None if sources is None else list(sources),
+    }
 
 
 def _other_files() -> tuple[str, ...]:
@@ -381,10 +445,10 @@ def _other_files() -> tuple[str, ...]:
         + report.SWEEP_RESULTS
         + report.SWEEP_MARKERS
         + ("summary.csv", "errors.png")
-        + (report.STUDY_FILE,)
+        + (report.STUDY_FILE, report.STUDY_MANIFEST, report.COMPARE_MANIFEST)
         + report.COMPARE_FILES
     )
-    return tuple(dict.fromkeys(n for n in names if n not in OWN_FILES))
+    return tuple(dict.fromkeys(n for n in names if n not in SPEC.files))
 
 
 def _runs_csv_is_budgets(out: Path) -> bool:
@@ -396,49 +460,58 @@ def _runs_csv_is_budgets(out: Path) -> bool:
     return head[: len(_BUDGET_RUNS_HEAD)] == _BUDGET_RUNS_HEAD
 
 
-def check_out_folder(out: Path, force: bool = False) -> list[str]:
+def check_out_folder(out: Path, force: bool = False, resume: bool = False) -> list[str]:
     """Before any run: :class:`UavlocInputError` if ``out`` holds another command's files (a run,
-    sweep, study or compare folder; even with ``force``), or an earlier budget's files without
-    ``force``. Returns the earlier budget's files (what :func:`clear_budget_files` deletes)."""
+    sweep, study or compare folder; even with ``force``), or an earlier budget's files that cannot be
+    resumed (an older uavloc's: no budget_manifest.json) without ``force``, or (``resume``) no budget to
+    go on with. Returns the budget's own files there (what ``force`` deletes before the first run)."""
     out = Path(out)
+    if resume and force:
+        raise UavlocInputError("--resume and --force: choose one (--force starts the budget afresh)")
     if not out.is_dir():
-        return []
-    other = [n for n in _other_files() if (out / n).exists()]
-    if (out / "runs.csv").exists() and not _runs_csv_is_budgets(out):
-        other.append("runs.csv (not a budget's: its header is not case,seed,...)")
-    if other:
+        mine: list[str] = []
+    else:
+        other = [n for n in _other_files() if (out / n).exists()]
+        if (out / "runs.csv").exists() and not _runs_csv_is_budgets(out):
+            other.append("runs.csv (not a budget's: its header is not case,seed,...)")
+        if (out / LOG).exists() and not (out / MANIFEST).exists():
+            other.append(f"{LOG} (not a budget's: no {MANIFEST} beside it)")
+        if other:
+            raise UavlocInputError(
+                f"--out {out}: the folder holds another command's files ({', '.join(other)}); "
+                "uavloc budget does not write there (not even with --force): give a new folder"
+            )
+        mine = [n for n in SPEC.files if (out / n).exists()]
+        older = [n for n in OWN_FILES if (out / n).exists()]
+        if older and not (out / MANIFEST).exists() and not force:
+            raise UavlocInputError(
+                f"--out {out}: the folder holds an earlier budget ({', '.join(older)}) written by an older uavloc "
+                f"(no {MANIFEST}), which cannot be resumed; give a new folder, or add --force to replace those files"
+            )
+    if resume and not (out / MANIFEST).is_file():
         raise UavlocInputError(
-            f"--out {out}: the folder holds another command's files ({', '.join(other)}); "
-            "uavloc budget does not write there (not even with --force): give a new folder"
-        )
-    mine = [n for n in OWN_FILES if (out / n).exists()]
-    if mine and not force:
-        raise UavlocInputError(
-            f"--out {out}: the folder holds an earlier budget ({', '.join(mine)}); give a new folder, or add --force to replace those files"
+            f"--resume: --out {out} holds no budget to go on with (no {MANIFEST}); leave out --resume to start one there"
         )
     return mine
 
 
-def clear_budget_files(out: Path) -> None:
-    """Delete an earlier budget's files in ``out`` (:data:`OWN_FILES`, nothing else)."""
-    for n in OWN_FILES:
-        p = Path(out) / n
-        if p.is_file():
-            p.unlink()
-
-
 def write_outputs(res: BudgetResult, out: Path, title: str) -> dict[str, Path]:
+    """budget.csv, budget.md, budget.png and runs.csv into ``out``, each to a temporary name, then renamed."""
     out.mkdir(parents=True, exist_ok=True)
     paths = {"csv": out / "budget.csv", "md": out / "budget.md", "png": out / "budget.png", "runs": out / "runs.csv"}
-    with open(paths["csv"], "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(res.rows[0]))
-        w.writeheader()
-        w.writerows(res.rows)
-    with open(paths["runs"], "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(res.runs[0]))
-        w.writeheader()
-        w.writerows(res.runs)
-    paths["md"].write_text(markdown(res, title))
+
+    def table(rows: list[dict]) -> Callable[[Path], None]:
+        def write(tmp: Path) -> None:
+            with open(tmp, "w", newline="") as fh:
+                w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+                w.writeheader()
+                w.writerows(rows)
+
+        return write
+
+    atomic_write(paths["csv"], table(res.rows))
+    atomic_write(paths["runs"], table(res.runs))
+    write_text(paths["md"], markdown(res, title))
     plot(res, paths["png"], title)
     return paths
 
@@ -477,6 +550,6 @@ def plot(res: BudgetResult, path: Path, title: str) -> Path:
     ax.set_title("\n".join([title] + note), fontsize=10 if not note else 8)
     ax.legend(fontsize=7, loc="lower right")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
     plt.close(fig)
     return path
