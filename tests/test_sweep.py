@@ -236,10 +236,10 @@ def test_study_keeps_finished_runs_on_ctrl_c_and_writes_no_nan(tmp_path, monkeyp
         return real(doc, ov, render)
 
     monkeypatch.setattr(study_mod, "_run", interrupt_third)
-    res = study_mod.thesis_study(2, duration_s=8, mc_samples=2000, runs_path=tmp_path / "runs.jsonl")
+    res = study_mod.thesis_study(2, duration_s=8, mc_samples=2000, out_dir=tmp_path)
     assert res.interrupted and len(res.runs) == 2
     logged = [json.loads(x) for x in (tmp_path / "runs.jsonl").read_text().splitlines()]
-    assert [r["seed"] for r in logged] == [0, 0] and len(logged) == 2
+    assert [r["key"][0] for r in logged] == [0, 0] and len(logged) == 2 and all(r["status"] == "ok" for r in logged)
     # only seed 0 without/with rejection: "with" has one run, its std over seeds is 0, no NaN anywhere
     text = study_mod.dumps_study(res)
     assert "NaN" not in text and "Infinity" not in text

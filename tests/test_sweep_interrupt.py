@@ -118,7 +118,7 @@ handler = signal.getsignal(signal.SIGINT)
 def stop(run):
     raise KeyboardInterrupt
 
-res = thesis_study(2, duration_s=60, workers=2, mc_samples=2000, on_run=stop, runs_path=sys.argv[1])
+res = thesis_study(2, duration_s=60, workers=2, mc_samples=2000, on_run=stop, out_dir=sys.argv[1])
 print(json.dumps({"interrupted": res.interrupted, "runs": len(res.runs),
                   "levels_restored": {n: logging.getLogger(n).level for n in names} == levels,
                   "sigint_restored": signal.getsignal(signal.SIGINT) is handler}))
@@ -129,7 +129,9 @@ def test_study_stopped_by_its_caller_closes_the_cluster_quietly(tmp_path):
     """Ctrl-C while the parent handles a finished run (here raised by ``on_run``), the workers not
     signalled: the cluster is closed at once all the same, the workers told to log nothing first."""
     runs = tmp_path / "runs.jsonl"
-    done = subprocess.run([sys.executable, "-c", STUDY_STOPPED_BY_CALLER, str(runs)], cwd=REPO, capture_output=True, text=True, timeout=300)
+    done = subprocess.run(
+        [sys.executable, "-c", STUDY_STOPPED_BY_CALLER, str(tmp_path)], cwd=REPO, capture_output=True, text=True, timeout=300
+    )
     assert done.returncode == 0, done.stderr
     assert "Traceback" not in done.stderr and "distributed." not in done.stderr, done.stderr
     assert json.loads(done.stdout) == {"interrupted": True, "runs": 1, "levels_restored": True, "sigint_restored": True}

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from sim.cli.common import table_console, out_path
+from sim.cli.common import add_resume_options, out_path, resume_rule, table_console
 
 import argparse
 import sys
@@ -15,7 +15,9 @@ def add_parser(sub) -> None:
         "study",
         help="thesis reproduction: thesis_orbit over N seeds vs the Monte Carlo r95 and Table 5.1",
         description="Fly SCENARIO (default thesis_orbit) for --seeds seeds without and with the crosswind rejection "
-        "of thesis ch. 5; compare pooled raw errors with the Monte Carlo 95% radius and filter errors with Table 5.1.",
+        "of thesis ch. 5; compare pooled raw errors with the Monte Carlo 95% radius and filter errors with Table 5.1. "
+        "With --out: runs.csv and study.json there (and study_manifest.json, its settings, and runs.jsonl, one line "
+        "per run). " + resume_rule("study"),
     )
     p.add_argument("--scenario", default="thesis_orbit")
     p.add_argument("--seeds", type=int, default=20)
@@ -28,7 +30,14 @@ def add_parser(sub) -> None:
     p.add_argument("--scheduler", default=None)
     p.add_argument("--json", action="store_true", help="print machine-readable results")
     p.add_argument("--out", type=out_path, default=None, help="also write per-run rows (CSV) and the result (JSON) here")
+    add_resume_options(p, "study", "study_manifest.json, runs.jsonl, runs.csv, study.json")
     p.set_defaults(func=main)
+
+
+def _write_csv(frame, path) -> None:
+    from sim.harness.resume import atomic_write
+
+    atomic_write(path, lambda tmp: frame.to_csv(tmp, index=False))
 
 
 def main(args: argparse.Namespace) -> int:
@@ -44,6 +53,8 @@ def main(args: argparse.Namespace) -> int:
         raise UavlocInputError(f"--seeds must be >= 2 (spread over seeds is reported), got {args.seeds}")
     if not (0 <= args.reject_crosswind_deg <= 90):
         raise UavlocInputError(f"--reject-crosswind-deg must be in 0..90, got {args.reject_crosswind_deg}")
+    if args.out is None and (args.resume or args.force):
+        raise UavlocInputError(f"{'--resume' if args.resume else '--force'} needs --out (the folder of the study to go on with or replace)")
     if args.out is not None:  # before the runs, not after them
         from sim.output.outdir import check_out_dir, refuse_foreign_folder
 
@@ -69,22 +80,27 @@ def main(args: argparse.Namespace) -> int:
                 workers=args.workers,
                 scheduler=args.scheduler,
                 on_run=lambda r: bar.advance(task),
+                out_dir=args.out,  # resumable: the runs in its runs.jsonl are not flown again
+                force=args.force,
+                resume=args.resume,
             )
         except StudyFailedError as exc:  # no figure; what was flown is kept
             where = ""
             if args.out is not None:
                 args.out.mkdir(parents=True, exist_ok=True)
-                pd.DataFrame(exc.runs).to_csv(args.out / "runs.csv", index=False)
+                _write_csv(pd.DataFrame(exc.runs), args.out / "runs.csv")
                 where = f"; the runs are in {args.out / 'runs.csv'}"
             print(f"uavloc {exc}{where}", file=sys.stderr)
             return 1
     from sim.experiments.study import dumps_study
 
     text = dumps_study(res)  # strict JSON: NaN figures are null
-    if args.out is not None:
+    if args.out is not None:  # from the run log (the figures of the runs it holds)
+        from sim.harness.resume import write_text
+
         args.out.mkdir(parents=True, exist_ok=True)
-        pd.DataFrame(res.runs).to_csv(args.out / "runs.csv", index=False)
-        (args.out / "study.json").write_text(text)
+        _write_csv(pd.DataFrame(res.runs), args.out / "runs.csv")
+        write_text(args.out / "study.json", text)
     if res.interrupted:
         print(f"uavloc study: interrupted after {len(res.runs)} finished runs; figures are over those", file=sys.stderr)
     if res.failed:

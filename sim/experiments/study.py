@@ -8,19 +8,21 @@ flown geometry (median gimbal and attitude of the pooled samples) with the
 scenario's own error budget (U = 2 sigma). Filtered final errors are set
 beside Table 5.1. Nothing here is tuned to match the thesis.
 
-Reliability: every finished run is kept. With ``runs_path`` each run's row is
-appended to a JSON-lines file (flush + fsync) as it finishes; on Ctrl-C the
-study stops, and returns what it has with ``interrupted=True`` (or re-raises
-KeyboardInterrupt if no run finished). Runs that failed (``termination:
-error: ...``) are counted in ``failed`` and left out of the statistics.
-:func:`study_payload` is the JSON form with every NaN as null.
+Reliability: every finished run is kept. With ``out_dir`` the study's folder is resumable
+(:mod:`sim.harness.resume`): ``study_manifest.json`` (the scenario document, seeds, rejection angle,
+duration, camera, versions) and ``runs.jsonl``, one line per run (keyed by seed and rejection; its
+pooled errors and geometry with it) appended (flush + fsync) as it finishes; a rerun with the same
+settings flies only the runs not in the log, and its figures equal an uninterrupted study's. On Ctrl-C
+the study stops, and returns what it has with ``interrupted=True`` (or re-raises KeyboardInterrupt if
+no run finished). Runs that failed (``termination: error: ...``) are counted in ``failed`` and left
+out of the statistics (and flown again by a rerun). :func:`study_payload` is the JSON form with every
+NaN as null.
 """
 
 from __future__ import annotations
 
 import json
 import math
-import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable, Optional
@@ -32,11 +34,32 @@ from sim.harness.stats import bootstrap_interval
 from localization.sensitivity import Nominal, Uncertainty, monte_carlo
 from sim.config.scenario import Scenario
 from sim.experiments.sweep import (
-    _json_safe,
     map_unordered,
     run_overrides,
     scenario_document,
     scenario_from_document,
+)
+from sim.harness.resume import Resumable, ResumableFolder, versions
+from sim.harness.resume import json_safe as _json_safe
+
+MANIFEST = "study_manifest.json"  # (sim.output.report.STUDY_MANIFEST)
+MANIFEST_FORMAT = 1
+# The study's resumable folder (sim.harness.resume). A study.json without the manifest is an older
+# uavloc's study: it has no run log to resume from.
+SPEC = Resumable(
+    kind="study",
+    manifest=MANIFEST,
+    compared=("version", "scenario", "seeds", "reject_crosswind_deg", "duration_s", "render"),
+    set_by={
+        "scenario": "--scenario, its file's contents",
+        "seeds": "--seeds",
+        "reject_crosswind_deg": "--reject-crosswind-deg",
+        "duration_s": "--duration",
+        "render": "--render / --no-render",
+    },
+    own_files=("runs.csv", "study.json"),
+    older=("study.json", "runs.csv"),
+    opaque=("scenario", "version"),
 )
 
 # Thesis Table 5.1: converged error (m) without / with wind correction.
@@ -100,6 +123,34 @@ def _run(scenario_doc: dict, overrides: tuple[str, ...], render: bool) -> dict:
         "geometry": geom,
         "failed": str(metrics.get("termination", "")).startswith("error"),
         "flight_failed": bool(metrics.get("flight_failed", False)),
+    }
+
+
+def _log_row(r: dict) -> dict:
+    """What the run log keeps of one study flight (:func:`_run`): what the figures and runs.csv are made of."""
+    m = r["metrics"]
+    return {
+        "seed": r["seed"],
+        "reject": r["reject"],
+        "metrics": {
+            "termination": m.get("termination"),
+            "flight_failed": bool(m.get("flight_failed", False)),
+            "raw": {"p95_error_m": (m.get("raw") or {}).get("p95_error_m")},
+            "estimators": {n: {"final_error_m": f["final_error_m"]} for n, f in _estimators(m).items()},
+        },
+        "err_m": r["err_m"],
+        "geometry": r["geometry"],
+        "failed": bool(r["failed"]),
+        "flight_failed": bool(r["flight_failed"]),
+    }
+
+
+def _from_log(row: dict) -> dict:
+    """A study flight as :func:`_run` gives it, from its run log row (:func:`_log_row`, read back)."""
+    return {
+        **row,
+        "err_m": np.asarray(row["err_m"], float),
+        "geometry": np.asarray(row["geometry"], float).reshape(-1, 4),
     }
 
 
@@ -180,9 +231,14 @@ def thesis_study(
     scheduler: Optional[str] = None,
     on_run: Callable[[dict], None] | None = None,
     mc_samples: int = 100_000,
-    runs_path: Optional[Path] = None,
+    out_dir: Optional[Path] = None,
+    force: bool = False,
+    resume: bool = False,
 ) -> StudyResult:
-    """Run the study; ``runs_path``: append each finished run's row there (JSON lines, fsync'd)."""
+    """Run the study. ``out_dir``: its resumable folder (the manifest and the run log, one line per
+    finished run; the runs logged there are not flown again; ``force``: its own files deleted first;
+    ``resume``: refused unless it holds a study to go on with). ``on_run(run)`` is called for each run,
+    logged earlier or flown now, as the run log holds it."""
     doc, source = scenario_document(scenario)
     base = scenario_from_document(doc, (), str(source))
     extra = run_overrides((), duration_s)
@@ -196,7 +252,7 @@ def thesis_study(
         if base.operator.wind_forecast is not None
         else (f"operator.wind_forecast={{speed_mps: {w.speed_mps!r}, from_deg: {w.from_deg!r}}}",)
     )
-    jobs = []
+    jobs, keys = [], []
     for seed in range(seeds):
         for reject in (None, reject_crosswind_deg):
             ov = extra + (f"seed={seed}", f"mission.reject_crosswind_deg={'null' if reject is None else reject}")
@@ -204,23 +260,39 @@ def thesis_study(
                 ov += forecast
             scenario_from_document(doc, ov, str(source))  # every job valid before the first flight
             jobs.append((doc, ov, render))
-    out, failed = [], []
+            keys.append((seed, None if reject is None else float(reject)))
+    folder = None
+    if out_dir is not None:
+        man = {
+            "version": versions(MANIFEST_FORMAT),
+            "scenario_source": str(source),
+            "scenario": doc,
+            "seeds": int(seeds),
+            "reject_crosswind_deg": float(reject_crosswind_deg),
+            "duration_s": duration_s,
+            "render": bool(render),
+        }
+        folder = ResumableFolder.open(Path(out_dir), SPEC, man, keys=set(keys), force=force, resume=resume, where=str(source))
+    out: dict[int, dict] = {i: _from_log(folder.done[k]) for i, k in enumerate(keys) if k in folder.done} if folder else {}
+    failed: dict[int, dict] = {}
+    if on_run is not None:
+        for i in sorted(out):
+            on_run(out[i])
+    todo = [i for i in range(len(jobs)) if i not in out]
     interrupted = False
-    log = None
-    if runs_path is not None:
-        Path(runs_path).parent.mkdir(parents=True, exist_ok=True)
-        log = open(runs_path, "a", encoding="utf-8")
     try:
-        for i, r in map_unordered(_run, jobs, workers=workers, scheduler=scheduler):
+        for j, r in map_unordered(_run, [jobs[i] for i in todo], workers=workers, scheduler=scheduler):
+            i = todo[j]
             if isinstance(r, BaseException):
-                ov = jobs[i][1]
-                failed.append({"job": list(ov), "termination": f"error: {type(r).__name__}: {r}"})
+                row = {"job": list(jobs[i][1]), "termination": f"error: {type(r).__name__}: {r}"}
+                failed[i] = folder.append(keys[i], row, ok=False) if folder is not None else _json_safe(row)
                 continue
-            (failed if r["failed"] else out).append(_run_row(r) if r["failed"] else r)
-            if log is not None:
-                log.write(json.dumps(_json_safe(_run_row(r)), allow_nan=False) + "\n")
-                log.flush()
-                os.fsync(log.fileno())
+            logged = folder.append(keys[i], _log_row(r), ok=not r["failed"]) if folder is not None else _json_safe(_log_row(r))
+            r = _from_log(logged)  # the same figures from a fresh run as from a resumed one
+            if r["failed"]:
+                failed[i] = _run_row(r)
+            else:
+                out[i] = r
             if on_run is not None:
                 on_run(r)
     except KeyboardInterrupt:
@@ -228,9 +300,10 @@ def thesis_study(
             raise
         interrupted = True
     finally:
-        if log is not None:
-            log.close()
-    return _summarise(base, out, failed, seeds, reject_crosswind_deg, mc_samples, interrupted)
+        if folder is not None:
+            folder.close()
+    runs, fails = [out[i] for i in sorted(out)], [failed[i] for i in sorted(failed)]  # in job order, however they finished
+    return _summarise(base, runs, fails, seeds, reject_crosswind_deg, mc_samples, interrupted)
 
 
 def _summarise(
