@@ -185,3 +185,13 @@ def test_manifest_differences_names_old_and_new_values():
     b.update(duration_s=20.0, rows=["thesis_orbit", "hilly"])
     b["scenarios"]["thesis_orbit"]["source"] = "elsewhere/x.yaml"  # the path is recorded, not compared
     assert C.manifest_differences(a, b) == (["--rows: thesis_orbit -> thesis_orbit,hilly", "--duration: the scenario's -> 20 s"], [])
+
+
+def test_a_scenario_path_recorded_elsewhere_is_no_difference(full, tmp_path, capsys):
+    part = _stopped(full, tmp_path / "part")
+    man = json.loads((part / C.MANIFEST).read_text())
+    man["scenarios"]["thesis_orbit"]["source"] = "/another/checkout/scenarios/thesis_orbit.yaml"  # the same document
+    (part / C.MANIFEST).write_text(json.dumps(man))
+    assert main(["compare", *OPTIONS, "--out", str(part)]) == 0
+    assert f"resuming {part}: 3 runs, 2 done" in capsys.readouterr().err
+    assert (part / "runs.csv").read_text() == (full / "runs.csv").read_text()

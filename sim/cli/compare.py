@@ -198,6 +198,8 @@ def main(args: argparse.Namespace) -> int:
         )
     except ManifestDiffers as exc:
         options, other = C.manifest_differences(exc.old, exc.new)
+        if not (options or other):
+            raise
         how = []
         if options and args.resume:
             how.append(

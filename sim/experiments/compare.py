@@ -613,6 +613,7 @@ SPEC = Resumable(
     older=("comparison.csv", "comparison.md", "runs.csv"),  # without comparison.json: an older uavloc's
     opaque=("scenarios", "version"),
     defaults={"seed_start": 0},  # manifests written before --eval flew the tuning seeds
+    compared_as={"scenarios": lambda v: {n: (e or {}).get("document") for n, e in (v or {}).items()}},  # not their paths
 )
 
 

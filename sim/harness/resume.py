@@ -130,6 +130,8 @@ class Resumable:
     opaque: tuple[str, ...] = ()  # settings a refusal names without their values (documents, versions)
     defaults: Mapping[str, Any] = field(default_factory=dict)  # a setting an older manifest lacks: what it meant
     older: tuple[str, ...] = ()  # files of an older uavloc's folder of this command (no manifest: not resumable)
+    # setting -> what of it is compared (a path recorded beside a document, say, is not)
+    compared_as: Mapping[str, Callable[[Any], Any]] = field(default_factory=dict)
     command: str = ""  # the uavloc subcommand (default: kind)
 
     @property
@@ -184,8 +186,14 @@ def difference(key: str, old: dict, new: dict, spec: Resumable, width: int = 70)
 
 
 def differing(old: dict, new: dict, spec: Resumable) -> list[str]:
-    """The compared settings in which ``new`` differs from ``old`` (a setting ``old`` lacks counts as its default)."""
-    return [k for k in spec.compared if old.get(k, spec.defaults.get(k)) != new.get(k, spec.defaults.get(k))]
+    """The compared settings in which ``new`` differs from ``old`` (a setting ``old`` lacks counts as its
+    default; :attr:`Resumable.compared_as` says what of a setting counts)."""
+
+    def value(man: dict, k: str):
+        v = man.get(k, spec.defaults.get(k))
+        return spec.compared_as[k](v) if k in spec.compared_as else v
+
+    return [k for k in spec.compared if value(old, k) != value(new, k)]
 
 
 class ManifestDiffers(UavlocInputError):
