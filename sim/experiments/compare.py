@@ -12,6 +12,11 @@ an error; the reason is kept in ``comparison.csv``'s ``note`` column.
 
 Each cell is the median and 95th percentile of the final horizontal error (m) of its estimator
 over the seeds (analytic camera).
+
+The comparison's folder is resumable (:mod:`sim.harness.resume`, :data:`SPEC`): ``comparison.json``
+(:func:`manifest`) and ``runs.jsonl``, one line per cell run keyed by :func:`run_key`
+(:func:`log_row`); runs.csv (:func:`write_runs_csv`), comparison.csv and comparison.md are written
+from it (``uavloc compare``, sim/cli/compare.py).
 """
 
 from __future__ import annotations
