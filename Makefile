@@ -68,7 +68,7 @@ lint: venv
 	$(VENV)/bin/ruff format --check .
 
 # mypy over the files of pyproject.toml ([tool.mypy] files: localization/, sim/roles.py, sim/loop.py,
-# sim/world.py); .ci/run runs it after the lint, before the tests.
+# sim/world.py, sim/harness/resume.py); .ci/run runs it after the lint, before the tests.
 typecheck: venv
 	$(PY) -m mypy
 
