@@ -38,7 +38,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from sim.config.errors import UavlocInputError
-from sim.harness.resume import LOG, Resumable, ResumableFolder, atomic_write, versions, write_text
+from sim.harness.resume import LOG, Resumable, ResumableFolder, atomic_write, scene_hashes, versions, write_text
 
 _SENS = "telemetry.sensors.sensors"
 
@@ -231,6 +231,7 @@ def run_budget(
     folder = None
     if out_dir is not None:
         man = _manifest(doc, path, fixed, seed_list, duration_s, render, names if subset else None)
+        man["scenes"] = scene_hashes([scn.scene.file])
         folder = ResumableFolder.open(out_dir, SPEC, man, keys=set(keys), force=force, resume=resume, where=str(path))
     results: dict[int, dict] = {i: folder.done[k] for i, k in enumerate(keys) if k in folder.done} if folder else {}
     todo = [i for i in range(len(tasks)) if i not in results]
@@ -408,8 +409,9 @@ _BUDGET_RUNS_HEAD = ["case", "seed"]  # the head of a budget's runs.csv (as sim.
 SPEC = Resumable(
     kind="budget",
     manifest=MANIFEST,
-    compared=("version", "scenario", "fixed", "seeds", "duration_s", "render", "sources"),
+    compared=("version", "scenario", "fixed", "seeds", "duration_s", "render", "sources", "scenes"),
     set_by={
+        "scenes": "the scene file or its heightmap changed since; restore it to resume",
         "scenario": "SCENARIO, its file's contents",
         "fixed": "--set",
         "seeds": "--seeds / --seed-start",
@@ -419,7 +421,7 @@ SPEC = Resumable(
     },
     own_files=OWN_FILES,
     older=OWN_FILES,
-    opaque=("scenario", "version"),
+    opaque=("scenario", "version", "scenes"),
 )
 
 

@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from sim.config.errors import UavlocInputError
-from sim.harness.resume import Resumable, manifest_text, versions
+from sim.harness.resume import Resumable, manifest_text, scene_hashes, versions
 from sim.harness.stats import bootstrap_interval
 
 NA = "n/a (not available)"
@@ -570,7 +570,7 @@ OPTIONS = {
 TUNING_SEEDS = range(0, 100)
 EVAL_SEED_START = 100_000
 EVAL_SEEDS = range(EVAL_SEED_START, EVAL_SEED_START + 1000)
-_COMPARED = (*OPTIONS, "render", "scenarios", "version")
+_COMPARED = (*OPTIONS, "render", "scenarios", "scenes", "version")
 
 
 def _versions() -> dict:
@@ -584,12 +584,16 @@ def manifest(rows, methods, *, seeds: int, duration_s: float | None, include_all
     its path is recorded, not compared) and the versions. Plain JSON types (as read back)."""
     from sim.experiments.sweep import scenario_document
 
+    from sim.experiments.sweep import scenario_from_document
+
     scenarios: dict = {}
+    scene_files: set = set()
     for r in rows:
         if r.scenario not in scenarios:
             try:
                 doc, source = scenario_document(r.scenario)
                 scenarios[r.scenario] = {"source": str(source), "document": doc}
+                scene_files.add(scenario_from_document(doc, (), str(source)).scene.file)
             except FileNotFoundError:
                 scenarios[r.scenario] = None
     man = {
@@ -602,6 +606,7 @@ def manifest(rows, methods, *, seeds: int, duration_s: float | None, include_all
         "seed_start": int(seed_start),
         "render": False,
         "scenarios": scenarios,
+        "scenes": scene_hashes(scene_files),
     }
     return json.loads(manifest_text(man, MANIFEST))
 
@@ -616,7 +621,7 @@ SPEC = Resumable(
     set_by=OPTIONS,
     own_files=("comparison.csv", "comparison.md", "runs.csv"),
     older=("comparison.csv", "comparison.md", "runs.csv"),  # without comparison.json: an older uavloc's
-    opaque=("scenarios", "version"),
+    opaque=("scenarios", "scenes", "version"),
     defaults={"seed_start": 0},  # manifests written before --eval flew the tuning seeds
     compared_as={"scenarios": lambda v: {n: (e or {}).get("document") for n, e in (v or {}).items()}},  # not their paths
 )
@@ -688,6 +693,11 @@ def manifest_differences(old: dict, new: dict) -> tuple[list[str], list[str]]:
                             else f"{where} changed since the comparison started"
                         )
                     )
+        elif k == "scenes":
+            if a is None:  # a manifest written before scene files were hashed
+                continue
+            changed = [n for n in dict.fromkeys([*(a or {}), *(b or {})]) if (a or {}).get(n) != (b or {}).get(n)]
+            other += [f"scene {n}: the scene file (or its heightmap) changed since the comparison started" for n in changed]
         elif k == "version":
             va, vb = (a or {}).get("uavloc"), (b or {}).get("uavloc")
             other.append(f"uavloc {va} -> {vb}" if va != vb else f"manifest format {a} -> {b}")

@@ -39,7 +39,7 @@ from sim.experiments.sweep import (
     scenario_document,
     scenario_from_document,
 )
-from sim.harness.resume import Resumable, ResumableFolder, versions
+from sim.harness.resume import Resumable, ResumableFolder, scene_hashes, versions
 from sim.harness.resume import json_safe as _json_safe
 
 MANIFEST = "study_manifest.json"  # (sim.output.report.STUDY_MANIFEST)
@@ -49,8 +49,9 @@ MANIFEST_FORMAT = 1
 SPEC = Resumable(
     kind="study",
     manifest=MANIFEST,
-    compared=("version", "scenario", "seeds", "reject_crosswind_deg", "duration_s", "render"),
+    compared=("version", "scenario", "seeds", "reject_crosswind_deg", "duration_s", "render", "scenes"),
     set_by={
+        "scenes": "the scene file or its heightmap changed since; restore it to resume",
         "scenario": "--scenario, its file's contents",
         "seeds": "--seeds",
         "reject_crosswind_deg": "--reject-crosswind-deg",
@@ -59,7 +60,7 @@ SPEC = Resumable(
     },
     own_files=("runs.csv", "study.json"),
     older=("study.json", "runs.csv"),
-    opaque=("scenario", "version"),
+    opaque=("scenario", "version", "scenes"),
 )
 
 # Thesis Table 5.1: converged error (m) without / with wind correction.
@@ -253,12 +254,13 @@ def thesis_study(
         else (f"operator.wind_forecast={{speed_mps: {w.speed_mps!r}, from_deg: {w.from_deg!r}}}",)
     )
     jobs, keys = [], []
+    scene_files: set = set()
     for seed in range(seeds):
         for reject in (None, reject_crosswind_deg):
             ov = extra + (f"seed={seed}", f"mission.reject_crosswind_deg={'null' if reject is None else reject}")
             if reject is not None:
                 ov += forecast
-            scenario_from_document(doc, ov, str(source))  # every job valid before the first flight
+            scene_files.add(scenario_from_document(doc, ov, str(source)).scene.file)  # every job valid before the first flight
             jobs.append((doc, ov, render))
             keys.append((seed, None if reject is None else float(reject)))
     folder = None
@@ -271,6 +273,7 @@ def thesis_study(
             "reject_crosswind_deg": float(reject_crosswind_deg),
             "duration_s": duration_s,
             "render": bool(render),
+            "scenes": scene_hashes(scene_files),
         }
         folder = ResumableFolder.open(Path(out_dir), SPEC, man, keys=set(keys), force=force, resume=resume, where=str(source))
     out: dict[int, dict] = {i: _from_log(folder.done[k]) for i, k in enumerate(keys) if k in folder.done} if folder else {}

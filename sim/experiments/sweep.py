@@ -42,7 +42,7 @@ import pandas as pd
 
 from sim.config.errors import UavlocInputError
 from sim.config.yaml_io import parse_yaml_value
-from sim.harness.resume import Resumable, ResumableFolder, versions
+from sim.harness.resume import Resumable, ResumableFolder, scene_hashes, versions
 from sim.harness.resume import atomic_write as _atomic
 from sim.harness.resume import json_safe as _json_safe
 
@@ -802,8 +802,9 @@ def _manifest(
 SPEC = Resumable(
     kind="sweep",
     manifest=MANIFEST,
-    compared=("version", "scenario", "fixed", "grid", "seeds", "duration_s", "render", "samples"),
+    compared=("version", "scenario", "fixed", "grid", "seeds", "duration_s", "render", "samples", "scenes"),
     set_by={
+        "scenes": "the scene file or its heightmap changed since; restore it to resume",
         "fixed": "--set / --duration",
         "grid": "--grid or the file's grid:",
         "seeds": "--seeds",
@@ -814,7 +815,7 @@ SPEC = Resumable(
     },
     own_files=("results.csv", "results.parquet", "summary.csv", "intervals.csv", "errors.png"),
     key_field="index",
-    opaque=("scenario", "samples", "version"),
+    opaque=("scenario", "samples", "version", "scenes"),
 )
 
 
@@ -855,9 +856,11 @@ def run_sweep(
     points = sweep_points(grid, seeds, fixed, samples)
     first = None
     checked: set = set()
+    scene_files: set = set()
     for p in points:  # fail fast: bad file, override or grid value, whichever point it is
         scn = scenario_from_document(doc, p.overrides, str(source))
         first = first or scn
+        scene_files.add(scn.scene.file)
         preflight_once(scn, checked, f"{source} (with --set {', '.join(p.overrides)})")
     if out_dir is None:  # nothing written: the rows as they come, then the table
         rows = []
@@ -868,6 +871,7 @@ def run_sweep(
         return _all_failed_check(_frame(rows), source, None)
     out_dir = Path(out_dir)
     manifest = _manifest(doc, source, grid, seeds, fixed, first.duration_s, render, samples, sweep_file)
+    manifest["scenes"] = scene_hashes(scene_files)  # a scene changed before a resume is refused, not mixed in
     folder = ResumableFolder.open(out_dir, SPEC, manifest, keys=range(len(points)), force=force, resume=resume, where=str(source))
     rows: dict = dict(folder.done)  # index -> row
     if on_row is not None:

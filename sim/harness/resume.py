@@ -109,6 +109,15 @@ def package_version() -> str:
         return "unknown"
 
 
+def scene_hashes(scene_files) -> dict[str, str]:
+    """scene reference -> fingerprint (:func:`sim.scene.scene.scene_fingerprint`: the scene file and its
+    heightmap) for every distinct ``scene.file`` in ``scene_files``: recorded in a manifest beside the
+    scenario document, so a scene file changed between a run and its resume is refused, not mixed in."""
+    from sim.scene.scene import scene_fingerprint
+
+    return {r: scene_fingerprint(r) for r in sorted({str(f) for f in scene_files})}
+
+
 def versions(manifest_format: int) -> dict:
     """The ``version`` entry of a manifest: its format and the uavloc that wrote it."""
     return {"manifest_format": manifest_format, "uavloc": package_version()}
@@ -133,6 +142,8 @@ class Resumable:
     # setting -> what of it is compared (a path recorded beside a document, say, is not)
     compared_as: Mapping[str, Callable[[Any], Any]] = field(default_factory=dict)
     command: str = ""  # the uavloc subcommand (default: kind)
+    # settings recorded since a later uavloc: an older manifest without one is not compared on it
+    since_later: tuple[str, ...] = ("scenes",)
 
     @property
     def files(self) -> tuple[str, ...]:
@@ -193,7 +204,7 @@ def differing(old: dict, new: dict, spec: Resumable) -> list[str]:
         v = man.get(k, spec.defaults.get(k))
         return spec.compared_as[k](v) if k in spec.compared_as else v
 
-    return [k for k in spec.compared if value(old, k) != value(new, k)]
+    return [k for k in spec.compared if not (k in spec.since_later and k not in old) and value(old, k) != value(new, k)]
 
 
 class ManifestDiffers(UavlocInputError):

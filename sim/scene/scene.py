@@ -69,6 +69,23 @@ def resolve_scene_path(path_or_name: Union[str, Path]) -> Path:
     raise UavlocInputError(f"scene {str(path_or_name)!r} not found{hint}; give a YAML path or one of {known}")
 
 
+def scene_fingerprint(path_or_name: Union[str, Path]) -> str:
+    """sha256 of the scene file and of the heightmap it reads (if any): what the scene is made of,
+    without building it. Changes whenever either file's bytes change."""
+    import hashlib
+
+    path = resolve_scene_path(path_or_name)
+    h = hashlib.sha256(path.read_bytes())
+    raw = read_yaml_mapping(path, "a scene file is a mapping of keys (terrain, target, ...)")
+    terrain = raw.get("terrain") if isinstance(raw.get("terrain"), dict) else {}
+    f = terrain.get("file")
+    if isinstance(f, str) and f:
+        p = Path(f) if Path(f).is_absolute() else path.parent / f
+        h.update(b"\0heightmap\0")
+        h.update(p.read_bytes() if p.is_file() else b"(missing)")
+    return h.hexdigest()
+
+
 def load_scene(path_or_name: Union[str, Path], overrides: Optional[dict[str, Any]] = None) -> "Scene":
     """Read, merge ``overrides`` (nested dict, deep-merged over the file) and validate a scene."""
     path = resolve_scene_path(path_or_name)
