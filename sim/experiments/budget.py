@@ -467,9 +467,15 @@ def check_out_folder(out: Path, force: bool = False, resume: bool = False) -> li
     sweep, study or compare folder; even with ``force``), or an earlier budget's files that cannot be
     resumed (an older uavloc's: no budget_manifest.json) without ``force``, or (``resume``) no budget to
     go on with. Returns the budget's own files there (what ``force`` deletes before the first run)."""
+    from sim.output.outdir import refuse_foreign_folder
+
     out = Path(out)
     if resume and force:
         raise UavlocInputError("--resume and --force: choose one (--force starts the budget afresh)")
+    from sim.output.report import folder_owner
+
+    if folder_owner(out) == "files":  # only files no uavloc command wrote: the rule of every command
+        refuse_foreign_folder(out, "budget")
     if not out.is_dir():
         mine: list[str] = []
     else:

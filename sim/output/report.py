@@ -47,6 +47,7 @@ class _LazyPandas:
 pd = _LazyPandas()
 
 REPORT_NAME = "report.html"
+_FLOWN_HEAD = "# The scenario as flown"  # the first line of a run folder's scenario.yaml
 SCENARIO_NAME = "scenario.yaml"
 # Sweep result columns that are figures, not swept keys.
 _SWEEP_FIXED = {
@@ -101,7 +102,7 @@ def write_scenario_yaml(scenario, out_dir: Path, *, rendered: bool | None = None
             if rendered
             else "analytic camera: `uavloc run scenario.yaml --no-render` flies it again"
         )
-        head = f"# The scenario as flown, with the {how} (the same samples for the same seed).\n"
+        head = f"{_FLOWN_HEAD}, with the {how} (the same samples for the same seed).\n"
     path.write_text(head + scenario_yaml(scenario))
     return path
 
@@ -254,6 +255,25 @@ def folder_owner(folder: Path) -> str | None:
     f = Path(folder)
     if not f.is_dir() or not any(f.iterdir()):
         return None
+    kind = _defining_kind(f)
+    if kind in (None, "files"):
+        return "files"
+    if kind == "run" and (f / SCENARIO_NAME).is_file() and not _flown_scenario(f / SCENARIO_NAME):
+        return "files"  # a scenario.yaml of the user's own (a run's says it is the scenario as flown)
+    return kind
+
+
+def _flown_scenario(path: Path) -> bool:
+    """``path`` is a run's scenario.yaml (:func:`write_scenario_yaml`: its first line says so)."""
+    try:
+        with open(path, encoding="utf-8", errors="replace") as fh:
+            return fh.readline().startswith(_FLOWN_HEAD)
+    except OSError:
+        return False
+
+
+def _defining_kind(f: Path) -> str | None:
+    """The command whose defining files ``f`` holds (see :func:`folder_owner`), or "files"."""
     has = lambda name: (f / name).is_file()  # noqa: E731 (a local shorthand)
     if has(STUDY_FILE) or has(STUDY_MANIFEST):
         return "study"
