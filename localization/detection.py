@@ -168,6 +168,10 @@ def colours_can_pass(lo, hi, config: DetectorConfig = DetectorConfig(), g_over_r
         lo, hi = np.maximum(lo, box[0]), np.minimum(hi, box[1])
         if np.any(hi < lo):
             return False
+    if g_over_r_min > 0.0:  # every colour kept below has G >= g_over_r_min (R - 2) - 5 >= that at R = lo
+        lo[1] = max(lo[1], int(np.ceil(g_over_r_min * (lo[0] - 2.0) - 5.0)))
+        if hi[1] < lo[1]:
+            return False
     n = int(np.prod(hi - lo + 1))
     if n > _EXACT_COLOURS:
         return True

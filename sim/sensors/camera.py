@@ -292,14 +292,30 @@ def _colour_range(m: MeshData, texels: Optional[np.ndarray] = None) -> tuple[np.
         if texels is None:
             t = np.asarray(m.texture_rgb)
             texels = np.array(t * 255.0, dtype=np.uint8) if np.issubdtype(t.dtype, np.floating) else t.astype(np.uint8)
-        t = np.asarray(texels)[..., :3].reshape(-1, 3) / 255.0  # as _texture uploads it
-        tlo, thi = t.min(axis=0), t.max(axis=0)
-        t_ratio = _min_ratio(t[:, 1], t[:, 0])
+        tlo, thi, t_ratio = _texel_range(np.asarray(texels)[..., :3].reshape(-1, 3))
     lo = np.floor(255.0 * np.clip(tlo * vlo, 0.0, 1.0)) - 1.0
     hi = np.ceil(255.0 * np.clip(thi * vhi, 0.0, 1.0)) + 1.0
     ratio = v_ratio * t_ratio
     ratio = 0.0 if np.isnan(ratio) else (1.0 - 1e-6) * ratio  # nan: inf x 0 (some colours without red)
     return np.clip(lo, 0.0, 255.0), np.clip(hi, 0.0, 255.0), ratio
+
+
+def _texel_range(u8: np.ndarray, chunk: int = 1 << 22) -> tuple[np.ndarray, np.ndarray, float]:
+    """(lo, hi, min G / R) of 8-bit texels (K, 3) as floats 0..1 (each as ``texel / 255.0``): the values
+    the whole array divided by 255 would give, from its distinct (R, G) pairs (a landscape image has
+    tens of millions of texels, which as floats would take gigabytes)."""
+    u8 = np.asarray(u8)
+    if u8.dtype != np.uint8:
+        t = u8 / 255.0
+        return t.min(axis=0), t.max(axis=0), _min_ratio(t[:, 1], t[:, 0])
+    lo, hi = u8.min(axis=0), u8.max(axis=0)
+    seen = np.zeros(65536, bool)
+    for k in range(0, len(u8), chunk):
+        c = u8[k : k + chunk]
+        seen |= np.bincount(c[:, 0].astype(np.int32) * 256 + c[:, 1], minlength=65536) > 0
+    rg = np.flatnonzero(seen)
+    r, g = (rg // 256) / 255.0, (rg % 256) / 255.0
+    return lo / 255.0, hi / 255.0, _min_ratio(g, r)
 
 
 def _min_ratio(num: np.ndarray, den: np.ndarray) -> float:
