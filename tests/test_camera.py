@@ -20,7 +20,7 @@ from localization.geometry import (
 from sim.scene import load_scene
 from sim.sensors.camera import CameraRenderer, ImageEffects, pyrender_camera_pose
 
-PLAIN = {"terrain": {"texture": {"kind": "plain", "shading": False}}, "objects": [], "scatter": []}
+PLAIN = {"terrain": {"texture": {"kind": "plain", "shading": False}}, "objects": [], "scatter": [], "landscape": None}
 
 
 def _red_mask(img: np.ndarray) -> np.ndarray:
@@ -199,7 +199,7 @@ def test_pose_function_is_proper_and_looks_along_optical_axis():
 
 def test_hilly_depth_readback_matches_height_query():
     """Every ground pixel, back-projected with its read-back depth, lies on height_m."""
-    scene = load_scene("hilly", {"objects": [], "scatter": []})
+    scene = load_scene("hilly", {"objects": [], "scatter": [], "landscape": None})
     k = CameraIntrinsics()
     tgt = scene.target.center_ned_m
     views = [

@@ -21,7 +21,7 @@ from sim.scene.motion import TargetMotion, TargetMotionConfig
 from sim.world import frozen_config
 
 REPO = Path(__file__).resolve().parents[1]
-PLAIN = {"terrain": {"texture": {"kind": "plain", "shading": False}}, "objects": [], "scatter": []}
+PLAIN = {"terrain": {"texture": {"kind": "plain", "shading": False}}, "objects": [], "scatter": [], "landscape": None}
 
 
 def _motion(scene_name="flat_field", target=None, **spec):

@@ -1,4 +1,4 @@
-"""Scene files: the pydantic schema of scenes/*.yaml (terrain, target, objects, sun)."""
+"""Scene files: the pydantic schema of scenes/*.yaml (terrain, target, objects, sun, landscape, map)."""
 
 from __future__ import annotations
 
@@ -103,7 +103,7 @@ class TargetConfig(Strict):
         return (float(v), float(v)) if isinstance(v, (int, float)) else (float(v[0]), float(v[1]))
 
 
-ObjectKind = Literal["box", "cylinder", "tarp", "tree", "building"]
+ObjectKind = Literal["box", "cylinder", "tarp", "tree", "building", "hedge"]
 
 # Default colours by kind; tarps and boxes default to reddish: they are the distractors.
 _DEFAULT_COLOR: dict[str, RGB] = {
@@ -112,14 +112,19 @@ _DEFAULT_COLOR: dict[str, RGB] = {
     "tarp": (0.72, 0.28, 0.20),
     "tree": (0.13, 0.27, 0.10),
     "building": (0.62, 0.58, 0.52),
+    "hedge": (0.17, 0.30, 0.12),
 }
+# The roof slab of a building without ``roof_rgb``.
+DEFAULT_ROOF_RGB: RGB = (0.45, 0.22, 0.17)
 
 
 class ObjectConfig(Strict):
-    """One distractor (box, cylinder, tarp) or occluder (tree, building).
+    """One distractor (box, cylinder, tarp) or occluder (tree, building, hedge).
 
     ``size_m`` is (length, width, height); a cylinder or tree uses length and
-    width as its diameters, a tarp ignores the height.
+    width as its diameters, a tarp ignores the height. A hedge is a box (a
+    hedgerow segment, green by default); a building is a box with a roof slab
+    of ``roof_rgb``.
     """
 
     kind: ObjectKind
@@ -128,8 +133,9 @@ class ObjectConfig(Strict):
     size_m: tuple[float, float, float] = (2.0, 2.0, 2.0)
     yaw_deg: float = 0.0
     color_rgb: Optional[RGB] = None
+    roof_rgb: Optional[RGB] = Field(None, description="building: the roof slab's colour (default a brownish tile)")
 
-    @field_validator("color_rgb")
+    @field_validator("color_rgb", "roof_rgb")
     @classmethod
     def _rgb(cls, v):
         return None if v is None else _check_rgb(v)
@@ -162,6 +168,136 @@ class ScatterConfig(Strict):
         return None if v is None else _check_rgb(v)
 
 
+# --- landscape: fields, roads, farmstead, hedgerows, ponds (sim.scene.landscape) --------------
+
+CropKind = Literal["wheat", "barley", "maize", "rapeseed", "grass", "ploughed", "beet"]
+
+
+def _check_range(v: tuple[float, float]) -> tuple[float, float]:
+    if not (0 < v[0] <= v[1]):
+        raise ValueError(f"a (smallest, largest) range needs 0 < smallest <= largest, got {list(v)}")
+    return v
+
+
+class FieldsConfig(Strict):
+    """The field pattern: the ground is split, seeded, into convex fields between ``size_m``."""
+
+    size_m: tuple[float, float] = Field((70.0, 200.0), description="(smallest, largest) side of a field, m")
+    orientation_deg: Optional[float] = Field(None, description="main direction of the pattern, clockwise from north (null: seeded)")
+    angle_jitter_deg: float = Field(10.0, ge=0, le=45, description="each boundary turns up to this from the pattern")
+    margin_m: float = Field(1.5, ge=0, le=10, description="grass strip on each side of every field boundary")
+    crops: dict[CropKind, float] = Field(
+        {"wheat": 3.0, "barley": 2.0, "maize": 2.0, "rapeseed": 1.0, "grass": 3.0, "ploughed": 1.0, "beet": 1.0},
+        description="relative frequency of each crop",
+    )
+    replant_fraction: float = Field(0.0, ge=0, le=1, description="share of fields sown with another crop (another year)")
+    replant_seed: int = Field(0, ge=0)
+
+    _range = field_validator("size_m")(_check_range)
+
+    @field_validator("crops")
+    @classmethod
+    def _weights(cls, v):
+        if not v or any(w < 0 for w in v.values()) or sum(v.values()) <= 0:
+            raise ValueError("crops: give at least one crop with a positive weight (none negative)")
+        return v
+
+
+class RoadsConfig(Strict):
+    paved: int = Field(1, ge=0, le=4, description="paved roads straight through the scene")
+    paved_width_m: float = Field(6.0, gt=0, le=30)
+    paved_clear_m: float = Field(25.0, ge=0, description="no paved road centre line this close to the target")
+    track_fraction: float = Field(0.3, ge=0, le=1, description="share of the long field boundaries that are dirt tracks")
+    track_width_m: float = Field(3.0, gt=0, le=10)
+
+
+class HedgesConfig(Strict):
+    fraction: float = Field(0.35, ge=0, le=1, description="share of the other field boundaries with a hedgerow")
+    height_m: tuple[float, float] = (1.8, 3.2)
+    width_m: float = Field(2.0, gt=0, le=10)
+    segment_m: float = Field(14.0, gt=1, le=200, description="length of one hedge box")
+    gap_fraction: float = Field(0.12, ge=0, lt=1, description="share of the segments left out (gaps)")
+    tree_every_m: float = Field(45.0, ge=0, description="a hedgerow tree about every ... m (0: none)")
+
+    _range = field_validator("height_m")(_check_range)
+
+
+class TreeLinesConfig(Strict):
+    """Trees along both sides of the paved roads."""
+
+    spacing_m: float = Field(12.0, gt=1, description="distance between trees along a road")
+    gap_fraction: float = Field(0.25, ge=0, le=1, description="share of the places left without a tree")
+    size_m: tuple[float, float, float] = (7.0, 7.0, 12.0)
+
+
+class FarmsteadConfig(Strict):
+    count: int = Field(1, ge=0, le=10)
+    distance_m: tuple[float, float] = Field((110.0, 280.0), description="(nearest, farthest) from the target")
+    yard_m: tuple[float, float] = Field((60.0, 45.0), description="yard size along, across the road")
+
+    _range = field_validator("distance_m")(_check_range)
+
+
+class PondsConfig(Strict):
+    count: int = Field(1, ge=0, le=20)
+    radius_m: tuple[float, float] = (9.0, 18.0)
+    distance_m: tuple[float, float] = Field((60.0, 260.0), description="(nearest, farthest) from the target")
+
+    _range = field_validator("radius_m", "distance_m")(_check_range)
+
+
+class LandscapeConfig(Strict):
+    """Rural structure drawn into the terrain's texture (one image over the whole grid) plus the
+    objects standing on it (hedges, trees, buildings), laid out from ``seed``
+    (:mod:`sim.scene.landscape`)."""
+
+    seed: int = Field(0, ge=0)
+    texture_px_m: float = Field(0.15, ge=0.05, le=2.0, description="ground size of one texel of the landscape image")
+    season: float = Field(0.6, ge=0, le=1, description="0 spring, 0.5 early summer, 1 harvest: the crops' colours")
+    fields: FieldsConfig = FieldsConfig()
+    roads: RoadsConfig = RoadsConfig()
+    hedges: HedgesConfig = HedgesConfig()
+    tree_lines: Optional[TreeLinesConfig] = TreeLinesConfig()
+    farmstead: FarmsteadConfig = FarmsteadConfig()
+    ponds: PondsConfig = PondsConfig()
+    keep_clear_m: float = Field(30.0, ge=0, description="no landscape object this close to the target")
+    shadow_strength: float = Field(0.45, ge=0, le=0.9, description="objects' shadows darken the ground by this (0: none)")
+
+
+# --- the map product (sim.scene.map) -----------------------------------------------------
+
+
+class MapConfig(Strict):
+    """The georeferenced map of the scene (:func:`sim.scene.map.make_map`): an orthophoto taken on
+    another day, with its own light, season and car, resampled, and a georeference with an error."""
+
+    gsd_m: float = Field(0.3, ge=0.02, le=10, description="ground sample distance of the orthophoto, m per pixel")
+    center_ne_m: Optional[tuple[float, float]] = Field(None, description="centre of the mapped area (null: the terrain grid's)")
+    size_m: Optional[tuple[float, float]] = Field(None, description="north, east extent of the mapped area (null: the grid)")
+    sun: SunConfig = SunConfig(azimuth_deg=220.0, elevation_deg=55.0, ambient=0.35)
+    season_shift: float = Field(-0.35, ge=-1, le=1, description="the map's season minus the flight day's")
+    replant_fraction: float = Field(0.25, ge=0, le=1, description="share of fields with another crop on the map")
+    seed: int = Field(0, ge=0, description="the map day's draws (crops sown, objects moved)")
+    move_kinds: list[ObjectKind] = Field(["box"], description="objects that were elsewhere on the map's day (the car)")
+    move_m: float = Field(15.0, ge=0, description="how far they were")
+    show_target: bool = Field(False, description="the red cloth on the map (it was laid out for the flight)")
+    gain_rgb: tuple[float, float, float] = Field((1.06, 1.0, 0.92), description="per-channel colour gain")
+    contrast: float = Field(0.85, gt=0, le=3, description="about mid grey")
+    brightness: float = Field(0.03, ge=-0.5, le=0.5, description="added, 0..1 scale")
+    saturation: float = Field(0.85, ge=0, le=3)
+    oversample: int = Field(2, ge=1, le=4, description="rendered at gsd / oversample, then area-resampled")
+    blur_sigma_px: float = Field(0.6, ge=0, le=10, description="Gaussian blur of the resampling, map pixels")
+    georef_sigma_m: float = Field(0.5, ge=0, description="per-run georeference offset, 1 sigma per axis (north, east)")
+    georef_rotation_sigma_deg: float = Field(0.02, ge=0, le=10, description="per-run georeference rotation, 1 sigma")
+
+    @field_validator("size_m")
+    @classmethod
+    def _positive(cls, v):
+        if v is not None and not (v[0] > 0 and v[1] > 0):
+            raise ValueError(f"size_m must be positive (north, east) metres, got {list(v)}")
+        return v
+
+
 class SceneConfig(Strict):
     name: str = "unnamed"
     description: str = ""
@@ -171,5 +307,7 @@ class SceneConfig(Strict):
     scatter: list[ScatterConfig] = []
     sun: SunConfig = SunConfig()
     sky_rgb: RGB = (0.62, 0.74, 0.90)
+    landscape: Optional[LandscapeConfig] = Field(None, description="rural structure (null: the terrain texture alone)")
+    map: MapConfig = MapConfig()
 
     _rgb = field_validator("sky_rgb")(_check_rgb)

@@ -30,6 +30,7 @@ from sim.config.schema_base import format_validation
 from sim.config.yaml_io import deep_merge, read_yaml_mapping
 from sim.scene.config import (
     _DEFAULT_COLOR,
+    DEFAULT_ROOF_RGB,
     ObjectConfig,
     SceneConfig,
     TargetConfig,
@@ -44,6 +45,11 @@ from sim.scene.terrain import (
     _read_heightmap,
     _spectral_noise,
 )
+
+# Landscape images of this process by what they are made of (a sweep builds the same scene for each
+# run: the image takes a second or two and 100-200 MB): the newest two, read-only.
+_LANDSCAPE_MEMO: dict[tuple, np.ndarray] = {}
+_LANDSCAPE_MEMO_SIZE = 2
 
 # --- loading ---------------------------------------------------------------------------
 
@@ -185,6 +191,13 @@ class Scene:
         self.terrain = self._build_terrain(config.terrain)
         self.target = self._build_target(config.target)
         self.objects = self._build_objects()
+        self.layout = None  # the landscape's layout (sim.scene.landscape.Layout), if the scene has one
+        if config.landscape is not None:
+            from sim.scene.landscape import build_layout
+
+            t = config.target
+            self.layout = build_layout(config.landscape, self.terrain.bounds_ne_m, (t.north_m, t.east_m))
+            self.objects = self.objects + self.layout.objects
 
     def __getstate__(self) -> dict:
         """Pickled without the mesh caches (they are rebuilt, the same, where needed)."""
@@ -279,7 +292,13 @@ class Scene:
             pos, faces, col = self._add_skirt(pos, faces, col, T.config.skirt_m)
         uv = None
         texture = None
-        if tex.kind == "grass":
+        repeats = True
+        if self.layout is not None:  # one image over the grid (repeating over the skirt)
+            n0, n1, e0, e1 = T.bounds_ne_m
+            uv = np.stack([(pos[:, 1] - e0) / (e1 - e0), (pos[:, 0] - n0) / (n1 - n0)], 1)
+            texture = self.landscape_texture()
+            repeats = False
+        elif tex.kind == "grass":
             uv = np.stack([pos[:, 1], pos[:, 0]], 1) / tex.tile_m
             texture = self._grass_texture(tex)
         return MeshData(
@@ -289,7 +308,33 @@ class Scene:
             vertex_rgb=col.astype(np.float32),
             uv=None if uv is None else uv.astype(np.float32),
             texture_rgb=texture,
+            texture_repeats=repeats,
         )
+
+    def landscape_texture(self) -> np.ndarray:
+        """The landscape image (H, W, 3) uint8 over the terrain grid (row 0 the north edge), with the
+        objects' shadows for the scene's sun: built once per scene (seconds), read-only, shared."""
+        from sim.scene.landscape import landscape_texture
+
+        if self.layout is None:
+            raise ValueError(f"scene {self.name!r} has no landscape")
+        key = (
+            self.config.landscape.model_dump_json(),
+            self.config.sun.model_dump_json(),
+            self.terrain.bounds_ne_m,
+            tuple(o.model_dump_json() for o in self.objects),
+        )
+        cached = self.__dict__.get("_landscape_cache")
+        if cached is None or cached[0] != key:
+            rgb = _LANDSCAPE_MEMO.get(key)
+            if rgb is None:
+                rgb = landscape_texture(self.layout, self.config.landscape, objects=self.objects, sun_ned=self.sun_ned)
+                rgb.flags.writeable = False
+                while len(_LANDSCAPE_MEMO) >= _LANDSCAPE_MEMO_SIZE:
+                    _LANDSCAPE_MEMO.pop(next(iter(_LANDSCAPE_MEMO)))
+                _LANDSCAPE_MEMO[key] = rgb
+            cached = self._landscape_cache = (key, rgb)
+        return cached[1]
 
     def _terrain_colours(self, tex: TextureConfig, H: np.ndarray) -> np.ndarray:
         """(V, 3) per-vertex colours of the terrain grid, computed once per scene (the renderer and the
@@ -410,7 +455,10 @@ class Scene:
                 v, f = _box((L, W, Hh))
                 parts.append((v, f, base))
                 vr, fr = _box((L * 1.04, W * 1.04, 0.25), z_from=-Hh)
-                parts.append((vr, fr, np.array([0.45, 0.22, 0.17])))
+                parts.append((vr, fr, np.array(o.roof_rgb if o.roof_rgb is not None else DEFAULT_ROOF_RGB)))
+            elif o.kind == "hedge":
+                v, f = _box((L, W, Hh))
+                parts.append((v, f, base))
             elif o.kind == "cylinder":
                 v, f = _prism(L, W, Hh, 1.0)
                 parts.append((v, f, base))

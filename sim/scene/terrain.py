@@ -21,7 +21,8 @@ class MeshData:
 
     Faces wind counter-clockwise seen from outside (normals out, right-handed).
     Either ``vertex_rgb`` or ``face_rgb`` (floats 0..1) colours it; ``uv`` and
-    ``texture_rgb`` (H, W, 3 uint8, repeated) add a multiplicative texture.
+    ``texture_rgb`` (H, W, 3 uint8) add a multiplicative texture, repeated (a tile) or, with
+    ``texture_repeats`` False, one image over the mesh (a landscape; repeated only beyond it).
     """
 
     name: str
@@ -31,6 +32,7 @@ class MeshData:
     face_rgb: Optional[np.ndarray] = None  # (F, 3) float32
     uv: Optional[np.ndarray] = None  # (V, 2) float32
     texture_rgb: Optional[np.ndarray] = None
+    texture_repeats: bool = True
 
 
 def _spectral_noise(rng: np.random.Generator, shape: tuple[int, int], spacing: tuple[float, float], amplitude) -> np.ndarray:
