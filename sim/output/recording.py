@@ -252,6 +252,19 @@ def _rgb_u8(rgb) -> np.ndarray:
     return c.astype(np.uint8)
 
 
+def _texture_at(tex: np.ndarray, uv: np.ndarray, texels_per_sample: int = 16) -> np.ndarray:
+    """(V, 3) 0..1: the mean colour of the ``texels_per_sample``-square block of ``tex`` (H, W, 3 uint8,
+    row 0 at v = 1) under each (u, v), wrapping outside 0..1 as the renderer's texture repeats."""
+    import cv2
+
+    h, w = tex.shape[0], tex.shape[1]
+    hs, ws = max(1, h // texels_per_sample), max(1, w // texels_per_sample)
+    small = cv2.resize(np.ascontiguousarray(tex[..., :3]), (ws, hs), interpolation=cv2.INTER_AREA)
+    col = np.floor(np.mod(uv[:, 0], 1.0) * ws).astype(np.int64).clip(0, ws - 1)
+    row = np.floor((1.0 - np.mod(uv[:, 1], 1.0)) * hs).astype(np.int64).clip(0, hs - 1)
+    return small[row, col].astype(np.float64) / 255.0
+
+
 def _mesh3d(mesh, default_rgb=(160, 160, 160)) -> rr.Mesh3D:
     """A ``MeshData``-like (``positions_ned_m``, ``faces``, ``vertex_rgb`` or ``face_rgb`` 0..1) as ``rr.Mesh3D``.
 
@@ -266,8 +279,12 @@ def _mesh3d(mesh, default_rgb=(160, 160, 160)) -> rr.Mesh3D:
     vrgb = getattr(mesh, "vertex_rgb", None)
     tex = getattr(mesh, "texture_rgb", None)
     if vrgb is not None and tex is not None:
-        mean = np.asarray(tex, dtype=np.float64).reshape(-1, 3).mean(axis=0) / 255.0
-        vrgb = np.asarray(vrgb, dtype=np.float64).reshape(-1, 3) * mean
+        uv = getattr(mesh, "uv", None)
+        if getattr(mesh, "texture_repeats", True) or uv is None:
+            mean = np.asarray(tex, dtype=np.float64).reshape(-1, 3).mean(axis=0) / 255.0
+            vrgb = np.asarray(vrgb, dtype=np.float64).reshape(-1, 3) * mean
+        else:  # one image over the mesh (a landscape): its colour around each vertex
+            vrgb = np.asarray(vrgb, dtype=np.float64).reshape(-1, 3) * _texture_at(np.asarray(tex), np.asarray(uv, float))
     if vrgb is not None and np.asarray(vrgb).dtype != np.uint8:  # floats are 0..1 (a tint may exceed 1)
         vrgb = np.clip(np.asarray(vrgb, dtype=np.float64), 0.0, 1.0)
     frgb = getattr(mesh, "face_rgb", None)
