@@ -278,7 +278,7 @@ class MapConfig(Strict):
     season_shift: float = Field(-0.35, ge=-1, le=1, description="the map's season minus the flight day's")
     replant_fraction: float = Field(0.25, ge=0, le=1, description="share of fields with another crop on the map")
     seed: int = Field(0, ge=0, description="the map day's draws (crops sown, objects moved)")
-    move_kinds: list[ObjectKind] = Field(["box"], description="objects that were elsewhere on the map's day (the car)")
+    move_kinds: list[ObjectKind] = Field(["box", "tarp"], description="objects that were elsewhere on the map's day (the car, the tarps)")
     move_m: float = Field(15.0, ge=0, description="how far they were")
     show_target: bool = Field(False, description="the red cloth on the map (it was laid out for the flight)")
     gain_rgb: tuple[float, float, float] = Field((1.06, 1.0, 0.92), description="per-channel colour gain")

@@ -199,6 +199,13 @@ class Scene:
             self.layout = build_layout(config.landscape, self.terrain.bounds_ne_m, (t.north_m, t.east_m))
             self.objects = self.objects + self.layout.objects
 
+    def map(self, rng: Optional[np.random.Generator] = None, config=None, *, cache=None):
+        """The georeferenced map of this scene (:func:`sim.scene.map.make_map`): the cached orthophoto of
+        another day and the DEM, with a georeferencing error drawn from ``rng`` (none without)."""
+        from sim.scene.map import make_map
+
+        return make_map(self, config, rng, cache=cache)
+
     def __getstate__(self) -> dict:
         """Pickled without the mesh caches (they are rebuilt, the same, where needed)."""
         return {k: v for k, v in self.__dict__.items() if not k.endswith("_cache")}
