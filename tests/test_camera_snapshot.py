@@ -41,3 +41,41 @@ def test_snapshot_palette_files_are_small(tmp_path):
 def test_snapshot_rejects_uav_below_ground(tmp_path, capsys):
     assert main(["snapshot", "hilly", "--out", str(tmp_path), "--altitude", "1.0"]) == 2
     assert "below the ground" in capsys.readouterr().err
+
+
+def test_snapshot_of_a_landscape_scene_with_its_map(tmp_path, monkeypatch, capsys):
+    import yaml
+
+    from sim.config.paths import SCENE_DIR
+
+    doc = yaml.safe_load((SCENE_DIR / "farmland.yaml").read_text())
+    doc["terrain"].update(size_m=[300.0, 300.0], grid_n=61)  # farmland, cut small (its map in a second)
+    scene = tmp_path / "farm.yaml"
+    scene.write_text(yaml.safe_dump(doc))
+    monkeypatch.setenv("UAVLOC_CACHE_DIR", str(tmp_path / "cache"))
+    out = tmp_path / "snap"
+    args = [
+        "snapshot",
+        str(scene),
+        "--out",
+        str(out),
+        "--width",
+        "320",
+        "--height",
+        "240",
+        "--map",
+        "--top-extent",
+        "120",
+        "--top-size",
+        "300",
+    ]
+    assert main(args) == 0
+    assert "map.png" in capsys.readouterr().out
+    cam = cv2.imread(str(out / "camera.png"))[..., ::-1].astype(int)
+    red = (cam[..., 0] > 150) & (cam[..., 1] < 80) & (cam[..., 2] < 80)
+    ys, xs = np.nonzero(red)
+    assert red.sum() >= 10 and abs(xs.mean() - 160) < 2 and abs(ys.mean() - 120) < 2  # the cloth, and nothing else red
+    top = cv2.imread(str(out / "top.png")).astype(int)
+    mp = cv2.imread(str(out / "map.png")).astype(int)
+    assert mp.shape == top.shape and np.abs(mp - top).mean() > 3.0  # another day
+    assert len(list((tmp_path / "cache" / "maps").glob("*.png"))) == 1

@@ -3,6 +3,10 @@
 The UAV pose defaults to the thesis geometry: 50 m south of the target at
 60 m altitude, flying west in a 20 deg right bank (a clockwise orbit), with the
 gimbal pointed at the target unless ``--az-deg/--el-deg`` are given.
+
+``--map`` also writes ``map.png``: the same area on the scene's georeferenced map
+(the orthophoto of another day, ``sim.scene.map``; made once per scene and cached,
+which takes a few seconds the first time).
 """
 
 from __future__ import annotations
@@ -42,6 +46,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--top-size", type=int, default=700, help="side of the top view's map, px")
     p.add_argument("--shading", choices=("flat", "lit"), default="flat")
     p.add_argument("--palette", action="store_true", help="write 256-colour PNGs (small files, e.g. for docs)")
+    p.add_argument("--map", action="store_true", help="also write map.png: the same area on the scene's map (sim.scene.map)")
     p.set_defaults(func=_main)
 
 
@@ -56,8 +61,10 @@ def snapshot(
     top_size_px: int = 700,
     shading: str = "flat",
     palette: bool = False,
+    with_map: bool = False,
 ) -> dict:
-    """Render and write ``camera.png`` and ``top.png`` into out_dir; returns paths and facts."""
+    """Render and write ``camera.png`` and ``top.png`` (and with ``with_map`` ``map.png``) into out_dir;
+    returns paths and facts."""
     import cv2
 
     from sim.sensors.camera import CameraRenderer
@@ -81,12 +88,50 @@ def snapshot(
     _write_top_view(top_path, scene, top, nc, ec, mpp, pos, att, gim, intrinsics)
     if palette:
         _to_palette(top_path)
-    return {
+    out = {
         "camera_png": cam_path,
         "top_png": top_path,
         "target_pixel_xy": proj.pixel_xy[0],
         "target_in_image": bool(proj.in_image[0]),
     }
+    if with_map:
+        map_path = out_dir / "map.png"
+        _write_map_view(map_path, scene, scene.map(), nc, ec, 0.5 * top.shape[0] * mpp, top_size_px)
+        if palette:
+            _to_palette(map_path)
+        out["map_png"] = map_path
+    return out
+
+
+def _write_map_view(path, scene, geomap, nc: float, ec: float, half: float, size_px: int) -> None:
+    """The square ``2 half`` m around (nc, ec) on ``geomap`` (its true georeference), as a figure like top.png."""
+    import cv2
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    # map pixel centres of the window's edges, and an affine resampling of the window onto size_px
+    x0, y0 = geomap.ne_to_pixel(nc + half, ec - half, true=True)
+    x1, y1 = geomap.ne_to_pixel(nc - half, ec + half, true=True)
+    s = (x1 - x0) / size_px
+    M = np.array([[s, 0.0, x0 - 0.5 + 0.5 * s], [0.0, (y1 - y0) / size_px, y0 - 0.5 + 0.5 * (y1 - y0) / size_px]])
+    win = cv2.warpAffine(
+        np.asarray(geomap.image_rgb), M, (size_px, size_px), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderValue=(255, 255, 255)
+    )
+    fig, ax = plt.subplots(figsize=(6.4, 6.0), dpi=100)
+    ax.imshow(win, extent=(ec - half, ec + half, nc - half, nc + half), origin="upper", interpolation="bilinear")
+    tgt = scene.target.center_ned_m
+    ax.plot(tgt[1], tgt[0], "o", mfc="none", mec="red", ms=12, mew=1.5, label="target (not on the map)")
+    ax.set_xlim(ec - half, ec + half)
+    ax.set_ylim(nc - half, nc + half)
+    ax.set_xlabel("east (m)")
+    ax.set_ylabel("north (m)")
+    ax.set_title(f"{scene.name}: the map ({geomap.gsd_m:g} m/px, another day)", fontsize=10)
+    ax.legend(loc="upper right", fontsize=8, framealpha=0.7)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
 
 
 def _to_palette(path: Path) -> None:
@@ -189,11 +234,13 @@ def _main(args) -> int:
     )
     fx = 500.0 * args.width / 640.0 if args.fx is None else args.fx
     k = CameraIntrinsics(args.width, args.height, fx, fx, args.width / 2.0, args.height / 2.0)
-    res = snapshot(scene, pos, att, gim, args.out, k, args.top_extent, args.top_size, args.shading, args.palette)
+    res = snapshot(scene, pos, att, gim, args.out, k, args.top_extent, args.top_size, args.shading, args.palette, args.map)
     px = res["target_pixel_xy"]
     where = f"pixel ({px[0]:.1f}, {px[1]:.1f})" if res["target_in_image"] else "outside the image"
     print(f"camera view: {res['camera_png']}")
     print(f"top view:    {res['top_png']}")
+    if "map_png" in res:
+        print(f"map:         {res['map_png']}")
     print(f"gimbal az {np.degrees(gim[0]):.1f} deg, el {np.degrees(gim[1]):.1f} deg; target at {where}")
     return 0
 
