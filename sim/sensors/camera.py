@@ -300,22 +300,24 @@ def _colour_range(m: MeshData, texels: Optional[np.ndarray] = None) -> tuple[np.
     return np.clip(lo, 0.0, 255.0), np.clip(hi, 0.0, 255.0), ratio
 
 
-def _texel_range(u8: np.ndarray, chunk: int = 1 << 22) -> tuple[np.ndarray, np.ndarray, float]:
+def _texel_range(u8: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
     """(lo, hi, min G / R) of 8-bit texels (K, 3) as floats 0..1 (each as ``texel / 255.0``): the values
-    the whole array divided by 255 would give, from its distinct (R, G) pairs (a landscape image has
-    tens of millions of texels, which as floats would take gigabytes)."""
+    the whole array divided by 255 would give, from the histograms of its (R, G) pairs and of B (a
+    landscape image has tens of millions of texels, which as floats would take gigabytes)."""
     u8 = np.asarray(u8)
     if u8.dtype != np.uint8:
         t = u8 / 255.0
         return t.min(axis=0), t.max(axis=0), _min_ratio(t[:, 1], t[:, 0])
-    lo, hi = u8.min(axis=0), u8.max(axis=0)
-    seen = np.zeros(65536, bool)
-    for k in range(0, len(u8), chunk):
-        c = u8[k : k + chunk]
-        seen |= np.bincount(c[:, 0].astype(np.int32) * 256 + c[:, 1], minlength=65536) > 0
-    rg = np.flatnonzero(seen)
-    r, g = (rg // 256) / 255.0, (rg % 256) / 255.0
-    return lo / 255.0, hi / 255.0, _min_ratio(g, r)
+    import cv2
+
+    img = np.ascontiguousarray(u8.reshape(-1, 1, 3))
+    rg = cv2.calcHist([img], [0, 1], None, [256, 256], [0, 256, 0, 256]) > 0  # (R, G) pairs present
+    b = np.flatnonzero(cv2.calcHist([img], [2], None, [256], [0, 256]).reshape(-1) > 0)
+    r_seen, g_seen = np.flatnonzero(rg.any(axis=1)), np.flatnonzero(rg.any(axis=0))
+    lo = np.array([r_seen[0], g_seen[0], b[0]], float) / 255.0
+    hi = np.array([r_seen[-1], g_seen[-1], b[-1]], float) / 255.0
+    r, g = np.nonzero(rg)
+    return lo, hi, _min_ratio(g / 255.0, r / 255.0)
 
 
 def _min_ratio(num: np.ndarray, den: np.ndarray) -> float:
@@ -409,12 +411,23 @@ class _FlatGL:
             np.clip(np.floor(255.0 * np.array(self._bg[:3])) - 1.0, 0.0, 255.0),
             np.clip(np.ceil(255.0 * np.array(self._bg[:3])) + 1.0, 0.0, 255.0),
         )
-        texels = {d.name: self._texture_levels(d.texture) for d in self._draws if d.texture is not None}
-        self.parts = [
-            _Part(m.name, *_colour_range(m, texels.get(m.name)), _box_corners(m), self._target if m.name == "target" else None)
-            for m in meshes[:2] + list(objects)
-            if len(m.positions_ned_m)
-        ]
+        self._part_meshes = meshes[:2] + list(objects)
+        self._parts: Optional[list[_Part]] = None
+
+    @property
+    def parts(self) -> list[_Part]:
+        """The scene's pieces with their colour ranges (read from the GPU's mipmaps) and boxes: computed
+        when first asked (enable_partial), as a landscape texture takes a second to read back and scan."""
+        if self._parts is None:
+            self._ctx.make_current()
+            texels = {d.name: self._texture_levels(d.texture) for d in self._draws if d.texture is not None}
+            self._parts = [
+                _Part(m.name, *_colour_range(m, texels.get(m.name)), _box_corners(m), self._target if m.name == "target" else None)
+                for m in self._part_meshes
+                if len(m.positions_ned_m)
+            ]
+            self._part_meshes = []
+        return self._parts
 
     # -- uploads (once) --
     def _program(self, textured: bool):
