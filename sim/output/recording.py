@@ -252,12 +252,14 @@ def _rgb_u8(rgb) -> np.ndarray:
     return c.astype(np.uint8)
 
 
-def _texture_at(tex: np.ndarray, uv: np.ndarray, texels_per_sample: int = 16) -> np.ndarray:
-    """(V, 3) 0..1: the mean colour of the ``texels_per_sample``-square block of ``tex`` (H, W, 3 uint8,
-    row 0 at v = 1) under each (u, v), wrapping outside 0..1 as the renderer's texture repeats."""
+def _texture_at(tex: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """(V, 3) 0..1: the mean colour of ``tex`` (H, W, 3 uint8, row 0 at v = 1) around each (u, v), over
+    blocks about the vertices' spacing (a square grid of them assumed), wrapping outside 0..1 as the
+    renderer's texture repeats."""
     import cv2
 
     h, w = tex.shape[0], tex.shape[1]
+    texels_per_sample = max(1, int(min(h, w) / max(np.sqrt(len(uv)), 1.0)))
     hs, ws = max(1, h // texels_per_sample), max(1, w // texels_per_sample)
     small = cv2.resize(np.ascontiguousarray(tex[..., :3]), (ws, hs), interpolation=cv2.INTER_AREA)
     col = np.floor(np.mod(uv[:, 0], 1.0) * ws).astype(np.int64).clip(0, ws - 1)
@@ -547,7 +549,7 @@ class Recorder:
         self.log_static_scene(
             target_truth_ned_m,
             scene.target.corners_ned_m,
-            terrain_mesh=scene.terrain_mesh(with_skirt=False),
+            terrain_mesh=scene.terrain_mesh(with_skirt=False, texel_m=1.0),  # a landscape: its 1 m preview
             object_meshes=scene.object_meshes(),
             target_mesh=scene.target_mesh(),
             home_lat_lon_alt=home_lat_lon_alt,

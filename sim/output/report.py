@@ -415,10 +415,17 @@ def _scene_top_view(ax, scn) -> bool:
     from matplotlib.collections import PolyCollection
 
     T = scene.terrain
-    mesh = scene.terrain_mesh(with_skirt=False)
+    mesh = scene.terrain_mesh(with_skirt=False, texel_m=1.0)
     img = np.asarray(mesh.vertex_rgb, float).reshape(len(T.north_m), len(T.east_m), 3)
     n0, n1, e0, e1 = T.bounds_ne_m
-    ax.imshow(np.clip(img, 0, 1), origin="lower", extent=(e0, e1, n0, n1), interpolation="bilinear", zorder=0)
+    if scene.layout is not None and mesh.texture_rgb is not None:  # a landscape: its image (1 m texels), shaded
+        import cv2
+
+        tex = np.asarray(mesh.texture_rgb, float) / 255.0
+        shade = cv2.resize(img[::-1].astype(np.float32), (tex.shape[1], tex.shape[0]), interpolation=cv2.INTER_LINEAR)
+        ax.imshow(np.clip(tex * shade, 0, 1), origin="upper", extent=(e0, e1, n0, n1), interpolation="bilinear", zorder=0)
+    else:
+        ax.imshow(np.clip(img, 0, 1), origin="lower", extent=(e0, e1, n0, n1), interpolation="bilinear", zorder=0)
     meshes = list(scene.object_meshes()) + [scene.target_mesh()]
     for m in meshes:
         p, f = np.asarray(m.positions_ned_m, float), np.asarray(m.faces)

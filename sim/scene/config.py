@@ -257,7 +257,7 @@ class LandscapeConfig(Strict):
     fields: FieldsConfig = FieldsConfig()
     roads: RoadsConfig = RoadsConfig()
     hedges: HedgesConfig = HedgesConfig()
-    tree_lines: Optional[TreeLinesConfig] = TreeLinesConfig()
+    tree_lines: Optional[TreeLinesConfig] = Field(TreeLinesConfig(), description="trees along the paved roads (null: none)")
     farmstead: FarmsteadConfig = FarmsteadConfig()
     ponds: PondsConfig = PondsConfig()
     keep_clear_m: float = Field(30.0, ge=0, description="no landscape object this close to the target")
@@ -311,3 +311,46 @@ class SceneConfig(Strict):
     map: MapConfig = MapConfig()
 
     _rgb = field_validator("sky_rgb")(_check_rgb)
+
+
+def reference_markdown() -> str:
+    """Markdown table of every scene-file key with its type, default, limits and description
+    (the key reference at the end of docs/scenes.md; a test keeps the two in step)."""
+    import re
+    from typing import get_args, get_origin
+
+    from pydantic import BaseModel
+
+    rows = ["| key | type | default | limits | meaning |", "|---|---|---|---|---|"]
+
+    def walk(model: type[BaseModel], prefix: str, defaults) -> None:
+        for name, f in model.model_fields.items():
+            ann, key = f.annotation, f"{prefix}{name}"
+            value = getattr(defaults, name) if defaults is not None else ("required" if f.is_required() else f.default)
+            sub = [a for a in (ann, *get_args(ann)) if isinstance(a, type) and issubclass(a, BaseModel)]
+            if sub and get_origin(ann) is list:  # a list of items: its row, then an item's keys
+                rows.append(f"| `{key}` | list | `{value}` |  | {f.description or ''} |")
+                walk(sub[0], key + "[].", None)
+                continue
+            if sub and get_origin(ann) is not list:
+                if type(None) in get_args(ann):  # an optional section: its own row, then its keys
+                    rows.append(f"| `{key}` | section or null | `{'null' if value is None else '{...}'}` |  | {f.description or ''} |")
+                walk(sub[0], key + ".", value if isinstance(value, BaseModel) else sub[0]())
+                continue
+            tname = str(ann).replace("typing.", "").replace("<class '", "").replace("'>", "").replace("sim.scene.config.", "")
+            tname = re.sub(r"Literal\[[^\]]*\]", "name", tname)
+            if get_origin(ann) is Literal:
+                tname = " / ".join(map(str, get_args(ann)))
+            tname = tname.replace("|", "or")
+            default = value if value is not None else "null"
+            if isinstance(default, BaseModel):
+                default = default.model_dump(mode="json")
+            elif isinstance(default, list) and default and isinstance(default[0], BaseModel):
+                default = [d.model_dump(mode="json") for d in default]
+            limits = " ".join(
+                f"{k} {getattr(m, k)}" for m in f.metadata for k in ("gt", "ge", "lt", "le") if getattr(m, k, None) is not None
+            )
+            rows.append(f"| `{key}` | {tname} | `{default}` | {limits} | {f.description or ''} |")
+
+    walk(SceneConfig, "", SceneConfig())
+    return "\n".join(rows) + "\n"

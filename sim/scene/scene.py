@@ -286,8 +286,9 @@ class Scene:
         return out
 
     # -- meshes for the renderer --
-    def terrain_mesh(self, with_skirt: bool = True) -> MeshData:
-        """The terrain grid (and its skirt), coloured and textured as configured."""
+    def terrain_mesh(self, with_skirt: bool = True, texel_m: Optional[float] = None) -> MeshData:
+        """The terrain grid (and its skirt), coloured and textured as configured; ``texel_m``: a landscape
+        image this coarse instead (a preview, e.g. for a recording; the renderer takes the configured one)."""
         T = self.terrain
         tex = T.config.texture
         N, E = np.meshgrid(T.north_m, T.east_m, indexing="ij")
@@ -303,7 +304,7 @@ class Scene:
         if self.layout is not None:  # one image over the grid (repeating over the skirt)
             n0, n1, e0, e1 = T.bounds_ne_m
             uv = np.stack([(pos[:, 1] - e0) / (e1 - e0), (pos[:, 0] - n0) / (n1 - n0)], 1)
-            texture = self.landscape_texture()
+            texture = self.landscape_texture(texel_m)
             repeats = False
         elif tex.kind == "grass":
             uv = np.stack([pos[:, 1], pos[:, 0]], 1) / tex.tile_m
@@ -318,29 +319,37 @@ class Scene:
             texture_repeats=repeats,
         )
 
-    def landscape_texture(self) -> np.ndarray:
+    def landscape_texture(self, texel_m: Optional[float] = None) -> np.ndarray:
         """The landscape image (H, W, 3) uint8 over the terrain grid (row 0 the north edge), with the
-        objects' shadows for the scene's sun: built once per scene (seconds), read-only, shared."""
+        objects' shadows for the scene's sun: built once per scene (seconds), read-only, shared.
+        ``texel_m``: another texel size than ``landscape.texture_px_m`` (a coarse preview is quick)."""
         from sim.scene.landscape import landscape_texture
 
-        if self.layout is None:
+        if self.layout is None or self.config.landscape is None:
             raise ValueError(f"scene {self.name!r} has no landscape")
+        cfg = self.config.landscape
+        if texel_m is not None:
+            cfg = cfg.model_copy(update={"texture_px_m": float(texel_m)})
         key = (
-            self.config.landscape.model_dump_json(),
+            cfg.model_dump_json(),
             self.config.sun.model_dump_json(),
             self.terrain.bounds_ne_m,
             tuple(o.model_dump_json() for o in self.objects),
         )
-        cached = self.__dict__.get("_landscape_cache")
+        cached = self.__dict__.get("_landscape_cache" if texel_m is None else "_landscape_preview_cache")
         if cached is None or cached[0] != key:
             rgb = _LANDSCAPE_MEMO.get(key)
             if rgb is None:
-                rgb = landscape_texture(self.layout, self.config.landscape, objects=self.objects, sun_ned=self.sun_ned)
+                rgb = landscape_texture(self.layout, cfg, objects=self.objects, sun_ned=self.sun_ned)
                 rgb.flags.writeable = False
                 while len(_LANDSCAPE_MEMO) >= _LANDSCAPE_MEMO_SIZE:
                     _LANDSCAPE_MEMO.pop(next(iter(_LANDSCAPE_MEMO)))
                 _LANDSCAPE_MEMO[key] = rgb
-            cached = self._landscape_cache = (key, rgb)
+            cached = (key, rgb)
+            if texel_m is None:
+                self._landscape_cache = cached
+            else:
+                self._landscape_preview_cache = cached
         return cached[1]
 
     def _terrain_colours(self, tex: TextureConfig, H: np.ndarray) -> np.ndarray:
