@@ -319,12 +319,25 @@ class _Builder:
         col = np.clip(np.asarray(TREE_RGB) * (1 + 0.12 * rng.uniform(-1, 1, 3)), 0, 1)
         self._add("tree", ne, np.asarray(size) * j, float(rng.uniform(0, 360)), col)
 
+    def _road_dist(self, p: np.ndarray) -> np.ndarray:
+        """(..., R) distances of points p (..., 2) from every road's centre line."""
+        roads = self.out.roads
+        if getattr(self, "_road_arrays", (None, -1))[1] != len(roads):
+            ab = np.array([r.line_ne_m for r in roads]).reshape(-1, 2, 2)
+            self._road_arrays = (ab, len(roads))
+        ab = self._road_arrays[0]
+        a, v = ab[:, 0], ab[:, 1] - ab[:, 0]
+        q = np.asarray(p, float)[..., None, :] - a  # (..., R, 2)
+        t = np.clip(np.einsum("...rk,rk->...r", q, v) / np.maximum(np.einsum("rk,rk->r", v, v), 1e-12), 0.0, 1.0)
+        return np.linalg.norm(q - t[..., None] * v, axis=-1)
+
+    def _half_widths(self) -> np.ndarray:
+        return np.array([0.5 * r.width_m for r in self.out.roads])
+
     def _clear_of_ground_features(self, ne: np.ndarray, r: float, roads: bool = True) -> bool:
         """Not on a road (its width + r), in a yard or a pond's rim (+ r)."""
-        if roads:
-            for rd in self.out.roads:
-                if _seg_dist(ne, rd.line_ne_m) < 0.5 * rd.width_m + r:
-                    return False
+        if roads and self.out.roads and np.any(self._road_dist(ne) < self._half_widths() + r):
+            return False
         for y in self.out.yards:
             c = y.mean(axis=0)
             if _inside(ne, y) or np.min(np.linalg.norm(y - ne, axis=1)) < r or np.linalg.norm(ne - c) < r:
@@ -456,8 +469,9 @@ class _Builder:
                     s += tl.spacing_m * rng.uniform(0.85, 1.15)
                     if rng.random() < tl.gap_fraction:
                         continue
-                    others = [r for r in self.out.roads if r is not rd]
-                    if any(_seg_dist(p, r.line_ne_m) < 0.5 * r.width_m + 0.5 * tl.size_m[0] + 1.0 for r in others):
+                    near = self._road_dist(p) < self._half_widths() + 0.5 * tl.size_m[0] + 1.0
+                    near[self.out.roads.index(rd)] = False  # its own road
+                    if near.any():
                         continue
                     if self._clear_of_ground_features(p, 0.5 * tl.size_m[0], roads=False):
                         self._tree(p, tl.size_m)
@@ -478,11 +492,8 @@ class _Builder:
                 w = hc.width_m * rng.uniform(0.85, 1.15)
                 if not self._clear_of_ground_features(p, 0.5 * w + 1.0):
                     continue
-                if any(
-                    np.min(_seg_dist(p + s * d, r.line_ne_m)) < 0.5 * r.width_m + 1.0
-                    for r in self.out.roads
-                    for s in (-0.5 * step, 0.5 * step)
-                ):
+                ends = np.array([p - 0.5 * step * d, p + 0.5 * step * d])
+                if self.out.roads and np.any(self._road_dist(ends) < self._half_widths() + 1.0):
                     continue  # ends on a road: leave the gate open
                 col = np.clip(np.asarray((0.17, 0.30, 0.12)) * (1 + 0.1 * rng.uniform(-1, 1, 3)), 0, 1)
                 self._add("hedge", p, (step - 0.6, w, rng.uniform(*hc.height_m)), yaw, col)
