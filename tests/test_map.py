@@ -11,8 +11,6 @@ from sim.scene import load_scene
 from sim.scene.config import MapConfig
 from sim.scene.map import draw_georef_error, make_map, map_key, with_georef_error
 
-pytestmark = pytest.mark.render
-
 # A small flat scene: a blue 12 m x 6 m tarp (a known size) on plain ground, nothing that moves.
 SMALL = {
     "name": "small",
@@ -146,6 +144,7 @@ def farmland_window(tmp_path_factory):
     return scene, m, frame, warped, inside, day, pos, k
 
 
+@pytest.mark.render
 def test_a_nadir_frame_and_the_map_differ(farmland_window):
     scene, m, frame, warped, inside, day, pos, k = farmland_window
     assert inside.sum() > 100_000
@@ -156,6 +155,7 @@ def test_a_nadir_frame_and_the_map_differ(farmland_window):
     assert mad_map > 12.0 and mad_map > 5 * mad_day  # the map is not the world: registration is no copy test
 
 
+@pytest.mark.render
 def test_the_frame_still_registers_to_the_map(farmland_window):
     import cv2
 

@@ -12,10 +12,10 @@ light would make registration a copy test. The map is rendered from the *map day
 the objects' shadows in the landscape image, fall elsewhere), another season of the crops
 (``season_shift``) with ``replant_fraction`` of the fields sown with another crop, the objects
 of ``move_kinds`` (the car) ``move_m`` away in a seeded direction, and no red cloth (it was laid
-out for the flight). It is rendered top-down orthographically (objects seen from above: roofs,
-crowns, hedges), in tiles, ``oversample`` times finer than ``gsd_m``, area-averaged down to
-``gsd_m``, blurred (``blur_sigma_px``: the resampling of an orthophoto), then shifted in colour
-(``gain_rgb``, ``saturation``, ``contrast`` about mid grey, ``brightness``).
+out for the flight). It is rasterised straight from above (an orthophoto: roofs, crowns and hedges from above; no
+renderer: an imaging chain of its own), in tiles, ``oversample`` times finer than ``gsd_m``,
+area-averaged down to ``gsd_m``, blurred (``blur_sigma_px``: the resampling of an orthophoto),
+then shifted in colour (``gain_rgb``, ``saturation``, ``contrast`` about mid grey, ``brightness``).
 
 **Made once, cached.** The orthophoto depends only on the scene and those settings: it is cached
 on disk under ``$UAVLOC_CACHE_DIR/maps`` (default ``~/.cache/uavloc/maps``; outside the
@@ -51,7 +51,7 @@ from sim.scene.config import MapConfig
 from sim.scene.scene import Scene
 
 MAP_VERSION = 1  # part of the cache key: bump when the rendering of maps changes
-TILE_PX = 2048  # rendered tile side (oversampled pixels)
+TILE_PX = 2048  # rasterised tile side (oversampled pixels)
 
 
 @dataclass(frozen=True)
@@ -158,34 +158,138 @@ def map_grid(scene: Scene, cfg: MapConfig) -> tuple[tuple[int, int], tuple[float
 
 
 def render_orthophoto(scene: Scene, cfg: MapConfig) -> tuple[np.ndarray, tuple[float, float]]:
-    """(image (H, W, 3) uint8, true north/east of pixel (0, 0)'s centre): the map day's scene drawn
-    from above (:meth:`sim.sensors.camera.CameraRenderer.render_top_view`, tile by tile), resampled,
-    blurred and shifted in colour. Not cached: :func:`orthophoto` is."""
+    """(image (H, W, 3) uint8, true north/east of pixel (0, 0)'s centre): the map day's scene seen from
+    straight above, rasterised tile by tile ``oversample`` times finer than ``gsd_m`` (the ground: its
+    texture times its vertex colours, bilinear; the objects: their upward faces with their baked
+    shading, lowest object first), area-averaged down, blurred and shifted in colour. Not cached:
+    :func:`orthophoto` is."""
     import cv2
-
-    from sim.sensors.camera import CameraRenderer
 
     (H, W), origin = map_grid(scene, cfg)
     k = int(cfg.oversample)
     g = cfg.gsd_m / k
-    tile = (TILE_PX // k) * k  # oversampled pixels per tile: a whole number of map pixels
-    t_map = tile // k
-    top_left = (origin[0] + 0.5 * cfg.gsd_m - 0.5 * g, origin[1] - 0.5 * cfg.gsd_m + 0.5 * g)  # oversampled pixel (0, 0)
-    out = np.zeros((H, W, 3), np.uint8)
     day = map_day_scene(scene, cfg)
-    with CameraRenderer(day) as cam:
-        if not cfg.show_target:
-            cam.set_target_offset((0.0, 0.0, 1.0e6))  # far below the view volume
-        for r0 in range(0, H, t_map):
-            for c0 in range(0, W, t_map):
-                R0, C0 = r0 * k, c0 * k
-                centre = (top_left[0] - (R0 + 0.5 * (tile - 1)) * g, top_left[1] + (C0 + 0.5 * (tile - 1)) * g)
-                img, _ = cam.render_top_view(tile, tile * g, centre)
-                if k > 1:
-                    img = cv2.resize(img, (t_map, t_map), interpolation=cv2.INTER_AREA)
-                h, w = min(t_map, H - r0), min(t_map, W - c0)
-                out[r0 : r0 + h, c0 : c0 + w] = img[:h, :w]
+    ground = _Ground(day, g)
+    tops = _top_faces(day, cfg.show_target)
+    boxes = np.array([t[1] for t in tops]).reshape(-1, 4)
+    t_map = max(1, TILE_PX // k)
+    out = np.zeros((H, W, 3), np.uint8)
+    for r0 in range(0, H, t_map):
+        for c0 in range(0, W, t_map):
+            h, w = min(t_map, H - r0), min(t_map, W - c0)
+            n_top = origin[0] + 0.5 * cfg.gsd_m - r0 * cfg.gsd_m  # the tile's north and west edges
+            e_left = origin[1] - 0.5 * cfg.gsd_m + c0 * cfg.gsd_m
+            img = ground.draw(n_top, e_left, h * k, w * k)
+            n_bot, e_right = n_top - h * cfg.gsd_m, e_left + w * cfg.gsd_m
+            near = np.flatnonzero((boxes[:, 1] >= n_bot) & (boxes[:, 0] <= n_top) & (boxes[:, 3] >= e_left) & (boxes[:, 2] <= e_right))
+            for i in near:  # in order of height: the higher ones cover the lower
+                tri, rgb = tops[i][2], tops[i][3]
+                _fill(img, np.stack([(tri[..., 1] - e_left) / g - 0.5, (n_top - tri[..., 0]) / g - 0.5], -1), rgb)
+            if k > 1:
+                img = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
+            out[r0 : r0 + h, c0 : c0 + w] = img
     return _day_look(out, cfg), origin
+
+
+class _Ground:
+    """The terrain from straight above: its texture (the landscape image, or the grass tile repeated)
+    times its vertex colours, as the renderer's flat shader multiplies them, sampled on a north-up grid."""
+
+    def __init__(self, scene: Scene, g: float):
+        import cv2
+
+        T = scene.terrain
+        self.g = g
+        self.n0, self.n1, self.e0, self.e1 = T.bounds_ne_m
+        self.dn, self.de = T.cell_m
+        land = scene.config.landscape
+        texel_m = None if land is None or g <= 1.5 * land.texture_px_m else g  # a coarse map: a coarse image
+        mesh = scene.terrain_mesh(with_skirt=False, texel_m=texel_m)
+        self.vcol = np.ascontiguousarray(np.asarray(mesh.vertex_rgb, np.float32).reshape(T.shape[0], T.shape[1], 3)[::-1])
+        self.tex = None if mesh.texture_rgb is None else np.asarray(mesh.texture_rgb)
+        self.tile_m = None
+        if self.tex is not None and mesh.texture_repeats:  # a tile every tile_m, shrunk to about the map's pixel
+            tex_cfg = T.config.texture
+            self.tile_m = tex_cfg.tile_m
+            n = max(2, int(round(tex_cfg.tile_m / g)))
+            if n < self.tex.shape[0] / 1.5:
+                self.tex = cv2.resize(self.tex, (n, n), interpolation=cv2.INTER_AREA)
+
+    def draw(self, n_top: float, e_left: float, rows: int, cols: int) -> np.ndarray:
+        """(rows, cols, 3) uint8 of the ground whose pixel (0, 0) has its north-west corner at (n_top, e_left)."""
+        import cv2
+
+        g = self.g
+        # vertex colours, bilinear, edge values beyond the grid (its skirt)
+        M = np.array(
+            [[g / self.de, 0.0, (e_left + 0.5 * g - self.e0) / self.de], [0.0, g / self.dn, (self.n1 - n_top + 0.5 * g) / self.dn]]
+        )
+        shade = cv2.warpAffine(self.vcol, M, (cols, rows), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
+        if self.tex is None:
+            return np.clip(shade * 255.0 + 0.5, 0, 255).astype(np.uint8)
+        th, tw = self.tex.shape[:2]
+        if self.tile_m is None:  # one image over the grid, repeated beyond it (as the renderer's texture)
+            px_e, px_n = (self.e1 - self.e0) / tw, (self.n1 - self.n0) / th
+            M = np.array(
+                [[g / px_e, 0.0, (e_left + 0.5 * g - self.e0) / px_e - 0.5], [0.0, g / px_n, (self.n1 - n_top + 0.5 * g) / px_n - 0.5]]
+            )
+        else:  # the tile: u = east / tile_m, v = north / tile_m, its row 0 at v = 1
+            f = tw / self.tile_m
+            M = np.array([[g * f, 0.0, (e_left + 0.5 * g) * f - 0.5], [0.0, g * f, th - (n_top - 0.5 * g) * f - 0.5]])
+        tex = cv2.warpAffine(self.tex, M, (cols, rows), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_WRAP)
+        return np.clip(tex.astype(np.float32) * shade + 0.5, 0, 255).astype(np.uint8)
+
+
+def _fill(img: np.ndarray, tri_xy: np.ndarray, rgb: np.ndarray) -> None:
+    """Paint the pixels of ``img`` whose centres (integer x, y) lie in the triangles ``tri_xy`` (F, 3, 2),
+    each with its colour ``rgb`` (F, 3); where triangles overlap, the last one (the faces come lowest
+    first). Centres on an edge count as inside (no gaps between neighbours, no bias of the outline)."""
+    h, w = img.shape[:2]
+    x0, y0 = np.ceil(tri_xy.reshape(-1, 2).min(axis=0) - 1e-9).astype(int)
+    x1, y1 = np.floor(tri_xy.reshape(-1, 2).max(axis=0) + 1e-9).astype(int)
+    x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w - 1), min(y1, h - 1)
+    if x1 < x0 or y1 < y0:
+        return
+    X = np.arange(x0, x1 + 1, dtype=float)[None, None, :]
+    Y = np.arange(y0, y1 + 1, dtype=float)[None, :, None]
+    a, b, c = (tri_xy[:, k, :, None, None] for k in range(3))  # (F, 2, 1, 1)
+    area = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
+    sgn = np.where(area < 0, -1.0, 1.0)
+    eps = 1e-9 * np.maximum(np.abs(area), 1.0)
+
+    def edge(p, q):
+        return sgn * ((q[:, 0] - p[:, 0]) * (Y - p[:, 1]) - (q[:, 1] - p[:, 1]) * (X - p[:, 0])) >= -eps
+
+    inside = edge(a, b) & edge(b, c) & edge(c, a) & (np.abs(area) > 0)  # (F, rows, cols)
+    hit = inside.any(axis=0)
+    if not hit.any():
+        return
+    last = inside.shape[0] - 1 - np.argmax(inside[::-1], axis=0)
+    block = img[y0 : y1 + 1, x0 : x1 + 1]
+    block[hit] = rgb[last[hit]]
+
+
+def _top_faces(scene: Scene, with_target: bool) -> list:
+    """[(top height, (n_min, n_max, e_min, e_max), upward triangles (F, 3, 2) north/east, colours (F, 3) uint8)]
+    of every object (and the cloth), lowest top first."""
+    meshes = scene.object_meshes() + ([scene.target_mesh()] if with_target else [])
+    out = []
+    for m in meshes:
+        p = np.asarray(m.positions_ned_m, float)
+        f = np.asarray(m.faces)
+        tri = p[f]
+        nz = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])[:, 2]
+        up = nz < -1e-9  # normal towards -down: seen from above
+        if not up.any():
+            continue
+        col = m.face_rgb if m.face_rgb is not None else np.asarray(m.vertex_rgb)[f].mean(axis=1)
+        order = np.argsort(-tri[up][..., 2].mean(axis=1), kind="stable")  # lowest face first (down is +)
+        rgb = np.clip(np.asarray(col, float)[up][order] * 255.0 + 0.5, 0, 255).astype(np.uint8)
+        ne = tri[up][order][..., :2]
+        box = (float(ne[..., 0].min()), float(ne[..., 0].max()), float(ne[..., 1].min()), float(ne[..., 1].max()))
+        out.append((float(-p[:, 2].min()), box, ne, rgb))
+    out.sort(key=lambda t: t[0])
+    return out
 
 
 def _day_look(img: np.ndarray, cfg: MapConfig) -> np.ndarray:
