@@ -1,6 +1,8 @@
-"""Camera rendering cost: ms per frame on the flat and hilly scenes, 640 x 480 and 320 x 240;
+"""Camera rendering cost: ms per frame on the flat, hilly and farmland scenes, 640 x 480 and 320 x 240;
 and, with ``python -m benchmarks.bench_render --threads``, rendered runs per minute against
 Mesa's ``LP_NUM_THREADS`` and the number of processes (``threads()``).
+``python -m benchmarks.bench_render --scenes farmland,hilly --variants "gl|gl, partial" --sizes 640x480``
+measures a part of the table (scene names comma-separated, variants ``|``-separated).
 
 Variants (Mesa llvmpipe through EGL):
 - ``lit+msaa``: pyrender 0.1.45's default lit shading (a sun DirectionalLight) and its
@@ -102,19 +104,28 @@ def _time_variant(
     return first, float(np.median(per_frame)), cpu, cpu_main
 
 
-def run() -> list[tuple[str, float, str]]:
+SCENES = ("flat_field", "hilly", "farmland")
+
+
+def run(scenes=SCENES, variants=tuple(VARIANTS), sizes=tuple(SIZES)) -> list[tuple[str, float, str]]:
     from sim.scene import load_scene
+    from sim.sensors.camera import CameraRenderer
 
     rows: list[tuple[str, float, str]] = []
-    for name in ("flat_field", "hilly"):
+    for name in scenes:
         t0 = time.perf_counter()
         scene = load_scene(name)
         meshes = [scene.terrain_mesh(), scene.target_mesh(), *scene.object_meshes()]
         rows.append((f"{name}: load + build meshes", (time.perf_counter() - t0) * 1e3, "ms"))
         n_tri = sum(len(m.faces) for m in meshes)
         rows.append((f"{name}: triangles", float(n_tri), "count"))
-        for size, k in SIZES.items():
-            for var, kw in VARIANTS.items():
+        t0 = time.perf_counter()
+        CameraRenderer(scene).close()
+        rows.append((f"{name}: renderer start (context, uploads)", (time.perf_counter() - t0) * 1e3, "ms"))
+        for size in sizes:
+            k = SIZES[size]
+            for var in variants:
+                kw = VARIANTS[var]
                 frames = 12 if "msaa" in var else 40
                 first, per, cpu, cpu_main = _time_variant(scene, k, frames=frames, **kw)
                 rows.append((f"{name} {size} {var}", per * 1e3, "ms/frame wall (median)"))
@@ -167,8 +178,21 @@ def threads(duration_s: float = 40.0, repeat: int = 2) -> list[tuple[str, float,
     return [(label, statistics.median(v), f"rendered {duration_s:.0f} s runs per minute") for label, v in got.items()]
 
 
+def _option(name: str, default):
+    if name in sys.argv:
+        return sys.argv[sys.argv.index(name) + 1]
+    return default
+
+
 if __name__ == "__main__":
-    rows = threads() if "--threads" in sys.argv else run()
+    if "--threads" in sys.argv:
+        rows = threads()
+    else:
+        rows = run(
+            tuple(_option("--scenes", ",".join(SCENES)).split(",")),
+            tuple(_option("--variants", "|".join(VARIANTS)).split("|")),
+            tuple(_option("--sizes", ",".join(SIZES)).split(",")),
+        )
     w = max(len(r[0]) for r in rows)
     for fig, val, unit in rows:
         print(f"{fig:<{w}}  {val:>10.4g}  {unit}")

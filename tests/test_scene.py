@@ -186,3 +186,14 @@ def test_grass_texture_is_built_once_per_scene_and_equals_a_fresh_tile():
     b = scene.terrain_mesh(with_skirt=False).texture_rgb
     assert a is b and not a.flags.writeable
     assert np.array_equal(a, _grass_tile(tex))
+
+
+def test_the_scene_doc_holds_the_key_reference():
+    from pathlib import Path
+
+    from sim.scene.config import reference_markdown
+
+    doc = Path(__file__).resolve().parents[1] / "docs" / "scenes.md"
+    assert doc.read_text().endswith(reference_markdown()), (
+        "regenerate the key reference of docs/scenes.md from sim.scene.config.reference_markdown()"
+    )

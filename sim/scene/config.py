@@ -206,7 +206,7 @@ class FieldsConfig(Strict):
 class RoadsConfig(Strict):
     paved: int = Field(1, ge=0, le=4, description="paved roads straight through the scene")
     paved_width_m: float = Field(6.0, gt=0, le=30)
-    paved_clear_m: float = Field(25.0, ge=0, description="no paved road centre line this close to the target")
+    paved_clear_m: float = Field(25.0, ge=0, description="no paved road centre line this close to the grid's centre")
     track_fraction: float = Field(0.3, ge=0, le=1, description="share of the long field boundaries that are dirt tracks")
     track_width_m: float = Field(3.0, gt=0, le=10)
 
@@ -232,7 +232,7 @@ class TreeLinesConfig(Strict):
 
 class FarmsteadConfig(Strict):
     count: int = Field(1, ge=0, le=10)
-    distance_m: tuple[float, float] = Field((110.0, 280.0), description="(nearest, farthest) from the target")
+    distance_m: tuple[float, float] = Field((110.0, 280.0), description="(nearest, farthest) from the grid's centre")
     yard_m: tuple[float, float] = Field((60.0, 45.0), description="yard size along, across the road")
 
     _range = field_validator("distance_m")(_check_range)
@@ -241,7 +241,7 @@ class FarmsteadConfig(Strict):
 class PondsConfig(Strict):
     count: int = Field(1, ge=0, le=20)
     radius_m: tuple[float, float] = (9.0, 18.0)
-    distance_m: tuple[float, float] = Field((60.0, 260.0), description="(nearest, farthest) from the target")
+    distance_m: tuple[float, float] = Field((60.0, 260.0), description="(nearest, farthest) from the grid's centre")
 
     _range = field_validator("radius_m", "distance_m")(_check_range)
 
