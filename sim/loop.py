@@ -84,15 +84,25 @@ def envelope_failure(termination: str) -> bool:
     return termination.split(":", 1)[0] in ENVELOPE_REASONS
 
 
+TRACK_FRAME_DT_S = 1.0  # a moving target's track, one point a second, for the recording's 3D view
+
+
 def _start_recording(c: Components) -> None:
+    """What the recording knows before the flight, in the order its default view needs: a moving target's
+    whole track, the scene, the first orbit (these frame the 3D view), then the first event."""
     rec, mission, cfg = c.recorder, c.mission, c.loop
+    motion = c.target_motion
+    if rec.active and motion is not None and motion.moving:  # its truth drawn where it is, the view framing all of it
+        n = int(cfg.duration_s // TRACK_FRAME_DT_S) + 1
+        times = [k * TRACK_FRAME_DT_S for k in range(n)] + [cfg.duration_s]
+        rec.log_target_motion([motion.position_ned_m(t) for t in times])
     if rec.active:  # the scene as rendered: terrain with its colours, objects, the cloth
         rec.log_scene(c.scene, c.target_ned_m, cfg.home_lat_lon_alt)
     centre = mission.orbit_center_ne_m
-    where = "" if centre is None else f" around the initial guess ({centre[0]:.1f}, {centre[1]:.1f}) m"
-    rec.log_event(0.0, f"mission start: {mission.mode}{where}")
     if centre is not None:
         rec.log_orbit(0.0, centre, cfg.orbit_radius_m, cfg.altitude_m)
+    where = "" if centre is None else f" around the initial guess ({centre[0]:.1f}, {centre[1]:.1f}) m"
+    rec.log_event(0.0, f"mission start: {mission.mode}{where}")
 
 
 def simulate(

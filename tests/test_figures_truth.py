@@ -187,7 +187,7 @@ def test_the_recording_follows_a_moving_targets_truth(tmp_path):
     res = run_scenario(load_scenario("moving_target", ["duration_s=20"]), render=False, recorder=rec)
     rec.close()
     d = samples_frame(res)
-    now = _points3(tmp_path / "r.rrd", "world/target/now")
+    now = _points3(tmp_path / "r.rrd", "world/localization/truth")
     assert len(now) >= 95  # every frame (5 Hz for 20 s)
     checked = 0
     for _, row in d.iterrows():  # the truth at each detection's capture time, as the samples have it
@@ -225,3 +225,176 @@ def test_a_run_without_detections_says_why_it_has_no_plots(tmp_path, capsys):
     text = capsys.readouterr().out
     assert not (out / "estimates.png").exists()
     assert "no plots: no frame had the target detected" in text
+
+
+# --- the recording: hilly (item 4) and the default viewer layout (item 5) ---------------------------
+
+
+def _column(path, entity: str, column: str, static: bool) -> list:
+    from rerun.chunk import RrdReader
+
+    rows = []
+    for chunk in RrdReader(path).stream():
+        if chunk.entity_path == "/" + entity and chunk.is_static == static:
+            b = chunk.to_record_batch()
+            if column in b.schema.names:
+                rows += b.column(column).to_pylist()
+    return rows
+
+
+def _strips(path, entity: str) -> list[np.ndarray]:
+    """Every timed LineStrips3D of ``entity``, in logging order, as (N, 3) arrays."""
+    return [np.asarray(s[0], float) for s in _column(path, entity, "LineStrips3D:strips", False) if s]
+
+
+def _recorded(tmp_path_factory, name: str, overrides: list[str]):
+    pytest.importorskip("rerun")
+    from sim.output.recording import Recorder
+
+    path = tmp_path_factory.mktemp(name) / "recording.rrd"
+    scn = load_scenario(name.split("-")[0], overrides)
+    rec = Recorder(path, home_lat_lon_alt=(scn.home.lat_deg, scn.home.lon_deg, scn.home.alt_m))
+    res = run_scenario(scn, render=False, recorder=rec)
+    rec.close()
+    return path, res, samples_frame(res)
+
+
+@pytest.fixture(scope="module", params=["flat", "terrain"])
+def hilly(request, tmp_path_factory):
+    return request.param, *_recorded(tmp_path_factory, f"hilly-{request.param}", ["duration_s=25", f"localization.ground={request.param}"])
+
+
+@pytest.fixture(scope="module")
+def moving_recorded(tmp_path_factory):
+    return _recorded(tmp_path_factory, "moving_target", ["duration_s=60"])
+
+
+def test_hilly_raw_points_are_drawn_where_the_geolocation_put_them(hilly):
+    from localization.geometry import CameraIntrinsics, geolocate
+
+    ground, path, res, d = hilly
+    pts = {**_points3(path, "world/raw/used"), **_points3(path, "world/raw/rejected")}
+    ok = d[d["ray_status"] == 0]
+    assert len(pts) == len(ok) > 40
+    if ground == "terrain":  # the ray's crossing of the station's map: samples.csv's est_down_m
+        down = ok["est_down_m"].to_numpy()
+    else:  # the thesis chain's own point (eq. 3.13), recomputed from the telemetry: on the flat datum
+        c = res.scenario.camera
+        g = geolocate(
+            ok[["pixel_x", "pixel_y"]],
+            np.c_[ok.north_m, ok.east_m, -ok.altitude_m],
+            np.radians(ok[["roll_deg", "pitch_deg", "yaw_deg"]]),
+            np.radians(ok[["gimbal_az_deg", "gimbal_el_deg"]]),
+            CameraIntrinsics(width_px=c.width_px, height_px=c.height_px, fx_px=c.fx_px, fy_px=c.fy_px),
+        )
+        np.testing.assert_allclose(g.target_ned_m[:, :2], ok[["est_north_m", "est_east_m"]], atol=1e-3)
+        down = g.target_ned_m[:, 2]
+    drawn = np.array([pts[round(float(t), 6)] for t in ok["t_s"]])
+    np.testing.assert_allclose(drawn, np.c_[ok.est_north_m, ok.est_east_m, down], atol=2e-3)
+    if ground == "terrain":  # on the hill, about 24 m above the datum: not at down 0
+        assert np.all(drawn[:, 2] < -10.0)
+
+
+def test_hilly_truth_stands_on_the_terrain_and_the_terrain_lets_the_points_under_it_show(hilly):
+    from sim.world import build_scene
+
+    ground, path, res, d = hilly
+    scene = build_scene(res.scenario)
+    (truth,) = _column(path, "world/localization/truth", "Points3D:positions", static=True)
+    truth = np.asarray(truth[0], float)
+    np.testing.assert_allclose(truth, d[["true_north_m", "true_east_m", "true_down_m"]].iloc[0], atol=1e-4)
+    ground_down = -float(scene.terrain.height_m(truth[0], truth[1]))
+    assert ground_down < -20.0 and abs(truth[2] - ground_down) <= scene.target.config.lift_m + 1e-3
+    # a terrain with relief is drawn see-through: the flat ground's points lie under the hill
+    (albedo,) = _column(path, "world/terrain", "Mesh3D:albedo_factor", static=True)
+    alpha = int(albedo[0]) & 0xFF  # rgba packed as 0xRRGGBBAA
+    assert alpha < 200
+    raw = np.array(list(_points3(path, "world/raw/used").values()))
+    under = raw[:, 2] > -np.asarray(scene.terrain.height_m(raw[:, 0], raw[:, 1])) + 0.5
+    assert under.mean() > 0.9 if ground == "flat" else under.mean() < 0.05
+
+
+def test_the_orbit_is_drawn_at_altitude_and_projected_on_the_terrain(hilly):
+    from sim.output.recording import ORBIT_GROUND_LIFT_M
+    from sim.world import build_scene
+
+    _, path, res, _ = hilly
+    terrain = build_scene(res.scenario).terrain
+    air, ground = _strips(path, "world/orbit"), _strips(path, "world/orbit/ground")
+    assert len(air) == len(ground) >= 1
+    alt = float(res.scenario.mission.altitude_m)
+    for a, g in zip(air, ground):
+        np.testing.assert_allclose(a[:, :2], g[:, :2])
+        np.testing.assert_allclose(a[:, 2], -alt, atol=1e-4)
+        np.testing.assert_allclose(g[:, 2], -terrain.height_m(g[:, 0], g[:, 1]) - ORBIT_GROUND_LIFT_M, atol=1e-3)
+        assert np.ptp(g[:, 2]) > 5.0  # it follows the hills
+
+
+def test_the_truth_and_the_estimates_are_their_own_entity_listed_first_larger_than_the_raw_cloud(hilly):
+    from sim.output.recording import read_blueprint
+
+    _, path, res, _ = hilly
+    world = read_blueprint(path)["views"]["World (NED)"]
+    assert world["query"][0] == "+ world/localization/**"
+    radius = lambda e: float(_column(path, e, "Points3D:radii", static=True)[0][0])  # noqa: E731
+    raw = max(radius("world/raw/used"), radius("world/raw/rejected"))
+    assert radius("world/localization/truth") >= 2 * raw
+    for name in res.estimator_names:
+        assert radius(f"world/localization/estimators/{name}") >= 2 * raw
+    # the truth's pin stands above the whole raw cloud
+    (pin,) = _column(path, "world/localization/truth/pin", "LineStrips3D:strips", static=True)
+    top = min(p[2] for p in pin[0])
+    raw_pts = np.array(list(_points3(path, "world/raw/used").values()))
+    assert top < raw_pts[:, 2].min()
+    # the estimates are drawn on the terrain under them, as the truth is
+    from sim.world import build_scene
+
+    terrain = build_scene(res.scenario).terrain
+    for name in res.estimator_names:
+        p = np.array(list(_points3(path, f"world/localization/estimators/{name}").values()))
+        np.testing.assert_allclose(p[:, 2], -terrain.height_m(p[:, 0], p[:, 1]), atol=1e-3)
+
+
+def test_the_plots_end_at_the_cursor_with_legends_clear_of_the_first_seconds(moving_recorded):
+    from sim.output.figures import DEFAULT_SIZE
+    from sim.output.recording import read_blueprint
+
+    path, res, _ = moving_recorded
+    bp = read_blueprint(path)
+    plots = {n: v for n, v in bp["views"].items() if v["origin"].startswith("plots")}
+    assert len(plots) == 6
+    for name, v in plots.items():
+        # visible: from the start up to the time cursor, never the empty time after it
+        assert v["time_ranges"] == [{"timeline": "sim_time", "range": {"start": None, "end": 0}}], name
+        assert v["legend_corner"] == 2, name  # Corner2D.RightTop: the first seconds (left) stay clear
+    assert bp["time_panel_state"] == 2  # PanelState.Collapsed: the views get the height
+    # the error plot is tall enough for its legend (raw + every estimator) at the screenshot's size
+    column = next(c for c in bp["containers"].values() if c.get("rows") and len(c["rows"]) == 3)
+    share = column["rows"][1] / sum(column["rows"])
+    view_px = share * (DEFAULT_SIZE[1] - 36 - 30)  # the top bar and the collapsed time panel
+    legend_px = 21 * (1 + len(res.estimator_names)) + 16
+    assert view_px - 28 >= legend_px  # its title bar, then the plot
+
+
+def _ndc(eye, look, p, fov_y_deg: float = 55.0) -> np.ndarray:
+    """(x, y) of the NED point ``p`` in normalised view coordinates (-1..1 at the edges of rerun's default
+    55 deg vertical field) of an eye at ``eye`` looking at ``look`` with up = -down."""
+    f = (look - eye) / np.linalg.norm(look - eye)
+    r = np.cross(f, [0.0, 0.0, -1.0])
+    r /= np.linalg.norm(r)
+    u = np.cross(r, f)
+    d = np.asarray(p, float) - eye
+    return np.array([d @ r, d @ u]) / (d @ f) / np.tan(np.radians(fov_y_deg / 2))
+
+
+def test_a_moving_targets_view_frames_the_flight_with_the_aircraft_off_the_top_edge(moving_recorded):
+    from sim.output.recording import read_blueprint
+
+    path, _, d = moving_recorded
+    w = read_blueprint(path)["views"]["World (NED)"]
+    eye, look = w["eye_position"], w["look_target"]
+    uav = np.c_[d.true_uav_north_m, d.true_uav_east_m, -d.true_altitude_m]
+    ys = np.array([_ndc(eye, look, p)[1] for p in uav])
+    assert ys[-1] < 0.45 and ys.max() < 0.55  # the old framing (the target's start +- 60 m) had it at 0.62
+    track = np.c_[d.true_north_m, d.true_east_m, d.true_down_m]
+    assert all(np.all(np.abs(_ndc(eye, look, p)) < 0.9) for p in track[:: max(1, len(track) // 20)])

@@ -101,8 +101,8 @@ def test_recording_reads_back_with_expected_entities(ideal_rendered_run):
     for entity in [
         "world/uav",
         "world/uav/camera",
-        "world/target/truth",
-        "world/estimates/raw",
+        "world/localization/truth",
+        "world/raw/used",
         "world/orbit",
         "plots/lambda_m",
         "plots/altitude_m",
@@ -111,11 +111,11 @@ def test_recording_reads_back_with_expected_entities(ideal_rendered_run):
     ]:
         assert entity in counts, entity
     for name in FILTERS:
-        assert f"world/estimates/{name}" in counts and f"plots/error_m/{name}" in counts
+        assert f"world/localization/estimators/{name}" in counts and f"plots/error_m/{name}" in counts
     # one raw point and one lambda value per localised sample
     used = df.used.astype(bool)
-    assert timed["world/estimates/raw"] == (df.est_north_m.notna() & used).sum()  # used samples
-    assert timed.get("world/estimates/rejected", 0) == (df.est_north_m.notna() & ~used).sum()
+    assert timed["world/raw/used"] == (df.est_north_m.notna() & used).sum()  # used samples
+    assert timed.get("world/raw/rejected", 0) == (df.est_north_m.notna() & ~used).sum()
     assert timed["plots/lambda_m"] == df.lambda_m.notna().sum()
     # one camera pose per frame processed by the ground station
     assert timed["world/uav/camera"] >= m["detections"]

@@ -119,8 +119,9 @@ def test_entities_and_row_counts_match_what_was_logged(recording):
         "world/uav/camera:Transform3D": L["frames"],
         "world/uav/camera:EncodedImage": L["images"],
         "world/uav/camera/detection:Points2D": L["detections"],
-        "world/estimates/raw:Points3D": L["raw"],
+        "world/raw/used:Points3D": L["raw"],
         "world/orbit:LineStrips3D": L["orbits"],
+        "world/orbit/ground:LineStrips3D": L["orbits"],
         "events:TextLog": L["events"],
         "plots/airspeed_mps:Scalars": n,
         "plots/altitude_m:Scalars": n,
@@ -131,7 +132,7 @@ def test_entities_and_row_counts_match_what_was_logged(recording):
     for s in ("az_cmd_deg", "az_deg", "el_cmd_deg", "el_deg"):
         expected[f"plots/gimbal/{s}:Scalars"] = n
     for f in FILTERS:
-        expected[f"world/estimates/{f}:Points3D"] = L["filters"][f]
+        expected[f"world/localization/estimators/{f}:Points3D"] = L["filters"][f]
     for name, rows in L["errors"].items():
         expected[f"plots/error_m/{name}:Scalars"] = len(rows)
     assert got == expected
@@ -140,7 +141,7 @@ def test_entities_and_row_counts_match_what_was_logged(recording):
     static = read_recording(path, static=True, by_archetype=True)
     for key in (
         "world:ViewCoordinates",
-        "world/target/truth:Points3D",
+        "world/localization/truth:Points3D",
         "world/target/cloth:Mesh3D",
         "world/terrain:Mesh3D",
         "world/uav/camera:Pinhole",
@@ -148,8 +149,8 @@ def test_entities_and_row_counts_match_what_was_logged(recording):
         assert static[key] == 1
     # The entity list, plain entity paths.
     entities = set(read_recording(path))
-    required = {"world/uav", "world/uav/camera", "world/target/truth", "world/estimates/raw", "world/orbit", "events"}
-    required |= {f"world/estimates/{f}" for f in FILTERS}
+    required = {"world/uav", "world/uav/camera", "world/localization/truth", "world/raw/used", "world/orbit", "events"}
+    required |= {f"world/localization/estimators/{f}" for f in FILTERS}
     assert required <= entities
 
 
@@ -356,24 +357,24 @@ def test_scene_meshes_map_ellipses_and_rejected_samples(tmp_path):
     for name in L["objects"]:
         assert static[f"world/scene/{name}:Mesh3D"] == 1
     assert any(n.startswith("tree") for n in L["objects"]) and any(n.startswith("building") for n in L["objects"])
-    assert static["map/target/truth:GeoPoints"] == 1
+    assert static["map/localization/truth:GeoPoints"] == 1
     timed = read_recording(path, static=False, by_archetype=True)
-    assert timed["world/estimates/raw:Points3D"] == L["used"]
-    assert timed["world/estimates/rejected:Points3D"] == L["rejected"] > 0
-    assert timed["world/estimates/kalman/ellipse95:LineStrips3D"] == L["ellipses"]
-    assert timed["world/estimates/bias_ls/ellipse95:LineStrips3D"] == L["ellipses"]
-    assert "world/estimates/rls/ellipse95:LineStrips3D" not in timed
+    assert timed["world/raw/used:Points3D"] == L["used"]
+    assert timed["world/raw/rejected:Points3D"] == L["rejected"] > 0
+    assert timed["world/localization/estimators/kalman/ellipse95:LineStrips3D"] == L["ellipses"]
+    assert timed["world/localization/estimators/bias_ls/ellipse95:LineStrips3D"] == L["ellipses"]
+    assert "world/localization/estimators/rls/ellipse95:LineStrips3D" not in timed
     assert timed["map/uav:GeoPoints"] == L["uav"]
     assert 0 < timed["map/uav/track:GeoPoints"] < L["uav"]
-    assert timed["map/estimates/kalman:GeoPoints"] == L["used"] + L["rejected"]
-    assert timed["map/estimates/raw:GeoPoints"] == L["used"]
+    assert timed["map/localization/estimators/kalman:GeoPoints"] == L["used"] + L["rejected"]
+    assert timed["map/raw:GeoPoints"] == L["used"]
     assert timed["world/uav/camera:Transform3D"] == L["uav"]  # the frustum moves without images
     assert timed["world/uav/camera/detection:Points2D"] == L["uav"]
     assert static["world/uav/camera:Pinhole"] == 1
     # terrain vertex colours round-trip; labels are hover-only
     colors = _column(path, "/world/terrain", "Mesh3D:vertex_colors", static=True)
     assert colors and len(colors[0]) > 1000
-    show = _column(path, "/world/estimates/kalman", "Points3D:show_labels", static=True)
+    show = _column(path, "/world/localization/estimators/kalman", "Points3D:show_labels", static=True)
     assert show == [[False]] or show == [False]
     proc = subprocess.run([str(RERUN), "rrd", "verify", str(path)], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
@@ -385,7 +386,7 @@ def test_map_points_are_at_the_geodetic_position(tmp_path):
     path = tmp_path / "geo.rrd"
     with Recorder(path, recording_id="geo", home_lat_lon_alt=HOME) as rec:
         rec.log_static_scene(np.array([300.0, -400.0, 0.0]))
-    ll = _column(path, "/map/target/truth", "GeoPoints:positions", static=True)
+    ll = _column(path, "/map/localization/truth", "GeoPoints:positions", static=True)
     lat, lon, _ = pymap3d.ned2geodetic(300.0, -400.0, 0.0, *HOME)
     np.testing.assert_allclose(np.asarray(ll[0]).reshape(-1), [lat, lon], atol=1e-8)
 

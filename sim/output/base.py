@@ -24,6 +24,9 @@ class NullRecorder:
     def log_gimbal(self, t_s, commanded_rad, actual_rad) -> None:
         pass
 
+    def log_target_motion(self, track_ned_m) -> None:
+        pass
+
     def log_target(self, t_s, truth_ned_m) -> None:
         pass
 

@@ -266,6 +266,9 @@ class RemoteRecorder:
     def log_gimbal(self, *args, **kwargs) -> None:
         self._call("log_gimbal", args, kwargs)
 
+    def log_target_motion(self, *args, **kwargs) -> None:
+        self._call("log_target_motion", args, kwargs)
+
     def log_target(self, *args, **kwargs) -> None:
         self._call("log_target", args, kwargs)
 

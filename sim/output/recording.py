@@ -14,9 +14,17 @@ Entity paths (world is NED, logged with ``ViewCoordinates.FRD``: x north
   colours, or a height-shaded mesh, or a flat quad.
 - ``world/scene/<name>`` (static): the scene objects (trees, car, building,
   tarp, ...) as vertex-coloured meshes, when given.
-- ``world/target/truth`` (static): true target point; ``world/target/cloth``
-  (static): the cloth (the scene's draped target mesh, or the quad of its
-  corners).
+- ``world/localization``: what the run is about, drawn larger than the raw
+  cloud and listed first by the default blueprint:
+  ``world/localization/truth``: the true target point (static; a moving
+  target's: where it is at the time cursor), with a vertical pin
+  ``world/localization/truth/pin`` that stands above the raw cloud;
+  ``world/localization/estimators/<name>``: each estimator's current estimate
+  (label on hover only), ``.../<name>/ellipse95``: its 95 % horizontal ellipse
+  when a covariance is given.
+- ``world/target/cloth`` (static): the cloth (the scene's draped target mesh,
+  or the quad of its corners); a moving target's ``world/target/track`` (a
+  segment every ``path_dt_s``) and ``world/target/start`` (static).
 - ``world/uav``: UAV position marker (no transform, so that its children
   stay in world coordinates); ``world/uav/body``: body pose (Transform3D)
   with axes and a flying-wing outline; ``world/uav/path``: trail, one
@@ -24,26 +32,28 @@ Entity paths (world is NED, logged with ``ViewCoordinates.FRD``: x north
 - ``world/uav/camera``: camera pose (Transform3D, in world coordinates) +
   Pinhole (RDF axes) + Image every ``image_every_n``-th frame;
   ``world/uav/camera/detection``: detected pixel (Points2D, empty when none).
-- ``world/estimates/raw``: one point per raw sample that entered the
-  filters, ``world/estimates/rejected``: one per sample that did not (gimbal
-  settling, crosswind leg), both shown up to the time cursor;
-  ``world/estimates/<filter>``: current estimate (label on hover only);
-  ``world/estimates/<filter>/ellipse95``: its 95 % horizontal ellipse when a
-  covariance is given.
-- ``world/orbit``: orbit circle (logged only when it changes).
+- ``world/raw/used``: one point per raw sample that entered the filters,
+  where the geolocation put it (its own down: the flat ground's datum, or the
+  ground station's map with ``localization.ground: terrain``);
+  ``world/raw/rejected``: one per sample that did not (gimbal settling,
+  crosswind leg); both shown up to the time cursor.
+- ``world/orbit``: orbit circle at the flight altitude, and
+  ``world/orbit/ground``: its projection on the terrain (logged only when
+  they change).
 - ``plots/airspeed_mps``, ``plots/altitude_m``, ``plots/wind/{north,east,down}``,
   ``plots/gimbal/{az,el}_{cmd,}deg``, ``plots/error_m/raw``,
   ``plots/error_m/<filter>``, ``plots/lambda_m``.
 - ``events``: TextLog (mode changes).
 - ``map/...`` (only with ``home_lat_lon_alt``): GeoPoints on a map view:
   ``map/uav`` (current position), ``map/uav/track`` (every ``path_dt_s``,
-  shown up to the cursor), ``map/target/truth`` (static),
-  ``map/estimates/raw`` and ``map/estimates/<filter>``.
+  shown up to the cursor), ``map/localization/truth``,
+  ``map/localization/estimators/<name>`` and ``map/raw``.
 
 The default blueprint's 3D eye frames the orbit (centre, radius, altitude
 from ``view_orbit`` or the first :meth:`Recorder.log_orbit`, else the target
-+- 100 m): the file is opened, and the blueprint written, at the first timed
-log call; what is logged before that is buffered.
++- 100 m), and a moving target's whole track (:meth:`Recorder.log_target_motion`):
+the file is opened, and the blueprint written, at the first timed log call;
+what is logged before that is buffered.
 """
 
 from __future__ import annotations
@@ -83,9 +93,19 @@ _REJECTED_COLOR = (0, 230, 255)  # samples the filters did not take: cyan
 _RAW_PLOT_COLOR = (127, 127, 127)
 _TRUTH_COLOR = (255, 0, 0)
 _UAV_COLOR = (30, 30, 30)
-RAW_RADIUS_M = 1.5
-ESTIMATE_RADIUS_M = 2.0
-TRUTH_RADIUS_M = 1.5
+# The raw cloud small, the truth and the estimates larger, so that they stand out of it.
+RAW_RADIUS_M = 0.9
+REJECTED_RADIUS_M = 0.7
+ESTIMATE_RADIUS_M = 2.5
+TRUTH_RADIUS_M = 2.5
+TRUTH_PIN_M = 15.0  # the truth's pin: a vertical line this high above it
+ORBIT_GROUND_LIFT_M = 0.3
+# A terrain with relief is drawn see-through: a flat-ground geolocation puts its points under a hill
+# (at the datum, down 0), and they stay visible there.
+RELIEF_TERRAIN_ALPHA = 150  # the orbit's ground projection, this far above the terrain (no z-fighting)
+# The entities the default 3D view lists first (the truth and the estimates) and the raw cloud.
+LOCALIZATION = "world/localization"
+RAW_USED, RAW_REJECTED = "world/raw/used", "world/raw/rejected"
 CHI2_2DOF_95 = 5.991  # chi-square quantile, 2 degrees of freedom, 95 %
 
 # Flying-wing outline in body axes (x nose, y right wing, z down), metres (Zagi-sized).
@@ -156,6 +176,12 @@ def default_blueprint(
     With an orbit (centre (2,) NE m, radius m, altitude m above the ground) the
     3D eye frames it (:func:`orbit_eye`); without one rerun frames the scene
     bounds. ``map_view``: add a map tab of the ``map`` entities (GeoPoints).
+
+    The 3D view lists ``world/localization`` (the truth and the estimates) first.
+    The plots show the flight up to the time cursor, never the time after it
+    (:data:`PLOT_TIME`), with their legends in the top right corner, away from
+    the first seconds' large errors (:data:`PLOT_LEGEND`); the time panel starts
+    collapsed to its controls, so that the views get the height.
     """
     accumulate = rrb.VisibleTimeRanges(
         timeline=TIMELINE, start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.cursor_relative()
@@ -171,37 +197,51 @@ def default_blueprint(
         eye = rrb.EyeControls3D(position=position, look_target=look, eye_up=[0.0, 0.0, -1.0])
     world = rrb.Spatial3DView(
         origin="world",
+        contents=WORLD_CONTENTS,
         name="World (NED)",
-        overrides={"world/estimates/raw": accumulate, "world/estimates/rejected": accumulate, "world/uav/path": trail},
+        overrides={RAW_USED: accumulate, RAW_REJECTED: accumulate, "world/uav/path": trail},
         eye_controls=eye,
     )
     left = world
     if map_view:
         geo = rrb.MapView(
             origin="map",
+            contents=MAP_CONTENTS,
             name="Map",
-            overrides={"map/uav/track": trail, "map/estimates/raw": accumulate},
+            overrides={"map/uav/track": trail, "map/raw": accumulate},
             zoom=17.0,
         )
         left = rrb.Tabs(world, geo)
     camera = rrb.Spatial2DView(origin="world/uav/camera", name="Camera")
-    errors = rrb.TimeSeriesView(origin="plots/error_m", name="Localization error (m)")
+
+    def plot(origin: str, name: str) -> rrb.TimeSeriesView:
+        return rrb.TimeSeriesView(origin=origin, name=name, plot_legend=rrb.PlotLegend(PLOT_LEGEND), time_ranges=PLOT_TIME)
+
+    errors = plot("plots/error_m", "Localization error (m)")
     telemetry = rrb.Tabs(
-        rrb.TimeSeriesView(origin="plots/gimbal", name="Gimbal (deg)"),
-        rrb.TimeSeriesView(origin="plots/lambda_m", name="Lambda (m)"),
-        rrb.TimeSeriesView(origin="plots/altitude_m", name="Altitude (m)"),
-        rrb.TimeSeriesView(origin="plots/airspeed_mps", name="Airspeed (m/s)"),
-        rrb.TimeSeriesView(origin="plots/wind", name="Wind (m/s)"),
+        plot("plots/gimbal", "Gimbal (deg)"),
+        plot("plots/lambda_m", "Lambda (m)"),
+        plot("plots/altitude_m", "Altitude (m)"),
+        plot("plots/airspeed_mps", "Airspeed (m/s)"),
+        plot("plots/wind", "Wind (m/s)"),
     )
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Vertical(left, rrb.TextLogView(origin="events", name="Events"), row_shares=[4, 1]),
-            rrb.Vertical(camera, errors, telemetry, row_shares=[3, 2, 2]),
+            rrb.Vertical(left, rrb.TextLogView(origin="events", name="Events"), row_shares=[5, 1]),
+            rrb.Vertical(camera, errors, telemetry, row_shares=[5, 4, 3]),
             column_shares=[3, 2],
         ),
-        rrb.TimePanel(timeline=TIMELINE),
+        rrb.TimePanel(timeline=TIMELINE, state="collapsed"),
         collapse_panels=True,
     )
+
+
+# The World view's contents, the truth and the estimates first; the map's likewise.
+WORLD_CONTENTS = ["+ world/localization/**", "+ world/**"]
+MAP_CONTENTS = ["+ map/localization/**", "+ map/**"]
+# The plots: the flight up to the time cursor (no time after it), the legend in the top right corner.
+PLOT_TIME = rrb.VisibleTimeRange(TIMELINE, start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.cursor_relative())
+PLOT_LEGEND = rrb.Corner2D.RightTop
 
 
 def ellipse_points(center_ne_m, cov, chi2: float = CHI2_2DOF_95, n: int = 49) -> np.ndarray | None:
@@ -226,6 +266,33 @@ def ellipse_points(center_ne_m, cov, chi2: float = CHI2_2DOF_95, n: int = 49) ->
 
 
 _UNIT_CIRCLES: dict[int, np.ndarray] = {}
+_ORBIT_COLOR = (0, 160, 255)
+_ORBIT_GROUND_COLOR = (0, 110, 190)
+
+
+def _pin_strip(truth: np.ndarray) -> np.ndarray:
+    """The truth's pin: from the point straight up (-down) by :data:`TRUTH_PIN_M`."""
+    return np.stack([truth, truth - np.array([0.0, 0.0, TRUTH_PIN_M])])
+
+
+def _truth_points(truth, label: str) -> rr.Points3D:
+    """The truth's style (and point, when given)."""
+    style = dict(radii=[TRUTH_RADIUS_M], colors=[_TRUTH_COLOR], labels=[label], show_labels=False)
+    return rr.Points3D.from_fields(**style) if truth is None else rr.Points3D([truth], **style)
+
+
+def _truth_pin(truth: np.ndarray) -> rr.LineStrips3D:
+    return rr.LineStrips3D([_pin_strip(truth)], radii=0.25, colors=[_TRUTH_COLOR])
+
+
+def framed_track(track_ne_m, center_ne_m, radius_m: float) -> tuple[tuple[float, float], float]:
+    """(centre, radius) of the circle a 3D view frames that holds a target's whole ``track_ne_m`` (N, 2)
+    with an orbit of ``radius_m`` about each of its points, and the orbit about ``center_ne_m``."""
+    pts = np.vstack([np.asarray(track_ne_m, dtype=float).reshape(-1, 2), np.asarray(center_ne_m, dtype=float).reshape(1, 2)])
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    c = 0.5 * (lo + hi)
+    r = float(np.max(np.hypot(*(pts - c).T))) + float(radius_m)
+    return (float(c[0]), float(c[1])), r
 
 
 class _GeoFrame:
@@ -252,15 +319,18 @@ def _rgb_u8(rgb) -> np.ndarray:
     return c.astype(np.uint8)
 
 
-def _mesh3d(mesh, default_rgb=(160, 160, 160)) -> rr.Mesh3D:
+def _mesh3d(mesh, default_rgb=(160, 160, 160), alpha: int | None = None) -> rr.Mesh3D:
     """A ``MeshData``-like (``positions_ned_m``, ``faces``, ``vertex_rgb`` or ``face_rgb`` 0..1) as ``rr.Mesh3D``.
 
     Face colours become vertex colours; where faces share vertices, the
     vertices are unshared first. A texture is not carried over as an image: the
     renderer multiplies it with the vertex colours (which then hold only the
     large-scale tint), so here the vertex colours are multiplied by the
-    texture's mean colour, and the ground keeps its colour.
+    texture's mean colour, and the ground keeps its colour. ``alpha`` (0-255): the
+    mesh's opacity (its albedo factor's alpha), None opaque.
     """
+    a = 255 if alpha is None else int(alpha)
+    tint = {} if alpha is None else {"albedo_factor": (255, 255, 255, a)}
     pos = np.asarray(mesh.positions_ned_m, dtype=np.float32).reshape(-1, 3)
     faces = np.asarray(mesh.faces, dtype=np.uint32).reshape(-1, 3)
     vrgb = getattr(mesh, "vertex_rgb", None)
@@ -272,18 +342,19 @@ def _mesh3d(mesh, default_rgb=(160, 160, 160)) -> rr.Mesh3D:
         vrgb = np.clip(np.asarray(vrgb, dtype=np.float64), 0.0, 1.0)
     frgb = getattr(mesh, "face_rgb", None)
     if vrgb is not None:
-        return rr.Mesh3D(vertex_positions=pos, triangle_indices=faces, vertex_colors=_rgb_u8(vrgb).reshape(-1, 3))
+        return rr.Mesh3D(vertex_positions=pos, triangle_indices=faces, vertex_colors=_rgb_u8(vrgb).reshape(-1, 3), **tint)
     if frgb is not None:
         fc = _rgb_u8(frgb).reshape(-1, 3)
         if np.array_equal(faces.reshape(-1), np.arange(faces.size)):  # already unshared (object meshes)
-            return rr.Mesh3D(vertex_positions=pos, triangle_indices=faces, vertex_colors=np.repeat(fc, 3, axis=0))
+            return rr.Mesh3D(vertex_positions=pos, triangle_indices=faces, vertex_colors=np.repeat(fc, 3, axis=0), **tint)
         p = pos[faces].reshape(-1, 3)
         return rr.Mesh3D(
             vertex_positions=p,
             triangle_indices=np.arange(p.shape[0], dtype=np.uint32).reshape(-1, 3),
             vertex_colors=np.repeat(fc, 3, axis=0),
+            **tint,
         )
-    return rr.Mesh3D(vertex_positions=pos, triangle_indices=faces, albedo_factor=(*default_rgb, 255))
+    return rr.Mesh3D(vertex_positions=pos, triangle_indices=faces, albedo_factor=(*default_rgb, a))
 
 
 class _ColumnBuffer:
@@ -383,6 +454,9 @@ class Recorder:
         if home_lat_lon_alt is not None:
             self._geo = _GeoFrame(*home_lat_lon_alt)
         self._target_ne: np.ndarray | None = None
+        self._target_track_ne: np.ndarray | None = None  # a moving target's whole track (log_target_motion)
+        self._truth_static = False  # world/localization/truth logged as a static point (a stationary target)
+        self._terrain_height = None  # the scene's height (north, east) -> m, for the orbit's ground projection
         self._last_map_point_t: float | None = None
         self._closed = False
         self._ground_down_m = 0.0
@@ -414,6 +488,8 @@ class Recorder:
             c, r, h = self._target_ne, 60.0, 60.0  # no orbit yet (search): frame the target +- ~150 m
         else:
             c = r = h = None
+        if self._target_track_ne is not None and c is not None:  # a moving target: its whole track and the orbit
+            c, r = framed_track(self._target_track_ne, c, r)
         return default_blueprint(self.trail_s, c, r, h, ground_down_m=self._ground_down_m, map_view=self._geo is not None)
 
     def _open_file(self) -> None:
@@ -539,7 +615,11 @@ class Recorder:
     def log_scene(self, scene, target_truth_ned_m, home_lat_lon_alt=None) -> None:
         """:meth:`log_static_scene` of a :class:`sim.scene.Scene` as rendered: the terrain with its
         colours, the objects, the cloth (the meshes are built here: a RemoteRecorder sends the scene,
-        and its child builds them)."""
+        and its child builds them). The terrain's height is kept for the orbit's ground projection."""
+        terrain = getattr(scene, "terrain", None)
+        if terrain is not None and hasattr(terrain, "height_m"):
+            self._terrain_height = terrain.height_m
+        relief = terrain is not None and not bool(getattr(terrain, "is_flat", True))
         self.log_static_scene(
             target_truth_ned_m,
             scene.target.corners_ned_m,
@@ -547,6 +627,7 @@ class Recorder:
             object_meshes=scene.object_meshes(),
             target_mesh=scene.target_mesh(),
             home_lat_lon_alt=home_lat_lon_alt,
+            terrain_alpha=RELIEF_TERRAIN_ALPHA if relief else None,
         )
 
     def log_static_scene(
@@ -561,6 +642,7 @@ class Recorder:
         object_meshes=(),
         target_mesh=None,
         home_lat_lon_alt: tuple[float, float, float] | None = None,
+        terrain_alpha: int | None = None,
     ) -> None:
         """Static truth: target point (3,), cloth corners (4, 3), the ground and the scene objects.
 
@@ -574,8 +656,11 @@ class Recorder:
         entity ``world/scene/<name>`` each. ``target_mesh``: the cloth as
         drawn in the scene (``scene.target_mesh()``), else the quad of
         ``target_corners_ned_m``. ``home_lat_lon_alt``: as for the
-        constructor (ignored once the file is open). Filter estimates given
-        as (north, east) are drawn at the target's down.
+        constructor (ignored once the file is open). ``terrain_alpha``: 0-255, the
+        ``terrain_mesh``'s opacity (:meth:`log_scene` gives :data:`RELIEF_TERRAIN_ALPHA`
+        to a terrain with relief), None opaque. Filter estimates given as (north,
+        east) are drawn on the ground under them (:meth:`log_scene`'s terrain, else
+        the target's down).
         """
         self._check_open()
         truth = np.asarray(target_truth_ned_m, dtype=float).reshape(3)
@@ -584,11 +669,18 @@ class Recorder:
         if home_lat_lon_alt is not None and self._geo is None and not self._saved:
             self._geo = _GeoFrame(*home_lat_lon_alt)
         rec = self._rec
-        rec.log(
-            "world/target/truth",
-            rr.Points3D([truth], radii=TRUTH_RADIUS_M, colors=[_TRUTH_COLOR], labels=["target (truth)"], show_labels=False),
-            static=True,
-        )
+        if self._target_track_ne is None:  # a stationary target: the truth is one static point
+            self._truth_static = True
+            rec.log(f"{LOCALIZATION}/truth", _truth_points(truth, "target (truth)"), static=True)
+            rec.log(f"{LOCALIZATION}/truth/pin", _truth_pin(truth), static=True)
+        else:  # a moving one: where it started; world/localization/truth follows it (log_target)
+            rec.log(
+                "world/target/start",
+                rr.Points3D(
+                    [truth], radii=0.5 * TRUTH_RADIUS_M, colors=[_TRUTH_COLOR], labels=["target at the start (truth)"], show_labels=False
+                ),
+                static=True,
+            )
         if target_mesh is not None:
             rec.log("world/target/cloth", _mesh3d(target_mesh), static=True)
         elif target_corners_ned_m is not None:
@@ -601,10 +693,12 @@ class Recorder:
         for k, mesh in enumerate(object_meshes or ()):
             name = str(getattr(mesh, "name", "") or f"object{k}").replace("/", "_")
             rec.log(f"world/scene/{name}", _mesh3d(mesh), static=True)
-        if self._geo is not None:
-            rec.log("map/target/truth", rr.GeoPoints(lat_lon=[self._geo.lat_lon(truth)], radii=[-7.0], colors=[_TRUTH_COLOR]), static=True)
+        if self._geo is not None and self._truth_static:
+            rec.log(
+                "map/localization/truth", rr.GeoPoints(lat_lon=[self._geo.lat_lon(truth)], radii=[-7.0], colors=[_TRUTH_COLOR]), static=True
+            )
         if terrain_mesh is not None:
-            rec.log("world/terrain", _mesh3d(terrain_mesh, default_rgb=(90, 130, 60)), static=True)
+            rec.log("world/terrain", _mesh3d(terrain_mesh, default_rgb=(90, 130, 60), alpha=terrain_alpha), static=True)
         elif terrain_vertices_ned_m is not None:
             if terrain_faces is None:
                 raise ValueError("terrain_faces (M, 3) is required with terrain_vertices_ned_m")
@@ -657,13 +751,29 @@ class Recorder:
         for k, name in enumerate(("north", "east", "down")):
             self._scalar(f"plots/wind/{name}", t_s, wind[k], color=_PALETTE[k])
 
+    def log_target_motion(self, track_ned_m) -> None:
+        """A moving target's true track over the whole flight, (N, 3) NED m, before the scene and the first
+        timed row: the default 3D view frames it (with the orbit), and the truth is drawn where the target
+        is at the time cursor (:meth:`log_target`), not where it started."""
+        self._check_open()
+        track = np.asarray(track_ned_m, dtype=float).reshape(-1, 3)
+        track = track[np.all(np.isfinite(track), axis=1)]
+        if len(track):
+            self._target_track_ne = track[:, :2].copy()
+
     def log_target(self, t_s: float, truth_ned_m) -> None:
-        """A moving target's true position (3,) NED now (``world/target/now``) and its track
-        (``world/target/track``, a segment every ``path_dt_s``); the static ``world/target/truth`` is
-        where it started."""
+        """A moving target's true position (3,) NED now (``world/localization/truth`` with its pin) and its
+        track (``world/target/track``, a segment every ``path_dt_s``). (Logged after a static truth, that
+        is without :meth:`log_target_motion` first, it goes to ``world/target/now``: a static point would
+        hide it.)"""
         self._check_open()
         p = np.asarray(truth_ned_m, dtype=float).reshape(3)
-        self._point3("world/target/now", t_s, p, TRUTH_RADIUS_M, _TRUTH_COLOR, label="target now (truth)")
+        now = "world/target/now" if self._truth_static else f"{LOCALIZATION}/truth"
+        if now not in self._styled:
+            self._style(now, _truth_points(None, "target now (truth)"))
+            self._style(f"{now}/pin", rr.LineStrips3D.from_fields(radii=[0.25], colors=[_TRUTH_COLOR]))
+        self._row(now, rr.Points3D, t_s, positions=p)
+        self._row(f"{now}/pin", rr.LineStrips3D, t_s, strips=_pin_strip(p))
         last = self._last_target_point
         if last is None:
             self._last_target_point = (float(t_s), p)
@@ -673,7 +783,7 @@ class Recorder:
             self._row("world/target/track", rr.LineStrips3D, t_s, strips=np.stack([last[1], p]))
             self._last_target_point = (float(t_s), p)
         if self._geo is not None:
-            self._geo_point("map/target/now", t_s, p, 6.0, _TRUTH_COLOR)
+            self._geo_point("map/target/now" if self._truth_static else "map/localization/truth", t_s, p, 7.0, _TRUTH_COLOR)
 
     def stores_image(self, ahead: int = 0) -> bool:
         """Would the image of the ``ahead``-th :meth:`log_camera` call from now (0: the next) be stored
@@ -794,17 +904,18 @@ class Recorder:
         """Raw estimate (3,) NED or None; lambda (m) or None; filters name -> (2,) NE (or (3,) NED)
         estimate or None; errors_m name -> horizontal error (m), key ``"raw"`` for the raw sample.
         ``used``: whether the raw sample entered the filters (else it is drawn under
-        ``world/estimates/rejected``). ``covariances``: name -> (2, 2) or (3, 3) m^2 (or None), drawn as
-        the 95 % horizontal ellipse around that estimate. None or non-finite values are skipped."""
+        ``world/raw/rejected``). The raw point is drawn where it is given: the geolocation's own point,
+        down included. ``covariances``: name -> (2, 2) or (3, 3) m^2 (or None), drawn as the 95 %
+        horizontal ellipse around that estimate. None or non-finite values are skipped."""
         self._check_open()
         if raw_ned_m is not None:
             raw = np.asarray(raw_ned_m, dtype=float).reshape(3)
             if np.all(np.isfinite(raw)):
                 if used:
-                    self._point3("world/estimates/raw", t_s, raw, RAW_RADIUS_M, _RAW_COLOR)
-                    self._geo_point("map/estimates/raw", t_s, raw, 2.0, _RAW_COLOR)
+                    self._point3(RAW_USED, t_s, raw, RAW_RADIUS_M, _RAW_COLOR)
+                    self._geo_point("map/raw", t_s, raw, 2.0, _RAW_COLOR)
                 else:
-                    self._point3("world/estimates/rejected", t_s, raw, 0.8 * RAW_RADIUS_M, _REJECTED_COLOR)
+                    self._point3(RAW_REJECTED, t_s, raw, REJECTED_RADIUS_M, _REJECTED_COLOR)
         covariances = covariances or {}
         for name in filters:  # colours in the run's estimator order, estimates yet or not (as the plots)
             self._filter_color(name)
@@ -812,16 +923,17 @@ class Recorder:
             if est is None:
                 continue
             ne = np.asarray(est, dtype=float).reshape(-1)
-            point = np.array([ne[0], ne[1], ne[2] if ne.size > 2 else self._ground_down_m])
+            down = ne[2] if ne.size > 2 else float(self._ground_down_at(ne[0], ne[1]))  # (n, e): on the ground there
+            point = np.array([ne[0], ne[1], down])
             if not np.all(np.isfinite(point)):
                 continue
             color = self._filter_color(name)
-            self._point3(f"world/estimates/{name}", t_s, point, ESTIMATE_RADIUS_M, color, label=name)
-            self._geo_point(f"map/estimates/{name}", t_s, point, 5.0, color)
+            self._point3(f"{LOCALIZATION}/estimators/{name}", t_s, point, ESTIMATE_RADIUS_M, color, label=name)
+            self._geo_point(f"map/localization/estimators/{name}", t_s, point, 5.0, color)
             cov = covariances.get(name)
             ring = None if cov is None else ellipse_points(point[:2], cov)
             if ring is not None:
-                entity = f"world/estimates/{name}/ellipse95"
+                entity = f"{LOCALIZATION}/estimators/{name}/ellipse95"
                 if entity not in self._styled:
                     self._style(
                         entity, rr.LineStrips3D.from_fields(radii=[0.25], colors=[color], labels=[f"{name} 95 %"], show_labels=False)
@@ -837,7 +949,9 @@ class Recorder:
             self._scalar("plots/lambda_m", t_s, lam_m)
 
     def log_orbit(self, t_s: float, center_ne_m, radius_m: float, altitude_m: float, n_points: int = 73) -> None:
-        """Orbit circle (centre (2,) NE, radius, altitude); logged only when it changed."""
+        """Orbit circle (centre (2,) NE, radius, altitude) at the flight altitude (``world/orbit``) and its
+        projection on the ground (``world/orbit/ground``: on the scene's terrain after :meth:`log_scene`,
+        else on the target's ground); logged only when it changed."""
         self._check_open()
         c = np.asarray(center_ne_m, dtype=float).reshape(2)
         key = (float(c[0]), float(c[1]), float(radius_m), float(altitude_m))
@@ -849,7 +963,18 @@ class Recorder:
         a = np.linspace(0.0, 2.0 * np.pi, n_points)
         strip = np.column_stack([c[0] + radius_m * np.cos(a), c[1] + radius_m * np.sin(a), np.full(n_points, -float(altitude_m))])
         self._time(t_s)
-        self._rec.log("world/orbit", rr.LineStrips3D([strip], radii=0.2, colors=[(0, 160, 255)]))
+        self._rec.log("world/orbit", rr.LineStrips3D([strip], radii=0.2, colors=[_ORBIT_COLOR]))
+        ground = strip.copy()
+        ground[:, 2] = self._ground_down_at(ground[:, 0], ground[:, 1]) - ORBIT_GROUND_LIFT_M
+        self._rec.log("world/orbit/ground", rr.LineStrips3D([ground], radii=0.15, colors=[_ORBIT_GROUND_COLOR]))
+
+    def _ground_down_at(self, north_m, east_m) -> np.ndarray:
+        """The ground's down (m) under (north, east): the scene's terrain (:meth:`log_scene`), else the
+        target's ground."""
+        n = np.asarray(north_m, dtype=float)
+        if self._terrain_height is None:
+            return np.full(n.shape, self._ground_down_m)
+        return -np.asarray(self._terrain_height(n, np.asarray(east_m, dtype=float)), dtype=float)
 
     def log_event(self, t_s: float, text: str, level: str = "INFO") -> None:
         """A text event (mode change) on the ``events`` log."""
@@ -922,3 +1047,52 @@ def read_series(path: str | Path, entity_path: str):
         return pd.DataFrame({"t_s": np.zeros(0), "value": np.zeros(0)})
     df = pd.DataFrame({"t_s": np.concatenate(t_parts), "value": np.concatenate(v_parts)})
     return df.sort_values("t_s", kind="stable").reset_index(drop=True)
+
+
+def read_blueprint(path: str | Path) -> dict[str, Any]:
+    """The default blueprint stored in the recording ``path``, read back: ``views``, display name ->
+    ``origin``, ``query`` (the contents' expressions, in order), ``legend_corner`` (rerun's Corner2D
+    number, when set), ``time_ranges`` (the view's ``VisibleTimeRanges``, when set), ``eye_position`` and
+    ``look_target`` (a 3D view's eye, when set); ``containers``: id -> kind and row/column shares;
+    ``time_panel_state`` (rerun's PanelState number)."""
+    from rerun.chunk import RrdReader
+
+    reader = RrdReader(Path(path))
+    stores = reader.blueprints()
+    if not stores:
+        raise ValueError(f"{path}: holds no blueprint")
+    by_id: dict[str, dict[str, Any]] = {}
+    containers: dict[str, dict[str, Any]] = {}
+    panel = None
+
+    def last(batch, name):
+        return batch.column(name).to_pylist()[-1] if name in batch.schema.names else None
+
+    for chunk in reader.stream(store=stores[0]):
+        ent, b = chunk.entity_path.strip("/"), chunk.to_record_batch()
+        parts = ent.split("/")
+        if parts[0] == "time_panel":
+            panel = (last(b, "TimePanelBlueprint:state") or [None])[0]
+        elif parts[0] == "container" and len(parts) == 2:
+            c = containers.setdefault(parts[1], {})
+            for key, col in (("kind", "container_kind"), ("rows", "row_shares"), ("cols", "col_shares")):
+                v = last(b, f"ContainerBlueprint:{col}")
+                if v is not None:
+                    c[key] = v
+        elif parts[0] == "view" and len(parts) >= 2:
+            v = by_id.setdefault(parts[1], {})
+            sub = parts[2:]
+            if not sub:
+                v["name"] = (last(b, "ViewBlueprint:display_name") or [None])[0]
+                v["origin"] = (last(b, "ViewBlueprint:space_origin") or [None])[0]
+            elif sub == ["ViewContents"]:
+                v["query"] = last(b, "ViewContents:query")
+            elif sub == ["PlotLegend"]:
+                v["legend_corner"] = (last(b, "PlotLegend:corner") or [None])[0]
+            elif sub == ["VisibleTimeRanges"]:
+                v["time_ranges"] = last(b, "VisibleTimeRanges:ranges")
+            elif sub == ["EyeControls3D"]:
+                v["eye_position"] = np.asarray((last(b, "EyeControls3D:position") or [None])[0], float)
+                v["look_target"] = np.asarray((last(b, "EyeControls3D:look_target") or [None])[0], float)
+    views = {v.pop("name"): v for v in by_id.values() if v.get("name") is not None}
+    return {"views": views, "containers": containers, "time_panel_state": panel}
