@@ -116,7 +116,7 @@ def sweep_dir(tmp_path_factory):
     return out
 
 
-RUN_SECTIONS = ["summary", "figures", "flight", "gimbal", "prediction", "events", "scenario"]
+RUN_SECTIONS = ["summary", "viewer", "figures", "flight", "gimbal", "prediction", "events", "scenario"]
 
 
 def test_folder_kinds(run_dir, sweep_dir, tmp_path):
@@ -131,9 +131,10 @@ def test_run_report_without_scenario_yaml(run_dir, tmp_path):
     d = tmp_path / "run"
     shutil.copytree(run_dir, d)
     (d / "scenario.yaml").unlink(missing_ok=True)
-    assert cli.main(["report", str(d), "--quiet"]) == 0
+    assert cli.main(["report", str(d), "--quiet", "--no-screenshot"]) == 0
     p = check_page(d / "report.html", RUN_SECTIONS)
-    assert len(p.images) == 4  # estimates, convergence, flight path, gimbal/lambda
+    assert len(p.images) == 4  # estimates, convergence, flight path, gimbal/lambda (no viewer picture: said so)
+    assert "no viewer picture: not taken (uavloc report --no-screenshot)" in (d / "report.html").read_text()
     text = (d / "report.html").read_text()
     assert "has no scenario.yaml" in text
     metrics = json.loads((d / "metrics.json").read_text())
@@ -152,7 +153,7 @@ def test_run_report_with_scenario_yaml(run_dir, tmp_path):
     scn = load_scenario("ideal", ["duration_s=20"])
     report.write_scenario_yaml(scn, d)
     assert load_scenario(d / "scenario.yaml") == scn  # the YAML round-trips to the same scenario
-    path = report.write_report(d)
+    path = report.write_report(d, screenshot=False)
     check_page(path, RUN_SECTIONS)
     text = path.read_text()
     assert "over the scene" in text and "Monte Carlo r95" in text and "duration_s: 20" in text
@@ -192,8 +193,9 @@ def test_two_key_sweep_report_has_heat_maps(tmp_path):
     pd.DataFrame(rows).to_csv(d / "results.csv", index=False)
     path = report.write_report(d, scenario="thesis_orbit")
     p = check_page(path, ["results", "by-key", "heatmaps", "prediction"])
-    assert len(p.images) == 2 + 1 + 1  # two keys, one heat-map figure, measured vs predicted
-    assert "heat maps need" not in path.read_text()
+    # two keys; a heat map per figure (4) and one of measured / predicted; measured vs predicted
+    assert len(p.images) == 2 + 4 + 1 + 1
+    assert "no heat maps" not in path.read_text()
 
 
 def test_study_report(tmp_path):
@@ -239,7 +241,7 @@ def test_study_report(tmp_path):
     reason="Debian's chromium is not installed (not installed by the tests)",
 )
 def test_chromium_opens_the_run_report(run_dir, tmp_path):
-    path = report.write_report(run_dir, out=tmp_path / "r.html")
+    path = report.write_report(run_dir, out=tmp_path / "r.html", screenshot=False)
     exe = shutil.which("chromium") or shutil.which("chromium-browser")
     shot = tmp_path / "shot.png"
     proc = subprocess.run(

@@ -1,8 +1,7 @@
 """`uavloc report` tells each folder kind by the files that define it; the sweep's errors.png keeps its labels inside.
 
 The folders are made by the commands themselves, with tiny settings (one or two seeds, seconds-long flights,
-analytic camera): run, sweep and study folders are reported; compare and budget folders are refused with an
-error that names the outputs those commands wrote.
+analytic camera): every kind is reported from the outputs its command wrote.
 """
 
 from __future__ import annotations
@@ -86,33 +85,28 @@ def test_the_commands_write_the_defining_files(folders):
 def test_supported_kinds_are_reported_as_themselves(folders, kind, tmp_path, capsys):
     assert report.folder_kind(folders[kind]) == kind
     out = tmp_path / "r.html"
-    assert cli.main(["report", str(folders[kind]), "--out", str(out)]) == 0
+    assert cli.main(["report", str(folders[kind]), "--out", str(out), "--no-screenshot"]) == 0
     assert f"{kind} report: {out}" in capsys.readouterr().out
     assert f"<h1>uavloc {kind} report: " in out.read_text()
 
 
 @pytest.mark.parametrize(
-    "kind, names",
-    [
-        ("compare", ["comparison.md", "comparison.csv", "runs.csv", "draws no figures"]),
-        ("budget", ["budget.md", "budget.png", "budget.csv", "runs.csv"]),
-    ],
+    "kind, sections",
+    [("compare", ["table", "figure", "cells", "runs"]), ("budget", ["table", "figure", "runs"])],
 )
-def test_compare_and_budget_folders_are_refused_with_their_own_outputs_named(folders, kind, names, capsys):
+def test_compare_and_budget_folders_are_reported_from_their_own_outputs(folders, kind, sections, tmp_path, capsys):
     before = sorted(p.name for p in folders[kind].iterdir())
-    with pytest.raises(UavlocInputError) as exc:
-        report.folder_kind(folders[kind])
-    msg = str(exc.value)
-    assert f"a `uavloc {kind}` folder" in msg
-    assert "`uavloc report` makes reports of run, sweep and study folders" in msg
-    for n in names:
-        assert n in msg, n
-    assert "study" not in msg.split("folders only")[1]  # not mistaken for a study any more
-
-    assert cli.main(["report", str(folders[kind])]) == 2
-    io = capsys.readouterr()
-    assert io.out == "" and f"uavloc report: error: {folders[kind]}: a `uavloc {kind}` folder" in io.err
-    assert sorted(p.name for p in folders[kind].iterdir()) == before  # no report.html written
+    assert report.folder_kind(folders[kind]) == kind
+    out = tmp_path / "r.html"
+    assert cli.main(["report", str(folders[kind]), "--out", str(out)]) == 0
+    assert f"{kind} report: {out}" in capsys.readouterr().out
+    text = out.read_text()
+    assert f"<h1>uavloc {kind} report: " in text
+    for sid in sections:
+        assert f'<section id="{sid}">' in text, sid
+    runs = pd.read_csv(folders[kind] / "runs.csv")
+    assert f"{len(runs)} runs (runs.csv)" in text
+    assert sorted(p.name for p in folders[kind].iterdir()) == before  # --out elsewhere: the folder unchanged
 
 
 def test_a_stopped_comparison_is_told_by_its_runs_csv(folders, tmp_path):

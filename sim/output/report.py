@@ -1,16 +1,19 @@
-"""One self-contained HTML report (``report.html``) for a run, a sweep or a study folder.
+"""One self-contained HTML report (``report.html``) for the folder of any command that writes one.
 
 The kind is told by the files that define it, as the commands write them:
 
-- run: ``metrics.json`` + ``samples.csv`` (``uavloc run``);
+- run: ``metrics.json`` + ``samples.csv`` (``uavloc run``, and ``uavloc figures``' demo run);
 - sweep: ``results.csv`` or ``results.parquet`` (``uavloc sweep``, next to ``sweep.json``, ``runs.jsonl``,
   ``summary.csv`` and ``errors.png``);
-- study: ``study.json`` (``uavloc study --out``, next to ``runs.csv``).
+- study: ``study.json`` (``uavloc study``, next to ``runs.csv``);
+- compare: ``comparison.csv`` (``uavloc compare``, next to ``comparison.md`` and ``runs.csv``);
+- budget: ``budget.csv`` (``uavloc budget``, next to ``budget.md``, ``budget.png`` and ``runs.csv``);
+- snapshot: ``camera.png`` + ``top.png`` (``uavloc snapshot``).
 
-``runs.csv`` alone defines nothing: ``uavloc study``, ``compare`` and ``budget`` all write one. A
-``uavloc compare`` folder (``comparison.csv``, ``comparison.md``, ``runs.csv``) and a ``uavloc budget``
-folder (``budget.csv``, ``budget.md``, ``budget.png``, ``runs.csv``) are recognised and refused with an
-error that names the outputs those commands wrote themselves.
+``runs.csv`` alone defines nothing: ``uavloc study``, ``compare`` and ``budget`` all write one; a folder
+of one of them stopped before its defining file is named as such, with how to finish it.
+
+No section is left silently empty: one that cannot be filled says why (``<p class="note">``).
 
 Figures are matplotlib PNGs embedded as base64 ``data:`` URIs, so the page
 has no external references. Nothing here reruns a simulation; the
@@ -63,6 +66,8 @@ _SWEEP_FIXED = {
     "flight_failed",
 }
 MC_SAMPLES = 20_000
+RESULTS_EVERY_S = 2.0  # sim.experiments.sweep.RESULTS_EVERY_S (a test holds them equal)
+HEAT_MAX_VALUES = 12  # a heat map's axis: at most this many values (random samples get none)
 
 _CSS = """
 body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;margin:2em auto;max-width:1100px;color:#222;
@@ -193,6 +198,13 @@ def _plt():
     return plt
 
 
+def _png(data: bytes, caption: str, alt: str | None = None) -> str:
+    """PNG bytes as an embedded ``<figure>``."""
+    b64 = base64.b64encode(data).decode("ascii")
+    a = html.escape(alt or caption, quote=True)
+    return f'<figure><img alt="{a}" src="data:image/png;base64,{b64}"><figcaption>{html.escape(caption)}</figcaption></figure>'
+
+
 def _figure(fig, caption: str, alt: str | None = None) -> str:
     """A matplotlib figure as an embedded PNG ``<figure>``; the figure is closed."""
     plt = _plt()
@@ -223,7 +235,8 @@ STUDY_MANIFEST = "study_manifest.json"  # sim.experiments.study.MANIFEST
 _COMPARE_RUNS_HEAD = ["row", "method", "estimator", "seed"]  # sim.cli.compare.RUNS_COLUMNS
 _BUDGET_RUNS_HEAD = ["case", "seed"]  # sim.experiments.budget: one row per (case, seed)
 _STUDY_RUNS_HEAD = ["seed", "reject_crosswind_deg"]  # sim.experiments.study: one row per (seed, rejection)
-_SUPPORTED = "`uavloc report` makes reports of run, sweep and study folders only"
+SNAPSHOT_FILES = ("camera.png", "top.png")  # uavloc snapshot
+_SUPPORTED = "`uavloc report` makes reports of run, sweep, study, compare, budget and snapshot folders"
 
 
 def _runs_csv_head(f: Path) -> list[str]:
@@ -276,15 +289,16 @@ def folder_owner(folder: Path) -> str | None:
 
 
 def folder_kind(folder: Path) -> str:
-    """``"run"``, ``"sweep"`` or ``"study"`` from the files that define each kind in ``folder``.
+    """``"run"``, ``"sweep"``, ``"study"``, ``"compare"``, ``"budget"`` or ``"snapshot"`` from the files that
+    define each kind in ``folder``.
 
-    FileNotFoundError if ``folder`` is not a folder; :class:`UavlocInputError` for a ``uavloc compare``
-    or ``uavloc budget`` folder (named as such, with the outputs that command wrote itself) and for a
-    folder none of the kinds fits.
+    FileNotFoundError if ``folder`` is not a folder; :class:`UavlocInputError` for a command's folder
+    stopped before its defining file was written (named as such, with how to finish it) and for a folder
+    none of the kinds fits.
     """
     f = Path(folder)
     if not f.is_dir():
-        raise FileNotFoundError(f"{f}: no such folder; pass a run, sweep or study folder")
+        raise FileNotFoundError(f"{f}: no such folder; pass a run, sweep, study, compare, budget or snapshot folder")
     has = lambda name: (f / name).is_file()  # noqa: E731 (a local shorthand)
     if all(has(n) for n in RUN_FILES):
         return "run"
@@ -292,60 +306,96 @@ def folder_kind(folder: Path) -> str:
         return "sweep"
     if has(STUDY_FILE):
         return "study"
-    if any(has(n) for n in COMPARE_FILES):
-        raise UavlocInputError(
-            f"{f}: a `uavloc compare` folder (comparison.csv, comparison.md, runs.csv), not a run, sweep or study "
-            f"folder: {_SUPPORTED}. uavloc compare wrote its own outputs there: comparison.md (the table of "
-            "median / p95 final error per scenario and method), comparison.csv (the same, one line per cell) and "
-            "runs.csv (one line per run); compare draws no figures"
-        )
-    if any(has(n) for n in BUDGET_FILES):
-        raise UavlocInputError(
-            f"{f}: a `uavloc budget` folder (budget.csv, budget.md, budget.png, runs.csv), not a run, sweep or "
-            f"study folder: {_SUPPORTED}. uavloc budget wrote its own outputs there: budget.md (the table of final "
-            "error with each source alone and with all but it), budget.png (its bar chart), budget.csv (the same "
-            "figures) and runs.csv (one line per run)"
-        )
+    if has("comparison.csv"):
+        return "compare"
+    if has("budget.csv"):
+        return "budget"
+    if all(has(n) for n in SNAPSHOT_FILES):
+        return "snapshot"
     owner = folder_owner(f)
     if owner == "sweep":
+        total = _sweep_total(f)
+        done = _log_lines(f / "runs.jsonl")
+        of = f"{done} of {total}" if total is not None else f"{done}"
         raise UavlocInputError(
-            f"{f}: a `uavloc sweep` folder with no results yet (no results.csv / results.parquet: no run has "
-            "finished); rerun the same uavloc sweep command with --out pointing here to resume it, then report it"
+            f"{f}: a `uavloc sweep` folder with no results yet (no results.csv / results.parquet; {of} runs finished "
+            "in its runs.jsonl); rerun the same uavloc sweep command with --out pointing here to resume it, then report it"
         )
     if owner == "compare":
         raise UavlocInputError(
             f"{f}: a stopped `uavloc compare` folder (comparison.csv and comparison.md are written when the "
-            f"comparison ends), not a run, sweep or study folder: {_SUPPORTED}. Finish it with uavloc compare "
+            f"comparison ends): {_SUPPORTED} once they are written. Finish it with uavloc compare "
             f"--resume --out {f} (its comparison.json keeps the settings) to get its table, comparison.md"
         )
     if owner in ("budget", "study") or has("runs.csv"):
         if owner == "budget":
-            what = "a `uavloc budget` folder without its budget.csv, budget.md and budget.png"
+            what = "a `uavloc budget` folder without its budget.csv, budget.md and budget.png (a stopped budget: rerun it with --out here)"
         elif owner == "study":
-            what = "a `uavloc study` folder without its study.json (uavloc study --out writes both; the study report needs study.json)"
+            what = "a `uavloc study` folder without its study.json (uavloc study writes both; the study report needs study.json)"
         else:
             what = (
                 "a folder with a runs.csv but none of the files that define a folder kind (uavloc study, "
                 "compare and budget all write a runs.csv)"
             )
         raise UavlocInputError(
-            f"{f}: {what}; {_SUPPORTED}: a run folder (metrics.json + samples.csv), a sweep "
-            "folder (results.csv) or a study folder (study.json)"
+            f"{f}: {what}; {_SUPPORTED}: a run folder (metrics.json + samples.csv), a sweep folder (results.csv), "
+            "a study folder (study.json), a compare folder (comparison.csv), a budget folder (budget.csv) or a "
+            "snapshot folder (camera.png + top.png)"
         )
     raise UavlocInputError(
-        f"{f}: not a run folder (metrics.json + samples.csv), a sweep folder (results.csv) nor a study folder (study.json); " + _SUPPORTED
+        f"{f}: not a run folder (metrics.json + samples.csv), a sweep folder (results.csv), a study folder (study.json), "
+        "a compare folder (comparison.csv), a budget folder (budget.csv) nor a snapshot folder (camera.png + top.png); " + _SUPPORTED
     )
 
 
-def write_report(folder: str | Path, *, scenario: str | None = None, out: str | Path | None = None) -> Path:
+def _log_lines(path: Path) -> int:
+    """The distinct runs a run log (runs.jsonl) holds, one complete JSON line each: the runs finished (0
+    without one; a torn last line is not counted)."""
+    try:
+        text = path.read_text(errors="replace")
+    except OSError:
+        return 0
+    keys = set()
+    for line in text.splitlines():
+        try:
+            entry = json.loads(line)
+        except ValueError:
+            continue
+        if isinstance(entry, dict):
+            keys.add(json.dumps(entry.get("index", entry.get("key")), sort_keys=True))
+    return len(keys)
+
+
+def _sweep_total(folder: Path) -> Optional[int]:
+    """The runs a sweep folder's manifest plans (grid combinations x random samples x seeds), None unknown."""
+    try:
+        m = json.loads((folder / "sweep.json").read_text())
+        n = max(1, len(m.get("samples") or ())) * len(m["seeds"])
+        for _, vals in m.get("grid", ()):
+            n *= len(vals)
+        return int(n)
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def write_report(folder: str | Path, *, scenario: str | None = None, out: str | Path | None = None, screenshot: bool = True) -> Path:
     """Write the report of ``folder`` to ``out`` (default ``folder/report.html``); returns its path.
 
     ``scenario``: the scenario (file or name) a sweep or study flew, for the
-    sensitivity predictions, when the folder does not say.
+    sensitivity predictions, when the folder does not say. ``screenshot``: a run report embeds the
+    viewer's picture of the run's recording (``uavloc figures``, headless) when it can be taken here.
     """
     folder = Path(folder)
     kind = folder_kind(folder)
-    page = {"run": _run_report, "sweep": _sweep_report, "study": _study_report}[kind](folder, scenario)
+    makers = {
+        "run": lambda f, s: _run_report(f, s, screenshot=screenshot),
+        "sweep": _sweep_report,
+        "study": _study_report,
+        "compare": _compare_report,
+        "budget": _budget_report,
+        "snapshot": _snapshot_report,
+    }
+    page = makers[kind](folder, scenario)
     path = Path(out) if out is not None else folder / REPORT_NAME
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(page.render(), encoding="utf-8")
@@ -494,7 +544,45 @@ def _gimbal_lambda_figure(d: pd.DataFrame):
     return fig
 
 
-def _run_report(folder: Path, scenario: str | None) -> _Page:
+VIEWER_CAPTION = (
+    "The run's recording in the rerun viewer at the end of the flight (uavloc figures, headless): the truth "
+    "(red, with its pin) and the estimates over the raw samples, the orbit at altitude and on the ground, "
+    "the camera and the plots up to the end."
+)
+
+
+def _viewer_section(folder: Path, take: bool) -> str:
+    """The viewer's picture of the run's recording: ``rerun_viewer.png`` when uavloc figures wrote one
+    after the recording, else one taken now (headless), else a note saying why there is none."""
+    rrd = folder / "recording.rrd"
+    if not rrd.is_file():
+        return _p("no viewer picture: the run has no recording.rrd (flown with --no-recording)", "note")
+    png = folder / "rerun_viewer.png"
+    if png.is_file() and png.stat().st_mtime >= rrd.stat().st_mtime:
+        return _png(png.read_bytes(), VIEWER_CAPTION + " (rerun_viewer.png)")
+    if not take:
+        return _p(
+            f"no viewer picture: not taken (uavloc report --no-screenshot); uavloc figures --recording {rrd} takes it, "
+            f"uavloc view {folder} opens the recording",
+            "note",
+        )
+    import tempfile
+
+    from sim.output.figures import FiguresUnavailable, screenshot_recording
+
+    with tempfile.TemporaryDirectory(prefix="uavloc-report-") as tmp:
+        try:
+            data = screenshot_recording(rrd, Path(tmp) / "viewer.png").read_bytes()
+        except FiguresUnavailable as exc:
+            return _p(
+                f"no viewer picture: the viewer's headless renderer is not available here ({exc}); open the recording "
+                f"with uavloc view {folder}",
+                "note",
+            )
+    return _png(data, VIEWER_CAPTION)
+
+
+def _run_report(folder: Path, scenario: str | None, screenshot: bool = True) -> _Page:
     from sim.output.plots import convergence_figure, estimates_figure
 
     metrics = _read_mapping(
@@ -546,6 +634,7 @@ def _run_report(folder: Path, scenario: str | None) -> _Page:
     facts.append(["orbit radius rms error (m)", (metrics.get("orbit") or {}).get("radius_rms_error_m")])
     body += _table(["figure", "value"], facts, left_cols=2)
     page.add("summary", "Summary", body)
+    page.add("viewer", "In the viewer", _viewer_section(folder, screenshot))
 
     # figures
     if len(d):
@@ -674,28 +763,35 @@ def _key_figure(df: pd.DataFrame, key: str, figs: list[str], others: list[str]):
     return fig
 
 
-def _heat_figure(df: pd.DataFrame, kx: str, ky: str, figs: list[str]):
+def _tick(v) -> str:
+    return f"{v:g}" if isinstance(v, float) else str(v)
+
+
+def heat_figure(df: pd.DataFrame, kx: str, ky: str, metric: str, title: str | None = None):
+    """One heat map of ``metric`` over ``kx`` (columns) x ``ky`` (rows): each cell the mean over its
+    runs, written ``mean ± sd (n)`` (the seed spread; ``(n)`` alone for one run); a cell with no run blank."""
     plt = _plt()
-    n = len(figs)
-    cols = min(3, n)
-    rows = int(math.ceil(n / cols))
-    fig, axs = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.6 * rows), squeeze=False)
-    for k, c in enumerate(figs):
-        ax = axs[k // cols][k % cols]
-        piv = df.pivot_table(index=ky, columns=kx, values=c, aggfunc="mean")
-        im = ax.imshow(piv.to_numpy(float), origin="lower", aspect="auto", cmap="viridis")
-        ax.set_xticks(range(piv.shape[1]), [f"{v:g}" if isinstance(v, float) else str(v) for v in piv.columns], fontsize=7)
-        ax.set_yticks(range(piv.shape[0]), [f"{v:g}" if isinstance(v, float) else str(v) for v in piv.index], fontsize=7)
-        for (i, j), v in np.ndenumerate(piv.to_numpy(float)):
-            if math.isfinite(v):
-                ax.text(j, i, f"{v:.1f}", ha="center", va="center", fontsize=7, color="w")
-        ax.set_xlabel(kx, fontsize=7)
-        ax.set_ylabel(ky, fontsize=7)
-        ax.set_title(_label(c), fontsize=9)
-        fig.colorbar(im, ax=ax, shrink=0.8)
-    for k in range(n, rows * cols):
-        axs[k // cols][k % cols].axis("off")
-    fig.suptitle(f"mean error (m) over {kx} x {ky}", fontsize=10)
+    g = df.groupby([ky, kx])[metric]
+    mean, sd, n = g.mean().unstack(kx), g.std(ddof=1).unstack(kx), g.count().unstack(kx)
+    n = n.reindex(index=mean.index, columns=mean.columns)
+    sd = sd.reindex(index=mean.index, columns=mean.columns)
+    fig, ax = plt.subplots(figsize=(1.6 + 1.45 * mean.shape[1], 1.4 + 0.75 * mean.shape[0]))
+    im = ax.imshow(mean.to_numpy(float), origin="lower", aspect="auto", cmap="viridis")
+    ax.set_xticks(range(mean.shape[1]), [_tick(v) for v in mean.columns], fontsize=8)
+    ax.set_yticks(range(mean.shape[0]), [_tick(v) for v in mean.index], fontsize=8)
+    vals = mean.to_numpy(float)
+    finite = vals[np.isfinite(vals)]
+    mid = float(np.median(finite)) if finite.size else 0.0
+    for (i, j), v in np.ndenumerate(vals):
+        if not math.isfinite(v):
+            continue
+        k, s_ = int(n.iat[i, j]), float(sd.iat[i, j])
+        text = f"{v:.2f}\n± {s_:.2f} ({k})" if k > 1 and math.isfinite(s_) else f"{v:.2f}\n({k})"
+        ax.text(j, i, text, ha="center", va="center", fontsize=7, color="k" if v > mid else "w")
+    ax.set_xlabel(kx, fontsize=8)
+    ax.set_ylabel(ky, fontsize=8)
+    ax.set_title(title or f"{_label(metric)} (m): mean ± sd over seeds (runs)", fontsize=9)
+    fig.colorbar(im, ax=ax, shrink=0.85)
     fig.tight_layout()
     return fig
 
@@ -735,7 +831,8 @@ def _sweep_meta(folder: Path, scenario: str | None) -> _SweepMeta:
         return _SweepMeta(Path(scenario).stem, scenario, fixed, keys)
     if doc is not None:
         return _SweepMeta(name, doc, fixed, keys)
-    stem = folder.name.split("-")[0]  # default folder names are <scenario>-<date>-<time>
+    parts = folder.name.split("-")  # default folder names: sweep-<scenario>-<date>-<time> (older: <scenario>-<date>-<time>)
+    stem = parts[1] if parts[0] == "sweep" and len(parts) > 1 else parts[0]
     from sim.config.scenario import resolve_scenario_path
 
     try:
@@ -745,10 +842,22 @@ def _sweep_meta(folder: Path, scenario: str | None) -> _SweepMeta:
     return _SweepMeta(stem if known else folder.name, stem if known else None, fixed, keys)
 
 
-def _prediction_section(df: pd.DataFrame, keys: list[str], scenario, fixed: tuple[str, ...]) -> str:
+def _ok_runs(df: pd.DataFrame) -> pd.DataFrame:
+    """The runs whose figures are results (sim.experiments.sweep.run_status ``ok``): runs that raised and
+    flights that left the envelope are left out of every statistic, as in every experiment."""
+    if "termination" not in df:
+        return df
+    from sim.experiments.sweep import run_status
+
+    return df[df["termination"].map(run_status) == "ok"]
+
+
+def _prediction_section(df: pd.DataFrame, keys: list[str], scenario, fixed: tuple[str, ...]) -> tuple[str, dict]:
+    """The section's HTML and, per grid point (the tuple of its key values), the predicted r95 (m)."""
     if scenario is None:
-        return _p("no prediction: the scenario is not known (pass --scenario to uavloc report)", "note")
-    rows, meas, pred, failures = [], [], [], []
+        return _p("no prediction: the scenario is not known (pass --scenario to uavloc report)", "note"), {}
+    rows, meas, pred, failures, by_point = [], [], [], [], {}
+    ok = _ok_runs(df)
     groups = df.groupby(keys) if keys else [((), df)]
     for vals, g in groups:
         vals = vals if isinstance(vals, tuple) else (vals,)
@@ -758,17 +867,28 @@ def _prediction_section(df: pd.DataFrame, keys: list[str], scenario, fixed: tupl
             pr = predict(scn)
         except Exception as exc:
             pr = {"error": f"{type(exc).__name__}: {exc}"}
-        p95 = g["raw_p95_error_m"].astype(float) if "raw_p95_error_m" in g else pd.Series(dtype=float)
+        g_ok = ok.loc[ok.index.intersection(g.index)]
+        p95 = g_ok["raw_p95_error_m"].astype(float) if "raw_p95_error_m" in g_ok else pd.Series(dtype=float)
         m, s = float(p95.mean()), float(p95.std(ddof=1)) if p95.count() > 1 else float("nan")
         if "error" in pr:
-            rows.append([*vals, m, s, "no prediction (below)", None, None])
+            rows.append([*vals, m, s, "no prediction (below)", None, None, None])
             failures.append(f"{', '.join(ov) or 'the scenario'}: {pr['error']}")
         else:
-            rows.append([*vals, m, s, pr["mc_r95_m"], pr["gamma_slope_m"], pr["gamma_sp_m"]])
+            ratio = m / pr["mc_r95_m"] if pr["mc_r95_m"] and math.isfinite(m) else float("nan")
+            rows.append([*vals, m, s, pr["mc_r95_m"], ratio, pr["gamma_slope_m"], pr["gamma_sp_m"]])
             meas.append(m)
             pred.append(pr["mc_r95_m"])
+            by_point[tuple(vals)] = pr["mc_r95_m"]
     body = _table(
-        [*keys, "measured raw p95 (m), mean", "std over seeds", "Monte Carlo r95 (m)", "Gamma slope (m)", "Gamma SP (m)"],
+        [
+            *keys,
+            "measured raw p95 (m), mean",
+            "std over seeds",
+            "predicted Monte Carlo r95 (m)",
+            "measured / predicted",
+            "Gamma slope (m)",
+            "Gamma SP (m)",
+        ],
         rows,
         left_cols=len(keys),
     )
@@ -792,57 +912,143 @@ def _prediction_section(df: pd.DataFrame, keys: list[str], scenario, fixed: tupl
         fig.tight_layout()
         body += _figure(fig, "Measured raw p95 against the predicted 95 % radius, one point per grid point.")
     body += _p(
-        f"Prediction (uavloc sensitivity, {MC_SAMPLES} Monte Carlo draws) for scenario {scenario!r} with each "
-        "grid point's error budget (sim.experiments.study.uncertainty_of) at the ideal orbit geometry (calm "
-        "air, coordinated bank, level pitch, gimbal on the target); it covers the raw per-sample error only."
-        + (f" Fixed overrides: {', '.join(fixed)}." if fixed else "")
+        f"Prediction (uavloc sensitivity, {MC_SAMPLES} Monte Carlo draws) for scenario {_scenario_name(scenario)!r} with "
+        "each grid point's error budget (sim.experiments.study.uncertainty_of) at the ideal orbit geometry (calm "
+        "air, coordinated bank, level pitch, gimbal on the target); it covers the raw per-sample error only. "
+        "The measured figure is over the runs whose flight held (failed runs and flights that left the envelope "
+        "are left out)." + (f" Fixed overrides: {', '.join(fixed)}." if fixed else "")
     )
-    return body
+    return body, by_point
+
+
+def _scenario_name(scenario) -> str:
+    if isinstance(scenario, dict):
+        return str(scenario.get("name") or "the sweep's scenario")
+    return str(scenario)
+
+
+def _failed_section(df: pd.DataFrame, keys: list[str]) -> str:
+    """Every run that raised or whose flight left the envelope, with its reason (its termination)."""
+    if "termination" not in df:
+        return _p("the results have no termination column: failed runs cannot be told apart", "note")
+    from sim.experiments.sweep import run_status
+
+    status = df["termination"].map(run_status)
+    bad = df[status != "ok"]
+    if not len(bad):
+        return _p(f"none: every one of the {len(df)} runs flew its whole flight and gave figures")
+    what = {"error": "the run raised (no figures)", "flight_failed": "the flight left the envelope (figures left out)"}
+    rows = [
+        [int(r["index"]) if "index" in r else "-", *[r[k] for k in keys], r.get("seed", "-"), what[status[i]], str(r["termination"])]
+        for i, r in bad.iterrows()
+    ]
+    n_err, n_ff = int((status == "error").sum()), int((status == "flight_failed").sum())
+    body = _p(
+        f"{n_err} run(s) raised and {n_ff} flight(s) left the envelope, of {len(df)}; all are left out of the "
+        "statistics above (the summary, the figures, the heat maps and the measured side of the prediction)."
+        + (" Rerunning the same sweep command with --out this folder flies the runs that raised again." if n_err else "")
+    )
+    return body + _table(["index", *keys, "seed", "what", "reason (termination)"], rows, left_cols=0)
 
 
 def _sweep_report(folder: Path, scenario: str | None) -> _Page:
-    if (folder / "results.parquet").is_file():
+    if (folder / "results.parquet").is_file() and (
+        not (folder / "results.csv").is_file() or (folder / "results.parquet").stat().st_mtime >= (folder / "results.csv").stat().st_mtime
+    ):
         df = pd.read_parquet(folder / "results.parquet")
     else:
         df = pd.read_csv(folder / "results.csv")
     df = df.sort_values("index").reset_index(drop=True) if "index" in df else df
-    figs = [c for c in _estimator_figures(df) if df[c].notna().any()]
     meta = _sweep_meta(folder, scenario)
     if meta.keys is not None:  # the manifest names what was swept
         keys = [k for k in meta.keys if k in df.columns]
     else:  # an old folder: every column that is no result
         keys = [c for c in df.columns if c not in _SWEEP_FIXED and not c.endswith("_error_m")]
+    ok = _ok_runs(df)
+    figs = [c for c in _estimator_figures(df) if ok[c].notna().any()] if len(ok) else []
     scenario, fixed = meta.scenario, meta.fixed
     page = _Page(f"uavloc sweep report: {meta.name}")
-    failed = int(df["termination"].astype(str).str.startswith("error").sum()) if "termination" in df else 0
-    body = _p(
-        f"{len(df)} runs, swept keys: {', '.join(keys) or '(none)'}, seeds: "
-        f"{df['seed'].nunique() if 'seed' in df else '-'}, failed runs: {failed}"
+    from sim.experiments.sweep import run_status
+
+    status = df["termination"].map(run_status) if "termination" in df else pd.Series("ok", index=df.index)
+    total = _sweep_total(folder)
+    finished = max(len(df), _log_lines(folder / "runs.jsonl"))
+    body = ""
+    if total is not None and finished < total:  # a stopped sweep: its manifest plans more than ran
+        lag = (
+            f" (results.csv holds {len(df)} of them: it is rewritten every {RESULTS_EVERY_S:g} s while a sweep runs)"
+            if len(df) < finished
+            else ""
+        )
+        body += _p(
+            f"Incomplete: {finished} of the {total} runs this sweep plans (its grid points x seeds, sweep.json) ran "
+            f"(runs.jsonl){lag}; everything below is over those. Rerun the same uavloc sweep command with --out "
+            f"{folder} to finish it.",
+            "note",
+        )
+    body += _p(
+        f"{len(df)} runs{f' of {total}' if total is not None else ''}, swept keys: {', '.join(keys) or '(none)'}, seeds: "
+        f"{df['seed'].nunique() if 'seed' in df else '-'}, failed runs: {int((status == 'error').sum())}, flights that "
+        f"left the envelope: {int((status == 'flight_failed').sum())} (both listed below and left out of the statistics)"
     )
     if (folder / "summary.csv").is_file():
         body += "<h3>Summary (mean over seeds)</h3>" + _df_table(pd.read_csv(folder / "summary.csv"), left_cols=max(1, len(keys)))
+    else:
+        body += _p("no summary.csv (a sweep writes it when it ends or is stopped)", "note")
     body += "<h3>All runs</h3>" + _df_table(df, left_cols=0)
     page.add("results", "Results", body)
 
-    body = (
-        "".join(
-            _figure(_key_figure(df, k, figs, [o for o in keys if o != k]), f"Error against {k}, per estimator: mean +- std over seeds.")
+    page.add("failed", "Failed runs and flights that left the envelope", _failed_section(df, keys))
+
+    if keys and figs:
+        body = "".join(
+            _figure(
+                _key_figure(ok, k, figs, [o for o in keys if o != k]),
+                f"Error against {k}, per estimator: mean +- std over seeds (runs that held their flight).",
+            )
             for k in keys
         )
-        if keys and figs
-        else _p("nothing swept (no grid keys) or no error figures", "note")
-    )
+    else:
+        body = _p(
+            "no figures: " + ("nothing swept (no grid keys)" if not keys else "no run gave error figures (see the failed runs)"), "note"
+        )
     page.add("by-key", "Error against each swept key", body)
 
-    pairs = [(keys[i], keys[j]) for i in range(len(keys)) for j in range(i + 1, len(keys))][:3]
-    body = (
-        "".join(_figure(_heat_figure(df, kx, ky, figs), f"Mean error over {kx} and {ky}.") for kx, ky in pairs)
-        if pairs and figs
-        else _p("heat maps need two swept keys", "note")
-    )
+    pred_body, predicted = _prediction_section(df, keys, scenario, fixed)
+    many = [k for k in keys[:2] if ok[k].nunique() > HEAT_MAX_VALUES] if len(keys) >= 2 else []
+    if len(keys) >= 2 and figs and not many:
+        kx, ky = keys[0], keys[1]
+        others = keys[2:]
+        body = _p(
+            f"One map per figure over the two main keys, {kx} (across) and {ky} (up); each cell: the mean over "
+            "its seeds ± their standard deviation (the number of runs)"
+            + (f", pooled over {', '.join(others)}" if others else "")
+            + "; failed runs and flights that left the envelope left out."
+        )
+        body += "".join(_figure(heat_figure(ok, kx, ky, c), f"{_label(c)} over {kx} x {ky}.") for c in figs)
+        if predicted and "raw_p95_error_m" in ok and not others:
+            pr = ok[[kx, ky, "raw_p95_error_m"]].copy()
+            pr["measured_over_predicted"] = [
+                r["raw_p95_error_m"] / predicted[(r[kx], r[ky])] if (r[kx], r[ky]) in predicted else np.nan for _, r in pr.iterrows()
+            ]
+            if pr["measured_over_predicted"].notna().any():
+                body += _figure(
+                    heat_figure(pr, kx, ky, "measured_over_predicted", "raw p95 measured / predicted Monte Carlo r95: mean ± sd (runs)"),
+                    f"The measured raw p95 over the chapter-4 prediction, over {kx} x {ky} (1: as predicted).",
+                )
+    elif many:
+        body = _p(
+            f"no heat maps: {', '.join(many)} take(s) more than {HEAT_MAX_VALUES} values (random samples); the error "
+            "against each swept key above shows them",
+            "note",
+        )
+    else:
+        body = _p(
+            "no heat maps: they need two swept keys" + (f" (this sweep has {len(keys)})" if len(keys) < 2 else " and error figures"), "note"
+        )
     page.add("heatmaps", "Heat maps", body)
 
-    page.add("prediction", "Measured against the chapter-4 prediction", _prediction_section(df, keys, scenario, fixed))
+    page.add("prediction", "Measured against the chapter-4 prediction", pred_body)
     return page
 
 
@@ -853,7 +1059,14 @@ def _study_report(folder: Path, scenario: str | None) -> _Page:
         else None
     )
     runs = pd.read_csv(folder / "runs.csv") if (folder / "runs.csv").is_file() else pd.DataFrame()
-    page = _Page(f"uavloc study report: {scenario or folder.name}")
+    name = scenario
+    if name is None and (folder / STUDY_MANIFEST).is_file():  # the scenario it flew, from its manifest
+        try:
+            doc = json.loads((folder / STUDY_MANIFEST).read_text()).get("scenario")
+            name = doc.get("name") if isinstance(doc, dict) else doc
+        except (OSError, ValueError, AttributeError):
+            name = None
+    page = _Page(f"uavloc study report: {name or folder.name}")
     seeds_flown = runs["seed"].nunique() if "seed" in runs else None
     if meta:
         asked = meta["seeds"]
@@ -926,4 +1139,105 @@ def _study_report(folder: Path, scenario: str | None) -> _Page:
     else:
         body = _p("no study.json", "note")
     page.add("prediction", "Measured against the chapter-4 prediction", body)
+    return page
+
+
+# ---------------------------------------------------------------------- compare, budget, snapshot
+
+
+def _runs_section(folder: Path, what: str) -> str:
+    if not (folder / "runs.csv").is_file():
+        return _p(f"no runs.csv: the {what}'s runs are not listed", "note")
+    runs = pd.read_csv(folder / "runs.csv")
+    return _p(f"{len(runs)} runs (runs.csv)") + (_df_table(runs, left_cols=0) if len(runs) else _p("runs.csv holds no run", "note"))
+
+
+def _markdown_table(md: str) -> str:
+    """The pipe tables of a Markdown text as HTML tables, its other lines as paragraphs."""
+    out, lines, i = [], md.splitlines(), 0
+    while i < len(lines):
+        line = lines[i]
+        if line.startswith("|") and i + 1 < len(lines) and set(lines[i + 1].replace("|", "").strip()) <= {"-", ":"}:
+            head = [c.strip() for c in line.strip().strip("|").split("|")]
+            i += 2
+            rows = []
+            while i < len(lines) and lines[i].startswith("|"):
+                rows.append([c.strip() for c in lines[i].strip().strip("|").split("|")])
+                i += 1
+            out.append(_table(head, rows))
+            continue
+        text = line.lstrip("#").strip()
+        if text:
+            out.append(f"<h3>{html.escape(text)}</h3>" if line.startswith("#") else _p(text))
+        i += 1
+    return "".join(out)
+
+
+def _compare_report(folder: Path, scenario: str | None) -> _Page:
+    cells = pd.read_csv(folder / "comparison.csv")
+    page = _Page(f"uavloc compare report: {folder.name}")
+    md = folder / "comparison.md"
+    body = _markdown_table(md.read_text()) if md.is_file() else _p("no comparison.md: the table below is comparison.csv's", "note")
+    page.add("table", "Final error per scenario and method", body)
+
+    flown = cells[cells["available"].astype(bool) & (cells["runs"] > 0)] if "available" in cells else cells
+    if len(flown):
+        from sim.output.colors import estimator_colors, mpl
+
+        plt = _plt()
+        rows_ = list(dict.fromkeys(flown["row"]))
+        methods = list(dict.fromkeys(flown["method"]))
+        colors = {m: mpl(c) for m, c in estimator_colors(methods).items()}
+        fig, ax = plt.subplots(figsize=(max(6.0, 1.2 * len(rows_) * max(1, len(methods)) / 2), 4.5))
+        w = 0.8 / max(1, len(methods))
+        for k, m in enumerate(methods):
+            sub = flown[flown["method"] == m].set_index("row").reindex(rows_)
+            x = np.arange(len(rows_)) + (k - (len(methods) - 1) / 2) * w
+            med = sub["median_final_error_m"].to_numpy(float)
+            lo = med - sub["median_ci95_low_m"].to_numpy(float)
+            hi = sub["median_ci95_high_m"].to_numpy(float) - med
+            yerr = np.nan_to_num(np.vstack([lo, hi]), nan=0.0)
+            ax.bar(x, med, w, yerr=yerr, capsize=2, label=m, color=colors[m])
+        ax.set_xticks(np.arange(len(rows_)), rows_, rotation=20, fontsize=8)
+        ax.set_ylabel("final error (m): median, 95 % bootstrap interval")
+        ax.grid(True, axis="y", alpha=0.3)
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        body = _figure(fig, "Median final error per scenario row and method, with its 95 % bootstrap interval.")
+    else:
+        body = _p("no figure: no cell was flown (every method n/a, or every run failed; see the notes below)", "note")
+    note = cells["note"].map(lambda v: "" if pd.isna(v) else str(v)) if "note" in cells else pd.Series("", index=cells.index)
+    notes = cells[note != ""]
+    if len(notes):
+        body += "<h3>Notes</h3>" + _table(["row", "method", "note"], notes[["row", "method", "note"]].values.tolist(), left_cols=3)
+    page.add("figure", "Median final error", body)
+    page.add("cells", "All cells (comparison.csv)", _df_table(cells, left_cols=3))
+    page.add("runs", "Runs", _runs_section(folder, "comparison"))
+    return page
+
+
+def _budget_report(folder: Path, scenario: str | None) -> _Page:
+    page = _Page(f"uavloc budget report: {folder.name}")
+    md = folder / "budget.md"
+    body = _markdown_table(md.read_text()) if md.is_file() else _df_table(pd.read_csv(folder / "budget.csv"))
+    if not md.is_file():
+        body = _p("no budget.md: budget.csv's figures", "note") + body
+    page.add("table", "Error budget", body)
+    png = folder / "budget.png"
+    page.add(
+        "figure",
+        "Each source's share",
+        _png(png.read_bytes(), "budget.png: final error with each source alone and with all but it.")
+        if png.is_file()
+        else _p("no budget.png in the folder", "note"),
+    )
+    page.add("runs", "Runs", _runs_section(folder, "budget"))
+    return page
+
+
+def _snapshot_report(folder: Path, scenario: str | None) -> _Page:
+    page = _Page(f"uavloc snapshot report: {folder.name}")
+    page.add("camera", "Camera view", _png((folder / "camera.png").read_bytes(), "camera.png: the scene as the camera renders it."))
+    top = "top.png: the scene from above, with the UAV, its view and the target."
+    page.add("top", "Top view", _png((folder / "top.png").read_bytes(), top))
     return page

@@ -321,6 +321,7 @@ RUN_FILES = (
     "samples.csv.tmp",
     "report.html",
     "error.log",
+    "rerun_viewer.png",  # uavloc figures' screenshot of the run's recording
 )
 
 
