@@ -127,7 +127,8 @@ def test_cli_subset_prints_the_subset_rows(tmp_path, capsys, full):
     assert cli.main(["budget", "thesis_orbit", "--seeds", "1", "--duration", "5", "--sources", "latency", "--out", str(out)]) == 0
     text = capsys.readouterr().out
     none = _by_source(full)["(none)"]["only_mean_m"]
-    assert f"| (none) | {none:.2f} | | |" in text and "subset: latency" in text
+    rows = [[c.strip() for c in line.strip("│").split("│")] for line in text.splitlines() if line.startswith("│")]
+    assert ["(none)", f"{none:.2f}", "", ""] in rows and "subset: latency" in text  # budget.md's table, as a rich table
 
 
 # ---------------------------------------------------------------------- --out

@@ -1,6 +1,6 @@
 """Rough edges of the command line a new user met: the sweep summary table, `uavloc budget`'s progress
 and one-seed table, `uavloc view` without a display, `uavloc --version`, unknown flags on a subcommand,
-and the generated `comparisons/` folder in .gitignore. Each test checks what the user reads."""
+and the generated `runs/` folder in .gitignore. Each test checks what the user reads."""
 
 from __future__ import annotations
 
@@ -227,7 +227,13 @@ def test_budget_progress_is_whole_lines_in_a_log_and_one_seed_has_no_spread(tmp_
     assert "\r" not in cap.err
     assert [line.split(",")[0] for line in cap.err.splitlines()] == ["budget: 3/3 runs"]  # the closing line
     md = (out_dir / "budget.md").read_text()
-    assert md in cap.out  # the file says what the terminal says
+    # the terminal shows budget.md's table as a rich table, row for row, cell for cell
+    md_rows = [
+        [c.strip() for c in line.strip("|").split("|")] for line in md.splitlines() if line.startswith("| (") or line.startswith("| l")
+    ]
+    shown = [[c.strip() for c in line.strip("│").split("│")] for line in cap.out.splitlines() if line.startswith("│")]
+    assert md_rows and shown == md_rows
+    assert "┏" in cap.out and "| latency" not in cap.out
     if n_seeds == 1:
         assert "error budget (1 seed, analytic)" in md and "1 seeds" not in md and "±" not in md.split("\n", 3)[3]
         assert "| (all) | 5.00 | | |" in md and "| latency | 2.00 | 4.00 | +1.00 |" in md
@@ -247,9 +253,9 @@ def test_budget_command_one_seed_end_to_end(tmp_path, capsys):
     cap = capsys.readouterr()
     assert "\r" not in cap.err and cap.err.startswith("budget: 4/4 runs")
     assert "(1 seed, 5 s, analytic)" in cap.out
-    rows = [line for line in cap.out.splitlines() if line.startswith("| latency")]
-    assert all(" ± " not in line for line in cap.out.splitlines() if line.startswith("|"))
-    assert len(rows) == 1 and len(rows[0].split("|")) == 6
+    rows = [line for line in cap.out.splitlines() if line.startswith("│ latency")]
+    assert all(" ± " not in line for line in cap.out.splitlines() if line.startswith("│"))
+    assert len(rows) == 1 and len(rows[0].split("│")) == 6  # a rich table, as every other command prints
 
 
 # ---------------------------------------------------------------------- 3. uavloc view without a display
@@ -345,8 +351,8 @@ def test_bad_values_and_top_level_flags_keep_their_usage(capsys):
 
 
 @pytest.mark.skipif(shutil.which("git") is None or not (REPO / ".git").exists(), reason="not a git checkout")
-def test_the_compare_output_folder_is_ignored():
-    for path in ("comparisons/compare-20260101-000000/comparison.csv", "runs/x/metrics.json", "sweeps/x/a.csv"):
+def test_the_output_folder_is_ignored():
+    for path in ("runs/compare-20260101-000000/comparison.csv", "runs/x/metrics.json", "runs/sweep-x-20260101-000000/a.csv"):
         assert subprocess.run(["git", "check-ignore", "-q", path], cwd=REPO).returncode == 0, path
     assert subprocess.run(["git", "check-ignore", "-q", "sim/cli/compare.py"], cwd=REPO).returncode == 1
 

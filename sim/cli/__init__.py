@@ -129,7 +129,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"uavloc {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"uavloc {args.command}: interrupted", file=sys.stderr)
+        hint = getattr(args, "resume_hint", None)  # a command that writes a resumable folder says how to go on
+        print(f"uavloc {args.command}: interrupted" + (f"; {hint}" if hint else ""), file=sys.stderr)
         return 130
     except Exception as exc:  # a bug in uavloc: one line, and the traceback in a log file
         log = _write_traceback(args.command)

@@ -20,18 +20,18 @@ def add_parser(sub) -> None:
         "line per run). --out must be a new folder or an earlier budget's; a run, sweep, study or compare folder is "
         "refused. " + resume_rule("budget"),
     )
-    p.add_argument("scenario")
-    p.add_argument("--seeds", type=int, default=10)
+    p.add_argument("scenario", help="scenario YAML file, or the name of one in scenarios/ (e.g. thesis_orbit)")
+    p.add_argument("--seeds", type=int, default=10, help="seeds per case (default 10)")
     p.add_argument("--seed-start", type=int, default=0, metavar="START", help="the first seed (default 0)")
-    p.add_argument("--duration", type=float, default=None, metavar="S")
+    p.add_argument("--duration", type=float, default=None, metavar="S", help="seconds per run (default: the scenario's duration_s)")
     p.add_argument("--render", action="store_true", help="render and segment (default: analytic)")
-    p.add_argument("--no-render", dest="render", action="store_false")
-    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--no-render", dest="render", action="store_false", help="analytic projection + pixel noise (the default)")
+    p.add_argument("--workers", type=int, default=1, help="processes (at most 2 on a shared machine)")
     p.add_argument("--sources", default=None, help="comma-separated subset of the sources; every other source is off in every run")
     p.add_argument(
         "--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE", help="a fixed override for every run (repeatable)"
     )
-    p.add_argument("--out", type=out_path, default=None)
+    p.add_argument("--out", type=out_path, default=None, help="output folder (default: a new folder runs/budget-<scenario>-<date>-<time>)")
     add_resume_options(p, "budget", "budget_manifest.json, runs.jsonl, budget.csv, budget.md, budget.png, runs.csv")
     p.set_defaults(func=main)
 
@@ -39,14 +39,13 @@ def add_parser(sub) -> None:
 def main(args: argparse.Namespace) -> int:
     from rich.console import Console
 
-    from sim.cli.common import run_progress
-    from sim.output.outdir import default_out_dir
+    from sim.cli.common import default_out, run_progress
     from sim.output.outdir import check_out_dir
     from sim.experiments.budget import OWN_FILES, check_out_folder, markdown, run_budget, write_outputs
 
     if args.workers < 1:
         raise UavlocInputError(f"--workers must be >= 1, got {args.workers}")
-    out = check_out_dir(args.out or default_out_dir(f"budget-{Path(args.scenario).stem}"))
+    out = check_out_dir(default_out(args, "budget", Path(args.scenario).stem))
     force, resume = bool(getattr(args, "force", False)), bool(getattr(args, "resume", False))
     check_out_folder(out, force=force, resume=resume)  # before any run
     con = Console(stderr=True)
@@ -79,8 +78,12 @@ def main(args: argparse.Namespace) -> int:
     title = f"{Path(args.scenario).stem}: error budget ({_seeds(len(res.seeds))}{dur}, {'rendered' if args.render else 'analytic'})"
     if res.flown or force or not all((out / n).is_file() for n in OWN_FILES):  # a rerun of a complete budget writes nothing
         write_outputs(res, out, title)
-    print(markdown(res, title))
-    print(f"written: {out}/budget.csv, budget.md, budget.png, runs.csv")
+    from sim.cli.common import markdown_tables, table_console
+
+    con = table_console()
+    for part in markdown_tables(markdown(res, title)):  # budget.md's table, as the other commands print theirs
+        con.print(part, highlight=False, soft_wrap=isinstance(part, str))
+    con.print(f"written: {out}/budget.csv, budget.md, budget.png, runs.csv", highlight=False, soft_wrap=True)
     return 0
 
 

@@ -32,15 +32,36 @@ def check_run_options(args, *, min_seeds: int = 1, max_seeds: int = 100_000) -> 
         raise UavlocInputError(f"--seeds must be in {min_seeds}..{max_seeds}, got {seeds}")
 
 
-def resume_rule(command: str) -> str:
+def resume_rule(command: str, cli_name: str | None = None) -> str:
     """The resume rule of ``uavloc sweep``, ``compare``, ``budget`` and ``study`` (sim/harness/resume.py),
     for their --help: one behaviour for all four."""
     return (
-        f"Rerunning the same command into the same --out resumes it: the runs finished (runs.jsonl, one line per run, "
+        f"Without --out the outputs go to a new folder runs/{cli_name or command}-<name>-<date>-<time>, a new one at "
+        f"each run. Rerunning the same command into the same --out resumes it (so give a stopped {command}'s folder "
+        f"as --out to go on with it): the runs finished (runs.jsonl, one line per run, "
         f"fsync'd as it ends) are kept and only the others flown, and the outputs are the same as an uninterrupted "
         f"{command}'s; a different {command} there is refused, naming each setting that differs (old -> new) and the "
         "option that sets it. --resume insists on resuming, --force starts afresh."
     )
+
+
+def default_out(args, command: str, name: str | None = None):
+    """``args.out``, or the command's new default folder (:func:`sim.output.outdir.command_out_dir`);
+    --resume or --force without --out is an input error (a default folder is new at each run: there is
+    nothing in it to go on with or to replace). Sets ``args.resume_hint``, which the top level prints
+    when the command is stopped."""
+    from sim.output.outdir import command_out_dir, resume_hint
+
+    if args.out is None:
+        for opt in ("resume", "force"):
+            if getattr(args, opt, False):
+                raise UavlocInputError(
+                    f"--{opt} needs --out: without it uavloc {command} writes into a new folder each time, so there is "
+                    f"nothing to {'go on with' if opt == 'resume' else 'replace'}; give the folder of the {command} as --out"
+                )
+    out = args.out if args.out is not None else command_out_dir(command, name)
+    args.resume_hint = resume_hint(command, out)
+    return out
 
 
 def add_resume_options(p, command: str, files: str, resume_extra: str = "") -> None:
@@ -195,3 +216,105 @@ def uavloc_command() -> str:
     if shutil.which("uavloc") or os.path.basename(argv0) != "uavloc":
         return "uavloc"
     return os.path.relpath(argv0) if not os.path.isabs(argv0) or argv0.startswith(os.getcwd()) else argv0
+
+
+# ---------------------------------------------------------------------- tables that keep their words
+
+
+def _cell_width(value) -> int:
+    """Widest line of a table cell or header (plain text or rich markup), in terminal cells."""
+    from rich.text import Text
+
+    text = value if isinstance(value, Text) else Text.from_markup(str(value)) if isinstance(value, str) else None
+    if text is None:
+        return 0
+    return max((Text(line).cell_len for line in text.plain.split("\n")), default=0)
+
+
+def _longest_word(value) -> int:
+    from rich.text import Text
+
+    plain = value.plain if isinstance(value, Text) else Text.from_markup(str(value)).plain
+    return max((len(w) for w in plain.split()), default=0)
+
+
+class FittedTable:
+    """A rich Table that never breaks a header mid-word: on a console too narrow for every header's
+    longest word beside its widest cell, the widest headers are replaced by letters (A, B, ...) and a
+    legend under the table spells them out (``A: wind_estimate (true_average)``), as few as needed.
+    Headers still wrap between words."""
+
+    def __init__(self, table):
+        self.table = table
+
+    @staticmethod
+    def width_needed(table, headers: list) -> int:
+        """The table's width with each column as wide as its widest cell and its header's longest word
+        (rich's box: one border per column and one more, padding 1 on each side)."""
+        cols = table.columns
+        inner = [max(_longest_word(h), max((_cell_width(c) for c in col._cells), default=0)) for h, col in zip(headers, cols)]
+        return sum(w + 3 for w in inner) + 1
+
+    def layout(self, width: int) -> tuple[list, list[tuple[str, str]]]:
+        """(headers, legend) for a console ``width`` columns wide."""
+        from rich.text import Text
+
+        heads = [c.header for c in self.table.columns]
+        legend: list[tuple[str, str]] = []
+        order = sorted(range(len(heads)), key=lambda i: -_longest_word(heads[i]))
+        for i in order:
+            if self.width_needed(self.table, heads) <= width:
+                break
+            if _longest_word(heads[i]) <= 2:
+                break
+            code = chr(ord("A") + len(legend)) if len(legend) < 26 else f"H{len(legend) + 1}"
+            plain = heads[i].plain if isinstance(heads[i], Text) else Text.from_markup(str(heads[i])).plain
+            legend.append((code, " ".join(plain.split())))
+            heads[i] = code
+        return heads, legend
+
+    def __rich_console__(self, console, options):
+        import copy
+        import dataclasses
+
+        heads, legend = self.layout(options.max_width)
+        if not legend:
+            yield self.table
+            return
+        t = copy.copy(self.table)
+        t.columns = [dataclasses.replace(c, header=h) for c, h in zip(self.table.columns, heads)]
+        yield t
+        yield "headers: " + "; ".join(f"{code}: {text}" for code, text in legend)
+
+
+def markdown_tables(md: str, **table_kw):
+    """The lines of a Markdown text as rich renderables: each pipe table (``| a | b |`` with its ``|---|``
+    line) becomes a :class:`FittedTable` (numbers right-aligned), ``### title`` its title, other lines
+    text, as printed."""
+    from rich.table import Table
+
+    out, title, lines = [], None, md.splitlines()
+    i = 0
+    while i < len(lines):
+        line = lines[i]
+        if line.startswith("### "):
+            title = line[4:].strip()
+        elif line.startswith("|") and i + 1 < len(lines) and set(lines[i + 1].replace("|", "").strip()) <= {"-", ":"}:
+            head = [c.strip() for c in line.strip().strip("|").split("|")]
+            t = Table(title=title, **table_kw)
+            title = None
+            i += 2
+            rows = []
+            while i < len(lines) and lines[i].startswith("|"):
+                rows.append([c.strip() for c in lines[i].strip().strip("|").split("|")])
+                i += 1
+            for k, h in enumerate(head):
+                t.add_column(h, justify="left" if k == 0 else "right")
+            for r in rows:
+                t.add_row(*(r + [""] * (len(head) - len(r)))[: len(head)])
+            out.append(FittedTable(t))
+            continue
+        elif line.strip():
+            out.append(line)
+        i += 1
+    return out

@@ -21,7 +21,7 @@ def add_parser(sub) -> None:
     )
     p.add_argument("--seeds", type=int, default=None, help=f"seeds per cell (default {DEFAULT_SEEDS})")
     p.add_argument("--workers", type=int, default=1, help="processes (at most 2 on a shared machine)")
-    p.add_argument("--out", type=out_path, default=None, help="output folder (default comparisons/<time>)")
+    p.add_argument("--out", type=out_path, default=None, help="output folder (default: a new folder runs/compare-<date>-<time>)")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="seconds per run (default: scenario's)")
     from sim.experiments.compare import METHODS, ROWS
 
@@ -107,8 +107,7 @@ def main(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.table import Table
 
-    from sim.cli.common import check_run_options, run_progress
-    from sim.output.outdir import default_out_dir
+    from sim.cli.common import check_run_options, default_out, run_progress
     from sim.config.errors import UavlocInputError
     from sim.experiments import compare as C
 
@@ -127,15 +126,15 @@ def main(args: argparse.Namespace) -> int:
     C.select(given.get("methods"), C.METHODS, "methods")
     from sim.output.outdir import check_out_dir
 
-    out = check_out_dir(args.out or default_out_dir("compare", parent="comparisons"))
+    if args.resume and args.force:
+        raise UavlocInputError("--resume and --force: choose one (--force starts the comparison afresh)")
+    out = check_out_dir(default_out(args, "compare", "+".join(given["rows"]) if given.get("rows") else None))
     from sim.output.outdir import refuse_foreign_folder
 
     refuse_foreign_folder(out, "compare")
 
     from sim.harness.resume import LOG, ManifestDiffers, ResumableFolder
 
-    if args.resume and args.force:
-        raise UavlocInputError("--resume and --force: choose one (--force starts the comparison afresh)")
     stored = None if args.force else C.read_manifest(out)
     # a folder of an older uavloc: runs.csv without comparison.json (its settings unknown) or without runs.jsonl
     legacy = not args.force and (out / "runs.csv").is_file() and not (out / LOG).exists()

@@ -22,9 +22,10 @@ def add_parser(sub) -> None:
     p = sub.add_parser(
         "figures",
         help="make the README's viewer screenshot (headless rerun viewer, needs a Vulkan driver)",
-        description="Fly a short demo run (uavloc run thesis_orbit --duration 60 --out runs/figures) and "
+        description="Fly a short demo run (uavloc run thesis_orbit --duration 60, into --run-dir) and "
         "screenshot its recording in the native rerun viewer, headless (Vulkan: Debian's mesa-vulkan-drivers), "
-        "into OUT/rerun_viewer.png (OUT: the run's folder unless --out is given).",
+        "into OUT/rerun_viewer.png (OUT: the run's folder unless --out is given). The run's folder is a run "
+        "folder: uavloc report takes it, and embeds the screenshot.",
     )
     p.add_argument(
         "--out",
@@ -33,8 +34,13 @@ def add_parser(sub) -> None:
         help="folder for the PNGs (default: the run's folder, --run-dir; or the recording's folder with "
         "--recording); make docs-figures writes the README's copy into docs/img",
     )
-    p.add_argument("--run-dir", type=Path, default=Path("runs/figures"), help="where the demo run goes")
-    p.add_argument("--scenario", default="thesis_orbit")
+    p.add_argument(
+        "--run-dir",
+        type=out_path,
+        default=None,
+        help="where the demo run goes (default: a new folder runs/figures-<scenario>-<date>-<time>; make figures: runs/figures)",
+    )
+    p.add_argument("--scenario", default="thesis_orbit", help="the demo run's scenario (default thesis_orbit)")
     p.add_argument("--duration", type=float, default=60.0, metavar="S", help="demo flight length (default 60)")
     p.add_argument("--recording", type=Path, default=None, help="screenshot this .rrd instead of flying")
     p.add_argument("--size", type=_size, default=(1600, 900), metavar="WxH", help="viewer size (default 1600x900)")
@@ -53,6 +59,10 @@ def main(args: argparse.Namespace) -> int:
         raise UavlocInputError(f"--duration must be in (0, 36000] s, got {args.duration}")
     from sim.output.outdir import check_out_dir
 
+    if args.run_dir is None:
+        from sim.output.outdir import command_out_dir
+
+        args.run_dir = command_out_dir("figures", Path(args.scenario).stem)
     if args.out is None:  # next to what it shows: never the source tree unless asked (make docs-figures)
         args.out = args.recording.parent if args.recording is not None else args.run_dir
     if not args.check:

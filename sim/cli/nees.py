@@ -16,10 +16,10 @@ def add_parser(sub) -> None:
         description="Fly SCENARIO for --seeds seeds in-process; for every estimator that reports a covariance, the "
         "mean NEES of its final estimate against the truth, with the two-sided chi-square band.",
     )
-    p.add_argument("scenario")
+    p.add_argument("scenario", help="scenario YAML file, or the name of one in scenarios/ (e.g. thesis_orbit)")
     p.add_argument("--seeds", type=int, default=20, help="how many seeds (default 20)")
     p.add_argument("--seed-start", type=int, default=0, metavar="START", help="the first seed (default 0)")
-    p.add_argument("--duration", type=float, default=None, metavar="S")
+    p.add_argument("--duration", type=float, default=None, metavar="S", help="seconds per run (default: the scenario's duration_s)")
     p.add_argument(
         "--set",
         dest="overrides",
@@ -33,7 +33,7 @@ def add_parser(sub) -> None:
         "--render", action=argparse.BooleanOptionalAction, default=False, help="render and segment, or not (default: analytic projection)"
     )
     p.add_argument("--workers", type=int, default=1, help="processes (at most 2 on a shared machine)")
-    p.add_argument("--confidence", type=float, default=0.95)
+    p.add_argument("--confidence", type=float, default=0.95, help="the chi-square band's two-sided confidence (default 0.95)")
     p.set_defaults(func=main)
 
 

@@ -33,12 +33,14 @@ def add_parser(sub) -> None:
         "and the scenario's error budget; flag infeasible orbits (roll limit, gimbal elevation, target size); "
         "with --check fly a radius x altitude grid and compare rankings (Spearman).",
     )
-    p.add_argument("scenario")
+    p.add_argument("scenario", help="scenario YAML file, or the name of one in scenarios/ (e.g. thesis_orbit)")
     p.add_argument("--estimator", default=None, help="raw, true_average, rls, kalman or moving_average (default: mission.center_estimator)")
     p.add_argument("--radii", default=None, metavar="R1,R2,...", help="orbit radii, m")
     p.add_argument("--altitudes", default=None, metavar="H1,H2,...", help="orbit altitudes, m")
     p.add_argument("--pitch-deg", type=float, default=None, help="trim pitch in the orbit (default 10)")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE")
+    p.add_argument(
+        "--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE", help="a scenario override (repeatable)"
+    )
     p.add_argument("--check", action="store_true", help="fly the grid and rank-correlate predicted vs measured")
     p.add_argument("--seeds", type=int, default=None, help="--check: seeds per grid point (default 4)")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="--check: seconds per run (180)")

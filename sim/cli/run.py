@@ -9,7 +9,7 @@ import sys
 from sim.cli.common import out_path
 from sim.config.errors import UavlocInputError
 from sim.harness.run_folder import EXIT_CODES
-from sim.output.outdir import default_out_dir  # noqa: F401  (other commands and tests import it from here)
+from sim.output.outdir import command_out_dir, default_out_dir  # noqa: F401  (tests import default_out_dir from here)
 
 # A run that left the flight envelope (ground contact, loss of control, orbit not held, left the
 # scene) wrote its outputs but is not a result.
@@ -23,7 +23,7 @@ def add_parser(sub) -> None:
         description="Fly SCENARIO closed loop and write recording.rrd, metrics.json and samples.csv into --out.",
     )
     p.add_argument("scenario", help="scenario YAML file, or the name of one in scenarios/ (e.g. thesis_orbit)")
-    p.add_argument("--out", type=out_path, default=None, help="output folder (default: a new folder under runs/)")
+    p.add_argument("--out", type=out_path, default=None, help="output folder (default: a new folder runs/run-<scenario>-<date>-<time>)")
     p.add_argument("--seed", type=int, default=None, help="override the scenario seed")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="override duration_s")
     p.add_argument("--no-render", action="store_true", help="analytic projection + pixel noise instead of rendering")
@@ -70,7 +70,7 @@ def main(args: argparse.Namespace) -> int:
     from sim.harness.run_folder import fly_to_folder
 
     scn, source = prepare(args)
-    out = args.out if args.out is not None else default_out_dir(scn.name)
+    out = args.out if args.out is not None else command_out_dir("run", scn.name)
     with Progress(
         TextColumn("[bold]{task.description}"),
         BarColumn(),

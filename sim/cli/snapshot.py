@@ -26,21 +26,23 @@ def add_parser(subparsers) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("scene", help="scene YAML path or a name from scenes/ (e.g. flat_field, hilly)")
-    p.add_argument("--out", required=True, type=out_path, help="output directory (created)")
+    p.add_argument(
+        "--out", type=out_path, default=None, help="output folder (created; default: a new folder runs/snapshot-<scene>-<date>-<time>)"
+    )
     p.add_argument("--north", type=float, default=None, help="UAV north, m (default: target - 50)")
     p.add_argument("--east", type=float, default=None, help="UAV east, m (default: target's)")
     p.add_argument("--altitude", type=float, default=60.0, help="UAV altitude above the NED origin, m")
-    p.add_argument("--roll-deg", type=float, default=20.0)
-    p.add_argument("--pitch-deg", type=float, default=0.0)
-    p.add_argument("--yaw-deg", type=float, default=270.0)
+    p.add_argument("--roll-deg", type=float, default=20.0, help="UAV roll, deg (default 20)")
+    p.add_argument("--pitch-deg", type=float, default=0.0, help="UAV pitch, deg (default 0)")
+    p.add_argument("--yaw-deg", type=float, default=270.0, help="UAV yaw (heading), deg (default 270)")
     p.add_argument("--az-deg", type=float, default=None, help="gimbal azimuth (default: look at the target)")
     p.add_argument("--el-deg", type=float, default=None, help="gimbal elevation (default: look at the target)")
-    p.add_argument("--width", type=int, default=640)
-    p.add_argument("--height", type=int, default=480)
+    p.add_argument("--width", type=int, default=640, help="image width, px (default 640)")
+    p.add_argument("--height", type=int, default=480, help="image height, px (default 480)")
     p.add_argument("--fx", type=float, default=None, help="focal length, px (default 500 * width / 640)")
     p.add_argument("--top-extent", type=float, default=300.0, help="side of the top view, m")
     p.add_argument("--top-size", type=int, default=700, help="side of the top view's map, px")
-    p.add_argument("--shading", choices=("flat", "lit"), default="flat")
+    p.add_argument("--shading", choices=("flat", "lit"), default="flat", help="flat: the scene's colours as they are; lit: with a sun")
     p.add_argument("--palette", action="store_true", help="write 256-colour PNGs (small files, e.g. for docs)")
     p.set_defaults(func=_main)
 
@@ -170,6 +172,10 @@ def _main(args) -> int:
         raise UavlocInputError(f"--fx must be in (0, 100000] px, got {args.fx}")
     if not -90 <= args.pitch_deg <= 90:
         raise UavlocInputError(f"--pitch-deg must be in -90..90, got {args.pitch_deg}")
+    if args.out is None:
+        from sim.output.outdir import command_out_dir
+
+        args.out = command_out_dir("snapshot", Path(args.scene).stem)
     check_out_dir(args.out)
     scene = load_scene(args.scene)
     tgt = scene.target.center_ned_m

@@ -16,20 +16,31 @@ def add_parser(sub) -> None:
         help="thesis reproduction: thesis_orbit over N seeds vs the Monte Carlo r95 and Table 5.1",
         description="Fly SCENARIO (default thesis_orbit) for --seeds seeds without and with the crosswind rejection "
         "of thesis ch. 5; compare pooled raw errors with the Monte Carlo 95% radius and filter errors with Table 5.1. "
-        "With --out: runs.csv and study.json there (and study_manifest.json, its settings, and runs.jsonl, one line "
+        "Writes runs.csv and study.json into --out (and study_manifest.json, its settings, and runs.jsonl, one line "
         "per run). " + resume_rule("study"),
     )
-    p.add_argument("--scenario", default="thesis_orbit")
-    p.add_argument("--seeds", type=int, default=20)
-    p.add_argument("--reject-crosswind-deg", type=float, default=30.0)
-    p.add_argument("--duration", type=float, default=None, metavar="S")
+    p.add_argument("--scenario", default="thesis_orbit", help="scenario YAML file or name (default thesis_orbit)")
+    p.add_argument("--seeds", type=int, default=20, help="seeds, each flown without and with the rejection (default 20)")
+    p.add_argument(
+        "--reject-crosswind-deg",
+        type=float,
+        default=30.0,
+        metavar="DEG",
+        help="the second arm's crosswind rejection: samples within +-DEG of the crosswind legs left out (default 30)",
+    )
+    p.add_argument("--duration", type=float, default=None, metavar="S", help="seconds per run (default: the scenario's duration_s)")
     p.add_argument(
         "--render", action=argparse.BooleanOptionalAction, default=False, help="render and segment, or not (default: analytic projection)"
     )
-    p.add_argument("--workers", type=int, default=1)
-    p.add_argument("--scheduler", default=None)
+    p.add_argument("--workers", type=int, default=1, help="local Dask worker processes (1: in-process)")
+    p.add_argument("--scheduler", default=None, help="address of a running Dask scheduler, e.g. tcp://host:8786")
     p.add_argument("--json", action="store_true", help="print machine-readable results")
-    p.add_argument("--out", type=out_path, default=None, help="also write per-run rows (CSV) and the result (JSON) here")
+    p.add_argument(
+        "--out",
+        type=out_path,
+        default=None,
+        help="output folder for runs.csv and study.json (default: a new folder runs/study-<scenario>-<date>-<time>)",
+    )
     add_resume_options(p, "study", "study_manifest.json, runs.jsonl, runs.csv, study.json")
     p.set_defaults(func=main)
 
@@ -45,7 +56,9 @@ def main(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.table import Table
 
-    from sim.cli.common import check_run_options, run_progress
+    from pathlib import Path
+
+    from sim.cli.common import check_run_options, default_out, run_progress
     from sim.experiments.study import StudyFailedError, thesis_study
 
     check_run_options(args)
@@ -53,13 +66,11 @@ def main(args: argparse.Namespace) -> int:
         raise UavlocInputError(f"--seeds must be >= 2 (spread over seeds is reported), got {args.seeds}")
     if not (0 <= args.reject_crosswind_deg <= 90):
         raise UavlocInputError(f"--reject-crosswind-deg must be in 0..90, got {args.reject_crosswind_deg}")
-    if args.out is None and (args.resume or args.force):
-        raise UavlocInputError(f"{'--resume' if args.resume else '--force'} needs --out (the folder of the study to go on with or replace)")
-    if args.out is not None:  # before the runs, not after them
-        from sim.output.outdir import check_out_dir, refuse_foreign_folder
+    args.out = default_out(args, "study", Path(args.scenario).stem)
+    from sim.output.outdir import check_out_dir, refuse_foreign_folder
 
-        check_out_dir(args.out)
-        refuse_foreign_folder(args.out, "study")  # e.g. a comparison's runs.csv (its resume state) is not replaced
+    check_out_dir(args.out)  # before the runs, not after them
+    refuse_foreign_folder(args.out, "study")  # e.g. a comparison's runs.csv (its resume state) is not replaced
     if args.scheduler is not None:
         from sim.experiments.sweep import check_scheduler
 
@@ -102,7 +113,7 @@ def main(args: argparse.Namespace) -> int:
         _write_csv(pd.DataFrame(res.runs), args.out / "runs.csv")
         write_text(args.out / "study.json", text)
     if res.interrupted:
-        print(f"uavloc study: interrupted after {len(res.runs)} finished runs; figures are over those", file=sys.stderr)
+        print(f"uavloc study: interrupted after {len(res.runs)} finished runs; figures are over those; {args.resume_hint}", file=sys.stderr)
     if res.failed:
         print(f"uavloc study: {len(res.failed)} run(s) failed and are left out of the figures", file=sys.stderr)
     if res.flight_failed:
@@ -111,8 +122,10 @@ def main(args: argparse.Namespace) -> int:
             "and are left out of the figures",
             file=sys.stderr,
         )
+    written = f"wrote {args.out / 'runs.csv'} and {args.out / 'study.json'}"
     if args.json:
         print(text, end="")
+        print(written, file=sys.stderr)
         return 130 if res.interrupted else 0
     con = table_console()
     excl = f"; {res.flight_failed} failed flight(s) left out" if res.flight_failed else ""
@@ -148,4 +161,5 @@ def main(args: argparse.Namespace) -> int:
         f"el {n.gimbal_el_deg:.1f}°, roll {n.roll_deg:.1f}°, pitch {n.pitch_deg:.1f}°) = {res.mc_r95_m:.2f} m; "
         f"ratio {res.p95_over_r95:.2f}"
     )
+    con.print(written, highlight=False)
     return 130 if res.interrupted else 0

@@ -39,7 +39,9 @@ def add_parser(sub) -> None:
     )
     p.add_argument("--seeds", type=int, default=None, help="seeds START..START+N-1 per grid point (default 5, or the sweep file's seeds:)")
     p.add_argument("--seed-start", type=int, default=0, metavar="START", help="the first seed (default 0)")
-    p.add_argument("--duration", type=float, default=None, metavar="S")
+    p.add_argument(
+        "--duration", type=float, default=None, metavar="S", help="seconds per run (default: the sweep file's, else the scenario's)"
+    )
     p.add_argument(
         "--render",
         action=argparse.BooleanOptionalAction,
@@ -52,10 +54,10 @@ def add_parser(sub) -> None:
         "--out",
         type=out_path,
         default=None,
-        help="output folder (default sweeps/<scenario>-<time>); rerunning into the same folder resumes",
+        help="output folder (default: a new folder runs/sweep-<name>-<date>-<time>); rerunning into the same folder resumes",
     )
     add_resume_options(p, "sweep", "sweep.json, runs.jsonl, results.csv, results.parquet, summary.csv, intervals.csv, errors.png")
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--quiet", action="store_true", help="no progress bar, summary table or results line")
     p.set_defaults(func=main)
 
 
@@ -244,8 +246,7 @@ def _scenario_exists(arg: str) -> None:
 def main(args: argparse.Namespace) -> int:
     from rich.console import Console
 
-    from sim.cli.common import check_run_options, run_progress
-    from sim.output.outdir import default_out_dir
+    from sim.cli.common import check_run_options, default_out, run_progress
     from sim.experiments.sweep import SweepFailedError, parse_grid, run_sweep, summarise
     from sim.experiments.sweep_spec import looks_like_sweep_file, prepare_sweep
 
@@ -267,6 +268,7 @@ def main(args: argparse.Namespace) -> int:
     samples = None
     sweep_file = None
     args.scenario = _shipped_sweep(args.scenario)
+    out = default_out(args, "sweep", Path(args.scenario).stem)
     if looks_like_sweep_file(args.scenario):
         if args.grid:
             raise UavlocInputError(f"{args.scenario}: a sweep file gives its grid itself; drop --grid (or add the key to the file's grid:)")
@@ -280,7 +282,7 @@ def main(args: argparse.Namespace) -> int:
         seeds = seeds or list(range(args.seed_start, args.seed_start + 5))
         scenario, render, keys = args.scenario, bool(args.render), [k for k, _ in grid]
         n_points = len(seeds) * math.prod(len(v) for _, v in grid)
-    out = args.out or check_out_dir(default_out_dir(Path(args.scenario).stem, parent="sweeps"))
+    check_out_dir(out)
     err = Console(stderr=True, quiet=args.quiet)
     with run_progress("sweep", err, disable=args.quiet) as bar:
         task = bar.add_task("sweep", total=n_points)

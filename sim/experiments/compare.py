@@ -454,7 +454,8 @@ def seed_range_text(cells: list) -> str:
 
 def cells_frame(cells: list):
     """The cells as a pandas DataFrame (one row per cell): median, mean, their 95 % bootstrap intervals,
-    p95, and the paired Wilcoxon p-value against the row's thesis cell on the same seeds."""
+    p95, and the paired Wilcoxon p-value against the row's thesis cell on the same seeds (a column only
+    when some row has a thesis cell: a comparison without the ``thesis`` method has no baseline)."""
     import pandas as pd  # here: the CLI lists ROWS / METHODS in its help without importing pandas
 
     base = _thesis_of(cells)
@@ -486,7 +487,8 @@ def cells_frame(cells: list):
                 "overrides": " ".join(c.overrides),
             }
         )
-    return pd.DataFrame(rows)
+    frame = pd.DataFrame(rows)
+    return frame if base else frame.drop(columns=["wilcoxon_p_vs_thesis"], errors="ignore")
 
 
 def markdown(cells: list, seeds: int, duration_s: float | None) -> str:
@@ -499,8 +501,12 @@ def markdown(cells: list, seeds: int, duration_s: float | None) -> str:
         f"Final horizontal error, median [95 % bootstrap interval] / 95th percentile over {seeds} seed(s) "
         f"({seed_range_text(cells)}), m"
         + (f", {duration_s:g} s runs" if duration_s else "")
-        + " (analytic camera). * : differs from the row's thesis cell on the same seeds (paired Wilcoxon "
-        "signed-rank, p < 0.05).",
+        + " (analytic camera)."
+        + (
+            " * : differs from the row's thesis cell on the same seeds (paired Wilcoxon signed-rank, p < 0.05)."
+            if base
+            else " No thesis column (the thesis method was not flown), so no cell is tested against it."
+        ),
         "",
         "| " + " | ".join(head) + " |",
         "|" + "---|" * len(head),

@@ -1,6 +1,13 @@
 """Output paths: checks of folders and files to write, before anything is computed or written, and
 the default run folder's name.
 
+Every command that writes a folder defaults to one scheme, :func:`command_out_dir`:
+``runs/<command>-<name>-<date>-<time>/`` (``uavloc run`` ``runs/run-thesis_orbit-...``, ``sweep``
+``runs/sweep-wind_attitude-...``, ``compare``, ``budget``, ``study``, ``snapshot``, ``figures``), so
+that every output is under ``runs/`` (the one folder git ignores) and ``uavloc report`` takes each.
+A rerun without ``--out`` makes a new folder; to resume a stopped command give its folder as
+``--out``.
+
 Every subcommand that writes calls :func:`check_out_dir` (a folder) or :func:`check_out_file`
 (a file) first, so a path under a file, a read-only folder or a file where a folder is meant is an
 input error (exit 2) naming the option and the path, not a traceback after the runs.
@@ -69,6 +76,21 @@ def default_out_dir(name: str, parent: str = "runs") -> Path:
     while out.exists():
         out, i = Path(f"{base}-{i}"), i + 1
     return out
+
+
+RUNS_DIR = "runs"  # the parent of every default output folder (.gitignore: /runs/)
+
+
+def command_out_dir(command: str, name: str | None = None, parent: str = RUNS_DIR) -> Path:
+    """The default output folder of ``uavloc COMMAND``: a new ``runs/<command>-<name>-<date>-<time>[-k]``
+    (``runs/<command>-<date>-<time>`` without a name), not created here."""
+    return default_out_dir(f"{command}-{name}" if name else command, parent)
+
+
+def resume_hint(command: str, out: Path) -> str:
+    """How to go on with a stopped ``command`` in ``out``: the same command with ``--out`` (a default
+    folder is new at each run, so a rerun without it starts afresh)."""
+    return f"to resume it, rerun the same uavloc {command} command with --out {out}"
 
 
 def _nearest_existing(p: Path) -> Path:
