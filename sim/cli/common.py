@@ -48,8 +48,9 @@ def resume_rule(command: str, cli_name: str | None = None) -> str:
 def default_out(args, command: str, name: str | None = None):
     """``args.out``, or the command's new default folder (:func:`sim.output.outdir.command_out_dir`);
     --resume or --force without --out is an input error (a default folder is new at each run: there is
-    nothing in it to go on with or to replace). Sets ``args.resume_hint``, which the top level prints
-    when the command is stopped."""
+    nothing in it to go on with or to replace). For a default folder, sets ``args.resume_hint``, which
+    the top level prints when the command is stopped (a rerun of the same command would start afresh
+    elsewhere; with --out given, it resumes)."""
     from sim.output.outdir import command_out_dir, resume_hint
 
     if args.out is None:
@@ -59,7 +60,9 @@ def default_out(args, command: str, name: str | None = None):
                     f"--{opt} needs --out: without it uavloc {command} writes into a new folder each time, so there is "
                     f"nothing to {'go on with' if opt == 'resume' else 'replace'}; give the folder of the {command} as --out"
                 )
-    out = args.out if args.out is not None else command_out_dir(command, name)
+    if args.out is not None:
+        return args.out
+    out = command_out_dir(command, name)
     args.resume_hint = resume_hint(command, out)
     return out
 

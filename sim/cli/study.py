@@ -113,7 +113,11 @@ def main(args: argparse.Namespace) -> int:
         _write_csv(pd.DataFrame(res.runs), args.out / "runs.csv")
         write_text(args.out / "study.json", text)
     if res.interrupted:
-        print(f"uavloc study: interrupted after {len(res.runs)} finished runs; figures are over those; {args.resume_hint}", file=sys.stderr)
+        hint = getattr(args, "resume_hint", None)  # (a default folder's: a rerun without --out would start afresh)
+        print(
+            f"uavloc study: interrupted after {len(res.runs)} finished runs; figures are over those" + (f"; {hint}" if hint else ""),
+            file=sys.stderr,
+        )
     if res.failed:
         print(f"uavloc study: {len(res.failed)} run(s) failed and are left out of the figures", file=sys.stderr)
     if res.flight_failed:
