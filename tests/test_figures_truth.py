@@ -1,9 +1,28 @@
-"""The figures tell the truth: numbers read back from the figures' own data (matplotlib artists, the
-report's HTML, the recorder's colours) against the run that made them (issue: every figure right)."""
+"""The figures tell the truth (issue #22, every figure right): numbers read back from the figures' own
+data (matplotlib artists, the report's parsed HTML, the recording's entities and its stored blueprint)
+against the run that made them. Per item of the issue:
+
+1. the sweep report's title, keys and predictions; a prediction that fails says why;
+2. a moving target's truth drawn as its track, in the plots, the report and the recording;
+3. no two estimators share a colour; an estimator equal to another is drawn dashed and named;
+4. hilly: the raw points at their geolocated down, the truth on the terrain, the terrain see-through,
+   the orbit projected on the ground;
+5. the viewer's layout: the truth and the estimates in their own entity, first, larger, above the raw
+   cloud; plots up to the cursor, legends top right and tall enough; a moving target's flight framed;
+6. (tests/test_cli_input_errors.py, test_reliability_round3.py: nothing written before an input error);
+7. (tests/test_cli_polish.py, test_figures.py: generated files stay out of the source tree);
+8. every command's default folder under runs/, reported; how to resume; compare without the thesis;
+9. help text on every option, headers never broken mid-word, the README's test count, a run without
+   detections says why it has no plots;
+
+and beyond: the run report's viewer picture, the sweep report's heat maps with the seed spread, the
+measured error beside the prediction, the failed runs with their reasons, an incomplete sweep said to
+be so, and no report section silently empty."""
 
 from __future__ import annotations
 
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -398,3 +417,341 @@ def test_a_moving_targets_view_frames_the_flight_with_the_aircraft_off_the_top_e
     assert ys[-1] < 0.45 and ys.max() < 0.55  # the old framing (the target's start +- 60 m) had it at 0.62
     track = np.c_[d.true_north_m, d.true_east_m, d.true_down_m]
     assert all(np.all(np.abs(_ndc(eye, look, p)) < 0.9) for p in track[:: max(1, len(track) // 20)])
+
+
+# --- one place for outputs (item 8) -----------------------------------------------------------------
+
+DEFAULT_COMMANDS = {  # each command, tiny, without --out
+    "run": ["run", "thesis_orbit", "--no-render", "--duration", "4", "--no-recording", "--quiet"],
+    "sweep": ["sweep", "thesis_orbit", "--grid", "wind.steady.speed_mps=0,3", "--seeds", "1", "--duration", "4", "--quiet"],
+    "study": ["study", "--seeds", "2", "--duration", "5", "--json"],
+    "compare": ["compare", "--rows", "thesis_orbit", "--methods", "thesis", "--seeds", "1", "--duration", "5", "--no-all"],
+    "budget": ["budget", "thesis_orbit", "--seeds", "1", "--duration", "4", "--sources", "latency"],
+}
+
+
+@pytest.fixture(scope="module")
+def default_folders(tmp_path_factory):
+    """Every command flown without --out from an empty working folder: where each wrote."""
+    import os
+
+    from sim.cli import main
+
+    cwd = tmp_path_factory.mktemp("cwd")
+    old = os.getcwd()
+    os.chdir(cwd)
+    try:
+        made = {}
+        for command, args in DEFAULT_COMMANDS.items():
+            before = set((cwd / "runs").iterdir()) if (cwd / "runs").is_dir() else set()
+            assert main(args) == 0, command
+            (new,) = set((cwd / "runs").iterdir()) - before
+            made[command] = new
+        assert sorted(p.name for p in cwd.iterdir()) == ["runs"]  # nothing anywhere else
+        return made
+    finally:
+        os.chdir(old)
+
+
+def test_every_command_writes_under_runs_in_one_scheme_and_report_takes_each(default_folders, capsys):
+    from sim.cli import main
+    from sim.output.report import folder_kind
+
+    for command, folder in default_folders.items():
+        name = "thesis_orbit" if command != "compare" else "thesis_orbit"
+        assert re.fullmatch(rf"{command}-{name}-\d{{8}}-\d{{6}}", folder.name), folder.name
+        assert folder.parent.name == "runs"
+        assert folder_kind(folder) == command
+        assert main(["report", str(folder), "--no-screenshot", "--quiet"]) == 0
+        assert (folder / "report.html").is_file()
+
+
+def test_a_stopped_command_says_how_to_resume_it_and_resume_needs_out(tmp_path, monkeypatch, capsys):
+    import os
+
+    import sim.experiments.sweep as W
+    from sim.cli import main
+
+    monkeypatch.chdir(tmp_path)
+
+    def stop(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(W, "run_point", stop)
+    assert main(DEFAULT_COMMANDS["sweep"]) == 130
+    err = capsys.readouterr().err
+    (folder,) = os.listdir("runs")
+    assert f"interrupted; to resume it, rerun the same uavloc sweep command with --out {Path('runs') / folder}" in err
+    assert main([*DEFAULT_COMMANDS["sweep"], "--resume"]) == 2
+    assert "--resume needs --out" in capsys.readouterr().err
+
+
+def test_compare_without_the_thesis_method_shows_no_thesis_baseline(tmp_path):
+    import pandas as pd
+
+    from sim.cli import main
+
+    base = ["compare", "--rows", "thesis_orbit", "--seeds", "2", "--duration", "5", "--no-all"]
+    assert main([*base, "--methods", "wind_estimate", "--out", str(tmp_path / "a")]) == 0
+    csv = pd.read_csv(tmp_path / "a" / "comparison.csv")
+    assert not any("thesis" in c for c in csv.columns)
+    md = (tmp_path / "a" / "comparison.md").read_text()
+    assert "thesis cell" not in md and "No thesis column" in md
+    assert main([*base, "--methods", "thesis,wind_estimate", "--out", str(tmp_path / "b")]) == 0
+    assert "wilcoxon_p_vs_thesis" in pd.read_csv(tmp_path / "b" / "comparison.csv").columns
+
+
+# --- polish (item 9) --------------------------------------------------------------------------------
+
+
+def _actions(parser, prefix=("uavloc",)):
+    import argparse
+
+    for a in parser._actions:
+        if isinstance(a, argparse._SubParsersAction):
+            for name, sub in a.choices.items():
+                yield from _actions(sub, (*prefix, name))
+        else:
+            yield " ".join(prefix), a
+
+
+def test_every_option_of_every_subcommand_has_help_text():
+    import argparse
+
+    from sim.cli import build_parser
+
+    seen = set()
+    missing = []
+    for where, a in _actions(build_parser()):
+        seen.add(where)
+        if a.help == argparse.SUPPRESS or not (a.help or "").strip():
+            missing.append(f"{where} {'/'.join(a.option_strings) or a.dest}")
+    assert not missing, missing
+    assert len(seen) >= 14  # uavloc and every subcommand were walked
+
+
+def _rich(renderable, width: int) -> str:
+    from rich.console import Console
+
+    con = Console(width=width, record=True, file=__import__("io").StringIO())
+    con.print(renderable)
+    return con.export_text()
+
+
+def _header_words_whole(table, text: str) -> bool:
+    """Every word of every header of ``table`` appears whole in ``text`` (or the header was abbreviated
+    and the legend line spells it out)."""
+    legend = "\n".join(line for line in text.splitlines() if line.startswith("headers: ") or not line.startswith(("┃", "│", "┏", "┡", "└")))
+    head = "\n".join(line for line in text.splitlines() if line.startswith("┃"))
+    cells = [re.split(r"\s*┃\s*", line.strip("┃ ")) for line in head.splitlines()]
+    words_shown = {w for row in cells for c in row for w in c.split()}
+    for col in table.columns:
+        words = str(col.header).split()
+        if all(w in words_shown for w in words):
+            continue
+        if " ".join(words) not in " ".join(legend.split()):
+            return False
+    return True
+
+
+@pytest.mark.parametrize("width", [40, 60, 80, 120])
+def test_wide_tables_never_break_a_header_mid_word(width):
+    from rich.table import Table
+
+    from sim.cli.common import FittedTable, markdown_tables, run_summary_table
+
+    metrics = {
+        "scenario": "thesis_orbit",
+        "seed": 1,
+        "raw": {"rms_error_m": 10.2, "median_error_m": 9.2, "p95_error_m": 15.9},
+        "estimators": {n: {"final_error_m": 4.25, "error_m_after": {"10": 4.9, "50": 3.5}} for n in ("true_average", "kalman")},
+    }
+    compare = Table(title="final error")
+    compare.add_column("scenario")
+    for m, e in (("wind_estimate", "true_average"), ("triangulation_wind", "triangulation"), ("all", "row's estimator")):
+        compare.add_column(f"{m}\n({e})", justify="right")
+    compare.add_row("thesis_orbit", "1.23 / 2.34", "0.98 / 1.50", "0.50 / 0.90 (bias_ls_crab)")
+    md = (
+        "### budget\n\n| source | only this source on (m) | all but this source (m) | all on minus all-but (m) |\n"
+        "|---|---|---|---|\n| gps | 1.00 ± 0.20 | 2.00 ± 0.30 | +0.50 |\n"
+    )
+    (budget,) = [t for t in markdown_tables(md) if isinstance(t, FittedTable)]
+    for t in (FittedTable(run_summary_table(metrics, "runs/x")), FittedTable(compare), budget):
+        text = _rich(t, width)
+        assert _header_words_whole(t.table, text), text
+    # too narrow for the whole words: letters, and the legend says what each stands for
+    text = _rich(FittedTable(compare), 40)
+    assert "headers: A: " in text and "triangulation_wind (triangulation)" in " ".join(text.split())
+
+
+def test_the_readme_states_the_test_count_and_time():
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    m = re.search(r"`make test` runs (\d[\d,]*) tests in about (\d+) min", readme)
+    assert m, "the README says how many tests `make test` runs and how long it takes"
+
+
+# --- the reports: the sweep's, the run's viewer picture, no section silently empty -------------------
+
+
+def _sections(html_text: str) -> dict[str, str]:
+    return dict(re.findall(r'<section id="([^"]+)">(.*?)</section>', html_text, re.S))
+
+
+def _filled(body: str) -> bool:
+    """A section body shows something: a figure, a table, or a paragraph saying what (or why not)."""
+    text = re.sub(r"<h2>.*?</h2>", "", body, flags=re.S)
+    return "<img" in text or "<table" in text or "<pre>" in text or bool(re.search(r"<p[^>]*>\s*\S", text))
+
+
+@pytest.fixture(scope="module")
+def sweep2(tmp_path_factory):
+    """A two-key sweep, two seeds per point."""
+    from sim.cli import main
+
+    out = tmp_path_factory.mktemp("sweep2") / "s"
+    args = ["sweep", "thesis_orbit", "--grid", "wind.steady.speed_mps=0,4", "--grid", "mission.orbit.radius_m=40,60"]
+    assert main([*args, "--seeds", "2", "--set", "duration_s=8", "--out", str(out), "--quiet"]) == 0
+    return out
+
+
+def test_the_sweep_report_has_one_heat_map_per_figure_with_the_seed_spread_in_each_cell(sweep2, monkeypatch):
+    import pandas as pd
+
+    from sim.output import report
+
+    made = []
+    real = report.heat_figure
+
+    def keep(*a, **k):
+        fig = real(*a, **k)
+        made.append((a, fig))
+        return fig
+
+    monkeypatch.setattr(report, "heat_figure", keep)
+    html_text = report.write_report(sweep2).read_text()
+    df = pd.read_csv(sweep2 / "results.csv")
+    figures = [c for c in df.columns if c.endswith("_final_error_m")] + ["raw_p95_error_m", "raw_median_error_m"]
+    metrics = [a[3] for a, _ in made]
+    assert sorted(m for m in metrics if m != "measured_over_predicted") == sorted(figures)  # one map per figure
+    kx, ky = "wind.steady.speed_mps", "mission.orbit.radius_m"
+    for (_, _, _, metric), fig in [(a, f) for a, f in made if a[3] != "measured_over_predicted"]:
+        ax = fig.axes[0]
+        assert ax.get_xlabel() == kx and ax.get_ylabel() == ky
+        xs = [float(t.get_text()) for t in ax.get_xticklabels()]
+        ys = [float(t.get_text()) for t in ax.get_yticklabels()]
+        texts = {(round(t.get_position()[0]), round(t.get_position()[1])): t.get_text() for t in ax.texts}
+        for (i, y), (j, x) in [((i, y), (j, x)) for i, y in enumerate(ys) for j, x in enumerate(xs)]:
+            cell = df[(df[kx] == x) & (df[ky] == y)][metric]
+            m = re.fullmatch(r"([\d.]+)\n± ([\d.]+) \((\d+)\)", texts[(j, i)])
+            assert m, texts[(j, i)]
+            assert float(m.group(1)) == pytest.approx(cell.mean(), abs=0.006)
+            assert float(m.group(2)) == pytest.approx(cell.std(ddof=1), abs=0.006)
+            assert int(m.group(3)) == len(cell) == 2
+    # the measured error beside the prediction: the table's ratio is measured / predicted
+    pred = re.sub(r"<[^>]+>", " ", _sections(html_text)["prediction"])
+    rows = re.findall(r"(\d\.00)\s+(\d+\.00)\s+([\d.]+)\s+([\d.]+|-)\s+([\d.]+)\s+([\d.]+)\s+([\d.]+)\s+([\d.]+)", pred)
+    assert len(rows) == 4
+    for *_, measured, _sd, predicted, ratio, _g1, _g2 in rows:
+        assert float(ratio) == pytest.approx(float(measured) / float(predicted), abs=0.006)
+    assert "measured_over_predicted" in metrics
+
+
+def test_the_sweep_report_lists_failed_runs_and_failed_flights_with_their_reasons(sweep2, tmp_path):
+    import shutil
+
+    import pandas as pd
+
+    from sim.output import report
+
+    d = tmp_path / "s"
+    shutil.copytree(sweep2, d)
+    df = pd.read_csv(d / "results.csv")
+    df.loc[1, "termination"] = "ground_contact: altitude 0.2 m"
+    df.loc[5, "termination"] = "error: ValueError: the gimbal jammed"
+    for c in [c for c in df.columns if c.endswith("_error_m")]:
+        df.loc[5, c] = float("nan")
+    df.to_csv(d / "results.csv", index=False)
+    (d / "results.parquet").unlink()
+    html_text = report.write_report(d).read_text()
+    failed = re.sub(r"\s+", " ", re.sub(r"<[^>]+>", " ", _sections(html_text)["failed"]))
+    assert "1 run(s) raised and 1 flight(s) left the envelope, of 8" in failed
+    assert "ground_contact: altitude 0.2 m" in failed and "error: ValueError: the gimbal jammed" in failed
+    head = re.sub(r"<[^>]+>", " ", _sections(html_text)["results"])
+    assert "failed runs: 1, flights that left the envelope: 1" in head
+
+
+def test_an_interrupted_sweeps_report_says_it_is_incomplete(sweep2, tmp_path):
+    import json
+    import shutil
+
+    import pandas as pd
+
+    from sim.output import report
+
+    d = tmp_path / "s"
+    shutil.copytree(sweep2, d)
+    lines = (d / "runs.jsonl").read_text().splitlines()
+    (d / "runs.jsonl").write_text("\n".join(lines[:3]) + "\n" + lines[3][:40])  # 3 runs and a torn line
+    kept = [json.loads(x)["index"] for x in lines[:3]]
+    df = pd.read_csv(d / "results.csv")
+    df[df["index"].isin(kept)].to_csv(d / "results.csv", index=False)
+    (d / "results.parquet").unlink()
+    text = re.sub(r"\s+", " ", report.write_report(d).read_text())
+    assert "Incomplete: 3 of the 8 runs this sweep plans" in text and f"--out {d}" in text
+    full = re.sub(r"\s+", " ", report.write_report(sweep2).read_text())
+    assert "Incomplete" not in full and "8 runs of 8" in full
+
+
+def test_the_run_report_embeds_the_viewer_picture_or_says_why_not(tmp_path, monkeypatch):
+    import base64
+    import html
+    import io
+
+    from PIL import Image
+
+    from sim.cli import main
+    from sim.output import figures, report
+
+    out = tmp_path / "r"
+    assert main(["run", "thesis_orbit", "--no-render", "--duration", "8", "--out", str(out), "--quiet"]) == 0
+    try:
+        figures.check_headless_viewer()
+        available = True
+    except figures.FiguresUnavailable:
+        available = False
+    if available:
+        viewer = _sections(report.write_report(out).read_text())["viewer"]
+        (b64,) = re.findall(r'src="data:image/png;base64,([^"]+)"', viewer)
+        assert Image.open(io.BytesIO(base64.b64decode(b64))).size == figures.DEFAULT_SIZE
+    monkeypatch.setattr(
+        figures, "check_headless_viewer", lambda: (_ for _ in ()).throw(figures.FiguresUnavailable("no Vulkan driver found"))
+    )
+    viewer = html.unescape(_sections(report.write_report(out).read_text())["viewer"])
+    assert "<img" not in viewer and "the viewer's headless renderer is not available here (no Vulkan driver found)" in viewer
+
+
+@pytest.fixture(scope="module")
+def every_report(default_folders, sweep2, tmp_path_factory):
+    from sim.cli import main
+    from sim.output import report
+
+    snap = tmp_path_factory.mktemp("snap") / "s"
+    pytest.importorskip("pyrender")
+    assert main(["snapshot", "flat_field", "--out", str(snap), "--width", "160", "--height", "120", "--top-size", "200"]) == 0
+    folders = {**default_folders, "sweep2": sweep2, "snapshot": snap}
+    return {k: report.write_report(f, out=f / "r.html", screenshot=False).read_text() for k, f in folders.items()}
+
+
+def test_no_report_section_is_silently_empty(every_report):
+    for kind, html_text in every_report.items():
+        sections = _sections(html_text)
+        assert sections, kind
+        for sid, body in sections.items():
+            assert _filled(body), f"{kind}: section {sid!r} is empty"
+
+
+def test_the_report_knows_how_often_a_running_sweep_rewrites_its_results():
+    from sim.experiments import sweep
+    from sim.output import report
+
+    assert report.RESULTS_EVERY_S == sweep.RESULTS_EVERY_S
