@@ -486,13 +486,16 @@ def test_a_stopped_command_says_how_to_resume_it_and_resume_needs_out(tmp_path, 
     assert "--resume needs --out" in capsys.readouterr().err
 
 
-def test_compare_without_the_thesis_method_shows_no_thesis_baseline(tmp_path):
+def test_compare_without_the_thesis_method_shows_no_thesis_baseline(tmp_path, monkeypatch, capsys):
     import pandas as pd
 
     from sim.cli import main
 
     base = ["compare", "--rows", "thesis_orbit", "--seeds", "2", "--duration", "5", "--no-all"]
+    monkeypatch.setenv("COLUMNS", "30")  # too narrow for the headers' words: lettered, with a legend
     assert main([*base, "--methods", "wind_estimate", "--out", str(tmp_path / "a")]) == 0
+    out = capsys.readouterr().out
+    assert "headers: A: wind_estimate (true_average)" in " ".join(out.split())
     csv = pd.read_csv(tmp_path / "a" / "comparison.csv")
     assert not any("thesis" in c for c in csv.columns)
     md = (tmp_path / "a" / "comparison.md").read_text()

@@ -186,7 +186,7 @@ def run_summary_table(metrics: dict, out):
 def print_run_summary(metrics: dict, out) -> None:
     """The summary table of a finished run, its counts and, when it has a recording, how to view it."""
     con = table_console()
-    con.print(run_summary_table(metrics, out))
+    con.print(FittedTable(run_summary_table(metrics, out)))
     r = metrics["orbit"]["radius_rms_error_m"]
     why = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in metrics["samples_not_used"].items())
     con.print(
@@ -251,11 +251,15 @@ class FittedTable:
         self.table = table
 
     @staticmethod
-    def width_needed(table, headers: list) -> int:
-        """The table's width with each column as wide as its widest cell and its header's longest word
-        (rich's box: one border per column and one more, padding 1 on each side)."""
-        cols = table.columns
-        inner = [max(_longest_word(h), max((_cell_width(c) for c in col._cells), default=0)) for h, col in zip(headers, cols)]
+    def _cells_word(col) -> int:
+        """The longest word among a column's cells: how narrow rich can wrap it without breaking one."""
+        return max((_longest_word(c) for c in col._cells if isinstance(c, str)), default=0)
+
+    @classmethod
+    def width_needed(cls, table, headers: list) -> int:
+        """The narrowest the table can be with no word broken, in a header or a cell (rich's box: one
+        border per column and one more, padding 1 on each side)."""
+        inner = [max(_longest_word(h), cls._cells_word(col)) for h, col in zip(headers, table.columns)]
         return sum(w + 3 for w in inner) + 1
 
     def layout(self, width: int) -> tuple[list, list[tuple[str, str]]]:
@@ -268,8 +272,8 @@ class FittedTable:
         for i in order:
             if self.width_needed(self.table, heads) <= width:
                 break
-            if _longest_word(heads[i]) <= 2:
-                break
+            if _longest_word(heads[i]) <= max(2, self._cells_word(self.table.columns[i])):
+                continue  # its cells are as wide: a letter would not make the table narrower
             code = chr(ord("A") + len(legend)) if len(legend) < 26 else f"H{len(legend) + 1}"
             plain = heads[i].plain if isinstance(heads[i], Text) else Text.from_markup(str(heads[i])).plain
             legend.append((code, " ".join(plain.split())))
@@ -281,13 +285,21 @@ class FittedTable:
         import dataclasses
 
         heads, legend = self.layout(options.max_width)
-        if not legend:
-            yield self.table
-            return
+        cols = self.table.columns
+        lo = [max(_longest_word(h), self._cells_word(c)) for h, c in zip(heads, cols)]  # no word broken
+        hi = [max(w, _cell_width(h), max((_cell_width(x) for x in c._cells), default=0)) for w, h, c in zip(lo, heads, cols)]
+        room = options.max_width - (3 * len(cols) + 1)
         t = copy.copy(self.table)
-        t.columns = [dataclasses.replace(c, header=h) for c, h in zip(self.table.columns, heads)]
+        if sum(hi) <= room:  # it fits as it is
+            t.columns = [dataclasses.replace(c, header=h) for c, h in zip(cols, heads)]
+        else:  # rich would shrink the widest columns below their longest word: the widths are given here
+            spare, want = max(0, room - sum(lo)), [b - a for a, b in zip(lo, hi)]
+            total = sum(want) or 1
+            widths = [a + (spare * w) // total for a, w in zip(lo, want)]
+            t.columns = [dataclasses.replace(c, header=h, width=w) for c, h, w in zip(cols, heads, widths)]
         yield t
-        yield "headers: " + "; ".join(f"{code}: {text}" for code, text in legend)
+        if legend:
+            yield "headers: " + "; ".join(f"{code}: {text}" for code, text in legend)
 
 
 def markdown_tables(md: str, **table_kw):

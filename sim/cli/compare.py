@@ -6,7 +6,7 @@ import argparse
 import csv as csv_module
 from pathlib import Path
 
-from sim.cli.common import add_resume_options, out_path, resume_rule, table_console
+from sim.cli.common import FittedTable, add_resume_options, out_path, resume_rule, table_console
 
 
 def add_parser(sub) -> None:
@@ -269,7 +269,7 @@ def main(args: argparse.Namespace) -> int:
             ],
         )
     con = table_console()
-    con.print(t)
+    con.print(FittedTable(t))  # headers whole, or lettered with a legend on a narrow console
     for c in cells:
         if not c.available and c.method == cols[0]:
             con.print(f"{c.row}: {c.note}")

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from sim.cli.common import table_console
+from sim.cli.common import FittedTable, table_console
 
 import argparse
 
@@ -28,5 +28,5 @@ def main(args: argparse.Namespace) -> int:
     t.add_column("unit")
     for figure, value, unit in flight_check():
         t.add_row(figure, f"{value:.3g}" if abs(value) < 100 else f"{value:.0f}", unit)
-    table_console().print(t)
+    table_console().print(FittedTable(t))
     return 0

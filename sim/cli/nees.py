@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from sim.cli.common import table_console
+from sim.cli.common import FittedTable, table_console
 
 import argparse
 
@@ -80,7 +80,7 @@ def main(args: argparse.Namespace) -> int:
             r.verdict,
         )
     con = table_console()
-    con.print(t)
+    con.print(FittedTable(t))
     if res.skipped:
         con.print(f"no covariance reported (skipped): {', '.join(res.skipped)}")
     for r in res.rows:

@@ -6,7 +6,7 @@ import argparse
 import math
 import shlex
 
-from sim.cli.common import table_console
+from sim.cli.common import FittedTable, table_console
 from sim.config.errors import UavlocInputError
 
 
@@ -110,7 +110,7 @@ def main(args: argparse.Namespace) -> int:
             mark,
         )
     con = table_console()
-    con.print(t)
+    con.print(FittedTable(t))
     for n in res.notes:
         con.print(f"note: {n}")
     if res.best is None:
@@ -192,7 +192,7 @@ def _check(args: argparse.Namespace, pitch: float) -> int:
             str(p["runs"]),
         )
     con = table_console()
-    con.print(t)
+    con.print(FittedTable(t))
     ok = res.spearman >= 0.8 - 1e-9  # a rank correlation of few points is exactly 0.8 but for rounding
     con.print(
         f"Spearman rho, {res.estimator} predicted vs measured: {res.spearman:.3f} "

@@ -154,7 +154,9 @@ def render(study) -> None:
     con = Console()
     if not con.is_terminal:
         con = Console(width=100)  # pipes and captured output: no wrapping at 80 columns
-    con.print(t)
+    from sim.cli.common import FittedTable
+
+    con.print(FittedTable(t))
     n, e = study.target_ne_m
     con.print(f"nominal target: north {n:.3f} m, east {e:.3f} m, lambda {study.lam_m:.3f} m")
     con.print(

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from sim.cli.common import add_resume_options, out_path, resume_rule, table_console
+from sim.cli.common import FittedTable, add_resume_options, out_path, resume_rule, table_console
 
 import argparse
 import sys
@@ -157,7 +157,7 @@ def main(args: argparse.Namespace) -> int:
 
     for name, f in res.filters.items():
         t.add_row(name, f"{f['thesis'][0]:.1f}", cell(f, "without"), f"{f['thesis'][1]:.1f}", cell(f, "with"))
-    con.print(t)
+    con.print(FittedTable(t))
     n = res.mc_nominal
     con.print(
         f"raw per-sample errors, pooled: p95 = {res.raw_p95_m['without']:.2f} m (with rejection "
