@@ -47,6 +47,12 @@ def _gm(sigma: float, tau_s: float) -> GaussMarkovSpec:
 # Beard & McLain (2012) sec. 7.5: k = 1/1100 s^-1, Ts = 1 s, eta 0.21 m (N, E), 0.40 m (D).
 _GPS_H_SIGMA_M, _GPS_TAU_S = gauss_markov_from_driving(0.21, 1.0 / 1100.0, 1.0)
 _GPS_V_SIGMA_M, _ = gauss_markov_from_driving(0.40, 1.0 / 1100.0, 1.0)
+_GPS_INITIAL = (
+    "where the receiver's Gauss-Markov errors start at the first fix: stationary, drawn from N(0, sigma^2) "
+    "(a receiver that has been on for longer than tau, as one is by launch); zero, from 0 (Beard & McLain's "
+    "simulator; the error then grows as sigma sqrt(1 - exp(-2 t / tau)): averaged over a 240 s flight with "
+    "tau 1100 s, 0.35 sigma RMS per axis against 0.96 sigma from stationary). docs/sensors.md"
+)
 
 
 class GyroSpec(Strict):
@@ -72,6 +78,7 @@ class GpsSpec(Strict):
     horizontal_error_m: ErrorProcessSpec = ErrorProcessSpec(gauss_markov=_gm(_GPS_H_SIGMA_M, _GPS_TAU_S))
     vertical_error_m: ErrorProcessSpec = ErrorProcessSpec(gauss_markov=_gm(_GPS_V_SIGMA_M, _GPS_TAU_S))
     velocity_error_mps: ErrorProcessSpec = ErrorProcessSpec(white_sigma=0.05)
+    initial: Literal["stationary", "zero"] = Field("stationary", description=_GPS_INITIAL)
 
 
 class PitotSpec(Strict):
@@ -181,6 +188,7 @@ class ProcessGpsSpec(Strict):
     east_error_m: ErrorProcessSpec = ErrorProcessSpec()
     velocity_error_mps: ErrorProcessSpec = ErrorProcessSpec()  # north and east, each its own process
     predict: bool = Field(True, description="first-order prediction between fixes (thesis 1.3.1)")
+    initial: Literal["stationary", "zero"] = Field("stationary", description=_GPS_INITIAL)
 
 
 class AttitudeAxesSpec(Strict):

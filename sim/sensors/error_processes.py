@@ -11,7 +11,10 @@ independent per axis:
       x[k+1] = exp(-dt/tau) x[k] + sqrt(1 - exp(-2 dt/tau)) sigma w[k],   w ~ N(0, 1)
 
   and initialised from its stationary distribution N(0, sigma^2), so its
-  autocovariance is sigma^2 exp(-|lag|/tau) from the first sample on;
+  autocovariance is sigma^2 exp(-|lag|/tau) from the first sample on
+  (``gm_initial="stationary"``, the default), or from 0 (``gm_initial="zero"``,
+  as Beard & McLain's simulator starts its GPS: the variance then grows as
+  sigma^2 (1 - exp(-2 (t - t0)/tau)));
 - a random walk started at 0 at the first sample, growing as
   ``rw_sigma_per_sqrt_s * sqrt(dt) * w`` per step (variance sigma^2 (t - t0)).
 
@@ -21,6 +24,11 @@ GM process above with ``tau = 1/k`` and stationary std
 ``sigma_eta / sqrt(1 - exp(-2 k Ts))``: see :func:`gauss_markov_from_driving`.
 Sampled at Ts it reproduces their recursion exactly; sampled at any other
 rate it is the same continuous-time process.
+
+:meth:`ErrorProcess.before_first` draws the same process *before* its first
+sample (a stationary Gauss-Markov process reversed in time has the same law):
+what the same receiver would have read earlier, e.g. when it surveyed the target
+(:mod:`sim.harness.scoring`), from a Generator of the caller's.
 """
 
 from __future__ import annotations
@@ -32,7 +40,16 @@ import numpy as np
 
 from sim.config.gauss_markov import gauss_markov_driving_sigma, gauss_markov_from_driving  # noqa: F401 (re-exported)
 
-__all__ = ["ErrorProcess", "ErrorProcessConfig", "GaussMarkovConfig", "gauss_markov_driving_sigma", "gauss_markov_from_driving"]
+__all__ = [
+    "GM_INITIAL",
+    "ErrorProcess",
+    "ErrorProcessConfig",
+    "GaussMarkovConfig",
+    "gauss_markov_driving_sigma",
+    "gauss_markov_from_driving",
+]
+
+GM_INITIAL = ("stationary", "zero")  # where a Gauss-Markov part starts: N(0, sigma^2), or 0
 
 
 @dataclass(frozen=True)
@@ -74,6 +91,8 @@ class ErrorProcess:
     The bias and the GM initial state are drawn at construction; each
     :meth:`sample` draws 3*dim standard normals whatever parts are on, so
     switching a part on or off never shifts the rest of the run's random stream.
+    ``gm_initial``: ``"stationary"`` (the GM part starts from N(0, gm_sigma^2)) or ``"zero"``
+    (from 0; the initial state is still drawn, and multiplied by 0, so the stream is the same).
     """
 
     def __init__(
@@ -86,6 +105,7 @@ class ErrorProcess:
         gm_tau_s: float = 1.0,
         rw_sigma_per_sqrt_s: float = 0.0,
         rng: np.random.Generator,
+        gm_initial: str = "stationary",
     ):
         if int(dim) != dim or dim < 1:
             raise ValueError(f"dim must be a positive integer, got {dim}")
@@ -99,15 +119,22 @@ class ErrorProcess:
         if not (float(gm_tau_s) > 0.0 and math.isfinite(gm_tau_s)):
             raise ValueError(f"gm_tau_s must be a finite time constant > 0 s, got {gm_tau_s}")
         self.gm_tau_s = float(gm_tau_s)
+        if gm_initial not in GM_INITIAL:
+            raise ValueError(f"gm_initial must be one of {', '.join(GM_INITIAL)}, got {gm_initial!r}")
+        self.gm_initial = gm_initial
         self._rng = rng
         z = rng.standard_normal((2, self.dim))
         self.bias = self.bias_sigma * z[0]  # (dim,) constant for the run
-        self._gm = self.gm_sigma * z[1]  # (dim,) stationary initial state, N(0, sigma^2)
+        start = self.gm_sigma if gm_initial == "stationary" else 0.0
+        self._gm = start * z[1]  # (dim,) initial state: N(0, sigma^2) (stationary) or 0
+        self.gm_first = self._gm.copy()  # the GM part at the first sample (the initial state)
         self._rw = np.zeros(self.dim)
         self._t_prev_s: float | None = None
 
     @classmethod
-    def from_config(cls, config: ErrorProcessConfig, dim: int, rng: np.random.Generator, scale: float = 1.0) -> ErrorProcess:
+    def from_config(
+        cls, config: ErrorProcessConfig, dim: int, rng: np.random.Generator, scale: float = 1.0, gm_initial: str = "stationary"
+    ) -> ErrorProcess:
         """Build from an :class:`ErrorProcessConfig`; every sigma is multiplied by ``scale``
         (e.g. ``math.radians(1.0)`` for a config written in degrees); tau is not scaled."""
         scale = float(scale)
@@ -121,6 +148,7 @@ class ErrorProcess:
             gm_tau_s=config.gauss_markov.tau_s,
             rw_sigma_per_sqrt_s=config.random_walk_sigma_per_sqrt_s * scale,
             rng=rng,
+            gm_initial=gm_initial,
         )
 
     @property
@@ -152,3 +180,31 @@ class ErrorProcess:
                 self._rw = self._rw + self.rw_sigma_per_sqrt_s * math.sqrt(dt) * z[2]  # var grows sigma^2 dt
         self._t_prev_s = t
         return self.bias + self._gm + self._rw + self.white_sigma * z[0]
+
+    def before_first(self, lags_s, rng: np.random.Generator) -> np.ndarray:
+        """(n, dim) the error ``lags_s`` (n,) seconds BEFORE the first sample, drawn from ``rng``
+        (not the process's own stream, which this leaves untouched).
+
+        The same process, run backward from its state at the first sample: the same bias; the
+        Gauss-Markov part from ``gm_first`` with the same exact transition per step (a stationary
+        Gauss-Markov process reversed in time has the same law, so ``(x(-lag), x(0))`` have
+        correlation ``exp(-lag/tau)``; with ``gm_initial="zero"`` it runs back from 0); the random
+        walk back from 0 (variance ``sigma^2 lag``); fresh white noise per element. Lags >= 0, in any
+        order (drawn from the shortest on)."""
+        lags = np.asarray(lags_s, float).reshape(-1)
+        if lags.size and not (np.all(np.isfinite(lags)) and np.all(lags >= 0.0)):
+            raise ValueError(f"lags_s must be finite and >= 0 (seconds before the first sample), got {lags_s}")
+        order = np.argsort(lags, kind="stable")
+        out = np.empty((lags.size, self.dim))
+        gm, rw, prev = self.gm_first.copy(), np.zeros(self.dim), 0.0
+        for i in order:
+            lag = float(lags[i])
+            z = rng.standard_normal((3, self.dim))
+            step = lag - prev
+            if step > 0.0:
+                phi = math.exp(-step / self.gm_tau_s)
+                gm = phi * gm + math.sqrt(-math.expm1(-2.0 * step / self.gm_tau_s)) * self.gm_sigma * z[1]
+                rw = rw + self.rw_sigma_per_sqrt_s * math.sqrt(step) * z[2]
+            prev = lag
+            out[i] = self.bias + gm + rw + self.white_sigma * z[0]
+        return out

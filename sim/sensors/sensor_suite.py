@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
@@ -73,12 +74,14 @@ class AccelConfig:
 
 @dataclass(frozen=True)
 class GpsReceiverConfig:
-    """GPS receiver: fix rate, position error per axis (m), velocity error per axis (m/s)."""
+    """GPS receiver: fix rate, position error per axis (m), velocity error per axis (m/s), and where
+    their Gauss-Markov parts start (``initial``: ``stationary`` N(0, sigma^2), or ``zero``)."""
 
     rate_hz: float
     horizontal_error_m: ErrorProcessConfig
     vertical_error_m: ErrorProcessConfig
     velocity_error_mps: ErrorProcessConfig
+    initial: Literal["stationary", "zero"] = "stationary"
 
 
 @dataclass(frozen=True)
@@ -219,9 +222,10 @@ class SensorSuite:
         self.config = c = config
         self._gyro_err = ErrorProcess.from_config(c.gyro.error_dps, 3, rng, scale=DEG)
         self._accel_err = ErrorProcess.from_config(c.accel.error_mps2, 3, rng)
-        self._gps_h_err = ErrorProcess.from_config(c.gps.horizontal_error_m, 2, rng)
-        self._gps_v_err = ErrorProcess.from_config(c.gps.vertical_error_m, 1, rng)
-        self._gps_vel_err = ErrorProcess.from_config(c.gps.velocity_error_mps, 3, rng)
+        g0 = c.gps.initial  # the receiver's Gauss-Markov parts: stationary (default) or from zero
+        self._gps_h_err = ErrorProcess.from_config(c.gps.horizontal_error_m, 2, rng, gm_initial=g0)
+        self._gps_v_err = ErrorProcess.from_config(c.gps.vertical_error_m, 1, rng, gm_initial=g0)
+        self._gps_vel_err = ErrorProcess.from_config(c.gps.velocity_error_mps, 3, rng, gm_initial=g0)
         self._pitot_err = ErrorProcess.from_config(c.pitot.error_pa, 1, rng)
         self._baro_err = ErrorProcess.from_config(c.baro.error_m, 1, rng)
         self._mag_err = ErrorProcess.from_config(c.magnetometer.error_ut, 3, rng)

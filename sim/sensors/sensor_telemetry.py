@@ -66,6 +66,7 @@ class ProcessGpsConfig:
     east_error_m: ErrorProcessConfig
     velocity_error_mps: ErrorProcessConfig  # north and east, each its own process
     predict: bool  # first-order prediction between fixes
+    initial: Literal["stationary", "zero"] = "stationary"  # where the Gauss-Markov parts start
 
 
 @dataclass(frozen=True)
@@ -138,9 +139,9 @@ class ProcessTelemetry:
         self.config = config
         self.gps_outage = gps_outage
         g, a = config.gps, config.attitude
-        self._north = ErrorProcess.from_config(g.north_error_m, 1, rng)
-        self._east = ErrorProcess.from_config(g.east_error_m, 1, rng)
-        self._vel = ErrorProcess.from_config(g.velocity_error_mps, 2, rng)
+        self._north = ErrorProcess.from_config(g.north_error_m, 1, rng, gm_initial=g.initial)
+        self._east = ErrorProcess.from_config(g.east_error_m, 1, rng, gm_initial=g.initial)
+        self._vel = ErrorProcess.from_config(g.velocity_error_mps, 2, rng, gm_initial=g.initial)
         self._baro = ErrorProcess.from_config(config.baro_altitude_error_m, 1, rng)
         dyn = a.dynamic if a.dynamic is not None else a.static
         self._att = {
