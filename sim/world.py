@@ -530,7 +530,7 @@ def _build_telemetry(
     from sim.sensors.sensor_telemetry import ProcessTelemetry, SensorTelemetry, SensorTelemetryConfig
 
     if t.model == "process":
-        return ProcessTelemetry.from_config(process_telemetry_config(t), rng_sens, t.rate_hz, gps_outage=gps_outage)
+        return ProcessTelemetry.from_config(process_telemetry_config(t), rng_sens, t.rate_hz, gps_outage=gps_outage, rng_air=rng_air)
     return SensorTelemetry.from_config(frozen_config(SensorTelemetryConfig, t.sensors), rng_sens, t.rate_hz, gps_outage=gps_outage)
 
 

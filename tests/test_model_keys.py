@@ -21,7 +21,7 @@ from sim.world import build, station_config_of
         ("kestrel_2005", ["telemetry.heading_source=true"], "telemetry.heading_source"),
         ("thesis_orbit", ["telemetry.process.gps.rate_hz=2"], "telemetry.process.gps.rate_hz"),
         ("thesis_orbit", ["telemetry.sensors.heading=gps_course"], "telemetry.sensors.heading"),
-        ("thesis_orbit", ["telemetry.model=process", "telemetry.airspeed_mps.noise_sigma=1"], "telemetry.airspeed_mps"),
+        ("thesis_orbit", ["telemetry.model=process", "telemetry.sensors.heading=gps_course"], "telemetry.sensors.heading"),
     ],
 )
 def test_a_key_the_flown_model_ignores_is_refused_with_the_reason(scenario, overrides, key):
@@ -60,7 +60,7 @@ def _samples(scn: Scenario):
     [
         ("kestrel_2005", [], "telemetry.gps.horizontal_m.noise_sigma=4", "telemetry.sensors.sensors.gps.horizontal_error_m.white_sigma=4"),
         ("thesis_orbit", [], "telemetry.process.gps.north_error_m.white_sigma=4", "telemetry.gps.horizontal_m.noise_sigma=4"),
-        ("thesis_orbit", ["telemetry.model=process"], "telemetry.airspeed_mps.noise_sigma=2", "telemetry.gps.horizontal_m.noise_sigma=4"),
+        ("thesis_orbit", ["telemetry.model=process"], "telemetry.sensors.heading=gps_course", "telemetry.gps.horizontal_m.noise_sigma=4"),
     ],
 )
 def test_what_is_called_ignored_changes_nothing_and_what_is_read_does(name, model, ignored, read):

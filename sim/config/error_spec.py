@@ -225,6 +225,12 @@ class ProcessTelemetrySpec(Strict):
     baro_altitude_error_m: ErrorProcessSpec = ErrorProcessSpec()
     attitude: ProcessAttitudeSpec = ProcessAttitudeSpec()
     heading_source: Literal["true", "ahrs", "gps_course"] = "ahrs"
+    airspeed_error_mps: ErrorProcessSpec = Field(
+        ErrorProcessSpec(),
+        description="the pitot's airspeed error, m/s (for localization.wind: estimate); drawn from the air-data "
+        "stream, so it changes no other draw",
+    )
+    airspeed_scale_error: float = Field(0.0, ge=-0.5, le=0.5, description="the pitot reads (1 + this) Va plus its error")
 
     @field_validator("heading_source", mode="before")
     @classmethod
@@ -234,7 +240,8 @@ class ProcessTelemetrySpec(Strict):
     @classmethod
     def from_table_4_1(cls, tel) -> ProcessTelemetrySpec:
         """The same error model as :class:`sim.sensors.telemetry.TelemetryModel` for the scenario
-        ``telemetry`` section ``tel`` (noise_sigma -> white_sigma, bias_sigma -> bias_sigma)."""
+        ``telemetry`` section ``tel`` (noise_sigma -> white_sigma, bias_sigma -> bias_sigma), the
+        GPS velocity (``gps.velocity_mps``) and the pitot (``airspeed_mps``) included."""
 
         def ep(src) -> ErrorProcessSpec:
             return ErrorProcessSpec(white_sigma=src.noise_sigma, bias_sigma=src.bias_sigma)
@@ -245,11 +252,13 @@ class ProcessTelemetrySpec(Strict):
         a = tel.attitude
         return cls(
             gps=ProcessGpsSpec(rate_hz=tel.gps.rate_hz, north_error_m=ep(tel.gps.horizontal_m),
-                               east_error_m=ep(tel.gps.horizontal_m), predict=tel.gps.predict),
+                               east_error_m=ep(tel.gps.horizontal_m), velocity_error_mps=ep(tel.gps.velocity_mps),
+                               predict=tel.gps.predict),
             baro_altitude_error_m=ep(tel.baro_altitude_m),
             attitude=ProcessAttitudeSpec(static=axes(a.static_deg), dynamic=axes(a.dynamic_deg),
                                          dynamic_roll_rate_dps=a.dynamic_roll_rate_dps, dynamic_accel_g=a.dynamic_accel_g),
             heading_source=tel.heading_source,
+            airspeed_error_mps=ep(tel.airspeed_mps), airspeed_scale_error=tel.airspeed_mps.scale_error,
         )  # aligned by hand # fmt: skip
 
 

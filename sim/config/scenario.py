@@ -229,8 +229,8 @@ def keys_the_model_ignores(scn: Scenario) -> list[tuple[str, str]]:
         why = "telemetry.model process with a telemetry.process section reads that section"
         out += [(k, why) for k in (*_TABLE_4_1_KEYS, "telemetry.heading_source", "telemetry.sensors")]
     elif t.model == "process":
-        why = "telemetry.model process without a telemetry.process section reads Table 4.1's position, baro and attitude keys"
-        out += [("telemetry.airspeed_mps", why), ("telemetry.gps.velocity_mps", why), ("telemetry.sensors", why)]
+        why = "telemetry.model process without a telemetry.process section reads Table 4.1's keys"
+        out += [("telemetry.sensors", why)]
     else:
         why = "telemetry.model sensors reads telemetry.sensors (its heading: telemetry.sensors.heading)"
         out += [(k, why) for k in (*_TABLE_4_1_KEYS, "telemetry.heading_source", "telemetry.process")]
@@ -710,6 +710,7 @@ class Scenario(Strict):
                     f"localization.orbit_weighting: time (got angle with localization.wind: {loc_w.wind})",
                 )
             )
+        heading = self.telemetry.flown_heading_source
         for key in ("yaw_from_bank", "arc_prediction"):  # both act inside the wind estimate's heading correction
             if getattr(loc_w, key) and loc_w.wind != "estimate":
                 problems.append(
@@ -717,6 +718,16 @@ class Scenario(Strict):
                         ("localization", key),
                         f"localization.{key} works only with the estimated wind: set localization.wind: "
                         f"estimate, or localization.{key}: false (got localization.wind: {loc_w.wind})",
+                    )
+                )
+            elif getattr(loc_w, key) and heading != "gps_course":
+                problems.append(
+                    (
+                        ("localization", key),
+                        f"localization.{key} acts inside the crab-angle correction of a GPS-course heading, and "
+                        f"telemetry.model {self.telemetry.model} reports another heading ({heading}), so it would change "
+                        "nothing: report the GPS course (telemetry.heading_source, telemetry.process.heading_source or "
+                        f"telemetry.sensors.heading: gps_course), or localization.{key}: false",
                     )
                 )
         if problems:

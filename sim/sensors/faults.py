@@ -273,8 +273,10 @@ class GpsOutageTelemetry:
     is the last good course propagated with the first-order yaw rate
     (q sin(phi) + r cos(phi)) / cos(theta) of the state, as TelemetryModel
     predicts between fixes; with ``heading_source: gps_course`` the heading is
-    that course too. The inner model is still sampled every record, so its
-    random stream (and every record after the outage) is as without it.
+    that course too; the fix fields (``gps_vel_ne_mps``, ``gps_fix_t_s``, ``gps_fix_ne_m``) stay
+    the last good record's, so no fix of the outage reaches the station's wind estimate. The inner
+    model is still sampled every record, so its random stream (and every record after the outage)
+    is as without it.
     ``step`` and other attributes pass through to the inner source.
     """
 
@@ -311,7 +313,16 @@ class GpsOutageTelemetry:
         cfg = getattr(self.inner, "cfg", None)
         if getattr(cfg, "heading_source", None) == "gps_course":
             att[2] = course
-        return dataclasses.replace(rec, pos_ned_m=np.array([ne[0], ne[1], rec.pos_ned_m[2]]), att_rad=att, course_rad=course)
+        g = self._good  # the fix the dead reckoning runs from: no fix of the outage reaches the station (its wind estimate)
+        return dataclasses.replace(
+            rec,
+            pos_ned_m=np.array([ne[0], ne[1], rec.pos_ned_m[2]]),
+            att_rad=att,
+            course_rad=course,
+            gps_vel_ne_mps=np.asarray(g.gps_vel_ne_mps, float).copy(),
+            gps_fix_t_s=g.gps_fix_t_s,
+            gps_fix_ne_m=np.asarray(g.gps_fix_ne_m, float).copy(),
+        )
 
     def __getattr__(self, name):
         if name == "inner":

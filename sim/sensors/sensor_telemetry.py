@@ -21,6 +21,12 @@ and the ground station are unchanged.
   estimator's roll and pitch, a heading from the configured source, and the
   commanded gimbal angles.
 
+Both records carry the air data of the wind triangle (``localization.wind: estimate``): the
+fix's ground velocity, time and position (``gps_vel_ne_mps``, ``gps_fix_t_s``, ``gps_fix_ne_m``)
+and the pitot's airspeed (``airspeed_mps``: the sensor suite's pitot; for the process model
+``(1 + airspeed_scale_error) Va`` plus its ``airspeed_error_mps`` process, drawn from the
+air-data stream, which this model uses for nothing else).
+
 GPS outages (``gps_outage``: a :class:`sim.sensors.faults.GpsOutage`, or
 anything with ``gps_blocked(t_s) -> bool`` and ``dead_reckoning(t_s, err_m)``)
 are built in: inside an outage no fix is used, and the first-order prediction
@@ -97,6 +103,8 @@ class ProcessTelemetryConfig:
     baro_altitude_error_m: ErrorProcessConfig
     attitude: ProcessAttitudeConfig
     heading_source: Literal["true", "ahrs", "gps_course"]
+    airspeed_error_mps: ErrorProcessConfig  # the pitot: (1 + airspeed_scale_error) Va + this error
+    airspeed_scale_error: float
 
 
 @dataclass(frozen=True)
@@ -127,7 +135,7 @@ class ProcessTelemetry:
     and optionally ``accel_body_mps2``. Processes are built from ``rng`` in a
     fixed order: GPS north, east, velocity (2), baro, static roll, pitch,
     heading, dynamic roll, pitch, heading (the dynamic set always, a copy of
-    the static config when ``attitude.dynamic`` is None).
+    the static config when ``attitude.dynamic`` is None); the pitot's error from ``rng_air``.
     """
 
     wants_every_state = False  # its processes are advanced per record
@@ -135,8 +143,13 @@ class ProcessTelemetry:
     def step(self, state) -> None:
         pass
 
-    def __init__(self, config: ProcessTelemetryConfig, rng: np.random.Generator, gps_outage=None):
+    def __init__(
+        self, config: ProcessTelemetryConfig, rng: np.random.Generator, gps_outage=None, rng_air: np.random.Generator | None = None
+    ):
         self.config = config
+        # the pitot's error from the air-data stream (as Table 4.1's model draws it), so that the
+        # processes drawn from ``rng`` (and every result without it) are unchanged
+        self._airspeed = ErrorProcess.from_config(config.airspeed_error_mps, 1, np.random.default_rng(0) if rng_air is None else rng_air)
         self.gps_outage = gps_outage
         g, a = config.gps, config.attitude
         self._north = ErrorProcess.from_config(g.north_error_m, 1, rng, gm_initial=g.initial)
@@ -158,11 +171,17 @@ class ProcessTelemetry:
 
     @classmethod
     def from_config(
-        cls, config: ProcessTelemetryConfig, rng: np.random.Generator, rate_hz: float | None = None, gps_outage=None
+        cls,
+        config: ProcessTelemetryConfig,
+        rng: np.random.Generator,
+        rate_hz: float | None = None,
+        gps_outage=None,
+        rng_air: np.random.Generator | None = None,
     ) -> ProcessTelemetry:
         """``rate_hz`` (the telemetry rate) is accepted for symmetry with :class:`SensorTelemetry`;
-        this model samples its processes at the call times, whatever the rate."""
-        return cls(config, rng, gps_outage=gps_outage)
+        this model samples its processes at the call times, whatever the rate. ``rng_air``: the
+        pitot's error stream (default: a Generator seeded 0)."""
+        return cls(config, rng, gps_outage=gps_outage, rng_air=rng_air)
 
     @property
     def last_fix_velocity_ne_mps(self) -> np.ndarray:
@@ -203,6 +222,8 @@ class ProcessTelemetry:
             float(state.omega_body_rps[0]), getattr(state, "accel_body_mps2", None), a.dynamic_roll_rate_dps, a.dynamic_accel_g
         )
         errs = {k: np.array([p.sample(t)[0] for p in procs]) for k, procs in self._att.items()}
+        va = float(getattr(state, "airspeed_mps", math.nan))
+        airspeed = (1.0 + self.config.airspeed_scale_error) * va + float(self._airspeed.sample(t)[0])
         att_err = errs["dynamic" if dynamic else "static"]
         true_att = np.asarray(state.euler_rad, float)
         heading = {
@@ -217,6 +238,10 @@ class ProcessTelemetry:
             gimbal_rad=np.asarray(gimbal_cmd_rad, float).copy(),
             course_rad=course,
             dynamic=dynamic,
+            airspeed_mps=airspeed,
+            gps_vel_ne_mps=self._fix_vel_ne_mps.copy(),
+            gps_fix_t_s=float(self._fix_t_s),
+            gps_fix_ne_m=self._fix_ne_m.copy(),
         )
 
 
@@ -337,4 +362,10 @@ class SensorTelemetry:
             gimbal_rad=np.asarray(gimbal_cmd_rad, float).copy(),
             course_rad=course,
             dynamic=dynamic,
+            # the air data of the wind triangle (localization.wind: estimate): the pitot's last reading
+            # and the fix the position comes from
+            airspeed_mps=float(self._air.airspeed_mps) if self._air is not None else math.nan,
+            gps_vel_ne_mps=np.asarray(fix.vel_ned_mps[:2], float).copy(),
+            gps_fix_t_s=float(fix.t_s),
+            gps_fix_ne_m=np.asarray(fix.pos_ned_m[:2], float).copy(),
         )
