@@ -73,6 +73,8 @@ class RunResult:
     faults: dict = field(default_factory=dict)  # FaultSet.summary(): counts per fault, dead-reckoning error
     analytic_dropped: dict = field(default_factory=dict)  # frames the analytic camera's honesty checks dropped
     camera: str = ""  # how the run saw: the camera's ``kind`` ("rendered", "analytic") or its class name
+    truths: dict = field(default_factory=dict)  # the harness's truths by name ("true", "gps_survey": (3,) NED m or None)
+    truth: str = "true"  # the one the samples are scored against (scenario scoring.truth)
 
 
 # Termination reasons that mean the flight, not the run, failed (the CLI exits 3 on them).
@@ -115,6 +117,7 @@ def simulate(
     n_steps = int(round(cfg.duration_s * cfg.fdm_rate_hz))
     radius_m, altitude_m = cfg.orbit_radius_m, cfg.altitude_m
     res = RunResult(scenario=c.scenario, estimator_names=list(station.estimators), camera=str(camera.kind))
+    res.truths, res.truth = dict(c.scoring.truths), str(c.scoring.truth)
     monitor, faults = c.monitor, c.faults
     tel_step = c.telemetry.step if c.telemetry.wants_every_state else None  # sensor-level telemetry
     in_flight = link.in_flight  # frames in flight are logged before the one being captured

@@ -217,7 +217,11 @@ class Mission(Protocol):
 @runtime_checkable
 class Scorer(Protocol):
     """The harness's side of a frame: the station's report against the truth (the samples.csv row of a
-    detection, or None) and what the recording shows of it."""
+    detection, or None) and what the recording shows of it. ``truths``: every truth of the run by name
+    (``"true"``, ``"gps_survey"``: (3,) NED m, or None), ``truth``: the name of the one scored against."""
+
+    truths: dict
+    truth: str
 
     def frame(self, frame: Frame, report: FrameReport) -> Optional[Sample]: ...
 

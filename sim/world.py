@@ -22,11 +22,12 @@ Each scenario section becomes its runtime object here and nowhere else:
 | ``scene`` | :class:`sim.scene.Scene` (terrain, target, objects), ``sim/scene/motion.py`` (a moving target) | the random walk: ``motion.py`` |
 | ``detector``, ``tracker``, ``estimators``, ``mission``, ``localization`` | :class:`sim.ground.station.GroundStation` with its detector, estimators, map and :class:`sim.ground.mission.Mission` | the map's height error: ``ground_map_of`` |
 | ``envelope`` | :class:`sim.vehicle.envelope.EnvelopeMonitor` | |
+| ``scoring`` | :class:`sim.harness.scoring.Scoring` (the harness: the truth scored against; :func:`scoring_of`) | the GPS survey: ``sim.harness.scoring.gps_survey_ne_m`` |
 | ``logging`` | the recorder (passed in) | |
 
 Every random draw comes from Generators spawned here from the scenario seed,
 one per component, in a fixed order (see :func:`build`: telemetry, pixels,
-gimbal, image, FDM, air data, map, sensors, faults, clock, target motion), so
+gimbal, image, FDM, air data, map, sensors, faults, clock, target motion, GPS survey), so
 that the same seed gives the same numbers. New streams are added at the end
 (``SeedSequence(seed).spawn(n)[:k]`` equals ``spawn(k)``), so older results
 stay identical.
@@ -274,7 +275,28 @@ def target_size_of(scn: Scenario, scene=None) -> float:
     return float(max(scene.target.size_m))
 
 
-N_STREAMS = 11  # Generators spawned from the scenario seed (see build)
+N_STREAMS = 12  # Generators spawned from the scenario seed (see build)
+
+
+def scoring_of(scn: Scenario, telemetry, truth_ned, recorder, intrinsics, estimators, stopwatch, moving, rng: np.random.Generator):
+    """The harness's :class:`sim.harness.scoring.Scoring` of the ``scoring`` section: both truths of a
+    stationary target (the true position; its GPS survey by a receiver of the flown ``telemetry``
+    model, drawn from ``rng``, the survey's own stream), scored against ``scoring.truth``'s."""
+    from sim.harness.scoring import Scoring, ScoringConfig, can_survey, gps_survey_ne_m
+
+    cfg = frozen_config(ScoringConfig, scn.scoring)
+    true = np.asarray(truth_ned, float)
+    truths: dict = {"true": true, "gps_survey": None}
+    if moving is None and can_survey(telemetry):
+        offset = gps_survey_ne_m(telemetry, rng, cfg.survey_s, cfg.survey_lead_s)
+        truths["gps_survey"] = true + np.array([offset[0], offset[1], 0.0])
+    scored = truths[cfg.truth]
+    if scored is None:
+        raise UavlocInputError(
+            "scoring.truth: gps_survey needs a stationary target and a telemetry model that can say its GPS error "
+            "before the flight (table_4_1, process, sensors); use scoring.truth: true"
+        )
+    return Scoring(scored, recorder, intrinsics, estimators, stopwatch, motion=moving, truths=truths, truth=cfg.truth)
 
 
 def ground_map_of(scn: Scenario, scene, rng: np.random.Generator):
@@ -300,17 +322,16 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
     from sim.ground.detector import ColourDetector, PassThroughDetector
     from sim.ground.mission import Mission
     from sim.ground.station import GroundStation
-    from sim.harness.scoring import Scoring
     from sim.sensors.analytic_camera import AnalyticCamera
     from sim.sensors.video_link import VideoLink
     from sim.vehicle.base import AutopilotedAircraft
 
     # children 0-4 as always (spawn(N)[:5] == spawn(5), so old results stay); 5: air data (pitot, GPS
     # velocity); 6: the ground station's map errors; 7: sensor-level telemetry; 8: faults; 9: the
-    # camera/telemetry clock jitter; 10: the target's random walk (scene.target.motion kind random_walk).
-    rng_tel, rng_pix, rng_gimbal, rng_img, rng_fdm, rng_air, rng_map, rng_sens, rng_faults, rng_clock, rng_target = (
-        np.random.default_rng(s) for s in np.random.SeedSequence(scn.seed).spawn(N_STREAMS)
-    )
+    # camera/telemetry clock jitter; 10: the target's random walk (scene.target.motion kind random_walk);
+    # 11: the harness's GPS survey of the target (scoring.truth: gps_survey; drawn whatever the truth).
+    streams = (np.random.default_rng(s) for s in np.random.SeedSequence(scn.seed).spawn(N_STREAMS))
+    rng_tel, rng_pix, rng_gimbal, rng_img, rng_fdm, rng_air, rng_map, rng_sens, rng_faults, rng_clock, rng_target, rng_survey = streams
     fdm_hz = scn.aircraft.fdm_rate_hz
     n_ap = steps_per(fdm_hz, scn.aircraft.autopilot_rate_hz, "aircraft.autopilot_rate_hz")
     n_tel = steps_per(fdm_hz, scn.telemetry.rate_hz, "telemetry.rate_hz")
@@ -406,13 +427,13 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
         operator=operator,
         wind_estimator=wind_estimator,
     )
-    scoring = Scoring(truth_ned, recorder, believed, estimators, sw, motion=moving)
     monitor = None
     if scn.envelope.enabled:
         from sim.vehicle.envelope import EnvelopeLimits, EnvelopeMonitor
 
         monitor = EnvelopeMonitor(frozen_config(EnvelopeLimits, scn.envelope), scene.height_at, scene.terrain.bounds_ne_m)
     telemetry = _build_telemetry(scn, rng_tel, rng_air, rng_sens, faults.gps_outage)
+    scoring = scoring_of(scn, telemetry, truth_ned, recorder, believed, estimators, sw, moving, rng_survey)
     link = faults.link(VideoLink.from_config(video_link_config_of(scn.telemetry), rng_clock))
     home = scn.home
     loop = LoopConfig(

@@ -623,6 +623,40 @@ class LocalizationSpec(Strict):
     )
 
 
+class ScoringSpec(Strict):
+    """What the harness scores the ground station's estimates against (``sim/harness/scoring.py``; the
+    station never sees it). The thesis measured its target with the same GPS (thesis 4.1, Table 5.1):
+    the GPS error common to the aircraft and the survey cancels in its figures. docs/scoring.md."""
+
+    truth: Literal["true", "gps_survey"] = Field(
+        "true",
+        description="true: the target's true position; gps_survey: where a GPS receiver of the flown telemetry "
+        "model, the aircraft's own (the same error process, correlated as the model says), surveyed it, "
+        "averaged over survey_s (a stationary target only). With gps_survey metrics.json's `scoring` block "
+        "gives the final errors against both",
+    )
+    survey_s: float = Field(
+        60.0,
+        gt=0,
+        le=3600,
+        description="how long the survey averages the receiver's fixes, s (at its fix rate); 60: a surveyor's "
+        "minute on the cloth, a handheld receiver's waypoint averaging of 2005 (removes the white noise, "
+        "not the Gauss-Markov error of a correlation time of minutes)",
+    )
+    survey_lead_s: float = Field(
+        0.0,
+        ge=0,
+        le=36000,
+        description="how long before the flight's first fix the survey ended, s; 0: just before launch (the "
+        "GPS error most in common, as the thesis's argument assumes)",
+    )
+
+    @field_validator("truth", mode="before")
+    @classmethod
+    def _yaml_true(cls, v):
+        return "true" if v is True else v  # bare `true` in YAML is a boolean
+
+
 class LoggingSpec(Strict):
     recording: bool = True
     image_every_n: int = Field(5, ge=1, description="log every n-th camera image to the recording")
@@ -648,6 +682,7 @@ class Scenario(Strict):
     mission: MissionSpec = MissionSpec()
     estimators: list[EstimatorSpec] = list(DEFAULT_ESTIMATORS)
     localization: LocalizationSpec = LocalizationSpec()
+    scoring: ScoringSpec = ScoringSpec()
     logging: LoggingSpec = LoggingSpec()
     faults: FaultsSpec = FaultsSpec()
     envelope: EnvelopeSpec = EnvelopeSpec()
@@ -732,6 +767,23 @@ class Scenario(Strict):
                 )
         if problems:
             raise KeyedProblems(problems)
+        return self
+
+    @model_validator(mode="after")
+    def _survey_of_a_stationary_target(self):
+        if self.scoring.truth == "gps_survey" and self.scene.target.motion.kind != "stationary":
+            raise KeyedProblems(
+                [
+                    (
+                        ("scoring", "truth"),
+                        (
+                            f"gps_survey surveys a stationary target before the flight; this one moves "
+                            f"(scene.target.motion.kind {self.scene.target.motion.kind}): score it against "
+                            "scoring.truth: true"
+                        ),
+                    )
+                ]
+            )
         return self
 
     @model_validator(mode="after")

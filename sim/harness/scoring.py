@@ -10,13 +10,24 @@ target; :class:`Scoring` puts each report beside the truth of the same instant a
   raw point and the estimates with their errors (and covariances).
 
 Errors are horizontal, ``np.hypot`` of the north and east differences.
+
+The truth scored against (:class:`ScoringConfig`, the scenario's ``scoring`` section): the target's
+true position (``truth: true``), or its GPS survey (``gps_survey``): where a receiver of the flown
+telemetry model would have put it (:func:`gps_survey_ne_m`). The thesis measured its target with the
+same GPS (thesis 4.1), so the GPS error common to the aircraft and the survey cancels in its Table 5.1;
+"the same GPS" here is the same error process as the aircraft's, continued backward in time from the
+flight's first fix over the survey (a Gauss-Markov error of tau 1100 s barely changes in the minutes
+between; its bias is the same; its white noise is fresh), drawn from the run's own survey stream
+(``sim.world.build``, stream 11). Both truths are kept (:attr:`Scoring.truths`), so the outputs can
+give the final errors against either (docs/scoring.md).
 """
 
 from __future__ import annotations
 
 import math
 import time
-from typing import Mapping, Optional
+from dataclasses import dataclass
+from typing import Literal, Mapping, Optional
 
 import numpy as np
 
@@ -27,6 +38,36 @@ from sim.harness.sample import Sample
 from sim.sensors.base import Frame
 
 
+@dataclass(frozen=True)
+class ScoringConfig:
+    """The scenario's ``scoring`` section (made by :func:`sim.world.frozen_config`): the truth scored
+    against, the survey's averaging time and how long before the flight's first fix it ended (s)."""
+
+    truth: Literal["true", "gps_survey"] = "true"
+    survey_s: float = 60.0
+    survey_lead_s: float = 0.0
+
+
+def survey_lags_s(rate_hz: float, survey_s: float, lead_s: float) -> np.ndarray:
+    """(n,) the survey's fixes as seconds before the flight's first fix: ``n = max(1, round(survey_s
+    rate_hz))`` fixes at the receiver's rate, the last one ``lead_s`` before it."""
+    n = max(1, int(round(float(survey_s) * float(rate_hz))))
+    return float(lead_s) + np.arange(n, dtype=float) / float(rate_hz)
+
+
+def gps_survey_ne_m(telemetry, rng: np.random.Generator, survey_s: float, lead_s: float) -> np.ndarray:
+    """(2,) the survey's mean horizontal GPS error (survey minus truth, north/east m): the fixes of
+    :func:`survey_lags_s` at the flown receiver's rate (``telemetry.gps_rate_hz``), each the error of
+    ``telemetry.gps_errors_before_first_fix_ne_m`` (the aircraft's error process, backward), from ``rng``."""
+    lags = survey_lags_s(telemetry.gps_rate_hz, survey_s, lead_s)
+    return np.asarray(telemetry.gps_errors_before_first_fix_ne_m(lags, rng), float).reshape(-1, 2).mean(axis=0)
+
+
+def can_survey(telemetry) -> bool:
+    """Whether the telemetry model can tell its GPS error before the flight (the built-in ones can)."""
+    return hasattr(telemetry, "gps_errors_before_first_fix_ne_m") and hasattr(telemetry, "gps_rate_hz")
+
+
 def horizontal_error_m(p, truth) -> float:
     """|p - truth| in north/east (m); ``np.hypot`` of the element differences."""
     return float(np.hypot(p[0] - truth[0], p[1] - truth[1]))
@@ -35,14 +76,26 @@ def horizontal_error_m(p, truth) -> float:
 class Scoring:
     """Scores every frame the station handled, and logs it to ``recorder``.
 
-    ``truth_ned_m``: (3,) the stationary target; ``motion``: a moving target's
-    ``position_ned_m(t_s)`` provider (or None); ``intrinsics``: what the recording draws the
-    camera with (the station's believed ones); ``estimators``: the station's, for their covariances."""
+    ``truth_ned_m``: (3,) the stationary target as scored (the true position, or its GPS survey);
+    ``motion``: a moving target's ``position_ned_m(t_s)`` provider (or None); ``intrinsics``: what the
+    recording draws the camera with (the station's believed ones); ``estimators``: the station's, for
+    their covariances; ``truths``: every truth of the run by name (``"true"``, ``"gps_survey"``: (3,)
+    NED m, or None where there is none), for the outputs; ``truth``: the name of the one scored."""
 
     def __init__(
-        self, truth_ned_m, recorder, intrinsics: CameraIntrinsics, estimators: Mapping[str, Estimator], stopwatch: Stopwatch, motion=None
+        self,
+        truth_ned_m,
+        recorder,
+        intrinsics: CameraIntrinsics,
+        estimators: Mapping[str, Estimator],
+        stopwatch: Stopwatch,
+        motion=None,
+        truths: Optional[Mapping[str, Optional[np.ndarray]]] = None,
+        truth: str = "true",
     ):
         self.truth_ned_m = np.asarray(truth_ned_m, float)
+        self.truths = dict(truths) if truths is not None else {"true": self.truth_ned_m}
+        self.truth = truth
         self.motion = motion
         self.recorder = recorder
         self.intr = intrinsics
@@ -121,3 +174,45 @@ class Scoring:
             gimbal_settling=report.gimbal_settling, estimates=per_est, extra=extra, **truth_pose,
         )  # aligned by hand # fmt: skip
         return sample, errs
+
+
+def final_errors_by_truth(result) -> dict[str, dict[str, Optional[float]]]:
+    """truth name -> estimator name -> the final horizontal error (m) against that truth: the last
+    samples row's estimate (a stationary target's truths, :attr:`Scoring.truths` as the run kept them);
+    None where the last estimate is missing or the run has no such truth. Against the scored truth this
+    is the row's own ``{name}_err_m``, bit for bit."""
+    rows = getattr(result, "samples", None) or []
+    last = rows[-1] if rows else None
+    out: dict[str, dict[str, Optional[float]]] = {}
+    for tname, truth in (getattr(result, "truths", None) or {}).items():
+        errs: dict[str, Optional[float]] = {}
+        for name in result.estimator_names:
+            e = None
+            if last is not None and truth is not None:
+                n, east = last.get(f"{name}_north_m"), last.get(f"{name}_east_m")
+                if n is not None and east is not None and math.isfinite(n) and math.isfinite(east):
+                    e = horizontal_error_m((n, east), truth)
+            errs[name] = e
+        out[tname] = errs
+    return out
+
+
+def scoring_metrics(result) -> Optional[dict]:
+    """The ``scoring`` block of metrics.json of a run scored against its GPS survey (None when scored
+    against the true position: those runs' metrics are as they always were): the truth, the survey's
+    settings, the survey minus the true position (north, east m) and each estimator's final error against
+    both truths."""
+    truth = getattr(result, "truth", "true")
+    if truth == "true":
+        return None
+    truths = getattr(result, "truths", {}) or {}
+    s = result.scenario.scoring
+    true, survey = truths.get("true"), truths.get("gps_survey")
+    offset = None if true is None or survey is None else [float(survey[0] - true[0]), float(survey[1] - true[1])]
+    return {
+        "truth": truth,
+        "survey_s": float(s.survey_s),
+        "survey_lead_s": float(s.survey_lead_s),
+        "gps_survey_minus_true_ne_m": offset,
+        "final_error_m": final_errors_by_truth(result),
+    }

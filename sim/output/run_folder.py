@@ -265,6 +265,11 @@ def compute_metrics(result, table: "_Table | None" = None) -> dict:
         "stage_wall_s": {k: round(v, 4) for k, v in result.stage_s.items()},
         "events": [{"t_s": round(t, 3), "text": txt} for t, txt in result.events],
     }
+    from sim.harness.scoring import scoring_metrics
+
+    survey = scoring_metrics(result)  # scoring.truth gps_survey: the final errors against both truths
+    if survey is not None:
+        metrics["scoring"] = survey
     wind = wind_metrics(result, df)
     if wind is not None:  # after "estimators"
         keys = list(metrics)

@@ -236,6 +236,11 @@ class SensorSuite:
         self._last_airspeed: float | None = None
         self._last_baro: float | None = None
 
+    def gps_horizontal_errors_before_first(self, lags_s, rng: np.random.Generator) -> np.ndarray:
+        """(n, 2) the GPS's north/east error ``lags_s`` (n,) s before its first fix, the same process run
+        backward (:meth:`ErrorProcess.before_first`), drawn from ``rng``."""
+        return self._gps_h_err.before_first(lags_s, rng)
+
     # --- single sensors -----------------------------------------------------------
 
     def gyro(self, state) -> np.ndarray:

@@ -187,6 +187,15 @@ class ProcessTelemetry:
     def last_fix_velocity_ne_mps(self) -> np.ndarray:
         return self._fix_vel_ne_mps.copy()
 
+    @property
+    def gps_rate_hz(self) -> float:
+        return float(self.config.gps.rate_hz)
+
+    def gps_errors_before_first_fix_ne_m(self, lags_s, rng: np.random.Generator) -> np.ndarray:
+        """(n, 2) the north/east error ``lags_s`` (n,) s before the first fix: each axis's process run
+        backward (:meth:`ErrorProcess.before_first`), drawn from ``rng`` (north first, then east)."""
+        return np.column_stack([self._north.before_first(lags_s, rng)[:, 0], self._east.before_first(lags_s, rng)[:, 0]])
+
     def _fix_due(self, t: float) -> bool:
         return self._due_t_s is None or t - self._due_t_s >= 1.0 / self.config.gps.rate_hz - 1e-9
 
@@ -307,6 +316,15 @@ class SensorTelemetry:
     @property
     def last_fix_velocity_ne_mps(self) -> np.ndarray:
         return np.zeros(2) if self._fix is None else np.asarray(self._fix.vel_ned_mps[:2], float).copy()
+
+    @property
+    def gps_rate_hz(self) -> float:
+        return float(self.suite.config.gps.rate_hz)
+
+    def gps_errors_before_first_fix_ne_m(self, lags_s, rng: np.random.Generator) -> np.ndarray:
+        """(n, 2) the receiver's horizontal error ``lags_s`` (n,) s before its first fix (its Gauss-Markov
+        process run backward), drawn from ``rng``."""
+        return self.suite.gps_horizontal_errors_before_first(lags_s, rng)
 
     def step(self, state) -> None:
         """One FDM step: every sensor due samples the true state; the estimator takes the readings."""

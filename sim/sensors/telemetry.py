@@ -134,6 +134,17 @@ class TelemetryModel:
         self._fix_vel_ne_mps = np.zeros(2)
         self._fix_course_rad = 0.0
 
+    @property
+    def gps_rate_hz(self) -> float:
+        return float(self.cfg.gps.rate_hz)
+
+    def gps_errors_before_first_fix_ne_m(self, lags_s, rng: np.random.Generator) -> np.ndarray:
+        """(n, 2) the horizontal error this receiver would have had ``lags_s`` (n,) s before its first fix
+        (the GPS survey of the target, :mod:`sim.harness.scoring`): the run's bias plus fresh white noise,
+        drawn from ``rng`` (the model's own streams are untouched)."""
+        lags = np.asarray(lags_s, float).reshape(-1)
+        return self.gps_bias_m + rng.normal(0.0, self.cfg.gps.horizontal_m.noise_sigma, (lags.size, 2))
+
     def _gps_fix(self, state) -> None:
         g = self.cfg.gps
         self._fix_t_s = float(state.t_s)
