@@ -121,11 +121,14 @@ def main(args: argparse.Namespace) -> int:
         f"{res.seeds} seeds" if n_wo == n_w == res.seeds else f"{n_wo} (no rejection) and {n_w} (rejection) of {res.seeds} seeds"
     )  # interrupted or failed runs
     t = Table(
-        title=f"{args.scenario}: final filter error (m), mean ± sd [95 % bootstrap interval of the mean] "
-        f"over {over}{excl}, beside thesis Table 5.1"
+        title=f"{args.scenario}: final filter error (m) over {over}{excl}, against the true position and against its GPS "
+        "survey (the thesis's truth: scoring.truth gps_survey), beside thesis Table 5.1 (one flight); each cell the median "
+        "[95 % bootstrap interval] / mean ± sd [95 % interval], and where the median's interval lies against the thesis "
+        "(below / above / undecided: it spans it)"
     )
     for c in (
         "filter",
+        "truth",
         "thesis, no wind corr.",
         "ours, no rejection",
         "thesis, wind corr.",
@@ -133,13 +136,22 @@ def main(args: argparse.Namespace) -> int:
     ):
         t.add_column(c, justify="right")
 
-    def cell(f: dict, key: str) -> str:
-        lo, hi = f.get(f"{key}_mean_ci95_m", (float("nan"),) * 2)
-        ci = f" [{lo:.2f}, {hi:.2f}]" if lo == lo else ""
-        return f"{f[key][0]:.2f} ± {f[key][1]:.2f}{ci}"
+    def ci(pair) -> str:
+        lo, hi = pair
+        return f" [{lo:.2f}, {hi:.2f}]" if lo == lo else ""
+
+    def cell(c: dict) -> str:
+        if not c or not c.get("n"):
+            return "-"
+        return (
+            f"{c['median_m']:.2f}{ci(c['median_ci95_m'])} / {c['mean_m']:.2f} ± {c['sd_m']:.2f}{ci(c['mean_ci95_m'])}; "
+            f"{c['vs_thesis']} (n {c['n']})"
+        )
 
     for name, f in res.filters.items():
-        t.add_row(name, f"{f['thesis'][0]:.1f}", cell(f, "without"), f"{f['thesis'][1]:.1f}", cell(f, "with"))
+        for truth, cells in f.get("by_truth", {}).items():
+            label = "true position" if truth == "true" else "GPS survey"
+            t.add_row(name, label, f"{f['thesis'][0]:.1f}", cell(cells["without"]), f"{f['thesis'][1]:.1f}", cell(cells["with"]))
     con.print(t)
     n = res.mc_nominal
     con.print(

@@ -43,7 +43,7 @@ from sim.harness.resume import Resumable, ResumableFolder, versions
 from sim.harness.resume import json_safe as _json_safe
 
 MANIFEST = "study_manifest.json"  # (sim.output.report.STUDY_MANIFEST)
-MANIFEST_FORMAT = 1
+MANIFEST_FORMAT = 2  # 2: each run's final errors against both truths (true, gps_survey) in the log
 # The study's resumable folder (sim.harness.resume). A study.json without the manifest is an older
 # uavloc's study: it has no run log to resume from.
 SPEC = Resumable(
@@ -61,6 +61,8 @@ SPEC = Resumable(
     older=("study.json", "runs.csv"),
     opaque=("scenario", "version"),
 )
+
+TRUTHS = ("true", "gps_survey")  # the truths every run is scored against (sim.harness.scoring)
 
 # Thesis Table 5.1: converged error (m) without / with wind correction.
 THESIS_TABLE_5_1 = {
@@ -96,6 +98,26 @@ def uncertainty_of(scn: Scenario) -> Uncertainty:
     )  # aligned by hand # fmt: skip
 
 
+def cell_stats(values, thesis_m: float) -> dict:
+    """One study cell over its seeds: the median and the mean with their 95 % bootstrap intervals, the
+    sd, the seed count, and where the median's interval lies against the thesis's one flight
+    (``vs_thesis``: below, above, or undecided when the interval spans it)."""
+    from sim.harness.stats import side_of
+
+    v = np.array([x for x in values if x is not None], float)
+    v = v[np.isfinite(v)]
+    med_ci = bootstrap_interval(v, "median")
+    return {
+        "n": int(v.size),
+        "median_m": float(np.median(v)) if v.size else math.nan,
+        "median_ci95_m": med_ci,
+        "mean_m": float(v.mean()) if v.size else math.nan,
+        "sd_m": float(v.std(ddof=1)) if v.size > 1 else (0.0 if v.size else math.nan),
+        "mean_ci95_m": bootstrap_interval(v, "mean"),
+        "vs_thesis": side_of(med_ci, thesis_m) if math.isfinite(thesis_m) else "undecided",
+    }
+
+
 def _estimators(metrics: dict) -> dict:
     return metrics.get("estimators", metrics.get("filters")) or {}
 
@@ -105,10 +127,13 @@ def _run(scenario_doc: dict, overrides: tuple[str, ...], render: bool) -> dict:
     from sim.loop import run_scenario
     from sim.output.run_folder import compute_metrics, samples_frame
 
+    from sim.harness.scoring import final_errors_by_truth
+
     scn = scenario_from_document(scenario_doc, overrides)
     res = run_scenario(scn, render=render)
     df = samples_frame(res)
     metrics = compute_metrics(res)
+    by_truth = final_errors_by_truth(res)  # every filter's final error against the true position and its GPS survey
     if len(df) and "used" in df:
         used = df[df["used"].astype(bool)]
         err = used["err_m"].dropna().to_numpy()
@@ -123,6 +148,7 @@ def _run(scenario_doc: dict, overrides: tuple[str, ...], render: bool) -> dict:
         "geometry": geom,
         "failed": str(metrics.get("termination", "")).startswith("error"),
         "flight_failed": bool(metrics.get("flight_failed", False)),
+        "by_truth": by_truth,
     }
 
 
@@ -142,6 +168,7 @@ def _log_row(r: dict) -> dict:
         "geometry": r["geometry"],
         "failed": bool(r["failed"]),
         "flight_failed": bool(r["flight_failed"]),
+        "by_truth": r.get("by_truth", {}),
     }
 
 
@@ -163,6 +190,7 @@ def _run_row(r: dict) -> dict:
         "flight_failed": bool(m.get("flight_failed", False)),
         "raw_p95_error_m": (m.get("raw") or {}).get("p95_error_m"),
         **{f"{n}_final_error_m": f["final_error_m"] for n, f in _estimators(m).items()},
+        **{f"{n}_final_error_{t}_m": e for t, errs in (r.get("by_truth") or {}).items() for n, e in errs.items()},
     }
 
 
@@ -183,7 +211,9 @@ class StudyResult:
     mc_r95_m: float  # Monte Carlo 95 % radius at the flown geometry
     mc_nominal: Nominal
     filters: dict  # name -> {"without": (mean, std), "with": (mean, std), "thesis": (without, with),
-    #                         "without_mean_ci95_m": (low, high), "with_mean_ci95_m": (low, high)}
+    #                         "without_mean_ci95_m": (low, high), "with_mean_ci95_m": (low, high),
+    #                         "by_truth": {truth: {"without"|"with": cell_stats(...)}}}: the first keys
+    #                         against the scored truth (scoring.truth), by_truth against both
     runs: list  # per-run metrics rows
     interrupted: bool = False  # Ctrl-C: the figures are over the runs that finished
     failed: list = field(default_factory=list)  # rows of runs that ended in an error (left out of the figures)
@@ -343,6 +373,15 @@ def _summarise(
             row[key] = (float(vals.mean()), float(vals.std(ddof=1)) if vals.size > 1 else 0.0) if vals.size else (math.nan, math.nan)
             row[f"{key}_mean_ci95_m"] = bootstrap_interval(vals, "mean")  # the mean's 95 % bootstrap interval
         row["thesis"] = THESIS_TABLE_5_1.get(name, (math.nan, math.nan))
+        row["by_truth"] = {
+            truth: {
+                key: cell_stats(
+                    [((r.get("by_truth") or {}).get(truth) or {}).get(name) for r in rs], row["thesis"][0 if key == "without" else 1]
+                )
+                for key, rs in (("without", without), ("with", with_))
+            }
+            for truth in TRUTHS
+        }
         filters[name] = row
     runs = [_run_row(r) for r in all_out]
     return StudyResult(
