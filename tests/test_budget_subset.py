@@ -36,7 +36,8 @@ def test_subset_cases_switch_every_source_outside_the_subset_off():
     table = B.sources_for(load_scenario("thesis_orbit"))
     full = {c.label: c.overrides for c in B.budget_cases(table)}
     sub = {c.label: c.overrides for c in B.budget_cases(table, ["gps", "latency"])}
-    assert set(sub) == {"all", "none", "only:gps", "all_but:gps", "only:latency", "all_but:latency"}
+    assert set(sub) == {"all", "none", "only:gps", "all_but:gps", "only:latency", "all_but:latency", "floor"}
+    assert sub["floor"] == sub["only:gps"] == full["floor"]  # no wind estimate: the GPS floor is the GPS alone
     # everything off, and X alone: the very override tuples of the full budget
     assert sub["none"] == full["none"]
     assert sub["only:gps"] == full["only:gps"] and sub["only:latency"] == full["only:latency"]
@@ -73,7 +74,8 @@ def test_unknown_source_is_an_input_error_before_any_run():
 
 def test_subset_none_and_only_x_are_the_full_budgets_bit_for_bit(full, subset):
     f, s = _by_source(full), _by_source(subset)
-    assert list(s) == ["(all)", "(none)", "gps", "latency"]
+    assert list(s) == ["(all)", "(none)", "gps", "latency", "(floor)"]
+    assert s["(floor)"]["only_mean_m"] == s["gps"]["only_mean_m"]  # the same runs (flown once)
     assert s["(none)"]["only_mean_m"] == f["(none)"]["only_mean_m"]  # both everything off: the same runs
     for x in ("gps", "latency"):
         assert s[x]["only_mean_m"] == f[x]["only_mean_m"], x  # X alone

@@ -29,6 +29,12 @@ def add_parser(sub) -> None:
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--sources", default=None, help="comma-separated subset of the sources; every other source is off in every run")
     p.add_argument(
+        "--floor",
+        action="store_true",
+        help="fly only the all-on and the GPS-floor runs (every source off but the GPS, and the wind when the station "
+        "estimates it): the goal's two figures, without every source's pair",
+    )
+    p.add_argument(
         "--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE", help="a fixed override for every run (repeatable)"
     )
     p.add_argument("--out", type=out_path, default=None)
@@ -74,6 +80,7 @@ def main(args: argparse.Namespace) -> int:
             out_dir=out,  # resumable: the runs in its runs.jsonl are not flown again (--force: its own files go first)
             force=force,
             resume=resume,
+            floor_only=bool(getattr(args, "floor", False)),
         )
     dur = f", {args.duration:g} s" if args.duration else ""
     title = f"{Path(args.scenario).stem}: error budget ({_seeds(len(res.seeds))}{dur}, {'rendered' if args.render else 'analytic'})"

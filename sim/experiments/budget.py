@@ -81,7 +81,13 @@ SOURCES: dict[str, dict[str, tuple[str, ...]]] = {
     },
 }
 
-FIGURE = "true_average_final_error_m"
+FIGURE = "true_average_final_error_m"  # against the scored truth (scoring.truth; the true position by default)
+# the same figure against each truth of the harness (sim.harness.scoring), whatever scoring.truth says
+FIGURE_BY_TRUTH = {"true": "true_average_final_error_true_m", "gps_survey": "true_average_final_error_gps_survey_m"}
+TRUTH_LABEL = {"true": "true position", "gps_survey": "GPS survey"}
+# issue #21's goal: with the wind estimated and every correction, the median final error within 1.0 m of its
+# GPS floor (the same flight with a perfect estimator of everything but the GPS error)
+FLOOR_GOAL_M = 1.0
 
 
 def sources_for(scn, names: Optional[list[str]] = None) -> dict[str, tuple[str, ...]]:
@@ -112,10 +118,34 @@ class BudgetCase:
     overrides: tuple[str, ...]
 
 
-def budget_cases(table: dict[str, tuple[str, ...]], subset: Optional[list[str]] = None, skip: tuple[str, ...] = ()) -> list[BudgetCase]:
+def floor_keeps(names, skip=(), wind_estimated: bool = False) -> Optional[set]:
+    """The sources the GPS floor keeps on (None: no floor, the budget has no GPS source on): the GPS;
+    and, when the station estimates the wind (``localization.wind: estimate``), the wind itself
+    (``wind_crab``), so that the floor is the same flight: its wind estimate then rests on the GPS
+    velocity and a perfect pitot, its crab correction on that estimate, all as good as the GPS allows.
+    Without a wind estimate no estimator removes the crab of a GPS-course heading, and the floor flies
+    without wind (it is then ``only:gps``)."""
+    if "gps" not in names or "gps" in skip:
+        return None
+    keep = {"gps"}
+    if wind_estimated and "wind_crab" in names and "wind_crab" not in skip:
+        keep.add("wind_crab")
+    return keep
+
+
+def budget_cases(
+    table: dict[str, tuple[str, ...]],
+    subset: Optional[list[str]] = None,
+    skip: tuple[str, ...] = (),
+    *,
+    wind_estimated: bool = False,
+    floor_only: bool = False,
+) -> list[BudgetCase]:
     """The runs of a budget over ``table`` (every source of the scenario); ``subset``: the sources
     budgeted (default all of ``table``), every other source of ``table`` off in every case; ``skip``:
-    sources of the subset with no only / all-but cases (not in the scenario).
+    sources of the subset with no only / all-but cases (not in the scenario). ``floor`` (when the GPS is
+    budgeted): every source off but those of :func:`floor_keeps`; ``floor_only``: only ``all`` and
+    ``floor`` (the goal's two figures, without every source's pair of runs).
 
     A case is the set of sources switched off; its overrides are theirs, in ``table`` order (so the
     ``none`` and ``only X`` runs of a subset are the full budget's, override for override)."""
@@ -128,13 +158,19 @@ def budget_cases(table: dict[str, tuple[str, ...]], subset: Optional[list[str]] 
     def off(sources: set) -> tuple[str, ...]:
         return tuple(o for n, ovs in table.items() if n in sources for o in ovs)
 
+    keep = floor_keeps(names, skip, wind_estimated)
+    floor = [] if keep is None else [BudgetCase("floor", off(set(table) - keep))]
+    if floor_only:
+        if not floor:
+            raise UavlocInputError("budget --floor: the budget has no GPS source on, so there is no GPS floor to fly")
+        return [BudgetCase("all", off(outside)), *floor]
     cases = [BudgetCase("all", off(outside)), BudgetCase("none", off(set(table)))]
     for name in names:
         if name in skip:
             continue
         cases.append(BudgetCase(f"only:{name}", off(set(table) - {name})))
         cases.append(BudgetCase(f"all_but:{name}", off(outside | {name})))
-    return cases
+    return cases + floor
 
 
 def _dump(scn) -> str:
@@ -162,7 +198,7 @@ def _run(doc: dict, overrides: tuple[str, ...], seed: int, duration_s: Optional[
     from sim.experiments.sweep import SweepPoint, run_overrides, run_point
 
     ovs = run_overrides(tuple(overrides) + (f"seed={seed}",), duration_s)
-    return run_point(doc, SweepPoint(0, ovs, (), seed), render)
+    return run_point(doc, SweepPoint(0, ovs, (), seed), render, truths=True)
 
 
 @dataclass
@@ -173,6 +209,8 @@ class BudgetResult:
     subset: Optional[list[str]] = None  # --sources: the sources budgeted (every other one off in every run)
     not_in_scenario: list[str] = field(default_factory=list)  # sources already off in the scenario (not run)
     flown: int = 0  # runs flown by this call (the others were in the folder's run log)
+    floor_keeps: Optional[list[str]] = None  # the sources the GPS floor keeps on (None: no floor flown)
+    floor_only: bool = False  # --floor: only the all-on and floor runs
 
 
 def run_budget(
@@ -190,13 +228,14 @@ def run_budget(
     out_dir: Optional[Path] = None,
     force: bool = False,
     resume: bool = False,
+    floor_only: bool = False,
 ) -> BudgetResult:
     """Run the budget of ``scenario`` (name or path); ``sources``: a subset (every other source off in
     every run); ``fixed``: overrides for every run; ``table``: a source table to use instead of
     :func:`sources_for` (all of it, or ``sources`` of it). ``out_dir``: the budget's resumable folder
     (its manifest and run log; the runs logged there are not flown again; ``force``: its own files
     deleted first; ``resume``: refused unless it holds a budget to go on with). ``progress(done, total)``
-    counts the runs logged earlier as done."""
+    counts the runs logged earlier as done. ``floor_only``: fly only the all-on and GPS-floor runs."""
     from sim.experiments.sweep import (
         experiment_inputs,
         map_unordered,
@@ -215,7 +254,9 @@ def run_budget(
             raise UavlocInputError(f"--sources: unknown {unknown}; choose from {sorted(table)}")
     subset = names if set(names) != set(table) else None
     absent = not_in_scenario(doc, tuple(fixed), table, names, source=str(path))
-    cases = budget_cases(table, names, skip=tuple(absent))
+    wind_estimated = scn.localization.wind == "estimate"
+    cases = budget_cases(table, names, skip=tuple(absent), wind_estimated=wind_estimated, floor_only=floor_only)
+    keeps = floor_keeps(names, tuple(absent), wind_estimated)
     for c in cases:  # every override set must validate before anything runs
         scenario_from_document(doc, tuple(fixed) + c.overrides, source=f"{path} [budget {c.label}]")
     seed_list = list(range(seed_start, seed_start + seeds))
@@ -230,7 +271,7 @@ def run_budget(
     keys = list(unique)  # the run key of each task (its override set and seed)
     folder = None
     if out_dir is not None:
-        man = _manifest(doc, path, fixed, seed_list, duration_s, render, names if subset else None)
+        man = _manifest(doc, path, fixed, seed_list, duration_s, render, names if subset else None, floor_only)
         folder = ResumableFolder.open(out_dir, SPEC, man, keys=set(keys), force=force, resume=resume, where=str(path))
     results: dict[int, dict] = {i: folder.done[k] for i, k in enumerate(keys) if k in folder.done} if folder else {}
     todo = [i for i in range(len(tasks)) if i not in results]
@@ -259,18 +300,34 @@ def run_budget(
                     "case": c.label,
                     "seed": s,
                     FIGURE: r.get(FIGURE, math.nan),
+                    **{f: r.get(f, math.nan) for f in FIGURE_BY_TRUTH.values()},
                     "raw_median_error_m": r.get("raw_median_error_m", math.nan),
                     "termination": r.get("termination", ""),
                 }
             )
-    return BudgetResult(summarise(runs, names, absent), runs, seed_list, subset, absent, flown=len(todo))
+    rows = summarise(runs, [] if floor_only else names, absent, floor=keeps is not None)
+    return BudgetResult(
+        rows,
+        runs,
+        seed_list,
+        subset,
+        absent,
+        flown=len(todo),
+        floor_keeps=None if keeps is None else [n for n in table if n in keeps],
+        floor_only=floor_only,
+    )
+
+
+def _values(runs: list[dict], case: str, figure: str = FIGURE) -> list[float]:
+    """``figure`` of ``case``'s runs that gave one (runs that raised and flights that left their envelope
+    give none; markdown() counts the latter)."""
+    from sim.experiments.sweep import run_status
+
+    return [r.get(figure, math.nan) for r in runs if r["case"] == case and run_status(r["termination"]) == "ok"]
 
 
 def _stats(runs: list[dict], case: str) -> tuple[float, float, int]:
-    from sim.experiments.sweep import run_status
-
-    # runs that raised and flights that left their envelope give no figure (markdown() counts the latter)
-    v = np.array([r[FIGURE] for r in runs if r["case"] == case and run_status(r["termination"]) == "ok"], float)
+    v = np.array(_values(runs, case), float)
     v = v[np.isfinite(v)]
     if v.size == 0:
         return math.nan, math.nan, 0
@@ -279,19 +336,37 @@ def _stats(runs: list[dict], case: str) -> tuple[float, float, int]:
 
 def _ci(runs: list[dict], case: str) -> tuple[float, float]:
     """The 95 % bootstrap interval of ``case``'s mean figure (the runs :func:`_stats` averages)."""
-    from sim.experiments.sweep import run_status
     from sim.harness.stats import bootstrap_interval
 
-    return bootstrap_interval([r[FIGURE] for r in runs if r["case"] == case and run_status(r["termination"]) == "ok"], "mean")
+    return bootstrap_interval(_values(runs, case), "mean")
 
 
-def summarise(runs: list[dict], sources: list[str], not_in: list[str] = ()) -> list[dict]:
+def _medians(runs: list[dict], case: str, prefix: str) -> dict:
+    """``{prefix}median_m``, ``{prefix}median_ci95_m`` of the figure (against the scored truth) and the same
+    against each truth, ``{prefix}median_true_m``, ``{prefix}median_gps_survey_m`` (with ``_ci95_m``; NaN
+    without runs)."""
+    from sim.harness.stats import bootstrap_interval
+
+    out = {}
+    for tag, figure in (("", FIGURE), *((f"_{t}", f) for t, f in FIGURE_BY_TRUTH.items())):
+        v = np.array(_values(runs, case, figure), float)
+        v = v[np.isfinite(v)]
+        out[f"{prefix}median{tag}_m"] = float(np.median(v)) if v.size else math.nan
+        out[f"{prefix}median{tag}_ci95_m"] = bootstrap_interval(v, "median")
+    return out
+
+
+def summarise(runs: list[dict], sources: list[str], not_in: list[str] = (), floor: bool = False) -> list[dict]:
     """One row per source: the mean, sd and 95 % bootstrap interval of the mean with only it on and with
-    all but it (``only_ci95_m`` / ``all_but_ci95_m``, (low, high) m), over the seeds."""
+    all but it (``only_ci95_m`` / ``all_but_ci95_m``, (low, high) m), over the seeds; the medians with
+    their intervals, against the scored truth and against the GPS survey (``only_median_m``,
+    ``only_median_gps_survey_m``, ...). ``floor``: a last row ``(floor)``, the GPS floor."""
     rows = []
-    for label in ("all", "none"):
+    labels = ("all", "none") if sources or not floor else ("all",)
+    for label in labels + (("floor",) if floor else ()):
         m, sd, n = _stats(runs, label)
         ci = _ci(runs, label)
+        med = _medians(runs, label, "only_")
         rows.append(
             {
                 "source": f"({label})",
@@ -303,8 +378,11 @@ def summarise(runs: list[dict], sources: list[str], not_in: list[str] = ()) -> l
                 "in_scenario": True,
                 "only_ci95_m": ci,
                 "all_but_ci95_m": ci,
+                **med,
+                **{k.replace("only_", "all_but_", 1): v for k, v in med.items()},
             }
         )
+    floor_row = rows.pop() if floor else None
     for s in sources:
         if s in not_in:
             rows.append(
@@ -332,9 +410,49 @@ def summarise(runs: list[dict], sources: list[str], not_in: list[str] = ()) -> l
                 "in_scenario": True,
                 "only_ci95_m": _ci(runs, f"only:{s}"),
                 "all_but_ci95_m": _ci(runs, f"all_but:{s}"),
+                **_medians(runs, f"only:{s}", "only_"),
+                **_medians(runs, f"all_but:{s}", "all_but_"),
             }
         )
+    if floor_row is not None:  # last: the rows of the sources keep their places
+        rows.append(floor_row)
     return rows
+
+
+def floor_comparison(res: BudgetResult) -> Optional[dict]:
+    """The goal of issue #21 against each truth: the medians of the all-on and the GPS-floor runs with
+    their 95 % bootstrap intervals, the difference of the medians with its paired interval (the same
+    seeds, resampled together) and the verdict against :data:`FLOOR_GOAL_M` (met, missed, or undecided
+    when the interval spans it). None without floor runs."""
+    from sim.harness.stats import bootstrap_interval, paired_difference_interval, verdict
+    from sim.experiments.sweep import run_status
+
+    if getattr(res, "floor_keeps", None) is None:
+        return None
+    out = {}
+    for truth in FIGURE_BY_TRUTH:
+        figure = FIGURE_BY_TRUTH[truth]
+        by_case: dict[str, dict[int, float]] = {"all": {}, "floor": {}}
+        for r in res.runs:
+            if r["case"] in by_case and run_status(r["termination"]) == "ok":
+                by_case[r["case"]][r["seed"]] = float(r.get(figure, math.nan))
+        seeds = sorted(set(by_case["all"]) & set(by_case["floor"]))
+        a = np.array([by_case["all"][s] for s in seeds], float)
+        f = np.array([by_case["floor"][s] for s in seeds], float)
+        ok = np.isfinite(a) & np.isfinite(f)
+        a, f = a[ok], f[ok]
+        diff_ci = paired_difference_interval(a, f, "median")
+        out[truth] = {
+            "n": int(a.size),
+            "all_median_m": float(np.median(a)) if a.size else math.nan,
+            "all_median_ci95_m": bootstrap_interval(a, "median"),
+            "floor_median_m": float(np.median(f)) if f.size else math.nan,
+            "floor_median_ci95_m": bootstrap_interval(f, "median"),
+            "difference_m": float(np.median(a) - np.median(f)) if a.size else math.nan,
+            "difference_ci95_m": diff_ci,
+            "verdict": verdict(diff_ci, FLOOR_GOAL_M, "below"),
+        }
+    return out
 
 
 NOT_IN_SCENARIO = "not in this scenario"
@@ -373,6 +491,8 @@ def markdown(res: BudgetResult, title: str) -> str:
         cols = "| source | only this source on (m) | all but this source (m) | all on minus all-but (m) |"
     lines = [f"### {title}", "", f"true_average final error (m), {over}; {head}", "", cols, "|---|---|---|---|"]
     for r in res.rows:
+        if r["source"] == "(floor)":
+            continue  # in the floor section below
         if r["source"].startswith("("):
             lines.append(f"| {r['source']} | {cell(r['only_mean_m'], r['only_sd_m'], r.get('only_ci95_m'))} | | |")
         elif _in(r):
@@ -383,6 +503,7 @@ def markdown(res: BudgetResult, title: str) -> str:
             )
     if absent:
         lines += ["", f"{NOT_IN_SCENARIO} (already off in it, so not run; switching them off changes nothing): {', '.join(absent)}"]
+    lines += _truths_and_floor(res, subset)
     from sim.experiments.sweep import run_status
 
     ff = [r for r in getattr(res, "runs", []) if run_status(r.get("termination")) == "flight_failed"]
@@ -396,10 +517,73 @@ def markdown(res: BudgetResult, title: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _median_cell(median: float, ci) -> str:
+    if not math.isfinite(median):
+        return "-"
+    lo, hi = ci if ci is not None else (math.nan, math.nan)
+    return f"{median:.2f}" + (f" [{lo:.2f}, {hi:.2f}]" if math.isfinite(lo) else "")
+
+
+def _truths_and_floor(res: BudgetResult, subset) -> list[str]:
+    """The all-on figure's median against both truths beside Table 5.1, and the GPS floor with the goal
+    (markdown lines; none when the runs carry no figure against the survey and there is no floor)."""
+    runs = getattr(res, "runs", []) or []
+    survey = [r.get(FIGURE_BY_TRUTH["gps_survey"], math.nan) for r in runs if r.get("case") == "all"]
+    floor = floor_comparison(res)
+    if floor is None and not any(v is not None and math.isfinite(v) for v in survey):
+        return []
+    lines = [
+        "",
+        "#### Medians against both truths",
+        "",
+        "true_average final error (m), median [95 % bootstrap interval], against the true position and against the "
+        "target's GPS survey (the thesis's truth: the GPS error common to aircraft and survey cancels; docs/scoring.md)"
+        + ("" if subset else ", beside thesis Table 5.1 (one flight against its GPS survey)"),
+        "",
+        "| case | true position | GPS survey |",
+        "|---|---|---|",
+    ]
+    for label, case in (("all on", "(all)"), ("GPS floor", "(floor)"), ("all off", "(none)")):
+        row = next((r for r in res.rows if r["source"] == case), None)
+        if row is None or not row.get("n"):
+            continue
+        t = _median_cell(row.get("only_median_true_m", math.nan), row.get("only_median_true_ci95_m"))
+        g = _median_cell(row.get("only_median_gps_survey_m", math.nan), row.get("only_median_gps_survey_ci95_m"))
+        lines.append(f"| {label} | {t} | {g} |")
+    if not subset:
+        lines.append("| thesis Table 5.1 (no wind correction / crosswind rejected) | | 11.5 / 10.9 |")
+    if floor is not None:
+        keeps = ", ".join(res.floor_keeps or [])
+        lines += [
+            "",
+            f"GPS floor: the same flight with every source off but {keeps} (a perfect estimator of everything but the "
+            "GPS error"
+            + ("; the wind as flown, estimated from the GPS velocity and a perfect pitot" if "wind_crab" in keeps else "")
+            + f"). Goal (issue #21): the all-on median within {FLOOR_GOAL_M:.1f} m of the floor's; met when the whole "
+            "95 % interval of the difference (paired over the seeds) is below it, missed when it is above, undecided "
+            "when it spans it.",
+            "",
+            "| truth | all on | floor | all on minus floor | goal |",
+            "|---|---|---|---|---|",
+        ]
+        for truth, f in floor.items():
+            lo, hi = f["difference_ci95_m"]
+            diff = (
+                "-"
+                if not math.isfinite(f["difference_m"])
+                else f"{f['difference_m']:+.2f}" + (f" [{lo:+.2f}, {hi:+.2f}]" if math.isfinite(lo) else "")
+            )
+            lines.append(
+                f"| {TRUTH_LABEL[truth]} | {_median_cell(f['all_median_m'], f['all_median_ci95_m'])} | "
+                f"{_median_cell(f['floor_median_m'], f['floor_median_ci95_m'])} | {diff} | {f['verdict']} (n {f['n']}) |"
+            )
+    return lines
+
+
 # What `uavloc budget` writes into --out; the files other commands write there (never replaced).
 OWN_FILES = ("budget.csv", "budget.md", "budget.png", "runs.csv")
 MANIFEST = "budget_manifest.json"  # (sim.output.report.BUDGET_MANIFEST)
-MANIFEST_FORMAT = 1
+MANIFEST_FORMAT = 2  # 2: each run's figure against both truths (true, gps_survey) in the log; the GPS floor
 _BUDGET_RUNS_HEAD = ["case", "seed"]  # the head of a budget's runs.csv (as sim.output.report tells it)
 
 # The budget's resumable folder (sim.harness.resume): its manifest, the settings that define its runs and
@@ -408,7 +592,7 @@ _BUDGET_RUNS_HEAD = ["case", "seed"]  # the head of a budget's runs.csv (as sim.
 SPEC = Resumable(
     kind="budget",
     manifest=MANIFEST,
-    compared=("version", "scenario", "fixed", "seeds", "duration_s", "render", "sources"),
+    compared=("version", "scenario", "fixed", "seeds", "duration_s", "render", "sources", "floor_only"),
     set_by={
         "scenario": "SCENARIO, its file's contents",
         "fixed": "--set",
@@ -416,15 +600,18 @@ SPEC = Resumable(
         "duration_s": "--duration",
         "render": "--render / --no-render",
         "sources": "--sources",
+        "floor_only": "--floor",
     },
+    defaults={"floor_only": False},
     own_files=OWN_FILES,
     older=OWN_FILES,
     opaque=("scenario", "version"),
 )
 
 
-def _manifest(doc: dict, source, fixed, seeds: list[int], duration_s, render: bool, sources) -> dict:
+def _manifest(doc: dict, source, fixed, seeds: list[int], duration_s, render: bool, sources, floor_only: bool = False) -> dict:
     return {
+        "floor_only": bool(floor_only),
         "version": versions(MANIFEST_FORMAT),
         "scenario_source": str(source),
         "scenario": doc,

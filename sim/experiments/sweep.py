@@ -248,21 +248,26 @@ def _base_row(point: SweepPoint) -> dict:
     return {"index": point.index, "seed": point.seed, **{k: _num(v) for k, v in point.params}}
 
 
-def run_point(scenario_doc: dict, point: SweepPoint, render: bool) -> dict:
+def run_point(scenario_doc: dict, point: SweepPoint, render: bool, truths: bool = False) -> dict:
     """Run one sweep point of the scenario document and flatten its metrics into a row.
 
     Also used on Dask workers: ``scenario_doc`` is a plain dict (see :func:`scenario_document`).
     A run that raises or ends with ``termination: error: ...`` gives a row whose termination says so.
+    ``truths``: the row also has each estimator's final error against every truth of the harness
+    (``{name}_final_error_true_m``, ``{name}_final_error_gps_survey_m``: :mod:`sim.harness.scoring`).
     """
     if not isinstance(scenario_doc, dict):
         raise TypeError(f"run_point needs the scenario document (a dict), got {type(scenario_doc).__name__}")
+    from sim.harness.scoring import final_errors_by_truth
     from sim.loop import run_scenario
     from sim.output.run_folder import compute_metrics
 
     row = _base_row(point)
     try:
         scn = scenario_from_document(scenario_doc, point.overrides)
-        m = compute_metrics(run_scenario(scn, render=render))
+        res = run_scenario(scn, render=render)
+        m = compute_metrics(res)
+        by_truth = final_errors_by_truth(res) if truths else {}
     except Exception as exc:  # one failed point must not sink the sweep
         row["termination"] = f"error: {type(exc).__name__}: {exc}"
         return row
@@ -279,6 +284,9 @@ def run_point(scenario_doc: dict, point: SweepPoint, render: bool) -> dict:
     )
     for name, f in (m.get("estimators", m.get("filters")) or {}).items():
         row[f"{name}_final_error_m"] = f["final_error_m"]
+    for truth, errs in by_truth.items():
+        for name, e in errs.items():
+            row[f"{name}_final_error_{truth}_m"] = e
     return row
 
 
