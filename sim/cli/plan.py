@@ -166,28 +166,41 @@ def _check(args: argparse.Namespace, pitch: float) -> int:
             on_run=lambda: bar.advance(task),
         )
     t = Table(
-        title=f"plan check, {args.scenario}: {res.seeds} seed{'' if res.seeds == 1 else 's'} x {res.duration_s:g} s per orbit "
-        f"(analytic camera), mean over seeds"
+        title=f"plan check, {args.scenario}: {res.seeds} seed{'' if res.seeds == 1 else 's'} (0-{res.seeds - 1}) x "
+        f"{res.duration_s:g} s per orbit (analytic camera); measured: median [95 % bootstrap interval] / mean [95 % "
+        "interval] over the seeds, and where the median's interval lies against the prediction (below / above / "
+        "undecided: it spans it)"
     )
     for c in (
         "radius m",
         "alt m",
         f"{res.estimator} predicted m",
         f"{res.estimator} measured m",
+        "vs predicted",
         "raw r95 m",
-        "raw p95 measured m",
-        "runs",
+        "raw p95 measured m (mean)",
+        "seeds",
     ):
         t.add_column(c, justify="right")
+
+    def ci(pair) -> str:
+        lo, hi = pair if pair is not None else (float("nan"),) * 2
+        return f" [{lo:.2f}, {hi:.2f}]" if lo == lo else ""
+
     for p in sorted(res.points, key=lambda p: (p["radius_m"], p["altitude_m"])):
+        measured = (
+            f"{p.get('measured_median_m', float('nan')):.2f}{ci(p.get('measured_median_ci95_m'))} / "
+            f"{p['measured_m']:.2f}{ci(p.get('measured_mean_ci95_m'))}"
+        )
         t.add_row(
             f"{p['radius_m']:g}",
             f"{p['altitude_m']:g}",
             f"{p['predicted_m']:.2f}",
-            f"{p['measured_m']:.2f}",
+            measured,
+            str(p.get("vs_predicted", "undecided")),
             f"{p['raw_r95_m']:.2f}",
             f"{p['raw_p95_m']:.2f}",
-            str(p["runs"]),
+            str(p.get("seeds", p["runs"])),
         )
     con = table_console()
     con.print(t)

@@ -443,7 +443,8 @@ def _faults_on(spec) -> bool:
 @dataclass(frozen=True)
 class CheckResult:
     estimator: str
-    points: list  # dicts: radius_m, altitude_m, predicted_m, measured_m, raw_r95_m, raw_p95_m, runs
+    points: list  # dicts: radius_m, altitude_m, predicted_m, measured_m (mean), measured_mean_ci95_m,
+    #               measured_median_m, measured_median_ci95_m, seeds, vs_predicted, raw_r95_m, raw_p95_m, runs
     spearman: float  # predicted vs measured for the estimator
     spearman_raw: float  # r95 vs pooled measured raw p95
     seeds: int
@@ -470,8 +471,12 @@ def check_plan(
     overrides: tuple = (),
     on_run: Callable[[], None] | None = None,
 ) -> CheckResult:
-    """Fly every radius x altitude for ``seeds`` seeds (analytic camera) and rank-correlate."""
+    """Fly every radius x altitude for ``seeds`` seeds (analytic camera) and rank-correlate. Each point
+    has the measured mean (``measured_m``, what is ranked) and median with their 95 % bootstrap intervals,
+    the seed count, and where the median's interval lies against the prediction (``vs_predicted``)."""
     from scipy.stats import spearmanr
+
+    from sim.harness.stats import bootstrap_interval, side_of
 
     from sim.experiments.sweep import (
         experiment_inputs,
@@ -512,12 +517,19 @@ def check_plan(
         col = "raw_p95_error_m" if est == "raw" else f"{est}_final_error_m"
         meas = [x[col] for x in rs if x.get(col) is not None]
         raw = [x["raw_p95_error_m"] for x in rs if x.get("raw_p95_error_m") is not None]
+        med_ci = bootstrap_interval(meas, "median")
         points.append(
             {
                 "radius_m": r,
                 "altitude_m": a,
                 "predicted_m": c.predicted_m,
-                "measured_m": float(np.mean(meas)) if meas else math.nan,
+                "measured_m": float(np.mean(meas)) if meas else math.nan,  # the mean (the ranking is of means)
+                "measured_mean_ci95_m": bootstrap_interval(meas, "mean"),
+                "measured_median_m": float(np.median(meas)) if meas else math.nan,
+                "measured_median_ci95_m": med_ci,
+                "seeds": len(meas),
+                # where the measured median's interval lies against the prediction: below, above, undecided
+                "vs_predicted": side_of(med_ci, c.predicted_m),
                 "raw_r95_m": c.raw_r95_m,
                 "raw_p95_m": float(np.mean(raw)) if raw else math.nan,
                 "runs": len(rs),
