@@ -163,6 +163,14 @@ def print_run_summary(metrics: dict, out) -> None:
     """The summary table of a finished run, its counts and, when it has a recording, how to view it."""
     con = table_console()
     con.print(run_summary_table(metrics, out))
+    sc = metrics.get("scoring")
+    if sc:  # scoring.truth gps_survey: the table is against the survey; the true position's figures beside it
+        off = sc.get("gps_survey_minus_true_ne_m") or [float("nan")] * 2
+        true = ", ".join(f"{n} {'-' if e is None else f'{e:.2f}'}" for n, e in sc["final_error_m"]["true"].items())
+        con.print(
+            f"errors against the target's GPS survey (scoring.truth gps_survey; the survey minus the true position "
+            f"{off[0]:+.2f} m north, {off[1]:+.2f} m east); final errors against the true position: {true}"
+        )
     r = metrics["orbit"]["radius_rms_error_m"]
     why = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in metrics["samples_not_used"].items())
     con.print(

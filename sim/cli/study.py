@@ -21,6 +21,9 @@ def add_parser(sub) -> None:
     )
     p.add_argument("--scenario", default="thesis_orbit")
     p.add_argument("--seeds", type=int, default=20)
+    p.add_argument(
+        "--seed-start", type=int, default=0, metavar="START", help="the first seed (default 0; the evaluation seeds start at 100000)"
+    )
     p.add_argument("--reject-crosswind-deg", type=float, default=30.0)
     p.add_argument("--duration", type=float, default=None, metavar="S")
     p.add_argument(
@@ -80,6 +83,7 @@ def main(args: argparse.Namespace) -> int:
                 workers=args.workers,
                 scheduler=args.scheduler,
                 on_run=lambda r: bar.advance(task),
+                seed_start=args.seed_start,
                 out_dir=args.out,  # resumable: the runs in its runs.jsonl are not flown again
                 force=args.force,
                 resume=args.resume,
@@ -119,7 +123,7 @@ def main(args: argparse.Namespace) -> int:
     n_wo, n_w = res.runs_in_figures.get("without", res.seeds), res.runs_in_figures.get("with", res.seeds)
     over = (
         f"{res.seeds} seeds" if n_wo == n_w == res.seeds else f"{n_wo} (no rejection) and {n_w} (rejection) of {res.seeds} seeds"
-    )  # interrupted or failed runs
+    ) + f" ({args.seed_start}-{args.seed_start + res.seeds - 1})"  # interrupted or failed runs
     t = Table(
         title=f"{args.scenario}: final filter error (m) over {over}{excl}, against the true position and against its GPS "
         "survey (the thesis's truth: scoring.truth gps_survey), beside thesis Table 5.1 (one flight); each cell the median "

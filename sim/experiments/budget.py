@@ -469,7 +469,7 @@ def markdown(res: BudgetResult, title: str) -> str:
     over = (
         "from 1 seed (no spread; --seeds N for mean ± sd)"
         if one
-        else f"mean ± sd [95 % bootstrap interval of the mean] over {len(res.seeds)} seeds"
+        else f"mean ± sd [95 % bootstrap interval of the mean] over {len(res.seeds)} seeds ({_seed_range(res.seeds)})"
     )
     subset = getattr(res, "subset", None)
     absent = list(getattr(res, "not_in_scenario", []) or [])
@@ -517,6 +517,13 @@ def markdown(res: BudgetResult, title: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _seed_range(seeds) -> str:
+    s = list(seeds)
+    if not s:
+        return "no seeds"
+    return f"seed {s[0]}" if len(s) == 1 else f"seeds {s[0]}-{s[-1]}" if s == list(range(s[0], s[-1] + 1)) else f"seeds {s}"
+
+
 def _median_cell(median: float, ci) -> str:
     if not math.isfinite(median):
         return "-"
@@ -536,7 +543,8 @@ def _truths_and_floor(res: BudgetResult, subset) -> list[str]:
         "",
         "#### Medians against both truths",
         "",
-        "true_average final error (m), median [95 % bootstrap interval], against the true position and against the "
+        f"true_average final error (m), median [95 % bootstrap interval] over {_seed_range(res.seeds)}, against the true "
+        "position and against the "
         "target's GPS survey (the thesis's truth: the GPS error common to aircraft and survey cancels; docs/scoring.md)"
         + ("" if subset else ", beside thesis Table 5.1 (one flight against its GPS survey)"),
         "",
@@ -559,7 +567,8 @@ def _truths_and_floor(res: BudgetResult, subset) -> list[str]:
             f"GPS floor: the same flight with every source off but {keeps} (a perfect estimator of everything but the "
             "GPS error"
             + ("; the wind as flown, estimated from the GPS velocity and a perfect pitot" if "wind_crab" in keeps else "")
-            + f"). Goal (issue #21): the all-on median within {FLOOR_GOAL_M:.1f} m of the floor's; met when the whole "
+            + f"). Goal (issue #21): the all-on median within {FLOOR_GOAL_M:.1f} m of the floor's, i.e. at most that much above "
+            "it (a floor: below it is no miss); met when the whole "
             "95 % interval of the difference (paired over the seeds) is below it, missed when it is above, undecided "
             "when it spans it.",
             "",

@@ -49,15 +49,17 @@ MANIFEST_FORMAT = 2  # 2: each run's final errors against both truths (true, gps
 SPEC = Resumable(
     kind="study",
     manifest=MANIFEST,
-    compared=("version", "scenario", "seeds", "reject_crosswind_deg", "duration_s", "render"),
+    compared=("version", "scenario", "seeds", "seed_start", "reject_crosswind_deg", "duration_s", "render"),
     set_by={
         "scenario": "--scenario, its file's contents",
         "seeds": "--seeds",
+        "seed_start": "--seed-start",
         "reject_crosswind_deg": "--reject-crosswind-deg",
         "duration_s": "--duration",
         "render": "--render / --no-render",
     },
     own_files=("runs.csv", "study.json"),
+    defaults={"seed_start": 0},
     older=("study.json", "runs.csv"),
     opaque=("scenario", "version"),
 )
@@ -264,10 +266,12 @@ def thesis_study(
     out_dir: Optional[Path] = None,
     force: bool = False,
     resume: bool = False,
+    seed_start: int = 0,
 ) -> StudyResult:
     """Run the study. ``out_dir``: its resumable folder (the manifest and the run log, one line per
     finished run; the runs logged there are not flown again; ``force``: its own files deleted first;
-    ``resume``: refused unless it holds a study to go on with). ``on_run(run)`` is called for each run,
+    ``resume``: refused unless it holds a study to go on with; ``seed_start``: the first seed, e.g. the
+    evaluation seeds' 100000). ``on_run(run)`` is called for each run,
     logged earlier or flown now, as the run log holds it."""
     doc, source = scenario_document(scenario)
     base = scenario_from_document(doc, (), str(source))
@@ -283,7 +287,7 @@ def thesis_study(
         else (f"operator.wind_forecast={{speed_mps: {w.speed_mps!r}, from_deg: {w.from_deg!r}}}",)
     )
     jobs, keys = [], []
-    for seed in range(seeds):
+    for seed in range(seed_start, seed_start + seeds):  # (the evaluation seeds: seed_start 100000)
         for reject in (None, reject_crosswind_deg):
             ov = extra + (f"seed={seed}", f"mission.reject_crosswind_deg={'null' if reject is None else reject}")
             if reject is not None:
@@ -298,6 +302,7 @@ def thesis_study(
             "scenario_source": str(source),
             "scenario": doc,
             "seeds": int(seeds),
+            "seed_start": int(seed_start),
             "reject_crosswind_deg": float(reject_crosswind_deg),
             "duration_s": duration_s,
             "render": bool(render),

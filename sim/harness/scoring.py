@@ -177,18 +177,22 @@ class Scoring:
 
 
 def final_errors_by_truth(result) -> dict[str, dict[str, Optional[float]]]:
-    """truth name -> estimator name -> the final horizontal error (m) against that truth: the last
-    samples row's estimate (a stationary target's truths, :attr:`Scoring.truths` as the run kept them);
-    None where the last estimate is missing or the run has no such truth. Against the scored truth this
-    is the row's own ``{name}_err_m``, bit for bit."""
+    """truth name -> estimator name -> the final horizontal error (m) against that truth: against the
+    scored truth the last samples row's own ``{name}_err_m`` (a moving target's too), against another
+    the last row's estimate beside it (a stationary target's truths, :attr:`Scoring.truths` as the run
+    kept them); None where the last estimate is missing or the run has no such truth."""
     rows = getattr(result, "samples", None) or []
     last = rows[-1] if rows else None
+    scored = getattr(result, "truth", "true")
     out: dict[str, dict[str, Optional[float]]] = {}
     for tname, truth in (getattr(result, "truths", None) or {}).items():
         errs: dict[str, Optional[float]] = {}
         for name in result.estimator_names:
             e = None
-            if last is not None and truth is not None:
+            if last is not None and tname == scored:
+                v = last.get(f"{name}_err_m")
+                e = float(v) if v is not None and math.isfinite(v) else None
+            elif last is not None and truth is not None:
                 n, east = last.get(f"{name}_north_m"), last.get(f"{name}_east_m")
                 if n is not None and east is not None and math.isfinite(n) and math.isfinite(east):
                     e = horizontal_error_m((n, east), truth)
