@@ -47,6 +47,12 @@ def _gm(sigma: float, tau_s: float) -> GaussMarkovSpec:
 # Beard & McLain (2012) sec. 7.5: k = 1/1100 s^-1, Ts = 1 s, eta 0.21 m (N, E), 0.40 m (D).
 _GPS_H_SIGMA_M, _GPS_TAU_S = gauss_markov_from_driving(0.21, 1.0 / 1100.0, 1.0)
 _GPS_V_SIGMA_M, _ = gauss_markov_from_driving(0.40, 1.0 / 1100.0, 1.0)
+_GPS_INITIAL = (
+    "where the receiver's Gauss-Markov errors start at the first fix: stationary, drawn from N(0, sigma^2) "
+    "(a receiver that has been on for longer than tau, as one is by launch); zero, from 0 (Beard & McLain's "
+    "simulator; the error then grows as sigma sqrt(1 - exp(-2 t / tau)): averaged over a 240 s flight with "
+    "tau 1100 s, 0.35 sigma RMS per axis against 0.96 sigma from stationary). docs/sensors.md"
+)
 
 
 class GyroSpec(Strict):
@@ -72,6 +78,7 @@ class GpsSpec(Strict):
     horizontal_error_m: ErrorProcessSpec = ErrorProcessSpec(gauss_markov=_gm(_GPS_H_SIGMA_M, _GPS_TAU_S))
     vertical_error_m: ErrorProcessSpec = ErrorProcessSpec(gauss_markov=_gm(_GPS_V_SIGMA_M, _GPS_TAU_S))
     velocity_error_mps: ErrorProcessSpec = ErrorProcessSpec(white_sigma=0.05)
+    initial: Literal["stationary", "zero"] = Field("stationary", description=_GPS_INITIAL)
 
 
 class PitotSpec(Strict):
@@ -181,6 +188,7 @@ class ProcessGpsSpec(Strict):
     east_error_m: ErrorProcessSpec = ErrorProcessSpec()
     velocity_error_mps: ErrorProcessSpec = ErrorProcessSpec()  # north and east, each its own process
     predict: bool = Field(True, description="first-order prediction between fixes (thesis 1.3.1)")
+    initial: Literal["stationary", "zero"] = Field("stationary", description=_GPS_INITIAL)
 
 
 class AttitudeAxesSpec(Strict):
@@ -217,6 +225,12 @@ class ProcessTelemetrySpec(Strict):
     baro_altitude_error_m: ErrorProcessSpec = ErrorProcessSpec()
     attitude: ProcessAttitudeSpec = ProcessAttitudeSpec()
     heading_source: Literal["true", "ahrs", "gps_course"] = "ahrs"
+    airspeed_error_mps: ErrorProcessSpec = Field(
+        ErrorProcessSpec(),
+        description="the pitot's airspeed error, m/s (for localization.wind: estimate); drawn from the air-data "
+        "stream, so it changes no other draw",
+    )
+    airspeed_scale_error: float = Field(0.0, ge=-0.5, le=0.5, description="the pitot reads (1 + this) Va plus its error")
 
     @field_validator("heading_source", mode="before")
     @classmethod
@@ -226,7 +240,8 @@ class ProcessTelemetrySpec(Strict):
     @classmethod
     def from_table_4_1(cls, tel) -> ProcessTelemetrySpec:
         """The same error model as :class:`sim.sensors.telemetry.TelemetryModel` for the scenario
-        ``telemetry`` section ``tel`` (noise_sigma -> white_sigma, bias_sigma -> bias_sigma)."""
+        ``telemetry`` section ``tel`` (noise_sigma -> white_sigma, bias_sigma -> bias_sigma), the
+        GPS velocity (``gps.velocity_mps``) and the pitot (``airspeed_mps``) included."""
 
         def ep(src) -> ErrorProcessSpec:
             return ErrorProcessSpec(white_sigma=src.noise_sigma, bias_sigma=src.bias_sigma)
@@ -237,11 +252,13 @@ class ProcessTelemetrySpec(Strict):
         a = tel.attitude
         return cls(
             gps=ProcessGpsSpec(rate_hz=tel.gps.rate_hz, north_error_m=ep(tel.gps.horizontal_m),
-                               east_error_m=ep(tel.gps.horizontal_m), predict=tel.gps.predict),
+                               east_error_m=ep(tel.gps.horizontal_m), velocity_error_mps=ep(tel.gps.velocity_mps),
+                               predict=tel.gps.predict),
             baro_altitude_error_m=ep(tel.baro_altitude_m),
             attitude=ProcessAttitudeSpec(static=axes(a.static_deg), dynamic=axes(a.dynamic_deg),
                                          dynamic_roll_rate_dps=a.dynamic_roll_rate_dps, dynamic_accel_g=a.dynamic_accel_g),
             heading_source=tel.heading_source,
+            airspeed_error_mps=ep(tel.airspeed_mps), airspeed_scale_error=tel.airspeed_mps.scale_error,
         )  # aligned by hand # fmt: skip
 
 

@@ -229,8 +229,8 @@ def keys_the_model_ignores(scn: Scenario) -> list[tuple[str, str]]:
         why = "telemetry.model process with a telemetry.process section reads that section"
         out += [(k, why) for k in (*_TABLE_4_1_KEYS, "telemetry.heading_source", "telemetry.sensors")]
     elif t.model == "process":
-        why = "telemetry.model process without a telemetry.process section reads Table 4.1's position, baro and attitude keys"
-        out += [("telemetry.airspeed_mps", why), ("telemetry.gps.velocity_mps", why), ("telemetry.sensors", why)]
+        why = "telemetry.model process without a telemetry.process section reads Table 4.1's keys"
+        out += [("telemetry.sensors", why)]
     else:
         why = "telemetry.model sensors reads telemetry.sensors (its heading: telemetry.sensors.heading)"
         out += [(k, why) for k in (*_TABLE_4_1_KEYS, "telemetry.heading_source", "telemetry.process")]
@@ -623,6 +623,40 @@ class LocalizationSpec(Strict):
     )
 
 
+class ScoringSpec(Strict):
+    """What the harness scores the ground station's estimates against (``sim/harness/scoring.py``; the
+    station never sees it). The thesis measured its target with the same GPS (thesis 4.1, Table 5.1):
+    the GPS error common to the aircraft and the survey cancels in its figures. docs/scoring.md."""
+
+    truth: Literal["true", "gps_survey"] = Field(
+        "true",
+        description="true: the target's true position; gps_survey: where a GPS receiver of the flown telemetry "
+        "model, the aircraft's own (the same error process, correlated as the model says), surveyed it, "
+        "averaged over survey_s (a stationary target only). With gps_survey metrics.json's `scoring` block "
+        "gives the final errors against both",
+    )
+    survey_s: float = Field(
+        60.0,
+        gt=0,
+        le=3600,
+        description="how long the survey averages the receiver's fixes, s (at its fix rate); 60: a surveyor's "
+        "minute on the cloth, a handheld receiver's waypoint averaging of 2005 (removes the white noise, "
+        "not the Gauss-Markov error of a correlation time of minutes)",
+    )
+    survey_lead_s: float = Field(
+        0.0,
+        ge=0,
+        le=36000,
+        description="how long before the flight's first fix the survey ended, s; 0: just before launch (the "
+        "GPS error most in common, as the thesis's argument assumes)",
+    )
+
+    @field_validator("truth", mode="before")
+    @classmethod
+    def _yaml_true(cls, v):
+        return "true" if v is True else v  # bare `true` in YAML is a boolean
+
+
 class LoggingSpec(Strict):
     recording: bool = True
     image_every_n: int = Field(5, ge=1, description="log every n-th camera image to the recording")
@@ -648,6 +682,7 @@ class Scenario(Strict):
     mission: MissionSpec = MissionSpec()
     estimators: list[EstimatorSpec] = list(DEFAULT_ESTIMATORS)
     localization: LocalizationSpec = LocalizationSpec()
+    scoring: ScoringSpec = ScoringSpec()
     logging: LoggingSpec = LoggingSpec()
     faults: FaultsSpec = FaultsSpec()
     envelope: EnvelopeSpec = EnvelopeSpec()
@@ -710,6 +745,7 @@ class Scenario(Strict):
                     f"localization.orbit_weighting: time (got angle with localization.wind: {loc_w.wind})",
                 )
             )
+        heading = self.telemetry.flown_heading_source
         for key in ("yaw_from_bank", "arc_prediction"):  # both act inside the wind estimate's heading correction
             if getattr(loc_w, key) and loc_w.wind != "estimate":
                 problems.append(
@@ -719,8 +755,35 @@ class Scenario(Strict):
                         f"estimate, or localization.{key}: false (got localization.wind: {loc_w.wind})",
                     )
                 )
+            elif getattr(loc_w, key) and heading != "gps_course":
+                problems.append(
+                    (
+                        ("localization", key),
+                        f"localization.{key} acts inside the crab-angle correction of a GPS-course heading, and "
+                        f"telemetry.model {self.telemetry.model} reports another heading ({heading}), so it would change "
+                        "nothing: report the GPS course (telemetry.heading_source, telemetry.process.heading_source or "
+                        f"telemetry.sensors.heading: gps_course), or localization.{key}: false",
+                    )
+                )
         if problems:
             raise KeyedProblems(problems)
+        return self
+
+    @model_validator(mode="after")
+    def _survey_of_a_stationary_target(self):
+        if self.scoring.truth == "gps_survey" and self.scene.target.motion.kind != "stationary":
+            raise KeyedProblems(
+                [
+                    (
+                        ("scoring", "truth"),
+                        (
+                            f"gps_survey surveys a stationary target before the flight; this one moves "
+                            f"(scene.target.motion.kind {self.scene.target.motion.kind}): score it against "
+                            "scoring.truth: true"
+                        ),
+                    )
+                ]
+            )
         return self
 
     @model_validator(mode="after")
