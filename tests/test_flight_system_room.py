@@ -15,6 +15,7 @@ from sim.config.scenario import load_scenario
 from sim.loop import simulate
 from sim.output.run_folder import samples_frame
 from sim.world import build, build_scene
+from station_inputs import station_inputs
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -49,17 +50,7 @@ def test_the_code_reader_does_see_a_name_in_code():
 
 def _frames(overrides: list[str], n: int = 150) -> list:
     """(t, frame, telemetry) of a real flight: what the station received, frame by frame."""
-    c = build(load_scenario("thesis_orbit", ["duration_s=35", *overrides]), render=False)
-    seen = []
-    real = c.station.process
-
-    def spy(t, frame, tel):
-        seen.append((t, frame, tel))
-        return real(t, frame, tel)
-
-    c.station.process = spy
-    simulate(c)
-    return seen[:n]
+    return station_inputs(["duration_s=35", *overrides], n)
 
 
 def _decisions(overrides: list[str], frames: list) -> list:

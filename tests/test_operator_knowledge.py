@@ -8,6 +8,7 @@ import pytest
 from sim.config.errors import UavlocInputError
 from sim.config.scenario import load_scenario
 from sim.world import build
+from station_inputs import station_inputs
 
 FORECAST = "operator.wind_forecast={speed_mps: 3.0, from_deg: 270}"
 
@@ -30,20 +31,7 @@ def _decisions(true_wind: str, frames: list) -> list:
 
 def _frames(n: int = 120) -> list:
     """(t, frame, telemetry) of a real flight: the analytic camera's frames with their telemetry."""
-    from sim.loop import simulate
-
-    scn = load_scenario("thesis_orbit", ["duration_s=30"])
-    c = build(scn, render=False)
-    seen = []
-    real = c.station.process
-
-    def spy(t, frame, tel):
-        seen.append((t, frame, tel))
-        return real(t, frame, tel)
-
-    c.station.process = spy
-    simulate(c)
-    return seen[:n]
+    return station_inputs(["duration_s=30"], n)
 
 
 def test_the_station_decides_the_same_whatever_the_true_wind():

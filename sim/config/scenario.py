@@ -32,7 +32,7 @@ from sim.config.errors import KeyedProblems, UavlocInputError
 from sim.config.faults_spec import FaultsSpec
 from sim.config.motion_spec import TargetMotionSpec
 from sim.config.paths import REPO_ROOT, SCENARIO_DIR, SCENE_DIR  # noqa: F401 (re-exported: other modules import it from here)
-from sim.config.schema_base import Strict, format_validation
+from sim.config.schema_base import Strict, format_validation, key_row
 from sim.config.yaml_io import deep_merge, parse_yaml_value, read_yaml_mapping
 
 # --- world -------------------------------------------------------------------------
@@ -998,20 +998,7 @@ def reference_markdown() -> str:
             if sub and get_origin(ann) is not list:
                 walk(sub[0], key + ".", value if isinstance(value, BaseModel) else None)
                 continue
-            tname = str(ann).replace("typing.", "").replace("<class '", "").replace("'>", "")
-            if get_origin(ann) is Literal:
-                tname = " / ".join(map(str, get_args(ann)))
-            tname = tname.replace("|", "or")
-            default = value if value is not None else "null"
-            if isinstance(default, BaseModel):
-                default = default.model_dump(mode="json")
-            elif isinstance(default, list) and default and isinstance(default[0], BaseModel):
-                default = [d.model_dump(mode="json") for d in default]
-            limits = " ".join(
-                f"{k} {getattr(m, k)}" for m in f.metadata for k in ("gt", "ge", "lt", "le") if getattr(m, k, None) is not None
-            )
-            desc = f.description or ""
-            rows.append(f"| `{key}` | {tname} | `{default}` | {limits} | {desc} |")
+            rows.append(key_row(key, f, value))
 
     walk(Scenario, "", Scenario())
     head = [

@@ -40,3 +40,25 @@ def format_validation(source: str, exc: ValidationError, root: type[BaseModel], 
                 msg = f"is {'NaN' if got != got else 'infinite'}; give a finite number"
             lines.append(f"  - key '{where}': {msg}{got_s}")
     return "\n".join([f"{source}: {len(lines)} problem{'' if len(lines) == 1 else 's'} in {what}:"] + lines)
+
+
+def key_row(key: str, field, value, type_name: str | None = None) -> str:
+    """One row of a key reference table (docs/scenarios.md, docs/scenes.md): ``| `key` | type | `default` |
+    limits | meaning |`` of a pydantic ``field`` whose default (as its parent holds it) is ``value``;
+    ``type_name``: the type as shown, else the annotation's own text."""
+    from typing import Literal, get_args, get_origin
+
+    from pydantic import BaseModel
+
+    ann = field.annotation
+    tname = type_name if type_name is not None else str(ann).replace("typing.", "").replace("<class '", "").replace("'>", "")
+    if get_origin(ann) is Literal:
+        tname = " / ".join(map(str, get_args(ann)))
+    tname = tname.replace("|", "or")
+    default = value if value is not None else "null"
+    if isinstance(default, BaseModel):
+        default = default.model_dump(mode="json")
+    elif isinstance(default, list) and default and isinstance(default[0], BaseModel):
+        default = [d.model_dump(mode="json") for d in default]
+    limits = " ".join(f"{k} {getattr(m, k)}" for m in field.metadata for k in ("gt", "ge", "lt", "le") if getattr(m, k, None) is not None)
+    return f"| `{key}` | {tname} | `{default}` | {limits} | {field.description or ''} |"

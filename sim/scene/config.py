@@ -6,7 +6,7 @@ from typing import Literal, Optional, Union
 
 from pydantic import Field, field_validator, model_validator
 
-from sim.config.schema_base import Strict
+from sim.config.schema_base import Strict, key_row
 
 RGB = tuple[float, float, float]
 
@@ -338,19 +338,7 @@ def reference_markdown() -> str:
                 walk(sub[0], key + ".", value if isinstance(value, BaseModel) else sub[0]())
                 continue
             tname = str(ann).replace("typing.", "").replace("<class '", "").replace("'>", "").replace("sim.scene.config.", "")
-            tname = re.sub(r"Literal\[[^\]]*\]", "name", tname)
-            if get_origin(ann) is Literal:
-                tname = " / ".join(map(str, get_args(ann)))
-            tname = tname.replace("|", "or")
-            default = value if value is not None else "null"
-            if isinstance(default, BaseModel):
-                default = default.model_dump(mode="json")
-            elif isinstance(default, list) and default and isinstance(default[0], BaseModel):
-                default = [d.model_dump(mode="json") for d in default]
-            limits = " ".join(
-                f"{k} {getattr(m, k)}" for m in f.metadata for k in ("gt", "ge", "lt", "le") if getattr(m, k, None) is not None
-            )
-            rows.append(f"| `{key}` | {tname} | `{default}` | {limits} | {f.description or ''} |")
+            rows.append(key_row(key, f, value, re.sub(r"Literal\[[^\]]*\]", "name", tname)))
 
     walk(SceneConfig, "", SceneConfig())
     return "\n".join(rows) + "\n"
