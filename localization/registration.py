@@ -102,7 +102,10 @@ class OrthoMap:
 
     ``gsd_m``: ground sample distance (m/px, square pixels). ``origin_ne_m``: (north, east)
     in m of pixel (0, 0)'s centre. Column -> east, row -> south. ``dem``: optional
-    elevation model (altitude up, m) of the same area; None means flat ground. The image
+    elevation model (altitude up, m) of the same area; None means flat ground.
+    ``rotation_rad``: the claimed georeference's rotation of the pixel axes from north-up
+    (clockwise seen from above; :meth:`sim.scene.map.GeoMap.pixel_to_ne`): pixel (x, y) is at
+    ``origin + R(phi) (-y gsd, x gsd)``; 0 (the default) is north-up exactly. The image
     is copied and made read-only. Features are detected lazily per 512 px tile and
     cached on the map (:func:`register`); the cache is not part of the map's value and
     is not pickled.
@@ -112,6 +115,7 @@ class OrthoMap:
     gsd_m: float
     origin_ne_m: tuple[float, float]
     dem: Optional[HeightGrid] = None
+    rotation_rad: float = 0.0
 
     def __post_init__(self) -> None:
         img = np.array(self.image_rgb)
@@ -130,6 +134,9 @@ class OrthoMap:
         object.__setattr__(self, "image_rgb", img)
         object.__setattr__(self, "gsd_m", float(self.gsd_m))
         object.__setattr__(self, "origin_ne_m", origin)
+        if not math.isfinite(float(self.rotation_rad)):
+            raise ValueError(f"rotation_rad must be finite, got {self.rotation_rad}")
+        object.__setattr__(self, "rotation_rad", float(self.rotation_rad))
         self.__dict__["_cache"] = {}  # gray image and per-kind tile features: derived, lazily filled
 
     def __getstate__(self) -> dict:
@@ -154,38 +161,56 @@ class OrthoMap:
         return c["gray"]
 
     @property
+    def _A(self) -> np.ndarray:
+        """(2, 2) d(north, east) / d(x, y): m per map px (the claimed rotation included)."""
+        c, s_ = math.cos(self.rotation_rad), math.sin(self.rotation_rad)
+        g = self.gsd_m
+        return np.array([[-s_ * g, -c * g], [c * g, -s_ * g]])
+
+    @property
     def H_ne_from_px(self) -> np.ndarray:
         """(3, 3): map pixel [x, y, 1] -> [north, east, 1] (m)."""
         n0, e0 = self.origin_ne_m
-        g = self.gsd_m
-        return np.array([[0.0, -g, n0], [g, 0.0, e0], [0.0, 0.0, 1.0]])
+        A = self._A
+        return np.array([[A[0, 0], A[0, 1], n0], [A[1, 0], A[1, 1], e0], [0.0, 0.0, 1.0]])
 
     @property
     def H_px_from_ne(self) -> np.ndarray:
         """(3, 3): [north, east, 1] (m) -> map pixel [x, y, 1]."""
         n0, e0 = self.origin_ne_m
-        g = self.gsd_m
-        return np.array([[0.0, 1.0 / g, -e0 / g], [-1.0 / g, 0.0, n0 / g], [0.0, 0.0, 1.0]])
+        if self.rotation_rad == 0.0:
+            g = self.gsd_m
+            return np.array([[0.0, 1.0 / g, -e0 / g], [-1.0 / g, 0.0, n0 / g], [0.0, 0.0, 1.0]])
+        Ai = np.linalg.inv(self._A)
+        t = -Ai @ np.array([n0, e0])
+        return np.array([[Ai[0, 0], Ai[0, 1], t[0]], [Ai[1, 0], Ai[1, 1], t[1]], [0.0, 0.0, 1.0]])
 
     @property
     def bounds_ne_m(self) -> tuple[float, float, float, float]:
         """(north_min, north_max, east_min, east_max) of the area the pixels cover (outer edges), m."""
         h, w = self.shape_px
-        n0, e0 = self.origin_ne_m
-        g = self.gsd_m
-        return (n0 - (h - 0.5) * g, n0 + 0.5 * g, e0 - 0.5 * g, e0 + (w - 0.5) * g)
+        if self.rotation_rad == 0.0:
+            n0, e0 = self.origin_ne_m
+            g = self.gsd_m
+            return (n0 - (h - 0.5) * g, n0 + 0.5 * g, e0 - 0.5 * g, e0 + (w - 0.5) * g)
+        ne = self.ne_from_px(_corners_px(w, h))
+        return (float(ne[:, 0].min()), float(ne[:, 0].max()), float(ne[:, 1].min()), float(ne[:, 1].max()))
 
     def ne_from_px(self, px_xy) -> np.ndarray:
         """Map pixels (N, 2) as (x = col, y = row) -> ground (N, 2) as (north, east), m."""
         p = _rows2(px_xy, "px_xy")
         n0, e0 = self.origin_ne_m
-        return np.stack([n0 - p[:, 1] * self.gsd_m, e0 + p[:, 0] * self.gsd_m], axis=-1)
+        if self.rotation_rad == 0.0:
+            return np.stack([n0 - p[:, 1] * self.gsd_m, e0 + p[:, 0] * self.gsd_m], axis=-1)
+        return p @ self._A.T + np.array([n0, e0])
 
     def px_from_ne(self, ne_m) -> np.ndarray:
         """Ground (N, 2) as (north, east), m -> map pixels (N, 2) as (x = col, y = row)."""
         q = _rows2(ne_m, "ne_m")
         n0, e0 = self.origin_ne_m
-        return np.stack([(q[:, 1] - e0) / self.gsd_m, (n0 - q[:, 0]) / self.gsd_m], axis=-1)
+        if self.rotation_rad == 0.0:
+            return np.stack([(q[:, 1] - e0) / self.gsd_m, (n0 - q[:, 0]) / self.gsd_m], axis=-1)
+        return (q - np.array([n0, e0])) @ np.linalg.inv(self._A).T
 
     def down_m(self, ne_m, ground_down_m: float = 0.0) -> np.ndarray:
         """NED down (m) of the ground at (N, 2) NE points: from the DEM (NaN off it), else ``ground_down_m``."""
@@ -1079,8 +1104,8 @@ def map_point(reg: Registration, ortho: OrthoMap, pixel_xy, pixel_sigma_px=0.0, 
     Jh[:, 1, 6:9] = -q[:, 1:2] * xh / w[:, None]
     Jx = _jacobian(H, pix)
     cov_px = np.einsum("nij,jk,nlk->nil", Jh, reg.fit.cov_H, Jh) + sig[:, None, None] ** 2 * np.einsum("nij,nkj->nik", Jx, Jx)
-    # map px (x east, y south) -> (north, east): north = -y g, east = x g
-    A = np.array([[0.0, -1.0], [1.0, 0.0]]) * ortho.gsd_m
+    # map px (x east, y south) -> (north, east): north = -y g, east = x g (turned by the claimed rotation)
+    A = ortho._A if ortho.rotation_rad else np.array([[0.0, -1.0], [1.0, 0.0]]) * ortho.gsd_m
     cov_ne = np.einsum("ij,njk,lk->nil", A, cov_px, A)
     ne = ortho.ne_from_px(q)
     return MappedPoint(ne, cov_ne, ortho.down_m(ne, ground_down_m), q, cov_px)

@@ -72,6 +72,7 @@ class RunResult:
     estimator_names: list[str] = field(default_factory=list)
     faults: dict = field(default_factory=dict)  # FaultSet.summary(): counts per fault, dead-reckoning error
     analytic_dropped: dict = field(default_factory=dict)  # frames the analytic camera's honesty checks dropped
+    registration: dict = field(default_factory=dict)  # the station's map registration counts ({}: off)
     camera: str = ""  # how the run saw: the camera's ``kind`` ("rendered", "analytic") or its class name
 
 
@@ -237,6 +238,7 @@ def simulate(
         res.stage_s = dict(sw.totals)
         res.faults = faults.summary() if faults is not None else {}
         res.analytic_dropped = dict(camera.dropped)
+        res.registration = station.registration_summary()
         if res.analytic_dropped.get("occluded"):
             res.faults.setdefault("counts", {})["frames_occluded"] = res.analytic_dropped["occluded"]
         c.close()

@@ -17,6 +17,7 @@ The flight system:
 | :class:`VideoLink` | ``sim.sensors.video_link.VideoLink``, ``sim.sensors.faults.FaultyLink`` |
 | :class:`Detector` | ``sim.ground.detector.ColourDetector`` / ``PassThroughDetector``, ``sim.sensors.faults.FaultyDetector`` |
 | :class:`Geolocator` | ``sim.ground.geolocator.FlatGeolocator`` / ``TerrainGeolocator`` |
+| :class:`Registrar` | ``sim.ground.registrar.MapRegistrar`` |
 | :class:`Estimator` | ``localization/estimators/`` (built-in kinds and plug-ins) |
 | :class:`Station` | ``sim.ground.station.GroundStation`` |
 | :class:`Mission` | ``sim.ground.mission.Mission`` |
@@ -49,7 +50,7 @@ if TYPE_CHECKING:  # the data the roles pass (imported for the annotations only:
     from sim.sensors.telemetry import TelemetryRecord
 
 __all__ = [
-    "Camera", "Detector", "Estimator", "Faults", "Geolocator", "Gimbal", "Mission", "Monitor", "Recorder", "ROLES",
+    "Camera", "Detector", "Estimator", "Faults", "Geolocator", "Gimbal", "Mission", "Monitor", "Recorder", "Registrar", "ROLES",
     "Scorer", "Station", "TelemetrySource", "Vehicle", "VideoLink",
 ]  # one list # fmt: skip
 
@@ -172,6 +173,21 @@ class Geolocator(Protocol):
 
 
 @runtime_checkable
+class Registrar(Protocol):
+    """``register(frame, tel, pixel_xy)`` -> the map registration's outcome
+    (:class:`sim.ground.registrar.RegistrationOutcome`), or None when none is due or the frame has no
+    image; ``summary()`` -> its counts (tried, ok, failures by reason); ``cfg.hold_s``: how long a
+    registered pose's correction is kept."""
+
+    @property
+    def cfg(self) -> Any: ...
+
+    def register(self, frame: Frame, tel: TelemetryRecord, pixel_xy: Optional[np.ndarray]) -> Any: ...
+
+    def summary(self) -> dict: ...
+
+
+@runtime_checkable
 class Station(Protocol):
     """The ground station: ``process`` each arriving frame with its telemetry into a
     :class:`FrameReport`; ``start()`` points the gimbal before the first frame."""
@@ -190,6 +206,8 @@ class Station(Protocol):
     def process(self, t_s: float, frame: Frame, tel: TelemetryRecord) -> FrameReport: ...
 
     def drain_events(self) -> list[Event]: ...
+
+    def registration_summary(self) -> dict: ...
 
 
 @runtime_checkable
@@ -286,6 +304,6 @@ class Faults(Protocol):
 # role name -> protocol: what the conformance test walks
 ROLES: dict[str, type] = {
     "vehicle": Vehicle, "gimbal": Gimbal, "telemetry": TelemetrySource, "camera": Camera, "link": VideoLink,
-    "detector": Detector, "geolocator": Geolocator, "estimator": Estimator, "station": Station, "mission": Mission,
+    "detector": Detector, "geolocator": Geolocator, "estimator": Estimator, "station": Station, "mission": Mission, "registrar": Registrar,
     "scoring": Scorer, "recorder": Recorder, "monitor": Monitor, "faults": Faults,
 }  # one table # fmt: skip

@@ -21,12 +21,14 @@ Each scenario section becomes its runtime object here and nowhere else:
 | ``faults`` | wrappers from ``sim/sensors/faults.py`` around the detector, link, telemetry and gimbal command | there |
 | ``scene`` | :class:`sim.scene.Scene` (terrain, target, objects), ``sim/scene/motion.py`` (a moving target) | the random walk: ``motion.py`` |
 | ``detector``, ``tracker``, ``estimators``, ``mission``, ``localization`` | :class:`sim.ground.station.GroundStation` with its detector, estimators, map and :class:`sim.ground.mission.Mission` | the map's height error: ``ground_map_of`` |
+| ``localization.registration`` | :class:`sim.ground.registrar.MapRegistrar` with the operator's orthophoto (``ortho_map_of``) | the georeferencing error: ``sim.scene.map.draw_georef_error`` |
 | ``envelope`` | :class:`sim.vehicle.envelope.EnvelopeMonitor` | |
 | ``logging`` | the recorder (passed in) | |
 
 Every random draw comes from Generators spawned here from the scenario seed,
 one per component, in a fixed order (see :func:`build`: telemetry, pixels,
-gimbal, image, FDM, air data, map, sensors, faults, clock, target motion), so
+gimbal, image, FDM, air data, map, sensors, faults, clock, target motion, the orthophoto's
+georeferencing error), so
 that the same seed gives the same numbers. New streams are added at the end
 (``SeedSequence(seed).spawn(n)[:k]`` equals ``spawn(k)``), so older results
 stay identical.
@@ -128,7 +130,7 @@ def build_scene(scn: Scenario):
     return load_scene(scn.scene.file, overrides={"target": t} if t else None)
 
 
-def operator_of(scn: Scenario, truth_ned_m=None, ground_map=None):
+def operator_of(scn: Scenario, truth_ned_m=None, ground_map=None, ortho_map=None):
     """The scenario's ``operator:`` section as the flight system receives it (:class:`OperatorKnowledge`).
 
     ``operator.target_guess_ne_m``, or else (scenarios written before it) the true target
@@ -142,7 +144,7 @@ def operator_of(scn: Scenario, truth_ned_m=None, ground_map=None):
         guess = np.asarray(op.target_guess_ne_m, float)
     elif truth_ned_m is not None:
         guess = np.asarray(truth_ned_m[:2], float) + np.asarray(scn.mission.orbit.initial_guess_error_m)
-    rest = {"target_guess_ne_m": guess, "ground_map": ground_map}
+    rest = {"target_guess_ne_m": guess, "ground_map": ground_map, "ortho_map": ortho_map}
     f = op.wind_forecast
     return OperatorKnowledge(**rest) if f is None else OperatorKnowledge.with_forecast(f.speed_mps, f.from_deg, **rest)
 
@@ -234,6 +236,11 @@ def preflight(scn: Scenario, scene=None, source: str = "the scenario", motion=No
         except ValueError as exc:
             raise UavlocInputError(f"{source}: estimators[{k}] ({e.name}): {exc}") from None
     scene = build_scene(scn) if scene is None else scene
+    if scn.localization.registration.enabled and scene.config.landscape is None:
+        raise UavlocInputError(
+            f"{source}: localization.registration: the scene {scn.scene.file} has no landscape, so no map worth "
+            "registering to; fly a scene with one (farmland, hilly) or set localization.registration.enabled: false"
+        )
     if scn.localization.geolocator is not None:  # a plug-in that cannot be built: said before any file exists
         try:
             grid = None
@@ -274,7 +281,37 @@ def target_size_of(scn: Scenario, scene=None) -> float:
     return float(max(scene.target.size_m))
 
 
-N_STREAMS = 11  # Generators spawned from the scenario seed (see build)
+N_STREAMS = 12  # Generators spawned from the scenario seed (see build)
+
+
+def check_render(scn: Scenario, render: bool, source: str = "the scenario") -> None:
+    """UavlocInputError when ``scn`` needs images and ``render`` is off (the analytic camera has none)."""
+    if scn.localization.registration.enabled and not render:
+        raise UavlocInputError(
+            f"{source}: localization.registration needs rendered frames to register; the analytic camera "
+            "(--no-render) has no images: fly it rendered, or set localization.registration.enabled: false"
+        )
+
+
+def ortho_map_of(geomap) -> "Any":
+    """The operator's :class:`localization.registration.OrthoMap` of a :class:`sim.scene.map.GeoMap`: its
+    image, GSD, CLAIMED origin and rotation, and DEM (never its ``truth``)."""
+    from localization.registration import OrthoMap
+
+    return OrthoMap(geomap.image_rgb, geomap.gsd_m, geomap.origin_ne_m, geomap.dem, geomap.rotation_rad)
+
+
+def registrar_of(scn: Scenario, scene, rng: np.random.Generator, intrinsics: CameraIntrinsics, mount: MountGeometry):
+    """(the operator's orthophoto, the :class:`sim.ground.registrar.MapRegistrar`) of
+    ``localization.registration`` (both None when it is off): the scene's map with its georeferencing
+    error drawn from ``rng``."""
+    from sim.ground.registrar import MapRegistrar, RegistrarConfig
+
+    r = scn.localization.registration
+    if not r.enabled:
+        return None, None
+    ortho = ortho_map_of(scene.map(rng))
+    return ortho, MapRegistrar(frozen_config(RegistrarConfig, r), ortho, intrinsics, mount)
 
 
 def ground_map_of(scn: Scenario, scene, rng: np.random.Generator):
@@ -307,8 +344,9 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
 
     # children 0-4 as always (spawn(N)[:5] == spawn(5), so old results stay); 5: air data (pitot, GPS
     # velocity); 6: the ground station's map errors; 7: sensor-level telemetry; 8: faults; 9: the
-    # camera/telemetry clock jitter; 10: the target's random walk (scene.target.motion kind random_walk).
-    rng_tel, rng_pix, rng_gimbal, rng_img, rng_fdm, rng_air, rng_map, rng_sens, rng_faults, rng_clock, rng_target = (
+    # camera/telemetry clock jitter; 10: the target's random walk (scene.target.motion kind random_walk);
+    # 11: the orthophoto's georeferencing error (localization.registration).
+    rng_tel, rng_pix, rng_gimbal, rng_img, rng_fdm, rng_air, rng_map, rng_sens, rng_faults, rng_clock, rng_target, rng_ortho = (
         np.random.default_rng(s) for s in np.random.SeedSequence(scn.seed).spawn(N_STREAMS)
     )
     fdm_hz = scn.aircraft.fdm_rate_hz
@@ -326,11 +364,14 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
 
     motion = TargetMotion(scene, frozen_config(TargetMotionConfig, scn.scene.target.motion), rng_target)
     preflight(scn, scene, motion=motion)
+    check_render(scn, render)
     moving = motion if motion.moving else None  # stationary: the components exactly as before
     fdm, autopilot = _build_aircraft(scn, seed=int(rng_fdm.integers(1, 2**31 - 1)))
     sw = Stopwatch()
     ground_map = ground_map_of(scn, scene, rng_map) if scn.localization.ground == "terrain" else None
-    operator = operator_of(scn, truth_ned, ground_map)
+    believed = cam_err["believed"]
+    ortho, registrar = registrar_of(scn, scene, rng_ortho, believed, mount)
+    operator = operator_of(scn, truth_ned, ground_map, ortho)
     mission = Mission(mission_config_of(scn), operator.target_guess_ne_m)
     if scn.aircraft.autopilot == "jsbsim":  # the loops and guidance in aircraft/zagi/systems (the default)
         from sim.vehicle.base import XmlAutopilotedAircraft
@@ -356,7 +397,8 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
             rc.misalignment_rad, rc.distortion_maps = cam_err["misalignment_rad"], cam_err["maps"]
             colour = ColourDetector.from_config(detector_cfg)
             enable = getattr(rc.renderer, "enable_partial", None)  # (a renderer passed in may not have it)
-            if scn.camera.partial_frames and not effects.active and rc.distortion_maps is None and enable is not None:
+            whole = registrar is not None  # registration needs whole frames
+            if scn.camera.partial_frames and not whole and not effects.active and rc.distortion_maps is None and enable is not None:
                 from localization.detection import colours_can_pass
 
                 # frames the recording does not store: drawn only where the detector can find red
@@ -391,7 +433,6 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
         from localization.wind import WindEstimator
 
         wind_estimator = WindEstimator(**scn.localization.wind_estimator.model_dump())
-    believed = cam_err["believed"]
     station = GroundStation(
         station_config_of(scn),
         believed,
@@ -405,6 +446,8 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
         undistort=cam_err["undistort"],
         operator=operator,
         wind_estimator=wind_estimator,
+        registrar=registrar,
+        registered_pose=scn.localization.registered_pose,
     )
     scoring = Scoring(truth_ned, recorder, believed, estimators, sw, motion=moving)
     monitor = None

@@ -56,7 +56,9 @@ class Observation:
     ``ground_ned_m`` is the flat-ground (or terrain) geolocation, None when
     the ray never met the ground. ``used`` says whether the frame passed the
     crosswind, slew and ray checks (the thesis filters take only used frames;
-    other estimators may decide for themselves).
+    other estimators may decide for themselves). ``registered_ne_m`` (2,) and
+    ``registered_cov_m2`` (2, 2): the target's ground position by registering the frame to the
+    operator's map (``localization.registration``), None when the frame was not registered.
     """
 
     t_s: float
@@ -69,6 +71,8 @@ class Observation:
     ground_ned_m: Optional[np.ndarray]  # (3,) geolocated point, m NED
     used: bool
     arrival_t_s: Optional[float] = None  # when the frame reached the ground station (s)
+    registered_ne_m: Optional[np.ndarray] = None  # (2,) the target by map registration, m (north, east)
+    registered_cov_m2: Optional[np.ndarray] = None  # (2, 2) its covariance, m^2
 
     @property
     def detected(self) -> bool:
@@ -238,7 +242,7 @@ for _name in ("true_average", "moving_average", "rls", "kalman"):
 
 def _load_builtins() -> None:
     """Import the modules whose estimators register themselves (later methods)."""
-    for mod in ("triangulation", "bias_ls", "cv_kalman", "imm"):
+    for mod in ("triangulation", "bias_ls", "cv_kalman", "imm", "map_registration"):
         try:
             importlib.import_module(f"localization.estimators.{mod}")
         except ModuleNotFoundError as exc:

@@ -584,6 +584,27 @@ class WindEstimatorSpec(Strict):
     fit_airspeed_scale: bool = Field(True, description="also fit the pitot scale k in |v_g - w| = k Va")
 
 
+class RegistrationSpec(Strict):
+    """Registration of rendered frames to the operator's georeferenced map (the scene's ``map:``;
+    docs/registration.md): at ``rate_hz`` the map window is predicted from the telemetry pose with
+    the sigmas below, the frame registered (``localization.registration.register``), the target
+    pixel mapped to the ground and the camera pose solved. Needs a scene with a landscape and the
+    rendered camera."""
+
+    enabled: bool = Field(False, description="register frames to the map (rendered runs on a scene with a landscape only)")
+    rate_hz: float = Field(1.0, gt=0, le=30, description="registrations per second (on the frames that arrive)")
+    features: Literal["sift", "orb", "dense"] = Field("sift", description="what is matched (localization.registration.register)")
+    min_inliers: Optional[int] = Field(None, ge=5, le=10000, description="RANSAC inliers needed; null: 15 (keypoints) or 10 (dense)")
+    horizontal_sigma_m: float = Field(6.0, ge=0, le=1000, description="1 sigma per axis of the telemetry position (window margin), m")
+    attitude_sigma_deg: float = Field(4.0, ge=0, le=45, description="the telemetry attitude's assumed 1 sigma (window margin), deg")
+    altitude_sigma_m: float = Field(4.0, ge=0, le=1000, description="the telemetry altitude's assumed 1 sigma (window margin), m")
+    k_sigma: float = Field(3.0, ge=0, le=10, description="window margin in sigmas")
+    pixel_sigma_px: float = Field(1.0, ge=0, le=100, description="1 sigma of the detected target pixel (in the fix covariance), px")
+    hold_s: float = Field(
+        1.0, ge=0, le=60, description="registered_pose: frames between registrations take the last one's correction for this long, s"
+    )
+
+
 class LocalizationSpec(Strict):
     """Ground-station options that go beyond the thesis's pipeline (docs/localization_methods.md)."""
 
@@ -603,6 +624,12 @@ class LocalizationSpec(Strict):
     )
     geolocator_params: dict[str, Any] = Field({}, description="keyword arguments of localization.geolocator")
     map: MapSpec = MapSpec()
+    registration: RegistrationSpec = RegistrationSpec()
+    registered_pose: bool = Field(
+        False,
+        description="replace the telemetry pose of each observation by the registered one (registration.enabled), "
+        "so every estimator sees the GPS and attitude errors removed",
+    )
     wind_estimator: WindEstimatorSpec = WindEstimatorSpec()
     yaw_from_bank: bool = Field(
         False,
@@ -719,6 +746,14 @@ class Scenario(Strict):
                         f"estimate, or localization.{key}: false (got localization.wind: {loc_w.wind})",
                     )
                 )
+        if not loc_w.registration.enabled:
+            if loc_w.registered_pose:
+                problems.append((("localization", "registered_pose"), "the registered pose needs localization.registration.enabled: true"))
+            problems.extend(
+                (("estimators", i, "kind"), f"{e.kind} needs localization.registration.enabled: true (registered fixes)")
+                for i, e in enumerate(self.estimators)
+                if e.kind == "map_registration"
+            )
         if problems:
             raise KeyedProblems(problems)
         return self

@@ -11,6 +11,7 @@ from typing import Optional
 
 import numpy as np
 
+from localization.registration import OrthoMap
 from localization.terrain import HeightGrid
 
 
@@ -20,12 +21,14 @@ class OperatorKnowledge:
     ``wind_forecast_mps`` its speed (m/s); both None without a forecast. ``target_guess_ne_m``: (2,)
     where the operator believes the target is (north, east m; the first orbit's centre), or None.
     ``ground_map``: the height map the operator carries, with its own errors (``localization.map``),
-    or None (flat ground)."""
+    or None (flat ground). ``ortho_map``: the georeferenced orthophoto the operator carries (its claimed
+    georeference, with its error; never the true one), or None (``localization.registration``)."""
 
     wind_forecast_to_rad: Optional[float] = None
     wind_forecast_mps: Optional[float] = None
     target_guess_ne_m: Optional[np.ndarray] = None
     ground_map: Optional[HeightGrid] = None
+    ortho_map: Optional[OrthoMap] = None
 
     @classmethod
     def with_forecast(cls, speed_mps: float, from_deg: float, **rest) -> OperatorKnowledge:

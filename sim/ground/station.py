@@ -22,6 +22,11 @@ Beyond the thesis (scenario section ``localization``):
   weigh every stretch of the orbit equally (the rest: ``orbit_thinned``, not used).
 - ``ground: terrain``: the geolocator (:mod:`sim.ground.geolocator`) intersects the line of
   sight with the operator's height map; a ray that leaves the map is never used.
+- ``registration``: the registrar (:mod:`sim.ground.registrar`) registers frames to the operator's
+  map at its own rate; a registered target fix goes into the Observation (``registered_ne_m``,
+  ``registered_cov_m2``), the outcome into the FrameReport (``reg_status``, ``reg_inliers``).
+  With ``registered_pose`` the registered vehicle pose replaces the telemetry's (the frames
+  between registrations: the telemetry plus the last registration's correction, for ``hold_s``).
 """
 
 from __future__ import annotations
@@ -52,7 +57,7 @@ from sim.ground.config import StationConfig
 from sim.ground.mission import Mission
 from sim.ground.operator import OperatorKnowledge
 from sim.ground.tracker import GimbalTracker
-from sim.roles import Detector, Geolocator
+from sim.roles import Detector, Geolocator, Registrar
 from sim.sensors.base import Frame
 from sim.sensors.telemetry import TelemetryRecord
 
@@ -150,6 +155,8 @@ class FrameReport:
     orbit_thinned: Optional[bool]
     estimates: dict[str, Optional[np.ndarray]]
     extra: dict = field(default_factory=dict)
+    reg_status: str = ""  # map registration of this frame: "" not tried, "ok", or why it failed
+    reg_inliers: int = 0
 
     @property
     def detected(self) -> bool:
@@ -179,6 +186,8 @@ class GroundStation:
         undistort: Optional[Callable[[np.ndarray], np.ndarray]] = None,
         operator: Optional[OperatorKnowledge] = None,
         wind_estimator: Optional[WindEstimator] = None,
+        registrar: Optional[Registrar] = None,
+        registered_pose: bool = False,
     ):
         self.cfg = cfg
         self.undistort = undistort  # believed lens model: detected pixel -> ideal pixel (camera.distortion)
@@ -213,6 +222,9 @@ class GroundStation:
         self.angle_sampler = EqualAngleSampler() if angle else None
         # (telemetry t_s, received heading, heading used) per frame, rad: for tests and diagnostics
         self.heading_log: list[tuple[float, float, float]] = []
+        self.registrar = registrar  # localization.registration (None: off)
+        self.registered_pose = registered_pose and registrar is not None
+        self._pose_fix: Optional[tuple[float, np.ndarray, np.ndarray]] = None  # (t, d pos, d att) of the last registered pose
 
     def drain_events(self) -> list[tuple[float, str]]:
         """The gimbal tracker's state changes since the last call, as ``(t_s, text)``."""
@@ -271,6 +283,28 @@ class GroundStation:
             mid = air_fix + half
             pos[:2] = fix_ne + w.wind_ne_mps * dt + chord * np.array([math.cos(mid), math.sin(mid)])
         return dataclasses.replace(tel, att_rad=att, pos_ned_m=pos)
+
+    def _register(self, frame: Frame, tel: TelemetryRecord, pixel):
+        """(telemetry as used, outcome or None): the map registration of ``frame`` when due; with
+        ``registered_pose``, the registered pose (or the last one's correction, ``hold_s``) in ``tel``."""
+        if self.registrar is None:
+            return tel, None
+        t0 = time.perf_counter()
+        out = self.registrar.register(frame, tel, pixel)
+        self.sw.add("registration", t0)
+        if not self.registered_pose:
+            return tel, out
+        pos, att = np.asarray(tel.pos_ned_m, float), np.asarray(tel.att_rad, float)
+        if out is not None and out.pos_ned_m is not None and out.att_rad is not None:
+            self._pose_fix = (frame.capture_t_s, out.pos_ned_m - pos, wrap_pi(out.att_rad - att))
+        fix = self._pose_fix
+        if fix is None or frame.capture_t_s - fix[0] > self.registrar.cfg.hold_s + 1e-9:
+            return tel, out
+        return dataclasses.replace(tel, pos_ned_m=pos + fix[1], att_rad=wrap_pi(att + fix[2])), out
+
+    def registration_summary(self) -> dict:
+        """The registrar's counts (metrics.json's ``registration``), {} without one."""
+        return {} if self.registrar is None else self.registrar.summary()
 
     def _thinned(self, tel: TelemetryRecord) -> bool:
         """``orbit_weighting: angle``: is this otherwise usable sample left out to even out the orbit?
@@ -361,6 +395,8 @@ class GroundStation:
         received_heading = float(tel.att_rad[2])
         tel = self._corrected(tel)
         self.heading_log.append((tel.t_s, received_heading, float(tel.att_rad[2])))
+        tel, reg = self._register(frame, tel, pixel)
+        reg_fields = {} if reg is None else {"reg_status": reg.status, "reg_inliers": reg.n_inliers}
         if pixel is None:
             c = self.mission.orbit_center_ne_m
             guess = self.estimate_ned_m if self.estimate_ned_m is not None or c is None else np.array([c[0], c[1], 0.0])
@@ -373,7 +409,7 @@ class GroundStation:
             estimates = self._update_estimators(
                 observation_from_geolocation(frame.capture_t_s, None, tel, self.intr, self.mount, None, False, t_s),
                 t_s)  # aligned by hand # fmt: skip
-            return FrameReport(t_s, frame.capture_t_s, tel, None, None, False, False, False, None, estimates, {})
+            return FrameReport(t_s, frame.capture_t_s, tel, None, None, False, False, False, None, estimates, {}, **reg_fields)
         self.detections += 1
         self.prior_px = pixel
         slewing = self.settle.settling(frame.capture_t_s)
@@ -394,6 +430,8 @@ class GroundStation:
         if self.first_sample_t_s is None and ok:
             self.first_sample_t_s = t_s
         obs = observation_from_geolocation(frame.capture_t_s, pixel, tel, self.intr, self.mount, geo, used, t_s)
+        if reg is not None and reg.target_ne_m is not None:
+            obs = dataclasses.replace(obs, registered_ne_m=reg.target_ne_m, registered_cov_m2=reg.target_cov_m2)
         estimates = self._update_estimators(obs, t_s)
         center = estimates.get(self.center_estimator)
         chosen = None if center is None else center[:2]
@@ -426,4 +464,5 @@ class GroundStation:
             thinned if self.angle_sampler is not None else None,
             estimates,
             extra,
+            **reg_fields,
         )

@@ -102,9 +102,10 @@ def fly(
     ``status="failed"`` with its partial result and ``error``."""
     from sim.loop import envelope_failure, run_scenario
     from sim.output.run_folder import compute_metrics
-    from sim.world import preflight
+    from sim.world import check_render, preflight
 
     preflight(scn, source=source or f"the scenario {scn.name!r}")
+    check_render(scn, render, source or f"the scenario {scn.name!r}")
     try:
         result = run_scenario(scn, render=render, progress=progress)
     except (UavlocInputError, FileNotFoundError, KeyboardInterrupt):
@@ -145,6 +146,9 @@ def fly_to_folder(
     cannot be imported) raises after scenario.yaml. Anything else that goes wrong part-way is an
     outcome, never an exception: ``failed`` (partial outputs, error.log) or ``interrupted``.
     """
+    from sim.world import check_render
+
+    check_render(scn, render, source or f"the scenario {scn.name!r}")  # before anything is written
     out = check_run_folder(scn, out, force=force, source=source, option=option, force_option=force_option)
     # Without camera images the recording is written by the worker too. A rendered run keeps it here:
     # Mesa's rasteriser threads use the second core, and the worker replaying every call (the images'

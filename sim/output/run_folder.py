@@ -265,6 +265,11 @@ def compute_metrics(result, table: "_Table | None" = None) -> dict:
         "stage_wall_s": {k: round(v, 4) for k, v in result.stage_s.items()},
         "events": [{"t_s": round(t, 3), "text": txt} for t, txt in result.events],
     }
+    reg = getattr(result, "registration", {}) or {}
+    if reg:  # map registration: tries, successes, failures by reason (only when it is on)
+        keys = list(metrics)
+        at = keys.index("analytic_camera_dropped") + 1
+        metrics = {k: metrics[k] for k in keys[:at]} | {"registration": dict(reg)} | {k: metrics[k] for k in keys[at:]}
     wind = wind_metrics(result, df)
     if wind is not None:  # after "estimators"
         keys = list(metrics)

@@ -1,0 +1,141 @@
+"""The ground station's map registration (``localization.registration``; docs/registration.md).
+
+At its own rate, on rendered frames only, :class:`MapRegistrar` predicts the map window from the
+frame's telemetry pose and its assumed uncertainty, registers the frame to the operator's
+orthophoto (:func:`localization.registration.register`) and gives, for a successful registration,
+
+- the detected target pixel's ground position and 2x2 covariance (:func:`map_point`);
+- the camera pose by PnP of the inliers (:func:`camera_pose_from_registration`), as the vehicle
+  position and attitude that, with the reported gimbal angles, reproduce it
+  (:func:`vehicle_pose_from_camera`).
+
+It knows the world only through the frames, the telemetry and the map the operator carries
+(:class:`sim.ground.operator.OperatorKnowledge`, never the map's true georeference). Every try is
+counted, failures by reason (:class:`localization.registration.RegStatus`), for metrics.json.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+from localization.geometry import CameraIntrinsics, MountGeometry, R_cam_from_ned, camera_center_ned
+from localization.registration import (
+    OrthoMap,
+    RegStatus,
+    camera_pose_from_registration,
+    map_point,
+    predict_window,
+    register,
+    vehicle_pose_from_camera,
+)
+from sim.sensors.base import Frame
+from sim.sensors.telemetry import TelemetryRecord
+
+
+@dataclass(frozen=True)
+class RegistrarConfig:
+    """The ``localization.registration`` section as the registrar reads it (see its schema)."""
+
+    rate_hz: float = 1.0
+    features: str = "sift"
+    min_inliers: Optional[int] = None
+    horizontal_sigma_m: float = 6.0
+    attitude_sigma_deg: float = 4.0
+    altitude_sigma_m: float = 4.0
+    k_sigma: float = 3.0
+    pixel_sigma_px: float = 1.0
+    hold_s: float = 1.0
+
+
+@dataclass(frozen=True, eq=False)
+class RegistrationOutcome:
+    """One registration try: ``status`` (a :class:`RegStatus` value, or ``pose_failed`` when the
+    homography was found but PnP was not), ``n_inliers``; when ok: ``target_ne_m`` (2,) and
+    ``target_cov_m2`` (2, 2) of the pixel given (None without one), ``target_down_m``, and the
+    registered vehicle ``pos_ned_m`` (3,), ``att_rad`` (3,)."""
+
+    status: str
+    n_inliers: int = 0
+    target_ne_m: Optional[np.ndarray] = None
+    target_cov_m2: Optional[np.ndarray] = None
+    target_down_m: float = 0.0
+    pos_ned_m: Optional[np.ndarray] = None
+    att_rad: Optional[np.ndarray] = None
+
+    @property
+    def ok(self) -> bool:
+        return self.status == RegStatus.OK.value
+
+
+class MapRegistrar:
+    """Registers every frame that arrives at least ``1 / rate_hz`` after the last one tried."""
+
+    def __init__(self, cfg: RegistrarConfig, ortho: OrthoMap, intrinsics: CameraIntrinsics, mount: MountGeometry):
+        self.cfg = cfg
+        self.ortho = ortho
+        self.intr = intrinsics
+        self.mount = mount
+        self._next_t_s = -math.inf
+        self.tried = 0
+        self.ok = 0
+        self.failures: dict[str, int] = {}
+        self.wall_s = 0.0
+
+    def register(self, frame: Frame, tel: TelemetryRecord, pixel_xy: Optional[np.ndarray]) -> Optional[RegistrationOutcome]:
+        """The outcome of registering ``frame`` (paired with ``tel``; ``pixel_xy`` the target's
+        detection or None), or None when no registration is due or the frame has no image."""
+        if frame.image is None or frame.capture_t_s < self._next_t_s:
+            return None
+        self._next_t_s = frame.capture_t_s + 1.0 / self.cfg.rate_hz - 1e-9
+        t0 = time.perf_counter()
+        out = self._try(frame.image, tel, pixel_xy)
+        self.wall_s += time.perf_counter() - t0
+        self.tried += 1
+        if out.ok:
+            self.ok += 1
+        else:
+            self.failures[out.status] = self.failures.get(out.status, 0) + 1
+        return out
+
+    def _try(self, image: np.ndarray, tel: TelemetryRecord, pixel_xy) -> RegistrationOutcome:
+        c = self.cfg
+        pos, att, gim = (np.asarray(v, float) for v in (tel.pos_ned_m, tel.att_rad, tel.gimbal_rad))
+        pred = predict_window(
+            self.ortho, pos, att, gim, self.intr, self.mount,
+            horizontal_sigma_m=c.horizontal_sigma_m, attitude_sigma_rad=math.radians(c.attitude_sigma_deg),
+            altitude_sigma_m=c.altitude_sigma_m, k_sigma=c.k_sigma,
+        )  # aligned by hand # fmt: skip
+        if pred.window is None:
+            return RegistrationOutcome(RegStatus.WINDOW_OFF_MAP.value)
+        reg = register(image, self.ortho, pred.window, features=c.features, min_inliers=c.min_inliers)
+        if not reg.ok:
+            return RegistrationOutcome(reg.status.value, reg.n_inliers)
+        ne = cov = None
+        down = 0.0
+        if pixel_xy is not None:
+            mp = map_point(reg, self.ortho, np.asarray(pixel_xy, float), c.pixel_sigma_px)
+            ne, cov, down = mp.ne_m[0], mp.cov_ne_m2[0], float(mp.down_m[0]) if np.isfinite(mp.down_m[0]) else 0.0
+        try:
+            prior = (R_cam_from_ned(att, gim)[0], camera_center_ned(pos, att, gim, self.mount)[0])
+            pose = camera_pose_from_registration(reg, self.ortho, self.intr, prior=prior)
+            v_pos, v_att = vehicle_pose_from_camera(pose, gim, self.mount)
+        except ValueError:
+            return RegistrationOutcome("pose_failed", reg.n_inliers, ne, cov, down)
+        if not (np.all(np.isfinite(v_pos)) and np.all(np.isfinite(v_att))):
+            return RegistrationOutcome("pose_failed", reg.n_inliers, ne, cov, down)
+        return RegistrationOutcome(RegStatus.OK.value, reg.n_inliers, ne, cov, down, v_pos, v_att)
+
+    def summary(self) -> dict:
+        """metrics.json's ``registration``: tries, successes, their share, failures by reason, wall time."""
+        return {
+            "tried": self.tried,
+            "ok": self.ok,
+            "ok_share": round(self.ok / self.tried, 4) if self.tried else None,
+            "failures": dict(sorted(self.failures.items())),
+            "wall_s": round(self.wall_s, 3),
+        }
