@@ -27,7 +27,7 @@ class MapRegistrationEstimator:
     def __init__(self, gate_sigma: Optional[float] = 5.0, min_fixes: int = 3, floor_sigma_m: float = 0.1):
         self.gate_sigma = param_number("gate_sigma", gate_sigma, gt=0, none_ok=True, what="Mahalanobis sigmas; null: no gate")
         self.min_fixes = param_int("min_fixes", min_fixes, 1, what="fixes before the gate acts")
-        self.floor_sigma_m = param_number("floor_sigma_m", floor_sigma_m, ge=0, what="m added in quadrature per fix")
+        self.floor_sigma_m = float(param_number("floor_sigma_m", floor_sigma_m, ge=0, what="m added in quadrature per fix") or 0.0)
         self.reset()
 
     def reset(self) -> None:

@@ -603,6 +603,9 @@ class RegistrationSpec(Strict):
     hold_s: float = Field(
         1.0, ge=0, le=60, description="registered_pose: frames between registrations take the last one's correction for this long, s"
     )
+    min_depression_deg: float = Field(
+        35.0, ge=0, le=89, description="register only the part of the frame this far below the horizon (0: the whole frame), deg"
+    )
 
 
 class LocalizationSpec(Strict):

@@ -9,6 +9,12 @@ orthophoto (:func:`localization.registration.register`) and gives, for a success
   position and attitude that, with the reported gimbal angles, reproduce it
   (:func:`vehicle_pose_from_camera`).
 
+Only the part of the frame seen at least ``min_depression_deg`` below the horizon (by the
+telemetry attitude; its bounding box) is registered: an oblique frame's far part is blurred and
+foreshortened, and would push the rectified footprint to a coarser pyramid level. (Seed 1 of
+kestrel_2005_map, 60 s, SIFT: 17 % of the tries registered with the whole frame, 48 % from 30 deg,
+76 % from 35, 43 % from 40.)
+
 It knows the world only through the frames, the telemetry and the map the operator carries
 (:class:`sim.ground.operator.OperatorKnowledge`, never the map's true georeference). Every try is
 counted, failures by reason (:class:`localization.registration.RegStatus`), for metrics.json.
@@ -16,6 +22,7 @@ counted, failures by reason (:class:`localization.registration.RegStatus`), for 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -50,6 +57,7 @@ class RegistrarConfig:
     k_sigma: float = 3.0
     pixel_sigma_px: float = 1.0
     hold_s: float = 1.0
+    min_depression_deg: float = 35.0  # register only the part of the frame seen this far below the horizon (0: all)
 
 
 @dataclass(frozen=True, eq=False)
@@ -105,8 +113,15 @@ class MapRegistrar:
     def _try(self, image: np.ndarray, tel: TelemetryRecord, pixel_xy) -> RegistrationOutcome:
         c = self.cfg
         pos, att, gim = (np.asarray(v, float) for v in (tel.pos_ned_m, tel.att_rad, tel.gimbal_rad))
+        x0, y0, x1, y1 = self._crop(att, gim)
+        intr = self.intr
+        if (x0, y0, x1, y1) != (0, 0, intr.width_px, intr.height_px):  # the crop is a camera of its own
+            image = np.ascontiguousarray(image[y0:y1, x0:x1])
+            intr = dataclasses.replace(intr, width_px=x1 - x0, height_px=y1 - y0, ox_px=intr.ox_px - x0, oy_px=intr.oy_px - y0)
+            if pixel_xy is not None:
+                pixel_xy = np.asarray(pixel_xy, float) - (x0, y0)
         pred = predict_window(
-            self.ortho, pos, att, gim, self.intr, self.mount,
+            self.ortho, pos, att, gim, intr, self.mount,
             horizontal_sigma_m=c.horizontal_sigma_m, attitude_sigma_rad=math.radians(c.attitude_sigma_deg),
             altitude_sigma_m=c.altitude_sigma_m, k_sigma=c.k_sigma,
         )  # aligned by hand # fmt: skip
@@ -122,13 +137,35 @@ class MapRegistrar:
             ne, cov, down = mp.ne_m[0], mp.cov_ne_m2[0], float(mp.down_m[0]) if np.isfinite(mp.down_m[0]) else 0.0
         try:
             prior = (R_cam_from_ned(att, gim)[0], camera_center_ned(pos, att, gim, self.mount)[0])
-            pose = camera_pose_from_registration(reg, self.ortho, self.intr, prior=prior)
+            pose = camera_pose_from_registration(reg, self.ortho, intr, prior=prior)
             v_pos, v_att = vehicle_pose_from_camera(pose, gim, self.mount)
         except ValueError:
             return RegistrationOutcome("pose_failed", reg.n_inliers, ne, cov, down)
         if not (np.all(np.isfinite(v_pos)) and np.all(np.isfinite(v_att))):
             return RegistrationOutcome("pose_failed", reg.n_inliers, ne, cov, down)
         return RegistrationOutcome(RegStatus.OK.value, reg.n_inliers, ne, cov, down, v_pos, v_att)
+
+    def _crop(self, att: np.ndarray, gim: np.ndarray) -> tuple[int, int, int, int]:
+        """(x0, y0, x1, y1) px: the bounding box of the image seen at least ``min_depression_deg``
+        below the horizon by the telemetry attitude (the whole image when that is off or too little)."""
+        k = self.intr
+        w, h = k.width_px, k.height_px
+        if self.cfg.min_depression_deg <= 0 or not (np.all(np.isfinite(att)) and np.all(np.isfinite(gim))):
+            return 0, 0, w, h
+        xs, ys = np.meshgrid(np.linspace(0, w - 1, 17), np.linspace(0, h - 1, 13))
+        q = np.c_[xs.ravel(), ys.ravel(), np.ones(xs.size)]
+        rays = (q @ np.linalg.inv(k.C).T) @ R_cam_from_ned(att, gim)[0]
+        dep = np.degrees(np.arcsin(rays[:, 2] / np.linalg.norm(rays, axis=1)))
+        keep = dep >= self.cfg.min_depression_deg
+        if keep.sum() < 4:
+            return 0, 0, w, h
+        px = q[keep, :2]
+        step_x, step_y = (w - 1) / 16.0, (h - 1) / 12.0
+        x0, x1 = int(max(0, px[:, 0].min() - step_x)), int(min(w, px[:, 0].max() + step_x + 1))
+        y0, y1 = int(max(0, px[:, 1].min() - step_y)), int(min(h, px[:, 1].max() + step_y + 1))
+        if x1 - x0 < w // 4 or y1 - y0 < h // 4:
+            return 0, 0, w, h
+        return x0, y0, x1, y1
 
     def summary(self) -> dict:
         """metrics.json's ``registration``: tries, successes, their share, failures by reason, wall time."""
