@@ -43,6 +43,7 @@ class Row:
     overrides: tuple[str, ...] = ()
     all_estimator: str = "bias_ls_crab"  # the estimator the ``all`` column reports
     moving: bool = False  # a moving target: the methods whose estimator assumes a fixed point are n/a
+    render: bool = False  # flown with the rendered camera (registration needs images); else analytic
 
 
 @dataclass(frozen=True)
@@ -54,6 +55,7 @@ class Method:
     # params a YAML flow mapping, e.g. "tri_heading=triangulation {heading_harmonics: 1}"
     estimators: tuple[str, ...] = ()
     stationary_only: bool = False  # its estimator models a fixed target point (n/a on a moving row)
+    registration_only: bool = False  # needs the map registration (a rendered row whose scenario has it)
 
 
 ROWS: tuple[Row, ...] = (
@@ -63,6 +65,8 @@ ROWS: tuple[Row, ...] = (
     Row("moving_target", "moving_target", all_estimator="cv_kalman", moving=True),
     Row("moving_target_5mps", "moving_target_fast", all_estimator="imm", moving=True),  # the orbit follows its imm
     Row("latency_0.5s", "thesis_orbit", ("telemetry.latency_s=0.5",)),
+    Row("kestrel_2005", "kestrel_2005"),
+    Row("kestrel_2005_map", "kestrel_2005_map", render=True),  # registration to the map: rendered frames
 )
 
 METHODS: tuple[Method, ...] = (
@@ -88,6 +92,10 @@ METHODS: tuple[Method, ...] = (
     ),
     Method("cv_kalman", (), "cv_kalman", ("cv_kalman",)),
     Method("imm", (), "imm", ("imm",)),
+    # the target's registered fixes (frames registered to the operator's map), information-weighted
+    Method("map_registration", (), "map_registration", ("map_registration",), stationary_only=True, registration_only=True),
+    # every observation with the registered pose instead of the telemetry's (true_average reported)
+    Method("registered_pose", ("localization.registered_pose=true",), registration_only=True),
 )
 ALL = "all"
 
@@ -222,7 +230,11 @@ def plan_cells(rows=ROWS, methods=METHODS, *, include_all: bool = True, fixed: t
             doc, source = None, None
         cols = list(methods)
         if include_all:
-            avail = [m for m in methods if _method_available(m) is None and not (row.moving and m.stationary_only)]
+            avail = [
+                m
+                for m in methods
+                if _method_available(m) is None and not (row.moving and m.stationary_only) and not (m.registration_only and not row.render)
+            ]
             kinds = tuple(dict.fromkeys(k for m in avail for k in m.estimators))
             ov = tuple(dict.fromkeys(o for m in avail for o in m.overrides))
             names = {_entry_name(k) for k in kinds}
@@ -241,6 +253,8 @@ def plan_cells(rows=ROWS, methods=METHODS, *, include_all: bool = True, fixed: t
             why = _method_available(m) if m.name != ALL else None
             if why is None and row.moving and m.stationary_only:
                 why = "its estimator assumes a stationary target"
+            if why is None and m.registration_only and not row.render:
+                why = "it needs frames registered to a map (a rendered row with localization.registration)"
             if why is None:
                 try:
                     scenario_from_document(doc, ov, str(source))
@@ -254,10 +268,10 @@ def plan_cells(rows=ROWS, methods=METHODS, *, include_all: bool = True, fixed: t
 FLIGHT_FAILED = "the flight failed"  # a cell run's failure that is its result (the flight left its envelope)
 
 
-def _cell_job(doc: dict, overrides: tuple, seed: int, estimator: str) -> float | None:
+def _cell_job(doc: dict, overrides: tuple, seed: int, estimator: str, render: bool = False) -> float | None:
     from sim.experiments.sweep import SweepPoint, row_failed, run_point, run_status
 
-    row = run_point(doc, SweepPoint(0, overrides + (f"seed={seed}",), (), seed), False)
+    row = run_point(doc, SweepPoint(0, overrides + (f"seed={seed}",), (), seed), render)
     if row_failed(row):
         raise RuntimeError(row["termination"])
     if run_status(row["termination"]) == "flight_failed":  # its figures are no result: a failed run of the cell
@@ -265,15 +279,18 @@ def _cell_job(doc: dict, overrides: tuple, seed: int, estimator: str) -> float |
     return row.get(f"{estimator}_final_error_m")
 
 
-def _group_job(doc: dict, overrides: tuple, seed: int, estimators: tuple[str, ...], separate: tuple[tuple, ...]) -> list:
+def _group_job(
+    doc: dict, overrides: tuple, seed: int, estimators: tuple[str, ...], separate: tuple[tuple, ...], render: bool = False
+) -> list:
     """One flight for several cells that fly alike (see :func:`flight_groups`): the final error of each
     cell's ``estimators[i]``. If that flight fails for a reason other than its envelope (an estimator
     raised, say), each cell is flown on its own with its own overrides ``separate[i]``, so that one
-    cell's failure is not the others'. Per cell: a float, None, or the exception of its run."""
+    cell's failure is not the others'. Per cell: a float, None, or the exception of its run. ``render``:
+    the rendered camera (the row's :attr:`Row.render`)."""
     from sim.experiments.sweep import SweepPoint, row_failed, run_point, run_status
 
     if len(estimators) > 1:
-        row = run_point(doc, SweepPoint(0, overrides + (f"seed={seed}",), (), seed), False)
+        row = run_point(doc, SweepPoint(0, overrides + (f"seed={seed}",), (), seed), render)
         if run_status(row.get("termination")) == "flight_failed":  # the same flight for every cell: failed for each
             return [RuntimeError(f"{FLIGHT_FAILED}: {row['termination']}") for _ in estimators]
         if not row_failed(row):
@@ -281,7 +298,7 @@ def _group_job(doc: dict, overrides: tuple, seed: int, estimators: tuple[str, ..
     out = []
     for ov, e in zip(separate, estimators):
         try:
-            out.append(_cell_job(doc, ov, seed, e))
+            out.append(_cell_job(doc, ov, seed, e, render))
         except Exception as exc:  # noqa: BLE001 (reported per cell, as map_unordered does per task)
             out.append(exc)
     return out
@@ -371,7 +388,8 @@ def run_comparison(
             else:
                 errs[ci].append(float(done[key]))
                 seeds_of[ci].append(s)
-    jobs, owner = _flights(cells, docs, range(seed_start, seed_start + seeds), done)
+    rendered = frozenset(r.name for r in rows if r.render)
+    jobs, owner = _flights(cells, docs, range(seed_start, seed_start + seeds), done, rendered)
     if on_plan is not None:
         on_plan(sum(len(o) for o in owner))
     for j, res in map_unordered(_group_job, jobs, workers=workers):
@@ -406,11 +424,14 @@ def run_comparison(
     return out
 
 
-def _flights(cells: list, docs: dict[str, dict], seed_range: range, done) -> tuple[list[tuple], list[list[int]]]:
+def _flights(
+    cells: list, docs: dict[str, dict], seed_range: range, done, rendered: frozenset = frozenset()
+) -> tuple[list[tuple], list[list[int]]]:
     """(the flights still to fly, the cells each one serves): the runs of :func:`flight_groups` not in
     ``done``, seed by seed (the progress bar's estimate holds from the first seed on), and within a seed
     the longest flights first (the batch fits of bias_ls cost about a flight each), so that the workers
-    do not end on long ones one by one."""
+    do not end on long ones one by one. ``rendered``: the rows flown with the rendered camera (their
+    jobs carry ``render=True`` as a sixth element)."""
     jobs, owner = [], []
     for overrides, members in flight_groups(cells, docs):
         for s in seed_range:
@@ -418,9 +439,9 @@ def _flights(cells: list, docs: dict[str, dict], seed_range: range, done) -> tup
             if not todo:
                 continue
             flight = overrides if len(todo) == len(members) or len(todo) > 1 else cells[todo[0]].overrides
-            jobs.append(
-                (docs[cells[todo[0]].row], flight, s, tuple(cells[ci].estimator for ci in todo), tuple(cells[ci].overrides for ci in todo))
-            )
+            ests, ovs = tuple(cells[ci].estimator for ci in todo), tuple(cells[ci].overrides for ci in todo)
+            job = (docs[cells[todo[0]].row], flight, s, ests, ovs)
+            jobs.append(job + (True,) if cells[todo[0]].row in rendered else job)
             owner.append(todo)
     order = sorted(range(len(jobs)), key=lambda j: (jobs[j][2], -_cost(cells, owner[j], jobs[j][1])))
     return [jobs[j] for j in order], [owner[j] for j in order]
