@@ -91,6 +91,8 @@ def _implementations() -> dict[str, dict[str, object]]:
         found["detector"][type(c.station.detector).__name__] = c.station.detector
         found["estimator"].update(c.station.estimators)
         found["geolocator"][type(c.station.geolocator).__name__] = c.station.geolocator
+        if c.station.registrar is not None:
+            found["registrar"][type(c.station.registrar).__name__] = c.station.registrar
 
     short = ["duration_s=5"]
     take(build(load_scenario("thesis_orbit", short), render=False))
@@ -106,6 +108,7 @@ def _implementations() -> dict[str, dict[str, object]]:
     take(build(load_scenario("moving_target_fast", short), render=False))  # cv_kalman, imm, triangulation
     rendered = build(load_scenario("thesis_orbit", short), render=True)
     take(rendered)
+    take(build(load_scenario("kestrel_2005_map", short), render=True))  # the map registrar
     found["camera"]["_Probe"] = _Probe(rendered.camera, built[0].camera, rendered.station.detector)
     found["vehicle"]["StaticVehicle"] = StaticVehicle(built[0].vehicle.state)
     found["recorder"]["NullRecorder"] = NullRecorder()
@@ -140,6 +143,7 @@ EXPECTED = {  # every implementation the module docstring of sim/roles.py names
     "recorder": {"NullRecorder", "Recorder", "RemoteRecorder"},
     "monitor": {"EnvelopeMonitor"},
     "faults": {"FaultSet"},
+    "registrar": {"MapRegistrar"},
 }
 
 
