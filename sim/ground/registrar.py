@@ -62,7 +62,8 @@ class RegistrarConfig:
 
 @dataclass(frozen=True, eq=False)
 class RegistrationOutcome:
-    """One registration try: ``status`` (a :class:`RegStatus` value, or ``pose_failed`` when the
+    """One registration try: ``status`` (a :class:`RegStatus` value; ``near_horizon`` or ``non_finite``
+    when no window could be predicted (:func:`predict_window`'s reason); ``pose_failed`` when the
     homography was found but PnP was not), ``n_inliers``; when ok: ``target_ne_m`` (2,) and
     ``target_cov_m2`` (2, 2) of the pixel given (None without one), ``target_down_m``, and the
     registered vehicle ``pos_ned_m`` (3,), ``att_rad`` (3,)."""
@@ -125,8 +126,8 @@ class MapRegistrar:
             horizontal_sigma_m=c.horizontal_sigma_m, attitude_sigma_rad=math.radians(c.attitude_sigma_deg),
             altitude_sigma_m=c.altitude_sigma_m, k_sigma=c.k_sigma,
         )  # aligned by hand # fmt: skip
-        if pred.window is None:
-            return RegistrationOutcome(RegStatus.WINDOW_OFF_MAP.value)
+        if pred.window is None:  # off the map, or the frame reaching the horizon / a non-finite pose: by name
+            return RegistrationOutcome(RegStatus.WINDOW_OFF_MAP.value if pred.reason == "off_map" else pred.reason)
         reg = register(image, self.ortho, pred.window, features=c.features, min_inliers=c.min_inliers)
         if not reg.ok:
             return RegistrationOutcome(reg.status.value, reg.n_inliers)
