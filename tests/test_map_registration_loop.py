@@ -120,3 +120,23 @@ def test_a_map_claimed_a_known_offset_away_moves_the_estimate_by_that_offset():
     _, est, truth = _fly(["duration_s=40"], offset)
     got = est[:2] - truth[:2]
     assert np.linalg.norm(got - offset) < 1.0, got  # within the registration's own error (well under a metre)
+
+
+def test_compare_has_the_map_rows_and_methods_and_keeps_the_other_rows():
+    from sim.experiments import compare as C
+    from sim.experiments.sweep import scenario_document
+
+    rows = C.select(["thesis_orbit", "kestrel_2005", "kestrel_2005_map"], C.ROWS, "rows")
+    methods = C.select(["thesis", "map_registration", "registered_pose"], C.METHODS, "methods")
+    cells = {(c.row, c.method): c for c in C.plan_cells(rows, methods)}
+    assert [r.render for r in rows] == [False, False, True]
+    for row in ("thesis_orbit", "kestrel_2005"):
+        assert not cells[(row, "map_registration")].available and not cells[(row, "registered_pose")].available
+        assert cells[(row, "all")].available
+        assert not any("registered_pose" in o or "map_registration" in o for o in cells[(row, "all")].overrides)
+    for m in ("thesis", "map_registration", "registered_pose", "all"):
+        assert cells[("kestrel_2005_map", m)].available, m
+    jobs, _ = C._flights(
+        list(cells.values()), {r.name: scenario_document(r.scenario)[0] for r in rows}, range(1), {}, frozenset({"kestrel_2005_map"})
+    )
+    assert {j[0]["name"]: len(j) == 6 and j[5] for j in jobs} == {"thesis_orbit": False, "kestrel_2005": False, "kestrel_2005_map": True}
