@@ -11,7 +11,7 @@ in the scenario schema yet (or do not validate), gives ``n/a (not available)`` c
 an error; the reason is kept in ``comparison.csv``'s ``note`` column.
 
 Each cell is the median and 95th percentile of the final horizontal error (m) of its estimator
-over the seeds (analytic camera).
+over the seeds (analytic camera; the rows of :attr:`Row.render`, e.g. kestrel_2005_map: rendered).
 
 The comparison's folder is resumable (:mod:`sim.harness.resume`, :data:`SPEC`): ``comparison.json``
 (:func:`manifest`) and ``runs.jsonl``, one line per cell run keyed by :func:`run_key`
@@ -510,6 +510,16 @@ def cells_frame(cells: list):
     return pd.DataFrame(rows)
 
 
+def _camera_text(row_names: list) -> str:
+    """How the rows saw: "analytic camera", or which rows were rendered (:attr:`Row.render`)."""
+    rendered = [r.name for r in ROWS if r.render and r.name in row_names]
+    if not rendered:
+        return "analytic camera"
+    if len(rendered) == len(row_names):
+        return "rendered camera"
+    return f"analytic camera; rendered: {', '.join(rendered)}"
+
+
 def markdown(cells: list, seeds: int, duration_s: float | None) -> str:
     rows = list(dict.fromkeys(c.row for c in cells))
     cols = list(dict.fromkeys(c.method for c in cells))
@@ -520,7 +530,7 @@ def markdown(cells: list, seeds: int, duration_s: float | None) -> str:
         f"Final horizontal error, median [95 % bootstrap interval] / 95th percentile over {seeds} seed(s) "
         f"({seed_range_text(cells)}), m"
         + (f", {duration_s:g} s runs" if duration_s else "")
-        + " (analytic camera). * : differs from the row's thesis cell on the same seeds (paired Wilcoxon "
+        + f" ({_camera_text(rows)}). * : differs from the row's thesis cell on the same seeds (paired Wilcoxon "
         "signed-rank, p < 0.05).",
         "",
         "| " + " | ".join(head) + " |",
