@@ -46,6 +46,10 @@ def test_every_estimator_kind_honours_the_contract(kind):
     assert isinstance(est, Estimator)
     assert est.estimate(0.0) is None  # nothing before data
     obs = _orbit_observations()
+    if kind == "map_registration":  # its input is the frame's registered fix (here: the exact point)
+        import dataclasses
+
+        obs = [dataclasses.replace(o, registered_ne_m=o.ground_ned_m[:2], registered_cov_m2=np.eye(2)) for o in obs]
     miss = observation_from(0.0, None, obs[0].telemetry, obs[0].intrinsics, obs[0].mount)
     est.update(miss)  # a frame without a detection changes nothing
     assert est.estimate(0.0) is None
