@@ -594,6 +594,9 @@ class RegistrationSpec(Strict):
     enabled: bool = Field(False, description="register frames to the map (rendered runs on a scene with a landscape only)")
     rate_hz: float = Field(1.0, gt=0, le=30, description="registrations per second (on the frames that arrive)")
     features: Literal["sift", "orb", "dense"] = Field("sift", description="what is matched (localization.registration.register)")
+    fallback: Optional[Literal["sift", "orb", "dense"]] = Field(
+        None, description="a second matcher, tried when features finds too few matches or inliers (null: none)"
+    )
     min_inliers: Optional[int] = Field(None, ge=5, le=10000, description="RANSAC inliers needed; null: 15 (keypoints) or 10 (dense)")
     horizontal_sigma_m: float = Field(6.0, ge=0, le=1000, description="1 sigma per axis of the telemetry position (window margin), m")
     attitude_sigma_deg: float = Field(4.0, ge=0, le=45, description="the telemetry attitude's assumed 1 sigma (window margin), deg")

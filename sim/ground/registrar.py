@@ -15,6 +15,11 @@ foreshortened, and would push the rectified footprint to a coarser pyramid level
 kestrel_2005_map, 60 s, SIFT: 17 % of the tries registered with the whole frame, 48 % from 30 deg,
 76 % from 35, 43 % from 40.)
 
+With ``fallback`` (e.g. ``dense`` after ``sift``), a try whose first matcher finds too few
+matches or inliers is matched again with the second; it counts once (the first matcher's failure
+when both fail). (Seed 1, 60 s: SIFT alone 76 %, with the dense fallback 87 %, about 16 ms per
+fallback.)
+
 It knows the world only through the frames, the telemetry and the map the operator carries
 (:class:`sim.ground.operator.OperatorKnowledge`, never the map's true georeference). Every try is
 counted, failures by reason (:class:`localization.registration.RegStatus`), for metrics.json.
@@ -50,6 +55,7 @@ class RegistrarConfig:
 
     rate_hz: float = 1.0
     features: str = "sift"
+    fallback: Optional[str] = None  # a second matcher, tried when the first finds too few matches or inliers
     min_inliers: Optional[int] = None
     horizontal_sigma_m: float = 6.0
     attitude_sigma_deg: float = 4.0
@@ -93,6 +99,7 @@ class MapRegistrar:
         self.tried = 0
         self.ok = 0
         self.failures: dict[str, int] = {}
+        self.ok_by_fallback = 0
         self.wall_s = 0.0
 
     def register(self, frame: Frame, tel: TelemetryRecord, pixel_xy: Optional[np.ndarray]) -> Optional[RegistrationOutcome]:
@@ -129,6 +136,11 @@ class MapRegistrar:
         if pred.window is None:  # off the map, or the frame reaching the horizon / a non-finite pose: by name
             return RegistrationOutcome(RegStatus.WINDOW_OFF_MAP.value if pred.reason == "off_map" else pred.reason)
         reg = register(image, self.ortho, pred.window, features=c.features, min_inliers=c.min_inliers)
+        if c.fallback is not None and reg.status in (RegStatus.TOO_FEW_MATCHES, RegStatus.TOO_FEW_INLIERS):
+            second = register(image, self.ortho, pred.window, features=c.fallback, min_inliers=c.min_inliers)
+            if second.ok:
+                self.ok_by_fallback += 1
+                reg = second
         if not reg.ok:
             return RegistrationOutcome(reg.status.value, reg.n_inliers)
         ne = cov = None
@@ -175,5 +187,6 @@ class MapRegistrar:
             "ok": self.ok,
             "ok_share": round(self.ok / self.tried, 4) if self.tried else None,
             "failures": dict(sorted(self.failures.items())),
+            **({"ok_by_fallback": self.ok_by_fallback} if self.cfg.fallback is not None else {}),
             "wall_s": round(self.wall_s, 3),
         }
