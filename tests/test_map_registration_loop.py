@@ -101,9 +101,10 @@ def _fly(overrides, offset_ne_m=None):
 
 @pytest.mark.slow
 def test_a_rendered_kestrel_2005_map_run_registers_and_beats_the_thesis_pipeline():
-    """60 s, seed 1 (a development seed): about 75-80 % of the tries register (the approach's first
-    seconds, the gimbal still searching, fail more); the registered fixes' average ends far under the
-    thesis pipeline, whose GPS error (about 10 m on this seed) no averaging removes."""
+    """60 s, seed 1 (a development seed): about 87 % of the tries register with the dense fallback
+    (76 % with SIFT alone; the approach's first seconds fail more), asserted >= 70 %; the registered
+    fixes' average ends far under the thesis pipeline, whose GPS error (about 10 m on this seed) no
+    averaging removes."""
     m, _, _ = _fly(["duration_s=60"])
     reg = m["registration"]
     assert reg["tried"] >= 45
