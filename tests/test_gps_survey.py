@@ -88,8 +88,8 @@ def test_the_survey_changes_no_flight_and_no_default_result():
     assert np.hypot(*off) > 0.1  # kestrel's GM error is metres
 
 
-def test_the_survey_stream_is_appended_at_the_end():
-    assert N_STREAMS == 12
+def test_the_survey_stream_is_appended_after_the_older_ones():
+    assert N_STREAMS >= 12  # 11: the survey (12: the orthophoto's georeferencing error, after it)
     old, new = np.random.SeedSequence(5).spawn(11), np.random.SeedSequence(5).spawn(N_STREAMS)[:11]
     assert all(np.array_equal(np.random.default_rng(a).random(4), np.random.default_rng(b).random(4)) for a, b in zip(old, new))
 

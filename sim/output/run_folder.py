@@ -270,6 +270,11 @@ def compute_metrics(result, table: "_Table | None" = None) -> dict:
     survey = scoring_metrics(result)  # scoring.truth gps_survey: the final errors against both truths
     if survey is not None:
         metrics["scoring"] = survey
+    reg = getattr(result, "registration", {}) or {}
+    if reg:  # map registration: tries, successes, failures by reason (only when it is on)
+        keys = list(metrics)
+        at = keys.index("analytic_camera_dropped") + 1
+        metrics = {k: metrics[k] for k in keys[:at]} | {"registration": dict(reg)} | {k: metrics[k] for k in keys[at:]}
     wind = wind_metrics(result, df)
     if wind is not None:  # after "estimators"
         keys = list(metrics)
