@@ -355,7 +355,7 @@ def test_the_truth_and_the_estimates_are_their_own_entity_listed_first_larger_th
     _, path, res, _ = hilly
     world = read_blueprint(path)["views"]["World (NED)"]
     assert world["query"][0] == "+ world/localization/**"
-    radius = lambda e: float(_column(path, e, "Points3D:radii", static=True)[0][0])  # noqa: E731
+    radius = lambda e: float(_column(path, e, "Points3D:radii", static=True)[0][0])  # noqa: E731 (a local shorthand)
     raw = max(radius("world/raw/used"), radius("world/raw/rejected"))
     assert radius("world/localization/truth") >= 2 * raw
     for name in res.estimator_names:

@@ -12,9 +12,9 @@ import pytest
 
 hypothesis = pytest.importorskip("hypothesis")
 from hypothesis import HealthCheck, given, settings  # noqa: E402 (after the importorskip)
-from hypothesis import strategies as st  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402 (after the importorskip)
 
-from sim.cli import main  # noqa: E402
+from sim.cli import main  # noqa: E402 (after the importorskip)
 
 TINY = ["--duration", "5"]
 COMMANDS = {

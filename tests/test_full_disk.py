@@ -54,7 +54,7 @@ def test_a_really_full_disk_ends_the_command_with_exit_1_not_a_hang(tmp_path, fi
         (disk / "pad").write_bytes(b"\0" * (fill_kb * 1024))
         out = disk / "run"
         cmd = [sys.executable, "-c", "from sim.cli import main; raise SystemExit(main())", "run", "thesis_orbit",
-               "--no-render", "--duration", "60", "--quiet", "--out", str(out)]  # fmt: skip
+               "--no-render", "--duration", "60", "--quiet", "--out", str(out)]  # the command as typed # fmt: skip
         p = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=120)  # a hang fails here
         assert p.returncode == 1, p.stderr
         assert "is full" in p.stderr and "internal error" not in p.stderr
@@ -84,7 +84,29 @@ def test_after_the_first_sigterm_a_second_one_ends_the_process(tmp_path, monkeyp
             os.kill(os.getpid(), signal.SIGTERM)
 
     res = fly_to_folder(load_scenario("thesis_orbit", ["duration_s=20"]), tmp_path / "r", render=False, recording=False,
-                        plots=False, progress=progress, sigterm=True)  # fmt: skip
+                        plots=False, progress=progress, sigterm=True)  # aligned by hand # fmt: skip
     assert res.status == "interrupted"
     assert seen and seen[0] == signal.SIG_DFL  # while the outputs were written: a second SIGTERM ends it
     assert signal.getsignal(signal.SIGTERM) == before  # restored after the run
+
+
+@pytest.mark.parametrize("kind", ["dangling", "loop"])
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["run", "thesis_orbit", "--no-render", "--duration", "3", "--quiet"],
+        ["sweep", "thesis_orbit", "--grid", "wind.steady.speed_mps=0", "--seeds", "1", "--duration", "3", "--quiet"],
+        ["budget", "thesis_orbit", "--seeds", "1", "--duration", "3", "--sources", "gps"],
+    ],
+    ids=["run", "sweep", "budget"],
+)
+def test_an_out_that_is_a_dangling_or_looping_symlink_is_an_input_error(tmp_path, kind, command, capsys):
+    """(#23) it was an internal error (FileExistsError) after the scenario had been read."""
+    from sim.cli import main
+
+    link = tmp_path / kind
+    link.symlink_to(tmp_path / "nowhere" if kind == "dangling" else link)
+    assert main([*command, "--out", str(link)]) == 2
+    err = capsys.readouterr().err
+    assert "is a symbolic link that" in err and ("loops" if kind == "loop" else "does not exist") in err
+    assert link.is_symlink() and not link.exists()  # left as it was

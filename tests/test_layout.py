@@ -183,3 +183,26 @@ def test_the_schema_checker_catches_a_schema_import(tmp_path):
     assert _schema_imports(bad) == [(3, "sim.config.scenario"), (4, "sim.config.faults_spec"), (5, "sim.config.motion_spec")]
     assert _schema_free("sim.sensors.gimbal") and _schema_free("sim.scene.motion") and _schema_free("sim.vehicle")
     assert not _schema_free("sim.scene.config") and not _schema_free("sim.scene.scene") and not _schema_free("sim.world")
+
+
+def _markers_without_reason(text: str) -> list[int]:
+    """Lines whose ``noqa`` or ``fmt: skip`` marker gives no reason (``# noqa: E501 (why)``, ``# why # fmt: skip``)."""
+    import re
+
+    bad = []
+    for n, line in enumerate(text.splitlines(), 1):
+        m = re.search(r"#\s*noqa(?::\s*[A-Z0-9, ]+)?(.*)$", line)
+        if m and not m.group(1).strip():
+            bad.append(n)
+        if re.search(r"#\s*fmt:\s*skip\s*$", line) and not re.search(r"#[^#]*\w[^#]*#\s*fmt:\s*skip\s*$", line):
+            bad.append(n)
+    return bad
+
+
+@pytest.mark.parametrize("path", [*_sources(), *sorted((ROOT / "tests").glob("*.py"))], ids=lambda p: str(p.relative_to(ROOT)))
+def test_every_noqa_and_fmt_skip_says_why(path):
+    assert _markers_without_reason(path.read_text()) == [], path.name
+
+
+def test_the_marker_reader_finds_a_bare_marker():
+    assert _markers_without_reason("x = 1  # noqa: E501\ny = 2  # fmt: skip\nz = 3  # noqa: E501 (a table)\n") == [1, 2]

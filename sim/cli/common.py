@@ -19,6 +19,26 @@ def out_path(text: str):
     return Path(text)
 
 
+def scenario_with_options(args) -> tuple:
+    """(the scenario ``args.scenario`` with ``--seed``, ``--duration`` and ``--set`` applied, where it came
+    from for messages)."""
+    from sim.config.errors import UavlocInputError
+    from sim.config.scenario import load_scenario, resolve_scenario_path
+
+    overrides = list(args.overrides)
+    if args.seed is not None:
+        if args.seed < 0:
+            raise UavlocInputError(f"--seed must be >= 0, got {args.seed}")
+        overrides.append(f"seed={args.seed}")
+    if args.duration is not None:
+        if not args.duration > 0:
+            raise UavlocInputError(f"--duration must be positive seconds, got {args.duration}")
+        overrides.append(f"duration_s={args.duration}")
+    scn = load_scenario(args.scenario, overrides)
+    with_set = f" (with --set {', '.join(overrides)})" if overrides else ""
+    return scn, str(resolve_scenario_path(args.scenario)) + with_set
+
+
 def check_run_options(args, *, min_seeds: int = 1, max_seeds: int = 100_000) -> None:
     """``--workers`` >= 1, ``--duration`` > 0 (if given), ``--seeds`` in range (if the command has them)."""
     workers = getattr(args, "workers", None)

@@ -7,7 +7,6 @@ import argparse
 import sys
 
 from sim.cli.common import out_path
-from sim.config.errors import UavlocInputError
 from sim.harness.run_folder import EXIT_CODES
 from sim.output.outdir import command_out_dir, default_out_dir  # noqa: F401  (tests import default_out_dir from here)
 
@@ -44,32 +43,14 @@ def add_parser(sub) -> None:
     p.set_defaults(func=main)
 
 
-def prepare(args) -> tuple:
-    """(the scenario with --seed, --duration and --set applied, where it came from for messages)."""
-    from sim.config.scenario import load_scenario, resolve_scenario_path
-
-    overrides = list(args.overrides)
-    if args.seed is not None:
-        if args.seed < 0:
-            raise UavlocInputError(f"--seed must be >= 0, got {args.seed}")
-        overrides.append(f"seed={args.seed}")
-    if args.duration is not None:
-        if not args.duration > 0:
-            raise UavlocInputError(f"--duration must be positive seconds, got {args.duration}")
-        overrides.append(f"duration_s={args.duration}")
-    scn = load_scenario(args.scenario, overrides)
-    with_set = f" (with --set {', '.join(overrides)})" if overrides else ""
-    return scn, str(resolve_scenario_path(args.scenario)) + with_set
-
-
 def main(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
-    from sim.cli.common import print_run_summary
+    from sim.cli.common import print_run_summary, scenario_with_options
     from sim.harness.run_folder import fly_to_folder
 
-    scn, source = prepare(args)
+    scn, source = scenario_with_options(args)
     out = args.out if args.out is not None else command_out_dir("run", scn.name)
     with Progress(
         TextColumn("[bold]{task.description}"),
@@ -94,25 +75,19 @@ def main(args: argparse.Namespace) -> int:
             force_option="--force",
             progress=lambda t, total: bar.update(task, completed=t),
         )
-    t = res.sim_time_s
+    t, err = res.sim_time_s, sys.stderr
     if res.status == "interrupted":  # said once, here (the top level would add its own "interrupted" line)
-        print(
-            f"uavloc run: interrupted at t = {t:.2f} s; partial outputs in {out}" if res.result is not None else "uavloc run: interrupted",
-            file=sys.stderr,
-        )
+        print(f"uavloc run: interrupted at t = {t:.2f} s; partial outputs in {out}" if res.result else "uavloc run: interrupted", file=err)
     elif res.status == "failed":
+        why = f"{type(res.error).__name__}: {res.error}{res.error_at}"
         print(
-            f"uavloc run: {scn.name} failed at t = {t:.2f} s: {type(res.error).__name__}: {res.error}"
-            f"{res.error_at}\n  partial outputs written to {out}; traceback in {res.error_log}",
-            file=sys.stderr,
+            f"uavloc run: {scn.name} failed at t = {t:.2f} s: {why}\n  partial outputs written to {out}; traceback in {res.error_log}",
+            file=err,
         )
     else:
         if not args.quiet:
             print_run_summary(res.metrics, out)
         if res.status == "flight_failed":
-            print(
-                f"uavloc run: the flight failed ({res.result.termination}) at t = {t:.2f} s; its figures "
-                f"are not a result (exit code {EXIT_FLIGHT_FAILED})",
-                file=sys.stderr,
-            )
+            what = f"the flight failed ({res.result.termination}) at t = {t:.2f} s"
+            print(f"uavloc run: {what}; its figures are not a result (exit code {EXIT_FLIGHT_FAILED})", file=err)
     return res.exit_code

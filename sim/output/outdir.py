@@ -111,6 +111,11 @@ def _writable(folder: Path) -> bool:
 def check_out_dir(out: Path, option: str = "--out") -> Path:
     """UavlocInputError unless ``out`` is (or can be created as) a writable folder."""
     out = Path(out)
+    for p in (out, *out.parents):  # a symbolic link on the way that leads nowhere (dangling, or a loop)
+        if p.is_symlink() and not p.exists():
+            where = os.readlink(p)
+            why = "loops" if Path(os.path.realpath(p)) == p or where == p.name else f"points to {where}, which does not exist"
+            raise UavlocInputError(f"{option} {out}: {p} is a symbolic link that {why}; give a folder path (or fix the link)")
     if out.exists() and not out.is_dir():
         raise UavlocInputError(f"{option} {out}: exists and is not a folder; give a folder path")
     anc = _nearest_existing(out)
