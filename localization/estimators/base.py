@@ -29,11 +29,14 @@ import inspect
 import math
 import re
 from dataclasses import dataclass
-from typing import Any, Callable, Optional, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Callable, Optional, Protocol, runtime_checkable
 
 import numpy as np
 
 from localization.geometry import CameraIntrinsics, MountGeometry
+
+if TYPE_CHECKING:
+    from localization.consider import FrameErrors
 
 
 @runtime_checkable
@@ -57,6 +60,10 @@ class Observation:
     the ray never met the ground. ``used`` says whether the frame passed the
     crosswind, slew and ray checks (the thesis filters take only used frames;
     other estimators may decide for themselves).
+
+    ``errors`` (:class:`localization.consider.FrameErrors`, or None): the error model the
+    scenario declares, and whether the station corrected this frame's heading with a wind
+    estimate; the built-in estimators' consider covariances read it, a plug-in may ignore it.
     """
 
     t_s: float
@@ -69,6 +76,7 @@ class Observation:
     ground_ned_m: Optional[np.ndarray]  # (3,) geolocated point, m NED
     used: bool
     arrival_t_s: Optional[float] = None  # when the frame reached the ground station (s)
+    errors: Optional[FrameErrors] = None  # the declared error model (consider covariances), or None
 
     @property
     def detected(self) -> bool:
@@ -94,11 +102,24 @@ class PointFilterEstimator:
     """Adapter: a 2-D point filter (``update(z | None, t_s)``, ``estimate``, ``covariance`` properties)
     as an :class:`Estimator`. It feeds the (north, east) of the ground point of each *used*
     observation and ``None`` otherwise; the estimate's down is that of the newest used ground point
-    (the ground model's height there, 0 on the flat-ground datum)."""
+    (the ground model's height there, 0 on the flat-ground datum).
+
+    Covariance: when the observations carry a declared error model (``obs.errors``) and the filter
+    is linear in its samples (it has a ``gain``, the K of its last update, or a ``window``), the
+    consider covariance of :mod:`localization.consider` (the declared errors propagated through the
+    filter's weights, per-run constants and the crab included); otherwise the filter's own
+    (:meth:`own_covariance`)."""
 
     def __init__(self, point_filter):
         self.filter = point_filter
+        self.reset_consider()
         self._down_m = 0.0
+
+    def reset_consider(self) -> None:
+        self._consider: Any = None  # RecursiveConsider, or a list of samples (windowed filters)
+        self._consider_off = False  # a used sample without consider terms: the filter's own covariance
+        self._last_fe: Any = None
+        self._model: Any = None
 
     def update(self, obs: Observation) -> None:
         z = obs.ground_ned_m if obs.used else None
@@ -107,16 +128,73 @@ class PointFilterEstimator:
         # The thesis's ground station time-stamps a sample when it processes it (the arrival time).
         t = obs.t_s if obs.arrival_t_s is None else obs.arrival_t_s
         self.filter.update(None if z is None else z[:2], t_s=t)  # update(None): a missed measurement
+        if z is not None and obs.errors is not None and not self._consider_off:
+            self._consider_update(obs)
+
+    def _consider_update(self, obs: Observation) -> None:
+        from localization.consider import RecursiveConsider, point_sample
+
+        fe = obs.errors
+        assert fe is not None
+        if not fe.model.declares_anything:
+            return
+        window = getattr(self.filter, "n", None) if getattr(self.filter, "windowed", False) else None
+        gain = getattr(self.filter, "gain", None)
+        if window is None and gain is None:  # the filter did not take z (gated), or is not linear
+            if not hasattr(self.filter, "gain"):
+                self._consider_off = True
+            return
+        s = point_sample(obs)
+        if s is None:
+            self._consider_off = True
+            return
+        if fe.heading_corrected:
+            self._last_fe = fe
+        if window is not None:
+            if self._consider is None:
+                self._consider = []
+            self._consider.append(s)
+            del self._consider[: max(0, len(self._consider) - int(window))]  # the filter's window
+            self._model = fe.model
+            return
+        if self._consider is None:
+            self._consider = RecursiveConsider(fe.model, 2, getattr(self.filter, "prior_covariance", None))
+        self._consider.add(np.asarray(gain, float), s, fe)
 
     def estimate(self, t_s: float) -> Optional[np.ndarray]:
         e = self.filter.estimate
         return None if e is None else np.array([e[0], e[1], self._down_m])
 
-    def covariance(self, t_s: float) -> Optional[np.ndarray]:
+    def own_covariance(self, t_s: float) -> Optional[np.ndarray]:
+        """The filter's own covariance (the sample scatter, or its model's P), without the consider terms."""
         return self.filter.covariance
+
+    def covariance(self, t_s: float) -> Optional[np.ndarray]:
+        c = self._consider
+        if self._consider_off or c is None or self.filter.estimate is None:
+            return self.filter.covariance
+        if isinstance(c, list):
+            from localization.consider import batch_terms, stack, wind_of
+
+            if not c:
+                return self.filter.covariance
+            n = len(c)
+            terms = batch_terms(np.eye(2) / n, np.ones(n), stack(c), self._model.gps_white_ne_m)
+            return terms.covariance(self._model, wind_of(self._model, self._last_fe))
+        return c.covariance() if c.n else self.filter.covariance
+
+    def consider_parts(self) -> Optional[dict]:
+        """The consider covariance split by source (diagnostics), or None."""
+        c = self._consider
+        if self._consider_off or c is None or isinstance(c, list) or not c.n:
+            return None
+        from localization.consider import wind_of
+
+        return c.terms().parts(c.model, wind_of(c.model, c._last))
 
     def reset(self) -> None:
         self.filter.reset()
+        self.reset_consider()
         self._down_m = 0.0
 
 
@@ -352,29 +430,30 @@ def observation_from(
     used: bool = True,
     ground_down_m: float = 0.0,
     arrival_t_s: Optional[float] = None,
+    errors: Optional[FrameErrors] = None,
 ) -> Observation:
     """The :class:`Observation` of one frame from its pixel (or None) and telemetry, with the
     flat-ground geolocation at ``ground_down_m`` (tests build them so)."""
     from localization.geometry import geolocate
 
     if pixel_xy is None:
-        return observation_from_geolocation(t_s, None, telemetry, intrinsics, mount, None, False, arrival_t_s)
+        return observation_from_geolocation(t_s, None, telemetry, intrinsics, mount, None, False, arrival_t_s, errors)
     px = np.asarray(pixel_xy, float).reshape(2)
     geo = geolocate(px, telemetry.pos_ned_m, telemetry.att_rad, telemetry.gimbal_rad, intrinsics, mount, ground_down_m=ground_down_m)
-    return observation_from_geolocation(t_s, px, telemetry, intrinsics, mount, geo, used, arrival_t_s)
+    return observation_from_geolocation(t_s, px, telemetry, intrinsics, mount, geo, used, arrival_t_s, errors)
 
 
 def observation_from_geolocation(
-    t_s, pixel_xy, telemetry, intrinsics, mount, geo, used: bool, arrival_t_s: Optional[float] = None
+    t_s, pixel_xy, telemetry, intrinsics, mount, geo, used: bool, arrival_t_s: Optional[float] = None, errors: Optional[FrameErrors] = None
 ) -> Observation:
     """The :class:`Observation` of one frame whose pixel was already geolocated (``geo``, one row)."""
     arrival = t_s if arrival_t_s is None else arrival_t_s
     if pixel_xy is None or geo is None:
-        return Observation(t_s, None, telemetry, intrinsics, mount, None, None, None, False, arrival)
+        return Observation(t_s, None, telemetry, intrinsics, mount, None, None, None, False, arrival, errors)
     origin = geo.camera_ned_m[0].copy()
     ray = geo.unscaled_ned_m[0] - origin
     norm = math.sqrt(ray.dot(ray))  # np.linalg.norm of a real vector: sqrt(x.dot(x)), without its dispatch
     ray_dir = ray / norm if np.isfinite(norm) and norm > 0 else None
     ok = bool(geo.valid[0])
     ground = geo.target_ned_m[0].copy() if ok else None
-    return Observation(t_s, pixel_xy, telemetry, intrinsics, mount, origin, ray_dir, ground, bool(used and ok), arrival)
+    return Observation(t_s, pixel_xy, telemetry, intrinsics, mount, origin, ray_dir, ground, bool(used and ok), arrival, errors)

@@ -41,6 +41,7 @@ class _Kalman2:
         self.H = np.zeros((dim_z, dim_x))
         self._alpha_sq = 1.0
         self._I = np.eye(dim_x)
+        self.K = np.zeros((dim_x, dim_z))
 
     def predict(self) -> None:
         dot = np.dot
@@ -61,6 +62,7 @@ class _Kalman2:
         PHT = dot(self.P, H.T)
         S = dot(H, PHT) + R
         K = dot(PHT, np.linalg.inv(S))
+        self.K = K  # (filterpy keeps it too)
         self.x = self.x + dot(K, y)
         I_KH = self._I - dot(K, H)
         self.P = dot(dot(I_KH, self.P), I_KH.T) + dot(dot(K, R), K.T)
@@ -140,7 +142,8 @@ class TrueAverage:
     """Mean of every sample so far (eq. 3.15), O(1) memory (Welford's running sums).
 
     ``covariance`` is the covariance of the mean, S / N with S the unbiased
-    sample covariance (defined from N = 2 on).
+    sample covariance (defined from N = 2 on). ``gain``: the weight of the last
+    sample, I / N (None after a missed one): the mean is x_N = (I - K) x_{N-1} + K z_N.
     """
 
     name = "true_average"
@@ -152,11 +155,14 @@ class TrueAverage:
         self.n = 0
         self._mean = np.zeros(2)
         self._m2 = np.zeros((2, 2))  # sum of outer products of deviations
+        self.gain: np.ndarray | None = None
 
     def update(self, z, t_s: float | None = None) -> np.ndarray | None:
         z = _as_point(z)
+        self.gain = None
         if z is not None:
             self.n += 1
+            self.gain = np.eye(2) / self.n
             delta = z - self._mean
             self._mean = self._mean + delta / self.n  # running form of (3.15)
             self._m2 = self._m2 + np.outer(delta, z - self._mean)
@@ -216,6 +222,7 @@ class MovingAverage:
     """
 
     name = "moving_average"
+    windowed = True  # equal weights on its n newest samples (localization.consider)
 
     def __init__(self, window: int | None = None, window_s: float | None = None) -> None:
         if (window is None) == (window_s is None):
@@ -356,12 +363,15 @@ class RecursiveLeastSquares:
 
     def reset(self) -> None:
         self.axes = (_RlsAxis(), _RlsAxis())  # X (north) and Y (east): "the same equations apply for Y"
+        self.gain: np.ndarray | None = None  # K of the last update: I / N (the true average's), None after a miss
 
     def update(self, z, t_s: float | None = None) -> np.ndarray | None:
         z = _as_point(z)
+        self.gain = None
         if z is not None:
             for axis, b in zip(self.axes, z):
                 axis.update(float(b))
+            self.gain = np.eye(2) / self.n
         return self.estimate
 
     @property
@@ -431,6 +441,7 @@ class KalmanFilter:
         self.kf = kf
         self.n = 0
         self.n_gated = 0
+        self.gain: np.ndarray | None = None  # K of the last update (None after a missed or gated one)
 
     def _gated(self, z: np.ndarray) -> bool:
         """True if gating is on, there is an estimate, and z's innovation is beyond the gate."""
@@ -442,6 +453,7 @@ class KalmanFilter:
 
     def update(self, z, t_s: float | None = None) -> np.ndarray | None:
         z = _as_point(z)  # Y of (3.34): x_cc + lambda (xbar_obj - x_cc), same for y
+        self.gain = None
         if z is not None and self._gated(z):
             self.n_gated += 1
             return self.estimate
@@ -449,7 +461,13 @@ class KalmanFilter:
             self.kf.predict()  # (3.35) P = P_old + Q  (x = F x_old = x_old)
             self.kf.update(z)  # (3.36) K = P (P + R)^-1; (3.37) x = x_old + K (Y - x_old); (3.38) P = (I - K) P
             self.n += 1  # (3.39)-(3.40) x_old = x, P_old = P: filterpy keeps them as kf.x, kf.P
+            self.gain = self.kf.K
         return self.estimate
+
+    @property
+    def prior_covariance(self) -> np.ndarray:
+        """P0: the covariance of the prior x0, whose weight (I - K_n) ... (I - K_1) the estimate keeps."""
+        return self.P0
 
     @property
     def estimate(self) -> np.ndarray | None:

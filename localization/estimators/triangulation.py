@@ -43,10 +43,20 @@ from typing import Optional
 
 import numpy as np
 
+from localization.consider import (
+    N_BIASES,
+    ErrorModel,
+    FrameErrors,
+    batch_terms,
+    ray_displacement_jacobian,
+    sample_of,
+    wind_of,
+)
 from localization.estimators.base import Observation, param_bool, param_int, param_number, register
 
 
 _MAX_HARMONICS = 3
+_CONSIDER = ("_cGB", "_cR", "_cGpos", "_cfix", "_cCu", "_cCL", "_cD", "_cCc")
 _COVERAGE_R = 0.25  # harmonics are fitted once |mean exp(i j chi)| <= this for every j (0.8 of an orbit)
 
 
@@ -141,6 +151,17 @@ class Triangulation:
         self._d0 = np.empty((cap, 3))
         self._chi = np.empty(cap)
         self._lev = np.empty((cap, 3))  # camera centre - reported position (m)
+        # consider terms per ray (localization.consider.Sample of the ray's miss at the target's range)
+        self._cGB = np.zeros((cap, 3, N_BIASES))
+        self._cR = np.zeros((cap, 3, 3))
+        self._cGpos = np.zeros((cap, 3, 2))
+        self._cfix = np.full(cap, np.nan)
+        self._cCu = np.zeros((cap, 3, 2))
+        self._cCL = np.zeros((cap, 3, 2))
+        self._cD = np.zeros((cap, 3))
+        self._cCc = np.zeros((cap, 3, 2))
+        self._model: Optional[ErrorModel] = None  # the declared errors (None: the own covariance)
+        self._last_fe: Optional[FrameErrors] = None  # the latest frame whose heading the station corrected
         self._theta = np.zeros(1 + 2 * self.heading_harmonics)  # c_0, a_1, b_1, ... (rad)
         self._schur = np.zeros((3, 3))  # A_pt A_tt^-1 A_tp of the last refit (covariance)
         self._start = 0  # first ray inside the window
@@ -163,9 +184,9 @@ class Triangulation:
         keep = slice(self._start, self._n)
         m = self._n - self._start
         cap = max(256, 2 * m + 2)
-        for name in ("_o", "_d", "_t", "_w", "_o0", "_d0", "_chi", "_lev"):
+        for name in ("_o", "_d", "_t", "_w", "_o0", "_d0", "_chi", "_lev", *_CONSIDER):
             old = getattr(self, name)
-            new = np.empty((cap,) + old.shape[1:])
+            new = np.zeros((cap,) + old.shape[1:]) if name in _CONSIDER else np.empty((cap,) + old.shape[1:])
             new[:m] = old[keep]
             setattr(self, name, new)
         self._n, self._start = m, 0
@@ -344,6 +365,8 @@ class Triangulation:
         self._o[i], self._d[i], self._t[i], self._w[i] = o, d, t, w
         if self.heading_harmonics:
             self._o0[i], self._d0[i], self._chi[i], self._lev[i] = o0, d0, chi, lev
+        elif obs.errors is not None:
+            self._consider_ray(i, obs, o)
         self._n += 1
         self._add(o, d, w)
         if self.window_s is not None:
@@ -356,6 +379,42 @@ class Triangulation:
             self._refit()
         else:
             self._p = self._solve()
+
+    def _consider_ray(self, i: int, obs: Observation, o_rel: np.ndarray) -> None:
+        """Ray ``i``'s consider terms: its miss across itself at the target's range (the current
+        estimate's, else its flat-ground point's), per unit of each declared error."""
+        fe = obs.errors
+        assert fe is not None
+        if not fe.model.declares_anything:
+            return
+        jac = fe.jacobian(obs)
+        if jac is None:
+            return
+        o, d, dO, dD = jac
+        if self._p is not None:
+            rng = float(d @ (self._p - o_rel))
+        elif obs.ground_ned_m is not None:
+            rng = float(np.linalg.norm(np.asarray(obs.ground_ned_m, float) - o))
+        else:
+            return  # no range to take the miss at (the first rays without a ground point): no terms
+        smp = sample_of(ray_displacement_jacobian(o, d, dO, dD, rng), obs, fe)
+        self._cGB[i], self._cR[i], self._cGpos[i], self._cfix[i] = smp.GB, smp.R, smp.Gpos, smp.fix
+        self._cCu[i], self._cCL[i], self._cD[i], self._cCc[i] = smp.Cu, smp.CL, smp.D, smp.Cc
+        self._model = fe.model
+        if fe.heading_corrected:
+            self._last_fe = fe
+
+    def _consider_cov(self) -> Optional[np.ndarray]:
+        """The consider covariance (3, 3) of the estimate: the declared errors of the rays in the
+        window through ``p = A^-1 sum w_i P_i q_i`` (module docstring of localization.consider)."""
+        m = self._model
+        if m is None or self.heading_harmonics:
+            return None
+        sl = slice(self._start, self._n)
+        arrays = {"GB": self._cGB[sl], "R": self._cR[sl], "Gpos": self._cGpos[sl], "fix": self._cfix[sl], "Cu": self._cCu[sl],
+                  "CL": self._cCL[sl], "D": self._cD[sl], "Cc": self._cCc[sl]}  # aligned by hand # fmt: skip
+        terms = batch_terms(np.linalg.inv(self._A), self._w[sl], arrays, m.gps_white_ne_m)
+        return terms.covariance(m, wind_of(m, self._last_fe))
 
     def _s2(self) -> float:
         """Residual variance per direction: sum w |r|^2 / (2 n - 3), floored (m^2)."""
@@ -374,7 +433,16 @@ class Triangulation:
         return None if self._p is None else self._p + self._ref
 
     def covariance(self, t_s: float) -> Optional[np.ndarray]:
-        """(3, 3) m^2 NED covariance of the estimate, or None before one."""
+        """(3, 3) m^2 NED covariance of the estimate, or None before one: the consider covariance of
+        the declared errors when the observations carry them (not with ``heading_harmonics``), else
+        :meth:`own_covariance`."""
+        if self._p is None:
+            return None
+        c = self._consider_cov()
+        return self._cov_rel() if c is None else c
+
+    def own_covariance(self, t_s: float) -> Optional[np.ndarray]:
+        """(3, 3) m^2: ``s^2 A^-1`` (the residual scatter), without the consider terms; None before an estimate."""
         return None if self._p is None else self._cov_rel()
 
     @property

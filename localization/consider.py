@@ -1,0 +1,545 @@
+"""Consider covariances: what the declared per-run errors do to an estimate (Schmidt-Kalman style).
+
+The thesis's filters report the scatter of their samples about their mean (S / N for the true
+average) or their own model's P (the Kalman filter's, with R = 100 I). Neither knows that every
+sample of a flight shares some errors: the attitude and altitude biases of Table 4.1, the GPS
+error (nearly constant over a flight), the gimbal servo bias, and, with the GPS course as
+heading, the crab angle. Their covariances shrink as 1 / N while the error does not
+(``uavloc nees``: mean NEES from 12 to 7000 before this module).
+
+A *consider* covariance (Schmidt's consider analysis, as in orbit determination) leaves the
+estimate alone and says what the declared errors do to it. Every built-in stationary estimator
+is, to first order, a linear combination of its samples, ``x = sum_i W_i z_i`` (``W_i``: ``I / N``
+for the true average, ``(I - K_n) ... (I - K_{i+1}) K_i`` for the Kalman filter, ``A^-1 w_i`` for
+the triangulation), and each sample's error is, to first order,
+
+    dz_i = G_i (B_i b + n_i) + (the heading's crab and the known errors below),
+
+with ``G_i`` the partial derivatives of the sample (its ground point, or its ray's miss at the
+target's range) with respect to the ten telemetry terms of :data:`TERMS` (thesis eq. 4.2: Table
+4.3's partials, at the sample's own geometry: :func:`ray_jacobian`), ``b`` the per-run constants
+(:data:`BIASES`, drawn once per flight, 1 sigma declared), ``B_i`` which of them reach this
+sample's terms (the static or the dynamic attitude set, by the record's ``dynamic`` flag), and
+``n_i`` the white errors (``N_i`` their covariance). Then
+
+    cov(x) = S_b diag(sigma_b^2) S_b^T + sum_i W_i G_i N_i G_i^T W_i^T + P_gps + P_crab + v v^T,
+    S_b = sum_i W_i G_i B_i,
+
+summed recursively, O(1) per sample, for a filter with a gain (:class:`RecursiveConsider`; the
+Kalman filter's prior x0 adds ``W_0 P0 W_0^T``, ``W_0 = (I - K_n) ... (I - K_1)``), or over the
+samples in its window (:func:`batch_terms`: the moving average, the triangulation). The filter's
+own covariance (its samples' scatter, or its model's P) is not used: what the errors are is
+what the scenario declares. The further terms:
+
+- ``P_gps``: GPS white noise is drawn per fix and held (predicted) until the next one, so the
+  samples of one fix share it: ``sum_f A_f diag(sigma^2) A_f^T``, ``A_f = sum_{i in f} W_i G_i[:, :2]``.
+- ``P_crab``: with the GPS course as heading the heading misses the nose by the crab angle, to
+  first order ``a_i^T w`` for the air-mass velocity ``w`` (:func:`heading_wind_gradient`; between
+  fixes the crab of the fix, whose course the gyro carries on). A sample whose heading the station
+  corrected with its wind estimate ``w_hat_i`` keeps ``a_i^T (w - w_hat_i)``; one taken before the
+  wind was determined (or with only a forecast) keeps the whole crab. With ``w - w_hat = L u``
+  (``L L^T`` the latest estimate's covariance, ``u`` standard normal; the estimates of a flight
+  share most of their fixes, so fully correlated) the error is ``M_u w_hat + (S_c + M_u L) u``,
+  ``M_u = sum_{uncorrected} W_i g_i a_i^T``, ``S_c = sum_{corrected} W_i g_i a_i^T L_i`` (g the
+  heading column of G). ``M_u w_hat`` is a crab the estimate keeps, of a size the station knows
+  (the early samples', or every sample's with only a forecast): it is considered as a term of
+  its own size (a known shape with a unit-normal scale), so that the covariance says how far off
+  the estimate may be, not where. And the wind triangle is the air velocity's heading, not the
+  nose's: the sideslip is taken as an error of the wind of ``crab_model_fraction`` of its speed,
+  per axis, on every GPS-course sample.
+- ``v v^T``: errors of a known size the station leaves uncorrected (:attr:`FrameErrors.systematic`:
+  the pairing with telemetry newer than the image, the nose's yaw off the air velocity in a banked
+  turn), ``v = sum_i W_i G_i s_i``, again a known shape with a unit-normal scale.
+
+What is declared is the scenario's documented error model (:class:`ErrorModel`, made by
+``sim.world.error_model_of`` from the scenario's ``telemetry``, ``gimbal`` and ``camera``
+sections and the operator's wind forecast), never a run's draw. It reaches the estimators through
+the :class:`localization.estimators.base.Observation`'s ``errors`` field (:class:`FrameErrors`:
+the model, and per frame the wind estimate its heading was corrected with and the known errors
+left in); a plug-in estimator may use it or not. Without it (``errors`` None), or when it declares
+nothing, a built-in estimator's covariance is its own, as before.
+
+Units: m, rad, px; NED. Pure: no ``sim`` import.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any, Optional
+
+import numpy as np
+
+from localization.geometry import CameraIntrinsics, MountGeometry, _gimbal_ray_to_ned, camera_center_ned
+
+# The ten telemetry terms of a sample (thesis eq. 4.2 / Table 4.1), in this order, as columns of
+# every Jacobian here: the reported position (north, east, down; m), attitude (roll, pitch, heading;
+# rad), the gimbal angles (azimuth, elevation; rad) and the pixel (x, y; px).
+TERMS: tuple[str, ...] = ("north_m", "east_m", "down_m", "roll_rad", "pitch_rad", "yaw_rad", "gimbal_az_rad", "gimbal_el_rad",
+                          "pixel_x_px", "pixel_y_px")  # aligned by hand # fmt: skip
+N_TERMS = len(TERMS)
+_STEP = np.array([1e-3, 1e-3, 1e-3, 1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-3, 1e-3])  # central-difference steps (exact to ~1e-9)
+
+# The per-run constants b, in this order (B_i maps them onto the terms of a sample).
+BIASES: tuple[str, ...] = ("gps_north_m", "gps_east_m", "altitude_m", "roll_rad", "pitch_rad", "yaw_rad", "roll_dynamic_rad",
+                           "pitch_dynamic_rad", "yaw_dynamic_rad", "gimbal_az_rad", "gimbal_el_rad")  # aligned by hand # fmt: skip
+N_BIASES = len(BIASES)
+
+
+_T3 = tuple[float, float, float]
+_T2 = tuple[float, float]
+
+
+@dataclass(frozen=True)
+class ErrorModel:
+    """The error model a scenario declares, as 1-sigma values (m, rad, px); 0 is "not declared".
+
+    Per-run constants (``*_bias*``): drawn once per flight (a Gauss-Markov error whose time constant
+    is long against the flight is one too, with its stationary sigma). ``attitude_bias_dynamic_rad``
+    applies to the records flagged ``dynamic`` (turns, accelerations), ``attitude_bias_rad`` to the
+    others; None: the same constants in both regimes. Attitude triples are (roll, pitch, heading).
+    White (``*_white*``): drawn per record (attitude, altitude), per frame (pixel) or per GPS fix
+    (``gps_white_ne_m``, held between fixes). ``heading_from_course``: the heading reported is the
+    GPS ground course, so it carries the crab angle: of the wind the station estimated (the
+    :class:`FrameErrors` of a corrected frame) or, for the frames no estimate corrected, of the
+    operator's forecast ``wind_forecast_ne_mps`` (air-mass velocity north, east, m/s; None: not
+    known, and then the crab of those frames is not in the covariance). ``airspeed_mps``: the
+    airspeed the crab is computed with where a record carries none. ``crab_model_fraction``: the
+    wind triangle's own error as a heading-from-course model (the nose is not the air velocity:
+    sideslip), as an error of the wind of this fraction of its speed, per axis, 1 sigma.
+    """
+
+    gps_bias_ne_m: _T2 = (0.0, 0.0)
+    altitude_bias_m: float = 0.0
+    attitude_bias_rad: _T3 = (0.0, 0.0, 0.0)
+    attitude_bias_dynamic_rad: Optional[_T3] = None
+    gimbal_bias_rad: _T2 = (0.0, 0.0)
+    gps_white_ne_m: _T2 = (0.0, 0.0)
+    altitude_white_m: float = 0.0
+    attitude_white_rad: _T3 = (0.0, 0.0, 0.0)
+    attitude_white_dynamic_rad: Optional[_T3] = None
+    pixel_white_px: float = 0.0
+    heading_from_course: bool = False
+    wind_forecast_ne_mps: Optional[_T2] = None
+    airspeed_mps: float = 13.0
+    crab_model_fraction: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("altitude_bias_m", "altitude_white_m", "pixel_white_px", "crab_model_fraction"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ValueError(f"ErrorModel.{name} must be a finite sigma >= 0, got {v!r}")
+        for name in ("gps_bias_ne_m", "attitude_bias_rad", "attitude_bias_dynamic_rad", "gimbal_bias_rad", "gps_white_ne_m",
+                     "attitude_white_rad", "attitude_white_dynamic_rad"):  # aligned by hand # fmt: skip
+            v = getattr(self, name)
+            if v is not None and not all(math.isfinite(x) and x >= 0.0 for x in v):
+                raise ValueError(f"ErrorModel.{name} must hold finite sigmas >= 0, got {v!r}")
+        if self.wind_forecast_ne_mps is not None and not all(math.isfinite(x) for x in self.wind_forecast_ne_mps):
+            raise ValueError(f"ErrorModel.wind_forecast_ne_mps must be finite, got {self.wind_forecast_ne_mps!r}")
+        if not (math.isfinite(self.airspeed_mps) and self.airspeed_mps > 0.0):
+            raise ValueError(f"ErrorModel.airspeed_mps must be > 0, got {self.airspeed_mps!r}")
+
+    def scaled(self, factor: float) -> ErrorModel:
+        """Every sigma times ``factor`` (the forecast wind unchanged)."""
+        f = float(factor)
+
+        def t(v):
+            return None if v is None else tuple(f * x for x in v)
+
+        return dataclasses.replace(
+            self, gps_bias_ne_m=t(self.gps_bias_ne_m), altitude_bias_m=f * self.altitude_bias_m,
+            attitude_bias_rad=t(self.attitude_bias_rad), attitude_bias_dynamic_rad=t(self.attitude_bias_dynamic_rad),
+            gimbal_bias_rad=t(self.gimbal_bias_rad), gps_white_ne_m=t(self.gps_white_ne_m), altitude_white_m=f * self.altitude_white_m,
+            attitude_white_rad=t(self.attitude_white_rad), attitude_white_dynamic_rad=t(self.attitude_white_dynamic_rad),
+            pixel_white_px=f * self.pixel_white_px,
+        )  # aligned by hand # fmt: skip
+
+    @property
+    def declares_anything(self) -> bool:
+        """Whether any sigma is declared, or a crab (a forecast, or the GPS course as heading)."""
+        return bool(np.any(self.bias_sigmas()) or np.any(self.white_variances(False)) or np.any(self.white_variances(True))
+                    or any(self.gps_white_ne_m) or self.heading_from_course)  # aligned by hand # fmt: skip
+
+    def bias_sigmas(self) -> np.ndarray:
+        """(N_BIASES,) sigma of each per-run constant, in :data:`BIASES` order."""
+        dyn = self.attitude_bias_rad if self.attitude_bias_dynamic_rad is None else self.attitude_bias_dynamic_rad
+        return np.array([*self.gps_bias_ne_m, self.altitude_bias_m, *self.attitude_bias_rad, *dyn, *self.gimbal_bias_rad], float)
+
+    def bias_map(self, dynamic: bool) -> np.ndarray:
+        """(N_TERMS, N_BIASES) B: the term perturbations a unit of each constant makes in a record
+        (``dynamic``: of the dynamic regime). An altitude error is minus a down error."""
+        B = np.zeros((N_TERMS, N_BIASES))
+        B[0, 0] = B[1, 1] = 1.0
+        B[2, 2] = -1.0
+        att = 6 if (dynamic and self.attitude_bias_dynamic_rad is not None) else 3
+        for k in range(3):
+            B[3 + k, att + k] = 1.0
+        B[6, 9] = B[7, 10] = 1.0
+        return B
+
+    def white_variances(self, dynamic: bool) -> np.ndarray:
+        """(N_TERMS,) variance of the per-record white error of each term (the GPS's is per fix: 0 here)."""
+        att = self.attitude_white_dynamic_rad if (dynamic and self.attitude_white_dynamic_rad is not None) else self.attitude_white_rad
+        v = np.zeros(N_TERMS)
+        v[2] = self.altitude_white_m**2
+        v[3:6] = np.square(att)
+        v[8:10] = self.pixel_white_px**2
+        return v
+
+
+@dataclass
+class FrameErrors:
+    """What an :class:`~localization.estimators.base.Observation` carries about its errors: the
+    declared ``model``, and whether the station corrected a GPS-course heading with a wind estimate
+    (``wind_ne_mps`` (2,) air-mass velocity, its covariance ``wind_cov`` (2, 2) in (m/s)^2, and
+    ``airspeed_mps`` the true airspeed it used; all None: not corrected), and ``systematic`` (10,)
+    the known-size errors of the frame's :data:`TERMS` that the station left uncorrected (the
+    pairing with telemetry newer than the image, the nose's yaw off the air velocity of a
+    GPS-course heading; None: none), considered as one term of their own size. Mutable only for
+    its cache: :meth:`jacobian` is computed once per frame for all the estimators that ask."""
+
+    model: ErrorModel
+    wind_ne_mps: Optional[np.ndarray] = None
+    wind_cov: Optional[np.ndarray] = None
+    airspeed_mps: Optional[float] = None
+    systematic: Optional[np.ndarray] = None
+    _cache: dict = field(default_factory=dict, repr=False, compare=False)
+
+    @property
+    def heading_corrected(self) -> bool:
+        return self.wind_ne_mps is not None
+
+    def jacobian(self, obs: Any):
+        """``(o, d, dO, dD)`` of ``obs``'s ray (:func:`ray_jacobian`), computed once; None without a ray."""
+        if "ray" not in self._cache:
+            ok = obs.pixel_xy is not None and obs.ray_dir_ned is not None
+            self._cache["ray"] = ray_jacobian(obs.pixel_xy, obs.telemetry, obs.intrinsics, obs.mount) if ok else None
+        return self._cache["ray"]
+
+    def wind_sqrt(self) -> np.ndarray:
+        """(2, 2) L with L L^T = ``wind_cov`` (zeros without one), computed once."""
+        if "L" not in self._cache:
+            self._cache["L"] = np.zeros((2, 2)) if self.wind_cov is None else _sqrtm_psd(np.asarray(self.wind_cov, float)[:2, :2])
+        return self._cache["L"]
+
+
+def _sqrtm_psd(P: np.ndarray) -> np.ndarray:
+    """A square root L (L L^T = P) of a symmetric positive semi-definite P (eigen-decomposition)."""
+    vals, vecs = np.linalg.eigh(0.5 * (P + P.T))
+    return vecs * np.sqrt(np.clip(vals, 0.0, None))
+
+
+def ray_jacobian(pixel_xy, telemetry, intrinsics: CameraIntrinsics, mount: MountGeometry):
+    """The ray of one sample and its partial derivatives with respect to the ten :data:`TERMS`.
+
+    Returns ``(o, d, dO, dD)``: the camera centre (3,) m NED, the unit line of sight (3,), and
+    their (3, 10) Jacobians (m per term unit; unit direction per term unit), by central
+    differences of :func:`localization.geometry.geolocate`'s line of sight and camera centre (one
+    vectorised evaluation of 21 rows). The lever arms of ``mount`` turn with the attitude and the
+    gimbal, so dO has attitude columns."""
+    x0 = np.concatenate([np.asarray(telemetry.pos_ned_m, float), np.asarray(telemetry.att_rad, float),
+                         np.asarray(telemetry.gimbal_rad, float), np.asarray(pixel_xy, float).reshape(2)])  # aligned by hand # fmt: skip
+    rows = np.concatenate([x0[None], x0 + np.diag(_STEP), x0 - np.diag(_STEP)])
+    k = intrinsics
+    # geolocate's line of sight (its C^-1 [x y 1] and the five rotations), without the ground
+    ray = _gimbal_ray_to_ned((rows[:, 8] - k.ox_px) / k.fx_px, (rows[:, 9] - k.oy_px) / k.fy_px, rows[:, 3:6], rows[:, 6:8])
+    d = ray / np.sqrt(np.einsum("ni,ni->n", ray, ray))[:, None]
+    o = rows[:, 0:3] if mount.is_zero else camera_center_ned(rows[:, 0:3], rows[:, 3:6], rows[:, 6:8], mount)
+    n = N_TERMS
+    dO = ((o[1 : n + 1] - o[n + 1 :]) / (2.0 * _STEP[:, None])).T
+    dD = ((d[1 : n + 1] - d[n + 1 :]) / (2.0 * _STEP[:, None])).T
+    return o[0].copy(), d[0].copy(), dO, dD
+
+
+def ground_jacobian(o: np.ndarray, d: np.ndarray, dO: np.ndarray, dD: np.ndarray, ground_down_m: float = 0.0) -> np.ndarray:
+    """(2, 10) partials of the (north, east) ground point ``o + lam d``, ``lam`` such that its down is
+    ``ground_down_m`` (a horizontal plane; on terrain, the plane through the sample's own point)."""
+    lam = (ground_down_m - o[2]) / d[2]
+    dlam = -(dO[2] + lam * dD[2]) / d[2]
+    return (dO + lam * dD + np.outer(d, dlam))[:2]
+
+
+def ray_displacement_jacobian(o: np.ndarray, d: np.ndarray, dO: np.ndarray, dD: np.ndarray, range_m: float) -> np.ndarray:
+    """(3, 10) partials of the ray's miss of a point at ``range_m`` along it, across the ray:
+    ``P (dO + range dD)`` with ``P = I - d d^T`` (what moves a least-squares intersection of rays)."""
+    P = np.eye(3) - np.outer(d, d)
+    return P @ (dO + range_m * dD)
+
+
+def heading_wind_gradient(telemetry, wind_ne_mps, airspeed_mps: float) -> np.ndarray:
+    """(2,) ``a``: the heading error of a GPS-course heading per m/s of air-mass velocity (north,
+    east) left uncorrected, to first order at ``wind_ne_mps``: ``reported - true ~ a^T (w - w_used)``.
+
+    With the fix's ground velocity ``v`` in the record (the station corrects with the air heading
+    ``atan2(v - w)``): ``a = [-d_e, d_n] / |d|^2``, ``d = v - w``; else from the course and the
+    airspeed: ``a = [-sin chi, cos chi] / (Va cos crab)``."""
+    w = np.asarray(wind_ne_mps, float)
+    v = np.asarray(getattr(telemetry, "gps_vel_ne_mps", (math.nan, math.nan)), float)
+    if v.shape == (2,) and np.all(np.isfinite(v)):
+        dv = v - w
+        n2 = float(dv @ dv)
+        if n2 > 1.0:
+            return np.array([-dv[1], dv[0]]) / n2
+    chi = float(telemetry.course_rad)
+    s, c = math.sin(chi), math.cos(chi)
+    ratio = max(-0.99, min(0.99, (s * w[0] - c * w[1]) / airspeed_mps))  # sin(crab) = w_left / Va
+    return np.array([-s, c]) / (airspeed_mps * math.sqrt(1.0 - ratio * ratio))
+
+
+# --- one sample's consider terms -------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Sample:
+    """One sample's consider terms for an estimate of dimension k (2: north, east; 3: with down).
+
+    ``GB`` (k, N_BIASES): ``G B`` (the sample's response to a unit of each per-run constant);
+    ``R`` (k, k): its white-error covariance ``G N G^T``; ``Gpos`` (k, 2): its response to the
+    GPS's north and east error (shared by the samples of one fix, ``fix``: the fix time, NaN when
+    not known: its own); ``Cu`` (k, 2): ``g a^T`` of a GPS-course heading the station did not
+    correct (g the heading column of G), else zeros; ``CL`` (k, 2): ``g a^T L`` of one it corrected
+    with a wind estimate of covariance ``L L^T``, else zeros (``Cc``: its ``g a^T``); ``D`` (k,):
+    ``G s`` of the frame's known uncorrected errors ``s`` (:attr:`FrameErrors.systematic`), else
+    zeros."""
+
+    GB: np.ndarray
+    R: np.ndarray
+    Gpos: np.ndarray
+    fix: float
+    Cu: np.ndarray
+    CL: np.ndarray
+    D: np.ndarray
+    Cc: np.ndarray
+
+
+def sample_of(G: np.ndarray, obs: Any, fe: FrameErrors) -> Sample:
+    """The consider terms of the sample whose (k, 10) Jacobian is ``G`` (ground point or ray miss)."""
+    m = fe.model
+    tel = obs.telemetry
+    dyn = bool(getattr(tel, "dynamic", False))
+    GB = G @ m.bias_map(dyn)
+    R = (G * m.white_variances(dyn)) @ G.T
+    k = G.shape[0]
+    Cu, CL, Cc = np.zeros((k, 2)), np.zeros((k, 2)), np.zeros((k, 2))
+    if m.heading_from_course:
+        g = G[:, 5]
+        if fe.heading_corrected:
+            assert fe.wind_ne_mps is not None
+            va = fe.airspeed_mps if fe.airspeed_mps is not None and math.isfinite(fe.airspeed_mps) else m.airspeed_mps
+            Cc = np.outer(g, heading_wind_gradient(tel, fe.wind_ne_mps, va))
+            CL = Cc @ fe.wind_sqrt()
+        else:
+            va = float(getattr(tel, "airspeed_mps", math.nan))
+            va = va if math.isfinite(va) and va > 1.0 else m.airspeed_mps
+            Cu = np.outer(g, heading_wind_gradient(_FixCourse(tel), (0.0, 0.0), va))  # the crab of the fix's course
+    fix = float(getattr(tel, "gps_fix_t_s", math.nan))
+    D = np.zeros(k) if fe.systematic is None else G @ np.asarray(fe.systematic, float)
+    return Sample(GB, R, G[:, 0:2].copy(), fix, Cu, CL, D, Cc)
+
+
+class _FixCourse:
+    """The course of a record's GPS fix (its ground velocity's direction; else the record's course): an
+    uncorrected GPS-course heading between fixes is the fix's course plus the gyro's heading change, so
+    it misses the nose by the crab of the fix, not of the predicted course. Linearised at no wind."""
+
+    def __init__(self, tel):
+        v = np.asarray(getattr(tel, "gps_vel_ne_mps", (math.nan, math.nan)), float)
+        ok = v.shape == (2,) and bool(np.all(np.isfinite(v))) and float(v @ v) > 1.0
+        self.course_rad = math.atan2(v[1], v[0]) if ok else float(tel.course_rad)
+
+
+def point_sample(obs: Any) -> Optional[Sample]:
+    """The consider terms of an observation's ground point (north, east), or None (no ray, no errors)."""
+    fe = getattr(obs, "errors", None)
+    if fe is None or obs.ground_ned_m is None:
+        return None
+    if "point" not in fe._cache:  # once per frame, for all the point filters
+        jac = fe.jacobian(obs)
+        if jac is None:
+            fe._cache["point"] = None
+        else:
+            o, d, dO, dD = jac
+            fe._cache["point"] = sample_of(ground_jacobian(o, d, dO, dD, float(obs.ground_ned_m[2])), obs, fe)
+    return fe._cache["point"]
+
+
+# --- combining samples into an estimate's covariance ---------------------------------------------
+
+
+@dataclass
+class Terms:
+    """The consider sums of one estimate (k the estimate's dimension): ``S_b`` (k, N_BIASES),
+    ``P_white`` and ``P_gps`` (k, k), ``M_u`` and ``S_c`` (k, 2) (the crab, see the module docstring),
+    ``P_prior`` (k, k) (a prior's share, the Kalman filter's x0)."""
+
+    S_b: np.ndarray
+    P_white: np.ndarray
+    P_gps: np.ndarray
+    M_u: np.ndarray
+    S_c: np.ndarray
+    P_prior: np.ndarray
+    v_sys: np.ndarray
+    M_c: np.ndarray
+
+    def covariance(self, model: ErrorModel, wind: Optional[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+        """(k, k) m^2: the total. ``wind``: (w_hat (2,), L (2, 2)) the latest wind the station used (or the
+        forecast with L = 0), or None: the crab of uncorrected samples is not known and left out."""
+        sb = self.S_b * model.bias_sigmas()
+        P = sb @ sb.T + self.P_white + self.P_gps + self.P_prior
+        v = self.v_sys
+        if wind is None:
+            P = P + self.S_c @ self.S_c.T
+        else:
+            w, L = wind
+            u = self.M_u @ w
+            T = self.S_c + self.M_u @ L
+            M = (self.M_u + self.M_c) * (model.crab_model_fraction * float(np.hypot(*w)))
+            P = P + np.outer(u, u) + T @ T.T + M @ M.T
+        P = P + np.outer(v, v)
+        return 0.5 * (P + P.T)
+
+    def parts(self, model: ErrorModel, wind) -> dict[str, np.ndarray]:
+        """The covariance split by source (for diagnostics): biases each, white, GPS per fix, crab, prior."""
+        sb = self.S_b * model.bias_sigmas()
+        out = {name: np.outer(sb[:, j], sb[:, j]) for j, name in enumerate(BIASES)}
+        out.update(white=self.P_white, gps_white=self.P_gps, prior=self.P_prior, systematic=np.outer(self.v_sys, self.v_sys))
+        if wind is None:
+            out["crab"] = self.S_c @ self.S_c.T
+        else:
+            w, L = wind
+            v, T = self.M_u @ w, self.S_c + self.M_u @ L
+            M = (self.M_u + self.M_c) * (model.crab_model_fraction * float(np.hypot(*w)))
+            out.update(crab_uncorrected=np.outer(v, v), crab_wind_estimate=T @ T.T, crab_model=M @ M.T)
+        return out
+
+
+def wind_of(model: ErrorModel, fe: Optional[FrameErrors]) -> Optional[tuple[np.ndarray, np.ndarray]]:
+    """The wind the crab of the uncorrected samples is computed with: the latest estimate the station
+    corrected with (``fe``), else the operator's forecast (no uncertainty), else None (not known)."""
+    if fe is not None and fe.heading_corrected:
+        assert fe.wind_ne_mps is not None
+        return np.asarray(fe.wind_ne_mps, float), fe.wind_sqrt()
+    if model.wind_forecast_ne_mps is not None:
+        return np.asarray(model.wind_forecast_ne_mps, float), np.zeros((2, 2))
+    return None
+
+
+class RecursiveConsider:
+    """The consider terms of a recursive linear estimate ``x_n = (I - K_n) x_{n-1} + K_n z_n`` (the true
+    average: K_n = I / n; the Kalman filter: its gain), O(1) per sample. ``prior_cov``: the covariance
+    of a prior ``x_0`` that the first gains do not fully replace (the Kalman filter's P0), or None."""
+
+    def __init__(self, model: ErrorModel, dim: int = 2, prior_cov: Optional[np.ndarray] = None):
+        self.model = model
+        k = self.dim = int(dim)
+        self.prior_cov = None if prior_cov is None else np.asarray(prior_cov, float)
+        self._W0 = np.eye(k)
+        self._S_b = np.zeros((k, N_BIASES))
+        self._P_w = np.zeros((k, k))
+        self._P_closed = np.zeros((k, k))  # the GPS white of the fixes before the current one
+        self._A_fix = np.zeros((k, 2))  # the current fix's weight in the estimate
+        self._fix: Optional[float] = None
+        self._M_u = np.zeros((k, 2))
+        self._S_c = np.zeros((k, 2))
+        self._v_sys = np.zeros(k)
+        self._M_c = np.zeros((k, 2))
+        self._last: Optional[FrameErrors] = None  # the latest frame whose heading was corrected
+        self.n = 0
+
+    def add(self, K: np.ndarray, s: Sample, fe: FrameErrors) -> None:
+        """A sample entered the estimate with gain ``K`` (k, k)."""
+        K = np.asarray(K, float)
+        if self.dim == 2 and K.shape == (2, 2):
+            (k00, k01), (k10, k11) = K.tolist()
+            if k01 == 0.0 and k10 == 0.0 and k00 == k11:  # k I (the true average's, an isotropic Kalman filter's)
+                self._add_scalar(k00, s, fe)
+                return
+        F = np.eye(self.dim) - K
+        sig2 = np.square(self.model.gps_white_ne_m)
+        if self._fix is None or not (s.fix == self._fix):  # a new fix (NaN: every sample its own)
+            self._P_closed = self._P_closed + (self._A_fix * sig2) @ self._A_fix.T
+            self._A_fix = np.zeros_like(self._A_fix)
+            self._fix = s.fix
+        self._P_closed = F @ self._P_closed @ F.T
+        self._A_fix = F @ self._A_fix + K @ s.Gpos
+        self._W0 = F @ self._W0
+        self._S_b = F @ self._S_b + K @ s.GB
+        self._P_w = F @ self._P_w @ F.T + K @ s.R @ K.T
+        self._M_u = F @ self._M_u + K @ s.Cu
+        self._S_c = F @ self._S_c + K @ s.CL
+        self._v_sys = F @ self._v_sys + K @ s.D
+        self._M_c = F @ self._M_c + K @ s.Cc
+        if fe.heading_corrected:
+            self._last = fe
+        self.n += 1
+
+    def _add_scalar(self, k: float, s: Sample, fe: FrameErrors) -> None:
+        """:meth:`add` with K = k I, in scalar products (the same sums)."""
+        f = 1.0 - k
+        if self._fix is None or not (s.fix == self._fix):
+            sig2 = np.square(self.model.gps_white_ne_m)
+            self._P_closed = self._P_closed + (self._A_fix * sig2) @ self._A_fix.T
+            self._A_fix = np.zeros_like(self._A_fix)
+            self._fix = s.fix
+        self._P_closed = (f * f) * self._P_closed
+        self._A_fix = f * self._A_fix + k * s.Gpos
+        self._W0 = f * self._W0
+        self._S_b = f * self._S_b + k * s.GB
+        self._P_w = (f * f) * self._P_w + (k * k) * s.R
+        self._M_u = f * self._M_u + k * s.Cu
+        self._S_c = f * self._S_c + k * s.CL
+        self._v_sys = f * self._v_sys + k * s.D
+        self._M_c = f * self._M_c + k * s.Cc
+        if fe.heading_corrected:
+            self._last = fe
+        self.n += 1
+
+    def terms(self) -> Terms:
+        sig2 = np.square(self.model.gps_white_ne_m)
+        P_gps = self._P_closed + (self._A_fix * sig2) @ self._A_fix.T
+        prior = np.zeros((self.dim, self.dim)) if self.prior_cov is None else self._W0 @ self.prior_cov @ self._W0.T
+        S_b, P_w, M_u, S_c, v_sys, M_c = (a.copy() for a in (self._S_b, self._P_w, self._M_u, self._S_c, self._v_sys, self._M_c))
+        return Terms(S_b, P_w, P_gps, M_u, S_c, prior, v_sys, M_c)
+
+    def covariance(self) -> np.ndarray:
+        return self.terms().covariance(self.model, wind_of(self.model, self._last))
+
+
+def batch_terms(M: np.ndarray, w: np.ndarray, samples: dict[str, np.ndarray], gps_white_ne_m) -> Terms:
+    """The consider sums of an estimate ``x = M sum_i w_i z_i`` (M (k, k) common, w (n,) per sample)
+    from stacked sample arrays ``samples``: ``GB`` (n, k, N_BIASES), ``R`` (n, k, k), ``Gpos`` (n, k, 2),
+    ``fix`` (n,), ``Cu``, ``CL`` (n, k, 2). O(n)."""
+    w = np.asarray(w, float)
+    k = M.shape[0]
+    if w.size == 0:
+        z = np.zeros((k, 2))
+        return Terms(np.zeros((k, N_BIASES)), np.zeros((k, k)), np.zeros((k, k)), z, z.copy(), np.zeros((k, k)), np.zeros(k), z.copy())
+    S_b = M @ np.einsum("n,nij->ij", w, samples["GB"])
+    P_w = M @ np.einsum("n,nij->ij", w * w, samples["R"]) @ M.T
+    fix = np.asarray(samples["fix"], float)
+    fix = np.where(np.isfinite(fix), fix, -1.0 - np.arange(fix.size))  # NaN: each its own
+    _, group = np.unique(fix, return_inverse=True)
+    A = np.zeros((int(group.max()) + 1, k, 2))
+    np.add.at(A, group, w[:, None, None] * samples["Gpos"])
+    sig2 = np.square(np.asarray(gps_white_ne_m, float))
+    P_gps = M @ np.einsum("fij,j,fkj->ik", A, sig2, A) @ M.T
+    M_u = M @ np.einsum("n,nij->ij", w, samples["Cu"])
+    S_c = M @ np.einsum("n,nij->ij", w, samples["CL"])
+    v_sys = M @ (w @ samples["D"])
+    M_c = M @ np.einsum("n,nij->ij", w, samples["Cc"])
+    return Terms(S_b, P_w, P_gps, M_u, S_c, np.zeros((k, k)), v_sys, M_c)
+
+
+def stack(samples: list[Sample]) -> dict[str, np.ndarray]:
+    """The arrays :func:`batch_terms` takes, from a list of samples."""
+    return {
+        "GB": np.array([s.GB for s in samples]),
+        "R": np.array([s.R for s in samples]),
+        "Gpos": np.array([s.Gpos for s in samples]),
+        "fix": np.array([s.fix for s in samples], float),
+        "Cu": np.array([s.Cu for s in samples]),
+        "CL": np.array([s.CL for s in samples]),
+        "D": np.array([s.D for s in samples]),
+        "Cc": np.array([s.Cc for s in samples]),
+    }
