@@ -35,6 +35,7 @@ stay identical.
 from __future__ import annotations
 
 import dataclasses
+import math
 import types
 import typing
 from dataclasses import dataclass
@@ -177,6 +178,105 @@ def station_config_of(scn: Scenario):
         gps_predicts_between_fixes=scn.telemetry.flown_gps_predict, yaw_from_bank=loc.yaw_from_bank,
         arc_prediction=loc.arc_prediction, orbit_weighting=loc.orbit_weighting,
     )  # aligned by hand # fmt: skip
+
+
+def _process_sigmas(ep, duration_s: float) -> tuple[float, float]:
+    """(per-run sigma, white sigma) of an error process over a flight of ``duration_s``: its bias,
+    Gauss-Markov (stationary sigma: its time constant is long against a flight, or the estimate
+    sees its newest value) and random walk (its spread at the end) as one constant."""
+    const = math.sqrt(ep.bias_sigma**2 + ep.gauss_markov.sigma**2 + ep.random_walk_sigma_per_sqrt_s**2 * duration_s)
+    return const, float(ep.white_sigma)
+
+
+def error_model_of(scn: Scenario):
+    """The error model ``scn`` declares (:class:`localization.consider.ErrorModel`), for the estimators'
+    consider covariances: the 1-sigma values of its documented model, never a run's draw.
+
+    - ``telemetry.model: table_4_1``: Table 4.1's keys (``gps.horizontal_m``, ``baro_altitude_m``,
+      ``attitude.static_deg`` / ``dynamic_deg``: noise and per-run bias sigmas; the attitude's for
+      roll, pitch and heading). With the GPS course as heading the course stands where the thesis's
+      psi stood, so Table 4.1's psi sigmas stay declared for it (the thesis read its 5 deg as the
+      uncertainty of the heading it used), and the crab comes on top.
+    - ``process``: each process's bias, Gauss-Markov and random walk (over ``duration_s``) as a
+      per-run constant, its white sigma as white.
+    - ``sensors``: the GPS's and the baro's processes so; the attitude the onboard estimator makes
+      of its sensors, to first order: roll and pitch off by the accelerometer's constant errors over
+      g (bias and Gauss-Markov), roll also by the pitot's constant error through the centripetal
+      compensation in the orbit's bank (``dVa / Va tan(bank)``, ``dVa / Va = dq / (2 q)``); a GPS-course
+      heading white by the velocity noise over the airspeed (its constant errors: the crab).
+    - ``gimbal.bias_sigma_deg`` for both servos, ``camera.pixel_noise_px`` for the pixel.
+    - the crab when the heading is the GPS course (also the sensors' estimator heading without a
+      magnetometer, which the GPS course corrects): the station's wind estimate per frame, or the
+      operator's ``wind_forecast`` for the frames no estimate corrected.
+    Not declared (no sigma in the schema): the camera's calibration and distortion, the mount
+    misalignment, the latency and clock, the map's height errors."""
+    from localization.consider import ErrorModel
+    from localization.wind import wind_from_meteo
+
+    t = scn.telemetry
+    rad = math.pi / 180.0
+    dur = float(scn.duration_s)
+    heading = t.flown_heading_source
+    if t.model == "sensors":
+        sen = t.sensors.sensors
+        gps_c, gps_w = _process_sigmas(sen.gps.horizontal_error_m, dur)
+        alt_c, alt_w = _process_sigmas(sen.baro.error_m, dur)
+        acc = sen.accel.error_mps2
+        tilt = math.hypot(acc.bias_sigma, acc.gauss_markov.sigma) / 9.80665
+        va = scn.mission.airspeed_mps
+        q_pa = 0.5 * sen.pitot.air_density_kgpm3 * va * va
+        dva = math.hypot(sen.pitot.error_pa.bias_sigma, sen.pitot.error_pa.gauss_markov.sigma) / (2.0 * q_pa)
+        tan_bank = va * va / (9.80665 * scn.mission.orbit.radius_m)
+        course = t.sensors.heading == "gps_course" or (t.sensors.heading == "estimator" and not sen.magnetometer.enabled)
+        heading = "gps_course" if course else heading
+        head_w = sen.gps.velocity_error_mps.white_sigma / va if course else 0.0
+        att_b: tuple[float, float, float] = (math.hypot(tilt, dva * tan_bank), tilt, 0.0)
+        att_w: tuple[float, float, float] = (0.0, 0.0, head_w)
+        att_bd = att_wd = None
+        gps_b, gps_wh = (gps_c, gps_c), (gps_w, gps_w)
+    else:
+        p = process_telemetry_config_spec(t)
+        n_c, n_w = _process_sigmas(p.gps.north_error_m, dur)
+        e_c, e_w = _process_sigmas(p.gps.east_error_m, dur)
+        alt_c, alt_w = _process_sigmas(p.baro_altitude_error_m, dur)
+        gps_b, gps_wh = (n_c, e_c), (n_w, e_w)
+
+        def axes(a):
+            r, pi, h = (_process_sigmas(x, dur) for x in (a.roll_error_deg, a.pitch_error_deg, a.heading_error_deg))
+            return (r[0] * rad, pi[0] * rad, h[0] * rad), (r[1] * rad, pi[1] * rad, h[1] * rad)
+
+        att_b, att_w = axes(p.attitude.static)
+        att_bd, att_wd = axes(p.attitude.dynamic) if p.attitude.dynamic is not None else (None, None)
+        heading = p.heading_source
+    if heading == "true":  # the true heading: no heading error at all
+        att_b, att_w = (att_b[0], att_b[1], 0.0), (att_w[0], att_w[1], 0.0)
+        att_bd = None if att_bd is None else (att_bd[0], att_bd[1], 0.0)
+        att_wd = None if att_wd is None else (att_wd[0], att_wd[1], 0.0)
+    f = scn.operator.wind_forecast
+    forecast = None if f is None else tuple(float(x) for x in wind_from_meteo(f.speed_mps, f.from_deg))
+    g = scn.gimbal.bias_sigma_deg * rad
+    return ErrorModel(
+        gps_bias_ne_m=gps_b, altitude_bias_m=alt_c, attitude_bias_rad=att_b, attitude_bias_dynamic_rad=att_bd,
+        gimbal_bias_rad=(g, g), gps_white_ne_m=gps_wh, altitude_white_m=alt_w, attitude_white_rad=att_w,
+        attitude_white_dynamic_rad=att_wd, pixel_white_px=float(scn.camera.pixel_noise_px),
+        heading_from_course=heading == "gps_course", wind_forecast_ne_mps=forecast,  # type: ignore[arg-type]
+        airspeed_mps=float(scn.mission.airspeed_mps), crab_model_fraction=CRAB_MODEL_FRACTION,
+    )  # aligned by hand # fmt: skip
+
+
+# The wind triangle's error as a model of the nose's heading (localization.consider.ErrorModel.crab_model_fraction):
+# after the crab and the yaw of the nose off the air velocity in a bank, the GPS-course heading still misses the
+# Zagi's nose by its sideslip, a first harmonic of the course of 0.56 deg in thesis_orbit's 2.24 m/s wind and
+# 1.15 deg in crosswind's 5 m/s (the same in every seed: 5.7 % and 5.2 % of the wind speed as an error of the
+# wind; measured on the tuning seeds 3 and 7 with every telemetry error off), declared as 6 % per axis.
+CRAB_MODEL_FRACTION = 0.06
+
+
+def process_telemetry_config_spec(tel):
+    """The ``telemetry.process`` section, or (null) the Table 4.1 keys as one (the schema object)."""
+    from sim.config.error_spec import ProcessTelemetrySpec
+
+    return tel.process or ProcessTelemetrySpec.from_table_4_1(tel)
 
 
 def geolocator_of(scn: Scenario, intrinsics: CameraIntrinsics, mount: MountGeometry, operator) -> roles.Geolocator:
@@ -405,6 +505,7 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
         undistort=cam_err["undistort"],
         operator=operator,
         wind_estimator=wind_estimator,
+        error_model=error_model_of(scn),
     )
     scoring = Scoring(truth_ned, recorder, believed, estimators, sw, motion=moving)
     monitor = None
@@ -544,10 +645,9 @@ def video_link_config_of(tel):
 def process_telemetry_config(tel):
     """The :class:`sim.sensors.sensor_telemetry.ProcessTelemetryConfig` of a scenario ``telemetry`` section:
     its ``process`` section, or (null) its Table 4.1 keys as one (``ProcessTelemetrySpec.from_table_4_1``)."""
-    from sim.config.error_spec import ProcessTelemetrySpec
     from sim.sensors.sensor_telemetry import ProcessTelemetryConfig
 
-    return frozen_config(ProcessTelemetryConfig, tel.process or ProcessTelemetrySpec.from_table_4_1(tel))
+    return frozen_config(ProcessTelemetryConfig, process_telemetry_config_spec(tel))
 
 
 def wind_config_of(wind):

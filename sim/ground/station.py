@@ -40,6 +40,7 @@ from localization.estimators.base import (
     Observation,
     observation_from_geolocation,
 )
+from localization.consider import ErrorModel, FrameErrors
 from localization.geometry import CameraIntrinsics, Geolocation, MountGeometry, wrap_pi
 from localization.wind import (
     EqualAngleSampler,
@@ -179,6 +180,7 @@ class GroundStation:
         undistort: Optional[Callable[[np.ndarray], np.ndarray]] = None,
         operator: Optional[OperatorKnowledge] = None,
         wind_estimator: Optional[WindEstimator] = None,
+        error_model: Optional[ErrorModel] = None,
     ):
         self.cfg = cfg
         self.undistort = undistort  # believed lens model: detected pixel -> ideal pixel (camera.distortion)
@@ -205,6 +207,8 @@ class GroundStation:
         self.detections = 0
         self.n_used = 0
         self.first_sample_t_s: Optional[float] = None
+        self.error_model = error_model  # the declared errors the observations carry (consider covariances)
+        self._prev_tel: Optional[TelemetryRecord] = None  # the previous frame's record (turn rate)
         self.wind_estimator = wind_estimator  # localization.wind: estimate
         self.wind: Optional[WindEstimate] = None  # the current wind estimate, once determined
         self._last_fix_t_s = -math.inf
@@ -271,6 +275,44 @@ class GroundStation:
             mid = air_fix + half
             pos[:2] = fix_ne + w.wind_ne_mps * dt + chord * np.array([math.cos(mid), math.sin(mid)])
         return dataclasses.replace(tel, att_rad=att, pos_ned_m=pos)
+
+    def _frame_errors(self, received: TelemetryRecord, used: TelemetryRecord, capture_t_s: float) -> Optional[FrameErrors]:
+        """What the frame's Observation says of its errors: the declared model, the wind estimate the
+        heading was corrected with (``used`` is not ``received``), and the known errors the station
+        leaves in (:meth:`_systematic`); None without a model."""
+        if self.error_model is None:
+            return None
+        sys_terms = self._systematic(received, used, capture_t_s)
+        w = self.wind
+        if used is received or w is None:
+            return FrameErrors(self.error_model, systematic=sys_terms)
+        va = w.airspeed_scale * float(getattr(used, "airspeed_mps", math.nan))
+        return FrameErrors(self.error_model, np.asarray(w.wind_ne_mps, float), np.asarray(w.wind_covariance, float), va, sys_terms)
+
+    def _systematic(self, received: TelemetryRecord, used: TelemetryRecord, capture_t_s: float) -> np.ndarray:
+        """(10,) the known-size errors of the frame's telemetry terms (localization.consider.TERMS) that the
+        station does not correct: the telemetry is ``dt = tel.t_s - capture`` newer than the image (the
+        pairing of ``telemetry.latency_s``), so its position is ahead by the ground velocity times dt
+        and its heading by the heading's rate times dt (from the previous frame's record); a GPS-course
+        heading is the direction of the air velocity (crab-corrected) or of the ground velocity, not of
+        the nose, which yaws off the air velocity in a banked turn (``yaw_off_air_velocity_rad``,
+        unless ``yaw_from_bank`` added it)."""
+        out = np.zeros(10)
+        prev, self._prev_tel = self._prev_tel, used
+        dt = float(received.t_s) - float(capture_t_s)
+        if math.isfinite(dt) and dt != 0.0:
+            v = np.asarray(getattr(received, "gps_vel_ne_mps", (math.nan, math.nan)), float)
+            if not np.all(np.isfinite(v)):
+                assert self.error_model is not None
+                c = float(received.course_rad)
+                v = self.error_model.airspeed_mps * np.array([math.cos(c), math.sin(c)])
+            out[0:2] = v * dt
+            if prev is not None and 0.0 < received.t_s - prev.t_s <= 1.0:
+                rate = wrap_pi(float(used.att_rad[2]) - float(prev.att_rad[2])) / (received.t_s - prev.t_s)
+                out[5] = rate * dt
+        if self.cfg.heading_from_gps_course and not (self.cfg.yaw_from_bank and used is not received):
+            out[5] -= yaw_off_air_velocity_rad(float(used.att_rad[0]), float(used.att_rad[1]))
+        return out
 
     def _thinned(self, tel: TelemetryRecord) -> bool:
         """``orbit_weighting: angle``: is this otherwise usable sample left out to even out the orbit?
@@ -359,7 +401,8 @@ class GroundStation:
         pixel = self._detect(frame)
         self._observe_air(tel)
         received_heading = float(tel.att_rad[2])
-        tel = self._corrected(tel)
+        received, tel = tel, self._corrected(tel)
+        errors = self._frame_errors(received, tel, frame.capture_t_s)
         self.heading_log.append((tel.t_s, received_heading, float(tel.att_rad[2])))
         if pixel is None:
             c = self.mission.orbit_center_ne_m
@@ -371,7 +414,7 @@ class GroundStation:
             self._command(t_s, self.tracker.on_miss(t_s, tel, guess))
             self.prior_px = None
             estimates = self._update_estimators(
-                observation_from_geolocation(frame.capture_t_s, None, tel, self.intr, self.mount, None, False, t_s),
+                observation_from_geolocation(frame.capture_t_s, None, tel, self.intr, self.mount, None, False, t_s, errors),
                 t_s)  # aligned by hand # fmt: skip
             return FrameReport(t_s, frame.capture_t_s, tel, None, None, False, False, False, None, estimates, {})
         self.detections += 1
@@ -393,7 +436,7 @@ class GroundStation:
         used = used and not thinned
         if self.first_sample_t_s is None and ok:
             self.first_sample_t_s = t_s
-        obs = observation_from_geolocation(frame.capture_t_s, pixel, tel, self.intr, self.mount, geo, used, t_s)
+        obs = observation_from_geolocation(frame.capture_t_s, pixel, tel, self.intr, self.mount, geo, used, t_s, errors)
         estimates = self._update_estimators(obs, t_s)
         center = estimates.get(self.center_estimator)
         chosen = None if center is None else center[:2]
