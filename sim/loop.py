@@ -39,6 +39,8 @@ import time
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Callable, Optional
 
+import numpy as np
+
 from sim.vehicle.base import R_ned_from_body
 
 if TYPE_CHECKING:
@@ -73,6 +75,7 @@ class RunResult:
     faults: dict = field(default_factory=dict)  # FaultSet.summary(): counts per fault, dead-reckoning error
     analytic_dropped: dict = field(default_factory=dict)  # frames the analytic camera's honesty checks dropped
     camera: str = ""  # how the run saw: the camera's ``kind`` ("rendered", "analytic") or its class name
+    final_covariances: dict = field(default_factory=dict)  # name -> the covariance(t_end) (nested lists, m^2) or None
 
 
 # Termination reasons that mean the flight, not the run, failed (the CLI exits 3 on them).
@@ -237,10 +240,33 @@ def simulate(
         res.stage_s = dict(sw.totals)
         res.faults = faults.summary() if faults is not None else {}
         res.analytic_dropped = dict(camera.dropped)
+        res.final_covariances = final_covariances(station.estimators, res.sim_time_s)
         if res.analytic_dropped.get("occluded"):
             res.faults.setdefault("counts", {})["frames_occluded"] = res.analytic_dropped["occluded"]
         c.close()
     return res
+
+
+def final_covariances(estimators, t_s: float) -> dict:
+    """name -> each estimator's ``covariance(t_s)`` as nested lists (m^2), or None: without a
+    ``covariance``, without a covariance yet, or one that raises or is no finite square array (a
+    plug-in's own bug; metrics.json's ``r95_m`` is then null, the run goes on)."""
+    out: dict = {}
+    for name, est in estimators.items():
+        cov = getattr(est, "covariance", None)
+        P = None
+        if callable(cov):
+            try:
+                P = cov(t_s)
+            except Exception:  # noqa: BLE001 (a plug-in's covariance must not lose the run's results)
+                P = None
+        try:
+            a = None if P is None else np.asarray(P, float)
+        except (TypeError, ValueError):
+            a = None
+        ok = a is not None and a.ndim == 2 and a.shape[0] == a.shape[1] >= 2 and bool(np.all(np.isfinite(a)))
+        out[name] = a.tolist() if ok and a is not None else None
+    return out
 
 
 def run_scenario(scn, *, render: bool = True, recorder=None, progress=None, renderer=None, on_sample=None) -> RunResult:

@@ -279,6 +279,7 @@ def run_point(scenario_doc: dict, point: SweepPoint, render: bool) -> dict:
     )
     for name, f in (m.get("estimators", m.get("filters")) or {}).items():
         row[f"{name}_final_error_m"] = f["final_error_m"]
+        row[f"{name}_r95_m"] = f.get("r95_m")
     return row
 
 

@@ -148,13 +148,40 @@ def estimates_height(scn, name: str) -> bool:
         return False
 
 
+R95_COVERAGE = 0.95
+
+
+def r95_of(cov) -> float | None:
+    """The 95 % horizontal radius (m) of an estimator's final covariance: R with P(|e_ne| <= R) = 0.95 for
+    e_ne ~ N(0, P_ne), P_ne its (north, east) block (:func:`localization.sensitivity.gaussian_radius_quantile`;
+    sqrt(-2 ln 0.05) sigma = 2.448 sigma for sigma^2 I). None without one, or for one that is no
+    symmetric positive semi-definite matrix."""
+    if cov is None:
+        return None
+    from localization.sensitivity import gaussian_radius_quantile
+
+    a = np.asarray(cov, float)
+    if a.ndim != 2 or a.shape[0] != a.shape[1] or a.shape[0] < 2 or not np.all(np.isfinite(a)):
+        return None
+    p = a[:2, :2]
+    scale = max(1.0, float(np.abs(p).max()))
+    if abs(p[0, 1] - p[1, 0]) > 1e-6 * scale or np.linalg.eigvalsh(0.5 * (p + p.T)).min() < -1e-9 * scale:
+        return None
+    return _finite(gaussian_radius_quantile(0.5 * (p + p.T), R95_COVERAGE))
+
+
 def estimator_outputs(result, df: "_Table", name: str) -> dict:
     """The per-estimator keys beyond ``final_error_m``: ``rms_error_m`` (RMS of ``<name>_err_m`` over
     the rows with ``t_s`` in the second half of the run, ``t_s >= sim_time_s / 2``), ``estimate_ned_m``
-    (its last estimate: ``<name>_north_m``, ``_east_m``, ``_down_m``) and ``error_3d_m`` (that
+    (its last estimate: ``<name>_north_m``, ``_east_m``, ``_down_m``), ``error_3d_m`` (that
     estimate's 3-D error against the truth at its ``t_s``; only for estimators that estimate height,
-    else null)."""
-    out = {"rms_error_m": None, "estimate_ned_m": None, "error_3d_m": None}
+    else null) and ``r95_m`` (:func:`r95_of` its covariance at the end of the run; null without one)."""
+    out = {
+        "rms_error_m": None,
+        "estimate_ned_m": None,
+        "error_3d_m": None,
+        "r95_m": r95_of((getattr(result, "final_covariances", None) or {}).get(name)),
+    }
     if not len(df) or f"{name}_err_m" not in df:
         return out
     if not isinstance(df, _Table):
