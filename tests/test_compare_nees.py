@@ -6,8 +6,10 @@ import math
 
 import numpy as np
 import pandas as pd
+import pytest
 
 from localization.estimators.consistency import chi2_band
+from localization.sensitivity import gaussian_radius_quantile
 from sim.experiments import compare as C
 from sim.experiments.consistency_study import NeesRow, nees_run, summarise
 from sim.experiments.sweep import scenario_document
@@ -101,6 +103,28 @@ def test_nees_of_a_known_error_and_the_band():
     assert row.band[0] < row.mean_nees < row.band[1] and row.verdict == "inside"
     over = NeesRow("b", "x", 2, 20, 50.0, 40.0, chi2_band(2, 20), 5.0, 0.5)
     assert over.verdict == "outside (overconfident)"
+    # r95 against the error: for errors drawn from P about 95 % lie within r95 (380 of 400)
+    assert row.r95_m[0] == pytest.approx(gaussian_radius_quantile(P, 0.95)) and 360 <= row.within_r95 <= 395
+    lo, hi = row.interval("r95_m")
+    assert lo == hi == row.median_r95_m  # the same covariance in every run
+
+
+def test_nees_eval_flies_the_evaluation_seeds(monkeypatch, capsys):
+    from sim import cli
+    from sim.experiments import consistency_study
+
+    seen = {}
+
+    def fake(scenario, seeds, **kw):
+        seen.update(kw, seeds=seeds)
+        return consistency_study.NeesStudy(scenario, seeds, [], [], [])
+
+    monkeypatch.setattr(consistency_study, "nees_study", fake)
+    assert cli.main(["nees", "thesis_orbit", "--eval", "--seeds", "3"]) == 0
+    assert seen["seed_start"] == 100_000 and seen["seeds"] == 3
+    assert "seeds 100000-100002" in capsys.readouterr().out
+    assert cli.main(["nees", "thesis_orbit", "--seed-start", "7", "--seeds", "2"]) == 0 and seen["seed_start"] == 7
+    assert cli.main(["nees", "thesis_orbit", "--eval", "--seed-start", "7"]) == 2
 
 
 def test_nees_run_reads_covariances_after_the_run():
@@ -111,8 +135,9 @@ def test_nees_run_reads_covariances_after_the_run():
     ta, tri = r["estimators"]["true_average"], r["estimators"]["triangulation"]
     assert np.shape(ta["cov"]) == (2, 2) and np.shape(tri["cov"]) == (3, 3)
     assert len(ta["error"]) == 2 and len(tri["error"]) == 3
-    # the true average's covariance is S / N of its samples: tiny against its error (overconfident)
-    assert math.sqrt(np.trace(ta["cov"])) < 0.5 * np.linalg.norm(ta["error"])
+    # the consider covariance of the declared errors (Table 4.1's biases and the crab), not the samples'
+    # S / N (which is tiny against the error, the crab's 4 m): metres, not centimetres
+    assert math.sqrt(np.trace(ta["cov"])) > 0.3 and math.sqrt(np.trace(tri["cov"])) > 0.3
 
 
 def test_compare_method_estimators_with_params_become_scenario_entries():

@@ -5,6 +5,7 @@ from __future__ import annotations
 from sim.cli.common import table_console
 
 import argparse
+import math
 
 from sim.config.errors import UavlocInputError
 
@@ -18,7 +19,12 @@ def add_parser(sub) -> None:
     )
     p.add_argument("scenario")
     p.add_argument("--seeds", type=int, default=20, help="how many seeds (default 20)")
-    p.add_argument("--seed-start", type=int, default=0, metavar="START", help="the first seed (default 0)")
+    p.add_argument("--seed-start", type=int, default=None, metavar="START", help="the first seed (default 0, or 100000 with --eval)")
+    p.add_argument(
+        "--eval",
+        action="store_true",
+        help="fly the evaluation seeds (100000 on), which no tuning looks at, instead of the tuning seeds (0-99): for figures to report",
+    )
     p.add_argument("--duration", type=float, default=None, metavar="S")
     p.add_argument(
         "--set",
@@ -44,9 +50,20 @@ def main(args: argparse.Namespace) -> int:
     from sim.cli.common import check_run_options, run_progress
     from sim.experiments.consistency_study import nees_study
 
+    from sim.experiments.compare import EVAL_SEED_START, EVAL_SEEDS
+
     check_run_options(args)
     if not 0 < args.confidence < 1:
         raise UavlocInputError(f"--confidence must be in (0, 1), got {args.confidence}")
+    if args.eval and args.seed_start is not None:
+        raise UavlocInputError("--eval flies the evaluation seeds from 100000 on: give --eval or --seed-start, not both")
+    if args.eval and args.seeds > len(EVAL_SEEDS):
+        raise UavlocInputError(
+            f"--seeds {args.seeds}: the evaluation seeds are {EVAL_SEEDS.start}-{EVAL_SEEDS.stop - 1}; give at most {len(EVAL_SEEDS)}"
+        )
+    seed_start = EVAL_SEED_START if args.eval else (args.seed_start or 0)
+    if args.seed_start is not None and args.seed_start < 0:
+        raise UavlocInputError(f"--seed-start must be >= 0, got {args.seed_start}")
     with run_progress("nees", Console(stderr=True)) as bar:
         task = bar.add_task("runs", total=args.seeds)
         res = nees_study(
@@ -55,13 +72,14 @@ def main(args: argparse.Namespace) -> int:
             overrides=tuple(args.overrides),
             render=args.render,
             workers=args.workers,
-            seed_start=args.seed_start,
+            seed_start=seed_start,
             duration_s=args.duration,
             confidence=args.confidence,
             on_run=lambda: bar.advance(task),
         )
+    seeds = f"seed {seed_start}" if args.seeds == 1 else f"seeds {seed_start}-{seed_start + args.seeds - 1}"
     t = Table(
-        title=f"NEES of the final estimate, {res.scenario}: {args.seeds} seed{'' if args.seeds == 1 else 's'}, "
+        title=f"NEES of the final estimate, {res.scenario}: {args.seeds} seed{'' if args.seeds == 1 else 's'} ({seeds}), "
         f"{args.confidence:.0%} chi-square band of the mean"
     )
     for c in ("estimator", "kind", "dof", "runs", "mean NEES", "median NEES", "band", "mean |error| m", "mean sigma m", "verdict"):
@@ -81,6 +99,27 @@ def main(args: argparse.Namespace) -> int:
         )
     con = table_console()
     con.print(t)
+    r = Table(
+        title=f"95 % horizontal radius of the final covariance (r95) against the horizontal error, {res.scenario}, {seeds}: "
+        "medians [95 % bootstrap interval]"
+    )
+    for c in ("estimator", "runs", "median r95 m", "median error m", "error <= r95"):
+        r.add_column(c, justify="left" if c == "estimator" else "right")
+
+    def med(row, which, value):
+        lo, hi = row.interval(which)
+        return f"{value:.2f} [{lo:.2f}, {hi:.2f}]" if math.isfinite(lo) else f"{value:.2f}"
+
+    for row in res.rows:
+        if row.runs:
+            r.add_row(
+                row.estimator,
+                str(row.runs),
+                med(row, "r95_m", row.median_r95_m),
+                med(row, "horizontal_error_m", row.median_horizontal_error_m),
+                f"{row.within_r95} of {row.runs}",
+            )
+    con.print(r)
     if res.skipped:
         con.print(f"no covariance reported (skipped): {', '.join(res.skipped)}")
     for r in res.rows:

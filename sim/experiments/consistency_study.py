@@ -10,9 +10,15 @@ closed). The error is taken against the target truth of the samples (``true_nort
 ``e^T P^-1 e`` is averaged over the seeds and compared with
 :func:`localization.estimators.consistency.chi2_band` for ``dof`` and the number of seeds.
 
-The thesis filters' covariances describe the scatter of the samples about their mean (the true
-average's is S / N), not the per-run biases and the crab angle that every sample shares, so they
-are expected to be overconfident (mean NEES far above the band).
+The built-in estimators report the consider covariance of the scenario's declared errors
+(:mod:`localization.consider`: the per-run biases, the GPS error, the crab angle that every sample
+shares, not only the samples' scatter); an estimator whose covariance ignores what its samples
+share (a plug-in's S / N, say) is overconfident, its mean NEES far above the band.
+
+Beside the NEES each row gives the 95 % horizontal radius of the covariances (``r95_m``, as
+metrics.json's, :func:`sim.output.run_folder.r95_of`) against the horizontal error: their medians
+over the seeds with 95 % bootstrap intervals (:func:`sim.harness.stats.bootstrap_interval`) and how
+many of the runs' errors lie within their r95 (an honest covariance: about 95 %).
 """
 
 from __future__ import annotations
@@ -39,6 +45,27 @@ class NeesRow:
     mean_sigma_m: float  # mean sqrt(trace P)
     invalid: tuple = ()  # (seed, why) of covariances that are no covariance (wrong shape, not finite, not
     #                      symmetric positive definite): left out of the figures, never a verdict
+    r95_m: tuple = ()  # per run: the 95 % horizontal radius of its covariance (m)
+    horizontal_error_m: tuple = ()  # per run: the horizontal error (m)
+
+    @property
+    def median_r95_m(self) -> float:
+        return float(np.median(self.r95_m)) if self.r95_m else math.nan
+
+    @property
+    def median_horizontal_error_m(self) -> float:
+        return float(np.median(self.horizontal_error_m)) if self.horizontal_error_m else math.nan
+
+    @property
+    def within_r95(self) -> int:
+        """How many runs' horizontal errors lie within their r95."""
+        return int(sum(e <= r for e, r in zip(self.horizontal_error_m, self.r95_m)))
+
+    def interval(self, which: str) -> tuple[float, float]:
+        """The 95 % bootstrap interval of the median of ``r95_m`` or ``horizontal_error_m``."""
+        from sim.harness.stats import bootstrap_interval
+
+        return bootstrap_interval(getattr(self, which), "median")
 
     @property
     def verdict(self) -> str:
@@ -138,9 +165,13 @@ def summarise(runs: list[dict], confidence: float = 0.95) -> tuple[list, list]:
         if not errs:
             rows.append(NeesRow(name, kind, 0, 0, math.nan, math.nan, (math.nan, math.nan), math.nan, math.nan, tuple(invalid)))
             continue
+        from sim.output.run_folder import r95_of
+
         e, P = np.asarray(errs, float), np.asarray(covs, float)
         k = e.shape[1]
         q = nees(e, P)
+        r95 = tuple(float(r95_of(p) or math.nan) for p in P)
+        herr = tuple(float(np.hypot(x[0], x[1])) for x in e)
         rows.append(
             NeesRow(
                 name,
@@ -153,6 +184,8 @@ def summarise(runs: list[dict], confidence: float = 0.95) -> tuple[list, list]:
                 float(np.linalg.norm(e, axis=1).mean()),
                 float(np.sqrt(np.trace(P, axis1=1, axis2=2)).mean()),
                 tuple(invalid),
+                r95,
+                herr,
             )
         )
     skipped = sorted({n for r in runs for n in r["skipped"]})
