@@ -227,5 +227,6 @@ def nees_study(
             runs.append(r)
         if on_run is not None:
             on_run()
+    runs.sort(key=lambda r: r["seed"])  # in seed order, whatever order the workers finished in (the bootstrap intervals)
     rows, skipped = summarise(runs, confidence)
     return NeesStudy(str(doc.get("name", scenario)), seeds, rows, failed, skipped)
