@@ -29,14 +29,12 @@ import inspect
 import math
 import re
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Callable, Optional, Protocol, runtime_checkable
+from typing import Any, Callable, Optional, Protocol, runtime_checkable
 
 import numpy as np
 
+from localization.consider import FrameErrors
 from localization.geometry import CameraIntrinsics, MountGeometry
-
-if TYPE_CHECKING:
-    from localization.consider import FrameErrors
 
 
 @runtime_checkable
