@@ -235,7 +235,10 @@ def error_model_of(scn: Scenario):
         att_bd = att_wd = None
         gps_b, gps_wh = (gps_c, gps_c), (gps_w, gps_w)
     else:
-        p = process_telemetry_config_spec(t)
+        from sim.config.error_spec import ProcessTelemetrySpec
+
+        # table_4_1 flies its Table 4.1 keys (a process section there is not read); process its section or them
+        p = ProcessTelemetrySpec.from_table_4_1(t) if t.model == "table_4_1" else process_telemetry_config_spec(t)
         n_c, n_w = _process_sigmas(p.gps.north_error_m, dur)
         e_c, e_w = _process_sigmas(p.gps.east_error_m, dur)
         alt_c, alt_w = _process_sigmas(p.baro_altitude_error_m, dur)
