@@ -287,6 +287,7 @@ def run_point(scenario_doc: dict, point: SweepPoint, render: bool, truths: bool 
     for truth, errs in by_truth.items():
         for name, e in errs.items():
             row[f"{name}_final_error_{truth}_m"] = e
+        row[f"{name}_r95_m"] = f.get("r95_m")
     return row
 
 
