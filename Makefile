@@ -97,8 +97,13 @@ figures: venv figures-system
 	$(VENV)/bin/uavloc figures --run-dir runs/figures
 
 docs-figures: venv figures-system
-	@echo "make docs-figures: writes the README's screenshot docs/img/rerun_viewer.png (tracked in git)"
+	@echo "make docs-figures: writes the README's screenshots docs/img/rerun_viewer.png and report_first_screen.png (tracked in git)"
 	$(VENV)/bin/uavloc figures --out docs/img --run-dir runs/figures
+	$(call debian_need,command -v chromium >/dev/null,chromium,the headless browser for the report's screenshot)
+	$(VENV)/bin/uavloc run thesis_orbit --duration 60 --out runs/report_shot --force --quiet
+	$(VENV)/bin/uavloc report runs/report_shot --quiet
+	chromium --headless --no-sandbox --disable-gpu --hide-scrollbars --window-size=1400,1100 \
+	  --screenshot=docs/img/report_first_screen.png "file://$(CURDIR)/runs/report_shot/report.html"
 
 clean:
 	rm -rf runs .pytest_cache
