@@ -27,20 +27,7 @@ def bootstrap_interval(values, statistic: str = "median", confidence: float = 0.
         return math.nan, math.nan
     if np.all(v == v[0]):
         return float(v[0]), float(v[0])
-    from scipy.stats import bootstrap
-
-    fn = np.median if statistic == "median" else np.mean
-    res = bootstrap(
-        (v,),
-        fn,
-        n_resamples=BOOTSTRAP_RESAMPLES,
-        confidence_level=confidence,
-        method="percentile",
-        random_state=np.random.default_rng(BOOTSTRAP_SEED),
-        vectorized=True,
-        axis=-1,
-    )
-    return float(res.confidence_interval.low), float(res.confidence_interval.high)
+    return _percentile_bootstrap((v,), np.median if statistic == "median" else np.mean, confidence)
 
 
 def paired_difference_interval(a, b, statistic: str = "median", confidence: float = 0.95) -> tuple[float, float]:
@@ -59,20 +46,27 @@ def paired_difference_interval(a, b, statistic: str = "median", confidence: floa
     if np.all(x == x[0]) and np.all(y == y[0]):
         d = float(x[0] - y[0])
         return d, d
-    from scipy.stats import bootstrap
 
     def stat(u, v, axis=-1):
         return fn(u, axis=axis) - fn(v, axis=axis)
 
+    return _percentile_bootstrap((x, y), stat, confidence, paired=True)
+
+
+def _percentile_bootstrap(data: tuple, stat, confidence: float, paired: bool = False) -> tuple[float, float]:
+    """(low, high) of scipy.stats.bootstrap's percentile interval of ``stat`` over ``data``, with the
+    module's resample count and seeded Generator (the same figures every time)."""
+    from scipy.stats import bootstrap
+
     res = bootstrap(
-        (x, y),
+        data,
         stat,
         n_resamples=BOOTSTRAP_RESAMPLES,
         confidence_level=confidence,
         method="percentile",
         random_state=np.random.default_rng(BOOTSTRAP_SEED),
         vectorized=True,
-        paired=True,
+        paired=paired,
         axis=-1,
     )
     return float(res.confidence_interval.low), float(res.confidence_interval.high)
