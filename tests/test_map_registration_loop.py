@@ -141,3 +141,15 @@ def test_compare_has_the_map_rows_and_methods_and_keeps_the_other_rows():
         list(cells.values()), {r.name: scenario_document(r.scenario)[0] for r in rows}, range(1), {}, frozenset({"kestrel_2005_map"})
     )
     assert {j[0]["name"]: len(j) == 6 and j[5] for j in jobs} == {"thesis_orbit": False, "kestrel_2005": False, "kestrel_2005_map": True}
+
+
+def test_the_default_comparison_leaves_the_rendered_row_and_the_registration_methods_out():
+    """A rendered row costs minutes a flight (and the registration methods are n/a elsewhere): they are
+    flown when named, so the default 20-seed table keeps its time."""
+    from sim.experiments import compare as C
+
+    rows, methods = C.select(None, C.ROWS, "rows"), C.select(None, C.METHODS, "methods")
+    assert "kestrel_2005_map" not in {r.name for r in rows} and not any(r.render for r in rows)
+    assert not {"map_registration", "registered_pose"} & {m.name for m in methods}
+    named = C.select(["kestrel_2005_map"], C.ROWS, "rows")
+    assert named[0].render  # named, it is flown

@@ -25,8 +25,21 @@ def add_parser(sub) -> None:
     p.add_argument("--duration", type=float, default=None, metavar="S", help="seconds per run (default: scenario's)")
     from sim.experiments.compare import METHODS, ROWS
 
-    p.add_argument("--rows", default=None, help="comma-separated row names (default: all): " + ", ".join(r.name for r in ROWS))
-    p.add_argument("--methods", default=None, help="comma-separated method names (default: all): " + ", ".join(m.name for m in METHODS))
+    opt = lambda table: ", ".join(t.name for t in table if t.opt_in)  # noqa: E731 (a local shorthand)
+    p.add_argument(
+        "--rows",
+        default=None,
+        help="comma-separated row names (default: all but "
+        + opt(ROWS)
+        + ", which are rendered: name them): "
+        + ", ".join(r.name for r in ROWS),
+    )
+    p.add_argument(
+        "--methods",
+        default=None,
+        help="comma-separated method names (default: all but " + opt(METHODS) + ", which need a row with the map "
+        "registration: name them): " + ", ".join(m.name for m in METHODS),
+    )
     p.add_argument("--no-all", action="store_true", default=None, help="leave out the all-methods column")
     p.add_argument(
         "--eval",

@@ -45,6 +45,11 @@ class Row:
     moving: bool = False  # a moving target: the methods whose estimator assumes a fixed point are n/a
     render: bool = False  # flown with the rendered camera (registration needs images); else analytic
 
+    @property
+    def opt_in(self) -> bool:
+        """Flown only when named (``--rows``): a rendered row is minutes a flight, not part of the default table."""
+        return self.render
+
 
 @dataclass(frozen=True)
 class Method:
@@ -56,6 +61,11 @@ class Method:
     estimators: tuple[str, ...] = ()
     stationary_only: bool = False  # its estimator models a fixed target point (n/a on a moving row)
     registration_only: bool = False  # needs the map registration (a rendered row whose scenario has it)
+
+    @property
+    def opt_in(self) -> bool:
+        """Flown only when named (``--methods``): n/a on every row of the default table."""
+        return self.registration_only
 
 
 ROWS: tuple[Row, ...] = (
@@ -346,8 +356,8 @@ def run_comparison(
     seeds: int = 20,
     workers: int = 1,
     duration_s: float | None = None,
-    rows=ROWS,
-    methods=METHODS,
+    rows=None,
+    methods=None,
     include_all: bool = True,
     on_run: Callable[[], None] | None = None,
     on_plan: Callable[[int], None] | None = None,
@@ -363,6 +373,8 @@ def run_comparison(
     final error in m, None, or the exception), so a caller can keep what was flown if the comparison
     is stopped. ``done`` maps :func:`run_key` of runs already flown (an earlier, stopped comparison)
     to their result (final error in m, or None for a failed run): those are taken, not flown again."""
+    rows = select(None, ROWS, "rows") if rows is None else rows  # the default table (no opt-in rows or methods)
+    methods = select(None, METHODS, "methods") if methods is None else methods
     from sim.experiments.sweep import (
         check_seed_count,
         map_unordered,
@@ -579,9 +591,10 @@ def write_outputs(cells: list, out_dir: Path, seeds: int, duration_s: float | No
 
 
 def select(names: list[str] | None, table: tuple, what: str) -> tuple:
-    """The entries of ``table`` named in ``names`` (all when None); UavlocInputError for unknown names."""
+    """The entries of ``table`` named in ``names`` (when None: all but the opt-in ones, see ``opt_in``);
+    UavlocInputError for unknown names."""
     if not names:
-        return table
+        return tuple(t for t in table if not t.opt_in)
     known = {t.name: t for t in table}
     bad = [n for n in names if n not in known]
     if bad:
