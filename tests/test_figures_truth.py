@@ -589,7 +589,7 @@ def test_wide_tables_never_break_a_header_mid_word(width):
 
 def test_the_readme_states_the_test_count_and_time():
     readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    m = re.search(r"`make test` runs (\d[\d,]*) tests in about (\d+) min", readme)
+    m = re.search(r"`make test` runs (\d[\d,]*) tests in (?:about )?(\d+) min", readme)
     assert m, "the README says how many tests `make test` runs and how long it takes"
 
 
