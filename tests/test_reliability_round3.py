@@ -9,24 +9,17 @@ from sim.cli import main
 from sim.config.errors import UavlocInputError
 
 
+def _short_run(out, *sets: str, duration_s: str = "5", flags: tuple[str, ...] = ()) -> int:
+    """``uavloc run thesis_orbit --no-render --duration S --out OUT [flags]`` with each of ``sets`` as a --set;
+    its exit code."""
+    sets_args = [a for s in sets for a in ("--set", s)]
+    return main(["run", "thesis_orbit", "--no-render", "--duration", duration_s, "--out", str(out), *flags, *sets_args])
+
+
 @pytest.mark.parametrize("name", ["true", "est", "true_uav", "true_now"])
 def test_an_estimator_name_that_would_overwrite_samples_columns_is_refused(tmp_path, capsys, name):
     out = tmp_path / "x"
-    code = main(
-        [
-            "run",
-            "thesis_orbit",
-            "--no-render",
-            "--duration",
-            "5",
-            "--out",
-            str(out),
-            "--set",
-            f"estimators=[{{name: '{name}', kind: true_average}}]",
-            "--set",
-            f"mission.center_estimator='{name}'",
-        ]
-    )
+    code = _short_run(out, f"estimators=[{{name: '{name}', kind: true_average}}]", f"mission.center_estimator='{name}'")
     assert code == 2 and not out.exists()
     err = capsys.readouterr().err
     assert "estimators[0].name" in err and f"{name}_" in err and "choose another name" in err
@@ -127,21 +120,11 @@ def _plugin_run(tmp_path, user_plugin, kind: str) -> tuple[int, object]:
 
     user_plugin("bad_plugins", PLUGINS)
     out = tmp_path / "run"
-    code = main(
-        [
-            "run",
-            "thesis_orbit",
-            "--no-render",
-            "--duration",
-            "20",
-            "--out",
-            str(out),
-            "--quiet",
-            "--no-plots",
-            "--no-recording",
-            "--set",
-            f"estimators=[{{name: true_average, kind: true_average}}, {{name: p, kind: 'bad_plugins:{kind}'}}]",
-        ]
+    code = _short_run(
+        out,
+        f"estimators=[{{name: true_average, kind: true_average}}, {{name: p, kind: 'bad_plugins:{kind}'}}]",
+        duration_s="20",
+        flags=("--quiet", "--no-plots", "--no-recording"),
     )
     m = out / "metrics.json"
     return code, (json.loads(m.read_text()) if m.exists() else None), out
@@ -282,17 +265,7 @@ def test_a_sweep_of_too_many_runs_and_a_hanging_random_walk_are_refused_at_once(
         ]
     )
     assert code == 2 and "202,500 runs" in capsys.readouterr().err
-    code = main(
-        [
-            "run",
-            "thesis_orbit",
-            "--no-render",
-            "--out",
-            str(tmp_path / "r"),
-            "--set",
-            "scene.target.motion={kind: random_walk, speed_mps: 1, step_s: 1.0e-7}",
-        ]
-    )
+    code = _short_run(tmp_path / "r", "scene.target.motion={kind: random_walk, speed_mps: 1, step_s: 1.0e-7}")
     assert code == 2 and "step_s" in capsys.readouterr().err  # refused at validation (it hung: ~1e9 steps)
 
 
@@ -350,19 +323,7 @@ def test_nees_leaves_a_covariance_that_is_none_out_and_says_why(user_plugin, how
 def test_a_plugin_that_fails_to_import_or_build_is_an_input_error_naming_its_file(tmp_path, user_plugin, capsys, source, what):
     user_plugin("badmod", source)
     out = tmp_path / "r"
-    code = main(
-        [
-            "run",
-            "thesis_orbit",
-            "--no-render",
-            "--duration",
-            "5",
-            "--out",
-            str(out),
-            "--set",
-            "estimators=[{name: true_average, kind: true_average}, {name: b, kind: 'badmod:Est'}]",
-        ]
-    )
+    code = _short_run(out, "estimators=[{name: true_average, kind: true_average}, {name: b, kind: 'badmod:Est'}]")
     assert code == 2 and not out.exists()  # was an internal error (exit 1)
     err = capsys.readouterr().err
     assert what in err and "badmod.py" in err
