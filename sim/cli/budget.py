@@ -7,7 +7,7 @@ from pathlib import Path
 
 from sim.config.errors import UavlocInputError
 
-from sim.cli.common import add_resume_options, out_path, resume_rule
+from sim.cli.common import add_resume_options, add_set_option, out_path, resume_rule
 
 
 def add_parser(sub) -> None:
@@ -34,9 +34,7 @@ def add_parser(sub) -> None:
         help="fly only the all-on and the GPS-floor runs (every source off but the GPS, and the wind when the station "
         "estimates it): the goal's two figures, without every source's pair",
     )
-    p.add_argument(
-        "--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE", help="a fixed override for every run (repeatable)"
-    )
+    add_set_option(p, "a fixed override for every run (repeatable)")
     p.add_argument("--out", type=out_path, default=None, help="output folder (default: a new folder runs/budget-<scenario>-<date>-<time>)")
     add_resume_options(p, "budget", "budget_manifest.json, runs.jsonl, budget.csv, budget.md, budget.png, runs.csv")
     p.set_defaults(func=main)

@@ -19,6 +19,11 @@ def out_path(text: str):
     return Path(text)
 
 
+def add_set_option(p, help_text: str = "override a scenario key, e.g. --set wind.steady.speed_mps=4 (repeatable)") -> None:
+    """The ``--set KEY.PATH=VALUE`` option (repeatable; ``args.overrides``) of every command that flies a scenario."""
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE", help=help_text)
+
+
 def scenario_with_options(args) -> tuple:
     """(the scenario ``args.scenario`` with ``--seed``, ``--duration`` and ``--set`` applied, where it came
     from for messages)."""

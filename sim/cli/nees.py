@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from sim.cli.common import FittedTable, table_console
+from sim.cli.common import FittedTable, add_set_option, table_console
 
 import argparse
 import math
@@ -26,13 +26,9 @@ def add_parser(sub) -> None:
         help="fly the evaluation seeds (100000 on), which no tuning looks at, instead of the tuning seeds (0-99): for figures to report",
     )
     p.add_argument("--duration", type=float, default=None, metavar="S", help="seconds per run (default: the scenario's duration_s)")
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY.PATH=VALUE",
-        help="a scenario override (value is YAML), repeatable; e.g. --set 'estimators=[{name: tri, kind: "
+    add_set_option(
+        p,
+        "a scenario override (value is YAML), repeatable; e.g. --set 'estimators=[{name: tri, kind: "
         "triangulation}]' --set mission.center_estimator=tri (the orbit centre must follow an entry)",
     )
     p.add_argument(

@@ -6,7 +6,7 @@ import argparse
 import math
 import shlex
 
-from sim.cli.common import FittedTable, table_console
+from sim.cli.common import FittedTable, add_set_option, table_console
 from sim.config.errors import UavlocInputError
 
 
@@ -38,9 +38,7 @@ def add_parser(sub) -> None:
     p.add_argument("--radii", default=None, metavar="R1,R2,...", help="orbit radii, m")
     p.add_argument("--altitudes", default=None, metavar="H1,H2,...", help="orbit altitudes, m")
     p.add_argument("--pitch-deg", type=float, default=None, help="trim pitch in the orbit (default 10)")
-    p.add_argument(
-        "--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE", help="a scenario override (repeatable)"
-    )
+    add_set_option(p, "a scenario override (repeatable)")
     p.add_argument("--check", action="store_true", help="fly the grid and rank-correlate predicted vs measured")
     p.add_argument("--seeds", type=int, default=None, help="--check: seeds per grid point (default 4)")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="--check: seconds per run (180)")

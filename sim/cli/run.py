@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from sim.cli.common import out_path
+from sim.cli.common import add_set_option, out_path
 from sim.harness.run_folder import EXIT_CODES
 from sim.output.outdir import command_out_dir, default_out_dir  # noqa: F401  (tests import default_out_dir from here)
 
@@ -26,14 +26,7 @@ def add_parser(sub) -> None:
     p.add_argument("--seed", type=int, default=None, help="override the scenario seed")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="override duration_s")
     p.add_argument("--no-render", action="store_true", help="analytic projection + pixel noise instead of rendering")
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY.PATH=VALUE",
-        help="override a scenario key, e.g. --set wind.steady.speed_mps=4 (repeatable)",
-    )
+    add_set_option(p)
     p.add_argument("--no-recording", action="store_true", help="skip the rerun recording")
     p.add_argument("--no-plots", action="store_true", help="skip estimates.png and convergence.png")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary table")

@@ -6,7 +6,7 @@ A ``.yaml``/``.yml`` argument whose top level has ``grid:`` or ``random:`` is a 
 
 from __future__ import annotations
 
-from sim.cli.common import add_resume_options, out_path, resume_rule, table_console
+from sim.cli.common import add_resume_options, add_set_option, out_path, resume_rule, table_console
 
 import argparse
 import math
@@ -34,9 +34,7 @@ def add_parser(sub) -> None:
         metavar="KEY.PATH=V1,V2,...",
         help="a swept key and its values (repeatable), e.g. wind.steady.speed_mps=0,2.24,5",
     )
-    p.add_argument(
-        "--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE", help="a fixed override for every run (repeatable)"
-    )
+    add_set_option(p, "a fixed override for every run (repeatable)")
     p.add_argument("--seeds", type=int, default=None, help="seeds START..START+N-1 per grid point (default 5, or the sweep file's seeds:)")
     p.add_argument("--seed-start", type=int, default=0, metavar="START", help="the first seed (default 0)")
     p.add_argument(
