@@ -158,8 +158,12 @@ class ErrorModel:
     @property
     def declares_anything(self) -> bool:
         """Whether any sigma is declared, or a crab (a forecast, or the GPS course as heading)."""
-        return bool(np.any(self.bias_sigmas()) or np.any(self.white_variances(False)) or np.any(self.white_variances(True))
-                    or any(self.gps_white_ne_m) or self.heading_from_course)  # aligned by hand # fmt: skip
+        d = self.__dict__.get("_declares")
+        if d is None:  # asked once per sample by every estimator: computed once (the model is frozen)
+            d = bool(np.any(self.bias_sigmas()) or np.any(self.white_variances(False)) or np.any(self.white_variances(True))
+                     or any(self.gps_white_ne_m) or self.heading_from_course)  # aligned by hand # fmt: skip
+            object.__setattr__(self, "_declares", d)
+        return d
 
     def bias_sigmas(self) -> np.ndarray:
         """(N_BIASES,) sigma of each per-run constant, in :data:`BIASES` order."""
@@ -445,7 +449,83 @@ class RecursiveConsider:
         self._v_sys = np.zeros(k)
         self._M_c = np.zeros((k, 2))
         self._last: Optional[FrameErrors] = None  # the latest frame whose heading was corrected
-        self.n = 0
+        self._n = 0
+        self._pending: list = []  # (gain: float k of k I, or (k, k) K; observation), not yet summed
+
+    @property
+    def n(self) -> int:
+        """Samples entered, deferred ones included."""
+        return self._n + len(self._pending)
+
+    def defer(self, K: np.ndarray, obs: Any) -> None:
+        """A sample entered the estimate with gain ``K`` (k, k): its terms (:func:`point_sample`) are
+        summed when :meth:`terms` is next asked for, with the other deferred ones in one vectorised pass."""
+        K = np.asarray(K, float)
+        if self.dim == 2 and K.shape == (2, 2):
+            (k00, k01), (k10, k11) = K.tolist()
+            if k01 == 0.0 and k10 == 0.0 and k00 == k11:
+                self._pending.append((k00, obs))
+                return
+        self._pending.append((K.copy(), obs))
+
+    def _flush(self) -> None:
+        pend, self._pending = self._pending, []
+        if not pend:
+            return
+        samples = point_samples([o for _, o in pend])
+        i = 0
+        while i < len(pend):
+            j = i
+            while j < len(pend) and isinstance(pend[j][0], float):
+                j += 1
+            if j - i > 1:  # a run of scalar gains: summed at once
+                self._add_scalars(np.array([k for k, _ in pend[i:j]]), samples[i:j], [o.errors for _, o in pend[i:j]])
+            elif j - i == 1:
+                self._add_scalar(pend[i][0], samples[i], pend[i][1].errors)
+            else:
+                j = i + 1
+                self.add(pend[i][0], samples[i], pend[i][1].errors)
+            i = j
+
+    def _add_scalars(self, k: np.ndarray, samples: list, fes: list) -> None:
+        """:meth:`_add_scalar` of n samples in turn (gains ``k`` (n,)), summed with their final weights
+        ``w_i = k_i prod_{j > i} (1 - k_j)``: the same sums, vectorised."""
+        f = 1.0 - k
+        after = np.append(np.cumprod(f[::-1])[::-1][1:], 1.0)  # prod_{j > i} f_j
+        F = float(f[0] * after[0])  # prod of all f
+        w = k * after
+        st = stack(samples)
+        sig2 = np.square(self.model.gps_white_ne_m)
+        # GPS fixes: runs of equal fix times (NaN: each its own), the first perhaps the open one's
+        fix = st["fix"]
+        new = np.ones(fix.size, bool)
+        new[1:] = ~(fix[1:] == fix[:-1])
+        cont = self._fix is not None and bool(fix[0] == self._fix)
+        new[0] = not cont
+        group = np.cumsum(new) - (0 if cont else 1)  # group 0: the open fix continued, or the block's first
+        A = np.zeros((int(group[-1]) + 1, self.dim, 2))
+        np.add.at(A, group, w[:, None, None] * st["Gpos"])
+        if cont:
+            A[0] += F * self._A_fix
+            P_closed = (F * F) * self._P_closed
+        else:
+            old = F * self._A_fix
+            P_closed = (F * F) * self._P_closed + (old * sig2) @ old.T
+        self._P_closed = P_closed + np.einsum("fij,j,fkj->ik", A[:-1], sig2, A[:-1])
+        self._A_fix = A[-1]
+        self._fix = float(fix[-1])
+        self._W0 = F * self._W0
+        self._S_b = F * self._S_b + np.einsum("n,nij->ij", w, st["GB"])
+        self._P_w = (F * F) * self._P_w + np.einsum("n,nij->ij", w * w, st["R"])
+        self._M_u = F * self._M_u + np.einsum("n,nij->ij", w, st["Cu"])
+        self._S_c = F * self._S_c + np.einsum("n,nij->ij", w, st["CL"])
+        self._v_sys = F * self._v_sys + w @ st["D"]
+        self._M_c = F * self._M_c + np.einsum("n,nij->ij", w, st["Cc"])
+        for fe in reversed(fes):
+            if fe.heading_corrected:
+                self._last = fe
+                break
+        self._n += len(samples)
 
     def add(self, K: np.ndarray, s: Sample, fe: FrameErrors) -> None:
         """A sample entered the estimate with gain ``K`` (k, k)."""
@@ -472,7 +552,7 @@ class RecursiveConsider:
         self._M_c = F @ self._M_c + K @ s.Cc
         if fe.heading_corrected:
             self._last = fe
-        self.n += 1
+        self._n += 1
 
     def _add_scalar(self, k: float, s: Sample, fe: FrameErrors) -> None:
         """:meth:`add` with K = k I, in scalar products (the same sums)."""
@@ -493,9 +573,10 @@ class RecursiveConsider:
         self._M_c = f * self._M_c + k * s.Cc
         if fe.heading_corrected:
             self._last = fe
-        self.n += 1
+        self._n += 1
 
     def terms(self) -> Terms:
+        self._flush()
         sig2 = np.square(self.model.gps_white_ne_m)
         P_gps = self._P_closed + (self._A_fix * sig2) @ self._A_fix.T
         prior = np.zeros((self.dim, self.dim)) if self.prior_cov is None else self._W0 @ self.prior_cov @ self._W0.T
@@ -503,7 +584,8 @@ class RecursiveConsider:
         return Terms(S_b, P_w, P_gps, M_u, S_c, prior, v_sys, M_c)
 
     def covariance(self) -> np.ndarray:
-        return self.terms().covariance(self.model, wind_of(self.model, self._last))
+        terms = self.terms()  # first: flushes the deferred samples (and their latest wind)
+        return terms.covariance(self.model, wind_of(self.model, self._last))
 
 
 def batch_terms(M: np.ndarray, w: np.ndarray, samples: dict[str, np.ndarray], gps_white_ne_m) -> Terms:
@@ -543,3 +625,157 @@ def stack(samples: list[Sample]) -> dict[str, np.ndarray]:
         "D": np.array([s.D for s in samples]),
         "Cc": np.array([s.Cc for s in samples]),
     }
+
+
+# --- the same terms for a block of samples (vectorised; what the estimators use) -----------------
+#
+# The estimators defer their consider terms: a sample's terms are computed when a covariance is
+# asked for, for every sample deferred since, in one vectorised pass (a --no-render flight asks
+# once, at its end; a recorded one every frame, and then the block is one sample). The per-sample
+# functions above are the reference the block functions are tested against.
+
+
+def ray_jacobians(pixel_xy: np.ndarray, pos_ned_m: np.ndarray, att_rad: np.ndarray, gimbal_rad: np.ndarray,
+                  intrinsics: CameraIntrinsics, mount: MountGeometry):  # aligned by hand # fmt: skip
+    """:func:`ray_jacobian` of n samples at once: ``(o, d, dO, dD)`` with shapes (n, 3), (n, 3),
+    (n, 3, 10), (n, 3, 10), from the (n, 2) pixels and the (n, 3) / (n, 3) / (n, 2) telemetry."""
+    x0 = np.concatenate([pos_ned_m, att_rad, gimbal_rad, pixel_xy], axis=1)  # (n, 10)
+    n = x0.shape[0]
+    steps = np.diag(_STEP)
+    rows = np.concatenate([x0[:, None], x0[:, None] + steps, x0[:, None] - steps], axis=1).reshape(-1, N_TERMS)  # (n * 21, 10)
+    k = intrinsics
+    ray = _gimbal_ray_to_ned((rows[:, 8] - k.ox_px) / k.fx_px, (rows[:, 9] - k.oy_px) / k.fy_px, rows[:, 3:6], rows[:, 6:8])
+    d = ray / np.sqrt(np.einsum("ni,ni->n", ray, ray))[:, None]
+    o = rows[:, 0:3] if mount.is_zero else camera_center_ned(rows[:, 0:3], rows[:, 3:6], rows[:, 6:8], mount)
+    d = d.reshape(n, 2 * N_TERMS + 1, 3)
+    o = o.reshape(n, 2 * N_TERMS + 1, 3)
+    m = N_TERMS
+    h = 2.0 * _STEP[None, :, None]
+    dO = ((o[:, 1 : m + 1] - o[:, m + 1 :]) / h).transpose(0, 2, 1)
+    dD = ((d[:, 1 : m + 1] - d[:, m + 1 :]) / h).transpose(0, 2, 1)
+    return o[:, 0].copy(), d[:, 0].copy(), dO, dD
+
+
+def ground_jacobians(o: np.ndarray, d: np.ndarray, dO: np.ndarray, dD: np.ndarray, ground_down_m: np.ndarray) -> np.ndarray:
+    """:func:`ground_jacobian` of n samples: (n, 2, 10), ``ground_down_m`` (n,)."""
+    lam = (ground_down_m - o[:, 2]) / d[:, 2]
+    dlam = -(dO[:, 2] + lam[:, None] * dD[:, 2]) / d[:, 2, None]
+    return (dO + lam[:, None, None] * dD + d[:, :, None] * dlam[:, None, :])[:, :2]
+
+
+def ray_displacement_jacobians(o: np.ndarray, d: np.ndarray, dO: np.ndarray, dD: np.ndarray, range_m: np.ndarray) -> np.ndarray:
+    """:func:`ray_displacement_jacobian` of n samples: (n, 3, 10), ``range_m`` (n,)."""
+    P = np.eye(3)[None] - d[:, :, None] * d[:, None, :]
+    return np.einsum("nij,njt->nit", P, dO + range_m[:, None, None] * dD)
+
+
+def _heading_wind_gradients(v_ne: np.ndarray, course_rad: np.ndarray, wind_ne: np.ndarray, airspeed_mps: np.ndarray) -> np.ndarray:
+    """:func:`heading_wind_gradient` of n records: (n, 2), from their (n, 2) fix ground velocities (NaN:
+    none), (n,) courses, (n, 2) winds and (n,) airspeeds."""
+    dv = v_ne - wind_ne
+    n2 = np.einsum("ni,ni->n", dv, dv)
+    with np.errstate(invalid="ignore"):
+        use_v = np.isfinite(n2) & (n2 > 1.0)
+    s, c = np.sin(course_rad), np.cos(course_rad)
+    ratio = np.clip((s * wind_ne[:, 0] - c * wind_ne[:, 1]) / airspeed_mps, -0.99, 0.99)
+    by_course = np.stack([-s, c], axis=1) / (airspeed_mps * np.sqrt(1.0 - ratio * ratio))[:, None]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        by_v = np.stack([-dv[:, 1], dv[:, 0]], axis=1) / n2[:, None]
+    return np.where(use_v[:, None], by_v, by_course)
+
+
+_NAN2 = (math.nan, math.nan)
+
+
+def block_samples(G: np.ndarray, obs_list: list) -> list[Sample]:
+    """:func:`sample_of` of n observations (one declared model, :func:`uniform`) whose (n, k, 10)
+    Jacobians are ``G``, vectorised."""
+    fes = [o.errors for o in obs_list]
+    m = fes[0].model
+    n, k = G.shape[0], G.shape[1]
+    tels = [o.telemetry for o in obs_list]
+    dyn = np.array([bool(getattr(t, "dynamic", False)) for t in tels])
+    B = np.where(dyn[:, None, None], m.bias_map(True)[None], m.bias_map(False)[None])
+    V = np.where(dyn[:, None], m.white_variances(True)[None], m.white_variances(False)[None])
+    GB = np.einsum("nkt,ntb->nkb", G, B)
+    R = np.einsum("nkt,nt,nlt->nkl", G, V, G)
+    Cu, CL, Cc = np.zeros((n, k, 2)), np.zeros((n, k, 2)), np.zeros((n, k, 2))
+    if m.heading_from_course:
+        g = G[:, :, 5]
+        vel = np.array([getattr(t, "gps_vel_ne_mps", _NAN2) for t in tels], float).reshape(n, 2)
+        course = np.array([float(t.course_rad) for t in tels])
+        corr = np.array([fe.heading_corrected for fe in fes])
+        if corr.any():
+            i = np.flatnonzero(corr)
+            va = np.array([fes[j].airspeed_mps if fes[j].airspeed_mps is not None and math.isfinite(fes[j].airspeed_mps)
+                           else m.airspeed_mps for j in i], float)  # aligned by hand # fmt: skip
+            w = np.array([fes[j].wind_ne_mps for j in i], float).reshape(-1, 2)
+            a = _heading_wind_gradients(vel[i], course[i], w, va)
+            Cc[i] = g[i][:, :, None] * a[:, None, :]
+            CL[i] = np.einsum("nkj,njl->nkl", Cc[i], np.array([fes[j].wind_sqrt() for j in i]))
+        if not corr.all():
+            i = np.flatnonzero(~corr)
+            va = np.array([float(getattr(tels[j], "airspeed_mps", math.nan)) for j in i])
+            va = np.where(np.isfinite(va) & (va > 1.0), va, m.airspeed_mps)
+            v = vel[i]
+            with np.errstate(invalid="ignore"):
+                ok = np.all(np.isfinite(v), axis=1) & (np.einsum("ni,ni->n", v, v) > 1.0)
+            chi = np.where(ok, np.arctan2(v[:, 1], v[:, 0]), course[i])  # _FixCourse: the fix's course
+            a = _heading_wind_gradients(np.full((i.size, 2), np.nan), chi, np.zeros((i.size, 2)), va)
+            Cu[i] = g[i][:, :, None] * a[:, None, :]
+    fix = np.array([float(getattr(t, "gps_fix_t_s", math.nan)) for t in tels])
+    sys_ = np.array([np.zeros(N_TERMS) if fe.systematic is None else np.asarray(fe.systematic, float) for fe in fes])
+    D = np.einsum("nkt,nt->nk", G, sys_)
+    Gpos = G[:, :, 0:2].copy()
+    return [Sample(GB[j], R[j], Gpos[j], float(fix[j]), Cu[j], CL[j], D[j], Cc[j]) for j in range(n)]
+
+
+def uniform(obs_list: list) -> bool:
+    """Whether observations share one camera, one mount and one declared model (one block)."""
+    o0 = obs_list[0]
+    k0, m0, e0 = o0.intrinsics, o0.mount, o0.errors.model
+    return all((o.intrinsics is k0 or o.intrinsics == k0) and (o.mount is m0 or o.mount == m0)
+               and (o.errors.model is e0 or o.errors.model == e0) for o in obs_list)  # aligned by hand # fmt: skip
+
+
+def jacobians_of(obs_list: list):
+    """:func:`ray_jacobians` of observations that all have a ray: those not yet in their
+    :class:`FrameErrors`' cache in one pass (then cached; one camera and mount, else one by one),
+    stacked with the others."""
+    todo = [o for o in obs_list if "ray" not in o.errors._cache]
+    if todo and not uniform(todo):
+        for x in todo:
+            x.errors.jacobian(x)
+        todo = []
+    if todo:
+        tels = [o.telemetry for o in todo]
+        o, d, dO, dD = ray_jacobians(
+            np.array([x.pixel_xy for x in todo], float).reshape(-1, 2),
+            np.array([t.pos_ned_m for t in tels], float).reshape(-1, 3),
+            np.array([t.att_rad for t in tels], float).reshape(-1, 3),
+            np.array([t.gimbal_rad for t in tels], float).reshape(-1, 2),
+            todo[0].intrinsics,
+            todo[0].mount,
+        )
+        for j, x in enumerate(todo):
+            x.errors._cache["ray"] = (o[j], d[j], dO[j], dD[j])
+        if len(todo) == len(obs_list):
+            return o, d, dO, dD
+    rays = [x.errors._cache["ray"] for x in obs_list]
+    return tuple(np.array([r[i] for r in rays]) for i in range(4))
+
+
+def point_samples(obs_list: list) -> list[Optional[Sample]]:
+    """:func:`point_sample` of each observation, those not yet cached in one vectorised pass (and
+    cached in their :class:`FrameErrors`, for the other estimators)."""
+    todo = [o for o in obs_list if o.errors is not None and "point" not in o.errors._cache]
+    if len(todo) > 1:
+        for o in [o for o in todo if o.ground_ned_m is None or o.pixel_xy is None or o.ray_dir_ned is None]:
+            o.errors._cache["point"] = None
+        todo = [o for o in todo if "point" not in o.errors._cache]
+    if len(todo) > 1 and uniform(todo):
+        o, d, dO, dD = jacobians_of(todo)
+        G = ground_jacobians(o, d, dO, dD, np.array([float(x.ground_ned_m[2]) for x in todo]))
+        for x, s in zip(todo, block_samples(G, todo)):
+            x.errors._cache["point"] = s
+    return [point_sample(o) for o in obs_list]

@@ -9,6 +9,7 @@ inside its 95 % chi-square band; with per-run biases twice the declared size it 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -19,8 +20,16 @@ from scipy import integrate, stats
 from localization.consider import (
     ErrorModel,
     FrameErrors,
+    RecursiveConsider,
+    Terms,
+    block_samples,
     ground_jacobian,
+    jacobians_of,
+    point_samples,
+    ray_displacement_jacobian,
+    ray_displacement_jacobians,
     ray_jacobian,
+    sample_of,
 )
 from localization.estimators.base import make_estimator, observation_from
 from localization.estimators.consistency import chi2_band, nees
@@ -293,3 +302,123 @@ def test_the_declared_model_is_the_scenarios_documented_one_never_its_draw():
     assert k.heading_from_course and 0.3 * DEG < k.attitude_bias_rad[0] < 2.0 * DEG
     t = error_model_of(load_scenario("thesis_orbit", ["telemetry.heading_source=true"]))
     assert t.attitude_bias_rad[2] == 0.0 and t.attitude_white_rad[2] == 0.0 and not t.heading_from_course
+
+
+# --- the deferred, vectorised terms against the per-sample reference ----------------------------------
+
+WIND_MODEL = dataclasses.replace(
+    TABLE_4_1,
+    attitude_bias_dynamic_rad=(3.0 * DEG, 3.0 * DEG, 1.0 * DEG),
+    attitude_white_dynamic_rad=(2.5 * DEG, 2.5 * DEG, 2.0 * DEG),
+    heading_from_course=True,
+    wind_forecast_ne_mps=(1.0, -2.0),
+    crab_model_fraction=0.06,
+)
+LEVER = MountGeometry(gimbal_offset_b_m=(0.1, 0.0, 0.05), camera_offset_g_m=(0.02, 0.0, 0.0))
+
+
+def _mixed_observations(rng, n: int, model: ErrorModel, mount: MountGeometry = LEVER) -> list:
+    """n observations of an orbit with every case of the terms: dynamic and static records, fixes
+    shared by several frames, headings corrected with a wind estimate or not, known systematic errors,
+    fix velocities present or not, a lever-armed mount."""
+    out = []
+    for i in range(n):
+        th = 0.1 * i
+        pos = TARGET + np.array([50.0 * math.cos(th), 50.0 * math.sin(th), -60.0 + rng.normal()])
+        psi = th + math.pi / 2.0 + rng.normal(0.0, 0.05)
+        att = np.array([0.35 + rng.normal(0.0, 0.05), 0.05, psi])
+        gim = look_at_gimbal(TARGET, pos, att)[0] + rng.normal(0.0, 0.01, 2)
+        pix = np.array([320.0, 240.0]) + rng.normal(0.0, 20.0, 2)
+        vel = np.array([-13.0 * math.sin(th), 13.0 * math.cos(th)]) if i % 3 else np.full(2, np.nan)
+        tel = Tel(0.2 * i, pos, att, gim, float(psi), dynamic=bool(i % 4 == 0), gps_fix_t_s=float(i // 5),
+                  gps_vel_ne_mps=vel, airspeed_mps=13.0 if i % 2 else math.nan)  # aligned by hand # fmt: skip
+        fe = FrameErrors(model)
+        if i % 7 >= 3:  # corrected with a wind estimate
+            fe = FrameErrors(model, wind_ne_mps=np.array([1.2, -1.8]), wind_cov=np.array([[0.3, 0.05], [0.05, 0.2]]),
+                             airspeed_mps=12.5 if i % 2 else None)  # aligned by hand # fmt: skip
+        if i % 5 == 1:
+            fe.systematic = rng.normal(0.0, 0.01, 10)
+        out.append(observation_from(0.2 * i, pix, tel, INTR, mount, errors=fe))
+    return out
+
+
+def _fresh(obs_list: list) -> list:
+    """The same observations with empty caches (each computation starts from nothing)."""
+    return [dataclasses.replace(o, errors=dataclasses.replace(o.errors, _cache={})) for o in obs_list]
+
+
+def _assert_samples_equal(got, want) -> None:
+    for a, b in zip(got, want, strict=True):
+        for name in ("GB", "R", "Gpos", "Cu", "CL", "D", "Cc"):
+            x, y = getattr(a, name), getattr(b, name)
+            np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-12 * max(1.0, float(np.abs(y).max())), err_msg=name)
+        assert a.fix == b.fix or (math.isnan(a.fix) and math.isnan(b.fix))
+
+
+@pytest.mark.parametrize("mount", [MOUNT, LEVER], ids=["zero_mount", "lever_arms"])
+def test_block_terms_are_the_per_sample_terms(mount):
+    """point_samples / block_samples (one vectorised pass) give each sample's terms as sample_of does
+    one at a time, for the ground point and for the ray miss at a range."""
+    obs = _mixed_observations(np.random.default_rng(3), 40, WIND_MODEL, mount)
+    ref = [sample_of(ground_jacobian(*ray_jacobian(o.pixel_xy, o.telemetry, INTR, mount), float(o.ground_ned_m[2])), o, o.errors)
+           for o in _fresh(obs)]  # aligned by hand # fmt: skip
+    _assert_samples_equal(point_samples(_fresh(obs)), ref)
+    rng_m = np.linspace(40.0, 120.0, len(obs))
+    ref_ray = []
+    for o, r in zip(_fresh(obs), rng_m):
+        ref_ray.append(sample_of(ray_displacement_jacobian(*ray_jacobian(o.pixel_xy, o.telemetry, INTR, mount), float(r)), o, o.errors))
+    fresh = _fresh(obs)
+    _assert_samples_equal(block_samples(ray_displacement_jacobians(*jacobians_of(fresh), rng_m), fresh), ref_ray)
+
+
+def _terms_equal(a: Terms, b: Terms) -> None:
+    for name in ("S_b", "P_white", "P_gps", "M_u", "S_c", "P_prior", "v_sys", "M_c"):
+        x, y = getattr(a, name), getattr(b, name)
+        np.testing.assert_allclose(x, y, rtol=1e-10, atol=1e-12 * max(1.0, float(np.abs(y).max())), err_msg=name)
+
+
+def test_deferred_sums_are_the_sample_by_sample_sums():
+    """RecursiveConsider.defer (gains k I summed in blocks with their final weights, full gains one by one,
+    flushed at random points) sums what add() does sample by sample: every term, the GPS fixes that
+    span a flush included."""
+    rng = np.random.default_rng(11)
+    obs = _mixed_observations(rng, 120, WIND_MODEL)
+    gains = []
+    for i in range(len(obs)):
+        if i % 9 == 8:  # a full gain now and then (an anisotropic Kalman filter's)
+            gains.append(np.array([[0.05, 0.01], [0.02, 0.04]]) + 0.01 * rng.random((2, 2)))
+        else:
+            gains.append(np.eye(2) * (1.0 / (i + 1) if i < 60 else 0.03))
+    eager = RecursiveConsider(WIND_MODEL, 2, np.eye(2) * 25.0)
+    for o, K in zip(_fresh(obs), gains):
+        eager.add(
+            K,
+            sample_of(ground_jacobian(*ray_jacobian(o.pixel_xy, o.telemetry, INTR, LEVER), float(o.ground_ned_m[2])), o, o.errors),
+            o.errors,
+        )
+    lazy = RecursiveConsider(WIND_MODEL, 2, np.eye(2) * 25.0)
+    flush_at = set(rng.choice(len(obs), 8, replace=False).tolist()) | {0, 1, 2}  # blocks of one and of many
+    for i, (o, K) in enumerate(zip(_fresh(obs), gains)):
+        lazy.defer(K, o)
+        if i in flush_at:
+            lazy.terms()
+    assert lazy.n == eager.n == len(obs)
+    _terms_equal(lazy.terms(), eager.terms())
+    assert lazy._last is not None and lazy._last.wind_ne_mps is not None
+    np.testing.assert_allclose(lazy.covariance(), eager.covariance(), rtol=1e-10)
+
+
+@pytest.mark.parametrize("kind", ["true_average", "kalman", "moving_average", "triangulation"])
+def test_a_covariance_asked_every_frame_is_the_one_asked_at_the_end(kind):
+    """A recorded run asks for the covariance every frame (blocks of one sample), a --no-render run at
+    its end (one block of all): the same covariance."""
+    obs = _mixed_observations(np.random.default_rng(5), 150, WIND_MODEL)
+    params = {"window": 60} if kind == "moving_average" else {}
+    every, end = make_estimator(kind, params), make_estimator(kind, params)
+    for o in _fresh(obs):
+        every.update(o)
+        every.covariance(o.t_s)
+    for o in _fresh(obs):
+        end.update(o)
+    np.testing.assert_allclose(end.estimate(30.0), every.estimate(30.0), rtol=0, atol=0)
+    np.testing.assert_allclose(end.covariance(30.0), every.covariance(30.0), rtol=1e-10)

@@ -134,7 +134,7 @@ class PointFilterEstimator:
             self._consider_update(obs)
 
     def _consider_update(self, obs: Observation) -> None:
-        from localization.consider import RecursiveConsider, point_sample
+        from localization.consider import RecursiveConsider
 
         fe = obs.errors
         assert fe is not None
@@ -146,22 +146,22 @@ class PointFilterEstimator:
             if not hasattr(self.filter, "gain"):
                 self._consider_off = True
             return
-        s = point_sample(obs)
-        if s is None:
+        if obs.pixel_xy is None or obs.ray_dir_ned is None:  # no ray: no terms (localization.consider.point_sample)
             self._consider_off = True
             return
+        # The terms themselves are computed when a covariance is asked for (deferred, vectorised).
         if fe.heading_corrected:
             self._last_fe = fe
         if window is not None:
             if self._consider is None:
                 self._consider = []
-            self._consider.append(s)
+            self._consider.append(obs)
             del self._consider[: max(0, len(self._consider) - int(window))]  # the filter's window
             self._model = fe.model
             return
         if self._consider is None:
             self._consider = RecursiveConsider(fe.model, 2, getattr(self.filter, "prior_covariance", None))
-        self._consider.add(np.asarray(gain, float), s, fe)
+        self._consider.defer(np.asarray(gain, float), obs)
 
     def estimate(self, t_s: float) -> Optional[np.ndarray]:
         e = self.filter.estimate
@@ -176,12 +176,12 @@ class PointFilterEstimator:
         if self._consider_off or c is None or self.filter.estimate is None:
             return self.filter.covariance
         if isinstance(c, list):
-            from localization.consider import batch_terms, stack, wind_of
+            from localization.consider import batch_terms, point_samples, stack, wind_of
 
             if not c:
                 return self.filter.covariance
             n = len(c)
-            terms = batch_terms(np.eye(2) / n, np.ones(n), stack(c), self._model.gps_white_ne_m)
+            terms = batch_terms(np.eye(2) / n, np.ones(n), stack(point_samples(c)), self._model.gps_white_ne_m)
             return terms.covariance(self._model, wind_of(self._model, self._last_fe))
         return c.covariance() if c.n else self.filter.covariance
 

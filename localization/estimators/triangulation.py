@@ -48,8 +48,10 @@ from localization.consider import (
     ErrorModel,
     FrameErrors,
     batch_terms,
-    ray_displacement_jacobian,
-    sample_of,
+    block_samples,
+    jacobians_of,
+    ray_displacement_jacobians,
+    uniform,
     wind_of,
 )
 from localization.estimators.base import Observation, param_bool, param_int, param_number, register
@@ -160,6 +162,7 @@ class Triangulation:
         self._cCL = np.zeros((cap, 3, 2))
         self._cD = np.zeros((cap, 3))
         self._cCc = np.zeros((cap, 3, 2))
+        self._pending: list = []  # (ray index, observation, estimate - origin (3,) or None): terms not yet computed
         self._model: Optional[ErrorModel] = None  # the declared errors (None: the own covariance)
         self._last_fe: Optional[FrameErrors] = None  # the latest frame whose heading the station corrected
         self._theta = np.zeros(1 + 2 * self.heading_harmonics)  # c_0, a_1, b_1, ... (rad)
@@ -181,6 +184,7 @@ class Triangulation:
         return self._n - self._start
 
     def _grow(self) -> None:
+        self._flush_consider()  # the deferred rays' terms land at their indices before the rows move
         keep = slice(self._start, self._n)
         m = self._n - self._start
         cap = max(256, 2 * m + 2)
@@ -382,27 +386,32 @@ class Triangulation:
 
     def _consider_ray(self, i: int, obs: Observation, o_rel: np.ndarray) -> None:
         """Ray ``i``'s consider terms: its miss across itself at the target's range (the current
-        estimate's, else its flat-ground point's), per unit of each declared error."""
+        estimate's, else its flat-ground point's), per unit of each declared error. Deferred: computed
+        with the other pending rays when a covariance is asked for (:meth:`_flush_consider`)."""
         fe = obs.errors
         assert fe is not None
-        if not fe.model.declares_anything:
+        if not fe.model.declares_anything or obs.pixel_xy is None or obs.ray_dir_ned is None:
             return
-        jac = fe.jacobian(obs)
-        if jac is None:
-            return
-        o, d, dO, dD = jac
-        if self._p is not None:
-            rng = float(d @ (self._p - o_rel))
-        elif obs.ground_ned_m is not None:
-            rng = float(np.linalg.norm(np.asarray(obs.ground_ned_m, float) - o))
-        else:
+        if self._p is None and obs.ground_ned_m is None:
             return  # no range to take the miss at (the first rays without a ground point): no terms
-        smp = sample_of(ray_displacement_jacobian(o, d, dO, dD, rng), obs, fe)
-        self._cGB[i], self._cR[i], self._cGpos[i], self._cfix[i] = smp.GB, smp.R, smp.Gpos, smp.fix
-        self._cCu[i], self._cCL[i], self._cD[i], self._cCc[i] = smp.Cu, smp.CL, smp.D, smp.Cc
+        self._pending.append((i, obs, None if self._p is None else self._p - o_rel))
         self._model = fe.model
         if fe.heading_corrected:
             self._last_fe = fe
+
+    def _flush_consider(self) -> None:
+        """The pending rays' consider terms, in one vectorised pass (localization.consider)."""
+        pend, self._pending = self._pending, []
+        if not pend:
+            return
+        for part in [pend] if uniform([ob for _, ob, _ in pend]) else [[e] for e in pend]:
+            obs_part = [ob for _, ob, _ in part]
+            o, d, dO, dD = jacobians_of(obs_part)
+            rng = np.array([float(d[j] @ rel) if rel is not None else float(np.linalg.norm(np.asarray(ob.ground_ned_m, float) - o[j]))
+                            for j, (_, ob, rel) in enumerate(part)])  # along the ray to the estimate, else to its ground point # fmt: skip
+            for (i, _, _), smp in zip(part, block_samples(ray_displacement_jacobians(o, d, dO, dD, rng), obs_part)):
+                self._cGB[i], self._cR[i], self._cGpos[i], self._cfix[i] = smp.GB, smp.R, smp.Gpos, smp.fix
+                self._cCu[i], self._cCL[i], self._cD[i], self._cCc[i] = smp.Cu, smp.CL, smp.D, smp.Cc
 
     def _consider_cov(self) -> Optional[np.ndarray]:
         """The consider covariance (3, 3) of the estimate: the declared errors of the rays in the
@@ -410,6 +419,7 @@ class Triangulation:
         m = self._model
         if m is None or self.heading_harmonics:
             return None
+        self._flush_consider()
         sl = slice(self._start, self._n)
         arrays = {"GB": self._cGB[sl], "R": self._cR[sl], "Gpos": self._cGpos[sl], "fix": self._cfix[sl], "Cu": self._cCu[sl],
                   "CL": self._cCL[sl], "D": self._cD[sl], "Cc": self._cCc[sl]}  # aligned by hand # fmt: skip
