@@ -64,6 +64,7 @@ Units: m, rad, px; NED. Pure: no ``sim`` import.
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import math
 from dataclasses import dataclass, field
@@ -165,14 +166,30 @@ class ErrorModel:
             object.__setattr__(self, "_declares", d)
         return d
 
+    def _cached(self, key: str, make) -> np.ndarray:
+        """``make()``, computed once per model (it is frozen) and read-only: the estimators ask for
+        these arrays with every sample."""
+        a = self.__dict__.get(key)
+        if a is None:
+            a = make()
+            a.flags.writeable = False
+            object.__setattr__(self, key, a)
+        return a
+
     def bias_sigmas(self) -> np.ndarray:
         """(N_BIASES,) sigma of each per-run constant, in :data:`BIASES` order."""
+        return self._cached("_bias_sigmas", self._bias_sigmas)
+
+    def _bias_sigmas(self) -> np.ndarray:
         dyn = self.attitude_bias_rad if self.attitude_bias_dynamic_rad is None else self.attitude_bias_dynamic_rad
         return np.array([*self.gps_bias_ne_m, self.altitude_bias_m, *self.attitude_bias_rad, *dyn, *self.gimbal_bias_rad], float)
 
     def bias_map(self, dynamic: bool) -> np.ndarray:
         """(N_TERMS, N_BIASES) B: the term perturbations a unit of each constant makes in a record
         (``dynamic``: of the dynamic regime). An altitude error is minus a down error."""
+        return self._cached(f"_bias_map_{bool(dynamic)}", lambda: self._bias_map(bool(dynamic)))
+
+    def _bias_map(self, dynamic: bool) -> np.ndarray:
         B = np.zeros((N_TERMS, N_BIASES))
         B[0, 0] = B[1, 1] = 1.0
         B[2, 2] = -1.0
@@ -184,6 +201,9 @@ class ErrorModel:
 
     def white_variances(self, dynamic: bool) -> np.ndarray:
         """(N_TERMS,) variance of the per-record white error of each term (the GPS's is per fix: 0 here)."""
+        return self._cached(f"_white_variances_{bool(dynamic)}", lambda: self._white_variances(bool(dynamic)))
+
+    def _white_variances(self, dynamic: bool) -> np.ndarray:
         att = self.attitude_white_dynamic_rad if (dynamic and self.attitude_white_dynamic_rad is not None) else self.attitude_white_rad
         v = np.zeros(N_TERMS)
         v[2] = self.altitude_white_m**2
@@ -389,18 +409,16 @@ class Terms:
     def covariance(self, model: ErrorModel, wind: Optional[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
         """(k, k) m^2: the total. ``wind``: (w_hat (2,), L (2, 2)) the latest wind the station used (or the
         forecast with L = 0), or None: the crab of uncorrected samples is not known and left out."""
-        sb = self.S_b * model.bias_sigmas()
-        P = sb @ sb.T + self.P_white + self.P_gps + self.P_prior
-        v = self.v_sys
+        # Every known-shape term is a column block of X (a unit-normal scale each): P = X X^T + the rest.
+        cols = [self.S_b * model.bias_sigmas(), self.v_sys[:, None]]
         if wind is None:
-            P = P + self.S_c @ self.S_c.T
+            cols.append(self.S_c)
         else:
             w, L = wind
-            u = self.M_u @ w
-            T = self.S_c + self.M_u @ L
             M = (self.M_u + self.M_c) * (model.crab_model_fraction * float(np.hypot(*w)))
-            P = P + np.outer(u, u) + T @ T.T + M @ M.T
-        P = P + np.outer(v, v)
+            cols += [(self.M_u @ w)[:, None], self.S_c + self.M_u @ L, M]
+        X = np.concatenate(cols, axis=1)
+        P = X @ X.T + self.P_white + self.P_gps + self.P_prior
         return 0.5 * (P + P.T)
 
     def parts(self, model: ErrorModel, wind) -> dict[str, np.ndarray]:
@@ -429,25 +447,35 @@ def wind_of(model: ErrorModel, fe: Optional[FrameErrors]) -> Optional[tuple[np.n
     return None
 
 
+# The linear sums of a recursive estimate side by side in one (k, 20) array (one numpy operation per
+# sample for all of them): S_b, A_fix (the open GPS fix's weight), M_u, S_c, M_c, v_sys.
+_SB, _AF, _MU, _SC, _MC, _VS = slice(0, 11), slice(11, 13), slice(13, 15), slice(15, 17), slice(17, 19), slice(19, 20)
+_N_LIN = 20
+
+
+def _packed(s: Sample) -> np.ndarray:
+    """(k, 20) a sample's linear terms in the layout of ``_SB`` ... ``_VS``."""
+    return np.concatenate([s.GB, s.Gpos, s.Cu, s.CL, s.Cc, s.D[:, None]], axis=1)
+
+
 class RecursiveConsider:
     """The consider terms of a recursive linear estimate ``x_n = (I - K_n) x_{n-1} + K_n z_n`` (the true
     average: K_n = I / n; the Kalman filter: its gain), O(1) per sample. ``prior_cov``: the covariance
-    of a prior ``x_0`` that the first gains do not fully replace (the Kalman filter's P0), or None."""
+    of a prior ``x_0`` that the first gains do not fully replace (the Kalman filter's P0), or None.
+
+    Samples are entered with :meth:`defer` (their terms computed, in one vectorised pass, when
+    :meth:`terms` is next asked for) or :meth:`add` (terms given)."""
 
     def __init__(self, model: ErrorModel, dim: int = 2, prior_cov: Optional[np.ndarray] = None):
         self.model = model
         k = self.dim = int(dim)
         self.prior_cov = None if prior_cov is None else np.asarray(prior_cov, float)
+        self._sig2 = np.square(np.asarray(model.gps_white_ne_m, float))
         self._W0 = np.eye(k)
-        self._S_b = np.zeros((k, N_BIASES))
+        self._lin = np.zeros((k, _N_LIN))  # S_b, A_fix, M_u, S_c, M_c, v_sys (see _SB ... _VS)
         self._P_w = np.zeros((k, k))
         self._P_closed = np.zeros((k, k))  # the GPS white of the fixes before the current one
-        self._A_fix = np.zeros((k, 2))  # the current fix's weight in the estimate
         self._fix: Optional[float] = None
-        self._M_u = np.zeros((k, 2))
-        self._S_c = np.zeros((k, 2))
-        self._v_sys = np.zeros(k)
-        self._M_c = np.zeros((k, 2))
         self._last: Optional[FrameErrors] = None  # the latest frame whose heading was corrected
         self._n = 0
         self._pending: list = []  # (gain: float k of k I, or (k, k) K; observation), not yet summed
@@ -463,7 +491,7 @@ class RecursiveConsider:
         K = np.asarray(K, float)
         if self.dim == 2 and K.shape == (2, 2):
             (k00, k01), (k10, k11) = K.tolist()
-            if k01 == 0.0 and k10 == 0.0 and k00 == k11:
+            if k01 == 0.0 and k10 == 0.0 and k00 == k11:  # k I (the true average's, an isotropic Kalman filter's)
                 self._pending.append((k00, obs))
                 return
         self._pending.append((K.copy(), obs))
@@ -487,48 +515,15 @@ class RecursiveConsider:
                 self.add(pend[i][0], samples[i], pend[i][1].errors)
             i = j
 
-    def _add_scalars(self, k: np.ndarray, samples: list, fes: list) -> None:
-        """:meth:`_add_scalar` of n samples in turn (gains ``k`` (n,)), summed with their final weights
-        ``w_i = k_i prod_{j > i} (1 - k_j)``: the same sums, vectorised."""
-        f = 1.0 - k
-        after = np.append(np.cumprod(f[::-1])[::-1][1:], 1.0)  # prod_{j > i} f_j
-        F = float(f[0] * after[0])  # prod of all f
-        w = k * after
-        st = stack(samples)
-        sig2 = np.square(self.model.gps_white_ne_m)
-        # GPS fixes: runs of equal fix times (NaN: each its own), the first perhaps the open one's
-        fix = st["fix"]
-        new = np.ones(fix.size, bool)
-        new[1:] = ~(fix[1:] == fix[:-1])
-        cont = self._fix is not None and bool(fix[0] == self._fix)
-        new[0] = not cont
-        group = np.cumsum(new) - (0 if cont else 1)  # group 0: the open fix continued, or the block's first
-        A = np.zeros((int(group[-1]) + 1, self.dim, 2))
-        np.add.at(A, group, w[:, None, None] * st["Gpos"])
-        if cont:
-            A[0] += F * self._A_fix
-            P_closed = (F * F) * self._P_closed
-        else:
-            old = F * self._A_fix
-            P_closed = (F * F) * self._P_closed + (old * sig2) @ old.T
-        self._P_closed = P_closed + np.einsum("fij,j,fkj->ik", A[:-1], sig2, A[:-1])
-        self._A_fix = A[-1]
-        self._fix = float(fix[-1])
-        self._W0 = F * self._W0
-        self._S_b = F * self._S_b + np.einsum("n,nij->ij", w, st["GB"])
-        self._P_w = (F * F) * self._P_w + np.einsum("n,nij->ij", w * w, st["R"])
-        self._M_u = F * self._M_u + np.einsum("n,nij->ij", w, st["Cu"])
-        self._S_c = F * self._S_c + np.einsum("n,nij->ij", w, st["CL"])
-        self._v_sys = F * self._v_sys + w @ st["D"]
-        self._M_c = F * self._M_c + np.einsum("n,nij->ij", w, st["Cc"])
-        for fe in reversed(fes):
-            if fe.heading_corrected:
-                self._last = fe
-                break
-        self._n += len(samples)
+    def _new_fix(self, fix: float) -> None:
+        """A sample of another GPS fix than the open one's (NaN: every sample its own): close it."""
+        A = self._lin[:, _AF]
+        self._P_closed = self._P_closed + (A * self._sig2) @ A.T
+        self._lin[:, _AF] = 0.0
+        self._fix = fix
 
     def add(self, K: np.ndarray, s: Sample, fe: FrameErrors) -> None:
-        """A sample entered the estimate with gain ``K`` (k, k)."""
+        """A sample entered the estimate with gain ``K`` (k, k), its terms ``s``."""
         K = np.asarray(K, float)
         if self.dim == 2 and K.shape == (2, 2):
             (k00, k01), (k10, k11) = K.tolist()
@@ -536,20 +531,12 @@ class RecursiveConsider:
                 self._add_scalar(k00, s, fe)
                 return
         F = np.eye(self.dim) - K
-        sig2 = np.square(self.model.gps_white_ne_m)
-        if self._fix is None or not (s.fix == self._fix):  # a new fix (NaN: every sample its own)
-            self._P_closed = self._P_closed + (self._A_fix * sig2) @ self._A_fix.T
-            self._A_fix = np.zeros_like(self._A_fix)
-            self._fix = s.fix
+        if self._fix is None or not (s.fix == self._fix):
+            self._new_fix(s.fix)
         self._P_closed = F @ self._P_closed @ F.T
-        self._A_fix = F @ self._A_fix + K @ s.Gpos
+        self._lin = F @ self._lin + K @ _packed(s)  # every linear sum: x_n = F x_{n-1} + K z_n
         self._W0 = F @ self._W0
-        self._S_b = F @ self._S_b + K @ s.GB
         self._P_w = F @ self._P_w @ F.T + K @ s.R @ K.T
-        self._M_u = F @ self._M_u + K @ s.Cu
-        self._S_c = F @ self._S_c + K @ s.CL
-        self._v_sys = F @ self._v_sys + K @ s.D
-        self._M_c = F @ self._M_c + K @ s.Cc
         if fe.heading_corrected:
             self._last = fe
         self._n += 1
@@ -558,30 +545,59 @@ class RecursiveConsider:
         """:meth:`add` with K = k I, in scalar products (the same sums)."""
         f = 1.0 - k
         if self._fix is None or not (s.fix == self._fix):
-            sig2 = np.square(self.model.gps_white_ne_m)
-            self._P_closed = self._P_closed + (self._A_fix * sig2) @ self._A_fix.T
-            self._A_fix = np.zeros_like(self._A_fix)
-            self._fix = s.fix
+            self._new_fix(s.fix)
         self._P_closed = (f * f) * self._P_closed
-        self._A_fix = f * self._A_fix + k * s.Gpos
+        self._lin = f * self._lin + k * _packed(s)
         self._W0 = f * self._W0
-        self._S_b = f * self._S_b + k * s.GB
         self._P_w = (f * f) * self._P_w + (k * k) * s.R
-        self._M_u = f * self._M_u + k * s.Cu
-        self._S_c = f * self._S_c + k * s.CL
-        self._v_sys = f * self._v_sys + k * s.D
-        self._M_c = f * self._M_c + k * s.Cc
         if fe.heading_corrected:
             self._last = fe
         self._n += 1
 
+    def _add_scalars(self, k: np.ndarray, samples: list, fes: list) -> None:
+        """:meth:`_add_scalar` of n samples in turn (gains ``k`` (n,)), summed with their final weights
+        ``w_i = k_i prod_{j > i} (1 - k_j)``: the same sums, vectorised."""
+        f = 1.0 - k
+        after = np.append(np.cumprod(f[::-1])[::-1][1:], 1.0)  # prod_{j > i} f_j
+        F = float(f[0] * after[0])  # prod of all f
+        w = k * after
+        X = np.array([_packed(s) for s in samples])  # (n, k, 20)
+        R = np.array([s.R for s in samples])
+        sig2 = self._sig2
+        # GPS fixes: runs of equal fix times (NaN: each its own), the first perhaps the open one's
+        fix = np.array([s.fix for s in samples], float)
+        new = np.ones(fix.size, bool)
+        new[1:] = ~(fix[1:] == fix[:-1])
+        cont = self._fix is not None and bool(fix[0] == self._fix)
+        new[0] = not cont
+        group = np.cumsum(new) - (0 if cont else 1)  # group 0: the open fix continued, or the block's first
+        A = np.zeros((int(group[-1]) + 1, self.dim, 2))
+        np.add.at(A, group, w[:, None, None] * X[:, :, _AF])
+        old = F * self._lin[:, _AF]
+        if cont:
+            A[0] += old
+            P_closed = (F * F) * self._P_closed
+        else:
+            P_closed = (F * F) * self._P_closed + (old * sig2) @ old.T
+        self._P_closed = P_closed + np.einsum("fij,j,fkj->ik", A[:-1], sig2, A[:-1])
+        self._lin = F * self._lin + np.einsum("n,nij->ij", w, X)
+        self._lin[:, _AF] = A[-1]
+        self._fix = float(fix[-1])
+        self._W0 = F * self._W0
+        self._P_w = (F * F) * self._P_w + np.einsum("n,nij->ij", w * w, R)
+        for fe in reversed(fes):
+            if fe.heading_corrected:
+                self._last = fe
+                break
+        self._n += len(samples)
+
     def terms(self) -> Terms:
         self._flush()
-        sig2 = np.square(self.model.gps_white_ne_m)
-        P_gps = self._P_closed + (self._A_fix * sig2) @ self._A_fix.T
+        A = self._lin[:, _AF]
+        P_gps = self._P_closed + (A * self._sig2) @ A.T
         prior = np.zeros((self.dim, self.dim)) if self.prior_cov is None else self._W0 @ self.prior_cov @ self._W0.T
-        S_b, P_w, M_u, S_c, v_sys, M_c = (a.copy() for a in (self._S_b, self._P_w, self._M_u, self._S_c, self._v_sys, self._M_c))
-        return Terms(S_b, P_w, P_gps, M_u, S_c, prior, v_sys, M_c)
+        L = self._lin.copy()
+        return Terms(L[:, _SB], self._P_w.copy(), P_gps, L[:, _MU], L[:, _SC], prior, L[:, 19], L[:, _MC])
 
     def covariance(self) -> np.ndarray:
         terms = self.terms()  # first: flushes the deferred samples (and their latest wind)
@@ -779,3 +795,73 @@ def point_samples(obs_list: list) -> list[Optional[Sample]]:
         for x, s in zip(todo, block_samples(G, todo)):
             x.errors._cache["point"] = s
     return [point_sample(o) for o in obs_list]
+
+
+class SampleWindow:
+    """The consider terms of a window's samples, each with weight 1 / n (a moving average of its n
+    newest): observations are appended as they come and their terms computed when :meth:`terms` is
+    asked for (those appended since, in one vectorised pass); the window's sums are kept as samples
+    enter and leave, so that a covariance asked every frame costs O(1), not O(n)."""
+
+    def __init__(self, gps_white_ne_m) -> None:
+        self._sig2 = np.square(np.asarray(gps_white_ne_m, float))
+        self._rows: collections.deque = collections.deque()  # (X (2, 20), R (2, 2), fix key, Gpos (2, 2))
+        self._pending: list = []  # observations appended after the rows
+        self._sum_X = np.zeros((2, _N_LIN))  # sum of the packed linear terms (_SB ... _VS; _AF unused)
+        self._sum_R = np.zeros((2, 2))
+        self._fixes: dict = {}  # fix key -> [count, sum of Gpos (2, 2)] (NaN fix: each sample its own key)
+        self._own = 0
+
+    def __len__(self) -> int:
+        return len(self._rows) + len(self._pending)
+
+    def append(self, obs: Any) -> None:
+        self._pending.append(obs)
+
+    def keep_last(self, n: int) -> None:
+        """Drop all but the newest ``n`` samples."""
+        drop = max(0, len(self) - int(n))
+        while drop and self._rows:
+            X, R, key, G = self._rows.popleft()
+            self._sum_X -= X
+            self._sum_R -= R
+            g = self._fixes[key]
+            g[0] -= 1
+            if g[0]:
+                g[1] = g[1] - G
+            else:
+                del self._fixes[key]
+            drop -= 1
+        del self._pending[:drop]
+
+    def _flush(self) -> None:
+        if not self._pending:
+            return
+        for s in point_samples(self._pending):
+            X = _packed(s)
+            self._sum_X += X
+            self._sum_R += s.R
+            if math.isnan(s.fix):
+                self._own += 1
+                key: Any = ("own", self._own)
+            else:
+                key = s.fix
+            g = self._fixes.get(key)
+            if g is None:
+                self._fixes[key] = [1, s.Gpos.copy()]
+            else:
+                g[0] += 1
+                g[1] = g[1] + s.Gpos
+            self._rows.append((X, s.R, key, s.Gpos))
+        self._pending = []
+
+    def terms(self) -> Terms:
+        """The consider sums of the window's mean (weights 1 / n)."""
+        self._flush()
+        n = len(self._rows)
+        if not n:
+            return batch_terms(np.eye(2), np.zeros(0), {}, self._sig2)
+        A = np.array([g[1] for g in self._fixes.values()])  # (fixes, 2, 2): each fix's summed response
+        P_gps = np.einsum("fij,j,fkj->ik", A, self._sig2, A) / (n * n)
+        X = self._sum_X / n
+        return Terms(X[:, _SB], self._sum_R / (n * n), P_gps, X[:, _MU], X[:, _SC], np.zeros((2, 2)), X[:, 19], X[:, _MC])

@@ -22,6 +22,7 @@ from localization.consider import (
     FrameErrors,
     RecursiveConsider,
     Terms,
+    batch_terms,
     block_samples,
     ground_jacobian,
     jacobians_of,
@@ -30,6 +31,7 @@ from localization.consider import (
     ray_displacement_jacobians,
     ray_jacobian,
     sample_of,
+    stack,
 )
 from localization.estimators.base import make_estimator, observation_from
 from localization.estimators.consistency import chi2_band, nees
@@ -422,3 +424,17 @@ def test_a_covariance_asked_every_frame_is_the_one_asked_at_the_end(kind):
         end.update(o)
     np.testing.assert_allclose(end.estimate(30.0), every.estimate(30.0), rtol=0, atol=0)
     np.testing.assert_allclose(end.covariance(30.0), every.covariance(30.0), rtol=1e-10)
+
+
+def test_the_moving_windows_running_sums_are_the_batch_sums_of_its_samples():
+    """SampleWindow keeps its sums as samples enter and leave; they equal batch_terms over the window's
+    own samples (weights 1 / n), the GPS fixes cut by the window's edge included."""
+    obs = _mixed_observations(np.random.default_rng(8), 140, WIND_MODEL)
+    ma = make_estimator("moving_average", {"window": 47})
+    for o in _fresh(obs):
+        ma.update(o)
+        if o.t_s > 10.0:
+            ma.covariance(o.t_s)
+    last = _fresh(obs)[-47:]
+    want = batch_terms(np.eye(2) / 47, np.ones(47), stack(point_samples(last)), WIND_MODEL.gps_white_ne_m)
+    _terms_equal(ma._consider.terms(), want)

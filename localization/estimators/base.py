@@ -33,7 +33,7 @@ from typing import Any, Callable, Optional, Protocol, runtime_checkable
 
 import numpy as np
 
-from localization.consider import FrameErrors
+from localization.consider import FrameErrors, SampleWindow, wind_of
 from localization.geometry import CameraIntrinsics, MountGeometry
 
 
@@ -118,7 +118,7 @@ class PointFilterEstimator:
         self._down_m = 0.0
 
     def reset_consider(self) -> None:
-        self._consider: Any = None  # RecursiveConsider, or a list of samples (windowed filters)
+        self._consider: Any = None  # RecursiveConsider, or a SampleWindow (windowed filters)
         self._consider_off = False  # a used sample without consider terms: the filter's own covariance
         self._last_fe: Any = None
         self._model: Any = None
@@ -154,9 +154,9 @@ class PointFilterEstimator:
             self._last_fe = fe
         if window is not None:
             if self._consider is None:
-                self._consider = []
+                self._consider = SampleWindow(fe.model.gps_white_ne_m)
             self._consider.append(obs)
-            del self._consider[: max(0, len(self._consider) - int(window))]  # the filter's window
+            self._consider.keep_last(int(window))  # the filter's window
             self._model = fe.model
             return
         if self._consider is None:
@@ -175,23 +175,17 @@ class PointFilterEstimator:
         c = self._consider
         if self._consider_off or c is None or self.filter.estimate is None:
             return self.filter.covariance
-        if isinstance(c, list):
-            from localization.consider import batch_terms, point_samples, stack, wind_of
-
-            if not c:
+        if isinstance(c, SampleWindow):
+            if not len(c):
                 return self.filter.covariance
-            n = len(c)
-            terms = batch_terms(np.eye(2) / n, np.ones(n), stack(point_samples(c)), self._model.gps_white_ne_m)
-            return terms.covariance(self._model, wind_of(self._model, self._last_fe))
+            return c.terms().covariance(self._model, wind_of(self._model, self._last_fe))
         return c.covariance() if c.n else self.filter.covariance
 
     def consider_parts(self) -> Optional[dict]:
         """The consider covariance split by source (diagnostics), or None."""
         c = self._consider
-        if self._consider_off or c is None or isinstance(c, list) or not c.n:
+        if self._consider_off or c is None or isinstance(c, SampleWindow) or not c.n:
             return None
-        from localization.consider import wind_of
-
         return c.terms().parts(c.model, wind_of(c.model, c._last))
 
     def reset(self) -> None:
