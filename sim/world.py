@@ -455,6 +455,35 @@ def ground_map_of(scn: Scenario, scene, rng: np.random.Generator):
     return grid
 
 
+def analytic_camera_of(scn: Scenario, scene, rng: np.random.Generator, *, motion=None, camera_errors=None):
+    """The analytic camera (:class:`sim.sensors.analytic_camera.AnalyticCamera`) of ``scn`` over ``scene``:
+    the one place it is made, for a ``--no-render`` run (:func:`build`) and for the probe that checks it
+    against the rendered camera (``sim/experiments/camera_honesty.py``).
+
+    Its target, size and corners, the detector limits, the scene's ray casts, the mount misalignment and
+    the lens are the scenario's; ``motion``: the run's :class:`sim.scene.motion.TargetMotion` (a
+    stationary one, or None, leaves the cloth where the scene put it); ``rng``: its pixel noise (child 1
+    of the seed in a run); ``camera_errors``: :func:`_camera_errors` of ``scn`` when already made."""
+    from sim.scene.raycast import raycaster_for
+    from sim.sensors.analytic_camera import AnalyticCamera
+
+    cam_err = _camera_errors(scn, intrinsics_of(scn)) if camera_errors is None else camera_errors
+    return AnalyticCamera(
+        np.asarray(scene.target.center_ned_m, float),
+        target_size_of(scn, scene),
+        intrinsics_of(scn),
+        mount_of(scn),
+        scn.camera.pixel_noise_px,
+        rng,
+        corners_ned_m=scene.target.corners_ned_m,
+        detector_config=detector_config_of(scn).detection,
+        raycaster=raycaster_for(scene),
+        misalignment_rad=cam_err["misalignment_rad"],
+        distorter=cam_err["distorter"],
+        motion=motion if motion is not None and motion.moving else None,
+    )
+
+
 def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Components:
     """All components of ``scn``. ``render``: the pyrender camera (else the analytic one);
     ``renderer``: an already started CameraRenderer to reuse (not closed with the run);
@@ -462,7 +491,6 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
     from sim.ground.detector import ColourDetector, PassThroughDetector
     from sim.ground.mission import Mission
     from sim.ground.station import GroundStation
-    from sim.sensors.analytic_camera import AnalyticCamera
     from sim.sensors.video_link import VideoLink
     from sim.vehicle.base import AutopilotedAircraft
 
@@ -544,22 +572,7 @@ def build(scn: Scenario, *, render: bool, recorder=None, renderer=None) -> Compo
                 rc.partial_frames = enable(lambda lo, hi, q: colours_can_pass(lo, hi, cfg, q), max(cfg.kernel_px, 1))
             camera, detector = rc, colour
         else:
-            from sim.scene.raycast import raycaster_for
-
-            camera = AnalyticCamera(
-                truth_ned,
-                target_size_of(scn, scene),
-                intr,
-                mount,
-                scn.camera.pixel_noise_px,
-                rng_pix,
-                corners_ned_m=scene.target.corners_ned_m,
-                detector_config=detector_cfg.detection,
-                raycaster=raycaster_for(scene),
-                misalignment_rad=cam_err["misalignment_rad"],
-                distorter=cam_err["distorter"],
-                motion=moving,
-            )
+            camera = analytic_camera_of(scn, scene, rng_pix, motion=moving, camera_errors=cam_err)
             detector = PassThroughDetector()
     except BaseException:
         vehicle.close()
