@@ -5,9 +5,10 @@ of ``scene.target.motion`` (as a :class:`TargetMotionConfig`), its down on the
 terrain there (``-height - lift_m``, as :class:`sim.scene.scene.Target` puts the static cloth).
 ``corners_ned_m(t_s)`` are the static cloth's corners moved by the same north/east, each on the
 terrain under it; the cloth keeps its yaw (it does not turn with its course).
-``translation_ned_m(t_s)`` is what the renderer moves the cloth's mesh by: a rigid translation
-(north/east and the change of the centre's ground height), so on a slope the moving cloth is
-not re-draped (parts of it may float above or dip below the ground by the slope times its size).
+``translation_ned_m(t_s)`` is what the renderer moves the cloth's mesh node by (north/east and the
+change of the centre's ground height); the renderer drapes the mesh's vertices on the terrain there
+again (:meth:`sim.scene.scene.Scene.target_mesh` with the offset), so on a slope the moving cloth lies
+on the same surface as the corners above, which the analytic camera projects.
 
 A stationary target returns the static :class:`Target` values exactly (``moving`` is False), so
 scenarios without motion are untouched. The random walk draws from its own Generator, in
@@ -140,7 +141,7 @@ class TargetMotion:
         return c
 
     def translation_ned_m(self, t_s: float) -> np.ndarray:
-        """(3,) rigid translation of the cloth's mesh from its static place at ``t_s``."""
+        """(3,) translation of the cloth's mesh node from its static place at ``t_s`` (its vertices re-draped there)."""
         return self.position_ned_m(t_s) - self.start_ned_m
 
     def velocity_ne_mps(self, t_s: float, dt_s: float = 0.05) -> np.ndarray:

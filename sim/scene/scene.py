@@ -18,6 +18,7 @@ image: row 0 is the NORTH edge, column 0 the WEST edge.
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Any, Optional, Union
 
@@ -533,9 +534,20 @@ class Scene:
         col = np.repeat(np.asarray(rgb, np.float32)[None], pos.shape[0], 0)
         return MeshData(name, pos.astype(np.float32), faces.astype(np.uint32), vertex_rgb=col)
 
-    def target_mesh(self) -> MeshData:
+    def target_mesh(self, offset_ned_m=None) -> MeshData:
+        """The cloth draped on the terrain where the scene puts it; ``offset_ned_m`` (3,) m: moved by that
+        north/east and draped again there (a moving target), in the coordinates of a mesh node posed at
+        ``offset_ned_m`` (world = vertex + offset: each vertex's north/east stay the static one's, its down
+        is the terrain's under it less the offset's). On flat ground, with the offset's down 0, the
+        vertices are the static ones exactly."""
         t = self.config.target
-        return self._draped_quad("target", t.north_m, t.east_m, t.size_lw_m, t.yaw_deg, t.color_rgb, t.lift_m, t.grid_n)
+        m = self._draped_quad("target", t.north_m, t.east_m, t.size_lw_m, t.yaw_deg, t.color_rgb, t.lift_m, t.grid_n)
+        if offset_ned_m is None:
+            return m
+        off = np.asarray(offset_ned_m, float).reshape(3)
+        pos, _ = _draped_grid(self.terrain, t.north_m, t.east_m, t.size_lw_m, t.yaw_deg, t.lift_m, t.grid_n)
+        pos[:, 2] = -np.asarray(self.terrain.height_m(pos[:, 0] + off[0], pos[:, 1] + off[1]), float) - t.lift_m - off[2]
+        return dataclasses.replace(m, positions_ned_m=pos.astype(np.float32))
 
 
 def _fix_up_winding(pos: np.ndarray, faces: np.ndarray) -> np.ndarray:

@@ -28,6 +28,7 @@ alive at once (the EGL display is terminated only when the last one closes).
 from __future__ import annotations
 
 import ctypes
+import dataclasses
 import importlib.util
 import os
 import re
@@ -328,7 +329,11 @@ def _min_ratio(num: np.ndarray, den: np.ndarray) -> float:
 
 def _box_corners(m: MeshData) -> np.ndarray:
     """(8, 4) homogeneous corners of the bounding box of a mesh's vertices (model coordinates)."""
-    p = np.asarray(m.positions_ned_m, np.float32).astype(np.float64).reshape(-1, 3)
+    return _box_corners_of(m.positions_ned_m)
+
+
+def _box_corners_of(positions_ned_m) -> np.ndarray:
+    p = np.asarray(positions_ned_m, np.float32).astype(np.float64).reshape(-1, 3)
     lo, hi = p.min(axis=0), p.max(axis=0)
     return np.array([[x, y, z, 1.0] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
 
@@ -405,6 +410,13 @@ class _FlatGL:
             meshes.append(_merge_face_coloured("objects", objects))
         self._draws = [self._upload(m) for m in meshes]
         self._target = next(d for d in self._draws if d.name == "target")
+        # the cloth's vertex data as uploaded (set_target_vertices): its positions, the columns after them
+        tm = meshes[1]
+        self._target_pos = np.ascontiguousarray(tm.positions_ned_m, np.float32).copy()
+        rest = [np.asarray(tm.uv, np.float32)[:, :2]] if tm.uv is not None else []
+        if tm.vertex_rgb is not None:
+            rest.append(np.concatenate([tm.vertex_rgb, np.ones((tm.vertex_rgb.shape[0], 1), np.float32)], 1).astype(np.float32))
+        self._target_rest = np.hstack(rest) if rest else None
         # what the partial frames need (CameraRenderer.enable_partial): each part's colour range and box,
         # every object on its own (they are drawn merged)
         self.sky_rgb_range = (
@@ -565,6 +577,26 @@ class _FlatGL:
     # -- per frame --
     def set_target_pose(self, pose: np.ndarray) -> None:
         self._target.matrix = np.asanyarray(pose)
+
+    def set_target_vertices(self, positions_ned_m: np.ndarray) -> None:
+        """The cloth's vertex positions (V, 3) float32, model coordinates (a re-draped moving cloth):
+        uploaded when they change, with its box for the partial frames."""
+        pos = np.ascontiguousarray(positions_ned_m, np.float32)
+        if np.array_equal(pos, self._target_pos):
+            return
+        d = self._target
+        self._ctx.make_current()
+        cols = [pos] + ([self._target_rest] if self._target_rest is not None else [])
+        data = np.ascontiguousarray(np.hstack(cols).flatten().astype(np.float32))
+        GL.glBindBuffer(GL.GL_ARRAY_BUFFER, d.buffers[0])
+        GL.glBufferSubData(GL.GL_ARRAY_BUFFER, 0, 4 * len(data), data)
+        GL.glBindBuffer(GL.GL_ARRAY_BUFFER, 0)
+        self._target_pos = pos.copy()
+        box = _box_corners_of(pos)
+        if self._parts is not None:
+            self._parts = [dataclasses.replace(p, corners=box) if p.name == "target" else p for p in self._parts]
+        else:
+            self._part_meshes = [dataclasses.replace(m, positions_ned_m=pos) if m.name == "target" else m for m in self._part_meshes]
 
     def draw(self, pose: np.ndarray, depth: bool, ortho=None, size=None):
         """(colour (H, W, 3) uint8, depth (H, W) float64 or None) for camera pose (4, 4) (GL axes in NED);
@@ -810,12 +842,15 @@ class CameraRenderer:
         return x0, y0, x1 - x0, y1 - y0
 
     def set_target_offset(self, offset_ned_m) -> None:
-        """Move the cloth's mesh rigidly by ``offset_ned_m`` (3,) m from where the scene draped it
-        (None: back there). A moving target on a slope is translated, not re-draped."""
+        """Move the cloth by ``offset_ned_m`` (3,) m from where the scene draped it (None: back there):
+        its mesh node posed at the offset, its vertices draped again on the terrain at the new north/east
+        (:meth:`sim.scene.scene.Scene.target_mesh`), so on a slope the moving cloth lies on the ground as
+        the static one does. On flat ground the vertices stay the static ones (nothing is uploaded)."""
         pose = np.eye(4)
         if offset_ned_m is not None:
             pose[:3, 3] = np.asarray(offset_ned_m, float)
         self._engine.set_target_pose(pose)
+        self._engine.set_target_vertices(self.scene.target_mesh(None if offset_ned_m is None else pose[:3, 3]).positions_ned_m)
         self.target_offset_ned_m = None if offset_ned_m is None else pose[:3, 3].copy()
 
     # -- rendering --

@@ -198,7 +198,9 @@ class PyrenderEngine:
         k = intrinsics
         self._flags = pyrender.RenderFlags.FLAT if shading == "flat" else pyrender.RenderFlags.NONE
         self._fast = fast_framebuffer
-        self._ps = build_pyrender_scene(scene, lit=(shading == "lit"))
+        self._lit = shading == "lit"
+        self._ps = build_pyrender_scene(scene, lit=self._lit)
+        self._target_mesh = scene.target_mesh()  # the cloth as uploaded (set_target_vertices)
         self._cam = pyrender.IntrinsicsCamera(fx=k.fx_px, fy=k.fy_px, cx=k.ox_px + 0.5, cy=k.oy_px + 0.5, znear=znear_m, zfar=zfar_m)
         self._cam_node = self._ps.add(self._cam, pose=np.eye(4), name="camera")
         self._size = (k.width_px, k.height_px)
@@ -207,6 +209,27 @@ class PyrenderEngine:
     def set_target_pose(self, pose: np.ndarray) -> None:
         node = next(n for n in self._ps.mesh_nodes if n.name == "target")
         self._ps.set_pose(node, pose)
+
+    def set_target_vertices(self, positions_ned_m: np.ndarray) -> None:
+        """The cloth's vertex positions (V, 3) float32 (a re-draped moving cloth): its node replaced when
+        they change (pyrender uploads a primitive once), the nodes after it re-added behind it so that
+        the insertion order, which breaks draw-order ties, stays terrain, cloth, objects."""
+        pos = np.ascontiguousarray(positions_ned_m, np.float32)
+        if np.array_equal(pos, self._target_mesh.positions_ned_m):
+            return
+        import dataclasses
+
+        self._target_mesh = m = dataclasses.replace(self._target_mesh, positions_ned_m=pos.copy())
+        nodes = list(self._ps.mesh_nodes)
+        i = next(k for k, n in enumerate(nodes) if n.name == "target")
+        pose = nodes[i].matrix
+        after = [(n, n.matrix) for n in nodes[i + 1 :]]
+        for n in nodes[i:]:
+            self._ps.remove_node(n)
+        self._ps.add(pyrender.Mesh([_primitive(m, self._lit)]), name="target", pose=pose)
+        for n, mat in after:
+            self._ps.add_node(n)
+            self._ps.set_pose(n, mat)
 
     def draw(self, pose: np.ndarray, depth: bool, ortho=None, size=None):
         """(colour (H, W, 3) uint8, depth or None) from camera pose (4, 4); ``ortho``:

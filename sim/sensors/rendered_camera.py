@@ -133,7 +133,7 @@ class RenderedCamera:
             att = misaligned_attitude(att, self.misalignment_rad)
         centre = camera_center_ned(state.pos_ned_m, att, gimbal_actual_rad, self.mount)[0]
         R = R_cam_from_ned(att, gimbal_actual_rad)[0].T
-        if self.motion is not None:  # the cloth where it is at the capture time (rigid translation)
+        if self.motion is not None:  # the cloth where it is at the capture time (draped there)
             self.renderer.set_target_offset(self.motion.translation_ned_m(t_s))
         if self.deferred_readback and hasattr(self.renderer, "submit"):
             pos = state.pos_ned_m
