@@ -113,11 +113,13 @@ def test_one_sample_geolocation_equals_the_batched_one():
 
 
 def test_rasterised_mask_detection_equals_the_rgb_patch_detection():
-    """raster_detectable fills the mask directly; the detector on the pure-red RGB patch agrees."""
+    """raster_detectable fills the mask directly (pixel centres inside the outline, as the renderer
+    covers pixels; the second implementation: cv2.pointPolygonTest at every centre); the detector on
+    the pure-red RGB patch of that mask agrees."""
     import cv2
 
     from localization.detection import DetectorConfig, _threshold, detect_in_mask, detect_target
-    from sim.sensors.analytic_camera import raster_detectable
+    from sim.sensors.analytic_camera import pixel_centre_mask, raster_detectable
 
     rng = np.random.default_rng(11)
     cfg = DetectorConfig(min_area_px=12, max_area_px=2000)
@@ -131,11 +133,13 @@ def test_rasterised_mask_detection_equals_the_rgb_patch_detection():
         # the former way: an RGB patch with the red cloth, through the whole detector
         lo = np.floor(poly.min(axis=0)).astype(int) - 6
         size = np.ceil(poly.max(axis=0)).astype(int) + 6 - lo + 1
-        patch = np.zeros((int(size[1]), int(size[0]), 3), np.uint8)
-        pts = np.round((poly - lo) * 16).astype(np.int32)
-        cv2.fillPoly(patch, [pts], (255, 0, 0), lineType=cv2.LINE_8, shift=4)
-        mask = np.zeros(patch.shape[:2], np.uint8)
-        cv2.fillPoly(mask, [pts], 255, lineType=cv2.LINE_8, shift=4)
+        h, w = int(size[1]), int(size[0])
+        contour = (poly - lo).astype(np.float32).reshape(-1, 1, 2)
+        centre_in = np.array([[cv2.pointPolygonTest(contour, (float(x), float(y)), False) > 0 for x in range(w)] for y in range(h)])
+        mask = pixel_centre_mask(poly - lo, (h, w))
+        assert np.array_equal(mask > 0, centre_in)
+        patch = np.zeros((h, w, 3), np.uint8)
+        patch[centre_in] = (255, 0, 0)
         hsv = cv2.cvtColor(patch, cv2.COLOR_RGB2HSV)
         assert np.array_equal(_threshold(hsv, cfg), mask)
         rgb = detect_target(patch, cfg)

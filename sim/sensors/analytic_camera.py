@@ -163,13 +163,11 @@ def raster_detectable(corners_px, config, margin_px: int = 6) -> bool:
     """Would the detector with ``config`` (:class:`localization.detection.DetectorConfig`) accept the
     cloth whose outline projects to ``corners_px`` (M, 2)?
 
-    The outline is rasterised (pixel centres at integers, as the renderer's) into
-    a small pure-red patch, and the real detector
-    (:func:`localization.detection.detect_target`: colour, morphology, area and
+    The outline is rasterised as the renderer rasterises a triangle mesh, a pixel being in when its
+    centre is (:func:`pixel_centre_mask`; pixel centres at integers), into a small pure-red patch, and
+    the real detector (:func:`localization.detection.detect_target`: colour, morphology, area and
     shape limits) runs on it. The image border is judged by the caller.
     """
-    import cv2
-
     from localization.detection import detect_in_mask
 
     poly = np.asarray(corners_px, float).reshape(-1, 2)
@@ -180,10 +178,27 @@ def raster_detectable(corners_px, config, margin_px: int = 6) -> bool:
     if size.prod() > 4 * config.max_area_px + 10_000:  # far larger than any accepted blob
         return False
     # The pure-red cloth on black: the detector's colour threshold of that RGB patch is exactly the
-    # filled polygon (red (255, 0, 0) is HSV (0, 255, 255), inside the default red band; black is
+    # rasterised polygon (red (255, 0, 0) is HSV (0, 255, 255), inside the default red band; black is
     # rejected by value), so the mask is rasterised directly and the detector runs from its mask on.
-    mask = np.zeros((int(size[1]), int(size[0])), np.uint8)
-    shift = 4  # sub-pixel vertices: fillPoly's fixed-point shift
-    pts = np.round((poly - lo) * (1 << shift)).astype(np.int32)
-    cv2.fillPoly(mask, [pts], 255, lineType=cv2.LINE_8, shift=shift)
-    return detect_in_mask(mask, config) is not None
+    return detect_in_mask(pixel_centre_mask(poly - lo, (int(size[1]), int(size[0]))), config) is not None
+
+
+def pixel_centre_mask(poly_px, shape_hw) -> np.ndarray:
+    """(H, W) uint8 mask, 255 where the pixel's centre (x, y integers) is inside the simple polygon
+    ``poly_px`` (M, 2) px (even-odd rule): the coverage OpenGL's rasteriser gives the mesh the polygon
+    outlines (cv2.fillPoly also fills every pixel its edges touch, about half a pixel all round, which
+    made thin, grazing cloths pass the detector's shape limits the rendered image fails)."""
+    h, w = shape_hw
+    poly = np.asarray(poly_px, float).reshape(-1, 2)
+    x = np.arange(w, dtype=float)[None, :]
+    y = np.arange(h, dtype=float)[:, None]
+    inside = np.zeros((h, w), bool)
+    x1, y1 = poly[:, 0], poly[:, 1]
+    x2, y2 = np.roll(x1, -1), np.roll(y1, -1)
+    for k in range(len(poly)):
+        if y1[k] == y2[k]:
+            continue  # a horizontal edge crosses no row of centres
+        rows = (y1[k] > y) != (y2[k] > y)  # (H, 1): the rows whose centre line the edge crosses
+        x_at = x1[k] + (y - y1[k]) * (x2[k] - x1[k]) / (y2[k] - y1[k])
+        inside ^= rows & (x < x_at)
+    return inside.astype(np.uint8) * 255
