@@ -135,6 +135,49 @@ def test_rendered_cloth_moves_with_the_target():
         assert r.target_offset_ned_m is None
 
 
+def test_moved_cloth_mesh_is_draped_on_the_terrain():
+    """Scene.target_mesh(offset): world vertices (vertex + offset) lie lift_m above the terrain under
+    them, at the static vertices' north/east moved by the offset's; offset 0 is the static mesh."""
+    scene = load_scene("hilly", {**PLAIN, "target": {"north_m": 40.0, "east_m": -60.0}})
+    static = scene.target_mesh()
+    lift = scene.target.config.lift_m
+    np.testing.assert_array_equal(scene.target_mesh(np.zeros(3)).positions_ned_m, static.positions_ned_m)
+    off = np.array([17.0, -23.0, -1.7])
+    world = scene.target_mesh(off).positions_ned_m.astype(float) + off
+    np.testing.assert_allclose(world[:, :2], static.positions_ned_m[:, :2].astype(float) + off[:2], atol=1e-4)
+    ground = np.asarray(scene.terrain.height_m(world[:, 0], world[:, 1]), float)
+    np.testing.assert_allclose(world[:, 2], -ground - lift, atol=1e-4)
+    # on a slope a rigid translation would not lie on it: the test's offset is one that shows it
+    rigid = static.positions_ned_m.astype(float) + off
+    assert np.abs(rigid[:, 2] - (-ground - lift)).max() > 0.1
+
+
+@pytest.mark.render
+def test_rendered_moving_cloth_on_a_slope_is_the_cloth_placed_there():
+    """A cloth moved on the hills renders as the scene's own cloth placed at the moved centre (a second
+    scene, draped by the scene builder): the same depth on the cloth, the same red pixels."""
+    from sim.sensors.camera import CameraRenderer
+
+    start, moved = {"north_m": 40.0, "east_m": -60.0}, {"north_m": 57.0, "east_m": -83.0}
+    a, b = (load_scene("hilly", {**PLAIN, "target": t}) for t in (start, moved))
+    off = b.target.center_ned_m - a.target.center_ned_m  # (what TargetMotion.translation_ned_m gives)
+    assert abs(off[2]) > 0.5  # the hills: the centre's ground moved
+    intr = CameraIntrinsics(320, 240, 900.0, 900.0, 160.0, 120.0)  # zoomed in: the cloth ~40 px across
+    where = b.target.center_ned_m
+    pos = where + np.array([-25.0, 15.0, -45.0])
+    att = np.radians([4.0, 2.0, 20.0])
+    gim = look_at_gimbal(where, pos, att)[0]
+    with CameraRenderer(a, intr) as ra, CameraRenderer(b, intr) as rb:
+        ra.set_target_offset(off)
+        img_a, depth_a = ra.render_depth(pos, att, gim)
+        img_b, depth_b = rb.render_depth(pos, att, gim)
+    red_a, red_b = ((i[..., 0] > 150) & (i[..., 1] < 80) for i in (img_a, img_b))
+    assert red_b.sum() > 300
+    assert (red_a != red_b).sum() <= 0.02 * red_b.sum()  # float32 vertices: at most a rim of pixels
+    both = red_a & red_b
+    np.testing.assert_allclose(depth_a[both], depth_b[both], rtol=1e-4)
+
+
 # --- the closed loop ---------------------------------------------------------------------------
 
 
