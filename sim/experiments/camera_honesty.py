@@ -15,8 +15,11 @@ Each disagreeing frame is put down to a cause, the first that holds, judged on t
 
 - ``border``: the cloth's projected outline within ``BORDER_PX`` of the image edge (or behind the
   camera): the border rejection of either camera is decided on a pixel's width;
-- ``min_area``: its projected area under ``AREA_FACTOR`` x the detector's ``min_area_px`` (or the
-  morphology's width): the rasterisation decides;
+- ``shape``: its outline within ``SHAPE_MARGIN`` of the detector's aspect-ratio limit, or beyond
+  it (a cloth seen at a grazing angle, e.g. on a slope facing away): the rendered cloth is a mesh
+  draped on the terrain, the analytic one the polygon of its 4 corners, and a pixel row decides;
+- ``min_area``: its projected area under ``AREA_FACTOR`` x the detector's ``min_area_px``, or its
+  width under the morphology's kernel + 1 px: a few pixels' rasterisation decides;
 - ``occluded``: some of its centre and corners hidden from the camera (the analytic camera needs 3
   of the 5 visible; the image shows what part is left);
 - ``shading``: under ``COLOUR_FRACTION`` of the rendered pixels inside the outline pass the
@@ -39,9 +42,10 @@ from pathlib import Path
 
 import numpy as np
 
-CAUSES = ("border", "min_area", "occluded", "shading", "other")
+CAUSES = ("border", "shape", "min_area", "occluded", "shading", "other")
 BORDER_PX = 3.0  # outline this close to the edge: "border"
 AREA_FACTOR = 2.0  # projected area under this times min_area_px: "min_area"
+SHAPE_MARGIN = 0.15  # aspect ratio over (1 - this) times max_aspect_ratio: "shape"
 COLOUR_FRACTION = 0.5  # under this share of the outline's pixels red enough: "shading"
 
 
@@ -71,9 +75,11 @@ def disagreement_cause(analytic, state, gimbal_actual_rad, image, detector_confi
     b = BORDER_PX
     if px[:, 0].min() <= b or px[:, 1].min() <= b or px[:, 0].max() >= W - 1 - b or px[:, 1].max() >= H - 1 - b:
         return "border"
-    area, lmin, _, _ = _moments(px)
+    area, lmin, lmax, _ = _moments(px)
     c = detector_config
-    if area < AREA_FACTOR * c.min_area_px or (lmin > 0 and np.sqrt(12.0 * lmin) < 2 * c.kernel_px):
+    if np.sqrt((lmax + 1.0 / 12.0) / (max(lmin, 0.0) + 1.0 / 12.0)) > (1.0 - SHAPE_MARGIN) * c.max_aspect_ratio:
+        return "shape"
+    if area < AREA_FACTOR * c.min_area_px or np.sqrt(12.0 * max(lmin, 0.0)) < c.kernel_px + 1:
         return "min_area"
     if analytic.raycaster is not None:
         pts = np.vstack([analytic.target_ned_m, corners])
