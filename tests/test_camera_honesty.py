@@ -105,7 +105,7 @@ def _camera(scene, intr=INTR):
     return AnalyticCamera(
         t.center_ned_m, max(t.size_m), intr, MountGeometry(), 0.0, np.random.default_rng(0),
         corners_ned_m=t.corners_ned_m, detector_config=DetectorConfig(), raycaster=raycaster_for(scene),
-    )  # fmt: skip
+    )  # one keyword line for the camera's options # fmt: skip
 
 
 def _pose(scene, offset_ned_m):

@@ -86,13 +86,15 @@ def test_the_analytic_camera_does_not_see_a_cloth_too_small_to_detect():
             self.pos_ned_m, self.euler_rad = np.asarray(pos, float), np.zeros(3)
 
     seen = {}
-    for range_m in (80.0, 300.0, 1000.0, 5000.0):
+    for range_m in (80.0, 200.0, 300.0, 1000.0, 5000.0):
         st = S(target + [-range_m * 0.8, 0.0, -0.6 * range_m])
         gim = look_at_gimbal(target, st.pos_ned_m, st.euler_rad)[0]
         seen[range_m] = cam.capture(0.0, st, gim).pixel_xy is not None
-    # fx 500 px, a 2 m cloth: ~10 px across at 100 m (detected), ~1 px at 1 km and 0.2 px at 5 km (not)
-    assert seen == {80.0: True, 300.0: True, 1000.0: False, 5000.0: False}, seen
-    assert cam.dropped["detector_limits"] == 2
+    # fx 500 px, a 2 m cloth seen at sin(depression) 0.6: (1000 px m / range)^2 x 0.6 px of area, against
+    # min_area_px 12: 94 px at 80 m, 15 px at 200 m (detected), 6.7 px at 300 m, 0.6 px at 1 km (not;
+    # the rendered camera + detector: 91, 15, 6 red pixels at 80, 200, 300 m, detected at 80 and 200)
+    assert seen == {80.0: True, 200.0: True, 300.0: False, 1000.0: False, 5000.0: False}, seen
+    assert cam.dropped["detector_limits"] == 3  # 300 m, 1 km, 5 km
 
 
 def test_a_cloth_behind_a_building_is_occluded_for_the_analytic_camera():
