@@ -190,15 +190,23 @@ def pixel_centre_mask(poly_px, shape_hw) -> np.ndarray:
     made thin, grazing cloths pass the detector's shape limits the rendered image fails)."""
     h, w = shape_hw
     poly = np.asarray(poly_px, float).reshape(-1, 2)
-    x = np.arange(w, dtype=float)[None, :]
-    y = np.arange(h, dtype=float)[:, None]
-    inside = np.zeros((h, w), bool)
     x1, y1 = poly[:, 0], poly[:, 1]
     x2, y2 = np.roll(x1, -1), np.roll(y1, -1)
-    for k in range(len(poly)):
-        if y1[k] == y2[k]:
-            continue  # a horizontal edge crosses no row of centres
-        rows = (y1[k] > y) != (y2[k] > y)  # (H, 1): the rows whose centre line the edge crosses
-        x_at = x1[k] + (y - y1[k]) * (x2[k] - x1[k]) / (y2[k] - y1[k])
-        inside ^= rows & (x < x_at)
-    return inside.astype(np.uint8) * 255
+    y = np.arange(h, dtype=float)[:, None]
+    cross = (y1 > y) != (y2 > y)  # (H, M): the edges crossing each row's centre line
+    with np.errstate(divide="ignore", invalid="ignore"):  # horizontal edges cross no row
+        x_at = np.where(cross, x1 + (y - y1) * (x2 - x1) / (y2 - y1), np.inf)
+    # a centre x is inside when an odd number of crossings lie right of it (x < x_at): between the
+    # sorted crossings 2j and 2j + 1, i.e. the integers ceil(c_2j) .. ceil(c_2j+1) - 1, filled as runs
+    xs = np.sort(x_at, axis=1)
+    starts, ends = xs[:, 0::2], xs[:, 1::2]
+    n = min(starts.shape[1], ends.shape[1])
+    starts, ends = starts[:, :n], ends[:, :n]
+    ok = np.isfinite(ends)
+    a = np.clip(np.ceil(starts[ok]), 0, w).astype(int)
+    b = np.clip(np.ceil(ends[ok]), 0, w).astype(int)
+    rows = np.nonzero(ok)[0]
+    edge = np.zeros((h, w + 1), np.int32)
+    np.add.at(edge, (rows, a), 1)
+    np.add.at(edge, (rows, b), -1)
+    return (np.cumsum(edge[:, :w], axis=1) > 0).astype(np.uint8) * 255
