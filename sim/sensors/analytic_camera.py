@@ -163,13 +163,11 @@ def raster_detectable(corners_px, config, margin_px: int = 6) -> bool:
     """Would the detector with ``config`` (:class:`localization.detection.DetectorConfig`) accept the
     cloth whose outline projects to ``corners_px`` (M, 2)?
 
-    The outline is rasterised (pixel centres at integers, as the renderer's) into
-    a small pure-red patch, and the real detector
-    (:func:`localization.detection.detect_target`: colour, morphology, area and
+    The outline is rasterised as the renderer rasterises a triangle mesh, a pixel being in when its
+    centre is (:func:`pixel_centre_mask`; pixel centres at integers), into a small pure-red patch, and
+    the real detector (:func:`localization.detection.detect_target`: colour, morphology, area and
     shape limits) runs on it. The image border is judged by the caller.
     """
-    import cv2
-
     from localization.detection import detect_in_mask
 
     poly = np.asarray(corners_px, float).reshape(-1, 2)
@@ -180,10 +178,35 @@ def raster_detectable(corners_px, config, margin_px: int = 6) -> bool:
     if size.prod() > 4 * config.max_area_px + 10_000:  # far larger than any accepted blob
         return False
     # The pure-red cloth on black: the detector's colour threshold of that RGB patch is exactly the
-    # filled polygon (red (255, 0, 0) is HSV (0, 255, 255), inside the default red band; black is
+    # rasterised polygon (red (255, 0, 0) is HSV (0, 255, 255), inside the default red band; black is
     # rejected by value), so the mask is rasterised directly and the detector runs from its mask on.
-    mask = np.zeros((int(size[1]), int(size[0])), np.uint8)
-    shift = 4  # sub-pixel vertices: fillPoly's fixed-point shift
-    pts = np.round((poly - lo) * (1 << shift)).astype(np.int32)
-    cv2.fillPoly(mask, [pts], 255, lineType=cv2.LINE_8, shift=shift)
-    return detect_in_mask(mask, config) is not None
+    return detect_in_mask(pixel_centre_mask(poly - lo, (int(size[1]), int(size[0]))), config) is not None
+
+
+def pixel_centre_mask(poly_px, shape_hw) -> np.ndarray:
+    """(H, W) uint8 mask, 255 where the pixel's centre (x, y integers) is inside the simple polygon
+    ``poly_px`` (M, 2) px (even-odd rule): the coverage OpenGL's rasteriser gives the mesh the polygon
+    outlines (cv2.fillPoly also fills every pixel its edges touch, about half a pixel all round, which
+    made thin, grazing cloths pass the detector's shape limits the rendered image fails)."""
+    h, w = shape_hw
+    poly = np.asarray(poly_px, float).reshape(-1, 2)
+    x1, y1 = poly[:, 0], poly[:, 1]
+    x2, y2 = np.roll(x1, -1), np.roll(y1, -1)
+    y = np.arange(h, dtype=float)[:, None]
+    cross = (y1 > y) != (y2 > y)  # (H, M): the edges crossing each row's centre line
+    with np.errstate(divide="ignore", invalid="ignore"):  # horizontal edges cross no row
+        x_at = np.where(cross, x1 + (y - y1) * (x2 - x1) / (y2 - y1), np.inf)
+    # a centre x is inside when an odd number of crossings lie right of it (x < x_at): between the
+    # sorted crossings 2j and 2j + 1, i.e. the integers ceil(c_2j) .. ceil(c_2j+1) - 1, filled as runs
+    xs = np.sort(x_at, axis=1)
+    starts, ends = xs[:, 0::2], xs[:, 1::2]
+    n = min(starts.shape[1], ends.shape[1])
+    starts, ends = starts[:, :n], ends[:, :n]
+    ok = np.isfinite(ends)
+    a = np.clip(np.ceil(starts[ok]), 0, w).astype(int)
+    b = np.clip(np.ceil(ends[ok]), 0, w).astype(int)
+    rows = np.nonzero(ok)[0]
+    edge = np.zeros((h, w + 1), np.int32)
+    np.add.at(edge, (rows, a), 1)
+    np.add.at(edge, (rows, b), -1)
+    return (np.cumsum(edge[:, :w], axis=1) > 0).astype(np.uint8) * 255
