@@ -220,10 +220,14 @@ class OutputWorker:
     def plot_run(self, result, out_dir, title: str = "") -> None:
         """Request estimates.png and convergence.png from ``result``'s samples (as
         ``plot_run(samples_frame(result), ...)``); done, or failed, at :meth:`wait`."""
+        from sim.output.plots import columns_from_rows
         from sim.output.run_folder import sample_columns
 
         self._dirs.append(Path(out_dir))
-        self.request("plot", (list(result.samples), sample_columns(result), list(result.estimator_names), str(out_dir), title))
+        # As columns of arrays: ~1 ms through the pipe, where the rows (dicts) took ~40 ms to pickle here
+        # and as long to unpickle there, while the parent waits for the plots.
+        cols = columns_from_rows(result.samples, sample_columns(result))
+        self.request("plot", (cols, list(result.estimator_names), str(out_dir), title))
 
 
 _NOT_STORED = np.zeros((1, 1, 3), np.uint8)  # stands for an image the recording counts but does not store
@@ -400,10 +404,10 @@ def main(argv: list[str]) -> int:
                 else:
                     _reply(stdout, True)
             elif op == "plot":
-                from sim.output.plots import columns_from_rows, plot_run
+                from sim.output.plots import plot_run
 
-                samples, cols, names, out_dir, title = payload
-                plot_run(columns_from_rows(samples, cols), names, Path(out_dir), title=title)
+                cols, names, out_dir, title = payload
+                plot_run(cols, names, Path(out_dir), title=title)
                 _reply(stdout, True)
             else:
                 raise ValueError(f"unknown request {op!r}")
