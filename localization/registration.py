@@ -63,6 +63,7 @@ __all__ = [
     "CameraPose",
     "camera_pose_from_points",
     "camera_pose_from_registration",
+    "pose_point",
     "vehicle_pose_from_camera",
     "FEATURES",
 ]
@@ -230,6 +231,9 @@ class MapWindow:
     ``H_map_from_image_prior`` (3, 3): the telemetry's image px -> map px homography, or
     None (then :func:`register` matches scale- and rotation-invariant features blind).
     ``margin_px``: how far (map px) the true scene may sit from the prediction (k sigma).
+    ``camera_prior``: on relief, the telemetry camera (``K`` (3, 3) OpenCV intrinsics,
+    ``R_cam_from_ned`` (3, 3) thesis camera axes, ``camera_ned_m`` (3,)): :func:`register` then
+    orthorectifies the frame through the map's DEM instead of the plane of the homography prior.
     """
 
     x0_px: int
@@ -238,6 +242,7 @@ class MapWindow:
     height_px: int
     H_map_from_image_prior: Optional[np.ndarray] = None
     margin_px: float = 0.0
+    camera_prior: Optional[tuple[np.ndarray, np.ndarray, np.ndarray]] = None
 
     def __post_init__(self) -> None:
         if self.width_px < 0 or self.height_px < 0:
@@ -323,6 +328,7 @@ def predict_window(
     ground_down_m: Optional[float] = None,
     min_depression_rad: float = math.radians(10.0),
     min_overlap: float = 0.5,
+    relief: Optional[bool] = None,
 ) -> WindowPrediction:
     """The map window covering the frame's ground footprint plus a k sigma margin.
 
@@ -333,6 +339,8 @@ def predict_window(
     ``d sigma_alt / h`` (d its horizontal distance) for an altitude error; the margin is
     k times the root sum square with the GPS sigma, the largest over the corners. The
     ground is the plane ``ground_down_m`` (default: the DEM under the optical axis, or 0).
+    ``relief`` (default: the map's DEM is not flat): the window carries the telemetry camera
+    (``MapWindow.camera_prior``), so that :func:`register` orthorectifies the frame through the DEM.
     """
     if not (horizontal_sigma_m >= 0 and attitude_sigma_rad >= 0 and altitude_sigma_m >= 0 and k_sigma >= 0):
         raise ValueError(
@@ -385,7 +393,10 @@ def predict_window(
     y1 = int(np.ceil(fp_px[:, 1].max() + m_px)) + 1
     x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
     H_prior = ortho.H_px_from_ne @ ground_homography(pos, att, gim, intrinsics, mount, ground)
-    window = MapWindow(x0, y0, x1 - x0, y1 - y0, H_prior / H_prior[2, 2], m_px)
+    if relief is None:
+        relief = ortho.dem is not None and float(np.ptp(ortho.dem.heights_m)) > 0.0
+    cam = (_K(intrinsics), R, p_cc) if relief and ortho.dem is not None else None
+    window = MapWindow(x0, y0, x1 - x0, y1 - y0, H_prior / H_prior[2, 2], m_px, cam)
     return WindowPrediction(window, "", footprint, margin_m)
 
 
@@ -615,7 +626,14 @@ def _map_structure(ortho: OrthoMap, level: int, box: tuple[int, int, int, int]) 
 
 
 def _dense_matches(
-    rect: np.ndarray, valid: np.ndarray, ortho: OrthoMap, level: int, rect_origin: tuple[int, int], gate_px: float
+    rect: np.ndarray,
+    valid: np.ndarray,
+    ortho: OrthoMap,
+    level: int,
+    rect_origin: tuple[int, int],
+    gate_px: float,
+    n_patches: int = _DENSE_PATCHES,
+    patch_px: tuple[int, int] = _DENSE_PATCH_PX,
 ) -> tuple[np.ndarray, np.ndarray, str]:
     """Patch correspondences between the rectified frame and the map at pyramid ``level``.
 
@@ -623,8 +641,9 @@ def _dense_matches(
     candidate global shifts: the best peaks of the frame's largest valid centred square correlated
     with the map within ``gate_px`` (level px), ``_DENSE_COARSE`` levels coarser. Then, for each
     candidate, every textured patch within a few px (plus the rotation allowance) of its shifted
-    place; the candidate with the most patch matches wins (a wrong shift finds few). Returns (rect
-    points, map points) in level px and a sentence on a failure ("" otherwise).
+    place; the candidate with the most patch matches wins (a wrong shift finds few). The patch side
+    is chosen for about ``n_patches`` patches over the footprint, within ``patch_px`` (min, max). Returns
+    (rect points, map points) in level px and a sentence on a failure ("" otherwise).
     """
     empty = np.zeros((0, 2))
     ox, oy = rect_origin
@@ -655,7 +674,7 @@ def _dense_matches(
     # patches: a grid of non-overlapping squares, fully valid and textured; larger where the footprint allows
     # (a 48-64 px patch of the gradient is far more often right across a change of season than a 24 px one)
     s_r = _structure(rect)
-    P = int(np.clip(math.sqrt(float(np.count_nonzero(ok)) / _DENSE_PATCHES), *_DENSE_PATCH_PX))
+    P = int(np.clip(math.sqrt(float(np.count_nonzero(ok)) / n_patches), *patch_px))
     inside = cv2.erode(ok, np.ones((P, P), np.uint8))
     texture = float(np.std(s_r[ok > 0]))
     ccx, ccy = k * cx, k * cy  # the global square's centre, rect px
@@ -879,6 +898,64 @@ def _gray(image) -> np.ndarray:
     return img if img.ndim == 2 else cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
 
 
+def _rectify_dem(
+    src: np.ndarray,
+    ortho: OrthoMap,
+    cam: tuple[np.ndarray, np.ndarray, np.ndarray],
+    origin: tuple[int, int],
+    size: tuple[int, int],
+    f: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Orthorectify the grey frame ``src`` through the map's DEM: rect px (i, j) is level-0 map px
+    ((origin + (j, i)) f), its ground point (DEM) projected by the camera ``cam`` = (K, R_cam_from_ned,
+    camera_ned_m). Returns (rect (h, w) uint8, valid (h, w) uint8 0/255, lut (h, w, 2) float32: the
+    frame px (x, y) of each rect px, NaN where the ground is off the DEM or behind the camera)."""
+    K, R_ci, p_c = cam
+    w, h = size
+    jj, ii = np.meshgrid(np.arange(w, dtype=float), np.arange(h, dtype=float))
+    px = np.c_[((jj.ravel() + origin[0]) * f), ((ii.ravel() + origin[1]) * f)]
+    ne = ortho.ne_from_px(px)
+    down = ortho.down_m(ne)
+    X = (np.c_[ne, down] - p_c) @ (_R_CV_FROM_CAM @ R_ci).T  # OpenCV camera axes
+    with np.errstate(invalid="ignore", divide="ignore"):
+        z = np.where(X[:, 2] > 1e-6, X[:, 2], np.nan)
+        u = K[0, 0] * X[:, 0] / z + K[0, 2]
+        v = K[1, 1] * X[:, 1] / z + K[1, 2]
+    lut = np.stack([u, v], axis=-1).reshape(h, w, 2).astype(np.float32)
+    ih, iw = src.shape
+    inside = (
+        np.isfinite(lut).all(axis=-1)
+        & (lut[..., 0] >= -0.5)
+        & (lut[..., 0] <= iw - 0.5)
+        & (lut[..., 1] >= -0.5)
+        & (lut[..., 1] <= ih - 0.5)
+    )
+    mx = np.where(inside, lut[..., 0], -1.0).astype(np.float32)
+    my = np.where(inside, lut[..., 1], -1.0).astype(np.float32)
+    rect = cv2.remap(src, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    valid = np.where(inside, 255, 0).astype(np.uint8)
+    valid[[0, -1], :] = 0  # the footprint through the DEM may overrun the planar box: its edge is no frame edge,
+    valid[:, [0, -1]] = 0  # but patches and the dense matcher's square must stay inside the box
+    return rect, valid, lut
+
+
+def _lookup(lut: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """Bilinear samples (N, 2) of ``lut`` (h, w, 2) at rect px ``pts`` (N, 2) as (x, y); NaN outside."""
+    h, w = lut.shape[:2]
+    x, y = pts[:, 0], pts[:, 1]
+    x0 = np.clip(np.floor(x).astype(int), 0, w - 2)
+    y0 = np.clip(np.floor(y).astype(int), 0, h - 2)
+    ax, ay = (x - x0)[:, None], (y - y0)[:, None]
+    out = (
+        lut[y0, x0] * (1 - ax) * (1 - ay)
+        + lut[y0, x0 + 1] * ax * (1 - ay)
+        + lut[y0 + 1, x0] * (1 - ax) * ay
+        + lut[y0 + 1, x0 + 1] * ax * ay
+    ).astype(float)
+    out[(x < 0) | (y < 0) | (x > w - 1) | (y > h - 1)] = np.nan
+    return out
+
+
 _MIN_INLIERS_FEATURES = 15  # default min_inliers for keypoint features (plentiful, a few wrong)
 _MIN_INLIERS_DENSE = 10  # ... for dense patches (about 40 over a footprint, rarely wrong)
 _MIN_WINDOW_PX = 32  # a window narrower than this (after clipping to the map) has too little to match
@@ -896,6 +973,8 @@ def register(
     max_features: int = 1000,
     max_map_features: int = 2000,
     max_rect_area_px: int = 250_000,
+    dense_patches: int = _DENSE_PATCHES,
+    dense_min_patch_px: int = _DENSE_PATCH_PX[0],
 ) -> Registration:
     """Register a frame (H, W, 3) uint8 RGB (or (H, W) grey) to the map inside ``window``.
 
@@ -915,7 +994,12 @@ def register(
     ``ransac_px`` of that fit are refitted once. ``min_inliers`` defaults to 15 (keypoints) or
     10 (dense). ``ratio`` (Lowe's test), ``max_features`` (the frame's keypoints) and
     ``max_map_features`` (the map's strongest, in the footprint grown by the gate) concern
-    keypoints only. Data failures come back as a status, never an exception
+    keypoints only; ``dense_patches`` (about this many patches over the footprint) and
+    ``dense_min_patch_px`` (their smallest side, rectified px) the dense matcher only. A window
+    with a ``camera_prior`` (relief: :func:`predict_window` on a DEM that is not flat) is
+    orthorectified through the map's DEM instead of the prior's plane; RANSAC then picks the
+    inliers in the orthorectified grid, and the homography fitted to them is a local
+    approximation (use the PnP pose, :func:`camera_pose_from_registration`). Data failures come back as a status, never an exception
     (:class:`RegStatus`); a bad argument raises ValueError.
     """
     if not (0 < ratio <= 1):
@@ -926,6 +1010,8 @@ def register(
         min_inliers = _MIN_INLIERS_DENSE if features == "dense" else _MIN_INLIERS_FEATURES
     if min_inliers < 5:
         raise ValueError(f"min_inliers must be >= 5 (an 8-parameter fit with residuals), got {min_inliers}")
+    if dense_patches < 1 or not (8 <= dense_min_patch_px <= 256):
+        raise ValueError(f"dense_patches must be >= 1 and dense_min_patch_px in [8, 256], got {dense_patches}, {dense_min_patch_px}")
     if max_features < 1 or max_map_features < 1 or max_rect_area_px < _MIN_WINDOW_PX**2:
         raise ValueError(
             f"max_features, max_map_features must be >= 1 and max_rect_area_px >= {_MIN_WINDOW_PX**2}, "
@@ -983,11 +1069,25 @@ def register(
     src = gray
     if scale < 0.8:  # down-sampling: blur first, against aliasing
         src = cv2.GaussianBlur(gray, (0, 0), 0.5 * math.sqrt(1.0 / scale**2 - 1.0))
-    rect = cv2.warpPerspective(src, H_rect, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    valid = cv2.warpPerspective(np.full(gray.shape, 255, np.uint8), H_rect, size, flags=cv2.INTER_NEAREST)
+    cam = window.camera_prior if ortho.dem is not None else None
+    lut = None
+    if cam is not None:  # relief: through the DEM, not the plane of the prior
+        rect, valid, lut = _rectify_dem(src, ortho, cam, (lx0, ly0), size, f)
+    else:
+        rect = cv2.warpPerspective(src, H_rect, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        valid = cv2.warpPerspective(np.full(gray.shape, 255, np.uint8), H_rect, size, flags=cv2.INTER_NEAREST)
     valid = cv2.erode(valid, np.ones((9, 9), np.uint8))  # keypoints whose patch crosses the frame's edge are not the map's
     if features == "dense":
-        r_pts, m_pts, why = _dense_matches(rect, valid, ortho, level, (lx0, ly0), gate / f)
+        r_pts, m_pts, why = _dense_matches(
+            rect,
+            valid,
+            ortho,
+            level,
+            (lx0, ly0),
+            gate / f,
+            dense_patches,
+            (dense_min_patch_px, max(dense_min_patch_px, _DENSE_PATCH_PX[1])),
+        )
         if why:
             return _fail(RegStatus.TOO_FEW_MATCHES, why)
         src_pts, dst_pts = r_pts * f, m_pts * f  # level-0 map px
@@ -1002,14 +1102,27 @@ def register(
     H_res, inl = _ransac(src_pts, dst_pts, ransac_px)
     if H_res is None or inl.sum() < min_inliers:
         return _fail(RegStatus.TOO_FEW_INLIERS, f"{int(inl.sum())} RANSAC inliers of {n_matches} matches", n_matches, int(inl.sum()))
-    img_all = _apply_h(np.linalg.inv(H0), src_pts)  # the rectified points back in the frame
     map_all = dst_pts
-    fit = refine_homography(img_all[inl], map_all[inl], H_res @ H0)
-    # one re-selection: every match within ransac_px of the refined fit
-    inl2 = np.linalg.norm(map_all - _apply_h(fit.H, img_all), axis=1) < ransac_px
-    if inl2.sum() >= min_inliers and not np.array_equal(inl2, inl):
-        fit = refine_homography(img_all[inl2], map_all[inl2], fit.H)
-        inl = inl2
+    if lut is not None:
+        # relief: the rectified points back in the frame through the DEM's look-up; the inliers are
+        # RANSAC's in the orthorectified grid (where the telemetry's error is a smooth warp); the
+        # image -> map homography is then a local approximation only (the pose: PnP on the DEM)
+        img_all = _lookup(lut, src_pts / f - (lx0, ly0))
+        inl = inl & np.isfinite(img_all).all(axis=1)
+        if inl.sum() < min_inliers:
+            return _fail(
+                RegStatus.TOO_FEW_INLIERS, f"{int(inl.sum())} inliers on the DEM of {n_matches} matches", n_matches, int(inl.sum())
+            )
+        H_init, _ = cv2.findHomography(img_all[inl], map_all[inl], 0)
+        fit = refine_homography(img_all[inl], map_all[inl], H_init if H_init is not None else H_res @ H0)
+    else:
+        img_all = _apply_h(np.linalg.inv(H0), src_pts)  # the rectified points back in the frame
+        fit = refine_homography(img_all[inl], map_all[inl], H_res @ H0)
+        # one re-selection: every match within ransac_px of the refined fit
+        inl2 = np.linalg.norm(map_all - _apply_h(fit.H, img_all), axis=1) < ransac_px
+        if inl2.sum() >= min_inliers and not np.array_equal(inl2, inl):
+            fit = refine_homography(img_all[inl2], map_all[inl2], fit.H)
+            inl = inl2
     n_in = int(inl.sum())
     why = _degenerate(fit, img_all[inl], (iw, ih), H0 if window.H_map_from_image_prior is not None else None)
     if why:
@@ -1199,6 +1312,24 @@ def camera_pose_from_registration(
     down = ortho.down_m(ne, ground_down_m)
     on = np.isfinite(down)
     return camera_pose_from_points(reg.image_px[on], np.c_[ne[on], down[on]], intrinsics, prior=prior)
+
+
+def pose_point(
+    pose: CameraPose, ortho: OrthoMap, pixel_xy, intrinsics: CameraIntrinsics = CameraIntrinsics(), *, ground_down_m: float = 0.0
+) -> np.ndarray:
+    """Image pixel(s) (N, 2) -> ground (N, 3) NED m: the line of sight from the registered camera
+    ``pose`` met with the map's DEM (first crossing; NaN where it misses), or the flat ground
+    ``ground_down_m`` without a DEM. On relief this replaces :func:`map_point`'s homography, which
+    assumes flat ground between the inliers and the target."""
+    pix = _rows2(pixel_xy, "pixel_xy")
+    rays = (np.c_[pix, np.ones(len(pix))] @ np.linalg.inv(intrinsics.C).T) @ pose.R_cam_from_ned  # (N, 3) NED
+    p = np.broadcast_to(pose.camera_ned_m, rays.shape)
+    if ortho.dem is None:
+        with np.errstate(invalid="ignore", divide="ignore"):
+            lam = np.where(rays[:, 2] > 0, (float(ground_down_m) - p[:, 2]) / rays[:, 2], np.nan)
+        return p + np.where(lam > 0, lam, np.nan)[:, None] * rays
+    hit = intersect_ray(ortho.dem, np.ascontiguousarray(p), rays)
+    return np.where((hit.status == TerrainStatus.OK)[:, None], hit.point_ned_m, np.nan)
 
 
 def vehicle_pose_from_camera(pose: CameraPose, gimbal_rad, mount: MountGeometry = ZERO_MOUNT) -> tuple[np.ndarray, np.ndarray]:

@@ -9,6 +9,11 @@ error, which no averaging removes. Fixes are gated: once ``min_fixes`` are in, a
 ``gate_sigma`` (Mahalanobis, against ``P + R_k``) from the estimate is left out (a wrong match that
 passed RANSAC). ``floor_sigma_m`` is added in quadrature to every fix's sigma (their errors are not
 independent: the same map, the same textures). Frames without a registered fix are ignored.
+
+``gate_center: median`` gates against the coordinate-wise median of every fix so far (gated ones
+included) and the fix's own covariance instead of the running estimate and ``P + R_k``: a wrong fix
+among the first ``min_fixes`` then cannot lock the gate onto itself (on relief, where a few
+registrations on few inliers are metres off; hilly_map).
 """
 
 from __future__ import annotations
@@ -24,7 +29,10 @@ from localization.estimators.base import Observation, param_int, param_number, r
 class MapRegistrationEstimator:
     """The weighted average of registered fixes (see the module docstring)."""
 
-    def __init__(self, gate_sigma: Optional[float] = 5.0, min_fixes: int = 3, floor_sigma_m: float = 0.1):
+    def __init__(self, gate_sigma: Optional[float] = 5.0, min_fixes: int = 3, floor_sigma_m: float = 0.1, gate_center: str = "mean"):
+        if gate_center not in ("mean", "median"):
+            raise ValueError(f"gate_center must be 'mean' or 'median', got {gate_center!r}")
+        self.gate_center = gate_center
         self.gate_sigma = param_number("gate_sigma", gate_sigma, gt=0, none_ok=True, what="Mahalanobis sigmas; null: no gate")
         self.min_fixes = param_int("min_fixes", min_fixes, 1, what="fixes before the gate acts")
         self.floor_sigma_m = float(param_number("floor_sigma_m", floor_sigma_m, ge=0, what="m added in quadrature per fix") or 0.0)
@@ -36,6 +44,7 @@ class MapRegistrationEstimator:
         self._down_m = 0.0
         self.n_fixes = 0
         self.n_gated = 0
+        self._all: list[np.ndarray] = []  # every finite fix (gate_center: median)
 
     def update(self, obs: Observation) -> None:
         z, R = obs.registered_ne_m, obs.registered_cov_m2
@@ -49,7 +58,14 @@ class MapRegistrationEstimator:
             Ri = np.linalg.inv(R)
         except np.linalg.LinAlgError:
             return
-        if self.gate_sigma is not None and self.n_fixes >= (self.min_fixes or 1):
+        if self.gate_center == "median":
+            self._all.append(z)
+            if self.gate_sigma is not None and len(self._all) > (self.min_fixes or 1):
+                d = z - np.median(np.array(self._all), axis=0)
+                if float(d @ Ri @ d) > self.gate_sigma**2:
+                    self.n_gated += 1
+                    return
+        elif self.gate_sigma is not None and self.n_fixes >= (self.min_fixes or 1):
             P = np.linalg.inv(self._info)
             d = z - P @ self._vec
             if float(d @ np.linalg.solve(P + R, d)) > self.gate_sigma**2:

@@ -609,6 +609,15 @@ class RegistrationSpec(Strict):
     min_depression_deg: float = Field(
         35.0, ge=0, le=89, description="register only the part of the frame this far below the horizon (0: the whole frame), deg"
     )
+    dense_patches: int = Field(40, ge=1, le=1000, description="the dense matcher: about this many patches over the footprint")
+    dense_min_patch_px: int = Field(32, ge=8, le=256, description="the dense matcher: the smallest patch side, rectified (map) px")
+    pose_gate_sigma: Optional[float] = Field(
+        None,
+        gt=0,
+        le=100,
+        description="reject a registered pose (pose_off_prior) further than this many of the sigmas above from the "
+        "telemetry's, per axis and angle (a wrong match, an ambiguous PnP on few inliers); null: no gate",
+    )
 
 
 class LocalizationSpec(Strict):

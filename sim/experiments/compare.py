@@ -77,6 +77,7 @@ ROWS: tuple[Row, ...] = (
     Row("latency_0.5s", "thesis_orbit", ("telemetry.latency_s=0.5",)),
     Row("kestrel_2005", "kestrel_2005"),
     Row("kestrel_2005_map", "kestrel_2005_map", render=True),  # registration to the map: rendered frames
+    Row("hilly_map", "hilly_map", render=True),  # registration on relief (orthophoto + DEM): rendered frames
 )
 
 METHODS: tuple[Method, ...] = (
@@ -106,6 +107,8 @@ METHODS: tuple[Method, ...] = (
     Method("map_registration", (), "map_registration", ("map_registration",), stationary_only=True, registration_only=True),
     # every observation with the registered pose instead of the telemetry's (true_average reported)
     Method("registered_pose", ("localization.registered_pose=true",), registration_only=True),
+    # ... and the line of sight from it met with the operator's elevation model (relief: hilly_map)
+    Method("registered_pose_terrain", ("localization.registered_pose=true", "localization.ground=terrain"), registration_only=True),
 )
 ALL = "all"
 
@@ -142,16 +145,32 @@ def _entry_name(spec: str) -> str:
     return spec.partition("=")[0].strip()
 
 
-def _estimators_override(kinds: tuple[str, ...], centre_entry: dict | None = None) -> tuple[str, ...]:
+# method estimators whose scenario entry (same name), when the row's scenario has one, is flown as the
+# scenario sets it: the map registration's settings belong to its scene (hilly_map's median gate)
+_SCENARIO_OWN = ("map_registration",)
+
+
+def _estimators_override(kinds: tuple[str, ...], centre_entry: dict | None = None, doc: dict | None = None) -> tuple[str, ...]:
     """``estimators=[...]``: true_average, the method's extra estimators and, when the row's scenario
     flies its orbit on another estimator (``centre_entry``, its scenario entry), that one too, so the
     orbit keeps following it. A method estimator of the same name as that entry is the scenario's
-    own, tuned entry (moving_target's cv_kalman, moving_target_fast's imm), not a default one."""
+    own, tuned entry (moving_target's cv_kalman, moving_target_fast's imm), not a default one; so is
+    one named in ``_SCENARIO_OWN`` that the scenario ``doc`` lists."""
     if not kinds:
         return ()
     centre = None if centre_entry is None else centre_entry["name"]
     own = json.dumps(centre_entry) if centre_entry is not None else None  # JSON is YAML flow
-    items = ["{name: true_average, kind: true_average}"] + [own if _entry_name(k) == centre else _estimator_entry(k)[1] for k in kinds]
+    listed = {e.get("name"): e for e in (doc or {}).get("estimators") or () if isinstance(e, dict) and e.get("name") in _SCENARIO_OWN}
+
+    def entry(k: str) -> str:
+        name = _entry_name(k)
+        if name == centre:
+            return own
+        if name in listed and k == name and listed[name].get("params"):
+            return json.dumps(listed[name])
+        return _estimator_entry(k)[1]
+
+    items = ["{name: true_average, kind: true_average}"] + [entry(k) for k in kinds]
     if centre is not None and centre not in {_entry_name(k) for k in kinds}:
         items.append(own)
     return ("estimators=[" + ", ".join(items) + "]",)
@@ -256,7 +275,7 @@ def plan_cells(rows=ROWS, methods=METHODS, *, include_all: bool = True, fixed: t
                 else (f"reports true_average: the row's estimator {row.all_estimator} is not among the chosen methods")
             )
         for m in cols:
-            ov = fixed + row.overrides + m.overrides + _estimators_override(m.estimators, _centre_entry(doc))
+            ov = fixed + row.overrides + m.overrides + _estimators_override(m.estimators, _centre_entry(doc), doc)
             if doc is None:
                 cells.append(Cell(row.name, m.name, m.estimator, ov, False, f"scenario {row.scenario!r} not found"))
                 continue

@@ -41,6 +41,7 @@ from localization.registration import (
     RegStatus,
     camera_pose_from_registration,
     map_point,
+    pose_point,
     predict_window,
     register,
     vehicle_pose_from_camera,
@@ -64,6 +65,9 @@ class RegistrarConfig:
     pixel_sigma_px: float = 1.0
     hold_s: float = 1.0
     min_depression_deg: float = 35.0  # register only the part of the frame seen this far below the horizon (0: all)
+    dense_patches: int = 40  # the dense matcher: about this many patches over the footprint ...
+    dense_min_patch_px: int = 32  # ... none smaller than this (rectified px)
+    pose_gate_sigma: Optional[float] = None  # a registered pose further than this many sigmas from the telemetry's: pose_off_prior
 
 
 @dataclass(frozen=True, eq=False)
@@ -101,6 +105,9 @@ class MapRegistrar:
         self.failures: dict[str, int] = {}
         self.ok_by_fallback = 0
         self.wall_s = 0.0
+        # relief (a DEM that is not flat): the frame is orthorectified through the DEM (predict_window's
+        # camera prior) and the target fixed by the PnP pose's ray against the DEM, not the homography
+        self.relief = ortho.dem is not None and float(np.ptp(ortho.dem.heights_m)) > 0.0
 
     def register(self, frame: Frame, tel: TelemetryRecord, pixel_xy: Optional[np.ndarray]) -> Optional[RegistrationOutcome]:
         """The outcome of registering ``frame`` (paired with ``tel``; ``pixel_xy`` the target's
@@ -135,9 +142,10 @@ class MapRegistrar:
         )  # aligned by hand # fmt: skip
         if pred.window is None:  # off the map, or the frame reaching the horizon / a non-finite pose: by name
             return RegistrationOutcome(RegStatus.WINDOW_OFF_MAP.value if pred.reason == "off_map" else pred.reason)
-        reg = register(image, self.ortho, pred.window, features=c.features, min_inliers=c.min_inliers)
+        dense = {"dense_patches": c.dense_patches, "dense_min_patch_px": c.dense_min_patch_px}
+        reg = register(image, self.ortho, pred.window, features=c.features, min_inliers=c.min_inliers, **dense)
         if c.fallback is not None and reg.status in (RegStatus.TOO_FEW_MATCHES, RegStatus.TOO_FEW_INLIERS):
-            second = register(image, self.ortho, pred.window, features=c.fallback, min_inliers=c.min_inliers)
+            second = register(image, self.ortho, pred.window, features=c.fallback, min_inliers=c.min_inliers, **dense)
             if second.ok:
                 self.ok_by_fallback += 1
                 reg = second
@@ -156,7 +164,23 @@ class MapRegistrar:
             return RegistrationOutcome("pose_failed", reg.n_inliers, ne, cov, down)
         if not (np.all(np.isfinite(v_pos)) and np.all(np.isfinite(v_att))):
             return RegistrationOutcome("pose_failed", reg.n_inliers, ne, cov, down)
+        if c.pose_gate_sigma is not None and self._off_prior(pos, att, v_pos, v_att):
+            return RegistrationOutcome("pose_off_prior", reg.n_inliers)
+        if self.relief and pixel_xy is not None:  # on relief: the registered pose's ray met with the DEM
+            p = pose_point(pose, self.ortho, np.asarray(pixel_xy, float), intr)[0]
+            ne, down = (p[:2], float(p[2])) if np.all(np.isfinite(p)) else (None, 0.0)
+            cov = cov if ne is not None else None
         return RegistrationOutcome(RegStatus.OK.value, reg.n_inliers, ne, cov, down, v_pos, v_att)
+
+    def _off_prior(self, pos: np.ndarray, att: np.ndarray, v_pos: np.ndarray, v_att: np.ndarray) -> bool:
+        """Is the registered vehicle pose further than ``pose_gate_sigma`` sigmas from the telemetry's
+        (per horizontal axis ``horizontal_sigma_m``, down ``altitude_sigma_m``, per angle
+        ``attitude_sigma_deg``)? A wrong match or an ambiguous PnP on few inliers gives such a pose."""
+        c = self.cfg
+        k = float(c.pose_gate_sigma)
+        d = np.abs(v_pos - pos)
+        d_att = np.degrees(np.abs((v_att - att + math.pi) % (2.0 * math.pi) - math.pi))
+        return bool(np.any(d[:2] > k * c.horizontal_sigma_m) or d[2] > k * c.altitude_sigma_m or np.any(d_att > k * c.attitude_sigma_deg))
 
     def _crop(self, att: np.ndarray, gim: np.ndarray) -> tuple[int, int, int, int]:
         """(x0, y0, x1, y1) px: the bounding box of the image seen at least ``min_depression_deg``
