@@ -16,6 +16,7 @@ import pytest
 from benchmarks.ortho_synth import render_frame, synthetic_orthophoto
 from localization.geometry import CameraIntrinsics, MountGeometry, R_cam_from_ned, camera_center_ned, geolocate, project
 from localization.registration import (
+    CameraPose,
     MapWindow,
     OrthoMap,
     Registration,
@@ -24,12 +25,13 @@ from localization.registration import (
     camera_pose_from_registration,
     ground_homography,
     map_point,
+    pose_point,
     predict_window,
     refine_homography,
     register,
     vehicle_pose_from_camera,
 )
-from localization.terrain import HeightGrid
+from localization.terrain import HeightGrid, TerrainStatus, intersect_ray
 
 K = CameraIntrinsics()
 GSD = 0.3
@@ -402,3 +404,83 @@ def test_pose_from_a_registration_on_flat_ground_and_on_a_dem(ortho):
     lifted = OrthoMap(ortho.image_rgb, ortho.gsd_m, ortho.origin_ne_m, dem)
     pose_d = camera_pose_from_registration(reg, lifted, K)
     np.testing.assert_allclose(pose_d.camera_ned_m, pose.camera_ned_m - [0.0, 0.0, 4.0], atol=1e-6)
+
+
+# --- relief: orthorectification through the DEM, PnP on it, the pose's ray met with it ------------
+
+
+def _relief_case():
+    """A map with smooth hills (+-12 m and a 8 % slope) and the frame a camera at POS_R sees of it,
+    drawn by casting each pixel's ray onto the DEM (localization.terrain.intersect_ray; on a 80 x 60
+    grid of pixels, bilinear between them: the hills are smooth), not by the registration's own
+    forward projection."""
+    img = synthetic_orthophoto(np.random.default_rng(7), (1500, 1500))
+    n = np.linspace(-225.0, 225.0, 91)
+    N, E = np.meshgrid(n, n, indexing="ij")
+    dem = HeightGrid(n, n, 12.0 * np.sin(N / 40.0) * np.cos(E / 55.0) + 0.08 * E)
+    o = OrthoMap(img, GSD, (749.5 * GSD, -749.5 * GSD), dem)
+    R = R_cam_from_ned(ATT, GIM)[0]
+    p = camera_center_ned(POS_R, ATT, GIM)[0]
+    xs, ys = np.meshgrid(np.linspace(-0.5, 639.5, 81), np.linspace(-0.5, 479.5, 61))
+    rays = (np.c_[xs.ravel(), ys.ravel(), np.ones(xs.size)] @ np.linalg.inv(K.C).T) @ R
+    hit = intersect_ray(dem, np.broadcast_to(p, rays.shape).copy(), rays)
+    assert np.all(hit.status == TerrainStatus.OK)
+    coarse = o.px_from_ne(hit.point_ned_m[:, :2]).reshape(61, 81, 2)
+    # pixel centre x sits at (x + 0.5) / 8 on the coarse grid (its nodes at -0.5 + 8 k)
+    gx, gy = np.meshgrid((np.arange(640) + 0.5) / 8.0, (np.arange(480) + 0.5) / 8.0)
+    m = np.stack(
+        [cv2.remap(coarse[..., i].astype(np.float32), gx.astype(np.float32), gy.astype(np.float32), cv2.INTER_LINEAR) for i in (0, 1)]
+    )
+    frame = cv2.remap(img, m[0], m[1], cv2.INTER_LINEAR)
+    return o, frame, p, R
+
+
+POS_R = np.array([12.0, -25.0, -70.0])  # 70 m above the datum, 55-80 m above the hills in view
+
+
+def test_registration_on_relief_orthorectifies_through_the_dem_and_the_pnp_pose_is_right():
+    """With the telemetry off by 5 m, 2 m and 2 deg, the window of a relief map carries the
+    telemetry camera; the frame is orthorectified through the DEM, and the PnP pose on the DEM's
+    points comes back within 10 cm (0.04 m here), where the planar rectification (relief=False) of
+    the same frame leaves 0.18 m. The registered pose's ray through the pixel of a known ground
+    point meets the DEM within 10 cm of it."""
+    o, frame, p, R = _relief_case()
+    pos_t, att_t = POS_R + [4.0, 3.0, -2.0], ATT + np.deg2rad([1.0, 2.0, -2.0])
+    errs = {}
+    for relief in (True, False):
+        pred = predict_window(
+            o, pos_t, att_t, GIM, K, horizontal_sigma_m=3.0, attitude_sigma_rad=math.radians(2.0), altitude_sigma_m=2.0, relief=relief
+        )
+        assert (pred.window.camera_prior is not None) == relief
+        reg = register(frame, o, pred.window)
+        assert reg.ok, reg.detail
+        pose = camera_pose_from_registration(reg, o, K)
+        errs[relief] = float(np.linalg.norm(pose.camera_ned_m - p))
+        if relief:
+            np.testing.assert_allclose(pose.R_cam_from_ned, R, atol=2e-3)
+            pred_auto = predict_window(o, pos_t, att_t, GIM, K, horizontal_sigma_m=3.0, attitude_sigma_rad=math.radians(2.0))
+            assert pred_auto.window.camera_prior is not None  # the default: the DEM is not flat
+            # a ground point on the DEM, its pixel by the true camera, back through the registered pose
+            ne = np.array([[30.0, 10.0]])
+            g = np.c_[ne, o.down_m(ne)]
+            pix = project(g, POS_R, ATT, GIM, K).pixel_xy
+            np.testing.assert_allclose(pose_point(CameraPose(p, R, 0.0, 0), o, pix, K), g, atol=1e-6)  # exact with the true pose
+            assert np.linalg.norm(pose_point(pose, o, pix, K)[0] - g[0]) < 0.1
+    assert errs[True] < 0.1
+    assert errs[True] < errs[False]
+
+
+def test_pose_point_on_flat_ground_is_the_geolocation():
+    """Without a DEM the registered pose's ray meets the plane ground_down_m: the thesis geolocation."""
+    o = OrthoMap(np.zeros((10, 10, 3), np.uint8), GSD, (0.0, 0.0))
+    pose = CameraPose(camera_center_ned(POS, ATT, GIM)[0], R_cam_from_ned(ATT, GIM)[0], 0.0, 0)
+    pix = _grid(n=(4, 3))
+    expect = geolocate(pix, POS, ATT, GIM, K, ground_down_m=-3.0).target_ned_m
+    np.testing.assert_allclose(pose_point(pose, o, pix, K, ground_down_m=-3.0), expect, atol=1e-9)
+
+
+def test_dense_patch_settings_are_checked(ortho):
+    with pytest.raises(ValueError, match="dense_patches"):
+        register(np.zeros((48, 64, 3), np.uint8), ortho, MapWindow(0, 0, 64, 64), dense_patches=0)
+    with pytest.raises(ValueError, match="dense_min_patch_px"):
+        register(np.zeros((48, 64, 3), np.uint8), ortho, MapWindow(0, 0, 64, 64), dense_min_patch_px=4)
