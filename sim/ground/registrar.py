@@ -20,6 +20,13 @@ matches or inliers is matched again with the second; it counts once (the first m
 when both fail). (Seed 1, 60 s: SIFT alone 76 %, with the dense fallback 87 %, about 16 ms per
 fallback.)
 
+On relief (the map's DEM is not flat) the frame is orthorectified through the DEM
+(:func:`localization.registration.predict_window`'s camera prior), and the target's fix is the
+registered PnP pose's line of sight met with the DEM (:func:`pose_point`), not the homography's
+(which assumes flat ground between the inliers and the target). With ``pose_gate_sigma`` a
+registered pose further than that many of the window's sigmas from the telemetry's is rejected
+(``pose_off_prior``). docs/registration.md, "On relief".
+
 It knows the world only through the frames, the telemetry and the map the operator carries
 (:class:`sim.ground.operator.OperatorKnowledge`, never the map's true georeference). Every try is
 counted, failures by reason (:class:`localization.registration.RegStatus`), for metrics.json.
@@ -74,7 +81,7 @@ class RegistrarConfig:
 class RegistrationOutcome:
     """One registration try: ``status`` (a :class:`RegStatus` value; ``near_horizon`` or ``non_finite``
     when no window could be predicted (:func:`predict_window`'s reason); ``pose_failed`` when the
-    homography was found but PnP was not), ``n_inliers``; when ok: ``target_ne_m`` (2,) and
+    homography was found but PnP was not; ``pose_off_prior`` when the pose gate rejected it), ``n_inliers``; when ok: ``target_ne_m`` (2,) and
     ``target_cov_m2`` (2, 2) of the pixel given (None without one), ``target_down_m``, and the
     registered vehicle ``pos_ned_m`` (3,), ``att_rad`` (3,)."""
 
