@@ -81,9 +81,9 @@ class RegistrarConfig:
 class RegistrationOutcome:
     """One registration try: ``status`` (a :class:`RegStatus` value; ``near_horizon`` or ``non_finite``
     when no window could be predicted (:func:`predict_window`'s reason); ``pose_failed`` when the
-    homography was found but PnP was not; ``pose_off_prior`` when the pose gate rejected it), ``n_inliers``; when ok: ``target_ne_m`` (2,) and
-    ``target_cov_m2`` (2, 2) of the pixel given (None without one), ``target_down_m``, and the
-    registered vehicle ``pos_ned_m`` (3,), ``att_rad`` (3,)."""
+    homography was found but PnP was not; ``pose_off_prior`` when the pose gate rejected it),
+    ``n_inliers``; when ok: ``target_ne_m`` (2,) and ``target_cov_m2`` (2, 2) of the pixel given
+    (None without one), ``target_down_m``, and the registered vehicle ``pos_ned_m`` (3,), ``att_rad`` (3,)."""
 
     status: str
     n_inliers: int = 0
