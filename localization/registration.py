@@ -53,6 +53,8 @@ __all__ = [
     "predict_window",
     "ground_homography",
     "prepare_features",
+    "set_tile_store",
+    "tile_key",
     "RegStatus",
     "Registration",
     "register",
@@ -450,7 +452,12 @@ def _tile_features(ortho: OrthoMap, kind: str, level: int, tiles: list[tuple[int
     gray = _pyramid(ortho, level)
     h, w = gray.shape
     parts = []
+    store = ortho.__dict__["_cache"].get("tile_store")
     for tx, ty in tiles:
+        if (tx, ty) not in cache and store is not None:
+            got = store.get(kind, level, tx, ty)
+            if got is not None:
+                cache[(tx, ty)] = got
         if (tx, ty) not in cache:
             cx0, cy0 = tx * _TILE_PX, ty * _TILE_PX
             bx0, by0 = max(cx0 - _TILE_BORDER_PX, 0), max(cy0 - _TILE_BORDER_PX, 0)
@@ -461,8 +468,32 @@ def _tile_features(ortho: OrthoMap, kind: str, level: int, tiles: list[tuple[int
             core = np.flatnonzero(np.all((pts >= lo) & (pts < hi), axis=1))
             keep = core[np.argsort(-resp[core], kind="stable")[:_TILE_FEATURES]]
             cache[(tx, ty)] = (pts[keep], resp[keep], desc[keep])
+            if store is not None:
+                store.put(kind, level, tx, ty, cache[(tx, ty)])
         parts.append(cache[(tx, ty)])
     return tuple(np.concatenate([p[k] for p in parts]) for k in range(3))  # type: ignore[return-value]
+
+
+def set_tile_store(ortho: OrthoMap, store: Any) -> None:
+    """Give ``ortho`` a store of its tiles' features (e.g. on disk, shared by the runs over one map):
+    ``store.get(kind, level, tx, ty)`` returns a tile's (pts (M, 2), response (M,), desc (M, D)) or
+    None, ``store.put(kind, level, tx, ty, features)`` keeps one. A tile missing from the in-memory
+    cache is asked of the store before it is detected, and a detected one is put there. The store
+    must give back exactly what was put: the features are the map image's alone (not its
+    georeference), so the registrations are the same with or without it."""
+    for m in ("get", "put"):
+        if not callable(getattr(store, m, None)):
+            raise ValueError(f"a tile store needs a {m}() method, got {type(store).__name__}")
+    ortho.__dict__["_cache"]["tile_store"] = store
+
+
+def tile_key(ortho: OrthoMap) -> str:
+    """A hex digest of what the map's tile features depend on: the image, the tiling and this OpenCV."""
+    import hashlib
+
+    h = hashlib.sha1(np.ascontiguousarray(ortho.image_rgb).data)
+    h.update(f"{_TILE_PX}/{_TILE_BORDER_PX}/{_TILE_FEATURES}/{cv2.__version__}".encode())
+    return h.hexdigest()[:20]
 
 
 def prepare_features(ortho: OrthoMap, features: str = "sift", levels: tuple[int, ...] = (0, 1, 2)) -> int:

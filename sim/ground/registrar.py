@@ -51,6 +51,8 @@ from localization.registration import (
     pose_point,
     predict_window,
     register,
+    set_tile_store,
+    tile_key,
     vehicle_pose_from_camera,
 )
 from sim.sensors.base import Frame
@@ -101,7 +103,7 @@ class RegistrationOutcome:
 class MapRegistrar:
     """Registers every frame that arrives at least ``1 / rate_hz`` after the last one tried."""
 
-    def __init__(self, cfg: RegistrarConfig, ortho: OrthoMap, intrinsics: CameraIntrinsics, mount: MountGeometry):
+    def __init__(self, cfg: RegistrarConfig, ortho: OrthoMap, intrinsics: CameraIntrinsics, mount: MountGeometry, store: bool = True):
         self.cfg = cfg
         self.ortho = ortho
         self.intr = intrinsics
@@ -115,6 +117,10 @@ class MapRegistrar:
         # relief (a DEM that is not flat): the frame is orthorectified through the DEM (predict_window's
         # camera prior) and the target fixed by the PnP pose's ray against the DEM, not the homography
         self.relief = ortho.dem is not None and float(np.ptp(ortho.dem.heights_m)) > 0.0
+        if store:  # the map's tile features on disk, shared by every run over this map (the same registrations)
+            from sim.scene.map import TileFeatureStore
+
+            set_tile_store(ortho, TileFeatureStore(tile_key(ortho)))
 
     def register(self, frame: Frame, tel: TelemetryRecord, pixel_xy: Optional[np.ndarray]) -> Optional[RegistrationOutcome]:
         """The outcome of registering ``frame`` (paired with ``tel``; ``pixel_xy`` the target's

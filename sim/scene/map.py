@@ -433,3 +433,38 @@ def make_map(
         return m
     offset, rot = draw_georef_error(cfg, rng)
     return with_georef_error(m, offset, rot)
+
+
+class TileFeatureStore:
+    """The map's tile features on disk (:func:`localization.registration.set_tile_store`), next to the
+    maps in :func:`cache_dir`: one ``.npz`` per tile under ``features-<key>`` (``key``:
+    :func:`localization.registration.tile_key`, the image's and the tiling's digest), written
+    atomically, so the runs over one map (every seed: only the georeference differs) detect each tile
+    once. A tile read back is exactly the one written (the same arrays and dtypes)."""
+
+    def __init__(self, key: str, cache: Union[str, Path, None] = None):
+        self.dir = cache_dir(cache) / f"features-{key}"
+
+    def _path(self, kind: str, level: int, tx: int, ty: int) -> Path:
+        return self.dir / f"{kind}-l{level}-{tx}-{ty}.npz"
+
+    def get(self, kind: str, level: int, tx: int, ty: int):
+        p = self._path(kind, level, tx, ty)
+        if not p.exists():
+            return None
+        try:
+            with np.load(p) as z:
+                return z["pts"], z["resp"], z["desc"]
+        except (OSError, ValueError, KeyError):  # a damaged entry: detect the tile again
+            return None
+
+    def put(self, kind: str, level: int, tx: int, ty: int, features) -> None:
+        pts, resp, desc = features
+        try:
+            self.dir.mkdir(parents=True, exist_ok=True)
+            p = self._path(kind, level, tx, ty)
+            tmp = p.with_name(f".{p.stem}.{os.getpid()}-{os.urandom(4).hex()}.npz")
+            np.savez(tmp, pts=pts, resp=resp, desc=desc)
+            os.replace(tmp, p)
+        except OSError:  # a read-only or full cache: the features stay in memory only
+            pass
