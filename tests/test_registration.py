@@ -441,7 +441,7 @@ POS_R = np.array([12.0, -25.0, -70.0])  # 70 m above the datum, 55-80 m above th
 def test_registration_on_relief_orthorectifies_through_the_dem_and_the_pnp_pose_is_right():
     """With the telemetry off by 5 m, 2 m and 2 deg, the window of a relief map carries the
     telemetry camera; the frame is orthorectified through the DEM, and the PnP pose on the DEM's
-    points comes back within 10 cm (0.04 m here), where the planar rectification (relief=False) of
+    points comes back within 10 cm (0.055 m here), where the planar rectification (relief=False) of
     the same frame leaves 0.18 m. The registered pose's ray through the pixel of a known ground
     point meets the DEM within 10 cm of it."""
     o, frame, p, R = _relief_case()
