@@ -12,7 +12,10 @@ Methods (one flight can report several: the orbit follows true_average in each):
   on relief the registered PnP pose's line of sight met with the DEM);
 - ``terrain``: ``localization.ground=terrain``, true_average (hilly_map only);
 - ``registered_pose``: ``localization.registered_pose=true``, true_average (kestrel_2005_map);
-- ``registered_pose_terrain``: the same with ``localization.ground=terrain`` (hilly_map).
+- ``registered_pose_terrain``: the same with ``localization.ground=terrain`` (hilly_map);
+- ``registered_pose_drop`` / ``registered_pose_terrain_drop``: the two above with
+  ``localization.registration.unregistered=drop`` (only the frames with a registered pose reach the
+  estimators).
 
 Reruns into the same --out reuse the finished runs (their metrics.json). Prints, writes nothing but
 the runs' folders.
@@ -36,6 +39,11 @@ CASES = {
         (
             ("as_is", (), {"thesis": "true_average", "map_registration": "map_registration"}),
             ("registered_pose", ("localization.registered_pose=true",), {"registered_pose": "true_average"}),
+            (
+                "registered_pose_drop",
+                ("localization.registered_pose=true", "localization.registration.unregistered=drop"),
+                {"registered_pose_drop": "true_average"},
+            ),
         ),
     ),
     "hilly_map": (
@@ -47,6 +55,11 @@ CASES = {
                 "registered_pose_terrain",
                 ("localization.registered_pose=true", "localization.ground=terrain"),
                 {"registered_pose_terrain": "true_average"},
+            ),
+            (
+                "registered_pose_terrain_drop",
+                ("localization.registered_pose=true", "localization.ground=terrain", "localization.registration.unregistered=drop"),
+                {"registered_pose_terrain_drop": "true_average"},
             ),
         ),
     ),

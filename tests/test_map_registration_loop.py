@@ -153,3 +153,46 @@ def test_the_default_comparison_leaves_the_rendered_row_and_the_registration_met
     assert not {"map_registration", "registered_pose"} & {m.name for m in methods}
     named = C.select(["kestrel_2005_map"], C.ROWS, "rows")
     assert named[0].render  # named, it is flown
+
+
+@pytest.mark.parametrize("unregistered", ["telemetry", "drop"])
+def test_registered_pose_drops_the_frames_without_one_when_asked(unregistered):
+    """registered_pose with ``unregistered: drop``: only frames within hold_s of a registered pose are
+    used (the others carry the telemetry pose and its GPS error); with ``telemetry`` they are used too.
+    The registrar is a stub that registers every 10th try (at the telemetry pose)."""
+    from sim.ground.registrar import RegistrationOutcome
+    from sim.loop import simulate
+
+    scn = load_scenario(
+        "kestrel_2005_map",
+        ["duration_s=12", "logging.recording=false", "localization.registered_pose=true",
+         f"localization.registration.unregistered={unregistered}"],
+    )  # aligned by hand # fmt: skip
+    c = build(scn, render=True)
+    real = c.station.registrar
+    ok_t: list[float] = []
+
+    class Stub:
+        cfg = real.cfg
+        tries = 0
+
+        def register(self, frame, tel, pixel):
+            self.tries += 1
+            if self.tries % 10:
+                return RegistrationOutcome("too_few_matches")
+            ok_t.append(frame.capture_t_s)
+            return RegistrationOutcome("ok", 30, pos_ned_m=np.asarray(tel.pos_ned_m, float), att_rad=np.asarray(tel.att_rad, float))
+
+        def __getattr__(self, name):
+            return getattr(real, name)
+
+    assert real.cfg.unregistered == unregistered
+    c.station.registrar = Stub()
+    res = simulate(c)
+    used_t = [float(r["capture_t_s"]) for r in res.samples if r["used"]]
+    fresh = [t for t in used_t if any(0.0 <= t - t0 <= real.cfg.hold_s + 1e-9 for t0 in ok_t)]
+    assert ok_t and fresh
+    if unregistered == "drop":
+        assert fresh == used_t  # every used frame had a registered pose
+    else:
+        assert len(used_t) > len(fresh)  # frames with the telemetry pose were used too

@@ -606,6 +606,11 @@ class RegistrationSpec(Strict):
     hold_s: float = Field(
         1.0, ge=0, le=60, description="registered_pose: frames between registrations take the last one's correction for this long, s"
     )
+    unregistered: Literal["telemetry", "drop"] = Field(
+        "telemetry",
+        description="registered_pose: a frame with no registered pose (none within hold_s) keeps the telemetry pose "
+        "(telemetry), or is not used by the estimators (drop: only registered poses reach them)",
+    )
     min_depression_deg: float = Field(
         35.0, ge=0, le=89, description="register only the part of the frame this far below the horizon (0: the whole frame), deg"
     )

@@ -73,6 +73,7 @@ class RegistrarConfig:
     k_sigma: float = 3.0
     pixel_sigma_px: float = 1.0
     hold_s: float = 1.0
+    unregistered: str = "telemetry"  # registered_pose: a frame without a registered pose keeps the telemetry's, or "drop"
     min_depression_deg: float = 35.0  # register only the part of the frame seen this far below the horizon (0: all)
     dense_patches: int = 40  # the dense matcher: about this many patches over the footprint ...
     dense_min_patch_px: int = 32  # ... none smaller than this (rectified px)

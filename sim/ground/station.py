@@ -289,22 +289,23 @@ class GroundStation:
         return dataclasses.replace(tel, att_rad=att, pos_ned_m=pos)
 
     def _register(self, frame: Frame, tel: TelemetryRecord, pixel):
-        """(telemetry as used, outcome or None): the map registration of ``frame`` when due; with
-        ``registered_pose``, the registered pose (or the last one's correction, ``hold_s``) in ``tel``."""
+        """(telemetry as used, outcome or None, usable): the map registration of ``frame`` when due;
+        with ``registered_pose``, the registered pose (or the last one's correction, ``hold_s``) in
+        ``tel``, and ``usable`` False for a frame without one when ``unregistered: drop``."""
         if self.registrar is None:
-            return tel, None
+            return tel, None, True
         t0 = time.perf_counter()
         out = self.registrar.register(frame, tel, pixel)
         self.sw.add("registration", t0)
         if not self.registered_pose:
-            return tel, out
+            return tel, out, True
         pos, att = np.asarray(tel.pos_ned_m, float), np.asarray(tel.att_rad, float)
         if out is not None and out.pos_ned_m is not None and out.att_rad is not None:
             self._pose_fix = (frame.capture_t_s, out.pos_ned_m - pos, wrap_pi(out.att_rad - att))
         fix = self._pose_fix
         if fix is None or frame.capture_t_s - fix[0] > self.registrar.cfg.hold_s + 1e-9:
-            return tel, out
-        return dataclasses.replace(tel, pos_ned_m=pos + fix[1], att_rad=wrap_pi(att + fix[2])), out
+            return tel, out, self.registrar.cfg.unregistered != "drop"
+        return dataclasses.replace(tel, pos_ned_m=pos + fix[1], att_rad=wrap_pi(att + fix[2])), out, True
 
     def registration_summary(self) -> dict:
         """The registrar's counts (metrics.json's ``registration``), {} without one."""
@@ -438,7 +439,7 @@ class GroundStation:
         received, tel = tel, self._corrected(tel)
         errors = self._frame_errors(received, tel, frame.capture_t_s)
         self.heading_log.append((tel.t_s, received_heading, float(tel.att_rad[2])))
-        tel, reg = self._register(frame, tel, pixel)
+        tel, reg, pose_usable = self._register(frame, tel, pixel)
         reg_fields = {} if reg is None else {"reg_status": reg.status, "reg_inliers": reg.n_inliers}
         if pixel is None:
             c = self.mission.orbit_center_ne_m
@@ -467,7 +468,7 @@ class GroundStation:
         if self.wind is not None:  # the estimated wind, once there is one
             wind_to, wind_mps = math.atan2(self.wind.wind_ne_mps[1], self.wind.wind_ne_mps[0]), self.wind.speed_mps
         rejected = crosswind(tel.course_rad, wind_to, self.cfg.reject_crosswind_deg, wind_mps)
-        used = ok and not rejected and not slewing
+        used = ok and not rejected and not slewing and pose_usable
         thinned = used and self._thinned(tel)
         used = used and not thinned
         if self.first_sample_t_s is None and ok:
