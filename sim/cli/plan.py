@@ -41,6 +41,15 @@ def add_parser(sub) -> None:
     add_set_option(p, "a scenario override (repeatable)")
     p.add_argument("--check", action="store_true", help="fly the grid and rank-correlate predicted vs measured")
     p.add_argument("--seeds", type=int, default=None, help="--check: seeds per grid point (default 4)")
+    p.add_argument(
+        "--seed-start", type=int, default=None, metavar="START", help="--check: the first seed (default 0, or 100000 with --eval)"
+    )
+    p.add_argument(
+        "--eval",
+        action="store_true",
+        help="--check: fly the evaluation seeds (100000 on), which no tuning looks at, instead of the tuning seeds (0-99): "
+        "for figures to report",
+    )
     p.add_argument("--duration", type=float, default=None, metavar="S", help="--check: seconds per run (180)")
     p.add_argument("--workers", type=int, default=None, help="--check: processes (at most 2 on a shared machine)")
     p.set_defaults(func=main)
@@ -58,6 +67,7 @@ def main(args: argparse.Namespace) -> int:
             f"--pitch-deg must be a trim pitch in -30..45 deg (the Zagi trims near 8-10 deg at 13 m/s), got {args.pitch_deg}"
         )
     check_only = [f"--{k}" for k in ("seeds", "duration", "workers") if getattr(args, k) is not None]
+    check_only += [f"--{k.replace('_', '-')}" for k in ("seed_start", "eval") if getattr(args, k) not in (None, False)]
     if args.check:
         args.seeds = 4 if args.seeds is None else args.seeds
         args.duration = 180.0 if args.duration is None else args.duration
@@ -139,8 +149,19 @@ def _check(args: argparse.Namespace, pitch: float) -> int:
 
     from sim.experiments.plan import check_plan
 
+    from sim.experiments.compare import EVAL_SEED_START, EVAL_SEEDS
+
     if args.workers < 1 or args.workers > 2:
         raise UavlocInputError(f"--workers must be 1 or 2, got {args.workers}")
+    if args.eval and args.seed_start is not None:
+        raise UavlocInputError("--eval flies the evaluation seeds from 100000 on: give --eval or --seed-start, not both")
+    if args.eval and args.seeds > len(EVAL_SEEDS):
+        raise UavlocInputError(
+            f"--seeds {args.seeds}: the evaluation seeds are {EVAL_SEEDS.start}-{EVAL_SEEDS.stop - 1}; give at most {len(EVAL_SEEDS)}"
+        )
+    if args.seed_start is not None and args.seed_start < 0:
+        raise UavlocInputError(f"--seed-start must be >= 0, got {args.seed_start}")
+    seed_start = EVAL_SEED_START if args.eval else (args.seed_start or 0)
     radii = _floats(args.radii, "--radii") if args.radii else (40.0, 60.0, 90.0)
     alts = _floats(args.altitudes, "--altitudes") if args.altitudes else (45.0, 70.0, 110.0)
     n = len(radii) * len(alts) * args.seeds
@@ -158,6 +179,7 @@ def _check(args: argparse.Namespace, pitch: float) -> int:
             radii_m=radii,
             altitudes_m=alts,
             seeds=args.seeds,
+            seed_start=seed_start,
             duration_s=args.duration,
             estimator=args.estimator,
             workers=args.workers,
@@ -166,7 +188,8 @@ def _check(args: argparse.Namespace, pitch: float) -> int:
             on_run=lambda: bar.advance(task),
         )
     t = Table(
-        title=f"plan check, {args.scenario}: {res.seeds} seed{'' if res.seeds == 1 else 's'} (0-{res.seeds - 1}) x "
+        title=f"plan check, {args.scenario}: {res.seeds} seed{'' if res.seeds == 1 else 's'} "
+        f"({res.seed_start}-{res.seed_start + res.seeds - 1}) x "
         f"{res.duration_s:g} s per orbit (analytic camera); measured: median [95 % bootstrap interval] / mean [95 % "
         "interval] over the seeds, and where the median's interval lies against the prediction (below / above / "
         "undecided: it spans it)"

@@ -450,6 +450,7 @@ class CheckResult:
     seeds: int
     duration_s: float
     failed: int
+    seed_start: int = 0  # the seeds flown: seed_start .. seed_start + seeds - 1 (evaluation seeds: 100000 on)
 
 
 def _check_job(doc: dict, overrides: tuple, index: int) -> dict:
@@ -464,6 +465,7 @@ def check_plan(
     radii_m=(40.0, 60.0, 90.0),
     altitudes_m=(45.0, 70.0, 110.0),
     seeds: int = 4,
+    seed_start: int = 0,
     duration_s: float = 180.0,
     estimator: str | None = None,
     workers: int = 1,
@@ -494,7 +496,7 @@ def check_plan(
     jobs, keys = [], []
     for r in radii_m:
         for a in altitudes_m:
-            for s in range(seeds):
+            for s in range(seed_start, seed_start + seeds):
                 ov = fixed + (f"mission.orbit.radius_m={r}", f"mission.altitude_m={a}", f"initial.altitude_m={a}", f"seed={s}")
                 scenario_from_document(doc, ov, str(source))  # every job valid before the first flight
                 jobs.append((doc, ov, len(jobs)))
@@ -541,4 +543,4 @@ def check_plan(
         raise RuntimeError(f"plan check: only {len(ok)} grid points produced a result ({failed} runs failed)")
     rho = float(spearmanr([p["predicted_m"] for p in ok], [p["measured_m"] for p in ok]).statistic)
     rho_raw = float(spearmanr([p["raw_r95_m"] for p in ok], [p["raw_p95_m"] for p in ok]).statistic)
-    return CheckResult(est, points, rho, rho_raw, seeds, duration_s, failed)
+    return CheckResult(est, points, rho, rho_raw, seeds, duration_s, failed, seed_start)
