@@ -14,6 +14,9 @@ scene:
   file: farmland
   target: {north_m: 0.0, east_m: 0.0, size_m: 2.0}
 
+# fallback: dense (and the registration defaults min_depression_deg 35, hold_s 1) were chosen on
+# the development (tuning) seeds 1 and 2; the figures to report are the evaluation seeds'
+# (100000 on; docs/registration.md, "Measured").
 localization:
   registration: {enabled: true, rate_hz: 1.0, features: sift, fallback: dense}
 

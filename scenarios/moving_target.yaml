@@ -25,14 +25,16 @@ estimators:
   - {name: rls, kind: rls}
   - {name: kalman, kind: kalman}
   # q_mps2 0.005: the code default 0.2 follows the orbit-periodic errors (7.1 m median final
-  # error against 2.6 m; docs/localization_methods.md, "Moving targets"). Tuned on the tuning
-  # seeds 1-10 (q 0.2 / 0.05 / 0.02 / 0.01 / 0.005 riding along): report it on the evaluation
-  # seeds (uavloc compare --eval, seeds 100000 on), which no tuning looked at.
+  # error against 2.6 m on tuning seeds; docs/localization_methods.md, "Moving targets"). Tuned
+  # on the tuning seeds 1-10 (q 0.2 / 0.05 / 0.02 / 0.01 / 0.005 riding along; checked on 0-19
+  # and 1-12): report it on the evaluation seeds (uavloc compare --eval, seeds 100000 on), which
+  # no tuning looked at: 1.25 [0.71, 1.88] m median [95 % interval], seeds 100000-100019.
   - {name: cv_kalman, kind: cv_kalman, params: {r_m2: 100.0, q_mps2: 0.005}}
 
 mission:
   center_estimator: cv_kalman
 
 # The crab-angle bias of the GPS-course heading (about 5-7 m here) does not average out and a
-# tracker cannot average it either: estimate the wind and correct the heading (without: 5.2 m).
+# tracker cannot average it either: estimate the wind and correct the heading (without: 5.2 m;
+# chosen on the tuning seeds 1-10, as q_mps2 above).
 localization: {wind: estimate}

@@ -30,7 +30,8 @@ scene:
 # 0.2-0.4 for 4-8 s), so a white R of 100 over-weights each frame; sojourn 120 s / 5 s: long
 # straight legs, short turns. The imm and its parameters, and cv_kalman's q 0.3 without a gate,
 # were chosen on the tuning seeds 0-19 (and 1-10): report them on the evaluation seeds
-# (uavloc compare --eval, seeds 100000 on), which no tuning looked at.
+# (uavloc compare --eval, seeds 100000 on), which no tuning looked at: imm 4.22 [2.32, 7.00] m
+# median [95 % interval], seeds 100000-100019 (goal 5 m: undecided).
 estimators:
   - {name: true_average, kind: true_average}
   - {name: moving_average, kind: moving_average, params: {window: orbit}}
