@@ -36,7 +36,13 @@ def add_parser(sub) -> None:
     )
     add_set_option(p, "a fixed override for every run (repeatable)")
     p.add_argument("--seeds", type=int, default=None, help="seeds START..START+N-1 per grid point (default 5, or the sweep file's seeds:)")
-    p.add_argument("--seed-start", type=int, default=0, metavar="START", help="the first seed (default 0)")
+    p.add_argument(
+        "--seed-start",
+        type=int,
+        default=0,
+        metavar="START",
+        help="the first seed (default 0; with a sweep file and no --seeds, the file's seed count from START)",
+    )
     p.add_argument(
         "--duration", type=float, default=None, metavar="S", help="seconds per run (default: the sweep file's, else the scenario's)"
     )
@@ -270,7 +276,16 @@ def main(args: argparse.Namespace) -> int:
     if looks_like_sweep_file(args.scenario):
         if args.grid:
             raise UavlocInputError(f"{args.scenario}: a sweep file gives its grid itself; drop --grid (or add the key to the file's grid:)")
-        prep = prepare_sweep(args.scenario, seeds=seeds, duration_s=args.duration, extra_fixed=tuple(args.overrides), render=args.render)
+        extra = tuple(args.overrides)
+        prep = prepare_sweep(args.scenario, seeds=seeds, duration_s=args.duration, extra_fixed=extra, render=args.render)
+        if seeds is None and args.seed_start:  # --seed-start without --seeds: the file's seed count, from START
+            if list(prep.seeds) != list(range(len(prep.seeds))):
+                raise UavlocInputError(
+                    f"{args.scenario}: the file lists its seeds ({', '.join(map(str, prep.seeds))}); --seed-start shifts "
+                    "seeds 0..N-1 only: give --seeds N with it"
+                )
+            seeds = list(range(args.seed_start, args.seed_start + len(prep.seeds)))
+            prep = prepare_sweep(args.scenario, seeds=seeds, duration_s=args.duration, extra_fixed=extra, render=args.render)
         scenario, grid, seeds, fixed, render = (str(prep.scenario_path), prep.grid, prep.seeds, prep.fixed, prep.render)
         samples, sweep_file, keys, n_points = prep.samples or None, str(prep.sweep_path.resolve()), prep.keys, prep.n_runs
     else:
