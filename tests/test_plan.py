@@ -177,3 +177,22 @@ def test_the_plan_names_the_error_sources_its_model_leaves_out():
         n.startswith("not in the prediction")
         for n in plan(load_scenario("thesis_orbit"), radii_m=(50,), altitudes_m=(60,), mc_samples=2000).notes
     )
+
+
+def test_check_flies_the_evaluation_seeds_with_eval(monkeypatch):
+    """`plan --check --eval` flies seeds 100000 on (the figures to report); --eval and --seed-start are check options."""
+    from sim.cli import main
+    from sim.experiments import plan as P
+
+    seen = {}
+
+    def fake_check_plan(scenario, **kw):
+        seen.update(kw)
+        raise SystemExit(0)
+
+    monkeypatch.setattr(P, "check_plan", fake_check_plan)
+    assert main(["plan", "thesis_orbit", "--eval"]) == 2  # the prediction flies nothing
+    assert main(["plan", "thesis_orbit", "--check", "--eval", "--seed-start", "5"]) == 2
+    with pytest.raises(SystemExit):
+        main(["plan", "thesis_orbit", "--check", "--eval"])
+    assert seen["seed_start"] == 100_000

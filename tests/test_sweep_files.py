@@ -234,3 +234,14 @@ duration_s: 60
     assert {f.name: f.read_bytes() for f in out.iterdir()} == before
     assert cli_main(["sweep", str(p), "--out", str(out), "--quiet"]) == 2  # duration 60: a different sweep
     assert cli_main(["sweep", str(p), "--grid", "telemetry.latency_s=0,1", "--out", str(tmp_path / "x")]) == 2
+
+
+def test_seed_start_shifts_a_sweep_files_seed_count(tmp_path):
+    """`--seed-start` without `--seeds` flies the file's N seeds from START (it used to fly 0..N-1 silently);
+    a file that lists its seeds is refused with `--seed-start` alone (which list would it shift?)."""
+    p = _write(tmp_path, "scenario: thesis_orbit\ngrid:\n  wind.steady.speed_mps: [0]\nseeds: 2\nduration_s: 5\n")
+    out = tmp_path / "out"
+    assert cli_main(["sweep", str(p), "--seed-start", "100000", "--out", str(out), "--quiet"]) == 0
+    assert list(pd.read_csv(out / "results.csv")["seed"]) == [100000, 100001]
+    listed = _write(tmp_path, "scenario: thesis_orbit\ngrid:\n  wind.steady.speed_mps: [0]\nseeds: [3, 7]\n", "listed.yaml")
+    assert cli_main(["sweep", str(listed), "--seed-start", "100000", "--out", str(tmp_path / "x"), "--quiet"]) == 2
