@@ -6,9 +6,11 @@
 # filtered estimates (an orbit averages it out), while the wind does not
 # average out: with the GPS ground course reported as heading, the crab angle
 # rotates the estimate the same way on both crosswind legs, so the filtered
-# error grows with the wind (about 4.7 m at 5 mph, 11 m at 5 m/s).
+# error grows with the wind (true average, median over the evaluation seeds 100000-100004:
+# 4.20-4.25 m at 5 mph, 9.76-9.80 m at 5 m/s; with their intervals in the README).
 #
-#   uavloc sweep scenarios/sweeps/wind_attitude.yaml --workers 2
+#   uavloc sweep scenarios/sweeps/wind_attitude.yaml --workers 2 --seed-start 100000   # evaluation seeds
+#   uavloc sweep scenarios/sweeps/wind_attitude.yaml --workers 2                       # tuning seeds 0-4
 scenario: thesis_orbit
 grid:
   wind.steady.speed_mps: [0, 2.24, 5]
