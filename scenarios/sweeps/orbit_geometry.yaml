@@ -5,10 +5,13 @@
 # What it shows: how the look-down geometry trades the error sources. A
 # wider orbit lowers the gimbal elevation and stretches every angular error
 # (attitude, gimbal, pixel) over a longer slant range, so the raw scatter
-# grows with the radius (seed 0: raw p95 14 m at 30 m radius / 40 m up,
-# 24 m at 80 m radius). The filtered error follows the crab-angle bias of the
-# wind, which scales with the ground distance to the target, i.e. the radius
-# (true average 2.3-2.6 m at 30 m, 7.0-7.3 m at 80 m); altitude matters less.
+# grows with the radius (medians [95 % interval] over the evaluation seeds
+# 100000-100002, `--seed-start 100000`: raw p95 12.7 [11.3, 13.3] m at 30 m
+# radius / 40 m up, 24.3 [21.0, 25.8] m at 80 m radius). The filtered error
+# follows the crab-angle bias of the wind, which scales with the ground distance
+# to the target, i.e. the radius (true average 3.1-3.6 m at 30 m, 6.5-6.7 m at
+# 80 m); altitude matters less. (On the tuning seeds 0-2: raw p95 14 m and 24 m
+# on seed 0; true average 2.3-2.6 m and 7.0-7.3 m.)
 #
 # The aircraft starts as in thesis_orbit (60 m up, 50 m south of the cloth,
 # heading west) and climbs, descends or widens onto the commanded orbit in
