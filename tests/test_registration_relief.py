@@ -99,16 +99,19 @@ def test_compare_has_the_hilly_map_row_and_the_registered_pose_terrain_method():
     from sim.experiments import compare as C
 
     rows = C.select(["hilly", "hilly_map"], C.ROWS, "rows")
-    methods = C.select(["thesis", "map_registration", "registered_pose_terrain"], C.METHODS, "methods")
+    methods = C.select(["thesis", "map_registration", "registered_pose_terrain", "registered_pose_terrain_drop"], C.METHODS, "methods")
     cells = {(c.row, c.method): c for c in C.plan_cells(rows, methods)}
     assert [r.render for r in rows] == [False, True]
     assert not cells[("hilly", "registered_pose_terrain")].available
     assert cells[("hilly_map", "registered_pose_terrain")].available
     assert cells[("hilly_map", "registered_pose_terrain")].overrides == ("localization.registered_pose=true", "localization.ground=terrain")
+    assert not cells[("hilly", "registered_pose_terrain_drop")].available
+    assert cells[("hilly_map", "registered_pose_terrain_drop")].overrides[-1] == "localization.registration.unregistered=drop"
     # the row's own map_registration entry (its median gate) is what the method flies
     assert "gate_center" in cells[("hilly_map", "map_registration")].overrides[0]
     defaults = C.select(None, C.ROWS, "rows"), C.select(None, C.METHODS, "methods")
-    assert "hilly_map" not in {r.name for r in defaults[0]} and "registered_pose_terrain" not in {m.name for m in defaults[1]}
+    assert "hilly_map" not in {r.name for r in defaults[0]}
+    assert not {"registered_pose_terrain", "registered_pose_terrain_drop"} & {m.name for m in defaults[1]}
 
 
 @pytest.mark.slow

@@ -109,6 +109,12 @@ METHODS: tuple[Method, ...] = (
     Method("registered_pose", ("localization.registered_pose=true",), registration_only=True),
     # ... and the line of sight from it met with the operator's elevation model (relief: hilly_map)
     Method("registered_pose_terrain", ("localization.registered_pose=true", "localization.ground=terrain"), registration_only=True),
+    # ... and only the frames with a registered pose (localization.registration.unregistered: drop)
+    Method(
+        "registered_pose_terrain_drop",
+        ("localization.registered_pose=true", "localization.ground=terrain", "localization.registration.unregistered=drop"),
+        registration_only=True,
+    ),
 )
 ALL = "all"
 
