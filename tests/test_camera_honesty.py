@@ -166,3 +166,31 @@ def test_every_shipped_scenario_agrees_on_98_percent_of_frames(scenario):
         m = measure(scenario, seed=seed, duration_s=60.0)
         assert m["frames"] >= 290 and m["termination"] == "duration", m
         assert m["agreement"] >= 0.98, m
+
+
+def test_the_row_run_fill_is_the_even_odd_fill():
+    """pixel_centre_mask's fast path (_runs_mask: at most two crossings a row, floats) gives the general
+    even-odd fill's pixels on convex quads of every size and tilt; outlines that a row crosses more
+    often (non-convex) take the general fill."""
+    import sim.sensors.analytic_camera as A
+
+    def general(poly, shape):  # the even-odd fill alone: the fast path switched off
+        orig, A._runs_mask = A._runs_mask, lambda *a: None
+        try:
+            return A.pixel_centre_mask(poly, shape)
+        finally:
+            A._runs_mask = orig
+
+    rng = np.random.default_rng(4)
+    quad = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])
+    for _ in range(400):
+        c, half, th = rng.uniform(4, 40, 2), rng.uniform(0.3, 18, 2), rng.uniform(0, np.pi)
+        R = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
+        poly = c + (quad * half) @ R.T * (1 + 0.3 * rng.uniform(-1, 1, (4, 1)))
+        shape = (int(c[1] + 22), int(c[0] + 22))
+        assert A._runs_mask(poly, *shape) is not None
+        np.testing.assert_array_equal(A.pixel_centre_mask(poly, shape), general(poly, shape))
+    u = np.array([[0.0, 0.0], [6.0, 0.0], [6.0, 14.0], [14.0, 14.0], [14.0, 0.0], [20.0, 0.0], [20.0, 20.0], [0.0, 20.0]]) + 1.3
+    assert A._runs_mask(u, 24, 24) is None  # a U: four crossings on its arms' rows
+    np.testing.assert_array_equal(A.pixel_centre_mask(u, (24, 24)), general(u, (24, 24)))
+    assert general(u, (24, 24))[6, 11] == 0 and general(u, (24, 24))[6, 4] == 255  # the notch, an arm

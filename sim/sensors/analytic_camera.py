@@ -24,6 +24,8 @@ from __future__ import annotations
 
 from typing import Optional
 
+import math
+
 import numpy as np
 
 from localization.geometry import (
@@ -190,6 +192,9 @@ def pixel_centre_mask(poly_px, shape_hw) -> np.ndarray:
     made thin, grazing cloths pass the detector's shape limits the rendered image fails)."""
     h, w = shape_hw
     poly = np.asarray(poly_px, float).reshape(-1, 2)
+    fast = _runs_mask(poly, h, w)
+    if fast is not None:
+        return fast
     x1, y1 = poly[:, 0], poly[:, 1]
     x2, y2 = np.roll(x1, -1), np.roll(y1, -1)
     y = np.arange(h, dtype=float)[:, None]
@@ -210,3 +215,27 @@ def pixel_centre_mask(poly_px, shape_hw) -> np.ndarray:
     np.add.at(edge, (rows, a), 1)
     np.add.at(edge, (rows, b), -1)
     return (np.cumsum(edge[:, :w], axis=1) > 0).astype(np.uint8) * 255
+
+
+def _runs_mask(poly: np.ndarray, h: int, w: int) -> Optional[np.ndarray]:
+    """:func:`pixel_centre_mask` of an outline that every row's centre line crosses at most twice (the
+    cloth's convex quad), in floats: the same crossings ``x1 + (y - y1) * (x2 - x1) / (y2 - y1)`` and
+    runs ``ceil(first) .. ceil(second) - 1`` as the even-odd fill, a row at a time over the rows the
+    outline spans (about a third of its numpy time; asked once a frame). None when a row crosses more
+    often (the general fill then)."""
+    pts = poly.tolist()
+    if not all(math.isfinite(v) for p in pts for v in p):
+        return None
+    edges = [(xa, ya, xb, yb) for (xa, ya), (xb, yb) in zip(pts, pts[1:] + pts[:1]) if ya != yb]
+    ys = [p[1] for p in pts]
+    mask = np.zeros((h, w), np.uint8)
+    for r in range(max(0, math.ceil(min(ys))), min(h, math.ceil(max(ys)))):
+        xs = [xa + (r - ya) * (xb - xa) / (yb - ya) for xa, ya, xb, yb in edges if (ya > r) != (yb > r)]
+        if len(xs) > 2:
+            return None
+        if len(xs) == 2:
+            a = min(max(math.ceil(min(xs)), 0), w)
+            b = min(max(math.ceil(max(xs)), 0), w)
+            if b > a:
+                mask[r, a:b] = 255
+    return mask
