@@ -8,12 +8,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from localization.estimators.base import make_estimator, observation_from
+from localization.estimators.base import make_estimator
 from localization.terrain import HeightGrid
 from sim.config.errors import UavlocInputError
 from sim.config.scenario import load_scenario
 from sim.scene.map import GeoMap, Georef, with_georef_error
 from sim.world import build, ortho_map_of, preflight
+
+from registration_obs import base_observation
 
 pytestmark = pytest.mark.render
 
@@ -57,20 +59,7 @@ def test_the_operators_map_is_the_claimed_georeference():
 def test_map_registration_weights_fixes_and_gates_an_outlier():
     est = make_estimator("map_registration")
     assert est.estimate(0.0) is None
-    tel = type(
-        "T",
-        (),
-        {
-            "t_s": 0.0,
-            "pos_ned_m": np.array([0.0, 0.0, -60.0]),
-            "att_rad": np.zeros(3),
-            "gimbal_rad": np.array([0.0, -1.5]),
-            "course_rad": 0.0,
-        },
-    )()
-    from localization.geometry import CameraIntrinsics, MountGeometry
-
-    base = observation_from(0.0, None, tel, CameraIntrinsics(), MountGeometry())
+    base = base_observation()
     import dataclasses
 
     fixes = [((1.0, 2.0), 1.0), ((3.0, 2.0), 1.0), ((2.0, 5.0), 3.0), ((1.5, 2.5), 0.5)]

@@ -9,27 +9,14 @@ import math
 import numpy as np
 import pytest
 
-from localization.estimators.base import make_estimator, observation_from
+from localization.estimators.base import make_estimator
 from localization.geometry import CameraIntrinsics, MountGeometry
 from localization.registration import OrthoMap
 from localization.terrain import HeightGrid
 from sim.config.scenario import load_scenario
 from sim.ground.registrar import MapRegistrar, RegistrarConfig
 
-
-def _base_obs():
-    tel = type(
-        "T",
-        (),
-        {
-            "t_s": 0.0,
-            "pos_ned_m": np.array([0.0, 0.0, -60.0]),
-            "att_rad": np.zeros(3),
-            "gimbal_rad": np.array([0.0, -1.5]),
-            "course_rad": 0.0,
-        },
-    )()
-    return observation_from(0.0, None, tel, CameraIntrinsics(), MountGeometry())
+from registration_obs import base_observation
 
 
 def _feed(est, base, fixes):
@@ -44,7 +31,7 @@ def test_the_median_gate_is_not_locked_by_a_wrong_first_fix():
     rng = np.random.default_rng(3)
     good = np.array([1.0, 2.0]) + rng.normal(0.0, 0.3, (9, 2))
     fixes = [np.array([13.0, 2.0])] + list(good)
-    base = _base_obs()
+    base = base_observation()
     mean_gate = make_estimator("map_registration")
     median_gate = make_estimator("map_registration", {"gate_center": "median"})
     _feed(mean_gate, base, fixes)
