@@ -500,7 +500,7 @@ class RecursiveConsider:
         pend, self._pending = self._pending, []
         if not pend:
             return
-        samples = point_samples([o for _, o in pend])
+        samples = _present(point_samples([o for _, o in pend]))
         i = 0
         while i < len(pend):
             j = i
@@ -649,6 +649,14 @@ def stack(samples: list[Sample]) -> dict[str, np.ndarray]:
 # asked for, for every sample deferred since, in one vectorised pass (a --no-render flight asks
 # once, at its end; a recorded one every frame, and then the block is one sample). The per-sample
 # functions above are the reference the block functions are tested against.
+
+
+def _present(samples: list[Optional[Sample]]) -> list[Sample]:
+    """``samples`` without None: the estimators defer only observations with a ray and a ground point."""
+    out = [s for s in samples if s is not None]
+    if len(out) != len(samples):
+        raise ValueError("a deferred observation has no ray or no ground point (no consider terms)")
+    return out
 
 
 def ray_jacobians(pixel_xy: np.ndarray, pos_ned_m: np.ndarray, att_rad: np.ndarray, gimbal_rad: np.ndarray,
@@ -837,7 +845,7 @@ class SampleWindow:
     def _flush(self) -> None:
         if not self._pending:
             return
-        for s in point_samples(self._pending):
+        for s in _present(point_samples(self._pending)):
             X = _packed(s)
             self._sum_X += X
             self._sum_R += s.R
