@@ -41,8 +41,8 @@ def _group_alive(pgid: int) -> bool:
 @pytest.mark.parametrize("to_group", [True, False], ids=["ctrl-c", "kill-int-parent"])
 def test_interrupted_sweep_is_quiet_keeps_rows_and_exits_130(tmp_path, to_group):
     out = tmp_path / "sw"
-    # runs long enough (~0.5 s each) that the sweep is still going when the first row is seen: with
-    # 12 x 10 s it could finish before the signal arrived (exit 0)
+    # runs long enough (~0.9 s each) that the sweep is still going when the first row is seen: 24 x 60 s
+    # finished before the signal arrived (exit 0) once the loop reached ~290x real time
     cmd = [
         str(UAVLOC),
         "sweep",
@@ -52,7 +52,7 @@ def test_interrupted_sweep_is_quiet_keeps_rows_and_exits_130(tmp_path, to_group)
         "--workers",
         "2",
         "--set",
-        "duration_s=60",
+        "duration_s=240",
         "--out",
         str(out),
         "--quiet",
