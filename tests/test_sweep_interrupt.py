@@ -41,8 +41,8 @@ def _group_alive(pgid: int) -> bool:
 @pytest.mark.parametrize("to_group", [True, False], ids=["ctrl-c", "kill-int-parent"])
 def test_interrupted_sweep_is_quiet_keeps_rows_and_exits_130(tmp_path, to_group):
     out = tmp_path / "sw"
-    # runs long enough (~0.9 s each) that the sweep is still going when the first row is seen: 24 x 60 s
-    # finished before the signal arrived (exit 0) once the loop reached ~290x real time
+    # runs long enough (~0.5 s each) that the sweep is still going when the first row is seen: with
+    # 12 x 10 s it could finish before the signal arrived (exit 0)
     cmd = [
         str(UAVLOC),
         "sweep",
@@ -52,14 +52,21 @@ def test_interrupted_sweep_is_quiet_keeps_rows_and_exits_130(tmp_path, to_group)
         "--workers",
         "2",
         "--set",
-        "duration_s=240",
+        "duration_s=60",
         "--out",
         str(out),
         "--quiet",
     ]
     proc = subprocess.Popen(
-        cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True
-    )  # its own process group, as a terminal's job is
+        cmd,
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        start_new_session=True,  # its own process group, as a terminal's job is
+        # and SIGINT not inherited as ignored (a job started with `&` by a non-interactive shell, as CI
+        # may run the suite, has it ignored, and Python then never raises on it): as from a terminal
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     try:
         deadline = time.monotonic() + 120
         # a finished row, and the results.csv written after it (a signal between the two is a window of
