@@ -401,30 +401,16 @@ class _Builder:
         roofs = [ROOF_RGB[i] for i in rng.permutation(len(ROOF_RGB))]
         walls = [WALL_RGB[i] for i in rng.permutation(len(WALL_RGB))]
         j = rng.uniform(-1.5, 1.5, (5, 2))
-        self._add(
-            "building",
-            at(-0.5 * L + 9 + j[0, 0], -0.5 * W + 8 + j[0, 1]),
-            jit((12.0, 9.0, 6.5)),
-            yaw + rng.uniform(-2, 2),
-            walls[0],
-            roofs[0],
+        # (yard x, y of the centre, size (m), the turn off the road: a few degrees, or 90 deg at times)
+        houses = (
+            ((-0.5 * L + 9, -0.5 * W + 8), (12.0, 9.0, 6.5), "skew"),  # the house by the road
+            ((0.5 * L - 17, 0.5 * W - 9), (28.0, 14.0, 8.0), "skew"),  # the barn at the back
+            ((-0.5 * L + 12, 0.5 * W - 6.5), (18.0, 9.0, 5.0), "turn"),  # the shed
         )
-        self._add(
-            "building",
-            at(0.5 * L - 17 + j[1, 0], 0.5 * W - 9 + j[1, 1]),
-            jit((28.0, 14.0, 8.0)),
-            yaw + rng.uniform(-2, 2),
-            walls[1],
-            roofs[1],
-        )
-        self._add(
-            "building",
-            at(-0.5 * L + 12 + j[2, 0], 0.5 * W - 6.5 + j[2, 1]),
-            jit((18.0, 9.0, 5.0)),
-            yaw + 90 * (rng.random() < 0.3),
-            walls[2],
-            roofs[2],
-        )
+        for i, ((x, y), size, turn) in enumerate(houses):
+            ne, size_m = at(x + j[i, 0], y + j[i, 1]), jit(size)  # (drawn in this order: size, then the turn)
+            dyaw = rng.uniform(-2, 2) if turn == "skew" else 90 * (rng.random() < 0.3)
+            self._add("building", ne, size_m, yaw + dyaw, walls[i], roofs[i])
         self._add("cylinder", at(0.5 * L - 5 + j[3, 0], -0.5 * W + 7 + j[3, 1]), jit((5.0, 5.0, 11.0), 0.05), 0.0, (0.62, 0.62, 0.60))
         for k in range(3):
             self._tree(at(-0.5 * L - 4 + 3 * k + j[4, 0], -0.5 * W + 2 + 5 * k), (6.0, 6.0, 9.0))
