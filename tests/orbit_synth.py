@@ -10,7 +10,8 @@ white noise; all randomness comes from the ``numpy.random.Generator`` passed in.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -24,13 +25,18 @@ MOUNT = MountGeometry()
 
 @dataclass(frozen=True)
 class Tel:
-    """A TelemetryLike record."""
+    """A TelemetryLike record; the fields after ``course_rad`` are what a sensor-model record adds (the
+    consider covariances read them), at their "not known" defaults unless given."""
 
     t_s: float
     pos_ned_m: np.ndarray
     att_rad: np.ndarray
     gimbal_rad: np.ndarray
     course_rad: float
+    dynamic: bool = False
+    gps_fix_t_s: float = math.nan
+    gps_vel_ne_mps: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))
+    airspeed_mps: float = math.nan
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass, field
 
 import numpy as np
 import pytest
@@ -38,6 +37,8 @@ from localization.estimators.consistency import chi2_band, nees
 from localization.geometry import CameraIntrinsics, MountGeometry, look_at_gimbal, project
 from localization.sensitivity import Nominal, gaussian_radius_quantile, jacobian
 from sim.output.run_folder import r95_of
+
+from orbit_synth import Tel
 
 DEG = math.pi / 180.0
 INTR = CameraIntrinsics()
@@ -109,19 +110,6 @@ def test_metrics_report_r95_of_each_final_covariance(run, user_plugin):
 
 
 # --- the partial derivatives --------------------------------------------------------------------
-
-
-@dataclass
-class Tel:
-    t_s: float
-    pos_ned_m: np.ndarray
-    att_rad: np.ndarray
-    gimbal_rad: np.ndarray
-    course_rad: float
-    dynamic: bool = False
-    gps_fix_t_s: float = math.nan
-    gps_vel_ne_mps: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))
-    airspeed_mps: float = math.nan
 
 
 def test_ground_jacobian_is_the_sensitivity_studys_at_the_thesis_nominal():
