@@ -108,10 +108,6 @@ def snapshot(
 def _write_map_view(path, scene, geomap, nc: float, ec: float, half: float, size_px: int) -> None:
     """The square ``2 half`` m around (nc, ec) on ``geomap`` (its true georeference), as a figure like top.png."""
     import cv2
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
     # map pixel centres of the window's edges, and an affine resampling of the window onto size_px
     x0, y0 = geomap.ne_to_pixel(nc + half, ec - half, true=True)
@@ -121,15 +117,33 @@ def _write_map_view(path, scene, geomap, nc: float, ec: float, half: float, size
     win = cv2.warpAffine(
         np.asarray(geomap.image_rgb), M, (size_px, size_px), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderValue=(255, 255, 255)
     )
+    fig, ax = _square_axes(win, nc, ec, half, scene.target.center_ned_m, "target (not on the map)")
+    _save_square(fig, ax, nc, ec, half, f"{scene.name}: the map ({geomap.gsd_m:g} m/px, another day)", path)
+
+
+def _square_axes(image, nc: float, ec: float, half: float, target_ned_m, target_label: str):
+    """(figure, axes) of ``image`` over the square ``2 half`` m around (nc, ec) (east across, north up),
+    the target marked: the frame top.png and map.png share."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
     fig, ax = plt.subplots(figsize=(6.4, 6.0), dpi=100)
-    ax.imshow(win, extent=(ec - half, ec + half, nc - half, nc + half), origin="upper", interpolation="bilinear")
-    tgt = scene.target.center_ned_m
-    ax.plot(tgt[1], tgt[0], "o", mfc="none", mec="red", ms=12, mew=1.5, label="target (not on the map)")
+    ax.imshow(image, extent=(ec - half, ec + half, nc - half, nc + half), origin="upper", interpolation="bilinear")
+    ax.plot(target_ned_m[1], target_ned_m[0], "o", mfc="none", mec="red", ms=12, mew=1.5, label=target_label, zorder=3)  # over contours
+    return fig, ax
+
+
+def _save_square(fig, ax, nc: float, ec: float, half: float, title: str, path) -> None:
+    """Limits, labels, title and legend of a :func:`_square_axes` figure, written to ``path`` and closed."""
+    import matplotlib.pyplot as plt
+
     ax.set_xlim(ec - half, ec + half)
     ax.set_ylim(nc - half, nc + half)
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")
-    ax.set_title(f"{scene.name}: the map ({geomap.gsd_m:g} m/px, another day)", fontsize=10)
+    ax.set_title(title, fontsize=10)
     ax.legend(loc="upper right", fontsize=8, framealpha=0.7)
     fig.tight_layout()
     fig.savefig(path)
@@ -145,23 +159,14 @@ def _to_palette(path: Path) -> None:
 
 
 def _write_top_view(path, scene, top, nc, ec, mpp, pos, att, gim, k: CameraIntrinsics) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     size = top.shape[0]
     half = 0.5 * size * mpp
-    extent = (ec - half, ec + half, nc - half, nc + half)  # east left/right, north bottom/top
-    fig, ax = plt.subplots(figsize=(6.4, 6.0), dpi=100)
-    ax.imshow(top, extent=extent, origin="upper", interpolation="bilinear")
+    fig, ax = _square_axes(top, nc, ec, half, scene.target.center_ned_m, "target")
     T = scene.terrain
     if not T.is_flat:
         ee, nn = np.meshgrid(T.east_m, T.north_m)
         cs = ax.contour(ee, nn, T.heights_m, levels=10, colors="white", linewidths=0.6, alpha=0.7)
         ax.clabel(cs, fontsize=6, fmt="%.0f m")
-    tgt = scene.target.center_ned_m
-    ax.plot(tgt[1], tgt[0], "o", mfc="none", mec="red", ms=12, mew=1.5, label="target")
     # Camera footprint on the target's ground plane (sky rays dropped).
     w, h = k.width_px - 1, k.height_px - 1
     s = np.linspace(0, 1, 25)
@@ -186,15 +191,7 @@ def _write_top_view(path, scene, top, nc, ec, mpp, pos, att, gim, k: CameraIntri
     ax.plot(pos[1], pos[0], "o", color="cyan", ms=7, label="UAV (arrow: heading)")
     hd = np.array([np.cos(att[2]), np.sin(att[2])]) * 0.1 * 2 * half
     ax.annotate("", xy=(pos[1] + hd[1], pos[0] + hd[0]), xytext=(pos[1], pos[0]), arrowprops=dict(arrowstyle="->", color="cyan", lw=1.5))
-    ax.set_xlim(extent[0], extent[1])
-    ax.set_ylim(extent[2], extent[3])
-    ax.set_xlabel("east (m)")
-    ax.set_ylabel("north (m)")
-    ax.set_title(f"{scene.name}: top view, UAV at {-pos[2]:.0f} m altitude", fontsize=10)
-    ax.legend(loc="upper right", fontsize=8, framealpha=0.7)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    _save_square(fig, ax, nc, ec, half, f"{scene.name}: top view, UAV at {-pos[2]:.0f} m altitude", path)
 
 
 def _main(args) -> int:
