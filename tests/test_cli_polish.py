@@ -320,6 +320,22 @@ def test_version_falls_back_to_pyproject(monkeypatch):
         assert cli.version() == tomllib.load(fh)["project"]["version"]
 
 
+def test_a_named_command_imports_only_its_own_module_and_the_full_parser_serves_the_rest():
+    import sys
+
+    code = (
+        "import sys; from sim.cli import main; rc = main(['flight-check', '--help']); "
+        "from sim.cli import COMMAND_MODULES; print(rc, sorted(m for m in COMMAND_MODULES if 'sim.cli.' + m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, check=True).stdout
+    assert out.splitlines()[-1] == "0 ['flight_check']"  # no other command's module (their imports: ~0.1 s)
+    full = subprocess.run([sys.executable, "-c", "from sim.cli import main; main(['--help'])"], cwd=REPO, capture_output=True, text=True)
+    for name in cli.COMMAND_MODULES:
+        assert name.replace("_", "-") in full.stdout
+    typo = subprocess.run([sys.executable, "-c", "from sim.cli import main; main(['rn'])"], cwd=REPO, capture_output=True, text=True)
+    assert "invalid choice: 'rn'" in typo.stderr and "'compare'" in typo.stderr  # the full list of commands
+
+
 # ---------------------------------------------------------------------- 5. unknown flags on a subcommand
 
 

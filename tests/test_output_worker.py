@@ -248,3 +248,22 @@ def test_the_scene_sent_to_the_worker_is_recorded_as_the_in_process_meshes(tmp_p
     assert len(pickle.dumps(scene)) < 1_000_000  # the caches (2 MB here) stay behind
     same = subprocess.run([str(RERUN), "rrd", "compare", str(local), str(remote)], capture_output=True, timeout=120)
     assert same.returncode == 0, same.stderr
+
+
+def test_the_two_plots_drawn_at_once_are_plot_runs_and_a_failure_in_the_copy_is_reported(tmp_path, monkeypatch):
+    from sim.output import plots
+    from sim.output.output_worker import _plot_both
+
+    rows, names = _samples()
+    cols = plots.columns_from_rows(rows, names)
+    _plot_both(cols, list(FILTERS), tmp_path / "both", "t")
+    for p in plots.plot_run(cols, list(FILTERS), tmp_path / "one", title="t"):
+        assert (tmp_path / "both" / p.name).read_bytes() == p.read_bytes()
+
+    def boom(*a, **k):
+        raise OSError("no space left")
+
+    monkeypatch.setitem(plots.PLOTS, "convergence.png", boom)  # the figure the forked copy draws
+    with pytest.raises(RuntimeError, match="drawing convergence.png failed"):
+        _plot_both(cols, list(FILTERS), tmp_path / "bad", "t")
+    assert (tmp_path / "bad" / "estimates.png").is_file()

@@ -42,3 +42,14 @@ def test_csv_writer_dtypes_like_pandas(tmp_path):
     samples_frame(R).to_csv(tmp_path / "pandas.csv", index=False, float_format="%.6f")
     write_samples_csv(R, tmp_path / "csv.csv")
     assert (tmp_path / "csv.csv").read_text() == (tmp_path / "pandas.csv").read_text()
+
+
+def test_the_metrics_median_is_numpys():
+    import numpy as np
+
+    from sim.output.run_folder import _median
+
+    rng = np.random.default_rng(3)
+    for n in range(1, 60):
+        x = rng.normal(size=n) * rng.uniform(0.1, 100.0)
+        assert _median(x) == np.median(x)  # to the bit: the same middle values, the same mean

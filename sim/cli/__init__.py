@@ -82,14 +82,28 @@ class SubcommandParser(argparse.ArgumentParser):
         return msg
 
 
-def build_parser() -> argparse.ArgumentParser:
+class _VersionAction(argparse.Action):
+    """``--version``: the version looked up when asked for (importlib.metadata costs ~15 ms to import,
+    on every command otherwise)."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS, help=None):
+        super().__init__(option_strings=option_strings, dest=dest, default=default, nargs=0, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        parser._print_message(f"uavloc {version()}\n", sys.stdout)
+        parser.exit()
+
+
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The whole command line; ``only``: just that subcommand's parser (the others' modules not imported:
+    what ``main`` builds when the command is named, ~0.1 s less start-up for ``uavloc run``)."""
     parser = argparse.ArgumentParser(
         prog="uavloc",
         description="Closed-loop flight simulation testbed for vision-based target localization (Redding 2005).",
     )
-    parser.add_argument("--version", action="version", version=f"uavloc {version()}", help="print uavloc's version and exit")
+    parser.add_argument("--version", action=_VersionAction, help="print uavloc's version and exit")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=SubcommandParser)
-    for name in COMMAND_MODULES:
+    for name in COMMAND_MODULES if only is None else (only,):
         try:
             mod = importlib.import_module(f"sim.cli.{name}")
         except ModuleNotFoundError as exc:
@@ -113,7 +127,11 @@ def main(argv: list[str] | None = None) -> int:
 
     for name in _BLAS_ENV:
         os.environ.setdefault(name, "1")
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    # The named command's parser alone (the first argument, when it is one): the full parser for
+    # --help, --version, a misspelt command (its "did you mean") and no command.
+    named = {m.replace("_", "-"): m for m in COMMAND_MODULES}  # command -> module (flight-check: flight_check)
+    parser = build_parser(named.get(argv[0]) if argv else None)
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # argparse has printed its message (bad option or value: 2; --help: 0)

@@ -156,4 +156,4 @@ class Mission:
             self.finished = "max_orbits"
         if state.t_s - self._orbit_entry_t_s < self.cfg.orbit.settle_s:
             return None
-        return float(np.hypot(rel0, rel1) - self.cfg.orbit.radius_m)  # np.hypot: math.hypot may differ
+        return math.hypot(rel0, rel1) - self.cfg.orbit.radius_m  # (np.hypot's value to the last bit or two)

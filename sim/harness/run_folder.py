@@ -246,7 +246,9 @@ def _fly(
             signal.signal(signal.SIGTERM, old_term)
     try:  # the outputs after the flight: a full disk (or another write error) fails the run, files kept
         stream.close()
-        if recorder is not None:
+        if recorder is not None and not render:
+            recorder.close(wait=False)  # the child finishes the recording while the outputs are written here
+        elif recorder is not None:
             recorder.close()
         if plots and result.samples:  # drawn in the worker while the outputs are written here
             worker.plot_run(result, out, title=scn.name)

@@ -303,13 +303,16 @@ class RemoteRecorder:
     def closed(self) -> bool:
         return self._closed
 
-    def close(self) -> None:
-        """Finalise the file in the child and wait for it (OutputWorkerError if it failed); idempotent."""
+    def close(self, wait: bool = True) -> None:
+        """Finalise the file in the child and wait for it (OutputWorkerError if it failed); idempotent.
+        ``wait=False``: the request only, its reply read by the worker's next :meth:`OutputWorker.wait`
+        (the parent writes its own outputs meanwhile)."""
         if self._closed:
             return
         self._closed = True
         self._worker.request("close")
-        self._worker.wait()
+        if wait:
+            self._worker.wait()
 
     def __enter__(self) -> RemoteRecorder:
         return self
@@ -352,6 +355,38 @@ def _frames(q):
         del buf[:pos]
         pos = 0
         buf += block
+
+
+def _plot_both(cols, names, out_dir: Path, title: str) -> None:
+    """:func:`sim.output.plots.plot_run`, its two figures drawn at once: the second by a forked copy of
+    this process (the parent waits for the plots with its core idle; ~0.1 s of the run's end), where
+    fork exists. The forked copy draws, writes and exits (``os._exit``: no teardown of rerun)."""
+    from sim.output.plots import PLOTS, plot_one, plot_run
+
+    first, second = PLOTS
+    if not hasattr(os, "fork") or not len(cols.get("t_s", ())):
+        plot_run(cols, names, out_dir, title=title)
+        return
+    out_dir.mkdir(parents=True, exist_ok=True)
+    pid = os.fork()
+    if pid == 0:  # the copy
+        code = 1
+        try:
+            plot_one(second, cols, names, out_dir, title)
+            code = 0
+        except BaseException:  # noqa: BLE001 (the copy's traceback to the worker's stderr; the exit code tells the worker)
+            import traceback
+
+            traceback.print_exc()
+        finally:
+            sys.stderr.flush()
+            os._exit(code)
+    try:
+        plot_one(first, cols, names, out_dir, title)
+    finally:
+        _, status = os.waitpid(pid, 0)
+    if os.waitstatus_to_exitcode(status) != 0:
+        raise RuntimeError(f"drawing {second} failed (exit status {os.waitstatus_to_exitcode(status)}; the traceback above)")
 
 
 def _reply(out, ok: bool, text=None) -> None:
@@ -404,10 +439,8 @@ def main(argv: list[str]) -> int:
                 else:
                     _reply(stdout, True)
             elif op == "plot":
-                from sim.output.plots import plot_run
-
                 cols, names, out_dir, title = payload
-                plot_run(cols, names, Path(out_dir), title=title)
+                _plot_both(cols, names, Path(out_dir), title)
                 _reply(stdout, True)
             else:
                 raise ValueError(f"unknown request {op!r}")

@@ -74,15 +74,18 @@ def plot_run(samples, filter_names: list[str], out_dir: Path, title: str = "", a
     samples = _columns(samples)
     if not len(samples.get("t_s", ())):
         return []
-    plt = _plt()
     out_dir.mkdir(parents=True, exist_ok=True)
-    paths = []
-    for name, make in (("estimates.png", estimates_figure), ("convergence.png", convergence_figure)):
-        fig = make(samples, filter_names, title=title, accuracy_m=accuracy_m)
-        paths.append(out_dir / name)
-        fig.savefig(paths[-1], dpi=100)
-        plt.close(fig)
-    return paths
+    return [plot_one(name, samples, filter_names, out_dir, title, accuracy_m) for name in PLOTS]
+
+
+def plot_one(name: str, samples, filter_names: list[str], out_dir: Path, title: str = "", accuracy_m: float | None = 15.5) -> Path:
+    """Write one of :data:`PLOTS` (``name``) into ``out_dir`` (which exists), as :func:`plot_run` does."""
+    plt = _plt()
+    fig = PLOTS[name](_columns(samples), filter_names, title=title, accuracy_m=accuracy_m)
+    path = out_dir / name
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
 
 
 def estimates_figure(samples, filter_names: list[str], title: str = "", accuracy_m: float | None = 15.5):
@@ -183,3 +186,6 @@ def convergence_figure(samples, filter_names: list[str], title: str = "", accura
     ax.legend(fontsize=7, ncol=5, loc="upper right")
     fig.tight_layout()
     return fig
+
+
+PLOTS = {"estimates.png": estimates_figure, "convergence.png": convergence_figure}  # a run's plots: file -> figure

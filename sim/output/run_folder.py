@@ -37,6 +37,9 @@ def samples_frame(result):
     return pd.DataFrame(result.samples, columns=sample_columns(result))
 
 
+_FLOAT_CELLS = {float, type(None)}
+
+
 def _missing(v) -> bool:
     return v is None or (isinstance(v, float) and v != v)
 
@@ -68,6 +71,9 @@ class _Table:
         inferred as pandas does (bools -> bool, ints -> int64, numbers -> float64 with NaN for
         missing cells, else object) and formatted by it (float64: "%.6f", NaN: "")."""
         vals = self._cols[name]
+        types = set(map(type, vals))
+        if types <= _FLOAT_CELLS and float in types:  # the common column (floats, NaN or None missing): float64
+            return ["" if v is None or v != v else "%.6f" % v for v in vals]  # (NaN != NaN)
         present = [v for v in vals if not _missing(v)]
         n_missing = len(vals) - len(present)
         if present and all(isinstance(v, (bool, np.bool_)) for v in present):
@@ -234,6 +240,15 @@ def not_used_reasons(df, used_mask: np.ndarray) -> dict[str, int]:
     return out
 
 
+def _median(x: np.ndarray) -> float:
+    """np.median of a 1-D float array without NaN, by the same arithmetic (the middle value, or the mean
+    of the two middle ones), without np.median's check for masked arrays, which imports numpy.ma (~10 ms
+    of every run's start-up)."""
+    s = np.sort(x)
+    m = s.size // 2
+    return float(s[m]) if s.size % 2 else float(np.mean(s[m - 1 : m + 1]))
+
+
 def compute_metrics(result, table: "_Table | None" = None) -> dict:
     """The metrics.json mapping (NaN-free: missing figures are null)."""
     df = _Table(result) if table is None else table
@@ -244,7 +259,7 @@ def compute_metrics(result, table: "_Table | None" = None) -> dict:
     err = err[~np.isnan(err)]
     raw = {
         "rms_error_m": _finite(np.sqrt(np.mean(err**2))) if err.size else None,
-        "median_error_m": _finite(np.median(err)) if err.size else None,
+        "median_error_m": _finite(_median(err)) if err.size else None,
         "p95_error_m": _finite(np.percentile(err, 95)) if err.size else None,
     }
     estimators = {}
