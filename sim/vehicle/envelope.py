@@ -25,7 +25,6 @@ import math
 from dataclasses import dataclass
 from typing import Callable, Optional
 
-import numpy as np
 
 
 @dataclass(frozen=True)
@@ -93,13 +92,12 @@ class EnvelopeMonitor:
         ground = 0.0 if self._terrain is None else float(self._terrain(n, e))
         return -d - ground
 
-    def _loss_of_control(self, state, pos: Optional[list] = None) -> Optional[str]:
+    def _loss_of_control(self, state, pos: Optional[tuple] = None) -> Optional[str]:
         lim = self.limits
         va = float(state.airspeed_mps)
-        euler = np.asarray(state.euler_rad)
-        roll, pitch = math.degrees(float(euler[0])), math.degrees(float(euler[1]))
+        roll, pitch = math.degrees(state.roll_rad), math.degrees(state.pitch_rad)
         if pos is None:
-            pos = np.asarray(state.pos_ned_m, float).tolist()
+            pos = state.pos_ned_floats
         if not (math.isfinite(va) and math.isfinite(roll) and math.isfinite(pitch) and all(map(math.isfinite, pos))):
             return "non-finite state (the FDM diverged)"
         if va < lim.min_airspeed_mps:
@@ -121,7 +119,7 @@ class EnvelopeMonitor:
         if self.reason is not None:
             return self.reason
         lim = self.limits
-        pos = np.asarray(state.pos_ned_m, float).tolist()  # floats, as float() of each element
+        pos = state.pos_ned_floats
         n, e = pos[0], pos[1]
         loc = self._loss_of_control(state, pos)
         if loc is not None and loc.startswith("non-finite"):

@@ -141,6 +141,12 @@ class AircraftState:
         w = self.omega_body_rps
         return float(w[0]), float(w[1]), float(w[2])
 
+    @property
+    def pos_ned_floats(self) -> tuple[float, float, float]:
+        """``pos_ned_m`` as three floats (the envelope checks need no array)."""
+        p = self.pos_ned_m
+        return float(p[0]), float(p[1]), float(p[2])
+
 
 @dataclass(frozen=True, slots=True)
 class TrimResult:
@@ -264,6 +270,10 @@ class _FDMState(AircraftState):
     def groundspeed_mps(self) -> float:
         r = self._raw
         return math.hypot(r[3] * FT_M, r[4] * FT_M)
+
+    @property
+    def pos_ned_floats(self) -> tuple[float, float, float]:
+        return self._ned  # (the floats pos_ned_m is built from)
 
 
 _new_state = object.__new__
