@@ -1261,12 +1261,25 @@ def map_point(reg: Registration, ortho: OrthoMap, pixel_xy, pixel_sigma_px=0.0, 
 @dataclass(frozen=True, eq=False)
 class CameraPose:
     """A camera pose in world NED: ``camera_ned_m`` (3,) optical centre, ``R_cam_from_ned`` (3, 3)
-    (thesis camera axes, docs/frames.md), ``reprojection_rms_px`` of the points used, ``n_points``."""
+    (thesis camera axes, docs/frames.md), ``reprojection_rms_px`` of the points used, ``n_points``.
+
+    From a PnP fit also its parameters and their covariance: ``rt`` (6,) OpenCV's (rvec, tvec) of the
+    world points about ``origin_ned_m`` (3,), ``cov_rt`` (6, 6) (rad, m) first order from the fit's
+    reprojection residuals (:func:`camera_pose_from_points`); None for a pose given otherwise."""
 
     camera_ned_m: np.ndarray
     R_cam_from_ned: np.ndarray
     reprojection_rms_px: float
     n_points: int
+    rt: Optional[np.ndarray] = None
+    origin_ned_m: Optional[np.ndarray] = None
+    cov_rt: Optional[np.ndarray] = None
+
+
+def _pose_of_rt(rt: np.ndarray, origin_ned_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(camera_ned_m (3,), R_cam_from_ned (3, 3)) of OpenCV's (rvec, tvec) ``rt`` (6,) about ``origin_ned_m``."""
+    R_cv, _ = cv2.Rodrigues(np.asarray(rt[:3], float).reshape(3, 1))
+    return origin_ned_m - R_cv.T @ np.asarray(rt[3:], float), _R_CV_FROM_CAM.T @ R_cv
 
 
 def _K(intrinsics: CameraIntrinsics) -> np.ndarray:
@@ -1324,7 +1337,15 @@ def camera_pose_from_points(
     R_cv, _ = cv2.Rodrigues(rv)
     R_ci = _R_CV_FROM_CAM.T @ R_cv
     cam = c - R_cv.T @ tv.ravel()
-    return CameraPose(cam, R_ci, rms(rv, tv), x.shape[0])
+    # Gauss-Newton covariance of (rvec, tvec): s^2 (J^T J)^-1, J the reprojection's Jacobian (2N, 6)
+    # and s^2 the residuals' variance per coordinate (2N - 6 degrees of freedom)
+    proj, jac = cv2.projectPoints(obj, rv, tv, K, dist)
+    res = proj.reshape(-1, 2) - x
+    J = jac[:, :6]
+    dof = max(2 * x.shape[0] - 6, 1)
+    cov_rt = float(np.sum(res * res)) / dof * np.linalg.pinv(J.T @ J)
+    rt = np.r_[rv.ravel(), tv.ravel()]
+    return CameraPose(cam, R_ci, rms(rv, tv), x.shape[0], rt, c, cov_rt)
 
 
 def camera_pose_from_registration(
@@ -1361,6 +1382,50 @@ def pose_point(
         return p + np.where(lam > 0, lam, np.nan)[:, None] * rays
     hit = intersect_ray(ortho.dem, np.ascontiguousarray(p), rays)
     return np.where((hit.status == TerrainStatus.OK)[:, None], hit.point_ned_m, np.nan)
+
+
+def pose_point_covariance(
+    pose: CameraPose,
+    ortho: OrthoMap,
+    pixel_xy,
+    intrinsics: CameraIntrinsics = CameraIntrinsics(),
+    pixel_sigma_px=0.0,
+    *,
+    ground_down_m: float = 0.0,
+) -> np.ndarray:
+    """(N, 2, 2) m^2: the covariance of :func:`pose_point`'s (north, east) for pixel(s) (N, 2), first
+    order: the PnP pose's ``cov_rt`` and the pixel's own ``pixel_sigma_px`` (std per axis, px) through
+    the ray's meeting with the DEM (central differences of :func:`pose_point`). NaN where the ray misses;
+    ValueError for a pose without ``cov_rt``."""
+    if pose.cov_rt is None or pose.rt is None or pose.origin_ned_m is None:
+        raise ValueError("pose_point_covariance needs a pose from camera_pose_from_points (with its cov_rt)")
+    pix = _rows2(pixel_xy, "pixel_xy")
+    sig = float(pixel_sigma_px)
+    if not sig >= 0.0:
+        raise ValueError(f"pixel_sigma_px must be >= 0 px, got {pixel_sigma_px}")
+
+    origin = pose.origin_ned_m
+
+    def ne(rt: np.ndarray, px: np.ndarray) -> np.ndarray:
+        cam, R = _pose_of_rt(rt, origin)
+        return pose_point(CameraPose(cam, R, 0.0, 0), ortho, px, intrinsics, ground_down_m=ground_down_m)[:, :2]
+
+    rt = np.asarray(pose.rt, float)
+    steps = np.r_[np.full(3, 1e-5), np.full(3, 1e-3)]  # rad, m: small against the DEM's cells, large against rounding
+    G = np.empty((len(pix), 2, 6))
+    for i in range(6):
+        d = np.zeros(6)
+        d[i] = steps[i]
+        G[:, :, i] = (ne(rt + d, pix) - ne(rt - d, pix)) / (2.0 * steps[i])
+    cov = np.einsum("nij,jk,nlk->nil", G, pose.cov_rt, G)
+    if sig > 0.0:
+        Gp = np.empty((len(pix), 2, 2))
+        for i in range(2):
+            d = np.zeros(2)
+            d[i] = 0.05  # px
+            Gp[:, :, i] = (ne(rt, pix + d) - ne(rt, pix - d)) / 0.1
+        cov = cov + sig * sig * np.einsum("nij,nkj->nik", Gp, Gp)
+    return cov
 
 
 def vehicle_pose_from_camera(pose: CameraPose, gimbal_rad, mount: MountGeometry = ZERO_MOUNT) -> tuple[np.ndarray, np.ndarray]:

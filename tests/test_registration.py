@@ -26,6 +26,7 @@ from localization.registration import (
     ground_homography,
     map_point,
     pose_point,
+    pose_point_covariance,
     predict_window,
     refine_homography,
     register,
@@ -484,3 +485,38 @@ def test_dense_patch_settings_are_checked(ortho):
         register(np.zeros((48, 64, 3), np.uint8), ortho, MapWindow(0, 0, 64, 64), dense_patches=0)
     with pytest.raises(ValueError, match="dense_min_patch_px"):
         register(np.zeros((48, 64, 3), np.uint8), ortho, MapWindow(0, 0, 64, 64), dense_min_patch_px=4)
+
+
+def test_the_pnp_pose_covariance_carried_along_the_ray_matches_monte_carlo():
+    """pose_point_covariance (the PnP's Gauss-Newton covariance from its residuals, through the ray's
+    meeting with the DEM) against the scatter of 400 PnP fits of 25 DEM points seen with 0.7 px of
+    pixel noise: the predicted and the empirical (north, east) covariances agree (trace within 25 %,
+    and each predicted one is of the same size as the scatter: the mean Mahalanobis distance^2 ~ 2)."""
+    n = np.linspace(-225.0, 225.0, 91)
+    N, E = np.meshgrid(n, n, indexing="ij")
+    dem = HeightGrid(n, n, 12.0 * np.sin(N / 40.0) * np.cos(E / 55.0) + 0.08 * E)
+    o = OrthoMap(np.zeros((1500, 1500, 3), np.uint8), GSD, (749.5 * GSD, -749.5 * GSD), dem)
+    rng = np.random.default_rng(11)
+    true_pose = CameraPose(camera_center_ned(POS_R, ATT, GIM)[0], R_cam_from_ned(ATT, GIM)[0], 0.0, 0)
+    px = np.c_[rng.uniform(20.0, 620.0, 25), rng.uniform(20.0, 460.0, 25)]
+    g = pose_point(true_pose, o, px, K)  # the DEM points those pixels see
+    assert np.all(np.isfinite(g)) and np.ptp(g[:, 2]) > 3.0  # not coplanar
+    target = np.array([[320.0, 240.0]])
+    truth = pose_point(true_pose, o, target, K)[0, :2]
+    hits, covs, d2 = [], [], []
+    for _ in range(400):
+        pose = camera_pose_from_points(px + rng.normal(0.0, 0.7, px.shape), g, K)
+        hit = pose_point(pose, o, target, K)[0, :2]
+        cov = pose_point_covariance(pose, o, target, K)[0]
+        hits.append(hit)
+        covs.append(cov)
+        d2.append(float((hit - truth) @ np.linalg.solve(cov, hit - truth)))
+    emp = np.cov(np.array(hits).T)
+    pred = np.mean(covs, axis=0)
+    assert 0.75 < np.trace(pred) / np.trace(emp) < 1.25, (pred, emp)
+    assert 1.5 < np.mean(d2) < 2.6  # chi-square with 2 degrees of freedom: mean 2
+    # the pixel's own noise adds its share
+    with_px = pose_point_covariance(pose, o, target, K, pixel_sigma_px=1.0)[0]
+    assert np.trace(with_px) > np.trace(cov)
+    with pytest.raises(ValueError, match="cov_rt"):
+        pose_point_covariance(CameraPose(pose.camera_ned_m, pose.R_cam_from_ned, 0.0, 0), o, target, K)

@@ -49,6 +49,7 @@ from localization.registration import (
     camera_pose_from_registration,
     map_point,
     pose_point,
+    pose_point_covariance,
     predict_window,
     register,
     set_tile_store,
@@ -183,7 +184,12 @@ class MapRegistrar:
         if self.relief and pixel_xy is not None:  # on relief: the registered pose's ray met with the DEM
             p = pose_point(pose, self.ortho, np.asarray(pixel_xy, float), intr)[0]
             ne, down = (p[:2], float(p[2])) if np.all(np.isfinite(p)) else (None, 0.0)
-            cov = cov if ne is not None else None
+            # the PnP pose's own covariance along the ray (not the homography's: flat ground assumed)
+            cov = None
+            if ne is not None:
+                cov = pose_point_covariance(pose, self.ortho, np.asarray(pixel_xy, float), intr, c.pixel_sigma_px)[0]
+                if not np.all(np.isfinite(cov)):  # a perturbed ray off the DEM: no fix
+                    ne, cov = None, None
         return RegistrationOutcome(RegStatus.OK.value, reg.n_inliers, ne, cov, down, v_pos, v_att)
 
     def _off_prior(self, pos: np.ndarray, att: np.ndarray, v_pos: np.ndarray, v_att: np.ndarray) -> bool:
