@@ -416,3 +416,26 @@ def test_default_blueprint_frames_the_orbit():
     dist = np.linalg.norm(eye - look)
     assert 2.0 * 50 < dist < 4.0 * 50 and eye[2] < look[2]  # above, a couple of orbit diameters away
     default_blueprint(120.0, (100.0, 50.0), 50.0, 60.0, map_view=True)  # builds
+
+
+def test_ellipses_and_map_points_computed_when_sent_are_the_per_row_ones():
+    """The recorder draws the 95 % rings (ellipse_rings) and the map points (lat_lons) of a batch at
+    once when it is sent: the same as ellipse_points / lat_lon row by row; and it keeps exactly the
+    covariances ellipse_points would draw (_drawable)."""
+    from sim.output.recording import _drawable, _GeoFrame, ellipse_points, ellipse_rings
+
+    rng = np.random.default_rng(5)
+    A = rng.normal(size=(300, 2, 2)) * rng.uniform(0.01, 30.0, (300, 1, 1))
+    covs = A @ np.transpose(A, (0, 2, 1))
+    covs[::7, 1, 1] = covs[::7, 0, 0] * 0.0  # some singular ones
+    covs[::7, 0, 1] = covs[::7, 1, 0] = 0.0
+    centres = rng.normal(0.0, 50.0, (300, 2))
+    rings = ellipse_rings(centres, covs)
+    for c, P, ring in zip(centres, covs, rings):
+        np.testing.assert_allclose(ring, ellipse_points(c, P), rtol=0, atol=1e-9)
+    odd = [np.diag([4.0, -1.0]), np.array([[1.0, np.nan], [np.nan, 1.0]]), np.diag([9.0, 4.0, 1.0]), np.eye(3)[:2], np.diag([1.0, -1e-12])]
+    for P in [*covs[:20], *odd]:
+        assert (_drawable(P) is None) == (ellipse_points((0.0, 0.0), P) is None), P
+    geo = _GeoFrame(40.2338, -111.6585, 1387.0)
+    pts = rng.normal(0.0, 500.0, (50, 2))
+    np.testing.assert_allclose(geo.lat_lons(pts), np.array([geo.lat_lon(p) for p in pts]), rtol=0, atol=1e-12)

@@ -257,12 +257,17 @@ def ellipse_points(center_ne_m, cov, chi2: float = CHI2_2DOF_95, n: int = 49) ->
     w, V = np.linalg.eigh(P)
     if w[0] < -1e-9 * max(1.0, abs(w[1])):
         return None
+    return np.asarray(center_ne_m, float).reshape(-1)[:2] + (_unit_circle(n) * np.sqrt(chi2 * np.clip(w, 0.0, None))) @ V.T
+
+
+def _unit_circle(n: int) -> np.ndarray:
+    """(n, 2) cos, sin of n angles 0..2 pi (the same points every call: built once)."""
     unit = _UNIT_CIRCLES.get(n)
-    if unit is None:  # the same n points every call: built once
+    if unit is None:
         a = np.linspace(0.0, 2.0 * np.pi, n)
         unit = _UNIT_CIRCLES[n] = np.stack([np.cos(a), np.sin(a)], 1)
         unit.flags.writeable = False
-    return np.asarray(center_ne_m, float).reshape(-1)[:2] + (unit * np.sqrt(chi2 * np.clip(w, 0.0, None))) @ V.T
+    return unit
 
 
 _UNIT_CIRCLES: dict[int, np.ndarray] = {}
@@ -310,6 +315,10 @@ class _GeoFrame:
     def lat_lon(self, ne_m) -> np.ndarray:
         ne = np.asarray(ne_m, dtype=float).reshape(-1)[:2]
         return np.array(self.home[:2]) + self._J @ ne
+
+    def lat_lons(self, ne_m: np.ndarray) -> np.ndarray:
+        """(N, 2) :meth:`lat_lon` of (N, 2) NE points."""
+        return np.array(self.home[:2]) + np.asarray(ne_m, float) @ self._J.T
 
 
 def _rgb_u8(rgb) -> np.ndarray:
@@ -384,13 +393,14 @@ class _ColumnBuffer:
     nothing in the recording but the chunking.
     """
 
-    __slots__ = ("archetype", "times", "fields", "lengths")
+    __slots__ = ("archetype", "times", "fields", "lengths", "convert")
 
-    def __init__(self, archetype: type, field_names: tuple[str, ...], variable_length: bool) -> None:
+    def __init__(self, archetype: type, field_names: tuple[str, ...], variable_length: bool, convert=None) -> None:
         self.archetype = archetype
         self.times: list[float] = []
         self.fields: dict[str, list] = {f: [] for f in field_names}
         self.lengths: list[int] | None = [] if variable_length else None
+        self.convert = convert  # field -> f(stacked rows) -> the field's values, at send (fixed-length rows)
 
     def send(self, rec: rr.RecordingStream, entity: str) -> None:
         if not self.times:
@@ -398,6 +408,8 @@ class _ColumnBuffer:
         values = {}
         for name, rows in self.fields.items():
             values[name] = np.concatenate(rows) if self.lengths is not None else np.asarray(rows)
+            if self.convert is not None and name in self.convert:
+                values[name] = self.convert[name](values[name])
         columns = self.archetype.columns(**values)
         if self.lengths is not None:
             columns = columns.partition(self.lengths)
@@ -406,6 +418,61 @@ class _ColumnBuffer:
         self.fields = {f: [] for f in self.fields}
         if self.lengths is not None:
             self.lengths = []
+
+
+class _EllipseBuffer:
+    """The 95 % ellipses of one entity as (centre (2,), covariance (2, 2), down) rows, turned into
+    :func:`ellipse_points` strips for all of them at once when sent (one batched eigen-decomposition
+    instead of one per row; the same rings). Rows whose covariance :func:`ellipse_points` would refuse
+    are not added (:func:`_drawable`)."""
+
+    __slots__ = ("times", "centres", "covs", "downs")
+
+    def __init__(self) -> None:
+        self.times: list[float] = []
+        self.centres: list = []
+        self.covs: list = []
+        self.downs: list[float] = []
+
+    def add(self, t_s: float, centre_ne_m: np.ndarray, cov2: np.ndarray, down_m: float) -> None:
+        self.times.append(float(t_s))
+        self.centres.append(centre_ne_m)
+        self.covs.append(cov2)
+        self.downs.append(down_m)
+
+    def send(self, rec: rr.RecordingStream, entity: str) -> None:
+        if not self.times:
+            return
+        rings = ellipse_rings(np.asarray(self.centres, float), np.asarray(self.covs, float))  # (n, 49, 2)
+        m = rings.shape[1]
+        strips = np.concatenate([rings, np.repeat(np.asarray(self.downs, float)[:, None, None], m, axis=1)], axis=2)
+        columns = rr.LineStrips3D.columns(strips=strips)  # (n, m, 3): one strip of m points a row
+        rec.send_columns(entity, indexes=[rr.TimeColumn(TIMELINE, duration=np.asarray(self.times))], columns=columns)
+        self.times, self.centres, self.covs, self.downs = [], [], [], []
+
+
+def _drawable(cov) -> np.ndarray | None:
+    """The symmetrised (2, 2) NE block of ``cov`` if :func:`ellipse_points` would draw it (finite, positive
+    semi-definite to 1e-9 of its scale; the smaller eigenvalue in closed form), else None."""
+    P = np.asarray(cov, dtype=float)
+    if P.ndim != 2 or P.shape[0] < 2 or P.shape[0] != P.shape[1]:
+        return None
+    P = P[:2, :2]
+    if not np.all(np.isfinite(P)):
+        return None
+    P = 0.5 * (P + P.T)
+    a, b, d = float(P[0, 0]), float(P[0, 1]), float(P[1, 1])
+    half = 0.5 * (a - d)
+    r = math.sqrt(half * half + b * b)
+    w0, w1 = 0.5 * (a + d) - r, 0.5 * (a + d) + r
+    return None if w0 < -1e-9 * max(1.0, abs(w1)) else P
+
+
+def ellipse_rings(centres_ne_m: np.ndarray, covs: np.ndarray, chi2: float = CHI2_2DOF_95, n: int = 49) -> np.ndarray:
+    """(N, n, 2): :func:`ellipse_points` of N centres (N, 2) and symmetric PSD (N, 2, 2) covariances at once."""
+    w, V = np.linalg.eigh(covs)
+    unit = _unit_circle(n)
+    return centres_ne_m[:, None, :] + np.einsum("kj,nj,nij->nki", unit, np.sqrt(chi2 * np.clip(w, 0.0, None)), V)
 
 
 class Recorder:
@@ -561,11 +628,11 @@ class Recorder:
         self._open_file()
         self._rec.set_time(TIMELINE, duration=float(t_s))
 
-    def _row(self, entity: str, archetype: type, t_s: float, variable_length: bool = False, **fields) -> None:
+    def _row(self, entity: str, archetype: type, t_s: float, variable_length: bool = False, convert=None, **fields) -> None:
         self._open_file()
         buf = self._buffers.get(entity)
         if buf is None:
-            buf = self._buffers[entity] = _ColumnBuffer(archetype, tuple(fields), variable_length)
+            buf = self._buffers[entity] = _ColumnBuffer(archetype, tuple(fields), variable_length, convert)
         buf.times.append(float(t_s))
         for name, value in fields.items():
             buf.fields[name].append(value)
@@ -603,7 +670,8 @@ class Recorder:
             return
         if entity not in self._styled:
             self._style(entity, rr.GeoPoints.from_fields(radii=[-float(radius_px)], colors=[color]))
-        self._row(entity, rr.GeoPoints, t_s, positions=self._geo.lat_lon(ne_m))
+        ne = np.asarray(ne_m, dtype=float).reshape(-1)[:2]
+        self._row(entity, rr.GeoPoints, t_s, convert={"positions": self._geo.lat_lons}, positions=ne)  # lat, lon when sent
 
     def _filter_color(self, name: str) -> tuple[int, int, int]:
         """sim.output.colors' colour of ``name`` among the estimators seen so far, in the order first seen
@@ -950,15 +1018,20 @@ class Recorder:
             self._point3(f"{LOCALIZATION}/estimators/{name}", t_s, point, ESTIMATE_RADIUS_M, color, label=name)
             self._geo_point(f"map/localization/estimators/{name}", t_s, point, 5.0, color)
             cov = covariances.get(name)
-            ring = None if cov is None else ellipse_points(point[:2], cov)
-            if ring is not None:
+            P = None if cov is None else _drawable(cov)
+            if P is not None:  # the ring is drawn when the rows are sent (ellipse_rings, all at once)
                 entity = f"{LOCALIZATION}/estimators/{name}/ellipse95"
                 if entity not in self._styled:
                     self._style(
                         entity, rr.LineStrips3D.from_fields(radii=[0.25], colors=[color], labels=[f"{name} 95 %"], show_labels=False)
                     )
-                strip = np.column_stack([ring, np.full(len(ring), point[2] - 0.2)])
-                self._row(entity, rr.LineStrips3D, t_s, strips=strip)
+                self._open_file()
+                buf = self._buffers.get(entity)
+                if buf is None:
+                    buf = self._buffers[entity] = _EllipseBuffer()  # type: ignore[assignment]
+                buf.add(t_s, point[:2].copy(), P, float(point[2]) - 0.2)  # type: ignore[attr-defined]
+                if len(buf.times) >= self.batch_rows:
+                    buf.send(self._rec, entity)
         for name, err in errors_m.items():
             if err is None or not math.isfinite(float(err)):
                 continue
@@ -981,11 +1054,13 @@ class Recorder:
             self._view_orbit = ((key[0], key[1]), key[2], key[3])  # frames the default 3D view
         a = np.linspace(0.0, 2.0 * np.pi, n_points)
         strip = np.column_stack([c[0] + radius_m * np.cos(a), c[1] + radius_m * np.sin(a), np.full(n_points, -float(altitude_m))])
-        self._time(t_s)
-        self._rec.log("world/orbit", rr.LineStrips3D([strip], radii=0.2, colors=[_ORBIT_COLOR]))
+        if "world/orbit" not in self._styled:
+            self._style("world/orbit", rr.LineStrips3D.from_fields(radii=[0.2], colors=[_ORBIT_COLOR]))
+            self._style("world/orbit/ground", rr.LineStrips3D.from_fields(radii=[0.15], colors=[_ORBIT_GROUND_COLOR]))
+        self._row("world/orbit", rr.LineStrips3D, t_s, strips=strip)
         ground = strip.copy()
         ground[:, 2] = self._ground_down_at(ground[:, 0], ground[:, 1]) - ORBIT_GROUND_LIFT_M
-        self._rec.log("world/orbit/ground", rr.LineStrips3D([ground], radii=0.15, colors=[_ORBIT_GROUND_COLOR]))
+        self._row("world/orbit/ground", rr.LineStrips3D, t_s, strips=ground)
 
     def _ground_down_at(self, north_m, east_m) -> np.ndarray:
         """The ground's down (m) under (north, east): the scene's terrain (:meth:`log_scene`), else the
