@@ -543,6 +543,7 @@ class Recorder:
         self._target_track_ne: np.ndarray | None = None  # a moving target's whole track (log_target_motion)
         self._truth_static = False  # world/localization/truth logged as a static point (a stationary target)
         self._terrain_height = None  # the scene's height (north, east) -> m, for the orbit's ground projection
+        self._terrain_height_at = None  # the same of one point as a float (the estimates' ground)
         self._last_map_point_t: float | None = None
         self._closed = False
         self._ground_down_m = 0.0
@@ -706,6 +707,7 @@ class Recorder:
         terrain = getattr(scene, "terrain", None)
         if terrain is not None and hasattr(terrain, "height_m"):
             self._terrain_height = terrain.height_m
+            self._terrain_height_at = getattr(terrain, "height_at", None)  # the float path, for one point
         relief = terrain is not None and not bool(getattr(terrain, "is_flat", True))
         self.log_static_scene(
             target_truth_ned_m,
@@ -1010,7 +1012,7 @@ class Recorder:
             if est is None:
                 continue
             ne = np.asarray(est, dtype=float).reshape(-1)
-            down = ne[2] if ne.size > 2 else float(self._ground_down_at(ne[0], ne[1]))  # (n, e): on the ground there
+            down = ne[2] if ne.size > 2 else self._ground_down_1(float(ne[0]), float(ne[1]))  # (n, e): on the ground there
             point = np.array([ne[0], ne[1], down])
             if not np.all(np.isfinite(point)):
                 continue
@@ -1061,6 +1063,12 @@ class Recorder:
         ground = strip.copy()
         ground[:, 2] = self._ground_down_at(ground[:, 0], ground[:, 1]) - ORBIT_GROUND_LIFT_M
         self._row("world/orbit/ground", rr.LineStrips3D, t_s, strips=ground)
+
+    def _ground_down_1(self, north_m: float, east_m: float) -> float:
+        """:meth:`_ground_down_at` of one point, as a float (the terrain's float path when it has one)."""
+        if self._terrain_height_at is not None:
+            return -float(self._terrain_height_at(north_m, east_m))
+        return float(self._ground_down_at(north_m, east_m))
 
     def _ground_down_at(self, north_m, east_m) -> np.ndarray:
         """The ground's down (m) under (north, east): the scene's terrain (:meth:`log_scene`), else the
