@@ -421,7 +421,7 @@ def test_default_blueprint_frames_the_orbit():
 def test_ellipses_and_map_points_computed_when_sent_are_the_per_row_ones():
     """The recorder draws the 95 % rings (ellipse_rings) and the map points (lat_lons) of a batch at
     once when it is sent: the same as ellipse_points / lat_lon row by row; and it keeps exactly the
-    covariances ellipse_points would draw (_drawable)."""
+    covariances that are finite and positive semi-definite (_drawable, against numpy's eigenvalues)."""
     from sim.output.recording import _drawable, _GeoFrame, ellipse_points, ellipse_rings
 
     rng = np.random.default_rng(5)
@@ -435,7 +435,11 @@ def test_ellipses_and_map_points_computed_when_sent_are_the_per_row_ones():
         np.testing.assert_allclose(ring, ellipse_points(c, P), rtol=0, atol=1e-9)
     odd = [np.diag([4.0, -1.0]), np.array([[1.0, np.nan], [np.nan, 1.0]]), np.diag([9.0, 4.0, 1.0]), np.eye(3)[:2], np.diag([1.0, -1e-12])]
     for P in [*covs[:20], *odd]:
-        assert (_drawable(P) is None) == (ellipse_points((0.0, 0.0), P) is None), P
+        Q = np.asarray(P, float)
+        ok = Q.shape[0] >= 2 and Q.shape[0] == Q.shape[1] and np.all(np.isfinite(Q[:2, :2]))
+        w = np.linalg.eigvalsh(0.5 * (Q[:2, :2] + Q[:2, :2].T)) if ok else None
+        drawable = ok and w[0] >= -1e-9 * max(1.0, abs(w[1]))  # numpy's eigenvalues: the independent check
+        assert (_drawable(P) is not None) == drawable, P
     geo = _GeoFrame(40.2338, -111.6585, 1387.0)
     pts = rng.normal(0.0, 500.0, (50, 2))
     np.testing.assert_allclose(geo.lat_lons(pts), np.array([geo.lat_lon(p) for p in pts]), rtol=0, atol=1e-12)

@@ -246,17 +246,11 @@ PLOT_LEGEND = rrb.Corner2D.RightTop
 
 def ellipse_points(center_ne_m, cov, chi2: float = CHI2_2DOF_95, n: int = 49) -> np.ndarray | None:
     """(n, 2) NE points of the ``chi2`` contour of a 2x2 (or the NE block of a 3x3) covariance, m^2; None if
-    the covariance is not finite and positive semi-definite."""
-    P = np.asarray(cov, dtype=float)
-    if P.ndim != 2 or P.shape[0] < 2 or P.shape[0] != P.shape[1]:
+    the covariance is not finite and positive semi-definite (:func:`_drawable`)."""
+    P = _drawable(cov)
+    if P is None:
         return None
-    P = P[:2, :2]
-    if not np.all(np.isfinite(P)):
-        return None
-    P = 0.5 * (P + P.T)
     w, V = np.linalg.eigh(P)
-    if w[0] < -1e-9 * max(1.0, abs(w[1])):
-        return None
     return np.asarray(center_ne_m, float).reshape(-1)[:2] + (_unit_circle(n) * np.sqrt(chi2 * np.clip(w, 0.0, None))) @ V.T
 
 
@@ -452,8 +446,8 @@ class _EllipseBuffer:
 
 
 def _drawable(cov) -> np.ndarray | None:
-    """The symmetrised (2, 2) NE block of ``cov`` if :func:`ellipse_points` would draw it (finite, positive
-    semi-definite to 1e-9 of its scale; the smaller eigenvalue in closed form), else None."""
+    """The symmetrised (2, 2) NE block of a (k, k) ``cov`` (k >= 2) if it is finite and positive semi-definite
+    to 1e-9 of its scale (the smaller eigenvalue in closed form), else None: what the ellipses draw."""
     P = np.asarray(cov, dtype=float)
     if P.ndim != 2 or P.shape[0] < 2 or P.shape[0] != P.shape[1]:
         return None

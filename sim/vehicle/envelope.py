@@ -26,7 +26,6 @@ from dataclasses import dataclass
 from typing import Callable, Optional
 
 
-
 @dataclass(frozen=True)
 class EnvelopeLimits:
     """Limits of the monitored envelope (defaults: the scenario's ``envelope`` section's; :func:`sim.world.build`
