@@ -407,6 +407,7 @@ def predict_window(
 _TILE_PX = 512  # map features are detected per tile, lazily, and cached on the map
 _TILE_BORDER_PX = 48  # context around a tile so that its edge keypoints see what the window sees
 _TILE_FEATURES = 1500  # strongest keypoints kept per tile
+_TILE_OVERFETCH = 4  # a tile's detector keeps this many times _TILE_FEATURES; the core's strongest are kept
 _MAX_LEVEL = 4  # the coarsest pyramid level a large footprint is rectified at (16 x the GSD)
 
 
@@ -462,7 +463,7 @@ def _tile_features(ortho: OrthoMap, kind: str, level: int, tiles: list[tuple[int
             cx0, cy0 = tx * _TILE_PX, ty * _TILE_PX
             bx0, by0 = max(cx0 - _TILE_BORDER_PX, 0), max(cy0 - _TILE_BORDER_PX, 0)
             bx1, by1 = min(cx0 + _TILE_PX + _TILE_BORDER_PX, w), min(cy0 + _TILE_PX + _TILE_BORDER_PX, h)
-            pts, resp, desc = _detect(gray[by0:by1, bx0:bx1], kind, 4 * _TILE_FEATURES)
+            pts, resp, desc = _detect(gray[by0:by1, bx0:bx1], kind, _TILE_OVERFETCH * _TILE_FEATURES)
             pts = pts + (bx0, by0)
             lo, hi = np.array([cx0, cy0]) - 0.5, np.array([cx0, cy0]) + _TILE_PX - 0.5
             core = np.flatnonzero(np.all((pts >= lo) & (pts < hi), axis=1))
@@ -487,12 +488,36 @@ def set_tile_store(ortho: OrthoMap, store: Any) -> None:
     ortho.__dict__["_cache"]["tile_store"] = store
 
 
+_TILE_CODE = ("_detector", "_detect", "_tile_features")  # the functions that make a tile's features
+
+
+def _tile_code() -> bytes:
+    """The source of :data:`_TILE_CODE` as this process runs it (looked up now, so a replaced function
+    counts), or its code object where there is no source."""
+    import inspect
+    import marshal
+
+    g = globals()
+    parts = []
+    for name in _TILE_CODE:
+        fn = g[name]
+        try:
+            parts.append(inspect.getsource(fn).encode())
+        except (OSError, TypeError):
+            parts.append(marshal.dumps(fn.__code__))
+    return b"\0".join(parts)
+
+
 def tile_key(ortho: OrthoMap) -> str:
-    """A hex digest of what the map's tile features depend on: the image, the tiling and this OpenCV."""
+    """A hex digest of what the map's tile features depend on: the image, the tiling, the code that
+    detects and selects them (:data:`_TILE_CODE`'s source) and this OpenCV. A store keyed by it
+    holds only features this process would compute itself: an edited detector or selection (or
+    another checkout's) gets a new key, never the features of the code it replaced."""
     import hashlib
 
     h = hashlib.sha1(np.ascontiguousarray(ortho.image_rgb).data)
-    h.update(f"{_TILE_PX}/{_TILE_BORDER_PX}/{_TILE_FEATURES}/{cv2.__version__}".encode())
+    h.update(f"{_TILE_PX}/{_TILE_BORDER_PX}/{_TILE_FEATURES}/{_TILE_OVERFETCH}/{cv2.__version__}".encode())
+    h.update(hashlib.sha1(_tile_code()).digest())
     return h.hexdigest()[:20]
 
 

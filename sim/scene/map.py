@@ -454,9 +454,16 @@ class TileFeatureStore:
             return None
         try:
             with np.load(p) as z:
-                return z["pts"], z["resp"], z["desc"]
+                pts, resp, desc = z["pts"], z["resp"], z["desc"]
         except (OSError, ValueError, KeyError):  # a damaged entry: detect the tile again
             return None
+        n = len(pts)
+        if not (
+            pts.dtype == np.float64 and pts.shape == (n, 2) and resp.dtype == np.float64 and resp.shape == (n,)
+            and desc.ndim == 2 and len(desc) == n and desc.dtype == (np.float32 if kind == "sift" else np.uint8)
+        ):  # aligned by hand # fmt: skip
+            return None  # not what _tile_features puts: detect the tile again
+        return pts, resp, desc
 
     def put(self, kind: str, level: int, tx: int, ty: int, features) -> None:
         pts, resp, desc = features
