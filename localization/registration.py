@@ -622,9 +622,15 @@ _DENSE_AREA_FACTOR = 2  # patches are cheap: rectify at 2 x the feature path's a
 
 def _structure(gray: np.ndarray) -> np.ndarray:
     """The gradient magnitude (float32) of a grey image blurred by 1 px: edges whatever their polarity or
-    colours, so that a field that changed colour or a shifted contrast keeps its outline."""
+    colours, so that a field that changed colour or a shifted contrast keeps its outline.
+
+    The magnitude is numpy's (each pixel rounded once per operation, as IEEE says): cv2.magnitude's
+    SIMD path approximates, and which pixels it rounds which way depends on where in memory the
+    arrays lie (numpy's allocator: 16-byte aligned, the rest the process's allocation history), so a
+    flight's registrations moved in the last bits with its timing (docs/registration.md)."""
     g = cv2.GaussianBlur(gray.astype(np.float32), (0, 0), 1.0)
-    return cv2.magnitude(cv2.Sobel(g, cv2.CV_32F, 1, 0), cv2.Sobel(g, cv2.CV_32F, 0, 1))
+    gx, gy = cv2.Sobel(g, cv2.CV_32F, 1, 0), cv2.Sobel(g, cv2.CV_32F, 0, 1)
+    return np.sqrt(gx * gx + gy * gy)
 
 
 def _subpixel(res: np.ndarray, px: int, py: int) -> tuple[float, float]:

@@ -1,6 +1,11 @@
 """Determinism of the map registration (docs/registration.md, docs/reliability.md): the same seed
-gives the same bytes whatever the tile store held, whatever OpenCV's thread count, and whether the
-flight is flown alone or next to another one."""
+gives the same bytes whatever the tile store held, whatever OpenCV's thread count, wherever in memory
+the arrays happen to lie, and whether the flight is flown alone or next to another one.
+
+The non-determinism once seen (hilly_map seed 1 differing from t = 9 s when flown next to another
+flight) was cv2.magnitude in the dense matcher's gradient structure: its SIMD path rounds some
+pixels differently by where its arrays lie in memory (numpy's allocator aligns to 16 bytes; the
+rest is the process's allocation history, which a flight's timing changes)."""
 
 from __future__ import annotations
 
@@ -18,7 +23,16 @@ import pytest
 import localization.registration as R
 from benchmarks.ortho_synth import render_frame, synthetic_orthophoto
 from localization.geometry import CameraIntrinsics
-from localization.registration import OrthoMap, ground_homography, predict_window, prepare_features, register, set_tile_store, tile_key
+from localization.registration import (
+    OrthoMap,
+    _structure,
+    ground_homography,
+    predict_window,
+    prepare_features,
+    register,
+    set_tile_store,
+    tile_key,
+)
 from sim.harness.tolerance import TIMING_KEYS
 from sim.scene.map import TileFeatureStore
 
@@ -125,6 +139,43 @@ def test_tile_features_are_the_same_prepared_lazily_and_read_back(tmp_path):
         _assert_same_tiles({t: _tiles(prepared, level=level)[t] for t in got}, got)
 
 
+def _elsewhere(a: np.ndarray, offset: int) -> np.ndarray:
+    """A copy of ``a`` whose data start ``offset`` bytes past a 64-byte boundary."""
+    buf = np.empty(a.nbytes + 128, np.uint8)
+    start = (-buf.ctypes.data) % 64 + offset
+    out = buf[start : start + a.nbytes].view(a.dtype).reshape(a.shape)
+    out[...] = a
+    return out
+
+
+def test_the_gradient_structure_does_not_depend_on_where_the_arrays_lie():
+    """The dense matcher's structure image, of an input at every 4-byte offset from a 64-byte
+    boundary and after allocations that move its intermediate arrays, is the same to the bit (with
+    cv2.magnitude it was not: a few pixels a float32 ulp apart, which moved registered poses by
+    nanometres and a closed-loop flight's samples from the first such registration on)."""
+    gray = cv2.cvtColor(synthetic_orthophoto(np.random.default_rng(7), (300, 300)), cv2.COLOR_RGB2GRAY)
+    ref = _structure(gray)
+    assert ref.dtype == np.float32
+    for k in range(32):
+        junk = [np.empty(1 + (7 * k + j) % 23) for j in range(k % 5 + 1)]  # another allocation history
+        got = _structure(_elsewhere(gray, 4 * (k % 16)))
+        del junk
+        np.testing.assert_array_equal(got, ref, err_msg=f"case {k}")
+
+
+def test_dense_registration_does_not_depend_on_where_the_arrays_lie():
+    img = _image()
+    frame, window = _frame_and_window(img)
+    ref = register(frame, OrthoMap(img, 0.3, ORIGIN), window, features="dense")
+    assert ref.ok
+    for k in range(6):
+        junk = [np.empty(1 + (5 * k + j) % 17) for j in range(k + 1)]
+        r = register(_elsewhere(frame, 4 * k), OrthoMap(_elsewhere(img, 8 * k), 0.3, ORIGIN), window, features="dense")
+        del junk
+        np.testing.assert_array_equal(r.H_map_from_image, ref.H_map_from_image)
+        np.testing.assert_array_equal(r.map_px, ref.map_px)
+
+
 @pytest.mark.parametrize("features", ["sift", "dense"])
 def test_registration_does_not_depend_on_opencv_threads(features):
     """SIFT (its extrema are gathered per thread, then sorted), the matcher, MAGSAC, the warps and the
@@ -156,10 +207,16 @@ def test_registration_does_not_depend_on_opencv_threads(features):
 # --- flights: concurrent, cold and warm stores --------------------------------------------------------
 
 
+# the registered pose (on the DEM) flies the loop: a registration's last bit reaches the samples
+FEEDBACK = ("localization.registered_pose=true", "localization.ground=terrain")
+
+
 def _fly(out: Path, cache: Path, duration_s: float, env_extra: dict | None = None) -> subprocess.Popen:
     env = dict(os.environ, UAVLOC_CACHE_DIR=str(cache), PYTHONPATH=str(ROOT), **(env_extra or {}))
     cmd = [sys.executable, "-c", "import sys; from sim.cli import main; sys.argv[0] = 'uavloc'; sys.exit(main())"]
     cmd += ["run", "hilly_map", "--seed", "1", "--duration", str(duration_s), "--no-recording", "--no-plots", "--quiet", "--force"]
+    for o in FEEDBACK:
+        cmd += ["--set", o]
     return subprocess.Popen([*cmd, "--out", str(out)], cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
 
 
@@ -180,18 +237,20 @@ def _wait(*procs: subprocess.Popen) -> None:
 
 @pytest.mark.slow
 def test_hilly_map_flown_alone_and_concurrently_with_cold_and_warm_stores_gives_the_same_bytes(tmp_path):
-    """hilly_map seed 1 (rendered, registered at 1 Hz through t = 9 s and on): alone into a fresh
-    cache (map and tile features made in-process), then two at once, one over that warm cache (read
-    from disk) and one over another fresh cache (made again while the other flies, with Mesa on one
-    thread): samples.csv to the byte, metrics.json but for the timings."""
+    """hilly_map seed 1 with the registered pose flying the loop (rendered, registered at 1 Hz, the
+    dense fallback from t = 0.7 s and at t = 9 s): alone into a fresh cache (map and tile features made
+    in-process), then two at once, one over that warm cache (read from disk) and one over another
+    fresh cache (made again while the other flies, Mesa on one thread), each with another malloc
+    configuration (another allocation history, as another flight's timing gives): samples.csv to the
+    byte, metrics.json but for the timings. (With cv2.magnitude both differed from t = 9.11 s.)"""
     warm = tmp_path / "warm"
     _wait(_fly(tmp_path / "alone", warm, 12.0))
     assert any(warm.glob("maps/features-*/sift-*.npz"))
-    a = _fly(tmp_path / "warm_run", warm, 12.0)
-    b = _fly(tmp_path / "cold_run", tmp_path / "cold", 12.0, {"LP_NUM_THREADS": "1"})
+    a = _fly(tmp_path / "warm_run", warm, 12.0, {"GLIBC_TUNABLES": "glibc.malloc.tcache_count=0"})
+    b = _fly(tmp_path / "cold_run", tmp_path / "cold", 12.0, {"LP_NUM_THREADS": "1", "GLIBC_TUNABLES": "glibc.malloc.mmap_threshold=65536"})
     _wait(a, b)
     ref = _results(tmp_path / "alone")
-    assert ref[1]["registration"]["ok"] > 0
+    assert ref[1]["registration"]["ok"] > 0 and ref[1]["registration"]["ok_by_fallback"] > 0
     for run in ("warm_run", "cold_run"):
         got = _results(tmp_path / run)
         assert got[0] == ref[0], f"{run}: samples.csv differs from the flight flown alone"
