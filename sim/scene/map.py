@@ -438,9 +438,10 @@ def make_map(
 class TileFeatureStore:
     """The map's tile features on disk (:func:`localization.registration.set_tile_store`), next to the
     maps in :func:`cache_dir`: one ``.npz`` per tile under ``features-<key>`` (``key``:
-    :func:`localization.registration.tile_key`, the image's and the tiling's digest), written
-    atomically, so the runs over one map (every seed: only the georeference differs) detect each tile
-    once. A tile read back is exactly the one written (the same arrays and dtypes)."""
+    :func:`localization.registration.tile_key`, the digest of the image, the tiling and the code
+    that detects the features), written atomically, so the runs over one map (every seed: only the
+    georeference differs) detect each tile once. A tile read back is exactly the one written (the
+    same arrays and dtypes); an entry of another shape or dtype is not read."""
 
     def __init__(self, key: str, cache: Union[str, Path, None] = None):
         self.dir = cache_dir(cache) / f"features-{key}"
