@@ -1,4 +1,4 @@
-"""Determinism of the map registration (docs/registration.md, docs/reliability.md): the same seed
+"""Determinism of the map registration (docs/registration.md, "Determinism"): the same seed
 gives the same bytes whatever the tile store held, whatever OpenCV's thread count, wherever in memory
 the arrays happen to lie, and whether the flight is flown alone or next to another one.
 
@@ -164,6 +164,8 @@ def test_the_gradient_structure_does_not_depend_on_where_the_arrays_lie():
 
 
 def test_dense_registration_does_not_depend_on_where_the_arrays_lie():
+    """A guard over the whole dense path (this synthetic case passed with cv2.magnitude too: its few
+    differing pixels fell outside the patches; the test above is the one that caught it)."""
     img = _image()
     frame, window = _frame_and_window(img)
     ref = register(frame, OrthoMap(img, 0.3, ORIGIN), window, features="dense")
