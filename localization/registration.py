@@ -593,6 +593,16 @@ _DENSE_CANDIDATES = 3  # global shifts tried (the best correlation peaks), each 
 _DENSE_COARSE = 1  # the global shift is searched this many pyramid levels coarser (2 x: more tolerant of rotation)
 _DENSE_ROT_ALLOW = 0.06  # patch search radius per px from the frame's centre after the global shift (rotation, scale)
 _DENSE_AREA_FACTOR = 2  # patches are cheap: rectify at 2 x the feature path's area before going down a level
+_DENSE_TURN_STEP_DEG = 3.0  # the turns of the rectified frame tried (dense_turn_deg): 0, +-3, +-6, ... deg
+
+
+def _turns_rad(max_deg: float) -> tuple[float, ...]:
+    """The turns tried for a search of +-``max_deg``: 0 first, then +-step, +-2 step, ... (rad)."""
+    n = int(math.floor(max_deg / _DENSE_TURN_STEP_DEG + 1e-9))
+    out = [0.0]
+    for i in range(1, n + 1):
+        out += [math.radians(i * _DENSE_TURN_STEP_DEG), -math.radians(i * _DENSE_TURN_STEP_DEG)]
+    return tuple(out)
 
 
 def _structure(gray: np.ndarray) -> np.ndarray:
@@ -665,6 +675,7 @@ def _dense_matches(
     gate_px: float,
     n_patches: int = _DENSE_PATCHES,
     patch_px: tuple[int, int] = _DENSE_PATCH_PX,
+    rotations_rad: tuple[float, ...] = (0.0,),
 ) -> tuple[np.ndarray, np.ndarray, str]:
     """Patch correspondences between the rectified frame and the map at pyramid ``level``.
 
@@ -673,9 +684,66 @@ def _dense_matches(
     with the map within ``gate_px`` (level px), ``_DENSE_COARSE`` levels coarser. Then, for each
     candidate, every textured patch within a few px (plus the rotation allowance) of its shifted
     place; the candidate with the most patch matches wins (a wrong shift finds few). The patch side
-    is chosen for about ``n_patches`` patches over the footprint, within ``patch_px`` (min, max). Returns
-    (rect points, map points) in level px and a sentence on a failure ("" otherwise).
+    is chosen for about ``n_patches`` patches over the footprint, within ``patch_px`` (min, max).
+
+    ``rotations_rad``: the rectified frame turned about its centre by each of these angles (the
+    telemetry's heading and attitude error turn the rectified frame against the map, and a turn of a
+    few degrees already blurs the large square's correlation): the global search runs on every turned
+    frame, the ``_DENSE_CANDIDATES`` best peaks over all of them are judged by their patches (on their
+    own turned frame), and the winner's frame points are turned back. (0,) (the default) is the frame
+    as rectified. Returns (rect points, map points) in level px and a sentence on a failure ("" otherwise).
     """
+    if tuple(rotations_rad) == (0.0,):
+        r_pts, m_pts, why, _ = _dense_one(rect, valid, ortho, level, rect_origin, gate_px, n_patches, patch_px)
+        return r_pts, m_pts, why
+    h, w = rect.shape
+    centre = ((w - 1) / 2.0, (h - 1) / 2.0)
+    turned = []
+    pool: list[tuple[float, int, tuple[float, float, float]]] = []
+    why = ""
+    for j, a in enumerate(rotations_rad):
+        M = cv2.getRotationMatrix2D(centre, math.degrees(a), 1.0)  # counter-clockwise on screen by a
+        rr = cv2.warpAffine(rect, M, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        vv = cv2.warpAffine(valid, M, (w, h), flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        vv[[0, -1], :] = 0  # the distance transform takes the image's edge for no edge:
+        vv[:, [0, -1]] = 0  # the frame turned into a corner must not reach it
+        turned.append((M, rr, vv))
+        _, _, why_j, cands = _dense_one(rr, vv, ortho, level, rect_origin, gate_px, n_patches, patch_px, cands_only=True)
+        why = why or why_j
+        pool += [(c[2], j, c) for c in cands]
+    if not pool:
+        return np.zeros((0, 2)), np.zeros((0, 2)), why
+    pool.sort(key=lambda t: (-t[0], t[1]))
+    best: tuple[np.ndarray, np.ndarray, Optional[np.ndarray]] = (np.zeros((0, 2)), np.zeros((0, 2)), None)
+    for _, j, c in pool[:_DENSE_CANDIDATES]:
+        M, rr, vv = turned[j]
+        r_pts, m_pts, _, _ = _dense_one(rr, vv, ortho, level, rect_origin, gate_px, n_patches, patch_px, given=[c])
+        if len(r_pts) > len(best[0]):
+            best = (r_pts, m_pts, M)
+    r_pts, m_pts, M = best
+    if M is None or len(r_pts) == 0:
+        return np.zeros((0, 2)), np.zeros((0, 2)), ""
+    Mi = cv2.invertAffineTransform(M)  # turned rect px -> rect px
+    local = r_pts - rect_origin
+    back = local @ Mi[:, :2].T + Mi[:, 2] + rect_origin
+    return back, m_pts, ""
+
+
+def _dense_one(
+    rect: np.ndarray,
+    valid: np.ndarray,
+    ortho: OrthoMap,
+    level: int,
+    rect_origin: tuple[int, int],
+    gate_px: float,
+    n_patches: int = _DENSE_PATCHES,
+    patch_px: tuple[int, int] = _DENSE_PATCH_PX,
+    cands_only: bool = False,
+    given: Optional[list[tuple[float, float, float]]] = None,
+) -> tuple[np.ndarray, np.ndarray, str, list[tuple[float, float, float]]]:
+    """:func:`_dense_matches` at one rotation: (rect points, map points, a sentence on a failure, the global
+    candidates (shift x, shift y, NCC)). ``cands_only``: stop after the global search; ``given``: skip it
+    and judge these candidates by their patches."""
     empty = np.zeros((0, 2))
     ox, oy = rect_origin
     ok = (valid > 0).astype(np.uint8)
@@ -688,20 +756,26 @@ def _dense_matches(
     _, dmax, _, (cx, cy) = cv2.minMaxLoc(dist)
     half = int(dmax / math.sqrt(2.0)) - 1
     if half < 8:
-        return empty, empty, "the footprint is too small for the global shift"
-    tpl = _structure(rect_g)[cy - half : cy + half, cx - half : cx + half]
-    pred_x, pred_y = ox / k + cx - half, oy / k + cy - half  # the square's top-left, coarse-level px
-    r_g = gate_px / k
-    pad = int(math.ceil(r_g)) + 2 * half + 8
-    box_g = (int(pred_x) - pad, int(pred_y) - pad, int(pred_x) + pad, int(pred_y) + pad)
-    area_g, org_g = _map_structure(ortho, level + _DENSE_COARSE, box_g)
-    res, rx0, ry0 = _ncc(area_g, tpl, pred_x, pred_y, r_g, org_g)
-    if res is None:
-        return empty, empty, "the global search leaves the map"
-    cands = [(k * (x + rx0 - pred_x), k * (y + ry0 - pred_y), v) for x, y, v in _peaks(res, _DENSE_CANDIDATES, _DENSE_GLOBAL_EXCLUDE_PX)]
-    cands = [c for c in cands if c[2] >= _DENSE_GLOBAL_MIN_NCC]
-    if not cands:
-        return empty, empty, f"no global correlation peak (best {float(res.max()):.2f})"
+        return empty, empty, "the footprint is too small for the global shift", []
+    if given is None:
+        tpl = _structure(rect_g)[cy - half : cy + half, cx - half : cx + half]
+        pred_x, pred_y = ox / k + cx - half, oy / k + cy - half  # the square's top-left, coarse-level px
+        r_g = gate_px / k
+        pad = int(math.ceil(r_g)) + 2 * half + 8
+        box_g = (int(pred_x) - pad, int(pred_y) - pad, int(pred_x) + pad, int(pred_y) + pad)
+        area_g, org_g = _map_structure(ortho, level + _DENSE_COARSE, box_g)
+        res, rx0, ry0 = _ncc(area_g, tpl, pred_x, pred_y, r_g, org_g)
+        if res is None:
+            return empty, empty, "the global search leaves the map", []
+        peaks = _peaks(res, _DENSE_CANDIDATES, _DENSE_GLOBAL_EXCLUDE_PX)
+        cands = [(k * (x + rx0 - pred_x), k * (y + ry0 - pred_y), v) for x, y, v in peaks]
+        cands = [c for c in cands if c[2] >= _DENSE_GLOBAL_MIN_NCC]
+        if not cands:
+            return empty, empty, f"no global correlation peak (best {float(res.max()):.2f})", []
+        if cands_only:
+            return empty, empty, "", cands
+    else:
+        cands = given
     # patches: a grid of non-overlapping squares, fully valid and textured; larger where the footprint allows
     # (a 48-64 px patch of the gradient is far more often right across a change of season than a 24 px one)
     s_r = _structure(rect)
@@ -734,7 +808,7 @@ def _dense_matches(
             m_pts.append((pk[0][0] + rx0 + c, pk[0][1] + ry0 + c))
         if len(r_pts) > len(best[0]):
             best = (r_pts, m_pts)
-    return np.array(best[0], float).reshape(-1, 2), np.array(best[1], float).reshape(-1, 2), ""
+    return np.array(best[0], float).reshape(-1, 2), np.array(best[1], float).reshape(-1, 2), "", cands
 
 
 # --- the homography fit ---------------------------------------------------------------------
@@ -1006,6 +1080,7 @@ def register(
     max_rect_area_px: int = 250_000,
     dense_patches: int = _DENSE_PATCHES,
     dense_min_patch_px: int = _DENSE_PATCH_PX[0],
+    dense_turn_deg: float = 0.0,
 ) -> Registration:
     """Register a frame (H, W, 3) uint8 RGB (or (H, W) grey) to the map inside ``window``.
 
@@ -1025,8 +1100,10 @@ def register(
     ``ransac_px`` of that fit are refitted once. ``min_inliers`` defaults to 15 (keypoints) or
     10 (dense). ``ratio`` (Lowe's test), ``max_features`` (the frame's keypoints) and
     ``max_map_features`` (the map's strongest, in the footprint grown by the gate) concern
-    keypoints only; ``dense_patches`` (about this many patches over the footprint) and
-    ``dense_min_patch_px`` (their smallest side, rectified px) the dense matcher only. A window
+    keypoints only; ``dense_patches`` (about this many patches over the footprint),
+    ``dense_min_patch_px`` (their smallest side, rectified px) and ``dense_turn_deg`` (the rectified
+    frame is also tried turned by up to this much, in 3 deg steps, against the telemetry's heading
+    error; 0: not turned) the dense matcher only. A window
     with a ``camera_prior`` (relief: :func:`predict_window` on a DEM that is not flat) is
     orthorectified through the map's DEM instead of the prior's plane; RANSAC then picks the
     inliers in the orthorectified grid, and the homography fitted to them is a local
@@ -1043,6 +1120,8 @@ def register(
         raise ValueError(f"min_inliers must be >= 5 (an 8-parameter fit with residuals), got {min_inliers}")
     if dense_patches < 1 or not (8 <= dense_min_patch_px <= 256):
         raise ValueError(f"dense_patches must be >= 1 and dense_min_patch_px in [8, 256], got {dense_patches}, {dense_min_patch_px}")
+    if not (0.0 <= dense_turn_deg <= 45.0):
+        raise ValueError(f"dense_turn_deg must be in [0, 45] deg, got {dense_turn_deg}")
     if max_features < 1 or max_map_features < 1 or max_rect_area_px < _MIN_WINDOW_PX**2:
         raise ValueError(
             f"max_features, max_map_features must be >= 1 and max_rect_area_px >= {_MIN_WINDOW_PX**2}, "
@@ -1118,6 +1197,7 @@ def register(
             gate / f,
             dense_patches,
             (dense_min_patch_px, max(dense_min_patch_px, _DENSE_PATCH_PX[1])),
+            _turns_rad(dense_turn_deg),
         )
         if why:
             return _fail(RegStatus.TOO_FEW_MATCHES, why)

@@ -77,6 +77,7 @@ class RegistrarConfig:
     min_depression_deg: float = 35.0  # register only the part of the frame seen this far below the horizon (0: all)
     dense_patches: int = 40  # the dense matcher: about this many patches over the footprint ...
     dense_min_patch_px: int = 32  # ... none smaller than this (rectified px)
+    dense_turn_deg: float = 0.0  # ... the rectified frame also tried turned by up to this (3 deg steps; 0: not)
     pose_gate_sigma: Optional[float] = None  # a registered pose further than this many sigmas from the telemetry's: pose_off_prior
 
 
@@ -156,7 +157,7 @@ class MapRegistrar:
         )  # aligned by hand # fmt: skip
         if pred.window is None:  # off the map, or the frame reaching the horizon / a non-finite pose: by name
             return RegistrationOutcome(RegStatus.WINDOW_OFF_MAP.value if pred.reason == "off_map" else pred.reason)
-        dense = {"dense_patches": c.dense_patches, "dense_min_patch_px": c.dense_min_patch_px}
+        dense = {"dense_patches": c.dense_patches, "dense_min_patch_px": c.dense_min_patch_px, "dense_turn_deg": c.dense_turn_deg}
         reg = register(image, self.ortho, pred.window, features=c.features, min_inliers=c.min_inliers, **dense)
         if c.fallback is not None and reg.status in (RegStatus.TOO_FEW_MATCHES, RegStatus.TOO_FEW_INLIERS):
             second = register(image, self.ortho, pred.window, features=c.fallback, min_inliers=c.min_inliers, **dense)
