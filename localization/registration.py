@@ -593,7 +593,18 @@ _DENSE_CANDIDATES = 3  # global shifts tried (the best correlation peaks), each 
 _DENSE_COARSE = 1  # the global shift is searched this many pyramid levels coarser (2 x: more tolerant of rotation)
 _DENSE_ROT_ALLOW = 0.06  # patch search radius per px from the frame's centre after the global shift (rotation, scale)
 _DENSE_AREA_FACTOR = 2  # patches are cheap: rectify at 2 x the feature path's area before going down a level
+_DENSE_SCALE_STEP = 1.07  # the scales tried (dense_scale_max): 1, 1.07^+-1, 1.07^+-2, ...
 _DENSE_TURN_STEP_DEG = 3.0  # the turns of the rectified frame tried (dense_turn_deg): 0, +-3, +-6, ... deg
+
+
+def _scales(max_factor: float) -> tuple[float, ...]:
+    """The scales tried for a search within [1 / ``max_factor``, ``max_factor``]: 1 first, then
+    ``_DENSE_SCALE_STEP`` ^ +-1, ^ +-2, ..."""
+    n = int(math.floor(math.log(max_factor) / math.log(_DENSE_SCALE_STEP) + 1e-9))
+    out = [1.0]
+    for i in range(1, n + 1):
+        out += [_DENSE_SCALE_STEP**-i, _DENSE_SCALE_STEP**i]
+    return tuple(out)
 
 
 def _turns_rad(max_deg: float) -> tuple[float, ...]:
@@ -676,6 +687,8 @@ def _dense_matches(
     n_patches: int = _DENSE_PATCHES,
     patch_px: tuple[int, int] = _DENSE_PATCH_PX,
     rotations_rad: tuple[float, ...] = (0.0,),
+    scales: tuple[float, ...] = (1.0,),
+    n_candidates: int = _DENSE_CANDIDATES,
 ) -> tuple[np.ndarray, np.ndarray, str]:
     """Patch correspondences between the rectified frame and the map at pyramid ``level``.
 
@@ -690,19 +703,23 @@ def _dense_matches(
     telemetry's heading and attitude error turn the rectified frame against the map, and a turn of a
     few degrees already blurs the large square's correlation): the global search runs on every turned
     frame, the ``_DENSE_CANDIDATES`` best peaks over all of them are judged by their patches (on their
-    own turned frame), and the winner's frame points are turned back. (0,) (the default) is the frame
-    as rectified. Returns (rect points, map points) in level px and a sentence on a failure ("" otherwise).
+    own turned frame), and the winner's frame points are turned back. ``scales``: the same for the
+    frame scaled about its centre (an altitude or tilt error scales it), every scale with every turn.
+    ``n_candidates``: the global peaks judged by their patches (over all turns and scales). (0,) and
+    (1,) (the defaults): the frame as rectified. Returns (rect points, map points) in level px and a
+    sentence on a failure ("" otherwise).
     """
-    if tuple(rotations_rad) == (0.0,):
-        r_pts, m_pts, why, _ = _dense_one(rect, valid, ortho, level, rect_origin, gate_px, n_patches, patch_px)
+    if tuple(rotations_rad) == (0.0,) and tuple(scales) == (1.0,):
+        r_pts, m_pts, why, _ = _dense_one(rect, valid, ortho, level, rect_origin, gate_px, n_patches, patch_px, n_peaks=n_candidates)
         return r_pts, m_pts, why
     h, w = rect.shape
     centre = ((w - 1) / 2.0, (h - 1) / 2.0)
     turned = []
     pool: list[tuple[float, int, tuple[float, float, float]]] = []
     why = ""
-    for j, a in enumerate(rotations_rad):
-        M = cv2.getRotationMatrix2D(centre, math.degrees(a), 1.0)  # counter-clockwise on screen by a
+    hyps = [(a, sc) for sc in scales for a in rotations_rad]
+    for j, (a, sc) in enumerate(hyps):
+        M = cv2.getRotationMatrix2D(centre, math.degrees(a), sc)  # counter-clockwise on screen by a
         rr = cv2.warpAffine(rect, M, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         vv = cv2.warpAffine(valid, M, (w, h), flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
         vv[[0, -1], :] = 0  # the distance transform takes the image's edge for no edge:
@@ -715,7 +732,7 @@ def _dense_matches(
         return np.zeros((0, 2)), np.zeros((0, 2)), why
     pool.sort(key=lambda t: (-t[0], t[1]))
     best: tuple[np.ndarray, np.ndarray, Optional[np.ndarray]] = (np.zeros((0, 2)), np.zeros((0, 2)), None)
-    for _, j, c in pool[:_DENSE_CANDIDATES]:
+    for _, j, c in pool[:n_candidates]:
         M, rr, vv = turned[j]
         r_pts, m_pts, _, _ = _dense_one(rr, vv, ortho, level, rect_origin, gate_px, n_patches, patch_px, given=[c])
         if len(r_pts) > len(best[0]):
@@ -740,10 +757,11 @@ def _dense_one(
     patch_px: tuple[int, int] = _DENSE_PATCH_PX,
     cands_only: bool = False,
     given: Optional[list[tuple[float, float, float]]] = None,
+    n_peaks: int = _DENSE_CANDIDATES,
 ) -> tuple[np.ndarray, np.ndarray, str, list[tuple[float, float, float]]]:
     """:func:`_dense_matches` at one rotation: (rect points, map points, a sentence on a failure, the global
     candidates (shift x, shift y, NCC)). ``cands_only``: stop after the global search; ``given``: skip it
-    and judge these candidates by their patches."""
+    and judge these candidates by their patches; ``n_peaks``: the global peaks kept."""
     empty = np.zeros((0, 2))
     ox, oy = rect_origin
     ok = (valid > 0).astype(np.uint8)
@@ -767,7 +785,7 @@ def _dense_one(
         res, rx0, ry0 = _ncc(area_g, tpl, pred_x, pred_y, r_g, org_g)
         if res is None:
             return empty, empty, "the global search leaves the map", []
-        peaks = _peaks(res, _DENSE_CANDIDATES, _DENSE_GLOBAL_EXCLUDE_PX)
+        peaks = _peaks(res, n_peaks, _DENSE_GLOBAL_EXCLUDE_PX)
         cands = [(k * (x + rx0 - pred_x), k * (y + ry0 - pred_y), v) for x, y, v in peaks]
         cands = [c for c in cands if c[2] >= _DENSE_GLOBAL_MIN_NCC]
         if not cands:
@@ -1081,6 +1099,8 @@ def register(
     dense_patches: int = _DENSE_PATCHES,
     dense_min_patch_px: int = _DENSE_PATCH_PX[0],
     dense_turn_deg: float = 0.0,
+    dense_scale_max: float = 1.0,
+    dense_candidates: int = _DENSE_CANDIDATES,
 ) -> Registration:
     """Register a frame (H, W, 3) uint8 RGB (or (H, W) grey) to the map inside ``window``.
 
@@ -1103,7 +1123,9 @@ def register(
     keypoints only; ``dense_patches`` (about this many patches over the footprint),
     ``dense_min_patch_px`` (their smallest side, rectified px) and ``dense_turn_deg`` (the rectified
     frame is also tried turned by up to this much, in 3 deg steps, against the telemetry's heading
-    error; 0: not turned) the dense matcher only. A window
+    error; 0: not turned), ``dense_scale_max`` (... and scaled by 1.07^k within [1 / this, this]
+    against an altitude or tilt error; 1: not scaled) and ``dense_candidates`` (the global
+    correlation peaks, over all turns and scales, judged by their patches) the dense matcher only. A window
     with a ``camera_prior`` (relief: :func:`predict_window` on a DEM that is not flat) is
     orthorectified through the map's DEM instead of the prior's plane; RANSAC then picks the
     inliers in the orthorectified grid, and the homography fitted to them is a local
@@ -1120,8 +1142,11 @@ def register(
         raise ValueError(f"min_inliers must be >= 5 (an 8-parameter fit with residuals), got {min_inliers}")
     if dense_patches < 1 or not (8 <= dense_min_patch_px <= 256):
         raise ValueError(f"dense_patches must be >= 1 and dense_min_patch_px in [8, 256], got {dense_patches}, {dense_min_patch_px}")
-    if not (0.0 <= dense_turn_deg <= 45.0):
-        raise ValueError(f"dense_turn_deg must be in [0, 45] deg, got {dense_turn_deg}")
+    if not (0.0 <= dense_turn_deg <= 45.0 and 1.0 <= dense_scale_max <= 2.0 and 1 <= dense_candidates <= 100):
+        raise ValueError(
+            f"dense_turn_deg must be in [0, 45] deg, dense_scale_max in [1, 2], dense_candidates in [1, 100], "
+            f"got {dense_turn_deg}, {dense_scale_max}, {dense_candidates}"
+        )
     if max_features < 1 or max_map_features < 1 or max_rect_area_px < _MIN_WINDOW_PX**2:
         raise ValueError(
             f"max_features, max_map_features must be >= 1 and max_rect_area_px >= {_MIN_WINDOW_PX**2}, "
@@ -1198,6 +1223,8 @@ def register(
             dense_patches,
             (dense_min_patch_px, max(dense_min_patch_px, _DENSE_PATCH_PX[1])),
             _turns_rad(dense_turn_deg),
+            _scales(dense_scale_max),
+            dense_candidates,
         )
         if why:
             return _fail(RegStatus.TOO_FEW_MATCHES, why)

@@ -616,6 +616,23 @@ class RegistrationSpec(Strict):
     )
     dense_patches: int = Field(40, ge=1, le=1000, description="the dense matcher: about this many patches over the footprint")
     dense_min_patch_px: int = Field(32, ge=8, le=256, description="the dense matcher: the smallest patch side, rectified (map) px")
+    dense_turn_deg: float = Field(
+        0.0,
+        ge=0,
+        le=45,
+        description="the dense matcher: also try the rectified frame turned by up to this, in 3 deg steps (the telemetry's "
+        "heading and attitude error turn it against the map), deg; 0: not turned",
+    )
+    dense_scale_max: float = Field(
+        1.0,
+        ge=1,
+        le=2,
+        description="the dense matcher: also try the rectified frame scaled by 1.07^k within [1 / this, this] (an altitude "
+        "or tilt error scales it), with every turn; 1: not scaled",
+    )
+    dense_candidates: int = Field(
+        3, ge=1, le=100, description="the dense matcher: the global correlation peaks (over all turns and scales) judged by their patches"
+    )
     pose_gate_sigma: Optional[float] = Field(
         None,
         gt=0,

@@ -78,6 +78,8 @@ class RegistrarConfig:
     dense_patches: int = 40  # the dense matcher: about this many patches over the footprint ...
     dense_min_patch_px: int = 32  # ... none smaller than this (rectified px)
     dense_turn_deg: float = 0.0  # ... the rectified frame also tried turned by up to this (3 deg steps; 0: not)
+    dense_scale_max: float = 1.0  # ... and scaled by 1.07^k within [1 / this, this] (1: not)
+    dense_candidates: int = 3  # ... the global correlation peaks judged by their patches
     pose_gate_sigma: Optional[float] = None  # a registered pose further than this many sigmas from the telemetry's: pose_off_prior
 
 
@@ -157,7 +159,13 @@ class MapRegistrar:
         )  # aligned by hand # fmt: skip
         if pred.window is None:  # off the map, or the frame reaching the horizon / a non-finite pose: by name
             return RegistrationOutcome(RegStatus.WINDOW_OFF_MAP.value if pred.reason == "off_map" else pred.reason)
-        dense = {"dense_patches": c.dense_patches, "dense_min_patch_px": c.dense_min_patch_px, "dense_turn_deg": c.dense_turn_deg}
+        dense = {
+            "dense_patches": c.dense_patches,
+            "dense_min_patch_px": c.dense_min_patch_px,
+            "dense_turn_deg": c.dense_turn_deg,
+            "dense_scale_max": c.dense_scale_max,
+            "dense_candidates": c.dense_candidates,
+        }
         reg = register(image, self.ortho, pred.window, features=c.features, min_inliers=c.min_inliers, **dense)
         if c.fallback is not None and reg.status in (RegStatus.TOO_FEW_MATCHES, RegStatus.TOO_FEW_INLIERS):
             second = register(image, self.ortho, pred.window, features=c.fallback, min_inliers=c.min_inliers, **dense)
