@@ -731,19 +731,44 @@ def _dense_matches(
     if not pool:
         return np.zeros((0, 2)), np.zeros((0, 2)), why
     pool.sort(key=lambda t: (-t[0], t[1]))
-    best: tuple[np.ndarray, np.ndarray, Optional[np.ndarray]] = (np.zeros((0, 2)), np.zeros((0, 2)), None)
+    # each candidate judged by its patches that agree on one affine map (a wrong shift's matches scatter),
+    # then the winner's patches looked for again where that map puts them (guided: a few px)
+    best: tuple[int, int, Optional[np.ndarray]] = (0, -1, None)
     for _, j, c in pool[:n_candidates]:
         M, rr, vv = turned[j]
         r_pts, m_pts, _, _ = _dense_one(rr, vv, ortho, level, rect_origin, gate_px, n_patches, patch_px, given=[c])
-        if len(r_pts) > len(best[0]):
-            best = (r_pts, m_pts, M)
-    r_pts, m_pts, M = best
-    if M is None or len(r_pts) == 0:
+        n_ok, A = _affine_agreeing(r_pts, m_pts)
+        if n_ok > best[0]:
+            best = (n_ok, j, A)
+    n_ok, j, A = best
+    if A is None:
+        return np.zeros((0, 2)), np.zeros((0, 2)), ""
+    M, rr, vv = turned[j]
+    r_pts, m_pts, _, _ = _dense_one(rr, vv, ortho, level, rect_origin, gate_px, n_patches, patch_px, affine=A)
+    if len(r_pts) == 0:
         return np.zeros((0, 2)), np.zeros((0, 2)), ""
     Mi = cv2.invertAffineTransform(M)  # turned rect px -> rect px
     local = r_pts - rect_origin
     back = local @ Mi[:, :2].T + Mi[:, 2] + rect_origin
     return back, m_pts, ""
+
+
+_DENSE_AGREE_PX = 3.0  # patches agreeing on an affine map: within this (level px) of it
+
+
+def _affine_agreeing(r_pts: np.ndarray, m_pts: np.ndarray) -> tuple[int, Optional[np.ndarray]]:
+    """How many of the correspondences (N, 2) -> (N, 2) agree (within ``_DENSE_AGREE_PX``) on one affine
+    map, by RANSAC, and that map (2, 3) refitted to them; (0, None) for fewer than 4 points or no fit."""
+    if len(r_pts) < 4:
+        return 0, None
+    A, mask = cv2.estimateAffine2D(r_pts, m_pts, method=cv2.RANSAC, ransacReprojThreshold=_DENSE_AGREE_PX, maxIters=2000, confidence=0.999)
+    if A is None or mask is None:
+        return 0, None
+    keep = mask.ravel().astype(bool)
+    if keep.sum() < 3:
+        return 0, None
+    A_ls, _ = cv2.estimateAffine2D(r_pts[keep], m_pts[keep], method=cv2.LMEDS)
+    return int(keep.sum()), (A_ls if A_ls is not None else A)
 
 
 def _dense_one(
@@ -758,10 +783,13 @@ def _dense_one(
     cands_only: bool = False,
     given: Optional[list[tuple[float, float, float]]] = None,
     n_peaks: int = _DENSE_CANDIDATES,
+    affine: Optional[np.ndarray] = None,
 ) -> tuple[np.ndarray, np.ndarray, str, list[tuple[float, float, float]]]:
     """:func:`_dense_matches` at one rotation: (rect points, map points, a sentence on a failure, the global
     candidates (shift x, shift y, NCC)). ``cands_only``: stop after the global search; ``given``: skip it
-    and judge these candidates by their patches; ``n_peaks``: the global peaks kept."""
+    and judge these candidates by their patches; ``n_peaks``: the global peaks kept; ``affine`` (2, 3):
+    guided, no global search: each patch is looked for within a few px of where this map of level px
+    (rect -> map) puts it."""
     empty = np.zeros((0, 2))
     ox, oy = rect_origin
     ok = (valid > 0).astype(np.uint8)
@@ -808,15 +836,27 @@ def _dense_one(
         for u in range(0, rect.shape[1] - P + 1, P)
         if inside[v + P // 2, u + P // 2] and float(s_r[v : v + P, u : u + P].std()) >= 0.3 * texture
     ]
-    reach = int(math.ceil(max(abs(cd[0]) for cd in cands) + max(abs(cd[1]) for cd in cands))) + k + 4 + P
-    reach += int(_DENSE_ROT_ALLOW * math.hypot(*rect.shape))
+    if affine is not None:  # guided: the shift of each patch from the map given
+        cands = [(0.0, 0.0, 1.0)]
+        hh, ww = rect.shape
+        box = np.array([[ox, oy], [ox + ww, oy], [ox, oy + hh], [ox + ww, oy + hh]], float)
+        moved = box @ affine[:, :2].T + affine[:, 2] - box
+        reach = int(math.ceil(np.abs(moved).max())) + k + 4 + P
+    else:
+        reach = int(math.ceil(max(abs(cd[0]) for cd in cands) + max(abs(cd[1]) for cd in cands))) + k + 4 + P
+        reach += int(_DENSE_ROT_ALLOW * math.hypot(*rect.shape))
     area, org = _map_structure(ortho, level, (ox - reach, oy - reach, ox + rect.shape[1] + reach, oy + rect.shape[0] + reach))
     best: tuple[list, list] = ([], [])
     for sx, sy, _ in cands:
         r_pts, m_pts = [], []
         for u, v in grid:
-            radius = k + 2.0 + _DENSE_ROT_ALLOW * math.hypot(u + c - ccx, v + c - ccy)
-            res, rx0, ry0 = _ncc(area, s_r[v : v + P, u : u + P], ox + u + sx, oy + v + sy, radius, org)
+            if affine is not None:
+                q = affine[:, :2] @ np.array([ox + u + c, oy + v + c]) + affine[:, 2]
+                radius = k + 2.0
+                res, rx0, ry0 = _ncc(area, s_r[v : v + P, u : u + P], float(q[0]) - c, float(q[1]) - c, radius, org)
+            else:
+                radius = k + 2.0 + _DENSE_ROT_ALLOW * math.hypot(u + c - ccx, v + c - ccy)
+                res, rx0, ry0 = _ncc(area, s_r[v : v + P, u : u + P], ox + u + sx, oy + v + sy, radius, org)
             if res is None:
                 continue
             pk = _peaks(res, 2, 2)
