@@ -22,6 +22,9 @@ localization:
     fallback: dense
     dense_patches: 80
     dense_min_patch_px: 16
+    dense_turn_deg: 12.0
+    dense_scale_max: 1.23
+    dense_candidates: 10
     pose_gate_sigma: 3.0
 
 estimators:

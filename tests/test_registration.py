@@ -484,3 +484,70 @@ def test_dense_patch_settings_are_checked(ortho):
         register(np.zeros((48, 64, 3), np.uint8), ortho, MapWindow(0, 0, 64, 64), dense_patches=0)
     with pytest.raises(ValueError, match="dense_min_patch_px"):
         register(np.zeros((48, 64, 3), np.uint8), ortho, MapWindow(0, 0, 64, 64), dense_min_patch_px=4)
+
+
+@pytest.mark.parametrize(
+    "yaw_err_deg, alt_err_m, search",
+    [
+        (9.0, 0.0, {"dense_turn_deg": 12.0}),
+        (0.0, 12.0, {"dense_scale_max": 1.23}),
+        (-8.0, -10.0, {"dense_turn_deg": 12.0, "dense_scale_max": 1.23}),
+    ],
+    ids=["heading_9deg", "altitude_12m", "both"],
+)
+def test_dense_turned_and_scaled_search_registers_past_the_telemetrys_heading_and_altitude_error(
+    ortho, other_season, yaw_err_deg, alt_err_m, search
+):
+    """A frame of another season seen with the telemetry's heading 9 deg off (the rectified frame turned
+    9 deg against the map) or its altitude 12 m off of 100 m (scaled by about 12 %): the dense matcher
+    as rectified finds too few matches; tried turned (``dense_turn_deg``) or scaled
+    (``dense_scale_max``) it registers and places the target within 0.3 m (0.03-0.1 m here) against
+    the telemetry's several metres."""
+    world = OrthoMap(other_season, GSD, ortho.origin_ne_m)
+    frame, _ = _frame(world, seed=3)
+    target = np.array([[8.0, 40.0, 0.0]])
+    px = project(target, POS, ATT, GIM, K).pixel_xy
+    pos_t, att_t = POS + [4.0, -3.0, alt_err_m], ATT + np.deg2rad([1.0, -1.0, yaw_err_deg])
+    pred = predict_window(ortho, pos_t, att_t, GIM, K, horizontal_sigma_m=3.0, attitude_sigma_rad=math.radians(3.0), altitude_sigma_m=4.0)
+    assert pred.window is not None, pred.reason
+    plain = register(frame, ortho, pred.window, features="dense")
+    assert plain.status is RegStatus.TOO_FEW_MATCHES, plain.detail
+    reg = register(frame, ortho, pred.window, features="dense", **search)
+    assert reg.ok, reg.detail
+    assert reg.n_inliers >= 15
+    err = map_point(reg, ortho, px).ne_m[0] - target[0, :2]
+    assert np.linalg.norm(err) < 0.3, err
+    assert np.linalg.norm(geolocate(px, pos_t, att_t, GIM, K).target_ned_m[0, :2] - target[0, :2]) > 3.0
+
+
+def test_dense_search_hypotheses_and_their_settings():
+    """The turns are 0, +-3, +-6, ... deg up to the bound; the scales 1, 1.07^-+1, ... within it."""
+    from localization.registration import _scales, _turns_rad
+
+    np.testing.assert_allclose(np.degrees(_turns_rad(12.0)), [0, 3, -3, 6, -6, 9, -9, 12, -12], atol=1e-12)
+    assert _turns_rad(2.9) == (0.0,)
+    np.testing.assert_allclose(_scales(1.23), [1.0, 1 / 1.07, 1.07, 1.07**-2, 1.07**2, 1.07**-3, 1.07**3], rtol=1e-12)
+    assert _scales(1.0) == (1.0,)
+    o = OrthoMap(np.zeros((64, 64, 3), np.uint8), GSD, (0.0, 0.0))
+    for kw in ({"dense_turn_deg": -1.0}, {"dense_turn_deg": 50.0}, {"dense_scale_max": 0.9}, {"dense_candidates": 0}):
+        with pytest.raises(ValueError, match="dense_turn_deg"):
+            register(np.zeros((48, 64, 3), np.uint8), o, MapWindow(0, 0, 64, 64), **kw)
+
+
+def test_affine_agreement_counts_the_matches_of_one_affine_map():
+    """30 correspondences through a known affine map (turned 7 deg, scaled 1.1, shifted) with 0.2 px
+    noise and 12 scattered outliers: 30 agree, and the map refitted to them is the known one to 0.1 px."""
+    from localization.registration import _affine_agreeing
+
+    rng = np.random.default_rng(5)
+    a, s = math.radians(7.0), 1.1
+    A = np.array([[s * math.cos(a), -s * math.sin(a), 40.0], [s * math.sin(a), s * math.cos(a), -25.0]])
+    src = rng.uniform(0.0, 200.0, (42, 2))
+    dst = src @ A[:, :2].T + A[:, 2] + rng.normal(0.0, 0.2, (42, 2))
+    dst[30:] += rng.uniform(15.0, 60.0, (12, 2)) * rng.choice([-1.0, 1.0], (12, 2))
+    n, A_fit = _affine_agreeing(src, dst)
+    assert n == 30
+    grid = _grid(200, 200, (5, 5))
+    err = grid @ A_fit[:, :2].T + A_fit[:, 2] - (grid @ A[:, :2].T + A[:, 2])
+    assert np.abs(err).max() < 0.1
+    assert _affine_agreeing(src[:3], dst[:3]) == (0, None)
