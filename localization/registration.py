@@ -236,6 +236,9 @@ class MapWindow:
     ``camera_prior``: on relief, the telemetry camera (``K`` (3, 3) OpenCV intrinsics,
     ``R_cam_from_ned`` (3, 3) thesis camera axes, ``camera_ned_m`` (3,)): :func:`register` then
     orthorectifies the frame through the map's DEM instead of the plane of the homography prior.
+    ``centre_margin_px``: the same k sigma for the ground point of the frame's centre (smaller: its ray
+    is shorter and steeper than the corners'), or None; the dense matcher's turned and scaled search
+    looks for the frame's centre within it.
     """
 
     x0_px: int
@@ -245,6 +248,7 @@ class MapWindow:
     H_map_from_image_prior: Optional[np.ndarray] = None
     margin_px: float = 0.0
     camera_prior: Optional[tuple[np.ndarray, np.ndarray, np.ndarray]] = None
+    centre_margin_px: Optional[float] = None
 
     def __post_init__(self) -> None:
         if self.width_px < 0 or self.height_px < 0:
@@ -257,6 +261,8 @@ class MapWindow:
             object.__setattr__(self, "H_map_from_image_prior", H)
         if not (np.isfinite(self.margin_px) and self.margin_px >= 0):
             raise ValueError(f"margin_px must be >= 0, got {self.margin_px}")
+        if self.centre_margin_px is not None and not (np.isfinite(self.centre_margin_px) and self.centre_margin_px >= 0):
+            raise ValueError(f"centre_margin_px must be >= 0 or None, got {self.centre_margin_px}")
 
     def clipped(self, shape_px: tuple[int, int]) -> tuple[int, int, int, int]:
         """(x0, y0, x1, y1) of the window inside a map of ``shape_px`` = (H, W); x1 <= x0 when empty."""
@@ -380,6 +386,18 @@ def predict_window(
             )
         )
     )
+    # the same for the frame's centre (its ray through the plane of the ground)
+    ray_c = (np.array([(intrinsics.width_px - 1) / 2.0, (intrinsics.height_px - 1) / 2.0, 1.0]) @ Cinv.T) @ R
+    pt_c = p_cc + (height / ray_c[2]) * ray_c
+    slant_c = float(np.linalg.norm(pt_c - p_cc))
+    dep_c = math.asin(ray_c[2] / float(np.linalg.norm(ray_c)))
+    horiz_c = float(np.linalg.norm(pt_c[:2] - p_cc[:2]))
+    margin_c_m = float(
+        k_sigma
+        * math.sqrt(
+            horizontal_sigma_m**2 + (attitude_sigma_rad * slant_c / math.sin(dep_c)) ** 2 + (altitude_sigma_m * horiz_c / height) ** 2
+        )
+    )
     fp_px = ortho.px_from_ne(footprint)
     h, w = ortho.shape_px
     # the share of the footprint on the map (both convex; the map's pixels span [-0.5, W - 0.5])
@@ -398,7 +416,7 @@ def predict_window(
     if relief is None:
         relief = ortho.dem is not None and float(np.ptp(ortho.dem.heights_m)) > 0.0
     cam = (_K(intrinsics), R, p_cc) if relief and ortho.dem is not None else None
-    window = MapWindow(x0, y0, x1 - x0, y1 - y0, H_prior / H_prior[2, 2], m_px, cam)
+    window = MapWindow(x0, y0, x1 - x0, y1 - y0, H_prior / H_prior[2, 2], m_px, cam, margin_c_m / ortho.gsd_m)
     return WindowPrediction(window, "", footprint, margin_m)
 
 
@@ -689,6 +707,7 @@ def _dense_matches(
     rotations_rad: tuple[float, ...] = (0.0,),
     scales: tuple[float, ...] = (1.0,),
     n_candidates: int = _DENSE_CANDIDATES,
+    centre_gate_px: Optional[float] = None,
 ) -> tuple[np.ndarray, np.ndarray, str]:
     """Patch correspondences between the rectified frame and the map at pyramid ``level``.
 
@@ -705,13 +724,17 @@ def _dense_matches(
     frame, the ``_DENSE_CANDIDATES`` best peaks over all of them are judged by their patches (on their
     own turned frame), and the winner's frame points are turned back. ``scales``: the same for the
     frame scaled about its centre (an altitude or tilt error scales it), every scale with every turn.
-    ``n_candidates``: the global peaks judged by their patches (over all turns and scales). (0,) and
+    ``n_candidates``: the global peaks judged by their patches (over all turns and scales);
+    ``centre_gate_px`` (level px): the turned and scaled search's global shift is looked for within
+    this of its prediction (the turns and scales take up what moves the frame's edges more than its
+    centre: the heading, the tilt and the altitude error), default ``gate_px``. (0,) and
     (1,) (the defaults): the frame as rectified. Returns (rect points, map points) in level px and a
     sentence on a failure ("" otherwise).
     """
     if tuple(rotations_rad) == (0.0,) and tuple(scales) == (1.0,):
         r_pts, m_pts, why, _ = _dense_one(rect, valid, ortho, level, rect_origin, gate_px, n_patches, patch_px, n_peaks=n_candidates)
         return r_pts, m_pts, why
+    global_gate_px = gate_px if centre_gate_px is None else min(gate_px, centre_gate_px)
     h, w = rect.shape
     centre = ((w - 1) / 2.0, (h - 1) / 2.0)
     turned = []
@@ -725,7 +748,7 @@ def _dense_matches(
         vv[[0, -1], :] = 0  # the distance transform takes the image's edge for no edge:
         vv[:, [0, -1]] = 0  # the frame turned into a corner must not reach it
         turned.append((M, rr, vv))
-        _, _, why_j, cands = _dense_one(rr, vv, ortho, level, rect_origin, gate_px, n_patches, patch_px, cands_only=True)
+        _, _, why_j, cands = _dense_one(rr, vv, ortho, level, rect_origin, global_gate_px, n_patches, patch_px, cands_only=True)
         why = why or why_j
         pool += [(c[2], j, c) for c in cands]
     if not pool:
@@ -1265,6 +1288,7 @@ def register(
             _turns_rad(dense_turn_deg),
             _scales(dense_scale_max),
             dense_candidates,
+            None if window.centre_margin_px is None else (window.centre_margin_px + 2.0 * ransac_px) / f,
         )
         if why:
             return _fail(RegStatus.TOO_FEW_MATCHES, why)

@@ -551,3 +551,26 @@ def test_affine_agreement_counts_the_matches_of_one_affine_map():
     err = grid @ A_fit[:, :2].T + A_fit[:, 2] - (grid @ A[:, :2].T + A[:, 2])
     assert np.abs(err).max() < 0.1
     assert _affine_agreeing(src[:3], dst[:3]) == (0, None)
+
+
+def test_predict_window_centre_margin_is_the_centre_rays():
+    """Nadir at h: the frame centre's ray is (almost) vertical, so its k sigma margin is
+    k sqrt(sigma_h^2 + (sigma_att h)^2) (slant h, depression 90 deg), smaller than the corners'
+    k sqrt(sigma_h^2 + (sigma_att r^2 / h)^2); oblique, it is the centre ray's own formula."""
+    h = 80.0
+    pos, att, gim = [3.0, -4.0, -h], [0.0, 0.0, 0.0], [0.0, math.pi / 2]
+    ortho_flat = OrthoMap(np.zeros((2000, 2000, 3), np.uint8), GSD, (300.0, -300.0))
+    for s_h, s_a in ((2.0, 0.0), (4.0, 0.03)):
+        p = predict_window(ortho_flat, pos, att, gim, K, horizontal_sigma_m=s_h, attitude_sigma_rad=s_a, k_sigma=3.0)
+        assert p.window.centre_margin_px * GSD == pytest.approx(3.0 * math.hypot(s_h, s_a * h), rel=1e-5)
+        assert p.window.centre_margin_px <= p.window.margin_px
+    # oblique (the flight-like pose): slant r and depression d of the centre ray, by the geolocation
+    p = predict_window(ortho_flat, POS, ATT, GIM, K, horizontal_sigma_m=3.0, attitude_sigma_rad=0.02, altitude_sigma_m=2.0, k_sigma=3.0)
+    centre = np.array([[(K.width_px - 1) / 2.0, (K.height_px - 1) / 2.0]])
+    g = geolocate(centre, POS, ATT, GIM, K).target_ned_m[0]
+    c = camera_center_ned(POS, ATT, GIM)[0]
+    r = float(np.linalg.norm(g - c))
+    d = math.asin((g[2] - c[2]) / r)
+    expect = 3.0 * math.sqrt(3.0**2 + (0.02 * r / math.sin(d)) ** 2 + (2.0 * float(np.linalg.norm(g[:2] - c[:2])) / (g[2] - c[2])) ** 2)
+    assert p.window.centre_margin_px * GSD == pytest.approx(expect, rel=1e-9)
+    assert p.window.centre_margin_px < 0.8 * p.window.margin_px
