@@ -79,6 +79,7 @@ def test_hilly_map_is_hilly_with_the_map_and_relief_settings():
     r = s.localization.registration
     assert r.enabled and r.fallback == "dense" and r.pose_gate_sigma == 3.0
     assert (r.dense_patches, r.dense_min_patch_px) == (80, 16)
+    assert (r.dense_turn_deg, r.dense_scale_max, r.dense_candidates) == (12.0, 1.23, 10)
     assert {e.name: e.params for e in s.estimators}["map_registration"] == {"gate_center": "median"}
 
 
