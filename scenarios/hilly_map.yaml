@@ -13,7 +13,9 @@ description: hilly, rendered, frames registered to a georeferenced map (orthopho
 # about a third of the ground: the dense matcher takes about 80 patches of 16 px and more (kestrel_2005_map:
 # 40 of 32 px and more), and a registered pose more than 3 sigmas of the window's assumed telemetry errors from
 # the telemetry's is rejected (pose_off_prior: a PnP on few, nearly coplanar inliers can be far off). Chosen on
-# the development seeds 1 and 2.
+# the development seeds 1 and 2. The telemetry's attitude (8-9 deg off) turns and scales the rectified frame
+# against the map: the dense matcher also tries it turned by up to 12 deg and scaled within 1.23, judging the
+# 10 best global peaks (docs/registration.md, "The share on hilly_map"; development seeds 1-3).
 localization:
   registration:
     enabled: true

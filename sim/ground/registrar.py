@@ -25,7 +25,9 @@ On relief (the map's DEM is not flat) the frame is orthorectified through the DE
 registered PnP pose's line of sight met with the DEM (:func:`pose_point`), not the homography's
 (which assumes flat ground between the inliers and the target). With ``pose_gate_sigma`` a
 registered pose further than that many of the window's sigmas from the telemetry's is rejected
-(``pose_off_prior``). docs/registration.md, "On relief".
+(``pose_off_prior``). ``dense_turn_deg``, ``dense_scale_max`` and ``dense_candidates`` go to the
+dense matcher (the rectified frame also tried turned and scaled, against the telemetry's attitude
+error). docs/registration.md, "On relief".
 
 It knows the world only through the frames, the telemetry and the map the operator carries
 (:class:`sim.ground.operator.OperatorKnowledge`, never the map's true georeference). Every try is
