@@ -721,10 +721,12 @@ def _dense_matches(
     ``rotations_rad``: the rectified frame turned about its centre by each of these angles (the
     telemetry's heading and attitude error turn the rectified frame against the map, and a turn of a
     few degrees already blurs the large square's correlation): the global search runs on every turned
-    frame, the ``_DENSE_CANDIDATES`` best peaks over all of them are judged by their patches (on their
-    own turned frame), and the winner's frame points are turned back. ``scales``: the same for the
-    frame scaled about its centre (an altitude or tilt error scales it), every scale with every turn.
-    ``n_candidates``: the global peaks judged by their patches (over all turns and scales);
+    frame, the ``n_candidates`` best peaks over all of them are judged by their patches (on their
+    own turned frame) that agree on one affine map (:func:`_affine_agreeing`), the winner's patches
+    are looked for again within a few px of where that map puts them (guided), and its frame points
+    are turned back. ``scales``: the same for the frame scaled about its centre (an altitude or tilt
+    error scales it), every scale with every turn. ``n_candidates``: the global peaks judged (over
+    all turns and scales; without turns and scales: the peaks of the one search);
     ``centre_gate_px`` (level px): the turned and scaled search's global shift is looked for within
     this of its prediction (the turns and scales take up what moves the frame's edges more than its
     centre: the heading, the tilt and the altitude error), default ``gate_px``. (0,) and
@@ -808,7 +810,7 @@ def _dense_one(
     n_peaks: int = _DENSE_CANDIDATES,
     affine: Optional[np.ndarray] = None,
 ) -> tuple[np.ndarray, np.ndarray, str, list[tuple[float, float, float]]]:
-    """:func:`_dense_matches` at one rotation: (rect points, map points, a sentence on a failure, the global
+    """:func:`_dense_matches` at one turn and scale: (rect points, map points, a sentence on a failure, the global
     candidates (shift x, shift y, NCC)). ``cands_only``: stop after the global search; ``given``: skip it
     and judge these candidates by their patches; ``n_peaks``: the global peaks kept; ``affine`` (2, 3):
     guided, no global search: each patch is looked for within a few px of where this map of level px
