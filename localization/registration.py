@@ -236,6 +236,9 @@ class MapWindow:
     ``camera_prior``: on relief, the telemetry camera (``K`` (3, 3) OpenCV intrinsics,
     ``R_cam_from_ned`` (3, 3) thesis camera axes, ``camera_ned_m`` (3,)): :func:`register` then
     orthorectifies the frame through the map's DEM instead of the plane of the homography prior.
+    ``centre_margin_px``: the same k sigma for the ground point of the frame's centre (smaller: its ray
+    is shorter and steeper than the corners'), or None; the dense matcher's turned and scaled search
+    looks for the frame's centre within it.
     """
 
     x0_px: int
@@ -245,6 +248,7 @@ class MapWindow:
     H_map_from_image_prior: Optional[np.ndarray] = None
     margin_px: float = 0.0
     camera_prior: Optional[tuple[np.ndarray, np.ndarray, np.ndarray]] = None
+    centre_margin_px: Optional[float] = None
 
     def __post_init__(self) -> None:
         if self.width_px < 0 or self.height_px < 0:
@@ -257,6 +261,8 @@ class MapWindow:
             object.__setattr__(self, "H_map_from_image_prior", H)
         if not (np.isfinite(self.margin_px) and self.margin_px >= 0):
             raise ValueError(f"margin_px must be >= 0, got {self.margin_px}")
+        if self.centre_margin_px is not None and not (np.isfinite(self.centre_margin_px) and self.centre_margin_px >= 0):
+            raise ValueError(f"centre_margin_px must be >= 0 or None, got {self.centre_margin_px}")
 
     def clipped(self, shape_px: tuple[int, int]) -> tuple[int, int, int, int]:
         """(x0, y0, x1, y1) of the window inside a map of ``shape_px`` = (H, W); x1 <= x0 when empty."""
@@ -380,6 +386,18 @@ def predict_window(
             )
         )
     )
+    # the same for the frame's centre (its ray through the plane of the ground)
+    ray_c = (np.array([(intrinsics.width_px - 1) / 2.0, (intrinsics.height_px - 1) / 2.0, 1.0]) @ Cinv.T) @ R
+    pt_c = p_cc + (height / ray_c[2]) * ray_c
+    slant_c = float(np.linalg.norm(pt_c - p_cc))
+    dep_c = math.asin(ray_c[2] / float(np.linalg.norm(ray_c)))
+    horiz_c = float(np.linalg.norm(pt_c[:2] - p_cc[:2]))
+    margin_c_m = float(
+        k_sigma
+        * math.sqrt(
+            horizontal_sigma_m**2 + (attitude_sigma_rad * slant_c / math.sin(dep_c)) ** 2 + (altitude_sigma_m * horiz_c / height) ** 2
+        )
+    )
     fp_px = ortho.px_from_ne(footprint)
     h, w = ortho.shape_px
     # the share of the footprint on the map (both convex; the map's pixels span [-0.5, W - 0.5])
@@ -398,7 +416,7 @@ def predict_window(
     if relief is None:
         relief = ortho.dem is not None and float(np.ptp(ortho.dem.heights_m)) > 0.0
     cam = (_K(intrinsics), R, p_cc) if relief and ortho.dem is not None else None
-    window = MapWindow(x0, y0, x1 - x0, y1 - y0, H_prior / H_prior[2, 2], m_px, cam)
+    window = MapWindow(x0, y0, x1 - x0, y1 - y0, H_prior / H_prior[2, 2], m_px, cam, margin_c_m / ortho.gsd_m)
     return WindowPrediction(window, "", footprint, margin_m)
 
 
@@ -618,6 +636,27 @@ _DENSE_CANDIDATES = 3  # global shifts tried (the best correlation peaks), each 
 _DENSE_COARSE = 1  # the global shift is searched this many pyramid levels coarser (2 x: more tolerant of rotation)
 _DENSE_ROT_ALLOW = 0.06  # patch search radius per px from the frame's centre after the global shift (rotation, scale)
 _DENSE_AREA_FACTOR = 2  # patches are cheap: rectify at 2 x the feature path's area before going down a level
+_DENSE_SCALE_STEP = 1.07  # the scales tried (dense_scale_max): 1, 1.07^+-1, 1.07^+-2, ...
+_DENSE_TURN_STEP_DEG = 3.0  # the turns of the rectified frame tried (dense_turn_deg): 0, +-3, +-6, ... deg
+
+
+def _scales(max_factor: float) -> tuple[float, ...]:
+    """The scales tried for a search within [1 / ``max_factor``, ``max_factor``]: 1 first, then
+    ``_DENSE_SCALE_STEP`` ^ +-1, ^ +-2, ..."""
+    n = int(math.floor(math.log(max_factor) / math.log(_DENSE_SCALE_STEP) + 1e-9))
+    out = [1.0]
+    for i in range(1, n + 1):
+        out += [_DENSE_SCALE_STEP**-i, _DENSE_SCALE_STEP**i]
+    return tuple(out)
+
+
+def _turns_rad(max_deg: float) -> tuple[float, ...]:
+    """The turns tried for a search of +-``max_deg``: 0 first, then +-step, +-2 step, ... (rad)."""
+    n = int(math.floor(max_deg / _DENSE_TURN_STEP_DEG + 1e-9))
+    out = [0.0]
+    for i in range(1, n + 1):
+        out += [math.radians(i * _DENSE_TURN_STEP_DEG), -math.radians(i * _DENSE_TURN_STEP_DEG)]
+    return tuple(out)
 
 
 def _structure(gray: np.ndarray) -> np.ndarray:
@@ -696,6 +735,10 @@ def _dense_matches(
     gate_px: float,
     n_patches: int = _DENSE_PATCHES,
     patch_px: tuple[int, int] = _DENSE_PATCH_PX,
+    rotations_rad: tuple[float, ...] = (0.0,),
+    scales: tuple[float, ...] = (1.0,),
+    n_candidates: int = _DENSE_CANDIDATES,
+    centre_gate_px: Optional[float] = None,
 ) -> tuple[np.ndarray, np.ndarray, str]:
     """Patch correspondences between the rectified frame and the map at pyramid ``level``.
 
@@ -704,9 +747,105 @@ def _dense_matches(
     with the map within ``gate_px`` (level px), ``_DENSE_COARSE`` levels coarser. Then, for each
     candidate, every textured patch within a few px (plus the rotation allowance) of its shifted
     place; the candidate with the most patch matches wins (a wrong shift finds few). The patch side
-    is chosen for about ``n_patches`` patches over the footprint, within ``patch_px`` (min, max). Returns
-    (rect points, map points) in level px and a sentence on a failure ("" otherwise).
+    is chosen for about ``n_patches`` patches over the footprint, within ``patch_px`` (min, max).
+
+    ``rotations_rad``: the rectified frame turned about its centre by each of these angles (the
+    telemetry's heading and attitude error turn the rectified frame against the map, and a turn of a
+    few degrees already blurs the large square's correlation): the global search runs on every turned
+    frame, the ``n_candidates`` best peaks over all of them are judged by their patches (on their
+    own turned frame) that agree on one affine map (:func:`_affine_agreeing`), the winner's patches
+    are looked for again within a few px of where that map puts them (guided), and its frame points
+    are turned back. ``scales``: the same for the frame scaled about its centre (an altitude or tilt
+    error scales it), every scale with every turn. ``n_candidates``: the global peaks judged (over
+    all turns and scales; without turns and scales: the peaks of the one search);
+    ``centre_gate_px`` (level px): the turned and scaled search's global shift is looked for within
+    this of its prediction (the turns and scales take up what moves the frame's edges more than its
+    centre: the heading, the tilt and the altitude error), default ``gate_px``. (0,) and
+    (1,) (the defaults): the frame as rectified. Returns (rect points, map points) in level px and a
+    sentence on a failure ("" otherwise).
     """
+    if tuple(rotations_rad) == (0.0,) and tuple(scales) == (1.0,):
+        r_pts, m_pts, why, _ = _dense_one(rect, valid, ortho, level, rect_origin, gate_px, n_patches, patch_px, n_peaks=n_candidates)
+        return r_pts, m_pts, why
+    global_gate_px = gate_px if centre_gate_px is None else min(gate_px, centre_gate_px)
+    h, w = rect.shape
+    centre = ((w - 1) / 2.0, (h - 1) / 2.0)
+    turned = []
+    pool: list[tuple[float, int, tuple[float, float, float]]] = []
+    why = ""
+    hyps = [(a, sc) for sc in scales for a in rotations_rad]
+    for j, (a, sc) in enumerate(hyps):
+        M = cv2.getRotationMatrix2D(centre, math.degrees(a), sc)  # counter-clockwise on screen by a
+        rr = cv2.warpAffine(rect, M, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        vv = cv2.warpAffine(valid, M, (w, h), flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        vv[[0, -1], :] = 0  # the distance transform takes the image's edge for no edge:
+        vv[:, [0, -1]] = 0  # the frame turned into a corner must not reach it
+        turned.append((M, rr, vv))
+        _, _, why_j, cands = _dense_one(rr, vv, ortho, level, rect_origin, global_gate_px, n_patches, patch_px, cands_only=True)
+        why = why or why_j
+        pool += [(c[2], j, c) for c in cands]
+    if not pool:
+        return np.zeros((0, 2)), np.zeros((0, 2)), why
+    pool.sort(key=lambda t: (-t[0], t[1]))
+    # each candidate judged by its patches that agree on one affine map (a wrong shift's matches scatter),
+    # then the winner's patches looked for again where that map puts them (guided: a few px)
+    best: tuple[int, int, Optional[np.ndarray]] = (0, -1, None)
+    for _, j, c in pool[:n_candidates]:
+        M, rr, vv = turned[j]
+        r_pts, m_pts, _, _ = _dense_one(rr, vv, ortho, level, rect_origin, gate_px, n_patches, patch_px, given=[c])
+        n_ok, A = _affine_agreeing(r_pts, m_pts)
+        if n_ok > best[0]:
+            best = (n_ok, j, A)
+    n_ok, j, A = best
+    if A is None:
+        return np.zeros((0, 2)), np.zeros((0, 2)), ""
+    M, rr, vv = turned[j]
+    r_pts, m_pts, _, _ = _dense_one(rr, vv, ortho, level, rect_origin, gate_px, n_patches, patch_px, affine=A)
+    if len(r_pts) == 0:
+        return np.zeros((0, 2)), np.zeros((0, 2)), ""
+    Mi = cv2.invertAffineTransform(M)  # turned rect px -> rect px
+    local = r_pts - rect_origin
+    back = local @ Mi[:, :2].T + Mi[:, 2] + rect_origin
+    return back, m_pts, ""
+
+
+_DENSE_AGREE_PX = 3.0  # patches agreeing on an affine map: within this (level px) of it
+
+
+def _affine_agreeing(r_pts: np.ndarray, m_pts: np.ndarray) -> tuple[int, Optional[np.ndarray]]:
+    """How many of the correspondences (N, 2) -> (N, 2) agree (within ``_DENSE_AGREE_PX``) on one affine
+    map, by RANSAC, and that map (2, 3) refitted to them; (0, None) for fewer than 4 points or no fit."""
+    if len(r_pts) < 4:
+        return 0, None
+    A, mask = cv2.estimateAffine2D(r_pts, m_pts, method=cv2.RANSAC, ransacReprojThreshold=_DENSE_AGREE_PX, maxIters=2000, confidence=0.999)
+    if A is None or mask is None:
+        return 0, None
+    keep = mask.ravel().astype(bool)
+    if keep.sum() < 3:
+        return 0, None
+    A_ls, _ = cv2.estimateAffine2D(r_pts[keep], m_pts[keep], method=cv2.LMEDS)
+    return int(keep.sum()), (A_ls if A_ls is not None else A)
+
+
+def _dense_one(
+    rect: np.ndarray,
+    valid: np.ndarray,
+    ortho: OrthoMap,
+    level: int,
+    rect_origin: tuple[int, int],
+    gate_px: float,
+    n_patches: int = _DENSE_PATCHES,
+    patch_px: tuple[int, int] = _DENSE_PATCH_PX,
+    cands_only: bool = False,
+    given: Optional[list[tuple[float, float, float]]] = None,
+    n_peaks: int = _DENSE_CANDIDATES,
+    affine: Optional[np.ndarray] = None,
+) -> tuple[np.ndarray, np.ndarray, str, list[tuple[float, float, float]]]:
+    """:func:`_dense_matches` at one turn and scale: (rect points, map points, a sentence on a failure, the global
+    candidates (shift x, shift y, NCC)). ``cands_only``: stop after the global search; ``given``: skip it
+    and judge these candidates by their patches; ``n_peaks``: the global peaks kept; ``affine`` (2, 3):
+    guided, no global search: each patch is looked for within a few px of where this map of level px
+    (rect -> map) puts it."""
     empty = np.zeros((0, 2))
     ox, oy = rect_origin
     ok = (valid > 0).astype(np.uint8)
@@ -719,20 +858,26 @@ def _dense_matches(
     _, dmax, _, (cx, cy) = cv2.minMaxLoc(dist)
     half = int(dmax / math.sqrt(2.0)) - 1
     if half < 8:
-        return empty, empty, "the footprint is too small for the global shift"
-    tpl = _structure(rect_g)[cy - half : cy + half, cx - half : cx + half]
-    pred_x, pred_y = ox / k + cx - half, oy / k + cy - half  # the square's top-left, coarse-level px
-    r_g = gate_px / k
-    pad = int(math.ceil(r_g)) + 2 * half + 8
-    box_g = (int(pred_x) - pad, int(pred_y) - pad, int(pred_x) + pad, int(pred_y) + pad)
-    area_g, org_g = _map_structure(ortho, level + _DENSE_COARSE, box_g)
-    res, rx0, ry0 = _ncc(area_g, tpl, pred_x, pred_y, r_g, org_g)
-    if res is None:
-        return empty, empty, "the global search leaves the map"
-    cands = [(k * (x + rx0 - pred_x), k * (y + ry0 - pred_y), v) for x, y, v in _peaks(res, _DENSE_CANDIDATES, _DENSE_GLOBAL_EXCLUDE_PX)]
-    cands = [c for c in cands if c[2] >= _DENSE_GLOBAL_MIN_NCC]
-    if not cands:
-        return empty, empty, f"no global correlation peak (best {float(res.max()):.2f})"
+        return empty, empty, "the footprint is too small for the global shift", []
+    if given is None:
+        tpl = _structure(rect_g)[cy - half : cy + half, cx - half : cx + half]
+        pred_x, pred_y = ox / k + cx - half, oy / k + cy - half  # the square's top-left, coarse-level px
+        r_g = gate_px / k
+        pad = int(math.ceil(r_g)) + 2 * half + 8
+        box_g = (int(pred_x) - pad, int(pred_y) - pad, int(pred_x) + pad, int(pred_y) + pad)
+        area_g, org_g = _map_structure(ortho, level + _DENSE_COARSE, box_g)
+        res, rx0, ry0 = _ncc(area_g, tpl, pred_x, pred_y, r_g, org_g)
+        if res is None:
+            return empty, empty, "the global search leaves the map", []
+        peaks = _peaks(res, n_peaks, _DENSE_GLOBAL_EXCLUDE_PX)
+        cands = [(k * (x + rx0 - pred_x), k * (y + ry0 - pred_y), v) for x, y, v in peaks]
+        cands = [c for c in cands if c[2] >= _DENSE_GLOBAL_MIN_NCC]
+        if not cands:
+            return empty, empty, f"no global correlation peak (best {float(res.max()):.2f})", []
+        if cands_only:
+            return empty, empty, "", cands
+    else:
+        cands = given
     # patches: a grid of non-overlapping squares, fully valid and textured; larger where the footprint allows
     # (a 48-64 px patch of the gradient is far more often right across a change of season than a 24 px one)
     s_r = _structure(rect)
@@ -747,15 +892,27 @@ def _dense_matches(
         for u in range(0, rect.shape[1] - P + 1, P)
         if inside[v + P // 2, u + P // 2] and float(s_r[v : v + P, u : u + P].std()) >= 0.3 * texture
     ]
-    reach = int(math.ceil(max(abs(cd[0]) for cd in cands) + max(abs(cd[1]) for cd in cands))) + k + 4 + P
-    reach += int(_DENSE_ROT_ALLOW * math.hypot(*rect.shape))
+    if affine is not None:  # guided: the shift of each patch from the map given
+        cands = [(0.0, 0.0, 1.0)]
+        hh, ww = rect.shape
+        box = np.array([[ox, oy], [ox + ww, oy], [ox, oy + hh], [ox + ww, oy + hh]], float)
+        moved = box @ affine[:, :2].T + affine[:, 2] - box
+        reach = int(math.ceil(np.abs(moved).max())) + k + 4 + P
+    else:
+        reach = int(math.ceil(max(abs(cd[0]) for cd in cands) + max(abs(cd[1]) for cd in cands))) + k + 4 + P
+        reach += int(_DENSE_ROT_ALLOW * math.hypot(*rect.shape))
     area, org = _map_structure(ortho, level, (ox - reach, oy - reach, ox + rect.shape[1] + reach, oy + rect.shape[0] + reach))
     best: tuple[list, list] = ([], [])
     for sx, sy, _ in cands:
         r_pts, m_pts = [], []
         for u, v in grid:
-            radius = k + 2.0 + _DENSE_ROT_ALLOW * math.hypot(u + c - ccx, v + c - ccy)
-            res, rx0, ry0 = _ncc(area, s_r[v : v + P, u : u + P], ox + u + sx, oy + v + sy, radius, org)
+            if affine is not None:
+                q = affine[:, :2] @ np.array([ox + u + c, oy + v + c]) + affine[:, 2]
+                radius = k + 2.0
+                res, rx0, ry0 = _ncc(area, s_r[v : v + P, u : u + P], float(q[0]) - c, float(q[1]) - c, radius, org)
+            else:
+                radius = k + 2.0 + _DENSE_ROT_ALLOW * math.hypot(u + c - ccx, v + c - ccy)
+                res, rx0, ry0 = _ncc(area, s_r[v : v + P, u : u + P], ox + u + sx, oy + v + sy, radius, org)
             if res is None:
                 continue
             pk = _peaks(res, 2, 2)
@@ -765,7 +922,7 @@ def _dense_matches(
             m_pts.append((pk[0][0] + rx0 + c, pk[0][1] + ry0 + c))
         if len(r_pts) > len(best[0]):
             best = (r_pts, m_pts)
-    return np.array(best[0], float).reshape(-1, 2), np.array(best[1], float).reshape(-1, 2), ""
+    return np.array(best[0], float).reshape(-1, 2), np.array(best[1], float).reshape(-1, 2), "", cands
 
 
 # --- the homography fit ---------------------------------------------------------------------
@@ -1037,6 +1194,9 @@ def register(
     max_rect_area_px: int = 250_000,
     dense_patches: int = _DENSE_PATCHES,
     dense_min_patch_px: int = _DENSE_PATCH_PX[0],
+    dense_turn_deg: float = 0.0,
+    dense_scale_max: float = 1.0,
+    dense_candidates: int = _DENSE_CANDIDATES,
 ) -> Registration:
     """Register a frame (H, W, 3) uint8 RGB (or (H, W) grey) to the map inside ``window``.
 
@@ -1056,8 +1216,12 @@ def register(
     ``ransac_px`` of that fit are refitted once. ``min_inliers`` defaults to 15 (keypoints) or
     10 (dense). ``ratio`` (Lowe's test), ``max_features`` (the frame's keypoints) and
     ``max_map_features`` (the map's strongest, in the footprint grown by the gate) concern
-    keypoints only; ``dense_patches`` (about this many patches over the footprint) and
-    ``dense_min_patch_px`` (their smallest side, rectified px) the dense matcher only. A window
+    keypoints only; ``dense_patches`` (about this many patches over the footprint),
+    ``dense_min_patch_px`` (their smallest side, rectified px) and ``dense_turn_deg`` (the rectified
+    frame is also tried turned by up to this much, in 3 deg steps, against the telemetry's heading
+    error; 0: not turned), ``dense_scale_max`` (... and scaled by 1.07^k within [1 / this, this]
+    against an altitude or tilt error; 1: not scaled) and ``dense_candidates`` (the global
+    correlation peaks, over all turns and scales, judged by their patches) the dense matcher only. A window
     with a ``camera_prior`` (relief: :func:`predict_window` on a DEM that is not flat) is
     orthorectified through the map's DEM instead of the prior's plane; RANSAC then picks the
     inliers in the orthorectified grid, and the homography fitted to them is a local
@@ -1074,6 +1238,11 @@ def register(
         raise ValueError(f"min_inliers must be >= 5 (an 8-parameter fit with residuals), got {min_inliers}")
     if dense_patches < 1 or not (8 <= dense_min_patch_px <= 256):
         raise ValueError(f"dense_patches must be >= 1 and dense_min_patch_px in [8, 256], got {dense_patches}, {dense_min_patch_px}")
+    if not (0.0 <= dense_turn_deg <= 45.0 and 1.0 <= dense_scale_max <= 2.0 and 1 <= dense_candidates <= 100):
+        raise ValueError(
+            f"dense_turn_deg must be in [0, 45] deg, dense_scale_max in [1, 2], dense_candidates in [1, 100], "
+            f"got {dense_turn_deg}, {dense_scale_max}, {dense_candidates}"
+        )
     if max_features < 1 or max_map_features < 1 or max_rect_area_px < _MIN_WINDOW_PX**2:
         raise ValueError(
             f"max_features, max_map_features must be >= 1 and max_rect_area_px >= {_MIN_WINDOW_PX**2}, "
@@ -1149,6 +1318,10 @@ def register(
             gate / f,
             dense_patches,
             (dense_min_patch_px, max(dense_min_patch_px, _DENSE_PATCH_PX[1])),
+            _turns_rad(dense_turn_deg),
+            _scales(dense_scale_max),
+            dense_candidates,
+            None if window.centre_margin_px is None else (window.centre_margin_px + 2.0 * ransac_px) / f,
         )
         if why:
             return _fail(RegStatus.TOO_FEW_MATCHES, why)
