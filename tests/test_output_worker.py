@@ -267,3 +267,24 @@ def test_the_two_plots_drawn_at_once_are_plot_runs_and_a_failure_in_the_copy_is_
     with pytest.raises(RuntimeError, match="drawing convergence.png failed"):
         _plot_both(cols, list(FILTERS), tmp_path / "bad", "t")
     assert (tmp_path / "bad" / "estimates.png").is_file()
+
+
+def test_the_frames_queued_by_one_pickler_are_each_frames_own_pickle():
+    """OutputWorker.send pickles every frame with one Pickler into one buffer: the bytes are those of
+    _frame (one pickle per frame, arrays by value); a payload that does not pickle leaves the frames
+    before it whole and is refused."""
+    from sim.output.output_worker import _frame
+
+    w = OutputWorker(recording=False, plots=False)
+    try:
+        a = np.arange(6.0).reshape(2, 3)
+        calls = [("call", ("log_uav", (0.5, a, a.T, 13.0), {})), ("call", ("log_event", (1.0, "x"), {"level": "INFO"})), ("flush", None)]
+        for op, payload in calls:
+            w.send(op, payload)
+        expect = b"".join(_frame(op, payload) for op, payload in calls)
+        assert w._buf.getvalue() == expect
+        with pytest.raises(Exception):
+            w.send("call", ("log_event", (lambda: 0,), {}))
+        assert w._buf.getvalue() == expect
+    finally:
+        w.close()

@@ -61,6 +61,9 @@ class _Pickler(pickle.Pickler):
         return NotImplemented
 
 
+_NO_LENGTH = b"\0" * _LEN.size  # a frame's length, written once its pickle is
+
+
 def _frame(op: str, payload) -> bytes:
     f = io.BytesIO()
     f.write(b"\0" * _LEN.size)
@@ -97,7 +100,10 @@ class OutputWorker:
             fcntl.fcntl(self._proc.stdin.fileno(), fcntl.F_SETPIPE_SZ, _PIPE_BYTES)
         except (ImportError, AttributeError, OSError):  # not Linux, or above /proc/sys/fs/pipe-max-size
             pass
-        self._buf = bytearray()
+        # The frames not yet written, pickled by one Pickler into one buffer (its memo cleared after
+        # each frame, so that each is a pickle of its own: the same bytes as _frame's)
+        self._buf = io.BytesIO()
+        self._pickler = _Pickler(self._buf, protocol=pickle.HIGHEST_PROTOCOL)
         self._rbuf = bytearray()  # the child's replies read so far (whole frames are taken from it)
         self._dirs: list[Path] = []  # the folders the child writes into (a full disk there ends the wait)
         self._pending = 0  # requests sent whose reply has not been read
@@ -108,19 +114,34 @@ class OutputWorker:
         """Queue one frame (pickled now, so later changes to the arguments do not reach it)."""
         if self._closed:
             raise OutputWorkerError("the output worker is closed")
-        self._buf += _frame(op, payload)
-        if now or len(self._buf) >= _FLUSH_BYTES:
+        f = self._buf
+        start = f.tell()
+        f.write(_NO_LENGTH)
+        try:
+            self._pickler.dump((op, payload))
+        except BaseException:  # (an argument that does not pickle): the frames before it stay whole
+            f.seek(start)
+            f.truncate()
+            raise
+        finally:
+            self._pickler.clear_memo()
+        end = f.tell()
+        with f.getbuffer() as view:
+            view[start : start + _LEN.size] = _LEN.pack(end - start - _LEN.size)
+        if now or end >= _FLUSH_BYTES:
             self._write()
 
     def _write(self) -> None:
-        if not self._buf:
+        if not self._buf.tell():
             return
         try:
-            self._proc.stdin.write(self._buf)
+            with self._buf.getbuffer() as view:
+                self._proc.stdin.write(view)
             self._proc.stdin.flush()
         except (BrokenPipeError, OSError):
             raise self._failure("the output worker exited early") from None
-        self._buf = bytearray()
+        self._buf.seek(0)
+        self._buf.truncate()
 
     def request(self, op: str, payload=None) -> None:
         """Send ``op``; its reply is read by :meth:`wait`."""
@@ -250,6 +271,7 @@ class RemoteRecorder:
         self._closed = False
         self._image_every_n = int(image_every_n)
         self._images_seen = 0  # the child's Recorder counts the same images (stores_image, log_camera)
+        self._orbit_key: tuple | None = None  # the last circle sent (log_orbit)
         worker.send("open", (str(self.path), kwargs))
 
     def _call(self, name: str, args, kwargs) -> None:
@@ -290,8 +312,14 @@ class RemoteRecorder:
     def log_estimates(self, *args, **kwargs) -> None:
         self._call("log_estimates", args, kwargs)
 
-    def log_orbit(self, *args, **kwargs) -> None:
-        self._call("log_orbit", args, kwargs)
+    def log_orbit(self, t_s, center_ne_m, radius_m, altitude_m, n_points: int = 73) -> None:
+        """Sent only when the circle changed: the child's Recorder would drop it (its key is the same)."""
+        c = np.asarray(center_ne_m, dtype=float).reshape(2)
+        key = (float(c[0]), float(c[1]), float(radius_m), float(altitude_m), int(n_points))
+        if key == self._orbit_key:
+            return
+        self._orbit_key = key
+        self._call("log_orbit", (t_s, center_ne_m, radius_m, altitude_m, n_points), {})
 
     def log_event(self, *args, **kwargs) -> None:
         self._call("log_event", args, kwargs)
