@@ -288,3 +288,37 @@ def test_the_frames_queued_by_one_pickler_are_each_frames_own_pickle():
         assert w._buf.getvalue() == expect
     finally:
         w.close()
+
+
+def test_an_interrupt_while_a_frame_is_queued_leaves_no_half_frame():
+    """Ctrl-C can land anywhere in OutputWorker.send: in the pickling, or after it and before the
+    frame's length is written. The buffer keeps whole frames only (a frame of length 0 made the child
+    fail with 'Ran out of input' when the interrupted run then closed its recording)."""
+    import io
+
+    from sim.output.output_worker import _Pickler, _frame
+
+    class Interrupting(io.BytesIO):
+        armed = False
+
+        def getbuffer(self):  # where the length is written, after the pickle
+            if self.armed:
+                self.armed = False
+                raise KeyboardInterrupt
+            return super().getbuffer()
+
+    w = OutputWorker(recording=False, plots=False)
+    try:
+        w._buf = Interrupting()
+        w._pickler = _Pickler(w._buf, protocol=pickle.HIGHEST_PROTOCOL)
+        w.send("flush", None)
+        whole = w._buf.getvalue()
+        assert whole == _frame("flush", None)
+        w._buf.armed = True
+        with pytest.raises(KeyboardInterrupt):
+            w.send("call", ("log_event", (1.0, "x"), {}))
+        assert w._buf.getvalue() == whole
+        w.send("flush", None)  # and the stream goes on
+        assert w._buf.getvalue() == whole + _frame("flush", None)
+    finally:
+        w.close()

@@ -116,18 +116,18 @@ class OutputWorker:
             raise OutputWorkerError("the output worker is closed")
         f = self._buf
         start = f.tell()
-        f.write(_NO_LENGTH)
         try:
+            f.write(_NO_LENGTH)
             self._pickler.dump((op, payload))
-        except BaseException:  # (an argument that does not pickle): the frames before it stay whole
+            end = f.tell()
+            with f.getbuffer() as view:
+                view[start : start + _LEN.size] = _LEN.pack(end - start - _LEN.size)
+        except BaseException:  # an argument that does not pickle, or Ctrl-C part-way: no half frame is left
             f.seek(start)
             f.truncate()
             raise
         finally:
             self._pickler.clear_memo()
-        end = f.tell()
-        with f.getbuffer() as view:
-            view[start : start + _LEN.size] = _LEN.pack(end - start - _LEN.size)
         if now or end >= _FLUSH_BYTES:
             self._write()
 
