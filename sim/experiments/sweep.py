@@ -419,10 +419,6 @@ def local_cluster(workers: int):
             "distributed.admin.tick.interval": "1s",
             "distributed.admin.system-monitor.interval": "5s",
             "distributed.worker.memory.monitor-interval": "1s",
-            # every task goes to a worker when submitted (work stealing evens them out), rather than
-            # being queued at the scheduler until a worker is free: a worker then starts its next run
-            # without a round trip to the scheduler (~2 % of a 40-run sweep of 30 s runs)
-            "distributed.scheduler.worker-saturation": float("inf"),
         }
     ):
         with _workers_ignore_sigint(method) as interrupted:
