@@ -32,35 +32,30 @@ from pathlib import Path
 
 import numpy as np
 
+REGISTERED_POSE = "localization.registered_pose=true"
+DROP = "localization.registration.unregistered=drop"
+
+
+def _registered(name: str, *overrides: str) -> tuple:
+    """The ``registered_pose`` flight ``name`` (the registered pose for every estimator, with
+    ``overrides``) and its ``unregistered: drop`` twin ``name_drop``; true_average is the method."""
+    return (
+        (name, (REGISTERED_POSE, *overrides), {name: "true_average"}),
+        (f"{name}_drop", (REGISTERED_POSE, *overrides, DROP), {f"{name}_drop": "true_average"}),
+    )
+
+
+AS_IS = ("as_is", (), {"thesis": "true_average", "map_registration": "map_registration"})
+
 # case -> (scenario, flights: (flight name, overrides, {method: estimator}))
 CASES = {
-    "kestrel_2005_map": (
-        "kestrel_2005_map",
-        (
-            ("as_is", (), {"thesis": "true_average", "map_registration": "map_registration"}),
-            ("registered_pose", ("localization.registered_pose=true",), {"registered_pose": "true_average"}),
-            (
-                "registered_pose_drop",
-                ("localization.registered_pose=true", "localization.registration.unregistered=drop"),
-                {"registered_pose_drop": "true_average"},
-            ),
-        ),
-    ),
+    "kestrel_2005_map": ("kestrel_2005_map", (AS_IS, *_registered("registered_pose"))),
     "hilly_map": (
         "hilly_map",
         (
-            ("as_is", (), {"thesis": "true_average", "map_registration": "map_registration"}),
+            AS_IS,
             ("terrain", ("localization.ground=terrain",), {"terrain": "true_average"}),
-            (
-                "registered_pose_terrain",
-                ("localization.registered_pose=true", "localization.ground=terrain"),
-                {"registered_pose_terrain": "true_average"},
-            ),
-            (
-                "registered_pose_terrain_drop",
-                ("localization.registered_pose=true", "localization.ground=terrain", "localization.registration.unregistered=drop"),
-                {"registered_pose_terrain_drop": "true_average"},
-            ),
+            *_registered("registered_pose_terrain", "localization.ground=terrain"),
         ),
     ),
 }

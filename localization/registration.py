@@ -28,7 +28,7 @@ See docs/registration.md.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import Enum
 from typing import Any, Optional
 
@@ -726,15 +726,24 @@ def _map_structure(ortho: OrthoMap, level: int, box: tuple[int, int, int, int]) 
     return _structure(g[y0:y1, x0:x1]), (x0, y0)
 
 
+@dataclass(frozen=True)
+class _DenseSearch:
+    """Where the dense matcher looks and with what patches: the map ``ortho`` at pyramid ``level``, the
+    rectified frame's pixel (0, 0) at level px ``rect_origin``, the global shift within ``gate_px``
+    (level px) of its prediction, about ``n_patches`` patches of a side within ``patch_px`` (min, max)."""
+
+    ortho: OrthoMap
+    level: int
+    rect_origin: tuple[int, int]
+    gate_px: float
+    n_patches: int = _DENSE_PATCHES
+    patch_px: tuple[int, int] = _DENSE_PATCH_PX
+
+
 def _dense_matches(
     rect: np.ndarray,
     valid: np.ndarray,
-    ortho: OrthoMap,
-    level: int,
-    rect_origin: tuple[int, int],
-    gate_px: float,
-    n_patches: int = _DENSE_PATCHES,
-    patch_px: tuple[int, int] = _DENSE_PATCH_PX,
+    search: _DenseSearch,
     rotations_rad: tuple[float, ...] = (0.0,),
     scales: tuple[float, ...] = (1.0,),
     n_candidates: int = _DENSE_CANDIDATES,
@@ -742,12 +751,13 @@ def _dense_matches(
 ) -> tuple[np.ndarray, np.ndarray, str]:
     """Patch correspondences between the rectified frame and the map at pyramid ``level``.
 
-    ``rect`` (h, w) grey with its ``valid`` mask, its pixel (0, 0) at level px ``rect_origin``. First
-    candidate global shifts: the best peaks of the frame's largest valid centred square correlated
-    with the map within ``gate_px`` (level px), ``_DENSE_COARSE`` levels coarser. Then, for each
-    candidate, every textured patch within a few px (plus the rotation allowance) of its shifted
-    place; the candidate with the most patch matches wins (a wrong shift finds few). The patch side
-    is chosen for about ``n_patches`` patches over the footprint, within ``patch_px`` (min, max).
+    ``rect`` (h, w) grey with its ``valid`` mask; ``search`` (:class:`_DenseSearch`): the map, the level,
+    where ``rect`` lies on it, the gate and the patches. First candidate global shifts: the best peaks
+    of the frame's largest valid centred square correlated with the map within ``gate_px`` (level
+    px), ``_DENSE_COARSE`` levels coarser. Then, for each candidate, every textured patch within a few
+    px (plus the rotation allowance) of its shifted place; the candidate with the most patch matches
+    wins (a wrong shift finds few). The patch side is chosen for about ``n_patches`` patches over the
+    footprint, within ``patch_px`` (min, max).
 
     ``rotations_rad``: the rectified frame turned about its centre by each of these angles (the
     telemetry's heading and attitude error turn the rectified frame against the map, and a turn of a
@@ -765,9 +775,9 @@ def _dense_matches(
     sentence on a failure ("" otherwise).
     """
     if tuple(rotations_rad) == (0.0,) and tuple(scales) == (1.0,):
-        r_pts, m_pts, why, _ = _dense_one(rect, valid, ortho, level, rect_origin, gate_px, n_patches, patch_px, n_peaks=n_candidates)
+        r_pts, m_pts, why, _ = _dense_one(rect, valid, search, n_peaks=n_candidates)
         return r_pts, m_pts, why
-    global_gate_px = gate_px if centre_gate_px is None else min(gate_px, centre_gate_px)
+    global_search = search if centre_gate_px is None else replace(search, gate_px=min(search.gate_px, centre_gate_px))
     h, w = rect.shape
     centre = ((w - 1) / 2.0, (h - 1) / 2.0)
     turned = []
@@ -781,7 +791,7 @@ def _dense_matches(
         vv[[0, -1], :] = 0  # the distance transform takes the image's edge for no edge:
         vv[:, [0, -1]] = 0  # the frame turned into a corner must not reach it
         turned.append((M, rr, vv))
-        _, _, why_j, cands = _dense_one(rr, vv, ortho, level, rect_origin, global_gate_px, n_patches, patch_px, cands_only=True)
+        _, _, why_j, cands = _dense_one(rr, vv, global_search, cands_only=True)
         why = why or why_j
         pool += [(c[2], j, c) for c in cands]
     if not pool:
@@ -792,7 +802,7 @@ def _dense_matches(
     best: tuple[int, int, Optional[np.ndarray]] = (0, -1, None)
     for _, j, c in pool[:n_candidates]:
         M, rr, vv = turned[j]
-        r_pts, m_pts, _, _ = _dense_one(rr, vv, ortho, level, rect_origin, gate_px, n_patches, patch_px, given=[c])
+        r_pts, m_pts, _, _ = _dense_one(rr, vv, search, given=[c])
         n_ok, A = _affine_agreeing(r_pts, m_pts)
         if n_ok > best[0]:
             best = (n_ok, j, A)
@@ -800,12 +810,12 @@ def _dense_matches(
     if A is None:
         return np.zeros((0, 2)), np.zeros((0, 2)), ""
     M, rr, vv = turned[j]
-    r_pts, m_pts, _, _ = _dense_one(rr, vv, ortho, level, rect_origin, gate_px, n_patches, patch_px, affine=A)
+    r_pts, m_pts, _, _ = _dense_one(rr, vv, search, affine=A)
     if len(r_pts) == 0:
         return np.zeros((0, 2)), np.zeros((0, 2)), ""
     Mi = cv2.invertAffineTransform(M)  # turned rect px -> rect px
-    local = r_pts - rect_origin
-    back = local @ Mi[:, :2].T + Mi[:, 2] + rect_origin
+    local = r_pts - search.rect_origin
+    back = local @ Mi[:, :2].T + Mi[:, 2] + search.rect_origin
     return back, m_pts, ""
 
 
@@ -830,12 +840,7 @@ def _affine_agreeing(r_pts: np.ndarray, m_pts: np.ndarray) -> tuple[int, Optiona
 def _dense_one(
     rect: np.ndarray,
     valid: np.ndarray,
-    ortho: OrthoMap,
-    level: int,
-    rect_origin: tuple[int, int],
-    gate_px: float,
-    n_patches: int = _DENSE_PATCHES,
-    patch_px: tuple[int, int] = _DENSE_PATCH_PX,
+    search: _DenseSearch,
     cands_only: bool = False,
     given: Optional[list[tuple[float, float, float]]] = None,
     n_peaks: int = _DENSE_CANDIDATES,
@@ -847,7 +852,8 @@ def _dense_one(
     guided, no global search: each patch is looked for within a few px of where this map of level px
     (rect -> map) puts it."""
     empty = np.zeros((0, 2))
-    ox, oy = rect_origin
+    ortho, level, gate_px, n_patches, patch_px = search.ortho, search.level, search.gate_px, search.n_patches, search.patch_px
+    ox, oy = search.rect_origin
     ok = (valid > 0).astype(np.uint8)
     # coarse: pyrDown keeps the even pixels, so coarse px a is rect px k a
     k = 2**_DENSE_COARSE
@@ -1309,15 +1315,11 @@ def register(
         valid = cv2.warpPerspective(np.full(gray.shape, 255, np.uint8), H_rect, size, flags=cv2.INTER_NEAREST)
     valid = cv2.erode(valid, np.ones((9, 9), np.uint8))  # keypoints whose patch crosses the frame's edge are not the map's
     if features == "dense":
+        patch_px = (dense_min_patch_px, max(dense_min_patch_px, _DENSE_PATCH_PX[1]))
         r_pts, m_pts, why = _dense_matches(
             rect,
             valid,
-            ortho,
-            level,
-            (lx0, ly0),
-            gate / f,
-            dense_patches,
-            (dense_min_patch_px, max(dense_min_patch_px, _DENSE_PATCH_PX[1])),
+            _DenseSearch(ortho, level, (lx0, ly0), gate / f, dense_patches, patch_px),
             _turns_rad(dense_turn_deg),
             _scales(dense_scale_max),
             dense_candidates,
