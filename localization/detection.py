@@ -269,9 +269,14 @@ def detect_in_mask(
         if cw * ch < config.min_area_px:
             continue  # area <= bounding-box area
         roi = mask[gy - y0 : gy - y0 + ch, gx - x0 : gx - x0 + cw]
-        comp = np.zeros((ch, cw), np.uint8)
-        cv2.drawContours(comp, [contour], -1, 255, thickness=cv2.FILLED, offset=(-gx, -gy))
-        cv2.bitwise_and(comp, roi, dst=comp)
+        if len(contours) == 1:
+            # the only outer contour: every red pixel lies inside it and every pixel of its box inside
+            # it is red or a hole's, so "filled contour AND mask" is the box's mask itself
+            comp = roi
+        else:
+            comp = np.zeros((ch, cw), np.uint8)
+            cv2.drawContours(comp, [contour], -1, 255, thickness=cv2.FILLED, offset=(-gx, -gy))
+            cv2.bitwise_and(comp, roi, dst=comp)
         m = cv2.moments(comp, binaryImage=True)
         area = int(round(m["m00"]))
         if area < config.min_area_px or area > config.max_area_px:

@@ -235,3 +235,38 @@ def test_moving_average_buffer_equals_a_deque_of_the_samples(kw):
         assert ma.estimate.tobytes() == (total / len(ref)).tobytes()
         if len(ref) >= 2:
             assert ma.covariance.tobytes() == (np.cov(np.asarray(ref), rowvar=False) / len(ref)).tobytes()
+
+
+def test_a_single_outer_contour_gives_the_moments_of_its_filled_contour():
+    """detect_in_mask takes a lone outer contour's box of the mask as its component (no fill, no AND):
+    the same detection, field for field, as when a second, rejected blob far away makes it fill and AND
+    the contour. Blobs with holes and islands in the holes included (they count in both)."""
+    import cv2
+
+    from localization.detection import DetectorConfig, detect_in_mask
+
+    cfg = DetectorConfig(min_area_px=20)
+    rng = np.random.default_rng(13)
+    found = 0
+    for _ in range(300):
+        mask = np.zeros((90, 120), np.uint8)
+        c = rng.uniform(25, 45, 2)
+        r = rng.uniform(6, 18)
+        ang = np.sort(rng.uniform(0, 2 * np.pi, int(rng.integers(3, 9))))
+        poly = np.column_stack([c[0] + r * np.cos(ang), c[1] + r * np.sin(ang)]).round().astype(np.int32)
+        cv2.fillPoly(mask, [poly], 255)
+        if rng.random() < 0.5:  # a hole, and sometimes an island inside it
+            cv2.circle(mask, tuple(int(v) for v in c), int(r / 2.5), 0, -1)
+            if rng.random() < 0.5:
+                cv2.circle(mask, tuple(int(v) for v in c), 1, 255, -1)
+        lone = detect_in_mask(mask, cfg)
+        two = mask.copy()
+        two[80:84, 110:114] = 255  # 16 px < min_area_px: rejected, but a second outer contour
+        ref = detect_in_mask(two, cfg)
+        assert (lone is None) == (ref is None)
+        if lone is not None:
+            found += 1
+            assert lone.pixel_xy.tobytes() == ref.pixel_xy.tobytes()
+            assert (lone.area_px, lone.confidence, lone.bbox, lone.aspect_ratio, lone.fill_ratio) == (
+                ref.area_px, ref.confidence, ref.bbox, ref.aspect_ratio, ref.fill_ratio)  # one tuple each side # fmt: skip
+    assert found > 100

@@ -25,6 +25,7 @@ station's border rule would accept it.
 
 from __future__ import annotations
 
+import math
 from typing import Optional
 
 import numpy as np
@@ -96,6 +97,7 @@ class SceneRaycaster:
         # every object's box at once (M, 3), for one vectorised slab test per query
         self._lo = np.array([o[0] for o in self._objects], float).reshape(-1, 3)
         self._hi = np.array([o[1] for o in self._objects], float).reshape(-1, 3)
+        self._boxes = list(zip(self._lo.tolist(), self._hi.tolist()))  # the same boxes as floats
 
     # -- public --
     def visible(self, camera_ned_m, points_ned_m) -> np.ndarray:
@@ -104,6 +106,10 @@ class SceneRaycaster:
         pts = np.atleast_2d(np.asarray(points_ned_m, float))
         if pts.shape[-1] != 3:
             raise ValueError(f"points_ned_m must be (K, 3), got {pts.shape}")
+        if len(pts) <= 8 and self._flat_height_m is not None:  # the analytic camera's cloth, every frame
+            few = self._visible_few_flat(cam.tolist(), pts.tolist())
+            if few is not None:
+                return few
         out = np.empty(len(pts), bool)
         for s in range(0, len(pts), _CHUNK):
             p = pts[s : s + _CHUNK]
@@ -116,6 +122,31 @@ class SceneRaycaster:
                 vis[idx] = ~self._objects_block(cam, p[idx], t_end[idx])
             out[s : s + _CHUNK] = vis
         return out
+
+    def _visible_few_flat(self, cam: list, pts: list) -> Optional[np.ndarray]:
+        """:meth:`visible` of a few points over flat terrain in floats, the same operations in the same
+        order (the ends of each segment against the plane, then the near-box prefilter of
+        :meth:`_objects_block`); None (the vectorised path) when an object box is near the segments
+        or a point is not finite."""
+        c0, c1, c2 = cam
+        if not (all(map(math.isfinite, cam)) and all(math.isfinite(v) for p in pts for v in p)):
+            return None
+        tol, flat = self.end_tolerance_m, self._flat_height_m
+        vis, ends = [], []
+        for n, e, d in pts:
+            d0, d1, d2 = n - c0, e - c1, d - c2
+            t_end = min(max(1.0 - tol / max(math.sqrt(d0 * d0 + d1 * d1 + d2 * d2), 1e-12), 0.0), 1.0)
+            ok = not (min(-c2, -(c2 + t_end * d2)) - flat < 0.0)
+            vis.append(ok)
+            if ok:
+                ends.append((n, e, d))
+        if self._objects and ends:
+            lo = [min(c, min(p[i] for p in ends)) - _NEAR_M for i, c in enumerate(cam)]
+            hi = [max(c, max(p[i] for p in ends)) + _NEAR_M for i, c in enumerate(cam)]
+            for blo, bhi in self._boxes:
+                if blo[0] <= hi[0] and blo[1] <= hi[1] and blo[2] <= hi[2] and bhi[0] >= lo[0] and bhi[1] >= lo[1] and bhi[2] >= lo[2]:
+                    return None  # a box the segments may meet: the slab and triangle tests
+        return np.array(vis, bool)
 
     def terrain_clearance_m(self, camera_ned_m, points_ned_m) -> np.ndarray:
         """(K,) lowest height of each segment above the terrain (negative: it passes under the ground)."""

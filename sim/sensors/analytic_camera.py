@@ -32,6 +32,7 @@ from localization.geometry import (
     CameraIntrinsics,
     MountGeometry,
     R_cam_from_ned,
+    _cos_sin_1,
     camera_center_ned,
     project_pose,
 )
@@ -107,6 +108,10 @@ class AnalyticCamera:
             if not (proj.in_front.all() and raster_detectable(corners_px, self.detector_config)):
                 self.dropped["detector_limits"] += 1
                 return False
+        return self._visible(camera_ned_m, t_s)
+
+    def _visible(self, camera_ned_m, t_s: float) -> bool:
+        """Not hidden by the scene (at least 3 of the centre and corners seen); logs occlusion changes."""
         if self.raycaster is not None:
             pts = self._ray_points()
             hidden = int(self.raycaster.visible(camera_ned_m, pts).sum()) < min(3, len(pts))
@@ -149,6 +154,42 @@ class AnalyticCamera:
         # the pose's rotation and camera centre, once (shared by both projections); the true camera's
         # attitude includes the mount misalignment
         att = self._att(state)
+        if self.distorter is not None:  # the lens model works on arrays: the vectorised chain
+            return self._capture_arrays(t_s, state, att, gimbal_actual_rad)
+        pos = getattr(state, "pos_ned_floats", None)  # (an AircraftState's; any state with pos_ned_m works)
+        if pos is None:
+            pos = np.asarray(state.pos_ned_m, float).tolist()
+        R, centre = _pose_1(np.asarray(att, float).tolist(), np.asarray(gimbal_actual_rad, float).tolist(), pos, self.mount)
+        px = self._pixel_1(R, centre)
+        if px is not None and not self._detectable_1(R, centre, t_s):
+            px = None
+        R_ned_from_cam = np.array(R).T
+        return Frame(t_s, None, px, np.array(centre), R_ned_from_cam, np.array(state.pos_ned_m, float), np.array(state.euler_rad, float))
+
+    def _pixel_1(self, R, centre) -> Optional[np.ndarray]:
+        """:meth:`_pixel` of one pose in floats (:func:`_project_1`)."""
+        intr = self.intrinsics
+        (pt,) = _project_1((self.target_ned_m.tolist(),), R, centre, intr)
+        x, y, z = pt
+        if not (z > 0.0 and 0 <= x < intr.width_px and 0 <= y < intr.height_px):
+            return None
+        # Like the segmentation's border rejection: the whole cloth must be inside the image.
+        half_px = intr.fx_px * self.target_size_m / (2.0 * max(z, 1e-6)) + 1.0
+        if not (half_px <= x <= intr.width_px - 1 - half_px and half_px <= y <= intr.height_px - 1 - half_px):
+            return None
+        return np.array((x, y)) + self.rng.normal(0.0, self.pixel_noise_px, 2)
+
+    def _detectable_1(self, R, centre, t_s: float) -> bool:
+        """:meth:`_detectable` of one pose in floats."""
+        if self.corners_ned_m is not None and self.detector_config is not None:
+            pts = _project_1(self.corners_ned_m.tolist(), R, centre, self.intrinsics)
+            if not (all(z > 0.0 for _, _, z in pts) and raster_detectable([(x, y) for x, y, _ in pts], self.detector_config)):
+                self.dropped["detector_limits"] += 1
+                return False
+        return self._visible(centre, t_s)
+
+    def _capture_arrays(self, t_s: float, state, att, gimbal_actual_rad) -> Frame:
+        """The capture through the vectorised chain (:mod:`localization.geometry`): with a lens model."""
         p_cc = camera_center_ned(state.pos_ned_m, att, gimbal_actual_rad, self.mount)
         R_ci = R_cam_from_ned(att, gimbal_actual_rad)
         centre, R = p_cc[0], R_ci[0].T
@@ -172,17 +213,23 @@ def raster_detectable(corners_px, config, margin_px: int = 6) -> bool:
     """
     from localization.detection import detect_in_mask
 
-    poly = np.asarray(corners_px, float).reshape(-1, 2)
-    if not np.isfinite(poly).all():
+    pts = np.asarray(corners_px, float).reshape(-1, 2).tolist()
+    if not all(math.isfinite(v) for p in pts for v in p):
         return False
-    lo = np.floor(poly.min(axis=0)).astype(int) - margin_px
-    size = np.ceil(poly.max(axis=0)).astype(int) + margin_px - lo + 1
-    if size.prod() > 4 * config.max_area_px + 10_000:  # far larger than any accepted blob
+    xs, ys = [p[0] for p in pts], [p[1] for p in pts]
+    # (floor, ceil of finite floats: numpy's np.floor(...).astype(int), in Python ints)
+    lo_x, lo_y = math.floor(min(xs)) - margin_px, math.floor(min(ys)) - margin_px
+    w, h = math.ceil(max(xs)) + margin_px - lo_x + 1, math.ceil(max(ys)) + margin_px - lo_y + 1
+    if w * h > 4 * config.max_area_px + 10_000:  # far larger than any accepted blob
         return False
     # The pure-red cloth on black: the detector's colour threshold of that RGB patch is exactly the
     # rasterised polygon (red (255, 0, 0) is HSV (0, 255, 255), inside the default red band; black is
     # rejected by value), so the mask is rasterised directly and the detector runs from its mask on.
-    return detect_in_mask(pixel_centre_mask(poly - lo, (int(size[1]), int(size[0]))), config) is not None
+    local = [(x - lo_x, y - lo_y) for x, y in pts]
+    mask = _runs_mask_pts(local, h, w)
+    if mask is None:
+        mask = pixel_centre_mask(np.array(local), (h, w))
+    return detect_in_mask(mask, config) is not None
 
 
 def pixel_centre_mask(poly_px, shape_hw) -> np.ndarray:
@@ -226,6 +273,11 @@ def _runs_mask(poly: np.ndarray, h: int, w: int) -> Optional[np.ndarray]:
     pts = poly.tolist()
     if not all(math.isfinite(v) for p in pts for v in p):
         return None
+    return _runs_mask_pts(pts, h, w)
+
+
+def _runs_mask_pts(pts, h: int, w: int) -> Optional[np.ndarray]:
+    """:func:`_runs_mask` of finite ``pts`` [(x, y), ...] px."""
     edges = [(xa, ya, xb, yb) for (xa, ya), (xb, yb) in zip(pts, pts[1:] + pts[:1]) if ya != yb]
     ys = [p[1] for p in pts]
     mask = np.zeros((h, w), np.uint8)
@@ -239,3 +291,45 @@ def _runs_mask(poly: np.ndarray, h: int, w: int) -> Optional[np.ndarray]:
             if b > a:
                 mask[r, a:b] = 255
     return mask
+
+
+def _pose_1(att: list, gim: list, pos: tuple, mount: MountGeometry) -> tuple[tuple, tuple]:
+    """(R_cam_from_ned as 3 row tuples, camera centre (3,) NED m) of one pose in floats: the products
+    of :func:`localization.geometry.R_cam_from_ned` and :func:`camera_center_ned` written out, from
+    the same cos and sin (numpy's); the same values to rounding (the sums' order may differ)."""
+    (cf, ct, cp, ca, ce), (sf, st, sp, sa, se) = _cos_sin_1(*att, *gim)
+    B = (
+        (ct * cp, ct * sp, -st),
+        (sf * st * cp - cf * sp, sf * st * sp + cf * cp, sf * ct),
+        (cf * st * cp + sf * sp, cf * st * sp - sf * cp, cf * ct),
+    )  # R_v^b
+    # R_g^c R_b^g: R_b^g = R_y(el) R_z(az) = ((ce ca, ce sa, se), (-sa, ca, 0), (-se ca, -se sa, ce)),
+    # and R_g^c takes its rows (-third, second, first)
+    G = ((se * ca, se * sa, -ce), (-sa, ca, 0.0), (ce * ca, ce * sa, se))
+    R = tuple(tuple(g0 * B[0][j] + g1 * B[1][j] + g2 * B[2][j] for j in range(3)) for g0, g1, g2 in G)
+    if mount.is_zero:
+        return R, tuple(pos)
+    # CG -> gimbal centre (body) -> camera centre (gimbal), both rotated back to NED
+    Rgb = ((ce * ca, ce * sa, se), (-sa, ca, 0.0), (-se * ca, -se * sa, ce))
+    go, co = [float(v) for v in mount.gimbal_offset_b_m], [float(v) for v in mount.camera_offset_g_m]
+    lever = [go[i] + Rgb[0][i] * co[0] + Rgb[1][i] * co[1] + Rgb[2][i] * co[2] for i in range(3)]
+    return R, tuple(pos[i] + B[0][i] * lever[0] + B[1][i] * lever[1] + B[2][i] * lever[2] for i in range(3))
+
+
+def _project_1(points: list, R: tuple, centre: tuple, intr: CameraIntrinsics) -> list[tuple[float, float, float]]:
+    """[(x px, y px, depth m), ...] of NED points [(n, e, d), ...] seen from one pose (:func:`_pose_1`):
+    eq. 3.1 with C of eq. 3.7 ((0, fx, ox), (-fy, 0, oy), (0, 0, 1)); NaN pixels behind the camera."""
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R
+    c0, c1, c2 = centre
+    fx, fy, ox, oy = intr.fx_px, intr.fy_px, intr.ox_px, intr.oy_px
+    out = []
+    for n, e, d in points:
+        dn, de, dd = n - c0, e - c1, d - c2
+        x = r00 * dn + r01 * de + r02 * dd
+        y = r10 * dn + r11 * de + r12 * dd
+        z = r20 * dn + r21 * de + r22 * dd
+        if z > 0.0:
+            out.append(((fx * y + ox * z) / z, (-fy * x + oy * z) / z, z))
+        else:
+            out.append((math.nan, math.nan, z))
+    return out

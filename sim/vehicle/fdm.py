@@ -173,6 +173,28 @@ def _fill_position(s: _FDMState) -> None:
     _set(s, "_ned", (pn, pe, pd))
     _set(s, "north_east_m", (pn, pe))
     _set(s, "altitude_m", -pd)
+    _fill_scalars(s)
+
+
+def _fill_ned(s: _FDMState) -> None:
+    """The position floats alone. A state read on demand reads only the three properties of the
+    position (the orbit bookkeeping looks at every autopilot tick's position and at nothing else of
+    most of them); the same doubles and arithmetic as :func:`_fill_position`."""
+    fdm = s._fdm
+    if fdm is None or fdm._steps != s._step:  # an eager state, or one read after its step (its snapshot, or raises)
+        lat, lon, h_ft = s._raw[:3]
+    else:
+        get, nodes = fdm._get_double, fdm._state_nodes
+        lat, lon, h_ft = get(nodes[0]), get(nodes[1]), get(nodes[2])
+    pn, pe, pd = s._frame.ned_from_geodetic_rad(lat, lon, h_ft * FT_M)
+    _set(s, "_ned", (pn, pe, pd))
+    _set(s, "north_east_m", (pn, pe))
+    _set(s, "altitude_m", -pd)
+
+
+def _fill_scalars(s: _FDMState) -> None:
+    """The scalar fields other than the position's."""
+    r = s._raw
     _set(s, "course_rad", math.atan2(r[4] * FT_M, r[3] * FT_M))
     _set(s, "airspeed_mps", r[15] * FT_M)
     _set(s, "alpha_rad", r[16])
@@ -213,7 +235,8 @@ def _fill_raw(s: _FDMState) -> None:
 
 _FILL = {
     "_raw": _fill_raw,
-    **dict.fromkeys(("_ned", "north_east_m", "altitude_m", "course_rad", "airspeed_mps", "alpha_rad", "beta_rad"), _fill_position),
+    **dict.fromkeys(("_ned", "north_east_m", "altitude_m"), _fill_ned),
+    **dict.fromkeys(("course_rad", "airspeed_mps", "alpha_rad", "beta_rad"), _fill_scalars),
     "pos_ned_m": _fill_pos_array,
     **dict.fromkeys(("vel_ned_mps", "euler_rad", "omega_body_rps", "accel_body_mps2", "wind_ned_mps"), _fill_vectors),
 }
