@@ -72,7 +72,7 @@ from typing import Any, Optional
 
 import numpy as np
 
-from localization.geometry import CameraIntrinsics, MountGeometry, _gimbal_ray_to_ned, camera_center_ned
+from localization.geometry import CameraIntrinsics, MountGeometry, _cos_sin_1, _gimbal_ray_to_ned, camera_center_ned
 
 # The ten telemetry terms of a sample (thesis eq. 4.2 / Table 4.1), in this order, as columns of
 # every Jacobian here: the reported position (north, east, down; m), attitude (roll, pitch, heading;
@@ -258,10 +258,66 @@ def ray_jacobian(pixel_xy, telemetry, intrinsics: CameraIntrinsics, mount: Mount
     """The ray of one sample and its partial derivatives with respect to the ten :data:`TERMS`.
 
     Returns ``(o, d, dO, dD)``: the camera centre (3,) m NED, the unit line of sight (3,), and
-    their (3, 10) Jacobians (m per term unit; unit direction per term unit), by central
-    differences of :func:`localization.geometry.geolocate`'s line of sight and camera centre (one
-    vectorised evaluation of 21 rows). The lever arms of ``mount`` turn with the attitude and the
-    gimbal, so dO has attitude columns."""
+    their (3, 10) Jacobians (m per term unit; unit direction per term unit). Without lever arms,
+    analytic (:func:`_ray_jacobian_analytic`); with them (which turn with the attitude and the
+    gimbal, so dO has attitude columns) by central differences (:func:`ray_jacobian_numeric`)."""
+    if mount.is_zero:
+        return _ray_jacobian_analytic(
+            np.asarray(pixel_xy, float).reshape(2).tolist(),
+            np.asarray(telemetry.pos_ned_m, float).tolist(),
+            np.asarray(telemetry.att_rad, float).tolist(),
+            np.asarray(telemetry.gimbal_rad, float).tolist(),
+            intrinsics,
+        )
+    return ray_jacobian_numeric(pixel_xy, telemetry, intrinsics, mount)
+
+
+def _ray_jacobian_analytic(pixel: list, pos: list, att: list, gim: list, k: CameraIntrinsics):
+    """:func:`ray_jacobian` without lever arms, in floats: the five planar rotations of
+    :func:`localization.geometry._gimbal_ray_to_ned` carried forward with their derivatives with respect
+    to (roll, pitch, yaw, az, el, u, v), u and v the pixel's normalised coordinates; then the unit
+    direction's ``(I - d d^T) / |ray|``. The camera centre is the position (dO = [I 0])."""
+    (cf, ct, cp, ca, ce), (sf, st, sp, sa, se) = _cos_sin_1(*att, *gim)
+    u, v = (pixel[0] - k.ox_px) / k.fx_px, (pixel[1] - k.oy_px) / k.fy_px
+    # gradients over (roll, pitch, yaw, az, el, u, v)
+    x1, z1 = ce - se * v, se + ce * v  # R_y(el)^T
+    dx1 = [0.0, 0.0, 0.0, 0.0, -se - ce * v, 0.0, -se]
+    dz1 = [0.0, 0.0, 0.0, 0.0, ce - se * v, 0.0, ce]
+    x2, y2 = ca * x1 - sa * u, sa * x1 + ca * u  # R_z(az)^T
+    dx2 = [ca * a for a in dx1]
+    dy2 = [sa * a for a in dx1]
+    dx2[3], dy2[3] = -sa * x1 - ca * u, ca * x1 - sa * u
+    dx2[5], dy2[5] = -sa, ca
+    y3, z3 = cf * y2 - sf * z1, sf * y2 + cf * z1  # R_x(roll)^T
+    dy3 = [cf * a - sf * b for a, b in zip(dy2, dz1)]
+    dz3 = [sf * a + cf * b for a, b in zip(dy2, dz1)]
+    dy3[0], dz3[0] = -sf * y2 - cf * z1, cf * y2 - sf * z1
+    x4, z4 = ct * x2 + st * z3, ct * z3 - st * x2  # R_y(pitch)^T
+    dx4 = [ct * a + st * b for a, b in zip(dx2, dz3)]
+    dz4 = [ct * b - st * a for a, b in zip(dx2, dz3)]
+    dx4[1], dz4[1] = -st * x2 + ct * z3, -st * z3 - ct * x2
+    x5, y5 = cp * x4 - sp * y3, sp * x4 + cp * y3  # R_z(yaw)^T
+    dx5 = [cp * a - sp * b for a, b in zip(dx4, dy3)]
+    dy5 = [sp * a + cp * b for a, b in zip(dx4, dy3)]
+    dx5[2], dy5[2] = -sp * x4 - cp * y3, cp * x4 - sp * y3
+    r = math.sqrt(x5 * x5 + y5 * y5 + z4 * z4)
+    d = (x5 / r, y5 / r, z4 / r)
+    # the seven columns, then the pixel's (per px, not per normalised unit)
+    dD = np.zeros((3, N_TERMS))
+    for j, (a, b, c) in enumerate(zip(dx5, dy5, dz4)):
+        dot = d[0] * a + d[1] * b + d[2] * c
+        dD[0, 3 + j], dD[1, 3 + j], dD[2, 3 + j] = (a - d[0] * dot) / r, (b - d[1] * dot) / r, (c - d[2] * dot) / r
+    dD[:, 8] /= k.fx_px
+    dD[:, 9] /= k.fy_px
+    dO = np.zeros((3, N_TERMS))
+    dO[0, 0] = dO[1, 1] = dO[2, 2] = 1.0
+    return np.array(pos, float), np.array(d), dO, dD
+
+
+def ray_jacobian_numeric(pixel_xy, telemetry, intrinsics: CameraIntrinsics, mount: MountGeometry):
+    """:func:`ray_jacobian` by central differences of :func:`localization.geometry.geolocate`'s line of
+    sight and camera centre (one vectorised evaluation of 21 rows): any mount, and the test oracle of
+    the analytic form."""
     x0 = np.concatenate([np.asarray(telemetry.pos_ned_m, float), np.asarray(telemetry.att_rad, float),
                          np.asarray(telemetry.gimbal_rad, float), np.asarray(pixel_xy, float).reshape(2)])  # aligned by hand # fmt: skip
     rows = np.concatenate([x0[None], x0 + np.diag(_STEP), x0 - np.diag(_STEP)])
@@ -663,6 +719,16 @@ def ray_jacobians(pixel_xy: np.ndarray, pos_ned_m: np.ndarray, att_rad: np.ndarr
                   intrinsics: CameraIntrinsics, mount: MountGeometry):  # aligned by hand # fmt: skip
     """:func:`ray_jacobian` of n samples at once: ``(o, d, dO, dD)`` with shapes (n, 3), (n, 3),
     (n, 3, 10), (n, 3, 10), from the (n, 2) pixels and the (n, 3) / (n, 3) / (n, 2) telemetry."""
+    if mount.is_zero:  # analytic, one sample at a time (~10 us each)
+        rays = [
+            _ray_jacobian_analytic(px, pos, att, gim, intrinsics)
+            for px, pos, att, gim in zip(
+                np.asarray(pixel_xy, float).tolist(), np.asarray(pos_ned_m, float).tolist(),
+                np.asarray(att_rad, float).tolist(), np.asarray(gimbal_rad, float).tolist())
+        ]  # aligned by hand # fmt: skip
+        return tuple(
+            np.array([r[i] for r in rays]).reshape((len(rays),) + shape) for i, shape in enumerate(((3,), (3,), (3, N_TERMS), (3, N_TERMS)))
+        )
     x0 = np.concatenate([pos_ned_m, att_rad, gimbal_rad, pixel_xy], axis=1)  # (n, 10)
     n = x0.shape[0]
     steps = np.diag(_STEP)

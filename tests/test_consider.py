@@ -426,3 +426,29 @@ def test_the_moving_windows_running_sums_are_the_batch_sums_of_its_samples():
     last = _fresh(obs)[-47:]
     want = batch_terms(np.eye(2) / 47, np.ones(47), stack(point_samples(last)), WIND_MODEL.gps_white_ne_m)
     _terms_equal(ma._consider.terms(), want)
+
+
+def test_analytic_ray_jacobian_equals_central_differences():
+    """The analytic ray Jacobian (no lever arms; forward derivatives through the five rotations) against
+    the central differences of geolocate's line of sight (ray_jacobian_numeric, accurate to ~1e-9),
+    over random attitudes, gimbal angles and pixels; the batched form equals the one-sample form."""
+    from types import SimpleNamespace
+
+    from localization.consider import ray_jacobian_numeric, ray_jacobians
+
+    rng = np.random.default_rng(4)
+    cams = [INTR, CameraIntrinsics(width_px=800, height_px=600, fx_px=650.0, fy_px=610.0, ox_px=401.5, oy_px=297.0)]
+    for k in range(300):
+        intr = cams[k % 2]
+        tel = SimpleNamespace(
+            pos_ned_m=rng.uniform(-200, 200, 3), att_rad=rng.uniform(-1, 1, 3) * [0.7, 0.5, 3.1], gimbal_rad=rng.uniform(-1.5, 1.5, 2)
+        )
+        px = rng.uniform(0, [intr.width_px, intr.height_px])
+        got, ref = ray_jacobian(px, tel, intr, MOUNT), ray_jacobian_numeric(px, tel, intr, MOUNT)
+        np.testing.assert_allclose(got[0], ref[0], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(got[1], ref[1], rtol=0, atol=1e-14)
+        np.testing.assert_allclose(got[2], ref[2], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(got[3], ref[3], rtol=0, atol=1e-8)  # unit direction per rad / px
+        batch = ray_jacobians(px[None], tel.pos_ned_m[None], tel.att_rad[None], tel.gimbal_rad[None], intr, MOUNT)
+        for a, b in zip(batch, got):
+            assert a[0].tobytes() == b.tobytes()
