@@ -317,6 +317,27 @@ def test_local_cluster_workers_are_forked_single_threaded_and_unprofiled():  # s
         assert warm and not profiled  # forked with the simulator imported; no statistical profiler
 
 
+def test_nanny_polls_fast_only_while_the_cluster_starts(monkeypatch):
+    """_nanny_polls_fast lowers Dask's 50 ms start-up poll inside its block and restores it after (also
+    when the block raises); a Dask without the attribute is left as it is."""
+    from distributed.nanny import WorkerProcess
+
+    from sim.experiments.sweep import _nanny_polls_fast
+
+    before = WorkerProcess._init_msg_interval
+    assert before > 0.005
+    with _nanny_polls_fast():
+        assert WorkerProcess._init_msg_interval == 0.005
+    assert WorkerProcess._init_msg_interval == before
+    with pytest.raises(KeyboardInterrupt):
+        with _nanny_polls_fast():
+            raise KeyboardInterrupt
+    assert WorkerProcess._init_msg_interval == before
+    monkeypatch.delattr(WorkerProcess, "_init_msg_interval")
+    with _nanny_polls_fast():
+        assert not hasattr(WorkerProcess, "_init_msg_interval")
+
+
 def _blas_threads() -> list[int]:
     from threadpoolctl import threadpool_info
 
