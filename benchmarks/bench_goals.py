@@ -8,7 +8,7 @@ Prints ``figure, measured, goal, met?`` for the goals of the speed issue (#19):
    process: imports, JSBSim load and trim, 240 s, outputs) against a process that loads the same
    JSBSim model and runs it alone for the same 240 s (24 000 steps), goal <= 6x; and the command as
    typed (recording and plots on), goal <= 8x;
-3. rendered 640x480 at 5 Hz with recording (in-process, as ``uavloc run`` records rendered runs):
+3. rendered 640x480 at 5 Hz with recording (by the output worker, as ``uavloc run`` records):
    real-time factor, goal >= 30x;
 4. that rendered run's wall time outside its render stage against the wall time of the
    ``--no-render`` run of (1): what rendering costs besides the pictures, goal <= 1.3;
@@ -125,19 +125,23 @@ def command_ratios() -> tuple[float, float, float]:
 
 def rendered() -> tuple[float, float]:
     """(real-time factor with recording, wall s outside the render stage) of RENDER_S s rendered,
-    start-up included."""
+    start-up included, recorded as ``uavloc run`` records: by the output worker (started first)."""
     from sim.config.scenario import load_scenario
     from sim.loop import simulate
-    from sim.output.recording import Recorder
+    from sim.output.output_worker import OutputWorker
     from sim.world import build
 
     scn = load_scenario("thesis_orbit", [f"duration_s={RENDER_S}"])
     with tempfile.TemporaryDirectory() as d:
-        rec = Recorder(Path(d) / "r.rrd", image_every_n=scn.logging.image_every_n, jpeg_quality=scn.logging.jpeg_quality)
         t0 = time.perf_counter()
-        c = build(scn, render=True, recorder=rec)  # what run_scenario does, with the start-up timed on its own
-        res = simulate(c)
-        rec.close()
+        worker = OutputWorker(recording=True, plots=False)
+        try:
+            rec = worker.recorder(Path(d) / "r.rrd", image_every_n=scn.logging.image_every_n, jpeg_quality=scn.logging.jpeg_quality)
+            c = build(scn, render=True, recorder=rec)  # what run_scenario does, with the start-up timed on its own
+            res = simulate(c)
+            rec.close()  # (the recording finished)
+        finally:
+            worker.close()
         wall = time.perf_counter() - t0
     return res.sim_time_s / wall, wall - res.stage_s.get("render", 0.0)
 

@@ -322,3 +322,27 @@ def test_an_interrupt_while_a_frame_is_queued_leaves_no_half_frame():
         assert w._buf.getvalue() == whole + _frame("flush", None)
     finally:
         w.close()
+
+
+def test_a_rendered_flight_recorded_by_the_worker_is_the_in_process_recording(tmp_path):
+    """uavloc run records rendered runs in the worker too (images through the pipe, partial frames
+    chosen by the worker's stores_image count): the same flight recorded in this process and by the
+    worker gives the same recording, compared as data, and the same samples."""
+    from sim.config.scenario import load_scenario
+    from sim.loop import run_scenario
+    from sim.output.recording import Recorder, read_recording
+
+    scn = load_scenario("ideal", ["duration_s=6"])
+    kw = dict(image_every_n=scn.logging.image_every_n, jpeg_quality=scn.logging.jpeg_quality)
+    local, remote = tmp_path / "local.rrd", tmp_path / "remote.rrd"
+    with Recorder(local, **kw) as rec:
+        a = run_scenario(scn, render=True, recorder=rec)
+    with OutputWorker(recording=True, plots=False) as w:
+        rec = w.recorder(remote, **kw)
+        b = run_scenario(scn, render=True, recorder=rec)
+        rec.close()
+    assert a.samples == b.samples and a.detections == b.detections > 10
+    assert read_recording(remote, static=False) == read_recording(local, static=False)
+    assert remote.stat().st_size > 100_000  # its stored JPEG images (6 of about 40 kB) made it through the pipe
+    same = subprocess.run([str(RERUN), "rrd", "compare", "--unordered", str(local), str(remote)], capture_output=True, timeout=120)
+    assert same.returncode == 0, same.stderr

@@ -3,8 +3,8 @@ what ``uavloc run`` writes; :func:`fly` flies it and writes nothing.
 
 The folder, in the order it is written: the input checks first (the scene, the folder: an input
 error raises before anything exists), ``scenario.yaml`` (the scenario as flown), ``samples.csv``
-streamed while the run flies (on disk at least once a wall second), ``recording.rrd`` (in this
-process for a rendered run, else in the output worker, :mod:`sim.output.output_worker`), the plots
+streamed while the run flies (on disk at least once a wall second), ``recording.rrd`` (written by the
+output worker, :mod:`sim.output.output_worker`), the plots
 (``estimates.png``, ``convergence.png``, drawn by the worker), ``metrics.json`` last and atomically
 (a folder without it is an unfinished run). A run that fails part-way keeps its partial outputs and
 gets ``error.log`` (the traceback); Ctrl-C (and SIGTERM, when asked for) keeps them too. Neither
@@ -150,20 +150,19 @@ def fly_to_folder(
 
     check_render(scn, render, source or f"the scenario {scn.name!r}")  # before anything is written
     out = check_run_folder(scn, out, force=force, source=source, option=option, force_option=force_option)
-    # Without camera images the recording is written by the worker too. A rendered run keeps it here:
-    # Mesa's rasteriser threads use the second core, and the worker replaying every call (the images'
-    # JPEG encoding among them) competes with them. 2026-12-19, thesis_orbit: 40 s with whole frames
-    # ran at 12-13x real time with the worker, 15x without; 240 s with partial frames, 22-23x with
-    # the worker, 21-27x without. No gain, so the simpler path.
+    # The recording is written by the worker, rendered runs' too. (Until 2026-12-24 a rendered run
+    # kept it in this process: on 2026-12-19 the worker's replay, the images' JPEG encoding among them,
+    # competed with Mesa's rasteriser threads for the second core and gained nothing. Since round 9
+    # made the replay and the pipe cheaper, the worker wins: thesis_orbit rendered as typed, 240 s,
+    # 4.7-4.9 s -> 4.3 s, seven alternations.)
     recording = bool(scn.logging.recording and recording)
-    remote_rec = recording and not render
-    if not (remote_rec or plots):
+    if not (recording or plots):
         return _fly(scn, out, None, render=render, recording=recording, plots=plots, force=force, progress=progress, sigterm=sigterm)
     from sim.output.output_worker import OutputWorker
 
     # rerun and matplotlib are imported, and the recording and plots written, by a child process
     # on the other core while this one flies (sim/output/output_worker.py)
-    worker = OutputWorker(recording=remote_rec, plots=plots)
+    worker = OutputWorker(recording=recording, plots=plots)
     try:
         return _fly(scn, out, worker, render=render, recording=recording, plots=plots, force=force, progress=progress, sigterm=sigterm)
     finally:
@@ -201,12 +200,7 @@ def _fly(
             jpeg_quality=scn.logging.jpeg_quality,
             home_lat_lon_alt=(scn.home.lat_deg, scn.home.lon_deg, scn.home.alt_m),
         )
-        if not render:
-            recorder = worker.recorder(out / "recording.rrd", **kw)
-        else:
-            from sim.output.recording import Recorder
-
-            recorder = Recorder(out / "recording.rrd", **kw)
+        recorder = worker.recorder(out / "recording.rrd", **kw)
 
     def tick(t: float, total: float) -> None:
         stream.tick()  # rows reach the disk at least once a wall second
@@ -246,10 +240,8 @@ def _fly(
             signal.signal(signal.SIGTERM, old_term)
     try:  # the outputs after the flight: a full disk (or another write error) fails the run, files kept
         stream.close()
-        if recorder is not None and not render:
+        if recorder is not None:
             recorder.close(wait=False)  # the child finishes the recording while the outputs are written here
-        elif recorder is not None:
-            recorder.close()
         if plots and result.samples:  # drawn in the worker while the outputs are written here
             worker.plot_run(result, out, title=scn.name)
         metrics = write_outputs(result, out, metrics=False)
