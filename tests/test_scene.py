@@ -169,9 +169,10 @@ def test_grass_texture_has_variation_and_plain_does_not():
     np.testing.assert_allclose(p.vertex_rgb, np.broadcast_to(np.float32((0.30, 0.48, 0.20)), p.vertex_rgb.shape))
 
 
-def test_grass_texture_is_built_once_per_scene_and_equals_a_fresh_tile():
-    """The renderer and the recording both ask for the terrain mesh: the grass tile is cached, read-only,
-    and identical to the tile built from the texture config alone."""
+def test_grass_texture_is_built_once_per_texture_and_equals_a_fresh_tile():
+    """The renderer and the recording both ask for the terrain mesh, and a sweep's rendered runs build
+    their scenes anew: the grass tile is cached once per texture in the process, read-only, identical
+    to the tile built from the texture config alone; another texture seed gives another tile."""
     import numpy as np
 
     from sim.scene.scene import _grass_tile, load_scene
@@ -186,6 +187,9 @@ def test_grass_texture_is_built_once_per_scene_and_equals_a_fresh_tile():
     b = scene.terrain_mesh(with_skirt=False).texture_rgb
     assert a is b and not a.flags.writeable
     assert np.array_equal(a, _grass_tile(tex))
+    assert load_scene("flat_field").terrain_mesh().texture_rgb is a  # another scene, the same texture
+    other = tex.model_copy(update={"seed": tex.seed + 1})
+    assert not np.array_equal(scene._grass_texture(other), a)
 
 
 def test_the_scene_doc_holds_the_key_reference():
@@ -197,3 +201,4 @@ def test_the_scene_doc_holds_the_key_reference():
     assert doc.read_text().endswith(reference_markdown()), (
         "regenerate the key reference of docs/scenes.md from sim.scene.config.reference_markdown()"
     )
+

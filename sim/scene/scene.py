@@ -110,6 +110,9 @@ def load_scene(path_or_name: Union[str, Path], overrides: Optional[dict[str, Any
         raise UavlocInputError(f"{path}: {exc}") from None
 
 
+_GRASS_TILES: dict[str, np.ndarray] = {}  # TextureConfig JSON -> its read-only tile (Scene._grass_texture)
+
+
 def _grass_tile(cfg: TextureConfig) -> np.ndarray:
     """Seamless (periodic) grass texture, (tile_px, tile_px, 3) uint8."""
     rng = np.random.default_rng(cfg.seed + 7919)
@@ -400,14 +403,18 @@ class Scene:
         return np.clip(col, 0, 1).reshape(-1, 3)
 
     def _grass_texture(self, tex: TextureConfig) -> np.ndarray:
-        """:func:`_grass_tile` of ``tex``, built once per scene (the renderer and the recording both
-        ask for the terrain mesh; ~0.4 s each): read-only, shared."""
-        cached = self.__dict__.get("_grass_cache")
-        if cached is None or cached[0] != tex:
+        """:func:`_grass_tile` of ``tex``, built once per texture in this process (the renderer and the
+        recording both ask for the terrain mesh, and every rendered run of a sweep builds its scene
+        anew; ~0.1 s each): read-only, shared. The tile is a function of ``tex`` alone."""
+        key = tex.model_dump_json()
+        rgb = _GRASS_TILES.get(key)
+        if rgb is None:
             rgb = _grass_tile(tex)
             rgb.flags.writeable = False
-            cached = self._grass_cache = (tex.model_copy(deep=True), rgb)
-        return cached[1]
+            if len(_GRASS_TILES) >= 4:
+                _GRASS_TILES.pop(next(iter(_GRASS_TILES)))  # the oldest
+            _GRASS_TILES[key] = rgb
+        return rgb
 
     def _vertex_normals(self, H: np.ndarray) -> np.ndarray:
         """(n, e, 3) upward unit normals from central differences (for shading only)."""
