@@ -201,4 +201,3 @@ def test_the_scene_doc_holds_the_key_reference():
     assert doc.read_text().endswith(reference_markdown()), (
         "regenerate the key reference of docs/scenes.md from sim.scene.config.reference_markdown()"
     )
-

@@ -302,9 +302,12 @@ def test_local_cluster_workers_are_forked_single_threaded_and_unprofiled():  # s
 
         import dask
 
-        return (os.getppid(), "sim.loop" in sys.modules, dask.config.get("distributed.worker.profile.enabled"))
+        return (os.getppid(), "sim.loop" in sys.modules, dask.config.get("distributed.worker.profile.enabled"), gc.get_freeze_count())
+
+    import gc
 
     cluster = local_cluster(2)
+    assert gc.get_freeze_count() == 0  # the parent's objects unfrozen after the fork
     try:
         with Client(cluster) as client:
             info = client.run(probe)
@@ -312,9 +315,31 @@ def test_local_cluster_workers_are_forked_single_threaded_and_unprofiled():  # s
     finally:
         cluster.close()
     assert len(info) == 2 and threads == {1}
-    for ppid, warm, profiled in info.values():
+    for ppid, warm, profiled, frozen in info.values():
         assert ppid == os.getpid()  # the nanny lives in this process
         assert warm and not profiled  # forked with the simulator imported; no statistical profiler
+        assert frozen > 10_000  # the inherited objects frozen: the worker's collector leaves them alone
+
+
+def test_objects_frozen_only_while_the_workers_fork():
+    import gc
+
+    from sim.experiments.sweep import _frozen_for_fork
+
+    assert gc.get_freeze_count() == 0
+    with _frozen_for_fork(True):
+        assert gc.get_freeze_count() > 10_000
+    assert gc.get_freeze_count() == 0
+    with _frozen_for_fork(False):  # spawn, forkserver: nothing inherited
+        assert gc.get_freeze_count() == 0
+    gc.freeze()  # frozen by someone else: left as it is
+    try:
+        n = gc.get_freeze_count()
+        with _frozen_for_fork(True):
+            pass
+        assert gc.get_freeze_count() == n
+    finally:
+        gc.unfreeze()
 
 
 def test_nanny_polls_fast_only_while_the_cluster_starts(monkeypatch):
