@@ -11,7 +11,9 @@ Prints ``figure, measured, goal, met?`` for the goals of the speed issue (#19):
 3. rendered 640x480 at 5 Hz with recording (by the output worker, as ``uavloc run`` records):
    real-time factor, goal >= 30x;
 4. that rendered run's wall time outside its render stage against the wall time of the
-   ``--no-render`` run of (1): what rendering costs besides the pictures, goal <= 1.3;
+   ``--no-render`` run of (1): what rendering costs besides the pictures, goal <= 1.3; beside it, for
+   context, the same with the recording on neither side and on both (the ``--no-render`` run recorded
+   by the output worker too);
 5. a 40-run ``--no-render`` sweep (30 s runs) on 2 Dask workers against 1 (in-process), goal >= 1.85x;
 6. a 1,000-run sweep of 240 s runs, estimated from (1) and (5): minutes, goal <= 8;
 7. ``uavloc compare --seeds 20`` (the default table, 1,360 runs) on 2 workers, estimated as 20 times
@@ -123,27 +125,49 @@ def command_ratios() -> tuple[float, float, float]:
     return statistics.median(plain) / j, statistics.median(typed) / j, j
 
 
-def rendered() -> tuple[float, float]:
-    """(real-time factor with recording, wall s outside the render stage) of RENDER_S s rendered,
-    start-up included, recorded as ``uavloc run`` records: by the output worker (started first)."""
+def rendered(recording: bool = True) -> tuple[float, float]:
+    """(real-time factor, wall s outside the render stage) of RENDER_S s rendered, start-up included,
+    recorded as ``uavloc run`` records: by the output worker (started first); ``recording=False``:
+    not recorded."""
     from sim.config.scenario import load_scenario
     from sim.loop import simulate
-    from sim.output.output_worker import OutputWorker
     from sim.world import build
 
     scn = load_scenario("thesis_orbit", [f"duration_s={RENDER_S}"])
     with tempfile.TemporaryDirectory() as d:
         t0 = time.perf_counter()
-        worker = OutputWorker(recording=True, plots=False)
-        try:
-            rec = worker.recorder(Path(d) / "r.rrd", image_every_n=scn.logging.image_every_n, jpeg_quality=scn.logging.jpeg_quality)
-            c = build(scn, render=True, recorder=rec)  # what run_scenario does, with the start-up timed on its own
-            res = simulate(c)
-            rec.close()  # (the recording finished)
-        finally:
-            worker.close()
+        res = _flown(scn, render=True, rec_path=Path(d) / "r.rrd" if recording else None, build=build, simulate=simulate)
         wall = time.perf_counter() - t0
     return res.sim_time_s / wall, wall - res.stage_s.get("render", 0.0)
+
+
+def loop_recorded_wall() -> float:
+    """Wall s of the ``--no-render`` run of (1) recorded by the output worker, as ``uavloc run`` records."""
+    from sim.config.scenario import load_scenario
+    from sim.loop import simulate
+    from sim.world import build
+
+    scn = load_scenario("thesis_orbit", ["duration_s=240"])
+    with tempfile.TemporaryDirectory() as d:
+        t0 = time.perf_counter()
+        _flown(scn, render=False, rec_path=Path(d) / "r.rrd", build=build, simulate=simulate)
+        return time.perf_counter() - t0
+
+
+def _flown(scn, *, render: bool, rec_path, build, simulate):
+    """Build and fly ``scn``, recorded to ``rec_path`` by an output worker (None: not recorded)."""
+    if rec_path is None:
+        return simulate(build(scn, render=render))
+    from sim.output.output_worker import OutputWorker
+
+    worker = OutputWorker(recording=True, plots=False)
+    try:
+        rec = worker.recorder(rec_path, image_every_n=scn.logging.image_every_n, jpeg_quality=scn.logging.jpeg_quality)
+        res = simulate(build(scn, render=render, recorder=rec))
+        rec.close()  # (the recording finished)
+    finally:
+        worker.close()
+    return res
 
 
 def compare_minutes() -> float:
@@ -221,6 +245,12 @@ def rows() -> list[tuple[str, float, str, bool | None]]:
     out.append((f"rendered 640x480 5 Hz + recording real-time factor ({RENDER_S:.0f} s)", r_rtf, ">= 30x", r_rtf >= 30))
     ratio = r_out / run_s
     out.append(("rendered run outside its render stage / --no-render run (wall)", ratio, "<= 1.3", ratio <= 1.3))
+    # the same comparison with the recording on neither side, and on both (what rendering costs besides
+    # the pictures when the recording's own cost is not counted on one side only)
+    bare = statistics.median(rendered(recording=False)[1] for _ in range(REPEAT))
+    out.append(("  the same, recording on neither side", bare / run_s, "(context)", None))
+    rec_s = statistics.median(loop_recorded_wall() for _ in range(REPEAT))
+    out.append(("  the same, recording on both sides", r_out / rec_s, "(context)", None))
     sp = statistics.median(sweep_speedup()[0] for _ in range(REPEAT))  # one pair varies 1.5-2.1x here
     out.append((f"sweep of {SWEEP_RUNS} --no-render runs: 2 workers vs 1", sp, ">= 1.85x", sp >= 1.85))
     est_min = 1000 * run_s / max(sp, 1.0) / 60.0
