@@ -14,7 +14,9 @@ Prints ``figure, measured, goal, met?`` for the goals of the speed issue (#19):
    ``--no-render`` run of (1): what rendering costs besides the pictures, goal <= 1.3; beside it, for
    context, the same with the recording on neither side and on both (the ``--no-render`` run recorded
    by the output worker too);
-5. a 40-run ``--no-render`` sweep (30 s runs) on 2 Dask workers against 1 (in-process), goal >= 1.85x;
+5. a 40-run ``--no-render`` sweep (30 s runs) on 2 Dask workers against 1 (in-process), goal >= 1.85x
+   (dask.distributed imported first: until 2026-12-24 the first of the three pairs also paid that
+   one-time import, ~0.4 s, and the median was the lower of the other two);
 6. a 1,000-run sweep of 240 s runs, estimated from (1) and (5): minutes, goal <= 8;
 7. ``uavloc compare --seeds 20`` (the default table, 1,360 runs) on 2 workers, estimated as 20 times
    a flown 1-seed comparison (conservative: its start-up and its tail are counted 20 times), goal <= 20 min.
@@ -182,6 +184,8 @@ def compare_minutes() -> float:
 def sweep_speedup() -> tuple[float, float, float]:
     """(2 workers / 1 worker throughput, 1-worker s, 2-worker s) for SWEEP_RUNS runs of SWEEP_S s."""
     from sim.experiments.sweep import map_unordered, run_point, scenario_document, sweep_points
+
+    import dask.distributed  # noqa: F401 (once per process, ~0.4 s: not a sweep's cost, so outside the timing)
 
     doc, _ = scenario_document("thesis_orbit")
     points = sweep_points([], list(range(1, SWEEP_RUNS + 1)), (f"duration_s={SWEEP_S}",))
