@@ -314,6 +314,47 @@ def _ray_jacobian_analytic(pixel: list, pos: list, att: list, gim: list, k: Came
     return np.array(pos, float), np.array(d), dO, dD
 
 
+def _ray_jacobians_analytic(pixel: np.ndarray, pos: np.ndarray, att: np.ndarray, gim: np.ndarray, k: CameraIntrinsics):
+    """``(o, d, dO, dD)`` of :func:`_ray_jacobian_analytic` for n samples ((n, 2) pixels, (n, 3) positions and
+    attitudes, (n, 2) gimbal angles): the same IEEE operations, in the same order, on (n,) arrays (each
+    derivative list a (7, n) array), so the same bits."""
+    n = pixel.shape[0]
+    ang = np.concatenate([att, gim], axis=1).T  # (5, n): roll, pitch, yaw, az, el
+    c, s = np.cos(ang), np.sin(ang)
+    cf, ct, cp, ca, ce = c
+    sf, st, sp, sa, se = s
+    u, v = (pixel[:, 0] - k.ox_px) / k.fx_px, (pixel[:, 1] - k.oy_px) / k.fy_px
+    z = np.zeros(n)
+    x1, z1 = ce - se * v, se + ce * v  # R_y(el)^T
+    dx1 = np.array([z, z, z, z, -se - ce * v, z, -se])  # (7, n)
+    dz1 = np.array([z, z, z, z, ce - se * v, z, ce])
+    x2, y2 = ca * x1 - sa * u, sa * x1 + ca * u  # R_z(az)^T
+    dx2, dy2 = ca * dx1, sa * dx1
+    dx2[3], dy2[3] = -sa * x1 - ca * u, ca * x1 - sa * u
+    dx2[5], dy2[5] = -sa, ca
+    y3, z3 = cf * y2 - sf * z1, sf * y2 + cf * z1  # R_x(roll)^T
+    dy3, dz3 = cf * dy2 - sf * dz1, sf * dy2 + cf * dz1
+    dy3[0], dz3[0] = -sf * y2 - cf * z1, cf * y2 - sf * z1
+    x4, z4 = ct * x2 + st * z3, ct * z3 - st * x2  # R_y(pitch)^T
+    dx4, dz4 = ct * dx2 + st * dz3, ct * dz3 - st * dx2
+    dx4[1], dz4[1] = -st * x2 + ct * z3, -st * z3 - ct * x2
+    x5, y5 = cp * x4 - sp * y3, sp * x4 + cp * y3  # R_z(yaw)^T
+    dx5, dy5 = cp * dx4 - sp * dy3, sp * dx4 + cp * dy3
+    dx5[2], dy5[2] = -sp * x4 - cp * y3, cp * x4 - sp * y3
+    r = np.sqrt(x5 * x5 + y5 * y5 + z4 * z4)
+    d0, d1, d2 = x5 / r, y5 / r, z4 / r
+    dot = d0 * dx5 + d1 * dy5 + d2 * dz4  # (7, n)
+    dD = np.zeros((n, 3, N_TERMS))
+    dD[:, 0, 3:] = ((dx5 - d0 * dot) / r).T
+    dD[:, 1, 3:] = ((dy5 - d1 * dot) / r).T
+    dD[:, 2, 3:] = ((dz4 - d2 * dot) / r).T
+    dD[:, :, 8] /= k.fx_px
+    dD[:, :, 9] /= k.fy_px
+    dO = np.zeros((n, 3, N_TERMS))
+    dO[:, 0, 0] = dO[:, 1, 1] = dO[:, 2, 2] = 1.0
+    return np.array(pos, float), np.stack([d0, d1, d2], axis=1), dO, dD
+
+
 def ray_jacobian_numeric(pixel_xy, telemetry, intrinsics: CameraIntrinsics, mount: MountGeometry):
     """:func:`ray_jacobian` by central differences of :func:`localization.geometry.geolocate`'s line of
     sight and camera centre (one vectorised evaluation of 21 rows): any mount, and the test oracle of
@@ -381,7 +422,8 @@ class Sample:
     correct (g the heading column of G), else zeros; ``CL`` (k, 2): ``g a^T L`` of one it corrected
     with a wind estimate of covariance ``L L^T``, else zeros (``Cc``: its ``g a^T``); ``D`` (k,):
     ``G s`` of the frame's known uncorrected errors ``s`` (:attr:`FrameErrors.systematic`), else
-    zeros."""
+    zeros. ``packed`` (k, 20): the linear terms in the layout of ``_SB`` ... ``_VS`` when made with
+    them (:func:`block_samples`), else None (:func:`_packed` concatenates them)."""
 
     GB: np.ndarray
     R: np.ndarray
@@ -391,6 +433,7 @@ class Sample:
     CL: np.ndarray
     D: np.ndarray
     Cc: np.ndarray
+    packed: Optional[np.ndarray] = field(default=None, compare=False, repr=False)
 
 
 def sample_of(G: np.ndarray, obs: Any, fe: FrameErrors) -> Sample:
@@ -511,6 +554,8 @@ _N_LIN = 20
 
 def _packed(s: Sample) -> np.ndarray:
     """(k, 20) a sample's linear terms in the layout of ``_SB`` ... ``_VS``."""
+    if s.packed is not None:
+        return s.packed
     return np.concatenate([s.GB, s.Gpos, s.Cu, s.CL, s.Cc, s.D[:, None]], axis=1)
 
 
@@ -719,16 +764,11 @@ def ray_jacobians(pixel_xy: np.ndarray, pos_ned_m: np.ndarray, att_rad: np.ndarr
                   intrinsics: CameraIntrinsics, mount: MountGeometry):  # aligned by hand # fmt: skip
     """:func:`ray_jacobian` of n samples at once: ``(o, d, dO, dD)`` with shapes (n, 3), (n, 3),
     (n, 3, 10), (n, 3, 10), from the (n, 2) pixels and the (n, 3) / (n, 3) / (n, 2) telemetry."""
-    if mount.is_zero:  # analytic, one sample at a time (~10 us each)
-        rays = [
-            _ray_jacobian_analytic(px, pos, att, gim, intrinsics)
-            for px, pos, att, gim in zip(
-                np.asarray(pixel_xy, float).tolist(), np.asarray(pos_ned_m, float).tolist(),
-                np.asarray(att_rad, float).tolist(), np.asarray(gimbal_rad, float).tolist())
-        ]  # aligned by hand # fmt: skip
-        return tuple(
-            np.array([r[i] for r in rays]).reshape((len(rays),) + shape) for i, shape in enumerate(((3,), (3,), (3, N_TERMS), (3, N_TERMS)))
-        )
+    if mount.is_zero:  # analytic, vectorised (~1 us a sample)
+        return _ray_jacobians_analytic(
+            np.asarray(pixel_xy, float).reshape(-1, 2), np.asarray(pos_ned_m, float).reshape(-1, 3),
+            np.asarray(att_rad, float).reshape(-1, 3), np.asarray(gimbal_rad, float).reshape(-1, 2), intrinsics,
+        )  # aligned by hand # fmt: skip
     x0 = np.concatenate([pos_ned_m, att_rad, gimbal_rad, pixel_xy], axis=1)  # (n, 10)
     n = x0.shape[0]
     steps = np.diag(_STEP)
@@ -817,7 +857,8 @@ def block_samples(G: np.ndarray, obs_list: list) -> list[Sample]:
     sys_ = np.array([np.zeros(N_TERMS) if fe.systematic is None else np.asarray(fe.systematic, float) for fe in fes])
     D = np.einsum("nkt,nt->nk", G, sys_)
     Gpos = G[:, :, 0:2].copy()
-    return [Sample(GB[j], R[j], Gpos[j], float(fix[j]), Cu[j], CL[j], D[j], Cc[j]) for j in range(n)]
+    X = np.concatenate([GB, Gpos, Cu, CL, Cc, D[:, :, None]], axis=2)  # (n, k, 20): _packed of each, at once
+    return [Sample(GB[j], R[j], Gpos[j], float(fix[j]), Cu[j], CL[j], D[j], Cc[j], X[j]) for j in range(n)]
 
 
 def uniform(obs_list: list) -> bool:

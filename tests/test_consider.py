@@ -452,3 +452,15 @@ def test_analytic_ray_jacobian_equals_central_differences():
         batch = ray_jacobians(px[None], tel.pos_ned_m[None], tel.att_rad[None], tel.gimbal_rad[None], intr, MOUNT)
         for a, b in zip(batch, got):
             assert a[0].tobytes() == b.tobytes()
+    # many samples at once (the vectorised form, as a run's final covariances use it): row by row the
+    # same bits as the one-sample form
+    for intr in cams:
+        n = 257
+        px, pos = rng.uniform(0, [intr.width_px, intr.height_px], (n, 2)), rng.uniform(-200, 200, (n, 3))
+        att, gim = rng.uniform(-1, 1, (n, 3)) * [0.7, 0.5, 3.1], rng.uniform(-1.5, 1.5, (n, 2))
+        batch = ray_jacobians(px, pos, att, gim, intr, MOUNT)
+        assert [b.shape for b in batch] == [(n, 3), (n, 3), (n, 3, 10), (n, 3, 10)]
+        for j in range(n):
+            one = ray_jacobian(px[j], SimpleNamespace(pos_ned_m=pos[j], att_rad=att[j], gimbal_rad=gim[j]), intr, MOUNT)
+            for a, b in zip(batch, one):
+                assert a[j].tobytes() == b.tobytes()
