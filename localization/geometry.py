@@ -56,6 +56,9 @@ class RayStatus(IntEnum):
     BELOW_GROUND = 3  # lambda <= 0: the camera is at or below the ground plane
 
 
+_RAY_OK = np.int8(RayStatus.OK)  # (a numpy scalar: comparing an array with the IntEnum member converts it each time)
+
+
 @dataclass(frozen=True)
 class CameraIntrinsics:
     """Pinhole intrinsics of thesis eq. 3.7, in pixels.
@@ -266,7 +269,7 @@ class Geolocation:
 
     @property
     def valid(self) -> np.ndarray:
-        return self.status == RayStatus.OK
+        return self.status == _RAY_OK
 
     def __len__(self) -> int:
         return int(self.status.shape[0])

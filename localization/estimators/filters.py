@@ -162,10 +162,12 @@ class TrueAverage:
         self.gain = None
         if z is not None:
             self.n += 1
-            self.gain = np.eye(2) / self.n
+            g = 1.0 / self.n
+            self.gain = np.array(((g, 0.0), (0.0, g)))  # I / n (np.eye(2) / n, the same doubles)
             delta = z - self._mean
             self._mean = self._mean + delta / self.n  # running form of (3.15)
-            self._m2 = self._m2 + np.outer(delta, z - self._mean)
+            (d0, d1), (e0, e1) = delta.tolist(), (z - self._mean).tolist()
+            self._m2 = self._m2 + np.array(((d0 * e0, d0 * e1), (d1 * e0, d1 * e1)))  # np.outer(delta, z - mean)
         return self.estimate
 
     @property
@@ -371,7 +373,8 @@ class RecursiveLeastSquares:
         if z is not None:
             for axis, b in zip(self.axes, z):
                 axis.update(float(b))
-            self.gain = np.eye(2) / self.n
+            g = 1.0 / self.n
+            self.gain = np.array(((g, 0.0), (0.0, g)))  # I / N (np.eye(2) / N, the same doubles)
         return self.estimate
 
     @property

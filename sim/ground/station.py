@@ -95,8 +95,14 @@ class SettleMonitor:
 
     def command(self, t_s: float, cmd_rad) -> np.ndarray:
         cmd = np.asarray(cmd_rad, float)
-        if self._last_cmd is not None:
-            step = float(np.max(np.abs(wrap_pi(cmd - self._last_cmd))))
+        last = self._last_cmd
+        if last is not None:
+            if cmd.shape == (2,) and last.shape == (2,):  # (az, el), every frame: in floats, the same double
+                (c0, c1), (l0, l1) = cmd.tolist(), last.tolist()
+                a, b = abs(wrap_pi(c0 - l0)), abs(wrap_pi(c1 - l1))
+                step = a if a >= b else b if b >= a else math.nan  # np.max's NaN too
+            else:
+                step = float(np.max(np.abs(wrap_pi(cmd - last))))
             if step > 0.0:
                 self._history.append((t_s, step))
         self._last_cmd = cmd
@@ -337,7 +343,7 @@ class GroundStation:
         dt = float(received.t_s) - float(capture_t_s)
         if math.isfinite(dt) and dt != 0.0:
             v = np.asarray(getattr(received, "gps_vel_ne_mps", (math.nan, math.nan)), float)
-            if not np.all(np.isfinite(v)):
+            if not all(map(math.isfinite, v.ravel().tolist())):
                 assert self.error_model is not None
                 c = float(received.course_rad)
                 v = self.error_model.airspeed_mps * np.array([math.cos(c), math.sin(c)])
@@ -479,7 +485,7 @@ class GroundStation:
         estimates = self._update_estimators(obs, t_s)
         center = estimates.get(self.center_estimator)
         chosen = None if center is None else center[:2]
-        if chosen is not None and not np.all(np.isfinite(chosen)):  # the orbit cannot follow a NaN
+        if chosen is not None and not all(map(math.isfinite, np.ravel(chosen).tolist())):  # the orbit cannot follow a NaN
             raise RuntimeError(
                 f"the orbit centre's estimator {self.center_estimator!r} returned a non-finite "
                 f"estimate {chosen.tolist()} at t = {t_s:g} s; it must return finite metres or None"

@@ -114,7 +114,7 @@ class AnalyticCamera:
         """Not hidden by the scene (at least 3 of the centre and corners seen); logs occlusion changes."""
         if self.raycaster is not None:
             pts = self._ray_points()
-            hidden = int(self.raycaster.visible(camera_ned_m, pts).sum()) < min(3, len(pts))
+            hidden = int(np.count_nonzero(self.raycaster.visible(camera_ned_m, pts))) < min(3, len(pts))
             if hidden != self._occluded:
                 self._occluded = hidden
                 self._events.append((t_s, "occlusion: the scene hides the target" if hidden else "occlusion: the target is visible again"))
