@@ -182,7 +182,7 @@ def colours_can_pass(lo, hi, config: DetectorConfig = DetectorConfig(), g_over_r
     return bool(len(rgb)) and bool(red_mask(rgb.reshape(1, -1, 3), config).any())
 
 
-def _candidate_box(image_rgb: np.ndarray, config: DetectorConfig, black_outside=None) -> tuple[int, int, int, int] | None:
+def _candidate_box(image_rgb: np.ndarray, config: DetectorConfig, black_outside=None, within=None) -> tuple[int, int, int, int] | None:
     """(x0, y0, x1, y1) crop holding every pixel that can pass the colour threshold, with a margin
     wider than the morphology reaches; None when no pixel can; the whole image when unsure.
 
@@ -196,13 +196,18 @@ def _candidate_box(image_rgb: np.ndarray, config: DetectorConfig, black_outside=
     and inside it every morphology and contour result is that of the whole image.
 
     ``black_outside`` (x0, y0, x1, y1): the image is black outside it (a partial frame); black is no
-    candidate when val_min > 0, so only that part is searched, for the same box."""
+    candidate when val_min > 0, so only that part is searched, for the same box. ``within`` (x0, y0,
+    x1, y1): no pixel outside it passes the colour threshold (the caller knows: a whole rendered frame
+    with its partial rectangle); only there is searched. The box may then be smaller than the whole
+    image's (candidates outside that never pass are left out), but it still holds every mask pixel
+    with the morphology's margin, so the detection is the same."""
     h, w = image_rgb.shape[:2]
     box = candidate_rgb_box(config)
     if box is None:
         return 0, 0, w, h
-    if black_outside is not None and box[0][0] > 0:
-        rx0, ry0, rx1, ry1 = black_outside
+    region = within if within is not None else black_outside if box[0][0] > 0 else None
+    if region is not None:
+        rx0, ry0, rx1, ry1 = region
         if rx1 <= rx0 or ry1 <= ry0:
             return None  # all black
         bx, by, bw, bh = cv2.boundingRect(cv2.inRange(image_rgb[ry0:ry1, rx0:rx1], box[0], box[1]))
@@ -220,6 +225,7 @@ def detect_target(
     config: DetectorConfig = DetectorConfig(),
     prior_xy=None,
     black_outside=None,
+    within=None,
 ) -> Detection | None:
     """Find the red target in ``image_rgb`` (H, W, 3) uint8 RGB; None if nothing passes.
 
@@ -227,10 +233,15 @@ def detect_target(
     is nearest to it wins (tracking); otherwise the one with the largest
     area x confidence. ``black_outside`` (x0, y0, x1, y1) px: the image is black
     outside that rectangle (a rendered partial frame), so the search for red
-    pixels can skip the rest; the result is the same.
+    pixels can skip the rest; the result is the same. ``within`` (x0, y0, x1, y1)
+    px: no pixel outside that rectangle passes the colour threshold (a whole
+    rendered frame whose partial rectangle is known): the same, for any image.
     """
     _validate(image_rgb)
-    box = _candidate_box(image_rgb, config) if black_outside is None else _candidate_box(image_rgb, config, black_outside)
+    if black_outside is None and within is None:
+        box = _candidate_box(image_rgb, config)
+    else:
+        box = _candidate_box(image_rgb, config, black_outside, within)
     if box is None:
         return None  # no pixel can pass the colour threshold: the mask is empty
     x0, y0, x1, y1 = box

@@ -131,3 +131,38 @@ def test_a_black_outside_hint_gives_the_same_detection(kw):
             np.testing.assert_array_equal(a.pixel_xy, b.pixel_xy)
             assert (a.area_px, a.confidence, a.bbox, a.touches_border) == (b.area_px, b.confidence, b.bbox, b.touches_border)
     assert found > 20
+
+
+@pytest.mark.parametrize("kw", [{}, dict(kernel_px=4), dict(val_min=0, sat_min=200)])
+def test_a_within_bound_gives_the_same_detection(kw):
+    """``detect_target(..., within=rect)``: no pixel outside ``rect`` passes the colour threshold (a whole
+    rendered frame with its partial rectangle), the rest of the image as it is (grass, sky, the tarp's
+    and the car's near-red colours): only the rectangle is searched, and the detection is the one
+    without the bound. The rectangles are every mask pixel's bounding box widened by 0-30 px."""
+    from localization.detection import red_mask
+
+    cfg = DetectorConfig(**kw)
+    rng = np.random.default_rng(9)
+    found = narrowed = 0
+    for i in range(300):
+        img = _scene(rng)
+        ys, xs = np.nonzero(red_mask(img, cfg))
+        if xs.size:
+            m = rng.integers(0, 31, 4)
+            x0, y0 = max(int(xs.min()) - m[0], 0), max(int(ys.min()) - m[1], 0)
+            rect = (x0, y0, min(int(xs.max()) + 1 + m[2], 320), min(int(ys.max()) + 1 + m[3], 240))
+        else:
+            rect = (0, 0, 0, 0)  # nothing passes anywhere
+        prior = None if i % 3 == 0 else rng.uniform(0, 320, 2)
+        a = detect_target(img, cfg, prior, within=rect)
+        b = detect_target(img, cfg, prior)
+        assert (a is None) == (b is None)
+        if a is not None:
+            found += 1
+            np.testing.assert_array_equal(a.pixel_xy, b.pixel_xy)
+            assert (a.area_px, a.confidence, a.bbox, a.aspect_ratio, a.fill_ratio, a.touches_border) == (
+                b.area_px, b.confidence, b.bbox, b.aspect_ratio, b.fill_ratio, b.touches_border,
+            )  # aligned by hand # fmt: skip
+        whole, bounded = det._candidate_box(img, cfg), det._candidate_box(img, cfg, within=rect)
+        narrowed += whole != bounded  # candidates outside the bound (that never pass) were left out
+    assert found > 50 and narrowed > 20

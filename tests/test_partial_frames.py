@@ -112,6 +112,13 @@ def test_a_partial_frame_is_the_whole_frame_where_the_detector_can_look(scene_na
             det_w, det_p = detect_target(img_w, cfg), detect_target(img_p, cfg)
             _same_detection(det_w, det_p)
             _same_detection(det_w, detect_target(img_p, cfg, black_outside=region))  # searching only there
+            # the same view drawn whole (as for the recording) carries the same rectangle as a bound of
+            # its red: searching only there in the WHOLE image finds the same
+            ticket_w = part.submit(*view)
+            within = part.mask_within(ticket_w)
+            np.testing.assert_array_equal(part.result(ticket_w), img_w)
+            assert within == region
+            _same_detection(det_w, detect_target(img_w, cfg, within=within))
             detected += det_w is not None
             if rect is None:
                 assert region is None

@@ -44,7 +44,13 @@ class ColourDetector:
         return cls(config.detection, config.reject_border)
 
     def detect(self, frame: Frame, prior_xy=None) -> Optional[np.ndarray]:
-        det = detect_target(frame.image, self.config, prior_xy=prior_xy, black_outside=getattr(frame, "image_black_outside", None))
+        det = detect_target(
+            frame.image,
+            self.config,
+            prior_xy=prior_xy,
+            black_outside=getattr(frame, "image_black_outside", None),
+            within=getattr(frame, "image_mask_within", None),
+        )
         if det is None or (det.touches_border and self.reject_border):
             return None  # a cut-off blob's centroid is biased towards the image centre
         return np.asarray(det.pixel_xy, float)

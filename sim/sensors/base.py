@@ -27,3 +27,6 @@ class Frame:
     true_pos_ned_m: Optional[np.ndarray] = None  # (3,) true UAV position at capture (scoring only)
     true_euler_rad: Optional[np.ndarray] = None  # (3,) true roll, pitch, yaw at capture (scoring only)
     image_black_outside: Optional[tuple[int, int, int, int]] = None  # (x0, y0, x1, y1) px of a partial frame
+    # (x0, y0, x1, y1) px of a whole rendered frame: outside it no pixel passes the detector's colour
+    # threshold (its partial rectangle, sim.sensors.camera.CameraRenderer.mask_within)
+    image_mask_within: Optional[tuple[int, int, int, int]] = None

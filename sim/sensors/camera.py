@@ -780,6 +780,7 @@ class CameraRenderer:
         self.target_offset_ned_m: Optional[np.ndarray] = None  # the cloth's translation (moving targets)
         self._red_parts: Optional[list] = None  # enable_partial(): the parts that can show the detector's colours
         self._regions: dict[int, tuple[int, int, int, int]] = {}  # partial tickets: their drawn rectangle
+        self._within: dict[int, tuple[int, int, int, int]] = {}  # whole tickets: the rectangle a partial one would draw
 
     # -- partial frames: only the pixels the detector can use --
     def enable_partial(self, can_pass, margin_px: int = 2) -> bool:
@@ -882,13 +883,13 @@ class CameraRenderer:
         pose = pyrender_camera_pose(pos_ned_m, att_rad, gimbal_rad, self.mount)
         if isinstance(self._engine, _FlatGL):
             rect = None
-            if not whole and self._red_parts is not None and not self.effects.active:
+            if self._red_parts is not None and not self.effects.active:
                 rect = self.partial_rect(pose)
-            self._engine.submit(pose, rect=rect)
-            if rect is not None:  # in image pixels (rows from the top), for black_outside()
+            self._engine.submit(pose, rect=None if whole else rect)
+            if rect is not None:  # in image pixels (rows from the top), for black_outside() and mask_within()
                 x, y, w, h = rect
                 H = self._engine._k.height_px
-                self._regions[self._tickets] = (x, H - y - h, x + w, H - y)
+                (self._within if whole else self._regions)[self._tickets] = (x, H - y - h, x + w, H - y)
             self._pending = self._tickets
         else:
             self._done[self._tickets] = self._apply_effects(self._engine.draw(pose, False)[0])
@@ -907,12 +908,21 @@ class CameraRenderer:
             del self._done[old]
         for old in [k for k in self._regions if k < ticket]:
             del self._regions[old]
+        for old in [k for k in self._within if k < ticket]:
+            del self._within[old]
         return img
 
     def black_outside(self, ticket: int) -> Optional[tuple[int, int, int, int]]:
         """(x0, y0, x1, y1) image pixels outside which the image of a partial ``ticket`` is black (drawn
         only there; (0, 0, 0, 0): nothing drawn), None for a whole frame. Ask before :meth:`result`."""
         return self._regions.pop(ticket, None)
+
+    def mask_within(self, ticket: int) -> Optional[tuple[int, int, int, int]]:
+        """(x0, y0, x1, y1) image pixels outside which no pixel of a whole ``ticket`` (submitted with
+        partial frames enabled, without image effects) passes the detector's colour threshold: the
+        rectangle its partial frame would have been drawn in (:meth:`enable_partial`'s bound); None
+        otherwise. Ask before :meth:`result`."""
+        return self._within.pop(ticket, None)
 
     def _finish_pending(self) -> None:
         if self._pending is not None:

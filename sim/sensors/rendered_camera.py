@@ -45,20 +45,24 @@ class _PendingImage:
     def __init__(self, camera: "RenderedCamera", ticket: int, redo=None):
         self.camera, self.ticket, self.redo = camera, ticket, redo
 
-    def get(self) -> tuple[np.ndarray, tuple | None]:
-        """(image, the rectangle outside which it is black, or None)."""
+    def get(self) -> tuple[np.ndarray, tuple | None, tuple | None]:
+        """(image, the rectangle outside which it is black or None, the rectangle outside which no pixel
+        passes the detector's colour threshold or None)."""
         cam = self.camera
-        region = cam.renderer.black_outside(self.ticket) if self.redo is not None else None
-        img = cam.renderer.result(self.ticket)
+        r = cam.renderer
+        region = r.black_outside(self.ticket) if self.redo is not None else None
+        within = getattr(r, "mask_within", None)
+        within = within(self.ticket) if within is not None else None
+        img = r.result(self.ticket)
         # drawn partial (region: not with image effects, whose noise a redraw would shift) but predicted
-        # wrongly: the recording stores this image, so it is drawn whole
+        # wrongly: the recording stores this image, so it is drawn whole (the same pose: the same bound)
         if region is not None and cam.keep_whole(0):
-            img, region = cam.redraw(*self.redo), None
+            img, region, within = cam.redraw(*self.redo), None, region
         if self.camera.distortion_maps is not None:
             from localization.distortion import distort_image
 
-            img, region = distort_image(img, self.camera.distortion_maps), None
-        return img, region
+            img, region, within = distort_image(img, self.camera.distortion_maps), None, None
+        return img, region, within
 
 
 class RenderedCamera:
@@ -184,8 +188,8 @@ class RenderedCamera:
     def resolve(frame: Frame) -> Frame:
         """``frame`` with its image read back (a frame of :attr:`deferred_readback`), else itself."""
         if isinstance(frame.image, _PendingImage):
-            img, region = frame.image.get()
-            return dataclasses.replace(frame, image=img, image_black_outside=region)
+            img, region, within = frame.image.get()
+            return dataclasses.replace(frame, image=img, image_black_outside=region, image_mask_within=within)
         return frame
 
     def close(self) -> None:
