@@ -346,3 +346,71 @@ def test_a_rendered_flight_recorded_by_the_worker_is_the_in_process_recording(tm
     assert remote.stat().st_size > 100_000  # its stored JPEG images (6 of about 40 kB) made it through the pipe
     same = subprocess.run([str(RERUN), "rrd", "compare", "--unordered", str(local), str(remote)], capture_output=True, timeout=120)
     assert same.returncode == 0, same.stderr
+
+
+def test_image_slots_hand_each_image_over_once_and_are_reused_when_copied_out():
+    """The shared ring's protocol, both sides in this process: an image put is the image unpickled; a
+    full ring refuses (the image then goes through the pipe) until the child has copied one out; a
+    slot written again does not change an image already copied out; too large an image is refused."""
+    import mmap
+
+    from sim.output import output_worker as ow
+
+    slots = ow._ImageSlots.create()
+    if slots is None:
+        pytest.skip("no memfd here: every image goes through the pipe")
+    img_bytes = 3 * mmap.PAGESIZE
+    slots.close()
+    slots = ow._ImageSlots(capacity=ow._ImageSlots.HEADER + 3 * img_bytes)
+    try:
+        ow._map_slots(slots.fd, slots.capacity)
+        rng = np.random.default_rng(0)
+        imgs = [rng.integers(0, 256, (img_bytes // 3 // 16, 16, 3), dtype=np.uint8) for _ in range(5)]
+        refs = [slots.put(im) for im in imgs[:3]]
+        assert all(isinstance(r, ow._SlotImage) for r in refs) and slots.n_slots == 3
+        assert slots.put(imgs[3]) is None  # full: the child has copied none out
+        first = pickle.loads(pickle.dumps(refs[0]))
+        np.testing.assert_array_equal(first, imgs[0])
+        assert slots.copied == 1
+        ref3 = slots.put(imgs[3])  # slot 0 again
+        assert ref3 is not None and ref3.offset == refs[0].offset
+        np.testing.assert_array_equal(first, imgs[0])  # the copy out is the child's own
+        for r, im in zip(refs[1:] + [ref3], imgs[1:4]):
+            np.testing.assert_array_equal(pickle.loads(pickle.dumps(r)), im)
+        assert slots.copied == 4
+        assert slots.put(np.zeros((img_bytes + 1,), np.uint8)) is None  # larger than a slot
+        assert slots.put(np.array([None, 1], dtype=object)) is None
+    finally:
+        mm = ow._CHILD_SLOTS[0] if ow._CHILD_SLOTS else None
+        ow._CHILD_SLOTS.clear()  # (its counter's view first: then the mapping can close)
+        if mm is not None:
+            mm.close()
+        slots.close()
+
+
+@pytest.mark.parametrize("how", ["slots", "full", "pipe"])
+def test_stored_images_through_shared_slots_or_the_pipe_make_the_same_recording(tmp_path, how):
+    """The same calls recorded by workers whose stored images went through shared slots, through the
+    pipe because the ring has no room (one slot: never used), or through the pipe by choice: the same
+    recording as in this process."""
+    from sim.output import output_worker as ow
+    from sim.output.recording import Recorder
+
+    local = tmp_path / "local.rrd"
+    with Recorder(local, **_recorder_kwargs()) as rec:
+        _script(rec, images=True)
+    remote = tmp_path / "remote.rrd"
+    with OutputWorker(recording=True, plots=False, image_slots=how != "pipe") as w:
+        if how == "full" and w._slots is not None:
+            w._slots.capacity = ow._ImageSlots.HEADER + 1_500_000  # room for one 0.9 MB image: never used
+        rec = w.recorder(remote, **_recorder_kwargs())
+        _script(rec, images=True)
+        rec.close()
+        if how == "slots":
+            if w._slots is None:
+                pytest.skip("no memfd here: every image goes through the pipe")
+            assert w._slots.sent == 3 and w._slots.copied == 3  # the 3 stored images (of 6 sent)
+        elif w._slots is not None:
+            assert w._slots.sent == 0
+    same = subprocess.run([str(RERUN), "rrd", "compare", "--unordered", str(local), str(remote)], capture_output=True, timeout=120)
+    assert same.returncode == 0, same.stderr

@@ -15,11 +15,20 @@ of its input, closes the recording it has (a valid, shorter file) and exits.
 Wire format (parent -> child, stdin): frames of an 8-byte little-endian length and a pickle of
 ``(op, payload)``. Replies (child -> parent, stdout, only for ``close``/``plot``): one pickle
 frame ``("ok", None)`` or ``("error", text)``.
+
+Stored camera images (0.9 MB each at 640 x 480) do not go through the pipe where Linux gives a
+memfd: :class:`_ImageSlots`, a ring of image slots in memory both processes map. The parent copies
+an image into the next free slot and pickles a small :class:`_SlotImage` in its place; unpickling it
+in the child copies the image out and marks the slot free (a counter in the mapping's first page).
+An image goes through the pipe as before when no slot is free (the child lags), when it is larger
+than a slot, or without a memfd. Through the pipe an image was copied seven times (bytes, buffer,
+pipe, reader, frame buffer, pickle, array); through a slot, twice.
 """
 
 from __future__ import annotations
 
 import io
+import mmap
 import os
 import pickle
 import struct
@@ -45,6 +54,99 @@ def _rebuild_array(data: bytes, dtype: str, shape: tuple, order: str) -> np.ndar
 
 def _rebuild_scalar(data: bytes, dtype: str):
     return np.frombuffer(data, dtype=np.dtype(dtype))[0]
+
+
+class _SlotImage:
+    """An image in slot ``offset`` of the :class:`_ImageSlots` (the ``seq``-th put there): pickled as the
+    call that copies it out in the child (:func:`_slot_image`)."""
+
+    __slots__ = ("offset", "shape", "dtype", "seq")
+
+    def __init__(self, offset: int, shape: tuple, dtype: str, seq: int) -> None:
+        self.offset, self.shape, self.dtype, self.seq = offset, shape, dtype, seq
+
+    def __reduce__(self):
+        return _slot_image, (self.offset, self.shape, self.dtype, self.seq)
+
+
+class _ImageSlots:
+    """The parent's side of the shared image ring: a memfd of ``capacity`` bytes (its pages allocated
+    as they are first written), mapped here and, through the descriptor the child inherits, there.
+    Its first page holds the count of images the child has copied out (int64, written only by the
+    child); the slots follow, each the size of the first image put, rounded up to pages."""
+
+    HEADER = mmap.PAGESIZE
+
+    def __init__(self, capacity: int = 16 << 20) -> None:
+        self.capacity = int(capacity)
+        self.fd = os.memfd_create("uavloc-images", os.MFD_CLOEXEC)  # AttributeError/OSError: not here
+        try:
+            os.ftruncate(self.fd, self.capacity)
+            self._mm = mmap.mmap(self.fd, self.capacity)
+        except BaseException:
+            os.close(self.fd)
+            raise
+        self._done = np.frombuffer(self._mm, np.int64, 1, 0)
+        self.sent = 0  # images put
+        self.slot_bytes = 0
+        self.n_slots = 0
+
+    @classmethod
+    def create(cls) -> _ImageSlots | None:
+        """The ring, or None where there is no memfd (not Linux) or it cannot be made."""
+        try:
+            return cls()
+        except (AttributeError, OSError, ValueError):
+            return None
+
+    @property
+    def copied(self) -> int:
+        """Images the child has copied out so far."""
+        return int(self._done[0])
+
+    def put(self, img: np.ndarray) -> _SlotImage | None:
+        """``img`` copied into the next slot and the reference that stands for it, or None (send the
+        image itself): not a plain array of plain numbers, larger than a slot, or no slot free."""
+        if type(img) is not np.ndarray or img.dtype.hasobject or not img.size:
+            return None
+        n = img.nbytes
+        if not self.slot_bytes:
+            page = mmap.PAGESIZE
+            self.slot_bytes = -(-n // page) * page
+            self.n_slots = (self.capacity - self.HEADER) // self.slot_bytes
+        if n > self.slot_bytes or self.n_slots < 2 or self.sent - self.copied >= self.n_slots:
+            return None
+        off = self.HEADER + (self.sent % self.n_slots) * self.slot_bytes
+        np.frombuffer(self._mm, img.dtype, img.size, off).reshape(img.shape)[...] = img
+        ref = _SlotImage(off, img.shape, img.dtype.str, self.sent)
+        self.sent += 1
+        return ref
+
+    def close(self) -> None:
+        self._done = None  # (no view of the mapping may be left for it to close)
+        try:
+            self._mm.close()
+        except BufferError:  # pragma: no cover (a view still held: the mapping goes with the process)
+            pass
+        os.close(self.fd)
+
+
+_CHILD_SLOTS: list = []  # the child's side: [mmap, done counter (1,) int64] once mapped (_map_slots)
+
+
+def _map_slots(fd: int, capacity: int) -> None:
+    """The child maps the parent's ring (the inherited descriptor ``fd``)."""
+    mm = mmap.mmap(fd, capacity)
+    _CHILD_SLOTS[:] = [mm, np.frombuffer(mm, np.int64, 1, 0)]
+
+
+def _slot_image(offset: int, shape: tuple, dtype: str, seq: int) -> np.ndarray:
+    """The image of slot ``offset``, copied out (the parent may reuse the slot as soon as it is counted)."""
+    mm, done = _CHILD_SLOTS
+    dt = np.dtype(dtype)
+    img = np.frombuffer(mm, dt, int(np.prod(shape)), offset).reshape(shape).copy()
+    done[0] = seq + 1
+    return img
 
 
 class _Pickler(pickle.Pickler):
@@ -79,7 +181,9 @@ _NO_REPLY_YET = object()
 class OutputWorker:
     """The child process; ``recording`` / ``plots``: what it imports at once (both may be asked later)."""
 
-    def __init__(self, *, recording: bool = True, plots: bool = True) -> None:
+    def __init__(self, *, recording: bool = True, plots: bool = True, image_slots: bool = True) -> None:
+        """``image_slots``: stored images through shared memory where it can (:class:`_ImageSlots`),
+        else all through the pipe."""
         import sim
 
         env = dict(os.environ)
@@ -87,13 +191,23 @@ class OutputWorker:
         env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
         self._stderr = tempfile.TemporaryFile()
         imports = ",".join(k for k, on in (("recording", recording), ("plots", plots)) if on) or "none"
-        self._proc = subprocess.Popen(
-            [sys.executable, "-m", "sim.output.output_worker", imports],
-            stdin=subprocess.PIPE,
-            stdout=subprocess.PIPE,
-            stderr=self._stderr,
-            env=env,
-        )
+        self._slots = _ImageSlots.create() if image_slots and recording else None
+        cmd = [sys.executable, "-m", "sim.output.output_worker", imports]
+        if self._slots is not None:
+            cmd.append(f"--image-slots={self._slots.fd}:{self._slots.capacity}")
+        try:
+            self._proc = subprocess.Popen(
+                cmd,
+                stdin=subprocess.PIPE,
+                stdout=subprocess.PIPE,
+                stderr=self._stderr,
+                env=env,
+                pass_fds=() if self._slots is None else (self._slots.fd,),
+            )
+        except BaseException:
+            if self._slots is not None:
+                self._slots.close()
+            raise
         try:
             import fcntl
 
@@ -224,12 +338,21 @@ class OutputWorker:
             self._proc.wait()
             self._proc.stdout.close()
             self._stderr.close()
+            if self._slots is not None:
+                self._slots.close()
+                self._slots = None
 
     def __enter__(self) -> OutputWorker:
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+    def image_ref(self, img):
+        """What to send for a stored image: a :class:`_SlotImage` (copied into shared memory now), or
+        ``img`` itself (through the pipe)."""
+        ref = None if self._slots is None else self._slots.put(img)
+        return img if ref is None else ref
 
     # --- what it writes
     def recorder(self, path, **kwargs) -> RemoteRecorder:
@@ -274,10 +397,10 @@ class RemoteRecorder:
         self._orbit_key: tuple | None = None  # the last circle sent (log_orbit)
         worker.send("open", (str(self.path), kwargs))
 
-    def _call(self, name: str, args, kwargs) -> None:
+    def _call(self, name: str, args, kwargs, now: bool = False) -> None:
         if self._closed:
             raise RuntimeError(f"Recorder for {self.path} is closed")
-        self._worker.send("call", (name, args, kwargs))
+        self._worker.send("call", (name, args, kwargs), now=now)
 
     def log_static_scene(self, *args, **kwargs) -> None:
         self._call("log_static_scene", args, kwargs)
@@ -303,11 +426,15 @@ class RemoteRecorder:
         return (self._images_seen + ahead) % self._image_every_n == 0
 
     def log_camera(self, t_s, pos_cam_ned_m, R_ned_from_cam_thesis, intrinsics, image_rgb=None, detection_xy=None) -> None:
+        now = False
         if image_rgb is not None:
             if not self.stores_image(0):  # the child only counts it: a placeholder, not 0.9 MB through the pipe
                 image_rgb = _NOT_STORED
+            else:  # in a shared slot where one is free; sent at once, so that the child frees it soon
+                image_rgb = self._worker.image_ref(image_rgb)
+                now = isinstance(image_rgb, _SlotImage)
             self._images_seen += 1
-        self._call("log_camera", (t_s, pos_cam_ned_m, R_ned_from_cam_thesis, intrinsics, image_rgb, detection_xy), {})
+        self._call("log_camera", (t_s, pos_cam_ned_m, R_ned_from_cam_thesis, intrinsics, image_rgb, detection_xy), {}, now=now)
 
     def log_estimates(self, *args, **kwargs) -> None:
         self._call("log_estimates", args, kwargs)
@@ -434,6 +561,13 @@ def main(argv: list[str]) -> int:
     sys.stdout = sys.stderr  # nothing but replies on the reply pipe
     q: queue.Queue = queue.Queue()
     threading.Thread(target=_reader, args=(sys.stdin.fileno(), q), daemon=True).start()
+    for arg in argv[1:]:
+        if arg.startswith("--image-slots="):
+            fd, capacity = arg.split("=", 1)[1].split(":")
+            # (into the module the pickles name: run as __main__, this file is another module object)
+            from sim.output import output_worker
+
+            output_worker._map_slots(int(fd), int(capacity))
     wanted = set((argv[0] if argv else "").split(","))
     if "recording" in wanted:
         import sim.output.recording  # noqa: F401  (rerun, while the parent flies)
