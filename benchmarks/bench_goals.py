@@ -164,7 +164,9 @@ def _flown(scn, *, render: bool, rec_path, build, simulate):
 
     worker = OutputWorker(recording=True, plots=False)
     try:
-        rec = worker.recorder(rec_path, image_every_n=scn.logging.image_every_n, jpeg_quality=scn.logging.jpeg_quality)
+        rec = worker.recorder(
+            rec_path, image_every_n=scn.logging.image_every_n, jpeg_quality=scn.logging.jpeg_quality, mirror_covariances=render
+        )  # (as uavloc run records: sim.harness.run_folder)
         res = simulate(build(scn, render=render, recorder=rec))
         rec.close()  # (the recording finished)
     finally:

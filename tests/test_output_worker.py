@@ -325,9 +325,10 @@ def test_an_interrupt_while_a_frame_is_queued_leaves_no_half_frame():
 
 
 def test_a_rendered_flight_recorded_by_the_worker_is_the_in_process_recording(tmp_path):
-    """uavloc run records rendered runs in the worker too (images through the pipe, partial frames
-    chosen by the worker's stores_image count): the same flight recorded in this process and by the
-    worker gives the same recording, compared as data, and the same samples."""
+    """uavloc run records rendered runs in the worker too (images through shared slots, partial frames
+    chosen by the worker's stores_image count, the estimators' covariances computed there): the same
+    flight recorded in this process and by the worker gives the same recording, compared as data, and
+    the same samples."""
     from sim.config.scenario import load_scenario
     from sim.loop import run_scenario
     from sim.output.recording import Recorder, read_recording
@@ -338,7 +339,7 @@ def test_a_rendered_flight_recorded_by_the_worker_is_the_in_process_recording(tm
     with Recorder(local, **kw) as rec:
         a = run_scenario(scn, render=True, recorder=rec)
     with OutputWorker(recording=True, plots=False) as w:
-        rec = w.recorder(remote, **kw)
+        rec = w.recorder(remote, mirror_covariances=True, **kw)  # as uavloc run records a rendered run
         b = run_scenario(scn, render=True, recorder=rec)
         rec.close()
     assert a.samples == b.samples and a.detections == b.detections > 10
@@ -414,3 +415,139 @@ def test_stored_images_through_shared_slots_or_the_pipe_make_the_same_recording(
             assert w._slots.sent == 0
     same = subprocess.run([str(RERUN), "rrd", "compare", "--unordered", str(local), str(remote)], capture_output=True, timeout=120)
     assert same.returncode == 0, same.stderr
+
+
+def test_covariances_mirrored_in_the_worker_are_the_in_process_ones(tmp_path, monkeypatch):
+    """The built-in estimators' per-frame covariances, computed in the child by replicas of their
+    consider terms (the changes sent each frame), make the recording the in-process one (thesis_orbit
+    declares its error model: every point filter's covariance is its consider terms'). The flying
+    process then sums its own terms only at the end, as an unrecorded run does: the same final
+    covariances, bit for bit, as without a recording."""
+    from sim.config.scenario import load_scenario
+    from sim.loop import run_scenario
+    from sim.output import output_worker as ow
+    from sim.output.recording import Recorder
+
+    scn = load_scenario("thesis_orbit", ["duration_s=25"])
+    tokens = []
+    real = ow._MirroredCovariance.__init__
+
+    def counted(self, key, changes, consider, value):
+        tokens.append(consider)
+        real(self, key, changes, consider, value)
+
+    monkeypatch.setattr(ow._MirroredCovariance, "__init__", counted)
+    local, remote = tmp_path / "local.rrd", tmp_path / "remote.rrd"
+    with Recorder(local) as rec:
+        a = run_scenario(scn, render=False, recorder=rec)
+    with OutputWorker(recording=True, plots=False) as w:
+        rec = w.recorder(remote, mirror_covariances=True)
+        b = run_scenario(scn, render=False, recorder=rec)
+        rec.close()
+    bare = run_scenario(scn, render=False)
+    assert a.samples == b.samples == bare.samples and a.detections > 50
+    assert sum(tokens) > 3 * 50  # four estimators a frame, their consider terms' covariance all but at the start
+    same = subprocess.run([str(RERUN), "rrd", "compare", str(local), str(remote)], capture_output=True, timeout=120)
+    assert same.returncode == 0, same.stderr
+    assert b.final_covariances == bare.final_covariances  # summed once at the end, as without a recording
+    P_a, P_b = (np.array(x.final_covariances["kalman"]) for x in (a, b))
+    np.testing.assert_allclose(P_b, P_a, rtol=1e-12)  # summed frame by frame in process: rounding apart
+
+
+_SPY_SERIALS = iter(range(1 << 30))
+
+
+class _CovarianceSpy:
+    """An active recorder that keeps each frame's covariances; ``mirror``: as the output worker's, the
+    estimators' tokens turned into covariances through a pickle (the child's side, in this process)."""
+
+    active = True
+
+    def __init__(self, mirror: bool):
+        from sim.output import output_worker as ow
+
+        self.frames: list[dict] = []
+        self.mirrors_covariances = mirror
+        if mirror:
+            self._serial = ("spy", next(_SPY_SERIALS))
+            self.mirror_covariance = lambda name, est, t_s: ow.RemoteRecorder.mirror_covariance(self, name, est, t_s)
+
+    def log_estimates(self, *args, covariances=None, **kwargs):
+        self.frames.append(pickle.loads(pickle.dumps(covariances)))
+
+    def __getattr__(self, name):
+        if name.startswith("log_") or name in ("close", "flush", "stores_image"):
+            return lambda *a, **k: True
+        raise AttributeError(name)
+
+
+@pytest.mark.parametrize("scenario", ["thesis_orbit", "crosswind", "kestrel_2005"])
+def test_mirrored_covariances_are_the_estimators_own_bit_for_bit(scenario):
+    """Frame by frame, every estimator's covariance as the child computes it from the changes (its
+    replica) is the one the estimator computes itself, to the last bit; the windowed moving average,
+    the Kalman filter's prior, a wind-corrected heading and the fallbacks before the first sample
+    included."""
+    from sim.config.scenario import load_scenario
+    from sim.loop import run_scenario
+
+    scn = load_scenario(scenario, ["duration_s=40"])
+    own, mirrored = _CovarianceSpy(mirror=False), _CovarianceSpy(mirror=True)
+    a = run_scenario(scn, render=False, recorder=own)
+    b = run_scenario(scn, render=False, recorder=mirrored)
+    assert a.samples == b.samples and len(own.frames) == len(mirrored.frames) > 100
+    n_matrices = 0
+    for fa, fb in zip(own.frames, mirrored.frames):
+        assert fa.keys() == fb.keys()
+        for name in fa:
+            if fa[name] is None:
+                assert fb[name] is None
+                continue
+            assert np.asarray(fb[name]).tobytes() == np.asarray(fa[name]).tobytes(), name
+            n_matrices += 1
+    assert n_matrices > 3 * len(own.frames)
+
+
+def test_a_replica_follows_an_estimator_through_a_reset_and_reports_what_it_cannot_follow():
+    """Observations of a flown run fed to three point filters that note their changes; after every
+    update, and through a reset half-way, the replica's covariance is the estimator's own to the last
+    bit. A change the replica does not know is reported (at the recording's close), not raised."""
+    import localization.estimators.base as base
+    from localization.estimators.filters import KalmanFilter, MovingAverage, TrueAverage
+    from sim.config.scenario import load_scenario
+    from sim.loop import run_scenario
+    from sim.output import output_worker as ow
+
+    seen: list = []
+    real = base.PointFilterEstimator._consider_update
+
+    def spy(self, obs):
+        if not seen or seen[-1] is not obs:
+            seen.append(obs)
+        return real(self, obs)
+
+    base.PointFilterEstimator._consider_update = spy
+    try:
+        run_scenario(load_scenario("thesis_orbit", ["duration_s=30"]), render=False)
+    finally:
+        base.PointFilterEstimator._consider_update = real
+    assert len(seen) > 100
+    for make in (TrueAverage, lambda: MovingAverage(window=20), KalmanFilter):
+        est, replica = base.PointFilterEstimator(make()), base.ConsiderReplica()
+        est.journal_consider()
+        checked = 0
+        for i, obs in enumerate(seen[:120]):
+            if i == 60:
+                est.reset()
+            est.update(obs)
+            changes, consider, value = est.covariance_mirror(obs.t_s)
+            replica.apply(pickle.loads(pickle.dumps(changes)))  # through a pickle, as to the child
+            own = est.covariance(obs.t_s)
+            if consider:
+                assert replica.covariance().tobytes() == np.asarray(own).tobytes()
+                checked += 1
+            else:
+                assert (value is None and own is None) or np.array_equal(value, own)
+        assert checked > 100
+    assert ow._mirrored_covariance((0, "bad"), [("nonsense",)], True, None) is None
+    assert ow._MIRROR_ERRORS and "'bad'" in ow._MIRROR_ERRORS[0]
+    ow._MIRROR_ERRORS.clear()

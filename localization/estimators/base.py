@@ -114,6 +114,7 @@ class PointFilterEstimator:
 
     def __init__(self, point_filter):
         self.filter = point_filter
+        self._journal: Optional[list] = None  # the consider terms' changes, for a ConsiderReplica (journal_consider)
         self.reset_consider()
         self._down_m = 0.0
 
@@ -122,6 +123,15 @@ class PointFilterEstimator:
         self._consider_off = False  # a used sample without consider terms: the filter's own covariance
         self._last_fe: Any = None
         self._model: Any = None
+        if self._journal is not None:
+            self._journal.append(("reset",))
+
+    def journal_consider(self) -> None:
+        """From now on, note every change to the consider terms, for :meth:`covariance_mirror`: a
+        :class:`ConsiderReplica` elsewhere (the output worker's) repeats them and computes the same
+        covariances, so that a recording's per-frame ellipses cost this process nothing but the
+        notes. This estimator's own terms are then summed only when its covariance is asked for."""
+        self._journal = []
 
     def update(self, obs: Observation) -> None:
         z = obs.ground_ned_m if obs.used else None
@@ -152,16 +162,27 @@ class PointFilterEstimator:
         # The terms themselves are computed when a covariance is asked for (deferred, vectorised).
         if fe.heading_corrected:
             self._last_fe = fe
+        journal = self._journal
         if window is not None:
             if self._consider is None:
                 self._consider = SampleWindow(fe.model.gps_white_ne_m)
+                if journal is not None:
+                    journal.append(("window", fe.model.gps_white_ne_m))
             self._consider.append(obs)
             self._consider.keep_last(int(window))  # the filter's window
             self._model = fe.model
+            if journal is not None:
+                journal.append(("append", obs, int(window)))
             return
         if self._consider is None:
-            self._consider = RecursiveConsider(fe.model, 2, getattr(self.filter, "prior_covariance", None))
-        self._consider.defer(np.asarray(gain, float), obs)
+            prior = getattr(self.filter, "prior_covariance", None)
+            self._consider = RecursiveConsider(fe.model, 2, prior)
+            if journal is not None:
+                journal.append(("recursive", fe.model, None if prior is None else np.array(prior, float)))
+        K = np.array(gain, float)
+        self._consider.defer(K, obs)
+        if journal is not None:
+            journal.append(("defer", K, obs))
 
     def estimate(self, t_s: float) -> Optional[np.ndarray]:
         e = self.filter.estimate
@@ -171,15 +192,29 @@ class PointFilterEstimator:
         """The filter's own covariance (the sample scatter, or its model's P), without the consider terms."""
         return self.filter.covariance
 
-    def covariance(self, t_s: float) -> Optional[np.ndarray]:
+    def _consider_gives_covariance(self) -> bool:
         c = self._consider
         if self._consider_off or c is None or self.filter.estimate is None:
+            return False
+        return bool(len(c)) if isinstance(c, SampleWindow) else bool(c.n)
+
+    def covariance(self, t_s: float) -> Optional[np.ndarray]:
+        if not self._consider_gives_covariance():
             return self.filter.covariance
+        c = self._consider
         if isinstance(c, SampleWindow):
-            if not len(c):
-                return self.filter.covariance
             return c.terms().covariance(self._model, wind_of(self._model, self._last_fe))
-        return c.covariance() if c.n else self.filter.covariance
+        return c.covariance()
+
+    def covariance_mirror(self, t_s: float) -> tuple[list, bool, Optional[np.ndarray]]:
+        """For a :class:`ConsiderReplica` (after :meth:`journal_consider`): ``(changes, consider, P)``, the
+        changes to the consider terms since the last call (:meth:`ConsiderReplica.apply`), whether
+        :meth:`covariance` is now the consider terms' (the replica's :meth:`ConsiderReplica.covariance`,
+        not computed here), and else the covariance itself (the filter's own, or None)."""
+        changes, self._journal = (self._journal or []), []
+        if self._consider_gives_covariance():
+            return changes, True, None
+        return changes, False, self.filter.covariance
 
     def consider_parts(self) -> Optional[dict]:
         """The consider covariance split by source (diagnostics), or None."""
@@ -192,6 +227,51 @@ class PointFilterEstimator:
         self.filter.reset()
         self.reset_consider()
         self._down_m = 0.0
+
+
+class ConsiderReplica:
+    """The consider half of a :class:`PointFilterEstimator` kept elsewhere (the output worker's copy): it
+    repeats the estimator's changes (:meth:`PointFilterEstimator.covariance_mirror`) on its own
+    consider terms, in the same order with the same values, and so computes the same covariances
+    bit for bit, with the same deferred sums."""
+
+    def __init__(self) -> None:
+        self._reset()
+
+    def _reset(self) -> None:
+        self.consider: Any = None
+        self.last_fe: Any = None
+        self.model: Any = None
+
+    def apply(self, changes: list) -> None:
+        from localization.consider import RecursiveConsider
+
+        for change in changes:
+            kind = change[0]
+            if kind == "reset":
+                self._reset()
+            elif kind == "window":
+                self.consider = SampleWindow(change[1])
+            elif kind == "recursive":
+                self.consider = RecursiveConsider(change[1], 2, change[2])
+            elif kind == "append":
+                _, obs, window = change
+                if obs.errors.heading_corrected:
+                    self.last_fe = obs.errors
+                self.consider.append(obs)
+                self.consider.keep_last(window)
+                self.model = obs.errors.model
+            elif kind == "defer":
+                self.consider.defer(change[1], change[2])
+            else:
+                raise ValueError(f"unknown consider change {kind!r}")
+
+    def covariance(self) -> np.ndarray:
+        """:meth:`PointFilterEstimator.covariance` where it is the consider terms'."""
+        c = self.consider
+        if isinstance(c, SampleWindow):
+            return c.terms().covariance(self.model, wind_of(self.model, self.last_fe))
+        return c.covariance()
 
 
 # --- parameter checks (shared by the built-ins; a plug-in may use them too) -------------------------

@@ -200,7 +200,8 @@ def _fly(
             jpeg_quality=scn.logging.jpeg_quality,
             home_lat_lon_alt=(scn.home.lat_deg, scn.home.lon_deg, scn.home.alt_m),
         )
-        recorder = worker.recorder(out / "recording.rrd", **kw)
+        # a rendered run's flight outlasts the worker's replay: its estimators' covariances are computed there
+        recorder = worker.recorder(out / "recording.rrd", mirror_covariances=render, **kw)
 
     def tick(t: float, total: float) -> None:
         stream.tick()  # rows reach the disk at least once a wall second

@@ -101,6 +101,15 @@ class Scoring:
         self.intr = intrinsics
         self.estimators = estimators
         self.sw = stopwatch
+        # A recorder that computes the built-in estimators' covariances itself (the output worker's:
+        # RemoteRecorder.mirror_covariance) gets their consider terms' changes, noted from the start
+        mirrors = getattr(recorder, "active", False) and getattr(recorder, "mirrors_covariances", False)
+        self._mirror = recorder.mirror_covariance if mirrors else None
+        if self._mirror is not None:
+            for est in estimators.values():
+                journal = getattr(est, "journal_consider", None)
+                if journal is not None:
+                    journal()
 
     def truth_at(self, t_s: float) -> np.ndarray:
         """(3,) the target's true position at ``t_s`` (NED m)."""
@@ -118,7 +127,9 @@ class Scoring:
         estimates = report.estimates
         shown = {n: (e if e is None or not isinstance(self.estimators[n], PointFilterEstimator) else e[:2]) for n, e in estimates.items()}
         covs = None
-        if rec.active:
+        if self._mirror is not None:
+            covs = {n: self._mirror(n, e, report.t_s) for n, e in self.estimators.items() if has_covariance(e)}
+        elif rec.active:
             covs = {n: e.covariance(report.t_s) for n, e in self.estimators.items() if has_covariance(e)}
         raw = report.geo.target_ned_m[0] if bool(report.geo.valid[0]) else None
         rec.log_estimates(report.t_s, raw, sample.lambda_m, shown, errs, used=report.used, covariances=covs)

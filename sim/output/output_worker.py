@@ -149,6 +149,42 @@ def _slot_image(offset: int, shape: tuple, dtype: str, seq: int) -> np.ndarray:
     return img
 
 
+class _MirroredCovariance:
+    """A built-in estimator's covariance for the recording, computed in the child: the changes to its
+    consider terms since the last frame (:meth:`localization.estimators.base.PointFilterEstimator.covariance_mirror`)
+    and either "the consider terms' covariance" or the covariance itself. Unpickled in the child
+    (:func:`_mirrored_covariance`) as the covariance, by the child's replica of the estimator's terms."""
+
+    __slots__ = ("key", "changes", "consider", "value")
+
+    def __init__(self, key: tuple, changes: list, consider: bool, value) -> None:
+        self.key, self.changes, self.consider, self.value = key, changes, consider, value
+
+    def __reduce__(self):
+        return _mirrored_covariance, (self.key, self.changes, self.consider, self.value)
+
+
+_REPLICAS: dict = {}  # the child's: (recorder serial, estimator name) -> ConsiderReplica
+_MIRROR_ERRORS: list = []  # the child's: the first failures of a mirrored covariance (reported at close)
+
+
+def _mirrored_covariance(key: tuple, changes: list, consider: bool, value):
+    """In the child: the estimator ``key``'s replica takes ``changes``; its covariance when ``consider``,
+    else ``value``. A failure is kept for the close's reply (the recording then has no ellipse there)."""
+    try:
+        from localization.estimators.base import ConsiderReplica
+
+        rep = _REPLICAS.get(key)
+        if rep is None:
+            rep = _REPLICAS[key] = ConsiderReplica()
+        rep.apply(changes)
+        return rep.covariance() if consider else value
+    except Exception as exc:  # noqa: BLE001 (reported at close; the frame's other calls go on)
+        if len(_MIRROR_ERRORS) < 3:
+            _MIRROR_ERRORS.append(f"the covariance of {key[1]!r}: {type(exc).__name__}: {exc}")
+        return None
+
+
 class _Pickler(pickle.Pickler):
     """numpy arrays and scalars as (bytes, dtype, shape, order): ~2 us instead of ~20 us each through
     numpy's own reduce; the same values, dtype and memory order (C, or F when only F-contiguous),
@@ -355,9 +391,13 @@ class OutputWorker:
         return img if ref is None else ref
 
     # --- what it writes
-    def recorder(self, path, **kwargs) -> RemoteRecorder:
-        """A Recorder writing ``path`` in the child: ``kwargs`` are :class:`Recorder`'s."""
-        rec = RemoteRecorder(self, path, **kwargs)  # (its arguments checked first)
+    def recorder(self, path, *, mirror_covariances: bool = False, **kwargs) -> RemoteRecorder:
+        """A Recorder writing ``path`` in the child: ``kwargs`` are :class:`Recorder`'s.
+        ``mirror_covariances``: the built-in estimators' per-frame covariances are computed in the child
+        (:meth:`RemoteRecorder.mirror_covariance`). It takes them off the flying process; but the child
+        then has more to do, so it pays only where the child has time to spare (a rendered run: the
+        flight takes 4x longer than the child's replay); a ``--no-render`` run would wait for it."""
+        rec = RemoteRecorder(self, path, mirror_covariances=mirror_covariances, **kwargs)  # (its arguments checked first)
         self._dirs.append(Path(path).parent)
         return rec
 
@@ -378,11 +418,17 @@ _NOT_STORED = np.zeros((1, 1, 3), np.uint8)  # stands for an image the recording
 
 
 class RemoteRecorder:
-    """A :class:`sim.roles.Recorder` whose calls are replayed into a Recorder in the child."""
+    """A :class:`sim.roles.Recorder` whose calls are replayed into a Recorder in the child.
+
+    With ``mirror_covariances`` (:meth:`OutputWorker.recorder`) the built-in estimators' per-frame
+    covariances are computed in the child too (:meth:`mirror_covariance`): the harness sends each
+    frame's changes to their consider terms, which cost less to pickle than the covariances cost to
+    compute."""
 
     active = True
+    _serials = iter(range(1 << 62))
 
-    def __init__(self, worker: OutputWorker, path, **kwargs) -> None:
+    def __init__(self, worker: OutputWorker, path, *, mirror_covariances: bool = False, **kwargs) -> None:
         image_every_n, jpeg_quality = kwargs.get("image_every_n", 1), kwargs.get("jpeg_quality", 80)
         if image_every_n < 1:  # Recorder's own checks, here so that they fail at once
             raise ValueError(f"image_every_n must be >= 1, got {image_every_n}")
@@ -395,7 +441,19 @@ class RemoteRecorder:
         self._image_every_n = int(image_every_n)
         self._images_seen = 0  # the child's Recorder counts the same images (stores_image, log_camera)
         self._orbit_key: tuple | None = None  # the last circle sent (log_orbit)
+        self._serial = next(RemoteRecorder._serials)  # (the child's replicas of this recording's estimators)
+        self.mirrors_covariances = bool(mirror_covariances)  # (sim.harness.scoring.Scoring asks)
         worker.send("open", (str(self.path), kwargs))
+
+    def mirror_covariance(self, name: str, estimator, t_s: float):
+        """What to pass as ``name``'s entry of :meth:`log_estimates`' ``covariances`` for ``estimator``: a
+        token the child turns into the covariance (an estimator with ``covariance_mirror``, journaling
+        since before its first sample: :meth:`sim.harness.scoring.Scoring`), else the covariance."""
+        mirror = getattr(estimator, "covariance_mirror", None)
+        if mirror is None:
+            return estimator.covariance(t_s)
+        changes, consider, value = mirror(t_s)
+        return _MirroredCovariance((self._serial, name), changes, consider, value)
 
     def _call(self, name: str, args, kwargs, now: bool = False) -> None:
         if self._closed:
@@ -555,6 +613,10 @@ def main(argv: list[str]) -> int:
     import threading
     import traceback
 
+    # The module the pickles name (run as __main__, this file is another module object): its globals
+    # are the ones the unpickled calls (_slot_image, _mirrored_covariance) use
+    from sim.output import output_worker as this
+
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C, then closes the recording
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     stdout = sys.stdout.buffer
@@ -564,10 +626,7 @@ def main(argv: list[str]) -> int:
     for arg in argv[1:]:
         if arg.startswith("--image-slots="):
             fd, capacity = arg.split("=", 1)[1].split(":")
-            # (into the module the pickles name: run as __main__, this file is another module object)
-            from sim.output import output_worker
-
-            output_worker._map_slots(int(fd), int(capacity))
+            this._map_slots(int(fd), int(capacity))
     wanted = set((argv[0] if argv else "").split(","))
     if "recording" in wanted:
         import sim.output.recording  # noqa: F401  (rerun, while the parent flies)
@@ -596,10 +655,13 @@ def main(argv: list[str]) -> int:
             elif op == "close":
                 if rec is not None:
                     rec.close()
+                failed = failed or (this._MIRROR_ERRORS[0] if this._MIRROR_ERRORS else None)
                 if failed is not None:
                     _reply(stdout, False, f"recording: {failed}")
                 else:
                     _reply(stdout, True)
+                this._REPLICAS.clear()
+                this._MIRROR_ERRORS.clear()
             elif op == "plot":
                 cols, names, out_dir, title = payload
                 _plot_both(cols, names, Path(out_dir), title)
