@@ -71,6 +71,18 @@ def _scene(rng, h=240, w=320) -> np.ndarray:
     return img
 
 
+def _same_detection(a, b) -> bool:
+    """Both None, or the same detection in every field; whether there was one."""
+    assert (a is None) == (b is None)
+    if a is None:
+        return False
+    np.testing.assert_array_equal(a.pixel_xy, b.pixel_xy)
+    assert (a.area_px, a.confidence, a.bbox, a.aspect_ratio, a.fill_ratio, a.touches_border) == (
+        b.area_px, b.confidence, b.bbox, b.aspect_ratio, b.fill_ratio, b.touches_border,
+    )  # aligned by hand # fmt: skip
+    return True
+
+
 def _detect_whole(img, cfg, prior):
     orig = det._candidate_box
     det._candidate_box = lambda image, config: (0, 0, image.shape[1], image.shape[0])
@@ -88,20 +100,7 @@ def test_crop_gives_the_whole_image_detection(kw):
     for i in range(300):
         img = _scene(rng)
         prior = None if i % 3 == 0 else rng.uniform(0, 320, 2)
-        a = detect_target(img, cfg, prior)
-        b = _detect_whole(img, cfg, prior)
-        assert (a is None) == (b is None)
-        if a is not None:
-            found += 1
-            np.testing.assert_array_equal(a.pixel_xy, b.pixel_xy)
-            assert (a.area_px, a.confidence, a.bbox, a.aspect_ratio, a.fill_ratio, a.touches_border) == (
-                b.area_px,
-                b.confidence,
-                b.bbox,
-                b.aspect_ratio,
-                b.fill_ratio,
-                b.touches_border,
-            )
+        found += _same_detection(detect_target(img, cfg, prior), _detect_whole(img, cfg, prior))
         box = det._candidate_box(img, cfg)
         cropped_any += box is None or box != (0, 0, 320, 240)
     assert found > 100 and cropped_any > 100  # the cases do find blobs, and do crop
@@ -154,15 +153,7 @@ def test_a_within_bound_gives_the_same_detection(kw):
         else:
             rect = (0, 0, 0, 0)  # nothing passes anywhere
         prior = None if i % 3 == 0 else rng.uniform(0, 320, 2)
-        a = detect_target(img, cfg, prior, within=rect)
-        b = detect_target(img, cfg, prior)
-        assert (a is None) == (b is None)
-        if a is not None:
-            found += 1
-            np.testing.assert_array_equal(a.pixel_xy, b.pixel_xy)
-            assert (a.area_px, a.confidence, a.bbox, a.aspect_ratio, a.fill_ratio, a.touches_border) == (
-                b.area_px, b.confidence, b.bbox, b.aspect_ratio, b.fill_ratio, b.touches_border,
-            )  # aligned by hand # fmt: skip
+        found += _same_detection(detect_target(img, cfg, prior, within=rect), detect_target(img, cfg, prior))
         whole, bounded = det._candidate_box(img, cfg), det._candidate_box(img, cfg, within=rect)
         narrowed += whole != bounded  # candidates outside the bound (that never pass) were left out
     assert found > 50 and narrowed > 20
