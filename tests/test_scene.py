@@ -201,3 +201,28 @@ def test_the_scene_doc_holds_the_key_reference():
     assert doc.read_text().endswith(reference_markdown()), (
         "regenerate the key reference of docs/scenes.md from sim.scene.config.reference_markdown()"
     )
+
+
+@pytest.mark.parametrize("h0", [0.0, -0.0, 12.5, -3.25])
+def test_height_at_of_a_flat_grid_is_the_interpolations_value(h0):
+    """A grid whose nodes are all one height answers height_at without interpolating: the same double
+    as the interpolation (h0 + u 0 + v 0: +0.0 for a height of -0.0), inside, on the edges, outside
+    (clamped) and for non-finite points (NaN, through height_m). One node off: interpolated again."""
+    from sim.scene.config import TerrainConfig
+    from sim.scene.terrain import Terrain
+
+    n, e = np.linspace(-100.0, 100.0, 11), np.linspace(-80.0, 120.0, 9)
+    flat = Terrain(n, e, np.full((11, 9), h0), TerrainConfig())
+    bumped = np.full((11, 9), h0)
+    bumped[3, 4] += 1.0
+    bump = Terrain(n, e, bumped, TerrainConfig())
+    rng = np.random.default_rng(5)
+    pts = [*rng.uniform(-150, 150, (200, 2)), (-100.0, -80.0), (100.0, 120.0), (0.0, 1e9)]
+    for pn, pe in pts:
+        h = flat.height_at(pn, pe)
+        assert type(h) is float and np.array(h).tobytes() == np.array(float(flat.height_m(pn, pe))).tobytes()
+    with np.errstate(invalid="ignore"):  # (height_m's cell index of a NaN)
+        assert np.isnan(flat.height_at(np.nan, 0.0)) == np.isnan(float(flat.height_m(np.nan, 0.0)))
+    assert flat._flat_height_m is not None and bump._flat_height_m is None
+    near = [bump.height_at(pn, pe) for pn, pe in pts]
+    assert any(h != h0 for h in near)  # the bump's neighbourhood is interpolated

@@ -103,6 +103,10 @@ class Terrain:
         self.north_m = np.asarray(north_m, float)
         self.east_m = np.asarray(east_m, float)
         self.heights_m = np.asarray(heights_m, float)
+        h = self.heights_m
+        h0 = float(h.flat[0]) if h.size else math.nan
+        # (height_at of a flat grid: h0 + 0.0, which is h0, or +0.0 for a height of -0.0)
+        self._flat_height_m = h0 + 0.0 if math.isfinite(h0) and bool(np.all(h == h0)) else None
         self.config = cfg
         self.cell_m = (float(self.north_m[1] - self.north_m[0]), float(self.east_m[1] - self.east_m[0]))
 
@@ -149,6 +153,9 @@ class Terrain:
         n, e = float(north_m), float(east_m)
         if not (math.isfinite(n) and math.isfinite(e)):
             return float(self.height_m(n, e))
+        flat = self._flat_height_m
+        if flat is not None:  # every node the same height h: the interpolation's h + u 0 + v 0, without it
+            return flat
         N, E, H = self.north_m, self.east_m, self.heights_m
         n0, e0 = float(N[0]), float(E[0])
         fi = (min(max(n, n0), float(N[-1])) - n0) / self.cell_m[0]
