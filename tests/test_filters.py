@@ -165,3 +165,30 @@ def test_kalman_with_q_zero_converges_to_the_mean(samples):
         kf.update(z)
     np.testing.assert_allclose(kf.estimate, samples.mean(axis=0), atol=1e-6)
     np.testing.assert_allclose(np.diag(kf.covariance), 100.0 / len(samples), rtol=1e-6)
+
+
+def test_rls_in_floats_is_the_literal_pseudocode_to_rounding():
+    """The filter's float recursion (_RlsAxisFloats) against the thesis's pseudo-code kept literal
+    (_RlsAxis, numpy's 1x1 matrices): P_N to the bit, X_N to 1e-12 relative, over 1,500 samples."""
+    from localization.estimators.filters import _RlsAxis, _RlsAxisFloats
+
+    rng = np.random.default_rng(3)
+    literal, floats = _RlsAxis(), _RlsAxisFloats()
+    for b in rng.normal(300.0, 50.0, 1500).tolist():
+        x_lit, x_flt = literal.update(b), floats.update(b)
+        assert floats.P == float(literal.P_N[0, 0])
+        assert x_flt == pytest.approx(x_lit, rel=1e-12)
+    np.testing.assert_array_equal(floats.b_N, literal.b_N)
+    np.testing.assert_array_equal(floats.A_N, literal.A_N)
+
+
+def test_the_true_averages_floats_are_numpys_running_sums_to_the_bit(samples):
+    """TrueAverage in floats gives the doubles of its running sums on (2,) arrays (Welford)."""
+    avg = TrueAverage()
+    mean, m2 = np.zeros(2), np.zeros((2, 2))
+    for n, z in enumerate(samples, start=1):
+        delta = z - mean
+        mean = mean + delta / n
+        m2 = m2 + np.outer(delta, z - mean)
+        assert avg.update(z).tobytes() == mean.tobytes()
+    assert avg.covariance.tobytes() == (m2 / (len(samples) - 1) / len(samples)).tobytes()

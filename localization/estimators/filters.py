@@ -7,10 +7,16 @@ measurement: nothing changes and the current estimate is returned.
 
 Implementations: :class:`TrueAverage` (eq. 3.15), :class:`MovingAverage`
 (eq. 3.16, by sample count or by time, e.g. the last full orbit),
-:class:`RecursiveLeastSquares` (the pseudo-code 3.17-3.29, literally) and
-:class:`KalmanFilter` (the pseudo-code 3.30-3.40 on
-``filterpy.kalman.KalmanFilter``'s equations, written out: :class:`_Kalman2`).
-:func:`make_filter` builds one by name.
+:class:`RecursiveLeastSquares` (the pseudo-code 3.17-3.29) and
+:class:`KalmanFilter` (the pseudo-code 3.30-3.40 on ``filterpy.kalman.KalmanFilter``'s
+equations). :func:`make_filter` builds one by name.
+
+The per-sample work runs in plain floats (a frame's 2x2 algebra costs less written out than as
+numpy calls on tiny arrays). The numpy forms stay beside them as the tests' oracles: the RLS
+pseudo-code literally (:class:`_RlsAxis`) and filterpy's equations in numpy (:class:`_Kalman2`);
+the true average's floats are its numpy running sums to the bit, the RLS's and Kalman filter's
+agree with their oracles to about 1e-13 relative (tests/test_filters.py,
+tests/test_kalman2_filterpy.py).
 """
 
 from __future__ import annotations
@@ -29,7 +35,8 @@ class _Kalman2:
     """The part of ``filterpy.kalman.KalmanFilter`` (1.4.5) the thesis filter uses, written out with
     the same numpy operations in the same order (so the same doubles): ``predict()`` with no
     control input and ``update(z)`` with the filter's own R and H (Joseph form). Importing
-    filterpy pulls in scipy (about a second); tests hold the two equal."""
+    filterpy pulls in scipy (about a second); tests hold the two equal, and :class:`KalmanFilter`'s
+    floats to this."""
 
     def __init__(self, dim_x: int, dim_z: int):
         self.dim_x, self.dim_z = dim_x, dim_z
@@ -153,8 +160,8 @@ class TrueAverage:
 
     def reset(self) -> None:
         self.n = 0
-        self._mean = np.zeros(2)
-        self._m2 = np.zeros((2, 2))  # sum of outer products of deviations
+        self._mean = (0.0, 0.0)  # floats: numpy's elementwise results on (2,) arrays, the same doubles
+        self._m2 = (0.0, 0.0, 0.0, 0.0)  # sum of outer products of deviations, (00, 01, 10, 11)
         self.gain: np.ndarray | None = None
 
     def update(self, z, t_s: float | None = None) -> np.ndarray | None:
@@ -162,23 +169,28 @@ class TrueAverage:
         self.gain = None
         if z is not None:
             self.n += 1
-            g = 1.0 / self.n
+            n = self.n
+            g = 1.0 / n
             self.gain = np.array(((g, 0.0), (0.0, g)))  # I / n (np.eye(2) / n, the same doubles)
-            delta = z - self._mean
-            self._mean = self._mean + delta / self.n  # running form of (3.15)
-            (d0, d1), (e0, e1) = delta.tolist(), (z - self._mean).tolist()
-            self._m2 = self._m2 + np.array(((d0 * e0, d0 * e1), (d1 * e0, d1 * e1)))  # np.outer(delta, z - mean)
+            (z0, z1), (m0, m1) = z.tolist(), self._mean
+            d0, d1 = z0 - m0, z1 - m1  # delta = z - mean
+            m0, m1 = m0 + d0 / n, m1 + d1 / n  # running form of (3.15)
+            self._mean = (m0, m1)
+            e0, e1 = z0 - m0, z1 - m1
+            a00, a01, a10, a11 = self._m2
+            self._m2 = (a00 + d0 * e0, a01 + d0 * e1, a10 + d1 * e0, a11 + d1 * e1)  # + np.outer(delta, z - mean)
         return self.estimate
 
     @property
     def estimate(self) -> np.ndarray | None:
-        return self._mean.copy() if self.n else None
+        return np.array(self._mean) if self.n else None
 
     @property
     def covariance(self) -> np.ndarray | None:
         if self.n < 2:
             return None
-        return self._m2 / (self.n - 1) / self.n
+        a00, a01, a10, a11 = self._m2
+        return np.array(((a00, a01), (a10, a11))) / (self.n - 1) / self.n
 
 
 class _RowBuffer:
@@ -301,7 +313,8 @@ _I_1x1.flags.writeable = False
 
 
 class _RlsAxis:
-    """The thesis's RLS pseudo-code for one axis (3.17-3.29), kept literal.
+    """The thesis's RLS pseudo-code for one axis (3.17-3.29), kept literal: the oracle of the
+    filter's :class:`_RlsAxisFloats`.
 
     ``A_N`` (N, 1) and ``b_N`` (N,) grow by one row per sample as in
     (3.24)-(3.25), stored in a doubling buffer; (3.26) is O(N) per update.
@@ -349,6 +362,47 @@ class _RlsAxis:
         return self.X
 
 
+class _RlsAxisFloats:
+    """:class:`_RlsAxis` in floats, the filter's own: the same recursion with a_N1 = 1, where
+    (3.23) is P - P P / (1 + P) (the literal form's doubles) and A_N1^T b_N1 of (3.26) is the running
+    sum of the b's (the literal form sums them again each update, in BLAS's order: the same value to
+    rounding). ``A_N``, ``b_N`` and ``P_N`` give the literal form's arrays."""
+
+    __slots__ = ("P", "_sum", "_b", "X")
+
+    def __init__(self) -> None:
+        self.P: float | None = None  # P_N, the (1, 1)'s element
+        self._sum = 0.0  # A_N^T b_N
+        self._b: list[float] = []  # b_N
+        self.X: float | None = None
+
+    @property
+    def N(self) -> int:
+        return len(self._b)
+
+    @property
+    def A_N(self) -> np.ndarray:
+        return np.ones((len(self._b), 1))
+
+    @property
+    def b_N(self) -> np.ndarray:
+        return np.array(self._b, dtype=float)
+
+    @property
+    def P_N(self) -> np.ndarray | None:
+        return None if self.P is None else np.array([[self.P]])
+
+    def update(self, b_N1: float) -> float:
+        P = self.P
+        # (3.21) P_N = (A_N^T A_N)^-1 = 1 for the first sample; else (3.23) with a_N1 = 1
+        P = 1.0 if P is None else P - (P * P) / (1.0 + P)
+        self._b.append(b_N1)  # (3.20) / (3.25) b_N1 = [b_N b_N1]^T
+        self._sum += b_N1  # A_N1^T b_N1 (A all ones)
+        self.P = P  # (3.27) P_N = P_N1
+        self.X = X = P * self._sum  # (3.22) / (3.26) X_N1 = P_N1 A_N1^T b_N1
+        return X
+
+
 class RecursiveLeastSquares:
     """The thesis's RLS filter (3.17-3.29), run separately for north and east.
 
@@ -364,15 +418,17 @@ class RecursiveLeastSquares:
         self.reset()
 
     def reset(self) -> None:
-        self.axes = (_RlsAxis(), _RlsAxis())  # X (north) and Y (east): "the same equations apply for Y"
+        # X (north) and Y (east): "the same equations apply for Y" (in floats; _RlsAxis is the literal form)
+        self.axes = (_RlsAxisFloats(), _RlsAxisFloats())
         self.gain: np.ndarray | None = None  # K of the last update: I / N (the true average's), None after a miss
 
     def update(self, z, t_s: float | None = None) -> np.ndarray | None:
         z = _as_point(z)
         self.gain = None
         if z is not None:
-            for axis, b in zip(self.axes, z):
-                axis.update(float(b))
+            b0, b1 = z.tolist()
+            self.axes[0].update(b0)
+            self.axes[1].update(b1)
             g = 1.0 / self.n
             self.gain = np.array(((g, 0.0), (0.0, g)))  # I / N (np.eye(2) / N, the same doubles)
         return self.estimate
@@ -393,9 +449,9 @@ class RecursiveLeastSquares:
             return None
         var = []
         for ax in self.axes:
-            assert ax.P_N is not None  # N >= 2: set by the first sample
-            s2 = float(np.sum((ax.b_N - ax.A_N[:, 0] * ax.X) ** 2)) / (ax.N - 1)  # residual variance
-            var.append(s2 * float(ax.P_N[0, 0]))
+            assert ax.P is not None  # N >= 2: set by the first sample
+            s2 = float(np.sum((ax.b_N - ax.X) ** 2)) / (ax.N - 1)  # residual variance (A_N X = X: all ones)
+            var.append(s2 * ax.P)
         return np.diag(var)
 
 
@@ -434,37 +490,63 @@ class KalmanFilter:
         self.reset()
 
     def reset(self) -> None:
-        kf = _Kalman2(dim_x=2, dim_z=2)  # filterpy.kalman.KalmanFilter, written out (same doubles)
-        kf.x = self.x0.copy()  # (3.30) x_old = [0, 0]^T
-        kf.P = self.P0.copy()  # (3.31) P_old = 1200 I
-        kf.Q = self.Q.copy()  # (3.32) Q = 0.01 I
-        kf.R = self.R.copy()  # (3.33) R = 100 I
-        kf.F = np.eye(2)  # stationary target: zero dynamics
-        kf.H = np.eye(2)  # the measurement Y (3.34) is the position itself
-        self.kf = kf
+        # The state as floats (the 2x2 algebra written out; _Kalman2, filterpy's numpy form, is the
+        # tests' oracle): x = (north, east) m, P, Q, R as (p00, p01, p10, p11) m^2.
+        self._x = tuple(self.x0.tolist())  # (3.30) x_old = [0, 0]^T
+        self._P = tuple(self.P0.ravel().tolist())  # (3.31) P_old = 1200 I
+        self._Q = tuple(self.Q.ravel().tolist())  # (3.32) Q = 0.01 I
+        self._R = tuple(self.R.ravel().tolist())  # (3.33) R = 100 I
+        # F = H = I: a stationary target whose measurement Y (3.34) is the position itself
         self.n = 0
         self.n_gated = 0
         self.gain: np.ndarray | None = None  # K of the last update (None after a missed or gated one)
 
-    def _gated(self, z: np.ndarray) -> bool:
+    def _gated(self, z0: float, z1: float) -> bool:
         """True if gating is on, there is an estimate, and z's innovation is beyond the gate."""
         if self.gate_chi2 is None or self.n == 0:
             return False
-        nu = z - self.kf.x  # innovation Y - x_old (H = I)
-        S = self.kf.P + self.Q + self.R  # S = (P_old + Q) + R, the (3.36) denominator
-        return float(nu @ np.linalg.solve(S, nu)) > self.gate_chi2  # nu^T S^-1 nu > gate
+        (x0, x1), (p00, p01, p10, p11), (q00, q01, q10, q11), (r00, r01, r10, r11) = self._x, self._P, self._Q, self._R
+        n0, n1 = z0 - x0, z1 - x1  # innovation nu = Y - x_old (H = I)
+        s00, s01, s10, s11 = p00 + q00 + r00, p01 + q01 + r01, p10 + q10 + r10, p11 + q11 + r11  # S = P_old + Q + R
+        det = s00 * s11 - s01 * s10
+        d2 = (n0 * (s11 * n0 - s01 * n1) + n1 * (s00 * n1 - s10 * n0)) / det  # nu^T S^-1 nu
+        return d2 > self.gate_chi2
 
     def update(self, z, t_s: float | None = None) -> np.ndarray | None:
         z = _as_point(z)  # Y of (3.34): x_cc + lambda (xbar_obj - x_cc), same for y
         self.gain = None
-        if z is not None and self._gated(z):
+        if z is None:
+            return self.estimate
+        z0, z1 = z.tolist()
+        if self._gated(z0, z1):
             self.n_gated += 1
             return self.estimate
-        if z is not None:
-            self.kf.predict()  # (3.35) P = P_old + Q  (x = F x_old = x_old)
-            self.kf.update(z)  # (3.36) K = P (P + R)^-1; (3.37) x = x_old + K (Y - x_old); (3.38) P = (I - K) P
-            self.n += 1  # (3.39)-(3.40) x_old = x, P_old = P: filterpy keeps them as kf.x, kf.P
-            self.gain = self.kf.K
+        (x0, x1), (p00, p01, p10, p11), (q00, q01, q10, q11), (r00, r01, r10, r11) = self._x, self._P, self._Q, self._R
+        # (3.35) P = F P_old F^T + Q = P_old + Q   (x = F x_old = x_old)
+        p00, p01, p10, p11 = p00 + q00, p01 + q01, p10 + q10, p11 + q11
+        # (3.36) K = P H^T (H P H^T + R)^-1 = P S^-1, S = P + R
+        s00, s01, s10, s11 = p00 + r00, p01 + r01, p10 + r10, p11 + r11
+        det = s00 * s11 - s01 * s10
+        i00, i01, i10, i11 = s11 / det, -s01 / det, -s10 / det, s00 / det
+        k00, k01 = p00 * i00 + p01 * i10, p00 * i01 + p01 * i11
+        k10, k11 = p10 * i00 + p11 * i10, p10 * i01 + p11 * i11
+        # (3.37) x = x_old + K (Y - H x_old)
+        y0, y1 = z0 - x0, z1 - x1
+        self._x = (x0 + (k00 * y0 + k01 * y1), x1 + (k10 * y0 + k11 * y1))
+        # (3.38) P = (I - K H) P (I - K H)^T + K R K^T: filterpy's Joseph form, (I - K) P to rounding
+        a00, a01, a10, a11 = 1.0 - k00, -k01, -k10, 1.0 - k11  # I - K H
+        b00, b01 = a00 * p00 + a01 * p10, a00 * p01 + a01 * p11  # (I - K) P
+        b10, b11 = a10 * p00 + a11 * p10, a10 * p01 + a11 * p11
+        c00, c01 = k00 * r00 + k01 * r10, k00 * r01 + k01 * r11  # K R
+        c10, c11 = k10 * r00 + k11 * r10, k10 * r01 + k11 * r11
+        self._P = (
+            (b00 * a00 + b01 * a01) + (c00 * k00 + c01 * k01),
+            (b00 * a10 + b01 * a11) + (c00 * k10 + c01 * k11),
+            (b10 * a00 + b11 * a01) + (c10 * k00 + c11 * k01),
+            (b10 * a10 + b11 * a11) + (c10 * k10 + c11 * k11),
+        )
+        self.n += 1  # (3.39)-(3.40) x_old = x, P_old = P
+        self.gain = np.array(((k00, k01), (k10, k11)))
         return self.estimate
 
     @property
@@ -474,11 +556,12 @@ class KalmanFilter:
 
     @property
     def estimate(self) -> np.ndarray | None:
-        return np.array(self.kf.x, dtype=float).reshape(2) if self.n else None
+        return np.array(self._x) if self.n else None
 
     @property
     def covariance(self) -> np.ndarray | None:
-        return np.array(self.kf.P, dtype=float) if self.n else None
+        p00, p01, p10, p11 = self._P
+        return np.array(((p00, p01), (p10, p11))) if self.n else None
 
 
 # Registry: filter name -> constructor. Add a filter by adding an entry.
