@@ -260,6 +260,40 @@ def detect_in_mask(
     (height, width) px (default: the mask is the whole image); results are in image pixels."""
     height, width = mask.shape[:2] if image_hw is None else image_hw
     x0, y0 = offset_xy
+    best: Detection | None = None
+    best_key = np.inf
+    prior = None if prior_xy is None else np.asarray(prior_xy, dtype=float).reshape(2)
+    for (gx, gy, cw, ch), comp, m, area, fill, aspect, compactness in _accepted_blobs(mask, config, offset_xy):
+        purity = 1.0 if saturation is None else cv2.mean(saturation[gy - y0 : gy - y0 + ch, gx - x0 : gx - x0 + cw], mask=comp)[0] / 255.0
+        # min/max: np.clip's value for a finite scalar, without its ~5 us of overhead
+        confidence = float(min(max(purity * min(1.0, compactness / SQUARE_COMPACTNESS), 0.0), 1.0))
+        xy = np.array([m["m10"] / m["m00"] + gx, m["m01"] / m["m00"] + gy])
+        det = Detection(
+            pixel_xy=xy,
+            area_px=area,
+            confidence=confidence,
+            bbox=(gx, gy, cw, ch),
+            aspect_ratio=aspect,
+            fill_ratio=fill,
+            touches_border=gx == 0 or gy == 0 or gx + cw == width or gy + ch == height,
+        )
+        key = float(np.hypot(*(xy - prior))) if prior is not None else -area * confidence
+        if key < best_key:
+            best, best_key = det, key
+    return best
+
+
+def mask_accepted(mask: np.ndarray, config: DetectorConfig = DetectorConfig()) -> bool:
+    """Whether :func:`detect_in_mask` of ``mask`` finds anything (the same acceptance, without
+    building the detection: the analytic camera asks only this)."""
+    return next(_accepted_blobs(mask, config, (0, 0)), None) is not None
+
+
+def _accepted_blobs(mask: np.ndarray, config: DetectorConfig, offset_xy):
+    """The blobs of ``mask`` (before morphology) that pass the area and shape limits, in contour
+    order: ((x, y, w, h) bbox in image px, the blob's mask over its bbox, its moments, area px,
+    fill ratio, aspect ratio, compactness)."""
+    x0, y0 = offset_xy
     if config.kernel_px > 1:
         k = _kernel(config.kernel_px)
         # Opening removes isolated speckle and thin lines; closing then fills
@@ -272,9 +306,6 @@ def detect_in_mask(
     # a component's pixels are its filled outer contour AND the mask, so
     # holes stay out of its moments. Contours come in whole-image pixels (offset).
     contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE, offset=(x0, y0))
-    best: Detection | None = None
-    best_key = np.inf
-    prior = None if prior_xy is None else np.asarray(prior_xy, dtype=float).reshape(2)
     for contour in contours:
         gx, gy, cw, ch = cv2.boundingRect(contour)
         if cw * ch < config.min_area_px:
@@ -307,20 +338,4 @@ def detect_in_mask(
         compactness = area / (4.0 * np.pi * np.sqrt(lam_max * lam_min))
         if compactness < config.min_compactness:
             continue
-        purity = 1.0 if saturation is None else cv2.mean(saturation[gy - y0 : gy - y0 + ch, gx - x0 : gx - x0 + cw], mask=comp)[0] / 255.0
-        # min/max: np.clip's value for a finite scalar, without its ~5 us of overhead
-        confidence = float(min(max(purity * min(1.0, compactness / SQUARE_COMPACTNESS), 0.0), 1.0))
-        xy = np.array([m["m10"] / m["m00"] + gx, m["m01"] / m["m00"] + gy])
-        det = Detection(
-            pixel_xy=xy,
-            area_px=area,
-            confidence=confidence,
-            bbox=(gx, gy, cw, ch),
-            aspect_ratio=aspect,
-            fill_ratio=fill,
-            touches_border=gx == 0 or gy == 0 or gx + cw == width or gy + ch == height,
-        )
-        key = float(np.hypot(*(xy - prior))) if prior is not None else -area * confidence
-        if key < best_key:
-            best, best_key = det, key
-    return best
+        yield (gx, gy, cw, ch), comp, m, area, fill, aspect, compactness

@@ -337,3 +337,26 @@ def test_closing_fills_pinholes_in_the_cloth():
     det = detect_target(img)
     assert det is not None and det.area_px == 36 * 36
     assert detect_target(img, DetectorConfig(kernel_px=1)).area_px == 36 * 36 - 36
+
+
+def test_mask_accepted_is_whether_detect_in_mask_finds_anything():
+    """The analytic camera's bool-only question against the full detector, on masks of random
+    ellipses, slivers and speckle (one blob or several; both answers occur)."""
+    import cv2
+
+    from localization.detection import DetectorConfig, detect_in_mask, mask_accepted
+
+    rng = np.random.default_rng(11)
+    config = DetectorConfig()
+    answers = []
+    for _ in range(400):
+        mask = np.zeros((60, 80), np.uint8)
+        for _ in range(int(rng.integers(1, 4))):
+            centre = (int(rng.integers(5, 75)), int(rng.integers(5, 55)))
+            axes = (int(rng.integers(1, 12)), int(rng.integers(1, 4)))
+            cv2.ellipse(mask, centre, axes, float(rng.uniform(0, 180)), 0, 360, 255, -1)
+        mask[rng.random(mask.shape) < 0.02] = 255
+        want = detect_in_mask(mask, config) is not None
+        assert mask_accepted(mask, config) == want
+        answers.append(want)
+    assert 20 < sum(answers) < 380  # (355 of 400 with this seed)

@@ -211,7 +211,7 @@ def raster_detectable(corners_px, config, margin_px: int = 6) -> bool:
     the real detector (:func:`localization.detection.detect_target`: colour, morphology, area and
     shape limits) runs on it. The image border is judged by the caller.
     """
-    from localization.detection import detect_in_mask
+    from localization.detection import mask_accepted
 
     pts = np.asarray(corners_px, float).reshape(-1, 2).tolist()
     if not all(math.isfinite(v) for p in pts for v in p):
@@ -229,7 +229,7 @@ def raster_detectable(corners_px, config, margin_px: int = 6) -> bool:
     mask = _runs_mask_pts(local, h, w)
     if mask is None:
         mask = pixel_centre_mask(np.array(local), (h, w))
-    return detect_in_mask(mask, config) is not None
+    return mask_accepted(mask, config)
 
 
 def pixel_centre_mask(poly_px, shape_hw) -> np.ndarray:

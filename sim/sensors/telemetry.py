@@ -170,34 +170,41 @@ class TelemetryModel:
         if self._fix_t_s is None or t - self._fix_t_s >= 1.0 / self.cfg.gps.rate_hz - 1e-9:
             self._gps_fix(state)
         dt = t - self._fix_t_s
-        if self.cfg.gps.predict:
-            ne = self._fix_ne_m + self._fix_vel_ne_mps * dt
+        cfg = self.cfg
+        # Floats from here on: numpy's elementwise operations on these (2,) and (3,) arrays, written
+        # out (the same IEEE operations, so the same doubles; the draws are the same calls).
+        euler = state.euler_rad
+        if cfg.gps.predict:
+            (f0, f1), (v0, v1) = self._fix_ne_m.tolist(), self._fix_vel_ne_mps.tolist()
+            ne0, ne1 = f0 + v0 * dt, f1 + v1 * dt  # fix + velocity dt
             # First-order course prediction from the yaw-rate gyro: psi_dot = (q sin(phi) + r cos(phi)) / cos(theta).
-            phi, theta = float(state.euler_rad[0]), float(state.euler_rad[1])
+            phi, theta = float(euler[0]), float(euler[1])
             q, r = float(state.omega_body_rps[1]), float(state.omega_body_rps[2])
             psi_dot = (q * math.sin(phi) + r * math.cos(phi)) / max(math.cos(theta), 1e-3)
             course = wrap_pi(self._fix_course_rad + psi_dot * dt)
         else:
-            ne, course = self._fix_ne_m.copy(), self._fix_course_rad
-        baro = self.cfg.baro_altitude_m
+            (ne0, ne1), course = self._fix_ne_m.tolist(), self._fix_course_rad
+        baro = cfg.baro_altitude_m
         altitude = -float(state.pos_ned_m[2]) + self.baro_bias_m + float(self.rng.normal(0.0, baro.noise_sigma))
 
         dynamic = self.is_dynamic(state)
-        a = self.cfg.attitude
+        a = cfg.attitude
         src, bias = (a.dynamic_deg, self.att_bias_dynamic_rad) if dynamic else (a.static_deg, self.att_bias_static_rad)
-        att_err = bias + self.rng.normal(0.0, src.noise_sigma, 3) * (math.pi / 180.0)
-        true_att = np.asarray(state.euler_rad, float)
-        roll, pitch = true_att[0] + att_err[0], true_att[1] + att_err[1]
-        source = self.cfg.heading_source
+        (b0, b1, b2), (d0, d1, d2) = bias.tolist(), self.rng.normal(0.0, src.noise_sigma, 3).tolist()
+        deg = math.pi / 180.0
+        e0, e1, e2 = b0 + d0 * deg, b1 + d1 * deg, b2 + d2 * deg  # att_err = bias + noise deg
+        true_roll, true_pitch, true_heading = np.asarray(euler, float).tolist()
+        roll, pitch = true_roll + e0, true_pitch + e1
+        source = cfg.heading_source
         if source == "gps_course":
             heading = course
         elif source == "true":
-            heading = true_att[2]
+            heading = true_heading
         elif source == "ahrs":
-            heading = true_att[2] + att_err[2]
+            heading = true_heading + e2
         else:
             raise KeyError(source)
-        p = self.cfg.airspeed_mps
+        p = cfg.airspeed_mps
         airspeed = (
             (1.0 + p.scale_error) * float(getattr(state, "airspeed_mps", math.nan))
             + self.airspeed_bias_mps
@@ -205,7 +212,7 @@ class TelemetryModel:
         )
         return TelemetryRecord(
             t_s=t,
-            pos_ned_m=np.array([ne[0], ne[1], -altitude]),
+            pos_ned_m=np.array([ne0, ne1, -altitude]),
             att_rad=np.array([roll, pitch, wrap_pi(float(heading))]),
             gimbal_rad=np.asarray(gimbal_cmd_rad, float).copy(),
             course_rad=course,
