@@ -551,3 +551,45 @@ def test_a_replica_follows_an_estimator_through_a_reset_and_reports_what_it_cann
     assert ow._mirrored_covariance((0, "bad"), [("nonsense",)], True, None) is None
     assert ow._MIRROR_ERRORS and "'bad'" in ow._MIRROR_ERRORS[0]
     ow._MIRROR_ERRORS.clear()
+
+
+def test_per_run_constants_go_once_then_by_key_and_a_refused_frame_keys_nothing(monkeypatch):
+    """The worker's pickler interns the error model, camera and mount: the first frame holding one
+    carries it whole, later frames a key (smaller), and the child (frames read in order) gets equal
+    objects, the same one each time. A frame that fails part-way after introducing a key is refused
+    and the key is forgotten: the next frame carries the object whole again."""
+    import sim.output.output_worker as ow
+    from localization.consider import ErrorModel
+    from localization.geometry import MountGeometry
+
+    model = ErrorModel(gps_white_ne_m=(2.0, 2.0), attitude_white_rad=(0.01, 0.02, 0.03))
+    intr = CameraIntrinsics(fx_px=480.0)
+    mount = MountGeometry()
+    monkeypatch.setattr(ow, "_INTERNED", {})  # a fresh child
+    w = OutputWorker(recording=False, plots=False)
+    try:
+
+        def frames_sent() -> list[bytes]:
+            data, out, pos = w._buf.getvalue(), [], 0
+            while pos < len(data):
+                (n,) = _LEN.unpack_from(data, pos)
+                out.append(data[pos + _LEN.size : pos + _LEN.size + n])
+                pos += _LEN.size + n
+            return out
+
+        with pytest.raises(Exception):
+            w.send("call", ("log_event", (model, lambda: 0), {}))  # keys the model, then fails
+        assert frames_sent() == []
+        for t in (1.0, 2.0, 3.0):
+            w.send("call", ("log_estimates", (t, model, intr, mount, [model]), {}))
+        first, second, third = frames_sent()
+        assert len(second) == len(third) < len(first) - len(pickle.dumps(model)) // 2
+        got = [pickle.loads(f)[1][1] for f in (first, second, third)]  # in order, as the child reads them
+        for t, (t_got, m, i, mt, ms) in zip((1.0, 2.0, 3.0), got):
+            assert t_got == t and m == model and i == intr and mt == mount and ms[0] is m
+        assert got[1][1] is got[0][1] and got[2][2] is got[0][2]
+        ow._INTERNED.clear()
+        with pytest.raises(KeyError):  # (a later frame alone does not carry it)
+            pickle.loads(second)
+    finally:
+        w.close()

@@ -185,10 +185,44 @@ def _mirrored_covariance(key: tuple, changes: list, consider: bool, value):
         return None
 
 
+_INTERNED: dict = {}  # the child's: key -> a per-run constant sent once (_Pickler's interning)
+_INTERN_MAX = 4096  # objects a parent's pickler interns at most (then: pickled whole each time)
+
+
+def _interned_new(key: int, make, args):
+    """In the child: build an interned object (its state is applied by pickle after) and keep it."""
+    obj = _INTERNED[key] = make(*args)
+    return obj
+
+
+def _interned_ref(key: int):
+    return _INTERNED[key]
+
+
+def _intern_types() -> tuple:
+    """The per-run constants every frame's estimates carry (frozen: sent once, then by reference)."""
+    from localization.consider import ErrorModel
+    from localization.geometry import CameraIntrinsics, MountGeometry
+
+    return ErrorModel, CameraIntrinsics, MountGeometry
+
+
 class _Pickler(pickle.Pickler):
     """numpy arrays and scalars as (bytes, dtype, shape, order): ~2 us instead of ~20 us each through
     numpy's own reduce; the same values, dtype and memory order (C, or F when only F-contiguous),
-    as numpy's pickling gives."""
+    as numpy's pickling gives.
+
+    ``intern=True`` (the worker's own, whose frames the child reads in order): the frozen per-run
+    constants of :func:`_intern_types` (the error model, ~2.8 KB, the camera, the mount) go whole in
+    the first frame that holds them and as a key in every later one; the keys a frame introduced
+    count only once it is sent (:meth:`commit`; :meth:`forget` drops those of a frame not sent)."""
+
+    def __init__(self, file, protocol=None, *, intern: bool = False) -> None:
+        super().__init__(file, protocol=protocol)
+        self._protocol = pickle.HIGHEST_PROTOCOL if protocol is None or protocol < 0 else protocol
+        self._types = _intern_types() if intern else ()
+        self._keys: dict[int, tuple[int, object]] = {}  # id -> (key, the object, kept alive so its id stays its own)
+        self._new: list[int] = []  # ids keyed in the frame being pickled
 
     def reducer_override(self, obj):
         if isinstance(obj, np.ndarray) and not obj.dtype.hasobject and type(obj) is np.ndarray:
@@ -196,7 +230,25 @@ class _Pickler(pickle.Pickler):
             return _rebuild_array, (obj.tobytes(order), obj.dtype.str, obj.shape, order)
         if isinstance(obj, np.generic) and not isinstance(obj, np.object_) and obj.dtype.kind in "biufc":
             return _rebuild_scalar, (obj.tobytes(), obj.dtype.str)
+        if type(obj) in self._types:
+            known = self._keys.get(id(obj))
+            if known is not None:
+                return _interned_ref, (known[0],)
+            if len(self._keys) < _INTERN_MAX:
+                key = len(self._keys) + 1
+                self._keys[id(obj)] = (key, obj)
+                self._new.append(id(obj))
+                make, args, *rest = obj.__reduce_ex__(self._protocol)
+                return (_interned_new, (key, make, args), *rest)
         return NotImplemented
+
+    def commit(self) -> None:
+        self._new.clear()
+
+    def forget(self) -> None:
+        for i in self._new:
+            del self._keys[i]
+        self._new.clear()
 
 
 _NO_LENGTH = b"\0" * _LEN.size  # a frame's length, written once its pickle is
@@ -251,9 +303,9 @@ class OutputWorker:
         except (ImportError, AttributeError, OSError):  # not Linux, or above /proc/sys/fs/pipe-max-size
             pass
         # The frames not yet written, pickled by one Pickler into one buffer (its memo cleared after
-        # each frame, so that each is a pickle of its own: the same bytes as _frame's)
+        # each frame; the per-run constants it interns are the only references across frames)
         self._buf = io.BytesIO()
-        self._pickler = _Pickler(self._buf, protocol=pickle.HIGHEST_PROTOCOL)
+        self._pickler = _Pickler(self._buf, protocol=pickle.HIGHEST_PROTOCOL, intern=True)
         self._rbuf = bytearray()  # the child's replies read so far (whole frames are taken from it)
         self._dirs: list[Path] = []  # the folders the child writes into (a full disk there ends the wait)
         self._pending = 0  # requests sent whose reply has not been read
@@ -272,9 +324,11 @@ class OutputWorker:
             end = f.tell()
             with f.getbuffer() as view:
                 view[start : start + _LEN.size] = _LEN.pack(end - start - _LEN.size)
+            self._pickler.commit()
         except BaseException:  # an argument that does not pickle, or Ctrl-C part-way: no half frame is left
             f.seek(start)
             f.truncate()
+            self._pickler.forget()  # (nor a key the child will never have)
             raise
         finally:
             self._pickler.clear_memo()
