@@ -190,6 +190,15 @@ def test_the_row_run_fill_is_the_even_odd_fill():
         shape = (int(c[1] + 22), int(c[0] + 22))
         assert A._runs_mask(poly, *shape) is not None
         np.testing.assert_array_equal(A.pixel_centre_mask(poly, shape), general(poly, shape))
+    for _ in range(300):  # vertices on pixel centres and horizontal edges (rows begin and end on them)
+        poly = np.round(rng.uniform(2, 30, (4, 2)))
+        poly[1, 1] = poly[0, 1]
+        shape = (34, 34)
+        if A._runs_mask(poly, *shape) is not None:
+            np.testing.assert_array_equal(A.pixel_centre_mask(poly, shape), general(poly, shape))
+    wide = np.array([[0.5, 0.2], [5000.3, 0.6], [5000.1, 1.4], [0.2, 1.1]])  # a row's run longer than _FF
+    np.testing.assert_array_equal(A.pixel_centre_mask(wide, (3, 5002)), general(wide, (3, 5002)))
+    assert A.pixel_centre_mask(wide, (3, 5002))[1].sum() == 255 * 5000
     u = np.array([[0.0, 0.0], [6.0, 0.0], [6.0, 14.0], [14.0, 14.0], [14.0, 0.0], [20.0, 0.0], [20.0, 20.0], [0.0, 20.0]]) + 1.3
     assert A._runs_mask(u, 24, 24) is None  # a U: four crossings on its arms' rows
     np.testing.assert_array_equal(A.pixel_centre_mask(u, (24, 24)), general(u, (24, 24)))

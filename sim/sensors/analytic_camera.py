@@ -276,21 +276,36 @@ def _runs_mask(poly: np.ndarray, h: int, w: int) -> Optional[np.ndarray]:
     return _runs_mask_pts(pts, h, w)
 
 
+_FF = b"\xff" * 4096  # a row's run of 255s (longer ones are made)
+
+
 def _runs_mask_pts(pts, h: int, w: int) -> Optional[np.ndarray]:
-    """:func:`_runs_mask` of finite ``pts`` [(x, y), ...] px."""
-    edges = [(xa, ya, xb, yb) for (xa, ya), (xb, yb) in zip(pts, pts[1:] + pts[:1]) if ya != yb]
+    """:func:`_runs_mask` of finite ``pts`` [(x, y), ...] px: each edge's crossings of the pixel-centre
+    rows it spans (edge a -> b crosses row r when ya <= r < yb or yb <= r < ya, at x = xa + (r - ya)
+    (xb - xa) / (yb - ya)), the runs between a row's two crossings filled; None when a row has more."""
+    ceil = math.ceil
     ys = [p[1] for p in pts]
-    mask = np.zeros((h, w), np.uint8)
-    for r in range(max(0, math.ceil(min(ys))), min(h, math.ceil(max(ys)))):
-        xs = [xa + (r - ya) * (xb - xa) / (yb - ya) for xa, ya, xb, yb in edges if (ya > r) != (yb > r)]
-        if len(xs) > 2:
-            return None
+    r0, r1 = max(0, ceil(min(ys))), min(h, ceil(max(ys)))
+    rows: list[list[float]] = [[] for _ in range(max(r1 - r0, 0))]
+    for (xa, ya), (xb, yb) in zip(pts, pts[1:] + pts[:1]):
+        if ya == yb:
+            continue  # a horizontal edge crosses no row
+        dx, dy = xb - xa, yb - ya
+        lo, hi = (ya, yb) if ya < yb else (yb, ya)
+        for r in range(max(r0, ceil(lo)), min(r1, ceil(hi))):  # the integers lo <= r < hi
+            rows[r - r0].append(xa + (r - ya) * dx / dy)
+    buf = bytearray(h * w)
+    for i, xs in enumerate(rows):
         if len(xs) == 2:
-            a = min(max(math.ceil(min(xs)), 0), w)
-            b = min(max(math.ceil(max(xs)), 0), w)
+            x0, x1 = xs
+            a = min(max(ceil(min(x0, x1)), 0), w)
+            b = min(max(ceil(max(x0, x1)), 0), w)
             if b > a:
-                mask[r, a:b] = 255
-    return mask
+                o = (r0 + i) * w
+                buf[o + a : o + b] = _FF[: b - a] if b - a <= 4096 else b"\xff" * (b - a)
+        elif len(xs) > 2:
+            return None
+    return np.frombuffer(buf, np.uint8).reshape(h, w)
 
 
 def _pose_1(att: list, gim: list, pos: tuple, mount: MountGeometry) -> tuple[tuple, tuple]:
