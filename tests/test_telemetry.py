@@ -101,6 +101,27 @@ def test_pixel_to_gimbal_angles_centres_the_target():
         np.testing.assert_allclose(project(tgt, pose[0], pose[1], new, k).pixel_xy[0], [320, 240], atol=1e-6)
 
 
+def test_the_trackers_float_ray_is_the_numpy_chain():
+    """pixel_to_gimbal_angles in floats against the numpy chain it writes out (R_b^g^T R_g^c^T C^-1),
+    and on_detection's servo step against its array form, to 1e-15 rad."""
+    from localization.geometry import R_CAM_FROM_GIMBAL, R_gimbal_from_body, wrap_pi
+
+    k = CameraIntrinsics(fx_px=480.0, fy_px=520.0, ox_px=310.0, oy_px=250.0)
+    rng = np.random.default_rng(5)
+    tr = GimbalTracker(TrackerSpec(), k)
+    for _ in range(500):
+        gim = np.array([rng.uniform(-np.pi, np.pi), rng.uniform(-0.3, 1.5)])
+        x, y = rng.uniform(0, 640), rng.uniform(0, 480)
+        ray_c = np.array([-(y - k.oy_px) / k.fy_px, (x - k.ox_px) / k.fx_px, 1.0])
+        ray_b = R_gimbal_from_body(gim[0], gim[1])[0].T @ (R_CAM_FROM_GIMBAL.T @ ray_c)
+        want = np.array([math.atan2(ray_b[1], ray_b[0]), math.atan2(ray_b[2], math.hypot(ray_b[0], ray_b[1]))])
+        np.testing.assert_allclose(pixel_to_gimbal_angles([x, y], gim, k), want, rtol=0, atol=1e-15)
+        before = tr.command_rad.copy()
+        step = before + tr.cfg.gain * wrap_pi(pixel_to_gimbal_angles([x, y], before, k) - before)
+        step[0] = wrap_pi(float(step[0]))
+        np.testing.assert_allclose(tr.on_detection(0.0, [x, y]), step, rtol=0, atol=1e-15)
+
+
 def test_tracker_states_lost_then_search():
     tr = GimbalTracker(TrackerSpec(lost_timeout_s=2.0), CameraIntrinsics())
     assert tr.state == "searching"

@@ -13,10 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from localization.geometry import (
-    R_CAM_FROM_GIMBAL,
     CameraIntrinsics,
     MountGeometry,
-    R_gimbal_from_body,
     look_at_gimbal,
     wrap_pi,
 )
@@ -36,12 +34,21 @@ def pixel_to_gimbal_angles(pixel_xy, gimbal_rad, intrinsics: CameraIntrinsics) -
     Needs no attitude: the ray is rotated camera -> gimbal -> body with the
     (commanded) gimbal angles alone.
     """
-    k = intrinsics
-    x, y = float(pixel_xy[0]), float(pixel_xy[1])
-    ray_c = np.array([-(y - k.oy_px) / k.fy_px, (x - k.ox_px) / k.fx_px, 1.0])  # C^{-1} [x y 1]
-    R_gb = R_gimbal_from_body(gimbal_rad[0], gimbal_rad[1])[0]
-    ray_b = R_gb.T @ (R_CAM_FROM_GIMBAL.T @ ray_c)
-    return np.array([math.atan2(ray_b[1], ray_b[0]), math.atan2(ray_b[2], math.hypot(ray_b[0], ray_b[1]))])
+    az, el = _pixel_to_gimbal_angles_1(float(pixel_xy[0]), float(pixel_xy[1]), float(gimbal_rad[0]), float(gimbal_rad[1]), intrinsics)
+    return np.array([az, el])
+
+
+def _pixel_to_gimbal_angles_1(x: float, y: float, az: float, el: float, k: CameraIntrinsics) -> tuple[float, float]:
+    """:func:`pixel_to_gimbal_angles` in floats: ray_b = R_b^g^T R_g^c^T C^-1 [x y 1] written out (the
+    numpy chain R_gimbal_from_body, R_CAM_FROM_GIMBAL and the intrinsics is the tests' oracle)."""
+    # R_g^c^T C^-1 [x y 1]: the camera ray (-(y - oy) / fy, (x - ox) / fx, 1) in gimbal axes
+    g1, g2 = (x - k.ox_px) / k.fx_px, (y - k.oy_px) / k.fy_px
+    ca, sa, ce, se = math.cos(az), math.sin(az), math.cos(el), math.sin(el)
+    # R_b^g = R_y(el) R_z(az) = ((ce ca, ce sa, se), (-sa, ca, 0), (-se ca, -se sa, ce)); ray_b = R_b^g^T (1, g1, g2)
+    b0 = ce * ca - sa * g1 - se * ca * g2
+    b1 = ce * sa + ca * g1 - se * sa * g2
+    b2 = se + ce * g2
+    return math.atan2(b1, b0), math.atan2(b2, math.hypot(b0, b1))
 
 
 class GimbalTracker:
@@ -63,10 +70,12 @@ class GimbalTracker:
 
     def on_detection(self, t_s: float, pixel_xy) -> np.ndarray:
         """Servo towards the detected pixel: command += gain * (angles to pixel - command)."""
-        target = pixel_to_gimbal_angles(pixel_xy, self.command_rad, self.intrinsics)
-        delta = wrap_pi(target - self.command_rad)
-        self.command_rad = self.command_rad + self.cfg.gain * delta
-        self.command_rad[0] = float(wrap_pi(self.command_rad[0]))
+        c_az, c_el = self.command_rad.tolist()
+        t_az, t_el = _pixel_to_gimbal_angles_1(float(pixel_xy[0]), float(pixel_xy[1]), c_az, c_el, self.intrinsics)
+        gain = self.cfg.gain
+        # command += gain wrap_pi(target - command), its azimuth wrapped (wrap_pi of floats: the arrays' doubles)
+        c_az, c_el = c_az + gain * wrap_pi(t_az - c_az), c_el + gain * wrap_pi(t_el - c_el)
+        self.command_rad = np.array([wrap_pi(c_az), c_el])
         self.last_seen_t_s = t_s
         self._set_state(t_s, "tracking")
         return self.command_rad.copy()
