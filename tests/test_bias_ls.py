@@ -187,3 +187,35 @@ def test_the_zero_mount_pixel_columns_equal_project():
     np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
     scale = np.maximum(1.0, np.abs(want[~behind]))
     assert np.max(np.abs(got[~behind] - want[~behind]) / scale) < 1e-12
+
+
+@pytest.mark.parametrize("estimate_down, crab", [(False, False), (True, False), (False, True)])
+def test_hypotheses_at_once_are_each_hypothesis_alone_to_the_bit(estimate_down, crab):
+    """reprojection_residuals of an (H, P) stack (the solver's finite differences, one pass) against
+    H single calls: the same doubles, row by row, on frames of every length."""
+    from localization.estimators.bias_ls import reprojection_residuals
+
+    frames = _obs(_plan((1, -1), 10.0))
+    rng = np.random.default_rng(8)
+    p = (3 if estimate_down else 2) + 6 + (2 if crab else 0)
+    for n in (1, 7, 64, len(frames)):
+        sub = type(frames)(frames.t[:n], frames.pixel[:n], frames.pos[:n], frames.att[:n], frames.gimbal[:n])
+        thetas = np.c_[rng.normal(0, 3, (p, 3 if estimate_down else 2)), rng.normal(0, 0.05, (p, p - (3 if estimate_down else 2)))]
+        batch = reprojection_residuals(thetas, sub, K, MOUNT, 2.5, estimate_down, 0.5, crab)
+        assert batch.shape == (p, 2 * n)
+        for row, theta in zip(batch, thetas):
+            assert row.tobytes() == reprojection_residuals(theta, sub, K, MOUNT, 2.5, estimate_down, 0.5, crab).tobytes()
+
+
+def test_a_fit_with_its_differences_at_once_is_the_fit_one_by_one(monkeypatch):
+    """BiasLS hands least_squares its finite differences as one batch (``workers``): the fit, its
+    covariance and its cost are those of scipy's own one-by-one evaluations, to the bit."""
+    import localization.estimators.bias_ls as bl
+
+    def fitted():
+        est = _fit(_plan((1, -1), 10.0), np.random.default_rng(4))
+        return est.fit.theta.tobytes(), est.fit.covariance.tobytes(), est.fit.cost
+
+    batched = fitted()
+    monkeypatch.setattr(bl, "_all_at_once", lambda fun: None)  # scipy's default: map, one call each
+    assert fitted() == batched

@@ -76,9 +76,11 @@ def param_names(estimate_down: bool, crab: bool = False) -> tuple[str, ...]:
 def crab_heading_rad(course_rad: np.ndarray, crab_ne) -> np.ndarray:
     """Heading (rad) of an aircraft holding ground course ``course_rad`` (N,) in an air-mass velocity of
     ``crab_ne`` = (w_n, w_e) / Va: ``chi + asin(c_n sin chi - c_e cos chi)`` (no sideslip); the sine
-    is clipped to +-0.99 so that any hypothesis of the solver has a heading."""
+    is clipped to +-0.99 so that any hypothesis of the solver has a heading. ``crab_ne`` may be
+    (..., 1, 2), one per hypothesis (then (..., N))."""
     chi = np.asarray(course_rad, float)
-    s = np.clip(crab_ne[0] * np.sin(chi) - crab_ne[1] * np.cos(chi), -0.99, 0.99)
+    c = np.asarray(crab_ne, float)
+    s = np.clip(c[..., 0] * np.sin(chi) - c[..., 1] * np.cos(chi), -0.99, 0.99)
     return chi + np.arcsin(s)
 
 
@@ -93,44 +95,54 @@ def reprojection_residuals(
     crab: bool = False,
 ) -> np.ndarray:
     """(2N,) pixel residuals / sigma_px of the hypothesis theta (no priors); see the module docstring.
+    ``theta`` (H, P): H hypotheses at once, (H, 2N) (with a zero mount one vectorised pass, each row
+    the doubles of its own call: the same element-wise operations).
 
     With ``crab`` theta ends with (c_n, c_e) and the reported heading is taken as the ground course.
     Hypotheses that put the target behind a camera give a residual of 1e3 / sigma_px there.
     """
+    theta = np.asarray(theta, float)
+    if theta.ndim == 2 and not mount.is_zero:  # project() takes one target: one hypothesis at a time
+        return np.array([reprojection_residuals(t, frames, intrinsics, mount, sigma_px, estimate_down, down_m, crab) for t in theta])
     k = 3 if estimate_down else 2
-    tgt = np.array([theta[0], theta[1], theta[2] if estimate_down else down_m])
-    b = theta[k:]
-    pos = frames.pos + np.array([0.0, 0.0, b[5]])  # true down = reported down + b_alt
-    att = frames.att - b[0:3]  # true attitude = reported - bias
+    lead = theta.shape[:-1]  # () or (H,)
+    tgt = theta[..., :3] if estimate_down else np.concatenate([theta[..., :2], np.full(lead + (1,), down_m)], axis=-1)
+    b = theta[..., None, k:]  # (..., 1, P - k): broadcast over the frames
+    shift = np.zeros(lead + (1, 3))
+    shift[..., 2] = b[..., 5]
+    pos = frames.pos + shift  # true down = reported down + b_alt
+    att = frames.att - b[..., 0:3]  # true attitude = reported - bias
     if crab:
-        att[:, 2] = crab_heading_rad(frames.att[:, 2], b[6:8]) - b[2]
-    gim = frames.gimbal - b[3:5]
+        att[..., 2] = crab_heading_rad(frames.att[:, 2], b[..., 6:8]) - b[..., 2]
+    gim = frames.gimbal - b[..., 3:5]
     if mount.is_zero:
         pred = pixels_zero_mount(tgt, pos, att, gim, intrinsics)
     else:
         pred = project(tgt, pos, att, gim, intrinsics, mount).pixel_xy
     r = (pred - frames.pixel) / sigma_px
-    return np.where(np.isfinite(r), r, 1e3 / sigma_px).ravel()
+    return np.where(np.isfinite(r), r, 1e3 / sigma_px).reshape(lead + (-1,))
 
 
 def pixels_zero_mount(tgt: np.ndarray, pos: np.ndarray, att: np.ndarray, gim: np.ndarray, intrinsics: CameraIntrinsics) -> np.ndarray:
     """(N, 2) pixels of one target (3,) seen from N poses with a zero mount: :func:`project`'s chain
-    (eq. 3.1) written out on (N,) columns, NaN behind the camera.
+    (eq. 3.1) written out on (N,) columns, NaN behind the camera. With leading dimensions (tgt
+    (..., 3), the poses (..., N, k)), (..., N, 2): one pass for several hypotheses.
 
     The solver calls the residuals a dozen times per Jacobian over every frame, so this skips the
     (N, 3, 3) matrix stacks: v = R_v^b (p_obj - p_uav), g = R_b^g v (with R_b^g's zeros dropped),
     c = R_g^c g (a permutation), q = C c. The same values as :func:`project` to rounding
     (tests/test_bias_ls.py holds them to 1e-9 px)."""
-    d = (tgt[None, :] - pos).T  # (3, N)
-    cf, sf = np.cos(att[:, 0]), np.sin(att[:, 0])
-    ct, st = np.cos(att[:, 1]), np.sin(att[:, 1])
-    cp, sp = np.cos(att[:, 2]), np.sin(att[:, 2])
-    ca, sa = np.cos(gim[:, 0]), np.sin(gim[:, 0])
-    ce, se = np.cos(gim[:, 1]), np.sin(gim[:, 1])
+    d = np.asarray(tgt)[..., None, :] - pos  # (..., N, 3)
+    d0, d1, d2 = d[..., 0], d[..., 1], d[..., 2]
+    cf, sf = np.cos(att[..., 0]), np.sin(att[..., 0])
+    ct, st = np.cos(att[..., 1]), np.sin(att[..., 1])
+    cp, sp = np.cos(att[..., 2]), np.sin(att[..., 2])
+    ca, sa = np.cos(gim[..., 0]), np.sin(gim[..., 0])
+    ce, se = np.cos(gim[..., 1]), np.sin(gim[..., 1])
     # R_v^b rows (thesis 3.2.2) applied to d
-    v0 = ct * cp * d[0] + ct * sp * d[1] - st * d[2]
-    v1 = (sf * st * cp - cf * sp) * d[0] + (sf * st * sp + cf * cp) * d[1] + sf * ct * d[2]
-    v2 = (cf * st * cp + sf * sp) * d[0] + (cf * st * sp - sf * cp) * d[1] + cf * ct * d[2]
+    v0 = ct * cp * d0 + ct * sp * d1 - st * d2
+    v1 = (sf * st * cp - cf * sp) * d0 + (sf * st * sp + cf * cp) * d1 + sf * ct * d2
+    v2 = (cf * st * cp + sf * sp) * d0 + (cf * st * sp - sf * cp) * d1 + cf * ct * d2
     # R_b^g = R_y(el) R_z(az) = [[ce ca, ce sa, se], [-sa, ca, 0], [-se ca, -se sa, ce]]
     h = ca * v0 + sa * v1
     g0 = ce * h + se * v2
@@ -141,7 +153,7 @@ def pixels_zero_mount(tgt: np.ndarray, pos: np.ndarray, att: np.ndarray, gim: np
     with np.errstate(divide="ignore", invalid="ignore"):
         u = (C[0, 0] * -g2 + C[0, 1] * g1 + C[0, 2] * g0) / g0
         w = (C[1, 0] * -g2 + C[1, 1] * g1 + C[1, 2] * g0) / g0
-    pix = np.stack([u, w], axis=1)
+    pix = np.stack([u, w], axis=-1)
     pix[~(g0 > 0.0)] = np.nan
     return pix
 
@@ -217,6 +229,17 @@ def observability(
     return Observability(
         param_names(estimate_down), s, float(s[0] / s[-1]) if s[-1] > 0 else float("inf"), rank, Vt[rank:], C / np.outer(sd, sd), sd
     )
+
+
+def _all_at_once(fun_batch):
+    """``workers`` for ``least_squares``: its finite-difference Jacobian's P evaluations (each at
+    theta with one element stepped) as one call of ``fun_batch`` on the (P, P) stack, each row the
+    doubles its own call gives; the differences, steps and Jacobian stay scipy's own."""
+
+    def evaluate(_fun, thetas):
+        return list(fun_batch(np.array(list(thetas))))
+
+    return evaluate
 
 
 @register("bias_ls")
@@ -370,14 +393,15 @@ class BiasLS:
         for _ in range(3 if self.adapt_sigma else 1):
             sigma = self._sigma_fit_px
 
-            def fun(theta, sigma=sigma):
+            def fun(theta, sigma=sigma):  # (P,) or (H, P) hypotheses -> (M,) or (H, M)
                 r = reprojection_residuals(theta, frames, K, M, sigma, self.estimate_down, self.down_m, self.crab)
-                return np.r_[r, theta[k:] / self.prior_sigma]  # pixel residuals, then b_j / sigma_j
+                return np.concatenate([r, theta[..., k:] / self.prior_sigma], axis=-1)  # pixel residuals, then b_j / sigma_j
 
             x_scale = np.r_[np.ones(k) * 10.0, self.prior_sigma]
             res = least_squares(
-                fun, x0, method="trf", x_scale=x_scale, loss=self.loss, f_scale=self.f_scale_px / sigma, max_nfev=self.max_nfev
-            )
+                fun, x0, method="trf", x_scale=x_scale, loss=self.loss, f_scale=self.f_scale_px / sigma, max_nfev=self.max_nfev,
+                workers=_all_at_once(fun),
+            )  # fmt: skip
             x0 = res.x
             chi2 = float(np.sum(res.fun[:m] ** 2))
             if self.adapt_sigma:  # the RMS pixel residual of this fit is the sigma of the next
