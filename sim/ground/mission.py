@@ -131,6 +131,8 @@ class Mission:
             self._guidance_changes += 1
 
     def poll_events(self) -> list[tuple[float, str]]:
+        if not self._events and not self.modes.has_events:  # (asked 50 times a second: mostly nothing)
+            return []
         events = [(e.t_s, f"mode {e.from_mode} -> {e.to_mode}: {e.reason}") for e in self.modes.pop_events()]
         if self._events:
             events, self._events = sorted(events + self._events), []

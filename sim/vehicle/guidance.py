@@ -406,6 +406,11 @@ class ModeManager:
         orbit.center_ne_m = center_ne_m
         return self.switch(mode, t_s, reason)
 
+    @property
+    def has_events(self) -> bool:
+        """Whether :meth:`pop_events` has any."""
+        return self._unread < len(self.events)
+
     def pop_events(self) -> list[ModeEvent]:
         """Events since the previous call."""
         new = self.events[self._unread :]
