@@ -399,9 +399,15 @@ class BiasLS:
 
             x_scale = np.r_[np.ones(k) * 10.0, self.prior_sigma]
             res = least_squares(
-                fun, x0, method="trf", x_scale=x_scale, loss=self.loss, f_scale=self.f_scale_px / sigma, max_nfev=self.max_nfev,
+                fun,
+                x0,
+                method="trf",
+                x_scale=x_scale,
+                loss=self.loss,
+                f_scale=self.f_scale_px / sigma,
+                max_nfev=self.max_nfev,
                 workers=_all_at_once(fun),
-            )  # fmt: skip
+            )
             x0 = res.x
             chi2 = float(np.sum(res.fun[:m] ** 2))
             if self.adapt_sigma:  # the RMS pixel residual of this fit is the sigma of the next
