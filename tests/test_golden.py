@@ -88,3 +88,22 @@ def test_the_record_check_holds_each_kind_to_its_tolerance(saved_records):
     term = copy.deepcopy(base)
     term["detections"] += 1
     assert not compare_records(base, term).ok
+
+
+def test_a_records_timings_are_left_out_nested_ones_too(monkeypatch):
+    """The registrations' wall time (metrics.json ``registration.wall_s``) is a timing like the run's: two
+    runs that differ only there keep the rule (it failed a map-registration run's check by 0.19 s)."""
+    import sim.output.run_folder as rf
+    from sim.loop import RunResult
+
+    def metrics(wall_s):
+        return {"wall_time_s": wall_s, "final_error_m": 1.5, "registration": {"registered": 12, "wall_s": wall_s}}
+
+    records = []
+    for wall_s in (1.777, 1.587):
+        monkeypatch.setattr(rf, "compute_metrics", lambda res, w=wall_s: metrics(w))
+        records.append(run_record(RunResult(scenario="s", estimator_names=[], camera="analytic")))
+    assert records[0]["metrics"] == {"final_error_m": 1.5, "registration": {"registered": 12}}
+    assert compare_records(*records).ok
+    records[1]["metrics"]["registration"]["registered"] = 11  # a result there still counts
+    assert not compare_records(*records).ok

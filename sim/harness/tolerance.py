@@ -25,6 +25,8 @@ SAMPLE_TOL = 1e-5
 
 # metrics.json keys that are measurements of the machine, not results
 TIMING_KEYS = frozenset({"wall_time_s", "real_time_factor", "stage_wall_s"})
+# the same inside a metrics.json section: (section, key)
+NESTED_TIMING_KEYS = frozenset({("registration", "wall_s")})  # the registrations' wall time
 
 
 def run_record(res) -> dict:
@@ -33,6 +35,9 @@ def run_record(res) -> dict:
     from sim.output.run_folder import compute_metrics
 
     metrics = {k: v for k, v in compute_metrics(res).items() if k not in TIMING_KEYS}
+    for section, key in NESTED_TIMING_KEYS:
+        if isinstance(metrics.get(section), dict) and key in metrics[section]:
+            metrics[section] = {k: v for k, v in metrics[section].items() if k != key}
     return {
         "metrics": metrics,
         "samples": [dict(row) for row in res.samples],
