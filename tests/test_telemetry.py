@@ -6,7 +6,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from localization.geometry import CameraIntrinsics, project
+from localization.geometry import CameraIntrinsics, project, wrap_pi
 from sim.config.scenario import TelemetrySpec, TrackerSpec, load_scenario
 from sim.ground.tracker import GimbalTracker, pixel_to_gimbal_angles
 from sim.sensors.telemetry import TelemetryConfig, TelemetryModel
@@ -143,3 +143,39 @@ def test_tracker_states_lost_then_search():
     # with nothing known it holds the fixed search pointing
     np.testing.assert_allclose(np.degrees(tr.on_miss(4.0)), [0.0, 60.0])
     assert [e.to_state for e in tr.events] == ["tracking", "lost", "searching"]
+
+
+@pytest.mark.parametrize("source, predict", [("gps_course", True), ("gps_course", False), ("true", True), ("ahrs", True)])
+def test_a_records_float_arithmetic_is_the_array_arithmetic_to_the_bit(source, predict):
+    """TelemetryModel.sample works in floats; the numpy arithmetic on (2,) and (3,) arrays it writes
+    out, from the same draws (a copy of the generator), gives the same doubles, fixes and turns included."""
+    spec = TelemetrySpec.model_validate(
+        {
+            "heading_source": source,
+            "gps": {"rate_hz": 2.0, "predict": predict, "horizontal_m": {"noise_sigma": 2.5, "bias_sigma": 1.0}},
+            "baro_altitude_m": {"noise_sigma": 2.0, "bias_sigma": 3.0},
+            "attitude": {"static_deg": {"noise_sigma": 1.5, "bias_sigma": 2.0}, "dynamic_deg": {"noise_sigma": 3.0, "bias_sigma": 4.0}},
+        }
+    )
+    tm = _model(spec, np.random.default_rng(3))
+    rng = np.random.default_rng(9)
+    for k in range(60):
+        t = 0.1 * k
+        euler = np.array([0.6 * math.sin(t), 0.1 * math.cos(t), 3.0 * math.sin(0.3 * t)])
+        s = _State(t, rng.normal(0, 50, 3), rng.normal(0, 10, 3), euler, rng.normal(0, 0.5, 3))
+        twin = np.random.default_rng()
+        twin.bit_generator.state = tm.rng.bit_generator.state
+        fix_due = tm._fix_t_s is None or t - tm._fix_t_s >= 1.0 / tm.cfg.gps.rate_hz - 1e-9
+        if fix_due:
+            twin.normal(0.0, tm.cfg.gps.horizontal_m.noise_sigma, 2)  # the fix's draw (its value is the model's)
+        rec = tm.sample(s, [0.3, 0.7])
+        dt = t - tm._fix_t_s
+        ne = tm._fix_ne_m + tm._fix_vel_ne_mps * dt if predict else tm._fix_ne_m.copy()
+        altitude = -float(s.pos_ned_m[2]) + tm.baro_bias_m + float(twin.normal(0.0, tm.cfg.baro_altitude_m.noise_sigma))
+        a = tm.cfg.attitude
+        src, bias = (a.dynamic_deg, tm.att_bias_dynamic_rad) if rec.dynamic else (a.static_deg, tm.att_bias_static_rad)
+        att_err = bias + twin.normal(0.0, src.noise_sigma, 3) * (math.pi / 180.0)
+        heading = {"gps_course": rec.course_rad, "true": euler[2], "ahrs": euler[2] + att_err[2]}[source]
+        assert rec.pos_ned_m.tobytes() == np.array([ne[0], ne[1], -altitude]).tobytes()
+        want_att = np.array([euler[0] + att_err[0], euler[1] + att_err[1], wrap_pi(float(heading))])
+        assert rec.att_rad.tobytes() == want_att.tobytes()
