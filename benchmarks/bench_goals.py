@@ -184,19 +184,20 @@ def compare_minutes() -> float:
 
 
 def sweep_speedup() -> tuple[float, float, float]:
-    """(2 workers / 1 worker throughput, 1-worker s, 2-worker s) for SWEEP_RUNS runs of SWEEP_S s."""
-    from sim.experiments.sweep import map_unordered, run_point, scenario_document, sweep_points
+    """(2 workers / 1 worker throughput, 1-worker s, 2-worker s) for SWEEP_RUNS runs of SWEEP_S s, as
+    ``uavloc sweep`` runs them (several short runs to a task: ``task_runs``)."""
+    from sim.experiments.sweep import iter_results, scenario_document, sweep_points, task_runs
 
     import dask.distributed  # noqa: F401 (once per process, ~0.4 s: not a sweep's cost, so outside the timing)
 
     doc, _ = scenario_document("thesis_orbit")
     points = sweep_points([], list(range(1, SWEEP_RUNS + 1)), (f"duration_s={SWEEP_S}",))
-    args = [(doc, p, False) for p in points]
+    per_task = task_runs(SWEEP_S, render=False)
     t0 = time.perf_counter()
-    list(map_unordered(run_point, args, workers=1))
+    list(iter_results(doc, points, workers=1, runs_per_task=per_task))
     t1 = time.perf_counter() - t0
     t0 = time.perf_counter()
-    list(map_unordered(run_point, args, workers=2))
+    list(iter_results(doc, points, workers=2, runs_per_task=per_task))
     t2 = time.perf_counter() - t0
     return t1 / t2, t1, t2
 

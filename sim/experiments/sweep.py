@@ -617,11 +617,55 @@ def _task(fn: Callable, *args):
     return fn(*args)
 
 
-def map_unordered(fn: Callable, args_list: list[tuple], *, workers: int = 1, scheduler: str | None = None) -> Iterator:
+def _runs_task(fn: Callable, args_list: list[tuple]) -> list:
+    """A task of several runs on a worker: ``fn(*args)`` of each in turn, an exception of one returned
+    in its place (the others carry on)."""
+    single_threaded_blas()
+    out = []
+    for args in args_list:
+        try:
+            out.append(fn(*args))
+        except Exception as exc:  # noqa: BLE001 (reported per run, as for a task of one)
+            out.append(exc)
+    return out
+
+
+TASK_FLIGHT_S = 120.0  # simulated seconds a --no-render sweep task flies at least (task_runs)
+MAX_RUNS_PER_TASK = 8
+
+
+def task_runs(duration_s: float, render: bool) -> int:
+    """How many runs of ``duration_s`` one Dask task may fly: 1 for rendered runs (each takes seconds),
+    else enough for :data:`TASK_FLIGHT_S` (at most :data:`MAX_RUNS_PER_TASK`). A task costs the sweep a
+    few ms whatever it does (the scheduler's and the workers' messages, the gap before a worker's next
+    task): ~3 % of a 30 s ``--no-render`` run (~0.1 s), under 1 % of a task flying 120 s."""
+    if render or not duration_s > 0:
+        return 1
+    return max(1, min(MAX_RUNS_PER_TASK, int(TASK_FLIGHT_S // duration_s)))
+
+
+def task_chunks(n: int, slots: int, most: int) -> list[range]:
+    """``range(n)`` cut into consecutive tasks of at most ``most`` runs, shrinking as the work left
+    shrinks (guided self-scheduling: a task takes at most the work left / 2 ``slots``), so that the
+    last tasks are single runs and the workers finish together. ``most`` 1: one run a task."""
+    out, i = [], 0
+    while i < n:
+        k = max(1, min(most, -(-(n - i) // (2 * max(1, slots)))))
+        out.append(range(i, i + k))
+        i += k
+    return out
+
+
+def map_unordered(
+    fn: Callable, args_list: list[tuple], *, workers: int = 1, scheduler: str | None = None, runs_per_task: int = 1
+) -> Iterator:
     """Yield ``(i, fn(*args_list[i]))`` as runs finish: in-process, a local Dask cluster, or ``scheduler``.
 
-    An exception of one task (a crashed worker included) is yielded as ``(i, exc)``, not raised, so
-    the other tasks carry on; KeyboardInterrupt stops everything. A local cluster, finished or stopped
+    An exception of one run (a crashed worker included) is yielded as ``(i, exc)``, not raised, so
+    the other runs carry on; KeyboardInterrupt stops everything. ``runs_per_task`` > 1: short runs go
+    to the workers several to a task (:func:`task_chunks`), their results yielded together when the
+    task ends; a task that fails as a whole (its worker died, say) is run again one run a task, so
+    that a run that kills its worker takes no other run with it. A local cluster, finished or stopped
     early (Ctrl-C, or the caller closing this generator), is shut down by :func:`_close_quietly`: at
     once, without Dask's tracebacks and warnings; a ``scheduler``'s client is closed as usual.
     """
@@ -641,14 +685,32 @@ def map_unordered(fn: Callable, args_list: list[tuple], *, workers: int = 1, sch
         if scheduler is None:
             cluster = local_cluster(workers)  # closed by itself if Ctrl-C comes while it starts
         client = Client(scheduler or cluster)
-        futures = [client.submit(_task, fn, *args, pure=False) for args in args_list]
-        index = {f.key: i for i, f in enumerate(futures)}
-        for fut in as_completed(futures):
+        slots = workers if scheduler is None else max(1, sum(client.nthreads().values()))
+        runs: dict = {}  # future key -> the indices it runs (a range for a task of several)
+
+        def submit(idx):
+            if len(idx) == 1:
+                fut = client.submit(_task, fn, *args_list[idx[0]], pure=False)
+            else:
+                fut = client.submit(_runs_task, fn, [args_list[i] for i in idx], pure=False)
+            runs[fut.key] = idx
+            return fut
+
+        futures = as_completed([submit(idx) for idx in task_chunks(len(args_list), slots, max(1, int(runs_per_task)))])
+        for fut in futures:
+            idx = runs.pop(fut.key)
             try:
                 res = fut.result()
             except Exception as exc:  # noqa: BLE001 (one task's failure is reported with the others, not raised)
+                if len(idx) > 1:  # the task as a whole: each of its runs again, on its own
+                    for i in idx:
+                        futures.add(submit(range(i, i + 1)))
+                    continue
                 res = exc
-            yield index[fut.key], res
+            if len(idx) == 1:
+                yield idx[0], res
+            else:
+                yield from zip(idx, res)
     finally:
         if cluster is not None:  # a local cluster, stopped or finished: its shutdown is not the user's news
             _close_quietly(client, cluster)  # (Dask's workers may log a closed heartbeat comm as they go)
@@ -663,9 +725,12 @@ def iter_results(
     render: bool = False,
     workers: int = 1,
     scheduler: str | None = None,
+    runs_per_task: int = 1,
 ) -> Iterator[dict]:
-    """Yield result rows of ``points`` as runs finish (a task that raised gives an ``error:`` row)."""
-    for i, res in map_unordered(run_point, [(scenario_doc, p, render) for p in points], workers=workers, scheduler=scheduler):
+    """Yield result rows of ``points`` as runs finish (a run that raised gives an ``error:`` row);
+    ``runs_per_task``: :func:`map_unordered`'s (see :func:`task_runs`)."""
+    args = [(scenario_doc, p, render) for p in points]
+    for i, res in map_unordered(run_point, args, workers=workers, scheduler=scheduler, runs_per_task=runs_per_task):
         if isinstance(res, BaseException):
             res = {**_base_row(points[i]), "termination": f"error: {type(res).__name__}: {res}"}
         yield res
@@ -908,14 +973,17 @@ def run_sweep(
     first = None
     checked: set = set()
     scene_files: set = set()
+    longest_s = 0.0
     for p in points:  # fail fast: bad file, override or grid value, whichever point it is
         scn = scenario_from_document(doc, p.overrides, str(source))
         first = first or scn
+        longest_s = max(longest_s, scn.duration_s)
         scene_files.add(scn.scene.file)
         preflight_once(scn, checked, f"{source} (with --set {', '.join(p.overrides)})")
+    per_task = task_runs(longest_s, render)  # short runs several to a Dask task
     if out_dir is None:  # nothing written: the rows as they come, then the table
         rows = []
-        for row in iter_results(doc, points, render=render, workers=workers, scheduler=scheduler):
+        for row in iter_results(doc, points, render=render, workers=workers, scheduler=scheduler, runs_per_task=per_task):
             rows.append(row := _json_safe(row))
             if on_row is not None:
                 on_row(row)
@@ -940,7 +1008,7 @@ def run_sweep(
             import time
 
             with folder:
-                for row in iter_results(doc, todo, render=render, workers=workers, scheduler=scheduler):
+                for row in iter_results(doc, todo, render=render, workers=workers, scheduler=scheduler, runs_per_task=per_task):
                     row = folder.append(row["index"], row, ok=not row_failed(row))
                     rows[row["index"]] = row
                     if time.monotonic() - csv_at >= RESULTS_EVERY_S:  # runs.jsonl holds every row already
