@@ -50,8 +50,8 @@ def _square_on_its_task(x: int):
 
 
 def test_runs_share_tasks_and_one_that_kills_its_worker_takes_no_other_with_it():  # starts a local Dask cluster
-    # Dask runs a task again on another worker when its worker dies, up to allowed-failures (3) times:
-    # the killing task (and any other that was on the dying worker) too; then KilledWorker
+    # Dask runs a task again on another worker when its worker dies, up to allowed-failures (3) times,
+    # then fails it (KilledWorker); a local cluster's workers hold only the task they run
     n, most = 12, 4
     got = dict(map_unordered(_square_on_its_task, [(x,) for x in range(n)], workers=2, runs_per_task=most))
     assert sorted(got) == list(range(n))

@@ -413,6 +413,12 @@ def local_cluster(workers: int):
         {
             "distributed.worker.multiprocessing-method": method,
             "distributed.worker.profile.enabled": False,
+            # one task at a time per (one-thread) worker, none queued behind it (the default 1.1 sends
+            # ceil(1.1) = 2): a worker that dies then takes only the task it was running; each death
+            # counts against the allowed failures of every task on it, so a queued one could be
+            # declared a KilledWorker for another task's crashes. No slower here (the next task
+            # comes within ~2 ms; several short runs share a task: task_runs)
+            "distributed.scheduler.worker-saturation": 1.0,
             # the event-loop health tick (20 ms), system monitor (500 ms) and memory
             # monitor (100 ms) wake each worker's event loop, which then takes the GIL
             # from the run: ~5 % of its CPU at the defaults
