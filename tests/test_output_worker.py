@@ -593,3 +593,92 @@ def test_per_run_constants_go_once_then_by_key_and_a_refused_frame_keys_nothing(
             pickle.loads(second)
     finally:
         w.close()
+
+
+class _Calls:
+    """A stand-in for the child's Recorder: keeps each call's name and arguments."""
+
+    def __init__(self) -> None:
+        self.calls: list = []
+
+    def __getattr__(self, name):
+        return lambda *a, **k: self.calls.append((name, a, k))
+
+
+def _as_recorder_reads(x):
+    """An argument as the Recorder reads it: arrays as ``np.asarray(x, dtype=float)`` (flattened), else itself."""
+    if x is None or isinstance(x, (float, int, np.floating, np.integer)):
+        return x
+    return np.asarray(x, dtype=float).ravel()
+
+
+def test_calls_sent_as_numbers_are_rebuilt_as_the_recorder_reads_the_originals():
+    """log_uav, log_gimbal, log_orbit and log_camera without a stored image go as plain numbers
+    (OutputWorker.send_flat); the child's rebuilt call gives the Recorder the same numbers, of the
+    same shapes, as the original arguments (read-only, F-ordered, tuples, numpy scalars); the
+    intrinsics become Recorder's own six numbers. Arguments that do not convert go as the call."""
+    import sim.output.output_worker as ow
+
+    sent: list = []
+
+    class Worker:  # what RemoteRecorder needs of an OutputWorker: the frames it would write
+        def send(self, op, payload=None, now=False):
+            sent.append((op, pickle.loads(pickle.dumps(payload))))
+
+        def send_flat(self, name, values):
+            sent.append(("flat", pickle.loads(pickle.dumps((name, values)))))
+
+        def image_ref(self, img):
+            return img
+
+    rec = ow.RemoteRecorder.__new__(ow.RemoteRecorder)
+    rec.__dict__.update(path=Path("x.rrd"), _worker=Worker(), _closed=False, _image_every_n=2, _images_seen=0, _orbit_key=None)
+    rec.__dict__.update(_intr_obj=None, _intr_tuple=())
+    originals: list = []
+    real = ow.RemoteRecorder._call
+
+    def keep(self, name, args, kwargs, now=False):
+        originals.append(("call", name))
+        real(self, name, args, kwargs, now)
+
+    ow.RemoteRecorder._call = keep
+    try:
+        _script(rec, n=30, images=True)
+        pos = np.array([1.0, 2.0, 3.0])
+        R = np.asfortranarray(np.arange(9.0).reshape(3, 3))
+        intr = CameraIntrinsics(fx_px=512.5)
+        calls = [
+            ("log_uav", (0.5, pos, R, np.float64(12.5), 60, (0.25, -1.0, 0.0))),
+            ("log_gimbal", (np.float64(0.5), (1.0, 0.5), np.array([1.1, 0.6]))),
+            ("log_camera", (0.5, pos, R, intr, None, (320.5, 240.25))),
+            ("log_camera", (0.6, pos.tolist(), R.T, intr, None, None)),
+            ("log_orbit", (0.5, (3.0, -2.0), np.float64(50.0), 60, 73)),
+        ]
+        for name, args in calls:
+            sent.clear()
+            getattr(rec, name)(*args)
+            ((op, (got_name, values)),) = sent
+            assert op == "flat" and got_name == name and all(type(v) in (float, int, bool) for v in values)
+            child = _Calls()
+            ow._UNFLAT[name](child, values)
+            ((n2, a2, k2),) = child.calls
+            assert n2 == name and not k2 and len(a2) == len(args)
+            for orig, rebuilt in zip(args, a2):
+                if isinstance(orig, CameraIntrinsics):
+                    assert rebuilt == (orig.fx_px, orig.fy_px, orig.ox_px, orig.oy_px, orig.width_px, orig.height_px)
+                    continue
+                a, b = _as_recorder_reads(orig), _as_recorder_reads(rebuilt)
+                if a is None or not isinstance(a, np.ndarray):
+                    assert (a is None and b is None) or (float(a) == float(b))
+                else:
+                    assert b.dtype == np.float64 and np.array_equal(a, b)
+        # what does not convert goes as the call, for the child's Recorder to refuse with its own error
+        originals.clear()
+        sent.clear()
+        rec.log_uav(0.0, np.zeros(2), np.eye(3), 1.0, 2.0, (0.0, 0.0, 0.0))
+        rec.log_gimbal(None, (1.0, 0.5), (1.0, 0.5))
+        rec.log_camera(0.0, pos, R, (500.0, 500.0, 320.0, 240.0, 640, 480), None, None)  # no fx_px: as given
+        assert originals == [("call", "log_uav"), ("call", "log_gimbal"), ("call", "log_camera")]
+        assert [op for op, _ in sent] == ["call"] * 3
+    finally:
+        ow.RemoteRecorder._call = real

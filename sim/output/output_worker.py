@@ -14,7 +14,10 @@ of its input, closes the recording it has (a valid, shorter file) and exits.
 
 Wire format (parent -> child, stdin): frames of an 8-byte little-endian length and a pickle of
 ``(op, payload)``. Replies (child -> parent, stdout, only for ``close``/``plot``): one pickle
-frame ``("ok", None)`` or ``("error", text)``.
+frame ``("ok", None)`` or ``("error", text)``. The frequent fixed-shape calls (``log_uav``,
+``log_gimbal``, ``log_orbit``, ``log_camera`` without a stored image: ~7,000 in 240 s) go as
+``("flat", (name, numbers))``, their arguments converted to plain numbers as the Recorder reads them
+and rebuilt in the child (:data:`_UNFLAT`): ~2-7 us a call here instead of ~9-17 us.
 
 Stored camera images (0.9 MB each at 640 x 480) do not go through the pipe where Linux gives a
 memfd: :class:`_ImageSlots`, a ring of image slots in memory both processes map. The parent copies
@@ -335,6 +338,19 @@ class OutputWorker:
         if now or end >= _FLUSH_BYTES:
             self._write()
 
+    def send_flat(self, name: str, values: tuple) -> None:
+        """Queue the call ``name`` whose arguments are the plain numbers ``values`` (:data:`_UNFLAT`
+        rebuilds them in the child): pickled as one tuple, without the frame's pickler and its memo,
+        ~4x cheaper than :meth:`send` of the call with its arrays."""
+        if self._closed:
+            raise OutputWorkerError("the output worker is closed")
+        data = pickle.dumps(("flat", (name, values)), pickle.HIGHEST_PROTOCOL)
+        f = self._buf
+        f.write(_LEN.pack(len(data)))
+        f.write(data)
+        if f.tell() >= _FLUSH_BYTES:
+            self._write()
+
     def _write(self) -> None:
         if not self._buf.tell():
             return
@@ -469,6 +485,38 @@ class OutputWorker:
 
 
 _NOT_STORED = np.zeros((1, 1, 3), np.uint8)  # stands for an image the recording counts but does not store
+_F8 = np.dtype(np.float64)
+
+
+def _floats(x, n: int) -> list:
+    """The ``n`` floats of ``x`` as the child's Recorder reads it (``np.asarray(x, dtype=float)``,
+    flattened in C order); ValueError for another size, TypeError for no numbers."""
+    a = x if type(x) is np.ndarray and x.dtype == _F8 else np.asarray(x, dtype=float)
+    if a.size != n:
+        raise ValueError(f"expected {n} numbers, got shape {a.shape}")
+    return a.ravel().tolist()
+
+
+def _unflat_uav(rec, v: tuple) -> None:
+    rec.log_uav(v[0], np.array(v[1:4]), np.array(v[4:13]).reshape(3, 3), v[13], v[14], np.array(v[15:18]))
+
+
+def _unflat_gimbal(rec, v: tuple) -> None:
+    rec.log_gimbal(v[0], np.array(v[1:3]), np.array(v[3:5]))
+
+
+def _unflat_camera(rec, v: tuple) -> None:
+    image = _NOT_STORED if v[19] else None
+    det = np.array(v[20:22]) if len(v) > 20 else None
+    rec.log_camera(v[0], np.array(v[1:4]), np.array(v[4:13]).reshape(3, 3), v[13:19], image, det)
+
+
+def _unflat_orbit(rec, v: tuple) -> None:
+    rec.log_orbit(v[0], np.array(v[1:3]), v[3], v[4], v[5])
+
+
+# The child's: a call sent as plain numbers (OutputWorker.send_flat) -> the same call with its arrays
+_UNFLAT = {"log_uav": _unflat_uav, "log_gimbal": _unflat_gimbal, "log_camera": _unflat_camera, "log_orbit": _unflat_orbit}
 
 
 class RemoteRecorder:
@@ -497,6 +545,8 @@ class RemoteRecorder:
         self._orbit_key: tuple | None = None  # the last circle sent (log_orbit)
         self._serial = next(RemoteRecorder._serials)  # (the child's replicas of this recording's estimators)
         self.mirrors_covariances = bool(mirror_covariances)  # (sim.harness.scoring.Scoring asks)
+        self._intr_obj: object = None  # the last camera intrinsics sent as numbers, and those numbers
+        self._intr_tuple: tuple = ()
         worker.send("open", (str(self.path), kwargs))
 
     def mirror_covariance(self, name: str, estimator, t_s: float):
@@ -521,11 +571,28 @@ class RemoteRecorder:
         """The scene itself goes to the child (~0.3 MB), which builds its meshes (~0.2 s, off this core)."""
         self._call("log_scene", (scene, target_truth_ned_m, home_lat_lon_alt), {})
 
-    def log_uav(self, *args, **kwargs) -> None:
-        self._call("log_uav", args, kwargs)
+    def log_uav(self, t_s, pos_ned_m, R_ned_from_body, airspeed_mps, altitude_m, wind_ned_mps) -> None:
+        """Sent as plain numbers (:meth:`OutputWorker.send_flat`) when every argument converts."""
+        if self._closed:
+            raise RuntimeError(f"Recorder for {self.path} is closed")
+        try:
+            vals = (float(t_s), *_floats(pos_ned_m, 3), *_floats(R_ned_from_body, 9), float(airspeed_mps), float(altitude_m))
+            vals += tuple(_floats(wind_ned_mps, 3))
+        except (TypeError, ValueError):  # not numbers of those sizes: the call itself, for the Recorder's own error
+            self._call("log_uav", (t_s, pos_ned_m, R_ned_from_body, airspeed_mps, altitude_m, wind_ned_mps), {})
+            return
+        self._worker.send_flat("log_uav", vals)
 
-    def log_gimbal(self, *args, **kwargs) -> None:
-        self._call("log_gimbal", args, kwargs)
+    def log_gimbal(self, t_s, commanded_rad, actual_rad) -> None:
+        """Sent as plain numbers when every argument converts."""
+        if self._closed:
+            raise RuntimeError(f"Recorder for {self.path} is closed")
+        try:
+            vals = (float(t_s), *_floats(commanded_rad, 2), *_floats(actual_rad, 2))
+        except (TypeError, ValueError):
+            self._call("log_gimbal", (t_s, commanded_rad, actual_rad), {})
+            return
+        self._worker.send_flat("log_gimbal", vals)
 
     def log_target_motion(self, *args, **kwargs) -> None:
         self._call("log_target_motion", args, kwargs)
@@ -538,6 +605,8 @@ class RemoteRecorder:
         return (self._images_seen + ahead) % self._image_every_n == 0
 
     def log_camera(self, t_s, pos_cam_ned_m, R_ned_from_cam_thesis, intrinsics, image_rgb=None, detection_xy=None) -> None:
+        """A frame without a stored image goes as plain numbers when every argument converts (the
+        intrinsics as :func:`sim.output.recording._intrinsics_tuple` makes them)."""
         now = False
         if image_rgb is not None:
             if not self.stores_image(0):  # the child only counts it: a placeholder, not 0.9 MB through the pipe
@@ -546,7 +615,26 @@ class RemoteRecorder:
                 image_rgb = self._worker.image_ref(image_rgb)
                 now = isinstance(image_rgb, _SlotImage)
             self._images_seen += 1
+        if image_rgb is None or image_rgb is _NOT_STORED:
+            if self._closed:
+                raise RuntimeError(f"Recorder for {self.path} is closed")
+            try:
+                vals = (float(t_s), *_floats(pos_cam_ned_m, 3), *_floats(R_ned_from_cam_thesis, 9), *self._intrinsics(intrinsics))
+                vals += (image_rgb is not None, *(() if detection_xy is None else _floats(detection_xy, 2)))
+            except (TypeError, ValueError, AttributeError):  # (intrinsics of another kind: given as they are)
+                pass
+            else:
+                self._worker.send_flat("log_camera", vals)
+                return
         self._call("log_camera", (t_s, pos_cam_ned_m, R_ned_from_cam_thesis, intrinsics, image_rgb, detection_xy), {}, now=now)
+
+    def _intrinsics(self, intrinsics) -> tuple:
+        """The six numbers the child's Recorder takes from ``intrinsics`` (kept for the same object)."""
+        if intrinsics is not self._intr_obj:
+            i = intrinsics
+            self._intr_tuple = (float(i.fx_px), float(i.fy_px), float(i.ox_px), float(i.oy_px), int(i.width_px), int(i.height_px))
+            self._intr_obj = intrinsics  # (after: an object without them keeps the previous one's out)
+        return self._intr_tuple
 
     def log_estimates(self, *args, **kwargs) -> None:
         self._call("log_estimates", args, kwargs)
@@ -558,7 +646,9 @@ class RemoteRecorder:
         if key == self._orbit_key:
             return
         self._orbit_key = key
-        self._call("log_orbit", (t_s, center_ne_m, radius_m, altitude_m, n_points), {})
+        if self._closed:
+            raise RuntimeError(f"Recorder for {self.path} is closed")
+        self._worker.send_flat("log_orbit", (float(t_s), *key))
 
     def log_event(self, *args, **kwargs) -> None:
         self._call("log_event", args, kwargs)
@@ -702,6 +792,10 @@ def main(argv: list[str]) -> int:
 
                 path, kwargs = payload
                 rec, failed = Recorder(path, **kwargs), None
+            elif op == "flat":
+                if failed is None:
+                    name, values = payload
+                    this._UNFLAT[name](rec, values)
             elif op == "call":
                 if failed is None:
                     name, args, kwargs = payload
