@@ -68,3 +68,20 @@ def test_runs_share_tasks_and_one_that_kills_its_worker_takes_no_other_with_it()
     expect = [c for c in expect if c]
     expect += [[x] for x in five if x not in (3, 5)]  # 5's task failed whole: its runs again one a task
     assert sorted(sorted(v) for v in keys.values()) == sorted(expect)
+
+
+def test_a_sweep_on_two_workers_with_runs_grouped_into_tasks_gives_the_in_process_rows(tmp_path):  # a local Dask cluster
+    import pandas as pd
+
+    from sim.experiments.sweep import parse_grid, run_sweep
+
+    fixed = ("duration_s=10",)  # 10 s runs: up to 8 to a task
+    assert task_runs(10.0, render=False) == MAX_RUNS_PER_TASK
+    grid = parse_grid(["wind.steady.speed_mps=0,2,4"])
+    one = run_sweep("ideal", grid, [1, 2, 3, 4], tmp_path / "one", fixed=fixed, workers=1)
+    two = run_sweep("ideal", grid, [1, 2, 3, 4], tmp_path / "two", fixed=fixed, workers=2)
+    assert len(one) == 12 and not one["termination"].astype(str).str.startswith("error").any()
+    timing = [c for c in one.columns if "wall" in c or "real_time" in c]  # (the machine's, not the run's)
+    assert timing
+    # the same runs, bit for bit, however they were grouped into tasks
+    pd.testing.assert_frame_equal(one.drop(columns=timing), two.drop(columns=timing), check_exact=True)
