@@ -157,6 +157,46 @@ def test_keys_may_be_tuples_read_back_from_json_lists(tmp_path):
     assert ResumableFolder.open(tmp_path, SPEC, MAN, keys={key}).done == {key: {"x": 1}}
 
 
+@pytest.mark.parametrize("signum", ["SIGINT", "SIGTERM"])
+def test_a_signal_while_a_run_is_logged_comes_after_the_log_and_rows_agree(tmp_path, monkeypatch, signum):
+    """Ctrl-C (or SIGTERM) landing while append writes its line: the line and rows() both hold the run,
+    and the signal reaches its handler once, after (a sweep writes results.csv from rows() when it
+    stops, so the table and the log hold the same runs)."""
+    import os
+    import signal
+
+    sig = getattr(signal, signum)
+    seen: list = []
+
+    def handler(n, frame):
+        seen.append(n)
+        raise KeyboardInterrupt(signum)
+
+    old = signal.signal(sig, handler)
+    real_fsync = os.fsync
+
+    def fsync_then_signal(fd):
+        real_fsync(fd)
+        os.kill(os.getpid(), sig)  # delivered at the next bytecode: between the line and rows() without the deferral
+        os.kill(os.getpid(), sig)  # (twice: one request)
+        for _ in range(1000):
+            pass
+
+    try:
+        with _open(tmp_path) as f:
+            f.append(0, {"x": 0})
+            monkeypatch.setattr(os, "fsync", fsync_then_signal)
+            with pytest.raises(KeyboardInterrupt, match=signum):
+                f.append(1, {"x": 1})
+            monkeypatch.setattr(os, "fsync", real_fsync)
+            assert f.rows() == {0: {"x": 0}, 1: {"x": 1}}
+        assert seen == [sig]
+        assert signal.getsignal(sig) is handler  # restored
+        assert [json.loads(x)["row"] for x in (tmp_path / LOG).read_text().splitlines()] == [{"x": 0}, {"x": 1}]
+    finally:
+        signal.signal(sig, old)
+
+
 # --- each command, stopped and resumed ----------------------------------------------------------------
 
 COMMANDS = {

@@ -1023,6 +1023,7 @@ def run_sweep(
                     if on_row is not None:
                         on_row(row)
     finally:
+        rows = folder.rows()  # the runs its log holds (a Ctrl-C between the log and our own dict counts)
         if rows and (folder.appended or not all(p.exists() for p in outputs)):
             df = _frame(list(rows.values()))
             _atomic(out_dir / "results.csv", lambda tmp: df.to_csv(tmp, index=False))

@@ -36,10 +36,13 @@ Use::
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
+import signal
 import tempfile
+import threading
 from collections.abc import Callable, Container, Hashable, Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -324,19 +327,23 @@ class ResumableFolder:
 
     def append(self, key: Any, row: dict, ok: bool = True) -> dict:
         """Log one finished run (``ok`` False: it failed, and is flown again by the next rerun): one
-        line, flushed and fsync'd. Returns the row as the log holds it (:func:`json_safe`)."""
+        line, flushed and fsync'd. Returns the row as the log holds it (:func:`json_safe`). A Ctrl-C
+        (or SIGTERM) that comes meanwhile is delivered after, so that the log and :meth:`rows` (what
+        the command writes its tables from when it stops) hold the same runs."""
         k, row = json_safe(key), json_safe(row)
-        if self._fh is None:
-            self._fh = open(self.log, "a", encoding="utf-8")
-        self._fh.write(_line(self.spec, k, row, ok))
-        self._fh.flush()
-        os.fsync(self._fh.fileno())
+        line = _line(self.spec, k, row, ok)
         h = _hashable(k)
-        if ok:
-            self.done[h] = row
-            self.failed.pop(h, None)
-        else:
-            self.failed[h] = row
+        with _signals_deferred():
+            if self._fh is None:
+                self._fh = open(self.log, "a", encoding="utf-8")
+            self._fh.write(line)
+            self._fh.flush()
+            os.fsync(self._fh.fileno())
+            if ok:
+                self.done[h] = row
+                self.failed.pop(h, None)
+            else:
+                self.failed[h] = row
         return row
 
     def rows(self) -> dict[Hashable, dict]:
@@ -353,6 +360,31 @@ class ResumableFolder:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+@contextlib.contextmanager
+def _signals_deferred():
+    """SIGINT and SIGTERM held back inside the block, then handed to the handlers they had (in the
+    main thread; elsewhere signals are the main thread's anyway)."""
+    sigs = (signal.SIGINT, signal.SIGTERM)
+    old = {s: signal.getsignal(s) for s in sigs}
+    if threading.current_thread() is not threading.main_thread() or None in old.values():  # (None: set outside Python)
+        yield
+        return
+    caught: list = []
+    for s in sigs:
+        signal.signal(s, lambda signum, frame: caught.append((signum, frame)))
+    try:
+        yield
+    finally:
+        for s in sigs:
+            signal.signal(s, old[s])
+        for signum, frame in caught[:1]:  # (a second one meanwhile is the same request)
+            handler = old[signum]
+            if callable(handler):
+                handler(signum, frame)
+            elif handler != signal.SIG_IGN:  # the default action: Python's for SIGINT, else the OS's
+                signal.raise_signal(signum)
 
 
 def _line(spec: Resumable, key: Any, row: dict, ok: bool) -> str:
