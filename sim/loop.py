@@ -228,7 +228,9 @@ def simulate(
                 if rec.active and (events or step % n_ap10 == 0):  # (a NullRecorder logs no circle)
                     centre = mission.orbit_center_ne_m
                     if centre is not None:
+                        tl = perf()
                         rec.log_orbit(t, centre, radius_m, altitude_m)  # the recorder drops unchanged circles
+                        sw.add("logging", tl)
                 if mission.finished:
                     res.termination = mission.finished
                     break
