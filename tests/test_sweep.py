@@ -249,6 +249,32 @@ def test_study_keeps_finished_runs_on_ctrl_c_and_writes_no_nan(tmp_path, monkeyp
     assert json.loads(study_mod.dumps_study(res2))["raw_p95_m"]["without"] is None
 
 
+@pytest.mark.skipif(not Path("/proc/self/fd").is_dir(), reason="needs /proc (Linux)")
+def test_a_study_stopped_while_it_logs_a_run_counts_that_run(tmp_path, monkeypatch):
+    """Ctrl-C landing while a run's line is written (ResumableFolder.append delivers it after the
+    line): the interrupted study's figures are over every run its log holds, that one included."""
+    import os
+    import signal
+
+    import sim.experiments.study as study_mod
+
+    real_fsync, n = os.fsync, []
+
+    def fsync_then_ctrl_c(fd):
+        real_fsync(fd)
+        if os.readlink(f"/proc/self/fd/{fd}").endswith("runs.jsonl"):
+            n.append(1)
+            if len(n) == 2:  # the second run's line
+                os.kill(os.getpid(), signal.SIGINT)
+
+    monkeypatch.setattr(os, "fsync", fsync_then_ctrl_c)
+    res = study_mod.thesis_study(2, duration_s=8, mc_samples=2000, out_dir=tmp_path)
+    logged = [json.loads(x) for x in (tmp_path / "runs.jsonl").read_text().splitlines()]
+    assert res.interrupted and len(logged) == 2
+    assert len(res.runs) == 2
+    assert {(r["seed"], r["reject_crosswind_deg"]) for r in res.runs} == {tuple(r["key"]) for r in logged}
+
+
 def test_interrupted_study_command_exits_130_and_names_the_runs_its_table_is_over(tmp_path, monkeypatch, capsys):
     import sim.experiments.study as study_mod
 

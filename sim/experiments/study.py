@@ -318,22 +318,35 @@ def thesis_study(
             on_run(out[i])
     todo = [i for i in range(len(jobs)) if i not in out]
     interrupted = False
+
+    def take(i: int, logged: dict) -> dict | None:
+        """Job ``i``'s logged row into ``out`` or ``failed``; the flight (None for a job that raised)."""
+        if "job" in logged:  # the row of a job that raised
+            failed[i] = logged
+            return None
+        r = _from_log(logged)  # the same figures from a fresh run as from a resumed one
+        if r["failed"]:
+            failed[i] = _run_row(r)
+        else:
+            out[i] = r
+        return r
+
     try:
         for j, r in map_unordered(_run, [jobs[i] for i in todo], workers=workers, scheduler=scheduler):
             i = todo[j]
             if isinstance(r, BaseException):
                 row = {"job": list(jobs[i][1]), "termination": f"error: {type(r).__name__}: {r}"}
-                failed[i] = folder.append(keys[i], row, ok=False) if folder is not None else _json_safe(row)
+                take(i, folder.append(keys[i], row, ok=False) if folder is not None else _json_safe(row))
                 continue
-            logged = folder.append(keys[i], _log_row(r), ok=not r["failed"]) if folder is not None else _json_safe(_log_row(r))
-            r = _from_log(logged)  # the same figures from a fresh run as from a resumed one
-            if r["failed"]:
-                failed[i] = _run_row(r)
-            else:
-                out[i] = r
-            if on_run is not None:
-                on_run(r)
+            flown = take(i, folder.append(keys[i], _log_row(r), ok=not r["failed"]) if folder is not None else _json_safe(_log_row(r)))
+            if on_run is not None and flown is not None:
+                on_run(flown)
     except KeyboardInterrupt:
+        if folder is not None:  # a run logged as Ctrl-C came (append delivers it after the line): counted too
+            for i in todo:
+                k = keys[i]
+                if i not in out and i not in failed and (k in folder.done or k in folder.failed):
+                    take(i, folder.done[k] if k in folder.done else folder.failed[k])
         if not out:
             raise
         interrupted = True
