@@ -285,6 +285,40 @@ def test_a_command_stopped_by_ctrl_c_and_rerun_flies_only_the_rest_and_writes_th
     _assert_same_files(out, uninterrupted / command)
 
 
+TABLES = {"sweep": "results.csv", "compare": "runs.csv"}  # the per-run table a stopped command writes from its log
+
+
+@pytest.mark.parametrize("command", sorted(TABLES))
+def test_a_command_stopped_while_it_logs_a_run_writes_a_table_holding_every_logged_run(command, uninterrupted, tmp_path, monkeypatch):
+    """Ctrl-C landing while the second run's line is written (ResumableFolder.append holds it back until
+    the line and the in-memory row are both there): the table the stopped command writes holds the
+    same runs as its log, that one included, and a rerun flies only the rest."""
+    import os
+    import signal
+
+    import pandas as pd
+
+    out, real_fsync, lines = tmp_path / command, os.fsync, []
+
+    def fsync_then_ctrl_c(fd):
+        real_fsync(fd)
+        if os.readlink(f"/proc/self/fd/{fd}").endswith(LOG):
+            lines.append(1)
+            if len(lines) == 2:
+                os.kill(os.getpid(), signal.SIGINT)
+
+    monkeypatch.setattr(os, "fsync", fsync_then_ctrl_c)
+    assert main([*COMMANDS[command], "--out", str(out)]) == 130
+    monkeypatch.setattr(os, "fsync", real_fsync)
+    logged = (out / LOG).read_text().splitlines()
+    assert len(logged) == 2
+    assert len(pd.read_csv(out / TABLES[command])) == 2
+    calls = _flights(monkeypatch, command)
+    assert main([*COMMANDS[command], "--out", str(out)]) == 0
+    assert len(calls) < FLIGHTS[command]  # the logged runs are not flown again
+    _assert_same_files(out, uninterrupted / command)
+
+
 @pytest.mark.parametrize("command", sorted(COMMANDS))
 def test_a_killed_command_whose_log_ends_in_a_torn_line_resumes_to_the_same_files(command, uninterrupted, tmp_path, monkeypatch):
     """A killed process (SIGKILL, a power cut): only the manifest and part of the run log survive, the
