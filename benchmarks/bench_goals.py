@@ -13,7 +13,8 @@ Prints ``figure, measured, goal, met?`` for the goals of the speed issue (#19):
 4. that rendered run's wall time outside its render stage against the wall time of the
    ``--no-render`` run of (1): what rendering costs besides the pictures, goal <= 1.3; beside it, for
    context, the same with the recording on neither side and on both (the ``--no-render`` run recorded
-   by the output worker too);
+   by the output worker too); and its bound, the same rendered run with a recorder that costs the
+   flight nothing (every call dropped, no child process) but still has the stored images drawn whole;
 5. a 40-run ``--no-render`` sweep (30 s runs) on 2 Dask workers against 1 (in-process), goal >= 1.85x
    (dask.distributed imported first: until 2026-12-24 the first of the three pairs also paid that
    one-time import, ~0.4 s, and the median was the lower of the other two);
@@ -143,6 +144,47 @@ def rendered(recording: bool = True) -> tuple[float, float]:
     return res.sim_time_s / wall, wall - res.stage_s.get("render", 0.0)
 
 
+class _FreeRecorder:
+    """A recorder that costs the flying process nothing but still has the recorded run's images drawn
+    whole: it stores every ``image_every_n``-th image as the real one does (so the renderer draws
+    those frames whole), takes the covariances as mirrored (so the harness computes none) and drops
+    every call. With it, figure 4 gives its bound: what rendering with the recording costs outside
+    the render stage when the recording itself costs the flight nothing (no calls, no child process
+    sharing the two cores)."""
+
+    active = True
+    mirrors_covariances = True
+
+    def __init__(self, image_every_n: int) -> None:
+        self.image_every_n, self.seen = int(image_every_n), 0
+
+    def stores_image(self, ahead: int = 0) -> bool:
+        return (self.seen + ahead) % self.image_every_n == 0
+
+    def log_camera(self, *args, **kwargs) -> None:
+        self.seen += 1
+
+    def mirror_covariance(self, name, estimator, t_s):
+        return None
+
+    def __getattr__(self, name):  # every other call of the recorder role: dropped
+        if name.startswith("log_") or name in ("flush", "close"):
+            return lambda *a, **k: None
+        raise AttributeError(name)
+
+
+def rendered_free_recording() -> float:
+    """Wall s outside the render stage of the rendered run of (3) with :class:`_FreeRecorder`."""
+    from sim.config.scenario import load_scenario
+    from sim.loop import simulate
+    from sim.world import build
+
+    scn = load_scenario("thesis_orbit", [f"duration_s={RENDER_S}"])
+    t0 = time.perf_counter()
+    res = simulate(build(scn, render=True, recorder=_FreeRecorder(scn.logging.image_every_n)))
+    return time.perf_counter() - t0 - res.stage_s.get("render", 0.0)
+
+
 def loop_recorded_wall() -> float:
     """Wall s of the ``--no-render`` run of (1) recorded by the output worker, as ``uavloc run`` records."""
     from sim.config.scenario import load_scenario
@@ -258,6 +300,8 @@ def rows() -> list[tuple[str, float, str, bool | None]]:
     out.append(("  the same, recording on neither side", bare / run_s, "(context)", None))
     rec_s = statistics.median(loop_recorded_wall() for _ in range(REPEAT))
     out.append(("  the same, recording on both sides", r_out / rec_s, "(context)", None))
+    free = statistics.median(rendered_free_recording() for _ in range(REPEAT))
+    out.append(("  its bound: the recording costing the flight nothing (its images still drawn whole)", free / run_s, "(bound)", None))
     sp = statistics.median(sweep_speedup()[0] for _ in range(REPEAT))  # one pair varies 1.5-2.1x here
     out.append((f"sweep of {SWEEP_RUNS} --no-render runs: 2 workers vs 1", sp, ">= 1.85x", sp >= 1.85))
     est_min = 1000 * run_s / max(sp, 1.0) / 60.0
