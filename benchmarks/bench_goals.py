@@ -28,7 +28,8 @@ floor (1,000 ceiling runs at a perfect 2x).
 
 The two sides of each ratio run in the same invocation, interleaved, medians of ``REPEAT``.
 ``--ceiling``: instead, what two processes give at best here (the 40 runs split over two
-independent processes, no Dask), the bound of figure 5.
+independent processes, no Dask), the bound of figure 5. ``--stages``: instead, the stages of one run
+of each case of figure 4 (``--no-render``, rendered unrecorded, with the free recorder, recorded).
 The machine is shared: expect +-15 %. Total about 5 minutes.
 """
 
@@ -185,6 +186,33 @@ def rendered_free_recording() -> float:
     return time.perf_counter() - t0 - res.stage_s.get("render", 0.0)
 
 
+def stage_rows() -> list[tuple[str, float, float, dict]]:
+    """(case, wall s, wall s outside the render stage, stage -> s) of one 240 s run of each case of
+    figure 4, the cases alternated ``REPEAT`` times: ``--no-render``, rendered unrecorded, rendered
+    with :class:`_FreeRecorder`, rendered and recorded by the output worker."""
+    from sim.config.scenario import load_scenario
+    from sim.loop import simulate
+    from sim.world import build
+
+    scn = load_scenario("thesis_orbit", [f"duration_s={RENDER_S}"])
+    cases = {
+        "--no-render": lambda d: simulate(build(scn, render=False)),
+        "rendered, unrecorded": lambda d: simulate(build(scn, render=True)),
+        "rendered, free recorder": lambda d: simulate(build(scn, render=True, recorder=_FreeRecorder(scn.logging.image_every_n))),
+        "rendered, recorded": lambda d: _flown(scn, render=True, rec_path=Path(d) / "r.rrd", build=build, simulate=simulate),
+    }
+    simulate(build(scn, render=True))  # warm: imports, the first EGL context
+    out = []
+    for _ in range(REPEAT):
+        for name, fly in cases.items():
+            with tempfile.TemporaryDirectory() as d:
+                t0 = time.perf_counter()
+                res = fly(d)
+                wall = time.perf_counter() - t0
+            out.append((name, wall, wall - res.stage_s.get("render", 0.0), dict(res.stage_s)))
+    return out
+
+
 def loop_recorded_wall() -> float:
     """Wall s of the ``--no-render`` run of (1) recorded by the output worker, as ``uavloc run`` records."""
     from sim.config.scenario import load_scenario
@@ -324,6 +352,11 @@ def main() -> int:
             f"{SWEEP_RUNS} runs of {SWEEP_S:.0f} s: 1 process {one:.2f} s, 2 processes at once (half each) "
             f"{two:.2f} s: {sp:.2f}x without Dask"
         )
+        return 0
+    if "--stages" in sys.argv[1:]:  # not in `make bench`: where figure 4's time goes, about 1 minute
+        for name, wall, outside, stages in stage_rows():
+            parts = ", ".join(f"{k} {v:.3f}" for k, v in stages.items())
+            print(f"{name:<24} wall {wall:.3f} s, outside the render stage {outside:.3f} s: {parts}")
         return 0
     res = rows()
     w = max(len(r[0]) for r in res)
